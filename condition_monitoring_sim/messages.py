@@ -1,0 +1,125 @@
+"""The one conversion helper per message kind, shared by every node (DESIGN §4).
+
+Labelled Float64MultiArray: a 2-D table, row-major.
+``layout.dim[0]``: label = what a row is (``samples`` for sample blocks,
+``modes``, ``bins`` ...), size = rows, stride = rows*cols.
+``layout.dim[1]``: label = comma-separated column names, size = cols, stride = cols.
+A set of labelled scalars is a one-row table.
+"""
+import array
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+class LayoutError(ValueError):
+    """A message does not follow the labelled-table layout; the text says why."""
+
+
+def table_to_msg(table, columns, row_label='samples'):
+    """Build a labelled Float64MultiArray from a (rows, cols) array and column names."""
+    arr = np.asarray(table, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr.reshape(1, -1)
+    columns = list(columns)
+    if arr.ndim != 2 or arr.shape[1] != len(columns):
+        raise LayoutError(f'table shape {arr.shape} does not match {len(columns)} column names')
+    if any((',' in c) or not c for c in columns):
+        raise LayoutError('column names must be non-empty and contain no comma')
+    rows, cols = arr.shape
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=row_label, size=rows, stride=rows * cols),
+                      MultiArrayDimension(label=','.join(columns), size=cols, stride=cols)]
+    msg.layout.data_offset = 0
+    # array('d') filled from the contiguous buffer is rclpy's fast path for float64[].
+    data = array.array('d')
+    data.frombytes(np.ascontiguousarray(arr).tobytes())
+    msg.data = data
+    return msg
+
+
+def msg_to_table(msg, require=(), row_label=None):
+    """Parse a labelled Float64MultiArray into ``(array (rows, cols), [column names])``.
+
+    Raises LayoutError with a one-line reason for anything malformed: wrong number
+    of dims, sizes that disagree with the data length, duplicate or missing
+    column names (``require``), or an unexpected row label.
+    """
+    dims = list(msg.layout.dim)
+    if len(dims) != 2:
+        raise LayoutError(f'expected 2 layout dims (rows, columns), got {len(dims)}')
+    rows, cols = int(dims[0].size), int(dims[1].size)
+    columns = [c.strip() for c in dims[1].label.split(',')] if dims[1].label else []
+    if len(columns) != cols:
+        raise LayoutError(f'{len(columns)} column labels for {cols} columns')
+    if len(set(columns)) != len(columns):
+        raise LayoutError('duplicate column labels')
+    if row_label is not None and dims[0].label != row_label:
+        raise LayoutError(f'row label {dims[0].label!r}, expected {row_label!r}')
+    offset = int(msg.layout.data_offset)
+    data = np.asarray(msg.data, dtype=np.float64)
+    if data.size != offset + rows * cols:
+        raise LayoutError(f'data length {data.size} != offset {offset} + {rows} x {cols}')
+    if rows == 0 or cols == 0:
+        raise LayoutError('empty table')
+    missing = [c for c in require if c not in columns]
+    if missing:
+        raise LayoutError('missing column(s): ' + ', '.join(missing))
+    return data[offset:].reshape(rows, cols), columns
+
+
+def scalars_to_msg(values, row_label='values'):
+    """One-row labelled table from an ordered mapping name -> float."""
+    return table_to_msg(np.array([[float(v) for v in values.values()]]), list(values), row_label)
+
+
+def msg_to_scalars(msg):
+    """Inverse of scalars_to_msg: dict name -> float (first row)."""
+    arr, cols = msg_to_table(msg)
+    return dict(zip(cols, arr[0].tolist()))
+
+
+def seconds_to_time(t_s):
+    """builtin_interfaces/Time from float seconds (non-negative)."""
+    sec = int(math.floor(t_s))
+    nsec = int(round((t_s - sec) * 1e9))
+    if nsec >= 1_000_000_000:
+        sec, nsec = sec + 1, nsec - 1_000_000_000
+    return Time(sec=sec, nanosec=nsec)
+
+
+def time_to_seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def make_status(name, hardware_id, level, message, values):
+    """DiagnosticStatus in the diagnostic_updater style: level name, words, key/values.
+
+    ``level`` is 'OK' | 'WARN' | 'ERROR' | 'STALE'; values is an ordered mapping
+    whose values are formatted (floats with 6 significant figures).
+    """
+    st = DiagnosticStatus()
+    st.level = LEVELS[level]
+    st.name = name
+    st.hardware_id = hardware_id
+    st.message = message
+    st.values = [KeyValue(key=str(k), value=(f'{v:.6g}' if isinstance(v, float) else str(v)))
+                 for k, v in values.items()]
+    return st
+
+
+def level_name(level):
+    """'OK' / 'WARN' / 'ERROR' / 'STALE' for a DiagnosticStatus level (bytes or int)."""
+    if isinstance(level, (bytes, bytearray)):
+        level = level[0]
+    for k, v in LEVELS.items():
+        v = v[0] if isinstance(v, (bytes, bytearray)) else v
+        if v == level:
+            return k
+    raise ValueError(f'unknown diagnostic level {level!r}')

@@ -1,0 +1,129 @@
+"""Shared test fixtures: local-only DDS on a random domain, real node processes,
+and an in-process rclpy node spun on a background thread."""
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+# DDS stays on this machine, on a domain of its own per test session (DESIGN §3).
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
+                                             str(random.SystemRandom().randint(1, 101)))
+os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
+
+from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
+
+ensure_ament_prefix_path()
+
+
+def executable(name):
+    """Path of one of the package's executables in the environment running the tests."""
+    path = os.path.join(os.path.dirname(sys.executable), name)
+    if os.path.exists(path):
+        return path
+    found = shutil.which(name)
+    if not found:
+        pytest.fail(f'executable {name} not installed in this environment')
+    return found
+
+
+def wait_for(predicate, timeout_s, interval_s=0.05):
+    """Poll ``predicate`` until it is truthy or ``timeout_s`` passes; return its last value."""
+    end = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value or time.monotonic() > end:
+            return value
+        time.sleep(interval_s)
+
+
+class NodeProcess:
+    """A package executable run as a real process, output kept in a log file."""
+
+    def __init__(self, name, params=None, args=(), ros_args=(), log_dir='.', env=None):
+        cmd = [executable(name), *args]
+        ros = list(ros_args)
+        for k, v in (params or {}).items():
+            ros += ['-p', f'{k}:={_param_text(v)}']
+        if ros:
+            cmd += ['--ros-args', *ros]
+        self.cmd = cmd
+        self.log_path = os.path.join(log_dir, f'{name}-{os.getpid()}-{id(self)}.log')
+        self._log = open(self.log_path, 'w')
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env={**os.environ, **(env or {})})
+
+    def output(self):
+        self._log.flush()
+        with open(self.log_path) as f:
+            return f.read()
+
+    def alive(self):
+        return self.proc.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout_s=10.0):
+        """Signal the process and wait; returns its exit code (SIGKILL after the timeout)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._log.close()
+        return self.proc.returncode
+
+
+def _param_text(v):
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(_param_text(x) for x in v) + ']'
+    return str(v)
+
+
+@pytest.fixture
+def node_process(tmp_path):
+    """Factory: ``node_process('gearbox_sim', params={...})``; all are stopped at teardown."""
+    started = []
+
+    def start(name, **kw):
+        kw.setdefault('log_dir', str(tmp_path))
+        p = NodeProcess(name, **kw)
+        started.append(p)
+        return p
+
+    yield start
+    for p in started:
+        p.stop()
+
+
+@pytest.fixture(scope='session')
+def rclpy_context():
+    import rclpy
+    rclpy.init()
+    yield
+    rclpy.try_shutdown()
+
+
+@pytest.fixture
+def ros_node(rclpy_context, request):
+    """An rclpy node in the test process, spun on a background thread."""
+    from rclpy.executors import MultiThreadedExecutor
+    import rclpy
+    name = 'test_' + ''.join(c if c.isalnum() else '_' for c in request.node.name)[:60]
+    node = rclpy.create_node(name)
+    executor = MultiThreadedExecutor(num_threads=2)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown(timeout_sec=2)
+    node.destroy_node()
+    thread.join(2)
