@@ -17,7 +17,7 @@ COMMAND_MODULES = [
     'diagnostics.cli',                    # analyze
     'recording.cli',                      # bag info / export
     'compactor_sim.cli',                  # compactor
-    'condition_monitoring_sim.scenarios',  # run, report, fleet
+    'condition_monitoring_sim.runner',     # run, report, fleet
 ]
 
 
