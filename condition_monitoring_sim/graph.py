@@ -1,0 +1,324 @@
+"""Run a scenario's nodes as real processes and watch them over DDS.
+
+``run_scenario`` starts every node of a Scenario (condition_monitoring_sim.scenario)
+as its own process, follows the time source's ``/clock``, applies the
+scenario's parameter events through each node's SetParameters service (as
+``ros2 param set`` does), collects ground truth, diagnostics and compactor
+state for the summary, shows progress and stops everything cleanly (SIGINT,
+recorder last so it writes the tail and its summary).
+"""
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+from condition_monitoring_sim.scenario import ScenarioError
+
+
+def local_dds_env(env=None):
+    """DDS on this machine only, on a random domain unless one is set (DESIGN §3)."""
+    env = dict(os.environ if env is None else env)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
+    return env
+
+
+def find_executable(name):
+    """An executable of this package: beside this interpreter (venv), in a colcon
+    install's lib/condition_monitoring_sim, or on PATH."""
+    here = os.path.dirname(sys.executable)
+    candidates = [os.path.join(here, name)]
+    parts = os.path.abspath(__file__).split(os.sep)
+    if 'lib' in parts:
+        prefix = os.sep.join(parts[:len(parts) - 1 - parts[::-1].index('lib')])
+        candidates.append(os.path.join(prefix, 'lib', 'condition_monitoring_sim', name))
+    for c in candidates:
+        if os.path.exists(c):
+            return c
+    found = shutil.which(name)
+    if not found:
+        raise ScenarioError(f'executable {name} not found (is the package installed?)')
+    return found
+
+
+def param_text(v):
+    """A value as ``-p name:=value`` wants it (YAML flow syntax)."""
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(param_text(x) for x in v) + ']'
+    if isinstance(v, str):
+        return v if v else "''"
+    return repr(v)
+
+
+def node_command(spec, use_sim_time, extra_params=None):
+    """Command line of one node: executable, remaps, name, namespace, parameters."""
+    cmd = [find_executable(spec.executable), '--ros-args', '-r', f'__node:={spec.name}']
+    if spec.namespace:
+        cmd += ['-r', f'__ns:=/{spec.namespace.strip("/")}']
+    for a, b in spec.remap.items():
+        cmd += ['-r', f'{a}:={b}']
+    params = dict(spec.params)
+    params.update(extra_params or {})
+    if use_sim_time:
+        params['use_sim_time'] = True
+    for k, v in params.items():
+        cmd += ['-p', f'{k}:={param_text(v)}']
+    return cmd
+
+
+@dataclass
+class RunLog:
+    """What the watcher saw, in sim seconds since the run's first /clock."""
+    true_modes: dict = field(default_factory=dict)     # ns -> [(t, {label: value})]
+    estimates: dict = field(default_factory=dict)      # status name -> [(t, level, {key: value})]
+    compactor: dict = field(default_factory=dict)      # ns -> [(t, {label: value})]
+    events: list = field(default_factory=list)         # (t, Event, ok, reason)
+    sim_time_s: float = 0.0
+    wall_s: float = 0.0
+    bag: str = ''
+    exit_codes: dict = field(default_factory=dict)
+
+
+class Graph:
+    """The scenario's node processes; logs under ``log_dir``."""
+
+    def __init__(self, scenario, log_dir, env=None, record_path=None):
+        self.scenario = scenario
+        self.log_dir = log_dir
+        self.env = local_dds_env(env)
+        self.record_path = record_path
+        self.procs = {}
+        os.makedirs(log_dir, exist_ok=True)
+
+    def start(self, which='all'):
+        """Start ``'followers'`` (every node but the time source), ``'source'`` or ``'all'``."""
+        sc = self.scenario
+        for spec in sc.nodes:
+            is_source = spec.path == sc.time_source
+            if (which == 'followers' and is_source) or (which == 'source' and not is_source):
+                continue
+            extra = {}
+            sim_time = bool(sc.time_source) and spec.path != sc.time_source
+            if spec.path == sc.time_source:
+                extra = {'publish_clock': True, 'real_time_factor': sc.real_time_factor}
+            if spec.executable == 'recorder' and self.record_path:
+                extra['output'] = self.record_path
+            self._spawn(spec.path, node_command(spec, sim_time, extra))
+
+    def _spawn(self, key, cmd):
+        log = open(os.path.join(self.log_dir, key.replace('/', '_') + '.log'), 'w')
+        self.procs[key] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                            env=self.env, start_new_session=True), log)
+
+    def dead(self):
+        return {k: p.returncode for k, (p, _) in self.procs.items() if p.poll() is not None}
+
+    def stop(self, timeout_s=15.0):
+        """SIGINT to everything, the recorder last; SIGKILL what does not exit."""
+        order = sorted(self.procs, key=lambda k: self.scenario.node(k).executable == 'recorder')
+        codes = {}
+        for group in (order[:-1], order[-1:]) if order else ():
+            for k in group:
+                p, _ = self.procs[k]
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            for k in group:
+                p, log = self.procs[k]
+                try:
+                    p.wait(timeout_s)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(5)
+                log.close()
+                codes[k] = p.returncode
+        return codes
+
+
+class Watcher:
+    """An rclpy node in this process following /clock and the graph's outputs."""
+
+    def __init__(self, scenario, log):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64MultiArray
+
+        self.scenario = scenario
+        self.log = log
+        self.lock = threading.Lock()
+        self.clock0 = None
+        self.clock_s = None
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx)
+        self.node = rclpy.create_node('cm_sim_runner', context=self._ctx)
+        qos = QoSProfile(depth=50)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        n = self.node
+        n.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=10))
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos)
+        namespaces = sorted({s.namespace.strip('/') for s in scenario.nodes})
+        for ns in namespaces:
+            pre = f'/{ns}/' if ns else '/'
+            n.create_subscription(Float64MultiArray, pre + 'gearbox/true_modes',
+                                  lambda m, ns=ns: self._on_table(self.log.true_modes, ns, m),
+                                  latched)
+            n.create_subscription(Float64MultiArray, pre + 'compactor/state',
+                                  lambda m, ns=ns: self._on_table(self.log.compactor, ns, m),
+                                  qos)
+        self._executor = MultiThreadedExecutor(num_threads=2, context=self._ctx)
+        self._executor.add_node(n)
+        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
+        self._thread.start()
+
+    # -- time ---------------------------------------------------------------
+    def _on_clock(self, msg):
+        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        with self.lock:
+            if self.clock0 is None:
+                self.clock0 = t
+            self.clock_s = t
+
+    def sim_time(self):
+        """Seconds since the first /clock (None before it); wall seconds without a time source."""
+        with self.lock:
+            if self.clock0 is None:
+                return None
+            return self.clock_s - self.clock0
+
+    def _stamp_s(self, sec_since_epoch):
+        with self.lock:
+            c0 = self.clock0
+        return None if c0 is None else sec_since_epoch - c0
+
+    # -- data ---------------------------------------------------------------
+    def _on_table(self, store, ns, msg):
+        from condition_monitoring_sim.messages import LayoutError, msg_to_scalars
+        try:
+            values = msg_to_scalars(msg)
+        except LayoutError:
+            return
+        t = self.sim_time()
+        with self.lock:
+            store.setdefault(ns, []).append((t, values))
+
+    def _on_diag(self, msg):
+        from condition_monitoring_sim.messages import level_name
+        t = self.sim_time()
+        for st in msg.status:
+            values = {}
+            for kv in st.values:
+                try:
+                    values[kv.key] = float(kv.value)
+                except ValueError:
+                    values[kv.key] = kv.value
+            with self.lock:
+                self.log.estimates.setdefault(st.name, []).append(
+                    (t, level_name(st.level), values, st.message, st.hardware_id))
+
+    # -- parameters ---------------------------------------------------------
+    def set_parameters(self, node_path, values, timeout_s=10.0):
+        """SetParameters on ``/node_path``; returns (ok, reason)."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        client = self.node.create_client(SetParameters, f'/{node_path}/set_parameters')
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                return False, f'/{node_path}/set_parameters not available'
+            req = SetParameters.Request(
+                parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+            fut = client.call_async(req)
+            end = time.monotonic() + timeout_s
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.01)
+            if not fut.done():
+                return False, 'no answer'
+            bad = [r.reason for r in fut.result().results if not r.successful]
+            return (not bad), '; '.join(bad)
+        finally:
+            self.node.destroy_client(client)
+
+    def wait_for_service(self, node_path, timeout_s):
+        from rcl_interfaces.srv import SetParameters
+        client = self.node.create_client(SetParameters, f'/{node_path}/set_parameters')
+        try:
+            return client.wait_for_service(timeout_sec=timeout_s)
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self):
+        import rclpy
+        self._executor.shutdown(timeout_sec=2)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self._ctx)
+
+
+def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limit_s=None,
+                 env=None):
+    """Run ``scenario`` to its end (simulated seconds); return a RunLog.
+
+    ``progress(sim_s, wall_s, watcher)`` is called about twice a second.
+    Raises ScenarioError when a node dies or the time source never starts.
+    """
+    stamp = time.strftime('%Y%m%d_%H%M%S')
+    run_dir = os.path.join(out_dir, f'{scenario.name}_{stamp}')
+    bag = os.path.join(run_dir, f'{scenario.name}.mcap') if record else None
+    os.makedirs(run_dir, exist_ok=True)
+    if not record:
+        scenario.nodes = [n for n in scenario.nodes if n.executable != 'recorder']
+    log = RunLog(bag=bag or '')
+    env = local_dds_env(env)
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    watcher = Watcher(scenario, log)
+    graph = Graph(scenario, os.path.join(run_dir, 'logs'), env=env, record_path=bag)
+    wall0 = time.monotonic()
+    pending = list(scenario.events)
+    try:
+        # Followers first, so that the diagnostics and the recorder see the first block.
+        graph.start('followers')
+        for spec in scenario.nodes:
+            if spec.path != scenario.time_source and not watcher.wait_for_service(spec.path, 60):
+                raise ScenarioError(f'{spec.path} did not come up (logs in {graph.log_dir})')
+        graph.start('source')
+        deadline = time.monotonic() + 60
+        while scenario.time_source and watcher.sim_time() is None:
+            if graph.dead():
+                raise ScenarioError(f'node(s) exited at start: {graph.dead()} '
+                                    f'(logs in {graph.log_dir})')
+            if time.monotonic() > deadline:
+                raise ScenarioError('no /clock from the time source within 60 s')
+            time.sleep(0.05)
+        last_progress = 0.0
+        while True:
+            t = watcher.sim_time() if scenario.time_source else time.monotonic() - wall0
+            wall = time.monotonic() - wall0
+            while pending and t >= pending[0].at_s:
+                ev = pending.pop(0)
+                ok, reason = watcher.set_parameters(ev.node, ev.set)
+                log.events.append((watcher.sim_time() or t, ev, ok, reason))
+            if t >= scenario.duration_s:
+                break
+            dead = graph.dead()
+            if dead:
+                raise ScenarioError(f'node(s) died during the run: {dead} (logs in {graph.log_dir})')
+            if wall_limit_s and wall > wall_limit_s:
+                raise ScenarioError(f'run exceeded {wall_limit_s} s of wall time at sim {t:.1f} s')
+            if progress and wall - last_progress >= 0.5:
+                progress(t, wall, watcher)
+                last_progress = wall
+            time.sleep(0.02)
+        log.sim_time_s = watcher.sim_time() or 0.0
+    finally:
+        log.exit_codes = graph.stop()
+        log.wall_s = time.monotonic() - wall0
+        watcher.close()
+    return log

@@ -1,0 +1,169 @@
+"""The report image of a recording: what a condition-monitoring engineer looks at first.
+
+Panels (each says 'no data' when the bag lacks its topics):
+  1. tracked modal frequencies over time (from /diagnostics) with the true
+     ones (gearbox/true_modes) and the fault onset (first change of the truth);
+  2. estimated FRF magnitude before and after the fault (gearbox/frf);
+  3. the soil density map at the end (compactor/density);
+  4. degree of compaction over time, with the passes (compactor/state).
+"""
+import re
+
+import numpy as np
+
+from condition_monitoring_sim.messages import LayoutError, msg_to_scalars, msg_to_table
+
+_MODE = re.compile(r'^mode_(\d+)_hz$')
+
+
+def load_series(bag_path):
+    """Read what the report needs from a bag into plain arrays (time in s since bag start)."""
+    from recording.bag import BagReader
+    out = {'truth': [], 'estimates': {}, 'frf': [], 'density': None, 'state': [], 'levels': []}
+    with BagReader(bag_path) as reader:
+        info = reader.info()
+        t0 = info.start_ns
+        wanted = [t.name for t in info.topics if t.name.endswith(
+            ('gearbox/true_modes', 'gearbox/frf', 'compactor/density', 'compactor/state'))
+            or t.name == '/diagnostics']
+        first_ns = {}
+        for topic, _type, t_ns, msg in reader.read(wanted):
+            t = (t_ns - t0) * 1e-9
+            try:
+                if topic.endswith('gearbox/true_modes'):
+                    ns = topic[:-len('gearbox/true_modes')]
+                    first_ns.setdefault('truth', ns)
+                    if ns == first_ns['truth']:
+                        out['truth'].append((t, msg_to_scalars(msg)))
+                elif topic.endswith('gearbox/frf'):
+                    ns = topic[:-len('gearbox/frf')]
+                    first_ns.setdefault('frf', ns)
+                    if ns == first_ns['frf']:
+                        out['frf'].append((t, *msg_to_table(msg)))
+                elif topic.endswith('compactor/density'):
+                    out['density'] = (np.frombuffer(bytes(msg.data), dtype=np.float32)
+                                      .reshape(msg.height, msg.width))
+                elif topic.endswith('compactor/state'):
+                    out['state'].append((t, msg_to_scalars(msg)))
+                else:
+                    for st in msg.status:
+                        if not st.name.endswith('modal tracking'):
+                            continue
+                        first_ns.setdefault('diag', st.name)
+                        if st.name != first_ns['diag']:
+                            continue
+                        out['levels'].append((t, st.level[0] if isinstance(st.level, bytes)
+                                              else st.level))
+                        for kv in st.values:
+                            m = _MODE.match(kv.key)
+                            if m:
+                                try:
+                                    v = float(kv.value)
+                                except ValueError:
+                                    continue
+                                out['estimates'].setdefault(int(m.group(1)), []).append((t, v))
+            except (LayoutError, ValueError):
+                continue  # a malformed message is not worth losing the report over
+    out['duration_s'] = info.duration_s
+    out['onset_s'] = _onset(out['truth'])
+    return out
+
+
+def _onset(truth):
+    """Time of the first change of the true modal frequencies, or None."""
+    prev = None
+    for t, values in truth:
+        modes = tuple(round(v, 6) for k, v in sorted(values.items()) if _MODE.match(k))
+        if prev is not None and modes != prev:
+            return t
+        prev = modes
+    return None
+
+
+def make_report(bag_path, png_path):
+    """Draw the four-panel report of ``bag_path`` into ``png_path``; return the path."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    d = load_series(bag_path)
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8.5))
+    fig.suptitle(f'condition_monitoring_sim report: {bag_path}', fontsize=10)
+
+    ax = axes[0, 0]
+    if d['estimates'] or d['truth']:
+        for i, series in sorted(d['estimates'].items()):
+            t, f = np.array(series).T
+            ax.plot(t, f, '.', ms=4, label=f'mode {i} estimated')
+        if d['truth']:
+            tt = np.array([t for t, _ in d['truth']])
+            keys = sorted((k for k in d['truth'][-1][1] if _MODE.match(k)),
+                          key=lambda k: int(_MODE.match(k).group(1)))
+            for k in keys:
+                ax.step(tt, [v.get(k, np.nan) for _, v in d['truth']], 'k--', lw=0.8,
+                        where='post', label='true' if k == keys[0] else None)
+        if d['onset_s'] is not None:
+            ax.axvline(d['onset_s'], color='r', lw=1, label=f"fault {d['onset_s']:.1f} s")
+        ax.set_xlabel('time since start of recording (s)')
+        ax.set_ylabel('natural frequency (Hz)')
+        ax.legend(fontsize=7, ncol=2)
+    _title(ax, 'tracked modal frequencies', d['estimates'] or d['truth'])
+
+    ax = axes[0, 1]
+    if d['frf']:
+        onset = d['onset_s']
+        before = [x for x in d['frf'] if onset is None or x[0] < onset]
+        after = [x for x in d['frf'] if onset is not None and x[0] >= onset]
+        for label, pick in (('before fault', before[-1] if before else None),
+                            ('after fault', after[-1] if after else None)):
+            if pick is None:
+                continue
+            t, table, cols = pick
+            f = table[:, cols.index('freq_hz')]
+            mags = [c for c in cols if c.endswith('_magnitude')]
+            mag = np.sqrt(np.mean([table[:, cols.index(c)] ** 2 for c in mags], axis=0))
+            ax.semilogy(f, mag, label=f'{label} (t={t:.0f} s)')
+        ax.set_xlabel('frequency (Hz)')
+        ax.set_ylabel('|H1| RMS over response channels (rad/(N m))')
+        ax.legend(fontsize=8)
+    _title(ax, 'estimated FRF, input torque to angular vibration', d['frf'])
+
+    ax = axes[1, 0]
+    if d['density'] is not None:
+        im = ax.imshow(d['density'], aspect='auto', cmap='viridis', origin='upper')
+        fig.colorbar(im, ax=ax, label='density (kg/m^3)')
+        ax.set_xlabel('cell along travel')
+        ax.set_ylabel('cell in depth')
+    _title(ax, 'soil density at the end', d['density'] is not None)
+
+    ax = axes[1, 1]
+    if d['state']:
+        t = np.array([s[0] for s in d['state']])
+        doc = np.array([s[1].get('degree_of_compaction', np.nan) for s in d['state']]) * 100
+        ax.plot(t, doc, label='degree of compaction (%)')
+        if 'pass' in d['state'][-1][1]:
+            passes = np.array([s[1]['pass'] for s in d['state']])
+            for tb in t[1:][np.diff(passes) > 0]:
+                ax.axvline(tb, color='0.7', lw=0.7)
+        ax.set_xlabel('time since start of recording (s)')
+        ax.set_ylabel('degree of compaction (%)')
+        ppv = np.array([s[1].get('wall_ppv', np.nan) for s in d['state']])
+        if np.isfinite(ppv).any():
+            ax2 = ax.twinx()
+            ax2.plot(t, ppv, 'r', lw=0.7, alpha=0.6)
+            ax2.set_ylabel('wall PPV (mm/s)', color='r')
+    _title(ax, 'compaction over time (grey: passes)', d['state'])
+
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=90)
+    plt.close(fig)
+    return png_path
+
+
+def _title(ax, title, have):
+    ax.set_title(title, fontsize=10)
+    if not have:
+        ax.text(0.5, 0.5, 'no data in this recording', ha='center', va='center',
+                transform=ax.transAxes, color='0.5')
+        ax.set_xticks([])
+        ax.set_yticks([])

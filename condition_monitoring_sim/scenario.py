@@ -1,0 +1,163 @@
+"""Scenario files: what runs, with which parameters, and what happens when (no ROS import).
+
+A scenario is a YAML file (the package's library lives in
+``condition_monitoring_sim/scenarios/``)::
+
+    name: uniform_crack
+    description: words shown by `cm_sim run --list`
+    duration_s: 60            # simulated seconds
+    real_time_factor: 5.0     # of the time source (0 = as fast as possible)
+    time_source: gearbox_sim  # node publishing /clock; every other node gets use_sim_time
+    record: all               # all | false | [topic, ...]
+    nodes:
+      - executable: gearbox_sim
+        name: gearbox_sim     # optional, default = executable
+        namespace: ''         # optional
+        params: {noise_rel: 0.05}
+        remap: {}             # optional, from: to
+    events:
+      - at_s: 30
+        node: gearbox_sim     # name (with namespace: gb1/gearbox_sim)
+        set: {mesh_stiffness_factor: 0.8}
+        label: crack          # optional, shown in summaries and reports
+"""
+import os
+from dataclasses import dataclass, field
+
+import yaml
+
+SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'scenarios')
+EXECUTABLES = ('gearbox_sim', 'diagnostics', 'compactor_sim', 'recorder', 'player')
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing or malformed; the text says where."""
+
+
+@dataclass
+class NodeSpec:
+    executable: str
+    name: str
+    namespace: str = ''
+    params: dict = field(default_factory=dict)
+    remap: dict = field(default_factory=dict)
+
+    @property
+    def path(self):
+        """Node path as used by events and services: ``ns/name`` (no leading slash)."""
+        return f'{self.namespace.strip("/")}/{self.name}'.lstrip('/')
+
+
+@dataclass
+class Event:
+    at_s: float
+    node: str
+    set: dict
+    label: str = ''
+
+
+@dataclass
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    real_time_factor: float
+    nodes: list
+    events: list = field(default_factory=list)
+    time_source: str = ''
+    record: object = 'all'
+    source: str = ''
+
+    def node(self, path):
+        for n in self.nodes:
+            if n.path == path.lstrip('/'):
+                return n
+        raise ScenarioError(f'{self.name}: no node {path!r} (have {[n.path for n in self.nodes]})')
+
+    def first_event(self, label=None):
+        events = [e for e in self.events if label is None or e.label == label]
+        return min(events, key=lambda e: e.at_s) if events else None
+
+
+def list_scenarios():
+    """Names of the scenarios shipped with the package, sorted."""
+    return sorted(f[:-5] for f in os.listdir(SCENARIO_DIR) if f.endswith('.yaml'))
+
+
+def scenario_path(name_or_path):
+    if os.path.exists(name_or_path):
+        return name_or_path
+    candidate = os.path.join(SCENARIO_DIR, name_or_path + '.yaml')
+    if os.path.exists(candidate):
+        return candidate
+    raise ScenarioError(f'no scenario {name_or_path!r}: not a file, and not one of '
+                        + ', '.join(list_scenarios()))
+
+
+def load_scenario(name_or_path):
+    """Read and validate a scenario by library name or file path."""
+    path = scenario_path(name_or_path)
+    try:
+        with open(path) as f:
+            raw = yaml.safe_load(f)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{path}: not valid YAML ({str(exc).splitlines()[0]})') from None
+    return parse_scenario(raw, source=path)
+
+
+def parse_scenario(raw, source='<dict>'):
+    if not isinstance(raw, dict):
+        raise ScenarioError(f'{source}: a scenario is a mapping of keys')
+    unknown = set(raw) - {'name', 'description', 'duration_s', 'real_time_factor', 'time_source',
+                          'record', 'nodes', 'events'}
+    if unknown:
+        raise ScenarioError(f'{source}: unknown key(s) {sorted(unknown)}')
+    name = str(raw.get('name') or os.path.splitext(os.path.basename(source))[0])
+    duration = _number(raw.get('duration_s'), f'{source}: duration_s', lo=0.1)
+    rtf = _number(raw.get('real_time_factor', 1.0), f'{source}: real_time_factor', lo=0.0)
+    nodes = []
+    for i, spec in enumerate(raw.get('nodes') or []):
+        where = f'{source}: nodes[{i}]'
+        if not isinstance(spec, dict) or 'executable' not in spec:
+            raise ScenarioError(f'{where}: needs an executable')
+        exe = spec['executable']
+        if exe not in EXECUTABLES:
+            raise ScenarioError(f'{where}: unknown executable {exe!r} (one of {", ".join(EXECUTABLES)})')
+        params = spec.get('params') or {}
+        remap = spec.get('remap') or {}
+        if not isinstance(params, dict) or not isinstance(remap, dict):
+            raise ScenarioError(f'{where}: params and remap are mappings')
+        nodes.append(NodeSpec(exe, str(spec.get('name', exe)), str(spec.get('namespace', '')),
+                              dict(params), {str(k): str(v) for k, v in remap.items()}))
+    if not nodes:
+        raise ScenarioError(f'{source}: no nodes')
+    paths = [n.path for n in nodes]
+    if len(set(paths)) != len(paths):
+        raise ScenarioError(f'{source}: two nodes with the same name: {paths}')
+    sc = Scenario(name, str(raw.get('description', '')).strip(), duration, rtf, nodes,
+                  time_source=str(raw.get('time_source', '')), record=raw.get('record', 'all'),
+                  source=source)
+    if sc.time_source:
+        sc.node(sc.time_source)
+    for i, ev in enumerate(raw.get('events') or []):
+        where = f'{source}: events[{i}]'
+        if not isinstance(ev, dict) or not isinstance(ev.get('set'), dict):
+            raise ScenarioError(f'{where}: needs at_s, node and a set mapping')
+        at = _number(ev.get('at_s'), f'{where}: at_s', lo=0.0)
+        if at > duration:
+            raise ScenarioError(f'{where}: at_s {at} is after the end ({duration} s)')
+        sc.node(str(ev.get('node', '')))
+        sc.events.append(Event(at, str(ev['node']).lstrip('/'), dict(ev['set']),
+                               str(ev.get('label', ''))))
+    sc.events.sort(key=lambda e: e.at_s)
+    if not (sc.record in ('all', False, None) or isinstance(sc.record, list)):
+        raise ScenarioError(f'{source}: record is all, false or a list of topics')
+    return sc
+
+
+def _number(v, where, lo=None):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ScenarioError(f'{where} must be a number, got {v!r}')
+    if lo is not None and v < lo:
+        raise ScenarioError(f'{where} must be >= {lo}, got {v}')
+    return float(v)

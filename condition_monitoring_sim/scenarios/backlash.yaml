@@ -1,0 +1,14 @@
+name: backlash
+description: Backlash b = 0.1 mm on every mesh (the paper's eq 24) switched on at 30 s, light torque so the teeth separate.
+duration_s: 60
+real_time_factor: 2.0
+time_source: gearbox_sim
+record: all
+nodes:
+  - executable: gearbox_sim
+    params: {sample_rate_hz: 5000.0, noise_rel: 0.02, seed: 4}
+  - executable: diagnostics
+    params: {hardware_id: gearbox_1}
+  - executable: recorder
+events:
+  - {at_s: 30, node: gearbox_sim, set: {backlash_enabled: true, backlash_mm: 0.1}, label: fault}

@@ -1,0 +1,15 @@
+name: single_planet_crack
+description: Healthy, then planet 1's two meshes drop to half stiffness at 30 s; the planet pair splits.
+duration_s: 60
+real_time_factor: 4.0
+time_source: gearbox_sim
+record: all
+nodes:
+  - executable: gearbox_sim
+    params: {sample_rate_hz: 5000.0, noise_rel: 0.05, seed: 3}
+  - executable: diagnostics
+    params: {hardware_id: gearbox_1}
+  - executable: recorder
+events:
+  # order sun_planet_1..3, ring_planet_1..3
+  - {at_s: 30, node: gearbox_sim, set: {mesh_factors: [0.5, 1.0, 1.0, 0.5, 1.0, 1.0]}, label: crack}

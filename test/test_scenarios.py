@@ -1,0 +1,64 @@
+"""Scenario files: the library loads, and a malformed file gives one clear error."""
+import subprocess
+
+import pytest
+
+from condition_monitoring_sim.scenario import (ScenarioError, list_scenarios, load_scenario,
+                                               parse_scenario)
+from conftest import executable
+
+LIBRARY = {'healthy', 'uniform_crack', 'single_planet_crack', 'backlash', 'compactor_near_wall',
+           'demo'}
+
+
+def test_library_has_the_promised_scenarios_and_all_load():
+    assert LIBRARY <= set(list_scenarios())
+    for name in list_scenarios():
+        sc = load_scenario(name)
+        assert sc.duration_s > 0 and sc.nodes
+        assert all(0 <= e.at_s <= sc.duration_s for e in sc.events)
+        if sc.time_source:
+            assert sc.node(sc.time_source).executable in ('gearbox_sim', 'compactor_sim')
+
+
+def test_uniform_crack_is_table_2():
+    sc = load_scenario('uniform_crack')
+    crack = sc.first_event('crack')
+    assert crack.set == {'mesh_stiffness_factor': 0.8} and crack.node == 'gearbox_sim'
+
+
+@pytest.mark.parametrize('raw, words', [
+    ([1, 2], 'mapping'),
+    ({'duration_s': 'long', 'nodes': [{'executable': 'gearbox_sim'}]}, 'duration_s must be a number'),
+    ({'duration_s': 10, 'nodes': []}, 'no nodes'),
+    ({'duration_s': 10, 'nodes': [{'executable': 'turbine_sim'}]}, 'unknown executable'),
+    ({'duration_s': 10, 'nodes': [{'executable': 'gearbox_sim'}],
+      'events': [{'at_s': 20, 'node': 'gearbox_sim', 'set': {}}]}, 'after the end'),
+    ({'duration_s': 10, 'nodes': [{'executable': 'gearbox_sim'}],
+      'events': [{'at_s': 2, 'node': 'gb2/gearbox_sim', 'set': {}}]}, 'no node'),
+    ({'duration_s': 10, 'nodes': [{'executable': 'gearbox_sim'}, {'executable': 'gearbox_sim'}]},
+     'same name'),
+    ({'duration_s': 10, 'colour': 'red', 'nodes': [{'executable': 'gearbox_sim'}]}, 'unknown key'),
+])
+def test_malformed_scenarios_are_refused_with_a_reason(raw, words):
+    with pytest.raises(ScenarioError, match=words):
+        parse_scenario(raw)
+
+
+def test_cm_sim_run_bad_scenario_is_one_line(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('duration_s: [\n')
+    for arg in (str(bad), 'no_such_scenario'):
+        r = subprocess.run([executable('cm_sim'), 'run', arg], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 2
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and 'error' in lines[0], r.stderr
+
+
+def test_cm_sim_run_list_names_the_library():
+    r = subprocess.run([executable('cm_sim'), 'run', '--list'], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0
+    for name in LIBRARY:
+        assert name in r.stdout
