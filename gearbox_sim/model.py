@@ -1,0 +1,297 @@
+"""Torsional lumped-parameter model of a planetary gearbox (seed paper 1, eqs 7-20).
+
+Degrees of freedom Θ = (θ_s, θ_p1 .. θ_pN, θ_c) in rad, ring fixed; the
+equations of motion are eq 10, M Θ̈ + C Θ̇ + K Θ = F.
+
+Units (DESIGN §5; they reproduce the paper's eqs 22-23 and Table 2 exactly):
+radii in mm, so a mesh deflection gᵀΘ is in mm; mesh stiffness k in the
+paper's scaled unit (its "10^8" is k = 100); inertias in kg·m²; the carrier
+term of M is J_c + N·m_p·r_c² with r_c in metres. Then K/M has units 1/s²,
+torques are in N·m and eigenvalues in rad²/s².
+
+No ROS import: this module is usable on its own (notebooks, CLI, tests).
+"""
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+import scipy.linalg
+
+DAMPING_MODELS = ('modal', 'mesh')
+
+
+@dataclass(frozen=True)
+class GearboxParams:
+    """Gearbox parameters; defaults are the paper's Table 1 and case study.
+
+    Attributes
+    ----------
+    n_planets : number of planets N (≥ 2), equally spaced.
+    sun_radius_mm, planet_radius_mm : pitch radii r_s, r_p (mm).
+    carrier_radius_mm : r_k = r_c, planet-centre radius of the carrier (mm).
+    pressure_angle_deg : α (degrees).
+    mesh_stiffness : k of every sun–planet and ring–planet mesh (paper unit, 100 ≙ "10^8").
+    sun_inertia, planet_inertia, carrier_inertia : J_s, J_p, J_c (kg·m²).
+    planet_mass : m_p (kg), adds N·m_p·r_c² to the carrier (eq 12).
+    damping_model : 'modal' (default: C = M Φ diag(2γ) Φᵀ M, every mode decays
+        at γ = modal_damping_per_s) or 'mesh' (the literal eq 13, C = Σ c_d g gᵀ
+        with c_d = mesh_damping; overdamped with the paper's c = 10).
+    modal_damping_per_s : γ (1/s), the paper's "c = 10 for all vibrations" read as modal decay rate.
+    mesh_damping : c_d of eq 13 (same unit system as k, per s).
+    sun_teeth, planet_teeth, ring_teeth : Z_s, Z_p, Z_r (Table 1), for mesh and fault frequencies.
+    """
+
+    n_planets: int = 3
+    sun_radius_mm: float = 40.5
+    planet_radius_mm: float = 52.5
+    carrier_radius_mm: float = 92.5
+    pressure_angle_deg: float = 24.6
+    mesh_stiffness: float = 100.0
+    sun_inertia: float = 0.39
+    planet_inertia: float = 0.61
+    carrier_inertia: float = 3.00
+    planet_mass: float = 0.66
+    damping_model: str = 'modal'
+    modal_damping_per_s: float = 10.0
+    mesh_damping: float = 10.0
+    sun_teeth: int = 27
+    planet_teeth: int = 35
+    ring_teeth: int = 99
+
+    @property
+    def n_dof(self):
+        """Number of degrees of freedom, N + 2."""
+        return self.n_planets + 2
+
+    @property
+    def n_meshes(self):
+        """Number of meshes, 2N (N sun–planet, N ring–planet)."""
+        return 2 * self.n_planets
+
+    def replace(self, **changes):
+        """A copy with some fields changed (validated)."""
+        p = replace(self, **changes)
+        p.validate()
+        return p
+
+    def as_dict(self):
+        return asdict(self)
+
+    def validate(self):
+        """Raise ValueError('one-line reason') if the parameters are physically impossible."""
+        if isinstance(self.n_planets, bool) or int(self.n_planets) != self.n_planets:
+            raise ValueError(f'n_planets must be an integer, got {self.n_planets!r}')
+        if self.n_planets < 2:
+            raise ValueError(f'n_planets must be at least 2, got {self.n_planets}')
+        positive = ('sun_radius_mm', 'planet_radius_mm', 'carrier_radius_mm', 'mesh_stiffness',
+                    'sun_inertia', 'planet_inertia', 'carrier_inertia')
+        for name in positive:
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f'{name} must be a positive finite number, got {v!r}')
+        for name in ('planet_mass', 'modal_damping_per_s', 'mesh_damping'):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f'{name} must be a non-negative finite number, got {v!r}')
+        if not 0 <= self.pressure_angle_deg < 90:
+            raise ValueError(f'pressure_angle_deg must be in [0, 90), got {self.pressure_angle_deg!r}')
+        if self.damping_model not in DAMPING_MODELS:
+            raise ValueError(f"damping_model must be one of {DAMPING_MODELS}, got {self.damping_model!r}")
+        for name in ('sun_teeth', 'planet_teeth', 'ring_teeth'):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f'{name} must be a positive integer, got {v!r}')
+        return self
+
+
+def mesh_names(n_planets):
+    """Mesh labels in the column order of :func:`mesh_vectors`."""
+    return ([f'sun_planet_{j}' for j in range(1, n_planets + 1)]
+            + [f'ring_planet_{j}' for j in range(1, n_planets + 1)])
+
+
+def dof_names(n_planets):
+    """Body labels in the order of Θ: sun, planet_1..planet_N, carrier."""
+    return ['sun'] + [f'planet_{j}' for j in range(1, n_planets + 1)] + ['carrier']
+
+
+def mesh_vectors(params):
+    """Mesh-deflection vectors g (DESIGN §5), one column per mesh.
+
+    sun–planet j: g = (r_s at sun, −r_p at planet j, −r_k·cos α at carrier);
+    ring–planet j: g = (r_p at planet j, −r_k·cos α at carrier). The deflection
+    of a mesh is gᵀΘ (mm), K = Σ k g gᵀ reproduces eq 14 and Ψ of eq 21 is
+    Σ k g f(gᵀΘ, b).
+
+    Returns
+    -------
+    G : ndarray (N+2, 2N); names : list of 2N labels ('sun_planet_1'.., 'ring_planet_1'..).
+
+    Note: the brief's "(2N, N+2)" is the transpose; columns are meshes here so
+    that K = G diag(k) Gᵀ.
+    """
+    n = params.n_planets
+    rk_cos = params.carrier_radius_mm * np.cos(np.radians(params.pressure_angle_deg))
+    G = np.zeros((n + 2, 2 * n))
+    for j in range(n):
+        G[0, j] = params.sun_radius_mm
+        G[1 + j, j] = -params.planet_radius_mm
+        G[n + 1, j] = -rk_cos
+        G[1 + j, n + j] = params.planet_radius_mm
+        G[n + 1, n + j] = -rk_cos
+    return G, mesh_names(n)
+
+
+def _factors(params, mesh_factors):
+    """Per-mesh stiffness factors as an array of 2N positive numbers (None → ones)."""
+    if mesh_factors is None:
+        return np.ones(params.n_meshes)
+    f = np.broadcast_to(np.asarray(mesh_factors, dtype=float), (params.n_meshes,)).copy()
+    if not np.all(np.isfinite(f)) or np.any(f <= 0):
+        raise ValueError(f'mesh stiffness factors must be positive finite numbers, got {f.tolist()}')
+    return f
+
+
+def mass_matrix(params):
+    """M of eq 12 (kg·m²): diag(J_s, J_p.., J_c + N·m_p·r_c²) with r_c in metres."""
+    rc_m = params.carrier_radius_mm * 1e-3
+    carrier = params.carrier_inertia + params.n_planets * params.planet_mass * rc_m ** 2
+    return np.diag([params.sun_inertia] + [params.planet_inertia] * params.n_planets + [carrier])
+
+
+def stiffness_matrix(params, mesh_factors=None):
+    """K of eq 14, K = Σ_m k·f_m g_m g_mᵀ; ``mesh_factors`` (scalar or 2N values) scale each mesh."""
+    G, _ = mesh_vectors(params)
+    k = params.mesh_stiffness * _factors(params, mesh_factors)
+    return (G * k) @ G.T
+
+
+def damping_matrix(params, mesh_factors=None):
+    """C of the equations of motion.
+
+    'modal': C = M Φ diag(2γ) Φᵀ M with Φ the mass-normalised modes of the model
+    with these mesh factors and γ = modal_damping_per_s for every flexible mode
+    (0 for the rigid-body mode, so the shaft rotation is undamped).
+    'mesh': the literal eq 13, C = Σ c_d g gᵀ (damping does not crack, so
+    mesh_factors do not scale it).
+    """
+    if params.damping_model == 'mesh':
+        G, _ = mesh_vectors(params)
+        return params.mesh_damping * (G @ G.T)
+    modes = modal_analysis(params, mesh_factors, _with_damping=False)
+    M = mass_matrix(params)
+    gamma = np.where(modes.rigid, 0.0, params.modal_damping_per_s)
+    MPhi = M @ modes.shapes
+    return (MPhi * (2 * gamma)) @ MPhi.T
+
+
+@dataclass
+class Modes:
+    """Result of :func:`modal_analysis` (eqs 15-18), all modes including the rigid one.
+
+    eigenvalues : λ_i of K V = λ M V (rad²/s²), ascending.
+    omega0_rad_s : undamped natural frequencies ω0_i = √λ_i (rad/s).
+    freq_hz : ω0_i / 2π (Hz).
+    shapes : Φ, mass-normalised columns (Φᵀ M Φ = I).
+    damping_per_s : γ_i, diagonal of Φᵀ C Φ (1/s). For 'modal' damping this is
+        exactly diagonal; for 'mesh' it is the diagonal of a possibly full matrix.
+    rigid : bool mask of the rigid-body mode(s) (λ ≈ 0).
+    """
+
+    eigenvalues: np.ndarray
+    omega0_rad_s: np.ndarray
+    freq_hz: np.ndarray
+    shapes: np.ndarray
+    damping_per_s: np.ndarray
+    rigid: np.ndarray
+
+    @property
+    def damped_omega_rad_s(self):
+        """ω_i = √(ω0_i² − γ_i²) of eq 16 (rad/s; 0 where overdamped)."""
+        return np.sqrt(np.maximum(self.omega0_rad_s ** 2 - self.damping_per_s ** 2, 0.0))
+
+    @property
+    def flexible(self):
+        return ~self.rigid
+
+
+def modal_analysis(params, mesh_factors=None, _with_damping=True):
+    """Solve eq 15, K V = λ M V, for eigenvalues, natural frequencies and mass-normalised shapes.
+
+    Returns a :class:`Modes`. The rigid-body mode (λ = 0, shaft rotation) is
+    set to exactly 0 and flagged in ``rigid``. Shapes are mass-normalised and
+    sign-fixed (largest component positive) so they are reproducible.
+    """
+    params.validate()
+    M = mass_matrix(params)
+    K = stiffness_matrix(params, mesh_factors)
+    lam, phi = scipy.linalg.eigh(K, M)
+    scale = np.max(np.abs(lam))
+    rigid = np.abs(lam) < 1e-9 * scale
+    lam = np.where(rigid, 0.0, lam)
+    # Deterministic signs: the entry of largest magnitude is positive.
+    idx = np.argmax(np.abs(phi), axis=0)
+    phi = phi * np.sign(phi[idx, np.arange(phi.shape[1])])
+    phi = phi / np.sqrt(np.einsum('ij,ik,kj->j', phi, M, phi))
+    omega0 = np.sqrt(lam)
+    if _with_damping:
+        C = damping_matrix(params, mesh_factors)
+        gamma = 0.5 * np.einsum('ij,ik,kj->j', phi, C, phi)
+    else:
+        gamma = np.where(rigid, 0.0, params.modal_damping_per_s)
+    return Modes(eigenvalues=lam, omega0_rad_s=omega0, freq_hz=omega0 / (2 * np.pi),
+                 shapes=phi, damping_per_s=gamma, rigid=rigid)
+
+
+def frf(params, omega_rad_s, mesh_factors=None):
+    """Receptance matrix H(ω) of eqs 19-20 (rad per N·m), shape (len(ω), n_dof, n_dof).
+
+    H(ω) = Σ_i φ_i φ_iᵀ / (ω0_i² − ω² + 2iωγ_i) over the flexible modes; the
+    rigid-body mode (shaft rotation) is left out, as the simulator removes it
+    from its outputs. For 'mesh' damping, which is not diagonal in modal
+    space, H is the exact (K − ω²M + iωC)⁻¹ restricted to the flexible modes.
+    H[:, i, j] is the response of body i to a unit torque on body j; any force
+    vector with zero rigid-mode component (e.g. a drive torque balanced by the
+    load) gets its exact response from it.
+    """
+    omega = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
+    modes = modal_analysis(params, mesh_factors)
+    phi = modes.shapes[:, modes.flexible]
+    w2 = modes.eigenvalues[modes.flexible]
+    if params.damping_model == 'modal':
+        g = modes.damping_per_s[modes.flexible]
+        den = w2[None, :] - omega[:, None] ** 2 + 2j * omega[:, None] * g[None, :]
+        return np.einsum('im,wm,jm->wij', phi, 1.0 / den, phi)
+    Cm = phi.T @ damping_matrix(params, mesh_factors) @ phi
+    out = np.empty((omega.size, params.n_dof, params.n_dof), dtype=complex)
+    for i, w in enumerate(omega):
+        Z = np.diag(w2 - w ** 2) + 1j * w * Cm
+        out[i] = phi @ np.linalg.solve(Z, phi.T)
+    return out
+
+
+def mesh_frequency_hz(params, input_speed_rpm):
+    """Gear-mesh frequency f_m = Z_r·f_c (Hz) for a sun (input) speed in rpm, ring fixed.
+
+    Carrier speed f_c = f_s·Z_s / (Z_s + Z_r) (planetary reduction, ring fixed).
+    """
+    f_sun = input_speed_rpm / 60.0
+    f_carrier = f_sun * params.sun_teeth / (params.sun_teeth + params.ring_teeth)
+    return params.ring_teeth * f_carrier
+
+
+def fault_frequencies_hz(params, input_speed_rpm):
+    """Characteristic frequencies (Hz) at a sun speed in rpm (DESIGN §5).
+
+    Returns dict: sun_hz, carrier_hz, mesh_hz (f_m = Z_r f_c), sun_fault_hz
+    (N·f_m/Z_s: a cracked sun tooth meets a planet), planet_fault_hz (f_m/Z_p:
+    a cracked planet tooth meets the sun, or the ring).
+    """
+    f_m = mesh_frequency_hz(params, input_speed_rpm)
+    f_s = input_speed_rpm / 60.0
+    return {
+        'sun_hz': f_s,
+        'carrier_hz': f_m / params.ring_teeth,
+        'mesh_hz': f_m,
+        'sun_fault_hz': params.n_planets * f_m / params.sun_teeth,
+        'planet_fault_hz': f_m / params.planet_teeth,
+    }

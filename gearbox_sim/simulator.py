@@ -1,0 +1,417 @@
+"""Streaming simulator of the planetary gearbox: blocks of samples at a fixed rate (no ROS import).
+
+Input: a mean drive torque T_D on the sun with a balancing load torque T_L on
+the carrier (T_L = T_D·φ0_s/φ0_c, so the rigid-body mode φ0 gets no net
+torque), plus a broadband fluctuation of the sun torque: independent normal
+samples of standard deviation ``torque_fluctuation``·T_D at every sample,
+joined linearly (first-order hold), i.e. white up to the sampling band. The
+FRF from the ``input_torque`` channel to the body channels is then H(ω)[:, sun]
+of eq 19-20 (:func:`gearbox_sim.model.frf`).
+
+Output channels: ``time`` (s, simulated time since start), ``input_torque``
+(N·m, sun torque), ``sun``, ``planet_1``.. ``planet_N``, ``carrier``: angular
+vibration (rad) of each body with the rigid-body rotation removed (the
+flexible-mode part Φ_e y of Θ, eq 18), plus relative sensor noise.
+
+Integrators (see :mod:`gearbox_sim.integrators`): the linear model is
+discretised exactly (first-order hold of the input); backlash (eq 21, 24)
+and a localised tooth crack (time-varying mesh stiffness) go through an
+exponential predictor-corrector integrator with substeps, which reduces to
+the exact linear step when neither is present.
+"""
+import math
+
+import numpy as np
+import scipy.optimize
+
+from gearbox_sim import faults, integrators
+from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_frequencies_hz,
+                               mass_matrix, mesh_frequency_hz, mesh_names, mesh_vectors,
+                               modal_analysis, stiffness_matrix)
+
+# The sample rate must give at least this many samples per period of the
+# highest natural frequency (keeps that mode well inside the Nyquist band).
+MIN_SAMPLES_PER_PERIOD = 4.0
+
+
+class GearboxSimulator:
+    """Planetary gearbox torsional vibration, produced block by block.
+
+    Parameters
+    ----------
+    params : GearboxParams (paper's Table 1 by default).
+    sample_rate_hz : output sample rate (Hz), default 5 kHz; must exceed
+        MIN_SAMPLES_PER_PERIOD × the highest natural frequency.
+    seed : seed of the torque-fluctuation and sensor-noise generators (deterministic output).
+    mean_torque_nm : mean drive torque on the sun T_D (N·m); the carrier carries the balancing load.
+    torque_fluctuation : standard deviation of the broadband sun-torque fluctuation relative to T_D.
+    noise_rel : sensor noise on the body channels, standard deviation relative to the
+        standard deviation of each channel over the block (0 = none).
+    input_speed_rpm : sun (input) speed (rpm), ring fixed; sets the carrier speed
+        f_c = f_s·Z_s/(Z_s+Z_r) and the mesh frequency f_m = Z_r·f_c that time a
+        localised crack. The torsional model itself is linearised about this
+        steady rotation, which is removed from the outputs.
+    stiffness_factor : uniform mesh stiffness factor (paper Table 2: 0.8 = cracked).
+    mesh_factors : per-mesh stiffness factors (2N, order of :func:`mesh_names`), multiply the uniform one.
+    backlash_enabled, backlash_mm : backlash b (mm) on every mesh, eq 24 (paper: 0.1 mm).
+    backlash_sigma_rel : σ·b of eq 24 (tanh sharpness; transition width b/σ_rel).
+    max_omega_h : accuracy knob of the nonlinear integrator: substeps are chosen so
+        that ω_max·h_sub ≤ max_omega_h.
+    """
+
+    def __init__(self, params=GearboxParams(), sample_rate_hz=5000.0, seed=0, mean_torque_nm=100.0,
+                 torque_fluctuation=0.2, noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
+                 mesh_factors=None, backlash_enabled=False, backlash_mm=0.1,
+                 backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1):
+        params.validate()
+        self._params = params
+        self._fs = _positive('sample_rate_hz', sample_rate_hz)
+        self._mean_torque = _finite('mean_torque_nm', mean_torque_nm)
+        self._fluct = _nonneg('torque_fluctuation', torque_fluctuation)
+        self._noise_rel = _nonneg('noise_rel', noise_rel)
+        self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
+        self._uniform = _positive('stiffness_factor', stiffness_factor)
+        self._per_mesh = self._check_mesh_factors(mesh_factors, params)
+        self._backlash_on = bool(backlash_enabled)
+        self._backlash_mm = _nonneg('backlash_mm', backlash_mm)
+        self._sigma_rel = _positive('backlash_sigma_rel', backlash_sigma_rel)
+        self._max_omega_h = _positive('max_omega_h', max_omega_h)
+        self._crack = None
+        seeds = np.random.SeedSequence(seed).spawn(2)
+        self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
+        self._rng_noise = np.random.Generator(np.random.PCG64(seeds[1]))
+        self._k = 0
+        self._cache = {}
+        self.check_sample_rate()
+        self._set_basis(params)
+        self._z = self._equilibrium()
+        self._u_prev = self._mean_torque
+        self._last_z = self._z.copy()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def params(self):
+        return self._params
+
+    @property
+    def sample_rate_hz(self):
+        return self._fs
+
+    @property
+    def sim_time_s(self):
+        """Simulated time (s) of the next sample step() will return."""
+        return self._k / self._fs
+
+    @property
+    def channel_names(self):
+        return ['time', 'input_torque'] + dof_names(self._params.n_planets)
+
+    @property
+    def mesh_names(self):
+        return mesh_names(self._params.n_planets)
+
+    @property
+    def mesh_factors(self):
+        """Static stiffness factors of the 2N meshes (uniform × per-mesh; crack excluded)."""
+        return self._uniform * self._per_mesh
+
+    @property
+    def crack(self):
+        return self._crack
+
+    @property
+    def backlash_mm(self):
+        """Active backlash (mm); 0 when backlash is disabled."""
+        return self._backlash_mm if self._backlash_on else 0.0
+
+    @property
+    def noise_rel(self):
+        return self._noise_rel
+
+    @property
+    def mean_torque_nm(self):
+        return self._mean_torque
+
+    @property
+    def load_torque_nm(self):
+        """Balancing load torque on the carrier T_L = T_D·φ0_s/φ0_c (N·m)."""
+        return self._mean_torque * self._rigid[0] / self._rigid[-1]
+
+    @property
+    def input_speed_rpm(self):
+        return self._speed_rpm
+
+    def frequencies_hz(self):
+        """Mesh, carrier, sun and fault frequencies (Hz) at the input speed (DESIGN §5)."""
+        return fault_frequencies_hz(self._params, self._speed_rpm)
+
+    # ------------------------------------------------------------------ checks
+    def check_sample_rate(self, sample_rate_hz=None, params=None, mesh_factors=None):
+        """Raise ValueError if the sample rate is too low for the highest natural frequency."""
+        fs = self._fs if sample_rate_hz is None else sample_rate_hz
+        p = self._params if params is None else params
+        f = self.mesh_factors if mesh_factors is None else mesh_factors
+        f_max = float(np.max(modal_analysis(p, f).freq_hz))
+        if fs < MIN_SAMPLES_PER_PERIOD * f_max:
+            raise ValueError(f'sample_rate_hz {fs:g} too low: the highest mode is {f_max:.1f} Hz, '
+                             f'needs at least {MIN_SAMPLES_PER_PERIOD * f_max:.0f} Hz')
+
+    @staticmethod
+    def _check_mesh_factors(mesh_factors, params):
+        if mesh_factors is None:
+            return np.ones(params.n_meshes)
+        f = np.asarray(mesh_factors, dtype=float).ravel()
+        if f.size == 1:
+            f = np.full(params.n_meshes, f[0])
+        if f.size != params.n_meshes:
+            raise ValueError(f'mesh_factors needs {params.n_meshes} values (one per mesh), got {f.size}')
+        if not np.all(np.isfinite(f)) or np.any(f <= 0):
+            raise ValueError(f'mesh stiffness factors must be positive, got {f.tolist()}')
+        return f
+
+    # ------------------------------------------------------------------ setters
+    def set_stiffness_factor(self, factor):
+        """Uniform mesh stiffness factor (Table 2: 1.0 healthy, 0.8 cracked)."""
+        f = _positive('stiffness_factor', factor)
+        self.check_sample_rate(mesh_factors=f * self._per_mesh)
+        self._uniform = f
+
+    def set_mesh_factors(self, factors):
+        """Per-mesh stiffness factors (2N values, order of ``mesh_names``; a scalar sets all)."""
+        f = self._check_mesh_factors(factors, self._params)
+        self.check_sample_rate(mesh_factors=self._uniform * f)
+        self._per_mesh = f
+
+    def set_crack(self, mesh='sun_planet_1', depth=0.2, onset_s=None, growth_per_s=0.0,
+                  localized=True, gear='planet', contact_ratio=1.6):
+        """Inject a tooth crack (see :class:`gearbox_sim.faults.Crack`); ``onset_s`` None = now."""
+        onset = self.sim_time_s if onset_s is None else onset_s
+        try:
+            crack = faults.Crack(mesh=mesh, depth=float(depth), onset_s=float(onset),
+                                 growth_per_s=float(growth_per_s), localized=bool(localized),
+                                 gear=gear, contact_ratio=float(contact_ratio))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f'bad crack value: {exc}') from None
+        self._crack = crack.validate(self._params.n_planets)
+
+    def clear_crack(self):
+        self._crack = None
+
+    def set_backlash(self, enabled, backlash_mm=None):
+        """Backlash on/off on every mesh; b in mm (eq 24)."""
+        b = self._backlash_mm if backlash_mm is None else _nonneg('backlash_mm', backlash_mm)
+        self._backlash_on = bool(enabled)
+        self._backlash_mm = b
+
+    def set_noise(self, noise_rel):
+        self._noise_rel = _nonneg('noise_rel', noise_rel)
+
+    def set_torque(self, mean_torque_nm=None, torque_fluctuation=None):
+        """Change the mean drive torque (N·m) and/or the relative broadband fluctuation."""
+        t = self._mean_torque if mean_torque_nm is None else _finite('mean_torque_nm', mean_torque_nm)
+        fl = self._fluct if torque_fluctuation is None else _nonneg('torque_fluctuation', torque_fluctuation)
+        self._mean_torque, self._fluct = t, fl
+
+    def set_input_speed(self, input_speed_rpm):
+        self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
+
+    def set_sample_rate(self, sample_rate_hz):
+        """Change the output rate (Hz); simulated time and state carry over."""
+        fs = _positive('sample_rate_hz', sample_rate_hz)
+        self.check_sample_rate(sample_rate_hz=fs)
+        t = self.sim_time_s
+        self._fs = fs
+        self._k = t * fs  # may be fractional: time stays continuous
+
+    def set_params(self, params):
+        """Replace the model parameters; the physical vibration state carries over.
+
+        With a different number of planets the state restarts at static
+        equilibrium, per-mesh factors reset to 1 and a crack on a mesh that no
+        longer exists is refused.
+        """
+        if not isinstance(params, GearboxParams):
+            raise ValueError('params must be a GearboxParams')
+        params.validate()
+        same_n = params.n_planets == self._params.n_planets
+        per_mesh = self._per_mesh if same_n else np.ones(params.n_meshes)
+        self.check_sample_rate(params=params, mesh_factors=self._uniform * per_mesh)
+        if self._crack is not None:
+            self._crack.validate(params.n_planets)
+        theta, omega = self._physical(self._z)
+        old_n = self._params.n_planets
+        self._params, self._per_mesh = params, per_mesh
+        self._set_basis(params)
+        if same_n and old_n == params.n_planets:
+            M = mass_matrix(params)
+            self._z = np.concatenate([self._phi.T @ M @ theta, self._phi.T @ M @ omega])
+        else:
+            self._z = self._equilibrium()
+        self._last_z = self._z.copy()
+
+    # ------------------------------------------------------------------ outputs
+    def true_modes(self):
+        """Ground truth of the current model: (freq_hz, mesh_factors, labels).
+
+        freq_hz : natural frequencies (Hz) of the flexible modes, ascending, with the
+            static mesh factors times the crack's time-averaged stiffness loss at the
+            current time (exact for a non-localised crack).
+        mesh_factors : those 2N effective factors.
+        labels : 'mode_1_hz'.. then 'mesh_factor_<mesh>'.., one per value of
+            concatenate([freq_hz, mesh_factors]).
+        """
+        f = self._effective_factors()
+        modes = modal_analysis(self._params, f)
+        freq = modes.freq_hz[modes.flexible]
+        labels = ([f'mode_{i}_hz' for i in range(1, freq.size + 1)]
+                  + [f'mesh_factor_{m}' for m in self.mesh_names])
+        return freq, f, labels
+
+    def _effective_factors(self):
+        f = self.mesh_factors.copy()
+        if self._crack is not None:
+            f *= self._crack.mean_mesh_factors(self.sim_time_s, self._params)
+        return f
+
+    def last_sample(self):
+        """(angle_rad, velocity_rad_s) of every body at the last sample returned (rigid rotation removed)."""
+        return self._physical(self._last_z)
+
+    def step(self, n_samples):
+        """Simulate ``n_samples`` samples; returns an array (n_samples, len(channel_names)).
+
+        Row i is the sample at time sim_time_s + i/sample_rate_hz; the state is
+        carried to the next call, so consecutive blocks form one continuous record.
+        """
+        n = int(n_samples)
+        if n != n_samples or n < 0:
+            raise ValueError(f'n_samples must be a non-negative integer, got {n_samples!r}')
+        t = (self._k + np.arange(n + 1)) / self._fs
+        u = self._mean_torque * (1.0 + self._fluct * self._rng_torque.standard_normal(n))
+        u_all = np.concatenate([[self._u_prev], u])
+        if n == 0:
+            return np.empty((0, len(self.channel_names)))
+        model = self._discretisation()
+        q_c = -self.load_torque_nm * self._phi[-1]
+        if self._needs_nonlinear(t[-1]):
+            Z = self._run_nonlinear(model, t, u_all, q_c)
+        else:
+            Z = model['linear'].run(self._z, self._u_prev, u, q_c)
+        rows = np.vstack([self._z[None, :], Z[:-1]])
+        self._z = Z[-1].copy()
+        self._last_z = rows[-1].copy()
+        self._u_prev = u_all[-1]
+        self._k += n
+        theta = rows[:, :self._phi.shape[1]] @ self._phi.T
+        if self._noise_rel > 0:
+            sd = theta.std(axis=0)
+            theta = theta + self._noise_rel * sd * self._rng_noise.standard_normal(theta.shape)
+        return np.column_stack([t[:-1], u_all[:-1], theta])
+
+    # ------------------------------------------------------------------ internals
+    def _set_basis(self, params):
+        """Flexible modes of the healthy model: the coordinates of the state."""
+        modes = modal_analysis(params)
+        self._phi = modes.shapes[:, modes.flexible]
+        self._rigid = modes.shapes[:, modes.rigid][:, 0]
+        G, _ = mesh_vectors(params)
+        self._W = np.ascontiguousarray(self._phi.T @ G)
+
+    def _physical(self, z):
+        n = self._phi.shape[1]
+        return self._phi @ z[:n], self._phi @ z[n:]
+
+    def _modal_km_cm(self, factors):
+        p = self._params
+        Km = self._phi.T @ stiffness_matrix(p, factors) @ self._phi
+        Cm = self._phi.T @ damping_matrix(p, factors) @ self._phi
+        return 0.5 * (Km + Km.T), 0.5 * (Cm + Cm.T)
+
+    def _discretisation(self):
+        """Discrete-time matrices for the current model, cached per parameter set."""
+        factors = self.mesh_factors
+        key = (self._params, self._fs, tuple(factors), self._max_omega_h)
+        model = self._cache.get(key)
+        if model is None:
+            if len(self._cache) > 16:
+                self._cache.clear()
+            Km, Cm = self._modal_km_cm(factors)
+            A, B = integrators.state_matrices(Km, Cm)
+            h = 1.0 / self._fs
+            w_max = math.sqrt(max(np.linalg.eigvalsh(Km)))
+            n_sub = max(1, math.ceil(w_max * h / self._max_omega_h))
+            E, P0, P1 = integrators.foh_matrices(A, B, h / n_sub)
+            b_u = self._phi[0].copy()  # modal force per N·m on the sun
+            model = {'linear': integrators.LinearFOH(A, B, b_u, h), 'E': E, 'P0': P0, 'P1': P1,
+                     'n_sub': n_sub, 'b_u': b_u, 'Km': Km}
+            self._cache[key] = model
+        return model
+
+    def _needs_nonlinear(self, t_end):
+        if self._backlash_on:  # also with b = 0 (then it reproduces the linear step)
+            return True
+        return self._crack is not None and t_end >= self._crack.onset_s
+
+    def _run_nonlinear(self, model, t, u_all, q_c):
+        n_sub = model['n_sub']
+        n = t.size - 1
+        s = np.arange(n * n_sub + 1) / n_sub
+        u_sub = np.interp(s, np.arange(n + 1), u_all)  # FOH input at the substeps
+        q = np.ascontiguousarray(u_sub[:, None] * model['b_u'][None, :] + q_c[None, :])
+        m = self._params.n_meshes
+        if self._crack is not None:
+            t_sub = t[0] + s / self._fs
+            mesh_hz = mesh_frequency_hz(self._params, self._speed_rpm)
+            kf = np.ascontiguousarray(self._crack.mesh_factors(t_sub, self._params, mesh_hz))
+        else:
+            kf = np.ones((s.size, m))
+        k_nom = self._params.mesh_stiffness * self.mesh_factors
+        b = np.full(m, self.backlash_mm)
+        sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)
+        out = np.empty((n, self._z.size))
+        z = self._z.copy()
+        integrators.etd_run(z, model['E'], model['P0'], model['P1'], self._W, k_nom, q, kf, b,
+                            sigma, n_sub, out)
+        return out
+
+    def _equilibrium(self):
+        """Static state under the mean torques (linear, or with backlash: meshes in contact)."""
+        factors = self.mesh_factors
+        Km, _ = self._modal_km_cm(factors)
+        q = self._mean_torque * self._phi[0] - self.load_torque_nm * self._phi[-1]
+        y = np.linalg.solve(Km, q)
+        b = self.backlash_mm
+        if b > 0:
+            k = self._params.mesh_stiffness * factors
+            sigma = self._sigma_rel / b
+
+            def residual(yy):
+                d = self._W.T @ yy
+                return self._W @ (k * faults.backlash_function(d, b, sigma)) - q
+            y = scipy.optimize.fsolve(residual, y + np.linalg.solve(Km, self._W @ (k * b * np.sign(
+                self._W.T @ y + 1e-30))), xtol=1e-12)
+        return np.concatenate([y, np.zeros_like(y)])
+
+
+def _finite(name, v):
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number, got {v!r}') from None
+    if not math.isfinite(v):
+        raise ValueError(f'{name} must be finite, got {v!r}')
+    return v
+
+
+def _nonneg(name, v):
+    v = _finite(name, v)
+    if v < 0:
+        raise ValueError(f'{name} must be >= 0, got {v!r}')
+    return v
+
+
+def _positive(name, v):
+    v = _finite(name, v)
+    if v <= 0:
+        raise ValueError(f'{name} must be > 0, got {v!r}')
+    return v
