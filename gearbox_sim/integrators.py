@@ -117,8 +117,11 @@ def _perturbation(y, W, k_nom, kf, b, sigma, out):
             d += W[i, j] * y[i]
         bj = b[j]
         if bj > 0.0:
-            tm = np.tanh(sigma[j] * (d - bj))
-            tp = np.tanh(sigma[j] * (d + bj))
+            sm = sigma[j] * (d - bj)
+            sp = sigma[j] * (d + bj)
+            # tanh(±20) is ±1 to double precision: skip it where eq 24 is in a limit
+            tm = 1.0 if sm > 20.0 else (-1.0 if sm < -20.0 else np.tanh(sm))
+            tp = 1.0 if sp > 20.0 else (-1.0 if sp < -20.0 else np.tanh(sp))
             f = d + 0.5 * (tm - tp) * d - 0.5 * bj * (tm + tp)   # eq 24
         else:
             f = d

@@ -277,17 +277,25 @@ class GearboxSimulator:
         """(angle_rad, velocity_rad_s) of every body at the last sample returned (rigid rotation removed)."""
         return self._physical(self._last_z)
 
-    def step(self, n_samples):
+    def step(self, n_samples, input_torque_nm=None):
         """Simulate ``n_samples`` samples; returns an array (n_samples, len(channel_names)).
 
         Row i is the sample at time sim_time_s + i/sample_rate_hz; the state is
         carried to the next call, so consecutive blocks form one continuous record.
+        ``input_torque_nm`` (n_samples,) optionally replaces the generated sun torque
+        of the samples *after* the current one (the current sample's torque is
+        already fixed by the previous block); the load torque stays balanced to the mean.
         """
         n = int(n_samples)
         if n != n_samples or n < 0:
             raise ValueError(f'n_samples must be a non-negative integer, got {n_samples!r}')
         t = (self._k + np.arange(n + 1)) / self._fs
-        u = self._mean_torque * (1.0 + self._fluct * self._rng_torque.standard_normal(n))
+        if input_torque_nm is None:
+            u = self._mean_torque * (1.0 + self._fluct * self._rng_torque.standard_normal(n))
+        else:
+            u = np.asarray(input_torque_nm, dtype=float).ravel()
+            if u.size != n or not np.all(np.isfinite(u)):
+                raise ValueError(f'input_torque_nm needs {n} finite values, got {u.size}')
         u_all = np.concatenate([[self._u_prev], u])
         if n == 0:
             return np.empty((0, len(self.channel_names)))
@@ -382,14 +390,20 @@ class GearboxSimulator:
         y = np.linalg.solve(Km, q)
         b = self.backlash_mm
         if b > 0:
+            # Loaded meshes close their gap: deflections δ_lin + b·sign(δ_lin). That shift is
+            # a rotation of the bodies (solvable exactly for equal planets), after which the
+            # meshes carry the linear load; polish with the full eq 24.
+            s = np.sign(np.round(self._W.T @ y, 15))
+            shift = np.linalg.lstsq(self._W.T, b * s, rcond=None)[0]
+            y = y + shift
             k = self._params.mesh_stiffness * factors
             sigma = self._sigma_rel / b
 
             def residual(yy):
-                d = self._W.T @ yy
-                return self._W @ (k * faults.backlash_function(d, b, sigma)) - q
-            y = scipy.optimize.fsolve(residual, y + np.linalg.solve(Km, self._W @ (k * b * np.sign(
-                self._W.T @ y + 1e-30))), xtol=1e-12)
+                return self._W @ (k * faults.backlash_function(self._W.T @ yy, b, sigma)) - q
+            sol, _, ok, _ = scipy.optimize.fsolve(residual, y, xtol=1e-13, full_output=True)
+            if ok == 1:
+                y = sol
         return np.concatenate([y, np.zeros_like(y)])
 
 
