@@ -1,0 +1,289 @@
+"""GearboxSimulator: streaming blocks, FRF against time domain, integrators against an
+independent solve_ivp reference (backlash, time-varying crack stiffness), faults, setters."""
+import numpy as np
+import pytest
+import scipy.signal
+from scipy.integrate import solve_ivp
+
+from gearbox_sim.faults import backlash_function
+from gearbox_sim.model import (GearboxParams, damping_matrix, frf, mass_matrix, mesh_frequency_hz,
+                               mesh_vectors, modal_analysis, stiffness_matrix)
+from gearbox_sim.simulator import GearboxSimulator
+
+PAPER = GearboxParams()
+
+
+def rigid_mode(p):
+    return modal_analysis(p).shapes[:, 0]
+
+
+def reference_run(sim, u_next, kfactor=None, b=0.0):
+    """Independent reference: eq 10 / eq 21 in physical coordinates with solve_ivp (DOP853,
+    tight tolerances), the same FOH input, rigid rotation projected out afterwards."""
+    p = sim.params
+    n = u_next.size
+    M, C = mass_matrix(p), damping_matrix(p, sim.mesh_factors)
+    G, _ = mesh_vectors(p)
+    k = p.mesh_stiffness * sim.mesh_factors
+    Minv = np.linalg.inv(M)
+    ts = sim.sim_time_s + np.arange(n + 1) / sim.sample_rate_hz
+    u = np.concatenate([[sim._u_prev], u_next])
+    sigma = sim._sigma_rel / b if b > 0 else 0.0
+    T_L = sim.load_torque_nm
+
+    def rhs(t, x):
+        th, om = x[:p.n_dof], x[p.n_dof:]
+        d = G.T @ th
+        kk = k * (kfactor(t) if kfactor else 1.0)
+        f = backlash_function(d, b, sigma) if b > 0 else d
+        F = np.zeros(p.n_dof)
+        F[0], F[-1] = np.interp(t, ts, u), -T_L
+        return np.concatenate([om, Minv @ (F - C @ om - G @ (kk * f))])
+
+    th0, om0 = sim._physical(sim._z)   # the state at the next sample
+    r = solve_ivp(rhs, (ts[0], ts[-1]), np.concatenate([th0, om0]), method='DOP853',
+                  t_eval=ts[:-1], rtol=1e-10, atol=1e-14, max_step=1 / sim.sample_rate_hz)
+    th = r.y[:p.n_dof].T
+    phi0 = rigid_mode(p)
+    return th - np.outer(th @ M @ phi0, phi0)
+
+
+def rel_rms(a, ref):
+    return np.sqrt(np.mean((a - ref) ** 2)) / np.sqrt(np.mean((ref - ref.mean(0)) ** 2))
+
+
+def test_channels_time_and_continuity():
+    sim = GearboxSimulator(sample_rate_hz=5000.0)
+    assert sim.channel_names == ['time', 'input_torque', 'sun', 'planet_1', 'planet_2',
+                                 'planet_3', 'carrier']
+    a = sim.step(250)
+    b = sim.step(100)
+    assert a.shape == (250, 7) and b.shape == (100, 7)
+    t = np.concatenate([a[:, 0], b[:, 0]])
+    np.testing.assert_allclose(np.diff(t), 1 / 5000.0, rtol=1e-9)
+    assert t[0] == 0.0 and sim.sim_time_s == pytest.approx(350 / 5000.0)
+    assert sim.step(0).shape == (0, 7)
+
+
+def test_deterministic_per_seed_and_independent_of_block_size():
+    one = GearboxSimulator(seed=7).step(3000)
+    parts = GearboxSimulator(seed=7)
+    blocks = np.vstack([parts.step(n) for n in (1, 999, 1000, 500, 500)])
+    np.testing.assert_allclose(blocks, one, rtol=1e-10, atol=1e-16)
+    np.testing.assert_array_equal(GearboxSimulator(seed=7).step(3000), one)
+    assert not np.allclose(GearboxSimulator(seed=8).step(3000)[:, 1], one[:, 1])
+
+
+def test_rigid_rotation_removed_and_static_start():
+    sim = GearboxSimulator(torque_fluctuation=0.0, mean_torque_nm=250.0)
+    out = sim.step(500)
+    theta = out[:, 2:]
+    M = mass_matrix(PAPER)
+    np.testing.assert_allclose(theta @ M @ rigid_mode(PAPER), 0, atol=1e-18)
+    # the load balances the drive in the rigid mode
+    phi0 = rigid_mode(PAPER)
+    assert 250.0 * phi0[0] - sim.load_torque_nm * phi0[-1] == pytest.approx(0, abs=1e-9)
+    # starts at, and stays at, the static deflection of K Θ = F (least-squares solve)
+    F = np.zeros(5)
+    F[0], F[-1] = 250.0, -sim.load_torque_nm
+    static = np.linalg.lstsq(stiffness_matrix(PAPER), F, rcond=None)[0]
+    static -= (static @ M @ phi0) * phi0
+    np.testing.assert_allclose(theta, np.broadcast_to(static, theta.shape), rtol=1e-9)
+
+
+def _harmonic(x, t, w):
+    """Complex amplitude X of x ≈ c + Re(X e^{iωt}) by least squares."""
+    A = np.column_stack([np.ones_like(t), np.cos(w * t), np.sin(w * t)])
+    coef = np.linalg.lstsq(A, x, rcond=None)[0]
+    return coef[1] - 1j * coef[2]
+
+
+@pytest.mark.parametrize('params,factors', [
+    (PAPER, None),
+    (GearboxParams(damping_model='mesh', mesh_damping=0.02), [0.8, 1, 1, 1, 0.9, 1]),
+])
+def test_sinusoid_steady_state_matches_frf(params, factors):
+    fs, amp, t0 = 10000.0, 5.0, 50.0
+    w0 = modal_analysis(params, factors).omega0_rad_s
+    for w in (600.0, w0[3], 1300.0, w0[4], 2200.0):
+        sim = GearboxSimulator(params, sample_rate_hz=fs, mean_torque_nm=t0, torque_fluctuation=0,
+                               mesh_factors=factors)
+        n = int(2.0 * fs)
+        t = np.arange(1, n + 1) / fs
+        out = sim.step(n, input_torque_nm=t0 + amp * np.cos(w * t))
+        keep = out[:, 0] >= 1.5   # transients decayed (e^{-15} at γ = 10 1/s)
+        H = frf(params, w, factors)[0][:, 0] * amp
+        for body in range(params.n_dof):
+            X = _harmonic(out[keep, 2 + body], out[keep, 0], w)
+            if abs(H[body]) > 1e-3 * np.abs(H).max():
+                assert abs(X - H[body]) <= 0.01 * abs(H[body]), (w, body, X, H[body])
+
+
+def test_broadband_input_gives_the_frf():
+    fs = 5000.0
+    sim = GearboxSimulator(sample_rate_hz=fs, torque_fluctuation=0.5, seed=3)
+    out = sim.step(int(40 * fs))
+    f, pxy = scipy.signal.csd(out[:, 1], out[:, 2], fs=fs, nperseg=8192)
+    _, pxx = scipy.signal.welch(out[:, 1], fs=fs, nperseg=8192)
+    band = (f > 100) & (f < 300)
+    H = frf(PAPER, 2 * np.pi * f[band])[:, 0, 0]
+    err = np.abs(pxy[band] / pxx[band] - H) / np.abs(H)
+    assert np.median(err) < 0.05
+
+
+def test_nonlinear_integrator_with_zero_backlash_equals_linear():
+    lin = GearboxSimulator(sample_rate_hz=10000.0, seed=2).step(4000)
+    sim = GearboxSimulator(sample_rate_hz=10000.0, seed=2, backlash_enabled=True, backlash_mm=0.0)
+    assert sim._needs_nonlinear(0.0)
+    nl = sim.step(4000)
+    np.testing.assert_allclose(nl, lin, rtol=0, atol=1e-10 * np.abs(lin[:, 2:]).max())
+
+
+def test_backlash_integrator_against_solve_ivp():
+    # light load, strong fluctuation: meshes lose contact part of the time (rattle)
+    sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=20.0, torque_fluctuation=3.0,
+                           backlash_enabled=True, backlash_mm=0.1, seed=3)
+    sim.step(200)
+    u = 20.0 * (1 + 3.0 * np.random.default_rng(1).standard_normal(300))
+    ref = reference_run(sim, u, b=0.1)
+    out = sim.step(300, input_torque_nm=u)[:, 2:]
+    G, _ = mesh_vectors(PAPER)
+    assert np.mean(np.abs(ref @ G) < 0.1) > 0.05   # really in the gap part of the time
+    assert rel_rms(out, ref) < 5e-3
+
+
+def test_backlash_changes_the_response():
+    kw = dict(sample_rate_hz=5000.0, mean_torque_nm=20.0, torque_fluctuation=3.0, seed=4)
+    lin = GearboxSimulator(**kw).step(5000)
+    bl = GearboxSimulator(backlash_enabled=True, backlash_mm=0.1, **kw).step(5000)
+    np.testing.assert_array_equal(lin[:, 1], bl[:, 1])
+    assert rel_rms(bl[:, 2:], lin[:, 2:]) > 0.1
+
+
+def test_localized_crack_against_solve_ivp():
+    sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=500.0, torque_fluctuation=0.2,
+                           input_speed_rpm=3000.0, seed=5)
+    sim.set_crack(mesh='sun_planet_2', depth=0.5, onset_s=0.0)
+    mesh_hz = mesh_frequency_hz(PAPER, 3000.0)
+    crack = sim.crack
+    # the stiffness pulse on planet 2 repeats every 35/f_m = 33 ms: cover one
+    u = 500.0 * (1 + 0.2 * np.random.default_rng(2).standard_normal(400))
+    ref = reference_run(sim, u, kfactor=lambda t: crack.mesh_factors(t, PAPER, mesh_hz)[0])
+    out = sim.step(400, input_torque_nm=u)[:, 2:]
+    assert rel_rms(out, ref) < 2e-3
+
+
+def test_localized_crack_repeats_at_fault_frequency():
+    # steady torque: a healthy gearbox stays at its static deflection; a cracked tooth
+    # kicks it once per planet revolution relative to the carrier (f_m / Z_p)
+    kw = dict(sample_rate_hz=5000.0, torque_fluctuation=0.0, mean_torque_nm=500.0,
+              input_speed_rpm=1500.0)
+    healthy = GearboxSimulator(**kw).step(15000)[:, 2:]
+    assert np.ptp(healthy, axis=0).max() < 1e-15
+    sim = GearboxSimulator(**kw)
+    sim.set_crack(mesh='sun_planet_1', depth=0.3, onset_s=0.0)
+    x = sim.step(15000)[5000:, 3]   # planet 1, after 1 s
+    f_fault = sim.crack.fault_frequency_hz(PAPER, mesh_frequency_hz(PAPER, 1500.0))
+    assert f_fault == pytest.approx(sim.frequencies_hz()['planet_fault_hz'])
+    power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size))) ** 2
+    f = np.fft.rfftfreq(x.size, 1 / 5000.0)
+    # the power sits on the harmonics k·f_fault (within the Hann main lobe, ±2 bins)
+    on_harmonics = np.abs(f / f_fault - np.round(f / f_fault)) * f_fault <= 2 * (f[1] - f[0])
+    assert power[on_harmonics].sum() > 0.99 * power.sum()
+    assert on_harmonics.mean() < 0.3
+
+
+def test_uniform_crack_equals_mesh_factor():
+    kw = dict(sample_rate_hz=10000.0, seed=6)
+    a = GearboxSimulator(mesh_factors=[0.8, 1, 1, 1, 1, 1], **kw)
+    b = GearboxSimulator(**kw)
+    b.set_crack(mesh='sun_planet_1', depth=0.2, onset_s=0.0, localized=False)
+    b._z = a._z.copy()   # same (cracked) static start
+    ya, yb = a.step(3000), b.step(3000)
+    assert rel_rms(yb[:, 2:], ya[:, 2:]) < 2e-3
+    np.testing.assert_allclose(b.true_modes()[0], a.true_modes()[0], rtol=1e-12)
+
+
+def test_true_modes_follow_stiffness_changes():
+    sim = GearboxSimulator()
+    freq, factors, labels = sim.true_modes()
+    np.testing.assert_allclose(2 * np.pi * freq, [950.6, 950.6, 1052.1, 1570.1], rtol=1e-4)
+    assert labels[:4] == ['mode_1_hz', 'mode_2_hz', 'mode_3_hz', 'mode_4_hz']
+    assert labels[4:] == [f'mesh_factor_{m}' for m in sim.mesh_names]
+    assert len(labels) == freq.size + factors.size
+    sim.set_stiffness_factor(0.8)
+    w = 2 * np.pi * sim.true_modes()[0]
+    np.testing.assert_allclose(w[[0, 2]], [850.2, 941.0], rtol=1e-4)
+    sim.set_mesh_factors([1, 1, 1, 0.5, 1, 1])
+    freq, factors, _ = sim.true_modes()
+    np.testing.assert_allclose(factors, [0.8, 0.8, 0.8, 0.4, 0.8, 0.8])
+    assert freq[0] < freq[1]   # the planet pair split
+    sim.step(10)
+
+
+def test_bad_values_are_refused_and_change_nothing():
+    sim = GearboxSimulator(sample_rate_hz=2000.0, backlash_enabled=False)
+    sim.step(100)
+    before = (sim.mesh_factors.copy(), sim.crack, sim.backlash_mm, sim.noise_rel, sim.params)
+    bad_calls = [
+        lambda: sim.set_stiffness_factor(-1.0),
+        lambda: sim.set_stiffness_factor(float('nan')),
+        lambda: sim.set_stiffness_factor(5.0),          # highest mode 559 Hz > 2000/4 Hz
+        lambda: sim.set_mesh_factors([1, 1, 1]),
+        lambda: sim.set_mesh_factors([1, 1, 0, 1, 1, 1]),
+        lambda: sim.set_crack(mesh='sun_planet_7'),
+        lambda: sim.set_crack(depth=1.2),
+        lambda: sim.set_crack(growth_per_s=-1),
+        lambda: sim.set_backlash(True, -0.1),
+        lambda: sim.set_noise(-0.5),
+        lambda: sim.set_params(GearboxParams(sun_inertia=0.0)),
+        lambda: sim.set_params(GearboxParams(mesh_stiffness=500.0)),   # too stiff for 2 kHz
+        lambda: sim.set_sample_rate(500.0),
+        lambda: sim.step(-3),
+        lambda: sim.step(5, input_torque_nm=[1.0, 2.0]),
+    ]
+    for call in bad_calls:
+        with pytest.raises(ValueError) as info:
+            call()
+        assert '\n' not in str(info.value) and str(info.value)
+    after = (sim.mesh_factors, sim.crack, sim.backlash_mm, sim.noise_rel, sim.params)
+    np.testing.assert_array_equal(after[0], before[0])
+    assert after[1:] == before[1:]
+    assert sim.step(50).shape == (50, 7)
+
+
+def test_sample_rate_limits():
+    with pytest.raises(ValueError, match='too low'):
+        GearboxSimulator(sample_rate_hz=900.0)
+    GearboxSimulator(sample_rate_hz=1000.0).step(10)
+    sim = GearboxSimulator(sample_rate_hz=20000.0, backlash_enabled=True)
+    out = sim.step(2000)
+    np.testing.assert_allclose(np.diff(out[:, 0]), 5e-5, rtol=1e-9)
+    sim.set_sample_rate(10000.0)
+    nxt = sim.step(10)
+    assert nxt[0, 0] == pytest.approx(0.1) and nxt[1, 0] - nxt[0, 0] == pytest.approx(1e-4)
+
+
+def test_sensor_noise_is_relative():
+    clean = GearboxSimulator(seed=9).step(20000)
+    noisy_sim = GearboxSimulator(seed=9, noise_rel=0.1)
+    noisy = noisy_sim.step(20000)
+    np.testing.assert_array_equal(noisy[:, :2], clean[:, :2])   # torque stream unchanged
+    ratio = (noisy - clean)[:, 2:].std(axis=0) / clean[:, 2:].std(axis=0)
+    np.testing.assert_allclose(ratio, 0.1, rtol=0.05)
+    noisy_sim.set_noise(0.0)
+
+
+def test_set_params_carries_state_and_planet_count():
+    sim = GearboxSimulator(seed=1)
+    sim.step(1000)
+    theta, omega = sim.last_sample()
+    sim.set_params(PAPER.replace(carrier_inertia=3.5))
+    # the physical vibration state is kept (the flexible part, in the new mass metric)
+    t2, _ = sim._physical(sim._z)
+    assert np.all(np.isfinite(t2))
+    sim.set_params(GearboxParams(n_planets=4))
+    assert sim.channel_names[-3:] == ['planet_3', 'planet_4', 'carrier']
+    assert sim.step(10).shape == (10, 8)
+    assert len(sim.true_modes()[1]) == 8
+    assert theta.shape == omega.shape == (5,)
