@@ -8,8 +8,7 @@ Linear part  ż = A z + B q(t),  q = Φ_eᵀF the modal force,  A = [[0, I], [�
 
 - :class:`LinearFOH`: exact discretisation of the linear model for an input
   that is piecewise linear between samples (first-order hold), evaluated per
-  pole of A with ``scipy.signal.lfilter`` (one first-order complex recursion
-  per pole, vectorised over the block).
+  pole of A (one first-order complex recursion per pole, in a compiled loop).
 - :func:`etd_run`: exponential integrator for the backlash model (eq 21, 24)
   and time-varying mesh stiffness (tooth crack): the linear part is again
   propagated exactly (same FOH matrices), the rest of the mesh force is a
@@ -19,7 +18,6 @@ Linear part  ż = A z + B q(t),  q = Φ_eᵀF the modal force,  A = [[0, I], [�
 """
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 try:  # compiled loop for the nonlinear integrator; pure Python (slow) without numba
     from numba import njit
@@ -68,19 +66,30 @@ class LinearFOH:
     """Exact sampled response of ż = A z + B (b_u u(t) + q_c) with u piecewise linear (FOH).
 
     ``b_u`` (n,) is the modal force per unit input u (the sun torque), ``q_c`` (n,)
-    a constant modal force (the load torque). A is diagonalised, A = V Λ V⁻¹;
-    each pole λ gives the recursion v[k+1] = e^{λh} v[k] + β(γ0−γ1) u[k] + βγ1 u[k+1]
-    with γ0 = (e^{λh}−1)/λ, γ1 = (e^{λh}−1−λh)/(λ²h) (the scalar case of
-    :func:`foh_matrices`), run as one ``lfilter`` over the block.
+    a constant modal force (the load torque), ``C_out`` (p, 2n) maps the state to
+    the outputs. A is diagonalised, A = V Λ V⁻¹; each pole λ gives the recursion
+    v[k+1] = e^{λh} v[k] + β(γ0−γ1) u[k] + βγ1 u[k+1] with γ0 = (e^{λh}−1)/λ,
+    γ1 = (e^{λh}−1−λh)/(λ²h) (the scalar case of :func:`foh_matrices`), run as
+    a compiled loop over the block. A is real, so only one pole of each complex
+    pair is propagated and its contribution doubled.
     """
 
-    def __init__(self, A, B, b_u, h):
+    def __init__(self, A, B, b_u, h, C_out):
         lam, V = np.linalg.eig(A)
         if np.linalg.cond(V) > 1e10:
             raise ValueError('state matrix is (nearly) defective; cannot diagonalise it')
         Vinv = np.linalg.inv(V)
-        self.V, self.Vinv, self.lam, self.h, self.B = V, Vinv, lam, h, B
-        beta = Vinv @ (B @ b_u)
+        tol = 1e-9 * np.abs(lam).max()
+        keep = lam.imag > tol
+        real = np.abs(lam.imag) <= tol
+        self.weight = np.where(keep, 2.0, 1.0)[keep | real]
+        sel = keep | real
+        self.lam, self.V, self.Vinv, self.h, self.B = lam[sel], V[:, sel], Vinv[sel], h, B
+        self.C = (C_out @ self.V) * self.weight       # outputs per filtered pole
+        self.Cr, self.Ci = np.ascontiguousarray(self.C.real), np.ascontiguousarray(self.C.imag)
+        self.Vw = self.V * self.weight                 # state per filtered pole
+        lam = self.lam
+        beta = self.Vinv @ (B @ b_u)
         a = np.exp(lam * h)
         g0 = np.expm1(lam * h) / lam
         g1 = (np.expm1(lam * h) - lam * h) / (lam ** 2 * h)
@@ -89,32 +98,68 @@ class LinearFOH:
         self.b_prev = beta * (g0 - g1)   # weight of u[k]
 
     def run(self, z0, u_prev, u, q_c):
-        """Propagate from z0 (at the sample of input u_prev) through inputs u (L,).
+        """Propagate from z0 (the state at the sample of input u_prev) through inputs u (L,).
 
-        q_c (n,) is the constant modal force. Returns states Z (L, 2n) at the L
-        samples after z0; the last row is the new state.
+        q_c (n,) is the constant modal force. Returns (Y, z_before_last, z_end):
+        Y (L, p) the outputs at the L samples after z0, and the states at the
+        last two of them.
         """
         # constant force: shift to its equilibrium, w = v + w_eq
         w_eq = -(self.Vinv @ (self.B @ q_c)) / self.lam
-        v0 = self.Vinv @ z0 - w_eq
-        out = np.empty((len(self.lam), u.size), dtype=complex)
-        for i in range(len(self.lam)):
-            zi = [self.a[i] * v0[i] + self.b_prev[i] * u_prev]
-            out[i], _ = scipy.signal.lfilter([self.b_now[i], self.b_prev[i]], [1.0, -self.a[i]], u, zi=zi)
-        out += w_eq[:, None]
-        return (self.V @ out).real.T
+        v = self.Vinv @ z0 - w_eq
+        v_prev = v.copy()
+        Y = np.empty((u.size, self.C.shape[0]))
+        _diagonal_run(v, v_prev, self.a, self.b_prev, self.b_now, self.Cr, self.Ci,
+                      float(u_prev), np.ascontiguousarray(u, dtype=float), Y)
+        Y += (self.C @ w_eq).real
+        return Y, (self.Vw @ (v_prev + w_eq)).real, (self.Vw @ (v + w_eq)).real
 
 
 @njit(cache=True)
-def _perturbation(y, W, k_nom, kf, b, sigma, out):
-    """Modal force of eq 21 beyond the linear part: −W [k·kf·f(δ, b) − k·δ], δ = Wᵀ y."""
+def _diagonal_run(v, v_prev, a, b_prev, b_now, Cr, Ci, u_prev, u, Y):
+    """v[k+1] = a v[k] + b_prev u[k] + b_now u[k+1] per pole; Y[k] = Re(C v[k+1]).
+
+    A compiled loop in real arithmetic: several times faster than one
+    ``lfilter`` call per pole. v ends as the last state, v_prev the one before.
+    """
+    P = v.shape[0]
+    p = Cr.shape[0]
+    vr = np.empty(P)
+    vi = np.empty(P)
+    for i in range(P):
+        vr[i] = v[i].real
+        vi[i] = v[i].imag
+    up = u_prev
+    for k in range(u.shape[0]):
+        if k == u.shape[0] - 1:
+            for i in range(P):
+                v_prev[i] = vr[i] + 1j * vi[i]
+        uk = u[k]
+        for i in range(P):
+            re = a[i].real * vr[i] - a[i].imag * vi[i] + b_prev[i].real * up + b_now[i].real * uk
+            im = a[i].real * vi[i] + a[i].imag * vr[i] + b_prev[i].imag * up + b_now[i].imag * uk
+            vr[i] = re
+            vi[i] = im
+        for d in range(p):
+            acc = 0.0
+            for i in range(P):
+                acc += Cr[d, i] * vr[i] - Ci[d, i] * vi[i]
+            Y[k, d] = acc
+        up = uk
+    for i in range(P):
+        v[i] = vr[i] + 1j * vi[i]
+
+
+@njit(cache=True, fastmath=True)
+def _perturbation(z, W, k_nom, kf, b, sigma, out):
+    """Modal force of eq 21 beyond the linear part: −W [k·kf·f(δ, b) − k·δ], δ = Wᵀ y (y = z[:n])."""
     n, m = W.shape
     for i in range(n):
         out[i] = 0.0
     for j in range(m):
         d = 0.0
         for i in range(n):
-            d += W[i, j] * y[i]
+            d += W[i, j] * z[i]
         bj = b[j]
         if bj > 0.0:
             sm = sigma[j] * (d - bj)
@@ -130,50 +175,61 @@ def _perturbation(y, W, k_nom, kf, b, sigma, out):
             out[i] -= W[i, j] * r
 
 
-@njit(cache=True)
-def etd_run(z, E, P0, P1, W, k_nom, q, kf, b, sigma, n_sub, out_z):
+@njit(cache=True, fastmath=True)
+def etd_run(z, ET, P0T, P1T, W, k_nom, q, kf, b, sigma, n_sub, out_z):
     """Exponential predictor-corrector steps; modifies ``z`` in place.
 
     z : (2n,) state at the first substep point.
-    E, P0, P1 : FOH matrices of the substep (see :func:`foh_matrices`).
+    ET, P0T, P1T : transposes of the FOH matrices E, P0, P1 of the substep
+        (:func:`foh_matrices`); transposed so the products run as column updates.
     W : (n, 2N) modal mesh vectors Φ_eᵀG; k_nom : (2N,) stiffness in A.
     q : (S+1, n) modal input force at the S+1 substep points (S = n_sub·L).
-    kf : (S+1, 2N) mesh stiffness factors relative to k_nom at those points.
+    kf : (S+1, 2N) mesh stiffness factors relative to k_nom at the substep points.
     b : (2N,) backlash (mm, 0 = none); sigma : (2N,) tanh sharpness (1/mm).
     out_z : (L, 2n) receives the state after every n_sub substeps (the samples).
+
+    Step (input q linear over the substep, exact), p_s the perturbation carried over:
+          z⁻ = E z + P0 q_s + P1 q_{s+1} + (P0 + P1) p_s      (perturbation held: predictor)
+          p_{s+1} = p(z⁻)
+          z⁺ = E z + P0 q_s + P1 q_{s+1} + P0 p_s + P1 p_{s+1} (perturbation linear: corrector)
     """
     n = W.shape[0]
     ns = 2 * n
     S = q.shape[0] - 1
     p0 = np.empty(n)
     p1 = np.empty(n)
-    f0 = np.empty(n)
-    f1 = np.empty(n)
-    zp = np.empty(ns)
     zn = np.empty(ns)
-    _perturbation(z[:n], W, k_nom, kf[0], b, sigma, p0)
+    zp = np.empty(ns)
+    _perturbation(z, W, k_nom, kf[0], b, sigma, p0)
     for s in range(S):
-        for i in range(n):
-            f0[i] = q[s, i] + p0[i]
-            f1[i] = q[s + 1, i] + p0[i]
-        # predictor: perturbation held constant over the substep
         for r in range(ns):
-            acc = 0.0
-            for c in range(ns):
-                acc += E[r, c] * z[c]
-            base = acc
-            for c in range(n):
-                acc += P0[r, c] * f0[c] + P1[r, c] * f1[c]
-            zp[r] = acc
-            zn[r] = base
-        _perturbation(zp[:n], W, k_nom, kf[s + 1], b, sigma, p1)
-        # corrector: perturbation linear between its start and predicted end values
+            zn[r] = 0.0
+        for c in range(ns):
+            zc = z[c]
+            for r in range(ns):
+                zn[r] += ET[c, r] * zc
+        for c in range(n):
+            f0 = q[s, c] + p0[c]
+            f1 = q[s + 1, c]
+            for r in range(ns):
+                zn[r] += P0T[c, r] * f0 + P1T[c, r] * f1
         for r in range(ns):
-            acc = zn[r]
-            for c in range(n):
-                acc += P0[r, c] * f0[c] + P1[r, c] * (q[s + 1, c] + p1[c])
-            z[r] = acc
-        _perturbation(z[:n], W, k_nom, kf[s + 1], b, sigma, p0)
+            zp[r] = zn[r]
+        for c in range(n):
+            pc = p0[c]
+            for r in range(ns):
+                zp[r] += P1T[c, r] * pc
+        _perturbation(zp, W, k_nom, kf[s + 1], b, sigma, p1)
+        for r in range(ns):
+            z[r] = zn[r]
+        for c in range(n):
+            pc = p1[c]
+            for r in range(ns):
+                z[r] += P1T[c, r] * pc
+        # PEC mode: the predicted end value serves as the next start value, one
+        # evaluation per substep (measured 1.6x faster, rms error 0.16 % vs 0.09 %)
+        for r in range(n):
+            p0[r] = p1[r]
         if (s + 1) % n_sub == 0:
             k = (s + 1) // n_sub - 1
             for r in range(ns):

@@ -301,16 +301,19 @@ class GearboxSimulator:
             return np.empty((0, len(self.channel_names)))
         model = self._discretisation()
         q_c = -self.load_torque_nm * self._phi[-1]
+        nm = self._phi.shape[1]
+        theta = np.empty((n, self._params.n_dof))
+        theta[0] = self._phi @ self._z[:nm]
         if self._needs_nonlinear(t[-1]):
             Z = self._run_nonlinear(model, t, u_all, q_c)
+            theta[1:] = Z[:-1, :nm] @ self._phi.T
+            self._last_z = Z[-2] if n > 1 else self._z.copy()
+            self._z = Z[-1].copy()
         else:
-            Z = model['linear'].run(self._z, self._u_prev, u, q_c)
-        rows = np.vstack([self._z[None, :], Z[:-1]])
-        self._z = Z[-1].copy()
-        self._last_z = rows[-1].copy()
+            Y, self._last_z, self._z = model['linear'].run(self._z, self._u_prev, u, q_c)
+            theta[1:] = Y[:-1]
         self._u_prev = u_all[-1]
         self._k += n
-        theta = rows[:, :self._phi.shape[1]] @ self._phi.T
         if self._noise_rel > 0:
             sd = theta.std(axis=0)
             theta = theta + self._noise_rel * sd * self._rng_noise.standard_normal(theta.shape)
@@ -350,8 +353,10 @@ class GearboxSimulator:
             n_sub = max(1, math.ceil(w_max * h / self._max_omega_h))
             E, P0, P1 = integrators.foh_matrices(A, B, h / n_sub)
             b_u = self._phi[0].copy()  # modal force per N·m on the sun
-            model = {'linear': integrators.LinearFOH(A, B, b_u, h), 'E': E, 'P0': P0, 'P1': P1,
-                     'n_sub': n_sub, 'b_u': b_u, 'Km': Km}
+            C_out = np.hstack([self._phi, np.zeros_like(self._phi)])   # angles of the bodies
+            model = {'linear': integrators.LinearFOH(A, B, b_u, h, C_out), 'P0': P0, 'P1': P1,
+                     'ET': np.ascontiguousarray(E.T), 'P0T': np.ascontiguousarray(P0.T),
+                     'P1T': np.ascontiguousarray(P1.T), 'n_sub': n_sub, 'b_u': b_u}
             self._cache[key] = model
         return model
 
@@ -378,8 +383,8 @@ class GearboxSimulator:
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)
         out = np.empty((n, self._z.size))
         z = self._z.copy()
-        integrators.etd_run(z, model['E'], model['P0'], model['P1'], self._W, k_nom, q, kf, b,
-                            sigma, n_sub, out)
+        integrators.etd_run(z, model['ET'], model['P0T'], model['P1T'], self._W, k_nom, q, kf,
+                            b, sigma, n_sub, out)
         return out
 
     def _equilibrium(self):
