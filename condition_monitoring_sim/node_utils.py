@@ -119,12 +119,14 @@ class PacedLoop:
                 wall0, sim0, rtf_seen = time.monotonic(), self.sim_time_s, self.real_time_factor
             try:
                 self._step()
+                self.sim_time_s += self.period_s
+                if self._clock_pub is not None:
+                    self._clock_pub.publish(Clock(clock=seconds_to_time(self.now_s())))
             except Exception as exc:  # a step must never kill the node silently
+                if self._stop.is_set() or not self._node.context.ok():
+                    break  # Ctrl-C / SIGTERM invalidated the context mid-step: a clean stop
                 self._node.get_logger().error(f'simulation step failed: {exc!r}')
                 raise
-            self.sim_time_s += self.period_s
-            if self._clock_pub is not None:
-                self._clock_pub.publish(Clock(clock=seconds_to_time(self.now_s())))
             if rtf_seen > 0:
                 due = wall0 + (self.sim_time_s - sim0) / rtf_seen
                 delay = due - time.monotonic()
