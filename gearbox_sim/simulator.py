@@ -125,6 +125,24 @@ class GearboxSimulator:
         return self._backlash_mm if self._backlash_on else 0.0
 
     @property
+    def backlash_enabled(self):
+        return self._backlash_on
+
+    @property
+    def backlash_sigma_rel(self):
+        """σ·b of eq 24 (tanh sharpness relative to the backlash)."""
+        return self._sigma_rel
+
+    @property
+    def next_input_torque_nm(self):
+        """Sun torque (N·m) at sim_time_s, i.e. of the first row the next step() returns."""
+        return self._u_prev
+
+    def next_state(self):
+        """(angle_rad, velocity_rad_s) of every body at sim_time_s (rigid rotation removed)."""
+        return self._physical(self._z)
+
+    @property
     def noise_rel(self):
         return self._noise_rel
 

@@ -3,11 +3,10 @@ independent solve_ivp reference (backlash, time-varying crack stiffness), faults
 import numpy as np
 import pytest
 import scipy.signal
-from scipy.integrate import solve_ivp
 
-from gearbox_sim.faults import backlash_function
-from gearbox_sim.model import (GearboxParams, damping_matrix, frf, mass_matrix, mesh_frequency_hz,
-                               mesh_vectors, modal_analysis, stiffness_matrix)
+from gearbox_sim.model import (GearboxParams, frf, mass_matrix, mesh_frequency_hz, mesh_vectors,
+                               modal_analysis, stiffness_matrix)
+from gearbox_sim.reference import reference_run
 from gearbox_sim.simulator import GearboxSimulator
 
 PAPER = GearboxParams()
@@ -15,37 +14,6 @@ PAPER = GearboxParams()
 
 def rigid_mode(p):
     return modal_analysis(p).shapes[:, 0]
-
-
-def reference_run(sim, u_next, kfactor=None, b=0.0):
-    """Independent reference: eq 10 / eq 21 in physical coordinates with solve_ivp (DOP853,
-    tight tolerances), the same FOH input, rigid rotation projected out afterwards."""
-    p = sim.params
-    n = u_next.size
-    M, C = mass_matrix(p), damping_matrix(p, sim.mesh_factors)
-    G, _ = mesh_vectors(p)
-    k = p.mesh_stiffness * sim.mesh_factors
-    Minv = np.linalg.inv(M)
-    ts = sim.sim_time_s + np.arange(n + 1) / sim.sample_rate_hz
-    u = np.concatenate([[sim._u_prev], u_next])
-    sigma = sim._sigma_rel / b if b > 0 else 0.0
-    T_L = sim.load_torque_nm
-
-    def rhs(t, x):
-        th, om = x[:p.n_dof], x[p.n_dof:]
-        d = G.T @ th
-        kk = k * (kfactor(t) if kfactor else 1.0)
-        f = backlash_function(d, b, sigma) if b > 0 else d
-        F = np.zeros(p.n_dof)
-        F[0], F[-1] = np.interp(t, ts, u), -T_L
-        return np.concatenate([om, Minv @ (F - C @ om - G @ (kk * f))])
-
-    th0, om0 = sim._physical(sim._z)   # the state at the next sample
-    r = solve_ivp(rhs, (ts[0], ts[-1]), np.concatenate([th0, om0]), method='DOP853',
-                  t_eval=ts[:-1], rtol=1e-10, atol=1e-14, max_step=1 / sim.sample_rate_hz)
-    th = r.y[:p.n_dof].T
-    phi0 = rigid_mode(p)
-    return th - np.outer(th @ M @ phi0, phi0)
 
 
 def rel_rms(a, ref):
@@ -145,7 +113,7 @@ def test_backlash_integrator_against_solve_ivp():
                            backlash_enabled=True, backlash_mm=0.1, seed=3)
     sim.step(200)
     u = 20.0 * (1 + 3.0 * np.random.default_rng(1).standard_normal(300))
-    ref = reference_run(sim, u, b=0.1)
+    ref, _ = reference_run(sim, u)
     out = sim.step(300, input_torque_nm=u)[:, 2:]
     G, _ = mesh_vectors(PAPER)
     assert np.mean(np.abs(ref @ G) < 0.1) > 0.05   # really in the gap part of the time
@@ -164,11 +132,9 @@ def test_localized_crack_against_solve_ivp():
     sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=500.0, torque_fluctuation=0.2,
                            input_speed_rpm=3000.0, seed=5)
     sim.set_crack(mesh='sun_planet_2', depth=0.5, onset_s=0.0)
-    mesh_hz = mesh_frequency_hz(PAPER, 3000.0)
-    crack = sim.crack
-    # the stiffness pulse on planet 2 repeats every 35/f_m = 33 ms: cover one
+    # the stiffness pulse on planet 2 comes every 35/f_m = 33 ms: 40 ms see two of them
     u = 500.0 * (1 + 0.2 * np.random.default_rng(2).standard_normal(400))
-    ref = reference_run(sim, u, kfactor=lambda t: crack.mesh_factors(t, PAPER, mesh_hz)[0])
+    ref, _ = reference_run(sim, u)
     out = sim.step(400, input_torque_nm=u)[:, 2:]
     assert rel_rms(out, ref) < 2e-3
 
