@@ -1,0 +1,257 @@
+"""gearbox_sim as a real process over real DDS (local only, random domain: conftest).
+
+Checks the topic contract of DESIGN §4 (block layout, channel labels,
+continuous sample times, publishing rate, /clock, joint states, true modes),
+runtime parameter changes through the rcl_interfaces SetParameters service
+(what `ros2 param set` calls), refusals with reasons, and clean shutdown.
+"""
+import math
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from condition_monitoring_sim.demo import set_remote_parameters
+from condition_monitoring_sim.messages import msg_to_scalars, msg_to_table, time_to_seconds
+from conftest import executable, wait_for
+from gearbox_sim.model import GearboxParams, modal_analysis
+
+CHANNELS = ['time', 'input_torque', 'sun', 'planet_1', 'planet_2', 'planet_3', 'carrier']
+
+
+class Collector:
+    """Keeps every message of a topic with its receive time (wall clock, s since the epoch)."""
+
+    def __init__(self, node, msg_type, topic, qos=100):
+        self.items = []
+        self._lock = threading.Lock()
+        node.create_subscription(msg_type, topic, self._cb, qos)
+
+    def _cb(self, msg):
+        with self._lock:
+            self.items.append((time.time(), msg))
+
+    def __len__(self):
+        with self._lock:
+            return len(self.items)
+
+    def snapshot(self):
+        with self._lock:
+            return list(self.items)
+
+
+def latched():
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def model_hz(factor=1.0):
+    m = modal_analysis(GearboxParams(), factor)
+    return m.freq_hz[m.flexible]
+
+
+def subscribe_all(ros_node):
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    return {
+        'vib': Collector(ros_node, Float64MultiArray, 'gearbox/vibration'),
+        'js': Collector(ros_node, JointState, 'gearbox/joint_states'),
+        'modes': Collector(ros_node, Float64MultiArray, 'gearbox/true_modes', latched()),
+        'clock': Collector(ros_node, Clock, '/clock'),
+    }
+
+
+def test_help_lists_parameters_and_topics():
+    res = subprocess.run([executable('gearbox_sim'), '--help'], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stderr
+    for word in ('gearbox/vibration', 'gearbox/joint_states', 'gearbox/true_modes', '/clock',
+                 'sample_rate_hz', 'block_size', 'real_time_factor', 'mesh_stiffness_factor',
+                 'mesh_factors', 'crack_depth', 'backlash_mm', 'noise_rel', 'sun_inertia'):
+        assert word in res.stdout, word
+
+
+def test_stream_layout_timestamps_rate_and_clock(node_process, ros_node):
+    fs, block = 5000.0, 100
+    subs = subscribe_all(ros_node)
+    proc = node_process('gearbox_sim', params={'sample_rate_hz': fs, 'block_size': block,
+                                               'real_time_factor': 1.0, 'publish_clock': True,
+                                               'noise_rel': 0.01})
+    assert wait_for(lambda: len(subs['vib']) > 0, 60), proc.output()
+    # measure over a window of wall time once the stream runs, then give late
+    # deliveries (reliable DDS retransmits after a lost packet) time to arrive
+    window_s = 4.0
+    w0 = time.time() + 0.5
+    w1 = w0 + window_s
+    wait_for(lambda: False, w1 - time.time() + 2.0)
+    assert proc.alive(), proc.output()
+    items = subs['vib'].snapshot()
+
+    tables = []
+    for _, msg in items:
+        table, cols = msg_to_table(msg, row_label='samples')
+        assert cols == CHANNELS
+        assert msg.layout.dim[0].size == block and msg.layout.dim[1].size == len(CHANNELS)
+        assert np.all(np.isfinite(table))
+        tables.append(table)
+    times = np.concatenate([t[:, 0] for t in tables])
+    # one continuous record: every step is 1/fs (float64 at ~1.8e9 s resolves ~0.24 us)
+    dt = np.diff(times)
+    bad = np.flatnonzero(np.abs(dt - 1 / fs) > 1e-6)
+    assert bad.size == 0, [(i, dt[i], times[i] - times[0], times[i] - w0) for i in bad]
+
+    # rate 1, by count: sample times are ROS times that track the wall clock at
+    # real_time_factor 1, so the blocks that start inside the wall window are
+    # the ones published in it
+    first = np.array([tab[0, 0] for tab in tables])
+    in_window = np.count_nonzero((first >= w0) & (first < w1))
+    expected = window_s * fs / block
+    assert abs(in_window / expected - 1) < 0.05, (in_window, expected)
+    # rate 2, by timing: the time column against the wall clock at receipt;
+    # delivery only adds delay, so the least-delayed block near each end of the
+    # window gives the node's pace (jitter cancels, stalls do not bias it)
+    recv = np.array([t for t, _ in items])
+    lag = recv - first  # a block goes out when its interval starts (PacedLoop sleeps after)
+    head = (first >= w0) & (first < w0 + 1.0)
+    tail = (first >= w1 - 1.0) & (first < w1)
+    i, j = np.flatnonzero(head)[np.argmin(lag[head])], np.flatnonzero(tail)[np.argmin(lag[tail])]
+    pace = (first[j] - first[i]) / (recv[j] - recv[i])
+    assert abs(pace - 1.0) < 0.05, pace
+    assert abs(lag[i]) < 1.0 and abs(lag[j]) < 1.0, (lag[i], lag[j])
+
+    # body columns carry vibration, input torque its mean plus fluctuation
+    allrows = np.vstack(tables)
+    assert np.all(allrows[:, 2:].std(axis=0) > 0)
+    assert abs(allrows[:, 1].mean() - 100.0) < 5.0
+
+    # /clock: sim time of the next block, monotonic, matching the sample times
+    clocks = np.array([time_to_seconds(m.clock) for _, m in subs['clock'].snapshot()])
+    assert clocks.size > 50 and np.all(np.diff(clocks) > 0)
+    ends = first + block / fs
+    near = np.abs(clocks[:, None] - ends[None, :]).min(axis=0)
+    assert np.median(near) < 1e-6
+
+    # joint states: one per block, named bodies, stamped with the last sample's time
+    js = [m for _, m in subs['js'].snapshot()]
+    assert js and list(js[-1].name) == CHANNELS[2:]
+    assert len(js[-1].position) == 5 and len(js[-1].velocity) == 5
+    stamps = np.array([time_to_seconds(m.header.stamp) for m in js])
+    last_rows = np.array([tab[-1, 0] for tab in tables])
+    stamps = stamps[(stamps >= last_rows[0]) & (stamps <= last_rows[-1])]
+    assert stamps.size > 50
+    assert np.max(np.abs(stamps[:, None] - last_rows[None, :]).min(axis=1)) < 1e-6
+
+    # true modes: the model's natural frequencies, healthy factors
+    assert wait_for(lambda: len(subs['modes']) > 0, 10)
+    row = msg_to_scalars(subs['modes'].snapshot()[-1][1])
+    hz = [row[f'mode_{i}_hz'] for i in range(1, 5)]
+    assert np.allclose(hz, model_hz(1.0), rtol=1e-9)
+    assert [row[f'mesh_factor_sun_planet_{j}'] for j in (1, 2, 3)] == [1.0, 1.0, 1.0]
+
+
+def test_runtime_changes_and_refusals(node_process, ros_node):
+    subs = subscribe_all(ros_node)
+    proc = node_process('gearbox_sim', params={'real_time_factor': 1.0, 'block_size': 250})
+    assert wait_for(lambda: len(subs['modes']) > 0 and len(subs['vib']) > 0, 60), proc.output()
+
+    # Table 2: factor 0.8 -> 850.2 and 941.0 rad/s
+    res = set_remote_parameters(ros_node, 'gearbox_sim', {'mesh_stiffness_factor': 0.8})
+    assert res == [(True, '')], res
+
+    def cracked():
+        row = msg_to_scalars(subs['modes'].snapshot()[-1][1])
+        return row if row['mesh_factor_ring_planet_1'] == pytest.approx(0.8) else None
+    row = wait_for(cracked, 10)
+    assert row, subs['modes'].snapshot()[-1]
+    omega = 2 * math.pi * np.array([row[f'mode_{i}_hz'] for i in range(1, 5)])
+    assert omega[0] == pytest.approx(850.2, abs=0.1)
+    assert omega[1] == pytest.approx(850.2, abs=0.1)
+    assert omega[2] == pytest.approx(941.0, abs=0.1)
+    assert np.allclose(omega / (2 * math.pi), model_hz(0.8), rtol=1e-9)
+
+    # the change took effect within one block: stream continues, time still continuous
+    t_change = row['time']
+    n = len(subs['vib'])
+    assert wait_for(lambda: len(subs['vib']) > n + 3, 20)
+
+    # impossible values are refused with the core's reason; nothing changes
+    bad = [({'planet_inertia': 0.0}, 'planet_inertia'),            # zero inertia
+           ({'mesh_stiffness_factor': -1.0}, 'out of range'),      # negative stiffness
+           ({'mesh_stiffness': 1e5}, 'too low'),                    # modes above fs / 4
+           ({'sample_rate_hz': 600.0}, 'too low'),                  # sample rate too low
+           ({'mesh_factors': [1.0, 0.5]}, '6 values'),              # wrong length
+           ({'crack_mesh': 'sun_planet_9'}, 'crack mesh'),          # no such mesh
+           ({'n_planets': 4}, 'read-only')]
+    for change, reason in bad:
+        res = set_remote_parameters(ros_node, 'gearbox_sim', change)
+        assert len(res) == 1 and not res[0][0], (change, res)
+        assert reason in res[0][1], (change, res)
+    assert proc.alive(), proc.output()
+    n = len(subs['vib'])
+    assert wait_for(lambda: len(subs['vib']) > n + 3, 20), 'stream stopped after a refusal'
+    row = msg_to_scalars(subs['modes'].snapshot()[-1][1])
+    assert row['time'] >= t_change
+    assert row['mesh_factor_sun_planet_1'] == pytest.approx(0.8)
+    assert row['mode_3_hz'] * 2 * math.pi == pytest.approx(941.0, abs=0.1)
+
+    # a set of changes is all or nothing: a valid factor with a bad inertia is refused whole
+    res = set_remote_parameters(ros_node, 'gearbox_sim',
+                                {'mesh_stiffness_factor': 0.5, 'sun_inertia': 0.0},
+                                atomic=True)
+    assert res == [(False, res[0][1])] and 'sun_inertia' in res[0][1], res
+    # per-mesh weakening of one planet splits the planet pair (DESIGN §5)
+    res = set_remote_parameters(ros_node, 'gearbox_sim',
+                                {'mesh_factors': [1.0, 1.0, 0.5, 1.0, 1.0, 1.0]})
+    assert res == [(True, '')], res
+    row = wait_for(lambda: (lambda r: r if r['mesh_factor_sun_planet_3'] == pytest.approx(0.4)
+                            else None)(msg_to_scalars(subs['modes'].snapshot()[-1][1])), 10)
+    assert row, msg_to_scalars(subs['modes'].snapshot()[-1][1])
+    assert row['mode_2_hz'] - row['mode_1_hz'] > 1.0
+
+    # vibration blocks stayed one continuous record through all of it
+    tables = [msg_to_table(m)[0] for _, m in subs['vib'].snapshot()]
+    times = np.concatenate([t[:, 0] for t in tables])
+    d = np.diff(times)
+    bad = np.flatnonzero(np.abs(d - 1 / 5000.0) > 1e-6)
+    assert bad.size == 0, [(i, d[i], times[i] - times[0]) for i in bad]
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_clean_shutdown(node_process, ros_node, sig):
+    from std_msgs.msg import Float64MultiArray
+    vib = Collector(ros_node, Float64MultiArray, 'gearbox/vibration')
+    proc = node_process('gearbox_sim', params={'real_time_factor': 0.0, 'block_size': 500,
+                                               'publish_clock': False})
+    assert wait_for(lambda: len(vib) > 5, 60), proc.output()
+    code = proc.stop(sig, timeout_s=20)
+    log = open(proc.log_path).read()  # stop() closed the log
+    assert code == 0, log
+    assert 'Traceback' not in log and 'ERROR' not in log, log
+
+
+def test_impossible_start_value_exits_with_reason(tmp_path):
+    res = subprocess.run([executable('gearbox_sim'), '--ros-args', '-p', 'sample_rate_hz:=500.0'],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0
+    assert 'too low' in res.stderr and 'Traceback' not in res.stderr, res.stderr
+
+
+def test_launch_file_arguments_are_node_parameters():
+    import ast
+    import os
+    from gearbox_sim.node import _all_specs
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'launch', 'gearbox_sim.launch.py')
+    tree = ast.parse(open(path).read())
+    args = next(ast.literal_eval(n.value) for n in ast.walk(tree)
+                if isinstance(n, ast.Assign) and getattr(n.targets[0], 'id', '') == 'ARGUMENTS')
+    specs = _all_specs()
+    for name, (default, _) in args.items():
+        assert name in specs, name
+        import yaml
+        assert yaml.safe_load(default) == specs[name][0], name  # launch_ros YAML-parses values
