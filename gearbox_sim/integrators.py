@@ -176,43 +176,50 @@ def _perturbation(z, W, k_nom, kf, b, sigma, out):
 
 
 @njit(cache=True, fastmath=True)
-def etd_run(z, ET, P0T, P1T, W, k_nom, q, kf, b, sigma, n_sub, out_z):
-    """Exponential predictor-corrector steps; modifies ``z`` in place.
+def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z):
+    """Exponential predictor-corrector steps (PEC); modifies ``z`` in place.
 
     z : (2n,) state at the first substep point.
     ET, P0T, P1T : transposes of the FOH matrices E, P0, P1 of the substep
         (:func:`foh_matrices`); transposed so the products run as column updates.
+    g0, g1, gc : (2n,) FOH terms of the input: the modal input force is q = b_u·u + q_c,
+        so P0 q_s + P1 q_{s+1} = g0 u_s + g1 u_{s+1} + gc (g0 = P0 b_u, g1 = P1 b_u,
+        gc = (P0 + P1) q_c).
     W : (n, 2N) modal mesh vectors Φ_eᵀG; k_nom : (2N,) stiffness in A.
-    q : (S+1, n) modal input force at the S+1 substep points (S = n_sub·L).
-    kf : (S+1, 2N) mesh stiffness factors relative to k_nom at the substep points.
+    u : (S+1,) sun torque at the substep points (S = n_sub·L substeps).
+    kf : (S+1, 2N) mesh stiffness factors relative to k_nom at those points.
     b : (2N,) backlash (mm, 0 = none); sigma : (2N,) tanh sharpness (1/mm).
     out_z : (L, 2n) receives the state after every n_sub substeps (the samples).
 
-    Step (input q linear over the substep, exact), p_s the perturbation carried over:
-          z⁻ = E z + P0 q_s + P1 q_{s+1} + (P0 + P1) p_s      (perturbation held: predictor)
-          p_{s+1} = p(z⁻)
-          z⁺ = E z + P0 q_s + P1 q_{s+1} + P0 p_s + P1 p_{s+1} (perturbation linear: corrector)
+    Step, with p_s the perturbation carried over from the previous substep:
+        zₗ = E z + g0 u_s + g1 u_{s+1} + gc + P0 p_s     (exact for the linear part)
+        z⁻ = zₗ + P1 p_s                                  (perturbation held: predictor)
+        p_{s+1} = p(z⁻)
+        z⁺ = zₗ + P1 p_{s+1}                              (perturbation linear: corrector)
+    One evaluation per substep (PEC): measured 1.6x faster than re-evaluating at
+    z⁺, rms error 0.16 % instead of 0.09 % in a rattling case.
     """
     n = W.shape[0]
     ns = 2 * n
-    S = q.shape[0] - 1
+    S = u.shape[0] - 1
     p0 = np.empty(n)
     p1 = np.empty(n)
     zn = np.empty(ns)
     zp = np.empty(ns)
     _perturbation(z, W, k_nom, kf[0], b, sigma, p0)
     for s in range(S):
+        us = u[s]
+        us1 = u[s + 1]
         for r in range(ns):
-            zn[r] = 0.0
+            zn[r] = g0[r] * us + g1[r] * us1 + gc[r]
         for c in range(ns):
             zc = z[c]
             for r in range(ns):
                 zn[r] += ET[c, r] * zc
         for c in range(n):
-            f0 = q[s, c] + p0[c]
-            f1 = q[s + 1, c]
+            pc = p0[c]
             for r in range(ns):
-                zn[r] += P0T[c, r] * f0 + P1T[c, r] * f1
+                zn[r] += P0T[c, r] * pc
         for r in range(ns):
             zp[r] = zn[r]
         for c in range(n):
@@ -224,12 +231,9 @@ def etd_run(z, ET, P0T, P1T, W, k_nom, q, kf, b, sigma, n_sub, out_z):
             z[r] = zn[r]
         for c in range(n):
             pc = p1[c]
+            p0[c] = pc
             for r in range(ns):
                 z[r] += P1T[c, r] * pc
-        # PEC mode: the predicted end value serves as the next start value, one
-        # evaluation per substep (measured 1.6x faster, rms error 0.16 % vs 0.09 %)
-        for r in range(n):
-            p0[r] = p1[r]
         if (s + 1) % n_sub == 0:
             k = (s + 1) // n_sub - 1
             for r in range(ns):

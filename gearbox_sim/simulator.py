@@ -388,7 +388,6 @@ class GearboxSimulator:
         n = t.size - 1
         s = np.arange(n * n_sub + 1) / n_sub
         u_sub = np.interp(s, np.arange(n + 1), u_all)  # FOH input at the substeps
-        q = np.ascontiguousarray(u_sub[:, None] * model['b_u'][None, :] + q_c[None, :])
         m = self._params.n_meshes
         if self._crack is not None:
             t_sub = t[0] + s / self._fs
@@ -401,8 +400,10 @@ class GearboxSimulator:
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)
         out = np.empty((n, self._z.size))
         z = self._z.copy()
-        integrators.etd_run(z, model['ET'], model['P0T'], model['P1T'], self._W, k_nom, q, kf,
-                            b, sigma, n_sub, out)
+        P0, P1 = model['P0'], model['P1']
+        integrators.etd_run(z, model['ET'], model['P0T'], model['P1T'], P0 @ model['b_u'],
+                            P1 @ model['b_u'], (P0 + P1) @ q_c, self._W, k_nom, u_sub, kf, b,
+                            sigma, n_sub, out)
         return out
 
     def _equilibrium(self):
