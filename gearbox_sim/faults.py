@@ -29,6 +29,23 @@ def backlash_function(x, b, sigma):
     return x + 0.5 * (tm - tp) * x - 0.5 * b * (tm + tp)
 
 
+def mesh_variation_factors(t_s, params, mesh_hz, amplitude):
+    """Healthy time-varying mesh stiffness: factors (len(t), 2N) = 1 + a·cos(2π(f_m t − φ_m)).
+
+    The alternation of single and double tooth contact, reduced to its
+    fundamental at the mesh frequency f_m (Hz), relative amplitude a. Mesh
+    phases of equally spaced planets (Parker & Lin): φ = frac(Z_s (j−1)/N) for
+    sun–planet j, frac(Z_r (j−1)/N) for ring–planet j. With a crack, the
+    product of both gives the sidebands f_m ± k·f_fault.
+    """
+    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    n = params.n_planets
+    j = np.arange(n)
+    phase = np.concatenate([np.mod(params.sun_teeth * j / n, 1.0),
+                            np.mod(params.ring_teeth * j / n, 1.0)])
+    return 1.0 + amplitude * np.cos(2 * np.pi * (mesh_hz * t[:, None] - phase[None, :]))
+
+
 CRACK_GEARS = ('planet', 'sun', 'ring')
 
 

@@ -238,3 +238,27 @@ def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z
             k = (s + 1) // n_sub - 1
             for r in range(ns):
                 out_z[k, r] = z[r]
+
+
+_WARM = []
+
+
+def warm_up():
+    """Compile (or load from numba's cache) both kernels once per process, on tiny inputs.
+
+    Called by the simulator's constructor, so a node pays the compilation at start
+    (about 2 s the first time, ~0.1 s from the cache) rather than in the middle of
+    a stream when backlash is switched on.
+    """
+    if _WARM:
+        return
+    n, m = 1, 2
+    z = np.zeros(2 * n)
+    eye = np.eye(2 * n)
+    zeros = np.zeros((n, 2 * n))
+    v = np.zeros(1, dtype=complex)
+    _diagonal_run(v, v.copy(), v + 0.5, v, v, np.zeros((1, 1)), np.zeros((1, 1)), 0.0,
+                  np.zeros(2), np.empty((2, 1)))
+    etd_run(z, eye, zeros, zeros, z, z, z, np.ones((n, m)), np.ones(m), np.zeros(3),
+            np.ones((3, m)), np.array([0.1, 0.0]), np.ones(m), 1, np.empty((2, 2 * n)))
+    _WARM.append(True)

@@ -57,12 +57,16 @@ class GearboxSimulator:
     backlash_sigma_rel : σ·b of eq 24 (tanh sharpness; transition width b/σ_rel).
     max_omega_h : accuracy knob of the nonlinear integrator: substeps are chosen so
         that ω_max·h_sub ≤ max_omega_h.
+    mesh_stiffness_variation : relative amplitude a of the healthy mesh-stiffness
+        variation at the mesh frequency (:func:`faults.mesh_variation_factors`);
+        0 (default) keeps the model linear time-invariant (exact integrator).
     """
 
     def __init__(self, params=GearboxParams(), sample_rate_hz=5000.0, seed=0, mean_torque_nm=100.0,
                  torque_fluctuation=0.2, noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
                  mesh_factors=None, backlash_enabled=False, backlash_mm=0.1,
-                 backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1):
+                 backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1,
+                 mesh_stiffness_variation=0.0):
         params.validate()
         self._params = params
         self._fs = _positive('sample_rate_hz', sample_rate_hz)
@@ -76,6 +80,7 @@ class GearboxSimulator:
         self._backlash_mm = _nonneg('backlash_mm', backlash_mm)
         self._sigma_rel = _positive('backlash_sigma_rel', backlash_sigma_rel)
         self._max_omega_h = _positive('max_omega_h', max_omega_h)
+        self._variation = _fraction('mesh_stiffness_variation', mesh_stiffness_variation)
         self._crack = None
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
@@ -83,6 +88,7 @@ class GearboxSimulator:
         self._k = 0
         self._cache = {}
         self.check_sample_rate()
+        integrators.warm_up()
         self._set_basis(params)
         self._z = self._equilibrium()
         self._u_prev = self._mean_torque
@@ -221,6 +227,14 @@ class GearboxSimulator:
         self._backlash_on = bool(enabled)
         self._backlash_mm = b
 
+    def set_mesh_variation(self, amplitude):
+        """Relative amplitude (0 ≤ a < 1) of the healthy mesh-stiffness variation at f_m."""
+        self._variation = _fraction('mesh_stiffness_variation', amplitude)
+
+    @property
+    def mesh_stiffness_variation(self):
+        return self._variation
+
     def set_noise(self, noise_rel):
         self._noise_rel = _nonneg('noise_rel', noise_rel)
 
@@ -257,10 +271,9 @@ class GearboxSimulator:
         if self._crack is not None:
             self._crack.validate(params.n_planets)
         theta, omega = self._physical(self._z)
-        old_n = self._params.n_planets
         self._params, self._per_mesh = params, per_mesh
         self._set_basis(params)
-        if same_n and old_n == params.n_planets:
+        if same_n:
             M = mass_matrix(params)
             self._z = np.concatenate([self._phi.T @ M @ theta, self._phi.T @ M @ omega])
         else:
@@ -379,7 +392,7 @@ class GearboxSimulator:
         return model
 
     def _needs_nonlinear(self, t_end):
-        if self._backlash_on:  # also with b = 0 (then it reproduces the linear step)
+        if self._backlash_on or self._variation > 0:  # backlash: also with b = 0
             return True
         return self._crack is not None and t_end >= self._crack.onset_s
 
@@ -389,12 +402,13 @@ class GearboxSimulator:
         s = np.arange(n * n_sub + 1) / n_sub
         u_sub = np.interp(s, np.arange(n + 1), u_all)  # FOH input at the substeps
         m = self._params.n_meshes
+        kf = np.ones((s.size, m))
+        t_sub = t[0] + s / self._fs
+        mesh_hz = mesh_frequency_hz(self._params, self._speed_rpm)
         if self._crack is not None:
-            t_sub = t[0] + s / self._fs
-            mesh_hz = mesh_frequency_hz(self._params, self._speed_rpm)
-            kf = np.ascontiguousarray(self._crack.mesh_factors(t_sub, self._params, mesh_hz))
-        else:
-            kf = np.ones((s.size, m))
+            kf *= self._crack.mesh_factors(t_sub, self._params, mesh_hz)
+        if self._variation > 0:
+            kf *= faults.mesh_variation_factors(t_sub, self._params, mesh_hz, self._variation)
         k_nom = self._params.mesh_stiffness * self.mesh_factors
         b = np.full(m, self.backlash_mm)
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)
@@ -445,6 +459,13 @@ def _nonneg(name, v):
     v = _finite(name, v)
     if v < 0:
         raise ValueError(f'{name} must be >= 0, got {v!r}')
+    return v
+
+
+def _fraction(name, v):
+    v = _nonneg(name, v)
+    if v >= 1:
+        raise ValueError(f'{name} must be < 1, got {v!r}')
     return v
 
 

@@ -129,8 +129,9 @@ def test_backlash_changes_the_response():
 
 
 def test_localized_crack_against_solve_ivp():
+    # time-varying stiffness: the cracked tooth's pulses on top of the healthy mesh variation
     sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=500.0, torque_fluctuation=0.2,
-                           input_speed_rpm=3000.0, seed=5)
+                           input_speed_rpm=3000.0, seed=5, mesh_stiffness_variation=0.1)
     sim.set_crack(mesh='sun_planet_2', depth=0.5, onset_s=0.0)
     # the stiffness pulse on planet 2 comes every 35/f_m = 33 ms: 40 ms see two of them
     u = 500.0 * (1 + 0.2 * np.random.default_rng(2).standard_normal(400))
@@ -157,6 +158,27 @@ def test_localized_crack_repeats_at_fault_frequency():
     on_harmonics = np.abs(f / f_fault - np.round(f / f_fault)) * f_fault <= 2 * (f[1] - f[0])
     assert power[on_harmonics].sum() > 0.99 * power.sum()
     assert on_harmonics.mean() < 0.3
+
+
+def test_crack_gives_sidebands_of_the_mesh_frequency():
+    kw = dict(sample_rate_hz=5000.0, torque_fluctuation=0.0, mean_torque_nm=500.0,
+              input_speed_rpm=1500.0, mesh_stiffness_variation=0.1)
+    ratio = {}
+    for cracked in (False, True):
+        sim = GearboxSimulator(**kw)
+        if cracked:
+            sim.set_crack(mesh='sun_planet_1', depth=0.3, onset_s=0.0)
+        x = sim.step(15000)[5000:, 3]
+        power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size))) ** 2
+        f = np.fft.rfftfreq(x.size, 1 / 5000.0)
+        fr = sim.frequencies_hz()
+        f_m, f_p = fr['mesh_hz'], fr['planet_fault_hz']
+
+        def line(fc):
+            return power[np.abs(f - fc) <= 1.0].sum()
+        assert line(f_m) > 1e-3 * power.sum() or cracked   # healthy: the mesh line dominates
+        ratio[cracked] = (line(f_m - f_p) + line(f_m + f_p)) / line(f_m)
+    assert ratio[False] < 1e-6 < 1e-3 < ratio[True]
 
 
 def test_uniform_crack_equals_mesh_factor():
@@ -243,13 +265,18 @@ def test_sensor_noise_is_relative():
 def test_set_params_carries_state_and_planet_count():
     sim = GearboxSimulator(seed=1)
     sim.step(1000)
-    theta, omega = sim.last_sample()
-    sim.set_params(PAPER.replace(carrier_inertia=3.5))
-    # the physical vibration state is kept (the flexible part, in the new mass metric)
-    t2, _ = sim._physical(sim._z)
-    assert np.all(np.isfinite(t2))
+    G, _ = mesh_vectors(PAPER)
+    theta, omega = sim.next_state()
+    sim.set_params(PAPER.replace(carrier_inertia=3.5, sun_inertia=0.5))
+    # the mesh deflections and their rates carry over exactly (only the invisible
+    # rigid-body share of Θ is re-projected in the new mass metric)
+    t2, w2 = sim.next_state()
+    np.testing.assert_allclose(G.T @ t2, G.T @ theta, rtol=1e-9)
+    np.testing.assert_allclose(G.T @ w2, G.T @ omega, rtol=1e-9)
+    assert sim.step(10).shape == (10, 7)
     sim.set_params(GearboxParams(n_planets=4))
     assert sim.channel_names[-3:] == ['planet_3', 'planet_4', 'carrier']
     assert sim.step(10).shape == (10, 8)
     assert len(sim.true_modes()[1]) == 8
-    assert theta.shape == omega.shape == (5,)
+    angle, velocity = sim.last_sample()
+    assert angle.shape == velocity.shape == (6,)
