@@ -48,32 +48,30 @@ def test_mass_matrix_eq12():
     assert np.count_nonzero(M - np.diag(np.diag(M))) == 0
 
 
-def test_stiffness_matrix_every_entry_of_eq14():
-    ks, rs, rp, rk = 100.0, 40.5, 52.5, 92.5
-    ca = np.cos(np.radians(24.6))
-    expected = np.array([
-        [3 * ks * rs ** 2, -ks * rp * rs, -ks * rp * rs, -ks * rp * rs, -3 * ca * ks * rk * rs],
-        [-ks * rp * rs, 2 * ks * rp ** 2, 0, 0, 0],
-        [-ks * rp * rs, 0, 2 * ks * rp ** 2, 0, 0],
-        [-ks * rp * rs, 0, 0, 2 * ks * rp ** 2, 0],
-        [-3 * ca * ks * rk * rs, 0, 0, 0, 6 * ca ** 2 * ks * rk ** 2],
+def paper_matrix(c, rs=40.5, rp=52.5, rk=92.5, alpha_deg=24.6):
+    """The paper's eq 14 written out entry by entry (eq 13 is the same with c_d, r_c), N = 3."""
+    ca = np.cos(np.radians(alpha_deg))
+    return np.array([
+        [3 * c * rs ** 2, -c * rp * rs, -c * rp * rs, -c * rp * rs, -3 * ca * c * rk * rs],
+        [-c * rp * rs, 2 * c * rp ** 2, 0, 0, 0],
+        [-c * rp * rs, 0, 2 * c * rp ** 2, 0, 0],
+        [-c * rp * rs, 0, 0, 2 * c * rp ** 2, 0],
+        [-3 * ca * c * rk * rs, 0, 0, 0, 6 * ca ** 2 * c * rk ** 2],
     ])
-    K = stiffness_matrix(PAPER)
-    np.testing.assert_allclose(K, expected, rtol=1e-13, atol=1e-9)
+
+
+def test_stiffness_matrix_every_entry_of_eq14():
+    np.testing.assert_allclose(stiffness_matrix(PAPER), paper_matrix(100.0), rtol=1e-13, atol=1e-9)
+    # other geometry: the mesh-vector assembly still reproduces the formula
+    p = GearboxParams(sun_radius_mm=30.0, planet_radius_mm=45.0, carrier_radius_mm=75.0,
+                      pressure_angle_deg=20.0, mesh_stiffness=7.0)
+    np.testing.assert_allclose(stiffness_matrix(p), paper_matrix(7.0, 30.0, 45.0, 75.0, 20.0),
+                               rtol=1e-13, atol=1e-9)
 
 
 def test_mesh_damping_option_is_eq13():
     p = GearboxParams(damping_model='mesh', mesh_damping=10.0)
-    cd, rs, rp, rc = 10.0, 40.5, 52.5, 92.5
-    ca = np.cos(np.radians(24.6))
-    expected = np.array([
-        [3 * cd * rs ** 2, -cd * rp * rs, -cd * rp * rs, -cd * rp * rs, -3 * ca * cd * rc * rs],
-        [-cd * rp * rs, 2 * cd * rp ** 2, 0, 0, 0],
-        [-cd * rp * rs, 0, 2 * cd * rp ** 2, 0, 0],
-        [-cd * rp * rs, 0, 0, 2 * cd * rp ** 2, 0],
-        [-3 * ca * cd * rc * rs, 0, 0, 0, 6 * ca ** 2 * cd * rc ** 2],
-    ])
-    np.testing.assert_allclose(damping_matrix(p), expected, rtol=1e-13, atol=1e-9)
+    np.testing.assert_allclose(damping_matrix(p), paper_matrix(10.0), rtol=1e-13, atol=1e-9)
     # with equal meshes it is proportional to K, so modes still decouple; heavily overdamped
     g = modal_analysis(p).damping_per_s[1:]
     np.testing.assert_allclose(g, 0.5 * 0.1 * modal_analysis(p).eigenvalues[1:], rtol=1e-9)
