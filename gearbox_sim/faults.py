@@ -29,21 +29,23 @@ def backlash_function(x, b, sigma):
     return x + 0.5 * (tm - tp) * x - 0.5 * b * (tm + tp)
 
 
-def mesh_variation_factors(t_s, params, mesh_hz, amplitude):
-    """Healthy time-varying mesh stiffness: factors (len(t), 2N) = 1 + a·cos(2π(f_m t − φ_m)).
+def mesh_variation_factors(mesh_cycles, params, amplitude):
+    """Healthy time-varying mesh stiffness: factors (len, 2N) = 1 + a·cos(2π(c − φ_m)).
 
+    ``mesh_cycles`` c: mesh periods elapsed (c = f_m·t at constant speed; the
+    simulator integrates it, so a speed change keeps the phase continuous).
     The alternation of single and double tooth contact, reduced to its
-    fundamental at the mesh frequency f_m (Hz), relative amplitude a. Mesh
+    fundamental at the mesh frequency, relative amplitude a. Mesh
     phases of equally spaced planets (Parker & Lin): φ = frac(Z_s (j−1)/N) for
     sun–planet j, frac(Z_r (j−1)/N) for ring–planet j. With a crack, the
     product of both gives the sidebands f_m ± k·f_fault.
     """
-    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    c = np.atleast_1d(np.asarray(mesh_cycles, dtype=float))
     n = params.n_planets
     j = np.arange(n)
     phase = np.concatenate([np.mod(params.sun_teeth * j / n, 1.0),
                             np.mod(params.ring_teeth * j / n, 1.0)])
-    return 1.0 + amplitude * np.cos(2 * np.pi * (mesh_hz * t[:, None] - phase[None, :]))
+    return 1.0 + amplitude * np.cos(2 * np.pi * (c[:, None] - phase[None, :]))
 
 
 CRACK_GEARS = ('planet', 'sun', 'ring')
@@ -131,8 +133,12 @@ class Crack:
         # equally spaced planets: the tooth reaches planet j a fraction (j−j0)/N later
         return [(first + j, ((j - j0) % n) / n) for j in range(n)]
 
-    def mesh_factors(self, t_s, params, mesh_hz):
-        """Multiplicative stiffness factors (len(t), 2N) at times ``t_s`` for mesh frequency ``mesh_hz``."""
+    def mesh_factors(self, t_s, params, mesh_cycles):
+        """Multiplicative stiffness factors (len(t), 2N) at times ``t_s`` (s).
+
+        ``mesh_cycles``: mesh periods elapsed at those times (f_m·t at constant
+        speed); it places the cracked tooth, the time sets the depth.
+        """
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         out = np.ones((t.size, params.n_meshes))
         depth = self.depth_at(t)
@@ -140,12 +146,12 @@ class Crack:
             out[:, _index(params, self.mesh)] -= depth
             return out
         z = self._teeth(params)
-        # mesh periods elapsed since onset, folded into one tooth revolution (Z mesh periods)
-        cycles = mesh_hz * (t - self.onset_s)
+        # mesh periods folded into one revolution of the cracked gear (Z mesh periods)
+        cycles = np.broadcast_to(np.asarray(mesh_cycles, dtype=float), t.shape)
         for m, phase in self._engaged_meshes(params):
             u = np.mod(cycles - phase * z, z)
             pulse = np.where(u < self.contact_ratio, np.sin(np.pi * u / self.contact_ratio) ** 2, 0.0)
-            out[:, m] -= depth * pulse
+            out[:, m] -= depth * pulse   # depth is 0 before onset
         return out
 
     def mean_mesh_factors(self, t_s, params):

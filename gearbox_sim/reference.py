@@ -11,7 +11,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from gearbox_sim.faults import backlash_function, mesh_variation_factors
-from gearbox_sim.model import damping_matrix, mass_matrix, mesh_frequency_hz, mesh_vectors, modal_analysis
+from gearbox_sim.model import damping_matrix, mass_matrix, mesh_vectors, modal_analysis
 
 
 def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14):
@@ -36,14 +36,14 @@ def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14)
     sigma = sim.backlash_sigma_rel / b if b > 0 else 0.0
     T_L = sim.load_torque_nm
     crack = sim.crack
-    mesh_hz = mesh_frequency_hz(p, sim.input_speed_rpm)
 
     def rhs(t, x):
         th, om = x[:p.n_dof], x[p.n_dof:]
         d = G.T @ th
-        kk = k * crack.mesh_factors(t, p, mesh_hz)[0] if crack is not None else k
+        cycles = sim.mesh_cycles_at(t)
+        kk = k * crack.mesh_factors(t, p, cycles)[0] if crack is not None else k
         if sim.mesh_stiffness_variation > 0:
-            kk = kk * mesh_variation_factors(t, p, mesh_hz, sim.mesh_stiffness_variation)[0]
+            kk = kk * mesh_variation_factors(cycles, p, sim.mesh_stiffness_variation)[0]
         f = backlash_function(d, b, sigma) if sim.backlash_enabled else d
         F = np.zeros(p.n_dof)
         F[0], F[-1] = np.interp(t, ts, u), -T_L

@@ -86,6 +86,7 @@ class GearboxSimulator:
         self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
         self._rng_noise = np.random.Generator(np.random.PCG64(seeds[1]))
         self._k = 0
+        self._cycles = 0.0   # mesh periods elapsed at sim_time_s (integrated over speed changes)
         self._cache = {}
         self.check_sample_rate()
         integrators.warm_up()
@@ -164,6 +165,11 @@ class GearboxSimulator:
     @property
     def input_speed_rpm(self):
         return self._speed_rpm
+
+    def mesh_cycles_at(self, t_s):
+        """Mesh periods elapsed at times ``t_s`` ≥ sim_time_s, at the current input speed."""
+        f_m = mesh_frequency_hz(self._params, self._speed_rpm)
+        return self._cycles + f_m * (np.asarray(t_s, dtype=float) - self.sim_time_s)
 
     def frequencies_hz(self):
         """Mesh, carrier, sun and fault frequencies (Hz) at the input speed (DESIGN §5)."""
@@ -344,6 +350,7 @@ class GearboxSimulator:
             Y, self._last_z, self._z = model['linear'].run(self._z, self._u_prev, u, q_c)
             theta[1:] = Y[:-1]
         self._u_prev = u_all[-1]
+        self._cycles = float(self.mesh_cycles_at(t[-1]))
         self._k += n
         if self._noise_rel > 0:
             sd = theta.std(axis=0)
@@ -404,11 +411,11 @@ class GearboxSimulator:
         m = self._params.n_meshes
         kf = np.ones((s.size, m))
         t_sub = t[0] + s / self._fs
-        mesh_hz = mesh_frequency_hz(self._params, self._speed_rpm)
+        cycles = self.mesh_cycles_at(t_sub)
         if self._crack is not None:
-            kf *= self._crack.mesh_factors(t_sub, self._params, mesh_hz)
+            kf *= self._crack.mesh_factors(t_sub, self._params, cycles)
         if self._variation > 0:
-            kf *= faults.mesh_variation_factors(t_sub, self._params, mesh_hz, self._variation)
+            kf *= faults.mesh_variation_factors(cycles, self._params, self._variation)
         k_nom = self._params.mesh_stiffness * self.mesh_factors
         b = np.full(m, self.backlash_mm)
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)

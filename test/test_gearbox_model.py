@@ -210,7 +210,7 @@ def test_crack_stiffness_schedule():
     f_m = 500.0
     c = Crack(mesh='ring_planet_2', depth=0.3, onset_s=0.1, growth_per_s=0.5).validate(3)
     t = np.arange(0, 0.5, 1e-5)
-    k = c.mesh_factors(t, PAPER, f_m)
+    k = c.mesh_factors(t, PAPER, f_m * t)
     others = np.delete(k, 4, axis=1)
     assert np.all(others == 1)
     assert np.all(k[t < 0.1, 4] == 1)

@@ -280,3 +280,16 @@ def test_set_params_carries_state_and_planet_count():
     assert len(sim.true_modes()[1]) == 8
     angle, velocity = sim.last_sample()
     assert angle.shape == velocity.shape == (6,)
+
+
+def test_speed_change_keeps_the_mesh_phase():
+    sim = GearboxSimulator(input_speed_rpm=1500.0)
+    sim.set_crack(mesh='sun_planet_1', depth=0.3)
+    sim.step(1234)
+    f_m = sim.frequencies_hz()['mesh_hz']
+    assert sim.mesh_cycles_at(sim.sim_time_s) == pytest.approx(f_m * sim.sim_time_s)
+    before = sim.mesh_cycles_at(sim.sim_time_s)
+    sim.set_input_speed(3000.0)
+    assert sim.mesh_cycles_at(sim.sim_time_s) == pytest.approx(before)
+    assert sim.mesh_cycles_at(sim.sim_time_s + 0.1) == pytest.approx(before + 0.2 * f_m)
+    sim.step(100)
