@@ -185,7 +185,7 @@ def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z
     g0, g1, gc : (2n,) FOH terms of the input: the modal input force is q = b_u·u + q_c,
         so P0 q_s + P1 q_{s+1} = g0 u_s + g1 u_{s+1} + gc (g0 = P0 b_u, g1 = P1 b_u,
         gc = (P0 + P1) q_c).
-    W : (n, 2N) modal mesh vectors Φ_eᵀG; k_nom : (2N,) stiffness in A.
+    W : (n, 2N) modal mesh vectors, column m = Φ_eᵀ g_m; k_nom : (2N,) stiffness in A.
     u : (S+1,) sun torque at the substep points (S = n_sub·L substeps).
     kf : (S+1, 2N) mesh stiffness factors relative to k_nom at those points.
     b : (2N,) backlash (mm, 0 = none); sigma : (2N,) tanh sharpness (1/mm).

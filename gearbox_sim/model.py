@@ -104,7 +104,7 @@ class GearboxParams:
 
 
 def mesh_names(n_planets):
-    """Mesh labels in the column order of :func:`mesh_vectors`."""
+    """Mesh labels in the row order of :func:`mesh_vectors`."""
     return ([f'sun_planet_{j}' for j in range(1, n_planets + 1)]
             + [f'ring_planet_{j}' for j in range(1, n_planets + 1)])
 
@@ -115,29 +115,26 @@ def dof_names(n_planets):
 
 
 def mesh_vectors(params):
-    """Mesh-deflection vectors g (DESIGN §5), one column per mesh.
+    """Mesh-deflection vectors g (DESIGN §5), one row per mesh.
 
     sun–planet j: g = (r_s at sun, −r_p at planet j, −r_k·cos α at carrier);
     ring–planet j: g = (r_p at planet j, −r_k·cos α at carrier). The deflection
-    of a mesh is gᵀΘ (mm), K = Σ k g gᵀ reproduces eq 14 and Ψ of eq 21 is
-    Σ k g f(gᵀΘ, b).
+    of mesh m is (G Θ)_m in mm, K = Gᵀ diag(k) G reproduces eq 14 and Ψ of
+    eq 21 is Gᵀ [k f(G Θ, b)].
 
     Returns
     -------
-    G : ndarray (N+2, 2N); names : list of 2N labels ('sun_planet_1'.., 'ring_planet_1'..).
-
-    Note: the brief's "(2N, N+2)" is the transpose; columns are meshes here so
-    that K = G diag(k) Gᵀ.
+    G : ndarray (2N, N+2); names : list of 2N labels ('sun_planet_1'.., 'ring_planet_1'..).
     """
     n = params.n_planets
     rk_cos = params.carrier_radius_mm * np.cos(np.radians(params.pressure_angle_deg))
-    G = np.zeros((n + 2, 2 * n))
+    G = np.zeros((2 * n, n + 2))
     for j in range(n):
-        G[0, j] = params.sun_radius_mm
-        G[1 + j, j] = -params.planet_radius_mm
-        G[n + 1, j] = -rk_cos
-        G[1 + j, n + j] = params.planet_radius_mm
-        G[n + 1, n + j] = -rk_cos
+        G[j, 0] = params.sun_radius_mm
+        G[j, 1 + j] = -params.planet_radius_mm
+        G[j, n + 1] = -rk_cos
+        G[n + j, 1 + j] = params.planet_radius_mm
+        G[n + j, n + 1] = -rk_cos
     return G, mesh_names(n)
 
 
@@ -162,7 +159,7 @@ def stiffness_matrix(params, mesh_factors=None):
     """K of eq 14, K = Σ_m k·f_m g_m g_mᵀ; ``mesh_factors`` (scalar or 2N values) scale each mesh."""
     G, _ = mesh_vectors(params)
     k = params.mesh_stiffness * _factors(params, mesh_factors)
-    return (G * k) @ G.T
+    return G.T @ (k[:, None] * G)
 
 
 def damping_matrix(params, mesh_factors=None):
@@ -176,7 +173,7 @@ def damping_matrix(params, mesh_factors=None):
     """
     if params.damping_model == 'mesh':
         G, _ = mesh_vectors(params)
-        return params.mesh_damping * (G @ G.T)
+        return params.mesh_damping * (G.T @ G)
     modes = modal_analysis(params, mesh_factors, _with_damping=False)
     M = mass_matrix(params)
     gamma = np.where(modes.rigid, 0.0, params.modal_damping_per_s)

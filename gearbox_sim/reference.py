@@ -27,7 +27,7 @@ def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14)
     u_next = np.asarray(input_torque_nm, dtype=float)
     n = u_next.size
     M, C = mass_matrix(p), damping_matrix(p, sim.mesh_factors)
-    G, _ = mesh_vectors(p)
+    G = mesh_vectors(p)[0].T   # columns = meshes
     k = p.mesh_stiffness * sim.mesh_factors
     Minv = np.linalg.inv(M)
     ts = sim.sim_time_s + np.arange(n + 1) / sim.sample_rate_hz

@@ -364,7 +364,7 @@ class GearboxSimulator:
         self._phi = modes.shapes[:, modes.flexible]
         self._rigid = modes.shapes[:, modes.rigid][:, 0]
         G, _ = mesh_vectors(params)
-        self._W = np.ascontiguousarray(self._phi.T @ G)
+        self._W = np.ascontiguousarray(self._phi.T @ G.T)   # (n, 2N): modal mesh vectors
 
     def _physical(self, z):
         n = self._phi.shape[1]

@@ -94,10 +94,11 @@ def test_modal_damping_default():
 
 def test_mesh_vectors_orthogonal_to_rigid_mode():
     G, names = mesh_vectors(PAPER)
+    assert G.shape == (6, 5)
     assert names == ['sun_planet_1', 'sun_planet_2', 'sun_planet_3',
                      'ring_planet_1', 'ring_planet_2', 'ring_planet_3']
     m = modal_analysis(PAPER)
-    np.testing.assert_allclose(G.T @ m.shapes[:, 0], 0, atol=1e-12)
+    np.testing.assert_allclose(G @ m.shapes[:, 0], 0, atol=1e-12)
 
 
 @pytest.mark.parametrize('n', [3, 4, 5])

@@ -116,7 +116,7 @@ def test_backlash_integrator_against_solve_ivp():
     ref, _ = reference_run(sim, u)
     out = sim.step(300, input_torque_nm=u)[:, 2:]
     G, _ = mesh_vectors(PAPER)
-    assert np.mean(np.abs(ref @ G) < 0.1) > 0.05   # really in the gap part of the time
+    assert np.mean(np.abs(ref @ G.T) < 0.1) > 0.05   # really in the gap part of the time
     assert rel_rms(out, ref) < 5e-3
 
 
@@ -271,8 +271,8 @@ def test_set_params_carries_state_and_planet_count():
     # the mesh deflections and their rates carry over exactly (only the invisible
     # rigid-body share of Θ is re-projected in the new mass metric)
     t2, w2 = sim.next_state()
-    np.testing.assert_allclose(G.T @ t2, G.T @ theta, rtol=1e-9)
-    np.testing.assert_allclose(G.T @ w2, G.T @ omega, rtol=1e-9)
+    np.testing.assert_allclose(G @ t2, G @ theta, rtol=1e-9)
+    np.testing.assert_allclose(G @ w2, G @ omega, rtol=1e-9)
     assert sim.step(10).shape == (10, 7)
     sim.set_params(GearboxParams(n_planets=4))
     assert sim.channel_names[-3:] == ['planet_3', 'planet_4', 'carrier']
