@@ -154,12 +154,19 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
     rclpy.init(args=argv)
     node = None
     try:
-        node = node_class(args) if _takes_args(node_class) else node_class()
+        # the executor first: a node may start publishing from its constructor, and a
+        # signal arriving then must not find the executor half-built
         executor = MultiThreadedExecutor(num_threads=2)
+        node = node_class(args) if _takes_args(node_class) else node_class()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C / SIGTERM during start-up shut the context down under us
+        # (e.g. while the executor was being created): that is a clean stop too
     finally:
         if node is not None:
             close = getattr(node, 'close', None)
