@@ -76,6 +76,7 @@ class LinearFOH:
 
     def __init__(self, A, B, b_u, h, C_out):
         lam, V = np.linalg.eig(A)
+        lam, V = lam.astype(complex), V.astype(complex)   # real when every mode is overdamped
         if np.linalg.cond(V) > 1e10:
             raise ValueError('state matrix is (nearly) defective; cannot diagonalise it')
         Vinv = np.linalg.inv(V)

@@ -99,9 +99,12 @@ def test_broadband_input_gives_the_frf():
     assert np.median(err) < 0.05
 
 
-def test_nonlinear_integrator_with_zero_backlash_equals_linear():
-    lin = GearboxSimulator(sample_rate_hz=10000.0, seed=2).step(4000)
-    sim = GearboxSimulator(sample_rate_hz=10000.0, seed=2, backlash_enabled=True, backlash_mm=0.0)
+@pytest.mark.parametrize('params', [PAPER, GearboxParams(damping_model='mesh'),   # overdamped
+                                    GearboxParams(n_planets=5)])
+def test_nonlinear_integrator_with_zero_backlash_equals_linear(params):
+    lin = GearboxSimulator(params, sample_rate_hz=10000.0, seed=2).step(4000)
+    sim = GearboxSimulator(params, sample_rate_hz=10000.0, seed=2, backlash_enabled=True,
+                           backlash_mm=0.0)
     assert sim._needs_nonlinear(0.0)
     nl = sim.step(4000)
     np.testing.assert_allclose(nl, lin, rtol=0, atol=1e-10 * np.abs(lin[:, 2:]).max())
