@@ -87,23 +87,20 @@ def set_remote_parameters(node, target, values, atomic=False, timeout_s=30.0):
 
 
 class _Stream:
-    """What the demo receives: vibration blocks (kept), latest true modes, latest /clock."""
+    """What the demo receives: vibration blocks (kept) and the latest true modes."""
 
     def __init__(self, node):
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
         self.lock = threading.Lock()
         self.blocks = []
         self.columns = None
         self.modes = None
-        self.clock_s = None
         self.bad = 0
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block, 1000)
         node.create_subscription(Float64MultiArray, 'gearbox/true_modes', self._on_modes, latched)
-        node.create_subscription(Clock, '/clock', self._on_clock, 100)
 
     def _on_block(self, msg):
         from condition_monitoring_sim.messages import LayoutError, msg_to_table
@@ -121,11 +118,6 @@ class _Stream:
         from condition_monitoring_sim.messages import msg_to_scalars
         with self.lock:
             self.modes = msg_to_scalars(msg)
-
-    def _on_clock(self, msg):
-        from condition_monitoring_sim.messages import time_to_seconds
-        with self.lock:
-            self.clock_s = time_to_seconds(msg.clock)
 
 
 def _wait(pred, timeout_s, what, proc):
@@ -180,7 +172,9 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
     ensure_ament_prefix_path()
     params = {'real_time_factor': 0.0, 'publish_clock': True, 'sample_rate_hz': float(sample_rate_hz),
               'block_size': block, 'seed': int(seed), 'pause_at_s': 0.0, 'noise_rel': 0.01}
-    cmd = [sys.executable, '-m', 'gearbox_sim.node', '--ros-args']
+    # a namespace of its own: another run that shares the DDS domain cannot mix in
+    ns = f'/cm_sim_demo_{os.getpid()}'
+    cmd = [sys.executable, '-m', 'gearbox_sim.node', '--ros-args', '-r', f'__ns:={ns}']
     for k, v in params.items():
         cmd += ['-p', f'{k}:={str(v).lower() if isinstance(v, bool) else v}']
     wall0 = time.monotonic()
@@ -190,7 +184,7 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
     log = []
     threading.Thread(target=lambda: log.extend(proc.stdout), daemon=True).start()
     executor = SingleThreadedExecutor(context=context)
-    node = rclpy.create_node('cm_sim_demo', context=context)
+    node = rclpy.create_node('cm_sim_demo', namespace=ns, context=context)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
@@ -212,7 +206,7 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
             values = {'pause_at_s': point}
             if i > 0 and checkpoints[i - 1] == switch_s:
                 values = {'mesh_stiffness_factor': CRACK_FACTOR, 'pause_at_s': point}
-            res = set_remote_parameters(node, 'gearbox_sim', values, atomic=True)
+            res = set_remote_parameters(node, f'{ns}/gearbox_sim', values, atomic=True)
             if not res[0][0]:
                 raise CliError(f'gearbox_sim refused {values}: {res[0][1]}')
             if epoch is None:

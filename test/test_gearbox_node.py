@@ -10,6 +10,7 @@ import signal
 import subprocess
 import threading
 import time
+import uuid
 
 import numpy as np
 import pytest
@@ -54,15 +55,24 @@ def model_hz(factor=1.0):
     return m.freq_hz[m.flexible]
 
 
-def subscribe_all(ros_node):
+def start_gearbox(node_process, **params):
+    """gearbox_sim in a namespace of its own, /clock remapped into it: other test sessions
+    that happen to share the DDS domain cannot mix their streams into ours."""
+    ns = f'/t{uuid.uuid4().hex[:12]}'
+    proc = node_process('gearbox_sim', params=params,
+                        ros_args=['-r', f'__ns:={ns}', '-r', f'/clock:={ns}/clock'])
+    return proc, ns
+
+
+def subscribe_all(ros_node, ns):
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     return {
-        'vib': Collector(ros_node, Float64MultiArray, 'gearbox/vibration'),
-        'js': Collector(ros_node, JointState, 'gearbox/joint_states'),
-        'modes': Collector(ros_node, Float64MultiArray, 'gearbox/true_modes', latched()),
-        'clock': Collector(ros_node, Clock, '/clock'),
+        'vib': Collector(ros_node, Float64MultiArray, f'{ns}/gearbox/vibration'),
+        'js': Collector(ros_node, JointState, f'{ns}/gearbox/joint_states'),
+        'modes': Collector(ros_node, Float64MultiArray, f'{ns}/gearbox/true_modes', latched()),
+        'clock': Collector(ros_node, Clock, f'{ns}/clock'),
     }
 
 
@@ -76,12 +86,11 @@ def test_help_lists_parameters_and_topics():
         assert word in res.stdout, word
 
 
-def test_stream_layout_timestamps_rate_and_clock(node_process, ros_node):
-    fs, block = 5000.0, 100
-    subs = subscribe_all(ros_node)
-    proc = node_process('gearbox_sim', params={'sample_rate_hz': fs, 'block_size': block,
-                                               'real_time_factor': 1.0, 'publish_clock': True,
-                                               'noise_rel': 0.01})
+@pytest.mark.parametrize('fs,block', [(5000.0, 100), (20000.0, 400)], ids=['5kHz', '20kHz'])
+def test_stream_layout_timestamps_rate_and_clock(node_process, ros_node, fs, block):
+    proc, ns = start_gearbox(node_process, sample_rate_hz=fs, block_size=block,
+                             real_time_factor=1.0, publish_clock=True, noise_rel=0.01)
+    subs = subscribe_all(ros_node, ns)
     assert wait_for(lambda: len(subs['vib']) > 0, 60), proc.output()
     # measure over a window of wall time once the stream runs, then give late
     # deliveries (reliable DDS retransmits after a lost packet) time to arrive
@@ -155,12 +164,13 @@ def test_stream_layout_timestamps_rate_and_clock(node_process, ros_node):
 
 
 def test_runtime_changes_and_refusals(node_process, ros_node):
-    subs = subscribe_all(ros_node)
-    proc = node_process('gearbox_sim', params={'real_time_factor': 1.0, 'block_size': 250})
+    proc, ns = start_gearbox(node_process, real_time_factor=1.0, block_size=250)
+    subs = subscribe_all(ros_node, ns)
+    target = f'{ns}/gearbox_sim'
     assert wait_for(lambda: len(subs['modes']) > 0 and len(subs['vib']) > 0, 60), proc.output()
 
     # Table 2: factor 0.8 -> 850.2 and 941.0 rad/s
-    res = set_remote_parameters(ros_node, 'gearbox_sim', {'mesh_stiffness_factor': 0.8})
+    res = set_remote_parameters(ros_node, target, {'mesh_stiffness_factor': 0.8})
     assert res == [(True, '')], res
 
     def cracked():
@@ -188,7 +198,7 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
            ({'crack_mesh': 'sun_planet_9'}, 'crack mesh'),          # no such mesh
            ({'n_planets': 4}, 'read-only')]
     for change, reason in bad:
-        res = set_remote_parameters(ros_node, 'gearbox_sim', change)
+        res = set_remote_parameters(ros_node, target, change)
         assert len(res) == 1 and not res[0][0], (change, res)
         assert reason in res[0][1], (change, res)
     assert proc.alive(), proc.output()
@@ -200,12 +210,12 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
     assert row['mode_3_hz'] * 2 * math.pi == pytest.approx(941.0, abs=0.1)
 
     # a set of changes is all or nothing: a valid factor with a bad inertia is refused whole
-    res = set_remote_parameters(ros_node, 'gearbox_sim',
+    res = set_remote_parameters(ros_node, target,
                                 {'mesh_stiffness_factor': 0.5, 'sun_inertia': 0.0},
                                 atomic=True)
     assert res == [(False, res[0][1])] and 'sun_inertia' in res[0][1], res
     # per-mesh weakening of one planet splits the planet pair (DESIGN §5)
-    res = set_remote_parameters(ros_node, 'gearbox_sim',
+    res = set_remote_parameters(ros_node, target,
                                 {'mesh_factors': [1.0, 1.0, 0.5, 1.0, 1.0, 1.0]})
     assert res == [(True, '')], res
     row = wait_for(lambda: (lambda r: r if r['mesh_factor_sun_planet_3'] == pytest.approx(0.4)
@@ -220,13 +230,26 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
     bad = np.flatnonzero(np.abs(d - 1 / 5000.0) > 1e-6)
     assert bad.size == 0, [(i, d[i], times[i] - times[0]) for i in bad]
 
+    # the sample rate changes at run time too: the next block comes at the new rate,
+    # time running on without a jump
+    n = len(subs['vib'])
+    res = set_remote_parameters(ros_node, target, {'sample_rate_hz': 10000.0})
+    assert res == [(True, '')], res
+    assert wait_for(lambda: len(subs['vib']) > n + 5, 20)
+    tables = [msg_to_table(m)[0] for _, m in subs['vib'].snapshot()[n - 1:]]
+    times = np.concatenate([t[:, 0] for t in tables])
+    d = np.diff(times)
+    assert np.all(np.isclose(d, 1e-4, rtol=0, atol=1e-6) | np.isclose(d, 2e-4, rtol=0, atol=1e-6))
+    assert np.allclose(np.diff(tables[-1][:, 0]), 1e-4, rtol=0, atol=1e-6)
+    assert tables[-1].shape == (250, 7)
+
 
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
 def test_clean_shutdown(node_process, ros_node, sig):
     from std_msgs.msg import Float64MultiArray
-    vib = Collector(ros_node, Float64MultiArray, 'gearbox/vibration')
-    proc = node_process('gearbox_sim', params={'real_time_factor': 0.0, 'block_size': 500,
-                                               'publish_clock': False})
+    proc, ns = start_gearbox(node_process, real_time_factor=0.0, block_size=500,
+                             publish_clock=False)
+    vib = Collector(ros_node, Float64MultiArray, f'{ns}/gearbox/vibration')
     assert wait_for(lambda: len(vib) > 5, 60), proc.output()
     code = proc.stop(sig, timeout_s=20)
     log = open(proc.log_path).read()  # stop() closed the log
