@@ -230,6 +230,27 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
     bad = np.flatnonzero(np.abs(d - 1 / 5000.0) > 1e-6)
     assert bad.size == 0, [(i, d[i], times[i] - times[0]) for i in bad]
 
+    # crack schedule at run time: a whole-mesh crack growing from 0.3 at 0.1 per sim
+    # second on sun_planet_1 (static factor 0.8 there); true_modes follows the growth
+    sim_now = row['time'] - (tables[0][0, 0])  # sim seconds since the first block we saw
+    res = set_remote_parameters(ros_node, target, {
+        'crack_mesh': 'sun_planet_1', 'crack_depth': 0.3, 'crack_localized': False,
+        'crack_growth_per_s': 0.1, 'crack_onset_s': 0.0}, atomic=True)
+    assert res == [(True, '')], res
+
+    def crack_factor():
+        r = msg_to_scalars(subs['modes'].snapshot()[-1][1])
+        return r['mesh_factor_sun_planet_1'] / 0.8
+    assert wait_for(lambda: crack_factor() < 0.7 - 0.1 * sim_now, 10), crack_factor()
+    f1 = crack_factor()
+    assert wait_for(lambda: crack_factor() < f1 - 0.05, 10), (f1, crack_factor())  # it grows
+    # backlash on: the nonlinear integrator takes over between two blocks, stream goes on
+    res = set_remote_parameters(ros_node, target, {'backlash_enabled': True, 'noise_rel': 0.02})
+    assert res == [(True, ''), (True, '')], res
+    n = len(subs['vib'])
+    assert wait_for(lambda: len(subs['vib']) > n + 5, 20)
+    assert np.all(np.isfinite(msg_to_table(subs['vib'].snapshot()[-1][1])[0]))
+
     # the sample rate changes at run time too: the next block comes at the new rate,
     # time running on without a jump
     n = len(subs['vib'])
