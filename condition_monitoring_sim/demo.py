@@ -170,7 +170,8 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
 
     local_dds_env()
     ensure_ament_prefix_path()
-    params = {'real_time_factor': 0.0, 'publish_clock': True, 'sample_rate_hz': float(sample_rate_hz),
+    params = {'real_time_factor': 0.0, 'publish_clock': True,
+              'sample_rate_hz': float(sample_rate_hz),
               'block_size': block, 'seed': int(seed), 'pause_at_s': 0.0, 'noise_rel': 0.01}
     # a namespace of its own: another run that shares the DDS domain cannot mix in
     ns = f'/cm_sim_demo_{os.getpid()}'
@@ -263,8 +264,10 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
         'gaps': gaps,
         'bad_messages': stream.bad,
         'channels': columns,
-        'healthy': {**modes_of(healthy), 'sun_peak_hz': spectral_peak_hz(sun[pre], sample_rate_hz)},
-        'cracked': {**modes_of(cracked), 'sun_peak_hz': spectral_peak_hz(sun[post], sample_rate_hz)},
+        'healthy': {**modes_of(healthy),
+                    'sun_peak_hz': spectral_peak_hz(sun[pre], sample_rate_hz)},
+        'cracked': {**modes_of(cracked),
+                    'sun_peak_hz': spectral_peak_hz(sun[post], sample_rate_hz)},
         'wall_seconds': wall,
         'stream_wall_seconds': stream_wall,
         'sim_per_wall': float(t[-1] / stream_wall) if stream_wall > 0 else float('inf'),
@@ -276,8 +279,8 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
 def format_summary(s):
     h, c = s['healthy'], s['cracked']
     lines = [
-        f"gearbox demo: {s['sim_seconds']:g} s simulated, crack (mesh stiffness x{s['crack_factor']})"
-        f" at {s['crack_at_s']:g} s",
+        f"gearbox demo: {s['sim_seconds']:g} s simulated, crack (mesh stiffness "
+        f"x{s['crack_factor']}) at {s['crack_at_s']:g} s",
         f"  samples received  {s['samples']} of {s['samples_expected']} "
         f"({len(s['channels']) - 1} channels at {s['sample_rate_hz']:g} Hz, gaps {s['gaps']})",
         f"  wall time         {s['wall_seconds']:.2f} s total, {s['stream_wall_seconds']:.2f} s "
@@ -285,10 +288,11 @@ def format_summary(s):
         '  true natural frequencies (Hz)      healthy    cracked   ratio',
     ]
     for i, (a, b) in enumerate(zip(h['freq_hz'], c['freq_hz']), 1):
-        lines.append(f'    mode {i}  ({h["omega0_rad_s"][i - 1]:7.1f} -> {c["omega0_rad_s"][i - 1]:7.1f}'
-                     f' rad/s)  {a:9.2f}  {b:9.2f}  {b / a:6.4f}')
-    lines.append(f"  sun-channel spectral peak (Hz)     {h['sun_peak_hz']:9.2f}  {c['sun_peak_hz']:9.2f}"
-                 f"  {c['sun_peak_hz'] / h['sun_peak_hz']:6.4f}")
+        w_h, w_c = h['omega0_rad_s'][i - 1], c['omega0_rad_s'][i - 1]
+        lines.append(f'    mode {i}  ({w_h:7.1f} -> {w_c:7.1f} rad/s)  {a:9.2f}  {b:9.2f}'
+                     f'  {b / a:6.4f}')
+    ph, pc = h['sun_peak_hz'], c['sun_peak_hz']
+    lines.append(f'  sun-channel spectral peak (Hz)     {ph:9.2f}  {pc:9.2f}  {pc / ph:6.4f}')
     lines.append(f"  expected ratio sqrt({s['crack_factor']}) = {math.sqrt(s['crack_factor']):.4f}")
     return '\n'.join(lines)
 

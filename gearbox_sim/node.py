@@ -58,12 +58,14 @@ MODEL = {
     'planet_radius_mm': (0.0, 1e4, False, 'planet pitch radius r_p (mm)'),
     'carrier_radius_mm': (0.0, 1e4, False, 'carrier radius r_k = r_c (mm)'),
     'pressure_angle_deg': (0.0, 89.0, False, 'pressure angle alpha (deg)'),
-    'mesh_stiffness': (0.0, 1e7, False, 'mesh stiffness k of every mesh (paper unit: 100 = "10^8")'),
+    'mesh_stiffness': (0.0, 1e7, False,
+                       'mesh stiffness k of every mesh (paper unit: 100 = "10^8")'),
     'sun_inertia': (0.0, 1e4, False, 'sun inertia J_s (kg*m^2)'),
     'planet_inertia': (0.0, 1e4, False, 'planet inertia J_p (kg*m^2)'),
     'carrier_inertia': (0.0, 1e4, False, 'carrier inertia J_c (kg*m^2)'),
     'planet_mass': (0.0, 1e4, False, 'planet mass m_p (kg), adds N*m_p*r_c^2 to the carrier'),
-    'damping_model': (None, None, False, "'modal' (gamma for every mode) or 'mesh' (literal eq 13)"),
+    'damping_model': (None, None, False,
+                      "'modal' (gamma for every mode) or 'mesh' (literal eq 13)"),
     'modal_damping_per_s': (0.0, 1e5, False, 'modal decay rate gamma (1/s)'),
     'mesh_damping': (0.0, 1e7, False, "mesh damping c_d of eq 13 (damping_model 'mesh')"),
     'sun_teeth': (1, 1000, False, 'sun teeth Z_s'),
@@ -193,7 +195,7 @@ class GearboxSimNode(Node):
 
     # -- parameters -----------------------------------------------------------
     def _apply_group(self, group, v):
-        """Push one group of parameter values into the simulator (ValueError: refused, unchanged)."""
+        """Push one group of values into the simulator (ValueError: refused, sim unchanged)."""
         sim = self._sim
         if group == 'model':
             sim.set_params(GearboxParams(**{name: v[name] for name in MODEL}))
