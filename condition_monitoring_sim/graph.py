@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 from condition_monitoring_sim.scenario import ScenarioError
 
+SIMULATORS = ('gearbox_sim', 'compactor_sim')   # nodes that take epoch_s and real_time_factor
+
 
 def local_dds_env(env=None):
     """DDS on this machine only, on a random domain unless one is set (DESIGN §3)."""
@@ -89,8 +91,9 @@ class RunLog:
 class Graph:
     """The scenario's node processes; logs under ``log_dir``."""
 
-    def __init__(self, scenario, log_dir, env=None, record_path=None):
+    def __init__(self, scenario, log_dir, env=None, record_path=None, epoch_s=0.0):
         self.scenario = scenario
+        self.epoch_s = epoch_s
         self.log_dir = log_dir
         self.env = local_dds_env(env)
         self.record_path = record_path
@@ -104,10 +107,13 @@ class Graph:
             is_source = spec.path == sc.time_source
             if (which == 'followers' and is_source) or (which == 'source' and not is_source):
                 continue
-            extra = {}
+            extra = {'epoch_s': self.epoch_s} if spec.executable in SIMULATORS else {}
             sim_time = bool(sc.time_source) and spec.path != sc.time_source
             if spec.path == sc.time_source:
-                extra = {'publish_clock': True, 'real_time_factor': sc.real_time_factor}
+                extra.update(publish_clock=True, real_time_factor=sc.real_time_factor)
+                if spec.executable == 'gearbox_sim' and sc.events:
+                    # hold the stream at the first event so it lands on its exact sim time
+                    extra['pause_at_s'] = sc.events[0].at_s
             if spec.executable == 'recorder' and self.record_path:
                 extra['output'] = self.record_path
             self._spawn(spec.path, node_command(spec, sim_time, extra))
@@ -144,7 +150,7 @@ class Graph:
 class Watcher:
     """An rclpy node in this process following /clock and the graph's outputs."""
 
-    def __init__(self, scenario, log):
+    def __init__(self, scenario, log, epoch_s):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import MultiThreadedExecutor
@@ -155,7 +161,7 @@ class Watcher:
         self.scenario = scenario
         self.log = log
         self.lock = threading.Lock()
-        self.clock0 = None
+        self.clock0 = epoch_s     # ROS time of sim time 0, given to every simulator
         self.clock_s = None
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx)
@@ -184,21 +190,14 @@ class Watcher:
     def _on_clock(self, msg):
         t = msg.clock.sec + msg.clock.nanosec * 1e-9
         with self.lock:
-            if self.clock0 is None:
-                self.clock0 = t
             self.clock_s = t
 
     def sim_time(self):
-        """Seconds since the first /clock (None before it); wall seconds without a time source."""
+        """Sim seconds of the time source (None before its first two /clock messages)."""
         with self.lock:
-            if self.clock0 is None:
+            if self.clock_s is None:
                 return None
             return self.clock_s - self.clock0
-
-    def _stamp_s(self, sec_since_epoch):
-        with self.lock:
-            c0 = self.clock0
-        return None if c0 is None else sec_since_epoch - c0
 
     # -- data ---------------------------------------------------------------
     def _on_table(self, store, ns, msg):
@@ -278,10 +277,14 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
     log = RunLog(bag=bag or '')
     env = local_dds_env(env)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
-    watcher = Watcher(scenario, log)
-    graph = Graph(scenario, os.path.join(run_dir, 'logs'), env=env, record_path=bag)
+    epoch_s = float(int(time.time()))  # one time base for every simulator of the run
+    watcher = Watcher(scenario, log, epoch_s)
+    graph = Graph(scenario, os.path.join(run_dir, 'logs'), env=env, record_path=bag,
+                  epoch_s=epoch_s)
     wall0 = time.monotonic()
     pending = list(scenario.events)
+    holds = bool(pending) and bool(scenario.time_source) and \
+        scenario.node(scenario.time_source).executable == 'gearbox_sim'
     try:
         # Followers first, so that the diagnostics and the recorder see the first block.
         graph.start('followers')
@@ -301,10 +304,15 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
         while True:
             t = watcher.sim_time() if scenario.time_source else time.monotonic() - wall0
             wall = time.monotonic() - wall0
-            while pending and t >= pending[0].at_s:
-                ev = pending.pop(0)
-                ok, reason = watcher.set_parameters(ev.node, ev.set)
-                log.events.append((watcher.sim_time() or t, ev, ok, reason))
+            if pending and t >= pending[0].at_s - 1e-9:
+                due = [e for e in pending if e.at_s <= pending[0].at_s + 1e-9]
+                pending = pending[len(due):]
+                for ev in due:
+                    ok, reason = watcher.set_parameters(ev.node, ev.set)
+                    log.events.append((ev.at_s if holds else t, ev, ok, reason))
+                if holds:  # release the held stream up to the next event
+                    watcher.set_parameters(scenario.time_source,
+                                           {'pause_at_s': pending[0].at_s if pending else -1.0})
             if t >= scenario.duration_s:
                 break
             dead = graph.dead()

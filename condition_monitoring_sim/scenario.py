@@ -161,3 +161,29 @@ def _number(v, where, lo=None):
     if lo is not None and v < lo:
         raise ScenarioError(f'{where} must be >= {lo}, got {v}')
     return float(v)
+
+
+def launch_plan(scenario, epoch_s=0.0):
+    """What ``launch/scenario.launch.py`` starts for a scenario, as plain data.
+
+    Returns ``(nodes, timed)``: ``nodes`` are dicts with package, executable,
+    name, namespace, parameters and remappings in launch_ros' terms (the same
+    parameters ``cm_sim run`` passes); ``timed`` are ``(wall_delay_s, node path,
+    {param: value})``: launch timers run on wall time, so an event at sim time t
+    fires after t / real_time_factor seconds (at real time when the factor is 0).
+    """
+    nodes = []
+    for spec in scenario.nodes:
+        params = dict(spec.params)
+        if spec.executable in ('gearbox_sim', 'compactor_sim'):
+            params['epoch_s'] = float(epoch_s)
+        if scenario.time_source and spec.path == scenario.time_source:
+            params.update(publish_clock=True, real_time_factor=scenario.real_time_factor)
+        elif scenario.time_source:
+            params['use_sim_time'] = True
+        nodes.append({'package': 'condition_monitoring_sim', 'executable': spec.executable,
+                      'name': spec.name, 'namespace': spec.namespace, 'parameters': params,
+                      'remappings': list(spec.remap.items())})
+    rtf = scenario.real_time_factor or 1.0
+    timed = [(e.at_s / rtf, e.node, dict(e.set)) for e in scenario.events]
+    return nodes, timed

@@ -77,10 +77,12 @@ def summarise(scenario, log):
         compactors.append({
             'namespace': ns,
             'degree_of_compaction': last.get('degree_of_compaction'),
-            'mean_density': last.get('mean_density'),
-            'energy_j': last.get('energy'),
-            'wall_ppv_max_mm_s': max((v.get('wall_ppv', 0.0) for _, v in series), default=None),
-            'settlement': last.get('settlement'),
+            'mean_density_kg_m3': last.get('mean_density_kg_m3'),
+            'energy_kj': last.get('energy_kj'),
+            'wall_ppv_max_mm_s': max((v.get('wall_ppv_mm_s', 0.0) for _, v in series),
+                                     default=None),
+            'settlement_mm': last.get('settlement_mm'),
+            'passes': last.get('passes'),
             'samples': len(series),
         })
     return {'scenario': scenario.name, 'sim_time_s': log.sim_time_s, 'wall_s': log.wall_s,
@@ -117,8 +119,9 @@ def format_summary(s):
         name = c['namespace'] or 'compactor'
         doc = c['degree_of_compaction']
         lines.append(f"{name}: degree of compaction {_fmt(None if doc is None else 100 * doc, '.1f')} %,"
-                     f" mean density {_fmt(c['mean_density'], '.0f')} kg/m^3,"
-                     f" energy {_fmt(None if c['energy_j'] is None else c['energy_j'] / 1e3, '.1f')} kJ,"
+                     f" mean density {_fmt(c['mean_density_kg_m3'], '.0f')} kg/m^3,"
+                     f" settlement {_fmt(c['settlement_mm'], '.1f')} mm,"
+                     f" passes {_fmt(c['passes'], '.0f')}, energy {_fmt(c['energy_kj'], '.1f')} kJ,"
                      f" max wall PPV {_fmt(c['wall_ppv_max_mm_s'])} mm/s")
     if s['bag']:
         lines.append('')

@@ -88,6 +88,9 @@ SETTINGS = {
                    'until it is raised; -1 = never, 0 = hold before the first block'),
     'publish_clock': (True, None, None, True, 'fixed', 'publish /clock after every block'),
     'seed': (0, 0, 2 ** 31 - 1, True, 'fixed', 'seed of torque fluctuation and sensor noise'),
+    'epoch_s': (0.0, 0.0, 1e10, True, 'fixed',
+                'ROS time (s since 1970) of sim time 0; 0 = wall time at start. Simulators '
+                'given the same epoch share one time base'),
     'mesh_stiffness_factor': (1.0, 0.0, 10.0, False, 'stiffness',
                               'uniform mesh-stiffness factor (paper Table 2: 0.8 = cracked)'),
     'mesh_factors': (None, None, None, False, 'mesh_factors',
@@ -181,7 +184,8 @@ class GearboxSimNode(Node):
         self._modes_pub = self.create_publisher(Float64MultiArray, 'gearbox/true_modes', latched)
         self._loop = PacedLoop(self, self._step, v['block_size'] / v['sample_rate_hz'],
                                real_time_factor=v['real_time_factor'],
-                               publish_clock=v['publish_clock'])
+                               publish_clock=v['publish_clock'],
+                               epoch_s=v['epoch_s'] or None)
         self._last_factors = None
         self._next_modes_check = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)

@@ -62,3 +62,25 @@ def test_cm_sim_run_list_names_the_library():
     assert r.returncode == 0
     for name in LIBRARY:
         assert name in r.stdout
+
+
+def test_launch_plan_mirrors_what_cm_sim_run_starts():
+    from condition_monitoring_sim.scenario import launch_plan
+    sc = load_scenario('uniform_crack')
+    nodes, timed = launch_plan(sc, epoch_s=1000.0)
+    by_exe = {n['executable']: n for n in nodes}
+    gb = by_exe['gearbox_sim']['parameters']
+    assert gb['publish_clock'] is True and gb['real_time_factor'] == sc.real_time_factor
+    assert gb['epoch_s'] == 1000.0 and gb['noise_rel'] == 0.05
+    assert by_exe['diagnostics']['parameters']['use_sim_time'] is True
+    assert timed == [(30 / sc.real_time_factor, 'gearbox_sim', {'mesh_stiffness_factor': 0.8})]
+
+
+def test_scenario_launch_file_is_valid_python_installed_with_the_package():
+    import ast
+    import os
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(here, 'launch', 'scenario.launch.py')) as f:
+        tree = ast.parse(f.read())
+    assert 'generate_launch_description' in {n.name for n in tree.body
+                                             if isinstance(n, ast.FunctionDef)}
