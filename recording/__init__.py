@@ -1,0 +1,9 @@
+"""Recording and replay in rosbag2's MCAP format without rosbag2 (DESIGN §8).
+
+Core (no node): :mod:`recording.bag` (BagWriter, SplitBagWriter, BagReader),
+:mod:`recording.typesupport` (schemas, type hashes), :mod:`recording.qos`.
+Nodes: ``recorder`` (:mod:`recording.recorder_node`), ``player``
+(:mod:`recording.player_node`). CLI: ``cm_sim bag info|export``.
+"""
+from recording.bag import (BagError, BagInfo, BagMessage, BagReader, BagWriter,  # noqa: F401
+                           NotABagError, Recovery, SplitBagWriter, TopicInfo)
