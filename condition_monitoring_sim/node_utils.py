@@ -142,8 +142,13 @@ def node_argparser(prog, doc):
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def run_node(node_class, prog, doc, argv=None, parser=None):
-    """main() body for every node: --help, rclpy init, spin until Ctrl-C or SIGTERM, clean exit."""
+def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=None):
+    """main() body for every node: --help, rclpy init, spin until Ctrl-C or SIGTERM, clean exit.
+
+    ``executor_factory()`` makes the executor (default: a 2-thread
+    MultiThreadedExecutor); high-rate subscribers pass SingleThreadedExecutor,
+    which rclpy dispatches several times faster.
+    """
     argv = sys.argv if argv is None else argv
     ensure_ament_prefix_path()
     from rclpy.utilities import remove_ros_args
@@ -153,7 +158,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
     node = None
     try:
         node = node_class(args) if _takes_args(node_class) else node_class()
-        executor = MultiThreadedExecutor(num_threads=2)
+        executor = (executor_factory or (lambda: MultiThreadedExecutor(num_threads=2)))()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
