@@ -1,0 +1,156 @@
+"""``cm_sim bag info BAG`` and ``cm_sim bag export BAG --topic T --csv OUT``."""
+import csv
+import sys
+import time
+
+from condition_monitoring_sim.cli import CliError
+from recording import typesupport
+from recording.bag import BagError, BagReader
+
+
+def register(subparsers):
+    bag = subparsers.add_parser('bag', help='inspect and export recorded bags (MCAP)',
+                                description='Inspect and export rosbag2-compatible MCAP bags.')
+    sub = bag.add_subparsers(dest='bag_command', metavar='BAG_COMMAND')
+    bag.set_defaults(func=lambda args: bag.print_help() or 2)
+
+    info = sub.add_parser('info', help='duration, start/end, size, topics with types and counts',
+                          description='Summary of a bag, like `ros2 bag info`.')
+    info.add_argument('bag', help='.mcap file or rosbag2 bag folder')
+    info.set_defaults(func=cmd_info)
+
+    export = sub.add_parser('export', help='write one topic to CSV',
+                            description='Write one topic to CSV. Labelled Float64MultiArray '
+                                        'tables (sample blocks) give one row per sample with the '
+                                        'channel names as header; any other type one row per '
+                                        'message, fields flattened (a.b, c[0]), after log_time_s.')
+    export.add_argument('bag', help='.mcap file or rosbag2 bag folder')
+    export.add_argument('--topic', required=True, help='topic to export, e.g. /gearbox/vibration')
+    export.add_argument('--csv', required=True, metavar='OUT', help='output CSV file ("-" = stdout)')
+    export.set_defaults(func=cmd_export)
+
+
+def _open(path):
+    try:
+        reader = BagReader(path)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    for rec in reader.recoveries:
+        print(f'cm_sim bag: warning: {rec}', file=sys.stderr)
+    return reader
+
+
+def _size_text(n):
+    for unit in ('B', 'KiB', 'MiB', 'GiB'):
+        if n < 1024 or unit == 'GiB':
+            return f'{n:.1f} {unit}' if unit != 'B' else f'{n} B'
+        n /= 1024.0
+
+
+def _stamp_text(ns):
+    sec, frac = divmod(int(ns), 10 ** 9)
+    return f'{time.strftime("%b %d %Y %H:%M:%S", time.localtime(sec))}.{frac:09d} ({sec}.{frac:09d})'
+
+
+def format_info(info):
+    """``ros2 bag info``-style text for a BagInfo."""
+    label = '{:<19}'.format
+    lines = [label('Files:') + ('\n' + label('')).join(info.files),
+             label('Bag size:') + _size_text(info.size_bytes),
+             label('Storage id:') + 'mcap',
+             label('Duration:') + f'{info.duration_s:.9f}s',
+             label('Start:') + (_stamp_text(info.start_ns) if info.message_count else '-'),
+             label('End:') + (_stamp_text(info.end_ns) if info.message_count else '-'),
+             label('Messages:') + str(info.message_count),
+             label('Compression:') + (f'{info.compression} (per chunk)' if info.compression
+                                      else 'none')]
+    topics = [f'Topic: {t.name} | Type: {t.type} | Count: {t.count} | '
+              f'Serialization Format: {t.serialization_format}' for t in info.topics]
+    lines.append(label('Topic information:') + ('\n' + label('')).join(topics or ['(none)']))
+    if info.recoveries:
+        lines.append(label('Unfinished:') + ('\n' + label('')).join(
+            f'{r.path}: {r.valid_bytes} of {r.file_bytes} bytes readable' for r in info.recoveries))
+    return '\n'.join(lines)
+
+
+def cmd_info(args):
+    with _open(args.bag) as reader:
+        print(format_info(reader.info()))
+    return 0
+
+
+def cmd_export(args):
+    with _open(args.bag) as reader:
+        topics = {t.name: t for t in reader.topics()}
+        if args.topic not in topics:
+            raise CliError(f'topic {args.topic} is not in {args.bag} '
+                           f'(topics: {", ".join(sorted(topics)) or "none"})')
+        try:
+            typesupport.message_class(topics[args.topic].type)
+        except typesupport.UnknownTypeError as exc:
+            raise CliError(str(exc)) from None
+        out = sys.stdout if args.csv == '-' else None
+        try:
+            if out is None:
+                out = open(args.csv, 'w', newline='')
+            rows = write_csv(reader.messages([args.topic]), out)
+        except OSError as exc:
+            raise CliError(f'cannot write {args.csv}: {exc.strerror or exc}') from None
+        except BagError as exc:
+            raise CliError(str(exc)) from None
+        finally:
+            if out is not None and out is not sys.stdout:
+                out.close()
+    if args.csv != '-':
+        print(f'wrote {rows} rows of {args.topic} to {args.csv}', file=sys.stderr)
+    return 0
+
+
+def write_csv(messages, out):
+    """Write BagMessages of one topic to ``out`` as CSV; return the number of rows.
+
+    Labelled tables (condition_monitoring_sim.messages layout) stream one row
+    per sample; any other message is flattened, one row per message.
+    """
+    from condition_monitoring_sim.messages import LayoutError, msg_to_table
+    writer = csv.writer(out)
+    messages = iter(messages)
+    first = next(messages, None)
+    if first is None:
+        return 0
+    msg = first.decode()
+    columns = None
+    if type(msg).__name__ == 'Float64MultiArray':
+        try:
+            table, columns = msg_to_table(msg)
+        except LayoutError:
+            columns = None
+    if columns is not None:
+        writer.writerow(columns)
+        rows = 0
+        for i, m in enumerate(_chain(first, messages)):
+            table, cols = msg_to_table(msg if i == 0 else m.decode())
+            if cols != columns:
+                raise BagError(f'message {i} has columns {cols}, the first had {columns}: '
+                               f'not one table')
+            writer.writerows(table.tolist())
+            rows += len(table)
+        return rows
+    records, header, seen = [], ['log_time_s'], {'log_time_s'}
+    for i, m in enumerate(_chain(first, messages)):
+        flat = typesupport.flatten(msg if i == 0 else m.decode())
+        for key, _ in flat:
+            if key not in seen:
+                seen.add(key)
+                header.append(key)
+        records.append((m.log_time_ns, dict(flat)))
+    writer.writerow(header)
+    for t_ns, values in records:
+        sec, frac = divmod(t_ns, 10 ** 9)  # exact: a float would round the nanoseconds
+        writer.writerow([f'{sec}.{frac:09d}'] + [values.get(k, '') for k in header[1:]])
+    return len(records)
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest

@@ -1,0 +1,211 @@
+"""player: replay a rosbag2-compatible MCAP bag (a .mcap file or a bag folder).
+
+Publishes every message with its recorded timing (log time) scaled by
+``rate``, the serialised bytes as recorded (no deserialisation), each topic
+with the QoS its publishers offered when it was recorded (rosbag2's rule:
+the recorded profile when all publishers agreed, else the default). With
+``clock_hz`` > 0 it publishes ``/clock`` with the bag's time, so nodes with
+``use_sim_time`` follow the bag (recorded ``/clock`` messages are then not
+replayed). Exits when done (unless ``loop``); a missing, empty or non-MCAP
+file is one error line and exit code 2. An unfinished file (recorder
+killed) is one warning line and the recovered part is played.
+
+Usage:
+  player BAG [--ros-args -p rate:=2.0 ...]
+
+Parameters:
+  bag             string    bag path (or the positional BAG argument)
+  rate            float     playback speed factor (1 = recorded timing)
+  start_offset_s  float     start this many seconds into the bag
+  loop            bool      play again from the start when done
+  topics          string[]  only these topics (unset = all)
+  remap           string[]  topic renames, each 'from=to' (or quoted 'from:=to');
+                            ROS remapping (--ros-args -r from:=to) works too
+  clock_hz        float     /clock publishing rate (Hz, 0 = off)
+  delay_s         float     wait before the first message so subscribers match (s)
+"""
+import sys
+import threading
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+
+from condition_monitoring_sim.messages import seconds_to_time
+from condition_monitoring_sim.node_utils import declare, node_argparser
+from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
+from recording import typesupport
+from recording.bag import BagError, BagReader
+from recording.qos import offer_for_recorded, yaml_to_profiles
+
+
+def _string_array(node, name, description):
+    return node.declare_parameter(name, Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+        type=ParameterType.PARAMETER_STRING_ARRAY, description=description)).value or []
+
+
+def parse_remaps(items):
+    """['/a:=/b', '/c=/d', ...] -> {'/a': '/b', '/c': '/d'}; ValueError for a malformed entry.
+
+    ('from=to' is accepted too: it needs no YAML quoting on the command line.)
+    """
+    out = {}
+    for item in items:
+        src, sep, dst = item.partition(':=') if ':=' in item else item.partition('=')
+        if not sep or not src.strip() or not dst.strip():
+            raise ValueError(f"remap entry {item!r} is not 'from:=to' or 'from=to'")
+        out[src.strip()] = dst.strip()
+    return out
+
+
+class Player(Node):
+
+    def __init__(self, args=None):
+        super().__init__('player')
+        path = declare(self, 'bag', '', 'bag path (.mcap file or bag folder)')
+        path = getattr(args, 'bag', None) or path
+        self.rate = declare(self, 'rate', 1.0, 'playback speed factor', 1e-3, 1e4)
+        self.start_offset_s = declare(self, 'start_offset_s', 0.0, 'start offset (s)', 0.0, 1e9)
+        self.loop = declare(self, 'loop', False, 'play again from the start when done')
+        wanted = _string_array(self, 'topics', 'only these topics (unset = all)')
+        remap_items = _string_array(self, 'remap', "topic renames, each 'from:=to'")
+        self.clock_hz = declare(self, 'clock_hz', 0.0, '/clock rate (Hz, 0 = off)', 0.0, 1e4)
+        self.delay_s = declare(self, 'delay_s', 1.0, 'wait before playing (s)', 0.0, 3600.0)
+        if not path:
+            raise BagError('no bag given (player BAG, or -p bag:=PATH)')
+        try:
+            remaps = parse_remaps(remap_items)
+        except ValueError as exc:
+            raise BagError(str(exc)) from None
+
+        self.reader = BagReader(path)  # BagError on a missing / empty / non-MCAP file
+        for rec in self.reader.recoveries:
+            print(f'player: warning: {rec}', file=sys.stderr, flush=True)
+        self.info = self.reader.info()
+        self._pubs = {}
+        topics = self.info.topics
+        if wanted:
+            names = {t.name for t in topics}
+            missing = [w for w in wanted if w not in names]
+            if missing:
+                self.get_logger().warning(f'topics not in the bag: {", ".join(missing)}')
+            topics = [t for t in topics if t.name in wanted]
+        self._clock_pub = None
+        if self.clock_hz > 0:
+            self._clock_pub = self.create_publisher(Clock, '/clock', 10)
+        for t in topics:
+            if self._clock_pub is not None and t.name == '/clock':
+                self.get_logger().info('recorded /clock not replayed: publishing the bag time')
+                continue
+            try:
+                cls = typesupport.message_class(t.type)
+            except typesupport.UnknownTypeError as exc:
+                self.get_logger().warning(f'not playing {t.name}: {exc}')
+                continue
+            try:
+                qos = offer_for_recorded(yaml_to_profiles(t.offered_qos_profiles))
+            except ValueError as exc:
+                self.get_logger().warning(f'{t.name}: recorded QoS unreadable ({exc}); default QoS')
+                qos = offer_for_recorded([])
+            self._pubs[t.name] = self.create_publisher(cls, remaps.get(t.name, t.name), qos)
+        self.done = Future()
+        self.exit_code = 0
+        self.published = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='player', daemon=True)
+        n = sum(t.count for t in topics if t.name in self._pubs)
+        print(f'player: playing {path}: {n} messages on {len(self._pubs)} topics, '
+              f'{self.info.duration_s:.2f} s at rate {self.rate:g}', flush=True)
+
+    def start(self):
+        self._thread.start()
+
+    def _publish_clock(self, bag_ns):
+        if self._clock_pub is not None:
+            self._clock_pub.publish(Clock(clock=seconds_to_time(bag_ns / 1e9)))
+
+    def _run(self):
+        try:
+            if self._stop.wait(self.delay_s):
+                return
+            while not self._stop.is_set():
+                self._play_once()
+                if not self.loop:
+                    break
+        except BagError as exc:
+            print(f'player: error: {exc}', file=sys.stderr, flush=True)
+            self.exit_code = 1
+        finally:
+            print(f'player: published {self.published} messages', flush=True)
+            self.done.set_result(True)
+            if self.executor is not None:
+                self.executor.wake()
+
+    def _play_once(self):
+        t0 = self.info.start_ns + int(self.start_offset_s * 1e9)
+        wall0 = time.monotonic()
+        clock_period = 1.0 / self.clock_hz if self.clock_hz > 0 else None
+        next_clock = wall0
+        self._publish_clock(t0)
+        for m in self.reader.messages(list(self._pubs)):
+            if m.log_time_ns < t0:
+                continue
+            due = wall0 + (m.log_time_ns - t0) / 1e9 / self.rate
+            while True:  # sleep until due, publishing /clock on its ticks meanwhile
+                now = time.monotonic()
+                if clock_period is not None and now >= next_clock:
+                    self._publish_clock(t0 + int((now - wall0) * self.rate * 1e9))
+                    next_clock += clock_period * max(1, int((now - next_clock) / clock_period) + 1)
+                if now >= due:
+                    break
+                wake = due if clock_period is None else min(due, next_clock)
+                if self._stop.wait(max(0.0, wake - now)):
+                    return
+            self._pubs[m.topic].publish(m.data)
+            self.published += 1
+        self._publish_clock(self.info.end_ns)
+
+    def close(self):
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(2.0)
+        self.reader.close()
+
+
+def main(argv=None):
+    argv = sys.argv if argv is None else argv
+    ensure_ament_prefix_path()
+    from rclpy.utilities import remove_ros_args
+    parser = node_argparser('player', __doc__)
+    parser.add_argument('bag', nargs='?', help='bag: .mcap file or rosbag2 bag folder')
+    args = parser.parse_args(remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = Player(args)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.start()
+        executor.spin_until_future_complete(node.done)
+        code = node.exit_code
+    except BagError as exc:
+        print(f'player: error: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""recorder: record ROS 2 topics into a rosbag2-compatible MCAP bag.
+
+Subscribes to the listed topics, or to every topic (polling the graph, so
+topics that appear later are picked up), with QoS matched to the publishers
+(reliable / transient-local only when every publisher offers it, as rosbag2
+does), and writes the serialised messages as they arrive (no deserialisation).
+log_time = receive time on the node's clock (sim time with use_sim_time),
+publish_time = the publisher's source timestamp.
+
+Data reaches the disk at least every ``flush_period_s`` (the open chunk is
+closed and flushed), so a SIGKILL loses at most about that much; SIGINT or
+SIGTERM finish the file (summary, indexes) and print a summary.
+
+Parameters:
+  topics          string[]  topics to record; unset = all topics
+  exclude         string[]  topics not recorded when recording all
+                            (default /rosout, /parameter_events)
+  output          string    bag path; '' = bags/cm_sim_YYYYmmdd_HHMMSS.mcap
+  split_size_mb   float     start a new file after this many MB (0 = off)
+  split_duration_s float    start a new file after this many s (0 = off);
+                            with splitting, output is a rosbag2 bag folder
+                            (metadata.yaml + <name>_<i>.mcap)
+  poll_period_s   float     graph polling period for new topics (s)
+  flush_period_s  float     maximum time data stays in memory (s)
+  compression     string    chunk compression: zstd, lz4 or none
+  chunk_size_kb   int       chunk size before it is closed early (kB)
+  queue_depth     int       subscription history depth (messages)
+
+Example:
+  recorder --ros-args -p topics:=[gearbox/vibration,/diagnostics] -p output:=run1.mcap
+"""
+import os
+import sys
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from condition_monitoring_sim.node_utils import declare, run_node
+from recording import typesupport
+from recording.bag import BagError, SplitBagWriter
+from recording.qos import request_for_offers
+
+DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
+
+
+def default_output(now=None):
+    """``bags/cm_sim_YYYYmmdd_HHMMSS.mcap`` relative to the working directory."""
+    stamp = time.strftime('%Y%m%d_%H%M%S', time.localtime(now))
+    return os.path.join('bags', f'cm_sim_{stamp}.mcap')
+
+
+def _qos_text(qos):
+    return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}'
+
+
+class Recorder(Node):
+
+    def __init__(self):
+        super().__init__('recorder')
+        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY,
+            description='topics to record; unset = all topics')).value
+        self._wanted = None if not topics else {self._resolve(t) for t in topics}
+        self._exclude = set(declare(self, 'exclude', list(DEFAULT_EXCLUDE),
+                                    'topics not recorded when recording all'))
+        output = declare(self, 'output', '', "bag path ('' = bags/cm_sim_<time>.mcap)")
+        split_mb = declare(self, 'split_size_mb', 0.0, 'split size (MB, 0 = off)', 0.0, 1e6)
+        split_s = declare(self, 'split_duration_s', 0.0, 'split duration (s, 0 = off)', 0.0, 1e7)
+        poll_s = declare(self, 'poll_period_s', 1.0, 'graph polling period (s)', 0.05, 60.0)
+        self._flush_s = declare(self, 'flush_period_s', 1.0,
+                                'longest time data stays in memory (s)', 0.05, 60.0)
+        compression = declare(self, 'compression', 'zstd', 'chunk compression: zstd, lz4, none')
+        chunk_kb = declare(self, 'chunk_size_kb', 1024, 'chunk size (kB)', 16, 1 << 20)
+        self._depth = declare(self, 'queue_depth', 1000, 'subscription depth', 1, 1 << 20)
+
+        self.writer = SplitBagWriter(output or default_output(),
+                                     split_size_bytes=int(split_mb * 1e6),
+                                     split_duration_ns=int(split_s * 1e9),
+                                     chunk_size=chunk_kb * 1024, compression=compression)
+        self.get_logger().info(f'recording to {self.writer.path}' + (
+            ' (split bag folder)' if self.writer.split else ''))
+        self._subs = {}
+        self._skipped = set()
+        self._started = time.monotonic()
+        self._last_flush = time.monotonic()
+        self._dirty = False
+        self._closed = False
+        self.create_timer(poll_s, self._discover)
+        self.create_timer(min(self._flush_s, 1.0) / 2, self._flush_if_due)
+        self._discover()
+
+    def _resolve(self, name):
+        from rclpy.expand_topic_name import expand_topic_name
+        return expand_topic_name(name, self.get_name(), self.get_namespace())
+
+    def _discover(self):
+        """Subscribe to new wanted topics that have publishers (their QoS decides ours)."""
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subs or name in self._skipped:
+                continue
+            if self._wanted is None:
+                if name in self._exclude:
+                    continue
+            elif name not in self._wanted:
+                continue
+            if len(types) != 1:
+                self.get_logger().warning(f'not recording {name}: several types {types}')
+                self._skipped.add(name)
+                continue
+            offered = [i.qos_profile for i in self.get_publishers_info_by_topic(name)]
+            if not offered:
+                continue  # subscribers only so far: wait for a publisher to match its QoS
+            try:
+                cls = typesupport.message_class(types[0])
+                self.writer.add_topic(name, types[0], offered)
+            except typesupport.UnknownTypeError as exc:
+                self.get_logger().warning(f'not recording {name}: {exc}')
+                self._skipped.add(name)
+                continue
+            qos = request_for_offers(offered, self._depth)
+            self._subs[name] = self.create_subscription(
+                cls, name, self._callback_for(name), qos, raw=True)
+            self.get_logger().info(f'recording {name} [{types[0]}] ({_qos_text(qos)}; '
+                                   f'{len(offered)} publisher(s))')
+
+    def _callback_for(self, topic):
+        writer, clock = self.writer, self.get_clock()
+
+        def on_message(data, info):
+            now_ns = clock.now().nanoseconds
+            writer.write(topic, data, now_ns, info.get('source_timestamp') or now_ns)
+            self._dirty = True
+            if time.monotonic() - self._last_flush >= self._flush_s:
+                self._flush()
+        return on_message
+
+    def _flush(self):
+        self.writer.flush()
+        self._last_flush = time.monotonic()
+        self._dirty = False
+
+    def _flush_if_due(self):
+        if self._dirty and time.monotonic() - self._last_flush >= self._flush_s * 0.5:
+            self._flush()
+
+    def close(self):
+        """Finish the bag (summary, indexes, metadata) and print what was recorded."""
+        if self._closed:
+            return
+        self._closed = True
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        try:
+            self.writer.close()
+        except (BagError, OSError) as exc:
+            print(f'recorder: error: could not finish {self.writer.path}: {exc}', file=sys.stderr)
+            return
+        elapsed = time.monotonic() - self._started
+        counts = self.writer.topic_counts()
+        size = _path_size(self.writer.path)
+        lines = [f'recorder: wrote {self.writer.message_count} messages on {len(counts)} topics, '
+                 f'{size / 1e6:.2f} MB, in {elapsed:.1f} s to {self.writer.path}']
+        lines += [f'  {name}: {n}' for name, n in sorted(counts.items())]
+        print('\n'.join(lines), flush=True)
+
+
+def _path_size(path):
+    if os.path.isdir(path):
+        return sum(os.path.getsize(os.path.join(path, n)) for n in os.listdir(path))
+    return os.path.getsize(path) if os.path.exists(path) else 0
+
+
+def main(argv=None):
+    # SingleThreadedExecutor: rclpy dispatches it several times faster than the
+    # multi-threaded one (measured here: ~2000 vs ~350 raw 4.8 kB messages/s).
+    return run_node(Recorder, 'recorder', __doc__, argv, executor_factory=SingleThreadedExecutor)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
