@@ -60,7 +60,8 @@ class NodeProcess:
                                      env={**os.environ, **(env or {})})
 
     def output(self):
-        self._log.flush()
+        if not self._log.closed:  # still readable after stop()
+            self._log.flush()
         with open(self.log_path) as f:
             return f.read()
 
