@@ -29,6 +29,7 @@ import threading
 import time
 
 import rclpy
+from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -36,7 +37,6 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.messages import seconds_to_time
 from condition_monitoring_sim.node_utils import declare, node_argparser
 from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
 from recording import typesupport
@@ -127,7 +127,8 @@ class Player(Node):
 
     def _publish_clock(self, bag_ns):
         if self._clock_pub is not None:
-            self._clock_pub.publish(Clock(clock=seconds_to_time(bag_ns / 1e9)))
+            sec, nsec = divmod(int(bag_ns), 10 ** 9)  # exact: no float seconds
+            self._clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
 
     def _run(self):
         try:

@@ -1,0 +1,158 @@
+"""The recorder node over real DDS: what it writes is what was published (read back
+with rosbags), QoS matched to publishers, clean finish on SIGTERM/SIGINT, and at
+most ~1 s lost on SIGKILL."""
+import re
+import signal
+import time
+import uuid
+
+import numpy as np
+import yaml
+from conftest import wait_for
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+from recording_support import plain
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from condition_monitoring_sim.messages import make_status, seconds_to_time, table_to_msg
+from recording.bag import BagReader
+
+COLUMNS = ['time', 'input_torque', 'sun', 'carrier']
+
+
+def _prefix():
+    return '/rec_' + uuid.uuid4().hex[:8]
+
+
+def _wait_recording(proc, topics, timeout_s=30.0):
+    def ready():
+        out = proc.output()
+        return all(re.search(rf'recording {re.escape(t)} \[', out) for t in topics)
+    assert wait_for(ready, timeout_s), proc.output()
+
+
+def _wait_matched(pubs, timeout_s=20.0):
+    assert wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs), timeout_s)
+
+
+def test_record_live_graph_read_with_rosbags(ros_node, node_process, tmp_path):
+    from rosbags.highlevel import AnyReader
+    p = _prefix()
+    out = tmp_path / 'live.mcap'
+    # A latched (transient-local) topic published before the recorder exists.
+    latched_pub = ros_node.create_publisher(
+        DiagnosticArray, f'{p}/latched',
+        QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    latched = DiagnosticArray(status=[make_status('latched', 'x', 'OK', 'before', {'k': 'v'})])
+    latched_pub.publish(latched)
+
+    rec = node_process('recorder', params={'output': str(out), 'poll_period_s': 0.2})
+    time.sleep(1.0)  # topics below appear after the recorder started
+    vib = ros_node.create_publisher(Float64MultiArray, f'{p}/vibration', 10)
+    joints = ros_node.create_publisher(JointState, f'{p}/joint_states', qos_profile_sensor_data)
+    diag = ros_node.create_publisher(DiagnosticArray, f'{p}/diagnostics', 10)
+    clock = ros_node.create_publisher(Clock, f'{p}/clock', 10)
+    topics = [f'{p}/{n}' for n in ('vibration', 'joint_states', 'diagnostics', 'clock', 'latched')]
+    _wait_recording(rec, topics)
+    _wait_matched([vib, joints, diag, clock, latched_pub])
+    time.sleep(0.5)
+
+    rng = np.random.default_rng(3)
+    sent = {t: [] for t in topics}
+    sent[f'{p}/latched'].append(latched)
+    for i in range(40):
+        m = table_to_msg(rng.standard_normal((50, len(COLUMNS))), COLUMNS)
+        vib.publish(m)
+        sent[f'{p}/vibration'].append(m)
+        if i % 4 == 0:
+            js = JointState(name=['sun', 'carrier'], position=[i * 0.1, 2.0],
+                            velocity=[1.0, -1.0], effort=[0.5, 0.25])
+            js.header.stamp = seconds_to_time(100.0 + i)
+            joints.publish(js)
+            sent[f'{p}/joint_states'].append(js)
+        if i % 10 == 0:
+            d = DiagnosticArray(status=[make_status('gb', 'gb1', 'WARN', f'n{i}', {'i': str(i)})])
+            diag.publish(d)
+            sent[f'{p}/diagnostics'].append(d)
+        c = Clock(clock=seconds_to_time(1000.0 + i * 0.01))
+        clock.publish(c)
+        sent[f'{p}/clock'].append(c)
+        time.sleep(0.01)
+    time.sleep(1.5)
+    assert rec.stop(signal.SIGTERM, timeout_s=20) == 0
+    log = rec.output()
+    assert 'recorder: wrote' in log and str(out) in log
+
+    reader = BagReader(out)
+    assert reader.recoveries == []  # summary written: a complete file
+    with AnyReader([out]) as bag:
+        conns = {c.topic: c for c in bag.connections if c.topic.startswith(p)}
+        assert {t: c.msgtype for t, c in conns.items()} == {
+            f'{p}/vibration': 'std_msgs/msg/Float64MultiArray',
+            f'{p}/joint_states': 'sensor_msgs/msg/JointState',
+            f'{p}/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+            f'{p}/clock': 'rosgraph_msgs/msg/Clock',
+            f'{p}/latched': 'diagnostic_msgs/msg/DiagnosticArray'}
+        got = {t: [] for t in topics}
+        stamps = []
+        for c, ts, raw in bag.messages(connections=list(conns.values())):
+            got[c.topic].append(bag.deserialize(raw, c.msgtype))
+            stamps.append(ts)
+    for t in topics:
+        assert len(got[t]) == len(sent[t]), t
+        assert [plain(m) for m in got[t]] == [plain(m) for m in sent[t]], t
+    assert stamps == sorted(stamps)
+    # QoS matched to the publishers and recorded as rosbag2 does
+    qos = {t.name: yaml.safe_load(t.offered_qos_profiles) for t in reader.topics()}
+    assert qos[f'{p}/joint_states'][0]['reliability'] == 'best_effort'
+    assert qos[f'{p}/latched'][0]['durability'] == 'transient_local'
+    assert qos[f'{p}/vibration'][0]['reliability'] == 'reliable'
+
+
+def _index(raw):
+    return int(np.frombuffer(raw[-8:], dtype='<f8')[0])
+
+
+def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_process, tmp_path):
+    p = _prefix()
+    topic, other = f'{p}/vibration', f'{p}/not_listed'
+    pub = ros_node.create_publisher(Float64MultiArray, topic, 100)
+    pub_other = ros_node.create_publisher(Float64MultiArray, other, 10)
+    for name, sig in (('killed', signal.SIGKILL), ('interrupted', signal.SIGINT)):
+        out = tmp_path / f'{name}.mcap'
+        rec = node_process('recorder', params={'output': str(out), 'topics': [topic],
+                                               'poll_period_s': 0.2})
+        _wait_recording(rec, [topic])
+        _wait_matched([pub])
+        time.sleep(0.5)
+        sent_at = []
+        t_end = time.monotonic() + 3.0
+        i = 0
+        while time.monotonic() < t_end:
+            pub.publish(table_to_msg(np.full((100, 2), float(i)), ['time', 'value']))
+            pub_other.publish(table_to_msg(np.zeros((1, 1)), ['x']))
+            sent_at.append(time.monotonic())
+            i += 1
+            time.sleep(0.01)
+        t_stop = time.monotonic()
+        if sig == signal.SIGKILL:
+            rec.proc.send_signal(signal.SIGKILL)
+            rec.proc.wait(10)
+        else:
+            time.sleep(1.0)
+            assert rec.stop(sig, timeout_s=20) == 0
+        reader = BagReader(out)
+        assert [t.name for t in reader.topics()] == [topic]  # only the listed topic
+        idx = [_index(m.data) for m in reader.messages()]
+        assert idx == list(range(len(idx)))  # a gap-free prefix, in order
+        if sig == signal.SIGKILL:
+            assert len(reader.recoveries) == 1 and 'unfinished' in str(reader.recoveries[0])
+            # everything published more than ~1 s (+ scheduling slack) before the kill is there
+            old_enough = sum(1 for t in sent_at if t < t_stop - 1.5)
+            assert len(idx) >= old_enough, (len(idx), old_enough, len(sent_at))
+            assert len(idx) > 0
+        else:
+            assert reader.recoveries == []
+            assert len(idx) == len(sent_at)
