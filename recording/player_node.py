@@ -23,6 +23,10 @@ Parameters:
                             ROS remapping (--ros-args -r from:=to) works too
   clock_hz        float     /clock publishing rate (Hz, 0 = off)
   delay_s         float     wait before the first message so subscribers match (s)
+  wait_subscribers_s float  first wait up to this long until every played topic has a
+                            subscriber (0 = don't; then delay_s still applies)
+  queue_depth     int       publisher history depth at least this (a reliable
+                            subscriber that falls behind catches up from it)
 """
 import sys
 import threading
@@ -76,6 +80,9 @@ class Player(Node):
         remap_items = _string_array(self, 'remap', "topic renames, each 'from:=to'")
         self.clock_hz = declare(self, 'clock_hz', 0.0, '/clock rate (Hz, 0 = off)', 0.0, 1e4)
         self.delay_s = declare(self, 'delay_s', 1.0, 'wait before playing (s)', 0.0, 3600.0)
+        self.wait_subscribers_s = declare(self, 'wait_subscribers_s', 0.0,
+                                          'wait for a subscriber on every topic (s)', 0.0, 3600.0)
+        depth = declare(self, 'queue_depth', 100, 'publisher depth at least', 1, 1 << 20)
         if not path:
             raise BagError('no bag given (player BAG, or -p bag:=PATH)')
         try:
@@ -112,6 +119,7 @@ class Player(Node):
             except ValueError as exc:
                 self.get_logger().warning(f'{t.name}: recorded QoS unreadable ({exc}); default QoS')
                 qos = offer_for_recorded([])
+            qos.depth = max(qos.depth, depth)  # depth does not affect QoS compatibility
             self._pubs[t.name] = self.create_publisher(cls, remaps.get(t.name, t.name), qos)
         self.done = Future()
         self.exit_code = 0
@@ -132,6 +140,11 @@ class Player(Node):
 
     def _run(self):
         try:
+            end = time.monotonic() + self.wait_subscribers_s
+            while time.monotonic() < end and not all(
+                    p.get_subscription_count() for p in self._pubs.values()):
+                if self._stop.wait(0.05):
+                    return
             if self._stop.wait(self.delay_s):
                 return
             while not self._stop.is_set():

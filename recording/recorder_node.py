@@ -76,10 +76,13 @@ class Recorder(Node):
         chunk_kb = declare(self, 'chunk_size_kb', 1024, 'chunk size (kB)', 16, 1 << 20)
         self._depth = declare(self, 'queue_depth', 1000, 'subscription depth', 1, 1 << 20)
 
-        self.writer = SplitBagWriter(output or default_output(),
-                                     split_size_bytes=int(split_mb * 1e6),
-                                     split_duration_ns=int(split_s * 1e9),
-                                     chunk_size=chunk_kb * 1024, compression=compression)
+        try:
+            self.writer = SplitBagWriter(output or default_output(),
+                                         split_size_bytes=int(split_mb * 1e6),
+                                         split_duration_ns=int(split_s * 1e9),
+                                         chunk_size=chunk_kb * 1024, compression=compression)
+        except BagError as exc:
+            raise SystemExit(f'recorder: error: {exc}') from None
         self.get_logger().info(f'recording to {self.writer.path}' + (
             ' (split bag folder)' if self.writer.split else ''))
         self._subs = {}

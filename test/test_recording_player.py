@@ -22,6 +22,8 @@ from recording.bag import BagWriter
 T0_NS = 1_750_000_000 * 10 ** 9
 # Irregular spacing (s) so that timing is really reproduced, not just the mean rate.
 GAPS_S = [0.05, 0.02, 0.08, 0.05, 0.03, 0.07] * 6
+# Start playing once the test's subscribers are matched (a loaded machine discovers slowly).
+MATCHED = ('wait_subscribers_s:=30.0', 'delay_s:=0.5')
 
 
 def _make_bag(path, vib_topic, joint_topic):
@@ -66,7 +68,7 @@ def test_replay_contents_order_timing(ros_node, tmp_path, rate):
     sent = _make_bag(tmp_path / 'timed.mcap', vib, f'{p}/recorded_joints')
     # remapping: the joints are played on a new name
     col = Collector(ros_node, [(vib, Float64MultiArray), (joints, JointState)])
-    res = _play(tmp_path / 'timed.mcap', f'rate:={rate}', 'delay_s:=2.0',
+    res = _play(tmp_path / 'timed.mcap', f'rate:={rate}', *MATCHED,
                 f'remap:=[{p}/recorded_joints={joints}]')
     assert res.returncode == 0, res.stderr
     want_vib = [m for t, m, _ in sent if t == vib]
@@ -134,7 +136,7 @@ def test_bag_from_mcap_ros2_writer_plays(ros_node, tmp_path):
         w.finish()
     got = []
     ros_node.create_subscription(String, topic, lambda m: got.append(m.data), 10)
-    res = _play(path, 'delay_s:=2.0')
+    res = _play(path, *MATCHED)
     assert res.returncode == 0, res.stderr
     assert wait_for(lambda: len(got) >= 20, 10.0)
     assert got == [f'hello {i}' for i in range(20)]
@@ -166,3 +168,25 @@ def test_bad_files_give_one_clear_line(tmp_path, capsys):
             assert code == 2 and err[0].startswith('cm_sim bag: error:')
             assert res.returncode == 2 and lines[0].startswith('player: error:')
             assert ('empty' if name == 'empty' else 'not an MCAP file') in lines[0]
+
+
+def test_loop_and_start_offset(ros_node, tmp_path):
+    p = '/loop_' + uuid.uuid4().hex[:8]
+    vib = f'{p}/vibration'
+    sent = _make_bag(tmp_path / 'loop.mcap', vib, f'{p}/joints')
+    start_ns = min(t for _, _, t in sent)
+    # from 1 s into the bag: only the blocks logged at or after start + 1 s
+    want = [int(m.data[0]) for t, m, ts in sent if t == vib and ts >= start_ns + 10 ** 9]
+    got = []
+    ros_node.create_subscription(Float64MultiArray, vib, lambda m: got.append(int(m.data[0])), 100)
+    proc = subprocess.Popen([executable('player'), str(tmp_path / 'loop.mcap'), '--ros-args',
+                             '-p', 'loop:=true', '-p', 'start_offset_s:=1.0', '-p', 'rate:=4.0',
+                             '-p', f'topics:=[{vib}]', '-p', MATCHED[0], '-p', MATCHED[1]],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(lambda: len(got) >= 3 * len(want), 30.0), got
+    finally:
+        proc.send_signal(2)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert got[:3 * len(want)] == want * 3  # the offset part, again and again, in order
