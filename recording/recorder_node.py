@@ -4,8 +4,9 @@ Subscribes to the listed topics, or to every topic (polling the graph, so
 topics that appear later are picked up), with QoS matched to the publishers
 (reliable / transient-local only when every publisher offers it, as rosbag2
 does), and writes the serialised messages as they arrive (no deserialisation).
-log_time = receive time on the node's clock (sim time with use_sim_time),
-publish_time = the publisher's source timestamp.
+log_time = receive time on the node's clock (sim time with use_sim_time;
+messages that arrive before the first /clock get the time of the first
+/clock), publish_time = the publisher's source timestamp.
 
 Data reaches the disk at least every ``flush_period_s`` (the open chunk is
 closed and flushed), so a SIGKILL loses at most about that much; SIGINT or
@@ -34,6 +35,7 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,6 +46,7 @@ from recording.bag import BagError, SplitBagWriter
 from recording.qos import request_for_offers
 
 DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
+MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
 
 
 def default_output(now=None):
@@ -86,13 +89,16 @@ class Recorder(Node):
         self.get_logger().info(f'recording to {self.writer.path}' + (
             ' (split bag folder)' if self.writer.split else ''))
         self._subs = {}
+        self._pending = []  # arrived before the first /clock (use_sim_time)
         self._skipped = set()
         self._started = time.monotonic()
         self._last_flush = time.monotonic()
         self._dirty = False
         self._closed = False
-        self.create_timer(poll_s, self._discover)
-        self.create_timer(min(self._flush_s, 1.0) / 2, self._flush_if_due)
+        # Wall-clock timers: with use_sim_time a paused simulation must not stop discovery.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(poll_s, self._discover, clock=steady)
+        self.create_timer(min(self._flush_s, 1.0) / 2, self._flush_if_due, clock=steady)
         self._discover()
 
     def _resolve(self, name):
@@ -134,6 +140,14 @@ class Recorder(Node):
 
         def on_message(data, info):
             now_ns = clock.now().nanoseconds
+            if now_ns == 0:  # use_sim_time and no /clock yet: hold until time is known
+                if len(self._pending) < MAX_PENDING:
+                    self._pending.append((topic, data, info.get('source_timestamp') or 0))
+                return
+            if self._pending:
+                for t, d, sent in self._pending:
+                    writer.write(t, d, now_ns, sent or now_ns)
+                self._pending.clear()
             writer.write(topic, data, now_ns, info.get('source_timestamp') or now_ns)
             self._dirty = True
             if time.monotonic() - self._last_flush >= self._flush_s:
@@ -157,6 +171,8 @@ class Recorder(Node):
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         try:
+            for t, d, sent in self._pending:  # /clock never came: the send time is all we have
+                self.writer.write(t, d, sent or time.time_ns(), sent or None)
             self.writer.close()
         except (BagError, OSError) as exc:
             print(f'recorder: error: could not finish {self.writer.path}: {exc}', file=sys.stderr)
