@@ -156,3 +156,44 @@ def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_pr
         else:
             assert reader.recoveries == []
             assert len(idx) == len(sent_at)
+
+
+def test_use_sim_time_log_times_follow_clock(ros_node, node_process, tmp_path):
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    p = _prefix()
+    out = tmp_path / 'sim.mcap'
+    clock_pub = ros_node.create_publisher(ClockMsg, '/clock', 10)
+    rec = node_process('recorder', params={'output': str(out), 'topics': [f'{p}/data'],
+                                           'use_sim_time': True, 'poll_period_s': 0.2})
+    time.sleep(1.0)  # no /clock yet: discovery must still run (wall-clock timers)
+    pub = ros_node.create_publisher(Float64MultiArray, f'{p}/data', 10)
+    _wait_recording(rec, [f'{p}/data'])
+    _wait_matched([pub])
+    time.sleep(0.5)
+    pub.publish(table_to_msg(np.zeros((1, 1)), ['before_clock']))  # held until /clock
+    time.sleep(0.3)
+    wait_for(lambda: clock_pub.get_subscription_count() >= 1, 10.0)
+    for i in range(1, 11):
+        clock_pub.publish(ClockMsg(clock=seconds_to_time(5000.0 + i)))
+        time.sleep(0.05)
+        pub.publish(table_to_msg(np.full((1, 1), float(i)), ['x']))
+        time.sleep(0.05)
+    time.sleep(1.5)
+    assert rec.stop(signal.SIGINT, timeout_s=20) == 0
+    msgs = list(BagReader(out).messages())
+    assert len(msgs) == 11
+    stamps = [m.log_time_ns / 1e9 for m in msgs]
+    assert all(5001.0 <= s <= 5010.0 for s in stamps), stamps  # sim time, not wall time
+    assert stamps == sorted(stamps)
+    assert abs(stamps[1] - 5001.0) < 1e-6  # the block after /clock 5001 is stamped 5001
+
+
+def test_make_sample_records_real_gearbox(tmp_path):
+    from recording.make_sample import make_sample
+    out = tmp_path / 'sample.mcap'
+    # short: 1 s healthy, 1 s cracked; make_sample checks blocks, gaps and the crack itself
+    info, log = make_sample(str(out), duration_s=2.0, crack_at_s=1.0)
+    assert info.message_count > 0 and 'recorder: wrote' in log
+    counts = {t.name: t.count for t in info.topics}
+    assert counts['/gearbox/vibration'] == 100
+    assert abs(info.duration_s - 2.0) < 0.1
