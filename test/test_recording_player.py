@@ -78,13 +78,17 @@ def test_replay_contents_order_timing(ros_node, tmp_path, rate):
     assert [plain(m) for _, m in col.got[vib]] == [plain(m) for m in want_vib]  # content + order
     assert [plain(m) for _, m in col.got[joints]] == [plain(m) for m in want_js]
     rx = np.array([t for t, _ in col.got[vib]])
-    rec = np.array([t for tp, _, t in sent if tp == vib]) / 1e9
-    want_gaps, got_gaps = np.diff(rec) / rate, np.diff(rx)
-    span_err = abs((rx[-1] - rx[0]) - (rec[-1] - rec[0]) / rate)
-    assert span_err < 0.05 + 0.05 * (rec[-1] - rec[0]) / rate, span_err
-    if rate == 1.0:  # each gap reproduced (median error over 35 gaps, robust to a stall)
-        assert np.median(np.abs(got_gaps - want_gaps)) < 0.01
-        assert np.mean(np.abs(got_gaps - want_gaps) < 0.02) >= 0.8
+    rec = (np.array([t for tp, _, t in sent if tp == vib]) - T0_NS) / 1e9
+    # Each message due at (its log time - first) / rate after the first one's arrival.
+    # Robust to the odd sample a loaded machine repairs late (DDS heartbeat): most
+    # messages must be on schedule, and the schedule's slope must be 1 / rate.
+    expected = (rec - rec[0]) / rate
+    offset = np.median(rx - expected)
+    tol_s = 0.02 if rate == 1.0 else 0.01
+    on_time = np.abs(rx - offset - expected) < tol_s
+    assert np.mean(on_time) >= 0.8, np.round(rx - offset - expected, 4)
+    slope = np.polyfit(expected[on_time], rx[on_time], 1)[0]
+    assert abs(slope - 1.0) < 0.1, slope
 
 
 def test_clock_drives_use_sim_time_node(rclpy_context, tmp_path):

@@ -50,14 +50,17 @@ def test_record_live_graph_read_with_rosbags(ros_node, node_process, tmp_path):
 
     rec = node_process('recorder', params={'output': str(out), 'poll_period_s': 0.2})
     time.sleep(1.0)  # topics below appear after the recorder started
-    vib = ros_node.create_publisher(Float64MultiArray, f'{p}/vibration', 10)
+    # Reliable topics keep their history (transient local, depth 100): a loaded machine may
+    # finish matching on the recorder's side after our side, and then nothing is lost.
+    kept = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    vib = ros_node.create_publisher(Float64MultiArray, f'{p}/vibration', kept)
     joints = ros_node.create_publisher(JointState, f'{p}/joint_states', qos_profile_sensor_data)
-    diag = ros_node.create_publisher(DiagnosticArray, f'{p}/diagnostics', 10)
-    clock = ros_node.create_publisher(Clock, f'{p}/clock', 10)
+    diag = ros_node.create_publisher(DiagnosticArray, f'{p}/diagnostics', kept)
+    clock = ros_node.create_publisher(Clock, f'{p}/clock', kept)
     topics = [f'{p}/{n}' for n in ('vibration', 'joint_states', 'diagnostics', 'clock', 'latched')]
     _wait_recording(rec, topics)
     _wait_matched([vib, joints, diag, clock, latched_pub])
-    time.sleep(0.5)
+    time.sleep(1.5)  # best-effort joint_states has no history to catch up from
 
     rng = np.random.default_rng(3)
     sent = {t: [] for t in topics}
@@ -117,16 +120,26 @@ def _index(raw):
 
 def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_process, tmp_path):
     p = _prefix()
-    topic, other = f'{p}/vibration', f'{p}/not_listed'
-    pub = ros_node.create_publisher(Float64MultiArray, topic, 100)
+    other = f'{p}/not_listed'
     pub_other = ros_node.create_publisher(Float64MultiArray, other, 10)
     for name, sig in (('killed', signal.SIGKILL), ('interrupted', signal.SIGINT)):
+        # a topic per run: a killed recorder's subscription lingers in the graph for a while
+        topic = f'{p}/{name}'
+        pub = ros_node.create_publisher(Float64MultiArray, topic, 100)
         out = tmp_path / f'{name}.mcap'
         rec = node_process('recorder', params={'output': str(out), 'topics': [topic],
                                                'poll_period_s': 0.2})
         _wait_recording(rec, [topic])
         _wait_matched([pub])
-        time.sleep(0.5)
+        # warm up until the recorder demonstrably receives (its first flush grows the file):
+        # a subscription can be matched on our side before its side delivers
+        size0 = out.stat().st_size
+
+        def warm():
+            pub.publish(table_to_msg(np.full((1, 2), -1.0), ['time', 'value']))
+            time.sleep(0.02)
+            return out.stat().st_size > size0
+        assert wait_for(warm, 30.0, interval_s=0.0)
         sent_at = []
         t_end = time.monotonic() + 3.0
         i = 0
@@ -145,7 +158,7 @@ def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_pr
             assert rec.stop(sig, timeout_s=20) == 0
         reader = BagReader(out)
         assert [t.name for t in reader.topics()] == [topic]  # only the listed topic
-        idx = [_index(m.data) for m in reader.messages()]
+        idx = [i for i in (_index(m.data) for m in reader.messages()) if i >= 0]
         assert idx == list(range(len(idx)))  # a gap-free prefix, in order
         if sig == signal.SIGKILL:
             assert len(reader.recoveries) == 1 and 'unfinished' in str(reader.recoveries[0])
