@@ -43,7 +43,8 @@ def _make_bag(path, vib_topic, joint_topic):
 
 
 class Collector:
-    """Subscriptions that keep (receive monotonic time, message) per topic."""
+    """Subscriptions that keep (receive time s, message) per topic. The time is the
+    middleware's receive stamp, so the test's own executor lag does not count."""
 
     def __init__(self, node, topics_types):
         self.got = {t: [] for t, _ in topics_types}
@@ -51,7 +52,9 @@ class Collector:
                       for t, cls in topics_types]
 
     def _cb(self, topic):
-        return lambda msg: self.got[topic].append((time.monotonic(), msg))
+        def on_msg(msg, info):
+            self.got[topic].append((info['received_timestamp'] / 1e9, msg))
+        return on_msg
 
 
 def _play(bag, *ros_params, timeout_s=60):
