@@ -25,6 +25,8 @@ Parameters:
   delay_s         float     wait before the first message so subscribers match (s)
   wait_subscribers_s float  first wait up to this long until every played topic has a
                             subscriber (0 = don't; then delay_s still applies)
+  ack_timeout_s   float     at the end, wait up to this long until reliable
+                            subscribers acknowledged everything (0 = don't)
   queue_depth     int       publisher history depth at least this (a reliable
                             subscriber that falls behind catches up from it)
 """
@@ -35,6 +37,7 @@ import time
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -83,6 +86,8 @@ class Player(Node):
         self.wait_subscribers_s = declare(self, 'wait_subscribers_s', 0.0,
                                           'wait for a subscriber on every topic (s)', 0.0, 3600.0)
         depth = declare(self, 'queue_depth', 100, 'publisher depth at least', 1, 1 << 20)
+        self.ack_timeout_s = declare(self, 'ack_timeout_s', 3.0,
+                                     'wait for acknowledgements at the end (s)', 0.0, 3600.0)
         if not path:
             raise BagError('no bag given (player BAG, or -p bag:=PATH)')
         try:
@@ -151,6 +156,14 @@ class Player(Node):
                 self._play_once()
                 if not self.loop:
                     break
+            # Samples still being repaired would be lost if we exited now (rosbag2 has
+            # --wait-for-all-acked for the same reason).
+            end = time.monotonic() + self.ack_timeout_s
+            for pub in self._pubs.values():
+                left = end - time.monotonic()
+                if left <= 0 or self._stop.is_set():
+                    break
+                pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
         except BagError as exc:
             print(f'player: error: {exc}', file=sys.stderr, flush=True)
             self.exit_code = 1

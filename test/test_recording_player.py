@@ -26,11 +26,12 @@ GAPS_S = [0.05, 0.02, 0.08, 0.05, 0.03, 0.07] * 6
 MATCHED = ('wait_subscribers_s:=30.0', 'delay_s:=0.5')
 
 
-def _make_bag(path, vib_topic, joint_topic):
+def _make_bag(path, vib_topic, joint_topic, stretch=1):
+    """Blocks at GAPS_S x ``stretch`` intervals, joint states on every third."""
     w = BagWriter(str(path))
     sent, t = [], T0_NS
     for i, gap in enumerate(GAPS_S):
-        t += int(gap * 1e9)
+        t += int(gap * 1e9) * stretch
         m = table_to_msg(np.full((10, 2), float(i)), ['time', 'value'])
         w.write_message(vib_topic, m, t)
         sent.append((vib_topic, m, t))
@@ -68,7 +69,8 @@ def _play(bag, *ros_params, timeout_s=60):
 def test_replay_contents_order_timing(ros_node, tmp_path, rate):
     p = '/play_' + uuid.uuid4().hex[:8]
     vib, joints = f'{p}/vibration', f'{p}/joint_states'
-    sent = _make_bag(tmp_path / 'timed.mcap', vib, f'{p}/recorded_joints')
+    # the bag is `rate` times longer, so the wall-clock spacing is the same at both rates
+    sent = _make_bag(tmp_path / 'timed.mcap', vib, f'{p}/recorded_joints', stretch=int(rate))
     # remapping: the joints are played on a new name
     col = Collector(ros_node, [(vib, Float64MultiArray), (joints, JointState)])
     res = _play(tmp_path / 'timed.mcap', f'rate:={rate}', *MATCHED,
@@ -87,8 +89,7 @@ def test_replay_contents_order_timing(ros_node, tmp_path, rate):
     # messages must be on schedule, and the schedule's slope must be 1 / rate.
     expected = (rec - rec[0]) / rate
     offset = np.median(rx - expected)
-    tol_s = 0.02 if rate == 1.0 else 0.01
-    on_time = np.abs(rx - offset - expected) < tol_s
+    on_time = np.abs(rx - offset - expected) < 0.02
     assert np.mean(on_time) >= 0.8, np.round(rx - offset - expected, 4)
     slope = np.polyfit(expected[on_time], rx[on_time], 1)[0]
     assert abs(slope - 1.0) < 0.1, slope
