@@ -213,3 +213,38 @@ def test_unknown_type_and_bad_compression_are_clear_errors(tmp_path):
     w.close()
     with pytest.raises(BagError, match='unknown compression'):
         BagWriter(str(tmp_path / 'y.mcap'), compression='bz2')
+
+
+def test_cli_info_and_csv_export(tmp_path, capsys):
+    import csv
+    from condition_monitoring_sim.cli import main as cm_sim
+    msgs = sample_messages(12)
+    path = tmp_path / 'cli.mcap'
+    write_bag(path, msgs)
+    assert cm_sim(['bag', 'info', str(path)]) == 0
+    out = capsys.readouterr().out
+    assert 'Messages:          %d' % len(msgs) in out
+    assert 'Topic: /gearbox/joint_states | Type: sensor_msgs/msg/JointState | Count: 4 | ' \
+           'Serialization Format: cdr' in out
+    assert 'Duration:          0.110003000s' in out
+
+    table_csv = tmp_path / 'vib.csv'
+    assert cm_sim(['bag', 'export', str(path), '--topic', '/gearbox/vibration',
+                   '--csv', str(table_csv)]) == 0
+    rows = list(csv.reader(table_csv.open()))
+    assert rows[0] == COLUMNS  # one row per sample, channel names as header
+    want = np.vstack([np.asarray(m.data).reshape(20, -1) for t, m, _ in msgs
+                      if t == '/gearbox/vibration'])
+    np.testing.assert_array_equal(np.array(rows[1:], dtype=float), want)
+
+    js_csv = tmp_path / 'js.csv'
+    assert cm_sim(['bag', 'export', str(path), '--topic', '/gearbox/joint_states',
+                   '--csv', str(js_csv)]) == 0
+    rows = list(csv.DictReader(js_csv.open()))
+    joints = [(m, ts) for t, m, ts in msgs if t == '/gearbox/joint_states']
+    assert len(rows) == len(joints)
+    assert rows[1]['name[1]'] == 'carrier' and float(rows[1]['position[0]']) == 3.0
+    assert rows[1]['log_time_s'] == f'{joints[1][1] // 10**9}.{joints[1][1] % 10**9:09d}'
+    capsys.readouterr()
+    assert cm_sim(['bag', 'export', str(path), '--topic', '/nope', '--csv', str(js_csv)]) == 2
+    assert 'topic /nope is not in' in capsys.readouterr().err

@@ -201,8 +201,10 @@ def test_use_sim_time_log_times_follow_clock(ros_node, node_process, tmp_path):
     assert abs(stamps[1] - 5001.0) < 1e-6  # the block after /clock 5001 is stamped 5001
 
 
-def test_make_sample_records_real_gearbox(tmp_path):
-    from recording.make_sample import make_sample
+def test_make_sample_records_real_gearbox(tmp_path, monkeypatch):
+    from recording.make_sample import make_sample, quiet_domain
+    # it records the global /clock: keep other test sessions on this machine out of it
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(quiet_domain()))
     out = tmp_path / 'sample.mcap'
     # short: 1 s healthy, 1 s cracked; make_sample checks blocks, gaps and the crack itself
     info, log = make_sample(str(out), duration_s=2.0, crack_at_s=1.0)
