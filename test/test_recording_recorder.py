@@ -127,18 +127,21 @@ def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_pr
         topic = f'{p}/{name}'
         pub = ros_node.create_publisher(Float64MultiArray, topic, 100)
         out = tmp_path / f'{name}.mcap'
+        split = {'split_size_mb': 0.1} if sig == signal.SIGINT else {}  # -> a bag folder
         rec = node_process('recorder', params={'output': str(out), 'topics': [topic],
-                                               'poll_period_s': 0.2})
+                                               'poll_period_s': 0.2, **split})
+        first_file = out.parent / name / f'{name}_0.mcap' if split else out
         _wait_recording(rec, [topic])
         _wait_matched([pub])
         # warm up until the recorder demonstrably receives (its first flush grows the file):
         # a subscription can be matched on our side before its side delivers
-        size0 = out.stat().st_size
+        assert wait_for(first_file.exists, 10.0)
+        size0 = first_file.stat().st_size
 
         def warm():
             pub.publish(table_to_msg(np.full((1, 2), -1.0), ['time', 'value']))
             time.sleep(0.02)
-            return out.stat().st_size > size0
+            return first_file.stat().st_size > size0
         assert wait_for(warm, 30.0, interval_s=0.0)
         sent_at = []
         t_end = time.monotonic() + 3.0
@@ -156,7 +159,7 @@ def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_pr
         else:
             time.sleep(1.0)
             assert rec.stop(sig, timeout_s=20) == 0
-        reader = BagReader(out)
+        reader = BagReader(out.parent / name if split else out)
         assert [t.name for t in reader.topics()] == [topic]  # only the listed topic
         idx = [i for i in (_index(m.data) for m in reader.messages()) if i >= 0]
         assert idx == list(range(len(idx)))  # a gap-free prefix, in order
@@ -169,6 +172,12 @@ def test_sigkill_loses_at_most_the_last_second_sigint_finishes(ros_node, node_pr
         else:
             assert reader.recoveries == []
             assert len(idx) == len(sent_at)
+            # split by size: a rosbag2 bag folder that rosbags reads as one bag
+            from rosbags.highlevel import AnyReader
+            folder = out.parent / name
+            assert len(list(folder.glob('*.mcap'))) >= 3
+            with AnyReader([folder]) as bag:
+                assert bag.message_count == sum(1 for _ in reader.messages())
 
 
 def test_use_sim_time_log_times_follow_clock(ros_node, node_process, tmp_path):
