@@ -311,9 +311,10 @@ class SplitBagWriter:
     def write(self, topic, data, log_time_ns, publish_time_ns=None):
         with self._lock:
             w = self.current
-            if self.split and w.message_count and (
-                    (self.split_size_bytes and w.data_bytes >= self.split_size_bytes) or
-                    (self.split_duration_ns and log_time_ns - w.start_ns >= self.split_duration_ns)):
+            full = self.split_size_bytes and w.data_bytes >= self.split_size_bytes
+            long = self.split_duration_ns and log_time_ns - (w.start_ns or log_time_ns) >= \
+                self.split_duration_ns
+            if self.split and w.message_count and (full or long):
                 self._rotate()
             self.current.write(topic, data, log_time_ns, publish_time_ns)
 

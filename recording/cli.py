@@ -26,7 +26,8 @@ def register(subparsers):
                                         'message, fields flattened (a.b, c[0]), after log_time_s.')
     export.add_argument('bag', help='.mcap file or rosbag2 bag folder')
     export.add_argument('--topic', required=True, help='topic to export, e.g. /gearbox/vibration')
-    export.add_argument('--csv', required=True, metavar='OUT', help='output CSV file ("-" = stdout)')
+    export.add_argument('--csv', required=True, metavar='OUT',
+                        help='output CSV file ("-" = stdout)')
     export.set_defaults(func=cmd_export)
 
 
@@ -49,7 +50,8 @@ def _size_text(n):
 
 def _stamp_text(ns):
     sec, frac = divmod(int(ns), 10 ** 9)
-    return f'{time.strftime("%b %d %Y %H:%M:%S", time.localtime(sec))}.{frac:09d} ({sec}.{frac:09d})'
+    date = time.strftime('%b %d %Y %H:%M:%S', time.localtime(sec))
+    return f'{date}.{frac:09d} ({sec}.{frac:09d})'
 
 
 def format_info(info):

@@ -248,3 +248,17 @@ def test_cli_info_and_csv_export(tmp_path, capsys):
     capsys.readouterr()
     assert cm_sim(['bag', 'export', str(path), '--topic', '/nope', '--csv', str(js_csv)]) == 2
     assert 'topic /nope is not in' in capsys.readouterr().err
+
+
+def test_split_by_duration(tmp_path):
+    msgs = [m for m in sample_messages(60) if m[0] == '/gearbox/vibration']  # 10 ms apart
+    w = SplitBagWriter(tmp_path / 'dur.mcap', split_duration_ns=100_000_000)
+    w.add_topic('/gearbox/vibration', 'std_msgs/msg/Float64MultiArray')
+    for topic, msg, t in msgs:
+        w.write(topic, serialize_message(msg), t)
+    w.close()
+    folder = tmp_path / 'dur'
+    assert sorted(p.name for p in folder.glob('*.mcap')) == sorted(f'dur_{i}.mcap' for i in range(6))
+    for i in range(6):  # each file holds 0.1 s: 10 blocks
+        assert BagReader(folder / f'dur_{i}.mcap').info().message_count == 10
+    assert [m.log_time_ns for m in BagReader(folder).messages()] == [t for _, _, t in msgs]
