@@ -93,8 +93,7 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
         threading.Thread(target=lambda: logs[name].extend(proc.stdout), daemon=True).start()
         return proc
 
-    # One participant at a time: DDS participants started at the same instant on one
-    # machine were seen to miss each other here.
+    # gearbox_sim first, then the recorder: its first graph poll already sees the topics.
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node('make_sample', context=context)
