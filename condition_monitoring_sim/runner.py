@@ -9,7 +9,6 @@ fleet   runs N namespaced gearbox + diagnostics pairs and prints each status.
 import json
 import os
 import sys
-import time
 
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
                                                load_scenario)
@@ -102,10 +101,13 @@ def _run(args):
 
 def _report(args):
     from condition_monitoring_sim.report import make_report
+    from recording.bag import BagError
     out = args.output or os.path.splitext(args.bag.rstrip('/'))[0] + '_report.png'
+    if not os.path.exists(args.bag):
+        raise _cli_error(f'{args.bag}: no such file or folder')
     try:
         path = make_report(args.bag, out)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, BagError) as exc:
         raise _cli_error(exc) from None
     print(path)
     return 0
