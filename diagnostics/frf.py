@@ -1,0 +1,167 @@
+"""Welch cross-spectra kept per segment, H1/H2 FRF estimates, coherence, correlations.
+
+All channels (input first, then responses, or responses only) are cut into
+Welch segments of ``nperseg`` samples with a periodic Hann window and mean
+removal (as ``scipy.signal.csd``). For every complete segment the full
+cross-spectral matrix ``S_ij(f) = X_i(f) conj(X_j(f))`` (one-sided density,
+unit²/Hz) is stored as a running prefix sum, so the averaged spectra of any
+window of recent segments cost one subtraction: sliding and restarting
+windows are cheap, and each sample is transformed once.
+
+    G_ij = 2 / (fs Σw²) · mean_k X_i,k conj(X_j,k)          (Welch density)
+    H1 = G_yx / G_xx,   H2 = G_yy / G_xy,   γ² = |G_yx|² / (G_xx G_yy)
+
+with x the input and y a response (Bendat & Piersol, Random Data, ch. 9).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import get_window
+
+
+@dataclass
+class CrossSpectra:
+    """Averaged one-sided cross-spectral density matrix over a window of segments.
+
+    ``G[k, i, j] = <X_i conj(X_j)>`` at ``freqs_hz[k]`` (unit_i·unit_j/Hz).
+    ``n_avg`` segments were averaged; ``nperseg`` and ``sample_rate_hz`` describe them.
+    """
+    freqs_hz: np.ndarray
+    G: np.ndarray
+    n_avg: int
+    nperseg: int
+    sample_rate_hz: float
+    lag_window: np.ndarray  # normalised linear autocorrelation of the data window, per sample lag
+
+    def h1(self, inp, outs):
+        """H1 = G_yx / G_xx for each response index in ``outs``: (n_freq, n_out) complex."""
+        return self.G[:, outs, inp] / self.G[:, inp, inp].real[:, None]
+
+    def h2(self, inp, outs):
+        """H2 = G_yy / G_xy: (n_freq, n_out) complex (biased by output noise, not by input noise)."""
+        gyy = self.G[:, outs, outs].real
+        return gyy / self.G[:, inp, outs]
+
+    def coherence(self, inp, outs):
+        """Ordinary coherence γ² = |G_yx|² / (G_xx G_yy), in [0, 1]: (n_freq, n_out)."""
+        gxx = self.G[:, inp, inp].real[:, None]
+        gyy = self.G[:, outs, outs].real
+        with np.errstate(invalid='ignore', divide='ignore'):
+            c = np.abs(self.G[:, outs, inp]) ** 2 / (gxx * gyy)
+        return np.nan_to_num(c, nan=0.0)
+
+    def correlation(self, idx, n_lags, decimation):
+        """Output correlations R_ij(τ) = E[y_i(t+τ) y_j(t)] at τ = m·decimation/fs, m < n_lags.
+
+        Inverse FFT of the band [0, fs/(2·decimation)] of G (an ideal low-pass
+        before decimation), divided by the data window's lag taper so the
+        Hann window does not add damping. Returns (n_lags, l, l) and the lag
+        step in seconds. Requires ``nperseg`` divisible by ``2·decimation``.
+        """
+        n_half = self.nperseg // (2 * decimation)
+        if n_half * 2 * decimation != self.nperseg or n_half >= self.G.shape[0]:
+            raise ValueError(f'decimation {decimation} does not fit nperseg {self.nperseg} '
+                             f'and {self.G.shape[0]} stored bins')
+        g = self.G[:n_half + 1][:, idx][:, :, idx]
+        r = np.fft.irfft(g, n=2 * n_half, axis=0)[:n_lags]
+        taper = self.lag_window[np.arange(n_lags) * decimation]
+        return r / taper[:, None, None], decimation / self.sample_rate_hz
+
+
+class CrossSpectrumAccumulator:
+    """Streams samples in, keeps per-segment cross-spectra as prefix sums.
+
+    Parameters
+    ----------
+    n_channels : channels per sample row.
+    sample_rate_hz : sampling rate fs.
+    nperseg : Welch segment length (samples, even).
+    overlap : fraction of a segment shared with the next (0 <= overlap < 1).
+    max_frequency_hz : highest frequency kept (bins above are dropped to save work).
+    max_segments : how many segments back a window may reach.
+    """
+
+    def __init__(self, n_channels, sample_rate_hz, nperseg=4096, overlap=0.5,
+                 max_frequency_hz=None, max_segments=512):
+        if nperseg < 8 or nperseg % 2:
+            raise ValueError('nperseg must be an even number >= 8')
+        if not 0.0 <= overlap < 1.0:
+            raise ValueError('overlap must be in [0, 1)')
+        self.n_channels = int(n_channels)
+        self.sample_rate_hz = float(sample_rate_hz)
+        self.nperseg = int(nperseg)
+        self.step = max(1, int(round(nperseg * (1.0 - overlap))))
+        n_full = nperseg // 2 + 1
+        df = self.sample_rate_hz / nperseg
+        self.n_bins = n_full if max_frequency_hz is None else \
+            min(n_full, int(np.ceil(max_frequency_hz / df)) + 1)
+        self.freqs_hz = np.arange(self.n_bins) * df
+        self.window = get_window('hann', nperseg)  # periodic, as scipy.signal.welch
+        self._scale = 2.0 / (self.sample_rate_hz * np.sum(self.window ** 2))
+        lw = np.correlate(self.window, self.window, 'full')[nperseg - 1:]
+        self.lag_window = lw / lw[0]
+        self.max_segments = int(max_segments)
+        self._cum = np.zeros((self.max_segments + 1, self.n_bins, n_channels, n_channels),
+                             dtype=np.complex128)
+        self.n_segments = 0          # segments completed so far
+        self.n_samples = 0           # samples consumed so far
+        self._pending = np.zeros((0, n_channels))
+
+    def reset(self):
+        self.n_segments = 0
+        self.n_samples = 0
+        self._pending = np.zeros((0, self.n_channels))
+        self._cum[0] = 0.0
+
+    def add(self, block):
+        """Append samples (n, n_channels); returns the number of new segments completed."""
+        block = np.asarray(block, dtype=np.float64)
+        if block.ndim != 2 or block.shape[1] != self.n_channels:
+            raise ValueError(f'block shape {block.shape}, expected (n, {self.n_channels})')
+        buf = np.concatenate([self._pending, block]) if len(self._pending) else block
+        self.n_samples += len(block)
+        n_new = 0 if len(buf) < self.nperseg else (len(buf) - self.nperseg) // self.step + 1
+        if n_new:
+            segs = np.lib.stride_tricks.sliding_window_view(buf, self.nperseg, axis=0)[::self.step]
+            segs = segs[:n_new]                                   # (n_new, n_ch, nperseg)
+            segs = segs - segs.mean(axis=2, keepdims=True)        # detrend='constant'
+            X = np.fft.rfft(segs * self.window, axis=2)[:, :, :self.n_bins]
+            S = np.einsum('sik,sjk->skij', X, X.conj()) * self._scale
+            S[:, 0] *= 0.5                                        # DC is not doubled
+            if self.nperseg // 2 < self.n_bins:
+                S[:, -1] *= 0.5                                   # nor is Nyquist
+            m = self.max_segments + 1
+            prev = self._cum[self.n_segments % m]
+            csum = prev[None] + np.cumsum(S, axis=0)
+            for k in range(n_new):
+                j = (self.n_segments + 1 + k) % m
+                self._cum[j] = csum[k]
+            self.n_segments += n_new
+        consumed = n_new * self.step
+        self._pending = buf[consumed:].copy() if n_new else buf.copy()
+        return n_new
+
+    def oldest_available(self):
+        """Index of the oldest segment a window may still start at."""
+        return max(0, self.n_segments - self.max_segments)
+
+    def spectra(self, start, stop=None):
+        """Averaged CrossSpectra over segments [start, stop) (stop defaults to the newest)."""
+        stop = self.n_segments if stop is None else stop
+        start = max(start, self.oldest_available())
+        if stop <= start:
+            raise ValueError('empty window of segments')
+        m = self.max_segments + 1
+        G = (self._cum[stop % m] - self._cum[start % m]) / (stop - start)
+        return CrossSpectra(self.freqs_hz, G, stop - start, self.nperseg,
+                            self.sample_rate_hz, self.lag_window)
+
+    def segments_for(self, duration_s):
+        """Number of segments whose samples span about ``duration_s``."""
+        return segments_for(duration_s, self.sample_rate_hz, self.nperseg, self.step)
+
+
+def segments_for(duration_s, sample_rate_hz, nperseg, step):
+    """Welch segments of ``nperseg`` samples, ``step`` apart, within ``duration_s`` (≥ 1)."""
+    n = (duration_s * sample_rate_hz - nperseg) / step + 1
+    return max(1, int(np.floor(n + 1e-9)))

@@ -1,0 +1,296 @@
+"""Automatic modal identification: LSCF on measured FRFs, covariance-driven SSI
+on output-only correlations, a stabilisation diagram and automatic stable-pole
+selection (no manual picking).
+
+Poles are continuous-time, λ = −ζω₀ + iω₀√(1−ζ²); f = |λ|/2π, ζ = −Re λ/|λ|.
+
+* LSCF (least-squares complex frequency domain, common denominator; Guillaume
+  et al. 2003, Peeters et al. 2004): H_o(ω) ≈ B_o(Ω)/A(Ω), Ω = exp(iωΔt),
+  Δt = 1/(2 f_hi), real coefficients. Eliminating each B_o gives the reduced
+  normal equations  M α = 0,  M = Σ_o (T_o − S_oᵀ R_o⁻¹ S_o), with α_n = 1;
+  the roots z of A give λ = ln(z)/Δt. Mode shapes from least-squares
+  frequency-domain residues (LSFD) with the selected poles.
+* SSI-cov (Peeters & De Roeck 1999): block Hankel of output correlations
+  H = [R_{a+b+1}] = O Γ, SVD H = U S Vᵀ, O_n = U_n S_n^½, C = first block row,
+  A = O_n↑⁺ O_n↓ (shift invariance); λ = ln(eig A)/Δt_lag, shapes C ψ.
+* Stabilisation: a pole is stable when the next lower order has one within
+  ``tol_freq`` (relative), ``tol_damping`` (relative) and, where shapes exist,
+  MAC ≥ ``tol_mac``. Stable poles are clustered in frequency; clusters found
+  in at least ``min_fraction`` of the orders are modes (median f and ζ).
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Mode:
+    """An identified mode: frequency (Hz), damping ratio, complex shape over the channels.
+
+    ``subspace`` (channels × multiplicity) spans the shapes when a repeated
+    root (``multiplicity`` > 1) was found; ``support`` counts its stable poles.
+    """
+    freq_hz: float
+    damping_ratio: float
+    shape: np.ndarray
+    multiplicity: int = 1
+    support: int = 0
+    subspace: np.ndarray = field(default=None, repr=False)
+
+    def __post_init__(self):
+        s = np.asarray(self.shape, dtype=complex)
+        n = np.linalg.norm(s)
+        self.shape = s / n if n > 0 else s
+        if self.subspace is None:
+            self.subspace = self.shape[:, None]
+
+
+@dataclass
+class StabilisationDiagram:
+    """Poles per model order: list of (order, freqs_hz, damping, shapes or None, stable flags)."""
+    orders: list
+    freqs_hz: list
+    damping: list
+    shapes: list
+    stable: list
+
+
+def mac(a, b):
+    """Modal assurance criterion |aᴴb|² / (aᴴa · bᴴb) of two complex vectors, in [0, 1]."""
+    a, b = np.asarray(a), np.asarray(b)
+    den = np.vdot(a, a).real * np.vdot(b, b).real
+    return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
+
+
+def subspace_mac(basis, v):
+    """cos² of the angle between vector ``v`` and the span of ``basis`` columns (MAC for a
+    repeated root: 1 when v lies in the pair's plane, whatever the combination)."""
+    q, _ = np.linalg.qr(np.asarray(basis, dtype=complex))
+    v = np.asarray(v, dtype=complex)
+    nv = np.vdot(v, v).real
+    return float(np.sum(np.abs(q.conj().T @ v) ** 2) / nv) if nv > 0 else 0.0
+
+
+def poles_to_modal(lam):
+    """(freq_hz, damping_ratio) arrays of continuous-time poles λ."""
+    lam = np.asarray(lam)
+    w = np.abs(lam)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        return w / (2 * np.pi), np.where(w > 0, -lam.real / w, np.nan)
+
+
+def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
+    """Poles of common-denominator LSCF fits of H (n_freq, n_out) for each model order.
+
+    ``weights`` (n_freq, n_out) weigh the equation error (e.g. coherence / scale).
+    Returns a list of pole arrays (upper half plane), one per order.
+    """
+    dt = 1.0 / (2.0 * f_max_hz)
+    nmax = max(orders)
+    e1 = np.exp(1j * 2 * np.pi * np.asarray(freqs_hz) * dt)
+    Om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
+                                   axis=1), axis=1)                  # Ω^r, r = 0..nmax
+    # Leading blocks of the order-nmax matrices are the lower-order ones, and so are
+    # the leading blocks of a Cholesky factor: with R_o = L Lᵀ and Z_o = L⁻¹ S_o,
+    # S_kᵀ R_k⁻¹ S_k = Z[:k,:k]ᵀ Z[:k,:k] for every order at once.
+    X = weights.T[:, :, None] * Om[None]                             # (n_out, n_freq, K)
+    Y = H.T[:, :, None] * X                      # minus sign dropped: enters squared
+    Xh = X.conj().transpose(0, 2, 1)
+    R = (Xh @ X).real
+    S = -(Xh @ Y).real
+    Yf = Y.reshape(-1, Y.shape[2])
+    T_sum = (Yf.conj().T @ Yf).real
+    R += 1e-12 * np.trace(R, axis1=1, axis2=2)[:, None, None] / R.shape[1] * np.eye(R.shape[1])
+    L = np.linalg.cholesky(R)
+    Zs = np.linalg.solve(L, S)                                       # (n_out, K, K)
+    out = []
+    for n in orders:
+        k = n + 1
+        Zk = Zs[:, :k, :k]
+        Zf = Zk.reshape(-1, k)
+        M = T_sum[:k, :k] - Zf.T @ Zf
+        try:
+            a = np.linalg.solve(M[:n, :n], -M[:n, n])
+        except np.linalg.LinAlgError:
+            out.append(np.zeros(0, complex))
+            continue
+        z = np.roots(np.concatenate([[1.0], a[::-1]]))
+        z = z[(np.abs(z) < 1) & (z.imag > 0)]
+        out.append(np.log(z) / dt)
+    return out
+
+
+def lsfd_residues(freqs_hz, H, lam):
+    """Residues r (n_modes, n_out) of H(ω) ≈ Σ r/(iω−λ) + r̃/(iω−λ*) + upper + lower residual."""
+    jw = 1j * 2 * np.pi * np.asarray(freqs_hz)[:, None]
+    lam = np.asarray(lam)[None, :]
+    P = np.hstack([1 / (jw - lam), 1 / (jw - lam.conj()), np.ones_like(jw), 1 / jw ** 2])
+    c, *_ = np.linalg.lstsq(P, H, rcond=None)
+    return c[:lam.shape[1]]
+
+
+def ssi_cov_poles(R, dt_s, block_rows, orders):
+    """SSI-cov poles and shapes per order from correlations R (n_lags, l, l), lags m·dt_s.
+
+    Needs n_lags ≥ 2·block_rows. Returns a list of (poles, shapes (l, n_poles)).
+    """
+    i, l = int(block_rows), R.shape[1]
+    if R.shape[0] < 2 * i:
+        raise ValueError(f'{R.shape[0]} lags < 2 x {i} block rows')
+    a = np.arange(i)
+    Hk = R[a[:, None] + a[None, :] + 1]                     # (i, i, l, l)
+    Hk = Hk.transpose(0, 2, 1, 3).reshape(i * l, i * l)
+    # Left singular vectors from the symmetric eigenproblem H Hᵀ (cheaper than an SVD).
+    ev, U = np.linalg.eigh(Hk @ Hk.T)
+    ev, U = ev[::-1], U[:, ::-1]
+    sq = np.sqrt(np.sqrt(np.clip(ev, 0, None)))          # s^½, s = √eig
+    nmax = min(max(orders), i * l)
+    O = U[:, :nmax] * sq[:nmax]
+    # Nested orders from one QR: O↑[:, :n] = Q[:, :n] R[:n, :n], so A_n = R_n⁻¹ (Qᵀ O↓)[:n, :n].
+    Q, Rq = np.linalg.qr(O[:-l])
+    QtOd = Q.T @ O[l:]
+    out = []
+    for n in orders:
+        if n > nmax:
+            break
+        A = np.linalg.solve(Rq[:n, :n], QtOd[:n, :n])
+        mu, psi = np.linalg.eig(A)
+        keep = (mu.imag > 0) & (np.abs(mu) > 0)
+        lam = np.log(mu[keep]) / dt_s
+        out.append((lam, O[:l, :n] @ psi[:, keep]))
+    return out
+
+
+def stabilise(orders, poles, shapes=None, tol_freq=0.01, tol_damping=0.3, tol_mac=0.9,
+              band_hz=(0.0, np.inf), max_damping=0.2):
+    """Stabilisation diagram: mark each pole stable against the next lower order."""
+    fs_, zs_, sh_, st_ = [], [], [], []
+    prev = None
+    for q, lam in enumerate(poles):
+        f, z = poles_to_modal(lam)
+        shp = None if shapes is None else shapes[q]
+        ok = (f >= band_hz[0]) & (f <= band_hz[1]) & (z > 0) & (z < max_damping)
+        stable = np.zeros(len(f), bool)
+        if prev is not None and len(prev[0]) and ok.any():
+            pf, pz, ps = prev
+            k = np.flatnonzero(ok)
+            j = np.argmin(np.abs(pf[None, :] - f[k, None]), axis=1)
+            good = (np.abs(pf[j] - f[k]) <= tol_freq * f[k]) & \
+                   (np.abs(pz[j] - z[k]) <= tol_damping * z[k])
+            if shp is not None:
+                a, b = shp[:, k], ps[:, j]
+                m = np.abs(np.sum(a.conj() * b, axis=0)) ** 2 / (
+                    np.sum(np.abs(a) ** 2, axis=0) * np.sum(np.abs(b) ** 2, axis=0))
+                good &= m >= tol_mac
+            stable[k[good]] = True
+        fs_.append(f), zs_.append(z), sh_.append(shp), st_.append(stable)
+        prev = (f[ok], z[ok], None if shp is None else shp[:, ok])
+    return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)
+
+
+def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3):
+    """Automatic selection: cluster stable poles by frequency; a cluster seen in at least
+    ``min_fraction`` of the orders is a mode (median frequency and damping; shape from the
+    highest-order member nearest the median; subspace over members for repeated roots)."""
+    rows = []
+    for q, (f, z, s, st) in enumerate(zip(diagram.freqs_hz, diagram.damping,
+                                          diagram.shapes, diagram.stable)):
+        for k in np.flatnonzero(st):
+            rows.append((f[k], z[k], q, None if s is None else s[:, k]))
+    if not rows:
+        return []
+    rows.sort(key=lambda r: r[0])
+    groups, cur = [], [rows[0]]
+    for r in rows[1:]:
+        if r[0] - cur[-1][0] <= cluster_tol * r[0]:
+            cur.append(r)
+        else:
+            groups.append(cur)
+            cur = [r]
+    groups.append(cur)
+    n_orders = max(1, len(diagram.orders) - 1)
+    need = max(min_count, int(np.ceil(min_fraction * n_orders)))
+    modes = []
+    for g in groups:
+        orders_in = [r[2] for r in g]
+        n_distinct = len(set(orders_in))
+        if n_distinct < need:
+            continue
+        f = np.array([r[0] for r in g])
+        z = np.array([r[1] for r in g])
+        fm, zm = float(np.median(f)), float(np.median(z))
+        top = max(orders_in)
+        best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
+        shape = best[3] if best[3] is not None else np.zeros(0)
+        mult, sub = 1, None
+        counts = np.bincount(orders_in)
+        if shape.size and np.median(counts[counts > 0]) >= 2:
+            # Repeated root: two (or more) poles per order; span their shapes.
+            S = np.array([r[3] / np.linalg.norm(r[3]) for r in g if r[2] >= top - 4]).T
+            u, sv, _ = np.linalg.svd(S, full_matrices=False)
+            mult = int(max(1, min(np.sum(sv > 0.3 * sv[0]), int(np.median(counts[counts > 0])))))
+            if mult > 1:
+                sub = u[:, :mult]
+        modes.append(Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub))
+    return modes
+
+
+def identify_frf(spectra, inp, outs, band_hz, max_order=32, min_order=4, **select_kw):
+    """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
+
+    ``band_hz`` = (f_lo, f_hi) is the fitted band. Returns (modes, diagram).
+    """
+    f = spectra.freqs_hz
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    H = spectra.h1(inp, outs)[sel]
+    coh = spectra.coherence(inp, outs)[sel]
+    scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
+    scale[scale == 0] = 1.0
+    W = coh / scale
+    orders = list(range(min_order, max_order + 1, 2))
+    poles = lscf_poles(f[sel], H, W, orders, band_hz[1])
+    diagram = stabilise(orders, poles, None, band_hz=band_hz)
+    modes = select_modes(diagram, **select_kw)
+    if modes:
+        # Pole per mode: the stable pole nearest the cluster median at the highest order.
+        lam = np.array([_pole_near(diagram, poles, m) for m in modes])
+        res = lsfd_residues(f[sel], H, lam)
+        for m, r in zip(modes, res):
+            m.__init__(m.freq_hz, m.damping_ratio, r, m.multiplicity, m.support)
+    return modes, diagram
+
+
+def _pole_near(diagram, poles, mode):
+    best, err = None, np.inf
+    for q in range(len(poles) - 1, -1, -1):
+        f, st = diagram.freqs_hz[q], diagram.stable[q]
+        for k in np.flatnonzero(st):
+            e = abs(f[k] - mode.freq_hz)
+            if e < err:
+                best, err = poles[q][k], e
+        if best is not None and err <= 0.002 * mode.freq_hz:
+            break
+    return best
+
+
+def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
+    """Largest integer D with nperseg % (2D) == 0 and fs/(2D) ≥ margin·f_hi."""
+    best = 1
+    for d in range(1, nperseg // 2 + 1):
+        if nperseg % (2 * d) == 0 and sample_rate_hz / (2 * d) >= margin * f_hi_hz:
+            best = d
+    return best
+
+
+def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=4,
+                 **select_kw):
+    """Output-only modes from a CrossSpectra window: SSI-cov on correlations decimated to
+    just above the band (an ideal low-pass in the spectrum). Returns (modes, diagram)."""
+    D = choose_decimation(spectra.nperseg, spectra.sample_rate_hz, band_hz[1])
+    R, dt = spectra.correlation(list(outs), 2 * block_rows + 1, D)
+    orders = list(range(min_order, max_order + 1, 2))
+    res = ssi_cov_poles(R, dt, block_rows, orders)
+    poles = [r[0] for r in res]
+    shapes = [r[1] for r in res]
+    diagram = stabilise(orders, poles, shapes, band_hz=band_hz)
+    return select_modes(diagram, **select_kw), diagram

@@ -1,0 +1,191 @@
+"""Streaming modal monitor: samples in, tracked modes and an alarm level out.
+
+Glue of the core modules, used by the node and by the benchmark alike:
+CrossSpectrumAccumulator (each sample transformed once) → every ``hop_s`` an
+identification on the long window (``window_s``, accurate) → ModeTracker →
+LevelDetector on the largest |shift %|.
+
+Step changes (a tooth crack appears at once) would take a whole long window
+to show; so a short window (``fast_window_s``) is identified as well, and
+when its modes differ from the tracked ones by more than ``change_percent``
+in two consecutive hops the long window restarts at the start of the short
+one: after a change the estimates use post-change data only, and the long
+window grows back to ``window_s``.
+"""
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from diagnostics.detector import NAMES, WARN, LevelDetector
+from diagnostics.frf import CrossSpectrumAccumulator, segments_for
+from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
+from diagnostics.tracking import ModeTracker
+
+
+@dataclass
+class MonitorConfig:
+    """Analysis settings (units in the names). ``method``: 'auto' (FRF/LSCF when an input
+    channel exists, else SSI-cov), 'frf' or 'ssi'."""
+    sample_rate_hz: float = 5000.0
+    nperseg: int = 4096
+    overlap: float = 0.5
+    window_s: float = 10.0
+    fast_window_s: float = 2.0
+    hop_s: float = 1.0
+    band_hz: tuple = (50.0, 400.0)
+    method: str = 'auto'
+    max_order: int = 32
+    ssi_block_rows: int = 24
+    warn_shift_percent: float = 0.5
+    error_shift_percent: float = 5.0
+    raise_windows: int = 2
+    clear_windows: int = 3
+    hysteresis: float = 0.7
+    baseline_windows: int = 5
+    baseline_hz: list = None
+    change_percent: float = 3.0
+    gate: float = 0.15
+    min_mac: float = 0.5
+
+
+@dataclass
+class WindowResult:
+    """What one analysed window produced."""
+    index: int
+    t_end_s: float
+    length_s: float
+    modes: list
+    report: object
+    level: int
+    severity: float
+    compute_s: float
+    restarted: bool
+    spectra: object = field(repr=False, default=None)
+
+    @property
+    def level_name(self):
+        return NAMES[self.level]
+
+
+class ModalMonitor:
+    """Feed sample blocks (columns: [input,] responses...) with ``add``; get WindowResults."""
+
+    def __init__(self, n_responses, has_input, config=None):
+        self.cfg = cfg = config or MonitorConfig()
+        self.n_responses = int(n_responses)
+        self.has_input = bool(has_input)
+        method = cfg.method
+        if method == 'auto':
+            method = 'frf' if has_input else 'ssi'
+        if method == 'frf' and not has_input:
+            raise ValueError("method 'frf' needs an input channel")
+        if method not in ('frf', 'ssi'):
+            raise ValueError(f'unknown method {cfg.method!r}')
+        self.method = method
+        n_ch = self.n_responses + (1 if has_input else 0)
+        self.inp = 0 if has_input else None
+        self.outs = list(range(1 if has_input else 0, n_ch))
+        fmax = cfg.band_hz[1]
+        if method == 'ssi':
+            d = choose_decimation(cfg.nperseg, cfg.sample_rate_hz, fmax)
+            fmax = cfg.sample_rate_hz / (2 * d) + 2 * cfg.sample_rate_hz / cfg.nperseg
+        step = max(1, int(round(cfg.nperseg * (1.0 - cfg.overlap))))
+        self.n_long = segments_for(cfg.window_s, cfg.sample_rate_hz, cfg.nperseg, step)
+        self.n_fast = min(self.n_long,
+                          segments_for(cfg.fast_window_s, cfg.sample_rate_hz, cfg.nperseg, step))
+        self.hop_segments = max(1, int(round(cfg.hop_s * cfg.sample_rate_hz / step)))
+        self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, cfg.nperseg, cfg.overlap,
+                                            max_frequency_hz=fmax, max_segments=self.n_long + 2)
+        self.tracker = ModeTracker(gate=cfg.gate, min_mac=cfg.min_mac,
+                                   baseline_windows=cfg.baseline_windows,
+                                   baseline_hz=cfg.baseline_hz)
+        self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
+                                      cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
+        self.windows_analysed = 0
+        self.t0_s = None
+        self._restart = 0
+        self._next_hop = self.n_long
+        self._change_count = 0
+        self.last = None
+
+    # -- control --------------------------------------------------------------------------
+    def reset_baseline(self, baseline_hz=None):
+        """Forget the baseline and the level; learn again from the next windows."""
+        self.tracker.reset(baseline_hz)
+        self.detector.reset()
+        self._change_count = 0
+
+    def reset_stream(self):
+        """Drop buffered data (e.g. after a time gap); baseline and level are kept."""
+        self.acc.reset()
+        self.t0_s = None
+        self._restart = 0
+        self._next_hop = self.n_long
+        self._change_count = 0
+
+    # -- data -----------------------------------------------------------------------------
+    def add(self, block, t_first_s=None):
+        """Append samples (n, n_channels); ``t_first_s`` is the first sample's time.
+        Returns the list of WindowResults completed by this block (often empty)."""
+        if self.t0_s is None:
+            self.t0_s = 0.0 if t_first_s is None else float(t_first_s) \
+                - self.acc.n_samples / self.cfg.sample_rate_hz
+        results = []
+        # Feed in pieces so that each hop is analysed exactly at its boundary.
+        block = np.asarray(block, dtype=np.float64)
+        pos = 0
+        while pos < len(block):
+            need = self._samples_until_hop()
+            take = len(block) - pos if need is None else min(len(block) - pos, max(1, need))
+            self.acc.add(block[pos:pos + take])
+            pos += take
+            while self.acc.n_segments >= self._next_hop:
+                results.append(self._analyse())
+                self._next_hop += self.hop_segments
+        return results
+
+    def _samples_until_hop(self):
+        """Samples still needed to complete segment ``_next_hop − 1`` (k ends at k·step + N)."""
+        a = self.acc
+        return (self._next_hop - 1) * a.step + a.nperseg - a.n_samples
+
+    def _identify(self, spectra):
+        c = self.cfg
+        if self.method == 'frf':
+            return identify_frf(spectra, self.inp, self.outs, c.band_hz, max_order=c.max_order)[0]
+        return identify_ssi(spectra, self.outs, c.band_hz, block_rows=c.ssi_block_rows,
+                            max_order=c.max_order)[0]
+
+    def _analyse(self):
+        t_start = time.perf_counter()
+        a, c = self.acc, self.cfg
+        n = a.n_segments
+        restarted = False
+        if self.tracker.baseline_ready and n - max(self._restart, n - self.n_long) > self.n_fast:
+            fast = self._identify(a.spectra(n - self.n_fast, n))
+            tracks = [t for t in self.tracker.tracks if not t.is_new and np.isfinite(t.freq_hz)]
+            links = self.tracker._link(tracks, fast)
+            dev = max((abs(fast[b].freq_hz - tracks[t].freq_hz) / tracks[t].freq_hz * 100
+                       for t, b in links), default=0.0)
+            self._change_count = self._change_count + 1 if dev >= c.change_percent else 0
+            if self._change_count >= 2:
+                self._restart = n - self.n_fast
+                self._change_count = 0
+                restarted = True
+        start = max(self._restart, n - self.n_long, a.oldest_available())
+        spectra = a.spectra(start, n)
+        modes = self._identify(spectra)
+        report = self.tracker.update(modes)
+        severity = report.max_abs_shift_percent() if report.baseline_ready else 0.0
+        if report.baseline_ready:
+            level = self.detector.update(severity, WARN if report.new_modes else None)
+        else:
+            level = self.detector.level
+        self.windows_analysed += 1
+        end_sample = (n - 1) * a.step + a.nperseg
+        t_end = self.t0_s + end_sample / c.sample_rate_hz
+        length = (end_sample - start * a.step) / c.sample_rate_hz
+        self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
+                                 severity, time.perf_counter() - t_start, restarted, spectra)
+        return self.last

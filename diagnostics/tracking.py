@@ -1,0 +1,231 @@
+"""Mode tracking across analysis windows, a baseline, frequency shifts and new modes.
+
+Each window's identified modes are linked to the tracked modes by solving an
+assignment problem (scipy.optimize.linear_sum_assignment) on the cost
+
+    c = |f − f_t| / (g·f_t) + w_mac · (1 − MAC)
+
+where f_t is the tracked mode's latest frequency, g the relative gate
+(pairs outside it cannot link) and MAC the modal assurance criterion of the
+shapes; a tracked repeated pair (multiplicity 2) uses the subspace MAC, cos²
+of the angle between a shape and the pair's plane, so any combination of the
+pair links. Because f_t follows the latest estimate, slow drifts (10 % over
+many windows) keep their identity.
+
+Baseline: learned as the median frequency of each mode over the first
+``baseline_windows`` windows (modes seen in fewer than ``min_presence`` of
+them are dropped), or given from a model (``baseline_hz``). Then per mode
+
+    shift % = 100 (f − f0) / f0,      stiffness ratio = (f / f0)²
+
+(for a stiffness-proportional change, ω ∝ √k). An identified mode that links
+to no tracked mode in ``new_mode_windows`` consecutive windows after the
+baseline is a *new* mode, reported as such (DESIGN §5: a crack on one planet
+splits the repeated planet pair and makes one of it visible).
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from diagnostics.modal_id import mac, subspace_mac
+
+
+@dataclass
+class TrackedMode:
+    """One tracked mode; ``freq_hz`` is NaN while it is not seen."""
+    index: int
+    baseline_hz: float
+    freq_hz: float
+    damping_ratio: float
+    subspace: np.ndarray = field(repr=False, default=None)
+    multiplicity: int = 1
+    is_new: bool = False
+    missed: int = 0
+    history: list = field(default_factory=list, repr=False)
+
+    @property
+    def shift_percent(self):
+        return 100.0 * (self.freq_hz - self.baseline_hz) / self.baseline_hz
+
+    @property
+    def stiffness_ratio(self):
+        return (self.freq_hz / self.baseline_hz) ** 2
+
+
+@dataclass
+class TrackReport:
+    """The tracker's state after one window."""
+    window: int
+    baseline_ready: bool
+    modes: list            # TrackedMode, by index
+    new_modes: list        # TrackedMode flagged new in this report (still present)
+    unlinked: list         # identified modes not linked this window
+
+    def stiffness_ratio_estimate(self):
+        """Median (f/f0)² over the seen baseline modes (NaN if none is seen)."""
+        r = [m.stiffness_ratio for m in self.modes
+             if not m.is_new and np.isfinite(m.freq_hz)]
+        return float(np.median(r)) if r else float('nan')
+
+    def max_abs_shift_percent(self):
+        s = [abs(m.shift_percent) for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)]
+        return max(s) if s else 0.0
+
+
+class ModeTracker:
+    """Links identified modes window by window; see the module docstring.
+
+    Parameters
+    ----------
+    gate : relative frequency gate for linking (0.15 = ±15 %).
+    mac_weight : weight of (1 − MAC) in the link cost.
+    min_mac : links with a MAC below this are refused (shapes known on both sides).
+    baseline_windows : windows used to learn the baseline.
+    min_presence : fraction of baseline windows a mode must appear in.
+    new_mode_windows : consecutive windows before an unlinked mode is reported new.
+    max_missed : windows a tracked mode may be unseen before its frequency reads NaN.
+    baseline_hz : baseline frequencies from a model (skips learning).
+    """
+
+    def __init__(self, gate=0.15, mac_weight=1.0, min_mac=0.5, baseline_windows=5,
+                 min_presence=0.6, new_mode_windows=3, max_missed=3, baseline_hz=None,
+                 shape_smoothing=0.3):
+        self.gate = gate
+        self.mac_weight = mac_weight
+        self.min_mac = min_mac
+        self.baseline_windows = baseline_windows
+        self.min_presence = min_presence
+        self.new_mode_windows = new_mode_windows
+        self.max_missed = max_missed
+        self.shape_smoothing = shape_smoothing
+        self.model_baseline_hz = None if baseline_hz is None else list(baseline_hz)
+        self.reset()
+
+    def reset(self, baseline_hz=None):
+        """Forget the baseline; learn it again (or take ``baseline_hz``)."""
+        if baseline_hz is not None:
+            self.model_baseline_hz = list(baseline_hz)
+        self.window = 0
+        self.tracks = []
+        self._candidates = []   # (freq_hz, count, mode) of unlinked modes after the baseline
+        self._learning = []     # per-window identified modes while learning
+        self.baseline_ready = False
+        if self.model_baseline_hz:
+            self.tracks = [TrackedMode(i, f, float('nan'), float('nan'))
+                           for i, f in enumerate(sorted(self.model_baseline_hz))]
+            self.baseline_ready = True
+
+    # -- linking ---------------------------------------------------------------------------
+    def _link(self, tracks, modes):
+        """Assignment of modes to tracks: list of (track_pos, mode_pos)."""
+        if not tracks or not modes:
+            return []
+        big = 1e6
+        C = np.full((len(tracks), len(modes)), big)
+        for a, t in enumerate(tracks):
+            ref = t.freq_hz if np.isfinite(t.freq_hz) else t.baseline_hz
+            for b, m in enumerate(modes):
+                d = abs(m.freq_hz - ref) / (self.gate * ref)
+                if d > 1.0:
+                    continue
+                if t.subspace is not None and len(m.shape) == t.subspace.shape[0]:
+                    q = subspace_mac(t.subspace, m.shape) if t.multiplicity > 1 \
+                        else mac(t.subspace[:, 0], m.shape)
+                    if q < self.min_mac:
+                        continue
+                    C[a, b] = d + self.mac_weight * (1.0 - q)
+                else:
+                    C[a, b] = d
+        rows, cols = linear_sum_assignment(C)
+        return [(r, c) for r, c in zip(rows, cols) if C[r, c] < big]
+
+    def _apply(self, track, mode):
+        track.freq_hz = mode.freq_hz
+        track.damping_ratio = mode.damping_ratio
+        track.missed = 0
+        track.history.append(mode.freq_hz)
+        del track.history[:-50]
+        if track.subspace is None or track.subspace.shape[0] != len(mode.shape) \
+                or mode.multiplicity != track.multiplicity:
+            track.subspace = mode.subspace.copy()
+            track.multiplicity = mode.multiplicity
+        elif track.multiplicity == 1:
+            # Smooth the shape; align the phase first (shapes are defined up to a complex scale).
+            old = track.subspace[:, 0]
+            ph = np.vdot(old, mode.shape)
+            new = mode.shape * (np.conj(ph) / abs(ph) if abs(ph) > 0 else 1.0)
+            s = (1 - self.shape_smoothing) * old + self.shape_smoothing * new
+            track.subspace = (s / np.linalg.norm(s))[:, None]
+        else:
+            track.subspace = mode.subspace.copy()
+
+    # -- one window ------------------------------------------------------------------------
+    def update(self, modes):
+        """Feed the modes identified in one window; returns a TrackReport."""
+        self.window += 1
+        modes = sorted(modes, key=lambda m: m.freq_hz)
+        if not self.baseline_ready:
+            self._learning.append(modes)
+            self._learn_step(modes)
+            if len(self._learning) >= self.baseline_windows:
+                self._finish_baseline()
+            return TrackReport(self.window, self.baseline_ready, list(self.tracks), [], [])
+        links = self._link(self.tracks, modes)
+        linked_t = {a for a, _ in links}
+        linked_m = {b for _, b in links}
+        for a, b in links:
+            self._apply(self.tracks[a], modes[b])
+        for a, t in enumerate(self.tracks):
+            if a not in linked_t:
+                t.missed += 1
+                if t.missed > self.max_missed:
+                    t.freq_hz = float('nan')
+        unlinked = [m for b, m in enumerate(modes) if b not in linked_m]
+        self._update_candidates(unlinked)
+        new = [t for t in self.tracks if t.is_new and np.isfinite(t.freq_hz)]
+        return TrackReport(self.window, True, list(self.tracks), new, unlinked)
+
+    def _learn_step(self, modes):
+        """While learning: provisional tracks follow the modes (so shapes are known)."""
+        links = self._link(self.tracks, modes)
+        used = {b for _, b in links}
+        for a, b in links:
+            self._apply(self.tracks[a], modes[b])
+        for b, m in enumerate(modes):
+            if b not in used:
+                t = TrackedMode(len(self.tracks), m.freq_hz, float('nan'), float('nan'))
+                self._apply(t, m)
+                self.tracks.append(t)
+
+    def _finish_baseline(self):
+        n = len(self._learning)
+        keep = []
+        for t in self.tracks:
+            seen = t.history[-n:]
+            if len(seen) >= self.min_presence * n:
+                t.baseline_hz = float(np.median(seen))
+                keep.append(t)
+        keep.sort(key=lambda t: t.baseline_hz)
+        for i, t in enumerate(keep):
+            t.index = i
+        self.tracks = keep
+        self.baseline_ready = True
+        self._learning = []
+
+    def _update_candidates(self, unlinked):
+        nxt = []
+        for m in unlinked:
+            count = 1
+            for f, c, _ in self._candidates:
+                if abs(m.freq_hz - f) <= 0.01 * f:
+                    count = c + 1
+                    break
+            if count >= self.new_mode_windows:
+                t = TrackedMode(len(self.tracks), m.freq_hz, float('nan'), float('nan'),
+                                is_new=True)
+                self._apply(t, m)
+                self.tracks.append(t)
+            else:
+                nxt.append((m.freq_hz, count, m))
+        self._candidates = nxt
