@@ -161,7 +161,7 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
     return out
 
 
-def stabilise(orders, poles, shapes=None, tol_freq=0.01, tol_damping=0.3, tol_mac=0.9,
+def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_mac=0.9,
               band_hz=(0.0, np.inf), max_damping=0.2):
     """Stabilisation diagram: mark each pole stable against the next lower order."""
     fs_, zs_, sh_, st_ = [], [], [], []
@@ -188,10 +188,12 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.01, tol_damping=0.3, tol_ma
     return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)
 
 
-def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3):
+def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002):
     """Automatic selection: cluster stable poles by frequency; a cluster seen in at least
     ``min_fraction`` of the orders is a mode (median frequency and damping; shape from the
-    highest-order member nearest the median; subspace over members for repeated roots)."""
+    highest-order member nearest the median; subspace over members for repeated roots).
+    A physical pole barely moves with the order; a cluster whose interquartile frequency
+    range exceeds ``max_spread`` (relative) is a noise pole wandering with it, and dropped."""
     rows = []
     for q, (f, z, s, st) in enumerate(zip(diagram.freqs_hz, diagram.damping,
                                           diagram.shapes, diagram.stable)):
@@ -219,6 +221,9 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3):
         f = np.array([r[0] for r in g])
         z = np.array([r[1] for r in g])
         fm, zm = float(np.median(f)), float(np.median(z))
+        q75, q25 = np.percentile(f, [75, 25])
+        if q75 - q25 > max_spread * fm:
+            continue
         top = max(orders_in)
         best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
         shape = best[3] if best[3] is not None else np.zeros(0)

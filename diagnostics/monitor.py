@@ -28,10 +28,10 @@ class MonitorConfig:
     """Analysis settings (units in the names). ``method``: 'auto' (FRF/LSCF when an input
     channel exists, else SSI-cov), 'frf' or 'ssi'."""
     sample_rate_hz: float = 5000.0
-    nperseg: int = 4096
+    nperseg: int = 8192
     overlap: float = 0.5
     window_s: float = 10.0
-    fast_window_s: float = 2.0
+    fast_window_s: float = 2.5
     hop_s: float = 1.0
     band_hz: tuple = (50.0, 400.0)
     method: str = 'auto'

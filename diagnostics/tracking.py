@@ -23,6 +23,7 @@ to no tracked mode in ``new_mode_windows`` consecutive windows after the
 baseline is a *new* mode, reported as such (DESIGN §5: a crack on one planet
 splits the repeated planet pair and makes one of it visible).
 """
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -170,7 +171,7 @@ class ModeTracker:
             self._learn_step(modes)
             if len(self._learning) >= self.baseline_windows:
                 self._finish_baseline()
-            return TrackReport(self.window, self.baseline_ready, list(self.tracks), [], [])
+            return TrackReport(self.window, self.baseline_ready, self._snapshot(), [], [])
         links = self._link(self.tracks, modes)
         linked_t = {a for a, _ in links}
         linked_m = {b for _, b in links}
@@ -183,8 +184,13 @@ class ModeTracker:
                     t.freq_hz = float('nan')
         unlinked = [m for b, m in enumerate(modes) if b not in linked_m]
         self._update_candidates(unlinked)
-        new = [t for t in self.tracks if t.is_new and np.isfinite(t.freq_hz)]
-        return TrackReport(self.window, True, list(self.tracks), new, unlinked)
+        snap = self._snapshot()
+        new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
+        return TrackReport(self.window, True, snap, new, unlinked)
+
+    def _snapshot(self):
+        """Copies of the tracks as they are now (later windows must not change a report)."""
+        return [copy.copy(t) for t in self.tracks]
 
     def _learn_step(self, modes):
         """While learning: provisional tracks follow the modes (so shapes are known)."""

@@ -1,0 +1,189 @@
+"""Diagnostics core (no ROS): FRF estimates against scipy.signal, modal identification of
+known synthetic systems, tracking through a drift, detector without flapping, and the
+streaming monitor on a step change."""
+import numpy as np
+import pytest
+from scipy import signal
+
+from diagnostics import synthetic
+from diagnostics.detector import ERROR, OK, WARN, LevelDetector
+from diagnostics.frf import CrossSpectrumAccumulator
+from diagnostics.modal_id import Mode, identify_frf, identify_ssi, mac
+from diagnostics.monitor import ModalMonitor, MonitorConfig
+from diagnostics.tracking import ModeTracker
+
+FS = 2000.0
+
+
+def _filter_data(n, seed=0, in_noise=0.0, out_noise=0.0):
+    rng = np.random.default_rng(seed)
+    b, a = signal.butter(4, [100, 300], btype='bandpass', fs=FS)
+    x = rng.normal(size=n)
+    y = signal.lfilter(b, a, x)
+    xm = x + in_noise * rng.normal(size=n)
+    ym = y + out_noise * rng.normal(size=n)
+    return (b, a), np.column_stack([xm, ym])
+
+
+def test_spectra_equal_scipy_csd_full_and_sliding():
+    _, data = _filter_data(40000)
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=1024, overlap=0.5, max_segments=40)
+    for k in range(0, len(data), 777):            # odd block sizes: segments span blocks
+        acc.add(data[k:k + 777])
+    assert acc.n_segments == (40000 - 1024) // 512 + 1
+    # full record is older than max_segments: compare the last 30 segments instead
+    start = acc.n_segments - 30
+    cs = acc.spectra(start)
+    s0 = start * 512
+    s1 = (acc.n_segments - 1) * 512 + 1024
+    # scipy: Pxy = conj(X) Y, i.e. our G[y, x] = Y conj(X)
+    f, pxy = signal.csd(data[s0:s1, 0], data[s0:s1, 1], fs=FS, nperseg=1024, noverlap=512)
+    np.testing.assert_allclose(cs.G[:, 1, 0], pxy, rtol=1e-9, atol=1e-12 * np.abs(pxy).max())
+    f, pxx = signal.welch(data[s0:s1, 0], fs=FS, nperseg=1024, noverlap=512)
+    np.testing.assert_allclose(cs.G[:, 0, 0].real, pxx, rtol=1e-9)
+    assert cs.n_avg == 30
+    with pytest.raises(ValueError):
+        acc.add(np.zeros((10, 3)))
+
+
+def test_h1_of_known_filter_and_h2_unbiased_by_input_noise():
+    (b, a), data = _filter_data(200000, seed=1, out_noise=0.05)
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=1024, overlap=0.5, max_segments=400)
+    acc.add(data)
+    cs = acc.spectra(0)
+    _, h_true = signal.freqz(b, a, worN=cs.freqs_hz, fs=FS)
+    band = (cs.freqs_hz > 120) & (cs.freqs_hz < 280)
+    h1 = cs.h1(0, [1])[:, 0]
+    assert np.max(np.abs(h1[band] - h_true[band]) / np.abs(h_true[band])) < 0.03
+    assert np.min(cs.coherence(0, [1])[band, 0]) > 0.9
+    # Input noise: H1 drops by Sxx/(Sxx+Snn) = 1/1.25, H2 stays unbiased.
+    (b, a), data = _filter_data(200000, seed=2, in_noise=0.5)
+    acc.reset()
+    acc.add(data)
+    cs = acc.spectra(0)
+    r1 = np.abs(cs.h1(0, [1])[band, 0]) / np.abs(h_true[band])
+    r2 = np.abs(cs.h2(0, [1])[band, 0]) / np.abs(h_true[band])
+    assert abs(np.median(r1) - 0.8) < 0.02
+    assert abs(np.median(r2) - 1.0) < 0.02
+
+
+def _identify(freqs, method, duration_s=20.0, noise=0.02, seed=0, fs=5000.0):
+    u, y, shapes = synthetic.simulate(freqs, duration_s, fs, gamma_per_s=10.0, n_out=4,
+                                      noise_rel=noise, seed=seed)
+    acc = CrossSpectrumAccumulator(5, fs, nperseg=8192, overlap=0.5, max_frequency_hz=700,
+                                   max_segments=100)
+    acc.add(np.column_stack([u, y]))
+    cs = acc.spectra(0)
+    band = (0.3 * min(freqs), 1.6 * max(freqs))
+    if method == 'frf':
+        modes, diagram = identify_frf(cs, 0, [1, 2, 3, 4], band)
+    else:
+        modes, diagram = identify_ssi(cs, [1, 2, 3, 4], band)
+    return modes, shapes, diagram
+
+
+@pytest.mark.parametrize('method', ['frf', 'ssi'])
+def test_single_mode_recovered(method):
+    modes, shapes, diagram = _identify([120.0], method)
+    assert len(modes) == 1, modes
+    m = modes[0]
+    assert abs(m.freq_hz - 120.0) / 120.0 < 0.003
+    zeta = 10.0 / (2 * np.pi * 120.0)
+    assert abs(m.damping_ratio - zeta) / zeta < 0.25
+    assert mac(m.shape, shapes[:, 0]) > 0.98
+    assert len(diagram.orders) > 5 and any(s.any() for s in diagram.stable)
+
+
+@pytest.mark.parametrize('method', ['frf', 'ssi'])
+def test_two_close_modes_recovered_with_shapes(method):
+    freqs = [151.3, 167.4]
+    modes, shapes, _ = _identify(freqs, method, seed=3)
+    assert len(modes) == 2, modes
+    tol = 0.001 if method == 'frf' else 0.005
+    for m, f, k in zip(sorted(modes, key=lambda m: m.freq_hz), freqs, range(2)):
+        assert abs(m.freq_hz - f) / f < tol
+        assert mac(m.shape, shapes[:, k]) > 0.95
+    # No mode from pure noise: a third, spurious one would have failed len() above.
+
+
+def test_tracking_keeps_identities_through_drift_and_crossing():
+    rng = np.random.default_rng(4)
+    sa = np.array([1.0, 0.5, -0.3, 0.1])   # mode A's shape
+    sb = np.array([0.1, -0.6, 0.2, 1.0])   # mode B's shape (MAC with A small)
+    assert mac(sa, sb) < 0.2
+    tr = ModeTracker(baseline_windows=3, max_missed=5)
+    n = 60
+    for w in range(n):
+        fa = 100.0 * (1 - 0.10 * w / (n - 1))     # A drifts down 10 %, crossing B at 95 Hz
+        modes = [Mode(fa * (1 + 2e-4 * rng.normal()), 0.01, sa + 0.02 * rng.normal(size=4)),
+                 Mode(95.0 * (1 + 2e-4 * rng.normal()), 0.01, sb + 0.02 * rng.normal(size=4))]
+        if w % 7 == 3:
+            modes = modes[:1]                       # B missed now and then
+        if w % 5 == 2 and w > 3:
+            modes.append(Mode(rng.uniform(60, 80), 0.05, rng.normal(size=4)))  # spurious
+        rng.shuffle(modes)
+        rep = tr.update(modes)
+    a = min(rep.modes, key=lambda t: t.baseline_hz if not t.is_new else 1e9)
+    by_base = {round(t.baseline_hz): t for t in rep.modes if not t.is_new}
+    assert set(by_base) == {95, 100}
+    assert abs(by_base[100].freq_hz - 90.0) < 0.2
+    assert abs(by_base[100].shift_percent + 10.0) < 0.2
+    assert abs(by_base[100].stiffness_ratio - 0.81) < 0.005
+    assert abs(by_base[95].freq_hz - 95.0) < 0.2
+    assert mac(by_base[100].subspace[:, 0], sa) > 0.95
+    assert a is not None
+
+
+def test_new_mode_reported_and_model_baseline():
+    sa, sb = np.array([1.0, 0.2, 0.1]), np.array([0.0, 1.0, -1.0])
+    tr = ModeTracker(baseline_hz=[167.4, 249.9], new_mode_windows=3)
+    for w in range(3):
+        rep = tr.update([Mode(167.0, 0.01, sa), Mode(249.0, 0.01, sb)])
+    assert rep.baseline_ready and not rep.new_modes
+    assert abs(rep.modes[0].shift_percent - 100 * (167.0 - 167.4) / 167.4) < 1e-9
+    split = Mode(140.0, 0.01, np.array([0.1, 1.0, 1.0]))
+    for w in range(3):
+        rep = tr.update([Mode(166.0, 0.01, sa), Mode(248.0, 0.01, sb), split])
+        if w < 2:
+            assert not rep.new_modes
+    assert [round(t.freq_hz) for t in rep.new_modes] == [140]
+    tr.reset()
+    assert tr.baseline_ready and all(np.isnan(t.freq_hz) for t in tr.tracks)
+
+
+def test_detector_no_flapping_at_threshold():
+    rng = np.random.default_rng(5)
+    d = LevelDetector(warn_threshold=1.0, error_threshold=5.0, raise_windows=2,
+                      clear_windows=3, hysteresis=0.7)
+    levels = [d.update(1.0 + 0.1 * rng.normal()) for _ in range(2000)]
+    assert d.transitions <= 1 and levels[-1] == WARN
+    # Without hysteresis and persistence the same noise would toggle hundreds of times.
+    naive = np.diff((1.0 + 0.1 * np.random.default_rng(5).normal(size=2000)) >= 1.0)
+    assert np.count_nonzero(naive) > 200
+    # Persistence: one spike does not raise; two windows do; clearing needs three low windows.
+    d.reset()
+    assert d.update(9.0) == OK and d.update(0.0) == OK
+    assert d.update(9.0) == OK and d.update(9.0) == ERROR
+    assert [d.update(0.1) for _ in range(3)] == [ERROR, ERROR, OK]
+    with pytest.raises(ValueError):
+        LevelDetector(warn_threshold=5.0, error_threshold=1.0)
+
+
+def test_monitor_flags_step_change_within_5_s():
+    fs = 5000.0
+    f0 = np.array([151.3, 167.4, 249.9])
+    u1, y1, shp = synthetic.simulate(f0, 20, fs, noise_rel=0.05, seed=1)
+    u2, y2, _ = synthetic.simulate(f0 * np.sqrt(0.8), 10, fs, noise_rel=0.05, seed=2, shapes=shp)
+    data = np.column_stack([np.concatenate([u1, u2]), np.concatenate([y1, y2])])
+    mon = ModalMonitor(5, True, MonitorConfig(sample_rate_hz=fs, baseline_windows=3))
+    results = []
+    for k in range(0, len(data), 250):
+        results += mon.add(data[k:k + 250], k / fs)
+    before = [r for r in results if r.t_end_s < 20.0]
+    assert before and all(r.level == OK for r in before)
+    assert all(abs(m.freq_hz - f) / f < 1e-3 for m, f in zip(before[-1].report.modes, f0))
+    first_error = next(r for r in results if r.level == ERROR)
+    assert first_error.t_end_s - 20.0 < 5.0
+    last = results[-1]
+    assert abs(last.report.stiffness_ratio_estimate() - 0.8) < 0.005
+    assert all(abs(m.shift_percent - 100 * (np.sqrt(0.8) - 1)) < 0.2 for m in last.report.modes)
