@@ -1,0 +1,430 @@
+"""diagnostics: modal tracking and crack detection on a vibration stream.
+
+Subscribes (relative names: namespace and remap them freely)
+  gearbox/vibration   std_msgs/Float64MultiArray   labelled sample blocks (input_type=vibration)
+  joint_states        sensor_msgs/JointState       one sample per message (input_type=joint_state)
+
+Publishes
+  /diagnostics            diagnostic_msgs/DiagnosticArray   status '<node name>: modal tracking', ~1 Hz
+  gearbox/modal_estimate  std_msgs/Float64MultiArray        tracked modes (rows 'modes')
+  gearbox/frf             std_msgs/Float64MultiArray        H1 magnitude, phase, coherence (rows 'bins')
+
+Service
+  ~/reset_baseline        std_srvs/Trigger                  forget the baseline, learn it again
+
+Parameters (analysis ones are read-only; detector thresholds can be changed at run time)
+  input_type (vibration|joint_state), time_channel, input_channel ('' = output-only: SSI-cov),
+  response_channels (string[]; unset = every channel but time and input),
+  joint_names (string[]), joint_field (position|velocity|effort), input_joint, input_field,
+  window_s, fast_window_s, hop_s, nperseg, overlap, band_min_hz, band_max_hz,
+  method (auto|frf|ssi), max_order, baseline_windows, baseline_hz (double[]; unset = learn),
+  change_percent, warn_shift_percent, error_shift_percent, raise_windows, clear_windows,
+  hysteresis, hardware_id, publish_period_s, stale_timeout_s, queue_blocks.
+
+Levels: OK / WARN (a shift beyond warn_shift_percent, or a new mode) / ERROR (beyond
+error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad input
+(wrong layout, missing channel, NaN, non-monotonic time, empty block) is counted,
+reported in the status and skipped. Analysis runs on a worker thread, so the
+subscription callback only parses and queues.
+"""
+import queue
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from condition_monitoring_sim.messages import (LayoutError, make_status, msg_to_table,
+                                               table_to_msg, time_to_seconds)
+from condition_monitoring_sim.node_utils import (BadInputCounter, accept, declare, refuse,
+                                                 run_node)
+from diagnostics.detector import NAMES
+from diagnostics.monitor import ModalMonitor, MonitorConfig
+
+FIELDS = ('position', 'velocity', 'effort')
+LIVE = {'warn_shift_percent', 'error_shift_percent', 'hardware_id', 'stale_timeout_s'}
+
+
+class DiagnosticsNode(Node):
+    def __init__(self):
+        super().__init__('diagnostics')
+        self.p = self._declare_parameters()
+        self.bad = BadInputCounter(self.get_logger())
+        self.lock = threading.Lock()
+        self.monitor = None
+        self.monitor_rate_hz = None
+        self.last_result = None
+        self.blocks_received = 0
+        self.samples_received = 0
+        self.gaps = 0
+        self.last_input_wall = None
+        self._last_t = None              # last accepted sample time (callback thread)
+        self._js_rows, self._js_times = [], []
+        self._queue = queue.Queue(maxsize=self.p['queue_blocks'])
+        self._stop = threading.Event()
+        self._rate_window = []           # (wall time, samples) for blocks/s and samples/s
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        input_group = MutuallyExclusiveCallbackGroup()
+        other_group = MutuallyExclusiveCallbackGroup()
+        if self.p['input_type'] == 'vibration':
+            self.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block, 100,
+                                     callback_group=input_group)
+        else:
+            self.create_subscription(JointState, 'joint_states', self._on_joint_state, 1000,
+                                     callback_group=input_group)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_modes = self.create_publisher(Float64MultiArray, 'gearbox/modal_estimate', 10)
+        self.pub_frf = self.create_publisher(Float64MultiArray, 'gearbox/frf', 10)
+        self.create_service(Trigger, '~/reset_baseline', self._on_reset,
+                            callback_group=other_group)
+        # Wall (steady) clock: STALE must show even when /clock stops with the publisher.
+        self.create_timer(self.p['publish_period_s'], self._publish_status,
+                          callback_group=other_group, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
+        self._worker.start()
+        self.status_name = f'{self.get_name()}: modal tracking'
+        self.get_logger().info(f'{self.status_name}: listening on '
+                               f'{"gearbox/vibration" if self.p["input_type"] == "vibration" else "joint_states"}')
+
+    # -- parameters ---------------------------------------------------------------------
+    def _declare_parameters(self):
+        ro = dict(read_only=True)
+        d = {}
+        d['input_type'] = declare(self, 'input_type', 'vibration',
+                                  'vibration (labelled Float64MultiArray blocks) or joint_state', **ro)
+        d['time_channel'] = declare(self, 'time_channel', 'time', 'channel with sample times (s)', **ro)
+        d['input_channel'] = declare(self, 'input_channel', 'input_torque',
+                                     "measured input (FRF); '' = output-only analysis", **ro)
+        d['response_channels'] = declare(self, 'response_channels', Parameter.Type.STRING_ARRAY,
+                                         'response channels; unset = all but time and input', **ro)
+        d['joint_names'] = declare(self, 'joint_names', Parameter.Type.STRING_ARRAY,
+                                   'JointState joints used as responses', **ro)
+        d['joint_field'] = declare(self, 'joint_field', 'position',
+                                   'JointState field of the responses: position|velocity|effort', **ro)
+        d['input_joint'] = declare(self, 'input_joint', '', "JointState joint whose field "
+                                   "input_field is the measured input; '' = none", **ro)
+        d['input_field'] = declare(self, 'input_field', 'effort', 'field of input_joint', **ro)
+        d['window_s'] = declare(self, 'window_s', 10.0, 'analysis window (s)', 1.0, 600.0, **ro)
+        d['fast_window_s'] = declare(self, 'fast_window_s', 2.5,
+                                     'short window for step changes (s)', 0.5, 60.0, **ro)
+        d['hop_s'] = declare(self, 'hop_s', 1.0, 'time between analyses (s of data)', 0.05, 60.0, **ro)
+        d['nperseg'] = declare(self, 'nperseg', 8192, 'Welch segment length (samples)', 64, 1 << 20, **ro)
+        d['overlap'] = declare(self, 'overlap', 0.5, 'Welch segment overlap (fraction)', 0.0, 0.95, **ro)
+        d['band_min_hz'] = declare(self, 'band_min_hz', 50.0, 'lowest analysed frequency (Hz)',
+                                   0.0, 1e6, **ro)
+        d['band_max_hz'] = declare(self, 'band_max_hz', 400.0, 'highest analysed frequency (Hz)',
+                                   1.0, 1e6, **ro)
+        d['method'] = declare(self, 'method', 'auto',
+                              'auto (frf with an input, else ssi), frf (LSCF) or ssi (SSI-cov)', **ro)
+        d['max_order'] = declare(self, 'max_order', 32, 'highest model order of the diagram',
+                                 6, 200, **ro)
+        d['baseline_windows'] = declare(self, 'baseline_windows', 5,
+                                        'windows to learn the baseline from', 1, 1000, **ro)
+        d['baseline_hz'] = declare(self, 'baseline_hz', Parameter.Type.DOUBLE_ARRAY,
+                                   'baseline frequencies from a model (Hz); unset = learn', **ro)
+        d['change_percent'] = declare(self, 'change_percent', 3.0,
+                                      'short-window deviation (%) that restarts the long window',
+                                      0.1, 100.0, **ro)
+        d['raise_windows'] = declare(self, 'raise_windows', 2, 'windows to raise a level', 1, 100, **ro)
+        d['clear_windows'] = declare(self, 'clear_windows', 3, 'windows to clear a level', 1, 100, **ro)
+        d['hysteresis'] = declare(self, 'hysteresis', 0.7, 'clear threshold / raise threshold',
+                                  0.05, 1.0, **ro)
+        d['warn_shift_percent'] = declare(self, 'warn_shift_percent', 0.5,
+                                          '|frequency shift| (%) for WARN', 0.01, 100.0)
+        d['error_shift_percent'] = declare(self, 'error_shift_percent', 5.0,
+                                           '|frequency shift| (%) for ERROR', 0.02, 100.0)
+        d['hardware_id'] = declare(self, 'hardware_id', 'gearbox', 'hardware_id of the status')
+        d['publish_period_s'] = declare(self, 'publish_period_s', 1.0,
+                                        'status period (s, wall time)', 0.05, 60.0, **ro)
+        d['stale_timeout_s'] = declare(self, 'stale_timeout_s', 3.0,
+                                       'no input for this long (s, wall time) = STALE', 0.1, 3600.0)
+        d['queue_blocks'] = declare(self, 'queue_blocks', 2000,
+                                    'blocks buffered for the analysis thread', 10, 100000, **ro)
+        if d['input_type'] not in ('vibration', 'joint_state'):
+            raise SystemExit(f"diagnostics: input_type must be vibration or joint_state, "
+                             f"not {d['input_type']!r}")
+        if d['joint_field'] not in FIELDS or d['input_field'] not in FIELDS:
+            raise SystemExit(f'diagnostics: joint_field and input_field must be one of {FIELDS}')
+        if d['input_type'] == 'joint_state' and not d['joint_names']:
+            raise SystemExit('diagnostics: input_type joint_state needs joint_names')
+        if d['method'] not in ('auto', 'frf', 'ssi'):
+            raise SystemExit(f"diagnostics: method must be auto, frf or ssi, not {d['method']!r}")
+        if d['warn_shift_percent'] >= d['error_shift_percent']:
+            raise SystemExit('diagnostics: warn_shift_percent must be below error_shift_percent')
+        return d
+
+    def _on_set_parameters(self, params):
+        new = dict(self.p)
+        for prm in params:
+            if prm.name not in LIVE:
+                continue
+            new[prm.name] = prm.value
+        if new['warn_shift_percent'] >= new['error_shift_percent']:
+            return refuse('warn_shift_percent must be below error_shift_percent')
+        self.p = new
+        with self.lock:
+            if self.monitor is not None:
+                from diagnostics.detector import ERROR, WARN
+                self.monitor.detector.thresholds = {WARN: float(new['warn_shift_percent']),
+                                                    ERROR: float(new['error_shift_percent'])}
+        return accept()
+
+    def _config(self, sample_rate_hz):
+        p = self.p
+        return MonitorConfig(
+            sample_rate_hz=sample_rate_hz, nperseg=p['nperseg'], overlap=p['overlap'],
+            window_s=p['window_s'], fast_window_s=p['fast_window_s'], hop_s=p['hop_s'],
+            band_hz=(p['band_min_hz'], p['band_max_hz']), method=p['method'],
+            max_order=p['max_order'], warn_shift_percent=p['warn_shift_percent'],
+            error_shift_percent=p['error_shift_percent'], raise_windows=p['raise_windows'],
+            clear_windows=p['clear_windows'], hysteresis=p['hysteresis'],
+            baseline_windows=p['baseline_windows'],
+            baseline_hz=list(p['baseline_hz']) if p['baseline_hz'] else None,
+            change_percent=p['change_percent'])
+
+    # -- input (subscription thread: parse, check, queue) ---------------------------------
+    def _columns(self, names):
+        tc, ic = self.p['time_channel'], self.p['input_channel']
+        resp = list(self.p['response_channels'] or [c for c in names if c not in (tc, ic)])
+        return tc, ic, resp
+
+    def _on_block(self, msg):
+        try:
+            cols = [d.label for d in msg.layout.dim][1:2]
+            names = [c.strip() for c in cols[0].split(',')] if cols else []
+            tc, ic, resp = self._columns(names)
+            table, names = msg_to_table(msg, require=[tc] + ([ic] if ic else []) + resp)
+        except LayoutError as exc:
+            text = str(exc)
+            reason = ('missing_channel' if text.startswith('missing') else
+                      'empty_block' if text.startswith('empty') else 'layout')
+            self.bad.report(reason, text)
+            return
+        if not resp:
+            self.bad.report('missing_channel', 'no response channel in the block')
+            return
+        idx = [names.index(c) for c in ([ic] if ic else []) + resp]
+        self._accept(table[:, names.index(tc)], table[:, idx], resp)
+
+    def _on_joint_state(self, msg):
+        p = self.p
+        names = list(msg.name)
+        want = list(p['joint_names']) + ([p['input_joint']] if p['input_joint'] else [])
+        missing = [j for j in want if j not in names]
+        if missing:
+            self.bad.report('missing_channel', 'joint(s) ' + ', '.join(missing))
+            return
+        try:
+            resp = np.asarray(getattr(msg, p['joint_field']), float)
+            row = [resp[names.index(j)] for j in p['joint_names']]
+            if p['input_joint']:
+                inp = np.asarray(getattr(msg, p['input_field']), float)
+                row = [inp[names.index(p['input_joint'])]] + row
+        except IndexError:
+            self.bad.report('layout', f'{p["joint_field"]}/{p["input_field"]} shorter than name')
+            return
+        self._js_rows.append(row)
+        self._js_times.append(time_to_seconds(msg.header.stamp))
+        if len(self._js_rows) >= 50:
+            rows, times = np.array(self._js_rows), np.array(self._js_times)
+            self._js_rows, self._js_times = [], []
+            self._accept(times, rows, list(p['joint_names']))
+
+    def _accept(self, t, data, resp_names):
+        if len(t) == 0:
+            self.bad.report('empty_block', 'no samples')
+            return
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(data))):
+            self.bad.report('non_finite', 'NaN or infinite sample')
+            return
+        dt = np.diff(t)
+        if np.any(dt <= 0) or (self._last_t is not None and t[0] <= self._last_t):
+            self.bad.report('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
+            return
+        self._last_t = float(t[-1])
+        now = time.monotonic()
+        self.last_input_wall = now
+        self.blocks_received += 1
+        self.samples_received += len(t)
+        self._rate_window.append((now, len(t)))
+        try:
+            self._queue.put_nowait((t, data, tuple(resp_names)))
+        except queue.Full:
+            self.bad.report('analysis_overload', 'analysis queue full, block dropped')
+
+    # -- analysis (worker thread) ----------------------------------------------------------
+    def _work(self):
+        last_t = None
+        while not self._stop.is_set():
+            try:
+                t, data, resp = self._queue.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                self._analyse_block(t, data, resp, last_t)
+            except Exception as exc:  # never die on data; report and restart the stream
+                self.bad.report('analysis_error', repr(exc))
+                with self.lock:
+                    self.monitor = None
+            last_t = float(t[-1])
+
+    def _analyse_block(self, t, data, resp, last_t):
+        fs = None
+        if len(t) > 1:
+            fs = 1.0 / float(np.median(np.diff(t)))
+        elif last_t is not None:
+            fs = 1.0 / (t[0] - last_t)
+        with self.lock:
+            m = self.monitor
+            if fs is None and m is None:
+                return
+            fs = fs or self.monitor_rate_hz
+            has_input = data.shape[1] > len(resp)
+            rebuild = (m is None or abs(fs - self.monitor_rate_hz) > 0.01 * self.monitor_rate_hz
+                       or m.n_responses != len(resp) or getattr(self, '_resp', None) != resp)
+            if rebuild:
+                if m is not None:
+                    self.get_logger().info(f'input changed ({fs:.1f} Hz, {len(resp)} responses): '
+                                           'analysis restarts, baseline relearned')
+                self.monitor = m = ModalMonitor(len(resp), has_input, self._config(fs))
+                self.monitor_rate_hz = fs
+                self._resp = resp
+            elif last_t is not None and t[0] - last_t > 1.5 / fs:
+                self.gaps += 1
+                m.reset_stream()
+            results = m.add(data, t[0])
+            if results:
+                self.last_result = results[-1]
+        if results:
+            self._publish_results(results[-1])
+
+    # -- outputs -------------------------------------------------------------------------
+    def _publish_results(self, r):
+        rows = [[t.index + 1, t.freq_hz, t.damping_ratio, t.baseline_hz,
+                 t.shift_percent, t.stiffness_ratio, float(t.is_new), float(t.multiplicity)]
+                for t in r.report.modes]
+        if rows:
+            self.pub_modes.publish(table_to_msg(
+                rows, ['mode', 'freq_hz', 'damping_ratio', 'baseline_hz', 'shift_percent',
+                       'stiffness_ratio', 'is_new', 'multiplicity'], row_label='modes'))
+        m = self.monitor
+        if m is None or not m.has_input:
+            return
+        cs = r.spectra
+        band = (cs.freqs_hz >= m.cfg.band_hz[0]) & (cs.freqs_hz <= m.cfg.band_hz[1])
+        H = cs.h1(m.inp, m.outs)[band]
+        coh = cs.coherence(m.inp, m.outs)[band]
+        cols, data = ['freq_hz'], [cs.freqs_hz[band]]
+        for k, name in enumerate(self._resp):
+            cols += [f'{name}_magnitude', f'{name}_phase_rad', f'{name}_coherence']
+            data += [np.abs(H[:, k]), np.angle(H[:, k]), coh[:, k]]
+        self.pub_frf.publish(table_to_msg(np.column_stack(data), cols, row_label='bins'))
+
+    def status(self):
+        """The DiagnosticStatus as of now (level, words, key/values)."""
+        now = time.monotonic()
+        with self.lock:
+            r, m = self.last_result, self.monitor
+            fs = self.monitor_rate_hz
+        vals = {}
+        level, words = 'OK', ''
+        if r is not None:
+            for t in r.report.modes:
+                i = t.index + 1
+                vals[f'mode_{i}_hz'] = float(t.freq_hz)
+                vals[f'mode_{i}_baseline_hz'] = float(t.baseline_hz)
+                vals[f'mode_{i}_shift_percent'] = float(t.shift_percent)
+                vals[f'mode_{i}_damping_ratio'] = float(t.damping_ratio)
+                if t.is_new:
+                    vals[f'mode_{i}_new'] = 'true'
+            vals['stiffness_ratio_estimate'] = float(r.report.stiffness_ratio_estimate())
+            vals['max_abs_shift_percent'] = float(r.severity)
+            vals['window_length_s'] = float(r.length_s)
+            vals['analysis_ms'] = float(r.compute_s * 1e3)
+            level = NAMES[r.level]
+        else:
+            vals['stiffness_ratio_estimate'] = float('nan')
+        vals['windows_analysed'] = m.windows_analysed if m is not None else 0
+        vals['input_rate_hz'] = float(fs) if fs else 0.0
+        recent = [(w, n) for w, n in self._rate_window if now - w <= 5.0]
+        self._rate_window = recent
+        span = (now - recent[0][0]) if len(recent) > 1 else 0.0
+        vals['blocks_per_s'] = float((len(recent) - 1) / span) if span > 0 else 0.0
+        vals['method'] = m.method if m is not None else self.p['method']
+        vals['blocks_received'] = self.blocks_received
+        vals['time_gaps'] = self.gaps
+        with self.bad.lock:
+            counts = dict(self.bad.counts)
+        vals['bad_input_total'] = sum(counts.values())
+        for k in ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block'):
+            vals[f'bad_input_{k}'] = counts.get(k, 0)
+        for k, v in counts.items():
+            vals.setdefault(f'bad_input_{k}', v)
+        stale = self.last_input_wall is None or now - self.last_input_wall > self.p['stale_timeout_s']
+        if stale:
+            level = 'STALE'
+            words = ('no input yet' if self.last_input_wall is None else
+                     f'no input for {now - self.last_input_wall:.1f} s')
+        elif r is None or not r.report.baseline_ready:
+            done = 0 if r is None else len(self.monitor.tracker._learning)
+            words = f'learning baseline ({done}/{self.p["baseline_windows"]} windows)'
+        else:
+            words = self._words(r)
+        if counts and not stale:
+            words += f'; {sum(counts.values())} bad input message(s) skipped'
+        return make_status(self.status_name, self.p['hardware_id'], level, words, vals)
+
+    @staticmethod
+    def _words(r):
+        seen = [t for t in r.report.modes if not t.is_new and np.isfinite(t.freq_hz)]
+        if not seen:
+            return 'no tracked mode seen in the last windows'
+        worst = max(seen, key=lambda t: abs(t.shift_percent))
+        text = (f'mode {worst.index + 1} at {worst.freq_hz:.2f} Hz, shift '
+                f'{worst.shift_percent:+.2f} % (stiffness ratio {r.report.stiffness_ratio_estimate():.3f})')
+        if r.level == 2:
+            text = 'crack suspected: ' + text
+        elif r.level == 1:
+            text = 'stiffness change: ' + text
+        else:
+            text = 'modes at baseline: ' + text
+        if r.report.new_modes:
+            text += '; new mode(s) at ' + ', '.join(f'{t.freq_hz:.2f} Hz' for t in r.report.new_modes)
+        return text
+
+    def _publish_status(self):
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [self.status()]
+        self.pub_diag.publish(arr)
+
+    def _on_reset(self, request, response):
+        with self.lock:
+            if self.monitor is not None:
+                self.monitor.reset_baseline()
+            self.last_result = None
+        response.success = True
+        response.message = 'baseline cleared; learning from the next windows'
+        self.get_logger().info(response.message)
+        return response
+
+    def close(self):
+        self._stop.set()
+        self._worker.join(2.0)
+
+
+def main(argv=None):
+    return run_node(DiagnosticsNode, 'diagnostics', __doc__, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
