@@ -108,20 +108,25 @@ class ModalMonitor:
         self._next_hop = self.n_long
         self._change_count = 0
         self.last = None
+        self.level_since_s = None   # stream time of the window that entered the current level
 
     # -- control --------------------------------------------------------------------------
     def reset_baseline(self, baseline_hz=None):
-        """Forget the baseline and the level; learn again from the next windows."""
+        """Forget the baseline and the level; learn again from data that starts now
+        (the long window restarts, so older data cannot leak into the new baseline)."""
         self.tracker.reset(baseline_hz)
         self.detector.reset()
         self._change_count = 0
+        self._restart = self.acc.n_segments
+        self.level_since_s = None
 
     def reset_stream(self):
         """Drop buffered data (e.g. after a time gap); baseline and level are kept."""
         self.acc.reset()
         self.t0_s = None
         self._restart = 0
-        self._next_hop = self.n_long
+        # With a baseline, analyse again as soon as a short window is there.
+        self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
 
     # -- data -----------------------------------------------------------------------------
@@ -176,15 +181,21 @@ class ModalMonitor:
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
         modes = self._identify(spectra)
-        report = self.tracker.update(modes)
+        if self.tracker.baseline_ready or n - start >= self.n_long:
+            report = self.tracker.update(modes)
+        else:
+            report = self.tracker.report()  # a baseline is learnt from full windows only
         severity = report.max_abs_shift_percent() if report.baseline_ready else 0.0
+        end_sample = (n - 1) * a.step + a.nperseg
+        t_end = self.t0_s + end_sample / c.sample_rate_hz
+        before = self.detector.level
         if report.baseline_ready:
             level = self.detector.update(severity, WARN if report.new_modes else None)
         else:
             level = self.detector.level
+        if level != before or self.level_since_s is None:
+            self.level_since_s = t_end
         self.windows_analysed += 1
-        end_sample = (n - 1) * a.step + a.nperseg
-        t_end = self.t0_s + end_sample / c.sample_rate_hz
         length = (end_sample - start * a.step) / c.sample_rate_hz
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra)

@@ -68,6 +68,7 @@ class DiagnosticsNode(Node):
         self.last_input_wall = None
         self._last_t = None              # last accepted sample time (callback thread)
         self._js_rows, self._js_times = [], []
+        self._auto_resp = None           # response channels fixed by the first good block
         self._queue = queue.Queue(maxsize=self.p['queue_blocks'])
         self._stop = threading.Event()
         self._rate_window = []           # (wall time, samples) for blocks/s and samples/s
@@ -193,8 +194,11 @@ class DiagnosticsNode(Node):
 
     # -- input (subscription thread: parse, check, queue) ---------------------------------
     def _columns(self, names):
+        """(time, input, responses) column names. Unless the responses are given by
+        parameter, the first accepted block fixes them: a later block lacking one is bad."""
         tc, ic = self.p['time_channel'], self.p['input_channel']
-        resp = list(self.p['response_channels'] or [c for c in names if c not in (tc, ic)])
+        resp = list(self.p['response_channels'] or self._auto_resp or
+                    [c for c in names if c not in (tc, ic)])
         return tc, ic, resp
 
     def _on_block(self, msg):
@@ -213,7 +217,8 @@ class DiagnosticsNode(Node):
             self.bad.report('missing_channel', 'no response channel in the block')
             return
         idx = [names.index(c) for c in ([ic] if ic else []) + resp]
-        self._accept(table[:, names.index(tc)], table[:, idx], resp)
+        if self._accept(table[:, names.index(tc)], table[:, idx], resp):
+            self._auto_resp = resp
 
     def _on_joint_state(self, msg):
         p = self.p
@@ -240,16 +245,17 @@ class DiagnosticsNode(Node):
             self._accept(times, rows, list(p['joint_names']))
 
     def _accept(self, t, data, resp_names):
+        """Check a block and queue it for analysis; True if accepted."""
         if len(t) == 0:
             self.bad.report('empty_block', 'no samples')
-            return
+            return False
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(data))):
             self.bad.report('non_finite', 'NaN or infinite sample')
-            return
+            return False
         dt = np.diff(t)
         if np.any(dt <= 0) or (self._last_t is not None and t[0] <= self._last_t):
             self.bad.report('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
-            return
+            return False
         self._last_t = float(t[-1])
         now = time.monotonic()
         self.last_input_wall = now
@@ -260,6 +266,7 @@ class DiagnosticsNode(Node):
             self._queue.put_nowait((t, data, tuple(resp_names)))
         except queue.Full:
             self.bad.report('analysis_overload', 'analysis queue full, block dropped')
+        return True
 
     # -- analysis (worker thread) ----------------------------------------------------------
     def _work(self):
@@ -280,7 +287,9 @@ class DiagnosticsNode(Node):
     def _analyse_block(self, t, data, resp, last_t):
         fs = None
         if len(t) > 1:
-            fs = 1.0 / float(np.median(np.diff(t)))
+            # span over the block, not median of diffs: epoch stamps (~1e9 s) carry only
+            # ~2e-7 s resolution, a 0.1 % error on one 5 kHz step but 1e-5 over 100 steps
+            fs = (len(t) - 1) / float(t[-1] - t[0])
         elif last_t is not None:
             fs = 1.0 / (t[0] - last_t)
         with self.lock:
@@ -350,6 +359,10 @@ class DiagnosticsNode(Node):
             vals['max_abs_shift_percent'] = float(r.severity)
             vals['window_length_s'] = float(r.length_s)
             vals['analysis_ms'] = float(r.compute_s * 1e3)
+            # stream times (s): fixed-point text, %.6g would drop the seconds of an epoch time
+            vals['window_end_s'] = f'{r.t_end_s:.6f}'
+            since = None if m is None else m.level_since_s
+            vals['level_since_s'] = 'nan' if since is None else f'{since:.6f}'
             level = NAMES[r.level]
         else:
             vals['stiffness_ratio_estimate'] = float('nan')

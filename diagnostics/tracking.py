@@ -188,6 +188,12 @@ class ModeTracker:
         new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
         return TrackReport(self.window, True, snap, new, unlinked)
 
+    def report(self):
+        """The current state as a TrackReport, without feeding a window."""
+        snap = self._snapshot()
+        new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
+        return TrackReport(self.window, self.baseline_ready, snap, new, [])
+
     def _snapshot(self):
         """Copies of the tracks as they are now (later windows must not change a report)."""
         return [copy.copy(t) for t in self.tracks]

@@ -1,0 +1,239 @@
+"""diagnostics node as a real process over real DDS (local-only, random domain).
+
+The plant is the gearbox simulator core stepped in this test process and
+published as labelled blocks on a namespaced gearbox/vibration, with /clock
+(the node runs with use_sim_time). A stiffness factor 0.8 (paper Table 2)
+must turn the status ERROR within 5 s of data, with the shifts in the
+KeyValues; back to 1.0 plus ~/reset_baseline recovers; malformed messages are
+counted and skipped; stopping the stream gives STALE.
+"""
+import re
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import wait_for
+
+from condition_monitoring_sim.messages import level_name, seconds_to_time, table_to_msg
+
+NS = '/plant'
+RTF = 4.0          # data published 4x faster than real time (paced, so no drops)
+EPOCH = 1.7e9      # stamps = epoch + sim time, as PacedLoop does
+
+
+class SimPublisher:
+    """Steps GearboxSimulator in a thread and publishes blocks of 100 samples + /clock."""
+
+    def __init__(self, node, n_planets=3, noise_rel=0.05):
+        from gearbox_sim.model import GearboxParams
+        from gearbox_sim.simulator import GearboxSimulator
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64MultiArray
+        self.sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 5000.0, seed=3,
+                                    noise_rel=noise_rel)
+        self.pub = node.create_publisher(Float64MultiArray, NS + '/gearbox/vibration', 200)
+        self.clock = node.create_publisher(Clock, '/clock', 10)
+        self._Clock = Clock
+        self.lock = threading.Lock()
+        self.running = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self):
+        self.running.set()
+        self.thread.start()
+
+    def stop(self):
+        self.running.clear()
+        self.thread.join(5)
+
+    def now_s(self):
+        with self.lock:
+            return EPOCH + self.sim.sim_time_s
+
+    def set_factor(self, f):
+        """Set the uniform stiffness factor at the next block; returns its stream time."""
+        with self.lock:
+            self.sim.set_stiffness_factor(f)
+            return EPOCH + self.sim.sim_time_s
+
+    def _run(self):
+        wall0 = time.monotonic()
+        t_start = self.sim.sim_time_s
+        while self.running.is_set():
+            with self.lock:
+                b = self.sim.step(100)
+                t_sim = self.sim.sim_time_s
+            b[:, 0] += EPOCH
+            self.pub.publish(table_to_msg(b, self.sim.channel_names))
+            self.clock.publish(self._Clock(clock=seconds_to_time(EPOCH + t_sim)))
+            delay = wall0 + (t_sim - t_start) / RTF - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+
+class StatusWatcher:
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.lock = threading.Lock()
+        self.history = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._cb, 50)
+
+    def _cb(self, msg):
+        for s in msg.status:
+            if s.name == 'diagnostics: modal tracking':
+                kv = {v.key: v.value for v in s.values}
+                with self.lock:
+                    self.history.append((level_name(s.level), s.message, kv, s.hardware_id,
+                                         msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
+
+    def last(self):
+        with self.lock:
+            return self.history[-1] if self.history else None
+
+    def wait(self, pred, timeout_s):
+        def check():
+            st = self.last()
+            return st if st is not None and pred(st) else None
+        return wait_for(check, timeout_s, 0.1)
+
+
+NODE_PARAMS = {'use_sim_time': True, 'window_s': 5.0, 'baseline_windows': 3,
+               'stale_timeout_s': 2.0, 'publish_period_s': 0.25, 'hardware_id': 'gearbox_test_1'}
+
+
+def _float(kv, key):
+    return float(kv[key])
+
+
+def _mode_freqs(kv):
+    return sorted(float(v) for k, v in kv.items() if re.fullmatch(r'mode_\d+_hz', k))
+
+
+def _shifts(kv):
+    return [float(v) for k, v in kv.items() if re.fullmatch(r'mode_\d+_shift_percent', k)]
+
+
+def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from std_srvs.srv import Trigger
+    diag = node_process('diagnostics', params=NODE_PARAMS, ros_args=['-r', f'__ns:={NS}'])
+    watcher = StatusWatcher(ros_node)
+    plant = SimPublisher(ros_node)
+    assert watcher.wait(lambda s: s[0] == 'STALE', 30), diag.output()   # no input yet
+    plant.start()
+    try:
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 90)
+        assert st, (watcher.last(), diag.output())
+        level, words, kv, hw, stamp = st
+        assert hw == 'gearbox_test_1'
+        assert abs(stamp - plant.now_s()) < 30.0          # use_sim_time: stamps follow /clock
+        for key in ('mode_1_hz', 'mode_1_baseline_hz', 'mode_1_shift_percent',
+                    'stiffness_ratio_estimate', 'windows_analysed', 'input_rate_hz'):
+            assert key in kv, key
+        assert abs(_float(kv, 'input_rate_hz') - 5000.0) < 1.0
+        f_true = plant.sim.true_modes()[0]
+        seen = _mode_freqs(kv)
+        assert all(np.min(np.abs(f_true - f)) / f < 1e-3 for f in seen), (seen, f_true)
+
+        # Crack (Table 2 factor 0.8): ERROR within 5 s of data after onset.
+        onset = plant.set_factor(0.8)
+        st = watcher.wait(lambda s: s[0] == 'ERROR', 60)
+        assert st, (watcher.last(), diag.output())
+        st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
+                          and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 30)
+        level, words, kv, hw, stamp = st
+        delay = _float(kv, 'level_since_s') - onset
+        assert 0 < delay <= 5.0, (delay, kv)
+        expected = 100 * (np.sqrt(0.8) - 1)                # −10.56 %
+        shifts = _shifts(kv)
+        assert shifts and all(abs(s - expected) < 0.3 for s in shifts), (shifts, kv)
+        assert abs(_float(kv, 'stiffness_ratio_estimate') - 0.8) < 0.01
+        assert 'crack suspected' in words
+
+        # Back to healthy: stays ERROR until the baseline is reset, then OK.
+        plant.set_factor(1.0)
+        client = ros_node.create_client(Trigger, NS + '/diagnostics/reset_baseline')
+        assert client.wait_for_service(timeout_sec=10)
+        time.sleep(1.0)
+        res = client.call(Trigger.Request(), timeout_sec=10)
+        assert res is not None and res.success
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 90)
+        assert st, (watcher.last(), diag.output())
+        assert all(abs(s) < 0.2 for s in _shifts(st[2]))
+
+        # Malformed input from another publisher: counted, skipped, node alive and not STALE.
+        bad_pub = ros_node.create_publisher(Float64MultiArray, NS + '/gearbox/vibration', 10)
+        names = plant.sim.channel_names
+        good = table_to_msg(np.ones((10, len(names))), names)
+        three_dims = table_to_msg(np.ones((10, len(names))), names)
+        three_dims.layout.dim.append(MultiArrayDimension(label='x', size=1, stride=1))
+        missing = table_to_msg(np.ones((10, len(names) - 1)), names[:-1])
+        nan_block = table_to_msg(np.full((10, len(names)), np.nan), names)
+        old_time = good                                     # time 1 s: far behind the stream
+        empty = table_to_msg(np.zeros((0, len(names))), names)
+        for _ in range(3):
+            for m in (three_dims, missing, nan_block, old_time, empty):
+                bad_pub.publish(m)
+            time.sleep(0.2)
+        keys = ['bad_input_layout', 'bad_input_missing_channel', 'bad_input_non_finite',
+                'bad_input_non_monotonic_time', 'bad_input_empty_block']
+        st = watcher.wait(lambda s: all(int(s[2].get(k, 0)) >= 1 for k in keys), 30)
+        assert st, (watcher.last(), diag.output())
+        assert st[0] in ('OK', 'WARN') and diag.alive()
+        assert 'bad input' in st[1]
+        assert 'bad input skipped' in diag.output()
+    finally:
+        plant.stop()
+    st = watcher.wait(lambda s: s[0] == 'STALE', 20)
+    assert st and 'no input' in st[1]
+    assert diag.alive()
+    assert diag.stop() == 0
+
+
+@pytest.mark.parametrize('n_planets', [4])
+def test_output_only_joint_state_input(node_process, ros_node, n_planets):
+    """Robot-stack input: sensor_msgs/JointState, no measured input → SSI-cov, remapped topic."""
+    from sensor_msgs.msg import JointState
+    from gearbox_sim.model import GearboxParams
+    from gearbox_sim.simulator import GearboxSimulator
+    joints = ['sun', 'planet_1', 'carrier']
+    diag = node_process('diagnostics', params={
+        'input_type': 'joint_state', 'joint_names': joints, 'joint_field': 'position',
+        'window_s': 5.0, 'baseline_windows': 2, 'stale_timeout_s': 5.0,
+        'publish_period_s': 0.25, 'warn_shift_percent': 1.0},
+        ros_args=['-r', 'joint_states:=/robot/joint_states'])
+    watcher = StatusWatcher(ros_node)
+    pub = ros_node.create_publisher(JointState, '/robot/joint_states', 1000)
+    sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 2000.0, seed=5, noise_rel=0.02)
+    cols = [sim.channel_names.index(j) for j in joints]
+    wait_for(lambda: pub.get_subscription_count() > 0, 20)
+    stop = threading.Event()
+
+    def run():
+        wall0 = time.monotonic()
+        while not stop.is_set():
+            b = sim.step(200)
+            for row in b:
+                msg = JointState(name=joints, position=row[cols].tolist())
+                msg.header.stamp = seconds_to_time(EPOCH + row[0])
+                pub.publish(msg)
+            delay = wall0 + sim.sim_time_s / 2.0 - time.monotonic()   # 2x real time
+            if delay > 0:
+                time.sleep(delay)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    try:
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+        assert st, (watcher.last(), diag.output())
+        kv = st[2]
+        assert kv['method'] == 'ssi'
+        assert abs(_float(kv, 'input_rate_hz') - 2000.0) < 1.0
+        f_true = sim.true_modes()[0]
+        seen = _mode_freqs(kv)
+        assert seen and all(np.min(np.abs(f_true - f)) / f < 5e-3 for f in seen), (seen, f_true)
+    finally:
+        stop.set()
+        th.join(5)
+    assert diag.alive()
