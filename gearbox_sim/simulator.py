@@ -125,6 +125,24 @@ class GearboxSimulator:
         return self._backlash_mm if self._backlash_on else 0.0
 
     @property
+    def backlash_enabled(self):
+        return self._backlash_on
+
+    @property
+    def backlash_sigma_rel(self):
+        """σ·b of eq 24 (tanh sharpness relative to the backlash)."""
+        return self._sigma_rel
+
+    @property
+    def next_input_torque_nm(self):
+        """Sun torque (N·m) at sim_time_s, i.e. of the first row the next step() returns."""
+        return self._u_prev
+
+    def next_state(self):
+        """(angle_rad, velocity_rad_s) of every body at sim_time_s (rigid rotation removed)."""
+        return self._physical(self._z)
+
+    @property
     def noise_rel(self):
         return self._noise_rel
 
@@ -301,16 +319,19 @@ class GearboxSimulator:
             return np.empty((0, len(self.channel_names)))
         model = self._discretisation()
         q_c = -self.load_torque_nm * self._phi[-1]
+        nm = self._phi.shape[1]
+        theta = np.empty((n, self._params.n_dof))
+        theta[0] = self._phi @ self._z[:nm]
         if self._needs_nonlinear(t[-1]):
             Z = self._run_nonlinear(model, t, u_all, q_c)
+            theta[1:] = Z[:-1, :nm] @ self._phi.T
+            self._last_z = Z[-2] if n > 1 else self._z.copy()
+            self._z = Z[-1].copy()
         else:
-            Z = model['linear'].run(self._z, self._u_prev, u, q_c)
-        rows = np.vstack([self._z[None, :], Z[:-1]])
-        self._z = Z[-1].copy()
-        self._last_z = rows[-1].copy()
+            Y, self._last_z, self._z = model['linear'].run(self._z, self._u_prev, u, q_c)
+            theta[1:] = Y[:-1]
         self._u_prev = u_all[-1]
         self._k += n
-        theta = rows[:, :self._phi.shape[1]] @ self._phi.T
         if self._noise_rel > 0:
             sd = theta.std(axis=0)
             theta = theta + self._noise_rel * sd * self._rng_noise.standard_normal(theta.shape)
@@ -350,8 +371,10 @@ class GearboxSimulator:
             n_sub = max(1, math.ceil(w_max * h / self._max_omega_h))
             E, P0, P1 = integrators.foh_matrices(A, B, h / n_sub)
             b_u = self._phi[0].copy()  # modal force per N·m on the sun
-            model = {'linear': integrators.LinearFOH(A, B, b_u, h), 'E': E, 'P0': P0, 'P1': P1,
-                     'n_sub': n_sub, 'b_u': b_u, 'Km': Km}
+            C_out = np.hstack([self._phi, np.zeros_like(self._phi)])   # angles of the bodies
+            model = {'linear': integrators.LinearFOH(A, B, b_u, h, C_out), 'P0': P0, 'P1': P1,
+                     'ET': np.ascontiguousarray(E.T), 'P0T': np.ascontiguousarray(P0.T),
+                     'P1T': np.ascontiguousarray(P1.T), 'n_sub': n_sub, 'b_u': b_u}
             self._cache[key] = model
         return model
 
@@ -365,7 +388,6 @@ class GearboxSimulator:
         n = t.size - 1
         s = np.arange(n * n_sub + 1) / n_sub
         u_sub = np.interp(s, np.arange(n + 1), u_all)  # FOH input at the substeps
-        q = np.ascontiguousarray(u_sub[:, None] * model['b_u'][None, :] + q_c[None, :])
         m = self._params.n_meshes
         if self._crack is not None:
             t_sub = t[0] + s / self._fs
@@ -378,7 +400,9 @@ class GearboxSimulator:
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)
         out = np.empty((n, self._z.size))
         z = self._z.copy()
-        integrators.etd_run(z, model['E'], model['P0'], model['P1'], self._W, k_nom, q, kf, b,
+        P0, P1 = model['P0'], model['P1']
+        integrators.etd_run(z, model['ET'], model['P0T'], model['P1T'], P0 @ model['b_u'],
+                            P1 @ model['b_u'], (P0 + P1) @ q_c, self._W, k_nom, u_sub, kf, b,
                             sigma, n_sub, out)
         return out
 
