@@ -237,3 +237,66 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
         stop.set()
         th.join(5)
     assert diag.alive()
+
+
+def _set_params(node, target, **values):
+    """rcl_interfaces SetParameters on another node (what `ros2 param set` calls)."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = node.create_client(SetParameters, f'{target}/set_parameters')
+    assert client.wait_for_service(timeout_sec=20), target
+    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                            for k, v in values.items()])
+    res = client.call(req, timeout_sec=20)
+    assert res is not None and all(r.successful for r in res.results), res
+    node.destroy_client(client)
+
+
+def test_with_gearbox_sim_process(node_process, ros_node):
+    """gearbox_sim + diagnostics processes: ros2-param-set crack → ERROR with shifts; healthy
+    again + ~/reset_baseline → OK; gearbox stopped → STALE. The simulator is paced at 5x real
+    time (at real_time_factor 0 it outruns any subscriber; the node would then count time gaps
+    and restart its windows) and is the /clock source for both nodes."""
+    from condition_monitoring_sim.messages import msg_to_scalars
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+    from std_srvs.srv import Trigger
+    truth, lock = [], threading.Lock()
+
+    def on_truth(msg):
+        with lock:
+            truth.append(msg_to_scalars(msg))
+    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    ros_node.create_subscription(Float64MultiArray, '/gb/gearbox/true_modes', on_truth, latched)
+    watcher = StatusWatcher(ros_node)
+    gear = node_process('gearbox_sim', params={'real_time_factor': 5.0, 'noise_rel': 0.05,
+                                               'publish_clock': True, 'seed': 11},
+                        ros_args=['-r', '__ns:=/gb'])
+    diag = node_process('diagnostics', params={**NODE_PARAMS, 'hardware_id': 'gb'},
+                        ros_args=['-r', '__ns:=/gb'])
+    st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+    assert st, (watcher.last(), gear.output(), diag.output())
+    _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=0.8)
+    st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
+                      and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 60)
+    assert st, (watcher.last(), diag.output())
+    with lock:
+        onset = next(t['time'] for t in truth
+                     if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
+        f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
+    kv = st[2]
+    assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset)
+    assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
+    assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
+    _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
+    time.sleep(1.0)
+    client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
+    assert client.wait_for_service(timeout_sec=10)
+    assert client.call(Trigger.Request(), timeout_sec=10).success
+    st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+    assert st, (watcher.last(), diag.output())
+    assert gear.stop() == 0
+    st = watcher.wait(lambda s: s[0] == 'STALE', 20)
+    assert st, watcher.last()
+    assert diag.alive()
