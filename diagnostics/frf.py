@@ -24,12 +24,12 @@ class CrossSpectra:
     """Averaged one-sided cross-spectral density matrix over a window of segments.
 
     ``G[k, i, j] = <X_i conj(X_j)>`` at ``freqs_hz[k]`` (unit_i·unit_j/Hz).
-    ``n_avg`` segments were averaged; ``nperseg`` and ``sample_rate_hz`` describe them.
+    ``n_avg`` segments were averaged; ``nfft`` (FFT length) and ``sample_rate_hz`` describe them.
     """
     freqs_hz: np.ndarray
     G: np.ndarray
     n_avg: int
-    nperseg: int
+    nfft: int
     sample_rate_hz: float
     lag_window: np.ndarray  # normalised linear autocorrelation of the data window, per sample lag
 
@@ -56,11 +56,11 @@ class CrossSpectra:
         Inverse FFT of the band [0, fs/(2·decimation)] of G (an ideal low-pass
         before decimation), divided by the data window's lag taper so the
         Hann window does not add damping. Returns (n_lags, l, l) and the lag
-        step in seconds. Requires ``nperseg`` divisible by ``2·decimation``.
+        step in seconds. Requires ``nfft`` divisible by ``2·decimation``.
         """
-        n_half = self.nperseg // (2 * decimation)
-        if n_half * 2 * decimation != self.nperseg or n_half >= self.G.shape[0]:
-            raise ValueError(f'decimation {decimation} does not fit nperseg {self.nperseg} '
+        n_half = self.nfft // (2 * decimation)
+        if n_half * 2 * decimation != self.nfft or n_half >= self.G.shape[0]:
+            raise ValueError(f'decimation {decimation} does not fit nfft {self.nfft} '
                              f'and {self.G.shape[0]} stored bins')
         g = self.G[:n_half + 1][:, idx][:, :, idx]
         r = np.fft.irfft(g, n=2 * n_half, axis=0)[:n_lags]
@@ -79,27 +79,37 @@ class CrossSpectrumAccumulator:
     overlap : fraction of a segment shared with the next (0 <= overlap < 1).
     max_frequency_hz : highest frequency kept (bins above are dropped to save work).
     max_segments : how many segments back a window may reach.
+    window : 'hann' (FRF estimation, as scipy.signal.welch) or 'boxcar' (correlations:
+        with ``nfft`` ≥ 2·nperseg the inverse FFT of the averaged spectra is the plain
+        lag-product sum of all samples in the segments, no window taper to undo).
+    nfft : FFT length (zero padding), default nperseg.
     """
 
     def __init__(self, n_channels, sample_rate_hz, nperseg=4096, overlap=0.5,
-                 max_frequency_hz=None, max_segments=512):
+                 max_frequency_hz=None, max_segments=512, window='hann', nfft=None):
         if nperseg < 8 or nperseg % 2:
             raise ValueError('nperseg must be an even number >= 8')
         if not 0.0 <= overlap < 1.0:
             raise ValueError('overlap must be in [0, 1)')
+        nfft = int(nperseg if nfft is None else nfft)
+        if nfft < nperseg or nfft % 2:
+            raise ValueError('nfft must be even and >= nperseg')
         self.n_channels = int(n_channels)
         self.sample_rate_hz = float(sample_rate_hz)
         self.nperseg = int(nperseg)
+        self.nfft = nfft
         self.step = max(1, int(round(nperseg * (1.0 - overlap))))
-        n_full = nperseg // 2 + 1
-        df = self.sample_rate_hz / nperseg
+        n_full = nfft // 2 + 1
+        df = self.sample_rate_hz / nfft
         self.n_bins = n_full if max_frequency_hz is None else \
             min(n_full, int(np.ceil(max_frequency_hz / df)) + 1)
         self.freqs_hz = np.arange(self.n_bins) * df
-        self.window = get_window('hann', nperseg)  # periodic, as scipy.signal.welch
+        self.window = get_window(window, nperseg)  # periodic, as scipy.signal.welch
         self._scale = 2.0 / (self.sample_rate_hz * np.sum(self.window ** 2))
+        # Expected lag-product taper of the windowed segment, Σ w[n] w[n+τ] / Σ w²
+        # (circular wrap-around is absent when nfft ≥ 2·nperseg; small for lags ≪ nperseg).
         lw = np.correlate(self.window, self.window, 'full')[nperseg - 1:]
-        self.lag_window = lw / lw[0]
+        self.lag_window = np.concatenate([lw / lw[0], np.zeros(nfft - nperseg)])
         self.max_segments = int(max_segments)
         self._cum = np.zeros((self.max_segments + 1, self.n_bins, n_channels, n_channels),
                              dtype=np.complex128)
@@ -125,10 +135,10 @@ class CrossSpectrumAccumulator:
             segs = np.lib.stride_tricks.sliding_window_view(buf, self.nperseg, axis=0)[::self.step]
             segs = segs[:n_new]                                   # (n_new, n_ch, nperseg)
             segs = segs - segs.mean(axis=2, keepdims=True)        # detrend='constant'
-            X = np.fft.rfft(segs * self.window, axis=2)[:, :, :self.n_bins]
+            X = np.fft.rfft(segs * self.window, n=self.nfft, axis=2)[:, :, :self.n_bins]
             S = np.einsum('sik,sjk->skij', X, X.conj()) * self._scale
             S[:, 0] *= 0.5                                        # DC is not doubled
-            if self.nperseg // 2 < self.n_bins:
+            if self.nfft // 2 < self.n_bins:
                 S[:, -1] *= 0.5                                   # nor is Nyquist
             m = self.max_segments + 1
             prev = self._cum[self.n_segments % m]
@@ -153,7 +163,7 @@ class CrossSpectrumAccumulator:
             raise ValueError('empty window of segments')
         m = self.max_segments + 1
         G = (self._cum[stop % m] - self._cum[start % m]) / (stop - start)
-        return CrossSpectra(self.freqs_hz, G, stop - start, self.nperseg,
+        return CrossSpectra(self.freqs_hz, G, stop - start, self.nfft,
                             self.sample_rate_hz, self.lag_window)
 
     def segments_for(self, duration_s):

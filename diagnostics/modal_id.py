@@ -240,13 +240,16 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
     return modes
 
 
-def identify_frf(spectra, inp, outs, band_hz, max_order=32, min_order=4, **select_kw):
+def identify_frf(spectra, inp, outs, band_hz, max_order=32, min_order=4, freq_stride=2,
+                 **select_kw):
     """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
 
-    ``band_hz`` = (f_lo, f_hi) is the fitted band. Returns (modes, diagram).
+    ``band_hz`` = (f_lo, f_hi) is the fitted band; every ``freq_stride``-th line is fitted
+    (neighbouring lines of a Hann-windowed spectrum are strongly correlated, so this
+    halves the work at little loss). Returns (modes, diagram).
     """
     f = spectra.freqs_hz
-    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))[::max(1, int(freq_stride))]
     H = spectra.h1(inp, outs)[sel]
     coh = spectra.coherence(inp, outs)[sel]
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
@@ -291,7 +294,7 @@ def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=
                  **select_kw):
     """Output-only modes from a CrossSpectra window: SSI-cov on correlations decimated to
     just above the band (an ideal low-pass in the spectrum). Returns (modes, diagram)."""
-    D = choose_decimation(spectra.nperseg, spectra.sample_rate_hz, band_hz[1])
+    D = choose_decimation(spectra.nfft, spectra.sample_rate_hz, band_hz[1])
     R, dt = spectra.correlation(list(outs), 2 * block_rows + 1, D)
     orders = list(range(min_order, max_order + 1, 2))
     res = ssi_cov_poles(R, dt, block_rows, orders)

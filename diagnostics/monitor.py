@@ -88,15 +88,22 @@ class ModalMonitor:
         self.outs = list(range(1 if has_input else 0, n_ch))
         fmax = cfg.band_hz[1]
         if method == 'ssi':
-            d = choose_decimation(cfg.nperseg, cfg.sample_rate_hz, fmax)
-            fmax = cfg.sample_rate_hz / (2 * d) + 2 * cfg.sample_rate_hz / cfg.nperseg
-        step = max(1, int(round(cfg.nperseg * (1.0 - cfg.overlap))))
-        self.n_long = segments_for(cfg.window_s, cfg.sample_rate_hz, cfg.nperseg, step)
+            # Correlations for SSI: boxcar segments of nperseg/2, zero-padded to nperseg,
+            # no overlap: every lag product of the data counts once (lower variance than
+            # Hann-windowed Welch spectra, nothing to untaper).
+            seg, overlap, window, nfft = cfg.nperseg // 2, 0.0, 'boxcar', cfg.nperseg
+            d = choose_decimation(nfft, cfg.sample_rate_hz, fmax)
+            fmax = cfg.sample_rate_hz / (2 * d) + 2 * cfg.sample_rate_hz / nfft
+        else:
+            seg, overlap, window, nfft = cfg.nperseg, cfg.overlap, 'hann', cfg.nperseg
+        step = max(1, int(round(seg * (1.0 - overlap))))
+        self.n_long = segments_for(cfg.window_s, cfg.sample_rate_hz, seg, step)
         self.n_fast = min(self.n_long,
-                          segments_for(cfg.fast_window_s, cfg.sample_rate_hz, cfg.nperseg, step))
+                          segments_for(cfg.fast_window_s, cfg.sample_rate_hz, seg, step))
         self.hop_segments = max(1, int(round(cfg.hop_s * cfg.sample_rate_hz / step)))
-        self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, cfg.nperseg, cfg.overlap,
-                                            max_frequency_hz=fmax, max_segments=self.n_long + 2)
+        self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, seg, overlap,
+                                            max_frequency_hz=fmax, max_segments=self.n_long + 2,
+                                            window=window, nfft=nfft)
         self.tracker = ModeTracker(gate=cfg.gate, min_mac=cfg.min_mac,
                                    baseline_windows=cfg.baseline_windows,
                                    baseline_hz=cfg.baseline_hz)

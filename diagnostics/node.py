@@ -27,11 +27,16 @@ error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad in
 reported in the status and skipped. Analysis runs on a worker thread, so the
 subscription callback only parses and queues.
 """
+import os
 import queue
 import threading
 import time
 
-import numpy as np
+# Small matrices only: BLAS threads cost far more than they give on a shared machine
+# (measured 8x slower per window under load). Must precede the first numpy import.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup

@@ -1,0 +1,347 @@
+"""Accuracy, detection and speed of the diagnostics core on the gearbox simulator (no ROS).
+
+    .venv/bin/python benchmarks/bench_diagnostics.py            # full run (~5 min on 2 cores)
+    .venv/bin/python benchmarks/bench_diagnostics.py --quick    # 6 simulated minutes, fewer rows
+
+Tables printed:
+ 1. identification on 10 s windows at 5 kHz: frequencies against the model's true
+    modes (gearbox_sim true_modes), median |error|, spurious / missed modes, time per
+    window; our LSCF (input→response FRF), our SSI-cov (output-only) and, side by side on
+    the same windows, pyOMA2's SSI-cov with its automatic clustering ('Kvaale' preset:
+    no manual pole picking on either side). pyOMA2 is a benchmark-only dependency
+    (pip install pyoma-2==1.4.3: it pulls pandas, scikit-learn and pydantic, so it is not
+    in requirements-dev.txt); without it that column is skipped.
+ 2. detection: healthy until 30 s, then the fault; level reached, delay after onset,
+    final stiffness-ratio estimate, false alarms before the onset.
+ 3. false alarms over simulated hours of healthy running with noise (faster than real time).
+ 4. compute per analysed window in the streaming monitor (6 channels at 5 kHz).
+Every figure is measured in this run; targets are checked at the end.
+"""
+import argparse
+import logging
+import os
+import sys
+import time
+import warnings
+
+# Same setting as the node (diagnostics/node.py): single-threaded BLAS for small matrices.
+# It applies to pyOMA2 in this process as well, so the comparison stays like for like.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402
+
+from diagnostics.detector import ERROR, NAMES, OK, WARN
+from diagnostics.monitor import ModalMonitor, MonitorConfig
+from gearbox_sim.model import GearboxParams, modal_analysis
+from gearbox_sim.simulator import GearboxSimulator
+
+FS = 5000.0
+BAND = (50.0, 400.0)
+CFG = MonitorConfig()
+
+
+def planet_factors(n, value=0.5):
+    """Mesh factors with planet 1's sun and ring meshes at ``value`` (order of mesh_names)."""
+    f = np.ones(2 * n)
+    f[0] = f[n] = value
+    return f
+
+
+def make_sim(n, noise, seed, factor=1.0, mesh=None):
+    sim = GearboxSimulator(GearboxParams(n_planets=n), FS, seed=seed, noise_rel=noise)
+    if mesh is not None:
+        sim.set_mesh_factors(mesh)
+    sim.set_stiffness_factor(factor)
+    return sim
+
+
+def visible_true_modes(sim):
+    """True flexible frequencies and which of them the sun torque excites (|φ_sun| > 0)."""
+    freq, factors, _ = sim.true_modes()
+    modes = modal_analysis(sim.params, factors)
+    phi = modes.shapes[:, modes.flexible]
+    sun = np.abs(phi[0]) / np.max(np.abs(phi[0]))
+    return freq, sun > 1e-3
+
+
+def score(found_hz, true_hz, visible):
+    """Relative errors of identified modes against the nearest visible true mode;
+    spurious = found farther than 2 % from any; missed = visible modes with none near."""
+    tv = true_hz[visible]
+    errs, spurious = [], 0
+    for f in found_hz:
+        e = np.min(np.abs(tv - f) / tv)
+        if e > 0.02:
+            spurious += 1
+        else:
+            errs.append(e)
+    missed = sum(1 for t in tv if not any(abs(f - t) / t <= 0.02 for f in found_hz))
+    return errs, spurious, missed
+
+
+# --------------------------------------------------------------------- pyOMA2 (optional)
+def pyoma_available():
+    try:
+        import pyoma2  # noqa: F401
+        return True
+    except ImportError:
+        return False
+
+
+def pyoma_ssi_cov(y, fs):
+    """pyOMA2 SSI-cov on the response channels, decimated by 4 (as ours: ~1.25 kHz),
+    same block rows (24) and orders (≤ 40, step 2), automatic clustering 'Kvaale'."""
+    from pyoma2.algorithms import SSI
+    from pyoma2.algorithms.data.run_params import Clustering
+    from pyoma2.setup import SingleSetup
+    from scipy.signal import decimate
+    yd = decimate(y, 4, axis=0)
+    ss = SingleSetup(yd, fs=fs / 4)
+    alg = SSI(name='cov', method='cov', br=CFG.ssi_block_rows, ordmax=40, step=2)
+    ss.add_algorithms(alg)
+    ss.run_by_name('cov')
+    alg.add_clustering(Clustering(name='auto', quick='Kvaale', freqlim=BAND))
+    alg.run_clustering('auto')
+    return np.asarray(alg.result.clustering_results['auto'].Fn, float)
+
+
+# --------------------------------------------------------------------- table 1
+def ours(block, n_resp, method):
+    """Our identification of one raw 10 s window, cold: the monitor's own accumulator and
+    identification (every segment's FFT included in the time, nothing carried over)."""
+    mon = ModalMonitor(n_resp, method == 'frf',
+                       MonitorConfig(method=method, window_s=len(block) / FS))
+    data = block if method == 'frf' else block[:, 1:]
+    mon.acc.add(data)
+    return mon._identify(mon.acc.spectra(0))
+
+
+def table_identification(scenarios, n_windows, with_pyoma):
+    hdr = (f"{'scenario':<26}{'true modes (Hz)':<34}{'LSCF found':<26}"
+           f"{'LSCF err':>9}{'SSI err':>9}{'pyOMA2':>9}  {'spur/miss L,S,P':<16}"
+           f"{'LSCF ms':>8}{'SSI ms':>8}{'pyOMA ms':>9}{'x faster':>9}")
+    print('\n1. Identification, 10 s windows at 5 kHz (median |error| of identified modes, %)')
+    print(hdr)
+    print('-' * len(hdr))
+    rows = []
+    for name, n, noise, factor, mesh in scenarios:
+        sim = make_sim(n, noise, seed=10 + n, factor=factor, mesh=mesh)
+        true_hz, vis = visible_true_modes(sim)
+        sim.step(int(2 * FS))                    # let the start transient decay
+        acc = {'frf': [], 'ssi': [], 'pyoma': []}
+        bad = {'frf': [0, 0], 'ssi': [0, 0], 'pyoma': [0, 0]}
+        times = {'frf': [], 'ssi': [], 'pyoma': []}
+        found_l = []
+        for _ in range(n_windows):
+            b = sim.step(int(10 * FS))[:, 1:]
+            for m in ('frf', 'ssi'):
+                t0 = time.perf_counter()
+                modes = ours(b, n + 2, m)
+                times[m].append(time.perf_counter() - t0)
+                f = [x.freq_hz for x in modes]
+                if m == 'frf':
+                    found_l.append(f)
+                e, s, mi = score(f, true_hz, vis)
+                acc[m] += e
+                bad[m][0] += s
+                bad[m][1] += mi
+            if with_pyoma:
+                t0 = time.perf_counter()
+                f = pyoma_ssi_cov(b[:, 1:], FS)
+                times['pyoma'].append(time.perf_counter() - t0)
+                e, s, mi = score(f, true_hz, vis)
+                acc['pyoma'] += e
+                bad['pyoma'][0] += s
+                bad['pyoma'][1] += mi
+        med = {k: (100 * float(np.median(v)) if v else float('nan')) for k, v in acc.items()}
+        ms = {k: (1e3 * float(np.median(v)) if v else float('nan')) for k, v in times.items()}
+        shown_true = ' '.join(f'{f:.1f}' + ('' if v else '*') for f, v in zip(true_hz, vis))
+        shown_found = ' '.join(f'{f:.2f}' for f in found_l[-1])
+        sm = ','.join(f'{bad[k][0]}/{bad[k][1]}' for k in ('frf', 'ssi', 'pyoma'))
+        ratio = ms['pyoma'] / ms['ssi'] if with_pyoma else float('nan')
+        print(f"{name:<26}{shown_true:<34}{shown_found:<26}{med['frf']:>9.4f}{med['ssi']:>9.4f}"
+              f"{med['pyoma']:>9.4f}  {sm:<16}{ms['frf']:>8.1f}{ms['ssi']:>8.1f}"
+              f"{ms['pyoma']:>9.1f}{ratio:>9.1f}")
+        rows.append(dict(name=name, n=n, noise=noise, med=med, ms=ms, bad=bad, ratio=ratio))
+    print('(* = planet mode with sun and carrier at rest: not excited by the sun torque, '
+          'invisible by design; errors are over the identified modes; spur/miss per method '
+          'summed over windows)')
+    return rows
+
+
+# --------------------------------------------------------------------- table 2
+def run_stream(sim, mon, t_end_s, onset_s=None, apply=None, block=100, on_result=None):
+    """Feed the simulator's blocks to the monitor until t_end_s; apply() at onset_s."""
+    results = []
+    applied = onset_s is None
+    while sim.sim_time_s < t_end_s - 1e-9:
+        if not applied and sim.sim_time_s >= onset_s - 1e-9:
+            apply(sim)
+            applied = True
+        b = sim.step(block)
+        for r in mon.add(b[:, 1:], b[0, 0]):
+            if on_result is not None:
+                on_result(r)
+            else:
+                results.append(r)
+    return results
+
+
+def table_detection(cases):
+    print('\n2. Detection (default monitor: 10 s window, 2.5 s short window, hop ~0.8 s; '
+          'WARN |shift| >= 0.5 %, ERROR >= 5 %); onset at 30 s')
+    hdr = (f"{'scenario':<28}{'expect':<8}{'reached':<9}{'WARN after':>11}{'ERROR after':>12}"
+           f"{'k ratio est':>12}{'true':>7}{'new mode (Hz)':>15}{'false alarms':>14}")
+    print(hdr)
+    print('-' * len(hdr))
+    rows = []
+    onset = 30.0
+    for name, n, noise, factor, mesh, expect in cases:
+        sim = make_sim(n, noise, seed=20 + n)
+        mon = ModalMonitor(n + 2, True, MonitorConfig())
+
+        def apply(s, factor=factor, mesh=mesh):
+            if mesh is not None:
+                s.set_mesh_factors(mesh)
+            s.set_stiffness_factor(factor)
+        res = run_stream(sim, mon, 60.0, onset, apply)
+        pre = [r for r in res if r.t_end_s < onset]
+        post = [r for r in res if r.t_end_s >= onset]
+        false = sum(1 for r in pre if r.level != OK)
+        first = {lv: next((r.t_end_s - onset for r in post if r.level >= lv), None)
+                 for lv in (WARN, ERROR)}
+        reached = max((r.level for r in post[-5:]), default=OK)
+        k_est = post[-1].report.stiffness_ratio_estimate()
+        new = [t.freq_hz for t in post[-1].report.new_modes]
+        fmt = (lambda v: f'{v:.2f} s' if v is not None else '-')
+        print(f"{name:<28}{NAMES[expect]:<8}{NAMES[reached]:<9}{fmt(first[WARN]):>11}"
+              f"{fmt(first[ERROR]):>12}{k_est:>12.4f}{factor if mesh is None else float('nan'):>7.2f}"
+              f"{(' '.join(f'{f:.1f}' for f in new) or '-'):>15}{false:>14}")
+        rows.append(dict(name=name, factor=factor, mesh=mesh, expect=expect, reached=reached,
+                         first=first, false=false, k=k_est))
+    return rows
+
+
+# --------------------------------------------------------------------- tables 3, 4
+def table_false_alarms(hours, noises):
+    print(f'\n3. False alarms, healthy, N = 3, {hours:g} simulated hour(s) per noise level')
+    hdr = (f"{'noise':<8}{'windows':>9}{'non-OK windows':>16}{'level changes':>15}"
+           f"{'max |shift| %':>15}{'wall s':>8}{'x real time':>12}")
+    print(hdr)
+    print('-' * len(hdr))
+    rows, computes = [], []
+    for noise in noises:
+        sim = make_sim(3, noise, seed=30)
+        mon = ModalMonitor(5, True, MonitorConfig())
+        stats = dict(n=0, bad=0, worst=0.0)
+
+        def seen(r):
+            computes.append(r.compute_s)
+            if not r.report.baseline_ready:
+                return
+            stats['n'] += 1
+            stats['bad'] += r.level != OK
+            stats['worst'] = max(stats['worst'], r.severity)
+        t0 = time.perf_counter()
+        run_stream(sim, mon, hours * 3600.0, block=500, on_result=seen)
+        wall = time.perf_counter() - t0
+        print(f"{100 * noise:<7.0f}%{stats['n']:>9}{stats['bad']:>16}{mon.detector.transitions:>15}"
+              f"{stats['worst']:>15.3f}{wall:>8.1f}{hours * 3600 / wall:>12.0f}")
+        rows.append(dict(noise=noise, **stats, transitions=mon.detector.transitions))
+    return rows, np.array(computes)
+
+
+def print_compute(computes):
+    print('\n4. Compute per analysed window in the streaming monitor (input + 5 responses at 5 kHz;'
+          ' long and short window identified, LSCF)')
+    ms = 1e3 * computes
+    print(f'   windows {len(ms)}: median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms, '
+          f'max {np.max(ms):.1f} ms (max includes the shared machine\'s scheduling)')
+    return float(np.median(ms))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
+    ap.add_argument('--hours', type=float, default=None, help='healthy hours per noise level')
+    ap.add_argument('--no-pyoma', action='store_true', help='skip the pyOMA2 column')
+    a = ap.parse_args(argv)
+    logging.disable(logging.WARNING)
+    warnings.filterwarnings('ignore')
+    os.environ.setdefault('TQDM_DISABLE', '1')
+    with_pyoma = not a.no_pyoma and pyoma_available()
+    if not with_pyoma:
+        print('pyOMA2 column skipped: install it with  .venv/bin/pip install pyoma-2==1.4.3  '
+              '(benchmark only; pulls pandas, scikit-learn, pydantic)')
+    hours = a.hours if a.hours is not None else (0.1 if a.quick else 1.0)
+    ident = [('healthy N3 1% noise', 3, 0.01, 1.0, None),
+             ('healthy N3 5% noise', 3, 0.05, 1.0, None),
+             ('healthy N3 10% noise', 3, 0.10, 1.0, None),
+             ('healthy N4 5% noise', 4, 0.05, 1.0, None),
+             ('k x0.98 N3 5%', 3, 0.05, 0.98, None),
+             ('k x0.95 N3 5%', 3, 0.05, 0.95, None),
+             ('k x0.9 N3 5%', 3, 0.05, 0.90, None),
+             ('k x0.8 N3 5% (Table 2)', 3, 0.05, 0.80, None),
+             ('k x0.8 N4 5%', 4, 0.05, 0.80, None),
+             ('planet1 meshes 0.5 N3 5%', 3, 0.05, 1.0, planet_factors(3)),
+             ('planet1 meshes 0.5 N4 5%', 4, 0.05, 1.0, planet_factors(4))]
+    det = [('k x0.98 N3 5%', 3, 0.05, 0.98, None, WARN),
+           ('k x0.95 N3 5%', 3, 0.05, 0.95, None, WARN),
+           ('k x0.9 N3 5%', 3, 0.05, 0.90, None, ERROR),
+           ('k x0.8 N3 1% (Table 2)', 3, 0.01, 0.80, None, ERROR),
+           ('k x0.8 N3 5% (Table 2)', 3, 0.05, 0.80, None, ERROR),
+           ('k x0.8 N3 10% (Table 2)', 3, 0.10, 0.80, None, ERROR),
+           ('k x0.98 N3 10%', 3, 0.10, 0.98, None, WARN),
+           ('k x0.98 N4 5%', 4, 0.05, 0.98, None, WARN),
+           ('k x0.8 N4 5%', 4, 0.05, 0.80, None, ERROR),
+           ('planet1 meshes 0.5 N3 5%', 3, 0.05, 1.0, planet_factors(3), ERROR),
+           ('planet1 meshes 0.5 N4 5%', 4, 0.05, 1.0, planet_factors(4), ERROR)]
+    if a.quick:
+        ident = [ident[1], ident[3], ident[7], ident[9]]
+        det = [det[0], det[4], det[9]]
+    print(f'diagnostics benchmark: gearbox_sim core at {FS:g} Hz, python {sys.version.split()[0]}, '
+          f'numpy {np.__version__}')
+    t_all = time.perf_counter()
+    rows1 = table_identification(ident, 2 if a.quick else 3, with_pyoma)
+    rows2 = table_detection(det)
+    rows3, computes = table_false_alarms(hours, [0.05] if a.quick else [0.05, 0.10])
+    med_ms = print_compute(computes)
+
+    print('\nTargets')
+    at5 = [r for r in rows1 if r['noise'] == 0.05]
+    lscf5 = float(np.median([r['med']['frf'] for r in at5]))
+    ok = []
+
+    def check(text, passed):
+        ok.append(passed)
+        print(f"  [{'PASS' if passed else 'FAIL'}] {text}")
+    check(f'median frequency error at 5 % noise, 10 s windows: {lscf5:.4f} % (LSCF) <= 0.1 %',
+          lscf5 <= 0.1)
+    crack = [r for r in rows2 if r['factor'] == 0.8 and r['mesh'] is None]
+    worst = max((r['first'][ERROR] if r['first'][ERROR] is not None else np.inf) for r in crack)
+    check(f'Table 2 crack (x0.8) ERROR within 5 s of onset: worst {worst:.2f} s', worst <= 5.0)
+    two = [r for r in rows2 if r['factor'] == 0.98]
+    check('2 % stiffness loss flagged WARN: ' + ', '.join(
+        f"{r['name']} {NAMES[r['reached']]}" for r in two),
+        all(r['reached'] >= WARN for r in two))
+    fa = sum(r['bad'] for r in rows3) + sum(r['false'] for r in rows2)
+    check(f'false alarms: {fa} non-OK windows over {hours:g} h per noise level healthy '
+          f'and before every onset', fa == 0)
+    check(f'compute per window {med_ms:.2f} ms (median) <= 10 ms', med_ms <= 10.0)
+    if with_pyoma:
+        err_o = float(np.median([r['med']['ssi'] for r in rows1]))
+        err_p = float(np.median([r['med']['pyoma'] for r in rows1]))
+        err_l = float(np.median([r['med']['frf'] for r in rows1]))
+        spur_o = sum(r['bad']['ssi'][0] + r['bad']['ssi'][1] for r in rows1)
+        spur_p = sum(r['bad']['pyoma'][0] + r['bad']['pyoma'][1] for r in rows1)
+        ratio = float(np.median([r['ratio'] for r in rows1]))
+        check(f'vs pyOMA2 SSI-cov (same windows, automatic): median error ours SSI {err_o:.4f} %, '
+              f'ours LSCF {err_l:.4f} %, pyOMA2 {err_p:.4f} %; spurious+missed ours SSI {spur_o}, '
+              f'pyOMA2 {spur_p}', err_o <= err_p and spur_o <= spur_p)
+        check(f'speed vs pyOMA2: ours SSI {ratio:.0f}x faster per window (>= 5x)', ratio >= 5)
+    print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
+    return 0 if all(ok) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
