@@ -240,7 +240,7 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
     return modes
 
 
-def identify_frf(spectra, inp, outs, band_hz, max_order=32, min_order=4, freq_stride=2,
+def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_stride=2,
                  **select_kw):
     """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
 

@@ -35,7 +35,8 @@ class MonitorConfig:
     hop_s: float = 1.0
     band_hz: tuple = (50.0, 400.0)
     method: str = 'auto'
-    max_order: int = 32
+    lscf_max_order: int = 20     # a few modes in the band: higher orders only fit leakage
+    ssi_max_order: int = 32
     ssi_block_rows: int = 24
     warn_shift_percent: float = 0.5
     error_shift_percent: float = 5.0
@@ -165,9 +166,10 @@ class ModalMonitor:
     def _identify(self, spectra):
         c = self.cfg
         if self.method == 'frf':
-            return identify_frf(spectra, self.inp, self.outs, c.band_hz, max_order=c.max_order)[0]
+            return identify_frf(spectra, self.inp, self.outs, c.band_hz,
+                                max_order=c.lscf_max_order)[0]
         return identify_ssi(spectra, self.outs, c.band_hz, block_rows=c.ssi_block_rows,
-                            max_order=c.max_order)[0]
+                            max_order=c.ssi_max_order)[0]
 
     def _analyse(self):
         t_start = time.perf_counter()

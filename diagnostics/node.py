@@ -17,7 +17,7 @@ Parameters (analysis ones are read-only; detector thresholds can be changed at r
   response_channels (string[]; unset = every channel but time and input),
   joint_names (string[]), joint_field (position|velocity|effort), input_joint, input_field,
   window_s, fast_window_s, hop_s, nperseg, overlap, band_min_hz, band_max_hz,
-  method (auto|frf|ssi), max_order, baseline_windows, baseline_hz (double[]; unset = learn),
+  method (auto|frf|ssi), lscf_max_order, ssi_max_order, baseline_windows, baseline_hz (double[]; unset = learn),
   change_percent, warn_shift_percent, error_shift_percent, raise_windows, clear_windows,
   hysteresis, hardware_id, publish_period_s, stale_timeout_s, queue_blocks.
 
@@ -131,8 +131,10 @@ class DiagnosticsNode(Node):
                                    1.0, 1e6, **ro)
         d['method'] = declare(self, 'method', 'auto',
                               'auto (frf with an input, else ssi), frf (LSCF) or ssi (SSI-cov)', **ro)
-        d['max_order'] = declare(self, 'max_order', 32, 'highest model order of the diagram',
-                                 6, 200, **ro)
+        d['lscf_max_order'] = declare(self, 'lscf_max_order', 20,
+                                      'highest LSCF model order of the diagram', 6, 200, **ro)
+        d['ssi_max_order'] = declare(self, 'ssi_max_order', 32,
+                                     'highest SSI model order of the diagram', 6, 200, **ro)
         d['baseline_windows'] = declare(self, 'baseline_windows', 5,
                                         'windows to learn the baseline from', 1, 1000, **ro)
         d['baseline_hz'] = declare(self, 'baseline_hz', Parameter.Type.DOUBLE_ARRAY,
@@ -190,7 +192,8 @@ class DiagnosticsNode(Node):
             sample_rate_hz=sample_rate_hz, nperseg=p['nperseg'], overlap=p['overlap'],
             window_s=p['window_s'], fast_window_s=p['fast_window_s'], hop_s=p['hop_s'],
             band_hz=(p['band_min_hz'], p['band_max_hz']), method=p['method'],
-            max_order=p['max_order'], warn_shift_percent=p['warn_shift_percent'],
+            lscf_max_order=p['lscf_max_order'], ssi_max_order=p['ssi_max_order'],
+            warn_shift_percent=p['warn_shift_percent'],
             error_shift_percent=p['error_shift_percent'], raise_windows=p['raise_windows'],
             clear_windows=p['clear_windows'], hysteresis=p['hysteresis'],
             baseline_windows=p['baseline_windows'],

@@ -183,7 +183,7 @@ class ModeTracker:
                 if t.missed > self.max_missed:
                     t.freq_hz = float('nan')
         unlinked = [m for b, m in enumerate(modes) if b not in linked_m]
-        self._update_candidates(unlinked)
+        self._update_candidates([m for m in unlinked if not self._moving_copy(m)])
         snap = self._snapshot()
         new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
         return TrackReport(self.window, True, snap, new, unlinked)
@@ -224,6 +224,19 @@ class ModeTracker:
         self.tracks = keep
         self.baseline_ready = True
         self._learning = []
+
+    def _moving_copy(self, mode, min_mac=0.8):
+        """True if ``mode`` has the shape of a tracked mode within the gate: the same mode
+        caught mid-step (a window holding data from before and after a change shows it
+        twice), not a new one."""
+        for t in self.tracks:
+            ref = t.freq_hz if np.isfinite(t.freq_hz) else t.baseline_hz
+            if t.subspace is None or abs(mode.freq_hz - ref) > self.gate * ref:
+                continue
+            if len(mode.shape) == t.subspace.shape[0] and \
+                    subspace_mac(t.subspace, mode.shape) >= min_mac:
+                return True
+        return False
 
     def _update_candidates(self, unlinked):
         nxt = []
