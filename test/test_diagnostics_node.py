@@ -191,7 +191,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     assert diag.stop() == 0
 
 
-@pytest.mark.parametrize('n_planets', [4])
+@pytest.mark.parametrize('n_planets', [3])
 def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     """Robot-stack input: sensor_msgs/JointState, no measured input → SSI-cov, remapped topic."""
     from sensor_msgs.msg import JointState
@@ -200,12 +200,12 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     joints = ['sun', 'planet_1', 'carrier']
     diag = node_process('diagnostics', params={
         'input_type': 'joint_state', 'joint_names': joints, 'joint_field': 'position',
-        'window_s': 5.0, 'baseline_windows': 2, 'stale_timeout_s': 5.0,
+        'window_s': 5.0, 'baseline_windows': 2, 'stale_timeout_s': 5.0, 'nperseg': 2048,
         'publish_period_s': 0.25, 'warn_shift_percent': 1.0},
         ros_args=['-r', 'joint_states:=/robot/joint_states'])
     watcher = StatusWatcher(ros_node)
     pub = ros_node.create_publisher(JointState, '/robot/joint_states', 1000)
-    sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 2000.0, seed=5, noise_rel=0.02)
+    sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 1000.0, seed=5, noise_rel=0.02)
     cols = [sim.channel_names.index(j) for j in joints]
     wait_for(lambda: pub.get_subscription_count() > 0, 20)
     stop = threading.Event()
@@ -229,7 +229,7 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
         assert st, (watcher.last(), diag.output())
         kv = st[2]
         assert kv['method'] == 'ssi'
-        assert abs(_float(kv, 'input_rate_hz') - 2000.0) < 1.0
+        assert abs(_float(kv, 'input_rate_hz') - 1000.0) < 1.0
         f_true = sim.true_modes()[0]
         seen = _mode_freqs(kv)
         assert seen and all(np.min(np.abs(f_true - f)) / f < 5e-3 for f in seen), (seen, f_true)
