@@ -117,8 +117,16 @@ def _shifts(kv):
 def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from std_srvs.srv import Trigger
+    from condition_monitoring_sim.messages import msg_to_table
     diag = node_process('diagnostics', params=NODE_PARAMS, ros_args=['-r', f'__ns:={NS}'])
     watcher = StatusWatcher(ros_node)
+    tables = {}
+
+    def keep(name):
+        return lambda msg: tables.__setitem__(name, msg_to_table(msg))
+    ros_node.create_subscription(Float64MultiArray, NS + '/gearbox/modal_estimate',
+                                 keep('modes'), 10)
+    ros_node.create_subscription(Float64MultiArray, NS + '/gearbox/frf', keep('frf'), 10)
     plant = SimPublisher(ros_node)
     assert watcher.wait(lambda s: s[0] == 'STALE', 30), diag.output()   # no input yet
     plant.start()
@@ -135,6 +143,26 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         f_true = plant.sim.true_modes()[0]
         seen = _mode_freqs(kv)
         assert all(np.min(np.abs(f_true - f)) / f < 1e-3 for f in seen), (seen, f_true)
+        # Labelled tables on gearbox/modal_estimate and gearbox/frf.
+        assert wait_for(lambda: 'modes' in tables and 'frf' in tables, 20)
+        modes, cols = tables['modes']
+        assert cols[:5] == ['mode', 'freq_hz', 'damping_ratio', 'baseline_hz', 'shift_percent']
+        np.testing.assert_allclose(np.sort(modes[:, 1]), seen, rtol=1e-3)
+        frf, cols = tables['frf']
+        assert cols[0] == 'freq_hz' and 'sun_magnitude' in cols and 'carrier_coherence' in cols
+        peak = frf[np.argmax(frf[:, cols.index('sun_magnitude')]), 0]
+        assert np.min(np.abs(f_true - peak)) < 2.0           # FRF peaks at a true mode
+        # Thresholds are live parameters, checked for consistency.
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        cli = ros_node.create_client(SetParameters, NS + '/diagnostics/set_parameters')
+        assert cli.wait_for_service(timeout_sec=10)
+        res = cli.call(SetParameters.Request(parameters=[
+            Parameter('warn_shift_percent', value=9.0).to_parameter_msg()]), timeout_sec=10)
+        assert not res.results[0].successful and 'below' in res.results[0].reason
+        res = cli.call(SetParameters.Request(parameters=[
+            Parameter('window_s', value=3.0).to_parameter_msg()]), timeout_sec=10)
+        assert not res.results[0].successful                  # read-only
 
         # Crack (Table 2 factor 0.8): ERROR within 5 s of data after onset.
         onset = plant.set_factor(0.8)
@@ -158,6 +186,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         time.sleep(1.0)
         res = client.call(Trigger.Request(), timeout_sec=10)
         assert res is not None and res.success
+        assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
         st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 90)
         assert st, (watcher.last(), diag.output())
         assert all(abs(s) < 0.2 for s in _shifts(st[2]))
@@ -294,6 +323,7 @@ def test_with_gearbox_sim_process(node_process, ros_node):
     client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
     assert client.wait_for_service(timeout_sec=10)
     assert client.call(Trigger.Request(), timeout_sec=10).success
+    assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
     st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
     assert st, (watcher.last(), diag.output())
     assert gear.stop() == 0
