@@ -172,17 +172,25 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
         ok = (f >= band_hz[0]) & (f <= band_hz[1]) & (z > 0) & (z < max_damping)
         stable = np.zeros(len(f), bool)
         if prev is not None and len(prev[0]) and ok.any():
+            # Stable if ANY pole of the lower order agrees in f, ζ (and shape): with a
+            # repeated root two poles sit at one frequency, and the nearest in frequency
+            # may be the partner with the other shape.
             pf, pz, ps = prev
             k = np.flatnonzero(ok)
-            j = np.argmin(np.abs(pf[None, :] - f[k, None]), axis=1)
-            good = (np.abs(pf[j] - f[k]) <= tol_freq * f[k]) & \
-                   (np.abs(pz[j] - z[k]) <= tol_damping * z[k])
+            good = (np.abs(pf[None, :] - f[k, None]) <= tol_freq * f[k, None]) & \
+                   (np.abs(pz[None, :] - z[k, None]) <= tol_damping * z[k, None])
             if shp is not None:
-                a, b = shp[:, k], ps[:, j]
-                m = np.abs(np.sum(a.conj() * b, axis=0)) ** 2 / (
-                    np.sum(np.abs(a) ** 2, axis=0) * np.sum(np.abs(b) ** 2, axis=0))
-                good &= m >= tol_mac
-            stable[k[good]] = True
+                a = shp[:, k]
+                num = np.abs(a.conj().T @ ps) ** 2
+                den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(ps) ** 2, axis=0))
+                near = good.copy()
+                good &= num >= tol_mac * den
+                # A repeated root's shapes are any basis of its plane, different at each
+                # order: compare with the plane of the lower order's poles there instead.
+                for r in np.flatnonzero((near.sum(axis=1) >= 2) & ~good.any(axis=1)):
+                    if subspace_mac(ps[:, near[r]], a[:, r]) >= tol_mac:
+                        good[r, np.flatnonzero(near[r])[0]] = True
+            stable[k[good.any(axis=1)]] = True
         fs_.append(f), zs_.append(z), sh_.append(shp), st_.append(stable)
         prev = (f[ok], z[ok], None if shp is None else shp[:, ok])
     return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)

@@ -147,7 +147,10 @@ class ModeTracker:
         track.missed = 0
         track.history.append(mode.freq_hz)
         del track.history[:-50]
-        if track.subspace is None or track.subspace.shape[0] != len(mode.shape) \
+        if track.multiplicity > 1 and mode.multiplicity == 1 and track.subspace is not None \
+                and track.subspace.shape[0] == len(mode.shape):
+            pass  # one vector of a known pair's plane (only one of the pair seen): keep the plane
+        elif track.subspace is None or track.subspace.shape[0] != len(mode.shape) \
                 or mode.multiplicity != track.multiplicity:
             track.subspace = mode.subspace.copy()
             track.multiplicity = mode.multiplicity

@@ -187,3 +187,61 @@ def test_monitor_flags_step_change_within_5_s():
     last = results[-1]
     assert abs(last.report.stiffness_ratio_estimate() - 0.8) < 0.005
     assert all(abs(m.shift_percent - 100 * (np.sqrt(0.8) - 1)) < 0.2 for m in last.report.modes)
+
+
+def test_repeated_root_identified_as_a_plane_and_tracked_by_subspace_angle():
+    """Two modes at one frequency (the planet pair of DESIGN §5), excited independently:
+    SSI-cov finds one mode of multiplicity 2 whose plane holds both shapes; the tracker
+    links any combination of the pair by the subspace MAC, not a fixed vector."""
+    from diagnostics.modal_id import subspace_mac
+    fs = 2000.0
+    s1 = np.array([1.0, -1.0, 0.0, 0.5])
+    s2 = np.array([0.0, 1.0, -1.0, 0.3])
+    s3 = np.ones(4)
+    y = sum(synthetic.simulate([f], 60, fs, n_out=4, seed=k, shapes=s[:, None])[1]
+            for k, (f, s) in enumerate([(150.0, s1), (150.0, s2), (230.0, s3)]))
+    y = y + 0.02 * y.std(0) * np.random.default_rng(0).normal(size=y.shape)
+    acc = CrossSpectrumAccumulator(4, fs, 2048, 0.0, max_frequency_hz=600, max_segments=100,
+                                   window='boxcar', nfft=4096)
+    acc.add(y)
+    modes, _ = identify_ssi(acc.spectra(0), [0, 1, 2, 3], (50, 400))
+    assert [m.multiplicity for m in modes] == [2, 1], modes
+    pair = modes[0]
+    assert abs(pair.freq_hz - 150.0) < 0.3
+    assert subspace_mac(pair.subspace, s1) > 0.99 and subspace_mac(pair.subspace, s2) > 0.99
+    assert subspace_mac(pair.subspace, s3) < 0.5
+    tr = ModeTracker(baseline_windows=2, min_mac=0.9)
+    rng = np.random.default_rng(1)
+    for w in range(12):
+        c = rng.normal(size=2)
+        mix = c[0] * s1 + c[1] * s2                  # whatever basis the window picked
+        f = 150.0 + 0.01 * rng.normal()
+        # first the pair as identified (plane), then single vectors of it, as a window in
+        # which only one combination of the pair is resolved reports it
+        m = Mode(f, 0.01, pair.shape, 2, 10, pair.subspace) if w < 2 else Mode(f, 0.01, mix)
+        rep = tr.update([m, Mode(230.0, 0.01, s3)])
+        if w >= 2:
+            assert not rep.unlinked and not rep.new_modes
+    assert mac(s1, s2) < 0.9                          # a single fixed vector would not link
+    assert [round(t.freq_hz) for t in rep.modes] == [150, 230]
+
+
+def test_monitor_resumes_after_a_gap_with_its_baseline():
+    fs = 5000.0
+    u, y, _ = synthetic.simulate([151.3, 167.4, 249.9], 30, fs, noise_rel=0.05, seed=7)
+    data = np.column_stack([u, y])
+    mon = ModalMonitor(5, True, MonitorConfig(sample_rate_hz=fs, baseline_windows=3))
+    res = []
+    for k in range(0, 20 * 5000, 500):
+        res += mon.add(data[k:k + 500], k / fs)
+    assert res[-1].report.baseline_ready and res[-1].level == OK
+    n_before = mon.windows_analysed
+    mon.reset_stream()                                 # e.g. the node saw a time gap
+    after = []
+    for k in range(22 * 5000, 30 * 5000, 500):
+        after += mon.add(data[k:k + 500], k / fs)
+    # a short window later (not a full 10 s one) analysis resumes, against the old baseline
+    assert after and after[0].t_end_s - 22.0 < 3.0
+    assert mon.windows_analysed > n_before and mon.tracker.baseline_ready
+    assert all(r.level == OK for r in after)
+    assert abs(after[-1].t_end_s - 30.0) < 1.0
