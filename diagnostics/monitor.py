@@ -179,7 +179,7 @@ class ModalMonitor:
         if self.tracker.baseline_ready and n - max(self._restart, n - self.n_long) > self.n_fast:
             fast = self._identify(a.spectra(n - self.n_fast, n))
             tracks = [t for t in self.tracker.tracks if not t.is_new and np.isfinite(t.freq_hz)]
-            links = self.tracker._link(tracks, fast)
+            links = self.tracker.link(tracks, fast)
             dev = max((abs(fast[b].freq_hz - tracks[t].freq_hz) / tracks[t].freq_hz * 100
                        for t, b in links), default=0.0)
             self._change_count = self._change_count + 1 if dev >= c.change_percent else 0

@@ -118,7 +118,7 @@ class ModeTracker:
             self.baseline_ready = True
 
     # -- linking ---------------------------------------------------------------------------
-    def _link(self, tracks, modes):
+    def link(self, tracks, modes):
         """Assignment of modes to tracks: list of (track_pos, mode_pos)."""
         if not tracks or not modes:
             return []
@@ -175,7 +175,7 @@ class ModeTracker:
             if len(self._learning) >= self.baseline_windows:
                 self._finish_baseline()
             return TrackReport(self.window, self.baseline_ready, self._snapshot(), [], [])
-        links = self._link(self.tracks, modes)
+        links = self.link(self.tracks, modes)
         linked_t = {a for a, _ in links}
         linked_m = {b for _, b in links}
         for a, b in links:
@@ -203,7 +203,7 @@ class ModeTracker:
 
     def _learn_step(self, modes):
         """While learning: provisional tracks follow the modes (so shapes are known)."""
-        links = self._link(self.tracks, modes)
+        links = self.link(self.tracks, modes)
         used = {b for _, b in links}
         for a, b in links:
             self._apply(self.tracks[a], modes[b])
