@@ -116,18 +116,41 @@ class CrossSpectrumAccumulator:
         self.n_segments = 0          # segments completed so far
         self.n_samples = 0           # samples consumed so far
         self._pending = np.zeros((0, n_channels))
+        self._t_pending = 0.0        # time (s) of the first pending sample
+        self._seg_t_end = np.zeros(self.max_segments + 1)   # last sample time per segment
+        self.gaps = 0
 
     def reset(self):
         self.n_segments = 0
         self.n_samples = 0
         self._pending = np.zeros((0, self.n_channels))
         self._cum[0] = 0.0
+        self.gaps = 0
 
-    def add(self, block):
-        """Append samples (n, n_channels); returns the number of new segments completed."""
+    def drop_pending(self):
+        """A gap in the stream: drop the partial segment. Completed segments stay valid
+        (Welch averages need no contiguity between segments), so windows span the gap."""
+        self._pending = np.zeros((0, self.n_channels))
+        self.gaps += 1
+
+    @property
+    def pending(self):
+        """Samples waiting for the next segment."""
+        return len(self._pending)
+
+    def samples_until(self, n_more):
+        """Samples still to add before ``n_more`` more segments are complete."""
+        return self.nperseg + (n_more - 1) * self.step - len(self._pending)
+
+    def add(self, block, t_first_s=None):
+        """Append samples (n, n_channels) whose first one is at ``t_first_s`` (default:
+        right after the previous sample); returns the number of new segments completed."""
         block = np.asarray(block, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] != self.n_channels:
             raise ValueError(f'block shape {block.shape}, expected (n, {self.n_channels})')
+        if not len(self._pending):
+            self._t_pending = (self.n_samples / self.sample_rate_hz if t_first_s is None
+                               else float(t_first_s))
         buf = np.concatenate([self._pending, block]) if len(self._pending) else block
         self.n_samples += len(block)
         n_new = 0 if len(buf) < self.nperseg else (len(buf) - self.nperseg) // self.step + 1
@@ -146,10 +169,17 @@ class CrossSpectrumAccumulator:
             for k in range(n_new):
                 j = (self.n_segments + 1 + k) % m
                 self._cum[j] = csum[k]
+                self._seg_t_end[j] = self._t_pending + (k * self.step + self.nperseg - 1) \
+                    / self.sample_rate_hz
             self.n_segments += n_new
         consumed = n_new * self.step
         self._pending = buf[consumed:].copy() if n_new else buf.copy()
+        self._t_pending += consumed / self.sample_rate_hz
         return n_new
+
+    def segment_end_s(self, index):
+        """Time (s) of the last sample of segment ``index`` (0-based, still in the ring)."""
+        return float(self._seg_t_end[(index + 1) % (self.max_segments + 1)])
 
     def oldest_available(self):
         """Index of the oldest segment a window may still start at."""

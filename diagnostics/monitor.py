@@ -111,7 +111,6 @@ class ModalMonitor:
         self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
         self.windows_analysed = 0
-        self.t0_s = None
         self._restart = 0
         self._next_hop = self.n_long
         self._change_count = 0
@@ -129,39 +128,38 @@ class ModalMonitor:
         self.level_since_s = None
 
     def reset_stream(self):
-        """Drop buffered data (e.g. after a time gap); baseline and level are kept."""
+        """Drop all buffered data; baseline and level are kept."""
         self.acc.reset()
-        self.t0_s = None
         self._restart = 0
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
 
+    def gap(self):
+        """The stream skipped samples: only the partial segment is lost, windows go on."""
+        self.acc.drop_pending()
+
     # -- data -----------------------------------------------------------------------------
     def add(self, block, t_first_s=None):
-        """Append samples (n, n_channels); ``t_first_s`` is the first sample's time.
-        Returns the list of WindowResults completed by this block (often empty)."""
-        if self.t0_s is None:
-            self.t0_s = 0.0 if t_first_s is None else float(t_first_s) \
-                - self.acc.n_samples / self.cfg.sample_rate_hz
+        """Append samples (n, n_channels); ``t_first_s`` is the first sample's time (s;
+        default: continuous with the previous block). Returns the WindowResults completed
+        by this block (often none)."""
+        fs = self.cfg.sample_rate_hz
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
         block = np.asarray(block, dtype=np.float64)
         pos = 0
         while pos < len(block):
-            need = self._samples_until_hop()
-            take = len(block) - pos if need is None else min(len(block) - pos, max(1, need))
-            self.acc.add(block[pos:pos + take])
+            more = self._next_hop - self.acc.n_segments
+            need = self.acc.samples_until(more) if more > 0 else len(block)
+            take = min(len(block) - pos, max(1, need))
+            t = None if t_first_s is None else t_first_s + pos / fs
+            self.acc.add(block[pos:pos + take], t)
             pos += take
             while self.acc.n_segments >= self._next_hop:
                 results.append(self._analyse())
                 self._next_hop += self.hop_segments
         return results
-
-    def _samples_until_hop(self):
-        """Samples still needed to complete segment ``_next_hop − 1`` (k ends at k·step + N)."""
-        a = self.acc
-        return (self._next_hop - 1) * a.step + a.nperseg - a.n_samples
 
     def _identify(self, spectra):
         c = self.cfg
@@ -195,8 +193,8 @@ class ModalMonitor:
         else:
             report = self.tracker.report()  # a baseline is learnt from full windows only
         severity = report.max_abs_shift_percent() if report.baseline_ready else 0.0
-        end_sample = (n - 1) * a.step + a.nperseg
-        t_end = self.t0_s + end_sample / c.sample_rate_hz
+        t_end = a.segment_end_s(n - 1)
+        length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
         before = self.detector.level
         if report.baseline_ready:
             level = self.detector.update(severity, WARN if report.new_modes else None)
@@ -205,7 +203,6 @@ class ModalMonitor:
         if level != before or self.level_since_s is None:
             self.level_since_s = t_end
         self.windows_analysed += 1
-        length = (end_sample - start * a.step) / c.sample_rate_hz
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra)
         return self.last

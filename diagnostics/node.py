@@ -27,6 +27,7 @@ error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad in
 reported in the status and skipped. Analysis runs on a worker thread, so the
 subscription callback only parses and queues.
 """
+import collections
 import os
 import queue
 import threading
@@ -74,16 +75,19 @@ class DiagnosticsNode(Node):
         self._last_t = None              # last accepted sample time (callback thread)
         self._js_rows, self._js_times = [], []
         self._auto_resp = None           # response channels fixed by the first good block
+        self._resp = None                # response channels of the current monitor
+        self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
         self._queue = queue.Queue(maxsize=self.p['queue_blocks'])
         self._stop = threading.Event()
-        self._rate_window = []           # (wall time, samples) for blocks/s and samples/s
+        self._rate_window = collections.deque(maxlen=5000)   # (wall time, samples) of blocks
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         input_group = MutuallyExclusiveCallbackGroup()
         other_group = MutuallyExclusiveCallbackGroup()
         if self.p['input_type'] == 'vibration':
-            self.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block, 100,
-                                     callback_group=input_group)
+            # deep reader queue: a busy machine delays the executor, not the publisher
+            self.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block,
+                                     1000, callback_group=input_group)
         else:
             self.create_subscription(JointState, 'joint_states', self._on_joint_state, 1000,
                                      callback_group=input_group)
@@ -293,6 +297,12 @@ class DiagnosticsNode(Node):
             last_t = float(t[-1])
 
     def _analyse_block(self, t, data, resp, last_t):
+        with self.lock:
+            if self._reset_after_t is not None and t[0] > self._reset_after_t:
+                self._reset_after_t = None
+                if self.monitor is not None:
+                    self.monitor.reset_baseline()
+                self.last_result = None
         fs = None
         if len(t) > 1:
             # span over the block, not median of diffs: epoch stamps (~1e9 s) carry only
@@ -307,7 +317,7 @@ class DiagnosticsNode(Node):
             fs = fs or self.monitor_rate_hz
             has_input = data.shape[1] > len(resp)
             rebuild = (m is None or abs(fs - self.monitor_rate_hz) > 0.01 * self.monitor_rate_hz
-                       or m.n_responses != len(resp) or getattr(self, '_resp', None) != resp)
+                       or m.n_responses != len(resp) or self._resp != resp)
             if rebuild:
                 if m is not None:
                     self.get_logger().info(f'input changed ({fs:.1f} Hz, {len(resp)} responses): '
@@ -316,11 +326,21 @@ class DiagnosticsNode(Node):
                 self.monitor_rate_hz = fs
                 self._resp = resp
             elif last_t is not None and t[0] - last_t > 1.5 / fs:
-                self.gaps += 1
-                m.reset_stream()
+                self.gaps += 1            # e.g. blocks lost upstream: only a partial segment goes
+                m.gap()
+                self.get_logger().info(f'time gap of {t[0] - last_t:.4f} s in the input '
+                                       f'({self.gaps} so far)', throttle_duration_sec=5.0)
+            before = self.last_result.level if self.last_result is not None else None
             results = m.add(data, t[0])
             if results:
                 self.last_result = results[-1]
+        for r in results:
+            if before is not None and r.level != before:
+                self.get_logger().info(
+                    f'{NAMES[before]} -> {NAMES[r.level]} at stream time {r.t_end_s:.3f} s '
+                    f'(window {r.length_s:.1f} s{", restarted" if r.restarted else ""}, '
+                    f'max |shift| {r.severity:.2f} %)')
+            before = r.level
         if results:
             self._publish_results(results[-1])
 
@@ -376,12 +396,12 @@ class DiagnosticsNode(Node):
             vals['stiffness_ratio_estimate'] = float('nan')
         vals['windows_analysed'] = m.windows_analysed if m is not None else 0
         vals['input_rate_hz'] = float(fs) if fs else 0.0
-        recent = [(w, n) for w, n in self._rate_window if now - w <= 5.0]
-        self._rate_window = recent
+        recent = [(w, n) for w, n in list(self._rate_window) if now - w <= 5.0]
         span = (now - recent[0][0]) if len(recent) > 1 else 0.0
         vals['blocks_per_s'] = float((len(recent) - 1) / span) if span > 0 else 0.0
         vals['method'] = m.method if m is not None else self.p['method']
         vals['blocks_received'] = self.blocks_received
+        vals['analysis_backlog_blocks'] = self._queue.qsize()
         vals['time_gaps'] = self.gaps
         with self.bad.lock:
             counts = dict(self.bad.counts)
@@ -396,7 +416,7 @@ class DiagnosticsNode(Node):
             words = ('no input yet' if self.last_input_wall is None else
                      f'no input for {now - self.last_input_wall:.1f} s')
         elif r is None or not r.report.baseline_ready:
-            done = 0 if r is None else len(self.monitor.tracker._learning)
+            done = 0 if r is None or m is None else m.tracker.learning_windows
             words = f'learning baseline ({done}/{self.p["baseline_windows"]} windows)'
         else:
             words = self._words(r)
@@ -429,9 +449,11 @@ class DiagnosticsNode(Node):
         self.pub_diag.publish(arr)
 
     def _on_reset(self, request, response):
+        # The analysis may lag the input (a queue of blocks): the new baseline is learnt
+        # from the data received after this call, so the reset applies at the first block
+        # newer than the last one received now.
         with self.lock:
-            if self.monitor is not None:
-                self.monitor.reset_baseline()
+            self._reset_after_t = self._last_t if self._last_t is not None else -np.inf
             self.last_result = None
         response.success = True
         response.message = 'baseline cleared; learning from the next windows'

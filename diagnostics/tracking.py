@@ -117,6 +117,11 @@ class ModeTracker:
                            for i, f in enumerate(sorted(self.model_baseline_hz))]
             self.baseline_ready = True
 
+    @property
+    def learning_windows(self):
+        """Windows collected so far towards the baseline."""
+        return len(self._learning)
+
     # -- linking ---------------------------------------------------------------------------
     def link(self, tracks, modes):
         """Assignment of modes to tracks: list of (track_pos, mode_pos)."""

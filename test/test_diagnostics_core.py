@@ -228,20 +228,28 @@ def test_repeated_root_identified_as_a_plane_and_tracked_by_subspace_angle():
 
 def test_monitor_resumes_after_a_gap_with_its_baseline():
     fs = 5000.0
-    u, y, _ = synthetic.simulate([151.3, 167.4, 249.9], 30, fs, noise_rel=0.05, seed=7)
+    u, y, _ = synthetic.simulate([151.3, 167.4, 249.9], 40, fs, noise_rel=0.05, seed=7)
     data = np.column_stack([u, y])
     mon = ModalMonitor(5, True, MonitorConfig(sample_rate_hz=fs, baseline_windows=3))
     res = []
     for k in range(0, 20 * 5000, 500):
         res += mon.add(data[k:k + 500], k / fs)
     assert res[-1].report.baseline_ready and res[-1].level == OK
-    n_before = mon.windows_analysed
-    mon.reset_stream()                                 # e.g. the node saw a time gap
+    # Samples 20 s .. 22 s lost upstream: the partial segment goes, the windows go on.
+    mon.gap()
     after = []
     for k in range(22 * 5000, 30 * 5000, 500):
         after += mon.add(data[k:k + 500], k / fs)
-    # a short window later (not a full 10 s one) analysis resumes, against the old baseline
-    assert after and after[0].t_end_s - 22.0 < 3.0
-    assert mon.windows_analysed > n_before and mon.tracker.baseline_ready
+    assert after and after[0].t_end_s - 22.0 < 2.5          # one segment later, not 10 s
     assert all(r.level == OK for r in after)
-    assert abs(after[-1].t_end_s - 30.0) < 1.0
+    assert abs(after[-1].t_end_s - 30.0) < 1.0               # times follow the stamps
+    assert all(abs(m.freq_hz - f) / f < 1e-3
+               for m, f in zip(after[-1].report.modes, [151.3, 167.4, 249.9]))
+    # A full reset (e.g. new channel layout) drops the data but keeps the baseline.
+    n_before = mon.windows_analysed
+    mon.reset_stream()
+    again = []
+    for k in range(30 * 5000, 40 * 5000, 500):
+        again += mon.add(data[k:k + 500], k / fs)
+    assert again and again[0].t_end_s - 30.0 < 3.0 and mon.windows_analysed > n_before
+    assert mon.tracker.baseline_ready and all(r.level == OK for r in again)

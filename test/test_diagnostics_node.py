@@ -172,7 +172,9 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
                           and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 30)
         level, words, kv, hw, stamp = st
         delay = _float(kv, 'level_since_s') - onset
-        assert 0 < delay <= 5.0, (delay, kv)
+        assert 0 < delay <= 5.0, (delay, onset, [(k, kv.get(k)) for k in (
+            'time_gaps', 'blocks_received', 'bad_input_total', 'window_length_s',
+            'windows_analysed', 'level_since_s')], diag.output()[-3000:])
         expected = 100 * (np.sqrt(0.8) - 1)                # −10.56 %
         shifts = _shifts(kv)
         assert shifts and all(abs(s - expected) < 0.3 for s in shifts), (shifts, kv)
@@ -315,7 +317,7 @@ def test_with_gearbox_sim_process(node_process, ros_node):
                      if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
         f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
     kv = st[2]
-    assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset)
+    assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset, diag.output()[-3000:])
     assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
     assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
     _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
