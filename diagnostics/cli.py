@@ -1,10 +1,139 @@
-"""``cm_sim`` sub-commands of the diagnostics area.
+"""``cm_sim analyze``: offline modal tracking of a recorded sample table (CSV).
 
-``analyze`` (offline modal tracking of a recording) needs the recording reader
-of the recording area; until it is merged this module registers nothing.
+The CSV is what ``cm_sim bag export BAG --topic /gearbox/vibration --csv OUT``
+writes: a header of channel names (``time,input_torque,sun,planet_1,..,carrier``)
+and one row per sample. The same streaming monitor as the ``diagnostics`` node
+runs over it (same defaults), window by window, and a table of the windows is
+printed: stream time, level, tracked mode frequencies and shifts.
 """
+import csv
+import json
+import sys
+
+import numpy as np
+
+from condition_monitoring_sim.cli import CliError
 
 
 def register(subparsers):
-    """Add the diagnostics sub-commands to ``cm_sim`` (none yet; see the module docstring)."""
-    return subparsers
+    p = subparsers.add_parser(
+        'analyze', help='modal tracking and crack detection on a recorded sample table (CSV)',
+        description=__doc__, formatter_class=_raw())
+    p.add_argument('csv', help="CSV with a header row (e.g. from 'cm_sim bag export')")
+    p.add_argument('--time-channel', default='time', help='column of sample times (s)')
+    p.add_argument('--input-channel', default='input_torque',
+                   help="measured input column; '' = output-only (SSI-cov)")
+    p.add_argument('--response-channels', default='',
+                   help='comma-separated response columns (default: all but time and input)')
+    p.add_argument('--window-s', type=float, default=10.0, help='analysis window (s)')
+    p.add_argument('--nperseg', type=int, default=8192, help='Welch segment length (samples)')
+    p.add_argument('--band-hz', type=float, nargs=2, default=(50.0, 400.0),
+                   metavar=('LO', 'HI'), help='analysed band (Hz)')
+    p.add_argument('--baseline-windows', type=int, default=5, help='windows to learn the baseline')
+    p.add_argument('--baseline-hz', type=float, nargs='+', default=None,
+                   help='baseline frequencies from a model instead of learning them')
+    p.add_argument('--warn-shift-percent', type=float, default=0.5)
+    p.add_argument('--error-shift-percent', type=float, default=5.0)
+    p.add_argument('--every', type=int, default=1, help='print every N-th window')
+    p.add_argument('--json', action='store_true', help='one JSON object per window instead')
+    p.set_defaults(func=cmd_analyze)
+    return p
+
+
+def _raw():
+    import argparse
+    return argparse.RawDescriptionHelpFormatter
+
+
+def read_table(path):
+    """(array (rows, cols), [column names]) of a CSV with a header; CliError if unusable."""
+    try:
+        with open(path, newline='') as f:
+            header = next(csv.reader(f), None)
+            if not header:
+                raise CliError(f'{path}: empty file')
+            data = np.loadtxt(f, delimiter=',', ndmin=2)
+    except OSError as exc:
+        raise CliError(f'cannot read {path}: {exc.strerror or exc}') from None
+    except ValueError as exc:
+        raise CliError(f'{path}: not a numeric table after the header ({exc})') from None
+    names = [h.strip() for h in header]
+    if data.size == 0:
+        raise CliError(f'{path}: no samples')
+    if data.shape[1] != len(names):
+        raise CliError(f'{path}: {len(names)} header names for {data.shape[1]} columns')
+    return data, names
+
+
+def cmd_analyze(args):
+    from diagnostics.detector import NAMES
+    from diagnostics.monitor import ModalMonitor, MonitorConfig
+    data, names = read_table(args.csv)
+    tc, ic = args.time_channel, args.input_channel
+    resp = [c.strip() for c in args.response_channels.split(',') if c.strip()] or \
+        [c for c in names if c not in (tc, ic)]
+    missing = [c for c in [tc] + ([ic] if ic else []) + resp if c not in names]
+    if missing:
+        raise CliError(f'{args.csv}: missing column(s) {", ".join(missing)} '
+                       f'(columns: {", ".join(names)})')
+    t = data[:, names.index(tc)]
+    if not np.all(np.isfinite(data)):
+        raise CliError(f'{args.csv}: NaN or infinite values')
+    dt = np.diff(t)
+    if len(t) < 2 or np.any(dt <= 0):
+        raise CliError(f'{args.csv}: time column is not increasing')
+    fs = (len(t) - 1) / (t[-1] - t[0])
+    cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_s=args.window_s,
+                        band_hz=tuple(args.band_hz), baseline_windows=args.baseline_windows,
+                        baseline_hz=args.baseline_hz, warn_shift_percent=args.warn_shift_percent,
+                        error_shift_percent=args.error_shift_percent)
+    try:
+        mon = ModalMonitor(len(resp), bool(ic), cfg)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    cols = [names.index(c) for c in ([ic] if ic else []) + resp]
+    gaps = np.flatnonzero(dt > 1.5 / fs)
+    bounds = [0] + (gaps + 1).tolist() + [len(t)]
+    results = []
+    for a, b in zip(bounds[:-1], bounds[1:]):      # continuous stretches between time gaps
+        if a:
+            mon.gap()
+        results += mon.add(data[a:b][:, cols], t[a])
+    if not results:
+        raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
+                       f'{args.window_s:g} s window')
+    out = sys.stdout
+    if not args.json:
+        out.write(f'{args.csv}: {len(t)} samples at {fs:.1f} Hz, {t[-1] - t[0]:.1f} s, '
+                  f'method {mon.method}, {len(results)} windows\n')
+        out.write(f"{'t_end_s':>14} {'level':<6} {'k ratio':>8}  modes Hz (shift %)\n")
+    for r in _with_last(results, max(1, args.every)):
+        modes = [(t_.index + 1, t_.freq_hz, t_.baseline_hz, t_.shift_percent, t_.is_new)
+                 for t_ in r.report.modes]
+        if args.json:
+            out.write(json.dumps({
+                't_end_s': r.t_end_s, 'level': NAMES[r.level],
+                'baseline_ready': r.report.baseline_ready,
+                'stiffness_ratio_estimate': _num(r.report.stiffness_ratio_estimate()),
+                'modes': [{'mode': i, 'freq_hz': _num(f), 'baseline_hz': _num(f0),
+                           'shift_percent': _num(s), 'new': new}
+                          for i, f, f0, s, new in modes]}) + '\n')
+            continue
+        text = '  '.join(f'{f:.2f}' + ('' if not r.report.baseline_ready else
+                                        f' ({s:+.2f})') + ('*new' if new else '')
+                         for _, f, _, s, new in modes)
+        out.write(f'{r.t_end_s:>14.3f} {NAMES[r.level]:<6} '
+                  f'{r.report.stiffness_ratio_estimate():>8.4f}  {text}\n')
+    return 0
+
+
+def _with_last(results, every):
+    """Every N-th window, and always the last one."""
+    picked = results[::every]
+    if picked[-1] is not results[-1]:
+        picked.append(results[-1])
+    return picked
+
+
+def _num(x):
+    return None if not np.isfinite(x) else float(x)

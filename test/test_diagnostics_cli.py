@@ -1,0 +1,65 @@
+"""``cm_sim analyze`` on a CSV sample table (the layout 'cm_sim bag export' writes),
+run as the real command line."""
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from conftest import executable
+
+from gearbox_sim.simulator import GearboxSimulator
+
+
+@pytest.fixture(scope='module')
+def crack_csv(tmp_path_factory):
+    """20 s healthy, then mesh stiffness x0.8 (paper Table 2) for 10 s, 5 % sensor noise."""
+    sim = GearboxSimulator(sample_rate_hz=5000.0, seed=1, noise_rel=0.05)
+    a = sim.step(5000 * 20)
+    sim.set_stiffness_factor(0.8)
+    b = sim.step(5000 * 10)
+    path = tmp_path_factory.mktemp('analyze') / 'vibration.csv'
+    np.savetxt(path, np.vstack([a, b]), delimiter=',', header=','.join(sim.channel_names),
+               comments='', fmt='%.9g')
+    return path, sim.true_modes()[0]
+
+
+def _run(*args):
+    return subprocess.run([executable('cm_sim'), 'analyze', *map(str, args)],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_analyze_flags_the_crack(crack_csv):
+    path, f_cracked = crack_csv
+    res = _run(path, '--baseline-windows', 3, '--json')
+    assert res.returncode == 0, res.stderr
+    rows = [json.loads(line) for line in res.stdout.splitlines()]
+    healthy = [r for r in rows if r['t_end_s'] < 20.0 and r['baseline_ready']]
+    assert healthy and all(r['level'] == 'OK' for r in healthy)
+    last = rows[-1]
+    assert last['level'] == 'ERROR'
+    assert abs(last['stiffness_ratio_estimate'] - 0.8) < 0.005
+    for m in last['modes']:
+        assert abs(m['shift_percent'] - 100 * (np.sqrt(0.8) - 1)) < 0.2
+        assert np.min(np.abs(f_cracked - m['freq_hz'])) / m['freq_hz'] < 1e-3
+    first_error = next(r['t_end_s'] for r in rows if r['level'] == 'ERROR')
+    assert first_error - 20.0 <= 5.0
+    table = _run(path, '--baseline-windows', 3, '--every', 5)
+    assert table.returncode == 0 and 'method frf' in table.stdout
+    assert table.stdout.strip().splitlines()[-1].split()[1] == 'ERROR'
+
+
+def test_analyze_bad_input_is_one_line_exit_2(crack_csv, tmp_path):
+    path, _ = crack_csv
+    res = _run(tmp_path / 'missing.csv')
+    assert res.returncode == 2 and res.stderr.count('\n') == 1 and 'cannot read' in res.stderr
+    res = _run(path, '--input-channel', 'motor_torque')
+    assert res.returncode == 2 and 'missing column(s) motor_torque' in res.stderr
+    short = tmp_path / 'short.csv'
+    short.write_text('time,input_torque,sun\n' + ''.join(
+        f'{k / 5000},{np.sin(k)},{np.cos(k)}\n' for k in range(5000)))
+    res = _run(short)
+    assert res.returncode == 2 and 'shorter than one' in res.stderr
+    junk = tmp_path / 'junk.csv'
+    junk.write_text('time,input_torque,sun\n0,1,x\n')
+    res = _run(junk)
+    assert res.returncode == 2 and 'not a numeric table' in res.stderr
