@@ -87,23 +87,20 @@ def set_remote_parameters(node, target, values, atomic=False, timeout_s=30.0):
 
 
 class _Stream:
-    """What the demo receives: vibration blocks (kept), latest true modes, latest /clock."""
+    """What the demo receives: vibration blocks (kept) and the latest true modes."""
 
     def __init__(self, node):
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
         self.lock = threading.Lock()
         self.blocks = []
         self.columns = None
         self.modes = None
-        self.clock_s = None
         self.bad = 0
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         node.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block, 1000)
         node.create_subscription(Float64MultiArray, 'gearbox/true_modes', self._on_modes, latched)
-        node.create_subscription(Clock, '/clock', self._on_clock, 100)
 
     def _on_block(self, msg):
         from condition_monitoring_sim.messages import LayoutError, msg_to_table
@@ -121,11 +118,6 @@ class _Stream:
         from condition_monitoring_sim.messages import msg_to_scalars
         with self.lock:
             self.modes = msg_to_scalars(msg)
-
-    def _on_clock(self, msg):
-        from condition_monitoring_sim.messages import time_to_seconds
-        with self.lock:
-            self.clock_s = time_to_seconds(msg.clock)
 
 
 def _wait(pred, timeout_s, what, proc):
@@ -178,9 +170,12 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
 
     local_dds_env()
     ensure_ament_prefix_path()
-    params = {'real_time_factor': 0.0, 'publish_clock': True, 'sample_rate_hz': float(sample_rate_hz),
+    params = {'real_time_factor': 0.0, 'publish_clock': True,
+              'sample_rate_hz': float(sample_rate_hz),
               'block_size': block, 'seed': int(seed), 'pause_at_s': 0.0, 'noise_rel': 0.01}
-    cmd = [sys.executable, '-m', 'gearbox_sim.node', '--ros-args']
+    # a namespace of its own: another run that shares the DDS domain cannot mix in
+    ns = f'/cm_sim_demo_{os.getpid()}'
+    cmd = [sys.executable, '-m', 'gearbox_sim.node', '--ros-args', '-r', f'__ns:={ns}']
     for k, v in params.items():
         cmd += ['-p', f'{k}:={str(v).lower() if isinstance(v, bool) else v}']
     wall0 = time.monotonic()
@@ -190,7 +185,7 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
     log = []
     threading.Thread(target=lambda: log.extend(proc.stdout), daemon=True).start()
     executor = SingleThreadedExecutor(context=context)
-    node = rclpy.create_node('cm_sim_demo', context=context)
+    node = rclpy.create_node('cm_sim_demo', namespace=ns, context=context)
     executor.add_node(node)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
@@ -212,7 +207,7 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
             values = {'pause_at_s': point}
             if i > 0 and checkpoints[i - 1] == switch_s:
                 values = {'mesh_stiffness_factor': CRACK_FACTOR, 'pause_at_s': point}
-            res = set_remote_parameters(node, 'gearbox_sim', values, atomic=True)
+            res = set_remote_parameters(node, f'{ns}/gearbox_sim', values, atomic=True)
             if not res[0][0]:
                 raise CliError(f'gearbox_sim refused {values}: {res[0][1]}')
             if epoch is None:
@@ -269,8 +264,10 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
         'gaps': gaps,
         'bad_messages': stream.bad,
         'channels': columns,
-        'healthy': {**modes_of(healthy), 'sun_peak_hz': spectral_peak_hz(sun[pre], sample_rate_hz)},
-        'cracked': {**modes_of(cracked), 'sun_peak_hz': spectral_peak_hz(sun[post], sample_rate_hz)},
+        'healthy': {**modes_of(healthy),
+                    'sun_peak_hz': spectral_peak_hz(sun[pre], sample_rate_hz)},
+        'cracked': {**modes_of(cracked),
+                    'sun_peak_hz': spectral_peak_hz(sun[post], sample_rate_hz)},
         'wall_seconds': wall,
         'stream_wall_seconds': stream_wall,
         'sim_per_wall': float(t[-1] / stream_wall) if stream_wall > 0 else float('inf'),
@@ -282,8 +279,8 @@ def run_scenario(duration_s=10.0, crack_at_s=None, sample_rate_hz=5000.0, seed=0
 def format_summary(s):
     h, c = s['healthy'], s['cracked']
     lines = [
-        f"gearbox demo: {s['sim_seconds']:g} s simulated, crack (mesh stiffness x{s['crack_factor']})"
-        f" at {s['crack_at_s']:g} s",
+        f"gearbox demo: {s['sim_seconds']:g} s simulated, crack (mesh stiffness "
+        f"x{s['crack_factor']}) at {s['crack_at_s']:g} s",
         f"  samples received  {s['samples']} of {s['samples_expected']} "
         f"({len(s['channels']) - 1} channels at {s['sample_rate_hz']:g} Hz, gaps {s['gaps']})",
         f"  wall time         {s['wall_seconds']:.2f} s total, {s['stream_wall_seconds']:.2f} s "
@@ -291,10 +288,11 @@ def format_summary(s):
         '  true natural frequencies (Hz)      healthy    cracked   ratio',
     ]
     for i, (a, b) in enumerate(zip(h['freq_hz'], c['freq_hz']), 1):
-        lines.append(f'    mode {i}  ({h["omega0_rad_s"][i - 1]:7.1f} -> {c["omega0_rad_s"][i - 1]:7.1f}'
-                     f' rad/s)  {a:9.2f}  {b:9.2f}  {b / a:6.4f}')
-    lines.append(f"  sun-channel spectral peak (Hz)     {h['sun_peak_hz']:9.2f}  {c['sun_peak_hz']:9.2f}"
-                 f"  {c['sun_peak_hz'] / h['sun_peak_hz']:6.4f}")
+        w_h, w_c = h['omega0_rad_s'][i - 1], c['omega0_rad_s'][i - 1]
+        lines.append(f'    mode {i}  ({w_h:7.1f} -> {w_c:7.1f} rad/s)  {a:9.2f}  {b:9.2f}'
+                     f'  {b / a:6.4f}')
+    ph, pc = h['sun_peak_hz'], c['sun_peak_hz']
+    lines.append(f'  sun-channel spectral peak (Hz)     {ph:9.2f}  {pc:9.2f}  {pc / ph:6.4f}')
     lines.append(f"  expected ratio sqrt({s['crack_factor']}) = {math.sqrt(s['crack_factor']):.4f}")
     return '\n'.join(lines)
 

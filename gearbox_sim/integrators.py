@@ -76,6 +76,7 @@ class LinearFOH:
 
     def __init__(self, A, B, b_u, h, C_out):
         lam, V = np.linalg.eig(A)
+        lam, V = lam.astype(complex), V.astype(complex)   # real when every mode is overdamped
         if np.linalg.cond(V) > 1e10:
             raise ValueError('state matrix is (nearly) defective; cannot diagonalise it')
         Vinv = np.linalg.inv(V)
@@ -185,7 +186,7 @@ def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z
     g0, g1, gc : (2n,) FOH terms of the input: the modal input force is q = b_u·u + q_c,
         so P0 q_s + P1 q_{s+1} = g0 u_s + g1 u_{s+1} + gc (g0 = P0 b_u, g1 = P1 b_u,
         gc = (P0 + P1) q_c).
-    W : (n, 2N) modal mesh vectors Φ_eᵀG; k_nom : (2N,) stiffness in A.
+    W : (n, 2N) modal mesh vectors, column m = Φ_eᵀ g_m; k_nom : (2N,) stiffness in A.
     u : (S+1,) sun torque at the substep points (S = n_sub·L substeps).
     kf : (S+1, 2N) mesh stiffness factors relative to k_nom at those points.
     b : (2N,) backlash (mm, 0 = none); sigma : (2N,) tanh sharpness (1/mm).
@@ -238,3 +239,27 @@ def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z
             k = (s + 1) // n_sub - 1
             for r in range(ns):
                 out_z[k, r] = z[r]
+
+
+_WARM = []
+
+
+def warm_up():
+    """Compile (or load from numba's cache) both kernels once per process, on tiny inputs.
+
+    Called by the simulator's constructor, so a node pays the compilation at start
+    (about 2 s the first time, ~0.1 s from the cache) rather than in the middle of
+    a stream when backlash is switched on.
+    """
+    if _WARM:
+        return
+    n, m = 1, 2
+    z = np.zeros(2 * n)
+    eye = np.eye(2 * n)
+    zeros = np.zeros((n, 2 * n))
+    v = np.zeros(1, dtype=complex)
+    _diagonal_run(v, v.copy(), v + 0.5, v, v, np.zeros((1, 1)), np.zeros((1, 1)), 0.0,
+                  np.zeros(2), np.empty((2, 1)))
+    etd_run(z, eye, zeros, zeros, z, z, z, np.ones((n, m)), np.ones(m), np.zeros(3),
+            np.ones((3, m)), np.array([0.1, 0.0]), np.ones(m), 1, np.empty((2, 2 * n)))
+    _WARM.append(True)

@@ -10,8 +10,8 @@ afterwards (mass-weighted projection on φ0).
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from gearbox_sim.faults import backlash_function
-from gearbox_sim.model import damping_matrix, mass_matrix, mesh_frequency_hz, mesh_vectors, modal_analysis
+from gearbox_sim.faults import backlash_function, mesh_variation_factors
+from gearbox_sim.model import damping_matrix, mass_matrix, mesh_vectors, modal_analysis
 
 
 def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14):
@@ -27,7 +27,7 @@ def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14)
     u_next = np.asarray(input_torque_nm, dtype=float)
     n = u_next.size
     M, C = mass_matrix(p), damping_matrix(p, sim.mesh_factors)
-    G, _ = mesh_vectors(p)
+    G = mesh_vectors(p)[0].T   # columns = meshes
     k = p.mesh_stiffness * sim.mesh_factors
     Minv = np.linalg.inv(M)
     ts = sim.sim_time_s + np.arange(n + 1) / sim.sample_rate_hz
@@ -36,12 +36,14 @@ def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14)
     sigma = sim.backlash_sigma_rel / b if b > 0 else 0.0
     T_L = sim.load_torque_nm
     crack = sim.crack
-    mesh_hz = mesh_frequency_hz(p, sim.input_speed_rpm)
 
     def rhs(t, x):
         th, om = x[:p.n_dof], x[p.n_dof:]
         d = G.T @ th
-        kk = k * crack.mesh_factors(t, p, mesh_hz)[0] if crack is not None else k
+        cycles = sim.mesh_cycles_at(t)
+        kk = k * crack.mesh_factors(t, p, cycles)[0] if crack is not None else k
+        if sim.mesh_stiffness_variation > 0:
+            kk = kk * mesh_variation_factors(cycles, p, sim.mesh_stiffness_variation)[0]
         f = backlash_function(d, b, sigma) if sim.backlash_enabled else d
         F = np.zeros(p.n_dof)
         F[0], F[-1] = np.interp(t, ts, u), -T_L
