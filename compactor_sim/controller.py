@@ -1,0 +1,214 @@
+"""Compactor controllers: fixed settings (the baseline) and the smart compactor.
+
+The smart compactor is the seed paper's concept (§1, §4: "identifies the
+ground and adjusts the compaction way"), made concrete with the measured
+values a roller has (DESIGN §7): drum stiffness kB and CMV per window, the
+lift-off share, and the peak particle velocity at the wall from a sensor on
+the structure. It never reads the true density.
+
+Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
+
+* **identify**: each segment's kB after n passes is matched to calibration
+  strips of the expected kinds of ground (GroundClass: kB and density per
+  pass); the nearest class gives the ground and, from its kB curve, the
+  estimated degree of compaction. Soft ground → slower speed (a longer load
+  compacts more, the time constant of paper Fig. 2b). kB no longer rising
+  (gain < ``saturation_gain`` per pass) → more amplitude, up to what the wall
+  allows.
+* **target reached**: the estimated degree reaches the target, or kB stops
+  rising at the largest amplitude the wall allows → the segment is done; it
+  is rolled over with the vibration off and at full speed (energy saved, no
+  over-compaction).
+* **wall**: if the wall PPV of a window exceeds ``ppv_margin``·limit, the
+  amplitude is cut in proportion to the excess at once and capped for that
+  segment and every segment nearer the wall, and (with PPV ∝ distance^-n)
+  for those farther away; where even the smallest amplitude is too much,
+  the drum rolls statically.
+* **lift-off**: jumping (lift-off share above ``liftoff_max`` or a double
+  jump) → lower amplitude, higher frequency.
+* **stop**: when a pass ends and every segment is done.
+"""
+import math
+
+import numpy as np
+
+from compactor_sim.drum import Settings
+
+
+class FixedController:
+    """Baseline: one setting for the whole run (never stops by itself)."""
+
+    def __init__(self, settings):
+        self.settings = Settings(**vars(settings)).validate()
+        self.status = 'compacting'
+
+    def initial_settings(self):
+        return Settings(**vars(self.settings))
+
+    def update(self, window, sim):
+        return self.settings
+
+
+class SmartController:
+    """Smart compactor (see the module docstring). Units: Hz, mm, m/s, mm/s.
+
+    ``ground_classes``: GroundClass calibrations (kB and degree of compaction
+    per pass at the nominal setting) of the kinds of ground expected on site.
+    """
+
+    def __init__(self, lane_m, ground_classes, target_doc=0.95, ppv_limit_mm_s=20.0,
+                 wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
+                 speed_soft_m_s=0.6, amplitude_max_mm=1.8, amplitude_min_mm=0.3,
+                 speed_fast_m_s=1.5, frequency_wall_hz=50.0, saturation_gain=0.02,
+                 liftoff_max=0.6, ppv_margin=0.5, ppv_decay=1.5, wall_caution_m=3.0,
+                 max_passes=12):
+        x0, x1 = lane_m
+        self.x0, self.x1 = float(x0), float(x1)
+        if not ground_classes:
+            raise ValueError('need at least one ground class')
+        self.classes = list(ground_classes)
+        self.target = float(target_doc)
+        self.segment_m = float(segment_m)
+        self.nseg = max(1, int(math.ceil((self.x1 - self.x0) / self.segment_m)))
+        self.ppv_limit = float(ppv_limit_mm_s)
+        self.wall_x_m = wall_x_m
+        self.nominal = Settings(**vars(nominal)).validate()
+        self.v_soft, self.a_max = float(speed_soft_m_s), float(amplitude_max_mm)
+        self.a_min, self.v_fast = float(amplitude_min_mm), float(speed_fast_m_s)
+        self.f_wall = float(frequency_wall_hz)
+        self.saturation_gain = float(saturation_gain)
+        self.liftoff_max = float(liftoff_max)
+        self.ppv_margin = float(ppv_margin)
+        self.ppv_decay = float(ppv_decay)
+        self.max_passes = int(max_passes)
+        n = self.nseg
+        self.cap = np.full(n, self.a_max)          # amplitude the wall allows (mm)
+        if wall_x_m is not None:
+            # before any measurement: PPV ∝ A·d^-n, nominal amplitude allowed from caution_m on
+            d = np.abs(wall_x_m - (self.x0 + (np.arange(n) + 0.5) * self.segment_m))
+            self.cap = np.minimum(self.cap, self.nominal.amplitude_mm
+                                  * np.minimum(1.0, d / wall_caution_m) ** ppv_decay)
+        self.amp = np.full(n, self.nominal.amplitude_mm)
+        self.freq = np.full(n, self.nominal.frequency_hz)
+        self.speed = np.full(n, self.nominal.speed_m_s)
+        self.done = np.zeros(n, bool)
+        self.ground = [None] * n                   # identified class name per segment
+        self.doc_estimate = np.full(n, np.nan)
+        self.kb_history = [[] for _ in range(n)]   # median kB per vibrating pass
+        self._kb_now = [[] for _ in range(n)]
+        self._pass = 0
+        self._seg = None
+        self.status = 'compacting'
+        self.log = []
+
+    def initial_settings(self):
+        return Settings(**vars(self.nominal))
+
+    def set_target(self, target_doc):
+        """Change the target at run time: segments are re-judged at their next pass."""
+        self.target = float(target_doc)
+        self.done[:] = False
+        self.status = 'compacting'
+
+    def segment_of(self, x_m):
+        return int(min(self.nseg - 1, max(0, (x_m - self.x0) // self.segment_m)))
+
+    def _distance(self, x_m):
+        """Distance to the wall (m); far away when there is none."""
+        return 1e3 if self.wall_x_m is None else abs(self.wall_x_m - x_m)
+
+    def identify(self, kb_history):
+        """(class, estimated degree of compaction) from a segment's kB per pass.
+
+        The class is the calibration whose kB after the same number of passes
+        is nearest in ratio; the degree is the mean of the one read off that
+        class's kB curve and the one its calibration strip had after as many
+        passes (kB alone scatters from window to window).
+        """
+        n = len(kb_history)
+        k = kb_history[-1]
+        i = min(n, len(self.classes[0].kb_by_pass)) - 1
+        best = min(self.classes, key=lambda c: abs(math.log(
+            max(k, 1e-3) / max(c.kb_by_pass[min(n, len(c.kb_by_pass)) - 1], 1e-3))))
+        by_pass = best.doc_by_pass[min(n, len(best.doc_by_pass)) - 1]
+        return best, 0.5 * (best.degree_from_kb(k) + by_pass)
+
+    def _close_pass(self):
+        """End of a pass: fold the windows' kB into each segment's history and decide."""
+        for s in range(self.nseg):
+            if self._kb_now[s]:
+                self.kb_history[s].append(float(np.median(self._kb_now[s])))
+                self._kb_now[s] = []
+                self._decide(s)
+
+    def _decide(self, s):
+        h = self.kb_history[s]
+        if self.done[s] or not h or not math.isfinite(h[-1]):
+            return
+        cls, doc = self.identify(h)
+        self.ground[s], self.doc_estimate[s] = cls.name, doc
+        if doc >= self.target:
+            self.done[s] = True
+            self.log.append((self._pass, s, f'{cls.name}: target reached (est. {doc:.3f})'))
+            return
+        if len(h) >= 3:
+            gain = 0.5 * (h[-1] - h[-3]) / max(h[-3], 1e-9)     # per pass, over two passes
+            if gain < self.saturation_gain:
+                # no more gain at this setting: more amplitude if the wall allows, else stop
+                if self.amp[s] < 0.95 * self.cap[s] and self.amp[s] < self.nominal.amplitude_mm:
+                    self.amp[s] = min(self.cap[s], self.amp[s] * 1.25)
+                    self.log.append((self._pass, s, 'saturated: more amplitude'))
+                else:
+                    self.done[s] = True
+                    self.log.append((self._pass, s, 'saturated'))
+                return
+        softest = min(self.classes, key=lambda c: c.kb_by_pass[-1])
+        if cls is softest and len(self.classes) > 1:
+            self.speed[s] = self.v_soft      # a longer load compacts more (time constant τ)
+
+    def update(self, w, sim):
+        """Next settings from one measurement window, or None to stop."""
+        if w.passes != self._pass:
+            self._pass = w.passes
+            self._close_pass()
+            if self.done.all() or self._pass >= self.max_passes:
+                self.status = 'target reached' if self.done.all() else 'pass budget used'
+                return None
+        s = self.segment_of(w.x_m)
+        st = w.settings
+        vibrating = st.amplitude_mm > 0
+        if vibrating and math.isfinite(w.kb_mn_m) and self._seg == s:
+            self._kb_now[s].append(w.kb_mn_m)
+        # wall guard: amplitude down in proportion to the excess PPV (PPV ∝ A), at once;
+        # capped for this segment and those nearer the wall, and with the attenuation
+        # PPV ∝ d^-n (n = ppv_decay) for the segments farther away
+        amp_now = None
+        if vibrating and w.wall_ppv_mm_s > self.ppv_margin * self.ppv_limit:
+            amp_now = max(self.a_min, st.amplitude_mm * self.ppv_margin * self.ppv_limit
+                          / w.wall_ppv_mm_s)
+            if st.amplitude_mm <= self.a_min:
+                amp_now = 0.0                  # even the smallest amplitude is too much here
+            d_now = self._distance(w.x_m)
+            for t in range(self.nseg):
+                d_t = self._distance(self.x0 + (t + 0.5) * self.segment_m)
+                if d_t <= d_now:
+                    lim = amp_now
+                else:
+                    lim = max(amp_now, self.a_min) * (d_t / max(d_now, 0.1)) ** self.ppv_decay
+                self.cap[t] = min(self.cap[t], lim)
+                self.amp[t] = min(self.amp[t], self.cap[t])
+                if self.cap[t] < self.a_min:
+                    self.done[t] = True
+        if vibrating and w.liftoff > self.liftoff_max:       # jumping: less amplitude
+            self.amp[s] = max(self.a_min, min(self.amp[s], st.amplitude_mm) * 0.8)
+        if vibrating and w.subharmonic > 0.5:                # double jump: also faster
+            self.freq[s] = min(50.0, self.freq[s] + 5.0)
+        self._seg = s
+        if self.done[s] or self.cap[s] <= 0.0:
+            return Settings(self.nominal.frequency_hz, 0.0, self.v_fast)
+        amp = min(self.amp[s], self.cap[s])
+        if amp_now is not None:
+            amp = min(amp, amp_now)
+        if amp < self.a_min:
+            return Settings(self.nominal.frequency_hz, 0.0, self.v_fast)
+        return Settings(float(self.freq[s]), float(amp), float(self.speed[s]))

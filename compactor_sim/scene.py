@@ -1,0 +1,285 @@
+"""Scenes (layered ground, soft zones, a wall) and the compaction run loop.
+
+A Scene describes the ground; ``Simulation`` couples a SoilGrid, a Drum and
+a controller and steps them together, collecting a measurement window
+(CMV, kB, lift-off, wall PPV) every ``window_s``, which is what the
+controller sees (roller-integrated measurement, paper §1).
+"""
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from compactor_sim import measures
+from compactor_sim.drum import Compactor, Drum, Settings
+from compactor_sim.soil import SoilGrid, SoilMaterial
+
+FILL = SoilMaterial()
+# Softer, siltier fill: needs more pressure (p_ref) and time for the same density.
+SOFT_FILL = SoilMaterial(name='soft_fill', e_loose_pa=8e6, e_dense_pa=60e6, p_c0_pa=20e3,
+                         p_ref_pa=85e3, tau_loose_s=0.08, tau_dense_s=0.5,
+                         cohesion_loose_pa=2e3, cohesion_dense_pa=10e3)
+# Natural subgrade below the lift: already dense, stiff.
+SUBGRADE = SoilMaterial(name='subgrade', rho_loose_kg_m3=1700.0, rho_max_kg_m3=2100.0,
+                        e_loose_pa=40e6, e_dense_pa=100e6, p_c0_pa=120e3, p_ref_pa=120e3,
+                        cohesion_loose_pa=15e3, cohesion_dense_pa=40e3)
+
+
+@dataclass
+class Layer:
+    thickness_m: float
+    material: SoilMaterial
+    rho_kg_m3: float
+
+
+@dataclass
+class Zone:
+    """A region of different ground inside the lift: x range (m), down to depth (m)."""
+    x_from_m: float
+    x_to_m: float
+    depth_m: float
+    material: SoilMaterial
+    rho_kg_m3: float
+
+
+@dataclass
+class Scene:
+    """Ground geometry: layers from the surface down, zones, an optional wall at the far end."""
+    nx: int = 100
+    nz: int = 20
+    dx_m: float = 0.2
+    dz_m: float = 0.1
+    width_m: float = 2.0
+    layers: list = field(default_factory=lambda: [Layer(0.4, FILL, 1560.0),
+                                                  Layer(10.0, SUBGRADE, 1900.0)])
+    zones: list = field(default_factory=list)
+    wall: bool = True
+    lift_depth_m: float = 0.4     # the layer being compacted (degree of compaction over it)
+    lane_margin_m: float = 1.0    # distance of the turning points from the lane ends / wall
+
+    def build(self, **grid_kw):
+        """SoilGrid for this scene."""
+        nz, nx = self.nz, self.nx
+        mats, idx = [], np.zeros((nz, nx), int)
+        rho = np.zeros((nz, nx))
+        zc = (np.arange(nz) + 0.5) * self.dz_m
+        xc = (np.arange(nx) + 0.5) * self.dx_m
+
+        def mat_id(m):
+            if m not in mats:
+                mats.append(m)
+            return mats.index(m)
+
+        top = 0.0
+        for layer in self.layers:
+            rows = (zc >= top) & (zc < top + layer.thickness_m)
+            idx[rows, :] = mat_id(layer.material)
+            rho[rows, :] = layer.rho_kg_m3
+            top += layer.thickness_m
+        if not np.all(rho > 0):
+            raise ValueError('layers do not reach the bottom of the grid')
+        for z in self.zones:
+            sel = (zc[:, None] < z.depth_m) & (xc[None, :] >= z.x_from_m) & (xc[None, :] <= z.x_to_m)
+            idx[sel] = mat_id(z.material)
+            rho[sel] = z.rho_kg_m3
+        return SoilGrid(mats, idx, rho, self.dx_m, self.dz_m, self.width_m, wall=self.wall, **grid_kw)
+
+    def lane(self):
+        """(x_start, x_end) of the drum axle (m)."""
+        end = (self.nx - 1) * self.dx_m      # the wall face (or the last cell centre)
+        return self.lane_margin_m, end - self.lane_margin_m
+
+    def wall_x_m(self):
+        """Position of the wall face (m), None without a wall."""
+        return (self.nx - 1) * self.dx_m if self.wall else None
+
+
+def wall_scene(nx=60, nz=12, soft_to_m=4.5, wall_gap_m=1.6):
+    """Heterogeneous ground with a wall: a soft zone at the start of the lane, normal fill
+    towards a wall at the far end (the case of paper §1 and Fig. 1); the drum turns
+    ``wall_gap_m`` before the wall face."""
+    return Scene(nx=nx, nz=nz, dx_m=0.2, dz_m=0.1,
+                 layers=[Layer(0.4, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)],
+                 zones=[Zone(0.0, soft_to_m, 0.4, SOFT_FILL, 1540.0)], wall=True,
+                 lane_margin_m=wall_gap_m)
+
+
+@dataclass
+class Window:
+    """What the machine measured over one window (SI; kB in MN/m)."""
+    time_s: float
+    x_m: float
+    direction: int
+    passes: int
+    settings: Settings
+    cmv: float
+    kb_mn_m: float
+    liftoff: float
+    subharmonic: float
+    wall_ppv_mm_s: float
+    force_peak_n: float
+    energy_j: float
+
+
+class Simulation:
+    """Ground + drum + controller, stepped together.
+
+    ``soil_step`` is the ground's step function (the vectorised
+    ``SoilGrid.advance`` by default; the benchmark swaps in the per-cell loop).
+    """
+
+    def __init__(self, scene=None, compactor=None, controller=None, settings=None,
+                 window_s=0.2, grid=None, lane=None, soil_step=None):
+        self.scene = scene or Scene()
+        self.grid = grid if grid is not None else self.scene.build()
+        self.compactor = compactor or Compactor(width_m=self.grid.width_m)
+        if abs(self.compactor.width_m - self.grid.width_m) > 1e-9:
+            raise ValueError('drum width must equal the ground slice width')
+        self.controller = controller
+        if settings is None:
+            settings = controller.initial_settings() if controller is not None else Settings()
+        x0, x1 = lane or self.scene.lane()
+        self.drum = Drum(self.compactor, self.grid, x0, x1, settings)
+        self.dt_s = self.grid.dt_s
+        self.window_steps = max(8, int(round(window_s / self.dt_s)))
+        n = self.window_steps
+        self._buf = {k: np.zeros(n) for k in ('t', 'a', 'z', 'v', 'f', 'ph')}
+        self._k = 0
+        self._ppv = 0.0
+        self.wall_ppv_peak_mm_s = 0.0
+        self.windows = []
+        self.time_s = 0.0
+        self.done = False
+        self.soil_step = soil_step or self.grid.advance
+        self._x0 = x0
+
+    @property
+    def settings(self):
+        return self.drum.settings
+
+    def set_settings(self, settings):
+        self.drum.settings = settings.validate()
+
+    def step(self):
+        """One time step; returns a Window when one is complete, else None."""
+        d, g, dt = self.drum, self.grid, self.dt_s
+        j, forces = d.step(dt)
+        self.soil_step(j, forces)
+        self.time_s += dt
+        b, k = self._buf, self._k
+        b['t'][k] = self.time_s
+        b['a'][k] = d.a_m_s2
+        b['z'][k] = d.z_m
+        b['v'][k] = d.v_m_s
+        b['f'][k] = d.force_n
+        b['ph'][k] = d.phase_rad
+        if k % 4 == 0:      # wall PPV sampled at fs/4 (≥ 700 Hz, well above the 2nd harmonic)
+            v = g.wall_velocity_m_s(4 * dt)
+            if v > self._ppv:
+                self._ppv = v
+        self._k = k + 1
+        if self._k >= self.window_steps:
+            return self._close_window()
+        return None
+
+    def _close_window(self):
+        b, d = self._buf, self.drum
+        self._k = 0
+        vib = d.settings.amplitude_mm > 0
+        w = Window(time_s=self.time_s, x_m=d.x_m, direction=d.direction, passes=d.passes,
+                   settings=Settings(**vars(d.settings)),
+                   cmv=measures.cmv(b['a'], b['ph']) if vib else float('nan'),
+                   kb_mn_m=measures.drum_stiffness_mn_m(b['z'], b['f'], b['v']) if vib else float('nan'),
+                   liftoff=measures.liftoff_fraction(b['f']),
+                   subharmonic=measures.subharmonic_ratio(b['a'], b['ph']) if vib else 0.0,
+                   wall_ppv_mm_s=self._ppv * 1e3, force_peak_n=float(b['f'].max()),
+                   energy_j=d.energy_j)
+        self.wall_ppv_peak_mm_s = max(self.wall_ppv_peak_mm_s, w.wall_ppv_mm_s)
+        self._ppv = 0.0
+        self.windows.append(w)
+        if self.controller is not None:
+            new = self.controller.update(w, self)
+            if new is None:
+                self.done = True
+            else:
+                self.set_settings(new)
+        return w
+
+    def window_arrays(self):
+        """The current (partial) window's samples: time, drum acceleration, z, force."""
+        k, b = self._k, self._buf
+        return b['t'][:k], b['a'][:k], b['z'][:k], b['f'][:k]
+
+    def run(self, max_passes=8, max_time_s=None):
+        """Step until the controller stops, max_passes are done, or max_time_s passes."""
+        while not self.done and self.drum.passes < max_passes:
+            if max_time_s is not None and self.time_s >= max_time_s:
+                break
+            self.step()
+        return self.summary()
+
+    def run_for(self, seconds):
+        end = self.time_s + seconds
+        while self.time_s < end - 1e-12:
+            self.step()
+
+    def degree_of_compaction_track(self):
+        x0, x1 = self.drum.x_start_m, self.drum.x_end_m
+        return measures.track_degree_of_compaction(self.grid, x0, x1, self.scene.lift_depth_m)
+
+    def column_doc_track(self):
+        """Lift-mean degree of compaction for each column under the lane."""
+        x0, x1 = self.drum.x_start_m, self.drum.x_end_m
+        cols = measures._track_columns(self.grid, x0, x1)
+        return measures.column_degree_of_compaction(self.grid, self.scene.lift_depth_m)[cols]
+
+    def summary(self):
+        """Outcome of the run: passes, time, energy, degree of compaction, peak wall PPV."""
+        cols = self.column_doc_track()
+        g = self.grid
+        return {'passes': self.drum.passes, 'time_s': self.time_s,
+                'energy_kj': self.drum.energy_j * 1e-3,
+                'doc_mean': float(cols.mean()), 'doc_min': float(cols.min()),
+                'doc_p10': float(np.percentile(cols, 10)),
+                'wall_ppv_peak_mm_s': self.wall_ppv_peak_mm_s,
+                'settlement_mm': float(g.settlement_m()[g.active[0]].mean() * 1e3),
+                'crushed_kg_m3': g.crushed_kg_m3}
+
+
+@dataclass(frozen=True)
+class GroundClass:
+    """Calibration of one kind of ground: kB (MN/m) and true degree of compaction after each
+    pass at the calibration setting (a calibration strip of roller-integrated compaction
+    control, where density tests follow each pass)."""
+    name: str
+    kb_by_pass: tuple
+    doc_by_pass: tuple
+
+    def degree_from_kb(self, kb_mn_m):
+        """Degree of compaction read off this class's kB curve (clamped to its ends)."""
+        kb = np.maximum.accumulate(np.asarray(self.kb_by_pass, dtype=float))
+        return float(np.interp(kb_mn_m, kb, self.doc_by_pass))
+
+
+@functools.lru_cache(maxsize=16)
+def calibrate_ground(material, rho_kg_m3, settings_tuple=(30.0, 1.2, 1.0), passes=6,
+                     subgrade=SUBGRADE, lift_depth_m=0.4, compactor=None):
+    """Run a calibration strip: a uniform lift of ``material`` at ``rho_kg_m3``, ``passes``
+    passes at the given (frequency Hz, amplitude mm, speed m/s); return its GroundClass."""
+    sc = Scene(nx=26, nz=12, layers=[Layer(lift_depth_m, material, rho_kg_m3),
+                                     Layer(10.0, subgrade, 1900.0)],
+               wall=False, lift_depth_m=lift_depth_m, lane_margin_m=0.8)
+    sim = Simulation(sc, compactor=compactor, settings=Settings(*settings_tuple))
+    kbs, docs, cur, done = [], [], [], 0
+    mid = 0.5 * (sim.drum.x_start_m + sim.drum.x_end_m)
+    while done < passes:
+        w = sim.step()
+        if w is not None and abs(w.x_m - mid) < 0.6 and np.isfinite(w.kb_mn_m):
+            cur.append(w.kb_mn_m)
+        if sim.drum.passes != done:
+            done = sim.drum.passes
+            kbs.append(float(np.median(cur)) if cur else float('nan'))
+            docs.append(measures.track_degree_of_compaction(sim.grid, mid - 0.6, mid + 0.6,
+                                                            lift_depth_m))
+            cur = []
+    return GroundClass(material.name, tuple(kbs), tuple(docs))

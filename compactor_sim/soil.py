@@ -1,0 +1,533 @@
+"""Cellular soil model (seed paper 2, Mirosław et al. 2019, §2-3, Figs. 2-4; DESIGN §7).
+
+The ground is a 2-D grid of cells, rows = depth (row 0 at the surface, z
+positive downwards), columns = along travel. Each cell is a lumped mass
+``m = ρ0·dx·dz·W`` (W = drum width, plane-strain slice) with two degrees of
+freedom (horizontal x, vertical z). Neighbouring cells are joined by
+spring-damper links (the paper's Fig. 3b/4: a cell receives the neighbours'
+deformation speeds VIx, VIy and resistance forces FIx, FIy and passes its own
+on). Every link carries a normal force (along the link) and a shear force
+(across it):
+
+    horizontal link (cell j -> j+1):  normal k = E_x·dz·W/dx,  shear k = G·dz·W/dx
+    vertical link   (row i -> i+1):   normal k = E_z·dx·W/dz,  shear k = G·dx·W/dz
+
+with half-cell springs in series between cells of different stiffness. Forces
+are integrated incrementally, ``T += k·Δv·dt``, plus a damper ``c = β·k``.
+
+Phases of a cell (paper Fig. 2 and §3, our reading in DESIGN §7):
+
+1. **Elastic**: links store force and give it back; below the elastic limit
+   and below the critical pressure, unloading restores shape and density.
+2. **Plastic flow at constant volume**: the shear force of a link is capped
+   by a Mohr-Coulomb elastic limit ``τ_y = c(ρ) + σ_n·tan φ`` (Pa) times the
+   link's interface area. Past it the link slides: shape changes, density does
+   not, and a load cycle draws a hysteresis loop.
+3. **Compaction**: when the cell's compaction pressure ``p`` (Pa: overburden
+   plus the larger compressive normal stress of the cell, "the cell shrinks in
+   the direction of the bigger force", §3) exceeds the critical pressure
+   ``p_c(ρ)``, the density relaxes with first-order inertia (paper Fig. 2b,
+   "time constant") towards the equilibrium density of that pressure,
+   ``dρ/dt = (ρ_eq(p) − ρ)/τ(ρ)``. ``p_c`` rises with ρ (the paper's
+   F_kp1 < F_kp2 < ..., Fig. 2a), so a short pulse compacts less than a long
+   one and repeated passes saturate below ρ_max.
+4. **Crushing**: above the crushing limit ``p_cr`` the grain structure breaks
+   and density drops towards a broken-structure density (paper §3: "if it
+   overcomes the limit value the ground can be broken").
+
+Mass is conserved: a cell that densifies gets shorter, ``h = m/(ρ·dx·W)``;
+the vertical links around it relax by that shortening, so the cells above
+move down and the surface settles. Every parameter may differ per cell
+(layers, soft zones) and stiffness per axis (``anisotropy_x``). The last
+column may be a rigid wall that reflects waves; the last row is a rigid base.
+"""
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+G_M_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class SoilMaterial:
+    """Density-dependent properties of one soil (SI units; laws in the methods).
+
+    Defaults: a well-graded sandy gravel fill, Proctor maximum 2000 kg/m³,
+    loose-tipped 1550 kg/m³ (77.5 % degree of compaction), Young's modulus
+    12 MPa loose to 80 MPa at ρ_max (typical roller-integrated values,
+    giving drum stiffness kB in the 30-150 MN/m range of Ammann ACE).
+    """
+    name: str = 'fill'
+    rho_loose_kg_m3: float = 1550.0      # density at which p_c = p_c0
+    rho_max_kg_m3: float = 2000.0        # Proctor maximum: compaction never reaches it
+    e_loose_pa: float = 12e6             # Young's modulus at rho_loose (vertical axis)
+    e_dense_pa: float = 80e6             # Young's modulus at rho_max
+    poisson: float = 0.3                 # sets shear modulus G = E/(2(1+ν))
+    anisotropy_x: float = 1.0            # E_x / E_z (paper §3: parameters per axis)
+    beta_loose_s: float = 1.2e-4         # stiffness-proportional damping c = β·k, loose
+    beta_dense_s: float = 6e-5           # ... dense (denser soil damps less)
+    cohesion_loose_pa: float = 10e3      # elastic (shear) limit: τ_y = c + σ_n tan φ
+    cohesion_dense_pa: float = 40e3
+    friction_deg: float = 35.0
+    p_c0_pa: float = 15e3                # critical compaction pressure at rho_loose
+    p_ref_pa: float = 55e3               # pressure scale of the compression curve
+    tau_loose_s: float = 0.06            # compaction time constant at rho_loose
+    tau_dense_s: float = 0.4             # ... at rho_max
+    p_crush_pa: float = 700e3            # crushing limit
+    tau_crush_s: float = 0.05            # time constant of structure breakdown
+    rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
+
+    def __post_init__(self):
+        if not 0 < self.rho_loose_kg_m3 < self.rho_max_kg_m3:
+            raise ValueError('need 0 < rho_loose < rho_max')
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name != 'name' and not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{f.name} must be a positive number, got {v!r}')
+        if self.poisson >= 0.5:
+            raise ValueError('poisson must be < 0.5')
+
+    def with_(self, **kw):
+        return replace(self, **kw)
+
+    # -- constitutive laws (vectorised: ρ, p may be arrays) -----------------
+    def _s(self, rho):
+        """Normalised density s = (ρ − ρ_loose)/(ρ_max − ρ_loose), clipped to [-1, 1]."""
+        return np.clip((rho - self.rho_loose_kg_m3) / (self.rho_max_kg_m3 - self.rho_loose_kg_m3),
+                       -1.0, 1.0)
+
+    @staticmethod
+    def _loglin(lo, hi, s):
+        return lo * (hi / lo) ** s
+
+    def youngs_modulus_pa(self, rho):
+        """E(ρ) = E_loose·(E_dense/E_loose)^s (Pa), log-linear in normalised density s."""
+        return self._loglin(self.e_loose_pa, self.e_dense_pa, self._s(rho))
+
+    def damping_beta_s(self, rho):
+        """β(ρ) (s): link damper c = β·k."""
+        return self._loglin(self.beta_loose_s, self.beta_dense_s, self._s(rho))
+
+    def cohesion_pa(self, rho):
+        """c(ρ) (Pa): cohesion of the elastic (shear) limit."""
+        return self._loglin(self.cohesion_loose_pa, self.cohesion_dense_pa, self._s(rho))
+
+    def critical_pressure_pa(self, rho):
+        """p_c(ρ) = p_c0 + p_ref·ln((ρ_max − ρ_loose)/(ρ_max − ρ)) (Pa).
+
+        The pressure a cell must exceed to densify beyond ρ (paper Fig. 2a,
+        F_kp rising with density); infinite at ρ_max.
+        """
+        gap = np.maximum(self.rho_max_kg_m3 - np.asarray(rho, dtype=float), 1e-9)
+        return self.p_c0_pa + self.p_ref_pa * np.log(
+            (self.rho_max_kg_m3 - self.rho_loose_kg_m3) / gap)
+
+    def equilibrium_density_kg_m3(self, p_pa):
+        """ρ_eq(p) = ρ_max − (ρ_max − ρ_loose)·exp(−(p − p_c0)/p_ref) (kg/m³).
+
+        The inverse of p_c: the density a cell reaches under a sustained
+        pressure p (paper Fig. 2b, the level each step of curve tends to).
+        """
+        return self.rho_max_kg_m3 - (self.rho_max_kg_m3 - self.rho_loose_kg_m3) * np.exp(
+            -(np.asarray(p_pa, dtype=float) - self.p_c0_pa) / self.p_ref_pa)
+
+    def time_constant_s(self, rho):
+        """τ(ρ) = τ_loose·(τ_dense/τ_loose)^s (s): inertia of compaction (paper Fig. 2b)."""
+        return self._loglin(self.tau_loose_s, self.tau_dense_s, self._s(rho))
+
+
+# Field names of SoilMaterial that become per-cell arrays.
+_LAW_FIELDS = [f.name for f in fields(SoilMaterial) if f.name != 'name']
+
+
+class CellParameters:
+    """Per-cell copies of the material constants, so the laws run over the grid at once."""
+
+    def __init__(self, materials, index):
+        self.materials = list(materials)
+        self.index = np.asarray(index, dtype=int)
+        table = {n: np.array([getattr(m, n) for m in self.materials]) for n in _LAW_FIELDS}
+        for n, col in table.items():
+            setattr(self, n, col[self.index])
+
+    def subset(self, where):
+        """The same laws with the constants of the cells selected by ``where`` only."""
+        sub = object.__new__(CellParameters)
+        sub.materials, sub.index = self.materials, self.index[where]
+        for n in _LAW_FIELDS:
+            setattr(sub, n, getattr(self, n)[where])
+        return sub
+
+    # The laws of SoilMaterial evaluated with per-cell constants (same equations).
+    def youngs_modulus_pa(self, rho):
+        return SoilMaterial._loglin(self.e_loose_pa, self.e_dense_pa, self._s(rho))
+
+    def damping_beta_s(self, rho):
+        return SoilMaterial._loglin(self.beta_loose_s, self.beta_dense_s, self._s(rho))
+
+    def cohesion_pa(self, rho):
+        return SoilMaterial._loglin(self.cohesion_loose_pa, self.cohesion_dense_pa, self._s(rho))
+
+    _s = SoilMaterial._s
+    _loglin = staticmethod(SoilMaterial._loglin)
+    critical_pressure_pa = SoilMaterial.critical_pressure_pa
+    equilibrium_density_kg_m3 = SoilMaterial.equilibrium_density_kg_m3
+    time_constant_s = SoilMaterial.time_constant_s
+
+
+def _series(a, b):
+    """Two half-cell springs in series (a, b are the full-cell stiffnesses)."""
+    return 2.0 * a * b / np.maximum(a + b, 1e-30)
+
+
+class SoilGrid:
+    """State and vectorised time stepping of the cellular ground.
+
+    Parameters
+    ----------
+    materials : list of SoilMaterial
+    material_index : int array (nz, nx), which material each cell is
+    rho0 : float array (nz, nx), initial density (kg/m³)
+    dx_m, dz_m : cell size along travel and in depth (m)
+    width_m : out-of-plane width of the slice (m), the drum width
+    wall : if True the last column is a rigid wall (reflects waves)
+    alpha_per_s : mass-proportional damping (1/s) of every cell (20/s: ζ ≈ 5 % at 30 Hz)
+    absorbing : viscous absorbing boundaries at the bottom and the left end
+    substeps : fast steps per compaction update (the pressure is averaged over them)
+
+    State: ``V`` velocities (m/s) flat ``[x-block | z-block]``, each block
+    row-major (nz, nx); ``rho`` (nz, nx) density; ``Th``/``Tv`` elastic link
+    forces (N, tension positive).
+    """
+
+    def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
+                 wall=True, alpha_per_s=60.0, absorbing=True, substeps=8, dt_s=None,
+                 contact_stiffness_n_m=None):
+        rho0 = np.array(rho0, dtype=float)
+        self.nz, self.nx = rho0.shape
+        if self.nz < 3 or self.nx < 4:
+            raise ValueError('grid must be at least 3 rows x 4 columns')
+        if not (dx_m > 0 and dz_m > 0 and width_m > 0):
+            raise ValueError('cell size and width must be positive')
+        self.dx_m, self.dz_m, self.width_m = float(dx_m), float(dz_m), float(width_m)
+        self.params = CellParameters(materials, material_index)
+        self.wall = bool(wall)
+        self.substeps = int(substeps)
+        self.restiffen_kg_m3 = 4.0   # re-derive link stiffness when a density moved this much
+        nz, nx = self.nz, self.nx
+        self.N = N = nz * nx
+        self.n = n = 2 * N
+        self.rho = rho0.copy()
+        self.rho_initial = rho0.copy()
+        self.mass_kg = rho0 * self.dx_m * self.dz_m * self.width_m
+        self.height0_m = np.full((nz, nx), self.dz_m)
+        # Cells that compact: not the rigid base row, not the wall column.
+        self.active = np.ones((nz, nx), bool)
+        self.active[-1, :] = False
+        if self.wall:
+            self.active[:, -1] = False
+        self.V = np.zeros(n)
+        self.Th = np.zeros(n - 1)
+        self.Tv = np.zeros(n - nx)
+        self._Fhp = np.zeros(n + 1)     # padded total link forces: net = Fhp[1:] - Fhp[:-1]
+        self._Fvp = np.zeros(n + nx)
+        self._bh = np.empty(n - 1)
+        self._bv = np.empty(n - nx)
+        self._th = np.empty(n - 1)
+        self._tv = np.empty(n - nx)
+        self._net = np.empty(n)
+        self._tmp = np.empty(n)
+        self.ext_force = np.zeros(n)       # persistent external load (N), e.g. test pressure
+        self.use_ext = False
+        # Valid links: horizontal not across a row end; vertical not across the block.
+        j = np.arange(n - 1) % nx
+        self._h_valid = (j != nx - 1).astype(float)
+        row = (np.arange(n - nx) // nx) % nz
+        self._v_valid = (row != nz - 1).astype(float)
+        # Surface: vertical displacement of the top-row cell centres and the
+        # offset of the surface above them (half the top cell's shortening).
+        self.uz_top = np.zeros(nx)
+        self.surface_offset = np.zeros(nx)
+        self.top_load_acc = np.zeros(nx)   # contact force summed over the substeps
+        self._acc_h = np.zeros(N - 1)      # normal forces summed over the substeps
+        self._acc_v = np.zeros(N - nx)
+        self._nacc = 0
+        self.time_s = 0.0
+        self.wall_ppv_col = nx - 2 if self.wall else nx - 1
+        self._wall_mean = None
+        self.crushed_kg_m3 = 0.0           # density lost to crushing so far (sum over cells)
+        self.contact_stiffness_n_m = contact_stiffness_n_m
+        self.p_geo_pa = self._geostatic()
+        self.last_pressure_pa = self.p_geo_pa.copy()
+        self._p_crit = self.params.critical_pressure_pa(self.rho)
+        self._relaxing = False
+        self.update_parameters()
+        self.dt_s = float(dt_s) if dt_s else self.stable_dt()
+        # Damping and boundaries (keep = 1 − α·dt per step, 0 on rigid cells):
+        # mass-proportional α everywhere; viscous absorbing boundaries (Lysmer &
+        # Kuhlemeyer 1969: dashpot ρ·c per unit area, α = c/cell size) on the row
+        # above the rigid base and on the first column (the lane goes on).
+        c_p = np.sqrt(self.params.youngs_modulus_pa(self.rho) / self.rho)
+        self.alpha_per_s = np.full((nz, nx), float(alpha_per_s))
+        if absorbing:
+            self.alpha_per_s[-2, :] += c_p[-2, :] / self.dz_m
+            self.alpha_per_s[:, 0] += c_p[:, 0] / self.dx_m
+        self._set_keep()
+
+    # -- parameters ------------------------------------------------------------
+    def update_parameters(self):
+        """Link stiffness and dampers from the current densities, then the shear limits."""
+        p, nx, N = self.params, self.nx, self.N
+        E = p.youngs_modulus_pa(self.rho)
+        Ex = E * p.anisotropy_x
+        G = E / (2.0 * (1.0 + p.poisson))
+        beta = p.damping_beta_s(self.rho)
+        dx, dz, W = self.dx_m, self.dz_m, self.width_m
+        # full-cell stiffness per component and direction (N/m)
+        kh_n, kh_s = (Ex * dz * W / dx).ravel(), (G * dz * W / dx).ravel()
+        kv_n, kv_s = (E * dx * W / dz).ravel(), (G * dx * W / dz).ravel()
+        Kh = np.zeros(self.n - 1)
+        Kh[:N - 1] = _series(kh_n[:-1], kh_n[1:])
+        Kh[N:] = _series(kh_s[:-1], kh_s[1:])
+        Kh *= self._h_valid
+        Kv = np.zeros(self.n - nx)
+        Kv[:N - nx] = _series(kv_s[:-nx], kv_s[nx:])
+        Kv[N:] = _series(kv_n[:-nx], kv_n[nx:])
+        Kv *= self._v_valid
+        b = beta.ravel()
+        bh, bv = 0.5 * (b[:-1] + b[1:]), 0.5 * (b[:-nx] + b[nx:])
+        self.Kh, self.Kv = Kh, Kv
+        self.Ch = Kh * np.concatenate([bh, [0.0], bh])
+        self.Cv = Kv * np.concatenate([bv, np.zeros(nx), bv])
+        self.beta_max_s = float(beta.max())
+        self.E_pa = E
+        self._rho_at_params = self.rho.copy()
+        if getattr(self, 'dt_s', None):
+            self._Kh_dt, self._Kv_dt = Kh * self.dt_s, Kv * self.dt_s
+        self.update_limits()
+
+    def update_limits(self):
+        """Shear (elastic) limits of the links, Mohr-Coulomb on the interface (N).
+
+        τ_y = c(ρ) + σ_n·tan φ with σ_n = p_geo + K0·σ_dyn (K0 = 0.5, the
+        confinement the load itself brings). Horizontal links shear across a
+        vertical face dz·W, vertical links across a horizontal face dx·W.
+        """
+        p, nx, N = self.params, self.nx, self.N
+        sig = self.p_geo_pa + 0.5 * np.maximum(self.last_pressure_pa - self.p_geo_pa, 0.0)
+        tau_y = (p.cohesion_pa(self.rho) + np.tan(np.radians(p.friction_deg)) * sig).ravel()
+        self.Sh = 0.5 * (tau_y[:-1] + tau_y[1:]) * self.dz_m * self.width_m * self._h_valid[N:]
+        self.Sv = 0.5 * (tau_y[:-nx] + tau_y[nx:]) * self.dx_m * self.width_m * self._v_valid[:N - nx]
+
+    def _geostatic(self):
+        """Overburden pressure at each cell centre (Pa): Σ ρ·g·h of the cells above."""
+        w = self.rho * G_M_S2 * self.heights_m()
+        return np.cumsum(w, axis=0) - 0.5 * w
+
+    def heights_m(self):
+        """Current cell heights (m): h = m/(ρ·dx·W), mass conserved."""
+        return self.mass_kg / (self.rho * self.dx_m * self.width_m)
+
+    def contact_stiffness(self):
+        """Penalty stiffness of the drum on one top cell (N/m): twice the top half-cell."""
+        if self.contact_stiffness_n_m:
+            return self.contact_stiffness_n_m
+        emax = float(np.max(self.params.e_dense_pa[0]))
+        return 2.0 * emax * self.dx_m * self.width_m / self.dz_m
+
+    def stable_dt(self, safety=0.85):
+        """Largest stable step (s) of the explicit scheme at the stiffest density.
+
+        Gershgorin bound of the lattice: ω_max² = max_i (2·Σ_links k + k_c)/m_i
+        (exact for a uniform lattice), evaluated with every cell at ρ_max and
+        the drum contact spring k_c on the top row; with damper ratio
+        ζ = β·ω_max/2 the symplectic-Euler limit is dt < (2/ω)(√(1+ζ²) − ζ).
+        """
+        saved = self.rho
+        self.rho = np.maximum(self.rho, self.params.rho_max_kg_m3 * 0.999)
+        self.update_parameters()
+        self.rho = saved
+        nx = self.nx
+        Kh_pad = np.concatenate([[0.0], self.Kh, [0.0]])
+        Kv_pad = np.concatenate([np.zeros(nx), self.Kv, np.zeros(nx)])
+        ksum = Kh_pad[1:] + Kh_pad[:-1] + Kv_pad[nx:] + Kv_pad[:-nx]
+        w2 = 2.0 * ksum
+        w2[self.N:self.N + nx] += self.contact_stiffness()   # to the heavy drum: counted once
+        m = np.tile(self.mass_kg.ravel(), 2)
+        w = float(np.sqrt(np.max(w2 / m)))
+        zeta = self.beta_max_s * w / 2.0
+        dt = safety * (2.0 / w) * (np.sqrt(1.0 + zeta ** 2) - zeta)
+        self.dt_s = None
+        self.update_parameters()
+        return float(dt)
+
+    def _set_keep(self):
+        keep = 1.0 - self.alpha_per_s * self.dt_s
+        keep[-1, :] = 0.0                  # rigid base
+        if self.wall:
+            keep[:, -1] = 0.0              # rigid wall
+        self.keep = np.tile(keep.ravel(), 2)
+        self._dt_over_m = self.dt_s / np.tile(self.mass_kg.ravel(), 2)
+        self._Kh_dt, self._Kv_dt = self.Kh * self.dt_s, self.Kv * self.dt_s
+
+    # -- time stepping ---------------------------------------------------------
+    def advance(self, j0=0, top_forces=None):
+        """One explicit step of dt_s (symplectic Euler), vectorised over the grid.
+
+        ``top_forces`` (N, downwards) act on the top-row cells j0, j0+1, ...
+        (the drum contact). Link law: T += k·Δv·dt (elastic, tension +),
+        shear T clipped to ±S_y (plastic flow), total force T + c·Δv.
+        Every ``substeps`` steps the compaction update runs.
+        """
+        V, N, nx, n = self.V, self.N, self.nx, self.n
+        bh, bv, th, tv = self._bh, self._bv, self._th, self._tv
+        Th, Tv = self.Th, self.Tv
+        np.subtract(V[1:], V[:-1], out=bh)
+        np.multiply(self._Kh_dt, bh, out=th)
+        Th += th
+        sh = Th[N:]
+        np.maximum(sh, -self.Sh, out=sh)
+        np.minimum(sh, self.Sh, out=sh)
+        Fh = self._Fhp[1:n]
+        np.multiply(self.Ch, bh, out=Fh)
+        Fh += Th
+        np.subtract(V[nx:], V[:-nx], out=bv)
+        np.multiply(self._Kv_dt, bv, out=tv)
+        Tv += tv
+        sv = Tv[:N - nx]
+        np.maximum(sv, -self.Sv, out=sv)
+        np.minimum(sv, self.Sv, out=sv)
+        Fv = self._Fvp[nx:n]
+        np.multiply(self.Cv, bv, out=Fv)
+        Fv += Tv
+        net = self._net
+        np.subtract(self._Fhp[1:], self._Fhp[:-1], out=net)
+        np.subtract(self._Fvp[nx:], self._Fvp[:-nx], out=self._tmp)
+        net += self._tmp
+        if self.use_ext:
+            net += self.ext_force
+            self.top_load_acc += self.ext_force[N:N + nx]
+        if top_forces is not None:
+            k = len(top_forces)
+            net[N + j0:N + j0 + k] += top_forces
+            self.top_load_acc[j0:j0 + k] += top_forces
+        net *= self._dt_over_m
+        V += net
+        V *= self.keep
+        self.uz_top += self.dt_s * V[N:N + nx]
+        if self._relaxing:
+            Tv[N:] += self._relax_step
+            self.surface_offset += self._offset_step
+        self._acc_h += Th[:N - 1]
+        self._acc_v += Tv[N:n - nx]
+        self._nacc += 1
+        self.time_s += self.dt_s
+        if self._nacc >= self.substeps:
+            self.compaction_update()
+
+    def cell_stresses_pa(self):
+        """Mean compressive normal stresses (σ_x, σ_z) (Pa) of each cell over the last substeps."""
+        nz, nx, N, k = self.nz, self.nx, self.N, max(self._nacc, 1)
+        dx, dz, W = self.dx_m, self.dz_m, self.width_m
+        ch = np.zeros(N + 1)
+        ch[1:N] = -self._acc_h / k          # compression positive, per link
+        ch[1:N] *= self._h_valid[:N - 1]
+        sx = 0.5 * (ch[1:] + ch[:-1]) / (dz * W)   # mean of the cell's left and right links
+        cv = np.zeros(N + nx)
+        cv[nx:N] = -self._acc_v / k
+        cv[:nx] = self.top_load_acc / k     # the surface load acts on the top row from above
+        sz = 0.5 * (cv[nx:] + cv[:-nx]) / (dx * W)
+        return sx.reshape(nz, nx), sz.reshape(nz, nx)
+
+    def compaction_update(self):
+        """Density change of every cell over the elapsed substeps (vectorised).
+
+        Compaction pressure p = p_geo + max(σ_x, σ_z, 0) (Pa), stresses
+        averaged over the substeps (paper §3: the cell shrinks in the direction
+        of the bigger force). Where p > p_c(ρ):
+            ρ ← ρ_eq(p) − (ρ_eq(p) − ρ)·exp(−Δt/τ(ρ))       (first-order inertia, Fig. 2b)
+        where p > p_cr (crushing):
+            ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr − 1)/τ_cr))
+        Heights follow from mass conservation and the vertical links relax by
+        the shortening, so the surface settles.
+        """
+        dt = self._nacc * self.dt_s
+        sx, sz = self.cell_stresses_pa()
+        p = self.params
+        press = self.p_geo_pa + np.maximum(np.maximum(sx, sz), 0.0)
+        self.last_pressure_pa = press
+        rho = self.rho
+        crush = (press > p.p_crush_pa) & self.active & (rho > p.rho_broken_kg_m3)
+        # p_c(ρ) is cached per cell; a breaking structure does not compact
+        grow = (press > self._p_crit) & self.active & ~crush
+        self._acc_h[:] = 0.0
+        self._acc_v[:] = 0.0
+        self.top_load_acc[:] = 0.0
+        self._nacc = 0
+        changed = grow | crush
+        self._relaxing = False
+        if changed.any():
+            h_old = self.heights_m()
+            new = rho.copy()
+            if grow.any():
+                q = p.subset(grow)
+                r, pg = rho[grow], press[grow]
+                eq = q.equilibrium_density_kg_m3(pg)
+                new[grow] = eq - (eq - r) * np.exp(-dt / q.time_constant_s(r))
+            if crush.any():
+                q = p.subset(crush)
+                rate = (press[crush] / q.p_crush_pa - 1.0) / q.tau_crush_s    # 1/s
+                drop = (new[crush] - q.rho_broken_kg_m3) * (1.0 - np.exp(-dt * rate))
+                new[crush] -= drop
+                self.crushed_kg_m3 += float(drop.sum())
+            self.rho = new
+            self._p_crit[changed] = p.subset(changed).critical_pressure_pa(new[changed])
+            dh = (h_old - self.heights_m()).ravel()     # shortening (m), + when densifying
+            nx, N = self.nx, self.N
+            # Vertical normal links between rows i and i+1 lose compression k·(dh_i + dh_i+1)/2
+            # and the surface drops by half the top cell's shortening, both spread evenly
+            # over the next substeps (a step change would hit the ground like an impulse).
+            self._relax_step = self.Kv[N:] * 0.5 * (dh[:-nx] + dh[nx:]) / self.substeps
+            self._offset_step = 0.5 * dh[:nx] / self.substeps
+            self._relaxing = True
+            self.p_geo_pa = self._geostatic()
+            if np.max(np.abs(new - self._rho_at_params)) > self.restiffen_kg_m3:
+                self.update_parameters()
+                return
+        self.update_limits()
+
+    # -- measured fields -------------------------------------------------------
+    def surface_displacement_m(self):
+        """Downward displacement of the ground surface per column (m)."""
+        return self.uz_top + self.surface_offset
+
+    def settlement_m(self):
+        """Permanent settlement per column (m) from mass conservation: Σ (h0 − h)."""
+        return (self.height0_m - self.heights_m()).sum(axis=0)
+
+    def degree_of_compaction(self):
+        """ρ/ρ_max per cell (dimensionless)."""
+        return self.rho / self.params.rho_max_kg_m3
+
+    def wall_velocity_m_s(self, dt_s=None):
+        """Largest vibration velocity component of the soil against the wall (m/s), now.
+
+        High-passed at 5 Hz (first order, the running mean taken out; called
+        every ``dt_s``) like a vibration monitor's band (DIN 4150-3 measures
+        1-80 Hz), so the slow settlement creep of the ground is not counted.
+        """
+        c = self.wall_ppv_col
+        v = self.V.reshape(2, self.nz, self.nx)[:, :, c]
+        if dt_s is None:
+            return float(np.abs(v).max())
+        if self._wall_mean is None:
+            self._wall_mean = np.zeros_like(v)
+        hp = v - self._wall_mean
+        self._wall_mean += hp * min(1.0, dt_s * 2.0 * np.pi * 5.0)
+        return float(np.abs(hp).max())
+
+    def set_surface_pressure(self, pressure_pa):
+        """Persistent vertical surface load (Pa, per column, downwards) for tests/scenes."""
+        pr = np.broadcast_to(np.asarray(pressure_pa, dtype=float), (self.nx,))
+        self.ext_force[self.N:self.N + self.nx] = pr * self.dx_m * self.width_m
+        self.use_ext = bool(np.any(self.ext_force != 0.0))
