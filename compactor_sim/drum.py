@@ -87,6 +87,7 @@ class Drum:
         self.passes = 0                   # completed passes
         self.phase_rad = 0.0
         self.kc = grid.contact_stiffness()
+        self._m, self._static_n = compactor.drum_mass_kg, compactor.static_load_n()
         # start at static equilibrium on the contact spring alone (the ground follows)
         self.z_m = compactor.static_load_n() / self.kc
         self.v_m_s = 0.0
@@ -123,11 +124,11 @@ class Drum:
         self.frequency_hz += (st.frequency_hz - self.frequency_hz) * lag
         w = 2.0 * math.pi * self.frequency_hz
         self.phase_rad += w * dt
-        c = self.c
-        self.exciter_n = c.drum_mass_kg * self.amplitude_mm * 1e-3 * w * w * math.sin(self.phase_rad)
+        m = self._m
+        self.exciter_n = m * self.amplitude_mm * 1e-3 * w * w * math.sin(self.phase_rad)
         j, (w0, w1, w2), f = self.contact()
         self.force_n = f
-        self.a_m_s2 = (c.static_load_n() + self.exciter_n - f) / c.drum_mass_kg
+        self.a_m_s2 = (self._static_n + self.exciter_n - f) / m
         self.v_m_s += self.a_m_s2 * dt
         self.z_m += self.v_m_s * dt
         self.energy_j += f * self.v_m_s * dt

@@ -21,7 +21,7 @@ SOFT_FILL = SoilMaterial(name='soft_fill', e_loose_pa=8e6, e_dense_pa=60e6, p_c0
                          cohesion_loose_pa=2e3, cohesion_dense_pa=10e3)
 # Natural subgrade below the lift: already dense, stiff.
 SUBGRADE = SoilMaterial(name='subgrade', rho_loose_kg_m3=1700.0, rho_max_kg_m3=2100.0,
-                        e_loose_pa=40e6, e_dense_pa=100e6, p_c0_pa=120e3, p_ref_pa=120e3,
+                        e_loose_pa=40e6, e_dense_pa=70e6, p_c0_pa=120e3, p_ref_pa=120e3,
                         cohesion_loose_pa=15e3, cohesion_dense_pa=40e3)
 
 

@@ -65,7 +65,7 @@ class SoilMaterial:
     poisson: float = 0.3                 # sets shear modulus G = E/(2(1+ν))
     anisotropy_x: float = 1.0            # E_x / E_z (paper §3: parameters per axis)
     beta_loose_s: float = 1.2e-4         # stiffness-proportional damping c = β·k, loose
-    beta_dense_s: float = 6e-5           # ... dense (denser soil damps less)
+    beta_dense_s: float = 3e-5           # ... dense (denser soil damps less)
     cohesion_loose_pa: float = 10e3      # elastic (shear) limit: τ_y = c + σ_n tan φ
     cohesion_dense_pa: float = 40e3
     friction_deg: float = 35.0
@@ -150,14 +150,6 @@ class CellParameters:
         for n, col in table.items():
             setattr(self, n, col[self.index])
 
-    def subset(self, where):
-        """The same laws with the constants of the cells selected by ``where`` only."""
-        sub = object.__new__(CellParameters)
-        sub.materials, sub.index = self.materials, self.index[where]
-        for n in _LAW_FIELDS:
-            setattr(sub, n, getattr(self, n)[where])
-        return sub
-
     # The laws of SoilMaterial evaluated with per-cell constants (same equations).
     def youngs_modulus_pa(self, rho):
         return SoilMaterial._loglin(self.e_loose_pa, self.e_dense_pa, self._s(rho))
@@ -238,6 +230,13 @@ class SoilGrid:
         self._net = np.empty(n)
         self._tmp = np.empty(n)
         self.ext_force = np.zeros(n)       # persistent external load (N), e.g. test pressure
+        self._top_tmp = np.empty(nx)
+        # fixed views into the state (slicing costs as much as a small operation)
+        V, Th, Tv, Fhp, Fvp = self.V, self.Th, self.Tv, self._Fhp, self._Fvp
+        self._views = {'V+h': V[1:], 'V-h': V[:-1], 'V+v': V[nx:], 'V-v': V[:-nx],
+                       'Th_s': Th[N:], 'Tv_s': Tv[:N - nx], 'Fh': Fhp[1:n], 'Fv': Fvp[nx:n],
+                       'Fhp+': Fhp[1:], 'Fhp-': Fhp[:-1], 'Fvp+': Fvp[nx:], 'Fvp-': Fvp[:-nx],
+                       'V_top': V[N:N + nx], 'Th_n': Th[:N - 1], 'Tv_n': Tv[N:n - nx]}
         self.use_ext = False
         # Valid links: horizontal not across a row end; vertical not across the block.
         j = np.arange(n - 1) % nx
@@ -314,10 +313,12 @@ class SoilGrid:
         vertical face dz·W, vertical links across a horizontal face dx·W.
         """
         p, nx, N = self.params, self.nx, self.N
+        self._limits_due = 4
         sig = self.p_geo_pa + 0.5 * np.maximum(self.last_pressure_pa - self.p_geo_pa, 0.0)
         tau_y = (p.cohesion_pa(self.rho) + np.tan(np.radians(p.friction_deg)) * sig).ravel()
         self.Sh = 0.5 * (tau_y[:-1] + tau_y[1:]) * self.dz_m * self.width_m * self._h_valid[N:]
         self.Sv = 0.5 * (tau_y[:-nx] + tau_y[nx:]) * self.dx_m * self.width_m * self._v_valid[:N - nx]
+        self._neg_Sh, self._neg_Sv = -self.Sh, -self.Sv
 
     def _geostatic(self):
         """Overburden pressure at each cell centre (Pa): Σ ρ·g·h of the cells above."""
@@ -329,13 +330,13 @@ class SoilGrid:
         return self.mass_kg / (self.rho * self.dx_m * self.width_m)
 
     def contact_stiffness(self):
-        """Penalty stiffness of the drum on one top cell (N/m): twice the top half-cell."""
+        """Penalty stiffness of the drum on one top cell (N/m): a dense top cell's own."""
         if self.contact_stiffness_n_m:
             return self.contact_stiffness_n_m
         emax = float(np.max(self.params.e_dense_pa[0]))
-        return 2.0 * emax * self.dx_m * self.width_m / self.dz_m
+        return emax * self.dx_m * self.width_m / self.dz_m
 
-    def stable_dt(self, safety=0.85):
+    def stable_dt(self, safety=0.9):
         """Largest stable step (s) of the explicit scheme at the stiffest density.
 
         Gershgorin bound of the lattice: ω_max² = max_i (2·Σ_links k + k_c)/m_i
@@ -379,47 +380,49 @@ class SoilGrid:
         shear T clipped to ±S_y (plastic flow), total force T + c·Δv.
         Every ``substeps`` steps the compaction update runs.
         """
-        V, N, nx, n = self.V, self.N, self.nx, self.n
-        bh, bv, th, tv = self._bh, self._bv, self._th, self._tv
-        Th, Tv = self.Th, self.Tv
-        np.subtract(V[1:], V[:-1], out=bh)
+        vw = self._views
+        bh, bv, th, tv, net = self._bh, self._bv, self._th, self._tv, self._net
+        np.subtract(vw['V+h'], vw['V-h'], out=bh)
         np.multiply(self._Kh_dt, bh, out=th)
-        Th += th
-        sh = Th[N:]
-        np.maximum(sh, -self.Sh, out=sh)
+        self.Th += th
+        sh = vw['Th_s']
+        np.maximum(sh, self._neg_Sh, out=sh)
         np.minimum(sh, self.Sh, out=sh)
-        Fh = self._Fhp[1:n]
+        Fh = vw['Fh']
         np.multiply(self.Ch, bh, out=Fh)
-        Fh += Th
-        np.subtract(V[nx:], V[:-nx], out=bv)
+        Fh += self.Th
+        np.subtract(vw['V+v'], vw['V-v'], out=bv)
         np.multiply(self._Kv_dt, bv, out=tv)
-        Tv += tv
-        sv = Tv[:N - nx]
-        np.maximum(sv, -self.Sv, out=sv)
+        self.Tv += tv
+        sv = vw['Tv_s']
+        np.maximum(sv, self._neg_Sv, out=sv)
         np.minimum(sv, self.Sv, out=sv)
-        Fv = self._Fvp[nx:n]
+        Fv = vw['Fv']
         np.multiply(self.Cv, bv, out=Fv)
-        Fv += Tv
-        net = self._net
-        np.subtract(self._Fhp[1:], self._Fhp[:-1], out=net)
-        np.subtract(self._Fvp[nx:], self._Fvp[:-nx], out=self._tmp)
+        Fv += self.Tv
+        np.subtract(vw['Fhp+'], vw['Fhp-'], out=net)
+        np.subtract(vw['Fvp+'], vw['Fvp-'], out=self._tmp)
         net += self._tmp
+        N, nx = self.N, self.nx
         if self.use_ext:
             net += self.ext_force
             self.top_load_acc += self.ext_force[N:N + nx]
         if top_forces is not None:
-            k = len(top_forces)
-            net[N + j0:N + j0 + k] += top_forces
-            self.top_load_acc[j0:j0 + k] += top_forces
+            acc = self.top_load_acc
+            for k, f in enumerate(top_forces):     # two or three cells: scalars are cheaper
+                net[N + j0 + k] += f
+                acc[j0 + k] += f
         net *= self._dt_over_m
+        V = self.V
         V += net
         V *= self.keep
-        self.uz_top += self.dt_s * V[N:N + nx]
+        np.multiply(vw['V_top'], self.dt_s, out=self._top_tmp)
+        self.uz_top += self._top_tmp
         if self._relaxing:
-            Tv[N:] += self._relax_step
+            vw['Tv_n'] += self._relax_step
             self.surface_offset += self._offset_step
-        self._acc_h += Th[:N - 1]
-        self._acc_v += Tv[N:n - nx]
+        self._acc_h += vw['Th_n']
+        self._acc_v += vw['Tv_n']
         self._nacc += 1
         self.time_s += self.dt_s
         if self._nacc >= self.substeps:
@@ -470,18 +473,23 @@ class SoilGrid:
             h_old = self.heights_m()
             new = rho.copy()
             if grow.any():
-                q = p.subset(grow)
                 r, pg = rho[grow], press[grow]
-                eq = q.equilibrium_density_kg_m3(pg)
-                new[grow] = eq - (eq - r) * np.exp(-dt / q.time_constant_s(r))
+                rmax, rl = p.rho_max_kg_m3[grow], p.rho_loose_kg_m3[grow]
+                # ρ_eq(p) and τ(ρ) of SoilMaterial, with the constants of these cells
+                eq = rmax - (rmax - rl) * np.exp(-(pg - p.p_c0_pa[grow]) / p.p_ref_pa[grow])
+                sn = np.clip((r - rl) / (rmax - rl), -1.0, 1.0)
+                tau = p.tau_loose_s[grow] * (p.tau_dense_s[grow] / p.tau_loose_s[grow]) ** sn
+                new[grow] = eq - (eq - r) * np.exp(-dt / tau)
             if crush.any():
-                q = p.subset(crush)
-                rate = (press[crush] / q.p_crush_pa - 1.0) / q.tau_crush_s    # 1/s
-                drop = (new[crush] - q.rho_broken_kg_m3) * (1.0 - np.exp(-dt * rate))
+                pcr, rb = p.p_crush_pa[crush], p.rho_broken_kg_m3[crush]
+                rate = (press[crush] / pcr - 1.0) / p.tau_crush_s[crush]    # 1/s
+                drop = (new[crush] - rb) * (1.0 - np.exp(-dt * rate))
                 new[crush] -= drop
                 self.crushed_kg_m3 += float(drop.sum())
             self.rho = new
-            self._p_crit[changed] = p.subset(changed).critical_pressure_pa(new[changed])
+            rmax, rl = p.rho_max_kg_m3[changed], p.rho_loose_kg_m3[changed]
+            self._p_crit[changed] = p.p_c0_pa[changed] + p.p_ref_pa[changed] * np.log(
+                (rmax - rl) / np.maximum(rmax - new[changed], 1e-9))
             dh = (h_old - self.heights_m()).ravel()     # shortening (m), + when densifying
             nx, N = self.nx, self.N
             # Vertical normal links between rows i and i+1 lose compression k·(dh_i + dh_i+1)/2
@@ -494,7 +502,9 @@ class SoilGrid:
             if np.max(np.abs(new - self._rho_at_params)) > self.restiffen_kg_m3:
                 self.update_parameters()
                 return
-        self.update_limits()
+        self._limits_due -= 1
+        if self._limits_due <= 0:        # the shear limits follow the pressure every 4th update
+            self.update_limits()
 
     # -- measured fields -------------------------------------------------------
     def surface_displacement_m(self):
