@@ -11,7 +11,8 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
 * **identify**: each segment's kB after n passes is matched to calibration
   strips of the expected kinds of ground (GroundClass: kB and density per
   pass); the nearest class gives the ground and, from its kB curve, the
-  estimated degree of compaction. Soft ground → slower speed (a longer load
+  estimated degree of compaction; the segment then gets that class's recipe
+  (the strip's setting: soft ground slower and harder, since a longer load
   compacts more, the time constant of paper Fig. 2b). kB no longer rising
   (gain < ``saturation_gain`` per pass) → more amplitude, up to what the wall
   allows.
@@ -53,14 +54,14 @@ class SmartController:
     """Smart compactor (see the module docstring). Units: Hz, mm, m/s, mm/s.
 
     ``ground_classes``: GroundClass calibrations (kB and degree of compaction
-    per pass at the nominal setting) of the kinds of ground expected on site.
+    per pass at each class's recipe setting) of the kinds of ground expected on site.
     """
 
     def __init__(self, lane_m, ground_classes, target_doc=0.95, ppv_limit_mm_s=20.0,
                  wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
-                 speed_soft_m_s=0.6, amplitude_max_mm=1.8, amplitude_min_mm=0.3,
+                 amplitude_max_mm=1.8, amplitude_min_mm=0.3,
                  speed_fast_m_s=1.5, frequency_wall_hz=50.0, saturation_gain=0.02,
-                 liftoff_max=0.6, ppv_margin=0.5, ppv_decay=1.5, wall_caution_m=3.0,
+                 liftoff_max=0.6, ppv_margin=0.5, target_margin=0.01, ppv_decay=1.5, wall_caution_m=3.0,
                  max_passes=12):
         x0, x1 = lane_m
         self.x0, self.x1 = float(x0), float(x1)
@@ -68,12 +69,13 @@ class SmartController:
             raise ValueError('need at least one ground class')
         self.classes = list(ground_classes)
         self.target = float(target_doc)
+        self.target_margin = float(target_margin)   # the estimate scatters by about this much
         self.segment_m = float(segment_m)
         self.nseg = max(1, int(math.ceil((self.x1 - self.x0) / self.segment_m)))
         self.ppv_limit = float(ppv_limit_mm_s)
         self.wall_x_m = wall_x_m
         self.nominal = Settings(**vars(nominal)).validate()
-        self.v_soft, self.a_max = float(speed_soft_m_s), float(amplitude_max_mm)
+        self.a_max = float(amplitude_max_mm)
         self.a_min, self.v_fast = float(amplitude_min_mm), float(speed_fast_m_s)
         self.f_wall = float(frequency_wall_hz)
         self.saturation_gain = float(saturation_gain)
@@ -147,7 +149,7 @@ class SmartController:
             return
         cls, doc = self.identify(h)
         self.ground[s], self.doc_estimate[s] = cls.name, doc
-        if doc >= self.target:
+        if doc >= self.target + self.target_margin:
             self.done[s] = True
             self.log.append((self._pass, s, f'{cls.name}: target reached (est. {doc:.3f})'))
             return
@@ -162,9 +164,10 @@ class SmartController:
                     self.done[s] = True
                     self.log.append((self._pass, s, 'saturated'))
                 return
-        softest = min(self.classes, key=lambda c: c.kb_by_pass[-1])
-        if cls is softest and len(self.classes) > 1:
-            self.speed[s] = self.v_soft      # a longer load compacts more (time constant τ)
+        # the identified ground's recipe (its calibration strip's setting), within the caps
+        f, a, v = cls.settings
+        self.freq[s], self.speed[s] = f, v
+        self.amp[s] = min(self.cap[s], a)
 
     def update(self, w, sim):
         """Next settings from one measurement window, or None to stop."""

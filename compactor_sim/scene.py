@@ -254,6 +254,7 @@ class GroundClass:
     name: str
     kb_by_pass: tuple
     doc_by_pass: tuple
+    settings: tuple = (30.0, 1.2, 1.0)   # the recipe of the strip: (Hz, mm, m/s)
 
     def degree_from_kb(self, kb_mn_m):
         """Degree of compaction read off this class's kB curve (clamped to its ends)."""
@@ -282,4 +283,24 @@ def calibrate_ground(material, rho_kg_m3, settings_tuple=(30.0, 1.2, 1.0), passe
             docs.append(measures.track_degree_of_compaction(sim.grid, mid - 0.6, mid + 0.6,
                                                             lift_depth_m))
             cur = []
-    return GroundClass(material.name, tuple(kbs), tuple(docs))
+    return GroundClass(material.name, tuple(kbs), tuple(docs), tuple(settings_tuple))
+
+
+def standing_response(material, degree_of_compaction, settings, subgrade=SUBGRADE,
+                      lift_depth_m=0.4, duration_s=0.8, compactor=None):
+    """What the roller measures vibrating (almost) in place on a uniform lift at a given
+    degree of compaction, with compaction frozen (p_c0 raised out of reach):
+    median kB (MN/m), median CMV, mean lift-off share over the windows after run-up."""
+    frozen = material.with_(p_c0_pa=1e9, p_crush_pa=1e9)
+    sc = Scene(nx=24, nz=12, layers=[Layer(lift_depth_m, frozen,
+                                           degree_of_compaction * material.rho_max_kg_m3),
+                                     Layer(10.0, subgrade.with_(p_c0_pa=1e9, p_crush_pa=1e9),
+                                           1900.0)],
+               wall=False, lift_depth_m=lift_depth_m)
+    sim = Simulation(sc, compactor=compactor, window_s=0.1, lane=(2.2, 2.8),
+                     settings=Settings(settings.frequency_hz, settings.amplitude_mm, 0.1))
+    sim.run_for(duration_s)
+    ws = sim.windows[3:]
+    return {'kb_mn_m': float(np.nanmedian([w.kb_mn_m for w in ws])),
+            'cmv': float(np.nanmedian([w.cmv for w in ws])),
+            'liftoff': float(np.mean([w.liftoff for w in ws]))}

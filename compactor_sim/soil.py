@@ -262,7 +262,7 @@ class SoilGrid:
         self._relaxing = False
         self.update_parameters()
         self.dt_s = float(dt_s) if dt_s else self.stable_dt()
-        # Damping and boundaries (keep = 1 − α·dt per step, 0 on rigid cells):
+        # Damping and boundaries (keep = exp(−α·dt) per step, 0 on rigid cells):
         # mass-proportional α everywhere; viscous absorbing boundaries (Lysmer &
         # Kuhlemeyer 1969: dashpot ρ·c per unit area, α = c/cell size) on the row
         # above the rigid base and on the first column (the lane goes on).
@@ -363,7 +363,7 @@ class SoilGrid:
         return float(dt)
 
     def _set_keep(self):
-        keep = 1.0 - self.alpha_per_s * self.dt_s
+        keep = np.exp(-self.alpha_per_s * self.dt_s)   # exact decay: stable for any α·dt
         keep[-1, :] = 0.0                  # rigid base
         if self.wall:
             keep[:, -1] = 0.0              # rigid wall

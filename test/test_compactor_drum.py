@@ -1,0 +1,91 @@
+"""Drum, measured values and passes (DESIGN §7)."""
+import numpy as np
+import pytest
+
+from compactor_sim import measures
+from compactor_sim.drum import Settings
+from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation, calibrate_ground,
+                                 standing_response)
+
+
+def test_cmv_of_a_known_signal():
+    ph = np.linspace(0, 40 * 2 * np.pi, 4000, endpoint=False)
+    a = 10.0 * np.sin(ph) + 1.0 * np.sin(2 * ph + 0.3) + 0.5
+    assert measures.cmv(a, ph) == pytest.approx(30.0, rel=1e-6)     # 300·1/10
+    assert measures.subharmonic_ratio(a, ph) < 1e-3
+
+
+def test_kb_recovers_a_spring_dashpot():
+    t = np.linspace(0, 0.2, 800)
+    z = 1e-3 * np.sin(2 * np.pi * 30 * t) + 0.01
+    v = np.gradient(z, t)
+    f = 60e6 * z + 2e5 * v + 5e4 - 6e5     # kB = 60 MN/m, c = 0.2 MN·s/m
+    assert measures.drum_stiffness_mn_m(z, f, v) == pytest.approx(60.0, rel=1e-6)
+    f_clip = np.maximum(f, 0.0)             # lift-off: only contact samples count
+    assert measures.liftoff_fraction(f_clip) > 0
+    assert np.isnan(measures.drum_stiffness_mn_m(z[:4], f[:4]))
+
+
+def test_repeated_passes_diminishing_returns_below_rho_max():
+    cal = calibrate_ground(FILL, 1560.0)     # 6 passes on a uniform strip
+    doc = np.array(cal.doc_by_pass)
+    gains = np.diff(np.concatenate([[1560.0 / FILL.rho_max_kg_m3], doc]))
+    assert np.all(gains > 0), gains
+    assert np.all(np.diff(gains) < 0), f'returns must diminish: {gains}'
+    assert gains[-1] < 0.2 * gains[0]
+    assert doc[-1] < 0.995                   # saturates below ρ_max
+    # kB follows the compaction (first pass excepted: the drum is still sinking in)
+    kb = np.array(cal.kb_by_pass)
+    assert kb[-1] > 1.3 * kb[1] and np.all(kb[1:] > kb[0])
+
+
+def test_cmv_and_kb_increase_as_the_ground_compacts():
+    st = Settings(30.0, 1.2, 0.1)
+    loose = standing_response(FILL, 0.80, st)
+    mid = standing_response(FILL, 0.90, st)
+    dense = standing_response(FILL, 0.97, st)
+    assert loose['kb_mn_m'] < mid['kb_mn_m'] < dense['kb_mn_m']
+    assert 10 < loose['kb_mn_m'] and dense['kb_mn_m'] < 150       # the ACE range, MN/m
+    assert loose['cmv'] < dense['cmv'] and dense['cmv'] > 10
+
+
+def test_liftoff_at_high_amplitude_on_stiff_ground():
+    soft_small = standing_response(FILL, 0.80, Settings(30.0, 0.3, 0.1))
+    stiff_big = standing_response(FILL, 0.98, Settings(30.0, 1.8, 0.1))
+    assert soft_small['liftoff'] < 0.01
+    assert stiff_big['liftoff'] > 0.3
+
+
+def test_wall_ppv_decreases_with_distance():
+    frozen = FILL.with_(p_c0_pa=1e9)
+    sc = Scene(nx=50, nz=10, layers=[Layer(0.4, frozen, 1900.0),
+                                     Layer(10.0, SUBGRADE.with_(p_c0_pa=1e9), 1900.0)])
+    wall = sc.wall_x_m()
+    ppv = {}
+    for d in (1.5, 3.0, 6.0):
+        x = wall - d
+        sim = Simulation(sc, settings=Settings(30.0, 1.0, 0.1), lane=(x - 0.05, x + 0.05))
+        sim.run_for(0.8)
+        ppv[d] = max(w.wall_ppv_mm_s for w in sim.windows[2:])
+    assert ppv[1.5] > 1.5 * ppv[3.0] > 0
+    assert ppv[3.0] > 1.5 * ppv[6.0] > 0
+
+
+def test_passes_back_and_forth_and_energy():
+    sc = Scene(nx=20, nz=8, wall=False, lane_margin_m=0.6)
+    sim = Simulation(sc, settings=Settings(30.0, 1.0, 1.5))
+    xs = []
+    while sim.drum.passes < 2:
+        w = sim.step()
+        if w:
+            xs.append(w.x_m)
+    assert max(xs) == pytest.approx(sim.drum.x_end_m, abs=0.05)
+    assert min(xs[len(xs) // 2:]) < sim.drum.x_start_m + 0.3      # came back
+    assert sim.drum.energy_j > 0
+    s = sim.summary()
+    assert s['passes'] == 2 and s['settlement_mm'] > 0 and 0.75 < s['doc_mean'] < 1.0
+
+
+def test_lane_outside_grid_refused():
+    with pytest.raises(ValueError, match='lane'):
+        Simulation(Scene(nx=20, nz=8), lane=(0.0, 50.0))

@@ -1,0 +1,131 @@
+"""Physics of the cellular soil model (seed paper 2, Fig. 2; DESIGN §7)."""
+import numpy as np
+import pytest
+
+from compactor_sim import reference
+from compactor_sim.drum import Settings
+from compactor_sim.scene import FILL, SUBGRADE, Layer, Scene, Simulation
+from compactor_sim.soil import SoilGrid, SoilMaterial
+
+
+def uniform_grid(rho=1560.0, material=FILL, nx=16, nz=6, **kw):
+    """Shallow uniform lift (overburden stays below p_c0), no wall."""
+    return SoilGrid([material], np.zeros((nz, nx), int), np.full((nz, nx), rho), wall=False, **kw)
+
+
+def load(grid, pressure_pa, seconds, cols=slice(6, 10)):
+    """Hold a surface pressure on some columns for a while (no ramp)."""
+    p = np.zeros(grid.nx)
+    p[cols] = pressure_pa
+    grid.set_surface_pressure(p)
+    for _ in range(int(round(seconds / grid.dt_s))):
+        grid.advance()
+
+
+def unload_and_settle(grid, seconds=0.4):
+    grid.set_surface_pressure(0.0)
+    for _ in range(int(round(seconds / grid.dt_s))):
+        grid.advance()
+
+
+def test_laws_are_consistent_and_monotone():
+    m = FILL
+    rho = np.linspace(1560, 1990, 30)
+    pc = m.critical_pressure_pa(rho)
+    assert np.all(np.diff(pc) > 0), 'p_c must rise with density (paper Fig. 2a)'
+    assert np.allclose(m.equilibrium_density_kg_m3(pc), rho)       # ρ_eq is the inverse of p_c
+    assert np.all(np.diff(m.youngs_modulus_pa(rho)) > 0)
+    assert np.all(np.diff(m.time_constant_s(rho)) > 0)
+    assert m.equilibrium_density_kg_m3(1e7) <= m.rho_max_kg_m3
+    assert m.critical_pressure_pa(m.rho_loose_kg_m3) == pytest.approx(m.p_c0_pa)
+
+
+def test_bad_material_refused():
+    with pytest.raises(ValueError, match='rho_loose'):
+        SoilMaterial(rho_loose_kg_m3=2100.0)
+    with pytest.raises(ValueError, match='e_dense_pa'):
+        SoilMaterial(e_dense_pa=-1.0)
+    with pytest.raises(ValueError):
+        Settings(60.0, 1.0, 1.0).validate()
+
+
+def test_below_critical_pressure_recovers_elastically():
+    g = uniform_grid()
+    rho0 = g.rho.copy()
+    load(g, 4e3, 0.3)                      # 4 kPa + overburden < p_c0 = 15 kPa
+    loaded = g.surface_displacement_m()[6:10].mean()
+    assert loaded > 1e-5                   # it did deform
+    unload_and_settle(g)
+    assert np.array_equal(g.rho, rho0), 'density must not change below p_c'
+    assert abs(g.surface_displacement_m()[6:10].mean()) < 0.02 * loaded
+    assert np.all(g.settlement_m() == 0.0)
+
+
+def test_above_critical_pressure_compacts_permanently():
+    g = uniform_grid()
+    rho0 = g.rho.copy()
+    load(g, 80e3, 0.5)
+    unload_and_settle(g)
+    gain = g.rho - rho0
+    assert gain[0, 6:10].min() > 20.0, 'loaded cells densify'
+    assert np.all(gain >= -1e-9)
+    assert gain[:, :2].max() < 1.0, 'far cells stay as they were'
+    settle = g.settlement_m()
+    assert settle[6:10].min() > 1e-3
+    # mass conservation: settlement = Σ h0 (1 − ρ0/ρ)
+    expect = (g.height0_m * (1 - rho0 / g.rho)).sum(axis=0)
+    assert np.allclose(settle, expect)
+    assert g.surface_displacement_m()[6:10].mean() > 0.5 * settle[6:10].mean()   # it stays down
+
+
+def test_longer_pulse_compacts_more():
+    gains = {}
+    for pulse_s in (0.01, 0.1):
+        g = uniform_grid()
+        rho0 = g.rho[0, 6:10].mean()
+        load(g, 80e3, pulse_s)
+        unload_and_settle(g, 0.3)
+        gains[pulse_s] = g.rho[0, 6:10].mean() - rho0
+    assert gains[0.01] > 0
+    assert gains[0.1] > 2.0 * gains[0.01], gains
+
+
+def test_overload_crushes_and_lowers_density():
+    m = FILL.with_(p_crush_pa=400e3)
+    g = uniform_grid(rho=1900.0, material=m)
+    rho0 = g.rho.copy()
+    load(g, 900e3, 0.2)
+    unload_and_settle(g, 0.2)
+    assert g.crushed_kg_m3 > 0
+    assert g.rho[0, 6:10].mean() < rho0[0, 6:10].mean() - 20.0
+
+
+def test_per_axis_stiffness_differs():
+    iso = uniform_grid()
+    aniso = uniform_grid(material=FILL.with_(anisotropy_x=2.0))
+    N = iso.N
+    assert np.allclose(aniso.Kh[:N - 1], 2.0 * iso.Kh[:N - 1])      # horizontal normal links
+    assert np.allclose(aniso.Kv[N:], iso.Kv[N:])                      # vertical unchanged
+
+
+def test_wall_reflects_and_base_is_rigid():
+    g = SoilGrid([FILL, SUBGRADE], np.zeros((6, 12), int), np.full((6, 12), 1600.0), wall=True)
+    load(g, 30e3, 0.05, cols=slice(3, 5))
+    v = g.V.reshape(2, g.nz, g.nx)
+    assert np.all(v[:, :, -1] == 0.0) and np.all(v[:, -1, :] == 0.0)
+    assert not g.active[:, -1].any() and not g.active[-1].any()
+
+
+def test_vectorised_step_equals_per_cell_loop():
+    sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
+               layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
+    a = Simulation(sc, settings=Settings(30.0, 1.2, 1.0))
+    b = Simulation(sc, settings=Settings(30.0, 1.2, 1.0))
+    b.soil_step = lambda j, f: reference.advance_loop(b.grid, j, f)
+    for _ in range(300):
+        a.step()
+        b.step()
+    assert a.grid.rho.max() > 1600                       # compaction happened on the way
+    assert np.allclose(a.grid.V, b.grid.V, rtol=0, atol=1e-9 * np.abs(a.grid.V).max())
+    assert np.allclose(a.grid.rho, b.grid.rho, rtol=1e-12)
+    assert a.drum.z_m == pytest.approx(b.drum.z_m, rel=1e-9)
