@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from compactor_sim.drum import Settings
+from compactor_sim.drum import AMPLITUDE_MIN_MM, Settings
 
 
 class FixedController:
@@ -59,7 +59,7 @@ class SmartController:
 
     def __init__(self, lane_m, ground_classes, target_doc=0.95, ppv_limit_mm_s=20.0,
                  wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
-                 amplitude_max_mm=1.8, amplitude_min_mm=0.3,
+                 amplitude_max_mm=1.8, amplitude_min_mm=AMPLITUDE_MIN_MM,
                  speed_fast_m_s=1.5, frequency_wall_hz=50.0, saturation_gain=0.02,
                  liftoff_max=0.6, ppv_margin=0.5, target_margin=0.01, ppv_decay=1.5, wall_caution_m=3.0,
                  max_passes=12):

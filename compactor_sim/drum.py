@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 G_M_S2 = 9.81
+AMPLITUDE_MIN_MM = 0.3     # the smallest setting of the variable eccentric (0 = off)
 
 
 @dataclass
@@ -44,6 +45,9 @@ class Settings:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
                 raise ValueError(f'{name}={v!r} outside [{lo}, {hi}]')
+        if 0.0 < self.amplitude_mm < AMPLITUDE_MIN_MM:
+            raise ValueError(f'amplitude_mm={self.amplitude_mm!r}: 0 (vibration off) or '
+                             f'{AMPLITUDE_MIN_MM}-2.0 mm, the eccentric has no smaller setting')
         return self
 
 

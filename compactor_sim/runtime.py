@@ -1,0 +1,197 @@
+"""A compactor at work, run by a node or the CLI (plain Python, no ROS).
+
+``CompactorRun`` owns a Simulation, switches between the fixed-setting
+baseline and the smart controller at run time, and reports the state,
+the drum-acceleration samples and the status the node publishes.
+"""
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from compactor_sim.controller import FixedController, SmartController
+from compactor_sim.drum import Compactor, Settings
+from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, wall_scene
+
+STATE_FIELDS = ('time', 'position_m', 'frequency_hz', 'amplitude_mm', 'force_n',
+                'mean_density_kg_m3', 'degree_of_compaction', 'cmv', 'kb_mn_m', 'settlement_mm',
+                'energy_kj', 'wall_ppv_mm_s', 'passes', 'liftoff', 'smart_mode')
+ACCEL_COLUMNS = ('time', 'drum_acceleration', 'drum_displacement', 'contact_force')
+SOFT_RECIPE = (30.0, 1.5, 0.6)
+
+
+@dataclass
+class RunConfig:
+    """Scene and machine of a run (fixed for its lifetime)."""
+    nx: int = 60
+    nz: int = 12
+    soft_zone_to_m: float = 4.5
+    wall_gap_m: float = 1.6
+    fill_rho_kg_m3: float = 1560.0
+    soft_rho_kg_m3: float = 1540.0
+    drum_mass_kg: float = 3000.0
+    frame_mass_kg: float = 2500.0
+
+
+class CompactorRun:
+    """Simulation + controller switching + measured state. Thread-safe setters."""
+
+    def __init__(self, config=None, settings=None, smart=False, target=0.94,
+                 ppv_limit_mm_s=40.0, liftoff_limit=0.6, calibrate_now=False):
+        self.config = cfg = config or RunConfig()
+        self.scene = wall_scene(nx=cfg.nx, nz=cfg.nz, soft_to_m=cfg.soft_zone_to_m,
+                                wall_gap_m=cfg.wall_gap_m)
+        self.scene.layers[0].rho_kg_m3 = cfg.fill_rho_kg_m3
+        for z in self.scene.zones:
+            z.rho_kg_m3 = cfg.soft_rho_kg_m3
+        self.compactor = Compactor(drum_mass_kg=cfg.drum_mass_kg, frame_mass_kg=cfg.frame_mass_kg,
+                                   width_m=self.scene.width_m)
+        self.fixed = Settings(**vars(settings or Settings(30.0, 1.2, 1.0))).validate()
+        self.sim = Simulation(self.scene, compactor=self.compactor,
+                              controller=FixedController(self.fixed))
+        self.target = float(target)
+        self.ppv_limit_mm_s = float(ppv_limit_mm_s)
+        self.liftoff_limit = float(liftoff_limit)
+        self.smart_wanted = bool(smart)
+        self.classes = None
+        self._lock = threading.Lock()
+        self._pending = []
+        self._accel = []
+        self._last_window = None
+        self._crushed_seen = 0.0
+        self.over_compaction = False
+        self.calibrating = False
+        if calibrate_now or smart:
+            self.calibrate()
+        if smart:
+            self._use_smart()
+
+    # -- configuration (any thread) -------------------------------------------
+    def calibrate(self):
+        """Calibration strips of the two kinds of ground of the scene (a few seconds, cached)."""
+        self.calibrating = True
+        try:
+            self.classes = [calibrate_ground(FILL, self.config.fill_rho_kg_m3,
+                                             compactor=self.compactor),
+                            calibrate_ground(SOFT_FILL, self.config.soft_rho_kg_m3, SOFT_RECIPE,
+                                             compactor=self.compactor)]
+        finally:
+            self.calibrating = False
+
+    def request(self, **changes):
+        """Queue setting changes (frequency_hz, amplitude_mm, speed_m_s, smart, target,
+        ppv_limit_mm_s, liftoff_limit); applied at the start of the next step()."""
+        with self._lock:
+            self._pending.append(changes)
+
+    def _apply(self):
+        with self._lock:
+            pending, self._pending = self._pending, []
+        for ch in pending:
+            fixed = dict(vars(self.fixed))
+            fixed.update({k: ch[k] for k in ('frequency_hz', 'amplitude_mm', 'speed_m_s') if k in ch})
+            self.fixed = Settings(**fixed).validate()
+            if 'target' in ch:
+                self.target = float(ch['target'])
+            if 'ppv_limit_mm_s' in ch:
+                self.ppv_limit_mm_s = float(ch['ppv_limit_mm_s'])
+            if 'liftoff_limit' in ch:
+                self.liftoff_limit = float(ch['liftoff_limit'])
+            if 'smart' in ch:
+                self.smart_wanted = bool(ch['smart'])
+            if self.smart_wanted and self.classes is not None:
+                if not isinstance(self.sim.controller, SmartController) or \
+                        any(k in ch for k in ('target', 'ppv_limit_mm_s', 'smart')):
+                    self._use_smart()
+            else:
+                self.sim.controller = FixedController(self.fixed)
+                self.sim.set_settings(self.fixed)
+            self.sim.done = False
+
+    def _use_smart(self):
+        ctrl = SmartController(self.sim.scene.lane(), self.classes, self.target,
+                               ppv_limit_mm_s=self.ppv_limit_mm_s,
+                               wall_x_m=self.scene.wall_x_m(), liftoff_max=self.liftoff_limit,
+                               max_passes=10 ** 6)
+        self.sim.controller = ctrl
+        self.sim.set_settings(ctrl.initial_settings())
+
+    @property
+    def smart_active(self):
+        return isinstance(self.sim.controller, SmartController)
+
+    # -- stepping (one thread) -------------------------------------------------
+    def step(self, seconds):
+        """Advance by about ``seconds`` of simulated time, collecting drum samples."""
+        self._apply()
+        if self.smart_wanted and self.classes is not None and not self.smart_active:
+            self._use_smart()
+        sim, d = self.sim, self.sim.drum
+        end = sim.time_s + seconds - 0.5 * sim.dt_s
+        rows = []
+        while sim.time_s < end:
+            w = sim.step()
+            rows.append((sim.time_s, d.a_m_s2, d.z_m, d.force_n))
+            if w is not None:
+                self._last_window = w
+            if sim.done:                     # smart: every segment done → roll on statically
+                sim.controller = FixedController(Settings(d.settings.frequency_hz, 0.0, 1.0))
+                sim.set_settings(sim.controller.settings)
+                sim.done = False
+        self._accel.extend(rows)
+        crushed = sim.grid.crushed_kg_m3
+        self.over_compaction = crushed > self._crushed_seen + 1e-9
+        self._crushed_seen = crushed
+
+    def take_accel(self):
+        """Drum samples since the last call: array (rows, 4) in ACCEL_COLUMNS order."""
+        rows, self._accel = self._accel, []
+        return np.array(rows, dtype=float).reshape(-1, len(ACCEL_COLUMNS))
+
+    # -- what is published -----------------------------------------------------
+    def state(self):
+        sim, d, g = self.sim, self.sim.drum, self.sim.grid
+        w = self._last_window
+        cols = sim.column_doc_track()
+        x0, x1 = d.x_start_m, d.x_end_m
+        xc = (np.arange(g.nx) + 0.5) * g.dx_m
+        lift_rows = max(1, int(round(self.scene.lift_depth_m / g.dz_m)))
+        track = (xc >= x0) & (xc <= x1)
+        return {'time': sim.time_s, 'position_m': d.x_m, 'frequency_hz': d.frequency_hz,
+                'amplitude_mm': d.amplitude_mm, 'force_n': d.force_n,
+                'mean_density_kg_m3': float(g.rho[:lift_rows, track].mean()),
+                'degree_of_compaction': float(cols.mean()),
+                'cmv': w.cmv if w else float('nan'), 'kb_mn_m': w.kb_mn_m if w else float('nan'),
+                'settlement_mm': float(g.settlement_m()[track].mean() * 1e3),
+                'energy_kj': d.energy_j * 1e-3,
+                'wall_ppv_mm_s': w.wall_ppv_mm_s if w else 0.0, 'passes': float(d.passes),
+                'liftoff': w.liftoff if w else 0.0, 'smart_mode': float(self.smart_active)}
+
+    def density_field(self):
+        """Density (kg/m³) per cell, rows = depth, as float32."""
+        return self.sim.grid.rho.astype(np.float32)
+
+    def status(self):
+        """(level, message, values) for /diagnostics."""
+        st = self.state()
+        w = self._last_window
+        doc = st['degree_of_compaction']
+        if st['wall_ppv_mm_s'] > self.ppv_limit_mm_s:
+            level, msg = 'ERROR', 'wall limit'
+        elif self.over_compaction:
+            level, msg = 'WARN', 'over-compaction'
+        elif w is not None and (w.liftoff > self.liftoff_limit or w.subharmonic > 0.5):
+            level, msg = 'WARN', 'lift-off'
+        elif doc >= self.target:
+            level, msg = 'OK', 'target reached'
+        else:
+            level, msg = 'OK', 'compacting'
+        ctrl = self.sim.controller
+        values = {'mode': 'smart' if self.smart_active else
+                  ('smart (calibrating)' if self.smart_wanted else 'fixed'),
+                  'degree_of_compaction': doc, 'target': self.target, 'kb_mn_m': st['kb_mn_m'],
+                  'cmv': st['cmv'], 'wall_ppv_mm_s': st['wall_ppv_mm_s'],
+                  'wall_ppv_limit_mm_s': self.ppv_limit_mm_s, 'liftoff': st['liftoff'],
+                  'passes': int(st['passes']), 'crushed_kg_m3': self.sim.grid.crushed_kg_m3,
+                  'controller': getattr(ctrl, 'status', '')}
+        return level, msg, values
