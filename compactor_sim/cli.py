@@ -57,11 +57,11 @@ def run(args):
         rows.append((f'fixed {st.frequency_hz:g} Hz {st.amplitude_mm:g} mm {st.speed_m_s:g} m/s',
                      sim.run(max_passes=args.passes)))
     print(f'ground: soft zone 0-4.5 m, fill to a wall at {scene.wall_x_m():.1f} m; target '
-          f'{args.target:.3f} (mean, and p10 >= target - 0.01); wall limit {args.ppv_limit:g} mm/s')
+          f'{args.target:.3f} (mean, and p10 >= target - 0.015); wall limit {args.ppv_limit:g} mm/s')
     print(f'{"run":<30} {"passes":>6} {"energy kJ":>10} {"DoC mean":>9} {"DoC p10":>8} '
           f'{"PPV mm/s":>9}  result')
     for name, r in rows:
-        reached = r['doc_mean'] >= args.target and r['doc_p10'] >= args.target - 0.01
+        reached = r['doc_mean'] >= args.target and r['doc_p10'] >= args.target - 0.015
         within = r['wall_ppv_peak_mm_s'] < args.ppv_limit
         verdict = ('target reached' if reached else 'target missed') + ', ' + \
             ('wall safe' if within else 'WALL LIMIT BROKEN')

@@ -61,7 +61,7 @@ class SmartController:
                  wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
                  amplitude_max_mm=1.8, amplitude_min_mm=AMPLITUDE_MIN_MM,
                  speed_fast_m_s=1.5, frequency_wall_hz=50.0, saturation_gain=0.02,
-                 liftoff_max=0.6, ppv_margin=0.5, target_margin=0.01, ppv_decay=1.5, wall_caution_m=3.0,
+                 liftoff_max=0.6, ppv_margin=0.5, target_margin=0.013, ppv_decay=1.5, wall_caution_m=3.0,
                  max_passes=12):
         x0, x1 = lane_m
         self.x0, self.x1 = float(x0), float(x1)

@@ -61,7 +61,7 @@ class SoilMaterial:
     rho_loose_kg_m3: float = 1550.0      # density at which p_c = p_c0
     rho_max_kg_m3: float = 2000.0        # Proctor maximum: compaction never reaches it
     e_loose_pa: float = 12e6             # Young's modulus at rho_loose (vertical axis)
-    e_dense_pa: float = 80e6             # Young's modulus at rho_max
+    e_dense_pa: float = 70e6             # Young's modulus at rho_max
     poisson: float = 0.3                 # sets shear modulus G = E/(2(1+ν))
     anisotropy_x: float = 1.0            # E_x / E_z (paper §3: parameters per axis)
     beta_loose_s: float = 1.2e-4         # stiffness-proportional damping c = β·k, loose

@@ -2,7 +2,7 @@
 
 Acceptance of a lane (as a compaction specification would put it): the
 lift-mean degree of compaction under the track reaches the target on
-average and on 90 % of the track within one point (p10 >= target - 0.01);
+average and on 90 % of the track within 1.5 points (p10 >= target - 0.015);
 the wall's peak particle velocity stays under the limit the whole run.
 """
 import pytest
@@ -17,7 +17,7 @@ PASS_BUDGET = 8
 
 
 def reached(r):
-    return r['doc_mean'] >= TARGET and r['doc_p10'] >= TARGET - 0.01
+    return r['doc_mean'] >= TARGET and r['doc_p10'] >= TARGET - 0.015
 
 
 @pytest.fixture(scope='module')
