@@ -4,7 +4,8 @@ import time
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Settings
 from compactor_sim.runtime import SOFT_RECIPE
-from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, wall_scene
+from compactor_sim.scene import (FILL, SOFT_FILL, Simulation, calibrate_ground, meets_target,
+                                 wall_scene)
 
 DEFAULT_FIXED = ['30,1.2,1.0', '30,0.6,1.0', '50,0.5,1.0', '40,0.8,0.6']
 
@@ -61,7 +62,7 @@ def run(args):
     print(f'{"run":<30} {"passes":>6} {"energy kJ":>10} {"DoC mean":>9} {"DoC p10":>8} '
           f'{"PPV mm/s":>9}  result')
     for name, r in rows:
-        reached = r['doc_mean'] >= args.target and r['doc_p10'] >= args.target - 0.015
+        reached = meets_target(r, args.target)
         within = r['wall_ppv_peak_mm_s'] < args.ppv_limit
         verdict = ('target reached' if reached else 'target missed') + ', ' + \
             ('wall safe' if within else 'WALL LIMIT BROKEN')

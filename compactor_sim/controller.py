@@ -60,7 +60,7 @@ class SmartController:
     def __init__(self, lane_m, ground_classes, target_doc=0.95, ppv_limit_mm_s=20.0,
                  wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
                  amplitude_max_mm=1.8, amplitude_min_mm=AMPLITUDE_MIN_MM,
-                 speed_fast_m_s=1.5, frequency_wall_hz=50.0, saturation_gain=0.02,
+                 speed_fast_m_s=1.5, saturation_gain=0.02,
                  liftoff_max=0.6, ppv_margin=0.5, target_margin=0.013, ppv_decay=1.5, wall_caution_m=3.0,
                  max_passes=12):
         x0, x1 = lane_m
@@ -77,7 +77,6 @@ class SmartController:
         self.nominal = Settings(**vars(nominal)).validate()
         self.a_max = float(amplitude_max_mm)
         self.a_min, self.v_fast = float(amplitude_min_mm), float(speed_fast_m_s)
-        self.f_wall = float(frequency_wall_hz)
         self.saturation_gain = float(saturation_gain)
         self.liftoff_max = float(liftoff_max)
         self.ppv_margin = float(ppv_margin)

@@ -246,6 +246,13 @@ class Simulation:
                 'crushed_kg_m3': g.crushed_kg_m3}
 
 
+def meets_target(summary, target, p10_tolerance=0.015):
+    """Acceptance of a compacted lane, as a specification would put it: the lift-mean
+    degree of compaction under the track reaches ``target`` on average, and on 90 % of
+    the track within ``p10_tolerance`` of it (``summary`` from Simulation.summary)."""
+    return summary['doc_mean'] >= target and summary['doc_p10'] >= target - p10_tolerance
+
+
 @dataclass(frozen=True)
 class GroundClass:
     """Calibration of one kind of ground: kB (MN/m) and true degree of compaction after each

@@ -9,7 +9,9 @@ import pytest
 
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Settings
-from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, wall_scene
+from compactor_sim.runtime import SOFT_RECIPE
+from compactor_sim.scene import (FILL, SOFT_FILL, Simulation, calibrate_ground, meets_target,
+                                 wall_scene)
 
 TARGET = 0.94
 PPV_LIMIT_MM_S = 40.0
@@ -17,7 +19,7 @@ PASS_BUDGET = 8
 
 
 def reached(r):
-    return r['doc_mean'] >= TARGET and r['doc_p10'] >= TARGET - 0.015
+    return meets_target(r, TARGET)
 
 
 @pytest.fixture(scope='module')
@@ -27,7 +29,7 @@ def scene():
 
 @pytest.fixture(scope='module')
 def smart_run(scene):
-    classes = [calibrate_ground(FILL, 1560.0), calibrate_ground(SOFT_FILL, 1540.0, (30.0, 1.5, 0.6))]
+    classes = [calibrate_ground(FILL, 1560.0), calibrate_ground(SOFT_FILL, 1540.0, SOFT_RECIPE)]
     ctrl = SmartController(scene.lane(), classes, TARGET, ppv_limit_mm_s=PPV_LIMIT_MM_S,
                            wall_x_m=scene.wall_x_m(), max_passes=PASS_BUDGET)
     sim = Simulation(scene, controller=ctrl)

@@ -1,0 +1,50 @@
+"""CompactorRun (what the node publishes), without ROS."""
+import numpy as np
+
+from compactor_sim.drum import Settings
+from compactor_sim.runtime import ACCEL_COLUMNS, STATE_FIELDS, CompactorRun, RunConfig
+
+SMALL = dict(nx=40, nz=10, wall_gap_m=1.4, soft_zone_to_m=3.0)
+
+
+def test_state_accel_and_density():
+    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0))
+    run.step(0.5)
+    st = run.state()
+    assert tuple(st) == STATE_FIELDS
+    assert st['time'] > 0.49 and st['energy_kj'] > 0 and st['smart_mode'] == 0.0
+    acc = run.take_accel()
+    assert acc.shape[1] == len(ACCEL_COLUMNS) and acc.shape[0] == int(round(0.5 / run.sim.dt_s))
+    assert run.take_accel().shape[0] == 0
+    assert run.density_field().shape == (10, 40) and run.density_field().dtype == np.float32
+
+
+def test_status_wall_limit_liftoff_target():
+    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=0.5)
+    run.step(4.0)                  # the drum is 2.4 m from the wall by then
+    assert run.status()[:2] == ('ERROR', 'wall limit')
+    dense = RunConfig(**SMALL, fill_rho_kg_m3=1900.0, soft_rho_kg_m3=1900.0)
+    run = CompactorRun(dense, Settings(30.0, 1.8, 1.0), liftoff_limit=0.2, ppv_limit_mm_s=1e3)
+    run.step(1.0)
+    assert run.status()[:2] == ('WARN', 'lift-off')
+    run = CompactorRun(dense, Settings(30.0, 0.3, 1.0), target=0.9, ppv_limit_mm_s=1e3)
+    run.step(1.0)
+    assert run.status()[:2] == ('OK', 'target reached')
+    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 0.3, 1.0), target=0.95, ppv_limit_mm_s=1e3)
+    run.step(0.5)
+    assert run.status()[:2] == ('OK', 'compacting')
+
+
+def test_runtime_requests_switch_mode_and_settings():
+    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0))
+    run.request(amplitude_mm=0.6, frequency_hz=40.0)
+    run.step(0.6)
+    assert abs(run.sim.drum.amplitude_mm - 0.6) < 0.02
+    run.calibrate()
+    run.request(smart=True, target=0.93)
+    run.step(0.1)
+    assert run.smart_active and run.sim.controller.target == 0.93
+    assert run.status()[2]['mode'] == 'smart'
+    run.request(smart=False)
+    run.step(0.1)
+    assert not run.smart_active and run.sim.settings.frequency_hz == 40.0
