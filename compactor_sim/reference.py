@@ -47,6 +47,9 @@ def advance_loop(g, j0=0, top_forces=None):
     if g._relaxing:
         for l in range(N, n - nx):
             Tv[l] += g._relax_step[l - N]
+        if g._flowing:
+            for l in range(N - 1):
+                Th[l] += g._relax_h_step[l]
         for j in range(nx):
             g.surface_offset[j] += g._offset_step[j]
     for l in range(N - 1):
@@ -68,7 +71,10 @@ def compaction_update_loop(g):
     mats, index = g.params.materials, g.params.index
     press = np.zeros((nz, nx))
     new = g.rho.copy()
+    eps = np.zeros((nz, nx))
     changed = np.zeros((nz, nx), bool)
+    flowed = False
+    h_old = g.heights_m()
     for i in range(nz):
         for j in range(nx):
             c = i * nx + j
@@ -94,6 +100,14 @@ def compaction_update_loop(g):
                 eq = float(m.equilibrium_density_kg_m3(p))
                 new[i, j] = eq - (eq - r) * math.exp(-dt / float(m.time_constant_s(r)))
                 changed[i, j] = True
+            # plastic flow at constant volume (deviator past the elastic limit)
+            sxc = max(sx, 0.5 * sz)
+            q = sz - sxc
+            sm = max(g.p_geo_pa[i, j] + 0.5 * (sxc + sz), 0.0)
+            over = abs(q) - 2.0 * (float(m.cohesion_pa(r)) + math.tan(math.radians(m.friction_deg)) * sm)
+            if over > 0.0:
+                eps[i, j] = math.copysign(1.0, q) * over / g.E_pa[i, j] * min(1.0, dt / m.tau_flow_s)
+                flowed = True
     g.last_pressure_pa = press
     g._acc_h[:] = 0.0
     g._acc_v[:] = 0.0
@@ -101,21 +115,33 @@ def compaction_update_loop(g):
     g._nacc = 0
     g._relaxing = False
     if changed.any():
-        h_old = g.heights_m()
         g.rho = new
         for i in range(nz):
             for j in range(nx):
                 if changed[i, j]:
                     g._p_crit[i, j] = float(mats[index[i, j]].critical_pressure_pa(new[i, j]))
-        dh = (h_old - g.heights_m()).ravel()
+        g.p_geo_pa = g._geostatic()
+    if flowed:
+        g.plastic_strain += eps
+    if changed.any() or flowed:
+        h_new = g.heights_m()
+        dh = np.zeros(N)
+        wide = np.zeros(N)
+        for i in range(nz):
+            for j in range(nx):
+                dh[i * nx + j] = (h_old[i, j] - h_new[i, j]) + eps[i, j] * h_old[i, j]
+                wide[i * nx + j] = eps[i, j] * dx
         relax = np.zeros(g.n - nx - N)
         for l in range(N - nx):
             relax[l] = g.Kv[N + l] * 0.5 * (dh[l] + dh[l + nx]) / g.substeps
-        g._relax_step = relax
+        relax_h = np.zeros(N - 1)
+        for l in range(N - 1):
+            relax_h[l] = -g.Kh[l] * 0.5 * (wide[l] + wide[l + 1]) / g.substeps
+        g._relax_step, g._relax_h_step = relax, relax_h
+        g._flowing = flowed
         g._offset_step = 0.5 * dh[:nx] / g.substeps
         g._relaxing = True
-        g.p_geo_pa = g._geostatic()
-        if np.max(np.abs(new - g._rho_at_params)) > g.restiffen_kg_m3:
+        if changed.any() and np.max(np.abs(g.rho - g._rho_at_params)) > g.restiffen_kg_m3:
             g.update_parameters()
             return
     g._limits_due -= 1

@@ -76,6 +76,7 @@ class SoilMaterial:
     p_crush_pa: float = 700e3            # crushing limit
     tau_crush_s: float = 0.05            # time constant of structure breakdown
     rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
+    tau_flow_s: float = 0.05             # viscoplastic time of plastic flow
 
     def __post_init__(self):
         if not 0 < self.rho_loose_kg_m3 < self.rho_max_kg_m3:
@@ -259,7 +260,9 @@ class SoilGrid:
         self.p_geo_pa = self._geostatic()
         self.last_pressure_pa = self.p_geo_pa.copy()
         self._p_crit = self.params.critical_pressure_pa(self.rho)
+        self.plastic_strain = np.zeros((nz, nx))   # accumulated flow strain (+ = shorter, wider)
         self._relaxing = False
+        self._flowing = False
         self.update_parameters()
         self.dt_s = float(dt_s) if dt_s else self.stable_dt()
         # Damping and boundaries (keep = exp(−α·dt) per step, 0 on rigid cells):
@@ -300,6 +303,8 @@ class SoilGrid:
         self.Cv = Kv * np.concatenate([bv, np.zeros(nx), bv])
         self.beta_max_s = float(beta.max())
         self.E_pa = E
+        self._cohesion = p.cohesion_pa(self.rho)
+        self._tan_phi = np.tan(np.radians(p.friction_deg))
         self._rho_at_params = self.rho.copy()
         if getattr(self, 'dt_s', None):
             self._Kh_dt, self._Kv_dt = Kh * self.dt_s, Kv * self.dt_s
@@ -420,6 +425,8 @@ class SoilGrid:
         self.uz_top += self._top_tmp
         if self._relaxing:
             vw['Tv_n'] += self._relax_step
+            if self._flowing:
+                vw['Th_n'] += self._relax_h_step
             self.surface_offset += self._offset_step
         self._acc_h += vw['Th_n']
         self._acc_v += vw['Tv_n']
@@ -453,6 +460,14 @@ class SoilGrid:
             ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr − 1)/τ_cr))
         Heights follow from mass conservation and the vertical links relax by
         the shortening, so the surface settles.
+
+        Plastic flow at constant volume (paper §3: "the ground flows in cell
+        changing its basic dimension"): where the deviator q = σ_z − σ_x'
+        exceeds q_y = 2·(c(ρ) + σ_m·tan φ) (Pa; σ_x' = max(σ_x, K0·σ_z) with
+        K0 = 0.5, the confinement of the surrounding ground; σ_m = p_geo +
+        (σ_x' + σ_z)/2), the cell's rest shape changes viscoplastically,
+            Δε = sign(q)·(|q| − q_y)/E · min(1, Δt/τ_flow),
+        shorter by Δε·h and wider by Δε·dx (area, hence density, unchanged).
         """
         dt = self._nacc * self.dt_s
         sx, sz = self.cell_stresses_pa()
@@ -469,42 +484,67 @@ class SoilGrid:
         self._nacc = 0
         changed = grow | crush
         self._relaxing = False
+        h_old = self.heights_m()
         if changed.any():
-            h_old = self.heights_m()
-            new = rho.copy()
-            if grow.any():
-                r, pg = rho[grow], press[grow]
-                rmax, rl = p.rho_max_kg_m3[grow], p.rho_loose_kg_m3[grow]
-                # ρ_eq(p) and τ(ρ) of SoilMaterial, with the constants of these cells
-                eq = rmax - (rmax - rl) * np.exp(-(pg - p.p_c0_pa[grow]) / p.p_ref_pa[grow])
-                sn = np.clip((r - rl) / (rmax - rl), -1.0, 1.0)
-                tau = p.tau_loose_s[grow] * (p.tau_dense_s[grow] / p.tau_loose_s[grow]) ** sn
-                new[grow] = eq - (eq - r) * np.exp(-dt / tau)
-            if crush.any():
-                pcr, rb = p.p_crush_pa[crush], p.rho_broken_kg_m3[crush]
-                rate = (press[crush] / pcr - 1.0) / p.tau_crush_s[crush]    # 1/s
-                drop = (new[crush] - rb) * (1.0 - np.exp(-dt * rate))
-                new[crush] -= drop
-                self.crushed_kg_m3 += float(drop.sum())
-            self.rho = new
-            rmax, rl = p.rho_max_kg_m3[changed], p.rho_loose_kg_m3[changed]
-            self._p_crit[changed] = p.p_c0_pa[changed] + p.p_ref_pa[changed] * np.log(
-                (rmax - rl) / np.maximum(rmax - new[changed], 1e-9))
-            dh = (h_old - self.heights_m()).ravel()     # shortening (m), + when densifying
-            nx, N = self.nx, self.N
-            # Vertical normal links between rows i and i+1 lose compression k·(dh_i + dh_i+1)/2
-            # and the surface drops by half the top cell's shortening, both spread evenly
-            # over the next substeps (a step change would hit the ground like an impulse).
-            self._relax_step = self.Kv[N:] * 0.5 * (dh[:-nx] + dh[nx:]) / self.substeps
-            self._offset_step = 0.5 * dh[:nx] / self.substeps
-            self._relaxing = True
-            self.p_geo_pa = self._geostatic()
-            if np.max(np.abs(new - self._rho_at_params)) > self.restiffen_kg_m3:
+            self.rho = self._densify(grow, crush, press, dt)
+        # phase 2: plastic flow at constant volume
+        sxc = np.maximum(sx, 0.5 * sz)
+        q = sz - sxc
+        sm = np.maximum(self.p_geo_pa + 0.5 * (sxc + sz), 0.0)
+        over = np.abs(q) - 2.0 * (self._cohesion + self._tan_phi * sm)
+        flow = (over > 0.0) & self.active
+        eps = np.zeros_like(rho)
+        if flow.any():
+            eps[flow] = (np.sign(q[flow]) * over[flow] / self.E_pa[flow]
+                         * np.minimum(1.0, dt / p.tau_flow_s[flow]))
+            self.plastic_strain += eps
+        if changed.any() or flow.any():
+            self._relax(h_old, eps, changed)
+            if changed.any() and np.max(np.abs(self.rho - self._rho_at_params)) > self.restiffen_kg_m3:
                 self.update_parameters()
                 return
         self._limits_due -= 1
         if self._limits_due <= 0:        # the shear limits follow the pressure every 4th update
             self.update_limits()
+
+    def _densify(self, grow, crush, press, dt):
+        """New densities of the compacting (grow) and crushing cells (see compaction_update)."""
+        p, rho = self.params, self.rho
+        new = rho.copy()
+        if grow.any():
+            r, pg = rho[grow], press[grow]
+            rmax, rl = p.rho_max_kg_m3[grow], p.rho_loose_kg_m3[grow]
+            # ρ_eq(p) and τ(ρ) of SoilMaterial, with the constants of these cells
+            eq = rmax - (rmax - rl) * np.exp(-(pg - p.p_c0_pa[grow]) / p.p_ref_pa[grow])
+            sn = np.clip((r - rl) / (rmax - rl), -1.0, 1.0)
+            tau = p.tau_loose_s[grow] * (p.tau_dense_s[grow] / p.tau_loose_s[grow]) ** sn
+            new[grow] = eq - (eq - r) * np.exp(-dt / tau)
+        if crush.any():
+            pcr, rb = p.p_crush_pa[crush], p.rho_broken_kg_m3[crush]
+            rate = (press[crush] / pcr - 1.0) / p.tau_crush_s[crush]    # 1/s
+            drop = (new[crush] - rb) * (1.0 - np.exp(-dt * rate))
+            new[crush] -= drop
+            self.crushed_kg_m3 += float(drop.sum())
+        return new
+
+    def _relax(self, h_old, eps, changed):
+        """Spread the cells' change of rest shape over the next substeps (a step change
+        would hit the ground like an impulse): vertical links relax by the shortening
+        (densification + flow), horizontal links by the widening (flow), the surface
+        drops by half the top cell's shortening."""
+        p, nx, N = self.params, self.nx, self.N
+        if changed.any():
+            rmax, rl = p.rho_max_kg_m3[changed], p.rho_loose_kg_m3[changed]
+            self._p_crit[changed] = p.p_c0_pa[changed] + p.p_ref_pa[changed] * np.log(
+                (rmax - rl) / np.maximum(rmax - self.rho[changed], 1e-9))
+            self.p_geo_pa = self._geostatic()
+        dh = ((h_old - self.heights_m()) + eps * h_old).ravel()   # shortening (m)
+        wide = (eps * self.dx_m).ravel()                             # widening (m)
+        self._relax_step = self.Kv[N:] * 0.5 * (dh[:-nx] + dh[nx:]) / self.substeps
+        self._relax_h_step = -self.Kh[:N - 1] * 0.5 * (wide[:-1] + wide[1:]) / self.substeps
+        self._flowing = bool(np.any(eps))
+        self._offset_step = 0.5 * dh[:nx] / self.substeps
+        self._relaxing = True
 
     # -- measured fields -------------------------------------------------------
     def surface_displacement_m(self):

@@ -129,3 +129,33 @@ def test_vectorised_step_equals_per_cell_loop():
     assert np.allclose(a.grid.V, b.grid.V, rtol=0, atol=1e-9 * np.abs(a.grid.V).max())
     assert np.allclose(a.grid.rho, b.grid.rho, rtol=1e-12)
     assert a.drum.z_m == pytest.approx(b.drum.z_m, rel=1e-9)
+
+
+def test_plastic_flow_past_elastic_limit_keeps_density():
+    """Past the shear (elastic) limit the ground flows at constant volume: a permanent
+    dent without any density change, and a load cycle that does not close (hysteresis)."""
+    weak = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
+    g = uniform_grid(material=weak)
+    rho0 = g.rho.copy()
+    load(g, 6e3, 0.3)                      # below p_c: no compaction
+    loaded = g.surface_displacement_m()[6:10].mean()
+    unload_and_settle(g)
+    assert np.array_equal(g.rho, rho0)
+    residual = g.surface_displacement_m()[6:10].mean()
+    assert residual > 0.1 * loaded > 0, (residual, loaded)
+    assert g.plastic_strain[:, 6:10].max() > 0
+
+
+def test_loop_equals_vectorised_in_plastic_flow():
+    weak = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
+    a, b = uniform_grid(material=weak), uniform_grid(material=weak)
+    for g in (a, b):
+        p = np.zeros(g.nx)
+        p[6:10] = 30e3
+        g.set_surface_pressure(p)
+    for _ in range(200):
+        a.advance()
+        reference.advance_loop(b)
+    assert a.plastic_strain.max() > 0 and a.rho.max() > 1560
+    assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-9, atol=1e-15)
+    assert np.allclose(a.V, b.V, rtol=0, atol=1e-9 * np.abs(a.V).max())
