@@ -194,7 +194,7 @@ class SoilGrid:
     """
 
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
-                 wall=True, alpha_per_s=60.0, absorbing=True, substeps=8, dt_s=None,
+                 wall=True, alpha_per_s=60.0, absorbing=True, substeps=10, dt_s=None,
                  contact_stiffness_n_m=None):
         rho0 = np.array(rho0, dtype=float)
         self.nz, self.nx = rho0.shape
@@ -509,21 +509,25 @@ class SoilGrid:
 
     def _densify(self, grow, crush, press, dt):
         """New densities of the compacting (grow) and crushing cells (see compaction_update)."""
-        p, rho = self.params, self.rho
-        new = rho.copy()
+        p = self.params
+        new = self.rho.copy()
+        nf, pf = new.reshape(-1), press.reshape(-1)
         if grow.any():
-            r, pg = rho[grow], press[grow]
-            rmax, rl = p.rho_max_kg_m3[grow], p.rho_loose_kg_m3[grow]
+            i = np.flatnonzero(grow)          # flat indices: cheaper than boolean masks
+            r, pg = nf[i], pf[i]
+            rmax, rl = p.rho_max_kg_m3.flat[i], p.rho_loose_kg_m3.flat[i]
             # ρ_eq(p) and τ(ρ) of SoilMaterial, with the constants of these cells
-            eq = rmax - (rmax - rl) * np.exp(-(pg - p.p_c0_pa[grow]) / p.p_ref_pa[grow])
+            eq = rmax - (rmax - rl) * np.exp(-(pg - p.p_c0_pa.flat[i]) / p.p_ref_pa.flat[i])
             sn = np.clip((r - rl) / (rmax - rl), -1.0, 1.0)
-            tau = p.tau_loose_s[grow] * (p.tau_dense_s[grow] / p.tau_loose_s[grow]) ** sn
-            new[grow] = eq - (eq - r) * np.exp(-dt / tau)
+            t_lo = p.tau_loose_s.flat[i]
+            tau = t_lo * (p.tau_dense_s.flat[i] / t_lo) ** sn
+            nf[i] = eq - (eq - r) * np.exp(-dt / tau)
         if crush.any():
-            pcr, rb = p.p_crush_pa[crush], p.rho_broken_kg_m3[crush]
-            rate = (press[crush] / pcr - 1.0) / p.tau_crush_s[crush]    # 1/s
-            drop = (new[crush] - rb) * (1.0 - np.exp(-dt * rate))
-            new[crush] -= drop
+            i = np.flatnonzero(crush)
+            pcr, rb = p.p_crush_pa.flat[i], p.rho_broken_kg_m3.flat[i]
+            rate = (pf[i] / pcr - 1.0) / p.tau_crush_s.flat[i]    # 1/s
+            drop = (nf[i] - rb) * (1.0 - np.exp(-dt * rate))
+            nf[i] -= drop
             self.crushed_kg_m3 += float(drop.sum())
         return new
 
@@ -534,9 +538,10 @@ class SoilGrid:
         drops by half the top cell's shortening."""
         p, nx, N = self.params, self.nx, self.N
         if changed.any():
-            rmax, rl = p.rho_max_kg_m3[changed], p.rho_loose_kg_m3[changed]
-            self._p_crit[changed] = p.p_c0_pa[changed] + p.p_ref_pa[changed] * np.log(
-                (rmax - rl) / np.maximum(rmax - self.rho[changed], 1e-9))
+            i = np.flatnonzero(changed)
+            rmax, rl = p.rho_max_kg_m3.flat[i], p.rho_loose_kg_m3.flat[i]
+            self._p_crit.flat[i] = p.p_c0_pa.flat[i] + p.p_ref_pa.flat[i] * np.log(
+                (rmax - rl) / np.maximum(rmax - self.rho.flat[i], 1e-9))
             self.p_geo_pa = self._geostatic()
         dh = ((h_old - self.heights_m()) + eps * h_old).ravel()   # shortening (m)
         wide = (eps * self.dx_m).ravel()                             # widening (m)
