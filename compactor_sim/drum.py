@@ -1,5 +1,8 @@
 """Vibratory drum (or plate) and its unilateral contact with the cellular ground.
 
+A plate (``Compactor.plate_length_m`` > 0) has a flat base: every top cell
+under it is a contact spring of its own, sharing k_c by overlap.
+
 Vertical drum dynamics (frame as a static load through soft rubber mounts,
 dynamically decoupled above a few Hz, the usual lumped roller model; DESIGN §7):
 
@@ -53,11 +56,17 @@ class Settings:
 
 @dataclass(frozen=True)
 class Compactor:
-    """Machine constants: a 7 t class single-drum roller by default (SI units)."""
+    """Machine constants: a 7 t class single-drum roller by default (SI units).
+
+    ``plate_length_m`` > 0 makes it a vibrating plate of that length (along
+    travel) instead of a drum: flat base, each cell under it in unilateral
+    contact of its own (it can lift off partly).
+    """
     drum_mass_kg: float = 3000.0
     frame_mass_kg: float = 2500.0     # static load on the drum axle
     radius_m: float = 0.75
     width_m: float = 2.0
+    plate_length_m: float = 0.0
 
     def __post_init__(self):
         for k in ('drum_mass_kg', 'radius_m', 'width_m'):
@@ -68,6 +77,10 @@ class Compactor:
 
     def static_load_n(self):
         return (self.drum_mass_kg + self.frame_mass_kg) * G_M_S2
+
+    def eccentric_moment_kg_m(self, settings):
+        """m_e·r = m_d·A0 (kg·m), the eccentric moment that gives the nominal amplitude."""
+        return self.drum_mass_kg * settings.amplitude_mm * 1e-3
 
     def eccentric_force_amplitude_n(self, settings):
         """F0 = m_d·A0·ω² (N), the centrifugal force of the eccentric."""
@@ -107,6 +120,8 @@ class Drum:
     def contact(self):
         """(j, (w0, w1, w2), F_c): the first of three top cells under the axle, their
         quadratic B-spline weights, and the contact force (N)."""
+        if self.c.plate_length_m > 0:
+            return self._plate_contact()
         g = self.grid
         u = self.x_m / g.dx_m - 0.5
         jc = int(u + 0.5)
@@ -120,6 +135,20 @@ class Drum:
         f = self.kc * pen if pen > 0.0 else 0.0
         return j, (w0, w1, w2), f
 
+    def _plate_contact(self):
+        """Plate: every top cell under [x − L/2, x + L/2] by its overlap share; each pushes
+        k_c·share·max(z − s_j, 0) (N). Returns (j, shares, F_c) like contact()."""
+        g, half = self.grid, 0.5 * self.c.plate_length_m
+        lo, hi = (self.x_m - half) / g.dx_m, (self.x_m + half) / g.dx_m
+        j0, j1 = max(0, int(lo)), min(g.wall_ppv_col, int(math.ceil(hi)))
+        shares = tuple(max(0.0, min(hi, j + 1) - max(lo, j)) for j in range(j0, j1))
+        total = sum(shares) or 1.0
+        shares = tuple(x / total for x in shares)
+        self._plate_forces = tuple(
+            self.kc * w * max(0.0, self.z_m - g.uz_top[j] - g.surface_offset[j])
+            for j, w in zip(range(j0, j1), shares))
+        return j0, shares, sum(self._plate_forces)
+
     def step(self, dt):
         """Advance the drum by dt (s); return (j, forces on cells j..j+2) for the ground step."""
         st = self.settings
@@ -130,7 +159,7 @@ class Drum:
         self.phase_rad += w * dt
         m = self._m
         self.exciter_n = m * self.amplitude_mm * 1e-3 * w * w * math.sin(self.phase_rad)
-        j, (w0, w1, w2), f = self.contact()
+        j, weights, f = self.contact()
         self.force_n = f
         self.a_m_s2 = (self._static_n + self.exciter_n - f) / m
         self.v_m_s += self.a_m_s2 * dt
@@ -147,4 +176,6 @@ class Drum:
         elif self.x_m <= self.x_start_m and self.direction < 0:
             self.x_m, self.direction = self.x_start_m, 1
             self.passes += 1
-        return j, (w0 * f, w1 * f, w2 * f)
+        if self.c.plate_length_m > 0:
+            return j, self._plate_forces
+        return j, tuple(w * f for w in weights)

@@ -21,8 +21,12 @@ Phases of a cell (paper Fig. 2 and §3, our reading in DESIGN §7):
    and below the critical pressure, unloading restores shape and density.
 2. **Plastic flow at constant volume**: the shear force of a link is capped
    by a Mohr-Coulomb elastic limit ``τ_y = c(ρ) + σ_n·tan φ`` (Pa) times the
-   link's interface area. Past it the link slides: shape changes, density does
-   not, and a load cycle draws a hysteresis loop.
+   link's interface area; past it the link slides and a load cycle draws a
+   hysteresis loop. Where the cell's deviator exceeds ``2·τ_y`` the cell
+   itself flows ("the ground flows in cell changing its basic dimension",
+   §3): its rest shape gets shorter and wider at constant area, so the dent
+   stays after unloading while the density does not change
+   (``SoilGrid.compaction_update``).
 3. **Compaction**: when the cell's compaction pressure ``p`` (Pa: overburden
    plus the larger compressive normal stress of the cell, "the cell shrinks in
    the direction of the bigger force", §3) exceeds the critical pressure
@@ -39,7 +43,15 @@ Mass is conserved: a cell that densifies gets shorter, ``h = m/(ρ·dx·W)``;
 the vertical links around it relax by that shortening, so the cells above
 move down and the surface settles. Every parameter may differ per cell
 (layers, soft zones) and stiffness per axis (``anisotropy_x``). The last
-column may be a rigid wall that reflects waves; the last row is a rigid base.
+column may be a rigid wall that reflects waves; the last row is a rigid base
+with a viscous absorbing layer above it, and the first column absorbs too
+(the lane goes on).
+
+Time stepping is explicit (symplectic Euler) at the stability limit of the
+stiffest state (``SoilGrid.stable_dt``, about 0.35 ms for the defaults);
+densities, link stiffness and limits update every ``substeps`` steps from the
+stresses averaged over them. ``compactor_sim.reference`` is the same model
+as a per-cell loop.
 """
 from dataclasses import dataclass, fields, replace
 

@@ -89,3 +89,14 @@ def test_passes_back_and_forth_and_energy():
 def test_lane_outside_grid_refused():
     with pytest.raises(ValueError, match='lane'):
         Simulation(Scene(nx=20, nz=8), lane=(0.0, 50.0))
+
+
+def test_plate_compactor_compacts_and_can_lift_off():
+    from compactor_sim.drum import Compactor
+    plate = Compactor(drum_mass_kg=400.0, frame_mass_kg=100.0, plate_length_m=0.6)
+    sc = Scene(nx=24, nz=8, wall=False, lane_margin_m=1.0)
+    sim = Simulation(sc, compactor=plate, settings=Settings(45.0, 1.5, 0.3))
+    sim.run_for(2.0)
+    assert sim.grid.rho[:2].max() > 1650 and sim.summary()['settlement_mm'] > 1   # from 1560
+    assert max(w.liftoff for w in sim.windows) > 0.2   # a light plate jumps
+    assert plate.eccentric_moment_kg_m(Settings(45.0, 1.5, 0.3)) == pytest.approx(0.6)
