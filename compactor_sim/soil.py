@@ -232,14 +232,20 @@ class SoilGrid:
         if self.wall:
             self.active[:, -1] = False
         self.V = np.zeros(n)
-        self.Th = np.zeros(n - 1)
-        self.Tv = np.zeros(n - nx)
-        self._Fhp = np.zeros(n + 1)     # padded total link forces: net = Fhp[1:] - Fhp[:-1]
-        self._Fvp = np.zeros(n + nx)
-        self._bh = np.empty(n - 1)
-        self._bv = np.empty(n - nx)
-        self._th = np.empty(n - 1)
-        self._tv = np.empty(n - nx)
+        # All links in one buffer, so each step is a few long operations: slot 1+l holds
+        # horizontal link l (cell l -> l+1), slot n+1+nx+l vertical link l (l -> l+nx);
+        # the other slots stay zero and pad the force assembly
+        # net = Fhp[1:] − Fhp[:-1] + Fvp[nx:] − Fvp[:-nx].
+        L = 2 * n + nx + 1
+        hs, vs = slice(1, n), slice(n + 1 + nx, 2 * n + 1)
+        self._F, self._T, self._D = np.zeros(L), np.zeros(L), np.zeros(L)
+        self._Kdt, self._C, self._S, self._negS = (np.zeros(L) for _ in range(4))
+        self._tmpL = np.empty(L)
+        self._Fhp, self._Fvp = self._F[:n + 1], self._F[n + 1:]
+        self.Th, self.Tv = self._T[hs], self._T[vs]          # elastic link forces (views)
+        self._bh, self._bv = self._D[hs], self._D[vs]        # relative velocities (views)
+        self._Kh_dt, self._Kv_dt = self._Kdt[hs], self._Kdt[vs]
+        self._shear = slice(1 + N, n + 1 + N)   # horizontal shear, pads, vertical shear
         self._net = np.empty(n)
         self._tmp = np.empty(n)
         self.ext_force = np.zeros(n)       # persistent external load (N), e.g. test pressure
@@ -247,7 +253,8 @@ class SoilGrid:
         # fixed views into the state (slicing costs as much as a small operation)
         V, Th, Tv, Fhp, Fvp = self.V, self.Th, self.Tv, self._Fhp, self._Fvp
         self._views = {'V+h': V[1:], 'V-h': V[:-1], 'V+v': V[nx:], 'V-v': V[:-nx],
-                       'Th_s': Th[N:], 'Tv_s': Tv[:N - nx], 'Fh': Fhp[1:n], 'Fv': Fvp[nx:n],
+                       'T_s': self._T[self._shear], 'S_s': self._S[self._shear],
+                       'negS_s': self._negS[self._shear],
                        'Fhp+': Fhp[1:], 'Fhp-': Fhp[:-1], 'Fvp+': Fvp[nx:], 'Fvp-': Fvp[:-nx],
                        'V_top': V[N:N + nx], 'Th_n': Th[:N - 1], 'Tv_n': Tv[N:n - nx]}
         self.use_ext = False
@@ -318,8 +325,10 @@ class SoilGrid:
         self._cohesion = p.cohesion_pa(self.rho)
         self._tan_phi = np.tan(np.radians(p.friction_deg))
         self._rho_at_params = self.rho.copy()
+        n = self.n
+        self._C[1:n], self._C[n + 1 + nx:2 * n + 1] = self.Ch, self.Cv
         if getattr(self, 'dt_s', None):
-            self._Kh_dt, self._Kv_dt = Kh * self.dt_s, Kv * self.dt_s
+            self._Kh_dt[:], self._Kv_dt[:] = Kh * self.dt_s, Kv * self.dt_s
         self.update_limits()
 
     def update_limits(self):
@@ -335,7 +344,10 @@ class SoilGrid:
         tau_y = (p.cohesion_pa(self.rho) + np.tan(np.radians(p.friction_deg)) * sig).ravel()
         self.Sh = 0.5 * (tau_y[:-1] + tau_y[1:]) * self.dz_m * self.width_m * self._h_valid[N:]
         self.Sv = 0.5 * (tau_y[:-nx] + tau_y[nx:]) * self.dx_m * self.width_m * self._v_valid[:N - nx]
-        self._neg_Sh, self._neg_Sv = -self.Sh, -self.Sv
+        n = self.n
+        self._S[1 + N:n] = self.Sh
+        self._S[n + 1 + nx:n + 1 + N] = self.Sv
+        np.negative(self._S, out=self._negS)
 
     def _geostatic(self):
         """Overburden pressure at each cell centre (Pa): Σ ρ·g·h of the cells above."""
@@ -386,7 +398,7 @@ class SoilGrid:
             keep[:, -1] = 0.0              # rigid wall
         self.keep = np.tile(keep.ravel(), 2)
         self._dt_over_m = self.dt_s / np.tile(self.mass_kg.ravel(), 2)
-        self._Kh_dt, self._Kv_dt = self.Kh * self.dt_s, self.Kv * self.dt_s
+        self._Kh_dt[:], self._Kv_dt[:] = self.Kh * self.dt_s, self.Kv * self.dt_s
 
     # -- time stepping ---------------------------------------------------------
     def advance(self, j0=0, top_forces=None):
@@ -398,25 +410,16 @@ class SoilGrid:
         Every ``substeps`` steps the compaction update runs.
         """
         vw = self._views
-        bh, bv, th, tv, net = self._bh, self._bv, self._th, self._tv, self._net
-        np.subtract(vw['V+h'], vw['V-h'], out=bh)
-        np.multiply(self._Kh_dt, bh, out=th)
-        self.Th += th
-        sh = vw['Th_s']
-        np.maximum(sh, self._neg_Sh, out=sh)
-        np.minimum(sh, self.Sh, out=sh)
-        Fh = vw['Fh']
-        np.multiply(self.Ch, bh, out=Fh)
-        Fh += self.Th
-        np.subtract(vw['V+v'], vw['V-v'], out=bv)
-        np.multiply(self._Kv_dt, bv, out=tv)
-        self.Tv += tv
-        sv = vw['Tv_s']
-        np.maximum(sv, self._neg_Sv, out=sv)
-        np.minimum(sv, self.Sv, out=sv)
-        Fv = vw['Fv']
-        np.multiply(self.Cv, bv, out=Fv)
-        Fv += self.Tv
+        net, tmp, T = self._net, self._tmpL, self._T
+        np.subtract(vw['V+h'], vw['V-h'], out=self._bh)
+        np.subtract(vw['V+v'], vw['V-v'], out=self._bv)
+        np.multiply(self._Kdt, self._D, out=tmp)
+        T += tmp
+        s = vw['T_s']                               # shear components: Mohr-Coulomb cap
+        np.maximum(s, vw['negS_s'], out=s)
+        np.minimum(s, vw['S_s'], out=s)
+        np.multiply(self._C, self._D, out=self._F)
+        self._F += T
         np.subtract(vw['Fhp+'], vw['Fhp-'], out=net)
         np.subtract(vw['Fvp+'], vw['Fvp-'], out=self._tmp)
         net += self._tmp
