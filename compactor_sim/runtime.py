@@ -139,9 +139,6 @@ class CompactorRun:
                 sim.set_settings(sim.controller.settings)
                 sim.done = False
         self._accel.extend(rows)
-        crushed = sim.grid.crushed_kg_m3
-        self.over_compaction = crushed > self._crushed_seen + 1e-9
-        self._crushed_seen = crushed
 
     def take_accel(self):
         """Drum samples since the last call: array (rows, 4) in ACCEL_COLUMNS order."""
@@ -172,10 +169,15 @@ class CompactorRun:
         return self.sim.grid.rho.astype(np.float32)
 
     def status(self):
-        """(level, message, values) for /diagnostics."""
+        """(level, message, values) for /diagnostics: wall limit (ERROR) > over-compaction
+        (WARN: the ground crushed since the last call) > lift-off (WARN) > target reached >
+        compacting."""
         st = self.state()
         w = self._last_window
         doc = st['degree_of_compaction']
+        crushed = self.sim.grid.crushed_kg_m3       # structure broken since the last status?
+        self.over_compaction = crushed > self._crushed_seen + 1e-9
+        self._crushed_seen = crushed
         if st['wall_ppv_mm_s'] > self.ppv_limit_mm_s:
             level, msg = 'ERROR', 'wall limit'
         elif self.over_compaction:

@@ -48,3 +48,15 @@ def test_runtime_requests_switch_mode_and_settings():
     run.request(smart=False)
     run.step(0.1)
     assert not run.smart_active and run.sim.settings.frequency_hz == 40.0
+
+
+def test_status_over_compaction_when_the_ground_crushes():
+    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=1e3)
+    run.status()
+    run.step(0.3)
+    assert run.status()[1] != 'over-compaction'
+    g = run.sim.grid                                   # make the fill brittle at run time
+    g.params.p_crush_pa[:] = 60e3
+    run.step(0.5)
+    assert g.crushed_kg_m3 > 0
+    assert run.status()[:2] == ('WARN', 'over-compaction')
