@@ -90,8 +90,9 @@ def compaction_update_loop(g):
                 continue
             m = mats[index[i, j]]
             r = g.rho[i, j]
-            if p > m.p_crush_pa and r > m.rho_broken_kg_m3:
-                rate = (p / m.p_crush_pa - 1.0) / m.tau_crush_s
+            pcr = g._p_crush[i, j]
+            if p > pcr and r > m.rho_broken_kg_m3:
+                rate = (p / pcr - 1.0) / m.tau_crush_s
                 drop = (r - m.rho_broken_kg_m3) * (1.0 - math.exp(-dt * rate))
                 new[i, j] = r - drop
                 g.crushed_kg_m3 += drop
@@ -120,6 +121,7 @@ def compaction_update_loop(g):
             for j in range(nx):
                 if changed[i, j]:
                     g._p_crit[i, j] = float(mats[index[i, j]].critical_pressure_pa(new[i, j]))
+                    g._p_crush[i, j] = float(mats[index[i, j]].crushing_limit_pa(new[i, j]))
         g.p_geo_pa = g._geostatic()
     if flowed:
         g.plastic_strain += eps

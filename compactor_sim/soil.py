@@ -85,7 +85,8 @@ class SoilMaterial:
     p_ref_pa: float = 55e3               # pressure scale of the compression curve
     tau_loose_s: float = 0.06            # compaction time constant at rho_loose
     tau_dense_s: float = 0.4             # ... at rho_max
-    p_crush_pa: float = 700e3            # crushing limit
+    p_crush_pa: float = 700e3            # crushing limit at rho_max
+    crush_loose_ratio: float = 0.8       # crushing limit at rho_loose / at rho_max
     tau_crush_s: float = 0.05            # time constant of structure breakdown
     rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
     tau_flow_s: float = 0.05             # viscoplastic time of plastic flow
@@ -148,6 +149,11 @@ class SoilMaterial:
         """τ(ρ) = τ_loose·(τ_dense/τ_loose)^s (s): inertia of compaction (paper Fig. 2b)."""
         return self._loglin(self.tau_loose_s, self.tau_dense_s, self._s(rho))
 
+    def crushing_limit_pa(self, rho):
+        """p_cr(ρ) = p_crush·r^(1−s) (Pa), r = crush_loose_ratio: a denser grain skeleton
+        carries more before it breaks (paper §3: "the ground can be broken")."""
+        return self.p_crush_pa * self.crush_loose_ratio ** (1.0 - self._s(rho))
+
 
 # Field names of SoilMaterial that become per-cell arrays.
 _LAW_FIELDS = [f.name for f in fields(SoilMaterial) if f.name != 'name']
@@ -175,6 +181,7 @@ class CellParameters:
 
     _s = SoilMaterial._s
     _loglin = staticmethod(SoilMaterial._loglin)
+    crushing_limit_pa = SoilMaterial.crushing_limit_pa
     critical_pressure_pa = SoilMaterial.critical_pressure_pa
     equilibrium_density_kg_m3 = SoilMaterial.equilibrium_density_kg_m3
     time_constant_s = SoilMaterial.time_constant_s
@@ -279,6 +286,7 @@ class SoilGrid:
         self.p_geo_pa = self._geostatic()
         self.last_pressure_pa = self.p_geo_pa.copy()
         self._p_crit = self.params.critical_pressure_pa(self.rho)
+        self._p_crush = self.params.crushing_limit_pa(self.rho)
         self.plastic_strain = np.zeros((nz, nx))   # accumulated flow strain (+ = shorter, wider)
         self._relaxing = False
         self._flowing = False
@@ -471,7 +479,7 @@ class SoilGrid:
         averaged over the substeps (paper §3: the cell shrinks in the direction
         of the bigger force). Where p > p_c(ρ):
             ρ ← ρ_eq(p) − (ρ_eq(p) − ρ)·exp(−Δt/τ(ρ))       (first-order inertia, Fig. 2b)
-        where p > p_cr (crushing):
+        where p > p_cr(ρ) (crushing):
             ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr − 1)/τ_cr))
         Heights follow from mass conservation and the vertical links relax by
         the shortening, so the surface settles.
@@ -490,7 +498,7 @@ class SoilGrid:
         press = self.p_geo_pa + np.maximum(np.maximum(sx, sz), 0.0)
         self.last_pressure_pa = press
         rho = self.rho
-        crush = (press > p.p_crush_pa) & self.active & (rho > p.rho_broken_kg_m3)
+        crush = (press > self._p_crush) & self.active & (rho > p.rho_broken_kg_m3)
         # p_c(ρ) is cached per cell; a breaking structure does not compact
         grow = (press > self._p_crit) & self.active & ~crush
         self._acc_h[:] = 0.0
@@ -539,7 +547,7 @@ class SoilGrid:
             nf[i] = eq - (eq - r) * np.exp(-dt / tau)
         if crush.any():
             i = np.flatnonzero(crush)
-            pcr, rb = p.p_crush_pa.flat[i], p.rho_broken_kg_m3.flat[i]
+            pcr, rb = self._p_crush.flat[i], p.rho_broken_kg_m3.flat[i]
             rate = (pf[i] / pcr - 1.0) / p.tau_crush_s.flat[i]    # 1/s
             drop = (nf[i] - rb) * (1.0 - np.exp(-dt * rate))
             nf[i] -= drop
@@ -557,6 +565,8 @@ class SoilGrid:
             rmax, rl = p.rho_max_kg_m3.flat[i], p.rho_loose_kg_m3.flat[i]
             self._p_crit.flat[i] = p.p_c0_pa.flat[i] + p.p_ref_pa.flat[i] * np.log(
                 (rmax - rl) / np.maximum(rmax - self.rho.flat[i], 1e-9))
+            sn = np.clip((self.rho.flat[i] - rl) / (rmax - rl), -1.0, 1.0)
+            self._p_crush.flat[i] = p.p_crush_pa.flat[i] * p.crush_loose_ratio.flat[i] ** (1.0 - sn)
             self.p_geo_pa = self._geostatic()
         dh = ((h_old - self.heights_m()) + eps * h_old).ravel()   # shortening (m)
         wide = (eps * self.dx_m).ravel()                             # widening (m)

@@ -56,7 +56,7 @@ def test_status_over_compaction_when_the_ground_crushes():
     run.step(0.3)
     assert run.status()[1] != 'over-compaction'
     g = run.sim.grid                                   # make the fill brittle at run time
-    g.params.p_crush_pa[:] = 60e3
+    g._p_crush[:] = 60e3
     run.step(0.5)
     assert g.crushed_kg_m3 > 0
     assert run.status()[:2] == ('WARN', 'over-compaction')

@@ -38,6 +38,8 @@ def test_laws_are_consistent_and_monotone():
     assert np.all(np.diff(m.time_constant_s(rho)) > 0)
     assert m.equilibrium_density_kg_m3(1e7) <= m.rho_max_kg_m3
     assert m.critical_pressure_pa(m.rho_loose_kg_m3) == pytest.approx(m.p_c0_pa)
+    assert np.all(np.diff(m.crushing_limit_pa(rho)) > 0)
+    assert m.crushing_limit_pa(m.rho_max_kg_m3) == pytest.approx(m.p_crush_pa)
 
 
 def test_bad_material_refused():
