@@ -6,11 +6,12 @@ real_time_factor (0 = as fast as possible; /clock published if publish_clock).
 
 Publishes (relative names):
   compactor/density            sensor_msgs/Image 32FC1, density kg/m^3, rows = depth
-  compactor/state              std_msgs/Float64MultiArray, labelled scalars: time,
-                               position_m, frequency_hz, amplitude_mm, force_n,
-                               mean_density_kg_m3, degree_of_compaction, cmv, kb_mn_m,
-                               settlement_mm, energy_kj, wall_ppv_mm_s, passes, liftoff,
-                               smart_mode
+  compactor/state              std_msgs/Float64MultiArray, labelled scalars (units):
+                               time (s, ROS time), position (m), frequency (Hz),
+                               amplitude (mm), force (N), mean_density (kg/m^3),
+                               degree_of_compaction (rho/rho_max), cmv, kb (MN/m),
+                               settlement (mm), energy (J), wall_ppv (mm/s), pass,
+                               liftoff (0..1), smart_mode (0/1)
   compactor/drum_acceleration  std_msgs/Float64MultiArray block, columns time,
                                drum_acceleration (m/s^2), drum_displacement (m),
                                contact_force (N)
@@ -19,7 +20,8 @@ Publishes (relative names):
 
 Parameters (ranges enforced; * = changeable at run time):
   grid_nx, grid_nz, soft_zone_to_m, wall_gap_m, fill_density_kg_m3, soft_density_kg_m3,
-  drum_mass_kg, frame_mass_kg, publish_clock                        (read-only)
+  drum_mass_kg, frame_mass_kg, publish_clock (default false), epoch_s   (read-only)
+  pause_at_s* (-1 = never): hold the simulation at that sim time until raised
   frequency_hz*, amplitude_mm* (0 = off, else 0.3-2.0), speed_m_s*   fixed settings
   smart_mode*, target_degree_of_compaction*, wall_ppv_limit_mm_s*, liftoff_limit*
   real_time_factor*, state_rate_hz*, density_rate_hz*, accel_block_s*, diagnostics_rate_hz*
@@ -81,6 +83,12 @@ class CompactorNode(Node):
                                        0.01, 2.0),
                       'diag': d('diagnostics_rate_hz', 1.0, '/diagnostics rate', 0.1, 10.0)}
         clock = d('publish_clock', False, 'publish /clock (simulated time)', read_only=True)
+        epoch = d('epoch_s', 0.0, 'ROS time of sim time 0 (s); 0 = wall time at start',
+                  0.0, 1e11, read_only=True)
+        self._pause_at_s = d('pause_at_s', -1.0, 'hold the simulation at this sim time (s) '
+                             'until raised; -1 = never', -1.0, 1e9)
+        self._cond = threading.Condition()
+        self._closing = False
 
         self.run = CompactorRun(cfg, settings, smart=False, target=target, ppv_limit_mm_s=ppv,
                                 liftoff_limit=liftoff)
@@ -95,7 +103,8 @@ class CompactorNode(Node):
         self.pub_accel = self.create_publisher(Float64MultiArray, 'compactor/drum_acceleration', 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._due = {k: 0.0 for k in self.rates}
-        self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=rtf, publish_clock=clock)
+        self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=rtf, publish_clock=clock,
+                              epoch_s=epoch or None)
         self.add_on_set_parameters_callback(self._on_params)
         self.loop.start()
 
@@ -125,6 +134,10 @@ class CompactorNode(Node):
                 ch['liftoff_limit'] = float(v)
             elif n == 'real_time_factor':
                 self.loop.real_time_factor = float(v)
+            elif n == 'pause_at_s':
+                with self._cond:
+                    self._pause_at_s = float(v)
+                    self._cond.notify_all()
             elif n in ('state_rate_hz', 'density_rate_hz', 'diagnostics_rate_hz'):
                 self.rates[n.split('_')[0] if n != 'diagnostics_rate_hz' else 'diag'] = float(v)
             elif n == 'accel_block_s':
@@ -134,7 +147,16 @@ class CompactorNode(Node):
         return accept()
 
     # -- simulation loop (worker thread) ---------------------------------------
+    def _held(self):
+        p = self._pause_at_s
+        return p >= 0 and self.run.sim.time_s >= p - 0.5 * self.run.sim.dt_s
+
     def _step(self):
+        with self._cond:
+            while self._held() and not self._closing:
+                self._cond.wait(0.1)
+            if self._closing:
+                return
         self.run.step(PERIOD_S)
         t = self.run.sim.time_s
         stamp = seconds_to_time(self.loop.epoch_s + t)
@@ -173,6 +195,9 @@ class CompactorNode(Node):
         return img
 
     def close(self):
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
         self.loop.stop()
 
 

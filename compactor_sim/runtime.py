@@ -13,9 +13,14 @@ from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Compactor, Settings
 from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, wall_scene
 
-STATE_FIELDS = ('time', 'position_m', 'frequency_hz', 'amplitude_mm', 'force_n',
-                'mean_density_kg_m3', 'degree_of_compaction', 'cmv', 'kb_mn_m', 'settlement_mm',
-                'energy_kj', 'wall_ppv_mm_s', 'passes', 'liftoff', 'smart_mode')
+# compactor/state labels (DESIGN §4) and their units: time s (ROS time), position m,
+# frequency Hz, amplitude mm, force N (drum-ground contact), mean_density kg/m³ and
+# degree_of_compaction (ρ/ρ_max, 0..1) over the lift under the track, cmv (-), kb MN/m,
+# settlement mm (mean under the track), energy J (delivered to the ground), wall_ppv mm/s
+# (peak of the last window), pass (completed passes), liftoff (0..1), smart_mode (0/1).
+STATE_FIELDS = ('time', 'position', 'frequency', 'amplitude', 'force', 'mean_density',
+                'degree_of_compaction', 'cmv', 'kb', 'settlement', 'energy', 'wall_ppv',
+                'pass', 'liftoff', 'smart_mode')
 ACCEL_COLUMNS = ('time', 'drum_acceleration', 'drum_displacement', 'contact_force')
 SOFT_RECIPE = (30.0, 1.5, 0.6)
 
@@ -154,14 +159,14 @@ class CompactorRun:
         xc = (np.arange(g.nx) + 0.5) * g.dx_m
         lift_rows = max(1, int(round(self.scene.lift_depth_m / g.dz_m)))
         track = (xc >= x0) & (xc <= x1)
-        return {'time': sim.time_s, 'position_m': d.x_m, 'frequency_hz': d.frequency_hz,
-                'amplitude_mm': d.amplitude_mm, 'force_n': d.force_n,
-                'mean_density_kg_m3': float(g.rho[:lift_rows, track].mean()),
+        return {'time': sim.time_s, 'position': d.x_m, 'frequency': d.frequency_hz,
+                'amplitude': d.amplitude_mm, 'force': d.force_n,
+                'mean_density': float(g.rho[:lift_rows, track].mean()),
                 'degree_of_compaction': float(cols.mean()),
-                'cmv': w.cmv if w else float('nan'), 'kb_mn_m': w.kb_mn_m if w else float('nan'),
-                'settlement_mm': float(g.settlement_m()[track].mean() * 1e3),
-                'energy_kj': d.energy_j * 1e-3,
-                'wall_ppv_mm_s': w.wall_ppv_mm_s if w else 0.0, 'passes': float(d.passes),
+                'cmv': w.cmv if w else float('nan'), 'kb': w.kb_mn_m if w else float('nan'),
+                'settlement': float(g.settlement_m()[track].mean() * 1e3),
+                'energy': d.energy_j,
+                'wall_ppv': w.wall_ppv_mm_s if w else 0.0, 'pass': float(d.passes),
                 'liftoff': w.liftoff if w else 0.0, 'smart_mode': float(self.smart_active)}
 
     def density_field(self):
@@ -178,7 +183,7 @@ class CompactorRun:
         crushed = self.sim.grid.crushed_kg_m3       # structure broken since the last status?
         self.over_compaction = crushed > self._crushed_seen + 1e-9
         self._crushed_seen = crushed
-        if st['wall_ppv_mm_s'] > self.ppv_limit_mm_s:
+        if st['wall_ppv'] > self.ppv_limit_mm_s:
             level, msg = 'ERROR', 'wall limit'
         elif self.over_compaction:
             level, msg = 'WARN', 'over-compaction'
@@ -191,9 +196,9 @@ class CompactorRun:
         ctrl = self.sim.controller
         values = {'mode': 'smart' if self.smart_active else
                   ('smart (calibrating)' if self.smart_wanted else 'fixed'),
-                  'degree_of_compaction': doc, 'target': self.target, 'kb_mn_m': st['kb_mn_m'],
-                  'cmv': st['cmv'], 'wall_ppv_mm_s': st['wall_ppv_mm_s'],
+                  'degree_of_compaction': doc, 'target': self.target, 'kb_mn_m': st['kb'],
+                  'cmv': st['cmv'], 'wall_ppv_mm_s': st['wall_ppv'],
                   'wall_ppv_limit_mm_s': self.ppv_limit_mm_s, 'liftoff': st['liftoff'],
-                  'passes': int(st['passes']), 'crushed_kg_m3': self.sim.grid.crushed_kg_m3,
+                  'passes': int(st['pass']), 'crushed_kg_m3': self.sim.grid.crushed_kg_m3,
                   'controller': getattr(ctrl, 'status', '')}
         return level, msg, values

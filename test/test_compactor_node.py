@@ -1,5 +1,6 @@
 """compactor_sim node over real DDS: topics, shapes, rates, runtime parameters, refusals."""
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -106,7 +107,7 @@ def test_runtime_parameter_change_takes_effect(compactor, ros_node):
         if not s:
             return False
         v = msg_to_scalars(s[-1])
-        return abs(v['amplitude_mm'] - 0.6) < 0.02 and abs(v['frequency_hz'] - 40.0) < 0.3
+        return abs(v['amplitude'] - 0.6) < 0.02 and abs(v['frequency'] - 40.0) < 0.3
     assert wait_for(settled, 20.0), msg_to_scalars(col.get('state')[-1])
     res = set_params(ros_node, client, smart_mode=True, target_degree_of_compaction=0.93)
     assert all(r.successful for r in res)
@@ -129,3 +130,16 @@ def test_bad_parameters_refused_with_reason(compactor, ros_node):
     assert proc.alive()
     n = len(col.get('state'))
     assert wait_for(lambda: len(col.get('state')) > n + 5, 10.0)      # still running
+
+
+def test_pause_holds_sim_time_until_raised(compactor, ros_node):
+    proc, col, client = compactor
+    assert wait_for(lambda: len(col.get('state')) > 3, 20.0)
+    before = msg_to_scalars(col.get('state')[-1])['time']
+    assert set_params(ros_node, client, pause_at_s=0.0)[0].successful    # hold at once
+    time.sleep(1.0)
+    held = msg_to_scalars(col.get('state')[-1])['time']
+    time.sleep(1.5)
+    assert msg_to_scalars(col.get('state')[-1])['time'] == held >= before   # nothing advanced
+    assert set_params(ros_node, client, pause_at_s=-1.0)[0].successful
+    assert wait_for(lambda: msg_to_scalars(col.get('state')[-1])['time'] > held + 0.5, 20.0)

@@ -12,7 +12,7 @@ def test_state_accel_and_density():
     run.step(0.5)
     st = run.state()
     assert tuple(st) == STATE_FIELDS
-    assert st['time'] > 0.49 and st['energy_kj'] > 0 and st['smart_mode'] == 0.0
+    assert st['time'] > 0.49 and st['energy'] > 0 and st['smart_mode'] == 0.0
     acc = run.take_accel()
     assert acc.shape[1] == len(ACCEL_COLUMNS) and acc.shape[0] == int(round(0.5 / run.sim.dt_s))
     assert run.take_accel().shape[0] == 0
