@@ -14,7 +14,7 @@ import pytest
 # DDS stays on this machine, on a domain of its own per test session (DESIGN §3).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
-                                             str(random.SystemRandom().randint(1, 101)))
+                                             str(random.SystemRandom().randint(1, 232)))
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 
 from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
@@ -60,7 +60,8 @@ class NodeProcess:
                                      env={**os.environ, **(env or {})})
 
     def output(self):
-        self._log.flush()
+        if not self._log.closed:  # still readable after stop()
+            self._log.flush()
         with open(self.log_path) as f:
             return f.read()
 
