@@ -16,17 +16,19 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   compacts more, the time constant of paper Fig. 2b). kB no longer rising
   (gain < ``saturation_gain`` per pass) → more amplitude, up to what the wall
   allows.
-* **target reached**: the estimated degree reaches the target, or kB stops
-  rising at the largest amplitude the wall allows → the segment is done; it
+* **target reached**: the estimated degree reaches the target plus
+  ``target_margin`` (the estimate scatters), or kB stops rising at the
+  largest amplitude allowed → the segment is done; it
   is rolled over with the vibration off and at full speed (energy saved, no
   over-compaction).
 * **wall**: if the wall PPV of a window exceeds ``ppv_margin``·limit, the
   amplitude is cut in proportion to the excess at once and capped for that
   segment and every segment nearer the wall, and (with PPV ∝ distance^-n)
-  for those farther away; where even the smallest amplitude is too much,
-  the drum rolls statically.
-* **lift-off**: jumping (lift-off share above ``liftoff_max`` or a double
-  jump) → lower amplitude, higher frequency.
+  for those farther away; before any measurement the amplitude is already
+  capped within ``wall_caution_m`` of the wall by the same law; where even
+  the smallest amplitude is too much, the drum rolls statically.
+* **lift-off**: jumping (lift-off share above ``liftoff_max``) → lower
+  amplitude; double jump (subharmonic f/2) → also higher frequency.
 * **stop**: when a pass ends and every segment is done.
 """
 import math
