@@ -203,7 +203,8 @@ class SoilGrid:
     dx_m, dz_m : cell size along travel and in depth (m)
     width_m : out-of-plane width of the slice (m), the drum width
     wall : if True the last column is a rigid wall (reflects waves)
-    alpha_per_s : mass-proportional damping (1/s) of every cell (20/s: ζ ≈ 5 % at 30 Hz)
+    alpha_per_s : mass-proportional damping (1/s) of every cell; 60/s (ζ ≈ 16 % at 30 Hz)
+        stands in for the geometric spreading into the third dimension a 2-D slice lacks
     absorbing : viscous absorbing boundaries at the bottom and the left end
     substeps : fast steps per compaction update (the pressure is averaged over them)
 
