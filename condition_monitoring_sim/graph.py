@@ -8,7 +8,6 @@ state for the summary, shows progress and stops everything cleanly (SIGINT,
 recorder last so it writes the tail and its summary).
 """
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -17,17 +16,10 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from condition_monitoring_sim.remote import local_dds_env, set_remote_parameters
 from condition_monitoring_sim.scenario import ScenarioError
 
 SIMULATORS = ('gearbox_sim', 'compactor_sim')   # nodes that take epoch_s and real_time_factor
-
-
-def local_dds_env(env=None):
-    """DDS on this machine only, on a random domain unless one is set (DESIGN §3)."""
-    env = dict(os.environ if env is None else env)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 101)))
-    return env
 
 
 def find_executable(name):
@@ -109,11 +101,11 @@ class Graph:
                 continue
             extra = {'epoch_s': self.epoch_s} if spec.executable in SIMULATORS else {}
             sim_time = bool(sc.time_source) and spec.path != sc.time_source
+            if spec.executable in SIMULATORS:
+                # start held: released once the graph has subscribed (nothing lost)
+                extra['pause_at_s'] = 0.0
             if spec.path == sc.time_source:
                 extra.update(publish_clock=True, real_time_factor=sc.real_time_factor)
-                if spec.executable == 'gearbox_sim' and sc.events:
-                    # hold the stream at the first event so it lands on its exact sim time
-                    extra['pause_at_s'] = sc.events[0].at_s
             if spec.executable == 'recorder' and self.record_path:
                 extra['output'] = self.record_path
             self._spawn(spec.path, node_command(spec, sim_time, extra))
@@ -227,24 +219,12 @@ class Watcher:
     # -- parameters ---------------------------------------------------------
     def set_parameters(self, node_path, values, timeout_s=10.0):
         """SetParameters on ``/node_path``; returns (ok, reason)."""
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
-        client = self.node.create_client(SetParameters, f'/{node_path}/set_parameters')
         try:
-            if not client.wait_for_service(timeout_sec=timeout_s):
-                return False, f'/{node_path}/set_parameters not available'
-            req = SetParameters.Request(
-                parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-            fut = client.call_async(req)
-            end = time.monotonic() + timeout_s
-            while not fut.done() and time.monotonic() < end:
-                time.sleep(0.01)
-            if not fut.done():
-                return False, 'no answer'
-            bad = [r.reason for r in fut.result().results if not r.successful]
-            return (not bad), '; '.join(bad)
-        finally:
-            self.node.destroy_client(client)
+            results = set_remote_parameters(self.node, node_path, values, timeout_s=timeout_s)
+        except TimeoutError as exc:
+            return False, str(exc)
+        bad = [reason for ok, reason in results if not ok]
+        return (not bad), '; '.join(bad)
 
     def wait_for_service(self, node_path, timeout_s):
         from rcl_interfaces.srv import SetParameters
@@ -253,6 +233,31 @@ class Watcher:
             return client.wait_for_service(timeout_sec=timeout_s)
         finally:
             self.node.destroy_client(client)
+
+    def wait_for_subscribers(self, graph, timeout_s):
+        """Wait until every simulator's main topic has its subscribers: the recorders
+        (which pick up new topics by polling the graph) and, for the gearbox, the
+        diagnostics of its namespace. Gives up quietly after ``timeout_s``."""
+        sc = self.scenario
+        recorders = sum(1 for n in sc.nodes if n.executable == 'recorder')
+        wanted = {}
+        for spec in sc.nodes:
+            pre = f'/{spec.namespace.strip("/")}/' if spec.namespace.strip('/') else '/'
+            if spec.executable == 'gearbox_sim':
+                diag = sum(1 for n in sc.nodes if n.executable == 'diagnostics'
+                           and n.namespace.strip('/') == spec.namespace.strip('/'))
+                wanted[pre + 'gearbox/vibration'] = recorders + diag
+            elif spec.executable == 'compactor_sim':
+                wanted[pre + 'compactor/state'] = recorders + 1   # + this watcher
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and not graph.dead():
+            if all(self.node.count_subscribers(t) >= n for t, n in wanted.items()):
+                # the recorder subscribes to a simulator's topics in one poll: give it
+                # that poll to finish the rest (/clock, joint_states, ...)
+                time.sleep(0.5)
+                return True
+            time.sleep(0.1)
+        return False
 
     def close(self):
         import rclpy
@@ -283,8 +288,8 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
                   epoch_s=epoch_s)
     wall0 = time.monotonic()
     pending = list(scenario.events)
-    holds = bool(pending) and bool(scenario.time_source) and \
-        scenario.node(scenario.time_source).executable == 'gearbox_sim'
+    holds = bool(scenario.time_source) and \
+        scenario.node(scenario.time_source).executable in SIMULATORS
     try:
         # Followers first, so that the diagnostics and the recorder see the first block.
         graph.start('followers')
@@ -292,6 +297,14 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
             if spec.path != scenario.time_source and not watcher.wait_for_service(spec.path, 60):
                 raise ScenarioError(f'{spec.path} did not come up (logs in {graph.log_dir})')
         graph.start('source')
+        watcher.wait_for_subscribers(graph, timeout_s=30)
+        for spec in scenario.nodes:  # release the simulators; the source up to the first event
+            if spec.executable in SIMULATORS:
+                hold = (pending[0].at_s if pending else scenario.duration_s) \
+                    if (holds and spec.path == scenario.time_source) else -1.0
+                ok, reason = watcher.set_parameters(spec.path, {'pause_at_s': hold})
+                if not ok:
+                    raise ScenarioError(f'{spec.path} did not start: {reason}')
         deadline = time.monotonic() + 60
         while scenario.time_source and watcher.sim_time() is None:
             if graph.dead():
@@ -304,16 +317,16 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
         while True:
             t = watcher.sim_time() if scenario.time_source else time.monotonic() - wall0
             wall = time.monotonic() - wall0
-            if pending and t >= pending[0].at_s - 1e-9:
+            if pending and t >= pending[0].at_s - 1e-6:
                 due = [e for e in pending if e.at_s <= pending[0].at_s + 1e-9]
                 pending = pending[len(due):]
                 for ev in due:
                     ok, reason = watcher.set_parameters(ev.node, ev.set)
                     log.events.append((ev.at_s if holds else t, ev, ok, reason))
-                if holds:  # release the held stream up to the next event
-                    watcher.set_parameters(scenario.time_source,
-                                           {'pause_at_s': pending[0].at_s if pending else -1.0})
-            if t >= scenario.duration_s:
+                if holds:  # release the held stream up to the next event (or the end)
+                    watcher.set_parameters(scenario.time_source, {
+                        'pause_at_s': pending[0].at_s if pending else scenario.duration_s})
+            if t >= scenario.duration_s - 1e-6:
                 break
             dead = graph.dead()
             if dead:

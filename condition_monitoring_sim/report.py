@@ -141,13 +141,14 @@ def make_report(bag_path, png_path):
         t = np.array([s[0] for s in d['state']])
         doc = np.array([s[1].get('degree_of_compaction', np.nan) for s in d['state']]) * 100
         ax.plot(t, doc, label='degree of compaction (%)')
-        if 'passes' in d['state'][-1][1]:
-            passes = np.array([s[1]['passes'] for s in d['state']])
+        key = next((k for k in ('passes', 'pass') if k in d['state'][-1][1]), None)
+        if key:
+            passes = np.array([s[1][key] for s in d['state']])
             for tb in t[1:][np.diff(passes) > 0]:
                 ax.axvline(tb, color='0.7', lw=0.7)
         ax.set_xlabel('time since start of recording (s)')
         ax.set_ylabel('degree of compaction (%)')
-        ppv = np.array([s[1].get('wall_ppv_mm_s', np.nan) for s in d['state']])
+        ppv = np.array([s[1].get('wall_ppv_mm_s', s[1].get('wall_ppv', np.nan)) for s in d['state']])
         if np.isfinite(ppv).any():
             ax2 = ax.twinx()
             ax2.plot(t, ppv, 'r', lw=0.7, alpha=0.6)

@@ -18,13 +18,43 @@ def _modes(values):
     return dict(sorted(out.items()))
 
 
-def _before(series, t):
-    """Last entry of a time series [(t, ...)] at or before t (or the first one)."""
+def _before(series, t, strict=False):
+    """Last entry of a time series [(t, ...)] at (or strictly before) t, else the first one."""
     best = None
     for item in series:
-        if item[0] is not None and item[0] <= t:
+        if item[0] is not None and (item[0] < t if strict else item[0] <= t):
             best = item
     return best if best is not None else (series[0] if series else None)
+
+
+def _get(values, *keys):
+    """The first of ``keys`` present in ``values`` (state labels with or without units)."""
+    for k in keys:
+        if k in values:
+            return values[k]
+    return None
+
+
+def match_modes(true_hz, est_hz, tol=0.05):
+    """Pair each true frequency with the nearest estimate within ``tol`` (relative).
+
+    Returns [(true, estimate or None)] in the order of ``true_hz``; a repeated true
+    frequency (the planet pair) is matched once. Estimates left over are
+    appended as (None, estimate).
+    """
+    left = sorted(est_hz)
+    rows, seen = [], set()
+    for f in true_hz:
+        key = round(f, 3)
+        cand = [e for e in left if abs(e - f) <= tol * f]
+        if cand and key not in seen:
+            e = min(cand, key=lambda e: abs(e - f))
+            left.remove(e)
+            rows.append((f, e))
+        else:
+            rows.append((f, None))
+        seen.add(key)
+    return rows + [(None, e) for e in left]
 
 
 def _namespace_of(status_name):
@@ -46,7 +76,7 @@ def summarise(scenario, log):
         end = log.sim_time_s
         t_ref = t_crack if t_crack is not None else end
         before, after = _before(series, t_ref), _before(series, end)
-        tb, ta = _before(truth, t_ref), _before(truth, end)
+        tb, ta = _before(truth, t_ref, strict=True), _before(truth, end)
         first = {}
         false_alarms = 0
         for t, level, *_ in series:
@@ -77,18 +107,23 @@ def summarise(scenario, log):
         compactors.append({
             'namespace': ns,
             'degree_of_compaction': last.get('degree_of_compaction'),
-            'mean_density_kg_m3': last.get('mean_density_kg_m3'),
-            'energy_kj': last.get('energy_kj'),
-            'wall_ppv_max_mm_s': max((v.get('wall_ppv_mm_s', 0.0) for _, v in series),
-                                     default=None),
-            'settlement_mm': last.get('settlement_mm'),
-            'passes': last.get('passes'),
+            'mean_density_kg_m3': _get(last, 'mean_density_kg_m3', 'mean_density'),
+            'energy_kj': _get(last, 'energy_kj') if 'energy_kj' in last else
+            (None if last.get('energy') is None else last['energy'] / 1e3),
+            'wall_ppv_max_mm_s': max((_get(v, 'wall_ppv_mm_s', 'wall_ppv') or 0.0
+                                      for _, v in series), default=None),
+            'settlement_mm': _get(last, 'settlement_mm', 'settlement'),
+            'passes': _get(last, 'passes', 'pass'),
             'samples': len(series),
         })
     return {'scenario': scenario.name, 'sim_time_s': log.sim_time_s, 'wall_s': log.wall_s,
             'bag': log.bag, 'events': [(t, e.node, e.set, ok, reason)
                                        for t, e, ok, reason in log.events],
             'machines': machines, 'compactors': compactors, 'exit_codes': log.exit_codes}
+
+
+def _err(true, est):
+    return None if true is None or est is None else 100.0 * (est - true) / true
 
 
 def _fmt(v, spec='.2f'):
@@ -104,12 +139,15 @@ def format_summary(s):
         lines.append('')
         lines.append(f"{m['name']} (hardware_id {m['hardware_id']}): {m['level_end']}"
                      f" - {m['message_end']}")
-        lines.append('  mode   true before   est before   true after   est after  (Hz)')
-        tb, eb, ta, ea = (m['true_before_hz'], m['est_before_hz'], m['true_after_hz'],
-                          m['est_after_hz'])
-        for i in sorted(set(tb) | set(eb) | set(ta) | set(ea)):
-            lines.append(f'  {i:4d} {_fmt(tb.get(i)):>13} {_fmt(eb.get(i)):>12} '
-                         f'{_fmt(ta.get(i)):>12} {_fmt(ea.get(i)):>11}')
+        lines.append('  true before  estimated  error %  |  true after  estimated  error %   (Hz)')
+        before = match_modes(list(m['true_before_hz'].values()), list(m['est_before_hz'].values()))
+        after = match_modes(list(m['true_after_hz'].values()), list(m['est_after_hz'].values()))
+        for (tb, eb), (ta, ea) in zip(before + [(None, None)] * (len(after) - len(before)),
+                                      after + [(None, None)] * (len(before) - len(after))):
+            lines.append(f'  {_fmt(tb):>11} {_fmt(eb):>10} {_fmt(_err(tb, eb), "+.3f"):>8}  |'
+                         f'  {_fmt(ta):>10} {_fmt(ea):>10} {_fmt(_err(ta, ea), "+.3f"):>8}')
+        lines.append('  (-: not identified; a mode the input torque does not excite, such as'
+                     ' the planet pair of identical planets, stays unseen)')
         if m['crack_at_s'] is not None:
             lines.append(f"  fault at {m['crack_at_s']:.2f} s: WARN after {_fmt(m['warn_delay_s'])} s,"
                          f" ERROR after {_fmt(m['error_delay_s'])} s;"

@@ -72,7 +72,7 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray
 
-    from condition_monitoring_sim.demo import local_dds_env, set_remote_parameters
+    from condition_monitoring_sim.remote import local_dds_env, set_remote_parameters
     from condition_monitoring_sim.messages import msg_to_table
     from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
     if not os.environ.get('ROS_DOMAIN_ID'):

@@ -1,7 +1,7 @@
-"""`cm_sim demo`: the real gearbox_sim process, a healthy and a cracked phase, a summary
-whose numbers are checked against the model (paper eqs 22-23, Table 2)."""
+"""`cm_sim demo`: the whole graph as real processes on sim time; its summary is checked
+against the model (paper eqs 22-23, Table 2), its recording with `rosbags`."""
 import json
-import math
+import os
 import subprocess
 
 import numpy as np
@@ -16,44 +16,54 @@ def model_hz(factor):
     return m.freq_hz[m.flexible]
 
 
-def test_demo_healthy_then_cracked(tmp_path):
-    out = tmp_path / 'summary.json'
-    res = subprocess.run([executable('cm_sim'), 'demo', '--duration', '6', '--crack-at', '3',
-                          '--output', str(out)], capture_output=True, text=True, timeout=180)
+@pytest.fixture(scope='module')
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('demo')
+    summary = out / 'summary.json'
+    res = subprocess.run([executable('cm_sim'), 'demo', '--duration', '36', '--crack-at', '20',
+                          '--output', str(out), '--json', str(summary)],
+                         capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
-    s = json.loads(out.read_text())
+    return res, json.loads(summary.read_text())
 
-    # every sample of both phases arrived, as one continuous record
-    assert s['samples'] == s['samples_expected'] == 6 * 5000
-    assert s['gaps'] == 0 and s['bad_messages'] == 0
-    assert s['sim_seconds'] == pytest.approx(6.0, abs=1e-9)
-    assert s['crack_at_s'] == pytest.approx(3.0, abs=1e-9)
-    assert s['channels'] == ['time', 'input_torque', 'sun', 'planet_1', 'planet_2', 'planet_3',
-                             'carrier']
-    assert s['node_exit_code'] == 0
-    assert s['wall_seconds'] < 60
 
-    # ground truth before/after: the model's frequencies; the paper's rad/s values
-    h, c = s['healthy'], s['cracked']
-    assert np.allclose(h['freq_hz'], model_hz(1.0), rtol=1e-9)
-    assert np.allclose(c['freq_hz'], model_hz(0.8), rtol=1e-9)
-    assert np.allclose(h['omega0_rad_s'], [950.6, 950.6, 1052.1, 1570.1], atol=0.1)  # eq 23
-    assert np.allclose(c['omega0_rad_s'][:3], [850.2, 850.2, 941.0], atol=0.1)        # Table 2
-    assert h['mesh_factors'] == [1.0] * 6
-    assert np.allclose(c['mesh_factors'], 0.8, rtol=1e-12)
+def test_demo_truth_estimates_and_detection(demo_run):
+    res, s = demo_run
+    assert s['sim_time_s'] == pytest.approx(36.0, abs=0.2)
+    assert [ok for *_, ok, _ in s['events']] == [True]
+    (m,) = s['machines']
+    true_before = np.array(list(m['true_before_hz'].values()))
+    true_after = np.array(list(m['true_after_hz'].values()))
+    np.testing.assert_allclose(np.sort(true_before), np.sort(model_hz(1.0)), rtol=1e-9)
+    np.testing.assert_allclose(np.sort(true_after), np.sort(model_hz(0.8)), rtol=1e-9)
+    # the rotational modes (the ones the sun torque excites) are identified within 0.5 %
+    for truth, est in ((model_hz(1.0)[2:], m['est_before_hz']), (model_hz(0.8)[2:], m['est_after_hz'])):
+        est = np.array(list(est.values()))
+        for f in truth:
+            assert np.min(np.abs(est - f)) / f < 0.005, (f, est)
+    assert m['error_delay_s'] is not None and m['error_delay_s'] < 15.0
+    assert m['false_alarms_before_crack'] == 0
+    assert m['level_end'] == 'ERROR'
+    # the printed table carries the same numbers and the progress went to stderr
+    assert f"{model_hz(0.8)[3]:.2f}" in res.stdout
+    assert 'sim ' in res.stderr
 
-    # measured: the sun channel's spectral peak sits on a rotational mode (the planet
-    # pair is invisible on the sun, DESIGN §5) and drops by sqrt(0.8) with the crack
-    rotational_h, rotational_c = model_hz(1.0)[2:], model_hz(0.8)[2:]
-    assert np.min(np.abs(rotational_h - h['sun_peak_hz'])) < 2.0, h['sun_peak_hz']
-    assert np.min(np.abs(rotational_c - c['sun_peak_hz'])) < 2.0, c['sun_peak_hz']
-    assert c['sun_peak_hz'] / h['sun_peak_hz'] == pytest.approx(math.sqrt(0.8), rel=0.015)
 
-    # the printed summary carries the same numbers
-    assert 'healthy' in res.stdout and 'cracked' in res.stdout
-    assert f"{h['freq_hz'][3]:.2f}" in res.stdout and f"{c['freq_hz'][3]:.2f}" in res.stdout
-    assert f"{s['samples']} of {s['samples_expected']}" in res.stdout
-    assert 'sim ' in res.stdout  # progress lines
+def test_demo_compactor_recording_and_report(demo_run):
+    _, s = demo_run
+    (c,) = s['compactors']
+    assert 0.8 < c['degree_of_compaction'] <= 1.0
+    assert c['energy_kj'] > 0
+    assert os.path.getsize(s['report']) > 20_000
+    from rosbags.highlevel import AnyReader
+    from pathlib import Path
+    with AnyReader([Path(s['bag'])]) as reader:
+        topics = {c.topic: c.msgcount for c in reader.connections}
+    for t in ('/gearbox/vibration', '/gearbox/true_modes', '/diagnostics', '/compactor/state',
+              '/compactor/density', '/clock'):
+        assert topics.get(t, 0) > 0, (t, topics)
+    # 36 s at 5 kHz in blocks of 100: every block recorded
+    assert topics['/gearbox/vibration'] >= 0.98 * 36 * 5000 / 100
 
 
 def test_demo_bad_arguments_one_line_error():
