@@ -1,0 +1,37 @@
+"""The run summary: truth matched to estimates by frequency, detection delays, false alarms."""
+from condition_monitoring_sim.graph import RunLog
+from condition_monitoring_sim.scenario import Event, load_scenario
+from condition_monitoring_sim.summary import format_summary, match_modes, summarise
+
+
+def test_match_modes_pairs_nearest_and_leaves_unexcited_modes_empty():
+    rows = match_modes([151.3, 151.3, 167.45, 249.9], [249.8, 167.5])
+    assert rows == [(151.3, None), (151.3, None), (167.45, 167.5), (249.9, 249.8)]
+    # a split planet pair: both halves can be matched, an extra estimate is kept
+    rows = match_modes([140.0, 151.3, 167.45], [151.0, 140.2, 300.0])
+    assert rows == [(140.0, 140.2), (151.3, 151.0), (167.45, None), (None, 300.0)]
+
+
+def test_summarise_delays_and_false_alarms():
+    sc = load_scenario('uniform_crack')
+    log = RunLog(sim_time_s=60.0, wall_s=15.0)
+    log.events = [(30.0, Event(30.0, 'gearbox_sim', {'mesh_stiffness_factor': 0.8}, 'crack'),
+                   True, '')]
+    log.true_modes[''] = [(0.0, {'time': 0.0, 'mode_1_hz': 167.45, 'mode_2_hz': 249.9}),
+                          (30.0, {'time': 30.0, 'mode_1_hz': 149.77, 'mode_2_hz': 223.5})]
+    name = 'diagnostics: modal tracking'
+    est = lambda f1, f2: {'mode_1_hz': f1, 'mode_2_hz': f2}  # noqa: E731
+    log.estimates[name] = [(10.0, 'OK', est(167.4, 249.9), 'ok', 'gb1'),
+                           (20.0, 'WARN', est(167.4, 249.9), 'blip', 'gb1'),
+                           (29.0, 'OK', est(167.5, 249.8), 'ok', 'gb1'),
+                           (32.0, 'WARN', est(160.0, 240.0), 'shift', 'gb1'),
+                           (34.5, 'ERROR', est(149.8, 223.4), 'crack', 'gb1'),
+                           (59.0, 'ERROR', est(149.8, 223.4), 'crack', 'gb1')]
+    (m,) = summarise(sc, log)['machines']
+    assert m['warn_delay_s'] == 2.0 and m['error_delay_s'] == 4.5
+    assert m['false_alarms_before_crack'] == 1
+    assert m['true_before_hz'] == {1: 167.45, 2: 249.9}
+    assert m['true_after_hz'] == {1: 149.77, 2: 223.5}
+    assert m['est_before_hz'] == {1: 167.5, 2: 249.8}
+    text = format_summary(summarise(sc, log))
+    assert 'ERROR after 4.50 s' in text and '223.40' in text
