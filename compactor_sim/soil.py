@@ -570,10 +570,11 @@ class SoilGrid:
             self._p_crush.flat[i] = p.p_crush_pa.flat[i] * p.crush_loose_ratio.flat[i] ** (1.0 - sn)
             self.p_geo_pa = self._geostatic()
         dh = ((h_old - self.heights_m()) + eps * h_old).ravel()   # shortening (m)
-        wide = (eps * self.dx_m).ravel()                             # widening (m)
         self._relax_step = self.Kv[N:] * 0.5 * (dh[:-nx] + dh[nx:]) / self.substeps
-        self._relax_h_step = -self.Kh[:N - 1] * 0.5 * (wide[:-1] + wide[1:]) / self.substeps
         self._flowing = bool(np.any(eps))
+        if self._flowing:
+            wide = (eps * self.dx_m).ravel()                         # widening (m)
+            self._relax_h_step = -self.Kh[:N - 1] * 0.5 * (wide[:-1] + wide[1:]) / self.substeps
         self._offset_step = 0.5 * dh[:nx] / self.substeps
         self._relaxing = True
 
