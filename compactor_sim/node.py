@@ -148,6 +148,8 @@ class CompactorNode(Node):
 
     # -- simulation loop (worker thread) ---------------------------------------
     def _held(self):
+        if self.run.smart_wanted and self.run.classes is None:
+            return True  # smart mode: the drum does not start before it knows its grounds
         p = self._pause_at_s
         return p >= 0 and self.run.sim.time_s >= p - 0.5 * self.run.sim.dt_s
 
