@@ -11,6 +11,7 @@ import time
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
@@ -162,7 +163,10 @@ def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=Non
         # the executor first: a node may start publishing from its constructor, and a
         # signal arriving then must not find the executor half-built
         executor = (executor_factory or (lambda: MultiThreadedExecutor(num_threads=2)))()
-        node = node_class(args) if _takes_args(node_class) else node_class()
+        try:
+            node = node_class(args) if _takes_args(node_class) else node_class()
+        except ParameterException as exc:  # a bad -p value: one line, no traceback
+            raise SystemExit(f'{prog}: error: ' + ' '.join(str(exc).split())) from None
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

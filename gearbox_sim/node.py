@@ -37,7 +37,6 @@ import time
 from dataclasses import fields
 
 import numpy as np
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -154,13 +153,10 @@ class GearboxSimNode(Node):
         super().__init__('gearbox_sim')
         self._specs = _all_specs()
         self._values = {}
-        try:
-            for name, (default, lo, hi, ro, _, text) in self._specs.items():
-                if name == 'mesh_factors':  # typed default: an empty list has no type
-                    default = [1.0] * (2 * int(self._values['n_planets']))
-                self._values[name] = declare(self, name, default, text, lo, hi, read_only=ro)
-        except ParameterException as exc:
-            raise SystemExit(f'gearbox_sim: error: {exc}') from None
+        for name, (default, lo, hi, ro, _, text) in self._specs.items():  # bad -p: run_node
+            if name == 'mesh_factors':  # typed default: an empty list has no type
+                default = [1.0] * (2 * int(self._values['n_planets']))
+            self._values[name] = declare(self, name, default, text, lo, hi, read_only=ro)
         v = self._values
         self._lock = threading.Condition()
         self._closing = False
