@@ -35,6 +35,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
@@ -221,8 +222,8 @@ def main(argv=None):
         node.start()
         executor.spin_until_future_complete(node.done)
         code = node.exit_code
-    except BagError as exc:
-        print(f'player: error: {exc}', file=sys.stderr, flush=True)
+    except (BagError, ParameterException) as exc:  # a bad file or -p value: one line
+        print('player: error: ' + ' '.join(str(exc).split()), file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
