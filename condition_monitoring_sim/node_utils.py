@@ -48,6 +48,22 @@ def accept():
     return SetParametersResult(successful=True)
 
 
+def refuse_runtime_changes(node, names, why='read at start only: restart the node with -p to change it'):
+    """Refuse, with a reason, run-time changes of parameters a node applies only at start.
+
+    Values outside a declared range are refused by rclpy before this callback
+    (with its range message); a valid value would otherwise be accepted and
+    silently ignored.
+    """
+    names = set(names)
+
+    def check(params):
+        fixed = sorted(p.name for p in params if p.name in names)
+        return refuse(f"{', '.join(fixed)}: {why}") if fixed else accept()
+
+    node.add_on_set_parameters_callback(check)
+
+
 class BadInputCounter:
     """Counts malformed input by reason and logs it throttled, never raising.
 

@@ -45,6 +45,7 @@ from std_msgs.msg import Float64MultiArray
 from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
 from condition_monitoring_sim.node_utils import (PacedLoop, accept, declare, node_argparser,
                                                  refuse, run_node)
+from gearbox_sim.faults import CRACK_GEARS
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.simulator import GearboxSimulator
 
@@ -211,6 +212,8 @@ class GearboxSimNode(Node):
             if v['crack_mesh']:
                 sim.set_crack(v['crack_mesh'], v['crack_depth'], v['crack_onset_s'],
                               v['crack_growth_per_s'], v['crack_localized'], gear=v['crack_gear'])
+            elif v['crack_gear'] not in CRACK_GEARS:  # checked even with no crack set
+                raise ValueError(f"crack gear must be one of {CRACK_GEARS}, got {v['crack_gear']!r}")
             else:
                 sim.clear_crack()
         elif group == 'backlash':

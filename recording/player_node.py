@@ -45,7 +45,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.node_utils import declare, node_argparser
+from condition_monitoring_sim.node_utils import declare, node_argparser, refuse_runtime_changes
 from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
 from recording import typesupport
 from recording.bag import BagError, BagReader
@@ -89,6 +89,9 @@ class Player(Node):
         depth = declare(self, 'queue_depth', 100, 'publisher depth at least', 1, 1 << 20)
         self.ack_timeout_s = declare(self, 'ack_timeout_s', 3.0,
                                      'wait for acknowledgements at the end (s)', 0.0, 3600.0)
+        refuse_runtime_changes(self, ('bag', 'rate', 'start_offset_s', 'loop', 'topics', 'remap',
+                                      'clock_hz', 'delay_s', 'wait_subscribers_s', 'queue_depth',
+                                      'ack_timeout_s'))  # all applied at start only
         if not path:
             raise BagError('no bag given (player BAG, or -p bag:=PATH)')
         try:

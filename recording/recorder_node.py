@@ -40,12 +40,15 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from condition_monitoring_sim.node_utils import declare, run_node
+from condition_monitoring_sim.node_utils import declare, refuse_runtime_changes, run_node
 from recording import typesupport
 from recording.bag import BagError, SplitBagWriter
 from recording.qos import request_for_offers
 
 DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
+RECORDER_PARAMETERS = ('topics', 'exclude', 'output', 'split_size_mb', 'split_duration_s',
+                       'poll_period_s', 'flush_period_s', 'compression', 'chunk_size_kb',
+                       'queue_depth')  # all applied at start only
 MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
 
 
@@ -78,6 +81,7 @@ class Recorder(Node):
         compression = declare(self, 'compression', 'zstd', 'chunk compression: zstd, lz4, none')
         chunk_kb = declare(self, 'chunk_size_kb', 1024, 'chunk size (kB)', 16, 1 << 20)
         self._depth = declare(self, 'queue_depth', 1000, 'subscription depth', 1, 1 << 20)
+        refuse_runtime_changes(self, RECORDER_PARAMETERS)
 
         try:
             self.writer = SplitBagWriter(output or default_output(),
