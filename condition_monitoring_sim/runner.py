@@ -114,15 +114,28 @@ def _report(args):
 
 
 def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_factor=1.0,
-                   extra_gearbox=None, extra_diag=None, record=False):
-    """N namespaced gearbox + diagnostics pairs (gb1 ... gbN), each its own hardware_id."""
+                   extra_gearbox=None, extra_diag=None, record=False, per_gearbox=None):
+    """N namespaced gearbox + diagnostics pairs (gb1 ... gbN), each its own hardware_id.
+
+    Pair i runs ``gbi/gearbox_sim`` (seed i) and ``gbi/diagnostics`` (hardware_id
+    ``gearbox_<i>``); relative topic names keep each diagnostics on its own
+    gearbox's ``gbi/gearbox/vibration``. ``extra_gearbox`` / ``extra_diag`` are
+    parameters for every pair, ``per_gearbox`` = {i: {param: value}} for
+    gearbox i only (e.g. a crack on one machine from the start). Wall-time
+    pacing (no /clock): the pairs are independent machines.
+    """
+    per_gearbox = per_gearbox or {}
+    bad = sorted(i for i in per_gearbox if not 1 <= i <= n_gearboxes)
+    if bad:
+        raise ScenarioError(f'no gearbox {bad[0]} in a fleet of {n_gearboxes}')
     nodes = []
     for i in range(1, n_gearboxes + 1):
         ns = f'gb{i}'
         nodes.append(NodeSpec('gearbox_sim', 'gearbox_sim', ns,
                               {'sample_rate_hz': float(sample_rate_hz), 'seed': i,
                                'real_time_factor': float(real_time_factor),
-                               'publish_clock': False, **(extra_gearbox or {})}))
+                               'publish_clock': False, **(extra_gearbox or {}),
+                               **per_gearbox.get(i, {})}))
         nodes.append(NodeSpec('diagnostics', 'diagnostics', ns,
                               {'hardware_id': f'gearbox_{i}', **(extra_diag or {})}))
     if record:
@@ -131,15 +144,96 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
                     float(duration_s), float(real_time_factor), nodes, record='all' if record else False)
 
 
+def fleet_machines(scenario, log):
+    """One dict per pair of a fleet run, in namespace order: the last status of its
+    diagnostics (matched by hardware_id, so it holds whatever the status name
+    is) and its gearbox's last ground truth."""
+    from condition_monitoring_sim.summary import _modes
+    last = {}   # hardware_id -> (status name, level, values, message)
+    for name, series in log.estimates.items():
+        for _, level, values, message, hw in series:
+            last[hw] = (name, level, values, message)
+    rows = []
+    for spec in scenario.nodes:
+        if spec.executable != 'diagnostics':
+            continue
+        ns = spec.namespace.strip('/')
+        hw = spec.params.get('hardware_id', '')
+        name, level, values, message = last.get(hw, ('', 'none', {}, 'no status seen'))
+        truth = log.true_modes.get(ns, [])
+        rows.append({'namespace': ns, 'hardware_id': hw, 'status_name': name, 'level': level,
+                     'message': message, 'values': values,
+                     'true_hz': _modes(truth[-1][1]) if truth else {},
+                     'est_hz': _modes(values)})
+    return rows
+
+
+def format_fleet(rows, wall_s):
+    def num(v, spec):
+        return format(v, spec) if isinstance(v, float) and v == v else '-'
+
+    def modes(d):
+        return ' '.join(f'{v:.1f}' for v in d.values()) or '-'
+
+    lines = [f'fleet of {len(rows)} machine(s), {wall_s:.1f} s wall',
+             f"{'ns':5s} {'hardware_id':12s} {'status name':34s} {'level':6s} {'rate Hz':>8s} "
+             f"{'blocks':>7s}  true modes (Hz) | estimated (Hz)"]
+    for r in rows:
+        v = r['values']
+        lines.append(f"{r['namespace']:5s} {r['hardware_id']:12s} {r['status_name'][:34]:34s} "
+                     f"{r['level']:6s} {num(v.get('input_rate_hz'), '.0f'):>8s} "
+                     f"{num(v.get('blocks_received'), '.0f'):>7s}  "
+                     f"{modes(r['true_hz'])} | {modes(r['est_hz'])}")
+        lines.append(f"      {r['message']}")
+    return '\n'.join(lines)
+
+
+def _param_assignments(items, what, per_index=False):
+    """``[I:]KEY=VALUE`` strings -> ({key: value}, {i: {key: value}}); values read as YAML."""
+    import yaml
+    common, indexed = {}, {}
+    for item in items or ():
+        target = common
+        text = item
+        if per_index and ':' in item.split('=', 1)[0]:
+            idx, text = item.split(':', 1)
+            if not idx.isdigit():
+                raise _cli_error(f'{what} {item!r}: the gearbox index before ":" must be a number')
+            target = indexed.setdefault(int(idx), {})
+        key, eq, value = text.partition('=')
+        if not eq or not key:
+            raise _cli_error(f'{what} {item!r}: expected KEY=VALUE')
+        try:
+            target[key] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise _cli_error(f'{what} {item!r}: value is not valid YAML') from None
+    return common, indexed
+
+
 def _fleet(args):
+    from condition_monitoring_sim.graph import run_scenario
     if args.gearboxes < 1:
         raise _cli_error('--gearboxes must be at least 1')
-    sc = fleet_scenario(args.gearboxes, args.duration, args.sample_rate_hz, record=args.record)
+    if args.duration <= 0:
+        raise _cli_error('--duration must be positive')
+    gb_all, gb_one = _param_assignments(args.gearbox_param, '--gearbox-param', per_index=True)
+    diag_all, _ = _param_assignments(args.diag_param, '--diag-param')
     try:
-        summary = run_and_summarise(sc, out_dir=args.output, record=args.record, report=False)
+        sc = fleet_scenario(args.gearboxes, args.duration, args.sample_rate_hz,
+                            args.real_time_factor, extra_gearbox=gb_all, extra_diag=diag_all,
+                            record=args.record, per_gearbox=gb_one)
+        print(f'running {sc.description} for {sc.duration_s:.0f} s', file=sys.stderr)
+        log = run_scenario(sc, out_dir=args.output, record=args.record)
     except ScenarioError as exc:
         raise _cli_error(exc) from None
-    print(summary['text'])
+    rows = fleet_machines(sc, log)
+    print(format_fleet(rows, log.wall_s))
+    if args.record and log.bag:
+        print(f'recording: {log.bag}')
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump({'wall_s': log.wall_s, 'bag': log.bag, 'machines': rows}, f, indent=1,
+                      default=str)
     return 0
 
 
@@ -161,10 +255,19 @@ def register(sub):
     p.add_argument('--output', help='PNG path (default: beside the bag)')
     p.set_defaults(func=_report)
 
-    p = sub.add_parser('fleet', help='run N namespaced gearbox + diagnostics pairs')
+    p = sub.add_parser('fleet', help='run N namespaced gearbox + diagnostics pairs',
+                       description='N gearbox + diagnostics pairs in namespaces gb1..gbN '
+                                   '(hardware_id gearbox_<i>), real time; prints each status.')
     p.add_argument('--gearboxes', type=int, default=3, help='number of pairs (default 3)')
-    p.add_argument('--duration', type=float, default=30.0, help='seconds to run (default 30)')
+    p.add_argument('--duration', type=float, default=30.0, help='wall seconds to run (default 30)')
     p.add_argument('--sample-rate-hz', type=float, default=5000.0)
+    p.add_argument('--real-time-factor', type=float, default=1.0)
+    p.add_argument('--gearbox-param', action='append', metavar='[I:]KEY=VALUE',
+                   help='gearbox parameter for every gearbox, or gearbox I only '
+                        '(e.g. 2:mesh_stiffness_factor=0.8); repeatable')
+    p.add_argument('--diag-param', action='append', metavar='KEY=VALUE',
+                   help='diagnostics parameter for every pair (e.g. window_s=4); repeatable')
     p.add_argument('--record', action='store_true', help='record every topic to bags/')
     p.add_argument('--output', default='bags')
+    p.add_argument('--json', metavar='FILE', help='also write the machines as JSON')
     p.set_defaults(func=_fleet)

@@ -1,0 +1,71 @@
+"""`cm_sim fleet`: namespaced gearbox + diagnostics pairs, each machine on its own stream.
+
+Two real pairs over DDS for a short wall-time run; gearbox 2 runs with the
+Table 2 crack factor 0.8 from the start, so its true and estimated modes must
+be sqrt(0.8) of gearbox 1's: a diagnostics node listening to the wrong
+gearbox (or to both) would show up here.
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+CM_SIM = os.path.join(os.path.dirname(sys.executable), 'cm_sim')
+
+
+def _cm_sim(*args, timeout_s=240):
+    return subprocess.run([CM_SIM, *args], capture_output=True, text=True, timeout=timeout_s,
+                          env=dict(os.environ))
+
+
+def test_two_pairs_each_see_their_own_gearbox(tmp_path):
+    out = tmp_path / 'fleet.json'
+    r = _cm_sim('fleet', '--gearboxes', '2', '--duration', '14', '--output', str(tmp_path),
+                '--diag-param', 'window_s=3.0', '--diag-param', 'baseline_windows=2',
+                '--gearbox-param', '2:mesh_stiffness_factor=0.8', '--json', str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    machines = json.loads(out.read_text())['machines']
+    assert [m['namespace'] for m in machines] == ['gb1', 'gb2']
+    assert [m['hardware_id'] for m in machines] == ['gearbox_1', 'gearbox_2']
+    names = [m['status_name'] for m in machines]
+    assert all(n.endswith(': modal tracking') for n in names), names
+    assert len(set(names)) == 2, f'status names are not distinct: {names}'
+    for m in machines:
+        assert m['namespace'] in m['status_name'], m['status_name']
+        v = m['values']
+        assert v['input_rate_hz'] == pytest.approx(5000.0, rel=1e-3)
+        assert v['blocks_received'] > 50
+        assert m['level'] in ('OK', 'WARN', 'ERROR'), (m['level'], m['message'])
+        # printed table: one line per machine with its hardware_id and status name
+        assert any(m['hardware_id'] in line and m['status_name'][:34] in line
+                   for line in r.stdout.splitlines()), r.stdout
+    healthy, cracked = (m['true_hz'] for m in machines)
+    assert healthy and cracked
+    # ground truth per namespace: factor 0.8 scales every mode by sqrt(0.8)
+    for k in healthy:
+        assert cracked[k] / healthy[k] == pytest.approx(math.sqrt(0.8), rel=1e-3)
+    # each diagnostics tracks its own gearbox's modes (within 1 %), not the other's
+    for m in machines:
+        est, truth = m['est_hz'], list(m['true_hz'].values())
+        assert est, f"{m['namespace']}: no modal estimate ({m['message']})"
+        for f in est.values():
+            nearest = min(truth, key=lambda t: abs(t - f))
+            assert abs(f - nearest) / nearest < 0.01, (m['namespace'], est, truth)
+    e1, e2 = (list(m['est_hz'].values()) for m in machines)
+    top1, top2 = max(e1), max(e2)
+    assert top2 / top1 == pytest.approx(math.sqrt(0.8), rel=0.01)
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--gearboxes', '0'], '--gearboxes must be at least 1'),
+    (['--gearboxes', '2', '--gearbox-param', '3:mesh_stiffness_factor=0.8'], 'no gearbox 3'),
+    (['--gearboxes', '1', '--diag-param', 'window_s'], 'expected KEY=VALUE'),
+])
+def test_bad_arguments_one_line(args, words, tmp_path):
+    r = _cm_sim('fleet', '--output', str(tmp_path), *args, timeout_s=60)
+    assert r.returncode != 0
+    assert words in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
