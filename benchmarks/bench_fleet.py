@@ -1,0 +1,216 @@
+"""Largest fleet this machine keeps in real time: N gearbox + diagnostics pairs at 5 kHz.
+
+For N = 1, 2, 4, 6, ... the benchmark starts the fleet of ``cm_sim fleet``
+(condition_monitoring_sim.runner.fleet_scenario: gb1..gbN, real_time_factor 1,
+blocks of 100 samples) as real processes, each gearbox held before its first
+block (pause_at_s 0). It then releases every gearbox for exactly ``--seconds``
+of sim time (pause_at_s = T), so each one sends T * 5000 / 100 blocks, and
+measures:
+
+- blocks expected vs received: per gearbox, ``blocks_received`` in its
+  diagnostics' status KeyValues (every vibration block the diagnostics
+  accepted), with its ``time_gaps`` (missing blocks seen in the stamps) and
+  analysis-queue drops; a block lost anywhere shows here.
+- real-time ratio: sim seconds streamed / wall seconds taken, from the arrival
+  times of each gearbox's gearbox/joint_states (one per block) at this
+  process; the worst gearbox counts.
+- CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
+  from /proc) and the whole machine's busy fraction over the run (other work
+  on the machine included), and per pair relative to the N = 1 run (the
+  baseline, same process).
+
+N is kept when every block arrived and the worst ratio is >= --min-ratio
+(default 0.98); the sweep stops at the first N that fails. DDS stays on this
+machine (LOCALHOST, random domain).
+
+  .venv/bin/python benchmarks/bench_fleet.py [--seconds 20] [--max-n 12]
+"""
+import argparse
+import os
+import random
+import sys
+import tempfile
+import threading
+import time
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 232))
+
+from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
+
+ensure_ament_prefix_path()
+
+SAMPLE_RATE_HZ = 5000.0
+BLOCK = 100
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def _descendants(pids):
+    """pids and every process below them (the wheels re-exec node processes once)."""
+    children = {}
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/stat') as f:
+                    ppid = int(f.read().rsplit(')', 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    out, todo = set(), list(pids)
+    while todo:
+        p = todo.pop()
+        if p not in out:
+            out.add(p)
+            todo.extend(children.get(p, []))
+    return out
+
+
+def _cpu_s(pids):
+    """CPU seconds (user + system) used so far by these processes."""
+    total = 0.0
+    for p in pids:
+        try:
+            with open(f'/proc/{p}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / CLK_TCK
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
+def _machine_busy():
+    """(busy, total) jiffies of the whole machine from /proc/stat."""
+    with open('/proc/stat') as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    idle = v[3] + v[4]
+    return sum(v) - idle, sum(v)
+
+
+class BlockCounter:
+    """Counts gbi/gearbox/joint_states (one per block) on the runner's watcher node."""
+
+    def __init__(self, node, namespaces):
+        from rclpy.qos import QoSProfile
+        from sensor_msgs.msg import JointState
+        self.lock = threading.Lock()
+        self.arrivals = {ns: [] for ns in namespaces}
+        for ns in namespaces:
+            node.create_subscription(JointState, f'/{ns}/gearbox/joint_states',
+                                     lambda m, ns=ns: self._on(ns), QoSProfile(depth=200))
+
+    def _on(self, ns):
+        t = time.monotonic()
+        with self.lock:
+            self.arrivals[ns].append(t)
+
+    def counts(self):
+        with self.lock:
+            return {ns: len(a) for ns, a in self.arrivals.items()}
+
+    def ratio(self, ns):
+        """Sim seconds per wall second over this gearbox's stream."""
+        with self.lock:
+            a = self.arrivals[ns]
+            if len(a) < 2:
+                return 0.0
+            return (len(a) - 1) * BLOCK / SAMPLE_RATE_HZ / (a[-1] - a[0])
+
+
+def run_fleet(n, seconds, log_root):
+    from condition_monitoring_sim.graph import Graph, RunLog, Watcher
+    from condition_monitoring_sim.runner import fleet_scenario
+    sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,
+                        extra_gearbox={'pause_at_s': 0.0, 'block_size': BLOCK})
+    expected = int(round(seconds * SAMPLE_RATE_HZ / BLOCK))
+    log = RunLog()
+    epoch = float(int(time.time()))
+    watcher = Watcher(sc, log, epoch)
+    graph = Graph(sc, os.path.join(log_root, f'n{n}'), env=dict(os.environ), epoch_s=epoch)
+    namespaces = [f'gb{i}' for i in range(1, n + 1)]
+    counter = BlockCounter(watcher.node, namespaces)
+    try:
+        graph.start('all')
+        for spec in sc.nodes:
+            if not watcher.wait_for_service(spec.path, 120):
+                raise RuntimeError(f'{spec.path} did not come up (logs in {graph.log_dir})')
+        time.sleep(2.0)  # subscriptions matched everywhere before the first block
+        pids = _descendants(p.pid for p, _ in graph.procs.values())
+        cpu0, (busy0, tot0), wall0 = _cpu_s(pids), _machine_busy(), time.monotonic()
+        for ns in namespaces:
+            ok, why = watcher.set_parameters(f'{ns}/gearbox_sim', {'pause_at_s': float(seconds)})
+            if not ok:
+                raise RuntimeError(f'{ns}: release refused: {why}')
+        deadline = wall0 + 3 * seconds + 30
+        while time.monotonic() < deadline and min(counter.counts().values()) < expected:
+            if graph.dead():
+                raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
+            time.sleep(0.2)
+        wall = time.monotonic() - wall0
+        cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
+        time.sleep(2.5)  # one more status (1 Hz) after the last block
+        with watcher.lock:
+            last = {}
+            for series in log.estimates.values():
+                for _, level, values, message, hw in series:
+                    last[hw] = values
+        per = []
+        for i, ns in enumerate(namespaces, 1):
+            v = last.get(f'gearbox_{i}', {})
+            per.append({'ns': ns, 'sent_seen': counter.counts()[ns],
+                        'received': int(v.get('blocks_received', 0)),
+                        'gaps': int(v.get('time_gaps', 0)),
+                        'overload': int(v.get('bad_input_analysis_overload', 0)),
+                        'ratio': counter.ratio(ns)})
+        return {'n': n, 'expected': expected, 'per': per, 'wall_s': wall,
+                'fleet_cores': (cpu1 - cpu0) / wall,
+                'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1)}
+    finally:
+        graph.stop()
+        watcher.close()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--seconds', type=float, default=20.0, help='sim (= wall) seconds per N')
+    ap.add_argument('--max-n', type=int, default=12)
+    ap.add_argument('--min-ratio', type=float, default=0.98)
+    args = ap.parse_args()
+    levels = [1, 2] + list(range(4, args.max_n + 1, 2))
+    rows, best, base = [], 0, None
+    with tempfile.TemporaryDirectory(prefix='bench_fleet_') as tmp:
+        for n in levels:
+            print(f'N = {n}: {args.seconds:.0f} s at {SAMPLE_RATE_HZ:.0f} Hz ...', file=sys.stderr,
+                  flush=True)
+            r = run_fleet(n, args.seconds, tmp)
+            received = sum(p['received'] for p in r['per'])
+            lost = sum(p['gaps'] + p['overload'] for p in r['per'])
+            worst = min(p['ratio'] for p in r['per'])
+            r.update(received=received, lost=lost, worst=worst,
+                     ok=(all(p['received'] == r['expected'] for p in r['per']) and lost == 0
+                         and worst >= args.min_ratio))
+            per_pair = r['fleet_cores'] / n
+            base = base or per_pair
+            r['per_pair_vs_1'] = per_pair / base
+            rows.append(r)
+            print(f"  received {[p['received'] for p in r['per']]} of {r['expected']} each, "
+                  f"ratios {[round(p['ratio'], 3) for p in r['per']]}", file=sys.stderr)
+            if not r['ok']:
+                break
+            best = n
+    print(f"fleet benchmark: gearbox + diagnostics pairs at {SAMPLE_RATE_HZ:.0f} Hz, blocks of "
+          f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {os.cpu_count()} CPUs")
+    print(f"{'N':>3} {'blocks expected':>15} {'received':>9} {'lost':>5} {'worst RT ratio':>14} "
+          f"{'fleet cores':>11} {'per pair vs N=1':>15} {'machine busy':>12}  verdict")
+    for r in rows:
+        print(f"{r['n']:>3} {r['expected'] * r['n']:>15} {r['received']:>9} {r['lost']:>5} "
+              f"{r['worst']:>14.3f} {r['fleet_cores']:>11.2f} {r['per_pair_vs_1']:>15.2f} "
+              f"{100 * r['machine_busy']:>11.0f}%  {'real time' if r['ok'] else 'FAILS'}")
+    if rows and rows[-1]['ok']:
+        print(f'largest N kept in real time: >= {best} (sweep stopped at --max-n {args.max_n})')
+    else:
+        print(f'largest N kept in real time with no dropped blocks: {best}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
