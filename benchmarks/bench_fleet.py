@@ -1,6 +1,6 @@
 """Largest fleet this machine keeps in real time: N gearbox + diagnostics pairs at 5 kHz.
 
-For N = 1, 2, 4, 6, ... the benchmark starts the fleet of ``cm_sim fleet``
+For N = 1, 2, 4, 6, 8, 12, 18, 27 (up to --max-n) the benchmark starts the fleet of ``cm_sim fleet``
 (condition_monitoring_sim.runner.fleet_scenario: gb1..gbN, real_time_factor 1,
 blocks of 100 samples) as real processes, each gearbox held before its first
 block (pause_at_s 0). It then releases every gearbox for exactly ``--seconds``
@@ -23,7 +23,7 @@ N is kept when every block arrived and the worst ratio is >= --min-ratio
 (default 0.98); the sweep stops at the first N that fails. DDS stays on this
 machine (LOCALHOST, random domain).
 
-  .venv/bin/python benchmarks/bench_fleet.py [--seconds 20] [--max-n 12]
+  .venv/bin/python benchmarks/bench_fleet.py [--seconds 20] [--max-n 40]
 """
 import argparse
 import os
@@ -172,10 +172,13 @@ def run_fleet(n, seconds, log_root):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seconds', type=float, default=20.0, help='sim (= wall) seconds per N')
-    ap.add_argument('--max-n', type=int, default=12)
+    ap.add_argument('--max-n', type=int, default=40)
     ap.add_argument('--min-ratio', type=float, default=0.98)
     args = ap.parse_args()
-    levels = [1, 2] + list(range(4, args.max_n + 1, 2))
+    levels = [1, 2, 4, 6, 8]
+    while levels[-1] < args.max_n:   # then +50 % a step, to find the limit in few runs
+        levels.append(levels[-1] * 3 // 2)
+    levels = [n for n in levels if n <= args.max_n] or [1]
     rows, best, base = [], 0, None
     with tempfile.TemporaryDirectory(prefix='bench_fleet_') as tmp:
         for n in levels:
