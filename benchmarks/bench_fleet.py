@@ -11,9 +11,10 @@ measures:
   diagnostics' status KeyValues (every vibration block the diagnostics
   accepted), with its ``time_gaps`` (missing blocks seen in the stamps) and
   analysis-queue drops; a block lost anywhere shows here.
-- real-time ratio: sim seconds streamed / wall seconds taken, from the arrival
-  times of each gearbox's gearbox/joint_states (one per block) at this
-  process; the worst gearbox counts.
+- real-time ratio: sim seconds streamed / wall seconds taken, from the DDS
+  source timestamps of each gearbox's gearbox/joint_states (one per block,
+  stamped by the gearbox's process when it publishes); the worst gearbox
+  counts. The largest publish-to-receive delay at this process is shown too.
 - CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
   from /proc) and the whole machine's busy fraction over the run (other work
   on the machine included), and per pair relative to the N = 1 run (the
@@ -26,6 +27,7 @@ machine (LOCALHOST, random domain).
   .venv/bin/python benchmarks/bench_fleet.py [--seconds 20] [--max-n 40]
 """
 import argparse
+import functools
 import os
 import random
 import sys
@@ -87,33 +89,39 @@ def _machine_busy():
 
 
 class BlockCounter:
-    """Counts gbi/gearbox/joint_states (one per block) on the runner's watcher node."""
+    """Counts gbi/gearbox/joint_states (one per block) on the runner's watcher node,
+    keeping each message's middleware source timestamp (the gearbox's wall clock
+    when it published the block), so the gearbox's pace is measured where it is
+    made, not where this loaded subscriber happens to receive it."""
 
     def __init__(self, node, namespaces):
         from rclpy.qos import QoSProfile
         from sensor_msgs.msg import JointState
         self.lock = threading.Lock()
-        self.arrivals = {ns: [] for ns in namespaces}
+        self.sources_ns = {ns: [] for ns in namespaces}
+        self.max_delay_s = 0.0
         for ns in namespaces:
             node.create_subscription(JointState, f'/{ns}/gearbox/joint_states',
-                                     lambda m, ns=ns: self._on(ns), QoSProfile(depth=200))
+                                     functools.partial(self._on, ns), QoSProfile(depth=1000))
 
-    def _on(self, ns):
-        t = time.monotonic()
+    def _on(self, ns, msg, info):
+        src = info.get('source_timestamp') or time.time_ns()
+        delay = (info.get('received_timestamp') or src) - src
         with self.lock:
-            self.arrivals[ns].append(t)
+            self.sources_ns[ns].append(src)
+            self.max_delay_s = max(self.max_delay_s, delay * 1e-9)
 
     def counts(self):
         with self.lock:
-            return {ns: len(a) for ns, a in self.arrivals.items()}
+            return {ns: len(a) for ns, a in self.sources_ns.items()}
 
     def ratio(self, ns):
-        """Sim seconds per wall second over this gearbox's stream."""
+        """Sim seconds per wall second over this gearbox's stream (publisher's clock)."""
         with self.lock:
-            a = self.arrivals[ns]
-            if len(a) < 2:
-                return 0.0
-            return (len(a) - 1) * BLOCK / SAMPLE_RATE_HZ / (a[-1] - a[0])
+            a = sorted(self.sources_ns[ns])
+        if len(a) < 2 or a[-1] <= a[0]:
+            return 0.0
+        return (len(a) - 1) * BLOCK / SAMPLE_RATE_HZ / ((a[-1] - a[0]) * 1e-9)
 
 
 def run_fleet(n, seconds, log_root):
@@ -162,7 +170,7 @@ def run_fleet(n, seconds, log_root):
                         'overload': int(v.get('bad_input_analysis_overload', 0)),
                         'ratio': counter.ratio(ns)})
         return {'n': n, 'expected': expected, 'per': per, 'wall_s': wall,
-                'fleet_cores': (cpu1 - cpu0) / wall,
+                'fleet_cores': (cpu1 - cpu0) / wall, 'max_delay_s': counter.max_delay_s,
                 'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1)}
     finally:
         graph.stop()
@@ -203,11 +211,12 @@ def main():
     print(f"fleet benchmark: gearbox + diagnostics pairs at {SAMPLE_RATE_HZ:.0f} Hz, blocks of "
           f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {os.cpu_count()} CPUs")
     print(f"{'N':>3} {'blocks expected':>15} {'received':>9} {'lost':>5} {'worst RT ratio':>14} "
-          f"{'fleet cores':>11} {'per pair vs N=1':>15} {'machine busy':>12}  verdict")
+          f"{'fleet cores':>11} {'per pair vs N=1':>15} {'machine busy':>12} {'max delay s':>11}  verdict")
     for r in rows:
         print(f"{r['n']:>3} {r['expected'] * r['n']:>15} {r['received']:>9} {r['lost']:>5} "
               f"{r['worst']:>14.3f} {r['fleet_cores']:>11.2f} {r['per_pair_vs_1']:>15.2f} "
-              f"{100 * r['machine_busy']:>11.0f}%  {'real time' if r['ok'] else 'FAILS'}")
+              f"{100 * r['machine_busy']:>11.0f}% {r['max_delay_s']:>11.2f}  "
+              f"{'real time' if r['ok'] else 'FAILS'}")
     if rows and rows[-1]['ok']:
         print(f'largest N kept in real time: >= {best} (sweep stopped at --max-n {args.max_n})')
     else:
