@@ -102,6 +102,12 @@ NODE_PARAMS = {'use_sim_time': True, 'window_s': 5.0, 'baseline_windows': 3,
                'stale_timeout_s': 2.0, 'publish_period_s': 0.25, 'hardware_id': 'gearbox_test_1'}
 
 
+def _tail(proc, n):
+    """Last n characters of a node process's log, also after it was stopped."""
+    with open(proc.log_path) as f:
+        return f.read()[-n:]
+
+
 def _float(kv, key):
     return float(kv[key])
 
@@ -216,6 +222,8 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert 'bad input skipped' in diag.output()
     finally:
         plant.stop()
+        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
+        print('--- last statuses ---', *watcher.history[-5:], sep='\n')
     st = watcher.wait(lambda s: s[0] == 'STALE', 20)
     assert st and 'no input' in st[1]
     assert diag.alive()
@@ -267,6 +275,7 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     finally:
         stop.set()
         th.join(5)
+        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
     assert diag.alive()
 
 
@@ -306,29 +315,34 @@ def test_with_gearbox_sim_process(node_process, ros_node):
                         ros_args=['-r', '__ns:=/gb'])
     diag = node_process('diagnostics', params={**NODE_PARAMS, 'hardware_id': 'gb'},
                         ros_args=['-r', '__ns:=/gb'])
-    st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
-    assert st, (watcher.last(), gear.output(), diag.output())
-    _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=0.8)
-    st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
-                      and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 60)
-    assert st, (watcher.last(), diag.output())
-    with lock:
-        onset = next(t['time'] for t in truth
-                     if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
-        f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
-    kv = st[2]
-    assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset, diag.output()[-3000:])
-    assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
-    assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
-    _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
-    time.sleep(1.0)
-    client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
-    assert client.wait_for_service(timeout_sec=10)
-    assert client.call(Trigger.Request(), timeout_sec=10).success
-    assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
-    st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
-    assert st, (watcher.last(), diag.output())
-    assert gear.stop() == 0
-    st = watcher.wait(lambda s: s[0] == 'STALE', 20)
-    assert st, watcher.last()
-    assert diag.alive()
+    try:
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+        assert st, (watcher.last(), gear.output(), diag.output())
+        _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=0.8)
+        st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
+                          and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 60)
+        assert st, (watcher.last(), diag.output())
+        with lock:
+            onset = next(t['time'] for t in truth
+                         if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
+            f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
+        kv = st[2]
+        assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset, diag.output()[-3000:])
+        assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
+        assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
+        _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
+        time.sleep(1.0)
+        client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
+        assert client.wait_for_service(timeout_sec=10)
+        assert client.call(Trigger.Request(), timeout_sec=10).success
+        assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+        assert st, (watcher.last(), diag.output())
+        assert gear.stop() == 0
+        st = watcher.wait(lambda s: s[0] == 'STALE', 20)
+        assert st, watcher.last()
+        assert diag.alive()
+    finally:
+        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
+        print('--- gearbox_sim log ---\n' + _tail(gear, 3000))
+        print('--- last statuses ---', *watcher.history[-5:], sep='\n')
