@@ -12,14 +12,7 @@ Publishes
 Service
   ~/reset_baseline        std_srvs/Trigger                  forget the baseline, learn it again
 
-Parameters (analysis ones are read-only; detector thresholds can be changed at run time)
-  input_type (vibration|joint_state), time_channel, input_channel ('' = output-only: SSI-cov),
-  response_channels (string[]; unset = every channel but time and input),
-  joint_names (string[]), joint_field (position|velocity|effort), input_joint, input_field,
-  window_s, fast_window_s, hop_s, nperseg, overlap, band_min_hz, band_max_hz,
-  method (auto|frf|ssi), lscf_max_order, ssi_max_order, baseline_windows, baseline_hz (double[]; unset = learn),
-  change_percent, warn_shift_percent, error_shift_percent, raise_windows, clear_windows,
-  hysteresis, hardware_id, publish_period_s, stale_timeout_s, queue_blocks.
+Parameters: listed below (--help), with defaults and ranges.
 
 Levels: OK / WARN (a shift beyond warn_shift_percent, or a new mode) / ERROR (beyond
 error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad input
@@ -56,7 +49,62 @@ from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 
 FIELDS = ('position', 'velocity', 'effort')
-LIVE = {'warn_shift_percent', 'error_shift_percent', 'hardware_id', 'stale_timeout_s'}
+STRINGS, DOUBLES = Parameter.Type.STRING_ARRAY, Parameter.Type.DOUBLE_ARRAY
+# name -> (default, low, high, changeable at run time, description); declared from this
+# table and listed by --help from it. Array parameters without a default are typed.
+PARAMETERS = {
+    'input_type': ('vibration', None, None, False,
+                   'vibration (labelled Float64MultiArray blocks) or joint_state'),
+    'time_channel': ('time', None, None, False, 'column with the sample times (s)'),
+    'input_channel': ('input_torque', None, None, False,
+                      "measured input column (FRF, LSCF); '' = output-only (SSI-cov)"),
+    'response_channels': (STRINGS, None, None, False,
+                          'response columns; unset = every column but time and input'),
+    'joint_names': (STRINGS, None, None, False, 'JointState joints used as responses'),
+    'joint_field': ('position', None, None, False,
+                    'JointState field of the responses: position | velocity | effort'),
+    'input_joint': ('', None, None, False,
+                    "JointState joint whose input_field is the measured input; '' = none"),
+    'input_field': ('effort', None, None, False, 'JointState field of input_joint'),
+    'window_s': (10.0, 1.0, 600.0, False, 'analysis window (s of data)'),
+    'fast_window_s': (2.5, 0.5, 60.0, False,
+                      'short window that catches step changes (s of data)'),
+    'hop_s': (1.0, 0.05, 60.0, False, 'time between analyses (s of data, rounded to segments)'),
+    'nperseg': (8192, 64, 1 << 20, False, 'Welch segment length (samples)'),
+    'overlap': (0.5, 0.0, 0.95, False, 'Welch segment overlap (fraction)'),
+    'band_min_hz': (50.0, 0.0, 1e6, False, 'lowest analysed frequency (Hz)'),
+    'band_max_hz': (400.0, 1.0, 1e6, False, 'highest analysed frequency (Hz)'),
+    'method': ('auto', None, None, False,
+               'auto (frf with an input channel, else ssi), frf (LSCF) or ssi (SSI-cov)'),
+    'lscf_max_order': (20, 6, 200, False, 'highest LSCF model order of the stabilisation diagram'),
+    'ssi_max_order': (32, 6, 200, False, 'highest SSI model order of the stabilisation diagram'),
+    'baseline_windows': (5, 1, 1000, False, 'windows the baseline is learnt from'),
+    'baseline_hz': (DOUBLES, None, None, False,
+                    'baseline frequencies from a model (Hz); unset = learn them'),
+    'change_percent': (3.0, 0.1, 100.0, False,
+                       'short-window deviation (%) that restarts the long window'),
+    'raise_windows': (2, 1, 100, False, 'consecutive windows to raise a level'),
+    'clear_windows': (3, 1, 100, False, 'consecutive windows to clear a level'),
+    'hysteresis': (0.7, 0.05, 1.0, False, 'clear threshold as a fraction of the raise threshold'),
+    'warn_shift_percent': (0.5, 0.01, 100.0, True, '|frequency shift| (%) for WARN'),
+    'error_shift_percent': (5.0, 0.02, 100.0, True, '|frequency shift| (%) for ERROR'),
+    'hardware_id': ('gearbox', None, None, True, 'hardware_id of the status'),
+    'publish_period_s': (1.0, 0.05, 60.0, False, '/diagnostics period (s, wall clock)'),
+    'stale_timeout_s': (3.0, 0.1, 3600.0, True, 'no input for this long (s, wall clock) = STALE'),
+    'queue_blocks': (2000, 10, 100000, False, 'blocks buffered for the analysis thread'),
+}
+LIVE = {name for name, spec in PARAMETERS.items() if spec[3]}
+
+
+def parameter_help():
+    """The parameter list of --help, from the table the node declares from."""
+    lines = ['Parameters (* = can be changed at run time with ros2 param set; the others are',
+             'set at start: --ros-args -p name:=value):']
+    for name, (default, lo, hi, live, text) in PARAMETERS.items():
+        shown = '(unset)' if isinstance(default, Parameter.Type) else repr(default)
+        rng = f'  [{lo} .. {hi}]' if lo is not None else ''
+        lines.append(f"  {name}{'*' if live else ''} = {shown}{rng}\n      {text}")
+    return '\n'.join(lines)
 
 
 class DiagnosticsNode(Node):
@@ -101,66 +149,16 @@ class DiagnosticsNode(Node):
                           callback_group=other_group, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
         self._worker.start()
-        self.status_name = f'{self.get_name()}: modal tracking'
+        # diagnostic_updater style, unique per instance: 'gb2/diagnostics: modal tracking'
+        self.status_name = f"{self.get_fully_qualified_name().lstrip('/')}: modal tracking"
         self.get_logger().info(f'{self.status_name}: listening on '
                                f'{"gearbox/vibration" if self.p["input_type"] == "vibration" else "joint_states"}')
 
     # -- parameters ---------------------------------------------------------------------
     def _declare_parameters(self):
-        ro = dict(read_only=True)
         d = {}
-        d['input_type'] = declare(self, 'input_type', 'vibration',
-                                  'vibration (labelled Float64MultiArray blocks) or joint_state', **ro)
-        d['time_channel'] = declare(self, 'time_channel', 'time', 'channel with sample times (s)', **ro)
-        d['input_channel'] = declare(self, 'input_channel', 'input_torque',
-                                     "measured input (FRF); '' = output-only analysis", **ro)
-        d['response_channels'] = declare(self, 'response_channels', Parameter.Type.STRING_ARRAY,
-                                         'response channels; unset = all but time and input', **ro)
-        d['joint_names'] = declare(self, 'joint_names', Parameter.Type.STRING_ARRAY,
-                                   'JointState joints used as responses', **ro)
-        d['joint_field'] = declare(self, 'joint_field', 'position',
-                                   'JointState field of the responses: position|velocity|effort', **ro)
-        d['input_joint'] = declare(self, 'input_joint', '', "JointState joint whose field "
-                                   "input_field is the measured input; '' = none", **ro)
-        d['input_field'] = declare(self, 'input_field', 'effort', 'field of input_joint', **ro)
-        d['window_s'] = declare(self, 'window_s', 10.0, 'analysis window (s)', 1.0, 600.0, **ro)
-        d['fast_window_s'] = declare(self, 'fast_window_s', 2.5,
-                                     'short window for step changes (s)', 0.5, 60.0, **ro)
-        d['hop_s'] = declare(self, 'hop_s', 1.0, 'time between analyses (s of data)', 0.05, 60.0, **ro)
-        d['nperseg'] = declare(self, 'nperseg', 8192, 'Welch segment length (samples)', 64, 1 << 20, **ro)
-        d['overlap'] = declare(self, 'overlap', 0.5, 'Welch segment overlap (fraction)', 0.0, 0.95, **ro)
-        d['band_min_hz'] = declare(self, 'band_min_hz', 50.0, 'lowest analysed frequency (Hz)',
-                                   0.0, 1e6, **ro)
-        d['band_max_hz'] = declare(self, 'band_max_hz', 400.0, 'highest analysed frequency (Hz)',
-                                   1.0, 1e6, **ro)
-        d['method'] = declare(self, 'method', 'auto',
-                              'auto (frf with an input, else ssi), frf (LSCF) or ssi (SSI-cov)', **ro)
-        d['lscf_max_order'] = declare(self, 'lscf_max_order', 20,
-                                      'highest LSCF model order of the diagram', 6, 200, **ro)
-        d['ssi_max_order'] = declare(self, 'ssi_max_order', 32,
-                                     'highest SSI model order of the diagram', 6, 200, **ro)
-        d['baseline_windows'] = declare(self, 'baseline_windows', 5,
-                                        'windows to learn the baseline from', 1, 1000, **ro)
-        d['baseline_hz'] = declare(self, 'baseline_hz', Parameter.Type.DOUBLE_ARRAY,
-                                   'baseline frequencies from a model (Hz); unset = learn', **ro)
-        d['change_percent'] = declare(self, 'change_percent', 3.0,
-                                      'short-window deviation (%) that restarts the long window',
-                                      0.1, 100.0, **ro)
-        d['raise_windows'] = declare(self, 'raise_windows', 2, 'windows to raise a level', 1, 100, **ro)
-        d['clear_windows'] = declare(self, 'clear_windows', 3, 'windows to clear a level', 1, 100, **ro)
-        d['hysteresis'] = declare(self, 'hysteresis', 0.7, 'clear threshold / raise threshold',
-                                  0.05, 1.0, **ro)
-        d['warn_shift_percent'] = declare(self, 'warn_shift_percent', 0.5,
-                                          '|frequency shift| (%) for WARN', 0.01, 100.0)
-        d['error_shift_percent'] = declare(self, 'error_shift_percent', 5.0,
-                                           '|frequency shift| (%) for ERROR', 0.02, 100.0)
-        d['hardware_id'] = declare(self, 'hardware_id', 'gearbox', 'hardware_id of the status')
-        d['publish_period_s'] = declare(self, 'publish_period_s', 1.0,
-                                        'status period (s, wall time)', 0.05, 60.0, **ro)
-        d['stale_timeout_s'] = declare(self, 'stale_timeout_s', 3.0,
-                                       'no input for this long (s, wall time) = STALE', 0.1, 3600.0)
-        d['queue_blocks'] = declare(self, 'queue_blocks', 2000,
-                                    'blocks buffered for the analysis thread', 10, 100000, **ro)
+        for name, (default, lo, hi, live, text) in PARAMETERS.items():
+            d[name] = declare(self, name, default, text, lo, hi, read_only=not live)
         if d['input_type'] not in ('vibration', 'joint_state'):
             raise SystemExit(f"diagnostics: input_type must be vibration or joint_state, "
                              f"not {d['input_type']!r}")
@@ -466,7 +464,10 @@ class DiagnosticsNode(Node):
 
 
 def main(argv=None):
-    return run_node(DiagnosticsNode, 'diagnostics', __doc__, argv)
+    from condition_monitoring_sim.node_utils import node_argparser
+    doc = __doc__ + '\n' + parameter_help()
+    return run_node(DiagnosticsNode, 'diagnostics', doc, argv,
+                    parser=node_argparser('diagnostics', doc))
 
 
 if __name__ == '__main__':

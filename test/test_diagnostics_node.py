@@ -18,6 +18,7 @@ from conftest import wait_for
 from condition_monitoring_sim.messages import level_name, seconds_to_time, table_to_msg
 
 NS = '/plant'
+TOPIC = NS + '/vibration_in'   # the node's gearbox/vibration, remapped
 RTF = 4.0          # data published 4x faster than real time (paced, so no drops)
 EPOCH = 1.7e9      # stamps = epoch + sim time, as PacedLoop does
 
@@ -32,7 +33,7 @@ class SimPublisher:
         from std_msgs.msg import Float64MultiArray
         self.sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 5000.0, seed=3,
                                     noise_rel=noise_rel)
-        self.pub = node.create_publisher(Float64MultiArray, NS + '/gearbox/vibration', 200)
+        self.pub = node.create_publisher(Float64MultiArray, TOPIC, 200)
         self.clock = node.create_publisher(Clock, '/clock', 10)
         self._Clock = Clock
         self.lock = threading.Lock()
@@ -73,7 +74,11 @@ class SimPublisher:
 
 
 class StatusWatcher:
-    def __init__(self, node):
+    """Keeps the /diagnostics statuses named ``name`` (the node's fully-qualified name without
+    the leading slash + ': modal tracking')."""
+
+    def __init__(self, node, name='diagnostics: modal tracking'):
+        self.name = name
         from diagnostic_msgs.msg import DiagnosticArray
         self.lock = threading.Lock()
         self.history = []
@@ -81,7 +86,7 @@ class StatusWatcher:
 
     def _cb(self, msg):
         for s in msg.status:
-            if s.name == 'diagnostics: modal tracking':
+            if s.name == self.name:
                 kv = {v.key: v.value for v in s.values}
                 with self.lock:
                     self.history.append((level_name(s.level), s.message, kv, s.hardware_id,
@@ -124,8 +129,9 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from std_srvs.srv import Trigger
     from condition_monitoring_sim.messages import msg_to_table
-    diag = node_process('diagnostics', params=NODE_PARAMS, ros_args=['-r', f'__ns:={NS}'])
-    watcher = StatusWatcher(ros_node)
+    diag = node_process('diagnostics', params=NODE_PARAMS,
+                        ros_args=['-r', f'__ns:={NS}', '-r', f'gearbox/vibration:={TOPIC}'])
+    watcher = StatusWatcher(ros_node, NS.lstrip('/') + '/diagnostics: modal tracking')
     tables = {}
 
     def keep(name):
@@ -200,7 +206,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert all(abs(s) < 0.2 for s in _shifts(st[2]))
 
         # Malformed input from another publisher: counted, skipped, node alive and not STALE.
-        bad_pub = ros_node.create_publisher(Float64MultiArray, NS + '/gearbox/vibration', 10)
+        bad_pub = ros_node.create_publisher(Float64MultiArray, TOPIC, 10)
         names = plant.sim.channel_names
         good = table_to_msg(np.ones((10, len(names))), names)
         three_dims = table_to_msg(np.ones((10, len(names))), names)
@@ -309,7 +315,7 @@ def test_with_gearbox_sim_process(node_process, ros_node):
     latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ros_node.create_subscription(Float64MultiArray, '/gb/gearbox/true_modes', on_truth, latched)
-    watcher = StatusWatcher(ros_node)
+    watcher = StatusWatcher(ros_node, 'gb/diagnostics: modal tracking')
     gear = node_process('gearbox_sim', params={'real_time_factor': 5.0, 'noise_rel': 0.05,
                                                'publish_clock': True, 'seed': 11},
                         ros_args=['-r', '__ns:=/gb'])
