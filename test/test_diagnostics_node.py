@@ -18,6 +18,7 @@ from conftest import wait_for
 from condition_monitoring_sim.messages import level_name, seconds_to_time, table_to_msg
 
 NS = '/plant'
+TOPIC = NS + '/vibration_in'   # the node's gearbox/vibration, remapped
 RTF = 4.0          # data published 4x faster than real time (paced, so no drops)
 EPOCH = 1.7e9      # stamps = epoch + sim time, as PacedLoop does
 
@@ -32,7 +33,7 @@ class SimPublisher:
         from std_msgs.msg import Float64MultiArray
         self.sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 5000.0, seed=3,
                                     noise_rel=noise_rel)
-        self.pub = node.create_publisher(Float64MultiArray, NS + '/gearbox/vibration', 200)
+        self.pub = node.create_publisher(Float64MultiArray, TOPIC, 200)
         self.clock = node.create_publisher(Clock, '/clock', 10)
         self._Clock = Clock
         self.lock = threading.Lock()
@@ -73,7 +74,11 @@ class SimPublisher:
 
 
 class StatusWatcher:
-    def __init__(self, node):
+    """Keeps the /diagnostics statuses named ``name`` (the node's fully-qualified name without
+    the leading slash + ': modal tracking')."""
+
+    def __init__(self, node, name='diagnostics: modal tracking'):
+        self.name = name
         from diagnostic_msgs.msg import DiagnosticArray
         self.lock = threading.Lock()
         self.history = []
@@ -81,7 +86,7 @@ class StatusWatcher:
 
     def _cb(self, msg):
         for s in msg.status:
-            if s.name == 'diagnostics: modal tracking':
+            if s.name == self.name:
                 kv = {v.key: v.value for v in s.values}
                 with self.lock:
                     self.history.append((level_name(s.level), s.message, kv, s.hardware_id,
@@ -102,6 +107,12 @@ NODE_PARAMS = {'use_sim_time': True, 'window_s': 5.0, 'baseline_windows': 3,
                'stale_timeout_s': 2.0, 'publish_period_s': 0.25, 'hardware_id': 'gearbox_test_1'}
 
 
+def _tail(proc, n):
+    """Last n characters of a node process's log, also after it was stopped."""
+    with open(proc.log_path) as f:
+        return f.read()[-n:]
+
+
 def _float(kv, key):
     return float(kv[key])
 
@@ -118,8 +129,9 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from std_srvs.srv import Trigger
     from condition_monitoring_sim.messages import msg_to_table
-    diag = node_process('diagnostics', params=NODE_PARAMS, ros_args=['-r', f'__ns:={NS}'])
-    watcher = StatusWatcher(ros_node)
+    diag = node_process('diagnostics', params=NODE_PARAMS,
+                        ros_args=['-r', f'__ns:={NS}', '-r', f'gearbox/vibration:={TOPIC}'])
+    watcher = StatusWatcher(ros_node, NS.lstrip('/') + '/diagnostics: modal tracking')
     tables = {}
 
     def keep(name):
@@ -194,7 +206,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert all(abs(s) < 0.2 for s in _shifts(st[2]))
 
         # Malformed input from another publisher: counted, skipped, node alive and not STALE.
-        bad_pub = ros_node.create_publisher(Float64MultiArray, NS + '/gearbox/vibration', 10)
+        bad_pub = ros_node.create_publisher(Float64MultiArray, TOPIC, 10)
         names = plant.sim.channel_names
         good = table_to_msg(np.ones((10, len(names))), names)
         three_dims = table_to_msg(np.ones((10, len(names))), names)
@@ -216,6 +228,8 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert 'bad input skipped' in diag.output()
     finally:
         plant.stop()
+        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
+        print('--- last statuses ---', *watcher.history[-5:], sep='\n')
     st = watcher.wait(lambda s: s[0] == 'STALE', 20)
     assert st and 'no input' in st[1]
     assert diag.alive()
@@ -267,6 +281,7 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     finally:
         stop.set()
         th.join(5)
+        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
     assert diag.alive()
 
 
@@ -300,35 +315,40 @@ def test_with_gearbox_sim_process(node_process, ros_node):
     latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ros_node.create_subscription(Float64MultiArray, '/gb/gearbox/true_modes', on_truth, latched)
-    watcher = StatusWatcher(ros_node)
+    watcher = StatusWatcher(ros_node, 'gb/diagnostics: modal tracking')
     gear = node_process('gearbox_sim', params={'real_time_factor': 5.0, 'noise_rel': 0.05,
                                                'publish_clock': True, 'seed': 11},
                         ros_args=['-r', '__ns:=/gb'])
     diag = node_process('diagnostics', params={**NODE_PARAMS, 'hardware_id': 'gb'},
                         ros_args=['-r', '__ns:=/gb'])
-    st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
-    assert st, (watcher.last(), gear.output(), diag.output())
-    _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=0.8)
-    st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
-                      and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 60)
-    assert st, (watcher.last(), diag.output())
-    with lock:
-        onset = next(t['time'] for t in truth
-                     if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
-        f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
-    kv = st[2]
-    assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset, diag.output()[-3000:])
-    assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
-    assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
-    _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
-    time.sleep(1.0)
-    client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
-    assert client.wait_for_service(timeout_sec=10)
-    assert client.call(Trigger.Request(), timeout_sec=10).success
-    assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
-    st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
-    assert st, (watcher.last(), diag.output())
-    assert gear.stop() == 0
-    st = watcher.wait(lambda s: s[0] == 'STALE', 20)
-    assert st, watcher.last()
-    assert diag.alive()
+    try:
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+        assert st, (watcher.last(), gear.output(), diag.output())
+        _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=0.8)
+        st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
+                          and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 60)
+        assert st, (watcher.last(), diag.output())
+        with lock:
+            onset = next(t['time'] for t in truth
+                         if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
+            f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
+        kv = st[2]
+        assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset, diag.output()[-3000:])
+        assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
+        assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
+        _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
+        time.sleep(1.0)
+        client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
+        assert client.wait_for_service(timeout_sec=10)
+        assert client.call(Trigger.Request(), timeout_sec=10).success
+        assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+        assert st, (watcher.last(), diag.output())
+        assert gear.stop() == 0
+        st = watcher.wait(lambda s: s[0] == 'STALE', 20)
+        assert st, watcher.last()
+        assert diag.alive()
+    finally:
+        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
+        print('--- gearbox_sim log ---\n' + _tail(gear, 3000))
+        print('--- last statuses ---', *watcher.history[-5:], sep='\n')
