@@ -141,7 +141,14 @@ def run_fleet(n, seconds, log_root):
         for spec in sc.nodes:
             if not watcher.wait_for_service(spec.path, 120):
                 raise RuntimeError(f'{spec.path} did not come up (logs in {graph.log_dir})')
-        time.sleep(2.0)  # subscriptions matched everywhere before the first block
+        # discovery settled (this node sees both ends of every stream) before the first block
+        for ns in namespaces:
+            topic = f'/{ns}/gearbox/vibration'
+            end = time.monotonic() + 60
+            while time.monotonic() < end and not (watcher.node.count_publishers(topic) and
+                                                  watcher.node.count_subscribers(topic)):
+                time.sleep(0.1)
+        time.sleep(2.0 + 0.2 * n)
         pids = _descendants(p.pid for p, _ in graph.procs.values())
         cpu0, (busy0, tot0), wall0 = _cpu_s(pids), _machine_busy(), time.monotonic()
         for ns in namespaces:
@@ -149,18 +156,40 @@ def run_fleet(n, seconds, log_root):
             if not ok:
                 raise RuntimeError(f'{ns}: release refused: {why}')
         deadline = wall0 + 3 * seconds + 30
-        while time.monotonic() < deadline and min(counter.counts().values()) < expected:
+        counts, changed = counter.counts(), time.monotonic()
+        while time.monotonic() < deadline and min(counts.values()) < expected \
+                and time.monotonic() - changed < 5.0:   # a stream that stopped: stop waiting
             if graph.dead():
                 raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
             time.sleep(0.2)
+            if counter.counts() != counts:
+                counts, changed = counter.counts(), time.monotonic()
         wall = time.monotonic() - wall0
         cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
-        time.sleep(2.5)  # one more status (1 Hz) after the last block
-        with watcher.lock:
-            last = {}
-            for series in log.estimates.values():
-                for _, level, values, message, hw in series:
-                    last[hw] = values
+        # A loaded diagnostics may still be working through its reader queue: late is not
+        # lost, so wait until every count is complete or has stopped growing for 4 s.
+        def statuses():
+            with watcher.lock:
+                last = {}
+                for series in log.estimates.values():
+                    for _, level, values, message, hw in series:
+                        last[hw] = values
+            return last
+
+        def received():
+            last = statuses()
+            return tuple(int(last.get(f'gearbox_{i}', {}).get('blocks_received', 0))
+                         for i in range(1, n + 1))
+
+        seen, since, settle_end = received(), time.monotonic(), time.monotonic() + 30
+        while time.monotonic() < settle_end and time.monotonic() - since < 4.0 \
+                and min(seen) < expected:
+            time.sleep(0.5)
+            now_seen = received()
+            if now_seen != seen:
+                seen, since = now_seen, time.monotonic()
+        time.sleep(1.5)  # the gap counters come from the analysis thread, one status later
+        last = statuses()
         per = []
         for i, ns in enumerate(namespaces, 1):
             v = last.get(f'gearbox_{i}', {})
@@ -181,10 +210,11 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seconds', type=float, default=20.0, help='sim (= wall) seconds per N')
     ap.add_argument('--max-n', type=int, default=40)
+    ap.add_argument('--levels', help='comma-separated N to run instead of the sweep')
     ap.add_argument('--min-ratio', type=float, default=0.98)
     args = ap.parse_args()
-    levels = [1, 2, 4, 6, 8]
-    while levels[-1] < args.max_n:   # then +50 % a step, to find the limit in few runs
+    levels = [int(x) for x in args.levels.split(',')] if args.levels else [1, 2, 4, 6, 8]
+    while not args.levels and levels[-1] < args.max_n:   # then +50 % a step, to the limit
         levels.append(levels[-1] * 3 // 2)
     levels = [n for n in levels if n <= args.max_n] or [1]
     rows, best, base = [], 0, None
@@ -218,7 +248,7 @@ def main():
               f"{100 * r['machine_busy']:>11.0f}% {r['max_delay_s']:>11.2f}  "
               f"{'real time' if r['ok'] else 'FAILS'}")
     if rows and rows[-1]['ok']:
-        print(f'largest N kept in real time: >= {best} (sweep stopped at --max-n {args.max_n})')
+        print(f'largest N kept in real time: >= {best} (every N tried passed)')
     else:
         print(f'largest N kept in real time with no dropped blocks: {best}')
     return 0
