@@ -241,7 +241,8 @@ def main():
     print(f"fleet benchmark: gearbox + diagnostics pairs at {SAMPLE_RATE_HZ:.0f} Hz, blocks of "
           f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {os.cpu_count()} CPUs")
     print(f"{'N':>3} {'blocks expected':>15} {'received':>9} {'lost':>5} {'worst RT ratio':>14} "
-          f"{'fleet cores':>11} {'per pair vs N=1':>15} {'machine busy':>12} {'max delay s':>11}  verdict")
+          f"{'fleet cores':>11} {'per pair vs N=1':>15} {'machine busy':>12} "
+          f"{'max delay s':>11}  verdict")
     for r in rows:
         print(f"{r['n']:>3} {r['expected'] * r['n']:>15} {r['received']:>9} {r['lost']:>5} "
               f"{r['worst']:>14.3f} {r['fleet_cores']:>11.2f} {r['per_pair_vs_1']:>15.2f} "

@@ -141,7 +141,8 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
     if record:
         nodes.append(NodeSpec('recorder', 'recorder', '', {}))
     return Scenario(f'fleet_{n_gearboxes}', f'{n_gearboxes} gearbox + diagnostics pairs',
-                    float(duration_s), float(real_time_factor), nodes, record='all' if record else False)
+                    float(duration_s), float(real_time_factor), nodes,
+                    record='all' if record else False)
 
 
 def fleet_machines(scenario, log):
