@@ -261,9 +261,11 @@ class Watcher:
 
     def close(self):
         import rclpy
+        # context first: the spinning thread then leaves spin() before anything is destroyed
+        rclpy.try_shutdown(context=self._ctx)
+        self._thread.join(5)
         self._executor.shutdown(timeout_sec=2)
         self.node.destroy_node()
-        rclpy.try_shutdown(context=self._ctx)
 
 
 def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limit_s=None,
@@ -294,8 +296,11 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
         # Followers first, so that the diagnostics and the recorder see the first block.
         graph.start('followers')
         for spec in scenario.nodes:
-            if spec.path != scenario.time_source and not watcher.wait_for_service(spec.path, 60):
-                raise ScenarioError(f'{spec.path} did not come up (logs in {graph.log_dir})')
+            end = time.monotonic() + 60
+            while spec.path != scenario.time_source and not watcher.wait_for_service(spec.path, 0.5):
+                if graph.dead() or time.monotonic() > end:
+                    raise ScenarioError(f'{spec.path} did not come up: exited {graph.dead()} '
+                                        f'(logs in {graph.log_dir})')
         graph.start('source')
         watcher.wait_for_subscribers(graph, timeout_s=30)
         for spec in scenario.nodes:  # release the simulators; the source up to the first event
@@ -305,7 +310,8 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
                 ok, reason = watcher.set_parameters(spec.path, {'pause_at_s': hold})
                 if not ok:
                     raise ScenarioError(f'{spec.path} did not start: {reason}')
-        deadline = time.monotonic() + 60
+        released = time.monotonic()  # without a time source, the run's clock starts here
+        deadline = released + 60
         while scenario.time_source and watcher.sim_time() is None:
             if graph.dead():
                 raise ScenarioError(f'node(s) exited at start: {graph.dead()} '
@@ -315,7 +321,7 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
             time.sleep(0.05)
         last_progress = 0.0
         while True:
-            t = watcher.sim_time() if scenario.time_source else time.monotonic() - wall0
+            t = watcher.sim_time() if scenario.time_source else time.monotonic() - released
             wall = time.monotonic() - wall0
             if pending and t >= pending[0].at_s - 1e-6:
                 due = [e for e in pending if e.at_s <= pending[0].at_s + 1e-9]
