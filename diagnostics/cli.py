@@ -1,4 +1,7 @@
-"""``cm_sim analyze``: offline modal tracking of a recorded sample table (CSV).
+"""``cm_sim analyze``: offline modal tracking of a recording (bag) or a sample table (CSV).
+
+A bag's labelled sample blocks (``gearbox/vibration`` by default) are joined in
+log-time order; a CSV is read as below.
 
 The CSV is what ``cm_sim bag export BAG --topic /gearbox/vibration --csv OUT``
 writes: a header of channel names (``time,input_torque,sun,planet_1,..,carrier``)
@@ -17,9 +20,12 @@ from condition_monitoring_sim.cli import CliError
 
 def register(subparsers):
     p = subparsers.add_parser(
-        'analyze', help='modal tracking and crack detection on a recorded sample table (CSV)',
+        'analyze', help='modal tracking and crack detection on a recording (bag or CSV)',
         description=__doc__, formatter_class=_raw())
-    p.add_argument('csv', help="CSV with a header row (e.g. from 'cm_sim bag export')")
+    p.add_argument('csv', metavar='SOURCE',
+                   help="a bag (.mcap or bag folder) or a CSV with a header row "
+                        "(e.g. from 'cm_sim bag export')")
+    p.add_argument('--topic', help='bag topic of the sample blocks (default: */gearbox/vibration)')
     p.add_argument('--time-channel', default='time', help='column of sample times (s)')
     p.add_argument('--input-channel', default='input_torque',
                    help="measured input column; '' = output-only (SSI-cov)")
@@ -45,8 +51,46 @@ def _raw():
     return argparse.RawDescriptionHelpFormatter
 
 
-def read_table(path):
-    """(array (rows, cols), [column names]) of a CSV with a header; CliError if unusable."""
+def read_bag_table(path, topic=None):
+    """(array, [column names]) of every labelled sample block of ``topic`` in a bag
+    (default: the first topic ending in gearbox/vibration); CliError if unusable."""
+    from condition_monitoring_sim.messages import LayoutError, msg_to_table
+    from recording.bag import BagError, BagReader
+    try:
+        with BagReader(path) as bag:
+            names = [t.name for t in bag.topics() if t.type == 'std_msgs/msg/Float64MultiArray']
+            topic = topic or next((n for n in names if n.endswith('gearbox/vibration')), None)
+            if topic not in names:
+                raise CliError(f'{path}: no sample-block topic {topic or "gearbox/vibration"} '
+                               f'(Float64MultiArray topics: {", ".join(names) or "none"})')
+            blocks, columns, skipped = [], None, 0
+            for _, _, _, msg in bag.read([topic]):
+                try:
+                    table, cols = msg_to_table(msg, row_label='samples')
+                except LayoutError:
+                    skipped += 1
+                    continue
+                if columns is None:
+                    columns = cols
+                if cols != columns:
+                    skipped += 1
+                    continue
+                blocks.append(table)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    if not blocks:
+        raise CliError(f'{path}: no usable blocks on {topic}')
+    if skipped:
+        print(f'{path}: skipped {skipped} malformed block(s) on {topic}', file=sys.stderr)
+    return np.concatenate(blocks), columns
+
+
+def read_table(path, topic=None):
+    """(array (rows, cols), [column names]) of a bag's sample blocks or of a CSV with a
+    header; CliError if unusable."""
+    import os
+    if path.endswith('.mcap') or os.path.isdir(path):
+        return read_bag_table(path, topic)
     try:
         with open(path, newline='') as f:
             header = next(csv.reader(f), None)
@@ -68,7 +112,7 @@ def read_table(path):
 def cmd_analyze(args):
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
-    data, names = read_table(args.csv)
+    data, names = read_table(args.csv, args.topic)
     tc, ic = args.time_channel, args.input_channel
     resp = [c.strip() for c in args.response_channels.split(',') if c.strip()] or \
         [c for c in names if c not in (tc, ic)]
