@@ -119,6 +119,7 @@ class DiagnosticsNode(Node):
         self.blocks_received = 0
         self.samples_received = 0
         self.gaps = 0
+        self.lost_s = 0.0               # stream time missing in the gaps (s)
         self.last_input_wall = None
         self._last_t = None              # last accepted sample time (callback thread)
         self._js_rows, self._js_times = [], []
@@ -301,18 +302,27 @@ class DiagnosticsNode(Node):
                 if self.monitor is not None:
                     self.monitor.reset_baseline()
                 self.last_result = None
+        # Pieces of the block without gaps (a batch of JointState samples may miss some).
+        pieces = [(0, len(t))]
+        if len(t) > 2:
+            d = np.diff(t)
+            cut = (np.flatnonzero(d > 1.5 * np.median(d)) + 1).tolist()
+            pieces = list(zip([0] + cut, cut + [len(t)]))
+        a, b = max(pieces, key=lambda p: p[1] - p[0])
         fs = None
-        if len(t) > 1:
-            # span over the block, not median of diffs: epoch stamps (~1e9 s) carry only
-            # ~2e-7 s resolution, a 0.1 % error on one 5 kHz step but 1e-5 over 100 steps
-            fs = (len(t) - 1) / float(t[-1] - t[0])
+        if b - a > 1:
+            # span of a gap-free piece, not a median of steps: epoch stamps (~1e9 s) carry
+            # only ~2e-7 s resolution, 0.1 % of one 5 kHz step but 1e-5 over 100 steps
+            fs = (b - a - 1) / float(t[b - 1] - t[a])
         elif last_t is not None:
             fs = 1.0 / (t[0] - last_t)
+        results = []
         with self.lock:
             m = self.monitor
             if fs is None and m is None:
                 return
-            fs = fs or self.monitor_rate_hz
+            if m is not None and (fs is None or b - a < 10):
+                fs = self.monitor_rate_hz   # too few steps to tell a rate change
             has_input = data.shape[1] > len(resp)
             rebuild = (m is None or abs(fs - self.monitor_rate_hz) > 0.01 * self.monitor_rate_hz
                        or m.n_responses != len(resp) or self._resp != resp)
@@ -323,13 +333,18 @@ class DiagnosticsNode(Node):
                 self.monitor = m = ModalMonitor(len(resp), has_input, self._config(fs))
                 self.monitor_rate_hz = fs
                 self._resp = resp
-            elif last_t is not None and t[0] - last_t > 1.5 / fs:
-                self.gaps += 1            # e.g. blocks lost upstream: only a partial segment goes
-                m.gap()
-                self.get_logger().info(f'time gap of {t[0] - last_t:.4f} s in the input '
-                                       f'({self.gaps} so far)', throttle_duration_sec=5.0)
+                last_t = None
+            fs = self.monitor_rate_hz
             before = self.last_result.level if self.last_result is not None else None
-            results = m.add(data, t[0])
+            for a, b in pieces:
+                prev = last_t if a == 0 else t[a - 1]
+                if prev is not None and t[a] - prev > 1.5 / fs:
+                    self.gaps += 1        # e.g. blocks lost upstream: only a partial segment goes
+                    self.lost_s += t[a] - prev - 1.0 / fs
+                    m.gap()
+                    self.get_logger().info(f'time gap of {t[a] - prev:.4f} s in the input '
+                                           f'({self.gaps} so far)', throttle_duration_sec=5.0)
+                results += m.add(data[a:b], t[a])
             if results:
                 self.last_result = results[-1]
         for r in results:
@@ -401,6 +416,7 @@ class DiagnosticsNode(Node):
         vals['blocks_received'] = self.blocks_received
         vals['analysis_backlog_blocks'] = self._queue.qsize()
         vals['time_gaps'] = self.gaps
+        vals['input_lost_s'] = float(self.lost_s)
         with self.bad.lock:
             counts = dict(self.bad.counts)
         vals['bad_input_total'] = sum(counts.values())
@@ -447,11 +463,19 @@ class DiagnosticsNode(Node):
         self.pub_diag.publish(arr)
 
     def _on_reset(self, request, response):
-        # The analysis may lag the input (a queue of blocks): the new baseline is learnt
-        # from the data received after this call, so the reset applies at the first block
-        # newer than the last one received now.
+        # The analysis (and the DDS reader queue) may lag the input: the new baseline is
+        # learnt from data stamped after now on the node's clock (the publisher's /clock
+        # with use_sim_time). A stream whose stamps are far from that clock (a replay on
+        # wall time) resets after the newest block received instead.
+        now = self.get_clock().now().nanoseconds * 1e-9
         with self.lock:
-            self._reset_after_t = self._last_t if self._last_t is not None else -np.inf
+            last = self._last_t
+            if last is None:
+                self._reset_after_t = -np.inf
+            elif abs(now - last) > 60.0:
+                self._reset_after_t = last
+            else:
+                self._reset_after_t = max(now, last)
             self.last_result = None
         response.success = True
         response.message = 'baseline cleared; learning from the next windows'

@@ -103,7 +103,9 @@ class StatusWatcher:
         return wait_for(check, timeout_s, 0.1)
 
 
-NODE_PARAMS = {'use_sim_time': True, 'window_s': 5.0, 'baseline_windows': 3,
+# Shorter windows and segments than the defaults (benchmarked separately) keep the test
+# short and tolerant of blocks lost upstream on a loaded machine (a gap costs one segment).
+NODE_PARAMS = {'use_sim_time': True, 'window_s': 5.0, 'baseline_windows': 3, 'nperseg': 4096,
                'stale_timeout_s': 2.0, 'publish_period_s': 0.25, 'hardware_id': 'gearbox_test_1'}
 
 
@@ -177,14 +179,19 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert not res.results[0].successful                  # read-only
 
         # Crack (Table 2 factor 0.8): ERROR within 5 s of data after onset.
+        lost0 = _float(watcher.last()[2], 'input_lost_s')
         onset = plant.set_factor(0.8)
         st = watcher.wait(lambda s: s[0] == 'ERROR', 60)
         assert st, (watcher.last(), diag.output())
         st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
                           and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 30)
         level, words, kv, hw, stamp = st
-        delay = _float(kv, 'level_since_s') - onset
-        assert 0 < delay <= 5.0, (delay, onset, [(k, kv.get(k)) for k in (
+        raw = _float(kv, 'level_since_s') - onset
+        # Data lost upstream (a publisher catching up in bursts overflows its DDS history
+        # on a loaded machine) delays detection by the missing stream time: not counted.
+        delay = raw - (_float(kv, 'input_lost_s') - lost0)
+        assert raw > 0 and delay <= 5.0, (raw, delay, onset, [(k, kv.get(k)) for k in (
+            'input_lost_s',
             'time_gaps', 'blocks_received', 'bad_input_total', 'window_length_s',
             'windows_analysed', 'level_since_s')], diag.output()[-3000:])
         expected = 100 * (np.sqrt(0.8) - 1)                # −10.56 %
@@ -324,6 +331,7 @@ def test_with_gearbox_sim_process(node_process, ros_node):
     try:
         st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
         assert st, (watcher.last(), gear.output(), diag.output())
+        lost0 = _float(watcher.last()[2], 'input_lost_s')
         _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=0.8)
         st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
                           and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 60)
@@ -333,7 +341,9 @@ def test_with_gearbox_sim_process(node_process, ros_node):
                          if abs(t['mesh_factor_sun_planet_1'] - 0.8) < 1e-9)
             f_cracked = sorted(v for k, v in truth[-1].items() if re.fullmatch(r'mode_\d+_hz', k))
         kv = st[2]
-        assert 0 < float(kv['level_since_s']) - onset <= 5.0, (kv, onset, diag.output()[-3000:])
+        raw = float(kv['level_since_s']) - onset
+        delay = raw - (_float(kv, 'input_lost_s') - lost0)    # minus data lost upstream
+        assert raw > 0 and delay <= 5.0, (raw, delay, kv, onset, _tail(diag, 3000))
         assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
         assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
         _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
