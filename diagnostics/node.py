@@ -49,6 +49,7 @@ from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 
 FIELDS = ('position', 'velocity', 'effort')
+RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
 STRINGS, DOUBLES = Parameter.Type.STRING_ARRAY, Parameter.Type.DOUBLE_ARRAY
 # name -> (default, low, high, changeable at run time, description); declared from this
 # table and listed by --help from it. Array parameters without a default are typed.
@@ -119,6 +120,7 @@ class DiagnosticsNode(Node):
         self.blocks_received = 0
         self.samples_received = 0
         self.gaps = 0
+        self.stream_restarts = 0        # input time jumped back by more than RESTART_JUMP_S
         self.lost_s = 0.0               # stream time missing in the gaps (s)
         self.last_input_wall = None
         self._last_t = None              # last accepted sample time (callback thread)
@@ -264,9 +266,17 @@ class DiagnosticsNode(Node):
             self.bad.report('non_finite', 'NaN or infinite sample')
             return False
         dt = np.diff(t)
-        if np.any(dt <= 0) or (self._last_t is not None and t[0] <= self._last_t):
+        if np.any(dt <= 0):
             self.bad.report('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
             return False
+        if self._last_t is not None and t[0] <= self._last_t:
+            if self._last_t - t[0] < RESTART_JUMP_S:
+                self.bad.report('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
+                return False
+            # a source restarted (or a bag looped): a new stream, the baseline stays
+            self.stream_restarts += 1
+            self.get_logger().info(f'input time went back {self._last_t - t[0]:.3f} s: '
+                                   'new stream, baseline kept')
         self._last_t = float(t[-1])
         now = time.monotonic()
         self.last_input_wall = now
@@ -338,7 +348,9 @@ class DiagnosticsNode(Node):
             before = self.last_result.level if self.last_result is not None else None
             for a, b in pieces:
                 prev = last_t if a == 0 else t[a - 1]
-                if prev is not None and t[a] - prev > 1.5 / fs:
+                if prev is not None and t[a] <= prev:   # restarted stream: fresh windows,
+                    m.reset_stream()                    # baseline and tracks kept
+                elif prev is not None and t[a] - prev > 1.5 / fs:
                     self.gaps += 1        # e.g. blocks lost upstream: only a partial segment goes
                     self.lost_s += t[a] - prev - 1.0 / fs
                     m.gap()
@@ -416,6 +428,7 @@ class DiagnosticsNode(Node):
         vals['blocks_received'] = self.blocks_received
         vals['analysis_backlog_blocks'] = self._queue.qsize()
         vals['time_gaps'] = self.gaps
+        vals['stream_restarts'] = self.stream_restarts
         vals['input_lost_s'] = float(self.lost_s)
         with self.bad.lock:
             counts = dict(self.bad.counts)
