@@ -54,6 +54,7 @@ class CompactorRun:
         self.fixed = Settings(**vars(settings or Settings(30.0, 1.2, 1.0))).validate()
         self.sim = Simulation(self.scene, compactor=self.compactor,
                               controller=FixedController(self.fixed))
+        self._target_s = self.sim.time_s   # sim time step() has been asked to reach
         self.target = float(target)
         self.ppv_limit_mm_s = float(ppv_limit_mm_s)
         self.liftoff_limit = float(liftoff_limit)
@@ -132,7 +133,10 @@ class CompactorRun:
         if self.smart_wanted and self.classes is not None and not self.smart_active:
             self._use_smart()
         sim, d = self.sim, self.sim.drum
-        end = sim.time_s + seconds - 0.5 * sim.dt_s
+        # aim at the running total, not time_s + seconds: whole steps of dt would
+        # otherwise fall ~1 % short of the caller's clock on every call
+        self._target_s += seconds
+        end = self._target_s - 0.5 * sim.dt_s
         rows = []
         while sim.time_s < end:
             w = sim.step()
