@@ -80,6 +80,19 @@ class RunLog:
     exit_codes: dict = field(default_factory=dict)
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _die_with_parent():
+    """In the child before exec: SIGTERM it when the runner dies (Linux prctl)."""
+    import ctypes
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 class Graph:
     """The scenario's node processes; logs under ``log_dir``."""
 
@@ -112,8 +125,11 @@ class Graph:
 
     def _spawn(self, key, cmd):
         log = open(os.path.join(self.log_dir, key.replace('/', '_') + '.log'), 'w')
+        # own session: a Ctrl-C in the terminal reaches only the runner, which stops the
+        # nodes in order; PDEATHSIG: a runner killed outright takes its nodes with it
         self.procs[key] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                            env=self.env, start_new_session=True), log)
+                                            env=self.env, start_new_session=True,
+                                            preexec_fn=_die_with_parent), log)
 
     def dead(self):
         return {k: p.returncode for k, (p, _) in self.procs.items() if p.poll() is not None}
@@ -284,6 +300,9 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
     log = RunLog(bag=bag or '')
     env = local_dds_env(env)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM (e.g. from `timeout`) unwinds like Ctrl-C, so the nodes are stopped below
+        signal.signal(signal.SIGTERM, _raise_interrupt)
     epoch_s = float(int(time.time()))  # one time base for every simulator of the run
     watcher = Watcher(scenario, log, epoch_s)
     graph = Graph(scenario, os.path.join(run_dir, 'logs'), env=env, record_path=bag,
