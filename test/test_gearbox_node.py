@@ -27,7 +27,7 @@ CHANNELS = ['time', 'input_torque', 'sun', 'planet_1', 'planet_2', 'planet_3', '
 class Collector:
     """Keeps every message of a topic with its receive time (wall clock, s since the epoch)."""
 
-    def __init__(self, node, msg_type, topic, qos=100):
+    def __init__(self, node, msg_type, topic, qos=1000):
         self.items = []
         self._lock = threading.Lock()
         node.create_subscription(msg_type, topic, self._cb, qos)
