@@ -1,0 +1,92 @@
+"""Helpers shared by the hardening tests (test_hardening_*.py): a /diagnostics
+watcher, resident memory of a process, and parameter changes through the
+SetParameters service (the runner's own client, condition_monitoring_sim.graph)."""
+import re
+import threading
+import time
+import types
+
+from conftest import wait_for
+
+from condition_monitoring_sim.messages import level_name
+
+
+class StatusWatcher:
+    """Keeps every DiagnosticStatus named ``name`` seen on /diagnostics:
+    (level name, message, {key: value}, wall time of arrival, hardware_id)."""
+
+    def __init__(self, node, name='diagnostics: modal tracking'):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.name = name
+        self.lock = threading.Lock()
+        self.history = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._cb, 100)
+
+    def _cb(self, msg):
+        now = time.monotonic()
+        for s in msg.status:
+            if s.name == self.name:
+                kv = {v.key: v.value for v in s.values}
+                with self.lock:
+                    self.history.append((level_name(s.level), s.message, kv, now, s.hardware_id))
+
+    def last(self):
+        with self.lock:
+            return self.history[-1] if self.history else None
+
+    def since(self, wall_s):
+        with self.lock:
+            return [h for h in self.history if h[3] >= wall_s]
+
+    def wait(self, pred, timeout_s):
+        """The first status (from now on, the latest one each poll) satisfying ``pred``."""
+        def check():
+            st = self.last()
+            return st if st is not None and pred(st) else None
+        return wait_for(check, timeout_s, 0.1)
+
+
+def is_baseline_ok(st):
+    """OK with a learnt baseline (not just 'learning', not STALE)."""
+    return st[0] == 'OK' and 'modes at baseline' in st[1]
+
+
+def mode_values(kv, what='hz'):
+    """{mode index: value} of the KeyValues mode_<i>_hz / mode_<i>_baseline_hz / ..."""
+    out = {}
+    for k, v in kv.items():
+        m = re.fullmatch(rf'mode_(\d+)_{what}', k)
+        if m:
+            out[int(m.group(1))] = float(v)
+    return out
+
+
+def rss_mb(pid):
+    """Resident set size (MB) of a process, from /proc/<pid>/status (VmRSS, kB)."""
+    with open(f'/proc/{pid}/status') as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError(f'no VmRSS for pid {pid}')
+
+
+def set_parameters(node, node_path, timeout_s=20.0, **values):
+    """SetParameters on ``/node_path`` from ``node`` (spun elsewhere): (ok, reason).
+    Uses the scenario runner's client so the tests exercise the same code path."""
+    from condition_monitoring_sim.graph import Watcher
+    return Watcher.set_parameters(types.SimpleNamespace(node=node), node_path.lstrip('/'),
+                                  values, timeout_s)
+
+
+def get_parameter(node, node_path, name, timeout_s=20.0):
+    """Current value of one parameter of ``/node_path`` (GetParameters service)."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    client = node.create_client(GetParameters, f'/{node_path.lstrip("/")}/get_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=timeout_s), f'{node_path}/get_parameters'
+        fut = client.call_async(GetParameters.Request(names=[name]))
+        assert wait_for(fut.done, timeout_s), 'no answer from get_parameters'
+        return parameter_value_to_python(fut.result().values[0])
+    finally:
+        node.destroy_client(client)
