@@ -12,10 +12,11 @@ from condition_monitoring_sim.messages import level_name
 
 
 class StatusWatcher:
-    """Keeps every DiagnosticStatus named ``name`` seen on /diagnostics:
+    """Keeps every DiagnosticStatus named ``name`` (e.g. 'ns/diagnostics: modal tracking')
+    seen on /diagnostics:
     (level name, message, {key: value}, wall time of arrival, hardware_id)."""
 
-    def __init__(self, node, name='diagnostics: modal tracking'):
+    def __init__(self, node, name):
         from diagnostic_msgs.msg import DiagnosticArray
         self.name = name
         self.lock = threading.Lock()

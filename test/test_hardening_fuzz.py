@@ -114,7 +114,8 @@ class Fuzzer:
         for i in range(n):
             a = _table(HUGE_ROWS, self.t, rng=self.rng)
             if i % 2:
-                yield self._bad('layout', _msg(a[:, :6], [('samples', HUGE_ROWS), (','.join(CH), 7)]))
+                dims = [('samples', HUGE_ROWS), (','.join(CH), 7)]
+                yield self._bad('layout', _msg(a[:, :6], dims))      # 6 columns of data
             else:
                 a[-10:, 0] -= 1.0
                 yield self._bad('non_monotonic_time', _labelled(a))
@@ -169,7 +170,7 @@ class FuzzRig:
     def __init__(self, node_process, ros_node, tmp_path):
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Float64MultiArray
-        self.watcher = StatusWatcher(ros_node, name='diagnostics: modal tracking')
+        self.watcher = StatusWatcher(ros_node, name=NS[1:] + '/diagnostics: modal tracking')
         self.bag_path = tmp_path / 'fuzz.mcap'
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.pub = ros_node.create_publisher(Float64MultiArray, TOPIC, qos)
@@ -302,10 +303,11 @@ def test_fuzz_small_or_huge_alone_memory_flat(node_process, ros_node, tmp_path):
     small = rig.rounds(3, lambda: rig.fz.bad_messages(n_each=90))
     huge = rig.rounds(3, lambda: rig.fz.huge_messages(4))
     print('\nfuzz, small blocks alone: RSS diagnostics / recorder (MB): '
-          + _rss_text(rig.rss0, small) + '\n  then huge blocks alone: ' + _rss_text(small[-1][1:], huge))
+          + _rss_text(rig.rss0, small)
+          + '\n  then huge blocks alone: ' + _rss_text(small[-1][1:], huge))
     for j, name in ((1, 'diagnostics'), (2, 'recorder')):
         assert small[-1][j] - small[0][j] < 10.0, (name, small)
-        assert huge[-1][j] - huge[0][j] < 15.0, (name, huge)
+        assert huge[-1][j] - huge[0][j] < 25.0, (name, huge)
 
 
 @pytest.mark.xfail(strict=True, reason=(

@@ -31,7 +31,7 @@ DIAG = {'use_sim_time': True, 'window_s': 4.0, 'fast_window_s': 1.0, 'baseline_w
 def _kill_and_restart(node_process, ros_node, gear_params, record_to=None):
     """Baseline, SIGKILL the gearbox, STALE, restart. Returns (watcher, diag, recorder,
     baseline before, wall time of the kill, wall time of the restart)."""
-    watcher = StatusWatcher(ros_node)
+    watcher = StatusWatcher(ros_node, name=NS[1:] + '/diagnostics: modal tracking')
     rec = None
     if record_to is not None:
         rec = node_process('recorder', params={
@@ -67,7 +67,8 @@ def _recovers_with_baseline(watcher, diag, before, restart_wall, timeout_s=90):
         return after[-1] if after else None
     st = wait_for(recovered, timeout_s, 0.2)
     assert st, (watcher.last(), diag.output()[-3000:])
-    base_before, base_after = mode_values(before[2], 'baseline_hz'), mode_values(st[2], 'baseline_hz')
+    base_before = mode_values(before[2], 'baseline_hz')
+    base_after = mode_values(st[2], 'baseline_hz')
     assert base_before and base_after == base_before, (base_before, base_after)
     # still tracking the same (healthy) modes: shifts tiny
     for i, f in mode_values(st[2]).items():

@@ -42,7 +42,7 @@ def test_one_simulated_hour(node_process, ros_node):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ros_node.create_subscription(Float64MultiArray, '/soak/gearbox/true_modes',
                                  lambda m: truth.append(msg_to_scalars(m)), latched)
-    watcher = StatusWatcher(ros_node)
+    watcher = StatusWatcher(ros_node, name='soak/diagnostics: modal tracking')
     wall0 = time.monotonic()
     gear = node_process('gearbox_sim', params={
         'real_time_factor': SOAK_RTF, 'block_size': 5000, 'sample_rate_hz': 5000.0,
@@ -77,20 +77,23 @@ def test_one_simulated_hour(node_process, ros_node):
     # memory: flat after warm-up
     warm = next(r for r in rss if r[0] >= min(WARMUP_S, SIM_HOUR_S / 6))
     end = rss[-1]
-    print(f'\nsoak: {SIM_HOUR_S:.0f} sim s in {wall_sim:.1f} s wall (+{wall_total - wall_sim:.1f} s '
+    print(f'\nsoak: {SIM_HOUR_S:.0f} sim s in {wall_sim:.1f} s wall '
+          f'(+{wall_total - wall_sim:.1f} s '
           f'to drain) at real_time_factor {SOAK_RTF:g}; RSS gearbox_sim {rss[0][1]:.0f} -> '
           f'{warm[1]:.0f} (sim {warm[0]:.0f} s) -> {end[1]:.0f} MB, diagnostics {rss[0][2]:.0f} '
           f'-> {warm[2]:.0f} -> {end[2]:.0f} MB; windows {last[2]["windows_analysed"]}, '
           f'blocks {last[2]["blocks_received"]}, gaps {last[2]["time_gaps"]}')
-    marks = [next(r for r in rss if r[0] >= f * SIM_HOUR_S) for f in (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6)]
+    marks = [next(r for r in rss if r[0] >= k * SIM_HOUR_S / 6) for k in range(1, 6)]
     print('  RSS (sim s: gearbox_sim, diagnostics MB): ' + ', '.join(
         f'{r[0]:.0f}: {r[1]:.0f}, {r[2]:.0f}' for r in marks + [end]))
-    # RSS swings by tens of MB with the blocks in flight (280 kB each): compare peaks of
-    # the first and second halves after warm-up, which a steady leak would separate
-    early = max(r[2] for r in rss if warm[0] <= r[0] < SIM_HOUR_S / 2)
-    late = max(r[2] for r in rss if r[0] >= SIM_HOUR_S / 2)
+    # RSS swings by tens of MB with the blocks in flight (280 kB each, spikes of +50 MB
+    # seen): compare medians of the first and second halves after warm-up, which a steady
+    # leak would separate
+    early = np.median([r[2] for r in rss if warm[0] <= r[0] < SIM_HOUR_S / 2])
+    late = np.median([r[2] for r in rss if r[0] >= SIM_HOUR_S / 2])
+    print(f'  diagnostics RSS median {early:.0f} MB (warm-up to half) -> {late:.0f} MB (2nd half)')
     assert end[1] - warm[1] < 20.0, rss
-    assert late - early < 40.0, (early, late, rss)
+    assert late - early < 30.0, (early, late, rss)
 
     # every block analysed, nothing bad, clean exits
     kv = last[2]
@@ -109,7 +112,8 @@ def test_one_simulated_hour(node_process, ros_node):
     ok = [h for h in watcher.history if is_baseline_ok(h)]
     assert ok, watcher.history[-5:]
     first, final = mode_values(ok[0][2]), mode_values(last[2])
-    base_first, base_last = mode_values(ok[0][2], 'baseline_hz'), mode_values(last[2], 'baseline_hz')
+    base_first = mode_values(ok[0][2], 'baseline_hz')
+    base_last = mode_values(last[2], 'baseline_hz')
     assert first and set(first) == set(final), (first, final)
     assert base_first == base_last, (base_first, base_last)   # baseline never re-learnt
     for i in first:
