@@ -11,6 +11,7 @@ import time
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
@@ -45,6 +46,22 @@ def refuse(reason):
 
 def accept():
     return SetParametersResult(successful=True)
+
+
+def refuse_runtime_changes(node, names, why='read at start only: restart the node with -p to change it'):
+    """Refuse, with a reason, run-time changes of parameters a node applies only at start.
+
+    Values outside a declared range are refused by rclpy before this callback
+    (with its range message); a valid value would otherwise be accepted and
+    silently ignored.
+    """
+    names = set(names)
+
+    def check(params):
+        fixed = sorted(p.name for p in params if p.name in names)
+        return refuse(f"{', '.join(fixed)}: {why}") if fixed else accept()
+
+    node.add_on_set_parameters_callback(check)
 
 
 class BadInputCounter:
@@ -162,7 +179,10 @@ def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=Non
         # the executor first: a node may start publishing from its constructor, and a
         # signal arriving then must not find the executor half-built
         executor = (executor_factory or (lambda: MultiThreadedExecutor(num_threads=2)))()
-        node = node_class(args) if _takes_args(node_class) else node_class()
+        try:
+            node = node_class(args) if _takes_args(node_class) else node_class()
+        except ParameterException as exc:  # a bad -p value: one line, no traceback
+            raise SystemExit(f'{prog}: error: ' + ' '.join(str(exc).split())) from None
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

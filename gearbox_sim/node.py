@@ -37,7 +37,6 @@ import time
 from dataclasses import fields
 
 import numpy as np
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -46,6 +45,7 @@ from std_msgs.msg import Float64MultiArray
 from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
 from condition_monitoring_sim.node_utils import (PacedLoop, accept, declare, node_argparser,
                                                  refuse, run_node)
+from gearbox_sim.faults import CRACK_GEARS
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.simulator import GearboxSimulator
 
@@ -154,13 +154,10 @@ class GearboxSimNode(Node):
         super().__init__('gearbox_sim')
         self._specs = _all_specs()
         self._values = {}
-        try:
-            for name, (default, lo, hi, ro, _, text) in self._specs.items():
-                if name == 'mesh_factors':  # typed default: an empty list has no type
-                    default = [1.0] * (2 * int(self._values['n_planets']))
-                self._values[name] = declare(self, name, default, text, lo, hi, read_only=ro)
-        except ParameterException as exc:
-            raise SystemExit(f'gearbox_sim: error: {exc}') from None
+        for name, (default, lo, hi, ro, _, text) in self._specs.items():  # bad -p: run_node
+            if name == 'mesh_factors':  # typed default: an empty list has no type
+                default = [1.0] * (2 * int(self._values['n_planets']))
+            self._values[name] = declare(self, name, default, text, lo, hi, read_only=ro)
         v = self._values
         self._lock = threading.Condition()
         self._closing = False
@@ -177,8 +174,10 @@ class GearboxSimNode(Node):
         self._channels = list(self._sim.channel_names)
         self._bodies = self._channels[2:]
 
-        self._vib_pub = self.create_publisher(Float64MultiArray, 'gearbox/vibration', 100)
-        self._js_pub = self.create_publisher(JointState, 'gearbox/joint_states', 10)
+        # deep histories: a loaded machine delivers in bursts, and a reliable writer
+        # drops what falls out of its history before every reader has it
+        self._vib_pub = self.create_publisher(Float64MultiArray, 'gearbox/vibration', 1000)
+        self._js_pub = self.create_publisher(JointState, 'gearbox/joint_states', 1000)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._modes_pub = self.create_publisher(Float64MultiArray, 'gearbox/true_modes', latched)
@@ -215,6 +214,8 @@ class GearboxSimNode(Node):
             if v['crack_mesh']:
                 sim.set_crack(v['crack_mesh'], v['crack_depth'], v['crack_onset_s'],
                               v['crack_growth_per_s'], v['crack_localized'], gear=v['crack_gear'])
+            elif v['crack_gear'] not in CRACK_GEARS:  # checked even with no crack set
+                raise ValueError(f"crack gear must be one of {CRACK_GEARS}, got {v['crack_gear']!r}")
             else:
                 sim.clear_crack()
         elif group == 'backlash':
