@@ -20,15 +20,6 @@ from condition_monitoring_sim.graph import param_text
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SAMPLE_BAG = os.path.join(ROOT, 'bags', 'sample_gearbox_crack.mcap')
 
-TRACEBACK_AT_START = ('declare() lets rclpy InvalidParameterValueException/'
-                      'InvalidParameterTypeException escape the node constructor: '
-                      'a Python traceback instead of one line')
-
-
-def _bug(reason):
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
 # (executable, -p values, words the one line must contain)
 START_CASES = [
     ('gearbox_sim', {'sample_rate_hz': -5.0}, 'sample_rate_hz'),
@@ -38,17 +29,14 @@ START_CASES = [
     ('gearbox_sim', {'sample_rate_hz': 600.0}, 'sample'),   # below 4x the highest mode
     ('diagnostics', {'method': 'magic'}, 'method'),
     ('diagnostics', {'warn_shift_percent': 9.0}, 'warn_shift_percent'),
-    pytest.param('diagnostics', {'window_s': 0.0}, 'window_s', marks=_bug(TRACEBACK_AT_START)),
-    pytest.param('diagnostics', {'window_s': 'abc'}, 'window_s', marks=_bug(TRACEBACK_AT_START)),
+    ('diagnostics', {'window_s': 0.0}, 'window_s'),
+    ('diagnostics', {'window_s': 'abc'}, 'window_s'),
     ('recorder', {'compression': 'bogus'}, 'compression'),
-    pytest.param('recorder', {'chunk_size_kb': 1}, 'chunk_size_kb',
-                 marks=_bug(TRACEBACK_AT_START)),
+    ('recorder', {'chunk_size_kb': 1}, 'chunk_size_kb'),
     ('player', {'bag': '/nonexistent/none.mcap'}, 'no such file'),
-    pytest.param('player', {'bag': SAMPLE_BAG, 'rate': 0.0}, 'rate',
-                 marks=_bug(TRACEBACK_AT_START)),
-    pytest.param('compactor_sim', {'grid_nx': 5}, 'grid_nx', marks=_bug(TRACEBACK_AT_START)),
-    pytest.param('compactor_sim', {'frequency_hz': 'abc'}, 'frequency_hz',
-                 marks=_bug(TRACEBACK_AT_START)),
+    ('player', {'bag': SAMPLE_BAG, 'rate': 0.0}, 'rate'),
+    ('compactor_sim', {'grid_nx': 5}, 'grid_nx'),
+    ('compactor_sim', {'frequency_hz': 'abc'}, 'frequency_hz'),
     ('compactor_sim', {'grid_nx': 20, 'wall_gap_m': 5.0}, 'grid'),
 ]
 
@@ -120,9 +108,6 @@ def test_gearbox_sim_refuses_bad_runtime_values(node_process, ros_node):
     assert gear.alive() and gear.stop() == 0, gear.output()[-2000:]
 
 
-@_bug("gearbox_sim validates crack_gear only while a crack is set: 'ros2 param set "
-      "/gearbox_sim crack_gear moon' with no crack_mesh is accepted, and every later "
-      "crack_mesh change is then refused until crack_gear is corrected")
 def test_gearbox_sim_refuses_unknown_crack_gear(node_process, ros_node):
     from std_msgs.msg import Float64MultiArray
     vib = Counter(ros_node, '/hp_gb2/gearbox/vibration', Float64MultiArray, 50)
@@ -188,10 +173,8 @@ def test_recorder_refuses_bad_runtime_values(node_process, ros_node, tmp_path):
     assert got == sent   # kept recording: nothing lost before or after the refusals
 
 
-@_bug('recorder has no parameter callback: settings read only at start (output, compression, '
-      'topics) accept a new value at run time and silently ignore it; they should be '
-      'read-only or refused with a reason')
 def test_recorder_refuses_runtime_change_it_cannot_apply(node_process, ros_node, tmp_path):
+    """Settings read only at start (output, compression) are refused, not silently ignored."""
     cases = [({'compression': 'bogus'}, ''), ({'output': str(tmp_path / 'other.mcap')}, '')]
     results, sent, got = _record_with_refusals(ros_node, node_process, tmp_path, cases)
     assert got == sent
@@ -219,8 +202,6 @@ def test_player_refuses_bad_runtime_values(node_process, ros_node):
     assert play.alive() and play.stop() == 0, play.output()[-2000:]
 
 
-@_bug('player has no parameter callback: bag, remap and topics accept a new value at run '
-      'time and silently ignore it; they should be read-only or refused with a reason')
 def test_player_refuses_runtime_change_it_cannot_apply(node_process, ros_node):
     play, js = _player(node_process, ros_node, 'hp_player2')
     _refuse_all(ros_node, 'hp_player2', [

@@ -12,7 +12,7 @@ Two ways to restart "with the same parameters":
   stream's stamps continue after the old ones, with a gap;
 - a fixed epoch_s (what the scenario runner gives every simulator): the new
   stream starts again at epoch_s, so its time goes back to before the last
-  block the node accepted.
+  block the node accepted; none of the new stream may be dropped as bad input.
 """
 import signal
 import time
@@ -119,18 +119,8 @@ def _fixed_epoch_restart(node_process, ros_node):
     return watcher.since(restart_wall)
 
 
-def test_restart_with_fixed_epoch_recovers_baseline(node_process, ros_node):
-    """It does come back with its baseline, but only once the new stamps pass the old
-    stream's last one (see the next test)."""
-    _fixed_epoch_restart(node_process, ros_node)
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    'diagnostics drops every block of a restarted stream whose time starts before the last '
-    'accepted block (fixed epoch_s: time starts again at epoch_s) as non_monotonic_time, '
-    'until the new stamps pass the old ones: after a run of T s, T s of the new stream are '
-    'lost (STALE meanwhile), then both streams are stitched with no gap counted'))
-def test_restart_with_fixed_epoch_loses_no_new_data(node_process, ros_node):
+def test_restart_with_fixed_epoch_recovers_baseline_and_loses_no_new_data(node_process, ros_node):
+    """Time going back at the restart is a new stream, not bad input: nothing of it dropped."""
     after = _fixed_epoch_restart(node_process, ros_node)
     dropped = max(int(h[2]['bad_input_non_monotonic_time']) for h in after)
     assert dropped == 0, (dropped, after[-1])
