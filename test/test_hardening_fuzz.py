@@ -105,7 +105,7 @@ class Fuzzer:
             yield ok                                                         # accepted
             yield self._bad('non_monotonic_time', ok)                        # same block again
             yield self._bad('non_monotonic_time',
-                            _labelled(_table(20, self.t - 10.0, rng=r)))     # back across blocks
+                            _labelled(_table(20, self.t - 0.5, rng=r)))      # back across blocks
             if i % 25 == 0:   # extreme but finite values: accepted, must not break anything
                 yield self.valid(rows=100, scale=1e300)
                 yield self.valid(rows=100, scale=1e-300)
