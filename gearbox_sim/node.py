@@ -174,10 +174,8 @@ class GearboxSimNode(Node):
         self._channels = list(self._sim.channel_names)
         self._bodies = self._channels[2:]
 
-        # deep histories: a loaded machine delivers in bursts, and a reliable writer
-        # drops what falls out of its history before every reader has it
-        self._vib_pub = self.create_publisher(Float64MultiArray, 'gearbox/vibration', 1000)
-        self._js_pub = self.create_publisher(JointState, 'gearbox/joint_states', 1000)
+        self._vib_pub = self.create_publisher(Float64MultiArray, 'gearbox/vibration', 100)
+        self._js_pub = self.create_publisher(JointState, 'gearbox/joint_states', 10)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._modes_pub = self.create_publisher(Float64MultiArray, 'gearbox/true_modes', latched)
