@@ -36,7 +36,7 @@ import threading
 import time
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 232))
+os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))
 
 from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
 

@@ -14,7 +14,7 @@ def local_dds_env(env=None):
     target = os.environ if env is None else dict(env)
     target.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if not target.get('ROS_DOMAIN_ID'):
-        target['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 232))
+        target['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))
     return target
 
 

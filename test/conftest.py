@@ -11,10 +11,11 @@ import time
 
 import pytest
 
-# DDS stays on this machine, on a domain of its own per test session (DESIGN §3).
+# DDS stays on this machine, on a domain of its own per test session (DESIGN §3); IDs
+# above 101 put DDS ports in Linux's ephemeral range (32768-60999), where they collide.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
-                                             str(random.SystemRandom().randint(1, 232)))
+                                             str(random.SystemRandom().randint(1, 101)))
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 
 from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402

@@ -138,7 +138,7 @@ def test_crack_detected_and_recorded_across_hosts(tmp_path):
 
     from condition_monitoring_sim.messages import msg_to_scalars, msg_to_table
     from recording.bag import BagReader
-    env = _dds_env(random.SystemRandom().randint(1, 232))
+    env = _dds_env(random.SystemRandom().randint(1, 101))
     bag = tmp_path / 'multihost.mcap'
     logs = {}
 
