@@ -18,6 +18,7 @@ os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
                                              str(random.SystemRandom().randint(1, 101)))
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 
+from condition_monitoring_sim.graph import param_text  # noqa: E402
 from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
 
 ensure_ament_prefix_path()
@@ -51,7 +52,7 @@ class NodeProcess:
         cmd = [executable(name), *args]
         ros = list(ros_args)
         for k, v in (params or {}).items():
-            ros += ['-p', f'{k}:={_param_text(v)}']
+            ros += ['-p', f'{k}:={param_text(v)}']
         if ros:
             cmd += ['--ros-args', *ros]
         self.cmd = cmd
@@ -80,14 +81,6 @@ class NodeProcess:
                 self.proc.wait(5)
         self._log.close()
         return self.proc.returncode
-
-
-def _param_text(v):
-    if isinstance(v, bool):
-        return 'true' if v else 'false'
-    if isinstance(v, (list, tuple)):
-        return '[' + ','.join(_param_text(x) for x in v) + ']'
-    return str(v)
 
 
 @pytest.fixture
