@@ -161,7 +161,7 @@ class Watcher:
     def __init__(self, scenario, log, epoch_s):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
@@ -189,7 +189,8 @@ class Watcher:
             n.create_subscription(Float64MultiArray, pre + 'compactor/state',
                                   lambda m, ns=ns: self._on_table(self.log.compactor, ns, m),
                                   qos)
-        self._executor = MultiThreadedExecutor(num_threads=2, context=self._ctx)
+        # single-threaded: see node_utils.run_node
+        self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(n)
         self._thread = threading.Thread(target=self._executor.spin, daemon=True)
         self._thread.start()

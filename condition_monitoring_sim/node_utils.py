@@ -12,7 +12,7 @@ import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
 from condition_monitoring_sim.messages import seconds_to_time
@@ -164,9 +164,11 @@ def node_argparser(prog, doc):
 def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=None):
     """main() body for every node: --help, rclpy init, spin until Ctrl-C or SIGTERM, clean exit.
 
-    ``executor_factory()`` makes the executor (default: a 2-thread
-    MultiThreadedExecutor); high-rate subscribers pass SingleThreadedExecutor,
-    which rclpy dispatches several times faster.
+    ``executor_factory()`` makes the executor (default: SingleThreadedExecutor).
+    Not rclpy's MultiThreadedExecutor: its spin loop rescans every pending
+    future, and under a steady 200+ messages/s it fell behind for good here,
+    burning a core while the reader queue overflowed (seconds of input lost).
+    Slow work belongs on a thread of the node's own (as diagnostics does).
     """
     argv = sys.argv if argv is None else argv
     ensure_ament_prefix_path()
@@ -178,7 +180,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=Non
     try:
         # the executor first: a node may start publishing from its constructor, and a
         # signal arriving then must not find the executor half-built
-        executor = (executor_factory or (lambda: MultiThreadedExecutor(num_threads=2)))()
+        executor = (executor_factory or SingleThreadedExecutor)()
         try:
             node = node_class(args) if _takes_args(node_class) else node_class()
         except ParameterException as exc:  # a bad -p value: one line, no traceback

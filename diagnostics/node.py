@@ -33,7 +33,6 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 import numpy as np  # noqa: E402
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -133,23 +132,19 @@ class DiagnosticsNode(Node):
         self._rate_window = collections.deque(maxlen=5000)   # (wall time, samples) of blocks
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        input_group = MutuallyExclusiveCallbackGroup()
-        other_group = MutuallyExclusiveCallbackGroup()
         if self.p['input_type'] == 'vibration':
             # deep reader queue: a busy machine delays the executor, not the publisher
             self.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block,
-                                     1000, callback_group=input_group)
+                                     1000)
         else:
-            self.create_subscription(JointState, 'joint_states', self._on_joint_state, 1000,
-                                     callback_group=input_group)
+            self.create_subscription(JointState, 'joint_states', self._on_joint_state, 1000)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.pub_modes = self.create_publisher(Float64MultiArray, 'gearbox/modal_estimate', 10)
         self.pub_frf = self.create_publisher(Float64MultiArray, 'gearbox/frf', 10)
-        self.create_service(Trigger, '~/reset_baseline', self._on_reset,
-                            callback_group=other_group)
+        self.create_service(Trigger, '~/reset_baseline', self._on_reset)
         # Wall (steady) clock: STALE must show even when /clock stops with the publisher.
         self.create_timer(self.p['publish_period_s'], self._publish_status,
-                          callback_group=other_group, clock=Clock(clock_type=ClockType.STEADY_TIME))
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
         self._worker.start()
         # diagnostic_updater style, unique per instance: 'gb2/diagnostics: modal tracking'

@@ -36,7 +36,6 @@ import time
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -197,9 +196,9 @@ def _path_size(path):
 
 
 def main(argv=None):
-    # SingleThreadedExecutor: rclpy dispatches it several times faster than the
+    # run_node's SingleThreadedExecutor: rclpy dispatches it several times faster than the
     # multi-threaded one (measured here: ~2000 vs ~350 raw 4.8 kB messages/s).
-    return run_node(Recorder, 'recorder', __doc__, argv, executor_factory=SingleThreadedExecutor)
+    return run_node(Recorder, 'recorder', __doc__, argv)
 
 
 if __name__ == '__main__':

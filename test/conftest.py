@@ -110,11 +110,12 @@ def rclpy_context():
 @pytest.fixture
 def ros_node(rclpy_context, request):
     """An rclpy node in the test process, spun on a background thread."""
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     import rclpy
     name = 'test_' + ''.join(c if c.isalnum() else '_' for c in request.node.name)[:60]
     node = rclpy.create_node(name)
-    executor = MultiThreadedExecutor(num_threads=2)
+    # not MultiThreadedExecutor: it falls behind high-rate streams (see node_utils.run_node)
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
