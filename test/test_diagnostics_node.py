@@ -127,9 +127,6 @@ def _shifts(kv):
     return [float(v) for k, v in kv.items() if re.fullmatch(r'mode_\d+_shift_percent', k)]
 
 
-# Full-suite runs on the shared 2-core machine have lost seconds of this stream
-# between processes (root cause open, see the closing note): rerun before failing.
-@pytest.mark.flaky(reruns=2, reruns_delay=3)
 def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from std_srvs.srv import Trigger
@@ -308,9 +305,6 @@ def _set_params(node, target, **values):
     node.destroy_client(client)
 
 
-# Full-suite runs on the shared 2-core machine have lost seconds of this stream
-# between processes (root cause open, see the closing note): rerun before failing.
-@pytest.mark.flaky(reruns=2, reruns_delay=3)
 def test_with_gearbox_sim_process(node_process, ros_node):
     """gearbox_sim + diagnostics processes: ros2-param-set crack → ERROR with shifts; healthy
     again + ~/reset_baseline → OK; gearbox stopped → STALE. The simulator is paced at 5x real

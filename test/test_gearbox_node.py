@@ -86,9 +86,6 @@ def test_help_lists_parameters_and_topics():
         assert word in res.stdout, word
 
 
-# Full-suite runs on the shared 2-core machine have lost seconds of this stream
-# between processes (root cause open, see the closing note): rerun before failing.
-@pytest.mark.flaky(reruns=2, reruns_delay=3)
 @pytest.mark.parametrize('fs,block', [(5000.0, 100), (20000.0, 400)], ids=['5kHz', '20kHz'])
 def test_stream_layout_timestamps_rate_and_clock(node_process, ros_node, fs, block):
     proc, ns = start_gearbox(node_process, sample_rate_hz=fs, block_size=block,
@@ -166,9 +163,6 @@ def test_stream_layout_timestamps_rate_and_clock(node_process, ros_node, fs, blo
     assert [row[f'mesh_factor_sun_planet_{j}'] for j in (1, 2, 3)] == [1.0, 1.0, 1.0]
 
 
-# Full-suite runs on the shared 2-core machine have lost seconds of this stream
-# between processes (root cause open, see the closing note): rerun before failing.
-@pytest.mark.flaky(reruns=2, reruns_delay=3)
 def test_runtime_changes_and_refusals(node_process, ros_node):
     proc, ns = start_gearbox(node_process, real_time_factor=1.0, block_size=250)
     subs = subscribe_all(ros_node, ns)

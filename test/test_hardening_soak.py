@@ -29,9 +29,6 @@ WALL_LIMIT_S = 420.0
 pytestmark = pytest.mark.soak
 
 
-# Full-suite runs on the shared 2-core machine have lost seconds of this stream
-# between processes (root cause open, see the closing note): rerun before failing.
-@pytest.mark.flaky(reruns=2, reruns_delay=3)
 def test_one_simulated_hour(node_process, ros_node):
     from condition_monitoring_sim.messages import msg_to_scalars, time_to_seconds
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
