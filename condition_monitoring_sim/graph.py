@@ -166,6 +166,8 @@ class Watcher:
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
 
+        from condition_monitoring_sim.node_utils import spin_in_thread
+
         self.scenario = scenario
         self.log = log
         self.lock = threading.Lock()
@@ -192,8 +194,7 @@ class Watcher:
         # single-threaded: see node_utils.run_node
         self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(n)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
-        self._thread.start()
+        self._thread = spin_in_thread(self._executor, 'cm_sim_runner')
 
     # -- time ---------------------------------------------------------------
     def _on_clock(self, msg):

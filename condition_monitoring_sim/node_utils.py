@@ -154,6 +154,22 @@ class PacedLoop:
                     wall0, sim0 = time.monotonic(), self.sim_time_s
 
 
+def spin_in_thread(executor, name='spin'):
+    """Spin ``executor`` on a daemon thread (started, returned) until its context shuts down.
+
+    A shutdown while spinning is the normal end of a background spinner, so the
+    ExternalShutdownException that rclpy raises then is not a failure.
+    """
+    def spin():
+        try:
+            executor.spin()
+        except ExternalShutdownException:
+            pass
+    thread = threading.Thread(target=spin, name=name, daemon=True)
+    thread.start()
+    return thread
+
+
 def node_argparser(prog, doc):
     """argparse for a node executable: --help prints the node's docstring (its
     parameters and topics); ROS arguments (--ros-args ...) pass through."""

@@ -74,6 +74,7 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
 
     from condition_monitoring_sim.remote import local_dds_env, set_remote_parameters
     from condition_monitoring_sim.messages import msg_to_table
+    from condition_monitoring_sim.node_utils import spin_in_thread
     from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
     if not os.environ.get('ROS_DOMAIN_ID'):
         os.environ['ROS_DOMAIN_ID'] = str(quiet_domain())
@@ -99,7 +100,7 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
     node = rclpy.create_node('make_sample', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
+    spin_in_thread(executor)
     gb = start('gearbox_sim', [
         os.path.join(bindir, 'gearbox_sim'), '--ros-args', '-p', 'real_time_factor:=0.0',
         '-p', f'sample_rate_hz:={sample_rate_hz}', '-p', f'block_size:={block}',

@@ -6,7 +6,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
@@ -112,13 +111,13 @@ def ros_node(rclpy_context, request):
     """An rclpy node in the test process, spun on a background thread."""
     from rclpy.executors import SingleThreadedExecutor
     import rclpy
+    from condition_monitoring_sim.node_utils import spin_in_thread
     name = 'test_' + ''.join(c if c.isalnum() else '_' for c in request.node.name)[:60]
     node = rclpy.create_node(name)
     # not MultiThreadedExecutor: it falls behind high-rate streams (see node_utils.run_node)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+    thread = spin_in_thread(executor, name)
     yield node
     executor.shutdown(timeout_sec=2)
     node.destroy_node()
