@@ -76,6 +76,7 @@ class RunLog:
     events: list = field(default_factory=list)         # (t, Event, ok, reason)
     sim_time_s: float = 0.0
     wall_s: float = 0.0
+    epoch_s: float = 0.0      # ROS time of sim time 0 (stream times in statuses count from it)
     bag: str = ''
     exit_codes: dict = field(default_factory=dict)
 
@@ -306,6 +307,7 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
         # SIGTERM (e.g. from `timeout`) unwinds like Ctrl-C, so the nodes are stopped below
         signal.signal(signal.SIGTERM, _raise_interrupt)
     epoch_s = float(int(time.time()))  # one time base for every simulator of the run
+    log.epoch_s = epoch_s
     watcher = Watcher(scenario, log, epoch_s)
     graph = Graph(scenario, os.path.join(run_dir, 'logs'), env=env, record_path=bag,
                   epoch_s=epoch_s)

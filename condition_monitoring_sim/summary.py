@@ -3,6 +3,7 @@
 ``summarise(scenario, log)`` -> dict of machines and compactors;
 ``format_summary(summary)`` -> the table ``cm_sim run`` / ``cm_sim demo`` print.
 """
+import math
 import re
 
 _MODE_HZ = re.compile(r'^mode_(\d+)_hz$')
@@ -77,15 +78,22 @@ def summarise(scenario, log):
         t_ref = t_crack if t_crack is not None else end
         before, after = _before(series, t_ref), _before(series, end)
         tb, ta = _before(truth, t_ref, strict=True), _before(truth, end)
-        first = {}
+        first, seen = {}, {}   # delays after the fault: in stream data, and until a status said so
         false_alarms = 0
-        for t, level, *_ in series:
+        for t, level, values, *_ in series:
             if t is None:
                 continue
             if t_crack is not None and t >= t_crack:
                 for lv in ('WARN', 'ERROR'):
-                    if lv not in first and (level == lv or (lv == 'WARN' and level == 'ERROR')):
-                        first[lv] = t - t_crack
+                    if lv not in seen and (level == lv or (lv == 'WARN' and level == 'ERROR')):
+                        seen[lv] = t - t_crack
+                        # the end of the data window that raised the level (diagnostics'
+                        # level_since_s, a stream time); statuses only go out every
+                        # publish_period_s of wall time, which is several s of sim time
+                        since = values.get('level_since_s') if isinstance(values, dict) else None
+                        data_t = (since - log.epoch_s if isinstance(since, float)
+                                  and math.isfinite(since) else t)
+                        first[lv] = max(0.0, min(data_t, t) - t_crack)
             elif level in ('WARN', 'ERROR'):
                 false_alarms += 1
         machines.append({
@@ -98,6 +106,7 @@ def summarise(scenario, log):
             'message_end': series[-1][3] if series else '',
             'crack_at_s': t_crack,
             'warn_delay_s': first.get('WARN'), 'error_delay_s': first.get('ERROR'),
+            'error_status_delay_s': seen.get('ERROR'),
             'false_alarms_before_crack': false_alarms,
             'windows_analysed': (after[2].get('windows_analysed') if after else None),
         })
@@ -150,7 +159,8 @@ def format_summary(s):
                      ' the planet pair of identical planets, stays unseen)')
         if m['crack_at_s'] is not None:
             lines.append(f"  fault at {m['crack_at_s']:.2f} s: WARN after {_fmt(m['warn_delay_s'])} s,"
-                         f" ERROR after {_fmt(m['error_delay_s'])} s;"
+                         f" ERROR after {_fmt(m['error_delay_s'])} s of data"
+                         f" (first ERROR status {_fmt(m['error_status_delay_s'])} s after);"
                          f" false alarms before it: {m['false_alarms_before_crack']}")
     for c in s['compactors']:
         lines.append('')

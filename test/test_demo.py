@@ -41,7 +41,8 @@ def test_demo_truth_estimates_and_detection(demo_run):
         est = np.array(list(est.values()))
         for f in truth:
             assert np.min(np.abs(est - f)) / f < 0.005, (f, est)
-    assert m['error_delay_s'] is not None and m['error_delay_s'] < 15.0
+    # issue 3's target: the Table 2 crack flagged ERROR within 5 s of onset
+    assert m['error_delay_s'] is not None and 0 < m['error_delay_s'] <= 5.0, m
     assert m['false_alarms_before_crack'] == 0
     assert m['level_end'] == 'ERROR'
     # the printed table carries the same numbers and the progress went to stderr

@@ -34,4 +34,16 @@ def test_summarise_delays_and_false_alarms():
     assert m['true_after_hz'] == {1: 149.77, 2: 223.5}
     assert m['est_before_hz'] == {1: 167.5, 2: 249.8}
     text = format_summary(summarise(sc, log))
-    assert 'ERROR after 4.50 s' in text and '223.40' in text
+    assert 'ERROR after 4.50 s of data (first ERROR status 4.50 s after)' in text
+    assert '223.40' in text
+
+    # With diagnostics' level_since_s (a stream time: epoch + sim time) the delay is that of the
+    # data window that raised the level, not of the status that happened to carry it.
+    log.epoch_s = 1.7e9
+    kv = dict(est(149.8, 223.4), level_since_s=1.7e9 + 33.25)
+    log.estimates[name][4] = (34.5, 'ERROR', kv, 'crack', 'gb1')
+    log.estimates[name][3] = (32.0, 'WARN', dict(est(160.0, 240.0), level_since_s=float('nan')),
+                              'shift', 'gb1')
+    (m,) = summarise(sc, log)['machines']
+    assert m['warn_delay_s'] == 2.0                     # nan: the status time stands
+    assert abs(m['error_delay_s'] - 3.25) < 1e-9 and m['error_status_delay_s'] == 4.5

@@ -1,5 +1,5 @@
 name: demo
-description: The whole graph on sim time - healthy gearbox, the paper's Table 2 crack at 40 s, and a smart compactor making passes near a wall - recorded to bags/.
+description: The whole graph on sim time - healthy gearbox, the paper's Table 2 crack part-way through (40 s unless --crack-at), and a smart compactor making passes near a wall - recorded to bags/.
 duration_s: 80
 real_time_factor: 4.0
 time_source: gearbox_sim
@@ -8,7 +8,8 @@ nodes:
   - executable: gearbox_sim
     params: {sample_rate_hz: 5000.0, noise_rel: 0.05, seed: 7}
   - executable: diagnostics
-    params: {hardware_id: gearbox_1}
+    # 4 statuses per wall s: at 4x real time, one per simulated second
+    params: {hardware_id: gearbox_1, publish_period_s: 0.25}
   - executable: compactor_sim
     params: {smart_mode: true, real_time_factor: 4.0}
   - executable: recorder
