@@ -222,8 +222,10 @@ def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=Non
 
 
 def _takes_args(cls):
+    """Whether the node class takes the parsed arguments (a positional parameter)."""
     import inspect
     try:
-        return len(inspect.signature(cls).parameters) >= 1
+        params = inspect.signature(cls).parameters.values()
     except (TypeError, ValueError):
         return False
+    return any(p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) for p in params)

@@ -91,6 +91,8 @@ PARAMETERS = {
     'publish_period_s': (1.0, 0.05, 60.0, False, '/diagnostics period (s, wall clock)'),
     'stale_timeout_s': (3.0, 0.1, 3600.0, True, 'no input for this long (s, wall clock) = STALE'),
     'queue_blocks': (2000, 10, 100000, False, 'blocks buffered for the analysis thread'),
+    'queue_mb': (256.0, 1.0, 65536.0, False,
+                 'MB of samples buffered for the analysis thread (beyond: blocks dropped)'),
 }
 LIVE = {name for name, spec in PARAMETERS.items() if spec[3]}
 
@@ -107,8 +109,8 @@ def parameter_help():
 
 
 class DiagnosticsNode(Node):
-    def __init__(self):
-        super().__init__('diagnostics')
+    def __init__(self, *, parameter_overrides=None):
+        super().__init__('diagnostics', parameter_overrides=parameter_overrides or [])
         self.p = self._declare_parameters()
         self.bad = BadInputCounter(self.get_logger())
         self.lock = threading.Lock()
@@ -127,6 +129,9 @@ class DiagnosticsNode(Node):
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
         self._queue = queue.Queue(maxsize=self.p['queue_blocks'])
+        # bytes in the queue: a count alone does not bound memory (1 s blocks are 280 kB)
+        self._queued_bytes = 0
+        self._queue_lock = threading.Lock()
         self._stop = threading.Event()
         self._rate_window = collections.deque(maxlen=5000)   # (wall time, samples) of blocks
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -277,9 +282,16 @@ class DiagnosticsNode(Node):
         self.blocks_received += 1
         self.samples_received += len(t)
         self._rate_window.append((now, len(t)))
-        try:
-            self._queue.put_nowait((t, data, tuple(resp_names)))
-        except queue.Full:
+        nbytes = t.nbytes + data.nbytes
+        with self._queue_lock:
+            room = self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
+            if room:
+                try:
+                    self._queue.put_nowait((t, data, tuple(resp_names)))
+                    self._queued_bytes += nbytes
+                except queue.Full:
+                    room = False
+        if not room:
             self.bad.report('analysis_overload', 'analysis queue full, block dropped')
         return True
 
@@ -291,6 +303,8 @@ class DiagnosticsNode(Node):
                 t, data, resp = self._queue.get(timeout=0.2)
             except queue.Empty:
                 continue
+            with self._queue_lock:
+                self._queued_bytes -= t.nbytes + data.nbytes
             try:
                 self._analyse_block(t, data, resp, last_t)
             except Exception as exc:  # never die on data; report and restart the stream
@@ -421,6 +435,7 @@ class DiagnosticsNode(Node):
         vals['method'] = m.method if m is not None else self.p['method']
         vals['blocks_received'] = self.blocks_received
         vals['analysis_backlog_blocks'] = self._queue.qsize()
+        vals['analysis_backlog_mb'] = self._queued_bytes / 1e6
         vals['time_gaps'] = self.gaps
         vals['stream_restarts'] = self.stream_restarts
         vals['input_lost_s'] = float(self.lost_s)

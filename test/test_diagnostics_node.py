@@ -362,3 +362,26 @@ def test_with_gearbox_sim_process(node_process, ros_node):
         print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
         print('--- gearbox_sim log ---\n' + _tail(gear, 3000))
         print('--- last statuses ---', *watcher.history[-5:], sep='\n')
+
+
+def test_analysis_queue_bounded_in_bytes(rclpy_context):
+    """With the analysis thread stopped, blocks queue up to queue_mb and the rest are counted
+    as analysis_overload drops, not held (a block count alone does not bound memory)."""
+    from rclpy.parameter import Parameter
+    from diagnostics.node import DiagnosticsNode
+    from gearbox_sim.model import GearboxParams
+    from gearbox_sim.simulator import GearboxSimulator
+    sim = GearboxSimulator(GearboxParams(), 5000.0, seed=1, noise_rel=0.05)
+    node = DiagnosticsNode(parameter_overrides=[Parameter('queue_mb', value=1.0)])
+    try:
+        node.close()                                   # nothing drains the queue now
+        for _ in range(8):
+            b = sim.step(5000)                          # 1 s of 5 kHz data: ~280 kB
+            node._on_block(table_to_msg(b, sim.channel_names))   # the subscription callback
+        kv = {v.key: v.value for v in node.status().values}
+    finally:
+        node.destroy_node()
+    queued, queued_mb = int(kv['analysis_backlog_blocks']), float(kv['analysis_backlog_mb'])
+    assert kv['blocks_received'] == '8'
+    assert 1 <= queued < 8 and int(kv['bad_input_analysis_overload']) == 8 - queued
+    assert queued_mb <= 1.0 < queued_mb * (queued + 1) / queued   # full: one more would not fit
