@@ -270,14 +270,17 @@ def test_fuzz_diagnostics_and_recorder(node_process, ros_node, tmp_path):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ros_node.create_subscription(Float64MultiArray, NS + '/gearbox/true_modes',
                                  lambda m: truth.append(msg_to_scalars(m)), latched)
-    t_live = time.monotonic()
+    t_live, stream_t0 = time.monotonic(), time.time()   # gearbox stamps: its start + sim time
     gear = node_process('gearbox_sim', params={'real_time_factor': 3.0, 'noise_rel': 0.05,
                                                'block_size': 250, 'publish_clock': False},
                         ros_args=['-r', f'__ns:={NS}'])
 
     def live_ok():
-        ok = [h for h in watcher.since(t_live) if is_baseline_ok(h)]
-        return ok[-1] if ok else None
+        # a baseline status from a window of the gearbox's stream (a baseline the fuzz's few
+        # valid blocks made, times from 1000 s, does not count), and its true modes received
+        ok = [h for h in watcher.since(t_live) if is_baseline_ok(h)
+              and float(h[2].get('window_end_s', 'nan')) >= stream_t0]
+        return ok[-1] if ok and truth else None
     st = wait_for(live_ok, 120, 0.2)
     assert st, (watcher.last(), diag.output()[-3000:], gear.output()[-1000:])
     true_hz = np.array(sorted(v for k, v in truth[-1].items() if k.startswith('mode_')))
