@@ -135,14 +135,14 @@ class BagWriter:
 
     def __init__(self, path, chunk_size=1024 * 1024, compression='zstd'):
         self.path = str(path)
+        codec = _compression(compression)   # a bad name is refused before a file exists
         parent = os.path.dirname(os.path.abspath(self.path))
         try:
             os.makedirs(parent, exist_ok=True)
             self._file = open(self.path, 'wb')
         except OSError as exc:
             raise BagError(f'cannot write {self.path}: {exc.strerror or exc}') from None
-        self._mcap = McapWriter(self._file, chunk_size=chunk_size,
-                                compression=_compression(compression))
+        self._mcap = McapWriter(self._file, chunk_size=chunk_size, compression=codec)
         self._mcap.start(profile='ros2', library=LIBRARY)
         self.compression = compression
         self._lock = threading.Lock()

@@ -213,6 +213,7 @@ def test_unknown_type_and_bad_compression_are_clear_errors(tmp_path):
     w.close()
     with pytest.raises(BagError, match='unknown compression'):
         BagWriter(str(tmp_path / 'y.mcap'), compression='bz2')
+    assert not (tmp_path / 'y.mcap').exists()     # refused before any file is made
 
 
 def test_cli_info_and_csv_export(tmp_path, capsys):
