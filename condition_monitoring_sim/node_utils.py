@@ -177,14 +177,14 @@ def node_argparser(prog, doc):
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=None):
+def run_node(node_class, prog, doc, argv=None, parser=None):
     """main() body for every node: --help, rclpy init, spin until Ctrl-C or SIGTERM, clean exit.
 
-    ``executor_factory()`` makes the executor (default: SingleThreadedExecutor).
-    Not rclpy's MultiThreadedExecutor: its spin loop rescans every pending
-    future, and under a steady 200+ messages/s it fell behind for good here,
-    burning a core while the reader queue overflowed (seconds of input lost).
-    Slow work belongs on a thread of the node's own (as diagnostics does).
+    The node spins on a SingleThreadedExecutor, not rclpy's MultiThreadedExecutor:
+    that one rescans every pending future each spin, and under a steady 200+
+    messages/s it fell behind for good here, burning a core while the reader
+    queue overflowed (seconds of input lost). Slow work belongs on a thread of
+    the node's own (as diagnostics does).
     """
     argv = sys.argv if argv is None else argv
     ensure_ament_prefix_path()
@@ -196,7 +196,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None, executor_factory=Non
     try:
         # the executor first: a node may start publishing from its constructor, and a
         # signal arriving then must not find the executor half-built
-        executor = (executor_factory or SingleThreadedExecutor)()
+        executor = SingleThreadedExecutor()
         try:
             node = node_class(args) if _takes_args(node_class) else node_class()
         except ParameterException as exc:  # a bad -p value: one line, no traceback

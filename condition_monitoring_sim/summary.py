@@ -90,7 +90,7 @@ def summarise(scenario, log):
                         # the end of the data window that raised the level (diagnostics'
                         # level_since_s, a stream time); statuses only go out every
                         # publish_period_s of wall time, which is several s of sim time
-                        since = values.get('level_since_s') if isinstance(values, dict) else None
+                        since = values.get('level_since_s')
                         data_t = (since - log.epoch_s if isinstance(since, float)
                                   and math.isfinite(since) else t)
                         first[lv] = max(0.0, min(data_t, t) - t_crack)
