@@ -229,7 +229,9 @@ class DiagnosticsNode(Node):
             self.bad.report('missing_channel', 'no response channel in the block')
             return
         idx = [names.index(c) for c in ([ic] if ic else []) + resp]
-        if self._accept(table[:, names.index(tc)], table[:, idx], resp):
+        # copies: a column view would keep the whole message buffer alive in the queue,
+        # beyond the bytes queue_mb counts (table[:, idx] already copies)
+        if self._accept(table[:, names.index(tc)].copy(), table[:, idx], resp):
             self._auto_resp = resp
 
     def _on_joint_state(self, msg):
