@@ -128,7 +128,7 @@ def run_fleet(n, seconds, log_root):
     from condition_monitoring_sim.graph import Graph, RunLog, Watcher
     from condition_monitoring_sim.runner import fleet_scenario
     sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,
-                        extra_gearbox={'pause_at_s': 0.0, 'block_size': BLOCK})
+                        extra_gearbox={'block_size': BLOCK})   # Graph starts it held
     expected = int(round(seconds * SAMPLE_RATE_HZ / BLOCK))
     log = RunLog()
     epoch = float(int(time.time()))

@@ -13,7 +13,6 @@ message is in the file.
 """
 import argparse
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -92,7 +91,7 @@ def run_level(rate_hz, seconds, workdir, env):
     rec = subprocess.Popen([exe, '--ros-args', '-p', f'output:={out}',
                             '-p', 'topics:=[' + ','.join(TOPICS) + ']',
                             '-p', 'poll_period_s:=0.2'],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+                           stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=env)
     try:
         pub = subprocess.run([sys.executable, __file__, '--publish', str(rate_hz),
                               '--seconds', str(seconds)], capture_output=True, text=True,
@@ -128,9 +127,11 @@ def main():
     if args.publish:
         return publish(args.publish, args.seconds)
 
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               ROS_DOMAIN_ID=str(random.SystemRandom().randint(120, 200)),
-               RCUTILS_LOGGING_BUFFERED_STREAM='0')
+    from condition_monitoring_sim.remote import local_dds_env
+    # the project's local-only DDS set-up (a domain in 1-101: higher IDs put DDS ports in
+    # the ephemeral port range)
+    env = local_dds_env(dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                             RCUTILS_LOGGING_BUFFERED_STREAM='0'))
     with tempfile.TemporaryDirectory() as workdir:
         base_rate, base_mbs, size = baseline_mcap_loop(20000, os.path.join(workdir, 'base.mcap'))
         print(f'message: 100 x 6 float64 block, {size} bytes serialised')
@@ -138,7 +139,6 @@ def main():
         best = None
         for level in [float(x) for x in args.levels.split(',')]:
             sent, send_s, recorded, file_mb = run_level(level, args.seconds, workdir, env)
-            rate = recorded / send_s
             drops = sent - recorded
             print(f'recorder  offered {level:6.0f} msg/s: sent {sent} in {send_s:.2f} s '
                   f'({sent / send_s:.0f} msg/s, {sent * size / send_s / 1e6:.1f} MB/s), '
