@@ -130,7 +130,6 @@ class SmartController:
         """
         n = len(kb_history)
         k = kb_history[-1]
-        i = min(n, len(self.classes[0].kb_by_pass)) - 1
         best = min(self.classes, key=lambda c: abs(math.log(
             max(k, 1e-3) / max(c.kb_by_pass[min(n, len(c.kb_by_pass)) - 1], 1e-3))))
         by_pass = best.doc_by_pass[min(n, len(best.doc_by_pass)) - 1]

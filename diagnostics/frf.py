@@ -118,25 +118,17 @@ class CrossSpectrumAccumulator:
         self._pending = np.zeros((0, n_channels))
         self._t_pending = 0.0        # time (s) of the first pending sample
         self._seg_t_end = np.zeros(self.max_segments + 1)   # last sample time per segment
-        self.gaps = 0
 
     def reset(self):
         self.n_segments = 0
         self.n_samples = 0
         self._pending = np.zeros((0, self.n_channels))
         self._cum[0] = 0.0
-        self.gaps = 0
 
     def drop_pending(self):
         """A gap in the stream: drop the partial segment. Completed segments stay valid
         (Welch averages need no contiguity between segments), so windows span the gap."""
         self._pending = np.zeros((0, self.n_channels))
-        self.gaps += 1
-
-    @property
-    def pending(self):
-        """Samples waiting for the next segment."""
-        return len(self._pending)
 
     def samples_until(self, n_more):
         """Samples still to add before ``n_more`` more segments are complete."""
@@ -195,10 +187,6 @@ class CrossSpectrumAccumulator:
         G = (self._cum[stop % m] - self._cum[start % m]) / (stop - start)
         return CrossSpectra(self.freqs_hz, G, stop - start, self.nfft,
                             self.sample_rate_hz, self.lag_window)
-
-    def segments_for(self, duration_s):
-        """Number of segments whose samples span about ``duration_s``."""
-        return segments_for(duration_s, self.sample_rate_hz, self.nperseg, self.step)
 
 
 def segments_for(duration_s, sample_rate_hz, nperseg, step):

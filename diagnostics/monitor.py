@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from diagnostics.detector import NAMES, WARN, LevelDetector
+from diagnostics.detector import WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, segments_for
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.tracking import ModeTracker
@@ -63,10 +63,6 @@ class WindowResult:
     compute_s: float
     restarted: bool
     spectra: object = field(repr=False, default=None)
-
-    @property
-    def level_name(self):
-        return NAMES[self.level]
 
 
 class ModalMonitor:

@@ -118,7 +118,6 @@ class DiagnosticsNode(Node):
         self.monitor_rate_hz = None
         self.last_result = None
         self.blocks_received = 0
-        self.samples_received = 0
         self.gaps = 0
         self.stream_restarts = 0        # input time jumped back by more than RESTART_JUMP_S
         self.lost_s = 0.0               # stream time missing in the gaps (s)
@@ -282,7 +281,6 @@ class DiagnosticsNode(Node):
         now = time.monotonic()
         self.last_input_wall = now
         self.blocks_received += 1
-        self.samples_received += len(t)
         self._rate_window.append((now, len(t)))
         nbytes = t.nbytes + data.nbytes
         with self._queue_lock:

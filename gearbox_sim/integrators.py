@@ -21,10 +21,7 @@ import scipy.linalg
 
 try:  # compiled loop for the nonlinear integrator; pure Python (slow) without numba
     from numba import njit
-    HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only where numba is missing
-    HAVE_NUMBA = False
-
     def njit(*args, **kwargs):
         if args and callable(args[0]):
             return args[0]

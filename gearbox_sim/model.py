@@ -11,7 +11,7 @@ torques are in N·m and eigenvalues in rad²/s².
 
 No ROS import: this module is usable on its own (notebooks, CLI, tests).
 """
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
@@ -72,9 +72,6 @@ class GearboxParams:
         p = replace(self, **changes)
         p.validate()
         return p
-
-    def as_dict(self):
-        return asdict(self)
 
     def validate(self):
         """Raise ValueError('one-line reason') if the parameters are physically impossible."""
@@ -200,11 +197,6 @@ class Modes:
     shapes: np.ndarray
     damping_per_s: np.ndarray
     rigid: np.ndarray
-
-    @property
-    def damped_omega_rad_s(self):
-        """ω_i = √(ω0_i² − γ_i²) of eq 16 (rad/s; 0 where overdamped)."""
-        return np.sqrt(np.maximum(self.omega0_rad_s ** 2 - self.damping_per_s ** 2, 0.0))
 
     @property
     def flexible(self):

@@ -297,10 +297,6 @@ class SplitBagWriter:
         if self.split:
             self._write_metadata()
 
-    @property
-    def files(self):
-        return [e['path'] for e in self._done_files] + [os.path.basename(self.current.path)]
-
     def add_topic(self, topic, type_name, offered_qos=()):
         with self._lock:
             cid = self.current.add_topic(topic, type_name, offered_qos)
@@ -329,10 +325,6 @@ class SplitBagWriter:
     @property
     def message_count(self):
         return sum(e['message_count'] for e in self._done_files) + self.current.message_count
-
-    @property
-    def data_bytes(self):
-        return self.current.data_bytes  # of the current file (for split decisions)
 
     def topic_counts(self):
         counts = dict(self._done_counts)
