@@ -510,10 +510,8 @@ class DiagnosticsNode(Node):
 
 
 def main(argv=None):
-    from condition_monitoring_sim.node_utils import node_argparser
     doc = __doc__ + '\n' + parameter_help()
-    return run_node(DiagnosticsNode, 'diagnostics', doc, argv,
-                    parser=node_argparser('diagnostics', doc))
+    return run_node(DiagnosticsNode, 'diagnostics', doc, argv)
 
 
 if __name__ == '__main__':

@@ -43,8 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
-from condition_monitoring_sim.node_utils import (PacedLoop, accept, declare, node_argparser,
-                                                 refuse, run_node)
+from condition_monitoring_sim.node_utils import PacedLoop, accept, declare, refuse, run_node
 from gearbox_sim.faults import CRACK_GEARS
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.simulator import GearboxSimulator
@@ -300,8 +299,7 @@ class GearboxSimNode(Node):
 
 def main(argv=None):
     doc = __doc__ + '\n' + parameter_help()
-    return run_node(GearboxSimNode, 'gearbox_sim', doc, argv=argv,
-                    parser=node_argparser('gearbox_sim', doc))
+    return run_node(GearboxSimNode, 'gearbox_sim', doc, argv=argv)
 
 
 if __name__ == '__main__':

@@ -21,7 +21,7 @@ ARGUMENTS = {
     'n_planets': ('3', 'number of planets'),
     'mesh_stiffness_factor': ('1.0', 'uniform mesh-stiffness factor (paper Table 2: 0.8)'),
     'backlash_enabled': ('false', 'backlash nonlinearity on every mesh (eq 24)'),
-    'noise_rel': ('0.0', 'sensor noise relative to the signal RMS'),
+    'noise_rel': ('0.0', "sensor noise SD relative to each channel's SD over the block"),
     'seed': ('0', 'random seed of excitation and noise'),
 }
 

@@ -37,7 +37,6 @@ import time
 import rclpy
 from rclpy.exceptions import ParameterException
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -50,11 +49,6 @@ from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
 from recording import typesupport
 from recording.bag import BagError, BagReader
 from recording.qos import offer_for_recorded, yaml_to_profiles
-
-
-def _string_array(node, name, description):
-    return node.declare_parameter(name, Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-        type=ParameterType.PARAMETER_STRING_ARRAY, description=description)).value or []
 
 
 def parse_remaps(items):
@@ -80,8 +74,10 @@ class Player(Node):
         self.rate = declare(self, 'rate', 1.0, 'playback speed factor', 1e-3, 1e4)
         self.start_offset_s = declare(self, 'start_offset_s', 0.0, 'start offset (s)', 0.0, 1e9)
         self.loop = declare(self, 'loop', False, 'play again from the start when done')
-        wanted = _string_array(self, 'topics', 'only these topics (unset = all)')
-        remap_items = _string_array(self, 'remap', "topic renames, each 'from:=to'")
+        wanted = declare(self, 'topics', Parameter.Type.STRING_ARRAY,
+                         'only these topics (unset = all)') or []
+        remap_items = declare(self, 'remap', Parameter.Type.STRING_ARRAY,
+                              "topic renames, each 'from:=to'") or []
         self.clock_hz = declare(self, 'clock_hz', 0.0, '/clock rate (Hz, 0 = off)', 0.0, 1e4)
         self.delay_s = declare(self, 'delay_s', 1.0, 'wait before playing (s)', 0.0, 3600.0)
         self.wait_subscribers_s = declare(self, 'wait_subscribers_s', 0.0,

@@ -34,7 +34,6 @@ import os
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -65,9 +64,8 @@ class Recorder(Node):
 
     def __init__(self):
         super().__init__('recorder')
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY,
-            description='topics to record; unset = all topics')).value
+        topics = declare(self, 'topics', Parameter.Type.STRING_ARRAY,
+                         'topics to record; unset = all topics')
         self._wanted = None if not topics else {self._resolve(t) for t in topics}
         self._exclude = set(declare(self, 'exclude', list(DEFAULT_EXCLUDE),
                                     'topics not recorded when recording all'))
