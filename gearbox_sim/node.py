@@ -274,8 +274,8 @@ class GearboxSimNode(Node):
         now = time.monotonic()
         if now >= self._next_modes_check:  # a growing crack changes the truth slowly
             self._next_modes_check = now + MODES_CHECK_S
-            with self._lock:
-                _, factors, _ = self._sim.true_modes()
+            with self._lock:   # the factors alone: the modal analysis only when they moved
+                factors = self._sim.effective_mesh_factors()
             last = self._last_factors
             if last is None or np.max(np.abs(factors - last)) > 1e-4:
                 self._publish_modes()

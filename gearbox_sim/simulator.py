@@ -297,14 +297,16 @@ class GearboxSimulator:
         labels : 'mode_1_hz'.. then 'mesh_factor_<mesh>'.., one per value of
             concatenate([freq_hz, mesh_factors]).
         """
-        f = self._effective_factors()
+        f = self.effective_mesh_factors()
         modes = modal_analysis(self._params, f)
         freq = modes.freq_hz[modes.flexible]
         labels = ([f'mode_{i}_hz' for i in range(1, freq.size + 1)]
                   + [f'mesh_factor_{m}' for m in self.mesh_names])
         return freq, f, labels
 
-    def _effective_factors(self):
+    def effective_mesh_factors(self):
+        """The 2N mesh factors true_modes() uses: static factors times the crack's
+        time-averaged loss now (cheap: no eigen-solve)."""
         f = self.mesh_factors.copy()
         if self._crack is not None:
             f *= self._crack.mean_mesh_factors(self.sim_time_s, self._params)
