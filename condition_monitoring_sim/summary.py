@@ -28,14 +28,6 @@ def _before(series, t, strict=False):
     return best if best is not None else (series[0] if series else None)
 
 
-def _get(values, *keys):
-    """The first of ``keys`` present in ``values`` (state labels with or without units)."""
-    for k in keys:
-        if k in values:
-            return values[k]
-    return None
-
-
 def match_modes(true_hz, est_hz, tol=0.05):
     """Pair each true frequency with the nearest estimate within ``tol`` (relative).
 
@@ -116,13 +108,13 @@ def summarise(scenario, log):
         compactors.append({
             'namespace': ns,
             'degree_of_compaction': last.get('degree_of_compaction'),
-            'mean_density_kg_m3': _get(last, 'mean_density_kg_m3', 'mean_density'),
-            'energy_kj': _get(last, 'energy_kj') if 'energy_kj' in last else
-            (None if last.get('energy') is None else last['energy'] / 1e3),
-            'wall_ppv_max_mm_s': max((_get(v, 'wall_ppv_mm_s', 'wall_ppv') or 0.0
-                                      for _, v in series), default=None),
-            'settlement_mm': _get(last, 'settlement_mm', 'settlement'),
-            'passes': _get(last, 'passes', 'pass'),
+            # compactor/state labels (compactor_sim.runtime.STATE_FIELDS; energy in J)
+            'mean_density_kg_m3': last.get('mean_density'),
+            'energy_kj': None if last.get('energy') is None else last['energy'] / 1e3,
+            'wall_ppv_max_mm_s': max((v.get('wall_ppv') or 0.0 for _, v in series),
+                                     default=None),
+            'settlement_mm': last.get('settlement'),
+            'passes': last.get('pass'),
             'samples': len(series),
         })
     return {'scenario': scenario.name, 'sim_time_s': log.sim_time_s, 'wall_s': log.wall_s,
