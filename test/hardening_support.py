@@ -1,5 +1,5 @@
-"""Helpers shared by the hardening tests (test_hardening_*.py): a /diagnostics
-watcher, resident memory of a process, and parameter changes through the
+"""Helpers shared by the node tests (test_hardening_*.py, test_diagnostics_node.py):
+a /diagnostics watcher, resident memory of a process, and parameter changes through the
 SetParameters service (the runner's own client, condition_monitoring_sim.graph)."""
 import re
 import threading
@@ -8,15 +8,15 @@ import types
 
 from conftest import wait_for
 
-from condition_monitoring_sim.messages import level_name
+from condition_monitoring_sim.messages import level_name, time_to_seconds
 
 
 class StatusWatcher:
     """Keeps every DiagnosticStatus named ``name`` (e.g. 'ns/diagnostics: modal tracking')
     seen on /diagnostics:
-    (level name, message, {key: value}, wall time of arrival, hardware_id)."""
+    (level name, message, {key: value}, wall time of arrival, hardware_id, header stamp s)."""
 
-    def __init__(self, node, name):
+    def __init__(self, node, name='diagnostics: modal tracking'):
         from diagnostic_msgs.msg import DiagnosticArray
         self.name = name
         self.lock = threading.Lock()
@@ -25,11 +25,13 @@ class StatusWatcher:
 
     def _cb(self, msg):
         now = time.monotonic()
+        stamp = time_to_seconds(msg.header.stamp)
         for s in msg.status:
             if s.name == self.name:
                 kv = {v.key: v.value for v in s.values}
                 with self.lock:
-                    self.history.append((level_name(s.level), s.message, kv, now, s.hardware_id))
+                    self.history.append((level_name(s.level), s.message, kv, now, s.hardware_id,
+                                         stamp))
 
     def last(self):
         with self.lock:

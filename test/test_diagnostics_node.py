@@ -14,8 +14,9 @@ import time
 import numpy as np
 import pytest
 from conftest import wait_for
+from hardening_support import StatusWatcher
 
-from condition_monitoring_sim.messages import level_name, seconds_to_time, table_to_msg
+from condition_monitoring_sim.messages import seconds_to_time, table_to_msg
 
 NS = '/plant'
 TOPIC = NS + '/vibration_in'   # the node's gearbox/vibration, remapped
@@ -73,46 +74,10 @@ class SimPublisher:
                 time.sleep(delay)
 
 
-class StatusWatcher:
-    """Keeps the /diagnostics statuses named ``name`` (the node's fully-qualified name without
-    the leading slash + ': modal tracking')."""
-
-    def __init__(self, node, name='diagnostics: modal tracking'):
-        self.name = name
-        from diagnostic_msgs.msg import DiagnosticArray
-        self.lock = threading.Lock()
-        self.history = []
-        node.create_subscription(DiagnosticArray, '/diagnostics', self._cb, 50)
-
-    def _cb(self, msg):
-        for s in msg.status:
-            if s.name == self.name:
-                kv = {v.key: v.value for v in s.values}
-                with self.lock:
-                    self.history.append((level_name(s.level), s.message, kv, s.hardware_id,
-                                         msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
-
-    def last(self):
-        with self.lock:
-            return self.history[-1] if self.history else None
-
-    def wait(self, pred, timeout_s):
-        def check():
-            st = self.last()
-            return st if st is not None and pred(st) else None
-        return wait_for(check, timeout_s, 0.1)
-
-
 # Shorter windows and segments than the defaults (benchmarked separately) keep the test
 # short and tolerant of blocks lost upstream on a loaded machine (a gap costs one segment).
 NODE_PARAMS = {'use_sim_time': True, 'window_s': 5.0, 'baseline_windows': 3, 'nperseg': 4096,
                'stale_timeout_s': 2.0, 'publish_period_s': 0.25, 'hardware_id': 'gearbox_test_1'}
-
-
-def _tail(proc, n):
-    """Last n characters of a node process's log, also after it was stopped."""
-    with open(proc.log_path) as f:
-        return f.read()[-n:]
 
 
 def _float(kv, key):
@@ -147,7 +112,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     try:
         st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 90)
         assert st, (watcher.last(), diag.output())
-        level, words, kv, hw, stamp = st
+        level, words, kv, _, hw, stamp = st
         assert hw == 'gearbox_test_1'
         assert abs(stamp - plant.now_s()) < 30.0          # use_sim_time: stamps follow /clock
         for key in ('mode_1_hz', 'mode_1_baseline_hz', 'mode_1_shift_percent',
@@ -185,7 +150,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert st, (watcher.last(), diag.output())
         st = watcher.wait(lambda s: s[0] == 'ERROR' and s[2]['level_since_s'] != 'nan'
                           and float(s[2]['window_end_s']) > float(s[2]['level_since_s']) + 1, 30)
-        level, words, kv, hw, stamp = st
+        level, words, kv, _, hw, stamp = st
         raw = _float(kv, 'level_since_s') - onset
         # Data lost upstream (a publisher catching up in bursts overflows its DDS history
         # on a loaded machine) delays detection by the missing stream time: not counted.
@@ -235,7 +200,7 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
         assert 'bad input skipped' in diag.output()
     finally:
         plant.stop()
-        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
+        print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
         print('--- last statuses ---', *watcher.history[-5:], sep='\n')
     st = watcher.wait(lambda s: s[0] == 'STALE', 20)
     assert st and 'no input' in st[1]
@@ -288,7 +253,7 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     finally:
         stop.set()
         th.join(5)
-        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
+        print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
     assert diag.alive()
 
 
@@ -343,7 +308,7 @@ def test_with_gearbox_sim_process(node_process, ros_node):
         kv = st[2]
         raw = float(kv['level_since_s']) - onset
         delay = raw - (_float(kv, 'input_lost_s') - lost0)    # minus data lost upstream
-        assert raw > 0 and delay <= 5.0, (raw, delay, kv, onset, _tail(diag, 3000))
+        assert raw > 0 and delay <= 5.0, (raw, delay, kv, onset, diag.output()[-3000:])
         assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
         assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 1e-3 for f in _mode_freqs(kv))
         _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
@@ -359,8 +324,8 @@ def test_with_gearbox_sim_process(node_process, ros_node):
         assert st, watcher.last()
         assert diag.alive()
     finally:
-        print('--- diagnostics log (shown when the test fails) ---\n' + _tail(diag, 6000))
-        print('--- gearbox_sim log ---\n' + _tail(gear, 3000))
+        print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
+        print('--- gearbox_sim log ---\n' + gear.output()[-3000:])
         print('--- last statuses ---', *watcher.history[-5:], sep='\n')
 
 
