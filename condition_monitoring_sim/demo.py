@@ -26,37 +26,22 @@ def register(subparsers):
 def demo_scenario(duration_s=None, crack_at_s=None, real_time_factor=None):
     """The demo Scenario with the command line's overrides applied; ScenarioError if they clash."""
     sc = load_scenario('demo')
-    if duration_s is not None:
-        if duration_s <= 0:
-            raise ScenarioError(f'--duration must be positive, got {duration_s:g}')
-        sc.duration_s = duration_s
     crack = sc.first_event('crack')
     if crack_at_s is not None:
         crack.at_s = crack_at_s
-    if not 0 < crack.at_s < sc.duration_s:
+    sc.apply_overrides(duration_s, real_time_factor)
+    if crack not in sc.events or not crack.at_s > 0:   # dropped: at or after the end
         raise ScenarioError(f'--crack-at {crack.at_s:g} must lie inside the run (0, {sc.duration_s:g}) s')
-    if real_time_factor is not None:
-        if real_time_factor < 0:
-            raise ScenarioError('--real-time-factor must be >= 0')
-        sc.real_time_factor = real_time_factor
-        for n in sc.nodes:  # both simulators keep one pace
-            if n.executable == 'compactor_sim':
-                n.params['real_time_factor'] = real_time_factor
     return sc
 
 
 def run_demo(args):
-    import json
-
     from condition_monitoring_sim.cli import CliError
-    from condition_monitoring_sim.runner import run_and_summarise
+    from condition_monitoring_sim.runner import print_summary, run_and_summarise
     try:
         sc = demo_scenario(args.duration, args.crack_at, args.real_time_factor)
         summary = run_and_summarise(sc, out_dir=args.output, record=not args.no_record)
     except ScenarioError as exc:
         raise CliError(str(exc)) from None
-    print(summary['text'])
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump({k: v for k, v in summary.items() if k != 'text'}, f, indent=1, default=str)
+    print_summary(summary, args.json)
     return 0

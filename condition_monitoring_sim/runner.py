@@ -83,20 +83,21 @@ def _run(args):
         raise _cli_error('name a scenario (cm_sim run --list shows them)')
     try:
         sc = load_scenario(args.scenario)
-        if args.duration is not None:
-            sc.duration_s = args.duration
-            sc.events = [e for e in sc.events if e.at_s <= args.duration]
-        if args.real_time_factor is not None:
-            sc.real_time_factor = args.real_time_factor
+        sc.apply_overrides(args.duration, args.real_time_factor)
         summary = run_and_summarise(sc, out_dir=args.output, record=not args.no_record,
                                     report=not args.no_report)
     except ScenarioError as exc:
         raise _cli_error(exc) from None
-    print(summary['text'])
-    if args.json:
-        with open(args.json, 'w') as f:
-            json.dump({k: v for k, v in summary.items() if k != 'text'}, f, indent=1, default=str)
+    print_summary(summary, args.json)
     return 0
+
+
+def print_summary(summary, json_path=None):
+    """Print a run's summary table; with ``json_path`` also write its numbers as JSON."""
+    print(summary['text'])
+    if json_path:
+        with open(json_path, 'w') as f:
+            json.dump({k: v for k, v in summary.items() if k != 'text'}, f, indent=1, default=str)
 
 
 def _report(args):

@@ -78,6 +78,25 @@ class Scenario:
         events = [e for e in self.events if label is None or e.label == label]
         return min(events, key=lambda e: e.at_s) if events else None
 
+    def apply_overrides(self, duration_s=None, real_time_factor=None):
+        """A command line's --duration / --real-time-factor, checked (ScenarioError).
+
+        A shorter run drops the events at or after its end; the real-time factor is
+        given to every simulator that sets its own, so all keep one pace.
+        """
+        if duration_s is not None:
+            if not duration_s > 0:
+                raise ScenarioError(f'--duration must be positive, got {duration_s:g}')
+            self.duration_s = float(duration_s)
+            self.events = [e for e in self.events if e.at_s < self.duration_s]
+        if real_time_factor is not None:
+            if not real_time_factor >= 0:
+                raise ScenarioError(f'--real-time-factor must be >= 0, got {real_time_factor:g}')
+            self.real_time_factor = float(real_time_factor)
+            for n in self.nodes:
+                if 'real_time_factor' in n.params:
+                    n.params['real_time_factor'] = self.real_time_factor
+
 
 def list_scenarios():
     """Names of the scenarios shipped with the package, sorted."""

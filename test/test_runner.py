@@ -21,3 +21,13 @@ def test_compactor_near_wall_scenario_keeps_the_wall_limit(tmp_path):
     info = subprocess.run([executable('cm_sim'), 'bag', 'info', s['bag']], capture_output=True,
                           text=True, timeout=60)
     assert info.returncode == 0 and '/compactor/density' in info.stdout
+
+
+def test_run_bad_overrides_are_one_line_exit_2(tmp_path):
+    for args, word in ((['--duration', '-5'], '--duration'),
+                       (['--real-time-factor', '-1'], '--real-time-factor')):
+        r = subprocess.run([executable('cm_sim'), 'run', 'healthy', '--output', str(tmp_path),
+                            *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stdout, r.stderr)
+        assert r.stderr.strip().count('\n') == 0 and word in r.stderr, r.stderr
+    assert not any(tmp_path.iterdir())              # refused before anything ran
