@@ -16,7 +16,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from condition_monitoring_sim.remote import local_dds_env, set_remote_parameters
+from condition_monitoring_sim.remote import local_dds_env, try_set_parameters
 from condition_monitoring_sim.scenario import ScenarioError
 
 SIMULATORS = ('gearbox_sim', 'compactor_sim')   # nodes that take epoch_s and real_time_factor
@@ -238,12 +238,7 @@ class Watcher:
     # -- parameters ---------------------------------------------------------
     def set_parameters(self, node_path, values, timeout_s=10.0):
         """SetParameters on ``/node_path``; returns (ok, reason)."""
-        try:
-            results = set_remote_parameters(self.node, node_path, values, timeout_s=timeout_s)
-        except TimeoutError as exc:
-            return False, str(exc)
-        bad = [reason for ok, reason in results if not ok]
-        return (not bad), '; '.join(bad)
+        return try_set_parameters(self.node, node_path, values, timeout_s)
 
     def wait_for_service(self, node_path, timeout_s):
         from rcl_interfaces.srv import SetParameters

@@ -49,3 +49,14 @@ def set_remote_parameters(node, target, values, atomic=False, timeout_s=30.0):
         return [(bool(r.successful), r.reason) for r in results]
     finally:
         node.destroy_client(client)
+
+
+def try_set_parameters(node, target, values, timeout_s=10.0):
+    """set_remote_parameters folded to ``(ok, reason)``: a timeout or any refusal is
+    ``False`` with the reasons joined."""
+    try:
+        results = set_remote_parameters(node, target, values, timeout_s=timeout_s)
+    except TimeoutError as exc:
+        return False, str(exc)
+    bad = [reason for ok, reason in results if not ok]
+    return (not bad), '; '.join(bad)

@@ -4,7 +4,6 @@ SetParameters service (the runner's own client, condition_monitoring_sim.graph).
 import re
 import threading
 import time
-import types
 
 from conftest import wait_for
 
@@ -75,10 +74,9 @@ def rss_mb(pid):
 
 def set_parameters(node, node_path, timeout_s=20.0, **values):
     """SetParameters on ``/node_path`` from ``node`` (spun elsewhere): (ok, reason).
-    Uses the scenario runner's client so the tests exercise the same code path."""
-    from condition_monitoring_sim.graph import Watcher
-    return Watcher.set_parameters(types.SimpleNamespace(node=node), node_path.lstrip('/'),
-                                  values, timeout_s)
+    The scenario runner's client, so the tests exercise the same code path."""
+    from condition_monitoring_sim.remote import try_set_parameters
+    return try_set_parameters(node, node_path.lstrip('/'), values, timeout_s)
 
 
 def get_parameter(node, node_path, name, timeout_s=20.0):

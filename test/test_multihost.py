@@ -37,11 +37,11 @@ def client(timeout_s):
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
 
     from condition_monitoring_sim.messages import level_name
+    from condition_monitoring_sim.node_utils import spin_in_thread
+    from condition_monitoring_sim.remote import try_set_parameters
 
     def say(**kw):
         print(json.dumps(kw), flush=True)
@@ -61,8 +61,7 @@ def client(timeout_s):
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    spinner = threading.Thread(target=ex.spin, daemon=True)
-    spinner.start()
+    spinner = spin_in_thread(ex)
     end = time.monotonic() + timeout_s
 
     def wait(pred, what):
@@ -78,16 +77,9 @@ def client(timeout_s):
     base = wait(lambda s: s['level'] == 'OK' and 'mode_1_baseline_hz' in s['values']
                 and not s['message'].startswith('learning'), 'baseline')
     say(step='baseline', **base)
-    cli = node.create_client(SetParameters, '/gearbox_sim/set_parameters')
-    if not cli.wait_for_service(timeout_sec=max(1.0, end - time.monotonic())):
-        say(step='timeout', waiting_for='/gearbox_sim/set_parameters')
-        raise SystemExit(2)
-    fut = cli.call_async(SetParameters.Request(parameters=[
-        Parameter('mesh_stiffness_factor', value=0.8).to_parameter_msg()]))
-    while not fut.done() and time.monotonic() < end:
-        time.sleep(0.05)
-    results = [r.successful for r in fut.result().results] if fut.done() else []
-    say(step='crack', results=results)
+    ok, reason = try_set_parameters(node, 'gearbox_sim', {'mesh_stiffness_factor': 0.8},
+                                    timeout_s=max(1.0, end - time.monotonic()))
+    say(step='crack', results=[ok], reason=reason)
     err = wait(lambda s: s['level'] == 'ERROR', 'ERROR')
     say(step='error', **err)
     rclpy.try_shutdown()      # wakes the executor: spin() returns
