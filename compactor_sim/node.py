@@ -87,8 +87,6 @@ class CompactorNode(Node):
                   0.0, 1e11, read_only=True)
         self._pause_at_s = d('pause_at_s', -1.0, 'hold the simulation at this sim time (s) '
                              'until raised; -1 = never', -1.0, 1e9)
-        self._cond = threading.Condition()
-        self._closing = False
 
         self.run = CompactorRun(cfg, settings, smart=False, target=target, ppv_limit_mm_s=ppv,
                                 liftoff_limit=liftoff)
@@ -104,7 +102,7 @@ class CompactorNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._due = {k: 0.0 for k in self.rates}
         self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=rtf, publish_clock=clock,
-                              epoch_s=epoch or None)
+                              epoch_s=epoch or None, held=self._held)
         self.add_on_set_parameters_callback(self._on_params)
         self.loop.start()
 
@@ -135,9 +133,8 @@ class CompactorNode(Node):
             elif n == 'real_time_factor':
                 self.loop.real_time_factor = float(v)
             elif n == 'pause_at_s':
-                with self._cond:
-                    self._pause_at_s = float(v)
-                    self._cond.notify_all()
+                self._pause_at_s = float(v)
+                self.loop.wake()
             elif n in ('state_rate_hz', 'density_rate_hz', 'diagnostics_rate_hz'):
                 self.rates[n.split('_')[0] if n != 'diagnostics_rate_hz' else 'diag'] = float(v)
             elif n == 'accel_block_s':
@@ -154,11 +151,6 @@ class CompactorNode(Node):
         return p >= 0 and self.run.sim.time_s >= p - 0.5 * self.run.sim.dt_s
 
     def _step(self):
-        with self._cond:
-            while self._held() and not self._closing:
-                self._cond.wait(0.1)
-            if self._closing:
-                return
         self.run.step(PERIOD_S)
         t = self.run.sim.time_s
         stamp = seconds_to_time(self.loop.epoch_s + t)
@@ -197,9 +189,6 @@ class CompactorNode(Node):
         return img
 
     def close(self):
-        with self._cond:
-            self._closing = True
-            self._cond.notify_all()
         self.loop.stop()
 
 

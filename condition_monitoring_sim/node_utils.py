@@ -101,12 +101,18 @@ class PacedLoop:
     the simulator is the time source, publishes ``/clock`` after each step.
     ``sim_time_s`` is the time of the next step's start. Stamps are
     ``epoch_s + sim_time_s`` so a recording has real dates.
+
+    While ``held()`` is true the loop waits before the next step (simulated
+    time and /clock stand still; ``wake()`` after changing what it reads); the
+    pacing restarts from the release, so a hold is neither caught up nor an overrun.
     """
 
     def __init__(self, node, step, period_s, real_time_factor=1.0, publish_clock=False,
-                 epoch_s=None):
+                 epoch_s=None, held=None):
         self._node = node
         self._step = step
+        self._held = held
+        self._hold = threading.Condition()
         self.period_s = float(period_s)
         self.real_time_factor = float(real_time_factor)
         self.epoch_s = time.time() if epoch_s is None else float(epoch_s)
@@ -123,8 +129,14 @@ class PacedLoop:
     def start(self):
         self._thread.start()
 
+    def wake(self):
+        """Re-check ``held()`` now (after a change of what it reads)."""
+        with self._hold:
+            self._hold.notify_all()
+
     def stop(self, timeout=2.0):
         self._stop.set()
+        self.wake()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
@@ -134,6 +146,13 @@ class PacedLoop:
         while not self._stop.is_set() and rclpy.ok():
             if self.real_time_factor != rtf_seen:  # re-anchor when the factor changes
                 wall0, sim0, rtf_seen = time.monotonic(), self.sim_time_s, self.real_time_factor
+            if self._held is not None and self._held():
+                with self._hold:
+                    while self._held() and not self._stop.is_set():
+                        self._hold.wait(0.1)
+                if self._stop.is_set():
+                    break
+                wall0, sim0 = time.monotonic(), self.sim_time_s   # pace from the release
             try:
                 self._step()
                 self.sim_time_s += self.period_s

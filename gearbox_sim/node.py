@@ -158,8 +158,7 @@ class GearboxSimNode(Node):
                 default = [1.0] * (2 * int(self._values['n_planets']))
             self._values[name] = declare(self, name, default, text, lo, hi, read_only=ro)
         v = self._values
-        self._lock = threading.Condition()
-        self._closing = False
+        self._lock = threading.RLock()   # the worker holds it while stepping
         self._loop = None
         try:
             self._sim = GearboxSimulator(
@@ -181,7 +180,7 @@ class GearboxSimNode(Node):
         self._loop = PacedLoop(self, self._step, v['block_size'] / v['sample_rate_hz'],
                                real_time_factor=v['real_time_factor'],
                                publish_clock=v['publish_clock'],
-                               epoch_s=v['epoch_s'] or None)
+                               epoch_s=v['epoch_s'] or None, held=self._held)
         self._last_factors = None
         self._next_modes_check = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -245,7 +244,7 @@ class GearboxSimNode(Node):
                 self.get_logger().warning(f'parameter change refused: {exc}')
                 return refuse(str(exc))
             self._values = new
-            self._lock.notify_all()
+        self._loop.wake()   # pause_at_s may have moved
         self._publish_modes()
         return accept()
 
@@ -257,10 +256,6 @@ class GearboxSimNode(Node):
     def _step(self):
         """One block: called by PacedLoop's worker thread, which paces it and publishes /clock."""
         with self._lock:
-            while self._held() and not self._closing:
-                self._lock.wait(0.1)
-            if self._closing:
-                return
             block = self._sim.step(self._values['block_size'])
             angle, velocity = self._sim.last_sample()
         block[:, 0] += self._loop.epoch_s  # sim time since start -> ROS time
@@ -291,9 +286,6 @@ class GearboxSimNode(Node):
         self._modes_pub.publish(scalars_to_msg(row, row_label='true_modes'))
 
     def close(self):
-        with self._lock:
-            self._closing = True
-            self._lock.notify_all()
         self._loop.stop()
 
 
