@@ -38,9 +38,9 @@ import time
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))
 
-from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
+from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E402
 
-ensure_ament_prefix_path()
+prepare_ros_environment()
 
 SAMPLE_RATE_HZ = 5000.0
 BLOCK = 100

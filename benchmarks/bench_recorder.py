@@ -122,8 +122,8 @@ def main():
                     help='offered total message rates (msg/s); 1000 = ten simulators at 10 kHz')
     ap.add_argument('--publish', type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
-    from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
-    ensure_ament_prefix_path()
+    from condition_monitoring_sim.rosenv import prepare_ros_environment
+    prepare_ros_environment()
     if args.publish:
         return publish(args.publish, args.seconds)
 

@@ -174,6 +174,8 @@ class Watcher:
         self.lock = threading.Lock()
         self.clock0 = epoch_s     # ROS time of sim time 0, given to every simulator
         self.clock_s = None
+        from condition_monitoring_sim.rosenv import prepare_ros_environment
+        prepare_ros_environment()
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx)
         self.node = rclpy.create_node('cm_sim_runner', context=self._ctx)

@@ -16,7 +16,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
 from condition_monitoring_sim.messages import seconds_to_time
-from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
+from condition_monitoring_sim.rosenv import prepare_ros_environment
 
 
 def declare(node, name, default, description, lo=None, hi=None, read_only=False,
@@ -206,7 +206,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
     the node's own (as diagnostics does).
     """
     argv = sys.argv if argv is None else argv
-    ensure_ament_prefix_path()
+    prepare_ros_environment()
     from rclpy.utilities import remove_ros_args
     parser = parser or node_argparser(prog, doc)
     args = parser.parse_args(remove_ros_args(argv)[1:])

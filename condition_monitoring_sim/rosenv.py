@@ -1,6 +1,32 @@
-"""Environment set-up the ROS 2 PyPI wheels leave to the user (DESIGN §3)."""
+"""Environment set-up the ROS 2 PyPI wheels leave to the user, done once per process
+before rclpy.init (docs/ARCHITECTURE.md, "Environment")."""
 import os
 import sys
+
+DDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profiles.xml')
+# any of these means the user configures Fast DDS themselves
+_USER_DDS_CONFIG = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+                    'RMW_FASTRTPS_USE_QOS_FROM_XML')
+
+
+def prepare_ros_environment():
+    """Everything a process of this package needs before ``rclpy.init``."""
+    ensure_ament_prefix_path()
+    ensure_dds_profile()
+
+
+def ensure_dds_profile():
+    """Load the package's Fast DDS profile (freed per-sample buffers) unless the user has one.
+
+    rmw_fastrtps applies an XML history memory policy only with
+    RMW_FASTRTPS_USE_QOS_FROM_XML=1; QoS set in code (depth, reliability, ...)
+    still wins over the XML. Returns whether the profile was put in place.
+    """
+    if any(k in os.environ for k in _USER_DDS_CONFIG):
+        return False
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = DDS_PROFILE
+    os.environ['RMW_FASTRTPS_USE_QOS_FROM_XML'] = '1'
+    return True
 
 
 def ensure_ament_prefix_path():

@@ -75,12 +75,12 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
     from condition_monitoring_sim.remote import local_dds_env, set_remote_parameters
     from condition_monitoring_sim.messages import msg_to_table
     from condition_monitoring_sim.node_utils import spin_in_thread
-    from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
+    from condition_monitoring_sim.rosenv import prepare_ros_environment
     if not os.environ.get('ROS_DOMAIN_ID'):
         os.environ['ROS_DOMAIN_ID'] = str(quiet_domain())
     os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')  # see progress lines live
     local_dds_env()
-    ensure_ament_prefix_path()
+    prepare_ros_environment()
     bindir = os.path.dirname(sys.executable)
     out_dir = os.path.dirname(os.path.abspath(output))
     os.makedirs(out_dir, exist_ok=True)

@@ -45,7 +45,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
 from condition_monitoring_sim.node_utils import declare, node_argparser, refuse_runtime_changes
-from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
+from condition_monitoring_sim.rosenv import prepare_ros_environment
 from recording import typesupport
 from recording.bag import BagError, BagReader
 from recording.qos import offer_for_recorded, yaml_to_profiles
@@ -206,7 +206,7 @@ class Player(Node):
 
 def main(argv=None):
     argv = sys.argv if argv is None else argv
-    ensure_ament_prefix_path()
+    prepare_ros_environment()
     from rclpy.utilities import remove_ros_args
     parser = node_argparser('player', __doc__)
     parser.add_argument('bag', nargs='?', help='bag: .mcap file or rosbag2 bag folder')

@@ -18,9 +18,9 @@ os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 
 from condition_monitoring_sim.graph import param_text  # noqa: E402
-from condition_monitoring_sim.rosenv import ensure_ament_prefix_path  # noqa: E402
+from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E402
 
-ensure_ament_prefix_path()
+prepare_ros_environment()
 
 
 def executable(name):

@@ -14,7 +14,6 @@ import os
 import time
 
 import numpy as np
-import pytest
 from conftest import wait_for
 from hardening_support import StatusWatcher, is_baseline_ok, mode_values, rss_mb
 
@@ -313,12 +312,20 @@ def test_fuzz_small_or_huge_alone_memory_flat(node_process, ros_node, tmp_path):
         assert huge[-1][j] - huge[0][j] < 25.0, (name, huge)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'resident memory of diagnostics AND recorder grows ~11 MB per round of ~1600 small bad '
-    'blocks + 4 huge (200k x 7, 11 MB) ones, linearly over 10 rounds (no plateau seen), '
-    'while rounds of only small or only huge blocks stay flat: common to both nodes, so '
-    'below them (heap fragmentation in the rclpy/rmw receive path is the likely cause)'))
 def test_fuzz_mixed_rounds_memory_does_not_grow(node_process, ros_node, tmp_path):
+    """Rounds of small bad blocks mixed with huge ones: resident memory flat per round.
+
+    The growth was Fast DDS's, not ours. Measured (MB, diagnostics / recorder, start
+    then after each of 4 rounds of ~1630 blocks, 4 of them 11 MB):
+    - rmw_fastrtps' default history pool (PREALLOCATED_WITH_REALLOC), which keeps each
+      sample buffer at the largest size it ever held: 155/79 -> 168/91 -> 180/103 ->
+      191/114 -> 203/125, one 11 MB buffer more per round in both nodes;
+    - glibc's mmap threshold fixed at 1 MB (MALLOC_MMAP_THRESHOLD_) changed nothing
+      (-> 211/133), so it is not heap fragmentation;
+    - DYNAMIC_REUSABLE: the same growth (-> 201/122);
+    - DYNAMIC, the package's profile (rosenv.ensure_dds_profile): 155/78 -> 167/90 ->
+      168/90 -> 168/90 -> 170/90.
+    """
     rig = FuzzRig(node_process, ros_node, tmp_path)
     rounds = rig.rounds(4, lambda: _mixed(rig.fz))
     print('\nfuzz, mixed rounds: RSS diagnostics / recorder (MB): ' + _rss_text(rig.rss0, rounds))

@@ -221,6 +221,6 @@ def test_crack_detected_and_recorded_across_hosts(tmp_path):
 
 
 if __name__ == '__main__' and len(sys.argv) >= 2 and sys.argv[1] == '--client':
-    from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
-    ensure_ament_prefix_path()
+    from condition_monitoring_sim.rosenv import prepare_ros_environment
+    prepare_ros_environment()
     sys.exit(client(float(sys.argv[2]) if len(sys.argv) > 2 else 120.0))
