@@ -1,4 +1,4 @@
-"""ament_python package: one distribution, several Python packages (DESIGN §2)."""
+"""ament_python package: one distribution, several Python packages (ARCHITECTURE §2)."""
 import glob
 import os
 

@@ -1,4 +1,4 @@
-"""The one conversion helper per message kind, shared by every node (DESIGN §4).
+"""The one conversion helper per message kind, shared by every node (ARCHITECTURE §4).
 
 Labelled Float64MultiArray: a 2-D table, row-major.
 ``layout.dim[0]``: label = what a row is (``samples`` for sample blocks,

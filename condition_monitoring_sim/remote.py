@@ -6,7 +6,7 @@ import time
 
 
 def local_dds_env(env=None):
-    """DDS on this machine only, on a random domain unless one is chosen (DESIGN §3).
+    """DDS on this machine only, on a random domain unless one is chosen (ARCHITECTURE §3).
 
     With ``env`` None, updates ``os.environ`` (this process and its children);
     otherwise returns an updated copy of ``env``.

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-# DDS stays on this machine, on a domain of its own per test session (DESIGN §3); IDs
+# DDS stays on this machine, on a domain of its own per test session (ARCHITECTURE §3); IDs
 # above 101 put DDS ports in Linux's ephemeral range (32768-60999), where they collide.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
