@@ -15,7 +15,8 @@ def run_env():
     # only meaningful in the environment ./run builds (it would rebuild another)
     if not os.path.exists(os.path.join(sys.prefix, '.cm_sim_stamp')):
         pytest.skip('not the environment ./run builds')
-    return dict(os.environ, CM_SIM_VENV=sys.prefix)
+    # this very environment, never rebuilt under the running suite
+    return dict(os.environ, CM_SIM_VENV=sys.prefix, CM_SIM_SKIP_SETUP='1')
 
 
 def test_relative_paths_are_the_callers(tmp_path, run_env):
