@@ -14,14 +14,25 @@ what rosbag2's MCAP storage plugin puts around them:
   split recording, a bag folder with ``metadata.yaml`` and ``<name>_<i>.mcap``
   files, the layout ``ros2 bag record`` produces.
 
-Reading accepts a single ``.mcap`` file or a bag folder. A file whose writer
-was killed (no footer or summary) is read by scanning every complete record;
-:class:`Recovery` says how much of it was usable. An empty or non-MCAP file
-raises :class:`NotABagError` with a one-line message.
+Reading accepts a single ``.mcap`` file or a bag folder, and any valid MCAP
+layout (chunked or not, with or without chunk/message indexes, statistics,
+repeated schemas/channels, summary offsets, record padding). The summary is
+used only when it describes the whole file; otherwise, and when a file's
+writer was killed (no footer), every record is read in one linear scan, and
+:class:`Recovery` says how much of an unfinished file was usable. Channels
+that are not ROS 2 (message encoding other than ``cdr``, schema encoding
+other than ``ros2msg``/``ros2idl``) are refused with
+:class:`UnsupportedEncodingError`; an empty or non-MCAP file raises
+:class:`NotABagError`; each with a one-line message.
+
+:func:`recover` writes a finished, indexed copy of an unfinished file (or of
+every unfinished file of a bag folder), which other readers can open.
 """
 import heapq
 import io
+import math
 import os
+import shutil
 import struct
 import threading
 import time
@@ -29,8 +40,9 @@ from dataclasses import dataclass, field
 
 import yaml
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
@@ -54,6 +66,15 @@ class NotABagError(BagError):
     """The path is missing, empty, or not an MCAP file / rosbag2 folder."""
 
 
+class UnsupportedEncodingError(BagError):
+    """A channel is not ROS 2 data: message encoding not ``cdr``, or its schema is
+    missing or not ``ros2msg``/``ros2idl`` (rosbag2 has no converter for it either)."""
+
+
+MESSAGE_ENCODINGS = ('cdr',)
+SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
+
+
 @dataclass
 class TopicInfo:
     name: str
@@ -74,11 +95,21 @@ class Recovery:
     messages: int
     reason: str
 
+    @property
+    def lost_bytes(self):
+        return self.file_bytes - self.valid_bytes
+
     def __str__(self):
-        pct = 100.0 * self.valid_bytes / self.file_bytes if self.file_bytes else 0.0
-        return (f'{self.path} is unfinished ({self.reason}): recovered {self.messages} messages '
-                f'in {self.chunks} complete chunks, {self.valid_bytes} of {self.file_bytes} '
-                f'bytes ({pct:.1f} %); the rest is lost')
+        head = (f'{self.path} is unfinished ({self.reason}): recovered {self.messages} messages '
+                f'in {self.chunks} complete chunks, ')
+        if not self.lost_bytes:
+            return head + (f'all {self.file_bytes} bytes readable (only what the writer had not '
+                           f'flushed is missing)')
+        # rounded down: a few bytes lost must not print as 100.0 %
+        pct = math.floor(1000.0 * self.valid_bytes / self.file_bytes) / 10 if self.file_bytes \
+            else 0.0
+        return head + (f'{self.valid_bytes} of {self.file_bytes} bytes ({pct:.1f} %); the last '
+                       f'{self.lost_bytes} bytes (an incomplete record) are lost')
 
 
 @dataclass
@@ -106,6 +137,7 @@ class BagMessage:
     log_time_ns: int
     publish_time_ns: int
     data: bytes
+    sequence: int = 0
 
     def decode(self):
         from rclpy.serialization import deserialize_message
@@ -179,7 +211,25 @@ class BagWriter:
             self._channels[topic] = (cid, info)
             return cid
 
-    def write(self, topic, data, log_time_ns, publish_time_ns=None):
+    def add_recorded_topic(self, schema, channel):
+        """Register a topic exactly as another file recorded it (mcap ``Schema`` and
+        ``Channel`` records: schema text, QoS and hash metadata kept verbatim), for
+        copies such as :func:`recover`. Returns the channel id."""
+        with self._lock:
+            if channel.topic in self._channels:
+                return self._channels[channel.topic][0]
+            if schema.name not in self._schemas:
+                self._schemas[schema.name] = self._mcap.register_schema(
+                    schema.name, schema.encoding, bytes(schema.data))
+            meta = dict(channel.metadata)
+            info = TopicInfo(channel.topic, schema.name, 0, channel.message_encoding,
+                             meta.get('offered_qos_profiles', ''), meta.get('topic_type_hash', ''))
+            cid = self._mcap.register_channel(channel.topic, channel.message_encoding,
+                                              self._schemas[schema.name], meta)
+            self._channels[channel.topic] = (cid, info)
+            return cid
+
+    def write(self, topic, data, log_time_ns, publish_time_ns=None, sequence=0):
         """Append one serialised message (bytes) on a registered topic."""
         log_time_ns = int(log_time_ns)
         publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
@@ -187,7 +237,7 @@ class BagWriter:
             if self.closed:
                 raise BagError(f'{self.path} is already closed')
             cid, info = self._channels[topic]
-            self._mcap.add_message(cid, log_time_ns, data, publish_time_ns)
+            self._mcap.add_message(cid, log_time_ns, data, publish_time_ns, sequence)
             info.count += 1
             self.message_count += 1
             self.data_bytes += len(data)
@@ -203,6 +253,11 @@ class BagWriter:
             self.add_topic(topic, typesupport.type_name_of(msg), offered_qos)
         t = time.time_ns() if log_time_ns is None else log_time_ns
         self.write(topic, serialize_message(msg), t, publish_time_ns)
+
+    def add_metadata(self, name, data):
+        """A Metadata record (name, str -> str dict), e.g. copied from another file."""
+        with self._lock:
+            self._mcap.add_metadata(name, dict(data))
 
     def flush(self):
         """Close the open chunk (with its message index) and flush it to the OS."""
@@ -381,54 +436,105 @@ def _check_mcap_file(path):
     return size
 
 
+_FOOTER_BYTES = 1 + 8 + 20 + len(MAGIC)  # opcode, length, Footer fields, closing magic
+
+
+class _IndexUnusable(Exception):
+    """A summary chunk index points at something that is not that chunk."""
+
+
 class _McapFile:
-    """One MCAP file: summary when the writer finished it, else a recovery scan."""
+    """One MCAP file. Its summary is used when it describes the whole file
+    (statistics, every channel and schema, one chunk index per chunk); anything
+    less, or no footer (writer killed), and the file is read in one linear scan."""
 
     def __init__(self, path):
         self.path = path
         self.size = _check_mcap_file(path)
         self.recovery = None
         self.compression = ''
+        self.metadata = []   # Metadata records (name, dict), from a scan only
         self._f = open(path, 'rb')
-        self.summary = None
         try:
-            complete = self._has_footer()
-            if complete:
+            self._open()
+        except BaseException:
+            self._f.close()
+            raise
+
+    def _open(self):
+        self._groups = []  # (file offset, start log time, channel ids or None) per chunk
+        self.finished = self._read_footer()
+        summary = None
+        if self.finished:
+            try:
                 self._f.seek(0)
-                self._reader = SeekingReader(self._f)
-                self.summary = self._reader.get_summary()
-        except _DECODE_ERRORS:
-            complete, self.summary = False, None
-        if complete and self.summary is not None and self.summary.statistics is not None:
-            self._from_summary()
+                summary = SeekingReader(self._f).get_summary()
+            except _DECODE_ERRORS:
+                summary = None
+        self.indexed = summary is not None and self._summary_is_whole(summary)
+        if self.indexed:
+            self._from_summary(summary)
+        elif self.finished:
+            self._scan(None)   # a valid file whose summary is partial or absent
         else:
-            self._scan(reason='no footer: the writer did not finish' if not complete
-                       else 'no summary statistics')
+            self._scan('no footer: the writer did not finish')
+        self._check_encodings()
 
     def close(self):
         self._f.close()
 
-    def _has_footer(self):
-        self._f.seek(-len(MAGIC), io.SEEK_END)
-        return self._f.read(len(MAGIC)) == MAGIC
+    def __enter__(self):
+        return self
 
-    def _from_summary(self):
-        s = self.summary
+    def __exit__(self, *exc):
+        self.close()
+
+    def _read_footer(self):
+        if self.size < len(MAGIC) + _FOOTER_BYTES:
+            return False
+        self._f.seek(-_FOOTER_BYTES, io.SEEK_END)
+        tail = self._f.read(_FOOTER_BYTES)
+        opcode, length = struct.unpack_from('<BQ', tail)
+        return tail[-len(MAGIC):] == MAGIC and opcode == Opcode.FOOTER and length == 20
+
+    def _summary_is_whole(self, s):
+        """True when the summary alone gives info() and an indexed read of every message."""
+        st = s.statistics
+        if st is None or len(s.channels) < st.channel_count or len(s.schemas) < st.schema_count:
+            return False
+        if any(cid not in s.channels for cid, n in st.channel_message_counts.items() if n):
+            return False
+        if any(c.schema_id and c.schema_id not in s.schemas for c in s.channels.values()):
+            return False
+        if st.message_count and (not st.chunk_count or len(s.chunk_indexes) != st.chunk_count):
+            return False   # messages outside chunks, or chunks not indexed: scan for them
+        for ci in s.chunk_indexes:   # each index must point at its chunk (9 bytes read each)
+            self._f.seek(ci.chunk_start_offset)
+            head = self._f.read(9)
+            if len(head) != 9 or struct.unpack('<BQ', head) != (Opcode.CHUNK, ci.chunk_length - 9):
+                return False
+        return True
+
+    def _from_summary(self, s):
         st = s.statistics
         self.schemas = dict(s.schemas)
         self.channels = dict(s.channels)
-        self.counts = dict(st.channel_message_counts)
+        self.counts = {cid: n for cid, n in st.channel_message_counts.items()}
         self.message_count = st.message_count
         self.start_ns, self.end_ns = st.message_start_time, st.message_end_time
         self.compression = ','.join(sorted({c.compression for c in s.chunk_indexes
                                             if c.compression})) or ''
+        self._groups = sorted((ci.chunk_start_offset, ci.message_start_time,
+                               frozenset(ci.message_index_offsets) or None)
+                              for ci in s.chunk_indexes)
 
     def _scan(self, reason):
         """Read every complete record from the start; remember where each message group
-        (a chunk, or a message outside chunks) begins, for ordered reading later."""
-        self.schemas, self.channels, self.counts = {}, {}, {}
+        (a chunk, or a message outside chunks) begins, for ordered reading later.
+        ``reason`` is None for a finished file (nothing can be missing)."""
+        self.schemas, self.channels, self.counts, self.metadata = {}, {}, {}, []
         self.message_count, self.start_ns, self.end_ns = 0, None, None
-        self._groups = []  # (file offset, start log time)
+        self._groups = []
         valid = len(MAGIC)
         chunks = 0
         compressions = set()
@@ -445,14 +551,16 @@ class _McapFile:
                     msgs = [r for r in inner if isinstance(r, Message)]
                     self._take_defs(inner)
                     if msgs:
-                        self._groups.append((start, min(m.log_time for m in msgs)))
+                        self._groups.append((start, min(m.log_time for m in msgs), None))
                         self._count(msgs)
                     chunks += 1
                     if record.compression:
                         compressions.add(record.compression)
                 elif isinstance(record, Message):
-                    self._groups.append((start, record.log_time))
+                    self._groups.append((start, record.log_time, None))
                     self._count([record])
+                elif isinstance(record, Metadata):
+                    self.metadata.append((record.name, dict(record.metadata)))
                 else:
                     self._take_defs([record])
                 valid, start = end, end
@@ -461,8 +569,10 @@ class _McapFile:
         self.compression = ','.join(sorted(compressions))
         if self.start_ns is None:
             self.start_ns = self.end_ns = 0
-        if error is None and reason == 'no summary statistics':
-            return  # complete, merely written without statistics: nothing lost
+        if reason is None and error is None:
+            return  # finished, merely not indexed: nothing lost
+        if reason is None:
+            reason = f'damaged ({type(error).__name__})'
         if error is not None and valid < self.size:
             reason += f', cut off at byte {valid}'
         self.recovery = Recovery(self.path, self.size, valid, chunks, self.message_count, reason)
@@ -481,48 +591,81 @@ class _McapFile:
             self.end_ns = m.log_time if self.end_ns is None else max(self.end_ns, m.log_time)
         self.message_count += len(msgs)
 
+    def _check_encodings(self):
+        """UnsupportedEncodingError for the first channel that is not ROS 2 data."""
+        for ch in sorted(self.channels.values(), key=lambda c: c.id):
+            where = f'{self.path}: topic {ch.topic}'
+            if ch.message_encoding not in MESSAGE_ENCODINGS:
+                raise UnsupportedEncodingError(
+                    f'{where} has message encoding {ch.message_encoding!r}; only ROS 2 CDR '
+                    f'(cdr) messages can be read')
+            if not ch.schema_id:
+                raise UnsupportedEncodingError(f'{where} has no schema: its type is unknown')
+            schema = self.schemas.get(ch.schema_id)
+            if schema is None:
+                raise BagError(f'{where} refers to schema {ch.schema_id}, which is not in the '
+                               f'file: damaged')
+            if schema.encoding not in SCHEMA_ENCODINGS:
+                raise UnsupportedEncodingError(
+                    f'{where} has schema encoding {schema.encoding!r} (type {schema.name!r}); '
+                    f'only ROS 2 schemas ({", ".join(SCHEMA_ENCODINGS)}) can be read')
+
     def topic_type(self, channel):
         schema = self.schemas.get(channel.schema_id)
         return schema.name if schema is not None else ''
 
     def messages(self, topics=None):
-        """(log_time, seq, BagMessage) in log-time order."""
-        if self.recovery is None and self.summary is not None:
-            yield from self._indexed(topics)
-        else:
-            yield from self._recovered(topics)
+        """(log_time, seq, BagMessage) in log-time order (ties: file order). From the chunk
+        index when the summary is whole; if that read fails, a linear scan takes over
+        and continues after the messages already given."""
+        done = 0
+        if self.indexed:
+            try:
+                for item in self._ordered(topics):
+                    yield item
+                    done += 1
+                return
+            except (_IndexUnusable,) + _DECODE_ERRORS:
+                self.indexed = False
+                self._scan(None)
+        try:
+            for i, item in enumerate(self._ordered(topics)):
+                if i >= done:
+                    yield item
+        except (_IndexUnusable,) + _DECODE_ERRORS as exc:
+            raise BagError(f'{self.path} is damaged inside ({type(exc).__name__}: {exc})') from None
 
     def _bag_message(self, channel, m):
         return BagMessage(channel.topic, self.topic_type(channel), m.log_time, m.publish_time,
-                          bytes(m.data))
+                          bytes(m.data), m.sequence)
 
-    def _indexed(self, topics):
-        try:
-            for seq, (_, channel, m) in enumerate(self._reader.iter_messages(
-                    topics=topics, log_time_order=True)):
-                yield m.log_time, seq, self._bag_message(channel, m)
-        except _DECODE_ERRORS as exc:
-            raise BagError(f'{self.path} is damaged inside ({type(exc).__name__}: {exc})') from None
+    def _record_at(self, offset):
+        self._f.seek(offset)
+        record = next(StreamReader(self._f, skip_magic=True, emit_chunks=True).records, None)
+        if isinstance(record, Chunk):
+            return breakup_chunk(record)
+        if isinstance(record, Message):
+            return [record]
+        raise _IndexUnusable(f'no chunk or message at byte {offset}')
 
-    def _recovered(self, topics):
+    def _ordered(self, topics):
         # A group may start before earlier groups end (threads interleave), so a message
         # is released only once no later group can start before it: suffix minimum of the
         # groups' start times. Memory stays bounded by the overlap.
-        groups = self._groups
+        wanted = None if topics is None else set(topics)
+        ids = None if wanted is None else {cid for cid, ch in self.channels.items()
+                                           if ch.topic in wanted}
+        groups = [g for g in self._groups if ids is None or g[2] is None or g[2] & ids]
         suffix_min = [0] * (len(groups) + 1)
         suffix_min[-1] = float('inf')
         for i in range(len(groups) - 1, -1, -1):
             suffix_min[i] = min(groups[i][1], suffix_min[i + 1])
         heap, seq = [], 0
-        wanted = None if topics is None else set(topics)
-        for i, (offset, _) in enumerate(groups):
-            self._f.seek(offset)
-            record = next(StreamReader(self._f, skip_magic=True, emit_chunks=True).records)
-            inner = breakup_chunk(record) if isinstance(record, Chunk) else [record]
-            for r in inner:
+        for i, (offset, _, _) in enumerate(groups):
+            for r in self._record_at(offset):
                 if isinstance(r, Message):
                     channel = self.channels.get(r.channel_id)
-                    if channel is None or (wanted is not None and channel.topic not in wanted):
+                    if channel is None or (ids is not None and r.channel_id not in ids):
                         continue
                     heapq.heappush(heap, (r.log_time, seq, self._bag_message(channel, r)))
                     seq += 1
@@ -538,7 +681,7 @@ class BagReader:
 
     def __init__(self, path):
         self.path = str(path)
-        self._files = [_McapFile(p) for p in self._resolve(self.path)]
+        self._files = _open_all(self._resolve(self.path))
         self.recoveries = [f.recovery for f in self._files if f.recovery is not None]
 
     @staticmethod
@@ -579,17 +722,7 @@ class BagReader:
 
     def topics(self):
         """TopicInfo per topic (types, counts, QoS, hash), merged over files."""
-        out = {}
-        for f in self._files:
-            for cid, ch in f.channels.items():
-                t = out.get(ch.topic)
-                if t is None:
-                    t = out[ch.topic] = TopicInfo(
-                        ch.topic, f.topic_type(ch), 0, ch.message_encoding,
-                        ch.metadata.get('offered_qos_profiles', ''),
-                        ch.metadata.get('topic_type_hash', ''))
-                t.count += f.counts.get(cid, 0)
-        return list(out.values())
+        return _merge_topics(self._files)
 
     def info(self):
         with_msgs = [f for f in self._files if f.message_count]
@@ -624,3 +757,236 @@ class BagReader:
         """``(topic, type, log_time_ns, message)`` in log-time order, messages deserialised."""
         for m in self.messages(topics):
             yield m.topic, m.type, m.log_time_ns, m.decode()
+
+
+def _open_all(paths):
+    files = []
+    try:
+        for p in paths:
+            files.append(_McapFile(p))
+    except BaseException:
+        for f in files:
+            f.close()
+        raise
+    return files
+
+
+# ----------------------------------------------------------------------------- recovery
+
+@dataclass
+class RecoveredFile:
+    """What :func:`recover` did with one file of a bag."""
+    source: str
+    output: str          # '' when nothing was written
+    action: str          # 'recovered' (copy written), 'copied' (finished file), 'complete'
+    messages: int        # messages in the output (or in the source, for 'complete')
+    topics: dict         # topic -> message count
+    duration_s: float
+    recovery: object = None   # the source's Recovery (None: it was finished)
+    lost_messages: int = 0    # read from the source but not writable (no channel)
+
+    def __str__(self):
+        what = f'{self.messages} messages on {len(self.topics)} topics, {self.duration_s:.3f} s'
+        if self.action == 'complete':
+            return f'{self.source} is finished and indexed: nothing to recover ({what})'
+        if self.action == 'copied':
+            return f'{self.source} is finished: copied to {self.output} ({what})'
+        text = f'recovered {self.source} -> {self.output}: {what}'
+        if self.topics:
+            text += ' (' + ', '.join(f'{t} {n}' for t, n in sorted(self.topics.items())) + ')'
+        return text
+
+    def lost_text(self):
+        """One line: what the source lacked, or None when nothing was lost."""
+        rec = self.recovery
+        if self.action != 'recovered':
+            return None
+        parts = []
+        if rec is not None and rec.lost_bytes:
+            parts.append(f'the last {rec.lost_bytes} of {rec.file_bytes} bytes of {self.source} '
+                         f'(an incomplete record after byte {rec.valid_bytes}, holding an '
+                         f'unknown number of messages)')
+        if self.lost_messages:
+            parts.append(f'{self.lost_messages} messages on channels the file never defined')
+        if rec is None:
+            return 'lost: ' + ('; '.join(parts) if parts else 'nothing (the file was finished)')
+        if not parts:
+            return 'lost: nothing that reached the disk (only what the writer had not flushed)'
+        return 'lost: ' + '; '.join(parts) + '; and what the writer had not flushed'
+
+
+def _needs_recovery(f):
+    return f.recovery is not None or not f.indexed
+
+
+def _recovered_compression(f):
+    return f.compression if f.compression in ('zstd', 'lz4') else (
+        'zstd' if f.compression else 'none')
+
+
+def _write_recovered(f, dst):
+    """Write everything readable of the open _McapFile ``f`` to ``dst`` as a finished,
+    indexed rosbag2 MCAP; remove ``dst`` again if that fails. Returns RecoveredFile."""
+    w = BagWriter(dst, compression=_recovered_compression(f))
+    try:
+        for ch in sorted(f.channels.values(), key=lambda c: c.id):
+            w.add_recorded_topic(f.schemas[ch.schema_id], ch)
+        for name, data in f.metadata:
+            if name != 'rosbag2':   # close() writes a new one for the copy
+                w.add_metadata(name, data)
+        for _, _, m in f.messages():
+            w.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns, m.sequence)
+        w.close()
+    except BaseException:
+        w._file.close()
+        os.remove(dst)
+        raise
+    topics = {t.name: t.count for t in w.topics}
+    span = ((w.end_ns or 0) - (w.start_ns or 0)) / 1e9
+    return RecoveredFile(f.path, dst, 'recovered', w.message_count, topics, span, f.recovery,
+                         max(0, f.message_count - w.message_count))
+
+
+def _merge_topics(files):
+    """TopicInfo per topic over open _McapFiles, counts summed."""
+    out = {}
+    for f in files:
+        for cid, ch in f.channels.items():
+            t = out.get(ch.topic)
+            if t is None:
+                t = out[ch.topic] = TopicInfo(
+                    ch.topic, f.topic_type(ch), 0, ch.message_encoding,
+                    ch.metadata.get('offered_qos_profiles', ''),
+                    ch.metadata.get('topic_type_hash', ''))
+            t.count += f.counts.get(cid, 0)
+    return list(out.values())
+
+
+def _summary_of(f, action, output=''):
+    topics = {t.name: t.count for t in _merge_topics([f])}
+    span = max(0, f.end_ns - f.start_ns) / 1e9 if f.message_count else 0.0
+    return RecoveredFile(f.path, output, action, f.message_count, topics, span)
+
+
+def _refuse_existing(out):
+    if os.path.lexists(out):
+        raise BagError(f'{out} already exists: not overwritten (remove it or give -o OUT)')
+
+
+def recover(path, out=None):
+    """Write a finished, indexed copy of what is readable of an unfinished bag.
+
+    ``path`` is an ``.mcap`` file (output default ``<name>.recovered.mcap`` beside
+    it) or a rosbag2 bag folder (output default ``<folder>.recovered``: every file
+    of the bag, the unfinished ones recovered and the finished ones copied, and a
+    ``metadata.yaml`` listing them). The input is only read. Returns
+    ``(output path or None, [RecoveredFile])``; None when nothing needed recovery.
+    An existing output is never overwritten (BagError).
+    """
+    path = str(path).rstrip(os.sep) or os.sep
+    if os.path.isdir(path):
+        return _recover_folder(path, out)
+    with _McapFile(path) as f:
+        if not _needs_recovery(f):
+            return None, [_summary_of(f, 'complete')]
+        if out is None:
+            base = path[:-5] if path.endswith('.mcap') else path
+            out = base + '.recovered.mcap'
+        out = str(out)
+        if os.path.exists(out) and os.path.samefile(out, path):
+            raise BagError(f'{out} is the input: recovery never writes over it')
+        _refuse_existing(out)
+        return out, [_write_recovered(f, out)]
+
+
+def _link_or_copy(src, dst):
+    try:
+        os.link(src, dst)   # same bytes, no space used; neither side is ever modified
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+def _recover_folder(folder, out):
+    files = _open_all(BagReader._resolve(folder))
+    try:
+        if not any(_needs_recovery(f) for f in files):
+            return None, [_summary_of(f, 'complete') for f in files]
+        out = str(out) if out is not None else folder + '.recovered'
+        _refuse_existing(out)
+        os.makedirs(out)
+        try:
+            results = []
+            for f in files:
+                dst = os.path.join(out, os.path.basename(f.path))
+                if _needs_recovery(f):
+                    results.append(_write_recovered(f, dst))
+                else:
+                    _link_or_copy(f.path, dst)
+                    results.append(_summary_of(f, 'copied', dst))
+            written = _open_all([r.output for r in results])   # as any reader sees them
+            try:
+                entries = [{'path': os.path.basename(g.path),
+                            'starting_time': {'nanoseconds_since_epoch':
+                                              g.start_ns if g.message_count else 0},
+                            'duration': {'nanoseconds':
+                                         g.end_ns - g.start_ns if g.message_count else 0},
+                            'message_count': g.message_count} for g in written]
+                topics = _merge_topics(written)
+            finally:
+                for g in written:
+                    g.close()
+            text = yaml.safe_dump(bag_metadata(entries, topics), sort_keys=False)
+            with open(os.path.join(out, 'metadata.yaml'), 'w') as fh:
+                fh.write(text)
+        except BaseException:
+            shutil.rmtree(out, ignore_errors=True)
+            raise
+        return out, results
+    finally:
+        for f in files:
+            f.close()
+
+
+def unfinished_files(folder, exclude=()):
+    """MCAP files directly in ``folder`` or in its bag sub-folders whose writer did not
+    finish them (MCAP magic at the start, none at the end), and that have no
+    ``.recovered`` copy yet. A cheap check: 16 bytes read per file."""
+    out = []
+    skip = {os.path.abspath(p) for p in exclude}
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return out
+    for name in names:
+        p = os.path.join(folder, name)
+        if name.endswith('.recovered') or os.path.abspath(p) in skip:
+            continue
+        if os.path.isdir(p):
+            if os.path.exists(p + '.recovered'):
+                continue
+            try:
+                inner = sorted(n for n in os.listdir(p) if n.endswith('.mcap'))
+            except OSError:
+                continue
+            if any(_is_unfinished(os.path.join(p, n)) for n in inner
+                   if os.path.abspath(os.path.join(p, n)) not in skip):
+                out.append(p)
+        elif name.endswith('.mcap') and not name.endswith('.recovered.mcap') and \
+                not os.path.exists(p[:-5] + '.recovered.mcap') and _is_unfinished(p):
+            out.append(p)
+    return out
+
+
+def _is_unfinished(path):
+    try:
+        with open(path, 'rb') as f:
+            head = f.read(len(MAGIC))
+            if head != MAGIC:
+                return False
+            f.seek(0, io.SEEK_END)
+            if f.tell() < 2 * len(MAGIC):
+                return True
+            f.seek(-len(MAGIC), io.SEEK_END)
+            return f.read(len(MAGIC)) != MAGIC
+    except OSError:
+        return False

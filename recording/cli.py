@@ -1,11 +1,12 @@
-"""``cm_sim bag info BAG`` and ``cm_sim bag export BAG --topic T --csv OUT``."""
+"""``cm_sim bag info BAG``, ``cm_sim bag export BAG --topic T --csv OUT`` and
+``cm_sim bag recover BAG [-o OUT]``."""
 import csv
 import sys
 import time
 
 from condition_monitoring_sim.cli import CliError
 from recording import typesupport
-from recording.bag import BagError, BagReader
+from recording.bag import BagError, BagReader, recover
 
 
 def register(subparsers):
@@ -30,6 +31,18 @@ def register(subparsers):
                         help='output CSV file ("-" = stdout)')
     export.set_defaults(func=cmd_export)
 
+    rec = sub.add_parser('recover', help='finished, indexed copy of an unfinished (crashed) bag',
+                         description='Write a finished, indexed copy of everything readable in '
+                                     'a bag whose writer was killed, so that rosbags, the mcap '
+                                     'tools, Foxglove and ros2 bag can open it. The input is '
+                                     'never modified; an existing output is never overwritten.')
+    rec.add_argument('bag', help='.mcap file or rosbag2 bag folder')
+    rec.add_argument('-o', '--output', metavar='OUT',
+                     help='output file (default <name>.recovered.mcap beside BAG) or, for a '
+                          'folder, output folder (default <folder>.recovered: every file of '
+                          'the bag, unfinished ones recovered, and a metadata.yaml)')
+    rec.set_defaults(func=cmd_recover)
+
 
 def _open(path):
     try:
@@ -37,7 +50,8 @@ def _open(path):
     except BagError as exc:
         raise CliError(str(exc)) from None
     for rec in reader.recoveries:
-        print(f'cm_sim bag: warning: {rec}', file=sys.stderr)
+        print(f'cm_sim bag: warning: {rec}; `cm_sim bag recover {rec.path}` writes a copy '
+              f'other tools can open', file=sys.stderr)
     return reader
 
 
@@ -105,6 +119,25 @@ def cmd_export(args):
                 out.close()
     if args.csv != '-':
         print(f'wrote {rows} rows of {args.topic} to {args.csv}', file=sys.stderr)
+    return 0
+
+
+def cmd_recover(args):
+    try:
+        out, results = recover(args.bag, args.output)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f'cannot write {args.output or "the recovered copy"}: '
+                       f'{exc.strerror or exc}') from None
+    for r in results:
+        print(r)
+        lost = r.lost_text()
+        if lost:
+            print(lost)
+    if out is not None and len(results) > 1:
+        print(f'bag folder {out}: {sum(r.messages for r in results)} messages in '
+              f'{len(results)} files, listed in {out}/metadata.yaml')
     return 0
 
 
