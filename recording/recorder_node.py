@@ -10,7 +10,12 @@ messages that arrive before the first /clock get the time of the first
 
 Data reaches the disk at least every ``flush_period_s`` (the open chunk is
 closed and flushed), so a SIGKILL loses at most about that much; SIGINT or
-SIGTERM finish the file (summary, indexes) and print a summary.
+SIGTERM finish the file (summary, indexes) and print a summary. A killed
+recording has no summary: ``cm_sim bag recover BAG`` writes a finished copy
+that every MCAP reader opens. At start-up the recorder looks for such
+unfinished files in its output folder and says so, with the command, in its
+start-up log line and in its ``recorder: bag`` status on /diagnostics (WARN;
+OK otherwise, once a second).
 
 Parameters:
   topics          string[]  topics to record; unset = all topics
@@ -34,13 +39,15 @@ import os
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from condition_monitoring_sim.messages import make_status
 from condition_monitoring_sim.node_utils import declare, refuse_runtime_changes, run_node
 from recording import typesupport
-from recording.bag import BagError, SplitBagWriter
+from recording.bag import BagError, SplitBagWriter, unfinished_files
 from recording.qos import request_for_offers
 
 DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
@@ -48,6 +55,7 @@ RECORDER_PARAMETERS = ('topics', 'exclude', 'output', 'split_size_mb', 'split_du
                        'poll_period_s', 'flush_period_s', 'compression', 'chunk_size_kb',
                        'queue_depth')  # all applied at start only
 MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
+STATUS_PERIOD_S = 1.0  # /diagnostics status period (wall clock)
 
 
 def default_output(now=None):
@@ -87,8 +95,15 @@ class Recorder(Node):
                                          chunk_size=chunk_kb * 1024, compression=compression)
         except BagError as exc:
             raise SystemExit(f'recorder: error: {exc}') from None
-        self.get_logger().info(f'recording to {self.writer.path}' + (
-            ' (split bag folder)' if self.writer.split else ''))
+        folder = os.path.dirname(os.path.abspath(self.writer.path))
+        self.unfinished = unfinished_files(folder, exclude=[self.writer.path])
+        line = f'recording to {self.writer.path}' + (
+            ' (split bag folder)' if self.writer.split else '')
+        if self.unfinished:
+            self.get_logger().warning(f'{line}; {recover_hint(self.unfinished)}')
+        else:
+            self.get_logger().info(line)
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._subs = {}
         self._pending = []  # arrived before the first /clock (use_sim_time)
         self._skipped = set()
@@ -99,8 +114,24 @@ class Recorder(Node):
         # Wall-clock timers: with use_sim_time a paused simulation must not stop discovery.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(poll_s, self._discover, clock=steady)
-        self.create_timer(min(self._flush_s, 1.0) / 2, self._flush_if_due, clock=steady)
+        # checked 4 times per period, flushed once half a period old: data waits in memory
+        # at most ~3/4 of flush_period_s (plus executor lag), never more than the period
+        self.create_timer(self._flush_s / 4, self._flush_if_due, clock=steady)
+        self.create_timer(STATUS_PERIOD_S, self._publish_status, clock=steady)
         self._discover()
+        self._publish_status()
+
+    def _publish_status(self):
+        level, words = 'OK', f'recording {len(self._subs)} topics to {self.writer.path}'
+        values = {'output': self.writer.path, 'messages': self.writer.message_count,
+                  'topics': len(self._subs), 'unfinished_files': len(self.unfinished)}
+        if self.unfinished:
+            level, words = 'WARN', recover_hint(self.unfinished)
+            values['recover'] = '; '.join(f'cm_sim bag recover {p}' for p in self.unfinished)
+        arr = DiagnosticArray(status=[make_status('recorder: bag', 'recorder', level, words,
+                                                  values)])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(arr)
 
     def _resolve(self, name):
         from rclpy.expand_topic_name import expand_topic_name
@@ -185,6 +216,14 @@ class Recorder(Node):
                  f'{size / 1e6:.2f} MB, in {elapsed:.1f} s to {self.writer.path}']
         lines += [f'  {name}: {n}' for name, n in sorted(counts.items())]
         print('\n'.join(lines), flush=True)
+
+
+def recover_hint(paths):
+    """One line: which earlier recordings are unfinished and the command that recovers them."""
+    cmds = '; '.join(f'cm_sim bag recover {p}' for p in paths)
+    return (f'{len(paths)} earlier recording(s) in the output folder unfinished (writer killed, '
+            f'or still recording): {", ".join(paths)}; to make a finished copy that every MCAP '
+            f'reader opens: {cmds}')
 
 
 def _path_size(path):

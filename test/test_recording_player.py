@@ -1,6 +1,7 @@
 """The player node over real DDS: contents, order and timing at rate 1 and 10, /clock
 driving a use_sim_time node, a bag from the mcap library's own ROS 2 writer, and one
-clear line for bad files from the player and from ``cm_sim bag info``."""
+clear line for bad files (damaged, not MCAP, not ROS 2 data) from the player and from
+``cm_sim bag info``."""
 import subprocess
 import threading
 import time
@@ -11,7 +12,7 @@ import pytest
 import rclpy
 from conftest import executable, wait_for
 from rclpy.parameter import Parameter
-from recording_support import plain
+from recording_support import MCAP_OPTIONS, plain, variant_messages, write_variant
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
@@ -158,7 +159,10 @@ def _bad_files(tmp_path):
              'not_mcap': b'%PDF-1.4 definitely not a bag\n' * 20}
     for name, content in files.items():
         (tmp_path / f'{name}.mcap').write_bytes(content)
-    return {name: tmp_path / f'{name}.mcap' for name in files}
+    # a valid MCAP file, but JSON messages: no ROS 2 reader can play it
+    write_variant(tmp_path / 'non_ros.mcap', {k: True for k in MCAP_OPTIONS},
+                  variant_messages(5), message_encoding='json', schema_encoding='jsonschema')
+    return {name: tmp_path / f'{name}.mcap' for name in [*files, 'non_ros']}
 
 
 def test_bad_files_give_one_clear_line(tmp_path, capsys):
@@ -175,7 +179,8 @@ def test_bad_files_give_one_clear_line(tmp_path, capsys):
         else:
             assert code == 2 and err[0].startswith('cm_sim bag: error:')
             assert res.returncode == 2 and lines[0].startswith('player: error:')
-            assert ('empty' if name == 'empty' else 'not an MCAP file') in lines[0]
+            assert {'empty': 'empty', 'not_mcap': 'not an MCAP file',
+                    'non_ros': "message encoding 'json'"}[name] in lines[0]
 
 
 def test_loop_and_start_offset(ros_node, tmp_path):

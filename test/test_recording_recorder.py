@@ -223,3 +223,87 @@ def test_make_sample_records_real_gearbox(tmp_path, monkeypatch):
     # log times are the recorder's sim clock at receipt: blocks before its /clock matched
     # share the first /clock time, so the span can be a checkpoint (0.2 s) short
     assert 1.5 < info.duration_s < 2.05
+
+
+def test_sigkill_then_cm_sim_bag_recover_opens_in_rosbags(ros_node, node_process, tmp_path):
+    """A recorder killed mid-stream: its start-up line and /diagnostics name the earlier
+    unfinished file and the command; one `cm_sim bag recover` makes the new one readable by
+    rosbags, and it holds every block a live subscriber saw except at most the last 1 s."""
+    import subprocess
+    from pathlib import Path
+    from conftest import executable
+    from rclpy.qos import ReliabilityPolicy
+    from rosbags.highlevel import AnyReader
+    from condition_monitoring_sim.messages import msg_to_table
+    p = _prefix()
+    topic = f'{p}/vibration'
+    # an earlier recording in the same folder whose writer was killed (no footer)
+    earlier = tmp_path / 'earlier.mcap'
+    earlier.write_bytes(b'\x89MCAP0\r\n' + b'\x01' * 40)
+    statuses = []
+    ros_node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: statuses.extend(s for s in m.status if s.hardware_id == 'recorder'), 50)
+    out = tmp_path / 'killed.mcap'
+    rec = node_process('recorder', params={'output': str(out), 'topics': [topic],
+                                           'poll_period_s': 0.2})
+    hint = f'cm_sim bag recover {earlier}'
+    assert wait_for(lambda: hint in rec.output(), 30.0), rec.output()
+    line = next(ln for ln in rec.output().splitlines() if f'recording to {out}' in ln)
+    assert hint in line and 'WARN' in line
+
+    def warned():
+        return [s for s in statuses if s.values and any(
+            kv.key == 'output' and kv.value == str(out) for kv in s.values)]
+    assert wait_for(warned, 20.0)
+    st = warned()[-1]
+    assert st.level == b'\x01' and hint in st.message
+    assert {kv.key: kv.value for kv in st.values}['recover'] == hint
+
+    pub = ros_node.create_publisher(Float64MultiArray, topic,
+                                    QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
+    live = []   # (block index, its stream time) as a live subscriber saw them
+    ros_node.create_subscription(
+        Float64MultiArray, topic,
+        lambda m: live.append(tuple(msg_to_table(m)[0][0, :2])), 200)
+    _wait_recording(rec, [topic])
+    assert wait_for(lambda: pub.get_subscription_count() >= 2, 20.0)
+    rate_hz, block = 100.0, 100   # 100 blocks/s of 100 samples: a 10 kHz vibration stream
+    t0 = time.monotonic()
+    i = 0
+    # warm up until the recorder has demonstrably written blocks, then stream 3 s more
+    size0 = out.stat().st_size
+    stop_at = None
+    while stop_at is None or time.monotonic() < stop_at:
+        t = i / rate_hz
+        table = np.column_stack([np.full(block, float(i)), t + np.arange(block) / 1e4,
+                                 np.sin(2 * np.pi * 120.0 * (t + np.arange(block) / 1e4))])
+        pub.publish(table_to_msg(table, ['block', 'time', 'value']))
+        i += 1
+        if stop_at is None and out.stat().st_size > size0:
+            stop_at = time.monotonic() + 3.0
+        assert time.monotonic() - t0 < 60.0, 'the recorder never wrote a block'
+        time.sleep(max(0.0, t0 + i / rate_hz - time.monotonic()))
+    rec.proc.send_signal(signal.SIGKILL)   # mid-stream: publishing goes on until here
+    rec.proc.wait(10)
+    killed_at_stream_s = (i - 1) / rate_hz
+    wait_for(lambda: len(live) >= i, 5.0)   # the live subscriber's last blocks arrive
+    before = out.read_bytes()
+
+    res = subprocess.run([executable('cm_sim'), 'bag', 'recover', str(out)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    fixed = tmp_path / 'killed.recovered.mcap'
+    assert f'recovered {out} -> {fixed}' in res.stdout and 'lost:' in res.stdout
+    assert out.read_bytes() == before   # the input is never modified
+    with AnyReader([Path(fixed)]) as bag:
+        got = [tuple(np.asarray(bag.deserialize(raw, c.msgtype).data)[[0, 1]])
+               for c, _, raw in bag.messages()]
+    blocks = [int(b) for b, _ in got]
+    assert blocks == list(range(len(blocks)))   # a gap-free prefix of the stream, in order
+    seen = sorted(live)
+    assert [int(b) for b, _ in seen[:len(blocks)]] == blocks
+    lost_s = seen[-1][1] - got[-1][1]           # stream time the live subscriber had extra
+    print(f'SIGKILL + recover: {len(blocks)} of {len(seen)} blocks, lost {lost_s:.3f} s')
+    assert 0.0 <= lost_s <= 1.0, (lost_s, len(blocks), len(seen), killed_at_stream_s)
+    assert len(blocks) >= 2 * rate_hz           # the 3 s stream is mostly there
