@@ -116,7 +116,9 @@ def test_clock_drives_use_sim_time_node(rclpy_context, tmp_path):
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
     try:
-        res = _play(tmp_path / 'clock.mcap', 'clock_hz:=50.0', 'delay_s:=1.0')
+        # a best-effort /clock subscription (rclpy's time source) matches slowly on a loaded
+        # machine, and what is published before it matched is gone
+        res = _play(tmp_path / 'clock.mcap', 'clock_hz:=50.0', 'delay_s:=4.0')
         assert res.returncode == 0, res.stderr
         time.sleep(0.3)
     finally:
