@@ -338,7 +338,21 @@ class SplitBagWriter:
         else:
             self.folder = None
             self.path = base if base.endswith('.mcap') else base + '.mcap'
+        self._refuse_unfinished()
         self._open_next()
+
+    def _refuse_unfinished(self):
+        """Opening for writing truncates: never do that to a killed recording."""
+        if self.split:
+            names = sorted(os.listdir(self.folder)) if os.path.isdir(self.folder) else []
+            targets = [os.path.join(self.folder, n) for n in names if n.endswith('.mcap')]
+        else:
+            targets = [self.path]
+        for p in targets:
+            if _is_unfinished(p):
+                raise BagError(f'{p} is an unfinished recording (its writer was killed): not '
+                               f'overwritten; `cm_sim bag recover {p}` makes a finished copy, '
+                               f'or remove it')
 
     def _open_next(self):
         if self.split:

@@ -292,3 +292,31 @@ def test_recover_a_split_bag_folder(tmp_path, capsys):
     assert cm_sim(['bag', 'recover', str(folder)]) == 2   # the output exists
     assert 'already exists' in capsys.readouterr().err
     w.close()
+
+
+def test_unfinished_files_are_found_and_never_overwritten(tmp_path):
+    from recording.bag import unfinished_files
+    w = _bag_with_chunks(tmp_path / 'done.mcap')
+    w.close()
+    data = (tmp_path / 'done.mcap').read_bytes()
+    (tmp_path / 'killed.mcap').write_bytes(data[:len(data) // 2])
+    (tmp_path / 'split').mkdir()
+    (tmp_path / 'split' / 'split_0.mcap').write_bytes(data)
+    (tmp_path / 'split' / 'split_1.mcap').write_bytes(data[:300])
+    (tmp_path / 'notes.mcap').write_bytes(b'not an mcap file at all')
+    assert unfinished_files(tmp_path) == [str(tmp_path / 'killed.mcap'), str(tmp_path / 'split')]
+    assert unfinished_files(tmp_path, exclude=[tmp_path / 'split']) == [
+        str(tmp_path / 'killed.mcap')]
+    # a recorder must not truncate a killed recording by writing to the same path
+    before = _sha(tmp_path / 'killed.mcap')
+    for target, kw in ((tmp_path / 'killed.mcap', {}),
+                       (tmp_path / 'split', {'split_size_bytes': 1000})):
+        with pytest.raises(BagError, match='unfinished recording .* .cm_sim bag recover'):
+            SplitBagWriter(target, **kw)
+    assert _sha(tmp_path / 'killed.mcap') == before
+    assert len((tmp_path / 'split' / 'split_1.mcap').read_bytes()) == 300
+    SplitBagWriter(tmp_path / 'done.mcap').close()   # a finished file may be replaced
+    # once recovered, a file is no longer reported
+    recover(tmp_path / 'killed.mcap')
+    recover(tmp_path / 'split')
+    assert unfinished_files(tmp_path) == []

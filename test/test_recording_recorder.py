@@ -289,6 +289,11 @@ def test_sigkill_then_cm_sim_bag_recover_opens_in_rosbags(ros_node, node_process
     killed_at_stream_s = (i - 1) / rate_hz
     wait_for(lambda: len(live) >= i, 5.0)   # the live subscriber's last blocks arrive
     before = out.read_bytes()
+    # a recorder restarted on the same path refuses to truncate the killed recording
+    again = subprocess.run([executable('recorder'), '--ros-args', '-p', f'output:={out}'],
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode != 0 and out.read_bytes() == before
+    assert 'unfinished recording' in again.stderr and 'Traceback' not in again.stderr
 
     res = subprocess.run([executable('cm_sim'), 'bag', 'recover', str(out)],
                          capture_output=True, text=True, timeout=60)
