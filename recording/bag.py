@@ -38,7 +38,10 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import lz4.frame
 import yaml
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
@@ -94,6 +97,7 @@ class Recovery:
     chunks: int
     messages: int
     reason: str
+    salvaged: int = 0   # of ``messages``: read from the complete start of a cut-off chunk
 
     @property
     def lost_bytes(self):
@@ -101,7 +105,9 @@ class Recovery:
 
     def __str__(self):
         head = (f'{self.path} is unfinished ({self.reason}): recovered {self.messages} messages '
-                f'in {self.chunks} complete chunks, ')
+                f'in {self.chunks} complete chunks' + (
+                    f' ({self.salvaged} of them from the start of a cut-off chunk)'
+                    if self.salvaged else '') + ', ')
         if not self.lost_bytes:
             return head + (f'all {self.file_bytes} bytes readable (only what the writer had not '
                            f'flushed is missing)')
@@ -453,6 +459,49 @@ def _check_mcap_file(path):
 _FOOTER_BYTES = 1 + 8 + 20 + len(MAGIC)  # opcode, length, Footer fields, closing magic
 
 
+def _salvage_chunk(f, offset):
+    """Schema, Channel and Message records that are complete at the start of the cut-off
+    Chunk record at ``offset`` (writer killed while writing it); [] if there is none.
+    zstd and lz4 decode block by block, so what precedes the cut is readable."""
+    f.seek(offset)
+    data = f.read()
+    head = struct.Struct('<BQQQQI')   # opcode, length, start, end, uncompressed size, crc
+    if len(data) < head.size + 4 or data[0] != Opcode.CHUNK:
+        return []
+    pos = head.size
+    (name_len,) = struct.unpack_from('<I', data, pos)
+    compression = data[pos + 4:pos + 4 + name_len].decode('utf-8', 'replace')
+    pos += 4 + name_len + 8   # records length: the cut made it a lie
+    payload = data[pos:]
+    try:
+        if compression == 'zstd':
+            raw = zstandard.ZstdDecompressor().decompressobj().decompress(payload)
+        elif compression == 'lz4':
+            raw = lz4.frame.LZ4FrameDecompressor().decompress(payload)
+        elif compression == '':
+            raw = payload
+        else:
+            return []
+    except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError):
+        return []   # a damaged stream: nothing to salvage
+    out, at = [], 0
+    readers = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}
+    while at + 9 <= len(raw):
+        opcode, length = struct.unpack_from('<BQ', raw, at)
+        if at + 9 + length > len(raw):
+            break
+        body = ReadDataStream(io.BytesIO(raw[at + 9:at + 9 + length]))
+        try:
+            if opcode == Opcode.MESSAGE:
+                out.append(Message.read(body, length))
+            elif opcode in readers:
+                out.append(readers[opcode](body))
+        except _DECODE_ERRORS:
+            break
+        at += 9 + length
+    return out
+
+
 class _IndexUnusable(Exception):
     """A summary chunk index points at something that is not that chunk."""
 
@@ -476,7 +525,9 @@ class _McapFile:
             raise
 
     def _open(self):
-        self._groups = []  # (file offset, start log time, channel ids or None) per chunk
+        # per chunk: (file offset, start log time, channel ids or None, records or None);
+        # records are kept only for the salvaged part of an incomplete last chunk
+        self._groups = []
         self.finished = self._read_footer()
         summary = None
         if self.finished:
@@ -538,9 +589,9 @@ class _McapFile:
         self.start_ns, self.end_ns = st.message_start_time, st.message_end_time
         self.compression = ','.join(sorted({c.compression for c in s.chunk_indexes
                                             if c.compression})) or ''
-        self._groups = sorted((ci.chunk_start_offset, ci.message_start_time,
-                               frozenset(ci.message_index_offsets) or None)
-                              for ci in s.chunk_indexes)
+        self._groups = [(ci.chunk_start_offset, ci.message_start_time,
+                         frozenset(ci.message_index_offsets) or None, None)
+                        for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)]
 
     def _scan(self, reason):
         """Read every complete record from the start; remember where each message group
@@ -565,13 +616,13 @@ class _McapFile:
                     msgs = [r for r in inner if isinstance(r, Message)]
                     self._take_defs(inner)
                     if msgs:
-                        self._groups.append((start, min(m.log_time for m in msgs), None))
+                        self._groups.append((start, min(m.log_time for m in msgs), None, None))
                         self._count(msgs)
                     chunks += 1
                     if record.compression:
                         compressions.add(record.compression)
                 elif isinstance(record, Message):
-                    self._groups.append((start, record.log_time, None))
+                    self._groups.append((start, record.log_time, None, None))
                     self._count([record])
                 elif isinstance(record, Metadata):
                     self.metadata.append((record.name, dict(record.metadata)))
@@ -580,6 +631,15 @@ class _McapFile:
                 valid, start = end, end
         except _DECODE_ERRORS as exc:
             error = exc
+        salvaged = 0
+        if error is not None:   # the complete messages at the start of a cut-off chunk
+            inner = _salvage_chunk(self._f, valid)
+            msgs = [r for r in inner if isinstance(r, Message)]
+            self._take_defs(inner)
+            if msgs:
+                self._groups.append((valid, min(m.log_time for m in msgs), None, inner))
+                self._count(msgs)
+                salvaged = len(msgs)
         self.compression = ','.join(sorted(compressions))
         if self.start_ns is None:
             self.start_ns = self.end_ns = 0
@@ -589,7 +649,8 @@ class _McapFile:
             reason = f'damaged ({type(error).__name__})'
         if error is not None and valid < self.size:
             reason += f', cut off at byte {valid}'
-        self.recovery = Recovery(self.path, self.size, valid, chunks, self.message_count, reason)
+        self.recovery = Recovery(self.path, self.size, valid, chunks, self.message_count, reason,
+                                 salvaged)
 
     def _take_defs(self, records):
         for r in records:
@@ -675,8 +736,8 @@ class _McapFile:
         for i in range(len(groups) - 1, -1, -1):
             suffix_min[i] = min(groups[i][1], suffix_min[i + 1])
         heap, seq = [], 0
-        for i, (offset, _, _) in enumerate(groups):
-            for r in self._record_at(offset):
+        for i, (offset, _, _, kept) in enumerate(groups):
+            for r in (kept if kept is not None else self._record_at(offset)):
                 if isinstance(r, Message):
                     channel = self.channels.get(r.channel_id)
                     if channel is None or (ids is not None and r.channel_id not in ids):

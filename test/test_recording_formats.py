@@ -320,3 +320,43 @@ def test_unfinished_files_are_found_and_never_overwritten(tmp_path):
     recover(tmp_path / 'killed.mcap')
     recover(tmp_path / 'split')
     assert unfinished_files(tmp_path) == []
+
+
+@pytest.mark.parametrize('compression', COMPRESSIONS)
+def test_messages_before_the_cut_in_a_cut_off_chunk_are_recovered(tmp_path, compression):
+    """Killed while writing a chunk: the complete messages at its start (zstd and lz4
+    decode block by block) are recovered too, in order, and the copy opens elsewhere."""
+    import numpy as np
+    rng = np.random.default_rng(5)
+    path = tmp_path / 'big.mcap'
+    w = BagWriter(str(path), chunk_size=900_000, compression=compression)
+    w.add_topic('/r/noise', 'std_msgs/msg/Float64MultiArray')
+    t0 = 1_760_000_000 * 10 ** 9
+    stamps = [t0 + i * 10 ** 6 for i in range(400)]
+    for t in stamps:   # noise: a chunk compresses to several zstd/lz4 blocks
+        w.write('/r/noise', serialize_message(Float64MultiArray(
+            data=rng.standard_normal(1000).tolist())), t)
+    w.close()
+    data = path.read_bytes()
+    ends = _record_ends(data)
+    with open(path, 'rb') as f:
+        first = SeekingReader(f).get_summary().chunk_indexes
+    assert len(first) >= 2
+    cut_in = first[1]   # cut 60 % into the second chunk
+    at = cut_in.chunk_start_offset + int(0.6 * cut_in.chunk_length)
+    assert at not in ends
+    src = tmp_path / 'cut.mcap'
+    src.write_bytes(data[:at])
+    with open(path, 'rb') as f:
+        first_chunk_msgs = sum(1 for _, _, m in SeekingReader(f).iter_messages()
+                               if m.log_time <= first[0].message_end_time)
+    with BagReader(src) as r:
+        got = [m.log_time_ns for m in r.messages()]
+        rec = r.recoveries[0]
+    print(f'{compression}: {first_chunk_msgs} in complete chunks + {rec.salvaged} salvaged '
+          f'of the cut chunk')
+    assert got == stamps[:len(got)]
+    assert len(got) > first_chunk_msgs + 50 and rec.salvaged == len(got) - first_chunk_msgs
+    assert f'({rec.salvaged} of them from the start of a cut-off chunk)' in str(rec)
+    out, _ = recover(src)
+    _other_readers_agree(out, got)
