@@ -58,7 +58,8 @@ ROS_DISTRO = 'jazzy'
 LIBRARY = 'condition_monitoring_sim.recording'
 # What can go wrong while decoding damaged MCAP bytes with the mcap library.
 _DECODE_ERRORS = (McapError, EOFError, struct.error, ValueError, KeyError, IndexError,
-                  MemoryError, OverflowError, UnicodeDecodeError, OSError)
+                  MemoryError, OverflowError, UnicodeDecodeError, OSError,
+                  zstandard.ZstdError, RuntimeError)   # RuntimeError: lz4's
 
 
 class BagError(Exception):
@@ -98,6 +99,7 @@ class Recovery:
     messages: int
     reason: str
     salvaged: int = 0   # of ``messages``: read from the complete start of a cut-off chunk
+    damaged_chunks: int = 0   # complete chunks whose content is unreadable (skipped)
 
     @property
     def lost_bytes(self):
@@ -107,7 +109,9 @@ class Recovery:
         head = (f'{self.path} is unfinished ({self.reason}): recovered {self.messages} messages '
                 f'in {self.chunks} complete chunks' + (
                     f' ({self.salvaged} of them from the start of a cut-off chunk)'
-                    if self.salvaged else '') + ', ')
+                    if self.salvaged else '') + (
+                    f', {self.damaged_chunks} damaged chunks skipped' if self.damaged_chunks
+                    else '') + ', ')
         if not self.lost_bytes:
             return head + (f'all {self.file_bytes} bytes readable (only what the writer had not '
                            f'flushed is missing)')
@@ -601,7 +605,7 @@ class _McapFile:
         self.message_count, self.start_ns, self.end_ns = 0, None, None
         self._groups = []
         valid = len(MAGIC)
-        chunks = 0
+        chunks = damaged = 0
         compressions = set()
         tracking = self._f  # buffered: tell() is the reader's true position
         self._f.seek(0)
@@ -612,7 +616,11 @@ class _McapFile:
             for record in reader.records:
                 end = tracking.tell()
                 if isinstance(record, Chunk):
-                    inner = breakup_chunk(record)  # may raise on a damaged chunk
+                    try:   # a chunk whose content is damaged is skipped: the framing holds
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except _DECODE_ERRORS:
+                        inner = []
+                        damaged += 1
                     msgs = [r for r in inner if isinstance(r, Message)]
                     self._take_defs(inner)
                     if msgs:
@@ -643,14 +651,14 @@ class _McapFile:
         self.compression = ','.join(sorted(compressions))
         if self.start_ns is None:
             self.start_ns = self.end_ns = 0
-        if reason is None and error is None:
+        if reason is None and error is None and not damaged:
             return  # finished, merely not indexed: nothing lost
         if reason is None:
-            reason = f'damaged ({type(error).__name__})'
+            reason = 'damaged' + (f' ({type(error).__name__})' if error is not None else '')
         if error is not None and valid < self.size:
             reason += f', cut off at byte {valid}'
-        self.recovery = Recovery(self.path, self.size, valid, chunks, self.message_count, reason,
-                                 salvaged)
+        self.recovery = Recovery(self.path, self.size, valid, chunks - damaged,
+                                 self.message_count, reason, salvaged, damaged)
 
     def _take_defs(self, records):
         for r in records:
@@ -701,6 +709,8 @@ class _McapFile:
                     done += 1
                 return
             except (_IndexUnusable,) + _DECODE_ERRORS:
+                # Everything given so far came before the unreadable chunk in log time, so
+                # it is also the start of the scan's order (which skips damaged chunks).
                 self.indexed = False
                 self._scan(None)
         try:
@@ -757,7 +767,11 @@ class BagReader:
     def __init__(self, path):
         self.path = str(path)
         self._files = _open_all(self._resolve(self.path))
-        self.recoveries = [f.recovery for f in self._files if f.recovery is not None]
+
+    @property
+    def recoveries(self):
+        """Recovery per file that was unfinished, or found damaged (also while reading)."""
+        return [f.recovery for f in self._files if f.recovery is not None]
 
     @staticmethod
     def _resolve(path):
@@ -872,7 +886,7 @@ class RecoveredFile:
         return text
 
     def lost_text(self):
-        """One line: what the source lacked, or None when nothing was lost."""
+        """One line: what the source lacked, or None when nothing was written."""
         rec = self.recovery
         if self.action != 'recovered':
             return None
@@ -881,16 +895,23 @@ class RecoveredFile:
             parts.append(f'the last {rec.lost_bytes} of {rec.file_bytes} bytes of {self.source} '
                          f'(an incomplete record after byte {rec.valid_bytes}, holding an '
                          f'unknown number of messages)')
+        if rec is not None and rec.damaged_chunks:
+            parts.append(f'{rec.damaged_chunks} damaged chunks, whose messages cannot be read')
         if self.lost_messages:
             parts.append(f'{self.lost_messages} messages on channels the file never defined')
-        if rec is None:
-            return 'lost: ' + ('; '.join(parts) if parts else 'nothing (the file was finished)')
-        if not parts:
-            return 'lost: nothing that reached the disk (only what the writer had not flushed)'
-        return 'lost: ' + '; '.join(parts) + '; and what the writer had not flushed'
+        if rec is not None and rec.reason.startswith('no footer'):   # the writer was killed
+            if not parts:
+                return 'lost: nothing that reached the disk (only what the writer had not flushed)'
+            parts.append('what the writer had not flushed')
+        return 'lost: ' + ('; '.join(parts) if parts else 'nothing (the file was finished)')
 
 
 def _needs_recovery(f):
+    """True for an unfinished, unindexed or damaged file; a finished, indexed one is
+    read through once (chunk CRCs checked) to find out."""
+    if f.recovery is None and f.indexed:
+        f._scan(None)   # sets f.recovery when a chunk is damaged
+        f.indexed = f.recovery is None
     return f.recovery is not None or not f.indexed
 
 

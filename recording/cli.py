@@ -49,10 +49,14 @@ def _open(path):
         reader = BagReader(path)
     except BagError as exc:
         raise CliError(str(exc)) from None
-    for rec in reader.recoveries:
+    _warn(reader.recoveries)
+    return reader
+
+
+def _warn(recoveries):
+    for rec in recoveries:
         print(f'cm_sim bag: warning: {rec}; `cm_sim bag recover {rec.path}` writes a copy '
               f'other tools can open', file=sys.stderr)
-    return reader
 
 
 def _size_text(n):
@@ -105,6 +109,7 @@ def cmd_export(args):
             typesupport.message_class(topics[args.topic].type)
         except typesupport.UnknownTypeError as exc:
             raise CliError(str(exc)) from None
+        known = list(reader.recoveries)
         out = sys.stdout if args.csv == '-' else None
         try:
             if out is None:
@@ -117,6 +122,7 @@ def cmd_export(args):
         finally:
             if out is not None and out is not sys.stdout:
                 out.close()
+        _warn([r for r in reader.recoveries if r not in known])   # damage found while reading
     if args.csv != '-':
         print(f'wrote {rows} rows of {args.topic} to {args.csv}', file=sys.stderr)
     return 0

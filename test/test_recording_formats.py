@@ -360,3 +360,32 @@ def test_messages_before_the_cut_in_a_cut_off_chunk_are_recovered(tmp_path, comp
     assert f'({rec.salvaged} of them from the start of a cut-off chunk)' in str(rec)
     out, _ = recover(src)
     _other_readers_agree(out, got)
+
+
+def test_a_damaged_chunk_in_a_finished_file_is_skipped_and_reported(tmp_path, capsys):
+    w = _bag_with_chunks(tmp_path / 'ok.mcap', n=80)
+    w.close()
+    with open(tmp_path / 'ok.mcap', 'rb') as f:
+        s = SeekingReader(f).get_summary()
+    every, _ = oracle_messages(tmp_path / 'ok.mcap')
+    bad_ci = s.chunk_indexes[2]
+    data = bytearray((tmp_path / 'ok.mcap').read_bytes())
+    mid = bad_ci.chunk_start_offset + bad_ci.chunk_length - 40   # inside its zstd data
+    data[mid:mid + 8] = b'\xa5' * 8
+    bad = tmp_path / 'bad.mcap'
+    bad.write_bytes(bytes(data))
+    want = [m[2] for m in every
+            if not bad_ci.message_start_time <= m[2] <= bad_ci.message_end_time]
+    assert 0 < len(want) < len(every)
+    with BagReader(bad) as r:
+        assert r.recoveries == [] and r._files[0].indexed   # looks fine from the summary
+        assert [m.log_time_ns for m in r.messages()] == want   # the scan takes over
+        assert len(r.recoveries) == 1 and r.recoveries[0].damaged_chunks == 1
+    assert cm_sim(['bag', 'export', str(bad), '--topic', '/r/data',
+                   '--csv', str(tmp_path / 'x.csv')]) == 0
+    assert '1 damaged chunks skipped' in capsys.readouterr().err
+    out, results = recover(bad)
+    assert results[0].action == 'recovered' and results[0].messages == len(want)
+    assert '1 damaged chunks, whose messages cannot be read' in results[0].lost_text()
+    assert 'flushed' not in results[0].lost_text()
+    _other_readers_agree(out, want)
