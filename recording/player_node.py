@@ -7,8 +7,10 @@ the recorded profile when all publishers agreed, else the default). With
 ``clock_hz`` > 0 it publishes ``/clock`` with the bag's time, so nodes with
 ``use_sim_time`` follow the bag (recorded ``/clock`` messages are then not
 replayed). Exits when done (unless ``loop``); a missing, empty or non-MCAP
-file is one error line and exit code 2. An unfinished file (recorder
-killed) is one warning line and the recovered part is played.
+file is one error line and exit code 2, and so is a bag with non-ROS 2
+channels (message encoding other than cdr). An unfinished file (recorder
+killed) is one warning line and the recovered part is played; so is a file
+with a damaged chunk (its messages are skipped).
 
 Usage:
   player BAG [--ros-args -p rate:=2.0 ...]
@@ -96,8 +98,8 @@ class Player(Node):
             raise BagError(str(exc)) from None
 
         self.reader = BagReader(path)  # BagError on a missing / empty / non-MCAP file
-        for rec in self.reader.recoveries:
-            print(f'player: warning: {rec}', file=sys.stderr, flush=True)
+        self._warned = []
+        self._warn_recoveries()
         self.info = self.reader.info()
         self._pubs = {}
         topics = self.info.topics
@@ -138,6 +140,14 @@ class Player(Node):
     def start(self):
         self._thread.start()
 
+    def _warn_recoveries(self):
+        """One line per unfinished or damaged file, when first known (damage may only
+        show while reading)."""
+        for rec in self.reader.recoveries:
+            if rec not in self._warned:
+                self._warned.append(rec)
+                print(f'player: warning: {rec}', file=sys.stderr, flush=True)
+
     def _publish_clock(self, bag_ns):
         if self._clock_pub is not None:
             sec, nsec = divmod(int(bag_ns), 10 ** 9)  # exact: no float seconds
@@ -168,6 +178,7 @@ class Player(Node):
             print(f'player: error: {exc}', file=sys.stderr, flush=True)
             self.exit_code = 1
         finally:
+            self._warn_recoveries()
             print(f'player: published {self.published} messages', flush=True)
             self.done.set_result(True)
             if self.executor is not None:
