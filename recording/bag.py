@@ -461,6 +461,7 @@ def _check_mcap_file(path):
 
 
 _FOOTER_BYTES = 1 + 8 + 20 + len(MAGIC)  # opcode, length, Footer fields, closing magic
+_SALVAGE_LIMIT = 1 << 28   # bytes of a cut-off chunk looked at (chunks are ~1 MiB)
 
 
 def _salvage_chunk(f, offset):
@@ -468,7 +469,7 @@ def _salvage_chunk(f, offset):
     Chunk record at ``offset`` (writer killed while writing it); [] if there is none.
     zstd and lz4 decode block by block, so what precedes the cut is readable."""
     f.seek(offset)
-    data = f.read()
+    data = f.read(_SALVAGE_LIMIT)
     head = struct.Struct('<BQQQQI')   # opcode, length, start, end, uncompressed size, crc
     if len(data) < head.size + 4 or data[0] != Opcode.CHUNK:
         return []
