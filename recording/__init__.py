@@ -1,4 +1,4 @@
-"""Recording and replay in rosbag2's MCAP format without rosbag2 (DESIGN §8).
+"""Recording and replay in rosbag2's MCAP format without rosbag2 (ARCHITECTURE §8).
 
 Core (no node): :mod:`recording.bag` (BagWriter, SplitBagWriter, BagReader),
 :mod:`recording.typesupport` (schemas, type hashes), :mod:`recording.qos`.

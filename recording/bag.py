@@ -1,4 +1,4 @@
-"""rosbag2-compatible MCAP bags: writer and reader (no node; DESIGN §8).
+"""rosbag2-compatible MCAP bags: writer and reader (no node; ARCHITECTURE §8).
 
 The ``mcap`` library does all MCAP framing (chunks, message indexes, summary
 and statistics); rclpy's own serializer does CDR. What this module adds is

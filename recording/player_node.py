@@ -206,7 +206,12 @@ class Player(Node):
                     return
             self._pubs[m.topic].publish(m.data)
             self.published += 1
-        self._publish_clock(self.info.end_ns)
+        # the bag's end time, repeated for 0.2 s: /clock followers (rclpy's time source)
+        # subscribe best effort, and one sample sent just before exit can be lost
+        for _ in range(5):
+            self._publish_clock(self.info.end_ns)
+            if self._clock_pub is None or self._stop.wait(0.05):
+                break
 
     def close(self):
         self._stop.set()

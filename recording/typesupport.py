@@ -89,7 +89,7 @@ def _msg_dependencies(text, pkg):
 
 @functools.lru_cache(maxsize=None)
 def message_definition(type_name):
-    """The ``ros2msg`` schema text rosbag2 stores for a type (DESIGN §8).
+    """The ``ros2msg`` schema text rosbag2 stores for a type (ARCHITECTURE §8).
 
     The type's .msg text, then for each dependency, depth-first and each only
     once: a newline, a line of 80 ``=``, ``MSG: pkg/Type``, and its .msg text.
