@@ -29,7 +29,7 @@ CASES = {
     'linear': dict(),
     'backlash': dict(backlash_enabled=True, backlash_mm=0.1),
     'backlash rattle': dict(backlash_enabled=True, backlash_mm=0.1, mean_torque_nm=20.0,
-                            torque_fluctuation=3.0),
+                            torque_psd_nm2_per_hz=0.72),
     'crack (localised)': dict(crack=dict(mesh='sun_planet_1', depth=0.3, onset_s=0.0)),
 }
 

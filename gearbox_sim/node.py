@@ -115,8 +115,15 @@ SETTINGS = {
                   'sensor noise SD relative to each channel\'s SD over the block'),
     'mean_torque_nm': (float(_SIM['mean_torque_nm']), -1e6, 1e6, False, 'torque',
                        'mean drive torque on the sun, balanced by the load on the carrier (N*m)'),
-    'torque_fluctuation': (float(_SIM['torque_fluctuation']), 0.0, 10.0, False, 'torque',
-                           'SD of the broadband sun-torque fluctuation relative to the mean'),
+    'torque_psd_nm2_per_hz': (float(_SIM['torque_psd_nm2_per_hz']), 0.0, 1e6, False, 'torque',
+                              'one-sided PSD of the broadband sun-torque fluctuation in its band '
+                              '(N^2*m^2/Hz; 0.16 = 20 N*m rms per sample at 5 kHz); the same '
+                              'level at every sample rate'),
+    'torque_band_low_hz': (float(_SIM['torque_band_hz'][0]), 0.0, 1e5, False, 'torque',
+                           'low edge of the torque-fluctuation band (Hz)'),
+    'torque_band_high_hz': (float(_SIM['torque_band_hz'][1]), 0.0, 1e5, False, 'torque',
+                            'high edge of the torque-fluctuation band (Hz); 0 = up to '
+                            'sample_rate_hz/2, a higher value is cut there'),
     'input_speed_rpm': (float(_SIM['input_speed_rpm']), 0.0, 1e5, False, 'torque',
                         'sun speed (rpm); sets the mesh frequency that times a localized crack'),
 }
@@ -219,7 +226,8 @@ class GearboxSimNode(Node):
         elif group == 'noise':
             sim.set_noise(v['noise_rel'])
         elif group == 'torque':
-            sim.set_torque(v['mean_torque_nm'], v['torque_fluctuation'])
+            sim.set_torque(v['mean_torque_nm'], v['torque_psd_nm2_per_hz'],
+                           (v['torque_band_low_hz'], v['torque_band_high_hz']))
             sim.set_input_speed(v['input_speed_rpm'])
         elif group == 'pacing' and self._loop is not None:
             self._loop.real_time_factor = float(v['real_time_factor'])

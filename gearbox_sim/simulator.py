@@ -2,9 +2,10 @@
 
 Input: a mean drive torque T_D on the sun with a balancing load torque T_L on
 the carrier (T_L = T_D·φ0_s/φ0_c, so the rigid-body mode φ0 gets no net
-torque), plus a broadband fluctuation of the sun torque: independent normal
-samples of standard deviation ``torque_fluctuation``·T_D at every sample,
-joined linearly (first-order hold), i.e. white up to the sampling band. The
+torque), plus a broadband fluctuation of the sun torque with a one-sided PSD
+``torque_psd_nm2_per_hz`` (N²·m²/Hz) over a band
+(:mod:`gearbox_sim.excitation`), joined linearly between samples
+(first-order hold). The level does not depend on the sample rate. The
 FRF from the ``input_torque`` channel to the body channels is then H(ω)[:, sun]
 of eq 19-20 (:func:`gearbox_sim.model.frf`).
 
@@ -24,7 +25,7 @@ import math
 import numpy as np
 import scipy.optimize
 
-from gearbox_sim import faults, integrators
+from gearbox_sim import excitation, faults, integrators
 from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_frequencies_hz,
                                mass_matrix, mesh_frequency_hz, mesh_names, mesh_vectors,
                                modal_analysis, stiffness_matrix)
@@ -44,7 +45,9 @@ class GearboxSimulator:
         MIN_SAMPLES_PER_PERIOD × the highest natural frequency.
     seed : seed of the torque-fluctuation and sensor-noise generators (deterministic output).
     mean_torque_nm : mean drive torque on the sun T_D (N·m); the carrier carries the balancing load.
-    torque_fluctuation : standard deviation of the broadband sun-torque fluctuation relative to T_D.
+    torque_psd_nm2_per_hz : one-sided PSD S0 (N²·m²/Hz) of the broadband sun-torque
+        fluctuation in its band (default 0.16: 20 N·m rms per sample at 5 kHz).
+    torque_band_hz : (f_lo, f_hi) of that band (Hz); f_hi = 0 (default) = up to fs/2.
     noise_rel : sensor noise on the body channels, standard deviation relative to the
         standard deviation of each channel over the block (0 = none).
     input_speed_rpm : sun (input) speed (rpm), ring fixed; sets the carrier speed
@@ -63,7 +66,8 @@ class GearboxSimulator:
     """
 
     def __init__(self, params=GearboxParams(), sample_rate_hz=5000.0, seed=0, mean_torque_nm=100.0,
-                 torque_fluctuation=0.2, noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
+                 torque_psd_nm2_per_hz=excitation.DEFAULT_TORQUE_PSD, torque_band_hz=(0.0, 0.0),
+                 noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
                  mesh_factors=None, backlash_enabled=False, backlash_mm=0.1,
                  backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1,
                  mesh_stiffness_variation=0.0):
@@ -71,7 +75,6 @@ class GearboxSimulator:
         self._params = params
         self._fs = _positive('sample_rate_hz', sample_rate_hz)
         self._mean_torque = _finite('mean_torque_nm', mean_torque_nm)
-        self._fluct = _nonneg('torque_fluctuation', torque_fluctuation)
         self._noise_rel = _nonneg('noise_rel', noise_rel)
         self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
         self._uniform = _positive('stiffness_factor', stiffness_factor)
@@ -85,6 +88,8 @@ class GearboxSimulator:
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
         self._rng_noise = np.random.Generator(np.random.PCG64(seeds[1]))
+        self._torque = excitation.TorqueFluctuation(self._rng_torque, self._fs,
+                                                    torque_psd_nm2_per_hz, torque_band_hz)
         self._k = 0
         self._cycles = 0.0   # mesh periods elapsed at sim_time_s (integrated over speed changes)
         self._cache = {}
@@ -244,11 +249,19 @@ class GearboxSimulator:
     def set_noise(self, noise_rel):
         self._noise_rel = _nonneg('noise_rel', noise_rel)
 
-    def set_torque(self, mean_torque_nm=None, torque_fluctuation=None):
-        """Change the mean drive torque (N·m) and/or the relative broadband fluctuation."""
+    def set_torque(self, mean_torque_nm=None, torque_psd_nm2_per_hz=None, torque_band_hz=None):
+        """Change the mean drive torque (N·m), the fluctuation's PSD (N²·m²/Hz) and/or its band (Hz)."""
         t = self._mean_torque if mean_torque_nm is None else _finite('mean_torque_nm', mean_torque_nm)
-        fl = self._fluct if torque_fluctuation is None else _nonneg('torque_fluctuation', torque_fluctuation)
-        self._mean_torque, self._fluct = t, fl
+        self._torque.set(torque_psd_nm2_per_hz, torque_band_hz)
+        self._mean_torque = t
+
+    @property
+    def torque_psd_nm2_per_hz(self):
+        return self._torque.psd_nm2_per_hz
+
+    def torque_band_hz(self):
+        """(f_lo, f_hi) of the torque fluctuation produced at the current sample rate (Hz)."""
+        return self._torque.effective_band_hz()
 
     def set_input_speed(self, input_speed_rpm):
         self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
@@ -257,6 +270,7 @@ class GearboxSimulator:
         """Change the output rate (Hz); simulated time and state carry over."""
         fs = _positive('sample_rate_hz', sample_rate_hz)
         self.check_sample_rate(sample_rate_hz=fs)
+        self._torque.set(sample_rate_hz=fs)
         t = self.sim_time_s
         self._fs = fs
         self._k = t * fs  # may be fractional: time stays continuous
@@ -330,7 +344,7 @@ class GearboxSimulator:
             raise ValueError(f'n_samples must be a non-negative integer, got {n_samples!r}')
         t = (self._k + np.arange(n + 1)) / self._fs
         if input_torque_nm is None:
-            u = self._mean_torque * (1.0 + self._fluct * self._rng_torque.standard_normal(n))
+            u = self._mean_torque + self._torque.draw(n)
         else:
             u = np.asarray(input_torque_nm, dtype=float).ravel()
             if u.size != n or not np.all(np.isfinite(u)):

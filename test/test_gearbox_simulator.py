@@ -43,7 +43,7 @@ def test_deterministic_per_seed_and_independent_of_block_size():
 
 
 def test_rigid_rotation_removed_and_static_start():
-    sim = GearboxSimulator(torque_fluctuation=0.0, mean_torque_nm=250.0)
+    sim = GearboxSimulator(torque_psd_nm2_per_hz=0.0, mean_torque_nm=250.0)
     out = sim.step(500)
     theta = out[:, 2:]
     M = mass_matrix(PAPER)
@@ -74,7 +74,7 @@ def test_sinusoid_steady_state_matches_frf(params, factors):
     fs, amp, t0 = 10000.0, 5.0, 50.0
     w0 = modal_analysis(params, factors).omega0_rad_s
     for w in (600.0, w0[3], 1300.0, w0[4], 2200.0):
-        sim = GearboxSimulator(params, sample_rate_hz=fs, mean_torque_nm=t0, torque_fluctuation=0,
+        sim = GearboxSimulator(params, sample_rate_hz=fs, mean_torque_nm=t0, torque_psd_nm2_per_hz=0,
                                mesh_factors=factors)
         n = int(2.0 * fs)
         t = np.arange(1, n + 1) / fs
@@ -89,7 +89,7 @@ def test_sinusoid_steady_state_matches_frf(params, factors):
 
 def test_broadband_input_gives_the_frf():
     fs = 5000.0
-    sim = GearboxSimulator(sample_rate_hz=fs, torque_fluctuation=0.5, seed=3)
+    sim = GearboxSimulator(sample_rate_hz=fs, torque_psd_nm2_per_hz=1.0, seed=3)
     out = sim.step(int(40 * fs))
     f, pxy = scipy.signal.csd(out[:, 1], out[:, 2], fs=fs, nperseg=8192)
     _, pxx = scipy.signal.welch(out[:, 1], fs=fs, nperseg=8192)
@@ -97,6 +97,73 @@ def test_broadband_input_gives_the_frf():
     H = frf(PAPER, 2 * np.pi * f[band])[:, 0, 0]
     err = np.abs(pxy[band] / pxx[band] - H) / np.abs(H)
     assert np.median(err) < 0.05
+
+
+def _sun_std(fs, seeds, seconds):
+    """Std (rad) of the sun's vibration over ``seconds`` per seed, after 1 s of settling."""
+    out = []
+    for seed in seeds:
+        sim = GearboxSimulator(sample_rate_hz=fs, seed=seed)
+        sim.step(int(fs))
+        acc = n = 0
+        for _ in range(int(seconds / 20)):
+            x = sim.step(int(20 * fs))[:, 2]
+            acc, n = acc + np.sum((x - x.mean()) ** 2), n + x.size
+        out.append(np.sqrt(acc / n))
+    return np.array(out)
+
+
+def test_torque_psd_gives_the_same_vibration_at_every_sample_rate():
+    # the sun's vibration std under the default PSD at 5 and 20 kHz, 8 seeds x 200 s each
+    # (one seed's 200 s scatter by ~1.5 %: the mean of 8 by ~0.5 %)
+    std = {fs: _sun_std(fs, range(8), 200.0).mean() for fs in (5000.0, 20000.0)}
+    assert abs(std[5000.0] / std[20000.0] - 1) < 0.03, std
+    # and each is the analytic response, sigma^2 = int S0 |H_ss|^2 sinc^4(f/fs) df (the
+    # first-order hold of the samples lowers the continuous torque's PSD by sinc^4)
+    for fs, measured in std.items():
+        f = np.linspace(0.01, fs / 2, 200001)
+        H = frf(PAPER, 2 * np.pi * f)[:, 0, 0]
+        expect = np.sqrt(np.trapezoid(0.16 * np.abs(H) ** 2 * np.sinc(f / fs) ** 4, f))
+        assert abs(measured / expect - 1) < 0.025, (fs, measured, expect)
+
+
+@pytest.mark.parametrize('fs', [5000.0, 20000.0])
+@pytest.mark.parametrize('band', [(0.0, 0.0), (50.0, 400.0)], ids=['to_nyquist', '50-400Hz'])
+def test_input_torque_welch_psd_is_the_set_level(fs, band):
+    s0 = 0.5
+    sim = GearboxSimulator(sample_rate_hz=fs, seed=11, mean_torque_nm=80.0,
+                           torque_psd_nm2_per_hz=s0, torque_band_hz=band)
+    u = np.concatenate([sim.step(int(50 * fs))[:, 1] for _ in range(4)])   # 200 s
+    assert u.mean() == pytest.approx(80.0, abs=0.5)
+    # resolution fs/nperseg = 4.9 Hz; ~4000 averages give ~1.6 % per bin, 0.7 % per 5 bins
+    f, pxx = scipy.signal.welch(u, fs=fs, nperseg=int(fs / 5000 * 1024))
+    lo, hi = sim.torque_band_hz()
+    edge = 15.0   # FIR edges (10 Hz wide) and the Hann leakage of the Welch window
+    inner = (f > max(lo + edge, 2.0)) & (f < hi - edge)
+    level = pxx[inner]
+    level = level[:level.size // 5 * 5].reshape(-1, 5).mean(axis=1)
+    assert np.all(np.abs(level / s0 - 1) < 0.05), (level / s0).round(3)
+    assert abs(pxx[inner].mean() / s0 - 1) < 0.01
+    if hi < fs / 2:   # the stop band: 60 dB down (below 10 Hz Welch's per-segment
+        # mean removal leaks the band's power into the first bins)
+        outside = ((f > 10.0) & (f < lo - edge)) | (f > hi + edge)
+        assert np.all(pxx[outside] < 1e-3 * s0), pxx[outside].max()
+
+
+def test_torque_band_is_validated_and_follows_the_rate():
+    with pytest.raises(ValueError, match='torque band'):
+        GearboxSimulator(torque_band_hz=(400.0, 300.0))
+    with pytest.raises(ValueError, match='torque_psd'):
+        GearboxSimulator(torque_psd_nm2_per_hz=-1.0)
+    sim = GearboxSimulator(sample_rate_hz=5000.0, torque_band_hz=(0.0, 4000.0))
+    assert sim.torque_band_hz() == (0.0, 2500.0)       # cut at the Nyquist frequency
+    sim.set_sample_rate(10000.0)
+    assert sim.torque_band_hz() == (0.0, 4000.0)
+    sim.set_torque(torque_band_hz=(2000.0, 0.0))
+    with pytest.raises(ValueError, match='torque band'):
+        sim.set_sample_rate(4000.0)                     # the band would be empty
+    assert sim.sample_rate_hz == 10000.0 and sim.torque_band_hz() == (2000.0, 5000.0)
+    assert sim.step(100).shape == (100, 7)
 
 
 @pytest.mark.parametrize('params', [PAPER, GearboxParams(damping_model='mesh'),   # overdamped
@@ -112,7 +179,7 @@ def test_nonlinear_integrator_with_zero_backlash_equals_linear(params):
 
 def test_backlash_integrator_against_solve_ivp():
     # light load, strong fluctuation: meshes lose contact part of the time (rattle)
-    sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=20.0, torque_fluctuation=3.0,
+    sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=20.0, torque_psd_nm2_per_hz=0.72,
                            backlash_enabled=True, backlash_mm=0.1, seed=3)
     sim.step(200)
     u = 20.0 * (1 + 3.0 * np.random.default_rng(1).standard_normal(300))
@@ -124,7 +191,7 @@ def test_backlash_integrator_against_solve_ivp():
 
 
 def test_backlash_changes_the_response():
-    kw = dict(sample_rate_hz=5000.0, mean_torque_nm=20.0, torque_fluctuation=3.0, seed=4)
+    kw = dict(sample_rate_hz=5000.0, mean_torque_nm=20.0, torque_psd_nm2_per_hz=1.44, seed=4)
     lin = GearboxSimulator(**kw).step(5000)
     bl = GearboxSimulator(backlash_enabled=True, backlash_mm=0.1, **kw).step(5000)
     np.testing.assert_array_equal(lin[:, 1], bl[:, 1])
@@ -133,7 +200,7 @@ def test_backlash_changes_the_response():
 
 def test_localized_crack_against_solve_ivp():
     # time-varying stiffness: the cracked tooth's pulses on top of the healthy mesh variation
-    sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=500.0, torque_fluctuation=0.2,
+    sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=500.0, torque_psd_nm2_per_hz=2.0,
                            input_speed_rpm=3000.0, seed=5, mesh_stiffness_variation=0.1)
     sim.set_crack(mesh='sun_planet_2', depth=0.5, onset_s=0.0)
     # the stiffness pulse on planet 2 comes every 35/f_m = 33 ms: 40 ms see two of them
@@ -146,7 +213,7 @@ def test_localized_crack_against_solve_ivp():
 def test_localized_crack_repeats_at_fault_frequency():
     # steady torque: a healthy gearbox stays at its static deflection; a cracked tooth
     # kicks it once per planet revolution relative to the carrier (f_m / Z_p)
-    kw = dict(sample_rate_hz=5000.0, torque_fluctuation=0.0, mean_torque_nm=500.0,
+    kw = dict(sample_rate_hz=5000.0, torque_psd_nm2_per_hz=0.0, mean_torque_nm=500.0,
               input_speed_rpm=1500.0)
     healthy = GearboxSimulator(**kw).step(15000)[:, 2:]
     assert np.ptp(healthy, axis=0).max() < 1e-15
@@ -164,7 +231,7 @@ def test_localized_crack_repeats_at_fault_frequency():
 
 
 def test_crack_gives_sidebands_of_the_mesh_frequency():
-    kw = dict(sample_rate_hz=5000.0, torque_fluctuation=0.0, mean_torque_nm=500.0,
+    kw = dict(sample_rate_hz=5000.0, torque_psd_nm2_per_hz=0.0, mean_torque_nm=500.0,
               input_speed_rpm=1500.0, mesh_stiffness_variation=0.1)
     ratio = {}
     for cracked in (False, True):
