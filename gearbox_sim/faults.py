@@ -29,23 +29,85 @@ def backlash_function(x, b, sigma):
     return x + 0.5 * (tm - tp) * x - 0.5 * b * (tm + tp)
 
 
-def mesh_variation_factors(mesh_cycles, params, amplitude):
-    """Healthy time-varying mesh stiffness: factors (len, 2N) = 1 + a·cos(2π(c − φ_m)).
+MESH_WAVES = ('rectangular', 'cosine')
+# Width of the raised-cosine edges of the smoothed rectangular wave, in mesh
+# periods: harmonic n is scaled by sinc(n·e)/(1 − (n·e)²) (0.998 at n = 1,
+# 0.994 at n = 2), so the wave keeps the rectangular harmonics while the
+# integrator sees no jump.
+EDGE_PERIODS = 0.05
+CONTACT_RATIO_RANGE = (1.0 + 2 * EDGE_PERIODS, 2.0 - 2 * EDGE_PERIODS)
+
+
+def smooth_step(x, width=EDGE_PERIODS):
+    """Unit step smoothed by a Hann kernel of total ``width``: 0 below −width/2, 1 above width/2."""
+    x = np.clip(np.asarray(x, dtype=float) / width, -0.5, 0.5)
+    return x + 0.5 + np.sin(2 * np.pi * x) / (2 * np.pi)
+
+
+def contact_window(u, length, width=EDGE_PERIODS):
+    """Smoothed indicator of 0 ≤ u < length (u in mesh periods); its integral is exactly ``length``."""
+    return smooth_step(u, width) - smooth_step(np.asarray(u, dtype=float) - length, width)
+
+
+def mesh_phases(params):
+    """Phase (fraction of a mesh period) of every mesh's tooth engagement, order of mesh_names.
+
+    Equally spaced planets (Parker & Lin): Z_s (j−1)/N for sun–planet j,
+    Z_r (j−1)/N for ring–planet j, plus the sun–ring phase of one planet,
+    frac(Z_p/2), in the pitch-point approximation: the sun and ring contacts
+    are diametrically opposite on the planet, so with an odd Z_p a tooth faces
+    the ring half a mesh period after its neighbour faces the sun.
+    """
+    n = params.n_planets
+    j = np.arange(n)
+    return np.concatenate([np.mod(params.sun_teeth * j / n, 1.0),
+                           np.mod(params.ring_teeth * j / n + params.planet_teeth / 2, 1.0)])
+
+
+def tooth_wave(u, wave='rectangular', contact_ratio=1.6):
+    """Zero-mean mesh-stiffness wave of peak-to-peak 2 at u mesh periods after a tooth engages.
+
+    'rectangular': alternate double (a fraction ε−1 of the period, from u = 0)
+    and single tooth contact, 2·(W − (ε−1)) with W the smoothed indicator of
+    double contact; harmonic n has |c_n| ∝ |sin(π n (ε−1))|/n.
+    'cosine': the fundamental only, cos(2π u) (the earlier model).
+    """
+    u = np.asarray(u, dtype=float)
+    if wave == 'cosine':
+        return np.cos(2 * np.pi * u)
+    d = contact_ratio - 1.0
+    # v in [−e/2, 1 − e/2): the rising edge at 0 is whole, the falling one at d
+    v = np.mod(u + EDGE_PERIODS / 2, 1.0) - EDGE_PERIODS / 2
+    return 2.0 * (contact_window(v, d) - d)
+
+
+def check_wave(wave, contact_ratio):
+    """Raise ValueError unless ``wave`` is known and ε lies in CONTACT_RATIO_RANGE."""
+    if wave not in MESH_WAVES:
+        raise ValueError(f'mesh wave must be one of {MESH_WAVES}, got {wave!r}')
+    lo, hi = CONTACT_RATIO_RANGE
+    try:
+        ok = lo <= float(contact_ratio) <= hi
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f'contact_ratio must be in [{lo:g}, {hi:g}] (between single and double '
+                         f'contact, edges {EDGE_PERIODS:g} periods wide), got {contact_ratio!r}')
+    return wave, float(contact_ratio)
+
+
+def mesh_variation_factors(mesh_cycles, params, amplitude, wave='rectangular', contact_ratio=1.6):
+    """Healthy time-varying mesh stiffness: factors (len, 2N) = 1 + a·w(c − φ_m).
 
     ``mesh_cycles`` c: mesh periods elapsed (c = f_m·t at constant speed; the
     simulator integrates it, so a speed change keeps the phase continuous).
-    The alternation of single and double tooth contact, reduced to its
-    fundamental at the mesh frequency, relative amplitude a. Mesh
-    phases of equally spaced planets (Parker & Lin): φ = frac(Z_s (j−1)/N) for
-    sun–planet j, frac(Z_r (j−1)/N) for ring–planet j. With a crack, the
-    product of both gives the sidebands f_m ± k·f_fault.
+    w is :func:`tooth_wave` (peak-to-peak 2, mean 0: the mean stiffness stays
+    k, so the modes are those of eq 14), φ_m the phases of :func:`mesh_phases`.
+    With a crack, the product of both gives the sidebands f_m ± k·f_fault.
     """
     c = np.atleast_1d(np.asarray(mesh_cycles, dtype=float))
-    n = params.n_planets
-    j = np.arange(n)
-    phase = np.concatenate([np.mod(params.sun_teeth * j / n, 1.0),
-                            np.mod(params.ring_teeth * j / n, 1.0)])
-    return 1.0 + amplitude * np.cos(2 * np.pi * (c[:, None] - phase[None, :]))
+    phase = mesh_phases(params)
+    return 1.0 + amplitude * tooth_wave(c[:, None] - phase[None, :], wave, contact_ratio)
 
 
 CRACK_GEARS = ('planet', 'sun', 'ring')
@@ -57,26 +119,30 @@ class Crack:
 
     Parameters
     ----------
-    mesh : name of the mesh where the cracked tooth engages ('sun_planet_j' or 'ring_planet_j').
-    depth : relative stiffness loss of that mesh while the cracked tooth carries load
+    mesh : mesh where the cracked tooth engages first ('sun_planet_j' or 'ring_planet_j').
+    depth : relative stiffness loss of a mesh while the cracked tooth carries load
         (0 ≤ depth < 1), at onset.
     onset_s : simulated time at which the crack appears (s).
     growth_per_s : increase of depth per simulated second after onset (1/s); depth
         saturates at ``max_depth``.
     localized : True: the loss acts only while the cracked tooth is in contact
-        (time-varying stiffness, impulses at the fault frequency); False: the
-        whole mesh loses ``depth`` permanently (a uniformly weakened mesh).
+        (time-varying stiffness, impulses at the fault frequency); False: ``mesh``
+        loses ``depth`` permanently (a uniformly weakened mesh).
     gear : gear carrying the cracked tooth. 'planet' (default): a tooth of planet j
-        meets ``mesh`` once per planet revolution relative to the carrier, i.e. at
-        the planet fault frequency f_m/Z_p. 'sun': a sun tooth meets every
+        meets its sun mesh and its ring mesh once per planet revolution relative
+        to the carrier (f_m/Z_p each), half a revolution (Z_p/2 mesh periods,
+        rounded to that mesh's tooth engagement) apart, since the two contacts
+        are on opposite sides of the planet. 'sun': a sun tooth meets every
         sun–planet mesh in turn (``mesh`` first), at N·f_m/Z_s in total.
         'ring': a ring tooth meets every ring–planet mesh in turn, at N·f_m/Z_r.
     contact_ratio : ε, number of mesh periods a tooth stays in contact (≈ 1.6 for spur gears).
     max_depth : cap on the depth reached by growth (< 1 keeps the mesh stiff).
-
-    The loss over one contact follows a raised cosine sin²(π u/ε), u the time in
-    mesh periods since the tooth entered contact: a smooth pulse, so the
-    integrator sees no discontinuity.
+    shape : 'rectangular' (default): the loss is the tooth's contact window, a
+        rectangle of ε mesh periods with the smoothed edges of the healthy
+        rectangular wave (:func:`contact_window`); 'cosine': a raised-cosine
+        bump sin²(π u/ε) over the window (the earlier model). The window starts
+        where the healthy wave of that mesh has a tooth engaging
+        (:func:`mesh_phases`).
     """
 
     mesh: str = 'sun_planet_1'
@@ -87,6 +153,7 @@ class Crack:
     gear: str = 'planet'
     contact_ratio: float = 1.6
     max_depth: float = 0.95
+    shape: str = 'rectangular'
 
     def validate(self, n_planets):
         """Raise ValueError('reason') if impossible for a gearbox with ``n_planets``."""
@@ -107,8 +174,7 @@ class Crack:
             raise ValueError(f'crack onset_s must be >= 0, got {self.onset_s!r}')
         if not (np.isfinite(self.growth_per_s) and self.growth_per_s >= 0):
             raise ValueError(f'crack growth_per_s must be >= 0, got {self.growth_per_s!r}')
-        if not (np.isfinite(self.contact_ratio) and 0 < self.contact_ratio):
-            raise ValueError(f'crack contact_ratio must be positive, got {self.contact_ratio!r}')
+        check_wave(self.shape, self.contact_ratio)
         return self
 
     def depth_at(self, t_s):
@@ -122,16 +188,23 @@ class Crack:
                 'ring': params.ring_teeth}[self.gear]
 
     def _engaged_meshes(self, params):
-        """(mesh index, phase offset as a fraction of the tooth's revolution) it engages."""
+        """(mesh index, start in mesh periods after the window on ``mesh``) it engages."""
         names = mesh_names(params.n_planets)
         m0 = names.index(self.mesh)
         n = params.n_planets
-        if self.gear == 'planet' or not self.localized:
+        if not self.localized:
             return [(m0, 0.0)]
+        if self.gear == 'planet':
+            m1 = m0 + n if m0 < n else m0 - n   # the same planet's other mesh
+            phase = mesh_phases(params)
+            rel = phase[m1] - phase[m0]
+            # half a planet revolution later, on a tooth engagement of that mesh
+            return [(m0, 0.0), (m1, rel + np.round(params.planet_teeth / 2 - rel))]
         first = 0 if self.gear == 'sun' else n
         j0 = m0 - first
-        # equally spaced planets: the tooth reaches planet j a fraction (j−j0)/N later
-        return [(first + j, ((j - j0) % n) / n) for j in range(n)]
+        z = self._teeth(params)
+        # equally spaced planets: the tooth reaches planet j a fraction (j−j0)/N of a turn later
+        return [(first + j, z * ((j - j0) % n) / n) for j in range(n)]
 
     def mesh_factors(self, t_s, params, mesh_cycles):
         """Multiplicative stiffness factors (len(t), 2N) at times ``t_s`` (s).
@@ -146,33 +219,47 @@ class Crack:
             out[:, _index(params, self.mesh)] -= depth
             return out
         z = self._teeth(params)
-        # mesh periods folded into one revolution of the cracked gear (Z mesh periods)
+        eps = self.contact_ratio
         cycles = np.broadcast_to(np.asarray(mesh_cycles, dtype=float), t.shape)
-        for m, phase in self._engaged_meshes(params):
-            u = np.mod(cycles - phase * z, z)
-            pulse = np.where(u < self.contact_ratio, np.sin(np.pi * u / self.contact_ratio) ** 2, 0.0)
+        start = cycles - mesh_phases(params)[_index(params, self.mesh)]
+        for m, offset in self._engaged_meshes(params):
+            # mesh periods since the cracked tooth last engaged mesh m (one turn = Z periods)
+            if self.shape == 'cosine':
+                u = np.mod(start - offset, z)
+                pulse = np.where(u < eps, np.sin(np.pi * u / eps) ** 2, 0.0)
+            else:
+                u = np.mod(start - offset + EDGE_PERIODS / 2, z) - EDGE_PERIODS / 2
+                pulse = contact_window(u, eps)
             out[:, m] -= depth * pulse   # depth is 0 before onset
         return out
 
     def mean_mesh_factors(self, t_s, params):
         """Time-averaged stiffness factors (2N) at depth(t_s): what a modal estimate sees.
 
-        A raised-cosine loss over ε of the Z mesh periods of one tooth revolution
-        averages to depth·ε/(2Z).
+        Over one revolution of the cracked gear (Z mesh periods) the loss
+        averages to depth·ε/Z (window) or depth·ε/(2Z) (raised cosine).
         """
         out = np.ones(params.n_meshes)
         d = float(self.depth_at(t_s))
         if not self.localized:
             out[_index(params, self.mesh)] -= d
             return out
+        share = self.contact_ratio / self._teeth(params)
+        if self.shape == 'cosine':
+            share /= 2
         for m, _ in self._engaged_meshes(params):
-            out[m] -= d * self.contact_ratio / (2 * self._teeth(params))
+            out[m] -= d * share
         return out
 
     def fault_frequency_hz(self, params, mesh_hz):
-        """Repetition frequency of the stiffness pulses (Hz): f_m/Z_p, N·f_m/Z_s or N·f_m/Z_r."""
-        n_engaged = len(self._engaged_meshes(params))
-        return n_engaged * mesh_hz / self._teeth(params)
+        """Repetition frequency of the stiffness pulses on one mesh pattern (Hz).
+
+        Planet: f_m/Z_p (each of its two meshes once per planet revolution);
+        sun, ring: N·f_m/Z_s, N·f_m/Z_r (the tooth meets the N meshes in turn).
+        """
+        if self.gear == 'planet' or not self.localized:
+            return mesh_hz / self._teeth(params)
+        return params.n_planets * mesh_hz / self._teeth(params)
 
 
 def _index(params, mesh):

@@ -95,6 +95,18 @@ SETTINGS = {
     'mesh_factors': (None, None, None, False, 'mesh_factors',
                      'per-mesh stiffness factors, 2N floats in the order sun_planet_1..N, '
                      'ring_planet_1..N, multiplying mesh_stiffness_factor (default all 1.0)'),
+    'mesh_stiffness_variation': (float(_SIM['mesh_stiffness_variation']), 0.0, 0.99, False,
+                                 'mesh_wave',
+                                 'healthy mesh-stiffness variation at the mesh frequency: '
+                                 'k(1 + a*w), w of peak-to-peak 2 and mean 0 (a relative, '
+                                 '0 = constant stiffness as in the paper)'),
+    'mesh_wave': (_SIM['mesh_wave'], None, None, False, 'mesh_wave',
+                  "shape w: 'rectangular' (single/double tooth contact, smoothed edges) or "
+                  "'cosine' (fundamental only); a localized crack's window takes it too"),
+    'contact_ratio': (float(_SIM['contact_ratio']), 1.1, 1.9, False, 'mesh_wave',
+                      'contact ratio epsilon (teeth in contact on average, dimensionless): '
+                      'double contact for epsilon-1 of a mesh period; a crack acts over '
+                      'epsilon mesh periods'),
     'crack_mesh': ('', None, None, False, 'crack',
                    "mesh where the cracked tooth engages, e.g. 'sun_planet_1'; '' = no crack"),
     'crack_depth': (0.2, 0.0, 1.0, False, 'crack',
@@ -106,7 +118,8 @@ SETTINGS = {
                         'true: loss only while the tooth is in contact (sidebands); '
                         'false: whole mesh weakened'),
     'crack_gear': ('planet', None, None, False, 'crack',
-                   "gear carrying the cracked tooth: 'planet', 'sun' or 'ring'"),
+                   "gear carrying the cracked tooth: 'planet' (its sun and ring mesh, half a "
+                   "turn apart), 'sun' or 'ring' (every mesh of that gear in turn)"),
     'backlash_enabled': (bool(_SIM['backlash_enabled']), None, None, False, 'backlash',
                          'backlash nonlinearity on every mesh (eq 24)'),
     'backlash_mm': (float(_SIM['backlash_mm']), 0.0, 10.0, False, 'backlash',
@@ -127,8 +140,8 @@ SETTINGS = {
     'input_speed_rpm': (float(_SIM['input_speed_rpm']), 0.0, 1e5, False, 'torque',
                         'sun speed (rpm); sets the mesh frequency that times a localized crack'),
 }
-GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'crack', 'backlash', 'noise',
-               'torque', 'pacing', 'fixed']
+GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'mesh_wave', 'crack', 'backlash',
+               'noise', 'torque', 'pacing', 'fixed']
 MODES_CHECK_S = 0.1   # wall seconds between checks for a changed ground truth (crack growth)
 
 
@@ -213,6 +226,16 @@ class GearboxSimNode(Node):
             sim.set_stiffness_factor(v['mesh_stiffness_factor'])
         elif group == 'mesh_factors':
             sim.set_mesh_factors(list(v['mesh_factors']))
+        elif group == 'mesh_wave':
+            before = (sim.mesh_stiffness_variation, sim.mesh_wave, sim.contact_ratio)
+            sim.set_mesh_variation(v['mesh_stiffness_variation'], v['mesh_wave'],
+                                   v['contact_ratio'])
+            if v['crack_mesh']:   # the crack's window follows the wave
+                try:
+                    self._apply_group('crack', v)
+                except ValueError:
+                    sim.set_mesh_variation(*before)
+                    raise
         elif group == 'crack':
             if v['crack_mesh']:
                 sim.set_crack(v['crack_mesh'], v['crack_depth'], v['crack_onset_s'],

@@ -10,7 +10,7 @@ afterwards (mass-weighted projection on φ0).
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from gearbox_sim.faults import backlash_function, mesh_variation_factors
+from gearbox_sim.faults import backlash_function
 from gearbox_sim.model import damping_matrix, mass_matrix, mesh_vectors, modal_analysis
 
 
@@ -43,7 +43,7 @@ def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14)
         cycles = sim.mesh_cycles_at(t)
         kk = k * crack.mesh_factors(t, p, cycles)[0] if crack is not None else k
         if sim.mesh_stiffness_variation > 0:
-            kk = kk * mesh_variation_factors(cycles, p, sim.mesh_stiffness_variation)[0]
+            kk = kk * sim.mesh_variation_factors(cycles)[0]
         f = backlash_function(d, b, sigma) if sim.backlash_enabled else d
         F = np.zeros(p.n_dof)
         F[0], F[-1] = np.interp(t, ts, u), -T_L

@@ -33,6 +33,9 @@ from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_f
 # The sample rate must give at least this many samples per period of the
 # highest natural frequency (keeps that mode well inside the Nyquist band).
 MIN_SAMPLES_PER_PERIOD = 4.0
+# Substeps of the nonlinear integrator across one smoothed edge of the rectangular
+# mesh wave: the rms error against solve_ivp is 0.3 % at 3, 0.1 % at 6 (3000 rpm).
+EDGE_SUBSTEPS = 5
 
 
 class GearboxSimulator:
@@ -61,8 +64,14 @@ class GearboxSimulator:
     max_omega_h : accuracy knob of the nonlinear integrator: substeps are chosen so
         that ω_max·h_sub ≤ max_omega_h.
     mesh_stiffness_variation : relative amplitude a of the healthy mesh-stiffness
-        variation at the mesh frequency (:func:`faults.mesh_variation_factors`);
-        0 (default) keeps the model linear time-invariant (exact integrator).
+        variation at the mesh frequency (:func:`faults.mesh_variation_factors`:
+        1 + a·w, w of peak-to-peak 2, mean 0); 0 (default, the paper's constant
+        stiffness) keeps the model linear time-invariant (exact integrator).
+    mesh_wave : shape w of that variation: 'rectangular' (default; alternating
+        single and double tooth contact, smoothed edges) or 'cosine' (its
+        fundamental only). A localised crack's loss takes the same shape.
+    contact_ratio : ε of the rectangular wave and of a crack's contact window
+        (faults.CONTACT_RATIO_RANGE).
     """
 
     def __init__(self, params=GearboxParams(), sample_rate_hz=5000.0, seed=0, mean_torque_nm=100.0,
@@ -70,7 +79,7 @@ class GearboxSimulator:
                  noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
                  mesh_factors=None, backlash_enabled=False, backlash_mm=0.1,
                  backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1,
-                 mesh_stiffness_variation=0.0):
+                 mesh_stiffness_variation=0.0, mesh_wave='rectangular', contact_ratio=1.6):
         params.validate()
         self._params = params
         self._fs = _positive('sample_rate_hz', sample_rate_hz)
@@ -84,6 +93,7 @@ class GearboxSimulator:
         self._sigma_rel = _positive('backlash_sigma_rel', backlash_sigma_rel)
         self._max_omega_h = _positive('max_omega_h', max_omega_h)
         self._variation = _fraction('mesh_stiffness_variation', mesh_stiffness_variation)
+        self._wave, self._eps = faults.check_wave(mesh_wave, contact_ratio)
         self._crack = None
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
@@ -218,13 +228,18 @@ class GearboxSimulator:
         self._per_mesh = f
 
     def set_crack(self, mesh='sun_planet_1', depth=0.2, onset_s=None, growth_per_s=0.0,
-                  localized=True, gear='planet', contact_ratio=1.6):
-        """Inject a tooth crack (see :class:`gearbox_sim.faults.Crack`); ``onset_s`` None = now."""
+                  localized=True, gear='planet', contact_ratio=None, shape=None):
+        """Inject a tooth crack (see :class:`gearbox_sim.faults.Crack`); ``onset_s`` None = now.
+
+        ``contact_ratio`` and ``shape`` None: the mesh wave's (contact_ratio, mesh_wave).
+        """
         onset = self.sim_time_s if onset_s is None else onset_s
         try:
             crack = faults.Crack(mesh=mesh, depth=float(depth), onset_s=float(onset),
                                  growth_per_s=float(growth_per_s), localized=bool(localized),
-                                 gear=gear, contact_ratio=float(contact_ratio))
+                                 gear=gear, shape=self._wave if shape is None else shape,
+                                 contact_ratio=float(self._eps if contact_ratio is None
+                                                     else contact_ratio))
         except (TypeError, ValueError) as exc:
             raise ValueError(f'bad crack value: {exc}') from None
         self._crack = crack.validate(self._params.n_planets)
@@ -238,13 +253,33 @@ class GearboxSimulator:
         self._backlash_on = bool(enabled)
         self._backlash_mm = b
 
-    def set_mesh_variation(self, amplitude):
-        """Relative amplitude (0 ≤ a < 1) of the healthy mesh-stiffness variation at f_m."""
-        self._variation = _fraction('mesh_stiffness_variation', amplitude)
+    def set_mesh_variation(self, amplitude=None, wave=None, contact_ratio=None):
+        """Relative amplitude (0 ≤ a < 1), shape and contact ratio of the healthy mesh wave.
+
+        A crack set before keeps its own shape and contact ratio.
+        """
+        a = self._variation if amplitude is None else _fraction('mesh_stiffness_variation',
+                                                                   amplitude)
+        w, e = faults.check_wave(self._wave if wave is None else wave,
+                                 self._eps if contact_ratio is None else contact_ratio)
+        self._variation, self._wave, self._eps = a, w, e
 
     @property
     def mesh_stiffness_variation(self):
         return self._variation
+
+    @property
+    def mesh_wave(self):
+        return self._wave
+
+    @property
+    def contact_ratio(self):
+        return self._eps
+
+    def mesh_variation_factors(self, mesh_cycles):
+        """Healthy stiffness factors (len, 2N) at these mesh cycles (ones when a = 0)."""
+        return faults.mesh_variation_factors(mesh_cycles, self._params, self._variation,
+                                             self._wave, self._eps)
 
     def set_noise(self, noise_rel):
         self._noise_rel = _nonneg('noise_rel', noise_rel)
@@ -395,7 +430,8 @@ class GearboxSimulator:
     def _discretisation(self):
         """Discrete-time matrices for the current model, cached per parameter set."""
         factors = self.mesh_factors
-        key = (self._params, self._fs, tuple(factors), self._max_omega_h)
+        edge_sub = self._edge_substeps()
+        key = (self._params, self._fs, tuple(factors), self._max_omega_h, edge_sub)
         model = self._cache.get(key)
         if model is None:
             if len(self._cache) > 16:
@@ -404,7 +440,7 @@ class GearboxSimulator:
             A, B = integrators.state_matrices(Km, Cm)
             h = 1.0 / self._fs
             w_max = math.sqrt(max(np.linalg.eigvalsh(Km)))
-            n_sub = max(1, math.ceil(w_max * h / self._max_omega_h))
+            n_sub = max(1, math.ceil(w_max * h / self._max_omega_h), edge_sub)
             E, P0, P1 = integrators.foh_matrices(A, B, h / n_sub)
             b_u = self._phi[0].copy()  # modal force per N·m on the sun
             C_out = np.hstack([self._phi, np.zeros_like(self._phi)])   # angles of the bodies
@@ -413,6 +449,17 @@ class GearboxSimulator:
                      'P1T': np.ascontiguousarray(P1.T), 'n_sub': n_sub, 'b_u': b_u}
             self._cache[key] = model
         return model
+
+    def _edge_substeps(self):
+        """Substeps per sample that put EDGE_SUBSTEPS on every edge of a rectangular wave or
+        crack window (0 without one): sampled more coarsely, the edges' harmonics alias."""
+        crack = self._crack
+        edges = ((self._variation > 0 and self._wave == 'rectangular')
+                 or (crack is not None and crack.localized and crack.shape == 'rectangular'))
+        if not edges:
+            return 0
+        edge_s = faults.EDGE_PERIODS / max(mesh_frequency_hz(self._params, self._speed_rpm), 1e-9)
+        return math.ceil(EDGE_SUBSTEPS / (edge_s * self._fs))
 
     def _needs_nonlinear(self, t_end):
         if self._backlash_on or self._variation > 0:  # backlash: also with b = 0
@@ -431,7 +478,7 @@ class GearboxSimulator:
         if self._crack is not None:
             kf *= self._crack.mesh_factors(t_sub, self._params, cycles)
         if self._variation > 0:
-            kf *= faults.mesh_variation_factors(cycles, self._params, self._variation)
+            kf *= self.mesh_variation_factors(cycles)
         k_nom = self._params.mesh_stiffness * self.mesh_factors
         b = np.full(m, self.backlash_mm)
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)

@@ -6,7 +6,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from gearbox_sim.faults import Crack, backlash_function
+from gearbox_sim.faults import (Crack, backlash_function, check_wave, mesh_variation_factors,
+                                 tooth_wave)
 from gearbox_sim.model import (GearboxParams, damping_matrix, fault_frequencies_hz, frf,
                                mass_matrix, mesh_frequency_hz, mesh_vectors, modal_analysis,
                                stiffness_matrix)
@@ -212,27 +213,72 @@ def test_crack_stiffness_schedule():
     c = Crack(mesh='ring_planet_2', depth=0.3, onset_s=0.1, growth_per_s=0.5).validate(3)
     t = np.arange(0, 0.5, 1e-5)
     k = c.mesh_factors(t, PAPER, f_m * t)
-    others = np.delete(k, 4, axis=1)
+    others = np.delete(k, [1, 4], axis=1)
     assert np.all(others == 1)
-    assert np.all(k[t < 0.1, 4] == 1)
+    assert np.all(k[t < 0.1][:, [1, 4]] == 1)
     loss = 1 - k[:, 4]
     # pulses repeat at the planet fault frequency f_m/Z_p and last ε/f_m
     starts = t[1:][(loss[1:] > 0) & (loss[:-1] == 0)]
     np.testing.assert_allclose(np.diff(starts), 35 / f_m, atol=2e-5)
     five = (t >= 0.1) & (t < 0.1 + 5 * 35 / f_m)
-    width = np.mean(loss[five] > 0) * 35 / f_m
-    assert width == pytest.approx(1.6 / f_m, rel=0.02)
-    # depth grows 0.5 per second after onset
     late = (t > 0.4) & (t < 0.4 + 35 / f_m)
+    # the smoothed window holds the full depth over its middle and has area ε periods
+    window = loss[late] / loss[late].max()
+    assert np.mean(window) * 35 / f_m == pytest.approx(1.6 / f_m, rel=0.01)
+    assert np.mean(loss[five] > 0) * 35 / f_m == pytest.approx((1.6 + 0.05) / f_m, rel=0.02)
+    # depth grows 0.5 per second after onset
     peak = np.argmax(np.where(late, loss, 0))
     assert loss[peak] == pytest.approx(0.3 + 0.5 * (t[peak] - 0.1), abs=1e-3)
     assert c.fault_frequency_hz(PAPER, f_m) == pytest.approx(f_m / 35)
+    # the planet's sun mesh: the same window, half a planet revolution (17.5 periods) away
+    sun = 1 - k[:, 1]
+    sun_starts = t[1:][(sun[1:] > 0) & (sun[:-1] == 0)]
+    lag = np.mod(sun_starts[:, None] - starts[None, :], 35 / f_m).min(axis=1)
+    np.testing.assert_allclose(lag, 17.5 / f_m, atol=2e-5)
+    np.testing.assert_allclose(c.mean_mesh_factors(0.1, PAPER)[[1, 4]], 1 - 0.3 * 1.6 / 35)
+    # the earlier raised-cosine bump: half the area
+    bump = Crack(mesh='ring_planet_2', depth=0.3, shape='cosine')
+    assert bump.mean_mesh_factors(0.0, PAPER)[4] == pytest.approx(1 - 0.3 * 0.8 / 35)
     sun = Crack(mesh='sun_planet_1', gear='sun', depth=0.2).validate(3)
     assert sun.fault_frequency_hz(PAPER, f_m) == pytest.approx(3 * f_m / 27)
     for bad in (dict(mesh='planet_9'), dict(depth=1.5), dict(depth=-0.1), dict(onset_s=-1),
-                dict(gear='sun', mesh='ring_planet_1'), dict(gear='moon')):
+                dict(gear='sun', mesh='ring_planet_1'), dict(gear='moon'), dict(contact_ratio=2.5),
+                dict(shape='square')):
         with pytest.raises(ValueError):
             Crack(**bad).validate(3)
+
+
+@pytest.mark.parametrize('eps', [1.25, 1.4, 1.6, 1.8])
+def test_rectangular_tooth_wave_harmonics(eps):
+    u = np.arange(8192) / 8192
+    w = tooth_wave(u, 'rectangular', eps)
+    c = np.fft.rfft(w) / u.size
+    assert abs(w.mean()) < 1e-9 and np.ptp(w) == pytest.approx(2.0)
+    # a rectangular pulse of width ε−1: |c2/c1| = |sin(2π(ε−1)) / (2 sin(π(ε−1)))|
+    d = eps - 1
+    expect = abs(np.sin(2 * np.pi * d) / (2 * np.sin(np.pi * d)))
+    assert abs(c[2]) / abs(c[1]) == pytest.approx(expect, rel=0.02)
+    assert abs(c[3]) / abs(c[1]) == pytest.approx(abs(np.sin(3 * np.pi * d) / (3 * np.sin(np.pi * d))),
+                                                  rel=0.02)
+    # double contact (the stiff part) first, for ε−1 of the period
+    assert np.all(w[(u > 0.05) & (u < d - 0.05)] > 0) and np.all(w[(u > d + 0.05) & (u < 0.95)] < 0)
+    # the cosine option is the fundamental alone
+    cos = np.fft.rfft(tooth_wave(u, 'cosine', eps)) / u.size
+    assert abs(cos[1]) == pytest.approx(0.5) and np.all(np.abs(cos[2:]) < 1e-12)
+
+
+def test_mesh_variation_phases():
+    f = mesh_variation_factors(np.arange(0, 2, 1e-3), PAPER, 0.1)
+    # double contact 1 + 2a(2 − ε), single 1 − 2a(ε − 1): peak-to-peak 2a, mean 1
+    assert f.shape == (2000, 6)
+    np.testing.assert_allclose([f.min(), f.max()], [1 - 0.2 * 0.6, 1 + 0.2 * 0.4], atol=1e-12)
+    np.testing.assert_allclose(f.mean(axis=0), 1.0, atol=1e-12)
+    # Z_s/N and Z_r/N are integers for Table 1: the sun meshes are in phase, the ring meshes
+    # too, half a period (Z_p = 35 odd) after them
+    np.testing.assert_allclose(f[:, 1], f[:, 0])
+    np.testing.assert_allclose(np.roll(f[:, 3], -500), f[:, 0], atol=1e-12)
+    with pytest.raises(ValueError, match='contact_ratio'):
+        check_wave('rectangular', 1.02)
 
 
 def _cm_sim(*args):

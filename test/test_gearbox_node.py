@@ -82,7 +82,9 @@ def test_help_lists_parameters_and_topics():
     assert res.returncode == 0, res.stderr
     for word in ('gearbox/vibration', 'gearbox/joint_states', 'gearbox/true_modes', '/clock',
                  'sample_rate_hz', 'block_size', 'real_time_factor', 'mesh_stiffness_factor',
-                 'mesh_factors', 'crack_depth', 'backlash_mm', 'noise_rel', 'sun_inertia'):
+                 'mesh_factors', 'crack_depth', 'backlash_mm', 'noise_rel', 'sun_inertia',
+                 'torque_psd_nm2_per_hz', 'N^2*m^2/Hz', 'torque_band_high_hz', 'mesh_wave',
+                 'contact_ratio'):
         assert word in res.stdout, word
 
 
@@ -196,6 +198,10 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
            ({'sample_rate_hz': 600.0}, 'too low'),                  # sample rate too low
            ({'mesh_factors': [1.0, 0.5]}, '6 values'),              # wrong length
            ({'crack_mesh': 'sun_planet_9'}, 'crack mesh'),          # no such mesh
+           ({'mesh_wave': 'square'}, 'mesh wave'),                   # no such wave
+           ({'contact_ratio': 2.5}, 'out of range'),                 # more than double contact
+           ({'torque_band_low_hz': 3000.0}, 'torque band'),          # above Nyquist (2.5 kHz)
+           ({'torque_psd_nm2_per_hz': -1.0}, 'out of range'),
            ({'n_planets': 4}, 'read-only')]
     for change, reason in bad:
         res = set_remote_parameters(ros_node, target, change)

@@ -198,12 +198,15 @@ def test_backlash_changes_the_response():
     assert rel_rms(bl[:, 2:], lin[:, 2:]) > 0.1
 
 
-def test_localized_crack_against_solve_ivp():
-    # time-varying stiffness: the cracked tooth's pulses on top of the healthy mesh variation
+@pytest.mark.parametrize('wave', ['rectangular', 'cosine'])
+def test_localized_crack_against_solve_ivp(wave):
+    # time-varying stiffness: the cracked tooth's windows on top of the healthy mesh wave
     sim = GearboxSimulator(sample_rate_hz=10000.0, mean_torque_nm=500.0, torque_psd_nm2_per_hz=2.0,
-                           input_speed_rpm=3000.0, seed=5, mesh_stiffness_variation=0.1)
+                           input_speed_rpm=3000.0, seed=5, mesh_stiffness_variation=0.1,
+                           mesh_wave=wave)
     sim.set_crack(mesh='sun_planet_2', depth=0.5, onset_s=0.0)
-    # the stiffness pulse on planet 2 comes every 35/f_m = 33 ms: 40 ms see two of them
+    # the window on planet 2's sun mesh comes every 35/f_m = 33 ms, on its ring mesh
+    # 16.5 ms after: 40 ms see both meshes hit
     u = 500.0 * (1 + 0.2 * np.random.default_rng(2).standard_normal(400))
     ref, _ = reference_run(sim, u)
     out = sim.step(400, input_torque_nm=u)[:, 2:]
@@ -230,25 +233,73 @@ def test_localized_crack_repeats_at_fault_frequency():
     assert on_harmonics.mean() < 0.3
 
 
-def test_crack_gives_sidebands_of_the_mesh_frequency():
-    kw = dict(sample_rate_hz=5000.0, torque_psd_nm2_per_hz=0.0, mean_torque_nm=500.0,
-              input_speed_rpm=1500.0, mesh_stiffness_variation=0.1)
+def _line_power(x, fs):
+    """Hann-windowed power spectrum and the power within 1 Hz of a frequency."""
+    power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size))) ** 2
+    f = np.fft.rfftfreq(x.size, 1 / fs)
+    return power, lambda fc: power[np.abs(f - fc) <= 1.0].sum()
+
+
+@pytest.mark.parametrize('gear,mesh,channel,spacing', [
+    # a sun tooth meets the N sun meshes in turn: f_m ± k·N f_m/Z_s (58.93 Hz), at the sun
+    ('sun', 'sun_planet_1', 2, 'sun_fault_hz'),
+    # a planet tooth meets its sun and its ring mesh half a turn apart (Z_p odd: half a
+    # mesh period out of phase), so the odd k of f_m/Z_p cancel: f_m ± k·2f_m/Z_p (30.3 Hz)
+    ('planet', 'sun_planet_1', 3, 'planet_pair_hz'),
+])
+@pytest.mark.parametrize('wave', ['rectangular', 'cosine'])
+def test_crack_gives_sidebands_of_the_mesh_frequency(gear, mesh, channel, spacing, wave):
+    fs = 5000.0
+    kw = dict(sample_rate_hz=fs, torque_psd_nm2_per_hz=0.0, mean_torque_nm=500.0,
+              input_speed_rpm=1500.0, mesh_stiffness_variation=0.1, mesh_wave=wave)
     ratio = {}
     for cracked in (False, True):
         sim = GearboxSimulator(**kw)
         if cracked:
-            sim.set_crack(mesh='sun_planet_1', depth=0.3, onset_s=0.0)
-        x = sim.step(15000)[5000:, 3]
-        power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size))) ** 2
-        f = np.fft.rfftfreq(x.size, 1 / 5000.0)
+            sim.set_crack(mesh=mesh, gear=gear, depth=0.3, onset_s=0.0)
+        x = sim.step(15000)[5000:, channel]
+        power, line = _line_power(x, fs)
         fr = sim.frequencies_hz()
-        f_m, f_p = fr['mesh_hz'], fr['planet_fault_hz']
-
-        def line(fc):
-            return power[np.abs(f - fc) <= 1.0].sum()
+        f_m = fr['mesh_hz']
+        df = 2 * fr['planet_fault_hz'] if spacing == 'planet_pair_hz' else fr[spacing]
         assert line(f_m) > 1e-3 * power.sum() or cracked   # healthy: the mesh line dominates
-        ratio[cracked] = (line(f_m - f_p) + line(f_m + f_p)) / line(f_m)
-    assert ratio[False] < 1e-6 < 1e-3 < ratio[True]
+        ratio[cracked] = [(line(f_m - k * df) + line(f_m + k * df)) / line(f_m) for k in (1, 2)]
+    # cracked: 1.3e-3 .. 1.9e-2 of the f_m line (deterministic: no torque noise)
+    assert max(ratio[False]) < 1e-6 and min(ratio[True]) > 3e-4, ratio
+
+
+def test_planet_crack_reaches_both_meshes():
+    # both meshes of planet 1 lose stiffness, and at the planet the odd lines f_m ± f_m/Z_p
+    # cancel (2e-5 of f_m against 9e-3 for the even ones): a window on the sun mesh alone
+    # could not do that, so the ring window is there, half a mesh period out of phase
+    fs = 5000.0
+    sim = GearboxSimulator(sample_rate_hz=fs, torque_psd_nm2_per_hz=0.0, mean_torque_nm=500.0,
+                           input_speed_rpm=1500.0, mesh_stiffness_variation=0.1)
+    sim.set_crack(mesh='sun_planet_1', depth=0.3, onset_s=0.0)
+    cycles = sim.mesh_cycles_at(np.arange(0, 0.2, 1e-5))
+    k = sim.crack.mesh_factors(np.arange(0, 0.2, 1e-5), sim.params, cycles)
+    assert k[:, 0].min() == pytest.approx(0.7) and k[:, 3].min() == pytest.approx(0.7)
+    _, line = _line_power(sim.step(15000)[5000:, 3], fs)
+    f_m, f_p = sim.frequencies_hz()['mesh_hz'], sim.frequencies_hz()['planet_fault_hz']
+    both = (line(f_m - f_p) + line(f_m + f_p)) / (line(f_m - 2 * f_p) + line(f_m + 2 * f_p))
+    assert both < 0.1, both
+
+
+@pytest.mark.parametrize('eps', [1.4, 1.6])
+def test_healthy_rectangular_wave_drives_mesh_harmonics(eps):
+    fs = 5000.0
+    amp = {}
+    for wave in ('rectangular', 'cosine'):
+        sim = GearboxSimulator(sample_rate_hz=fs, torque_psd_nm2_per_hz=0.0, mean_torque_nm=500.0,
+                               input_speed_rpm=1500.0, mesh_stiffness_variation=0.1,
+                               mesh_wave=wave, contact_ratio=eps)
+        out = sim.step(15000)[5000:]
+        w_m = 2 * np.pi * sim.frequencies_hz()['mesh_hz']
+        amp[wave] = [abs(_harmonic(out[:, 2], out[:, 0], k * w_m)) for k in (1, 2)]
+    # the sun at 2 f_m (1061 Hz): several % of the f_m line with a rectangular wave
+    # (6.3 % at ε = 1.6), a parametric by-product (0.25 %) with the cosine
+    assert amp['rectangular'][1] > 0.03 * amp['rectangular'][0], amp
+    assert amp['cosine'][1] < 0.01 * amp['cosine'][0], amp
 
 
 def test_uniform_crack_equals_mesh_factor():
