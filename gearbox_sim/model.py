@@ -11,12 +11,21 @@ torques are in N·m and eigenvalues in rad²/s².
 
 No ROS import: this module is usable on its own (notebooks, CLI, tests).
 """
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
 
 DAMPING_MODELS = ('modal', 'mesh')
+RADII = ('paper', 'base')
+# Relative disagreement between the model's sun/carrier ratio and 1 + Z_r/Z_s
+# beyond which fault_frequencies_hz warns.
+KINEMATICS_RTOL = 1e-3
+
+
+class KinematicsWarning(UserWarning):
+    """The model's rigid-body sun/carrier ratio is not the one the tooth counts give."""
 
 
 @dataclass(frozen=True)
@@ -30,13 +39,25 @@ class GearboxParams:
     carrier_radius_mm : r_k = r_c, planet-centre radius of the carrier (mm).
     pressure_angle_deg : α (degrees).
     mesh_stiffness : k of every sun–planet and ring–planet mesh (paper unit, 100 ≙ "10^8").
-    sun_inertia, planet_inertia, carrier_inertia : J_s, J_p, J_c (kg·m²).
+    sun_inertia, planet_inertia, carrier_inertia : J_s, J_p, J_c (kg·m²). Table 1's
+        values cannot be right for its masses and radii: J/(m R²) = 594 for the
+        sun (0.39 against 0.40 kg × (40.5 mm)²), where a solid disc gives 0.5 and
+        no body exceeds 1; they are probably in 10⁻³ kg·m². They are kept, since
+        eqs 22-23 and Table 2 follow from them.
     planet_mass : m_p (kg), adds N·m_p·r_c² to the carrier (eq 12).
     damping_model : 'modal' (default: C = M Φ diag(2γ) Φᵀ M, every mode decays
         at γ = modal_damping_per_s) or 'mesh' (the literal eq 13, C = Σ c_d g gᵀ
         with c_d = mesh_damping; overdamped with the paper's c = 10).
     modal_damping_per_s : γ (1/s), the paper's "c = 10 for all vibrations" read as modal decay rate.
-    mesh_damping : c_d of eq 13 (same unit system as k, per s).
+    mesh_damping : c_d of eq 13, in the same scaled unit as k (radii in mm): 1 ≙ 10⁶ N·s/m,
+        so the paper's c = 10 read as c_d would be 10⁷ N·s/m (heavily overdamped;
+        measured gear-mesh damping is of order 10³ N·s/m, c_d ≈ 0.001).
+    radii : 'paper' (default): eq 14 as printed, pitch radii r_s, r_p on the gears and
+        r_c·cos α on the carrier; its rigid-body sun/carrier ratio is
+        2 r_c cos α / r_s = 4.153. 'base': base radii r·cos α on every body (Lin &
+        Parker), ratio 2 r_c / r_s = 4.568. Table 1's tooth counts give
+        1 + Z_r/Z_s = 4.667 (with Z_r ≠ Z_s + 2 Z_p and r_c ≠ r_s + r_p, Table 1 is not
+        exactly consistent with itself either).
     sun_teeth, planet_teeth, ring_teeth : Z_s, Z_p, Z_r (Table 1), for mesh and fault frequencies.
     """
 
@@ -56,6 +77,7 @@ class GearboxParams:
     sun_teeth: int = 27
     planet_teeth: int = 35
     ring_teeth: int = 99
+    radii: str = 'paper'
 
     @property
     def n_dof(self):
@@ -91,6 +113,8 @@ class GearboxParams:
                 raise ValueError(f'{name} must be a non-negative finite number, got {v!r}')
         if not 0 <= self.pressure_angle_deg < 90:
             raise ValueError(f'pressure_angle_deg must be in [0, 90), got {self.pressure_angle_deg!r}')
+        if self.radii not in RADII:
+            raise ValueError(f"radii must be one of {RADII}, got {self.radii!r}")
         if self.damping_model not in DAMPING_MODELS:
             raise ValueError(f"damping_model must be one of {DAMPING_MODELS}, got {self.damping_model!r}")
         for name in ('sun_teeth', 'planet_teeth', 'ring_teeth'):
@@ -115,7 +139,8 @@ def mesh_vectors(params):
     """Mesh-deflection vectors g (DESIGN §5), one row per mesh.
 
     sun–planet j: g = (r_s at sun, −r_p at planet j, −r_k·cos α at carrier);
-    ring–planet j: g = (r_p at planet j, −r_k·cos α at carrier). The deflection
+    ring–planet j: g = (r_p at planet j, −r_k·cos α at carrier); with
+    ``radii='base'`` r_s and r_p are multiplied by cos α too. The deflection
     of mesh m is (G Θ)_m in mm, K = Gᵀ diag(k) G reproduces eq 14 and Ψ of
     eq 21 is Gᵀ [k f(G Θ, b)].
 
@@ -124,15 +149,30 @@ def mesh_vectors(params):
     G : ndarray (2N, N+2); names : list of 2N labels ('sun_planet_1'.., 'ring_planet_1'..).
     """
     n = params.n_planets
-    rk_cos = params.carrier_radius_mm * np.cos(np.radians(params.pressure_angle_deg))
+    rs, rp, rk = _mesh_radii(params)
     G = np.zeros((2 * n, n + 2))
     for j in range(n):
-        G[j, 0] = params.sun_radius_mm
-        G[j, 1 + j] = -params.planet_radius_mm
-        G[j, n + 1] = -rk_cos
-        G[n + j, 1 + j] = params.planet_radius_mm
-        G[n + j, n + 1] = -rk_cos
+        G[j, 0] = rs
+        G[j, 1 + j] = -rp
+        G[j, n + 1] = -rk
+        G[n + j, 1 + j] = rp
+        G[n + j, n + 1] = -rk
     return G, mesh_names(n)
+
+
+def _mesh_radii(params):
+    """Lever arms (mm) of sun, planet and carrier in the mesh vectors."""
+    cos_a = np.cos(np.radians(params.pressure_angle_deg))
+    gear = cos_a if params.radii == 'base' else 1.0
+    return (params.sun_radius_mm * gear, params.planet_radius_mm * gear,
+            params.carrier_radius_mm * cos_a)
+
+
+def kinematic_ratios(params):
+    """(model, teeth): sun/carrier speed ratio of the model's rigid-body mode, 2 r_c'/r_s' with
+    the lever arms of the mesh vectors, and the one of the tooth counts, 1 + Z_r/Z_s (ring fixed)."""
+    rs, _, rk = _mesh_radii(params)
+    return 2 * rk / rs, 1 + params.ring_teeth / params.sun_teeth
 
 
 def _factors(params, mesh_factors):
@@ -274,7 +314,16 @@ def fault_frequencies_hz(params, input_speed_rpm):
     Returns dict: sun_hz, carrier_hz, mesh_hz (f_m = Z_r f_c), sun_fault_hz
     (N·f_m/Z_s: a cracked sun tooth meets a planet), planet_fault_hz (f_m/Z_p:
     a cracked planet tooth meets the sun, or the ring).
+
+    Warns (:class:`KinematicsWarning`) when the model's rigid-body ratio
+    (:func:`kinematic_ratios`) differs from the tooth counts' by more than
+    KINEMATICS_RTOL, as it does for Table 1 with either ``radii``.
     """
+    model, teeth = kinematic_ratios(params)
+    if abs(model / teeth - 1) > KINEMATICS_RTOL:
+        warnings.warn(f'the model turns the carrier {model:.4g} times slower than the sun '
+                      f'(radii {params.radii!r}), the tooth counts {teeth:.4g} times: these '
+                      'frequencies follow the tooth counts', KinematicsWarning, stacklevel=2)
     f_m = mesh_frequency_hz(params, input_speed_rpm)
     f_s = input_speed_rpm / 60.0
     return {

@@ -70,6 +70,10 @@ MODEL = {
     'sun_teeth': (1, 1000, False, 'sun teeth Z_s'),
     'planet_teeth': (1, 1000, False, 'planet teeth Z_p'),
     'ring_teeth': (1, 1000, False, 'ring teeth Z_r (mesh frequency f_m = Z_r f_c)'),
+    'radii': (None, None, False,
+              "mesh lever arms: 'paper' (eq 14: pitch radii, r_c*cos(alpha) at the carrier; "
+              "sun/carrier ratio 4.153) or 'base' (base radii r*cos(alpha) everywhere, Lin & "
+              "Parker; ratio 2 r_c/r_s = 4.568)"),
 }
 
 _SIM = {k: v.default for k, v in inspect.signature(GearboxSimulator).parameters.items()}

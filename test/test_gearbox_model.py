@@ -2,15 +2,16 @@
 structure, damping options, FRF (eqs 19-20), backlash function (eq 24) and `cm_sim modes`."""
 import json
 import subprocess
+import warnings
 
 import numpy as np
 import pytest
 
 from gearbox_sim.faults import (Crack, backlash_function, check_wave, mesh_variation_factors,
                                  tooth_wave)
-from gearbox_sim.model import (GearboxParams, damping_matrix, fault_frequencies_hz, frf,
-                               mass_matrix, mesh_frequency_hz, mesh_vectors, modal_analysis,
-                               stiffness_matrix)
+from gearbox_sim.model import (GearboxParams, KinematicsWarning, damping_matrix,
+                               fault_frequencies_hz, frf, kinematic_ratios, mass_matrix,
+                               mesh_frequency_hz, mesh_vectors, modal_analysis, stiffness_matrix)
 
 from conftest import executable
 
@@ -281,6 +282,41 @@ def test_mesh_variation_phases():
         check_wave('rectangular', 1.02)
 
 
+BASE = GearboxParams(radii='base')
+
+
+def test_base_radii_rigid_mode_is_twice_rc_over_rs():
+    phi0 = modal_analysis(BASE).shapes[:, 0]
+    ratio = 2 * BASE.carrier_radius_mm / BASE.sun_radius_mm        # 4.568
+    assert phi0[0] / phi0[-1] == pytest.approx(ratio, rel=1e-9)
+    assert kinematic_ratios(BASE)[0] == pytest.approx(ratio, rel=1e-12)
+    # the paper's form: 2 r_c cos α / r_s = 4.153; the tooth counts 1 + Z_r/Z_s = 4.667
+    phi0 = modal_analysis(PAPER).shapes[:, 0]
+    assert phi0[0] / phi0[-1] == pytest.approx(2 * 92.5 * np.cos(np.radians(24.6)) / 40.5,
+                                               rel=1e-9)
+    assert kinematic_ratios(PAPER)[1] == pytest.approx(1 + 99 / 27)
+    # every gear lever arm is a base radius: K = paper's matrix with r_s, r_p scaled by cos α
+    ca = np.cos(np.radians(24.6))
+    expect = paper_matrix(100.0, rs=40.5 * ca, rp=52.5 * ca, rk=92.5)
+    np.testing.assert_allclose(stiffness_matrix(BASE), expect, rtol=1e-13, atol=1e-9)
+    sig4(modal_analysis(BASE).omega0_rad_s[1:], [864.34, 864.34, 990.65, 1488.5])
+    with pytest.raises(ValueError, match='radii'):
+        GearboxParams(radii='pitch').validate()
+
+
+def test_fault_frequencies_warn_when_kinematics_disagree():
+    for p in (PAPER, BASE):
+        with pytest.warns(KinematicsWarning, match='tooth counts'):
+            fault_frequencies_hz(p, 1500.0)
+    # consistent geometry (module 3: r_c = (r_s + r_r)/2, Z_r = Z_s + 2 Z_p) and base radii
+    consistent = GearboxParams(radii='base', planet_teeth=36, planet_radius_mm=54.0,
+                               carrier_radius_mm=94.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        f = fault_frequencies_hz(consistent, 1500.0)
+    assert f['sun_hz'] / f['carrier_hz'] == pytest.approx(kinematic_ratios(consistent)[0])
+
+
 def _cm_sim(*args):
     return subprocess.run([executable('cm_sim'), 'modes', *args], capture_output=True,
                           text=True, timeout=120)
@@ -293,6 +329,8 @@ def test_cli_modes_defaults_print_eq22_eq23():
         assert value in r.stdout
     r = _cm_sim('--stiffness-factor', '0.8')
     assert r.returncode == 0 and '850.2' in r.stdout and '941.0' in r.stdout
+    r = _cm_sim('--radii', 'base')
+    assert r.returncode == 0 and all(v in r.stdout for v in ('864.34', '990.65', '1488.48'))
 
 
 def test_cli_modes_json_and_errors():

@@ -199,6 +199,7 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
            ({'mesh_factors': [1.0, 0.5]}, '6 values'),              # wrong length
            ({'crack_mesh': 'sun_planet_9'}, 'crack mesh'),          # no such mesh
            ({'mesh_wave': 'square'}, 'mesh wave'),                   # no such wave
+           ({'radii': 'pitch'}, 'radii'),                            # no such lever arms
            ({'contact_ratio': 2.5}, 'out of range'),                 # more than double contact
            ({'torque_band_low_hz': 3000.0}, 'torque band'),          # above Nyquist (2.5 kHz)
            ({'torque_psd_nm2_per_hz': -1.0}, 'out of range'),

@@ -59,6 +59,16 @@ def test_rigid_rotation_removed_and_static_start():
     np.testing.assert_allclose(theta, np.broadcast_to(static, theta.shape), rtol=1e-9)
 
 
+def test_load_torque_balances_the_rigid_mode_with_either_radii():
+    for radii, ratio in (('paper', 2 * 92.5 * np.cos(np.radians(24.6)) / 40.5),
+                         ('base', 2 * 92.5 / 40.5)):
+        sim = GearboxSimulator(GearboxParams(radii=radii), mean_torque_nm=120.0)
+        assert sim.load_torque_nm / 120.0 == pytest.approx(ratio, rel=1e-9)
+        out = sim.step(2000)
+        p = sim.params
+        assert np.all(np.abs(out[:, 2:] @ mass_matrix(p) @ rigid_mode(p)) < 1e-18)
+
+
 def _harmonic(x, t, w):
     """Complex amplitude X of x ≈ c + Re(X e^{iωt}) by least squares."""
     A = np.column_stack([np.ones_like(t), np.cos(w * t), np.sin(w * t)])
