@@ -16,7 +16,8 @@ Published topics (relative names, so namespaces and remaps work):
                         body rotation removed); input_torque in N*m.
   gearbox/joint_states  sensor_msgs/JointState, one per block: the last
                         sample's angle (rad) and velocity (rad/s) of sun,
-                        planet_1..planet_N, carrier.
+                        planet_1..planet_N, carrier: vibration only, or with
+                        mean_rotation the steady rotation plus the vibration.
   gearbox/true_modes    std_msgs/Float64MultiArray, one-row labelled table
                         (row label 'true_modes'): time (s), mode_<i>_hz of
                         the flexible modes (ascending), mesh_factor_<mesh>
@@ -142,10 +143,16 @@ SETTINGS = {
                             'high edge of the torque-fluctuation band (Hz); 0 = up to '
                             'sample_rate_hz/2, a higher value is cut there'),
     'input_speed_rpm': (float(_SIM['input_speed_rpm']), 0.0, 1e5, False, 'torque',
-                        'sun speed (rpm); sets the mesh frequency that times a localized crack'),
+                        'sun speed (rpm); sets the mesh frequency that times a localized crack '
+                        'and the mesh wave, and the steady rotation of mean_rotation'),
+    'mean_rotation': (False, None, None, False, 'output',
+                      'true: gearbox/joint_states positions and velocities include the steady '
+                      'rotation (sun at input_speed_rpm, the others along the rigid-body mode), '
+                      'the vibration riding on top; false: vibration only. gearbox/vibration '
+                      'is vibration only either way'),
 }
 GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'mesh_wave', 'crack', 'backlash',
-               'noise', 'torque', 'pacing', 'fixed']
+               'noise', 'torque', 'pacing', 'output', 'fixed']
 MODES_CHECK_S = 0.1   # wall seconds between checks for a changed ground truth (crack growth)
 
 
@@ -293,6 +300,9 @@ class GearboxSimNode(Node):
         with self._lock:
             block = self._sim.step(self._values['block_size'])
             angle, velocity = self._sim.last_sample()
+            if self._values['mean_rotation']:
+                turn, speed = self._sim.last_rotation()
+                angle, velocity = angle + turn, velocity + speed
         block[:, 0] += self._loop.epoch_s  # sim time since start -> ROS time
         self._vib_pub.publish(table_to_msg(block, self._channels))
         js = JointState()

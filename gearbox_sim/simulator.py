@@ -55,8 +55,9 @@ class GearboxSimulator:
         standard deviation of each channel over the block (0 = none).
     input_speed_rpm : sun (input) speed (rpm), ring fixed; sets the carrier speed
         f_c = f_s·Z_s/(Z_s+Z_r) and the mesh frequency f_m = Z_r·f_c that time a
-        localised crack. The torsional model itself is linearised about this
-        steady rotation, which is removed from the outputs.
+        localised crack and the mesh wave. The vibration is that about this steady
+        rotation, which is not in the outputs of :meth:`step`;
+        :meth:`rotation_at` gives it (along the rigid-body mode) for joint angles.
     stiffness_factor : uniform mesh stiffness factor (paper Table 2: 0.8 = cracked).
     mesh_factors : per-mesh stiffness factors (2N, order of :func:`mesh_names`), multiply the uniform one.
     backlash_enabled, backlash_mm : backlash b (mm) on every mesh, eq 24 (paper: 0.1 mm).
@@ -102,6 +103,7 @@ class GearboxSimulator:
                                                     torque_psd_nm2_per_hz, torque_band_hz)
         self._k = 0
         self._cycles = 0.0   # mesh periods elapsed at sim_time_s (integrated over speed changes)
+        self._turn = np.zeros(params.n_dof)   # steady-rotation angles (rad) at sim_time_s
         self._cache = {}
         self.check_sample_rate()
         integrators.warm_up()
@@ -326,6 +328,10 @@ class GearboxSimulator:
         if self._crack is not None:
             self._crack.validate(params.n_planets)
         theta, omega = self._physical(self._z)
+        if not same_n:   # sun and carrier keep their angles; new planets start at 0
+            turn = np.zeros(params.n_dof)
+            turn[0], turn[-1] = self._turn[0], self._turn[-1]
+            self._turn = turn
         self._params, self._per_mesh = params, per_mesh
         self._set_basis(params)
         if same_n:
@@ -365,6 +371,24 @@ class GearboxSimulator:
         """(angle_rad, velocity_rad_s) of every body at the last sample returned (rigid rotation removed)."""
         return self._physical(self._last_z)
 
+    def rotation_velocity_rad_s(self):
+        """Steady-rotation speeds (rad/s) of the bodies: the sun at input_speed_rpm, the others
+        along the model's rigid-body mode φ0 (carrier: sun/kinematic_ratios()[0]), which the
+        equations of motion carry without any mesh force (eq 10: K φ0 = 0, C φ0 = 0)."""
+        return self._speed_rpm * 2 * math.pi / 60 * self._rigid / self._rigid[0]
+
+    def rotation_at(self, t_s):
+        """Steady-rotation angles (rad, one row per time) at times ``t_s`` from the last sample on;
+        the vibration of :meth:`step` rides on top of it. Angles start at 0 at sim time 0 and
+        stay continuous through speed changes."""
+        dt = np.atleast_1d(np.asarray(t_s, dtype=float)) - self.sim_time_s
+        return self._turn[None, :] + dt[:, None] * self.rotation_velocity_rad_s()[None, :]
+
+    def last_rotation(self):
+        """(angle_rad, velocity_rad_s) of the steady rotation at the last sample returned."""
+        t_last = max(self._k - 1, 0) / self._fs
+        return self.rotation_at(t_last)[0], self.rotation_velocity_rad_s()
+
     def step(self, n_samples, input_torque_nm=None):
         """Simulate ``n_samples`` samples; returns an array (n_samples, len(channel_names)).
 
@@ -402,6 +426,7 @@ class GearboxSimulator:
             theta[1:] = Y[:-1]
         self._u_prev = u_all[-1]
         self._cycles = float(self.mesh_cycles_at(t[-1]))
+        self._turn = self.rotation_at(t[-1])[0]
         self._k += n
         if self._noise_rel > 0:
             sd = theta.std(axis=0)

@@ -272,6 +272,35 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
     assert tables[-1].shape == (250, 7)
 
 
+def test_mean_rotation_in_joint_states_and_not_in_vibration(node_process, ros_node):
+    proc, ns = start_gearbox(node_process, real_time_factor=2.0, block_size=500,
+                             input_speed_rpm=600.0, mean_rotation=True)
+    subs = subscribe_all(ros_node, ns)
+    assert wait_for(lambda: len(subs['js']) > 20 and len(subs['vib']) > 20, 60), proc.output()
+    js = [m for _, m in subs['js'].snapshot()]
+    t = np.array([time_to_seconds(m.header.stamp) for m in js])
+    pos = np.array([m.position for m in js])
+    vel = np.array([m.velocity for m in js])
+    w_sun = 600.0 * 2 * math.pi / 60
+    ratio = 2 * 92.5 * math.cos(math.radians(24.6)) / 40.5   # the model's sun/carrier
+    # the sun turns at the input speed, the carrier ratio times slower; vibration (< 1e-3 rad)
+    # rides on top
+    assert np.abs(np.diff(pos[:, 0]) - w_sun * np.diff(t)).max() < 1e-3
+    assert np.abs(np.diff(pos[:, -1]) - w_sun / ratio * np.diff(t)).max() < 1e-3
+    # velocities: the steady speeds plus vibration velocities of ~0.05 rad/s rms
+    assert np.abs(vel[:, 0] - w_sun).max() < 1.0 and np.abs(vel[:, -1] * ratio - w_sun).max() < 1.0
+    assert abs(vel[:, 0].mean() - w_sun) < 0.1 and abs(vel[:, -1].mean() * ratio - w_sun) < 0.1
+    # the stream the diagnostics read is vibration only
+    table = np.vstack([msg_to_table(m)[0] for _, m in subs['vib'].snapshot()])
+    assert np.abs(table[:, 2:]).max() < 1e-3
+    # switched off at run time: joint states carry vibration only again
+    res = set_remote_parameters(ros_node, f'{ns}/gearbox_sim', {'mean_rotation': False})
+    assert res == [(True, '')], res
+    n = len(subs['js'])
+    assert wait_for(lambda: len(subs['js']) > n + 5, 20)
+    assert np.abs(np.array(subs['js'].snapshot()[-1][1].position)).max() < 1e-3
+
+
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
 def test_clean_shutdown(node_process, ros_node, sig):
     from std_msgs.msg import Float64MultiArray

@@ -424,3 +424,32 @@ def test_speed_change_keeps_the_mesh_phase():
     assert sim.mesh_cycles_at(sim.sim_time_s) == pytest.approx(before)
     assert sim.mesh_cycles_at(sim.sim_time_s + 0.1) == pytest.approx(before + 0.2 * f_m)
     sim.step(100)
+
+
+def test_mean_rotation_follows_the_rigid_mode_and_speed_changes():
+    sim = GearboxSimulator(sample_rate_hz=5000.0, input_speed_rpm=600.0, seed=2)
+    w_sun = 600.0 * 2 * np.pi / 60
+    v = sim.rotation_velocity_rad_s()
+    assert v[0] == pytest.approx(w_sun)
+    assert v[0] / v[-1] == pytest.approx(2 * 92.5 * np.cos(np.radians(24.6)) / 40.5, rel=1e-9)
+    # a rotation along φ0 meets no mesh: every mesh deflection rate is zero
+    G, _ = mesh_vectors(PAPER)
+    np.testing.assert_allclose(G @ v, 0, atol=1e-9 * np.abs(G).max() * w_sun)
+    out = sim.step(5000)
+    angle, speed = sim.last_rotation()
+    np.testing.assert_allclose(angle, v * out[-1, 0], rtol=1e-12)
+    np.testing.assert_array_equal(speed, v)
+    # the vibration columns stay vibration (microradians), the rotation is separate
+    assert np.abs(out[:, 2:]).max() < 1e-3
+    sim.set_input_speed(1200.0)
+    before = sim.rotation_at(sim.sim_time_s)[0]
+    np.testing.assert_allclose(before, v * sim.sim_time_s, rtol=1e-12)   # continuous
+    sim.step(2500)
+    np.testing.assert_allclose(sim.rotation_at(sim.sim_time_s)[0], before + 2 * v * 0.5,
+                               rtol=1e-12)
+    base = GearboxSimulator(GearboxParams(radii='base'), input_speed_rpm=600.0)
+    vb = base.rotation_velocity_rad_s()
+    assert vb[0] / vb[-1] == pytest.approx(2 * 92.5 / 40.5, rel=1e-9)
+    base.set_params(GearboxParams(n_planets=4, radii='base'))
+    base.step(10)
+    assert base.last_rotation()[0].shape == (6,)
