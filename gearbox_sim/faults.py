@@ -264,3 +264,36 @@ class Crack:
 
 def _index(params, mesh):
     return mesh_names(params.n_planets).index(mesh)
+
+
+# Hysteresis of the back-flank contact count, relative to b: a contact starts below
+# −b(1 + h) and ends above −b, so the tanh transition of eq 24 (1 % of b) does not chatter.
+CONTACT_HYSTERESIS = 0.02
+
+
+def contact_statistics(deflection_mm, b_mm, sample_rate_hz, drive_sign):
+    """How the meshes use their backlash, from mesh deflections δ (L, 2N) in mm.
+
+    ``drive_sign`` (2N) is the sign of each mesh's deflection under the mean drive
+    torque: δ·sign > b is contact on the loaded (drive) flank, |δ| < b free
+    flight in the gap, δ·sign < −b contact on the back flank (eq 24's x + b branch).
+
+    Returns a dict: gap_fraction (share of samples × meshes in the gap),
+    back_flank_fraction (share on the back flank), back_flank_impacts_per_s
+    (new back-flank contacts per second, summed over the meshes).
+    """
+    d = np.asarray(deflection_mm, dtype=float) * np.asarray(drive_sign, dtype=float)[None, :]
+    b = float(b_mm)
+    if b <= 0 or d.shape[0] == 0:
+        return {'gap_fraction': 0.0, 'back_flank_fraction': float(np.mean(d < 0)) if b <= 0 else 0.0,
+                'back_flank_impacts_per_s': 0.0}
+    on = d < -b * (1 + CONTACT_HYSTERESIS)
+    off = d > -b
+    # forward-fill the last decided state (1 = back-flank contact, 0 = not) between the thresholds
+    idx = np.where(on | off, np.arange(d.shape[0])[:, None], 0)
+    np.maximum.accumulate(idx, axis=0, out=idx)
+    state = np.take_along_axis(on, idx, axis=0) & (on | off)[idx, np.arange(d.shape[1])]
+    impacts = np.count_nonzero(state[1:] & ~state[:-1])
+    return {'gap_fraction': float(np.mean(np.abs(d) < b)),
+            'back_flank_fraction': float(np.mean(d < -b)),
+            'back_flank_impacts_per_s': impacts * sample_rate_hz / d.shape[0]}

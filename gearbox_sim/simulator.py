@@ -389,6 +389,16 @@ class GearboxSimulator:
         t_last = max(self._k - 1, 0) / self._fs
         return self.rotation_at(t_last)[0], self.rotation_velocity_rad_s()
 
+    def contact_statistics(self, theta):
+        """Backlash use over body angles ``theta`` (L, N+2) as :meth:`step` returns them
+        (noise-free): :func:`gearbox_sim.faults.contact_statistics` of the mesh deflections,
+        the drive flank being the one the mean torque loads (a positive one if it is 0)."""
+        G, _ = mesh_vectors(self._params)
+        Km, _ = self._modal_km_cm(self.mesh_factors)
+        unit = np.linalg.solve(Km, self._phi[0] - self._rigid[0] / self._rigid[-1] * self._phi[-1])
+        sign = np.sign(self._W.T @ unit) * (1.0 if self._mean_torque >= 0 else -1.0)
+        return faults.contact_statistics(np.asarray(theta) @ G.T, self.backlash_mm, self._fs, sign)
+
     def step(self, n_samples, input_torque_nm=None):
         """Simulate ``n_samples`` samples; returns an array (n_samples, len(channel_names)).
 
@@ -538,6 +548,27 @@ class GearboxSimulator:
             if ok == 1:
                 y = sol
         return np.concatenate([y, np.zeros_like(y)])
+
+
+# Node parameters that are GearboxSimulator arguments of the same name.
+_SAME_NAME = ('sample_rate_hz', 'seed', 'mean_torque_nm', 'torque_psd_nm2_per_hz', 'noise_rel',
+              'input_speed_rpm', 'mesh_factors', 'backlash_enabled', 'backlash_mm',
+              'mesh_stiffness_variation', 'mesh_wave', 'contact_ratio')
+
+
+def from_node_parameters(values):
+    """A GearboxSimulator set up as gearbox_sim would be from these node parameters (a dict,
+    e.g. a scenario's ``params``; names as in ``gearbox_sim --help``). Parameters of the
+    node alone (pacing, clock, block size, joint-state output) and the crack are not used."""
+    from dataclasses import fields
+    model = {f.name: values[f.name] for f in fields(GearboxParams) if f.name in values}
+    kw = {name: values[name] for name in _SAME_NAME if name in values}
+    if 'mesh_stiffness_factor' in values:
+        kw['stiffness_factor'] = values['mesh_stiffness_factor']
+    if 'torque_band_low_hz' in values or 'torque_band_high_hz' in values:
+        kw['torque_band_hz'] = (values.get('torque_band_low_hz', 0.0),
+                                values.get('torque_band_high_hz', 0.0))
+    return GearboxSimulator(GearboxParams(**model), **kw)
 
 
 def _finite(name, v):

@@ -7,7 +7,7 @@ import scipy.signal
 from gearbox_sim.model import (GearboxParams, frf, mass_matrix, mesh_frequency_hz, mesh_vectors,
                                modal_analysis, stiffness_matrix)
 from gearbox_sim.reference import reference_run
-from gearbox_sim.simulator import GearboxSimulator
+from gearbox_sim.simulator import GearboxSimulator, from_node_parameters
 
 PAPER = GearboxParams()
 
@@ -453,3 +453,40 @@ def test_mean_rotation_follows_the_rigid_mode_and_speed_changes():
     base.set_params(GearboxParams(n_planets=4, radii='base'))
     base.step(10)
     assert base.last_rotation()[0].shape == (6,)
+
+
+def test_rattle_scenario_uses_its_backlash():
+    from condition_monitoring_sim.scenario import load_scenario
+    params = dict(load_scenario('rattle').node('gearbox_sim').params, noise_rel=0.0)
+    assert params['backlash_enabled']
+    for seed in (params['seed'], 101, 202):
+        sim = from_node_parameters(dict(params, seed=seed))
+        sim.step(5000)   # 1 s: away from the static start
+        stats = sim.contact_statistics(sim.step(15000)[:, 2:])
+        # measured: ~0.81 in the gap, ~0.075 on the back flank, ~180 back-flank contacts/s
+        assert stats['gap_fraction'] > 0.3, stats
+        assert stats['back_flank_fraction'] > 0.02, stats
+        assert stats['back_flank_impacts_per_s'] > 50, stats
+    # the paper's load (100 N*m, default fluctuation): the meshes stay in contact
+    quiet = GearboxSimulator(backlash_enabled=True, seed=1)
+    quiet.step(5000)
+    stats = quiet.contact_statistics(quiet.step(15000)[:, 2:])
+    assert stats['gap_fraction'] < 0.05 and stats['back_flank_impacts_per_s'] == 0, stats
+
+
+def test_contact_statistics_counts_back_flank_contacts():
+    from gearbox_sim.faults import contact_statistics
+    fs, b = 1000.0, 0.1
+    t = np.arange(2000) / fs
+    d = 0.15 * np.sin(2 * np.pi * 5 * t)   # 5 Hz: 5 back-flank contacts a second per mesh
+    d = np.column_stack([d, -d, np.full_like(d, 0.2)])
+    st = contact_statistics(d, b, fs, drive_sign=[1, -1, 1])
+    assert st['back_flank_impacts_per_s'] == pytest.approx(2 * 5, rel=0.05)   # two meshes
+    # |sin| < 2/3 of the time in the gap for the two swinging meshes, the third in contact
+    gap = 2 * np.arcsin(b / 0.15) / np.pi
+    assert st['gap_fraction'] == pytest.approx(2 / 3 * gap, abs=0.01)
+    # a contact, then chatter of ±0.5 % of b about -b (21 raw crossings), then a second contact:
+    # the hysteresis (a contact starts below -1.02 b, ends above -b) counts two
+    chatter = np.concatenate([[0.0, -0.103], np.tile([-0.1005, -0.0995], 20), [-0.103, 0.0]])
+    st = contact_statistics(chatter[:, None], b, fs, [1])
+    assert st['back_flank_impacts_per_s'] * chatter.size / fs == pytest.approx(2)
