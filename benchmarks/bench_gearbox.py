@@ -79,9 +79,16 @@ def ours(case, seconds, block, repeats=3):
 
 def baseline(case, span_s):
     sim = make(case)
-    sim.step(100)
-    n = int(span_s * sim.sample_rate_hz)
-    u = sim.mean_torque_nm * (1 + 0.2 * np.random.default_rng(0).standard_normal(n))
+    fs = sim.sample_rate_hz
+    n = int(span_s * fs)
+    noise = np.random.default_rng(0).standard_normal(n)
+    if 'scenario' in CASES[case]:
+        sim.step(int(fs))   # 1 s: the rattle builds up from the static start
+        # the scenario's own fluctuation: one-sided PSD S0 up to fs/2 = samples of SD sqrt(S0 fs/2)
+        u = sim.mean_torque_nm + np.sqrt(sim.torque_psd_nm2_per_hz * fs / 2) * noise
+    else:
+        sim.step(100)
+        u = sim.mean_torque_nm * (1 + 0.2 * noise)
     t0 = time.perf_counter()
     ref, nfev = reference_run(sim, u, method='RK45', rtol=1e-6, atol=1e-12)
     wall = time.perf_counter() - t0

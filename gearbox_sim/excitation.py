@@ -17,6 +17,7 @@ the continuous torque's PSD by sinc⁴(f/fs): 1.6 % at 250 Hz for fs = 5 kHz,
 import math
 
 import numpy as np
+import scipy.fft
 import scipy.signal
 
 # 2·(0.2·100 N·m)²/5000 Hz: the level of the former default (20 N·m per sample at
@@ -74,18 +75,27 @@ class TorqueFluctuation:
 
     def draw(self, n):
         """The next ``n`` samples of the fluctuation (N·m)."""
-        w = self._rng.standard_normal(n)
-        if self._taps is not None:
-            x = np.concatenate([self._history, w])
-            self._history = x[x.size - (self._taps.size - 1):]
-            w = scipy.signal.fftconvolve(x, self._taps, mode='valid') if n else w
+        if self._taps is None:
+            w = self._rng.standard_normal(n)
+        else:
+            while self._buffer.size < n:
+                self._buffer = np.concatenate([self._buffer, self._chunk()])
+            w, self._buffer = self._buffer[:n], self._buffer[n:]
         return math.sqrt(self._psd * self._fs / 2) * w
+
+    def _chunk(self):
+        """The next filtered chunk (overlap-save, the filter's spectrum computed once). Chunks
+        have a fixed size, so the output does not depend on how draw() is called."""
+        L, N = self._taps.size, self._nfft
+        x = np.concatenate([self._history, self._rng.standard_normal(N - L + 1)])
+        self._history = x[N - L + 1:]
+        return np.fft.irfft(np.fft.rfft(x) * self._H, N)[L - 1:]
 
     def _design(self):
         lo, hi = self.effective_band_hz()
         nyq = self._fs / 2
         if lo == 0 and hi >= nyq:
-            self._taps, self._history = None, None
+            self._taps = None
             return
         numtaps, beta = scipy.signal.kaiserord(STOPBAND_DB, TRANSITION_HZ / nyq)
         numtaps |= 1   # odd: a type-I filter may pass or stop either end
@@ -97,8 +107,11 @@ class TorqueFluctuation:
             cutoff, pass_zero = [lo, hi], False
         self._taps = scipy.signal.firwin(numtaps, cutoff, window=('kaiser', beta),
                                          pass_zero=pass_zero, fs=self._fs)
+        self._nfft = scipy.fft.next_fast_len(4 * numtaps, real=True)
+        self._H = np.fft.rfft(self._taps, self._nfft)
         # start stationary: the filter's memory is filled with noise, not zeros
         self._history = self._rng.standard_normal(numtaps - 1)
+        self._buffer = np.empty(0)
 
 
 def check_psd(v):
