@@ -16,7 +16,8 @@ Published topics (relative names, so namespaces and remaps work):
                         body rotation removed); input_torque in N*m.
   gearbox/joint_states  sensor_msgs/JointState, one per block: the last
                         sample's angle (rad) and velocity (rad/s) of sun,
-                        planet_1..planet_N, carrier.
+                        planet_1..planet_N, carrier: vibration only, or with
+                        mean_rotation the steady rotation plus the vibration.
   gearbox/true_modes    std_msgs/Float64MultiArray, one-row labelled table
                         (row label 'true_modes'): time (s), mode_<i>_hz of
                         the flexible modes (ascending), mesh_factor_<mesh>
@@ -70,6 +71,10 @@ MODEL = {
     'sun_teeth': (1, 1000, False, 'sun teeth Z_s'),
     'planet_teeth': (1, 1000, False, 'planet teeth Z_p'),
     'ring_teeth': (1, 1000, False, 'ring teeth Z_r (mesh frequency f_m = Z_r f_c)'),
+    'radii': (None, None, False,
+              "mesh lever arms: 'paper' (eq 14: pitch radii, r_c*cos(alpha) at the carrier; "
+              "sun/carrier ratio 4.153) or 'base' (base radii r*cos(alpha) everywhere, Lin & "
+              "Parker; ratio 2 r_c/r_s = 4.568)"),
 }
 
 _SIM = {k: v.default for k, v in inspect.signature(GearboxSimulator).parameters.items()}
@@ -95,6 +100,18 @@ SETTINGS = {
     'mesh_factors': (None, None, None, False, 'mesh_factors',
                      'per-mesh stiffness factors, 2N floats in the order sun_planet_1..N, '
                      'ring_planet_1..N, multiplying mesh_stiffness_factor (default all 1.0)'),
+    'mesh_stiffness_variation': (float(_SIM['mesh_stiffness_variation']), 0.0, 0.99, False,
+                                 'mesh_wave',
+                                 'healthy mesh-stiffness variation at the mesh frequency: '
+                                 'k(1 + a*w), w of peak-to-peak 2 and mean 0 (a relative, '
+                                 '0 = constant stiffness as in the paper)'),
+    'mesh_wave': (_SIM['mesh_wave'], None, None, False, 'mesh_wave',
+                  "shape w: 'rectangular' (single/double tooth contact, smoothed edges) or "
+                  "'cosine' (fundamental only); a localized crack's window takes it too"),
+    'contact_ratio': (float(_SIM['contact_ratio']), 1.1, 1.9, False, 'mesh_wave',
+                      'contact ratio epsilon (teeth in contact on average, dimensionless): '
+                      'double contact for epsilon-1 of a mesh period; a crack acts over '
+                      'epsilon mesh periods'),
     'crack_mesh': ('', None, None, False, 'crack',
                    "mesh where the cracked tooth engages, e.g. 'sun_planet_1'; '' = no crack"),
     'crack_depth': (0.2, 0.0, 1.0, False, 'crack',
@@ -106,7 +123,8 @@ SETTINGS = {
                         'true: loss only while the tooth is in contact (sidebands); '
                         'false: whole mesh weakened'),
     'crack_gear': ('planet', None, None, False, 'crack',
-                   "gear carrying the cracked tooth: 'planet', 'sun' or 'ring'"),
+                   "gear carrying the cracked tooth: 'planet' (its sun and ring mesh, half a "
+                   "turn apart), 'sun' or 'ring' (every mesh of that gear in turn)"),
     'backlash_enabled': (bool(_SIM['backlash_enabled']), None, None, False, 'backlash',
                          'backlash nonlinearity on every mesh (eq 24)'),
     'backlash_mm': (float(_SIM['backlash_mm']), 0.0, 10.0, False, 'backlash',
@@ -115,13 +133,26 @@ SETTINGS = {
                   'sensor noise SD relative to each channel\'s SD over the block'),
     'mean_torque_nm': (float(_SIM['mean_torque_nm']), -1e6, 1e6, False, 'torque',
                        'mean drive torque on the sun, balanced by the load on the carrier (N*m)'),
-    'torque_fluctuation': (float(_SIM['torque_fluctuation']), 0.0, 10.0, False, 'torque',
-                           'SD of the broadband sun-torque fluctuation relative to the mean'),
+    'torque_psd_nm2_per_hz': (float(_SIM['torque_psd_nm2_per_hz']), 0.0, 1e6, False, 'torque',
+                              'one-sided PSD of the broadband sun-torque fluctuation in its band '
+                              '(N^2*m^2/Hz; 0.16 = 20 N*m rms per sample at 5 kHz); the same '
+                              'level at every sample rate'),
+    'torque_band_low_hz': (float(_SIM['torque_band_hz'][0]), 0.0, 1e5, False, 'torque',
+                           'low edge of the torque-fluctuation band (Hz)'),
+    'torque_band_high_hz': (float(_SIM['torque_band_hz'][1]), 0.0, 1e5, False, 'torque',
+                            'high edge of the torque-fluctuation band (Hz); 0 = up to '
+                            'sample_rate_hz/2, a higher value is cut there'),
     'input_speed_rpm': (float(_SIM['input_speed_rpm']), 0.0, 1e5, False, 'torque',
-                        'sun speed (rpm); sets the mesh frequency that times a localized crack'),
+                        'sun speed (rpm); sets the mesh frequency that times a localized crack '
+                        'and the mesh wave, and the steady rotation of mean_rotation'),
+    'mean_rotation': (False, None, None, False, 'output',
+                      'true: gearbox/joint_states positions and velocities include the steady '
+                      'rotation (sun at input_speed_rpm, the others along the rigid-body mode), '
+                      'the vibration riding on top; false: vibration only. gearbox/vibration '
+                      'is vibration only either way'),
 }
-GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'crack', 'backlash', 'noise',
-               'torque', 'pacing', 'fixed']
+GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'mesh_wave', 'crack', 'backlash',
+               'noise', 'torque', 'pacing', 'output', 'fixed']
 MODES_CHECK_S = 0.1   # wall seconds between checks for a changed ground truth (crack growth)
 
 
@@ -206,6 +237,16 @@ class GearboxSimNode(Node):
             sim.set_stiffness_factor(v['mesh_stiffness_factor'])
         elif group == 'mesh_factors':
             sim.set_mesh_factors(list(v['mesh_factors']))
+        elif group == 'mesh_wave':
+            before = (sim.mesh_stiffness_variation, sim.mesh_wave, sim.contact_ratio)
+            sim.set_mesh_variation(v['mesh_stiffness_variation'], v['mesh_wave'],
+                                   v['contact_ratio'])
+            if v['crack_mesh']:   # the crack's window follows the wave
+                try:
+                    self._apply_group('crack', v)
+                except ValueError:
+                    sim.set_mesh_variation(*before)
+                    raise
         elif group == 'crack':
             if v['crack_mesh']:
                 sim.set_crack(v['crack_mesh'], v['crack_depth'], v['crack_onset_s'],
@@ -219,7 +260,8 @@ class GearboxSimNode(Node):
         elif group == 'noise':
             sim.set_noise(v['noise_rel'])
         elif group == 'torque':
-            sim.set_torque(v['mean_torque_nm'], v['torque_fluctuation'])
+            sim.set_torque(v['mean_torque_nm'], v['torque_psd_nm2_per_hz'],
+                           (v['torque_band_low_hz'], v['torque_band_high_hz']))
             sim.set_input_speed(v['input_speed_rpm'])
         elif group == 'pacing' and self._loop is not None:
             self._loop.real_time_factor = float(v['real_time_factor'])
@@ -258,6 +300,9 @@ class GearboxSimNode(Node):
         with self._lock:
             block = self._sim.step(self._values['block_size'])
             angle, velocity = self._sim.last_sample()
+            if self._values['mean_rotation']:
+                turn, speed = self._sim.last_rotation()
+                angle, velocity = angle + turn, velocity + speed
         block[:, 0] += self._loop.epoch_s  # sim time since start -> ROS time
         self._vib_pub.publish(table_to_msg(block, self._channels))
         js = JointState()

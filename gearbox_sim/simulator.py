@@ -2,9 +2,10 @@
 
 Input: a mean drive torque T_D on the sun with a balancing load torque T_L on
 the carrier (T_L = T_D·φ0_s/φ0_c, so the rigid-body mode φ0 gets no net
-torque), plus a broadband fluctuation of the sun torque: independent normal
-samples of standard deviation ``torque_fluctuation``·T_D at every sample,
-joined linearly (first-order hold), i.e. white up to the sampling band. The
+torque), plus a broadband fluctuation of the sun torque with a one-sided PSD
+``torque_psd_nm2_per_hz`` (N²·m²/Hz) over a band
+(:mod:`gearbox_sim.excitation`), joined linearly between samples
+(first-order hold). The level does not depend on the sample rate. The
 FRF from the ``input_torque`` channel to the body channels is then H(ω)[:, sun]
 of eq 19-20 (:func:`gearbox_sim.model.frf`).
 
@@ -24,7 +25,7 @@ import math
 import numpy as np
 import scipy.optimize
 
-from gearbox_sim import faults, integrators
+from gearbox_sim import excitation, faults, integrators
 from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_frequencies_hz,
                                mass_matrix, mesh_frequency_hz, mesh_names, mesh_vectors,
                                modal_analysis, stiffness_matrix)
@@ -32,6 +33,9 @@ from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_f
 # The sample rate must give at least this many samples per period of the
 # highest natural frequency (keeps that mode well inside the Nyquist band).
 MIN_SAMPLES_PER_PERIOD = 4.0
+# Substeps of the nonlinear integrator across one smoothed edge of the rectangular
+# mesh wave: the rms error against solve_ivp is 0.3 % at 3, 0.1 % at 6 (3000 rpm).
+EDGE_SUBSTEPS = 5
 
 
 class GearboxSimulator:
@@ -44,13 +48,16 @@ class GearboxSimulator:
         MIN_SAMPLES_PER_PERIOD × the highest natural frequency.
     seed : seed of the torque-fluctuation and sensor-noise generators (deterministic output).
     mean_torque_nm : mean drive torque on the sun T_D (N·m); the carrier carries the balancing load.
-    torque_fluctuation : standard deviation of the broadband sun-torque fluctuation relative to T_D.
+    torque_psd_nm2_per_hz : one-sided PSD S0 (N²·m²/Hz) of the broadband sun-torque
+        fluctuation in its band (default 0.16: 20 N·m rms per sample at 5 kHz).
+    torque_band_hz : (f_lo, f_hi) of that band (Hz); f_hi = 0 (default) = up to fs/2.
     noise_rel : sensor noise on the body channels, standard deviation relative to the
         standard deviation of each channel over the block (0 = none).
     input_speed_rpm : sun (input) speed (rpm), ring fixed; sets the carrier speed
         f_c = f_s·Z_s/(Z_s+Z_r) and the mesh frequency f_m = Z_r·f_c that time a
-        localised crack. The torsional model itself is linearised about this
-        steady rotation, which is removed from the outputs.
+        localised crack and the mesh wave. The vibration is that about this steady
+        rotation, which is not in the outputs of :meth:`step`;
+        :meth:`rotation_at` gives it (along the rigid-body mode) for joint angles.
     stiffness_factor : uniform mesh stiffness factor (paper Table 2: 0.8 = cracked).
     mesh_factors : per-mesh stiffness factors (2N, order of :func:`mesh_names`), multiply the uniform one.
     backlash_enabled, backlash_mm : backlash b (mm) on every mesh, eq 24 (paper: 0.1 mm).
@@ -58,20 +65,26 @@ class GearboxSimulator:
     max_omega_h : accuracy knob of the nonlinear integrator: substeps are chosen so
         that ω_max·h_sub ≤ max_omega_h.
     mesh_stiffness_variation : relative amplitude a of the healthy mesh-stiffness
-        variation at the mesh frequency (:func:`faults.mesh_variation_factors`);
-        0 (default) keeps the model linear time-invariant (exact integrator).
+        variation at the mesh frequency (:func:`faults.mesh_variation_factors`:
+        1 + a·w, w of peak-to-peak 2, mean 0); 0 (default, the paper's constant
+        stiffness) keeps the model linear time-invariant (exact integrator).
+    mesh_wave : shape w of that variation: 'rectangular' (default; alternating
+        single and double tooth contact, smoothed edges) or 'cosine' (its
+        fundamental only). A localised crack's loss takes the same shape.
+    contact_ratio : ε of the rectangular wave and of a crack's contact window
+        (faults.CONTACT_RATIO_RANGE).
     """
 
     def __init__(self, params=GearboxParams(), sample_rate_hz=5000.0, seed=0, mean_torque_nm=100.0,
-                 torque_fluctuation=0.2, noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
+                 torque_psd_nm2_per_hz=excitation.DEFAULT_TORQUE_PSD, torque_band_hz=(0.0, 0.0),
+                 noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
                  mesh_factors=None, backlash_enabled=False, backlash_mm=0.1,
                  backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1,
-                 mesh_stiffness_variation=0.0):
+                 mesh_stiffness_variation=0.0, mesh_wave='rectangular', contact_ratio=1.6):
         params.validate()
         self._params = params
         self._fs = _positive('sample_rate_hz', sample_rate_hz)
         self._mean_torque = _finite('mean_torque_nm', mean_torque_nm)
-        self._fluct = _nonneg('torque_fluctuation', torque_fluctuation)
         self._noise_rel = _nonneg('noise_rel', noise_rel)
         self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
         self._uniform = _positive('stiffness_factor', stiffness_factor)
@@ -81,12 +94,16 @@ class GearboxSimulator:
         self._sigma_rel = _positive('backlash_sigma_rel', backlash_sigma_rel)
         self._max_omega_h = _positive('max_omega_h', max_omega_h)
         self._variation = _fraction('mesh_stiffness_variation', mesh_stiffness_variation)
+        self._wave, self._eps = faults.check_wave(mesh_wave, contact_ratio)
         self._crack = None
         seeds = np.random.SeedSequence(seed).spawn(2)
         self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
         self._rng_noise = np.random.Generator(np.random.PCG64(seeds[1]))
+        self._torque = excitation.TorqueFluctuation(self._rng_torque, self._fs,
+                                                    torque_psd_nm2_per_hz, torque_band_hz)
         self._k = 0
         self._cycles = 0.0   # mesh periods elapsed at sim_time_s (integrated over speed changes)
+        self._turn = np.zeros(params.n_dof)   # steady-rotation angles (rad) at sim_time_s
         self._cache = {}
         self.check_sample_rate()
         integrators.warm_up()
@@ -213,13 +230,18 @@ class GearboxSimulator:
         self._per_mesh = f
 
     def set_crack(self, mesh='sun_planet_1', depth=0.2, onset_s=None, growth_per_s=0.0,
-                  localized=True, gear='planet', contact_ratio=1.6):
-        """Inject a tooth crack (see :class:`gearbox_sim.faults.Crack`); ``onset_s`` None = now."""
+                  localized=True, gear='planet', contact_ratio=None, shape=None):
+        """Inject a tooth crack (see :class:`gearbox_sim.faults.Crack`); ``onset_s`` None = now.
+
+        ``contact_ratio`` and ``shape`` None: the mesh wave's (contact_ratio, mesh_wave).
+        """
         onset = self.sim_time_s if onset_s is None else onset_s
         try:
             crack = faults.Crack(mesh=mesh, depth=float(depth), onset_s=float(onset),
                                  growth_per_s=float(growth_per_s), localized=bool(localized),
-                                 gear=gear, contact_ratio=float(contact_ratio))
+                                 gear=gear, shape=self._wave if shape is None else shape,
+                                 contact_ratio=float(self._eps if contact_ratio is None
+                                                     else contact_ratio))
         except (TypeError, ValueError) as exc:
             raise ValueError(f'bad crack value: {exc}') from None
         self._crack = crack.validate(self._params.n_planets)
@@ -233,22 +255,50 @@ class GearboxSimulator:
         self._backlash_on = bool(enabled)
         self._backlash_mm = b
 
-    def set_mesh_variation(self, amplitude):
-        """Relative amplitude (0 ≤ a < 1) of the healthy mesh-stiffness variation at f_m."""
-        self._variation = _fraction('mesh_stiffness_variation', amplitude)
+    def set_mesh_variation(self, amplitude=None, wave=None, contact_ratio=None):
+        """Relative amplitude (0 ≤ a < 1), shape and contact ratio of the healthy mesh wave.
+
+        A crack set before keeps its own shape and contact ratio.
+        """
+        a = self._variation if amplitude is None else _fraction('mesh_stiffness_variation',
+                                                                   amplitude)
+        w, e = faults.check_wave(self._wave if wave is None else wave,
+                                 self._eps if contact_ratio is None else contact_ratio)
+        self._variation, self._wave, self._eps = a, w, e
 
     @property
     def mesh_stiffness_variation(self):
         return self._variation
 
+    @property
+    def mesh_wave(self):
+        return self._wave
+
+    @property
+    def contact_ratio(self):
+        return self._eps
+
+    def mesh_variation_factors(self, mesh_cycles):
+        """Healthy stiffness factors (len, 2N) at these mesh cycles (ones when a = 0)."""
+        return faults.mesh_variation_factors(mesh_cycles, self._params, self._variation,
+                                             self._wave, self._eps)
+
     def set_noise(self, noise_rel):
         self._noise_rel = _nonneg('noise_rel', noise_rel)
 
-    def set_torque(self, mean_torque_nm=None, torque_fluctuation=None):
-        """Change the mean drive torque (N·m) and/or the relative broadband fluctuation."""
+    def set_torque(self, mean_torque_nm=None, torque_psd_nm2_per_hz=None, torque_band_hz=None):
+        """Change the mean drive torque (N·m), the fluctuation's PSD (N²·m²/Hz) and/or its band (Hz)."""
         t = self._mean_torque if mean_torque_nm is None else _finite('mean_torque_nm', mean_torque_nm)
-        fl = self._fluct if torque_fluctuation is None else _nonneg('torque_fluctuation', torque_fluctuation)
-        self._mean_torque, self._fluct = t, fl
+        self._torque.set(torque_psd_nm2_per_hz, torque_band_hz)
+        self._mean_torque = t
+
+    @property
+    def torque_psd_nm2_per_hz(self):
+        return self._torque.psd_nm2_per_hz
+
+    def torque_band_hz(self):
+        """(f_lo, f_hi) of the torque fluctuation produced at the current sample rate (Hz)."""
+        return self._torque.effective_band_hz()
 
     def set_input_speed(self, input_speed_rpm):
         self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
@@ -257,6 +307,7 @@ class GearboxSimulator:
         """Change the output rate (Hz); simulated time and state carry over."""
         fs = _positive('sample_rate_hz', sample_rate_hz)
         self.check_sample_rate(sample_rate_hz=fs)
+        self._torque.set(sample_rate_hz=fs)
         t = self.sim_time_s
         self._fs = fs
         self._k = t * fs  # may be fractional: time stays continuous
@@ -277,6 +328,10 @@ class GearboxSimulator:
         if self._crack is not None:
             self._crack.validate(params.n_planets)
         theta, omega = self._physical(self._z)
+        if not same_n:   # sun and carrier keep their angles; new planets start at 0
+            turn = np.zeros(params.n_dof)
+            turn[0], turn[-1] = self._turn[0], self._turn[-1]
+            self._turn = turn
         self._params, self._per_mesh = params, per_mesh
         self._set_basis(params)
         if same_n:
@@ -316,6 +371,34 @@ class GearboxSimulator:
         """(angle_rad, velocity_rad_s) of every body at the last sample returned (rigid rotation removed)."""
         return self._physical(self._last_z)
 
+    def rotation_velocity_rad_s(self):
+        """Steady-rotation speeds (rad/s) of the bodies: the sun at input_speed_rpm, the others
+        along the model's rigid-body mode φ0 (carrier: sun/kinematic_ratios()[0]), which the
+        equations of motion carry without any mesh force (eq 10: K φ0 = 0, C φ0 = 0)."""
+        return self._speed_rpm * 2 * math.pi / 60 * self._rigid / self._rigid[0]
+
+    def rotation_at(self, t_s):
+        """Steady-rotation angles (rad, one row per time) at times ``t_s`` from the last sample on;
+        the vibration of :meth:`step` rides on top of it. Angles start at 0 at sim time 0 and
+        stay continuous through speed changes."""
+        dt = np.atleast_1d(np.asarray(t_s, dtype=float)) - self.sim_time_s
+        return self._turn[None, :] + dt[:, None] * self.rotation_velocity_rad_s()[None, :]
+
+    def last_rotation(self):
+        """(angle_rad, velocity_rad_s) of the steady rotation at the last sample returned."""
+        t_last = max(self._k - 1, 0) / self._fs
+        return self.rotation_at(t_last)[0], self.rotation_velocity_rad_s()
+
+    def contact_statistics(self, theta):
+        """Backlash use over body angles ``theta`` (L, N+2) as :meth:`step` returns them
+        (noise-free): :func:`gearbox_sim.faults.contact_statistics` of the mesh deflections,
+        the drive flank being the one the mean torque loads (a positive one if it is 0)."""
+        G, _ = mesh_vectors(self._params)
+        Km, _ = self._modal_km_cm(self.mesh_factors)
+        unit = np.linalg.solve(Km, self._phi[0] - self._rigid[0] / self._rigid[-1] * self._phi[-1])
+        sign = np.sign(self._W.T @ unit) * (1.0 if self._mean_torque >= 0 else -1.0)
+        return faults.contact_statistics(np.asarray(theta) @ G.T, self.backlash_mm, self._fs, sign)
+
     def step(self, n_samples, input_torque_nm=None):
         """Simulate ``n_samples`` samples; returns an array (n_samples, len(channel_names)).
 
@@ -330,7 +413,7 @@ class GearboxSimulator:
             raise ValueError(f'n_samples must be a non-negative integer, got {n_samples!r}')
         t = (self._k + np.arange(n + 1)) / self._fs
         if input_torque_nm is None:
-            u = self._mean_torque * (1.0 + self._fluct * self._rng_torque.standard_normal(n))
+            u = self._mean_torque + self._torque.draw(n)
         else:
             u = np.asarray(input_torque_nm, dtype=float).ravel()
             if u.size != n or not np.all(np.isfinite(u)):
@@ -353,6 +436,7 @@ class GearboxSimulator:
             theta[1:] = Y[:-1]
         self._u_prev = u_all[-1]
         self._cycles = float(self.mesh_cycles_at(t[-1]))
+        self._turn = self.rotation_at(t[-1])[0]
         self._k += n
         if self._noise_rel > 0:
             sd = theta.std(axis=0)
@@ -381,7 +465,8 @@ class GearboxSimulator:
     def _discretisation(self):
         """Discrete-time matrices for the current model, cached per parameter set."""
         factors = self.mesh_factors
-        key = (self._params, self._fs, tuple(factors), self._max_omega_h)
+        edge_sub = self._edge_substeps()
+        key = (self._params, self._fs, tuple(factors), self._max_omega_h, edge_sub)
         model = self._cache.get(key)
         if model is None:
             if len(self._cache) > 16:
@@ -390,7 +475,7 @@ class GearboxSimulator:
             A, B = integrators.state_matrices(Km, Cm)
             h = 1.0 / self._fs
             w_max = math.sqrt(max(np.linalg.eigvalsh(Km)))
-            n_sub = max(1, math.ceil(w_max * h / self._max_omega_h))
+            n_sub = max(1, math.ceil(w_max * h / self._max_omega_h), edge_sub)
             E, P0, P1 = integrators.foh_matrices(A, B, h / n_sub)
             b_u = self._phi[0].copy()  # modal force per N·m on the sun
             C_out = np.hstack([self._phi, np.zeros_like(self._phi)])   # angles of the bodies
@@ -399,6 +484,17 @@ class GearboxSimulator:
                      'P1T': np.ascontiguousarray(P1.T), 'n_sub': n_sub, 'b_u': b_u}
             self._cache[key] = model
         return model
+
+    def _edge_substeps(self):
+        """Substeps per sample that put EDGE_SUBSTEPS on every edge of a rectangular wave or
+        crack window (0 without one): sampled more coarsely, the edges' harmonics alias."""
+        crack = self._crack
+        edges = ((self._variation > 0 and self._wave == 'rectangular')
+                 or (crack is not None and crack.localized and crack.shape == 'rectangular'))
+        if not edges:
+            return 0
+        edge_s = faults.EDGE_PERIODS / max(mesh_frequency_hz(self._params, self._speed_rpm), 1e-9)
+        return math.ceil(EDGE_SUBSTEPS / (edge_s * self._fs))
 
     def _needs_nonlinear(self, t_end):
         if self._backlash_on or self._variation > 0:  # backlash: also with b = 0
@@ -417,7 +513,7 @@ class GearboxSimulator:
         if self._crack is not None:
             kf *= self._crack.mesh_factors(t_sub, self._params, cycles)
         if self._variation > 0:
-            kf *= faults.mesh_variation_factors(cycles, self._params, self._variation)
+            kf *= self.mesh_variation_factors(cycles)
         k_nom = self._params.mesh_stiffness * self.mesh_factors
         b = np.full(m, self.backlash_mm)
         sigma = np.where(b > 0, self._sigma_rel / np.where(b > 0, b, 1.0), 0.0)
@@ -452,6 +548,27 @@ class GearboxSimulator:
             if ok == 1:
                 y = sol
         return np.concatenate([y, np.zeros_like(y)])
+
+
+# Node parameters that are GearboxSimulator arguments of the same name.
+_SAME_NAME = ('sample_rate_hz', 'seed', 'mean_torque_nm', 'torque_psd_nm2_per_hz', 'noise_rel',
+              'input_speed_rpm', 'mesh_factors', 'backlash_enabled', 'backlash_mm',
+              'mesh_stiffness_variation', 'mesh_wave', 'contact_ratio')
+
+
+def from_node_parameters(values):
+    """A GearboxSimulator set up as gearbox_sim would be from these node parameters (a dict,
+    e.g. a scenario's ``params``; names as in ``gearbox_sim --help``). Parameters of the
+    node alone (pacing, clock, block size, joint-state output) and the crack are not used."""
+    from dataclasses import fields
+    model = {f.name: values[f.name] for f in fields(GearboxParams) if f.name in values}
+    kw = {name: values[name] for name in _SAME_NAME if name in values}
+    if 'mesh_stiffness_factor' in values:
+        kw['stiffness_factor'] = values['mesh_stiffness_factor']
+    if 'torque_band_low_hz' in values or 'torque_band_high_hz' in values:
+        kw['torque_band_hz'] = (values.get('torque_band_low_hz', 0.0),
+                                values.get('torque_band_high_hz', 0.0))
+    return GearboxSimulator(GearboxParams(**model), **kw)
 
 
 def _finite(name, v):

@@ -2,14 +2,16 @@
 structure, damping options, FRF (eqs 19-20), backlash function (eq 24) and `cm_sim modes`."""
 import json
 import subprocess
+import warnings
 
 import numpy as np
 import pytest
 
-from gearbox_sim.faults import Crack, backlash_function
-from gearbox_sim.model import (GearboxParams, damping_matrix, fault_frequencies_hz, frf,
-                               mass_matrix, mesh_frequency_hz, mesh_vectors, modal_analysis,
-                               stiffness_matrix)
+from gearbox_sim.faults import (Crack, backlash_function, check_wave, mesh_variation_factors,
+                                 tooth_wave)
+from gearbox_sim.model import (GearboxParams, KinematicsWarning, damping_matrix,
+                               fault_frequencies_hz, frf, kinematic_ratios, mass_matrix,
+                               mesh_frequency_hz, mesh_vectors, modal_analysis, stiffness_matrix)
 
 from conftest import executable
 
@@ -212,27 +214,107 @@ def test_crack_stiffness_schedule():
     c = Crack(mesh='ring_planet_2', depth=0.3, onset_s=0.1, growth_per_s=0.5).validate(3)
     t = np.arange(0, 0.5, 1e-5)
     k = c.mesh_factors(t, PAPER, f_m * t)
-    others = np.delete(k, 4, axis=1)
+    others = np.delete(k, [1, 4], axis=1)
     assert np.all(others == 1)
-    assert np.all(k[t < 0.1, 4] == 1)
+    assert np.all(k[t < 0.1][:, [1, 4]] == 1)
     loss = 1 - k[:, 4]
     # pulses repeat at the planet fault frequency f_m/Z_p and last ε/f_m
     starts = t[1:][(loss[1:] > 0) & (loss[:-1] == 0)]
     np.testing.assert_allclose(np.diff(starts), 35 / f_m, atol=2e-5)
     five = (t >= 0.1) & (t < 0.1 + 5 * 35 / f_m)
-    width = np.mean(loss[five] > 0) * 35 / f_m
-    assert width == pytest.approx(1.6 / f_m, rel=0.02)
-    # depth grows 0.5 per second after onset
     late = (t > 0.4) & (t < 0.4 + 35 / f_m)
+    # the smoothed window holds the full depth over its middle and has area ε periods
+    window = loss[late] / loss[late].max()
+    assert np.mean(window) * 35 / f_m == pytest.approx(1.6 / f_m, rel=0.01)
+    assert np.mean(loss[five] > 0) * 35 / f_m == pytest.approx((1.6 + 0.05) / f_m, rel=0.02)
+    # depth grows 0.5 per second after onset
     peak = np.argmax(np.where(late, loss, 0))
     assert loss[peak] == pytest.approx(0.3 + 0.5 * (t[peak] - 0.1), abs=1e-3)
     assert c.fault_frequency_hz(PAPER, f_m) == pytest.approx(f_m / 35)
+    # the planet's sun mesh: the same window, half a planet revolution (17.5 periods) away
+    sun = 1 - k[:, 1]
+    sun_starts = t[1:][(sun[1:] > 0) & (sun[:-1] == 0)]
+    lag = np.mod(sun_starts[:, None] - starts[None, :], 35 / f_m).min(axis=1)
+    np.testing.assert_allclose(lag, 17.5 / f_m, atol=2e-5)
+    np.testing.assert_allclose(c.mean_mesh_factors(0.1, PAPER)[[1, 4]], 1 - 0.3 * 1.6 / 35)
+    # the earlier raised-cosine bump: half the area
+    bump = Crack(mesh='ring_planet_2', depth=0.3, shape='cosine')
+    assert bump.mean_mesh_factors(0.0, PAPER)[4] == pytest.approx(1 - 0.3 * 0.8 / 35)
     sun = Crack(mesh='sun_planet_1', gear='sun', depth=0.2).validate(3)
     assert sun.fault_frequency_hz(PAPER, f_m) == pytest.approx(3 * f_m / 27)
     for bad in (dict(mesh='planet_9'), dict(depth=1.5), dict(depth=-0.1), dict(onset_s=-1),
-                dict(gear='sun', mesh='ring_planet_1'), dict(gear='moon')):
+                dict(gear='sun', mesh='ring_planet_1'), dict(gear='moon'), dict(contact_ratio=2.5),
+                dict(shape='square')):
         with pytest.raises(ValueError):
             Crack(**bad).validate(3)
+
+
+@pytest.mark.parametrize('eps', [1.25, 1.4, 1.6, 1.8])
+def test_rectangular_tooth_wave_harmonics(eps):
+    u = np.arange(8192) / 8192
+    w = tooth_wave(u, 'rectangular', eps)
+    c = np.fft.rfft(w) / u.size
+    assert abs(w.mean()) < 1e-9 and np.ptp(w) == pytest.approx(2.0)
+    # a rectangular pulse of width ε−1: |c2/c1| = |sin(2π(ε−1)) / (2 sin(π(ε−1)))|
+    d = eps - 1
+    expect = abs(np.sin(2 * np.pi * d) / (2 * np.sin(np.pi * d)))
+    assert abs(c[2]) / abs(c[1]) == pytest.approx(expect, rel=0.02)
+    assert abs(c[3]) / abs(c[1]) == pytest.approx(abs(np.sin(3 * np.pi * d) / (3 * np.sin(np.pi * d))),
+                                                  rel=0.02)
+    # double contact (the stiff part) first, for ε−1 of the period
+    assert np.all(w[(u > 0.05) & (u < d - 0.05)] > 0) and np.all(w[(u > d + 0.05) & (u < 0.95)] < 0)
+    # the cosine option is the fundamental alone
+    cos = np.fft.rfft(tooth_wave(u, 'cosine', eps)) / u.size
+    assert abs(cos[1]) == pytest.approx(0.5) and np.all(np.abs(cos[2:]) < 1e-12)
+
+
+def test_mesh_variation_phases():
+    f = mesh_variation_factors(np.arange(0, 2, 1e-3), PAPER, 0.1)
+    # double contact 1 + 2a(2 − ε), single 1 − 2a(ε − 1): peak-to-peak 2a, mean 1
+    assert f.shape == (2000, 6)
+    np.testing.assert_allclose([f.min(), f.max()], [1 - 0.2 * 0.6, 1 + 0.2 * 0.4], atol=1e-12)
+    np.testing.assert_allclose(f.mean(axis=0), 1.0, atol=1e-12)
+    # Z_s/N and Z_r/N are integers for Table 1: the sun meshes are in phase, the ring meshes
+    # too, half a period (Z_p = 35 odd) after them
+    np.testing.assert_allclose(f[:, 1], f[:, 0])
+    np.testing.assert_allclose(np.roll(f[:, 3], -500), f[:, 0], atol=1e-12)
+    with pytest.raises(ValueError, match='contact_ratio'):
+        check_wave('rectangular', 1.02)
+
+
+BASE = GearboxParams(radii='base')
+
+
+def test_base_radii_rigid_mode_is_twice_rc_over_rs():
+    phi0 = modal_analysis(BASE).shapes[:, 0]
+    ratio = 2 * BASE.carrier_radius_mm / BASE.sun_radius_mm        # 4.568
+    assert phi0[0] / phi0[-1] == pytest.approx(ratio, rel=1e-9)
+    assert kinematic_ratios(BASE)[0] == pytest.approx(ratio, rel=1e-12)
+    # the paper's form: 2 r_c cos α / r_s = 4.153; the tooth counts 1 + Z_r/Z_s = 4.667
+    phi0 = modal_analysis(PAPER).shapes[:, 0]
+    assert phi0[0] / phi0[-1] == pytest.approx(2 * 92.5 * np.cos(np.radians(24.6)) / 40.5,
+                                               rel=1e-9)
+    assert kinematic_ratios(PAPER)[1] == pytest.approx(1 + 99 / 27)
+    # every gear lever arm is a base radius: K = paper's matrix with r_s, r_p scaled by cos α
+    ca = np.cos(np.radians(24.6))
+    expect = paper_matrix(100.0, rs=40.5 * ca, rp=52.5 * ca, rk=92.5)
+    np.testing.assert_allclose(stiffness_matrix(BASE), expect, rtol=1e-13, atol=1e-9)
+    sig4(modal_analysis(BASE).omega0_rad_s[1:], [864.34, 864.34, 990.65, 1488.5])
+    with pytest.raises(ValueError, match='radii'):
+        GearboxParams(radii='pitch').validate()
+
+
+def test_fault_frequencies_warn_when_kinematics_disagree():
+    for p in (PAPER, BASE):
+        with pytest.warns(KinematicsWarning, match='tooth counts'):
+            fault_frequencies_hz(p, 1500.0)
+    # consistent geometry (module 3: r_c = (r_s + r_r)/2, Z_r = Z_s + 2 Z_p) and base radii
+    consistent = GearboxParams(radii='base', planet_teeth=36, planet_radius_mm=54.0,
+                               carrier_radius_mm=94.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        f = fault_frequencies_hz(consistent, 1500.0)
+    assert f['sun_hz'] / f['carrier_hz'] == pytest.approx(kinematic_ratios(consistent)[0])
 
 
 def _cm_sim(*args):
@@ -247,6 +329,8 @@ def test_cli_modes_defaults_print_eq22_eq23():
         assert value in r.stdout
     r = _cm_sim('--stiffness-factor', '0.8')
     assert r.returncode == 0 and '850.2' in r.stdout and '941.0' in r.stdout
+    r = _cm_sim('--radii', 'base')
+    assert r.returncode == 0 and all(v in r.stdout for v in ('864.34', '990.65', '1488.48'))
 
 
 def test_cli_modes_json_and_errors():
