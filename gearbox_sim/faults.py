@@ -19,7 +19,7 @@ def backlash_function(x, b, sigma):
     f(x, b) = x + ½[tanh(σ(x−b)) − tanh(σ(x+b))]·x − (b/2)[tanh(σ(x−b)) + tanh(σ(x+b))]
 
     (the factor x of the middle term and tanh for the paper's "tan" are the
-    corrections of DESIGN §5). Limits for σb ≫ 1: x − b for x > b (contact on
+    corrections of ARCHITECTURE §5). Limits for σb ≫ 1: x − b for x > b (contact on
     one flank), 0 for |x| < b (free flight), x + b for x < −b (other flank).
     With b = 0 it is exactly x.
     """

@@ -3,7 +3,7 @@
 Degrees of freedom Θ = (θ_s, θ_p1 .. θ_pN, θ_c) in rad, ring fixed; the
 equations of motion are eq 10, M Θ̈ + C Θ̇ + K Θ = F.
 
-Units (DESIGN §5; they reproduce the paper's eqs 22-23 and Table 2 exactly):
+Units (ARCHITECTURE §5; they reproduce the paper's eqs 22-23 and Table 2 exactly):
 radii in mm, so a mesh deflection gᵀΘ is in mm; mesh stiffness k in the
 paper's scaled unit (its "10^8" is k = 100); inertias in kg·m²; the carrier
 term of M is J_c + N·m_p·r_c² with r_c in metres. Then K/M has units 1/s²,
@@ -136,7 +136,7 @@ def dof_names(n_planets):
 
 
 def mesh_vectors(params):
-    """Mesh-deflection vectors g (DESIGN §5), one row per mesh.
+    """Mesh-deflection vectors g (ARCHITECTURE §5), one row per mesh.
 
     sun–planet j: g = (r_s at sun, −r_p at planet j, −r_k·cos α at carrier);
     ring–planet j: g = (r_p at planet j, −r_k·cos α at carrier); with
@@ -309,7 +309,7 @@ def mesh_frequency_hz(params, input_speed_rpm):
 
 
 def fault_frequencies_hz(params, input_speed_rpm):
-    """Characteristic frequencies (Hz) at a sun speed in rpm (DESIGN §5).
+    """Characteristic frequencies (Hz) at a sun speed in rpm (ARCHITECTURE §5).
 
     Returns dict: sun_hz, carrier_hz, mesh_hz (f_m = Z_r f_c), sun_fault_hz
     (N·f_m/Z_s: a cracked sun tooth meets a planet), planet_fault_hz (f_m/Z_p:

@@ -189,7 +189,7 @@ class GearboxSimulator:
         return self._cycles + f_m * (np.asarray(t_s, dtype=float) - self.sim_time_s)
 
     def frequencies_hz(self):
-        """Mesh, carrier, sun and fault frequencies (Hz) at the input speed (DESIGN §5)."""
+        """Mesh, carrier, sun and fault frequencies (Hz) at the input speed (ARCHITECTURE §5)."""
         return fault_frequencies_hz(self._params, self._speed_rpm)
 
     # ------------------------------------------------------------------ checks

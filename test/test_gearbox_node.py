@@ -1,6 +1,6 @@
 """gearbox_sim as a real process over real DDS (local only, random domain: conftest).
 
-Checks the topic contract of DESIGN §4 (block layout, channel labels,
+Checks the topic contract of ARCHITECTURE §4 (block layout, channel labels,
 continuous sample times, publishing rate, /clock, joint states, true modes),
 runtime parameter changes through the rcl_interfaces SetParameters service
 (what `ros2 param set` calls), refusals with reasons, and clean shutdown.
@@ -221,7 +221,7 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
                                 {'mesh_stiffness_factor': 0.5, 'sun_inertia': 0.0},
                                 atomic=True)
     assert res == [(False, res[0][1])] and 'sun_inertia' in res[0][1], res
-    # per-mesh weakening of one planet splits the planet pair (DESIGN §5)
+    # per-mesh weakening of one planet splits the planet pair (ARCHITECTURE §5)
     res = set_remote_parameters(ros_node, target,
                                 {'mesh_factors': [1.0, 1.0, 0.5, 1.0, 1.0, 1.0]})
     assert res == [(True, '')], res

@@ -7,8 +7,8 @@ from condition_monitoring_sim.scenario import (ScenarioError, list_scenarios, lo
                                                parse_scenario)
 from conftest import executable
 
-LIBRARY = {'healthy', 'uniform_crack', 'single_planet_crack', 'backlash', 'compactor_near_wall',
-           'demo'}
+LIBRARY = {'healthy', 'uniform_crack', 'single_planet_crack', 'backlash', 'rattle',
+           'compactor_near_wall', 'demo'}
 
 
 def test_library_has_the_promised_scenarios_and_all_load():
