@@ -15,6 +15,7 @@ COMMAND_MODULES = [
     'condition_monitoring_sim.demo',      # demo
     'gearbox_sim.cli',                    # modes
     'diagnostics.cli',                    # analyze
+    'diagnostics.fleet_cli',              # fleet-analyze
     'recording.cli',                      # bag info / export
     'compactor_sim.cli',                  # compactor
     'condition_monitoring_sim.runner',     # run, report, fleet
