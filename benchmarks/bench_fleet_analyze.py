@@ -11,8 +11,9 @@ seed paper's Table 2 crack is 0.8). Bags are cached under benchmarks/results/
 (git-ignored); --regenerate makes them again.
 
 Printed: wall time per configuration and its ratio to the sequential loop, and
-whether each configuration's result (every window of every machine) is identical
-to the sequential one.
+whether each configuration's result (every window of every machine, every number)
+is identical to the sequential one; this process uses one BLAS thread, as Dask
+workers do, so that the arithmetic is the same.
 
   ./run python benchmarks/bench_fleet_analyze.py [--workers 1,2,4] [--seconds 30]
 """
@@ -22,7 +23,14 @@ import os
 import sys
 import time
 
-import numpy as np
+# One BLAS thread in this process, as distributed gives each worker process
+# (distributed.nanny.pre-spawn-environ): the sequential loop does the same arithmetic
+# as a worker, so results can be compared bit for bit (a multi-threaded BLAS changes
+# the last bits of the eigen-solutions). Set before numpy is imported.
+for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ[_var] = '1'
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 

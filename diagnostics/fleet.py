@@ -335,7 +335,18 @@ def summarize(inspections, baselines, chunks, settings):
             if c['path'] not in entry['bags']:
                 entry['bags'].append(c['path'])
             entry['windows'] += len(c['windows'])
-            entry['alarms'] += _alarms(c)
+            for a in _alarms(c):
+                prev = entry['alarms'][-1] if entry['alarms'] else None
+                if prev and prev['bag'] == a['bag'] and prev['chunk_end'] and a['chunk_start'] \
+                        and prev['chunk'] + 1 == a['chunk']:   # one episode across a chunk cut
+                    prev.update(end_s=a['end_s'], chunk=a['chunk'], chunk_end=a['chunk_end'],
+                                new_mode=prev['new_mode'] or a['new_mode'])
+                    if LEVEL_NAMES.index(a['level']) > LEVEL_NAMES.index(prev['level']):
+                        prev['level'] = a['level']
+                    if abs(a['shift_percent']) > abs(prev['shift_percent']):
+                        prev['shift_percent'], prev['mode'] = a['shift_percent'], a['mode']
+                else:
+                    entry['alarms'].append(a)
             entry['series'] += [{'t_end_s': w['t_end_s'], 'level': w['level'],
                                  'freq_hz': [m['freq_hz'] for m in w['modes']]}
                                 for w in c['windows']]
@@ -354,7 +365,8 @@ def _alarms(chunk):
     """Episodes of a level above OK in one chunk: start/end time, peak level, largest
     shift and its mode."""
     out, cur = [], None
-    for w in chunk['windows']:
+    last = len(chunk['windows']) - 1
+    for k, w in enumerate(chunk['windows']):
         if w['level'] in ('WARN', 'ERROR'):
             shifts = [(abs(m['shift_percent']), m['shift_percent'], m['mode'])
                       for m in w['modes'] if m['shift_percent'] is not None and not m['new']]
@@ -362,9 +374,11 @@ def _alarms(chunk):
             if cur is None:
                 cur = {'start_s': w['t_end_s'], 'end_s': w['t_end_s'], 'level': w['level'],
                        'shift_percent': big[1], 'mode': big[2], 'bag': chunk['path'],
-                       'new_mode': any(m['new'] for m in w['modes'])}
+                       'new_mode': False, 'chunk': chunk['chunk'], 'chunk_start': k == 0}
                 out.append(cur)
             cur['end_s'] = w['t_end_s']
+            cur['chunk_end'] = k == last
+            cur['new_mode'] = cur['new_mode'] or any(m['new'] for m in w['modes'])
             if LEVEL_NAMES.index(w['level']) > LEVEL_NAMES.index(cur['level']):
                 cur['level'] = w['level']
             if big[0] > abs(cur['shift_percent']):
@@ -425,7 +439,8 @@ def format_tables(summary):
         if not m['alarms']:
             lines.append('  alarms: none')
         for a in m['alarms']:
-            what = f'mode {a["mode"]} {a["shift_percent"]:+.2f} %' if a['mode'] else 'new mode'
+            what = (f'mode {a["mode"]} {a["shift_percent"]:+.2f} %' if a['mode'] else '') + \
+                (' new mode' if a['new_mode'] else '')
             lines.append(f'  alarm {a["level"]:<5} {_utc(a["start_s"])} .. {_utc(a["end_s"])} '
                          f'UTC  {what}  ({os.path.basename(a["bag"])})')
     for r in summary['recovered']:
