@@ -66,7 +66,8 @@ def sequential(bags):
 
 
 def _cli(*args, env=None):
-    return subprocess.run([sys.executable, '-m', 'condition_monitoring_sim.cli', *args],
+    cm_sim = os.path.join(os.path.dirname(sys.executable), 'cm_sim')   # the installed entry point
+    return subprocess.run([cm_sim, *args],
                           capture_output=True, text=True, timeout=120,
                           env=None if env is None else {**os.environ, **env})
 
