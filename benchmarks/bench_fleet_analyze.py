@@ -109,31 +109,32 @@ def main(argv=None):
     ap.add_argument('--sample-rate-hz', type=float, default=1000.0)
     ap.add_argument('--regenerate', action='store_true')
     args = ap.parse_args(argv)
-    import logging
-
-    from distributed import Client, LocalCluster
-
     from diagnostics import fleet
     t = time.perf_counter()
     paths = make_fleet(CACHE, args.seconds, args.sample_rate_hz, args.regenerate)
     print(f'{len(paths)} bags of {args.seconds:g} s at {args.sample_rate_hz:g} Hz in {CACHE} '
           f'({time.perf_counter() - t:.1f} s to make or check)')
     settings = fleet.FleetSettings(window_s=10.0, nperseg=1024)
+    fleet.warm_up()          # the loop's imports are not timed either
     t = time.perf_counter()
     ref = fleet.analyse_fleet(paths, settings)
     seq_s = time.perf_counter() - t
     print(f'{"sequential loop":<22} {seq_s:7.2f} s   1.00x')
     for n in [int(x) for x in args.workers.split(',') if x.strip()]:
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host='127.0.0.1',
-                          dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-                Client(cluster) as client:
-            client.run(lambda: __import__('diagnostics.fleet'))   # imports not timed
+        t = time.perf_counter()
+        cluster, client = fleet.local_cluster(n)
+        try:
+            client.run(fleet.warm_up)   # worker start and imports, timed apart
+            start_s = time.perf_counter() - t
             t = time.perf_counter()
             got = fleet.analyse_fleet(paths, settings, client)
             wall = time.perf_counter() - t
+        finally:
+            client.close()
+            cluster.close()
         same = 'identical' if got == ref else 'DIFFERENT'
-        print(f'{f"dask, {n} worker(s)":<22} {wall:7.2f} s   {seq_s / wall:.2f}x faster   '
-              f'result {same}')
+        print(f'{f"dask, {n} worker(s)":<22} {wall:7.2f} s   {seq_s / wall:.2f}x the loop\'s '
+              f'speed   result {same}   (+{start_s:.1f} s cluster start and imports)')
     flagged = [m['machine'] for m in ref['machines'] if m['alarms']]
     print(f'machines with alarms: {", ".join(flagged) or "none"} (cracked: gb2, gb4)')
     sys.stdout.write(fleet.format_tables(ref))

@@ -271,8 +271,45 @@ class TextProgress:
         self.stream.flush()
 
 
+def local_cluster(n_workers):
+    """A LocalCluster of ``n_workers`` single-threaded processes on 127.0.0.1, no
+    dashboard, with distributed's statistical profiler off: it samples every worker
+    thread's stack every 10 ms under the GIL, and made these many-small-array tasks
+    1.5-2x slower here (bench_fleet_analyze.py). Returns (cluster, client)."""
+    import logging
+
+    import dask
+    from distributed import Client, LocalCluster
+    with dask.config.set({'distributed.worker.profile.enabled': False}):
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                               host='127.0.0.1', dashboard_address=None,
+                               silence_logs=logging.ERROR)
+    return cluster, Client(cluster)
+
+
+def warm_up():
+    """Import what the tasks use (run on each worker once, e.g. ``client.run``)."""
+    import rclpy.serialization  # noqa: F401  (CDR decoding of the blocks)
+
+    import condition_monitoring_sim.messages  # noqa: F401
+    import diagnostics.monitor  # noqa: F401
+    import recording.bag  # noqa: F401
+    return os.getpid()
+
+
+def _failed(fn, args, exc):
+    """What a task that died (worker lost, unpicklable result ...) stands for."""
+    why = f'task failed: {type(exc).__name__}: {exc}'
+    if fn is inspect_bag:
+        return {'path': args[0], 'error': why, 'recoveries': [], 'streams': []}
+    if fn is learn_baseline:
+        return {'machine': args[0], 'baseline_hz': None, 'error': why}
+    return {**args[0], 'windows': [], 'error': why}
+
+
 def _map(client, progress, label, fn, args_list):
-    """fn(*args) for each args, in order: in this process, or as Dask tasks."""
+    """fn(*args) for each args, in order: in this process, or as Dask tasks; a task
+    that fails as a whole gives its error result instead of stopping the run."""
     total, out = len(args_list), []
     if progress and total:
         progress(label, 0, total)
@@ -289,7 +326,12 @@ def _map(client, progress, label, fn, args_list):
     for i, _ in enumerate(as_completed(futures)):
         if progress:
             progress(label, i + 1, total)
-    return client.gather(futures)
+    for f, args in zip(futures, args_list):
+        try:
+            out.append(f.result())
+        except Exception as exc:
+            out.append(_failed(fn, args, exc))
+    return out
 
 
 def analyse_fleet(paths, settings=FleetSettings(), client=None, progress=None):
@@ -357,8 +399,9 @@ def summarize(inspections, baselines, chunks, settings):
             levels = [a['level'] for a in entry['alarms']]
             entry['worst'] = max(levels, key=LEVEL_NAMES.index) if levels else 'OK'
         machines.append(entry)
-    return {'settings': asdict(settings), 'machines': machines, 'failed': failed,
-            'recovered': recovered, 'bags': len(inspections)}
+    return {'settings': asdict(settings), 'machines': machines,
+            'failed': sorted(failed, key=lambda f: (f['path'], f['error'])),
+            'recovered': sorted(recovered, key=lambda r: r['path']), 'bags': len(inspections)}
 
 
 def _alarms(chunk):

@@ -110,13 +110,9 @@ class _client:
             except (OSError, TimeoutError) as exc:
                 raise CliError(f'cannot reach the Dask scheduler {a.scheduler}: {exc}') from None
         elif a.workers != 0:
-            import logging
-            from distributed import Client, LocalCluster
-            n = a.workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        host='127.0.0.1', dashboard_address=None,
-                                        silence_logs=logging.ERROR)
-            self.client = Client(self.cluster)
+            from diagnostics.fleet import local_cluster, warm_up
+            self.cluster, self.client = local_cluster(a.workers or os.cpu_count() or 1)
+            self.client.run(warm_up)
         return self.client
 
     def __exit__(self, *exc):

@@ -9,7 +9,6 @@ weeks; gb2's sun-planet-1 mesh loses stiffness from bag to bag.
 """
 import importlib.util
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -95,19 +94,28 @@ def sequential_cli(bags, tmp_path_factory):
     return r.stdout, json.loads(out.read_text()), r.stderr, img
 
 
-def test_cluster_matches_sequential_and_finds_the_crack(bags, sequential, sequential_cli):
-    from distributed import Client, LocalCluster
-    paths = sorted(bags['good']) + [bags['unfinished'], bags['corrupt'], bags['notabag']]
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1',
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
+def test_cluster_matches_sequential_and_finds_the_crack(bags, sequential, sequential_cli,
+                                                       tmp_path):
+    # a LocalCluster of 2 worker processes on 127.0.0.1, used by the CLI via --scheduler
+    cluster, client = fleet.local_cluster(2)
+    try:
         assert len(client.scheduler_info()['workers']) == 2
-        distributed = fleet.analyse_fleet(paths, SETTINGS, client)
+        out = tmp_path / 'cluster.json'
+        good = os.path.join(os.path.dirname(bags['corrupt']), 'gb*_?.mcap')
+        r = _cli('fleet-analyze', good, bags['unfinished'], bags['corrupt'], bags['notabag'],
+                 '--scheduler', cluster.scheduler_address, *CLI_SETTINGS, '--json', str(out))
+        assert r.returncode == 0, r.stderr
+        # and from this process's own client, in a different input order
+        paths = sorted(bags['all'], reverse=True)
+        direct = fleet.analyse_fleet(paths, SETTINGS, client)
+    finally:
+        client.close()
+        cluster.close()
     # bit for bit the sequential run with the same BLAS threads (the CLI's --workers 0)
-    assert fleet.format_tables(distributed) == sequential_cli[0]
-    assert json.loads(json.dumps(distributed)) == sequential_cli[1]
-    # and the same table as the sequential loop in this (multi-threaded BLAS) process
-    assert fleet.format_tables(distributed) == fleet.format_tables(sequential)
+    assert r.stdout == sequential_cli[0]
+    assert json.loads(out.read_text()) == sequential_cli[1]
+    # the same table as the sequential loop in this (multi-threaded BLAS) process
+    assert fleet.format_tables(direct) == fleet.format_tables(sequential)
     by = {m['machine']: m for m in sequential['machines']}
     assert sorted(by) == ['gb1', 'gb2', 'gb3']
     # the cracked machine alarms in its cracked bags, the healthy ones never
