@@ -114,6 +114,8 @@ def main(argv=None):
     paths = make_fleet(CACHE, args.seconds, args.sample_rate_hz, args.regenerate)
     print(f'{len(paths)} bags of {args.seconds:g} s at {args.sample_rate_hz:g} Hz in {CACHE} '
           f'({time.perf_counter() - t:.1f} s to make or check)')
+    print(f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} (shared machine: '
+          f'ratios move with it)')
     settings = fleet.FleetSettings(window_s=10.0, nperseg=1024)
     fleet.warm_up()          # the loop's imports are not timed either
     t = time.perf_counter()

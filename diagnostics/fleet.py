@@ -35,7 +35,12 @@ Tasks and baseline continuity (three passes, each a set of independent tasks):
    looked like at the start, not with itself). A chunk also reads ``window_s`` of
    data before its start (warm-up), so that its first window is a full one; only
    windows ending inside the chunk are kept. The alarm detector's hysteresis
-   starts afresh in each chunk.
+   starts afresh in each chunk; an alarm still on at a chunk's last window and on
+   again at the next chunk's first window of the same bag is one episode.
+
+Alarms: episodes of consecutive windows at WARN or ERROR (the monitor's detector),
+with the first and last window time, the worst level, the largest shift and its mode,
+and whether a new mode (not in the baseline) was seen.
 
 Drift per day: per mode, the least-squares slope of the chunks' median frequency
 shift (%) against their mid time (days); given only when the machine's chunks span
