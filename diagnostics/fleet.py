@@ -184,7 +184,7 @@ def inspect_bag(path):
 
 def read_stream(path, topic, from_ns=None, to_ns=None, keep_from_ns=None):
     """Sample blocks of ``topic`` with log time in [from_ns, to_ns): (table, names,
-    time of the first sample logged at or after ``keep_from_ns``). ValueError if none."""
+    time of the first sample logged at or after ``keep_from_ns``); table None if none."""
     from condition_monitoring_sim.messages import LayoutError, msg_to_table
     from recording.bag import BagReader
     blocks, names, keep_t = [], None, None
@@ -206,7 +206,7 @@ def read_stream(path, topic, from_ns=None, to_ns=None, keep_from_ns=None):
                 keep_t = float(table[0, names.index('time')]) if 'time' in names else None
             blocks.append(table)
     if not blocks:
-        raise ValueError(f'no usable blocks on {topic} in this time range')
+        return None, names, None
     return np.concatenate(blocks), names, keep_t
 
 
@@ -215,6 +215,8 @@ def learn_baseline(machine, path, topic, start_ns, settings):
     learn_s = settings.window_s + (settings.baseline_windows + 2) * settings.hop_s
     try:
         data, names, _ = read_stream(path, topic, None, start_ns + int(learn_s * 1e9))
+        if data is None:
+            raise ValueError(f'no usable blocks on {topic}')
         _, baseline = run_monitor(data, names, settings)
         err = None if baseline else f'no baseline learnt from the first {learn_s:g} s'
     except Exception as exc:
@@ -248,10 +250,13 @@ def analyse_chunk(task, baseline_hz, settings):
     try:
         data, names, keep_t = read_stream(task['path'], task['topic'], task['read_from_ns'],
                                           task['end_ns'], task['start_ns'])
-        windows, _ = run_monitor(data, names, settings, baseline_hz)
-        out['windows'] = [w for w in windows if keep_t is None or w['t_end_s'] >= keep_t]
-        if not windows:
-            out['error'] = f'shorter than one {settings.window_s:g} s window'
+        if data is None and task['chunks'] == 1:
+            out['error'] = f'no usable blocks on {task["topic"]}'
+        elif data is not None and keep_t is not None:   # else: a gap in a long recording
+            windows, _ = run_monitor(data, names, settings, baseline_hz)
+            out['windows'] = [w for w in windows if w['t_end_s'] >= keep_t]
+            if not windows and task['chunks'] == 1:
+                out['error'] = f'shorter than one {settings.window_s:g} s window'
     except Exception as exc:
         out['error'] = f'{type(exc).__name__}: {exc}'
     return out
