@@ -285,7 +285,9 @@ def local_cluster(n_workers):
     """A LocalCluster of ``n_workers`` single-threaded processes on 127.0.0.1, no
     dashboard, with distributed's statistical profiler off: it samples every worker
     thread's stack every 10 ms under the GIL, and made these many-small-array tasks
-    1.5-2x slower here (bench_fleet_analyze.py). Returns (cluster, client)."""
+    1.5-2x slower here (bench_fleet_analyze.py). Its logs are silenced up to ERROR (a
+    worker's heartbeat racing the shutdown logs a traceback); a task's failure reaches
+    the summary by name (:func:`_map`). Returns (cluster, client)."""
     import logging
 
     import dask
@@ -293,7 +295,7 @@ def local_cluster(n_workers):
     with dask.config.set({'distributed.worker.profile.enabled': False}):
         cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
                                host='127.0.0.1', dashboard_address=None,
-                               silence_logs=logging.ERROR)
+                               silence_logs=logging.CRITICAL)
     return cluster, Client(cluster)
 
 
