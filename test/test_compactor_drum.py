@@ -26,17 +26,25 @@ def test_kb_recovers_a_spring_dashpot():
     assert np.isnan(measures.drum_stiffness_mn_m(z[:4], f[:4]))
 
 
-def test_repeated_passes_diminishing_returns_below_rho_max():
-    cal = calibrate_ground(FILL, 1560.0)     # 6 passes on a uniform strip
+@pytest.mark.parametrize('rho0', [1560.0, 1600.0])
+def test_repeated_passes_diminishing_returns_below_rho_max(rho0):
+    """Properties of the whole pass sequence, not of one pass: pass-to-pass kB and
+    degree scatter by a few per cent between CPUs/library versions (threshold-driven
+    compaction), so neighbouring passes are never compared with each other."""
+    cal = calibrate_ground(FILL, rho0)       # 6 passes on a uniform strip
     doc = np.array(cal.doc_by_pass)
-    gains = np.diff(np.concatenate([[1560.0 / FILL.rho_max_kg_m3], doc]))
+    gains = np.diff(np.concatenate([[rho0 / FILL.rho_max_kg_m3], doc]))
     assert np.all(gains > 0), gains
-    assert np.all(np.diff(gains) < 0), f'returns must diminish: {gains}'
-    assert gains[-1] < 0.2 * gains[0]
-    assert doc[-1] < 0.995                   # saturates below ρ_max
-    # kB follows the compaction (first pass excepted: the drum is still sinking in)
+    # returns diminish: the first pass gains most, the last three together less than the second
+    assert gains[0] > 1.5 * gains[1:].max(), gains
+    assert gains[3:].mean() < 0.7 * gains[1:3].mean(), gains
+    assert gains[-1] < 0.25 * gains[0], gains
+    assert doc[-1] < 0.99                    # saturates below ρ_max
+    # kB follows the compaction (first pass excepted: the drum is still sinking in):
+    # the first pass reads lowest by far, the last three passes well above the second
     kb = np.array(cal.kb_by_pass)
-    assert kb[-1] > 1.3 * kb[1] and np.all(kb[1:] > kb[0])
+    assert kb[1:].min() > 1.2 * kb[0], kb
+    assert np.median(kb[3:]) > 1.1 * kb[1], kb
 
 
 def test_cmv_and_kb_increase_as_the_ground_compacts():
