@@ -28,7 +28,10 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   capped within ``wall_caution_m`` of the wall by the same law; where even
   the smallest amplitude is too much, the drum rolls statically.
 * **lift-off**: jumping (lift-off share above ``liftoff_max``) → lower
-  amplitude; double jump (subharmonic f/2) → also higher frequency.
+  amplitude; double jump or chaotic motion (the window's operating mode,
+  measures.operating_mode) → also higher frequency.
+* only steady windows count (measures of the run-up, a turnaround and the
+  first window are not taken).
 * **stop**: when a pass ends and every segment is done.
 """
 import math
@@ -36,6 +39,7 @@ import math
 import numpy as np
 
 from compactor_sim.drum import AMPLITUDE_MIN_MM, Settings
+from compactor_sim.measures import DOUBLE_JUMP
 
 
 class FixedController:
@@ -180,7 +184,8 @@ class SmartController:
         s = self.segment_of(w.x_m)
         st = w.settings
         vibrating = st.amplitude_mm > 0
-        if vibrating and math.isfinite(w.kb_mn_m) and self._seg == s:
+        steady = vibrating and w.steady
+        if steady and math.isfinite(w.kb_mn_m) and self._seg == s:
             self._kb_now[s].append(w.kb_mn_m)
         # wall guard: amplitude down in proportion to the excess PPV (PPV ∝ A), at once;
         # capped for this segment and those nearer the wall, and with the attenuation
@@ -202,9 +207,10 @@ class SmartController:
                 self.amp[t] = min(self.amp[t], self.cap[t])
                 if self.cap[t] < self.a_min:
                     self.done[t] = True
-        if vibrating and w.liftoff > self.liftoff_max:       # jumping: less amplitude
+        jumping = steady and w.mode >= DOUBLE_JUMP            # double jump or chaotic
+        if steady and (w.liftoff > self.liftoff_max or jumping):   # less amplitude
             self.amp[s] = max(self.a_min, min(self.amp[s], st.amplitude_mm) * 0.8)
-        if vibrating and w.subharmonic > 0.5:                # double jump: also faster
+        if jumping:                                            # and faster
             self.freq[s] = min(50.0, self.freq[s] + 5.0)
         self._seg = s
         if self.done[s] or self.cap[s] <= 0.0:

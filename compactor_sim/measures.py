@@ -6,56 +6,158 @@ numbers (kB in MN/m as the industry quotes it).
 import numpy as np
 
 
+TWO_PI = 2.0 * np.pi
+
+# Operating modes of a vibratory drum (Adam & Kopf's classification of drum motion):
+# 0 continuous contact, 1 partial lift-off (every cycle alike), 2 double jump (every
+# other cycle, period 2/f), 3 chaotic (no period). As published in compactor/state.
+MODES = ('contact', 'partial lift-off', 'double jump', 'chaotic')
+CONTACT, LIFTOFF, DOUBLE_JUMP, CHAOTIC = range(4)
+
+
+def whole_cycles(phase_rad, even=False):
+    """Boolean mask of the samples that cover whole exciter cycles, phase 2πk0 .. 2πk1.
+
+    A roller's instrument analyses whole cycles of the eccentric; over a
+    fraction of a cycle the harmonics leak into each other. ``even`` keeps an
+    even number of cycles (the f/2 line falls on a bin then). None if the
+    window holds fewer than one cycle (two with ``even``); else (mask, φ0, φ1).
+    """
+    ph = np.asarray(phase_rad, dtype=float)
+    k0, k1 = int(np.ceil(ph[0] / TWO_PI - 1e-9)), int(np.floor(ph[-1] / TWO_PI + 1e-9))
+    if even and (k1 - k0) % 2:
+        k1 -= 1
+    if k1 - k0 < (2 if even else 1):
+        return None
+    return (ph >= k0 * TWO_PI - 1e-9) & (ph < k1 * TWO_PI - 1e-9), k0 * TWO_PI, k1 * TWO_PI
+
+
 def harmonic_amplitudes(accel_m_s2, phase_rad, orders=(1.0, 2.0)):
     """Amplitudes (m/s²) of the drum acceleration at multiples of the exciter frequency.
 
-    Synchronous demodulation with the exciter phase φ(t):
-    A(k·f) = 2·|mean(a·exp(−i·k·φ))|, which stays exact when f changes
-    within the window (over many cycles; cross terms average out).
+    Synchronous demodulation with the exciter phase φ(t) over the whole
+    exciter cycles in the window (an even number when an order is not an
+    integer), Hann-weighted in phase:
+        A(k·f) = 2·|Σ w·a·exp(−i·k·φ)| / Σ w,   w = sin²(π·(φ − φ0)/(φ1 − φ0)).
+    Every order then sits on a bin, and the Hann window's transform vanishes
+    at whole bins two or more away, so one line does not leak into another
+    (with fewer than 4 cycles, 2 for integer orders, the weights are uniform)
+    (stays so when f drifts within the window: the weights follow φ). NaN
+    if the window holds too few cycles.
     """
-    a = np.asarray(accel_m_s2, dtype=float)
-    a = a - a.mean()
+    even = any(k % 1.0 for k in orders)
     ph = np.asarray(phase_rad, dtype=float)
-    return [2.0 * abs(np.mean(a * np.exp(-1j * k * ph))) for k in orders]
+    span = whole_cycles(ph, even)
+    if span is None:
+        return [float('nan')] * len(orders)
+    sel, ph0, ph1 = span
+    a, ph = np.asarray(accel_m_s2, dtype=float)[sel], ph[sel]
+    cycles = int(round((ph1 - ph0) / TWO_PI))
+    if cycles >= (4 if even else 2):
+        w = np.sin(np.pi * (ph - ph0) / (ph1 - ph0)) ** 2
+    else:   # the Hann main lobe would reach the next line: plain whole cycles
+        w = np.ones_like(ph)
+    sw = w.sum()
+    a = a - (w * a).sum() / sw
+    return [2.0 * abs((w * a * np.exp(-1j * k * ph)).sum()) / sw for k in orders]
 
 
 def cmv(accel_m_s2, phase_rad):
     """Compaction Meter Value CMV = 300·A(2f)/A(f) (Geodynamik), dimensionless.
 
     Rises as the ground stiffens and the drum starts to lift off: the contact
-    force is clipped, which puts energy into the 2nd harmonic.
+    force is clipped, which puts energy into the 2nd harmonic. Whole cycles only.
     """
     a1, a2 = harmonic_amplitudes(accel_m_s2, phase_rad, (1.0, 2.0))
     return 300.0 * a2 / a1 if a1 > 0 else float('nan')
 
 
 def subharmonic_ratio(accel_m_s2, phase_rad):
-    """A(f/2)/A(f): large when the drum jumps every other cycle (double jump)."""
+    """A(f/2)/A(f) over an even number of cycles: large when the drum jumps every other
+    cycle (double jump)."""
     a_half, a1 = harmonic_amplitudes(accel_m_s2, phase_rad, (0.5, 1.0))
     return a_half / a1 if a1 > 0 else float('nan')
 
 
-def drum_stiffness_mn_m(drum_z_m, contact_force_n, drum_v_m_s=None):
-    """Drum-soil stiffness kB (MN/m) from the force-displacement loop (Ammann ACE idea).
+def impacts(drum_z_m, contact_force_n, phase_rad):
+    """The drum's impacts in a window: one per deflection peak, as a roller's instrument
+    reads kB at maximum deflection (Ammann ACE).
 
-    The ground under the drum as a spring-dashpot, F_c = k_B·z + c_B·ż + F_0 + b·t,
-    fitted by least squares to the samples in contact (F_c > 0); the linear
-    term in sample index t takes out the slow sinking of the drum into loose
-    ground (rutting) within the window. Without velocities, no c_B term. NaN
-    if fewer than 8 samples touch the ground or the drum hardly moves.
+    Peaks are the local maxima of the drum deflection z at least half an
+    exciter cycle apart (in double jump the drum strikes every other cycle;
+    the cycles then hold one peak per two). For each peak the reference is
+    the lowest deflection since the previous peak, or, if the drum lifted off
+    there, its touch-down (the last sample off the ground before the peak).
+    At both points the drum velocity is zero or the force is, so the dashpot
+    drops out: kB = (F(z_max) − F_ref)/(z_max − z_ref), the secant of the
+    loading branch. Returns arrays (kB MN/m, peak force N, spacing to the
+    previous peak in exciter cycles, deflection z_max − z_ref in m); the
+    first peak has no reference.
     """
+    from scipy.signal import find_peaks
     z = np.asarray(drum_z_m, dtype=float)
     f = np.asarray(contact_force_n, dtype=float)
-    on = f > 0.0
-    if on.sum() < 8 or np.ptp(z[on]) < 1e-7:
+    ph = np.asarray(phase_rad, dtype=float)
+    empty = (np.zeros(0),) * 4
+    if z.size < 8 or ph[-1] <= ph[0]:
+        return empty
+    per_cycle = TWO_PI * (z.size - 1) / (ph[-1] - ph[0])
+    peaks, _ = find_peaks(z, distance=max(1, int(0.5 * per_cycle)))
+    kb, fpk, spacing, deflection = [], [], [], []
+    for p0, p1 in zip(peaks[:-1], peaks[1:]):
+        lo = p0 + int(np.argmin(z[p0:p1 + 1]))
+        air = np.flatnonzero(f[lo:p1] <= 0.0)
+        ref = lo + int(air[-1]) if air.size else lo
+        dz = z[p1] - z[ref]
+        if dz <= 1e-7 or f[p1] <= 0.0:      # a peak in the air is no impact
+            continue
+        kb.append((f[p1] - max(f[ref], 0.0)) / dz * 1e-6)
+        fpk.append(f[lo:p1 + 1].max())
+        spacing.append((ph[p1] - ph[p0]) / TWO_PI)
+        deflection.append(dz)
+    return np.array(kb), np.array(fpk), np.array(spacing), np.array(deflection)
+
+
+def operating_mode(drum_z_m, contact_force_n, phase_rad):
+    """Operating mode of the drum over a window (index into MODES).
+
+    contact: the drum never leaves the ground. Otherwise, from the impacts:
+    partial lift-off: one impact per exciter cycle, all alike (peak forces
+    within 15 %); double jump: one impact per two cycles, or impacts
+    alternating strong/weak by more than 20 % (period doubling, the f/2
+    line); chaotic: neither period (spacing or peak forces scatter).
+    """
+    f = np.asarray(contact_force_n, dtype=float)
+    if not np.any(f <= 0.0):
+        return CONTACT
+    _, pk, gap, _ = impacts(drum_z_m, f, phase_rad)
+    if pk.size < 2:
+        return CHAOTIC if pk.size == 0 else LIFTOFF
+    mean = max(pk.mean(), 1e-9)
+    scatter = pk.std() / mean
+    gap_med = float(np.median(gap))
+    regular = np.ptp(gap) < 0.3
+    if regular and abs(gap_med - 1.0) < 0.25 and scatter < 0.15:
+        return LIFTOFF
+    if regular and abs(gap_med - 2.0) < 0.25 and scatter < 0.15:
+        return DOUBLE_JUMP
+    if pk.size >= 4 and abs(gap_med - 1.0) < 0.25:
+        even, odd = pk[0::2], pk[1::2]
+        spread = np.sqrt((even.var() * even.size + odd.var() * odd.size) / pk.size) / mean
+        if abs(even.mean() - odd.mean()) / mean > 0.2 and spread < 0.15:
+            return DOUBLE_JUMP
+    return CHAOTIC
+
+
+def drum_stiffness_mn_m(drum_z_m, contact_force_n, phase_rad):
+    """kB (MN/m) of a window from its impacts (see ``impacts``): the least-squares secant
+    through them, k = Σ ΔF·Δz / Σ Δz², so the deep impacts that carry the load count most
+    and the glancing ones of double jump or chaos (small Δz, read off a ground still
+    moving) barely. NaN if no impact gives a value."""
+    kb, _, _, dz = impacts(drum_z_m, contact_force_n, phase_rad)
+    if not kb.size:
         return float('nan')
-    t = np.nonzero(on)[0].astype(float)
-    cols = [z[on] - z[on].mean(), np.ones(int(on.sum())), (t - t.mean()) / max(t.size, 1)]
-    if drum_v_m_s is not None:
-        v = np.asarray(drum_v_m_s, dtype=float)[on]
-        cols.insert(1, v - v.mean())
-    coef, *_ = np.linalg.lstsq(np.column_stack(cols), f[on], rcond=None)
-    return float(coef[0]) * 1e-6
+    return float(np.sum(kb * dz * dz) / np.sum(dz * dz))
 
 
 def liftoff_fraction(contact_force_n):

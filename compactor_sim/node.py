@@ -11,7 +11,11 @@ Publishes (relative names):
                                amplitude (mm), force (N), mean_density (kg/m^3),
                                degree_of_compaction (rho/rho_max), cmv, kb (MN/m),
                                settlement (mm), energy (J), wall_ppv (mm/s), pass,
-                               liftoff (0..1), smart_mode (0/1)
+                               liftoff (0..1), smart_mode (0/1), drum_mode (0 contact,
+                               1 partial lift-off, 2 double jump, 3 chaotic); cmv, kb,
+                               liftoff, drum_mode from the last steady window (whole
+                               exciter cycles, no run-up/turnaround, never the first), NaN
+                               before one
   compactor/drum_acceleration  std_msgs/Float64MultiArray block, columns time,
                                drum_acceleration (m/s^2), drum_displacement (m),
                                contact_force (N)

@@ -11,16 +11,20 @@ import numpy as np
 
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Compactor, Settings
+from compactor_sim.measures import DOUBLE_JUMP, MODES
 from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, wall_scene
 
 # compactor/state labels (DESIGN §4) and their units: time s (ROS time), position m,
 # frequency Hz, amplitude mm, force N (drum-ground contact), mean_density kg/m³ and
 # degree_of_compaction (ρ/ρ_max, 0..1) over the lift under the track, cmv (-), kb MN/m,
 # settlement mm (mean under the track), energy J (delivered to the ground), wall_ppv mm/s
-# (peak of the last window), pass (completed passes), liftoff (0..1), smart_mode (0/1).
+# (peak of the last window), pass (completed passes), liftoff (0..1), smart_mode (0/1),
+# drum_mode (operating mode: 0 contact, 1 partial lift-off, 2 double jump, 3 chaotic;
+# measures.MODES). cmv, kb, liftoff and drum_mode come from the last steady window
+# (whole cycles, no run-up or turnaround, never the first): NaN before there is one.
 STATE_FIELDS = ('time', 'position', 'frequency', 'amplitude', 'force', 'mean_density',
                 'degree_of_compaction', 'cmv', 'kb', 'settlement', 'energy', 'wall_ppv',
-                'pass', 'liftoff', 'smart_mode')
+                'pass', 'liftoff', 'smart_mode', 'drum_mode')
 ACCEL_COLUMNS = ('time', 'drum_acceleration', 'drum_displacement', 'contact_force')
 SOFT_RECIPE = (30.0, 1.5, 0.6)
 
@@ -63,7 +67,8 @@ class CompactorRun:
         self._lock = threading.Lock()
         self._pending = []
         self._accel = []
-        self._last_window = None
+        self._last_window = None          # the last steady window (what is published)
+        self._last_ppv_mm_s = 0.0         # wall PPV of the last window of any kind
         self._crushed_seen = 0.0
         self.over_compaction = False
         self.calibrating = False
@@ -142,7 +147,9 @@ class CompactorRun:
             w = sim.step()
             rows.append((sim.time_s, d.a_m_s2, d.z_m, d.force_n))
             if w is not None:
-                self._last_window = w
+                self._last_ppv_mm_s = w.wall_ppv_mm_s
+                if w.steady:
+                    self._last_window = w
             if sim.done:                     # smart: every segment done → roll on statically
                 sim.controller = FixedController(Settings(d.settings.frequency_hz, 0.0, 1.0))
                 sim.set_settings(sim.controller.settings)
@@ -170,8 +177,9 @@ class CompactorRun:
                 'cmv': w.cmv if w else float('nan'), 'kb': w.kb_mn_m if w else float('nan'),
                 'settlement': float(g.settlement_m()[track].mean() * 1e3),
                 'energy': d.energy_j,
-                'wall_ppv': w.wall_ppv_mm_s if w else 0.0, 'pass': float(d.passes),
-                'liftoff': w.liftoff if w else 0.0, 'smart_mode': float(self.smart_active)}
+                'wall_ppv': self._last_ppv_mm_s, 'pass': float(d.passes),
+                'liftoff': w.liftoff if w else float('nan'), 'smart_mode': float(self.smart_active),
+                'drum_mode': float(w.mode) if w else float('nan')}
 
     def density_field(self):
         """Density (kg/m³) per cell, rows = depth, as float32."""
@@ -191,7 +199,7 @@ class CompactorRun:
             level, msg = 'ERROR', 'wall limit'
         elif self.over_compaction:
             level, msg = 'WARN', 'over-compaction'
-        elif w is not None and (w.liftoff > self.liftoff_limit or w.subharmonic > 0.5):
+        elif w is not None and (w.liftoff > self.liftoff_limit or w.mode >= DOUBLE_JUMP):
             level, msg = 'WARN', 'lift-off'
         elif doc >= self.target:
             level, msg = 'OK', 'target reached'
@@ -204,5 +212,6 @@ class CompactorRun:
                   'cmv': st['cmv'], 'wall_ppv_mm_s': st['wall_ppv'],
                   'wall_ppv_limit_mm_s': self.ppv_limit_mm_s, 'liftoff': st['liftoff'],
                   'passes': int(st['pass']), 'crushed_kg_m3': self.sim.grid.crushed_kg_m3,
+                  'drum_mode': MODES[w.mode] if w is not None else 'none yet',
                   'controller': getattr(ctrl, 'status', '')}
         return level, msg, values

@@ -119,6 +119,9 @@ class Window:
     wall_ppv_mm_s: float
     force_peak_n: float
     energy_j: float
+    mode: int = measures.CONTACT   # operating mode, index into measures.MODES
+    cycles: int = 0                # whole exciter cycles in the window
+    steady: bool = True            # False: run-up, turnaround or first window (not published)
 
 
 class Simulation:
@@ -141,10 +144,14 @@ class Simulation:
         x0, x1 = lane or self.scene.lane()
         self.drum = Drum(self.compactor, self.grid, x0, x1, settings)
         self.dt_s = self.grid.dt_s
-        self.window_steps = max(8, int(round(window_s / self.dt_s)))
-        n = self.window_steps
+        # A window ends on an exciter cycle boundary after an even number of whole cycles
+        # (about window_s long); the buffer holds the longest, at the lowest frequency.
+        self.window_s = float(window_s)
+        lo_hz = Settings.LIMITS['frequency_hz'][0]
+        n = int((self.window_s + 2.0 / lo_hz) / self.dt_s) + 16
         self._buf = {k: np.zeros(n) for k in ('t', 'a', 'z', 'v', 'f', 'ph')}
         self._k = 0
+        self._open_window()
         self._ppv = 0.0
         self.wall_ppv_peak_mm_s = 0.0
         self.windows = []
@@ -178,22 +185,43 @@ class Simulation:
             if v > self._ppv:
                 self._ppv = v
         self._k = k + 1
-        if self._k >= self.window_steps:
+        if d.phase_rad >= self._end_phase or self._k >= b['t'].size:
             return self._close_window()
         return None
 
+    def _open_window(self):
+        """Start a window at the current cycle boundary: note the drum's state (run-up?)
+        and how many whole cycles (even, about window_s) it will hold."""
+        d = self.drum
+        st = d.settings
+        k0 = int(np.floor(d.phase_rad / measures.TWO_PI + 1e-9))
+        self._cycles = max(2, 2 * int(round(self.window_s * d.frequency_hz / 2.0)))
+        self._end_phase = (k0 + self._cycles) * measures.TWO_PI
+        # run-up: the eccentric is still far from its set amplitude or frequency
+        self._run_up = (d.amplitude_mm < 0.8 * st.amplitude_mm
+                        or abs(d.frequency_hz - st.frequency_hz) > 0.1 * st.frequency_hz)
+        self._passes_at_open = d.passes
+
     def _close_window(self):
-        b, d = self._buf, self.drum
+        b, d, k = self._buf, self.drum, self._k
+        b = {key: col[:k] for key, col in b.items()}
         self._k = 0
         vib = d.settings.amplitude_mm > 0
+        sub = measures.subharmonic_ratio(b['a'], b['ph']) if vib else 0.0
+        # steady: not the first window, no run-up, no turnaround (a pass ended inside)
+        steady = (vib and bool(self.windows) and not self._run_up
+                  and d.passes == self._passes_at_open)
         w = Window(time_s=self.time_s, x_m=d.x_m, direction=d.direction, passes=d.passes,
                    settings=Settings(**vars(d.settings)),
                    cmv=measures.cmv(b['a'], b['ph']) if vib else float('nan'),
-                   kb_mn_m=measures.drum_stiffness_mn_m(b['z'], b['f'], b['v']) if vib else float('nan'),
+                   kb_mn_m=measures.drum_stiffness_mn_m(b['z'], b['f'], b['ph']) if vib else float('nan'),
                    liftoff=measures.liftoff_fraction(b['f']),
-                   subharmonic=measures.subharmonic_ratio(b['a'], b['ph']) if vib else 0.0,
+                   subharmonic=sub,
                    wall_ppv_mm_s=self._ppv * 1e3, force_peak_n=float(b['f'].max()),
-                   energy_j=d.energy_j)
+                   energy_j=d.energy_j,
+                   mode=measures.operating_mode(b['z'], b['f'], b['ph']) if vib else measures.CONTACT,
+                   cycles=self._cycles, steady=steady)
+        self._open_window()
         self.wall_ppv_peak_mm_s = max(self.wall_ppv_peak_mm_s, w.wall_ppv_mm_s)
         self._ppv = 0.0
         self.windows.append(w)
@@ -204,11 +232,6 @@ class Simulation:
             else:
                 self.set_settings(new)
         return w
-
-    def window_arrays(self):
-        """The current (partial) window's samples: time, drum acceleration, z, force."""
-        k, b = self._k, self._buf
-        return b['t'][:k], b['a'][:k], b['z'][:k], b['f'][:k]
 
     def run(self, max_passes=8, max_time_s=None):
         """Step until the controller stops, max_passes are done, or max_time_s passes."""
@@ -282,7 +305,7 @@ def calibrate_ground(material, rho_kg_m3, settings_tuple=(30.0, 1.2, 1.0), passe
     mid = 0.5 * (sim.drum.x_start_m + sim.drum.x_end_m)
     while done < passes:
         w = sim.step()
-        if w is not None and abs(w.x_m - mid) < 0.6 and np.isfinite(w.kb_mn_m):
+        if w is not None and w.steady and abs(w.x_m - mid) < 0.6 and np.isfinite(w.kb_mn_m):
             cur.append(w.kb_mn_m)
         if sim.drum.passes != done:
             done = sim.drum.passes
@@ -294,20 +317,24 @@ def calibrate_ground(material, rho_kg_m3, settings_tuple=(30.0, 1.2, 1.0), passe
 
 
 def standing_response(material, degree_of_compaction, settings, subgrade=SUBGRADE,
-                      lift_depth_m=0.4, duration_s=0.8, compactor=None):
+                      lift_depth_m=0.4, duration_s=0.8, compactor=None, dx_m=0.2):
     """What the roller measures vibrating (almost) in place on a uniform lift at a given
     degree of compaction, with compaction frozen (p_c0 raised out of reach):
-    median kB (MN/m), median CMV, mean lift-off share over the windows after run-up."""
+    median kB (MN/m), median CMV and f/2 ratio, mean lift-off share over the steady
+    windows after 0.3 s, and the most frequent operating mode (measures.MODES index)."""
     frozen = material.with_(p_c0_pa=1e9, p_crush_pa=1e9)
-    sc = Scene(nx=24, nz=12, layers=[Layer(lift_depth_m, frozen,
+    sc = Scene(nx=int(round(4.8 / dx_m)), nz=12, dx_m=dx_m, layers=[Layer(lift_depth_m, frozen,
                                            degree_of_compaction * material.rho_max_kg_m3),
                                      Layer(10.0, subgrade.with_(p_c0_pa=1e9, p_crush_pa=1e9),
                                            1900.0)],
                wall=False, lift_depth_m=lift_depth_m)
-    sim = Simulation(sc, compactor=compactor, window_s=0.1, lane=(2.2, 2.8),
+    sim = Simulation(sc, compactor=compactor, window_s=0.2, lane=(2.2, 2.8),
                      settings=Settings(settings.frequency_hz, settings.amplitude_mm, 0.1))
     sim.run_for(duration_s)
-    ws = sim.windows[3:]
+    ws = [w for w in sim.windows if w.steady and w.time_s > 0.3]   # the drum has sat in
+    modes = [w.mode for w in ws]
     return {'kb_mn_m': float(np.nanmedian([w.kb_mn_m for w in ws])),
             'cmv': float(np.nanmedian([w.cmv for w in ws])),
-            'liftoff': float(np.mean([w.liftoff for w in ws]))}
+            'liftoff': float(np.mean([w.liftoff for w in ws])),
+            'subharmonic': float(np.nanmedian([w.subharmonic for w in ws])),
+            'mode': max(set(modes), key=modes.count), 'windows': len(ws)}

@@ -15,15 +15,72 @@ def test_cmv_of_a_known_signal():
     assert measures.subharmonic_ratio(a, ph) < 1e-3
 
 
+@pytest.mark.parametrize('dt_s', [3.5e-4, 1e-4])
+@pytest.mark.parametrize('f_hz', [32.0, 37.5, 47.5])
+def test_pure_sine_reads_no_harmonics(f_hz, dt_s):
+    """A window that is not a whole number of cycles must not leak: the measures crop to
+    whole cycles (an even number for f/2) and weight them in phase."""
+    for start_rad in (0.0, 1.3, 4.0):
+        t = np.arange(int(0.2 / dt_s)) * dt_s
+        ph = start_rad + 2 * np.pi * f_hz * t
+        a = 7.0 * np.sin(ph + 0.4)
+        assert measures.cmv(a, ph) < 0.5
+        assert measures.subharmonic_ratio(a, ph) < 0.01
+        short = t < 0.1                     # standing_response's old window: 3-4 cycles
+        assert measures.subharmonic_ratio(a[short], ph[short]) < 0.01
+    assert np.isnan(measures.cmv(a[:5], ph[:5]))          # less than a cycle: no value
+
+
 def test_kb_recovers_a_spring_dashpot():
-    t = np.linspace(0, 0.2, 800)
-    z = 1e-3 * np.sin(2 * np.pi * 30 * t) + 0.01
+    fs = 20000.0
+    t = np.arange(int(0.2 * fs)) / fs
+    ph = 2 * np.pi * 30 * t
+    z = 1e-3 * np.sin(ph) + 0.01
     v = np.gradient(z, t)
-    f = 60e6 * z + 2e5 * v + 5e4 - 6e5     # kB = 60 MN/m, c = 0.2 MN·s/m
-    assert measures.drum_stiffness_mn_m(z, f, v) == pytest.approx(60.0, rel=1e-6)
-    f_clip = np.maximum(f, 0.0)             # lift-off: only contact samples count
+    f = 60e6 * z + 2e5 * v - 4.5e5         # kB = 60 MN/m, c = 0.2 MN·s/m: read where ż = 0
+    assert measures.drum_stiffness_mn_m(z, f, ph) == pytest.approx(60.0, rel=0.01)
+    assert measures.operating_mode(z, f, ph) == measures.CONTACT
+    f_clip = np.maximum(60e6 * (z - 0.0097), 0.0)     # lift-off: secant from touch-down
     assert measures.liftoff_fraction(f_clip) > 0
-    assert np.isnan(measures.drum_stiffness_mn_m(z[:4], f[:4]))
+    assert measures.drum_stiffness_mn_m(z, f_clip, ph) == pytest.approx(60.0, rel=0.01)
+    assert measures.operating_mode(z, f_clip, ph) == measures.LIFTOFF
+    assert np.isnan(measures.drum_stiffness_mn_m(z[:4], f[:4], ph[:4]))
+
+
+def lumped_drum(k_n_m, a_mm, f_hz=30.0, c_ns_m=0.2e6, seconds=1.6, fs=10000.0):
+    """The textbook lumped roller (drum mass on a unilateral Kelvin-Voigt ground), built
+    independently of compactor_sim with scipy's ODE solver: samples after 0.6 s."""
+    from scipy.integrate import solve_ivp
+    m, w = 3000.0, 2 * np.pi * f_hz
+    f0, load = m * a_mm * 1e-3 * w * w, 5500.0 * 9.81
+
+    def rhs(t, y):
+        fc = max(k_n_m * y[0] + c_ns_m * y[1], 0.0) if y[0] > 0 else 0.0
+        return [y[1], (load + f0 * np.sin(w * t) - fc) / m]
+    t = np.arange(int(seconds * fs)) / fs
+    z, v = solve_ivp(rhs, (0, t[-1]), [load / k_n_m, 0.0], t_eval=t, max_step=0.5 / fs,
+                     rtol=1e-8, atol=1e-12).y
+    fc = np.where(z > 0, np.maximum(k_n_m * z + c_ns_m * v, 0.0), 0.0)
+    keep = t >= 0.6
+    return z[keep], fc[keep], ((load + f0 * np.sin(w * t) - fc) / m)[keep], (w * t)[keep]
+
+
+@pytest.mark.parametrize('k_mn_m, a_mm, mode', [(30.0, 0.3, measures.CONTACT),
+                                                (30.0, 1.2, measures.LIFTOFF),
+                                                (60.0, 1.2, measures.DOUBLE_JUMP),
+                                                (120.0, 1.6, measures.CHAOTIC)])
+def test_measures_on_an_independent_lumped_drum(k_mn_m, a_mm, mode):
+    """kB reads the ground's spring in every mode (the dashpot and the lift-off do not
+    bias it), the mode is recognised in most 0.2 s windows, and CMV is nil in contact."""
+    z, f, a, ph = lumped_drum(k_mn_m * 1e6, a_mm)
+    n = 2000
+    wins = [slice(i, i + n) for i in range(0, z.size - n + 1, n)]
+    kb = [measures.drum_stiffness_mn_m(z[s], f[s], ph[s]) for s in wins]
+    modes = [measures.operating_mode(z[s], f[s], ph[s]) for s in wins]
+    assert np.allclose(kb, k_mn_m, rtol=0.04), kb
+    assert modes.count(mode) > len(modes) / 2, modes
+    cmv = np.median([measures.cmv(a[s], ph[s]) for s in wins])
+    assert (cmv < 0.5) if mode == measures.CONTACT else (cmv > 5.0), cmv
 
 
 @pytest.mark.parametrize('rho0', [1560.0, 1600.0])
@@ -47,14 +104,36 @@ def test_repeated_passes_diminishing_returns_below_rho_max(rho0):
     assert np.median(kb[3:]) > 1.1 * kb[1], kb
 
 
-def test_cmv_and_kb_increase_as_the_ground_compacts():
-    st = Settings(30.0, 1.2, 0.1)
-    loose = standing_response(FILL, 0.80, st)
-    mid = standing_response(FILL, 0.90, st)
-    dense = standing_response(FILL, 0.97, st)
-    assert loose['kb_mn_m'] < mid['kb_mn_m'] < dense['kb_mn_m']
-    assert 10 < loose['kb_mn_m'] and dense['kb_mn_m'] < 150       # the ACE range, MN/m
-    assert loose['cmv'] < dense['cmv'] and dense['cmv'] > 10
+@pytest.mark.parametrize('setting', [Settings(30.0, 1.2, 0.1), Settings(30.0, 0.6, 0.1),
+                                     Settings(40.0, 0.8, 0.1)], ids=str)
+def test_frozen_ground_kb_monotone_cmv_monotone_or_flagged(setting):
+    """Steady state on frozen ground (3 s in place per degree): kB rises with the degree
+    of compaction; CMV rises too (to half a display unit) unless the drum has left the
+    regular modes (double jump or chaos), which the window then flags."""
+    degrees = (0.90, 0.93, 0.95, 0.97, 0.99)
+    r = [standing_response(FILL, d, setting, duration_s=3.0) for d in degrees]
+    kb = [x['kb_mn_m'] for x in r]
+    assert np.all(np.diff(kb) > 0), kb
+    assert 10 < kb[0] and kb[-1] < 150                 # the ACE range, MN/m
+    for lo, hi in zip(r[:-1], r[1:]):
+        assert hi['cmv'] > lo['cmv'] - 0.5 or hi['mode'] >= measures.DOUBLE_JUMP, r
+    assert all(x['windows'] >= 10 for x in r)
+
+
+def test_windows_hold_whole_cycles_and_the_first_is_not_steady():
+    sc = Scene(nx=14, nz=8, wall=False, lane_margin_m=0.6)
+    for f_hz in (32.0, 37.5):
+        sim = Simulation(sc, settings=Settings(f_hz, 1.0, 2.0))
+        sim.run_for(2.0)
+        ws = sim.windows
+        assert not ws[0].steady and any(w.steady for w in ws)
+        assert all(w.cycles % 2 == 0 and w.cycles >= 2 for w in ws)
+        # ends on a cycle boundary: f·(window length) is the whole number of cycles
+        lengths = np.diff([w.time_s for w in ws])
+        assert np.allclose(lengths * f_hz, [w.cycles for w in ws[1:]], atol=0.05)
+        # the window in which the drum turned round is not steady
+        turned = [w for a, w in zip(ws[:-1], ws[1:]) if w.passes != a.passes]
+        assert turned and not any(w.steady for w in turned)
 
 
 def test_liftoff_at_high_amplitude_on_stiff_ground():

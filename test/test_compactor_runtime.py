@@ -19,6 +19,19 @@ def test_state_accel_and_density():
     assert run.density_field().shape == (10, 40) and run.density_field().dtype == np.float32
 
 
+def test_first_and_run_up_windows_are_not_published():
+    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0))
+    run.step(0.21)                         # the first window (run-up from rest) has closed
+    assert run.sim.windows and not run.sim.windows[0].steady
+    st = run.state()
+    assert np.isnan(st['cmv']) and np.isnan(st['kb']) and np.isnan(st['drum_mode'])
+    run.step(0.8)
+    st = run.state()
+    assert np.isfinite(st['kb']) and st['kb'] > 5 and st['drum_mode'] in (0.0, 1.0, 2.0, 3.0)
+    assert run.status()[2]['drum_mode'] in ('contact', 'partial lift-off', 'double jump',
+                                            'chaotic')
+
+
 def test_status_wall_limit_liftoff_target():
     run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=0.5)
     run.step(4.0)                  # the drum is 2.4 m from the wall by then
