@@ -13,18 +13,35 @@ moment m_e·r in kg·m), F_c (N) the contact force. Contact is unilateral
 (the drum may lift off, and at high amplitude on stiff ground jump every
 other cycle: double jump):
 
-    F_c = k_c·max(z − s(x), 0)
+    F_c = W·∫ k_s·max(z − (x − x_d)²/(2R) − s(x), 0) dx
 
-s(x) is the ground surface under the drum axis, a quadratic B-spline of the
-three nearest top cells (smooth, as the drum of radius R bridges the cell
-grid); F_c is shared between them with the same weights (a drum contact
-patch is narrower than a cell). The eccentric's amplitude and frequency
+over the footprint: the drum of radius R (parabolic near its lowest point)
+against the ground surface s(x), linear between the top cells' centres. The
+footprint follows the geometry: its half-width b = √(2R·δ) grows with the
+penetration δ, and so the contact is stiffening like a line contact
+(F ∝ δ^1.5 for a flat surface). k_s (Pa/m) is the contact skin of the
+ground (SoilGrid.contact_modulus_pa_m, a property of the soil, not of the
+grid); the pressure, spread through that skin, is handed to the cells with
+the same hat (linear) weights that sample the surface, so the result does
+not depend on the cell size (kB within 10 % between 0.1 and 0.2 m cells). The eccentric's amplitude and frequency
 follow their set values with a first-order lag (``slew_s``), as a variable
 eccentric and a hydraulic motor do. The drum travels at
 ``speed_m_s`` between the lane ends and turns round: one pass per run.
 """
 import math
 from dataclasses import dataclass
+
+import numpy as np
+
+from compactor_sim.soil import CONTACT_SPREAD_M
+
+try:  # compiled contact integral (one call per step); pure Python without numba
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
 
 G_M_S2 = 9.81
 AMPLITUDE_MIN_MM = 0.3     # the smallest setting of the variable eccentric (0 = off)
@@ -88,6 +105,69 @@ class Compactor:
         return self.drum_mass_kg * settings.amplitude_mm * 1e-3 * w * w
 
 
+FOOTPRINT_POINTS = 48       # quadrature points over the footprint
+
+
+@njit(cache=True)
+def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, out):
+    """Contact of a drum (lowest point at depth z_m under axle position x_m) with the
+    surface (downward displacement per cell centre): writes the force on each top cell
+    into ``out`` (zeroed over the touched range) and returns (F_c N, first, last cell).
+
+    Midpoint rule over the footprint [x − b, x + b], b = √(2R·(z − min s)) the
+    widest the drum can reach; pressure k_s·δ(x); shares to the two neighbouring
+    cell centres by the linear (hat) weights the surface is sampled with, each
+    point's load spread over ``spread_m`` (soil.CONTACT_SPREAD_M, the spread
+    through the contact skin of SoilGrid.contact_modulus_pa_m).
+    """
+    nx = surface_m.size
+    reach = 0.0
+    j_lo = max(0, int((x_m - 1.0) / dx_m))
+    j_hi = min(nx - 1, int((x_m + 1.0) / dx_m) + 1)
+    s_min = surface_m[j_lo]
+    for j in range(j_lo, j_hi + 1):
+        if surface_m[j] < s_min:
+            s_min = surface_m[j]
+    if z_m > s_min:
+        reach = math.sqrt(2.0 * radius_m * (z_m - s_min))
+    first = max(0, int((x_m - reach - 0.5 * spread_m) / dx_m - 0.5))
+    last = min(nx - 1, int((x_m + reach + 0.5 * spread_m) / dx_m + 0.5) + 1)
+    for j in range(first, last + 1):
+        out[j] = 0.0
+    if reach <= 0.0:
+        return 0.0, first, last
+    h = 2.0 * reach / FOOTPRINT_POINTS
+    total = 0.0
+    for k in range(FOOTPRINT_POINTS):
+        x = x_m - reach + (k + 0.5) * h
+        u = x / dx_m - 0.5
+        j = int(math.floor(u))
+        if j < 0:
+            j, t = 0, 0.0
+        elif j > nx - 2:
+            j, t = nx - 2, 1.0
+        else:
+            t = u - j
+        pen = z_m - (x - x_m) ** 2 / (2.0 * radius_m) - ((1.0 - t) * surface_m[j]
+                                                         + t * surface_m[j + 1])
+        if pen > 0.0:
+            q = ks_w_n_m2 * pen * h
+            total += q
+            # through the contact skin the load spreads over spread_m: four sub-points
+            for m in range(4):
+                um = (x + (m - 1.5) * 0.25 * spread_m) / dx_m - 0.5
+                jm = int(math.floor(um))
+                if jm < 0:
+                    jm, tm = 0, 0.0
+                elif jm > nx - 2:
+                    jm, tm = nx - 2, 1.0
+                else:
+                    tm = um - jm
+                out[jm] += 0.25 * (1.0 - tm) * q
+                out[jm + 1] += 0.25 * tm * q
+    return total, first, last
+
+
 class Drum:
     """State and one time step of the drum on a SoilGrid (scalar Python: one body)."""
 
@@ -103,10 +183,17 @@ class Drum:
         self.direction = 1
         self.passes = 0                   # completed passes
         self.phase_rad = 0.0
-        self.kc = grid.contact_stiffness()
+        self.ks_w = grid.contact_modulus_pa_m() * grid.width_m     # k_s·W (N/m²)
         self._m, self._static_n = compactor.drum_mass_kg, compactor.static_load_n()
-        # start at static equilibrium on the contact spring alone (the ground follows)
-        self.z_m = compactor.static_load_n() / self.kc
+        self._cell_forces = np.zeros(grid.nx)
+        self._surface = np.zeros(grid.nx)
+        # start at static equilibrium on the contact skin alone (the ground follows):
+        # line contact on a flat surface, F = W·(4/3)·k_s·√(2R)·δ^1.5
+        if compactor.plate_length_m > 0:
+            self.z_m = self._static_n / (self.ks_w * compactor.plate_length_m)
+        else:
+            self.z_m = (self._static_n / (4.0 / 3.0 * self.ks_w * math.sqrt(2.0 * compactor.radius_m))
+                        ) ** (2.0 / 3.0)
         self.v_m_s = 0.0
         self.a_m_s2 = 0.0
         self.force_n = 0.0
@@ -118,39 +205,32 @@ class Drum:
         self.frequency_hz = settings.frequency_hz
 
     def contact(self):
-        """(j, (w0, w1, w2), F_c): the first of three top cells under the axle, their
-        quadratic B-spline weights, and the contact force (N)."""
+        """(j, forces on the top cells j, j+1, ..., F_c): the drum's footprint on the ground
+        (see footprint_forces), or the plate's."""
         if self.c.plate_length_m > 0:
             return self._plate_contact()
         g = self.grid
-        u = self.x_m / g.dx_m - 0.5
-        jc = int(u + 0.5)
-        t = u - jc                        # in [-0.5, 0.5)
-        w0, w1, w2 = 0.5 * (0.5 - t) ** 2, 0.75 - t * t, 0.5 * (0.5 + t) ** 2
-        j = jc - 1
-        uz, off = g.uz_top, g.surface_offset
-        s = (w0 * (uz[j] + off[j]) + w1 * (uz[j + 1] + off[j + 1])
-             + w2 * (uz[j + 2] + off[j + 2]))
-        pen = self.z_m - s
-        f = self.kc * pen if pen > 0.0 else 0.0
-        return j, (w0, w1, w2), f
+        np.add(g.uz_top, g.surface_offset, out=self._surface)
+        f, j0, j1 = footprint_forces(self.z_m, self.x_m, self.c.radius_m, self._surface,
+                                     g.dx_m, self.ks_w, CONTACT_SPREAD_M,
+                                     self._cell_forces)
+        return j0, self._cell_forces[j0:j1 + 1], f
 
     def _plate_contact(self):
-        """Plate: every top cell under [x − L/2, x + L/2] by its overlap share; each pushes
-        k_c·share·max(z − s_j, 0) (N). Returns (j, shares, F_c) like contact()."""
+        """Plate: every top cell under [x − L/2, x + L/2] pushes k_s·W·overlap·max(z − s_j, 0)
+        (N), overlap (m) the part of the cell under the plate. Returns (j, forces, F_c)
+        like contact()."""
         g, half = self.grid, 0.5 * self.c.plate_length_m
         lo, hi = (self.x_m - half) / g.dx_m, (self.x_m + half) / g.dx_m
         j0, j1 = max(0, int(lo)), min(g.wall_ppv_col, int(math.ceil(hi)))
-        shares = tuple(max(0.0, min(hi, j + 1) - max(lo, j)) for j in range(j0, j1))
-        total = sum(shares) or 1.0
-        shares = tuple(x / total for x in shares)
-        self._plate_forces = tuple(
-            self.kc * w * max(0.0, self.z_m - g.uz_top[j] - g.surface_offset[j])
-            for j, w in zip(range(j0, j1), shares))
-        return j0, shares, sum(self._plate_forces)
+        overlap_m = [g.dx_m * max(0.0, min(hi, j + 1) - max(lo, j)) for j in range(j0, j1)]
+        forces = tuple(self.ks_w * w * max(0.0, self.z_m - g.uz_top[j] - g.surface_offset[j])
+                       for j, w in zip(range(j0, j1), overlap_m))
+        return j0, forces, sum(forces)
 
     def step(self, dt):
-        """Advance the drum by dt (s); return (j, forces on cells j..j+2) for the ground step."""
+        """Advance the drum by dt (s); return (j, forces on the top cells j, j+1, ...) for
+        the ground step."""
         st = self.settings
         lag = dt / (self.slew_s + dt)
         self.amplitude_mm += (st.amplitude_mm - self.amplitude_mm) * lag
@@ -159,7 +239,7 @@ class Drum:
         self.phase_rad += w * dt
         m = self._m
         self.exciter_n = m * self.amplitude_mm * 1e-3 * w * w * math.sin(self.phase_rad)
-        j, weights, f = self.contact()
+        j, forces, f = self.contact()
         self.force_n = f
         self.a_m_s2 = (self._static_n + self.exciter_n - f) / m
         self.v_m_s += self.a_m_s2 * dt
@@ -176,6 +256,4 @@ class Drum:
         elif self.x_m <= self.x_start_m and self.direction < 0:
             self.x_m, self.direction = self.x_start_m, 1
             self.passes += 1
-        if self.c.plate_length_m > 0:
-            return j, self._plate_forces
-        return j, tuple(w * f for w in weights)
+        return j, forces

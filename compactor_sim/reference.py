@@ -42,7 +42,7 @@ def advance_loop(g, j0=0, top_forces=None):
         if g.use_ext:
             g.top_load_acc[j] += g.ext_force[N + j]
         g.uz_top[j] += g.dt_s * V[N + j]
-    for k, f in enumerate(top_forces or ()):
+    for k, f in enumerate(() if top_forces is None else top_forces):
         g.top_load_acc[j0 + k] += f
     if g._relaxing:
         for l in range(N, n - nx):

@@ -26,7 +26,10 @@ STATE_FIELDS = ('time', 'position', 'frequency', 'amplitude', 'force', 'mean_den
                 'degree_of_compaction', 'cmv', 'kb', 'settlement', 'energy', 'wall_ppv',
                 'pass', 'liftoff', 'smart_mode', 'drum_mode')
 ACCEL_COLUMNS = ('time', 'drum_acceleration', 'drum_displacement', 'contact_force')
-SOFT_RECIPE = (30.0, 1.5, 0.6)
+# Soft ground's recipe: slower at the nominal amplitude (a longer load compacts more,
+# the time constant of paper Fig. 2b); the wall caution cap never cuts it, so the
+# calibration strip runs at the setting the controller actually uses.
+SOFT_RECIPE = (30.0, 1.2, 0.4)
 
 
 @dataclass

@@ -58,6 +58,13 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 G_M_S2 = 9.81
+# Contact of drum or plate with the ground, properties of the ground (not of the grid):
+# a skin of this depth at the densest top modulus (k_s = E_dense/skin, Pa/m), through
+# which the contact pressure spreads over CONTACT_SPREAD_M before it reaches the cells
+# (the top layer carries the load out to a width comparable to the drum's rut; with it
+# kB on 0.1 and 0.2 m cells agrees within 10 %, test_compactor_drum).
+CONTACT_SKIN_M = 0.05
+CONTACT_SPREAD_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -215,7 +222,7 @@ class SoilGrid:
 
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
                  wall=True, alpha_per_s=60.0, absorbing=True, substeps=10, dt_s=None,
-                 contact_stiffness_n_m=None):
+                 contact_modulus_pa_m=None):
         rho0 = np.array(rho0, dtype=float)
         self.nz, self.nx = rho0.shape
         if self.nz < 3 or self.nx < 4:
@@ -283,7 +290,7 @@ class SoilGrid:
         self.wall_ppv_col = nx - 2 if self.wall else nx - 1
         self._wall_mean = None
         self.crushed_kg_m3 = 0.0           # density lost to crushing so far (sum over cells)
-        self.contact_stiffness_n_m = contact_stiffness_n_m
+        self.contact_modulus = contact_modulus_pa_m
         self.p_geo_pa = self._geostatic()
         self.last_pressure_pa = self.p_geo_pa.copy()
         self._p_crit = self.params.critical_pressure_pa(self.rho)
@@ -367,12 +374,18 @@ class SoilGrid:
         """Current cell heights (m): h = m/(ρ·dx·W), mass conserved."""
         return self.mass_kg / (self.rho * self.dx_m * self.width_m)
 
+    def contact_modulus_pa_m(self):
+        """Contact skin k_s (Pa per m of penetration) of the surface under a drum or plate:
+        the densest top soil's modulus over a skin of CONTACT_SKIN_M, a property of the
+        ground, not of the cell size (so contact does not change with the grid)."""
+        if self.contact_modulus:
+            return self.contact_modulus
+        return float(np.max(self.params.e_dense_pa[0])) / CONTACT_SKIN_M
+
     def contact_stiffness(self):
-        """Penalty stiffness of the drum on one top cell (N/m): a dense top cell's own."""
-        if self.contact_stiffness_n_m:
-            return self.contact_stiffness_n_m
-        emax = float(np.max(self.params.e_dense_pa[0]))
-        return emax * self.dx_m * self.width_m / self.dz_m
+        """Largest contact stiffness one top cell can see (N/m), k_s·dx·W: the stability
+        bound of the explicit step."""
+        return self.contact_modulus_pa_m() * self.dx_m * self.width_m
 
     def stable_dt(self, safety=0.9):
         """Largest stable step (s) of the explicit scheme at the stiffest density.

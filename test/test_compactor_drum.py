@@ -187,3 +187,45 @@ def test_plate_compactor_compacts_and_can_lift_off():
     assert sim.grid.rho[:2].max() > 1650 and sim.summary()['settlement_mm'] > 1   # from 1560
     assert max(w.liftoff for w in sim.windows) > 0.2   # a light plate jumps
     assert plate.eccentric_moment_kg_m(Settings(45.0, 1.5, 0.3)) == pytest.approx(0.6)
+
+
+def _strip_run(dx_m, settings, passes):
+    """Degree of compaction after each pass and median kB on a uniform strip of 0.1 x dx m cells."""
+    sc = Scene(nx=int(round(5.2 / dx_m)), nz=12, dx_m=dx_m, wall=False, lane_margin_m=0.8)
+    sim = Simulation(sc, settings=settings)
+    docs = []
+    while sim.drum.passes < passes:
+        done = sim.drum.passes
+        sim.step()
+        if sim.drum.passes != done:
+            docs.append(measures.track_degree_of_compaction(sim.grid, 2.0, 3.2, 0.4))
+    kb = [w.kb_mn_m for w in sim.windows if w.steady and 2.0 < w.x_m < 3.2]
+    return np.array(docs), float(np.median(kb))
+
+
+def test_contact_footprint_does_not_depend_on_the_cell_size():
+    """The drum's footprint follows its radius and penetration, not the grid: cells of
+    0.1 and 0.2 m along travel give the same kB (10 %) and degree of compaction (0.01)."""
+    for degree in (0.90, 0.95):
+        kb = [standing_response(FILL, degree, Settings(30.0, 1.2, 0.1), duration_s=1.5,
+                                dx_m=dx)['kb_mn_m'] for dx in (0.1, 0.2)]
+        assert kb[0] == pytest.approx(kb[1], rel=0.10), (degree, kb)
+    (doc_fine, kb_fine), (doc_coarse, kb_coarse) = (_strip_run(dx, Settings(30.0, 1.2, 1.0), 3)
+                                                    for dx in (0.1, 0.2))
+    assert np.all(np.abs(doc_fine - doc_coarse) < 0.01), (doc_fine, doc_coarse)
+    assert kb_fine == pytest.approx(kb_coarse, rel=0.10)
+
+
+def test_footprint_widens_with_penetration():
+    """Line contact of a cylinder: b = √(2Rδ), so the force grows like δ^1.5 on a flat
+    surface (quadrature against the closed form W·(4/3)·k_s·√(2R)·δ^1.5)."""
+    from compactor_sim.drum import footprint_forces
+    surface, out = np.zeros(60), np.zeros(60)
+    ks_w, radius = 7e8 * 2.0, 0.75
+    for delta in (2e-4, 1e-3, 4e-3):
+        f, j0, j1 = footprint_forces(delta, 3.0, radius, surface, 0.1, ks_w, 0.0, out)
+        assert f == pytest.approx(4 / 3 * ks_w * np.sqrt(2 * radius) * delta ** 1.5, rel=2e-3)
+        assert out.sum() == pytest.approx(f, rel=1e-12)        # every newton reaches a cell
+        assert (j1 - j0) * 0.1 >= 2 * np.sqrt(2 * radius * delta) - 0.2
+    f_spread, *_ = footprint_forces(1e-3, 3.0, radius, surface, 0.1, ks_w, 0.2, out)
+    assert out.sum() == pytest.approx(f_spread, rel=1e-12) and np.count_nonzero(out) >= 4
