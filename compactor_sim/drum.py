@@ -109,6 +109,19 @@ FOOTPRINT_POINTS = 48       # quadrature points over the footprint
 
 
 @njit(cache=True)
+def _hat(x_m, dx_m, nx):
+    """(j, t): position x between the centres of top cells j and j+1, t in [0, 1] the
+    linear (hat) weight of cell j+1; clamped at the grid ends."""
+    u = x_m / dx_m - 0.5
+    j = int(math.floor(u))
+    if j < 0:
+        return 0, 0.0
+    if j > nx - 2:
+        return nx - 2, 1.0
+    return j, u - j
+
+
+@njit(cache=True)
 def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, out):
     """Contact of a drum (lowest point at depth z_m under axle position x_m) with the
     surface (downward displacement per cell centre): writes the force on each top cell
@@ -140,14 +153,7 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
     total = 0.0
     for k in range(FOOTPRINT_POINTS):
         x = x_m - reach + (k + 0.5) * h
-        u = x / dx_m - 0.5
-        j = int(math.floor(u))
-        if j < 0:
-            j, t = 0, 0.0
-        elif j > nx - 2:
-            j, t = nx - 2, 1.0
-        else:
-            t = u - j
+        j, t = _hat(x, dx_m, nx)
         pen = z_m - (x - x_m) ** 2 / (2.0 * radius_m) - ((1.0 - t) * surface_m[j]
                                                          + t * surface_m[j + 1])
         if pen > 0.0:
@@ -155,14 +161,7 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
             total += q
             # through the contact skin the load spreads over spread_m: four sub-points
             for m in range(4):
-                um = (x + (m - 1.5) * 0.25 * spread_m) / dx_m - 0.5
-                jm = int(math.floor(um))
-                if jm < 0:
-                    jm, tm = 0, 0.0
-                elif jm > nx - 2:
-                    jm, tm = nx - 2, 1.0
-                else:
-                    tm = um - jm
+                jm, tm = _hat(x + (m - 1.5) * 0.25 * spread_m, dx_m, nx)
                 out[jm] += 0.25 * (1.0 - tm) * q
                 out[jm + 1] += 0.25 * tm * q
     return total, first, last
