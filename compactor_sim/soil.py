@@ -92,9 +92,12 @@ class SoilMaterial:
     p_ref_pa: float = 55e3               # pressure scale of the compression curve
     tau_loose_s: float = 0.06            # compaction time constant at rho_loose
     tau_dense_s: float = 0.4             # ... at rho_max
-    p_crush_pa: float = 700e3            # crushing limit at rho_max
+    # crushing limit at rho_max: calibrated so that heavy slow passes (30 Hz / 2 mm /
+    # 0.5 m/s, contact pressures 540-560 kPa) break dense fill while the nominal
+    # 30 Hz / 1.2 mm / 1 m/s (at most ~395 kPa) never does (test_compactor_soil)
+    p_crush_pa: float = 480e3
     crush_loose_ratio: float = 0.8       # crushing limit at rho_loose / at rho_max
-    tau_crush_s: float = 0.05            # time constant of structure breakdown
+    tau_crush_s: float = 0.01            # time constant of structure breakdown
     rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
     tau_flow_s: float = 0.05             # viscoplastic time of plastic flow
 

@@ -161,3 +161,31 @@ def test_loop_equals_vectorised_in_plastic_flow():
     assert a.plastic_strain.max() > 0 and a.rho.max() > 1560
     assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-9, atol=1e-15)
     assert np.allclose(a.V, b.V, rtol=0, atol=1e-9 * np.abs(a.V).max())
+
+
+def _passes_over_dense_fill(rho_kg_m3, settings, passes=6):
+    from compactor_sim import measures
+    sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, rho_kg_m3), Layer(10.0, SUBGRADE, 1900.0)],
+               wall=False, lane_margin_m=0.8)
+    sim = Simulation(sc, settings=settings)
+    docs = []
+    while sim.drum.passes < passes:
+        done = sim.drum.passes
+        sim.step()
+        if sim.drum.passes != done:
+            docs.append(measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4))
+    return np.array(docs), sim.grid.crushed_kg_m3
+
+
+@pytest.mark.parametrize('rho0', [1800.0, 1900.0])
+def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
+    """Over-compaction is reachable with the default material: heavy slow passes raise the
+    degree, then break the structure (it peaks and falls); the nominal setting on the
+    same ground keeps gaining and crushes nothing."""
+    heavy, crushed = _passes_over_dense_fill(rho0, Settings(30.0, 2.0, 0.5))
+    peak = int(np.argmax(heavy))
+    assert crushed > 0
+    assert 0 < peak < heavy.size - 1, heavy              # rose first, then fell
+    assert heavy[peak + 1:].min() < heavy[peak] - 0.02, heavy
+    nominal, crushed = _passes_over_dense_fill(rho0, Settings(30.0, 1.2, 1.0), passes=3)
+    assert crushed == 0.0 and np.all(np.diff(nominal) > 0), nominal
