@@ -241,6 +241,18 @@ class Simulation:
             self.step()
         return self.summary()
 
+    def degree_by_pass(self, passes, x_from_m, x_to_m):
+        """Run ``passes`` more passes; the lift-mean degree of compaction over
+        [x_from, x_to] (m) after each, as an array."""
+        docs, end = [], self.drum.passes + passes
+        while self.drum.passes < end:
+            done = self.drum.passes
+            self.step()
+            if self.drum.passes != done:
+                docs.append(measures.track_degree_of_compaction(self.grid, x_from_m, x_to_m,
+                                                                self.scene.lift_depth_m))
+        return np.array(docs)
+
     def run_for(self, seconds):
         end = self.time_s + seconds
         while self.time_s < end - 1e-12:

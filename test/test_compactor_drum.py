@@ -193,14 +193,9 @@ def _strip_run(dx_m, settings, passes):
     """Degree of compaction after each pass and median kB on a uniform strip of 0.1 x dx m cells."""
     sc = Scene(nx=int(round(5.2 / dx_m)), nz=12, dx_m=dx_m, wall=False, lane_margin_m=0.8)
     sim = Simulation(sc, settings=settings)
-    docs = []
-    while sim.drum.passes < passes:
-        done = sim.drum.passes
-        sim.step()
-        if sim.drum.passes != done:
-            docs.append(measures.track_degree_of_compaction(sim.grid, 2.0, 3.2, 0.4))
+    docs = sim.degree_by_pass(passes, 2.0, 3.2)
     kb = [w.kb_mn_m for w in sim.windows if w.steady and 2.0 < w.x_m < 3.2]
-    return np.array(docs), float(np.median(kb))
+    return docs, float(np.median(kb))
 
 
 def test_contact_footprint_does_not_depend_on_the_cell_size():

@@ -164,17 +164,10 @@ def test_loop_equals_vectorised_in_plastic_flow():
 
 
 def _passes_over_dense_fill(rho_kg_m3, settings, passes=6):
-    from compactor_sim import measures
     sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, rho_kg_m3), Layer(10.0, SUBGRADE, 1900.0)],
                wall=False, lane_margin_m=0.8)
     sim = Simulation(sc, settings=settings)
-    docs = []
-    while sim.drum.passes < passes:
-        done = sim.drum.passes
-        sim.step()
-        if sim.drum.passes != done:
-            docs.append(measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4))
-    return np.array(docs), sim.grid.crushed_kg_m3
+    return sim.degree_by_pass(passes, 1.6, 3.6), sim.grid.crushed_kg_m3
 
 
 @pytest.mark.parametrize('rho0', [1800.0, 1900.0])
