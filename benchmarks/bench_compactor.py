@@ -1,4 +1,4 @@
-"""Benchmark: simulated seconds per wall second of the compactor model.
+"""Benchmark: simulated seconds per wall second of the compactor model, and its fidelity checks.
 
 The default scene, a 100 x 20 cell ground (20 m x 2 m) with a vibrating drum
 at the time step the model needs (the explicit scheme's stability limit, see
@@ -8,6 +8,10 @@ same process, by the straightforward per-cell Python loop of the same model
 the process CPU time (the wall-clock rate is printed too; it drops when other jobs
 share the cores).
 
+There is no compiled soil step yet (the drum contact alone is compiled), so the
+"compiled" line says so. After the speed figures, one line per fidelity check of
+the model, measured against expected (``--no-fidelity`` skips them, ~30 s).
+
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--loop-seconds 0.03]
 """
 import argparse
@@ -16,9 +20,13 @@ import time
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
 
-from compactor_sim import reference  # noqa: E402
+import numpy as np  # noqa: E402
+
+from compactor_sim import measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
-from compactor_sim.scene import Scene, Simulation  # noqa: E402
+from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
+                                 standing_response)
+from compactor_sim.soil import SPREADING_EXPONENT_POWER_LAW, SoilGrid  # noqa: E402
 
 
 def rate(sim, seconds):
@@ -35,6 +43,7 @@ def main():
     ap.add_argument('--loop-seconds', type=float, default=0.03, help='simulated span, loop')
     ap.add_argument('--nx', type=int, default=100)
     ap.add_argument('--nz', type=int, default=20)
+    ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
     a = ap.parse_args()
     scene = Scene(nx=a.nx, nz=a.nz)
     settings = Settings(30.0, 1.2, 1.0)
@@ -53,8 +62,73 @@ def main():
     print(f'per-cell loop    : {loop:8.3f} x real time per wall second, {loop_cpu:6.3f} x per CPU '
           f'second ({dt / loop_cpu * 1e6:6.0f} us CPU per step, {a.loop_seconds:g} s simulated)')
     print(f'speed-up         : {vec_cpu / loop_cpu:8.0f} x (CPU time)')
+    print(f'compiled kernel  : none yet (the coupled numba step of the soil is not built)')
     print(f'target >= 10x real time on one core (CPU time): '
           f'{"met" if vec_cpu >= 10 else "NOT met"}')
+    if not a.no_fidelity:
+        fidelity()
+
+
+def line(name, measured, expected, ok):
+    print(f'{name:<46} measured {measured:<26} expected {expected:<18} {"ok" if ok else "NOT met"}')
+
+
+def fidelity():
+    """One line per fidelity check, measured against expected."""
+    print('fidelity checks:')
+    dt = 3.5e-4
+    t = np.arange(int(0.2 / dt)) * dt
+    worst = max(measures.cmv(np.sin(2 * np.pi * f * t + 1.0), 2 * np.pi * f * t + 1.0)
+                for f in (32.0, 37.5, 47.5))
+    line('CMV of a pure sine, 32/37.5/47.5 Hz, 0.2 s', f'{worst:.2g}', '< 0.5', worst < 0.5)
+    kb = [standing_response(FILL, 0.95, Settings(30.0, 1.2, 0.1), duration_s=1.5, dx_m=dx)['kb_mn_m']
+          for dx in (0.1, 0.2)]
+    dev = abs(kb[0] / kb[1] - 1.0)
+    line('kB on 0.1 vs 0.2 m cells (frozen, 0.95)', f'{kb[0]:.1f}/{kb[1]:.1f} MN/m ({dev:.0%})',
+         'within 10 %', dev <= 0.10)
+    fr = [standing_response(FILL, d, Settings(30.0, 1.2, 0.1), duration_s=3.0)
+          for d in (0.90, 0.95, 0.99)]
+    kbs = [x['kb_mn_m'] for x in fr]
+    line('kB frozen ground, degree 0.90/0.95/0.99', '/'.join(f'{k:.0f}' for k in kbs) + ' MN/m',
+         'rising', bool(np.all(np.diff(kbs) > 0)))
+    g = SoilGrid([FILL], np.zeros((6, 16), int), np.full((6, 16), 1560.0), wall=False)
+    g.set_surface_pressure(10e3)
+    for _ in range(int(0.3 / g.dt_s)):
+        g.advance()
+    sx, sz = g.cell_stresses_pa()
+    ratio = float(np.median(sx[1:4, 4:12] / sz[1:4, 4:12]))
+    nu = FILL.poisson
+    line('1-D compression sigma_x/sigma_z', f'{ratio:.2f}', f'{nu / (1 - nu):.2f} +- 10 %',
+         abs(ratio / (nu / (1 - nu)) - 1) <= 0.1)
+    sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1900.0), Layer(10.0, SUBGRADE, 1900.0)],
+               wall=False, lane_margin_m=0.8)
+    sim = Simulation(sc, settings=Settings(30.0, 2.0, 0.5))
+    docs = sim.degree_by_pass(4, 1.6, 3.6)
+    fall = docs.max() - docs[-1]
+    line('heavy slow passes over dense fill: degree', '/'.join(f'{d:.3f}' for d in docs),
+         'peaks, then falls', bool(0 < np.argmax(docs) < docs.size - 1 and fall > 0.01))
+    frozen = FILL.with_(p_c0_pa=1e9)
+    ppv = []
+    for d in (1.0, 2.0, 4.0, 8.0):
+        sc = Scene(nx=60, nz=10, layers=[Layer(0.4, frozen, 1900.0),
+                                         Layer(10.0, SUBGRADE.with_(p_c0_pa=1e9), 1900.0)])
+        x = sc.wall_x_m() - d
+        s = Simulation(sc, settings=Settings(30.0, 1.0, 0.1), lane=(x - 0.05, x + 0.05),
+                       grid=sc.build(spreading_exponent=SPREADING_EXPONENT_POWER_LAW))
+        s.run_for(0.8)
+        ppv.append(max(w.wall_ppv_mm_s for w in s.windows[2:]))
+    n = -np.polyfit(np.log([1.0, 2.0, 4.0, 8.0]), np.log(ppv), 1)[0]
+    line(f'wall PPV decay exponent 1-8 m (n={SPREADING_EXPONENT_POWER_LAW})', f'{n:.2f}',
+         '1.0-1.5', 1.0 <= n <= 1.5)
+    sc = Scene(nx=20, nz=8, wall=False, lane_margin_m=0.6)
+    s = Simulation(sc, settings=Settings(30.0, 1.0, 1.5))
+    s.run(max_passes=1)
+    s.set_settings(Settings(30.0, 0.0, 1.5))
+    s.run(max_passes=2)
+    diss = np.array([w.dissipated_j for w in s.windows])
+    line('no wall: wall PPV', f'{s.wall_ppv_peak_mm_s:g} mm/s', '0', s.wall_ppv_peak_mm_s == 0.0)
+    line('dissipated energy over a static pass', f'min step {np.diff(diss).min():+.3g} J',
+         'never falls', bool(np.diff(diss).min() > -1e-6 * diss[-1]))
 
 
 if __name__ == '__main__':

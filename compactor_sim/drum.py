@@ -197,7 +197,6 @@ class Drum:
         self.a_m_s2 = 0.0
         self.force_n = 0.0
         self.exciter_n = 0.0
-        self.energy_j = 0.0               # work of the drum on the ground, ∫F_c·ż dt
         self.turn_m = 0.4                 # deceleration distance before a lane end
         self.slew_s = 0.15                # lag of amplitude and frequency behind the set values
         self.amplitude_mm = 0.0           # actual eccentric amplitude (runs up from rest)
@@ -243,7 +242,6 @@ class Drum:
         self.a_m_s2 = (self._static_n + self.exciter_n - f) / m
         self.v_m_s += self.a_m_s2 * dt
         self.z_m += self.v_m_s * dt
-        self.energy_j += f * self.v_m_s * dt
         # travel, slowing down over turn_m before a lane end and speeding up again after it
         to_end = (self.x_end_m - self.x_m) if self.direction > 0 else (self.x_m - self.x_start_m)
         since = (self.x_m - self.x_start_m) if self.direction > 0 else (self.x_end_m - self.x_m)

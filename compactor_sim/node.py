@@ -10,12 +10,14 @@ Publishes (relative names):
                                time (s, ROS time), position (m), frequency (Hz),
                                amplitude (mm), force (N), mean_density (kg/m^3),
                                degree_of_compaction (rho/rho_max), cmv, kb (MN/m),
-                               settlement (mm), energy (J), wall_ppv (mm/s), pass,
+                               settlement (mm), energy (J, delivered to the ground),
+                               wall_ppv (mm/s, 0 without a wall), pass,
                                liftoff (0..1), smart_mode (0/1), drum_mode (0 contact,
                                1 partial lift-off, 2 double jump, 3 chaotic); cmv, kb,
                                liftoff, drum_mode from the last steady window (whole
                                exciter cycles, no run-up/turnaround, never the first), NaN
-                               before one
+                               before one; energy_dissipated (J, of the energy, the part
+                               dissipated in the ground)
   compactor/drum_acceleration  std_msgs/Float64MultiArray block, columns time,
                                drum_acceleration (m/s^2), drum_displacement (m),
                                contact_force (N)

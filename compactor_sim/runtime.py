@@ -17,14 +17,15 @@ from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, w
 # compactor/state labels (DESIGN §4) and their units: time s (ROS time), position m,
 # frequency Hz, amplitude mm, force N (drum-ground contact), mean_density kg/m³ and
 # degree_of_compaction (ρ/ρ_max, 0..1) over the lift under the track, cmv (-), kb MN/m,
-# settlement mm (mean under the track), energy J (delivered to the ground), wall_ppv mm/s
+# settlement mm (mean under the track), energy J (delivered to the ground; of it,
+# energy_dissipated J is dissipated there, the rest stored), wall_ppv mm/s
 # (peak of the last window), pass (completed passes), liftoff (0..1), smart_mode (0/1),
 # drum_mode (operating mode: 0 contact, 1 partial lift-off, 2 double jump, 3 chaotic;
 # measures.MODES). cmv, kb, liftoff and drum_mode come from the last steady window
 # (whole cycles, no run-up or turnaround, never the first): NaN before there is one.
 STATE_FIELDS = ('time', 'position', 'frequency', 'amplitude', 'force', 'mean_density',
                 'degree_of_compaction', 'cmv', 'kb', 'settlement', 'energy', 'wall_ppv',
-                'pass', 'liftoff', 'smart_mode', 'drum_mode')
+                'pass', 'liftoff', 'smart_mode', 'drum_mode', 'energy_dissipated')
 ACCEL_COLUMNS = ('time', 'drum_acceleration', 'drum_displacement', 'contact_force')
 # Soft ground's recipe: slower at the nominal amplitude (a longer load compacts more,
 # the time constant of paper Fig. 2b); the wall caution cap never cuts it, so the
@@ -179,10 +180,11 @@ class CompactorRun:
                 'degree_of_compaction': float(cols.mean()),
                 'cmv': w.cmv if w else float('nan'), 'kb': w.kb_mn_m if w else float('nan'),
                 'settlement': float(g.settlement_m()[track].mean() * 1e3),
-                'energy': d.energy_j,
+                'energy': sim.delivered_j,
                 'wall_ppv': self._last_ppv_mm_s, 'pass': float(d.passes),
                 'liftoff': w.liftoff if w else float('nan'), 'smart_mode': float(self.smart_active),
-                'drum_mode': float(w.mode) if w else float('nan')}
+                'drum_mode': float(w.mode) if w else float('nan'),
+                'energy_dissipated': sim.dissipated_j()}
 
     def density_field(self):
         """Density (kg/m³) per cell, rows = depth, as float32."""

@@ -118,7 +118,8 @@ class Window:
     subharmonic: float
     wall_ppv_mm_s: float
     force_peak_n: float
-    energy_j: float
+    energy_j: float                # delivered to the ground so far, ∫Σ F_j·v_j dt (J)
+    dissipated_j: float = 0.0      # of it, dissipated in the ground (delivered − stored, J)
     mode: int = measures.CONTACT   # operating mode, index into measures.MODES
     cycles: int = 0                # whole exciter cycles in the window
     steady: bool = True            # False: run-up, turnaround or first window (not published)
@@ -159,6 +160,9 @@ class Simulation:
         self.done = False
         self.soil_step = soil_step or self.grid.advance
         self._x0 = x0
+        self.delivered_j = 0.0     # energy delivered to the ground (J)
+        self._source_x = self.drum.x_m
+        self.grid.set_source(self.drum.x_m)
 
     @property
     def settings(self):
@@ -171,7 +175,13 @@ class Simulation:
         """One time step; returns a Window when one is complete, else None."""
         d, g, dt = self.drum, self.grid, self.dt_s
         j, forces = d.step(dt)
+        if abs(d.x_m - self._source_x) > 0.25 * g.dx_m:      # the damping follows the drum
+            self._source_x = d.x_m
+            g.set_source(d.x_m)
         self.soil_step(j, forces)
+        # work of the contact on the ground cells (their velocity after the step moves them)
+        top = g.V[g.N + j:g.N + j + len(forces)]
+        self.delivered_j += float(np.dot(forces[:top.size], top)) * dt
         self.time_s += dt
         b, k = self._buf, self._k
         b['t'][k] = self.time_s
@@ -203,7 +213,7 @@ class Simulation:
         self._passes_at_open = d.passes
 
     def _close_window(self):
-        b, d, k = self._buf, self.drum, self._k
+        b, d, g, k = self._buf, self.drum, self.grid, self._k
         b = {key: col[:k] for key, col in b.items()}
         self._k = 0
         vib = d.settings.amplitude_mm > 0
@@ -218,7 +228,7 @@ class Simulation:
                    liftoff=measures.liftoff_fraction(b['f']),
                    subharmonic=sub,
                    wall_ppv_mm_s=self._ppv * 1e3, force_peak_n=float(b['f'].max()),
-                   energy_j=d.energy_j,
+                   energy_j=self.delivered_j, dissipated_j=self.dissipated_j(),
                    mode=measures.operating_mode(b['z'], b['f'], b['ph']) if vib else measures.CONTACT,
                    cycles=self._cycles, steady=steady)
         self._open_window()
@@ -240,6 +250,13 @@ class Simulation:
                 break
             self.step()
         return self.summary()
+
+    def dissipated_j(self):
+        """Energy dissipated in the ground so far (J): delivered minus what it stores now
+        (kinetic + elastic): dampers, plastic slip and flow, compaction, crushing, the
+        absorbing boundaries. Never falls, unlike the delivered energy, which the ground
+        gives back in part when the drum rolls off or the vibration stops."""
+        return self.delivered_j - self.grid.stored_energy_j()
 
     def degree_by_pass(self, passes, x_from_m, x_to_m):
         """Run ``passes`` more passes; the lift-mean degree of compaction over
@@ -269,11 +286,12 @@ class Simulation:
         return measures.column_degree_of_compaction(self.grid, self.scene.lift_depth_m)[cols]
 
     def summary(self):
-        """Outcome of the run: passes, time, energy, degree of compaction, peak wall PPV."""
+        """Outcome of the run: passes, time, energy delivered by the drum and dissipated in
+        the ground, degree of compaction, peak wall PPV (0 without a wall)."""
         cols = self.column_doc_track()
         g = self.grid
         return {'passes': self.drum.passes, 'time_s': self.time_s,
-                'energy_kj': self.drum.energy_j * 1e-3,
+                'energy_kj': self.delivered_j * 1e-3, 'dissipated_kj': self.dissipated_j() * 1e-3,
                 'doc_mean': float(cols.mean()), 'doc_min': float(cols.min()),
                 'doc_p10': float(np.percentile(cols, 10)),
                 'wall_ppv_peak_mm_s': self.wall_ppv_peak_mm_s,

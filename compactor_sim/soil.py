@@ -64,6 +64,12 @@ G_M_S2 = 9.81
 # (the top layer carries the load out to a width comparable to the drum's rut; with it
 # kB on 0.1 and 0.2 m cells agrees within 10 %, test_compactor_drum).
 CONTACT_SKIN_M = 0.05
+# Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source). 0.35 gives
+# wall PPV ∝ d^-1.2 at 1-8 m (test_compactor_drum), but the smart controller's wall guard
+# (tuned on the uniform damping) then misses the target on the demo lane, so the default
+# keeps the uniform α until the guard is retuned.
+SPREADING_EXPONENT = 0.0
+SPREADING_EXPONENT_POWER_LAW = 0.35
 CONTACT_SPREAD_M = 0.3
 
 
@@ -214,7 +220,11 @@ class SoilGrid:
     width_m : out-of-plane width of the slice (m), the drum width
     wall : if True the last column is a rigid wall (reflects waves)
     alpha_per_s : mass-proportional damping (1/s) of every cell; 60/s (ζ ≈ 16 % at 30 Hz)
-        stands in for the geometric spreading into the third dimension a 2-D slice lacks
+        near the source
+    spreading_exponent : n of the geometric spreading into the third dimension that a
+        2-D slice lacks, once a source is set (``set_source``): beyond r1 = 2·n·c_s/α
+        from it, α falls as 2·n·c_s/r (c_s shear wave speed), which makes the
+        amplitude decay as r^-n rather than exponentially (A ∝ exp(−∫α/(2c) dr))
     absorbing : viscous absorbing boundaries at the bottom and the left end
     substeps : fast steps per compaction update (the pressure is averaged over them)
 
@@ -225,7 +235,7 @@ class SoilGrid:
 
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
                  wall=True, alpha_per_s=60.0, absorbing=True, substeps=10, dt_s=None,
-                 contact_modulus_pa_m=None):
+                 contact_modulus_pa_m=None, spreading_exponent=SPREADING_EXPONENT):
         rho0 = np.array(rho0, dtype=float)
         self.nz, self.nx = rho0.shape
         if self.nz < 3 or self.nx < 4:
@@ -309,9 +319,21 @@ class SoilGrid:
         # above the rigid base and on the first column (the lane goes on).
         c_p = np.sqrt(self.params.youngs_modulus_pa(self.rho) / self.rho)
         self.alpha_per_s = np.full((nz, nx), float(alpha_per_s))
+        self._alpha_absorb = np.zeros((nz, nx))
         if absorbing:
-            self.alpha_per_s[-2, :] += c_p[-2, :] / self.dz_m
-            self.alpha_per_s[:, 0] += c_p[:, 0] / self.dx_m
+            self._alpha_absorb[-2, :] += c_p[-2, :] / self.dz_m
+            self._alpha_absorb[:, 0] += c_p[:, 0] / self.dx_m
+        self._alpha0 = float(alpha_per_s)
+        self.spreading_exponent = float(spreading_exponent)
+        if self.spreading_exponent < 0:
+            raise ValueError('spreading_exponent must be >= 0')
+        c_s = np.sqrt(self.params.youngs_modulus_pa(self.rho)
+                      / (2.0 * (1.0 + self.params.poisson) * self.rho))
+        self._spread_alpha_m = 2.0 * self.spreading_exponent * c_s     # α·r (m/s)
+        self._xc = (np.arange(nx) + 0.5) * self.dx_m
+        self._zc = (np.arange(nz) + 0.5) * self.dz_m
+        self.alpha_per_s = self.alpha_per_s + self._alpha_absorb
+        self.source_x_m = None
         self._set_keep()
 
     # -- parameters ------------------------------------------------------------
@@ -416,12 +438,25 @@ class SoilGrid:
         self.update_parameters()
         return float(dt)
 
+    def set_source(self, x_m):
+        """Put the vibration source (the drum) at x_m on the surface: damping follows the
+        distance r from it, α = min(α0, 2·n·c_s/r) (see ``spreading_exponent``)."""
+        self.source_x_m = float(x_m)
+        if self.spreading_exponent <= 0:
+            return
+        r = np.hypot(self._xc[None, :] - self.source_x_m, self._zc[:, None])
+        self.alpha_per_s = np.minimum(self._alpha0, self._spread_alpha_m / r) + self._alpha_absorb
+        self._set_keep()
+
     def _set_keep(self):
         keep = np.exp(-self.alpha_per_s * self.dt_s)   # exact decay: stable for any α·dt
         keep[-1, :] = 0.0                  # rigid base
         if self.wall:
             keep[:, -1] = 0.0              # rigid wall
-        self.keep = np.tile(keep.ravel(), 2)
+        if getattr(self, 'keep', None) is None:
+            self.keep = np.empty(self.n)
+        self.keep[:self.N] = keep.ravel()  # in place: the step keeps a view of it
+        self.keep[self.N:] = keep.ravel()
         self._dt_over_m = self.dt_s / np.tile(self.mass_kg.ravel(), 2)
         self._Kh_dt[:], self._Kv_dt[:] = self.Kh * self.dt_s, self.Kv * self.dt_s
 
@@ -607,13 +642,27 @@ class SoilGrid:
         """ρ/ρ_max per cell (dimensionless)."""
         return self.rho / self.params.rho_max_kg_m3
 
+    def stored_energy_j(self):
+        """Energy held by the ground now (J): kinetic ½·Σm·v² plus elastic Σ T²/(2k) of
+        the links. What the drum delivered and is not stored has been dissipated."""
+        m = self.mass_kg.ravel()
+        kin = 0.5 * (np.dot(m, self.V[:self.N] ** 2) + np.dot(m, self.V[self.N:] ** 2))
+        el = 0.0
+        for T, K in ((self.Th, self.Kh), (self.Tv, self.Kv)):
+            on = K > 0
+            el += 0.5 * float(np.sum(T[on] ** 2 / K[on]))
+        return float(kin + el)
+
     def wall_velocity_m_s(self, dt_s=None):
         """Largest vibration velocity component of the soil against the wall (m/s), now.
 
         High-passed at 5 Hz (first order, the running mean taken out; called
         every ``dt_s``) like a vibration monitor's band (DIN 4150-3 measures
         1-80 Hz), so the slow settlement creep of the ground is not counted.
+        0 without a wall (there is no structure to measure on).
         """
+        if not self.wall:
+            return 0.0
         c = self.wall_ppv_col
         v = self.V.reshape(2, self.nz, self.nx)[:, :, c]
         if dt_s is None:

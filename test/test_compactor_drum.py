@@ -143,22 +143,40 @@ def test_liftoff_at_high_amplitude_on_stiff_ground():
     assert stiff_big['liftoff'] > 0.3
 
 
-def test_wall_ppv_decreases_with_distance():
+def _standing_wall_ppv(distance_m, wall=True, nx=60):
+    from compactor_sim.soil import SPREADING_EXPONENT_POWER_LAW
     frozen = FILL.with_(p_c0_pa=1e9)
-    sc = Scene(nx=50, nz=10, layers=[Layer(0.4, frozen, 1900.0),
-                                     Layer(10.0, SUBGRADE.with_(p_c0_pa=1e9), 1900.0)])
-    wall = sc.wall_x_m()
-    ppv = {}
-    for d in (1.5, 3.0, 6.0):
-        x = wall - d
-        sim = Simulation(sc, settings=Settings(30.0, 1.0, 0.1), lane=(x - 0.05, x + 0.05))
-        sim.run_for(0.8)
-        ppv[d] = max(w.wall_ppv_mm_s for w in sim.windows[2:])
-    assert ppv[1.5] > 1.5 * ppv[3.0] > 0
-    assert ppv[3.0] > 1.5 * ppv[6.0] > 0
+    sc = Scene(nx=nx, nz=10, wall=wall, layers=[Layer(0.4, frozen, 1900.0),
+                                                Layer(10.0, SUBGRADE.with_(p_c0_pa=1e9), 1900.0)])
+    x = (nx - 1) * sc.dx_m - distance_m
+    sim = Simulation(sc, settings=Settings(30.0, 1.0, 0.1), lane=(x - 0.05, x + 0.05),
+                     grid=sc.build(spreading_exponent=SPREADING_EXPONENT_POWER_LAW))
+    sim.run_for(0.8)
+    return max(w.wall_ppv_mm_s for w in sim.windows[2:]), sim
+
+
+def test_wall_ppv_decays_as_a_power_law():
+    """Geometric spreading (not an exponential from uniform damping): PPV ∝ d^-n with n
+    in 1-1.5 over 1-8 m, the range of published roller vibration data, and no
+    steepening far out (uniform α gave d^-3 at 4-8 m)."""
+    d = np.array([1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0])
+    ppv = np.array([_standing_wall_ppv(x)[0] for x in d])
+    assert np.all(np.diff(ppv) < 0), ppv
+    n = -np.polyfit(np.log(d), np.log(ppv), 1)[0]
+    assert 1.0 <= n <= 1.5, (n, ppv)
+    far = -np.log(ppv[-1] / ppv[-3]) / np.log(d[-1] / d[-3])
+    assert far < 2.2, (far, ppv)
+
+
+def test_no_wall_no_wall_ppv():
+    ppv, sim = _standing_wall_ppv(3.0, wall=False)
+    assert ppv == 0.0 and sim.wall_ppv_peak_mm_s == 0.0
 
 
 def test_passes_back_and_forth_and_energy():
+    """Energy delivered to the ground and, of it, dissipated: the dissipated part never
+    falls (also over a static pass that follows a vibrating one, where the ground gives
+    stored energy back) and stays below what was delivered."""
     sc = Scene(nx=20, nz=8, wall=False, lane_margin_m=0.6)
     sim = Simulation(sc, settings=Settings(30.0, 1.0, 1.5))
     xs = []
@@ -168,9 +186,16 @@ def test_passes_back_and_forth_and_energy():
             xs.append(w.x_m)
     assert max(xs) == pytest.approx(sim.drum.x_end_m, abs=0.05)
     assert min(xs[len(xs) // 2:]) < sim.drum.x_start_m + 0.3      # came back
-    assert sim.drum.energy_j > 0
     s = sim.summary()
     assert s['passes'] == 2 and s['settlement_mm'] > 0 and 0.75 < s['doc_mean'] < 1.0
+    sim.set_settings(Settings(30.0, 0.0, 1.5))                     # a static pass
+    while sim.drum.passes < 3:
+        sim.step()
+    diss = np.array([w.dissipated_j for w in sim.windows])
+    deliv = np.array([w.energy_j for w in sim.windows])
+    assert diss[-1] > 0 and np.all(np.diff(diss) > -1e-6 * diss[-1]), diss
+    assert np.all(diss <= deliv + 1e-9) and np.all(deliv - diss < 0.2 * deliv[-1])
+    assert sim.summary()['dissipated_kj'] == pytest.approx(sim.dissipated_j() * 1e-3)
 
 
 def test_lane_outside_grid_refused():
