@@ -8,8 +8,8 @@ same process, by the straightforward per-cell Python loop of the same model
 the process CPU time (the wall-clock rate is printed too; it drops when other jobs
 share the cores).
 
-There is no compiled soil step yet (the drum contact alone is compiled), so the
-"compiled" line says so. After the speed figures, one line per fidelity check of
+The compiled line is compactor_sim.kernel (numba) stepping the same, still
+uncoupled, cell model; compilation is not timed. After the speed figures, one line per fidelity check of
 the model, measured against expected (``--no-fidelity`` skips them, ~30 s).
 
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--loop-seconds 0.03]
@@ -22,7 +22,7 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
 
 import numpy as np  # noqa: E402
 
-from compactor_sim import measures, reference  # noqa: E402
+from compactor_sim import kernel, measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
                                  standing_response)
@@ -51,6 +51,10 @@ def main():
     dt = sim.dt_s
     sim.run_for(0.2)                               # run-up, not timed
     vec, vec_cpu = rate(sim, a.seconds)
+    fast = Simulation(scene, settings=settings)
+    fast.soil_step = lambda j, f: kernel.advance_compiled(fast.grid, j, f)
+    fast.run_for(0.2)                              # compile (or load the cache), run-up
+    comp, comp_cpu = rate(fast, a.seconds)
     slow = Simulation(scene, settings=settings)
     slow.soil_step = lambda j, f: reference.advance_loop(slow.grid, j, f)
     slow.run_for(0.01)
@@ -62,9 +66,11 @@ def main():
     print(f'per-cell loop    : {loop:8.3f} x real time per wall second, {loop_cpu:6.3f} x per CPU '
           f'second ({dt / loop_cpu * 1e6:6.0f} us CPU per step, {a.loop_seconds:g} s simulated)')
     print(f'speed-up         : {vec_cpu / loop_cpu:8.0f} x (CPU time)')
-    print(f'compiled kernel  : none yet (the coupled numba step of the soil is not built)')
-    print(f'target >= 10x real time on one core (CPU time): '
-          f'{"met" if vec_cpu >= 10 else "NOT met"}')
+    print(f'compiled (numba) : {comp:8.2f} x real time per wall second, {comp_cpu:6.2f} x per CPU '
+          f'second ({dt / comp_cpu * 1e6:6.1f} us CPU per step, {a.seconds:g} s simulated)')
+    print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time)')
+    print(f'target >= 20x real time on one core (CPU time), compiled: '
+          f'{"met" if comp_cpu >= 20 else "NOT met"}')
     if not a.no_fidelity:
         fidelity()
 

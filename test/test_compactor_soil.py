@@ -148,7 +148,10 @@ def test_plastic_flow_past_elastic_limit_keeps_density():
     assert g.plastic_strain[:, 6:10].max() > 0
 
 
-def test_loop_equals_vectorised_in_plastic_flow():
+@pytest.mark.parametrize('step', ['loop', 'compiled'])
+def test_loop_equals_vectorised_in_plastic_flow(step):
+    from compactor_sim import kernel
+    other = reference.advance_loop if step == 'loop' else kernel.advance_compiled
     weak = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
     a, b = uniform_grid(material=weak), uniform_grid(material=weak)
     for g in (a, b):
@@ -157,7 +160,7 @@ def test_loop_equals_vectorised_in_plastic_flow():
         g.set_surface_pressure(p)
     for _ in range(200):
         a.advance()
-        reference.advance_loop(b)
+        other(b)
     assert a.plastic_strain.max() > 0 and a.rho.max() > 1560
     assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-9, atol=1e-15)
     assert np.allclose(a.V, b.V, rtol=0, atol=1e-9 * np.abs(a.V).max())
@@ -182,3 +185,22 @@ def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
     assert heavy[peak + 1:].min() < heavy[peak] - 0.02, heavy
     nominal, crushed = _passes_over_dense_fill(rho0, Settings(30.0, 1.2, 1.0), passes=3)
     assert crushed == 0.0 and np.all(np.diff(nominal) > 0), nominal
+
+
+def test_compiled_step_equals_vectorised_and_per_cell():
+    """The numba kernel against both references in a drum run with compaction (plastic
+    flow: test_loop_equals_vectorised_in_plastic_flow)."""
+    from compactor_sim import kernel
+    sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
+               layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
+    sims = [Simulation(sc, settings=Settings(30.0, 1.2, 1.0)) for _ in range(3)]
+    sims[1].soil_step = lambda j, f: kernel.advance_compiled(sims[1].grid, j, f)
+    sims[2].soil_step = lambda j, f: reference.advance_loop(sims[2].grid, j, f)
+    for _ in range(300):
+        for s in sims:
+            s.step()
+    vec, comp, loop = (s.grid for s in sims)
+    assert vec.rho[:3].max() > 1570                      # the lift compacted on the way
+    for other in (comp, loop):
+        assert np.allclose(vec.V, other.V, rtol=0, atol=1e-9 * np.abs(vec.V).max())
+        assert np.allclose(vec.rho, other.rho, rtol=1e-12)
