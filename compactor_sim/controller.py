@@ -2,7 +2,7 @@
 
 The smart compactor is the seed paper's concept (§1, §4: "identifies the
 ground and adjusts the compaction way"), made concrete with the measured
-values a roller has (DESIGN §7): drum stiffness kB and CMV per window, the
+values a roller has (ARCHITECTURE §7): drum stiffness kB and CMV per window, the
 lift-off share, and the peak particle velocity at the wall from a sensor on
 the structure. It never reads the true density.
 

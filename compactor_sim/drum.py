@@ -4,7 +4,7 @@ A plate (``Compactor.plate_length_m`` > 0) has a flat base: every top cell
 under it is a contact spring of its own, sharing k_c by overlap.
 
 Vertical drum dynamics (frame as a static load through soft rubber mounts,
-dynamically decoupled above a few Hz, the usual lumped roller model; DESIGN §7):
+dynamically decoupled above a few Hz, the usual lumped roller model; ARCHITECTURE §7):
 
     m_d·z̈ = (m_d + m_f)·g + m_d·A0·ω²·sin φ − F_c,      φ̇ = ω = 2π f
 

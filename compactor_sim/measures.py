@@ -1,4 +1,4 @@
-"""Measured values of roller-integrated compaction control (DESIGN §7).
+"""Measured values of roller-integrated compaction control (ARCHITECTURE §7).
 
 All functions take plain arrays of one measurement window and return SI
 numbers (kB in MN/m as the industry quotes it).

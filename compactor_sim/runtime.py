@@ -14,7 +14,7 @@ from compactor_sim.drum import Compactor, Settings
 from compactor_sim.measures import DOUBLE_JUMP, MODES
 from compactor_sim.scene import FILL, SOFT_FILL, Simulation, calibrate_ground, wall_scene
 
-# compactor/state labels (DESIGN §4) and their units: time s (ROS time), position m,
+# compactor/state labels (ARCHITECTURE §4) and their units: time s (ROS time), position m,
 # frequency Hz, amplitude mm, force N (drum-ground contact), mean_density kg/m³ and
 # degree_of_compaction (ρ/ρ_max, 0..1) over the lift under the track, cmv (-), kb MN/m,
 # settlement mm (mean under the track), energy J (delivered to the ground; of it,

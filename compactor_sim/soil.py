@@ -1,4 +1,4 @@
-"""Cellular soil model (seed paper 2, Mirosław et al. 2019, §2-3, Figs. 2-4; DESIGN §7).
+"""Cellular soil model (seed paper 2, Mirosław et al. 2019, §2-3, Figs. 2-4; ARCHITECTURE §7).
 
 The ground is a 2-D grid of cells, rows = depth (row 0 at the surface, z
 positive downwards), columns = along travel. Each cell is a lumped mass
@@ -15,7 +15,7 @@ on). Every link carries a normal force (along the link) and a shear force
 with half-cell springs in series between cells of different stiffness. Forces
 are integrated incrementally, ``T += k·Δv·dt``, plus a damper ``c = β·k``.
 
-Phases of a cell (paper Fig. 2 and §3, our reading in DESIGN §7):
+Phases of a cell (paper Fig. 2 and §3, our reading in ARCHITECTURE §7):
 
 1. **Elastic**: links store force and give it back; below the elastic limit
    and below the critical pressure, unloading restores shape and density.

@@ -1,4 +1,4 @@
-"""Drum, measured values and passes (DESIGN §7)."""
+"""Drum, measured values and passes (ARCHITECTURE §7)."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""Physics of the cellular soil model (seed paper 2, Fig. 2; DESIGN §7)."""
+"""Physics of the cellular soil model (seed paper 2, Fig. 2; ARCHITECTURE §7)."""
 import numpy as np
 import pytest
 
