@@ -32,16 +32,23 @@ def register(subparsers):
     p.add_argument('--response-channels', default='',
                    help='comma-separated response columns (default: all but time and input)')
     p.add_argument('--window-s', type=float, default=10.0, help='analysis window (s)')
-    p.add_argument('--nperseg', type=int, default=8192, help='Welch segment length (samples)')
-    p.add_argument('--band-hz', type=float, nargs=2, default=(50.0, 400.0),
-                   metavar=('LO', 'HI'), help='analysed band (Hz)')
-    p.add_argument('--baseline-windows', type=int, default=5, help='windows to learn the baseline')
+    p.add_argument('--nperseg', type=int, default=None,
+                   help='Welch segment length (samples; default: derived from the stream)')
+    p.add_argument('--band-hz', type=float, nargs=2, default=None, metavar=('LO', 'HI'),
+                   help='analysed band (Hz; default: derived, up to 0.4 x sample rate)')
+    p.add_argument('--hop-s', type=float, default=None,
+                   help='time between analyses (s; default: window / 10)')
+    p.add_argument('--baseline-windows', type=int, default=None,
+                   help='windows to learn the baseline (default: derived)')
     p.add_argument('--baseline-hz', type=float, nargs='+', default=None,
                    help='baseline frequencies from a model instead of learning them')
     p.add_argument('--warn-shift-percent', type=float, default=0.5)
     p.add_argument('--error-shift-percent', type=float, default=5.0)
     p.add_argument('--every', type=int, default=1, help='print every N-th window')
     p.add_argument('--json', action='store_true', help='one JSON object per window instead')
+    p.add_argument('--summary', action='store_true',
+                   help='only the configuration, the modes found (frequency, damping, '
+                        'uncertainty, windows seen in) and the alarm count')
     p.set_defaults(func=cmd_analyze)
     return p
 
@@ -128,7 +135,8 @@ def cmd_analyze(args):
         raise CliError(f'{args.csv}: time column is not increasing')
     fs = (len(t) - 1) / (t[-1] - t[0])
     cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_s=args.window_s,
-                        band_hz=tuple(args.band_hz), baseline_windows=args.baseline_windows,
+                        band_hz=None if args.band_hz is None else tuple(args.band_hz),
+                        hop_s=args.hop_s, baseline_windows=args.baseline_windows,
                         baseline_hz=args.baseline_hz, warn_shift_percent=args.warn_shift_percent,
                         error_shift_percent=args.error_shift_percent)
     try:
@@ -147,16 +155,20 @@ def cmd_analyze(args):
         raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
                        f'{args.window_s:g} s window')
     out = sys.stdout
+    if args.summary:
+        print_summary(out, args.csv, fs, t[-1] - t[0], mon, results)
+        return 0
     if not args.json:
         out.write(f'{args.csv}: {len(t)} samples at {fs:.1f} Hz, {t[-1] - t[0]:.1f} s, '
                   f'method {mon.method}, {len(results)} windows\n')
+        out.write(f'configuration: {mon.cfg.summary()}\n')
         out.write(f"{'t_end_s':>14} {'level':<6} {'k ratio':>8}  modes Hz (shift %)\n")
     for r in _with_last(results, max(1, args.every)):
         modes = [(t_.index + 1, t_.freq_hz, t_.baseline_hz, t_.shift_percent, t_.is_new)
                  for t_ in r.report.modes]
         if args.json:
             out.write(json.dumps({
-                't_end_s': r.t_end_s, 'level': NAMES[r.level],
+                't_end_s': r.t_end_s, 'level': NAMES[r.level], 'blind': r.blind,
                 'baseline_ready': r.report.baseline_ready,
                 'stiffness_ratio_estimate': _num(r.report.stiffness_ratio_estimate()),
                 'modes': [{'mode': i, 'freq_hz': _num(f), 'baseline_hz': _num(f0),
@@ -167,8 +179,47 @@ def cmd_analyze(args):
                                         f' ({s:+.2f})') + ('*new' if new else '')
                          for _, f, _, s, new in modes)
         out.write(f'{r.t_end_s:>14.3f} {NAMES[r.level]:<6} '
-                  f'{r.report.stiffness_ratio_estimate():>8.4f}  {text}\n')
+                  f'{r.report.stiffness_ratio_estimate():>8.4f}  {text}'
+                  + (f'  [blind: {r.blind}]' if r.blind else '') + '\n')
     return 0
+
+
+def print_summary(out, source, fs, duration_s, mon, results):
+    """One screen to check a new data set: configuration, every mode the windows found
+    (grouped across windows by the tracker's own links), alarms."""
+    from diagnostics.detector import NAMES, OK
+    out.write(f'{source}: {duration_s:.1f} s at {fs:.6g} Hz, method {mon.method}, '
+              f'{len(results)} windows\n')
+    out.write(f'configuration: {mon.cfg.summary()}\n')
+    groups = []          # [freqs, dampings, freq uncertainties]
+    for r in results:
+        for m in r.modes:
+            g = next((g for g in groups if abs(np.median(g[0]) - m.freq_hz)
+                      <= mon.cfg.gate / 3 * m.freq_hz), None)
+            if g is None:
+                g = [[], [], []]
+                groups.append(g)
+            g[0].append(m.freq_hz)
+            g[1].append(m.damping_ratio)
+            g[2].append(getattr(m, 'freq_std_hz', float('nan')))
+    groups.sort(key=lambda g: np.median(g[0]))
+    out.write(f"{'mode':>4} {'freq Hz':>10} {'± Hz':>8} {'damping %':>10} {'± %':>7} "
+              f"{'windows':>9}\n")
+    for k, (f, z, u) in enumerate(groups, 1):
+        # uncertainty: the scatter over the windows (sample std), and within a window
+        # (spread over model orders) where there is only one window
+        sf = np.std(f, ddof=1) if len(f) > 1 else np.nanmedian(u)
+        sz = np.std(z, ddof=1) if len(z) > 1 else float('nan')
+        out.write(f'{k:>4} {np.median(f):>10.4f} {sf:>8.4f} {100 * np.median(z):>10.3f} '
+                  f'{100 * sz:>7.3f} {len(f):>5}/{len(results)}\n')
+    alarms = sum(1 for a, b in zip([None] + results[:-1], results)
+                 if b.level != OK and (a is None or a.level == OK))
+    non_ok = sum(r.level != OK for r in results)
+    blind = [r.blind for r in results if r.blind]
+    out.write(f'alarms: {alarms} (non-OK windows {non_ok}, of which blind {len(blind)}); '
+              f'final level {NAMES[results[-1].level]}\n')
+    if blind:
+        out.write(f'blind: {blind[-1]}\n')
 
 
 def _with_last(results, every):

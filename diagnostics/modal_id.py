@@ -144,7 +144,7 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
     ev, U = np.linalg.eigh(Hk @ Hk.T)
     ev, U = ev[::-1], U[:, ::-1]
     sq = np.sqrt(np.sqrt(np.clip(ev, 0, None)))          # s^½, s = √eig
-    nmax = min(max(orders), i * l)
+    nmax = min(max(orders), (i - 1) * l)     # O↑ has (i−1)·l rows: orders beyond are rank-deficient
     O = U[:, :nmax] * sq[:nmax]
     # Nested orders from one QR: O↑[:, :n] = Q[:, :n] R[:n, :n], so A_n = R_n⁻¹ (Qᵀ O↓)[:n, :n].
     Q, Rq = np.linalg.qr(O[:-l])
@@ -162,8 +162,12 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
 
 
 def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_mac=0.9,
-              band_hz=(0.0, np.inf), max_damping=0.2):
-    """Stabilisation diagram: mark each pole stable against the next lower order."""
+              band_hz=(0.0, np.inf), max_damping=0.2, bandwidth_fraction=0.5):
+    """Stabilisation diagram: mark each pole stable against the next lower order.
+
+    The frequency tolerance is max(``tol_freq``, ``bandwidth_fraction``·ζ) relative: a
+    mode's estimate scatters in proportion to its half-power bandwidth 2ζf, so a fixed
+    tolerance that suits a 0.5 %-damped mode rejects a 2 %-damped one."""
     fs_, zs_, sh_, st_ = [], [], [], []
     prev = None
     for q, lam in enumerate(poles):
@@ -177,7 +181,8 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
             # may be the partner with the other shape.
             pf, pz, ps = prev
             k = np.flatnonzero(ok)
-            good = (np.abs(pf[None, :] - f[k, None]) <= tol_freq * f[k, None]) & \
+            tol = np.maximum(tol_freq, bandwidth_fraction * z[k])
+            good = (np.abs(pf[None, :] - f[k, None]) <= (tol * f[k])[:, None]) & \
                    (np.abs(pz[None, :] - z[k, None]) <= tol_damping * z[k, None])
             if shp is not None:
                 a = shp[:, k]
@@ -196,12 +201,19 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
     return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)
 
 
-def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002):
-    """Automatic selection: cluster stable poles by frequency; a cluster seen in at least
+def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002,
+                 bandwidth_fraction=0.5):
+    """Automatic selection: cluster stable poles by frequency (_density_clusters); a cluster
+    seen in at least
     ``min_fraction`` of the orders is a mode (median frequency and damping; shape from the
     highest-order member nearest the median; subspace over members for repeated roots).
     A physical pole barely moves with the order; a cluster whose interquartile frequency
-    range exceeds ``max_spread`` (relative) is a noise pole wandering with it, and dropped."""
+    range exceeds ``max_spread`` (relative) is a noise pole wandering with it, and dropped.
+    Both tolerances grow with the damping as in ``stabilise`` (cluster gap
+    ``bandwidth_fraction``·ζ, spread half that): a 2 %-damped mode's poles scatter more.
+    Each mode carries ``freq_std_hz`` and ``damping_std``: the scatter of its stable poles
+    over the model orders (1.4826 × median absolute deviation), an uncertainty of the
+    estimate within this window."""
     rows = []
     for q, (f, z, s, st) in enumerate(zip(diagram.freqs_hz, diagram.damping,
                                           diagram.shapes, diagram.stable)):
@@ -209,17 +221,9 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
             rows.append((f[k], z[k], q, None if s is None else s[:, k]))
     if not rows:
         return []
-    rows.sort(key=lambda r: r[0])
-    groups, cur = [], [rows[0]]
-    for r in rows[1:]:
-        if r[0] - cur[-1][0] <= cluster_tol * r[0]:
-            cur.append(r)
-        else:
-            groups.append(cur)
-            cur = [r]
-    groups.append(cur)
     n_orders = max(1, len(diagram.orders) - 1)
     need = max(min_count, int(np.ceil(min_fraction * n_orders)))
+    groups = _density_clusters(rows, need, cluster_tol, bandwidth_fraction)
     modes = []
     for g in groups:
         orders_in = [r[2] for r in g]
@@ -230,7 +234,7 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
         z = np.array([r[1] for r in g])
         fm, zm = float(np.median(f)), float(np.median(z))
         q75, q25 = np.percentile(f, [75, 25])
-        if q75 - q25 > max_spread * fm:
+        if q75 - q25 > max(max_spread, 0.5 * bandwidth_fraction * min(zm, 0.05)) * fm:
             continue
         top = max(orders_in)
         best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
@@ -244,20 +248,112 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
             mult = int(max(1, min(np.sum(sv > 0.3 * sv[0]), int(np.median(counts[counts > 0])))))
             if mult > 1:
                 sub = u[:, :mult]
-        modes.append(Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub))
+        m = Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub)
+        m.freq_std_hz = float(1.4826 * np.median(np.abs(f - fm)))
+        m.damping_std = float(1.4826 * np.median(np.abs(z - zm)))
+        modes.append(m)
     return modes
 
 
+def _density_clusters(rows, need, cluster_tol, bandwidth_fraction):
+    """Clusters of stable poles (rows of (f, ζ, order index, shape)) by density, not by
+    chaining: the frequency whose ±tol neighbourhood (tol = max(cluster_tol,
+    bandwidth_fraction·ζ) relative) holds poles of the most distinct orders seeds a
+    cluster, re-centred once on its median; its poles are removed and the next densest
+    is taken, while one holds poles of at least ``need`` orders. A stray pole between two
+    modes cannot chain them into one cluster, nor drag a cluster's spread."""
+    f = np.array([r[0] for r in rows])
+    z = np.clip(np.array([r[1] for r in rows]), 0.0, 0.05)
+    q = np.array([r[2] for r in rows])
+    free = np.ones(len(rows), bool)
+    groups = []
+    while free.sum() >= need:
+        idx = np.flatnonzero(free)
+        tol = np.maximum(cluster_tol, bandwidth_fraction * z[idx]) * f[idx]
+        near = np.abs(f[idx][None, :] - f[idx][:, None]) <= tol[:, None]
+        counts = np.array([len(set(q[idx[row]])) for row in near])
+        best = int(np.argmax(counts))
+        if counts[best] < need:
+            break
+        members = idx[near[best]]
+        centre = np.median(f[members])
+        width = max(cluster_tol, bandwidth_fraction * np.median(z[members])) * centre
+        members = idx[np.abs(f[idx] - centre) <= width]
+        if len(set(q[members])) < need:
+            members = idx[near[best]]
+        free[members] = False
+        groups.append([rows[k] for k in members])
+    groups.sort(key=lambda g: np.median([r[0] for r in g]))
+    return groups
+
+
+def split_band(freqs_hz, band_hz, max_lines=600, min_lines=60, ratio=4.0, overlap=0.2):
+    """Sub-bands of ``band_hz``: list of (fit_lo, fit_hi, core_lo, core_hi).
+
+    Core edges grow geometrically (top/bottom ≤ ``ratio``: LSCF's z-domain basis
+    Ω = exp(iωΔt), Δt = 1/(2·top), resolves poles near the bottom of a band only when the
+    band is not many octaves wide), each core holding between ``min_lines`` (enough
+    equations for the model order) and ``max_lines`` spectral lines. Neighbouring fits
+    overlap by ``overlap`` of a core's width, so a mode on a core edge is fitted inside a
+    band; each mode is kept from the band whose core holds it."""
+    f = np.asarray(freqs_hz)
+    df = float(f[1] - f[0]) if len(f) > 1 else 1.0
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    edges = [lo]
+    while edges[-1] < hi:
+        e = edges[-1]
+        nxt = min(max(e * ratio, e + min_lines * df), e + max_lines * df)
+        if hi - nxt < min_lines * df:
+            nxt = hi                     # no sliver of a band at the top
+        edges.append(min(nxt, hi))
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        w = b - a
+        out.append((max(lo, a - overlap * w), min(hi, b + overlap * w), a, b))
+    return out
+
+
 def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_stride=2,
-                 **select_kw):
+                 max_lines=600, min_coherence=0.5, **select_kw):
     """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
 
     ``band_hz`` = (f_lo, f_hi) is the fitted band; every ``freq_stride``-th line is fitted
     (neighbouring lines of a Hann-windowed spectrum are strongly correlated, so this
-    halves the work at little loss). Returns (modes, diagram).
+    halves the work at little loss). A band of more than ``max_lines`` lines is fitted in
+    overlapping sub-bands (split_band), each with its own LSCF time step 1/(2·top): one
+    low-order common-denominator fit over a wide, mostly empty band spends its poles on
+    noise. A sub-band in which no line reaches coherence ``min_coherence`` on any
+    response (averaged over 5 lines) is skipped: there the response is not driven by the measured input above the
+    noise, so it holds no mode LSCF could identify. Returns (modes, diagram of the
+    sub-band with the most modes).
     """
+    found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
+    f = spectra.freqs_hz
+    # smoothed over 5 lines: a mode's coherent peak spans its bandwidth, a chance
+    # high value of a few-average estimate is one line
+    coh_max = np.convolve(np.max(spectra.coherence(inp, outs), axis=1), np.ones(5) / 5, 'same')
+    for lo, hi, core_lo, core_hi in split_band(f, band_hz, max_lines):
+        if not np.any(coh_max[(f >= core_lo) & (f <= core_hi)] >= min_coherence):
+            continue
+        modes, diagram = _identify_frf_band(spectra, inp, outs, (lo, hi), max_order,
+                                            min_order, freq_stride, **select_kw)
+        last = core_hi >= band_hz[1]
+        kept = [m for m in modes if core_lo <= m.freq_hz < core_hi or
+                (last and m.freq_hz == core_hi)]
+        found += kept
+        if len(kept) > best[0]:
+            best = (len(kept), diagram)
+    return sorted(found, key=lambda m: m.freq_hz), best[1]
+
+
+def _identify_frf_band(spectra, inp, outs, band_hz, max_order, min_order, freq_stride,
+                       **select_kw):
     f = spectra.freqs_hz
     sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))[::max(1, int(freq_stride))]
+    if len(sel) < 2 * max_order:
+        sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
+    if len(sel) <= max_order + 1:
+        return [], StabilisationDiagram([], [], [], [], [])
     H = spectra.h1(inp, outs)[sel]
     coh = spectra.coherence(inp, outs)[sel]
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))

@@ -12,6 +12,7 @@ in two consecutive hops the long window restarts at the start of the short
 one: after a change the estimates use post-change data only, and the long
 window grows back to ``window_s``.
 """
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -23,31 +24,166 @@ from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.tracking import ModeTracker
 
 
+# Settings derived from the stream unless given (None = derive; see derive_settings).
+DERIVED = ('nperseg', 'hop_s', 'fast_window_s', 'band_hz', 'lscf_max_order', 'ssi_max_order',
+           'ssi_block_rows', 'baseline_windows')
+
+
 @dataclass
 class MonitorConfig:
     """Analysis settings (units in the names). ``method``: 'auto' (FRF/LSCF when an input
-    channel exists, else SSI-cov), 'frf' or 'ssi'."""
+    channel exists, else SSI-cov), 'frf' or 'ssi'. The settings named in ``DERIVED`` are
+    None by default: ``derive_settings`` fills them from the sample rate and the window;
+    a value given here overrides the rule. ``derived`` lists the ones that were filled."""
     sample_rate_hz: float = 5000.0
-    nperseg: int = 8192
+    nperseg: int = None
     overlap: float = 0.5
     window_s: float = 10.0
-    fast_window_s: float = 2.5
-    hop_s: float = 1.0
-    band_hz: tuple = (50.0, 400.0)
+    fast_window_s: float = None
+    hop_s: float = None
+    band_hz: tuple = None
     method: str = 'auto'
-    lscf_max_order: int = 20     # a few modes in the band: higher orders only fit leakage
-    ssi_max_order: int = 32
-    ssi_block_rows: int = 24
+    lscf_max_order: int = None
+    ssi_max_order: int = None
+    ssi_block_rows: int = None
     warn_shift_percent: float = 0.5
     error_shift_percent: float = 5.0
+    significance_alpha: float = 1e-3
+    shift_floor_percent: float = 0.02
     raise_windows: int = 2
     clear_windows: int = 3
     hysteresis: float = 0.7
-    baseline_windows: int = 5
+    baseline_windows: int = None
     baseline_hz: list = None
     change_percent: float = 3.0
     gate: float = 0.15
     min_mac: float = 0.5
+    derived: tuple = ()
+
+    def summary(self):
+        """The settings in effect, one line (derived ones marked *)."""
+        def mark(name):
+            return '*' if name in self.derived else ''
+        lo, hi = self.band_hz
+        return (f'fs {self.sample_rate_hz:.6g} Hz, window {self.window_s:g} s, '
+                f'band{mark("band_hz")} {lo:.3g}-{hi:.4g} Hz, '
+                f'nperseg{mark("nperseg")} {self.nperseg}, hop{mark("hop_s")} {self.hop_s:.3g} s, '
+                f'short window{mark("fast_window_s")} {self.fast_window_s:.3g} s, '
+                f'SSI block rows{mark("ssi_block_rows")} {self.ssi_block_rows}, '
+                f'SSI orders{mark("ssi_max_order")} <= {self.ssi_max_order}, '
+                f'LSCF orders{mark("lscf_max_order")} <= {self.lscf_max_order}, '
+                f'baseline{mark("baseline_windows")} {self.baseline_windows} windows, '
+                f'alarm: |shift| >= {self.warn_shift_percent:g} % / {self.error_shift_percent:g} % '
+                f'and significant at alpha {self.significance_alpha:g}, '
+                f'{self.raise_windows} windows (* derived)')
+
+    def as_values(self):
+        """The settings in effect as status key/values."""
+        return {'config_sample_rate_hz': float(self.sample_rate_hz),
+                'config_window_s': float(self.window_s),
+                'config_band_min_hz': float(self.band_hz[0]),
+                'config_band_max_hz': float(self.band_hz[1]),
+                'config_nperseg': int(self.nperseg), 'config_hop_s': float(self.hop_s),
+                'config_fast_window_s': float(self.fast_window_s),
+                'config_ssi_block_rows': int(self.ssi_block_rows),
+                'config_ssi_max_order': int(self.ssi_max_order),
+                'config_lscf_max_order': int(self.lscf_max_order),
+                'config_baseline_windows': int(self.baseline_windows),
+                'config_significance_alpha': float(self.significance_alpha),
+                'config_derived': ','.join(self.derived) or 'none'}
+
+
+MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
+MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
+MAX_BLOCK_ROWS = 36        # more lags fit noise poles that pass the stability checks
+
+
+def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap=0.5,
+                    given=None):
+    """The one rule that configures the analysis from the stream.
+
+    With fs the measured sample rate and W the analysis window (s):
+
+    * top of the band  f_hi = 0.4·fs (below Nyquist with room for the anti-alias roll-off);
+    * Welch segment    nperseg = the power of two nearest fs·W/8 (at 50 % overlap about 15
+      averages per window), at most the power of two with ≤ MAX_BAND_BINS lines below f_hi,
+      at least 64;
+    * SSI block rows   i = ⌈fs / (4·f_lo)⌉ lags, so the correlations span a quarter period
+      of the lowest mode, limited to i ≤ MAX_BLOCK_ROWS, i·channels ≤ MAX_HANKEL_ROWS,
+      i ≥ 8 and 2i < nperseg/2;
+    * bottom of the band f_lo = the largest of 3 spectral lines (3·fs/nperseg: a peak needs
+      lines on both sides), 10 cycles per window (10/W) and, for SSI (``method``), a quarter
+      period in the block rows (fs/(4i)): below it a mode cannot be identified from this window;
+    * hop = W/10, short window = W/4 (at least one segment each);
+    * baseline windows = max(5, ⌈W/(2·hop)⌉ + 1): the baseline spans at least 1.5 windows
+      of data, so its scatter is not only that of a few almost identical windows;
+    * model orders: SSI up to min((i−1)·channels, max(40, 4·channels)), LSCF up to 20.
+
+    ``given`` (name → value, None = derive) overrides any of them. Returns
+    (settings dict, tuple of the names that were derived). Streams from 50 Hz to 20 kHz
+    and modes from f_lo to 0.4·fs are covered by the same rule.
+    """
+    fs, W = float(sample_rate_hz), float(window_s)
+    if not (fs > 0 and W > 0):
+        raise ValueError('sample rate and window must be positive')
+    given = {k: v for k, v in (given or {}).items() if v is not None}
+    derived = []
+
+    def pick(name, value):
+        if name in given:
+            return given[name]
+        derived.append(name)
+        return value
+    band = given.get('band_hz')
+    f_hi = 0.4 * fs if band is None else float(band[1])
+    cap = 2 ** int(np.floor(np.log2(max(64.0, MAX_BAND_BINS * fs / max(f_hi, 1e-9)))))
+    near = 2 ** int(round(np.log2(max(fs * W / 8.0, 1.0))))
+    nperseg = int(pick('nperseg', int(min(max(64, near), cap))))
+    l = max(1, int(n_responses))
+    i_max = max(8, min(MAX_BLOCK_ROWS, MAX_HANKEL_ROWS // l, nperseg // 4 - 1))
+    f_lo_spec = max(3.0 * fs / nperseg, 10.0 / W)
+    rows = int(pick('ssi_block_rows',
+                    int(min(i_max, max(8, np.ceil(fs / (4.0 * f_lo_spec)))))))
+    f_lo = max(f_lo_spec, fs / (4.0 * rows)) if method == 'ssi' else f_lo_spec
+    band = pick('band_hz', (f_lo, f_hi))
+    step_s = nperseg * (1.0 - overlap) / fs
+    hop = pick('hop_s', max(W / 10.0, step_s))
+    fast = pick('fast_window_s', max(W / 4.0, nperseg / fs))
+    ssi_order = pick('ssi_max_order', int(min((rows - 1) * l, max(40, 4 * l))))
+    lscf_order = pick('lscf_max_order', 20)
+    step_hops = max(1, int(round(hop / step_s)))    # the monitor rounds the hop to segments
+    n_base = pick('baseline_windows', int(max(5, np.ceil(W / (2.0 * step_hops * step_s)) + 1)))
+    return (dict(baseline_windows=int(n_base), nperseg=nperseg, band_hz=(float(band[0]), float(band[1])), hop_s=float(hop),
+                 fast_window_s=float(fast), ssi_block_rows=rows, ssi_max_order=int(ssi_order),
+                 lscf_max_order=int(lscf_order)), tuple(derived))
+
+
+def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
+    """Standard uncertainty (Hz) of one window's frequency estimate of ``mode``.
+
+    Bandwidth-time rule: a resonance of half-power bandwidth B = 2ζf observed for T
+    seconds holds about B·T independent spectral estimates, so its centre is known to
+    about √(B/T). With a measured input the FRF's random error scales this by
+    √((1 − γ²)/(2γ²)) (Bendat & Piersol, Random Data, ch. 9: normalised random error of
+    |H|), γ² the best coherence at the mode over the responses. ζ is clipped to
+    [0.1 %, 10 %] (a spurious damping must not make a window look exact or useless).
+    """
+    z = float(np.clip(mode.damping_ratio, 1e-3, 0.1)) if np.isfinite(mode.damping_ratio) \
+        else 0.02
+    sigma = np.sqrt(2.0 * z * mode.freq_hz / max(duration_s, 1e-9))
+    if inp is not None:
+        k = int(np.argmin(np.abs(spectra.freqs_hz - mode.freq_hz)))
+        g2 = float(np.clip(np.max(spectra.coherence(inp, outs)[k]), 1e-6, 1.0 - 1e-6))
+        sigma *= np.sqrt((1.0 - g2) / (2.0 * g2))
+    return float(sigma)
+
+
+def resolve_config(cfg, n_responses, method):
+    """A copy of ``cfg`` with every unset DERIVED setting filled by derive_settings."""
+    given = {k: getattr(cfg, k) for k in DERIVED}
+    values, derived = derive_settings(cfg.sample_rate_hz, cfg.window_s, n_responses, method,
+                                      cfg.overlap, given)
+    return dataclasses.replace(cfg, derived=derived, **values)
 
 
 @dataclass
@@ -63,15 +199,16 @@ class WindowResult:
     compute_s: float
     restarted: bool
     spectra: object = field(repr=False, default=None)
+    blind: str = None      # why this window cannot be trusted to see a change (then >= WARN)
 
 
 class ModalMonitor:
     """Feed sample blocks (columns: [input,] responses...) with ``add``; get WindowResults."""
 
-    def __init__(self, n_responses, has_input, config=None):
-        self.cfg = cfg = config or MonitorConfig()
+    def __init__(self, n_responses, has_input, config=None, channel_names=None):
         self.n_responses = int(n_responses)
         self.has_input = bool(has_input)
+        cfg = config or MonitorConfig()
         method = cfg.method
         if method == 'auto':
             method = 'frf' if has_input else 'ssi'
@@ -80,6 +217,7 @@ class ModalMonitor:
         if method not in ('frf', 'ssi'):
             raise ValueError(f'unknown method {cfg.method!r}')
         self.method = method
+        self.cfg = cfg = resolve_config(cfg, self.n_responses, method)
         n_ch = self.n_responses + (1 if has_input else 0)
         self.inp = 0 if has_input else None
         self.outs = list(range(1 if has_input else 0, n_ch))
@@ -103,10 +241,17 @@ class ModalMonitor:
                                             window=window, nfft=nfft)
         self.tracker = ModeTracker(gate=cfg.gate, min_mac=cfg.min_mac,
                                    baseline_windows=cfg.baseline_windows,
-                                   baseline_hz=cfg.baseline_hz)
+                                   baseline_hz=cfg.baseline_hz,
+                                   same_mode_percent=cfg.warn_shift_percent)
         self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
         self.windows_analysed = 0
+        self.previous_baseline_modes = 0
+        self._blind_count = 0
+        self._samples_seen = 0
+        self._last_varied = np.zeros(n_ch, dtype=np.int64)   # samples seen at the last change
+        self._last_value = None
+        self.channel_names = None if channel_names is None else list(channel_names)
         self._restart = 0
         self._next_hop = self.n_long
         self._change_count = 0
@@ -117,6 +262,9 @@ class ModalMonitor:
     def reset_baseline(self, baseline_hz=None):
         """Forget the baseline and the level; learn again from data that starts now
         (the long window restarts, so older data cannot leak into the new baseline)."""
+        if self.tracker.baseline_ready:
+            self.previous_baseline_modes = max(self.previous_baseline_modes,
+                                               sum(not t.is_new for t in self.tracker.tracks))
         self.tracker.reset(baseline_hz)
         self.detector.reset()
         self._change_count = 0
@@ -144,6 +292,13 @@ class ModalMonitor:
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
         block = np.asarray(block, dtype=np.float64)
+        if len(block):
+            varied = np.any(block != block[:1], axis=0)
+            if self._last_value is not None:
+                varied |= block[0] != self._last_value
+            self._samples_seen += len(block)
+            self._last_varied[varied] = self._samples_seen
+            self._last_value = block[-1].copy()
         pos = 0
         while pos < len(block):
             more = self._next_hop - self.acc.n_segments
@@ -157,12 +312,13 @@ class ModalMonitor:
                 self._next_hop += self.hop_segments
         return results
 
-    def _identify(self, spectra):
+    def _identify(self, spectra, band_hz=None):
         c = self.cfg
+        band_hz = c.band_hz if band_hz is None else band_hz
         if self.method == 'frf':
-            return identify_frf(spectra, self.inp, self.outs, c.band_hz,
+            return identify_frf(spectra, self.inp, self.outs, band_hz,
                                 max_order=c.lscf_max_order)[0]
-        return identify_ssi(spectra, self.outs, c.band_hz, block_rows=c.ssi_block_rows,
+        return identify_ssi(spectra, self.outs, band_hz, block_rows=c.ssi_block_rows,
                             max_order=c.ssi_max_order)[0]
 
     def _analyse(self):
@@ -171,8 +327,15 @@ class ModalMonitor:
         n = a.n_segments
         restarted = False
         if self.tracker.baseline_ready and n - max(self._restart, n - self.n_long) > self.n_fast:
-            fast = self._identify(a.spectra(n - self.n_fast, n))
             tracks = [t for t in self.tracker.tracks if not t.is_new and np.isfinite(t.freq_hz)]
+            # the short window only serves to compare with the tracked modes: LSCF fits the
+            # part of the band around them (within the tracker's gate), not all of it
+            band = c.band_hz
+            if tracks and self.method == 'frf':
+                fr = [t.freq_hz for t in tracks]
+                band = (max(band[0], min(fr) * (1 - 1.5 * c.gate)),
+                        min(band[1], max(fr) * (1 + 1.5 * c.gate)))
+            fast = self._identify(a.spectra(n - self.n_fast, n), band)
             links = self.tracker.link(tracks, fast)
             dev = max((abs(fast[b].freq_hz - tracks[t].freq_hz) / tracks[t].freq_hz * 100
                        for t, b in links), default=0.0)
@@ -184,11 +347,15 @@ class ModalMonitor:
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
         modes = self._identify(spectra)
+        t_data = (n - start) * a.step / c.sample_rate_hz
+        for m in modes:
+            m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
         if self.tracker.baseline_ready or n - start >= self.n_long:
             report = self.tracker.update(modes)
         else:
             report = self.tracker.report()  # a baseline is learnt from full windows only
-        severity = report.max_abs_shift_percent() if report.baseline_ready else 0.0
+        severity = report.max_abs_shift_percent(c.significance_alpha, c.shift_floor_percent) \
+            if report.baseline_ready else 0.0
         t_end = a.segment_end_s(n - 1)
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
         before = self.detector.level
@@ -196,9 +363,69 @@ class ModalMonitor:
             level = self.detector.update(severity, WARN if report.new_modes else None)
         else:
             level = self.detector.level
+        blind = self._blind(spectra, modes, report)
+        if blind is not None:
+            level = max(level, WARN)
         if level != before or self.level_since_s is None:
             self.level_since_s = t_end
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
-                                 severity, time.perf_counter() - t_start, restarted, spectra)
+                                 severity, time.perf_counter() - t_start, restarted, spectra,
+                                 blind)
         return self.last
+
+    def static_blind_reason(self):
+        """Why no window can ever see a mode with this configuration (None if it can)."""
+        c = self.cfg
+        nyq = c.sample_rate_hz / 2.0
+        if c.band_hz[0] >= nyq:
+            return (f'band {c.band_hz[0]:g}-{c.band_hz[1]:g} Hz lies above the Nyquist '
+                    f'frequency {nyq:g} Hz of the {c.sample_rate_hz:g} Hz stream')
+        return None
+
+    def _blind(self, spectra, modes, report):
+        """The reason this window is blind, or None: the status must not say OK then.
+        Static reasons count at once; the others once they hold for raise_windows windows
+        (one noisy window without a mode is not yet blindness)."""
+        static = self.static_blind_reason()
+        if static:
+            return static
+        c = self.cfg
+        G = spectra.G
+        f = spectra.freqs_hz
+        # exact test on the raw samples: a channel that has not changed value for a whole
+        # window (units differ between channels, so no power ratio can tell)
+        dead = [i for i, n in enumerate(self._samples_seen - self._last_varied)
+                if n >= c.window_s * c.sample_rate_hz]
+        if dead:
+            names = ', '.join(self.channel_name(i) for i in dead)
+            return f'silent or constant channel(s): {names}'
+        reason = None
+        if not modes:
+            resp = np.sum([G[:, i, i].real for i in self.outs], axis=0)
+            k = int(np.argmax(resp[1:])) + 1 if len(resp) > 1 else 0
+            if f[k] < c.band_hz[0]:
+                reason = (f'no mode identified; the strongest response line, {f[k]:.3g} Hz, lies '
+                          f'below the band ({c.band_hz[0]:.3g} Hz, set by the {c.window_s:g} s '
+                          f'window): lengthen window_s')
+            else:
+                reason = (f'no mode identified in {c.band_hz[0]:.3g}-{c.band_hz[1]:.4g} Hz')
+        elif report.baseline_ready:
+            base = [t for t in report.modes if not t.is_new]
+            if not base:
+                reason = 'the baseline holds no mode'
+            elif self.previous_baseline_modes > len(base):
+                return (f'the baseline has {len(base)} mode(s), the previous one had '
+                        f'{self.previous_baseline_modes}')
+            elif not any(np.isfinite(t.freq_hz) for t in base):
+                reason = 'no baseline mode seen in the last windows'
+        self._blind_count = self._blind_count + 1 if reason else 0
+        return reason if self._blind_count >= c.raise_windows else None
+
+    def channel_name(self, i):
+        """Name of column ``i`` of the samples (given names, else 'input' / 'response k')."""
+        if self.channel_names is not None and i < len(self.channel_names):
+            return self.channel_names[i]
+        if self.has_input:
+            return 'input' if i == 0 else f'response {i}'
+        return f'response {i + 1}'

@@ -66,18 +66,27 @@ PARAMETERS = {
                     "JointState joint whose input_field is the measured input; '' = none"),
     'input_field': ('effort', None, None, False, 'JointState field of input_joint'),
     'window_s': (10.0, 1.0, 600.0, False, 'analysis window (s of data)'),
-    'fast_window_s': (2.5, 0.5, 60.0, False,
-                      'short window that catches step changes (s of data)'),
-    'hop_s': (1.0, 0.05, 60.0, False, 'time between analyses (s of data, rounded to segments)'),
-    'nperseg': (8192, 64, 1 << 20, False, 'Welch segment length (samples)'),
+    'fast_window_s': (0.0, 0.0, 60.0, False,
+                      'short window that catches step changes (s of data); 0 = window_s / 4'),
+    'hop_s': (0.0, 0.0, 60.0, False,
+              'time between analyses (s of data, rounded to segments); 0 = window_s / 10'),
+    'nperseg': (0, 0, 1 << 20, False,
+                'Welch segment length (samples, even, >= 64); 0 = derived from the stream'),
     'overlap': (0.5, 0.0, 0.95, False, 'Welch segment overlap (fraction)'),
-    'band_min_hz': (50.0, 0.0, 1e6, False, 'lowest analysed frequency (Hz)'),
-    'band_max_hz': (400.0, 1.0, 1e6, False, 'highest analysed frequency (Hz)'),
+    'band_min_hz': (0.0, 0.0, 1e6, False,
+                    'lowest analysed frequency (Hz); 0 (with band_max_hz 0) = derived'),
+    'band_max_hz': (0.0, 0.0, 1e6, False,
+                    'highest analysed frequency (Hz); 0 = derived (0.4 x sample rate)'),
     'method': ('auto', None, None, False,
                'auto (frf with an input channel, else ssi), frf (LSCF) or ssi (SSI-cov)'),
-    'lscf_max_order': (20, 6, 200, False, 'highest LSCF model order of the stabilisation diagram'),
-    'ssi_max_order': (32, 6, 200, False, 'highest SSI model order of the stabilisation diagram'),
-    'baseline_windows': (5, 1, 1000, False, 'windows the baseline is learnt from'),
+    'lscf_max_order': (0, 0, 200, False,
+                       'highest LSCF model order of the stabilisation diagram (>= 6); 0 = derived'),
+    'ssi_max_order': (0, 0, 200, False,
+                      'highest SSI model order of the stabilisation diagram (>= 6); 0 = derived'),
+    'ssi_block_rows': (0, 0, 1000, False, 'SSI-cov block rows (>= 4); 0 = derived'),
+    'baseline_windows': (0, 0, 1000, False, 'windows the baseline is learnt from; 0 = derived'),
+    'significance_alpha': (1e-3, 1e-9, 0.5, False,
+                           'per-window false-alarm probability of the shift significance test'),
     'baseline_hz': (DOUBLES, None, None, False,
                     'baseline frequencies from a model (Hz); unset = learn them'),
     'change_percent': (3.0, 0.1, 100.0, False,
@@ -171,6 +180,15 @@ class DiagnosticsNode(Node):
             raise SystemExit(f"diagnostics: method must be auto, frf or ssi, not {d['method']!r}")
         if d['warn_shift_percent'] >= d['error_shift_percent']:
             raise SystemExit('diagnostics: warn_shift_percent must be below error_shift_percent')
+        for name, least in (('nperseg', 64), ('lscf_max_order', 6), ('ssi_max_order', 6),
+                            ('ssi_block_rows', 4)):
+            if 0 < d[name] < least:
+                raise SystemExit(f'diagnostics: {name} must be 0 (derived) or >= {least}')
+        if d['nperseg'] % 2:
+            raise SystemExit('diagnostics: nperseg must be even')
+        if (d['band_min_hz'] or d['band_max_hz']) and not d['band_min_hz'] < d['band_max_hz']:
+            raise SystemExit('diagnostics: band_min_hz must be below band_max_hz '
+                             '(or both 0 = derived)')
         return d
 
     def _on_set_parameters(self, params):
@@ -191,15 +209,22 @@ class DiagnosticsNode(Node):
 
     def _config(self, sample_rate_hz):
         p = self.p
+
+        def given(name):          # 0 = derive it from the stream (monitor.derive_settings)
+            return p[name] or None
+        band = None
+        if p['band_min_hz'] or p['band_max_hz']:
+            band = (p['band_min_hz'], p['band_max_hz'] or 0.4 * sample_rate_hz)
         return MonitorConfig(
-            sample_rate_hz=sample_rate_hz, nperseg=p['nperseg'], overlap=p['overlap'],
-            window_s=p['window_s'], fast_window_s=p['fast_window_s'], hop_s=p['hop_s'],
-            band_hz=(p['band_min_hz'], p['band_max_hz']), method=p['method'],
-            lscf_max_order=p['lscf_max_order'], ssi_max_order=p['ssi_max_order'],
+            sample_rate_hz=sample_rate_hz, nperseg=given('nperseg'), overlap=p['overlap'],
+            window_s=p['window_s'], fast_window_s=given('fast_window_s'), hop_s=given('hop_s'),
+            band_hz=band, method=p['method'], lscf_max_order=given('lscf_max_order'),
+            ssi_max_order=given('ssi_max_order'), ssi_block_rows=given('ssi_block_rows'),
+            significance_alpha=p['significance_alpha'],
             warn_shift_percent=p['warn_shift_percent'],
             error_shift_percent=p['error_shift_percent'], raise_windows=p['raise_windows'],
             clear_windows=p['clear_windows'], hysteresis=p['hysteresis'],
-            baseline_windows=p['baseline_windows'],
+            baseline_windows=given('baseline_windows'),
             baseline_hz=list(p['baseline_hz']) if p['baseline_hz'] else None,
             change_percent=p['change_percent'])
 
@@ -348,7 +373,12 @@ class DiagnosticsNode(Node):
                 if m is not None:
                     self.get_logger().info(f'input changed ({fs:.1f} Hz, {len(resp)} responses): '
                                            'analysis restarts, baseline relearned')
-                self.monitor = m = ModalMonitor(len(resp), has_input, self._config(fs))
+                inp = (self.p['input_joint'] if self.p['input_type'] == 'joint_state'
+                       else self.p['input_channel'])
+                names = ([inp] if has_input else []) + list(resp)
+                self.monitor = m = ModalMonitor(len(resp), has_input, self._config(fs),
+                                                channel_names=names)
+                self.get_logger().info(f'analysis configuration: {m.cfg.summary()}')
                 self.monitor_rate_hz = fs
                 self._resp = resp
                 last_t = None
@@ -433,6 +463,8 @@ class DiagnosticsNode(Node):
         span = (now - recent[0][0]) if len(recent) > 1 else 0.0
         vals['blocks_per_s'] = float((len(recent) - 1) / span) if span > 0 else 0.0
         vals['method'] = m.method if m is not None else self.p['method']
+        if m is not None:
+            vals.update(m.cfg.as_values())       # the configuration in effect
         vals['blocks_received'] = self.blocks_received
         vals['analysis_backlog_blocks'] = self._queue.qsize()
         vals['analysis_backlog_mb'] = self._queued_bytes / 1e6
@@ -451,9 +483,15 @@ class DiagnosticsNode(Node):
             level = 'STALE'
             words = ('no input yet' if self.last_input_wall is None else
                      f'no input for {now - self.last_input_wall:.1f} s')
+        elif m is not None and m.static_blind_reason():
+            level, words = 'WARN', 'blind: ' + m.static_blind_reason()
+        elif r is not None and r.blind:
+            level, words = 'WARN', 'blind: ' + r.blind
+            vals['blind_reason'] = r.blind
         elif r is None or not r.report.baseline_ready:
             done = 0 if r is None or m is None else m.tracker.learning_windows
-            words = f'learning baseline ({done}/{self.p["baseline_windows"]} windows)'
+            need = m.cfg.baseline_windows if m is not None else self.p['baseline_windows']
+            words = f'learning baseline ({done}/{need or "?"} windows)'
         else:
             words = self._words(r)
         if counts and not stale:

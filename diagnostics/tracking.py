@@ -20,8 +20,11 @@ them are dropped), or given from a model (``baseline_hz``). Then per mode
 
 (for a stiffness-proportional change, ω ∝ √k). An identified mode that links
 to no tracked mode in ``new_mode_windows`` consecutive windows after the
-baseline is a *new* mode, reported as such (DESIGN §5: a crack on one planet
-splits the repeated planet pair and makes one of it visible).
+baseline is a *new* mode, reported as such (a crack on one planet splits the repeated
+planet pair and makes one of it visible), unless it matches a baseline mode's frequency
+(same_mode_percent, or within its significance threshold: a second estimate of that mode)
+or a mode seen while learning but too rarely to enter the baseline (then it is tracked as
+that mode, not new).
 """
 import copy
 from dataclasses import dataclass, field
@@ -42,12 +45,31 @@ class TrackedMode:
     subspace: np.ndarray = field(repr=False, default=None)
     multiplicity: int = 1
     is_new: bool = False
+    baseline_std_hz: float = float('nan')   # scatter of the baseline windows (sample std)
+    baseline_n: int = 0                     # baseline windows the mode was seen in
+    freq_std_hz: float = float('nan')       # this window's estimate: spread over model orders
     missed: int = 0
     history: list = field(default_factory=list, repr=False)
 
     @property
     def shift_percent(self):
         return 100.0 * (self.freq_hz - self.baseline_hz) / self.baseline_hz
+
+    def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02):
+        """Smallest |f − f0| that is significant at level ``alpha``: two-sided z-test,
+        z_{1−α/2} · √(s_b² + σ_w²), with s_b the scatter of the baseline windows (sample
+        std, at least ``floor_percent`` of f0: a few overlapping windows can agree more
+        closely than independent ones would) and σ_w this window's own uncertainty
+        (``freq_std_hz``, monitor.window_uncertainty_hz). 0 when neither is known (a model
+        baseline not yet seen): then only the percentage threshold applies."""
+        sb = self.baseline_std_hz if self.baseline_n >= 2 else float('nan')
+        sw = self.freq_std_hz
+        if not (np.isfinite(sb) or np.isfinite(sw)):
+            return 0.0
+        from scipy.stats import norm
+        sb = max(sb if np.isfinite(sb) else 0.0, floor_percent / 100.0 * self.baseline_hz)
+        sw = sw if np.isfinite(sw) else 0.0
+        return float(norm.ppf(1.0 - alpha / 2.0) * np.hypot(sb, sw))
 
     @property
     def stiffness_ratio(self):
@@ -69,8 +91,12 @@ class TrackReport:
              if not m.is_new and np.isfinite(m.freq_hz)]
         return float(np.median(r)) if r else float('nan')
 
-    def max_abs_shift_percent(self):
-        s = [abs(m.shift_percent) for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)]
+    def max_abs_shift_percent(self, alpha=None, floor_percent=0.02):
+        """Largest |shift %| of the seen baseline modes; with ``alpha``, only of the shifts
+        significant against the baseline scatter (TrackedMode.significance_threshold_hz)."""
+        s = [abs(m.shift_percent) for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)
+             and (alpha is None or abs(m.freq_hz - m.baseline_hz) >
+                  m.significance_threshold_hz(alpha, floor_percent))]
         return max(s) if s else 0.0
 
 
@@ -91,7 +117,7 @@ class ModeTracker:
 
     def __init__(self, gate=0.15, mac_weight=1.0, min_mac=0.5, baseline_windows=5,
                  min_presence=0.6, new_mode_windows=3, max_missed=3, baseline_hz=None,
-                 shape_smoothing=0.3):
+                 shape_smoothing=0.3, same_mode_percent=0.5):
         self.gate = gate
         self.mac_weight = mac_weight
         self.min_mac = min_mac
@@ -100,6 +126,7 @@ class ModeTracker:
         self.new_mode_windows = new_mode_windows
         self.max_missed = max_missed
         self.shape_smoothing = shape_smoothing
+        self.same_mode_percent = same_mode_percent
         self.model_baseline_hz = None if baseline_hz is None else list(baseline_hz)
         self.reset()
 
@@ -111,6 +138,7 @@ class ModeTracker:
         self.tracks = []
         self._candidates = []   # (freq_hz, count, mode) of unlinked modes after the baseline
         self._learning = []     # per-window identified modes while learning
+        self._known = []        # modes seen while learning, too rarely for the baseline
         self.baseline_ready = False
         if self.model_baseline_hz:
             self.tracks = [TrackedMode(i, f, float('nan'), float('nan'))
@@ -149,6 +177,7 @@ class ModeTracker:
     def _apply(self, track, mode):
         track.freq_hz = mode.freq_hz
         track.damping_ratio = mode.damping_ratio
+        track.freq_std_hz = getattr(mode, 'freq_std_hz', float('nan'))
         track.missed = 0
         track.history.append(mode.freq_hz)
         del track.history[:-50]
@@ -225,7 +254,14 @@ class ModeTracker:
             seen = t.history[-n:]
             if len(seen) >= self.min_presence * n:
                 t.baseline_hz = float(np.median(seen))
+                t.baseline_n = len(seen)
+                t.baseline_std_hz = float(np.std(seen, ddof=1)) if len(seen) > 1 else float('nan')
                 keep.append(t)
+            elif len(seen) >= 2:
+                t.baseline_hz = float(np.median(seen))
+                t.baseline_n = len(seen)
+                t.baseline_std_hz = float(np.std(seen, ddof=1))
+                self._known.append(t)
         keep.sort(key=lambda t: t.baseline_hz)
         for i, t in enumerate(keep):
             t.index = i
@@ -246,9 +282,34 @@ class ModeTracker:
                 return True
         return False
 
+    def _matches_baseline(self, freq_hz):
+        """A baseline mode at this frequency (within same_mode_percent, or not significantly
+        apart from it): a second estimate of that mode, e.g. both members of a repeated pair
+        resolved in one window, never a new mode."""
+        for t in self.tracks:
+            if t.is_new:
+                continue
+            d = abs(freq_hz - t.baseline_hz)
+            if d <= self.same_mode_percent / 100.0 * t.baseline_hz or \
+                    d <= t.significance_threshold_hz():
+                return True
+        return False
+
     def _update_candidates(self, unlinked):
         nxt = []
         for m in unlinked:
+            if self._matches_baseline(m.freq_hz):
+                continue
+            known = next((k for k in self._known
+                          if abs(m.freq_hz - k.baseline_hz) <= 0.01 * k.baseline_hz), None)
+            if known is not None:
+                # seen while learning, too rarely to enter the baseline: it is that mode,
+                # back again (not new); tracked from now on against its learnt frequency
+                self._known.remove(known)
+                known.index = len(self.tracks)
+                self._apply(known, m)
+                self.tracks.append(known)
+                continue
             count = 1
             for f, c, _ in self._candidates:
                 if abs(m.freq_hz - f) <= 0.01 * f:

@@ -1,0 +1,100 @@
+"""Self-configuration of the diagnostics from the stream (monitor.derive_settings) and
+identification on systems built here with scipy, independent of the gearbox model:
+spring-mass chains at several sample rates, output-only and input-output."""
+import numpy as np
+import pytest
+from scipy import linalg, signal
+
+from diagnostics.monitor import ModalMonitor, MonitorConfig, derive_settings
+
+
+def chain(n_masses, k_top_n_m=1e4, mass_kg=1.0, zeta=0.02, stiffness_factor=1.0):
+    """Fixed-free spring-mass chain: (M, K, C) with modal damping ``zeta``; the first
+    spring is scaled by ``stiffness_factor`` (a weakened joint)."""
+    k = np.full(n_masses, k_top_n_m)
+    k[0] *= stiffness_factor
+    K = np.zeros((n_masses, n_masses))
+    for i in range(n_masses):
+        K[i, i] += k[i]
+        if i + 1 < n_masses:
+            K[i, i] += k[i + 1]
+            K[i, i + 1] = K[i + 1, i] = -k[i + 1]
+    M = np.eye(n_masses) * mass_kg
+    w2, phi = linalg.eigh(K, M)
+    w = np.sqrt(w2)
+    C = M @ phi @ np.diag(2 * zeta * w) @ phi.T @ M
+    return M, K, C, w / (2 * np.pi)
+
+
+def simulate_chain(M, K, C, fs, duration_s, seed, noise_rel=0.05, force_at=None):
+    """Displacements (n, dof) of the chain under white forces (all masses, or one), exact
+    zero-order-hold discretisation (scipy.signal.cont2discrete); returns (u, y)."""
+    n = M.shape[0]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    B_all = np.vstack([np.zeros((n, n)), Minv])
+    B = B_all if force_at is None else B_all[:, [force_at]]
+    Cd = np.hstack([np.eye(n), np.zeros((n, n))])
+    Ad, Bd, *_ = signal.cont2discrete((A, B, Cd, np.zeros((n, B.shape[1]))), 1 / fs)
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(int(duration_s * fs), B.shape[1]))
+    x = np.zeros(2 * n)
+    y = np.empty((len(u), n))
+    # a lfilter per state would need the modal form; the plain recursion is fast enough
+    X = signal.dlsim((Ad, Bd, Cd, np.zeros((n, B.shape[1])), 1 / fs), u, x0=x)[1]
+    y[:] = X
+    y += noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
+    return u, y
+
+
+def test_rule_covers_50_hz_to_20_khz_and_explicit_values_override():
+    for fs in (50.0, 100.0, 1000.0, 5000.0, 10000.0, 20000.0):
+        for window_s in (10.0, 60.0):
+            for l in (1, 5, 20):
+                v, derived = derive_settings(fs, window_s, l)
+                lo, hi = v['band_hz']
+                assert hi == pytest.approx(0.4 * fs)
+                assert 0 < lo < hi
+                assert lo >= 10.0 / window_s - 1e-12          # 10 cycles in a window
+                assert 64 <= v['nperseg'] <= fs * window_s and v['nperseg'] & (v['nperseg'] - 1) == 0
+                assert v['ssi_block_rows'] * l <= 180 or v['ssi_block_rows'] == 8
+                assert v['hop_s'] > 0 and v['fast_window_s'] <= window_s
+                assert set(derived) >= {'nperseg', 'band_hz', 'hop_s'}
+    # the gearbox's own settings come out of the rule at 5 kHz, 10 s
+    v, _ = derive_settings(5000.0, 10.0, 5, method='frf')
+    assert v['nperseg'] == 8192 and v['hop_s'] == 1.0 and v['fast_window_s'] == 2.5
+    # 100 Hz, 60 s: the lowest mode of a tall building (0.5 Hz) is inside the band
+    v, _ = derive_settings(100.0, 60.0, 5)
+    assert v['band_hz'][0] < 0.8 and v['nperseg'] == 1024
+    v, derived = derive_settings(100.0, 60.0, 5, given={'nperseg': 2048, 'band_hz': (1, 9)})
+    assert v['nperseg'] == 2048 and v['band_hz'] == (1.0, 9.0)
+    assert 'nperseg' not in derived and 'band_hz' not in derived
+    mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=100.0, window_s=60.0, hop_s=3.0))
+    assert mon.cfg.hop_s == 3.0 and 'hop_s' not in mon.cfg.derived
+    assert 'band' in mon.cfg.summary() and mon.cfg.as_values()['config_nperseg'] == 1024
+
+
+@pytest.mark.parametrize('fs, k, window_s, method', [
+    (100.0, 400.0, 60.0, 'ssi'), (1000.0, 4e4, 10.0, 'ssi'), (1000.0, 4e5, 10.0, 'frf'),
+    (10000.0, 4e6, 10.0, 'frf')])
+def test_chain_modes_found_at_several_sample_rates(fs, k, window_s, method):
+    """A 3-mass chain (modes from 1.4 % to 18 % of fs): every mode is found in most
+    windows (frequency within 1 %, damping within a factor 2 of 2 %), default settings."""
+    M, K, C, f_true = chain(3, k_top_n_m=k)
+    assert 0.01 * fs < f_true[0] and f_true[-1] < 0.2 * fs
+    u, y = simulate_chain(M, K, C, fs, 4 * window_s, seed=3,
+                          force_at=0 if method == 'frf' else None)
+    data = y if method == 'ssi' else np.column_stack([u[:, 0], y])
+    mon = ModalMonitor(3, method == 'frf', MonitorConfig(sample_rate_hz=fs, window_s=window_s))
+    res = mon.add(data, 0.0)
+    assert res
+    hits = 0
+    for r in res[-5:]:
+        f = np.array([m.freq_hz for m in r.modes])
+        z = np.array([m.damping_ratio for m in r.modes])
+        for ft in f_true:
+            if len(f) and np.min(np.abs(f - ft)) / ft < 0.01:
+                hits += 1
+                zk = z[np.argmin(np.abs(f - ft))]
+                assert 0.01 < zk < 0.04, (ft, zk)
+    assert hits >= 0.8 * 5 * len(f_true), [[m.freq_hz for m in r.modes] for r in res[-5:]]
