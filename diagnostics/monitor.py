@@ -162,15 +162,17 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     """Standard uncertainty (Hz) of one window's frequency estimate of ``mode``.
 
     Bandwidth-time rule: a resonance of half-power bandwidth B = 2ζf observed for T
-    seconds holds about B·T independent spectral estimates, so its centre is known to
-    about √(B/T). With a measured input the FRF's random error scales this by
+    seconds holds about B·T independent spectral estimates, so its centre is known to a
+    fraction of B/√(B·T): σ = ½√(B/T) = √(ζf/(2T)) (the ½ matches the window-to-window
+    scatter of output-only SSI on the pyOMA2 example and the scipy chains of the
+    benchmark within a factor 1.5). With a measured input the FRF's random error scales this by
     √((1 − γ²)/(2γ²)) (Bendat & Piersol, Random Data, ch. 9: normalised random error of
     |H|), γ² the best coherence at the mode over the responses. ζ is clipped to
     [0.1 %, 10 %] (a spurious damping must not make a window look exact or useless).
     """
     z = float(np.clip(mode.damping_ratio, 1e-3, 0.1)) if np.isfinite(mode.damping_ratio) \
         else 0.02
-    sigma = np.sqrt(2.0 * z * mode.freq_hz / max(duration_s, 1e-9))
+    sigma = np.sqrt(z * mode.freq_hz / (2.0 * max(duration_s, 1e-9)))
     if inp is not None:
         k = int(np.argmin(np.abs(spectra.freqs_hz - mode.freq_hz)))
         g2 = float(np.clip(np.max(spectra.coherence(inp, outs)[k]), 1e-6, 1.0 - 1e-6))
@@ -248,6 +250,8 @@ class ModalMonitor:
         self.windows_analysed = 0
         self.previous_baseline_modes = 0
         self._blind_count = 0
+        self._seeing_count = 0
+        self._blind_held = None
         self._samples_seen = 0
         self._last_varied = np.zeros(n_ch, dtype=np.int64)   # samples seen at the last change
         self._last_value = None
@@ -360,7 +364,7 @@ class ModalMonitor:
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
         before = self.detector.level
         if report.baseline_ready:
-            level = self.detector.update(severity, WARN if report.new_modes else None)
+            level = self.detector.update(severity, WARN if report.split_modes else None)
         else:
             level = self.detector.level
         blind = self._blind(spectra, modes, report)
@@ -385,8 +389,8 @@ class ModalMonitor:
 
     def _blind(self, spectra, modes, report):
         """The reason this window is blind, or None: the status must not say OK then.
-        Static reasons count at once; the others once they hold for raise_windows windows
-        (one noisy window without a mode is not yet blindness)."""
+        Static reasons (band, dead channel, a smaller baseline) count at once; the others
+        once they last a window's worth of hops."""
         static = self.static_blind_reason()
         if static:
             return static
@@ -400,6 +404,10 @@ class ModalMonitor:
         if dead:
             names = ', '.join(self.channel_name(i) for i in dead)
             return f'silent or constant channel(s): {names}'
+        base = [t for t in report.modes if not t.is_new]
+        if report.baseline_ready and self.previous_baseline_modes > len(base):
+            return (f'the baseline has {len(base)} mode(s), the previous one had '
+                    f'{self.previous_baseline_modes}')
         reason = None
         if not modes:
             resp = np.sum([G[:, i, i].real for i in self.outs], axis=0)
@@ -411,16 +419,26 @@ class ModalMonitor:
             else:
                 reason = (f'no mode identified in {c.band_hz[0]:.3g}-{c.band_hz[1]:.4g} Hz')
         elif report.baseline_ready:
-            base = [t for t in report.modes if not t.is_new]
             if not base:
                 reason = 'the baseline holds no mode'
-            elif self.previous_baseline_modes > len(base):
-                return (f'the baseline has {len(base)} mode(s), the previous one had '
-                        f'{self.previous_baseline_modes}')
-            elif not any(np.isfinite(t.freq_hz) for t in base):
-                reason = 'no baseline mode seen in the last windows'
-        self._blind_count = self._blind_count + 1 if reason else 0
-        return reason if self._blind_count >= c.raise_windows else None
+            elif not any(t.missed == 0 and np.isfinite(t.freq_hz) for t in base):
+                reason = 'no baseline mode identified'
+        # persistence and hold: blind once it lasts a whole window's worth of hops (a
+        # noisy window or two without a mode is not blindness), seeing again after
+        # clear_windows windows with a mode (no flapping at the edge)
+        if reason:
+            self._blind_count += 1
+            self._seeing_count = 0
+            if self._blind_count >= max(c.raise_windows, self.n_long // self.hop_segments):
+                self._blind_held = reason
+            elif self._blind_held:
+                self._blind_held = reason
+        else:
+            self._seeing_count += 1
+            if self._seeing_count >= c.clear_windows:
+                self._blind_count = 0
+                self._blind_held = None
+        return self._blind_held
 
     def channel_name(self, i):
         """Name of column ``i`` of the samples (given names, else 'input' / 'response k')."""

@@ -20,8 +20,9 @@ them are dropped), or given from a model (``baseline_hz``). Then per mode
 
 (for a stiffness-proportional change, ω ∝ √k). An identified mode that links
 to no tracked mode in ``new_mode_windows`` consecutive windows after the
-baseline is a *new* mode, reported as such (a crack on one planet splits the repeated
-planet pair and makes one of it visible), unless it matches a baseline mode's frequency
+baseline is a *new* mode, reported as such; one within the gate of a baseline mode is a
+*split* of it (a crack on one planet splits the repeated planet pair and makes one of it
+visible), the kind that raises WARN. No mode is new if it matches a baseline mode's frequency
 (same_mode_percent, or within its significance threshold: a second estimate of that mode)
 or a mode seen while learning but too rarely to enter the baseline (then it is tracked as
 that mode, not new).
@@ -84,6 +85,8 @@ class TrackReport:
     modes: list            # TrackedMode, by index
     new_modes: list        # TrackedMode flagged new in this report (still present)
     unlinked: list         # identified modes not linked this window
+    split_modes: list = field(default_factory=list)   # new modes within the gate of a
+    #                        baseline mode: a split of it, the ones that raise WARN
 
     def stiffness_ratio_estimate(self):
         """Median (f/f0)² over the seen baseline modes (NaN if none is seen)."""
@@ -93,10 +96,12 @@ class TrackReport:
 
     def max_abs_shift_percent(self, alpha=None, floor_percent=0.02):
         """Largest |shift %| of the seen baseline modes; with ``alpha``, only of the shifts
-        significant against the baseline scatter (TrackedMode.significance_threshold_hz)."""
+        significant against the baseline scatter (TrackedMode.significance_threshold_hz)
+        and estimated in this very window (a mode not seen keeps its last estimate, which
+        must not count again: persistence needs fresh evidence in every window)."""
         s = [abs(m.shift_percent) for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)
-             and (alpha is None or abs(m.freq_hz - m.baseline_hz) >
-                  m.significance_threshold_hz(alpha, floor_percent))]
+             and (alpha is None or (m.missed == 0 and abs(m.freq_hz - m.baseline_hz) >
+                                    m.significance_threshold_hz(alpha, floor_percent)))]
         return max(s) if s else 0.0
 
 
@@ -223,7 +228,8 @@ class ModeTracker:
         self._update_candidates([m for m in unlinked if not self._moving_copy(m)])
         snap = self._snapshot()
         new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
-        return TrackReport(self.window, True, snap, new, unlinked)
+        return TrackReport(self.window, True, snap, new, unlinked,
+                           [t for t in new if self._near_baseline_mode(t.freq_hz)])
 
     def report(self):
         """The current state as a TrackReport, without feeding a window."""
@@ -282,6 +288,13 @@ class ModeTracker:
                 return True
         return False
 
+    def _near_baseline_mode(self, freq_hz):
+        """Within the linking gate of a baseline mode: a split of that mode (the crack
+        that makes one of a repeated pair visible), not merely a mode the baseline never
+        resolved."""
+        return any(not t.is_new and abs(freq_hz - t.baseline_hz) <= self.gate * t.baseline_hz
+                   for t in self.tracks)
+
     def _matches_baseline(self, freq_hz):
         """A baseline mode at this frequency (within same_mode_percent, or not significantly
         apart from it): a second estimate of that mode, e.g. both members of a repeated pair
@@ -300,8 +313,8 @@ class ModeTracker:
         for m in unlinked:
             if self._matches_baseline(m.freq_hz):
                 continue
-            known = next((k for k in self._known
-                          if abs(m.freq_hz - k.baseline_hz) <= 0.01 * k.baseline_hz), None)
+            known = next((k for k in self._known if abs(m.freq_hz - k.baseline_hz) <=
+                          max(0.02 * k.baseline_hz, k.significance_threshold_hz())), None)
             if known is not None:
                 # seen while learning, too rarely to enter the baseline: it is that mode,
                 # back again (not new); tracked from now on against its learnt frequency

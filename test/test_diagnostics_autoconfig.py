@@ -3,48 +3,9 @@ identification on systems built here with scipy, independent of the gearbox mode
 spring-mass chains at several sample rates, output-only and input-output."""
 import numpy as np
 import pytest
-from scipy import linalg, signal
+from chain_support import chain, simulate_chain
 
 from diagnostics.monitor import ModalMonitor, MonitorConfig, derive_settings
-
-
-def chain(n_masses, k_top_n_m=1e4, mass_kg=1.0, zeta=0.02, stiffness_factor=1.0):
-    """Fixed-free spring-mass chain: (M, K, C) with modal damping ``zeta``; the first
-    spring is scaled by ``stiffness_factor`` (a weakened joint)."""
-    k = np.full(n_masses, k_top_n_m)
-    k[0] *= stiffness_factor
-    K = np.zeros((n_masses, n_masses))
-    for i in range(n_masses):
-        K[i, i] += k[i]
-        if i + 1 < n_masses:
-            K[i, i] += k[i + 1]
-            K[i, i + 1] = K[i + 1, i] = -k[i + 1]
-    M = np.eye(n_masses) * mass_kg
-    w2, phi = linalg.eigh(K, M)
-    w = np.sqrt(w2)
-    C = M @ phi @ np.diag(2 * zeta * w) @ phi.T @ M
-    return M, K, C, w / (2 * np.pi)
-
-
-def simulate_chain(M, K, C, fs, duration_s, seed, noise_rel=0.05, force_at=None):
-    """Displacements (n, dof) of the chain under white forces (all masses, or one), exact
-    zero-order-hold discretisation (scipy.signal.cont2discrete); returns (u, y)."""
-    n = M.shape[0]
-    Minv = np.linalg.inv(M)
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
-    B_all = np.vstack([np.zeros((n, n)), Minv])
-    B = B_all if force_at is None else B_all[:, [force_at]]
-    Cd = np.hstack([np.eye(n), np.zeros((n, n))])
-    Ad, Bd, *_ = signal.cont2discrete((A, B, Cd, np.zeros((n, B.shape[1]))), 1 / fs)
-    rng = np.random.default_rng(seed)
-    u = rng.normal(size=(int(duration_s * fs), B.shape[1]))
-    x = np.zeros(2 * n)
-    y = np.empty((len(u), n))
-    # a lfilter per state would need the modal form; the plain recursion is fast enough
-    X = signal.dlsim((Ad, Bd, Cd, np.zeros((n, B.shape[1])), 1 / fs), u, x0=x)[1]
-    y[:] = X
-    y += noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
-    return u, y
 
 
 def test_rule_covers_50_hz_to_20_khz_and_explicit_values_override():
