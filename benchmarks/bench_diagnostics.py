@@ -11,6 +11,10 @@ Tables printed:
     no manual pole picking on either side). pyOMA2 is a benchmark-only dependency
     (pip install pyoma-2==1.4.3: it pulls pandas, scikit-learn and pydantic, so it is not
     in requirements-dev.txt); without it that column is skipped.
+ 5. pyOMA2's own example data, 60 s windows: ours self-configured (no frequency given)
+    beside pyOMA2 SSI-cov given the true frequencies (needs pyOMA2 for the data).
+ 6. a sweep of damping, noise and sample rate on scipy spring-mass chains (not the
+    gearbox): false alarms per hour and the delay to flag a 2 % stiffness loss.
  2. detection: healthy until 30 s, then the fault; level reached, delay after onset,
     final stiffness-ratio estimate, false alarms before the onset.
  3. false alarms over simulated hours of healthy running with noise (faster than real time).
@@ -37,7 +41,6 @@ from gearbox_sim.simulator import GearboxSimulator
 
 FS = 5000.0
 BAND = (50.0, 400.0)
-CFG = MonitorConfig()
 
 
 def planet_factors(n, value=0.5):
@@ -89,15 +92,17 @@ def pyoma_available():
 
 
 def pyoma_ssi_cov(y, fs):
-    """pyOMA2 SSI-cov on the response channels, decimated by 4 (as ours: ~1.25 kHz),
-    same block rows (24) and orders (≤ 40, step 2), automatic clustering 'Kvaale'."""
+    """pyOMA2 SSI-cov on the response channels, decimated by 4 (~1.25 kHz; ours now sees
+    the whole band to 0.4 fs undecimated), the block rows ours derives and orders (≤ 40,
+    step 2), automatic clustering 'Kvaale' in 50-400 Hz."""
     from pyoma2.algorithms import SSI
     from pyoma2.algorithms.data.run_params import Clustering
     from pyoma2.setup import SingleSetup
     from scipy.signal import decimate
     yd = decimate(y, 4, axis=0)
     ss = SingleSetup(yd, fs=fs / 4)
-    alg = SSI(name='cov', method='cov', br=CFG.ssi_block_rows, ordmax=40, step=2)
+    rows = ModalMonitor(y.shape[1], False, MonitorConfig(sample_rate_hz=fs)).cfg.ssi_block_rows
+    alg = SSI(name='cov', method='cov', br=rows, ordmax=40, step=2)
     ss.add_algorithms(alg)
     ss.run_by_name('cov')
     alg.add_clustering(Clustering(name='auto', quick='Kvaale', freqlim=BAND))
@@ -260,6 +265,162 @@ def print_compute(computes):
     return float(np.median(ms))
 
 
+# --------------------------------------------------------------------- tables 5, 6
+def _match(found_f, found_z, true_f, tol=0.03):
+    """Per true mode: (freq error, damping) of the nearest found mode within ``tol``, or None."""
+    out = []
+    f = np.asarray(found_f)
+    for ft in true_f:
+        if len(f) and np.min(np.abs(f - ft)) / ft <= tol:
+            k = int(np.argmin(np.abs(f - ft)))
+            out.append((abs(f[k] - ft) / ft, found_z[k]))
+        else:
+            out.append(None)
+    return out
+
+
+def pyoma_example_ssi(y, fs, true_hz):
+    """pyOMA2 SSI-cov (br 50, orders <= 80) on one window, modes extracted at the true
+    frequencies (its MPE with sel_freq: frequencies given by hand, as its users do)."""
+    from pyoma2.algorithms import SSI
+    from pyoma2.setup import SingleSetup
+    ss = SingleSetup(y, fs=fs)
+    alg = SSI(name='cov', method='cov', br=50, ordmax=80, step=2)
+    ss.add_algorithms(alg)
+    ss.run_by_name('cov')
+    ss.mpe('cov', sel_freq=list(true_hz), order_in='find_min')
+    return np.asarray(alg.result.Fn, float), np.asarray(alg.result.Xi, float)
+
+
+def table_pyoma_example(with_pyoma):
+    """pyOMA2's own example (5-DOF shear building, 100 Hz, acceleration, zeta 2 %, 10 %
+    noise): ours self-configured on the 300 s stream in 60 s windows (no frequency given)
+    beside pyOMA2 SSI-cov on the five disjoint 60 s windows (true frequencies given)."""
+    print('\n5. pyOMA2 example data (gen.example_data(): 5-DOF, 100 Hz, zeta 2 %, 10 % noise), '
+          '60 s windows, healthy throughout')
+    try:
+        import pyoma2.functions.gen as gen
+    except ImportError:
+        print('   skipped: pyOMA2 not installed (its example data comes with it)')
+        return None
+    y, _, (true_hz, zeta, _) = gen.example_data()
+    fs = 100.0
+    mon = ModalMonitor(y.shape[1], False, MonitorConfig(sample_rate_hz=fs, window_s=60.0))
+    res = mon.add(y, 0.0)
+    rows = {}
+    m = [_match([x.freq_hz for x in r.modes], [x.damping_ratio for x in r.modes], true_hz)
+         for r in res]
+    rows['ours'] = dict(
+        windows=len(res), all5=sum(all(x is not None for x in w) for w in m),
+        found=np.mean([sum(x is not None for x in w) for w in m]),
+        ferr=100 * np.median([x[0] for w in m for x in w if x]),
+        zerr=100 * np.median([abs(x[1] - zeta) / zeta for w in m for x in w if x]),
+        non_ok=sum(r.level != OK for r in res),
+        ms=1e3 * np.median([r.compute_s for r in res]))
+    if with_pyoma:
+        mp, times = [], []
+        n = int(60 * fs)
+        for k in range(0, len(y) - n + 1, n):
+            t0 = time.perf_counter()
+            f, z = pyoma_example_ssi(y[k:k + n], fs, true_hz)
+            times.append(time.perf_counter() - t0)
+            mp.append(_match(f, z, true_hz))
+        rows['pyOMA2'] = dict(
+            windows=len(mp), all5=sum(all(x is not None for x in w) for w in mp),
+            found=np.mean([sum(x is not None for x in w) for w in mp]),
+            ferr=100 * np.median([x[0] for w in mp for x in w if x]),
+            zerr=100 * np.median([abs(x[1] - zeta) / zeta for w in mp for x in w if x]),
+            non_ok=float('nan'), ms=1e3 * np.median(times))
+    print(f"   ours: {mon.cfg.summary()}")
+    hdr = (f"   {'method':<34}{'windows':>8}{'all 5 found':>12}{'mean found':>11}"
+           f"{'med f err %':>12}{'med zeta err %':>15}{'non-OK':>8}{'ms/window':>10}")
+    print(hdr)
+    print('   ' + '-' * (len(hdr) - 3))
+    names = {'ours': 'ours (self-configured, automatic)',
+             'pyOMA2': 'pyOMA2 SSI-cov (true f given)'}
+    for k, r in rows.items():
+        print(f"   {names[k]:<34}{r['windows']:>8}{r['all5']:>8}/{r['windows']:<3}"
+              f"{r['found']:>11.2f}{r['ferr']:>12.3f}{r['zerr']:>15.1f}{r['non_ok']:>8.0f}"
+              f"{r['ms']:>10.1f}")
+    if not with_pyoma:
+        print('   pyOMA2 column skipped (--no-pyoma)')
+    print('   (ours: every streaming window, hop 6 s; pyOMA2: the 5 disjoint windows; '
+          'a mode counts as found within 3 % of its true frequency)')
+    return rows
+
+
+def chain_modal(n, fs, zeta, k_n_m, stiffness_factor=1.0):
+    """Fixed-free spring-mass chain (unit masses, springs k, all x stiffness_factor) from
+    scipy.linalg.eigh: natural frequencies (Hz) and mass-normalised shapes."""
+    from scipy.linalg import eigh
+    K = np.zeros((n, n))
+    for i in range(n):
+        K[i, i] += k_n_m
+        if i + 1 < n:
+            K[i, i] += k_n_m
+            K[i, i + 1] = K[i + 1, i] = -k_n_m
+    w2, phi = eigh(K * stiffness_factor, np.eye(n))
+    return np.sqrt(w2) / (2 * np.pi), phi
+
+
+def chain_response(fs, duration_s, zeta, k_n_m, noise_rel, seed, stiffness_factor=1.0):
+    """Displacements under white forces on every mass: modal superposition, each mode
+    discretised exactly (zero-order hold, scipy.signal.cont2discrete) and run with lfilter."""
+    from scipy.signal import cont2discrete, lfilter
+    f_hz, phi = chain_modal(3, fs, zeta, k_n_m, stiffness_factor)
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(int(duration_s * fs), 3))
+    y = np.zeros_like(u)
+    for r, f in enumerate(f_hz):
+        w = 2 * np.pi * f
+        num, den, _ = cont2discrete(([1.0], [1.0, 2 * zeta * w, w * w]), 1 / fs, method='zoh')
+        q = lfilter(np.ravel(num), den, u @ phi[:, r])
+        y += np.outer(q, phi[:, r])
+    y += noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
+    return y, f_hz
+
+
+def table_sweep(healthy_s, window_s):
+    """False alarms and the delay to flag a 2 % stiffness loss (all springs x0.98, modes
+    -1 %) on 3-mass chains (modes at 2.5 %, 7 %, 10 % of fs), output-only, self-configured;
+    one factor varied at a time around zeta 2 %, noise 10 %, 1 kHz."""
+    print(f'\n6. Sweep on scipy spring-mass chains (output-only SSI, self-configured, '
+          f'{window_s:g} s windows): {healthy_s / 60:g} healthy minutes, then all springs x0.98')
+    cases = [(0.02, 0.10, 1000.0), (0.005, 0.10, 1000.0), (0.05, 0.10, 1000.0),
+             (0.02, 0.01, 1000.0), (0.02, 0.30, 1000.0), (0.02, 0.10, 100.0),
+             (0.02, 0.10, 10000.0)]
+    hdr = (f"   {'zeta %':>7}{'noise %':>8}{'fs Hz':>8}{'modes Hz':>22}{'windows':>9}"
+           f"{'non-OK':>8}{'false/h':>9}{'flag 2 % after':>15}{'ms/window':>10}")
+    print(hdr)
+    print('   ' + '-' * (len(hdr) - 3))
+    rows = []
+    for zeta, noise, fs in cases:
+        # modes at 2.5 %, 7 % and 10 % of fs: the same chain scaled to the rate
+        k = (0.025 * fs * 2 * np.pi / 0.445) ** 2
+        y, f_hz = chain_response(fs, healthy_s, zeta, k, noise, seed=40)
+        y2, _ = chain_response(fs, 90.0, zeta, k, noise, seed=41, stiffness_factor=0.98)
+        mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=fs, window_s=window_s))
+        res = mon.add(y, 0.0)
+        ready = [r for r in res if r.report.baseline_ready]
+        non_ok = sum(r.level != OK for r in ready)
+        starts = sum(1 for a, b in zip([None] + ready[:-1], ready)
+                     if b.level != OK and (a is None or a.level == OK))
+        after = mon.add(y2, healthy_s)
+        flag = next((r.t_end_s - healthy_s for r in after
+                     if r.level >= WARN and r.blind is None), None)
+        ms = 1e3 * np.median([r.compute_s for r in res])
+        per_h = starts * 3600.0 / max(1e-9, (ready[-1].t_end_s - ready[0].t_end_s)) \
+            if len(ready) > 1 else float('nan')
+        shown = ' '.join(f'{f:.4g}' for f in f_hz)
+        print(f"   {100 * zeta:>7.1f}{100 * noise:>8.0f}{fs:>8.0f}{shown:>22}{len(ready):>9}"
+              f"{non_ok:>8}{per_h:>9.1f}"
+              f"{(f'{flag:.1f} s' if flag is not None else 'not in 90 s'):>15}{ms:>10.1f}")
+        rows.append(dict(zeta=zeta, noise=noise, fs=fs, non_ok=non_ok, per_h=per_h, flag=flag))
+    print('   (false/h: alarms started per hour of healthy data after the baseline; flag: '
+          'first non-blind WARN/ERROR after the change, stream time)')
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
@@ -306,6 +467,8 @@ def main(argv=None):
     rows2 = table_detection(det)
     rows3, computes = table_false_alarms(hours, [0.05] if a.quick else [0.05, 0.10])
     med_ms = print_compute(computes)
+    rows5 = table_pyoma_example(with_pyoma)
+    rows6 = table_sweep(120.0 if a.quick else 600.0, 30.0)
 
     print('\nTargets')
     at5 = [r for r in rows1 if r['noise'] == 0.05]
@@ -339,6 +502,19 @@ def main(argv=None):
               f'ours LSCF {err_l:.4f} %, pyOMA2 {err_p:.4f} %; spurious+missed ours SSI {spur_o}, '
               f'pyOMA2 {spur_p}', err_o <= err_p and spur_o <= spur_p)
         check(f'speed vs pyOMA2: ours SSI {ratio:.0f}x faster per window (>= 5x)', ratio >= 5)
+    if rows5 is not None:
+        o = rows5['ours']
+        check(f"pyOMA2 example, ours: all 5 modes in {o['all5']}/{o['windows']} windows "
+              f"(>= 95 %)", o['all5'] >= 0.95 * o['windows'])
+        check(f"pyOMA2 example, ours: {o['non_ok']} non-OK windows (0)", o['non_ok'] == 0)
+        if 'pyOMA2' in rows5:
+            p = rows5['pyOMA2']
+            check(f"pyOMA2 example: median frequency error ours {o['ferr']:.3f} % <= pyOMA2 "
+                  f"{p['ferr']:.3f} %", o['ferr'] <= p['ferr'])
+            check(f"pyOMA2 example: ours {p['ms'] / o['ms']:.1f}x faster per window (>= 5x)",
+                  p['ms'] >= 5 * o['ms'])
+    fa6 = sum(r['non_ok'] for r in rows6)
+    check(f'sweep: {fa6} non-OK healthy windows over {len(rows6)} chains (0)', fa6 == 0)
     print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
     return 0 if all(ok) else 1
 

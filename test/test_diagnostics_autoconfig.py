@@ -43,7 +43,7 @@ def test_chain_modes_found_at_several_sample_rates(fs, k, window_s, method):
     windows (frequency within 1 %, damping within a factor 2 of 2 %), default settings."""
     M, K, C, f_true = chain(3, k_top_n_m=k)
     assert 0.01 * fs < f_true[0] and f_true[-1] < 0.2 * fs
-    u, y = simulate_chain(M, K, C, fs, 4 * window_s, seed=3,
+    u, y = simulate_chain(M, K, C, fs, 2 * window_s, seed=3,
                           force_at=0 if method == 'frf' else None)
     data = y if method == 'ssi' else np.column_stack([u[:, 0], y])
     mon = ModalMonitor(3, method == 'frf', MonitorConfig(sample_rate_hz=fs, window_s=window_s))

@@ -208,6 +208,32 @@ def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     assert diag.stop() == 0
 
 
+def _start_joint_states(pub, joints, blocks, rtf=2.0):
+    """Publish (times s, positions (n, joints)) blocks as one JointState per sample
+    (stamped EPOCH + time) from a thread, paced at ``rtf`` x real time; (thread, stop)."""
+    from sensor_msgs.msg import JointState
+    stop = threading.Event()
+
+    def run():
+        wall0 = time.monotonic()
+        t_first = None
+        for times, rows in blocks:
+            if stop.is_set():
+                return
+            t_first = times[0] if t_first is None else t_first
+            for t_s, row in zip(times, rows):
+                msg = JointState(name=joints, position=np.asarray(row, float).tolist())
+                msg.header.stamp = seconds_to_time(EPOCH + t_s)
+                pub.publish(msg)
+            delay = wall0 + (times[-1] - t_first) / rtf - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return th, stop
+
+
 @pytest.mark.parametrize('n_planets', [3])
 def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     """Robot-stack input: sensor_msgs/JointState, no measured input → SSI-cov, remapped topic."""
@@ -225,22 +251,12 @@ def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     sim = GearboxSimulator(GearboxParams(n_planets=n_planets), 1000.0, seed=5, noise_rel=0.02)
     cols = [sim.channel_names.index(j) for j in joints]
     wait_for(lambda: pub.get_subscription_count() > 0, 20)
-    stop = threading.Event()
 
-    def run():
-        wall0 = time.monotonic()
-        while not stop.is_set():
+    def blocks():
+        while True:
             b = sim.step(200)
-            for row in b:
-                msg = JointState(name=joints, position=row[cols].tolist())
-                msg.header.stamp = seconds_to_time(EPOCH + row[0])
-                pub.publish(msg)
-            delay = wall0 + sim.sim_time_s / 2.0 - time.monotonic()   # 2x real time
-            if delay > 0:
-                time.sleep(delay)
-
-    th = threading.Thread(target=run, daemon=True)
-    th.start()
+            yield b[:, 0], b[:, cols]
+    th, stop = _start_joint_states(pub, joints, blocks())
     try:
         st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
         assert st, (watcher.last(), diag.output())
@@ -350,3 +366,57 @@ def test_analysis_queue_bounded_in_bytes(rclpy_context):
     assert kv['blocks_received'] == '8'
     assert 1 <= queued < 8 and int(kv['bad_input_analysis_overload']) == 8 - queued
     assert queued_mb <= 1.0 < queued_mb * (queued + 1) / queued   # full: one more would not fit
+
+
+def test_joint_state_chain_self_configured_identifies_stays_ok_then_flags(node_process,
+                                                                          ros_node):
+    """A robot stack's stream the project did not simulate: a 3-joint spring-mass chain
+    (scipy, 2 % damping, modes 14/40/57 Hz) at 500 Hz as sensor_msgs/JointState. The node
+    gets only input_type, joint_names and a remap: band, segments, hop, SSI orders and
+    baseline come from the stream. It identifies the modes, stays OK on the healthy
+    chain, reports the configuration in effect, then flags the first spring losing 20 %."""
+    from chain_support import chain, simulate_chain
+    from sensor_msgs.msg import JointState
+    fs = 500.0
+    joints = ['hip', 'knee', 'ankle']
+    M, K, C, f_true = chain(3, 4e4)
+    _, healthy = simulate_chain(M, K, C, fs, 36.0, seed=21)
+    M2, K2, C2, f_weak = chain(3, 4e4, stiffness_factor=0.8)
+    _, weak = simulate_chain(M2, K2, C2, fs, 40.0, seed=22)
+    data = np.vstack([healthy, weak])
+    t_switch = EPOCH + len(healthy) / fs
+    diag = node_process('diagnostics', params={'input_type': 'joint_state',
+                                               'joint_names': joints},
+                        ros_args=['-r', 'joint_states:=/arm/joint_states'])
+    watcher = StatusWatcher(ros_node)
+    pub = ros_node.create_publisher(JointState, '/arm/joint_states', 1000)
+    wait_for(lambda: pub.get_subscription_count() > 0, 20)
+    t = np.arange(len(data)) / fs
+    th, stop = _start_joint_states(pub, joints, ((t[k:k + 50], data[k:k + 50])
+                                                 for k in range(0, len(data), 50)))
+    try:
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 60)
+        assert st, (watcher.last(), diag.output())
+        kv = st[2]
+        assert kv['method'] == 'ssi'
+        assert abs(_float(kv, 'config_band_max_hz') - 200.0) < 1.0        # 0.4 fs, derived
+        assert 'band_hz' in kv['config_derived'] and 'nperseg' in kv['config_derived']
+        seen = _mode_freqs(kv)
+        assert len(seen) >= 2 and all(np.min(np.abs(f_true - f)) / f < 0.02 for f in seen), \
+            (seen, f_true)
+        # healthy until the switch: no status leaves OK once the baseline is there
+        ok_until = watcher.wait(lambda s: float(s[2].get('window_end_s', 0)) >= t_switch - 1.0,
+                                60)
+        assert ok_until, watcher.last()
+        healthy_st = [s for s in watcher.since(0.0) if float(s[2].get('window_end_s', 0))
+                      <= t_switch and 'learning' not in s[1] and s[0] != 'STALE']
+        assert healthy_st and all(s[0] == 'OK' for s in healthy_st), \
+            [s[:2] for s in healthy_st if s[0] != 'OK']
+        flagged = watcher.wait(lambda s: s[0] in ('WARN', 'ERROR') and 'blind' not in s[1], 60)
+        assert flagged, (watcher.last(), diag.output()[-3000:])
+        assert float(flagged[2]['window_end_s']) - t_switch < 30.0
+    finally:
+        stop.set()
+        th.join(5)
+        print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
+    assert diag.alive()
