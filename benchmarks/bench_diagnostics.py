@@ -1,6 +1,7 @@
 """Accuracy, detection and speed of the diagnostics core on the gearbox simulator (no ROS).
 
-    .venv/bin/python benchmarks/bench_diagnostics.py            # full run (~5 min on 2 cores)
+    .venv/bin/python benchmarks/bench_diagnostics.py            # default run (~5 min on 2 cores)
+    .venv/bin/python benchmarks/bench_diagnostics.py --full     # table 3 at 10 % noise too
     .venv/bin/python benchmarks/bench_diagnostics.py --quick    # 6 simulated minutes, fewer rows
 
 Tables printed:
@@ -426,6 +427,8 @@ def main(argv=None):
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
     ap.add_argument('--hours', type=float, default=None, help='healthy hours per noise level')
     ap.add_argument('--no-pyoma', action='store_true', help='skip the pyOMA2 column')
+    ap.add_argument('--full', action='store_true',
+                    help='table 3 at 10 %% noise as well (another ~3 min)')
     a = ap.parse_args(argv)
     logging.disable(logging.WARNING)
     warnings.filterwarnings('ignore')
@@ -465,7 +468,7 @@ def main(argv=None):
     t_all = time.perf_counter()
     rows1 = table_identification(ident, 2 if a.quick else 3, with_pyoma)
     rows2 = table_detection(det)
-    rows3, computes = table_false_alarms(hours, [0.05] if a.quick else [0.05, 0.10])
+    rows3, computes = table_false_alarms(hours, [0.05, 0.10] if a.full else [0.05])
     med_ms = print_compute(computes)
     rows5 = table_pyoma_example(with_pyoma)
     rows6 = table_sweep(120.0 if a.quick else 600.0, 30.0)

@@ -144,7 +144,6 @@ class CrossSpectrumAccumulator:
             self._t_pending = (self.n_samples / self.sample_rate_hz if t_first_s is None
                                else float(t_first_s))
         buf = np.concatenate([self._pending, block]) if len(self._pending) else block
-        self.n_samples += len(block)
         n_new = 0 if len(buf) < self.nperseg else (len(buf) - self.nperseg) // self.step + 1
         if n_new:
             segs = np.lib.stride_tricks.sliding_window_view(buf, self.nperseg, axis=0)[::self.step]
@@ -152,6 +151,10 @@ class CrossSpectrumAccumulator:
             segs = segs - segs.mean(axis=2, keepdims=True)        # detrend='constant'
             X = np.fft.rfft(segs * self.window, n=self.nfft, axis=2)[:, :, :self.n_bins]
             S = np.einsum('sik,sjk->skij', X, X.conj()) * self._scale
+            if not np.all(np.isfinite(S)):
+                # finite samples whose products overflow (|x| ~ 1e300): refused before any
+                # state changes, so the windows already summed stay valid
+                raise ValueError('samples too large: their cross-spectra overflow')
             S[:, 0] *= 0.5                                        # DC is not doubled
             if self.nfft // 2 < self.n_bins:
                 S[:, -1] *= 0.5                                   # nor is Nyquist
@@ -164,6 +167,7 @@ class CrossSpectrumAccumulator:
                 self._seg_t_end[j] = self._t_pending + (k * self.step + self.nperseg - 1) \
                     / self.sample_rate_hz
             self.n_segments += n_new
+        self.n_samples += len(block)
         consumed = n_new * self.step
         self._pending = buf[consumed:].copy() if n_new else buf.copy()
         self._t_pending += consumed / self.sample_rate_hz

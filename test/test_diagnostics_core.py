@@ -253,3 +253,16 @@ def test_monitor_resumes_after_a_gap_with_its_baseline():
         again += mon.add(data[k:k + 500], k / fs)
     assert again and again[0].t_end_s - 30.0 < 3.0 and mon.windows_analysed > n_before
     assert mon.tracker.baseline_ready and all(r.level == OK for r in again)
+
+
+def test_overflowing_samples_refused_without_corrupting_the_window():
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=256, overlap=0.5, max_segments=40)
+    rng = np.random.default_rng(0)
+    acc.add(rng.normal(size=(2048, 2)))
+    n, before = acc.n_segments, acc.spectra(0).G.copy()
+    with pytest.raises(ValueError, match='overflow'):
+        acc.add(1e300 * rng.normal(size=(1024, 2)))
+    assert acc.n_segments == n
+    np.testing.assert_array_equal(acc.spectra(0).G, before)
+    acc.add(rng.normal(size=(1024, 2)))
+    assert acc.n_segments > n and np.all(np.isfinite(acc.spectra(0).G))
