@@ -289,10 +289,11 @@ class ModeTracker:
         return False
 
     def _near_baseline_mode(self, freq_hz):
-        """Within the linking gate of a baseline mode: a split of that mode (the crack
-        that makes one of a repeated pair visible), not merely a mode the baseline never
-        resolved."""
-        return any(not t.is_new and abs(freq_hz - t.baseline_hz) <= self.gate * t.baseline_hz
+        """Within the linking gate of a baseline mode still being seen: a split of that
+        mode (the crack that makes one of a repeated pair visible), not merely a mode the
+        baseline never resolved, nor one near a baseline pole never seen again (noise)."""
+        return any(not t.is_new and t.missed <= self.max_missed and
+                   abs(freq_hz - t.baseline_hz) <= self.gate * t.baseline_hz
                    for t in self.tracks)
 
     def _matches_baseline(self, freq_hz):
