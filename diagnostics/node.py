@@ -444,6 +444,8 @@ class DiagnosticsNode(Node):
                 vals[f'mode_{i}_baseline_hz'] = float(t.baseline_hz)
                 vals[f'mode_{i}_shift_percent'] = float(t.shift_percent)
                 vals[f'mode_{i}_damping_ratio'] = float(t.damping_ratio)
+                # standard uncertainty of this window's estimate (monitor.window_uncertainty_hz)
+                vals[f'mode_{i}_freq_std_hz'] = float(t.freq_std_hz)
                 if t.is_new:
                     vals[f'mode_{i}_new'] = 'true'
             vals['stiffness_ratio_estimate'] = float(r.report.stiffness_ratio_estimate())

@@ -48,6 +48,22 @@ def test_analyze_flags_the_crack(crack_csv):
     assert table.stdout.strip().splitlines()[-1].split()[1] == 'ERROR'
 
 
+def test_analyze_summary_reports_configuration_modes_and_alarms(crack_csv):
+    path, f_cracked = crack_csv
+    res = _run(path, '--summary')
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert 'configuration: fs 5000 Hz' in out and 'band* ' in out and 'method frf' in out
+    rows = [line.split() for line in out.splitlines() if line.strip()[:1].isdigit()]
+    freqs = [float(r[1]) for r in rows]
+    # the healthy and the cracked modes, each seen in several windows, with damping > 0
+    for f in (167.4, 249.9, f_cracked[2], f_cracked[3]):
+        assert min(abs(x - f) for x in freqs) / f < 5e-3, (f, freqs)
+    assert all(float(r[3]) > 0 for r in rows)
+    alarms = next(line for line in out.splitlines() if line.startswith('alarms:'))
+    assert int(alarms.split()[1]) >= 1 and 'final level ERROR' in alarms
+
+
 def test_analyze_bad_input_is_one_line_exit_2(crack_csv, tmp_path):
     path, _ = crack_csv
     res = _run(tmp_path / 'missing.csv')
