@@ -496,7 +496,7 @@ def main(argv=None):
     check(f'compute per window {med_ms:.2f} ms (median) <= 10 ms', med_ms <= 10.0)
     if with_pyoma:
         err_o = float(np.median([r['med']['ssi'] for r in rows1]))
-        err_p = float(np.median([r['med']['pyoma'] for r in rows1]))
+        err_p = float(np.nanmedian([r['med']['pyoma'] for r in rows1]))  # nan: found none
         err_l = float(np.median([r['med']['frf'] for r in rows1]))
         spur_o = sum(r['bad']['ssi'][0] + r['bad']['ssi'][1] for r in rows1)
         spur_p = sum(r['bad']['pyoma'][0] + r['bad']['pyoma'][1] for r in rows1)
