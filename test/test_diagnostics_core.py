@@ -190,7 +190,7 @@ def test_monitor_flags_step_change_within_5_s():
 
 
 def test_repeated_root_identified_as_a_plane_and_tracked_by_subspace_angle():
-    """Two modes at one frequency (the planet pair of DESIGN §5), excited independently:
+    """Two modes at one frequency (the planet pair of ARCHITECTURE §5), excited independently:
     SSI-cov finds one mode of multiplicity 2 whose plane holds both shapes; the tracker
     links any combination of the pair by the subspace MAC, not a fixed vector."""
     from diagnostics.modal_id import subspace_mac
