@@ -96,11 +96,18 @@ class CompactorNode(Node):
 
         self.run = CompactorRun(cfg, settings, smart=False, target=target, ppv_limit_mm_s=ppv,
                                 liftoff_limit=liftoff)
+        # The smart mode's calibration strips take seconds of CPU. Started smart, the node
+        # calibrates before it steps, so a graph released together starts together (done on
+        # the loop's thread, they starved the loop: the compactor's clock fell ~20 s behind
+        # the gearbox's in the demo). Otherwise they run off the loop, ready for a switch.
         if smart:
+            self.get_logger().info('smart mode: calibrating the ground classes before the '
+                                   'first step (a few seconds) ...')
+            self.run.calibrate()
             self.run.request(smart=True)
-        # the smart mode's calibration strips take a few seconds: do them off the loop
         self._calib = threading.Thread(target=self.run.calibrate, daemon=True, name='calibrate')
-        self._calib.start()
+        if not smart:
+            self._calib.start()
 
         self.pub_density = self.create_publisher(Image, 'compactor/density', 10)
         self.pub_state = self.create_publisher(Float64MultiArray, 'compactor/state', 10)

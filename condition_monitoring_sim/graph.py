@@ -323,11 +323,14 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
                                         f'(logs in {graph.log_dir})')
         graph.start('source')
         watcher.wait_for_subscribers(graph, timeout_s=30)
-        for spec in scenario.nodes:  # release the simulators; the source up to the first event
+        # release the simulators, the time source last (each release returns once that node
+        # is spinning, so they start together); the source up to the first event
+        for spec in sorted(scenario.nodes, key=lambda n: n.path == scenario.time_source):
             if spec.executable in SIMULATORS:
                 hold = (pending[0].at_s if pending else scenario.duration_s) \
                     if (holds and spec.path == scenario.time_source) else -1.0
-                ok, reason = watcher.set_parameters(spec.path, {'pause_at_s': hold})
+                # generous: a smart compactor answers only once calibrated
+                ok, reason = watcher.set_parameters(spec.path, {'pause_at_s': hold}, timeout_s=120.0)
                 if not ok:
                     raise ScenarioError(f'{spec.path} did not start: {reason}')
         released = time.monotonic()  # without a time source, the run's clock starts here
