@@ -418,6 +418,11 @@ class ModalMonitor:
                           f'window): lengthen window_s')
             else:
                 reason = (f'no mode identified in {c.band_hz[0]:.3g}-{c.band_hz[1]:.4g} Hz')
+        elif not report.baseline_ready:
+            tr = self.tracker
+            if tr.window > tr.baseline_windows:   # learning past its planned length
+                reason = (f'no mode seen in {tr.min_presence:.0%} of {tr.baseline_windows} '
+                          f'windows: no baseline after {tr.window} windows')
         elif report.baseline_ready:
             if not base:
                 reason = 'the baseline holds no mode'

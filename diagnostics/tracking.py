@@ -255,6 +255,11 @@ class ModeTracker:
 
     def _finish_baseline(self):
         n = len(self._learning)
+        if not any(len(t.history[-n:]) >= self.min_presence * n for t in self.tracks):
+            # no mode seen often enough (e.g. start-up windows without one): a baseline
+            # holding no mode is none; keep learning over the latest n windows
+            self._learning.pop(0)
+            return
         keep = []
         for t in self.tracks:
             seen = t.history[-n:]

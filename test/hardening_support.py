@@ -1,6 +1,7 @@
 """Helpers shared by the node tests (test_hardening_*.py, test_diagnostics_node.py):
 a /diagnostics watcher, resident memory of a process, and parameter changes through the
 SetParameters service (the runner's own client, condition_monitoring_sim.graph)."""
+import math
 import re
 import threading
 import time
@@ -54,11 +55,13 @@ def is_baseline_ok(st):
 
 
 def mode_values(kv, what='hz'):
-    """{mode index: value} of the KeyValues mode_<i>_hz / mode_<i>_baseline_hz / ..."""
+    """{mode index: value} of the KeyValues mode_<i>_hz / mode_<i>_baseline_hz / ...
+
+    Modes whose value is NaN (a tracked mode not seen in this window) are left out."""
     out = {}
     for k, v in kv.items():
         m = re.fullmatch(rf'mode_(\d+)_{what}', k)
-        if m:
+        if m and math.isfinite(float(v)):
             out[int(m.group(1))] = float(v)
     return out
 

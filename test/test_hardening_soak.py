@@ -9,9 +9,11 @@ no level change in the node's log). Every block is analysed: no time gaps,
 no bad input, ~3600 windows.
 
 Pacing: the simulator alone runs an hour in ~10 s, but at real_time_factor 0
-it would outrun the analysis (~7 ms of compute per simulated second) and the
-blocks (280 kB each) would pile up in the node's queue. SOAK_RTF keeps the
-analysis ahead with room for a loaded machine.
+it would outrun the analysis (~25 ms of compute per simulated second since the
+band reaches 0.4 fs, with the short window's analyses on top) and the blocks
+(280 kB each) would pile up in the node's queue. SOAK_RTF keeps the analysis
+ahead with room for a loaded machine: at 30 the queue no longer drained here,
+at 15 it holds with nothing left to drain.
 """
 import os
 import time
@@ -22,7 +24,7 @@ from conftest import wait_for
 from hardening_support import StatusWatcher, is_baseline_ok, mode_values, rss_mb
 
 SIM_HOUR_S = float(os.environ.get('CM_SIM_SOAK_S', 3600.0))
-SOAK_RTF = float(os.environ.get('CM_SIM_SOAK_RTF', 30.0))
+SOAK_RTF = float(os.environ.get('CM_SIM_SOAK_RTF', 15.0))
 WARMUP_S = 600.0         # sim seconds before the memory reference is taken
 WALL_LIMIT_S = 420.0
 
