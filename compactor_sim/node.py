@@ -105,9 +105,8 @@ class CompactorNode(Node):
                                    'first step (a few seconds) ...')
             self.run.calibrate()
             self.run.request(smart=True)
-        self._calib = threading.Thread(target=self.run.calibrate, daemon=True, name='calibrate')
-        if not smart:
-            self._calib.start()
+        else:
+            threading.Thread(target=self.run.calibrate, daemon=True, name='calibrate').start()
 
         self.pub_density = self.create_publisher(Image, 'compactor/density', 10)
         self.pub_state = self.create_publisher(Float64MultiArray, 'compactor/state', 10)

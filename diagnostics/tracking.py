@@ -255,15 +255,16 @@ class ModeTracker:
 
     def _finish_baseline(self):
         n = len(self._learning)
-        if not any(len(t.history[-n:]) >= self.min_presence * n for t in self.tracks):
+        often = [len(t.history[-n:]) >= self.min_presence * n for t in self.tracks]
+        if not any(often):
             # no mode seen often enough (e.g. start-up windows without one): a baseline
             # holding no mode is none; keep learning over the latest n windows
             self._learning.pop(0)
             return
         keep = []
-        for t in self.tracks:
+        for t, enough in zip(self.tracks, often):
             seen = t.history[-n:]
-            if len(seen) >= self.min_presence * n:
+            if enough:
                 t.baseline_hz = float(np.median(seen))
                 t.baseline_n = len(seen)
                 t.baseline_std_hz = float(np.std(seen, ddof=1)) if len(seen) > 1 else float('nan')
