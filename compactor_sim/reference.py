@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from compactor_sim.kernel import quad_rate
+
 
 def advance_loop(g, j0=0, top_forces=None):
     """One time step of SoilGrid ``g``, link by link and cell by cell (see SoilGrid.advance)."""
@@ -29,6 +31,18 @@ def advance_loop(g, j0=0, top_forces=None):
             t = min(max(t, -s), s)
         Tv[l] = t
         Fvp[l + nx] = g.Cv[l] * dv + t
+    nz, dx, dz, W = g.nz, g.dx_m, g.dz_m, g.width_m
+    for i in range(nz - 1):                      # quads: plane-strain coupling λ·e
+        for j in range(nx - 1):
+            q, c = i * (nx - 1) + j, i * nx + j
+            rate = quad_rate(V, c, N, nx, dx, dz)
+            g.P[q] += g._lam_dt[q] * rate
+            f = (g.lam_c[q] * rate + g.P[q]) * (0.5 * W * dz)
+            Fhp[c + 1] += f                      # the quad's two horizontal links
+            Fhp[c + nx + 1] += f
+            f *= dx / dz
+            Fvp[N + c + nx] += f                 # and its two vertical ones
+            Fvp[N + c + 1 + nx] += f
     forces = {} if top_forces is None else {N + j0 + k: f for k, f in enumerate(top_forces)}
     for i in range(n):                           # cells: Newton's law, damping, boundaries
         f = (Fhp[i + 1] - Fhp[i]) + (Fvp[i + nx] - Fvp[i])
@@ -47,6 +61,8 @@ def advance_loop(g, j0=0, top_forces=None):
     if g._relaxing:
         for l in range(N, n - nx):
             Tv[l] += g._relax_step[l - N]
+        for q in range(g.P.size):
+            g.P[q] += g._relax_q_step[q]
         if g._flowing:
             for l in range(N - 1):
                 Th[l] += g._relax_h_step[l]
@@ -56,6 +72,8 @@ def advance_loop(g, j0=0, top_forces=None):
         g._acc_h[l] += Th[l]
     for l in range(N - nx):
         g._acc_v[l] += Tv[N + l]
+    for q in range(g.P.size):
+        g._acc_q[q] += g.P[q]
     g._nacc += 1
     g.time_s += g.dt_s
     if g._nacc >= g.substeps:
@@ -75,14 +93,23 @@ def compaction_update_loop(g):
     changed = np.zeros((nz, nx), bool)
     flowed = False
     h_old = g.heights_m()
+
+    def quad(i, j):      # a quad's mean stress over the substeps (Pa), 0 outside the grid
+        return g._acc_q[i * (nx - 1) + j] / k if 0 <= i < nz - 1 and 0 <= j < nx - 1 else 0.0
+
+    def h_link(i, j):    # compressive force of horizontal link (i, j) -> (i, j+1) (N)
+        return -g._acc_h[i * nx + j] / k - 0.5 * dz * W * (quad(i - 1, j) + quad(i, j))
+
+    def v_link(i, j):    # compressive force of vertical link (i, j) -> (i+1, j) (N)
+        return -g._acc_v[i * nx + j] / k - 0.5 * dx * W * (quad(i, j - 1) + quad(i, j))
     for i in range(nz):
         for j in range(nx):
             c = i * nx + j
-            left = -g._acc_h[c - 1] / k if j > 0 else 0.0
-            right = -g._acc_h[c] / k if j < nx - 1 else 0.0
+            left = h_link(i, j - 1) if j > 0 else 0.0
+            right = h_link(i, j) if j < nx - 1 else 0.0
             sx = 0.5 * (left + right) / (dz * W)
-            above = -g._acc_v[c - nx] / k if i > 0 else g.top_load_acc[j] / k
-            below = -g._acc_v[c] / k if i < nz - 1 else 0.0
+            above = v_link(i - 1, j) if i > 0 else g.top_load_acc[j] / k
+            below = v_link(i, j) if i < nz - 1 else 0.0
             sz = 0.5 * (above + below) / (dx * W)
             p = g.p_geo_pa[i, j] + max(sx, sz, 0.0)
             press[i, j] = p
@@ -112,6 +139,7 @@ def compaction_update_loop(g):
     g.last_pressure_pa = press
     g._acc_h[:] = 0.0
     g._acc_v[:] = 0.0
+    g._acc_q[:] = 0.0
     g.top_load_acc[:] = 0.0
     g._nacc = 0
     g._relaxing = False
@@ -139,7 +167,15 @@ def compaction_update_loop(g):
         relax_h = np.zeros(N - 1)
         for l in range(N - 1):
             relax_h[l] = -g.Kh[l] * 0.5 * (wide[l] + wide[l + 1]) / g.substeps
+        relax_q = np.zeros(g.P.size)
+        for i in range(nz - 1):       # quads: the volumetric strain the rest shape lost
+            for j in range(nx - 1):
+                c = i * nx + j
+                short = 0.25 * (dh[c] + dh[c + nx] + dh[c + 1] + dh[c + 1 + nx]) / dz
+                wide_q = 0.25 * (wide[c] + wide[c + 1] + wide[c + nx] + wide[c + nx + 1]) / dx
+                relax_q[i * (nx - 1) + j] = g.lam_q[i * (nx - 1) + j] * (short - wide_q) / g.substeps
         g._relax_step, g._relax_h_step = relax, relax_h
+        g._relax_q_step = relax_q
         g._flowing = flowed
         g._offset_step = 0.5 * dh[:nx] / g.substeps
         g._relaxing = True

@@ -44,6 +44,13 @@ class RunConfig:
     soft_rho_kg_m3: float = 1540.0
     drum_mass_kg: float = 3000.0
     frame_mass_kg: float = 2500.0
+    # status() reports over-compaction while the ground crushed within this much simulated
+    # time (s) before now: a property of the run, not of how often status() is called
+    over_compaction_hold_s: float = 1.0
+
+    def __post_init__(self):
+        if not self.over_compaction_hold_s > 0:
+            raise ValueError('over_compaction_hold_s must be > 0')
 
 
 class CompactorRun:
@@ -74,7 +81,7 @@ class CompactorRun:
         self._last_window = None          # the last steady window (what is published)
         self._last_ppv_mm_s = 0.0         # wall PPV of the last window of any kind
         self._crushed_seen = 0.0
-        self.over_compaction = False
+        self._crushed_at_s = None          # simulated time of the last crushing seen by step()
         self.calibrating = False
         if calibrate_now or smart:
             self.calibrate()
@@ -154,6 +161,9 @@ class CompactorRun:
                 self._last_ppv_mm_s = w.wall_ppv_mm_s
                 if w.steady:
                     self._last_window = w
+            crushed = sim.grid.crushed_kg_m3
+            if crushed > self._crushed_seen + 1e-9:   # the structure broke in this step
+                self._crushed_seen, self._crushed_at_s = crushed, sim.time_s
             if sim.done:                     # smart: every segment done → roll on statically
                 sim.controller = FixedController(Settings(d.settings.frequency_hz, 0.0, 1.0))
                 sim.set_settings(sim.controller.settings)
@@ -190,16 +200,20 @@ class CompactorRun:
         """Density (kg/m³) per cell, rows = depth, as float32."""
         return self.sim.grid.rho.astype(np.float32)
 
+    @property
+    def over_compaction(self):
+        """True while the ground crushed within ``RunConfig.over_compaction_hold_s`` of
+        simulated time before now (set by step(); reading it changes nothing)."""
+        return (self._crushed_at_s is not None
+                and self.sim.time_s - self._crushed_at_s <= self.config.over_compaction_hold_s)
+
     def status(self):
         """(level, message, values) for /diagnostics: wall limit (ERROR) > over-compaction
-        (WARN: the ground crushed since the last call) > lift-off (WARN) > target reached >
-        compacting."""
+        (WARN: the ground crushed within the hold time) > lift-off (WARN) > target reached >
+        compacting. A pure read: calling it any number of times gives the same answer."""
         st = self.state()
         w = self._last_window
         doc = st['degree_of_compaction']
-        crushed = self.sim.grid.crushed_kg_m3       # structure broken since the last status?
-        self.over_compaction = crushed > self._crushed_seen + 1e-9
-        self._crushed_seen = crushed
         if st['wall_ppv'] > self.ppv_limit_mm_s:
             level, msg = 'ERROR', 'wall limit'
         elif self.over_compaction:

@@ -87,8 +87,8 @@ class SoilMaterial:
     rho_max_kg_m3: float = 2000.0        # Proctor maximum: compaction never reaches it
     e_loose_pa: float = 12e6             # Young's modulus at rho_loose (vertical axis)
     e_dense_pa: float = 70e6             # Young's modulus at rho_max
-    poisson: float = 0.3                 # sets shear modulus G = E/(2(1+ν))
-    anisotropy_x: float = 1.0            # E_x / E_z (paper §3: parameters per axis)
+    poisson: float = 0.3                 # ν: Lamé λ and G of the plane-strain cell
+    anisotropy_x: float = 1.0            # M_x / M_z, constrained moduli (paper §3: per axis)
     beta_loose_s: float = 1.2e-4         # stiffness-proportional damping c = β·k, loose
     beta_dense_s: float = 3e-5           # ... dense (denser soil damps less)
     cohesion_loose_pa: float = 10e3      # elastic (shear) limit: τ_y = c + σ_n tan φ
@@ -116,6 +116,10 @@ class SoilMaterial:
                 raise ValueError(f'{f.name} must be a positive number, got {v!r}')
         if self.poisson >= 0.5:
             raise ValueError('poisson must be < 0.5')
+        ratio = self.poisson / (1.0 - self.poisson)
+        if self.anisotropy_x <= ratio:
+            raise ValueError(f'anisotropy_x={self.anisotropy_x!r} must exceed ν/(1−ν) = '
+                             f'{ratio:.3f}: the horizontal link stiffness (a·M − λ) stays positive')
 
     def with_(self, **kw):
         return replace(self, **kw)
@@ -133,6 +137,12 @@ class SoilMaterial:
     def youngs_modulus_pa(self, rho):
         """E(ρ) = E_loose·(E_dense/E_loose)^s (Pa), log-linear in normalised density s."""
         return self._loglin(self.e_loose_pa, self.e_dense_pa, self._s(rho))
+
+    def lame_pa(self, rho):
+        """(λ, G) (Pa): Lamé constants of the plane-strain cell from E(ρ) and ν,
+        λ = E·ν/((1+ν)(1−2ν)), G = E/(2(1+ν))."""
+        E, nu = self.youngs_modulus_pa(rho), self.poisson
+        return E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu)), E / (2.0 * (1.0 + nu))
 
     def damping_beta_s(self, rho):
         """β(ρ) (s): link damper c = β·k."""
@@ -188,6 +198,8 @@ class CellParameters:
     # The laws of SoilMaterial evaluated with per-cell constants (same equations).
     def youngs_modulus_pa(self, rho):
         return SoilMaterial._loglin(self.e_loose_pa, self.e_dense_pa, self._s(rho))
+
+    lame_pa = SoilMaterial.lame_pa
 
     def damping_beta_s(self, rho):
         return SoilMaterial._loglin(self.beta_loose_s, self.beta_dense_s, self._s(rho))
@@ -311,6 +323,21 @@ class SoilGrid:
         self.plastic_strain = np.zeros((nz, nx))   # accumulated flow strain (+ = shorter, wider)
         self._relaxing = False
         self._flowing = False
+        # quads (nz−1)·(nx−1): mean stress P (Pa, tension +) of the plane-strain coupling,
+        # its sum over the substeps, the relaxation after compaction, λ·dt, work buffers
+        Q = (nz - 1) * (nx - 1)
+        self.P = np.zeros(Q)
+        self._acc_q = np.zeros(Q)
+        self._relax_q_step = np.zeros(Q)
+        self._lam_dt = np.zeros(Q)
+        self._q_rate = np.empty((nz - 1, nx - 1))
+        self._q_tmp = np.empty((nz - 1, nx - 1))
+        # 2-D views: the x-normal part of the horizontal links (rows × nx−1) and the
+        # z-normal part of the vertical links ((nz−1) × columns), in _D (rates) and _F
+        self._qv = {}
+        for name, buf in (('D', self._D), ('F', self._F)):
+            self._qv[name + 'h'] = buf[1:1 + N].reshape(nz, nx)[:, :nx - 1]
+            self._qv[name + 'v'] = buf[n + 1 + nx + N:2 * n + 1].reshape(nz - 1, nx)
         self.update_parameters()
         self.dt_s = float(dt_s) if dt_s else self.stable_dt()
         # Damping and boundaries (keep = exp(−α·dt) per step, 0 on rigid cells):
@@ -341,13 +368,14 @@ class SoilGrid:
         """Link stiffness and dampers from the current densities, then the shear limits."""
         p, nx, N = self.params, self.nx, self.N
         E = p.youngs_modulus_pa(self.rho)
-        Ex = E * p.anisotropy_x
-        G = E / (2.0 * (1.0 + p.poisson))
+        lam, G = p.lame_pa(self.rho)
+        M = lam + 2.0 * G                   # constrained (1-D) modulus, vertical
         beta = p.damping_beta_s(self.rho)
         dx, dz, W = self.dx_m, self.dz_m, self.width_m
-        # full-cell stiffness per component and direction (N/m)
-        kh_n, kh_s = (Ex * dz * W / dx).ravel(), (G * dz * W / dx).ravel()
-        kv_n, kv_s = (E * dx * W / dz).ravel(), (G * dx * W / dz).ravel()
+        # full-cell stiffness per component and direction (N/m); the normal links carry
+        # M − λ (M_x − λ across), the quads the shared λ·(ε_x + ε_z) (coupling below)
+        kh_n, kh_s = ((p.anisotropy_x * M - lam) * dz * W / dx).ravel(), (G * dz * W / dx).ravel()
+        kv_n, kv_s = ((M - lam) * dx * W / dz).ravel(), (G * dx * W / dz).ravel()
         Kh = np.zeros(self.n - 1)
         Kh[:N - 1] = _series(kh_n[:-1], kh_n[1:])
         Kh[N:] = _series(kh_s[:-1], kh_s[1:])
@@ -363,6 +391,14 @@ class SoilGrid:
         self.Cv = Kv * np.concatenate([bv, np.zeros(nx), bv])
         self.beta_max_s = float(beta.max())
         self.E_pa = E
+        # plane-strain coupling (paper §3: the cell shrinks along the larger force and
+        # expands across it): each quad of four cell centres holds a mean stress
+        # P = λ·e, e = ε_x + ε_z its volumetric strain, λ the mean of its four cells
+        self.lam_q = (0.25 * (lam[:-1, :-1] + lam[:-1, 1:] + lam[1:, :-1] + lam[1:, 1:])).ravel()
+        self.lam_c = self.lam_q * (0.25 * (beta[:-1, :-1] + beta[:-1, 1:] + beta[1:, :-1]
+                                           + beta[1:, 1:])).ravel()
+        if getattr(self, 'dt_s', None):
+            np.multiply(self.lam_q, self.dt_s, out=self._lam_dt)
         self._cohesion = p.cohesion_pa(self.rho)
         self._tan_phi = np.tan(np.radians(p.friction_deg))
         self._rho_at_params = self.rho.copy()
@@ -429,6 +465,11 @@ class SoilGrid:
         Kv_pad = np.concatenate([np.zeros(nx), self.Kv, np.zeros(nx)])
         ksum = Kh_pad[1:] + Kh_pad[:-1] + Kv_pad[nx:] + Kv_pad[:-nx]
         w2 = 2.0 * ksum
+        # quad coupling ½·λ·e²·A·W: Gershgorin row sum λ·W·(1 + dz/dx) (x) or (1 + dx/dz)
+        # (z) per quad, a cell in at most four
+        lam = 4.0 * self.width_m * float(self.lam_q.max())
+        w2[:self.N] += lam * (1.0 + self.dz_m / self.dx_m)
+        w2[self.N:] += lam * (1.0 + self.dx_m / self.dz_m)
         w2[self.N:self.N + nx] += self.contact_stiffness()   # to the heavy drum: counted once
         m = np.tile(self.mass_kg.ravel(), 2)
         w = float(np.sqrt(np.max(w2 / m)))
@@ -459,6 +500,7 @@ class SoilGrid:
         self.keep[self.N:] = keep.ravel()
         self._dt_over_m = self.dt_s / np.tile(self.mass_kg.ravel(), 2)
         self._Kh_dt[:], self._Kv_dt[:] = self.Kh * self.dt_s, self.Kv * self.dt_s
+        np.multiply(self.lam_q, self.dt_s, out=self._lam_dt)
 
     # -- time stepping ---------------------------------------------------------
     def advance(self, j0=0, top_forces=None):
@@ -480,6 +522,7 @@ class SoilGrid:
         np.minimum(s, vw['S_s'], out=s)
         np.multiply(self._C, self._D, out=self._F)
         self._F += T
+        self._couple()
         np.subtract(vw['Fhp+'], vw['Fhp-'], out=net)
         np.subtract(vw['Fvp+'], vw['Fvp-'], out=self._tmp)
         net += self._tmp
@@ -500,26 +543,65 @@ class SoilGrid:
         self.uz_top += self._top_tmp
         if self._relaxing:
             vw['Tv_n'] += self._relax_step
+            self.P += self._relax_q_step
             if self._flowing:
                 vw['Th_n'] += self._relax_h_step
             self.surface_offset += self._offset_step
         self._acc_h += vw['Th_n']
         self._acc_v += vw['Tv_n']
+        self._acc_q += self.P
         self._nacc += 1
         self.time_s += self.dt_s
         if self._nacc >= self.substeps:
             self.compaction_update()
 
+    def _couple(self):
+        """Plane-strain coupling of the axes (vectorised): each quad's volumetric strain
+        rate ė = ½(ḋ_top + ḋ_bottom)/dx + ½(ḋ_left + ḋ_right)/dz from the relative
+        velocities of its two horizontal and two vertical normal links, P += λ·ė·dt,
+        and the quad's mean stress (P + λβ·ė) acts on each of those links with its half
+        face: P·dz·W/2 on a horizontal, P·dx·W/2 on a vertical one (the gradient of
+        ½·λ·e²·dx·dz·W). With the links' M − λ this gives σ_x = M_x·ε_x + λ·ε_z,
+        σ_z = λ·ε_x + M·ε_z, so 1-D compression reads σ_x/σ_z = ν/(1−ν)."""
+        qv, rate, tmp = self._qv, self._q_rate, self._q_tmp
+        nz, nx = self.nz, self.nx
+        dh, dv = qv['Dh'], qv['Dv']
+        np.add(dh[:-1], dh[1:], out=rate)
+        rate *= 0.5 / self.dx_m
+        np.add(dv[:, :-1], dv[:, 1:], out=tmp)
+        tmp *= 0.5 / self.dz_m
+        rate += tmp
+        r = rate.reshape(-1)
+        P = self.P
+        P += self._lam_dt * r
+        np.multiply(self.lam_c, r, out=tmp.reshape(-1))
+        tmp += P.reshape(nz - 1, nx - 1)
+        fh, fv = qv['Fh'], qv['Fv']
+        half = 0.5 * self.width_m
+        tmp *= half * self.dz_m
+        fh[:-1] += tmp
+        fh[1:] += tmp
+        tmp *= self.dx_m / self.dz_m
+        fv[:, :-1] += tmp
+        fv[:, 1:] += tmp
+
     def cell_stresses_pa(self):
         """Mean compressive normal stresses (σ_x, σ_z) (Pa) of each cell over the last substeps."""
         nz, nx, N, k = self.nz, self.nx, self.N, max(self._nacc, 1)
         dx, dz, W = self.dx_m, self.dz_m, self.width_m
+        # the quads' mean stress on their links (see _couple), compression positive
+        pq = self._acc_q.reshape(nz - 1, nx - 1) / k
+        hq, vq = np.zeros((nz, nx)), np.zeros((nz, nx))
+        hq[:-1, :-1] += pq
+        hq[1:, :-1] += pq
+        vq[:-1, :-1] += pq
+        vq[:-1, 1:] += pq
         ch = np.zeros(N + 1)
-        ch[1:N] = -self._acc_h / k          # compression positive, per link
+        ch[1:N] = -self._acc_h / k - 0.5 * dz * W * hq.ravel()[:N - 1]   # per link
         ch[1:N] *= self._h_valid[:N - 1]
         sx = 0.5 * (ch[1:] + ch[:-1]) / (dz * W)   # mean of the cell's left and right links
         cv = np.zeros(N + nx)
-        cv[nx:N] = -self._acc_v / k
+        cv[nx:N] = -self._acc_v / k - 0.5 * dx * W * vq.ravel()[:N - nx]
         cv[:nx] = self.top_load_acc / k     # the surface load acts on the top row from above
         sz = 0.5 * (cv[nx:] + cv[:-nx]) / (dx * W)
         return sx.reshape(nz, nx), sz.reshape(nz, nx)
@@ -555,6 +637,7 @@ class SoilGrid:
         grow = (press > self._p_crit) & self.active & ~crush
         self._acc_h[:] = 0.0
         self._acc_v[:] = 0.0
+        self._acc_q[:] = 0.0
         self.top_load_acc[:] = 0.0
         self._nacc = 0
         changed = grow | crush
@@ -627,7 +710,22 @@ class SoilGrid:
             wide = (eps * self.dx_m).ravel()                         # widening (m)
             self._relax_h_step = -self.Kh[:N - 1] * 0.5 * (wide[:-1] + wide[1:]) / self.substeps
         self._offset_step = 0.5 * dh[:nx] / self.substeps
+        self._relax_q_step = self.lam_q * self._quad_rest_strain(dh, eps) / self.substeps
         self._relaxing = True
+
+    def _quad_rest_strain(self, dh, eps):
+        """Volumetric strain (−) by which each quad's rest shape shrank: the mean
+        shortening of its two vertical links over dz minus the mean widening of its two
+        horizontal links over dx (zero for flow at constant volume)."""
+        nz, nx = self.nz, self.nx
+        d = dh.reshape(nz, nx)
+        dv = 0.5 * (d[:-1] + d[1:])                          # per vertical link (m)
+        short = 0.5 * (dv[:, :-1] + dv[:, 1:]) / self.dz_m
+        if not np.any(eps):
+            return short.ravel()
+        wide = eps * self.dx_m
+        wh = 0.5 * (wide[:, :-1] + wide[:, 1:])              # per horizontal link (m)
+        return (short - 0.5 * (wh[:-1] + wh[1:]) / self.dx_m).ravel()
 
     # -- measured fields -------------------------------------------------------
     def surface_displacement_m(self):
@@ -651,6 +749,8 @@ class SoilGrid:
         for T, K in ((self.Th, self.Kh), (self.Tv, self.Kv)):
             on = K > 0
             el += 0.5 * float(np.sum(T[on] ** 2 / K[on]))
+        area = self.dx_m * self.dz_m * self.width_m       # the quads' λ term
+        el += 0.5 * area * float(np.sum(self.P ** 2 / self.lam_q))
         return float(kin + el)
 
     def wall_velocity_m_s(self, dt_s=None):

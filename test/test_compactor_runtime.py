@@ -1,5 +1,6 @@
 """CompactorRun (what the node publishes), without ROS."""
 import numpy as np
+import pytest
 
 from compactor_sim.drum import Settings
 from compactor_sim.runtime import ACCEL_COLUMNS, STATE_FIELDS, CompactorRun, RunConfig
@@ -64,12 +65,27 @@ def test_runtime_requests_switch_mode_and_settings():
 
 
 def test_status_over_compaction_when_the_ground_crushes():
-    run = CompactorRun(RunConfig(**SMALL), Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=1e3)
-    run.status()
+    """status() is a pure read: the over-compaction warning follows the simulated time of
+    the last crushing (RunConfig.over_compaction_hold_s), never how often it is called."""
+    cfg = RunConfig(**SMALL, over_compaction_hold_s=0.5)
+    run = CompactorRun(cfg, Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=1e3)
     run.step(0.3)
     assert run.status()[1] != 'over-compaction'
     g = run.sim.grid                                   # make the fill brittle at run time
     g._p_crush[:] = 60e3
     run.step(0.5)
     assert g.crushed_kg_m3 > 0
-    assert run.status()[:2] == ('WARN', 'over-compaction')
+    first = run.status()
+    assert first[:2] == ('WARN', 'over-compaction')
+    assert [run.status()[:2] for _ in range(3)] == [first[:2]] * 3   # reading changes nothing
+    g._p_crush[:] = 1e9                                # no more crushing from now on
+    run.step(0.1)
+    crushed = g.crushed_kg_m3
+    run.step(cfg.over_compaction_hold_s + 0.2)
+    assert g.crushed_kg_m3 == crushed
+    assert run.status()[1] != 'over-compaction'
+
+
+def test_run_config_refuses_a_non_positive_hold():
+    with pytest.raises(ValueError, match='over_compaction_hold_s'):
+        RunConfig(over_compaction_hold_s=0.0)

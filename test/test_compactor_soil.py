@@ -8,9 +8,9 @@ from compactor_sim.scene import FILL, SUBGRADE, Layer, Scene, Simulation
 from compactor_sim.soil import SoilGrid, SoilMaterial
 
 
-def uniform_grid(rho=1560.0, material=FILL, nx=16, nz=6, **kw):
-    """Shallow uniform lift (overburden stays below p_c0), no wall."""
-    return SoilGrid([material], np.zeros((nz, nx), int), np.full((nz, nx), rho), wall=False, **kw)
+def uniform_grid(rho=1560.0, material=FILL, nx=16, nz=6, wall=False, **kw):
+    """Shallow uniform lift (overburden stays below p_c0), no wall by default."""
+    return SoilGrid([material], np.zeros((nz, nx), int), np.full((nz, nx), rho), wall=wall, **kw)
 
 
 def load(grid, pressure_pa, seconds, cols=slice(6, 10)):
@@ -103,11 +103,80 @@ def test_overload_crushes_and_lowers_density():
 
 
 def test_per_axis_stiffness_differs():
+    """anisotropy_x scales the horizontal constrained modulus: the horizontal normal
+    links carry a·M − λ, the vertical ones M − λ (λ, M of the plane-strain cell)."""
     iso = uniform_grid()
     aniso = uniform_grid(material=FILL.with_(anisotropy_x=2.0))
     N = iso.N
-    assert np.allclose(aniso.Kh[:N - 1], 2.0 * iso.Kh[:N - 1])      # horizontal normal links
+    lam, G = FILL.lame_pa(iso.rho)
+    M = (lam + 2 * G).ravel()[:N - 1]
+    ratio = (2.0 * M - lam.ravel()[:N - 1]) / (M - lam.ravel()[:N - 1])
+    on = iso.Kh[:N - 1] > 0
+    assert np.allclose(aniso.Kh[:N - 1][on], ratio[on] * iso.Kh[:N - 1][on])
     assert np.allclose(aniso.Kv[N:], iso.Kv[N:])                      # vertical unchanged
+    with pytest.raises(ValueError, match='anisotropy_x'):
+        FILL.with_(anisotropy_x=0.4)                                  # a·M − λ would be < 0
+
+
+@pytest.mark.parametrize('nu', [0.2, 0.3, 0.4])
+def test_one_dimensional_compression_gives_the_poisson_ratio(nu):
+    """A uniform surface load on a wide lift over a rigid base (no lateral strain in the
+    middle): σ_x/σ_z = ν/(1−ν) (plane strain, K0 of elasticity) within 10 %. Without the
+    coupling of the axes it read 0."""
+    g = uniform_grid(material=FILL.with_(poisson=nu), nx=40, nz=8, wall=True)
+    g.set_surface_pressure(4e3)            # elastic: overburden + load stay near p_c0
+    for _ in range(int(0.6 / g.dt_s) + 3):  # not on a compaction update: stresses summed
+        g.advance()
+    assert g._nacc > 0
+    sx, sz = g.cell_stresses_pa()
+    ratio = np.median(sx[1:6, 10:30] / sz[1:6, 10:30])
+    assert ratio == pytest.approx(nu / (1 - nu), rel=0.10), (ratio, nu / (1 - nu))
+
+
+def _strip_load(material, pressure_pa, seconds=0.5):
+    g = uniform_grid(material=material, nx=40, nz=8)
+    p = np.zeros(g.nx)
+    p[17:23] = pressure_pa                 # a 1.2 m strip in the middle
+    g.set_surface_pressure(p)
+    ux = np.zeros((g.nz, g.nx))
+    for _ in range(int(round(seconds / g.dt_s))):
+        g.advance()
+        ux += g.V[:g.N].reshape(g.nz, g.nx) * g.dt_s
+    return g, ux
+
+
+@pytest.mark.parametrize('weak', [False, True], ids=['elastic', 'plastic flow'])
+def test_strip_load_pushes_soil_outward_and_heaves_beside_it(weak):
+    """Paper §3: a cell shrinks along the larger force and expands across it. Under a
+    strip load the soil beside the strip moves away from it on both sides; where the
+    ground flows plastically at constant volume the surface next to the strip rises
+    (heave), by a good share of the dent."""
+    m = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0) \
+        if weak else FILL
+    g, ux = _strip_load(m, 6e3)
+    left, right = ux[1, 12:17], ux[1, 23:28]          # the row below the top, beside the strip
+    dent = g.surface_displacement_m()[17:23].mean()
+    assert dent > 0
+    assert np.all(left < 0) and np.all(right > 0), (left, right)
+    assert min(-left.min(), right.max()) > 0.05 * dent
+    beside = g.surface_displacement_m()[[15, 16, 23, 24]]   # negative = up
+    if weak:
+        assert g.plastic_strain[:, 17:23].max() > 0
+        assert np.all(beside < -0.1 * dent), (beside, dent)
+
+
+def test_anisotropy_changes_kb():
+    """The horizontal stiffness now matters for the vertical response: a laterally softer
+    ground (anisotropy_x 0.5) gives a drum stiffness kB at least 5 % lower, a stiffer one
+    (3) a higher kB (it changed kB by 0.8 % with uncoupled axes)."""
+    from compactor_sim.scene import standing_response
+    kb = {}
+    for a in (0.5, 1.0, 3.0):
+        kb[a] = standing_response(FILL.with_(anisotropy_x=a), 0.90, Settings(30.0, 1.2, 0.1),
+                                  subgrade=SUBGRADE.with_(anisotropy_x=a),
+                                  duration_s=1.5)['kb_mn_m']
+    assert kb[0.5] < 0.95 * kb[1.0], kb
+    assert kb[3.0] > 1.02 * kb[1.0], kb
 
 
 def test_wall_reflects_and_base_is_rigid():
