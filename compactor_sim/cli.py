@@ -3,8 +3,8 @@ import time
 
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Settings
-from compactor_sim.runtime import SOFT_RECIPE
-from compactor_sim.scene import (FILL, SOFT_FILL, Simulation, calibrate_ground, meets_target,
+from compactor_sim.runtime import site_classes
+from compactor_sim.scene import (Simulation, meets_target,
                                  wall_scene)
 
 DEFAULT_FIXED = ['30,1.2,1.0', '30,0.6,1.0', '50,0.5,1.0', '40,0.8,0.6']
@@ -48,7 +48,7 @@ def run(args):
     fixed = [_parse_fixed(t) for t in (args.fixed or DEFAULT_FIXED)]
     scene = wall_scene(nx=args.nx, nz=args.nz)
     t0 = time.perf_counter()
-    classes = [calibrate_ground(FILL, 1560.0), calibrate_ground(SOFT_FILL, 1540.0, SOFT_RECIPE)]
+    classes = site_classes()
     rows = []
     smart = SmartController(scene.lane(), classes, args.target, ppv_limit_mm_s=args.ppv_limit,
                             wall_x_m=scene.wall_x_m(), max_passes=args.passes)

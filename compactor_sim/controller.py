@@ -27,7 +27,7 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   for those farther away; before any measurement the amplitude is already
   capped within ``wall_caution_m`` of the wall by the same law; where even
   the smallest amplitude is too much, the drum rolls statically.
-* **lift-off**: jumping (lift-off share above ``liftoff_max``) → lower
+* **lift-off** (once per segment and pass): jumping (lift-off share above ``liftoff_max``) → lower
   amplitude; double jump or chaotic motion (the window's operating mode,
   measures.operating_mode) → also higher frequency.
 * only steady windows count (measures of the run-up, a turnaround and the
@@ -67,8 +67,8 @@ class SmartController:
                  wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
                  amplitude_max_mm=1.8, amplitude_min_mm=AMPLITUDE_MIN_MM,
                  speed_fast_m_s=1.5, saturation_gain=0.02,
-                 liftoff_max=0.6, ppv_margin=0.5, target_margin=0.013, ppv_decay=1.5, wall_caution_m=3.0,
-                 max_passes=12):
+                 liftoff_max=0.6, ppv_margin=0.7, target_margin=0.013, ppv_decay=1.35, wall_caution_m=3.0,
+                 max_passes=12, speed_capped_m_s=0.4, jump_floor=0.75):
         x0, x1 = lane_m
         self.x0, self.x1 = float(x0), float(x1)
         if not ground_classes:
@@ -88,6 +88,7 @@ class SmartController:
         self.ppv_margin = float(ppv_margin)
         self.ppv_decay = float(ppv_decay)
         self.max_passes = int(max_passes)
+        self.speed_capped = float(speed_capped_m_s)
         n = self.nseg
         self.cap = np.full(n, self.a_max)          # amplitude the wall allows (mm)
         if wall_x_m is not None:
@@ -103,6 +104,11 @@ class SmartController:
         self.doc_estimate = np.full(n, np.nan)
         self.kb_history = [[] for _ in range(n)]   # median kB per vibrating pass
         self._kb_now = [[] for _ in range(n)]
+        self.amp_history = [[] for _ in range(n)]  # median amplitude of those windows (mm)
+        self._amp_now = [[] for _ in range(n)]
+        self._corrected = np.full(n, -1)           # pass of the last lift-off correction
+        self.amp_recipe = np.full(n, self.nominal.amplitude_mm)   # the class recipe's (mm)
+        self.jump_floor = float(jump_floor)
         self._pass = 0
         self._seg = None
         self.status = 'compacting'
@@ -124,34 +130,54 @@ class SmartController:
         """Distance to the wall (m); far away when there is none."""
         return 1e3 if self.wall_x_m is None else abs(self.wall_x_m - x_m)
 
-    def identify(self, kb_history):
+    def identify(self, kb_history, amplitude_mm=None):
         """(class, estimated degree of compaction) from a segment's kB per pass.
 
         The class is the calibration whose kB after the same number of passes
-        is nearest in ratio; the degree is the mean of the one read off that
+        is nearest in ratio, among the strips run at the amplitude nearest to
+        ``amplitude_mm`` (the segment's last pass; all strips if None); the degree is the mean of the one read off that
         class's kB curve and the one its calibration strip had after as many
         passes (kB alone scatters from window to window).
         """
         n = len(kb_history)
         k = kb_history[-1]
-        best = min(self.classes, key=lambda c: abs(math.log(
+        pool = self.classes
+        if amplitude_mm:     # kB depends on the amplitude: strips run at the nearest one
+            near = min(abs(math.log(c.settings[1] / amplitude_mm)) for c in pool)
+            pool = [c for c in pool if abs(math.log(c.settings[1] / amplitude_mm)) <= near + 1e-9]
+        best = min(pool, key=lambda c: abs(math.log(
             max(k, 1e-3) / max(c.kb_by_pass[min(n, len(c.kb_by_pass)) - 1], 1e-3))))
-        by_pass = best.doc_by_pass[min(n, len(best.doc_by_pass)) - 1]
-        return best, 0.5 * (best.degree_from_kb(k) + by_pass)
+        def estimate(c):
+            by_pass = c.doc_by_pass[min(n, len(c.doc_by_pass)) - 1]
+            return 0.5 * (c.degree_from_kb(k) + by_pass)
+        doc = estimate(best)
+        # between two strips of that ground (amplitudes a1 < amplitude < a2): interpolate
+        # the estimates in log amplitude
+        if amplitude_mm:
+            same = sorted((c for c in self.classes if c.name == best.name),
+                          key=lambda c: c.settings[1])
+            lo = [c for c in same if c.settings[1] <= amplitude_mm]
+            hi = [c for c in same if c.settings[1] > amplitude_mm]
+            if lo and hi:
+                a1, a2 = lo[-1].settings[1], hi[0].settings[1]
+                t = math.log(amplitude_mm / a1) / math.log(a2 / a1)
+                doc = (1.0 - t) * estimate(lo[-1]) + t * estimate(hi[0])
+        return best, doc
 
     def _close_pass(self):
         """End of a pass: fold the windows' kB into each segment's history and decide."""
         for s in range(self.nseg):
             if self._kb_now[s]:
                 self.kb_history[s].append(float(np.median(self._kb_now[s])))
-                self._kb_now[s] = []
+                self.amp_history[s].append(float(np.median(self._amp_now[s])))
+                self._kb_now[s], self._amp_now[s] = [], []
                 self._decide(s)
 
     def _decide(self, s):
         h = self.kb_history[s]
         if self.done[s] or not h or not math.isfinite(h[-1]):
             return
-        cls, doc = self.identify(h)
+        cls, doc = self.identify(h, self.amp_history[s][-1])
         self.ground[s], self.doc_estimate[s] = cls.name, doc
         if doc >= self.target + self.target_margin:
             self.done[s] = True
@@ -172,6 +198,9 @@ class SmartController:
         f, a, v = cls.settings
         self.freq[s], self.speed[s] = f, v
         self.amp[s] = min(self.cap[s], a)
+        self.amp_recipe[s] = a
+        if self.amp[s] < 0.8 * a:      # the wall cuts the amplitude: load longer instead
+            self.speed[s] = min(v, self.speed_capped)
 
     def update(self, w, sim):
         """Next settings from one measurement window, or None to stop."""
@@ -187,6 +216,7 @@ class SmartController:
         steady = vibrating and w.steady
         if steady and math.isfinite(w.kb_mn_m) and self._seg == s:
             self._kb_now[s].append(w.kb_mn_m)
+            self._amp_now[s].append(st.amplitude_mm)
         # wall guard: amplitude down in proportion to the excess PPV (PPV ∝ A), at once;
         # capped for this segment and those nearer the wall, and with the attenuation
         # PPV ∝ d^-n (n = ppv_decay) for the segments farther away
@@ -207,10 +237,15 @@ class SmartController:
                 self.amp[t] = min(self.amp[t], self.cap[t])
                 if self.cap[t] < self.a_min:
                     self.done[t] = True
+        # jumping: one correction per segment and pass (a pass holds several windows)
         jumping = steady and w.mode >= DOUBLE_JUMP            # double jump or chaotic
-        if steady and (w.liftoff > self.liftoff_max or jumping):   # less amplitude
-            self.amp[s] = max(self.a_min, min(self.amp[s], st.amplitude_mm) * 0.8)
-        if jumping:                                            # and faster
+        first = self._corrected[s] != self._pass
+        if first and steady and (w.liftoff > self.liftoff_max or jumping):   # less amplitude
+            # down by a fifth, not below jump_floor of the recipe: the ground still needs load
+            floor = self.jump_floor * self.amp_recipe[s]
+            self.amp[s] = max(self.a_min, min(self.amp[s], max(floor, st.amplitude_mm * 0.8)))
+            self._corrected[s] = self._pass
+        if first and jumping:                                  # and faster
             self.freq[s] = min(50.0, self.freq[s] + 5.0)
         self._seg = s
         if self.done[s] or self.cap[s] <= 0.0:

@@ -1,19 +1,32 @@
-"""Compiled (numba) fast step of the cellular ground: the same link law and update
-as ``SoilGrid.advance`` (vectorised) and ``reference.advance_loop`` (per cell), one
-pass over links and cells without temporaries. The compaction update that follows
-every ``substeps`` steps stays in numpy (``SoilGrid.compaction_update``).
+"""Compiled (numba) fast path of the compactor model (ARCHITECTURE §7).
+
+``advance_compiled`` is one step of the cellular ground: the same link law,
+plane-strain coupling and update as ``SoilGrid.advance`` (vectorised) and
+``reference.advance_loop`` (per cell), one pass over links, quads and cells
+without temporaries. ``run_steps`` runs drum and ground together for up to a
+compaction update (``substeps`` steps) in one call, as ``Simulation.step``
+does step by step: the drum (drum.Drum.step, footprint contact), the ground,
+the delivered energy, the window buffer and the wall PPV. It stops early when
+a window is full, a pass ends, the damping must follow the drum
+(``SoilGrid.set_source``) or the end time is reached. The compaction update
+stays in numpy (``SoilGrid.compaction_update``).
 """
+import math
+
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
+from compactor_sim.drum import footprint_forces, njit
 
 _EMPTY = np.zeros(1)
+
+# run_steps' reasons to return (Simulation.advance acts on them)
+COMPACTION, WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(5)
+# layout of the drum state and constants arrays of run_steps
+DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
+              'amplitude_mm', 'frequency_hz', 'delivered_j', 'time_s', 'ppv', 'k',
+              'end_phase', 'source_x', 'grid_time_s')
+DRUM_CONST = ('mass', 'static_n', 'slew_s', 'turn_m', 'x_start', 'x_end', 'radius', 'ks_w',
+              'spread_m', 'set_f', 'set_a', 'set_v', 'source_tol_m', 't_end', 'hp_gain')
 
 
 @njit(cache=True)
@@ -26,61 +39,77 @@ def quad_rate(V, c, N, nx, dx, dz):
     return ex + ez
 
 
-@njit(cache=True)
-def _step(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
+@njit(cache=True, fastmath=True)
+def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
-          surface_offset, offset_step, acc_h, acc_v, N, nx, net,
-          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W):
+          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
+          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q):
+    """One step of the ground (SoilGrid.advance without the compaction update).
+
+    Link forces go to the padded buffer F (SoilGrid._F: slot 1+l horizontal link l,
+    n+1+nx+l vertical link l), so every loop runs over contiguous arrays without
+    a carried dependency (the compiler vectorises them)."""
     n = V.size
     nz = N // nx
-    for i in range(n):
-        net[i] = 0.0
-    for l in range(n - 1):                   # horizontal links: cell l -> l+1
-        dv = V[l + 1] - V[l]
-        t = Th[l] + Kh_dt[l] * dv
-        if l >= N:                           # shear: Mohr-Coulomb cap
-            s = Sh[l - N]
-            t = min(max(t, -s), s)
-        Th[l] = t
-        f = Ch[l] * dv + t
-        net[l + 1] -= f
-        net[l] += f
-    for l in range(n - nx):                  # vertical links: cell l -> l+nx
-        dv = V[l + nx] - V[l]
-        t = Tv[l] + Kv_dt[l] * dv
-        if l < N - nx:
-            s = Sv[l]
-            t = min(max(t, -s), s)
-        Tv[l] = t
-        f = Cv[l] * dv + t
-        net[l + nx] -= f
-        net[l] += f
-    hf, vf = 0.5 * W * dz, dx / dz
-    for i in range(nz - 1):                  # quads: plane-strain coupling λ·e
+    fv0 = n + 1 + nx                         # F offset of vertical link 0
+    for i in range(nz - 1):                  # quads: plane-strain mean stress (P + λβ·ė)
         for j in range(nx - 1):
             q, c = i * (nx - 1) + j, i * nx + j
             rate = quad_rate(V, c, N, nx, dx, dz)
-            P[q] += lam_dt[q] * rate
-            f = (lam_c[q] * rate + P[q]) * hf
-            net[c + 1] -= f                  # its two horizontal links
-            net[c] += f
-            net[c + nx + 1] -= f
-            net[c + nx] += f
-            f *= vf
-            net[N + c + nx] -= f             # and its two vertical ones
-            net[N + c] += f
-            net[N + c + nx + 1] -= f
-            net[N + c + 1] += f
+            p = P[q] + lam_dt[q] * rate
+            P[q] = p
+            Q[q] = lam_c[q] * rate + p
+    for l in range(N - 1):                   # horizontal links, normal (x) part
+        dv = V[l + 1] - V[l]
+        t = Th[l] + Kh_dt[l] * dv
+        Th[l] = t
+        F[1 + l] = Ch[l] * dv + t
+    F[N] = 0.0                               # no link across the two blocks
+    for l in range(N, n - 1):                # ... shear (z) part: Mohr-Coulomb cap
+        dv = V[l + 1] - V[l]
+        s = Sh[l - N]
+        t = min(max(Th[l] + Kh_dt[l] * dv, -s), s)
+        Th[l] = t
+        F[1 + l] = Ch[l] * dv + t
+    for l in range(N - nx):                  # vertical links, shear (x) part: capped
+        dv = V[l + nx] - V[l]
+        s = Sv[l]
+        t = min(max(Tv[l] + Kv_dt[l] * dv, -s), s)
+        Tv[l] = t
+        F[fv0 + l] = Cv[l] * dv + t
+    for l in range(N - nx, N):
+        F[fv0 + l] = 0.0
+    for l in range(N, n - nx):               # ... normal (z) part
+        dv = V[l + nx] - V[l]
+        t = Tv[l] + Kv_dt[l] * dv
+        Tv[l] = t
+        F[fv0 + l] = Cv[l] * dv + t
+    hf, vf = 0.5 * W * dz, 0.5 * W * dx      # each quad on its four normal links
+    for i in range(nz - 1):
+        for j in range(nx - 1):
+            q, c = i * (nx - 1) + j, i * nx + j
+            F[1 + c] += hf * Q[q]            # its top and bottom horizontal links
+            F[1 + c + nx] += hf * Q[q]
+    for i in range(nz - 1):
+        for j in range(nx - 1):
+            q, c = i * (nx - 1) + j, i * nx + j
+            F[fv0 + N + c] += vf * Q[q]      # its left and right vertical links
+            F[fv0 + N + c + 1] += vf * Q[q]
+    fvp = n + 1                              # F offset of the padded vertical forces
     if use_ext:
         for i in range(n):
-            net[i] += ext[i]
+            f = F[i + 1] - F[i] + F[fvp + i + nx] - F[fvp + i] + ext[i]
+            V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
         for j in range(nx):
             top_load_acc[j] += ext[N + j]
-    for k in range(top.size):
-        net[N + j0 + k] += top[k]
+    else:
+        for i in range(n):
+            f = F[i + 1] - F[i] + F[fvp + i + nx] - F[fvp + i]
+            V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
+    for k in range(top.size):                # the drum's contact forces on the top cells
+        i = N + j0 + k
+        V[i] += top[k] * dt_over_m[i] * keep[i]
         top_load_acc[j0 + k] += top[k]
-    for i in range(n):
-        V[i] = (V[i] + net[i] * dt_over_m[i]) * keep[i]
     for j in range(nx):
         uz_top[j] += V[N + j] * dt
     if relaxing:
@@ -101,17 +130,124 @@ def _step(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
         acc_q[q] += P[q]
 
 
+def _grid_args(g):
+    return (g.V, g.Th, g.Tv, g._Kh_dt, g._Kv_dt, g.Ch, g.Cv, g.Sh, g.Sv, g.keep, g._dt_over_m,
+            g.ext_force, g.use_ext)
+
+
+def _grid_tail(g):
+    relaxing, flowing = g._relaxing, g._relaxing and g._flowing
+    return (g.uz_top, g.top_load_acc, g.dt_s, relaxing, g._relax_step if relaxing else _EMPTY,
+            flowing, g._relax_h_step if flowing else _EMPTY, g.surface_offset,
+            g._offset_step if relaxing else _EMPTY, g._acc_h, g._acc_v, g.N, g.nx, g._F,
+            g.P, g._lam_dt, g.lam_c, g._relax_q_step if relaxing else _EMPTY, g._acc_q,
+            g.dx_m, g.dz_m, g.width_m, g._q_rate.reshape(-1))
+
+
 def advance_compiled(g, j0=0, top_forces=None):
     """One step of SoilGrid ``g`` by the compiled kernel (same contract as g.advance)."""
     top = _EMPTY[:0] if top_forces is None else np.asarray(top_forces, dtype=float)
-    relaxing, flowing = g._relaxing, g._relaxing and g._flowing
-    _step(g.V, g.Th, g.Tv, g._Kh_dt, g._Kv_dt, g.Ch, g.Cv, g.Sh, g.Sv, g.keep, g._dt_over_m,
-          g.ext_force, g.use_ext, int(j0), top, g.uz_top, g.top_load_acc, g.dt_s, relaxing,
-          g._relax_step if relaxing else _EMPTY, flowing,
-          g._relax_h_step if flowing else _EMPTY, g.surface_offset,
-          g._offset_step if relaxing else _EMPTY, g._acc_h, g._acc_v, g.N, g.nx, g._net,
-          g.P, g._lam_dt, g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m)
+    _soil(*_grid_args(g), int(j0), top, *_grid_tail(g))
     g._nacc += 1
     g.time_s += g.dt_s
     if g._nacc >= g.substeps:
         g.compaction_update()
+
+
+@njit(cache=True)
+def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
+         uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
+         surface_offset, offset_step, acc_h, acc_v, N, nx, F,
+         P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q,
+         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, nacc, substeps):
+    """Drum and ground stepped together (see the module docstring); returns
+    (reason, steps done). ``ds`` (DRUM_STATE) is updated in place."""
+    nz = N // nx
+    n = V.size
+    m, static, slew, turn = dc[0], dc[1], dc[2], dc[3]
+    x0, x1, radius, ks_w, spread = dc[4], dc[5], dc[6], dc[7], dc[8]
+    set_f, set_a, set_v, tol, t_end, hp_gain = dc[9], dc[10], dc[11], dc[12], dc[13], dc[14]
+    x, direction, passes, phase, z, v = ds[0], ds[1], ds[2], ds[3], ds[4], ds[5]
+    amp, freq, delivered, time_s, ppv = ds[9], ds[10], ds[11], ds[12], ds[13]
+    k, end_phase, source_x, grid_time = int(ds[14]), ds[15], ds[16], ds[17]
+    a, force, exciter = ds[6], ds[7], ds[8]
+    size = buf.shape[1]
+    steps, reason = 0, END_TIME
+    while True:
+        if time_s >= t_end:
+            reason = END_TIME
+            break
+        if tol > 0.0 and abs(x - source_x) > tol:     # the damping must follow the drum
+            reason = SOURCE_MOVED
+            break
+        # drum (drum.Drum.step)
+        lag = dt / (slew + dt)
+        amp += (set_a - amp) * lag
+        freq += (set_f - freq) * lag
+        w = 2.0 * math.pi * freq
+        phase += w * dt
+        exciter = m * amp * 1e-3 * w * w * math.sin(phase)
+        for j in range(nx):
+            surface[j] = uz_top[j] + surface_offset[j]
+        force, j0, j1 = footprint_forces(z, x, radius, surface, dx, ks_w, spread, cell_forces)
+        a = (static + exciter - force) / m
+        v += a * dt
+        z += v * dt
+        to_end = (x1 - x) if direction > 0 else (x - x0)
+        since = (x - x0) if direction > 0 else (x1 - x)
+        speed = set_v * min(1.0, max(0.15, min(to_end, since) / turn))
+        x += direction * speed * dt
+        ended = False
+        if x >= x1:
+            x, direction, passes, ended = x1, -1.0, passes + 1.0, True
+        elif x <= x0 and direction < 0:
+            x, direction, passes, ended = x0, 1.0, passes + 1.0, True
+        # ground
+        top = cell_forces[j0:j1 + 1]
+        _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
+              uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
+              surface_offset, offset_step, acc_h, acc_v, N, nx, F,
+              P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q)
+        nacc += 1
+        grid_time += dt
+        work = 0.0                           # the contact's work on the top cells
+        for kk in range(top.size):
+            if N + j0 + kk < n:
+                work += top[kk] * V[N + j0 + kk]
+        delivered += work * dt
+        time_s += dt
+        buf[0, k], buf[1, k], buf[2, k] = time_s, a, z
+        buf[3, k], buf[4, k], buf[5, k] = v, force, phase
+        if k % 4 == 0 and wall:              # wall PPV (SoilGrid.wall_velocity_m_s)
+            for comp in range(2):
+                for i in range(nz):
+                    vel = V[comp * N + i * nx + wall_col]
+                    hp = vel - wall_mean[comp, i]
+                    wall_mean[comp, i] += hp * hp_gain
+                    if abs(hp) > ppv:
+                        ppv = abs(hp)
+        k += 1
+        steps += 1
+        if nacc >= substeps:
+            reason = COMPACTION
+            break
+        if phase >= end_phase or k >= size:
+            reason = WINDOW
+            break
+        if ended:
+            reason = PASS_ENDED
+            break
+    ds[0], ds[1], ds[2], ds[3], ds[4], ds[5] = x, direction, passes, phase, z, v
+    ds[6], ds[7], ds[8] = a, force, exciter
+    ds[9], ds[10], ds[11], ds[12], ds[13] = amp, freq, delivered, time_s, ppv
+    ds[14], ds[17] = k, grid_time
+    return reason, steps
+
+
+def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
+    """Call the compiled drum + ground loop on SoilGrid ``g``; returns (reason, steps)."""
+    reason, steps = _run(*_grid_args(g), *_grid_tail(g), ds, dc, buf, cell_forces, surface,
+                         wall_mean, g.wall, g.wall_ppv_col, g._nacc, g.substeps)
+    g._nacc += steps
+    g.time_s = float(ds[17])
+    return reason, steps

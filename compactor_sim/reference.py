@@ -119,6 +119,8 @@ def compaction_update_loop(g):
             r = g.rho[i, j]
             pcr = g._p_crush[i, j]
             if p > pcr and r > m.rho_broken_kg_m3:
+                g.crush_damage[i, j] += dt * (p / pcr - 1.0) / m.crush_onset_s
+            if p > pcr and r > m.rho_broken_kg_m3 and g.crush_damage[i, j] >= 1.0:
                 rate = (p / pcr - 1.0) / m.tau_crush_s
                 drop = (r - m.rho_broken_kg_m3) * (1.0 - math.exp(-dt * rate))
                 new[i, j] = r - drop

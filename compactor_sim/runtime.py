@@ -31,6 +31,19 @@ ACCEL_COLUMNS = ('time', 'drum_acceleration', 'drum_displacement', 'contact_forc
 # the time constant of paper Fig. 2b); the wall caution cap never cuts it, so the
 # calibration strip runs at the setting the controller actually uses.
 SOFT_RECIPE = (30.0, 1.2, 0.4)
+# Near a wall the amplitude is capped: a second calibration strip per kind of ground at the
+# small amplitude the wall leaves, slowly (more load cycles per metre make up for it), so
+# the estimate of a capped segment is read off a strip run as it is run.
+WALL_RECIPE = (30.0, 0.5, 0.4)
+
+
+def site_classes(fill_rho_kg_m3=1560.0, soft_rho_kg_m3=1540.0, compactor=None):
+    """Ground classes of the wall scene's two kinds of ground, each calibrated at its
+    recipe and at WALL_RECIPE (scene.calibrate_ground, cached)."""
+    return [calibrate_ground(FILL, fill_rho_kg_m3, compactor=compactor),
+            calibrate_ground(SOFT_FILL, soft_rho_kg_m3, SOFT_RECIPE, compactor=compactor),
+            calibrate_ground(FILL, fill_rho_kg_m3, WALL_RECIPE, compactor=compactor),
+            calibrate_ground(SOFT_FILL, soft_rho_kg_m3, WALL_RECIPE, compactor=compactor)]
 
 
 @dataclass
@@ -93,10 +106,8 @@ class CompactorRun:
         """Calibration strips of the two kinds of ground of the scene (a few seconds, cached)."""
         self.calibrating = True
         try:
-            self.classes = [calibrate_ground(FILL, self.config.fill_rho_kg_m3,
-                                             compactor=self.compactor),
-                            calibrate_ground(SOFT_FILL, self.config.soft_rho_kg_m3, SOFT_RECIPE,
-                                             compactor=self.compactor)]
+            self.classes = site_classes(self.config.fill_rho_kg_m3,
+                                        self.config.soft_rho_kg_m3, self.compactor)
         finally:
             self.calibrating = False
 

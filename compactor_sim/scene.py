@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from compactor_sim import measures
+from compactor_sim import kernel, measures
 from compactor_sim.drum import Compactor, Drum, Settings
-from compactor_sim.soil import SoilGrid, SoilMaterial
+from compactor_sim.soil import CONTACT_SPREAD_M, SoilGrid, SoilMaterial
 
 FILL = SoilMaterial()
 # Softer, siltier fill: needs more pressure (p_ref) and time for the same density.
@@ -128,8 +128,11 @@ class Window:
 class Simulation:
     """Ground + drum + controller, stepped together.
 
-    ``soil_step`` is the ground's step function (the vectorised
-    ``SoilGrid.advance`` by default; the benchmark swaps in the per-cell loop).
+    ``soil_step`` is the ground's step function of ``step()`` (the compiled
+    ``kernel.advance_compiled`` by default; ``SoilGrid.advance`` is the vectorised
+    one, ``reference.advance_loop`` the per-cell one). With the default and a drum,
+    ``advance`` (and so ``run``, ``run_for``, ``degree_by_pass``) runs drum and ground
+    in the compiled loop ``kernel.run_steps``, the same steps as ``step()``.
     """
 
     def __init__(self, scene=None, compactor=None, controller=None, settings=None,
@@ -151,6 +154,7 @@ class Simulation:
         lo_hz = Settings.LIMITS['frequency_hz'][0]
         n = int((self.window_s + 2.0 / lo_hz) / self.dt_s) + 16
         self._buf = {k: np.zeros(n) for k in ('t', 'a', 'z', 'v', 'f', 'ph')}
+        self._ds = None            # compiled loop's drum state (advance)
         self._k = 0
         self._open_window()
         self._ppv = 0.0
@@ -158,7 +162,8 @@ class Simulation:
         self.windows = []
         self.time_s = 0.0
         self.done = False
-        self.soil_step = soil_step or self.grid.advance
+        self.soil_step = soil_step or functools.partial(kernel.advance_compiled, self.grid)
+        self._compiled = soil_step is None and self.compactor.plate_length_m <= 0
         self._x0 = x0
         self.delivered_j = 0.0     # energy delivered to the ground (J)
         self._source_x = self.drum.x_m
@@ -174,10 +179,8 @@ class Simulation:
     def step(self):
         """One time step; returns a Window when one is complete, else None."""
         d, g, dt = self.drum, self.grid, self.dt_s
+        self._follow_source()
         j, forces = d.step(dt)
-        if abs(d.x_m - self._source_x) > 0.25 * g.dx_m:      # the damping follows the drum
-            self._source_x = d.x_m
-            g.set_source(d.x_m)
         self.soil_step(j, forces)
         # work of the contact on the ground cells (their velocity after the step moves them)
         top = g.V[g.N + j:g.N + j + len(forces)]
@@ -198,6 +201,69 @@ class Simulation:
         if d.phase_rad >= self._end_phase or self._k >= b['t'].size:
             return self._close_window()
         return None
+
+    def _follow_source(self):
+        """The damping follows the drum (SoilGrid.set_source) once it moved 0.25 cell."""
+        d, g = self.drum, self.grid
+        if g.spreading_exponent > 0 and abs(d.x_m - self._source_x) > 0.25 * g.dx_m:
+            self._source_x = d.x_m
+            g.set_source(d.x_m)
+
+    def advance(self, t_end_s=float('inf'), samples=None):
+        """Step until a window closes (returned), a pass ends or ``time_s`` reaches
+        ``t_end_s`` (then None). Compiled (kernel.run_steps) with the default ground
+        step and a drum, else by step(). ``samples``: a list that gets an array
+        (steps, 4) of ACCEL-like rows (time, acceleration, z, force) per stretch."""
+        if not self._compiled:
+            passes = self.drum.passes
+            while self.time_s < t_end_s:
+                w = self.step()
+                if samples is not None:
+                    d = self.drum
+                    samples.append(np.array([[self.time_s, d.a_m_s2, d.z_m, d.force_n]]))
+                if w is not None or self.drum.passes != passes:
+                    return w
+            return None
+        d, g = self.drum, self.grid
+        st = d.settings
+        ds = self._ds
+        if ds is None:
+            self._ds = ds = np.zeros(len(kernel.DRUM_STATE))
+            self._dc = np.zeros(len(kernel.DRUM_CONST))
+            self._bufa = np.vstack([self._buf[k] for k in ('t', 'a', 'z', 'v', 'f', 'ph')])
+            self._buf = dict(zip(('t', 'a', 'z', 'v', 'f', 'ph'), self._bufa))
+            if g._wall_mean is None:
+                g._wall_mean = np.zeros((2, g.nz))
+        ds[:] = (d.x_m, d.direction, d.passes, d.phase_rad, d.z_m, d.v_m_s, d.a_m_s2,
+                 d.force_n, d.exciter_n, d.amplitude_mm, d.frequency_hz, self.delivered_j,
+                 self.time_s, self._ppv, self._k, self._end_phase, self._source_x, g.time_s)
+        dc = self._dc
+        dc[:] = (d._m, d._static_n, d.slew_s, d.turn_m, d.x_start_m, d.x_end_m,
+                 d.c.radius_m, d.ks_w, CONTACT_SPREAD_M, st.frequency_hz, st.amplitude_mm,
+                 st.speed_m_s, 0.25 * g.dx_m if g.spreading_exponent > 0 else 0.0,
+                 t_end_s, min(1.0, 4.0 * self.dt_s * 2.0 * np.pi * 5.0))
+        passes = d.passes
+        while True:
+            k0 = int(ds[14])
+            reason, _ = kernel.run_steps(g, ds, dc, self._bufa, d._cell_forces, d._surface,
+                                         g._wall_mean)
+            if samples is not None and int(ds[14]) > k0:
+                b = self._bufa
+                samples.append(np.column_stack([b[0, k0:int(ds[14])], b[1, k0:int(ds[14])],
+                                                b[2, k0:int(ds[14])], b[4, k0:int(ds[14])]]))
+            (d.x_m, direction, passes_now, d.phase_rad, d.z_m, d.v_m_s, d.a_m_s2, d.force_n,
+             d.exciter_n, d.amplitude_mm, d.frequency_hz, self.delivered_j, self.time_s,
+             self._ppv, k, _, _, _) = ds.tolist()
+            d.direction, d.passes, self._k = int(direction), int(passes_now), int(k)
+            if reason == kernel.COMPACTION:
+                g.compaction_update()
+            elif reason == kernel.SOURCE_MOVED:
+                self._follow_source()
+                ds[16] = self._source_x
+            if d.phase_rad >= self._end_phase or self._k >= self._bufa.shape[1]:
+                return self._close_window()
+            if d.passes != passes or reason == kernel.END_TIME:
+                return None
 
     def _open_window(self):
         """Start a window at the current cycle boundary: note the drum's state (run-up?)
@@ -245,10 +311,9 @@ class Simulation:
 
     def run(self, max_passes=8, max_time_s=None):
         """Step until the controller stops, max_passes are done, or max_time_s passes."""
-        while not self.done and self.drum.passes < max_passes:
-            if max_time_s is not None and self.time_s >= max_time_s:
-                break
-            self.step()
+        end = float('inf') if max_time_s is None else max_time_s
+        while not self.done and self.drum.passes < max_passes and self.time_s < end:
+            self.advance(end)
         return self.summary()
 
     def dissipated_j(self):
@@ -264,7 +329,7 @@ class Simulation:
         docs, end = [], self.drum.passes + passes
         while self.drum.passes < end:
             done = self.drum.passes
-            self.step()
+            self.advance()
             if self.drum.passes != done:
                 docs.append(measures.track_degree_of_compaction(self.grid, x_from_m, x_to_m,
                                                                 self.scene.lift_depth_m))
@@ -273,7 +338,7 @@ class Simulation:
     def run_for(self, seconds):
         end = self.time_s + seconds
         while self.time_s < end - 1e-12:
-            self.step()
+            self.advance(end - 1e-12)
 
     def degree_of_compaction_track(self):
         x0, x1 = self.drum.x_start_m, self.drum.x_end_m

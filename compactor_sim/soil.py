@@ -64,12 +64,11 @@ G_M_S2 = 9.81
 # (the top layer carries the load out to a width comparable to the drum's rut; with it
 # kB on 0.1 and 0.2 m cells agrees within 10 %, test_compactor_drum).
 CONTACT_SKIN_M = 0.05
-# Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source). 0.35 gives
-# wall PPV ∝ d^-1.2 at 1-8 m (test_compactor_drum), but the smart controller's wall guard
-# (tuned on the uniform damping) then misses the target on the demo lane, so the default
-# keeps the uniform α until the guard is retuned.
-SPREADING_EXPONENT = 0.0
-SPREADING_EXPONENT_POWER_LAW = 0.35
+# Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source): 1.0 gives
+# wall PPV ∝ d^-1.35 at 1-8 m with the coupled cell (test_compactor_drum), in the range of
+# published roller vibration data; 0 keeps the uniform α (exponential decay far out).
+SPREADING_EXPONENT = 1.0
+SPREADING_EXPONENT_POWER_LAW = SPREADING_EXPONENT
 CONTACT_SPREAD_M = 0.3
 
 
@@ -98,12 +97,15 @@ class SoilMaterial:
     p_ref_pa: float = 55e3               # pressure scale of the compression curve
     tau_loose_s: float = 0.06            # compaction time constant at rho_loose
     tau_dense_s: float = 0.4             # ... at rho_max
-    # crushing limit at rho_max: calibrated so that heavy slow passes (30 Hz / 2 mm /
-    # 0.5 m/s, contact pressures 540-560 kPa) break dense fill while the nominal
-    # 30 Hz / 1.2 mm / 1 m/s (at most ~395 kPa) never does (test_compactor_soil)
+    # crushing limit at rho_max: heavy slow passes (30 Hz / 2 mm / 0.5 m/s) load dense fill
+    # to 520-560 kPa, the nominal 30 Hz / 1.2 mm / 1 m/s to at most ~370 kPa and its slow
+    # variant (0.4 m/s) ~385 kPa, which never reach it (test_compactor_soil)
     p_crush_pa: float = 480e3
     crush_loose_ratio: float = 0.8       # crushing limit at rho_loose / at rho_max
     tau_crush_s: float = 0.01            # time constant of structure breakdown
+    # overload a grain skeleton takes before it starts to break (s of p/p_cr − 1 = 1,
+    # accumulated over the load cycles: breakage grows with repeated loading)
+    crush_onset_s: float = 0.003     # heavy slow passes break dense fill in pass 4-5
     rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
     tau_flow_s: float = 0.05             # viscoplastic time of plastic flow
 
@@ -320,6 +322,7 @@ class SoilGrid:
         self.last_pressure_pa = self.p_geo_pa.copy()
         self._p_crit = self.params.critical_pressure_pa(self.rho)
         self._p_crush = self.params.crushing_limit_pa(self.rho)
+        self.crush_damage = np.zeros((nz, nx))   # accumulated overload / crush_onset_s
         self.plastic_strain = np.zeros((nz, nx))   # accumulated flow strain (+ = shorter, wider)
         self._relaxing = False
         self._flowing = False
@@ -613,7 +616,8 @@ class SoilGrid:
         averaged over the substeps (paper §3: the cell shrinks in the direction
         of the bigger force). Where p > p_c(ρ):
             ρ ← ρ_eq(p) − (ρ_eq(p) − ρ)·exp(−Δt/τ(ρ))       (first-order inertia, Fig. 2b)
-        where p > p_cr(ρ) (crushing):
+        where p > p_cr(ρ) the overload accumulates, D += Δt·(p/p_cr − 1)/t_onset,
+        and once D ≥ 1 the structure breaks (crushing):
             ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr − 1)/τ_cr))
         Heights follow from mass conservation and the vertical links relax by
         the shortening, so the surface settles.
@@ -632,7 +636,11 @@ class SoilGrid:
         press = self.p_geo_pa + np.maximum(np.maximum(sx, sz), 0.0)
         self.last_pressure_pa = press
         rho = self.rho
-        crush = (press > self._p_crush) & self.active & (rho > p.rho_broken_kg_m3)
+        over = (press > self._p_crush) & self.active & (rho > p.rho_broken_kg_m3)
+        if over.any():      # the skeleton breaks once the accumulated overload reaches 1
+            self.crush_damage[over] += dt * (press[over] / self._p_crush[over] - 1.0) \
+                / p.crush_onset_s[over]
+        crush = over & (self.crush_damage >= 1.0)
         # p_c(ρ) is cached per cell; a breaking structure does not compact
         grow = (press > self._p_crit) & self.active & ~crush
         self._acc_h[:] = 0.0

@@ -191,6 +191,7 @@ def test_vectorised_step_equals_per_cell_loop():
     sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
                layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
     a = Simulation(sc, settings=Settings(30.0, 1.2, 1.0))
+    a.soil_step = a.grid.advance                         # the vectorised numpy step
     b = Simulation(sc, settings=Settings(30.0, 1.2, 1.0))
     b.soil_step = lambda j, f: reference.advance_loop(b.grid, j, f)
     for _ in range(300):
@@ -263,6 +264,7 @@ def test_compiled_step_equals_vectorised_and_per_cell():
     sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
                layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
     sims = [Simulation(sc, settings=Settings(30.0, 1.2, 1.0)) for _ in range(3)]
+    sims[0].soil_step = sims[0].grid.advance
     sims[1].soil_step = lambda j, f: kernel.advance_compiled(sims[1].grid, j, f)
     sims[2].soil_step = lambda j, f: reference.advance_loop(sims[2].grid, j, f)
     for _ in range(300):
@@ -273,3 +275,31 @@ def test_compiled_step_equals_vectorised_and_per_cell():
     for other in (comp, loop):
         assert np.allclose(vec.V, other.V, rtol=0, atol=1e-9 * np.abs(vec.V).max())
         assert np.allclose(vec.rho, other.rho, rtol=1e-12)
+
+
+@pytest.mark.parametrize('wall', [False, True], ids=['no wall', 'wall, power-law damping'])
+def test_compiled_loop_equals_step_by_step_numpy(wall):
+    """Simulation.advance (drum and ground in one compiled loop, kernel.run_steps) against
+    Simulation.step with the vectorised numpy ground: same windows, same state (a pass
+    with compaction, turnaround, the damping following the drum, the wall PPV)."""
+    sc = Scene(nx=20, nz=8, lane_margin_m=0.6, wall=wall)
+    fast = Simulation(sc, settings=Settings(30.0, 1.2, 1.5))
+    slow = Simulation(sc, settings=Settings(30.0, 1.2, 1.5), soil_step=None)
+    slow.soil_step, slow._compiled = slow.grid.advance, False
+    assert fast._compiled
+    fast.run(max_passes=1)
+    slow.run(max_passes=1)
+    assert fast.drum.passes == slow.drum.passes == 1
+    assert len(fast.windows) == len(slow.windows) > 5
+    assert fast.time_s == pytest.approx(slow.time_s, abs=1e-12)
+    a, b = fast.grid, slow.grid
+    assert a.rho.max() > 1600
+    assert np.allclose(a.V, b.V, rtol=0, atol=1e-9 * np.abs(b.V).max())
+    assert np.allclose(a.rho, b.rho, rtol=1e-12)
+    assert np.allclose(a.P, b.P, rtol=0, atol=1e-9 * np.abs(b.P).max())
+    for wa, wb in zip(fast.windows, slow.windows):
+        assert wa.cmv == pytest.approx(wb.cmv, rel=1e-6) and wa.kb_mn_m == pytest.approx(wb.kb_mn_m, rel=1e-6)
+        assert wa.wall_ppv_mm_s == pytest.approx(wb.wall_ppv_mm_s, rel=1e-6, abs=1e-12)
+        assert wa.energy_j == pytest.approx(wb.energy_j, rel=1e-9)
+    if wall:
+        assert max(w.wall_ppv_mm_s for w in fast.windows) > 1.0
