@@ -1,16 +1,15 @@
-"""Benchmark: simulated seconds per wall second of the compactor model, and its fidelity checks.
+"""Benchmark: simulated seconds per CPU second of the compactor model, and its fidelity checks.
 
 The default scene, a 100 x 20 cell ground (20 m x 2 m) with a vibrating drum
 at the time step the model needs (the explicit scheme's stability limit, see
-SoilGrid.stable_dt), run by the vectorised core and, on a short span in the
-same process, by the straightforward per-cell Python loop of the same model
-(compactor_sim.reference). Target: >= 10x real time on one core, judged on
-the process CPU time (the wall-clock rate is printed too; it drops when other jobs
-share the cores).
-
-The compiled line is compactor_sim.kernel (numba) stepping the same, still
-uncoupled, cell model; compilation is not timed. After the speed figures, one line per fidelity check of
-the model, measured against expected (``--no-fidelity`` skips them, ~30 s).
+SoilGrid.stable_dt), run three ways in the same process: the compiled loop
+(compactor_sim.kernel.run_steps: drum and plane-strain ground in numba, the
+default of Simulation), the vectorised numpy step (SoilGrid.advance, step by
+step) and, on a short span, the per-cell Python loop (compactor_sim.reference).
+Target: >= 20x real time per CPU second for the compiled loop (CPU time of this
+process: the wall-clock rate drops when other jobs share the cores). Compilation
+is not timed. After the speed figures, one line per fidelity check of the model,
+measured against expected (``--no-fidelity`` skips them, ~1 min).
 
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--loop-seconds 0.03]
 """
@@ -22,11 +21,11 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
 
 import numpy as np  # noqa: E402
 
-from compactor_sim import kernel, measures, reference  # noqa: E402
+from compactor_sim import measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
                                  standing_response)
-from compactor_sim.soil import SPREADING_EXPONENT_POWER_LAW, SoilGrid  # noqa: E402
+from compactor_sim.soil import SPREADING_EXPONENT, SoilGrid  # noqa: E402
 
 
 def rate(sim, seconds):
@@ -39,7 +38,7 @@ def rate(sim, seconds):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--seconds', type=float, default=3.0, help='simulated span, vectorised')
+    ap.add_argument('--seconds', type=float, default=3.0, help='simulated span, compiled/numpy')
     ap.add_argument('--loop-seconds', type=float, default=0.03, help='simulated span, loop')
     ap.add_argument('--nx', type=int, default=100)
     ap.add_argument('--nz', type=int, default=20)
@@ -47,30 +46,30 @@ def main():
     a = ap.parse_args()
     scene = Scene(nx=a.nx, nz=a.nz)
     settings = Settings(30.0, 1.2, 1.0)
-    sim = Simulation(scene, settings=settings)
-    dt = sim.dt_s
-    sim.run_for(0.2)                               # run-up, not timed
-    vec, vec_cpu = rate(sim, a.seconds)
     fast = Simulation(scene, settings=settings)
-    fast.soil_step = lambda j, f: kernel.advance_compiled(fast.grid, j, f)
+    dt = fast.dt_s
     fast.run_for(0.2)                              # compile (or load the cache), run-up
     comp, comp_cpu = rate(fast, a.seconds)
-    slow = Simulation(scene, settings=settings)
-    slow.soil_step = lambda j, f: reference.advance_loop(slow.grid, j, f)
+    vec_sim = Simulation(scene, settings=settings, soil_step=None)
+    vec_sim.soil_step, vec_sim._compiled = vec_sim.grid.advance, False    # numpy, step by step
+    vec_sim.run_for(0.2)
+    vec, vec_cpu = rate(vec_sim, a.seconds)
+    slow = Simulation(scene, settings=settings, soil_step=None)
+    slow.soil_step, slow._compiled = (lambda j, f: reference.advance_loop(slow.grid, j, f)), False
     slow.run_for(0.01)
     loop, loop_cpu = rate(slow, a.loop_seconds)
     print(f'grid {a.nx} x {a.nz} cells ({a.nx * scene.dx_m:.0f} m x {a.nz * scene.dz_m:.1f} m), '
-          f'dt = {dt * 1e6:.0f} us ({1 / dt:.0f} steps per simulated second)')
-    print(f'vectorised numpy : {vec:8.2f} x real time per wall second, {vec_cpu:6.2f} x per CPU '
-          f'second ({dt / vec_cpu * 1e6:6.1f} us CPU per step, {a.seconds:g} s simulated)')
-    print(f'per-cell loop    : {loop:8.3f} x real time per wall second, {loop_cpu:6.3f} x per CPU '
-          f'second ({dt / loop_cpu * 1e6:6.0f} us CPU per step, {a.loop_seconds:g} s simulated)')
-    print(f'speed-up         : {vec_cpu / loop_cpu:8.0f} x (CPU time)')
-    print(f'compiled (numba) : {comp:8.2f} x real time per wall second, {comp_cpu:6.2f} x per CPU '
-          f'second ({dt / comp_cpu * 1e6:6.1f} us CPU per step, {a.seconds:g} s simulated)')
-    print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time)')
+          f'dt = {dt * 1e6:.0f} us ({1 / dt:.0f} steps per simulated second), '
+          f'load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
+    for name, w, c, span in (('compiled (numba)', comp, comp_cpu, a.seconds),
+                             ('vectorised numpy', vec, vec_cpu, a.seconds),
+                             ('per-cell loop', loop, loop_cpu, a.loop_seconds)):
+        print(f'{name:<17}: {w:8.3f} x real time per wall second, {c:7.3f} x per CPU second '
+              f'({dt / c * 1e6:7.1f} us CPU per step, {span:g} s simulated)')
+    print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); compiled / per-cell: '
+          f'{comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: {vec_cpu / loop_cpu:6.0f} x')
     print(f'target >= 20x real time on one core (CPU time), compiled: '
-          f'{"met" if comp_cpu >= 20 else "NOT met"}')
+          f'{"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:
         fidelity()
 
@@ -87,44 +86,67 @@ def fidelity():
     worst = max(measures.cmv(np.sin(2 * np.pi * f * t + 1.0), 2 * np.pi * f * t + 1.0)
                 for f in (32.0, 37.5, 47.5))
     line('CMV of a pure sine, 32/37.5/47.5 Hz, 0.2 s', f'{worst:.2g}', '< 0.5', worst < 0.5)
+    nu = FILL.poisson
+    g = SoilGrid([FILL], np.zeros((8, 40), int), np.full((8, 40), 1560.0), wall=True)
+    g.set_surface_pressure(4e3)
+    for _ in range(int(0.6 / g.dt_s) + 3):
+        g.advance()
+    sx, sz = g.cell_stresses_pa()
+    ratio = float(np.median(sx[1:6, 10:30] / sz[1:6, 10:30]))
+    line('1-D compression sigma_x/sigma_z', f'{ratio:.3f}', f'{nu / (1 - nu):.3f} +- 10 %',
+         abs(ratio / (nu / (1 - nu)) - 1) <= 0.1)
+    weak = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
+    g = SoilGrid([weak], np.zeros((8, 40), int), np.full((8, 40), 1560.0), wall=False)
+    p = np.zeros(40)
+    p[17:23] = 6e3
+    g.set_surface_pressure(p)
+    ux = np.zeros(40)
+    for _ in range(int(0.5 / g.dt_s)):
+        g.advance()
+        ux += g.V[g.nx:2 * g.nx] * g.dt_s          # row 1, horizontal
+    s = g.surface_displacement_m()
+    line('strip load: dent / heave beside / push out', f'{s[17:23].mean() * 1e3:.2f}/'
+         f'{-s[[16, 23]].mean() * 1e3:.2f}/{0.5 * (ux[23:28].mean() - ux[12:17].mean()) * 1e3:.2f} mm',
+         'dent, heave > 0, out > 0', bool(s[[16, 23]].max() < 0 < ux[23:28].min() and ux[12:17].max() < 0))
+    kb = {a: standing_response(FILL.with_(anisotropy_x=a), 0.90, Settings(30.0, 1.2, 0.1),
+                               subgrade=SUBGRADE.with_(anisotropy_x=a), duration_s=1.5)['kb_mn_m']
+          for a in (0.5, 1.0, 3.0)}
+    line('kB at anisotropy_x 0.5 / 1 / 3 (0.90)', '/'.join(f'{k:.1f}' for k in kb.values()) + ' MN/m',
+         '>= 5 % apart', abs(kb[0.5] / kb[1.0] - 1) >= 0.05)
     kb = [standing_response(FILL, 0.95, Settings(30.0, 1.2, 0.1), duration_s=1.5, dx_m=dx)['kb_mn_m']
           for dx in (0.1, 0.2)]
     dev = abs(kb[0] / kb[1] - 1.0)
     line('kB on 0.1 vs 0.2 m cells (frozen, 0.95)', f'{kb[0]:.1f}/{kb[1]:.1f} MN/m ({dev:.0%})',
          'within 10 %', dev <= 0.10)
     fr = [standing_response(FILL, d, Settings(30.0, 1.2, 0.1), duration_s=3.0)
-          for d in (0.90, 0.95, 0.99)]
-    kbs = [x['kb_mn_m'] for x in fr]
-    line('kB frozen ground, degree 0.90/0.95/0.99', '/'.join(f'{k:.0f}' for k in kbs) + ' MN/m',
+          for d in (0.90, 0.93, 0.95, 0.97, 0.99)]
+    kbs, cmvs = [x['kb_mn_m'] for x in fr], [x['cmv'] for x in fr]
+    line('kB frozen ground, degree 0.90-0.99', '/'.join(f'{k:.0f}' for k in kbs) + ' MN/m',
          'rising', bool(np.all(np.diff(kbs) > 0)))
-    g = SoilGrid([FILL], np.zeros((6, 16), int), np.full((6, 16), 1560.0), wall=False)
-    g.set_surface_pressure(10e3)
-    for _ in range(int(0.3 / g.dt_s)):
-        g.advance()
-    sx, sz = g.cell_stresses_pa()
-    ratio = float(np.median(sx[1:4, 4:12] / sz[1:4, 4:12]))
-    nu = FILL.poisson
-    line('1-D compression sigma_x/sigma_z', f'{ratio:.2f}', f'{nu / (1 - nu):.2f} +- 10 %',
-         abs(ratio / (nu / (1 - nu)) - 1) <= 0.1)
-    sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1900.0), Layer(10.0, SUBGRADE, 1900.0)],
-               wall=False, lane_margin_m=0.8)
-    sim = Simulation(sc, settings=Settings(30.0, 2.0, 0.5))
-    docs = sim.degree_by_pass(4, 1.6, 3.6)
-    fall = docs.max() - docs[-1]
-    line('heavy slow passes over dense fill: degree', '/'.join(f'{d:.3f}' for d in docs),
-         'peaks, then falls', bool(0 < np.argmax(docs) < docs.size - 1 and fall > 0.01))
-    frozen = FILL.with_(p_c0_pa=1e9)
+    flagged = all(hi['cmv'] > lo['cmv'] - 0.5 or hi['mode'] >= measures.DOUBLE_JUMP
+                  for lo, hi in zip(fr[:-1], fr[1:]))
+    line('CMV frozen ground, degree 0.90-0.99', '/'.join(f'{c:.0f}' for c in cmvs) + ' (' +
+         ','.join(measures.MODES[x['mode']][:6] for x in fr) + ')', 'rising or flagged', flagged)
+    for st in (Settings(30.0, 2.0, 0.5), Settings(50.0, 2.0, 0.5)):
+        sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1800.0), Layer(10.0, SUBGRADE, 1900.0)],
+                   wall=False, lane_margin_m=0.8)
+        sim = Simulation(sc, settings=st)
+        docs = sim.degree_by_pass(6, 1.6, 3.6)
+        fall = docs.max() - docs[-1]
+        line(f'{st.frequency_hz:g} Hz/2 mm/0.5 m/s over 1800 kg/m3: degree',
+             '/'.join(f'{d:.3f}' for d in docs), 'peaks, then falls',
+             bool(0 < np.argmax(docs) < docs.size - 1 and fall > 0.01))
     ppv = []
     for d in (1.0, 2.0, 4.0, 8.0):
+        frozen = FILL.with_(p_c0_pa=1e9)
         sc = Scene(nx=60, nz=10, layers=[Layer(0.4, frozen, 1900.0),
                                          Layer(10.0, SUBGRADE.with_(p_c0_pa=1e9), 1900.0)])
         x = sc.wall_x_m() - d
-        s = Simulation(sc, settings=Settings(30.0, 1.0, 0.1), lane=(x - 0.05, x + 0.05),
-                       grid=sc.build(spreading_exponent=SPREADING_EXPONENT_POWER_LAW))
+        s = Simulation(sc, settings=Settings(30.0, 1.0, 0.1), lane=(x - 0.05, x + 0.05))
         s.run_for(0.8)
         ppv.append(max(w.wall_ppv_mm_s for w in s.windows[2:]))
     n = -np.polyfit(np.log([1.0, 2.0, 4.0, 8.0]), np.log(ppv), 1)[0]
-    line(f'wall PPV decay exponent 1-8 m (n={SPREADING_EXPONENT_POWER_LAW})', f'{n:.2f}',
+    line(f'wall PPV decay exponent 1-8 m (default n={SPREADING_EXPONENT:g})', f'{n:.2f}',
          '1.0-1.5', 1.0 <= n <= 1.5)
     sc = Scene(nx=20, nz=8, wall=False, lane_margin_m=0.6)
     s = Simulation(sc, settings=Settings(30.0, 1.0, 1.5))

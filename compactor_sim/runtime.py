@@ -166,14 +166,13 @@ class CompactorRun:
         end = self._target_s - 0.5 * sim.dt_s
         rows = []
         while sim.time_s < end:
-            w = sim.step()
-            rows.append((sim.time_s, d.a_m_s2, d.z_m, d.force_n))
+            w = sim.advance(end, samples=rows)    # compiled, up to a window or pass end
             if w is not None:
                 self._last_ppv_mm_s = w.wall_ppv_mm_s
                 if w.steady:
                     self._last_window = w
             crushed = sim.grid.crushed_kg_m3
-            if crushed > self._crushed_seen + 1e-9:   # the structure broke in this step
+            if crushed > self._crushed_seen + 1e-9:   # the structure broke in this stretch
                 self._crushed_seen, self._crushed_at_s = crushed, sim.time_s
             if sim.done:                     # smart: every segment done → roll on statically
                 sim.controller = FixedController(Settings(d.settings.frequency_hz, 0.0, 1.0))
@@ -184,7 +183,9 @@ class CompactorRun:
     def take_accel(self):
         """Drum samples since the last call: array (rows, 4) in ACCEL_COLUMNS order."""
         rows, self._accel = self._accel, []
-        return np.array(rows, dtype=float).reshape(-1, len(ACCEL_COLUMNS))
+        if not rows:
+            return np.zeros((0, len(ACCEL_COLUMNS)))
+        return np.concatenate(rows).astype(float).reshape(-1, len(ACCEL_COLUMNS))
 
     # -- what is published -----------------------------------------------------
     def state(self):

@@ -68,7 +68,8 @@ def test_status_over_compaction_when_the_ground_crushes():
     """status() is a pure read: the over-compaction warning follows the simulated time of
     the last crushing (RunConfig.over_compaction_hold_s), never how often it is called."""
     cfg = RunConfig(**SMALL, over_compaction_hold_s=0.5)
-    run = CompactorRun(cfg, Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=1e3)
+    # the whole ground made brittle at once collapses violently: no wall limit here
+    run = CompactorRun(cfg, Settings(30.0, 1.2, 1.0), ppv_limit_mm_s=1e9)
     run.step(0.3)
     assert run.status()[1] != 'over-compaction'
     g = run.sim.grid                                   # make the fill brittle at run time
@@ -78,7 +79,7 @@ def test_status_over_compaction_when_the_ground_crushes():
     first = run.status()
     assert first[:2] == ('WARN', 'over-compaction')
     assert [run.status()[:2] for _ in range(3)] == [first[:2]] * 3   # reading changes nothing
-    g._p_crush[:] = 1e9                                # no more crushing from now on
+    g._p_crush[:] = g.params.p_crush_pa[:] = 1e9       # no more crushing from now on
     run.step(0.1)
     crushed = g.crushed_kg_m3
     run.step(cfg.over_compaction_hold_s + 0.2)
