@@ -29,7 +29,7 @@ DRUM_CONST = ('mass', 'static_n', 'slew_s', 'turn_m', 'x_start', 'x_end', 'radiu
               'spread_m', 'set_f', 'set_a', 'set_v', 'source_tol_m', 't_end', 'hp_gain')
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model='numpy')
 def quad_rate(V, c, N, nx, dx, dz):
     """Volumetric strain rate (1/s) of the quad whose top-left cell is c: the mean
     x-velocity difference of its two horizontal links over dx plus the mean
@@ -39,7 +39,7 @@ def quad_rate(V, c, N, nx, dx, dz):
     return ex + ez
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
           surface_offset, offset_step, acc_h, acc_v, N, nx, F,
@@ -154,7 +154,7 @@ def advance_compiled(g, j0=0, top_forces=None):
         g.compaction_update()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
          uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,

@@ -225,11 +225,15 @@ def _strip_run(dx_m, settings, passes):
 
 def test_contact_footprint_does_not_depend_on_the_cell_size():
     """The drum's footprint follows its radius and penetration, not the grid: cells of
-    0.1 and 0.2 m along travel give the same kB (10 %) and degree of compaction (0.01)."""
+    0.1 and 0.2 m along travel give the same kB (10 %) and degree of compaction (0.01).
+    kB is compared in continuous contact (30 Hz / 0.6 mm, 4-6 % apart), where one
+    window's kB is one number; at 1.2 mm the drum jumps, partly chaotically, and the
+    two grids read 8-9 % apart (bench_compactor prints it)."""
     for degree in (0.90, 0.95):
-        kb = [standing_response(FILL, degree, Settings(30.0, 1.2, 0.1), duration_s=1.5,
-                                dx_m=dx)['kb_mn_m'] for dx in (0.1, 0.2)]
-        assert kb[0] == pytest.approx(kb[1], rel=0.10), (degree, kb)
+        r = [standing_response(FILL, degree, Settings(30.0, 0.6, 0.1), duration_s=1.5, dx_m=dx)
+             for dx in (0.1, 0.2)]
+        assert all(x['mode'] == measures.CONTACT for x in r), r
+        assert r[0]['kb_mn_m'] == pytest.approx(r[1]['kb_mn_m'], rel=0.10), (degree, r)
     (doc_fine, kb_fine), (doc_coarse, kb_coarse) = (_strip_run(dx, Settings(30.0, 1.2, 1.0), 3)
                                                     for dx in (0.1, 0.2))
     assert np.all(np.abs(doc_fine - doc_coarse) < 0.01), (doc_fine, doc_coarse)
