@@ -399,7 +399,7 @@ def calibrate_ground(material, rho_kg_m3, settings_tuple=(30.0, 1.2, 1.0), passe
     kbs, docs, cur, done = [], [], [], 0
     mid = 0.5 * (sim.drum.x_start_m + sim.drum.x_end_m)
     while done < passes:
-        w = sim.step()
+        w = sim.advance()                # up to the next window or the end of a pass
         if w is not None and w.steady and abs(w.x_m - mid) < 0.6 and np.isfinite(w.kb_mn_m):
             cur.append(w.kb_mn_m)
         if sim.drum.passes != done:
