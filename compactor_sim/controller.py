@@ -13,7 +13,9 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   pass); the nearest class gives the ground and, from its kB curve, the
   estimated degree of compaction; the segment then gets that class's recipe
   (the strip's setting: soft ground slower and harder, since a longer load
-  compacts more, the time constant of paper Fig. 2b). kB no longer rising
+  compacts more, the time constant of paper Fig. 2b). Each kind of ground has
+  strips at its recipe and at the small amplitude a wall leaves; a segment is
+  matched to those run at the amplitude nearest to its own. kB no longer rising
   (gain < ``saturation_gain`` per pass) → more amplitude, up to what the wall
   allows.
 * **target reached**: the estimated degree reaches the target plus
@@ -26,9 +28,12 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   segment and every segment nearer the wall, and (with PPV ∝ distance^-n)
   for those farther away; before any measurement the amplitude is already
   capped within ``wall_caution_m`` of the wall by the same law; where even
-  the smallest amplitude is too much, the drum rolls statically.
-* **lift-off** (once per segment and pass): jumping (lift-off share above ``liftoff_max``) → lower
-  amplitude; double jump or chaotic motion (the window's operating mode,
+  the smallest amplitude is too much, the drum rolls statically. A segment
+  whose amplitude the wall holds below 0.8 of its recipe runs slower
+  (``speed_capped_m_s``: more load cycles per metre instead).
+* **lift-off** (once per segment and pass): jumping (lift-off share above
+  ``liftoff_max``) → amplitude down by a fifth, not below ``jump_floor`` of
+  the recipe; double jump or chaotic motion (the window's operating mode,
   measures.operating_mode) → also higher frequency.
 * only steady windows count (measures of the run-up, a turnaround and the
   first window are not taken).
@@ -135,9 +140,11 @@ class SmartController:
 
         The class is the calibration whose kB after the same number of passes
         is nearest in ratio, among the strips run at the amplitude nearest to
-        ``amplitude_mm`` (the segment's last pass; all strips if None); the degree is the mean of the one read off that
-        class's kB curve and the one its calibration strip had after as many
-        passes (kB alone scatters from window to window).
+        ``amplitude_mm`` (the segment's last pass; all strips if None); the
+        degree is the mean of the one read off that class's kB curve and the
+        one its calibration strip had after as many passes (kB alone scatters
+        from window to window), interpolated in log amplitude between the
+        ground's strips when the amplitude lies between theirs.
         """
         n = len(kb_history)
         k = kb_history[-1]

@@ -65,8 +65,8 @@ G_M_S2 = 9.81
 # kB on 0.1 and 0.2 m cells agrees within 10 %, test_compactor_drum).
 CONTACT_SKIN_M = 0.05
 # Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source): 1.0 gives
-# wall PPV ∝ d^-1.35 at 1-8 m with the coupled cell (test_compactor_drum), in the range of
-# published roller vibration data; 0 keeps the uniform α (exponential decay far out).
+# wall PPV ∝ d^-1.35 to d^-1.4 at 1-8 m with the coupled cell (test_compactor_drum), in
+# the range of published roller vibration data; 0 keeps the uniform α (exponential far out).
 SPREADING_EXPONENT = 1.0
 SPREADING_EXPONENT_POWER_LAW = SPREADING_EXPONENT
 CONTACT_SPREAD_M = 0.3
