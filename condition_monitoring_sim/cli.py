@@ -19,6 +19,7 @@ COMMAND_MODULES = [
     'recording.cli',                      # bag info / export
     'compactor_sim.cli',                  # compactor
     'condition_monitoring_sim.runner',     # run, report, fleet
+    'condition_monitoring_sim.params',     # params
 ]
 
 

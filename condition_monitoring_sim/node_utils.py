@@ -13,30 +13,94 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from condition_monitoring_sim.messages import seconds_to_time
+from condition_monitoring_sim.params import ParameterError
 from condition_monitoring_sim.rosenv import prepare_ros_environment
 
 
-def declare(node, name, default, description, lo=None, hi=None, read_only=False,
-            dynamic_typing=False):
-    """Declare a parameter with a descriptor (and a range for numbers); return its value.
+_TYPES = {'string_array': Parameter.Type.STRING_ARRAY, 'double_array': Parameter.Type.DOUBLE_ARRAY}
+WHY_CONFIGURE = ('applied at configure: change it while the node is unconfigured '
+                 '(deactivate, cleanup), or restart it with -p')
 
-    Ranges make ``ros2 param set`` refuse out-of-range values with a reason
-    before our own callback sees them.
+
+def descriptor(p):
+    """The ParameterDescriptor of one table entry: its text with the unit, its range (which
+    ``ros2 param describe`` shows and ``ros2 param set`` enforces), its choices."""
+    text = p.description + (f' [{p.unit}]' if p.unit else '')
+    d = ParameterDescriptor(description=text, read_only=p.apply == 'fixed')
+    if p.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(p.choices)
+    elif p.apply == 'configure':
+        d.additional_constraints = 'applied at configure'
+    if p.range is not None and p.kind == 'integer':
+        d.integer_range = [IntegerRange(from_value=int(p.range[0]), to_value=int(p.range[1]),
+                                        step=1)]
+    elif p.range is not None and p.kind == 'double':
+        d.floating_point_range = [FloatingPointRange(from_value=float(p.range[0]),
+                                                     to_value=float(p.range[1]), step=0.0)]
+    return d
+
+
+class NodeParameters:
+    """A node's ParameterTable bound to the node: declared, validated, applied.
+
+    ``values`` holds the accepted values. A change is checked first (ranges by rclpy
+    from the descriptors; then choices, the table's combinations, the moment it may
+    change, and ``check_change(new_values, names)`` for what only the core can tell),
+    refused with the reason, and only then applied: ``apply(names, values)`` runs in
+    rclpy's post-set callback, where side effects belong.
+    ``configured()`` tells whether 'configure' parameters are frozen now.
     """
-    d = ParameterDescriptor(description=description, read_only=read_only,
-                            dynamic_typing=dynamic_typing)
-    if lo is not None or hi is not None:
-        if isinstance(default, bool):
-            pass
-        elif isinstance(default, int):
-            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
-        elif isinstance(default, float):
-            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
-                                                         step=0.0)]
-    return node.declare_parameter(name, default, d).value
+
+    def __init__(self, node, table, initial=None, check_change=None, apply=None,
+                 configured=lambda: True):
+        self.node, self.table = node, table
+        self._check_change, self._apply, self._configured = check_change, apply, configured
+        self.values = {}
+        for p in table:
+            default = (initial or {}).get(p.name, p.default)
+            if callable(default):   # computed from the values declared before it
+                default = default(self.values)
+            if default is None:   # an unset array: typed, so -p can give it
+                default = _TYPES[p.kind]
+            self.values[p.name] = node.declare_parameter(p.name, default, descriptor(p)).value
+        self._pending = None
+        self.table.validate(self.values)       # ParameterError: the entry point prints it
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def __getitem__(self, name):
+        return self.values[name]
+
+    def _on_set(self, params):
+        mine = [p for p in params if p.name in self.table]
+        if not mine:
+            return SetParametersResult(successful=True)
+        frozen = sorted(p.name for p in mine
+                        if self.table[p.name].apply == 'configure' and self._configured())
+        if frozen:
+            return refuse(f"{', '.join(frozen)}: {WHY_CONFIGURE}")
+        new = dict(self.values)
+        new.update({p.name: p.value for p in mine})
+        try:
+            self.table.validate(new)
+            if self._check_change is not None:
+                self._check_change(new, [p.name for p in mine])
+        except (ValueError, TypeError) as exc:
+            self.node.get_logger().warning(f'parameter change refused: {exc}')
+            return refuse(str(exc))
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params):
+        names = [p.name for p in params if p.name in self.table]
+        if not names:
+            return
+        self.values = {**self.values, **{p.name: p.value for p in params if p.name in names}}
+        if self._apply is not None:
+            self._apply(names, self.values)
 
 
 def refuse(reason):
@@ -44,24 +108,19 @@ def refuse(reason):
     return SetParametersResult(successful=False, reason=reason)
 
 
-def accept():
-    return SetParametersResult(successful=True)
+def status_name(node, what):
+    """diagnostic_updater style, unique per node instance: 'gb2/diagnostics: modal tracking'."""
+    return f"{node.get_fully_qualified_name().lstrip('/')}: {what}"
 
 
-def refuse_runtime_changes(node, names, why='read at start only: restart the node with -p to change it'):
-    """Refuse, with a reason, run-time changes of parameters a node applies only at start.
+def default_hardware_id(node):
+    """The node's namespace (one machine per namespace), or its name without one."""
+    return node.get_namespace().strip('/').replace('/', '_') or node.get_name()
 
-    Values outside a declared range are refused by rclpy before this callback
-    (with its range message); a valid value would otherwise be accepted and
-    silently ignored.
-    """
-    names = set(names)
 
-    def check(params):
-        fixed = sorted(p.name for p in params if p.name in names)
-        return refuse(f"{', '.join(fixed)}: {why}") if fixed else accept()
-
-    node.add_on_set_parameters_callback(check)
+class NodeSetupError(ParameterError):
+    """A node cannot start with its parameters or resources (a bag it cannot write, ...);
+    raised to the entry point, which prints the one line and exits with code 2."""
 
 
 class BadInputCounter:
@@ -218,8 +277,9 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
         executor = SingleThreadedExecutor()
         try:
             node = node_class(args) if _takes_args(node_class) else node_class()
-        except ParameterException as exc:  # a bad -p value: one line, no traceback
-            raise SystemExit(f'{prog}: error: ' + ' '.join(str(exc).split())) from None
+        except (ParameterException, ParameterError) as exc:  # a bad value: one line
+            print(f'{prog}: error: ' + ' '.join(str(exc).split()), file=sys.stderr, flush=True)
+            return 2
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

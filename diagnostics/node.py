@@ -34,93 +34,25 @@ import numpy as np  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from condition_monitoring_sim.messages import (LayoutError, make_status, msg_to_table,
                                                table_to_msg, time_to_seconds)
-from condition_monitoring_sim.node_utils import (BadInputCounter, accept, declare, refuse,
-                                                 run_node)
+from condition_monitoring_sim.node_utils import (BadInputCounter, NodeParameters, default_hardware_id,
+                                                 run_node, status_name)
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
+from diagnostics.node_params import TABLE
 
-FIELDS = ('position', 'velocity', 'effort')
 RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
-STRINGS, DOUBLES = Parameter.Type.STRING_ARRAY, Parameter.Type.DOUBLE_ARRAY
-# name -> (default, low, high, changeable at run time, description); declared from this
-# table and listed by --help from it. Array parameters without a default are typed.
-PARAMETERS = {
-    'input_type': ('vibration', None, None, False,
-                   'vibration (labelled Float64MultiArray blocks) or joint_state'),
-    'time_channel': ('time', None, None, False, 'column with the sample times (s)'),
-    'input_channel': ('input_torque', None, None, False,
-                      "measured input column (FRF, LSCF); '' = output-only (SSI-cov)"),
-    'response_channels': (STRINGS, None, None, False,
-                          'response columns; unset = every column but time and input'),
-    'joint_names': (STRINGS, None, None, False, 'JointState joints used as responses'),
-    'joint_field': ('position', None, None, False,
-                    'JointState field of the responses: position | velocity | effort'),
-    'input_joint': ('', None, None, False,
-                    "JointState joint whose input_field is the measured input; '' = none"),
-    'input_field': ('effort', None, None, False, 'JointState field of input_joint'),
-    'window_s': (10.0, 1.0, 600.0, False, 'analysis window (s of data)'),
-    'fast_window_s': (0.0, 0.0, 60.0, False,
-                      'short window that catches step changes (s of data); 0 = window_s / 4'),
-    'hop_s': (0.0, 0.0, 60.0, False,
-              'time between analyses (s of data, rounded to segments); 0 = window_s / 10'),
-    'nperseg': (0, 0, 1 << 20, False,
-                'Welch segment length (samples, even, >= 64); 0 = derived from the stream'),
-    'overlap': (0.5, 0.0, 0.95, False, 'Welch segment overlap (fraction)'),
-    'band_min_hz': (0.0, 0.0, 1e6, False,
-                    'lowest analysed frequency (Hz); 0 (with band_max_hz 0) = derived'),
-    'band_max_hz': (0.0, 0.0, 1e6, False,
-                    'highest analysed frequency (Hz); 0 = derived (0.4 x sample rate)'),
-    'method': ('auto', None, None, False,
-               'auto (frf with an input channel, else ssi), frf (LSCF) or ssi (SSI-cov)'),
-    'lscf_max_order': (0, 0, 200, False,
-                       'highest LSCF model order of the stabilisation diagram (>= 6); 0 = derived'),
-    'ssi_max_order': (0, 0, 200, False,
-                      'highest SSI model order of the stabilisation diagram (>= 6); 0 = derived'),
-    'ssi_block_rows': (0, 0, 1000, False, 'SSI-cov block rows (>= 4); 0 = derived'),
-    'baseline_windows': (0, 0, 1000, False, 'windows the baseline is learnt from; 0 = derived'),
-    'significance_alpha': (1e-3, 1e-9, 0.5, False,
-                           'per-window false-alarm probability of the shift significance test'),
-    'baseline_hz': (DOUBLES, None, None, False,
-                    'baseline frequencies from a model (Hz); unset = learn them'),
-    'change_percent': (3.0, 0.1, 100.0, False,
-                       'short-window deviation (%) that restarts the long window'),
-    'raise_windows': (2, 1, 100, False, 'consecutive windows to raise a level'),
-    'clear_windows': (3, 1, 100, False, 'consecutive windows to clear a level'),
-    'hysteresis': (0.7, 0.05, 1.0, False, 'clear threshold as a fraction of the raise threshold'),
-    'warn_shift_percent': (0.5, 0.01, 100.0, True, '|frequency shift| (%) for WARN'),
-    'error_shift_percent': (5.0, 0.02, 100.0, True, '|frequency shift| (%) for ERROR'),
-    'hardware_id': ('gearbox', None, None, True, 'hardware_id of the status'),
-    'publish_period_s': (1.0, 0.05, 60.0, False, '/diagnostics period (s, wall clock)'),
-    'stale_timeout_s': (3.0, 0.1, 3600.0, True, 'no input for this long (s, wall clock) = STALE'),
-    'queue_blocks': (2000, 10, 100000, False, 'blocks buffered for the analysis thread'),
-    'queue_mb': (256.0, 1.0, 65536.0, False,
-                 'MB of samples buffered for the analysis thread (beyond: blocks dropped)'),
-}
-LIVE = {name for name, spec in PARAMETERS.items() if spec[3]}
-
-
-def parameter_help():
-    """The parameter list of --help, from the table the node declares from."""
-    lines = ['Parameters (* = can be changed at run time with ros2 param set; the others are',
-             'set at start: --ros-args -p name:=value):']
-    for name, (default, lo, hi, live, text) in PARAMETERS.items():
-        shown = '(unset)' if isinstance(default, Parameter.Type) else repr(default)
-        rng = f'  [{lo} .. {hi}]' if lo is not None else ''
-        lines.append(f"  {name}{'*' if live else ''} = {shown}{rng}\n      {text}")
-    return '\n'.join(lines)
 
 
 class DiagnosticsNode(Node):
     def __init__(self, *, parameter_overrides=None):
         super().__init__('diagnostics', parameter_overrides=parameter_overrides or [])
-        self.p = self._declare_parameters()
+        self.params = NodeParameters(self, TABLE, apply=self._apply_change)
         self.bad = BadInputCounter(self.get_logger())
         self.lock = threading.Lock()
         self.monitor = None
@@ -142,7 +74,6 @@ class DiagnosticsNode(Node):
         self._queue_lock = threading.Lock()
         self._stop = threading.Event()
         self._rate_window = collections.deque(maxlen=5000)   # (wall time, samples) of blocks
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         if self.p['input_type'] == 'vibration':
             # deep reader queue: a busy machine delays the executor, not the publisher
@@ -160,52 +91,22 @@ class DiagnosticsNode(Node):
         self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
         self._worker.start()
         # diagnostic_updater style, unique per instance: 'gb2/diagnostics: modal tracking'
-        self.status_name = f"{self.get_fully_qualified_name().lstrip('/')}: modal tracking"
+        self.status_name = status_name(self, 'modal tracking')
         self.get_logger().info(f'{self.status_name}: listening on '
                                f'{"gearbox/vibration" if self.p["input_type"] == "vibration" else "joint_states"}')
 
     # -- parameters ---------------------------------------------------------------------
-    def _declare_parameters(self):
-        d = {}
-        for name, (default, lo, hi, live, text) in PARAMETERS.items():
-            d[name] = declare(self, name, default, text, lo, hi, read_only=not live)
-        if d['input_type'] not in ('vibration', 'joint_state'):
-            raise SystemExit(f"diagnostics: input_type must be vibration or joint_state, "
-                             f"not {d['input_type']!r}")
-        if d['joint_field'] not in FIELDS or d['input_field'] not in FIELDS:
-            raise SystemExit(f'diagnostics: joint_field and input_field must be one of {FIELDS}')
-        if d['input_type'] == 'joint_state' and not d['joint_names']:
-            raise SystemExit('diagnostics: input_type joint_state needs joint_names')
-        if d['method'] not in ('auto', 'frf', 'ssi'):
-            raise SystemExit(f"diagnostics: method must be auto, frf or ssi, not {d['method']!r}")
-        if d['warn_shift_percent'] >= d['error_shift_percent']:
-            raise SystemExit('diagnostics: warn_shift_percent must be below error_shift_percent')
-        for name, least in (('nperseg', 64), ('lscf_max_order', 6), ('ssi_max_order', 6),
-                            ('ssi_block_rows', 4)):
-            if 0 < d[name] < least:
-                raise SystemExit(f'diagnostics: {name} must be 0 (derived) or >= {least}')
-        if d['nperseg'] % 2:
-            raise SystemExit('diagnostics: nperseg must be even')
-        if (d['band_min_hz'] or d['band_max_hz']) and not d['band_min_hz'] < d['band_max_hz']:
-            raise SystemExit('diagnostics: band_min_hz must be below band_max_hz '
-                             '(or both 0 = derived)')
-        return d
+    @property
+    def p(self):
+        return self.params.values
 
-    def _on_set_parameters(self, params):
-        new = dict(self.p)
-        for prm in params:
-            if prm.name not in LIVE:
-                continue
-            new[prm.name] = prm.value
-        if new['warn_shift_percent'] >= new['error_shift_percent']:
-            return refuse('warn_shift_percent must be below error_shift_percent')
-        self.p = new
+    def _apply_change(self, names, v):
+        """Post-set: the live thresholds go to the running detector."""
         with self.lock:
             if self.monitor is not None:
                 from diagnostics.detector import ERROR, WARN
-                self.monitor.detector.thresholds = {WARN: float(new['warn_shift_percent']),
-                                                    ERROR: float(new['error_shift_percent'])}
-        return accept()
+                self.monitor.detector.thresholds = {WARN: float(v['warn_shift_percent']),
+                                                    ERROR: float(v['error_shift_percent'])}
 
     def _config(self, sample_rate_hz):
         p = self.p
@@ -498,7 +399,7 @@ class DiagnosticsNode(Node):
             words = self._words(r)
         if counts and not stale:
             words += f'; {sum(counts.values())} bad input message(s) skipped'
-        return make_status(self.status_name, self.p['hardware_id'], level, words, vals)
+        return make_status(self.status_name, self.p['hardware_id'] or default_hardware_id(self), level, words, vals)
 
     @staticmethod
     def _words(r):
@@ -550,7 +451,7 @@ class DiagnosticsNode(Node):
 
 
 def main(argv=None):
-    doc = __doc__ + '\n' + parameter_help()
+    doc = __doc__ + '\n' + TABLE.help_text()
     return run_node(DiagnosticsNode, 'diagnostics', doc, argv)
 
 

@@ -12,23 +12,17 @@ from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-# argument name -> (default text, description); each becomes a node parameter
-ARGUMENTS = {
-    'sample_rate_hz': ('5000.0', 'samples per second of the vibration stream'),
-    'block_size': ('100', 'samples per gearbox/vibration message'),
-    'real_time_factor': ('1.0', 'sim seconds per wall second; 0 = as fast as possible'),
-    'publish_clock': ('true', 'publish /clock (the simulator is the time source)'),
-    'n_planets': ('3', 'number of planets'),
-    'mesh_stiffness_factor': ('1.0', 'uniform mesh-stiffness factor (paper Table 2: 0.8)'),
-    'backlash_enabled': ('false', 'backlash nonlinearity on every mesh (eq 24)'),
-    'noise_rel': ('0.0', "sensor noise SD relative to each channel's SD over the block"),
-    'seed': ('0', 'random seed of excitation and noise'),
-}
+from gearbox_sim.node_params import TABLE
+
+# the arguments offered; default and description come from the node's parameter table
+ARGUMENTS = ('sample_rate_hz', 'block_size', 'real_time_factor', 'publish_clock', 'n_planets',
+             'mesh_stiffness_factor', 'backlash_enabled', 'noise_rel', 'seed')
 
 
 def generate_launch_description():
-    args = [DeclareLaunchArgument(name, default_value=default, description=text)
-            for name, (default, text) in ARGUMENTS.items()]
+    args = [DeclareLaunchArgument(name, default_value=TABLE.launch_default(name),
+                                  description=TABLE[name].description)
+            for name in ARGUMENTS]
     node = Node(
         package='condition_monitoring_sim',
         executable='gearbox_sim',

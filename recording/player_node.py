@@ -15,22 +15,7 @@ with a damaged chunk (its messages are skipped).
 Usage:
   player BAG [--ros-args -p rate:=2.0 ...]
 
-Parameters:
-  bag             string    bag path (or the positional BAG argument)
-  rate            float     playback speed factor (1 = recorded timing)
-  start_offset_s  float     start this many seconds into the bag
-  loop            bool      play again from the start when done
-  topics          string[]  only these topics (unset = all)
-  remap           string[]  topic renames, each 'from=to' (or quoted 'from:=to');
-                            ROS remapping (--ros-args -r from:=to) works too
-  clock_hz        float     /clock publishing rate (Hz, 0 = off)
-  delay_s         float     wait before the first message so subscribers match (s)
-  wait_subscribers_s float  first wait up to this long until every played topic has a
-                            subscriber (0 = don't; then delay_s still applies)
-  ack_timeout_s   float     at the end, wait up to this long until reliable
-                            subscribers acknowledged everything (0 = don't)
-  queue_depth     int       publisher history depth at least this (a reliable
-                            subscriber that falls behind catches up from it)
+Parameters: listed below (--help), from recording/node_params.py.
 """
 import sys
 import threading
@@ -42,14 +27,15 @@ from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.node_utils import declare, node_argparser, refuse_runtime_changes
+from condition_monitoring_sim.node_utils import NodeParameters, node_argparser
 from condition_monitoring_sim.rosenv import prepare_ros_environment
 from recording import typesupport
 from recording.bag import BagError, BagReader
+from recording.node_params import PLAYER
+from condition_monitoring_sim.params import ParameterError
 from recording.qos import offer_for_recorded, yaml_to_profiles
 
 
@@ -71,25 +57,14 @@ class Player(Node):
 
     def __init__(self, args=None):
         super().__init__('player')
-        path = declare(self, 'bag', '', 'bag path (.mcap file or bag folder)')
-        path = getattr(args, 'bag', None) or path
-        self.rate = declare(self, 'rate', 1.0, 'playback speed factor', 1e-3, 1e4)
-        self.start_offset_s = declare(self, 'start_offset_s', 0.0, 'start offset (s)', 0.0, 1e9)
-        self.loop = declare(self, 'loop', False, 'play again from the start when done')
-        wanted = declare(self, 'topics', Parameter.Type.STRING_ARRAY,
-                         'only these topics (unset = all)') or []
-        remap_items = declare(self, 'remap', Parameter.Type.STRING_ARRAY,
-                              "topic renames, each 'from:=to'") or []
-        self.clock_hz = declare(self, 'clock_hz', 0.0, '/clock rate (Hz, 0 = off)', 0.0, 1e4)
-        self.delay_s = declare(self, 'delay_s', 1.0, 'wait before playing (s)', 0.0, 3600.0)
-        self.wait_subscribers_s = declare(self, 'wait_subscribers_s', 0.0,
-                                          'wait for a subscriber on every topic (s)', 0.0, 3600.0)
-        depth = declare(self, 'queue_depth', 100, 'publisher depth at least', 1, 1 << 20)
-        self.ack_timeout_s = declare(self, 'ack_timeout_s', 3.0,
-                                     'wait for acknowledgements at the end (s)', 0.0, 3600.0)
-        refuse_runtime_changes(self, ('bag', 'rate', 'start_offset_s', 'loop', 'topics', 'remap',
-                                      'clock_hz', 'delay_s', 'wait_subscribers_s', 'queue_depth',
-                                      'ack_timeout_s'))  # all applied at start only
+        self.params = NodeParameters(self, PLAYER)
+        v = self.params.values
+        path = getattr(args, 'bag', None) or v['bag']
+        self.rate, self.start_offset_s, self.loop = v['rate'], v['start_offset_s'], v['loop']
+        wanted, remap_items = v['topics'] or [], v['remap'] or []
+        self.clock_hz, self.delay_s = v['clock_hz'], v['delay_s']
+        self.wait_subscribers_s, self.ack_timeout_s = v['wait_subscribers_s'], v['ack_timeout_s']
+        depth = v['queue_depth']
         if not path:
             raise BagError('no bag given (player BAG, or -p bag:=PATH)')
         try:
@@ -224,7 +199,7 @@ def main(argv=None):
     argv = sys.argv if argv is None else argv
     prepare_ros_environment()
     from rclpy.utilities import remove_ros_args
-    parser = node_argparser('player', __doc__)
+    parser = node_argparser('player', __doc__ + '\n' + PLAYER.help_text())
     parser.add_argument('bag', nargs='?', help='bag: .mcap file or rosbag2 bag folder')
     args = parser.parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
@@ -237,7 +212,7 @@ def main(argv=None):
         node.start()
         executor.spin_until_future_complete(node.done)
         code = node.exit_code
-    except (BagError, ParameterException) as exc:  # a bad file or -p value: one line
+    except (BagError, ParameterException, ParameterError) as exc:  # a bad file or value: one line
         print('player: error: ' + ' '.join(str(exc).split()), file=sys.stderr, flush=True)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -17,20 +17,7 @@ unfinished files in its output folder and says so, with the command, in its
 start-up log line and in its ``recorder: bag`` status on /diagnostics (WARN;
 OK otherwise, once a second).
 
-Parameters:
-  topics          string[]  topics to record; unset = all topics
-  exclude         string[]  topics not recorded when recording all
-                            (default /rosout, /parameter_events)
-  output          string    bag path; '' = bags/cm_sim_YYYYmmdd_HHMMSS.mcap
-  split_size_mb   float     start a new file after this many MB (0 = off)
-  split_duration_s float    start a new file after this many s (0 = off);
-                            with splitting, output is a rosbag2 bag folder
-                            (metadata.yaml + <name>_<i>.mcap)
-  poll_period_s   float     graph polling period for new topics (s)
-  flush_period_s  float     maximum time data stays in memory (s)
-  compression     string    chunk compression: zstd, lz4 or none
-  chunk_size_kb   int       chunk size before it is closed early (kB)
-  queue_depth     int       subscription history depth (messages)
+Parameters: listed below (--help), from recording/node_params.py.
 
 Example:
   recorder --ros-args -p topics:=[gearbox/vibration,/diagnostics] -p output:=run1.mcap
@@ -42,18 +29,14 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from condition_monitoring_sim.messages import make_status
-from condition_monitoring_sim.node_utils import declare, refuse_runtime_changes, run_node
+from condition_monitoring_sim.node_utils import NodeParameters, NodeSetupError, run_node
 from recording import typesupport
 from recording.bag import BagError, SplitBagWriter, unfinished_files
+from recording.node_params import RECORDER
 from recording.qos import request_for_offers
 
-DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
-RECORDER_PARAMETERS = ('topics', 'exclude', 'output', 'split_size_mb', 'split_duration_s',
-                       'poll_period_s', 'flush_period_s', 'compression', 'chunk_size_kb',
-                       'queue_depth')  # all applied at start only
 MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
 STATUS_PERIOD_S = 1.0  # /diagnostics status period (wall clock)
 
@@ -72,21 +55,15 @@ class Recorder(Node):
 
     def __init__(self):
         super().__init__('recorder')
-        topics = declare(self, 'topics', Parameter.Type.STRING_ARRAY,
-                         'topics to record; unset = all topics')
+        self.params = NodeParameters(self, RECORDER)
+        v = self.params.values
+        topics = v['topics']
         self._wanted = None if not topics else {self._resolve(t) for t in topics}
-        self._exclude = set(declare(self, 'exclude', list(DEFAULT_EXCLUDE),
-                                    'topics not recorded when recording all'))
-        output = declare(self, 'output', '', "bag path ('' = bags/cm_sim_<time>.mcap)")
-        split_mb = declare(self, 'split_size_mb', 0.0, 'split size (MB, 0 = off)', 0.0, 1e6)
-        split_s = declare(self, 'split_duration_s', 0.0, 'split duration (s, 0 = off)', 0.0, 1e7)
-        poll_s = declare(self, 'poll_period_s', 1.0, 'graph polling period (s)', 0.05, 60.0)
-        self._flush_s = declare(self, 'flush_period_s', 1.0,
-                                'longest time data stays in memory (s)', 0.05, 60.0)
-        compression = declare(self, 'compression', 'zstd', 'chunk compression: zstd, lz4, none')
-        chunk_kb = declare(self, 'chunk_size_kb', 1024, 'chunk size (kB)', 16, 1 << 20)
-        self._depth = declare(self, 'queue_depth', 1000, 'subscription depth', 1, 1 << 20)
-        refuse_runtime_changes(self, RECORDER_PARAMETERS)
+        self._exclude = set(v['exclude'] or [])
+        output, poll_s, chunk_kb = v['output'], v['poll_period_s'], v['chunk_size_kb']
+        split_mb, split_s = v['split_size_mb'], v['split_duration_s']
+        self._flush_s, self._depth = v['flush_period_s'], v['queue_depth']
+        compression = v['compression']
 
         try:
             self.writer = SplitBagWriter(output or default_output(),
@@ -94,7 +71,7 @@ class Recorder(Node):
                                          split_duration_ns=int(split_s * 1e9),
                                          chunk_size=chunk_kb * 1024, compression=compression)
         except BagError as exc:
-            raise SystemExit(f'recorder: error: {exc}') from None
+            raise NodeSetupError(str(exc)) from None
         folder = os.path.dirname(os.path.abspath(self.writer.path))
         self.unfinished = unfinished_files(folder, exclude=[self.writer.path])
         line = f'recording to {self.writer.path}' + (
@@ -235,7 +212,7 @@ def _path_size(path):
 def main(argv=None):
     # run_node's SingleThreadedExecutor: rclpy dispatches it several times faster than the
     # multi-threaded one (measured here: ~2000 vs ~350 raw 4.8 kB messages/s).
-    return run_node(Recorder, 'recorder', __doc__, argv)
+    return run_node(Recorder, 'recorder', __doc__ + '\n' + RECORDER.help_text(), argv)
 
 
 if __name__ == '__main__':

@@ -126,7 +126,7 @@ def test_bad_parameters_refused_with_reason(compactor, ros_node):
     r = set_params(ros_node, client, frequency_hz=80.0)[0]
     assert not r.successful and r.reason
     r = set_params(ros_node, client, grid_nx=99)[0]
-    assert not r.successful and 'read-only' in r.reason.lower().replace('read only', 'read-only')
+    assert not r.successful and 'applied at configure' in r.reason   # scene: at configure
     assert proc.alive()
     n = len(col.get('state'))
     assert wait_for(lambda: len(col.get('state')) > n + 5, 10.0)      # still running

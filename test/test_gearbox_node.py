@@ -198,7 +198,7 @@ def test_runtime_changes_and_refusals(node_process, ros_node):
            ({'sample_rate_hz': 600.0}, 'too low'),                  # sample rate too low
            ({'mesh_factors': [1.0, 0.5]}, '6 values'),              # wrong length
            ({'crack_mesh': 'sun_planet_9'}, 'crack mesh'),          # no such mesh
-           ({'mesh_wave': 'square'}, 'mesh wave'),                   # no such wave
+           ({'mesh_wave': 'square'}, 'one of rectangular, cosine'),   # no such wave
            ({'radii': 'pitch'}, 'radii'),                            # no such lever arms
            ({'contact_ratio': 2.5}, 'out of range'),                 # more than double contact
            ({'torque_band_low_hz': 3000.0}, 'torque band'),          # above Nyquist (2.5 kHz)
@@ -322,16 +322,18 @@ def test_impossible_start_value_exits_with_reason(tmp_path):
 
 
 def test_launch_file_arguments_are_node_parameters():
+    """The launch file's defaults are the table's, and launch_ros reads them back as the
+    node's default values (YAML)."""
     import ast
     import os
-    from gearbox_sim.node import _all_specs
+
+    import yaml
+    from gearbox_sim.node_params import TABLE
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                         'launch', 'gearbox_sim.launch.py')
-    tree = ast.parse(open(path).read())
-    args = next(ast.literal_eval(n.value) for n in ast.walk(tree)
-                if isinstance(n, ast.Assign) and getattr(n.targets[0], 'id', '') == 'ARGUMENTS')
-    specs = _all_specs()
-    for name, (default, _) in args.items():
-        assert name in specs, name
-        import yaml
-        assert yaml.safe_load(default) == specs[name][0], name  # launch_ros YAML-parses values
+    tree = ast.parse(open(path).read())   # launch_ros is not in the wheels: read it as text
+    names = next(ast.literal_eval(n.value) for n in ast.walk(tree)
+                 if isinstance(n, ast.Assign) and getattr(n.targets[0], 'id', '') == 'ARGUMENTS')
+    assert 'TABLE.launch_default(name)' in open(path).read()
+    for name in names:
+        assert yaml.safe_load(TABLE.launch_default(name)) == TABLE[name].default, name

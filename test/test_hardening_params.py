@@ -126,8 +126,8 @@ def test_diagnostics_refuses_bad_runtime_values(node_process, ros_node):
         ({'warn_shift_percent': 10.0}, 'below'),        # above error_shift_percent (5)
         ({'error_shift_percent': 0.1}, 'below'),        # below warn_shift_percent (0.5)
         ({'stale_timeout_s': 0.0}, 'range'),
-        ({'window_s': 2.0}, 'read-only'),
-        ({'method': 'magic'}, 'read-only'),
+        ({'window_s': 2.0}, 'applied at configure'),
+        ({'method': 'magic'}, 'applied at configure'),
         ({'hardware_id': 5}, 'type'),
     ], lambda: len(watcher.history))
     assert set_parameters(ros_node, 'hp_diag', hardware_id='hp_box')[0]
@@ -220,7 +220,7 @@ def test_compactor_sim_refuses_bad_runtime_values(node_process, ros_node):
         ({'frequency_hz': 1000.0}, 'range'),
         ({'amplitude_mm': 0.1}, 'amplitude'),          # 0 = off, else 0.3 .. 2.0
         ({'real_time_factor': -1.0}, 'range'),
-        ({'grid_nx': 100}, 'read-only'),
+        ({'grid_nx': 100}, 'applied at configure'),
         ({'smart_mode': 'yes'}, 'type'),
         ({'target_degree_of_compaction': 1.5}, 'range'),
     ], state.count)

@@ -1,0 +1,250 @@
+"""One declarative parameter table per node (no ROS import here: the table is data).
+
+Each node lists its parameters once, as ``Param`` entries of a ``ParameterTable``.
+From the table come: the declaration with descriptors (ranges that
+``ros2 param describe`` shows and ``ros2 param set`` enforces), the validation
+with a reason, the ``--help`` text, the README's parameter tables
+(``cm_sim params --write-readme``) and the launch files' defaults. Defaults are read
+from the core's config dataclasses where a core has one, so they are written once.
+
+``apply`` says when a value takes effect:
+
+* ``live``: changeable at any time, applied at once (between two blocks/steps);
+* ``configure``: changeable while the node is unconfigured (lifecycle), applied
+  by the next ``configure``; refused with the reason otherwise;
+* ``fixed``: read-only, set at start only (``--ros-args -p`` or ``--params-file``).
+"""
+import math
+from dataclasses import dataclass, field, fields
+
+APPLY = ('live', 'configure', 'fixed')
+ARRAY_TYPES = ('string_array', 'double_array')
+
+
+class ParameterError(ValueError):
+    """A parameter value (or combination) is impossible; the text says why."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: object
+    description: str
+    unit: str = ''
+    range: tuple = None          # (low, high), inclusive, for numbers
+    choices: tuple = ()          # allowed values of a string
+    apply: str = 'configure'     # live | configure | fixed
+    group: str = ''              # the node's setter that applies it (nodes with many setters)
+    type: str = ''               # '' = from the default; 'string_array' / 'double_array'
+    shown_default: str = ''      # text for a default computed at declaration (e.g. per planet)
+
+    def __post_init__(self):
+        assert self.apply in APPLY, self.apply
+        assert self.type in ('',) + ARRAY_TYPES, self.type
+
+    @property
+    def kind(self):
+        if self.type:
+            return self.type
+        for t, name in ((bool, 'bool'), (int, 'integer'), (float, 'double'), (str, 'string')):
+            if isinstance(self.default, t):
+                return name
+        if isinstance(self.default, (list, tuple)):
+            return 'string_array' if self.default and isinstance(self.default[0], str) \
+                else 'double_array'
+        raise TypeError(f'{self.name}: no type for default {self.default!r}')
+
+    @property
+    def live(self):
+        return self.apply == 'live'
+
+    def default_text(self):
+        if self.shown_default:
+            return self.shown_default
+        if self.default is None:
+            return '(unset)'
+        if isinstance(self.default, bool):
+            return 'true' if self.default else 'false'
+        if isinstance(self.default, str):
+            return repr(self.default)
+        if isinstance(self.default, (list, tuple)):
+            return '[' + ', '.join(str(v) for v in self.default) + ']'
+        return _num(self.default)
+
+    def range_text(self):
+        if self.range is not None:
+            lo, hi = self.range
+            return f'{_num(lo)} .. {_num(hi)}'
+        if self.choices:
+            return ' | '.join(self.choices)
+        return ''
+
+    def check(self, value):
+        """Raise ParameterError if ``value`` is outside the range or the choices."""
+        if self.range is not None and value is not None and not isinstance(value, bool):
+            lo, hi = self.range
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+                raise ParameterError(f'{self.name} = {value!r} outside [{lo:g}, {hi:g}]'
+                                     + (f' {self.unit}' if self.unit else ''))
+        if self.choices and value not in self.choices:
+            raise ParameterError(f'{self.name} = {value!r}: one of {", ".join(self.choices)}')
+
+
+def _num(v):
+    """A number as a table shows it: ints as they are, floats with their point (short)."""
+    if isinstance(v, bool) or not isinstance(v, float):
+        return str(v)
+    text = repr(v)
+    return text if len(text) <= 8 else f'{v:g}'
+
+
+def dataclass_defaults(cls):
+    """{field: default} of a dataclass: how a table reads its defaults from the core."""
+    return {f.name: f.default for f in fields(cls)}
+
+
+@dataclass
+class ParameterTable:
+    """The parameters of one node (``node``: its executable), in declaration order.
+
+    ``check(values)`` raises ParameterError for combinations no single range catches
+    (e.g. warn below error); it runs on every change and at configure.
+    """
+    node: str
+    params: list
+    check: object = None
+    summary: str = ''
+    _by_name: dict = field(init=False, repr=False)
+
+    def __post_init__(self):
+        self._by_name = {p.name: p for p in self.params}
+        assert len(self._by_name) == len(self.params), f'{self.node}: a name twice'
+
+    def __iter__(self):
+        return iter(self.params)
+
+    def __contains__(self, name):
+        return name in self._by_name
+
+    def __getitem__(self, name):
+        return self._by_name[name]
+
+    def names(self, apply=None):
+        return [p.name for p in self.params if apply is None or p.apply == apply]
+
+    def defaults(self):
+        return {p.name: p.default for p in self.params}
+
+    def validate(self, values):
+        """Check every value and the combinations; ParameterError with the reason."""
+        for p in self.params:
+            if p.name in values:
+                p.check(values[p.name])
+        if self.check is not None:
+            self.check(values)
+
+    # -- text -----------------------------------------------------------------
+    def help_text(self):
+        """The parameter list of the executable's ``--help``."""
+        lines = [f'Parameters of {self.node} (* = live: ros2 param set applies it at once;',
+                 '+ = applied at configure: settable while unconfigured; others read-only;',
+                 'all settable at start: --ros-args -p name:=value or --params-file FILE):']
+        for p in self.params:
+            mark = {'live': '*', 'configure': '+', 'fixed': ''}[p.apply]
+            rng = f'  [{p.range_text()}]' if p.range_text() else ''
+            unit = f' {p.unit}' if p.unit else ''
+            lines.append(f'  {p.name}{mark} = {p.default_text()}{unit}{rng}\n      {p.description}')
+        return '\n'.join(lines)
+
+    def markdown(self):
+        """A Markdown table of the parameters (the README's, generated)."""
+        rows = [f'#### `{self.node}`', '']
+        if self.summary:
+            rows += [self.summary, '']
+        rows += ['| parameter | type | default | unit | range / choices | applied | description |',
+                 '| --- | --- | --- | --- | --- | --- | --- |']
+        for p in self.params:
+            text = p.description.replace('|', '\\|')
+            rows.append(f'| `{p.name}` | {p.kind} | {p.default_text()} | {p.unit} | '
+                        f'{p.range_text().replace("|", "/")} | {p.apply} | {text} |')
+        return '\n'.join(rows)
+
+    def launch_default(self, name):
+        """The default as a launch argument's text (YAML, as launch_ros parses it)."""
+        p = self[name]
+        if isinstance(p.default, bool):
+            return 'true' if p.default else 'false'
+        if isinstance(p.default, str):
+            return p.default
+        return repr(p.default)
+
+
+def _tables():
+    """Every node's table, by executable (imported lazily: each lives beside its node)."""
+    from compactor_sim.node_params import TABLE as compactor
+    from diagnostics.node_params import TABLE as diagnostics
+    from gearbox_sim.node_params import TABLE as gearbox
+    from recording.node_params import PLAYER, RECORDER
+    return {t.node: t for t in (gearbox, diagnostics, compactor, RECORDER, PLAYER)}
+
+
+def table(executable):
+    return _tables()[executable]
+
+
+def all_tables():
+    return list(_tables().values())
+
+
+README_BEGIN = '<!-- parameter tables: generated by `cm_sim params --write-readme`, do not edit -->'
+README_END = '<!-- end of parameter tables -->'
+
+
+def readme_section():
+    """The generated block of README.md between the markers (markers included)."""
+    body = '\n\n'.join(t.markdown() for t in all_tables())
+    return f'{README_BEGIN}\n\n{body}\n\n{README_END}'
+
+
+def replace_readme_section(text):
+    """README text with its generated block replaced (ValueError if the markers are missing)."""
+    a, b = text.find(README_BEGIN), text.find(README_END)
+    if a < 0 or b < a:
+        raise ValueError('README has no parameter-table markers')
+    return text[:a] + readme_section() + text[b + len(README_END):]
+
+
+def _params_command(args):
+    import os
+    readme = args.readme_path or os.path.join(os.path.dirname(os.path.dirname(
+        os.path.abspath(__file__))), 'README.md')
+    if args.write_readme or args.check_readme:
+        with open(readme) as f:
+            text = f.read()
+        new = replace_readme_section(text)
+        if args.check_readme:
+            if new != text:
+                print(f'{readme}: parameter tables out of date (cm_sim params --write-readme)')
+                return 1
+            return 0
+        with open(readme, 'w') as f:
+            f.write(new)
+        print(f'{readme}: parameter tables written')
+        return 0
+    tables = [table(args.node)] if args.node else all_tables()
+    out = [t.markdown() if args.markdown else t.help_text() for t in tables]
+    print('\n\n'.join(out))
+    return 0
+
+
+def register(sub):
+    from condition_monitoring_sim.scenario import EXECUTABLES
+    p = sub.add_parser('params', help="every node's parameters (name, default, unit, range, when "
+                                      'applied), or the README tables made from them')
+    p.add_argument('node', nargs='?', choices=EXECUTABLES, help='one node only')
+    p.add_argument('--markdown', action='store_true', help='Markdown tables')
+    p.add_argument('--write-readme', action='store_true', help="rewrite the README's tables")
+    p.add_argument('--check-readme', action='store_true',
+                   help="exit 1 if the README's tables are out of date")
+    p.add_argument('--readme-path', help='README to check or write (default: the package\'s)')
+    p.set_defaults(func=_params_command)

@@ -1,0 +1,96 @@
+"""The diagnostics node's parameter table (plain data, no ROS import).
+
+Analysis defaults are MonitorConfig's; a setting MonitorConfig derives from the
+stream (None there) is 0 here, "derived" (monitor.derive_settings).
+"""
+from condition_monitoring_sim.params import (Param, ParameterError, ParameterTable,
+                                             dataclass_defaults)
+from diagnostics.monitor import MonitorConfig
+
+FIELDS = ('position', 'velocity', 'effort')
+_D = dataclass_defaults(MonitorConfig)
+
+
+def _cfg(name, text, unit, lo, hi, apply='configure'):
+    """A MonitorConfig setting; None there (derived from the stream) is 0 here."""
+    default = _D[name]
+    if default is None:
+        default = 0 if isinstance(lo, int) else 0.0
+    return Param(name, default, text, unit, (lo, hi), apply=apply)
+
+
+PARAMS = [
+    Param('input_type', 'vibration',
+          'vibration (labelled Float64MultiArray blocks) or joint_state (sensor_msgs/JointState)',
+          choices=('vibration', 'joint_state')),
+    Param('time_channel', 'time', 'column with the sample times'),
+    Param('input_channel', 'input_torque',
+          "measured input column (FRF, LSCF); '' = output-only (SSI-cov)"),
+    Param('response_channels', None, 'response columns; unset = every column but time and input',
+          type='string_array'),
+    Param('joint_names', None, 'JointState joints used as responses (input_type joint_state)',
+          type='string_array'),
+    Param('joint_field', 'position', 'JointState field of the responses', choices=FIELDS),
+    Param('input_joint', '', "JointState joint whose input_field is the measured input; '' = none"),
+    Param('input_field', 'effort', 'JointState field of input_joint', choices=FIELDS),
+    _cfg('window_s', 'analysis window (of data)', 's', 1.0, 600.0),
+    _cfg('fast_window_s', 'short window that catches step changes; 0 = derived', 's', 0.0, 60.0),
+    _cfg('hop_s', 'time between analyses (of data, rounded to segments); 0 = derived', 's',
+         0.0, 60.0),
+    _cfg('nperseg', 'Welch segment length (even, >= 64); 0 = derived from the stream', 'samples',
+         0, 1 << 20),
+    _cfg('overlap', 'Welch segment overlap', 'fraction', 0.0, 0.95),
+    Param('band_min_hz', 0.0, 'lowest analysed frequency; 0 (with band_max_hz 0) = derived',
+          'Hz', (0.0, 1e6)),
+    Param('band_max_hz', 0.0, 'highest analysed frequency; 0 = derived (0.4 x sample rate)',
+          'Hz', (0.0, 1e6)),
+    Param('method', _D['method'],
+          'auto (frf with an input channel, else ssi), frf (LSCF) or ssi (SSI-cov)',
+          choices=('auto', 'frf', 'ssi')),
+    _cfg('lscf_max_order', 'highest LSCF model order of the stabilisation diagram (>= 6); '
+         '0 = derived', '', 0, 200),
+    _cfg('ssi_max_order', 'highest SSI model order of the stabilisation diagram (>= 6); '
+         '0 = derived', '', 0, 200),
+    _cfg('ssi_block_rows', 'SSI-cov block rows (>= 4); 0 = derived', '', 0, 1000),
+    _cfg('baseline_windows', 'windows the baseline is learnt from; 0 = derived', '', 0, 1000),
+    _cfg('significance_alpha', 'per-window false-alarm probability of the shift significance '
+         'test', '', 1e-9, 0.5),
+    Param('baseline_hz', None, 'baseline frequencies from a model; unset = learn them', 'Hz',
+          type='double_array'),
+    _cfg('change_percent', 'short-window deviation that restarts the long window', '%',
+         0.1, 100.0),
+    _cfg('raise_windows', 'consecutive windows to raise a level', '', 1, 100),
+    _cfg('clear_windows', 'consecutive windows to clear a level', '', 1, 100),
+    _cfg('hysteresis', 'clear threshold as a fraction of the raise threshold', '', 0.05, 1.0),
+    _cfg('warn_shift_percent', '|frequency shift| for WARN', '%', 0.01, 100.0, apply='live'),
+    _cfg('error_shift_percent', '|frequency shift| for ERROR', '%', 0.02, 100.0, apply='live'),
+    Param('hardware_id', '', "hardware_id of the status; '' = the node's namespace, or its name "
+          'without one', apply='live'),
+    Param('publish_period_s', 1.0, '/diagnostics period (wall clock)', 's', (0.05, 60.0)),
+    Param('stale_timeout_s', 3.0, 'no input for this long (wall clock) = STALE', 's',
+          (0.1, 3600.0), apply='live'),
+    Param('queue_blocks', 2000, 'blocks buffered for the analysis thread', '', (10, 100000)),
+    Param('queue_mb', 256.0, 'samples buffered for the analysis thread (beyond: blocks dropped)',
+          'MB', (1.0, 65536.0)),
+]
+
+
+def check(v):
+    """Combinations no single range catches (and the 'even' / 'at least' rules)."""
+    if v['input_type'] == 'joint_state' and not v['joint_names']:
+        raise ParameterError('input_type joint_state needs joint_names')
+    if v['warn_shift_percent'] >= v['error_shift_percent']:
+        raise ParameterError('warn_shift_percent must be below error_shift_percent')
+    for name, least in (('nperseg', 64), ('lscf_max_order', 6), ('ssi_max_order', 6),
+                        ('ssi_block_rows', 4)):
+        if 0 < v[name] < least:
+            raise ParameterError(f'{name} must be 0 (derived) or >= {least}')
+    if v['nperseg'] % 2:
+        raise ParameterError('nperseg must be even')
+    if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:
+        raise ParameterError('band_min_hz must be below band_max_hz (or both 0 = derived)')
+
+
+TABLE = ParameterTable(
+    'diagnostics', PARAMS, check=check,
+    summary='Modal tracking and crack detection on `gearbox/vibration` or `joint_states`.')
