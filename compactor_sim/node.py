@@ -29,13 +29,13 @@ Parameters: listed below (--help), from compactor_sim/node_params.py.
 import threading
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
 from condition_monitoring_sim.messages import (make_status, scalars_to_msg, seconds_to_time,
                                                table_to_msg)
-from condition_monitoring_sim.node_utils import NodeParameters, PacedLoop, run_node
+from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, PacedLoop,
+                                                 default_hardware_id, run_node, status_name)
 from compactor_sim.drum import Settings
 from compactor_sim.node_params import TABLE
 from compactor_sim.runtime import ACCEL_COLUMNS, CompactorRun, RunConfig
@@ -46,44 +46,60 @@ REQUEST = {'smart_mode': 'smart', 'target_degree_of_compaction': 'target',
            'wall_ppv_limit_mm_s': 'ppv_limit_mm_s'}
 
 
-class CompactorNode(Node):
+class CompactorNode(ManagedNode):
+    """configure builds the ground and the machine (and, started smart, calibrates: a few
+    seconds); activate runs the simulation; deactivate holds it; cleanup drops it."""
+
     def __init__(self):
         super().__init__('compactor_sim')
-        self.params = NodeParameters(self, TABLE, apply=self._apply_change)
-        v = self.params.values
+        self.run = self.loop = None
+        self.rates = {}
+        self.params = NodeParameters(self, TABLE, apply=self._apply_change,
+                                     configured=self.is_configured)
+        # diagnostic_updater style, unique per instance: 'site2/compactor_sim: compaction'
+        self.status_name = status_name(self, 'compaction')
+
+    def configure_node(self, v):
         cfg = RunConfig(nx=v['grid_nx'], nz=v['grid_nz'], soft_zone_to_m=v['soft_zone_to_m'],
                         wall_gap_m=v['wall_gap_m'], fill_rho_kg_m3=v['fill_density_kg_m3'],
                         soft_rho_kg_m3=v['soft_density_kg_m3'], drum_mass_kg=v['drum_mass_kg'],
                         frame_mass_kg=v['frame_mass_kg'])
         settings = Settings(v['frequency_hz'], v['amplitude_mm'], v['speed_m_s'])
-        smart = v['smart_mode']
-        self.rates = {}
         self._set_rates(v)
         self.run = CompactorRun(cfg, settings, smart=False,
                                 target=v['target_degree_of_compaction'],
                                 ppv_limit_mm_s=v['wall_ppv_limit_mm_s'],
                                 liftoff_limit=v['liftoff_limit'])
         # The smart mode's calibration strips take seconds of CPU. Started smart, the node
-        # calibrates before it steps, so a graph released together starts together (done on
+        # calibrates at configure, so a graph activated together starts together (done on
         # the loop's thread, they starved the loop: the compactor's clock fell ~20 s behind
         # the gearbox's in the demo). Otherwise they run off the loop, ready for a switch.
-        if smart:
+        if v['smart_mode']:
             self.get_logger().info('smart mode: calibrating the ground classes before the '
                                    'first step (a few seconds) ...')
             self.run.calibrate()
             self.run.request(smart=True)
         else:
             threading.Thread(target=self.run.calibrate, daemon=True, name='calibrate').start()
-
-        self.pub_density = self.create_publisher(Image, 'compactor/density', 10)
-        self.pub_state = self.create_publisher(Float64MultiArray, 'compactor/state', 10)
-        self.pub_accel = self.create_publisher(Float64MultiArray, 'compactor/drum_acceleration', 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        lp = self.create_lifecycle_publisher
+        self.pub_density = self.own(lp(Image, 'compactor/density', 10))
+        self.pub_state = self.own(lp(Float64MultiArray, 'compactor/state', 10))
+        self.pub_accel = self.own(lp(Float64MultiArray, 'compactor/drum_acceleration', 10))
+        self.pub_diag = self.own(lp(DiagnosticArray, '/diagnostics', 10))
         self._due = {k: 0.0 for k in self.rates}
         self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=v['real_time_factor'],
                               publish_clock=v['publish_clock'], epoch_s=v['epoch_s'] or None,
                               held=self._held)
+        self.own(self.loop.clock_publisher)
         self.loop.start()
+
+    def activate_node(self):
+        self.loop.wake()
+
+    def release_node(self):
+        if self.loop is not None:
+            self.loop.stop()
+        self.loop = self.run = None
 
     # -- parameters --------------------------------------------------------------
     def _set_rates(self, v):
@@ -94,6 +110,8 @@ class CompactorNode(Node):
         """Post-set (checked by the table): settings and targets to the run, pacing, rates."""
         groups = {TABLE[n].group for n in names}
         ch = {REQUEST.get(n, n): v[n] for n in names if TABLE[n].group in ('settings', 'controller')}
+        if self.run is None:
+            return          # unconfigured: used by the next configure
         if ch:
             self.run.request(**ch)
         if 'rates' in groups:
@@ -104,6 +122,8 @@ class CompactorNode(Node):
 
     # -- simulation loop (worker thread) ---------------------------------------
     def _held(self):
+        if not self.active:
+            return True
         if self.run.smart_wanted and self.run.classes is None:
             return True  # smart mode: the drum does not start before it knows its grounds
         p = self.params['pause_at_s']
@@ -132,7 +152,8 @@ class CompactorNode(Node):
             level, msg, values = self.run.status()
             arr = DiagnosticArray()
             arr.header.stamp = stamp
-            arr.status = [make_status('compactor_sim: compaction', 'compactor', level, msg, values)]
+            arr.status = [make_status(self.status_name, default_hardware_id(self), level, msg,
+                                      values)]
             self.pub_diag.publish(arr)
 
     def _image(self, stamp):
@@ -146,9 +167,6 @@ class CompactorNode(Node):
         img.step = rho.shape[1] * 4
         img.data = rho.astype('<f4').tobytes()
         return img
-
-    def close(self):
-        self.loop.stop()
 
 
 def main(argv=None):

@@ -7,7 +7,7 @@ import inspect
 
 from compactor_sim.drum import AMPLITUDE_MIN_MM, Settings
 from compactor_sim.runtime import CompactorRun, RunConfig
-from condition_monitoring_sim.params import Param, ParameterTable, dataclass_defaults
+from condition_monitoring_sim.params import AUTOSTART, Param, ParameterTable, dataclass_defaults
 
 _R = dataclass_defaults(RunConfig)
 _K = {k: v.default for k, v in inspect.signature(CompactorRun).parameters.items()}
@@ -22,6 +22,7 @@ def _scene(name, field_name, text, unit, lo, hi):
 
 
 PARAMS = [
+    AUTOSTART,
     _scene('grid_nx', 'nx', 'cells along travel (0.2 m each)', '', 20, 400),
     _scene('grid_nz', 'nz', 'cells in depth (0.1 m each)', '', 6, 60),
     _scene('soft_zone_to_m', 'soft_zone_to_m', 'soft ground from the lane start to here', 'm',

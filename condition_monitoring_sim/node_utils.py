@@ -13,7 +13,13 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
+from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
 from condition_monitoring_sim.messages import seconds_to_time
@@ -123,6 +129,148 @@ class NodeSetupError(ParameterError):
     raised to the entry point, which prints the one line and exits with code 2."""
 
 
+RCLError = _rclpy_impl.RCLError
+
+
+class ManagedNode(LifecycleNode):
+    """A lifecycle node (rclpy.lifecycle) with the package's conventions.
+
+    Parameters are declared at construction, so ``ros2 param`` works in every state.
+    ``configure`` checks and allocates (subclass ``configure_node(values)``: build the
+    core, publishers, subscriptions, timers, threads, each passed through ``own()``);
+    ``activate`` starts publishing / recording (``activate_node``), ``deactivate`` pauses
+    (``deactivate_node``); ``cleanup`` and ``shutdown`` release everything
+    (``release_node``, then every owned entity is destroyed). Outputs are lifecycle
+    publishers, which drop messages while the node is inactive.
+    With ``autostart`` (default) the entry point configures and activates at once, so a
+    plain ``ros2 run`` streams; ``autostart:=false`` leaves the node unconfigured for a
+    lifecycle manager (``ros2 lifecycle set``, the runner).
+    """
+
+    SETUP_ERRORS = (ValueError, OSError)   # what configure_node raises to refuse, with the reason
+
+    def __init__(self, name, **kw):
+        super().__init__(name, **kw)
+        self.active = False
+        self.configured = False
+        self.setup_error = ''
+        self._autostarting = False
+        self._owned = []
+        # rclpy (Jazzy wheels) lets an invalid transition (e.g. activate while unconfigured)
+        # raise out of the ChangeState service and kill the node; rclcpp answers false
+        inner = self._service_change_state.callback
+
+        def change_state(request, response):
+            try:
+                return inner(request, response)
+            except RCLError as exc:
+                self.get_logger().warning(f'transition refused: {" ".join(str(exc).split())}')
+                response.success = False
+                return response
+        self._service_change_state.callback = change_state
+
+    # -- for subclasses ----------------------------------------------------------
+    def configure_node(self, values):
+        """Check and allocate; raise ValueError / OSError with the reason to refuse."""
+
+    def activate_node(self):
+        pass
+
+    def deactivate_node(self):
+        pass
+
+    def release_node(self):
+        """Stop threads and close files made by configure_node (owned entities go after)."""
+
+    def own(self, entity):
+        """Keep an entity made at configure (publisher, subscription, timer, service) to
+        destroy it at cleanup; returns it (None is ignored)."""
+        if entity is not None:
+            self._owned.append(entity)
+        return entity
+
+    def is_configured(self):
+        return self.configured
+
+    # -- transitions --------------------------------------------------------------
+    def on_configure(self, state):
+        try:
+            self.configure_node(self.params.values)
+        except self.SETUP_ERRORS as exc:   # ParameterError, a core's check, a file
+            self.setup_error = ' '.join(str(exc).split())
+            if not self._autostarting:   # autostart: the entry point prints the one line
+                self.get_logger().error(f'configure refused: {self.setup_error}')
+            self._release()
+            return TransitionCallbackReturn.FAILURE
+        self.setup_error = ''
+        self.configured = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        ret = super().on_activate(state)   # enables the lifecycle publishers
+        self.active = True
+        self._run_hook(self.activate_node, 'activate')
+        return ret
+
+    def on_deactivate(self, state):
+        self.active = False
+        self._run_hook(self.deactivate_node, 'deactivate')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state):
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state):
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _run_hook(self, hook, what):
+        try:
+            hook()
+        except Exception as exc:   # rclpy would turn it into ERROR without a word
+            self.get_logger().error(f'{what} failed: {exc!r}')
+            raise
+
+    def _release(self):
+        was_active, self.active = self.active, False
+        if was_active:
+            self._run_hook(self.deactivate_node, 'deactivate')
+        self.release_node()
+        for entity in reversed(self._owned):
+            destroy = (self.destroy_lifecycle_publisher if isinstance(entity, LifecyclePublisher)
+                       else self.destroy_publisher if isinstance(entity, Publisher)
+                       else self.destroy_subscription if isinstance(entity, Subscription)
+                       else self.destroy_timer if isinstance(entity, Timer)
+                       else self.destroy_service if isinstance(entity, Service)
+                       else None)
+            if destroy is not None:
+                destroy(entity)
+        self._owned.clear()
+        self.configured = False
+
+    def autostart(self):
+        """configure + activate now (NodeSetupError with the reason if refused)."""
+        self._autostarting = True
+        try:
+            configured = self.trigger_configure()
+        finally:
+            self._autostarting = False
+        if configured != TransitionCallbackReturn.SUCCESS:
+            raise NodeSetupError(self.setup_error or 'configure failed (see the log)')
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise NodeSetupError('activate failed (see the log)')
+
+    def close(self):
+        """At process exit: release what configure made (a recorder finishes its bag)."""
+        if self.configured:
+            self._release()
+
+
 class BadInputCounter:
     """Counts malformed input by reason and logs it throttled, never raising.
 
@@ -177,6 +325,7 @@ class PacedLoop:
         self.epoch_s = time.time() if epoch_s is None else float(epoch_s)
         self.sim_time_s = 0.0
         self._clock_pub = node.create_publisher(Clock, '/clock', 10) if publish_clock else None
+        self.clock_publisher = self._clock_pub
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='paced_loop', daemon=True)
         self.overruns = 0
@@ -277,6 +426,8 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
         executor = SingleThreadedExecutor()
         try:
             node = node_class(args) if _takes_args(node_class) else node_class()
+            if isinstance(node, ManagedNode) and node.params['autostart']:
+                node.autostart()
         except (ParameterException, ParameterError) as exc:  # a bad value: one line
             print(f'{prog}: error: ' + ' '.join(str(exc).split()), file=sys.stderr, flush=True)
             return 2
@@ -291,9 +442,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
         # (e.g. while the executor was being created): that is a clean stop too
     finally:
         if node is not None:
-            close = getattr(node, 'close', None)
-            if close is not None:
-                close()
+            node.close()
             node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()

@@ -90,6 +90,11 @@ class Param:
             raise ParameterError(f'{self.name} = {value!r}: one of {", ".join(self.choices)}')
 
 
+# every lifecycle node's first parameter
+AUTOSTART = Param('autostart', True, 'configure and activate at start (a plain ros2 run streams '
+                  'at once); false = stay unconfigured for a lifecycle manager', apply='fixed')
+
+
 def _num(v):
     """A number as a table shows it: ints as they are, floats with their point (short)."""
     if isinstance(v, bool) or not isinstance(v, float):

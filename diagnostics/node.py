@@ -33,15 +33,14 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 import numpy as np  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from condition_monitoring_sim.messages import (LayoutError, make_status, msg_to_table,
                                                table_to_msg, time_to_seconds)
-from condition_monitoring_sim.node_utils import (BadInputCounter, NodeParameters, default_hardware_id,
-                                                 run_node, status_name)
+from condition_monitoring_sim.node_utils import (BadInputCounter, ManagedNode, NodeParameters,
+                                                 default_hardware_id, run_node, status_name)
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.node_params import TABLE
@@ -49,12 +48,23 @@ from diagnostics.node_params import TABLE
 RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
 
 
-class DiagnosticsNode(Node):
+class DiagnosticsNode(ManagedNode):
+    """configure: subscriptions, publishers, the analysis thread (state starts afresh);
+    activate: input accepted and statuses published; deactivate: input ignored, nothing
+    published (the baseline is kept); cleanup: all released, the baseline forgotten."""
+
     def __init__(self, *, parameter_overrides=None):
         super().__init__('diagnostics', parameter_overrides=parameter_overrides or [])
-        self.params = NodeParameters(self, TABLE, apply=self._apply_change)
-        self.bad = BadInputCounter(self.get_logger())
+        self.params = NodeParameters(self, TABLE, apply=self._apply_change,
+                                     configured=self.is_configured)
         self.lock = threading.Lock()
+        self.monitor = None
+        # diagnostic_updater style, unique per instance: 'gb2/diagnostics: modal tracking'
+        self.status_name = status_name(self, 'modal tracking')
+
+    # -- lifecycle ----------------------------------------------------------------------
+    def configure_node(self, p):
+        self.bad = BadInputCounter(self.get_logger())
         self.monitor = None
         self.monitor_rate_hz = None
         self.last_result = None
@@ -68,32 +78,42 @@ class DiagnosticsNode(Node):
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
-        self._queue = queue.Queue(maxsize=self.p['queue_blocks'])
+        self._queue = queue.Queue(maxsize=p['queue_blocks'])
         # bytes in the queue: a count alone does not bound memory (1 s blocks are 280 kB)
         self._queued_bytes = 0
         self._queue_lock = threading.Lock()
         self._stop = threading.Event()
         self._rate_window = collections.deque(maxlen=5000)   # (wall time, samples) of blocks
-
-        if self.p['input_type'] == 'vibration':
-            # deep reader queue: a busy machine delays the executor, not the publisher
-            self.create_subscription(Float64MultiArray, 'gearbox/vibration', self._on_block,
-                                     1000)
+        # deep reader queues: a busy machine delays the executor, not the publisher
+        if p['input_type'] == 'vibration':
+            self.own(self.create_subscription(Float64MultiArray, 'gearbox/vibration',
+                                              self._on_block, 1000))
         else:
-            self.create_subscription(JointState, 'joint_states', self._on_joint_state, 1000)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.pub_modes = self.create_publisher(Float64MultiArray, 'gearbox/modal_estimate', 10)
-        self.pub_frf = self.create_publisher(Float64MultiArray, 'gearbox/frf', 10)
-        self.create_service(Trigger, '~/reset_baseline', self._on_reset)
+            self.own(self.create_subscription(JointState, 'joint_states', self._on_joint_state,
+                                              1000))
+        self.pub_diag = self.own(self.create_lifecycle_publisher(DiagnosticArray, '/diagnostics',
+                                                                 10))
+        self.pub_modes = self.own(self.create_lifecycle_publisher(
+            Float64MultiArray, 'gearbox/modal_estimate', 10))
+        self.pub_frf = self.own(self.create_lifecycle_publisher(Float64MultiArray, 'gearbox/frf',
+                                                                10))
+        self.own(self.create_service(Trigger, '~/reset_baseline', self._on_reset))
         # Wall (steady) clock: STALE must show even when /clock stops with the publisher.
-        self.create_timer(self.p['publish_period_s'], self._publish_status,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.own(self.create_timer(p['publish_period_s'], self._publish_status,
+                                   clock=Clock(clock_type=ClockType.STEADY_TIME)))
         self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
         self._worker.start()
-        # diagnostic_updater style, unique per instance: 'gb2/diagnostics: modal tracking'
-        self.status_name = status_name(self, 'modal tracking')
-        self.get_logger().info(f'{self.status_name}: listening on '
-                               f'{"gearbox/vibration" if self.p["input_type"] == "vibration" else "joint_states"}')
+        self.get_logger().info(f'{self.status_name}: configured for '
+                               f'{"gearbox/vibration" if p["input_type"] == "vibration" else "joint_states"}')
+
+    def release_node(self):
+        worker = getattr(self, '_worker', None)
+        if worker is not None:
+            self._stop.set()
+            worker.join(2.0)
+            self._worker = None
+        with self.lock:
+            self.monitor = None
 
     # -- parameters ---------------------------------------------------------------------
     @property
@@ -139,6 +159,8 @@ class DiagnosticsNode(Node):
         return tc, ic, resp
 
     def _on_block(self, msg):
+        if not self.active:    # inactive: input ignored (lifecycle pause)
+            return
         try:
             cols = [d.label for d in msg.layout.dim][1:2]
             names = [c.strip() for c in cols[0].split(',')] if cols else []
@@ -160,6 +182,8 @@ class DiagnosticsNode(Node):
             self._auto_resp = resp
 
     def _on_joint_state(self, msg):
+        if not self.active:
+            return
         p = self.p
         names = list(msg.name)
         want = list(p['joint_names']) + ([p['input_joint']] if p['input_joint'] else [])
@@ -444,10 +468,6 @@ class DiagnosticsNode(Node):
         response.message = 'baseline cleared; learning from the next windows'
         self.get_logger().info(response.message)
         return response
-
-    def close(self):
-        self._stop.set()
-        self._worker.join(2.0)
 
 
 def main(argv=None):

@@ -3,7 +3,7 @@
 Analysis defaults are MonitorConfig's; a setting MonitorConfig derives from the
 stream (None there) is 0 here, "derived" (monitor.derive_settings).
 """
-from condition_monitoring_sim.params import (Param, ParameterError, ParameterTable,
+from condition_monitoring_sim.params import (AUTOSTART, Param, ParameterError, ParameterTable,
                                              dataclass_defaults)
 from diagnostics.monitor import MonitorConfig
 
@@ -20,6 +20,7 @@ def _cfg(name, text, unit, lo, hi, apply='configure'):
 
 
 PARAMS = [
+    AUTOSTART,
     Param('input_type', 'vibration',
           'vibration (labelled Float64MultiArray blocks) or joint_state (sensor_msgs/JointState)',
           choices=('vibration', 'joint_state')),

@@ -37,14 +37,12 @@ import threading
 import time
 
 import numpy as np
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
-from condition_monitoring_sim.node_utils import NodeParameters, PacedLoop, run_node
-from condition_monitoring_sim.params import ParameterError
+from condition_monitoring_sim.node_utils import ManagedNode, NodeParameters, PacedLoop, run_node
 from gearbox_sim.faults import CRACK_GEARS
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.node_params import MODEL, TABLE
@@ -100,8 +98,12 @@ def apply_group(sim, loop, group, v):
         loop.real_time_factor = float(v['real_time_factor'])
 
 
-class GearboxSimNode(Node):
-    """Thin adapter: parameters -> GearboxSimulator setters; sample blocks -> topics."""
+class GearboxSimNode(ManagedNode):
+    """Thin adapter: parameters -> GearboxSimulator setters; sample blocks -> topics.
+
+    configure builds the simulator and the publishers (the worker thread waits);
+    activate streams; deactivate holds the stream at the next block boundary (sim time
+    and /clock stand still); cleanup drops the simulator (sim time restarts at 0)."""
 
     def __init__(self):
         super().__init__('gearbox_sim')
@@ -110,33 +112,44 @@ class GearboxSimNode(Node):
         self._sim = None
         self.params = NodeParameters(
             self, TABLE, initial={'mesh_factors': lambda v: [1.0] * (2 * v['n_planets'])},
-            check_change=self._check_change, apply=self._apply_change)
-        v = self.params.values
-        try:
-            self._sim = self._build(v)
-        except ValueError as exc:   # the core's reason, printed by the entry point
-            raise ParameterError(str(exc)) from None
+            check_change=self._check_change, apply=self._apply_change,
+            configured=self.is_configured)
+
+    # -- lifecycle --------------------------------------------------------------
+    def configure_node(self, v):
+        self._sim = self._build(v)     # ValueError: the core's reason
         self._channels = list(self._sim.channel_names)
         self._bodies = self._channels[2:]
-
-        self._vib_pub = self.create_publisher(Float64MultiArray, 'gearbox/vibration', 100)
-        self._js_pub = self.create_publisher(JointState, 'gearbox/joint_states', 10)
+        self._vib_pub = self.own(self.create_lifecycle_publisher(
+            Float64MultiArray, 'gearbox/vibration', 100))
+        self._js_pub = self.own(self.create_lifecycle_publisher(
+            JointState, 'gearbox/joint_states', 10))
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._modes_pub = self.create_publisher(Float64MultiArray, 'gearbox/true_modes', latched)
+        self._modes_pub = self.own(self.create_lifecycle_publisher(
+            Float64MultiArray, 'gearbox/true_modes', latched))
         self._loop = PacedLoop(self, self._step, v['block_size'] / v['sample_rate_hz'],
                                real_time_factor=v['real_time_factor'],
                                publish_clock=v['publish_clock'],
                                epoch_s=v['epoch_s'] or None, held=self._held)
+        self.own(self._loop.clock_publisher)
         self._last_factors = None
         self._next_modes_check = 0.0
-        self._publish_modes()
-        self.create_timer(1.0, self._publish_modes)
+        self.own(self.create_timer(1.0, self._publish_modes))
         self._loop.start()
         self.get_logger().info(
-            f"{len(self._channels) - 1} channels at {v['sample_rate_hz']:g} Hz in blocks of "
-            f"{v['block_size']}, real_time_factor {v['real_time_factor']:g}, "
+            f"configured: {len(self._channels) - 1} channels at {v['sample_rate_hz']:g} Hz in "
+            f"blocks of {v['block_size']}, real_time_factor {v['real_time_factor']:g}, "
             f"/clock {'on' if v['publish_clock'] else 'off'}")
+
+    def activate_node(self):
+        self._publish_modes()        # latched: the truth first
+        self._loop.wake()
+
+    def release_node(self):
+        if self._loop is not None:
+            self._loop.stop()
+        self._loop = self._sim = None
 
     # -- parameters -----------------------------------------------------------
     @staticmethod
@@ -154,8 +167,11 @@ class GearboxSimNode(Node):
         return sorted({TABLE[n].group for n in names}, key=GROUP_ORDER.index)
 
     def _check_change(self, new, names):
-        """Try the change on a copy of the simulator: the core's reason, nothing changed."""
+        """Try the change on a copy of the simulator: the core's reason, nothing changed.
+        (Unconfigured: configure checks the values.)"""
         with self._lock:
+            if self._sim is None:
+                return
             trial = copy.deepcopy(self._sim)
         for group in self._groups(names):
             apply_group(trial, None, group, new)
@@ -163,6 +179,8 @@ class GearboxSimNode(Node):
     def _apply_change(self, names, values):
         """Apply an accepted change between two blocks (post-set: it was checked)."""
         with self._lock:   # the worker holds it while stepping: changes land between blocks
+            if self._sim is None:
+                return     # unconfigured: used by the next configure
             for group in self._groups(names):
                 apply_group(self._sim, self._loop, group, values)
         self._loop.wake()   # pause_at_s may have moved
@@ -170,6 +188,8 @@ class GearboxSimNode(Node):
 
     # -- streaming ------------------------------------------------------------
     def _held(self):
+        if not self.active:
+            return True
         pause = self.params['pause_at_s']
         return pause >= 0 and self._sim.sim_time_s >= pause - 0.5 / self._sim.sample_rate_hz
 
@@ -201,15 +221,14 @@ class GearboxSimNode(Node):
     def _publish_modes(self):
         """gearbox/true_modes: time, mode_<i>_hz, mesh_factor_<mesh> (one labelled row)."""
         with self._lock:
+            if self._sim is None:
+                return
             freq_hz, factors, labels = self._sim.true_modes()
             now = self._loop.epoch_s + self._sim.sim_time_s
         row = {'time': now}
         row.update(zip(labels, np.concatenate([freq_hz, factors]).tolist()))
         self._last_factors = np.asarray(factors, float)
         self._modes_pub.publish(scalars_to_msg(row, row_label='true_modes'))
-
-    def close(self):
-        self._loop.stop()
 
 
 def main(argv=None):

@@ -6,7 +6,7 @@ checks give the physical reasons (zero inertia, sample rate below the modes, ...
 """
 import inspect
 
-from condition_monitoring_sim.params import Param, ParameterTable, dataclass_defaults
+from condition_monitoring_sim.params import AUTOSTART, Param, ParameterTable, dataclass_defaults
 from gearbox_sim.faults import CRACK_GEARS, MESH_WAVES
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.simulator import GearboxSimulator
@@ -28,6 +28,7 @@ def _model(name, unit, lo, hi, text, apply='live', choices=()):
 
 
 PARAMS = [
+    AUTOSTART,
     _model('n_planets', '', 2, 12, 'number of planets N (channels planet_1..planet_N)',
            apply='fixed'),
     Param('sample_rate_hz', float(_S['sample_rate_hz']),
@@ -40,12 +41,11 @@ PARAMS = [
     Param('pause_at_s', -1.0, 'hold the stream at the first block boundary at or after this sim '
           'time until it is raised (places scenario events exactly); -1 = never, 0 = before the '
           'first block', 's', (-1.0, 1e9), apply='live', group='pacing'),
-    Param('publish_clock', True, 'publish /clock after every block', apply='fixed'),
+    Param('publish_clock', True, 'publish /clock after every block'),
     Param('seed', int(_S['seed']), 'seed of torque fluctuation and sensor noise', '',
-          (0, 2 ** 31 - 1), apply='fixed'),
+          (0, 2 ** 31 - 1)),
     Param('epoch_s', 0.0, 'ROS time of sim time 0 (s since 1970); 0 = wall time at start. '
-          'Simulators given the same epoch share one time base', 's', (0.0, 1e10),
-          apply='fixed'),
+          'Simulators given the same epoch share one time base', 's', (0.0, 1e10)),
     Param('mesh_stiffness_factor', float(_S['stiffness_factor']),
           'uniform mesh-stiffness factor (paper Table 2: 0.8 = cracked)', '', (0.0, 10.0),
           apply='live', group='stiffness'),

@@ -5,13 +5,14 @@ while unconfigured is used by the next configure (a new bag, a new playback).
 """
 import inspect
 
-from condition_monitoring_sim.params import Param, ParameterTable
+from condition_monitoring_sim.params import AUTOSTART, Param, ParameterTable
 from recording.bag import BagWriter
 
 _W = {k: v.default for k, v in inspect.signature(BagWriter).parameters.items()}
 DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']
 
 RECORDER = ParameterTable('recorder', [
+    AUTOSTART,
     Param('topics', None, 'topics to record; unset = all topics (new ones picked up by polling)',
           type='string_array'),
     Param('exclude', list(DEFAULT_EXCLUDE), 'topics not recorded when recording all',
@@ -32,6 +33,7 @@ RECORDER = ParameterTable('recorder', [
            'pauses, cleanup finishes the file).')
 
 PLAYER = ParameterTable('player', [
+    AUTOSTART,
     Param('bag', '', 'bag path: .mcap file or bag folder (or the positional BAG argument)'),
     Param('rate', 1.0, 'playback speed factor (1 = recorded timing)', '', (1e-3, 1e4)),
     Param('start_offset_s', 0.0, 'start this far into the bag', 's', (0.0, 1e9)),

@@ -26,11 +26,10 @@ from rclpy.exceptions import ParameterException
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.node_utils import NodeParameters, node_argparser
+from condition_monitoring_sim.node_utils import ManagedNode, NodeParameters, node_argparser
 from condition_monitoring_sim.rosenv import prepare_ros_environment
 from recording import typesupport
 from recording.bag import BagError, BagReader
@@ -53,13 +52,26 @@ def parse_remaps(items):
     return out
 
 
-class Player(Node):
+class Player(ManagedNode):
+    """configure opens the bag and makes the publishers; activate plays (the first time
+    from the start, then on from where it paused); deactivate pauses the playback (the
+    bag's time stands still); cleanup closes the bag."""
+
+    SETUP_ERRORS = (ValueError, OSError, BagError)
 
     def __init__(self, args=None):
         super().__init__('player')
-        self.params = NodeParameters(self, PLAYER)
-        v = self.params.values
-        path = getattr(args, 'bag', None) or v['bag']
+        self.params = NodeParameters(self, PLAYER, configured=self.is_configured)
+        self._bag_arg = getattr(args, 'bag', None)
+        self.reader = self._thread = None
+        self.done = Future()
+        self.exit_code = 0
+        self.published = 0
+        self._stop = threading.Event()
+        self._running = threading.Event()   # set while active: the playback goes on
+
+    def configure_node(self, v):
+        path = self._bag_arg or v['bag']
         self.rate, self.start_offset_s, self.loop = v['rate'], v['start_offset_s'], v['loop']
         wanted, remap_items = v['topics'] or [], v['remap'] or []
         self.clock_hz, self.delay_s = v['clock_hz'], v['delay_s']
@@ -86,7 +98,7 @@ class Player(Node):
             topics = [t for t in topics if t.name in wanted]
         self._clock_pub = None
         if self.clock_hz > 0:
-            self._clock_pub = self.create_publisher(Clock, '/clock', 10)
+            self._clock_pub = self.own(self.create_lifecycle_publisher(Clock, '/clock', 10))
         for t in topics:
             if self._clock_pub is not None and t.name == '/clock':
                 self.get_logger().info('recorded /clock not replayed: publishing the bag time')
@@ -102,18 +114,39 @@ class Player(Node):
                 self.get_logger().warning(f'{t.name}: recorded QoS unreadable ({exc}); default QoS')
                 qos = offer_for_recorded([])
             qos.depth = max(qos.depth, depth)  # depth does not affect QoS compatibility
-            self._pubs[t.name] = self.create_publisher(cls, remaps.get(t.name, t.name), qos)
-        self.done = Future()
-        self.exit_code = 0
-        self.published = 0
-        self._stop = threading.Event()
+            self._pubs[t.name] = self.own(self.create_lifecycle_publisher(
+                cls, remaps.get(t.name, t.name), qos))
+        self._stop.clear()
         self._thread = threading.Thread(target=self._run, name='player', daemon=True)
         n = sum(t.count for t in topics if t.name in self._pubs)
         print(f'player: playing {path}: {n} messages on {len(self._pubs)} topics, '
               f'{self.info.duration_s:.2f} s at rate {self.rate:g}', flush=True)
 
-    def start(self):
-        self._thread.start()
+    def activate_node(self):
+        self._running.set()
+        if not self._thread.is_alive():
+            self._thread.start()
+
+    def deactivate_node(self):
+        self._running.clear()
+
+    def release_node(self):
+        self._stop.set()
+        self._running.set()   # a paused playback wakes to stop
+        if self._thread is not None and self._thread.is_alive():
+            self._thread.join(2.0)
+        self._running.clear()
+        if self.reader is not None:
+            self.reader.close()
+        self.reader = self._thread = None
+
+    def _wait_while_paused(self):
+        """Wall seconds spent paused (deactivated) here; None if stopped meanwhile."""
+        if self._running.is_set():
+            return 0.0
+        paused = time.monotonic()
+        self._running.wait()
+        return None if self._stop.is_set() else time.monotonic() - paused
 
     def _warn_recoveries(self):
         """One line per unfinished or damaged file, when first known (damage may only
@@ -155,7 +188,10 @@ class Player(Node):
         finally:
             self._warn_recoveries()
             print(f'player: published {self.published} messages', flush=True)
-            self.done.set_result(True)
+            # played to the end: the process exits; stopped by cleanup/shutdown: it stays
+            # up for its lifecycle manager (Ctrl-C ends it)
+            if not self._stop.is_set() and not self.done.done():
+                self.done.set_result(True)
             if self.executor is not None:
                 self.executor.wake()
 
@@ -170,6 +206,11 @@ class Player(Node):
                 continue
             due = wall0 + (m.log_time_ns - t0) / 1e9 / self.rate
             while True:  # sleep until due, publishing /clock on its ticks meanwhile
+                paused_s = self._wait_while_paused()
+                if paused_s is None:
+                    return
+                if paused_s:   # the bag's time stood still: so does its schedule
+                    wall0, next_clock, due = wall0 + paused_s, next_clock + paused_s, due + paused_s
                 now = time.monotonic()
                 if clock_period is not None and now >= next_clock:
                     self._publish_clock(t0 + int((now - wall0) * self.rate * 1e9))
@@ -177,7 +218,7 @@ class Player(Node):
                 if now >= due:
                     break
                 wake = due if clock_period is None else min(due, next_clock)
-                if self._stop.wait(max(0.0, wake - now)):
+                if self._stop.wait(min(max(0.0, wake - now), 0.1)):   # 0.1: see a pause soon
                     return
             self._pubs[m.topic].publish(m.data)
             self.published += 1
@@ -187,12 +228,6 @@ class Player(Node):
             self._publish_clock(self.info.end_ns)
             if self._clock_pub is None or self._stop.wait(0.05):
                 break
-
-    def close(self):
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(2.0)
-        self.reader.close()
 
 
 def main(argv=None):
@@ -209,7 +244,8 @@ def main(argv=None):
         node = Player(args)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        node.start()
+        if node.params['autostart']:
+            node.autostart()     # NodeSetupError (the BagError's line) if the bag is unusable
         executor.spin_until_future_complete(node.done)
         code = node.exit_code
     except (BagError, ParameterException, ParameterError) as exc:  # a bad file or value: one line

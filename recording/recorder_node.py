@@ -28,10 +28,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 
 from condition_monitoring_sim.messages import make_status
-from condition_monitoring_sim.node_utils import NodeParameters, NodeSetupError, run_node
+from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, default_hardware_id,
+                                                 run_node, status_name)
 from recording import typesupport
 from recording.bag import BagError, SplitBagWriter, unfinished_files
 from recording.node_params import RECORDER
@@ -51,27 +51,30 @@ def _qos_text(qos):
     return f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}'
 
 
-class Recorder(Node):
+class Recorder(ManagedNode):
+    """configure opens the bag; activate records; deactivate pauses (subscriptions dropped,
+    data flushed); cleanup finishes the file (summary, indexes) and prints what was written."""
+
+    SETUP_ERRORS = (ValueError, OSError, BagError)
 
     def __init__(self):
         super().__init__('recorder')
-        self.params = NodeParameters(self, RECORDER)
-        v = self.params.values
+        self.params = NodeParameters(self, RECORDER, configured=self.is_configured)
+        self.status_name = status_name(self, 'bag')
+        self.writer = None
+        self._subs = {}
+        self._closed = True
+
+    def configure_node(self, v):
         topics = v['topics']
         self._wanted = None if not topics else {self._resolve(t) for t in topics}
         self._exclude = set(v['exclude'] or [])
-        output, poll_s, chunk_kb = v['output'], v['poll_period_s'], v['chunk_size_kb']
-        split_mb, split_s = v['split_size_mb'], v['split_duration_s']
         self._flush_s, self._depth = v['flush_period_s'], v['queue_depth']
-        compression = v['compression']
-
-        try:
-            self.writer = SplitBagWriter(output or default_output(),
-                                         split_size_bytes=int(split_mb * 1e6),
-                                         split_duration_ns=int(split_s * 1e9),
-                                         chunk_size=chunk_kb * 1024, compression=compression)
-        except BagError as exc:
-            raise NodeSetupError(str(exc)) from None
+        self.writer = SplitBagWriter(v['output'] or default_output(),   # BagError: refused
+                                     split_size_bytes=int(v['split_size_mb'] * 1e6),
+                                     split_duration_ns=int(v['split_duration_s'] * 1e9),
+                                     chunk_size=v['chunk_size_kb'] * 1024,
+                                     compression=v['compression'])
         folder = os.path.dirname(os.path.abspath(self.writer.path))
         self.unfinished = unfinished_files(folder, exclude=[self.writer.path])
         line = f'recording to {self.writer.path}' + (
@@ -80,7 +83,8 @@ class Recorder(Node):
             self.get_logger().warning(f'{line}; {recover_hint(self.unfinished)}')
         else:
             self.get_logger().info(line)
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pub_diag = self.own(self.create_lifecycle_publisher(DiagnosticArray,
+                                                                  '/diagnostics', 10))
         self._subs = {}
         self._pending = []  # arrived before the first /clock (use_sim_time)
         self._skipped = set()
@@ -90,13 +94,26 @@ class Recorder(Node):
         self._closed = False
         # Wall-clock timers: with use_sim_time a paused simulation must not stop discovery.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(poll_s, self._discover, clock=steady)
+        self.own(self.create_timer(v['poll_period_s'], self._discover, clock=steady))
         # checked 4 times per period, flushed once half a period old: data waits in memory
         # at most ~3/4 of flush_period_s (plus executor lag), never more than the period
-        self.create_timer(self._flush_s / 4, self._flush_if_due, clock=steady)
-        self.create_timer(STATUS_PERIOD_S, self._publish_status, clock=steady)
+        self.own(self.create_timer(self._flush_s / 4, self._flush_if_due, clock=steady))
+        self.own(self.create_timer(STATUS_PERIOD_S, self._publish_status, clock=steady))
+
+    def activate_node(self):
+        """Recording starts (subscriptions made now, so nothing is written while inactive)."""
         self._discover()
         self._publish_status()
+
+    def deactivate_node(self):
+        """Recording pauses: the subscriptions go, what was received reaches the disk."""
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        self._flush()
+
+    def release_node(self):
+        self.finish()
 
     def _publish_status(self):
         level, words = 'OK', f'recording {len(self._subs)} topics to {self.writer.path}'
@@ -105,8 +122,8 @@ class Recorder(Node):
         if self.unfinished:
             level, words = 'WARN', recover_hint(self.unfinished)
             values['recover'] = '; '.join(f'cm_sim bag recover {p}' for p in self.unfinished)
-        arr = DiagnosticArray(status=[make_status('recorder: bag', 'recorder', level, words,
-                                                  values)])
+        arr = DiagnosticArray(status=[make_status(self.status_name, default_hardware_id(self),
+                                                  level, words, values)])
         arr.header.stamp = self.get_clock().now().to_msg()
         self._pub_diag.publish(arr)
 
@@ -116,6 +133,8 @@ class Recorder(Node):
 
     def _discover(self):
         """Subscribe to new wanted topics that have publishers (their QoS decides ours)."""
+        if not self.active:
+            return
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or name in self._skipped:
                 continue
@@ -172,13 +191,14 @@ class Recorder(Node):
         if self._dirty and time.monotonic() - self._last_flush >= self._flush_s * 0.5:
             self._flush()
 
-    def close(self):
+    def finish(self):
         """Finish the bag (summary, indexes, metadata) and print what was recorded."""
         if self._closed:
             return
         self._closed = True
         for sub in self._subs.values():
             self.destroy_subscription(sub)
+        self._subs = {}
         try:
             for t, d, sent in self._pending:  # /clock never came: the send time is all we have
                 self.writer.write(t, d, sent or time.time_ns(), sent or None)

@@ -89,7 +89,7 @@ def test_topics_rates_and_shapes(compactor, ros_node):
     assert abs(blocks[-1][0].shape[0] * dt - 0.1) < 0.02      # 0.1 s blocks
     assert abs(t_acc[-1] - times[-1]) < 0.5                 # same clock as the state
     st = col.get('diag')[-1].status[0]
-    assert st.name == 'compactor_sim: compaction' and st.hardware_id == 'compactor'
+    assert st.name == 'compactor_sim: compaction' and st.hardware_id == 'compactor_sim'
     assert st.message in ('compacting', 'target reached', 'over-compaction', 'lift-off',
                           'wall limit')
     keys = {kv.key for kv in st.values}

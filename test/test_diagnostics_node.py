@@ -358,12 +358,15 @@ def test_analysis_queue_bounded_in_bytes(rclpy_context):
     sim = GearboxSimulator(GearboxParams(), 5000.0, seed=1, noise_rel=0.05)
     node = DiagnosticsNode(parameter_overrides=[Parameter('queue_mb', value=1.0)])
     try:
-        node.close()                                   # nothing drains the queue now
+        node.autostart()                               # configure + activate, in-process
+        node._stop.set()                               # nothing drains the queue now
+        node._worker.join(5)
         for _ in range(8):
             b = sim.step(5000)                          # 1 s of 5 kHz data: ~280 kB
             node._on_block(table_to_msg(b, sim.channel_names))   # the subscription callback
         kv = {v.key: v.value for v in node.status().values}
     finally:
+        node.close()
         node.destroy_node()
     queued, queued_mb = int(kv['analysis_backlog_blocks']), float(kv['analysis_backlog_mb'])
     assert kv['blocks_received'] == '8'

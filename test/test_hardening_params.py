@@ -101,7 +101,7 @@ def test_gearbox_sim_refuses_bad_runtime_values(node_process, ros_node):
         ({'n_planets': 4}, 'read-only'),
         ({'crack_mesh': 'nowhere'}, 'crack mesh'),
         ({'mesh_factors': [1.0, 1.0]}, 'mesh'),           # 2N = 6 values needed
-        ({'seed': 3}, 'read-only'),
+        ({'seed': 3}, 'applied at configure'),
     ], vib.count)
     # a valid change still goes through afterwards
     assert set_parameters(ros_node, 'hp_gb/gearbox_sim', mesh_stiffness_factor=0.9)[0]
