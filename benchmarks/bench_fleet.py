@@ -125,10 +125,10 @@ class BlockCounter:
 
 
 def run_fleet(n, seconds, log_root):
-    from condition_monitoring_sim.graph import Graph, RunLog, Watcher
+    from condition_monitoring_sim.graph import Graph, RunLog, Watcher, bring_up
     from condition_monitoring_sim.runner import fleet_scenario
-    sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,
-                        extra_gearbox={'block_size': BLOCK})   # Graph starts it held
+    sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,   # active, but held before block 1
+                        extra_gearbox={'block_size': BLOCK, 'pause_at_s': 0.0})
     expected = int(round(seconds * SAMPLE_RATE_HZ / BLOCK))
     log = RunLog()
     epoch = float(int(time.time()))
@@ -137,10 +137,7 @@ def run_fleet(n, seconds, log_root):
     namespaces = [f'gb{i}' for i in range(1, n + 1)]
     counter = BlockCounter(watcher.node, namespaces)
     try:
-        graph.start('all')
-        for spec in sc.nodes:
-            if not watcher.wait_for_service(spec.path, 120):
-                raise RuntimeError(f'{spec.path} did not come up (logs in {graph.log_dir})')
+        bring_up(sc, graph, watcher)      # lifecycle: configured, consumers first, active
         # discovery settled (this node sees both ends of every stream) before the first block
         for ns in namespaces:
             topic = f'/{ns}/gearbox/vibration'

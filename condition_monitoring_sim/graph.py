@@ -17,9 +17,8 @@ import time
 from dataclasses import dataclass, field
 
 from condition_monitoring_sim.remote import local_dds_env, try_set_parameters
-from condition_monitoring_sim.scenario import ScenarioError
+from condition_monitoring_sim.scenario import SIMULATORS, ScenarioError, node_parameters
 
-SIMULATORS = ('gearbox_sim', 'compactor_sim')   # nodes that take epoch_s and real_time_factor
 
 
 def find_executable(name):
@@ -51,17 +50,13 @@ def param_text(v):
     return repr(v)
 
 
-def node_command(spec, use_sim_time, extra_params=None):
+def node_command(spec, params):
     """Command line of one node: executable, remaps, name, namespace, parameters."""
     cmd = [find_executable(spec.executable), '--ros-args', '-r', f'__node:={spec.name}']
     if spec.namespace:
         cmd += ['-r', f'__ns:=/{spec.namespace.strip("/")}']
     for a, b in spec.remap.items():
         cmd += ['-r', f'{a}:={b}']
-    params = dict(spec.params)
-    params.update(extra_params or {})
-    if use_sim_time:
-        params['use_sim_time'] = True
     for k, v in params.items():
         cmd += ['-p', f'{k}:={param_text(v)}']
     return cmd
@@ -106,23 +101,13 @@ class Graph:
         self.procs = {}
         os.makedirs(log_dir, exist_ok=True)
 
-    def start(self, which='all'):
-        """Start ``'followers'`` (every node but the time source), ``'source'`` or ``'all'``."""
-        sc = self.scenario
-        for spec in sc.nodes:
-            is_source = spec.path == sc.time_source
-            if (which == 'followers' and is_source) or (which == 'source' and not is_source):
-                continue
-            extra = {'epoch_s': self.epoch_s} if spec.executable in SIMULATORS else {}
-            sim_time = bool(sc.time_source) and spec.path != sc.time_source
-            if spec.executable in SIMULATORS:
-                # start held: released once the graph has subscribed (nothing lost)
-                extra['pause_at_s'] = 0.0
-            if spec.path == sc.time_source:
-                extra.update(publish_clock=True, real_time_factor=sc.real_time_factor)
-            if spec.executable == 'recorder' and self.record_path:
-                extra['output'] = self.record_path
-            self._spawn(spec.path, node_command(spec, sim_time, extra))
+    def start(self):
+        """Start every node's process, unconfigured (autostart false): ``bring_up`` then
+        configures and activates them in order."""
+        for spec in self.scenario.nodes:
+            params = node_parameters(self.scenario, spec, self.epoch_s, self.record_path,
+                                     managed=True)
+            self._spawn(spec.path, node_command(spec, params))
 
     def _spawn(self, key, cmd):
         log = open(os.path.join(self.log_dir, key.replace('/', '_') + '.log'), 'w')
@@ -242,6 +227,31 @@ class Watcher:
         """SetParameters on ``/node_path``; returns (ok, reason)."""
         return try_set_parameters(self.node, node_path, values, timeout_s)
 
+    def change_states(self, node_paths, transition_id, timeout_s=60.0):
+        """One lifecycle transition (lifecycle_msgs ChangeState) on several nodes at once;
+        returns {path: 'ok' or the reason it failed}."""
+        from lifecycle_msgs.srv import ChangeState
+        clients, futures, out = {}, {}, {}
+        try:
+            end = time.monotonic() + timeout_s
+            for path in node_paths:
+                clients[path] = c = self.node.create_client(ChangeState, f'/{path}/change_state')
+                if not c.wait_for_service(timeout_sec=max(0.1, end - time.monotonic())):
+                    out[path] = 'no change_state service'
+                    continue
+                req = ChangeState.Request()
+                req.transition.id = transition_id
+                futures[path] = c.call_async(req)
+            while time.monotonic() < end and not all(f.done() for f in futures.values()):
+                time.sleep(0.02)
+            for path, f in futures.items():
+                out[path] = ('ok' if f.result().success else 'refused (see its log)') \
+                    if f.done() else f'no answer in {timeout_s:g} s'
+        finally:
+            for c in clients.values():
+                self.node.destroy_client(c)
+        return out
+
     def wait_for_service(self, node_path, timeout_s):
         from rcl_interfaces.srv import SetParameters
         client = self.node.create_client(SetParameters, f'/{node_path}/set_parameters')
@@ -284,6 +294,35 @@ class Watcher:
         self.node.destroy_node()
 
 
+def bring_up(scenario, graph, watcher, configure_timeout_s=180.0):
+    """Start the graph's processes and bring them up by lifecycle transitions: configure
+    every node (in parallel; a smart compactor calibrates then), activate the consumers
+    (diagnostics, recorder, ...) and wait until they match the simulators' topics, then
+    activate the simulators, the time source last, so nothing of the stream is lost.
+    ScenarioError with the node and the reason when one does not come up."""
+    from lifecycle_msgs.msg import Transition
+    graph.start()
+
+    def step(paths, transition, what, timeout_s=60.0):
+        if not paths:
+            return
+        failed = {p: r for p, r in watcher.change_states(paths, transition, timeout_s).items()
+                  if r != 'ok'}
+        if failed:
+            raise ScenarioError(f'{what} failed: {failed}; exited {graph.dead()} '
+                                f'(logs in {graph.log_dir})')
+    nodes = scenario.nodes
+    step([n.path for n in nodes], Transition.TRANSITION_CONFIGURE, 'configure',
+         configure_timeout_s)
+    step([n.path for n in nodes if n.executable not in SIMULATORS],
+         Transition.TRANSITION_ACTIVATE, 'activate')
+    watcher.wait_for_subscribers(graph, timeout_s=30)
+    step([n.path for n in nodes if n.executable in SIMULATORS and n.path != scenario.time_source],
+         Transition.TRANSITION_ACTIVATE, 'activate')
+    step([n.path for n in nodes if n.executable in SIMULATORS and n.path == scenario.time_source],
+         Transition.TRANSITION_ACTIVATE, 'activate')
+
+
 def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limit_s=None,
                  env=None):
     """Run ``scenario`` to its end (simulated seconds); return a RunLog.
@@ -313,26 +352,7 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
     holds = bool(scenario.time_source) and \
         scenario.node(scenario.time_source).executable in SIMULATORS
     try:
-        # Followers first, so that the diagnostics and the recorder see the first block.
-        graph.start('followers')
-        for spec in scenario.nodes:
-            end = time.monotonic() + 60
-            while spec.path != scenario.time_source and not watcher.wait_for_service(spec.path, 0.5):
-                if graph.dead() or time.monotonic() > end:
-                    raise ScenarioError(f'{spec.path} did not come up: exited {graph.dead()} '
-                                        f'(logs in {graph.log_dir})')
-        graph.start('source')
-        watcher.wait_for_subscribers(graph, timeout_s=30)
-        # release the simulators, the time source last (each release returns once that node
-        # is spinning, so they start together); the source up to the first event
-        for spec in sorted(scenario.nodes, key=lambda n: n.path == scenario.time_source):
-            if spec.executable in SIMULATORS:
-                hold = (pending[0].at_s if pending else scenario.duration_s) \
-                    if (holds and spec.path == scenario.time_source) else -1.0
-                # generous: a smart compactor answers only once calibrated
-                ok, reason = watcher.set_parameters(spec.path, {'pause_at_s': hold}, timeout_s=120.0)
-                if not ok:
-                    raise ScenarioError(f'{spec.path} did not start: {reason}')
+        bring_up(scenario, graph, watcher)
         released = time.monotonic()  # without a time source, the run's clock starts here
         deadline = released + 60
         while scenario.time_source and watcher.sim_time() is None:

@@ -28,6 +28,8 @@ import yaml
 
 SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'scenarios')
 EXECUTABLES = ('gearbox_sim', 'diagnostics', 'compactor_sim', 'recorder', 'player')
+# nodes that simulate: they take epoch_s and real_time_factor, and can be the time source
+SIMULATORS = ('gearbox_sim', 'compactor_sim')
 
 
 class ScenarioError(ValueError):
@@ -182,6 +184,33 @@ def _number(v, where, lo=None):
     return float(v)
 
 
+def node_parameters(scenario, spec, epoch_s=0.0, record_path=None, managed=False):
+    """The parameters a scenario's node starts with: its own, plus the run's time base.
+
+    Every simulator gets the run's ``epoch_s``; the time source publishes /clock at the
+    scenario's real-time factor, every other node follows it (use_sim_time); a recorder
+    writes to ``record_path``. ``managed``: brought up by lifecycle transitions
+    (autostart false), the time source holding at the first event (or the end).
+    The one place both ``cm_sim run`` and the launch file take them from.
+    """
+    params = dict(spec.params)
+    if spec.executable in SIMULATORS:
+        params['epoch_s'] = float(epoch_s)
+    if scenario.time_source and spec.path == scenario.time_source:
+        params.update(publish_clock=True, real_time_factor=scenario.real_time_factor)
+        if managed and spec.executable in SIMULATORS:   # events land exactly: the stream
+            # holds at each (graph.run_scenario)
+            params['pause_at_s'] = (scenario.events[0].at_s if scenario.events
+                                    else scenario.duration_s)
+    elif scenario.time_source:
+        params['use_sim_time'] = True
+    if spec.executable == 'recorder' and record_path:
+        params['output'] = record_path
+    if managed:
+        params['autostart'] = False
+    return params
+
+
 def launch_plan(scenario, epoch_s=0.0):
     """What ``launch/scenario.launch.py`` starts for a scenario, as plain data.
 
@@ -193,13 +222,7 @@ def launch_plan(scenario, epoch_s=0.0):
     """
     nodes = []
     for spec in scenario.nodes:
-        params = dict(spec.params)
-        if spec.executable in ('gearbox_sim', 'compactor_sim'):
-            params['epoch_s'] = float(epoch_s)
-        if scenario.time_source and spec.path == scenario.time_source:
-            params.update(publish_clock=True, real_time_factor=scenario.real_time_factor)
-        elif scenario.time_source:
-            params['use_sim_time'] = True
+        params = node_parameters(scenario, spec, epoch_s)
         nodes.append({'package': 'condition_monitoring_sim', 'executable': spec.executable,
                       'name': spec.name, 'namespace': spec.namespace, 'parameters': params,
                       'remappings': list(spec.remap.items())})

@@ -84,3 +84,21 @@ def test_scenario_launch_file_is_valid_python_installed_with_the_package():
         tree = ast.parse(f.read())
     assert 'generate_launch_description' in {n.name for n in tree.body
                                              if isinstance(n, ast.FunctionDef)}
+
+
+def test_runner_and_launch_take_node_parameters_from_one_place():
+    """cm_sim run (managed by lifecycle) starts each node with what the launch file gives
+    it, plus autostart false and the time source's hold at the first event."""
+    from condition_monitoring_sim.scenario import launch_plan, node_parameters
+    for name in LIBRARY:
+        sc = load_scenario(name)
+        nodes, _ = launch_plan(sc, epoch_s=5.0)
+        for spec, launched in zip(sc.nodes, nodes):
+            managed = node_parameters(sc, spec, 5.0, record_path='x.mcap', managed=True)
+            assert managed.pop('autostart') is False
+            if spec.executable == 'recorder':
+                assert managed.pop('output') == 'x.mcap'
+            if spec.path == sc.time_source:
+                first = sc.events[0].at_s if sc.events else sc.duration_s
+                assert managed.pop('pause_at_s') == first
+            assert managed == launched['parameters'], (name, spec.path)
