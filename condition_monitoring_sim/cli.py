@@ -9,6 +9,7 @@ import importlib
 import sys
 
 from condition_monitoring_sim import __version__
+from condition_monitoring_sim.errors import CliError  # noqa: F401 (sub-commands import it here)
 
 # area module -> registers its sub-commands
 COMMAND_MODULES = [
@@ -21,10 +22,6 @@ COMMAND_MODULES = [
     'condition_monitoring_sim.runner',     # run, report, fleet
     'condition_monitoring_sim.params',     # params
 ]
-
-
-class CliError(Exception):
-    """Raised by a sub-command for a user error; printed as one line, exit code 2."""
 
 
 def build_parser():

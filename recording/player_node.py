@@ -35,7 +35,7 @@ from recording import typesupport
 from recording.bag import BagError, BagReader
 from recording.node_params import PLAYER
 from condition_monitoring_sim.params import ParameterError
-from recording.qos import offer_for_recorded, yaml_to_profiles
+from recording.ros_qos import offer_for_recorded, yaml_to_profiles
 
 
 def parse_remaps(items):

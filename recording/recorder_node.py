@@ -35,7 +35,7 @@ from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, de
 from recording import typesupport
 from recording.bag import BagError, SplitBagWriter, unfinished_files
 from recording.node_params import RECORDER
-from recording.qos import request_for_offers
+from recording.ros_qos import request_for_offers
 
 MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
 STATUS_PERIOD_S = 1.0  # /diagnostics status period (wall clock)

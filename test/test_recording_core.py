@@ -13,7 +13,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from condition_monitoring_sim.messages import make_status, seconds_to_time, table_to_msg
-from recording import qos as qosmod
+from recording import ros_qos as qosmod
 from recording import typesupport
 from recording_support import plain
 
