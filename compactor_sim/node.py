@@ -28,14 +28,13 @@ Parameters: listed below (--help), from compactor_sim/node_params.py.
 """
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
-from condition_monitoring_sim.messages import (make_status, scalars_to_msg, seconds_to_time,
-                                               table_to_msg)
-from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, PacedLoop,
-                                                 default_hardware_id, run_node, status_name)
+from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
+from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
+                                                 run_node)
+from condition_monitoring_sim.status import COMPACTION, FunctionTask, Level
 from compactor_sim.drum import Settings
 from compactor_sim.node_params import TABLE
 from compactor_sim.runtime import ACCEL_COLUMNS, CompactorRun, RunConfig
@@ -56,8 +55,6 @@ class CompactorNode(ManagedNode):
         self.rates = {}
         self.params = NodeParameters(self, TABLE, apply=self._apply_change,
                                      configured=self.is_configured)
-        # diagnostic_updater style, unique per instance: 'site2/compactor_sim: compaction'
-        self.status_name = status_name(self, 'compaction')
 
     def configure_node(self, v):
         cfg = RunConfig(nx=v['grid_nx'], nz=v['grid_nz'], soft_zone_to_m=v['soft_zone_to_m'],
@@ -85,7 +82,10 @@ class CompactorNode(ManagedNode):
         self.pub_density = self.own(lp(Image, 'compactor/density', 10))
         self.pub_state = self.own(lp(Float64MultiArray, 'compactor/state', 10))
         self.pub_accel = self.own(lp(Float64MultiArray, 'compactor/drum_acceleration', 10))
-        self.pub_diag = self.own(lp(DiagnosticArray, '/diagnostics', 10))
+        # the status, on sim time from the loop: '<ns>/compactor_sim: compaction'
+        self.updater = Updater(self, COMPACTION)
+        self.updater.add(FunctionTask('compaction', self._compaction_task))
+        self.updater.start()
         self._due = {k: 0.0 for k in self.rates}
         self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=v['real_time_factor'],
                               publish_clock=v['publish_clock'], epoch_s=v['epoch_s'] or None,
@@ -149,12 +149,12 @@ class CompactorNode(ManagedNode):
             self.pub_density.publish(self._image(stamp))
         if t >= self._due['diag']:
             self._due['diag'] = t + 1.0 / self.rates['diag']
-            level, msg, values = self.run.status()
-            arr = DiagnosticArray()
-            arr.header.stamp = stamp
-            arr.status = [make_status(self.status_name, default_hardware_id(self), level, msg,
-                                      values)]
-            self.pub_diag.publish(arr)
+            self.updater.update(stamp)
+
+    def _compaction_task(self, st):
+        level, message, values = self.run.status()
+        st.values.update(values)
+        st.summary(Level[level], message)
 
     def _image(self, stamp):
         rho = self.run.density_field()

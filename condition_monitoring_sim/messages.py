@@ -98,19 +98,32 @@ def time_to_seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def make_status(name, hardware_id, level, message, values):
-    """DiagnosticStatus in the diagnostic_updater style: level name, words, key/values.
+def value_text(v):
+    """A KeyValue value: floats written so that ``float()`` reads the same float back
+    (repr: an epoch time keeps its microseconds), bools as true/false, the rest as str."""
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (np.floating,)):
+        return repr(float(v))
+    return str(v)
 
-    ``level`` is 'OK' | 'WARN' | 'ERROR' | 'STALE'; values is an ordered mapping
-    whose values are formatted (floats with 6 significant figures).
+
+def make_status(name, hardware_id, level, message, values):
+    """DiagnosticStatus in the diagnostic_updater style: level, words, key/values.
+
+    ``level`` is a status.Level (or its int, or 'OK' | 'WARN' | 'ERROR' | 'STALE');
+    values is an ordered mapping, numbers kept exact (``value_text``).
     """
+    from condition_monitoring_sim.status import Level
+    level = Level[level] if isinstance(level, str) else Level(level)
     st = DiagnosticStatus()
-    st.level = LEVELS[level]
+    st.level = bytes([int(level)])
     st.name = name
     st.hardware_id = hardware_id
     st.message = message
-    st.values = [KeyValue(key=str(k), value=(f'{v:.6g}' if isinstance(v, float) else str(v)))
-                 for k, v in values.items()]
+    st.values = [KeyValue(key=str(k), value=value_text(v)) for k, v in values.items()]
     return st
 
 

@@ -9,9 +9,11 @@ import threading
 import time
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, TransitionCallbackReturn
@@ -22,8 +24,9 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.messages import seconds_to_time
+from condition_monitoring_sim.messages import make_status, seconds_to_time
 from condition_monitoring_sim.params import ParameterError
+from condition_monitoring_sim.status import Status, status_name_of
 from condition_monitoring_sim.rosenv import prepare_ros_environment
 
 
@@ -116,12 +119,52 @@ def refuse(reason):
 
 def status_name(node, what):
     """diagnostic_updater style, unique per node instance: 'gb2/diagnostics: modal tracking'."""
-    return f"{node.get_fully_qualified_name().lstrip('/')}: {what}"
+    return status_name_of(node.get_fully_qualified_name(), what)
 
 
 def default_hardware_id(node):
     """The node's namespace (one machine per namespace), or its name without one."""
     return node.get_namespace().strip('/').replace('/', '_') or node.get_name()
+
+
+class Updater:
+    """diagnostic_updater's Updater for a ManagedNode: owns the period, the publishing on
+    /diagnostics (a lifecycle publisher: nothing while inactive) and the hardware_id;
+    each update runs the tasks (status.Task) into one status named after the node
+    ('<ns>/<node>: <what>'), so two nodes in namespaces never collide.
+
+    ``start(period_s)`` (at configure) publishes on a wall-clock timer; ``period_s`` None:
+    the node calls ``update(stamp)`` itself (a simulator, on its sim time)."""
+
+    def __init__(self, node, what, hardware_id=None):
+        self.node = node
+        self.name = status_name(node, what)
+        self._hardware_id = hardware_id or (lambda: default_hardware_id(node))
+        self.tasks = []
+        self._pub = None
+
+    def add(self, task):
+        self.tasks.append(task)
+        return task
+
+    def start(self, period_s=None):
+        self._pub = self.node.own(self.node.create_lifecycle_publisher(
+            DiagnosticArray, '/diagnostics', 10))
+        if period_s is not None:
+            # steady clock: a STALE status must go out even when /clock stops
+            self.node.own(self.node.create_timer(
+                period_s, self.update, clock=RosClock(clock_type=ClockType.STEADY_TIME)))
+
+    def status(self):
+        st = Status()
+        for task in self.tasks:
+            task.run(st)
+        return make_status(self.name, self._hardware_id(), st.level, st.message, st.values)
+
+    def update(self, stamp=None):
+        arr = DiagnosticArray(status=[self.status()])
+        arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
+        self._pub.publish(arr)
 
 
 class NodeSetupError(ParameterError):

@@ -6,6 +6,8 @@
 import math
 import re
 
+from condition_monitoring_sim.status import MODAL_TRACKING, status_name_of
+
 _MODE_HZ = re.compile(r'^mode_(\d+)_hz$')
 
 
@@ -50,21 +52,17 @@ def match_modes(true_hz, est_hz, tol=0.05):
     return rows + [(None, e) for e in left]
 
 
-def _namespace_of(status_name):
-    node = status_name.split(':')[0]
-    return node.rsplit('/', 1)[0] if '/' in node else ''
-
-
 def summarise(scenario, log):
     crack = next((e for e in log.events if e[1].label in ('crack', 'fault')), None)
     if crack is None and log.events:
         crack = log.events[0]
     t_crack = crack[0] if crack else None
     machines = []
-    for name, series in sorted(log.estimates.items()):
-        if not name.endswith('modal tracking'):
-            continue
-        ns = _namespace_of(name)
+    # each diagnostics node's status, by the name it gives itself (status.status_name_of)
+    watched = sorted((status_name_of(spec.path, MODAL_TRACKING), spec.namespace.strip('/'))
+                     for spec in scenario.nodes if spec.executable == 'diagnostics')
+    for name, ns in watched:
+        series = log.estimates.get(name, [])
         truth = log.true_modes.get(ns, [])
         end = log.sim_time_s
         t_ref = t_crack if t_crack is not None else end

@@ -20,32 +20,26 @@ error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad in
 reported in the status and skipped. Analysis runs on a worker thread, so the
 subscription callback only parses and queues.
 """
-import collections
-import os
 import queue
 import threading
-import time
 
-# Small matrices only: BLAS threads cost far more than they give on a shared machine
-# (measured 8x slower per window under load). Must precede the first numpy import.
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
-
-import numpy as np  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
+import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from condition_monitoring_sim.messages import (LayoutError, make_status, msg_to_table,
+from condition_monitoring_sim.messages import (LayoutError, msg_to_table,
                                                table_to_msg, time_to_seconds)
 from condition_monitoring_sim.node_utils import (BadInputCounter, ManagedNode, NodeParameters,
-                                                 default_hardware_id, run_node, status_name)
+                                                 Updater, default_hardware_id, run_node)
+from condition_monitoring_sim.status import (MODAL_TRACKING, BadInputTask, FunctionTask,
+                                             InputRateTask, Level)
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.node_params import TABLE
 
 RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
+BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block')
 
 
 class DiagnosticsNode(ManagedNode):
@@ -59,11 +53,13 @@ class DiagnosticsNode(ManagedNode):
                                      configured=self.is_configured)
         self.lock = threading.Lock()
         self.monitor = None
-        # diagnostic_updater style, unique per instance: 'gb2/diagnostics: modal tracking'
-        self.status_name = status_name(self, 'modal tracking')
 
     # -- lifecycle ----------------------------------------------------------------------
     def configure_node(self, p):
+        # Small matrices only: BLAS threads cost far more than they give on a shared machine
+        # (measured 8x slower per window under load): one BLAS thread in this process
+        from threadpoolctl import threadpool_limits
+        self._blas_limit = threadpool_limits(limits=1, user_api='blas')
         self.bad = BadInputCounter(self.get_logger())
         self.monitor = None
         self.monitor_rate_hz = None
@@ -72,7 +68,6 @@ class DiagnosticsNode(ManagedNode):
         self.gaps = 0
         self.stream_restarts = 0        # input time jumped back by more than RESTART_JUMP_S
         self.lost_s = 0.0               # stream time missing in the gaps (s)
-        self.last_input_wall = None
         self._last_t = None              # last accepted sample time (callback thread)
         self._js_rows, self._js_times = [], []
         self._auto_resp = None           # response channels fixed by the first good block
@@ -83,7 +78,6 @@ class DiagnosticsNode(ManagedNode):
         self._queued_bytes = 0
         self._queue_lock = threading.Lock()
         self._stop = threading.Event()
-        self._rate_window = collections.deque(maxlen=5000)   # (wall time, samples) of blocks
         # deep reader queues: a busy machine delays the executor, not the publisher
         if p['input_type'] == 'vibration':
             self.own(self.create_subscription(Float64MultiArray, 'gearbox/vibration',
@@ -91,22 +85,29 @@ class DiagnosticsNode(ManagedNode):
         else:
             self.own(self.create_subscription(JointState, 'joint_states', self._on_joint_state,
                                               1000))
-        self.pub_diag = self.own(self.create_lifecycle_publisher(DiagnosticArray, '/diagnostics',
-                                                                 10))
         self.pub_modes = self.own(self.create_lifecycle_publisher(
             Float64MultiArray, 'gearbox/modal_estimate', 10))
         self.pub_frf = self.own(self.create_lifecycle_publisher(Float64MultiArray, 'gearbox/frf',
                                                                 10))
         self.own(self.create_service(Trigger, '~/reset_baseline', self._on_reset))
-        # Wall (steady) clock: STALE must show even when /clock stops with the publisher.
-        self.own(self.create_timer(p['publish_period_s'], self._publish_status,
-                                   clock=Clock(clock_type=ClockType.STEADY_TIME)))
+        # the status: modal tracking, input rate and staleness, bad input (in that order)
+        self.input_rate = InputRateTask(lambda: self.p['stale_timeout_s'])
+        self.updater = Updater(self, MODAL_TRACKING,
+                               lambda: self.p['hardware_id'] or default_hardware_id(self))
+        self.updater.add(FunctionTask('modal tracking', self._modal_task))
+        self.updater.add(self.input_rate)
+        self.updater.add(BadInputTask(self.bad, always=BAD_INPUT_REASONS))
+        self.updater.start(p['publish_period_s'])   # wall clock: STALE shows when /clock stops
         self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
         self._worker.start()
-        self.get_logger().info(f'{self.status_name}: configured for '
+        self.get_logger().info(f'{self.updater.name}: configured for '
                                f'{"gearbox/vibration" if p["input_type"] == "vibration" else "joint_states"}')
 
     def release_node(self):
+        limit = getattr(self, '_blas_limit', None)
+        if limit is not None:
+            limit.restore_original_limits()
+            self._blas_limit = None
         worker = getattr(self, '_worker', None)
         if worker is not None:
             self._stop.set()
@@ -228,10 +229,8 @@ class DiagnosticsNode(ManagedNode):
             self.get_logger().info(f'input time went back {self._last_t - t[0]:.3f} s: '
                                    'new stream, baseline kept')
         self._last_t = float(t[-1])
-        now = time.monotonic()
-        self.last_input_wall = now
+        self.input_rate.tick(len(t))
         self.blocks_received += 1
-        self._rate_window.append((now, len(t)))
         nbytes = t.nbytes + data.nbytes
         with self._queue_lock:
             room = self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
@@ -355,75 +354,57 @@ class DiagnosticsNode(ManagedNode):
         self.pub_frf.publish(table_to_msg(np.column_stack(data), cols, row_label='bins'))
 
     def status(self):
-        """The DiagnosticStatus as of now (level, words, key/values)."""
-        now = time.monotonic()
+        """The DiagnosticStatus as of now, made by the updater's tasks."""
+        return self.updater.status()
+
+    def _modal_task(self, st):
+        """The tracked modes, the analysis and its configuration; the level of the tracking."""
         with self.lock:
             r, m = self.last_result, self.monitor
             fs = self.monitor_rate_hz
-        vals = {}
-        level, words = 'OK', ''
         if r is not None:
             for t in r.report.modes:
                 i = t.index + 1
-                vals[f'mode_{i}_hz'] = float(t.freq_hz)
-                vals[f'mode_{i}_baseline_hz'] = float(t.baseline_hz)
-                vals[f'mode_{i}_shift_percent'] = float(t.shift_percent)
-                vals[f'mode_{i}_damping_ratio'] = float(t.damping_ratio)
+                st.add(f'mode_{i}_hz', float(t.freq_hz))
+                st.add(f'mode_{i}_baseline_hz', float(t.baseline_hz))
+                st.add(f'mode_{i}_shift_percent', float(t.shift_percent))
+                st.add(f'mode_{i}_damping_ratio', float(t.damping_ratio))
                 # standard uncertainty of this window's estimate (monitor.window_uncertainty_hz)
-                vals[f'mode_{i}_freq_std_hz'] = float(t.freq_std_hz)
+                st.add(f'mode_{i}_freq_std_hz', float(t.freq_std_hz))
                 if t.is_new:
-                    vals[f'mode_{i}_new'] = 'true'
-            vals['stiffness_ratio_estimate'] = float(r.report.stiffness_ratio_estimate())
-            vals['max_abs_shift_percent'] = float(r.severity)
-            vals['window_length_s'] = float(r.length_s)
-            vals['analysis_ms'] = float(r.compute_s * 1e3)
-            # stream times (s): fixed-point text, %.6g would drop the seconds of an epoch time
-            vals['window_end_s'] = f'{r.t_end_s:.6f}'
+                    st.add(f'mode_{i}_new', True)
+            st.add('stiffness_ratio_estimate', float(r.report.stiffness_ratio_estimate()))
+            st.add('max_abs_shift_percent', float(r.severity))
+            st.add('window_length_s', float(r.length_s))
+            st.add('analysis_ms', float(r.compute_s * 1e3))
+            # stream times (s since the epoch), exact: make_status writes floats round-trip
+            st.add('window_end_s', float(r.t_end_s))
             since = None if m is None else m.level_since_s
-            vals['level_since_s'] = 'nan' if since is None else f'{since:.6f}'
-            level = NAMES[r.level]
+            st.add('level_since_s', float('nan') if since is None else float(since))
         else:
-            vals['stiffness_ratio_estimate'] = float('nan')
-        vals['windows_analysed'] = m.windows_analysed if m is not None else 0
-        vals['input_rate_hz'] = float(fs) if fs else 0.0
-        recent = [(w, n) for w, n in list(self._rate_window) if now - w <= 5.0]
-        span = (now - recent[0][0]) if len(recent) > 1 else 0.0
-        vals['blocks_per_s'] = float((len(recent) - 1) / span) if span > 0 else 0.0
-        vals['method'] = m.method if m is not None else self.p['method']
+            st.add('stiffness_ratio_estimate', float('nan'))
+        st.add('windows_analysed', m.windows_analysed if m is not None else 0)
+        st.add('input_rate_hz', float(fs) if fs else 0.0)
+        st.add('method', m.method if m is not None else self.p['method'])
         if m is not None:
-            vals.update(m.cfg.as_values())       # the configuration in effect
-        vals['blocks_received'] = self.blocks_received
-        vals['analysis_backlog_blocks'] = self._queue.qsize()
-        vals['analysis_backlog_mb'] = self._queued_bytes / 1e6
-        vals['time_gaps'] = self.gaps
-        vals['stream_restarts'] = self.stream_restarts
-        vals['input_lost_s'] = float(self.lost_s)
-        with self.bad.lock:
-            counts = dict(self.bad.counts)
-        vals['bad_input_total'] = sum(counts.values())
-        for k in ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block'):
-            vals[f'bad_input_{k}'] = counts.get(k, 0)
-        for k, v in counts.items():
-            vals.setdefault(f'bad_input_{k}', v)
-        stale = self.last_input_wall is None or now - self.last_input_wall > self.p['stale_timeout_s']
-        if stale:
-            level = 'STALE'
-            words = ('no input yet' if self.last_input_wall is None else
-                     f'no input for {now - self.last_input_wall:.1f} s')
-        elif m is not None and m.static_blind_reason():
-            level, words = 'WARN', 'blind: ' + m.static_blind_reason()
+            st.values.update(m.cfg.as_values())       # the configuration in effect
+        st.add('blocks_received', self.blocks_received)
+        st.add('analysis_backlog_blocks', self._queue.qsize())
+        st.add('analysis_backlog_mb', self._queued_bytes / 1e6)
+        st.add('time_gaps', self.gaps)
+        st.add('stream_restarts', self.stream_restarts)
+        st.add('input_lost_s', float(self.lost_s))
+        if m is not None and m.static_blind_reason():
+            st.summary(Level.WARN, 'blind: ' + m.static_blind_reason())
         elif r is not None and r.blind:
-            level, words = 'WARN', 'blind: ' + r.blind
-            vals['blind_reason'] = r.blind
+            st.summary(Level.WARN, 'blind: ' + r.blind)
+            st.add('blind_reason', r.blind)
         elif r is None or not r.report.baseline_ready:
             done = 0 if r is None or m is None else m.tracker.learning_windows
             need = m.cfg.baseline_windows if m is not None else self.p['baseline_windows']
-            words = f'learning baseline ({done}/{need or "?"} windows)'
+            st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
         else:
-            words = self._words(r)
-        if counts and not stale:
-            words += f'; {sum(counts.values())} bad input message(s) skipped'
-        return make_status(self.status_name, self.p['hardware_id'] or default_hardware_id(self), level, words, vals)
+            st.summary(Level(r.level), self._words(r))
 
     @staticmethod
     def _words(r):
@@ -433,21 +414,15 @@ class DiagnosticsNode(ManagedNode):
         worst = max(seen, key=lambda t: abs(t.shift_percent))
         text = (f'mode {worst.index + 1} at {worst.freq_hz:.2f} Hz, shift '
                 f'{worst.shift_percent:+.2f} % (stiffness ratio {r.report.stiffness_ratio_estimate():.3f})')
-        if r.level == 2:
+        if r.level == Level.ERROR:
             text = 'crack suspected: ' + text
-        elif r.level == 1:
+        elif r.level == Level.WARN:
             text = 'stiffness change: ' + text
         else:
             text = 'modes at baseline: ' + text
         if r.report.new_modes:
             text += '; new mode(s) at ' + ', '.join(f'{t.freq_hz:.2f} Hz' for t in r.report.new_modes)
         return text
-
-    def _publish_status(self):
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [self.status()]
-        self.pub_diag.publish(arr)
 
     def _on_reset(self, request, response):
         # The analysis (and the DDS reader queue) may lag the input: the new baseline is

@@ -26,12 +26,10 @@ import os
 import sys
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 
-from condition_monitoring_sim.messages import make_status
-from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, default_hardware_id,
-                                                 run_node, status_name)
+from condition_monitoring_sim.node_utils import ManagedNode, NodeParameters, Updater, run_node
+from condition_monitoring_sim.status import FunctionTask, Level
 from recording import typesupport
 from recording.bag import BagError, SplitBagWriter, unfinished_files
 from recording.node_params import RECORDER
@@ -60,7 +58,6 @@ class Recorder(ManagedNode):
     def __init__(self):
         super().__init__('recorder')
         self.params = NodeParameters(self, RECORDER, configured=self.is_configured)
-        self.status_name = status_name(self, 'bag')
         self.writer = None
         self._subs = {}
         self._closed = True
@@ -83,8 +80,8 @@ class Recorder(ManagedNode):
             self.get_logger().warning(f'{line}; {recover_hint(self.unfinished)}')
         else:
             self.get_logger().info(line)
-        self._pub_diag = self.own(self.create_lifecycle_publisher(DiagnosticArray,
-                                                                  '/diagnostics', 10))
+        self.updater = Updater(self, 'bag')       # '<ns>/recorder: bag', wall clock
+        self.updater.add(FunctionTask('bag', self._bag_task))
         self._subs = {}
         self._pending = []  # arrived before the first /clock (use_sim_time)
         self._skipped = set()
@@ -98,12 +95,12 @@ class Recorder(ManagedNode):
         # checked 4 times per period, flushed once half a period old: data waits in memory
         # at most ~3/4 of flush_period_s (plus executor lag), never more than the period
         self.own(self.create_timer(self._flush_s / 4, self._flush_if_due, clock=steady))
-        self.own(self.create_timer(STATUS_PERIOD_S, self._publish_status, clock=steady))
+        self.updater.start(STATUS_PERIOD_S)
 
     def activate_node(self):
         """Recording starts (subscriptions made now, so nothing is written while inactive)."""
         self._discover()
-        self._publish_status()
+        self.updater.update()
 
     def deactivate_node(self):
         """Recording pauses: the subscriptions go, what was received reaches the disk."""
@@ -115,17 +112,14 @@ class Recorder(ManagedNode):
     def release_node(self):
         self.finish()
 
-    def _publish_status(self):
-        level, words = 'OK', f'recording {len(self._subs)} topics to {self.writer.path}'
-        values = {'output': self.writer.path, 'messages': self.writer.message_count,
-                  'topics': len(self._subs), 'unfinished_files': len(self.unfinished)}
+    def _bag_task(self, st):
+        st.values.update(output=self.writer.path, messages=self.writer.message_count,
+                         topics=len(self._subs), unfinished_files=len(self.unfinished))
         if self.unfinished:
-            level, words = 'WARN', recover_hint(self.unfinished)
-            values['recover'] = '; '.join(f'cm_sim bag recover {p}' for p in self.unfinished)
-        arr = DiagnosticArray(status=[make_status(self.status_name, default_hardware_id(self),
-                                                  level, words, values)])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._pub_diag.publish(arr)
+            st.summary(Level.WARN, recover_hint(self.unfinished))
+            st.add('recover', '; '.join(f'cm_sim bag recover {p}' for p in self.unfinished))
+        else:
+            st.summary(Level.OK, f'recording {len(self._subs)} topics to {self.writer.path}')
 
     def _resolve(self, name):
         from rclpy.expand_topic_name import expand_topic_name

@@ -101,3 +101,18 @@ def test_descriptors_visible_to_describe_parameters(node_process, ros_node):
     i = d['raise_windows'].integer_range[0]
     assert (i.from_value, i.to_value) == (1, 100)
     assert not d['warn_shift_percent'].read_only
+
+
+def test_cores_and_tables_import_no_rclpy():
+    """The numerical cores, the bag format (with its QoS YAML) and the parameter tables
+    run without ROS: importing them loads no rclpy."""
+    import sys
+    code = ('import sys; import gearbox_sim.simulator, diagnostics.monitor, compactor_sim.runtime, '
+            'recording.bag, recording.qos, condition_monitoring_sim.params, '
+            'condition_monitoring_sim.status, condition_monitoring_sim.scenario; '
+            'from condition_monitoring_sim.params import all_tables; all_tables(); '
+            'bad = sorted(m for m in sys.modules if m.split(".")[0] == "rclpy"); '
+            'print(bad); sys.exit(1 if bad else 0)')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr

@@ -1,0 +1,94 @@
+"""Statuses built from tasks (condition_monitoring_sim.status): one level enum with the
+DiagnosticStatus bytes, values that read back exactly, names and hardware_ids from the
+node's namespace (two compactors in namespaces do not collide)."""
+import math
+
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from conftest import wait_for
+from condition_monitoring_sim.messages import level_name, make_status
+from condition_monitoring_sim.status import (BadInputTask, InputRateTask, Level, Status,
+                                             status_name_of)
+
+
+def test_levels_are_the_diagnostic_status_bytes():
+    for level in Level:
+        st = make_status('n: x', 'hw', level, '', {})
+        assert st.level == getattr(DiagnosticStatus, level.name)
+        assert level_name(st.level) == level.name
+    assert make_status('n: x', 'hw', 'WARN', '', {}).level == DiagnosticStatus.WARN
+
+
+def test_values_read_back_exactly():
+    epoch_time = 1797166010.363297
+    st = make_status('n: x', 'hw', Level.OK, '', {'level_since_s': epoch_time, 'n': 8,
+                                                  'nan': float('nan'), 'new': True})
+    kv = {v.key: v.value for v in st.values}
+    assert float(kv['level_since_s']) == epoch_time           # no %.6g: microseconds kept
+    assert kv['n'] == '8' and kv['new'] == 'true' and math.isnan(float(kv['nan']))
+
+
+def test_worst_level_wins_equal_levels_join():
+    st = Status()
+    st.summary(Level.OK, 'modes at baseline')
+    st.summary(Level.WARN, 'blind: constant channel')
+    st.summary(Level.OK, 'ignored')
+    st.summary(Level.WARN, 'second')
+    assert (st.level, st.message) == (Level.WARN, 'blind: constant channel; second')
+    st.summary(Level.STALE, 'no input for 3.0 s')
+    assert (st.level, st.message) == (Level.STALE, 'no input for 3.0 s')
+
+
+def test_input_rate_task_rate_and_staleness():
+    now = [100.0]
+    task = InputRateTask(lambda: 3.0, window_s=5.0, clock=lambda: now[0])
+    st = Status()
+    task.run(st)
+    assert st.level == Level.STALE and st.message == 'no input yet'
+    for _ in range(21):              # 20 intervals of 0.1 s: 10 blocks/s
+        task.tick(100)
+        now[0] += 0.1
+    st = Status()
+    task.run(st)
+    assert st.level == Level.OK and abs(st.values['blocks_per_s'] - 10.0) < 1e-9
+    now[0] += 3.5
+    st = Status()
+    task.run(st)
+    assert st.level == Level.STALE and 'no input for 3.' in st.message
+
+
+def test_bad_input_task_counts_by_reason():
+    import threading
+
+    class Counter:
+        lock = threading.Lock()
+        counts = {'layout': 2, 'non_finite': 1}
+    st = Status()
+    st.summary(Level.OK, 'modes at baseline')
+    BadInputTask(Counter(), always=('layout', 'empty_block')).run(st)
+    assert st.values['bad_input_total'] == 3 and st.values['bad_input_empty_block'] == 0
+    assert st.values['bad_input_non_finite'] == 1
+    assert st.message == 'modes at baseline; 3 bad input message(s) skipped'
+
+
+def test_status_names_follow_the_node_path():
+    assert status_name_of('/site2/compactor_sim', 'compaction') == 'site2/compactor_sim: compaction'
+    assert status_name_of('diagnostics', 'modal tracking') == 'diagnostics: modal tracking'
+
+
+def test_two_compactors_in_namespaces_do_not_collide(node_process, ros_node):
+    from diagnostic_msgs.msg import DiagnosticArray
+    seen = {}
+
+    def on_diag(msg):
+        for s in msg.status:
+            seen[s.name] = s.hardware_id
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
+    params = {'real_time_factor': 5.0, 'grid_nx': 40, 'grid_nz': 8}
+    a = node_process('compactor_sim', params=params, ros_args=['-r', '__ns:=/site1'])
+    b = node_process('compactor_sim', params=params, ros_args=['-r', '__ns:=/site2'])
+    want = {'site1/compactor_sim: compaction': 'site1',
+            'site2/compactor_sim: compaction': 'site2'}
+    assert wait_for(lambda: all(k in seen for k in want), 60), (seen, a.output()[-2000:],
+                                                                 b.output()[-2000:])
+    assert {k: seen[k] for k in want} == want
