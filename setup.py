@@ -23,6 +23,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/launch', glob.glob('launch/*.py')),
+        ('share/' + PACKAGE + '/config', glob.glob('config/*.yaml')),
     ],
     install_requires=requirements(),
     python_requires='>=3.10,<3.14',

@@ -9,12 +9,19 @@ A scenario is a YAML file (the package's library lives in
     real_time_factor: 5.0     # of the time source (0 = as fast as possible)
     time_source: gearbox_sim  # node publishing /clock; every other node gets use_sim_time
     record: all               # all | false | [topic, ...]
+    params_file: uniform_crack.yaml   # the nodes' parameters, ROS --params-file format
     nodes:
       - executable: gearbox_sim
         name: gearbox_sim     # optional, default = executable
         namespace: ''         # optional
-        params: {noise_rel: 0.05}
+        params: {noise_rel: 0.05}   # optional, over the params file's
         remap: {}             # optional, from: to
+
+A params file (``config/<name>.yaml``, found in the repository's ``config/``, the
+installed ``share/condition_monitoring_sim/config`` or beside the scenario file)
+holds ``/<ns>/<node>: {ros__parameters: {...}}`` entries (and ``/**`` for every
+node), so the same file starts a node by hand:
+``ros2 run condition_monitoring_sim gearbox_sim --ros-args --params-file config/healthy.yaml``.
     events:
       - at_s: 30
         node: gearbox_sim     # name (with namespace: gb1/gearbox_sim)
@@ -130,12 +137,15 @@ def parse_scenario(raw, source='<dict>'):
     if not isinstance(raw, dict):
         raise ScenarioError(f'{source}: a scenario is a mapping of keys')
     unknown = set(raw) - {'name', 'description', 'duration_s', 'real_time_factor', 'time_source',
-                          'record', 'nodes', 'events'}
+                          'record', 'nodes', 'events', 'params_file'}
     if unknown:
         raise ScenarioError(f'{source}: unknown key(s) {sorted(unknown)}')
     name = str(raw.get('name') or os.path.splitext(os.path.basename(source))[0])
     duration = _number(raw.get('duration_s'), f'{source}: duration_s', lo=0.1)
     rtf = _number(raw.get('real_time_factor', 1.0), f'{source}: real_time_factor', lo=0.0)
+    from_file = {}
+    if raw.get('params_file'):
+        from_file = load_params_file(find_params_file(str(raw['params_file']), source))
     nodes = []
     for i, spec in enumerate(raw.get('nodes') or []):
         where = f'{source}: nodes[{i}]'
@@ -148,8 +158,11 @@ def parse_scenario(raw, source='<dict>'):
         remap = spec.get('remap') or {}
         if not isinstance(params, dict) or not isinstance(remap, dict):
             raise ScenarioError(f'{where}: params and remap are mappings')
-        nodes.append(NodeSpec(exe, str(spec.get('name', exe)), str(spec.get('namespace', '')),
-                              dict(params), {str(k): str(v) for k, v in remap.items()}))
+        node = NodeSpec(exe, str(spec.get('name', exe)), str(spec.get('namespace', '')),
+                        {}, {str(k): str(v) for k, v in remap.items()})
+        node.params = {**from_file.get('/**', {}), **from_file.get('/' + node.path, {}),
+                       **params}
+        nodes.append(node)
     if not nodes:
         raise ScenarioError(f'{source}: no nodes')
     paths = [n.path for n in nodes]
@@ -174,6 +187,44 @@ def parse_scenario(raw, source='<dict>'):
     if not (sc.record in ('all', False, None) or isinstance(sc.record, list)):
         raise ScenarioError(f'{source}: record is all, false or a list of topics')
     return sc
+
+
+def find_params_file(name, scenario_source=''):
+    """Path of a scenario's params file: as given, in the repository's config/, in the
+    installed share/condition_monitoring_sim/config, or beside the scenario file."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    dirs = [os.path.join(os.path.dirname(here), 'config')]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        dirs.append(os.path.join(get_package_share_directory('condition_monitoring_sim'),
+                                 'config'))
+    except Exception:   # not installed as a ROS package (the venv route)
+        pass
+    if scenario_source and os.path.exists(scenario_source):
+        dirs.append(os.path.dirname(os.path.abspath(scenario_source)))
+    for path in [name] + [os.path.join(d, name) for d in dirs]:
+        if os.path.isfile(path) and not (scenario_source and os.path.exists(scenario_source)
+                                         and os.path.samefile(path, scenario_source)):
+            return path
+    raise ScenarioError(f'params file {name!r} not found (looked in {", ".join(dirs)})')
+
+
+def load_params_file(path):
+    """A ROS 2 params file -> {'/ns/node' or '/**': {name: value}} (ScenarioError if malformed)."""
+    try:
+        with open(path) as f:
+            raw = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ScenarioError(f'{path}: {str(exc).splitlines()[0]}') from None
+    out = {}
+    for key, body in raw.items() if isinstance(raw, dict) else ():
+        params = body.get('ros__parameters') if isinstance(body, dict) else None
+        if not isinstance(params, dict):
+            raise ScenarioError(f'{path}: {key}: needs a ros__parameters mapping')
+        out['/' + str(key).strip('/')] = params     # '/**' stays '/**'
+    if not isinstance(raw, dict):
+        raise ScenarioError(f'{path}: a params file is a mapping of node names')
+    return out
 
 
 def _number(v, where, lo=None):

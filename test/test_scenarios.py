@@ -102,3 +102,64 @@ def test_runner_and_launch_take_node_parameters_from_one_place():
                 first = sc.events[0].at_s if sc.events else sc.duration_s
                 assert managed.pop('pause_at_s') == first
             assert managed == launched['parameters'], (name, spec.path)
+
+
+def test_every_scenario_takes_its_parameters_from_a_params_file():
+    import os
+    import yaml
+    from condition_monitoring_sim.scenario import SCENARIO_DIR, find_params_file
+    for name in LIBRARY:
+        with open(os.path.join(SCENARIO_DIR, name + '.yaml')) as f:
+            raw = yaml.safe_load(f)
+        assert raw['params_file'] == f'{name}.yaml'
+        assert all('params' not in n for n in raw['nodes']), name    # no second format
+        path = find_params_file(raw['params_file'])
+        assert os.path.basename(os.path.dirname(path)) == 'config'
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+        sc = load_scenario(name)
+        for spec in sc.nodes:
+            entry = doc.get('/' + spec.path, {}).get('ros__parameters', {})
+            assert spec.params == entry, (name, spec.path)
+
+
+def test_params_file_is_what_a_ros_node_reads(node_process, ros_node):
+    """`--ros-args --params-file config/healthy.yaml` gives the node the scenario's values
+    (rcl's own YAML parser, not ours)."""
+    import os
+    from hardening_support import get_parameter
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    path = os.path.join(here, 'config', 'healthy.yaml')
+    gear = node_process('gearbox_sim', args=[], ros_args=['--params-file', path, '-p',
+                                                          'autostart:=false'])
+    diag = node_process('diagnostics', ros_args=['--params-file', path, '-p', 'autostart:=false'])
+    sc = load_scenario('healthy')
+    for spec in sc.nodes:
+        if spec.executable == 'recorder':
+            continue
+        for k, v in spec.params.items():
+            assert get_parameter(ros_node, spec.path, k) == v, (spec.path, k, gear.output(),
+                                                               diag.output())
+
+
+def test_missing_params_file_is_refused_with_a_reason(tmp_path):
+    from condition_monitoring_sim.scenario import parse_scenario
+    with pytest.raises(ScenarioError, match='params file .nowhere.yaml. not found'):
+        parse_scenario({'duration_s': 1, 'params_file': 'nowhere.yaml',
+                        'nodes': [{'executable': 'gearbox_sim'}]})
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/gearbox_sim: {seed: 1}\n')
+    with pytest.raises(ScenarioError, match='ros__parameters'):
+        parse_scenario({'duration_s': 1, 'params_file': str(bad),
+                        'nodes': [{'executable': 'gearbox_sim'}]})
+
+
+def test_python_m_cli_error_is_one_line():
+    """`python -m condition_monitoring_sim.cli` runs cli.py as __main__: its CliError must
+    be the one the sub-commands raise (one line, exit 2, no traceback)."""
+    import sys
+    res = subprocess.run([sys.executable, '-m', 'condition_monitoring_sim.cli', 'run', 'nosuch'],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and 'no scenario' in lines[0] and 'Traceback' not in res.stderr

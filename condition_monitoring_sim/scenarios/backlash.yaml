@@ -4,11 +4,10 @@ duration_s: 60
 real_time_factor: 2.0
 time_source: gearbox_sim
 record: all
+params_file: backlash.yaml    # config/backlash.yaml: the nodes' parameters
 nodes:
   - executable: gearbox_sim
-    params: {sample_rate_hz: 5000.0, noise_rel: 0.02, seed: 4}
   - executable: diagnostics
-    params: {hardware_id: gearbox_1}
   - executable: recorder
 events:
   - {at_s: 30, node: gearbox_sim, set: {backlash_enabled: true, backlash_mm: 0.1}, label: fault}

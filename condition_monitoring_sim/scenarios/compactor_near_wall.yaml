@@ -4,7 +4,7 @@ duration_s: 90
 real_time_factor: 5.0
 time_source: compactor_sim
 record: all
+params_file: compactor_near_wall.yaml    # config/compactor_near_wall.yaml: the nodes' parameters
 nodes:
   - executable: compactor_sim
-    params: {smart_mode: true}
   - executable: recorder

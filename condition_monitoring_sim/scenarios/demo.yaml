@@ -4,14 +4,11 @@ duration_s: 80
 real_time_factor: 4.0
 time_source: gearbox_sim
 record: all
+params_file: demo.yaml    # config/demo.yaml: the nodes' parameters
 nodes:
   - executable: gearbox_sim
-    params: {sample_rate_hz: 5000.0, noise_rel: 0.05, seed: 7}
   - executable: diagnostics
-    # 4 statuses per wall s: at 4x real time, one per simulated second
-    params: {hardware_id: gearbox_1, publish_period_s: 0.25}
   - executable: compactor_sim
-    params: {smart_mode: true, real_time_factor: 4.0}
   - executable: recorder
 events:
   - {at_s: 40, node: gearbox_sim, set: {mesh_stiffness_factor: 0.8}, label: crack}

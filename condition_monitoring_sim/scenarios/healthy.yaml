@@ -4,9 +4,8 @@ duration_s: 60
 real_time_factor: 4.0
 time_source: gearbox_sim
 record: all
+params_file: healthy.yaml    # config/healthy.yaml: the nodes' parameters
 nodes:
   - executable: gearbox_sim
-    params: {sample_rate_hz: 5000.0, noise_rel: 0.05, seed: 1}
   - executable: diagnostics
-    params: {hardware_id: gearbox_1}
   - executable: recorder

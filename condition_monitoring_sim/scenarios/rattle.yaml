@@ -4,10 +4,8 @@ duration_s: 40
 real_time_factor: 2.0
 time_source: gearbox_sim
 record: all
+params_file: rattle.yaml    # config/rattle.yaml: the nodes' parameters
 nodes:
   - executable: gearbox_sim
-    params: {sample_rate_hz: 5000.0, noise_rel: 0.02, seed: 5, backlash_enabled: true,
-             backlash_mm: 0.1, mean_torque_nm: 10.0, torque_psd_nm2_per_hz: 20.0}
   - executable: diagnostics
-    params: {hardware_id: gearbox_1}
   - executable: recorder

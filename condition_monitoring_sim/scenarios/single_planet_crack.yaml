@@ -4,11 +4,10 @@ duration_s: 60
 real_time_factor: 4.0
 time_source: gearbox_sim
 record: all
+params_file: single_planet_crack.yaml    # config/single_planet_crack.yaml: the nodes' parameters
 nodes:
   - executable: gearbox_sim
-    params: {sample_rate_hz: 5000.0, noise_rel: 0.05, seed: 3}
   - executable: diagnostics
-    params: {hardware_id: gearbox_1}
   - executable: recorder
 events:
   # order sun_planet_1..3, ring_planet_1..3

@@ -4,11 +4,10 @@ duration_s: 60
 real_time_factor: 4.0
 time_source: gearbox_sim
 record: all
+params_file: uniform_crack.yaml    # config/uniform_crack.yaml: the nodes' parameters
 nodes:
   - executable: gearbox_sim
-    params: {sample_rate_hz: 5000.0, noise_rel: 0.05, seed: 2}
   - executable: diagnostics
-    params: {hardware_id: gearbox_1}
   - executable: recorder
 events:
   - {at_s: 30, node: gearbox_sim, set: {mesh_stiffness_factor: 0.8}, label: crack}
