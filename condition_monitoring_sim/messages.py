@@ -14,9 +14,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
-          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
-
 
 class LayoutError(ValueError):
     """A message does not follow the labelled-table layout; the text says why."""
@@ -129,10 +126,10 @@ def make_status(name, hardware_id, level, message, values):
 
 def level_name(level):
     """'OK' / 'WARN' / 'ERROR' / 'STALE' for a DiagnosticStatus level (bytes or int)."""
+    from condition_monitoring_sim.status import Level
     if isinstance(level, (bytes, bytearray)):
         level = level[0]
-    for k, v in LEVELS.items():
-        v = v[0] if isinstance(v, (bytes, bytearray)) else v
-        if v == level:
-            return k
-    raise ValueError(f'unknown diagnostic level {level!r}')
+    try:
+        return Level(level).name
+    except ValueError:
+        raise ValueError(f'unknown diagnostic level {level!r}') from None

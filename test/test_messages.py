@@ -52,4 +52,4 @@ def test_time_conversion_and_status():
     assert abs(time_to_seconds(t) - 1797164132.0) < 1e-6 and t.nanosec < 1_000_000_000
     st = make_status('gb: modal tracking', 'gb1', 'WARN', 'shift', {'mode_1_hz': 151.23456789})
     assert level_name(st.level) == 'WARN'
-    assert st.values[0].value == '151.235'
+    assert float(st.values[0].value) == 151.23456789   # exact: read back as the same float
