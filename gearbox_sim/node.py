@@ -28,9 +28,10 @@ Published topics (relative names, so namespaces and remaps work):
                         source of its data; nodes following it set
                         use_sim_time:=true).
 
-Sim time starts at 0 when the node starts; crack_onset_s and pause_at_s are
-in sim seconds. With real_time_factor 0 the simulator runs as fast as it can
-and /clock is the only meaningful time base.
+Sim time starts at 0 when the node is configured (it stands still while the node
+is inactive); crack_onset_s and pause_at_s are in sim seconds. With
+real_time_factor 0 the simulator runs as fast as it can and /clock is the only
+meaningful time base. Lifecycle and parameters: see --help and README.
 """
 import copy
 import threading
