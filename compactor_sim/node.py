@@ -60,7 +60,8 @@ class CompactorNode(ManagedNode):
         cfg = RunConfig(nx=v['grid_nx'], nz=v['grid_nz'], soft_zone_to_m=v['soft_zone_to_m'],
                         wall_gap_m=v['wall_gap_m'], fill_rho_kg_m3=v['fill_density_kg_m3'],
                         soft_rho_kg_m3=v['soft_density_kg_m3'], drum_mass_kg=v['drum_mass_kg'],
-                        frame_mass_kg=v['frame_mass_kg'])
+                        frame_mass_kg=v['frame_mass_kg'],
+                        over_compaction_hold_s=v['over_compaction_hold_s'])
         settings = Settings(v['frequency_hz'], v['amplitude_mm'], v['speed_m_s'])
         self._set_rates(v)
         self.run = CompactorRun(cfg, settings, smart=False,
