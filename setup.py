@@ -41,6 +41,7 @@ setup(
             'compactor_sim = compactor_sim.node:main',
             'recorder = recording.recorder_node:main',
             'player = recording.player_node:main',
+            'node_host = condition_monitoring_sim.node_host:main',
         ],
     },
 )

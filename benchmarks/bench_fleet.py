@@ -1,30 +1,37 @@
 """Largest fleet this machine keeps in real time: N gearbox + diagnostics pairs at 5 kHz.
 
-For N = 1, 2, 4, 6, 8, 12, 18, 27 (up to --max-n) the benchmark starts the fleet of ``cm_sim fleet``
-(condition_monitoring_sim.runner.fleet_scenario: gb1..gbN, real_time_factor 1,
-blocks of 100 samples) as real processes, each gearbox held before its first
-block (pause_at_s 0). It then releases every gearbox for exactly ``--seconds``
-of sim time (pause_at_s = T), so each one sends T * 5000 / 100 blocks, and
-measures:
+For N = 1, 2, 4, 8, 16, 32, 64, 100 (or --levels) the benchmark starts the fleet of
+``cm_sim fleet`` (condition_monitoring_sim.runner.fleet_scenario: gb1..gbN,
+real_time_factor 1, blocks of --block samples), by default in one node_host process
+per CPU (--hosts; 0 = one process per node, the old way), each gearbox held before
+its first block (pause_at_s 0). It then releases every gearbox for exactly
+``--seconds`` of sim time (pause_at_s = T), so each one sends T * 5000 / block
+blocks, and measures:
 
+- start-up: wall seconds from spawning the processes until every node's services
+  answer and every gearbox/vibration stream has both ends matched;
 - blocks expected vs received: per gearbox, ``blocks_received`` in its
   diagnostics' status KeyValues (every vibration block the diagnostics
   accepted), with its ``time_gaps`` (missing blocks seen in the stamps) and
-  analysis-queue drops; a block lost anywhere shows here.
+  analysis-queue drops; a block lost anywhere shows here;
 - real-time ratio: sim seconds streamed / wall seconds taken, from the DDS
   source timestamps of each gearbox's gearbox/joint_states (one per block,
   stamped by the gearbox's process when it publishes); the worst gearbox
-  counts. The largest publish-to-receive delay at this process is shown too.
+  counts. The largest publish-to-receive delay at this process is shown too;
+- analysis backlog: the largest ``analysis_backlog_blocks`` any diagnostics
+  reported during the run, in stream seconds;
+- levels: every pair's last status level (a healthy fleet must read OK);
 - CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
   from /proc) and the whole machine's busy fraction over the run (other work
-  on the machine included), and per pair relative to the N = 1 run (the
-  baseline, same process).
+  on the machine included), and per pair relative to the first N (the
+  baseline, same process);
+- memory: resident set of the fleet's processes at the end, per pair.
 
-N is kept when every block arrived and the worst ratio is >= --min-ratio
-(default 0.98); the sweep stops at the first N that fails. DDS stays on this
-machine (LOCALHOST, random domain).
+N is kept when every block arrived, every pair reads OK, the worst ratio is >=
+--min-ratio (default 0.98) and the backlog stayed <= 1 s; the sweep stops at the
+first N that fails. DDS stays on this machine (LOCALHOST, random domain).
 
-  .venv/bin/python benchmarks/bench_fleet.py [--seconds 20] [--max-n 40]
+  .venv/bin/python benchmarks/bench_fleet.py [--seconds 20] [--levels 1,20,100] [--hosts 2]
 """
 import argparse
 import functools
@@ -43,7 +50,7 @@ from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E40
 prepare_ros_environment()
 
 SAMPLE_RATE_HZ = 5000.0
-BLOCK = 100
+BLOCK = 500   # samples per block (--block)
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
@@ -78,6 +85,19 @@ def _cpu_s(pids):
         except (OSError, IndexError, ValueError):
             pass
     return total
+
+
+def _rss_mb(pids):
+    """Resident memory of these processes (MB)."""
+    page = os.sysconf('SC_PAGE_SIZE')
+    total = 0
+    for p in pids:
+        try:
+            with open(f'/proc/{p}/statm') as f:
+                total += int(f.read().split()[1]) * page
+        except (OSError, IndexError, ValueError):
+            pass
+    return total / 1e6
 
 
 def _machine_busy():
@@ -124,7 +144,7 @@ class BlockCounter:
         return (len(a) - 1) * BLOCK / SAMPLE_RATE_HZ / ((a[-1] - a[0]) * 1e-9)
 
 
-def run_fleet(n, seconds, log_root):
+def run_fleet(n, seconds, log_root, hosts=0):
     from condition_monitoring_sim.graph import Graph, RunLog, Watcher, bring_up
     from condition_monitoring_sim.runner import fleet_scenario
     sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,   # active, but held before block 1
@@ -133,10 +153,12 @@ def run_fleet(n, seconds, log_root):
     log = RunLog()
     epoch = float(int(time.time()))
     watcher = Watcher(sc, log, epoch)
-    graph = Graph(sc, os.path.join(log_root, f'n{n}'), env=dict(os.environ), epoch_s=epoch)
+    graph = Graph(sc, os.path.join(log_root, f'n{n}'), env=dict(os.environ), epoch_s=epoch,
+                  hosts=hosts)
     namespaces = [f'gb{i}' for i in range(1, n + 1)]
     counter = BlockCounter(watcher.node, namespaces)
     try:
+        t_spawn = time.monotonic()
         bring_up(sc, graph, watcher)      # lifecycle: configured, consumers first, active
         # discovery settled (this node sees both ends of every stream) before the first block
         for ns in namespaces:
@@ -145,33 +167,38 @@ def run_fleet(n, seconds, log_root):
             while time.monotonic() < end and not (watcher.node.count_publishers(topic) and
                                                   watcher.node.count_subscribers(topic)):
                 time.sleep(0.1)
-        time.sleep(2.0 + 0.2 * n)
+        startup_s = time.monotonic() - t_spawn
+        time.sleep(2.0 + 0.02 * n)
         pids = _descendants(p.pid for p, _ in graph.procs.values())
         cpu0, (busy0, tot0), wall0 = _cpu_s(pids), _machine_busy(), time.monotonic()
         for ns in namespaces:
             ok, why = watcher.set_parameters(f'{ns}/gearbox_sim', {'pause_at_s': float(seconds)})
             if not ok:
                 raise RuntimeError(f'{ns}: release refused: {why}')
-        deadline = wall0 + 3 * seconds + 30
-        counts, changed = counter.counts(), time.monotonic()
-        while time.monotonic() < deadline and min(counts.values()) < expected \
-                and time.monotonic() - changed < 5.0:   # a stream that stopped: stop waiting
-            if graph.dead():
-                raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
-            time.sleep(0.2)
-            if counter.counts() != counts:
-                counts, changed = counter.counts(), time.monotonic()
-        wall = time.monotonic() - wall0
-        cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
-        # A loaded diagnostics may still be working through its reader queue: late is not
-        # lost, so wait until every count is complete or has stopped growing for 4 s.
         def statuses():
             with watcher.lock:
                 last = {}
                 for series in log.estimates.values():
                     for _, level, values, message, hw in series:
-                        last[hw] = values
+                        last[hw] = dict(values, level=level)
             return last
+        deadline = wall0 + 3 * seconds + 30
+        counts, changed = counter.counts(), time.monotonic()
+        backlog_blocks = 0
+        while time.monotonic() < deadline and min(counts.values()) < expected \
+                and time.monotonic() - changed < 5.0:   # a stream that stopped: stop waiting
+            if graph.dead():
+                raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
+            time.sleep(0.2)
+            backlog_blocks = max([backlog_blocks] + [
+                int(v.get('analysis_backlog_blocks', 0)) for v in statuses().values()])
+            if counter.counts() != counts:
+                counts, changed = counter.counts(), time.monotonic()
+        wall = time.monotonic() - wall0
+        cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
+        rss_mb = _rss_mb(pids)
+        # A loaded diagnostics may still be working through its reader queue: late is not
+        # lost, so wait until every count is complete or has stopped growing for 4 s.
 
         def received():
             last = statuses()
@@ -194,61 +221,72 @@ def run_fleet(n, seconds, log_root):
                         'received': int(v.get('blocks_received', 0)),
                         'gaps': int(v.get('time_gaps', 0)),
                         'overload': int(v.get('bad_input_analysis_overload', 0)),
-                        'ratio': counter.ratio(ns)})
+                        'level': v.get('level', 'none'), 'ratio': counter.ratio(ns)})
         return {'n': n, 'expected': expected, 'per': per, 'wall_s': wall,
                 'fleet_cores': (cpu1 - cpu0) / wall, 'max_delay_s': counter.max_delay_s,
-                'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1)}
+                'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1),
+                'startup_s': startup_s, 'rss_mb': rss_mb,
+                'backlog_s': backlog_blocks * BLOCK / SAMPLE_RATE_HZ}
     finally:
         graph.stop()
         watcher.close()
 
 
 def main():
+    global BLOCK
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seconds', type=float, default=20.0, help='sim (= wall) seconds per N')
-    ap.add_argument('--max-n', type=int, default=40)
+    ap.add_argument('--max-n', type=int, default=100)
     ap.add_argument('--levels', help='comma-separated N to run instead of the sweep')
     ap.add_argument('--min-ratio', type=float, default=0.98)
+    ap.add_argument('--block', type=int, default=BLOCK, help=f'samples per block (default {BLOCK})')
+    ap.add_argument('--hosts', type=int, default=os.cpu_count() or 1,
+                    help='node_host processes (default: one per CPU); 0 = one process per node')
     args = ap.parse_args()
-    levels = [int(x) for x in args.levels.split(',')] if args.levels else [1, 2, 4, 6, 8]
-    while not args.levels and levels[-1] < args.max_n:   # then +50 % a step, to the limit
-        levels.append(levels[-1] * 3 // 2)
-    levels = [n for n in levels if n <= args.max_n] or [1]
+    if args.block < 1 or args.hosts < 0 or args.seconds <= 0:
+        ap.error('--block must be >= 1, --hosts >= 0 and --seconds > 0')
+    BLOCK = args.block
+    levels = [int(x) for x in args.levels.split(',')] if args.levels else \
+        [n for n in (1, 2, 4, 8, 16, 32, 64, 100) if n <= args.max_n] or [1]
     rows, best, base = [], 0, None
     with tempfile.TemporaryDirectory(prefix='bench_fleet_') as tmp:
         for n in levels:
             print(f'N = {n}: {args.seconds:.0f} s at {SAMPLE_RATE_HZ:.0f} Hz ...', file=sys.stderr,
                   flush=True)
-            r = run_fleet(n, args.seconds, tmp)
+            r = run_fleet(n, args.seconds, tmp, hosts=args.hosts)
             received = sum(p['received'] for p in r['per'])
             lost = sum(p['gaps'] + p['overload'] for p in r['per'])
             worst = min(p['ratio'] for p in r['per'])
-            r.update(received=received, lost=lost, worst=worst,
+            not_ok = [p['ns'] for p in r['per'] if p['level'] != 'OK']
+            r.update(received=received, lost=lost, worst=worst, not_ok=not_ok,
                      ok=(all(p['received'] == r['expected'] for p in r['per']) and lost == 0
-                         and worst >= args.min_ratio))
+                         and worst >= args.min_ratio and not not_ok and r['backlog_s'] <= 1.0))
             per_pair = r['fleet_cores'] / n
             base = base or per_pair
             r['per_pair_vs_1'] = per_pair / base
             rows.append(r)
             print(f"  received {[p['received'] for p in r['per']]} of {r['expected']} each, "
-                  f"ratios {[round(p['ratio'], 3) for p in r['per']]}", file=sys.stderr)
+                  f"ratios {[round(p['ratio'], 3) for p in r['per']]}"
+                  + (f", not OK: {not_ok}" if not_ok else ''), file=sys.stderr)
             if not r['ok']:
                 break
             best = n
+    how = f"{args.hosts} node_host process(es)" if args.hosts else 'one process per node'
     print(f"fleet benchmark: gearbox + diagnostics pairs at {SAMPLE_RATE_HZ:.0f} Hz, blocks of "
-          f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {os.cpu_count()} CPUs")
-    print(f"{'N':>3} {'blocks expected':>15} {'received':>9} {'lost':>5} {'worst RT ratio':>14} "
-          f"{'fleet cores':>11} {'per pair vs N=1':>15} {'machine busy':>12} "
-          f"{'max delay s':>11}  verdict")
+          f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {how}, {os.cpu_count()} CPUs")
+    print(f"{'N':>3} {'start s':>7} {'blocks expected':>15} {'received':>9} {'lost':>5} "
+          f"{'not OK':>6} {'worst RT':>8} {'backlog s':>9} {'cores':>6} {'per pair vs first':>17} "
+          f"{'busy':>5} {'MB/pair':>7} {'delay s':>7}  verdict")
     for r in rows:
-        print(f"{r['n']:>3} {r['expected'] * r['n']:>15} {r['received']:>9} {r['lost']:>5} "
-              f"{r['worst']:>14.3f} {r['fleet_cores']:>11.2f} {r['per_pair_vs_1']:>15.2f} "
-              f"{100 * r['machine_busy']:>11.0f}% {r['max_delay_s']:>11.2f}  "
-              f"{'real time' if r['ok'] else 'FAILS'}")
+        print(f"{r['n']:>3} {r['startup_s']:>7.1f} {r['expected'] * r['n']:>15} "
+              f"{r['received']:>9} {r['lost']:>5} {len(r['not_ok']):>6} {r['worst']:>8.3f} "
+              f"{r['backlog_s']:>9.2f} {r['fleet_cores']:>6.2f} {r['per_pair_vs_1']:>17.2f} "
+              f"{100 * r['machine_busy']:>4.0f}% {r['rss_mb'] / r['n']:>7.1f} "
+              f"{r['max_delay_s']:>7.2f}  {'real time' if r['ok'] else 'FAILS'}")
     if rows and rows[-1]['ok']:
         print(f'largest N kept in real time: >= {best} (every N tried passed)')
     else:
-        print(f'largest N kept in real time with no dropped blocks: {best}')
+        print(f'largest N kept in real time with no dropped blocks, all OK: {best}')
     return 0
 
 

@@ -7,7 +7,9 @@ scenario's parameter events through each node's SetParameters service (as
 state for the summary, shows progress and stops everything cleanly (SIGINT,
 recorder last so it writes the tail and its summary).
 """
+import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -16,9 +18,15 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from condition_monitoring_sim.node_host import HOSTABLE
 from condition_monitoring_sim.remote import local_dds_env, try_set_parameters
 from condition_monitoring_sim.scenario import SIMULATORS, ScenarioError, node_parameters
 
+
+
+def _natural_key(text):
+    """'gb2' before 'gb10'."""
+    return [int(t) if t.isdigit() else t for t in re.split(r'(\d+)', text)]
 
 
 def find_executable(name):
@@ -92,22 +100,75 @@ def _die_with_parent():
 class Graph:
     """The scenario's node processes; logs under ``log_dir``."""
 
-    def __init__(self, scenario, log_dir, env=None, record_path=None, epoch_s=0.0):
+    def __init__(self, scenario, log_dir, env=None, record_path=None, epoch_s=0.0, hosts=0):
         self.scenario = scenario
         self.epoch_s = epoch_s
         self.log_dir = log_dir
         self.env = local_dds_env(env)
         self.record_path = record_path
+        self.hosts = int(hosts)    # > 0: hostable nodes share this many node_host processes
         self.procs = {}
+        self.members = {}          # node path -> key of the node_host process holding it
         os.makedirs(log_dir, exist_ok=True)
 
     def start(self):
-        """Start every node's process, unconfigured (autostart false): ``bring_up`` then
-        configures and activates them in order."""
+        """Start every node, unconfigured (autostart false): ``bring_up`` then configures
+        and activates them in order. With ``hosts``, the hostable nodes (not the time
+        source) go to node_host processes instead of a process each."""
+        hosted = {}   # namespace -> [(spec, command)]
         for spec in self.scenario.nodes:
             params = node_parameters(self.scenario, spec, self.epoch_s, self.record_path,
                                      managed=True)
-            self._spawn(spec.path, node_command(spec, params))
+            cmd = node_command(spec, params)
+            if self.hosts > 0 and spec.executable in HOSTABLE \
+                    and spec.path != self.scenario.time_source:
+                hosted.setdefault(spec.namespace.strip('/'), []).append((spec, cmd))
+            else:
+                self._spawn(spec.path, cmd)
+        self._spawn_hosts(hosted)
+
+    def _spawn_hosts(self, hosted):
+        """Spread the hostable nodes over ``self.hosts`` node_host processes, a namespace's
+        nodes together (a gearbox and its diagnostics then talk within one process)."""
+        groups = [[] for _ in range(min(self.hosts, len(hosted)))]
+        for i, ns in enumerate(sorted(hosted, key=_natural_key)):
+            groups[i % len(groups)].extend(hosted[ns])
+        for k, group in enumerate(groups, 1):
+            key = f'node_host_{k}'
+            path = os.path.join(self.log_dir, key + '.json')
+            with open(path, 'w') as f:   # the arguments each node's own command would have
+                json.dump([{'executable': spec.executable,
+                            'ros_args': cmd[cmd.index('--ros-args') + 1:]}
+                           for spec, cmd in group], f, indent=1)
+            for spec, _ in group:
+                self.members[spec.path] = key
+            self._spawn(key, [find_executable('node_host'), '--nodes', path])
+
+    def member_failure(self, path):
+        """The host's line for a hosted node that failed to start ('' if none)."""
+        key = self.members.get(path)
+        if key is None:
+            return ''
+        try:
+            with open(os.path.join(self.log_dir, key + '.log')) as f:
+                for line in f:
+                    if line.startswith(f'member /{path.strip("/")}: FAILED'):
+                        return line.strip()
+        except OSError:
+            pass
+        return ''
+
+    def wait_until_up(self, watcher, timeout_s=120.0):
+        """Wait until every node's services answer (discovery done); a hosted member that
+        failed or a process that exited ends the wait at once, by name, with the reason."""
+        end = time.monotonic() + timeout_s
+        for spec in self.scenario.nodes:
+            while not watcher.wait_for_service(spec.path, 0.5):
+                failed, dead = self.member_failure(spec.path), self.dead()
+                if failed or dead or time.monotonic() > end:
+                    why = failed or (f'exited {dead}' if dead else f'not up in {timeout_s:g} s')
+                    raise ScenarioError(f'{spec.path} did not come up: {why} '
+                                        f'(logs in {self.log_dir})')
 
     def _spawn(self, key, cmd):
         log = open(os.path.join(self.log_dir, key.replace('/', '_') + '.log'), 'w')
@@ -122,7 +183,8 @@ class Graph:
 
     def stop(self, timeout_s=15.0):
         """SIGINT to everything, the recorder last; SIGKILL what does not exit."""
-        order = sorted(self.procs, key=lambda k: self.scenario.node(k).executable == 'recorder')
+        order = sorted(self.procs, key=lambda k: k not in self.members.values() and
+                       self.scenario.node(k).executable == 'recorder')
         codes = {}
         for group in (order[:-1], order[-1:]) if order else ():
             for k in group:
@@ -302,6 +364,7 @@ def bring_up(scenario, graph, watcher, configure_timeout_s=180.0):
     ScenarioError with the node and the reason when one does not come up."""
     from lifecycle_msgs.msg import Transition
     graph.start()
+    graph.wait_until_up(watcher)
 
     def step(paths, transition, what, timeout_s=60.0):
         if not paths:
@@ -324,11 +387,12 @@ def bring_up(scenario, graph, watcher, configure_timeout_s=180.0):
 
 
 def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limit_s=None,
-                 env=None):
+                 env=None, hosts=0):
     """Run ``scenario`` to its end (simulated seconds); return a RunLog.
 
-    ``progress(sim_s, wall_s, watcher)`` is called about twice a second.
-    Raises ScenarioError when a node dies or the time source never starts.
+    ``progress(sim_s, wall_s, watcher)`` is called about twice a second. ``hosts`` > 0
+    runs the gearbox and diagnostics nodes in that many node_host processes instead of
+    a process each. Raises ScenarioError when a node dies or the time source never starts.
     """
     stamp = time.strftime('%Y%m%d_%H%M%S')
     run_dir = os.path.join(out_dir, f'{scenario.name}_{stamp}')
@@ -346,7 +410,7 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
     log.epoch_s = epoch_s
     watcher = Watcher(scenario, log, epoch_s)
     graph = Graph(scenario, os.path.join(run_dir, 'logs'), env=env, record_path=bag,
-                  epoch_s=epoch_s)
+                  epoch_s=epoch_s, hosts=hosts)
     wall0 = time.monotonic()
     pending = list(scenario.events)
     holds = bool(scenario.time_source) and \

@@ -484,12 +484,18 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
         # Ctrl-C / SIGTERM during start-up shut the context down under us
         # (e.g. while the executor was being created): that is a clean stop too
     finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        release_nodes([node] if node is not None else [])
     return 0
+
+
+def release_nodes(nodes):
+    """End of a node process: each node's close() (threads, files), its destruction,
+    then the context."""
+    for node in nodes:
+        node.close()
+        node.destroy_node()
+    if rclpy.ok():
+        rclpy.try_shutdown()
 
 
 def _takes_args(cls):

@@ -171,6 +171,7 @@ def fleet_machines(scenario, log):
 
 
 def format_fleet(rows, wall_s):
+    """The fleet table: one line per machine, then the count per level."""
     def num(v, spec):
         return format(v, spec) if isinstance(v, float) and v == v else '-'
 
@@ -179,14 +180,17 @@ def format_fleet(rows, wall_s):
 
     lines = [f'fleet of {len(rows)} machine(s), {wall_s:.1f} s wall',
              f"{'ns':5s} {'hardware_id':12s} {'status name':34s} {'level':6s} {'rate Hz':>8s} "
-             f"{'blocks':>7s}  true modes (Hz) | estimated (Hz)"]
+             f"{'blocks':>7s}  true modes (Hz) | estimated (Hz) | message"]
     for r in rows:
         v = r['values']
         lines.append(f"{r['namespace']:5s} {r['hardware_id']:12s} {r['status_name'][:34]:34s} "
                      f"{r['level']:6s} {num(v.get('input_rate_hz'), '.0f'):>8s} "
                      f"{num(v.get('blocks_received'), '.0f'):>7s}  "
-                     f"{modes(r['true_hz'])} | {modes(r['est_hz'])}")
-        lines.append(f"      {r['message']}")
+                     f"{modes(r['true_hz'])} | {modes(r['est_hz'])} | {r['message']}")
+    levels = {}
+    for r in rows:
+        levels[r['level']] = levels.get(r['level'], 0) + 1
+    lines.append('levels: ' + ', '.join(f'{n} {lvl}' for lvl, n in sorted(levels.items())))
     return '\n'.join(lines)
 
 
@@ -218,6 +222,8 @@ def _fleet(args):
         raise _cli_error('--gearboxes must be at least 1')
     if args.duration <= 0:
         raise _cli_error('--duration must be positive')
+    if args.hosts < 0:
+        raise _cli_error('--hosts must be 0 (one process per node) or more')
     gb_all, gb_one = _param_assignments(args.gearbox_param, '--gearbox-param', per_index=True)
     diag_all, _ = _param_assignments(args.diag_param, '--diag-param')
     try:
@@ -225,7 +231,7 @@ def _fleet(args):
                             args.real_time_factor, extra_gearbox=gb_all, extra_diag=diag_all,
                             record=args.record, per_gearbox=gb_one)
         print(f'running {sc.description} for {sc.duration_s:.0f} s', file=sys.stderr)
-        log = run_scenario(sc, out_dir=args.output, record=args.record)
+        log = run_scenario(sc, out_dir=args.output, record=args.record, hosts=args.hosts)
     except ScenarioError as exc:
         raise _cli_error(exc) from None
     rows = fleet_machines(sc, log)
@@ -269,6 +275,9 @@ def register(sub):
                         '(e.g. 2:mesh_stiffness_factor=0.8); repeatable')
     p.add_argument('--diag-param', action='append', metavar='KEY=VALUE',
                    help='diagnostics parameter for every pair (e.g. window_s=4); repeatable')
+    p.add_argument('--hosts', type=int, default=os.cpu_count() or 1,
+                   help='node_host processes holding the pairs (default: one per CPU, '
+                        f'{os.cpu_count()} here); 0 = one process per node')
     p.add_argument('--record', action='store_true', help='record every topic to bags/')
     p.add_argument('--output', default='bags')
     p.add_argument('--json', metavar='FILE', help='also write the machines as JSON')

@@ -47,8 +47,9 @@ class DiagnosticsNode(ManagedNode):
     activate: input accepted and statuses published; deactivate: input ignored, nothing
     published (the baseline is kept); cleanup: all released, the baseline forgotten."""
 
-    def __init__(self, *, parameter_overrides=None):
-        super().__init__('diagnostics', parameter_overrides=parameter_overrides or [])
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy Node options (parameter_overrides, cli_args, ...), e.g. from node_host
+        super().__init__('diagnostics', **node_kwargs)
         self.params = NodeParameters(self, TABLE, apply=self._apply_change,
                                      configured=self.is_configured)
         self.lock = threading.Lock()

@@ -106,8 +106,9 @@ class GearboxSimNode(ManagedNode):
     activate streams; deactivate holds the stream at the next block boundary (sim time
     and /clock stand still); cleanup drops the simulator (sim time restarts at 0)."""
 
-    def __init__(self):
-        super().__init__('gearbox_sim')
+    def __init__(self, **node_kwargs):
+        # node_kwargs: rclpy Node options (cli_args, ...), e.g. from node_host
+        super().__init__('gearbox_sim', **node_kwargs)
         self._lock = threading.RLock()   # the worker holds it while stepping
         self._loop = None
         self._sim = None

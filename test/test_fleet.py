@@ -1,6 +1,7 @@
 """`cm_sim fleet`: namespaced gearbox + diagnostics pairs, each machine on its own stream.
 
-Two real pairs over DDS for a short wall-time run; gearbox 2 runs with the
+Two real pairs over DDS for a short wall-time run, both in one node_host process and
+as a process per node; gearbox 2 runs with the
 Table 2 crack factor 0.8 from the start, so its true and estimated modes must
 be sqrt(0.8) of gearbox 1's: a diagnostics node listening to the wrong
 gearbox (or to both) would show up here.
@@ -21,9 +22,11 @@ def _cm_sim(*args, timeout_s=240):
                           env=dict(os.environ))
 
 
-def test_two_pairs_each_see_their_own_gearbox(tmp_path):
+@pytest.mark.parametrize('hosts', ['1', '0'], ids=['one_node_host', 'process_per_node'])
+def test_two_pairs_each_see_their_own_gearbox(tmp_path, hosts):
     out = tmp_path / 'fleet.json'
     r = _cm_sim('fleet', '--gearboxes', '2', '--duration', '14', '--output', str(tmp_path),
+                '--hosts', hosts,
                 '--diag-param', 'window_s=3.0', '--diag-param', 'baseline_windows=2',
                 '--gearbox-param', '2:mesh_stiffness_factor=0.8', '--json', str(out))
     assert r.returncode == 0, r.stderr[-3000:]
@@ -39,9 +42,9 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path):
         assert v['input_rate_hz'] == pytest.approx(5000.0, rel=1e-3)
         assert v['blocks_received'] > 50
         assert m['level'] in ('OK', 'WARN', 'ERROR'), (m['level'], m['message'])
-        # printed table: one line per machine with its hardware_id and status name
+        # printed table: one line per machine with its hardware_id, status name and message
         assert any(m['hardware_id'] in line and m['status_name'][:34] in line
-                   for line in r.stdout.splitlines()), r.stdout
+                   and m['message'] in line for line in r.stdout.splitlines()), r.stdout
     healthy, cracked = (m['true_hz'] for m in machines)
     assert healthy and cracked
     # ground truth per namespace: factor 0.8 scales every mode by sqrt(0.8)
@@ -63,6 +66,7 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path):
     (['--gearboxes', '0'], '--gearboxes must be at least 1'),
     (['--gearboxes', '2', '--gearbox-param', '3:mesh_stiffness_factor=0.8'], 'no gearbox 3'),
     (['--gearboxes', '1', '--diag-param', 'window_s'], 'expected KEY=VALUE'),
+    (['--gearboxes', '1', '--hosts', '-1'], '--hosts must be 0'),
 ])
 def test_bad_arguments_one_line(args, words, tmp_path):
     r = _cm_sim('fleet', '--output', str(tmp_path), *args, timeout_s=60)

@@ -1,0 +1,126 @@
+"""node_host: many of the package's nodes in one process, the way a component container hosts
+components (ARCHITECTURE §4).
+
+A fleet of N gearbox + diagnostics pairs as 2N processes costs 2N interpreters, 2N DDS
+participants and their discovery traffic; hosted, a fixed pool of processes (about one per
+core) holds them all. Every hosted node keeps what it has as a process of its own: its
+name, namespace, remaps, parameters and services (``ros2 param set /gb7/gearbox_sim ...``
+works the same), its ``/diagnostics`` status name and hardware_id. Only the process is
+shared, with one executor.
+
+    node_host --nodes MEMBERS.json
+
+MEMBERS.json is a list of ``{"executable": "gearbox_sim", "ros_args": ["-r",
+"__ns:=/gb1", "-p", "seed:=1", ...]}``: the arguments that would follow ``--ros-args`` on
+that node's own command line (``graph.node_command`` writes them). The host logs one line
+per member, ``member /gb1/gearbox_sim: up`` or ``member /gb1/gearbox_sim: FAILED: <why>``;
+a member that fails is reported by name and the others keep running.
+"""
+import argparse
+import importlib
+import json
+import sys
+
+# executable -> the node class a host can hold (their constructors take rclpy Node kwargs)
+HOSTABLE = {
+    'gearbox_sim': 'gearbox_sim.node:GearboxSimNode',
+    'diagnostics': 'diagnostics.node:DiagnosticsNode',
+}
+
+
+class MemberError(ValueError):
+    """A member list that cannot be hosted; the text says which entry and why."""
+
+
+def read_members(path):
+    """The member list of ``path``: [(executable, ros_args)], checked."""
+    try:
+        with open(path) as f:
+            members = json.load(f)
+    except (OSError, ValueError) as exc:
+        raise MemberError(f'{path}: {exc}') from None
+    if not isinstance(members, list) or not members:
+        raise MemberError(f'{path}: expected a non-empty JSON list of members')
+    out = []
+    for i, m in enumerate(members):
+        exe = m.get('executable') if isinstance(m, dict) else None
+        args = m.get('ros_args', []) if isinstance(m, dict) else None
+        if exe not in HOSTABLE:
+            raise MemberError(f'{path}: member {i}: executable {exe!r} cannot be hosted '
+                              f'(hostable: {", ".join(HOSTABLE)})')
+        if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
+            raise MemberError(f'{path}: member {i}: ros_args must be a list of strings')
+        out.append((exe, args))
+    return out
+
+
+def member_path(ros_args):
+    """'/ns/name' of a member from its remaps (what the runner waits for)."""
+    name, ns = '', ''
+    for a in ros_args:
+        if a.startswith('__node:='):
+            name = a.split(':=', 1)[1]
+        elif a.startswith('__ns:='):
+            ns = a.split(':=', 1)[1].strip('/')
+    return '/' + '/'.join(p for p in (ns, name) if p)
+
+
+def node_class(executable):
+    module, cls = HOSTABLE[executable].split(':')
+    return getattr(importlib.import_module(module), cls)
+
+
+def main(argv=None):
+    from condition_monitoring_sim.rosenv import prepare_ros_environment
+    from condition_monitoring_sim.node_utils import release_nodes
+    argv = sys.argv if argv is None else argv
+    prepare_ros_environment()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.utilities import remove_ros_args
+    parser = argparse.ArgumentParser(prog='node_host', description=__doc__.split('\n\n')[0],
+                                     epilog=__doc__.split('\n\n', 1)[1],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--nodes', required=True, metavar='MEMBERS.json',
+                        help='the nodes to host (see below)')
+    args = parser.parse_args(remove_ros_args(argv)[1:])
+    try:
+        members = read_members(args.nodes)
+    except MemberError as exc:
+        print(f'node_host: error: {exc}', file=sys.stderr)
+        return 2
+    rclpy.init(args=argv)
+    executor = SingleThreadedExecutor()
+    nodes = []
+    try:
+        for exe, ros_args in members:
+            path = member_path(ros_args) or exe
+            node = None
+            try:
+                # node-local arguments: each member gets its own name, namespace, remaps
+                # and -p values, never its neighbours' (use_global_arguments=False)
+                node = node_class(exe)(cli_args=['--ros-args', *ros_args],
+                                       use_global_arguments=False)
+                if node.params['autostart']:   # else a lifecycle manager configures it
+                    node.autostart()
+            except Exception as exc:   # one bad member must not take the rest down
+                if not rclpy.ok():
+                    raise KeyboardInterrupt from None
+                if node is not None:
+                    node.destroy_node()
+                print(f'member {path}: FAILED: {" ".join(str(exc).split())}', flush=True)
+                continue
+            nodes.append(node)
+            executor.add_node(node)
+            print(f'member {path}: up', flush=True)
+        print(f'node_host: {len(nodes)} of {len(members)} member(s) up', flush=True)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        release_nodes(nodes)
+    return 0 if len(nodes) == len(members) else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+"""node_host: several nodes in one process, each still a node of its own over real DDS.
+
+One host process holds two gearbox + diagnostics pairs (gb1, gb2) and a third gearbox
+whose -p value is out of range. Each hosted node must keep its own name, namespace,
+parameters and services, its own /diagnostics status name and hardware_id; the bad
+member is reported by name and the others run on.
+"""
+import json
+
+import pytest
+
+from condition_monitoring_sim.node_host import MemberError, member_path, read_members
+from condition_monitoring_sim.remote import set_remote_parameters
+from conftest import wait_for
+
+
+def _member(exe, ns, **params):
+    args = ['-r', f'__node:={exe}', '-r', f'__ns:=/{ns}']
+    for k, v in params.items():
+        args += ['-p', f'{k}:={v}']
+    return {'executable': exe, 'ros_args': args}
+
+
+def _get_parameter(node, target, name, timeout_s=20.0):
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+    client = node.create_client(GetParameters, f'{target}/get_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=timeout_s), f'no {target}/get_parameters'
+        future = client.call_async(GetParameters.Request(names=[name]))
+        assert wait_for(future.done, timeout_s), f'{target} did not answer'
+        return parameter_value_to_python(future.result().values[0])
+    finally:
+        node.destroy_client(client)
+
+
+def test_members_file_is_checked(tmp_path):
+    bad = tmp_path / 'bad.json'
+    bad.write_text(json.dumps([{'executable': 'recorder', 'ros_args': []}]))
+    with pytest.raises(MemberError, match='recorder.*cannot be hosted'):
+        read_members(str(bad))
+    bad.write_text('[]')
+    with pytest.raises(MemberError, match='non-empty'):
+        read_members(str(bad))
+    bad.write_text('{not json')
+    with pytest.raises(MemberError, match='bad.json'):
+        read_members(str(bad))
+    assert member_path(['-r', '__node:=diagnostics', '-r', '__ns:=/gb3']) == '/gb3/diagnostics'
+
+
+def test_cli_refuses_a_bad_members_file_in_one_line(tmp_path, node_process):
+    bad = tmp_path / 'bad.json'
+    bad.write_text(json.dumps([{'executable': 'player'}]))
+    p = node_process('node_host', args=['--nodes', str(bad)])
+    assert p.proc.wait(30) == 2
+    lines = [ln for ln in p.output().splitlines() if ln.strip()]
+    assert lines == [lines[0]] and lines[0].startswith('node_host: error:') and 'player' in lines[0]
+
+
+def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_process,
+                                                                  ros_node):
+    from diagnostic_msgs.msg import DiagnosticArray
+    members = [
+        _member('gearbox_sim', 'gb1', seed=1, block_size=250, publish_clock='false'),
+        _member('diagnostics', 'gb1', hardware_id='gearbox_1', window_s=2.0),
+        _member('gearbox_sim', 'gb2', seed=2, block_size=250, publish_clock='false'),
+        _member('diagnostics', 'gb2', hardware_id='gearbox_2', window_s=2.0),
+        _member('gearbox_sim', 'gb3', sample_rate_hz=-5.0),   # out of range: refused
+    ]
+    path = tmp_path / 'members.json'
+    path.write_text(json.dumps(members))
+    statuses = {}
+    ros_node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: statuses.update({s.name: s.hardware_id for s in m.status}), 50)
+    host = node_process('node_host', args=['--nodes', str(path)])
+
+    def up():
+        out = host.output()
+        return 'member(s) up' in out and out
+    out = wait_for(up, 90)
+    assert out, host.output()[-3000:]
+    assert 'member /gb1/gearbox_sim: up' in out and 'member /gb2/diagnostics: up' in out
+    failed = [ln for ln in out.splitlines() if ln.startswith('member /gb3/gearbox_sim: FAILED')]
+    assert failed and 'sample_rate_hz' in failed[0], out[-3000:]
+    assert '4 of 5 member(s) up' in out
+
+    # own parameters, reached through each node's own services
+    assert _get_parameter(ros_node, '/gb1/gearbox_sim', 'seed') == 1
+    assert _get_parameter(ros_node, '/gb2/gearbox_sim', 'seed') == 2
+    assert _get_parameter(ros_node, '/gb2/diagnostics', 'hardware_id') == 'gearbox_2'
+    [(ok, reason)] = set_remote_parameters(ros_node, '/gb1/gearbox_sim',
+                                           {'noise_rel': 0.01})
+    assert ok, reason
+    assert _get_parameter(ros_node, '/gb1/gearbox_sim', 'noise_rel') == pytest.approx(0.01)
+    assert _get_parameter(ros_node, '/gb2/gearbox_sim', 'noise_rel') != pytest.approx(0.01)
+
+    # own /diagnostics status: distinct names from the node path, their own hardware_id
+    want = {'gb1/diagnostics: modal tracking': 'gearbox_1',
+            'gb2/diagnostics: modal tracking': 'gearbox_2'}
+    assert wait_for(lambda: all(k in statuses for k in want), 60), statuses
+    assert {k: statuses[k] for k in want} == want
+    assert host.alive()
+    assert host.stop(timeout_s=20) == 1   # not every member came up
