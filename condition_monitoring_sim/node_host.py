@@ -14,7 +14,9 @@ MEMBERS.json is a list of ``{"executable": "gearbox_sim", "ros_args": ["-r",
 "__ns:=/gb1", "-p", "seed:=1", ...]}``: the arguments that would follow ``--ros-args`` on
 that node's own command line (``graph.node_command`` writes them). The host logs one line
 per member, ``member /gb1/gearbox_sim: up`` or ``member /gb1/gearbox_sim: FAILED: <why>``;
-a member that fails is reported by name and the others keep running.
+a member that fails is reported by name and the others keep running. A member
+self-activates unless its ros_args hold ``-p autostart:=false`` (then its lifecycle
+manager, e.g. the runner, configures and activates it through its own services).
 """
 import argparse
 import importlib

@@ -1,9 +1,10 @@
 """node_host: several nodes in one process, each still a node of its own over real DDS.
 
 One host process holds two gearbox + diagnostics pairs (gb1, gb2) and a third gearbox
-whose -p value is out of range. Each hosted node must keep its own name, namespace,
-parameters and services, its own /diagnostics status name and hardware_id; the bad
-member is reported by name and the others run on.
+whose -p value is out of range, and a fourth started autostart:=false. Each hosted node
+must keep its own name, namespace, parameters, services and lifecycle state, its own
+/diagnostics status name and hardware_id; the bad member is reported by name and the
+others run on.
 """
 import json
 
@@ -66,6 +67,7 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
         _member('gearbox_sim', 'gb2', seed=2, block_size=250, publish_clock='false'),
         _member('diagnostics', 'gb2', hardware_id='gearbox_2', window_s=2.0),
         _member('gearbox_sim', 'gb3', sample_rate_hz=-5.0),   # out of range: refused
+        _member('gearbox_sim', 'gb4', seed=4, autostart='false'),   # for a lifecycle manager
     ]
     path = tmp_path / 'members.json'
     path.write_text(json.dumps(members))
@@ -83,7 +85,7 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
     assert 'member /gb1/gearbox_sim: up' in out and 'member /gb2/diagnostics: up' in out
     failed = [ln for ln in out.splitlines() if ln.startswith('member /gb3/gearbox_sim: FAILED')]
     assert failed and 'sample_rate_hz' in failed[0], out[-3000:]
-    assert '4 of 5 member(s) up' in out
+    assert '5 of 6 member(s) up' in out
 
     # own parameters, reached through each node's own services
     assert _get_parameter(ros_node, '/gb1/gearbox_sim', 'seed') == 1
@@ -100,5 +102,19 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
             'gb2/diagnostics: modal tracking': 'gearbox_2'}
     assert wait_for(lambda: all(k in statuses for k in want), 60), statuses
     assert {k: statuses[k] for k in want} == want
+    # a hosted member is a lifecycle node of its own: gb4 waits unconfigured, the others run
+    from lifecycle_msgs.msg import Transition
+    from std_msgs.msg import Float64MultiArray
+    from test_node_lifecycle import Lifecycle, count_of, flows
+    gb4, gb1 = Lifecycle(ros_node, '/gb4/gearbox_sim'), Lifecycle(ros_node, '/gb1/gearbox_sim')
+    blocks = count_of(ros_node, Float64MultiArray, '/gb4/gearbox/vibration')
+    assert gb4.state() == 'unconfigured' and gb1.state() == 'active'
+    assert gb4.set(Transition.TRANSITION_CONFIGURE) and gb4.state() == 'inactive'
+    assert gb4.set(Transition.TRANSITION_ACTIVATE) and gb4.state() == 'active'
+    assert flows(blocks), 'gb4 does not stream once activated'
+    assert gb1.set(Transition.TRANSITION_DEACTIVATE) and gb1.state() == 'inactive'
+    assert gb4.state() == 'active'
+    gb4.close()
+    gb1.close()
     assert host.alive()
     assert host.stop(timeout_s=20) == 1   # not every member came up
