@@ -12,6 +12,7 @@ import re
 import numpy as np
 
 from condition_monitoring_sim.messages import LayoutError, msg_to_scalars, msg_to_table
+from condition_monitoring_sim.status import MODAL_TRACKING, status_kind
 
 _MODE = re.compile(r'^mode_(\d+)_hz$')
 
@@ -47,7 +48,7 @@ def load_series(bag_path):
                     out['state'].append((t, msg_to_scalars(msg)))
                 else:
                     for st in msg.status:
-                        if not st.name.endswith('modal tracking'):
+                        if status_kind(st.name) != MODAL_TRACKING:   # a bag has no scenario
                             continue
                         first_ns.setdefault('diag', st.name)
                         if st.name != first_ns['diag']:

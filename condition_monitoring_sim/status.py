@@ -22,6 +22,11 @@ def status_name_of(node_path, what):
     return f"{node_path.strip('/')}: {what}"
 
 
+def status_kind(name):
+    """The <what> part of a status name '<ns>/<node>: <what>' ('' if it has none)."""
+    return name.rpartition(': ')[2] if ': ' in name else ''
+
+
 class Level(enum.IntEnum):
     """diagnostic_msgs/DiagnosticStatus levels, with their byte values."""
     OK = 0
