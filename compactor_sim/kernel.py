@@ -40,6 +40,33 @@ def quad_rate(V, c, N, nx, dx, dz):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
+def _links(V0, V1, T, K_dt, C, F):
+    """Normal part of a run of links: T += k·dt·Δv, force C·Δv + T into F."""
+    for l in range(T.size):
+        dv = V1[l] - V0[l]
+        t = T[l] + K_dt[l] * dv
+        T[l] = t
+        F[l] = C[l] * dv + t
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _capped_links(V0, V1, T, K_dt, C, S, F):
+    """Shear part of a run of links: as _links with T capped to ±S (Mohr-Coulomb)."""
+    for l in range(T.size):
+        dv = V1[l] - V0[l]
+        s = S[l]
+        t = min(max(T[l] + K_dt[l] * dv, -s), s)
+        T[l] = t
+        F[l] = C[l] * dv + t
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _add(a, b):
+    for i in range(a.size):
+        a[i] += b[i]
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
           surface_offset, offset_step, acc_h, acc_v, N, nx, F,
@@ -47,64 +74,61 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     """One step of the ground (SoilGrid.advance without the compaction update).
 
     Link forces go to the padded buffer F (SoilGrid._F: slot 1+l horizontal link l,
-    n+1+nx+l vertical link l), so every loop runs over contiguous arrays without
-    a carried dependency (the compiler vectorises them)."""
+    n+1+nx+l vertical link l). Every loop runs over contiguous slices (whole blocks or
+    one grid row) with a single index: indexed with offsets (V[c + nx + 1]) numba does
+    not vectorise them, and the step takes about twice as long."""
     n = V.size
     nz = N // nx
+    nq = nx - 1
     fv0 = n + 1 + nx                         # F offset of vertical link 0
+    hx, hz = 0.5 / dx, 0.5 / dz
     for i in range(nz - 1):                  # quads: plane-strain mean stress (P + λβ·ė)
-        for j in range(nx - 1):
-            q, c = i * (nx - 1) + j, i * nx + j
-            rate = quad_rate(V, c, N, nx, dx, dz)
-            p = P[q] + lam_dt[q] * rate
-            P[q] = p
-            Q[q] = lam_c[q] * rate + p
-    for l in range(N - 1):                   # horizontal links, normal (x) part
-        dv = V[l + 1] - V[l]
-        t = Th[l] + Kh_dt[l] * dv
-        Th[l] = t
-        F[1 + l] = Ch[l] * dv + t
+        c, q = i * nx, i * nq                # ė = ½(ḋ_top + ḋ_bottom)/dx + ½(ḋ_left + ḋ_right)/dz
+        x0, x1 = V[c:c + nx], V[c + nx:c + 2 * nx]
+        z0, z1 = V[N + c:N + c + nx], V[N + c + nx:N + c + 2 * nx]
+        Pr, Lr, Cr, Qr = P[q:q + nq], lam_dt[q:q + nq], lam_c[q:q + nq], Q[q:q + nq]
+        for j in range(nq):
+            rate = (((x0[j + 1] - x0[j]) + (x1[j + 1] - x1[j])) * hx
+                    + ((z1[j] - z0[j]) + (z1[j + 1] - z0[j + 1])) * hz)
+            p = Pr[j] + Lr[j] * rate
+            Pr[j] = p
+            Qr[j] = Cr[j] * rate + p
+    # horizontal links: normal (x) part, then the shear (z) part (capped)
+    _links(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N])
     F[N] = 0.0                               # no link across the two blocks
-    for l in range(N, n - 1):                # ... shear (z) part: Mohr-Coulomb cap
-        dv = V[l + 1] - V[l]
-        s = Sh[l - N]
-        t = min(max(Th[l] + Kh_dt[l] * dv, -s), s)
-        Th[l] = t
-        F[1 + l] = Ch[l] * dv + t
-    for l in range(N - nx):                  # vertical links, shear (x) part: capped
-        dv = V[l + nx] - V[l]
-        s = Sv[l]
-        t = min(max(Tv[l] + Kv_dt[l] * dv, -s), s)
-        Tv[l] = t
-        F[fv0 + l] = Cv[l] * dv + t
+    _capped_links(V[N:n - 1], V[N + 1:n], Th[N:], Kh_dt[N:], Ch[N:], Sh, F[N + 1:n])
+    # vertical links: shear (x) part (capped), then the normal (z) part
+    _capped_links(V[:N - nx], V[nx:N], Tv[:N - nx], Kv_dt[:N - nx], Cv[:N - nx], Sv,
+                  F[fv0:fv0 + N - nx])
     for l in range(N - nx, N):
         F[fv0 + l] = 0.0
-    for l in range(N, n - nx):               # ... normal (z) part
-        dv = V[l + nx] - V[l]
-        t = Tv[l] + Kv_dt[l] * dv
-        Tv[l] = t
-        F[fv0 + l] = Cv[l] * dv + t
+    _links(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx])
     hf, vf = 0.5 * W * dz, 0.5 * W * dx      # each quad on its four normal links
     for i in range(nz - 1):
-        for j in range(nx - 1):
-            q, c = i * (nx - 1) + j, i * nx + j
-            F[1 + c] += hf * Q[q]            # its top and bottom horizontal links
-            F[1 + c + nx] += hf * Q[q]
-    for i in range(nz - 1):
-        for j in range(nx - 1):
-            q, c = i * (nx - 1) + j, i * nx + j
-            F[fv0 + N + c] += vf * Q[q]      # its left and right vertical links
-            F[fv0 + N + c + 1] += vf * Q[q]
+        c, q = i * nx, i * nq
+        Qr = Q[q:q + nq]
+        top_h, bottom_h = F[1 + c:1 + c + nq], F[1 + c + nx:1 + c + nx + nq]
+        left_v, right_v = F[fv0 + N + c:fv0 + N + c + nq], F[fv0 + N + c + 1:fv0 + N + c + nx]
+        for j in range(nq):
+            top_h[j] += hf * Qr[j]           # its top and bottom horizontal links
+        for j in range(nq):
+            bottom_h[j] += hf * Qr[j]
+        for j in range(nq):
+            left_v[j] += vf * Qr[j]          # its left and right vertical links
+        for j in range(nq):
+            right_v[j] += vf * Qr[j]
     fvp = n + 1                              # F offset of the padded vertical forces
+    right, left = F[1:n + 1], F[:n]
+    below, above = F[fvp + nx:fvp + nx + n], F[fvp:fvp + n]
     if use_ext:
         for i in range(n):
-            f = F[i + 1] - F[i] + F[fvp + i + nx] - F[fvp + i] + ext[i]
+            f = right[i] - left[i] + below[i] - above[i] + ext[i]
             V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
         for j in range(nx):
             top_load_acc[j] += ext[N + j]
     else:
         for i in range(n):
-            f = F[i + 1] - F[i] + F[fvp + i + nx] - F[fvp + i]
+            f = right[i] - left[i] + below[i] - above[i]
             V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
     for k in range(top.size):                # the drum's contact forces on the top cells
         i = N + j0 + k
@@ -113,21 +137,14 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     for j in range(nx):
         uz_top[j] += V[N + j] * dt
     if relaxing:
-        for l in range(N, n - nx):
-            Tv[l] += relax_step[l - N]
-        for q in range(P.size):
-            P[q] += relax_q_step[q]
+        _add(Tv[N:], relax_step)
+        _add(P, relax_q_step)
         if flowing:
-            for l in range(N - 1):
-                Th[l] += relax_h_step[l]
-        for j in range(nx):
-            surface_offset[j] += offset_step[j]
-    for l in range(N - 1):
-        acc_h[l] += Th[l]
-    for l in range(N - nx):
-        acc_v[l] += Tv[N + l]
-    for q in range(P.size):
-        acc_q[q] += P[q]
+            _add(Th[:N - 1], relax_h_step)
+        _add(surface_offset, offset_step)
+    _add(acc_h, Th[:N - 1])
+    _add(acc_v, Tv[N:])
+    _add(acc_q, P)
 
 
 def _grid_args(g):
