@@ -168,7 +168,7 @@ def advance_compiled(g, j0=0, top_forces=None):
     g._nacc += 1
     g.time_s += g.dt_s
     if g._nacc >= g.substeps:
-        g.compaction_update()
+        compaction_compiled(g)
 
 
 @njit(cache=True, error_model='numpy')
@@ -268,3 +268,164 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
     g._nacc += steps
     g.time_s = float(ds[17])
     return reason, steps
+
+
+@njit(cache=True, error_model='numpy')
+def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
+                p_geo, active, rho, new, mass, p_crit, p_crush, damage, plastic,
+                rho_max, rho_loose, rho_broken, p_c0, p_ref, tau_loose, tau_dense,
+                tau_crush, crush_onset, p_crush_max, crush_ratio, tau_flow, cohesion, tan_phi,
+                E, Kv, Kh, lam_q, press, eps, dh, relax_v, relax_h, relax_q, offset):
+    """SoilGrid.compaction_update cell by cell (same equations and order per value; flat
+    (nz·nx) arrays): stresses over the substeps, crushing, compaction, plastic flow, and
+    when a cell changed the relaxation steps, p_c, p_cr and the overburden. ``new`` gets
+    the densities (a copy of ``rho`` on entry). Returns (changed, flowed, crushed kg/m³)."""
+    N = rho.size
+    nz = N // nx
+    nq = nx - 1
+    hdw, vdw = 0.5 * dz * W, 0.5 * dx * W
+    changed, flowed, crushed = False, False, 0.0
+    for i in range(nz):
+        for j in range(nx):
+            c = i * nx + j
+            # compressive force of the horizontal links left and right of the cell and of
+            # the vertical links above and below it (SoilGrid.cell_stresses_pa)
+            right, left = 0.0, 0.0
+            if j < nq:
+                hq = (acc_q[i * nq + j] / k if i < nz - 1 else 0.0) + \
+                    (acc_q[(i - 1) * nq + j] / k if i > 0 else 0.0)
+                right = -acc_h[c] / k - hdw * hq
+            if j > 0:
+                hq = (acc_q[i * nq + j - 1] / k if i < nz - 1 else 0.0) + \
+                    (acc_q[(i - 1) * nq + j - 1] / k if i > 0 else 0.0)
+                left = -acc_h[c - 1] / k - hdw * hq
+            sx = 0.5 * (right + left) / (dz * W)
+            below = 0.0
+            if i < nz - 1:
+                vq = (acc_q[i * nq + j] / k if j < nq else 0.0) + \
+                    (acc_q[i * nq + j - 1] / k if j > 0 else 0.0)
+                below = -acc_v[c] / k - vdw * vq
+            if i > 0:
+                vq = (acc_q[(i - 1) * nq + j] / k if j < nq else 0.0) + \
+                    (acc_q[(i - 1) * nq + j - 1] / k if j > 0 else 0.0)
+                above = -acc_v[c - nx] / k - vdw * vq
+            else:
+                above = top_load_acc[j] / k
+            sz = 0.5 * (below + above) / (dx * W)
+            p = p_geo[c] + max(max(sx, sz), 0.0)
+            press[c] = p
+            eps[c] = 0.0
+            if not active[c]:
+                continue
+            r = rho[c]
+            crush = False
+            if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
+                damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
+                crush = damage[c] >= 1.0
+            if crush:
+                rate = (p / p_crush[c] - 1.0) / tau_crush[c]
+                drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
+                new[c] = r - drop
+                crushed += drop
+                changed = True
+            elif p > p_crit[c]:                           # first-order inertia to ρ_eq(p)
+                rmax, rl = rho_max[c], rho_loose[c]
+                eq = rmax - (rmax - rl) * math.exp(-(p - p_c0[c]) / p_ref[c])
+                sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
+                tau = tau_loose[c] * (tau_dense[c] / tau_loose[c]) ** sn
+                new[c] = eq - (eq - r) * math.exp(-dt / tau)
+                changed = True
+            sxc = max(sx, 0.5 * sz)                       # plastic flow at constant volume
+            q = sz - sxc
+            sm = max(p_geo[c] + 0.5 * (sxc + sz), 0.0)
+            over = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
+            if over > 0.0:
+                e = over / E[c] * min(1.0, dt / tau_flow[c])
+                eps[c] = e if q > 0.0 else (-e if q < 0.0 else 0.0)
+                plastic[c] += eps[c]
+                flowed = True
+    if not (changed or flowed):
+        return changed, flowed, crushed
+    for c in range(N):                                    # shortening (m) of each cell
+        h_old = mass[c] / (rho[c] * dx * W)
+        dh[c] = (h_old - mass[c] / (new[c] * dx * W)) + eps[c] * h_old
+        if new[c] != rho[c]:                              # p_c(ρ), p_cr(ρ) of the new density
+            rmax, rl = rho_max[c], rho_loose[c]
+            p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
+            sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
+            p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
+    for l in range(N - nx):                               # vertical links relax by it
+        relax_v[l] = Kv[N + l] * 0.5 * (dh[l] + dh[l + nx]) / substeps
+    for l in range(N - 1):                                # horizontal links by the widening
+        relax_h[l] = -Kh[l] * 0.5 * (eps[l] * dx + eps[l + 1] * dx) / substeps
+    for j in range(nx):
+        offset[j] = 0.5 * dh[j] / substeps
+    for i in range(nz - 1):                               # quads: the rest strain they lost
+        for j in range(nq):
+            c = i * nx + j
+            short = 0.5 * (0.5 * (dh[c] + dh[c + nx]) + 0.5 * (dh[c + 1] + dh[c + 1 + nx])) / dz
+            wide = 0.5 * (0.5 * (eps[c] * dx + eps[c + 1] * dx)
+                          + 0.5 * (eps[c + nx] * dx + eps[c + nx + 1] * dx)) / dx
+            relax_q[i * nq + j] = lam_q[i * nq + j] * (short - wide) / substeps
+    if changed:                                           # overburden Σ ρ·g·h above the centre
+        for j in range(nx):
+            above = 0.0
+            for i in range(nz):
+                c = i * nx + j
+                w = new[c] * 9.81 * (mass[c] / (new[c] * dx * W))
+                p_geo[c] = above + 0.5 * w
+                above += w
+    return changed, flowed, crushed
+
+
+def compaction_compiled(g):
+    """SoilGrid.compaction_update of ``g`` with the per-cell work compiled (_compaction);
+    the link stiffness and shear limits, when due, still by SoilGrid (numpy)."""
+    p, N, nx = g.params, g.N, g.nx
+    if not hasattr(g, '_flat'):         # flat views and work buffers, made once
+        fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx))).reshape(-1)
+        g._flat = tuple(fl(getattr(p, n)) for n in (
+            'rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
+            'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
+            'crush_loose_ratio', 'tau_flow_s'))
+        g._active_flat = g.active.reshape(-1).copy()
+        g._mass_flat = g.mass_kg.reshape(-1).copy()
+    dt = g._nacc * g.dt_s
+    k = float(max(g._nacc, 1))
+    rho = g.rho.reshape(-1)
+    new = rho.copy()
+    press, eps, dh = np.empty(N), np.empty(N), np.empty(N)
+    relax_v, relax_h = np.empty(N - nx), np.empty(N - 1)
+    relax_q, offset = np.empty(g.P.size), np.empty(nx)
+    p_geo = g.p_geo_pa.copy().reshape(-1)      # a fresh array: callers may hold the old one
+    tan_phi = np.broadcast_to(g._tan_phi, (g.nz, g.nx)).reshape(-1)
+    changed, flowed, crushed = _compaction(
+        g._acc_q, g._acc_h, g._acc_v, g.top_load_acc, k, dt, nx, g.dx_m, g.dz_m, g.width_m,
+        float(g.substeps), p_geo, g._active_flat, rho, new, g._mass_flat,
+        g._p_crit.reshape(-1), g._p_crush.reshape(-1), g.crush_damage.reshape(-1),
+        g.plastic_strain.reshape(-1), *g._flat, g._cohesion.reshape(-1),
+        np.ascontiguousarray(tan_phi), g.E_pa.reshape(-1), g.Kv, g.Kh, g.lam_q, press, eps, dh,
+        relax_v, relax_h, relax_q, offset)
+    g.last_pressure_pa = press.reshape(g.nz, g.nx)
+    g._acc_h[:] = 0.0
+    g._acc_v[:] = 0.0
+    g._acc_q[:] = 0.0
+    g.top_load_acc[:] = 0.0
+    g._nacc = 0
+    g._relaxing = False
+    g.crushed_kg_m3 += crushed
+    if changed:
+        g.rho = new.reshape(g.nz, g.nx)
+        g.p_geo_pa = p_geo.reshape(g.nz, g.nx)
+    if changed or flowed:
+        g._relax_step, g._relax_q_step, g._offset_step = relax_v, relax_q, offset
+        g._flowing = flowed
+        if flowed:
+            g._relax_h_step = relax_h
+        g._relaxing = True
+        if changed and np.max(np.abs(g.rho - g._rho_at_params)) > g.restiffen_kg_m3:
+            g.update_parameters()
+            return
+    g._limits_due -= 1
+    if g._limits_due <= 0:
+        g.update_limits()

@@ -256,7 +256,7 @@ class Simulation:
              self._ppv, k, _, _, _) = ds.tolist()
             d.direction, d.passes, self._k = int(direction), int(passes_now), int(k)
             if reason == kernel.COMPACTION:
-                g.compaction_update()
+                kernel.compaction_compiled(g)
             elif reason == kernel.SOURCE_MOVED:
                 self._follow_source()
                 ds[16] = self._source_x
