@@ -380,7 +380,8 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
 
 def compaction_compiled(g):
     """SoilGrid.compaction_update of ``g`` with the per-cell work compiled (_compaction);
-    the link stiffness and shear limits, when due, still by SoilGrid (numpy)."""
+    the link stiffness and shear limits, when due, by parameters_compiled and
+    limits_compiled."""
     p, N, nx = g.params, g.N, g.nx
     if not hasattr(g, '_flat'):         # flat views and work buffers, made once
         fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx))).reshape(-1)
@@ -424,8 +425,133 @@ def compaction_compiled(g):
             g._relax_h_step = relax_h
         g._relaxing = True
         if changed and np.max(np.abs(g.rho - g._rho_at_params)) > g.restiffen_kg_m3:
-            g.update_parameters()
+            parameters_compiled(g)
             return
     g._limits_due -= 1
     if g._limits_due <= 0:
-        g.update_limits()
+        limits_compiled(g)
+
+
+@njit(cache=True, error_model='numpy')
+def _cell_laws(rho, law_rho, E, beta, coh, e_lo, e_hi, b_lo, b_hi, c_lo, c_hi, rl, rmax):
+    """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws) of the cells whose density is not
+    the one they were last evaluated at (law_rho): the others keep their values, which the
+    same equation would give again (the power is most of the cost)."""
+    for c in range(rho.size):
+        r = rho[c]
+        if r == law_rho[c]:
+            continue
+        s = min(max((r - rl[c]) / (rmax[c] - rl[c]), -1.0), 1.0)
+        E[c] = e_lo[c] * (e_hi[c] / e_lo[c]) ** s
+        beta[c] = b_lo[c] * (b_hi[c] / b_lo[c]) ** s
+        coh[c] = c_lo[c] * (c_hi[c] / c_lo[c]) ** s
+        law_rho[c] = r
+
+
+@njit(cache=True, error_model='numpy')
+def _links_of_cells(E, beta, nu, anis, nx, dx, dz, W, dt, Kh, Kv, Ch, Cv, lam_q, lam_c,
+                    Kdt, C, n):
+    """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
+    in series), dampers, the quads' λ and λβ, the k·dt and C buffers of the step."""
+    N = E.size
+    nz = N // nx
+    lam, G = np.empty(N), np.empty(N)
+    for c in range(N):                   # Lamé constants of the plane-strain cell
+        lam[c] = E[c] * nu[c] / ((1.0 + nu[c]) * (1.0 - 2.0 * nu[c]))
+        G[c] = E[c] / (2.0 * (1.0 + nu[c]))
+    for l in range(n - 1):
+        Kh[l], Ch[l] = 0.0, 0.0
+    for l in range(n - nx):
+        Kv[l], Cv[l] = 0.0, 0.0
+    for c in range(N):
+        M = lam[c] + 2.0 * G[c]
+        j, i = c % nx, c // nx
+        if j < nx - 1:                   # horizontal link c -> c+1: normal and shear
+            d = c + 1
+            Md = lam[d] + 2.0 * G[d]
+            a, b = (anis[c] * M - lam[c]) * dz * W / dx, (anis[d] * Md - lam[d]) * dz * W / dx
+            Kh[c] = 2.0 * a * b / max(a + b, 1e-30)
+            a, b = G[c] * dz * W / dx, G[d] * dz * W / dx
+            Kh[N + c] = 2.0 * a * b / max(a + b, 1e-30)
+            bh = 0.5 * (beta[c] + beta[d])
+            Ch[c], Ch[N + c] = Kh[c] * bh, Kh[N + c] * bh
+        if i < nz - 1:                   # vertical link c -> c+nx: shear and normal
+            d = c + nx
+            Md = lam[d] + 2.0 * G[d]
+            a, b = G[c] * dx * W / dz, G[d] * dx * W / dz
+            Kv[c] = 2.0 * a * b / max(a + b, 1e-30)
+            a, b = (M - lam[c]) * dx * W / dz, (Md - lam[d]) * dx * W / dz
+            Kv[N + c] = 2.0 * a * b / max(a + b, 1e-30)
+            bv = 0.5 * (beta[c] + beta[d])
+            Cv[c], Cv[N + c] = Kv[c] * bv, Kv[N + c] * bv
+    for i in range(nz - 1):              # quads: mean λ and λ·β of their four cells
+        for j in range(nx - 1):
+            c, q = i * nx + j, i * (nx - 1) + j
+            lam_q[q] = 0.25 * (lam[c] + lam[c + 1] + lam[c + nx] + lam[c + nx + 1])
+            lam_c[q] = lam_q[q] * (0.25 * (beta[c] + beta[c + 1] + beta[c + nx]
+                                           + beta[c + nx + 1]))
+    for l in range(n - 1):               # the step's buffers (SoilGrid._Kdt, _C)
+        Kdt[1 + l], C[1 + l] = Kh[l] * dt, Ch[l]
+    for l in range(n - nx):
+        Kdt[n + 1 + nx + l], C[n + 1 + nx + l] = Kv[l] * dt, Cv[l]
+
+
+def parameters_compiled(g):
+    """SoilGrid.update_parameters of ``g`` (then the shear limits) with the laws evaluated
+    only where a density changed and the links in one compiled pass."""
+    p, N, n, nx = g.params, g.N, g.n, g.nx
+    if not hasattr(g, '_law_rho'):
+        fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx))).reshape(-1)
+        g._law_const = tuple(fl(getattr(p, k)) for k in (
+            'e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
+            'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3'))
+        g._nu_anis = fl(p.poisson), fl(p.anisotropy_x)
+        g._law_rho = np.full(N, np.nan)          # nothing evaluated yet
+        g._law_E, g._law_beta, g._law_coh = np.empty(N), np.empty(N), np.empty(N)
+    rho = np.ascontiguousarray(g.rho).reshape(-1)
+    _cell_laws(rho, g._law_rho, g._law_E, g._law_beta, g._law_coh, *g._law_const)
+    Kh, Kv, Ch, Cv = np.empty(n - 1), np.empty(n - nx), np.empty(n - 1), np.empty(n - nx)
+    Q = g.P.size
+    lam_q, lam_c = np.empty(Q), np.empty(Q)
+    _links_of_cells(g._law_E, g._law_beta, *g._nu_anis, nx, g.dx_m, g.dz_m, g.width_m,
+                    g.dt_s, Kh, Kv, Ch, Cv, lam_q, lam_c, g._Kdt, g._C, n)
+    g.Kh, g.Kv, g.Ch, g.Cv, g.lam_q, g.lam_c = Kh, Kv, Ch, Cv, lam_q, lam_c
+    g.beta_max_s = float(g._law_beta.max())
+    g.E_pa = g._law_E.reshape(g.nz, nx).copy()
+    g._cohesion = g._law_coh.reshape(g.nz, nx).copy()
+    np.multiply(lam_q, g.dt_s, out=g._lam_dt)
+    g._rho_at_params = g.rho.copy()
+    limits_compiled(g)
+
+
+@njit(cache=True, error_model='numpy')
+def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, n):
+    """SoilGrid.update_limits: Mohr-Coulomb τ_y = c + σ_n·tan φ per cell, σ_n = p_geo +
+    ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step."""
+    N = coh.size
+    tau = np.empty(N)
+    for c in range(N):
+        tau[c] = coh[c] + tan_phi[c] * (p_geo[c] + 0.5 * max(last_p[c] - p_geo[c], 0.0))
+    for l in range(N - 1):
+        Sh[l] = 0.5 * (tau[l] + tau[l + 1]) * dz * W if l % nx != nx - 1 else 0.0
+    for l in range(N - nx):
+        Sv[l] = 0.5 * (tau[l] + tau[l + nx]) * dx * W
+    for l in range(N - 1):
+        S[1 + N + l], negS[1 + N + l] = Sh[l], -Sh[l]
+    for l in range(N - nx):
+        S[n + 1 + nx + l], negS[n + 1 + nx + l] = Sv[l], -Sv[l]
+
+
+def limits_compiled(g):
+    """SoilGrid.update_limits of ``g`` compiled, c(ρ) of the current densities (_cell_laws)."""
+    if not hasattr(g, '_law_rho'):
+        return parameters_compiled(g)
+    rho = np.ascontiguousarray(g.rho).reshape(-1)
+    _cell_laws(rho, g._law_rho, g._law_E, g._law_beta, g._law_coh, *g._law_const)
+    g._limits_due = 4
+    N, nx = g.N, g.nx
+    tan_phi = np.ascontiguousarray(np.broadcast_to(g._tan_phi, (g.nz, nx))).reshape(-1)
+    g.Sh, g.Sv = np.empty(N - 1), np.empty(N - nx)
+    _limits(g._law_coh, tan_phi, np.ascontiguousarray(g.p_geo_pa).reshape(-1),
+            np.ascontiguousarray(g.last_pressure_pa).reshape(-1), nx, g.dx_m, g.dz_m,
+            g.width_m, g.Sh, g.Sv, g._S, g._negS, g.n)
