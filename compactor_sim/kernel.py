@@ -20,7 +20,7 @@ from compactor_sim.drum import footprint_forces, njit
 _EMPTY = np.zeros(1)
 
 # run_steps' reasons to return (Simulation.advance acts on them)
-COMPACTION, WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(5)
+WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(1, 5)
 # layout of the drum state and constants arrays of run_steps
 DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
               'amplitude_mm', 'frequency_hz', 'delivered_j', 'time_s', 'ppv', 'k',
@@ -173,12 +173,13 @@ def advance_compiled(g, j0=0, top_forces=None):
 
 @njit(cache=True, error_model='numpy')
 def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
-         uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
+         uz_top, top_load_acc, dt, relax_step, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q,
-         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, nacc, substeps):
-    """Drum and ground stepped together (see the module docstring); returns
-    (reason, steps done). ``ds`` (DRUM_STATE) is updated in place."""
+         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca):
+    """Drum and ground stepped together, the compaction update (_compact, arguments
+    ``ca`` after cs) every substeps (see the module docstring); returns (reason, steps
+    done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place."""
     nz = N // nx
     n = V.size
     m, static, slew, turn = dc[0], dc[1], dc[2], dc[3]
@@ -188,6 +189,7 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
     amp, freq, delivered, time_s, ppv = ds[9], ds[10], ds[11], ds[12], ds[13]
     k, end_phase, source_x, grid_time = int(ds[14]), ds[15], ds[16], ds[17]
     a, force, exciter = ds[6], ds[7], ds[8]
+    substeps = int(cs[8])
     size = buf.shape[1]
     steps, reason = 0, END_TIME
     while True:
@@ -221,11 +223,13 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
             x, direction, passes, ended = x0, 1.0, passes + 1.0, True
         # ground
         top = cell_forces[j0:j1 + 1]
+        relaxing = cs[1] > 0.0
+        flowing = cs[2] > 0.0
+        flowing = flowing and relaxing
         _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
-              uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
-              surface_offset, offset_step, acc_h, acc_v, N, nx, F,
+              uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step, surface_offset, offset_step, acc_h, acc_v, N, nx, F,
               P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q)
-        nacc += 1
+        cs[0] += 1.0
         grid_time += dt
         work = 0.0                           # the contact's work on the top cells
         for kk in range(top.size):
@@ -245,9 +249,8 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
                         ppv = abs(hp)
         k += 1
         steps += 1
-        if nacc >= substeps:
-            reason = COMPACTION
-            break
+        if cs[0] >= substeps:                # the compaction update, in place
+            _compact(cs, *ca)
         if phase >= end_phase or k >= size:
             reason = WINDOW
             break
@@ -262,24 +265,34 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
 
 
 def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
-    """Call the compiled drum + ground loop on SoilGrid ``g``; returns (reason, steps)."""
-    reason, steps = _run(*_grid_args(g), *_grid_tail(g), ds, dc, buf, cell_forces, surface,
-                         wall_mean, g.wall, g.wall_ppv_col, g._nacc, g.substeps)
-    g._nacc += steps
+    """Call the compiled drum + ground loop (with the compaction updates) on SoilGrid
+    ``g``; returns (reason, steps)."""
+    _prepare(g)
+    reason, steps = _run(g.V, g.Th, g.Tv, g._Kh_dt, g._Kv_dt, g.Ch, g.Cv, g.Sh, g.Sv, g.keep,
+                         g._dt_over_m, g.ext_force, g.use_ext, g.uz_top, g.top_load_acc,
+                         g.dt_s, g._relax_step, g._relax_h_step, g.surface_offset,
+                         g._offset_step, g._acc_h, g._acc_v, g.N, g.nx, g._F, g.P, g._lam_dt,
+                         g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m,
+                         g._q_rate.reshape(-1), ds, dc, buf, cell_forces, surface, wall_mean,
+                         g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g))
+    _state_from(g)
     g.time_s = float(ds[17])
     return reason, steps
 
 
 @njit(cache=True, error_model='numpy')
 def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
-                p_geo, active, rho, new, mass, p_crit, p_crush, damage, plastic,
-                rho_max, rho_loose, rho_broken, p_c0, p_ref, tau_loose, tau_dense,
-                tau_crush, crush_onset, p_crush_max, crush_ratio, tau_flow, cohesion, tan_phi,
-                E, Kv, Kh, lam_q, press, eps, dh, relax_v, relax_h, relax_q, offset):
+                p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
+                tan_phi, E, Kv, Kh, press, new, eps, dh, lam_q, relax_v, relax_h, relax_q,
+                offset):
     """SoilGrid.compaction_update cell by cell (same equations and order per value; flat
-    (nz·nx) arrays): stresses over the substeps, crushing, compaction, plastic flow, and
-    when a cell changed the relaxation steps, p_c, p_cr and the overburden. ``new`` gets
-    the densities (a copy of ``rho`` on entry). Returns (changed, flowed, crushed kg/m³)."""
+    (nz·nx) arrays; cc the per-cell constants in the order of _CELL_CONST): stresses
+    over the substeps, crushing, compaction, plastic flow, and when a cell changed the
+    relaxation steps, p_c, p_cr and the overburden. ``new`` gets the densities.
+    Returns (changed, flowed, crushed kg/m³)."""
+    rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
+    tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
+    p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
     N = rho.size
     nz = N // nx
     nq = nx - 1
@@ -315,9 +328,10 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             p = p_geo[c] + max(max(sx, sz), 0.0)
             press[c] = p
             eps[c] = 0.0
+            r = rho[c]
+            new[c] = r
             if not active[c]:
                 continue
-            r = rho[c]
             crush = False
             if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
                 damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
@@ -356,8 +370,9 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
     for l in range(N - nx):                               # vertical links relax by it
         relax_v[l] = Kv[N + l] * 0.5 * (dh[l] + dh[l + nx]) / substeps
-    for l in range(N - 1):                                # horizontal links by the widening
-        relax_h[l] = -Kh[l] * 0.5 * (eps[l] * dx + eps[l + 1] * dx) / substeps
+    if flowed:
+        for l in range(N - 1):                            # horizontal links by the widening
+            relax_h[l] = -Kh[l] * 0.5 * (eps[l] * dx + eps[l + 1] * dx) / substeps
     for j in range(nx):
         offset[j] = 0.5 * dh[j] / substeps
     for i in range(nz - 1):                               # quads: the rest strain they lost
@@ -378,65 +393,14 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     return changed, flowed, crushed
 
 
-def compaction_compiled(g):
-    """SoilGrid.compaction_update of ``g`` with the per-cell work compiled (_compaction);
-    the link stiffness and shear limits, when due, by parameters_compiled and
-    limits_compiled."""
-    p, N, nx = g.params, g.N, g.nx
-    if not hasattr(g, '_flat'):         # flat views and work buffers, made once
-        fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx))).reshape(-1)
-        g._flat = tuple(fl(getattr(p, n)) for n in (
-            'rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
-            'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
-            'crush_loose_ratio', 'tau_flow_s'))
-        g._active_flat = g.active.reshape(-1).copy()
-        g._mass_flat = g.mass_kg.reshape(-1).copy()
-    dt = g._nacc * g.dt_s
-    k = float(max(g._nacc, 1))
-    rho = g.rho.reshape(-1)
-    new = rho.copy()
-    press, eps, dh = np.empty(N), np.empty(N), np.empty(N)
-    relax_v, relax_h = np.empty(N - nx), np.empty(N - 1)
-    relax_q, offset = np.empty(g.P.size), np.empty(nx)
-    p_geo = g.p_geo_pa.copy().reshape(-1)      # a fresh array: callers may hold the old one
-    tan_phi = np.broadcast_to(g._tan_phi, (g.nz, g.nx)).reshape(-1)
-    changed, flowed, crushed = _compaction(
-        g._acc_q, g._acc_h, g._acc_v, g.top_load_acc, k, dt, nx, g.dx_m, g.dz_m, g.width_m,
-        float(g.substeps), p_geo, g._active_flat, rho, new, g._mass_flat,
-        g._p_crit.reshape(-1), g._p_crush.reshape(-1), g.crush_damage.reshape(-1),
-        g.plastic_strain.reshape(-1), *g._flat, g._cohesion.reshape(-1),
-        np.ascontiguousarray(tan_phi), g.E_pa.reshape(-1), g.Kv, g.Kh, g.lam_q, press, eps, dh,
-        relax_v, relax_h, relax_q, offset)
-    g.last_pressure_pa = press.reshape(g.nz, g.nx)
-    g._acc_h[:] = 0.0
-    g._acc_v[:] = 0.0
-    g._acc_q[:] = 0.0
-    g.top_load_acc[:] = 0.0
-    g._nacc = 0
-    g._relaxing = False
-    g.crushed_kg_m3 += crushed
-    if changed:
-        g.rho = new.reshape(g.nz, g.nx)
-        g.p_geo_pa = p_geo.reshape(g.nz, g.nx)
-    if changed or flowed:
-        g._relax_step, g._relax_q_step, g._offset_step = relax_v, relax_q, offset
-        g._flowing = flowed
-        if flowed:
-            g._relax_h_step = relax_h
-        g._relaxing = True
-        if changed and np.max(np.abs(g.rho - g._rho_at_params)) > g.restiffen_kg_m3:
-            parameters_compiled(g)
-            return
-    g._limits_due -= 1
-    if g._limits_due <= 0:
-        limits_compiled(g)
-
-
 @njit(cache=True, error_model='numpy')
-def _cell_laws(rho, law_rho, E, beta, coh, e_lo, e_hi, b_lo, b_hi, c_lo, c_hi, rl, rmax):
-    """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws) of the cells whose density is not
-    the one they were last evaluated at (law_rho): the others keep their values, which the
-    same equation would give again (the power is most of the cost)."""
+def _cell_laws(rho, law_rho, E, beta, coh, lc):
+    """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws; lc the constants in the order of
+    _LAW_CONST) of the cells whose density is not the one they were last evaluated at
+    (law_rho): the others keep their values, which the same equation would give again
+    (the powers are most of the cost of a parameter update)."""
+    e_lo, e_hi, b_lo, b_hi, c_lo, c_hi, rl, rmax = lc[0], lc[1], lc[2], lc[3], lc[4], lc[5], \
+        lc[6], lc[7]
     for c in range(rho.size):
         r = rho[c]
         if r == law_rho[c]:
@@ -450,12 +414,13 @@ def _cell_laws(rho, law_rho, E, beta, coh, e_lo, e_hi, b_lo, b_hi, c_lo, c_hi, r
 
 @njit(cache=True, error_model='numpy')
 def _links_of_cells(E, beta, nu, anis, nx, dx, dz, W, dt, Kh, Kv, Ch, Cv, lam_q, lam_c,
-                    Kdt, C, n):
+                    lam_dt, Kdt, C, lam, G):
     """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
-    in series), dampers, the quads' λ and λβ, the k·dt and C buffers of the step."""
+    in series), dampers, the quads' λ and λβ, and the k·dt, λ·dt and C buffers of the step
+    (lam, G: work arrays)."""
     N = E.size
+    n = 2 * N
     nz = N // nx
-    lam, G = np.empty(N), np.empty(N)
     for c in range(N):                   # Lamé constants of the plane-strain cell
         lam[c] = E[c] * nu[c] / ((1.0 + nu[c]) * (1.0 - 2.0 * nu[c]))
         G[c] = E[c] / (2.0 * (1.0 + nu[c]))
@@ -490,46 +455,19 @@ def _links_of_cells(E, beta, nu, anis, nx, dx, dz, W, dt, Kh, Kv, Ch, Cv, lam_q,
             lam_q[q] = 0.25 * (lam[c] + lam[c + 1] + lam[c + nx] + lam[c + nx + 1])
             lam_c[q] = lam_q[q] * (0.25 * (beta[c] + beta[c + 1] + beta[c + nx]
                                            + beta[c + nx + 1]))
+            lam_dt[q] = lam_q[q] * dt
     for l in range(n - 1):               # the step's buffers (SoilGrid._Kdt, _C)
         Kdt[1 + l], C[1 + l] = Kh[l] * dt, Ch[l]
     for l in range(n - nx):
         Kdt[n + 1 + nx + l], C[n + 1 + nx + l] = Kv[l] * dt, Cv[l]
 
 
-def parameters_compiled(g):
-    """SoilGrid.update_parameters of ``g`` (then the shear limits) with the laws evaluated
-    only where a density changed and the links in one compiled pass."""
-    p, N, n, nx = g.params, g.N, g.n, g.nx
-    if not hasattr(g, '_law_rho'):
-        fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx))).reshape(-1)
-        g._law_const = tuple(fl(getattr(p, k)) for k in (
-            'e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
-            'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3'))
-        g._nu_anis = fl(p.poisson), fl(p.anisotropy_x)
-        g._law_rho = np.full(N, np.nan)          # nothing evaluated yet
-        g._law_E, g._law_beta, g._law_coh = np.empty(N), np.empty(N), np.empty(N)
-    rho = np.ascontiguousarray(g.rho).reshape(-1)
-    _cell_laws(rho, g._law_rho, g._law_E, g._law_beta, g._law_coh, *g._law_const)
-    Kh, Kv, Ch, Cv = np.empty(n - 1), np.empty(n - nx), np.empty(n - 1), np.empty(n - nx)
-    Q = g.P.size
-    lam_q, lam_c = np.empty(Q), np.empty(Q)
-    _links_of_cells(g._law_E, g._law_beta, *g._nu_anis, nx, g.dx_m, g.dz_m, g.width_m,
-                    g.dt_s, Kh, Kv, Ch, Cv, lam_q, lam_c, g._Kdt, g._C, n)
-    g.Kh, g.Kv, g.Ch, g.Cv, g.lam_q, g.lam_c = Kh, Kv, Ch, Cv, lam_q, lam_c
-    g.beta_max_s = float(g._law_beta.max())
-    g.E_pa = g._law_E.reshape(g.nz, nx).copy()
-    g._cohesion = g._law_coh.reshape(g.nz, nx).copy()
-    np.multiply(lam_q, g.dt_s, out=g._lam_dt)
-    g._rho_at_params = g.rho.copy()
-    limits_compiled(g)
-
-
 @njit(cache=True, error_model='numpy')
-def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, n):
+def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
     """SoilGrid.update_limits: Mohr-Coulomb τ_y = c + σ_n·tan φ per cell, σ_n = p_geo +
     ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step."""
     N = coh.size
-    tau = np.empty(N)
+    n = 2 * N
     for c in range(N):
         tau[c] = coh[c] + tan_phi[c] * (p_geo[c] + 0.5 * max(last_p[c] - p_geo[c], 0.0))
     for l in range(N - 1):
@@ -542,16 +480,127 @@ def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, n):
         S[n + 1 + nx + l], negS[n + 1 + nx + l] = Sv[l], -Sv[l]
 
 
-def limits_compiled(g):
-    """SoilGrid.update_limits of ``g`` compiled, c(ρ) of the current densities (_cell_laws)."""
-    if not hasattr(g, '_law_rho'):
-        return parameters_compiled(g)
-    rho = np.ascontiguousarray(g.rho).reshape(-1)
-    _cell_laws(rho, g._law_rho, g._law_E, g._law_beta, g._law_coh, *g._law_const)
-    g._limits_due = 4
+# per-cell constants of _compaction / _cell_laws (rows of SoilGrid._cc / _lc)
+_CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
+               'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
+               'crush_loose_ratio', 'tau_flow_s')
+_LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
+              'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3')
+# layout of the compaction state array (CS): flags and counters of SoilGrid
+CS = ('nacc', 'relaxing', 'flowing', 'limits_due', 'crushed_kg_m3', 'beta_max_s',
+      'restiffen_kg_m3', 'dt_s', 'substeps')
+
+
+@njit(cache=True, error_model='numpy')
+def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active, rho, mass,
+             p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
+             lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
+             relax_q, offset, rho_at_params, law_rho, law_E, law_beta, law_coh, lc, nu, anis,
+             work):
+    """The whole compaction update in place (SoilGrid.compaction_update, then
+    update_parameters or update_limits when due), state flags in ``cs`` (CS)."""
+    dt_s, substeps = cs[7], cs[8]
+    k = max(cs[0], 1.0)
+    dt = cs[0] * dt_s
+    new, eps, dh = work[0], work[1], work[2]
+    changed, flowed, crushed = _compaction(
+        acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps, p_geo, active, rho,
+        mass, p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, last_p,
+        new, eps, dh, lam_q, relax_v, relax_h, relax_q, offset)
+    acc_h[:] = 0.0
+    acc_v[:] = 0.0
+    acc_q[:] = 0.0
+    top_load_acc[:] = 0.0
+    cs[0], cs[1], cs[4] = 0.0, 0.0, cs[4] + crushed
+    drift = 0.0
+    if changed:
+        for c in range(rho.size):
+            rho[c] = new[c]
+            drift = max(drift, abs(new[c] - rho_at_params[c]))
+    if changed or flowed:
+        cs[1], cs[2] = 1.0, 1.0 if flowed else 0.0
+        if changed and drift > cs[6]:            # re-derive the link stiffness
+            _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
+            _links_of_cells(law_E, law_beta, nu, anis, nx, dx, dz, W, dt_s, Kh, Kv, Ch, Cv,
+                            lam_q, lam_c, lam_dt, Kdt, C, work[3], work[4])
+            E[:] = law_E
+            cohesion[:] = law_coh
+            cs[5] = law_beta.max()
+            rho_at_params[:] = rho
+            _limits(law_coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, work[5])
+            cs[3] = 4.0
+            return
+    cs[3] -= 1.0
+    if cs[3] <= 0.0:                             # the shear limits follow the pressure
+        _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
+        _limits(law_coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, work[5])
+        cs[3] = 4.0
+
+
+def _flat(a):
+    """Flat view of a C-contiguous grid array (an error if it would be a copy)."""
+    v = a.reshape(-1)
+    if not np.shares_memory(v, a):
+        raise ValueError('grid array is not contiguous')
+    return v
+
+
+def _prepare(g):
+    """Constants and buffers of the compiled compaction update, made once per grid; the
+    relaxation buffers are (re)made when the numpy path replaced them."""
+    if not hasattr(g, '_cc'):
+        p = g.params
+        fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx)), dtype=float).reshape(-1)
+        g._cc = np.vstack([fl(getattr(p, k)) for k in _CELL_CONST])
+        g._lc = np.vstack([fl(getattr(p, k)) for k in _LAW_CONST])
+        g._nu_anis = fl(p.poisson), fl(p.anisotropy_x)
+        g._tan_phi_flat = fl(g._tan_phi)
+        g._active_flat = g.active.reshape(-1).copy()
+        g._mass_flat = g.mass_kg.reshape(-1).copy()
+        g._law = np.full(g.N, np.nan), np.empty(g.N), np.empty(g.N), np.empty(g.N)
+        g._work = np.empty((6, g.N))
+        g._cs = np.zeros(len(CS))
     N, nx = g.N, g.nx
-    tan_phi = np.ascontiguousarray(np.broadcast_to(g._tan_phi, (g.nz, nx))).reshape(-1)
-    g.Sh, g.Sv = np.empty(N - 1), np.empty(N - nx)
-    _limits(g._law_coh, tan_phi, np.ascontiguousarray(g.p_geo_pa).reshape(-1),
-            np.ascontiguousarray(g.last_pressure_pa).reshape(-1), nx, g.dx_m, g.dz_m,
-            g.width_m, g.Sh, g.Sv, g._S, g._negS, g.n)
+    for name, size in (('_relax_step', N - nx), ('_relax_h_step', N - 1),
+                       ('_relax_q_step', g.P.size), ('_offset_step', nx)):
+        a = getattr(g, name, None)
+        if not (isinstance(a, np.ndarray) and a.shape == (size,) and a.flags.c_contiguous
+                and a.flags.writeable and a.dtype == float):
+            setattr(g, name, np.zeros(size))
+    for name in ('E_pa', '_cohesion', 'last_pressure_pa', 'p_geo_pa', 'rho', '_rho_at_params'):
+        a = getattr(g, name)             # own contiguous arrays: updated in place
+        if not (a.flags.c_contiguous and a.flags.writeable and a.flags.owndata):
+            setattr(g, name, np.array(a, dtype=float))
+
+
+def _compaction_args(g):
+    """Arguments of _compact after cs (call _prepare first)."""
+    return (g._acc_q, g._acc_h, g._acc_v, g.top_load_acc, g.nx, g.dx_m, g.dz_m, g.width_m,
+            _flat(g.p_geo_pa), g._active_flat, _flat(g.rho), g._mass_flat, _flat(g._p_crit),
+            _flat(g._p_crush), _flat(g.crush_damage), _flat(g.plastic_strain), g._cc,
+            _flat(g._cohesion), g._tan_phi_flat, _flat(g.E_pa), g.Kv, g.Kh, g.Ch, g.Cv,
+            g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C, g.Sh, g.Sv, g._S, g._negS,
+            _flat(g.last_pressure_pa), g._relax_step, g._relax_h_step, g._relax_q_step,
+            g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, *g._nu_anis, g._work)
+
+
+def _state_to(g):
+    cs = g._cs
+    cs[:] = (g._nacc, g._relaxing, g._flowing, g._limits_due, g.crushed_kg_m3, g.beta_max_s,
+             g.restiffen_kg_m3, g.dt_s, g.substeps)
+    return cs
+
+
+def _state_from(g):
+    cs = g._cs
+    g._nacc, g._relaxing, g._flowing = int(cs[0]), bool(cs[1]), bool(cs[2])
+    g._limits_due, g.crushed_kg_m3, g.beta_max_s = int(cs[3]), float(cs[4]), float(cs[5])
+
+
+def compaction_compiled(g):
+    """SoilGrid.compaction_update of ``g`` (with update_parameters / update_limits when
+    due) compiled, in place (_compact): the laws' powers only for cells whose density
+    changed, the same equations otherwise."""
+    _prepare(g)
+    _compact(_state_to(g), *_compaction_args(g))
+    _state_from(g)

@@ -255,9 +255,7 @@ class Simulation:
              d.exciter_n, d.amplitude_mm, d.frequency_hz, self.delivered_j, self.time_s,
              self._ppv, k, _, _, _) = ds.tolist()
             d.direction, d.passes, self._k = int(direction), int(passes_now), int(k)
-            if reason == kernel.COMPACTION:
-                kernel.compaction_compiled(g)
-            elif reason == kernel.SOURCE_MOVED:
+            if reason == kernel.SOURCE_MOVED:
                 self._follow_source()
                 ds[16] = self._source_x
             if d.phase_rad >= self._end_phase or self._k >= self._bufa.shape[1]:
