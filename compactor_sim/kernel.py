@@ -283,113 +283,128 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
 @njit(cache=True, error_model='numpy')
 def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
                 p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
-                tan_phi, E, Kv, Kh, press, new, eps, dh, lam_q, relax_v, relax_h, relax_q,
-                offset):
+                tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work):
     """SoilGrid.compaction_update cell by cell (same equations and order per value; flat
     (nz·nx) arrays; cc the per-cell constants in the order of _CELL_CONST): stresses
     over the substeps, crushing, compaction, plastic flow, and when a cell changed the
-    relaxation steps, p_c, p_cr and the overburden. ``new`` gets the densities.
+    relaxation steps, p_c, p_cr and the overburden. work[0] gets the new densities.
+    The divisions run in branch-free loops over rows (vectorised), the laws per cell.
     Returns (changed, flowed, crushed kg/m³)."""
     rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
     tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
     p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
+    new, eps, dh, ch, cv, pq, sx, sz, above = (work[0], work[1], work[2], work[6], work[7],
+                                               work[8], work[9], work[10], work[11])
     N = rho.size
     nz = N // nx
     nq = nx - 1
     hdw, vdw = 0.5 * dz * W, 0.5 * dx * W
-    changed, flowed, crushed = False, False, 0.0
+    for q in range(lam_q.size):          # the quads' mean stress over the substeps
+        pq[q] = acc_q[q] / k
+    # compressive force of each horizontal link (SoilGrid.cell_stresses_pa): its own
+    # normal force and the mean stress of the quads above and below it
     for i in range(nz):
-        for j in range(nx):
-            c = i * nx + j
-            # compressive force of the horizontal links left and right of the cell and of
-            # the vertical links above and below it (SoilGrid.cell_stresses_pa)
-            right, left = 0.0, 0.0
-            if j < nq:
-                hq = (acc_q[i * nq + j] / k if i < nz - 1 else 0.0) + \
-                    (acc_q[(i - 1) * nq + j] / k if i > 0 else 0.0)
-                right = -acc_h[c] / k - hdw * hq
-            if j > 0:
-                hq = (acc_q[i * nq + j - 1] / k if i < nz - 1 else 0.0) + \
-                    (acc_q[(i - 1) * nq + j - 1] / k if i > 0 else 0.0)
-                left = -acc_h[c - 1] / k - hdw * hq
-            sx = 0.5 * (right + left) / (dz * W)
-            below = 0.0
-            if i < nz - 1:
-                vq = (acc_q[i * nq + j] / k if j < nq else 0.0) + \
-                    (acc_q[i * nq + j - 1] / k if j > 0 else 0.0)
-                below = -acc_v[c] / k - vdw * vq
-            if i > 0:
-                vq = (acc_q[(i - 1) * nq + j] / k if j < nq else 0.0) + \
-                    (acc_q[(i - 1) * nq + j - 1] / k if j > 0 else 0.0)
-                above = -acc_v[c - nx] / k - vdw * vq
-            else:
-                above = top_load_acc[j] / k
-            sz = 0.5 * (below + above) / (dx * W)
-            p = p_geo[c] + max(max(sx, sz), 0.0)
-            press[c] = p
-            eps[c] = 0.0
-            r = rho[c]
-            new[c] = r
-            if not active[c]:
-                continue
-            crush = False
-            if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
-                damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
-                crush = damage[c] >= 1.0
-            if crush:
-                rate = (p / p_crush[c] - 1.0) / tau_crush[c]
-                drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
-                new[c] = r - drop
-                crushed += drop
-                changed = True
-            elif p > p_crit[c]:                           # first-order inertia to ρ_eq(p)
-                rmax, rl = rho_max[c], rho_loose[c]
-                eq = rmax - (rmax - rl) * math.exp(-(p - p_c0[c]) / p_ref[c])
-                sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
-                tau = tau_loose[c] * (tau_dense[c] / tau_loose[c]) ** sn
-                new[c] = eq - (eq - r) * math.exp(-dt / tau)
-                changed = True
-            sxc = max(sx, 0.5 * sz)                       # plastic flow at constant volume
-            q = sz - sxc
-            sm = max(p_geo[c] + 0.5 * (sxc + sz), 0.0)
-            over = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
-            if over > 0.0:
-                e = over / E[c] * min(1.0, dt / tau_flow[c])
-                eps[c] = e if q > 0.0 else (-e if q < 0.0 else 0.0)
-                plastic[c] += eps[c]
-                flowed = True
+        c = i * nx
+        a, b = pq[(i - 1) * nq:i * nq], pq[i * nq:(i + 1) * nq]
+        ah, chr_ = acc_h[c:c + nq], ch[c:c + nq]
+        if 0 < i < nz - 1:
+            for j in range(nq):
+                chr_[j] = -ah[j] / k - hdw * (b[j] + a[j])
+        elif i == 0:
+            for j in range(nq):
+                chr_[j] = -ah[j] / k - hdw * b[j]
+        else:
+            for j in range(nq):
+                chr_[j] = -ah[j] / k - hdw * a[j]
+        ch[c + nq] = 0.0                 # no link across the row end
+    for i in range(nz - 1):              # ... of each vertical link, quads left and right
+        c, q = i * nx, i * nq
+        cv[c] = -acc_v[c] / k - vdw * pq[q]
+        cv[c + nq] = -acc_v[c + nq] / k - vdw * pq[q + nq - 1]
+        av, cvr, a, b = acc_v[c + 1:c + nq], cv[c + 1:c + nq], pq[q:q + nq - 1], pq[q + 1:q + nq]
+        for j in range(nq - 1):
+            cvr[j] = -av[j] / k - vdw * (b[j] + a[j])
+    for j in range(nx):                  # the bottom row: no link below
+        cv[N - nx + j] = 0.0
+    dzw, dxw = dz * W, dx * W
+    for j in range(nx):                  # stresses of the top row: the surface load above
+        sx[j] = 0.5 * (ch[j] + (ch[j - 1] if j > 0 else 0.0)) / dzw
+        sz[j] = 0.5 * (cv[j] + top_load_acc[j] / k) / dxw
+    for c in range(nx, N):
+        sx[c] = 0.5 * (ch[c] + ch[c - 1]) / dzw
+        sz[c] = 0.5 * (cv[c] + cv[c - nx]) / dxw
+    changed, flowed, crushed = False, False, 0.0
+    for c in range(N):
+        p = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
+        press[c] = p
+        eps[c] = 0.0
+        r = rho[c]
+        new[c] = r
+        if not active[c]:
+            continue
+        crush = False
+        if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
+            damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
+            crush = damage[c] >= 1.0
+        if crush:
+            rate = (p / p_crush[c] - 1.0) / tau_crush[c]
+            drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
+            new[c] = r - drop
+            crushed += drop
+            changed = True
+        elif p > p_crit[c]:                           # first-order inertia to ρ_eq(p)
+            rmax, rl = rho_max[c], rho_loose[c]
+            eq = rmax - (rmax - rl) * math.exp(-(p - p_c0[c]) / p_ref[c])
+            sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
+            tau = tau_loose[c] * (tau_dense[c] / tau_loose[c]) ** sn
+            new[c] = eq - (eq - r) * math.exp(-dt / tau)
+            changed = True
+        sxc = max(sx[c], 0.5 * sz[c])                 # plastic flow at constant volume
+        q = sz[c] - sxc
+        sm = max(p_geo[c] + 0.5 * (sxc + sz[c]), 0.0)
+        over = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
+        if over > 0.0:
+            e = over / E[c] * min(1.0, dt / tau_flow[c])
+            eps[c] = e if q > 0.0 else (-e if q < 0.0 else 0.0)
+            plastic[c] += eps[c]
+            flowed = True
     if not (changed or flowed):
         return changed, flowed, crushed
-    for c in range(N):                                    # shortening (m) of each cell
-        h_old = mass[c] / (rho[c] * dx * W)
-        dh[c] = (h_old - mass[c] / (new[c] * dx * W)) + eps[c] * h_old
-        if new[c] != rho[c]:                              # p_c(ρ), p_cr(ρ) of the new density
-            rmax, rl = rho_max[c], rho_loose[c]
-            p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
-            sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
-            p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
-    for l in range(N - nx):                               # vertical links relax by it
+    for c in range(N):                                # shortening (m) of each cell
+        h_old = mass[c] / (rho[c] * dxw)
+        dh[c] = (h_old - mass[c] / (new[c] * dxw)) + eps[c] * h_old
+    if changed:
+        for c in range(N):                            # p_c(ρ), p_cr(ρ) of the new density
+            if new[c] != rho[c]:
+                rmax, rl = rho_max[c], rho_loose[c]
+                p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
+                sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
+                p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
+    for l in range(N - nx):                           # vertical links relax by it
         relax_v[l] = Kv[N + l] * 0.5 * (dh[l] + dh[l + nx]) / substeps
     if flowed:
-        for l in range(N - 1):                            # horizontal links by the widening
+        for l in range(N - 1):                        # horizontal links by the widening
             relax_h[l] = -Kh[l] * 0.5 * (eps[l] * dx + eps[l + 1] * dx) / substeps
     for j in range(nx):
         offset[j] = 0.5 * dh[j] / substeps
-    for i in range(nz - 1):                               # quads: the rest strain they lost
+    for i in range(nz - 1):                           # quads: the rest strain they lost
+        c, q = i * nx, i * nq
+        d0, d1, e0, e1 = dh[c:c + nx], dh[c + nx:c + 2 * nx], eps[c:c + nx], eps[c + nx:c + 2 * nx]
+        lq, rq = lam_q[q:q + nq], relax_q[q:q + nq]
         for j in range(nq):
-            c = i * nx + j
-            short = 0.5 * (0.5 * (dh[c] + dh[c + nx]) + 0.5 * (dh[c + 1] + dh[c + 1 + nx])) / dz
-            wide = 0.5 * (0.5 * (eps[c] * dx + eps[c + 1] * dx)
-                          + 0.5 * (eps[c + nx] * dx + eps[c + nx + 1] * dx)) / dx
-            relax_q[i * nq + j] = lam_q[i * nq + j] * (short - wide) / substeps
-    if changed:                                           # overburden Σ ρ·g·h above the centre
+            short = 0.5 * (0.5 * (d0[j] + d1[j]) + 0.5 * (d0[j + 1] + d1[j + 1])) / dz
+            wide = 0.5 * (0.5 * (e0[j] * dx + e0[j + 1] * dx)
+                          + 0.5 * (e1[j] * dx + e1[j + 1] * dx)) / dx
+            rq[j] = lq[j] * (short - wide) / substeps
+    if changed:                                       # overburden Σ ρ·g·h above the centre
         for j in range(nx):
-            above = 0.0
-            for i in range(nz):
-                c = i * nx + j
-                w = new[c] * 9.81 * (mass[c] / (new[c] * dx * W))
-                p_geo[c] = above + 0.5 * w
-                above += w
+            above[j] = 0.0
+        for i in range(nz):
+            c = i * nx
+            for j in range(nx):
+                w = new[c + j] * 9.81 * (mass[c + j] / (new[c + j] * dxw))
+                p_geo[c + j] = above[j] + 0.5 * w
+                above[j] += w
     return changed, flowed, crushed
 
 
@@ -502,11 +517,11 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
     dt_s, substeps = cs[7], cs[8]
     k = max(cs[0], 1.0)
     dt = cs[0] * dt_s
-    new, eps, dh = work[0], work[1], work[2]
+    new = work[0]
     changed, flowed, crushed = _compaction(
         acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps, p_geo, active, rho,
         mass, p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, last_p,
-        new, eps, dh, lam_q, relax_v, relax_h, relax_q, offset)
+        lam_q, relax_v, relax_h, relax_q, offset, work)
     acc_h[:] = 0.0
     acc_v[:] = 0.0
     acc_q[:] = 0.0
@@ -558,7 +573,7 @@ def _prepare(g):
         g._active_flat = g.active.reshape(-1).copy()
         g._mass_flat = g.mass_kg.reshape(-1).copy()
         g._law = np.full(g.N, np.nan), np.empty(g.N), np.empty(g.N), np.empty(g.N)
-        g._work = np.empty((6, g.N))
+        g._work = np.empty((12, g.N))
         g._cs = np.zeros(len(CS))
     N, nx = g.N, g.nx
     for name, size in (('_relax_step', N - nx), ('_relax_h_step', N - 1),
