@@ -427,43 +427,47 @@ def _cell_laws(rho, law_rho, E, beta, coh, lc):
         law_rho[c] = r
 
 
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _series_links(a, b, beta_a, beta_b, K, C):
+    """Half-cell springs in series, 2ab/(a + b) (soil._series), and their dampers
+    K·(β_a + β_b)/2 for a run of links between cells a and b."""
+    for l in range(K.size):
+        k = 2.0 * a[l] * b[l] / max(a[l] + b[l], 1e-30)
+        K[l] = k
+        C[l] = k * (0.5 * (beta_a[l] + beta_b[l]))
+
+
 @njit(cache=True, error_model='numpy')
 def _links_of_cells(E, beta, nu, anis, nx, dx, dz, W, dt, Kh, Kv, Ch, Cv, lam_q, lam_c,
-                    lam_dt, Kdt, C, lam, G):
+                    lam_dt, Kdt, C, work):
     """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
     in series), dampers, the quads' λ and λβ, and the k·dt, λ·dt and C buffers of the step
-    (lam, G: work arrays)."""
+    (work: rows 3-7 and 9-11 of the _compact work array)."""
     N = E.size
     n = 2 * N
     nz = N // nx
-    for c in range(N):                   # Lamé constants of the plane-strain cell
+    lam, G, khn, khs, kvn, kvs = work[3], work[4], work[6], work[7], work[9], work[10]
+    for c in range(N):                   # Lamé constants and full-cell link stiffness (N/m)
         lam[c] = E[c] * nu[c] / ((1.0 + nu[c]) * (1.0 - 2.0 * nu[c]))
         G[c] = E[c] / (2.0 * (1.0 + nu[c]))
-    for l in range(n - 1):
-        Kh[l], Ch[l] = 0.0, 0.0
-    for l in range(n - nx):
-        Kv[l], Cv[l] = 0.0, 0.0
-    for c in range(N):
         M = lam[c] + 2.0 * G[c]
-        j, i = c % nx, c // nx
-        if j < nx - 1:                   # horizontal link c -> c+1: normal and shear
-            d = c + 1
-            Md = lam[d] + 2.0 * G[d]
-            a, b = (anis[c] * M - lam[c]) * dz * W / dx, (anis[d] * Md - lam[d]) * dz * W / dx
-            Kh[c] = 2.0 * a * b / max(a + b, 1e-30)
-            a, b = G[c] * dz * W / dx, G[d] * dz * W / dx
-            Kh[N + c] = 2.0 * a * b / max(a + b, 1e-30)
-            bh = 0.5 * (beta[c] + beta[d])
-            Ch[c], Ch[N + c] = Kh[c] * bh, Kh[N + c] * bh
-        if i < nz - 1:                   # vertical link c -> c+nx: shear and normal
-            d = c + nx
-            Md = lam[d] + 2.0 * G[d]
-            a, b = G[c] * dx * W / dz, G[d] * dx * W / dz
-            Kv[c] = 2.0 * a * b / max(a + b, 1e-30)
-            a, b = (M - lam[c]) * dx * W / dz, (Md - lam[d]) * dx * W / dz
-            Kv[N + c] = 2.0 * a * b / max(a + b, 1e-30)
-            bv = 0.5 * (beta[c] + beta[d])
-            Cv[c], Cv[N + c] = Kv[c] * bv, Kv[N + c] * bv
+        khn[c] = (anis[c] * M - lam[c]) * dz * W / dx
+        khs[c] = G[c] * dz * W / dx
+        kvn[c] = (M - lam[c]) * dx * W / dz
+        kvs[c] = G[c] * dx * W / dz
+    for i in range(nz):                  # horizontal links c -> c+1, by rows
+        c = i * nx
+        a, b = slice(c, c + nx - 1), slice(c + 1, c + nx)
+        _series_links(khn[a], khn[b], beta[a], beta[b], Kh[a], Ch[a])
+        _series_links(khs[a], khs[b], beta[a], beta[b], Kh[N + c:N + c + nx - 1],
+                      Ch[N + c:N + c + nx - 1])
+        Kh[c + nx - 1], Ch[c + nx - 1] = 0.0, 0.0          # no link across the row end
+        if N + c + nx - 1 < n - 1:
+            Kh[N + c + nx - 1], Ch[N + c + nx - 1] = 0.0, 0.0
+    _series_links(kvs[:N - nx], kvs[nx:], beta[:N - nx], beta[nx:], Kv[:N - nx], Cv[:N - nx])
+    for l in range(N - nx, N):           # no link below the bottom row
+        Kv[l], Cv[l] = 0.0, 0.0
+    _series_links(kvn[:N - nx], kvn[nx:], beta[:N - nx], beta[nx:], Kv[N:], Cv[N:])
     for i in range(nz - 1):              # quads: mean λ and λ·β of their four cells
         for j in range(nx - 1):
             c, q = i * nx + j, i * (nx - 1) + j
@@ -537,7 +541,7 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
         if changed and drift > cs[6]:            # re-derive the link stiffness
             _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
             _links_of_cells(law_E, law_beta, nu, anis, nx, dx, dz, W, dt_s, Kh, Kv, Ch, Cv,
-                            lam_q, lam_c, lam_dt, Kdt, C, work[3], work[4])
+                            lam_q, lam_c, lam_dt, Kdt, C, work)
             E[:] = law_E
             cohesion[:] = law_coh
             cs[5] = law_beta.max()
@@ -554,10 +558,9 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
 
 def _flat(a):
     """Flat view of a C-contiguous grid array (an error if it would be a copy)."""
-    v = a.reshape(-1)
-    if not np.shares_memory(v, a):
+    if not a.flags.c_contiguous:
         raise ValueError('grid array is not contiguous')
-    return v
+    return a.reshape(-1)
 
 
 def _prepare(g):
