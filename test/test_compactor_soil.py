@@ -297,9 +297,51 @@ def test_compiled_loop_equals_step_by_step_numpy(wall):
     assert np.allclose(a.V, b.V, rtol=0, atol=1e-9 * np.abs(b.V).max())
     assert np.allclose(a.rho, b.rho, rtol=1e-12)
     assert np.allclose(a.P, b.P, rtol=0, atol=1e-9 * np.abs(b.P).max())
+    # the compiled compaction update (kernel._compact) re-derived the links as numpy did
+    assert not np.array_equal(a.Kv, sc.build().Kv)
+    for x, y in ((a.Kh, b.Kh), (a.Kv, b.Kv), (a.Ch, b.Ch), (a.Sh, b.Sh), (a.Sv, b.Sv),
+                 (a.lam_q, b.lam_q), (a.E_pa, b.E_pa), (a.p_geo_pa, b.p_geo_pa)):
+        assert np.allclose(x, y, rtol=1e-9, atol=0)
+    assert a.beta_max_s == pytest.approx(b.beta_max_s, rel=1e-12)
+    assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-6, atol=1e-15)
     for wa, wb in zip(fast.windows, slow.windows):
         assert wa.cmv == pytest.approx(wb.cmv, rel=1e-6) and wa.kb_mn_m == pytest.approx(wb.kb_mn_m, rel=1e-6)
         assert wa.wall_ppv_mm_s == pytest.approx(wb.wall_ppv_mm_s, rel=1e-6, abs=1e-12)
         assert wa.energy_j == pytest.approx(wb.energy_j, rel=1e-9)
     if wall:
         assert max(w.wall_ppv_mm_s for w in fast.windows) > 1.0
+
+
+@pytest.mark.parametrize('case', ['crushing', 'plastic flow'])
+def test_compiled_compaction_update_equals_numpy(case):
+    """kernel.compaction_compiled (every branch of the update compiled, in place) against
+    SoilGrid.compaction_update step by step: overload that crushes after its onset, or
+    a weak soil that flows past its elastic limit, with the link stiffness re-derived."""
+    from compactor_sim import kernel
+    if case == 'crushing':
+        mat = FILL.with_(p_crush_pa=60e3, crush_onset_s=0.02)
+        rho, pressure = 1750.0, 150e3
+    else:
+        mat = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
+        rho, pressure = 1560.0, 30e3
+    a, b = uniform_grid(rho, material=mat), uniform_grid(rho, material=mat)
+    for g in (a, b):
+        p = np.zeros(g.nx)
+        p[6:10] = pressure
+        g.set_surface_pressure(p)
+    restiffened = 0
+    for _ in range(400):
+        a.advance()                                   # numpy step and update
+        before = b.Kv[b.N:].copy()
+        kernel.advance_compiled(b)                    # compiled step and update
+        restiffened += not np.array_equal(before, b.Kv[b.N:])
+    assert restiffened > 0
+    assert a.rho.min() < rho - 5 if case == 'crushing' else a.plastic_strain.max() > 0
+    assert b.crushed_kg_m3 == pytest.approx(a.crushed_kg_m3, rel=1e-9, abs=1e-12)
+    for name in ('rho', 'crush_damage', 'last_pressure_pa', 'p_geo_pa', '_p_crit', '_p_crush',
+                 'Kh', 'Kv', 'Sh', 'Sv', 'lam_q', 'E_pa'):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.allclose(x, y, rtol=1e-9, atol=1e-12 * np.abs(x).max()), name
+    assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-6, atol=1e-15)
+    assert np.allclose(a.V, b.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
+    assert (a._limits_due, a._relaxing, a._flowing) == (b._limits_due, b._relaxing, b._flowing)
