@@ -21,11 +21,32 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
 
 import numpy as np  # noqa: E402
 
-from compactor_sim import measures, reference  # noqa: E402
+from compactor_sim import kernel, measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
                                  standing_response)
 from compactor_sim.soil import SPREADING_EXPONENT, SoilGrid  # noqa: E402
+
+
+def ground_step_us(sim, steps=2000):
+    """CPU time (us) of one ground step alone (kernel._soil called from compiled code, as
+    the loop calls it), from the state ``sim`` reached (which it changes: call it last)."""
+    from numba import njit
+
+    @njit
+    def repeat(reps, args_a, j0, top, args_b):
+        for _ in range(reps):
+            kernel._soil(*args_a, j0, top, *args_b)
+
+    g = sim.grid
+    a, b, top = kernel._grid_args(g), kernel._grid_tail(g), np.zeros(0)
+    repeat(1, a, 0, top, b)
+    best = float('inf')
+    for _ in range(3):
+        c0 = time.process_time()
+        repeat(steps, a, 0, top, b)
+        best = min(best, (time.process_time() - c0) / steps * 1e6)
+    return best
 
 
 def rate(sim, seconds):
@@ -50,6 +71,11 @@ def main():
     dt = fast.dt_s
     fast.run_for(0.2)                              # compile (or load the cache), run-up
     comp, comp_cpu = rate(fast, a.seconds)
+    ground_us = ground_step_us(fast)
+    bare = Simulation(scene, settings=settings)        # the same loop without compaction updates
+    bare.run_for(0.2)
+    bare.grid.substeps = 10 ** 9
+    _, bare_cpu = rate(bare, min(a.seconds, 1.0))
     vec_sim = Simulation(scene, settings=settings, soil_step=None)
     vec_sim.soil_step, vec_sim._compiled = vec_sim.grid.advance, False    # numpy, step by step
     vec_sim.run_for(0.2)
@@ -68,6 +94,11 @@ def main():
               f'({dt / c * 1e6:7.1f} us CPU per step, {span:g} s simulated)')
     print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); compiled / per-cell: '
           f'{comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: {vec_cpu / loop_cpu:6.0f} x')
+    total_us, bare_us = dt / comp_cpu * 1e6, dt / bare_cpu * 1e6
+    print(f'compiled, where the time goes (us CPU per step): ground step {ground_us:.1f}, '
+          f'drum + windows + Python {bare_us - ground_us:.1f}, compaction updates '
+          f'{total_us - bare_us:.1f} (of {total_us:.1f}); the ground step alone allows '
+          f'{1e6 / (ground_us * (1 / dt)):.1f}x')
     print(f'target >= 20x real time on one core (CPU time), compiled: '
           f'{"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:
