@@ -3,12 +3,15 @@
 The default scene, a 100 x 20 cell ground (20 m x 2 m) with a vibrating drum
 at the time step the model needs (the explicit scheme's stability limit, see
 SoilGrid.stable_dt), run three ways in the same process: the compiled loop
-(compactor_sim.kernel.run_steps: drum and plane-strain ground in numba, the
-default of Simulation), the vectorised numpy step (SoilGrid.advance, step by
+(compactor_sim.kernel.run_steps: drum, plane-strain ground and the compaction
+updates in numba, the default of Simulation), the vectorised numpy step (SoilGrid.advance, step by
 step) and, on a short span, the per-cell Python loop (compactor_sim.reference).
 Target: >= 20x real time per CPU second for the compiled loop (CPU time of this
 process: the wall-clock rate drops when other jobs share the cores). Compilation
-is not timed. After the speed figures, one line per fidelity check of the model,
+is not timed. A split of the compiled loop's time follows: the ground step alone
+(kernel._soil repeated in compiled code), the loop without compaction updates (drum,
+windows and the Python between stretches) and the rest (the compaction updates).
+After the speed figures, one line per fidelity check of the model,
 measured against expected (``--no-fidelity`` skips them, ~1 min).
 
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--loop-seconds 0.03]

@@ -2,14 +2,18 @@
 
 ``advance_compiled`` is one step of the cellular ground: the same link law,
 plane-strain coupling and update as ``SoilGrid.advance`` (vectorised) and
-``reference.advance_loop`` (per cell), one pass over links, quads and cells
-without temporaries. ``run_steps`` runs drum and ground together for up to a
-compaction update (``substeps`` steps) in one call, as ``Simulation.step``
-does step by step: the drum (drum.Drum.step, footprint contact), the ground,
-the delivered energy, the window buffer and the wall PPV. It stops early when
-a window is full, a pass ends, the damping must follow the drum
-(``SoilGrid.set_source``) or the end time is reached. The compaction update
-stays in numpy (``SoilGrid.compaction_update``).
+``reference.advance_loop`` (per cell). ``run_steps`` runs drum and ground
+together in one call, as ``Simulation.step`` does step by step: the drum
+(drum.Drum.step, footprint contact), the ground, the delivered energy, the
+window buffer, the wall PPV and, every ``substeps`` steps, the compaction
+update in place (``_compact``: SoilGrid.compaction_update, then
+update_parameters or update_limits when due, with the laws' powers evaluated
+only for cells whose density changed). It returns to Python only when a
+window is full, a pass ends, the damping must follow the drum
+(``SoilGrid.set_source``) or the end time is reached; nothing is allocated
+per step. Loops run over contiguous slices with one index: numba does not
+vectorise loops indexed with offsets (V[c + nx + 1]), nor loops that write
+many arrays at once (fusing the passes made the ground step slower).
 """
 import math
 
