@@ -503,7 +503,7 @@ def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
         S[n + 1 + nx + l], negS[n + 1 + nx + l] = Sv[l], -Sv[l]
 
 
-# per-cell constants of _compaction / _cell_laws (rows of SoilGrid._cc / _lc)
+# per-cell constants of _compaction / _cell_laws (SoilGrid._cc / _lc, views of its params)
 _CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
                'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
                'crush_loose_ratio', 'tau_flow_s')
@@ -567,21 +567,33 @@ def _flat(a):
     return a.reshape(-1)
 
 
+def _cell_view(g, a):
+    """Flat per-cell view of ``a`` (a per-cell array of SoilGrid or its CellParameters):
+    the array itself, so a constant changed at run time is seen; a copy only where it
+    is not a contiguous float grid."""
+    a = np.asarray(a)
+    if a.shape == (g.nz, g.nx) and a.dtype == float and a.flags.c_contiguous:
+        return a.reshape(-1)
+    return np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx)), dtype=float).reshape(-1)
+
+
 def _prepare(g):
-    """Constants and buffers of the compiled compaction update, made once per grid; the
-    relaxation buffers are (re)made when the numpy path replaced them."""
-    if not hasattr(g, '_cc'):
-        p = g.params
-        fl = lambda a: np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx)), dtype=float).reshape(-1)
-        g._cc = np.vstack([fl(getattr(p, k)) for k in _CELL_CONST])
-        g._lc = np.vstack([fl(getattr(p, k)) for k in _LAW_CONST])
-        g._nu_anis = fl(p.poisson), fl(p.anisotropy_x)
-        g._tan_phi_flat = fl(g._tan_phi)
-        g._active_flat = g.active.reshape(-1).copy()
-        g._mass_flat = g.mass_kg.reshape(-1).copy()
+    """Buffers of the compiled compaction update, made once per grid; the relaxation
+    buffers are (re)made when the numpy path replaced them; the laws' cache is dropped
+    when their constants changed."""
+    if not hasattr(g, '_work'):
         g._law = np.full(g.N, np.nan), np.empty(g.N), np.empty(g.N), np.empty(g.N)
+        g._law_seen = None
         g._work = np.empty((12, g.N))
         g._cs = np.zeros(len(CS))
+    p = g.params
+    g._cc = tuple(_cell_view(g, getattr(p, k)) for k in _CELL_CONST)
+    g._lc = tuple(_cell_view(g, getattr(p, k)) for k in _LAW_CONST)
+    g._nu_anis = _cell_view(g, p.poisson), _cell_view(g, p.anisotropy_x)
+    seen = np.concatenate(g._lc + g._nu_anis)
+    if g._law_seen is None or not np.array_equal(seen, g._law_seen):
+        g._law[0][:] = np.nan            # E, β, c to be evaluated again everywhere
+        g._law_seen = seen
     N, nx = g.N, g.nx
     for name, size in (('_relax_step', N - nx), ('_relax_h_step', N - 1),
                        ('_relax_q_step', g.P.size), ('_offset_step', nx)):
@@ -598,9 +610,10 @@ def _prepare(g):
 def _compaction_args(g):
     """Arguments of _compact after cs (call _prepare first)."""
     return (g._acc_q, g._acc_h, g._acc_v, g.top_load_acc, g.nx, g.dx_m, g.dz_m, g.width_m,
-            _flat(g.p_geo_pa), g._active_flat, _flat(g.rho), g._mass_flat, _flat(g._p_crit),
+            _flat(g.p_geo_pa), g.active.reshape(-1), _flat(g.rho), _cell_view(g, g.mass_kg),
+            _flat(g._p_crit),
             _flat(g._p_crush), _flat(g.crush_damage), _flat(g.plastic_strain), g._cc,
-            _flat(g._cohesion), g._tan_phi_flat, _flat(g.E_pa), g.Kv, g.Kh, g.Ch, g.Cv,
+            _flat(g._cohesion), _cell_view(g, g._tan_phi), _flat(g.E_pa), g.Kv, g.Kh, g.Ch, g.Cv,
             g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C, g.Sh, g.Sv, g._S, g._negS,
             _flat(g.last_pressure_pa), g._relax_step, g._relax_h_step, g._relax_q_step,
             g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, *g._nu_anis, g._work)
