@@ -2,14 +2,18 @@
 
 ``advance_compiled`` is one step of the cellular ground: the same link law,
 plane-strain coupling and update as ``SoilGrid.advance`` (vectorised) and
-``reference.advance_loop`` (per cell), one pass over links, quads and cells
-without temporaries. ``run_steps`` runs drum and ground together for up to a
-compaction update (``substeps`` steps) in one call, as ``Simulation.step``
-does step by step: the drum (drum.Drum.step, footprint contact), the ground,
-the delivered energy, the window buffer and the wall PPV. It stops early when
-a window is full, a pass ends, the damping must follow the drum
-(``SoilGrid.set_source``) or the end time is reached. The compaction update
-stays in numpy (``SoilGrid.compaction_update``).
+``reference.advance_loop`` (per cell). ``run_steps`` runs drum and ground
+together in one call, as ``Simulation.step`` does step by step: the drum
+(drum.Drum.step, footprint contact), the ground, the delivered energy, the
+window buffer, the wall PPV and, every ``substeps`` steps, the compaction
+update in place (``_compact``: SoilGrid.compaction_update, then
+update_parameters or update_limits when due, with the laws' powers evaluated
+only for cells whose density changed). It returns to Python only when a
+window is full, a pass ends, the damping must follow the drum
+(``SoilGrid.set_source``) or the end time is reached; nothing is allocated
+per step. Loops run over contiguous slices with one index: numba does not
+vectorise loops indexed with offsets (V[c + nx + 1]), nor loops that write
+many arrays at once (fusing the passes made the ground step slower).
 """
 import math
 
@@ -20,7 +24,7 @@ from compactor_sim.drum import footprint_forces, njit
 _EMPTY = np.zeros(1)
 
 # run_steps' reasons to return (Simulation.advance acts on them)
-COMPACTION, WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(5)
+WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(1, 5)
 # layout of the drum state and constants arrays of run_steps
 DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
               'amplitude_mm', 'frequency_hz', 'delivered_j', 'time_s', 'ppv', 'k',
@@ -40,6 +44,33 @@ def quad_rate(V, c, N, nx, dx, dz):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
+def _links(V0, V1, T, K_dt, C, F):
+    """Normal part of a run of links: T += k·dt·Δv, force C·Δv + T into F."""
+    for l in range(T.size):
+        dv = V1[l] - V0[l]
+        t = T[l] + K_dt[l] * dv
+        T[l] = t
+        F[l] = C[l] * dv + t
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _capped_links(V0, V1, T, K_dt, C, S, F):
+    """Shear part of a run of links: as _links with T capped to ±S (Mohr-Coulomb)."""
+    for l in range(T.size):
+        dv = V1[l] - V0[l]
+        s = S[l]
+        t = min(max(T[l] + K_dt[l] * dv, -s), s)
+        T[l] = t
+        F[l] = C[l] * dv + t
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _add(a, b):
+    for i in range(a.size):
+        a[i] += b[i]
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
           surface_offset, offset_step, acc_h, acc_v, N, nx, F,
@@ -47,64 +78,61 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     """One step of the ground (SoilGrid.advance without the compaction update).
 
     Link forces go to the padded buffer F (SoilGrid._F: slot 1+l horizontal link l,
-    n+1+nx+l vertical link l), so every loop runs over contiguous arrays without
-    a carried dependency (the compiler vectorises them)."""
+    n+1+nx+l vertical link l). Every loop runs over contiguous slices (whole blocks or
+    one grid row) with a single index: indexed with offsets (V[c + nx + 1]) numba does
+    not vectorise them, and the step takes about twice as long."""
     n = V.size
     nz = N // nx
+    nq = nx - 1
     fv0 = n + 1 + nx                         # F offset of vertical link 0
+    hx, hz = 0.5 / dx, 0.5 / dz
     for i in range(nz - 1):                  # quads: plane-strain mean stress (P + λβ·ė)
-        for j in range(nx - 1):
-            q, c = i * (nx - 1) + j, i * nx + j
-            rate = quad_rate(V, c, N, nx, dx, dz)
-            p = P[q] + lam_dt[q] * rate
-            P[q] = p
-            Q[q] = lam_c[q] * rate + p
-    for l in range(N - 1):                   # horizontal links, normal (x) part
-        dv = V[l + 1] - V[l]
-        t = Th[l] + Kh_dt[l] * dv
-        Th[l] = t
-        F[1 + l] = Ch[l] * dv + t
+        c, q = i * nx, i * nq                # ė = ½(ḋ_top + ḋ_bottom)/dx + ½(ḋ_left + ḋ_right)/dz
+        x0, x1 = V[c:c + nx], V[c + nx:c + 2 * nx]
+        z0, z1 = V[N + c:N + c + nx], V[N + c + nx:N + c + 2 * nx]
+        Pr, Lr, Cr, Qr = P[q:q + nq], lam_dt[q:q + nq], lam_c[q:q + nq], Q[q:q + nq]
+        for j in range(nq):
+            rate = (((x0[j + 1] - x0[j]) + (x1[j + 1] - x1[j])) * hx
+                    + ((z1[j] - z0[j]) + (z1[j + 1] - z0[j + 1])) * hz)
+            p = Pr[j] + Lr[j] * rate
+            Pr[j] = p
+            Qr[j] = Cr[j] * rate + p
+    # horizontal links: normal (x) part, then the shear (z) part (capped)
+    _links(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N])
     F[N] = 0.0                               # no link across the two blocks
-    for l in range(N, n - 1):                # ... shear (z) part: Mohr-Coulomb cap
-        dv = V[l + 1] - V[l]
-        s = Sh[l - N]
-        t = min(max(Th[l] + Kh_dt[l] * dv, -s), s)
-        Th[l] = t
-        F[1 + l] = Ch[l] * dv + t
-    for l in range(N - nx):                  # vertical links, shear (x) part: capped
-        dv = V[l + nx] - V[l]
-        s = Sv[l]
-        t = min(max(Tv[l] + Kv_dt[l] * dv, -s), s)
-        Tv[l] = t
-        F[fv0 + l] = Cv[l] * dv + t
+    _capped_links(V[N:n - 1], V[N + 1:n], Th[N:], Kh_dt[N:], Ch[N:], Sh, F[N + 1:n])
+    # vertical links: shear (x) part (capped), then the normal (z) part
+    _capped_links(V[:N - nx], V[nx:N], Tv[:N - nx], Kv_dt[:N - nx], Cv[:N - nx], Sv,
+                  F[fv0:fv0 + N - nx])
     for l in range(N - nx, N):
         F[fv0 + l] = 0.0
-    for l in range(N, n - nx):               # ... normal (z) part
-        dv = V[l + nx] - V[l]
-        t = Tv[l] + Kv_dt[l] * dv
-        Tv[l] = t
-        F[fv0 + l] = Cv[l] * dv + t
+    _links(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx])
     hf, vf = 0.5 * W * dz, 0.5 * W * dx      # each quad on its four normal links
     for i in range(nz - 1):
-        for j in range(nx - 1):
-            q, c = i * (nx - 1) + j, i * nx + j
-            F[1 + c] += hf * Q[q]            # its top and bottom horizontal links
-            F[1 + c + nx] += hf * Q[q]
-    for i in range(nz - 1):
-        for j in range(nx - 1):
-            q, c = i * (nx - 1) + j, i * nx + j
-            F[fv0 + N + c] += vf * Q[q]      # its left and right vertical links
-            F[fv0 + N + c + 1] += vf * Q[q]
+        c, q = i * nx, i * nq
+        Qr = Q[q:q + nq]
+        top_h, bottom_h = F[1 + c:1 + c + nq], F[1 + c + nx:1 + c + nx + nq]
+        left_v, right_v = F[fv0 + N + c:fv0 + N + c + nq], F[fv0 + N + c + 1:fv0 + N + c + nx]
+        for j in range(nq):
+            top_h[j] += hf * Qr[j]           # its top and bottom horizontal links
+        for j in range(nq):
+            bottom_h[j] += hf * Qr[j]
+        for j in range(nq):
+            left_v[j] += vf * Qr[j]          # its left and right vertical links
+        for j in range(nq):
+            right_v[j] += vf * Qr[j]
     fvp = n + 1                              # F offset of the padded vertical forces
+    right, left = F[1:n + 1], F[:n]
+    below, above = F[fvp + nx:fvp + nx + n], F[fvp:fvp + n]
     if use_ext:
         for i in range(n):
-            f = F[i + 1] - F[i] + F[fvp + i + nx] - F[fvp + i] + ext[i]
+            f = right[i] - left[i] + below[i] - above[i] + ext[i]
             V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
         for j in range(nx):
             top_load_acc[j] += ext[N + j]
     else:
         for i in range(n):
-            f = F[i + 1] - F[i] + F[fvp + i + nx] - F[fvp + i]
+            f = right[i] - left[i] + below[i] - above[i]
             V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
     for k in range(top.size):                # the drum's contact forces on the top cells
         i = N + j0 + k
@@ -113,21 +141,14 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     for j in range(nx):
         uz_top[j] += V[N + j] * dt
     if relaxing:
-        for l in range(N, n - nx):
-            Tv[l] += relax_step[l - N]
-        for q in range(P.size):
-            P[q] += relax_q_step[q]
+        _add(Tv[N:], relax_step)
+        _add(P, relax_q_step)
         if flowing:
-            for l in range(N - 1):
-                Th[l] += relax_h_step[l]
-        for j in range(nx):
-            surface_offset[j] += offset_step[j]
-    for l in range(N - 1):
-        acc_h[l] += Th[l]
-    for l in range(N - nx):
-        acc_v[l] += Tv[N + l]
-    for q in range(P.size):
-        acc_q[q] += P[q]
+            _add(Th[:N - 1], relax_h_step)
+        _add(surface_offset, offset_step)
+    _add(acc_h, Th[:N - 1])
+    _add(acc_v, Tv[N:])
+    _add(acc_q, P)
 
 
 def _grid_args(g):
@@ -151,17 +172,18 @@ def advance_compiled(g, j0=0, top_forces=None):
     g._nacc += 1
     g.time_s += g.dt_s
     if g._nacc >= g.substeps:
-        g.compaction_update()
+        compaction_compiled(g)
 
 
 @njit(cache=True, error_model='numpy')
 def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
-         uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
+         uz_top, top_load_acc, dt, relax_step, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q,
-         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, nacc, substeps):
-    """Drum and ground stepped together (see the module docstring); returns
-    (reason, steps done). ``ds`` (DRUM_STATE) is updated in place."""
+         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca):
+    """Drum and ground stepped together, the compaction update (_compact, arguments
+    ``ca`` after cs) every substeps (see the module docstring); returns (reason, steps
+    done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place."""
     nz = N // nx
     n = V.size
     m, static, slew, turn = dc[0], dc[1], dc[2], dc[3]
@@ -171,6 +193,7 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
     amp, freq, delivered, time_s, ppv = ds[9], ds[10], ds[11], ds[12], ds[13]
     k, end_phase, source_x, grid_time = int(ds[14]), ds[15], ds[16], ds[17]
     a, force, exciter = ds[6], ds[7], ds[8]
+    substeps = int(cs[8])
     size = buf.shape[1]
     steps, reason = 0, END_TIME
     while True:
@@ -204,11 +227,13 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
             x, direction, passes, ended = x0, 1.0, passes + 1.0, True
         # ground
         top = cell_forces[j0:j1 + 1]
+        relaxing = cs[1] > 0.0
+        flowing = cs[2] > 0.0
+        flowing = flowing and relaxing
         _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
-              uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
-              surface_offset, offset_step, acc_h, acc_v, N, nx, F,
+              uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step, surface_offset, offset_step, acc_h, acc_v, N, nx, F,
               P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q)
-        nacc += 1
+        cs[0] += 1.0
         grid_time += dt
         work = 0.0                           # the contact's work on the top cells
         for kk in range(top.size):
@@ -228,9 +253,8 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
                         ppv = abs(hp)
         k += 1
         steps += 1
-        if nacc >= substeps:
-            reason = COMPACTION
-            break
+        if cs[0] >= substeps:                # the compaction update, in place
+            _compact(cs, *ca)
         if phase >= end_phase or k >= size:
             reason = WINDOW
             break
@@ -245,9 +269,373 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
 
 
 def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
-    """Call the compiled drum + ground loop on SoilGrid ``g``; returns (reason, steps)."""
-    reason, steps = _run(*_grid_args(g), *_grid_tail(g), ds, dc, buf, cell_forces, surface,
-                         wall_mean, g.wall, g.wall_ppv_col, g._nacc, g.substeps)
-    g._nacc += steps
+    """Call the compiled drum + ground loop (with the compaction updates) on SoilGrid
+    ``g``; returns (reason, steps)."""
+    _prepare(g)
+    reason, steps = _run(g.V, g.Th, g.Tv, g._Kh_dt, g._Kv_dt, g.Ch, g.Cv, g.Sh, g.Sv, g.keep,
+                         g._dt_over_m, g.ext_force, g.use_ext, g.uz_top, g.top_load_acc,
+                         g.dt_s, g._relax_step, g._relax_h_step, g.surface_offset,
+                         g._offset_step, g._acc_h, g._acc_v, g.N, g.nx, g._F, g.P, g._lam_dt,
+                         g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m,
+                         g._q_rate.reshape(-1), ds, dc, buf, cell_forces, surface, wall_mean,
+                         g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g))
+    _state_from(g)
     g.time_s = float(ds[17])
     return reason, steps
+
+
+@njit(cache=True, error_model='numpy')
+def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
+                p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
+                tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work):
+    """SoilGrid.compaction_update cell by cell (same equations and order per value; flat
+    (nz·nx) arrays; cc the per-cell constants in the order of _CELL_CONST): stresses
+    over the substeps, crushing, compaction, plastic flow, and when a cell changed the
+    relaxation steps, p_c, p_cr and the overburden. work[0] gets the new densities.
+    The divisions run in branch-free loops over rows (vectorised), the laws per cell.
+    Returns (changed, flowed, crushed kg/m³)."""
+    rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
+    tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
+    p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
+    new, eps, dh, ch, cv, pq, sx, sz, above = (work[0], work[1], work[2], work[6], work[7],
+                                               work[8], work[9], work[10], work[11])
+    N = rho.size
+    nz = N // nx
+    nq = nx - 1
+    hdw, vdw = 0.5 * dz * W, 0.5 * dx * W
+    for q in range(lam_q.size):          # the quads' mean stress over the substeps
+        pq[q] = acc_q[q] / k
+    # compressive force of each horizontal link (SoilGrid.cell_stresses_pa): its own
+    # normal force and the mean stress of the quads above and below it
+    for i in range(nz):
+        c = i * nx
+        a, b = pq[(i - 1) * nq:i * nq], pq[i * nq:(i + 1) * nq]
+        ah, chr_ = acc_h[c:c + nq], ch[c:c + nq]
+        if 0 < i < nz - 1:
+            for j in range(nq):
+                chr_[j] = -ah[j] / k - hdw * (b[j] + a[j])
+        elif i == 0:
+            for j in range(nq):
+                chr_[j] = -ah[j] / k - hdw * b[j]
+        else:
+            for j in range(nq):
+                chr_[j] = -ah[j] / k - hdw * a[j]
+        ch[c + nq] = 0.0                 # no link across the row end
+    for i in range(nz - 1):              # ... of each vertical link, quads left and right
+        c, q = i * nx, i * nq
+        cv[c] = -acc_v[c] / k - vdw * pq[q]
+        cv[c + nq] = -acc_v[c + nq] / k - vdw * pq[q + nq - 1]
+        av, cvr, a, b = acc_v[c + 1:c + nq], cv[c + 1:c + nq], pq[q:q + nq - 1], pq[q + 1:q + nq]
+        for j in range(nq - 1):
+            cvr[j] = -av[j] / k - vdw * (b[j] + a[j])
+    for j in range(nx):                  # the bottom row: no link below
+        cv[N - nx + j] = 0.0
+    dzw, dxw = dz * W, dx * W
+    for j in range(nx):                  # stresses of the top row: the surface load above
+        sx[j] = 0.5 * (ch[j] + (ch[j - 1] if j > 0 else 0.0)) / dzw
+        sz[j] = 0.5 * (cv[j] + top_load_acc[j] / k) / dxw
+    for c in range(nx, N):
+        sx[c] = 0.5 * (ch[c] + ch[c - 1]) / dzw
+        sz[c] = 0.5 * (cv[c] + cv[c - nx]) / dxw
+    changed, flowed, crushed = False, False, 0.0
+    for c in range(N):
+        p = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
+        press[c] = p
+        eps[c] = 0.0
+        r = rho[c]
+        new[c] = r
+        if not active[c]:
+            continue
+        crush = False
+        if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
+            damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
+            crush = damage[c] >= 1.0
+        if crush:
+            rate = (p / p_crush[c] - 1.0) / tau_crush[c]
+            drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
+            new[c] = r - drop
+            crushed += drop
+            changed = True
+        elif p > p_crit[c]:                           # first-order inertia to ρ_eq(p)
+            rmax, rl = rho_max[c], rho_loose[c]
+            eq = rmax - (rmax - rl) * math.exp(-(p - p_c0[c]) / p_ref[c])
+            sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
+            tau = tau_loose[c] * (tau_dense[c] / tau_loose[c]) ** sn
+            new[c] = eq - (eq - r) * math.exp(-dt / tau)
+            changed = True
+        sxc = max(sx[c], 0.5 * sz[c])                 # plastic flow at constant volume
+        q = sz[c] - sxc
+        sm = max(p_geo[c] + 0.5 * (sxc + sz[c]), 0.0)
+        over = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
+        if over > 0.0:
+            e = over / E[c] * min(1.0, dt / tau_flow[c])
+            eps[c] = e if q > 0.0 else (-e if q < 0.0 else 0.0)
+            plastic[c] += eps[c]
+            flowed = True
+    if not (changed or flowed):
+        return changed, flowed, crushed
+    for c in range(N):                                # shortening (m) of each cell
+        h_old = mass[c] / (rho[c] * dxw)
+        dh[c] = (h_old - mass[c] / (new[c] * dxw)) + eps[c] * h_old
+    if changed:
+        for c in range(N):                            # p_c(ρ), p_cr(ρ) of the new density
+            if new[c] != rho[c]:
+                rmax, rl = rho_max[c], rho_loose[c]
+                p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
+                sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
+                p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
+    for l in range(N - nx):                           # vertical links relax by it
+        relax_v[l] = Kv[N + l] * 0.5 * (dh[l] + dh[l + nx]) / substeps
+    if flowed:
+        for l in range(N - 1):                        # horizontal links by the widening
+            relax_h[l] = -Kh[l] * 0.5 * (eps[l] * dx + eps[l + 1] * dx) / substeps
+    for j in range(nx):
+        offset[j] = 0.5 * dh[j] / substeps
+    for i in range(nz - 1):                           # quads: the rest strain they lost
+        c, q = i * nx, i * nq
+        d0, d1, e0, e1 = dh[c:c + nx], dh[c + nx:c + 2 * nx], eps[c:c + nx], eps[c + nx:c + 2 * nx]
+        lq, rq = lam_q[q:q + nq], relax_q[q:q + nq]
+        for j in range(nq):
+            short = 0.5 * (0.5 * (d0[j] + d1[j]) + 0.5 * (d0[j + 1] + d1[j + 1])) / dz
+            wide = 0.5 * (0.5 * (e0[j] * dx + e0[j + 1] * dx)
+                          + 0.5 * (e1[j] * dx + e1[j + 1] * dx)) / dx
+            rq[j] = lq[j] * (short - wide) / substeps
+    if changed:                                       # overburden Σ ρ·g·h above the centre
+        for j in range(nx):
+            above[j] = 0.0
+        for i in range(nz):
+            c = i * nx
+            for j in range(nx):
+                w = new[c + j] * 9.81 * (mass[c + j] / (new[c + j] * dxw))
+                p_geo[c + j] = above[j] + 0.5 * w
+                above[j] += w
+    return changed, flowed, crushed
+
+
+@njit(cache=True, error_model='numpy')
+def _cell_laws(rho, law_rho, E, beta, coh, lc):
+    """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws; lc the constants in the order of
+    _LAW_CONST) of the cells whose density is not the one they were last evaluated at
+    (law_rho): the others keep their values, which the same equation would give again
+    (the powers are most of the cost of a parameter update)."""
+    e_lo, e_hi, b_lo, b_hi, c_lo, c_hi, rl, rmax = lc[0], lc[1], lc[2], lc[3], lc[4], lc[5], \
+        lc[6], lc[7]
+    for c in range(rho.size):
+        r = rho[c]
+        if r == law_rho[c]:
+            continue
+        s = min(max((r - rl[c]) / (rmax[c] - rl[c]), -1.0), 1.0)
+        E[c] = e_lo[c] * (e_hi[c] / e_lo[c]) ** s
+        beta[c] = b_lo[c] * (b_hi[c] / b_lo[c]) ** s
+        coh[c] = c_lo[c] * (c_hi[c] / c_lo[c]) ** s
+        law_rho[c] = r
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _series_links(a, b, beta_a, beta_b, K, C):
+    """Half-cell springs in series, 2ab/(a + b) (soil._series), and their dampers
+    K·(β_a + β_b)/2 for a run of links between cells a and b."""
+    for l in range(K.size):
+        k = 2.0 * a[l] * b[l] / max(a[l] + b[l], 1e-30)
+        K[l] = k
+        C[l] = k * (0.5 * (beta_a[l] + beta_b[l]))
+
+
+@njit(cache=True, error_model='numpy')
+def _links_of_cells(E, beta, nu, anis, nx, dx, dz, W, dt, Kh, Kv, Ch, Cv, lam_q, lam_c,
+                    lam_dt, Kdt, C, work):
+    """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
+    in series), dampers, the quads' λ and λβ, and the k·dt, λ·dt and C buffers of the step
+    (work: rows 3-7 and 9-11 of the _compact work array)."""
+    N = E.size
+    n = 2 * N
+    nz = N // nx
+    lam, G, khn, khs, kvn, kvs = work[3], work[4], work[6], work[7], work[9], work[10]
+    for c in range(N):                   # Lamé constants and full-cell link stiffness (N/m)
+        lam[c] = E[c] * nu[c] / ((1.0 + nu[c]) * (1.0 - 2.0 * nu[c]))
+        G[c] = E[c] / (2.0 * (1.0 + nu[c]))
+        M = lam[c] + 2.0 * G[c]
+        khn[c] = (anis[c] * M - lam[c]) * dz * W / dx
+        khs[c] = G[c] * dz * W / dx
+        kvn[c] = (M - lam[c]) * dx * W / dz
+        kvs[c] = G[c] * dx * W / dz
+    for i in range(nz):                  # horizontal links c -> c+1, by rows
+        c = i * nx
+        a, b = slice(c, c + nx - 1), slice(c + 1, c + nx)
+        _series_links(khn[a], khn[b], beta[a], beta[b], Kh[a], Ch[a])
+        _series_links(khs[a], khs[b], beta[a], beta[b], Kh[N + c:N + c + nx - 1],
+                      Ch[N + c:N + c + nx - 1])
+        Kh[c + nx - 1], Ch[c + nx - 1] = 0.0, 0.0          # no link across the row end
+        if N + c + nx - 1 < n - 1:
+            Kh[N + c + nx - 1], Ch[N + c + nx - 1] = 0.0, 0.0
+    _series_links(kvs[:N - nx], kvs[nx:], beta[:N - nx], beta[nx:], Kv[:N - nx], Cv[:N - nx])
+    for l in range(N - nx, N):           # no link below the bottom row
+        Kv[l], Cv[l] = 0.0, 0.0
+    _series_links(kvn[:N - nx], kvn[nx:], beta[:N - nx], beta[nx:], Kv[N:], Cv[N:])
+    for i in range(nz - 1):              # quads: mean λ and λ·β of their four cells
+        for j in range(nx - 1):
+            c, q = i * nx + j, i * (nx - 1) + j
+            lam_q[q] = 0.25 * (lam[c] + lam[c + 1] + lam[c + nx] + lam[c + nx + 1])
+            lam_c[q] = lam_q[q] * (0.25 * (beta[c] + beta[c + 1] + beta[c + nx]
+                                           + beta[c + nx + 1]))
+            lam_dt[q] = lam_q[q] * dt
+    for l in range(n - 1):               # the step's buffers (SoilGrid._Kdt, _C)
+        Kdt[1 + l], C[1 + l] = Kh[l] * dt, Ch[l]
+    for l in range(n - nx):
+        Kdt[n + 1 + nx + l], C[n + 1 + nx + l] = Kv[l] * dt, Cv[l]
+
+
+@njit(cache=True, error_model='numpy')
+def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
+    """SoilGrid.update_limits: Mohr-Coulomb τ_y = c + σ_n·tan φ per cell, σ_n = p_geo +
+    ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step."""
+    N = coh.size
+    n = 2 * N
+    for c in range(N):
+        tau[c] = coh[c] + tan_phi[c] * (p_geo[c] + 0.5 * max(last_p[c] - p_geo[c], 0.0))
+    for l in range(N - 1):
+        Sh[l] = 0.5 * (tau[l] + tau[l + 1]) * dz * W if l % nx != nx - 1 else 0.0
+    for l in range(N - nx):
+        Sv[l] = 0.5 * (tau[l] + tau[l + nx]) * dx * W
+    for l in range(N - 1):
+        S[1 + N + l], negS[1 + N + l] = Sh[l], -Sh[l]
+    for l in range(N - nx):
+        S[n + 1 + nx + l], negS[n + 1 + nx + l] = Sv[l], -Sv[l]
+
+
+# per-cell constants of _compaction / _cell_laws (SoilGrid._cc / _lc, views of its params)
+_CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
+               'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
+               'crush_loose_ratio', 'tau_flow_s')
+_LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
+              'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3')
+# layout of the compaction state array (CS): flags and counters of SoilGrid
+CS = ('nacc', 'relaxing', 'flowing', 'limits_due', 'crushed_kg_m3', 'beta_max_s',
+      'restiffen_kg_m3', 'dt_s', 'substeps')
+
+
+@njit(cache=True, error_model='numpy')
+def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active, rho, mass,
+             p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
+             lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
+             relax_q, offset, rho_at_params, law_rho, law_E, law_beta, law_coh, lc, nu, anis,
+             work):
+    """The whole compaction update in place (SoilGrid.compaction_update, then
+    update_parameters or update_limits when due), state flags in ``cs`` (CS)."""
+    dt_s, substeps = cs[7], cs[8]
+    k = max(cs[0], 1.0)
+    dt = cs[0] * dt_s
+    new = work[0]
+    changed, flowed, crushed = _compaction(
+        acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps, p_geo, active, rho,
+        mass, p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, last_p,
+        lam_q, relax_v, relax_h, relax_q, offset, work)
+    acc_h[:] = 0.0
+    acc_v[:] = 0.0
+    acc_q[:] = 0.0
+    top_load_acc[:] = 0.0
+    cs[0], cs[1], cs[4] = 0.0, 0.0, cs[4] + crushed
+    drift = 0.0
+    if changed:
+        for c in range(rho.size):
+            rho[c] = new[c]
+            drift = max(drift, abs(new[c] - rho_at_params[c]))
+    if changed or flowed:
+        cs[1], cs[2] = 1.0, 1.0 if flowed else 0.0
+        if changed and drift > cs[6]:            # re-derive the link stiffness
+            _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
+            _links_of_cells(law_E, law_beta, nu, anis, nx, dx, dz, W, dt_s, Kh, Kv, Ch, Cv,
+                            lam_q, lam_c, lam_dt, Kdt, C, work)
+            E[:] = law_E
+            cohesion[:] = law_coh
+            cs[5] = law_beta.max()
+            rho_at_params[:] = rho
+            _limits(law_coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, work[5])
+            cs[3] = 4.0
+            return
+    cs[3] -= 1.0
+    if cs[3] <= 0.0:                             # the shear limits follow the pressure
+        _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
+        _limits(law_coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, work[5])
+        cs[3] = 4.0
+
+
+def _flat(a):
+    """Flat view of a C-contiguous grid array (an error if it would be a copy)."""
+    if not a.flags.c_contiguous:
+        raise ValueError('grid array is not contiguous')
+    return a.reshape(-1)
+
+
+def _cell_view(g, a):
+    """Flat per-cell view of ``a`` (a per-cell array of SoilGrid or its CellParameters):
+    the array itself, so a constant changed at run time is seen; a copy only where it
+    is not a contiguous float grid."""
+    a = np.asarray(a)
+    if a.shape == (g.nz, g.nx) and a.dtype == float and a.flags.c_contiguous:
+        return a.reshape(-1)
+    return np.ascontiguousarray(np.broadcast_to(a, (g.nz, g.nx)), dtype=float).reshape(-1)
+
+
+def _prepare(g):
+    """Buffers of the compiled compaction update, made once per grid; the relaxation
+    buffers are (re)made when the numpy path replaced them; the laws' cache is dropped
+    when their constants changed."""
+    if not hasattr(g, '_work'):
+        g._law = np.full(g.N, np.nan), np.empty(g.N), np.empty(g.N), np.empty(g.N)
+        g._law_seen = None
+        g._work = np.empty((12, g.N))
+        g._cs = np.zeros(len(CS))
+    p = g.params
+    g._cc = tuple(_cell_view(g, getattr(p, k)) for k in _CELL_CONST)
+    g._lc = tuple(_cell_view(g, getattr(p, k)) for k in _LAW_CONST)
+    g._nu_anis = _cell_view(g, p.poisson), _cell_view(g, p.anisotropy_x)
+    seen = np.concatenate(g._lc + g._nu_anis)
+    if g._law_seen is None or not np.array_equal(seen, g._law_seen):
+        g._law[0][:] = np.nan            # E, β, c to be evaluated again everywhere
+        g._law_seen = seen
+    N, nx = g.N, g.nx
+    for name, size in (('_relax_step', N - nx), ('_relax_h_step', N - 1),
+                       ('_relax_q_step', g.P.size), ('_offset_step', nx)):
+        a = getattr(g, name, None)
+        if not (isinstance(a, np.ndarray) and a.shape == (size,) and a.flags.c_contiguous
+                and a.flags.writeable and a.dtype == float):
+            setattr(g, name, np.zeros(size))
+    for name in ('E_pa', '_cohesion', 'last_pressure_pa', 'p_geo_pa', 'rho', '_rho_at_params'):
+        a = getattr(g, name)             # own contiguous arrays: updated in place
+        if not (a.flags.c_contiguous and a.flags.writeable and a.flags.owndata):
+            setattr(g, name, np.array(a, dtype=float))
+
+
+def _compaction_args(g):
+    """Arguments of _compact after cs (call _prepare first)."""
+    return (g._acc_q, g._acc_h, g._acc_v, g.top_load_acc, g.nx, g.dx_m, g.dz_m, g.width_m,
+            _flat(g.p_geo_pa), g.active.reshape(-1), _flat(g.rho), _cell_view(g, g.mass_kg),
+            _flat(g._p_crit),
+            _flat(g._p_crush), _flat(g.crush_damage), _flat(g.plastic_strain), g._cc,
+            _flat(g._cohesion), _cell_view(g, g._tan_phi), _flat(g.E_pa), g.Kv, g.Kh, g.Ch, g.Cv,
+            g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C, g.Sh, g.Sv, g._S, g._negS,
+            _flat(g.last_pressure_pa), g._relax_step, g._relax_h_step, g._relax_q_step,
+            g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, *g._nu_anis, g._work)
+
+
+def _state_to(g):
+    cs = g._cs
+    cs[:] = (g._nacc, g._relaxing, g._flowing, g._limits_due, g.crushed_kg_m3, g.beta_max_s,
+             g.restiffen_kg_m3, g.dt_s, g.substeps)
+    return cs
+
+
+def _state_from(g):
+    cs = g._cs
+    g._nacc, g._relaxing, g._flowing = int(cs[0]), bool(cs[1]), bool(cs[2])
+    g._limits_due, g.crushed_kg_m3, g.beta_max_s = int(cs[3]), float(cs[4]), float(cs[5])
+
+
+def compaction_compiled(g):
+    """SoilGrid.compaction_update of ``g`` (with update_parameters / update_limits when
+    due) compiled, in place (_compact): the laws' powers only for cells whose density
+    changed, the same equations otherwise."""
+    _prepare(g)
+    _compact(_state_to(g), *_compaction_args(g))
+    _state_from(g)
