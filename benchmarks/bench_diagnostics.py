@@ -427,6 +427,9 @@ def main(argv=None):
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
     ap.add_argument('--hours', type=float, default=None, help='healthy hours per noise level')
     ap.add_argument('--no-pyoma', action='store_true', help='skip the pyOMA2 column')
+    ap.add_argument('--tables', default='1,2,3,4,5,6',
+                    help='comma-separated tables to run (default all: 1,2,3,4,5,6; 4 needs 3); '
+                         'the targets of the tables not run are not checked')
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
     a = ap.parse_args(argv)
@@ -465,36 +468,52 @@ def main(argv=None):
         det = [det[0], det[4], det[9]]
     print(f'diagnostics benchmark: gearbox_sim core at {FS:g} Hz, python {sys.version.split()[0]}, '
           f'numpy {np.__version__}')
+    try:
+        tables = {int(t) for t in a.tables.split(',') if t.strip()}
+    except ValueError:
+        ap.error(f'--tables: comma-separated numbers 1-6, got {a.tables!r}')
+    if not tables or not tables <= set(range(1, 7)):
+        ap.error(f'--tables: numbers 1-6, got {a.tables!r}')
     t_all = time.perf_counter()
-    rows1 = table_identification(ident, 2 if a.quick else 3, with_pyoma)
-    rows2 = table_detection(det)
-    rows3, computes = table_false_alarms(hours, [0.05, 0.10] if a.full else [0.05])
-    med_ms = print_compute(computes)
-    rows5 = table_pyoma_example(with_pyoma)
-    rows6 = table_sweep(120.0 if a.quick else 600.0, 30.0)
+    rows1 = table_identification(ident, 2 if a.quick else 3, with_pyoma) if 1 in tables else []
+    rows2 = table_detection(det) if 2 in tables else []
+    rows3, computes, med_ms = [], None, None
+    if tables & {3, 4}:
+        rows3, computes = table_false_alarms(hours, [0.05, 0.10] if a.full else [0.05])
+        med_ms = print_compute(computes)
+    rows5 = table_pyoma_example(with_pyoma) if 5 in tables else None
+    rows6 = table_sweep(120.0 if a.quick else 600.0, 30.0) if 6 in tables else []
 
     print('\nTargets')
-    at5 = [r for r in rows1 if r['noise'] == 0.05]
-    lscf5 = float(np.median([r['med']['frf'] for r in at5]))
     ok = []
 
     def check(text, passed):
         ok.append(passed)
         print(f"  [{'PASS' if passed else 'FAIL'}] {text}")
-    check(f'median frequency error at 5 % noise, 10 s windows: {lscf5:.4f} % (LSCF) <= 0.1 %',
-          lscf5 <= 0.1)
+    at5 = [r for r in rows1 if r['noise'] == 0.05]
+    if at5:
+        lscf5 = float(np.median([r['med']['frf'] for r in at5]))
+        check(f'median frequency error at 5 % noise, 10 s windows: {lscf5:.4f} % (LSCF) <= 0.1 %',
+              lscf5 <= 0.1)
     crack = [r for r in rows2 if r['factor'] == 0.8 and r['mesh'] is None]
-    worst = max((r['first'][ERROR] if r['first'][ERROR] is not None else np.inf) for r in crack)
-    check(f'Table 2 crack (x0.8) ERROR within 5 s of onset: worst {worst:.2f} s', worst <= 5.0)
+    if crack:
+        worst = max((r['first'][ERROR] if r['first'][ERROR] is not None else np.inf)
+                    for r in crack)
+        check(f'Table 2 crack (x0.8) ERROR within 5 s of onset: worst {worst:.2f} s',
+              worst <= 5.0)
     two = [r for r in rows2 if r['factor'] == 0.98]
-    check('2 % stiffness loss flagged WARN: ' + ', '.join(
-        f"{r['name']} {NAMES[r['reached']]}" for r in two),
-        all(r['reached'] >= WARN for r in two))
-    fa = sum(r['bad'] for r in rows3) + sum(r['false'] for r in rows2)
-    check(f'false alarms: {fa} non-OK windows over {hours:g} h per noise level healthy '
-          f'and before every onset', fa == 0)
-    check(f'compute per window {med_ms:.2f} ms (median) <= 10 ms', med_ms <= 10.0)
-    if with_pyoma:
+    if two:
+        check('2 % stiffness loss flagged WARN: ' + ', '.join(
+            f"{r['name']} {NAMES[r['reached']]}" for r in two),
+            all(r['reached'] >= WARN for r in two))
+    if rows2 or rows3:
+        fa = sum(r['bad'] for r in rows3) + sum(r['false'] for r in rows2)
+        check(f'false alarms: {fa} non-OK windows'
+              + (f' over {hours:g} h per noise level healthy' if rows3 else '')
+              + (' and before every onset' if rows2 else ''), fa == 0)
+    if med_ms is not None:
+        check(f'compute per window {med_ms:.2f} ms (median) <= 10 ms', med_ms <= 10.0)
+    if with_pyoma and rows1:
         err_o = float(np.median([r['med']['ssi'] for r in rows1]))
         err_p = float(np.nanmedian([r['med']['pyoma'] for r in rows1]))  # nan: found none
         err_l = float(np.median([r['med']['frf'] for r in rows1]))
@@ -516,8 +535,9 @@ def main(argv=None):
                   f"{p['ferr']:.3f} %", o['ferr'] <= p['ferr'])
             check(f"pyOMA2 example: ours {p['ms'] / o['ms']:.1f}x faster per window (>= 5x)",
                   p['ms'] >= 5 * o['ms'])
-    fa6 = sum(r['non_ok'] for r in rows6)
-    check(f'sweep: {fa6} non-OK healthy windows over {len(rows6)} chains (0)', fa6 == 0)
+    if rows6:
+        fa6 = sum(r['non_ok'] for r in rows6)
+        check(f'sweep: {fa6} non-OK healthy windows over {len(rows6)} chains (0)', fa6 == 0)
     print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
     return 0 if all(ok) else 1
 

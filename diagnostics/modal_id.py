@@ -153,8 +153,14 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
     for n in orders:
         if n > nmax:
             break
-        A = np.linalg.solve(Rq[:n, :n], QtOd[:n, :n])
-        mu, psi = np.linalg.eig(A)
+        try:
+            A = np.linalg.solve(Rq[:n, :n], QtOd[:n, :n])
+            mu, psi = np.linalg.eig(A)
+        except np.linalg.LinAlgError:
+            # rank-deficient observability (a dead channel, fewer independent responses
+            # than the order): no poles at this order
+            out.append((np.zeros(0, complex), np.zeros((l, 0), complex)))
+            continue
         keep = (mu.imag > 0) & (np.abs(mu) > 0)
         lam = np.log(mu[keep]) / dt_s
         out.append((lam, O[:l, :n] @ psi[:, keep]))
@@ -394,15 +400,61 @@ def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
     return best
 
 
+def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, overlap=0.2,
+              min_rows=8):
+    """Sub-bands for multi-rate SSI-cov: list of (fit_lo, fit_hi, core_lo, core_hi, D, rows).
+
+    Cores are walked down from the top of ``band_hz``, each at most ``ratio`` wide
+    (top/bottom); each fit reaches ``overlap`` of the core beyond its edges. A core is
+    analysed at the largest decimation D whose Nyquist fs/(2D) is above the fit with
+    choose_decimation's margin, so a low mode spans many lag steps (its discrete pole
+    exp(λ·D/fs) sits away from z = 1, where the shift-invariance estimate is poorly
+    conditioned) and the modes above the fit are filtered out; the block rows are cut to
+    keep every lag 2·rows·D within ``max_lag`` samples (the correlation estimate's
+    reliable lags), D is lowered when that would leave fewer than ``min_rows``."""
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    out, core_hi = [], hi
+    while True:
+        core_lo = max(lo, core_hi / ratio)
+        if core_hi / core_lo < 1.5 and core_lo > lo:   # no sliver at the bottom
+            core_lo = lo
+        fit_lo, fit_hi = max(lo, core_lo / (1 + overlap)), min(hi, core_hi * (1 + overlap))
+        d = choose_decimation(nfft, sample_rate_hz, fit_hi)
+        while d > 1 and max_lag // (2 * d) < min_rows:
+            d = max(k for k in range(1, d) if nfft % (2 * k) == 0)
+        rows = int(max(min_rows, min(block_rows, max_lag // (2 * d))))
+        out.append((fit_lo, fit_hi, core_lo, core_hi, d, rows))
+        if core_lo <= lo:
+            return out
+        core_hi = core_lo
+
+
 def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=4,
-                 **select_kw):
+                 ratio=16.0, **select_kw):
     """Output-only modes from a CrossSpectra window: SSI-cov on correlations decimated to
-    just above the band (an ideal low-pass in the spectrum). Returns (modes, diagram)."""
-    D = choose_decimation(spectra.nfft, spectra.sample_rate_hz, band_hz[1])
-    R, dt = spectra.correlation(list(outs), 2 * block_rows + 1, D)
-    orders = list(range(min_order, max_order + 1, 2))
-    res = ssi_cov_poles(R, dt, block_rows, orders)
-    poles = [r[0] for r in res]
-    shapes = [r[1] for r in res]
-    diagram = stabilise(orders, poles, shapes, band_hz=band_hz)
-    return select_modes(diagram, **select_kw), diagram
+    just above each sub-band (ssi_bands; an ideal low-pass in the spectrum), each mode kept
+    from the sub-band whose core holds it. Returns (modes, diagram of the sub-band with
+    the most modes)."""
+    outs = list(outs)
+    # reliable lags: where the data window's lag taper is still >= 1/2 (boxcar segments:
+    # half the segment), at most the stored spectrum's resolution allows
+    max_lag = int(np.count_nonzero(spectra.lag_window >= 0.5))
+    found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
+    bands = ssi_bands(band_hz, spectra.sample_rate_hz, spectra.nfft, max_lag, block_rows,
+                      ratio)
+    for k, (lo, hi, core_lo, core_hi, d, rows) in enumerate(bands):
+        if spectra.nfft // (2 * d) >= spectra.G.shape[0]:
+            d = 1          # too few stored bins for this decimation (cannot happen when the
+            #                accumulator keeps the band's top as the monitor sets it)
+        R, dt = spectra.correlation(outs, 2 * rows + 1, d)
+        orders = list(range(min_order, max_order + 1, 2))
+        res = ssi_cov_poles(R, dt, rows, orders)
+        diagram = stabilise(orders[:len(res)], [r[0] for r in res], [r[1] for r in res],
+                            band_hz=(lo, hi))
+        modes = select_modes(diagram, **select_kw)
+        kept = [m for m in modes if core_lo <= m.freq_hz < core_hi or
+                (k == 0 and m.freq_hz == core_hi)]
+        found += kept
+        if len(kept) > best[0]:
+            best = (len(kept), diagram)
+    return sorted(found, key=lambda m: m.freq_hz), best[1]

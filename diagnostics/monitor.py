@@ -95,7 +95,7 @@ class MonitorConfig:
 
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
-MAX_BLOCK_ROWS = 36        # more lags fit noise poles that pass the stability checks
+MAX_BLOCK_ROWS = 24        # more lags fit noise poles that pass the stability checks
 
 
 def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap=0.5,
@@ -108,12 +108,15 @@ def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap
     * Welch segment    nperseg = the power of two nearest fs·W/8 (at 50 % overlap about 15
       averages per window), at most the power of two with ≤ MAX_BAND_BINS lines below f_hi,
       at least 64;
-    * SSI block rows   i = ⌈fs / (4·f_lo)⌉ lags, so the correlations span a quarter period
-      of the lowest mode, limited to i ≤ MAX_BLOCK_ROWS, i·channels ≤ MAX_HANKEL_ROWS,
-      i ≥ 8 and 2i < nperseg/2;
-    * bottom of the band f_lo = the largest of 3 spectral lines (3·fs/nperseg: a peak needs
-      lines on both sides), 10 cycles per window (10/W) and, for SSI (``method``), a quarter
-      period in the block rows (fs/(4i)): below it a mode cannot be identified from this window;
+    * bottom of the band f_lo = the larger of 3 spectral lines (3·fs/nperseg: a peak needs
+      lines on both sides) and 10 cycles per window (10/W): below it a mode cannot be
+      identified from this window;
+    * SSI block rows   i = ⌈fs / (4·f_lo)⌉ lags (the correlations span a quarter period of
+      the lowest mode), limited to i ≤ MAX_BLOCK_ROWS, i·channels ≤ MAX_HANKEL_ROWS,
+      i ≥ 8 and 2i < nperseg/2. SSI runs in sub-bands, each on correlations decimated to
+      just above it (modal_id.ssi_bands): a low sub-band's lag step is D/fs, so its block
+      rows span D times longer and reach f_lo, and the rows are cut there to keep the
+      lags within half a correlation segment;
     * hop = W/10, short window = W/4 (at least one segment each);
     * baseline windows = max(5, ⌈W/(2·hop)⌉ + 1): the baseline spans at least 1.5 windows
       of data, so its scatter is not only that of a few almost identical windows;
@@ -144,7 +147,7 @@ def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap
     f_lo_spec = max(3.0 * fs / nperseg, 10.0 / W)
     rows = int(pick('ssi_block_rows',
                     int(min(i_max, max(8, np.ceil(fs / (4.0 * f_lo_spec)))))))
-    f_lo = max(f_lo_spec, fs / (4.0 * rows)) if method == 'ssi' else f_lo_spec
+    f_lo = f_lo_spec
     band = pick('band_hz', (f_lo, f_hi))
     step_s = nperseg * (1.0 - overlap) / fs
     hop = pick('hop_s', max(W / 10.0, step_s))

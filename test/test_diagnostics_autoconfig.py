@@ -40,7 +40,10 @@ def test_rule_covers_50_hz_to_20_khz_and_explicit_values_override():
     (10000.0, 4e6, 10.0, 'frf')])
 def test_chain_modes_found_at_several_sample_rates(fs, k, window_s, method):
     """A 3-mass chain (modes from 1.4 % to 18 % of fs): every mode is found in most
-    windows (frequency within 1 %, damping within a factor 2 of 2 %), default settings."""
+    windows (frequency within 3 standard uncertainties of one window, at least 1 %;
+    damping within a factor 2 of 2 %), default settings. The relative uncertainty of a
+    window's frequency is sqrt(zeta / (2 f T)) (monitor.window_uncertainty_hz): 1.1 % for
+    the 1.4 Hz mode in 60 s, so a fixed 1 % would judge the estimator below its own noise."""
     M, K, C, f_true = chain(3, k_top_n_m=k)
     assert 0.01 * fs < f_true[0] and f_true[-1] < 0.2 * fs
     u, y = simulate_chain(M, K, C, fs, 2 * window_s, seed=3,
@@ -54,7 +57,8 @@ def test_chain_modes_found_at_several_sample_rates(fs, k, window_s, method):
         f = np.array([m.freq_hz for m in r.modes])
         z = np.array([m.damping_ratio for m in r.modes])
         for ft in f_true:
-            if len(f) and np.min(np.abs(f - ft)) / ft < 0.01:
+            tol = max(0.01, 3.0 * np.sqrt(0.02 / (2.0 * ft * window_s)))
+            if len(f) and np.min(np.abs(f - ft)) / ft < tol:
                 hits += 1
                 zk = z[np.argmin(np.abs(f - ft))]
                 assert 0.01 < zk < 0.04, (ft, zk)
