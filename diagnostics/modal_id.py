@@ -36,6 +36,7 @@ class Mode:
     multiplicity: int = 1
     support: int = 0
     subspace: np.ndarray = field(default=None, repr=False)
+    dominance: float = float('nan')   # FRF fits: share of the FRF at resonance it explains
 
     def __post_init__(self):
         s = np.asarray(self.shape, dtype=complex)
@@ -320,7 +321,7 @@ def split_band(freqs_hz, band_hz, max_lines=600, min_lines=60, ratio=4.0, overla
 
 
 def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_stride=2,
-                 max_lines=600, min_coherence=0.5, **select_kw):
+                 max_lines=600, min_coherence=0.5, min_dominance=0.1, **select_kw):
     """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
 
     ``band_hz`` = (f_lo, f_hi) is the fitted band; every ``freq_stride``-th line is fitted
@@ -330,8 +331,12 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
     low-order common-denominator fit over a wide, mostly empty band spends its poles on
     noise. A sub-band in which no line reaches coherence ``min_coherence`` on any
     response (averaged over 5 lines) is skipped: there the response is not driven by the measured input above the
-    noise, so it holds no mode LSCF could identify. Returns (modes, diagram of the
-    sub-band with the most modes).
+    noise, so it holds no mode LSCF could identify. A mode whose own term explains less
+    than ``min_dominance`` of the FRF's energy at its resonance (modal_dominance) is a
+    numerical pole of the fit, dropped: on the gearbox's lowest sub-band (1.8-38 Hz, the
+    rigid-body mass line and no structural mode) such poles came and went at 10-38 Hz with
+    a dominance below 0.003, the structural modes above 0.95. Returns (modes, diagram of
+    the sub-band with the most modes).
     """
     found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
     f = spectra.freqs_hz
@@ -344,8 +349,8 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
         modes, diagram = _identify_frf_band(spectra, inp, outs, (lo, hi), max_order,
                                             min_order, freq_stride, **select_kw)
         last = core_hi >= band_hz[1]
-        kept = [m for m in modes if core_lo <= m.freq_hz < core_hi or
-                (last and m.freq_hz == core_hi)]
+        kept = [m for m in modes if (core_lo <= m.freq_hz < core_hi or
+                (last and m.freq_hz == core_hi)) and not m.dominance < min_dominance]
         found += kept
         if len(kept) > best[0]:
             best = (len(kept), diagram)
@@ -373,9 +378,29 @@ def _identify_frf_band(spectra, inp, outs, band_hz, max_order, min_order, freq_s
         # Pole per mode: the stable pole nearest the cluster median at the highest order.
         lam = np.array([_pole_near(diagram, poles, m) for m in modes])
         res = lsfd_residues(f[sel], H, lam)
-        for m, r in zip(modes, res):
+        for m, r, p in zip(modes, res, lam):
             m.__init__(m.freq_hz, m.damping_ratio, r, m.multiplicity, m.support)
+            m.dominance = modal_dominance(f[sel], H, p, r)
     return modes, diagram
+
+
+def modal_dominance(freqs_hz, H, lam, residues):
+    """How much of the measured FRF the mode's own term explains at its resonance:
+    Σ_o |r_o/(iω−λ) + r_o*/(iω−λ*)|² / Σ_o |H_o(iω)|² over the lines within its half-power
+    band ω₀(1 ± ζ) (at least the nearest line). A structural mode dominates the FRF at its
+    own resonance (≈ 1, less with a close strong neighbour); a pole that only helps the
+    rational fit follow a smooth curve (a mass line, a band edge) explains little of it."""
+    f = np.asarray(freqs_hz)
+    f0, z = poles_to_modal(np.array([lam]))
+    f0, z = float(f0[0]), float(np.clip(z[0], 1e-3, 0.2))
+    k = np.flatnonzero(np.abs(f - f0) <= z * f0)
+    if not len(k):
+        k = np.array([int(np.argmin(np.abs(f - f0)))])
+    jw = 1j * 2 * np.pi * f[k][:, None]
+    r = np.asarray(residues)[None, :]
+    term = r / (jw - lam) + r.conj() / (jw - np.conj(lam))
+    den = float(np.sum(np.abs(H[k]) ** 2))
+    return float(np.sum(np.abs(term) ** 2) / den) if den > 0 else 0.0
 
 
 def _pole_near(diagram, poles, mode):
