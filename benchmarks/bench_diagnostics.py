@@ -242,7 +242,7 @@ def table_false_alarms(hours, noises):
         stats = dict(n=0, bad=0, worst=0.0)
 
         def seen(r):
-            computes.append(r.compute_s)
+            computes.append((r.compute_s, r.cpu_s))
             if not r.report.baseline_ready:
                 return
             stats['n'] += 1
@@ -260,10 +260,13 @@ def table_false_alarms(hours, noises):
 def print_compute(computes):
     print('\n4. Compute per analysed window in the streaming monitor (input + 5 responses at 5 kHz;'
           ' long and short window identified, LSCF)')
-    ms = 1e3 * computes
-    print(f'   windows {len(ms)}: median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms, '
-          f'max {np.max(ms):.1f} ms (max includes the shared machine\'s scheduling)')
-    return float(np.median(ms))
+    ms, cpu = 1e3 * computes[:, 0], 1e3 * computes[:, 1]
+    print(f'   windows {len(ms)}: CPU median {np.median(cpu):.2f} ms, p95 '
+          f'{np.percentile(cpu, 95):.2f} ms; wall median {np.median(ms):.2f} ms, p95 '
+          f'{np.percentile(ms, 95):.2f} ms, max {np.max(ms):.1f} ms (wall time includes the '
+          f'shared machine\'s scheduling; load average {os.getloadavg()[0]:.1f} on '
+          f'{os.cpu_count()} CPUs)')
+    return float(np.median(cpu))
 
 
 # --------------------------------------------------------------------- tables 5, 6
@@ -512,7 +515,8 @@ def main(argv=None):
               + (f' over {hours:g} h per noise level healthy' if rows3 else '')
               + (' and before every onset' if rows2 else ''), fa == 0)
     if med_ms is not None:
-        check(f'compute per window {med_ms:.2f} ms (median) <= 10 ms', med_ms <= 10.0)
+        check(f'compute per window {med_ms:.2f} ms (median CPU time of the analysis) <= 10 ms',
+              med_ms <= 10.0)
     if with_pyoma and rows1:
         err_o = float(np.median([r['med']['ssi'] for r in rows1]))
         err_p = float(np.nanmedian([r['med']['pyoma'] for r in rows1]))  # nan: found none

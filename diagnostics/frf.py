@@ -50,6 +50,31 @@ class CrossSpectra:
             c = np.abs(self.G[:, outs, inp]) ** 2 / (gxx * gyy)
         return np.nan_to_num(c, nan=0.0)
 
+    def frf(self, inps, outs, bins=slice(None)):
+        """H1 FRFs of several inputs, H = G_yx G_xx⁻¹ (Bendat & Piersol, Random Data, ch. 7:
+        the least-squares FRF matrix of a multiple-input system; with one input it is
+        G_yx/G_xx), and the multiple coherence of each response on all the inputs,
+        γ²_y:x = Re(H G_xy)/G_yy in [0, 1]. Returns H (n_freq, n_out, n_in) and γ²
+        (n_freq, n_out) at ``bins``. Inputs that are coherent with each other make G_xx
+        singular: a tiny ridge (1e-10 of its trace) keeps the solve defined there."""
+        inps, outs = list(inps), list(outs)
+        G = self.G[bins]
+        gxx = G[:, inps][:, :, inps]
+        gyx = G[:, outs][:, :, inps]
+        gyy = np.real(G[:, outs, outs])
+        if len(inps) == 1:
+            H = gyx / np.real(gxx)
+        else:
+            ridge = 1e-10 * np.real(np.trace(gxx, axis1=1, axis2=2))[:, None, None] \
+                * np.eye(len(inps))
+            # H G_xx = G_yx  ⇔  G_xxᵀ Hᵀ = G_yxᵀ
+            H = np.linalg.solve((gxx + ridge).transpose(0, 2, 1),
+                                gyx.transpose(0, 2, 1)).transpose(0, 2, 1)
+        gxy = G[:, inps][:, :, outs]
+        with np.errstate(invalid='ignore', divide='ignore'):
+            coh = np.real(np.einsum('foi,fio->fo', H, gxy)) / gyy
+        return H, np.clip(np.nan_to_num(coh, nan=0.0), 0.0, 1.0)
+
     def correlation(self, idx, n_lags, decimation):
         """Output correlations R_ij(τ) = E[y_i(t+τ) y_j(t)] at τ = m·decimation/fs, m < n_lags.
 

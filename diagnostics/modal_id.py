@@ -94,29 +94,57 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     # Leading blocks of the order-nmax matrices are the lower-order ones, and so are
     # the leading blocks of a Cholesky factor: with R_o = L Lᵀ and Z_o = L⁻¹ S_o,
     # S_kᵀ R_k⁻¹ S_k = Z[:k,:k]ᵀ Z[:k,:k] for every order at once.
-    X = weights.T[:, :, None] * Om[None]                             # (n_out, n_freq, K)
-    Y = H.T[:, :, None] * X                      # minus sign dropped: enters squared
-    Xh = X.conj().transpose(0, 2, 1)
-    R = (Xh @ X).real
-    S = -(Xh @ Y).real
-    Yf = Y.reshape(-1, Y.shape[2])
-    T_sum = (Yf.conj().T @ Yf).real
+    # Every block is Toeplitz (Ω^r conj Ω^s = Ω^(s−r) on the unit circle), so only the
+    # 2K−1 lag sums are formed, O(n_out·n_freq·K) instead of the K×K products:
+    #   R_o[r,s] = Σ_f w² cos((s−r)θ),  S_o[r,s] = −Re Σ_f w² H Ω^(s−r),
+    #   T[r,s] = Σ_o Σ_f w²|H|² cos((s−r)θ)           (θ = ωΔt, w the weights)
+    K = nmax + 1
+    w2 = np.asarray(weights, float).T ** 2                           # (n_out, n_freq)
+    w2h = w2 * np.asarray(H).T
+    pos = w2h @ Om                                                   # d = s − r ≥ 0
+    neg = w2h @ Om.conj()                                            # d = s − r ≤ 0
+    c = (w2 @ Om).real                                               # (n_out, K)
+    t = np.sum((w2 * np.abs(np.asarray(H).T) ** 2) @ Om, axis=0).real
+    d = np.arange(K)
+    lag = d[None, :] - d[:, None]                                    # s − r
+    R = c[:, np.abs(lag)]
+    S = -np.where(lag >= 0, pos[:, np.clip(lag, 0, None)], neg[:, np.clip(-lag, 0, None)]).real
+    T_sum = t[np.abs(lag)]
     R += 1e-12 * np.trace(R, axis1=1, axis2=2)[:, None, None] / R.shape[1] * np.eye(R.shape[1])
     L = np.linalg.cholesky(R)
     Zs = np.linalg.solve(L, S)                                       # (n_out, K, K)
+    # M_k = T_k − Σ_o Z_o[:k,:k]ᵀ Z_o[:k,:k]: the row sums accumulate with k
+    P = np.cumsum(np.einsum('ojr,ojs->jrs', Zs, Zs), axis=0)          # P[j]: rows ≤ j
+    orders = list(orders)
+    # all orders in one batched solve and one batched eigenvalue problem: order n's
+    # system padded with the identity, its companion matrix padded with zeros (whose
+    # zero eigenvalues the |z| > 0 test drops)
+    A = np.tile(np.eye(nmax), (len(orders), 1, 1))
+    rhs = np.zeros((len(orders), nmax))
+    for b, n in enumerate(orders):
+        M = T_sum[:n + 1, :n + 1] - P[n][:n + 1, :n + 1]
+        A[b, :n, :n] = M[:n, :n]
+        rhs[b, :n] = -M[:n, n]
+    try:
+        coef = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        coef = np.full_like(rhs, np.nan)
+        for b, n in enumerate(orders):
+            try:
+                coef[b, :n] = np.linalg.solve(A[b, :n, :n], rhs[b, :n])
+            except np.linalg.LinAlgError:
+                pass
+    # companion of z^n + a_{n−1} z^(n−1) + … + a_0 (a = coef[:n]): first row −a reversed
+    C = np.zeros((len(orders), nmax, nmax))
+    good = np.all(np.isfinite(coef), axis=1)
+    for b, n in enumerate(orders):
+        C[b, 0, :n] = -coef[b, :n][::-1]
+        C[b, np.arange(1, n), np.arange(n - 1)] = 1.0
+    zs = np.linalg.eigvals(np.where(good[:, None, None], C, 0.0))
     out = []
-    for n in orders:
-        k = n + 1
-        Zk = Zs[:, :k, :k]
-        Zf = Zk.reshape(-1, k)
-        M = T_sum[:k, :k] - Zf.T @ Zf
-        try:
-            a = np.linalg.solve(M[:n, :n], -M[:n, n])
-        except np.linalg.LinAlgError:
-            out.append(np.zeros(0, complex))
-            continue
-        z = np.roots(np.concatenate([[1.0], a[::-1]]))
-        z = z[(np.abs(z) < 1) & (z.imag > 0)]
+    for b in range(len(orders)):
+        z = zs[b]
+        z = z[(np.abs(z) < 1) & (np.abs(z) > 1e-12) & (z.imag > 0)] if good[b] else z[:0]
         out.append(np.log(z) / dt)
     return out
 
@@ -321,8 +349,12 @@ def split_band(freqs_hz, band_hz, max_lines=600, min_lines=60, ratio=4.0, overla
 
 
 def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_stride=2,
-                 max_lines=600, min_coherence=0.5, min_dominance=0.1, **select_kw):
-    """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
+                 max_lines=600, min_coherence=0.5, min_dominance=0.1, skip=(),
+                 band_counts=None, **select_kw):
+    """Modes from the H1 FRFs input(s)→responses of a CrossSpectra window (LSCF + LSFD).
+    ``inp`` is one input channel index or a list of them (several measured inputs: the
+    FRF matrix H = G_yx G_xx⁻¹, CrossSpectra.frf, every input→response column fitted
+    with one common denominator; the coherence is each response's multiple coherence).
 
     ``band_hz`` = (f_lo, f_hi) is the fitted band; every ``freq_stride``-th line is fitted
     (neighbouring lines of a Hann-windowed spectrum are strongly correlated, so this
@@ -335,53 +367,90 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
     than ``min_dominance`` of the FRF's energy at its resonance (modal_dominance) is a
     numerical pole of the fit, dropped: on the gearbox's lowest sub-band (1.8-38 Hz, the
     rigid-body mass line and no structural mode) such poles came and went at 10-38 Hz with
-    a dominance below 0.003, the structural modes above 0.95. Returns (modes, diagram of
-    the sub-band with the most modes).
+    a dominance below 0.003, the structural modes above 0.95. Sub-bands whose core
+    (core_lo, core_hi) is in ``skip`` are not fitted; ``band_counts`` (a dict), if given,
+    receives the number of modes kept per fitted core. Returns (modes, diagram of the
+    sub-band with the most modes).
     """
     found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
-    f = spectra.freqs_hz
+    inps = [inp] if np.ndim(inp) == 0 else list(inp)
+    f_all = spectra.freqs_hz
+    inb = np.flatnonzero((f_all >= band_hz[0]) & (f_all <= band_hz[1]))
+    if len(inb) < 2:
+        return [], best[1]
+    # FRFs and coherences once for the band (every sub-band cuts its lines from them)
+    f = f_all[inb]
+    H, coh = spectra.frf(inps, outs, inb)
     # smoothed over 5 lines: a mode's coherent peak spans its bandwidth, a chance
     # high value of a few-average estimate is one line
-    coh_max = np.convolve(np.max(spectra.coherence(inp, outs), axis=1), np.ones(5) / 5, 'same')
+    coh_max = np.convolve(np.max(coh, axis=1), np.ones(5) / 5, 'same')
     for lo, hi, core_lo, core_hi in split_band(f, band_hz, max_lines):
-        if not np.any(coh_max[(f >= core_lo) & (f <= core_hi)] >= min_coherence):
+        if (core_lo, core_hi) in skip:
             continue
-        modes, diagram = _identify_frf_band(spectra, inp, outs, (lo, hi), max_order,
-                                            min_order, freq_stride, **select_kw)
+        if not np.any(coh_max[(f >= core_lo) & (f <= core_hi)] >= min_coherence):
+            if band_counts is not None:
+                band_counts[(core_lo, core_hi)] = 0
+            continue
+        modes, diagram = _identify_frf_band(f, H, coh, (lo, hi), max_order, min_order,
+                                            freq_stride, **select_kw)
         last = core_hi >= band_hz[1]
         kept = [m for m in modes if (core_lo <= m.freq_hz < core_hi or
                 (last and m.freq_hz == core_hi)) and not m.dominance < min_dominance]
+        if band_counts is not None:
+            band_counts[(core_lo, core_hi)] = len(kept)
         found += kept
         if len(kept) > best[0]:
             best = (len(kept), diagram)
     return sorted(found, key=lambda m: m.freq_hz), best[1]
 
 
-def _identify_frf_band(spectra, inp, outs, band_hz, max_order, min_order, freq_stride,
+def _identify_frf_band(f_all, H_all, coh_all, band_hz, max_order, min_order, freq_stride,
                        **select_kw):
-    f = spectra.freqs_hz
-    sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))[::max(1, int(freq_stride))]
+    """LSCF + LSFD on the lines of ``band_hz``: H_all (n_freq, n_out, n_in), coh_all
+    (n_freq, n_out) multiple coherences. Every input→response FRF is one column of the
+    common-denominator fit (all share the poles); a mode's shape over the responses is
+    the dominant left singular vector of its residue matrix (n_out × n_in), the column
+    itself with one input."""
+    inb = (f_all >= band_hz[0]) & (f_all <= band_hz[1])
+    sel = np.flatnonzero(inb)[::max(1, int(freq_stride))]
     if len(sel) < 2 * max_order:
-        sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
+        sel = np.flatnonzero(inb)
     if len(sel) <= max_order + 1:
         return [], StabilisationDiagram([], [], [], [], [])
-    H = spectra.h1(inp, outs)[sel]
-    coh = spectra.coherence(inp, outs)[sel]
+    n_out, n_in = H_all.shape[1], H_all.shape[2]
+    f = f_all[sel]
+    H = H_all[sel].reshape(len(sel), n_out * n_in)          # columns (response, input)
+    coh = np.repeat(coh_all[sel], n_in, axis=1)
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
     scale[scale == 0] = 1.0
     W = coh / scale
     orders = list(range(min_order, max_order + 1, 2))
-    poles = lscf_poles(f[sel], H, W, orders, band_hz[1])
+    poles = lscf_poles(f, H, W, orders, band_hz[1])
     diagram = stabilise(orders, poles, None, band_hz=band_hz)
     modes = select_modes(diagram, **select_kw)
     if modes:
         # Pole per mode: the stable pole nearest the cluster median at the highest order.
         lam = np.array([_pole_near(diagram, poles, m) for m in modes])
-        res = lsfd_residues(f[sel], H, lam)
+        res = lsfd_residues(f, H, lam)
         for m, r, p in zip(modes, res, lam):
-            m.__init__(m.freq_hz, m.damping_ratio, r, m.multiplicity, m.support)
-            m.dominance = modal_dominance(f[sel], H, p, r)
+            shape = r if n_in == 1 else \
+                np.linalg.svd(r.reshape(n_out, n_in), full_matrices=False)[0][:, 0]
+            m.__init__(m.freq_hz, m.damping_ratio, shape, m.multiplicity, m.support)
+            m.dominance = modal_dominance(f, H, p, r)
     return modes, diagram
+
+
+def _pole_near(diagram, poles, mode):
+    best, err = None, np.inf
+    for q in range(len(poles) - 1, -1, -1):
+        f, st = diagram.freqs_hz[q], diagram.stable[q]
+        for k in np.flatnonzero(st):
+            e = abs(f[k] - mode.freq_hz)
+            if e < err:
+                best, err = poles[q][k], e
+        if best is not None and err <= 0.002 * mode.freq_hz:
+            break
+    return best
 
 
 def modal_dominance(freqs_hz, H, lam, residues):
@@ -401,19 +470,6 @@ def modal_dominance(freqs_hz, H, lam, residues):
     term = r / (jw - lam) + r.conj() / (jw - np.conj(lam))
     den = float(np.sum(np.abs(H[k]) ** 2))
     return float(np.sum(np.abs(term) ** 2) / den) if den > 0 else 0.0
-
-
-def _pole_near(diagram, poles, mode):
-    best, err = None, np.inf
-    for q in range(len(poles) - 1, -1, -1):
-        f, st = diagram.freqs_hz[q], diagram.stable[q]
-        for k in np.flatnonzero(st):
-            e = abs(f[k] - mode.freq_hz)
-            if e < err:
-                best, err = poles[q][k], e
-        if best is not None and err <= 0.002 * mode.freq_hz:
-            break
-    return best
 
 
 def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):

@@ -93,6 +93,12 @@ class MonitorConfig:
                 'config_derived': ','.join(self.derived) or 'none'}
 
 
+# A sub-band of the long window's LSCF fit that held no mode is fitted again only every
+# EMPTY_BAND_REFIT_HOPS hops once the baseline is learnt (the gearbox's band to 0.4 fs has
+# three empty sub-bands of five: half the work). Shifts are judged on the modes that are
+# tracked, whose sub-bands are fitted every hop; a mode appearing in an empty sub-band is
+# seen at most this many hops late (new modes far from the baseline raise nothing).
+EMPTY_BAND_REFIT_HOPS = 4
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
 MAX_BLOCK_ROWS = 24        # more lags fit noise poles that pass the stability checks
@@ -170,7 +176,7 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     scatter of output-only SSI on the pyOMA2 example and the scipy chains of the
     benchmark within a factor 1.5). With a measured input the FRF's random error scales this by
     √((1 − γ²)/(2γ²)) (Bendat & Piersol, Random Data, ch. 9: normalised random error of
-    |H|), γ² the best coherence at the mode over the responses. ζ is clipped to
+    |H|), γ² the best (multiple) coherence at the mode over the responses. ζ is clipped to
     [0.1 %, 10 %] (a spurious damping must not make a window look exact or useless).
     """
     z = float(np.clip(mode.damping_ratio, 1e-3, 0.1)) if np.isfinite(mode.damping_ratio) \
@@ -178,7 +184,8 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     sigma = np.sqrt(z * mode.freq_hz / (2.0 * max(duration_s, 1e-9)))
     if inp is not None:
         k = int(np.argmin(np.abs(spectra.freqs_hz - mode.freq_hz)))
-        g2 = float(np.clip(np.max(spectra.coherence(inp, outs)[k]), 1e-6, 1.0 - 1e-6))
+        inps = [inp] if np.ndim(inp) == 0 else list(inp)
+        g2 = float(np.clip(np.max(spectra.frf(inps, outs, [k])[1]), 1e-6, 1.0 - 1e-6))
         sigma *= np.sqrt((1.0 - g2) / (2.0 * g2))
     return float(sigma)
 
@@ -205,14 +212,24 @@ class WindowResult:
     restarted: bool
     spectra: object = field(repr=False, default=None)
     blind: str = None      # why this window cannot be trusted to see a change (then >= WARN)
+    cpu_s: float = float('nan')   # CPU time of this thread for the analysis (compute_s is
+    #                               wall time, which includes waiting on a loaded machine)
 
 
 class ModalMonitor:
-    """Feed sample blocks (columns: [input,] responses...) with ``add``; get WindowResults."""
+    """Feed sample blocks (columns: [inputs...,] responses...) with ``add``; get WindowResults.
+
+    ``has_input``: False (output-only), True (one measured input, the first column) or the
+    number of measured inputs, the first columns (several inputs: multi-input H1 FRFs,
+    CrossSpectra.frf, fitted by one common-denominator LSCF)."""
 
     def __init__(self, n_responses, has_input, config=None, channel_names=None):
         self.n_responses = int(n_responses)
-        self.has_input = bool(has_input)
+        self.n_inputs = int(has_input)
+        if self.n_inputs < 0 or self.n_inputs != has_input:
+            raise ValueError(f'has_input must be a bool or a number of inputs >= 0, '
+                             f'got {has_input!r}')
+        self.has_input = has_input = self.n_inputs > 0
         cfg = config or MonitorConfig()
         method = cfg.method
         if method == 'auto':
@@ -223,9 +240,11 @@ class ModalMonitor:
             raise ValueError(f'unknown method {cfg.method!r}')
         self.method = method
         self.cfg = cfg = resolve_config(cfg, self.n_responses, method)
-        n_ch = self.n_responses + (1 if has_input else 0)
-        self.inp = 0 if has_input else None
-        self.outs = list(range(1 if has_input else 0, n_ch))
+        n_ch = self.n_responses + self.n_inputs
+        # one input: its index (CrossSpectra.h1/coherence take it); several: their list
+        self.inp = None if not has_input else (0 if self.n_inputs == 1
+                                               else list(range(self.n_inputs)))
+        self.outs = list(range(self.n_inputs, n_ch))
         fmax = cfg.band_hz[1]
         if method == 'ssi':
             # Correlations for SSI: boxcar segments of nperseg/2, zero-padded to nperseg,
@@ -260,6 +279,7 @@ class ModalMonitor:
         self._last_value = None
         self.channel_names = None if channel_names is None else list(channel_names)
         self._restart = 0
+        self._empty_bands = {}     # LSCF core -> hops since its last fit found no mode
         self._next_hop = self.n_long
         self._change_count = 0
         self.last = None
@@ -274,6 +294,7 @@ class ModalMonitor:
                                                sum(not t.is_new for t in self.tracker.tracks))
         self.tracker.reset(baseline_hz)
         self.detector.reset()
+        self._empty_bands = {}
         self._change_count = 0
         self._restart = self.acc.n_segments
         self.level_since_s = None
@@ -282,6 +303,7 @@ class ModalMonitor:
         """Drop all buffered data; baseline and level are kept."""
         self.acc.reset()
         self._restart = 0
+        self._empty_bands = {}
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
@@ -319,17 +341,35 @@ class ModalMonitor:
                 self._next_hop += self.hop_segments
         return results
 
-    def _identify(self, spectra, band_hz=None):
+    def _identify(self, spectra, band_hz=None, long_window=False):
         c = self.cfg
         band_hz = c.band_hz if band_hz is None else band_hz
         if self.method == 'frf':
-            return identify_frf(spectra, self.inp, self.outs, band_hz,
-                                max_order=c.lscf_max_order)[0]
+            if not long_window:
+                return identify_frf(spectra, self.inp, self.outs, band_hz,
+                                    max_order=c.lscf_max_order)[0]
+            # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
+            # hops once the baseline is learnt (always while learning)
+            ready = self.tracker.baseline_ready
+            skip = {k for k, n in self._empty_bands.items()
+                    if ready and n % EMPTY_BAND_REFIT_HOPS}
+            counts = {}
+            modes = identify_frf(spectra, self.inp, self.outs, band_hz,
+                                 max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]
+            for k in skip:
+                self._empty_bands[k] += 1
+            for k, n in counts.items():
+                if n:
+                    self._empty_bands.pop(k, None)
+                else:
+                    self._empty_bands[k] = 1
+            return modes
         return identify_ssi(spectra, self.outs, band_hz, block_rows=c.ssi_block_rows,
                             max_order=c.ssi_max_order)[0]
 
     def _analyse(self):
         t_start = time.perf_counter()
+        cpu_start = time.thread_time()
         a, c = self.acc, self.cfg
         n = a.n_segments
         restarted = False
@@ -350,10 +390,11 @@ class ModalMonitor:
             if self._change_count >= 2:
                 self._restart = n - self.n_fast
                 self._change_count = 0
+                self._empty_bands = {}     # a change: look at every sub-band again
                 restarted = True
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
-        modes = self._identify(spectra)
+        modes = self._identify(spectra, long_window=True)
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
             m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
@@ -378,7 +419,7 @@ class ModalMonitor:
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
-                                 blind)
+                                 blind, time.thread_time() - cpu_start)
         return self.last
 
     def static_blind_reason(self):
@@ -452,6 +493,6 @@ class ModalMonitor:
         """Name of column ``i`` of the samples (given names, else 'input' / 'response k')."""
         if self.channel_names is not None and i < len(self.channel_names):
             return self.channel_names[i]
-        if self.has_input:
-            return 'input' if i == 0 else f'response {i}'
-        return f'response {i + 1}'
+        if i < self.n_inputs:
+            return 'input' if self.n_inputs == 1 else f'input {i + 1}'
+        return f'response {i - self.n_inputs + 1}'
