@@ -394,13 +394,29 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
         modes, diagram = _identify_frf_band(f, H, coh, (lo, hi), max_order, min_order,
                                             freq_stride, **select_kw)
         last = core_hi >= band_hz[1]
-        kept = [m for m in modes if (core_lo <= m.freq_hz < core_hi or
-                (last and m.freq_hz == core_hi)) and not m.dominance < min_dominance]
+        # a mode is kept from the sub-band whose core holds it; one the core's own fit
+        # missed (a mode just below a core's top edge, near its fit's edge) is taken from
+        # a neighbour whose fit holds it well inside (half the overlap from its edges)
+        inner = (lo + 0.5 * (core_lo - lo), hi - 0.5 * (hi - core_hi))
+        n_kept = 0
+        for m in modes:
+            if m.dominance < min_dominance:
+                continue
+            own = core_lo <= m.freq_hz < core_hi or (last and m.freq_hz == core_hi)
+            if own or inner[0] <= m.freq_hz <= inner[1]:
+                found.append((not own, m))
+                n_kept += 1
         if band_counts is not None:
-            band_counts[(core_lo, core_hi)] = len(kept)
-        found += kept
-        if len(kept) > best[0]:
-            best = (len(kept), diagram)
+            band_counts[(core_lo, core_hi)] = n_kept
+        if n_kept > best[0]:
+            best = (n_kept, diagram)
+    kept = []
+    for neighbour, m in sorted(found, key=lambda x: x[0]):      # own cores first
+        # the same mode seen from two fits: within a half-power bandwidth (2ζ), ≥ 1 %
+        tol = max(0.01, 2.0 * min(max(m.damping_ratio, 0.0), 0.05)) * m.freq_hz
+        if not neighbour or all(abs(m.freq_hz - k.freq_hz) > tol for k in kept):
+            kept.append(m)
+    found = kept
     return sorted(found, key=lambda m: m.freq_hz), best[1]
 
 

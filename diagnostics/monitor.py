@@ -93,12 +93,13 @@ class MonitorConfig:
                 'config_derived': ','.join(self.derived) or 'none'}
 
 
-# A sub-band of the long window's LSCF fit that held no mode is fitted again only every
-# EMPTY_BAND_REFIT_HOPS hops once the baseline is learnt (the gearbox's band to 0.4 fs has
+# A sub-band of the long window's LSCF fit that held no mode in EMPTY_BAND_FITS fits in a
+# row is fitted again only every EMPTY_BAND_REFIT_HOPS hops once the baseline is learnt (the gearbox's band to 0.4 fs has
 # three empty sub-bands of five: half the work). Shifts are judged on the modes that are
 # tracked, whose sub-bands are fitted every hop; a mode appearing in an empty sub-band is
 # seen at most this many hops late (new modes far from the baseline raise nothing).
 EMPTY_BAND_REFIT_HOPS = 4
+EMPTY_BAND_FITS = 3
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
 MAX_BLOCK_ROWS = 24        # more lags fit noise poles that pass the stability checks
@@ -279,7 +280,7 @@ class ModalMonitor:
         self._last_value = None
         self.channel_names = None if channel_names is None else list(channel_names)
         self._restart = 0
-        self._empty_bands = {}     # LSCF core -> hops since its last fit found no mode
+        self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
         self._next_hop = self.n_long
         self._change_count = 0
         self.last = None
@@ -349,20 +350,23 @@ class ModalMonitor:
                 return identify_frf(spectra, self.inp, self.outs, band_hz,
                                     max_order=c.lscf_max_order)[0]
             # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
-            # hops once the baseline is learnt (always while learning)
+            # hops once the baseline is learnt (always while learning) and once they were
+            # empty in EMPTY_BAND_FITS fits in a row (a mode found now and then keeps its
+            # sub-band fitted every hop)
             ready = self.tracker.baseline_ready
-            skip = {k for k, n in self._empty_bands.items()
-                    if ready and n % EMPTY_BAND_REFIT_HOPS}
+            skip = {k for k, (empty, since) in self._empty_bands.items()
+                    if ready and empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS}
             counts = {}
             modes = identify_frf(spectra, self.inp, self.outs, band_hz,
                                  max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]
             for k in skip:
-                self._empty_bands[k] += 1
+                empty, since = self._empty_bands[k]
+                self._empty_bands[k] = (empty, since + 1)
             for k, n in counts.items():
                 if n:
                     self._empty_bands.pop(k, None)
                 else:
-                    self._empty_bands[k] = 1
+                    self._empty_bands[k] = (self._empty_bands.get(k, (0, 0))[0] + 1, 1)
             return modes
         return identify_ssi(spectra, self.outs, band_hz, block_rows=c.ssi_block_rows,
                             max_order=c.ssi_max_order)[0]

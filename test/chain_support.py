@@ -23,13 +23,14 @@ def chain(n_masses, k_top_n_m=1e4, mass_kg=1.0, zeta=0.02, stiffness_factor=1.0)
 
 
 def simulate_chain(M, K, C, fs, duration_s, seed, noise_rel=0.05, force_at=None):
-    """Displacements (n, dof) of the chain under white forces (all masses, or one), exact
-    zero-order-hold discretisation (scipy.signal.cont2discrete); returns (u, y)."""
+    """Displacements (n, dof) of the chain under white forces (all masses, or the masses
+    ``force_at``: one index or a list), exact zero-order-hold discretisation
+    (scipy.signal.cont2discrete); returns (u, y)."""
     n = M.shape[0]
     Minv = np.linalg.inv(M)
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
     B_all = np.vstack([np.zeros((n, n)), Minv])
-    B = B_all if force_at is None else B_all[:, [force_at]]
+    B = B_all if force_at is None else B_all[:, list(np.atleast_1d(force_at))]
     Cd = np.hstack([np.eye(n), np.zeros((n, n))])
     Ad, Bd, *_ = signal.cont2discrete((A, B, Cd, np.zeros((n, B.shape[1]))), 1 / fs)
     rng = np.random.default_rng(seed)
@@ -37,3 +38,17 @@ def simulate_chain(M, K, C, fs, duration_s, seed, noise_rel=0.05, force_at=None)
     y = signal.dlsim((Ad, Bd, Cd, np.zeros((n, B.shape[1])), 1 / fs), u)[1]
     y = y + noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
     return u, y
+
+
+def discrete_frf(M, K, C, fs, freqs_hz, force_at):
+    """Exact FRF (n_freq, dof, n_inputs) of the zero-order-hold chain simulate_chain runs:
+    C_d (zI − A_d)⁻¹ B_d at z = exp(iωΔt) (no spectral estimate involved)."""
+    n = M.shape[0]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ C]])
+    B = np.vstack([np.zeros((n, n)), Minv])[:, list(np.atleast_1d(force_at))]
+    Cd = np.hstack([np.eye(n), np.zeros((n, n))])
+    Ad, Bd, *_ = signal.cont2discrete((A, B, Cd, np.zeros((n, B.shape[1]))), 1 / fs)
+    z = np.exp(1j * 2 * np.pi * np.asarray(freqs_hz) / fs)
+    eye = np.eye(2 * n)
+    return np.array([Cd @ np.linalg.solve(zk * eye - Ad, Bd) for zk in z])

@@ -1,0 +1,96 @@
+"""Input-output identification with several measured inputs (CrossSpectra.frf, LSCF on
+every input→response FRF), on scipy spring-mass chains independent of the gearbox model:
+the FRF matrix against the exact discrete-time FRF, the modes against scipy.linalg.eigh,
+and inputs that are partly coherent with each other (where single-input ratios fail)."""
+import numpy as np
+import pytest
+from chain_support import chain, discrete_frf, simulate_chain
+
+from diagnostics.frf import CrossSpectrumAccumulator
+from diagnostics.monitor import ModalMonitor, MonitorConfig
+
+
+def _two_input_chain(fs, duration_s, seed, mix=0.0):
+    """Forces at masses 0 and 2, both measured; with ``mix`` the second force holds that
+    share of the first (the inputs are coherent with each other)."""
+    M, K, C, f_true = chain(3, k_top_n_m=4e4)
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * fs)
+    u = rng.normal(size=(n, 2))
+    u[:, 1] = mix * u[:, 0] + np.sqrt(1 - mix ** 2) * u[:, 1]
+    from scipy import signal
+    nd = M.shape[0]
+    Minv = np.linalg.inv(M)
+    A = np.block([[np.zeros((nd, nd)), np.eye(nd)], [-Minv @ K, -Minv @ C]])
+    B = np.vstack([np.zeros((nd, nd)), Minv])[:, [0, 2]]
+    Cd = np.hstack([np.eye(nd), np.zeros((nd, nd))])
+    Ad, Bd, *_ = signal.cont2discrete((A, B, Cd, np.zeros((nd, 2))), 1 / fs)
+    y = signal.dlsim((Ad, Bd, Cd, np.zeros((nd, 2)), 1 / fs), u)[1]
+    y = y + 0.05 * y.std(axis=0) * rng.normal(size=y.shape)
+    return (M, K, C, f_true), u, y
+
+
+@pytest.mark.parametrize('mix', [0.0, 0.6])
+def test_multi_input_h1_matches_the_exact_frf(mix):
+    fs = 1000.0
+    (M, K, C, f_true), u, y = _two_input_chain(fs, 120.0, seed=5, mix=mix)
+    acc = CrossSpectrumAccumulator(5, fs, 1024, 0.5, max_segments=400)
+    acc.add(np.column_stack([u, y]))
+    cs = acc.spectra(0)
+    band = (cs.freqs_hz > 5) & (cs.freqs_hz < 150)
+    H, coh = cs.frf([0, 1], [2, 3, 4], np.flatnonzero(band))
+    H_true = discrete_frf(M, K, C, fs, cs.freqs_hz[band], [0, 2])
+    assert H.shape == H_true.shape == (band.sum(), 3, 2)
+    # outside the resonance peaks (where a Welch segment's resolution biases the estimate:
+    # lines farther than 3 half-power bandwidths and 3 lines from every mode), within
+    # a few per cent, every input->response entry
+    f = cs.freqs_hz[band]
+    df = f[1] - f[0]
+    away = np.all(np.abs(f[:, None] - f_true[None]) > np.maximum(3 * 0.04 * f_true, 3 * df),
+                  axis=1)
+    # and where the response is measured above its sensor noise: multiple coherence
+    # >= 0.95 and the entry within 40 dB of its peak (a far mass's FRF falls as 1/w^6)
+    mag = np.abs(H_true[away])
+    seen = (coh[away][:, :, None] >= 0.95) & (mag >= 0.01 * np.abs(H_true).max(axis=0))
+    rel = (np.abs(H[away] - H_true[away]) / mag)[seen]
+    assert seen.sum() > 100
+    assert np.median(rel) < 0.05 and np.percentile(rel, 90) < 0.15, np.percentile(rel, [50, 90])
+    assert np.all((coh >= 0) & (coh <= 1))
+    if mix:
+        # one input at a time, the ratio G_yx/G_xx carries the other input's share: wrong
+        single = cs.G[band][:, [2, 3, 4], 0] / cs.G[band][:, 0, 0].real[:, None]
+        err1 = (np.abs(single[away] - H_true[away][:, :, 0]) / mag[:, :, 0])[seen[:, :, 0]]
+        assert np.median(err1) > 3 * np.median(rel)
+
+
+@pytest.mark.parametrize('mix', [0.0, 0.6])
+def test_two_measured_inputs_identify_every_mode(mix):
+    """Modes 14/40/57 Hz (2 %), 30 s windows at 1 kHz, default settings: each mode within
+    1 % in most of the last 10 windows, few extra modes, damping near 2 %."""
+    fs = 1000.0
+    (M, K, C, f_true), u, y = _two_input_chain(fs, 120.0, seed=6, mix=mix)
+    mon = ModalMonitor(3, 2, MonitorConfig(sample_rate_hz=fs, window_s=30.0))
+    assert mon.method == 'frf' and mon.inp == [0, 1] and mon.outs == [2, 3, 4]
+    res = mon.add(np.column_stack([u, y]), 0.0)
+    assert len(res) >= 10
+    hits, extra = 0, 0
+    for r in res[-10:]:
+        f = np.array([m.freq_hz for m in r.modes])
+        z = np.array([m.damping_ratio for m in r.modes])
+        for ft in f_true:
+            k = int(np.argmin(np.abs(f - ft))) if len(f) else None
+            if k is not None and abs(f[k] - ft) / ft < 0.01:
+                hits += 1
+                assert 0.01 < z[k] < 0.04, (ft, f, z)
+        extra += sum(np.min(np.abs(f_true - x)) / x >= 0.01 for x in f)
+        # every mode has a shape over the 3 responses and an uncertainty
+        assert all(m.shape.shape == (3,) and np.isfinite(m.freq_std_hz) for m in r.modes)
+    assert hits >= 0.8 * 10 * len(f_true) and extra <= 3, (hits, extra)
+    assert mon.channel_name(1) == 'input 2' and mon.channel_name(2) == 'response 1'
+
+
+def test_input_count_refused_when_not_a_count():
+    with pytest.raises(ValueError, match='number of inputs'):
+        ModalMonitor(3, 1.5)
+    with pytest.raises(ValueError, match='number of inputs'):
+        ModalMonitor(3, -1)
