@@ -542,6 +542,11 @@ def main(argv=None):
     if rows6:
         fa6 = sum(r['non_ok'] for r in rows6)
         check(f'sweep: {fa6} non-OK healthy windows over {len(rows6)} chains (0)', fa6 == 0)
+        late = [r for r in rows6 if r['flag'] is None]
+        check(f'sweep: the 2 % stiffness loss flagged within 90 s on {len(rows6) - len(late)}'
+              f'/{len(rows6)} chains (worst '
+              + (f"{max(r['flag'] for r in rows6):.1f} s)" if not late else 'not flagged)'),
+              not late)
     print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
     return 0 if all(ok) else 1
 

@@ -394,29 +394,16 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
         modes, diagram = _identify_frf_band(f, H, coh, (lo, hi), max_order, min_order,
                                             freq_stride, **select_kw)
         last = core_hi >= band_hz[1]
-        # a mode is kept from the sub-band whose core holds it; one the core's own fit
-        # missed (a mode just below a core's top edge, near its fit's edge) is taken from
-        # a neighbour whose fit holds it well inside (half the overlap from its edges)
-        inner = (lo + 0.5 * (core_lo - lo), hi - 0.5 * (hi - core_hi))
         n_kept = 0
-        for m in modes:
-            if m.dominance < min_dominance:
-                continue
-            own = core_lo <= m.freq_hz < core_hi or (last and m.freq_hz == core_hi)
-            if own or inner[0] <= m.freq_hz <= inner[1]:
-                found.append((not own, m))
+        for cand in _band_candidates(modes, lo, hi, core_lo, core_hi, last):
+            if not cand[2].dominance < min_dominance:
+                found.append(cand)
                 n_kept += 1
         if band_counts is not None:
             band_counts[(core_lo, core_hi)] = n_kept
         if n_kept > best[0]:
             best = (n_kept, diagram)
-    kept = []
-    for neighbour, m in sorted(found, key=lambda x: x[0]):      # own cores first
-        # the same mode seen from two fits: within a half-power bandwidth (2ζ), ≥ 1 %
-        tol = max(0.01, 2.0 * min(max(m.damping_ratio, 0.0), 0.05)) * m.freq_hz
-        if not neighbour or all(abs(m.freq_hz - k.freq_hz) > tol for k in kept):
-            kept.append(m)
-    found = kept
+    found = _merge_band_modes(found)
     return sorted(found, key=lambda m: m.freq_hz), best[1]
 
 
@@ -488,6 +475,40 @@ def modal_dominance(freqs_hz, H, lam, residues):
     return float(np.sum(np.abs(term) ** 2) / den) if den > 0 else 0.0
 
 
+def _band_candidates(modes, lo, hi, core_lo, core_hi, last):
+    """(own, centrality, mode) of a sub-band fit's modes worth keeping: those in its core
+    (own) and those well inside its fit (half the overlap from its edges: a mode just
+    below a core edge that the core's own fit missed is seen there by the neighbour).
+    Centrality is the distance to the nearer fit edge, as a fraction of the fit's width in
+    log frequency: a pole near a fit edge is the least reliable."""
+    inner = (lo + 0.5 * (core_lo - lo), hi - 0.5 * (hi - core_hi))
+    width = np.log(hi / lo) if lo > 0 else 1.0
+    out = []
+    for m in modes:
+        f = m.freq_hz
+        own = core_lo <= f < core_hi or (last and f == core_hi)
+        if own or inner[0] <= f <= inner[1]:
+            c = min(np.log(f / lo) if lo > 0 else width, np.log(hi / f)) / width
+            out.append((own, float(c), m))
+    return out
+
+
+def _merge_band_modes(cands):
+    """One estimate per mode from overlapping sub-band fits: two estimates within a
+    half-power bandwidth (2ζ of the more damped, at least 1 %) are one mode; the estimate
+    kept is the one stable over the most model orders (a physical pole persists with the
+    order; a pole distorted by a fit's edge does less), then the one in its own core,
+    then the most central. Sorted by frequency."""
+    def zeta(m):
+        return min(max(m.damping_ratio, 0.0), 0.05) if np.isfinite(m.damping_ratio) else 0.0
+    kept = []
+    for own, c, m in sorted(cands, key=lambda x: (-x[2].support, not x[0], -x[1])):
+        if all(abs(m.freq_hz - k.freq_hz) > max(0.01, 2.0 * max(zeta(m), zeta(k))) * k.freq_hz
+               for k in kept):
+            kept.append(m)
+    return sorted(kept, key=lambda m: m.freq_hz)
+
+
 def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
     """Largest integer D with nperseg % (2D) == 0 and fs/(2D) ≥ margin·f_hi."""
     best = 1
@@ -497,7 +518,7 @@ def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
     return best
 
 
-def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, overlap=0.2,
+def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, overlap=0.5,
               min_rows=8):
     """Sub-bands for multi-rate SSI-cov: list of (fit_lo, fit_hi, core_lo, core_hi, D, rows).
 
@@ -527,10 +548,15 @@ def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, ove
 
 
 def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=4,
-                 ratio=16.0, **select_kw):
+                 ratio=16.0, min_fraction=0.6, **select_kw):
     """Output-only modes from a CrossSpectra window: SSI-cov on correlations decimated to
-    just above each sub-band (ssi_bands; an ideal low-pass in the spectrum), each mode kept
-    from the sub-band whose core holds it. Returns (modes, diagram of the sub-band with
+    just above each sub-band (ssi_bands; an ideal low-pass in the spectrum), one estimate
+    per mode from the overlapping fits (_merge_band_modes). A mode must be stable in
+    ``min_fraction`` of the orders (select_modes): the orders run to 40 whatever the
+    channel count, far above twice the modes of a sub-band, and noise poles that stay
+    stable over 40-60 % of them came and went beside the modes of scipy chains at
+    100 Hz and 1 kHz (taken as splits of a baseline mode: false WARNs); the structural
+    modes of those chains and of pyOMA2's example stay stable over more than 60 %. Returns (modes, diagram of the sub-band with
     the most modes)."""
     outs = list(outs)
     # reliable lags: where the data window's lag taper is still >= 1/2 (boxcar segments:
@@ -548,10 +574,10 @@ def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=
         res = ssi_cov_poles(R, dt, rows, orders)
         diagram = stabilise(orders[:len(res)], [r[0] for r in res], [r[1] for r in res],
                             band_hz=(lo, hi))
-        modes = select_modes(diagram, **select_kw)
-        kept = [m for m in modes if core_lo <= m.freq_hz < core_hi or
-                (k == 0 and m.freq_hz == core_hi)]
-        found += kept
-        if len(kept) > best[0]:
-            best = (len(kept), diagram)
-    return sorted(found, key=lambda m: m.freq_hz), best[1]
+        cands = _band_candidates(select_modes(diagram, min_fraction=min_fraction, **select_kw),
+                                 lo, hi, core_lo,
+                                 core_hi, k == 0)
+        found += cands
+        if len(cands) > best[0]:
+            best = (len(cands), diagram)
+    return _merge_band_modes(found), best[1]

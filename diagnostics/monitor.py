@@ -199,6 +199,12 @@ def resolve_config(cfg, n_responses, method):
     return dataclasses.replace(cfg, derived=derived, **values)
 
 
+def _z(alpha):
+    """Two-sided standard normal quantile z_{1−α/2}."""
+    from scipy.stats import norm
+    return float(norm.ppf(1.0 - alpha / 2.0))
+
+
 @dataclass
 class WindowResult:
     """What one analysed window produced."""
@@ -213,6 +219,8 @@ class WindowResult:
     restarted: bool
     spectra: object = field(repr=False, default=None)
     blind: str = None      # why this window cannot be trusted to see a change (then >= WARN)
+    common_shift: tuple = (float('nan'), float('nan'))   # pooled (shift %, std %) over
+    #                               the modes and the last window's worth of windows
     cpu_s: float = float('nan')   # CPU time of this thread for the analysis (compute_s is
     #                               wall time, which includes waiting on a loaded machine)
 
@@ -281,6 +289,7 @@ class ModalMonitor:
         self.channel_names = None if channel_names is None else list(channel_names)
         self._restart = 0
         self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
+        self._common = []          # (window end s, pooled shift %, std %) of recent windows
         self._next_hop = self.n_long
         self._change_count = 0
         self.last = None
@@ -296,6 +305,7 @@ class ModalMonitor:
         self.tracker.reset(baseline_hz)
         self.detector.reset()
         self._empty_bands = {}
+        self._common = []
         self._change_count = 0
         self._restart = self.acc.n_segments
         self.level_since_s = None
@@ -305,6 +315,7 @@ class ModalMonitor:
         self.acc.reset()
         self._restart = 0
         self._empty_bands = {}
+        self._common = []
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
@@ -395,6 +406,7 @@ class ModalMonitor:
                 self._restart = n - self.n_fast
                 self._change_count = 0
                 self._empty_bands = {}     # a change: look at every sub-band again
+                self._common = []
                 restarted = True
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
@@ -408,6 +420,9 @@ class ModalMonitor:
             report = self.tracker.report()  # a baseline is learnt from full windows only
         severity = report.max_abs_shift_percent(c.significance_alpha, c.shift_floor_percent) \
             if report.baseline_ready else 0.0
+        common = self._common_shift(report, a.segment_end_s(n - 1))
+        if abs(common[0]) > _z(c.significance_alpha) * common[1]:
+            severity = max(severity, abs(common[0]))
         t_end = a.segment_end_s(n - 1)
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
         before = self.detector.level
@@ -423,8 +438,31 @@ class ModalMonitor:
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
-                                 blind, time.thread_time() - cpu_start)
+                                 blind, common, time.thread_time() - cpu_start)
         return self.last
+
+    def _common_shift(self, report, t_end):
+        """The shift common to the modes, pooled over time: the mean of the windows' pooled
+        shifts (TrackReport.common_shift_percent) over the windows that ended within the
+        last window_s, with the uncertainty of one estimate over all their data. The
+        windows overlap: n windows ending over a span S cover W + S seconds, and a
+        frequency estimate's std falls as 1/√T (window_uncertainty_hz), so
+        σ = mean σ_k · √(W / (W + S)). A 1 % shift of modes at 2.5-10 Hz (2 %-damped) is
+        within one 30 s window's noise (0.6-1.2 % per mode); pooled over 3 modes and 60 s
+        of data it is ~3.5 σ. (nan, nan) until the baseline is learnt."""
+        if not report.baseline_ready:
+            return (float('nan'), float('nan'))
+        s, sd = report.common_shift_percent(self.cfg.shift_floor_percent)
+        if np.isfinite(s):
+            self._common.append((t_end, s, sd))
+        W = self.cfg.window_s
+        self._common = [x for x in self._common if x[0] > t_end - W + 1e-9]
+        if not self._common:
+            return (float('nan'), float('nan'))
+        span = self._common[-1][0] - self._common[0][0]
+        mean = float(np.mean([x[1] for x in self._common]))
+        sd = float(np.mean([x[2] for x in self._common]) * np.sqrt(W / (W + span)))
+        return (mean, sd)
 
     def static_blind_reason(self):
         """Why no window can ever see a mode with this configuration (None if it can)."""

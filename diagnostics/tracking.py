@@ -94,6 +94,25 @@ class TrackReport:
              if not m.is_new and np.isfinite(m.freq_hz)]
         return float(np.median(r)) if r else float('nan')
 
+    def common_shift_percent(self, floor_percent=0.02):
+        """(s, σ): the inverse-variance weighted mean of the shifts % of the baseline modes
+        estimated in this window, and its standard uncertainty (%). A stiffness change of
+        the whole structure moves every mode the same way (Rayleigh quotient: ω² ∝ k), so
+        pooling the modes' shifts detects a change that each mode alone is too uncertain
+        to show. Each mode's variance is that of its z-test (significance_threshold_hz
+        at z = 1). (nan, nan) when no baseline mode is seen."""
+        num = den = 0.0
+        for m in self.modes:
+            if m.is_new or m.missed or not np.isfinite(m.freq_hz):
+                continue
+            sd = 100.0 * m.significance_threshold_hz(2.0 * (1.0 - 0.841344746), floor_percent) \
+                / m.baseline_hz                                          # z = 1
+            if not sd > 0:
+                continue
+            num += m.shift_percent / sd ** 2
+            den += 1.0 / sd ** 2
+        return (num / den, 1.0 / np.sqrt(den)) if den > 0 else (float('nan'), float('nan'))
+
     def max_abs_shift_percent(self, alpha=None, floor_percent=0.02):
         """Largest |shift %| of the seen baseline modes; with ``alpha``, only of the shifts
         significant against the baseline scatter (TrackedMode.significance_threshold_hz)
