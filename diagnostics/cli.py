@@ -28,7 +28,8 @@ def register(subparsers):
     p.add_argument('--topic', help='bag topic of the sample blocks (default: */gearbox/vibration)')
     p.add_argument('--time-channel', default='time', help='column of sample times (s)')
     p.add_argument('--input-channel', default='input_torque',
-                   help="measured input column; '' = output-only (SSI-cov)")
+                   help="measured input column(s), comma-separated (several: multi-input "
+                        "FRFs); '' = output-only (SSI-cov)")
     p.add_argument('--response-channels', default='',
                    help='comma-separated response columns (default: all but time and input)')
     p.add_argument('--window-s', type=float, default=10.0, help='analysis window (s)')
@@ -120,10 +121,11 @@ def cmd_analyze(args):
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
     data, names = read_table(args.csv, args.topic)
-    tc, ic = args.time_channel, args.input_channel
+    tc = args.time_channel
+    ins = [c.strip() for c in args.input_channel.split(',') if c.strip()]
     resp = [c.strip() for c in args.response_channels.split(',') if c.strip()] or \
-        [c for c in names if c not in (tc, ic)]
-    missing = [c for c in [tc] + ([ic] if ic else []) + resp if c not in names]
+        [c for c in names if c != tc and c not in ins]
+    missing = [c for c in [tc] + ins + resp if c not in names]
     if missing:
         raise CliError(f'{args.csv}: missing column(s) {", ".join(missing)} '
                        f'(columns: {", ".join(names)})')
@@ -140,10 +142,10 @@ def cmd_analyze(args):
                         baseline_hz=args.baseline_hz, warn_shift_percent=args.warn_shift_percent,
                         error_shift_percent=args.error_shift_percent)
     try:
-        mon = ModalMonitor(len(resp), bool(ic), cfg)
+        mon = ModalMonitor(len(resp), len(ins), cfg)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    cols = [names.index(c) for c in ([ic] if ic else []) + resp]
+    cols = [names.index(c) for c in ins + resp]
     gaps = np.flatnonzero(dt > 1.5 / fs)
     bounds = [0] + (gaps + 1).tolist() + [len(t)]
     results = []

@@ -79,3 +79,24 @@ def test_analyze_bad_input_is_one_line_exit_2(crack_csv, tmp_path):
     junk.write_text('time,input_torque,sun\n0,1,x\n')
     res = _run(junk)
     assert res.returncode == 2 and 'not a numeric table' in res.stderr
+
+
+def test_analyze_two_input_channels(tmp_path):
+    """Two measured inputs named in --input-channel: multi-input FRFs of a scipy chain
+    (forces at masses 0 and 2), every mode in the summary."""
+    from test_diagnostics_frf import _two_input_chain
+    fs = 1000.0
+    (_, _, _, f_true), u, y = _two_input_chain(fs, 90.0, seed=8)
+    t = np.arange(len(u)) / fs
+    path = tmp_path / 'chain.csv'
+    np.savetxt(path, np.column_stack([t, u, y]), delimiter=',', header='time,f0,f2,x0,x1,x2',
+               comments='', fmt='%.10g')
+    res = _run(path, '--input-channel', 'f0,f2', '--window-s', 30, '--summary')
+    assert res.returncode == 0, res.stderr
+    assert 'method frf' in res.stdout
+    rows = [line.split() for line in res.stdout.splitlines() if line.strip()[:1].isdigit()]
+    freqs = [float(r[1]) for r in rows]
+    for f in f_true:
+        assert min(abs(x - f) for x in freqs) / f < 0.01, (f, freqs)
+    res = _run(path, '--input-channel', 'f0,nope')
+    assert res.returncode == 2 and 'nope' in res.stderr and len(res.stderr.strip().splitlines()) == 1
