@@ -266,3 +266,24 @@ def test_overflowing_samples_refused_without_corrupting_the_window():
     np.testing.assert_array_equal(acc.spectra(0).G, before)
     acc.add(rng.normal(size=(1024, 2)))
     assert acc.n_segments > n and np.all(np.isfinite(acc.spectra(0).G))
+
+
+@pytest.mark.parametrize('seed', [21, 22])
+def test_gearbox_stream_reports_only_structural_modes(seed):
+    """The gearbox stream through the default (derived, 1.8-2000 Hz) LSCF band for 150 s:
+    every identified mode lies within 2 % of a flexible mode of the model. The lowest
+    sub-band holds only the rigid-body mass line; its fits used to give weak poles at
+    10-38 Hz now and then (about 1 window in 40), which modal_dominance drops."""
+    from gearbox_sim.simulator import GearboxSimulator
+    sim = GearboxSimulator(sample_rate_hz=5000.0, seed=seed, noise_rel=0.05)
+    true_hz = sim.true_modes()[0]
+    mon = ModalMonitor(5, True, MonitorConfig())
+    stray, windows = [], 0
+    while sim.sim_time_s < 150.0:
+        b = sim.step(2500)
+        for r in mon.add(b[:, 1:], b[0, 0]):
+            windows += 1
+            stray += [m.freq_hz for m in r.modes
+                      if np.min(np.abs(true_hz - m.freq_hz) / true_hz) > 0.02]
+            assert r.level == OK
+    assert windows > 100 and not stray, stray
