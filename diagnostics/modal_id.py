@@ -36,6 +36,7 @@ class Mode:
     multiplicity: int = 1
     support: int = 0
     subspace: np.ndarray = field(default=None, repr=False)
+    dominance: float = float('nan')   # FRF fits: share of the FRF at resonance it explains
 
     def __post_init__(self):
         s = np.asarray(self.shape, dtype=complex)
@@ -93,29 +94,57 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     # Leading blocks of the order-nmax matrices are the lower-order ones, and so are
     # the leading blocks of a Cholesky factor: with R_o = L Lᵀ and Z_o = L⁻¹ S_o,
     # S_kᵀ R_k⁻¹ S_k = Z[:k,:k]ᵀ Z[:k,:k] for every order at once.
-    X = weights.T[:, :, None] * Om[None]                             # (n_out, n_freq, K)
-    Y = H.T[:, :, None] * X                      # minus sign dropped: enters squared
-    Xh = X.conj().transpose(0, 2, 1)
-    R = (Xh @ X).real
-    S = -(Xh @ Y).real
-    Yf = Y.reshape(-1, Y.shape[2])
-    T_sum = (Yf.conj().T @ Yf).real
+    # Every block is Toeplitz (Ω^r conj Ω^s = Ω^(s−r) on the unit circle), so only the
+    # 2K−1 lag sums are formed, O(n_out·n_freq·K) instead of the K×K products:
+    #   R_o[r,s] = Σ_f w² cos((s−r)θ),  S_o[r,s] = −Re Σ_f w² H Ω^(s−r),
+    #   T[r,s] = Σ_o Σ_f w²|H|² cos((s−r)θ)           (θ = ωΔt, w the weights)
+    K = nmax + 1
+    w2 = np.asarray(weights, float).T ** 2                           # (n_out, n_freq)
+    w2h = w2 * np.asarray(H).T
+    pos = w2h @ Om                                                   # d = s − r ≥ 0
+    neg = w2h @ Om.conj()                                            # d = s − r ≤ 0
+    c = (w2 @ Om).real                                               # (n_out, K)
+    t = np.sum((w2 * np.abs(np.asarray(H).T) ** 2) @ Om, axis=0).real
+    d = np.arange(K)
+    lag = d[None, :] - d[:, None]                                    # s − r
+    R = c[:, np.abs(lag)]
+    S = -np.where(lag >= 0, pos[:, np.clip(lag, 0, None)], neg[:, np.clip(-lag, 0, None)]).real
+    T_sum = t[np.abs(lag)]
     R += 1e-12 * np.trace(R, axis1=1, axis2=2)[:, None, None] / R.shape[1] * np.eye(R.shape[1])
     L = np.linalg.cholesky(R)
     Zs = np.linalg.solve(L, S)                                       # (n_out, K, K)
+    # M_k = T_k − Σ_o Z_o[:k,:k]ᵀ Z_o[:k,:k]: the row sums accumulate with k
+    P = np.cumsum(np.einsum('ojr,ojs->jrs', Zs, Zs), axis=0)          # P[j]: rows ≤ j
+    orders = list(orders)
+    # all orders in one batched solve and one batched eigenvalue problem: order n's
+    # system padded with the identity, its companion matrix padded with zeros (whose
+    # zero eigenvalues the |z| > 0 test drops)
+    A = np.tile(np.eye(nmax), (len(orders), 1, 1))
+    rhs = np.zeros((len(orders), nmax))
+    for b, n in enumerate(orders):
+        M = T_sum[:n + 1, :n + 1] - P[n][:n + 1, :n + 1]
+        A[b, :n, :n] = M[:n, :n]
+        rhs[b, :n] = -M[:n, n]
+    try:
+        coef = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        coef = np.full_like(rhs, np.nan)
+        for b, n in enumerate(orders):
+            try:
+                coef[b, :n] = np.linalg.solve(A[b, :n, :n], rhs[b, :n])
+            except np.linalg.LinAlgError:
+                pass
+    # companion of z^n + a_{n−1} z^(n−1) + … + a_0 (a = coef[:n]): first row −a reversed
+    C = np.zeros((len(orders), nmax, nmax))
+    good = np.all(np.isfinite(coef), axis=1)
+    for b, n in enumerate(orders):
+        C[b, 0, :n] = -coef[b, :n][::-1]
+        C[b, np.arange(1, n), np.arange(n - 1)] = 1.0
+    zs = np.linalg.eigvals(np.where(good[:, None, None], C, 0.0))
     out = []
-    for n in orders:
-        k = n + 1
-        Zk = Zs[:, :k, :k]
-        Zf = Zk.reshape(-1, k)
-        M = T_sum[:k, :k] - Zf.T @ Zf
-        try:
-            a = np.linalg.solve(M[:n, :n], -M[:n, n])
-        except np.linalg.LinAlgError:
-            out.append(np.zeros(0, complex))
-            continue
-        z = np.roots(np.concatenate([[1.0], a[::-1]]))
-        z = z[(np.abs(z) < 1) & (z.imag > 0)]
+    for b in range(len(orders)):
+        z = zs[b]
+        z = z[(np.abs(z) < 1) & (np.abs(z) > 1e-12) & (z.imag > 0)] if good[b] else z[:0]
         out.append(np.log(z) / dt)
     return out
 
@@ -153,8 +182,14 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
     for n in orders:
         if n > nmax:
             break
-        A = np.linalg.solve(Rq[:n, :n], QtOd[:n, :n])
-        mu, psi = np.linalg.eig(A)
+        try:
+            A = np.linalg.solve(Rq[:n, :n], QtOd[:n, :n])
+            mu, psi = np.linalg.eig(A)
+        except np.linalg.LinAlgError:
+            # rank-deficient observability (a dead channel, fewer independent responses
+            # than the order): no poles at this order
+            out.append((np.zeros(0, complex), np.zeros((l, 0), complex)))
+            continue
         keep = (mu.imag > 0) & (np.abs(mu) > 0)
         lam = np.log(mu[keep]) / dt_s
         out.append((lam, O[:l, :n] @ psi[:, keep]))
@@ -314,8 +349,12 @@ def split_band(freqs_hz, band_hz, max_lines=600, min_lines=60, ratio=4.0, overla
 
 
 def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_stride=2,
-                 max_lines=600, min_coherence=0.5, **select_kw):
-    """Modes from the H1 FRFs input→responses of a CrossSpectra window (LSCF + LSFD).
+                 max_lines=600, min_coherence=0.5, min_dominance=0.1, skip=(),
+                 band_counts=None, **select_kw):
+    """Modes from the H1 FRFs input(s)→responses of a CrossSpectra window (LSCF + LSFD).
+    ``inp`` is one input channel index or a list of them (several measured inputs: the
+    FRF matrix H = G_yx G_xx⁻¹, CrossSpectra.frf, every input→response column fitted
+    with one common denominator; the coherence is each response's multiple coherence).
 
     ``band_hz`` = (f_lo, f_hi) is the fitted band; every ``freq_stride``-th line is fitted
     (neighbouring lines of a Hann-windowed spectrum are strongly correlated, so this
@@ -324,51 +363,83 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
     low-order common-denominator fit over a wide, mostly empty band spends its poles on
     noise. A sub-band in which no line reaches coherence ``min_coherence`` on any
     response (averaged over 5 lines) is skipped: there the response is not driven by the measured input above the
-    noise, so it holds no mode LSCF could identify. Returns (modes, diagram of the
+    noise, so it holds no mode LSCF could identify. A mode whose own term explains less
+    than ``min_dominance`` of the FRF's energy at its resonance (modal_dominance) is a
+    numerical pole of the fit, dropped: on the gearbox's lowest sub-band (1.8-38 Hz, the
+    rigid-body mass line and no structural mode) such poles came and went at 10-38 Hz with
+    a dominance below 0.003, the structural modes above 0.95. Sub-bands whose core
+    (core_lo, core_hi) is in ``skip`` are not fitted; ``band_counts`` (a dict), if given,
+    receives the number of modes kept per fitted core. Returns (modes, diagram of the
     sub-band with the most modes).
     """
     found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
-    f = spectra.freqs_hz
+    inps = [inp] if np.ndim(inp) == 0 else list(inp)
+    f_all = spectra.freqs_hz
+    inb = np.flatnonzero((f_all >= band_hz[0]) & (f_all <= band_hz[1]))
+    if len(inb) < 2:
+        return [], best[1]
+    # FRFs and coherences once for the band (every sub-band cuts its lines from them)
+    f = f_all[inb]
+    H, coh = spectra.frf(inps, outs, inb)
     # smoothed over 5 lines: a mode's coherent peak spans its bandwidth, a chance
     # high value of a few-average estimate is one line
-    coh_max = np.convolve(np.max(spectra.coherence(inp, outs), axis=1), np.ones(5) / 5, 'same')
+    coh_max = np.convolve(np.max(coh, axis=1), np.ones(5) / 5, 'same')
     for lo, hi, core_lo, core_hi in split_band(f, band_hz, max_lines):
-        if not np.any(coh_max[(f >= core_lo) & (f <= core_hi)] >= min_coherence):
+        if (core_lo, core_hi) in skip:
             continue
-        modes, diagram = _identify_frf_band(spectra, inp, outs, (lo, hi), max_order,
-                                            min_order, freq_stride, **select_kw)
+        if not np.any(coh_max[(f >= core_lo) & (f <= core_hi)] >= min_coherence):
+            if band_counts is not None:
+                band_counts[(core_lo, core_hi)] = 0
+            continue
+        modes, diagram = _identify_frf_band(f, H, coh, (lo, hi), max_order, min_order,
+                                            freq_stride, **select_kw)
         last = core_hi >= band_hz[1]
-        kept = [m for m in modes if core_lo <= m.freq_hz < core_hi or
-                (last and m.freq_hz == core_hi)]
-        found += kept
-        if len(kept) > best[0]:
-            best = (len(kept), diagram)
+        n_kept = 0
+        for cand in _band_candidates(modes, lo, hi, core_lo, core_hi, last):
+            if not cand[2].dominance < min_dominance:
+                found.append(cand)
+                n_kept += 1
+        if band_counts is not None:
+            band_counts[(core_lo, core_hi)] = n_kept
+        if n_kept > best[0]:
+            best = (n_kept, diagram)
+    found = _merge_band_modes(found)
     return sorted(found, key=lambda m: m.freq_hz), best[1]
 
 
-def _identify_frf_band(spectra, inp, outs, band_hz, max_order, min_order, freq_stride,
+def _identify_frf_band(f_all, H_all, coh_all, band_hz, max_order, min_order, freq_stride,
                        **select_kw):
-    f = spectra.freqs_hz
-    sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))[::max(1, int(freq_stride))]
+    """LSCF + LSFD on the lines of ``band_hz``: H_all (n_freq, n_out, n_in), coh_all
+    (n_freq, n_out) multiple coherences. Every input→response FRF is one column of the
+    common-denominator fit (all share the poles); a mode's shape over the responses is
+    the dominant left singular vector of its residue matrix (n_out × n_in), the column
+    itself with one input."""
+    inb = (f_all >= band_hz[0]) & (f_all <= band_hz[1])
+    sel = np.flatnonzero(inb)[::max(1, int(freq_stride))]
     if len(sel) < 2 * max_order:
-        sel = np.flatnonzero((f >= band_hz[0]) & (f <= band_hz[1]))
+        sel = np.flatnonzero(inb)
     if len(sel) <= max_order + 1:
         return [], StabilisationDiagram([], [], [], [], [])
-    H = spectra.h1(inp, outs)[sel]
-    coh = spectra.coherence(inp, outs)[sel]
+    n_out, n_in = H_all.shape[1], H_all.shape[2]
+    f = f_all[sel]
+    H = H_all[sel].reshape(len(sel), n_out * n_in)          # columns (response, input)
+    coh = np.repeat(coh_all[sel], n_in, axis=1)
     scale = np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
     scale[scale == 0] = 1.0
     W = coh / scale
     orders = list(range(min_order, max_order + 1, 2))
-    poles = lscf_poles(f[sel], H, W, orders, band_hz[1])
+    poles = lscf_poles(f, H, W, orders, band_hz[1])
     diagram = stabilise(orders, poles, None, band_hz=band_hz)
     modes = select_modes(diagram, **select_kw)
     if modes:
         # Pole per mode: the stable pole nearest the cluster median at the highest order.
         lam = np.array([_pole_near(diagram, poles, m) for m in modes])
-        res = lsfd_residues(f[sel], H, lam)
-        for m, r in zip(modes, res):
-            m.__init__(m.freq_hz, m.damping_ratio, r, m.multiplicity, m.support)
+        res = lsfd_residues(f, H, lam)
+        for m, r, p in zip(modes, res, lam):
+            shape = r if n_in == 1 else \
+                np.linalg.svd(r.reshape(n_out, n_in), full_matrices=False)[0][:, 0]
+            m.__init__(m.freq_hz, m.damping_ratio, shape, m.multiplicity, m.support)
+            m.dominance = modal_dominance(f, H, p, r)
     return modes, diagram
 
 
@@ -385,6 +456,59 @@ def _pole_near(diagram, poles, mode):
     return best
 
 
+def modal_dominance(freqs_hz, H, lam, residues):
+    """How much of the measured FRF the mode's own term explains at its resonance:
+    Σ_o |r_o/(iω−λ) + r_o*/(iω−λ*)|² / Σ_o |H_o(iω)|² over the lines within its half-power
+    band ω₀(1 ± ζ) (at least the nearest line). A structural mode dominates the FRF at its
+    own resonance (≈ 1, less with a close strong neighbour); a pole that only helps the
+    rational fit follow a smooth curve (a mass line, a band edge) explains little of it."""
+    f = np.asarray(freqs_hz)
+    f0, z = poles_to_modal(np.array([lam]))
+    f0, z = float(f0[0]), float(np.clip(z[0], 1e-3, 0.2))
+    k = np.flatnonzero(np.abs(f - f0) <= z * f0)
+    if not len(k):
+        k = np.array([int(np.argmin(np.abs(f - f0)))])
+    jw = 1j * 2 * np.pi * f[k][:, None]
+    r = np.asarray(residues)[None, :]
+    term = r / (jw - lam) + r.conj() / (jw - np.conj(lam))
+    den = float(np.sum(np.abs(H[k]) ** 2))
+    return float(np.sum(np.abs(term) ** 2) / den) if den > 0 else 0.0
+
+
+def _band_candidates(modes, lo, hi, core_lo, core_hi, last):
+    """(own, centrality, mode) of a sub-band fit's modes worth keeping: those in its core
+    (own) and those well inside its fit (half the overlap from its edges: a mode just
+    below a core edge that the core's own fit missed is seen there by the neighbour).
+    Centrality is the distance to the nearer fit edge, as a fraction of the fit's width in
+    log frequency: a pole near a fit edge is the least reliable."""
+    inner = (lo + 0.5 * (core_lo - lo), hi - 0.5 * (hi - core_hi))
+    width = np.log(hi / lo) if lo > 0 else 1.0
+    out = []
+    for m in modes:
+        f = m.freq_hz
+        own = core_lo <= f < core_hi or (last and f == core_hi)
+        if own or inner[0] <= f <= inner[1]:
+            c = min(np.log(f / lo) if lo > 0 else width, np.log(hi / f)) / width
+            out.append((own, float(c), m))
+    return out
+
+
+def _merge_band_modes(cands):
+    """One estimate per mode from overlapping sub-band fits: two estimates within a
+    half-power bandwidth (2ζ of the more damped, at least 1 %) are one mode; the estimate
+    kept is the one stable over the most model orders (a physical pole persists with the
+    order; a pole distorted by a fit's edge does less), then the one in its own core,
+    then the most central. Sorted by frequency."""
+    def zeta(m):
+        return min(max(m.damping_ratio, 0.0), 0.05) if np.isfinite(m.damping_ratio) else 0.0
+    kept = []
+    for own, c, m in sorted(cands, key=lambda x: (-x[2].support, not x[0], -x[1])):
+        if all(abs(m.freq_hz - k.freq_hz) > max(0.01, 2.0 * max(zeta(m), zeta(k))) * k.freq_hz
+               for k in kept):
+            kept.append(m)
+    return sorted(kept, key=lambda m: m.freq_hz)
+
+
 def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
     """Largest integer D with nperseg % (2D) == 0 and fs/(2D) ≥ margin·f_hi."""
     best = 1
@@ -394,15 +518,66 @@ def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
     return best
 
 
+def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, overlap=0.5,
+              min_rows=8):
+    """Sub-bands for multi-rate SSI-cov: list of (fit_lo, fit_hi, core_lo, core_hi, D, rows).
+
+    Cores are walked down from the top of ``band_hz``, each at most ``ratio`` wide
+    (top/bottom); each fit reaches ``overlap`` of the core beyond its edges. A core is
+    analysed at the largest decimation D whose Nyquist fs/(2D) is above the fit with
+    choose_decimation's margin, so a low mode spans many lag steps (its discrete pole
+    exp(λ·D/fs) sits away from z = 1, where the shift-invariance estimate is poorly
+    conditioned) and the modes above the fit are filtered out; the block rows are cut to
+    keep every lag 2·rows·D within ``max_lag`` samples (the correlation estimate's
+    reliable lags), D is lowered when that would leave fewer than ``min_rows``."""
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    out, core_hi = [], hi
+    while True:
+        core_lo = max(lo, core_hi / ratio)
+        if core_hi / core_lo < 1.5 and core_lo > lo:   # no sliver at the bottom
+            core_lo = lo
+        fit_lo, fit_hi = max(lo, core_lo / (1 + overlap)), min(hi, core_hi * (1 + overlap))
+        d = choose_decimation(nfft, sample_rate_hz, fit_hi)
+        while d > 1 and max_lag // (2 * d) < min_rows:
+            d = max(k for k in range(1, d) if nfft % (2 * k) == 0)
+        rows = int(max(min_rows, min(block_rows, max_lag // (2 * d))))
+        out.append((fit_lo, fit_hi, core_lo, core_hi, d, rows))
+        if core_lo <= lo:
+            return out
+        core_hi = core_lo
+
+
 def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=4,
-                 **select_kw):
+                 ratio=16.0, min_fraction=0.6, **select_kw):
     """Output-only modes from a CrossSpectra window: SSI-cov on correlations decimated to
-    just above the band (an ideal low-pass in the spectrum). Returns (modes, diagram)."""
-    D = choose_decimation(spectra.nfft, spectra.sample_rate_hz, band_hz[1])
-    R, dt = spectra.correlation(list(outs), 2 * block_rows + 1, D)
-    orders = list(range(min_order, max_order + 1, 2))
-    res = ssi_cov_poles(R, dt, block_rows, orders)
-    poles = [r[0] for r in res]
-    shapes = [r[1] for r in res]
-    diagram = stabilise(orders, poles, shapes, band_hz=band_hz)
-    return select_modes(diagram, **select_kw), diagram
+    just above each sub-band (ssi_bands; an ideal low-pass in the spectrum), one estimate
+    per mode from the overlapping fits (_merge_band_modes). A mode must be stable in
+    ``min_fraction`` of the orders (select_modes): the orders run to 40 whatever the
+    channel count, far above twice the modes of a sub-band, and noise poles that stay
+    stable over 40-60 % of them came and went beside the modes of scipy chains at
+    100 Hz and 1 kHz (taken as splits of a baseline mode: false WARNs); the structural
+    modes of those chains and of pyOMA2's example stay stable over more than 60 %. Returns (modes, diagram of the sub-band with
+    the most modes)."""
+    outs = list(outs)
+    # reliable lags: where the data window's lag taper is still >= 1/2 (boxcar segments:
+    # half the segment), at most the stored spectrum's resolution allows
+    max_lag = int(np.count_nonzero(spectra.lag_window >= 0.5))
+    found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
+    bands = ssi_bands(band_hz, spectra.sample_rate_hz, spectra.nfft, max_lag, block_rows,
+                      ratio)
+    for k, (lo, hi, core_lo, core_hi, d, rows) in enumerate(bands):
+        if spectra.nfft // (2 * d) >= spectra.G.shape[0]:
+            d = 1          # too few stored bins for this decimation (cannot happen when the
+            #                accumulator keeps the band's top as the monitor sets it)
+        R, dt = spectra.correlation(outs, 2 * rows + 1, d)
+        orders = list(range(min_order, max_order + 1, 2))
+        res = ssi_cov_poles(R, dt, rows, orders)
+        diagram = stabilise(orders[:len(res)], [r[0] for r in res], [r[1] for r in res],
+                            band_hz=(lo, hi))
+        cands = _band_candidates(select_modes(diagram, min_fraction=min_fraction, **select_kw),
+                                 lo, hi, core_lo,
+                                 core_hi, k == 0)
+        found += cands
+        if len(cands) > best[0]:
+            best = (len(cands), diagram)
+    return _merge_band_modes(found), best[1]

@@ -93,9 +93,16 @@ class MonitorConfig:
                 'config_derived': ','.join(self.derived) or 'none'}
 
 
+# A sub-band of the long window's LSCF fit that held no mode in EMPTY_BAND_FITS fits in a
+# row is fitted again only every EMPTY_BAND_REFIT_HOPS hops once the baseline is learnt (the gearbox's band to 0.4 fs has
+# three empty sub-bands of five: half the work). Shifts are judged on the modes that are
+# tracked, whose sub-bands are fitted every hop; a mode appearing in an empty sub-band is
+# seen at most this many hops late (new modes far from the baseline raise nothing).
+EMPTY_BAND_REFIT_HOPS = 4
+EMPTY_BAND_FITS = 3
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
-MAX_BLOCK_ROWS = 36        # more lags fit noise poles that pass the stability checks
+MAX_BLOCK_ROWS = 24        # more lags fit noise poles that pass the stability checks
 
 
 def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap=0.5,
@@ -108,12 +115,15 @@ def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap
     * Welch segment    nperseg = the power of two nearest fs·W/8 (at 50 % overlap about 15
       averages per window), at most the power of two with ≤ MAX_BAND_BINS lines below f_hi,
       at least 64;
-    * SSI block rows   i = ⌈fs / (4·f_lo)⌉ lags, so the correlations span a quarter period
-      of the lowest mode, limited to i ≤ MAX_BLOCK_ROWS, i·channels ≤ MAX_HANKEL_ROWS,
-      i ≥ 8 and 2i < nperseg/2;
-    * bottom of the band f_lo = the largest of 3 spectral lines (3·fs/nperseg: a peak needs
-      lines on both sides), 10 cycles per window (10/W) and, for SSI (``method``), a quarter
-      period in the block rows (fs/(4i)): below it a mode cannot be identified from this window;
+    * bottom of the band f_lo = the larger of 3 spectral lines (3·fs/nperseg: a peak needs
+      lines on both sides) and 10 cycles per window (10/W): below it a mode cannot be
+      identified from this window;
+    * SSI block rows   i = ⌈fs / (4·f_lo)⌉ lags (the correlations span a quarter period of
+      the lowest mode), limited to i ≤ MAX_BLOCK_ROWS, i·channels ≤ MAX_HANKEL_ROWS,
+      i ≥ 8 and 2i < nperseg/2. SSI runs in sub-bands, each on correlations decimated to
+      just above it (modal_id.ssi_bands): a low sub-band's lag step is D/fs, so its block
+      rows span D times longer and reach f_lo, and the rows are cut there to keep the
+      lags within half a correlation segment;
     * hop = W/10, short window = W/4 (at least one segment each);
     * baseline windows = max(5, ⌈W/(2·hop)⌉ + 1): the baseline spans at least 1.5 windows
       of data, so its scatter is not only that of a few almost identical windows;
@@ -144,7 +154,7 @@ def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap
     f_lo_spec = max(3.0 * fs / nperseg, 10.0 / W)
     rows = int(pick('ssi_block_rows',
                     int(min(i_max, max(8, np.ceil(fs / (4.0 * f_lo_spec)))))))
-    f_lo = max(f_lo_spec, fs / (4.0 * rows)) if method == 'ssi' else f_lo_spec
+    f_lo = f_lo_spec
     band = pick('band_hz', (f_lo, f_hi))
     step_s = nperseg * (1.0 - overlap) / fs
     hop = pick('hop_s', max(W / 10.0, step_s))
@@ -167,7 +177,7 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     scatter of output-only SSI on the pyOMA2 example and the scipy chains of the
     benchmark within a factor 1.5). With a measured input the FRF's random error scales this by
     √((1 − γ²)/(2γ²)) (Bendat & Piersol, Random Data, ch. 9: normalised random error of
-    |H|), γ² the best coherence at the mode over the responses. ζ is clipped to
+    |H|), γ² the best (multiple) coherence at the mode over the responses. ζ is clipped to
     [0.1 %, 10 %] (a spurious damping must not make a window look exact or useless).
     """
     z = float(np.clip(mode.damping_ratio, 1e-3, 0.1)) if np.isfinite(mode.damping_ratio) \
@@ -175,7 +185,8 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     sigma = np.sqrt(z * mode.freq_hz / (2.0 * max(duration_s, 1e-9)))
     if inp is not None:
         k = int(np.argmin(np.abs(spectra.freqs_hz - mode.freq_hz)))
-        g2 = float(np.clip(np.max(spectra.coherence(inp, outs)[k]), 1e-6, 1.0 - 1e-6))
+        inps = [inp] if np.ndim(inp) == 0 else list(inp)
+        g2 = float(np.clip(np.max(spectra.frf(inps, outs, [k])[1]), 1e-6, 1.0 - 1e-6))
         sigma *= np.sqrt((1.0 - g2) / (2.0 * g2))
     return float(sigma)
 
@@ -186,6 +197,12 @@ def resolve_config(cfg, n_responses, method):
     values, derived = derive_settings(cfg.sample_rate_hz, cfg.window_s, n_responses, method,
                                       cfg.overlap, given)
     return dataclasses.replace(cfg, derived=derived, **values)
+
+
+def _z(alpha):
+    """Two-sided standard normal quantile z_{1−α/2}."""
+    from scipy.stats import norm
+    return float(norm.ppf(1.0 - alpha / 2.0))
 
 
 @dataclass
@@ -202,14 +219,26 @@ class WindowResult:
     restarted: bool
     spectra: object = field(repr=False, default=None)
     blind: str = None      # why this window cannot be trusted to see a change (then >= WARN)
+    common_shift: tuple = (float('nan'), float('nan'))   # pooled (shift %, std %) over
+    #                               the modes and the last window's worth of windows
+    cpu_s: float = float('nan')   # CPU time of this thread for the analysis (compute_s is
+    #                               wall time, which includes waiting on a loaded machine)
 
 
 class ModalMonitor:
-    """Feed sample blocks (columns: [input,] responses...) with ``add``; get WindowResults."""
+    """Feed sample blocks (columns: [inputs...,] responses...) with ``add``; get WindowResults.
+
+    ``has_input``: False (output-only), True (one measured input, the first column) or the
+    number of measured inputs, the first columns (several inputs: multi-input H1 FRFs,
+    CrossSpectra.frf, fitted by one common-denominator LSCF)."""
 
     def __init__(self, n_responses, has_input, config=None, channel_names=None):
         self.n_responses = int(n_responses)
-        self.has_input = bool(has_input)
+        self.n_inputs = int(has_input)
+        if self.n_inputs < 0 or self.n_inputs != has_input:
+            raise ValueError(f'has_input must be a bool or a number of inputs >= 0, '
+                             f'got {has_input!r}')
+        self.has_input = has_input = self.n_inputs > 0
         cfg = config or MonitorConfig()
         method = cfg.method
         if method == 'auto':
@@ -220,9 +249,11 @@ class ModalMonitor:
             raise ValueError(f'unknown method {cfg.method!r}')
         self.method = method
         self.cfg = cfg = resolve_config(cfg, self.n_responses, method)
-        n_ch = self.n_responses + (1 if has_input else 0)
-        self.inp = 0 if has_input else None
-        self.outs = list(range(1 if has_input else 0, n_ch))
+        n_ch = self.n_responses + self.n_inputs
+        # one input: its index (CrossSpectra.h1/coherence take it); several: their list
+        self.inp = None if not has_input else (0 if self.n_inputs == 1
+                                               else list(range(self.n_inputs)))
+        self.outs = list(range(self.n_inputs, n_ch))
         fmax = cfg.band_hz[1]
         if method == 'ssi':
             # Correlations for SSI: boxcar segments of nperseg/2, zero-padded to nperseg,
@@ -257,6 +288,8 @@ class ModalMonitor:
         self._last_value = None
         self.channel_names = None if channel_names is None else list(channel_names)
         self._restart = 0
+        self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
+        self._common = []          # (window end s, pooled shift %, std %) of recent windows
         self._next_hop = self.n_long
         self._change_count = 0
         self.last = None
@@ -271,6 +304,8 @@ class ModalMonitor:
                                                sum(not t.is_new for t in self.tracker.tracks))
         self.tracker.reset(baseline_hz)
         self.detector.reset()
+        self._empty_bands = {}
+        self._common = []
         self._change_count = 0
         self._restart = self.acc.n_segments
         self.level_since_s = None
@@ -279,6 +314,8 @@ class ModalMonitor:
         """Drop all buffered data; baseline and level are kept."""
         self.acc.reset()
         self._restart = 0
+        self._empty_bands = {}
+        self._common = []
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
@@ -316,17 +353,38 @@ class ModalMonitor:
                 self._next_hop += self.hop_segments
         return results
 
-    def _identify(self, spectra, band_hz=None):
+    def _identify(self, spectra, band_hz=None, long_window=False):
         c = self.cfg
         band_hz = c.band_hz if band_hz is None else band_hz
         if self.method == 'frf':
-            return identify_frf(spectra, self.inp, self.outs, band_hz,
-                                max_order=c.lscf_max_order)[0]
+            if not long_window:
+                return identify_frf(spectra, self.inp, self.outs, band_hz,
+                                    max_order=c.lscf_max_order)[0]
+            # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
+            # hops once the baseline is learnt (always while learning) and once they were
+            # empty in EMPTY_BAND_FITS fits in a row (a mode found now and then keeps its
+            # sub-band fitted every hop)
+            ready = self.tracker.baseline_ready
+            skip = {k for k, (empty, since) in self._empty_bands.items()
+                    if ready and empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS}
+            counts = {}
+            modes = identify_frf(spectra, self.inp, self.outs, band_hz,
+                                 max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]
+            for k in skip:
+                empty, since = self._empty_bands[k]
+                self._empty_bands[k] = (empty, since + 1)
+            for k, n in counts.items():
+                if n:
+                    self._empty_bands.pop(k, None)
+                else:
+                    self._empty_bands[k] = (self._empty_bands.get(k, (0, 0))[0] + 1, 1)
+            return modes
         return identify_ssi(spectra, self.outs, band_hz, block_rows=c.ssi_block_rows,
                             max_order=c.ssi_max_order)[0]
 
     def _analyse(self):
         t_start = time.perf_counter()
+        cpu_start = time.thread_time()
         a, c = self.acc, self.cfg
         n = a.n_segments
         restarted = False
@@ -347,10 +405,12 @@ class ModalMonitor:
             if self._change_count >= 2:
                 self._restart = n - self.n_fast
                 self._change_count = 0
+                self._empty_bands = {}     # a change: look at every sub-band again
+                self._common = []
                 restarted = True
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
-        modes = self._identify(spectra)
+        modes = self._identify(spectra, long_window=True)
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
             m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
@@ -360,6 +420,9 @@ class ModalMonitor:
             report = self.tracker.report()  # a baseline is learnt from full windows only
         severity = report.max_abs_shift_percent(c.significance_alpha, c.shift_floor_percent) \
             if report.baseline_ready else 0.0
+        common = self._common_shift(report, a.segment_end_s(n - 1))
+        if abs(common[0]) > _z(c.significance_alpha) * common[1]:
+            severity = max(severity, abs(common[0]))
         t_end = a.segment_end_s(n - 1)
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
         before = self.detector.level
@@ -375,8 +438,31 @@ class ModalMonitor:
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
-                                 blind)
+                                 blind, common, time.thread_time() - cpu_start)
         return self.last
+
+    def _common_shift(self, report, t_end):
+        """The shift common to the modes, pooled over time: the mean of the windows' pooled
+        shifts (TrackReport.common_shift_percent) over the windows that ended within the
+        last window_s, with the uncertainty of one estimate over all their data. The
+        windows overlap: n windows ending over a span S cover W + S seconds, and a
+        frequency estimate's std falls as 1/√T (window_uncertainty_hz), so
+        σ = mean σ_k · √(W / (W + S)). A 1 % shift of modes at 2.5-10 Hz (2 %-damped) is
+        within one 30 s window's noise (0.6-1.2 % per mode); pooled over 3 modes and 60 s
+        of data it is ~3.5 σ. (nan, nan) until the baseline is learnt."""
+        if not report.baseline_ready:
+            return (float('nan'), float('nan'))
+        s, sd = report.common_shift_percent(self.cfg.shift_floor_percent)
+        if np.isfinite(s):
+            self._common.append((t_end, s, sd))
+        W = self.cfg.window_s
+        self._common = [x for x in self._common if x[0] > t_end - W + 1e-9]
+        if not self._common:
+            return (float('nan'), float('nan'))
+        span = self._common[-1][0] - self._common[0][0]
+        mean = float(np.mean([x[1] for x in self._common]))
+        sd = float(np.mean([x[2] for x in self._common]) * np.sqrt(W / (W + span)))
+        return (mean, sd)
 
     def static_blind_reason(self):
         """Why no window can ever see a mode with this configuration (None if it can)."""
@@ -449,6 +535,6 @@ class ModalMonitor:
         """Name of column ``i`` of the samples (given names, else 'input' / 'response k')."""
         if self.channel_names is not None and i < len(self.channel_names):
             return self.channel_names[i]
-        if self.has_input:
-            return 'input' if i == 0 else f'response {i}'
-        return f'response {i + 1}'
+        if i < self.n_inputs:
+            return 'input' if self.n_inputs == 1 else f'input {i + 1}'
+        return f'response {i - self.n_inputs + 1}'
