@@ -152,13 +152,18 @@ class DiagnosticsNode(ManagedNode):
             change_percent=p['change_percent'])
 
     # -- input (subscription thread: parse, check, queue) ---------------------------------
+    def _inputs(self):
+        """The measured inputs: input_channel (or input_joint), comma-separated for several."""
+        text = self.p['input_joint' if self.p['input_type'] == 'joint_state' else 'input_channel']
+        return [c.strip() for c in text.split(',') if c.strip()]
+
     def _columns(self, names):
-        """(time, input, responses) column names. Unless the responses are given by
+        """(time, inputs, responses) column names. Unless the responses are given by
         parameter, the first accepted block fixes them: a later block lacking one is bad."""
-        tc, ic = self.p['time_channel'], self.p['input_channel']
+        tc, ins = self.p['time_channel'], self._inputs()
         resp = list(self.p['response_channels'] or self._auto_resp or
-                    [c for c in names if c not in (tc, ic)])
-        return tc, ic, resp
+                    [c for c in names if c != tc and c not in ins])
+        return tc, ins, resp
 
     def _on_block(self, msg):
         if not self.active:    # inactive: input ignored (lifecycle pause)
@@ -166,8 +171,8 @@ class DiagnosticsNode(ManagedNode):
         try:
             cols = [d.label for d in msg.layout.dim][1:2]
             names = [c.strip() for c in cols[0].split(',')] if cols else []
-            tc, ic, resp = self._columns(names)
-            table, names = msg_to_table(msg, require=[tc] + ([ic] if ic else []) + resp)
+            tc, ins, resp = self._columns(names)
+            table, names = msg_to_table(msg, require=[tc] + ins + resp)
         except LayoutError as exc:
             text = str(exc)
             reason = ('missing_channel' if text.startswith('missing') else
@@ -177,7 +182,7 @@ class DiagnosticsNode(ManagedNode):
         if not resp:
             self.bad.report('missing_channel', 'no response channel in the block')
             return
-        idx = [names.index(c) for c in ([ic] if ic else []) + resp]
+        idx = [names.index(c) for c in ins + resp]
         # copies: a column view would keep the whole message buffer alive in the queue,
         # beyond the bytes queue_mb counts (table[:, idx] already copies)
         if self._accept(table[:, names.index(tc)].copy(), table[:, idx], resp):
@@ -188,7 +193,8 @@ class DiagnosticsNode(ManagedNode):
             return
         p = self.p
         names = list(msg.name)
-        want = list(p['joint_names']) + ([p['input_joint']] if p['input_joint'] else [])
+        ins = self._inputs()
+        want = list(p['joint_names']) + ins
         missing = [j for j in want if j not in names]
         if missing:
             self.bad.report('missing_channel', 'joint(s) ' + ', '.join(missing))
@@ -196,9 +202,9 @@ class DiagnosticsNode(ManagedNode):
         try:
             resp = np.asarray(getattr(msg, p['joint_field']), float)
             row = [resp[names.index(j)] for j in p['joint_names']]
-            if p['input_joint']:
+            if ins:
                 inp = np.asarray(getattr(msg, p['input_field']), float)
-                row = [inp[names.index(p['input_joint'])]] + row
+                row = [inp[names.index(j)] for j in ins] + row
         except IndexError:
             self.bad.report('layout', f'{p["joint_field"]}/{p["input_field"]} shorter than name')
             return
@@ -291,17 +297,16 @@ class DiagnosticsNode(ManagedNode):
                 return
             if m is not None and (fs is None or b - a < 10):
                 fs = self.monitor_rate_hz   # too few steps to tell a rate change
-            has_input = data.shape[1] > len(resp)
+            n_inputs = data.shape[1] - len(resp)
             rebuild = (m is None or abs(fs - self.monitor_rate_hz) > 0.01 * self.monitor_rate_hz
-                       or m.n_responses != len(resp) or self._resp != resp)
+                       or m.n_responses != len(resp) or m.n_inputs != n_inputs
+                       or self._resp != resp)
             if rebuild:
                 if m is not None:
                     self.get_logger().info(f'input changed ({fs:.1f} Hz, {len(resp)} responses): '
                                            'analysis restarts, baseline relearned')
-                inp = (self.p['input_joint'] if self.p['input_type'] == 'joint_state'
-                       else self.p['input_channel'])
-                names = ([inp] if has_input else []) + list(resp)
-                self.monitor = m = ModalMonitor(len(resp), has_input, self._config(fs),
+                names = self._inputs()[:n_inputs] + list(resp)
+                self.monitor = m = ModalMonitor(len(resp), n_inputs, self._config(fs),
                                                 channel_names=names)
                 self.get_logger().info(f'analysis configuration: {m.cfg.summary()}')
                 self.monitor_rate_hz = fs
@@ -346,12 +351,17 @@ class DiagnosticsNode(ManagedNode):
             return
         cs = r.spectra
         band = (cs.freqs_hz >= m.cfg.band_hz[0]) & (cs.freqs_hz <= m.cfg.band_hz[1])
-        H = cs.h1(m.inp, m.outs)[band]
-        coh = cs.coherence(m.inp, m.outs)[band]
+        # H1 of every input (H = G_yx G_xx^-1) and the multiple coherence of each response
+        H, coh = cs.frf([m.inp] if m.n_inputs == 1 else m.inp, m.outs, band)
         cols, data = ['freq_hz'], [cs.freqs_hz[band]]
+        ins = self._inputs()
         for k, name in enumerate(self._resp):
-            cols += [f'{name}_magnitude', f'{name}_phase_rad', f'{name}_coherence']
-            data += [np.abs(H[:, k]), np.angle(H[:, k]), coh[:, k]]
+            for j in range(m.n_inputs):   # one input: '<resp>_magnitude' as before
+                col = name if m.n_inputs == 1 else f'{name}_per_{ins[j]}'
+                cols += [f'{col}_magnitude', f'{col}_phase_rad']
+                data += [np.abs(H[:, k, j]), np.angle(H[:, k, j])]
+            cols.append(f'{name}_coherence')
+            data.append(coh[:, k])
         self.pub_frf.publish(table_to_msg(np.column_stack(data), cols, row_label='bins'))
 
     def status(self):

@@ -26,13 +26,15 @@ PARAMS = [
           choices=('vibration', 'joint_state')),
     Param('time_channel', 'time', 'column with the sample times'),
     Param('input_channel', 'input_torque',
-          "measured input column (FRF, LSCF); '' = output-only (SSI-cov)"),
+          "measured input column(s), comma-separated (multi-input FRF, LSCF); '' = "
+          'output-only (SSI-cov)'),
     Param('response_channels', None, 'response columns; unset = every column but time and input',
           type='string_array'),
     Param('joint_names', None, 'JointState joints used as responses (input_type joint_state)',
           type='string_array'),
     Param('joint_field', 'position', 'JointState field of the responses', choices=FIELDS),
-    Param('input_joint', '', "JointState joint whose input_field is the measured input; '' = none"),
+    Param('input_joint', '', "JointState joint(s) whose input_field is a measured input, "
+          "comma-separated; '' = none"),
     Param('input_field', 'effort', 'JointState field of input_joint', choices=FIELDS),
     _cfg('window_s', 'analysis window (of data)', 's', 1.0, 600.0),
     _cfg('fast_window_s', 'short window that catches step changes; 0 = derived', 's', 0.0, 60.0),

@@ -16,7 +16,7 @@ import pytest
 from conftest import wait_for
 from hardening_support import StatusWatcher
 
-from condition_monitoring_sim.messages import seconds_to_time, table_to_msg
+from condition_monitoring_sim.messages import msg_to_table, seconds_to_time, table_to_msg
 
 NS = '/plant'
 TOPIC = NS + '/vibration_in'   # the node's gearbox/vibration, remapped
@@ -426,3 +426,46 @@ def test_joint_state_chain_self_configured_identifies_stays_ok_then_flags(node_p
         th.join(5)
         print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
     assert diag.alive()
+
+
+def test_two_measured_inputs_through_the_node(rclpy_context):
+    """input_channel 'f1,f2': the node hands both inputs to the monitor (multi-input H1 /
+    LSCF), finds the chain's three modes, and publishes each input's FRF per response with
+    the multiple coherence. In-process: the subscription callback gets real messages."""
+    import threading
+    from rclpy.parameter import Parameter
+    from diagnostics.node import DiagnosticsNode
+    from test_diagnostics_frf import _two_input_chain
+    fs = 1000.0
+    (_, _, _, f_true), u, y = _two_input_chain(fs, 100.0, seed=6)
+    names = ['time', 'f1', 'f2', 'x1', 'x2', 'x3']
+    table = np.column_stack([np.arange(len(u)) / fs + 100.0, u, y])
+    node = DiagnosticsNode(parameter_overrides=[Parameter('input_channel', value='f1,f2'),
+                                                Parameter('window_s', value=30.0)])
+    frfs, got = [], threading.Event()
+
+    def keep(msg):
+        frfs.append(msg)
+        got.set()
+    try:
+        node.autostart()
+        node.pub_frf.publish = keep          # what the node would send on gearbox/frf
+        for k in range(0, len(table), 500):
+            node._on_block(table_to_msg(table[k:k + 500], names))
+        assert wait_for(lambda: node.monitor is not None and node.last_result is not None
+                        and node._queue.empty() and got.is_set(), 120)
+        assert node.monitor.n_inputs == 2 and node.monitor.channel_names[:2] == ['f1', 'f2']
+        kv = {v.key: v.value for v in node.status().values}
+    finally:
+        node.close()
+        node.destroy_node()
+    found = sorted(float(v) for k, v in kv.items()
+                   if k.startswith('mode_') and k.endswith('_hz') and k.count('_') == 2)
+    for ft in f_true:
+        assert min(abs(f - ft) / ft for f in found) < 0.01, (f_true, found)
+    table_frf, cols = msg_to_table(frfs[-1])
+    assert {'x1_per_f1_magnitude', 'x1_per_f2_phase_rad', 'x3_coherence'} <= set(cols), cols
+    f, coh = table_frf[:, cols.index('freq_hz')], table_frf[:, cols.index('x2_coherence')]
+    assert 0.0 <= coh.min() and coh.max() <= 1.0
+    for ft in f_true:   # both forces measured: the response is explained near every mode
+        assert np.median(coh[np.abs(f - ft) < 2.0]) > 0.8, (ft, coh[np.abs(f - ft) < 2.0])
