@@ -136,7 +136,10 @@ class CrossSpectrumAccumulator:
         lw = np.correlate(self.window, self.window, 'full')[nperseg - 1:]
         self.lag_window = np.concatenate([lw / lw[0], np.zeros(nfft - nperseg)])
         self.max_segments = int(max_segments)
-        self._cum = np.zeros((self.max_segments + 1, self.n_bins, n_channels, n_channels),
+        # Cumulative sums of the upper triangle only (i <= j): the matrix is Hermitian, so
+        # the ring holds n(n+1)/2 of the n² products (memory per monitor, e.g. in a fleet)
+        self._iu = np.triu_indices(n_channels)
+        self._cum = np.zeros((self.max_segments + 1, self.n_bins, len(self._iu[0])),
                              dtype=np.complex128)
         self.n_segments = 0          # segments completed so far
         self.n_samples = 0           # samples consumed so far
@@ -175,7 +178,8 @@ class CrossSpectrumAccumulator:
             segs = segs[:n_new]                                   # (n_new, n_ch, nperseg)
             segs = segs - segs.mean(axis=2, keepdims=True)        # detrend='constant'
             X = np.fft.rfft(segs * self.window, n=self.nfft, axis=2)[:, :, :self.n_bins]
-            S = np.einsum('sik,sjk->skij', X, X.conj()) * self._scale
+            row, col = self._iu
+            S = (X[:, row, :] * X[:, col, :].conj()).transpose(0, 2, 1) * self._scale
             if not np.all(np.isfinite(S)):
                 # finite samples whose products overflow (|x| ~ 1e300): refused before any
                 # state changes, so the windows already summed stay valid
@@ -213,7 +217,11 @@ class CrossSpectrumAccumulator:
         if stop <= start:
             raise ValueError('empty window of segments')
         m = self.max_segments + 1
-        G = (self._cum[stop % m] - self._cum[start % m]) / (stop - start)
+        packed = (self._cum[stop % m] - self._cum[start % m]) / (stop - start)
+        G = np.empty((self.n_bins, self.n_channels, self.n_channels), dtype=np.complex128)
+        row, col = self._iu
+        G[:, col, row] = packed.conj()   # lower triangle (the diagonal is real)
+        G[:, row, col] = packed
         return CrossSpectra(self.freqs_hz, G, stop - start, self.nfft,
                             self.sample_rate_hz, self.lag_window)
 
