@@ -16,6 +16,12 @@ import sys
 import numpy as np
 
 from condition_monitoring_sim.cli import CliError
+from condition_monitoring_sim.params import dataclass_defaults
+from diagnostics.monitor import MonitorConfig
+from diagnostics.node_params import TABLE
+
+_M = dataclass_defaults(MonitorConfig)   # the monitor's defaults, as the node's
+_N = TABLE.defaults()
 
 
 def register(subparsers):
@@ -26,13 +32,14 @@ def register(subparsers):
                    help="a bag (.mcap or bag folder) or a CSV with a header row "
                         "(e.g. from 'cm_sim bag export')")
     p.add_argument('--topic', help='bag topic of the sample blocks (default: */gearbox/vibration)')
-    p.add_argument('--time-channel', default='time', help='column of sample times (s)')
-    p.add_argument('--input-channel', default='input_torque',
+    p.add_argument('--time-channel', default=_N['time_channel'], help='column of sample times (s)')
+    p.add_argument('--input-channel', default=_N['input_channel'],
                    help="measured input column(s), comma-separated (several: multi-input "
                         "FRFs); '' = output-only (SSI-cov)")
     p.add_argument('--response-channels', default='',
                    help='comma-separated response columns (default: all but time and input)')
-    p.add_argument('--window-s', type=float, default=10.0, help='analysis window (s)')
+    p.add_argument('--window-s', type=float, default=_M['window_s'],
+                   help=f"analysis window (s, default {_M['window_s']:g})")
     p.add_argument('--nperseg', type=int, default=None,
                    help='Welch segment length (samples; default: derived from the stream)')
     p.add_argument('--band-hz', type=float, nargs=2, default=None, metavar=('LO', 'HI'),
@@ -43,8 +50,8 @@ def register(subparsers):
                    help='windows to learn the baseline (default: derived)')
     p.add_argument('--baseline-hz', type=float, nargs='+', default=None,
                    help='baseline frequencies from a model instead of learning them')
-    p.add_argument('--warn-shift-percent', type=float, default=0.5)
-    p.add_argument('--error-shift-percent', type=float, default=5.0)
+    p.add_argument('--warn-shift-percent', type=float, default=_M['warn_shift_percent'])
+    p.add_argument('--error-shift-percent', type=float, default=_M['error_shift_percent'])
     p.add_argument('--every', type=int, default=1, help='print every N-th window')
     p.add_argument('--json', action='store_true', help='one JSON object per window instead')
     p.add_argument('--summary', action='store_true',

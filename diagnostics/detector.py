@@ -22,8 +22,9 @@ class LevelDetector:
     hysteresis : clear threshold as a fraction of the raise threshold (0 < h ≤ 1).
     """
 
-    def __init__(self, warn_threshold=0.5, error_threshold=5.0, raise_windows=2,
-                 clear_windows=3, hysteresis=0.7):
+    def __init__(self, warn_threshold, error_threshold, raise_windows, clear_windows,
+                 hysteresis):
+        # no defaults here: MonitorConfig holds them (warn/error_shift_percent, ...)
         if not 0 < warn_threshold < error_threshold:
             raise ValueError('need 0 < warn_threshold < error_threshold')
         if not 0 < hysteresis <= 1:

@@ -166,7 +166,8 @@ def test_detector_no_flapping_at_threshold():
     assert d.update(9.0) == OK and d.update(9.0) == ERROR
     assert [d.update(0.1) for _ in range(3)] == [ERROR, ERROR, OK]
     with pytest.raises(ValueError):
-        LevelDetector(warn_threshold=5.0, error_threshold=1.0)
+        LevelDetector(warn_threshold=5.0, error_threshold=1.0, raise_windows=2,
+                      clear_windows=3, hysteresis=0.7)
 
 
 def test_monitor_flags_step_change_within_5_s():
