@@ -22,6 +22,7 @@ subscription callback only parses and queues.
 """
 import queue
 import threading
+import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -38,8 +39,14 @@ from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.node_params import TABLE
 
+DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
 RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
 BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block')
+
+
+def _span_s(t):
+    """Stream seconds a block of sample times covers (n samples = n steps)."""
+    return float(t[-1] - t[0]) * len(t) / (len(t) - 1) if len(t) > 1 else 0.0
 
 
 class DiagnosticsNode(ManagedNode):
@@ -70,6 +77,7 @@ class DiagnosticsNode(ManagedNode):
         self.stream_restarts = 0        # input time jumped back by more than RESTART_JUMP_S
         self.lost_s = 0.0               # stream time missing in the gaps (s)
         self._last_t = None              # last accepted sample time (callback thread)
+        self._last_drop_wall = None      # wall time of the last block the queue dropped
         self._js_rows, self._js_times = [], []
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
@@ -77,6 +85,7 @@ class DiagnosticsNode(ManagedNode):
         self._queue = queue.Queue(maxsize=p['queue_blocks'])
         # bytes in the queue: a count alone does not bound memory (1 s blocks are 280 kB)
         self._queued_bytes = 0
+        self._queued_s = 0.0             # stream seconds in the queue
         self._queue_lock = threading.Lock()
         self._stop = threading.Event()
         # deep reader queues: a busy machine delays the executor, not the publisher
@@ -96,6 +105,7 @@ class DiagnosticsNode(ManagedNode):
         self.updater = Updater(self, MODAL_TRACKING,
                                lambda: self.p['hardware_id'] or default_hardware_id(self))
         self.updater.add(FunctionTask('modal tracking', self._modal_task))
+        self.updater.add(FunctionTask('analysis load', self._load_task))
         self.updater.add(self.input_rate)
         self.updater.add(BadInputTask(self.bad, always=BAD_INPUT_REASONS))
         self.updater.start(p['publish_period_s'])   # wall clock: STALE shows when /clock stops
@@ -245,9 +255,11 @@ class DiagnosticsNode(ManagedNode):
                 try:
                     self._queue.put_nowait((t, data, tuple(resp_names)))
                     self._queued_bytes += nbytes
+                    self._queued_s += _span_s(t)
                 except queue.Full:
                     room = False
         if not room:
+            self._last_drop_wall = time.monotonic()
             self.bad.report('analysis_overload', 'analysis queue full, block dropped')
         return True
 
@@ -261,6 +273,7 @@ class DiagnosticsNode(ManagedNode):
                 continue
             with self._queue_lock:
                 self._queued_bytes -= t.nbytes + data.nbytes
+                self._queued_s -= _span_s(t)
             try:
                 self._analyse_block(t, data, resp, last_t)
             except Exception as exc:  # never die on data; report and restart the stream
@@ -416,6 +429,20 @@ class DiagnosticsNode(ManagedNode):
             st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
         else:
             st.summary(Level(r.level), self._words(r))
+
+    def _load_task(self, st):
+        """Whether the analysis keeps up: the stream time waiting in its queue (late is
+        not lost: a replay at 15x queues seconds of data for a moment), and WARN for a
+        while after a block was dropped (the windows then hold fewer segments; they are
+        analysed as they are, with gaps, never read as a shift)."""
+        with self._queue_lock:
+            backlog_s = max(0.0, self._queued_s) if self._queue.qsize() else 0.0
+        st.add('analysis_backlog_s', float(backlog_s))
+        drop = self._last_drop_wall
+        if drop is not None and time.monotonic() - drop < DROP_WARN_HOLD_S:
+            n = self.bad.counts.get('analysis_overload', 0)
+            st.summary(Level.WARN, f'analysis overloaded: {n} block(s) dropped so far, '
+                                   'windows thinned')
 
     @staticmethod
     def _words(r):

@@ -364,11 +364,17 @@ def test_analysis_queue_bounded_in_bytes(rclpy_context):
         for _ in range(8):
             b = sim.step(5000)                          # 1 s of 5 kHz data: ~280 kB
             node._on_block(table_to_msg(b, sim.channel_names))   # the subscription callback
-        kv = {v.key: v.value for v in node.status().values}
+        st = node.status()
+        kv = {v.key: v.value for v in st.values}
+        level = st.level[0] if isinstance(st.level, bytes) else st.level
+        message = st.message
     finally:
         node.close()
         node.destroy_node()
     queued, queued_mb = int(kv['analysis_backlog_blocks']), float(kv['analysis_backlog_mb'])
+    # it says so: overloaded (dropped blocks), with the stream time still waiting
+    assert 'analysis overloaded' in message and level == 1, (level, message)
+    assert 0.0 < float(kv['analysis_backlog_s']) <= 8.0
     assert kv['blocks_received'] == '8'
     assert 1 <= queued < 8 and int(kv['bad_input_analysis_overload']) == 8 - queued
     assert queued_mb <= 1.0 < queued_mb * (queued + 1) / queued   # full: one more would not fit
