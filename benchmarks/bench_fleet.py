@@ -18,8 +18,8 @@ blocks, and measures:
   source timestamps of each gearbox's gearbox/joint_states (one per block,
   stamped by the gearbox's process when it publishes); the worst gearbox
   counts. The largest publish-to-receive delay at this process is shown too;
-- analysis backlog: the largest ``analysis_backlog_blocks`` any diagnostics
-  reported during the run, in stream seconds;
+- analysis backlog: the largest ``analysis_backlog_s`` (stream seconds queued for
+  the analysis) any diagnostics reported during the run;
 - levels: every pair's last status level (a healthy fleet must read OK);
 - CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
   from /proc) and the whole machine's busy fraction over the run (other work
@@ -184,14 +184,14 @@ def run_fleet(n, seconds, log_root, hosts=0):
             return last
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
-        backlog_blocks = 0
+        backlog_s = 0.0
         while time.monotonic() < deadline and min(counts.values()) < expected \
                 and time.monotonic() - changed < 5.0:   # a stream that stopped: stop waiting
             if graph.dead():
                 raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
             time.sleep(0.2)
-            backlog_blocks = max([backlog_blocks] + [
-                int(v.get('analysis_backlog_blocks', 0)) for v in statuses().values()])
+            backlog_s = max([backlog_s] + [
+                float(v.get('analysis_backlog_s', 0.0)) for v in statuses().values()])
             if counter.counts() != counts:
                 counts, changed = counter.counts(), time.monotonic()
         wall = time.monotonic() - wall0
@@ -226,7 +226,7 @@ def run_fleet(n, seconds, log_root, hosts=0):
                 'fleet_cores': (cpu1 - cpu0) / wall, 'max_delay_s': counter.max_delay_s,
                 'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1),
                 'startup_s': startup_s, 'rss_mb': rss_mb,
-                'backlog_s': backlog_blocks * BLOCK / SAMPLE_RATE_HZ}
+                'backlog_s': backlog_s}
     finally:
         graph.stop()
         watcher.close()
