@@ -20,7 +20,8 @@ blocks, and measures:
   counts. The largest publish-to-receive delay at this process is shown too;
 - analysis backlog: the largest ``analysis_backlog_s`` (stream seconds queued for
   the analysis) any diagnostics reported during the run;
-- levels: every pair's last status level (a healthy fleet must read OK);
+- levels: every pair's status level at the end of the stream (a healthy fleet must
+  read OK);
 - CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
   from /proc) and the whole machine's busy fraction over the run (other work
   on the machine included), and per pair relative to the first N (the
@@ -180,7 +181,7 @@ def run_fleet(n, seconds, log_root, hosts=0):
                 last = {}
                 for series in log.estimates.values():
                     for _, level, values, message, hw in series:
-                        last[hw] = dict(values, level=level)
+                        last[hw] = dict(values, level=level, message=message)
             return last
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
@@ -195,6 +196,7 @@ def run_fleet(n, seconds, log_root, hosts=0):
             if counter.counts() != counts:
                 counts, changed = counter.counts(), time.monotonic()
         wall = time.monotonic() - wall0
+        live = statuses()    # levels while streaming (once the streams stop they go STALE)
         cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
         rss_mb = _rss_mb(pids)
         # A loaded diagnostics may still be working through its reader queue: late is not
@@ -221,7 +223,9 @@ def run_fleet(n, seconds, log_root, hosts=0):
                         'received': int(v.get('blocks_received', 0)),
                         'gaps': int(v.get('time_gaps', 0)),
                         'overload': int(v.get('bad_input_analysis_overload', 0)),
-                        'level': v.get('level', 'none'), 'ratio': counter.ratio(ns)})
+                        'level': live.get(f'gearbox_{i}', {}).get('level', 'none'),
+                        'message': live.get(f'gearbox_{i}', {}).get('message', ''),
+                        'ratio': counter.ratio(ns)})
         return {'n': n, 'expected': expected, 'per': per, 'wall_s': wall,
                 'fleet_cores': (cpu1 - cpu0) / wall, 'max_delay_s': counter.max_delay_s,
                 'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1),
@@ -258,6 +262,8 @@ def main():
             lost = sum(p['gaps'] + p['overload'] for p in r['per'])
             worst = min(p['ratio'] for p in r['per'])
             not_ok = [p['ns'] for p in r['per'] if p['level'] != 'OK']
+            for p in [p for p in r['per'] if p['level'] != 'OK'][:3]:
+                print(f"  {p['ns']}: {p['level']} {p['message']}", file=sys.stderr)
             r.update(received=received, lost=lost, worst=worst, not_ok=not_ok,
                      ok=(all(p['received'] == r['expected'] for p in r['per']) and lost == 0
                          and worst >= args.min_ratio and not not_ok and r['backlog_s'] <= 1.0))
