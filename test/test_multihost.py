@@ -189,7 +189,9 @@ def test_crack_detected_and_recorded_across_hosts(tmp_path):
         by_topic.setdefault(m.topic, []).append(m)
     assert set(by_topic) == {'/gearbox/vibration', '/gearbox/true_modes', '/diagnostics'}
     blocks = [msg_to_table(m.decode()) for m in by_topic['/gearbox/vibration']]
-    assert len(blocks) > 200                             # > 4 s of 5 kHz in blocks of 100
+    # the run lasts from before the crack to its ERROR (3-4 s of data after the crack;
+    # the OK before it and the order of crack and ERROR are checked below)
+    assert len(blocks) > 100                             # > 2 s of 5 kHz in blocks of 100
     t = [arr[:, cols.index('time')] for arr, cols in blocks]
     assert all(t[i + 1][0] > t[i][-1] for i in range(len(t) - 1)), 'blocks out of order'
     factors = [msg_to_scalars(m.decode()) for m in by_topic['/gearbox/true_modes']]
