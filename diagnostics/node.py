@@ -17,10 +17,10 @@ Parameters: listed below (--help), with defaults and ranges.
 Levels: OK / WARN (a shift beyond warn_shift_percent, or a new mode) / ERROR (beyond
 error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad input
 (wrong layout, missing channel, NaN, non-monotonic time, empty block) is counted,
-reported in the status and skipped. Analysis runs on a worker thread, so the
-subscription callback only parses and queues.
+reported in the status and skipped. Analysis runs on the process's analysis worker
+(condition_monitoring_sim.workers: one thread shared by every node a node_host holds), so
+the subscription callback only parses and queues.
 """
-import queue
 import threading
 import time
 
@@ -35,6 +35,7 @@ from condition_monitoring_sim.node_utils import (BadInputCounter, ManagedNode, N
                                                  Updater, default_hardware_id, run_node)
 from condition_monitoring_sim.status import (MODAL_TRACKING, BadInputTask, FunctionTask,
                                              InputRateTask, Level)
+from condition_monitoring_sim.workers import analysis_worker
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.node_params import TABLE
@@ -50,7 +51,7 @@ def _span_s(t):
 
 
 class DiagnosticsNode(ManagedNode):
-    """configure: subscriptions, publishers, the analysis thread (state starts afresh);
+    """configure: subscriptions, publishers, a lane on the analysis worker (state starts afresh);
     activate: input accepted and statuses published; deactivate: input ignored, nothing
     published (the baseline is kept); cleanup: all released, the baseline forgotten."""
 
@@ -82,12 +83,11 @@ class DiagnosticsNode(ManagedNode):
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
-        self._queue = queue.Queue(maxsize=p['queue_blocks'])
+        self._job_last_t = None          # last sample time the analysis has seen
         # bytes in the queue: a count alone does not bound memory (1 s blocks are 280 kB)
         self._queued_bytes = 0
         self._queued_s = 0.0             # stream seconds in the queue
         self._queue_lock = threading.Lock()
-        self._stop = threading.Event()
         # deep reader queues: a busy machine delays the executor, not the publisher
         if p['input_type'] == 'vibration':
             self.own(self.create_subscription(Float64MultiArray, 'gearbox/vibration',
@@ -109,8 +109,7 @@ class DiagnosticsNode(ManagedNode):
         self.updater.add(self.input_rate)
         self.updater.add(BadInputTask(self.bad, always=BAD_INPUT_REASONS))
         self.updater.start(p['publish_period_s'])   # wall clock: STALE shows when /clock stops
-        self._worker = threading.Thread(target=self._work, name='modal_analysis', daemon=True)
-        self._worker.start()
+        self._lane = analysis_worker().lane(self._run_job, p['queue_blocks'])
         self.get_logger().info(f'{self.updater.name}: configured for '
                                f'{"gearbox/vibration" if p["input_type"] == "vibration" else "joint_states"}')
 
@@ -119,11 +118,9 @@ class DiagnosticsNode(ManagedNode):
         if limit is not None:
             limit.restore_original_limits()
             self._blas_limit = None
-        worker = getattr(self, '_worker', None)
-        if worker is not None:
-            self._stop.set()
-            worker.join(2.0)
-            self._worker = None
+        lane = getattr(self, '_lane', None)
+        if lane is not None:
+            lane.close()         # waits for a window being analysed; the queue is dropped
         with self.lock:
             self.monitor = None
 
@@ -250,37 +247,29 @@ class DiagnosticsNode(ManagedNode):
         self.blocks_received += 1
         nbytes = t.nbytes + data.nbytes
         with self._queue_lock:
-            room = self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
-            if room:
-                try:
-                    self._queue.put_nowait((t, data, tuple(resp_names)))
-                    self._queued_bytes += nbytes
-                    self._queued_s += _span_s(t)
-                except queue.Full:
-                    room = False
+            room = (self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
+                    and self._lane.put((t, data, tuple(resp_names))))
+            if room:      # the job waits for _queue_lock before it takes these back
+                self._queued_bytes += nbytes
+                self._queued_s += _span_s(t)
         if not room:
             self._last_drop_wall = time.monotonic()
             self.bad.report('analysis_overload', 'analysis queue full, block dropped')
         return True
 
-    # -- analysis (worker thread) ----------------------------------------------------------
-    def _work(self):
-        last_t = None
-        while not self._stop.is_set():
-            try:
-                t, data, resp = self._queue.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            with self._queue_lock:
-                self._queued_bytes -= t.nbytes + data.nbytes
-                self._queued_s -= _span_s(t)
-            try:
-                self._analyse_block(t, data, resp, last_t)
-            except Exception as exc:  # never die on data; report and restart the stream
-                self.bad.report('analysis_error', repr(exc))
-                with self.lock:
-                    self.monitor = None
-            last_t = float(t[-1])
+    # -- analysis (the process's worker thread) -----------------------------------------
+    def _run_job(self, job):
+        t, data, resp = job
+        with self._queue_lock:
+            self._queued_bytes -= t.nbytes + data.nbytes
+            self._queued_s -= _span_s(t)
+        try:
+            self._analyse_block(t, data, resp, self._job_last_t)
+        except Exception as exc:  # never die on data; report and restart the stream
+            self.bad.report('analysis_error', repr(exc))
+            with self.lock:
+                self.monitor = None
+        self._job_last_t = float(t[-1])
 
     def _analyse_block(self, t, data, resp, last_t):
         with self.lock:
@@ -413,7 +402,7 @@ class DiagnosticsNode(ManagedNode):
         if m is not None:
             st.values.update(m.cfg.as_values())       # the configuration in effect
         st.add('blocks_received', self.blocks_received)
-        st.add('analysis_backlog_blocks', self._queue.qsize())
+        st.add('analysis_backlog_blocks', self._lane.qsize())
         st.add('analysis_backlog_mb', self._queued_bytes / 1e6)
         st.add('time_gaps', self.gaps)
         st.add('stream_restarts', self.stream_restarts)
@@ -436,7 +425,7 @@ class DiagnosticsNode(ManagedNode):
         while after a block was dropped (the windows then hold fewer segments; they are
         analysed as they are, with gaps, never read as a shift)."""
         with self._queue_lock:
-            backlog_s = max(0.0, self._queued_s) if self._queue.qsize() else 0.0
+            backlog_s = max(0.0, self._queued_s) if self._lane.qsize() else 0.0
         st.add('analysis_backlog_s', float(backlog_s))
         drop = self._last_drop_wall
         if drop is not None and time.monotonic() - drop < DROP_WARN_HOLD_S:

@@ -359,8 +359,7 @@ def test_analysis_queue_bounded_in_bytes(rclpy_context):
     node = DiagnosticsNode(parameter_overrides=[Parameter('queue_mb', value=1.0)])
     try:
         node.autostart()                               # configure + activate, in-process
-        node._stop.set()                               # nothing drains the queue now
-        node._worker.join(5)
+        node._lane.hold()                              # nothing drains the queue now
         for _ in range(8):
             b = sim.step(5000)                          # 1 s of 5 kHz data: ~280 kB
             node._on_block(table_to_msg(b, sim.channel_names))   # the subscription callback
@@ -459,7 +458,7 @@ def test_two_measured_inputs_through_the_node(rclpy_context):
         for k in range(0, len(table), 500):
             node._on_block(table_to_msg(table[k:k + 500], names))
         assert wait_for(lambda: node.monitor is not None and node.last_result is not None
-                        and node._queue.empty() and got.is_set(), 120)
+                        and node._lane.qsize() == 0 and got.is_set(), 120)
         assert node.monitor.n_inputs == 2 and node.monitor.channel_names[:2] == ['f1', 'f2']
         kv = {v.key: v.value for v in node.status().values}
     finally:

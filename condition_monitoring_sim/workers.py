@@ -1,0 +1,123 @@
+"""One analysis thread per process, shared by every node in it.
+
+A node that analyses its input off the executor used to own a thread. Hosted by the
+dozen in one node_host, those threads all compete for the one interpreter lock with the
+executor thread that reads the input: with 50 busy analysis threads the executor gets
+about 1/51 of the lock, input waits in the DDS reader queues for tens of seconds and the
+statuses read STALE although nothing is lost. Here every node gets a ``Lane`` on one
+worker thread per process: the lanes are served in turn, one job each, so the analyses
+share the worker fairly and the executor always competes with a single thread.
+"""
+import collections
+import sys
+import threading
+
+
+class Lane:
+    """One owner's first-in first-out jobs on the process's worker.
+
+    ``put(job)`` is False (nothing queued) when ``maxsize`` jobs wait already; the
+    worker calls ``handler(job)`` for each, in order, never two of one lane at once.
+    """
+
+    def __init__(self, worker, handler, maxsize):
+        self._worker, self._handler, self.maxsize = worker, handler, int(maxsize)
+        self._jobs = collections.deque()
+        self._running = threading.Lock()   # held while a job of this lane runs
+        self._held = False
+        self.closed = False
+
+    def put(self, job):
+        with self._worker._cv:
+            if self.closed or len(self._jobs) >= self.maxsize:
+                return False
+            self._jobs.append(job)
+            self._worker._ready(self)
+        return True
+
+    def qsize(self):
+        return len(self._jobs)
+
+    def hold(self, held=True):
+        """Stop (or resume) running this lane's jobs; they keep queueing up to maxsize."""
+        with self._worker._cv:
+            self._held = held
+            if not held:
+                self._worker._ready(self)
+
+    def close(self):
+        """No more jobs; the queued ones are dropped and a running one is waited for."""
+        with self._worker._cv:
+            self.closed = True
+            self._jobs.clear()
+        with self._running:      # the job in progress, if any, has finished
+            pass
+        self._worker._remove(self)
+
+
+class SharedWorker:
+    """A thread that runs the jobs of many lanes, one job per lane in turn.
+
+    The thread starts with the first lane and ends when the last lane is closed.
+    """
+
+    def __init__(self, name='analysis'):
+        self.name = name
+        self._cv = threading.Condition()
+        self._lanes = set()
+        self._turns = collections.deque()   # lanes with a job, in the order they are served
+        self._thread = None
+
+    def lane(self, handler, maxsize):
+        with self._cv:
+            lane = Lane(self, handler, maxsize)
+            self._lanes.add(lane)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+                self._thread.start()
+        return lane
+
+    @property
+    def lanes(self):
+        return len(self._lanes)
+
+    def _ready(self, lane):          # under _cv
+        if lane._jobs and not lane._held and lane not in self._turns:
+            self._turns.append(lane)
+            self._cv.notify()
+
+    def _remove(self, lane):
+        with self._cv:
+            self._lanes.discard(lane)
+            if lane in self._turns:
+                self._turns.remove(lane)
+            self._cv.notify()
+
+    def _run(self):
+        while True:
+            with self._cv:
+                while not self._turns:
+                    if not self._lanes:           # last lane closed: the thread ends
+                        self._thread = None
+                        return
+                    self._cv.wait()
+                lane = self._turns.popleft()
+                job = lane._jobs.popleft()
+                lane._running.acquire()
+            try:
+                lane._handler(job)
+            except Exception as exc:   # a handler's own fault must not stop the other lanes
+                print(f'{self.name}: job failed: {exc!r}', file=sys.stderr, flush=True)
+            finally:
+                lane._running.release()
+            with self._cv:
+                if not lane.closed:
+                    self._ready(lane)          # its next job waits for the other lanes' turn
+
+
+_ANALYSIS = SharedWorker('modal_analysis')
+
+
+def analysis_worker():
+    """The process's analysis worker (every DiagnosticsNode in the process shares it)."""
+    return _ANALYSIS

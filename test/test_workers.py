@@ -1,0 +1,82 @@
+"""The shared analysis worker: lanes served in turn, bounded, closed cleanly."""
+import threading
+import time
+
+from condition_monitoring_sim.workers import SharedWorker
+
+
+def _wait(cond, timeout_s=10.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+def test_lanes_take_turns_one_job_each():
+    """A lane with a long queue does not hold the others back: one job per lane in turn."""
+    w = SharedWorker('test')
+    order, gate = [], threading.Event()
+    a = w.lane(lambda j: (gate.wait(5), order.append(j)), maxsize=100)
+    b = w.lane(order.append, maxsize=100)
+    a.put('a0')                      # the worker is now blocked in a0
+    for k in range(1, 4):
+        assert a.put(f'a{k}')
+    for k in range(3):
+        assert b.put(f'b{k}')
+    gate.set()
+    assert _wait(lambda: len(order) == 7), order
+    assert order == ['a0', 'b0', 'a1', 'b1', 'a2', 'b2', 'a3'], order
+    a.close()
+    b.close()
+    assert _wait(lambda: w._thread is None)     # the last lane closed: the thread ended
+
+
+def test_bounded_held_and_closed():
+    w = SharedWorker('test')
+    done = []
+    lane = w.lane(done.append, maxsize=2)
+    lane.hold()
+    assert lane.put(1) and lane.put(2)
+    assert not lane.put(3)           # full: refused, nothing queued
+    assert lane.qsize() == 2 and done == []
+    lane.hold(False)
+    assert _wait(lambda: done == [1, 2])
+    lane.close()
+    assert not lane.put(4) and lane.qsize() == 0
+
+
+def test_a_failing_job_does_not_stop_the_worker(capsys):
+    w = SharedWorker('test')
+    done = []
+
+    def job(j):
+        if j == 'bad':
+            raise ValueError('broken job')
+        done.append(j)
+    lane = w.lane(job, maxsize=10)
+    lane.put('bad')
+    lane.put('good')
+    assert _wait(lambda: done == ['good'])
+    lane.close()
+    assert 'broken job' in capsys.readouterr().err
+
+
+def test_close_waits_for_the_running_job():
+    w = SharedWorker('test')
+    started, finished, runs = threading.Event(), threading.Event(), []
+
+    def slow(j):
+        runs.append(j)
+        started.set()
+        time.sleep(0.3)
+        finished.set()
+    lane = w.lane(slow, maxsize=10)
+    lane.put(1)
+    lane.put(2)
+    assert started.wait(5)
+    lane.close()
+    assert finished.is_set()         # close returned only after the running job ended
+    time.sleep(0.4)
+    assert lane.qsize() == 0 and runs == [1]    # the second job was dropped, never run
