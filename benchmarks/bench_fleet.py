@@ -20,8 +20,10 @@ blocks, and measures:
   counts. The largest publish-to-receive delay at this process is shown too;
 - analysis backlog: the largest ``analysis_backlog_s`` (stream seconds queued for
   the analysis) any diagnostics reported during the run;
-- levels: every pair's status level at the end of the stream (a healthy fleet must
-  read OK);
+- levels: every pair's status while its stream runs (its diagnostics has taken some
+  of the blocks, not all), polled every 0.2 s: one status that is not OK (a false
+  alarm, STALE input, an overload warning) marks the pair, and the first such
+  message is printed;
 - CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
   from /proc) and the whole machine's busy fraction over the run (other work
   on the machine included), and per pair relative to the first N (the
@@ -172,10 +174,13 @@ def run_fleet(n, seconds, log_root, hosts=0):
         time.sleep(2.0 + 0.02 * n)
         pids = _descendants(p.pid for p, _ in graph.procs.values())
         cpu0, (busy0, tot0), wall0 = _cpu_s(pids), _machine_busy(), time.monotonic()
-        for ns in namespaces:
-            ok, why = watcher.set_parameters(f'{ns}/gearbox_sim', {'pause_at_s': float(seconds)})
-            if not ok:
-                raise RuntimeError(f'{ns}: release refused: {why}')
+        # every gearbox released within one round trip (one by one, the first ones would
+        # finish before the last ones start)
+        released = watcher.set_parameters_all([f'{ns}/gearbox_sim' for ns in namespaces],
+                                              {'pause_at_s': float(seconds)})
+        refused = {p: why for p, (ok, why) in released.items() if not ok}
+        if refused:
+            raise RuntimeError(f'release refused: {refused}')
         def statuses():
             with watcher.lock:
                 last = {}
@@ -186,17 +191,24 @@ def run_fleet(n, seconds, log_root, hosts=0):
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
         backlog_s = 0.0
+        live = {}     # hw -> the first status that was not OK while its stream ran
+
+        def watch_levels():
+            for hw, v in statuses().items():
+                # "while its stream ran": this diagnostics has seen some blocks, not all
+                if 0 < int(v.get('blocks_received', 0)) < expected and v['level'] != 'OK':
+                    live.setdefault(hw, v)
         while time.monotonic() < deadline and min(counts.values()) < expected \
                 and time.monotonic() - changed < 5.0:   # a stream that stopped: stop waiting
             if graph.dead():
                 raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
             time.sleep(0.2)
+            watch_levels()
             backlog_s = max([backlog_s] + [
                 float(v.get('analysis_backlog_s', 0.0)) for v in statuses().values()])
             if counter.counts() != counts:
                 counts, changed = counter.counts(), time.monotonic()
         wall = time.monotonic() - wall0
-        live = statuses()    # levels while streaming (once the streams stop they go STALE)
         cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
         rss_mb = _rss_mb(pids)
         # A loaded diagnostics may still be working through its reader queue: late is not
@@ -212,6 +224,7 @@ def run_fleet(n, seconds, log_root, hosts=0):
                 and min(seen) < expected:
             time.sleep(0.5)
             now_seen = received()
+            watch_levels()       # a diagnostics still reading its (late) input
             if now_seen != seen:
                 seen, since = now_seen, time.monotonic()
         time.sleep(1.5)  # the gap counters come from the analysis thread, one status later
@@ -223,7 +236,7 @@ def run_fleet(n, seconds, log_root, hosts=0):
                         'received': int(v.get('blocks_received', 0)),
                         'gaps': int(v.get('time_gaps', 0)),
                         'overload': int(v.get('bad_input_analysis_overload', 0)),
-                        'level': live.get(f'gearbox_{i}', {}).get('level', 'none'),
+                        'level': live.get(f'gearbox_{i}', {}).get('level', 'OK'),
                         'message': live.get(f'gearbox_{i}', {}).get('message', ''),
                         'ratio': counter.ratio(ns)})
         return {'n': n, 'expected': expected, 'per': per, 'wall_s': wall,

@@ -226,6 +226,7 @@ class Watcher:
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx)
         self.node = rclpy.create_node('cm_sim_runner', context=self._ctx)
+        self._clients = {}        # (service type, name) -> client, kept (see _client)
         qos = QoSProfile(depth=50)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
@@ -289,29 +290,86 @@ class Watcher:
         """SetParameters on ``/node_path``; returns (ok, reason)."""
         return try_set_parameters(self.node, node_path, values, timeout_s)
 
-    def change_states(self, node_paths, transition_id, timeout_s=60.0):
+    def set_parameters_all(self, node_paths, values, timeout_s=30.0):
+        """The same SetParameters on several nodes at once; {path: (ok, reason)}."""
+        from condition_monitoring_sim.remote import set_parameters_of_many
+        out = {}
+        for path, res in set_parameters_of_many(self.node, node_paths, values,
+                                                timeout_s=timeout_s).items():
+            bad = [str(res)] if isinstance(res, TimeoutError) else \
+                [reason for ok, reason in res if not ok]
+            out[path] = (not bad, '; '.join(bad))
+        return out
+
+    def _client(self, srv_type, service):
+        """A client kept for the watcher's life: each service is discovered once, and a
+        second call does not wait for a new client's reply path to be matched again."""
+        key = (srv_type, service)
+        if key not in self._clients:
+            self._clients[key] = self.node.create_client(srv_type, service)
+        return self._clients[key]
+
+    def change_states(self, node_paths, transition_id, timeout_s=60.0, attempt_s=15.0):
         """One lifecycle transition (lifecycle_msgs ChangeState) on several nodes at once;
-        returns {path: 'ok' or the reason it failed}."""
-        from lifecycle_msgs.srv import ChangeState
-        clients, futures, out = {}, {}, {}
-        try:
-            end = time.monotonic() + timeout_s
-            for path in node_paths:
-                clients[path] = c = self.node.create_client(ChangeState, f'/{path}/change_state')
-                if not c.wait_for_service(timeout_sec=max(0.1, end - time.monotonic())):
-                    out[path] = 'no change_state service'
+        returns {path: 'ok' or the reason it failed}.
+
+        A request unanswered after ``attempt_s`` is checked with GetState: on a loaded
+        machine a node may answer before its reply path to this watcher is matched
+        ("failed to send response" in its log), and then it has moved although no
+        answer came. A node found in the target state is ok; one still in its start
+        state gets the request again; one that does not answer is waited for.
+        """
+        from lifecycle_msgs.msg import State, Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
+        goal = {Transition.TRANSITION_CONFIGURE: State.PRIMARY_STATE_INACTIVE,
+                Transition.TRANSITION_ACTIVATE: State.PRIMARY_STATE_ACTIVE,
+                Transition.TRANSITION_DEACTIVATE: State.PRIMARY_STATE_INACTIVE,
+                Transition.TRANSITION_CLEANUP: State.PRIMARY_STATE_UNCONFIGURED}.get(transition_id)
+        end = time.monotonic() + timeout_s
+        out, sent, checks = {}, {}, {}
+
+        def send(path):
+            req = ChangeState.Request()
+            req.transition.id = transition_id
+            client = self._client(ChangeState, f'/{path}/change_state')
+            sent.setdefault(path, []).append((time.monotonic(), client.call_async(req)))
+        for path in node_paths:
+            c = self._client(ChangeState, f'/{path}/change_state')
+            if not c.wait_for_service(timeout_sec=max(0.1, end - time.monotonic())):
+                out[path] = 'no change_state service'
+            else:
+                send(path)
+        while time.monotonic() < end and len(out) < len(node_paths):
+            time.sleep(0.02)
+            for path, tries in sent.items():
+                if path in out:
                     continue
-                req = ChangeState.Request()
-                req.transition.id = transition_id
-                futures[path] = c.call_async(req)
-            while time.monotonic() < end and not all(f.done() for f in futures.values()):
-                time.sleep(0.02)
-            for path, f in futures.items():
-                out[path] = ('ok' if f.result().success else 'refused (see its log)') \
-                    if f.done() else f'no answer in {timeout_s:g} s'
-        finally:
-            for c in clients.values():
-                self.node.destroy_client(c)
+                answers = [f.result().success for _, f in tries if f.done()]
+                if any(answers):
+                    out[path] = 'ok'
+                    continue
+                asked, check = checks.get(path, (None, None))
+                if check is not None and not check.done() \
+                        and time.monotonic() - asked > attempt_s:
+                    del checks[path]               # that question was lost too: ask again
+                elif check is not None and check.done():
+                    state = check.result().current_state.id
+                    del checks[path]
+                    if state == goal:
+                        out[path] = 'ok'           # moved; only its answer was lost
+                    elif answers and len(answers) == len(tries):
+                        out[path] = 'refused (see its log)'
+                    elif time.monotonic() - tries[-1][0] > attempt_s:
+                        send(path)                 # the request itself was lost: again
+                elif check is None and goal is not None and (
+                        (answers and len(answers) == len(tries))
+                        or time.monotonic() - tries[-1][0] > attempt_s):
+                    checks[path] = (time.monotonic(), self._client(
+                        GetState, f'/{path}/get_state').call_async(GetState.Request()))
+                elif goal is None and answers and len(answers) == len(tries):
+                    out[path] = 'refused (see its log)'
+        for path in node_paths:
+            out.setdefault(path, f'no answer in {timeout_s:g} s')
         return out
 
     def wait_for_service(self, node_path, timeout_s):

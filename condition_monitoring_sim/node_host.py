@@ -72,27 +72,54 @@ def node_class(executable):
     return getattr(importlib.import_module(module), cls)
 
 
+def batching_executor(batch_s):
+    """A SingleThreadedExecutor that lets ``batch_s`` of arrivals gather before each wait.
+
+    rclpy's executor rebuilds its wait set from every entity of every node (services,
+    timers, subscriptions: ~20 per node) before each wait, in Python. A host of 100
+    nodes, woken by each of ~1000 messages/s one at a time, spent most of its executor
+    time rebuilding that set. Pausing ``batch_s`` first, one wait then returns all that
+    arrived meanwhile: the rebuild is paid once per batch. Callbacks run up to ``batch_s``
+    later, which a stream of 0.1 s blocks, 1 Hz statuses and service calls do not feel.
+    """
+    import time
+    from rclpy.executors import SingleThreadedExecutor
+
+    class BatchingExecutor(SingleThreadedExecutor):
+        def _wait_for_ready_callbacks(self, *args, **kwargs):
+            time.sleep(batch_s)
+            yield from super()._wait_for_ready_callbacks(*args, **kwargs)
+    return BatchingExecutor()
+
+
 def main(argv=None):
     from condition_monitoring_sim.rosenv import prepare_ros_environment
     from condition_monitoring_sim.node_utils import release_nodes
     argv = sys.argv if argv is None else argv
     prepare_ros_environment()
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
     parser = argparse.ArgumentParser(prog='node_host', description=__doc__.split('\n\n')[0],
                                      epilog=__doc__.split('\n\n', 1)[1],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--nodes', required=True, metavar='MEMBERS.json',
                         help='the nodes to host (see below)')
+    parser.add_argument('--batch-ms', type=float, default=10.0,
+                        help='wait this long for arrivals to gather before each executor '
+                             'wait (default 10; 0 = wake for each message)')
     args = parser.parse_args(remove_ros_args(argv)[1:])
+    if not 0.0 <= args.batch_ms <= 1000.0:
+        print(f'node_host: error: --batch-ms {args.batch_ms:g} is outside 0-1000',
+              file=sys.stderr)
+        return 2
     try:
         members = read_members(args.nodes)
     except MemberError as exc:
         print(f'node_host: error: {exc}', file=sys.stderr)
         return 2
     rclpy.init(args=argv)
-    executor = SingleThreadedExecutor()
+    executor = batching_executor(args.batch_ms / 1e3)
     nodes = []
     try:
         for exe, ros_args in members:

@@ -27,28 +27,44 @@ def set_remote_parameters(node, target, values, atomic=False, timeout_s=30.0):
     list of (successful, reason), one per parameter (one for ``atomic``).
     Raises TimeoutError if the service does not answer.
     """
+    out = set_parameters_of_many(node, [target], values, atomic, timeout_s)[target]
+    if isinstance(out, TimeoutError):
+        raise out
+    return out
+
+
+def set_parameters_of_many(node, targets, values, atomic=False, timeout_s=30.0):
+    """``set_remote_parameters`` on several nodes at once: every request is sent before
+    any answer is awaited, so 100 nodes change within one round trip instead of one
+    after the other. Returns {target: [(successful, reason)] or a TimeoutError}."""
     from rcl_interfaces.srv import SetParameters, SetParametersAtomically
     from rclpy.parameter import Parameter
-    name = target if target.startswith('/') else '/' + target
     srv, service = ((SetParametersAtomically, 'set_parameters_atomically') if atomic
                     else (SetParameters, 'set_parameters'))
-    client = node.create_client(srv, f'{name}/{service}')
+    msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    end = time.monotonic() + timeout_s
+    clients, futures, out = {}, {}, {}
     try:
-        if not client.wait_for_service(timeout_sec=timeout_s):
-            raise TimeoutError(f'no parameter service {name}/{service}')
-        req = srv.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                      for k, v in values.items()])
-        future = client.call_async(req)
-        end = time.monotonic() + timeout_s
-        while not future.done():
-            if time.monotonic() > end:
-                raise TimeoutError(f'{name}/{service} did not answer in {timeout_s:g} s')
+        for target in targets:
+            name = target if target.startswith('/') else '/' + target
+            clients[target] = c = node.create_client(srv, f'{name}/{service}')
+            if not c.wait_for_service(timeout_sec=max(0.01, end - time.monotonic())):
+                out[target] = TimeoutError(f'no parameter service {name}/{service}')
+                continue
+            futures[target] = (name, c.call_async(srv.Request(parameters=msgs)))
+        while time.monotonic() < end and not all(f.done() for _, f in futures.values()):
             time.sleep(0.005)
-        res = future.result()
-        results = [res.result] if atomic else list(res.results)
-        return [(bool(r.successful), r.reason) for r in results]
+        for target, (name, f) in futures.items():
+            if not f.done():
+                out[target] = TimeoutError(f'{name}/{service} did not answer in {timeout_s:g} s')
+                continue
+            res = f.result()
+            results = [res.result] if atomic else list(res.results)
+            out[target] = [(bool(r.successful), r.reason) for r in results]
     finally:
-        node.destroy_client(client)
+        for c in clients.values():
+            node.destroy_client(c)
+    return out
 
 
 def try_set_parameters(node, target, values, timeout_s=10.0):

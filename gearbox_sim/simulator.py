@@ -353,8 +353,16 @@ class GearboxSimulator:
             concatenate([freq_hz, mesh_factors]).
         """
         f = self.effective_mesh_factors()
-        modes = modal_analysis(self._params, f)
-        freq = modes.freq_hz[modes.flexible]
+        # the eigen-solve only when the model changed (published each second, ~0.7 ms)
+        key = (self._params, f.tobytes())
+        cached = getattr(self, '_true_modes_cache', None)
+        if cached is not None and cached[0] == key:
+            freq = cached[1]
+        else:
+            modes = modal_analysis(self._params, f)
+            freq = modes.freq_hz[modes.flexible]
+            self._true_modes_cache = (key, freq)
+        freq = freq.copy()
         labels = ([f'mode_{i}_hz' for i in range(1, freq.size + 1)]
                   + [f'mesh_factor_{m}' for m in self.mesh_names])
         return freq, f, labels
