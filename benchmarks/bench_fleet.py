@@ -147,11 +147,12 @@ class BlockCounter:
         return (len(a) - 1) * BLOCK / SAMPLE_RATE_HZ / ((a[-1] - a[0]) * 1e-9)
 
 
-def run_fleet(n, seconds, log_root, hosts=0):
+def run_fleet(n, seconds, log_root, hosts=0, diag=None):
     from condition_monitoring_sim.graph import Graph, RunLog, Watcher, bring_up
     from condition_monitoring_sim.runner import fleet_scenario
     sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,   # active, but held before block 1
-                        extra_gearbox={'block_size': BLOCK, 'pause_at_s': 0.0})
+                        extra_gearbox={'block_size': BLOCK, 'pause_at_s': 0.0},
+                        extra_diag=diag)
     expected = int(round(seconds * SAMPLE_RATE_HZ / BLOCK))
     log = RunLog()
     epoch = float(int(time.time()))
@@ -259,7 +260,15 @@ def main():
     ap.add_argument('--block', type=int, default=BLOCK, help=f'samples per block (default {BLOCK})')
     ap.add_argument('--hosts', type=int, default=os.cpu_count() or 1,
                     help='node_host processes (default: one per CPU); 0 = one process per node')
+    ap.add_argument('--diag-param', action='append', metavar='KEY=VALUE',
+                    help='diagnostics parameter for every pair (e.g. hop_s=2); repeatable')
     args = ap.parse_args()
+    from condition_monitoring_sim.errors import CliError
+    from condition_monitoring_sim.runner import param_assignments
+    try:
+        diag, _ = param_assignments(args.diag_param, '--diag-param')
+    except CliError as exc:
+        ap.error(str(exc))
     if args.block < 1 or args.hosts < 0 or args.seconds <= 0:
         ap.error('--block must be >= 1, --hosts >= 0 and --seconds > 0')
     BLOCK = args.block
@@ -270,7 +279,7 @@ def main():
         for n in levels:
             print(f'N = {n}: {args.seconds:.0f} s at {SAMPLE_RATE_HZ:.0f} Hz ...', file=sys.stderr,
                   flush=True)
-            r = run_fleet(n, args.seconds, tmp, hosts=args.hosts)
+            r = run_fleet(n, args.seconds, tmp, hosts=args.hosts, diag=diag)
             received = sum(p['received'] for p in r['per'])
             lost = sum(p['gaps'] + p['overload'] for p in r['per'])
             worst = min(p['ratio'] for p in r['per'])
@@ -292,7 +301,8 @@ def main():
             best = n
     how = f"{args.hosts} node_host process(es)" if args.hosts else 'one process per node'
     print(f"fleet benchmark: gearbox + diagnostics pairs at {SAMPLE_RATE_HZ:.0f} Hz, blocks of "
-          f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {how}, {os.cpu_count()} CPUs")
+          f"{BLOCK}, {args.seconds:.0f} s each, real_time_factor 1, {how}, {os.cpu_count()} CPUs"
+          + (f", diagnostics {' '.join(f'{k}={v}' for k, v in diag.items())}" if diag else ''))
     print(f"{'N':>3} {'start s':>7} {'blocks expected':>15} {'received':>9} {'lost':>5} "
           f"{'not OK':>6} {'worst RT':>8} {'backlog s':>9} {'cores':>6} {'per pair vs first':>17} "
           f"{'busy':>5} {'MB/pair':>7} {'delay s':>7}  verdict")

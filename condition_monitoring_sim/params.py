@@ -140,6 +140,19 @@ class ParameterTable:
     def defaults(self):
         return {p.name: p.default for p in self.params}
 
+    def typed(self, values):
+        """``values`` with whole numbers given for double parameters made floats (a YAML
+        or command-line ``hop_s=2`` is an integer, which ROS refuses for a double)."""
+        out = dict(values)
+        for name, v in values.items():
+            kind = self[name].kind if name in self else None
+            if kind == 'double' and isinstance(v, int) and not isinstance(v, bool):
+                out[name] = float(v)
+            elif kind == 'double_array' and isinstance(v, (list, tuple)):
+                out[name] = [float(x) if isinstance(x, int) and not isinstance(x, bool) else x
+                             for x in v]
+        return out
+
     def validate(self, values):
         """Check every value and the combinations; ParameterError with the reason."""
         for p in self.params:

@@ -194,7 +194,7 @@ def format_fleet(rows, wall_s):
     return '\n'.join(lines)
 
 
-def _param_assignments(items, what, per_index=False):
+def param_assignments(items, what, per_index=False):
     """``[I:]KEY=VALUE`` strings -> ({key: value}, {i: {key: value}}); values read as YAML."""
     import yaml
     common, indexed = {}, {}
@@ -224,8 +224,8 @@ def _fleet(args):
         raise _cli_error('--duration must be positive')
     if args.hosts < 0:
         raise _cli_error('--hosts must be 0 (one process per node) or more')
-    gb_all, gb_one = _param_assignments(args.gearbox_param, '--gearbox-param', per_index=True)
-    diag_all, _ = _param_assignments(args.diag_param, '--diag-param')
+    gb_all, gb_one = param_assignments(args.gearbox_param, '--gearbox-param', per_index=True)
+    diag_all, _ = param_assignments(args.diag_param, '--diag-param')
     try:
         sc = fleet_scenario(args.gearboxes, args.duration, args.sample_rate_hz,
                             args.real_time_factor, extra_gearbox=gb_all, extra_diag=diag_all,

@@ -244,7 +244,8 @@ def node_parameters(scenario, spec, epoch_s=0.0, record_path=None, managed=False
     (autostart false), the time source holding at the first event (or the end).
     The one place both ``cm_sim run`` and the launch file take them from.
     """
-    params = dict(spec.params)
+    from condition_monitoring_sim.params import table
+    params = table(spec.executable).typed(spec.params)
     if spec.executable in SIMULATORS:
         params['epoch_s'] = float(epoch_s)
     if scenario.time_source and spec.path == scenario.time_source:

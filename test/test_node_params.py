@@ -116,3 +116,17 @@ def test_cores_and_tables_import_no_rclpy():
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
+
+
+def test_whole_numbers_for_double_parameters_become_floats():
+    """`--diag-param hop_s=2` reads 2 as an integer, which ROS refuses for a double."""
+    from condition_monitoring_sim.runner import fleet_scenario
+    from condition_monitoring_sim.scenario import node_parameters
+    typed = table('diagnostics').typed({'hop_s': 2, 'raise_windows': 3, 'baseline_hz': [150, 2.5],
+                                        'method': 'frf'})
+    assert typed == {'hop_s': 2.0, 'raise_windows': 3, 'baseline_hz': [150.0, 2.5],
+                     'method': 'frf'}
+    assert type(typed['hop_s']) is float and type(typed['raise_windows']) is int
+    sc = fleet_scenario(1, 10.0, extra_diag={'hop_s': 2})
+    diag = next(n for n in sc.nodes if n.executable == 'diagnostics')
+    assert type(node_parameters(sc, diag)['hop_s']) is float
