@@ -118,3 +118,38 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
     gb1.close()
     assert host.alive()
     assert host.stop(timeout_s=20) == 1   # not every member came up
+
+
+@pytest.mark.parametrize('with_info', [False, True])
+def test_host_executor_hands_over_every_queued_message_in_one_wait(rclpy_context, with_info):
+    """rclpy takes one message per subscription per wait; the host's executor takes all
+    that wait (up to DRAIN_MAX), in order, so a batched wait does not cap a stream's rate."""
+    import rclpy
+    from rclpy.qos import QoSProfile
+    from std_msgs.msg import Int32
+    from condition_monitoring_sim.node_host import DRAIN_MAX, batching_executor
+    node = rclpy.create_node('drain_test')
+    got = []
+    cb = (lambda m, info: got.append((m.data, 'source_timestamp' in info))) if with_info \
+        else (lambda m: got.append((m.data, None)))
+    node.create_subscription(Int32, 'drain', cb, QoSProfile(depth=500))
+    pub = node.create_publisher(Int32, 'drain', QoSProfile(depth=500))
+    executor = batching_executor(0.0)
+    executor.add_node(node)
+    try:
+        assert wait_for(lambda: pub.get_subscription_count() == 1, 10)
+        n = 60
+        for k in range(n):
+            pub.publish(Int32(data=k))
+        calls = 0
+        while len(got) < n and calls < 3 * n:
+            executor.spin_once(timeout_sec=0.5)
+            calls += 1
+        # one message per wait would need n spin_once calls; drained, a handful
+        assert [d for d, _ in got] == list(range(n)), got
+        assert calls <= 10 and DRAIN_MAX >= n, calls
+        if with_info:
+            assert all(has for _, has in got)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
