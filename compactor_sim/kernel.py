@@ -297,6 +297,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
     tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
     p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
+    crush_energy, crush_energy_loose, crush_memory = cc[12], cc[13], cc[14]
     new, eps, dh, ch, cv, pq, sx, sz, above = (work[0], work[1], work[2], work[6], work[7],
                                                work[8], work[9], work[10], work[11])
     N = rho.size
@@ -340,6 +341,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     changed, flowed, crushed = False, False, 0.0
     for c in range(N):
         p = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
+        prev = press[c]
         press[c] = p
         eps[c] = 0.0
         r = rho[c]
@@ -350,8 +352,15 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
         if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
             damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
             crush = damage[c] >= 1.0
-        if crush:
-            rate = (p / p_crush[c] - 1.0) / tau_crush[c]
+        # input energy of the last crush_memory_s over p_cr²/(2M) (damage[N + c])
+        rmax, rl = rho_max[c], rho_loose[c]
+        sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
+        gain = max(p - prev, 0.0) * (p + prev) / (p_crush[c] * p_crush[c])
+        e = damage[N + c] * math.exp(-dt / crush_memory[c]) + gain
+        damage[N + c] = e
+        by_energy = r > rho_broken[c] and e >= crush_energy[c] * crush_energy_loose[c] ** (1.0 - sn)
+        if crush or by_energy:
+            rate = (p / p_crush[c] - (0.0 if by_energy else 1.0)) / tau_crush[c]
             drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
             new[c] = r - drop
             crushed += drop
@@ -506,7 +515,8 @@ def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
 # per-cell constants of _compaction / _cell_laws (SoilGrid._cc / _lc, views of its params)
 _CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
                'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
-               'crush_loose_ratio', 'tau_flow_s')
+               'crush_loose_ratio', 'tau_flow_s', 'crush_energy_ratio', 'crush_energy_loose_factor',
+               'crush_memory_s')
 _LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
               'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3')
 # layout of the compaction state array (CS): flags and counters of SoilGrid

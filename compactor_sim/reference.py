@@ -119,9 +119,16 @@ def compaction_update_loop(g):
             r = g.rho[i, j]
             pcr = g._p_crush[i, j]
             if p > pcr and r > m.rho_broken_kg_m3:
-                g.crush_damage[i, j] += dt * (p / pcr - 1.0) / m.crush_onset_s
-            if p > pcr and r > m.rho_broken_kg_m3 and g.crush_damage[i, j] >= 1.0:
-                rate = (p / pcr - 1.0) / m.tau_crush_s
+                g.crush_damage[0, i, j] += dt * (p / pcr - 1.0) / m.crush_onset_s
+            peak = p > pcr and r > m.rho_broken_kg_m3 and g.crush_damage[0, i, j] >= 1.0
+            # energy breakage: the loading work over p_cr²/(2M), remembered crush_memory_s
+            prev = g.last_pressure_pa[i, j]
+            gain = max(p - prev, 0.0) * (p + prev) / pcr ** 2
+            e = g.crush_damage[1, i, j] * math.exp(-dt / m.crush_memory_s) + gain
+            g.crush_damage[1, i, j] = e
+            by_energy = r > m.rho_broken_kg_m3 and e >= float(m.crushing_energy(r))
+            if peak or by_energy:
+                rate = (p / pcr - (0.0 if by_energy else 1.0)) / m.tau_crush_s
                 drop = (r - m.rho_broken_kg_m3) * (1.0 - math.exp(-dt * rate))
                 new[i, j] = r - drop
                 g.crushed_kg_m3 += drop

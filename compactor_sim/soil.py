@@ -97,9 +97,9 @@ class SoilMaterial:
     p_ref_pa: float = 55e3               # pressure scale of the compression curve
     tau_loose_s: float = 0.06            # compaction time constant at rho_loose
     tau_dense_s: float = 0.4             # ... at rho_max
-    # crushing limit at rho_max: heavy slow passes (30 Hz / 2 mm / 0.5 m/s) load dense fill
-    # to 520-560 kPa, the nominal 30 Hz / 1.2 mm / 1 m/s to at most ~370 kPa and its slow
-    # variant (0.4 m/s) ~385 kPa, which never reach it (test_compactor_soil)
+    # crushing limit at rho_max (peak-stress breakage): heavy slow passes at 30 Hz / 2 mm /
+    # 0.5 m/s load dense fill to 520-560 kPa, the nominal 30 Hz / 1.2 mm / 1 m/s to at most
+    # ~370 kPa and its slow variant (0.4 m/s) ~385-410 kPa, which never reach it
     p_crush_pa: float = 480e3
     crush_loose_ratio: float = 0.8       # crushing limit at rho_loose / at rho_max
     tau_crush_s: float = 0.01            # time constant of structure breakdown
@@ -107,6 +107,12 @@ class SoilMaterial:
     # accumulated over the load cycles: breakage grows with repeated loading)
     crush_onset_s: float = 0.003     # heavy slow passes break dense fill in pass 4-5
     rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
+    # energy breakage (Lade, Yamamuro & Bopp 1996: particle breakage follows the input
+    # energy per unit volume): the loading work of one passage, in units of the strain
+    # energy p_cr²/(2M) at the crushing limit, that breaks the skeleton at rho_max
+    crush_energy_ratio: float = 13.0
+    crush_energy_loose_factor: float = 30.0   # that energy at rho_loose / at rho_max
+    crush_memory_s: float = 2.0          # time over which input energy adds up (a passage)
     tau_flow_s: float = 0.05             # viscoplastic time of plastic flow
 
     def __post_init__(self):
@@ -182,6 +188,12 @@ class SoilMaterial:
         carries more before it breaks (paper §3: "the ground can be broken")."""
         return self.p_crush_pa * self.crush_loose_ratio ** (1.0 - self._s(rho))
 
+    def crushing_energy(self, rho):
+        """n_cr(ρ) = crush_energy_ratio·f^(1−s) (−), f = crush_energy_loose_factor: the input
+        energy of one passage (in units of p_cr²/(2M)) that breaks the skeleton; a loose
+        one spends it on rearranging (compaction), a dense one, which cannot, breaks."""
+        return self.crush_energy_ratio * self.crush_energy_loose_factor ** (1.0 - self._s(rho))
+
 
 # Field names of SoilMaterial that become per-cell arrays.
 _LAW_FIELDS = [f.name for f in fields(SoilMaterial) if f.name != 'name']
@@ -212,6 +224,7 @@ class CellParameters:
     _s = SoilMaterial._s
     _loglin = staticmethod(SoilMaterial._loglin)
     crushing_limit_pa = SoilMaterial.crushing_limit_pa
+    crushing_energy = SoilMaterial.crushing_energy
     critical_pressure_pa = SoilMaterial.critical_pressure_pa
     equilibrium_density_kg_m3 = SoilMaterial.equilibrium_density_kg_m3
     time_constant_s = SoilMaterial.time_constant_s
@@ -322,7 +335,9 @@ class SoilGrid:
         self.last_pressure_pa = self.p_geo_pa.copy()
         self._p_crit = self.params.critical_pressure_pa(self.rho)
         self._p_crush = self.params.crushing_limit_pa(self.rho)
-        self.crush_damage = np.zeros((nz, nx))   # accumulated overload / crush_onset_s
+        # crushing state per cell: [0] the accumulated overload (/ crush_onset_s), [1] the
+        # input energy of the last crush_memory_s (in units of p_cr²/(2M), see compaction_update)
+        self.crush_damage = np.zeros((2, nz, nx))
         self.plastic_strain = np.zeros((nz, nx))   # accumulated flow strain (+ = shorter, wider)
         self._relaxing = False
         self._flowing = False
@@ -634,13 +649,21 @@ class SoilGrid:
         sx, sz = self.cell_stresses_pa()
         p = self.params
         press = self.p_geo_pa + np.maximum(np.maximum(sx, sz), 0.0)
-        self.last_pressure_pa = press
+        prev, self.last_pressure_pa = self.last_pressure_pa, press
         rho = self.rho
         over = (press > self._p_crush) & self.active & (rho > p.rho_broken_kg_m3)
+        overload, energy = self.crush_damage
         if over.any():      # the skeleton breaks once the accumulated overload reaches 1
-            self.crush_damage[over] += dt * (press[over] / self._p_crush[over] - 1.0) \
+            overload[over] += dt * (press[over] / self._p_crush[over] - 1.0) \
                 / p.crush_onset_s[over]
-        crush = over & (self.crush_damage >= 1.0)
+        peak = over & (overload >= 1.0)
+        # input energy per volume: the loading work p·dp/M of the cell (its unloading gives
+        # it back), over p_cr²/(2M), remembered for crush_memory_s (one passage)
+        a = self.active
+        gain = np.maximum(press - prev, 0.0) * (press + prev) / self._p_crush ** 2
+        energy[a] = energy[a] * np.exp(-dt / p.crush_memory_s[a]) + gain[a]
+        by_energy = a & (rho > p.rho_broken_kg_m3) & (energy >= p.crushing_energy(rho))
+        crush = peak | by_energy
         # p_c(ρ) is cached per cell; a breaking structure does not compact
         grow = (press > self._p_crit) & self.active & ~crush
         self._acc_h[:] = 0.0
@@ -652,7 +675,7 @@ class SoilGrid:
         self._relaxing = False
         h_old = self.heights_m()
         if changed.any():
-            self.rho = self._densify(grow, crush, press, dt)
+            self.rho = self._densify(grow, crush, by_energy, press, dt)
         # phase 2: plastic flow at constant volume
         sxc = np.maximum(sx, 0.5 * sz)
         q = sz - sxc
@@ -673,7 +696,7 @@ class SoilGrid:
         if self._limits_due <= 0:        # the shear limits follow the pressure every 4th update
             self.update_limits()
 
-    def _densify(self, grow, crush, press, dt):
+    def _densify(self, grow, crush, by_energy, press, dt):
         """New densities of the compacting (grow) and crushing cells (see compaction_update)."""
         p = self.params
         new = self.rho.copy()
@@ -691,7 +714,8 @@ class SoilGrid:
         if crush.any():
             i = np.flatnonzero(crush)
             pcr, rb = self._p_crush.flat[i], p.rho_broken_kg_m3.flat[i]
-            rate = (pf[i] / pcr - 1.0) / p.tau_crush_s.flat[i]    # 1/s
+            # 1/s: the overload past p_cr, or (energy breakage) the whole load p/p_cr
+            rate = (pf[i] / pcr - (1.0 - by_energy.flat[i])) / p.tau_crush_s.flat[i]
             drop = (nf[i] - rb) * (1.0 - np.exp(-dt * rate))
             nf[i] -= drop
             self.crushed_kg_m3 += float(drop.sum())
