@@ -166,10 +166,12 @@ def fidelity():
                    wall=False, lane_margin_m=0.8)
         sim = Simulation(sc, settings=st)
         docs = sim.degree_by_pass(6, 1.6, 3.6)
-        fall = docs.max() - docs[-1]
-        line(f'{st.frequency_hz:g} Hz/2 mm/0.5 m/s over 1800 kg/m3: degree',
-             '/'.join(f'{d:.3f}' for d in docs), 'peaks, then falls',
-             bool(0 < np.argmax(docs) < docs.size - 1 and fall > 0.01))
+        k = int(np.argmax(docs))
+        after = docs[k + 1:].min() if k < docs.size - 1 else docs[k]
+        # 30 Hz breaks by peak stress, 50 Hz (far above resonance) by input energy
+        line(f'{st.frequency_hz:g} Hz/2 mm/0.5 m/s crushes (1800 kg/m3): degree',
+             f'peak {docs[k]:.3f} (pass {k + 1}) then {after:.3f}', 'peak, then falls > 0.02',
+             bool(sim.grid.crushed_kg_m3 > 0 and 0 < k < docs.size - 1 and docs[k] - after > 0.02))
     ppv = []
     for d in (1.0, 2.0, 4.0, 8.0):
         frozen = FILL.with_(p_c0_pa=1e9)

@@ -141,7 +141,8 @@ def compaction_update_loop(g):
             sxc = max(sx, 0.5 * sz)
             q = sz - sxc
             sm = max(g.p_geo_pa[i, j] + 0.5 * (sxc + sz), 0.0)
-            over = abs(q) - 2.0 * (float(m.cohesion_pa(r)) + math.tan(math.radians(m.friction_deg)) * sm)
+            # the elastic limit of the density the links were last derived at (as the step)
+            over = abs(q) - 2.0 * (g._cohesion[i, j] + math.tan(math.radians(m.friction_deg)) * sm)
             if over > 0.0:
                 eps[i, j] = math.copysign(1.0, q) * over / g.E_pa[i, j] * min(1.0, dt / m.tau_flow_s)
                 flowed = True

@@ -35,9 +35,21 @@ Phases of a cell (paper Fig. 2 and §3, our reading in ARCHITECTURE §7):
    ``dρ/dt = (ρ_eq(p) − ρ)/τ(ρ)``. ``p_c`` rises with ρ (the paper's
    F_kp1 < F_kp2 < ..., Fig. 2a), so a short pulse compacts less than a long
    one and repeated passes saturate below ρ_max.
-4. **Crushing**: above the crushing limit ``p_cr`` the grain structure breaks
-   and density drops towards a broken-structure density (paper §3: "if it
-   overcomes the limit value the ground can be broken").
+4. **Crushing** (paper §3: "if it overcomes the limit value the ground can be
+   broken"): the grain structure breaks and density drops towards a
+   broken-structure density, by peak stress or by input energy. Peak stress:
+   above the crushing limit ``p_cr(ρ)`` once the overload has accumulated
+   (``crush_onset_s``). Input energy (Lade, Yamamuro & Bopp 1996: particle
+   breakage follows the total input energy per unit volume): each cell sums
+   the loading work of its compaction pressure, ``W = Σ p·dp/M`` over the
+   rises of p (unloading gives it back), remembered for ``crush_memory_s``
+   (about one passage of the drum, so passes do not add up), in units of the
+   strain energy at the crushing limit, ``e = W/(p_cr²/(2M))``; the
+   skeleton breaks where ``e ≥ n_cr(ρ) = crush_energy_ratio·f^(1−s)``
+   (``f = crush_energy_loose_factor``: a loose skeleton spends the energy on
+   rearranging, i.e. compaction; a dense one, which cannot, breaks). That makes
+   slow heavy passes at high frequency (many load cycles per cell at moderate
+   pressure) over-compact as heavy passes at 30 Hz (high peak stress) do.
 
 Mass is conserved: a cell that densifies gets shorter, ``h = m/(ρ·dx·W)``;
 the vertical links around it relax by that shortening, so the cells above
@@ -80,6 +92,15 @@ class SoilMaterial:
     loose-tipped 1550 kg/m³ (77.5 % degree of compaction), Young's modulus
     12 MPa loose to 80 MPa at ρ_max (typical roller-integrated values,
     giving drum stiffness kB in the 30-150 MN/m range of Ammann ACE).
+
+    Calibration of the energy breakage (``crush_energy_*``, measured as the
+    largest e/f^(1−s) of a lift cell in a passage, dense fill 1800-1900
+    kg/m³, 6 passes): 50 Hz / 2 mm / 0.5 m/s reaches 14.5-18 from its second
+    pass; the safe settings stay below: 30 Hz / 1.2 mm at 0.4 m/s (the soft
+    ground's recipe) ≤ 11.0, at 1 m/s ≤ 6.6, 50 Hz / 1.8 mm / 1 m/s ≤ 10.1,
+    40 Hz / 0.8 mm / 0.6 m/s ≤ 3.3, 30 Hz / 2 mm / 0.5 m/s ≤ 10.5 (it breaks
+    by peak stress); threshold 13. In the wall scene of ``cm_sim compactor``
+    no run reaches half of it (e/n_cr ≤ 0.46).
     """
     name: str = 'fill'
     rho_loose_kg_m3: float = 1550.0      # density at which p_c = p_c0
@@ -632,8 +653,13 @@ class SoilGrid:
         of the bigger force). Where p > p_c(ρ):
             ρ ← ρ_eq(p) − (ρ_eq(p) − ρ)·exp(−Δt/τ(ρ))       (first-order inertia, Fig. 2b)
         where p > p_cr(ρ) the overload accumulates, D += Δt·(p/p_cr − 1)/t_onset,
-        and once D ≥ 1 the structure breaks (crushing):
+        and once D ≥ 1 the structure breaks (crushing by peak stress):
             ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr − 1)/τ_cr))
+        and the input energy of every cell (crush_damage[1]) is
+            e ← e·exp(−Δt/t_mem) + max(p − p', 0)·(p + p')/p_cr²
+        (p' the pressure of the previous update: the loading work p·dp/M over
+        p_cr²/(2M)); where e ≥ n_cr(ρ) the structure breaks under the whole load:
+            ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr)/τ_cr))
         Heights follow from mass conservation and the vertical links relax by
         the shortening, so the surface settles.
 

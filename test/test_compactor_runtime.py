@@ -80,6 +80,7 @@ def test_status_over_compaction_when_the_ground_crushes():
     assert first[:2] == ('WARN', 'over-compaction')
     assert [run.status()[:2] for _ in range(3)] == [first[:2]] * 3   # reading changes nothing
     g._p_crush[:] = g.params.p_crush_pa[:] = 1e9       # no more crushing from now on
+    g.params.crush_energy_ratio[:] = 1e9               # (by peak stress nor input energy)
     run.step(0.1)
     crushed = g.crushed_kg_m3
     run.step(cfg.over_compaction_hold_s + 0.2)

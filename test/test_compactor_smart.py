@@ -87,21 +87,24 @@ def _dense_fill(rho_kg_m3=1800.0):
 
 
 def test_smart_avoids_over_compaction_that_heavy_passes_cause():
-    """Dense fill: heavy slow passes (30 Hz / 2 mm / 0.5 m/s) compact, then break the
-    structure (the degree peaks and falls); the smart compactor, calibrated on that fill,
-    reaches a high target and stops there, crushing nothing.
+    """Dense fill: slow heavy passes at 50 Hz / 2 mm / 0.5 m/s (the drum far above the
+    drum-ground resonance: moderate pressure, but many load cycles per cell) compact it,
+    then the input energy breaks the structure (the degree peaks and falls); the smart
+    compactor, calibrated on that fill, reaches a high target and stops there, crushing
+    nothing.
 
-    The heavy drum jumps chaotically: a 1e-9 kg/m³ change of the fill moves the pass in
-    which crushing starts (measured: 23 of 24 starts 1e-6 kg/m³ apart crush and fall
-    within 6 passes, one crushes little). So the heavy side is a property of most of six
-    such starts, not of one knife-edge run."""
+    Crushing is threshold-driven (it starts at a lane end, where the drum slows to turn,
+    and spreads), so the heavy side is a property of most of six starts 1e-6 kg/m³ apart,
+    not of one knife-edge run."""
     falls, last = 0, []
     for k in range(6):
-        heavy = Simulation(_dense_fill(1800.0 + 1e-6 * k), settings=Settings(30.0, 2.0, 0.5))
+        heavy = Simulation(_dense_fill(1800.0 + 1e-6 * k), settings=Settings(50.0, 2.0, 0.5))
         docs = heavy.degree_by_pass(6, 1.6, 3.6)
-        falls += heavy.grid.crushed_kg_m3 > 0 and docs.argmax() < docs.size - 1
+        peak = int(docs.argmax())
+        falls += (heavy.grid.crushed_kg_m3 > 0 and 0 < peak < docs.size - 1
+                  and docs[peak + 1:].min() < docs[peak] - 0.02)
         last.append(docs[-1])
-    assert falls >= 4, f'only {falls} of 6 heavy runs crushed and fell; last degrees {last}'
+    assert falls >= 4, f'only {falls} of 6 heavy runs peaked and fell; last degrees {last}'
     heavy_end = float(np.median(last))
     sc = _dense_fill()
     ctrl = SmartController(sc.lane(), [calibrate_ground(FILL, 1800.0)], 0.955, max_passes=8)

@@ -257,6 +257,27 @@ def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
     assert crushed == 0.0 and np.all(np.diff(nominal) > 0), nominal
 
 
+@pytest.mark.parametrize('setting', [(30.0, 1.2, 1.0), (30.0, 1.2, 0.4)],
+                         ids=['nominal', 'slow nominal (soft recipe)'])
+def test_settings_short_of_heavy_do_not_crush_dense_fill(setting):
+    """The nominal setting and its slow variant (the soft ground's recipe, the most input
+    energy of the safe settings: at most 11 of the 13 units of p_cr²/(2M) that break dense
+    fill, measured over 6 passes) compact dense fill towards 0.98-0.99 and crush nothing."""
+    docs, crushed = _passes_over_dense_fill(1900.0, Settings(*setting))
+    assert crushed == 0.0 and np.all(np.diff(docs) > 0) and docs[-1] > 0.975, docs
+
+
+def test_energy_breakage_needs_a_dense_skeleton():
+    """The input energy that breaks the skeleton falls with density (a loose one spends it
+    on compaction) and is crush_energy_ratio at rho_max."""
+    rho = np.linspace(1560, 1990, 30)
+    n = FILL.crushing_energy(rho)
+    assert np.all(np.diff(n) < 0)
+    assert FILL.crushing_energy(FILL.rho_max_kg_m3) == pytest.approx(FILL.crush_energy_ratio)
+    assert FILL.crushing_energy(FILL.rho_loose_kg_m3) == pytest.approx(
+        FILL.crush_energy_ratio * FILL.crush_energy_loose_factor)
+
+
 def test_compiled_step_equals_vectorised_and_per_cell():
     """The numba kernel against both references in a drum run with compaction (plastic
     flow: test_loop_equals_vectorised_in_plastic_flow)."""
@@ -312,36 +333,50 @@ def test_compiled_loop_equals_step_by_step_numpy(wall):
         assert max(w.wall_ppv_mm_s for w in fast.windows) > 1.0
 
 
-@pytest.mark.parametrize('case', ['crushing', 'plastic flow'])
+@pytest.mark.parametrize('case', ['crushing', 'energy crushing', 'plastic flow'])
 def test_compiled_compaction_update_equals_numpy(case):
-    """kernel.compaction_compiled (every branch of the update compiled, in place) against
-    SoilGrid.compaction_update step by step: overload that crushes after its onset, or
-    a weak soil that flows past its elastic limit, with the link stiffness re-derived."""
+    """kernel.compaction_compiled (every branch of the update compiled, in place) and the
+    per-cell reference.advance_loop against SoilGrid.compaction_update step by step:
+    overload that crushes after its onset, input energy that crushes below the crushing
+    limit, or a weak soil that flows past its elastic limit, with the links re-derived."""
     from compactor_sim import kernel
     if case == 'crushing':
         mat = FILL.with_(p_crush_pa=60e3, crush_onset_s=0.02)
         rho, pressure = 1750.0, 150e3
+    elif case == 'energy crushing':       # 150 kPa < p_cr ≈ 424 kPa: only the energy breaks
+        mat = FILL.with_(crush_energy_ratio=0.005)
+        rho, pressure = 1750.0, 150e3
     else:
         mat = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
         rho, pressure = 1560.0, 30e3
-    a, b = uniform_grid(rho, material=mat), uniform_grid(rho, material=mat)
-    for g in (a, b):
+    a, b, c = (uniform_grid(rho, material=mat) for _ in range(3))
+    for g in (a, b, c):
         p = np.zeros(g.nx)
         p[6:10] = pressure
         g.set_surface_pressure(p)
-    restiffened = 0
+    restiffened, overload_at_first_crush = 0, None
     for _ in range(400):
         a.advance()                                   # numpy step and update
+        if overload_at_first_crush is None and a.crushed_kg_m3 > 0:
+            overload_at_first_crush = a.crush_damage[0].max()
         before = b.Kv[b.N:].copy()
         kernel.advance_compiled(b)                    # compiled step and update
         restiffened += not np.array_equal(before, b.Kv[b.N:])
+        reference.advance_loop(c)                     # per-cell step and update
     assert restiffened > 0
-    assert a.rho.min() < rho - 5 if case == 'crushing' else a.plastic_strain.max() > 0
-    assert b.crushed_kg_m3 == pytest.approx(a.crushed_kg_m3, rel=1e-9, abs=1e-12)
-    for name in ('rho', 'crush_damage', 'last_pressure_pa', 'p_geo_pa', '_p_crit', '_p_crush',
-                 'Kh', 'Kv', 'Sh', 'Sv', 'lam_q', 'E_pa'):
-        x, y = getattr(a, name), getattr(b, name)
-        assert np.allclose(x, y, rtol=1e-9, atol=1e-12 * np.abs(x).max()), name
-    assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-6, atol=1e-15)
-    assert np.allclose(a.V, b.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
-    assert (a._limits_due, a._relaxing, a._flowing) == (b._limits_due, b._relaxing, b._flowing)
+    if case == 'plastic flow':
+        assert a.plastic_strain.max() > 0
+    else:
+        assert a.rho.min() < rho - 5 and a.crushed_kg_m3 > 0
+    if case == 'energy crushing':      # it broke below p_cr: no overload when it began
+        assert overload_at_first_crush == 0.0 and a.crush_damage[1].max() > 0
+    for other in (b, c):
+        assert other.crushed_kg_m3 == pytest.approx(a.crushed_kg_m3, rel=1e-9, abs=1e-12)
+        for name in ('rho', 'crush_damage', 'last_pressure_pa', 'p_geo_pa', '_p_crit',
+                     '_p_crush', 'Kh', 'Kv', 'Sh', 'Sv', 'lam_q', 'E_pa'):
+            x, y = getattr(a, name), getattr(other, name)
+            assert np.allclose(x, y, rtol=1e-9, atol=1e-12 * np.abs(x).max()), name
+        assert np.allclose(a.plastic_strain, other.plastic_strain, rtol=1e-6, atol=1e-15)
+        assert np.allclose(a.V, other.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
+        assert (a._limits_due, a._relaxing, a._flowing) == \
+            (other._limits_due, other._relaxing, other._flowing)
