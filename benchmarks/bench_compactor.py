@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from compactor_sim import kernel, measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
-                                 standing_response)
+                                 largest_fall, standing_response)
 from compactor_sim.soil import SPREADING_EXPONENT, SoilGrid  # noqa: E402
 
 
@@ -165,13 +165,13 @@ def fidelity():
         sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1800.0), Layer(10.0, SUBGRADE, 1900.0)],
                    wall=False, lane_margin_m=0.8)
         sim = Simulation(sc, settings=st)
-        docs = sim.degree_by_pass(6, 1.6, 3.6)
-        k = int(np.argmax(docs))
-        after = docs[k + 1:].min() if k < docs.size - 1 else docs[k]
+        start = measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4)
+        docs = np.concatenate([[start], sim.degree_by_pass(6, 1.6, 3.6)])   # passes 0-6
+        k, drop = largest_fall(docs)
         # 30 Hz breaks by peak stress, 50 Hz (far above resonance) by input energy
         line(f'{st.frequency_hz:g} Hz/2 mm/0.5 m/s crushes (1800 kg/m3): degree',
-             f'peak {docs[k]:.3f} (pass {k + 1}) then {after:.3f}', 'peak, then falls > 0.02',
-             bool(sim.grid.crushed_kg_m3 > 0 and 0 < k < docs.size - 1 and docs[k] - after > 0.02))
+             f'peak {docs[k]:.3f} (pass {k}) then {docs[k] - drop:.3f}', 'peak, then falls > 0.02',
+             bool(sim.grid.crushed_kg_m3 > 0 and k > 0 and drop > 0.02))
     ppv = []
     for d in (1.0, 2.0, 4.0, 8.0):
         frozen = FILL.with_(p_c0_pa=1e9)

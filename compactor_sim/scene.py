@@ -362,6 +362,17 @@ class Simulation:
                 'crushed_kg_m3': g.crushed_kg_m3}
 
 
+def largest_fall(degrees):
+    """(k, drop) of a degree-of-compaction history (pass 0 first): the pass k after which
+    the degree fell the most below it later on, and by how much (drop 0 if it never
+    fell). Over-compaction: it rose first (k > 0), then fell; re-compaction may follow."""
+    d = np.asarray(degrees, dtype=float)
+    after = np.minimum.accumulate(d[::-1])[::-1]          # lowest value from k on
+    drops = d[:-1] - after[1:]
+    k = int(np.argmax(drops)) if drops.size else 0
+    return (k, float(drops[k])) if drops.size and drops[k] > 0 else (0, 0.0)
+
+
 def meets_target(summary, target, p10_tolerance=0.015):
     """Acceptance of a compacted lane, as a specification would put it: the lift-mean
     degree of compaction under the track reaches ``target`` on average, and on 90 % of

@@ -95,12 +95,13 @@ class SoilMaterial:
 
     Calibration of the energy breakage (``crush_energy_*``, measured as the
     largest e/f^(1−s) of a lift cell in a passage, dense fill 1800-1900
-    kg/m³, 6 passes): 50 Hz / 2 mm / 0.5 m/s reaches 14.5-18 from its second
-    pass; the safe settings stay below: 30 Hz / 1.2 mm at 0.4 m/s (the soft
-    ground's recipe) ≤ 11.0, at 1 m/s ≤ 6.6, 50 Hz / 1.8 mm / 1 m/s ≤ 10.1,
-    40 Hz / 0.8 mm / 0.6 m/s ≤ 3.3, 30 Hz / 2 mm / 0.5 m/s ≤ 10.5 (it breaks
+    kg/m³, 6 passes, f = 10): 50 Hz / 2 mm / 0.5 m/s reaches 10.3-11.7 in
+    its first pass and 15.3-18.6 from its second; the safe settings stay below:
+    30 Hz / 1.2 mm at 0.4 m/s (the soft ground's recipe) ≤ 11.2, at 1 m/s
+    ≤ 6.6, 50 Hz / 1.8 mm / 1 m/s ≤ 10.6, 45 Hz / 1.5 mm / 0.6 m/s ≤ 10.7,
+    40 Hz / 0.8 mm / 0.6 m/s ≤ 3.7, 30 Hz / 2 mm / 0.5 m/s ≤ 10.9 (it breaks
     by peak stress); threshold 13. In the wall scene of ``cm_sim compactor``
-    no run reaches half of it (e/n_cr ≤ 0.46).
+    no run reaches half of it (e/n_cr ≤ 0.47).
     """
     name: str = 'fill'
     rho_loose_kg_m3: float = 1550.0      # density at which p_c = p_c0
@@ -132,7 +133,7 @@ class SoilMaterial:
     # energy per unit volume): the loading work of one passage, in units of the strain
     # energy p_cr²/(2M) at the crushing limit, that breaks the skeleton at rho_max
     crush_energy_ratio: float = 13.0
-    crush_energy_loose_factor: float = 30.0   # that energy at rho_loose / at rho_max
+    crush_energy_loose_factor: float = 10.0   # that energy at rho_loose / at rho_max
     crush_memory_s: float = 2.0          # time over which input energy adds up (a passage)
     tau_flow_s: float = 0.05             # viscoplastic time of plastic flow
 

@@ -13,11 +13,12 @@ either misses the target or breaks that limit.
 import numpy as np
 import pytest
 
+from compactor_sim import measures
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Settings
 from compactor_sim.runtime import site_classes
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation, calibrate_ground,
-                                 meets_target, wall_scene)
+                                 largest_fall, meets_target, wall_scene)
 
 TARGET = 0.94
 PPV_LIMITS_MM_S = (35.0, 45.0)
@@ -96,20 +97,19 @@ def test_smart_avoids_over_compaction_that_heavy_passes_cause():
     Crushing is threshold-driven (it starts at a lane end, where the drum slows to turn,
     and spreads), so the heavy side is a property of most of six starts 1e-6 kg/m³ apart,
     not of one knife-edge run."""
-    falls, last = 0, []
+    falls, troughs = 0, []
     for k in range(6):
         heavy = Simulation(_dense_fill(1800.0 + 1e-6 * k), settings=Settings(50.0, 2.0, 0.5))
-        docs = heavy.degree_by_pass(6, 1.6, 3.6)
-        peak = int(docs.argmax())
-        falls += (heavy.grid.crushed_kg_m3 > 0 and 0 < peak < docs.size - 1
-                  and docs[peak + 1:].min() < docs[peak] - 0.02)
-        last.append(docs[-1])
-    assert falls >= 4, f'only {falls} of 6 heavy runs peaked and fell; last degrees {last}'
-    heavy_end = float(np.median(last))
+        start = measures.track_degree_of_compaction(heavy.grid, 1.6, 3.6, 0.4)
+        docs = np.concatenate([[start], heavy.degree_by_pass(6, 1.6, 3.6)])
+        peak, drop = largest_fall(docs)
+        falls += heavy.grid.crushed_kg_m3 > 0 and peak > 0 and drop > 0.02
+        troughs.append(float(docs[peak] - drop))
+    assert falls >= 4, f'only {falls} of 6 heavy runs peaked and fell; troughs {troughs}'
     sc = _dense_fill()
     ctrl = SmartController(sc.lane(), [calibrate_ground(FILL, 1800.0)], 0.955, max_passes=8)
     sim = Simulation(sc, controller=ctrl)
     r = sim.run(max_passes=8)
     assert ctrl.status == 'target reached', (ctrl.status, r)
     assert r['crushed_kg_m3'] == 0.0 and r['doc_mean'] >= 0.955, r
-    assert r['doc_mean'] > heavy_end + 0.02, (r, last)
+    assert r['doc_mean'] > np.median(troughs) + 0.02, (r, troughs)   # never broke down

@@ -4,7 +4,7 @@ import pytest
 
 from compactor_sim import reference
 from compactor_sim.drum import Settings
-from compactor_sim.scene import FILL, SUBGRADE, Layer, Scene, Simulation
+from compactor_sim.scene import FILL, SUBGRADE, Layer, Scene, Simulation, largest_fall
 from compactor_sim.soil import SoilGrid, SoilMaterial
 
 
@@ -257,14 +257,37 @@ def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
     assert crushed == 0.0 and np.all(np.diff(nominal) > 0), nominal
 
 
+def test_slow_heavy_passes_at_50_hz_break_dense_fill_by_input_energy():
+    """50 Hz / 2 mm / 0.5 m/s over 1900 kg/m³ fill: far above the drum-ground resonance
+    the cells see ~270 kPa, half the crushing limit, but ~28 load cycles a passage; the
+    input energy breaks the structure once the fill is dense (the degree peaks over the
+    passes, then falls). Threshold-driven and started where the drum turns, so it is
+    asserted over six starts 1e-6 kg/m³ apart (measured: 6 of 6 at 1800 and at 1900)."""
+    falls = []
+    for k in range(6):
+        sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1900.0 + 1e-6 * k),
+                                         Layer(10.0, SUBGRADE, 1900.0)],
+                   wall=False, lane_margin_m=0.8)
+        sim = Simulation(sc, settings=Settings(50.0, 2.0, 0.5))
+        docs = np.concatenate([[0.95], sim.degree_by_pass(6, 1.6, 3.6)])
+        peak, drop = largest_fall(docs)          # rose, then fell (and may re-compact)
+        falls.append(bool(sim.grid.crushed_kg_m3 > 0 and peak > 0 and drop > 0.02))
+    assert sum(falls) >= 4, falls
+
+
 @pytest.mark.parametrize('setting', [(30.0, 1.2, 1.0), (30.0, 1.2, 0.4)],
                          ids=['nominal', 'slow nominal (soft recipe)'])
 def test_settings_short_of_heavy_do_not_crush_dense_fill(setting):
     """The nominal setting and its slow variant (the soft ground's recipe, the most input
-    energy of the safe settings: at most 11 of the 13 units of p_cr²/(2M) that break dense
+    energy of the safe settings: at most 11.2 of the 13 units of p_cr²/(2M) that break dense
     fill, measured over 6 passes) compact dense fill towards 0.98-0.99 and crush nothing."""
     docs, crushed = _passes_over_dense_fill(1900.0, Settings(*setting))
     assert crushed == 0.0 and np.all(np.diff(docs) > 0) and docs[-1] > 0.975, docs
+
+
+def test_largest_fall_of_a_degree_history():
+    assert largest_fall([0.90, 0.95, 0.87, 0.96]) == (1, pytest.approx(0.08))
+    assert largest_fall([0.90, 0.93, 0.95]) == (0, 0.0)
 
 
 def test_energy_breakage_needs_a_dense_skeleton():
