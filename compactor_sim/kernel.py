@@ -289,9 +289,11 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
                 p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
                 tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work):
     """SoilGrid.compaction_update cell by cell (same equations and order per value; flat
-    (nz·nx) arrays; cc the per-cell constants in the order of _CELL_CONST): stresses
-    over the substeps, crushing, compaction, plastic flow, and when a cell changed the
-    relaxation steps, p_c, p_cr and the overburden. work[0] gets the new densities.
+    (nz·nx) arrays, damage 2·nz·nx: the overload, then the input energy of
+    SoilGrid.crush_damage; cc the per-cell constants in the order of _CELL_CONST): stresses
+    over the substeps, crushing (by peak stress or input energy), compaction, plastic flow,
+    and when a cell changed the relaxation steps, p_c, p_cr and the overburden. work[0]
+    gets the new densities.
     The divisions run in branch-free loops over rows (vectorised), the laws per cell.
     Returns (changed, flowed, crushed kg/m³)."""
     rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
