@@ -35,9 +35,37 @@ import numpy as np
 
 from compactor_sim.soil import CONTACT_SPREAD_M
 
+
+
+def _wide_vectors():
+    """Let LLVM vectorise numba's loops 512 bits wide where the CPU has AVX-512: it keeps
+    to 256 bits there by default (the 'prefer-256-bit' tuning), and the ground step
+    (compactor_sim.kernel._soil), bound by loads and stores of ~20 grid-sized arrays, runs
+    ~15 % faster with the wider vectors (benchmarks/bench_compactor.py). Numba's own
+    setting (NUMBA_CPU_FEATURES: the host's features, less that tuning), so its cache
+    keeps the code apart; it holds in this process (and the processes it starts) once
+    numba compiles for the first time, and changes how many lanes run, no operation.
+    Nothing is done if NUMBA_CPU_FEATURES is set already. Returns True when set."""
+    import os
+
+    import llvmlite.binding as llvm
+    from numba.core import config
+    if os.environ.get('NUMBA_CPU_FEATURES') is not None:
+        return False
+    features = llvm.get_host_cpu_features()
+    if not features.get('avx512f'):
+        return False
+    os.environ['NUMBA_CPU_FEATURES'] = features.flatten() + ',-prefer-256-bit'
+    config.reload_config()
+    return True
+
+
 try:  # compiled contact integral (one call per step); pure Python without numba
     from numba import njit
+    WIDE_VECTORS = _wide_vectors()
 except ImportError:  # pragma: no cover - exercised only where numba is missing
+    WIDE_VECTORS = False
+
     def njit(*args, **kwargs):
         if args and callable(args[0]):
             return args[0]

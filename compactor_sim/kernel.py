@@ -71,6 +71,20 @@ def _add(a, b):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
+def _relax_acc(T, step, acc, relaxing):
+    """End of a step: the relaxation after compaction (T += step when relaxing), then the
+    sum over the substeps (acc += T), in one pass (two passes read T twice)."""
+    if relaxing:
+        for l in range(T.size):
+            t = T[l] + step[l]
+            T[l] = t
+            acc[l] += t
+    else:
+        for l in range(T.size):
+            acc[l] += T[l]
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
           surface_offset, offset_step, acc_h, acc_v, N, nx, F,
@@ -140,15 +154,12 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
         top_load_acc[j0 + k] += top[k]
     for j in range(nx):
         uz_top[j] += V[N + j] * dt
+    # relaxation after compaction and the sums over the substeps: one pass per array
+    _relax_acc(Tv[N:], relax_step, acc_v, relaxing)
+    _relax_acc(P, relax_q_step, acc_q, relaxing)
+    _relax_acc(Th[:N - 1], relax_h_step, acc_h, flowing)
     if relaxing:
-        _add(Tv[N:], relax_step)
-        _add(P, relax_q_step)
-        if flowing:
-            _add(Th[:N - 1], relax_h_step)
         _add(surface_offset, offset_step)
-    _add(acc_h, Th[:N - 1])
-    _add(acc_v, Tv[N:])
-    _add(acc_q, P)
 
 
 def _grid_args(g):
@@ -424,13 +435,15 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
 
 
 @njit(cache=True, error_model='numpy')
-def _cell_laws(rho, law_rho, E, beta, coh, lc):
+def _cell_laws(rho, law_rho, E, beta, coh, lc, nx):
     """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws; lc the constants in the order of
     _LAW_CONST) of the cells whose density is not the one they were last evaluated at
     (law_rho): the others keep their values, which the same equation would give again
-    (the powers are most of the cost of a parameter update)."""
+    (the powers are most of the cost of a parameter update). Returns the first and last
+    column evaluated (nx, -1 when none)."""
     e_lo, e_hi, b_lo, b_hi, c_lo, c_hi, rl, rmax = lc[0], lc[1], lc[2], lc[3], lc[4], lc[5], \
         lc[6], lc[7]
+    j_lo, j_hi = nx, -1
     for c in range(rho.size):
         r = rho[c]
         if r == law_rho[c]:
@@ -440,60 +453,73 @@ def _cell_laws(rho, law_rho, E, beta, coh, lc):
         beta[c] = b_lo[c] * (b_hi[c] / b_lo[c]) ** s
         coh[c] = c_lo[c] * (c_hi[c] / c_lo[c]) ** s
         law_rho[c] = r
-
-
-@njit(cache=True, fastmath=True, error_model='numpy')
-def _series_links(a, b, beta_a, beta_b, K, C):
-    """Half-cell springs in series, 2ab/(a + b) (soil._series), and their dampers
-    K·(β_a + β_b)/2 for a run of links between cells a and b."""
-    for l in range(K.size):
-        k = 2.0 * a[l] * b[l] / max(a[l] + b[l], 1e-30)
-        K[l] = k
-        C[l] = k * (0.5 * (beta_a[l] + beta_b[l]))
+        j = c % nx
+        j_lo, j_hi = min(j_lo, j), max(j_hi, j)
+    return j_lo, j_hi
 
 
 @njit(cache=True, error_model='numpy')
-def _links_of_cells(E, beta, nu, anis, nx, dx, dz, W, dt, Kh, Kv, Ch, Cv, lam_q, lam_c,
-                    lam_dt, Kdt, C, work):
+def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_dt, Kdt, C,
+                    work, j_lo, j_hi):
     """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
-    in series), dampers, the quads' λ and λβ, and the k·dt, λ·dt and C buffers of the step
-    (work: rows 3-7 and 9-11 of the _compact work array)."""
+    in series, 2ab/(a + b), soil._series), dampers K·(β_a + β_b)/2, the quads' λ and λβ,
+    and the k·dt, λ·dt and C buffers of the step (work: rows 3, 6, 7, 9, 10 of the
+    _compact work array). ``cell_k`` (_cell_factors) holds per cell λ, the horizontal
+    normal and shear and the vertical normal and shear full-cell stiffness per unit E.
+
+    Only the links and quads that touch columns j_lo..j_hi (those whose cells' E or β
+    changed; 0..nx−1 for all): the others would get the values they hold again, by the
+    same operations. The links across a row end and below the bottom row stay zero."""
     N = E.size
     n = 2 * N
     nz = N // nx
-    lam, G, khn, khs, kvn, kvs = work[3], work[4], work[6], work[7], work[9], work[10]
-    for c in range(N):                   # Lamé constants and full-cell link stiffness (N/m)
-        lam[c] = E[c] * nu[c] / ((1.0 + nu[c]) * (1.0 - 2.0 * nu[c]))
-        G[c] = E[c] / (2.0 * (1.0 + nu[c]))
-        M = lam[c] + 2.0 * G[c]
-        khn[c] = (anis[c] * M - lam[c]) * dz * W / dx
-        khs[c] = G[c] * dz * W / dx
-        kvn[c] = (M - lam[c]) * dx * W / dz
-        kvs[c] = G[c] * dx * W / dz
-    for i in range(nz):                  # horizontal links c -> c+1, by rows
-        c = i * nx
-        a, b = slice(c, c + nx - 1), slice(c + 1, c + nx)
-        _series_links(khn[a], khn[b], beta[a], beta[b], Kh[a], Ch[a])
-        _series_links(khs[a], khs[b], beta[a], beta[b], Kh[N + c:N + c + nx - 1],
-                      Ch[N + c:N + c + nx - 1])
-        Kh[c + nx - 1], Ch[c + nx - 1] = 0.0, 0.0          # no link across the row end
-        if N + c + nx - 1 < n - 1:
-            Kh[N + c + nx - 1], Ch[N + c + nx - 1] = 0.0, 0.0
-    _series_links(kvs[:N - nx], kvs[nx:], beta[:N - nx], beta[nx:], Kv[:N - nx], Cv[:N - nx])
-    for l in range(N - nx, N):           # no link below the bottom row
-        Kv[l], Cv[l] = 0.0, 0.0
-    _series_links(kvn[:N - nx], kvn[nx:], beta[:N - nx], beta[nx:], Kv[N:], Cv[N:])
+    c0, c1 = max(j_lo - 1, 0), min(j_hi + 1, nx - 1)     # cells whose springs are needed
+    h1 = min(j_hi, nx - 2)                                # last horizontal link j -> j+1
+    lam, khn, khs, kvn, kvs = work[3], work[6], work[7], work[9], work[10]
+    for i in range(nz):                  # full-cell stiffness (N/m) and λ of the cells
+        for c in range(i * nx + c0, i * nx + c1 + 1):
+            e = E[c]
+            lam[c] = e * cell_k[0, c]
+            khn[c] = e * cell_k[1, c]
+            khs[c] = e * cell_k[2, c]
+            kvn[c] = e * cell_k[3, c]
+            kvs[c] = e * cell_k[4, c]
+    fv = n + 1 + nx                      # offset of the vertical links in Kdt, C
+    for i in range(nz):                  # horizontal links c -> c+1: normal, shear
+        for c in range(i * nx + c0, i * nx + h1 + 1):
+            b = 0.5 * (beta[c] + beta[c + 1])
+            k = 2.0 * khn[c] * khn[c + 1] / max(khn[c] + khn[c + 1], 1e-30)
+            Kh[c], Ch[c], Kdt[1 + c], C[1 + c] = k, k * b, k * dt, k * b
+            k = 2.0 * khs[c] * khs[c + 1] / max(khs[c] + khs[c + 1], 1e-30)
+            Kh[N + c], Ch[N + c], Kdt[1 + N + c], C[1 + N + c] = k, k * b, k * dt, k * b
+    for i in range(nz - 1):              # vertical links c -> c+nx: shear, normal
+        for c in range(i * nx + j_lo, i * nx + j_hi + 1):
+            b = 0.5 * (beta[c] + beta[c + nx])
+            k = 2.0 * kvs[c] * kvs[c + nx] / max(kvs[c] + kvs[c + nx], 1e-30)
+            Kv[c], Cv[c], Kdt[fv + c], C[fv + c] = k, k * b, k * dt, k * b
+            k = 2.0 * kvn[c] * kvn[c + nx] / max(kvn[c] + kvn[c + nx], 1e-30)
+            Kv[N + c], Cv[N + c], Kdt[fv + N + c], C[fv + N + c] = k, k * b, k * dt, k * b
     for i in range(nz - 1):              # quads: mean λ and λ·β of their four cells
-        for j in range(nx - 1):
+        for j in range(c0, h1 + 1):
             c, q = i * nx + j, i * (nx - 1) + j
             lam_q[q] = 0.25 * (lam[c] + lam[c + 1] + lam[c + nx] + lam[c + nx + 1])
             lam_c[q] = lam_q[q] * (0.25 * (beta[c] + beta[c + 1] + beta[c + nx]
                                            + beta[c + nx + 1]))
             lam_dt[q] = lam_q[q] * dt
-    for l in range(n - 1):               # the step's buffers (SoilGrid._Kdt, _C)
-        Kdt[1 + l], C[1 + l] = Kh[l] * dt, Ch[l]
-    for l in range(n - nx):
-        Kdt[n + 1 + nx + l], C[n + 1 + nx + l] = Kv[l] * dt, Cv[l]
+
+
+def _cell_factors(g):
+    """Per-cell stiffness per unit Young's modulus (rows of _links_of_cells' cell_k):
+    Lamé λ, the horizontal normal (a·M − λ) and shear G springs over dz·W/dx and the
+    vertical normal (M − λ) and shear G springs over dx·W/dz (SoilGrid.update_parameters
+    with E = 1; plane strain, M = λ + 2G)."""
+    nu, anis = g._nu_anis
+    lam = nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+    G = 1.0 / (2.0 * (1.0 + nu))
+    M = lam + 2.0 * G
+    h, v = g.dz_m * g.width_m / g.dx_m, g.dx_m * g.width_m / g.dz_m
+    return np.ascontiguousarray(np.vstack([lam, (anis * M - lam) * h, G * h, (M - lam) * v,
+                                           G * v]))
 
 
 @njit(cache=True, error_model='numpy')
@@ -522,15 +548,23 @@ _CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa'
 _LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
               'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3')
 # layout of the compaction state array (CS): flags and counters of SoilGrid
+# and the columns whose cells' E, β changed since the links were derived (none: nx, -1)
 CS = ('nacc', 'relaxing', 'flowing', 'limits_due', 'crushed_kg_m3', 'beta_max_s',
-      'restiffen_kg_m3', 'dt_s', 'substeps')
+      'restiffen_kg_m3', 'dt_s', 'substeps', 'stale_from', 'stale_to')
+
+
+@njit(cache=True, error_model='numpy')
+def _stale(cs, cols):
+    """Widen the range of columns whose links are stale (cs[9]..cs[10]) by ``cols``."""
+    if cols[1] >= cols[0]:
+        cs[9], cs[10] = min(cs[9], cols[0]), max(cs[10], cols[1])
 
 
 @njit(cache=True, error_model='numpy')
 def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active, rho, mass,
              p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
              lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
-             relax_q, offset, rho_at_params, law_rho, law_E, law_beta, law_coh, lc, nu, anis,
+             relax_q, offset, rho_at_params, law_rho, law_E, law_beta, law_coh, lc, cell_k,
              work):
     """The whole compaction update in place (SoilGrid.compaction_update, then
     update_parameters or update_limits when due), state flags in ``cs`` (CS)."""
@@ -555,9 +589,13 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
     if changed or flowed:
         cs[1], cs[2] = 1.0, 1.0 if flowed else 0.0
         if changed and drift > cs[6]:            # re-derive the link stiffness
-            _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
-            _links_of_cells(law_E, law_beta, nu, anis, nx, dx, dz, W, dt_s, Kh, Kv, Ch, Cv,
-                            lam_q, lam_c, lam_dt, Kdt, C, work)
+            _stale(cs, _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc, nx))
+            # of the links and quads around the columns whose cells' laws changed since
+            # they were last derived (the others would get the same values again)
+            if cs[10] >= cs[9]:
+                _links_of_cells(law_E, law_beta, cell_k, nx, dt_s, Kh, Kv, Ch, Cv, lam_q,
+                                lam_c, lam_dt, Kdt, C, work, int(cs[9]), int(cs[10]))
+            cs[9], cs[10] = nx, -1.0
             E[:] = law_E
             cohesion[:] = law_coh
             cs[5] = law_beta.max()
@@ -567,7 +605,7 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
             return
     cs[3] -= 1.0
     if cs[3] <= 0.0:                             # the shear limits follow the pressure
-        _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc)
+        _stale(cs, _cell_laws(rho, law_rho, law_E, law_beta, law_coh, lc, nx))
         _limits(law_coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, work[5])
         cs[3] = 4.0
 
@@ -606,6 +644,8 @@ def _prepare(g):
     if g._law_seen is None or not np.array_equal(seen, g._law_seen):
         g._law[0][:] = np.nan            # E, β, c to be evaluated again everywhere
         g._law_seen = seen
+        g._stale_cols = 0, g.nx - 1      # and every link derived again when next due
+        g._cell_k = _cell_factors(g)
     N, nx = g.N, g.nx
     for name, size in (('_relax_step', N - nx), ('_relax_h_step', N - 1),
                        ('_relax_q_step', g.P.size), ('_offset_step', nx)):
@@ -628,13 +668,13 @@ def _compaction_args(g):
             _flat(g._cohesion), _cell_view(g, g._tan_phi), _flat(g.E_pa), g.Kv, g.Kh, g.Ch, g.Cv,
             g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C, g.Sh, g.Sv, g._S, g._negS,
             _flat(g.last_pressure_pa), g._relax_step, g._relax_h_step, g._relax_q_step,
-            g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, *g._nu_anis, g._work)
+            g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, g._cell_k, g._work)
 
 
 def _state_to(g):
     cs = g._cs
     cs[:] = (g._nacc, g._relaxing, g._flowing, g._limits_due, g.crushed_kg_m3, g.beta_max_s,
-             g.restiffen_kg_m3, g.dt_s, g.substeps)
+             g.restiffen_kg_m3, g.dt_s, g.substeps, *g._stale_cols)
     return cs
 
 
@@ -642,6 +682,7 @@ def _state_from(g):
     cs = g._cs
     g._nacc, g._relaxing, g._flowing = int(cs[0]), bool(cs[1]), bool(cs[2])
     g._limits_due, g.crushed_kg_m3, g.beta_max_s = int(cs[3]), float(cs[4]), float(cs[5])
+    g._stale_cols = int(cs[9]), int(cs[10])
 
 
 def compaction_compiled(g):

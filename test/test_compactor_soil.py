@@ -403,3 +403,31 @@ def test_compiled_compaction_update_equals_numpy(case):
         assert np.allclose(a.V, other.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
         assert (a._limits_due, a._relaxing, a._flowing) == \
             (other._limits_due, other._relaxing, other._flowing)
+
+
+def test_compiled_links_rederived_by_columns_equal_a_full_derivation():
+    """The compiled update re-derives only the links and quads around the columns whose
+    cells' E or β changed (kernel._links_of_cells' column range): after a pass with
+    compaction they equal every link derived from the cells' current laws."""
+    from compactor_sim import kernel
+    sim = Simulation(Scene(nx=30, nz=8, lane_margin_m=0.6), settings=Settings(30.0, 1.2, 1.5))
+    sim.run(max_passes=1)
+    g = sim.grid
+    assert g.rho.max() > 1600
+    kernel._prepare(g)
+    cs = kernel._state_to(g)
+    kernel._stale(cs, kernel._cell_laws(g.rho.reshape(-1), *g._law, g._lc, g.nx))
+    lo, hi = int(cs[9]), int(cs[10])
+    if hi >= lo:                 # bring the links of cells changed since the last update
+        kernel._links_of_cells(g._law[1], g._law[2], g._cell_k, g.nx, g.dt_s, g.Kh, g.Kv,
+                               g.Ch, g.Cv, g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C,
+                               g._work, lo, hi)
+    held = [a.copy() for a in (g.Kh, g.Kv, g.Ch, g.Cv, g.lam_q, g.lam_c, g._lam_dt, g._Kdt,
+                               g._C)]
+    full = [a.copy() for a in held]
+    kernel._links_of_cells(g._law[1], g._law[2], g._cell_k, g.nx, g.dt_s, *full, g._work.copy(),
+                           0, g.nx - 1)
+    for a, b in zip(held, full):
+        assert np.array_equal(a, b)
+    fresh = Scene(nx=30, nz=8, lane_margin_m=0.6).build()
+    assert not np.array_equal(g.Kv, fresh.Kv)         # links did change on the way
