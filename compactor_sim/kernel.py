@@ -24,6 +24,7 @@ from compactor_sim.drum import footprint_forces, njit
 _EMPTY = np.zeros(1)
 
 # run_steps' reasons to return (Simulation.advance acts on them)
+# (SOURCE_MOVED is no longer returned: the loop moves the damping itself, _set_source)
 WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(1, 5)
 # layout of the drum state and constants arrays of run_steps
 DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
@@ -191,7 +192,7 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
          uz_top, top_load_acc, dt, relax_step, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q,
-         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca):
+         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca, src):
     """Drum and ground stepped together, the compaction update (_compact, arguments
     ``ca`` after cs) every substeps (see the module docstring); returns (reason, steps
     done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place."""
@@ -211,9 +212,9 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         if time_s >= t_end:
             reason = END_TIME
             break
-        if tol > 0.0 and abs(x - source_x) > tol:     # the damping must follow the drum
-            reason = SOURCE_MOVED
-            break
+        if tol > 0.0 and abs(x - source_x) > tol:     # the damping follows the drum
+            source_x = x
+            _set_source(x, *src)
         # drum (drum.Drum.step)
         lag = dt / (slew + dt)
         amp += (set_a - amp) * lag
@@ -275,8 +276,34 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
     ds[0], ds[1], ds[2], ds[3], ds[4], ds[5] = x, direction, passes, phase, z, v
     ds[6], ds[7], ds[8] = a, force, exciter
     ds[9], ds[10], ds[11], ds[12], ds[13] = amp, freq, delivered, time_s, ppv
-    ds[14], ds[17] = k, grid_time
+    ds[14], ds[16], ds[17] = k, source_x, grid_time
     return reason, steps
+
+
+@njit(cache=True, error_model='numpy')
+def _set_source(x_m, xc, zc, alpha0, spread_alpha_m, alpha_absorb, alpha, keep, dt, wall):
+    """SoilGrid.set_source in place: α = min(α0, 2·n·c_s/r) + absorbing part at distance r
+    from the drum at x_m, keep = exp(−α·dt), 0 on the rigid base and wall (flat arrays)."""
+    nz, nx = zc.size, xc.size
+    N = nz * nx
+    for i in range(nz):
+        for j in range(nx):
+            c = i * nx + j
+            r = math.hypot(xc[j] - x_m, zc[i])
+            a = min(alpha0, spread_alpha_m[c] / r) + alpha_absorb[c]
+            alpha[c] = a
+            k = 0.0 if (i == nz - 1 or (wall and j == nx - 1)) else math.exp(-a * dt)
+            keep[c] = k
+            keep[N + c] = k
+
+
+def _source_args(g):
+    """Arguments of _set_source after x_m (g.alpha_per_s made an own contiguous array)."""
+    if not (g.alpha_per_s.flags.c_contiguous and g.alpha_per_s.flags.owndata
+            and g.alpha_per_s.dtype == float):
+        g.alpha_per_s = np.array(g.alpha_per_s, dtype=float)
+    return (g._xc, g._zc, g._alpha0, _cell_view(g, g._spread_alpha_m),
+            _cell_view(g, g._alpha_absorb), _flat(g.alpha_per_s), g.keep, g.dt_s, g.wall)
 
 
 def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
@@ -289,9 +316,12 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
                          g._offset_step, g._acc_h, g._acc_v, g.N, g.nx, g._F, g.P, g._lam_dt,
                          g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m,
                          g._q_rate.reshape(-1), ds, dc, buf, cell_forces, surface, wall_mean,
-                         g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g))
+                         g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g),
+                         _source_args(g))
     _state_from(g)
     g.time_s = float(ds[17])
+    if g.source_x_m is not None and g.spreading_exponent > 0:
+        g.source_x_m = float(ds[16])
     return reason, steps
 
 
@@ -522,22 +552,35 @@ def _cell_factors(g):
                                            G * v]))
 
 
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _faces(t0, t1, area, out, S, negS):
+    """Shear limits of a run of links: mean τ_y of the two cells times the face area,
+    into ``out`` and the step's ±S buffers."""
+    for l in range(out.size):
+        s = 0.5 * (t0[l] + t1[l]) * area
+        out[l] = s
+        S[l] = s
+        negS[l] = -s
+
+
 @njit(cache=True, error_model='numpy')
 def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
     """SoilGrid.update_limits: Mohr-Coulomb τ_y = c + σ_n·tan φ per cell, σ_n = p_geo +
-    ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step."""
+    ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step.
+    Row by row over contiguous slices (vectorised)."""
     N = coh.size
     n = 2 * N
+    nz = N // nx
     for c in range(N):
         tau[c] = coh[c] + tan_phi[c] * (p_geo[c] + 0.5 * max(last_p[c] - p_geo[c], 0.0))
-    for l in range(N - 1):
-        Sh[l] = 0.5 * (tau[l] + tau[l + 1]) * dz * W if l % nx != nx - 1 else 0.0
-    for l in range(N - nx):
-        Sv[l] = 0.5 * (tau[l] + tau[l + nx]) * dx * W
-    for l in range(N - 1):
-        S[1 + N + l], negS[1 + N + l] = Sh[l], -Sh[l]
-    for l in range(N - nx):
-        S[n + 1 + nx + l], negS[n + 1 + nx + l] = Sv[l], -Sv[l]
+    h0, v0 = 1 + N, n + 1 + nx           # offsets of the shear parts in S, negS
+    for i in range(nz):                  # horizontal links, none across a row end
+        c = i * nx
+        _faces(tau[c:c + nx - 1], tau[c + 1:c + nx], dz * W, Sh[c:c + nx - 1],
+               S[h0 + c:h0 + c + nx - 1], negS[h0 + c:h0 + c + nx - 1])
+        if c + nx - 1 < N - 1:
+            Sh[c + nx - 1], S[h0 + c + nx - 1], negS[h0 + c + nx - 1] = 0.0, 0.0, 0.0
+    _faces(tau[:N - nx], tau[nx:], dx * W, Sv, S[v0:v0 + N - nx], negS[v0:v0 + N - nx])
 
 
 # per-cell constants of _compaction / _cell_laws (SoilGrid._cc / _lc, views of its params)

@@ -253,7 +253,7 @@ class Simulation:
                                                 b[2, k0:int(ds[14])], b[4, k0:int(ds[14])]]))
             (d.x_m, direction, passes_now, d.phase_rad, d.z_m, d.v_m_s, d.a_m_s2, d.force_n,
              d.exciter_n, d.amplitude_mm, d.frequency_hz, self.delivered_j, self.time_s,
-             self._ppv, k, _, _, _) = ds.tolist()
+             self._ppv, k, _, self._source_x, _) = ds.tolist()
             d.direction, d.passes, self._k = int(direction), int(passes_now), int(k)
             if reason == kernel.SOURCE_MOVED:
                 self._follow_source()
