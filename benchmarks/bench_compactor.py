@@ -9,8 +9,9 @@ step) and, on a short span, the per-cell Python loop (compactor_sim.reference).
 Target: >= 20x real time per CPU second for the compiled loop (CPU time of this
 process: the wall-clock rate drops when other jobs share the cores). Compilation
 is not timed. A split of the compiled loop's time follows: the ground step alone
-(kernel._soil repeated in compiled code), the loop without compaction updates (drum,
-windows and the Python between stretches) and the rest (the compaction updates).
+(kernel._soil repeated in compiled code), the compaction updates (the loop with and
+without them), the windows' measures (CMV, kB, mode: Python, timed around
+Simulation._close_window) and the rest (drum, loop, Python between stretches).
 After the speed figures, one line per fidelity check of the model,
 measured against expected (``--no-fidelity`` skips them, ~1 min).
 
@@ -24,7 +25,7 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
 
 import numpy as np  # noqa: E402
 
-from compactor_sim import kernel, measures, reference  # noqa: E402
+from compactor_sim import drum, kernel, measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
                                  largest_fall, standing_response)
@@ -73,6 +74,15 @@ def main():
     fast = Simulation(scene, settings=settings)
     dt = fast.dt_s
     fast.run_for(0.2)                              # compile (or load the cache), run-up
+    window_cpu = [0.0]
+    close = fast._close_window
+
+    def timed_close():                             # CPU time of the windows' measures
+        c0 = time.process_time()
+        w = close()
+        window_cpu[0] += time.process_time() - c0
+        return w
+    fast._close_window = timed_close
     comp, comp_cpu = rate(fast, a.seconds)
     ground_us = ground_step_us(fast)
     bare = Simulation(scene, settings=settings)        # the same loop without compaction updates
@@ -98,10 +108,14 @@ def main():
     print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); compiled / per-cell: '
           f'{comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: {vec_cpu / loop_cpu:6.0f} x')
     total_us, bare_us = dt / comp_cpu * 1e6, dt / bare_cpu * 1e6
+    win_us = window_cpu[0] / (a.seconds / dt) * 1e6
     print(f'compiled, where the time goes (us CPU per step): ground step {ground_us:.1f}, '
-          f'drum + windows + Python {bare_us - ground_us:.1f}, compaction updates '
-          f'{total_us - bare_us:.1f} (of {total_us:.1f}); the ground step alone allows '
-          f'{1e6 / (ground_us * (1 / dt)):.1f}x')
+          f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
+          f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - ground_us - win_us:.1f} '
+          f'(of {total_us:.1f}); the ground step alone allows {1e6 / (ground_us * (1 / dt)):.1f}x')
+    print(f'numba loops 512 bits wide (AVX-512, drum._wide_vectors): {drum.WIDE_VECTORS}; '
+          f'one scheme (no other time stepping): the compiled loop equals the numpy step '
+          f'to 1e-9 (test_compactor_soil)')
     print(f'target >= 20x real time on one core (CPU time), compiled: '
           f'{"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:

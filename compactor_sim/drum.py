@@ -41,22 +41,20 @@ def _wide_vectors():
     """Let LLVM vectorise numba's loops 512 bits wide where the CPU has AVX-512: it keeps
     to 256 bits there by default (the 'prefer-256-bit' tuning), and the ground step
     (compactor_sim.kernel._soil), bound by loads and stores of ~20 grid-sized arrays, runs
-    ~15 % faster with the wider vectors (benchmarks/bench_compactor.py). Numba's own
-    setting (NUMBA_CPU_FEATURES: the host's features, less that tuning), so its cache
-    keeps the code apart; it holds in this process (and the processes it starts) once
-    numba compiles for the first time, and changes how many lanes run, no operation.
-    Nothing is done if NUMBA_CPU_FEATURES is set already. Returns True when set."""
-    import os
-
+    ~15 % faster with the wider vectors (benchmarks/bench_compactor.py). Sets numba's
+    CPU_FEATURES (the host's features, less that tuning; numba's cache keeps such code
+    apart) in this process only, not in the environment, so processes it starts are not
+    affected; it applies if numba has not compiled anything yet in this process and
+    changes how many lanes run, no operation. Nothing is done if NUMBA_CPU_FEATURES is
+    set. Returns True when set."""
     import llvmlite.binding as llvm
     from numba.core import config
-    if os.environ.get('NUMBA_CPU_FEATURES') is not None:
+    if config.CPU_FEATURES is not None:
         return False
     features = llvm.get_host_cpu_features()
     if not features.get('avx512f'):
         return False
-    os.environ['NUMBA_CPU_FEATURES'] = features.flatten() + ',-prefer-256-bit'
-    config.reload_config()
+    config.CPU_FEATURES = features.flatten() + ',-prefer-256-bit'
     return True
 
 

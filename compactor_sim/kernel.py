@@ -55,6 +55,28 @@ def _links(V0, V1, T, K_dt, C, F):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
+def _links_acc(V0, V1, T, K_dt, C, F, step, acc, relaxing):
+    """_links, then in the same pass the relaxation after compaction (T += step when
+    relaxing: the force of this step is taken before it) and the sum over the substeps
+    (acc += T): the values of three passes, T read and written once."""
+    if relaxing:
+        for l in range(T.size):
+            dv = V1[l] - V0[l]
+            t = T[l] + K_dt[l] * dv
+            F[l] = C[l] * dv + t
+            t = t + step[l]
+            T[l] = t
+            acc[l] += t
+    else:
+        for l in range(T.size):
+            dv = V1[l] - V0[l]
+            t = T[l] + K_dt[l] * dv
+            F[l] = C[l] * dv + t
+            T[l] = t
+            acc[l] += t
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _capped_links(V0, V1, T, K_dt, C, S, F):
     """Shear part of a run of links: as _links with T capped to ±S (Mohr-Coulomb)."""
     for l in range(T.size):
@@ -113,7 +135,8 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
             Pr[j] = p
             Qr[j] = Cr[j] * rate + p
     # horizontal links: normal (x) part, then the shear (z) part (capped)
-    _links(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N])
+    _links_acc(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N], relax_h_step,
+               acc_h, flowing)
     F[N] = 0.0                               # no link across the two blocks
     _capped_links(V[N:n - 1], V[N + 1:n], Th[N:], Kh_dt[N:], Ch[N:], Sh, F[N + 1:n])
     # vertical links: shear (x) part (capped), then the normal (z) part
@@ -121,7 +144,8 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
                   F[fv0:fv0 + N - nx])
     for l in range(N - nx, N):
         F[fv0 + l] = 0.0
-    _links(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx])
+    _links_acc(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx],
+               relax_step, acc_v, relaxing)
     hf, vf = 0.5 * W * dz, 0.5 * W * dx      # each quad on its four normal links
     for i in range(nz - 1):
         c, q = i * nx, i * nq
@@ -156,9 +180,7 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     for j in range(nx):
         uz_top[j] += V[N + j] * dt
     # relaxation after compaction and the sums over the substeps: one pass per array
-    _relax_acc(Tv[N:], relax_step, acc_v, relaxing)
     _relax_acc(P, relax_q_step, acc_q, relaxing)
-    _relax_acc(Th[:N - 1], relax_h_step, acc_h, flowing)
     if relaxing:
         _add(surface_offset, offset_step)
 
