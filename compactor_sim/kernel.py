@@ -8,12 +8,15 @@ together in one call, as ``Simulation.step`` does step by step: the drum
 window buffer, the wall PPV and, every ``substeps`` steps, the compaction
 update in place (``_compact``: SoilGrid.compaction_update, then
 update_parameters or update_limits when due, with the laws' powers evaluated
-only for cells whose density changed). It returns to Python only when a
-window is full, a pass ends, the damping must follow the drum
-(``SoilGrid.set_source``) or the end time is reached; nothing is allocated
-per step. Loops run over contiguous slices with one index: numba does not
-vectorise loops indexed with offsets (V[c + nx + 1]), nor loops that write
-many arrays at once (fusing the passes made the ground step slower).
+only for cells whose density changed and the links re-derived only around
+their columns) and the damping that follows the drum (``_set_source``, as
+SoilGrid.set_source). It returns to Python only when a window is full, a pass
+ends or the end time is reached; nothing is allocated per step. Loops run over
+contiguous slices with one index: numba does not vectorise loops indexed with
+offsets (V[c + nx + 1]); fusing the quads' stress into the link passes, or
+their four distribution passes into two, made the ground step slower (measured).
+The step is bound by loads and stores; drum._wide_vectors lets LLVM use 512-bit
+vectors where the CPU has AVX-512.
 """
 import math
 
@@ -45,20 +48,10 @@ def quad_rate(V, c, N, nx, dx, dz):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
-def _links(V0, V1, T, K_dt, C, F):
-    """Normal part of a run of links: T += k·dt·Δv, force C·Δv + T into F."""
-    for l in range(T.size):
-        dv = V1[l] - V0[l]
-        t = T[l] + K_dt[l] * dv
-        T[l] = t
-        F[l] = C[l] * dv + t
-
-
-@njit(cache=True, fastmath=True, error_model='numpy')
 def _links_acc(V0, V1, T, K_dt, C, F, step, acc, relaxing):
-    """_links, then in the same pass the relaxation after compaction (T += step when
-    relaxing: the force of this step is taken before it) and the sum over the substeps
-    (acc += T): the values of three passes, T read and written once."""
+    """Normal part of a run of links: T += k·dt·Δv, force C·Δv + T into F; then in the
+    same pass the relaxation after compaction (T += step when relaxing: this step's
+    force is taken before it) and the sum over the substeps (acc += T)."""
     if relaxing:
         for l in range(T.size):
             dv = V1[l] - V0[l]
@@ -78,7 +71,8 @@ def _links_acc(V0, V1, T, K_dt, C, F, step, acc, relaxing):
 
 @njit(cache=True, fastmath=True, error_model='numpy')
 def _capped_links(V0, V1, T, K_dt, C, S, F):
-    """Shear part of a run of links: as _links with T capped to ±S (Mohr-Coulomb)."""
+    """Shear part of a run of links: T += k·dt·Δv capped to ±S (Mohr-Coulomb), force
+    C·Δv + T into F."""
     for l in range(T.size):
         dv = V1[l] - V0[l]
         s = S[l]

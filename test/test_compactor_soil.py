@@ -347,6 +347,11 @@ def test_compiled_loop_equals_step_by_step_numpy(wall):
                  (a.lam_q, b.lam_q), (a.E_pa, b.E_pa), (a.p_geo_pa, b.p_geo_pa)):
         assert np.allclose(x, y, rtol=1e-9, atol=0)
     assert a.beta_max_s == pytest.approx(b.beta_max_s, rel=1e-12)
+    # the damping followed the drum inside the compiled loop (kernel._set_source) as
+    # SoilGrid.set_source did step by step
+    assert a.source_x_m == pytest.approx(b.source_x_m, abs=1e-12) and a.source_x_m > sc.lane()[0] + 1.0
+    assert np.allclose(a.alpha_per_s, b.alpha_per_s, rtol=1e-12, atol=0)
+    assert np.allclose(a.keep, b.keep, rtol=1e-12, atol=0)
     assert np.allclose(a.plastic_strain, b.plastic_strain, rtol=1e-6, atol=1e-15)
     for wa, wb in zip(fast.windows, slow.windows):
         assert wa.cmv == pytest.approx(wb.cmv, rel=1e-6) and wa.kb_mn_m == pytest.approx(wb.kb_mn_m, rel=1e-6)
