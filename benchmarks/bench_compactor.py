@@ -69,6 +69,7 @@ def main():
     ap.add_argument('--nz', type=int, default=20)
     ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
     a = ap.parse_args()
+    drum.use_wide_vectors()      # before anything compiles (the compactor node does the same)
     scene = Scene(nx=a.nx, nz=a.nz)
     settings = Settings(30.0, 1.2, 1.0)
     fast = Simulation(scene, settings=settings)
@@ -113,7 +114,7 @@ def main():
           f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
           f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - ground_us - win_us:.1f} '
           f'(of {total_us:.1f}); the ground step alone allows {1e6 / (ground_us * (1 / dt)):.1f}x')
-    print(f'numba loops 512 bits wide (AVX-512, drum._wide_vectors): {drum.WIDE_VECTORS}; '
+    print(f'numba loops 512 bits wide (AVX-512, drum.use_wide_vectors): {drum.WIDE_VECTORS}; '
           f'one scheme (no other time stepping): the compiled loop equals the numpy step '
           f'to 1e-9 (test_compactor_soil)')
     print(f'target >= 20x real time on one core (CPU time), compiled: '

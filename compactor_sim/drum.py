@@ -37,7 +37,7 @@ from compactor_sim.soil import CONTACT_SPREAD_M
 
 
 
-def _wide_vectors():
+def use_wide_vectors():
     """Let LLVM vectorise numba's loops 512 bits wide where the CPU has AVX-512: it keeps
     to 256 bits there by default (the 'prefer-256-bit' tuning), and the ground step
     (compactor_sim.kernel._soil), bound by loads and stores of ~20 grid-sized arrays, runs
@@ -46,7 +46,12 @@ def _wide_vectors():
     apart) in this process only, not in the environment, so processes it starts are not
     affected; it applies if numba has not compiled anything yet in this process and
     changes how many lanes run, no operation. Nothing is done if NUMBA_CPU_FEATURES is
-    set. Returns True when set."""
+    set. Returns True when set.
+
+    Called by the processes that run only the compactor (the compactor_sim node's main,
+    bench_compactor), never at import: in a shared process it would change how every
+    later numba function compiles (the gearbox integrators too)."""
+    global WIDE_VECTORS
     import llvmlite.binding as llvm
     from numba.core import config
     if config.CPU_FEATURES is not None:
@@ -55,12 +60,13 @@ def _wide_vectors():
     if not features.get('avx512f'):
         return False
     config.CPU_FEATURES = features.flatten() + ',-prefer-256-bit'
+    WIDE_VECTORS = True
     return True
 
 
 try:  # compiled contact integral (one call per step); pure Python without numba
     from numba import njit
-    WIDE_VECTORS = _wide_vectors()
+    WIDE_VECTORS = False      # use_wide_vectors() sets it
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     WIDE_VECTORS = False
 

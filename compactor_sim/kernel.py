@@ -15,7 +15,7 @@ ends or the end time is reached; nothing is allocated per step. Loops run over
 contiguous slices with one index: numba does not vectorise loops indexed with
 offsets (V[c + nx + 1]); fusing the quads' stress into the link passes, or
 their four distribution passes into two, made the ground step slower (measured).
-The step is bound by loads and stores; drum._wide_vectors lets LLVM use 512-bit
+The step is bound by loads and stores; drum.use_wide_vectors lets LLVM use 512-bit
 vectors where the CPU has AVX-512.
 """
 import math

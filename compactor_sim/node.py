@@ -171,6 +171,8 @@ class CompactorNode(ManagedNode):
 
 
 def main(argv=None):
+    from compactor_sim.drum import use_wide_vectors
+    use_wide_vectors()        # this process runs only the compactor (see its docstring)
     return run_node(CompactorNode, 'compactor_sim', __doc__ + '\n' + TABLE.help_text(), argv)
 
 
