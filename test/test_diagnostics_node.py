@@ -413,8 +413,13 @@ def test_joint_state_chain_self_configured_identifies_stays_ok_then_flags(node_p
         assert abs(_float(kv, 'config_band_max_hz') - 200.0) < 1.0        # 0.4 fs, derived
         assert 'band_hz' in kv['config_derived'] and 'nperseg' in kv['config_derived']
         seen = _mode_freqs(kv)
-        assert len(seen) >= 2 and all(np.min(np.abs(f_true - f)) / f < 0.02 for f in seen), \
-            (seen, f_true)
+        # within 2 %, or within 4 of the window's own standard uncertainty: the 14 Hz mode
+        # (0.57 Hz wide) scatters ~2 % between short windows, and which window the first OK
+        # status holds depends on timing
+        sigma = {float(kv[k]): float(kv[k.replace('_hz', '_freq_std_hz')])
+                 for k in kv if re.fullmatch(r'mode_\d+_hz', k)}
+        assert len(seen) >= 2 and all(np.min(np.abs(f_true - f)) < max(0.02 * f, 4 * sigma[f])
+                                      for f in seen), (seen, sigma, f_true)
         # healthy until the switch: no status leaves OK once the baseline is there
         ok_until = watcher.wait(lambda s: float(s[2].get('window_end_s', 0)) >= t_switch - 1.0,
                                 60)
