@@ -16,6 +16,9 @@ Tables printed:
     beside pyOMA2 SSI-cov given the true frequencies (needs pyOMA2 for the data).
  6. a sweep of damping, noise and sample rate on scipy spring-mass chains (not the
     gearbox): false alarms per hour and the delay to flag a 2 % stiffness loss.
+ 7. false alarms on short healthy streams (many seeds; output only, one and two measured
+    inputs; 20 and 30 s windows, 60 and 120 s streams): alarms per window against the
+    design rate, and the coverage of each window's frequency uncertainty (freq_std).
  2. detection: healthy until 30 s, then the fault; level reached, delay after onset,
     final stiffness-ratio estimate, false alarms before the onset.
  3. false alarms over simulated hours of healthy running with noise (faster than real time).
@@ -425,13 +428,113 @@ def table_sweep(healthy_s, window_s):
     return rows
 
 
+# --------------------------------------------------------------------- table 7
+def chain_io_response(fs, duration_s, zeta, k_n_m, noise_rel, seed, force_at=None):
+    """The 3-mass chain of table 6 under white forces at the masses ``force_at`` (None:
+    every mass, nothing measured): returns (measured forces (n, n_in), displacements
+    (n, 3), natural frequencies Hz). Modal superposition, each mode discretised exactly
+    (zero-order hold), as chain_response."""
+    from scipy.signal import cont2discrete, lfilter
+    f_hz, phi = chain_modal(3, fs, zeta, k_n_m)
+    rng = np.random.default_rng(seed)
+    at = list(range(3)) if force_at is None else list(force_at)
+    u = rng.normal(size=(int(duration_s * fs), len(at)))
+    y = np.zeros((len(u), 3))
+    for r, f in enumerate(f_hz):
+        w = 2 * np.pi * f
+        num, den, _ = cont2discrete(([1.0], [1.0, 2 * zeta * w, w * w]), 1 / fs, method='zoh')
+        q = lfilter(np.ravel(num), den, u @ phi[at, r])
+        y += np.outer(q, phi[:, r])
+    y += noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
+    return (u[:, :0] if force_at is None else u), y, f_hz
+
+
+def healthy_short_streams(kinds, seeds, windows_s, duration_s, fs=1000.0, zeta=0.02,
+                          noise_rel=0.05):
+    """False alarms on short healthy streams: for each kind ('output only', '1 input',
+    '2 inputs': forces at masses 0 / 0 and 2 measured) and window length, ``seeds``
+    independent streams of ``duration_s`` (3-mass chain, modes at 1.4 %, 4 %, 5.7 % of
+    fs, zeta 2 %), self-configured. Per case: windows judged (baseline learnt), alarms
+    (OK -> WARN/ERROR transitions), the spread of the healthy windows' z-scores of the
+    shift test (shift / its z = 1 threshold) and the coverage of freq_std: the std of
+    (f - mean over the seeds) / freq_std, the same window and mode across the seeds
+    (independent streams; ~1 if freq_std is the real scatter)."""
+    out = []
+    force = {'output only': None, '1 input': [0], '2 inputs': [0, 2]}
+    one_sigma = 2.0 * (1.0 - 0.841344746)          # alpha of a z = 1 threshold
+    for kind in kinds:
+        for W in windows_s:
+            n_win = alarms = 0
+            z_test, est = [], {}
+            t0 = time.perf_counter()
+            for seed in seeds:
+                u, y, f_hz = chain_io_response(fs, duration_s, zeta, 4e4 * (fs / 1000.0) ** 2,
+                                               noise_rel, seed, force[kind])
+                mon = ModalMonitor(3, u.shape[1], MonitorConfig(sample_rate_hz=fs, window_s=W))
+                res = mon.add(np.column_stack([u, y]), 0.0)
+                ready = [r for r in res if r.report.baseline_ready]
+                n_win += len(ready)
+                alarms += sum(1 for a, b in zip([None] + ready[:-1], ready)
+                              if b.level != OK and (a is None or a.level == OK))
+                for r in ready:
+                    for m in r.report.modes:
+                        if not m.is_new and not m.missed and np.isfinite(m.freq_hz):
+                            sd = m.significance_threshold_hz(one_sigma,
+                                                             mon.cfg.shift_floor_percent)
+                            z_test.append((m.freq_hz - m.baseline_hz) / sd)
+                for r in res:
+                    for m in r.modes:
+                        j = int(np.argmin(np.abs(f_hz - m.freq_hz)))
+                        if abs(m.freq_hz - f_hz[j]) < 0.03 * f_hz[j]:
+                            est.setdefault((r.index, j), []).append((m.freq_hz, m.freq_std_hz))
+            cover = []
+            for v in est.values():
+                if len(v) >= 5:
+                    v = np.array(v)
+                    cover += list((v[:, 0] - v[:, 0].mean()) / v[:, 1]
+                                  * np.sqrt(len(v) / (len(v) - 1)))
+            out.append(dict(kind=kind, window_s=W, duration_s=duration_s, seeds=len(seeds),
+                            windows=n_win, alarms=alarms,
+                            z_std=float(np.std(z_test)) if z_test else float('nan'),
+                            coverage=float(np.std(cover)) if cover else float('nan'),
+                            s=time.perf_counter() - t0))
+    return out
+
+
+DESIGN_RATE_PER_WINDOW = 2e-3      # README "Diagnostics": two z-tests at alpha 1e-3
+
+
+def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.0)):
+    """Table 7: false alarms on short healthy streams (the harness above)."""
+    print(f'\n7. False alarms on short healthy streams: 3-mass scipy chains at 1 kHz (modes '
+          f'14/40/57 Hz, zeta 2 %, 5 % noise), {n_seeds} seeds per row, self-configured')
+    hdr = (f"   {'kind':<13}{'window s':>9}{'stream s':>9}{'windows':>9}{'alarms':>8}"
+           f"{'per window':>12}{'design':>9}{'z std':>7}{'freq_std cover':>15}{'s':>6}")
+    print(hdr)
+    print('   ' + '-' * (len(hdr) - 3))
+    rows = []
+    for d in durations_s:
+        rows += healthy_short_streams(['output only', '1 input', '2 inputs'],
+                                      range(n_seeds), windows_s, d)
+    for r in rows:
+        rate = r['alarms'] / max(1, r['windows'])
+        r['rate'] = rate
+        print(f"   {r['kind']:<13}{r['window_s']:>9g}{r['duration_s']:>9g}{r['windows']:>9}"
+              f"{r['alarms']:>8}{rate:>12.1e}{DESIGN_RATE_PER_WINDOW:>9.0e}{r['z_std']:>7.2f}"
+              f"{r['coverage']:>15.2f}{r['s']:>6.0f}")
+    print('   (alarms: OK -> WARN/ERROR transitions after the baseline; z std: spread of the '
+          'healthy shift / its 1-sigma threshold; freq_std cover: std of (f - mean over the '
+          'seeds) / freq_std per window and mode, ~1 when freq_std is the real scatter)')
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
     ap.add_argument('--hours', type=float, default=None, help='healthy hours per noise level')
     ap.add_argument('--no-pyoma', action='store_true', help='skip the pyOMA2 column')
-    ap.add_argument('--tables', default='1,2,3,4,5,6',
-                    help='comma-separated tables to run (default all: 1,2,3,4,5,6; 4 needs 3); '
+    ap.add_argument('--tables', default='1,2,3,4,5,6,7',
+                    help='comma-separated tables to run (default all: 1-7; 4 needs 3); '
                          'the targets of the tables not run are not checked')
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
@@ -474,9 +577,9 @@ def main(argv=None):
     try:
         tables = {int(t) for t in a.tables.split(',') if t.strip()}
     except ValueError:
-        ap.error(f'--tables: comma-separated numbers 1-6, got {a.tables!r}')
-    if not tables or not tables <= set(range(1, 7)):
-        ap.error(f'--tables: numbers 1-6, got {a.tables!r}')
+        ap.error(f'--tables: comma-separated numbers 1-7, got {a.tables!r}')
+    if not tables or not tables <= set(range(1, 8)):
+        ap.error(f'--tables: numbers 1-7, got {a.tables!r}')
     t_all = time.perf_counter()
     rows1 = table_identification(ident, 2 if a.quick else 3, with_pyoma) if 1 in tables else []
     rows2 = table_detection(det) if 2 in tables else []
@@ -486,6 +589,7 @@ def main(argv=None):
         med_ms = print_compute(computes)
     rows5 = table_pyoma_example(with_pyoma) if 5 in tables else None
     rows6 = table_sweep(120.0 if a.quick else 600.0, 30.0) if 6 in tables else []
+    rows7 = table_short_streams(10 if a.quick else 30) if 7 in tables else []
 
     print('\nTargets')
     ok = []
@@ -547,6 +651,15 @@ def main(argv=None):
               f'/{len(rows6)} chains (worst '
               + (f"{max(r['flag'] for r in rows6):.1f} s)" if not late else 'not flagged)'),
               not late)
+    if rows7:
+        n7, w7 = sum(r['alarms'] for r in rows7), sum(r['windows'] for r in rows7)
+        worst7 = max(r['rate'] for r in rows7)
+        check(f'short healthy streams: {n7} alarms in {w7} windows, worst row '
+              f'{worst7:.1e} per window (< {DESIGN_RATE_PER_WINDOW:.0e}, the design rate)',
+              worst7 < DESIGN_RATE_PER_WINDOW)
+        cov = [r['coverage'] for r in rows7]
+        check(f'freq_std coverage on short healthy streams: std of z {min(cov):.2f}-'
+              f'{max(cov):.2f} (0.7-1.3)', all(0.7 <= c <= 1.3 for c in cov))
     print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
     return 0 if all(ok) else 1
 

@@ -177,8 +177,17 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     scatter of output-only SSI on the pyOMA2 example and the scipy chains of the
     benchmark within a factor 1.5). With a measured input the FRF's random error scales this by
     √((1 − γ²)/(2γ²)) (Bendat & Piersol, Random Data, ch. 9: normalised random error of
-    |H|), γ² the best (multiple) coherence at the mode over the responses. ζ is clipped to
-    [0.1 %, 10 %] (a spurious damping must not make a window look exact or useless).
+    |H|), γ² the best (multiple) coherence at the mode over the responses. That part is
+    the noise's; the FRF's leakage adds its own: a Hann segment of resolution bandwidth
+    B_e = 1.5·fs/nperseg smears a resonance of bandwidth B, an error of order (B_e/B)²
+    (the resolution bias of a peak, Bendat & Piersol, Random Data, §8.5: −(B_e/B)²/3)
+    that depends on the input's realisation in each segment, so it varies from window
+    to window. It is added in quadrature: σ_leak = (B_e/B)²·σ. Without it the lowest,
+    narrowest mode's window-to-window scatter was 1.4-1.9× its σ (harness of
+    bench_diagnostics table 7: 3-mass chains, 1 and 2 inputs, 30 s windows), with it
+    0.8-1.2×; a mode narrower than a line (B_e > B) gets an uncertainty of the order of
+    its bandwidth or more: the window cannot resolve it. ζ is clipped to [0.1 %, 10 %]
+    (a spurious damping must not make a window look exact or useless).
     """
     z = float(np.clip(mode.damping_ratio, 1e-3, 0.1)) if np.isfinite(mode.damping_ratio) \
         else 0.02
@@ -187,7 +196,9 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
         k = int(np.argmin(np.abs(spectra.freqs_hz - mode.freq_hz)))
         inps = [inp] if np.ndim(inp) == 0 else list(inp)
         g2 = float(np.clip(np.max(spectra.frf(inps, outs, [k])[1]), 1e-6, 1.0 - 1e-6))
-        sigma *= np.sqrt((1.0 - g2) / (2.0 * g2))
+        b_e = 1.5 * spectra.sample_rate_hz / spectra.nfft      # Hann resolution bandwidth
+        leak = (b_e / (2.0 * z * mode.freq_hz)) ** 2
+        sigma *= np.hypot(np.sqrt((1.0 - g2) / (2.0 * g2)), leak)
     return float(sigma)
 
 

@@ -117,10 +117,16 @@ class TrackReport:
         """Largest |shift %| of the seen baseline modes; with ``alpha``, only of the shifts
         significant against the baseline scatter (TrackedMode.significance_threshold_hz)
         and estimated in this very window (a mode not seen keeps its last estimate, which
-        must not count again: persistence needs fresh evidence in every window)."""
-        s = [abs(m.shift_percent) for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)
-             and (alpha is None or (m.missed == 0 and abs(m.freq_hz - m.baseline_hz) >
-                                    m.significance_threshold_hz(alpha, floor_percent)))]
+        must not count again: persistence needs fresh evidence in every window). The n
+        modes tested in a window are one family: each is tested at α/n (Bonferroni), so
+        the chance that any healthy mode passes is at most α per window."""
+        seen = [m for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)]
+        if alpha is not None:
+            seen = [m for m in seen if m.missed == 0]
+            a = alpha / max(1, len(seen))
+            seen = [m for m in seen if abs(m.freq_hz - m.baseline_hz) >
+                    m.significance_threshold_hz(a, floor_percent)]
+        s = [abs(m.shift_percent) for m in seen]
         return max(s) if s else 0.0
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from chain_support import chain, discrete_frf, simulate_chain
 
+from diagnostics.detector import OK
 from diagnostics.frf import CrossSpectrumAccumulator
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 
@@ -94,3 +95,38 @@ def test_input_count_refused_when_not_a_count():
         ModalMonitor(3, 1.5)
     with pytest.raises(ValueError, match='number of inputs'):
         ModalMonitor(3, -1)
+
+
+def test_short_healthy_frf_streams_give_no_false_alarms_and_calibrated_uncertainty():
+    """Healthy 100 s input-output streams (1 and 2 measured inputs, 12 seeds each, 30 s
+    windows, self-configured): at most one alarm over the ~24 streams (the design rate,
+    < 2e-3 per window, allows ~1.3; before the FRF's leakage term entered freq_std,
+    seed 8 of the two-input chain alone went WARN on a ~1 % 'shift' of the 14 Hz mode),
+    and each window's freq_std covers the real window-to-window scatter of the lowest,
+    narrowest mode: the std of (f - mean over the seeds) / freq_std, same window across
+    seeds, is near 1 (it was 1.4-1.9)."""
+    M, K, C, f_true = chain(3, k_top_n_m=4e4)
+    fs = 1000.0
+    windows = alarms = 0
+    est = {}
+    for n_in, at in ((1, [0]), (2, [0, 2])):
+        for seed in range(12):
+            u, y = simulate_chain(M, K, C, fs, 100.0, seed, force_at=at)
+            mon = ModalMonitor(3, n_in, MonitorConfig(sample_rate_hz=fs, window_s=30.0))
+            res = mon.add(np.column_stack([u, y]), 0.0)
+            ready = [r for r in res if r.report.baseline_ready]
+            windows += len(ready)
+            alarms += sum(1 for a, b in zip([None] + ready[:-1], ready)
+                          if b.level != OK and (a is None or a.level == OK))
+            for r in res:
+                for m in r.modes:
+                    if abs(m.freq_hz - f_true[0]) < 0.03 * f_true[0]:
+                        est.setdefault((n_in, r.index), []).append((m.freq_hz, m.freq_std_hz))
+    assert windows >= 24 * 15 and alarms <= 1, (windows, alarms)
+    z = []
+    for v in est.values():
+        if len(v) >= 6:
+            v = np.array(v)
+            z += list((v[:, 0] - v[:, 0].mean()) / v[:, 1] * np.sqrt(len(v) / (len(v) - 1)))
+    assert len(z) > 200
+    assert 0.7 < np.std(z) < 1.3, np.std(z)
