@@ -286,6 +286,22 @@ def _match(found_f, found_z, true_f, tol=0.03):
     return out
 
 
+def _match_unique(found_f, found_z, true_f, tol=0.03):
+    """As _match, but each found mode matches one true mode at most (assignment on the
+    relative error): two close true modes need two found ones."""
+    from scipy.optimize import linear_sum_assignment
+    out = [None] * len(true_f)
+    if not len(found_f):
+        return out
+    err = np.abs(np.subtract.outer(np.asarray(true_f), np.asarray(found_f))) \
+        / np.asarray(true_f)[:, None]
+    cost = np.where(err <= tol, err, 1e3)
+    for t, k in zip(*linear_sum_assignment(cost)):
+        if err[t, k] <= tol:
+            out[t] = (err[t, k], found_z[k])
+    return out
+
+
 def pyoma_example_ssi(y, fs, true_hz):
     """pyOMA2 SSI-cov (br 50, orders <= 80) on one window, modes extracted at the true
     frequencies (its MPE with sel_freq: frequencies given by hand, as its users do)."""
@@ -387,26 +403,69 @@ def chain_response(fs, duration_s, zeta, k_n_m, noise_rel, seed, stiffness_facto
     return y, f_hz
 
 
+def modal_stream(fs, duration_s, f_hz, zeta, shapes, noise_rel, seed):
+    """Responses (n, channels) of modes ``f_hz`` (damping ``zeta``, shapes (channels,
+    modes)) each driven by its own white modal force: modal superposition, each mode
+    discretised exactly (zero-order hold) and run with lfilter."""
+    from scipy.signal import cont2discrete, lfilter
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(int(duration_s * fs), len(f_hz)))
+    y = np.zeros((len(u), shapes.shape[0]))
+    for r, f in enumerate(f_hz):
+        w = 2 * np.pi * f
+        num, den, _ = cont2discrete(([1.0], [1.0, 2 * zeta * w, w * w]), 1 / fs, method='zoh')
+        # unit peak response per mode: every mode seen above the sensor noise
+        y += np.outer(lfilter(np.ravel(num), den, u[:, r]) * 2 * zeta * w * w, shapes[:, r])
+    y += noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
+    return y
+
+
+def _sweep_systems(zeta, noise, fs, kind):
+    """(healthy stream, stream after all stiffness x0.98, true Hz) for one sweep row."""
+    def chain(duration_s, seed, factor):
+        k = (0.025 * fs * 2 * np.pi / 0.445) ** 2       # modes at 2.5 %, 7 %, 10 % of fs
+        return chain_response(fs, duration_s, zeta, k, noise, seed, stiffness_factor=factor)
+    if kind == 'chain':
+        return chain, chain_modal(3, fs, zeta, (0.025 * fs * 2 * np.pi / 0.445) ** 2)[0]
+    rel = {'close 2 %': [0.025, 0.07, 0.0714],          # two modes 2 % apart
+           'pair 0.1 %': [0.025, 0.07, 0.07007],        # a near-repeated pair
+           '20 channels': [0.02, 0.045, 0.07, 0.1, 0.14]}[kind]
+    n_ch = 20 if kind == '20 channels' else 6
+    shapes = np.random.default_rng(7).normal(size=(n_ch, len(rel)))
+    f_hz = np.array(rel) * fs
+
+    def modal(duration_s, seed, factor):
+        return modal_stream(fs, duration_s, f_hz * np.sqrt(factor), zeta, shapes, noise,
+                            seed), f_hz * np.sqrt(factor)
+    return modal, f_hz
+
+
 def table_sweep(healthy_s, window_s):
-    """False alarms and the delay to flag a 2 % stiffness loss (all springs x0.98, modes
-    -1 %) on 3-mass chains (modes at 2.5 %, 7 %, 10 % of fs), output-only, self-configured;
-    one factor varied at a time around zeta 2 %, noise 10 %, 1 kHz."""
-    print(f'\n6. Sweep on scipy spring-mass chains (output-only SSI, self-configured, '
-          f'{window_s:g} s windows): {healthy_s / 60:g} healthy minutes, then all springs x0.98')
-    cases = [(0.02, 0.10, 1000.0), (0.005, 0.10, 1000.0), (0.05, 0.10, 1000.0),
-             (0.02, 0.01, 1000.0), (0.02, 0.30, 1000.0), (0.02, 0.10, 100.0),
-             (0.02, 0.10, 10000.0)]
-    hdr = (f"   {'zeta %':>7}{'noise %':>8}{'fs Hz':>8}{'modes Hz':>22}{'windows':>9}"
-           f"{'non-OK':>8}{'false/h':>9}{'flag 2 % after':>15}{'ms/window':>10}")
+    """False alarms and the delay to flag a 2 % stiffness loss (all stiffness x0.98,
+    modes -1 %), output-only, self-configured: 3-mass chains (modes at 2.5 %, 7 %, 10 %
+    of fs), one factor varied at a time around zeta 2 %, noise 10 %, 1 kHz; then zeta
+    0.2 %, two modes 2 % apart, a near-repeated pair (0.1 % apart) and 5 modes on 20
+    channels (random shapes, scipy modal superposition). Per row also the modes found
+    per window against those expected and the median frequency / damping error."""
+    print(f'\n6. Sweep on scipy systems (output-only SSI, self-configured, '
+          f'{window_s:g} s windows): {healthy_s / 60:g} healthy minutes, then all stiffness x0.98')
+    cases = [(0.02, 0.10, 1000.0, 'chain'), (0.005, 0.10, 1000.0, 'chain'),
+             (0.05, 0.10, 1000.0, 'chain'), (0.02, 0.01, 1000.0, 'chain'),
+             (0.02, 0.30, 1000.0, 'chain'), (0.02, 0.10, 100.0, 'chain'),
+             (0.02, 0.10, 10000.0, 'chain'), (0.002, 0.10, 1000.0, 'chain'),
+             (0.02, 0.10, 1000.0, 'close 2 %'), (0.02, 0.10, 1000.0, 'pair 0.1 %'),
+             (0.02, 0.10, 1000.0, '20 channels')]
+    hdr = (f"   {'system':<12}{'zeta %':>7}{'noise %':>8}{'fs Hz':>7}{'modes Hz':>30}"
+           f"{'found':>10}{'f err %':>8}{'z err %':>8}{'windows':>8}{'non-OK':>7}"
+           f"{'false/h':>8}{'flag 2 %':>12}{'ms/win':>7}")
     print(hdr)
     print('   ' + '-' * (len(hdr) - 3))
     rows = []
-    for zeta, noise, fs in cases:
-        # modes at 2.5 %, 7 % and 10 % of fs: the same chain scaled to the rate
-        k = (0.025 * fs * 2 * np.pi / 0.445) ** 2
-        y, f_hz = chain_response(fs, healthy_s, zeta, k, noise, seed=40)
-        y2, _ = chain_response(fs, 90.0, zeta, k, noise, seed=41, stiffness_factor=0.98)
-        mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=fs, window_s=window_s))
+    for zeta, noise, fs, kind in cases:
+        make, f_hz = _sweep_systems(zeta, noise, fs, kind)
+        y, _ = make(healthy_s, 40, 1.0)
+        y2, _ = make(90.0, 41, 0.98)
+        mon = ModalMonitor(y.shape[1], False, MonitorConfig(sample_rate_hz=fs, window_s=window_s))
         res = mon.add(y, 0.0)
         ready = [r for r in res if r.report.baseline_ready]
         non_ok = sum(r.level != OK for r in ready)
@@ -418,12 +477,23 @@ def table_sweep(healthy_s, window_s):
         ms = 1e3 * np.median([r.compute_s for r in res])
         per_h = starts * 3600.0 / max(1e-9, (ready[-1].t_end_s - ready[0].t_end_s)) \
             if len(ready) > 1 else float('nan')
+        found, ferr, zerr = [], [], []
+        for r in res:
+            # a repeated root (multiplicity 2) stands for both modes of the pair
+            fz = [(m.freq_hz, m.damping_ratio) for m in r.modes for _ in range(m.multiplicity)]
+            got = _match_unique([x[0] for x in fz], [x[1] for x in fz], f_hz)
+            found.append(sum(g is not None for g in got))
+            ferr += [100 * g[0] for g in got if g is not None]
+            zerr += [100 * abs(g[1] - zeta) / zeta for g in got if g is not None]
         shown = ' '.join(f'{f:.4g}' for f in f_hz)
-        print(f"   {100 * zeta:>7.1f}{100 * noise:>8.0f}{fs:>8.0f}{shown:>22}{len(ready):>9}"
-              f"{non_ok:>8}{per_h:>9.1f}"
-              f"{(f'{flag:.1f} s' if flag is not None else 'not in 90 s'):>15}{ms:>10.1f}")
-        rows.append(dict(zeta=zeta, noise=noise, fs=fs, non_ok=non_ok, per_h=per_h, flag=flag))
-    print('   (false/h: alarms started per hour of healthy data after the baseline; flag: '
+        print(f"   {kind:<12}{100 * zeta:>7.1f}{100 * noise:>8.0f}{fs:>7.0f}{shown:>30}"
+              f"{np.median(found):>6.0f}/{len(f_hz):<3}{np.median(ferr) if ferr else np.nan:>8.3f}"
+              f"{np.median(zerr) if zerr else np.nan:>8.1f}{len(ready):>8}{non_ok:>7}{per_h:>8.1f}"
+              f"{(f'{flag:.1f} s' if flag is not None else 'not in 90 s'):>12}{ms:>7.1f}")
+        rows.append(dict(zeta=zeta, noise=noise, fs=fs, kind=kind, non_ok=non_ok, per_h=per_h,
+                         flag=flag, found=float(np.median(found)), expected=len(f_hz)))
+    print('   (found: median modes per window within 3 % of a true one (a repeated root counts '
+          'twice); false/h: alarms started per hour of healthy data after the baseline; flag: '
           'first non-blind WARN/ERROR after the change, stream time)')
     return rows
 
@@ -449,55 +519,69 @@ def chain_io_response(fs, duration_s, zeta, k_n_m, noise_rel, seed, force_at=Non
     return (u[:, :0] if force_at is None else u), y, f_hz
 
 
-def healthy_short_streams(kinds, seeds, windows_s, duration_s, fs=1000.0, zeta=0.02,
+def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=0.02,
                           noise_rel=0.05):
     """False alarms on short healthy streams: for each kind ('output only', '1 input',
     '2 inputs': forces at masses 0 / 0 and 2 measured) and window length, ``seeds``
-    independent streams of ``duration_s`` (3-mass chain, modes at 1.4 %, 4 %, 5.7 % of
-    fs, zeta 2 %), self-configured. Per case: windows judged (baseline learnt), alarms
-    (OK -> WARN/ERROR transitions), the spread of the healthy windows' z-scores of the
-    shift test (shift / its z = 1 threshold) and the coverage of freq_std: the std of
-    (f - mean over the seeds) / freq_std, the same window and mode across the seeds
-    (independent streams; ~1 if freq_std is the real scatter)."""
-    out = []
+    independent streams (3-mass chain, modes at 1.4 %, 4 %, 5.7 % of fs, zeta 2 %),
+    self-configured. A stream of d seconds is the first d seconds of the longest (the
+    monitor is causal), so each duration's row counts the windows ending by d. Per row:
+    windows judged (baseline learnt), alarms (OK -> WARN/ERROR transitions), the spread
+    of the healthy windows' z-scores of the shift test (shift / its z = 1 threshold) and
+    the coverage of freq_std: the std of (f - mean over the seeds) / freq_std, the same
+    window and mode across the seeds (independent streams; ~1 if freq_std is the real
+    scatter)."""
     force = {'output only': None, '1 input': [0], '2 inputs': [0, 2]}
     one_sigma = 2.0 * (1.0 - 0.841344746)          # alpha of a z = 1 threshold
+    rows = {(k, W, d): dict(kind=k, window_s=W, duration_s=d, seeds=len(seeds), windows=0,
+                            alarms=0, z=[], est={}, s=0.0)
+            for k in kinds for W in windows_s for d in durations_s}
     for kind in kinds:
         for W in windows_s:
-            n_win = alarms = 0
-            z_test, est = [], {}
-            t0 = time.perf_counter()
             for seed in seeds:
-                u, y, f_hz = chain_io_response(fs, duration_s, zeta, 4e4 * (fs / 1000.0) ** 2,
-                                               noise_rel, seed, force[kind])
+                t0 = time.perf_counter()
+                u, y, f_hz = chain_io_response(fs, max(durations_s), zeta,
+                                               4e4 * (fs / 1000.0) ** 2, noise_rel, seed,
+                                               force[kind])
                 mon = ModalMonitor(3, u.shape[1], MonitorConfig(sample_rate_hz=fs, window_s=W))
                 res = mon.add(np.column_stack([u, y]), 0.0)
-                ready = [r for r in res if r.report.baseline_ready]
-                n_win += len(ready)
-                alarms += sum(1 for a, b in zip([None] + ready[:-1], ready)
-                              if b.level != OK and (a is None or a.level == OK))
-                for r in ready:
-                    for m in r.report.modes:
-                        if not m.is_new and not m.missed and np.isfinite(m.freq_hz):
-                            sd = m.significance_threshold_hz(one_sigma,
-                                                             mon.cfg.shift_floor_percent)
-                            z_test.append((m.freq_hz - m.baseline_hz) / sd)
-                for r in res:
-                    for m in r.modes:
-                        j = int(np.argmin(np.abs(f_hz - m.freq_hz)))
-                        if abs(m.freq_hz - f_hz[j]) < 0.03 * f_hz[j]:
-                            est.setdefault((r.index, j), []).append((m.freq_hz, m.freq_std_hz))
-            cover = []
-            for v in est.values():
-                if len(v) >= 5:
-                    v = np.array(v)
-                    cover += list((v[:, 0] - v[:, 0].mean()) / v[:, 1]
-                                  * np.sqrt(len(v) / (len(v) - 1)))
-            out.append(dict(kind=kind, window_s=W, duration_s=duration_s, seeds=len(seeds),
-                            windows=n_win, alarms=alarms,
-                            z_std=float(np.std(z_test)) if z_test else float('nan'),
-                            coverage=float(np.std(cover)) if cover else float('nan'),
-                            s=time.perf_counter() - t0))
+                spent = time.perf_counter() - t0
+                for d in durations_s:
+                    row = rows[(kind, W, d)]
+                    row['s'] += spent
+                    # Hann resolution bandwidth over the lowest mode's half-power bandwidth
+                    # (FRF only; > 1: the window cannot resolve that mode)
+                    row['resolution'] = (1.5 * fs / mon.cfg.nperseg / (2 * zeta * f_hz[0])
+                                         if u.shape[1] else float('nan'))
+                    part = [r for r in res if r.t_end_s <= d + 1e-9]
+                    ready = [r for r in part if r.report.baseline_ready]
+                    row['windows'] += len(ready)
+                    row['alarms'] += sum(1 for a, b in zip([None] + ready[:-1], ready)
+                                         if b.level != OK and (a is None or a.level == OK))
+                    for r in ready:
+                        for m in r.report.modes:
+                            if not m.is_new and not m.missed and np.isfinite(m.freq_hz):
+                                sd = m.significance_threshold_hz(one_sigma,
+                                                                 mon.cfg.shift_floor_percent)
+                                row['z'].append((m.freq_hz - m.baseline_hz) / sd)
+                    for r in part:
+                        for m in r.modes:
+                            j = int(np.argmin(np.abs(f_hz - m.freq_hz)))
+                            if abs(m.freq_hz - f_hz[j]) < 0.03 * f_hz[j]:
+                                row['est'].setdefault((r.index, j), []).append(
+                                    (m.freq_hz, m.freq_std_hz))
+    out = []
+    for row in rows.values():
+        cover = []
+        for v in row.pop('est').values():
+            if len(v) >= 5:
+                v = np.array(v)
+                cover += list((v[:, 0] - v[:, 0].mean()) / v[:, 1]
+                              * np.sqrt(len(v) / (len(v) - 1)))
+        z = row.pop('z')
+        row['z_std'] = float(np.std(z)) if z else float('nan')
+        row['coverage'] = float(np.std(cover)) if cover else float('nan')
+        out.append(row)
     return out
 
 
@@ -509,22 +593,24 @@ def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.
     print(f'\n7. False alarms on short healthy streams: 3-mass scipy chains at 1 kHz (modes '
           f'14/40/57 Hz, zeta 2 %, 5 % noise), {n_seeds} seeds per row, self-configured')
     hdr = (f"   {'kind':<13}{'window s':>9}{'stream s':>9}{'windows':>9}{'alarms':>8}"
-           f"{'per window':>12}{'design':>9}{'z std':>7}{'freq_std cover':>15}{'s':>6}")
+           f"{'per window':>12}{'design':>9}{'z std':>7}{'freq_std cover':>15}{'B_e/B':>7}"
+           f"{'s':>6}")
     print(hdr)
     print('   ' + '-' * (len(hdr) - 3))
-    rows = []
-    for d in durations_s:
-        rows += healthy_short_streams(['output only', '1 input', '2 inputs'],
-                                      range(n_seeds), windows_s, d)
+    rows = healthy_short_streams(['output only', '1 input', '2 inputs'], range(n_seeds),
+                                 windows_s, durations_s)
     for r in rows:
         rate = r['alarms'] / max(1, r['windows'])
         r['rate'] = rate
         print(f"   {r['kind']:<13}{r['window_s']:>9g}{r['duration_s']:>9g}{r['windows']:>9}"
               f"{r['alarms']:>8}{rate:>12.1e}{DESIGN_RATE_PER_WINDOW:>9.0e}{r['z_std']:>7.2f}"
-              f"{r['coverage']:>15.2f}{r['s']:>6.0f}")
+              f"{r['coverage']:>15.2f}{r['resolution']:>7.2f}{r['s']:>6.0f}")
+    print('   (s: seconds spent on the streams, each shorter row a prefix of the longest)')
     print('   (alarms: OK -> WARN/ERROR transitions after the baseline; z std: spread of the '
           'healthy shift / its 1-sigma threshold; freq_std cover: std of (f - mean over the '
-          'seeds) / freq_std per window and mode, ~1 when freq_std is the real scatter)')
+          'seeds) / freq_std per window and mode, ~1 when freq_std is the real scatter; B_e/B: '
+          'Hann resolution bandwidth over the 14 Hz mode\'s half-power bandwidth, FRF only: '
+          'above 1 the window cannot resolve it)')
     return rows
 
 
@@ -645,7 +731,12 @@ def main(argv=None):
                   p['ms'] >= 5 * o['ms'])
     if rows6:
         fa6 = sum(r['non_ok'] for r in rows6)
-        check(f'sweep: {fa6} non-OK healthy windows over {len(rows6)} chains (0)', fa6 == 0)
+        check(f'sweep: {fa6} non-OK healthy windows over {len(rows6)} systems (0)', fa6 == 0)
+        short = [r for r in rows6 if r['found'] < r['expected']]
+        check('sweep: every mode found (median per window) on '
+              f'{len(rows6) - len(short)}/{len(rows6)} systems'
+              + ''.join(f"; {r['kind']} zeta {100 * r['zeta']:g} % {r['found']:.0f}/"
+                        f"{r['expected']}" for r in short), not short)
         late = [r for r in rows6 if r['flag'] is None]
         check(f'sweep: the 2 % stiffness loss flagged within 90 s on {len(rows6) - len(late)}'
               f'/{len(rows6)} chains (worst '
