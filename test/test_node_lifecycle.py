@@ -22,13 +22,22 @@ class Lifecycle:
         self.get = ros_node.create_client(GetState, f'{path}/get_state')
 
     def _call(self, client, request, timeout_s):
-        assert client.wait_for_service(timeout_sec=30), client.srv_name
-        fut = client.call_async(request)
+        fut = self._send(client, request)
         assert wait_for(fut.done, timeout_s), f'no answer from {client.srv_name}'
         return fut.result()
 
     def state(self):
+        # GetState is idempotent: a reply lost while the node's reply path to this new
+        # client is still being matched (a loaded machine) is asked for again
+        for _ in range(2):
+            fut = self._send(self.get, GetState.Request())
+            if wait_for(fut.done, 10):
+                return fut.result().current_state.label
         return self._call(self.get, GetState.Request(), 20).current_state.label
+
+    def _send(self, client, request):
+        assert client.wait_for_service(timeout_sec=30), client.srv_name
+        return client.call_async(request)
 
     def set(self, transition_id, timeout_s=60):
         req = ChangeState.Request()
