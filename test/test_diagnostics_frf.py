@@ -130,3 +130,32 @@ def test_short_healthy_frf_streams_give_no_false_alarms_and_calibrated_uncertain
             z += list((v[:, 0] - v[:, 0].mean()) / v[:, 1] * np.sqrt(len(v) / (len(v) - 1)))
     assert len(z) > 200
     assert 0.7 < np.std(z) < 1.3, np.std(z)
+
+
+def test_a_mode_the_segments_cannot_resolve_raises_no_alarm():
+    """20 s windows at 1 kHz: the derived segments (B_e = 0.73 Hz) are wider than the 14 Hz
+    mode (0.57 Hz), whose fitted peak then jumps between windows by 2.6-7 %: 22 false
+    alarms in 1800 healthy windows before such a mode's uncertainty became infinite.
+    It is still tracked (its frequency reported), it only tests no shift; the two
+    resolved modes keep finite uncertainties."""
+    M, K, C, f_true = chain(3, k_top_n_m=4e4)
+    fs = 1000.0
+    windows = alarms = 0
+    unresolved, resolved = [], []
+    for n_in, at in ((1, [0]), (2, [0, 2])):
+        for seed in range(10):
+            u, y = simulate_chain(M, K, C, fs, 120.0, seed, force_at=at)
+            mon = ModalMonitor(3, n_in, MonitorConfig(sample_rate_hz=fs, window_s=20.0))
+            res = mon.add(np.column_stack([u, y]), 0.0)
+            ready = [r for r in res if r.report.baseline_ready]
+            windows += len(ready)
+            alarms += sum(1 for a, b in zip([None] + ready[:-1], ready)
+                          if b.level != OK and (a is None or a.level == OK))
+            for r in ready:
+                for t in r.report.modes:
+                    if np.isfinite(t.freq_hz):
+                        (resolved if np.isfinite(t.freq_std_hz) else unresolved).append(
+                            t.baseline_hz)
+    assert windows >= 20 * 40 and alarms <= 1, (windows, alarms)
+    assert unresolved and all(abs(f - f_true[0]) < 0.05 * f_true[0] for f in unresolved)
+    assert sum(abs(f - f_true[1]) < 0.02 * f_true[1] for f in resolved) > 0.9 * windows
