@@ -139,10 +139,19 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--nodes', required=True, metavar='MEMBERS.json',
                         help='the nodes to host (see below)')
+    parser.add_argument('--analysis-threads', type=int, default=2,
+                        help='threads of the analysis worker the hosted diagnostics share '
+                             '(default 2; see condition_monitoring_sim/workers.py)')
     parser.add_argument('--batch-ms', type=float, default=20.0,
                         help='wait this long for arrivals to gather before each executor '
                              'wait (default 20; 0 = wake for each message)')
     args = parser.parse_args(remove_ros_args(argv)[1:])
+    if not 1 <= args.analysis_threads <= 64:
+        print(f'node_host: error: --analysis-threads {args.analysis_threads} is outside 1-64',
+              file=sys.stderr)
+        return 2
+    from condition_monitoring_sim.workers import analysis_worker
+    analysis_worker().threads = args.analysis_threads
     if not 0.0 <= args.batch_ms <= 1000.0:
         print(f'node_host: error: --batch-ms {args.batch_ms:g} is outside 0-1000',
               file=sys.stderr)

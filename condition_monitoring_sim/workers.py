@@ -4,9 +4,9 @@ A node that analyses its input off the executor used to own a thread. Hosted by 
 dozen in one node_host, those threads all compete for the one interpreter lock with the
 executor thread that reads the input: with 50 busy analysis threads the executor gets
 about 1/51 of the lock, input waits in the DDS reader queues for tens of seconds and the
-statuses read STALE although nothing is lost. Here every node gets a ``Lane`` on one
-worker thread per process: the lanes are served in turn, one job each, so the analyses
-share the worker fairly and the executor always competes with a single thread.
+statuses read STALE although nothing is lost. Here every node gets a ``Lane`` on the
+process's worker (two threads): the lanes are served in turn, one job each, so the
+analyses share the worker fairly and the executor competes with two threads at most.
 """
 import collections
 import sys
@@ -56,25 +56,27 @@ class Lane:
 
 
 class SharedWorker:
-    """A thread that runs the jobs of many lanes, one job per lane in turn.
+    """``threads`` threads that run the jobs of many lanes, one job per lane in turn (a
+    lane's jobs never run two at once, so each lane stays in order).
 
-    The thread starts with the first lane and ends when the last lane is closed.
+    The threads start with the first lane and end when the last lane is closed.
     """
 
-    def __init__(self, name='analysis'):
+    def __init__(self, name='analysis', threads=1):
         self.name = name
+        self.threads = int(threads)
         self._cv = threading.Condition()
         self._lanes = set()
         self._turns = collections.deque()   # lanes with a job, in the order they are served
-        self._thread = None
+        self.running_threads = 0
 
     def lane(self, handler, maxsize):
         with self._cv:
             lane = Lane(self, handler, maxsize)
             self._lanes.add(lane)
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
-                self._thread.start()
+            while self.running_threads < self.threads:
+                threading.Thread(target=self._run, name=self.name, daemon=True).start()
+                self.running_threads += 1
         return lane
 
     @property
@@ -98,7 +100,7 @@ class SharedWorker:
             with self._cv:
                 while not self._turns:
                     if not self._lanes:           # last lane closed: the thread ends
-                        self._thread = None
+                        self.running_threads -= 1
                         return
                     self._cv.wait()
                 lane = self._turns.popleft()
@@ -115,7 +117,10 @@ class SharedWorker:
                     self._ready(lane)          # its next job waits for the other lanes' turn
 
 
-_ANALYSIS = SharedWorker('modal_analysis')
+# Two threads: with one, the analyses of 25 hosted diagnostics got only the interpreter
+# time the executor and the gearboxes' loops left and fell behind (backlog 6 s at 50 pairs
+# on 2 hosts); fifty (one per node) starved the executor of its input instead.
+_ANALYSIS = SharedWorker('modal_analysis', threads=2)
 
 
 def analysis_worker():

@@ -30,7 +30,7 @@ def test_lanes_take_turns_one_job_each():
     assert order == ['a0', 'b0', 'a1', 'b1', 'a2', 'b2', 'a3'], order
     a.close()
     b.close()
-    assert _wait(lambda: w._thread is None)     # the last lane closed: the thread ended
+    assert _wait(lambda: w.running_threads == 0)   # the last lane closed: the thread ended
 
 
 def test_bounded_held_and_closed():
@@ -80,3 +80,32 @@ def test_close_waits_for_the_running_job():
     assert finished.is_set()         # close returned only after the running job ended
     time.sleep(0.4)
     assert lane.qsize() == 0 and runs == [1]    # the second job was dropped, never run
+
+
+def test_two_threads_never_run_one_lane_twice_at_once():
+    """With two threads, lanes run in parallel but each lane's jobs stay in order, one at
+    a time."""
+    w = SharedWorker('test', threads=2)
+    lock = threading.Lock()
+    running, overlap, order = {}, [], {'a': [], 'b': []}
+
+    def job(j):
+        name = j[0]
+        with lock:
+            if running.get(name):
+                overlap.append(j)
+            running[name] = True
+        time.sleep(0.005)
+        with lock:
+            running[name] = False
+            order[name].append(j)
+    a, b = w.lane(job, 100), w.lane(job, 100)
+    for k in range(20):
+        a.put(f'a{k}')
+        b.put(f'b{k}')
+    assert _wait(lambda: len(order['a']) == 20 and len(order['b']) == 20)
+    assert not overlap and order['a'] == [f'a{k}' for k in range(20)]
+    assert w.running_threads == 2
+    a.close()
+    b.close()
+    assert _wait(lambda: w.running_threads == 0)
