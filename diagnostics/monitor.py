@@ -185,14 +185,9 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     to window. It is added in quadrature: σ_leak = (B_e/B)²·σ. Without it the lowest,
     narrowest mode's window-to-window scatter was 1.4-1.9× its σ (harness of
     bench_diagnostics table 7: 3-mass chains, 1 and 2 inputs, 30 s windows), with it
-    0.8-1.2×. A mode narrower than the resolution is not resolved by the segments at
-    all: its fitted peak is the window's main lobe more than the mode, it splits and
-    jumps between windows (healthy 2.6-7 % "shifts" of a 14 Hz, 0.57 Hz wide mode at
-    B_e = 0.73 Hz), so its uncertainty is infinite: it is tracked but tests no shift and
-    adds nothing to the common shift (TrackReport.common_shift_percent). The fitted
-    bandwidth holds the window's own, B_fit² ≈ B² + B_e² (both broadenings taken as
-    Gaussian), so "B < B_e" reads B_fit < √2·B_e. ζ is clipped to [0.1 %, 10 %] (a spurious
-    damping must not make a window look exact or useless).
+    0.8-1.2×; a mode narrower than a line (B_e > B) gets an uncertainty of the order of
+    its bandwidth or more: the window cannot resolve it. ζ is clipped to [0.1 %, 10 %]
+    (a spurious damping must not make a window look exact or useless).
     """
     z = float(np.clip(mode.damping_ratio, 1e-3, 0.1)) if np.isfinite(mode.damping_ratio) \
         else 0.02
@@ -202,8 +197,6 @@ def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
         inps = [inp] if np.ndim(inp) == 0 else list(inp)
         g2 = float(np.clip(np.max(spectra.frf(inps, outs, [k])[1]), 1e-6, 1.0 - 1e-6))
         b_e = 1.5 * spectra.sample_rate_hz / spectra.nfft      # Hann resolution bandwidth
-        if 2.0 * z * mode.freq_hz < np.sqrt(2.0) * b_e:
-            return float('inf')                                 # unresolved (see above)
         leak = (b_e / (2.0 * z * mode.freq_hz)) ** 2
         sigma *= np.hypot(np.sqrt((1.0 - g2) / (2.0 * g2)), leak)
     return float(sigma)

@@ -56,7 +56,7 @@ class TrackedMode:
     def shift_percent(self):
         return 100.0 * (self.freq_hz - self.baseline_hz) / self.baseline_hz
 
-    def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02, unresolved=True):
+    def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02):
         """Smallest |f − f0| that is significant at level ``alpha``: two-sided z-test,
         z_{1−α/2} · √(s_b² + σ_w²), with s_b the scatter of the baseline windows (sample
         std, at least ``floor_percent`` of f0: a few overlapping windows can agree more
@@ -65,10 +65,6 @@ class TrackedMode:
         baseline not yet seen): then only the percentage threshold applies."""
         sb = self.baseline_std_hz if self.baseline_n >= 2 else float('nan')
         sw = self.freq_std_hz
-        if sw == float('inf'):      # this window cannot resolve the mode: no shift is
-            if unresolved:          # significant (monitor.window_uncertainty_hz); for
-                return float('inf')  # telling modes apart, only the baseline's scatter
-            sw = float('nan')
         if not (np.isfinite(sb) or np.isfinite(sw)):
             return 0.0
         from scipy.stats import norm
@@ -340,7 +336,7 @@ class ModeTracker:
                 continue
             d = abs(freq_hz - t.baseline_hz)
             if d <= self.same_mode_percent / 100.0 * t.baseline_hz or \
-                    d <= t.significance_threshold_hz(unresolved=False):
+                    d <= t.significance_threshold_hz():
                 return True
         return False
 
@@ -350,8 +346,7 @@ class ModeTracker:
             if self._matches_baseline(m.freq_hz):
                 continue
             known = next((k for k in self._known if abs(m.freq_hz - k.baseline_hz) <=
-                          max(0.02 * k.baseline_hz,
-                              k.significance_threshold_hz(unresolved=False))), None)
+                          max(0.02 * k.baseline_hz, k.significance_threshold_hz())), None)
             if known is not None:
                 # seen while learning, too rarely to enter the baseline: it is that mode,
                 # back again (not new); tracked from now on against its learnt frequency

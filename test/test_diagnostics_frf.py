@@ -97,26 +97,6 @@ def test_input_count_refused_when_not_a_count():
         ModalMonitor(3, -1)
 
 
-def _healthy_frf_runs(seeds, duration_s, window_s, fs=1000.0):
-    """Healthy 3-mass chains (modes 14/40/57 Hz, 2 %) with 1 and 2 measured inputs, each
-    seed one self-configured monitor: (f_true, [(n_inputs, results, baseline-ready ones)])."""
-    M, K, C, f_true = chain(3, k_top_n_m=4e4)
-    runs = []
-    for n_in, at in ((1, [0]), (2, [0, 2])):
-        for seed in range(seeds):
-            u, y = simulate_chain(M, K, C, fs, duration_s, seed, force_at=at)
-            mon = ModalMonitor(3, n_in, MonitorConfig(sample_rate_hz=fs, window_s=window_s))
-            res = mon.add(np.column_stack([u, y]), 0.0)
-            runs.append((n_in, res, [r for r in res if r.report.baseline_ready]))
-    return f_true, runs
-
-
-def _raised(ready):
-    """How often a level was raised from OK over these windows (false alarms if healthy)."""
-    return sum(1 for a, b in zip([None] + ready[:-1], ready)
-               if b.level != OK and (a is None or a.level == OK))
-
-
 def test_short_healthy_frf_streams_give_no_false_alarms_and_calibrated_uncertainty():
     """Healthy 100 s input-output streams (1 and 2 measured inputs, 12 seeds each, 30 s
     windows, self-configured): at most one alarm over the ~24 streams (the design rate,
@@ -125,15 +105,23 @@ def test_short_healthy_frf_streams_give_no_false_alarms_and_calibrated_uncertain
     and each window's freq_std covers the real window-to-window scatter of the lowest,
     narrowest mode: the std of (f - mean over the seeds) / freq_std, same window across
     seeds, is near 1 (it was 1.4-1.9)."""
-    f_true, runs = _healthy_frf_runs(12, 100.0, 30.0)
-    windows = sum(len(ready) for _, _, ready in runs)
-    alarms = sum(_raised(ready) for _, _, ready in runs)
+    M, K, C, f_true = chain(3, k_top_n_m=4e4)
+    fs = 1000.0
+    windows = alarms = 0
     est = {}
-    for n_in, res, _ in runs:
-        for r in res:
-            for m in r.modes:
-                if abs(m.freq_hz - f_true[0]) < 0.03 * f_true[0]:
-                    est.setdefault((n_in, r.index), []).append((m.freq_hz, m.freq_std_hz))
+    for n_in, at in ((1, [0]), (2, [0, 2])):
+        for seed in range(12):
+            u, y = simulate_chain(M, K, C, fs, 100.0, seed, force_at=at)
+            mon = ModalMonitor(3, n_in, MonitorConfig(sample_rate_hz=fs, window_s=30.0))
+            res = mon.add(np.column_stack([u, y]), 0.0)
+            ready = [r for r in res if r.report.baseline_ready]
+            windows += len(ready)
+            alarms += sum(1 for a, b in zip([None] + ready[:-1], ready)
+                          if b.level != OK and (a is None or a.level == OK))
+            for r in res:
+                for m in r.modes:
+                    if abs(m.freq_hz - f_true[0]) < 0.03 * f_true[0]:
+                        est.setdefault((n_in, r.index), []).append((m.freq_hz, m.freq_std_hz))
     assert windows >= 24 * 15 and alarms <= 1, (windows, alarms)
     z = []
     for v in est.values():
@@ -142,24 +130,3 @@ def test_short_healthy_frf_streams_give_no_false_alarms_and_calibrated_uncertain
             z += list((v[:, 0] - v[:, 0].mean()) / v[:, 1] * np.sqrt(len(v) / (len(v) - 1)))
     assert len(z) > 200
     assert 0.7 < np.std(z) < 1.3, np.std(z)
-
-
-def test_a_mode_the_segments_cannot_resolve_raises_no_alarm():
-    """20 s windows at 1 kHz: the derived segments (B_e = 0.73 Hz) are wider than the 14 Hz
-    mode (0.57 Hz), whose fitted peak then jumps between windows by 2.6-7 %: 22 false
-    alarms in 1800 healthy windows before such a mode's uncertainty became infinite.
-    It is still tracked (its frequency reported), it only tests no shift; the two
-    resolved modes keep finite uncertainties."""
-    f_true, runs = _healthy_frf_runs(10, 120.0, 20.0)
-    windows = sum(len(ready) for _, _, ready in runs)
-    alarms = sum(_raised(ready) for _, _, ready in runs)
-    unresolved, resolved = [], []
-    for _, _, ready in runs:
-        for r in ready:
-            for t in r.report.modes:
-                if np.isfinite(t.freq_hz):
-                    (resolved if np.isfinite(t.freq_std_hz) else unresolved).append(
-                        t.baseline_hz)
-    assert windows >= 20 * 40 and alarms <= 1, (windows, alarms)
-    assert unresolved and all(abs(f - f_true[0]) < 0.05 * f_true[0] for f in unresolved)
-    assert sum(abs(f - f_true[1]) < 0.02 * f_true[1] for f in resolved) > 0.9 * windows
