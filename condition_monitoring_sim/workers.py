@@ -25,6 +25,7 @@ class Lane:
         self._jobs = collections.deque()
         self._running = threading.Lock()   # held while a job of this lane runs
         self._held = False
+        self._busy = False                 # a thread runs one of its jobs (under _cv)
         self.closed = False
 
     def put(self, job):
@@ -83,8 +84,8 @@ class SharedWorker:
     def lanes(self):
         return len(self._lanes)
 
-    def _ready(self, lane):          # under _cv
-        if lane._jobs and not lane._held and lane not in self._turns:
+    def _ready(self, lane):          # under _cv; a running lane waits for its job to end
+        if lane._jobs and not lane._held and not lane._busy and lane not in self._turns:
             self._turns.append(lane)
             self._cv.notify()
 
@@ -105,7 +106,8 @@ class SharedWorker:
                     self._cv.wait()
                 lane = self._turns.popleft()
                 job = lane._jobs.popleft()
-                lane._running.acquire()
+                lane._busy = True          # no other thread takes this lane meanwhile, so
+                lane._running.acquire()    # this never waits (only close() waits on it)
             try:
                 lane._handler(job)
             except Exception as exc:   # a handler's own fault must not stop the other lanes
@@ -113,6 +115,7 @@ class SharedWorker:
             finally:
                 lane._running.release()
             with self._cv:
+                lane._busy = False
                 if not lane.closed:
                     self._ready(lane)          # its next job waits for the other lanes' turn
 

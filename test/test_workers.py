@@ -109,3 +109,32 @@ def test_two_threads_never_run_one_lane_twice_at_once():
     a.close()
     b.close()
     assert _wait(lambda: w.running_threads == 0)
+
+
+def test_a_put_never_waits_for_a_running_job():
+    """A job that takes a lock the producer holds while putting (the diagnostics node's
+    queue lock) must not deadlock: put returns at once while the lane's job runs."""
+    w = SharedWorker('test', threads=2)
+    producer_lock = threading.Lock()
+    started, done = threading.Event(), []
+
+    def job(j):
+        started.set()
+        time.sleep(0.1)
+        with producer_lock:
+            done.append(j)
+    lane = w.lane(job, 100)
+    lane.put(0)
+    assert started.wait(5)
+
+    def produce():
+        for k in (1, 2, 3):
+            with producer_lock:      # as the node's _accept does
+                lane.put(k)
+            time.sleep(0.02)         # the second thread is free to look at the lane
+    producer = threading.Thread(target=produce, daemon=True)
+    producer.start()
+    producer.join(5)
+    assert not producer.is_alive(), 'put blocked behind the running job: deadlock'
+    assert _wait(lambda: done == [0, 1, 2, 3]), done
+    lane.close()
