@@ -292,14 +292,8 @@ class Watcher:
 
     def set_parameters_all(self, node_paths, values, timeout_s=30.0):
         """The same SetParameters on several nodes at once; {path: (ok, reason)}."""
-        from condition_monitoring_sim.remote import set_parameters_of_many
-        out = {}
-        for path, res in set_parameters_of_many(self.node, node_paths, values,
-                                                timeout_s=timeout_s).items():
-            bad = [str(res)] if isinstance(res, TimeoutError) else \
-                [reason for ok, reason in res if not ok]
-            out[path] = (not bad, '; '.join(bad))
-        return out
+        from condition_monitoring_sim.remote import try_set_parameters_of_many
+        return try_set_parameters_of_many(self.node, node_paths, values, timeout_s)
 
     def _client(self, srv_type, service):
         """A client kept for the watcher's life: each service is discovered once, and a

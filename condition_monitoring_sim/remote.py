@@ -67,12 +67,21 @@ def set_parameters_of_many(node, targets, values, atomic=False, timeout_s=30.0):
     return out
 
 
+def _folded(results):
+    """[(successful, reason)] or a TimeoutError -> (ok, reasons joined)."""
+    if isinstance(results, TimeoutError):
+        return False, str(results)
+    bad = [reason for ok, reason in results if not ok]
+    return (not bad), '; '.join(bad)
+
+
 def try_set_parameters(node, target, values, timeout_s=10.0):
     """set_remote_parameters folded to ``(ok, reason)``: a timeout or any refusal is
     ``False`` with the reasons joined."""
-    try:
-        results = set_remote_parameters(node, target, values, timeout_s=timeout_s)
-    except TimeoutError as exc:
-        return False, str(exc)
-    bad = [reason for ok, reason in results if not ok]
-    return (not bad), '; '.join(bad)
+    return try_set_parameters_of_many(node, [target], values, timeout_s)[target]
+
+
+def try_set_parameters_of_many(node, targets, values, timeout_s=10.0):
+    """set_parameters_of_many folded per target to ``(ok, reason)``."""
+    return {t: _folded(r) for t, r in
+            set_parameters_of_many(node, targets, values, timeout_s=timeout_s).items()}
