@@ -112,7 +112,7 @@ def _machine_busy():
 
 
 class BlockCounter:
-    """Counts gbi/gearbox/joint_states (one per block) on the runner's watcher node,
+    """Counts gbi/gearbox/joint_states (one per block) on a side node of the watcher,
     keeping each message's middleware source timestamp (the gearbox's wall clock
     when it published the block), so the gearbox's pace is measured where it is
     made, not where this loaded subscriber happens to receive it."""
@@ -160,7 +160,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
     graph = Graph(sc, os.path.join(log_root, f'n{n}'), env=dict(os.environ), epoch_s=epoch,
                   hosts=hosts)
     namespaces = [f'gb{i}' for i in range(1, n + 1)]
-    counter = BlockCounter(watcher.node, namespaces)
+    counter = BlockCounter(watcher.side_node('fleet_block_counter'), namespaces)
     try:
         t_spawn = time.monotonic()
         bring_up(sc, graph, watcher)      # lifecycle: configured, consumers first, active

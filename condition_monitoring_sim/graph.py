@@ -203,17 +203,20 @@ class Graph:
         return codes
 
 
+WATCHER_BATCH_S = 0.02   # arrivals gather this long before each of the watcher's waits
+
+
 class Watcher:
     """An rclpy node in this process following /clock and the graph's outputs."""
 
     def __init__(self, scenario, log, epoch_s):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
 
+        from condition_monitoring_sim.executors import batching_executor
         from condition_monitoring_sim.node_utils import spin_in_thread
 
         self.scenario = scenario
@@ -242,10 +245,25 @@ class Watcher:
             n.create_subscription(Float64MultiArray, pre + 'compactor/state',
                                   lambda m, ns=ns: self._on_table(self.log.compactor, ns, m),
                                   qos)
-        # single-threaded: see node_utils.run_node
-        self._executor = SingleThreadedExecutor(context=self._ctx)
+        # single-threaded (see node_utils.run_node), batched: with a fleet this node holds
+        # hundreds of subscriptions and kept clients, and 100 statuses/s arrive
+        self._executor = batching_executor(WATCHER_BATCH_S, context=self._ctx)
         self._executor.add_node(n)
         self._thread = spin_in_thread(self._executor, 'cm_sim_runner')
+        self._extra = []          # (executor, thread, node) of side_node()
+
+    def side_node(self, name):
+        """A node of the watcher's context spun by an executor of its own (a probe with
+        many subscriptions, e.g. a benchmark's, then leaves the watcher's waits alone);
+        closed with the watcher."""
+        import rclpy
+        from condition_monitoring_sim.executors import batching_executor
+        from condition_monitoring_sim.node_utils import spin_in_thread
+        node = rclpy.create_node(name, context=self._ctx)
+        executor = batching_executor(WATCHER_BATCH_S, context=self._ctx)
+        executor.add_node(node)
+        self._extra.append((executor, spin_in_thread(executor, name), node))
+        return node
 
     # -- time ---------------------------------------------------------------
     def _on_clock(self, msg):
@@ -403,9 +421,10 @@ class Watcher:
         import rclpy
         # context first: the spinning thread then leaves spin() before anything is destroyed
         rclpy.try_shutdown(context=self._ctx)
-        self._thread.join(5)
-        self._executor.shutdown(timeout_sec=2)
-        self.node.destroy_node()
+        for executor, thread, node in [(self._executor, self._thread, self.node)] + self._extra:
+            thread.join(5)
+            executor.shutdown(timeout_sec=2)
+            node.destroy_node()
 
 
 def bring_up(scenario, graph, watcher, configure_timeout_s=180.0):

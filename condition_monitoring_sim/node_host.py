@@ -72,62 +72,9 @@ def node_class(executable):
     return getattr(importlib.import_module(module), cls)
 
 
-DRAIN_MAX = 100   # messages one subscription may hand over in one executor wait
-
-
-def batching_executor(batch_s):
-    """A SingleThreadedExecutor that lets ``batch_s`` of arrivals gather before each wait,
-    and hands a subscription every message it holds in that wait.
-
-    rclpy's executor rebuilds its wait set from every entity of every node (services,
-    timers, subscriptions: ~20 per node) before each wait, in Python. A host of 100
-    nodes, woken by each of ~1000 messages/s one at a time, spent most of its executor
-    time rebuilding that set. Pausing ``batch_s`` first, one wait returns what arrived
-    meanwhile and the rebuild is paid once per batch. rclpy takes one message per
-    subscription per wait, which would cap each stream at 1/``batch_s`` messages/s (and
-    far less once the waits slow under load: the fleet's diagnostics then read 5 of their
-    10 blocks/s), so ``_take_subscription`` here takes up to DRAIN_MAX queued messages and
-    runs the callback for each, in order. Callbacks run up to ``batch_s`` later, which
-    0.1 s blocks, 1 Hz statuses and service calls do not feel.
-    """
-    import time
-    from rclpy.exceptions import InvalidHandle
-    from rclpy.executors import SingleThreadedExecutor, await_or_execute
-    from rclpy.subscription import Subscription
-
-    class BatchingExecutor(SingleThreadedExecutor):
-        def _wait_for_ready_callbacks(self, *args, **kwargs):
-            time.sleep(batch_s)
-            yield from super()._wait_for_ready_callbacks(*args, **kwargs)
-
-        def _take_subscription(self, sub):
-            first = super()._take_subscription(sub)
-            if first is None:
-                return None
-            queued = []
-            try:
-                with sub.handle:
-                    while len(queued) < DRAIN_MAX - 1:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                        if taken is None:
-                            break
-                        queued.append(taken)
-            except InvalidHandle:     # destroyed meanwhile: what was taken is still handled
-                pass
-            if not queued:
-                return first
-            with_info = sub._callback_type != Subscription.CallbackType.MessageOnly
-
-            async def run_all():
-                await first()
-                for msg, info in queued:
-                    await await_or_execute(sub.callback, *((msg, info) if with_info else (msg,)))
-            return run_all
-    return BatchingExecutor()
-
-
 def main(argv=None):
     from condition_monitoring_sim.rosenv import prepare_ros_environment
+    from condition_monitoring_sim.executors import batching_executor
     from condition_monitoring_sim.node_utils import release_nodes
     argv = sys.argv if argv is None else argv
     prepare_ros_environment()

@@ -127,7 +127,7 @@ def test_host_executor_hands_over_every_queued_message_in_one_wait(rclpy_context
     import rclpy
     from rclpy.qos import QoSProfile
     from std_msgs.msg import Int32
-    from condition_monitoring_sim.node_host import DRAIN_MAX, batching_executor
+    from condition_monitoring_sim.executors import DRAIN_MAX, batching_executor
     node = rclpy.create_node('drain_test')
     got = []
     cb = (lambda m, info: got.append((m.data, 'source_timestamp' in info))) if with_info \
