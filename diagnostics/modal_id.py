@@ -395,7 +395,7 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
                                             freq_stride, **select_kw)
         last = core_hi >= band_hz[1]
         n_kept = 0
-        for cand in _band_candidates(modes, lo, hi, core_lo, core_hi, last):
+        for cand in _band_candidates(modes, lo, hi, core_lo, core_hi, last, fit=lo):
             if not cand[2].dominance < min_dominance:
                 found.append(cand)
                 n_kept += 1
@@ -475,12 +475,12 @@ def modal_dominance(freqs_hz, H, lam, residues):
     return float(np.sum(np.abs(term) ** 2) / den) if den > 0 else 0.0
 
 
-def _band_candidates(modes, lo, hi, core_lo, core_hi, last):
-    """(own, centrality, mode) of a sub-band fit's modes worth keeping: those in its core
+def _band_candidates(modes, lo, hi, core_lo, core_hi, last, fit):
+    """(own, centrality, mode, fit) of a sub-band fit's modes worth keeping: those in its core
     (own) and those well inside its fit (half the overlap from its edges: a mode just
     below a core edge that the core's own fit missed is seen there by the neighbour).
     Centrality is the distance to the nearer fit edge, as a fraction of the fit's width in
-    log frequency: a pole near a fit edge is the least reliable."""
+    log frequency: a pole near a fit edge is the least reliable. ``fit`` names the fit."""
     inner = (lo + 0.5 * (core_lo - lo), hi - 0.5 * (hi - core_hi))
     width = np.log(hi / lo) if lo > 0 else 1.0
     out = []
@@ -489,24 +489,33 @@ def _band_candidates(modes, lo, hi, core_lo, core_hi, last):
         own = core_lo <= f < core_hi or (last and f == core_hi)
         if own or inner[0] <= f <= inner[1]:
             c = min(np.log(f / lo) if lo > 0 else width, np.log(hi / f)) / width
-            out.append((own, float(c), m))
+            out.append((own, float(c), m, fit))
     return out
 
 
-def _merge_band_modes(cands):
+def _merge_band_modes(cands, distinct_mac=0.9):
     """One estimate per mode from overlapping sub-band fits: two estimates within a
-    half-power bandwidth (2ζ of the more damped, at least 1 %) are one mode; the estimate
+    half-power bandwidth (2ζ of the more damped, at least 1 %) are one mode, unless one
+    fit found both with shapes that differ (MAC < ``distinct_mac``): its clustering had
+    already told two close modes apart (two 2 %-damped modes 2 % apart share most of their
+    bandwidth), and only the fits' overlap makes two estimates of one mode. The estimate
     kept is the one stable over the most model orders (a physical pole persists with the
     order; a pole distorted by a fit's edge does less), then the one in its own core,
     then the most central. Sorted by frequency."""
     def zeta(m):
         return min(max(m.damping_ratio, 0.0), 0.05) if np.isfinite(m.damping_ratio) else 0.0
+
+    def one_mode(m, fit, k, kfit):
+        if abs(m.freq_hz - k.freq_hz) > max(0.01, 2.0 * max(zeta(m), zeta(k))) * k.freq_hz:
+            return False
+        told_apart = (fit == kfit and m.shape.size and m.shape.size == k.shape.size
+                      and mac(m.shape, k.shape) < distinct_mac)
+        return not told_apart
     kept = []
-    for own, c, m in sorted(cands, key=lambda x: (-x[2].support, not x[0], -x[1])):
-        if all(abs(m.freq_hz - k.freq_hz) > max(0.01, 2.0 * max(zeta(m), zeta(k))) * k.freq_hz
-               for k in kept):
-            kept.append(m)
-    return sorted(kept, key=lambda m: m.freq_hz)
+    for own, c, m, fit in sorted(cands, key=lambda x: (-x[2].support, not x[0], -x[1])):
+        if not any(one_mode(m, fit, k, kfit) for k, kfit in kept):
+            kept.append((m, fit))
+    return sorted((m for m, _ in kept), key=lambda m: m.freq_hz)
 
 
 def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
@@ -575,8 +584,7 @@ def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=
         diagram = stabilise(orders[:len(res)], [r[0] for r in res], [r[1] for r in res],
                             band_hz=(lo, hi))
         cands = _band_candidates(select_modes(diagram, min_fraction=min_fraction, **select_kw),
-                                 lo, hi, core_lo,
-                                 core_hi, k == 0)
+                                 lo, hi, core_lo, core_hi, k == 0, fit=k)
         found += cands
         if len(cands) > best[0]:
             best = (len(cands), diagram)

@@ -63,3 +63,29 @@ def test_chain_modes_found_at_several_sample_rates(fs, k, window_s, method):
                 zk = z[np.argmin(np.abs(f - ft))]
                 assert 0.01 < zk < 0.04, (ft, zk)
     assert hits >= 0.8 * 5 * len(f_true), [[m.freq_hz for m in r.modes] for r in res[-5:]]
+
+
+def test_two_modes_two_percent_apart_are_found_as_two():
+    """Two 2 %-damped modes 2 % apart (70 and 71.4 Hz: their half-power bands overlap by
+    half) with different shapes, seen by 6 sensors, output only at 1 kHz: each window's
+    SSI fit tells them apart, so both are reported (not merged as two estimates of one
+    mode), in most windows, and the healthy stream raises no alarm. The system: a 3-DOF
+    modal model (random orthonormal shapes, scipy.signal via simulate_chain) observed
+    through a random 6 x 3 sensor matrix."""
+    rng = np.random.default_rng(11)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    w = 2 * np.pi * np.array([25.0, 70.0, 71.4])
+    K = q @ np.diag(w ** 2) @ q.T
+    C = q @ np.diag(2 * 0.02 * w) @ q.T
+    _, x = simulate_chain(np.eye(3), K, C, 1000.0, 150.0, seed=5, noise_rel=0.0)
+    y = x @ rng.normal(size=(6, 3)).T
+    y += 0.1 * y.std(axis=0) * rng.normal(size=y.shape)
+    mon = ModalMonitor(6, False, MonitorConfig(sample_rate_hz=1000.0, window_s=30.0))
+    res = [r for r in mon.add(y, 0.0) if r.report.baseline_ready]
+    assert len(res) > 20
+    both = 0
+    for r in res:
+        f = np.array([m.freq_hz for m in r.modes])
+        both += all(len(f) and np.min(np.abs(f - ft)) / ft < 0.006 for ft in (70.0, 71.4))
+    assert both >= 0.8 * len(res), [[round(m.freq_hz, 2) for m in r.modes] for r in res[:5]]
+    assert all(r.level == 0 for r in res), [(r.t_end_s, r.level) for r in res if r.level]
