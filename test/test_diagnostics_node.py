@@ -325,9 +325,13 @@ def test_with_gearbox_sim_process(node_process, ros_node):
         raw = float(kv['level_since_s']) - onset
         delay = raw - (_float(kv, 'input_lost_s') - lost0)    # minus data lost upstream
         assert raw > 0 and delay <= 5.0, (raw, delay, kv, onset, diag.output()[-3000:])
+        # the shifts and frequencies of a window wholly after the step (the first windows
+        # at ERROR may still hold data from before it, and by how much depends on the load)
+        after = onset + _float(kv, 'config_window_s') + _float(kv, 'config_hop_s')
+        st = watcher.wait(lambda s: s[0] == 'ERROR' and float(s[2]['window_end_s']) >= after, 60)
+        assert st, (watcher.last(), after)
+        kv = st[2]
         assert all(abs(s - 100 * (np.sqrt(0.8) - 1)) < 0.3 for s in _shifts(kv)), kv
-        # within 0.3 %, as the shifts: the window that first holds ERROR for 1 s may still
-        # start just before the step on a loaded machine
         assert all(np.min(np.abs(np.array(f_cracked) - f)) / f < 3e-3 for f in _mode_freqs(kv)
                    if np.isfinite(f)), (_mode_freqs(kv), f_cracked)
         _set_params(ros_node, '/gb/gearbox_sim', mesh_stiffness_factor=1.0)
