@@ -114,6 +114,9 @@ def _report(args):
     return 0
 
 
+FLEET_BLOCK_S = 0.1   # stream seconds per gearbox message in a fleet
+
+
 def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_factor=1.0,
                    extra_gearbox=None, extra_diag=None, record=False, per_gearbox=None):
     """N namespaced gearbox + diagnostics pairs (gb1 ... gbN), each its own hardware_id.
@@ -123,7 +126,10 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
     gearbox's ``gbi/gearbox/vibration``. ``extra_gearbox`` / ``extra_diag`` are
     parameters for every pair, ``per_gearbox`` = {i: {param: value}} for
     gearbox i only (e.g. a crack on one machine from the start). Wall-time
-    pacing (no /clock): the pairs are independent machines.
+    pacing (no /clock): the pairs are independent machines. The gearboxes send
+    FLEET_BLOCK_S blocks (a ``block_size`` in ``extra_gearbox`` overrides it): a lone
+    gearbox's 100-sample blocks are 50 messages/s at 5 kHz, which 100 pairs on two cores
+    cannot carry (their reader queues overflowed: time gaps of seconds, STALE inputs).
     """
     per_gearbox = per_gearbox or {}
     bad = sorted(i for i in per_gearbox if not 1 <= i <= n_gearboxes)
@@ -134,6 +140,7 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
         ns = f'gb{i}'
         nodes.append(NodeSpec('gearbox_sim', 'gearbox_sim', ns,
                               {'sample_rate_hz': float(sample_rate_hz), 'seed': i,
+                               'block_size': max(1, int(round(FLEET_BLOCK_S * sample_rate_hz))),
                                'real_time_factor': float(real_time_factor),
                                'publish_clock': False, **(extra_gearbox or {}),
                                **per_gearbox.get(i, {})}))
@@ -265,7 +272,9 @@ def register(sub):
 
     p = sub.add_parser('fleet', help='run N namespaced gearbox + diagnostics pairs',
                        description='N gearbox + diagnostics pairs in namespaces gb1..gbN '
-                                   '(hardware_id gearbox_<i>), real time; prints each status.')
+                                   '(hardware_id gearbox_<i>), real time; prints each status. '
+                                   f'The gearboxes send {FLEET_BLOCK_S:g} s blocks (override: '
+                                   '--gearbox-param block_size=N).')
     p.add_argument('--gearboxes', type=int, default=3, help='number of pairs (default 3)')
     p.add_argument('--duration', type=float, default=30.0, help='wall seconds to run (default 30)')
     p.add_argument('--sample-rate-hz', type=float, default=5000.0)

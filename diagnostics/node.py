@@ -421,12 +421,17 @@ class DiagnosticsNode(ManagedNode):
 
     def _load_task(self, st):
         """Whether the analysis keeps up: the stream time waiting in its queue (late is
-        not lost: a replay at 15x queues seconds of data for a moment), and WARN for a
+        not lost: a replay at 15x queues seconds of data for a moment), WARN once more
+        than a whole analysis window waits (the levels then describe data older than
+        any window now in the queue: the process cannot keep up), and WARN for a
         while after a block was dropped (the windows then hold fewer segments; they are
         analysed as they are, with gaps, never read as a shift)."""
         with self._queue_lock:
             backlog_s = max(0.0, self._queued_s) if self._lane.qsize() else 0.0
         st.add('analysis_backlog_s', float(backlog_s))
+        if backlog_s > self.p['window_s']:
+            st.summary(Level.WARN, f'analysis behind the input by {backlog_s:.1f} s '
+                                   '(more than one window: this process cannot keep up)')
         drop = self._last_drop_wall
         if drop is not None and time.monotonic() - drop < DROP_WARN_HOLD_S:
             n = self.bad.counts.get('analysis_overload', 0)

@@ -383,6 +383,34 @@ def test_analysis_queue_bounded_in_bytes(rclpy_context):
     assert queued_mb <= 1.0 < queued_mb * (queued + 1) / queued   # full: one more would not fit
 
 
+def test_analysis_behind_by_more_than_a_window_warns(rclpy_context):
+    """A process that cannot keep up says so: with the analysis held, 12 s of stream wait
+    in the queue (window 10 s, nothing dropped) and the status is WARN 'analysis behind',
+    never a shift; once drained it is not."""
+    from diagnostics.node import DiagnosticsNode
+    from gearbox_sim.model import GearboxParams
+    from gearbox_sim.simulator import GearboxSimulator
+    sim = GearboxSimulator(GearboxParams(), 5000.0, seed=1, noise_rel=0.05)
+    node = DiagnosticsNode()
+    try:
+        node.autostart()
+        node._lane.hold()
+        for _ in range(12):
+            node._on_block(table_to_msg(sim.step(5000), sim.channel_names))
+        st = node.status()
+        level = st.level[0] if isinstance(st.level, bytes) else st.level
+        kv = {v.key: v.value for v in st.values}
+        assert level == 1 and 'analysis behind the input by' in st.message, st.message
+        assert 10.0 < float(kv['analysis_backlog_s']) <= 12.0
+        assert int(kv.get('bad_input_analysis_overload', 0)) == 0
+        node._lane.hold(False)
+        assert wait_for(lambda: node._lane.qsize() == 0, 30)
+        assert 'analysis behind' not in node.status().message
+    finally:
+        node.close()
+        node.destroy_node()
+
+
 def test_joint_state_chain_self_configured_identifies_stays_ok_then_flags(node_process,
                                                                           ros_node):
     """A robot stack's stream the project did not simulate: a 3-joint spring-mass chain

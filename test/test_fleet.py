@@ -73,3 +73,14 @@ def test_bad_arguments_one_line(args, words, tmp_path):
     assert r.returncode != 0
     assert words in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_fleet_gearboxes_send_tenth_of_a_second_blocks_unless_told():
+    """A fleet's gearboxes send 0.1 s blocks (10 messages/s each, at any sample rate); a
+    --gearbox-param block_size, for all or for one gearbox, still wins."""
+    from condition_monitoring_sim.runner import fleet_scenario
+    sc = fleet_scenario(3, 10.0, 5000.0, extra_gearbox=None, per_gearbox={2: {'block_size': 50}})
+    sizes = [n.params['block_size'] for n in sc.nodes if n.executable == 'gearbox_sim']
+    assert sizes == [500, 50, 500]
+    sc = fleet_scenario(2, 10.0, 20000.0, extra_gearbox={'block_size': 1000})
+    assert [n.params['block_size'] for n in sc.nodes if n.executable == 'gearbox_sim'] == [1000] * 2
