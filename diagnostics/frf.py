@@ -137,10 +137,19 @@ class CrossSpectrumAccumulator:
         self.lag_window = np.concatenate([lw / lw[0], np.zeros(nfft - nperseg)])
         self.max_segments = int(max_segments)
         # Cumulative sums of the upper triangle only (i <= j): the matrix is Hermitian, so
-        # the ring holds n(n+1)/2 of the n² products (memory per monitor, e.g. in a fleet)
+        # the ring holds n(n+1)/2 of the n² products, in single precision (half the memory
+        # per monitor, e.g. in a fleet: 7.7 instead of 15.4 MB at 5 kHz with 5 channels).
+        # The sums are re-based on the oldest segment a window may reach every
+        # max_segments segments, so they stay within ~2·max_segments segments' worth and a
+        # window's difference keeps ~1e-7·2·max_segments/n_avg relative precision, however
+        # long the stream (far below a Welch estimate's own scatter, ~1/√n_avg).
         self._iu = np.triu_indices(n_channels)
         self._cum = np.zeros((self.max_segments + 1, self.n_bins, len(self._iu[0])),
-                             dtype=np.complex128)
+                             dtype=np.complex64)
+        self._based_at = 0           # segment count at the last re-basing
+        # Stored in units of the first non-zero segment's largest product, so single
+        # precision holds data of any physical unit (1e-20 m² or 1e20 Pa²) alike.
+        self._unit = None
         self.n_segments = 0          # segments completed so far
         self.n_samples = 0           # samples consumed so far
         self._pending = np.zeros((0, n_channels))
@@ -152,6 +161,8 @@ class CrossSpectrumAccumulator:
         self.n_samples = 0
         self._pending = np.zeros((0, self.n_channels))
         self._cum[0] = 0.0
+        self._based_at = 0
+        self._unit = None
 
     def drop_pending(self):
         """A gap in the stream: drop the partial segment. Completed segments stay valid
@@ -187,15 +198,27 @@ class CrossSpectrumAccumulator:
             S[:, 0] *= 0.5                                        # DC is not doubled
             if self.nfft // 2 < self.n_bins:
                 S[:, -1] *= 0.5                                   # nor is Nyquist
+            if self._unit is None:
+                peak = float(np.max(np.abs(S)))
+                if peak > 0:     # all stored so far is zero: the unit may be set now
+                    self._unit = 1.0 / peak
             m = self.max_segments + 1
-            prev = self._cum[self.n_segments % m]
-            csum = prev[None] + np.cumsum(S, axis=0)
+            prev = self._cum[self.n_segments % m].astype(np.complex128)
+            csum = (prev[None] + np.cumsum(S * (self._unit or 1.0), axis=0)).astype(np.complex64)
+            if not np.all(np.isfinite(csum)):
+                raise ValueError('samples too large: their cross-spectra overflow the sums '
+                                 f'({np.max(np.abs(S)):.3g} against a first segment of '
+                                 f'{1.0 / (self._unit or 1.0):.3g})')
             for k in range(n_new):
                 j = (self.n_segments + 1 + k) % m
                 self._cum[j] = csum[k]
                 self._seg_t_end[j] = self._t_pending + (k * self.step + self.nperseg - 1) \
                     / self.sample_rate_hz
             self.n_segments += n_new
+            if self.n_segments - self._based_at >= self.max_segments:
+                # every slot minus the oldest one still reachable: differences unchanged
+                self._cum -= self._cum[self.oldest_available() % m].copy()
+                self._based_at = self.n_segments
         self.n_samples += len(block)
         consumed = n_new * self.step
         self._pending = buf[consumed:].copy() if n_new else buf.copy()
@@ -217,7 +240,8 @@ class CrossSpectrumAccumulator:
         if stop <= start:
             raise ValueError('empty window of segments')
         m = self.max_segments + 1
-        packed = (self._cum[stop % m] - self._cum[start % m]) / (stop - start)
+        packed = (self._cum[stop % m].astype(np.complex128) - self._cum[start % m]) \
+            / ((stop - start) * (self._unit or 1.0))
         G = np.empty((self.n_bins, self.n_channels, self.n_channels), dtype=np.complex128)
         row, col = self._iu
         G[:, col, row] = packed.conj()   # lower triangle (the diagonal is real)

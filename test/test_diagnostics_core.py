@@ -38,12 +38,42 @@ def test_spectra_equal_scipy_csd_full_and_sliding():
     s1 = (acc.n_segments - 1) * 512 + 1024
     # scipy: Pxy = conj(X) Y, i.e. our G[y, x] = Y conj(X)
     f, pxy = signal.csd(data[s0:s1, 0], data[s0:s1, 1], fs=FS, nperseg=1024, noverlap=512)
-    np.testing.assert_allclose(cs.G[:, 1, 0], pxy, rtol=1e-9, atol=1e-12 * np.abs(pxy).max())
+    # single-precision prefix sums (frf.CrossSpectrumAccumulator): ~1e-7 relative
+    np.testing.assert_allclose(cs.G[:, 1, 0], pxy, rtol=1e-5, atol=1e-6 * np.abs(pxy).max())
     f, pxx = signal.welch(data[s0:s1, 0], fs=FS, nperseg=1024, noverlap=512)
-    np.testing.assert_allclose(cs.G[:, 0, 0].real, pxx, rtol=1e-9)
+    np.testing.assert_allclose(cs.G[:, 0, 0].real, pxx, rtol=1e-5)
     assert cs.n_avg == 30
     with pytest.raises(ValueError):
         acc.add(np.zeros((10, 3)))
+
+
+def test_single_precision_sums_hold_over_long_streams_and_any_unit():
+    """The accumulator's prefix sums are single precision, re-based every max_segments
+    segments and kept in units of the first segment: after 1200 segments (30 re-basings)
+    a 20-segment window still equals scipy's Welch/CSD to 1e-5, and data in units 1e-25
+    or 1e+25 times larger give the same spectra times the unit squared (float32 alone
+    would underflow / overflow there)."""
+    _, data = _filter_data(1200 * 256 + 256, seed=4)
+    for unit in (1.0, 1e-25, 1e25):
+        acc = CrossSpectrumAccumulator(2, FS, nperseg=512, overlap=0.5, max_segments=40)
+        for k in range(0, len(data), 1000):
+            acc.add(unit * data[k:k + 1000])
+        start = acc.n_segments - 20
+        cs = acc.spectra(start)
+        s0, s1 = start * 256, (acc.n_segments - 1) * 256 + 512
+        _, pxy = signal.csd(data[s0:s1, 0], data[s0:s1, 1], fs=FS, nperseg=512, noverlap=256)
+        _, pxx = signal.welch(data[s0:s1, 0], fs=FS, nperseg=512, noverlap=256)
+        np.testing.assert_allclose(cs.G[:, 1, 0] / unit ** 2, pxy, rtol=1e-5,
+                                   atol=1e-6 * np.abs(pxy).max())
+        np.testing.assert_allclose(cs.G[:, 0, 0].real / unit ** 2, pxx, rtol=1e-5)
+    # a jump of 1e20 in amplitude after the first segments overflows the sums: refused,
+    # and the windows already summed stay as they were
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=512, overlap=0.5, max_segments=40)
+    acc.add(data[:5000])
+    before = acc.spectra(0).G.copy()
+    with pytest.raises(ValueError, match='overflow'):
+        acc.add(1e20 * data[5000:6000])
+    np.testing.assert_array_equal(acc.spectra(0).G, before)
 
 
 def test_h1_of_known_filter_and_h2_unbiased_by_input_noise():
