@@ -338,6 +338,8 @@ class DiagnosticsNode(ManagedNode):
             before = r.level
         if results:
             self._publish_results(results[-1])
+        for r in results:
+            r.spectra = None   # a window's spectra (~2 MB at 5 kHz) are not kept past it
 
     # -- outputs -------------------------------------------------------------------------
     def _publish_results(self, r):
@@ -349,7 +351,9 @@ class DiagnosticsNode(ManagedNode):
                 rows, ['mode', 'freq_hz', 'damping_ratio', 'baseline_hz', 'shift_percent',
                        'stiffness_ratio', 'is_new', 'multiplicity'], row_label='modes'))
         m = self.monitor
-        if m is None or not m.has_input:
+        # the FRF table (~0.4 MB per hop at 5 kHz) only when someone takes it (a recorder,
+        # a plot): a fleet's hundred monitors would otherwise serialise 40 MB/s for nobody
+        if m is None or not m.has_input or not self.pub_frf.get_subscription_count():
             return
         cs = r.spectra
         band = (cs.freqs_hz >= m.cfg.band_hz[0]) & (cs.freqs_hz <= m.cfg.band_hz[1])

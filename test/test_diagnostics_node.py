@@ -489,9 +489,14 @@ def test_two_measured_inputs_through_the_node(rclpy_context):
     def keep(msg):
         frfs.append(msg)
         got.set()
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+    listener = rclpy.create_node('frf_listener')   # the node sends its FRF to takers only
+    listener.create_subscription(Float64MultiArray, '/gearbox/frf', lambda m: None, 10)
     try:
         node.autostart()
         node.pub_frf.publish = keep          # what the node would send on gearbox/frf
+        assert wait_for(lambda: node.pub_frf.get_subscription_count() > 0, 10)
         for k in range(0, len(table), 500):
             node._on_block(table_to_msg(table[k:k + 500], names))
         assert wait_for(lambda: node.monitor is not None and node.last_result is not None
@@ -501,6 +506,7 @@ def test_two_measured_inputs_through_the_node(rclpy_context):
     finally:
         node.close()
         node.destroy_node()
+        listener.destroy_node()
     found = sorted(float(v) for k, v in kv.items()
                    if k.startswith('mode_') and k.endswith('_hz') and k.count('_') == 2)
     for ft in f_true:
