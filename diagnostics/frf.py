@@ -84,6 +84,8 @@ class CrossSpectra:
         step in seconds. Requires ``nfft`` divisible by ``2·decimation``.
         """
         n_half = self.nfft // (2 * decimation)
+        if self.freqs_hz[0] != 0.0:
+            raise ValueError('correlations need the spectra from 0 Hz (these are a band)')
         if n_half * 2 * decimation != self.nfft or n_half >= self.G.shape[0]:
             raise ValueError(f'decimation {decimation} does not fit nfft {self.nfft} '
                              f'and {self.G.shape[0]} stored bins')
@@ -144,6 +146,13 @@ class CrossSpectrumAccumulator:
         # window's difference keeps ~1e-7·2·max_segments/n_avg relative precision, however
         # long the stream (far below a Welch estimate's own scatter, ~1/√n_avg).
         self._iu = np.triu_indices(n_channels)
+        # G (flattened i·n + j) from [packed, conj(packed)]: the upper triangle takes
+        # packed[k], the lower its conjugate (spectra(): one gather, no scattered writes)
+        n_up = len(self._iu[0])
+        self._unpack = np.empty(n_channels * n_channels, dtype=np.intp)
+        for k, (i, j) in enumerate(zip(*self._iu)):
+            self._unpack[i * n_channels + j] = k
+            self._unpack[j * n_channels + i] = k if i == j else n_up + k
         self._cum = np.zeros((self.max_segments + 1, self.n_bins, len(self._iu[0])),
                              dtype=np.complex64)
         self._based_at = 0           # segment count at the last re-basing
@@ -233,20 +242,27 @@ class CrossSpectrumAccumulator:
         """Index of the oldest segment a window may still start at."""
         return max(0, self.n_segments - self.max_segments)
 
-    def spectra(self, start, stop=None):
-        """Averaged CrossSpectra over segments [start, stop) (stop defaults to the newest)."""
+    def spectra(self, start, stop=None, band_hz=None):
+        """Averaged CrossSpectra over segments [start, stop) (stop defaults to the newest);
+        with ``band_hz`` = (lo, hi) only the lines from lo to hi (FRF fits of a part of the
+        band; correlations need every line from 0 and refuse such spectra)."""
         stop = self.n_segments if stop is None else stop
         start = max(start, self.oldest_available())
         if stop <= start:
             raise ValueError('empty window of segments')
+        lines = slice(None)
+        if band_hz is not None:
+            lo, hi = np.searchsorted(self.freqs_hz, [band_hz[0], band_hz[1]], side='left')
+            lines = slice(int(lo), int(min(hi + 1, self.n_bins)))
         m = self.max_segments + 1
-        packed = (self._cum[stop % m].astype(np.complex128) - self._cum[start % m]) \
+        packed = (self._cum[stop % m, lines].astype(np.complex128) - self._cum[start % m, lines]) \
             / ((stop - start) * (self._unit or 1.0))
-        G = np.empty((self.n_bins, self.n_channels, self.n_channels), dtype=np.complex128)
-        row, col = self._iu
-        G[:, col, row] = packed.conj()   # lower triangle (the diagonal is real)
-        G[:, row, col] = packed
-        return CrossSpectra(self.freqs_hz, G, stop - start, self.nfft,
+        n_up, n = packed.shape[1], self.n_channels
+        both = np.empty((len(packed), 2 * n_up), dtype=np.complex128)
+        both[:, :n_up] = packed
+        np.conjugate(packed, out=both[:, n_up:])
+        G = np.take(both, self._unpack, axis=1).reshape(len(packed), n, n)
+        return CrossSpectra(self.freqs_hz[lines], G, stop - start, self.nfft,
                             self.sample_rate_hz, self.lag_window)
 
 

@@ -408,7 +408,9 @@ class ModalMonitor:
                 fr = [t.freq_hz for t in tracks]
                 band = (max(band[0], min(fr) * (1 - 1.5 * c.gate)),
                         min(band[1], max(fr) * (1 + 1.5 * c.gate)))
-            fast = self._identify(a.spectra(n - self.n_fast, n), band)
+            # (FRF: only the lines of that part are formed; SSI's correlations need them all)
+            fast = self._identify(a.spectra(n - self.n_fast, n,
+                                            band if self.method == 'frf' else None), band)
             links = self.tracker.link(tracks, fast)
             dev = max((abs(fast[b].freq_hz - tracks[t].freq_hz) / tracks[t].freq_hz * 100
                        for t, b in links), default=0.0)

@@ -76,6 +76,22 @@ def test_single_precision_sums_hold_over_long_streams_and_any_unit():
     np.testing.assert_array_equal(acc.spectra(0).G, before)
 
 
+def test_band_spectra_are_the_lines_of_the_full_ones():
+    """spectra(band_hz=...) forms only the lines of a band (what a fit of part of the band
+    needs): exactly those lines of the full spectra; correlations refuse such spectra."""
+    _, data = _filter_data(40000, seed=5)
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=1024, overlap=0.5, max_segments=40)
+    acc.add(data)
+    full, part = acc.spectra(10), acc.spectra(10, band_hz=(100.0, 300.0))
+    keep = (full.freqs_hz >= part.freqs_hz[0]) & (full.freqs_hz <= part.freqs_hz[-1])
+    assert part.freqs_hz[0] <= 100.0 + FS / 1024 and part.freqs_hz[-1] >= 300.0
+    np.testing.assert_array_equal(part.freqs_hz, full.freqs_hz[keep])
+    np.testing.assert_array_equal(part.G, full.G[keep])
+    assert part.n_avg == full.n_avg
+    with pytest.raises(ValueError, match='from 0 Hz'):
+        part.correlation([0, 1], 8, 1)
+
+
 def test_h1_of_known_filter_and_h2_unbiased_by_input_noise():
     (b, a), data = _filter_data(200000, seed=1, out_noise=0.05)
     acc = CrossSpectrumAccumulator(2, FS, nperseg=1024, overlap=0.5, max_segments=400)
