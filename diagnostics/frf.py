@@ -133,6 +133,11 @@ class CrossSpectrumAccumulator:
         self.freqs_hz = np.arange(self.n_bins) * df
         self.window = get_window(window, nperseg)  # periodic, as scipy.signal.welch
         self._scale = 2.0 / (self.sample_rate_hz * np.sum(self.window ** 2))
+        gain = np.full(self.n_bins, self._scale)
+        gain[0] *= 0.5                                   # DC is not doubled
+        if self.nfft // 2 < self.n_bins:
+            gain[-1] *= 0.5                              # nor is Nyquist
+        self._line_gain = np.sqrt(gain)
         # Expected lag-product taper of the windowed segment, Σ w[n] w[n+τ] / Σ w²
         # (circular wrap-around is absent when nfft ≥ 2·nperseg; small for lags ≪ nperseg).
         lw = np.correlate(self.window, self.window, 'full')[nperseg - 1:]
@@ -198,26 +203,32 @@ class CrossSpectrumAccumulator:
             segs = segs[:n_new]                                   # (n_new, n_ch, nperseg)
             segs = segs - segs.mean(axis=2, keepdims=True)        # detrend='constant'
             X = np.fft.rfft(segs * self.window, n=self.nfft, axis=2)[:, :, :self.n_bins]
-            row, col = self._iu
-            S = (X[:, row, :] * X[:, col, :].conj()).transpose(0, 2, 1) * self._scale
-            if not np.all(np.isfinite(S)):
-                # finite samples whose products overflow (|x| ~ 1e300): refused before any
-                # state changes, so the windows already summed stay valid
-                raise ValueError('samples too large: their cross-spectra overflow')
-            S[:, 0] *= 0.5                                        # DC is not doubled
-            if self.nfft // 2 < self.n_bins:
-                S[:, -1] *= 0.5                                   # nor is Nyquist
-            if self._unit is None:
-                peak = float(np.max(np.abs(S)))
+            # the density scale (halved at DC and Nyquist, which are not doubled) goes on
+            # the spectra's lines, √ of it on X, so the 21 products come out scaled
+            X *= self._line_gain
+            unit = self._unit
+            if unit is None:
+                with np.errstate(over='ignore'):
+                    peak = float(np.max(np.abs(X) ** 2))
+                if not np.isfinite(peak):
+                    raise ValueError('samples too large: their cross-spectra overflow')
                 if peak > 0:     # all stored so far is zero: the unit may be set now
-                    self._unit = 1.0 / peak
+                    unit = 1.0 / peak
+            if unit is not None:
+                X *= np.sqrt(unit)
+            row, col = self._iu
             m = self.max_segments + 1
-            prev = self._cum[self.n_segments % m].astype(np.complex128)
-            csum = (prev[None] + np.cumsum(S * (self._unit or 1.0), axis=0)).astype(np.complex64)
+            prev = self._cum[self.n_segments % m]
+            with np.errstate(over='ignore', invalid='ignore'):   # checked just below
+                S = (X[:, row, :] * X.conj()[:, col, :]).transpose(0, 2, 1)  # (n_new, bins, 21)
+                csum = (prev + S[0] if n_new == 1 else prev + np.cumsum(S, axis=0)).astype(
+                    np.complex64).reshape(n_new, *prev.shape)
             if not np.all(np.isfinite(csum)):
-                raise ValueError('samples too large: their cross-spectra overflow the sums '
-                                 f'({np.max(np.abs(S)):.3g} against a first segment of '
-                                 f'{1.0 / (self._unit or 1.0):.3g})')
+                # finite samples whose products overflow (|x| ~ 1e300, or ~1e19 times the
+                # first segment's): refused before any state changes, so the windows
+                # already summed stay valid
+                raise ValueError('samples too large: their cross-spectra overflow the sums')
+            self._unit = unit
             for k in range(n_new):
                 j = (self.n_segments + 1 + k) % m
                 self._cum[j] = csum[k]

@@ -74,6 +74,15 @@ def test_single_precision_sums_hold_over_long_streams_and_any_unit():
     with pytest.raises(ValueError, match='overflow'):
         acc.add(1e20 * data[5000:6000])
     np.testing.assert_array_equal(acc.spectra(0).G, before)
+    # an overflowing first segment sets no unit: the data after it are summed as usual
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=512, overlap=0.5, max_segments=40)
+    acc.add(data[:2000])
+    ref = acc.spectra(0).G
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=512, overlap=0.5, max_segments=40)
+    with pytest.raises(ValueError, match='overflow'):
+        acc.add(1e300 * data[:2000])
+    acc.add(data[:2000])
+    np.testing.assert_allclose(acc.spectra(0).G, ref, rtol=1e-6)
 
 
 def test_band_spectra_are_the_lines_of_the_full_ones():
