@@ -527,14 +527,13 @@ def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=
     self-configured. A stream of d seconds is the first d seconds of the longest (the
     monitor is causal), so each duration's row counts the windows ending by d. Per row:
     windows judged (baseline learnt), alarms (OK -> WARN/ERROR transitions), the spread
-    of the healthy windows' z-scores of the shift test (shift / its z = 1 threshold) and
-    the coverage of freq_std: the std of (f - mean over the seeds) / freq_std, the same
+    of the healthy windows' z-scores of the shift test (shift / its std,
+    TrackedMode.shift_std_hz), the alarms' numbers (alarm_detail) and the coverage of freq_std: the std of (f - mean over the seeds) / freq_std, the same
     window and mode across the seeds (independent streams; ~1 if freq_std is the real
     scatter)."""
     force = {'output only': None, '1 input': [0], '2 inputs': [0, 2]}
-    one_sigma = 2.0 * (1.0 - 0.841344746)          # alpha of a z = 1 threshold
     rows = {(k, W, d): dict(kind=k, window_s=W, duration_s=d, seeds=len(seeds), windows=0,
-                            alarms=0, z=[], est={}, s=0.0)
+                            alarms=0, z=[], est={}, s=0.0, details=[])
             for k in kinds for W in windows_s for d in durations_s}
     for kind in kinds:
         for W in windows_s:
@@ -556,13 +555,14 @@ def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=
                     part = [r for r in res if r.t_end_s <= d + 1e-9]
                     ready = [r for r in part if r.report.baseline_ready]
                     row['windows'] += len(ready)
-                    row['alarms'] += sum(1 for a, b in zip([None] + ready[:-1], ready)
-                                         if b.level != OK and (a is None or a.level == OK))
+                    started = [b for a, b in zip([None] + ready[:-1], ready)
+                               if b.level != OK and (a is None or a.level == OK)]
+                    row['alarms'] += len(started)
+                    row['details'] += [(seed, alarm_detail(r, mon.cfg)) for r in started]
                     for r in ready:
                         for m in r.report.modes:
                             if not m.is_new and not m.missed and np.isfinite(m.freq_hz):
-                                sd = m.significance_threshold_hz(one_sigma,
-                                                                 mon.cfg.shift_floor_percent)
+                                sd = m.shift_std_hz(mon.cfg.shift_floor_percent)
                                 row['z'].append((m.freq_hz - m.baseline_hz) / sd)
                     for r in part:
                         for m in r.modes:
@@ -585,11 +585,37 @@ def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=
     return out
 
 
+def alarm_detail(r, cfg):
+    """One line per test of the window ``r`` that raised an alarm: the common shift's z
+    (shift / its std) against its critical value, then per baseline mode seen: z and
+    critical value (t quantile at alpha / modes), the baseline scatter s_b, its windows n
+    and independent windows n_eff, the window's sigma_w and the fitted half-power
+    bandwidth over the Hann resolution bandwidth B_e = 1.5 fs / nperseg."""
+    from diagnostics.tracking import t_quantile
+    fl = cfg.shift_floor_percent
+    s, sd = r.common_shift
+    lines = [f't {r.t_end_s:6.1f} s  common {s:+.3f} % z {s / sd:+.2f} (critical '
+             f'{t_quantile(cfg.significance_alpha, r.common_dof):.2f}, nu {r.common_dof:.3g})']
+    seen = [m for m in r.report.modes if not m.is_new and not m.missed and np.isfinite(m.freq_hz)]
+    b_e = 1.5 * cfg.sample_rate_hz / cfg.nperseg
+    for m in seen:
+        u = m.shift_std_hz(fl)
+        crit = m.significance_threshold_hz(cfg.significance_alpha / len(seen), fl) / u
+        lines.append(f'    {m.baseline_hz:8.3f} Hz shift {m.shift_percent:+.2f} % z '
+                     f'{(m.freq_hz - m.baseline_hz) / u:+.2f} (critical {crit:.2f}) s_b '
+                     f'{m.baseline_std_hz:.4f} n {m.baseline_n} n_eff {m.baseline_n_eff:.2f} '
+                     f'sigma_w {m.freq_std_hz:.4f} B_fit/B_e '
+                     f'{2 * m.damping_ratio * m.freq_hz / b_e:.2f}')
+    return lines
+
+
 DESIGN_RATE_PER_WINDOW = 2e-3      # README "Diagnostics": two z-tests at alpha 1e-3
 
 
-def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.0)):
-    """Table 7: false alarms on short healthy streams (the harness above)."""
+def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.0),
+                        show_alarms=False):
+    """Table 7: false alarms on short healthy streams (the harness above); with
+    ``show_alarms`` the numbers of every alarm's tests (alarm_detail)."""
     print(f'\n7. False alarms on short healthy streams: 3-mass scipy chains at 1 kHz (modes '
           f'14/40/57 Hz, zeta 2 %, 5 % noise), {n_seeds} seeds per row, self-configured')
     hdr = (f"   {'kind':<13}{'window s':>9}{'stream s':>9}{'windows':>9}{'alarms':>8}"
@@ -605,9 +631,16 @@ def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.
         print(f"   {r['kind']:<13}{r['window_s']:>9g}{r['duration_s']:>9g}{r['windows']:>9}"
               f"{r['alarms']:>8}{rate:>12.1e}{DESIGN_RATE_PER_WINDOW:>9.0e}{r['z_std']:>7.2f}"
               f"{r['coverage']:>15.2f}{r['resolution']:>7.2f}{r['s']:>6.0f}")
+    if show_alarms:
+        for r in rows:
+            if r['duration_s'] != max(durations_s):
+                continue              # the shorter streams' alarms are among these
+            for seed, lines in r['details']:
+                print(f"   alarm: {r['kind']}, {r['window_s']:g} s windows, seed {seed}, "
+                      + '\n   '.join(lines))
     print('   (s: seconds spent on the streams, each shorter row a prefix of the longest)')
     print('   (alarms: OK -> WARN/ERROR transitions after the baseline; z std: spread of the '
-          'healthy shift / its 1-sigma threshold; freq_std cover: std of (f - mean over the '
+          'healthy shift / its std; freq_std cover: std of (f - mean over the '
           'seeds) / freq_std per window and mode, ~1 when freq_std is the real scatter; B_e/B: '
           'Hann resolution bandwidth over the 14 Hz mode\'s half-power bandwidth, FRF only: '
           'above 1 the window cannot resolve it)')
@@ -622,6 +655,9 @@ def main(argv=None):
     ap.add_argument('--tables', default='1,2,3,4,5,6,7',
                     help='comma-separated tables to run (default all: 1-7; 4 needs 3); '
                          'the targets of the tables not run are not checked')
+    ap.add_argument('--alarms', action='store_true',
+                    help="table 7: print each alarm's tests (z, critical value, s_b, n, "
+                         "n_eff, sigma_w, fitted bandwidth over the Welch resolution)")
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
     a = ap.parse_args(argv)
@@ -675,7 +711,8 @@ def main(argv=None):
         med_ms = print_compute(computes)
     rows5 = table_pyoma_example(with_pyoma) if 5 in tables else None
     rows6 = table_sweep(120.0 if a.quick else 600.0, 30.0) if 6 in tables else []
-    rows7 = table_short_streams(10 if a.quick else 30) if 7 in tables else []
+    rows7 = table_short_streams(10 if a.quick else 30, show_alarms=a.alarms) \
+        if 7 in tables else []
 
     print('\nTargets')
     ok = []

@@ -21,7 +21,7 @@ import numpy as np
 from diagnostics.detector import WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, segments_for
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
-from diagnostics.tracking import ModeTracker
+from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
 
 
 # Settings derived from the stream unless given (None = derive; see derive_settings).
@@ -210,12 +210,6 @@ def resolve_config(cfg, n_responses, method):
     return dataclasses.replace(cfg, derived=derived, **values)
 
 
-def _z(alpha):
-    """Two-sided standard normal quantile z_{1−α/2}."""
-    from scipy.stats import norm
-    return float(norm.ppf(1.0 - alpha / 2.0))
-
-
 @dataclass
 class WindowResult:
     """What one analysed window produced."""
@@ -234,6 +228,7 @@ class WindowResult:
     #                               the modes and the last window's worth of windows
     cpu_s: float = float('nan')   # CPU time of this thread for the analysis (compute_s is
     #                               wall time, which includes waiting on a loaded machine)
+    common_dof: float = float('nan')   # effective degrees of freedom of common_shift's std
 
 
 class ModalMonitor:
@@ -286,7 +281,8 @@ class ModalMonitor:
         self.tracker = ModeTracker(gate=cfg.gate, min_mac=cfg.min_mac,
                                    baseline_windows=cfg.baseline_windows,
                                    baseline_hz=cfg.baseline_hz,
-                                   same_mode_percent=cfg.warn_shift_percent)
+                                   same_mode_percent=cfg.warn_shift_percent,
+                                   hops_per_window=max(1.0, self.n_long / self.hop_segments))
         self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
         self.windows_analysed = 0
@@ -432,7 +428,7 @@ class ModalMonitor:
         severity = report.max_abs_shift_percent(c.significance_alpha, c.shift_floor_percent) \
             if report.baseline_ready else 0.0
         common = self._common_shift(report, a.segment_end_s(n - 1))
-        if abs(common[0]) > _z(c.significance_alpha) * common[1]:
+        if abs(common[0]) > t_quantile(c.significance_alpha, common[2]) * common[1]:
             severity = max(severity, abs(common[0]))
         t_end = a.segment_end_s(n - 1)
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
@@ -449,31 +445,37 @@ class ModalMonitor:
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
-                                 blind, common, time.thread_time() - cpu_start)
+                                 blind, common[:2], time.thread_time() - cpu_start, common[2])
         return self.last
 
     def _common_shift(self, report, t_end):
-        """The shift common to the modes, pooled over time: the mean of the windows' pooled
-        shifts (TrackReport.common_shift_percent) over the windows that ended within the
-        last window_s, with the uncertainty of one estimate over all their data. The
-        windows overlap: n windows ending over a span S cover W + S seconds, and a
-        frequency estimate's std falls as 1/√T (window_uncertainty_hz), so
-        σ = mean σ_k · √(W / (W + S)). A 1 % shift of modes at 2.5-10 Hz (2 %-damped) is
-        within one 30 s window's noise (0.6-1.2 % per mode); pooled over 3 modes and 60 s
-        of data it is ~3.5 σ. (nan, nan) until the baseline is learnt."""
+        """The shift common to the modes, pooled over time, and its prediction-interval
+        uncertainty: (mean, std, ν). The mean of the windows' pooled shifts
+        (TrackReport.common_shift_percent) over the windows that ended within the last
+        window_s. Their window parts average down over the data they cover: n windows
+        ending over a span S cover W + S seconds, and a frequency estimate's variance
+        falls as 1/T (window_uncertainty_hz), so now · W/(W + S); the baseline mean's
+        error does not (one baseline for all of them): std = √(now·W/(W + S) + base).
+        ν: Welch–Satterthwaite over the modes' parts estimated from the baseline scatter
+        (latest window's weights). (nan, nan, nan) until the baseline is learnt."""
+        nan3 = (float('nan'),) * 3
         if not report.baseline_ready:
-            return (float('nan'), float('nan'))
-        s, sd = report.common_shift_percent(self.cfg.shift_floor_percent)
-        if np.isfinite(s):
-            self._common.append((t_end, s, sd))
+            return nan3
+        p = report.common_shift_percent(self.cfg.shift_floor_percent)
+        if p is not None:
+            self._common.append((t_end, p))
         W = self.cfg.window_s
         self._common = [x for x in self._common if x[0] > t_end - W + 1e-9]
         if not self._common:
-            return (float('nan'), float('nan'))
+            return nan3
         span = self._common[-1][0] - self._common[0][0]
-        mean = float(np.mean([x[1] for x in self._common]))
-        sd = float(np.mean([x[2] for x in self._common]) * np.sqrt(W / (W + span)))
-        return (mean, sd)
+        shrink = W / (W + span)
+        pools = [x[1] for x in self._common]
+        var = float(np.mean([q['now'] for q in pools]) * shrink
+                    + np.mean([q['base'] for q in pools]))
+        dof = welch_satterthwaite(var, [(dn * shrink + db, nu)
+                                        for dn, db, nu in pools[-1]['terms']])
+        return (float(np.mean([q['shift'] for q in pools])), float(np.sqrt(var)), dof)
 
     def static_blind_reason(self):
         """Why no window can ever see a mode with this configuration (None if it can)."""

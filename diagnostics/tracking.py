@@ -36,6 +36,22 @@ from scipy.optimize import linear_sum_assignment
 from diagnostics.modal_id import mac, subspace_mac
 
 
+def welch_satterthwaite(total_var, parts):
+    """Effective degrees of freedom of a sum of variances, ``total_var``, whose
+    estimated parts are ``parts`` = [(variance, its degrees of freedom)] (the others are
+    known): ν = V² / Σ v_i²/ν_i (Welch–Satterthwaite). ∞ when no part is estimated."""
+    d = sum(v * v / nu for v, nu in parts if v > 0 and np.isfinite(nu))
+    return float(total_var * total_var / d) if d > 0 else float('inf')
+
+
+def t_quantile(alpha, dof):
+    """Two-sided Student t quantile t_{ν, 1−α/2} (the normal quantile for ν = ∞)."""
+    from scipy.stats import norm, t
+    if not np.isfinite(dof) or dof > 1e7:
+        return float(norm.ppf(1.0 - alpha / 2.0))
+    return float(t.ppf(1.0 - alpha / 2.0, dof))
+
+
 @dataclass
 class TrackedMode:
     """One tracked mode; ``freq_hz`` is NaN while it is not seen."""
@@ -48,29 +64,70 @@ class TrackedMode:
     is_new: bool = False
     baseline_std_hz: float = float('nan')   # scatter of the baseline windows (sample std)
     baseline_n: int = 0                     # baseline windows the mode was seen in
+    baseline_n_eff: float = float('nan')    # of them independent (windows overlap)
+    baseline_freq_std_hz: float = float('nan')  # RMS of the baseline windows' own σ_w
     freq_std_hz: float = float('nan')       # this window's estimate: spread over model orders
     missed: int = 0
     history: list = field(default_factory=list, repr=False)
+    std_history: list = field(default_factory=list, repr=False)
 
     @property
     def shift_percent(self):
         return 100.0 * (self.freq_hz - self.baseline_hz) / self.baseline_hz
 
-    def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02):
-        """Smallest |f − f0| that is significant at level ``alpha``: two-sided z-test,
-        z_{1−α/2} · √(s_b² + σ_w²), with s_b the scatter of the baseline windows (sample
-        std, at least ``floor_percent`` of f0: a few overlapping windows can agree more
-        closely than independent ones would) and σ_w this window's own uncertainty
-        (``freq_std_hz``, monitor.window_uncertainty_hz). 0 when neither is known (a model
-        baseline not yet seen): then only the percentage threshold applies."""
+    def shift_variance(self, floor_percent=0.02):
+        """Variance of f − f0 (Hz²) for the prediction-interval test, or None when nothing
+        is known (a model baseline not yet seen). Returns (now, base, data_now, data_base,
+        ν_b):
+
+        * now  = s² + σ_w²: this window's scatter, s = max(s_b, ``floor_percent`` of f0)
+          the baseline windows' sample std (scatter beyond the model's) and σ_w this
+          window's own uncertainty (``freq_std_hz``, monitor.window_uncertainty_hz);
+        * base = (s² + σ̄_b²)/n_eff: the error of the baseline mean itself, σ̄_b the RMS
+          of the baseline windows' σ_w and n_eff the independent windows among the n it
+          was learnt from (overlapping windows share data: n_eff = 1 + (n − 1)·hop/W,
+          ModeTracker ``hops_per_window``); 0 for a model baseline;
+        * data_now, data_base: the parts of now and base estimated from the data's s_b
+          (0 when the floor or the model terms set s), with ν_b = n_eff − 1 degrees of
+          freedom; the σ_w and floor terms are model uncertainties (ν = ∞)."""
         sb = self.baseline_std_hz if self.baseline_n >= 2 else float('nan')
         sw = self.freq_std_hz
         if not (np.isfinite(sb) or np.isfinite(sw)):
+            return None
+        floor = floor_percent / 100.0 * self.baseline_hz
+        data = bool(np.isfinite(sb) and sb > floor)
+        s2 = max(sb if np.isfinite(sb) else 0.0, floor) ** 2
+        sw2 = sw ** 2 if np.isfinite(sw) else 0.0
+        n_eff = self.baseline_n_eff if self.baseline_n >= 2 and \
+            np.isfinite(self.baseline_n_eff) else float('inf')
+        sbw2 = self.baseline_freq_std_hz ** 2 if np.isfinite(self.baseline_freq_std_hz) else sw2
+        base = (s2 + sbw2) / n_eff if np.isfinite(n_eff) else 0.0
+        nu_b = max(n_eff - 1.0, 1e-3) if np.isfinite(n_eff) else float('inf')
+        return (s2 + sw2, base, s2 if data else 0.0,
+                s2 / n_eff if data and np.isfinite(n_eff) else 0.0, nu_b)
+
+    def shift_std_hz(self, floor_percent=0.02):
+        """Standard uncertainty of f − f0 (Hz): √(now + base) of shift_variance (NaN if
+        unknown)."""
+        v = self.shift_variance(floor_percent)
+        return float('nan') if v is None else float(np.sqrt(v[0] + v[1]))
+
+    def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02):
+        """Smallest |f − f0| that is significant at level ``alpha``: the two-sided
+        prediction-interval test of a new window against the baseline mean, with a
+        Student t quantile on Welch–Satterthwaite's effective degrees of freedom,
+
+            t_{ν, 1−α/2} · √(now + base),    ν = (now + base)² / ((data_now + data_base)² / ν_b)
+
+        (shift_variance; ν = ∞, the normal quantile, when s_b is not above its floor).
+        The baseline's scatter s_b comes from n_eff ≈ 1.5 independent windows by default,
+        so it is itself uncertain: when it dominates, ν is small and the quantile grows.
+        0 when nothing is known: then only the percentage threshold applies."""
+        v = self.shift_variance(floor_percent)
+        if v is None:
             return 0.0
-        from scipy.stats import norm
-        sb = max(sb if np.isfinite(sb) else 0.0, floor_percent / 100.0 * self.baseline_hz)
-        sw = sw if np.isfinite(sw) else 0.0
-        return float(norm.ppf(1.0 - alpha / 2.0) * np.hypot(sb, sw))
+        return float(t_quantile(alpha, welch_satterthwaite(v[0] + v[1], [(v[2] + v[3], v[4])]))
+                     * np.sqrt(v[0] + v[1]))
 
     @property
     def stiffness_ratio(self):
@@ -95,27 +152,36 @@ class TrackReport:
         return float(np.median(r)) if r else float('nan')
 
     def common_shift_percent(self, floor_percent=0.02):
-        """(s, σ): the inverse-variance weighted mean of the shifts % of the baseline modes
-        estimated in this window, and its standard uncertainty (%). A stiffness change of
-        the whole structure moves every mode the same way (Rayleigh quotient: ω² ∝ k), so
-        pooling the modes' shifts detects a change that each mode alone is too uncertain
-        to show. Each mode's variance is that of its z-test (significance_threshold_hz
-        at z = 1). (nan, nan) when no baseline mode is seen."""
-        num = den = 0.0
+        """The shift common to the modes estimated in this window: the inverse-variance
+        weighted mean s of their shifts % (weights 1/(now + base) of
+        TrackedMode.shift_variance, in %²), with its variance split as that test splits
+        it. A stiffness change of the whole structure moves every mode the same way
+        (Rayleigh quotient: ω² ∝ k), so pooling the modes' shifts detects a change that
+        each mode alone is too uncertain to show. Returns a dict: shift, now and base
+        (%², the pooled window part and baseline-mean part) and terms, per mode
+        (c² now_data, c² base_data, ν_b) with c the mode's normalised weight (for the
+        Welch–Satterthwaite degrees of freedom); None when no baseline mode is seen."""
+        rows = []
         for m in self.modes:
             if m.is_new or m.missed or not np.isfinite(m.freq_hz):
                 continue
-            sd = 100.0 * m.significance_threshold_hz(2.0 * (1.0 - 0.841344746), floor_percent) \
-                / m.baseline_hz                                          # z = 1
-            if not sd > 0:
+            v = m.shift_variance(floor_percent)
+            if v is None or not v[0] + v[1] > 0:
                 continue
-            num += m.shift_percent / sd ** 2
-            den += 1.0 / sd ** 2
-        return (num / den, 1.0 / np.sqrt(den)) if den > 0 else (float('nan'), float('nan'))
+            k = (100.0 / m.baseline_hz) ** 2                # Hz² -> %²
+            rows.append((m.shift_percent, k * v[0], k * v[1], k * v[2], k * v[3], v[4]))
+        if not rows:
+            return None
+        w = np.array([1.0 / (r[1] + r[2]) for r in rows])
+        c = w / w.sum()
+        return dict(shift=float(np.dot(c, [r[0] for r in rows])),
+                    now=float(np.dot(c * c, [r[1] for r in rows])),
+                    base=float(np.dot(c * c, [r[2] for r in rows])),
+                    terms=[(ci * ci * r[3], ci * ci * r[4], r[5]) for ci, r in zip(c, rows)])
 
     def max_abs_shift_percent(self, alpha=None, floor_percent=0.02):
         """Largest |shift %| of the seen baseline modes; with ``alpha``, only of the shifts
-        significant against the baseline scatter (TrackedMode.significance_threshold_hz)
+        significant in the prediction-interval test (TrackedMode.significance_threshold_hz)
         and estimated in this very window (a mode not seen keeps its last estimate, which
         must not count again: persistence needs fresh evidence in every window). The n
         modes tested in a window are one family: each is tested at α/n (Bonferroni), so
@@ -143,11 +209,14 @@ class ModeTracker:
     new_mode_windows : consecutive windows before an unlinked mode is reported new.
     max_missed : windows a tracked mode may be unseen before its frequency reads NaN.
     baseline_hz : baseline frequencies from a model (skips learning).
+    hops_per_window : window length over hop (consecutive windows share data): the n
+        baseline windows hold n_eff = min(n, 1 + (n − 1)/hops_per_window) independent
+        ones (TrackedMode.shift_variance); 1 = disjoint windows.
     """
 
     def __init__(self, gate=0.15, mac_weight=1.0, min_mac=0.5, baseline_windows=5,
                  min_presence=0.6, new_mode_windows=3, max_missed=3, baseline_hz=None,
-                 shape_smoothing=0.3, same_mode_percent=0.5):
+                 shape_smoothing=0.3, same_mode_percent=0.5, hops_per_window=1.0):
         self.gate = gate
         self.mac_weight = mac_weight
         self.min_mac = min_mac
@@ -157,6 +226,9 @@ class ModeTracker:
         self.max_missed = max_missed
         self.shape_smoothing = shape_smoothing
         self.same_mode_percent = same_mode_percent
+        if not hops_per_window >= 1.0:
+            raise ValueError(f'hops_per_window must be >= 1, got {hops_per_window!r}')
+        self.hops_per_window = float(hops_per_window)
         self.model_baseline_hz = None if baseline_hz is None else list(baseline_hz)
         self.reset()
 
@@ -210,7 +282,9 @@ class ModeTracker:
         track.freq_std_hz = getattr(mode, 'freq_std_hz', float('nan'))
         track.missed = 0
         track.history.append(mode.freq_hz)
+        track.std_history.append(track.freq_std_hz)
         del track.history[:-50]
+        del track.std_history[:-50]
         if track.multiplicity > 1 and mode.multiplicity == 1 and track.subspace is not None \
                 and track.subspace.shape[0] == len(mode.shape):
             pass  # one vector of a known pair's plane (only one of the pair seen): keep the plane
@@ -289,22 +363,27 @@ class ModeTracker:
         keep = []
         for t, enough in zip(self.tracks, often):
             seen = t.history[-n:]
-            if enough:
-                t.baseline_hz = float(np.median(seen))
-                t.baseline_n = len(seen)
-                t.baseline_std_hz = float(np.std(seen, ddof=1)) if len(seen) > 1 else float('nan')
-                keep.append(t)
-            elif len(seen) >= 2:
-                t.baseline_hz = float(np.median(seen))
-                t.baseline_n = len(seen)
-                t.baseline_std_hz = float(np.std(seen, ddof=1))
-                self._known.append(t)
+            if enough or len(seen) >= 2:
+                self._learnt(t, seen, t.std_history[-len(seen):])
+                (keep if enough else self._known).append(t)
         keep.sort(key=lambda t: t.baseline_hz)
         for i, t in enumerate(keep):
             t.index = i
         self.tracks = keep
         self.baseline_ready = True
         self._learning = []
+
+    def _learnt(self, t, seen, stds):
+        """Baseline of track ``t`` from its estimates ``seen`` in the learning windows
+        (their own uncertainties ``stds``): median, sample std, independent windows."""
+        n = len(seen)
+        t.baseline_hz = float(np.median(seen))
+        t.baseline_n = n
+        t.baseline_std_hz = float(np.std(seen, ddof=1)) if n > 1 else float('nan')
+        t.baseline_n_eff = float(min(n, 1.0 + (n - 1) / self.hops_per_window))
+        s = np.asarray(stds, float)
+        s = s[np.isfinite(s)]
+        t.baseline_freq_std_hz = float(np.sqrt(np.mean(s * s))) if len(s) else float('nan')
 
     def _moving_copy(self, mode, min_mac=0.8):
         """True if ``mode`` has the shape of a tracked mode within the gate: the same mode

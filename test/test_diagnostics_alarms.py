@@ -9,7 +9,7 @@ from scipy import signal
 from diagnostics.detector import OK, WARN
 from diagnostics.modal_id import Mode
 from diagnostics.monitor import ModalMonitor, MonitorConfig
-from diagnostics.tracking import ModeTracker
+from diagnostics.tracking import ModeTracker, TrackedMode
 
 
 def _run(mon, data, t0=0.0):
@@ -137,3 +137,56 @@ def test_healthy_2_percent_damped_long_run_no_alarm_then_stiffness_drop_flagged(
     after = _run(mon, y2, 300.0)
     flagged = [r for r in after if r.level >= WARN and r.blind is None]
     assert flagged and flagged[0].t_end_s - 300.0 < 30.0
+
+
+def _overlapping_windows(rng, n, hops_per_window, f_hz, sigma_hz):
+    """n window estimates of one mode whose windows overlap: each the mean of the last
+    ``hops_per_window`` hops' white errors, scaled to a window scatter ``sigma_hz``."""
+    r = hops_per_window
+    white = rng.normal(size=n + r - 1)
+    return f_hz + sigma_hz * np.sqrt(r) * np.convolve(white, np.ones(r) / r, 'valid')
+
+
+def test_prediction_interval_holds_alpha_on_a_baseline_of_overlapping_windows():
+    """A baseline of 6 windows at a hop of a tenth of the window holds 1.5 independent
+    windows: its mean errs by σ/√1.5, the same for every later window, and its sample
+    std comes from 0.5 degrees of freedom. A healthy window (independent of the
+    baseline's data) must exceed the threshold at most at the rate alpha; the z-test on
+    √(s_b² + σ_w²) alone, which leaves the baseline's own error out, does not hold it
+    (so this test can fail)."""
+    from diagnostics.tracking import t_quantile
+    rng = np.random.default_rng(3)
+    alpha, r, nb, sigma = 2e-2, 10, 6, 0.05
+    trials, hits, naive = 5000, 0, 0
+    for _ in range(trials):
+        est = _overlapping_windows(rng, nb + r, r, 100.0, sigma)
+        tr = ModeTracker(baseline_windows=nb, hops_per_window=r)
+        for f in est[:nb]:
+            m = _mode(f, [1.0, 0.5])
+            m.freq_std_hz = sigma
+            tr.update([m])
+        (t,) = tr.tracks
+        assert t.baseline_n == nb and t.baseline_n_eff == pytest.approx(1.5)
+        assert t.baseline_freq_std_hz == pytest.approx(sigma)
+        t.freq_hz, t.freq_std_hz = est[-1], sigma        # a window r hops later
+        d = abs(t.freq_hz - t.baseline_hz)
+        hits += d > t.significance_threshold_hz(alpha, 0.0)
+        naive += d > t_quantile(alpha, float('inf')) * np.hypot(t.baseline_std_hz, sigma)
+    assert hits / trials <= alpha, hits / trials
+    assert naive / trials > 2 * alpha, naive / trials
+
+
+def test_threshold_is_the_z_test_when_nothing_is_estimated_from_few_windows():
+    """A model baseline (no learnt scatter) leaves the window's uncertainty and the floor:
+    the normal quantile on √(floor² + σ_w²). A learnt scatter above the floor from 1.5
+    independent windows dominates the variance: few effective degrees of freedom and a
+    larger quantile than the normal one."""
+    from scipy.stats import norm
+    m = TrackedMode(0, 100.0, 100.1, 0.02, freq_std_hz=0.05)
+    z = norm.ppf(1 - 1e-3 / 2)
+    assert m.significance_threshold_hz(1e-3, 0.02) == pytest.approx(z * np.hypot(0.02, 0.05))
+    m.baseline_n, m.baseline_n_eff, m.baseline_freq_std_hz = 6, 1.5, 0.05
+    m.baseline_std_hz = 0.2
+    u = m.shift_std_hz(0.02)
+    assert u == pytest.approx(np.sqrt(0.2 ** 2 + 0.05 ** 2 + (0.2 ** 2 + 0.05 ** 2) / 1.5))
+    assert m.significance_threshold_hz(1e-3, 0.02) > 3 * z * u
