@@ -18,7 +18,10 @@ them are dropped), or given from a model (``baseline_hz``). Then per mode
 
     shift % = 100 (f − f0) / f0,      stiffness ratio = (f / f0)²
 
-(for a stiffness-proportional change, ω ∝ √k). An identified mode that links
+(for a stiffness-proportional change, ω ∝ √k); a shift is significant by a two-sided
+prediction-interval test of the window against the baseline mean, Student t on
+Welch–Satterthwaite degrees of freedom (TrackedMode.significance_threshold_hz). An
+identified mode that links
 to no tracked mode in ``new_mode_windows`` consecutive windows after the
 baseline is a *new* mode, reported as such; one within the gate of a baseline mode is a
 *split* of it (a crack on one planet splits the repeated planet pair and makes one of it
@@ -28,6 +31,7 @@ or a mode seen while learning but too rarely to enter the baseline (then it is t
 that mode, not new).
 """
 import copy
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,9 +49,19 @@ def welch_satterthwaite(total_var, parts):
 
 
 def t_quantile(alpha, dof):
-    """Two-sided Student t quantile t_{ν, 1−α/2} (the normal quantile for ν = ∞)."""
-    from scipy.stats import norm, t
+    """Two-sided Student t quantile t_{ν, 1−α/2} (the normal quantile for ν = ∞). ν is
+    rounded down to 3 significant digits (a slightly larger quantile) so that the values
+    can be cached: scipy's t.ppf costs ~0.25 ms, called for every mode of every window."""
     if not np.isfinite(dof) or dof > 1e7:
+        return _t_quantile(float(alpha), float('inf'))
+    step = 10.0 ** (np.floor(np.log10(max(dof, 1e-3))) - 2)
+    return _t_quantile(float(alpha), float(max(np.floor(dof / step) * step, 1e-3)))
+
+
+@functools.lru_cache(maxsize=4096)
+def _t_quantile(alpha, dof):
+    from scipy.stats import norm, t
+    if dof == float('inf'):
         return float(norm.ppf(1.0 - alpha / 2.0))
     return float(t.ppf(1.0 - alpha / 2.0, dof))
 
