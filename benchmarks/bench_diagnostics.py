@@ -526,14 +526,15 @@ def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=
     independent streams (3-mass chain, modes at 1.4 %, 4 %, 5.7 % of fs, zeta 2 %),
     self-configured. A stream of d seconds is the first d seconds of the longest (the
     monitor is causal), so each duration's row counts the windows ending by d. Per row:
-    windows judged (baseline learnt), alarms (OK -> WARN/ERROR transitions), the spread
-    of the healthy windows' z-scores of the shift test (shift / its std,
-    TrackedMode.shift_std_hz), the alarms' numbers (alarm_detail) and the coverage of freq_std: the std of (f - mean over the seeds) / freq_std, the same
-    window and mode across the seeds (independent streams; ~1 if freq_std is the real
-    scatter)."""
+    windows judged (baseline learnt), alarms (OK -> WARN/ERROR transitions), the windows
+    whose shift passed a test (beyond the WARN percentage, before persistence), the
+    spread of the healthy windows' z-scores of the shift test (shift / its std,
+    TrackedMode.shift_std_hz), the alarms' numbers (alarm_detail) and the coverage of
+    freq_std: the std of (f - mean over the seeds) / freq_std, the same window and mode
+    across the seeds (independent streams; ~1 if freq_std is the real scatter)."""
     force = {'output only': None, '1 input': [0], '2 inputs': [0, 2]}
     rows = {(k, W, d): dict(kind=k, window_s=W, duration_s=d, seeds=len(seeds), windows=0,
-                            alarms=0, z=[], est={}, s=0.0, details=[])
+                            alarms=0, exceed=0, z=[], est={}, s=0.0, details=[])
             for k in kinds for W in windows_s for d in durations_s}
     for kind in kinds:
         for W in windows_s:
@@ -558,6 +559,8 @@ def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=
                     started = [b for a, b in zip([None] + ready[:-1], ready)
                                if b.level != OK and (a is None or a.level == OK)]
                     row['alarms'] += len(started)
+                    # windows whose shift passed a test before persistence (the design rate)
+                    row['exceed'] += sum(r.severity >= mon.cfg.warn_shift_percent for r in ready)
                     row['details'] += [(seed, alarm_detail(r, mon.cfg)) for r in started]
                     for r in ready:
                         for m in r.report.modes:
@@ -619,7 +622,8 @@ def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.
     print(f'\n7. False alarms on short healthy streams: 3-mass scipy chains at 1 kHz (modes '
           f'14/40/57 Hz, zeta 2 %, 5 % noise), {n_seeds} seeds per row, self-configured')
     hdr = (f"   {'kind':<13}{'window s':>9}{'stream s':>9}{'windows':>9}{'alarms':>8}"
-           f"{'per window':>12}{'design':>9}{'z std':>7}{'freq_std cover':>15}{'B_e/B':>7}"
+           f"{'per window':>12}{'tests hit':>10}{'design':>9}{'z std':>7}{'freq_std cover':>15}"
+           f"{'B_e/B':>7}"
            f"{'s':>6}")
     print(hdr)
     print('   ' + '-' * (len(hdr) - 3))
@@ -629,7 +633,8 @@ def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.
         rate = r['alarms'] / max(1, r['windows'])
         r['rate'] = rate
         print(f"   {r['kind']:<13}{r['window_s']:>9g}{r['duration_s']:>9g}{r['windows']:>9}"
-              f"{r['alarms']:>8}{rate:>12.1e}{DESIGN_RATE_PER_WINDOW:>9.0e}{r['z_std']:>7.2f}"
+              f"{r['alarms']:>8}{rate:>12.1e}{r['exceed'] / max(1, r['windows']):>10.1e}"
+              f"{DESIGN_RATE_PER_WINDOW:>9.0e}{r['z_std']:>7.2f}"
               f"{r['coverage']:>15.2f}{r['resolution']:>7.2f}{r['s']:>6.0f}")
     if show_alarms:
         for r in rows:
@@ -639,7 +644,9 @@ def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.
                 print(f"   alarm: {r['kind']}, {r['window_s']:g} s windows, seed {seed}, "
                       + '\n   '.join(lines))
     print('   (s: seconds spent on the streams, each shorter row a prefix of the longest)')
-    print('   (alarms: OK -> WARN/ERROR transitions after the baseline; z std: spread of the '
+    print('   (alarms: OK -> WARN/ERROR transitions after the baseline; tests hit: windows '
+          'whose shift passed a test, beyond the WARN percentage, before persistence, per '
+          'window; z std: spread of the '
           'healthy shift / its std; freq_std cover: std of (f - mean over the '
           'seeds) / freq_std per window and mode, ~1 when freq_std is the real scatter; B_e/B: '
           'Hann resolution bandwidth over the 14 Hz mode\'s half-power bandwidth, FRF only: '

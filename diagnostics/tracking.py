@@ -131,7 +131,8 @@ class TrackedMode:
         prediction-interval test of a new window against the baseline mean, with a
         Student t quantile on Welch–Satterthwaite's effective degrees of freedom,
 
-            t_{ν, 1−α/2} · √(now + base),    ν = (now + base)² / ((data_now + data_base)² / ν_b)
+            t_{ν, 1−α/2} · √(now + base),
+            ν = (now + base)² / ((data_now + data_base)² / ν_b)
 
         (shift_variance; ν = ∞, the normal quantile, when s_b is not above its floor).
         The baseline's scatter s_b comes from n_eff ≈ 1.5 independent windows by default,
