@@ -11,12 +11,22 @@ update_parameters or update_limits when due, with the laws' powers evaluated
 only for cells whose density changed and the links re-derived only around
 their columns) and the damping that follows the drum (``_set_source``, as
 SoilGrid.set_source). It returns to Python only when a window is full, a pass
-ends or the end time is reached; nothing is allocated per step. Loops run over
-contiguous slices with one index: numba does not vectorise loops indexed with
-offsets (V[c + nx + 1]); fusing the quads' stress into the link passes, or
-their four distribution passes into two, made the ground step slower (measured).
-The step is bound by loads and stores; drum.use_wide_vectors lets LLVM use 512-bit
-vectors where the CPU has AVX-512.
+ends or the end time is reached; nothing is allocated per step.
+
+Loops run over contiguous slices with one index: numba does not vectorise loops
+indexed with offsets (V[c + nx + 1]: the index could be negative), nor loops over
+more than about eight arrays (LLVM gives up its run-time alias checks). So the
+quads' stress reaches the links in one pass per block from a padded buffer
+(_addq), not inside the link passes or Newton's law (measured slower), and
+Newton's law takes both components in one pass (dt/m and keep read once). A
+grid step is bound by the loads and stores of its ~20 grid-sized arrays (L2 cache
+bandwidth): a row-by-row pipeline that keeps the link forces in row buffers made
+it slower (per-row slices and short loops cost more than the traffic saved), and
+512-bit vectors gain nothing measurable. The compaction update runs its per-cell
+laws only for the cells that crush, compact or flow (branch-free passes give every
+cell its pressure, input energy and flow excess first) and caches exp(−dt/t_mem)
+and n_cr(ρ) per cell; the same operations give the same values as a loop over every
+cell (test_compactor_soil).
 """
 import math
 
@@ -82,6 +92,28 @@ def _capped_links(V0, V1, T, K_dt, C, S, F):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
+def _newton(Vx, Vz, rx, lx, bx, ax, rz, lz, bz, az, dtm, keep):
+    """Newton's law for both components of a run of cells in one pass: net force of
+    the links (right − left + below − above), V = (V + f·dt/m)·keep. dt/m and keep are
+    the same for both components (SoilGrid._set_keep): read once for both."""
+    for i in range(Vx.size):
+        fx = rx[i] - lx[i] + bx[i] - ax[i]
+        fz = rz[i] - lz[i] + bz[i] - az[i]
+        d, k = dtm[i], keep[i]
+        Vx[i] = (Vx[i] + fx * d) * k
+        Vz[i] = (Vz[i] + fz * d) * k
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _addq(F, qa, qb, w):
+    """The mean stress of the quads on either side of a run of normal links (qa, then
+    qb, 0 where there is none) on their half face w: F += w·qa + w·qb (in the order
+    SoilGrid._couple adds them)."""
+    for l in range(F.size):
+        F[l] = F[l] + w * qa[l] + w * qb[l]
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _add(a, b):
     for i in range(a.size):
         a[i] += b[i]
@@ -109,9 +141,16 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     """One step of the ground (SoilGrid.advance without the compaction update).
 
     Link forces go to the padded buffer F (SoilGrid._F: slot 1+l horizontal link l,
-    n+1+nx+l vertical link l). Every loop runs over contiguous slices (whole blocks or
-    one grid row) with a single index: indexed with offsets (V[c + nx + 1]) numba does
-    not vectorise them, and the step takes about twice as long."""
+    n+1+nx+l vertical link l). The quads' mean stress goes to Q (_quad_buffer: row i+1
+    of (nz+1)·nx holds quad row i, zero rows above and below, zero in the last column),
+    so the normal links of a whole block take that of the quads on either side with
+    their own index (horizontal link l: Q[l], Q[l + nx]; vertical link l: Q[nx + l],
+    Q[nx + l − 1]) in one pass (_addq) instead of four per row. Every loop runs over
+    contiguous slices (whole blocks or one grid row) with a single index: indexed with
+    offsets (V[c + nx + 1]) numba does not vectorise them, and the step takes about
+    twice as long. Loops over more than ~8 arrays do not vectorise either (LLVM's
+    run-time alias checks): adding Q inside the link passes or Newton's law made the
+    step slower (measured), so _addq stays a pass of its own."""
     n = V.size
     nz = N // nx
     nq = nx - 1
@@ -121,39 +160,28 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
         c, q = i * nx, i * nq                # ė = ½(ḋ_top + ḋ_bottom)/dx + ½(ḋ_left + ḋ_right)/dz
         x0, x1 = V[c:c + nx], V[c + nx:c + 2 * nx]
         z0, z1 = V[N + c:N + c + nx], V[N + c + nx:N + c + 2 * nx]
-        Pr, Lr, Cr, Qr = P[q:q + nq], lam_dt[q:q + nq], lam_c[q:q + nq], Q[q:q + nq]
+        Pr, Lr, Cr, Qr = P[q:q + nq], lam_dt[q:q + nq], lam_c[q:q + nq], Q[nx + c:nx + c + nq]
         for j in range(nq):
             rate = (((x0[j + 1] - x0[j]) + (x1[j + 1] - x1[j])) * hx
                     + ((z1[j] - z0[j]) + (z1[j + 1] - z0[j + 1])) * hz)
             p = Pr[j] + Lr[j] * rate
             Pr[j] = p
             Qr[j] = Cr[j] * rate + p
-    # horizontal links: normal (x) part, then the shear (z) part (capped)
+    hf, vf = 0.5 * W * dz, 0.5 * W * dx      # a quad's half faces on its normal links
+    # horizontal links: normal (x) part with the quads above and below, shear (z) part
     _links_acc(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N], relax_h_step,
                acc_h, flowing)
+    _addq(F[1:N], Q[:N - 1], Q[nx:nx + N - 1], hf)
     F[N] = 0.0                               # no link across the two blocks
     _capped_links(V[N:n - 1], V[N + 1:n], Th[N:], Kh_dt[N:], Ch[N:], Sh, F[N + 1:n])
-    # vertical links: shear (x) part (capped), then the normal (z) part
+    # vertical links: shear (x) part (capped), normal (z) part with the quads left, right
     _capped_links(V[:N - nx], V[nx:N], Tv[:N - nx], Kv_dt[:N - nx], Cv[:N - nx], Sv,
                   F[fv0:fv0 + N - nx])
     for l in range(N - nx, N):
         F[fv0 + l] = 0.0
     _links_acc(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx],
                relax_step, acc_v, relaxing)
-    hf, vf = 0.5 * W * dz, 0.5 * W * dx      # each quad on its four normal links
-    for i in range(nz - 1):
-        c, q = i * nx, i * nq
-        Qr = Q[q:q + nq]
-        top_h, bottom_h = F[1 + c:1 + c + nq], F[1 + c + nx:1 + c + nx + nq]
-        left_v, right_v = F[fv0 + N + c:fv0 + N + c + nq], F[fv0 + N + c + 1:fv0 + N + c + nx]
-        for j in range(nq):
-            top_h[j] += hf * Qr[j]           # its top and bottom horizontal links
-        for j in range(nq):
-            bottom_h[j] += hf * Qr[j]
-        for j in range(nq):
-            left_v[j] += vf * Qr[j]          # its left and right vertical links
-        for j in range(nq):
-            right_v[j] += vf * Qr[j]
+    _addq(F[fv0 + N:fv0 + n - nx], Q[nx:N], Q[nx - 1:N - 1], vf)
     fvp = n + 1                              # F offset of the padded vertical forces
     right, left = F[1:n + 1], F[:n]
     below, above = F[fvp + nx:fvp + nx + n], F[fvp:fvp + n]
@@ -164,9 +192,8 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
         for j in range(nx):
             top_load_acc[j] += ext[N + j]
     else:
-        for i in range(n):
-            f = right[i] - left[i] + below[i] - above[i]
-            V[i] = (V[i] + f * dt_over_m[i]) * keep[i]
+        _newton(V[:N], V[N:], right[:N], left[:N], below[:N], above[:N], right[N:], left[N:],
+                below[N:], above[N:], dt_over_m[:N], keep[:N])
     for k in range(top.size):                # the drum's contact forces on the top cells
         i = N + j0 + k
         V[i] += top[k] * dt_over_m[i] * keep[i]
@@ -177,6 +204,14 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     _relax_acc(P, relax_q_step, acc_q, relaxing)
     if relaxing:
         _add(surface_offset, offset_step)
+
+
+def _quad_buffer(g):
+    """The quads' mean stress buffer of _soil ((nz+1)·nx, pads zero), made once per grid."""
+    q = getattr(g, '_qz', None)
+    if q is None:
+        g._qz = q = np.zeros((g.nz + 1) * g.nx)
+    return q
 
 
 def _grid_args(g):
@@ -190,7 +225,7 @@ def _grid_tail(g):
             flowing, g._relax_h_step if flowing else _EMPTY, g.surface_offset,
             g._offset_step if relaxing else _EMPTY, g._acc_h, g._acc_v, g.N, g.nx, g._F,
             g.P, g._lam_dt, g.lam_c, g._relax_q_step if relaxing else _EMPTY, g._acc_q,
-            g.dx_m, g.dz_m, g.width_m, g._q_rate.reshape(-1))
+            g.dx_m, g.dz_m, g.width_m, _quad_buffer(g))
 
 
 def advance_compiled(g, j0=0, top_forces=None):
@@ -331,7 +366,7 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
                          g.dt_s, g._relax_step, g._relax_h_step, g.surface_offset,
                          g._offset_step, g._acc_h, g._acc_v, g.N, g.nx, g._F, g.P, g._lam_dt,
                          g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m,
-                         g._q_rate.reshape(-1), ds, dc, buf, cell_forces, surface, wall_mean,
+                         _quad_buffer(g), ds, dc, buf, cell_forces, surface, wall_mean,
                          g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g),
                          _source_args(g))
     _state_from(g)
@@ -342,15 +377,96 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
 
 
 @njit(cache=True, error_model='numpy')
+def _pressure(p_geo, sx, sz, out):
+    """Compaction pressure p = p_geo + max(σ_x, σ_z, 0) (Pa) of every cell."""
+    for c in range(out.size):
+        out[c] = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
+
+
+@njit(cache=True, error_model='numpy')
+def _input_energy(p, press, p_crush, energy, decay, active):
+    """Input energy of the active cells, e ← e·exp(−dt/t_mem) + max(p − p', 0)·(p + p')/p_cr²
+    (p' the pressure of the previous update, ``press``, which becomes p; ``decay`` the
+    cached exp(−dt/t_mem))."""
+    for c in range(p.size):
+        prev, pc = press[c], p_crush[c]
+        gain = max(p[c] - prev, 0.0) * (p[c] + prev) / (pc * pc)
+        e = energy[c] * decay[c] + gain
+        energy[c] = e if active[c] else energy[c]
+        press[c] = p[c]
+
+
+@njit(cache=True, error_model='numpy')
+def _flow_excess(sx, sz, p_geo, cohesion, tan_phi, out):
+    """Plastic flow's deviator beyond its limit, |q| − 2·(c + σ_m·tan φ) (Pa; q = σ_z − σ_x',
+    σ_x' = max(σ_x, σ_z/2), σ_m = max(p_geo + (σ_x' + σ_z)/2, 0)): the cell flows where > 0."""
+    for c in range(out.size):
+        sxc = max(sx[c], 0.5 * sz[c])
+        q = sz[c] - sxc
+        sm = max(p_geo[c] + 0.5 * (sxc + sz[c]), 0.0)
+        out[c] = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
+
+
+@njit(cache=True, error_model='numpy')
+def _mean_over(a1, a0, w, out):
+    """out = ½(a1 + a0)/w (a cell's stress from the forces of two links, over a face)."""
+    for c in range(out.size):
+        out[c] = 0.5 * (a1[c] + a0[c]) / w
+
+
+@njit(cache=True, error_model='numpy')
+def _relax_by(K, d0, d1, s, substeps, out):
+    """Relaxation step of a run of links, K·½(d0·s + d1·s)/substeps (the links' share
+    of their two cells' change of rest length; s = 1 for the shortening, −dx for the
+    widening by a strain, as −K·½(ε0·dx + ε1·dx))."""
+    if s == 1.0:
+        for l in range(out.size):
+            out[l] = K[l] * 0.5 * (d0[l] + d1[l]) / substeps
+    else:
+        w = -s
+        for l in range(out.size):
+            out[l] = -K[l] * 0.5 * (d0[l] * w + d1[l] * w) / substeps
+
+
+@njit(cache=True, error_model='numpy')
+def _overburden_row(rho, mass, dxw, above, out):
+    """One row of the overburden: w = ρ·g·h (h = m/(ρ·dx·W)), p_geo = Σ w above + w/2."""
+    for j in range(out.size):
+        w = rho[j] * 9.81 * (mass[j] / (rho[j] * dxw))
+        out[j] = above[j] + 0.5 * w
+        above[j] += w
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
+def _set_drift(new, rho, rho_at_params):
+    """rho = new; returns the largest |new − rho_at_params| (finite values: fastmath
+    lets the max vectorise, the same maximum)."""
+    drift = 0.0
+    for c in range(rho.size):
+        rho[c] = new[c]
+        drift = max(drift, abs(new[c] - rho_at_params[c]))
+    return drift
+
+
+@njit(cache=True, error_model='numpy')
+def _copy(a, out):
+    for c in range(a.size):
+        out[c] = a[c]
+
+
+@njit(cache=True, error_model='numpy')
 def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
                 p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
-                tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work):
+                tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work,
+                cache):
     """SoilGrid.compaction_update cell by cell (same equations and order per value; flat
     (nz·nx) arrays, damage 2·nz·nx: the overload, then the input energy of
     SoilGrid.crush_damage; cc the per-cell constants in the order of _CELL_CONST): stresses
     over the substeps, crushing (by peak stress or input energy), compaction, plastic flow,
     and when a cell changed the relaxation steps, p_c, p_cr and the overburden. work[0]
-    gets the new densities.
+    gets the new densities. ``cache`` (_compact) holds per cell the input energy's decay
+    over this update, exp(−dt/t_mem), and n_cr(ρ) with the density it was evaluated at:
+    the same operations give the same values, and the powers were most of the update.
     The divisions run in branch-free loops over rows (vectorised), the laws per cell.
     Returns (changed, flowed, crushed kg/m³)."""
     rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
@@ -394,30 +510,38 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     for j in range(nx):                  # stresses of the top row: the surface load above
         sx[j] = 0.5 * (ch[j] + (ch[j - 1] if j > 0 else 0.0)) / dzw
         sz[j] = 0.5 * (cv[j] + top_load_acc[j] / k) / dxw
-    for c in range(nx, N):
-        sx[c] = 0.5 * (ch[c] + ch[c - 1]) / dzw
-        sz[c] = 0.5 * (cv[c] + cv[c - nx]) / dxw
+    _mean_over(ch[nx:N], ch[nx - 1:N - 1], dzw, sx[nx:N])     # mean of left and right link
+    _mean_over(cv[nx:N], cv[:N - nx], dxw, sz[nx:N])          # ... of the links above, below
+    # the whole grid in branch-free passes (vectorised): pressure, input energy (active
+    # cells), plastic flow's excess over its limit; then the laws only for the cells
+    # that crush, compact or flow (the others would do nothing: same values as a loop
+    # over every cell, in the same order per cell)
+    pn, ov = work[3], work[4]
+    _pressure(p_geo, sx, sz, pn)
+    _input_energy(pn, press, p_crush, damage[N:], cache[0], active)
+    _flow_excess(sx, sz, p_geo, cohesion, tan_phi, ov)
+    _copy(rho, new)
+    eps[:] = 0.0
     changed, flowed, crushed = False, False, 0.0
     for c in range(N):
-        p = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
-        prev = press[c]
-        press[c] = p
-        eps[c] = 0.0
-        r = rho[c]
-        new[c] = r
         if not active[c]:
             continue
+        p, r, over = pn[c], rho[c], ov[c]
+        breakable = r > rho_broken[c]
+        if breakable and r != cache[2, c]:    # n_cr(ρ) again only where ρ changed
+            rmax, rl = rho_max[c], rho_loose[c]
+            sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
+            cache[1, c] = crush_energy[c] * crush_energy_loose[c] ** (1.0 - sn)
+            cache[2, c] = r
+        # input energy of the last crush_memory_s over p_cr²/(2M) (damage[N + c])
+        by_energy = breakable and damage[N + c] >= cache[1, c]
+        overloaded = breakable and p > p_crush[c]
+        if not (overloaded or by_energy or p > p_crit[c] or over > 0.0):
+            continue
         crush = False
-        if p > p_crush[c] and r > rho_broken[c]:     # overload accumulates, then breaks
+        if overloaded:                                # overload accumulates, then breaks
             damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
             crush = damage[c] >= 1.0
-        # input energy of the last crush_memory_s over p_cr²/(2M) (damage[N + c])
-        rmax, rl = rho_max[c], rho_loose[c]
-        sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
-        gain = max(p - prev, 0.0) * (p + prev) / (p_crush[c] * p_crush[c])
-        e = damage[N + c] * math.exp(-dt / crush_memory[c]) + gain
-        damage[N + c] = e
-        by_energy = r > rho_broken[c] and e >= crush_energy[c] * crush_energy_loose[c] ** (1.0 - sn)
         if crush or by_energy:
             rate = (p / p_crush[c] - (0.0 if by_energy else 1.0)) / tau_crush[c]
             drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
@@ -431,11 +555,8 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             tau = tau_loose[c] * (tau_dense[c] / tau_loose[c]) ** sn
             new[c] = eq - (eq - r) * math.exp(-dt / tau)
             changed = True
-        sxc = max(sx[c], 0.5 * sz[c])                 # plastic flow at constant volume
-        q = sz[c] - sxc
-        sm = max(p_geo[c] + 0.5 * (sxc + sz[c]), 0.0)
-        over = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
-        if over > 0.0:
+        if over > 0.0:                                # plastic flow at constant volume
+            q = sz[c] - max(sx[c], 0.5 * sz[c])
             e = over / E[c] * min(1.0, dt / tau_flow[c])
             eps[c] = e if q > 0.0 else (-e if q < 0.0 else 0.0)
             plastic[c] += eps[c]
@@ -452,11 +573,9 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
                 p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
                 sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
                 p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
-    for l in range(N - nx):                           # vertical links relax by it
-        relax_v[l] = Kv[N + l] * 0.5 * (dh[l] + dh[l + nx]) / substeps
-    if flowed:
-        for l in range(N - 1):                        # horizontal links by the widening
-            relax_h[l] = -Kh[l] * 0.5 * (eps[l] * dx + eps[l + 1] * dx) / substeps
+    _relax_by(Kv[N:], dh[:N - nx], dh[nx:N], 1.0, substeps, relax_v)   # vertical links
+    if flowed:                                        # horizontal links by the widening
+        _relax_by(Kh[:N - 1], eps[:N - 1], eps[1:N], -dx, substeps, relax_h)
     for j in range(nx):
         offset[j] = 0.5 * dh[j] / substeps
     for i in range(nz - 1):                           # quads: the rest strain they lost
@@ -473,10 +592,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             above[j] = 0.0
         for i in range(nz):
             c = i * nx
-            for j in range(nx):
-                w = new[c + j] * 9.81 * (mass[c + j] / (new[c + j] * dxw))
-                p_geo[c + j] = above[j] + 0.5 * w
-                above[j] += w
+            _overburden_row(new[c:c + nx], mass[c:c + nx], dxw, above, p_geo[c:c + nx])
     return changed, flowed, crushed
 
 
@@ -609,7 +725,7 @@ _LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohes
 # layout of the compaction state array (CS): flags and counters of SoilGrid
 # and the columns whose cells' E, β changed since the links were derived (none: nx, -1)
 CS = ('nacc', 'relaxing', 'flowing', 'limits_due', 'crushed_kg_m3', 'beta_max_s',
-      'restiffen_kg_m3', 'dt_s', 'substeps', 'stale_from', 'stale_to')
+      'restiffen_kg_m3', 'dt_s', 'substeps', 'stale_from', 'stale_to', 'decay_dt_s')
 
 
 @njit(cache=True, error_model='numpy')
@@ -624,27 +740,28 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
              p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
              lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
              relax_q, offset, rho_at_params, law_rho, law_E, law_beta, law_coh, lc, cell_k,
-             work):
+             work, cache):
     """The whole compaction update in place (SoilGrid.compaction_update, then
     update_parameters or update_limits when due), state flags in ``cs`` (CS)."""
     dt_s, substeps = cs[7], cs[8]
     k = max(cs[0], 1.0)
     dt = cs[0] * dt_s
     new = work[0]
+    if dt != cs[11]:                             # the input energy's decay over dt
+        mem = cc[14]
+        for c in range(rho.size):
+            cache[0, c] = math.exp(-dt / mem[c])
+        cs[11] = dt
     changed, flowed, crushed = _compaction(
         acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps, p_geo, active, rho,
         mass, p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, last_p,
-        lam_q, relax_v, relax_h, relax_q, offset, work)
+        lam_q, relax_v, relax_h, relax_q, offset, work, cache)
     acc_h[:] = 0.0
     acc_v[:] = 0.0
     acc_q[:] = 0.0
     top_load_acc[:] = 0.0
     cs[0], cs[1], cs[4] = 0.0, 0.0, cs[4] + crushed
-    drift = 0.0
-    if changed:
-        for c in range(rho.size):
-            rho[c] = new[c]
-            drift = max(drift, abs(new[c] - rho_at_params[c]))
+    drift = _set_drift(new, rho, rho_at_params) if changed else 0.0
     if changed or flowed:
         cs[1], cs[2] = 1.0, 1.0 if flowed else 0.0
         if changed and drift > cs[6]:            # re-derive the link stiffness
@@ -694,14 +811,17 @@ def _prepare(g):
         g._law = np.full(g.N, np.nan), np.empty(g.N), np.empty(g.N), np.empty(g.N)
         g._law_seen = None
         g._work = np.empty((12, g.N))
+        g._cache = np.full((3, g.N), np.nan)     # _compaction's cache
         g._cs = np.zeros(len(CS))
     p = g.params
     g._cc = tuple(_cell_view(g, getattr(p, k)) for k in _CELL_CONST)
     g._lc = tuple(_cell_view(g, getattr(p, k)) for k in _LAW_CONST)
     g._nu_anis = _cell_view(g, p.poisson), _cell_view(g, p.anisotropy_x)
-    seen = np.concatenate(g._lc + g._nu_anis)
+    seen = np.concatenate(g._lc + g._nu_anis + g._cc[12:15])
     if g._law_seen is None or not np.array_equal(seen, g._law_seen):
         g._law[0][:] = np.nan            # E, β, c to be evaluated again everywhere
+        g._cache[2][:] = np.nan          # and n_cr(ρ), the input energy's decay
+        g._decay_dt = np.nan
         g._law_seen = seen
         g._stale_cols = 0, g.nx - 1      # and every link derived again when next due
         g._cell_k = _cell_factors(g)
@@ -727,13 +847,14 @@ def _compaction_args(g):
             _flat(g._cohesion), _cell_view(g, g._tan_phi), _flat(g.E_pa), g.Kv, g.Kh, g.Ch, g.Cv,
             g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C, g.Sh, g.Sv, g._S, g._negS,
             _flat(g.last_pressure_pa), g._relax_step, g._relax_h_step, g._relax_q_step,
-            g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, g._cell_k, g._work)
+            g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, g._cell_k, g._work,
+            g._cache)
 
 
 def _state_to(g):
     cs = g._cs
     cs[:] = (g._nacc, g._relaxing, g._flowing, g._limits_due, g.crushed_kg_m3, g.beta_max_s,
-             g.restiffen_kg_m3, g.dt_s, g.substeps, *g._stale_cols)
+             g.restiffen_kg_m3, g.dt_s, g.substeps, *g._stale_cols, g._decay_dt)
     return cs
 
 
@@ -742,6 +863,7 @@ def _state_from(g):
     g._nacc, g._relaxing, g._flowing = int(cs[0]), bool(cs[1]), bool(cs[2])
     g._limits_due, g.crushed_kg_m3, g.beta_max_s = int(cs[3]), float(cs[4]), float(cs[5])
     g._stale_cols = int(cs[9]), int(cs[10])
+    g._decay_dt = float(cs[11])
 
 
 def compaction_compiled(g):

@@ -436,3 +436,36 @@ def test_compiled_links_rederived_by_columns_equal_a_full_derivation():
         assert np.array_equal(a, b)
     fresh = Scene(nx=30, nz=8, lane_margin_m=0.6).build()
     assert not np.array_equal(g.Kv, fresh.Kv)         # links did change on the way
+
+
+def test_compiled_update_caches_follow_density_and_constants():
+    """kernel._compaction caches per cell the input energy's decay exp(−dt/t_mem) and
+    n_cr(ρ) (with the density it was evaluated at), and runs the laws only for the cells
+    that crush, compact or flow: with the input energy changed at run time (crush_memory_s,
+    crush_energy_ratio: the cache is dropped) and a shorter update (dt changes), it still
+    equals SoilGrid.compaction_update step by step, and the energy breaks the ground
+    only after the threshold was lowered."""
+    from compactor_sim import kernel
+    mat = FILL.with_(crush_energy_ratio=50.0)
+    a, b = uniform_grid(1750.0, material=mat), uniform_grid(1750.0, material=mat)
+    for g in (a, b):
+        p = np.zeros(g.nx)
+        p[6:10] = 150e3
+        g.set_surface_pressure(p)
+    for step in range(600):
+        if step == 200:          # constants changed in place, as a node's parameter does
+            for g in (a, b):
+                g.params.crush_memory_s[:] = 0.5
+                g.params.crush_energy_ratio[:] = 0.005
+            assert a.crushed_kg_m3 == b.crushed_kg_m3 == 0.0
+        if step == 400:          # a compaction update after fewer steps: another dt
+            for g in (a, b):
+                g.substeps = 7
+        a.advance()
+        kernel.advance_compiled(b)
+    assert a.crushed_kg_m3 > 0 and b._cache[2][~np.isnan(b._cache[2])].size > 0
+    assert b.crushed_kg_m3 == pytest.approx(a.crushed_kg_m3, rel=1e-9)
+    for name in ('rho', 'crush_damage', 'last_pressure_pa', '_p_crush', 'E_pa'):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.allclose(x, y, rtol=1e-9, atol=1e-12 * np.abs(x).max()), name
+    assert np.allclose(a.V, b.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
