@@ -53,6 +53,20 @@ def ground_step_us(sim, steps=2000):
     return best
 
 
+def vector_bits():
+    """Width (bits) of the vectors numba's loops get in this process: a small loop compiled
+    now (not from the cache) and its machine code read."""
+    from numba import njit
+
+    @njit(fastmath=True)
+    def axpy(a, b):
+        for i in range(a.size):
+            a[i] += 2.0 * b[i]
+    axpy(np.ones(64), np.ones(64))
+    asm = next(iter(axpy.inspect_asm().values()))
+    return 512 if 'zmm' in asm else 256 if 'ymm' in asm else 128
+
+
 def rate(sim, seconds):
     """Simulated seconds per wall second and per CPU second of this process over ``seconds``
     of simulated time (CPU time is what one core gives when other jobs share the machine)."""
@@ -114,9 +128,9 @@ def main():
           f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
           f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - ground_us - win_us:.1f} '
           f'(of {total_us:.1f}); the ground step alone allows {1e6 / (ground_us * (1 / dt)):.1f}x')
-    print(f'numba loops 512 bits wide (AVX-512, drum.use_wide_vectors): {drum.WIDE_VECTORS}; '
-          f'one scheme (no other time stepping): the compiled loop equals the numpy step '
-          f'to 1e-9 (test_compactor_soil)')
+    print(f'numba loops {vector_bits()} bits wide (512 asked for by drum.use_wide_vectors: '
+          f'{drum.WIDE_VECTORS}); one scheme (no other time stepping, no update skipped): '
+          f'the compiled loop equals the numpy step to 1e-9 (test_compactor_soil)')
     print(f'target >= 20x real time on one core (CPU time), compiled: '
           f'{"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:

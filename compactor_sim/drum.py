@@ -39,9 +39,11 @@ from compactor_sim.soil import CONTACT_SPREAD_M
 
 def use_wide_vectors():
     """Let LLVM vectorise numba's loops 512 bits wide where the CPU has AVX-512: it keeps
-    to 256 bits there by default (the 'prefer-256-bit' tuning), and the ground step
-    (compactor_sim.kernel._soil), bound by loads and stores of ~20 grid-sized arrays, runs
-    ~15 % faster with the wider vectors (benchmarks/bench_compactor.py). Sets numba's
+    to 256 bits there by default (the 'prefer-256-bit' tuning). The LLVM of numba 0.68
+    keeps 256-bit code with this setting (bench_compactor prints the width it gets), and
+    512-bit code forced through another CPU model ran the ground step
+    (compactor_sim.kernel._soil, bound by the L2 traffic of ~20 grid-sized arrays) in the
+    same time. Sets numba's
     CPU_FEATURES (the host's features, less that tuning; numba's cache keeps such code
     apart) in this process only, not in the environment, so processes it starts are not
     affected; it applies if numba has not compiled anything yet in this process and
