@@ -415,17 +415,19 @@ def _mean_over(a1, a0, w, out):
 
 
 @njit(cache=True, error_model='numpy')
-def _relax_by(K, d0, d1, s, substeps, out):
-    """Relaxation step of a run of links, K·½(d0·s + d1·s)/substeps (the links' share
-    of their two cells' change of rest length; s = 1 for the shortening, −dx for the
-    widening by a strain, as −K·½(ε0·dx + ε1·dx))."""
-    if s == 1.0:
-        for l in range(out.size):
-            out[l] = K[l] * 0.5 * (d0[l] + d1[l]) / substeps
-    else:
-        w = -s
-        for l in range(out.size):
-            out[l] = -K[l] * 0.5 * (d0[l] * w + d1[l] * w) / substeps
+def _relax_short(K, d0, d1, substeps, out):
+    """Relaxation step of a run of vertical links by their two cells' shortening (m),
+    K·½(d0 + d1)/substeps."""
+    for l in range(out.size):
+        out[l] = K[l] * 0.5 * (d0[l] + d1[l]) / substeps
+
+
+@njit(cache=True, error_model='numpy')
+def _relax_wide(K, e0, e1, dx, substeps, out):
+    """Relaxation step of a run of horizontal links by their two cells' widening by the
+    flow strains e0, e1, −K·½(e0·dx + e1·dx)/substeps."""
+    for l in range(out.size):
+        out[l] = -K[l] * 0.5 * (e0[l] * dx + e1[l] * dx) / substeps
 
 
 @njit(cache=True, error_model='numpy')
@@ -472,7 +474,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
     tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
     p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
-    crush_energy, crush_energy_loose, crush_memory = cc[12], cc[13], cc[14]
+    crush_energy, crush_energy_loose = cc[12], cc[13]      # cc[14] t_mem: in cache[0]
     new, eps, dh, ch, cv, pq, sx, sz, above = (work[0], work[1], work[2], work[6], work[7],
                                                work[8], work[9], work[10], work[11])
     N = rho.size
@@ -573,9 +575,9 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
                 p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
                 sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
                 p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
-    _relax_by(Kv[N:], dh[:N - nx], dh[nx:N], 1.0, substeps, relax_v)   # vertical links
+    _relax_short(Kv[N:], dh[:N - nx], dh[nx:N], substeps, relax_v)     # vertical links
     if flowed:                                        # horizontal links by the widening
-        _relax_by(Kh[:N - 1], eps[:N - 1], eps[1:N], -dx, substeps, relax_h)
+        _relax_wide(Kh[:N - 1], eps[:N - 1], eps[1:N], dx, substeps, relax_h)
     for j in range(nx):
         offset[j] = 0.5 * dh[j] / substeps
     for i in range(nz - 1):                           # quads: the rest strain they lost
