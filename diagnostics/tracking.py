@@ -33,6 +33,7 @@ that mode, not new).
 import copy
 import functools
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -66,6 +67,20 @@ def _t_quantile(alpha, dof):
     return float(t.ppf(1.0 - alpha / 2.0, dof))
 
 
+class ShiftVariance(NamedTuple):
+    """Parts of the variance of f − f0 (Hz²) in the prediction-interval test
+    (TrackedMode.shift_variance)."""
+    now: float          # this window's scatter, s² + σ_w²
+    base: float         # the baseline mean's own error
+    data_now: float     # of ``now``, the part estimated from the baseline's scatter s_b
+    data_base: float    # of ``base``, the same
+    dof_base: float     # degrees of freedom of those estimated parts (n_eff − 1)
+
+    @property
+    def total(self):
+        return self.now + self.base
+
+
 @dataclass
 class TrackedMode:
     """One tracked mode; ``freq_hz`` is NaN while it is not seen."""
@@ -91,8 +106,8 @@ class TrackedMode:
 
     def shift_variance(self, floor_percent=0.02):
         """Variance of f − f0 (Hz²) for the prediction-interval test, or None when nothing
-        is known (a model baseline not yet seen). Returns (now, base, data_now, data_base,
-        ν_b):
+        is known (a model baseline not yet seen). Returns a ShiftVariance (now, base,
+        data_now, data_base, ν_b):
 
         * now  = s² + σ_w²: this window's scatter, s = max(s_b, ``floor_percent`` of f0)
           the baseline windows' sample std (scatter beyond the model's) and σ_w this
@@ -117,14 +132,14 @@ class TrackedMode:
         sbw2 = self.baseline_freq_std_hz ** 2 if np.isfinite(self.baseline_freq_std_hz) else sw2
         base = (s2 + sbw2) / n_eff if np.isfinite(n_eff) else 0.0
         nu_b = max(n_eff - 1.0, 1e-3) if np.isfinite(n_eff) else float('inf')
-        return (s2 + sw2, base, s2 if data else 0.0,
-                s2 / n_eff if data and np.isfinite(n_eff) else 0.0, nu_b)
+        return ShiftVariance(s2 + sw2, base, s2 if data else 0.0,
+                             s2 / n_eff if data and np.isfinite(n_eff) else 0.0, nu_b)
 
     def shift_std_hz(self, floor_percent=0.02):
         """Standard uncertainty of f − f0 (Hz): √(now + base) of shift_variance (NaN if
         unknown)."""
         v = self.shift_variance(floor_percent)
-        return float('nan') if v is None else float(np.sqrt(v[0] + v[1]))
+        return float('nan') if v is None else float(np.sqrt(v.total))
 
     def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02):
         """Smallest |f − f0| that is significant at level ``alpha``: the two-sided
@@ -141,8 +156,8 @@ class TrackedMode:
         v = self.shift_variance(floor_percent)
         if v is None:
             return 0.0
-        return float(t_quantile(alpha, welch_satterthwaite(v[0] + v[1], [(v[2] + v[3], v[4])]))
-                     * np.sqrt(v[0] + v[1]))
+        dof = welch_satterthwaite(v.total, [(v.data_now + v.data_base, v.dof_base)])
+        return float(t_quantile(alpha, dof) * np.sqrt(v.total))
 
     @property
     def stiffness_ratio(self):
@@ -181,10 +196,11 @@ class TrackReport:
             if m.is_new or m.missed or not np.isfinite(m.freq_hz):
                 continue
             v = m.shift_variance(floor_percent)
-            if v is None or not v[0] + v[1] > 0:
+            if v is None or not v.total > 0:
                 continue
             k = (100.0 / m.baseline_hz) ** 2                # Hz² -> %²
-            rows.append((m.shift_percent, k * v[0], k * v[1], k * v[2], k * v[3], v[4]))
+            rows.append((m.shift_percent, k * v.now, k * v.base, k * v.data_now,
+                         k * v.data_base, v.dof_base))
         if not rows:
             return None
         w = np.array([1.0 / (r[1] + r[2]) for r in rows])
