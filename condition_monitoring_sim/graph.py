@@ -216,9 +216,6 @@ class Watcher:
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
 
-        from condition_monitoring_sim.executors import batching_executor
-        from condition_monitoring_sim.node_utils import spin_in_thread
-
         self.scenario = scenario
         self.log = log
         self.lock = threading.Lock()
@@ -245,24 +242,26 @@ class Watcher:
             n.create_subscription(Float64MultiArray, pre + 'compactor/state',
                                   lambda m, ns=ns: self._on_table(self.log.compactor, ns, m),
                                   qos)
-        # single-threaded (see node_utils.run_node), batched: with a fleet this node holds
-        # hundreds of subscriptions and kept clients, and 100 statuses/s arrive
-        self._executor = batching_executor(WATCHER_BATCH_S, context=self._ctx)
-        self._executor.add_node(n)
-        self._thread = spin_in_thread(self._executor, 'cm_sim_runner')
-        self._extra = []          # (executor, thread, node) of side_node()
+        self._spun = []           # (executor, thread, node), the watcher's node first
+        self._spin(n, 'cm_sim_runner')
+
+    def _spin(self, node, name):
+        """Spin ``node`` on an executor of its own, single-threaded (see
+        node_utils.run_node) and batched: with a fleet the watcher's node holds hundreds of
+        subscriptions and kept clients, and 100 statuses/s arrive."""
+        from condition_monitoring_sim.executors import batching_executor
+        from condition_monitoring_sim.node_utils import spin_in_thread
+        executor = batching_executor(WATCHER_BATCH_S, context=self._ctx)
+        executor.add_node(node)
+        self._spun.append((executor, spin_in_thread(executor, name), node))
 
     def side_node(self, name):
         """A node of the watcher's context spun by an executor of its own (a probe with
         many subscriptions, e.g. a benchmark's, then leaves the watcher's waits alone);
         closed with the watcher."""
         import rclpy
-        from condition_monitoring_sim.executors import batching_executor
-        from condition_monitoring_sim.node_utils import spin_in_thread
         node = rclpy.create_node(name, context=self._ctx)
-        executor = batching_executor(WATCHER_BATCH_S, context=self._ctx)
-        executor.add_node(node)
-        self._extra.append((executor, spin_in_thread(executor, name), node))
+        self._spin(node, name)
         return node
 
     # -- time ---------------------------------------------------------------
@@ -421,7 +420,7 @@ class Watcher:
         import rclpy
         # context first: the spinning thread then leaves spin() before anything is destroyed
         rclpy.try_shutdown(context=self._ctx)
-        for executor, thread, node in [(self._executor, self._thread, self.node)] + self._extra:
+        for executor, thread, node in self._spun:
             thread.join(5)
             executor.shutdown(timeout_sec=2)
             node.destroy_node()
