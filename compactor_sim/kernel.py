@@ -451,12 +451,6 @@ def _set_drift(new, rho, rho_at_params):
 
 
 @njit(cache=True, error_model='numpy')
-def _copy(a, out):
-    for c in range(a.size):
-        out[c] = a[c]
-
-
-@njit(cache=True, error_model='numpy')
 def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
                 p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
                 tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work,
@@ -522,7 +516,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     _pressure(p_geo, sx, sz, pn)
     _input_energy(pn, press, p_crush, damage[N:], cache[0], active)
     _flow_excess(sx, sz, p_geo, cohesion, tan_phi, ov)
-    _copy(rho, new)
+    new[:] = rho
     eps[:] = 0.0
     changed, flowed, crushed = False, False, 0.0
     for c in range(N):
