@@ -205,17 +205,18 @@ class CrossSpectrumAccumulator:
             X = np.fft.rfft(segs * self.window, n=self.nfft, axis=2)[:, :, :self.n_bins]
             # the density scale (halved at DC and Nyquist, which are not doubled) goes on
             # the spectra's lines, √ of it on X, so the 21 products come out scaled
-            X *= self._line_gain
             unit = self._unit
             if unit is None:
+                X *= self._line_gain
                 with np.errstate(over='ignore'):
                     peak = float(np.max(np.abs(X) ** 2))
                 if not np.isfinite(peak):
                     raise ValueError('samples too large: their cross-spectra overflow')
                 if peak > 0:     # all stored so far is zero: the unit may be set now
                     unit = 1.0 / peak
-            if unit is not None:
-                X *= np.sqrt(unit)
+                    X *= np.sqrt(unit)
+            else:                # one pass over X: the lines' gain and the unit together
+                X *= self._line_gain * np.sqrt(unit)
             row, col = self._iu
             m = self.max_segments + 1
             prev = self._cum[self.n_segments % m]

@@ -95,7 +95,7 @@ def test_band_spectra_are_the_lines_of_the_full_ones():
     keep = (full.freqs_hz >= part.freqs_hz[0]) & (full.freqs_hz <= part.freqs_hz[-1])
     assert part.freqs_hz[0] <= 100.0 + FS / 1024 and part.freqs_hz[-1] >= 300.0
     np.testing.assert_array_equal(part.freqs_hz, full.freqs_hz[keep])
-    np.testing.assert_array_equal(part.G, full.G[keep])
+    np.testing.assert_allclose(part.G, full.G[keep], rtol=1e-12, atol=0)
     assert part.n_avg == full.n_avg
     with pytest.raises(ValueError, match='from 0 Hz'):
         part.correlation([0, 1], 8, 1)
