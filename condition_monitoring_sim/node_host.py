@@ -30,6 +30,13 @@ HOSTABLE = {
 }
 
 
+# Executor batch: each wait rebuilds the wait set from every entity of every member (~14
+# per node, ~3-5 us each in Python); 20 ms batches spent 0.26 core per 16 pairs on it,
+# 100 ms 0.11 (hosted 0.1 s blocks are read one or two per wait; 1 Hz statuses and
+# service calls answer up to 0.1 s later).
+BATCH_MS = 100.0
+
+
 class MemberError(ValueError):
     """A member list that cannot be hosted; the text says which entry and why."""
 
@@ -86,12 +93,12 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--nodes', required=True, metavar='MEMBERS.json',
                         help='the nodes to host (see below)')
-    parser.add_argument('--analysis-threads', type=int, default=2,
+    parser.add_argument('--analysis-threads', type=int, default=1,
                         help='threads of the analysis worker the hosted diagnostics share '
-                             '(default 2; see condition_monitoring_sim/workers.py)')
-    parser.add_argument('--batch-ms', type=float, default=20.0,
+                             '(default 1; see condition_monitoring_sim/workers.py)')
+    parser.add_argument('--batch-ms', type=float, default=BATCH_MS,
                         help='wait this long for arrivals to gather before each executor '
-                             'wait (default 20; 0 = wake for each message)')
+                             f'wait (default {BATCH_MS:g}; 0 = wake for each message)')
     args = parser.parse_args(remove_ros_args(argv)[1:])
     if not 1 <= args.analysis_threads <= 64:
         print(f'node_host: error: --analysis-threads {args.analysis_threads} is outside 1-64',
@@ -109,6 +116,9 @@ def main(argv=None):
         print(f'node_host: error: {exc}', file=sys.stderr)
         return 2
     rclpy.init(args=argv)
+    # the members' simulation steps on one thread (node_utils.SharedPacer), not one each
+    from condition_monitoring_sim.node_utils import PacedLoop, SharedPacer
+    PacedLoop.shared = SharedPacer()
     executor = batching_executor(args.batch_ms / 1e3)
     nodes = []
     try:

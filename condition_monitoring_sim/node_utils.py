@@ -355,7 +355,12 @@ class PacedLoop:
     While ``held()`` is true the loop waits before the next step (simulated
     time and /clock stand still; ``wake()`` after changing what it reads); the
     pacing restarts from the release, so a hold is neither caught up nor an overrun.
+
+    A loop has a thread of its own unless ``PacedLoop.shared`` is a SharedPacer (node_host
+    sets one): then one thread runs every loop of the process in the order they are due.
     """
+
+    shared = None   # SharedPacer of this process, or None: one thread per loop
 
     def __init__(self, node, step, period_s, real_time_factor=1.0, publish_clock=False,
                  epoch_s=None, held=None):
@@ -370,40 +375,52 @@ class PacedLoop:
         self._clock_pub = node.create_publisher(Clock, '/clock', 10) if publish_clock else None
         self.clock_publisher = self._clock_pub
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name='paced_loop', daemon=True)
+        self._pacer = PacedLoop.shared
+        self._thread = None if self._pacer is not None else \
+            threading.Thread(target=self._run, name='paced_loop', daemon=True)
+        self._stepping = threading.Lock()   # held while a step runs (stop() waits for it)
         self.overruns = 0
+        self._anchor()
 
     def now_s(self):
         """Current simulated ROS time in seconds since the epoch."""
         return self.epoch_s + self.sim_time_s
 
     def start(self):
-        self._thread.start()
+        if self._pacer is not None:
+            self._pacer.add(self)
+        else:
+            self._thread.start()
 
     def wake(self):
         """Re-check ``held()`` now (after a change of what it reads)."""
+        if self._pacer is not None:
+            self._pacer.wake(self)
         with self._hold:
             self._hold.notify_all()
 
     def stop(self, timeout=2.0):
         self._stop.set()
         self.wake()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+        if self._pacer is not None:
+            if not self._pacer.is_current():    # a step in progress ends first
+                if self._stepping.acquire(timeout=timeout):
+                    self._stepping.release()
+        elif self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
-    def _run(self):
-        wall0, sim0 = time.monotonic(), self.sim_time_s
-        rtf_seen = self.real_time_factor
-        while not self._stop.is_set() and rclpy.ok():
-            if self.real_time_factor != rtf_seen:  # re-anchor when the factor changes
-                wall0, sim0, rtf_seen = time.monotonic(), self.sim_time_s, self.real_time_factor
-            if self._held is not None and self._held():
-                with self._hold:
-                    while self._held() and not self._stop.is_set():
-                        self._hold.wait(0.1)
-                if self._stop.is_set():
-                    break
-                wall0, sim0 = time.monotonic(), self.sim_time_s   # pace from the release
+    def held(self):
+        return self._held is not None and self._held()
+
+    def _anchor(self):      # pace from here: now is sim_time_s
+        self._wall0, self._sim0 = time.monotonic(), self.sim_time_s
+        self._rtf_seen = self.real_time_factor
+
+    def _advance(self):
+        """Run one step; the monotonic time the next one is due (now when unpaced)."""
+        if self.real_time_factor != self._rtf_seen:   # re-anchor when the factor changes
+            self._anchor()
+        with self._stepping:
             try:
                 self._step()
                 self.sim_time_s += self.period_s
@@ -411,17 +428,121 @@ class PacedLoop:
                     self._clock_pub.publish(Clock(clock=seconds_to_time(self.now_s())))
             except Exception as exc:  # a step must never kill the node silently
                 if self._stop.is_set() or not self._node.context.ok():
-                    break  # Ctrl-C / SIGTERM invalidated the context mid-step: a clean stop
+                    return None  # Ctrl-C / SIGTERM invalidated the context mid-step: a clean stop
                 self._node.get_logger().error(f'simulation step failed: {exc!r}')
                 raise
-            if rtf_seen > 0:
-                due = wall0 + (self.sim_time_s - sim0) / rtf_seen
+        now = time.monotonic()
+        if self._rtf_seen <= 0:
+            return now
+        due = self._wall0 + (self.sim_time_s - self._sim0) / self._rtf_seen
+        if due - now < -1.0:  # more than 1 s behind: count it, catch up from here
+            self.overruns += 1
+            self._anchor()
+            return now
+        return due
+
+    def _run(self):
+        self._anchor()
+        while not self._stop.is_set() and rclpy.ok():
+            if self.held():
+                with self._hold:
+                    while self.held() and not self._stop.is_set():
+                        self._hold.wait(0.1)
+                if self._stop.is_set():
+                    break
+                self._anchor()   # pace from the release
+            due = self._advance()
+            if due is None:
+                break
+            delay = due - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+
+
+class SharedPacer:
+    """One thread that runs the steps of many PacedLoops, each when it is due.
+
+    A host of 50 gearboxes had 50 pacing threads, each waking ten times a second for a
+    0.1 ms step and each wake contending for the interpreter lock with the executor and
+    the analysis; one thread, woken only when the earliest loop is due, does the same
+    steps without the hand-overs. A loop held by ``held()`` is looked at again every
+    0.1 s or at its ``wake()``; a loop whose step raises is logged and dropped, the
+    others go on.
+    """
+
+    HELD_RECHECK_S = 0.1
+
+    def __init__(self, name='paced_loops'):
+        self.name = name
+        self._cv = threading.Condition()
+        self._heap = []                 # (due monotonic s, sequence, generation, loop)
+        self._seq = 0
+        self._parked = set()            # loops found held, waiting for a wake or a re-check
+        self._thread = None
+
+    def is_current(self):
+        return threading.current_thread() is self._thread
+
+    def _push(self, due, loop):         # under _cv; the loop's earlier entry no longer counts
+        import heapq
+        self._seq += 1
+        loop._pace_gen = getattr(loop, '_pace_gen', 0) + 1
+        heapq.heappush(self._heap, (due, self._seq, loop._pace_gen, loop))
+        self._cv.notify()
+
+    def add(self, loop):
+        with self._cv:
+            loop._anchor()
+            self._push(time.monotonic(), loop)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+                self._thread.start()
+
+    def wake(self, loop):
+        with self._cv:
+            if loop in self._parked:    # a held loop looks again now, not at its re-check
+                self._push(time.monotonic(), loop)
+
+    def _next(self):
+        """The next loop due, waiting for it; None when the context is shut down."""
+        import heapq
+        with self._cv:
+            while rclpy.ok():
+                if not self._heap:
+                    self._cv.wait(0.5)
+                    continue
+                due, _, gen, loop = self._heap[0]
                 delay = due - time.monotonic()
                 if delay > 0:
-                    self._stop.wait(delay)
-                elif delay < -1.0:  # more than 1 s behind: count it, catch up from here
-                    self.overruns += 1
-                    wall0, sim0 = time.monotonic(), self.sim_time_s
+                    self._cv.wait(delay)
+                    continue
+                heapq.heappop(self._heap)
+                if gen != loop._pace_gen or loop._stop.is_set():
+                    if loop._stop.is_set():
+                        self._parked.discard(loop)
+                    continue
+                if loop.held():
+                    self._parked.add(loop)
+                    self._push(time.monotonic() + self.HELD_RECHECK_S, loop)
+                    continue
+                if loop in self._parked:          # released: pace from the release
+                    self._parked.discard(loop)
+                    loop._anchor()
+                return loop
+        return None
+
+    def _run(self):
+        while True:
+            loop = self._next()
+            if loop is None:
+                return
+            try:
+                due = loop._advance()
+            except Exception:   # logged by the loop; the other loops go on
+                continue
+            if due is not None:
+                with self._cv:
+                    self._push(due, loop)
 
 
 def spin_in_thread(executor, name='spin'):

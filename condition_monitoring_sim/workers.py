@@ -5,8 +5,8 @@ dozen in one node_host, those threads all compete for the one interpreter lock w
 executor thread that reads the input: with 50 busy analysis threads the executor gets
 about 1/51 of the lock, input waits in the DDS reader queues for tens of seconds and the
 statuses read STALE although nothing is lost. Here every node gets a ``Lane`` on the
-process's worker (two threads): the lanes are served in turn, one job each, so the
-analyses share the worker fairly and the executor competes with two threads at most.
+process's worker: the lanes are served in turn, one job each, so the analyses share the
+worker fairly and the executor competes with its threads only (node_host: one).
 """
 import collections
 import sys
@@ -120,9 +120,10 @@ class SharedWorker:
                     self._ready(lane)          # its next job waits for the other lanes' turn
 
 
-# Two threads: with one, the analyses of 25 hosted diagnostics got only the interpreter
-# time the executor and the gearboxes' loops left and fell behind (backlog 6 s at 50 pairs
-# on 2 hosts); fifty (one per node) starved the executor of its input instead.
+# node_host sets one thread (--analysis-threads): two busy analysis threads cost ~40 %
+# more CPU per window than one, in hand-overs of the interpreter lock (12.3 -> 20.6 ms per
+# stream second, 12 monitors, one BLAS thread); fifty (one per node) starved the executor
+# of its input. A process of its own (one diagnostics) has one lane, so one job at a time.
 _ANALYSIS = SharedWorker('modal_analysis', threads=2)
 
 

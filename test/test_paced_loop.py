@@ -3,12 +3,21 @@ simulators) that stop simulated time without a catch-up burst or an overrun afte
 import threading
 import time
 
+import pytest
 from conftest import wait_for
 
-from condition_monitoring_sim.node_utils import PacedLoop
+from condition_monitoring_sim.node_utils import PacedLoop, SharedPacer
 
 
-def test_hold_stops_time_and_release_paces_from_there(rclpy_context):
+@pytest.fixture(params=['own thread', 'shared pacer'])
+def pacer(request):
+    """Each test runs with a thread per loop and with node_host's one SharedPacer."""
+    PacedLoop.shared = SharedPacer() if request.param == 'shared pacer' else None
+    yield PacedLoop.shared
+    PacedLoop.shared = None
+
+
+def test_hold_stops_time_and_release_paces_from_there(rclpy_context, pacer):
     import rclpy
     node = rclpy.create_node('paced_loop_test')
     steps, lock = [], threading.Lock()
@@ -40,7 +49,49 @@ def test_hold_stops_time_and_release_paces_from_there(rclpy_context):
         time.sleep(0.1)
         n = len(steps)
         loop.stop()
-        assert not loop._thread.is_alive() and len(steps) == n
+        if pacer is None:
+            assert not loop._thread.is_alive()
+        released = time.monotonic()
+        held.clear()                                        # stopped: a release runs nothing
+        loop.wake()
+        time.sleep(0.2)
+        assert len(steps) == n
     finally:
         loop.stop()
+        node.destroy_node()
+
+
+def test_one_pacer_paces_every_loop_and_outlives_a_failing_one(rclpy_context):
+    """node_host's SharedPacer: three loops at 100, 50 and 20 steps/s on one thread each
+    keep their own rate; a loop whose step raises is dropped, the others go on."""
+    import rclpy
+    node = rclpy.create_node('shared_pacer_test')
+    PacedLoop.shared = SharedPacer()
+    counts = {0.01: 0, 0.02: 0, 0.05: 0, 'bad': 0}
+    threads = set()
+
+    def stepper(key):
+        def step():
+            threads.add(threading.get_ident())
+            counts[key] += 1
+            if key == 'bad' and counts[key] == 3:
+                raise RuntimeError('step fails')
+        return step
+    loops = [PacedLoop(node, stepper(p), p) for p in (0.01, 0.02, 0.05)]
+    loops.append(PacedLoop(node, stepper('bad'), 0.01))
+    try:
+        t0 = time.monotonic()
+        for loop in loops:
+            loop.start()
+        time.sleep(1.0)
+        wall = time.monotonic() - t0
+        for loop in loops:
+            loop.stop()
+        for period in (0.01, 0.02, 0.05):
+            assert abs(counts[period] - wall / period) <= max(3, 0.1 * wall / period), counts
+        assert counts['bad'] == 3 and len(threads) == 1
+    finally:
+        PacedLoop.shared = None
+        for loop in loops:
+            loop.stop()
         node.destroy_node()
