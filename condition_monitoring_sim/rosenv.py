@@ -4,27 +4,33 @@ import os
 import sys
 
 DDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profiles.xml')
+# node_host's: the same with synchronous publication (see the file)
+DDS_PROFILE_HOST = os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                'fastdds_profiles_host.xml')
 # any of these means the user configures Fast DDS themselves
 _USER_DDS_CONFIG = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
                     'RMW_FASTRTPS_USE_QOS_FROM_XML')
 
 
-def prepare_ros_environment():
+def prepare_ros_environment(dds_profile=DDS_PROFILE):
     """Everything a process of this package needs before ``rclpy.init``."""
     ensure_ament_prefix_path()
-    ensure_dds_profile()
+    ensure_dds_profile(dds_profile)
 
 
-def ensure_dds_profile():
+def ensure_dds_profile(profile=DDS_PROFILE):
     """Load the package's Fast DDS profile (freed per-sample buffers) unless the user has one.
 
     rmw_fastrtps applies an XML history memory policy only with
     RMW_FASTRTPS_USE_QOS_FROM_XML=1; QoS set in code (depth, reliability, ...)
     still wins over the XML. Returns whether the profile was put in place.
     """
-    if any(k in os.environ for k in _USER_DDS_CONFIG):
+    # one of the package's own profiles (inherited from a parent, e.g. the runner) is not
+    # the user's: a node_host child still gets its own
+    ours = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') in (DDS_PROFILE, DDS_PROFILE_HOST)
+    if not ours and any(k in os.environ for k in _USER_DDS_CONFIG):
         return False
-    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = DDS_PROFILE
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = profile
     os.environ['RMW_FASTRTPS_USE_QOS_FROM_XML'] = '1'
     return True
 

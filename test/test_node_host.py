@@ -7,6 +7,7 @@ must keep its own name, namespace, parameters, services and lifecycle state, its
 others run on.
 """
 import json
+import os
 
 import pytest
 
@@ -153,3 +154,20 @@ def test_host_executor_hands_over_every_queued_message_in_one_wait(rclpy_context
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_host_profile_replaces_the_packages_own_but_never_the_users(monkeypatch):
+    """node_host publishes synchronously (rosenv.DDS_PROFILE_HOST): it takes its profile
+    over the package's default one inherited from the runner, not over a user's file."""
+    from condition_monitoring_sim import rosenv
+    for k in rosenv._USER_DDS_CONFIG:
+        monkeypatch.delenv(k, raising=False)
+    assert rosenv.ensure_dds_profile() is True                  # the runner: the default
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == rosenv.DDS_PROFILE
+    assert rosenv.ensure_dds_profile(rosenv.DDS_PROFILE_HOST) is True   # its node_host child
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == rosenv.DDS_PROFILE_HOST
+    with open(rosenv.DDS_PROFILE_HOST) as f:
+        assert '<kind>SYNCHRONOUS</kind>' in f.read()
+    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', '/etc/my_fastdds.xml')
+    assert rosenv.ensure_dds_profile(rosenv.DDS_PROFILE_HOST) is False
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == '/etc/my_fastdds.xml'
