@@ -35,6 +35,10 @@ import numpy as np
 from compactor_sim.drum import footprint_forces, njit
 
 _EMPTY = np.zeros(1)
+# fast-math flags that keep NaN and infinity semantics (the compaction update compares
+# against NaN caches): reciprocals of loop-invariant divisors, fused multiply-adds and
+# reordered sums may be used (rounding of the last bit only)
+_NO_NAN_ASSUMED = {'arcp', 'contract', 'reassoc', 'nsz'}
 
 # run_steps' reasons to return (Simulation.advance acts on them)
 # (SOURCE_MOVED is no longer returned: the loop moves the damping itself, _set_source)
@@ -376,14 +380,14 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
     return reason, steps
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _pressure(p_geo, sx, sz, out):
     """Compaction pressure p = p_geo + max(σ_x, σ_z, 0) (Pa) of every cell."""
     for c in range(out.size):
         out[c] = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _input_energy(p, press, p_crush, energy, decay, active):
     """Input energy of the active cells, e ← e·exp(−dt/t_mem) + max(p − p', 0)·(p + p')/p_cr²
     (p' the pressure of the previous update, ``press``, which becomes p; ``decay`` the
@@ -396,7 +400,7 @@ def _input_energy(p, press, p_crush, energy, decay, active):
         press[c] = p[c]
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _flow_excess(sx, sz, p_geo, cohesion, tan_phi, out):
     """Plastic flow's deviator beyond its limit, |q| − 2·(c + σ_m·tan φ) (Pa; q = σ_z − σ_x',
     σ_x' = max(σ_x, σ_z/2), σ_m = max(p_geo + (σ_x' + σ_z)/2, 0)): the cell flows where > 0."""
@@ -407,14 +411,27 @@ def _flow_excess(sx, sz, p_geo, cohesion, tan_phi, out):
         out[c] = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+def _due(active, p, over, rho, rho_broken, n_cr_rho, energy, n_cr, p_crush, p_crit, out):
+    """1 where the per-cell laws of _compaction have something to do, else 0
+    (branch-free, every cell): an active cell that may crush (denser than ρ_broken and
+    its n_cr(ρ) not cached for its density, or its input energy or pressure beyond its
+    limit), compacts (p > p_c) or flows (over > 0)."""
+    for c in range(out.size):
+        r = rho[c]
+        brk = r > rho_broken[c]
+        crush = brk & ((r != n_cr_rho[c]) | (energy[c] >= n_cr[c]) | (p[c] > p_crush[c]))
+        out[c] = 1.0 if active[c] & (crush | (p[c] > p_crit[c]) | (over[c] > 0.0)) else 0.0
+
+
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _mean_over(a1, a0, w, out):
     """out = ½(a1 + a0)/w (a cell's stress from the forces of two links, over a face)."""
     for c in range(out.size):
         out[c] = 0.5 * (a1[c] + a0[c]) / w
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _relax_short(K, d0, d1, substeps, out):
     """Relaxation step of a run of vertical links by their two cells' shortening (m),
     K·½(d0 + d1)/substeps."""
@@ -422,7 +439,7 @@ def _relax_short(K, d0, d1, substeps, out):
         out[l] = K[l] * 0.5 * (d0[l] + d1[l]) / substeps
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _relax_wide(K, e0, e1, dx, substeps, out):
     """Relaxation step of a run of horizontal links by their two cells' widening by the
     flow strains e0, e1, −K·½(e0·dx + e1·dx)/substeps."""
@@ -430,7 +447,7 @@ def _relax_wide(K, e0, e1, dx, substeps, out):
         out[l] = -K[l] * 0.5 * (e0[l] * dx + e1[l] * dx) / substeps
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _overburden_row(rho, mass, dxw, above, out):
     """One row of the overburden: w = ρ·g·h (h = m/(ρ·dx·W)), p_geo = Σ w above + w/2."""
     for j in range(out.size):
@@ -450,7 +467,7 @@ def _set_drift(new, rho, rho_at_params):
     return drift
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
                 p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
                 tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work,
@@ -519,8 +536,10 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     new[:] = rho
     eps[:] = 0.0
     changed, flowed, crushed = False, False, 0.0
+    due = work[12]
+    _due(active, pn, ov, rho, rho_broken, cache[2], damage[N:], cache[1], p_crush, p_crit, due)
     for c in range(N):
-        if not active[c]:
+        if due[c] == 0.0:
             continue
         p, r, over = pn[c], rho[c], ov[c]
         breakable = r > rho_broken[c]
@@ -806,7 +825,7 @@ def _prepare(g):
     if not hasattr(g, '_work'):
         g._law = np.full(g.N, np.nan), np.empty(g.N), np.empty(g.N), np.empty(g.N)
         g._law_seen = None
-        g._work = np.empty((12, g.N))
+        g._work = np.empty((13, g.N))
         g._cache = np.full((3, g.N), np.nan)     # _compaction's cache
         g._cs = np.zeros(len(CS))
     p = g.params
