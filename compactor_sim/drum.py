@@ -143,10 +143,10 @@ FOOTPRINT_POINTS = 48       # quadrature points over the footprint
 
 
 @njit(cache=True)
-def _hat(x_m, dx_m, nx):
+def _hat(x_m, per_dx, nx):
     """(j, t): position x between the centres of top cells j and j+1, t in [0, 1] the
-    linear (hat) weight of cell j+1; clamped at the grid ends."""
-    u = x_m / dx_m - 0.5
+    linear (hat) weight of cell j+1; clamped at the grid ends (per_dx = 1/dx, 1/m)."""
+    u = x_m * per_dx - 0.5
     j = int(math.floor(u))
     if j < 0:
         return 0, 0.0
@@ -184,18 +184,18 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
     if reach <= 0.0:
         return 0.0, first, last
     h = 2.0 * reach / FOOTPRINT_POINTS
+    per_dx, per_2r = 1.0 / dx_m, 0.5 / radius_m    # one division per call, not per point
     total = 0.0
     for k in range(FOOTPRINT_POINTS):
         x = x_m - reach + (k + 0.5) * h
-        j, t = _hat(x, dx_m, nx)
-        pen = z_m - (x - x_m) ** 2 / (2.0 * radius_m) - ((1.0 - t) * surface_m[j]
-                                                         + t * surface_m[j + 1])
+        j, t = _hat(x, per_dx, nx)
+        pen = z_m - (x - x_m) ** 2 * per_2r - ((1.0 - t) * surface_m[j] + t * surface_m[j + 1])
         if pen > 0.0:
             q = ks_w_n_m2 * pen * h
             total += q
             # through the contact skin the load spreads over spread_m: four sub-points
             for m in range(4):
-                jm, tm = _hat(x + (m - 1.5) * 0.25 * spread_m, dx_m, nx)
+                jm, tm = _hat(x + (m - 1.5) * 0.25 * spread_m, per_dx, nx)
                 out[jm] += 0.25 * (1.0 - tm) * q
                 out[jm + 1] += 0.25 * tm * q
     return total, first, last

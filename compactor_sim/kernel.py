@@ -611,7 +611,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     return changed, flowed, crushed
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _cell_laws(rho, law_rho, E, beta, coh, lc, nx):
     """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws; lc the constants in the order of
     _LAW_CONST) of the cells whose density is not the one they were last evaluated at
@@ -635,7 +635,7 @@ def _cell_laws(rho, law_rho, E, beta, coh, lc, nx):
     return j_lo, j_hi
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_dt, Kdt, C,
                     work, j_lo, j_hi):
     """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
@@ -710,7 +710,7 @@ def _faces(t0, t1, area, out, S, negS):
         negS[l] = -s
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
     """SoilGrid.update_limits: Mohr-Coulomb τ_y = c + σ_n·tan φ per cell, σ_n = p_geo +
     ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step.
@@ -750,7 +750,7 @@ def _stale(cs, cols):
         cs[9], cs[10] = min(cs[9], cols[0]), max(cs[10], cols[1])
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
 def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active, rho, mass,
              p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
              lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
