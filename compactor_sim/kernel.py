@@ -24,9 +24,16 @@ bandwidth): a row-by-row pipeline that keeps the link forces in row buffers made
 it slower (per-row slices and short loops cost more than the traffic saved), and
 512-bit vectors gain nothing measurable. The compaction update runs its per-cell
 laws only for the cells that crush, compact or flow (branch-free passes give every
-cell its pressure, input energy and flow excess first) and caches exp(−dt/t_mem)
-and n_cr(ρ) per cell; the same operations give the same values as a loop over every
-cell (test_compactor_soil).
+cell its pressure, input energy and flow excess first, and _due marks the cells
+that have anything to do) and caches exp(−dt/t_mem) and n_cr(ρ) per cell; the same
+operations give the same values as a loop over every cell (test_compactor_soil).
+The update, the laws, the links' derivation and the shear limits compile with the
+fast-math flags that keep NaN and infinity semantics (_NO_NAN_ASSUMED; the update's
+caches start as NaN): a division by a loop-invariant value (1/k, 1/(dz·W), ...)
+becomes a multiplication by its reciprocal, products may fuse into FMAs and sums be
+reordered. That changes the last bit of a value, no equation: the compiled loop
+equals the numpy step to 1e-9 of the largest velocity and 1e-12 of the density
+(test_compactor_soil), and the update costs ~1-1.3 us per step less on 100 x 20.
 """
 import math
 

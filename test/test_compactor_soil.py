@@ -309,7 +309,10 @@ def test_energy_breakage_needs_a_dense_skeleton():
 
 def test_compiled_step_equals_vectorised_and_per_cell():
     """The numba kernel against both references in a drum run with compaction (plastic
-    flow: test_loop_equals_vectorised_in_plastic_flow)."""
+    flow: test_loop_equals_vectorised_in_plastic_flow). Not bit for bit: the kernel's
+    fast-math flags (reordered sums, fused multiply-adds, reciprocals of loop-invariant
+    divisors) change last bits, so velocities agree to 1e-9 of the largest and densities
+    to 1e-12 relative after 300 steps."""
     from compactor_sim import kernel
     sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
                layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
