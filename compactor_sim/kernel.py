@@ -91,6 +91,19 @@ def _links_acc(V0, V1, T, K_dt, C, F, step, acc, relaxing):
 
 
 @njit(cache=True, fastmath=True, error_model='numpy')
+def _links_part(V0, V1, T, K_dt, C, F, step, acc, relaxing, end):
+    """_links_acc with the relaxation over the first ``end`` links only (the steps of the
+    others are zero, see _soil)."""
+    if relaxing and end > 0:
+        _links_acc(V0[:end], V1[:end], T[:end], K_dt[:end], C[:end], F[:end], step[:end],
+                   acc[:end], True)
+        _links_acc(V0[end:], V1[end:], T[end:], K_dt[end:], C[end:], F[end:], step,
+                   acc[end:], False)
+    else:
+        _links_acc(V0, V1, T, K_dt, C, F, step, acc, False)
+
+
+@njit(cache=True, fastmath=True, error_model='numpy')
 def _capped_links(V0, V1, T, K_dt, C, S, F):
     """Shear part of a run of links: T += k·dt·Δv capped to ±S (Mohr-Coulomb), force
     C·Δv + T into F."""
@@ -148,8 +161,13 @@ def _relax_acc(T, step, acc, relaxing):
 def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
           surface_offset, offset_step, acc_h, acc_v, N, nx, F,
-          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q):
+          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q, v_end, h_end, q_end):
     """One step of the ground (SoilGrid.advance without the compaction update).
+
+    The relaxation after compaction runs over the first v_end vertical, h_end
+    horizontal links and q_end quads only: the compiled update (_compact) found every
+    step beyond them zero (no cell there changed), and adding 0 changes nothing; the
+    whole arrays when another path made the steps (_relax_ends).
 
     Link forces go to the padded buffer F (SoilGrid._F: slot 1+l horizontal link l,
     n+1+nx+l vertical link l). The quads' mean stress goes to Q (_quad_buffer: row i+1
@@ -180,8 +198,8 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
             Qr[j] = Cr[j] * rate + p
     hf, vf = 0.5 * W * dz, 0.5 * W * dx      # a quad's half faces on its normal links
     # horizontal links: normal (x) part with the quads above and below, shear (z) part
-    _links_acc(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N], relax_h_step,
-               acc_h, flowing)
+    _links_part(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N], relax_h_step,
+                acc_h, flowing, h_end)
     _addq(F[1:N], Q[:N - 1], Q[nx:nx + N - 1], hf)
     F[N] = 0.0                               # no link across the two blocks
     _capped_links(V[N:n - 1], V[N + 1:n], Th[N:], Kh_dt[N:], Ch[N:], Sh, F[N + 1:n])
@@ -190,8 +208,8 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
                   F[fv0:fv0 + N - nx])
     for l in range(N - nx, N):
         F[fv0 + l] = 0.0
-    _links_acc(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx],
-               relax_step, acc_v, relaxing)
+    _links_part(V[N:n - nx], V[N + nx:n], Tv[N:], Kv_dt[N:], Cv[N:], F[fv0 + N:fv0 + n - nx],
+                relax_step, acc_v, relaxing, v_end)
     _addq(F[fv0 + N:fv0 + n - nx], Q[nx:N], Q[nx - 1:N - 1], vf)
     fvp = n + 1                              # F offset of the padded vertical forces
     right, left = F[1:n + 1], F[:n]
@@ -212,7 +230,11 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     for j in range(nx):
         uz_top[j] += V[N + j] * dt
     # relaxation after compaction and the sums over the substeps: one pass per array
-    _relax_acc(P, relax_q_step, acc_q, relaxing)
+    if relaxing and q_end > 0:
+        _relax_acc(P[:q_end], relax_q_step[:q_end], acc_q[:q_end], True)
+        _relax_acc(P[q_end:], relax_q_step, acc_q[q_end:], False)
+    else:
+        _relax_acc(P, relax_q_step, acc_q, False)
     if relaxing:
         _add(surface_offset, offset_step)
 
@@ -236,7 +258,18 @@ def _grid_tail(g):
             flowing, g._relax_h_step if flowing else _EMPTY, g.surface_offset,
             g._offset_step if relaxing else _EMPTY, g._acc_h, g._acc_v, g.N, g.nx, g._F,
             g.P, g._lam_dt, g.lam_c, g._relax_q_step if relaxing else _EMPTY, g._acc_q,
-            g.dx_m, g.dz_m, g.width_m, _quad_buffer(g))
+            g.dx_m, g.dz_m, g.width_m, _quad_buffer(g), *_relax_ends(g))
+
+
+def _relax_ends(g):
+    """(v_end, h_end, q_end) of _soil: as the compiled update found them for the
+    relaxation steps g holds now, else (another path made them) their whole lengths."""
+    steps = tuple(getattr(g, k, _EMPTY[:0]) for k in ('_relax_step', '_relax_h_step',
+                                                         '_relax_q_step'))
+    known = getattr(g, '_relax_known', None)
+    if known is not None and all(a is b for a, b in zip(known[0], steps)):
+        return known[1]
+    return tuple(a.size for a in steps)
 
 
 def advance_compiled(g, j0=0, top_forces=None):
@@ -306,7 +339,8 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         flowing = flowing and relaxing
         _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
               uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step, surface_offset, offset_step, acc_h, acc_v, N, nx, F,
-              P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q)
+              P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q, int(cs[12]), int(cs[13]),
+              int(cs[14]))
         cs[0] += 1.0
         grid_time += dt
         work = 0.0                           # the contact's work on the top cells
@@ -488,7 +522,9 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     over this update, exp(−dt/t_mem), and n_cr(ρ) with the density it was evaluated at:
     the same operations give the same values, and the powers were most of the update.
     The divisions run in branch-free loops over rows (vectorised), the laws per cell.
-    Returns (changed, flowed, crushed kg/m³)."""
+    Returns (changed, flowed, crushed kg/m³, the last cell (flat index) whose density or
+    flow strain changed, −1 for none: the relaxation steps of the links and quads after
+    it are zero)."""
     rho_max, rho_loose, rho_broken, p_c0, p_ref = cc[0], cc[1], cc[2], cc[3], cc[4]
     tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
     p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
@@ -543,6 +579,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     new[:] = rho
     eps[:] = 0.0
     changed, flowed, crushed = False, False, 0.0
+    last = -1                                         # the last cell that changes shape
     due = work[12]
     _due(active, pn, ov, rho, rho_broken, cache[2], damage[N:], cache[1], p_crush, p_crit, due)
     for c in range(N):
@@ -569,22 +606,22 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
             new[c] = r - drop
             crushed += drop
-            changed = True
+            changed, last = True, c
         elif p > p_crit[c]:                           # first-order inertia to ρ_eq(p)
             rmax, rl = rho_max[c], rho_loose[c]
             eq = rmax - (rmax - rl) * math.exp(-(p - p_c0[c]) / p_ref[c])
             sn = min(max((r - rl) / (rmax - rl), -1.0), 1.0)
             tau = tau_loose[c] * (tau_dense[c] / tau_loose[c]) ** sn
             new[c] = eq - (eq - r) * math.exp(-dt / tau)
-            changed = True
+            changed, last = True, c
         if over > 0.0:                                # plastic flow at constant volume
             q = sz[c] - max(sx[c], 0.5 * sz[c])
             e = over / E[c] * min(1.0, dt / tau_flow[c])
             eps[c] = e if q > 0.0 else (-e if q < 0.0 else 0.0)
             plastic[c] += eps[c]
-            flowed = True
+            flowed, last = True, c
     if not (changed or flowed):
-        return changed, flowed, crushed
+        return changed, flowed, crushed, last
     for c in range(N):                                # shortening (m) of each cell
         h_old = mass[c] / (rho[c] * dxw)
         dh[c] = (h_old - mass[c] / (new[c] * dxw)) + eps[c] * h_old
@@ -615,7 +652,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
         for i in range(nz):
             c = i * nx
             _overburden_row(new[c:c + nx], mass[c:c + nx], dxw, above, p_geo[c:c + nx])
-    return changed, flowed, crushed
+    return changed, flowed, crushed, last
 
 
 @njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
@@ -747,7 +784,8 @@ _LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohes
 # layout of the compaction state array (CS): flags and counters of SoilGrid
 # and the columns whose cells' E, β changed since the links were derived (none: nx, -1)
 CS = ('nacc', 'relaxing', 'flowing', 'limits_due', 'crushed_kg_m3', 'beta_max_s',
-      'restiffen_kg_m3', 'dt_s', 'substeps', 'stale_from', 'stale_to', 'decay_dt_s')
+      'restiffen_kg_m3', 'dt_s', 'substeps', 'stale_from', 'stale_to', 'decay_dt_s',
+      'relax_v_end', 'relax_h_end', 'relax_q_end')
 
 
 @njit(cache=True, error_model='numpy')
@@ -774,10 +812,15 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
         for c in range(rho.size):
             cache[0, c] = math.exp(-dt / mem[c])
         cs[11] = dt
-    changed, flowed, crushed = _compaction(
+    changed, flowed, crushed, last = _compaction(
         acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps, p_geo, active, rho,
         mass, p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, last_p,
         lam_q, relax_v, relax_h, relax_q, offset, work, cache)
+    if changed or flowed:       # the links and quads that relax: none after the last cell
+        cs[12] = min(last + 1, relax_v.size)      # vertical link l joins cells l, l + nx
+        if flowed:
+            cs[13] = min(last + 1, relax_h.size)  # horizontal link l joins l, l + 1
+        cs[14] = min((last // nx + 1) * (nx - 1), relax_q.size)   # quad rows to last's
     acc_h[:] = 0.0
     acc_v[:] = 0.0
     acc_q[:] = 0.0
@@ -876,7 +919,8 @@ def _compaction_args(g):
 def _state_to(g):
     cs = g._cs
     cs[:] = (g._nacc, g._relaxing, g._flowing, g._limits_due, g.crushed_kg_m3, g.beta_max_s,
-             g.restiffen_kg_m3, g.dt_s, g.substeps, *g._stale_cols, g._decay_dt)
+             g.restiffen_kg_m3, g.dt_s, g.substeps, *g._stale_cols, g._decay_dt,
+             *_relax_ends(g))
     return cs
 
 
@@ -886,6 +930,8 @@ def _state_from(g):
     g._limits_due, g.crushed_kg_m3, g.beta_max_s = int(cs[3]), float(cs[4]), float(cs[5])
     g._stale_cols = int(cs[9]), int(cs[10])
     g._decay_dt = float(cs[11])
+    g._relax_known = ((g._relax_step, g._relax_h_step, g._relax_q_step),
+                      (int(cs[12]), int(cs[13]), int(cs[14])))
 
 
 def compaction_compiled(g):

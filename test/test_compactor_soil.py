@@ -419,6 +419,27 @@ def test_compiled_compaction_update_equals_numpy(case):
             (other._limits_due, other._relaxing, other._flowing)
 
 
+def test_compiled_relaxation_reaches_only_as_far_as_cells_changed():
+    """The compiled update notes how far its relaxation steps reach (up to the last cell
+    whose density or flow strain changed): every step beyond is zero, so the ground step
+    relaxes only the links and quads before it (on this ground the lift, about half
+    the links; adding zero to the others changed nothing, bit for bit). Steps that
+    another path made (new arrays) are relaxed over their whole length."""
+    from compactor_sim import kernel
+    sim = Simulation(Scene(nx=30, nz=8, lane_margin_m=0.6), settings=Settings(30.0, 1.2, 1.5))
+    sim.run_for(0.6)
+    g = sim.grid
+    v, h, q = kernel._relax_ends(g)
+    assert g._relaxing and 0 < v < g._relax_step.size and 0 < q < g._relax_q_step.size
+    assert not g._relax_step[v:].any() and not g._relax_q_step[q:].any()
+    assert g._relax_step[:v].any() and g._relax_q_step[:q].any()
+    if g._flowing:
+        assert not g._relax_h_step[h:].any()
+    g._relax_step = g._relax_step.copy()          # as the numpy update hands new arrays
+    assert kernel._relax_ends(g) == (g._relax_step.size, g._relax_h_step.size,
+                                     g._relax_q_step.size)
+
+
 def test_compiled_links_rederived_by_columns_equal_a_full_derivation():
     """The compiled update re-derives only the links and quads around the columns whose
     cells' E or β changed (kernel._links_of_cells' column range): after a pass with
