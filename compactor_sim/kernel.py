@@ -622,22 +622,32 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             flowed, last = True, c
     if not (changed or flowed):
         return changed, flowed, crushed, last
-    for c in range(N):                                # shortening (m) of each cell
+    # the cells after the last that changed keep their shape (dh = 0 exactly there), so
+    # their relaxation steps are zero: written as such, not computed (a sixth of the
+    # grid computed where only the lift compacts)
+    end = last + 1
+    for c in range(end):                              # shortening (m) of each cell
         h_old = mass[c] / (rho[c] * dxw)
         dh[c] = (h_old - mass[c] / (new[c] * dxw)) + eps[c] * h_old
+    dh[end:] = 0.0
     if changed:
-        for c in range(N):                            # p_c(ρ), p_cr(ρ) of the new density
+        for c in range(end):                          # p_c(ρ), p_cr(ρ) of the new density
             if new[c] != rho[c]:
                 rmax, rl = rho_max[c], rho_loose[c]
                 p_crit[c] = p_c0[c] + p_ref[c] * math.log((rmax - rl) / max(rmax - new[c], 1e-9))
                 sn = min(max((new[c] - rl) / (rmax - rl), -1.0), 1.0)
                 p_crush[c] = p_crush_max[c] * crush_ratio[c] ** (1.0 - sn)
-    _relax_short(Kv[N:], dh[:N - nx], dh[nx:N], substeps, relax_v)     # vertical links
+    ve = min(end, N - nx)                             # vertical links l (cells l, l + nx)
+    _relax_short(Kv[N:N + ve], dh[:ve], dh[nx:nx + ve], substeps, relax_v[:ve])
+    relax_v[ve:] = 0.0
     if flowed:                                        # horizontal links by the widening
-        _relax_wide(Kh[:N - 1], eps[:N - 1], eps[1:N], dx, substeps, relax_h)
+        he = min(end, N - 1)
+        _relax_wide(Kh[:he], eps[:he], eps[1:he + 1], dx, substeps, relax_h[:he])
+        relax_h[he:] = 0.0
     for j in range(nx):
         offset[j] = 0.5 * dh[j] / substeps
-    for i in range(nz - 1):                           # quads: the rest strain they lost
+    rows = min(last // nx + 1, nz - 1)                # quad rows that hold a changed cell
+    for i in range(rows):                             # quads: the rest strain they lost
         c, q = i * nx, i * nq
         d0, d1, e0, e1 = dh[c:c + nx], dh[c + nx:c + 2 * nx], eps[c:c + nx], eps[c + nx:c + 2 * nx]
         lq, rq = lam_q[q:q + nq], relax_q[q:q + nq]
@@ -646,6 +656,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             wide = 0.5 * (0.5 * (e0[j] * dx + e0[j + 1] * dx)
                           + 0.5 * (e1[j] * dx + e1[j + 1] * dx)) / dx
             rq[j] = lq[j] * (short - wide) / substeps
+    relax_q[rows * nq:] = 0.0
     if changed:                                       # overburden Σ ρ·g·h above the centre
         for j in range(nx):
             above[j] = 0.0
