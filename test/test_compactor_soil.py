@@ -423,8 +423,8 @@ def test_compiled_relaxation_reaches_only_as_far_as_cells_changed():
     """The compiled update notes how far its relaxation steps reach (up to the last cell
     whose density or flow strain changed): every step beyond is zero, so the ground step
     relaxes only the links and quads before it (on this ground the lift, about half
-    the links; adding zero to the others changed nothing, bit for bit). Steps that
-    another path made (new arrays) are relaxed over their whole length."""
+    the links; adding zero to the others would change nothing). Steps that another
+    path made (new arrays) are relaxed over their whole length."""
     from compactor_sim import kernel
     sim = Simulation(Scene(nx=30, nz=8, lane_margin_m=0.6), settings=Settings(30.0, 1.2, 1.5))
     sim.run_for(0.6)
