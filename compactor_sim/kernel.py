@@ -27,13 +27,13 @@ laws only for the cells that crush, compact or flow (branch-free passes give eve
 cell its pressure, input energy and flow excess first, and _due marks the cells
 that have anything to do) and caches exp(−dt/t_mem) and n_cr(ρ) per cell; the same
 operations give the same values as a loop over every cell (test_compactor_soil).
-The update, the laws, the links' derivation and the shear limits compile with the
-fast-math flags that keep NaN and infinity semantics (_NO_NAN_ASSUMED; the update's
-caches start as NaN): a division by a loop-invariant value (1/k, 1/(dz·W), ...)
-becomes a multiplication by its reciprocal, products may fuse into FMAs and sums be
-reordered. That changes the last bit of a value, no equation: the compiled loop
-equals the numpy step to 1e-9 of the largest velocity and 1e-12 of the density
-(test_compactor_soil), and the update costs ~1-1.3 us per step less on 100 x 20.
+The update multiplies by 1/k and by 1/(face area) where it divided by them (a
+division per value was most of its branch-free passes) and keeps numba's exact
+semantics (no fastmath: it compares against NaN-initialised caches, and fastmath
+helpers called from it gave results that differed between a fresh compilation and
+the same code loaded from numba's cache, measured). That changes the last bit of a
+value, no equation: the compiled loop equals the numpy step to 1e-9 of the largest
+velocity and 1e-12 of the density (test_compactor_soil).
 """
 import math
 
@@ -42,10 +42,6 @@ import numpy as np
 from compactor_sim.drum import footprint_forces, njit
 
 _EMPTY = np.zeros(1)
-# fast-math flags that keep NaN and infinity semantics (the compaction update compares
-# against NaN caches): reciprocals of loop-invariant divisors, fused multiply-adds and
-# reordered sums may be used (rounding of the last bit only)
-_NO_NAN_ASSUMED = {'arcp', 'contract', 'reassoc', 'nsz'}
 
 # run_steps' reasons to return (Simulation.advance acts on them)
 # (SOURCE_MOVED is no longer returned: the loop moves the damping itself, _set_source)
@@ -421,14 +417,14 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
     return reason, steps
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _pressure(p_geo, sx, sz, out):
     """Compaction pressure p = p_geo + max(σ_x, σ_z, 0) (Pa) of every cell."""
     for c in range(out.size):
         out[c] = p_geo[c] + max(max(sx[c], sz[c]), 0.0)
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _input_energy(p, press, p_crush, energy, decay, active):
     """Input energy of the active cells, e ← e·exp(−dt/t_mem) + max(p − p', 0)·(p + p')/p_cr²
     (p' the pressure of the previous update, ``press``, which becomes p; ``decay`` the
@@ -441,7 +437,7 @@ def _input_energy(p, press, p_crush, energy, decay, active):
         press[c] = p[c]
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _flow_excess(sx, sz, p_geo, cohesion, tan_phi, out):
     """Plastic flow's deviator beyond its limit, |q| − 2·(c + σ_m·tan φ) (Pa; q = σ_z − σ_x',
     σ_x' = max(σ_x, σ_z/2), σ_m = max(p_geo + (σ_x' + σ_z)/2, 0)): the cell flows where > 0."""
@@ -452,7 +448,7 @@ def _flow_excess(sx, sz, p_geo, cohesion, tan_phi, out):
         out[c] = abs(q) - 2.0 * (cohesion[c] + tan_phi[c] * sm)
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _due(active, p, over, rho, rho_broken, n_cr_rho, energy, n_cr, p_crush, p_crit, out):
     """1 where the per-cell laws of _compaction have something to do, else 0
     (branch-free, every cell): an active cell that may crush (denser than ρ_broken and
@@ -465,14 +461,16 @@ def _due(active, p, over, rho, rho_broken, n_cr_rho, energy, n_cr, p_crush, p_cr
         out[c] = 1.0 if active[c] & (crush | (p[c] > p_crit[c]) | (over[c] > 0.0)) else 0.0
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _mean_over(a1, a0, w, out):
-    """out = ½(a1 + a0)/w (a cell's stress from the forces of two links, over a face)."""
+    """out = ½(a1 + a0)/w (a cell's stress from the forces of two links, over a face),
+    as a product with 1/w (a division per value was most of this pass)."""
+    per_w = 1.0 / w
     for c in range(out.size):
-        out[c] = 0.5 * (a1[c] + a0[c]) / w
+        out[c] = 0.5 * (a1[c] + a0[c]) * per_w
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _relax_short(K, d0, d1, substeps, out):
     """Relaxation step of a run of vertical links by their two cells' shortening (m),
     K·½(d0 + d1)/substeps."""
@@ -480,7 +478,7 @@ def _relax_short(K, d0, d1, substeps, out):
         out[l] = K[l] * 0.5 * (d0[l] + d1[l]) / substeps
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _relax_wide(K, e0, e1, dx, substeps, out):
     """Relaxation step of a run of horizontal links by their two cells' widening by the
     flow strains e0, e1, −K·½(e0·dx + e1·dx)/substeps."""
@@ -488,7 +486,7 @@ def _relax_wide(K, e0, e1, dx, substeps, out):
         out[l] = -K[l] * 0.5 * (e0[l] * dx + e1[l] * dx) / substeps
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _overburden_row(rho, mass, dxw, above, out):
     """One row of the overburden: w = ρ·g·h (h = m/(ρ·dx·W)), p_geo = Σ w above + w/2."""
     for j in range(out.size):
@@ -508,7 +506,7 @@ def _set_drift(new, rho, rho_at_params):
     return drift
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substeps,
                 p_geo, active, rho, mass, p_crit, p_crush, damage, plastic, cc, cohesion,
                 tan_phi, E, Kv, Kh, press, lam_q, relax_v, relax_h, relax_q, offset, work,
@@ -535,8 +533,9 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     nz = N // nx
     nq = nx - 1
     hdw, vdw = 0.5 * dz * W, 0.5 * dx * W
+    per_k = 1.0 / k                      # (a product per value, not a division)
     for q in range(lam_q.size):          # the quads' mean stress over the substeps
-        pq[q] = acc_q[q] / k
+        pq[q] = acc_q[q] * per_k
     # compressive force of each horizontal link (SoilGrid.cell_stresses_pa): its own
     # normal force and the mean stress of the quads above and below it
     for i in range(nz):
@@ -545,21 +544,21 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
         ah, chr_ = acc_h[c:c + nq], ch[c:c + nq]
         if 0 < i < nz - 1:
             for j in range(nq):
-                chr_[j] = -ah[j] / k - hdw * (b[j] + a[j])
+                chr_[j] = -ah[j] * per_k - hdw * (b[j] + a[j])
         elif i == 0:
             for j in range(nq):
-                chr_[j] = -ah[j] / k - hdw * b[j]
+                chr_[j] = -ah[j] * per_k - hdw * b[j]
         else:
             for j in range(nq):
-                chr_[j] = -ah[j] / k - hdw * a[j]
+                chr_[j] = -ah[j] * per_k - hdw * a[j]
         ch[c + nq] = 0.0                 # no link across the row end
     for i in range(nz - 1):              # ... of each vertical link, quads left and right
         c, q = i * nx, i * nq
-        cv[c] = -acc_v[c] / k - vdw * pq[q]
-        cv[c + nq] = -acc_v[c + nq] / k - vdw * pq[q + nq - 1]
+        cv[c] = -acc_v[c] * per_k - vdw * pq[q]
+        cv[c + nq] = -acc_v[c + nq] * per_k - vdw * pq[q + nq - 1]
         av, cvr, a, b = acc_v[c + 1:c + nq], cv[c + 1:c + nq], pq[q:q + nq - 1], pq[q + 1:q + nq]
         for j in range(nq - 1):
-            cvr[j] = -av[j] / k - vdw * (b[j] + a[j])
+            cvr[j] = -av[j] * per_k - vdw * (b[j] + a[j])
     for j in range(nx):                  # the bottom row: no link below
         cv[N - nx + j] = 0.0
     dzw, dxw = dz * W, dx * W
@@ -666,7 +665,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     return changed, flowed, crushed, last
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _cell_laws(rho, law_rho, E, beta, coh, lc, nx):
     """E(ρ), β(ρ), c(ρ) (SoilMaterial's log-linear laws; lc the constants in the order of
     _LAW_CONST) of the cells whose density is not the one they were last evaluated at
@@ -690,7 +689,7 @@ def _cell_laws(rho, law_rho, E, beta, coh, lc, nx):
     return j_lo, j_hi
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_dt, Kdt, C,
                     work, j_lo, j_hi):
     """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
@@ -765,7 +764,7 @@ def _faces(t0, t1, area, out, S, negS):
         negS[l] = -s
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
     """SoilGrid.update_limits: Mohr-Coulomb τ_y = c + σ_n·tan φ per cell, σ_n = p_geo +
     ½·max(p − p_geo, 0), on the links' interfaces (N); S and −S buffers of the step.
@@ -806,7 +805,7 @@ def _stale(cs, cols):
         cs[9], cs[10] = min(cs[9], cols[0]), max(cs[10], cols[1])
 
 
-@njit(cache=True, fastmath=_NO_NAN_ASSUMED, error_model='numpy')
+@njit(cache=True, error_model='numpy')
 def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active, rho, mass,
              p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
              lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
