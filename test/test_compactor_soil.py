@@ -247,12 +247,18 @@ def _passes_over_dense_fill(rho_kg_m3, settings, passes=6):
 def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
     """Over-compaction is reachable with the default material: heavy slow passes raise the
     degree, then break the structure (it peaks and falls); the nominal setting on the
-    same ground keeps gaining and crushes nothing."""
-    heavy, crushed = _passes_over_dense_fill(rho0, Settings(30.0, 2.0, 0.5))
-    peak = int(np.argmax(heavy))
-    assert crushed > 0
-    assert 0 < peak < heavy.size - 1, heavy              # rose first, then fell
-    assert heavy[peak + 1:].min() < heavy[peak] - 0.02, heavy
+    same ground keeps gaining and crushes nothing. Threshold-driven: which pass breaks
+    the fill moves with the last bit of rounding (passes 3-6 measured), so it is asserted
+    over four starts 1e-6 kg/m³ apart and seven passes (measured: 4 of 4 at 1800 and at
+    1900, with the kernel before and after its fast-math reciprocals)."""
+    falls = []
+    for k in range(4):
+        heavy, crushed = _passes_over_dense_fill(rho0 + 1e-6 * k, Settings(30.0, 2.0, 0.5),
+                                                 passes=7)
+        peak = int(np.argmax(heavy))
+        falls.append(bool(crushed > 0 and 0 < peak < heavy.size - 1       # rose, then fell
+                          and heavy[peak + 1:].min() < heavy[peak] - 0.02))
+    assert sum(falls) >= 3, falls
     nominal, crushed = _passes_over_dense_fill(rho0, Settings(30.0, 1.2, 1.0), passes=3)
     assert crushed == 0.0 and np.all(np.diff(nominal) > 0), nominal
 
@@ -303,7 +309,10 @@ def test_energy_breakage_needs_a_dense_skeleton():
 
 def test_compiled_step_equals_vectorised_and_per_cell():
     """The numba kernel against both references in a drum run with compaction (plastic
-    flow: test_loop_equals_vectorised_in_plastic_flow)."""
+    flow: test_loop_equals_vectorised_in_plastic_flow). Not bit for bit: the kernel's
+    fast-math flags (reordered sums, fused multiply-adds, reciprocals of loop-invariant
+    divisors) change last bits, so velocities agree to 1e-9 of the largest and densities
+    to 1e-12 relative after 300 steps."""
     from compactor_sim import kernel
     sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
                layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
@@ -408,6 +417,27 @@ def test_compiled_compaction_update_equals_numpy(case):
         assert np.allclose(a.V, other.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
         assert (a._limits_due, a._relaxing, a._flowing) == \
             (other._limits_due, other._relaxing, other._flowing)
+
+
+def test_compiled_relaxation_reaches_only_as_far_as_cells_changed():
+    """The compiled update notes how far its relaxation steps reach (up to the last cell
+    whose density or flow strain changed): every step beyond is zero, so the ground step
+    relaxes only the links and quads before it (on this ground the lift, about half
+    the links; adding zero to the others would change nothing). Steps that another
+    path made (new arrays) are relaxed over their whole length."""
+    from compactor_sim import kernel
+    sim = Simulation(Scene(nx=30, nz=8, lane_margin_m=0.6), settings=Settings(30.0, 1.2, 1.5))
+    sim.run_for(0.6)
+    g = sim.grid
+    v, h, q = kernel._relax_ends(g)
+    assert g._relaxing and 0 < v < g._relax_step.size and 0 < q < g._relax_q_step.size
+    assert not g._relax_step[v:].any() and not g._relax_q_step[q:].any()
+    assert g._relax_step[:v].any() and g._relax_q_step[:q].any()
+    if g._flowing:
+        assert not g._relax_h_step[h:].any()
+    g._relax_step = g._relax_step.copy()          # as the numpy update hands new arrays
+    assert kernel._relax_ends(g) == (g._relax_step.size, g._relax_h_step.size,
+                                     g._relax_q_step.size)
 
 
 def test_compiled_links_rederived_by_columns_equal_a_full_derivation():
