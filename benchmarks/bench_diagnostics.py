@@ -44,6 +44,7 @@ from gearbox_sim.model import GearboxParams, modal_analysis
 from gearbox_sim.simulator import GearboxSimulator
 
 FS = 5000.0
+HOP_S = None   # tables 2-4: the monitor's hop (--hop-s; None = derived, ~0.8 s)
 BAND = (50.0, 400.0)
 
 
@@ -197,8 +198,9 @@ def run_stream(sim, mon, t_end_s, onset_s=None, apply=None, block=100, on_result
 
 
 def table_detection(cases):
-    print('\n2. Detection (default monitor: 10 s window, 2.5 s short window, hop ~0.8 s; '
-          'WARN |shift| >= 0.5 %, ERROR >= 5 %); onset at 30 s')
+    print('\n2. Detection (default monitor: 10 s window, 2.5 s short window, '
+          + (f'hop {HOP_S:g} s' if HOP_S else 'hop ~0.8 s')
+          + '; WARN |shift| >= 0.5 %, ERROR >= 5 %); onset at 30 s')
     hdr = (f"{'scenario':<28}{'expect':<8}{'reached':<9}{'WARN after':>11}{'ERROR after':>12}"
            f"{'k ratio est':>12}{'true':>7}{'new mode (Hz)':>15}{'false alarms':>14}")
     print(hdr)
@@ -207,7 +209,7 @@ def table_detection(cases):
     onset = 30.0
     for name, n, noise, factor, mesh, expect in cases:
         sim = make_sim(n, noise, seed=20 + n)
-        mon = ModalMonitor(n + 2, True, MonitorConfig())
+        mon = ModalMonitor(n + 2, True, MonitorConfig(hop_s=HOP_S))
 
         def apply(s, factor=factor, mesh=mesh):
             if mesh is not None:
@@ -233,7 +235,8 @@ def table_detection(cases):
 
 # --------------------------------------------------------------------- tables 3, 4
 def table_false_alarms(hours, noises):
-    print(f'\n3. False alarms, healthy, N = 3, {hours:g} simulated hour(s) per noise level')
+    print(f'\n3. False alarms, healthy, N = 3, {hours:g} simulated hour(s) per noise level'
+          + (f', hop {HOP_S:g} s' if HOP_S else ''))
     hdr = (f"{'noise':<8}{'windows':>9}{'non-OK windows':>16}{'level changes':>15}"
            f"{'max |shift| %':>15}{'wall s':>8}{'x real time':>12}")
     print(hdr)
@@ -241,7 +244,7 @@ def table_false_alarms(hours, noises):
     rows, computes = [], []
     for noise in noises:
         sim = make_sim(3, noise, seed=30)
-        mon = ModalMonitor(5, True, MonitorConfig())
+        mon = ModalMonitor(5, True, MonitorConfig(hop_s=HOP_S))
         stats = dict(n=0, bad=0, worst=0.0)
 
         def seen(r):
@@ -665,9 +668,16 @@ def main(argv=None):
     ap.add_argument('--alarms', action='store_true',
                     help="table 7: print each alarm's tests (z, critical value, s_b, n, "
                          "n_eff, sigma_w, fitted bandwidth over the Welch resolution)")
+    ap.add_argument('--hop-s', type=float, default=None,
+                    help="tables 2-4: the monitor's hop in s (default: derived, ~0.8 s; a "
+                         "fleet's lever, see README)")
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
     a = ap.parse_args(argv)
+    if a.hop_s is not None and not 0.05 <= a.hop_s <= 60.0:
+        ap.error(f'--hop-s {a.hop_s:g}: expected 0.05-60 s')
+    global HOP_S
+    HOP_S = a.hop_s
     logging.disable(logging.WARNING)
     warnings.filterwarnings('ignore')
     os.environ.setdefault('TQDM_DISABLE', '1')
