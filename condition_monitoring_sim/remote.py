@@ -85,3 +85,31 @@ def try_set_parameters_of_many(node, targets, values, timeout_s=10.0):
     """set_parameters_of_many folded per target to ``(ok, reason)``."""
     return {t: _folded(r) for t, r in
             set_parameters_of_many(node, targets, values, timeout_s=timeout_s).items()}
+
+
+def call_service(node, srv_type, name, request, timeout_s=30.0, attempt_s=5.0):
+    """Call the service ``name`` of another node with an idempotent ``request`` (a query:
+    GetParameters, DescribeParameters, GetState) and return its response.
+
+    ``node`` must be spun by an executor on another thread. A request unanswered after
+    ``attempt_s`` is sent again: a service may take a request before its reply path to a
+    new client is matched, and Fast DDS then drops the response ("failed to send
+    response"). Raises TimeoutError if nothing answers within ``timeout_s``.
+    """
+    client = node.create_client(srv_type, name)
+    end = time.monotonic() + timeout_s
+    try:
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise TimeoutError(f'no service {name}')
+        futures = []
+        while time.monotonic() < end:
+            futures.append(client.call_async(request))
+            resend = min(end, time.monotonic() + attempt_s)
+            while time.monotonic() < resend:
+                done = next((f for f in futures if f.done()), None)
+                if done is not None:
+                    return done.result()
+                time.sleep(0.01)
+        raise TimeoutError(f'{name} did not answer in {timeout_s:g} s')
+    finally:
+        node.destroy_client(client)

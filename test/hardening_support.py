@@ -86,11 +86,7 @@ def get_parameter(node, node_path, name, timeout_s=20.0):
     """Current value of one parameter of ``/node_path`` (GetParameters service)."""
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    client = node.create_client(GetParameters, f'/{node_path.lstrip("/")}/get_parameters')
-    try:
-        assert client.wait_for_service(timeout_sec=timeout_s), f'{node_path}/get_parameters'
-        fut = client.call_async(GetParameters.Request(names=[name]))
-        assert wait_for(fut.done, timeout_s), 'no answer from get_parameters'
-        return parameter_value_to_python(fut.result().values[0])
-    finally:
-        node.destroy_client(client)
+    from condition_monitoring_sim.remote import call_service
+    res = call_service(node, GetParameters, f'/{node_path.lstrip("/")}/get_parameters',
+                       GetParameters.Request(names=[name]), timeout_s)
+    return parameter_value_to_python(res.values[0])

@@ -26,14 +26,10 @@ def _member(exe, ns, **params):
 def _get_parameter(node, target, name, timeout_s=20.0):
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    client = node.create_client(GetParameters, f'{target}/get_parameters')
-    try:
-        assert client.wait_for_service(timeout_sec=timeout_s), f'no {target}/get_parameters'
-        future = client.call_async(GetParameters.Request(names=[name]))
-        assert wait_for(future.done, timeout_s), f'{target} did not answer'
-        return parameter_value_to_python(future.result().values[0])
-    finally:
-        node.destroy_client(client)
+    from condition_monitoring_sim.remote import call_service
+    res = call_service(node, GetParameters, f'{target}/get_parameters',
+                       GetParameters.Request(names=[name]), timeout_s)
+    return parameter_value_to_python(res.values[0])
 
 
 def test_members_file_is_checked(tmp_path):

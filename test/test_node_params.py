@@ -82,18 +82,16 @@ def test_help_is_the_table(exe):
 def test_descriptors_visible_to_describe_parameters(node_process, ros_node):
     """What `ros2 param describe` shows: range, read-only, unit and choices in the text."""
     from rcl_interfaces.srv import DescribeParameters
-    from conftest import wait_for
+    from condition_monitoring_sim.remote import call_service
     proc = node_process('diagnostics', params={'publish_period_s': 0.5},
                         ros_args=['-r', '__ns:=/describe'])
-    client = ros_node.create_client(DescribeParameters, '/describe/diagnostics/describe_parameters')
     try:
-        assert client.wait_for_service(timeout_sec=30), proc.output()
-        fut = client.call_async(DescribeParameters.Request(
-            names=['window_s', 'method', 'warn_shift_percent', 'raise_windows']))
-        assert wait_for(fut.done, 20)
-        d = {x.name: x for x in fut.result().descriptors}
-    finally:
-        ros_node.destroy_client(client)
+        res = call_service(ros_node, DescribeParameters, '/describe/diagnostics/describe_parameters',
+                           DescribeParameters.Request(names=['window_s', 'method',
+                                                             'warn_shift_percent', 'raise_windows']))
+    except TimeoutError as exc:
+        raise AssertionError(f'{exc}: {proc.output()}') from None
+    d = {x.name: x for x in res.descriptors}
     r = d['window_s'].floating_point_range[0]
     assert (r.from_value, r.to_value) == table('diagnostics')['window_s'].range
     assert '[s]' in d['window_s'].description
