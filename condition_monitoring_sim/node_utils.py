@@ -4,6 +4,7 @@ paced simulation loop with /clock, and a main() with clean shutdown.
 Kept small and ROS-idiomatic (after ros2/examples and ros2/demos).
 """
 import argparse
+import heapq
 import sys
 import threading
 import time
@@ -396,6 +397,7 @@ class PacedLoop:
         """Re-check ``held()`` now (after a change of what it reads)."""
         if self._pacer is not None:
             self._pacer.wake(self)
+            return
         with self._hold:
             self._hold.notify_all()
 
@@ -484,7 +486,6 @@ class SharedPacer:
         return threading.current_thread() is self._thread
 
     def _push(self, due, loop):         # under _cv; the loop's earlier entry no longer counts
-        import heapq
         self._seq += 1
         loop._pace_gen = getattr(loop, '_pace_gen', 0) + 1
         heapq.heappush(self._heap, (due, self._seq, loop._pace_gen, loop))
@@ -505,7 +506,6 @@ class SharedPacer:
 
     def _next(self):
         """The next loop due, waiting for it; None when the context is shut down."""
-        import heapq
         with self._cv:
             while rclpy.ok():
                 if not self._heap:
