@@ -21,7 +21,8 @@ Tables printed:
     design rate, and the coverage of each window's frequency uncertainty (freq_std).
  2. detection: healthy until 30 s, then the fault; level reached, delay after onset,
     final stiffness-ratio estimate, false alarms before the onset.
- 3. false alarms over simulated hours of healthy running with noise (faster than real time).
+ 3. false alarms over simulated hours of healthy running with noise (faster than real time),
+    and the monitor's CPU per second of stream (what each monitor of a fleet costs).
  4. compute per analysed window in the streaming monitor (6 channels at 5 kHz).
 Every figure is measured in this run; targets are checked at the end.
 """
@@ -44,7 +45,7 @@ from gearbox_sim.model import GearboxParams, modal_analysis
 from gearbox_sim.simulator import GearboxSimulator
 
 FS = 5000.0
-HOP_S = None   # tables 2-4: the monitor's hop (--hop-s; None = derived, ~0.8 s)
+STREAM = {}    # MonitorConfig settings of every streaming monitor (--hop-s, --steady-hops)
 BAND = (50.0, 400.0)
 
 
@@ -53,6 +54,21 @@ def planet_factors(n, value=0.5):
     f = np.ones(2 * n)
     f[0] = f[n] = value
     return f
+
+
+def stream_config(with_hop=False, **settings):
+    """MonitorConfig of a streaming monitor: ``settings`` and the command line's
+    --steady-hops (tables 2-4, 6, 7) and, ``with_hop``, --hop-s (the gearbox's tables 2-4)."""
+    extra = {k: v for k, v in STREAM.items() if with_hop or k != 'hop_s'}
+    return MonitorConfig(**{**settings, **extra})
+
+
+def _stream_label(sep=', '):
+    """The command line's stream settings for a table title ('' when defaults)."""
+    parts = ([f"hop {STREAM['hop_s']:g} s"] if 'hop_s' in STREAM else []) + \
+        ([f"long window every {STREAM['steady_hops']} hop(s) when steady"]
+         if 'steady_hops' in STREAM else [])
+    return ''.join(sep + x for x in parts)
 
 
 def make_sim(n, noise, seed, factor=1.0, mesh=None):
@@ -180,26 +196,34 @@ def table_identification(scenarios, n_windows, with_pyoma):
 
 
 # --------------------------------------------------------------------- table 2
-def run_stream(sim, mon, t_end_s, onset_s=None, apply=None, block=100, on_result=None):
-    """Feed the simulator's blocks to the monitor until t_end_s; apply() at onset_s."""
+def run_stream(sim, mon, t_end_s, onset_s=None, apply=None, block=100, on_result=None,
+               cpu=None):
+    """Feed the simulator's blocks to the monitor until t_end_s; apply() at onset_s.
+    ``cpu`` (a list), if given, receives the monitor's CPU seconds (this thread, in add)."""
     results = []
+    spent = 0.0
     applied = onset_s is None
     while sim.sim_time_s < t_end_s - 1e-9:
         if not applied and sim.sim_time_s >= onset_s - 1e-9:
             apply(sim)
             applied = True
         b = sim.step(block)
-        for r in mon.add(b[:, 1:], b[0, 0]):
+        t0 = time.thread_time()
+        out = mon.add(b[:, 1:], b[0, 0])
+        spent += time.thread_time() - t0
+        for r in out:
             if on_result is not None:
                 on_result(r)
             else:
                 results.append(r)
+    if cpu is not None:
+        cpu.append(spent)
     return results
 
 
 def table_detection(cases):
-    print('\n2. Detection (default monitor: 10 s window, 2.5 s short window, '
-          + (f'hop {HOP_S:g} s' if HOP_S else 'hop ~0.8 s')
+    print('\n2. Detection (default monitor: 10 s window, 2.5 s short window'
+          + ('' if 'hop_s' in STREAM else ', hop ~0.8 s') + _stream_label()
           + '; WARN |shift| >= 0.5 %, ERROR >= 5 %); onset at 30 s')
     hdr = (f"{'scenario':<28}{'expect':<8}{'reached':<9}{'WARN after':>11}{'ERROR after':>12}"
            f"{'k ratio est':>12}{'true':>7}{'new mode (Hz)':>15}{'false alarms':>14}")
@@ -209,7 +233,7 @@ def table_detection(cases):
     onset = 30.0
     for name, n, noise, factor, mesh, expect in cases:
         sim = make_sim(n, noise, seed=20 + n)
-        mon = ModalMonitor(n + 2, True, MonitorConfig(hop_s=HOP_S))
+        mon = ModalMonitor(n + 2, True, stream_config(with_hop=True))
 
         def apply(s, factor=factor, mesh=mesh):
             if mesh is not None:
@@ -236,15 +260,15 @@ def table_detection(cases):
 # --------------------------------------------------------------------- tables 3, 4
 def table_false_alarms(hours, noises):
     print(f'\n3. False alarms, healthy, N = 3, {hours:g} simulated hour(s) per noise level'
-          + (f', hop {HOP_S:g} s' if HOP_S else ''))
+          + _stream_label())
     hdr = (f"{'noise':<8}{'windows':>9}{'non-OK windows':>16}{'level changes':>15}"
-           f"{'max |shift| %':>15}{'wall s':>8}{'x real time':>12}")
+           f"{'max |shift| %':>15}{'wall s':>8}{'x real time':>12}{'monitor CPU ms/s':>18}")
     print(hdr)
     print('-' * len(hdr))
     rows, computes = [], []
     for noise in noises:
         sim = make_sim(3, noise, seed=30)
-        mon = ModalMonitor(5, True, MonitorConfig(hop_s=HOP_S))
+        mon = ModalMonitor(5, True, stream_config(with_hop=True))
         stats = dict(n=0, bad=0, worst=0.0)
 
         def seen(r):
@@ -254,12 +278,15 @@ def table_false_alarms(hours, noises):
             stats['n'] += 1
             stats['bad'] += r.level != OK
             stats['worst'] = max(stats['worst'], r.severity)
-        t0 = time.perf_counter()
-        run_stream(sim, mon, hours * 3600.0, block=500, on_result=seen)
+        t0, cpu = time.perf_counter(), []
+        run_stream(sim, mon, hours * 3600.0, block=500, on_result=seen, cpu=cpu)
         wall = time.perf_counter() - t0
+        # the monitor's CPU per second of stream: what a fleet of monitors pays
+        ms_per_s = 1e3 * cpu[0] / (hours * 3600.0)
         print(f"{100 * noise:<7.0f}%{stats['n']:>9}{stats['bad']:>16}{mon.detector.transitions:>15}"
-              f"{stats['worst']:>15.3f}{wall:>8.1f}{hours * 3600 / wall:>12.0f}")
-        rows.append(dict(noise=noise, **stats, transitions=mon.detector.transitions))
+              f"{stats['worst']:>15.3f}{wall:>8.1f}{hours * 3600 / wall:>12.0f}{ms_per_s:>18.2f}")
+        rows.append(dict(noise=noise, **stats, transitions=mon.detector.transitions,
+                         monitor_ms_per_s=ms_per_s))
     return rows, np.array(computes)
 
 
@@ -331,7 +358,9 @@ def table_pyoma_example(with_pyoma):
         return None
     y, _, (true_hz, zeta, _) = gen.example_data()
     fs = 100.0
-    mon = ModalMonitor(y.shape[1], False, MonitorConfig(sample_rate_hz=fs, window_s=60.0))
+    # a fit at every hop (steady_hops 1): this table judges each window's identification
+    mon = ModalMonitor(y.shape[1], False, MonitorConfig(sample_rate_hz=fs, window_s=60.0,
+                                                        steady_hops=1))
     res = mon.add(y, 0.0)
     rows = {}
     m = [_match([x.freq_hz for x in r.modes], [x.damping_ratio for x in r.modes], true_hz)
@@ -468,7 +497,7 @@ def table_sweep(healthy_s, window_s):
         make, f_hz = _sweep_systems(zeta, noise, fs, kind)
         y, _ = make(healthy_s, 40, 1.0)
         y2, _ = make(90.0, 41, 0.98)
-        mon = ModalMonitor(y.shape[1], False, MonitorConfig(sample_rate_hz=fs, window_s=window_s))
+        mon = ModalMonitor(y.shape[1], False, stream_config(sample_rate_hz=fs, window_s=window_s))
         res = mon.add(y, 0.0)
         ready = [r for r in res if r.report.baseline_ready]
         non_ok = sum(r.level != OK for r in ready)
@@ -546,7 +575,7 @@ def healthy_short_streams(kinds, seeds, windows_s, durations_s, fs=1000.0, zeta=
                 u, y, f_hz = chain_io_response(fs, max(durations_s), zeta,
                                                4e4 * (fs / 1000.0) ** 2, noise_rel, seed,
                                                force[kind])
-                mon = ModalMonitor(3, u.shape[1], MonitorConfig(sample_rate_hz=fs, window_s=W))
+                mon = ModalMonitor(3, u.shape[1], stream_config(sample_rate_hz=fs, window_s=W))
                 res = mon.add(np.column_stack([u, y]), 0.0)
                 spent = time.perf_counter() - t0
                 for d in durations_s:
@@ -671,13 +700,18 @@ def main(argv=None):
     ap.add_argument('--hop-s', type=float, default=None,
                     help="tables 2-4: the monitor's hop in s (default: derived, ~0.8 s; a "
                          "fleet's lever, see README)")
+    ap.add_argument('--steady-hops', type=int, default=None,
+                    help='tables 2-4, 6, 7: fit the long window every this many hops while '
+                         'steady (default: MonitorConfig.steady_hops; 1 = every hop)')
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
     a = ap.parse_args(argv)
     if a.hop_s is not None and not 0.05 <= a.hop_s <= 60.0:
         ap.error(f'--hop-s {a.hop_s:g}: expected 0.05-60 s')
-    global HOP_S
-    HOP_S = a.hop_s
+    if a.steady_hops is not None and a.steady_hops < 1:
+        ap.error(f'--steady-hops {a.steady_hops}: expected >= 1')
+    STREAM.update({k: v for k, v in (('hop_s', a.hop_s), ('steady_hops', a.steady_hops))
+                   if v is not None})
     logging.disable(logging.WARNING)
     warnings.filterwarnings('ignore')
     os.environ.setdefault('TQDM_DISABLE', '1')

@@ -192,6 +192,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
         backlog_s = 0.0
+        trace = {}    # 5 s slot of the run -> largest backlog any diagnostics reported in it
         live = {}     # hw -> the first status that was not OK while its stream ran
 
         def watch_levels():
@@ -205,8 +206,11 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                 raise RuntimeError(f'node(s) died: {graph.dead()} (logs in {graph.log_dir})')
             time.sleep(0.2)
             watch_levels()
-            backlog_s = max([backlog_s] + [
-                float(v.get('analysis_backlog_s', 0.0)) for v in statuses().values()])
+            now_backlog = max([0.0] + [float(v.get('analysis_backlog_s', 0.0))
+                                       for v in statuses().values()])
+            backlog_s = max(backlog_s, now_backlog)
+            k = int((time.monotonic() - wall0) // 5)       # the largest per 5 s of the run
+            trace[k] = max(trace.get(k, 0.0), now_backlog)
             if counter.counts() != counts:
                 counts, changed = counter.counts(), time.monotonic()
         wall = time.monotonic() - wall0
@@ -244,7 +248,8 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                 'fleet_cores': (cpu1 - cpu0) / wall, 'max_delay_s': counter.max_delay_s,
                 'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1),
                 'startup_s': startup_s, 'rss_mb': rss_mb,
-                'backlog_s': backlog_s}
+                'backlog_s': backlog_s,
+                'backlog_trace': [trace.get(k, 0.0) for k in range(max(trace, default=-1) + 1)]}
     finally:
         graph.stop()
         watcher.close()
@@ -293,6 +298,8 @@ def main():
             base = base or per_pair
             r['per_pair_vs_1'] = per_pair / base
             rows.append(r)
+            print('  largest analysis backlog per 5 s of the run (s): '
+                  + ' '.join(f'{b:.1f}' for b in r['backlog_trace']), file=sys.stderr)
             print(f"  received {[p['received'] for p in r['per']]} of {r['expected']} each, "
                   f"ratios {[round(p['ratio'], 3) for p in r['per']]}"
                   + (f", not OK: {not_ok}" if not_ok else ''), file=sys.stderr)

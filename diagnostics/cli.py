@@ -46,6 +46,9 @@ def register(subparsers):
                    help='analysed band (Hz; default: derived, up to 0.4 x sample rate)')
     p.add_argument('--hop-s', type=float, default=None,
                    help='time between analyses (s; default: window / 10)')
+    p.add_argument('--steady-hops', type=int, default=_M['steady_hops'],
+                   help='while steady, fit the long window every this many hops (the short '
+                        'window at every hop; default %(default)s; 1 = a window per hop)')
     p.add_argument('--baseline-windows', type=int, default=None,
                    help='windows to learn the baseline (default: derived)')
     p.add_argument('--baseline-hz', type=float, nargs='+', default=None,
@@ -145,7 +148,8 @@ def cmd_analyze(args):
     fs = (len(t) - 1) / (t[-1] - t[0])
     cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_s=args.window_s,
                         band_hz=None if args.band_hz is None else tuple(args.band_hz),
-                        hop_s=args.hop_s, baseline_windows=args.baseline_windows,
+                        hop_s=args.hop_s, steady_hops=args.steady_hops,
+                        baseline_windows=args.baseline_windows,
                         baseline_hz=args.baseline_hz, warn_shift_percent=args.warn_shift_percent,
                         error_shift_percent=args.error_shift_percent)
     try:

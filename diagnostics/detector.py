@@ -41,6 +41,10 @@ class LevelDetector:
         self._below = 0
         self.transitions = 0
 
+    def quiet(self):
+        """True at OK with no window counting towards a raise."""
+        return self.level == OK and not any(self._above.values())
+
     def update(self, severity, force_level=None):
         """Feed one window's severity; returns the (possibly changed) level.
 

@@ -199,10 +199,13 @@ class CrossSpectrumAccumulator:
         buf = np.concatenate([self._pending, block]) if len(self._pending) else block
         n_new = 0 if len(buf) < self.nperseg else (len(buf) - self.nperseg) // self.step + 1
         if n_new:
-            segs = np.lib.stride_tricks.sliding_window_view(buf, self.nperseg, axis=0)[::self.step]
-            segs = segs[:n_new]                                   # (n_new, n_ch, nperseg)
-            segs = segs - segs.mean(axis=2, keepdims=True)        # detrend='constant'
-            X = np.fft.rfft(segs * self.window, n=self.nfft, axis=2)[:, :, :self.n_bins]
+            # (n_new, n_ch, nperseg), each channel's samples contiguous (a strided view
+            # made the mean, the taper and the FFT several times slower)
+            segs = np.stack([buf[k * self.step:k * self.step + self.nperseg].T
+                             for k in range(n_new)])
+            segs -= segs.mean(axis=2, keepdims=True)              # detrend='constant'
+            segs *= self.window
+            X = np.fft.rfft(segs, n=self.nfft, axis=2)[:, :, :self.n_bins]
             # the density scale (halved at DC and Nyquist, which are not doubled) goes on
             # the spectra's lines, √ of it on X, so the 21 products come out scaled
             unit = self._unit
@@ -220,8 +223,11 @@ class CrossSpectrumAccumulator:
             row, col = self._iu
             m = self.max_segments + 1
             prev = self._cum[self.n_segments % m]
+            # lines first (n_new, bins, n_ch), contiguous: the products come out in the
+            # sums' (bins, 21) layout with no strided pass over them
+            Xt = np.ascontiguousarray(X.transpose(0, 2, 1))
             with np.errstate(over='ignore', invalid='ignore'):   # checked just below
-                S = (X[:, row, :] * X.conj()[:, col, :]).transpose(0, 2, 1)  # (n_new, bins, 21)
+                S = Xt[:, :, row] * Xt[:, :, col].conj()                   # (n_new, bins, 21)
                 csum = (prev + S[0] if n_new == 1 else prev + np.cumsum(S, axis=0)).astype(
                     np.complex64).reshape(n_new, *prev.shape)
             if not np.all(np.isfinite(csum)):

@@ -11,6 +11,13 @@ when its modes differ from the tracked ones by more than ``change_percent``
 in two consecutive hops the long window restarts at the start of the short
 one: after a change the estimates use post-change data only, and the long
 window grows back to ``window_s``.
+
+The short window is what sees a step first, so while nothing is happening (the
+short window finds every tracked mode where it is, the detector has no window
+counting towards a raise, the long window is whole) the long window is fitted
+only every ``steady_hops`` hops: a hop's long window shares all but one hop of
+its data with the previous one, so refitting it at every hop buys little. Any
+sign of change brings back a fit at every hop.
 """
 import dataclasses
 import time
@@ -34,7 +41,9 @@ class MonitorConfig:
     """Analysis settings (units in the names). ``method``: 'auto' (FRF/LSCF when an input
     channel exists, else SSI-cov), 'frf' or 'ssi'. The settings named in ``DERIVED`` are
     None by default: ``derive_settings`` fills them from the sample rate and the window;
-    a value given here overrides the rule. ``derived`` lists the ones that were filled."""
+    a value given here overrides the rule. ``derived`` lists the ones that were filled.
+    ``steady_hops``: while steady (see ModalMonitor._analyse) the long window is fitted
+    every this many hops, the short window at every hop; 1 = the long one at every hop."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -56,6 +65,7 @@ class MonitorConfig:
     baseline_windows: int = None
     baseline_hz: list = None
     change_percent: float = 3.0
+    steady_hops: int = 3
     gate: float = 0.15
     min_mac: float = 0.5
     derived: tuple = ()
@@ -75,7 +85,8 @@ class MonitorConfig:
                 f'baseline{mark("baseline_windows")} {self.baseline_windows} windows, '
                 f'alarm: |shift| >= {self.warn_shift_percent:g} % / {self.error_shift_percent:g} % '
                 f'and significant at alpha {self.significance_alpha:g}, '
-                f'{self.raise_windows} windows (* derived)')
+                f'{self.raise_windows} windows, long window every {self.steady_hops} hops '
+                f'when steady (* derived)')
 
     def as_values(self):
         """The settings in effect as status key/values."""
@@ -89,6 +100,7 @@ class MonitorConfig:
                 'config_ssi_max_order': int(self.ssi_max_order),
                 'config_lscf_max_order': int(self.lscf_max_order),
                 'config_baseline_windows': int(self.baseline_windows),
+                'config_steady_hops': int(self.steady_hops),
                 'config_significance_alpha': float(self.significance_alpha),
                 'config_derived': ','.join(self.derived) or 'none'}
 
@@ -246,6 +258,8 @@ class ModalMonitor:
                              f'got {has_input!r}')
         self.has_input = has_input = self.n_inputs > 0
         cfg = config or MonitorConfig()
+        if not (int(cfg.steady_hops) == cfg.steady_hops and cfg.steady_hops >= 1):
+            raise ValueError(f'steady_hops must be an integer >= 1, got {cfg.steady_hops!r}')
         method = cfg.method
         if method == 'auto':
             method = 'frf' if has_input else 'ssi'
@@ -286,6 +300,8 @@ class ModalMonitor:
         self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
         self.windows_analysed = 0
+        self.hops_steady = 0       # hops whose long-window fit was left out (steady_hops)
+        self._since_long = 1       # hops since the last long-window fit
         self.previous_baseline_modes = 0
         self._blind_count = 0
         self._seeing_count = 0
@@ -326,6 +342,7 @@ class ModalMonitor:
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
+        self._since_long = 1
 
     def gap(self):
         """The stream skipped samples: only the partial segment is lost, windows go on."""
@@ -356,7 +373,9 @@ class ModalMonitor:
             self.acc.add(block[pos:pos + take], t)
             pos += take
             while self.acc.n_segments >= self._next_hop:
-                results.append(self._analyse())
+                r = self._analyse()
+                if r is not None:
+                    results.append(r)
                 self._next_hop += self.hop_segments
         return results
 
@@ -394,7 +413,7 @@ class ModalMonitor:
         cpu_start = time.thread_time()
         a, c = self.acc, self.cfg
         n = a.n_segments
-        restarted = False
+        restarted = steady = False
         if self.tracker.baseline_ready and n - max(self._restart, n - self.n_long) > self.n_fast:
             tracks = [t for t in self.tracker.tracks if not t.is_new and np.isfinite(t.freq_hz)]
             # the short window only serves to compare with the tracked modes: LSCF fits the
@@ -417,6 +436,17 @@ class ModalMonitor:
                 self._empty_bands = {}     # a change: look at every sub-band again
                 self._common = []
                 restarted = True
+            # steady: every tracked mode is where the short window sees it, nothing is
+            # pending in the detector, the long window is whole and not blind; its fit
+            # would only repeat the last one (it shares (hops-1)/hops of its data)
+            steady = (not restarted and self._change_count == 0 and len(links) == len(tracks)
+                      and self.detector.quiet() and self._blind_count == 0
+                      and n - max(self._restart, n - self.n_long) >= self.n_long)
+        if steady and self._since_long < c.steady_hops:
+            self._since_long += 1
+            self.hops_steady += 1
+            return None
+        self._since_long = 1
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
         modes = self._identify(spectra, long_window=True)

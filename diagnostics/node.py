@@ -156,7 +156,7 @@ class DiagnosticsNode(ManagedNode):
             clear_windows=p['clear_windows'], hysteresis=p['hysteresis'],
             baseline_windows=given('baseline_windows'),
             baseline_hz=list(p['baseline_hz']) if p['baseline_hz'] else None,
-            change_percent=p['change_percent'])
+            change_percent=p['change_percent'], steady_hops=p['steady_hops'])
 
     # -- input (subscription thread: parse, check, queue) ---------------------------------
     def _inputs(self):
@@ -401,6 +401,7 @@ class DiagnosticsNode(ManagedNode):
         else:
             st.add('stiffness_ratio_estimate', float('nan'))
         st.add('windows_analysed', m.windows_analysed if m is not None else 0)
+        st.add('hops_steady', m.hops_steady if m is not None else 0)
         st.add('input_rate_hz', float(fs) if fs else 0.0)
         st.add('method', m.method if m is not None else self.p['method'])
         if m is not None:

@@ -62,6 +62,8 @@ PARAMS = [
           type='double_array'),
     _cfg('change_percent', 'short-window deviation that restarts the long window', '%',
          0.1, 100.0),
+    _cfg('steady_hops', 'while steady, fit the long window every this many hops (the short '
+         'one at every hop); 1 = every hop', '', 1, 100),
     _cfg('raise_windows', 'consecutive windows to raise a level', '', 1, 100),
     _cfg('clear_windows', 'consecutive windows to clear a level', '', 1, 100),
     _cfg('hysteresis', 'clear threshold as a fraction of the raise threshold', '', 0.05, 1.0),

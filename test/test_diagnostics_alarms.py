@@ -128,7 +128,8 @@ def test_healthy_2_percent_damped_long_run_no_alarm_then_stiffness_drop_flagged(
     mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=fs, window_s=10.0))
     res = _run(mon, y)
     ready = [r for r in res if r.report.baseline_ready]
-    assert len(ready) > 200
+    # hops judged after the baseline: fitted, or steady (short window only, steady_hops)
+    assert len(ready) + mon.hops_steady > 200 and mon.hops_steady > 0
     assert sum(r.level != OK for r in res) == 0, [(r.t_end_s, r.blind) for r in res if r.level]
     base = np.array([t.baseline_hz for t in ready[-1].report.modes if not t.is_new])
     assert len(base) >= 2 and all(np.min(np.abs(f_true - f)) / f < 0.03 for f in base)

@@ -80,7 +80,9 @@ def test_two_modes_two_percent_apart_are_found_as_two():
     _, x = simulate_chain(np.eye(3), K, C, 1000.0, 150.0, seed=5, noise_rel=0.0)
     y = x @ rng.normal(size=(6, 3)).T
     y += 0.1 * y.std(axis=0) * rng.normal(size=y.shape)
-    mon = ModalMonitor(6, False, MonitorConfig(sample_rate_hz=1000.0, window_s=30.0))
+    # every hop's long window fitted (steady_hops 1): the claim is about each fit
+    mon = ModalMonitor(6, False, MonitorConfig(sample_rate_hz=1000.0, window_s=30.0,
+                                               steady_hops=1))
     res = [r for r in mon.add(y, 0.0) if r.report.baseline_ready]
     assert len(res) > 20
     both = 0

@@ -245,6 +245,44 @@ def test_monitor_flags_step_change_within_5_s():
     assert all(abs(m.shift_percent - 100 * (np.sqrt(0.8) - 1)) < 0.2 for m in last.report.modes)
 
 
+def test_steady_hops_fit_the_long_window_less_and_see_a_step_as_soon():
+    """A scipy spring-mass chain (test/chain_support: 142/397/574 Hz, 2 % damping, force on
+    the first mass measured, 5 % sensor noise, 2 kHz) healthy for 60 s, then its first
+    spring at 0.8 (a crack-like step). With the default steady_hops (3), while healthy the long window is fitted at
+    about one hop in three; the short window still runs at every hop, so the step is
+    flagged at the same hop as by a monitor that fits the long window at every hop
+    (steady_hops 1), and every window both fit gives the same modes (same data)."""
+    from chain_support import chain, simulate_chain
+    fs = 2000.0
+    u1, y1 = simulate_chain(*chain(3, 4e6)[:3], fs, 60.0, seed=3, force_at=0)
+    u2, y2 = simulate_chain(*chain(3, 4e6, stiffness_factor=0.8)[:3], fs, 30.0, seed=4,
+                            force_at=0)
+    data = np.column_stack([np.concatenate([u1, u2]), np.concatenate([y1, y2])])
+    runs = {}
+    for k in (1, 3):
+        mon = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, steady_hops=k))
+        res = []
+        for i in range(0, len(data), 50):
+            res += mon.add(data[i:i + 50], i / fs)
+        runs[k] = (mon, res)
+    (every, r1), (steady, r3) = runs[1], runs[3]
+    assert every.hops_steady == 0 and steady.hops_steady > 0
+    assert all(r.level == OK for r in r1 + r3 if r.t_end_s < 60.0)
+    # healthy and baseline learnt: at most ~1 long fit in 2 hops (the ideal is 1 in 3)
+    healthy = [r for r in r3 if r.report.baseline_ready and r.t_end_s < 60.0]
+    hops = sum(r.report.baseline_ready and r.t_end_s < 60.0 for r in r1)
+    assert len(healthy) <= 0.5 * hops, (len(healthy), hops)
+    first = [next(r.t_end_s for r in res if r.level == ERROR) for res in (r1, r3)]
+    assert first[0] - 60.0 < 5.0 and first[1] == first[0], first
+    by_end = {round(r.t_end_s, 6): r for r in r1}
+    for r in r3:
+        twin = by_end[round(r.t_end_s, 6)]
+        assert [m.freq_hz for m in r.modes] == pytest.approx(
+            [m.freq_hz for m in twin.modes], rel=1e-9)
+    with pytest.raises(ValueError, match='steady_hops'):
+        ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, steady_hops=0))
+
+
 def test_repeated_root_identified_as_a_plane_and_tracked_by_subspace_angle():
     """Two modes at one frequency (the planet pair of ARCHITECTURE §5), excited independently:
     SSI-cov finds one mode of multiplicity 2 whose plane holds both shapes; the tracker
@@ -333,7 +371,7 @@ def test_gearbox_stream_reports_only_structural_modes(seed):
     from gearbox_sim.simulator import GearboxSimulator
     sim = GearboxSimulator(sample_rate_hz=5000.0, seed=seed, noise_rel=0.05)
     true_hz = sim.true_modes()[0]
-    mon = ModalMonitor(5, True, MonitorConfig())
+    mon = ModalMonitor(5, True, MonitorConfig(steady_hops=1))   # a fit at every hop
     stray, windows = [], 0
     while sim.sim_time_s < 150.0:
         b = sim.step(2500)
