@@ -29,7 +29,7 @@ from compactor_sim import drum, kernel, measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
                                  largest_fall, standing_response)
-from compactor_sim.soil import SPREADING_EXPONENT, SoilGrid  # noqa: E402
+from compactor_sim.soil import DEFAULT_PRECISION, SPREADING_EXPONENT, SoilGrid  # noqa: E402
 
 
 def ground_step_us(sim, steps=2000):
@@ -75,35 +75,55 @@ def rate(sim, seconds):
     return seconds / (time.perf_counter() - t0), seconds / (time.process_time() - c0)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--seconds', type=float, default=3.0, help='simulated span, compiled/numpy')
-    ap.add_argument('--loop-seconds', type=float, default=0.03, help='simulated span, loop')
-    ap.add_argument('--nx', type=int, default=100)
-    ap.add_argument('--nz', type=int, default=20)
-    ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
-    a = ap.parse_args()
-    drum.use_wide_vectors()      # before anything compiles (the compactor node does the same)
-    scene = Scene(nx=a.nx, nz=a.nz)
-    settings = Settings(30.0, 1.2, 1.0)
-    fast = Simulation(scene, settings=settings)
-    dt = fast.dt_s
-    fast.run_for(0.2)                              # compile (or load the cache), run-up
+def compiled_run(scene, settings, seconds):
+    """One timed run of the compiled loop from the scene's start (0.2 s run-up untimed):
+    (per wall second, per CPU second, CPU s of the windows' measures, the Simulation)."""
+    sim = Simulation(scene, settings=settings)
+    sim.run_for(0.2)                               # compile (or load the cache), run-up
     window_cpu = [0.0]
-    close = fast._close_window
+    close = sim._close_window
 
     def timed_close():                             # CPU time of the windows' measures
         c0 = time.process_time()
         w = close()
         window_cpu[0] += time.process_time() - c0
         return w
-    fast._close_window = timed_close
-    comp, comp_cpu = rate(fast, a.seconds)
-    ground_us = ground_step_us(fast)
-    bare = Simulation(scene, settings=settings)        # the same loop without compaction updates
-    bare.run_for(0.2)
-    bare.grid.substeps = 10 ** 9
-    _, bare_cpu = rate(bare, min(a.seconds, 1.0))
+    sim._close_window = timed_close
+    wall, cpu = rate(sim, seconds)
+    return wall, cpu, window_cpu[0], sim
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--seconds', type=float, default=3.0, help='simulated span, compiled/numpy')
+    ap.add_argument('--loop-seconds', type=float, default=0.03, help='simulated span, loop')
+    ap.add_argument('--nx', type=int, default=100)
+    ap.add_argument('--nz', type=int, default=20)
+    ap.add_argument('--repeats', type=int, default=3,
+                    help='timed runs of each precision, alternating')
+    ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
+    a = ap.parse_args()
+    if a.repeats < 1 or a.seconds <= 0 or a.loop_seconds <= 0:
+        ap.error('--repeats, --seconds and --loop-seconds must be positive')
+    drum.use_wide_vectors()      # before anything compiles (the compactor node does the same)
+    settings = Settings(30.0, 1.2, 1.0)
+    precisions = ('float64', 'float32')
+    scenes = {p: Scene(nx=a.nx, nz=a.nz, precision=p) for p in precisions}
+    for p in precisions:                           # compile both before timing
+        Simulation(scenes[p], settings=settings).run_for(0.01)
+    runs = {p: [] for p in precisions}
+    for _ in range(a.repeats):                     # alternating, from the same start
+        for p in precisions:
+            runs[p].append(compiled_run(scenes[p], settings, a.seconds))
+    dt = runs['float64'][0][3].dt_s
+    ground_us = {p: ground_step_us(runs[p][-1][3]) for p in precisions}
+    bare_cpu = {}
+    for p in precisions:                           # the same loop without compaction updates
+        bare = Simulation(scenes[p], settings=settings)
+        bare.run_for(0.2)
+        bare.grid.substeps = 10 ** 9
+        bare_cpu[p] = rate(bare, min(a.seconds, 1.0))[1]
+    scene = scenes['float64']
     vec_sim = Simulation(scene, settings=settings, soil_step=None)
     vec_sim.soil_step, vec_sim._compiled = vec_sim.grid.advance, False    # numpy, step by step
     vec_sim.run_for(0.2)
@@ -115,24 +135,40 @@ def main():
     print(f'grid {a.nx} x {a.nz} cells ({a.nx * scene.dx_m:.0f} m x {a.nz * scene.dz_m:.1f} m), '
           f'dt = {dt * 1e6:.0f} us ({1 / dt:.0f} steps per simulated second), '
           f'load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
-    for name, w, c, span in (('compiled (numba)', comp, comp_cpu, a.seconds),
-                             ('vectorised numpy', vec, vec_cpu, a.seconds),
+    cpu = {p: np.array([r[1] for r in runs[p]]) for p in precisions}
+    for p in precisions:
+        c = cpu[p]
+        best = int(np.argmax(c))
+        print(f'compiled {p:<8}: {runs[p][best][0]:8.3f} x real time per wall second, '
+              f'{c[best]:7.3f} x per CPU second ({dt / c[best] * 1e6:7.1f} us CPU per step; '
+              f'best of {a.repeats} runs of {a.seconds:g} s, all '
+              f'{"/".join(f"{x:.1f}" for x in c)}, median {np.median(c):.1f})')
+    for name, w, c, span in (('vectorised numpy', vec, vec_cpu, a.seconds),
                              ('per-cell loop', loop, loop_cpu, a.loop_seconds)):
         print(f'{name:<17}: {w:8.3f} x real time per wall second, {c:7.3f} x per CPU second '
-              f'({dt / c * 1e6:7.1f} us CPU per step, {span:g} s simulated)')
-    print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); compiled / per-cell: '
-          f'{comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: {vec_cpu / loop_cpu:6.0f} x')
-    total_us, bare_us = dt / comp_cpu * 1e6, dt / bare_cpu * 1e6
-    win_us = window_cpu[0] / (a.seconds / dt) * 1e6
-    print(f'compiled, where the time goes (us CPU per step): ground step {ground_us:.1f}, '
-          f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
-          f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - ground_us - win_us:.1f} '
-          f'(of {total_us:.1f}); the ground step alone allows {1e6 / (ground_us * (1 / dt)):.1f}x')
+              f'({dt / c * 1e6:7.1f} us CPU per step, {span:g} s simulated, float64)')
+    ratio = cpu['float32'] / cpu['float64']        # each pair run back to back
+    print(f'float32 / float64: {ratio.max():.2f} x best, {np.median(ratio):.2f} x median, '
+          f'{ratio.min():.2f}-{ratio.max():.2f} over {a.repeats} pairs run back to back (CPU time)')
+    default = DEFAULT_PRECISION
+    comp_cpu = float(np.median(cpu[default]))
+    print(f'compiled ({default}) / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); '
+          f'compiled / per-cell: {comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: '
+          f'{vec_cpu / loop_cpu:6.0f} x')
+    for p in precisions:
+        total_us, bare_us = dt / float(np.median(cpu[p])) * 1e6, dt / bare_cpu[p] * 1e6
+        win_us = float(np.median([r[2] for r in runs[p]])) / (a.seconds / dt) * 1e6
+        g_us = ground_us[p]
+        print(f'compiled {p}, where the time goes (us CPU per step): ground step {g_us:.1f}, '
+              f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
+              f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - g_us - win_us:.1f} '
+              f'(of {total_us:.1f}); the ground step alone allows {1e6 / (g_us / dt):.1f}x')
     print(f'numba loops {vector_bits()} bits wide (512 asked for by drum.use_wide_vectors: '
           f'{drum.WIDE_VECTORS}); one scheme (no other time stepping, no update skipped): '
-          f'the compiled loop equals the numpy step to 1e-9 (test_compactor_soil)')
-    print(f'target >= 20x real time on one core (CPU time), compiled: '
-          f'{"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
+          f'in float64 the compiled loop equals the numpy step to 1e-9 (test_compactor_soil), '
+          f'float32 equals it in statistics (test_compactor_precision)')
+    print(f'target >= 20x real time on one core (CPU time), compiled ({default}, median of '
+          f'{a.repeats}): {"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:
         fidelity()
 

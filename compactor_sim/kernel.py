@@ -157,8 +157,14 @@ def _relax_acc(T, step, acc, relaxing):
 def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
           uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step,
           surface_offset, offset_step, acc_h, acc_v, N, nx, F,
-          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q, v_end, h_end, q_end):
+          P, lam_dt, lam_c, relax_q_step, acc_q, gc, Q, v_end, h_end, q_end):
     """One step of the ground (SoilGrid.advance without the compaction update).
+
+    Every grid array and the geometric constants ``gc`` (_ground_consts: ½/dx, ½/dz and
+    the quads' half faces ½·W·dz, ½·W·dx) are of the grid's ground_dtype: in float32
+    every loop runs in single precision, eight lanes to a 256-bit vector (a float64
+    scalar in a loop would turn it to double). Only the surface (uz_top) and the
+    contact's load sums are double.
 
     The relaxation after compaction runs over the first v_end vertical, h_end
     horizontal links and q_end quads only: the compiled update (_compact) found every
@@ -180,7 +186,7 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
     nz = N // nx
     nq = nx - 1
     fv0 = n + 1 + nx                         # F offset of vertical link 0
-    hx, hz = 0.5 / dx, 0.5 / dz
+    hx, hz = gc[0], gc[1]
     for i in range(nz - 1):                  # quads: plane-strain mean stress (P + λβ·ė)
         c, q = i * nx, i * nq                # ė = ½(ḋ_top + ḋ_bottom)/dx + ½(ḋ_left + ḋ_right)/dz
         x0, x1 = V[c:c + nx], V[c + nx:c + 2 * nx]
@@ -192,7 +198,7 @@ def _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext
             p = Pr[j] + Lr[j] * rate
             Pr[j] = p
             Qr[j] = Cr[j] * rate + p
-    hf, vf = 0.5 * W * dz, 0.5 * W * dx      # a quad's half faces on its normal links
+    hf, vf = gc[2], gc[3]                    # a quad's half faces on its normal links
     # horizontal links: normal (x) part with the quads above and below, shear (z) part
     _links_part(V[:N - 1], V[1:N], Th[:N - 1], Kh_dt[:N - 1], Ch[:N - 1], F[1:N], relax_h_step,
                 acc_h, flowing, h_end)
@@ -239,8 +245,18 @@ def _quad_buffer(g):
     """The quads' mean stress buffer of _soil ((nz+1)·nx, pads zero), made once per grid."""
     q = getattr(g, '_qz', None)
     if q is None:
-        g._qz = q = np.zeros((g.nz + 1) * g.nx)
+        g._qz = q = np.zeros((g.nz + 1) * g.nx, g.ground_dtype)
     return q
+
+
+def _ground_consts(g):
+    """_soil's geometric constants in the ground's type (the same products as before in
+    float64): ½/dx, ½/dz, ½·W·dz, ½·W·dx."""
+    c = getattr(g, '_gc', None)
+    if c is None:
+        g._gc = c = np.array([0.5 / g.dx_m, 0.5 / g.dz_m, 0.5 * g.width_m * g.dz_m,
+                              0.5 * g.width_m * g.dx_m]).astype(g.ground_dtype)
+    return c
 
 
 def _grid_args(g):
@@ -254,7 +270,7 @@ def _grid_tail(g):
             flowing, g._relax_h_step if flowing else _EMPTY, g.surface_offset,
             g._offset_step if relaxing else _EMPTY, g._acc_h, g._acc_v, g.N, g.nx, g._F,
             g.P, g._lam_dt, g.lam_c, g._relax_q_step if relaxing else _EMPTY, g._acc_q,
-            g.dx_m, g.dz_m, g.width_m, _quad_buffer(g), *_relax_ends(g))
+            _ground_consts(g), _quad_buffer(g), *_relax_ends(g))
 
 
 def _relax_ends(g):
@@ -282,7 +298,7 @@ def advance_compiled(g, j0=0, top_forces=None):
 def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
          uz_top, top_load_acc, dt, relax_step, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
-         P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q,
+         P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, gc, Q,
          ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca, src):
     """Drum and ground stepped together, the compaction update (_compact, arguments
     ``ca`` after cs) every substeps (see the module docstring); returns (reason, steps
@@ -335,7 +351,7 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         flowing = flowing and relaxing
         _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
               uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step, surface_offset, offset_step, acc_h, acc_v, N, nx, F,
-              P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, Q, int(cs[12]), int(cs[13]),
+              P, lam_dt, lam_c, relax_q_step, acc_q, gc, Q, int(cs[12]), int(cs[13]),
               int(cs[14]))
         cs[0] += 1.0
         grid_time += dt
@@ -407,7 +423,7 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
                          g.dt_s, g._relax_step, g._relax_h_step, g.surface_offset,
                          g._offset_step, g._acc_h, g._acc_v, g.N, g.nx, g._F, g.P, g._lam_dt,
                          g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m,
-                         _quad_buffer(g), ds, dc, buf, cell_forces, surface, wall_mean,
+                         _ground_consts(g), _quad_buffer(g), ds, dc, buf, cell_forces, surface, wall_mean,
                          g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g),
                          _source_args(g))
     _state_from(g)
@@ -901,12 +917,15 @@ def _prepare(g):
         g._stale_cols = 0, g.nx - 1      # and every link derived again when next due
         g._cell_k = _cell_factors(g)
     N, nx = g.N, g.nx
-    for name, size in (('_relax_step', N - nx), ('_relax_h_step', N - 1),
-                       ('_relax_q_step', g.P.size), ('_offset_step', nx)):
+    for name, size, dtype in (('_relax_step', N - nx, g.ground_dtype),
+                              ('_relax_h_step', N - 1, g.ground_dtype),
+                              ('_relax_q_step', g.P.size, g.ground_dtype),
+                              ('_offset_step', nx, float)):
         a = getattr(g, name, None)
         if not (isinstance(a, np.ndarray) and a.shape == (size,) and a.flags.c_contiguous
-                and a.flags.writeable and a.dtype == float):
-            setattr(g, name, np.zeros(size))
+                and a.flags.writeable and a.dtype == dtype):
+            ok = isinstance(a, np.ndarray) and a.shape == (size,)
+            setattr(g, name, np.array(a, dtype=dtype) if ok else np.zeros(size, dtype))
     for name in ('E_pa', '_cohesion', 'last_pressure_pa', 'p_geo_pa', 'rho', '_rho_at_params'):
         a = getattr(g, name)             # own contiguous arrays: updated in place
         if not (a.flags.c_contiguous and a.flags.writeable and a.flags.owndata):

@@ -56,6 +56,7 @@ class Scene:
     wall: bool = True
     lift_depth_m: float = 0.4     # the layer being compacted (degree of compaction over it)
     lane_margin_m: float = 1.0    # distance of the turning points from the lane ends / wall
+    precision: str = None         # the ground state's type, SoilGrid precision (None: default)
 
     def build(self, **grid_kw):
         """SoilGrid for this scene."""
@@ -82,6 +83,7 @@ class Scene:
             sel = (zc[:, None] < z.depth_m) & (xc[None, :] >= z.x_from_m) & (xc[None, :] <= z.x_to_m)
             idx[sel] = mat_id(z.material)
             rho[sel] = z.rho_kg_m3
+        grid_kw.setdefault('precision', self.precision)
         return SoilGrid(mats, idx, rho, self.dx_m, self.dz_m, self.width_m, wall=self.wall, **grid_kw)
 
     def lane(self):

@@ -82,6 +82,11 @@ CONTACT_SKIN_M = 0.05
 SPREADING_EXPONENT = 1.0
 SPREADING_EXPONENT_POWER_LAW = SPREADING_EXPONENT
 CONTACT_SPREAD_M = 0.3
+# Precision of the ground state of the fast step (SoilGrid ``precision``): velocities, link
+# forces, the quads' stress, the step's link constants and buffers; density, the
+# compaction law, energies and the drum are double precision either way.
+PRECISIONS = {'float32': np.float32, 'float64': np.float64}
+DEFAULT_PRECISION = 'float32'
 
 
 @dataclass(frozen=True)
@@ -276,6 +281,14 @@ class SoilGrid:
         amplitude decay as r^-n rather than exponentially (A ∝ exp(−∫α/(2c) dr))
     absorbing : viscous absorbing boundaries at the bottom and the left end
     substeps : fast steps per compaction update (the pressure is averaged over them)
+    precision : 'float32' or 'float64' (PRECISIONS, default DEFAULT_PRECISION), the
+        floating-point type of the ground state the fast step reads and writes
+        (``ground_dtype``): V, the link forces T and the quads' stress P, the step's link
+        constants (k·dt, c, ±S, λ·dt, λβ), damping, forces and the sums over the substeps.
+        Single precision holds twice the lanes per vector and halves the memory traffic of
+        the step; the slow state (ρ, the compaction law, K, λ, p_geo, the surface, the
+        energies) stays double. The two differ in the last digits of every step, and a
+        chaotic drum makes the runs part (equal in statistics, test_compactor_precision).
 
     State: ``V`` velocities (m/s) flat ``[x-block | z-block]``, each block
     row-major (nz, nx); ``rho`` (nz, nx) density; ``Th``/``Tv`` elastic link
@@ -284,7 +297,13 @@ class SoilGrid:
 
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
                  wall=True, alpha_per_s=60.0, absorbing=True, substeps=10, dt_s=None,
-                 contact_modulus_pa_m=None, spreading_exponent=SPREADING_EXPONENT):
+                 contact_modulus_pa_m=None, spreading_exponent=SPREADING_EXPONENT,
+                 precision=None):
+        precision = DEFAULT_PRECISION if precision is None else precision
+        if precision not in PRECISIONS:
+            raise ValueError(f'precision must be one of {sorted(PRECISIONS)}, not {precision!r}')
+        self.precision = precision
+        self.ground_dtype = gd = np.dtype(PRECISIONS[precision])
         rho0 = np.array(rho0, dtype=float)
         self.nz, self.nx = rho0.shape
         if self.nz < 3 or self.nx < 4:
@@ -308,24 +327,24 @@ class SoilGrid:
         self.active[-1, :] = False
         if self.wall:
             self.active[:, -1] = False
-        self.V = np.zeros(n)
+        self.V = np.zeros(n, gd)
         # All links in one buffer, so each step is a few long operations: slot 1+l holds
         # horizontal link l (cell l -> l+1), slot n+1+nx+l vertical link l (l -> l+nx);
         # the other slots stay zero and pad the force assembly
         # net = Fhp[1:] − Fhp[:-1] + Fvp[nx:] − Fvp[:-nx].
         L = 2 * n + nx + 1
         hs, vs = slice(1, n), slice(n + 1 + nx, 2 * n + 1)
-        self._F, self._T, self._D = np.zeros(L), np.zeros(L), np.zeros(L)
-        self._Kdt, self._C, self._S, self._negS = (np.zeros(L) for _ in range(4))
-        self._tmpL = np.empty(L)
+        self._F, self._T, self._D = np.zeros(L, gd), np.zeros(L, gd), np.zeros(L, gd)
+        self._Kdt, self._C, self._S, self._negS = (np.zeros(L, gd) for _ in range(4))
+        self._tmpL = np.empty(L, gd)
         self._Fhp, self._Fvp = self._F[:n + 1], self._F[n + 1:]
         self.Th, self.Tv = self._T[hs], self._T[vs]          # elastic link forces (views)
         self._bh, self._bv = self._D[hs], self._D[vs]        # relative velocities (views)
         self._Kh_dt, self._Kv_dt = self._Kdt[hs], self._Kdt[vs]
         self._shear = slice(1 + N, n + 1 + N)   # horizontal shear, pads, vertical shear
-        self._net = np.empty(n)
-        self._tmp = np.empty(n)
-        self.ext_force = np.zeros(n)       # persistent external load (N), e.g. test pressure
+        self._net = np.empty(n, gd)
+        self._tmp = np.empty(n, gd)
+        self.ext_force = np.zeros(n, gd)   # persistent external load (N), e.g. test pressure
         self._top_tmp = np.empty(nx)
         # fixed views into the state (slicing costs as much as a small operation)
         V, Th, Tv, Fhp, Fvp = self.V, self.Th, self.Tv, self._Fhp, self._Fvp
@@ -345,8 +364,8 @@ class SoilGrid:
         self.uz_top = np.zeros(nx)
         self.surface_offset = np.zeros(nx)
         self.top_load_acc = np.zeros(nx)   # contact force summed over the substeps
-        self._acc_h = np.zeros(N - 1)      # normal forces summed over the substeps
-        self._acc_v = np.zeros(N - nx)
+        self._acc_h = np.zeros(N - 1, gd)  # normal forces summed over the substeps
+        self._acc_v = np.zeros(N - nx, gd)
         self._nacc = 0
         self.time_s = 0.0
         self.wall_ppv_col = nx - 2 if self.wall else nx - 1
@@ -366,12 +385,12 @@ class SoilGrid:
         # quads (nz−1)·(nx−1): mean stress P (Pa, tension +) of the plane-strain coupling,
         # its sum over the substeps, the relaxation after compaction, λ·dt, work buffers
         Q = (nz - 1) * (nx - 1)
-        self.P = np.zeros(Q)
-        self._acc_q = np.zeros(Q)
-        self._relax_q_step = np.zeros(Q)
-        self._lam_dt = np.zeros(Q)
-        self._q_rate = np.empty((nz - 1, nx - 1))
-        self._q_tmp = np.empty((nz - 1, nx - 1))
+        self.P = np.zeros(Q, gd)
+        self._acc_q = np.zeros(Q, gd)
+        self._relax_q_step = np.zeros(Q, gd)
+        self._lam_dt = np.zeros(Q, gd)
+        self._q_rate = np.empty((nz - 1, nx - 1), gd)
+        self._q_tmp = np.empty((nz - 1, nx - 1), gd)
         # 2-D views: the x-normal part of the horizontal links (rows × nx−1) and the
         # z-normal part of the vertical links ((nz−1) × columns), in _D (rates) and _F
         self._qv = {}
@@ -427,16 +446,16 @@ class SoilGrid:
         b = beta.ravel()
         bh, bv = 0.5 * (b[:-1] + b[1:]), 0.5 * (b[:-nx] + b[nx:])
         self.Kh, self.Kv = Kh, Kv
-        self.Ch = Kh * np.concatenate([bh, [0.0], bh])
-        self.Cv = Kv * np.concatenate([bv, np.zeros(nx), bv])
+        self.Ch = self._ground(Kh * np.concatenate([bh, [0.0], bh]))
+        self.Cv = self._ground(Kv * np.concatenate([bv, np.zeros(nx), bv]))
         self.beta_max_s = float(beta.max())
         self.E_pa = E
         # plane-strain coupling (paper §3: the cell shrinks along the larger force and
         # expands across it): each quad of four cell centres holds a mean stress
         # P = λ·e, e = ε_x + ε_z its volumetric strain, λ the mean of its four cells
         self.lam_q = (0.25 * (lam[:-1, :-1] + lam[:-1, 1:] + lam[1:, :-1] + lam[1:, 1:])).ravel()
-        self.lam_c = self.lam_q * (0.25 * (beta[:-1, :-1] + beta[:-1, 1:] + beta[1:, :-1]
-                                           + beta[1:, 1:])).ravel()
+        self.lam_c = self._ground(self.lam_q * (0.25 * (beta[:-1, :-1] + beta[:-1, 1:]
+                                                        + beta[1:, :-1] + beta[1:, 1:])).ravel())
         if getattr(self, 'dt_s', None):
             np.multiply(self.lam_q, self.dt_s, out=self._lam_dt)
         self._cohesion = p.cohesion_pa(self.rho)
@@ -459,12 +478,18 @@ class SoilGrid:
         self._limits_due = 4
         sig = self.p_geo_pa + 0.5 * np.maximum(self.last_pressure_pa - self.p_geo_pa, 0.0)
         tau_y = (p.cohesion_pa(self.rho) + np.tan(np.radians(p.friction_deg)) * sig).ravel()
-        self.Sh = 0.5 * (tau_y[:-1] + tau_y[1:]) * self.dz_m * self.width_m * self._h_valid[N:]
-        self.Sv = 0.5 * (tau_y[:-nx] + tau_y[nx:]) * self.dx_m * self.width_m * self._v_valid[:N - nx]
+        self.Sh = self._ground(0.5 * (tau_y[:-1] + tau_y[1:]) * self.dz_m * self.width_m
+                               * self._h_valid[N:])
+        self.Sv = self._ground(0.5 * (tau_y[:-nx] + tau_y[nx:]) * self.dx_m * self.width_m
+                               * self._v_valid[:N - nx])
         n = self.n
         self._S[1 + N:n] = self.Sh
         self._S[n + 1 + nx:n + 1 + N] = self.Sv
         np.negative(self._S, out=self._negS)
+
+    def _ground(self, a):
+        """``a`` in the ground state's type (the array itself when it has it)."""
+        return np.asarray(a, dtype=self.ground_dtype)
 
     def _geostatic(self):
         """Overburden pressure at each cell centre (Pa): Σ ρ·g·h of the cells above."""
@@ -535,10 +560,10 @@ class SoilGrid:
         if self.wall:
             keep[:, -1] = 0.0              # rigid wall
         if getattr(self, 'keep', None) is None:
-            self.keep = np.empty(self.n)
+            self.keep = np.empty(self.n, self.ground_dtype)
         self.keep[:self.N] = keep.ravel()  # in place: the step keeps a view of it
         self.keep[self.N:] = keep.ravel()
-        self._dt_over_m = self.dt_s / np.tile(self.mass_kg.ravel(), 2)
+        self._dt_over_m = self._ground(self.dt_s / np.tile(self.mass_kg.ravel(), 2))
         self._Kh_dt[:], self._Kv_dt[:] = self.Kh * self.dt_s, self.Kv * self.dt_s
         np.multiply(self.lam_q, self.dt_s, out=self._lam_dt)
 
@@ -630,18 +655,21 @@ class SoilGrid:
         nz, nx, N, k = self.nz, self.nx, self.N, max(self._nacc, 1)
         dx, dz, W = self.dx_m, self.dz_m, self.width_m
         # the quads' mean stress on their links (see _couple), compression positive
-        pq = self._acc_q.reshape(nz - 1, nx - 1) / k
+        # the sums over the substeps in double precision (the slow state; see precision)
+        acc_q, acc_h, acc_v = (np.asarray(a, dtype=float) for a in (self._acc_q, self._acc_h,
+                                                                     self._acc_v))
+        pq = acc_q.reshape(nz - 1, nx - 1) / k
         hq, vq = np.zeros((nz, nx)), np.zeros((nz, nx))
         hq[:-1, :-1] += pq
         hq[1:, :-1] += pq
         vq[:-1, :-1] += pq
         vq[:-1, 1:] += pq
         ch = np.zeros(N + 1)
-        ch[1:N] = -self._acc_h / k - 0.5 * dz * W * hq.ravel()[:N - 1]   # per link
+        ch[1:N] = -acc_h / k - 0.5 * dz * W * hq.ravel()[:N - 1]   # per link
         ch[1:N] *= self._h_valid[:N - 1]
         sx = 0.5 * (ch[1:] + ch[:-1]) / (dz * W)   # mean of the cell's left and right links
         cv = np.zeros(N + nx)
-        cv[nx:N] = -self._acc_v / k - 0.5 * dx * W * vq.ravel()[:N - nx]
+        cv[nx:N] = -acc_v / k - 0.5 * dx * W * vq.ravel()[:N - nx]
         cv[:nx] = self.top_load_acc / k     # the surface load acts on the top row from above
         sz = 0.5 * (cv[nx:] + cv[:-nx]) / (dx * W)
         return sx.reshape(nz, nx), sz.reshape(nz, nx)
@@ -763,13 +791,15 @@ class SoilGrid:
             self._p_crush.flat[i] = p.p_crush_pa.flat[i] * p.crush_loose_ratio.flat[i] ** (1.0 - sn)
             self.p_geo_pa = self._geostatic()
         dh = ((h_old - self.heights_m()) + eps * h_old).ravel()   # shortening (m)
-        self._relax_step = self.Kv[N:] * 0.5 * (dh[:-nx] + dh[nx:]) / self.substeps
+        self._relax_step = self._ground(self.Kv[N:] * 0.5 * (dh[:-nx] + dh[nx:]) / self.substeps)
         self._flowing = bool(np.any(eps))
         if self._flowing:
             wide = (eps * self.dx_m).ravel()                         # widening (m)
-            self._relax_h_step = -self.Kh[:N - 1] * 0.5 * (wide[:-1] + wide[1:]) / self.substeps
+            self._relax_h_step = self._ground(-self.Kh[:N - 1] * 0.5 * (wide[:-1] + wide[1:])
+                                              / self.substeps)
         self._offset_step = 0.5 * dh[:nx] / self.substeps
-        self._relax_q_step = self.lam_q * self._quad_rest_strain(dh, eps) / self.substeps
+        self._relax_q_step = self._ground(self.lam_q * self._quad_rest_strain(dh, eps)
+                                          / self.substeps)
         self._relaxing = True
 
     def _quad_rest_strain(self, dh, eps):
@@ -827,7 +857,7 @@ class SoilGrid:
         if dt_s is None:
             return float(np.abs(v).max())
         if self._wall_mean is None:
-            self._wall_mean = np.zeros_like(v)
+            self._wall_mean = np.zeros(v.shape)
         hp = v - self._wall_mean
         self._wall_mean += hp * min(1.0, dt_s * 2.0 * np.pi * 5.0)
         return float(np.abs(hp).max())

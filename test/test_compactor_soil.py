@@ -8,6 +8,12 @@ from compactor_sim.scene import FILL, SUBGRADE, Layer, Scene, Simulation, larges
 from compactor_sim.soil import SoilGrid, SoilMaterial
 
 
+# The equality tests of the three ground steps (compiled, numpy, per cell) run in double
+# precision, where they agree to the last digits; single precision (the default of the
+# compiled loop) against double is stated in statistics (test_compactor_precision).
+EXACT = 'float64'
+
+
 def uniform_grid(rho=1560.0, material=FILL, nx=16, nz=6, wall=False, **kw):
     """Shallow uniform lift (overburden stays below p_c0), no wall by default."""
     return SoilGrid([material], np.zeros((nz, nx), int), np.full((nz, nx), rho), wall=wall, **kw)
@@ -188,7 +194,7 @@ def test_wall_reflects_and_base_is_rigid():
 
 
 def test_vectorised_step_equals_per_cell_loop():
-    sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
+    sc = Scene(nx=16, nz=6, lane_margin_m=0.6, precision=EXACT,
                layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
     a = Simulation(sc, settings=Settings(30.0, 1.2, 1.0))
     a.soil_step = a.grid.advance                         # the vectorised numpy step
@@ -223,7 +229,7 @@ def test_loop_equals_vectorised_in_plastic_flow(step):
     from compactor_sim import kernel
     other = reference.advance_loop if step == 'loop' else kernel.advance_compiled
     weak = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
-    a, b = uniform_grid(material=weak), uniform_grid(material=weak)
+    a, b = uniform_grid(material=weak, precision=EXACT), uniform_grid(material=weak, precision=EXACT)
     for g in (a, b):
         p = np.zeros(g.nx)
         p[6:10] = 30e3
@@ -314,7 +320,7 @@ def test_compiled_step_equals_vectorised_and_per_cell():
     divisors) change last bits, so velocities agree to 1e-9 of the largest and densities
     to 1e-12 relative after 300 steps."""
     from compactor_sim import kernel
-    sc = Scene(nx=16, nz=6, lane_margin_m=0.6,
+    sc = Scene(nx=16, nz=6, lane_margin_m=0.6, precision=EXACT,
                layers=[Layer(0.3, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)])
     sims = [Simulation(sc, settings=Settings(30.0, 1.2, 1.0)) for _ in range(3)]
     sims[0].soil_step = sims[0].grid.advance
@@ -335,7 +341,7 @@ def test_compiled_loop_equals_step_by_step_numpy(wall):
     """Simulation.advance (drum and ground in one compiled loop, kernel.run_steps) against
     Simulation.step with the vectorised numpy ground: same windows, same state (a pass
     with compaction, turnaround, the damping following the drum, the wall PPV)."""
-    sc = Scene(nx=20, nz=8, lane_margin_m=0.6, wall=wall)
+    sc = Scene(nx=20, nz=8, lane_margin_m=0.6, wall=wall, precision=EXACT)
     fast = Simulation(sc, settings=Settings(30.0, 1.2, 1.5))
     slow = Simulation(sc, settings=Settings(30.0, 1.2, 1.5), soil_step=None)
     slow.soil_step, slow._compiled = slow.grid.advance, False
@@ -386,7 +392,7 @@ def test_compiled_compaction_update_equals_numpy(case):
     else:
         mat = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
         rho, pressure = 1560.0, 30e3
-    a, b, c = (uniform_grid(rho, material=mat) for _ in range(3))
+    a, b, c = (uniform_grid(rho, material=mat, precision=EXACT) for _ in range(3))
     for g in (a, b, c):
         p = np.zeros(g.nx)
         p[6:10] = pressure
@@ -477,7 +483,7 @@ def test_compiled_update_caches_follow_density_and_constants():
     only after the threshold was lowered."""
     from compactor_sim import kernel
     mat = FILL.with_(crush_energy_ratio=50.0)
-    a, b = uniform_grid(1750.0, material=mat), uniform_grid(1750.0, material=mat)
+    a, b = (uniform_grid(1750.0, material=mat, precision=EXACT) for _ in range(2))
     for g in (a, b):
         p = np.zeros(g.nx)
         p[6:10] = 150e3
