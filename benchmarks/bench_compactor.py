@@ -19,6 +19,7 @@ measured against expected (``--no-fidelity`` skips them, ~1 min).
 """
 import argparse
 import os
+import re
 import time
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
@@ -65,6 +66,31 @@ def vector_bits():
     axpy(np.ones(64), np.ones(64))
     asm = next(iter(axpy.inspect_asm().values()))
     return 512 if 'zmm' in asm else 256 if 'ymm' in asm else 128
+
+
+_ARITH = re.compile(r'\bv(?:add|sub|mul|div|min|max|f[n]?m(?:add|sub)\d+)p([sd])\s[^\n]*%([xyz])mm')
+
+
+def packed_ops():
+    """The ground step's hot loops compiled now in float32 and float64 (numba cannot
+    show the machine code of cached functions) and their packed arithmetic counted:
+    {loop: {dtype: 'ymm ps 12, ...'}}. ps on ymm: 8 floats per instruction."""
+    from numba import njit
+    out = {}
+    for fn, arrays, extra in ((kernel._links_acc, 8, (True,)), (kernel._capped_links, 7, ()),
+                              (kernel._newton, 12, ()), (kernel._addq, 3, (0.5,)),
+                              (kernel._relax_acc, 3, (True,))):
+        fresh = njit(fastmath=True, error_model='numpy')(fn.py_func)
+        out[fn.__name__] = {}
+        for dt in (np.float32, np.float64):
+            args = [np.ones(64, dt) for _ in range(arrays)]
+            fresh(*args, *(dt(x) if isinstance(x, float) else x for x in extra))
+            sig = [s for s in fresh.signatures if str(s[0].dtype) == np.dtype(dt).name][0]
+            found = _ARITH.findall(fresh.inspect_asm(sig))
+            kinds = sorted(set(found), key=lambda k: (k[1], k[0]), reverse=True)
+            out[fn.__name__][np.dtype(dt).name] = ', '.join(
+                f'{w}mm p{t} {found.count((t, w))}' for t, w in kinds) or 'none'
+    return out
 
 
 def rate(sim, seconds):
@@ -167,6 +193,9 @@ def main():
           f'{drum.WIDE_VECTORS}); one scheme (no other time stepping, no update skipped): '
           f'in float64 the compiled loop equals the numpy step to 1e-9 (test_compactor_soil), '
           f'float32 equals it in statistics (test_compactor_precision)')
+    for name, ops in packed_ops().items():
+        print(f'packed arithmetic of {name:<13}: float32 {ops["float32"]:<24} '
+              f'float64 {ops["float64"]}')
     print(f'target >= 20x real time on one core (CPU time), compiled ({default}, median of '
           f'{a.repeats}): {"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:
