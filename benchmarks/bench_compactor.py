@@ -4,18 +4,25 @@ The default scene, a 100 x 20 cell ground (20 m x 2 m) with a vibrating drum
 at the time step the model needs (the explicit scheme's stability limit, see
 SoilGrid.stable_dt), run three ways in the same process: the compiled loop
 (compactor_sim.kernel.run_steps: drum, plane-strain ground and the compaction
-updates in numba, the default of Simulation), the vectorised numpy step (SoilGrid.advance, step by
-step) and, on a short span, the per-cell Python loop (compactor_sim.reference).
-Target: >= 20x real time per CPU second for the compiled loop (CPU time of this
-process: the wall-clock rate drops when other jobs share the cores). Compilation
-is not timed. A split of the compiled loop's time follows: the ground step alone
+updates in numba, the default of Simulation) with the ground state in float64 and
+in float32 (SoilGrid precision; --repeats runs of each from the same start,
+alternating, so each float32 run is compared with the float64 run just before it),
+the vectorised numpy step (SoilGrid.advance, step by step, float64) and, on a short
+span, the per-cell Python loop (compactor_sim.reference, float64).
+Target: >= 20x real time per CPU second for the compiled loop at the default
+precision, median of the runs (CPU time of this process: the wall-clock rate drops
+when other jobs share the cores). Compilation is not timed. A split of the compiled
+loop's time follows (best runs): the ground step alone
 (kernel._soil repeated in compiled code), the compaction updates (the loop with and
 without them), the windows' measures (CMV, kB, mode: Python, timed around
 Simulation._close_window) and the rest (drum, loop, Python between stretches).
 After the speed figures, one line per fidelity check of the model,
-measured against expected (``--no-fidelity`` skips them, ~1 min).
+measured against expected (``--no-fidelity`` skips them, ~1 min). The packed
+arithmetic of the ground step's hot loops is read from code compiled in this process
+(float32: ymm ps, eight floats an instruction).
 
-    .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--loop-seconds 0.03]
+    .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--repeats 3]
+        [--loop-seconds 0.03] [--no-fidelity]
 """
 import argparse
 import os
@@ -143,12 +150,13 @@ def main():
             runs[p].append(compiled_run(scenes[p], settings, a.seconds))
     dt = runs['float64'][0][3].dt_s
     ground_us = {p: ground_step_us(runs[p][-1][3]) for p in precisions}
-    bare_cpu = {}
-    for p in precisions:                           # the same loop without compaction updates
-        bare = Simulation(scenes[p], settings=settings)
-        bare.run_for(0.2)
-        bare.grid.substeps = 10 ** 9
-        bare_cpu[p] = rate(bare, min(a.seconds, 1.0))[1]
+    bare_cpu = {p: 0.0 for p in precisions}
+    for _ in range(a.repeats):                     # the same loop without compaction updates
+        for p in precisions:
+            bare = Simulation(scenes[p], settings=settings)
+            bare.run_for(0.2)
+            bare.grid.substeps = 10 ** 9
+            bare_cpu[p] = max(bare_cpu[p], rate(bare, min(a.seconds, 1.0))[1])
     scene = scenes['float64']
     vec_sim = Simulation(scene, settings=settings, soil_step=None)
     vec_sim.soil_step, vec_sim._compiled = vec_sim.grid.advance, False    # numpy, step by step
@@ -182,10 +190,11 @@ def main():
           f'compiled / per-cell: {comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: '
           f'{vec_cpu / loop_cpu:6.0f} x')
     for p in precisions:
-        total_us, bare_us = dt / float(np.median(cpu[p])) * 1e6, dt / bare_cpu[p] * 1e6
-        win_us = float(np.median([r[2] for r in runs[p]])) / (a.seconds / dt) * 1e6
+        best = int(np.argmax(cpu[p]))               # best runs: the least disturbed
+        total_us, bare_us = dt / cpu[p][best] * 1e6, dt / bare_cpu[p] * 1e6
+        win_us = runs[p][best][2] / (a.seconds / dt) * 1e6
         g_us = ground_us[p]
-        print(f'compiled {p}, where the time goes (us CPU per step): ground step {g_us:.1f}, '
+        print(f'compiled {p}, where the time goes (us CPU per step, best runs): ground step {g_us:.1f}, '
               f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
               f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - g_us - win_us:.1f} '
               f'(of {total_us:.1f}); the ground step alone allows {1e6 / (g_us / dt):.1f}x')
