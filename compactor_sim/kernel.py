@@ -33,7 +33,12 @@ semantics (no fastmath: it compares against NaN-initialised caches, and fastmath
 helpers called from it gave results that differed between a fresh compilation and
 the same code loaded from numba's cache, measured). That changes the last bit of a
 value, no equation: the compiled loop equals the numpy step to 1e-9 of the largest
-velocity and 1e-12 of the density (test_compactor_soil).
+velocity and 1e-12 of the density (test_compactor_soil), in float64.
+
+The ground step runs in the grid's ground_dtype (SoilGrid precision, float32 by
+default: eight lanes to a 256-bit vector and half the bytes of float64); the same
+functions compile for either type, and the compaction update computes in float64 from
+the float32 sums it reads. float32 against float64: test_compactor_precision.
 """
 import math
 
