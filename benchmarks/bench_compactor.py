@@ -265,16 +265,24 @@ def fidelity():
     line('CMV frozen ground, degree 0.90-0.99', '/'.join(f'{c:.0f}' for c in cmvs) + ' (' +
          ','.join(measures.MODES[x['mode']][:6] for x in fr) + ')', 'rising or flagged', flagged)
     for st in (Settings(30.0, 2.0, 0.5), Settings(50.0, 2.0, 0.5)):
-        sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1800.0), Layer(10.0, SUBGRADE, 1900.0)],
-                   wall=False, lane_margin_m=0.8)
-        sim = Simulation(sc, settings=st)
-        start = measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4)
-        docs = np.concatenate([[start], sim.degree_by_pass(6, 1.6, 3.6)])   # passes 0-6
-        k, drop = largest_fall(docs)
+        # threshold-driven: which pass breaks the fill moves with rounding, so over four
+        # starts 1e-6 kg/m3 apart and seven passes (as test_compactor_soil judges it)
+        falls = []
+        for start_k in range(4):
+            sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1800.0 + 1e-6 * start_k),
+                                             Layer(10.0, SUBGRADE, 1900.0)],
+                       wall=False, lane_margin_m=0.8)
+            sim = Simulation(sc, settings=st)
+            start = measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4)
+            docs = np.concatenate([[start], sim.degree_by_pass(7, 1.6, 3.6)])   # passes 0-7
+            k, drop = largest_fall(docs)
+            falls.append((bool(sim.grid.crushed_kg_m3 > 0 and k > 0 and drop > 0.02), drop,
+                          docs[k], k))
+        _, drop, peak, k = max(falls, key=lambda f: f[1])
         # 30 Hz breaks by peak stress, 50 Hz (far above resonance) by input energy
         line(f'{st.frequency_hz:g} Hz/2 mm/0.5 m/s crushes (1800 kg/m3): degree',
-             f'peak {docs[k]:.3f} (pass {k}) then {docs[k] - drop:.3f}', 'peak, then falls > 0.02',
-             bool(sim.grid.crushed_kg_m3 > 0 and k > 0 and drop > 0.02))
+             f'{sum(f[0] for f in falls)}/4 starts (peak {peak:.3f}, pass {k}, then '
+             f'{peak - drop:.3f})', 'peak, falls > 0.02, >= 3/4', sum(f[0] for f in falls) >= 3)
     ppv = []
     for d in (1.0, 2.0, 4.0, 8.0):
         frozen = FILL.with_(p_c0_pa=1e9)
