@@ -256,7 +256,8 @@ def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
     same ground keeps gaining and crushes nothing. Threshold-driven: which pass breaks
     the fill moves with the last bit of rounding (passes 3-6 measured), so it is asserted
     over four starts 1e-6 kg/m³ apart and seven passes (measured: 4 of 4 at 1800 and at
-    1900, with the kernel before and after its fast-math reciprocals)."""
+    1900, with the kernel before and after its fast-math reciprocals, and with the
+    float32 ground state)."""
     falls = []
     for k in range(4):
         heavy, crushed = _passes_over_dense_fill(rho0 + 1e-6 * k, Settings(30.0, 2.0, 0.5),
