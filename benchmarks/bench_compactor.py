@@ -194,7 +194,8 @@ def main():
         total_us, bare_us = dt / cpu[p][best] * 1e6, dt / bare_cpu[p] * 1e6
         win_us = runs[p][best][2] / (a.seconds / dt) * 1e6
         g_us = ground_us[p]
-        print(f'compiled {p}, where the time goes (us CPU per step, best runs): ground step {g_us:.1f}, '
+        print(f'compiled {p}, where the time goes (us CPU per step, best runs): '
+              f'ground step {g_us:.1f}, '
               f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
               f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - g_us - win_us:.1f} '
               f'(of {total_us:.1f}); the ground step alone allows {1e6 / (g_us / dt):.1f}x')

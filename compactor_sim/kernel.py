@@ -428,7 +428,8 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
                          g.dt_s, g._relax_step, g._relax_h_step, g.surface_offset,
                          g._offset_step, g._acc_h, g._acc_v, g.N, g.nx, g._F, g.P, g._lam_dt,
                          g.lam_c, g._relax_q_step, g._acc_q, g.dx_m, g.dz_m, g.width_m,
-                         _ground_consts(g), _quad_buffer(g), ds, dc, buf, cell_forces, surface, wall_mean,
+                         _ground_consts(g), _quad_buffer(g), ds, dc, buf, cell_forces, surface,
+                         wall_mean,
                          g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g),
                          _source_args(g))
     _state_from(g)

@@ -229,7 +229,7 @@ def test_loop_equals_vectorised_in_plastic_flow(step):
     from compactor_sim import kernel
     other = reference.advance_loop if step == 'loop' else kernel.advance_compiled
     weak = FILL.with_(cohesion_loose_pa=200.0, cohesion_dense_pa=200.0, friction_deg=5.0)
-    a, b = uniform_grid(material=weak, precision=EXACT), uniform_grid(material=weak, precision=EXACT)
+    a, b = (uniform_grid(material=weak, precision=EXACT) for _ in range(2))
     for g in (a, b):
         p = np.zeros(g.nx)
         p[6:10] = 30e3
