@@ -93,6 +93,25 @@ def test_float32_follows_float64_until_the_runs_part():
     assert sims[0].drum.z_m == pytest.approx(sims[1].drum.z_m, rel=1e-4)
 
 
+def test_numpy_step_in_float32_follows_the_compiled_one():
+    """SoilGrid.advance (numpy) on a float32 grid: the same arrays in the same type, so
+    over 300 steps with compaction it stays within 1e-4 of the largest velocity of the
+    compiled float32 step (their operations round in another order) and keeps its
+    arrays float32 (no silent promotion to double)."""
+    sims = [Simulation(_scene('float32', 0, nx=20, nz=8), settings=Settings(30.0, 1.2, 1.5))
+            for _ in range(2)]
+    sims[1].soil_step, sims[1]._compiled = sims[1].grid.advance, False
+    for _ in range(300):
+        for s in sims:
+            s.step()
+    a, b = (s.grid for s in sims)
+    assert a.rho.max() > 1600
+    assert np.allclose(a.V, b.V, rtol=0, atol=1e-4 * np.abs(a.V).max())
+    assert np.allclose(a.rho, b.rho, rtol=1e-6)
+    for name in ('V', 'Th', 'Tv', 'P', 'Ch', 'Sh', 'lam_c', 'keep', '_relax_step', '_acc_q'):
+        assert getattr(b, name).dtype == np.float32, name
+
+
 def test_long_static_load_in_float32_settles_and_does_not_drift():
     """The lattice steps near its stability bound: round-off must not grow. A surface
     load held for 60 s (about 200 000 steps, below the compaction pressure) settles in
