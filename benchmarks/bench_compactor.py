@@ -81,7 +81,9 @@ _ARITH = re.compile(r'\bv(?:add|sub|mul|div|min|max|f[n]?m(?:add|sub)\d+)p([sd])
 def packed_ops():
     """The ground step's hot loops compiled now in float32 and float64 (numba cannot
     show the machine code of cached functions) and their packed arithmetic counted:
-    {loop: {dtype: 'ymm ps 12, ...'}}. ps on ymm: 8 floats per instruction."""
+    {loop: {dtype: 'ymm ps 12, ...'}}. ps on ymm: 8 floats per instruction. '_soil' is
+    the whole step (its quads' loop, the helpers as inlined, and the double-precision
+    surface sums: the ymm pd of float32)."""
     from numba import njit
     out = {}
     for fn, arrays, extra in ((kernel._links_acc, 8, (True,)), (kernel._capped_links, 7, ()),
@@ -94,10 +96,21 @@ def packed_ops():
             fresh(*args, *(dt(x) if isinstance(x, float) else x for x in extra))
             sig = [s for s in fresh.signatures if str(s[0].dtype) == np.dtype(dt).name][0]
             found = _ARITH.findall(fresh.inspect_asm(sig))
-            kinds = sorted(set(found), key=lambda k: (k[1], k[0]), reverse=True)
-            out[fn.__name__][np.dtype(dt).name] = ', '.join(
-                f'{w}mm p{t} {found.count((t, w))}' for t, w in kinds) or 'none'
+            out[fn.__name__][np.dtype(dt).name] = _kinds(found)
+    fresh = njit(fastmath=True, error_model='numpy')(kernel._soil.py_func)
+    out['_soil (quads)'] = {}                      # the whole step: its quads' loop and
+    for p in ('float32', 'float64'):               # the double surface sums besides
+        g = Scene(nx=12, nz=5, precision=p).build()
+        fresh(*kernel._grid_args(g), 0, np.zeros(0), *kernel._grid_tail(g))
+        sig = [s for s in fresh.signatures if str(s[0].dtype) == p][0]
+        out['_soil (quads)'][p] = _kinds(_ARITH.findall(fresh.inspect_asm(sig)))
     return out
+
+
+def _kinds(found):
+    """'ymm ps 9, xmm ps 2' from the (type, register) pairs of packed instructions."""
+    kinds = sorted(set(found), key=lambda k: (k[1], k[0]), reverse=True)
+    return ', '.join(f'{w}mm p{t} {found.count((t, w))}' for t, w in kinds) or 'none'
 
 
 def rate(sim, seconds):
@@ -204,7 +217,7 @@ def main():
           f'in float64 the compiled loop equals the numpy step to 1e-9 (test_compactor_soil), '
           f'float32 equals it in statistics (test_compactor_precision)')
     for name, ops in packed_ops().items():
-        print(f'packed arithmetic of {name:<13}: float32 {ops["float32"]:<24} '
+        print(f'packed arithmetic of {name:<13}: float32 {ops["float32"]:<31} '
               f'float64 {ops["float64"]}')
     print(f'target >= 20x real time on one core (CPU time), compiled ({default}, median of '
           f'{a.repeats}): {"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
