@@ -4,21 +4,29 @@ The default scene, a 100 x 20 cell ground (20 m x 2 m) with a vibrating drum
 at the time step the model needs (the explicit scheme's stability limit, see
 SoilGrid.stable_dt), run three ways in the same process: the compiled loop
 (compactor_sim.kernel.run_steps: drum, plane-strain ground and the compaction
-updates in numba, the default of Simulation), the vectorised numpy step (SoilGrid.advance, step by
-step) and, on a short span, the per-cell Python loop (compactor_sim.reference).
-Target: >= 20x real time per CPU second for the compiled loop (CPU time of this
-process: the wall-clock rate drops when other jobs share the cores). Compilation
-is not timed. A split of the compiled loop's time follows: the ground step alone
+updates in numba, the default of Simulation) with the ground state in float64 and
+in float32 (SoilGrid precision; --repeats runs of each from the same start,
+alternating, so each float32 run is compared with the float64 run just before it),
+the vectorised numpy step (SoilGrid.advance, step by step, float64) and, on a short
+span, the per-cell Python loop (compactor_sim.reference, float64).
+Target: >= 20x real time per CPU second for the compiled loop at the default
+precision, median of the runs (CPU time of this process: the wall-clock rate drops
+when other jobs share the cores). Compilation is not timed. A split of the compiled
+loop's time follows (best runs): the ground step alone
 (kernel._soil repeated in compiled code), the compaction updates (the loop with and
 without them), the windows' measures (CMV, kB, mode: Python, timed around
 Simulation._close_window) and the rest (drum, loop, Python between stretches).
 After the speed figures, one line per fidelity check of the model,
-measured against expected (``--no-fidelity`` skips them, ~1 min).
+measured against expected (``--no-fidelity`` skips them, ~1 min). The packed
+arithmetic of the ground step's hot loops is read from code compiled in this process
+(float32: ymm ps, eight floats an instruction).
 
-    .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--loop-seconds 0.03]
+    .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--repeats 3]
+        [--loop-seconds 0.03] [--no-fidelity]
 """
 import argparse
 import os
+import re
 import time
 
 os.environ.setdefault('OMP_NUM_THREADS', '1')     # one core
@@ -29,7 +37,7 @@ from compactor_sim import drum, kernel, measures, reference  # noqa: E402
 from compactor_sim.drum import Settings  # noqa: E402
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation,  # noqa: E402
                                  largest_fall, standing_response)
-from compactor_sim.soil import SPREADING_EXPONENT, SoilGrid  # noqa: E402
+from compactor_sim.soil import DEFAULT_PRECISION, SPREADING_EXPONENT, SoilGrid  # noqa: E402
 
 
 def ground_step_us(sim, steps=2000):
@@ -67,6 +75,44 @@ def vector_bits():
     return 512 if 'zmm' in asm else 256 if 'ymm' in asm else 128
 
 
+_ARITH = re.compile(r'\bv(?:add|sub|mul|div|min|max|f[n]?m(?:add|sub)\d+)p([sd])\s[^\n]*%([xyz])mm')
+
+
+def packed_ops():
+    """The ground step's hot loops compiled now in float32 and float64 (numba cannot
+    show the machine code of cached functions) and their packed arithmetic counted:
+    {loop: {dtype: 'ymm ps 12, ...'}}. ps on ymm: 8 floats per instruction. '_soil' is
+    the whole step (its quads' loop, the helpers as inlined, and the double-precision
+    surface sums: the ymm pd of float32)."""
+    from numba import njit
+    out = {}
+    for fn, arrays, extra in ((kernel._links_acc, 8, (True,)), (kernel._capped_links, 7, ()),
+                              (kernel._newton, 12, ()), (kernel._addq, 3, (0.5,)),
+                              (kernel._relax_acc, 3, (True,))):
+        fresh = njit(fastmath=True, error_model='numpy')(fn.py_func)
+        out[fn.__name__] = {}
+        for dt in (np.float32, np.float64):
+            args = [np.ones(64, dt) for _ in range(arrays)]
+            fresh(*args, *(dt(x) if isinstance(x, float) else x for x in extra))
+            sig = [s for s in fresh.signatures if str(s[0].dtype) == np.dtype(dt).name][0]
+            found = _ARITH.findall(fresh.inspect_asm(sig))
+            out[fn.__name__][np.dtype(dt).name] = _kinds(found)
+    fresh = njit(fastmath=True, error_model='numpy')(kernel._soil.py_func)
+    out['_soil (quads)'] = {}                      # the whole step: its quads' loop and
+    for p in ('float32', 'float64'):               # the double surface sums besides
+        g = Scene(nx=12, nz=5, precision=p).build()
+        fresh(*kernel._grid_args(g), 0, np.zeros(0), *kernel._grid_tail(g))
+        sig = [s for s in fresh.signatures if str(s[0].dtype) == p][0]
+        out['_soil (quads)'][p] = _kinds(_ARITH.findall(fresh.inspect_asm(sig)))
+    return out
+
+
+def _kinds(found):
+    """'ymm ps 9, xmm ps 2' from the (type, register) pairs of packed instructions."""
+    kinds = sorted(set(found), key=lambda k: (k[1], k[0]), reverse=True)
+    return ', '.join(f'{w}mm p{t} {found.count((t, w))}' for t, w in kinds) or 'none'
+
+
 def rate(sim, seconds):
     """Simulated seconds per wall second and per CPU second of this process over ``seconds``
     of simulated time (CPU time is what one core gives when other jobs share the machine)."""
@@ -75,35 +121,56 @@ def rate(sim, seconds):
     return seconds / (time.perf_counter() - t0), seconds / (time.process_time() - c0)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--seconds', type=float, default=3.0, help='simulated span, compiled/numpy')
-    ap.add_argument('--loop-seconds', type=float, default=0.03, help='simulated span, loop')
-    ap.add_argument('--nx', type=int, default=100)
-    ap.add_argument('--nz', type=int, default=20)
-    ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
-    a = ap.parse_args()
-    drum.use_wide_vectors()      # before anything compiles (the compactor node does the same)
-    scene = Scene(nx=a.nx, nz=a.nz)
-    settings = Settings(30.0, 1.2, 1.0)
-    fast = Simulation(scene, settings=settings)
-    dt = fast.dt_s
-    fast.run_for(0.2)                              # compile (or load the cache), run-up
+def compiled_run(scene, settings, seconds):
+    """One timed run of the compiled loop from the scene's start (0.2 s run-up untimed):
+    (per wall second, per CPU second, CPU s of the windows' measures, the Simulation)."""
+    sim = Simulation(scene, settings=settings)
+    sim.run_for(0.2)                               # compile (or load the cache), run-up
     window_cpu = [0.0]
-    close = fast._close_window
+    close = sim._close_window
 
     def timed_close():                             # CPU time of the windows' measures
         c0 = time.process_time()
         w = close()
         window_cpu[0] += time.process_time() - c0
         return w
-    fast._close_window = timed_close
-    comp, comp_cpu = rate(fast, a.seconds)
-    ground_us = ground_step_us(fast)
-    bare = Simulation(scene, settings=settings)        # the same loop without compaction updates
-    bare.run_for(0.2)
-    bare.grid.substeps = 10 ** 9
-    _, bare_cpu = rate(bare, min(a.seconds, 1.0))
+    sim._close_window = timed_close
+    wall, cpu = rate(sim, seconds)
+    return wall, cpu, window_cpu[0], sim
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--seconds', type=float, default=3.0, help='simulated span, compiled/numpy')
+    ap.add_argument('--loop-seconds', type=float, default=0.03, help='simulated span, loop')
+    ap.add_argument('--nx', type=int, default=100)
+    ap.add_argument('--nz', type=int, default=20)
+    ap.add_argument('--repeats', type=int, default=3,
+                    help='timed runs of each precision, alternating')
+    ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
+    a = ap.parse_args()
+    if a.repeats < 1 or a.seconds <= 0 or a.loop_seconds <= 0:
+        ap.error('--repeats, --seconds and --loop-seconds must be positive')
+    drum.use_wide_vectors()      # before anything compiles (the compactor node does the same)
+    settings = Settings(30.0, 1.2, 1.0)
+    precisions = ('float64', 'float32')
+    scenes = {p: Scene(nx=a.nx, nz=a.nz, precision=p) for p in precisions}
+    for p in precisions:                           # compile both before timing
+        Simulation(scenes[p], settings=settings).run_for(0.01)
+    runs = {p: [] for p in precisions}
+    for _ in range(a.repeats):                     # alternating, from the same start
+        for p in precisions:
+            runs[p].append(compiled_run(scenes[p], settings, a.seconds))
+    dt = runs['float64'][0][3].dt_s
+    ground_us = {p: ground_step_us(runs[p][-1][3]) for p in precisions}
+    bare_cpu = {p: 0.0 for p in precisions}
+    for _ in range(a.repeats):                     # the same loop without compaction updates
+        for p in precisions:
+            bare = Simulation(scenes[p], settings=settings)
+            bare.run_for(0.2)
+            bare.grid.substeps = 10 ** 9
+            bare_cpu[p] = max(bare_cpu[p], rate(bare, min(a.seconds, 1.0))[1])
+    scene = scenes['float64']
     vec_sim = Simulation(scene, settings=settings, soil_step=None)
     vec_sim.soil_step, vec_sim._compiled = vec_sim.grid.advance, False    # numpy, step by step
     vec_sim.run_for(0.2)
@@ -115,24 +182,45 @@ def main():
     print(f'grid {a.nx} x {a.nz} cells ({a.nx * scene.dx_m:.0f} m x {a.nz * scene.dz_m:.1f} m), '
           f'dt = {dt * 1e6:.0f} us ({1 / dt:.0f} steps per simulated second), '
           f'load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
-    for name, w, c, span in (('compiled (numba)', comp, comp_cpu, a.seconds),
-                             ('vectorised numpy', vec, vec_cpu, a.seconds),
+    cpu = {p: np.array([r[1] for r in runs[p]]) for p in precisions}
+    for p in precisions:
+        c = cpu[p]
+        best = int(np.argmax(c))
+        print(f'compiled {p:<8}: {runs[p][best][0]:8.3f} x real time per wall second, '
+              f'{c[best]:7.3f} x per CPU second ({dt / c[best] * 1e6:7.1f} us CPU per step; '
+              f'best of {a.repeats} runs of {a.seconds:g} s, all '
+              f'{"/".join(f"{x:.1f}" for x in c)}, median {np.median(c):.1f})')
+    for name, w, c, span in (('vectorised numpy', vec, vec_cpu, a.seconds),
                              ('per-cell loop', loop, loop_cpu, a.loop_seconds)):
         print(f'{name:<17}: {w:8.3f} x real time per wall second, {c:7.3f} x per CPU second '
-              f'({dt / c * 1e6:7.1f} us CPU per step, {span:g} s simulated)')
-    print(f'compiled / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); compiled / per-cell: '
-          f'{comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: {vec_cpu / loop_cpu:6.0f} x')
-    total_us, bare_us = dt / comp_cpu * 1e6, dt / bare_cpu * 1e6
-    win_us = window_cpu[0] / (a.seconds / dt) * 1e6
-    print(f'compiled, where the time goes (us CPU per step): ground step {ground_us:.1f}, '
-          f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
-          f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - ground_us - win_us:.1f} '
-          f'(of {total_us:.1f}); the ground step alone allows {1e6 / (ground_us * (1 / dt)):.1f}x')
+              f'({dt / c * 1e6:7.1f} us CPU per step, {span:g} s simulated, float64)')
+    ratio = cpu['float32'] / cpu['float64']        # each pair run back to back
+    print(f'float32 / float64: {ratio.max():.2f} x best, {np.median(ratio):.2f} x median, '
+          f'{ratio.min():.2f}-{ratio.max():.2f} over {a.repeats} pairs run back to back (CPU time)')
+    default = DEFAULT_PRECISION
+    comp_cpu = float(np.median(cpu[default]))
+    print(f'compiled ({default}) / numpy : {comp_cpu / vec_cpu:8.2f} x (CPU time); '
+          f'compiled / per-cell: {comp_cpu / loop_cpu:6.0f} x; numpy / per-cell: '
+          f'{vec_cpu / loop_cpu:6.0f} x')
+    for p in precisions:
+        best = int(np.argmax(cpu[p]))               # best runs: the least disturbed
+        total_us, bare_us = dt / cpu[p][best] * 1e6, dt / bare_cpu[p] * 1e6
+        win_us = runs[p][best][2] / (a.seconds / dt) * 1e6
+        g_us = ground_us[p]
+        print(f'compiled {p}, where the time goes (us CPU per step, best runs): '
+              f'ground step {g_us:.1f}, '
+              f'compaction updates {total_us - bare_us:.1f}, windows\' measures (Python, '
+              f'measures.py) {win_us:.1f}, drum + loop + the rest {bare_us - g_us - win_us:.1f} '
+              f'(of {total_us:.1f}); the ground step alone allows {1e6 / (g_us / dt):.1f}x')
     print(f'numba loops {vector_bits()} bits wide (512 asked for by drum.use_wide_vectors: '
           f'{drum.WIDE_VECTORS}); one scheme (no other time stepping, no update skipped): '
-          f'the compiled loop equals the numpy step to 1e-9 (test_compactor_soil)')
-    print(f'target >= 20x real time on one core (CPU time), compiled: '
-          f'{"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
+          f'in float64 the compiled loop equals the numpy step to 1e-9 (test_compactor_soil), '
+          f'float32 equals it in statistics (test_compactor_precision)')
+    for name, ops in packed_ops().items():
+        print(f'packed arithmetic of {name:<13}: float32 {ops["float32"]:<31} '
+              f'float64 {ops["float64"]}')
+    print(f'target >= 20x real time on one core (CPU time), compiled ({default}, median of '
+          f'{a.repeats}): {"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if not a.no_fidelity:
         fidelity()
 
@@ -191,16 +279,24 @@ def fidelity():
     line('CMV frozen ground, degree 0.90-0.99', '/'.join(f'{c:.0f}' for c in cmvs) + ' (' +
          ','.join(measures.MODES[x['mode']][:6] for x in fr) + ')', 'rising or flagged', flagged)
     for st in (Settings(30.0, 2.0, 0.5), Settings(50.0, 2.0, 0.5)):
-        sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1800.0), Layer(10.0, SUBGRADE, 1900.0)],
-                   wall=False, lane_margin_m=0.8)
-        sim = Simulation(sc, settings=st)
-        start = measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4)
-        docs = np.concatenate([[start], sim.degree_by_pass(6, 1.6, 3.6)])   # passes 0-6
-        k, drop = largest_fall(docs)
+        # threshold-driven: which pass breaks the fill moves with rounding, so over four
+        # starts 1e-6 kg/m3 apart and seven passes (as test_compactor_soil judges it)
+        falls = []
+        for start_k in range(4):
+            sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1800.0 + 1e-6 * start_k),
+                                             Layer(10.0, SUBGRADE, 1900.0)],
+                       wall=False, lane_margin_m=0.8)
+            sim = Simulation(sc, settings=st)
+            start = measures.track_degree_of_compaction(sim.grid, 1.6, 3.6, 0.4)
+            docs = np.concatenate([[start], sim.degree_by_pass(7, 1.6, 3.6)])   # passes 0-7
+            k, drop = largest_fall(docs)
+            falls.append((bool(sim.grid.crushed_kg_m3 > 0 and k > 0 and drop > 0.02), drop,
+                          docs[k], k))
+        _, drop, peak, k = max(falls, key=lambda f: f[1])
         # 30 Hz breaks by peak stress, 50 Hz (far above resonance) by input energy
         line(f'{st.frequency_hz:g} Hz/2 mm/0.5 m/s crushes (1800 kg/m3): degree',
-             f'peak {docs[k]:.3f} (pass {k}) then {docs[k] - drop:.3f}', 'peak, then falls > 0.02',
-             bool(sim.grid.crushed_kg_m3 > 0 and k > 0 and drop > 0.02))
+             f'{sum(f[0] for f in falls)}/4 starts (peak {peak:.3f}, pass {k}, then '
+             f'{peak - drop:.3f})', 'peak, falls > 0.02, >= 3/4', sum(f[0] for f in falls) >= 3)
     ppv = []
     for d in (1.0, 2.0, 4.0, 8.0):
         frozen = FILL.with_(p_c0_pa=1e9)
