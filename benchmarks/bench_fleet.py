@@ -27,7 +27,8 @@ blocks, and measures:
 - CPU: cores used by the fleet's processes (their CPU seconds / wall seconds,
   from /proc) and the whole machine's busy fraction over the run (other work
   on the machine included), and per pair relative to the first N (the
-  baseline, same process);
+  baseline, same process); 'probe': cores of this benchmark process itself (its
+  watcher of every status and its block counter share the machine with the fleet);
 - memory: resident set of the fleet's processes at the end, per pair.
 
 N is kept when every block arrived, every pair reads OK, the worst ratio is >=
@@ -53,7 +54,7 @@ from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E40
 prepare_ros_environment()
 
 SAMPLE_RATE_HZ = 5000.0
-BLOCK = 500   # samples per block (--block)
+BLOCK = None  # samples per block (--block; default: the fleet's, runner.FLEET_BLOCK_S)
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 
 
@@ -175,6 +176,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
         time.sleep(2.0 + 0.02 * n)
         pids = _descendants(p.pid for p, _ in graph.procs.values())
         cpu0, (busy0, tot0), wall0 = _cpu_s(pids), _machine_busy(), time.monotonic()
+        probe0 = time.process_time()      # this process: the watcher and the block counter
         # every gearbox released within one round trip (one by one, the first ones would
         # finish before the last ones start)
         released = watcher.set_parameters_all([f'{ns}/gearbox_sim' for ns in namespaces],
@@ -183,12 +185,12 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
         if refused:
             raise RuntimeError(f'release refused: {refused}')
         def statuses():
+            # the newest entry of each status series (not the whole history: polled
+            # every 0.2 s, that walk grew with the run and took CPU from the fleet)
             with watcher.lock:
-                last = {}
-                for series in log.estimates.values():
-                    for _, level, values, message, hw in series:
-                        last[hw] = dict(values, level=level, message=message)
-            return last
+                newest = [series[-1] for series in log.estimates.values() if series]
+            return {hw: dict(values, level=level, message=message)
+                    for _, level, values, message, hw in newest}
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
         backlog_s = 0.0
@@ -215,6 +217,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                 counts, changed = counter.counts(), time.monotonic()
         wall = time.monotonic() - wall0
         cpu1, (busy1, tot1) = _cpu_s(pids), _machine_busy()
+        probe_cores = (time.process_time() - probe0) / wall
         rss_mb = _rss_mb(pids)
         # A loaded diagnostics may still be working through its reader queue: late is not
         # lost, so wait until every count is complete or has stopped growing for 4 s.
@@ -246,6 +249,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                         'ratio': counter.ratio(ns)})
         return {'n': n, 'expected': expected, 'per': per, 'wall_s': wall,
                 'fleet_cores': (cpu1 - cpu0) / wall, 'max_delay_s': counter.max_delay_s,
+                'probe_cores': probe_cores,
                 'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1),
                 'startup_s': startup_s, 'rss_mb': rss_mb,
                 'backlog_s': backlog_s,
@@ -262,7 +266,10 @@ def main():
     ap.add_argument('--max-n', type=int, default=100)
     ap.add_argument('--levels', help='comma-separated N to run instead of the sweep')
     ap.add_argument('--min-ratio', type=float, default=0.98)
-    ap.add_argument('--block', type=int, default=BLOCK, help=f'samples per block (default {BLOCK})')
+    from condition_monitoring_sim.runner import FLEET_BLOCK_S
+    fleet_block = int(round(FLEET_BLOCK_S * SAMPLE_RATE_HZ))
+    ap.add_argument('--block', type=int, default=fleet_block,
+                    help=f"samples per block (default {fleet_block}, a fleet's {FLEET_BLOCK_S:g} s)")
     ap.add_argument('--hosts', type=int, default=os.cpu_count() or 1,
                     help='node_host processes (default: one per CPU); 0 = one process per node')
     ap.add_argument('--diag-param', action='append', metavar='KEY=VALUE',
@@ -312,12 +319,12 @@ def main():
           + (f", diagnostics {' '.join(f'{k}={v}' for k, v in diag.items())}" if diag else ''))
     print(f"{'N':>3} {'start s':>7} {'blocks expected':>15} {'received':>9} {'lost':>5} "
           f"{'not OK':>6} {'worst RT':>8} {'backlog s':>9} {'cores':>6} {'per pair vs first':>17} "
-          f"{'busy':>5} {'MB/pair':>7} {'delay s':>7}  verdict")
+          f"{'busy':>5} {'probe':>5} {'MB/pair':>7} {'delay s':>7}  verdict")
     for r in rows:
         print(f"{r['n']:>3} {r['startup_s']:>7.1f} {r['expected'] * r['n']:>15} "
               f"{r['received']:>9} {r['lost']:>5} {len(r['not_ok']):>6} {r['worst']:>8.3f} "
               f"{r['backlog_s']:>9.2f} {r['fleet_cores']:>6.2f} {r['per_pair_vs_1']:>17.2f} "
-              f"{100 * r['machine_busy']:>4.0f}% {r['rss_mb'] / r['n']:>7.1f} "
+              f"{100 * r['machine_busy']:>4.0f}% {r['probe_cores']:>5.2f} {r['rss_mb'] / r['n']:>7.1f} "
               f"{r['max_delay_s']:>7.2f}  {'real time' if r['ok'] else 'FAILS'}")
     if rows and rows[-1]['ok']:
         print(f'largest N kept in real time: >= {best} (every N tried passed)')

@@ -203,7 +203,10 @@ class Graph:
         return codes
 
 
-WATCHER_BATCH_S = 0.02   # arrivals gather this long before each of the watcher's waits
+# Arrivals gather this long before each of the watcher's waits. Each wait rebuilds a set
+# of every kept client and subscription (hundreds with a fleet) in Python: at 0.02 s the
+# benchmark's own process took 0.32 core of two beside a fleet of 100 pairs.
+WATCHER_BATCH_S = 0.1
 
 
 class Watcher:

@@ -114,7 +114,10 @@ def _report(args):
     return 0
 
 
-FLEET_BLOCK_S = 0.1   # stream seconds per gearbox message in a fleet
+# Stream seconds per gearbox message in a fleet: every message costs its publisher, DDS,
+# the executor and the analysis queue the same whatever its length; 25-pair hosts used
+# 0.47-0.54 core with 0.25 s blocks against 0.62-0.75 with 0.1 s (runs alternated).
+FLEET_BLOCK_S = 0.25
 
 
 def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_factor=1.0,
@@ -129,7 +132,8 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
     pacing (no /clock): the pairs are independent machines. The gearboxes send
     FLEET_BLOCK_S blocks (a ``block_size`` in ``extra_gearbox`` overrides it): a lone
     gearbox's 100-sample blocks are 50 messages/s at 5 kHz, which 100 pairs on two cores
-    cannot carry (their reader queues overflowed: time gaps of seconds, STALE inputs).
+    cannot carry (their reader queues overflowed: time gaps of seconds, STALE inputs),
+    and each message costs the same CPU at both ends whatever its length.
     """
     per_gearbox = per_gearbox or {}
     bad = sorted(i for i in per_gearbox if not 1 <= i <= n_gearboxes)

@@ -106,7 +106,7 @@ class MonitorConfig:
 
 
 # A sub-band of the long window's LSCF fit that held no mode in EMPTY_BAND_FITS fits in a
-# row is fitted again only every EMPTY_BAND_REFIT_HOPS hops once the baseline is learnt (the gearbox's band to 0.4 fs has
+# row is fitted again only every EMPTY_BAND_REFIT_HOPS fits (the gearbox's band to 0.4 fs has
 # three empty sub-bands of five: half the work). Shifts are judged on the modes that are
 # tracked, whose sub-bands are fitted every hop; a mode appearing in an empty sub-band is
 # seen at most this many hops late (new modes far from the baseline raise nothing).
@@ -387,12 +387,17 @@ class ModalMonitor:
                 return identify_frf(spectra, self.inp, self.outs, band_hz,
                                     max_order=c.lscf_max_order)[0]
             # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
-            # hops once the baseline is learnt (always while learning) and once they were
-            # empty in EMPTY_BAND_FITS fits in a row (a mode found now and then keeps its
-            # sub-band fitted every hop)
-            ready = self.tracker.baseline_ready
+            # fits once they were empty in EMPTY_BAND_FITS fits in a row (a mode found now
+            # and then keeps its sub-band fitted every hop), while learning too: a fleet
+            # starts together, and its learning fits came in a burst (a quarter less
+            # CPU to the baseline, the same baselines on the gearbox and in tables 2-7)
+            # a sub-band holding a baseline mode is fitted at every hop, found or not: a
+            # tracked mode missed in a few noisy windows must be looked for again at once
+            base = [t.baseline_hz for t in self.tracker.tracks
+                    if not t.is_new and np.isfinite(t.baseline_hz)]
             skip = {k for k, (empty, since) in self._empty_bands.items()
-                    if ready and empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS}
+                    if empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS
+                    and not any(k[0] <= f <= k[1] for f in base)}
             counts = {}
             modes = identify_frf(spectra, self.inp, self.outs, band_hz,
                                  max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]

@@ -57,8 +57,11 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path, hosts):
         for f in est.values():
             nearest = min(truth, key=lambda t: abs(t - f))
             assert abs(f - nearest) / nearest < 0.01, (m['namespace'], est, truth)
-    e1, e2 = (list(m['est_hz'].values()) for m in machines)
-    top1, top2 = max(e1), max(e2)
+    # the top baseline mode of each (a last 3 s window may have missed a mode for a few
+    # windows, then its estimate reads NaN; the baseline says which gearbox was learnt)
+    b1, b2 = ([v for k, v in m['values'].items()
+               if k.startswith('mode_') and k.endswith('_baseline_hz')] for m in machines)
+    top1, top2 = max(b1), max(b2)
     assert top2 / top1 == pytest.approx(math.sqrt(0.8), rel=0.01)
 
 
@@ -75,12 +78,12 @@ def test_bad_arguments_one_line(args, words, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_fleet_gearboxes_send_tenth_of_a_second_blocks_unless_told():
-    """A fleet's gearboxes send 0.1 s blocks (10 messages/s each, at any sample rate); a
+def test_fleet_gearboxes_send_quarter_second_blocks_unless_told():
+    """A fleet's gearboxes send 0.25 s blocks (4 messages/s each, at any sample rate); a
     --gearbox-param block_size, for all or for one gearbox, still wins."""
     from condition_monitoring_sim.runner import fleet_scenario
     sc = fleet_scenario(3, 10.0, 5000.0, extra_gearbox=None, per_gearbox={2: {'block_size': 50}})
     sizes = [n.params['block_size'] for n in sc.nodes if n.executable == 'gearbox_sim']
-    assert sizes == [500, 50, 500]
+    assert sizes == [1250, 50, 1250]
     sc = fleet_scenario(2, 10.0, 20000.0, extra_gearbox={'block_size': 1000})
     assert [n.params['block_size'] for n in sc.nodes if n.executable == 'gearbox_sim'] == [1000] * 2
