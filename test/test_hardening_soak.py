@@ -6,7 +6,8 @@ resident memory of both processes stays flat after warm-up, the identified
 frequencies do not drift (first windows vs last windows, both against
 gearbox/true_modes), and the level never leaves OK (no WARN/ERROR status and
 no level change in the node's log). Every block is analysed: no time gaps,
-no bad input, ~3600 windows.
+no bad input, ~3600 hops judged (a long-window fit, or while steady the short window
+alone: steady_hops).
 
 Pacing: the simulator alone runs an hour in ~10 s, but at real_time_factor 0
 it would outrun the analysis (~25 ms of compute per simulated second since the
@@ -66,9 +67,13 @@ def test_one_simulated_hour(node_process, ros_node):
         rss.append((sim_s(), rss_mb(gear.proc.pid), rss_mb(diag.proc.pid)))
         time.sleep(2.0)
     wall_sim = time.monotonic() - wall0
-    # the analysis finishes its queue, then the final status
+    # the analysis finishes its queue, then the final status; every hop is judged: a
+    # long-window fit, or while steady the short window alone (steady_hops)
+    def hops_judged():
+        kv = (watcher.last() or [0, 0, {}])[2]
+        return int(float(kv.get('windows_analysed', 0))) + int(float(kv.get('hops_steady', 0)))
     assert wait_for(lambda: (watcher.last() or [0, 0, {}])[2].get('analysis_backlog_blocks') == '0'
-                    and int(watcher.last()[2]['windows_analysed']) >= 0.95 * SIM_HOUR_S, 120), \
+                    and hops_judged() >= 0.95 * SIM_HOUR_S, 120), \
         (watcher.last(), diag.output()[-2000:])
     rss.append((sim_s(), rss_mb(gear.proc.pid), rss_mb(diag.proc.pid)))
     wall_total = time.monotonic() - wall0
@@ -83,7 +88,8 @@ def test_one_simulated_hour(node_process, ros_node):
           f'(+{wall_total - wall_sim:.1f} s '
           f'to drain) at real_time_factor {SOAK_RTF:g}; RSS gearbox_sim {rss[0][1]:.0f} -> '
           f'{warm[1]:.0f} (sim {warm[0]:.0f} s) -> {end[1]:.0f} MB, diagnostics {rss[0][2]:.0f} '
-          f'-> {warm[2]:.0f} -> {end[2]:.0f} MB; windows {last[2]["windows_analysed"]}, '
+          f'-> {warm[2]:.0f} -> {end[2]:.0f} MB; windows {last[2]["windows_analysed"]} '
+          f'(+{last[2].get("hops_steady", 0)} steady hops), '
           f'blocks {last[2]["blocks_received"]}, gaps {last[2]["time_gaps"]}')
     marks = [next(r for r in rss if r[0] >= k * SIM_HOUR_S / 6) for k in range(1, 6)]
     print('  RSS (sim s: gearbox_sim, diagnostics MB): ' + ', '.join(
