@@ -342,7 +342,6 @@ class ModalMonitor:
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
-        self._since_long = 1
 
     def gap(self):
         """The stream skipped samples: only the partial segment is lost, windows go on."""
