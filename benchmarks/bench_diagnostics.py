@@ -63,12 +63,12 @@ def stream_config(with_hop=False, **settings):
     return MonitorConfig(**{**settings, **extra})
 
 
-def _stream_label(sep=', '):
+def _stream_label():
     """The command line's stream settings for a table title ('' when defaults)."""
     parts = ([f"hop {STREAM['hop_s']:g} s"] if 'hop_s' in STREAM else []) + \
         ([f"long window every {STREAM['steady_hops']} hop(s) when steady"]
          if 'steady_hops' in STREAM else [])
-    return ''.join(sep + x for x in parts)
+    return ''.join(', ' + x for x in parts)
 
 
 def make_sim(n, noise, seed, factor=1.0, mesh=None):

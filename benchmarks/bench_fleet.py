@@ -193,7 +193,6 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                     for _, level, values, message, hw in newest}
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
-        backlog_s = 0.0
         trace = {}    # 5 s slot of the run -> largest backlog any diagnostics reported in it
         live = {}     # hw -> the first status that was not OK while its stream ran
 
@@ -210,7 +209,6 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
             watch_levels()
             now_backlog = max([0.0] + [float(v.get('analysis_backlog_s', 0.0))
                                        for v in statuses().values()])
-            backlog_s = max(backlog_s, now_backlog)
             k = int((time.monotonic() - wall0) // 5)       # the largest per 5 s of the run
             trace[k] = max(trace.get(k, 0.0), now_backlog)
             if counter.counts() != counts:
@@ -252,7 +250,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                 'probe_cores': probe_cores,
                 'machine_busy': (busy1 - busy0) / max(tot1 - tot0, 1),
                 'startup_s': startup_s, 'rss_mb': rss_mb,
-                'backlog_s': backlog_s,
+                'backlog_s': max(trace.values(), default=0.0),
                 'backlog_trace': [trace.get(k, 0.0) for k in range(max(trace, default=-1) + 1)]}
     finally:
         graph.stop()
