@@ -118,6 +118,16 @@ def _report(args):
 # the executor and the analysis queue the same whatever its length; 25-pair hosts used
 # 0.47-0.54 core with 0.25 s blocks against 0.62-0.75 with 0.1 s (runs alternated).
 FLEET_BLOCK_S = 0.25
+# golden-ratio fraction: pair i's hop phase is frac(i * φ⁻¹) of the steady cycle, spread
+# evenly over any run of consecutive pairs (whichever host holds them)
+_PHASE_STEP = (5 ** 0.5 - 1) / 2
+
+
+def fleet_hop_phase(i, steady_hops):
+    """Diagnostics ``hop_phase`` of pair i (hops, in [0, steady_hops)): gearboxes released
+    together stream in lockstep, and monitors with one phase would fit in the same instant
+    (the host's analysis queues them: a backlog every hop); distinct phases spread them."""
+    return round((i * _PHASE_STEP) % 1.0 * steady_hops, 4) % steady_hops
 
 
 def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_factor=1.0,
@@ -136,6 +146,8 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
     and each message costs the same CPU at both ends whatever its length.
     """
     per_gearbox = per_gearbox or {}
+    from diagnostics.monitor import MonitorConfig
+    steady_hops = int((extra_diag or {}).get('steady_hops', MonitorConfig.steady_hops))
     bad = sorted(i for i in per_gearbox if not 1 <= i <= n_gearboxes)
     if bad:
         raise ScenarioError(f'no gearbox {bad[0]} in a fleet of {n_gearboxes}')
@@ -149,7 +161,9 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
                                'publish_clock': False, **(extra_gearbox or {}),
                                **per_gearbox.get(i, {})}))
         nodes.append(NodeSpec('diagnostics', 'diagnostics', ns,
-                              {'hardware_id': f'gearbox_{i}', **(extra_diag or {})}))
+                              {'hardware_id': f'gearbox_{i}',
+                               'hop_phase': fleet_hop_phase(i, steady_hops),
+                               **(extra_diag or {})}))
     if record:
         nodes.append(NodeSpec('recorder', 'recorder', '', {}))
     return Scenario(f'fleet_{n_gearboxes}', f'{n_gearboxes} gearbox + diagnostics pairs',

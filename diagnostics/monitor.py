@@ -18,6 +18,10 @@ counting towards a raise, the long window is whole) the long window is fitted
 only every ``steady_hops`` hops: a hop's long window shares all but one hop of
 its data with the previous one, so refitting it at every hop buys little. Any
 sign of change brings back a fit at every hop.
+
+Monitors fed in lockstep (a fleet's pairs start together) would all fit at the
+same instants: ``hop_phase`` places one monitor's fits in the cycle, so that a
+process holding many spreads their work over time instead of queueing it.
 """
 import dataclasses
 import time
@@ -43,7 +47,13 @@ class MonitorConfig:
     None by default: ``derive_settings`` fills them from the sample rate and the window;
     a value given here overrides the rule. ``derived`` lists the ones that were filled.
     ``steady_hops``: while steady (see ModalMonitor._analyse) the long window is fitted
-    every this many hops, the short window at every hop; 1 = the long one at every hop."""
+    every this many hops, the short window at every hop; 1 = the long one at every hop.
+    ``hop_phase`` (hops, 0 <= hop_phase < steady_hops): where this monitor's fits fall in
+    that cycle. The fractional part delays every hop by that part of a hop: the samples of
+    that part of a hop at the stream's start (and after a gap) are left out, so that the
+    segments end elsewhere than those of a monitor fed the same stream times; the whole
+    part picks which hop of each steady_hops carries the long fit while steady. 0 for a
+    monitor alone; a fleet gives its monitors distinct phases."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -66,6 +76,7 @@ class MonitorConfig:
     baseline_hz: list = None
     change_percent: float = 3.0
     steady_hops: int = 3
+    hop_phase: float = 0.0
     gate: float = 0.15
     min_mac: float = 0.5
     derived: tuple = ()
@@ -86,7 +97,7 @@ class MonitorConfig:
                 f'alarm: |shift| >= {self.warn_shift_percent:g} % / {self.error_shift_percent:g} % '
                 f'and significant at alpha {self.significance_alpha:g}, '
                 f'{self.raise_windows} windows, long window every {self.steady_hops} hops '
-                f'when steady (* derived)')
+                f'when steady, hop phase {self.hop_phase:.3g} (* derived)')
 
     def as_values(self):
         """The settings in effect as status key/values."""
@@ -101,6 +112,7 @@ class MonitorConfig:
                 'config_lscf_max_order': int(self.lscf_max_order),
                 'config_baseline_windows': int(self.baseline_windows),
                 'config_steady_hops': int(self.steady_hops),
+                'config_hop_phase': float(self.hop_phase),
                 'config_significance_alpha': float(self.significance_alpha),
                 'config_derived': ','.join(self.derived) or 'none'}
 
@@ -260,6 +272,9 @@ class ModalMonitor:
         cfg = config or MonitorConfig()
         if not (int(cfg.steady_hops) == cfg.steady_hops and cfg.steady_hops >= 1):
             raise ValueError(f'steady_hops must be an integer >= 1, got {cfg.steady_hops!r}')
+        if not 0.0 <= cfg.hop_phase < cfg.steady_hops:
+            raise ValueError(f'hop_phase must be in [0, steady_hops = {cfg.steady_hops}), '
+                             f'got {cfg.hop_phase!r}')
         method = cfg.method
         if method == 'auto':
             method = 'frf' if has_input else 'ssi'
@@ -289,6 +304,12 @@ class ModalMonitor:
         self.n_fast = min(self.n_long,
                           segments_for(cfg.fast_window_s, cfg.sample_rate_hz, seg, step))
         self.hop_segments = max(1, int(round(cfg.hop_s * cfg.sample_rate_hz / step)))
+        # hop_phase: its fraction of a hop is left out at the stream's start (every hop ends
+        # that much later), its whole part is the hop (mod steady_hops) that carries the
+        # long fit while steady
+        self._phase_samples = int(round((cfg.hop_phase % 1.0) * self.hop_segments * step))
+        self._long_slot = int(cfg.hop_phase)
+        self._skip = self._phase_samples       # samples still to leave out
         self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, seg, overlap,
                                             max_frequency_hz=fmax, max_segments=self.n_long + 2,
                                             window=window, nfft=nfft)
@@ -301,7 +322,7 @@ class ModalMonitor:
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
         self.windows_analysed = 0
         self.hops_steady = 0       # hops whose long-window fit was left out (steady_hops)
-        self._since_long = 1       # hops since the last long-window fit
+        self._hops = 0             # hops analysed or passed (the steady cycle's clock)
         self.previous_baseline_modes = 0
         self._blind_count = 0
         self._seeing_count = 0
@@ -342,10 +363,14 @@ class ModalMonitor:
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
+        self._skip = self._phase_samples
 
     def gap(self):
-        """The stream skipped samples: only the partial segment is lost, windows go on."""
+        """The stream skipped samples: only the partial segment is lost, windows go on
+        (after the hop_phase's part of a hop: monitors that lost the same block keep their
+        phases apart)."""
         self.acc.drop_pending()
+        self._skip = self._phase_samples
 
     # -- data -----------------------------------------------------------------------------
     def add(self, block, t_first_s=None):
@@ -356,6 +381,12 @@ class ModalMonitor:
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
         block = np.asarray(block, dtype=np.float64)
+        if self._skip and len(block):          # hop_phase: this part is left out
+            k = min(self._skip, len(block))
+            self._skip -= k
+            block = block[k:]
+            if t_first_s is not None:
+                t_first_s += k / fs
         if len(block):
             varied = np.any(block != block[:1], axis=0)
             if self._last_value is not None:
@@ -446,11 +477,10 @@ class ModalMonitor:
             steady = (not restarted and self._change_count == 0 and len(links) == len(tracks)
                       and self.detector.quiet() and self._blind_count == 0
                       and n - max(self._restart, n - self.n_long) >= self.n_long)
-        if steady and self._since_long < c.steady_hops:
-            self._since_long += 1
+        hop, self._hops = self._hops, self._hops + 1
+        if steady and hop % c.steady_hops != self._long_slot:
             self.hops_steady += 1
             return None
-        self._since_long = 1
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
         modes = self._identify(spectra, long_window=True)

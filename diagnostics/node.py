@@ -156,7 +156,8 @@ class DiagnosticsNode(ManagedNode):
             clear_windows=p['clear_windows'], hysteresis=p['hysteresis'],
             baseline_windows=given('baseline_windows'),
             baseline_hz=list(p['baseline_hz']) if p['baseline_hz'] else None,
-            change_percent=p['change_percent'], steady_hops=p['steady_hops'])
+            change_percent=p['change_percent'], steady_hops=p['steady_hops'],
+            hop_phase=p['hop_phase'])
 
     # -- input (subscription thread: parse, check, queue) ---------------------------------
     def _inputs(self):

@@ -64,6 +64,9 @@ PARAMS = [
          0.1, 100.0),
     _cfg('steady_hops', 'while steady, fit the long window every this many hops (the short '
          'one at every hop); 1 = every hop', '', 1, 100),
+    _cfg('hop_phase', 'where in the steady cycle this node fits, in hops (< steady_hops): the '
+         'fraction delays every hop by that part of a hop, the whole part picks the hop of '
+         'the long fit; a fleet spreads its nodes, 0 alone', 'hops', 0.0, 100.0),
     _cfg('raise_windows', 'consecutive windows to raise a level', '', 1, 100),
     _cfg('clear_windows', 'consecutive windows to clear a level', '', 1, 100),
     _cfg('hysteresis', 'clear threshold as a fraction of the raise threshold', '', 0.05, 1.0),
@@ -90,6 +93,8 @@ def check(v):
                         ('ssi_block_rows', 4)):
         if 0 < v[name] < least:
             raise ParameterError(f'{name} must be 0 (derived) or >= {least}')
+    if v['hop_phase'] >= v['steady_hops']:
+        raise ParameterError(f"hop_phase must be below steady_hops ({v['steady_hops']})")
     if v['nperseg'] % 2:
         raise ParameterError('nperseg must be even')
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:

@@ -283,6 +283,49 @@ def test_steady_hops_fit_the_long_window_less_and_see_a_step_as_soon():
         ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, steady_hops=0))
 
 
+def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
+    """Monitors of a fleet get the same stream times (gearboxes released together); hop_phase
+    spreads their work. On the scipy chain of the test above (step at 60 s): phase p ends
+    every hop frac(p) of a hop later than phase 0 (to a sample), a whole part of p moves the
+    steady long fit to another hop of the cycle (monitors with phases 0.5 and 1.5 fit the
+    long window at different hops while healthy), and every phase stays OK while healthy
+    and flags the step within 5 s, no later than two hops after phase 0 does."""
+    from chain_support import chain, simulate_chain
+    fs = 2000.0
+    u1, y1 = simulate_chain(*chain(3, 4e6)[:3], fs, 60.0, seed=3, force_at=0)
+    u2, y2 = simulate_chain(*chain(3, 4e6, stiffness_factor=0.8)[:3], fs, 30.0, seed=4,
+                            force_at=0)
+    data = np.column_stack([np.concatenate([u1, u2]), np.concatenate([y1, y2])])
+    runs = {}
+    for phase in (0.0, 0.5, 1.5, 2.25):
+        mon = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=phase))
+        res = []
+        for i in range(0, len(data), 50):
+            res += mon.add(data[i:i + 50], i / fs)
+        runs[phase] = (mon, res)
+    mon0, r0 = runs[0.0]
+    hop_s = mon0.hop_segments * mon0.acc.step / fs
+    first0 = next(r.t_end_s for r in r0 if r.level == ERROR)
+    assert first0 - 60.0 < 5.0
+    for phase, (mon, res) in runs.items():
+        assert mon.cfg.as_values()['config_hop_phase'] == phase
+        lag = ((res[0].t_end_s - r0[0].t_end_s) / hop_s) % 1.0
+        assert lag == pytest.approx(phase % 1.0, abs=1.0 / (mon.acc.step * mon.hop_segments))
+        assert all(r.level == OK for r in res if r.t_end_s < 60.0), phase
+        first = next(r.t_end_s for r in res if r.level == ERROR)
+        assert first - 60.0 < 5.0 and first - first0 <= 2 * hop_s + 1e-9, (phase, first)
+
+    def steady_long_fits(res):      # hop numbers of the healthy long fits after learning
+        t0 = res[0].t_end_s
+        return {round((r.t_end_s - t0) / hop_s) for r in res
+                if r.report.baseline_ready and 30.0 < r.t_end_s < 60.0}
+    a, b = steady_long_fits(runs[0.5][1]), steady_long_fits(runs[1.5][1])
+    assert a and b and len(a & b) <= 0.2 * min(len(a), len(b)), (sorted(a), sorted(b))
+    for bad in (-0.1, 3.0):
+        with pytest.raises(ValueError, match='hop_phase'):
+            ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=bad))
+
+
 def test_repeated_root_identified_as_a_plane_and_tracked_by_subspace_angle():
     """Two modes at one frequency (the planet pair of ARCHITECTURE §5), excited independently:
     SSI-cov finds one mode of multiplicity 2 whose plane holds both shapes; the tracker
