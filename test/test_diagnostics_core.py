@@ -245,6 +245,17 @@ def test_monitor_flags_step_change_within_5_s():
     assert all(abs(m.shift_percent - 100 * (np.sqrt(0.8) - 1)) < 0.2 for m in last.report.modes)
 
 
+def _chain_step_data():
+    """(fs, [force, 3 responses]): test/chain_support's 3-mass chain at 2 kHz, 60 s healthy,
+    then 30 s with its first spring at 0.8."""
+    from chain_support import chain, simulate_chain
+    fs = 2000.0
+    u1, y1 = simulate_chain(*chain(3, 4e6)[:3], fs, 60.0, seed=3, force_at=0)
+    u2, y2 = simulate_chain(*chain(3, 4e6, stiffness_factor=0.8)[:3], fs, 30.0, seed=4,
+                            force_at=0)
+    return fs, np.column_stack([np.concatenate([u1, u2]), np.concatenate([y1, y2])])
+
+
 def test_steady_hops_fit_the_long_window_less_and_see_a_step_as_soon():
     """A scipy spring-mass chain (test/chain_support: 142/397/574 Hz, 2 % damping, force on
     the first mass measured, 5 % sensor noise, 2 kHz) healthy for 60 s, then its first
@@ -252,12 +263,7 @@ def test_steady_hops_fit_the_long_window_less_and_see_a_step_as_soon():
     about one hop in three; the short window still runs at every hop, so the step is
     flagged at the same hop as by a monitor that fits the long window at every hop
     (steady_hops 1), and every window both fit gives the same modes (same data)."""
-    from chain_support import chain, simulate_chain
-    fs = 2000.0
-    u1, y1 = simulate_chain(*chain(3, 4e6)[:3], fs, 60.0, seed=3, force_at=0)
-    u2, y2 = simulate_chain(*chain(3, 4e6, stiffness_factor=0.8)[:3], fs, 30.0, seed=4,
-                            force_at=0)
-    data = np.column_stack([np.concatenate([u1, u2]), np.concatenate([y1, y2])])
+    fs, data = _chain_step_data()
     runs = {}
     for k in (1, 3):
         mon = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, steady_hops=k))
@@ -290,12 +296,7 @@ def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
     steady long fit to another hop of the cycle (monitors with phases 0.5 and 1.5 fit the
     long window at different hops while healthy), and every phase stays OK while healthy
     and flags the step within 5 s, no later than two hops after phase 0 does."""
-    from chain_support import chain, simulate_chain
-    fs = 2000.0
-    u1, y1 = simulate_chain(*chain(3, 4e6)[:3], fs, 60.0, seed=3, force_at=0)
-    u2, y2 = simulate_chain(*chain(3, 4e6, stiffness_factor=0.8)[:3], fs, 30.0, seed=4,
-                            force_at=0)
-    data = np.column_stack([np.concatenate([u1, u2]), np.concatenate([y1, y2])])
+    fs, data = _chain_step_data()
     runs = {}
     for phase in (0.0, 0.5, 1.5, 2.25):
         mon = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=phase))
