@@ -224,12 +224,15 @@ class CrossSpectrumAccumulator:
             m = self.max_segments + 1
             prev = self._cum[self.n_segments % m]
             # lines first (n_new, bins, n_ch), contiguous: the products come out in the
-            # sums' (bins, 21) layout with no strided pass over them
-            Xt = np.ascontiguousarray(X.transpose(0, 2, 1))
+            # sums' (bins, 21) layout with no strided pass over them. In the sums' complex64:
+            # they store complex64 anyway (a product rounded to it errs as much as the sum
+            # it is added to), and the (bins, 21) products then fit in cache (complex128
+            # products took 1.3 ms a segment at 5 kHz, complex64 0.2 ms)
             with np.errstate(over='ignore', invalid='ignore'):   # checked just below
-                S = Xt[:, :, row] * Xt[:, :, col].conj()                   # (n_new, bins, 21)
-                csum = (prev + S[0] if n_new == 1 else prev + np.cumsum(S, axis=0)).astype(
-                    np.complex64).reshape(n_new, *prev.shape)
+                Xt = np.ascontiguousarray(X.transpose(0, 2, 1), dtype=np.complex64)
+                S = Xt[:, :, row] * np.conj(Xt)[:, :, col]                 # (n_new, bins, 21)
+                csum = (prev + S[0] if n_new == 1 else prev + np.cumsum(S, axis=0)).reshape(
+                    n_new, *prev.shape)
             if not np.all(np.isfinite(csum)):
                 # finite samples whose products overflow (|x| ~ 1e300, or ~1e19 times the
                 # first segment's): refused before any state changes, so the windows

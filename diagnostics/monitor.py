@@ -310,6 +310,7 @@ class ModalMonitor:
         self._phase_samples = int(round((cfg.hop_phase % 1.0) * self.hop_segments * step))
         self._long_slot = int(cfg.hop_phase)
         self._skip = self._phase_samples       # samples still to leave out
+        self._fit_next = False
         self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, seg, overlap,
                                             max_frequency_hz=fmax, max_segments=self.n_long + 2,
                                             window=window, nfft=nfft)
@@ -371,6 +372,7 @@ class ModalMonitor:
         phases apart)."""
         self.acc.drop_pending()
         self._skip = self._phase_samples
+        self._fit_next = True      # the first hop after a gap reports a fitted window
 
     # -- data -----------------------------------------------------------------------------
     def add(self, block, t_first_s=None):
@@ -478,9 +480,10 @@ class ModalMonitor:
                       and self.detector.quiet() and self._blind_count == 0
                       and n - max(self._restart, n - self.n_long) >= self.n_long)
         hop, self._hops = self._hops, self._hops + 1
-        if steady and hop % c.steady_hops != self._long_slot:
+        if steady and not self._fit_next and hop % c.steady_hops != self._long_slot:
             self.hops_steady += 1
             return None
+        self._fit_next = False
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
         modes = self._identify(spectra, long_window=True)

@@ -380,7 +380,10 @@ def test_monitor_resumes_after_a_gap_with_its_baseline():
         after += mon.add(data[k:k + 500], k / fs)
     assert after and after[0].t_end_s - 22.0 < 2.5          # one segment later, not 10 s
     assert all(r.level == OK for r in after)
-    assert abs(after[-1].t_end_s - 30.0) < 1.0               # times follow the stamps
+    # times follow the stamps (the last fitted window: while steady, up to steady_hops - 1
+    # hops are judged by the short window alone)
+    hop_s = mon.hop_segments * mon.acc.step / fs
+    assert -1.0 < 30.0 - after[-1].t_end_s < 1.0 + (mon.cfg.steady_hops - 1) * hop_s
     assert all(abs(m.freq_hz - f) / f < 1e-3
                for m, f in zip(after[-1].report.modes, [151.3, 167.4, 249.9]))
     # A full reset (e.g. new channel layout) drops the data but keeps the baseline.
