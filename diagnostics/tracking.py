@@ -32,6 +32,7 @@ that mode, not new).
 """
 import copy
 import functools
+import statistics
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -179,7 +180,9 @@ class TrackReport:
         """Median (f/f0)² over the seen baseline modes (NaN if none is seen)."""
         r = [m.stiffness_ratio for m in self.modes
              if not m.is_new and np.isfinite(m.freq_hz)]
-        return float(np.median(r)) if r else float('nan')
+        # statistics.median: the same middle value as np.median, without numpy's ~30 us
+        # per call on a handful of modes (every status of every node of a fleet asks)
+        return float(statistics.median(r)) if r else float('nan')
 
     def common_shift_percent(self, floor_percent=0.02):
         """The shift common to the modes estimated in this window: the inverse-variance

@@ -57,12 +57,15 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path, hosts):
         for f in est.values():
             nearest = min(truth, key=lambda t: abs(t - f))
             assert abs(f - nearest) / nearest < 0.01, (m['namespace'], est, truth)
-    # the top baseline mode of each (a last 3 s window may have missed a mode for a few
-    # windows, then its estimate reads NaN; the baseline says which gearbox was learnt)
-    b1, b2 = ([v for k, v in m['values'].items()
-               if k.startswith('mode_') and k.endswith('_baseline_hz')] for m in machines)
-    top1, top2 = max(b1), max(b2)
-    assert top2 / top1 == pytest.approx(math.sqrt(0.8), rel=0.01)
+    # the baselines say which gearbox each learnt: every baseline mode is one of its own
+    # gearbox's (0.5 %), and each baseline holds a mode 5 % from all of the other's (their
+    # 151.3 / 149.8 Hz modes are 1 % apart; a 3 s window may miss a mode in the baseline)
+    bases = [[v for k, v in m['values'].items()
+              if k.startswith('mode_') and k.endswith('_baseline_hz')] for m in machines]
+    truths = [list(healthy.values()), list(cracked.values())]
+    for base, own, other in zip(bases, truths, truths[::-1]):
+        assert base and all(min(abs(f - t) / t for t in own) < 0.005 for f in base), (base, own)
+        assert any(min(abs(f - t) / t for t in other) > 0.05 for f in base), (base, other)
 
 
 @pytest.mark.parametrize('args, words', [
