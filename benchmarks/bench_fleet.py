@@ -29,7 +29,12 @@ blocks, and measures:
   on the machine included), and per pair relative to the first N (the
   baseline, same process); 'probe': cores of this benchmark process itself (its
   watcher of every status and its block counter share the machine with the fleet);
-- memory: resident set of the fleet's processes at the end, per pair.
+- memory: resident set of the fleet's processes at the end, per pair;
+- reference: the CPU of one diagnostics monitor alone in this process (ms per stream
+  second, on 30 s of the fleet's gearbox 1 stream, its baseline learnt in them),
+  measured before and after each N. This shared machine's speed moves by half over an
+  hour, so 'pair/ref' (a pair's CPU in the fleet over that reference) is the figure that
+  compares runs made at different times.
 
 N is kept when every block arrived, every pair reads OK, the worst ratio is >=
 --min-ratio (default 0.98) and the backlog stayed <= 1 s; the sweep stops at the
@@ -257,6 +262,26 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
         watcher.close()
 
 
+@functools.lru_cache(maxsize=1)
+def _reference_stream():
+    """30 s of gearbox 1's stream as the fleet's node sends it (defaults, seed 1): the
+    input torque and the 5 responses, in blocks of BLOCK samples."""
+    from gearbox_sim.simulator import GearboxSimulator
+    sim = GearboxSimulator(sample_rate_hz=SAMPLE_RATE_HZ, seed=1)
+    return [sim.step(BLOCK)[:, 1:] for _ in range(int(30 * SAMPLE_RATE_HZ) // BLOCK)]
+
+
+def reference_ms_per_s():
+    """CPU ms per stream second of one default monitor over the reference stream."""
+    from diagnostics.monitor import ModalMonitor, MonitorConfig
+    blocks = _reference_stream()
+    mon = ModalMonitor(blocks[0].shape[1] - 1, True, MonitorConfig(sample_rate_hz=SAMPLE_RATE_HZ))
+    t0 = time.thread_time()
+    for b in blocks:
+        mon.add(b)
+    return (time.thread_time() - t0) * 1e3 / (len(blocks) * BLOCK / SAMPLE_RATE_HZ)
+
+
 def main():
     global BLOCK
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -289,7 +314,9 @@ def main():
         for n in levels:
             print(f'N = {n}: {args.seconds:.0f} s at {SAMPLE_RATE_HZ:.0f} Hz ...', file=sys.stderr,
                   flush=True)
+            ref = reference_ms_per_s()
             r = run_fleet(n, args.seconds, tmp, hosts=args.hosts, diag=diag)
+            r['ref_ms'] = (ref + reference_ms_per_s()) / 2.0
             received = sum(p['received'] for p in r['per'])
             lost = sum(p['gaps'] + p['overload'] for p in r['per'])
             worst = min(p['ratio'] for p in r['per'])
@@ -302,6 +329,7 @@ def main():
             per_pair = r['fleet_cores'] / n
             base = base or per_pair
             r['per_pair_vs_1'] = per_pair / base
+            r['pair_vs_ref'] = per_pair * 1e3 / r['ref_ms']
             rows.append(r)
             print('  largest analysis backlog per 5 s of the run (s): '
                   + ' '.join(f'{b:.1f}' for b in r['backlog_trace']), file=sys.stderr)
@@ -317,13 +345,15 @@ def main():
           + (f", diagnostics {' '.join(f'{k}={v}' for k, v in diag.items())}" if diag else ''))
     print(f"{'N':>3} {'start s':>7} {'blocks expected':>15} {'received':>9} {'lost':>5} "
           f"{'not OK':>6} {'worst RT':>8} {'backlog s':>9} {'cores':>6} {'per pair vs first':>17} "
-          f"{'busy':>5} {'probe':>5} {'MB/pair':>7} {'delay s':>7}  verdict")
+          f"{'busy':>5} {'probe':>5} {'MB/pair':>7} {'delay s':>7} {'ref ms':>6} {'pair/ref':>8}"
+          f"  verdict")
     for r in rows:
         print(f"{r['n']:>3} {r['startup_s']:>7.1f} {r['expected'] * r['n']:>15} "
               f"{r['received']:>9} {r['lost']:>5} {len(r['not_ok']):>6} {r['worst']:>8.3f} "
               f"{r['backlog_s']:>9.2f} {r['fleet_cores']:>6.2f} {r['per_pair_vs_1']:>17.2f} "
               f"{100 * r['machine_busy']:>4.0f}% {r['probe_cores']:>5.2f} {r['rss_mb'] / r['n']:>7.1f} "
-              f"{r['max_delay_s']:>7.2f}  {'real time' if r['ok'] else 'FAILS'}")
+              f"{r['max_delay_s']:>7.2f} {r['ref_ms']:>6.2f} {r['pair_vs_ref']:>8.2f}"
+              f"  {'real time' if r['ok'] else 'FAILS'}")
     if rows and rows[-1]['ok']:
         print(f'largest N kept in real time: >= {best} (every N tried passed)')
     else:

@@ -31,10 +31,12 @@ HOSTABLE = {
 
 
 # Executor batch: each wait rebuilds the wait set from every entity of every member (~14
-# per node, ~3-5 us each in Python); 20 ms batches spent 0.26 core per 16 pairs on it,
-# 100 ms 0.11 (hosted 0.1 s blocks are read one or two per wait; 1 Hz statuses and
-# service calls answer up to 0.1 s later).
-BATCH_MS = 100.0
+# per node, ~3-5 us each in Python, and rclpy's checks of each after the wait); 20 ms
+# batches spent 0.26 core per 16 pairs on it, 100 ms 0.11. A 25-pair host alone: 0.66-0.70
+# core at 100 ms, 0.56-0.62 at 250 ms (its executor thread 0.17 -> 0.10), 0.51 at 500 ms
+# (runs alternated). Hosted 0.25 s blocks are read one or two per wait; 1 Hz statuses,
+# parameter and lifecycle calls answer up to 0.25 s later.
+BATCH_MS = 250.0
 
 
 class MemberError(ValueError):
