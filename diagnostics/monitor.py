@@ -310,6 +310,8 @@ class ModalMonitor:
         self._phase_samples = int(round((cfg.hop_phase % 1.0) * self.hop_segments * step))
         self._long_slot = int(cfg.hop_phase)
         self._skip = self._phase_samples       # samples still to leave out
+        self._samples_in = 0       # samples given to add, left out or not (times when
+        #                            none are given)
         self._fit_next = False
         self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, seg, overlap,
                                             max_frequency_hz=fmax, max_segments=self.n_long + 2,
@@ -383,6 +385,9 @@ class ModalMonitor:
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
         block = np.asarray(block, dtype=np.float64)
+        if t_first_s is None and self._phase_samples:
+            t_first_s = self._samples_in / fs   # the accumulator's clock misses the left-out
+        self._samples_in += len(block)
         if self._skip and len(block):          # hop_phase: this part is left out
             k = min(self._skip, len(block))
             self._skip -= k

@@ -322,6 +322,11 @@ def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
                 if r.report.baseline_ready and 30.0 < r.t_end_s < 60.0}
     a, b = steady_long_fits(runs[0.5][1]), steady_long_fits(runs[1.5][1])
     assert a and b and len(a & b) <= 0.2 * min(len(a), len(b)), (sorted(a), sorted(b))
+    # without sample times the left-out part still counts in the windows' times
+    untimed = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=2.25))
+    ends = [r.t_end_s for i in range(0, 40 * int(fs), 50) for r in untimed.add(data[i:i + 50])]
+    timed = [r.t_end_s for r in runs[2.25][1] if r.t_end_s <= ends[-1] + 1e-9]
+    assert ends == pytest.approx(timed, abs=1e-9)
     for bad in (-0.1, 3.0):
         with pytest.raises(ValueError, match='hop_phase'):
             ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=bad))
