@@ -262,24 +262,19 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
         watcher.close()
 
 
-@functools.lru_cache(maxsize=1)
-def _reference_stream():
-    """30 s of gearbox 1's stream as the fleet's node sends it (defaults, seed 1): the
-    input torque and the 5 responses, in blocks of BLOCK samples."""
+def reference_ms_per_s():
+    """CPU ms per stream second of one default monitor over 30 s of gearbox 1's stream as
+    the fleet's node sends it (defaults, seed 1), in blocks of BLOCK samples: the
+    diagnostics benchmark's streaming loop, which times the monitor alone."""
+    from bench_diagnostics import run_stream
+    from diagnostics.monitor import ModalMonitor, MonitorConfig
     from gearbox_sim.simulator import GearboxSimulator
     sim = GearboxSimulator(sample_rate_hz=SAMPLE_RATE_HZ, seed=1)
-    return [sim.step(BLOCK)[:, 1:] for _ in range(int(30 * SAMPLE_RATE_HZ) // BLOCK)]
-
-
-def reference_ms_per_s():
-    """CPU ms per stream second of one default monitor over the reference stream."""
-    from diagnostics.monitor import ModalMonitor, MonitorConfig
-    blocks = _reference_stream()
-    mon = ModalMonitor(blocks[0].shape[1] - 1, True, MonitorConfig(sample_rate_hz=SAMPLE_RATE_HZ))
-    t0 = time.thread_time()
-    for b in blocks:
-        mon.add(b)
-    return (time.thread_time() - t0) * 1e3 / (len(blocks) * BLOCK / SAMPLE_RATE_HZ)
+    mon = ModalMonitor(len(sim.channel_names) - 2, True,
+                       MonitorConfig(sample_rate_hz=SAMPLE_RATE_HZ))
+    cpu = []
+    run_stream(sim, mon, 30.0, block=BLOCK, on_result=lambda r: None, cpu=cpu)
+    return cpu[0] * 1e3 / 30.0
 
 
 def main():
