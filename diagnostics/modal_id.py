@@ -382,8 +382,10 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
     f = f_all[inb]
     H, coh = spectra.frf(inps, outs, inb)
     # smoothed over 5 lines: a mode's coherent peak spans its bandwidth, a chance
-    # high value of a few-average estimate is one line
-    coh_max = np.convolve(np.max(coh, axis=1), np.ones(5) / 5, 'same')
+    # high value of a few-average estimate is one line ('full' cut to the band's lines:
+    # 'same' returns 5 values for a band of fewer than 5 lines, as a short window's band
+    # around one low mode can be)
+    coh_max = np.convolve(np.max(coh, axis=1), np.ones(5) / 5, 'full')[2:2 + len(f)]
     for lo, hi, core_lo, core_hi in split_band(f, band_hz, max_lines):
         if (core_lo, core_hi) in skip:
             continue

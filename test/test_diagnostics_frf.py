@@ -8,6 +8,7 @@ from chain_support import chain, discrete_frf, simulate_chain
 
 from diagnostics.detector import OK
 from diagnostics.frf import CrossSpectrumAccumulator
+from diagnostics.modal_id import identify_frf
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 
 
@@ -130,3 +131,27 @@ def test_short_healthy_frf_streams_give_no_false_alarms_and_calibrated_uncertain
             z += list((v[:, 0] - v[:, 0].mean()) / v[:, 1] * np.sqrt(len(v) / (len(v) - 1)))
     assert len(z) > 200
     assert 0.7 < np.std(z) < 1.3, np.std(z)
+
+
+def test_a_band_of_fewer_lines_than_the_coherence_smoothing_is_fitted_not_an_error():
+    """A short window's band around one low tracked mode can hold fewer than the 5 lines
+    the coherence is smoothed over. A 100 Hz scipy chain with modes at 0.71, 1.98 and
+    2.87 Hz (only the top one inside the derived band) tracked one mode, and its short
+    band (±1.5 gates, ~2 lines of 0.78 Hz) raised IndexError at 110 s (the node then
+    dropped its monitor and relearned)."""
+    M, K, C, f_true = chain(3, k_top_n_m=100.0)
+    fs = 100.0
+    u, y = simulate_chain(M, K, C, fs, 120.0, 3, force_at=0)
+    mon = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs))
+    data = np.column_stack([u, y])
+    res = []
+    for i in range(0, len(data), 25):
+        res += mon.add(data[i:i + 25])
+    assert mon.tracker.baseline_ready and len(res) > 50
+    # the same fit directly: 2, 3 and 4 lines of a window's spectra
+    cs = mon.acc.spectra(0, mon.acc.n_segments)
+    df = cs.freqs_hz[1] - cs.freqs_hz[0]
+    for lines in (2, 3, 4):
+        band = (2.5 * df + 1e-9, (2.5 + lines - 1) * df + 1e-6)
+        modes, _ = identify_frf(cs, 0, [1, 2, 3], band)
+        assert isinstance(modes, list)
