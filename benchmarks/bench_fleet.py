@@ -34,7 +34,10 @@ blocks, and measures:
   second, on 30 s of the fleet's gearbox 1 stream, its baseline learnt in them),
   measured before and after each N. This shared machine's speed moves by half over an
   hour, so 'pair/ref' (a pair's CPU in the fleet over that reference) is the figure that
-  compares runs made at different times.
+  compares runs made at different times. 'an ms': the same figure inside the fleet, the
+  mean over the pairs of each diagnostics' ``analysis_cpu_ms_per_s`` at the end (its
+  analysis thread's CPU per stream second over the last 10 s of stream): against 'ref
+  ms' it shows what sharing a host adds to the analysis itself.
 
 N is kept when every block arrived, every pair reads OK, the worst ratio is >=
 --min-ratio (default 0.98) and the backlog stayed <= 1 s; the sweep stops at the
@@ -247,6 +250,7 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
                         'received': int(v.get('blocks_received', 0)),
                         'gaps': int(v.get('time_gaps', 0)),
                         'overload': int(v.get('bad_input_analysis_overload', 0)),
+                        'analysis_ms': float(v.get('analysis_cpu_ms_per_s', 'nan')),
                         'level': live.get(f'gearbox_{i}', {}).get('level', 'OK'),
                         'message': live.get(f'gearbox_{i}', {}).get('message', ''),
                         'ratio': counter.ratio(ns)})
@@ -325,6 +329,7 @@ def main():
             base = base or per_pair
             r['per_pair_vs_1'] = per_pair / base
             r['pair_vs_ref'] = per_pair * 1e3 / r['ref_ms']
+            r['analysis_ms'] = sum(p['analysis_ms'] for p in r['per']) / n
             rows.append(r)
             print('  largest analysis backlog per 5 s of the run (s): '
                   + ' '.join(f'{b:.1f}' for b in r['backlog_trace']), file=sys.stderr)
@@ -340,14 +345,16 @@ def main():
           + (f", diagnostics {' '.join(f'{k}={v}' for k, v in diag.items())}" if diag else ''))
     print(f"{'N':>3} {'start s':>7} {'blocks expected':>15} {'received':>9} {'lost':>5} "
           f"{'not OK':>6} {'worst RT':>8} {'backlog s':>9} {'cores':>6} {'per pair vs first':>17} "
-          f"{'busy':>5} {'probe':>5} {'MB/pair':>7} {'delay s':>7} {'ref ms':>6} {'pair/ref':>8}"
+          f"{'busy':>5} {'probe':>5} {'MB/pair':>7} {'delay s':>7} {'ref ms':>6} {'pair/ref':>8} "
+          f"{'an ms':>6}"
           f"  verdict")
     for r in rows:
         print(f"{r['n']:>3} {r['startup_s']:>7.1f} {r['expected'] * r['n']:>15} "
               f"{r['received']:>9} {r['lost']:>5} {len(r['not_ok']):>6} {r['worst']:>8.3f} "
               f"{r['backlog_s']:>9.2f} {r['fleet_cores']:>6.2f} {r['per_pair_vs_1']:>17.2f} "
               f"{100 * r['machine_busy']:>4.0f}% {r['probe_cores']:>5.2f} {r['rss_mb'] / r['n']:>7.1f} "
-              f"{r['max_delay_s']:>7.2f} {r['ref_ms']:>6.2f} {r['pair_vs_ref']:>8.2f}"
+              f"{r['max_delay_s']:>7.2f} {r['ref_ms']:>6.2f} {r['pair_vs_ref']:>8.2f} "
+              f"{r['analysis_ms']:>6.2f}"
               f"  {'real time' if r['ok'] else 'FAILS'}")
     if rows and rows[-1]['ok']:
         print(f'largest N kept in real time: >= {best} (every N tried passed)')

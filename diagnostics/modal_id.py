@@ -18,6 +18,7 @@ Poles are continuous-time, λ = −ζω₀ + iω₀√(1−ζ²); f = |λ|/2π, 
   MAC ≥ ``tol_mac``. Stable poles are clustered in frequency; clusters found
   in at least ``min_fraction`` of the orders are modes (median f and ζ).
 """
+import collections
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -252,42 +253,62 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
     rows = []
     for q, (f, z, s, st) in enumerate(zip(diagram.freqs_hz, diagram.damping,
                                           diagram.shapes, diagram.stable)):
-        for k in np.flatnonzero(st):
-            rows.append((f[k], z[k], q, None if s is None else s[:, k]))
+        fl, zl = f.tolist(), z.tolist()
+        for k, stable in enumerate(st.tolist()):
+            if stable:
+                rows.append((fl[k], zl[k], q, None if s is None else s[:, k]))
     if not rows:
         return []
     n_orders = max(1, len(diagram.orders) - 1)
     need = max(min_count, int(np.ceil(min_fraction * n_orders)))
     groups = _density_clusters(rows, need, cluster_tol, bandwidth_fraction)
     modes = []
+    # medians and quartiles of a few dozen poles in plain Python (_median, _quartile: the
+    # values numpy's median and linear percentile give, at a tenth of their call cost)
     for g in groups:
         orders_in = [r[2] for r in g]
         n_distinct = len(set(orders_in))
         if n_distinct < need:
             continue
-        f = np.array([r[0] for r in g])
-        z = np.array([r[1] for r in g])
-        fm, zm = float(np.median(f)), float(np.median(z))
-        q75, q25 = np.percentile(f, [75, 25])
+        f = sorted(r[0] for r in g)
+        fm, zm = _median(f), _median(sorted(r[1] for r in g))
+        q75, q25 = _quartile(f, 0.75), _quartile(f, 0.25)
         if q75 - q25 > max(max_spread, 0.5 * bandwidth_fraction * min(zm, 0.05)) * fm:
             continue
         top = max(orders_in)
         best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
         shape = best[3] if best[3] is not None else np.zeros(0)
         mult, sub = 1, None
-        counts = np.bincount(orders_in)
-        if shape.size and np.median(counts[counts > 0]) >= 2:
+        per_order = _median(sorted(collections.Counter(orders_in).values()))
+        if shape.size and per_order >= 2:
             # Repeated root: two (or more) poles per order; span their shapes.
             S = np.array([r[3] / np.linalg.norm(r[3]) for r in g if r[2] >= top - 4]).T
             u, sv, _ = np.linalg.svd(S, full_matrices=False)
-            mult = int(max(1, min(np.sum(sv > 0.3 * sv[0]), int(np.median(counts[counts > 0])))))
+            mult = int(max(1, min(np.sum(sv > 0.3 * sv[0]), int(per_order))))
             if mult > 1:
                 sub = u[:, :mult]
         m = Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub)
-        m.freq_std_hz = float(1.4826 * np.median(np.abs(f - fm)))
-        m.damping_std = float(1.4826 * np.median(np.abs(z - zm)))
+        m.freq_std_hz = 1.4826 * _median(sorted(abs(x - fm) for x in f))
+        m.damping_std = 1.4826 * _median(sorted(abs(r[1] - zm) for r in g))
         modes.append(m)
     return modes
+
+
+def _median(values):
+    """Median of a sorted non-empty list (the middle one, or the mean of the middle two)."""
+    n = len(values)
+    h = n // 2
+    return float(values[h]) if n % 2 else (values[h - 1] + values[h]) / 2
+
+
+def _quartile(values, p):
+    """numpy.percentile(values, 100·p) of a sorted non-empty list, linear method: between
+    positions ⌊p(n−1)⌋ and the next, interpolated from the nearer end as numpy does."""
+    pos = p * (len(values) - 1)
+    k = int(pos)
+    t = pos - k
+    a, b = values[k], values[min(k + 1, len(values) - 1)]
+    return float(b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t)
 
 
 def _density_clusters(rows, need, cluster_tol, bandwidth_fraction):
@@ -300,25 +321,33 @@ def _density_clusters(rows, need, cluster_tol, bandwidth_fraction):
     f = np.array([r[0] for r in rows])
     z = np.clip(np.array([r[1] for r in rows]), 0.0, 0.05)
     q = np.array([r[2] for r in rows])
+    # distinct orders of a neighbourhood: popcount of the OR of its poles' order bits
+    bits = np.left_shift(np.int64(1), q) if q.max() < 63 else None
     free = np.ones(len(rows), bool)
     groups = []
     while free.sum() >= need:
         idx = np.flatnonzero(free)
-        tol = np.maximum(cluster_tol, bandwidth_fraction * z[idx]) * f[idx]
-        near = np.abs(f[idx][None, :] - f[idx][:, None]) <= tol[:, None]
-        counts = np.array([len(set(q[idx[row]])) for row in near])
+        fi = f[idx]
+        tol = np.maximum(cluster_tol, bandwidth_fraction * z[idx]) * fi
+        near = np.abs(fi[None, :] - fi[:, None]) <= tol[:, None]
+        if bits is not None:
+            counts = np.bitwise_count(np.bitwise_or.reduce(
+                np.where(near, bits[idx][None, :], 0), axis=1))
+        else:
+            counts = np.array([len(set(q[idx[row]])) for row in near])
         best = int(np.argmax(counts))
         if counts[best] < need:
             break
         members = idx[near[best]]
-        centre = np.median(f[members])
-        width = max(cluster_tol, bandwidth_fraction * np.median(z[members])) * centre
-        members = idx[np.abs(f[idx] - centre) <= width]
-        if len(set(q[members])) < need:
+        centre = _median(sorted(f[members].tolist()))
+        width = max(cluster_tol, bandwidth_fraction * _median(sorted(z[members].tolist()))) \
+            * centre
+        members = idx[np.abs(fi - centre) <= width]
+        if len(set(q[members].tolist())) < need:
             members = idx[near[best]]
         free[members] = False
         groups.append([rows[k] for k in members])
-    groups.sort(key=lambda g: np.median([r[0] for r in g]))
+    groups.sort(key=lambda g: _median(sorted(r[0] for r in g)))
     return groups
 
 

@@ -21,6 +21,7 @@ reported in the status and skipped. Analysis runs on the process's analysis work
 (condition_monitoring_sim.workers: one thread shared by every node a node_host holds), so
 the subscription callback only parses and queues.
 """
+import collections
 import threading
 import time
 
@@ -42,6 +43,7 @@ from diagnostics.node_params import TABLE
 
 DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
 RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
+CPU_SPAN_S = 10.0      # analysis_cpu_ms_per_s: over the blocks of this much recent stream
 BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block')
 
 
@@ -84,6 +86,8 @@ class DiagnosticsNode(ManagedNode):
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
         self._job_last_t = None          # last sample time the analysis has seen
+        self._cpu_recent = collections.deque()   # (stream s, CPU s) of the recent blocks
+        self._cpu_span_s = 0.0                   # their stream seconds
         # bytes in the queue: a count alone does not bound memory (1 s blocks are 280 kB)
         self._queued_bytes = 0
         self._queued_s = 0.0             # stream seconds in the queue
@@ -317,6 +321,7 @@ class DiagnosticsNode(ManagedNode):
                 last_t = None
             fs = self.monitor_rate_hz
             before = self.last_result.level if self.last_result is not None else None
+            cpu0 = time.thread_time()
             for a, b in pieces:
                 prev = last_t if a == 0 else t[a - 1]
                 if prev is not None and t[a] <= prev:   # restarted stream: fresh windows,
@@ -330,6 +335,13 @@ class DiagnosticsNode(ManagedNode):
                 results += m.add(data[a:b], t[a])
             if results:
                 self.last_result = results[-1]
+            # this thread's CPU on the monitor per stream second (shared by the whole
+            # host: what sizes a fleet), over the last CPU_SPAN_S of stream
+            recent, span = self._cpu_recent, len(t) / fs
+            recent.append((span, time.thread_time() - cpu0))
+            self._cpu_span_s += span
+            while len(recent) > 1 and self._cpu_span_s - recent[0][0] >= CPU_SPAN_S:
+                self._cpu_span_s -= recent.popleft()[0]
         for r in results:
             if before is not None and r.level != before:
                 self.get_logger().info(
@@ -435,6 +447,9 @@ class DiagnosticsNode(ManagedNode):
         with self._queue_lock:
             backlog_s = max(0.0, self._queued_s) if self._lane.qsize() else 0.0
         st.add('analysis_backlog_s', float(backlog_s))
+        with self.lock:
+            span, cpu = self._cpu_span_s, sum(x[1] for x in self._cpu_recent)
+        st.add('analysis_cpu_ms_per_s', 1e3 * cpu / span if span > 0 else 0.0)
         if backlog_s > self.p['window_s']:
             st.summary(Level.WARN, f'analysis behind the input by {backlog_s:.1f} s '
                                    '(more than one window: this process cannot keep up)')

@@ -403,9 +403,15 @@ def test_analysis_behind_by_more_than_a_window_warns(rclpy_context):
         assert level == 1 and 'analysis behind the input by' in st.message, st.message
         assert 10.0 < float(kv['analysis_backlog_s']) <= 12.0
         assert int(kv.get('bad_input_analysis_overload', 0)) == 0
+        assert float(kv['analysis_cpu_ms_per_s']) == 0.0    # nothing analysed yet
         node._lane.hold(False)
         assert wait_for(lambda: node._lane.qsize() == 0, 30)
-        assert 'analysis behind' not in node.status().message
+        st = node.status()
+        assert 'analysis behind' not in st.message
+        # the analysis thread's CPU per stream second, of the last 10 s of stream: a
+        # default monitor takes ~5-20 ms per second of 5 kHz stream on this machine
+        cpu = float({v.key: v.value for v in st.values}['analysis_cpu_ms_per_s'])
+        assert 0.5 < cpu < 500.0, cpu
     finally:
         node.close()
         node.destroy_node()
