@@ -13,42 +13,87 @@ windows are cheap, and each sample is transformed once.
 
 with x the input and y a response (Bendat & Piersol, Random Data, ch. 9).
 """
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.signal import get_window
 
 
-@dataclass
 class CrossSpectra:
     """Averaged one-sided cross-spectral density matrix over a window of segments.
 
     ``G[k, i, j] = <X_i conj(X_j)>`` at ``freqs_hz[k]`` (unit_i·unit_j/Hz).
     ``n_avg`` segments were averaged; ``nfft`` (FFT length) and ``sample_rate_hz`` describe them.
+    ``G`` is either the (n_freq, n, n) matrix or ``(packed, n)``: the upper triangle
+    (i <= j, numpy.triu_indices order) per line, the accumulator's form. Then the full
+    matrix is formed the first time ``G`` is read; ``entries`` and ``frf`` take their
+    elements from the triangle (a fit of one input's FRFs reads 16 of the 36 elements of
+    6 channels, and a window's result needs no full matrix unless it is published).
     """
-    freqs_hz: np.ndarray
-    G: np.ndarray
-    n_avg: int
-    nfft: int
-    sample_rate_hz: float
-    lag_window: np.ndarray  # normalised linear autocorrelation of the data window, per sample lag
+
+    def __init__(self, freqs_hz, G, n_avg, nfft, sample_rate_hz, lag_window):
+        self.freqs_hz = freqs_hz
+        self.n_avg, self.nfft, self.sample_rate_hz = n_avg, nfft, sample_rate_hz
+        self.lag_window = lag_window  # normalised linear autocorrelation of the data window
+        if isinstance(G, tuple):
+            self._packed, n = G
+            self._G = None
+        else:
+            self._G = np.asarray(G)
+            n = self._G.shape[1]
+            self._packed = None
+        self.n_channels = n
+        iu = np.triu_indices(n)
+        # element (i, j) -> its index in the packed triangle, and whether it is the
+        # conjugate of the stored one (below the diagonal: G_ji = conj G_ij)
+        self._k = np.empty((n, n), dtype=np.intp)
+        self._k[iu] = self._k[iu[::-1]] = np.arange(len(iu[0]))
+        self._lower = np.tril(np.ones((n, n), bool), -1)
+
+    @property
+    def G(self):
+        if self._G is None:
+            p = self._packed
+            both = np.concatenate([p, np.conj(p)], axis=1)
+            flat = np.where(self._lower, self._k + p.shape[1], self._k).ravel()
+            self._G = np.take(both, flat, axis=1).reshape(len(p), self.n_channels,
+                                                          self.n_channels)
+        return self._G
+
+    def entries(self, rows, cols, bins=slice(None)):
+        """G[bins][:, rows][:, :, cols]: (n_bins, len(rows), len(cols)), from the packed
+        triangle when the full matrix was not formed."""
+        rows, cols = list(rows), list(cols)
+        if self._G is not None:
+            return self._G[bins][:, rows][:, :, cols]
+        ix = np.ix_(rows, cols)
+        v = self._packed[bins][:, self._k[ix]]
+        low = self._lower[ix]
+        if low.any():
+            v = np.where(low, np.conj(v), v)
+        return v
 
     def h1(self, inp, outs):
         """H1 = G_yx / G_xx for each response index in ``outs``: (n_freq, n_out) complex."""
-        return self.G[:, outs, inp] / self.G[:, inp, inp].real[:, None]
+        return self.entries(outs, [inp])[:, :, 0] / self.entries([inp], [inp])[:, 0, 0].real[:, None]
 
     def h2(self, inp, outs):
         """H2 = G_yy / G_xy: (n_freq, n_out) complex (biased by output noise, not by input noise)."""
-        gyy = self.G[:, outs, outs].real
-        return gyy / self.G[:, inp, outs]
+        gyy = self.auto(outs)
+        return gyy / self.entries([inp], outs)[:, 0, :]
 
     def coherence(self, inp, outs):
         """Ordinary coherence γ² = |G_yx|² / (G_xx G_yy), in [0, 1]: (n_freq, n_out)."""
-        gxx = self.G[:, inp, inp].real[:, None]
-        gyy = self.G[:, outs, outs].real
+        gxx = self.auto([inp])
+        gyy = self.auto(outs)
         with np.errstate(invalid='ignore', divide='ignore'):
-            c = np.abs(self.G[:, outs, inp]) ** 2 / (gxx * gyy)
+            c = np.abs(self.entries(outs, [inp])[:, :, 0]) ** 2 / (gxx * gyy)
         return np.nan_to_num(c, nan=0.0)
+
+    def auto(self, idx, bins=slice(None)):
+        """Auto-spectra G_ii (real) of channels ``idx``: (n_bins, len(idx))."""
+        idx = list(idx)
+        if self._G is not None:
+            return np.real(self._G[bins][:, idx, idx])
+        return np.real(self._packed[bins][:, self._k[idx, idx]])
 
     def frf(self, inps, outs, bins=slice(None)):
         """H1 FRFs of several inputs, H = G_yx G_xx⁻¹ (Bendat & Piersol, Random Data, ch. 7:
@@ -58,21 +103,20 @@ class CrossSpectra:
         (n_freq, n_out) at ``bins``. Inputs that are coherent with each other make G_xx
         singular: a tiny ridge (1e-10 of its trace) keeps the solve defined there."""
         inps, outs = list(inps), list(outs)
-        G = self.G[bins]
-        gxx = G[:, inps][:, :, inps]
-        gyx = G[:, outs][:, :, inps]
-        gyy = np.real(G[:, outs, outs])
+        gyx = self.entries(outs, inps, bins)
+        gyy = self.auto(outs, bins)
         if len(inps) == 1:
-            H = gyx / np.real(gxx)
+            H = gyx / self.auto(inps, bins)[:, :, None]
         else:
+            gxx = self.entries(inps, inps, bins)
             ridge = 1e-10 * np.real(np.trace(gxx, axis1=1, axis2=2))[:, None, None] \
                 * np.eye(len(inps))
             # H G_xx = G_yx  ⇔  G_xxᵀ Hᵀ = G_yxᵀ
             H = np.linalg.solve((gxx + ridge).transpose(0, 2, 1),
                                 gyx.transpose(0, 2, 1)).transpose(0, 2, 1)
-        gxy = G[:, inps][:, :, outs]
+        # Re(H G_xy) with G_xy = G_yxᴴ: Σ_i H_oi conj(G_yx,oi)
         with np.errstate(invalid='ignore', divide='ignore'):
-            coh = np.real(np.einsum('foi,fio->fo', H, gxy)) / gyy
+            coh = np.real(np.sum(H * np.conj(gyx), axis=2)) / gyy
         return H, np.clip(np.nan_to_num(coh, nan=0.0), 0.0, 1.0)
 
     def correlation(self, idx, n_lags, decimation):
@@ -86,10 +130,10 @@ class CrossSpectra:
         n_half = self.nfft // (2 * decimation)
         if self.freqs_hz[0] != 0.0:
             raise ValueError('correlations need the spectra from 0 Hz (these are a band)')
-        if n_half * 2 * decimation != self.nfft or n_half >= self.G.shape[0]:
+        if n_half * 2 * decimation != self.nfft or n_half >= len(self.freqs_hz):
             raise ValueError(f'decimation {decimation} does not fit nfft {self.nfft} '
-                             f'and {self.G.shape[0]} stored bins')
-        g = self.G[:n_half + 1][:, idx][:, :, idx]
+                             f'and {len(self.freqs_hz)} stored bins')
+        g = self.entries(idx, idx, slice(0, n_half + 1))
         r = np.fft.irfft(g, n=2 * n_half, axis=0)[:n_lags]
         taper = self.lag_window[np.arange(n_lags) * decimation]
         return r / taper[:, None, None], decimation / self.sample_rate_hz
@@ -151,13 +195,6 @@ class CrossSpectrumAccumulator:
         # window's difference keeps ~1e-7·2·max_segments/n_avg relative precision, however
         # long the stream (far below a Welch estimate's own scatter, ~1/√n_avg).
         self._iu = np.triu_indices(n_channels)
-        # G (flattened i·n + j) from [packed, conj(packed)]: the upper triangle takes
-        # packed[k], the lower its conjugate (spectra(): one gather, no scattered writes)
-        n_up = len(self._iu[0])
-        self._unpack = np.empty(n_channels * n_channels, dtype=np.intp)
-        for k, (i, j) in enumerate(zip(*self._iu)):
-            self._unpack[i * n_channels + j] = k
-            self._unpack[j * n_channels + i] = k if i == j else n_up + k
         self._cum = np.zeros((self.max_segments + 1, self.n_bins, len(self._iu[0])),
                              dtype=np.complex64)
         self._based_at = 0           # segment count at the last re-basing
@@ -278,12 +315,7 @@ class CrossSpectrumAccumulator:
         m = self.max_segments + 1
         packed = (self._cum[stop % m, lines].astype(np.complex128) - self._cum[start % m, lines]) \
             / ((stop - start) * (self._unit or 1.0))
-        n_up, n = packed.shape[1], self.n_channels
-        both = np.empty((len(packed), 2 * n_up), dtype=np.complex128)
-        both[:, :n_up] = packed
-        np.conjugate(packed, out=both[:, n_up:])
-        G = np.take(both, self._unpack, axis=1).reshape(len(packed), n, n)
-        return CrossSpectra(self.freqs_hz[lines], G, stop - start, self.nfft,
+        return CrossSpectra(self.freqs_hz[lines], (packed, self.n_channels), stop - start, self.nfft,
                             self.sample_rate_hz, self.lag_window)
 
 

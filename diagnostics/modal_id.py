@@ -407,15 +407,24 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
     inb = np.flatnonzero((f_all >= band_hz[0]) & (f_all <= band_hz[1]))
     if len(inb) < 2:
         return [], best[1]
-    # FRFs and coherences once for the band (every sub-band cuts its lines from them)
+    # FRFs and coherences once for the lines of the sub-bands fitted (every sub-band cuts
+    # its lines from them; a skipped one's lines are left at zero, never read)
     f = f_all[inb]
-    H, coh = spectra.frf(inps, outs, inb)
+    bands = split_band(f, band_hz, max_lines)
+    need = np.zeros(len(f), bool)
+    for lo, hi, core_lo, core_hi in bands:
+        if (core_lo, core_hi) not in skip:
+            need |= (f >= lo) & (f <= hi)
+    H = np.zeros((len(f), len(outs), len(inps)), complex)
+    coh = np.zeros((len(f), len(outs)))
+    if need.any():
+        H[need], coh[need] = spectra.frf(inps, outs, inb[need])
     # smoothed over 5 lines: a mode's coherent peak spans its bandwidth, a chance
     # high value of a few-average estimate is one line ('full' cut to the band's lines:
     # 'same' returns 5 values for a band of fewer than 5 lines, as a short window's band
     # around one low mode can be)
     coh_max = np.convolve(np.max(coh, axis=1), np.ones(5) / 5, 'full')[2:2 + len(f)]
-    for lo, hi, core_lo, core_hi in split_band(f, band_hz, max_lines):
+    for lo, hi, core_lo, core_hi in bands:
         if (core_lo, core_hi) in skip:
             continue
         if not np.any(coh_max[(f >= core_lo) & (f <= core_hi)] >= min_coherence):
@@ -606,7 +615,7 @@ def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=
     bands = ssi_bands(band_hz, spectra.sample_rate_hz, spectra.nfft, max_lag, block_rows,
                       ratio)
     for k, (lo, hi, core_lo, core_hi, d, rows) in enumerate(bands):
-        if spectra.nfft // (2 * d) >= spectra.G.shape[0]:
+        if spectra.nfft // (2 * d) >= len(spectra.freqs_hz):
             d = 1          # too few stored bins for this decimation (cannot happen when the
             #                accumulator keeps the band's top as the monitor sets it)
         R, dt = spectra.correlation(outs, 2 * rows + 1, d)

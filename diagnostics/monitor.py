@@ -568,7 +568,6 @@ class ModalMonitor:
         if static:
             return static
         c = self.cfg
-        G = spectra.G
         f = spectra.freqs_hz
         # exact test on the raw samples: a channel that has not changed value for a whole
         # window (units differ between channels, so no power ratio can tell)
@@ -583,7 +582,7 @@ class ModalMonitor:
                     f'{self.previous_baseline_modes}')
         reason = None
         if not modes:
-            resp = np.sum([G[:, i, i].real for i in self.outs], axis=0)
+            resp = np.sum(spectra.auto(self.outs), axis=1)
             k = int(np.argmax(resp[1:])) + 1 if len(resp) > 1 else 0
             if f[k] < c.band_hz[0]:
                 reason = (f'no mode identified; the strongest response line, {f[k]:.3g} Hz, lies '

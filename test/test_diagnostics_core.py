@@ -7,7 +7,7 @@ from scipy import signal
 
 from diagnostics import synthetic
 from diagnostics.detector import ERROR, OK, WARN, LevelDetector
-from diagnostics.frf import CrossSpectrumAccumulator
+from diagnostics.frf import CrossSpectra, CrossSpectrumAccumulator
 from diagnostics.modal_id import Mode, identify_frf, identify_ssi, mac
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.tracking import ModeTracker
@@ -99,6 +99,38 @@ def test_band_spectra_are_the_lines_of_the_full_ones():
     assert part.n_avg == full.n_avg
     with pytest.raises(ValueError, match='from 0 Hz'):
         part.correlation([0, 1], 8, 1)
+
+
+def test_spectra_read_from_the_triangle_equal_the_full_matrix():
+    """The accumulator's spectra keep the upper triangle and form G only when it is read;
+    every element, FRF (one and two inputs), coherence and correlation read from the
+    triangle equals the same read from the full Hermitian matrix."""
+    rng = np.random.default_rng(7)
+    data = signal.lfilter([1.0], [1.0, -0.9], rng.normal(size=(30000, 4)), axis=0)
+    data[:, 1:] += 0.5 * data[:, :1]                      # coherent with the first
+    acc = CrossSpectrumAccumulator(4, FS, nperseg=512, overlap=0.5, max_segments=200)
+    acc.add(data)
+    packed = acc.spectra(0)
+    dense = CrossSpectra(packed.freqs_hz, packed.G.copy(), packed.n_avg, packed.nfft,
+                         packed.sample_rate_hz, packed.lag_window)
+    fresh = acc.spectra(0)                                # G never formed
+    G = dense.G
+    # Hermitian off the diagonal (float32 products leave the diagonal ~1e-9 imaginary)
+    off = ~np.eye(4, dtype=bool)
+    np.testing.assert_array_equal(G[:, off], np.conj(G.transpose(0, 2, 1))[:, off])
+    bins = np.arange(3, 200, 7)
+    for rows, cols in (([0], [0]), ([1, 2, 3], [0]), ([0], [3, 1]), ([2, 0], [1, 3, 2])):
+        np.testing.assert_array_equal(fresh.entries(rows, cols, bins),
+                                      G[bins][:, rows][:, :, cols])
+    for inps in ([0], [0, 2]):
+        outs = [k for k in range(4) if k not in inps]
+        for a, b in zip(fresh.frf(inps, outs, bins), dense.frf(inps, outs, bins)):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(fresh.coherence(0, [1, 2]), dense.coherence(0, [1, 2]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(fresh.h2(0, [3]), dense.h2(0, [3]), rtol=1e-12)
+    for a, b in zip(fresh.correlation([1, 2, 3], 9, 2), dense.correlation([1, 2, 3], 9, 2)):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.max(np.abs(a)))
 
 
 def test_h1_of_known_filter_and_h2_unbiased_by_input_noise():
