@@ -203,14 +203,18 @@ class CrossSpectrumAccumulator:
         self._unit = None
         self.n_segments = 0          # segments completed so far
         self.n_samples = 0           # samples consumed so far
-        self._pending = np.zeros((0, n_channels))
+        # samples of the partial segment, first _n_pending rows of _buf (appended to in
+        # place: a copy of the whole partial segment at every block cost as much as its
+        # products); a block too large for it goes through a temporary concatenation
+        self._buf = np.empty((2 * self.nperseg + self.step, n_channels))
+        self._n_pending = 0
         self._t_pending = 0.0        # time (s) of the first pending sample
         self._seg_t_end = np.zeros(self.max_segments + 1)   # last sample time per segment
 
     def reset(self):
         self.n_segments = 0
         self.n_samples = 0
-        self._pending = np.zeros((0, self.n_channels))
+        self._n_pending = 0
         self._cum[0] = 0.0
         self._based_at = 0
         self._unit = None
@@ -218,11 +222,11 @@ class CrossSpectrumAccumulator:
     def drop_pending(self):
         """A gap in the stream: drop the partial segment. Completed segments stay valid
         (Welch averages need no contiguity between segments), so windows span the gap."""
-        self._pending = np.zeros((0, self.n_channels))
+        self._n_pending = 0
 
     def samples_until(self, n_more):
         """Samples still to add before ``n_more`` more segments are complete."""
-        return self.nperseg + (n_more - 1) * self.step - len(self._pending)
+        return self.nperseg + (n_more - 1) * self.step - self._n_pending
 
     def add(self, block, t_first_s=None):
         """Append samples (n, n_channels) whose first one is at ``t_first_s`` (default:
@@ -230,16 +234,24 @@ class CrossSpectrumAccumulator:
         block = np.asarray(block, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] != self.n_channels:
             raise ValueError(f'block shape {block.shape}, expected (n, {self.n_channels})')
-        if not len(self._pending):
+        n_old = self._n_pending
+        if not n_old:
             self._t_pending = (self.n_samples / self.sample_rate_hz if t_first_s is None
                                else float(t_first_s))
-        buf = np.concatenate([self._pending, block]) if len(self._pending) else block
+        if n_old + len(block) <= len(self._buf):
+            # rows past _n_pending are not state: a refused block leaves nothing behind
+            self._buf[n_old:n_old + len(block)] = block
+            buf = self._buf[:n_old + len(block)]
+        else:
+            buf = np.concatenate([self._buf[:n_old], block])
         n_new = 0 if len(buf) < self.nperseg else (len(buf) - self.nperseg) // self.step + 1
         if n_new:
             # (n_new, n_ch, nperseg), each channel's samples contiguous (a strided view
-            # made the mean, the taper and the FFT several times slower)
-            segs = np.stack([buf[k * self.step:k * self.step + self.nperseg].T
-                             for k in range(n_new)])
+            # made the mean, the taper and the FFT several times slower; np.stack of the
+            # transposed views kept them strided)
+            segs = np.empty((n_new, self.n_channels, self.nperseg))
+            for k in range(n_new):
+                segs[k] = buf[k * self.step:k * self.step + self.nperseg].T
             segs -= segs.mean(axis=2, keepdims=True)              # detrend='constant'
             segs *= self.window
             X = np.fft.rfft(segs, n=self.nfft, axis=2)[:, :, :self.n_bins]
@@ -257,17 +269,23 @@ class CrossSpectrumAccumulator:
                     X *= np.sqrt(unit)
             else:                # one pass over X: the lines' gain and the unit together
                 X *= self._line_gain * np.sqrt(unit)
-            row, col = self._iu
             m = self.max_segments + 1
             prev = self._cum[self.n_segments % m]
             # lines first (n_new, bins, n_ch), contiguous: the products come out in the
             # sums' (bins, 21) layout with no strided pass over them. In the sums' complex64:
             # they store complex64 anyway (a product rounded to it errs as much as the sum
             # it is added to), and the (bins, 21) products then fit in cache (complex128
-            # products took 1.3 ms a segment at 5 kHz, complex64 0.2 ms)
+            # products took 1.3 ms a segment at 5 kHz, complex64 0.2 ms). One row of the
+            # triangle at a time (X_i · conj X_j, j >= i: a contiguous run of the 21):
+            # gathering the 21 columns by index took twice as long as the products.
             with np.errstate(over='ignore', invalid='ignore'):   # checked just below
                 Xt = np.ascontiguousarray(X.transpose(0, 2, 1), dtype=np.complex64)
-                S = Xt[:, :, row] * np.conj(Xt)[:, :, col]                 # (n_new, bins, 21)
+                Xc = np.conj(Xt)
+                S = np.empty(Xt.shape[:2] + (len(self._iu[0]),), dtype=np.complex64)
+                k, n_ch = 0, self.n_channels       # S: (n_new, bins, 21)
+                for i in range(n_ch):
+                    np.multiply(Xt[:, :, i:i + 1], Xc[:, :, i:], out=S[:, :, k:k + n_ch - i])
+                    k += n_ch - i
                 csum = (prev + S[0] if n_new == 1 else prev + np.cumsum(S, axis=0)).reshape(
                     n_new, *prev.shape)
             if not np.all(np.isfinite(csum)):
@@ -288,7 +306,9 @@ class CrossSpectrumAccumulator:
                 self._based_at = self.n_segments
         self.n_samples += len(block)
         consumed = n_new * self.step
-        self._pending = buf[consumed:].copy() if n_new else buf.copy()
+        rest = len(buf) - consumed            # < nperseg: always fits
+        self._buf[:rest] = buf[consumed:]     # (overlapping rows: numpy copies safely)
+        self._n_pending = rest
         self._t_pending += consumed / self.sample_rate_hz
         return n_new
 
