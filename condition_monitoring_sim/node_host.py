@@ -84,9 +84,10 @@ def node_class(executable):
 def main(argv=None):
     from condition_monitoring_sim.rosenv import DDS_PROFILE_HOST, prepare_ros_environment
     from condition_monitoring_sim.executors import batching_executor
-    from condition_monitoring_sim.node_utils import release_nodes
+    from condition_monitoring_sim.node_utils import release_nodes, tune_allocator
     argv = sys.argv if argv is None else argv
     prepare_ros_environment(DDS_PROFILE_HOST)
+    tune_allocator()
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args

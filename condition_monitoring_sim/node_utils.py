@@ -561,6 +561,30 @@ def spin_in_thread(executor, name='spin'):
     return thread
 
 
+# glibc's allocator, as it is left, returns large freed blocks to the kernel from every
+# thread but the main one: the analysis thread of a 25-pair node_host took 18 000 page
+# faults a second (0.03 core of kernel time) re-zeroing the pages of its temporary
+# arrays. Freed blocks up to these sizes stay in the process for reuse (the resident
+# size was the same, 22 MB per pair).
+MALLOC_MMAP_THRESHOLD_BYTES = 32 << 20
+MALLOC_TRIM_THRESHOLD_BYTES = 128 << 20
+
+
+def tune_allocator():
+    """Keep freed heap memory in the process (glibc mallopt; a no-op elsewhere). True if
+    set."""
+    import ctypes
+    import ctypes.util
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3      # <malloc.h>
+    return bool(mallopt(M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD_BYTES)
+                and mallopt(M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD_BYTES))
+
+
 def node_argparser(prog, doc):
     """argparse for a node executable: --help prints the node's docstring (its
     parameters and topics); ROS arguments (--ros-args ...) pass through."""
@@ -579,6 +603,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
     """
     argv = sys.argv if argv is None else argv
     prepare_ros_environment()
+    tune_allocator()
     from rclpy.utilities import remove_ros_args
     parser = parser or node_argparser(prog, doc)
     args = parser.parse_args(remove_ros_args(argv)[1:])

@@ -167,3 +167,38 @@ def test_host_profile_replaces_the_packages_own_but_never_the_users(monkeypatch)
     monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', '/etc/my_fastdds.xml')
     assert rosenv.ensure_dds_profile(rosenv.DDS_PROFILE_HOST) is False
     assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == '/etc/my_fastdds.xml'
+
+
+_FAULTS = '''
+import resource, sys, threading, numpy as np
+from condition_monitoring_sim.node_utils import tune_allocator
+if sys.argv[1] == '1' and not tune_allocator():
+    print('untunable'); sys.exit(0)
+out = []
+def work():   # an analysis thread's pattern: a few temporaries of 0.16-3.2 MB at a time
+    rng = np.random.default_rng(0)
+    r0 = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+    for _ in range(200):
+        keep = [np.ones(int(n)) for n in rng.integers(20000, 400000, 4)]
+        del keep
+    out.append(resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - r0)
+t = threading.Thread(target=work); t.start(); t.join(); print(out[0])
+'''
+
+
+def test_hosts_and_nodes_keep_freed_memory_instead_of_faulting_it_back():
+    """node_host and every node's main call tune_allocator: a thread that is not the main
+    one then reuses freed temporaries instead of returning them to the kernel and
+    faulting fresh zeroed pages back in (an analysis thread in a 25-pair host: 18 000
+    faults/s). Measured in fresh processes: 222 000 faults untuned, 2 700 tuned."""
+    import subprocess
+    import sys
+    faults = []
+    for tuned in ('0', '1'):
+        out = subprocess.run([sys.executable, '-c', _FAULTS, tuned], capture_output=True,
+                             text=True, timeout=120, check=True).stdout.strip()
+        if out == 'untunable':
+            pytest.skip('no glibc mallopt here')
+        faults.append(int(out))
+    untuned, tuned = faults
+    assert tuned < 20000 and tuned * 10 < untuned, faults
