@@ -49,11 +49,12 @@ class MonitorConfig:
     ``steady_hops``: while steady (see ModalMonitor._analyse) the long window is fitted
     every this many hops, the short window at every hop; 1 = the long one at every hop.
     ``hop_phase`` (hops, 0 <= hop_phase < steady_hops): where this monitor's fits fall in
-    that cycle. The fractional part delays every hop by that part of a hop: the samples of
-    that part of a hop at the stream's start (and after a gap) are left out, so that the
-    segments end elsewhere than those of a monitor fed the same stream times; the whole
-    part picks which hop of each steady_hops carries the long fit while steady. 0 for a
-    monitor alone; a fleet gives its monitors distinct phases."""
+    time. That many hops of samples at the stream's start are left out, so its first
+    window, its learning and its steady cycle (the long fit at the first hop of every
+    steady_hops) all come that much later than those of a monitor fed the same stream
+    times; after a gap or a restarted stream only the fractional part is left out (the
+    segments keep ending elsewhere). 0 for a monitor alone; a fleet gives its monitors
+    distinct phases."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -304,12 +305,12 @@ class ModalMonitor:
         self.n_fast = min(self.n_long,
                           segments_for(cfg.fast_window_s, cfg.sample_rate_hz, seg, step))
         self.hop_segments = max(1, int(round(cfg.hop_s * cfg.sample_rate_hz / step)))
-        # hop_phase: its fraction of a hop is left out at the stream's start (every hop ends
-        # that much later), its whole part is the hop (mod steady_hops) that carries the
-        # long fit while steady
+        # hop_phase: that many hops of samples are left out at the stream's start (a fleet's
+        # monitors learn at different times: their first fits of the whole band came in one
+        # burst), its fraction of a hop after a gap or a restart (the hops keep ending apart)
+        self._start_samples = int(round(cfg.hop_phase * self.hop_segments * step))
         self._phase_samples = int(round((cfg.hop_phase % 1.0) * self.hop_segments * step))
-        self._long_slot = int(cfg.hop_phase)
-        self._skip = self._phase_samples       # samples still to leave out
+        self._skip = self._start_samples       # samples still to leave out
         self._samples_in = 0       # samples given to add, left out or not (times when
         #                            none are given)
         self._fit_next = False
@@ -385,7 +386,7 @@ class ModalMonitor:
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
         block = np.asarray(block, dtype=np.float64)
-        if t_first_s is None and self._phase_samples:
+        if t_first_s is None and self._start_samples:
             t_first_s = self._samples_in / fs   # the accumulator's clock misses the left-out
         self._samples_in += len(block)
         if self._skip and len(block):          # hop_phase: this part is left out
@@ -485,7 +486,7 @@ class ModalMonitor:
                       and self.detector.quiet() and self._blind_count == 0
                       and n - max(self._restart, n - self.n_long) >= self.n_long)
         hop, self._hops = self._hops, self._hops + 1
-        if steady and not self._fit_next and hop % c.steady_hops != self._long_slot:
+        if steady and not self._fit_next and hop % c.steady_hops:
             self.hops_steady += 1
             return None
         self._fit_next = False

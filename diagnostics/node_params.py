@@ -64,9 +64,9 @@ PARAMS = [
          0.1, 100.0),
     _cfg('steady_hops', 'while steady, fit the long window every this many hops (the short '
          'one at every hop); 1 = every hop', '', 1, 100),
-    _cfg('hop_phase', 'where in the steady cycle this node fits, in hops (< steady_hops): the '
-         'fraction delays every hop by that part of a hop, the whole part picks the hop of '
-         'the long fit; a fleet spreads its nodes, 0 alone', 'hops', 0.0, 100.0),
+    _cfg('hop_phase', 'hops of the stream left out at its start (< steady_hops), its fraction '
+         'after a gap: this node fits, learns and takes its steady long fits that much later; '
+         'a fleet spreads its nodes, 0 alone', 'hops', 0.0, 100.0),
     _cfg('raise_windows', 'consecutive windows to raise a level', '', 1, 100),
     _cfg('clear_windows', 'consecutive windows to clear a level', '', 1, 100),
     _cfg('hysteresis', 'clear threshold as a fraction of the raise threshold', '', 0.05, 1.0),

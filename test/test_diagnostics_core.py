@@ -323,11 +323,12 @@ def test_steady_hops_fit_the_long_window_less_and_see_a_step_as_soon():
 
 def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
     """Monitors of a fleet get the same stream times (gearboxes released together); hop_phase
-    spreads their work. On the scipy chain of the test above (step at 60 s): phase p ends
-    every hop frac(p) of a hop later than phase 0 (to a sample), a whole part of p moves the
-    steady long fit to another hop of the cycle (monitors with phases 0.5 and 1.5 fit the
-    long window at different hops while healthy), and every phase stays OK while healthy
-    and flags the step within 5 s, no later than two hops after phase 0 does."""
+    spreads their work. On the scipy chain of the test above (step at 60 s): phase p's
+    first window ends p hops after phase 0's and every later one frac(p) of a hop after
+    one of phase 0's (to a sample), so the whole part moves the steady long fit to
+    another hop of the cycle (monitors with phases 0.5 and 1.5 fit the long window at
+    different hops while healthy), and every phase stays OK while healthy and flags the
+    step within 5 s, no later than two hops after phase 0 does."""
     fs, data = _chain_step_data()
     runs = {}
     for phase in (0.0, 0.5, 1.5, 2.25):
@@ -342,15 +343,15 @@ def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
     assert first0 - 60.0 < 5.0
     for phase, (mon, res) in runs.items():
         assert mon.cfg.as_values()['config_hop_phase'] == phase
-        lag = ((res[0].t_end_s - r0[0].t_end_s) / hop_s) % 1.0
-        assert lag == pytest.approx(phase % 1.0, abs=1.0 / (mon.acc.step * mon.hop_segments))
+        lag = (res[0].t_end_s - r0[0].t_end_s) / hop_s
+        assert lag == pytest.approx(phase, abs=1.0 / (mon.acc.step * mon.hop_segments))
         assert all(r.level == OK for r in res if r.t_end_s < 60.0), phase
         first = next(r.t_end_s for r in res if r.level == ERROR)
         assert first - 60.0 < 5.0 and first - first0 <= 2 * hop_s + 1e-9, (phase, first)
 
-    def steady_long_fits(res):      # hop numbers of the healthy long fits after learning
-        t0 = res[0].t_end_s
-        return {round((r.t_end_s - t0) / hop_s) for r in res
+    def steady_long_fits(res):      # hops (from phase 0's first) of the healthy long fits
+        t0 = r0[0].t_end_s
+        return {int((r.t_end_s - t0) / hop_s + 1e-9) for r in res
                 if r.report.baseline_ready and 30.0 < r.t_end_s < 60.0}
     a, b = steady_long_fits(runs[0.5][1]), steady_long_fits(runs[1.5][1])
     assert a and b and len(a & b) <= 0.2 * min(len(a), len(b)), (sorted(a), sorted(b))
