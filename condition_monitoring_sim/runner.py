@@ -118,16 +118,23 @@ def _report(args):
 # the executor and the analysis queue the same whatever its length; 25-pair hosts used
 # 0.47-0.54 core with 0.25 s blocks against 0.62-0.75 with 0.1 s (runs alternated).
 FLEET_BLOCK_S = 0.25
-# golden-ratio fraction: pair i's hop phase is frac(i * φ⁻¹) of the steady cycle, spread
-# evenly over any run of consecutive pairs (whichever host holds them)
+# golden-ratio fraction: pair i's hop phase is frac(i * φ⁻¹) of FLEET_PHASE_CYCLES steady
+# cycles, spread evenly over any run of consecutive pairs (whichever host holds them).
+# Two cycles (6 hops, 4.9 s at 5 kHz): a pair learns for ~8 hops and its first 3 fits
+# cover every sub-band; 30 fleet monitors' peak 2 s load was 1.95x their steady load
+# with phases over one cycle, 1.42x over two (1.28x over three)
 _PHASE_STEP = (5 ** 0.5 - 1) / 2
+FLEET_PHASE_CYCLES = 2
 
 
 def fleet_hop_phase(i, steady_hops):
-    """Diagnostics ``hop_phase`` of pair i (hops, in [0, steady_hops)): gearboxes released
-    together stream in lockstep, and monitors with one phase would fit in the same instant
-    (the host's analysis queues them: a backlog every hop); distinct phases spread them."""
-    return round((i * _PHASE_STEP) % 1.0 * steady_hops, 4) % steady_hops
+    """Diagnostics ``hop_phase`` of pair i (hops, in [0, FLEET_PHASE_CYCLES·steady_hops)):
+    gearboxes released together stream in lockstep, and monitors with one phase would fit
+    in the same instant (the host's analysis queues them: a backlog every hop) and learn
+    in the same seconds; distinct phases spread them. Its steady long fits fall at its
+    phase modulo steady_hops, spread evenly over the cycle too."""
+    span = FLEET_PHASE_CYCLES * steady_hops
+    return round((i * _PHASE_STEP) % 1.0 * span, 4) % span
 
 
 def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_factor=1.0,

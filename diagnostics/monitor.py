@@ -48,7 +48,7 @@ class MonitorConfig:
     a value given here overrides the rule. ``derived`` lists the ones that were filled.
     ``steady_hops``: while steady (see ModalMonitor._analyse) the long window is fitted
     every this many hops, the short window at every hop; 1 = the long one at every hop.
-    ``hop_phase`` (hops, 0 <= hop_phase < steady_hops): where this monitor's fits fall in
+    ``hop_phase`` (hops, >= 0): where this monitor's fits fall in
     time. That many hops of samples at the stream's start are left out, so its first
     window, its learning and its steady cycle (the long fit at the first hop of every
     steady_hops) all come that much later than those of a monitor fed the same stream
@@ -273,9 +273,8 @@ class ModalMonitor:
         cfg = config or MonitorConfig()
         if not (int(cfg.steady_hops) == cfg.steady_hops and cfg.steady_hops >= 1):
             raise ValueError(f'steady_hops must be an integer >= 1, got {cfg.steady_hops!r}')
-        if not 0.0 <= cfg.hop_phase < cfg.steady_hops:
-            raise ValueError(f'hop_phase must be in [0, steady_hops = {cfg.steady_hops}), '
-                             f'got {cfg.hop_phase!r}')
+        if not 0.0 <= cfg.hop_phase < np.inf:
+            raise ValueError(f'hop_phase must be a number of hops >= 0, got {cfg.hop_phase!r}')
         method = cfg.method
         if method == 'auto':
             method = 'frf' if has_input else 'ssi'

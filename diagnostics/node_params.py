@@ -64,7 +64,7 @@ PARAMS = [
          0.1, 100.0),
     _cfg('steady_hops', 'while steady, fit the long window every this many hops (the short '
          'one at every hop); 1 = every hop', '', 1, 100),
-    _cfg('hop_phase', 'hops of the stream left out at its start (< steady_hops), its fraction '
+    _cfg('hop_phase', 'hops of the stream left out at its start, its fraction '
          'after a gap: this node fits, learns and takes its steady long fits that much later; '
          'a fleet spreads its nodes, 0 alone', 'hops', 0.0, 100.0),
     _cfg('raise_windows', 'consecutive windows to raise a level', '', 1, 100),
@@ -93,8 +93,6 @@ def check(v):
                         ('ssi_block_rows', 4)):
         if 0 < v[name] < least:
             raise ParameterError(f'{name} must be 0 (derived) or >= {least}')
-    if v['hop_phase'] >= v['steady_hops']:
-        raise ParameterError(f"hop_phase must be below steady_hops ({v['steady_hops']})")
     if v['nperseg'] % 2:
         raise ParameterError('nperseg must be even')
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:

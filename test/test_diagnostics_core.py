@@ -331,7 +331,7 @@ def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
     step within 5 s, no later than two hops after phase 0 does."""
     fs, data = _chain_step_data()
     runs = {}
-    for phase in (0.0, 0.5, 1.5, 2.25):
+    for phase in (0.0, 0.5, 1.5, 2.25, 4.5):   # (a fleet spreads them over two cycles)
         mon = ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=phase))
         res = []
         for i in range(0, len(data), 50):
@@ -360,7 +360,7 @@ def test_hop_phase_moves_the_fits_in_time_and_sees_a_step_as_soon():
     ends = [r.t_end_s for i in range(0, 40 * int(fs), 50) for r in untimed.add(data[i:i + 50])]
     timed = [r.t_end_s for r in runs[2.25][1] if r.t_end_s <= ends[-1] + 1e-9]
     assert ends == pytest.approx(timed, abs=1e-9)
-    for bad in (-0.1, 3.0):
+    for bad in (-0.1, float('nan'), float('inf')):
         with pytest.raises(ValueError, match='hop_phase'):
             ModalMonitor(3, True, MonitorConfig(sample_rate_hz=fs, hop_phase=bad))
 

@@ -36,7 +36,6 @@ def test_every_table_is_consistent():
 @pytest.mark.parametrize('node,change,words', [
     ('diagnostics', {'warn_shift_percent': 6.0}, 'below error_shift_percent'),
     ('diagnostics', {'nperseg': 1001}, 'even'),
-    ('diagnostics', {'hop_phase': 3.0}, 'hop_phase must be below steady_hops (3)'),
     ('diagnostics', {'method': 'fft'}, 'one of auto, frf, ssi'),
     ('diagnostics', {'input_type': 'joint_state'}, 'needs joint_names'),
     ('compactor_sim', {'amplitude_mm': 0.1}, 'amplitude_mm'),
