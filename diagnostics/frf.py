@@ -73,7 +73,7 @@ class CrossSpectra:
 
     def h1(self, inp, outs):
         """H1 = G_yx / G_xx for each response index in ``outs``: (n_freq, n_out) complex."""
-        return self.entries(outs, [inp])[:, :, 0] / self.entries([inp], [inp])[:, 0, 0].real[:, None]
+        return self.entries(outs, [inp])[:, :, 0] / self.auto([inp])
 
     def h2(self, inp, outs):
         """H2 = G_yy / G_xy: (n_freq, n_out) complex (biased by output noise, not by input noise)."""
@@ -335,8 +335,8 @@ class CrossSpectrumAccumulator:
         m = self.max_segments + 1
         packed = (self._cum[stop % m, lines].astype(np.complex128) - self._cum[start % m, lines]) \
             / ((stop - start) * (self._unit or 1.0))
-        return CrossSpectra(self.freqs_hz[lines], (packed, self.n_channels), stop - start, self.nfft,
-                            self.sample_rate_hz, self.lag_window)
+        return CrossSpectra(self.freqs_hz[lines], (packed, self.n_channels), stop - start,
+                            self.nfft, self.sample_rate_hz, self.lag_window)
 
 
 def segments_for(duration_s, sample_rate_hz, nperseg, step):

@@ -48,13 +48,12 @@ class MonitorConfig:
     a value given here overrides the rule. ``derived`` lists the ones that were filled.
     ``steady_hops``: while steady (see ModalMonitor._analyse) the long window is fitted
     every this many hops, the short window at every hop; 1 = the long one at every hop.
-    ``hop_phase`` (hops, >= 0): where this monitor's fits fall in
-    time. That many hops of samples at the stream's start are left out, so its first
-    window, its learning and its steady cycle (the long fit at the first hop of every
-    steady_hops) all come that much later than those of a monitor fed the same stream
-    times; after a gap or a restarted stream only the fractional part is left out (the
-    segments keep ending elsewhere). 0 for a monitor alone; a fleet gives its monitors
-    distinct phases."""
+    ``hop_phase`` (hops, >= 0): where this monitor's fits fall in time. That many hops of
+    samples at the stream's start are left out, so its first window, its learning and its
+    steady cycle (the long fit at the first hop of every steady_hops) all come that much
+    later than those of a monitor fed the same stream times; after a gap or a restarted
+    stream only the fractional part is left out (the segments keep ending elsewhere). 0
+    for a monitor alone; a fleet gives its monitors distinct phases."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
