@@ -120,11 +120,12 @@ def _report(args):
 FLEET_BLOCK_S = 0.25
 # golden-ratio fraction: pair i's hop phase is frac(i * φ⁻¹) of FLEET_PHASE_CYCLES steady
 # cycles, spread evenly over any run of consecutive pairs (whichever host holds them).
-# Two cycles (6 hops, 4.9 s at 5 kHz): a pair learns for ~8 hops and its first 3 fits
+# Three cycles (9 hops, 7.4 s at 5 kHz): a pair learns for ~8 hops and its first 3 fits
 # cover every sub-band; 30 fleet monitors' peak 2 s load was 1.95x their steady load
-# with phases over one cycle, 1.42x over two (1.28x over three)
+# with phases over one cycle, 1.42x over two, 1.28x over three (two cycles still let a
+# 100-pair fleet fall 3 s behind while learning in one run of five)
 _PHASE_STEP = (5 ** 0.5 - 1) / 2
-FLEET_PHASE_CYCLES = 2
+FLEET_PHASE_CYCLES = 3
 
 
 def fleet_hop_phase(i, steady_hops):
