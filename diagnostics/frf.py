@@ -13,8 +13,23 @@ windows are cheap, and each sample is transformed once.
 
 with x the input and y a response (Bendat & Piersol, Random Data, ch. 9).
 """
+import functools
+
 import numpy as np
 from scipy.signal import get_window
+
+
+@functools.lru_cache(maxsize=None)
+def _triangle_index(n):
+    """Element (i, j) of an n×n Hermitian matrix -> its index in the packed upper
+    triangle (numpy.triu_indices order), and whether it is the conjugate of the stored
+    one (below the diagonal: G_ji = conj G_ij). Read-only: shared by every spectra."""
+    iu = np.triu_indices(n)
+    k = np.empty((n, n), dtype=np.intp)
+    k[iu] = k[iu[::-1]] = np.arange(len(iu[0]))
+    lower = np.tril(np.ones((n, n), bool), -1)
+    k.flags.writeable = lower.flags.writeable = False
+    return k, lower
 
 
 class CrossSpectra:
@@ -41,12 +56,7 @@ class CrossSpectra:
             n = self._G.shape[1]
             self._packed = None
         self.n_channels = n
-        iu = np.triu_indices(n)
-        # element (i, j) -> its index in the packed triangle, and whether it is the
-        # conjugate of the stored one (below the diagonal: G_ji = conj G_ij)
-        self._k = np.empty((n, n), dtype=np.intp)
-        self._k[iu] = self._k[iu[::-1]] = np.arange(len(iu[0]))
-        self._lower = np.tril(np.ones((n, n), bool), -1)
+        self._k, self._lower = _triangle_index(n)
 
     @property
     def G(self):

@@ -20,6 +20,7 @@ Poles are continuous-time, λ = −ζω₀ + iω₀√(1−ζ²); f = |λ|/2π, 
 """
 import collections
 from dataclasses import dataclass, field
+from statistics import median
 
 import numpy as np
 
@@ -263,15 +264,16 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
     need = max(min_count, int(np.ceil(min_fraction * n_orders)))
     groups = _density_clusters(rows, need, cluster_tol, bandwidth_fraction)
     modes = []
-    # medians and quartiles of a few dozen poles in plain Python (_median, _quartile: the
-    # values numpy's median and linear percentile give, at a tenth of their call cost)
+    # medians and quartiles of a few dozen poles in plain Python (statistics.median,
+    # _quartile: the values numpy's median and linear percentile give, at a tenth of
+    # their call cost)
     for g in groups:
         orders_in = [r[2] for r in g]
         n_distinct = len(set(orders_in))
         if n_distinct < need:
             continue
         f = sorted(r[0] for r in g)
-        fm, zm = _median(f), _median(sorted(r[1] for r in g))
+        fm, zm = median(f), median([r[1] for r in g])
         q75, q25 = _quartile(f, 0.75), _quartile(f, 0.25)
         if q75 - q25 > max(max_spread, 0.5 * bandwidth_fraction * min(zm, 0.05)) * fm:
             continue
@@ -279,7 +281,7 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
         best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
         shape = best[3] if best[3] is not None else np.zeros(0)
         mult, sub = 1, None
-        per_order = _median(sorted(collections.Counter(orders_in).values()))
+        per_order = median(collections.Counter(orders_in).values())
         if shape.size and per_order >= 2:
             # Repeated root: two (or more) poles per order; span their shapes.
             S = np.array([r[3] / np.linalg.norm(r[3]) for r in g if r[2] >= top - 4]).T
@@ -288,17 +290,10 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
             if mult > 1:
                 sub = u[:, :mult]
         m = Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub)
-        m.freq_std_hz = 1.4826 * _median(sorted(abs(x - fm) for x in f))
-        m.damping_std = 1.4826 * _median(sorted(abs(r[1] - zm) for r in g))
+        m.freq_std_hz = 1.4826 * median([abs(x - fm) for x in f])
+        m.damping_std = 1.4826 * median([abs(r[1] - zm) for r in g])
         modes.append(m)
     return modes
-
-
-def _median(values):
-    """Median of a sorted non-empty list (the middle one, or the mean of the middle two)."""
-    n = len(values)
-    h = n // 2
-    return float(values[h]) if n % 2 else (values[h - 1] + values[h]) / 2
 
 
 def _quartile(values, p):
@@ -339,15 +334,14 @@ def _density_clusters(rows, need, cluster_tol, bandwidth_fraction):
         if counts[best] < need:
             break
         members = idx[near[best]]
-        centre = _median(sorted(f[members].tolist()))
-        width = max(cluster_tol, bandwidth_fraction * _median(sorted(z[members].tolist()))) \
-            * centre
+        centre = median(f[members].tolist())
+        width = max(cluster_tol, bandwidth_fraction * median(z[members].tolist())) * centre
         members = idx[np.abs(fi - centre) <= width]
         if len(set(q[members].tolist())) < need:
             members = idx[near[best]]
         free[members] = False
         groups.append([rows[k] for k in members])
-    groups.sort(key=lambda g: _median(sorted(r[0] for r in g)))
+    groups.sort(key=lambda g: median([r[0] for r in g]))
     return groups
 
 
