@@ -127,14 +127,18 @@ class BlockCounter:
     made, not where this loaded subscriber happens to receive it."""
 
     def __init__(self, node, namespaces):
+        from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.qos import QoSProfile
         from sensor_msgs.msg import JointState
         self.lock = threading.Lock()
         self.sources_ns = {ns: [] for ns in namespaces}
         self.max_delay_s = 0.0
+        # no QoS event handlers: 200 waitables would cost every wait O(n²) (as in the watcher)
+        quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
         for ns in namespaces:
             node.create_subscription(JointState, f'/{ns}/gearbox/joint_states',
-                                     functools.partial(self._on, ns), QoSProfile(depth=1000))
+                                     functools.partial(self._on, ns), QoSProfile(depth=1000),
+                                     event_callbacks=quiet)
 
     def _on(self, ns, msg, info):
         src = info.get('source_timestamp') or time.time_ns()

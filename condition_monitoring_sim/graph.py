@@ -215,6 +215,7 @@ class Watcher:
     def __init__(self, scenario, log, epoch_s):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.event_handler import SubscriptionEventCallbacks
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64MultiArray
@@ -234,17 +235,25 @@ class Watcher:
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
         n = self.node
-        n.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=10))
-        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos)
-        namespaces = sorted({s.namespace.strip('/') for s in scenario.nodes})
-        for ns in namespaces:
-            pre = f'/{ns}/' if ns else '/'
-            n.create_subscription(Float64MultiArray, pre + 'gearbox/true_modes',
-                                  lambda m, ns=ns: self._on_table(self.log.true_modes, ns, m),
-                                  latched)
-            n.create_subscription(Float64MultiArray, pre + 'compactor/state',
-                                  lambda m, ns=ns: self._on_table(self.log.compactor, ns, m),
-                                  qos)
+        # no QoS event handlers (node_utils.drop_qos_event_handlers): a fleet's watcher
+        # holds a subscription per simulator, and the handlers' waitables cost it O(n²)
+        # per wait; these topics are the package's own, their QoS set to match
+        quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
+        n.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=10),
+                              event_callbacks=quiet)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos,
+                              event_callbacks=quiet)
+        # each table in the namespaces of the nodes that make or read it (a player may
+        # replay it): not every table in every namespace
+        tables = [('gearbox/true_modes', self.log.true_modes, latched,
+                   ('gearbox_sim', 'diagnostics', 'player')),
+                  ('compactor/state', self.log.compactor, qos, ('compactor_sim', 'player'))]
+        for topic, store, profile, makers in tables:
+            for ns in sorted({s.namespace.strip('/') for s in scenario.nodes
+                              if s.executable in makers}):
+                n.create_subscription(Float64MultiArray, (f'/{ns}/' if ns else '/') + topic,
+                                      lambda m, ns=ns, store=store: self._on_table(store, ns, m),
+                                      profile, event_callbacks=quiet)
         self._spun = []           # (executor, thread, node), the watcher's node first
         self._spin(n, 'cm_sim_runner')
 

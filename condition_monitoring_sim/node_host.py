@@ -37,6 +37,7 @@ HOSTABLE = {
 # (runs alternated). Hosted 0.25 s blocks are read one or two per wait; 1 Hz statuses,
 # parameter and lifecycle calls answer up to 0.25 s later.
 BATCH_MS = 250.0
+HOST_ROS_ARGS = ['-p', 'start_type_description_service:=false']   # before each member's own
 
 
 class MemberError(ValueError):
@@ -120,8 +121,11 @@ def main(argv=None):
         return 2
     rclpy.init(args=argv)
     # the members' simulation steps on one thread (node_utils.SharedPacer), not one each
-    from condition_monitoring_sim.node_utils import PacedLoop, SharedPacer
+    from condition_monitoring_sim.node_utils import ManagedNode, PacedLoop, SharedPacer
     PacedLoop.shared = SharedPacer()
+    # the executor's cost per wait grows with the square of the waitables: the members'
+    # publishers go without QoS event handlers (node_utils.drop_qos_event_handlers)
+    ManagedNode.publisher_qos_events = False
     executor = batching_executor(args.batch_ms / 1e3)
     nodes = []
     try:
@@ -131,7 +135,10 @@ def main(argv=None):
             try:
                 # node-local arguments: each member gets its own name, namespace, remaps
                 # and -p values, never its neighbours' (use_global_arguments=False)
-                node = node_class(exe)(cli_args=['--ros-args', *ros_args],
+                # no ~/get_type_description service (one entity of ~25 in every wait;
+                # it serves only types a peer lacks: ours are standard); a member may
+                # turn it back on with its own -p
+                node = node_class(exe)(cli_args=['--ros-args', *HOST_ROS_ARGS, *ros_args],
                                        use_global_arguments=False)
                 if node.params['autostart']:   # else a lifecycle manager configures it
                     node.autostart()

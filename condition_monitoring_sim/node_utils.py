@@ -176,6 +176,20 @@ class NodeSetupError(ParameterError):
 RCLError = _rclpy_impl.RCLError
 
 
+def drop_qos_event_handlers(node, entity):
+    """Remove the QoS event handlers rclpy gave ``entity`` (a publisher or subscription of
+    ``node``): by default two each, which log an incompatible QoS or type.
+
+    Each handler is a waitable, and rclpy's executor looks every waitable of every node up
+    in a list of all of them after each wait: O(waitables²). A host of 50 pairs has ~1000
+    of them, and its executor spent 2.3 ms/s per pair on an idle fleet; 1.6 without the
+    publishers' handlers (the subscriber side still warns of a mismatch)."""
+    for handler in entity.event_handlers:
+        node.remove_waitable(handler)
+        handler.destroy()
+    entity.event_handlers = []     # what destroy_publisher / destroy_subscription walk
+
+
 class ManagedNode(LifecycleNode):
     """A lifecycle node (rclpy.lifecycle) with the package's conventions.
 
@@ -192,9 +206,13 @@ class ManagedNode(LifecycleNode):
     """
 
     SETUP_ERRORS = (ValueError, OSError)   # what configure_node raises to refuse, with the reason
+    # False in node_host: publishers go without QoS event handlers (drop_qos_event_handlers)
+    publisher_qos_events = True
 
     def __init__(self, name, **kw):
         super().__init__(name, **kw)
+        for pub in self.publishers:      # rclpy's own (/parameter_events)
+            self._quieten(pub)
         self.active = False
         self.configured = False
         self.setup_error = ''
@@ -231,7 +249,12 @@ class ManagedNode(LifecycleNode):
         destroy it at cleanup; returns it (None is ignored)."""
         if entity is not None:
             self._owned.append(entity)
+            self._quieten(entity)
         return entity
+
+    def _quieten(self, entity):
+        if not self.publisher_qos_events and isinstance(entity, Publisher):
+            drop_qos_event_handlers(self, entity)
 
     def is_configured(self):
         return self.configured

@@ -117,6 +117,57 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
     assert host.stop(timeout_s=20) == 1   # not every member came up
 
 
+def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rclpy_context,
+                                                                          monkeypatch):
+    """In a host (publisher_qos_events False) no publisher carries rclpy's QoS event
+    handlers, rclpy's own /parameter_events included, so the executor's waits hold no
+    waitables for them; the subscriptions keep theirs (the reader warns of a mismatch).
+    Cleanup destroys the quiet publishers, and a new configure streams again."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from std_msgs.msg import Float64MultiArray
+    from condition_monitoring_sim.node_utils import ManagedNode, release_nodes, spin_in_thread
+    from diagnostics.node import DiagnosticsNode
+    from gearbox_sim.node import GearboxSimNode
+    def args(ns):
+        return ['--ros-args', '-r', f'__ns:=/{ns}', '-p', 'block_size:=250',
+                '-p', 'publish_clock:=false']
+    plain = GearboxSimNode(cli_args=args('plain'))
+    plain.autostart()
+    # rclpy's default: two handlers (incompatible QoS, incompatible type) per publisher
+    assert all(len(p.event_handlers) == 2 for p in plain.publishers)
+    assert len(list(plain.waitables)) == 2 * len(list(plain.publishers)) >= 8
+    monkeypatch.setattr(ManagedNode, 'publisher_qos_events', False)
+    gb = GearboxSimNode(cli_args=args('quiet'))
+    diag = DiagnosticsNode(cli_args=['--ros-args', '-r', '__ns:=/quiet'])
+    executor = SingleThreadedExecutor()
+    got = []
+    try:
+        for node in (gb, diag):
+            node.autostart()
+            executor.add_node(node)
+        reader = diag.create_subscription(Float64MultiArray, 'gearbox/vibration',
+                                          lambda m: got.append(1), 100)
+        spin_in_thread(executor, 'quiet_test')
+        for node in (gb, diag):
+            assert len(list(node.publishers)) >= 4
+            assert all(p.event_handlers == [] for p in node.publishers)
+        [sub] = [s for s in diag.subscriptions if s is not reader]
+        assert len(sub.event_handlers) == 2
+        assert len(list(diag.waitables)) == 4 and list(gb.waitables) == []   # two readers
+        assert wait_for(lambda: len(got) >= 3, 20), 'no blocks from the hosted gearbox'
+        assert gb.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert gb.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert [p.topic_name for p in gb.publishers] == ['/parameter_events']
+        n = len(got)
+        gb.autostart()
+        assert all(p.event_handlers == [] for p in gb.publishers)
+        assert wait_for(lambda: len(got) >= n + 3, 20), 'no blocks after cleanup + configure'
+    finally:
+        executor.shutdown()
+        release_nodes([gb, diag, plain])
+
+
 @pytest.mark.parametrize('with_info', [False, True])
 def test_host_executor_hands_over_every_queued_message_in_one_wait(rclpy_context, with_info):
     """rclpy takes one message per subscription per wait; the host's executor takes all
