@@ -84,7 +84,7 @@ def node_class(executable):
 
 def main(argv=None):
     from condition_monitoring_sim.rosenv import DDS_PROFILE_HOST, prepare_ros_environment
-    from condition_monitoring_sim.executors import batching_executor
+    from condition_monitoring_sim.executors import batching_executor, events_executor, events_spin
     from condition_monitoring_sim.node_utils import release_nodes, tune_allocator
     argv = sys.argv if argv is None else argv
     prepare_ros_environment(DDS_PROFILE_HOST)
@@ -100,9 +100,13 @@ def main(argv=None):
     parser.add_argument('--analysis-threads', type=int, default=1,
                         help='threads of the analysis worker the hosted diagnostics share '
                              '(default 1; see condition_monitoring_sim/workers.py)')
+    parser.add_argument('--executor', choices=('events', 'batching'), default='events',
+                        help="the members' executor: rclpy's EventsExecutor (default), or "
+                             'a SingleThreadedExecutor that batches its waits (--batch-ms)')
     parser.add_argument('--batch-ms', type=float, default=BATCH_MS,
-                        help='wait this long for arrivals to gather before each executor '
-                             f'wait (default {BATCH_MS:g}; 0 = wake for each message)')
+                        help='--executor batching: wait this long for arrivals to gather '
+                             f'before each wait (default {BATCH_MS:g}; 0 = wake for each '
+                             'message)')
     args = parser.parse_args(remove_ros_args(argv)[1:])
     if not 1 <= args.analysis_threads <= 64:
         print(f'node_host: error: --analysis-threads {args.analysis_threads} is outside 1-64',
@@ -126,7 +130,10 @@ def main(argv=None):
     # the executor's cost per wait grows with the square of the waitables: the members'
     # publishers go without QoS event handlers (node_utils.drop_qos_event_handlers)
     ManagedNode.publisher_qos_events = False
-    executor = batching_executor(args.batch_ms / 1e3)
+    if args.executor == 'events':
+        executor = events_executor()
+    else:
+        executor = batching_executor(args.batch_ms / 1e3)
     nodes = []
     try:
         for exe, ros_args in members:
@@ -153,7 +160,10 @@ def main(argv=None):
             executor.add_node(node)
             print(f'member {path}: up', flush=True)
         print(f'node_host: {len(nodes)} of {len(members)} member(s) up', flush=True)
-        executor.spin()
+        if args.executor == 'events':
+            events_spin(executor)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -122,11 +122,13 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
     """In a host (publisher_qos_events False) no publisher carries rclpy's QoS event
     handlers, rclpy's own /parameter_events included, so the executor's waits hold no
     waitables for them; the subscriptions keep theirs (the reader warns of a mismatch).
-    Cleanup destroys the quiet publishers, and a new configure streams again."""
-    from rclpy.executors import SingleThreadedExecutor
+    Cleanup destroys the quiet publishers, and a new configure streams again, on the
+    host's executor (rclpy's EventsExecutor, spun as node_host spins it)."""
+    import threading
+    from condition_monitoring_sim.executors import events_executor, events_spin
     from rclpy.lifecycle import TransitionCallbackReturn
     from std_msgs.msg import Float64MultiArray
-    from condition_monitoring_sim.node_utils import ManagedNode, release_nodes, spin_in_thread
+    from condition_monitoring_sim.node_utils import ManagedNode
     from diagnostics.node import DiagnosticsNode
     from gearbox_sim.node import GearboxSimNode
     def args(ns):
@@ -140,7 +142,7 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
     monkeypatch.setattr(ManagedNode, 'publisher_qos_events', False)
     gb = GearboxSimNode(cli_args=args('quiet'))
     diag = DiagnosticsNode(cli_args=['--ros-args', '-r', '__ns:=/quiet'])
-    executor = SingleThreadedExecutor()
+    executor = events_executor()
     got = []
     try:
         for node in (gb, diag):
@@ -148,7 +150,7 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
             executor.add_node(node)
         reader = diag.create_subscription(Float64MultiArray, 'gearbox/vibration',
                                           lambda m: got.append(1), 100)
-        spin_in_thread(executor, 'quiet_test')
+        threading.Thread(target=events_spin, args=(executor,), daemon=True).start()
         for node in (gb, diag):
             assert len(list(node.publishers)) >= 4
             assert all(p.event_handlers == [] for p in node.publishers)
@@ -165,7 +167,9 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
         assert wait_for(lambda: len(got) >= n + 3, 20), 'no blocks after cleanup + configure'
     finally:
         executor.shutdown()
-        release_nodes([gb, diag, plain])
+        for node in (gb, diag, plain):   # the context is the fixture's to shut down
+            node.close()
+            node.destroy_node()
 
 
 @pytest.mark.parametrize('with_info', [False, True])
