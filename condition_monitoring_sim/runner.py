@@ -120,12 +120,13 @@ def _report(args):
 FLEET_BLOCK_S = 0.25
 # golden-ratio fraction: pair i's hop phase is frac(i * φ⁻¹) of FLEET_PHASE_CYCLES steady
 # cycles, spread evenly over any run of consecutive pairs (whichever host holds them).
-# Three cycles (9 hops, 7.4 s at 5 kHz): a pair learns for ~8 hops and its first 3 fits
-# cover every sub-band; 30 fleet monitors' peak 2 s load was 1.95x their steady load
-# with phases over one cycle, 1.42x over two, 1.28x over three (two cycles still let a
-# 100-pair fleet fall 3 s behind while learning in one run of five)
+# A pair fits its long window at every hop for ~18 hops (the window filling, then the
+# baseline's 8 windows) against one in 3 once steady, and its first 3 fits cover every
+# sub-band. 30 fleet monitors' peak 2 s load over their steady load (measured at 50-62 s
+# of stream): 1.79x with phases over three cycles (9 hops), 1.38x over six (18 hops, up
+# to 15 s at 5 kHz); at three a 100-pair fleet reached 1.0 s of backlog while learning
 _PHASE_STEP = (5 ** 0.5 - 1) / 2
-FLEET_PHASE_CYCLES = 3
+FLEET_PHASE_CYCLES = 6
 
 
 def fleet_hop_phase(i, steady_hops):
