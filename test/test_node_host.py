@@ -55,8 +55,9 @@ def test_cli_refuses_a_bad_members_file_in_one_line(tmp_path, node_process):
     assert lines == [lines[0]] and lines[0].startswith('node_host: error:') and 'player' in lines[0]
 
 
+@pytest.mark.parametrize('executor', ['events', 'batching'])
 def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_process,
-                                                                  ros_node):
+                                                                  ros_node, executor):
     from diagnostic_msgs.msg import DiagnosticArray
     members = [
         _member('gearbox_sim', 'gb1', seed=1, block_size=250, publish_clock='false'),
@@ -72,7 +73,7 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
     ros_node.create_subscription(
         DiagnosticArray, '/diagnostics',
         lambda m: statuses.update({s.name: s.hardware_id for s in m.status}), 50)
-    host = node_process('node_host', args=['--nodes', str(path)])
+    host = node_process('node_host', args=['--nodes', str(path), '--executor', executor])
 
     def up():
         out = host.output()
