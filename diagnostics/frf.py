@@ -32,6 +32,20 @@ def _triangle_index(n):
     return k, lower
 
 
+@functools.lru_cache(maxsize=16)
+def _window_and_lag(window, nperseg, nfft):
+    """The segment's data window (periodic, as scipy.signal.welch) and its expected
+    lag-product taper Σ w[n] w[n+τ] / Σ w², zero-padded to nfft (circular wrap-around
+    is absent when nfft ≥ 2·nperseg; small for lags ≪ nperseg). Made once per shape and
+    read-only: np.correlate of an 8192-point window is O(n²), 7 ms of the 9.5 ms a
+    monitor took to build, and a fleet's monitors are all built at their first block."""
+    w = get_window(window, nperseg)
+    lw = np.correlate(w, w, 'full')[nperseg - 1:]
+    lag = np.concatenate([lw / lw[0], np.zeros(nfft - nperseg)])
+    w.flags.writeable = lag.flags.writeable = False
+    return w, lag
+
+
 class CrossSpectra:
     """Averaged one-sided cross-spectral density matrix over a window of segments.
 
@@ -185,17 +199,13 @@ class CrossSpectrumAccumulator:
         self.n_bins = n_full if max_frequency_hz is None else \
             min(n_full, int(np.ceil(max_frequency_hz / df)) + 1)
         self.freqs_hz = np.arange(self.n_bins) * df
-        self.window = get_window(window, nperseg)  # periodic, as scipy.signal.welch
+        self.window, self.lag_window = _window_and_lag(window, nperseg, nfft)
         self._scale = 2.0 / (self.sample_rate_hz * np.sum(self.window ** 2))
         gain = np.full(self.n_bins, self._scale)
         gain[0] *= 0.5                                   # DC is not doubled
         if self.nfft // 2 < self.n_bins:
             gain[-1] *= 0.5                              # nor is Nyquist
         self._line_gain = np.sqrt(gain)
-        # Expected lag-product taper of the windowed segment, Σ w[n] w[n+τ] / Σ w²
-        # (circular wrap-around is absent when nfft ≥ 2·nperseg; small for lags ≪ nperseg).
-        lw = np.correlate(self.window, self.window, 'full')[nperseg - 1:]
-        self.lag_window = np.concatenate([lw / lw[0], np.zeros(nfft - nperseg)])
         self.max_segments = int(max_segments)
         # Cumulative sums of the upper triangle only (i <= j): the matrix is Hermitian, so
         # the ring holds n(n+1)/2 of the n² products, in single precision (half the memory

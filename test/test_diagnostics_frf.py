@@ -155,3 +155,23 @@ def test_a_band_of_fewer_lines_than_the_coherence_smoothing_is_fitted_not_an_err
         band = (2.5 * df + 1e-9, (2.5 + lines - 1) * df + 1e-6)
         modes, _ = identify_frf(cs, 0, [1, 2, 3], band)
         assert isinstance(modes, list)
+
+
+def test_accumulators_share_one_read_only_window_and_lag_taper():
+    """The window and its lag taper are made once per shape (a fleet builds its monitors
+    together) and shared, so they are read-only; the taper is Σ w[n] w[n+τ] / Σ w²,
+    here summed directly, zero beyond the segment."""
+    import scipy.signal
+    a = CrossSpectrumAccumulator(3, 1000.0, nperseg=64, window='hann', nfft=128)
+    b = CrossSpectrumAccumulator(2, 500.0, nperseg=64, window='hann', nfft=128)
+    assert a.window is b.window and a.lag_window is b.lag_window
+    w = scipy.signal.get_window('hann', 64)
+    assert np.array_equal(a.window, w)
+    want = [np.dot(w[:64 - k], w[k:]) / np.dot(w, w) for k in range(64)] + [0.0] * 64
+    assert np.allclose(a.lag_window, want, rtol=1e-12, atol=1e-15)
+    with pytest.raises(ValueError):
+        a.window *= 2.0
+    with pytest.raises(ValueError):
+        a.lag_window[0] = 0.0
+    c = CrossSpectrumAccumulator(3, 1000.0, nperseg=64, window='boxcar', nfft=128)
+    assert np.array_equal(c.window, np.ones(64)) and c.lag_window[63] == pytest.approx(1 / 64)
