@@ -120,9 +120,9 @@ def _report(args):
 FLEET_BLOCK_S = 0.25
 # golden-ratio fraction: pair i's hop phase is frac(i * φ⁻¹) of FLEET_PHASE_CYCLES steady
 # cycles, spread evenly over any run of consecutive pairs (whichever host holds them).
-# A pair fits its long window at every hop for ~18 hops (the window filling, then the
-# baseline's 8 windows) against one in 3 once steady, and its first 3 fits cover every
-# sub-band. 30 fleet monitors' peak 2 s load over their steady load (measured at 50-62 s
+# Once its window is full (10 s) a pair fits its long window at every hop until its
+# baseline's 8 windows are in, against one in 3 once steady, and its first 3 fits cover
+# every sub-band. 30 fleet monitors' peak 2 s load over their steady load (measured at 50-62 s
 # of stream): 1.79x with phases over three cycles (9 hops), 1.38x over six (18 hops, up
 # to 15 s at 5 kHz); at three a 100-pair fleet reached 1.0 s of backlog while learning
 _PHASE_STEP = (5 ** 0.5 - 1) / 2
