@@ -119,14 +119,13 @@ class MonitorConfig:
 
 # A sub-band of the long window's LSCF fit that held no mode in EMPTY_BAND_FITS fits in a
 # row is fitted again only every EMPTY_BAND_REFIT_HOPS fits (the gearbox's band to 0.4 fs has
-# six empty sub-bands of seven: a full fit takes ~14 ms, one of the rest ~3.3). Shifts are
-# judged on the modes that are tracked, whose sub-bands are fitted every hop; a mode
-# appearing in an empty sub-band is seen at most this many fits late (new modes far from
-# the baseline raise nothing). A refit every 8 fits (was 4): on three gearbox streams
-# fitted in lockstep, the steady analysis took 8.01 against 8.77 ms/s. One empty fit
-# instead of three saved a fifth of the learning too, but a sub-band empty in the first
-# fit after a crack's restart then lost the shifted mode for 8 fits.
-EMPTY_BAND_REFIT_HOPS = 8
+# three empty sub-bands of five: half the work). Shifts are judged on the modes that are
+# tracked, whose sub-bands are fitted every hop; a mode appearing in an empty sub-band is
+# seen at most this many hops late (new modes far from the baseline raise nothing).
+# Tried: a refit every 8 fits (steady analysis 8.01 against 8.77 ms/s on the gearbox) left
+# a 100 Hz chain without a baseline in 120 s; one empty fit instead of three lost a
+# crack's shifted mode for 8 fits after the restart (test_diagnostics_node).
+EMPTY_BAND_REFIT_HOPS = 4
 EMPTY_BAND_FITS = 3
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
