@@ -115,6 +115,8 @@ class Recorder(ManagedNode):
     def _bag_task(self, st):
         st.values.update(output=self.writer.path, messages=self.writer.message_count,
                          topics=len(self._subs), unfinished_files=len(self.unfinished))
+        # messages per topic, keyed by the topic's name: a silent topic shows up here
+        st.values.update(sorted(self.writer.topic_counts().items()))
         if self.unfinished:
             st.summary(Level.WARN, recover_hint(self.unfinished))
             st.add('recover', '; '.join(f'cm_sim bag recover {p}' for p in self.unfinished))

@@ -87,13 +87,19 @@ def test_kill_restart_stale_then_recovers_baseline_and_recorder_keeps_recording(
     # wall (monotonic) -> ROS wall time of the recorder's log times
     offset_ns = time.time_ns() - int(time.monotonic() * 1e9)
     kill_ns, restart_ns = (int(w * 1e9) + offset_ns for w in (kill_wall, restart_wall))
+    vib = f'{NS}/gearbox/vibration'
+    recorded = StatusWatcher(ros_node, name='recorder: bag')
     st = _recovers_with_baseline(watcher, diag, before, restart_wall)
     assert int(st[2]['time_gaps']) >= 1, st[2]       # the restart is seen as a gap
-    time.sleep(1.5)
+    # The recorder matches the new publisher on its own DDS discovery, which can come
+    # seconds after the diagnostics node's: wait for its status to count the new blocks
+    # (20 a second) rather than for a fixed time.
+    at_recovery = int(recorded.wait(lambda s: vib in s[2], 10)[2][vib])
+    assert recorded.wait(lambda s: int(s[2][vib]) >= at_recovery + 30, 30), (
+        at_recovery, recorded.last(), rec.output()[-2000:])
     assert gear2.stop() == 0 and diag.stop() == 0
     assert rec.alive() and rec.stop() == 0, rec.output()
 
-    vib = f'{NS}/gearbox/vibration'
     with BagReader(bag_path) as bag:
         assert bag.recoveries == []
         times = [t for topic, _, t, _ in bag.read([vib])]
@@ -102,6 +108,7 @@ def test_kill_restart_stale_then_recovers_baseline_and_recorder_keeps_recording(
     print(f'\nrestart: bag has {n_before} vibration blocks before the kill, {n_after} after '
           f'the restart ({len(times)} in all)')
     assert n_before > 20 and n_after > 20, (n_before, n_after, len(times))
+    assert at_recovery + 30 <= int(recorded.last()[2][vib]) <= len(times)  # all on disk
     with AnyReader([bag_path]) as bag:
         conns = [c for c in bag.connections if c.topic == vib]
         stamps = [bag.deserialize(raw, c.msgtype).data[0]
