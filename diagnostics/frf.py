@@ -214,9 +214,14 @@ class CrossSpectrumAccumulator:
         # max_segments segments, so they stay within ~2·max_segments segments' worth and a
         # window's difference keeps ~1e-7·2·max_segments/n_avg relative precision, however
         # long the stream (far below a Welch estimate's own scatter, ~1/√n_avg).
+        # Left uninitialised but for the zero base row: a slot is written before any
+        # window reads it, and zeroing ~8 MB up front faulted every page in at once (a
+        # node_host builds its 50 monitors at their first blocks: ~15 ms each, ~0.75 s of
+        # backlog); unwritten, the pages come in one row a segment.
         self._iu = np.triu_indices(n_channels)
-        self._cum = np.zeros((self.max_segments + 1, self.n_bins, len(self._iu[0])),
+        self._cum = np.empty((self.max_segments + 1, self.n_bins, len(self._iu[0])),
                              dtype=np.complex64)
+        self._cum[0] = 0.0
         self._based_at = 0           # segment count at the last re-basing
         # Stored in units of the first non-zero segment's largest product, so single
         # precision holds data of any physical unit (1e-20 m² or 1e20 Pa²) alike.

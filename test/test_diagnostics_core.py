@@ -47,6 +47,32 @@ def test_spectra_equal_scipy_csd_full_and_sliding():
         acc.add(np.zeros((10, 3)))
 
 
+def test_unwritten_ring_slots_are_never_read():
+    """The ring of prefix sums is not zeroed when made (a host building 50 monitors
+    faulted ~8 MB each in at once): only its base row is. Slots poisoned with NaN before
+    any data, and again after a reset, must never reach a window: every window, up to the
+    oldest reachable segment and across re-basings, equals scipy's CSD."""
+    _, data = _filter_data(130 * 256 + 256, seed=7)
+    acc = CrossSpectrumAccumulator(2, FS, nperseg=512, overlap=0.5, max_segments=40)
+    for rnd in range(2):
+        acc._cum[1:] = np.nan
+        checked = 0
+        for k in range(0, len(data), 900):
+            acc.add(data[k:k + 900])
+            n = acc.n_segments
+            for start in {acc.oldest_available(), max(0, n - 3)}:
+                if n - start < 2:
+                    continue
+                s0, s1 = start * 256, (n - 1) * 256 + 512
+                _, pxy = signal.csd(data[s0:s1, 0], data[s0:s1, 1], fs=FS, nperseg=512,
+                                    noverlap=256)
+                g = acc.spectra(start).G[:, 1, 0]
+                np.testing.assert_allclose(g, pxy, rtol=1e-4, atol=1e-5 * np.abs(pxy).max())
+                checked += 1
+        assert acc.n_segments > 3 * acc.max_segments and checked > 60
+        acc.reset()
+
+
 def test_single_precision_sums_hold_over_long_streams_and_any_unit():
     """The accumulator's prefix sums are single precision, re-based every max_segments
     segments and kept in units of the first segment: after 1200 segments (30 re-basings)
