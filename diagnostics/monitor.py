@@ -119,9 +119,10 @@ class MonitorConfig:
 
 # A sub-band of the long window's LSCF fit that held no mode in EMPTY_BAND_FITS fits in a
 # row is fitted again only every EMPTY_BAND_REFIT_HOPS fits (at 5 kHz the gearbox's band to
-# 0.4 fs splits into seven sub-bands, six of them empty: a full fit ~14 ms, the rest ~3.3). Shifts are judged on the modes that are
-# tracked, whose sub-bands are fitted every hop; a mode appearing in an empty sub-band is
-# seen at most this many hops late (new modes far from the baseline raise nothing).
+# 0.4 fs splits into seven sub-bands, six of them empty: a full fit ~14 ms, the rest ~3.3).
+# Shifts are judged on the modes that are tracked, whose sub-bands are fitted every hop; a
+# mode appearing in an empty sub-band is seen at most this many hops late (new modes far
+# from the baseline raise nothing).
 # Tried: a refit every 8 fits (steady analysis 8.01 against 8.77 ms/s on the gearbox) left
 # a 100 Hz chain without a baseline in 120 s; one empty fit instead of three lost a
 # crack's shifted mode for 8 fits after the restart (test_diagnostics_node).

@@ -94,7 +94,9 @@ def test_kill_restart_stale_then_recovers_baseline_and_recorder_keeps_recording(
     # The recorder matches the new publisher on its own DDS discovery, which can come
     # seconds after the diagnostics node's: wait for its status to count the new blocks
     # (20 a second) rather than for a fixed time.
-    at_recovery = int(recorded.wait(lambda s: vib in s[2], 10)[2][vib])
+    counted = recorded.wait(lambda s: vib in s[2], 10)
+    assert counted, (recorded.last(), rec.output()[-2000:])
+    at_recovery = int(counted[2][vib])
     assert recorded.wait(lambda s: int(s[2][vib]) >= at_recovery + 30, 30), (
         at_recovery, recorded.last(), rec.output()[-2000:])
     assert gear2.stop() == 0 and diag.stop() == 0
