@@ -7,19 +7,36 @@
   <maintainer email="maintainers@users.noreply.github.com">condition_monitoring_sim maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Every module the nodes, the CLI and the launch files import, by its rosdep key
+       (checked against ros/rosdistro's rosdep/*.yaml and jazzy/distribution.yaml;
+       test/test_package_deps.py keeps this list and the imports in step). What has no
+       key (threadpoolctl, dask, distributed) is optional: setup.py's extras blas, fleet. -->
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- pip: mcap-ros2-support, which brings mcap and its lz4 and zstandard -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
+  <test_depend>python3-catkin-pkg-modules</test_depend>
+  <test_depend>python3-packaging</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- pip: rosbags, the independent reader the recording tests check bags with -->
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -1,6 +1,7 @@
 """ament_python package: one distribution, several Python packages (ARCHITECTURE §2)."""
 import glob
 import os
+import re
 
 from setuptools import find_packages, setup
 
@@ -8,11 +9,26 @@ PACKAGE = 'condition_monitoring_sim'
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def requirements():
-    """Pinned runtime dependencies, kept in one place: requirements.txt."""
-    with open(os.path.join(HERE, 'requirements.txt')) as f:
-        return [ln.split('#')[0].strip() for ln in f if ln.split('#')[0].strip()]
+def requirements(name):
+    """(install_requires, extras_require) of a requirements file, which keeps the
+    ranges in one place: a '# [extra]' comment starts the lines of that extra."""
+    core, extras, section = [], {}, None
+    with open(os.path.join(HERE, name)) as f:
+        for ln in f:
+            header = re.match(r'#\s*\[([\w-]+)\]', ln.strip())
+            if header:
+                section = extras.setdefault(header.group(1), [])
+                continue
+            spec = ln.split('#')[0].strip()
+            if spec and not spec.startswith('-'):      # '-r file': pip's own options
+                (core if section is None else section).append(spec)
+    return core, extras
 
+
+# the runtime extras are what has no rosdep key (package.xml declares the rest)
+INSTALL_REQUIRES, EXTRAS = requirements('requirements.txt')
+# 'test': colcon test runs pytest only for a package whose 'test' extra names it
+EXTRAS.update(requirements('requirements-dev.txt')[1])
 
 setup(
     name=PACKAGE,
@@ -25,7 +41,8 @@ setup(
         ('share/' + PACKAGE + '/launch', glob.glob('launch/*.py')),
         ('share/' + PACKAGE + '/config', glob.glob('config/*.yaml')),
     ],
-    install_requires=requirements(),
+    install_requires=INSTALL_REQUIRES,
+    extras_require=EXTRAS,
     python_requires='>=3.10,<3.14',
     zip_safe=False,
     maintainer='condition_monitoring_sim maintainers',

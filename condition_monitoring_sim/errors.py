@@ -5,3 +5,8 @@ would be a second CliError that the sub-commands' ``raise`` does not match."""
 
 class CliError(Exception):
     """Raised by a sub-command for a user error; printed as one line, exit code 2."""
+
+
+class MissingDependency(Exception):
+    """An optional dependency (no rosdep key, a setup.py extra) is absent; the message is
+    one line naming what is needed and the pip command. The CLI prints it like a CliError."""

@@ -54,6 +54,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from condition_monitoring_sim.errors import MissingDependency
+
 DEFAULT_CHUNK_S = 600.0          # a long bag is analysed in 10-minute tasks
 MIN_DRIFT_SPAN_DAYS = 1.0        # a slope over less than a day says nothing per day
 TOPIC_SUFFIX = 'gearbox/vibration'
@@ -290,13 +292,26 @@ def local_cluster(n_workers):
     the summary by name (:func:`_map`). Returns (cluster, client)."""
     import logging
 
-    import dask
-    from distributed import Client, LocalCluster
+    dask, distributed = dask_modules()
     with dask.config.set({'distributed.worker.profile.enabled': False}):
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               host='127.0.0.1', dashboard_address=None,
-                               silence_logs=logging.CRITICAL)
-    return cluster, Client(cluster)
+        cluster = distributed.LocalCluster(
+            n_workers=n_workers, threads_per_worker=1, processes=True, host='127.0.0.1',
+            dashboard_address=None, silence_logs=logging.CRITICAL)
+    return cluster, distributed.Client(cluster)
+
+
+DASK_MISSING = "needs dask and distributed: pip install 'dask[distributed]'"
+
+
+def dask_modules():
+    """(dask, distributed). Optional: no rosdep key, so a ROS install may lack them (a
+    run with no client needs neither); MissingDependency says what to install."""
+    try:
+        import dask
+        import distributed
+    except ImportError:
+        raise MissingDependency(DASK_MISSING) from None
+    return dask, distributed
 
 
 def warm_up():
@@ -333,9 +348,8 @@ def _map(client, progress, label, fn, args_list):
         return out
     if not total:
         return []
-    from distributed import as_completed
     futures = client.map(fn, *zip(*args_list), pure=False)
-    for i, _ in enumerate(as_completed(futures)):
+    for i, _ in enumerate(dask_modules()[1].as_completed(futures)):
         if progress:
             progress(label, i + 1, total)
     for f, args in zip(futures, args_list):

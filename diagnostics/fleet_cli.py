@@ -104,9 +104,10 @@ class _client:
     def __enter__(self):
         a = self.args
         if a.scheduler:
-            from distributed import Client
+            from diagnostics.fleet import dask_modules
+            client_type = dask_modules()[1].Client
             try:
-                self.client = Client(a.scheduler, timeout='10s')
+                self.client = client_type(a.scheduler, timeout='10s')
             except (OSError, TimeoutError) as exc:
                 raise CliError(f'cannot reach the Dask scheduler {a.scheduler}: {exc}') from None
         elif a.workers != 0:

@@ -47,6 +47,25 @@ CPU_SPAN_S = 10.0      # analysis_cpu_ms_per_s: over the blocks of this much rec
 BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block')
 
 
+BLAS_UNLIMITED = ('threadpoolctl is not installed: one BLAS thread per process is not '
+                  'enforced (pip install threadpoolctl)')
+_blas_unlimited_said = False
+
+
+def one_blas_thread(logger):
+    """A threadpoolctl limit of one BLAS thread for this process (restore it on release),
+    or None without threadpoolctl: optional, it has no rosdep key. Logged once a process."""
+    global _blas_unlimited_said
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        if not _blas_unlimited_said:
+            _blas_unlimited_said = True
+            logger.warning(BLAS_UNLIMITED)
+        return None
+    return threadpool_limits(limits=1, user_api='blas')
+
+
 def _span_s(t):
     """Stream seconds a block of sample times covers (n samples = n steps)."""
     return float(t[-1] - t[0]) * len(t) / (len(t) - 1) if len(t) > 1 else 0.0
@@ -69,8 +88,7 @@ class DiagnosticsNode(ManagedNode):
     def configure_node(self, p):
         # Small matrices only: BLAS threads cost far more than they give on a shared machine
         # (measured 8x slower per window under load): one BLAS thread in this process
-        from threadpoolctl import threadpool_limits
-        self._blas_limit = threadpool_limits(limits=1, user_api='blas')
+        self._blas_limit = one_blas_thread(self.get_logger())
         self.bad = BadInputCounter(self.get_logger())
         self.monitor = None
         self.monitor_rate_hz = None
