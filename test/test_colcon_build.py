@@ -9,6 +9,7 @@ as that area lands.
 """
 import ast
 import os
+import re
 import subprocess
 import sys
 
@@ -102,3 +103,35 @@ def test_executable_installed_and_starts(workspace, name, target):
                          timeout=120, cwd=str(ws))
     assert res.returncode == 0, res.stdout + res.stderr
     assert 'usage' in res.stdout.lower(), res.stdout
+
+
+# colcon test runs the package's own pytest suite from the source tree against the install
+# tree; the whole suite takes 15+ minutes, so a quick subset is given as pytest arguments
+QUICK_TESTS = ('test/test_package_deps.py', 'test/test_messages.py')
+
+
+def test_colcon_test_runs_the_tests_and_test_result_reports_them(workspace):
+    ws, prefix, env = workspace
+    results = ws / 'test_results'
+    res = colcon('test', '--base-paths', REPO, '--build-base', str(ws / 'build'),
+                 '--install-base', str(ws / 'install'), '--test-result-base', str(results),
+                 '--packages-select', PKG, '--event-handlers', 'console_direct-',
+                 '--pytest-args', *QUICK_TESTS, cwd=ws, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    junit = results / PKG / 'pytest.xml'
+    assert junit.is_file(), f'no {junit}: ' + res.stdout
+    report = colcon('test-result', '--test-result-base', str(results), '--all', cwd=ws)
+    assert report.returncode == 0, report.stdout + report.stderr
+    summary = re.search(r'Summary: (\d+) tests, (\d+) errors, (\d+) failures, (\d+) skipped',
+                        report.stdout)
+    assert summary, report.stdout
+    tests, errors, failures, _ = map(int, summary.groups())
+    # every test of the chosen files ran (colcon writes a one-test placeholder if pytest did not)
+    collected = subprocess.run([sys.executable, '-m', 'pytest', '--collect-only', '-q',
+                                *QUICK_TESTS], cwd=REPO, capture_output=True, text=True,
+                               timeout=120).stdout
+    want = int(re.search(r'(\d+) tests? collected', collected).group(1))
+    assert (tests, errors, failures) == (want, 0, 0), report.stdout
+    xml = junit.read_text()
+    for path in QUICK_TESTS:
+        assert f'classname="{PKG}.test.{os.path.basename(path)[:-3]}' in xml, path
