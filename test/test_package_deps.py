@@ -157,6 +157,24 @@ def test_every_import_of_the_tests_is_declared():
                     tags=('depend', 'exec_depend', 'test_depend')) == []
 
 
+def test_every_declared_key_is_in_rosdistro():
+    """Against a checkout of ros/rosdistro named by CM_SIM_ROSDISTRO (skipped without
+    one): each key is a rosdep key (rosdep/*.yaml) or a package released into Jazzy."""
+    import yaml
+    root = os.environ.get('CM_SIM_ROSDISTRO')
+    if not root:
+        pytest.skip('set CM_SIM_ROSDISTRO to a ros/rosdistro checkout')
+    keys = set()
+    for name in ('python.yaml', 'base.yaml'):
+        keys |= set(yaml.safe_load(_read(os.path.join(root, 'rosdep', name))))
+    repos = yaml.safe_load(_read(os.path.join(root, 'jazzy', 'distribution.yaml')))['repositories']
+    for repo, entry in repos.items():
+        release = entry.get('release') or {}
+        keys |= set(release.get('packages') or ([repo] if 'version' in release else []))
+    tags = ('depend', 'exec_depend', 'test_depend', 'build_depend', 'buildtool_depend')
+    assert sorted(declared(PACKAGE_XML, tags) - keys) == []
+
+
 def _requires():
     return [Requirement(r) for r in metadata.requires(DIST) or []]
 
