@@ -9,9 +9,10 @@ stream, cut in chunks of --chunk-s seconds, is one Dask task running the monitor
 By default the tasks run on a LocalCluster of --workers processes on this machine;
 --scheduler tcp://HOST:8786 uses an existing Dask cluster instead (its workers need
 this package installed and the bag paths readable); --workers 0 runs them one after
-the other in this process. Bags that cannot be read are listed as FAILED with the
-reason and the run goes on; unfinished bags are read through the reader's recovery
-and listed as recovered. See diagnostics/fleet.py for the details.
+the other in this process, the one way that needs no Dask (dask and distributed are
+optional: pip install 'dask[distributed]'). Bags that cannot be read are listed as
+FAILED with the reason and the run goes on; unfinished bags are read through the
+reader's recovery and listed as recovered. See diagnostics/fleet.py for the details.
 """
 import glob
 import json
