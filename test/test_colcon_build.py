@@ -5,7 +5,8 @@ with build/, install/ and log/ all in a temporary folder, then starts each
 installed console script with ``--help`` from the install tree (not the editable
 checkout). An executable whose module is not in the repository yet is an
 expected failure, decided from the file system so the check turns real as soon
-as that area lands.
+as that area lands. Then `colcon test` on a quick subset of the tests, and `colcon
+test-result` reporting every one of them.
 """
 import ast
 import os
