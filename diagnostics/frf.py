@@ -46,6 +46,11 @@ def _window_and_lag(window, nperseg, nfft):
     return w, lag
 
 
+class SampleOverflowError(ValueError):
+    """Finite samples whose cross-spectra overflow the sums: the accumulator refused them
+    before any state changed (the caller may skip them and go on)."""
+
+
 class CrossSpectra:
     """Averaged one-sided cross-spectral density matrix over a window of segments.
 
@@ -288,7 +293,7 @@ class CrossSpectrumAccumulator:
                 with np.errstate(over='ignore'):
                     peak = float(np.max(np.abs(X) ** 2))
                 if not np.isfinite(peak):
-                    raise ValueError('samples too large: their cross-spectra overflow')
+                    raise SampleOverflowError('samples too large: their cross-spectra overflow')
                 if peak > 0:     # all stored so far is zero: the unit may be set now
                     unit = 1.0 / peak
                     X *= np.sqrt(unit)
@@ -317,7 +322,8 @@ class CrossSpectrumAccumulator:
                 # finite samples whose products overflow (|x| ~ 1e300, or ~1e19 times the
                 # first segment's): refused before any state changes, so the windows
                 # already summed stay valid
-                raise ValueError('samples too large: their cross-spectra overflow the sums')
+                raise SampleOverflowError(
+                    'samples too large: their cross-spectra overflow the sums')
             self._unit = unit
             for k in range(n_new):
                 j = (self.n_segments + 1 + k) % m

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from diagnostics.detector import WARN, LevelDetector
-from diagnostics.frf import CrossSpectrumAccumulator, segments_for
+from diagnostics.frf import CrossSpectrumAccumulator, SampleOverflowError, segments_for
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
 
@@ -344,6 +344,8 @@ class ModalMonitor:
         self._change_count = 0
         self.last = None
         self.level_since_s = None   # stream time of the window that entered the current level
+        self.overflow_pieces = 0    # pieces of blocks skipped: their spectra overflowed
+        self.last_overflow = None   # why the last one was skipped
 
     # -- control --------------------------------------------------------------------------
     def reset_baseline(self, baseline_hz=None):
@@ -359,6 +361,23 @@ class ModalMonitor:
         self._change_count = 0
         self._restart = self.acc.n_segments
         self.level_since_s = None
+
+    def resampled(self, config: MonitorConfig) -> 'ModalMonitor':
+        """A monitor for the same channels at another sample rate (``config``: its unset
+        settings derived again for that rate), holding this one's baseline, tracks and
+        alarm level: modal frequencies are the structure's, not the sampling's, so a
+        lasting rate change must neither relearn the baseline nor clear a raised level.
+        Its windows start afresh (no data at the old rate is mixed in)."""
+        new = ModalMonitor(self.n_responses, self.n_inputs, config, self.channel_names)
+        tracker = self.tracker
+        tracker.baseline_windows = new.tracker.baseline_windows
+        tracker.hops_per_window = new.tracker.hops_per_window
+        new.tracker, new.detector = tracker, self.detector
+        for name in ('previous_baseline_modes', 'windows_analysed', 'hops_steady', 'last',
+                     'level_since_s', 'overflow_pieces', 'last_overflow'):
+            setattr(new, name, getattr(self, name))
+        new.reset_stream()
+        return new
 
     def reset_stream(self):
         """Drop all buffered data; baseline and level are kept."""
@@ -410,7 +429,14 @@ class ModalMonitor:
             need = self.acc.samples_until(more) if more > 0 else len(block)
             take = min(len(block) - pos, max(1, need))
             t = None if t_first_s is None else t_first_s + pos / fs
-            self.acc.add(block[pos:pos + take], t)
+            try:
+                self.acc.add(block[pos:pos + take], t)
+            except SampleOverflowError as exc:
+                # finite but overflowing samples (|x| ~ 1e300): the accumulator refused
+                # them untouched, so they are skipped as a gap; baseline and level stay
+                self.overflow_pieces += 1
+                self.last_overflow = f'{exc}: skipped with the partial segment, a gap'
+                self.gap()
             pos += take
             while self.acc.n_segments >= self._next_hop:
                 r = self._analyse()

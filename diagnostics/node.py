@@ -16,8 +16,12 @@ Parameters: listed below (--help), with defaults and ranges.
 
 Levels: OK / WARN (a shift beyond warn_shift_percent, or a new mode) / ERROR (beyond
 error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad input
-(wrong layout, missing channel, NaN, non-monotonic time, empty block) is counted,
-reported in the status and skipped. Analysis runs on the process's analysis worker
+(wrong layout, missing channel, NaN, non-monotonic time, empty block, a block above
+max_block_values, a duplicated or overlapping block, a block at another sample rate;
+for JointState each bad sample alone) is counted, reported in the status and skipped
+(diagnostics.stream decides what continues the stream); samples whose spectra overflow
+are skipped as a gap. A restarted source or a lasting rate change keeps the baseline
+and the level. Analysis runs on the process's analysis worker
 (condition_monitoring_sim.workers: one thread shared by every node a node_host holds), so
 the subscription callback only parses and queues.
 """
@@ -40,11 +44,12 @@ from condition_monitoring_sim.workers import analysis_worker
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.node_params import TABLE
+from diagnostics.stream import SampleBatcher, StreamConditioner, gap_free_pieces
 
 DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
-RESTART_JUMP_S = 1.0   # input time going back further than this is a new stream, not bad input
 CPU_SPAN_S = 10.0      # analysis_cpu_ms_per_s: over the blocks of this much recent stream
-BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block')
+BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block',
+                     'duplicate_block', 'rate_mismatch', 'block_too_large', 'numeric_overflow')
 
 
 def _span_s(t):
@@ -77,11 +82,10 @@ class DiagnosticsNode(ManagedNode):
         self.last_result = None
         self.blocks_received = 0
         self.gaps = 0
-        self.stream_restarts = 0        # input time jumped back by more than RESTART_JUMP_S
         self.lost_s = 0.0               # stream time missing in the gaps (s)
-        self._last_t = None              # last accepted sample time (callback thread)
+        self.stream = StreamConditioner()   # restarts, rate changes (callback thread)
         self._last_drop_wall = None      # wall time of the last block the queue dropped
-        self._js_rows, self._js_times = [], []
+        self._js = SampleBatcher(50)
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
@@ -180,6 +184,10 @@ class DiagnosticsNode(ManagedNode):
     def _on_block(self, msg):
         if not self.active:    # inactive: input ignored (lifecycle pause)
             return
+        if len(msg.data) > self.p['max_block_values']:   # before any copy of it is made
+            self.bad.report('block_too_large', f'{len(msg.data)} values, more than '
+                                               f'max_block_values {self.p["max_block_values"]}')
+            return
         try:
             cols = [d.label for d in msg.layout.dim][1:2]
             names = [c.strip() for c in cols[0].split(',')] if cols else []
@@ -220,40 +228,31 @@ class DiagnosticsNode(ManagedNode):
         except IndexError:
             self.bad.report('layout', f'{p["joint_field"]}/{p["input_field"]} shorter than name')
             return
-        self._js_rows.append(row)
-        self._js_times.append(time_to_seconds(msg.header.stamp))
-        if len(self._js_rows) >= 50:
-            rows, times = np.array(self._js_rows), np.array(self._js_times)
-            self._js_rows, self._js_times = [], []
-            self._accept(times, rows, list(p['joint_names']))
+        reason, detail, block = self._js.add(time_to_seconds(msg.header.stamp), row)
+        if reason:            # this sample alone is dropped, the batch goes on
+            self.bad.report(reason, detail)
+        if block is not None:
+            self._accept(*block, list(p['joint_names']))
 
     def _accept(self, t, data, resp_names):
-        """Check a block and queue it for analysis; True if accepted."""
-        if len(t) == 0:
-            self.bad.report('empty_block', 'no samples')
+        """Check a block (diagnostics.stream) and queue it for analysis; True if accepted."""
+        last_t = self.stream.last_t
+        v = self.stream.check(t, data)
+        if not v.accepted:
+            self.bad.report(v.reason, v.detail)
             return False
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(data))):
-            self.bad.report('non_finite', 'NaN or infinite sample')
-            return False
-        dt = np.diff(t)
-        if np.any(dt <= 0):
-            self.bad.report('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
-            return False
-        if self._last_t is not None and t[0] <= self._last_t:
-            if self._last_t - t[0] < RESTART_JUMP_S:
-                self.bad.report('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
-                return False
-            # a source restarted (or a bag looped): a new stream, the baseline stays
-            self.stream_restarts += 1
-            self.get_logger().info(f'input time went back {self._last_t - t[0]:.3f} s: '
+        if v.restart:     # a source restarted (or a bag looped): the baseline stays
+            self.get_logger().info(f'input time went back {last_t - t[0]:.3f} s: '
                                    'new stream, baseline kept')
-        self._last_t = float(t[-1])
+        if v.rate_change:
+            self.get_logger().warning(f'sample rate now {v.sample_rate_hz:.6g} Hz (lasted '
+                                      'several blocks): baseline and level kept')
         self.input_rate.tick(len(t))
         self.blocks_received += 1
         nbytes = t.nbytes + data.nbytes
         with self._queue_lock:
             room = (self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
-                    and self._lane.put((t, data, tuple(resp_names))))
+                    and self._lane.put((t, data, tuple(resp_names), v.sample_rate_hz)))
             if room:      # the job waits for _queue_lock before it takes these back
                 self._queued_bytes += nbytes
                 self._queued_s += _span_s(t)
@@ -264,50 +263,45 @@ class DiagnosticsNode(ManagedNode):
 
     # -- analysis (the process's worker thread) -----------------------------------------
     def _run_job(self, job):
-        t, data, resp = job
+        t, data, resp, fs = job
         with self._queue_lock:
             self._queued_bytes -= t.nbytes + data.nbytes
             self._queued_s -= _span_s(t)
         try:
-            self._analyse_block(t, data, resp, self._job_last_t)
-        except Exception as exc:  # never die on data; report and restart the stream
-            self.bad.report('analysis_error', repr(exc))
+            self._analyse_block(t, data, resp, fs, self._job_last_t)
+        except Exception as exc:  # never die on data: report, fresh windows; the
+            self.bad.report('analysis_error', repr(exc))  # baseline and level stay
             with self.lock:
-                self.monitor = None
+                if self.monitor is not None:
+                    self.monitor.reset_stream()
         self._job_last_t = float(t[-1])
 
-    def _analyse_block(self, t, data, resp, last_t):
+    def _analyse_block(self, t, data, resp, fs, last_t):
+        """Feed one accepted block at the stream's rate ``fs`` (Hz, None while unknown)
+        to the monitor, made or re-derived for the stream first."""
         with self.lock:
             if self._reset_after_t is not None and t[0] > self._reset_after_t:
                 self._reset_after_t = None
                 if self.monitor is not None:
                     self.monitor.reset_baseline()
                 self.last_result = None
-        # Pieces of the block without gaps (a batch of JointState samples may miss some).
-        pieces = [(0, len(t))]
-        if len(t) > 2:
-            d = np.diff(t)
-            cut = (np.flatnonzero(d > 1.5 * np.median(d)) + 1).tolist()
-            pieces = list(zip([0] + cut, cut + [len(t)]))
-        a, b = max(pieces, key=lambda p: p[1] - p[0])
-        fs = None
-        if b - a > 1:
-            # span of a gap-free piece, not a median of steps: epoch stamps (~1e9 s) carry
-            # only ~2e-7 s resolution, 0.1 % of one 5 kHz step but 1e-5 over 100 steps
-            fs = (b - a - 1) / float(t[b - 1] - t[a])
-        elif last_t is not None:
-            fs = 1.0 / (t[0] - last_t)
+        pieces = gap_free_pieces(t)    # a batch of JointState samples may miss some
         results = []
         with self.lock:
             m = self.monitor
             if fs is None and m is None:
                 return
-            if m is not None and (fs is None or b - a < 10):
-                fs = self.monitor_rate_hz   # too few steps to tell a rate change
+            fs = fs or self.monitor_rate_hz
             n_inputs = data.shape[1] - len(resp)
-            rebuild = (m is None or abs(fs - self.monitor_rate_hz) > 0.01 * self.monitor_rate_hz
-                       or m.n_responses != len(resp) or m.n_inputs != n_inputs
+            rebuild = (m is None or m.n_responses != len(resp) or m.n_inputs != n_inputs
                        or self._resp != resp)
+            if not rebuild and fs != self.monitor_rate_hz:
+                # a lasting rate change (diagnostics.stream): settings derived again,
+                # the baseline and the level kept
+                self.monitor = m = m.resampled(self._config(fs))
+                self.get_logger().info(f'analysis configuration: {m.cfg.summary()}')
+                self.monitor_rate_hz = fs
+                last_t = None
             if rebuild:
                 if m is not None:
                     self.get_logger().info(f'input changed ({fs:.1f} Hz, {len(resp)} responses): '
@@ -322,6 +316,7 @@ class DiagnosticsNode(ManagedNode):
             fs = self.monitor_rate_hz
             before = self.last_result.level if self.last_result is not None else None
             cpu0 = time.thread_time()
+            overflows = m.overflow_pieces
             for a, b in pieces:
                 prev = last_t if a == 0 else t[a - 1]
                 if prev is not None and t[a] <= prev:   # restarted stream: fresh windows,
@@ -333,6 +328,8 @@ class DiagnosticsNode(ManagedNode):
                     self.get_logger().info(f'time gap of {t[a] - prev:.4f} s in the input '
                                            f'({self.gaps} so far)', throttle_duration_sec=5.0)
                 results += m.add(data[a:b], t[a])
+            if m.overflow_pieces > overflows:
+                self.bad.report('numeric_overflow', m.last_overflow)
             if results:
                 self.last_result = results[-1]
             # this thread's CPU on the monitor per stream second (shared by the whole
@@ -423,7 +420,8 @@ class DiagnosticsNode(ManagedNode):
         st.add('analysis_backlog_blocks', self._lane.qsize())
         st.add('analysis_backlog_mb', self._queued_bytes / 1e6)
         st.add('time_gaps', self.gaps)
-        st.add('stream_restarts', self.stream_restarts)
+        st.add('stream_restarts', self.stream.restarts)
+        st.add('sample_rate_changes', self.stream.rate_changes)
         st.add('input_lost_s', float(self.lost_s))
         if m is not None and m.static_blind_reason():
             st.summary(Level.WARN, 'blind: ' + m.static_blind_reason())
@@ -484,7 +482,7 @@ class DiagnosticsNode(ManagedNode):
         # wall time) resets after the newest block received instead.
         now = self.get_clock().now().nanoseconds * 1e-9
         with self.lock:
-            last = self._last_t
+            last = self.stream.last_t
             if last is None:
                 self._reset_after_t = -np.inf
             elif abs(now - last) > 60.0:

@@ -78,6 +78,9 @@ PARAMS = [
     Param('stale_timeout_s', 3.0, 'no input for this long (wall clock) = STALE', 's',
           (0.1, 3600.0), apply='live'),
     Param('queue_blocks', 2000, 'blocks buffered for the analysis thread', '', (10, 100000)),
+    Param('max_block_values', 2_000_000, 'values (rows x columns) in one vibration block; a '
+          'larger block is refused as bad input block_too_large (bounds the memory a '
+          'message takes)', '', (1000, 1 << 40)),
     Param('queue_mb', 256.0, 'samples buffered for the analysis thread (beyond: blocks dropped)',
           'MB', (1.0, 65536.0)),
 ]

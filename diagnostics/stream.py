@@ -1,0 +1,189 @@
+"""Stream conditioning: which sample blocks continue the stream the monitor analyses.
+
+Plain Python + numpy, no ROS: the diagnostics node asks ``StreamConditioner.check``
+about every block before it queues it, and ``SampleBatcher`` turns one-sample messages
+(sensor_msgs/JointState) into blocks, dropping bad samples one at a time.
+
+A block is refused (a bad-input reason, nothing else changes) when it is empty, holds a
+NaN/inf, its time goes back inside it, or, against the blocks accepted before it:
+
+* ``duplicate_block``: it starts inside the span of the last RECENT_BLOCKS accepted
+  blocks (the same block again, or one overlapping them);
+* ``non_monotonic_time``: it starts before the last accepted sample by less than
+  RESTART_JUMP_S, outside that span;
+* ``rate_mismatch``: its sample spacing differs from the stream's rate by more than
+  RATE_TOLERANCE (a block with half the spacing is not a new stream).
+
+Time going back further than both is a restarted source (or a looped bag): accepted,
+flagged ``restart`` (fresh windows, the baseline and the level stay). A rate change is
+real once it lasts: RATE_CONFIRM_BLOCKS consecutive blocks, RATE_CONFIRM_S of stream,
+at one new rate; the block completing that is accepted, flagged ``rate_change`` (the
+blocks before it were refused and counted).
+"""
+import collections
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+RESTART_JUMP_S = 1.0      # time going back further than this (and out of the recent
+#                           blocks) is a new stream, not bad input
+RECENT_BLOCKS = 8         # a block starting inside these accepted blocks is a duplicate
+RATE_TOLERANCE = 0.01     # relative: a block's rate further from the stream's is odd
+MIN_RATE_STEPS = 10       # fewer steps in a gap-free piece cannot tell a rate
+RATE_CONFIRM_BLOCKS = 3   # a new rate is real after this many consecutive blocks ...
+RATE_CONFIRM_S = 1.0      # ... covering at least this much stream (s)
+GAP_STEP_FACTOR = 1.5     # a step longer than this many median steps is a gap
+
+
+def gap_free_pieces(t: np.ndarray) -> list:
+    """[(start, stop)] index ranges of ``t`` (s, increasing) between its gaps: steps
+    longer than GAP_STEP_FACTOR times the median step (a batch of JointState samples
+    may miss some)."""
+    if len(t) <= 2:
+        return [(0, len(t))]
+    d = np.diff(t)
+    cut = (np.flatnonzero(d > GAP_STEP_FACTOR * np.median(d)) + 1).tolist()
+    return list(zip([0] + cut, cut + [len(t)]))
+
+
+def block_rate_hz(t: np.ndarray, min_steps: int = MIN_RATE_STEPS) -> Optional[float]:
+    """Sample rate (Hz) of a block's longest gap-free piece, None with fewer than
+    ``min_steps`` steps in it. From the piece's span, not a median of steps: epoch
+    stamps (~1e9 s) carry only ~2e-7 s resolution, 0.1 % of one 5 kHz step but 1e-5
+    over 100 steps."""
+    a, b = max(gap_free_pieces(t), key=lambda p: p[1] - p[0])
+    if b - a - 1 < max(1, min_steps):
+        return None
+    return (b - a - 1) / float(t[b - 1] - t[a])
+
+
+def _close(rate_hz: float, ref_hz: float) -> bool:
+    return abs(rate_hz - ref_hz) <= RATE_TOLERANCE * ref_hz
+
+
+@dataclass
+class Verdict:
+    """What ``StreamConditioner.check`` made of a block.
+
+    ``reason``: the bad-input reason when refused (None = accepted), ``detail`` one line
+    about it. Accepted: ``sample_rate_hz`` the stream's rate (None while no block could
+    tell it), ``restart`` (time went back: a new stream), ``rate_change`` (the stream's
+    rate changed and lasted)."""
+    reason: Optional[str] = None
+    detail: str = ''
+    sample_rate_hz: Optional[float] = None
+    restart: bool = False
+    rate_change: bool = False
+
+    @property
+    def accepted(self) -> bool:
+        return self.reason is None
+
+
+class StreamConditioner:
+    """Judges blocks of (sample times (n,) s, samples (n, channels)) against the stream
+    accepted so far (see the module docstring). Not thread-safe: one caller."""
+
+    def __init__(self):
+        self.sample_rate_hz = None      # the stream's rate (Hz), set by the first block
+        self.last_t = None              # last accepted sample time (s)
+        self.restarts = 0
+        self.rate_changes = 0
+        self._recent = collections.deque(maxlen=RECENT_BLOCKS)   # (first, last) s
+        self._pending = None            # [rate Hz, blocks, stream s, last t] of a new rate
+
+    def check(self, t: np.ndarray, data: np.ndarray) -> Verdict:
+        """Accept (and remember) or refuse one block; the Verdict says which and why."""
+        if len(t) == 0:
+            return Verdict('empty_block', 'no samples')
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(data))):
+            return Verdict('non_finite', 'NaN or infinite sample')
+        if np.any(np.diff(t) <= 0):
+            return Verdict('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
+        restart = False
+        if self.last_t is not None and t[0] <= self.last_t:
+            first = self._recent[0][0]
+            if t[0] >= first:
+                same = any(t[0] == a and t[-1] == b for a, b in self._recent)
+                return Verdict('duplicate_block',
+                               f'{"the same block again" if same else "overlaps the last blocks"}'
+                               f' at {t[0]:.6f} s')
+            if self.last_t - t[0] < RESTART_JUMP_S:
+                return Verdict('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
+            restart = True
+        # a rate to check against needs MIN_RATE_STEPS steps; the first rate takes what
+        # there is (a one-sample block: its step from the last sample)
+        rate = block_rate_hz(t, MIN_RATE_STEPS if self.sample_rate_hz else 1)
+        if rate is None and self.sample_rate_hz is None and self.last_t is not None \
+                and not restart:
+            rate = 1.0 / (t[0] - self.last_t)
+        change = False
+        if rate is not None and self.sample_rate_hz is not None \
+                and not _close(rate, self.sample_rate_hz):
+            if not self._confirm(rate, t):
+                return Verdict('rate_mismatch',
+                               f'{rate:.6g} Hz block in a {self.sample_rate_hz:.6g} Hz stream'
+                               f' at {t[0]:.6f} s')
+            rate, change = self._pending[0], True
+            self.rate_changes += 1
+        if rate is not None and (self.sample_rate_hz is None or change):
+            self.sample_rate_hz = rate
+        self._pending = None
+        if restart:
+            self.restarts += 1
+            self._recent.clear()
+        self.last_t = float(t[-1])
+        self._recent.append((float(t[0]), float(t[-1])))
+        return Verdict(sample_rate_hz=self.sample_rate_hz, restart=restart, rate_change=change)
+
+    def _confirm(self, rate_hz, t):
+        """Count a block at a rate other than the stream's; True once that rate lasted."""
+        span_s = len(t) / rate_hz
+        p = self._pending
+        if p is not None and _close(rate_hz, p[0]) and t[0] > p[3]:
+            # the rate of all of them: steps over time, weighted by their spans
+            p[0] = (p[0] * p[2] + rate_hz * span_s) / (p[2] + span_s)
+            p[1], p[2], p[3] = p[1] + 1, p[2] + span_s, float(t[-1])
+        else:
+            self._pending = p = [rate_hz, 1, span_s, float(t[-1])]
+        return p[1] >= RATE_CONFIRM_BLOCKS and p[2] >= RATE_CONFIRM_S
+
+
+class SampleBatcher:
+    """One sample at a time into blocks of ``batch_size``; a bad sample is dropped alone.
+
+    ``add`` returns (bad-input reason or None, detail, a finished block or None): a sample
+    with a NaN/inf value or stamp is 'non_finite'; one stamped at or before the previous
+    kept sample, by less than RESTART_JUMP_S, is 'non_monotonic_time'. Time going back
+    further (a restarted source) ends the block so far, and the sample starts the next
+    one: StreamConditioner then sees the restart. Blocks: (times (n,) s, rows (n, k))."""
+
+    def __init__(self, batch_size: int = 50):
+        self.batch_size = int(batch_size)
+        self._times, self._rows = [], []
+        self._prev_t = None
+
+    def add(self, t_s: float, row) -> tuple:
+        """Take one sample (time s, values); see the class docstring for the result."""
+        row = np.asarray(row, dtype=np.float64)
+        if not (np.isfinite(t_s) and np.all(np.isfinite(row))):
+            return 'non_finite', f'NaN or infinite sample at {t_s:.6f} s', None
+        done = None
+        if self._prev_t is not None and t_s <= self._prev_t:
+            if self._prev_t - t_s < RESTART_JUMP_S:
+                return 'non_monotonic_time', f'stamp {t_s:.6f} s at or before the last', None
+            done = self._take()
+        self._prev_t = float(t_s)
+        self._times.append(float(t_s))
+        self._rows.append(row)
+        if len(self._times) >= self.batch_size:
+            done = self._take()
+        return None, '', done
+
+    def _take(self):
+        if not self._times:
+            return None
+        block = np.array(self._times), np.array(self._rows)
+        self._times, self._rows = [], []
+        return block
