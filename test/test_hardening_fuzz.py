@@ -102,7 +102,7 @@ class Fuzzer:
                 yield self._bad('non_monotonic_time', _labelled(b))
             ok = self.valid(rows=20)
             yield ok                                                         # accepted
-            yield self._bad('non_monotonic_time', ok)                        # same block again
+            yield self._bad('duplicate_block', ok)                           # same block again
             yield self._bad('non_monotonic_time',
                             _labelled(_table(20, self.t - 0.5, rng=r)))      # back across blocks
             if i % 25 == 0:   # extreme but finite values: accepted, must not break anything
