@@ -48,8 +48,9 @@ from diagnostics.stream import SampleBatcher, StreamConditioner, gap_free_pieces
 
 DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
 CPU_SPAN_S = 10.0      # analysis_cpu_ms_per_s: over the blocks of this much recent stream
-BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time', 'empty_block',
-                     'duplicate_block', 'rate_mismatch', 'block_too_large', 'numeric_overflow')
+BAD_INPUT_REASONS = ('layout', 'missing_channel', 'non_finite', 'non_monotonic_time',
+                     'empty_block', 'duplicate_block', 'rate_mismatch', 'block_too_large',
+                     'numeric_overflow')
 
 
 def _span_s(t):
