@@ -193,9 +193,10 @@ def test_resampled_monitor_keeps_baseline_and_level_and_tracks_at_the_new_rate()
     assert len(results) >= 5
     assert [tr.baseline_hz for tr in m2.tracker.tracks] == base
     assert all(r.level == ERROR for r in results)
-    # at the new rate: the cracked modes (within 2 %: 5 s windows of a 3 % damped mode),
-    # every one shifted beyond the ERROR threshold against the old baseline
+    # at the new rate: the cracked modes (within 4 %: 5 s windows of a 3 % damped mode
+    # scatter by 2 %; the healthy ones are 8.7 % away), every one shifted beyond the
+    # ERROR threshold against the old baseline
     seen = [tr for tr in results[-1].report.modes if np.isfinite(tr.freq_hz)]
     assert len(seen) == 3, seen
     for tr, f_true in zip(sorted(seen, key=lambda tr: tr.freq_hz), [55.2, 101.2, 211.6]):
-        assert abs(tr.freq_hz - f_true) < 0.02 * f_true and tr.shift_percent < -5.0, tr
+        assert abs(tr.freq_hz - f_true) < 0.04 * f_true and tr.shift_percent < -5.0, tr

@@ -156,8 +156,10 @@ def test_odd_blocks_leave_a_raised_error_raised_and_are_counted(node_process, ro
         assert st, watcher.last()
         assert {h[0] for h in watcher.since(since)} == {'ERROR'}
         assert mode_values(st[2], 'baseline_hz') == base
+        # the cracked modes at the new rate: within 4 % (a 5 s window of the 3 % damped
+        # lowest mode scatters by 2 %), the healthy ones being 8.7 % away
         seen = mode_values(st[2])
-        assert len(seen) >= 2 and all(np.min(np.abs(MODES_HZ * DROP - f)) / f < 0.02
+        assert len(seen) >= 2 and all(np.min(np.abs(MODES_HZ * DROP - f)) / f < 0.04
                                       for f in seen.values()), seen
         print(f'\nstream: ERROR kept through a half-spacing block, 4 duplicated 1.5 s blocks, '
               f'a 1e300 block and 2 -> 4 kHz; counts '
