@@ -164,6 +164,9 @@ def cmd_analyze(args):
         if a:
             mon.gap()
         results += mon.add(data[a:b][:, cols], t[a])
+    if mon.overflow_pieces:      # skipped as gaps by the monitor: said, not hidden
+        print(f'{args.csv}: skipped {mon.overflow_pieces} stretch(es) of samples whose '
+              f'spectra overflow (|x| too large)', file=sys.stderr)
     if not results:
         raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
                        f'{args.window_s:g} s window')
