@@ -100,3 +100,20 @@ def test_analyze_two_input_channels(tmp_path):
         assert min(abs(x - f) for x in freqs) / f < 0.01, (f, freqs)
     res = _run(path, '--input-channel', 'f0,nope')
     assert res.returncode == 2 and 'nope' in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_analyze_says_it_skipped_overflowing_samples_and_still_flags_the_crack(crack_csv,
+                                                                              tmp_path):
+    """Finite samples too large for the spectra (1e300) in the cracked part: skipped as a
+    gap and said on stderr, the crack still flagged (not an error, not hidden)."""
+    path, _ = crack_csv
+    data = np.loadtxt(path, delimiter=',', skiprows=1)
+    data[5000 * 22:5000 * 22 + 100, 1:] = 1e300
+    bad = tmp_path / 'overflow.csv'
+    header = open(path).readline().strip()
+    np.savetxt(bad, data, delimiter=',', header=header, comments='', fmt='%.9g')
+    res = _run(bad, '--baseline-windows', 3, '--json')
+    assert res.returncode == 0, res.stderr
+    assert 'skipped 1 stretch(es) of samples whose spectra overflow' in res.stderr
+    rows = [json.loads(line) for line in res.stdout.splitlines()]
+    assert rows[-1]['level'] == 'ERROR' and rows[-1]['t_end_s'] > 29.0
