@@ -10,6 +10,7 @@ import sys
 
 from condition_monitoring_sim import __version__
 from condition_monitoring_sim.errors import CliError  # noqa: F401 (sub-commands import it here)
+from condition_monitoring_sim.paths import PathError
 
 # area module -> registers its sub-commands
 COMMAND_MODULES = [
@@ -50,7 +51,7 @@ def main(argv=None):
         return 2
     try:
         return int(args.func(args) or 0)
-    except CliError as exc:
+    except (CliError, PathError) as exc:   # PathError: e.g. an output that is an input
         print(f'cm_sim {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

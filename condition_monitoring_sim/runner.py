@@ -10,6 +10,7 @@ import json
 import os
 import sys
 
+from condition_monitoring_sim.paths import check_output, open_output, path_problem
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
                                                load_scenario)
 
@@ -81,6 +82,8 @@ def _run(args):
         return 0
     if not args.scenario:
         raise _cli_error('name a scenario (cm_sim run --list shows them)')
+    if args.json:   # refused before the run, not after it
+        check_output(args.json, [args.scenario])
     try:
         sc = load_scenario(args.scenario)
         sc.apply_overrides(args.duration, args.real_time_factor)
@@ -88,15 +91,16 @@ def _run(args):
                                     report=not args.no_report)
     except ScenarioError as exc:
         raise _cli_error(exc) from None
-    print_summary(summary, args.json)
+    print_summary(summary, args.json, [args.scenario])
     return 0
 
 
-def print_summary(summary, json_path=None):
-    """Print a run's summary table; with ``json_path`` also write its numbers as JSON."""
+def print_summary(summary, json_path=None, inputs=()):
+    """Print a run's summary table; with ``json_path`` also write its numbers as JSON
+    (never onto one of ``inputs``: PathError)."""
     print(summary['text'])
     if json_path:
-        with open(json_path, 'w') as f:
+        with open_output(json_path, inputs) as f:
             json.dump({k: v for k, v in summary.items() if k != 'text'}, f, indent=1, default=str)
 
 
@@ -104,8 +108,10 @@ def _report(args):
     from condition_monitoring_sim.report import make_report
     from recording.bag import BagError
     out = args.output or os.path.splitext(args.bag.rstrip('/'))[0] + '_report.png'
-    if not os.path.exists(args.bag):
-        raise _cli_error(f'{args.bag}: no such file or folder')
+    problem = path_problem(args.bag)
+    if problem:
+        raise _cli_error(problem)
+    check_output(out, [args.bag])
     try:
         path = make_report(args.bag, out)
     except (OSError, ValueError, BagError) as exc:
@@ -273,7 +279,7 @@ def _fleet(args):
     if args.record and log.bag:
         print(f'recording: {log.bag}')
     if args.json:
-        with open(args.json, 'w') as f:
+        with open_output(args.json) as f:
             json.dump({'wall_s': log.wall_s, 'bag': log.bag, 'machines': rows}, f, indent=1,
                       default=str)
     return 0

@@ -19,6 +19,7 @@ import os
 import sys
 
 from condition_monitoring_sim.cli import CliError
+from condition_monitoring_sim.paths import check_output, open_output, path_problem
 
 
 def register(subparsers):
@@ -55,8 +56,9 @@ def expand_paths(patterns):
     path or glob that names nothing."""
     out = []
     for pat in patterns:
-        hits = sorted(glob.glob(pat)) if glob.has_magic(pat) else \
-            ([pat] if os.path.exists(pat) else [])
+        if not glob.has_magic(pat) and path_problem(pat):
+            raise CliError(path_problem(pat))
+        hits = sorted(glob.glob(pat)) if glob.has_magic(pat) else [pat]
         if not hits:
             raise CliError(f'no such path: {pat}')
         out += [h for h in hits if h not in out]
@@ -76,23 +78,19 @@ def cmd_fleet_analyze(args):
         raise CliError(str(exc)) from None
     if args.workers is not None and args.workers < 0:
         raise CliError(f'--workers must be >= 0, got {args.workers}')
+    for out in (args.json, args.image):   # refused before the analysis, not after it
+        if out:
+            check_output(out, paths)
     progress = None if args.no_progress else fleet.TextProgress(sys.stderr)
     with _client(args) as client:
         summary = fleet.analyse_fleet(paths, settings, client, progress)
     sys.stdout.write(fleet.format_tables(summary))
     if args.json:
-        _write(args.json, lambda f: json.dump(summary, f, indent=1))
+        with open_output(args.json, paths) as f:
+            json.dump(summary, f, indent=1)
     if args.image:
         fleet.plot_report(summary, args.image)
     return 0
-
-
-def _write(path, fn):
-    try:
-        with open(path, 'w') as f:
-            fn(f)
-    except OSError as exc:
-        raise CliError(f'cannot write {path}: {exc.strerror or exc}') from None
 
 
 class _client:

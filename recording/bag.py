@@ -37,12 +37,13 @@ import struct
 import threading
 import time
 from dataclasses import dataclass, field
+from dataclasses import replace as dataclass_replace
 
 import lz4.frame
 import yaml
 import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
+from mcap.exceptions import McapError, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
@@ -50,6 +51,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
+from condition_monitoring_sim.paths import check_output, path_problem
 from recording import typesupport
 from recording.qos import profiles_to_yaml
 
@@ -70,6 +72,10 @@ class NotABagError(BagError):
     """The path is missing, empty, or not an MCAP file / rosbag2 folder."""
 
 
+class ChunkTooLargeError(BagError):
+    """A chunk (or any record) is larger than the per-chunk cap, stored or expanded."""
+
+
 class UnsupportedEncodingError(BagError):
     """A channel is not ROS 2 data: message encoding not ``cdr``, or its schema is
     missing or not ``ros2msg``/``ros2idl`` (rosbag2 has no converter for it either)."""
@@ -77,6 +83,34 @@ class UnsupportedEncodingError(BagError):
 
 MESSAGE_ENCODINGS = ('cdr',)
 SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
+
+# The per-chunk cap: no record is read, and no chunk decompressed, beyond it, whatever
+# size the file claims (writers here make ~1 MiB chunks, rosbag2 ~0.75 MiB). Reading
+# holds a chunk at most three times (stored, expanded, its messages), so the default
+# keeps every bag command under 512 MB.
+MAX_CHUNK_ENV = 'CM_SIM_BAG_MAX_CHUNK_MB'
+DEFAULT_MAX_CHUNK_MB = 64
+
+
+def max_chunk_bytes(max_chunk_mb: float = None) -> int:
+    """The per-chunk cap in bytes: ``max_chunk_mb`` (MiB) if given, else the environment
+    variable ``CM_SIM_BAG_MAX_CHUNK_MB``, else 64 MiB. BagError for a value that is not
+    a positive number."""
+    value, where = max_chunk_mb, '--max-chunk-mb'
+    if value is None:
+        value, where = os.environ.get(MAX_CHUNK_ENV) or DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV
+    try:
+        mib = float(value)
+    except (TypeError, ValueError):
+        mib = float('nan')
+    if not mib > 0 or math.isinf(mib):
+        raise BagError(f'{where}={value!r}: the per-chunk cap must be a positive number of MiB')
+    return int(mib * (1 << 20))
+
+
+def _cap_text(limit):
+    return (f'the per-chunk cap of {limit / (1 << 20):g} MiB (if the file is trusted, raise it '
+            f'with --max-chunk-mb or {MAX_CHUNK_ENV})')
 
 
 @dataclass
@@ -442,15 +476,19 @@ class SplitBagWriter:
 
 def _check_mcap_file(path):
     """NotABagError unless ``path`` is a non-empty file starting with the MCAP magic."""
-    if not os.path.exists(path):
-        raise NotABagError(f'{path}: no such file or directory')
+    problem = path_problem(path)
+    if problem:
+        raise NotABagError(problem)
     if os.path.isdir(path):
         raise NotABagError(f'{path} is a directory without .mcap files')
     size = os.path.getsize(path)
     if size == 0:
         raise NotABagError(f'{path} is empty (0 bytes): not an MCAP bag')
-    with open(path, 'rb') as f:
-        head = f.read(len(MAGIC))
+    try:
+        with open(path, 'rb') as f:
+            head = f.read(len(MAGIC))
+    except OSError as exc:
+        raise NotABagError(f'cannot read {path}: {exc.strerror or exc}') from None
     if head != MAGIC:
         raise NotABagError(f'{path} is not an MCAP file (starts with {head[:8]!r}, '
                            f'expected the MCAP magic)')
@@ -461,15 +499,73 @@ def _check_mcap_file(path):
 
 
 _FOOTER_BYTES = 1 + 8 + 20 + len(MAGIC)  # opcode, length, Footer fields, closing magic
-_SALVAGE_LIMIT = 1 << 28   # bytes of a cut-off chunk looked at (chunks are ~1 MiB)
+_PIECE = 1 << 20   # bytes decompressed per step
 
 
-def _salvage_chunk(f, offset):
+def _inflate(compression, data, limit, where):
+    """The decompressed bytes of a chunk's records, never more than ``limit``: zstd and
+    lz4 are decoded as streams that stop at the cap, so the size a chunk (or its zstd
+    frame) claims is never what memory follows. A cut-off stream gives what precedes the
+    cut (both codecs decode block by block). ChunkTooLargeError beyond ``limit``."""
+    if compression == '':
+        out = data
+    elif compression == 'zstd':
+        stream = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data),
+                                                            read_across_frames=True)
+        out = bytearray()
+        while len(out) <= limit:
+            piece = stream.read(min(_PIECE, limit + 1 - len(out)))
+            if not piece:
+                break
+            out += piece
+    elif compression == 'lz4':
+        lz4d = lz4.frame.LZ4FrameDecompressor()
+        out, feed = bytearray(), data
+        while len(out) <= limit and not lz4d.eof:
+            piece = lz4d.decompress(feed, max_length=min(_PIECE, limit + 1 - len(out)))
+            feed = b''
+            if not piece:
+                break
+            out += piece
+    else:
+        raise McapError(f'unsupported chunk compression {compression!r}')
+    if len(out) > limit:
+        raise ChunkTooLargeError(f'{where} expands to more than {_cap_text(limit)}')
+    return out
+
+
+def _chunk_records(chunk, limit, where, validate_crc=False):
+    """Schema, Channel and Message records of a complete Chunk, decompressed within
+    ``limit``; a decode error (McapError, ...) when its content is damaged."""
+    raw = _inflate(chunk.compression, chunk.data, limit, where)
+    if chunk.compression and len(raw) != chunk.uncompressed_size:
+        raise McapError(f'{where} decompresses to {len(raw)} bytes, its header says '
+                        f'{chunk.uncompressed_size}')
+    # the mcap library's parser (and CRC check) on the bytes already expanded here
+    return breakup_chunk(dataclass_replace(chunk, compression='', data=raw), validate_crc)
+
+
+def _too_large(f, offset, size, limit, where):
+    """ChunkTooLargeError for the record at ``offset`` when the mcap reader refused its
+    length (RecordLengthLimitExceeded) and the file really holds it; None when its
+    length reaches past the end of the file (a cut-off or damaged record)."""
+    f.seek(offset)
+    head = f.read(9)
+    if len(head) < 9:
+        return None
+    opcode, length = struct.unpack('<BQ', head)
+    if offset + 9 + length > size:
+        return None
+    return ChunkTooLargeError(f'{where}: the record at byte {offset} (opcode {opcode:#04x}) is '
+                              f'{length} bytes, over {_cap_text(limit)}')
+
+
+def _salvage_chunk(f, offset, limit, where):
     """Schema, Channel and Message records that are complete at the start of the cut-off
     Chunk record at ``offset`` (writer killed while writing it); [] if there is none.
-    zstd and lz4 decode block by block, so what precedes the cut is readable."""
+    At most ``limit`` bytes are read and expanded (ChunkTooLargeError beyond)."""
     f.seek(offset)
-    data = f.read(_SALVAGE_LIMIT)
+    data = f.read(limit)
     head = struct.Struct('<BQQQQI')   # opcode, length, start, end, uncompressed size, crc
     if len(data) < head.size + 4 or data[0] != Opcode.CHUNK:
         return []
@@ -477,16 +573,11 @@ def _salvage_chunk(f, offset):
     (name_len,) = struct.unpack_from('<I', data, pos)
     compression = data[pos + 4:pos + 4 + name_len].decode('utf-8', 'replace')
     pos += 4 + name_len + 8   # records length: the cut made it a lie
-    payload = data[pos:]
+    if compression not in ('zstd', 'lz4', ''):
+        return []
     try:
-        if compression == 'zstd':
-            raw = zstandard.ZstdDecompressor().decompressobj().decompress(payload)
-        elif compression == 'lz4':
-            raw = lz4.frame.LZ4FrameDecompressor().decompress(payload)
-        elif compression == '':
-            raw = payload
-        else:
-            return []
+        raw = _inflate(compression, data[pos:], limit, f'{where}: the cut-off chunk at byte '
+                                                       f'{offset}')
     except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError):
         return []   # a damaged stream: nothing to salvage
     out, at = [], 0
@@ -516,8 +607,9 @@ class _McapFile:
     (statistics, every channel and schema, one chunk index per chunk); anything
     less, or no footer (writer killed), and the file is read in one linear scan."""
 
-    def __init__(self, path):
+    def __init__(self, path, max_chunk_mb=None):
         self.path = path
+        self.limit = max_chunk_bytes(max_chunk_mb)
         self.size = _check_mcap_file(path)
         self.recovery = None
         self.compression = ''
@@ -612,13 +704,14 @@ class _McapFile:
         self._f.seek(0)
         error = None
         try:
-            reader = StreamReader(tracking, emit_chunks=True)
+            reader = StreamReader(tracking, emit_chunks=True, record_size_limit=self.limit)
             start = len(MAGIC)
             for record in reader.records:
                 end = tracking.tell()
                 if isinstance(record, Chunk):
                     try:   # a chunk whose content is damaged is skipped: the framing holds
-                        inner = breakup_chunk(record, validate_crc=True)
+                        inner = _chunk_records(record, self.limit,
+                                               f'{self.path}: the chunk at byte {start}', True)
                     except _DECODE_ERRORS:
                         inner = []
                         damaged += 1
@@ -638,11 +731,16 @@ class _McapFile:
                 else:
                     self._take_defs([record])
                 valid, start = end, end
+        except RecordLengthLimitExceeded as exc:
+            error = _too_large(self._f, start, self.size, self.limit, self.path)
+            if error is not None:
+                raise error from None
+            error = exc
         except _DECODE_ERRORS as exc:
             error = exc
         salvaged = 0
         if error is not None:   # the complete messages at the start of a cut-off chunk
-            inner = _salvage_chunk(self._f, valid)
+            inner = _salvage_chunk(self._f, valid, self.limit, self.path)
             msgs = [r for r in inner if isinstance(r, Message)]
             self._take_defs(inner)
             if msgs:
@@ -727,9 +825,16 @@ class _McapFile:
 
     def _record_at(self, offset):
         self._f.seek(offset)
-        record = next(StreamReader(self._f, skip_magic=True, emit_chunks=True).records, None)
+        try:
+            record = next(StreamReader(self._f, skip_magic=True, emit_chunks=True,
+                                       record_size_limit=self.limit).records, None)
+        except RecordLengthLimitExceeded:
+            error = _too_large(self._f, offset, self.size, self.limit, self.path)
+            if error is not None:
+                raise error from None
+            raise
         if isinstance(record, Chunk):
-            return breakup_chunk(record)
+            return _chunk_records(record, self.limit, f'{self.path}: the chunk at byte {offset}')
         if isinstance(record, Message):
             return [record]
         raise _IndexUnusable(f'no chunk or message at byte {offset}')
@@ -763,11 +868,12 @@ class _McapFile:
 
 class BagReader:
     """Read a bag: one ``.mcap`` file or a rosbag2 bag folder (metadata.yaml and/or
-    ``*.mcap``). ``recoveries`` lists files that were unfinished (see :class:`Recovery`)."""
+    ``*.mcap``). ``recoveries`` lists files that were unfinished (see :class:`Recovery`).
+    ``max_chunk_mb``: the per-chunk cap (MiB; default :func:`max_chunk_bytes`)."""
 
-    def __init__(self, path):
+    def __init__(self, path, max_chunk_mb=None):
         self.path = str(path)
-        self._files = _open_all(self._resolve(self.path))
+        self._files = _open_all(self._resolve(self.path), max_chunk_mb)
 
     @property
     def recoveries(self):
@@ -780,18 +886,21 @@ class BagReader:
             return [path]
         meta = os.path.join(path, 'metadata.yaml')
         names = []
-        if os.path.isfile(meta):
-            try:
+        try:
+            if os.path.isfile(meta):
                 with open(meta) as f:
                     info = yaml.safe_load(f)['rosbag2_bagfile_information']
                 names = [os.path.basename(p) for p in info.get('relative_file_paths', [])]
                 if info.get('storage_identifier', 'mcap') != 'mcap':
                     raise NotABagError(f'{path} uses storage {info["storage_identifier"]!r}; '
                                        f'only mcap bags are supported')
-            except (yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
-                raise NotABagError(f'{meta} is not a rosbag2 metadata file ({exc})') from None
-        on_disk = sorted((n for n in os.listdir(path) if n.endswith('.mcap')),
-                         key=lambda n: (len(n), n))
+            listed = os.listdir(path)
+        except (yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
+            raise NotABagError(f'{meta} is not a rosbag2 metadata file ({exc})') from None
+        except OSError as exc:
+            raise NotABagError(f'cannot read {exc.filename or path}: {exc.strerror or exc}') \
+                from None
+        on_disk = sorted((n for n in listed if n.endswith('.mcap')), key=lambda n: (len(n), n))
         for n in on_disk:  # files written after the last metadata update (crash)
             if n not in names:
                 names.append(n)
@@ -849,11 +958,11 @@ class BagReader:
             yield m.topic, m.type, m.log_time_ns, m.decode()
 
 
-def _open_all(paths):
+def _open_all(paths, max_chunk_mb=None):
     files = []
     try:
         for p in paths:
-            files.append(_McapFile(p))
+            files.append(_McapFile(p, max_chunk_mb))
     except BaseException:
         for f in files:
             f.close()
@@ -970,7 +1079,7 @@ def _refuse_existing(out):
         raise BagError(f'{out} already exists: not overwritten (remove it or give -o OUT)')
 
 
-def recover(path, out=None):
+def recover(path, out=None, max_chunk_mb=None):
     """Write a finished, indexed copy of what is readable of an unfinished bag.
 
     ``path`` is an ``.mcap`` file (output default ``<name>.recovered.mcap`` beside
@@ -978,20 +1087,21 @@ def recover(path, out=None):
     of the bag, the unfinished ones recovered and the finished ones copied, and a
     ``metadata.yaml`` listing them). The input is only read. Returns
     ``(output path or None, [RecoveredFile])``; None when nothing needed recovery.
-    An existing output is never overwritten (BagError).
+    An existing output is never overwritten (BagError); an output that is the input
+    (or a link to it) raises PathError.
     """
     path = str(path).rstrip(os.sep) or os.sep
+    if out is not None:
+        check_output(str(out), [path])
     if os.path.isdir(path):
-        return _recover_folder(path, out)
-    with _McapFile(path) as f:
+        return _recover_folder(path, out, max_chunk_mb)
+    with _McapFile(path, max_chunk_mb) as f:
         if not _needs_recovery(f):
             return None, [_summary_of(f, 'complete')]
         if out is None:
             base = path[:-5] if path.endswith('.mcap') else path
             out = base + '.recovered.mcap'
         out = str(out)
-        if os.path.exists(out) and os.path.samefile(out, path):
-            raise BagError(f'{out} is the input: recovery never writes over it')
         _refuse_existing(out)
         return out, [_write_recovered(f, out)]
 
@@ -1003,8 +1113,8 @@ def _link_or_copy(src, dst):
         shutil.copyfile(src, dst)
 
 
-def _recover_folder(folder, out):
-    files = _open_all(BagReader._resolve(folder))
+def _recover_folder(folder, out, max_chunk_mb):
+    files = _open_all(BagReader._resolve(folder), max_chunk_mb)
     try:
         if not any(_needs_recovery(f) for f in files):
             return None, [_summary_of(f, 'complete') for f in files]

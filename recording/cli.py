@@ -5,8 +5,9 @@ import sys
 import time
 
 from condition_monitoring_sim.cli import CliError
+from condition_monitoring_sim.paths import check_output, open_output
 from recording import typesupport
-from recording.bag import BagError, BagReader, recover
+from recording.bag import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError, BagReader, recover
 
 
 def register(subparsers):
@@ -42,11 +43,15 @@ def register(subparsers):
                           'folder, output folder (default <folder>.recovered: every file of '
                           'the bag, unfinished ones recovered, and a metadata.yaml)')
     rec.set_defaults(func=cmd_recover)
+    for p in (info, export, rec):
+        p.add_argument('--max-chunk-mb', type=float, metavar='MIB',
+                       help=f'refuse a chunk larger than this, stored or decompressed (default '
+                            f'${MAX_CHUNK_ENV} or {DEFAULT_MAX_CHUNK_MB}); bounds memory')
 
 
-def _open(path):
+def _open(path, max_chunk_mb):
     try:
-        reader = BagReader(path)
+        reader = BagReader(path, max_chunk_mb)
     except BagError as exc:
         raise CliError(str(exc)) from None
     _warn(reader.recoveries)
@@ -94,13 +99,14 @@ def format_info(info):
 
 
 def cmd_info(args):
-    with _open(args.bag) as reader:
+    with _open(args.bag, args.max_chunk_mb) as reader:
         print(format_info(reader.info()))
     return 0
 
 
 def cmd_export(args):
-    with _open(args.bag) as reader:
+    check_output(args.csv, [args.bag])   # before reading: a refusal is the only message
+    with _open(args.bag, args.max_chunk_mb) as reader:
         topics = {t.name: t for t in reader.topics()}
         if args.topic not in topics:
             raise CliError(f'topic {args.topic} is not in {args.bag} '
@@ -110,17 +116,15 @@ def cmd_export(args):
         except typesupport.UnknownTypeError as exc:
             raise CliError(str(exc)) from None
         known = list(reader.recoveries)
-        out = sys.stdout if args.csv == '-' else None
+        out = sys.stdout if args.csv == '-' else open_output(args.csv, [args.bag], newline='')
         try:
-            if out is None:
-                out = open(args.csv, 'w', newline='')
             rows = write_csv(reader.messages([args.topic]), out)
         except OSError as exc:
             raise CliError(f'cannot write {args.csv}: {exc.strerror or exc}') from None
         except BagError as exc:
             raise CliError(str(exc)) from None
         finally:
-            if out is not None and out is not sys.stdout:
+            if out is not sys.stdout:
                 out.close()
         _warn([r for r in reader.recoveries if r not in known])   # damage found while reading
     if args.csv != '-':
@@ -130,7 +134,7 @@ def cmd_export(args):
 
 def cmd_recover(args):
     try:
-        out, results = recover(args.bag, args.output)
+        out, results = recover(args.bag, args.output, args.max_chunk_mb)
     except BagError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
