@@ -531,7 +531,7 @@ def _inflate(compression, data, limit, where):
         raise McapError(f'unsupported chunk compression {compression!r}')
     if len(out) > limit:
         raise ChunkTooLargeError(f'{where} expands to more than {_cap_text(limit)}')
-    return out
+    return bytes(out)   # BytesIO shares bytes but copies a bytearray: one copy held, not two
 
 
 def _chunk_records(chunk, limit, where, validate_crc=False):
