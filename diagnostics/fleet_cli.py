@@ -56,9 +56,10 @@ def expand_paths(patterns):
     path or glob that names nothing."""
     out = []
     for pat in patterns:
-        if not glob.has_magic(pat) and path_problem(pat):
+        named = not glob.has_magic(pat) and os.path.lexists(pat)
+        if named and path_problem(pat):   # there, but a symlink loop, a dangling link, ...
             raise CliError(path_problem(pat))
-        hits = sorted(glob.glob(pat)) if glob.has_magic(pat) else [pat]
+        hits = sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if named else [])
         if not hits:
             raise CliError(f'no such path: {pat}')
         out += [h for h in hits if h not in out]
