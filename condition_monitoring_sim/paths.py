@@ -6,6 +6,7 @@ No ROS import: the bag reader and every ``cm_sim`` command use it.
 import errno
 import os
 import stat
+from typing import Iterable
 
 
 class PathError(Exception):
@@ -63,7 +64,7 @@ def _identities(inputs):
     return seen
 
 
-def check_output(output: str, inputs=()) -> None:
+def check_output(output: str, inputs: Iterable[str] = ()) -> None:
     """PathError when writing ``output`` would write onto one of ``inputs``.
 
     The comparison is by device and inode after following links, so the same path,
@@ -87,7 +88,7 @@ def check_output(output: str, inputs=()) -> None:
                         f'is left as it was')
 
 
-def open_output(output: str, inputs=(), mode: str = 'w', **kw):
+def open_output(output: str, inputs: Iterable[str] = (), mode: str = 'w', **kw):
     """``open(output, mode, **kw)`` after :func:`check_output`; an OSError becomes one
     PathError line ("cannot write OUT: reason")."""
     check_output(output, inputs)

@@ -38,6 +38,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from dataclasses import replace as dataclass_replace
+from typing import Optional
 
 import lz4.frame
 import yaml
@@ -92,7 +93,7 @@ MAX_CHUNK_ENV = 'CM_SIM_BAG_MAX_CHUNK_MB'
 DEFAULT_MAX_CHUNK_MB = 64
 
 
-def max_chunk_bytes(max_chunk_mb: float = None) -> int:
+def max_chunk_bytes(max_chunk_mb: Optional[float] = None) -> int:
     """The per-chunk cap in bytes: ``max_chunk_mb`` (MiB) if given, else the environment
     variable ``CM_SIM_BAG_MAX_CHUNK_MB``, else 64 MiB. BagError for a value that is not
     a positive number."""

@@ -3,47 +3,18 @@ inputs, chunks are decompressed within a cap whatever they claim, unreadable pat
 named for what they are. Every command runs as a real ``cm_sim`` child process."""
 import os
 import shutil
-import struct
-import subprocess
-import sys
 import tempfile
 
-import lz4.frame
-import numpy as np
 import pytest
 import zstandard
 
+from bag_bombs import TOPIC, first_chunk, good_bag, make_bomb, run_measured
 from conftest import executable
-from recording.bag import DEFAULT_MAX_CHUNK_MB, BagReader, BagWriter
+from recording.bag import DEFAULT_MAX_CHUNK_MB, BagReader
 
-BOMB_BYTES = 1 << 30        # what the bomb chunk expands to: twice the memory bound
 BOUND_MB = 512              # README: every bag command's peak memory with the default cap
-TOPIC = '/gearbox/vibration'
 SAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'bags',
                       'sample_gearbox_crack.mcap')
-OP_CHUNK, OP_MESSAGE = 0x06, 0x05
-
-
-# A small intermediate process starts the command and reads its peak RSS from
-# RUSAGE_CHILDREN: a child forked straight from pytest would count pytest's own pages,
-# which it holds between fork and exec, as its peak.
-_MEASURE = """
-import resource, subprocess, sys
-rc = subprocess.run(sys.argv[3:], timeout=float(sys.argv[2])).returncode
-with open(sys.argv[1], 'w') as f:
-    f.write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))
-sys.exit(rc)
-"""
-
-
-def run_measured(args, timeout_s=120.0, env=None):
-    """Run ``args`` as a fresh process; (exit code, stdout, stderr, its peak RSS in MB)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        peak = os.path.join(tmp, 'peak_kib')
-        r = subprocess.run([sys.executable, '-c', _MEASURE, peak, str(timeout_s)] + args,
-                           capture_output=True, text=True, env=env, timeout=timeout_s + 30)
-        with open(peak) as f:
-            return r.returncode, r.stdout, r.stderr, int(f.read()) / 1024.0
 
 
 def cm_sim(*args, env=None):
@@ -56,101 +27,6 @@ def one_line_error(rc, err, *words):
     for w in words:
         assert w in lines[0], lines[0]
     return lines[0]
-
-
-# ----------------------------------------------------------------------------- bombs
-
-def _record(opcode, body):
-    return struct.pack('<BQ', opcode, len(body)) + body
-
-
-def _good_bag(path, values=40000, seed=1):
-    from std_msgs.msg import Float64MultiArray
-    w = BagWriter(path, compression='zstd')
-    data = np.random.default_rng(seed).standard_normal(values)   # incompressible
-    w.write_message(TOPIC, Float64MultiArray(data=data.tolist()), log_time_ns=10 ** 18)
-    w.close()
-
-
-def _first_chunk(blob):
-    """(offset, record length, compressed payload, start and end log times)."""
-    pos = 8
-    while True:
-        opcode, length = struct.unpack_from('<BQ', blob, pos)
-        if opcode == OP_CHUNK:
-            break
-        pos += 9 + length
-    start, end, _, _ = struct.unpack_from('<QQQI', blob, pos + 9)
-    at = pos + 9 + 28
-    (name_len,) = struct.unpack_from('<I', blob, at)
-    at += 4 + name_len
-    (n,) = struct.unpack_from('<Q', blob, at)
-    return pos, length, blob[at + 8:at + 8 + n], start, end
-
-
-def _bomb_records(good_raw):
-    """The good chunk's schema and channel records, one short message, then one private
-    record (opcode 0x80) of BOMB_BYTES zeros."""
-    out, at = bytearray(), 0
-    while at < len(good_raw):
-        opcode, length = struct.unpack_from('<BQ', good_raw, at)
-        body = good_raw[at + 9:at + 9 + length]
-        if opcode == OP_MESSAGE:
-            body = body[:22] + b'\0' * 8    # channel, sequence, times; a tiny payload
-        out += _record(opcode, body)
-        at += 9 + length
-    return bytes(out) + struct.pack('<BQ', 0x80, BOMB_BYTES)
-
-
-def _compress(codec, head):
-    total = len(head) + BOMB_BYTES
-    zeros = b'\0' * (1 << 20)
-    if codec == 'zstd':
-        c = zstandard.ZstdCompressor(level=1).compressobj(size=total)   # frame says its size
-        out = bytearray(c.compress(head))
-        for _ in range(BOMB_BYTES >> 20):
-            out += c.compress(zeros)
-        return bytes(out + c.flush()), total
-    c = lz4.frame.LZ4FrameCompressor()
-    out = bytearray(c.begin()) + c.compress(head)
-    for _ in range(BOMB_BYTES >> 20):
-        out += c.compress(zeros)
-    return bytes(out + c.flush()), total
-
-
-def _chunk(codec, payload, usize, start, end):
-    name = codec.encode()
-    return _record(OP_CHUNK, struct.pack('<QQQI', start, end, usize, 0) +
-                   struct.pack('<I', len(name)) + name + struct.pack('<Q', len(payload)) +
-                   payload)
-
-
-def make_bomb(folder, layout, codec='zstd'):
-    """A small MCAP whose one chunk honestly claims to expand to > 1 GiB.
-
-    layout 'unfinished': header + the complete bomb chunk, no footer (linear scan);
-    'cut': the same cut inside the chunk (the salvage path); 'indexed': a finished,
-    indexed file whose chunk was swapped for the bomb, same length (read by index).
-    """
-    good = os.path.join(folder, 'good.mcap')
-    _good_bag(good)
-    with open(good, 'rb') as f:
-        blob = f.read()
-    pos, length, payload, start, end = _first_chunk(blob)
-    bomb, total = _compress(codec, _bomb_records(zstandard.decompress(payload)))
-    if layout == 'indexed':
-        assert codec == 'zstd' and len(payload) - len(bomb) >= 8
-        skip = len(payload) - len(bomb) - 8   # a skippable zstd frame keeps the length
-        bomb += struct.pack('<II', 0x184D2A50, skip) + b'\0' * skip
-        data = blob[:pos] + _chunk(codec, bomb, total, start, end) + blob[pos + 9 + length:]
-    else:
-        data = blob[:pos] + _chunk(codec, bomb, total, start, end)
-        if layout == 'cut':
-            data = data[:len(data) - len(bomb) // 2]
-    path = os.path.join(folder, f'bomb_{layout}_{codec}.mcap')
-    with open(path, 'wb') as f:
-        f.write(data)
-    return path
 
 
 @pytest.fixture(scope='module')
@@ -168,7 +44,7 @@ def test_the_bombs_are_what_they_claim(bombs):
         assert os.path.getsize(path) < 8 * 1024 * 1024
     with open(bombs[('indexed', 'zstd')], 'rb') as f:
         blob = f.read()
-    _, _, payload, _, _ = _first_chunk(blob)
+    _, _, payload, _, _ = first_chunk(blob)
     reader = zstandard.ZstdDecompressor().stream_reader(payload, read_across_frames=True)
     expanded = 0
     while expanded <= BOUND_MB << 20:   # expands past the bound (read in pieces here too)
@@ -206,7 +82,7 @@ def test_an_indexed_bomb_still_has_its_info_from_the_summary(bombs):
 
 def test_the_cap_is_an_option_and_an_environment_variable(tmp_path):
     bag = tmp_path / 'big.mcap'
-    _good_bag(str(bag), values=100000)   # one ~0.8 MB chunk
+    good_bag(str(bag), values=100000)   # one ~0.8 MB chunk
     out = tmp_path / 'x.csv'
     rc, _, err, _ = cm_sim('bag', 'export', bag, '--topic', TOPIC, '--csv', out,
                            '--max-chunk-mb', '0.25')
@@ -313,3 +189,24 @@ def test_a_symlink_loop_is_named_as_one(tmp_path):
     one_line_error(rc, err, 'symlink to nowhere.mcap, which does not exist')
     rc, _, err, _ = cm_sim('bag', 'export', SAMPLE, '--topic', TOPIC, '--csv', loop)
     one_line_error(rc, err, 'output', 'symlink loop')
+
+
+def test_path_problem_and_check_output_name_each_case(tmp_path):
+    from condition_monitoring_sim.paths import PathError, check_output, path_problem
+    good = tmp_path / 'good.txt'
+    good.write_text('x')
+    os.mkfifo(tmp_path / 'fifo')
+    (tmp_path / 'loop').symlink_to('loop')
+    assert path_problem(str(good)) == '' and path_problem(str(tmp_path)) == ''
+    assert 'FIFO' in path_problem(str(tmp_path / 'fifo'))   # refused, never opened (no hang)
+    assert 'symlink loop' in path_problem(str(tmp_path / 'loop'))
+    assert 'not a directory' in path_problem(str(good / 'inside'))
+    assert 'no such file' in path_problem(str(tmp_path / 'absent'))
+    check_output(str(tmp_path / 'new.csv'), [str(good)])   # a new file is never an input
+    check_output('-', [str(good)])
+    check_output(str(tmp_path / 'other.txt'), [str(good), str(tmp_path / 'absent')])
+    with pytest.raises(PathError, match='is the input'):
+        check_output(str(good), [str(tmp_path / 'absent'), str(good)])
+    with pytest.raises(PathError, match='symlink loop'):
+        check_output(str(tmp_path / 'loop'), [str(good)])
+    assert good.read_text() == 'x'
