@@ -39,7 +39,7 @@ def main():
                 args = {'info': ['bag', 'info', path],
                         'export': ['bag', 'export', path, '--topic', TOPIC, '--csv', out],
                         'recover': ['bag', 'recover', path, '-o', out],
-                        'analyze': ['analyze', path]}[command]
+                        'analyze': ['analyze', path, '--window-s', '2']}[command]
                 t = time.perf_counter()
                 rc, _, _, peak_mb = run_measured([cm_sim] + args, timeout_s=300.0)
                 wall = time.perf_counter() - t

@@ -12,6 +12,7 @@ import re
 import numpy as np
 
 from condition_monitoring_sim.messages import LayoutError, msg_to_scalars, msg_to_table
+from condition_monitoring_sim.paths import check_output
 from condition_monitoring_sim.status import MODAL_TRACKING, status_kind
 
 _MODE = re.compile(r'^mode_(\d+)_hz$')
@@ -82,7 +83,9 @@ def _onset(truth):
 
 
 def make_report(bag_path, png_path):
-    """Draw the four-panel report of ``bag_path`` into ``png_path``; return the path."""
+    """Draw the four-panel report of ``bag_path`` into ``png_path``; return the path.
+    PathError (nothing read or written) when ``png_path`` is the bag or one of its files."""
+    check_output(png_path, [bag_path])
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

@@ -111,8 +111,7 @@ def _report(args):
     problem = path_problem(args.bag)
     if problem:
         raise _cli_error(problem)
-    check_output(out, [args.bag])
-    try:
+    try:   # make_report refuses an output that is the bag (PathError: exit 2)
         path = make_report(args.bag, out)
     except (OSError, ValueError, BagError) as exc:
         raise _cli_error(exc) from None

@@ -23,7 +23,9 @@ writer was killed (no footer), every record is read in one linear scan, and
 that are not ROS 2 (message encoding other than ``cdr``, schema encoding
 other than ``ros2msg``/``ros2idl``) are refused with
 :class:`UnsupportedEncodingError`; an empty or non-MCAP file raises
-:class:`NotABagError`; each with a one-line message.
+:class:`NotABagError`; each with a one-line message. No record is read, and no chunk
+decompressed, beyond the per-chunk cap (:func:`max_chunk_bytes`), whatever sizes the
+file claims: :class:`ChunkTooLargeError` names the chunk's offset and the cap.
 
 :func:`recover` writes a finished, indexed copy of an unfinished file (or of
 every unfinished file of a bag folder), which other readers can open.
