@@ -89,8 +89,9 @@ SCHEMA_ENCODINGS = ('ros2msg', 'ros2idl')
 
 # The per-chunk cap: no record is read, and no chunk decompressed, beyond it, whatever
 # size the file claims (writers here make ~1 MiB chunks, rosbag2 ~0.75 MiB). Reading
-# holds a chunk at most three times (stored, expanded, its messages), so the default
-# keeps every bag command under 512 MB.
+# holds at most a chunk stored, expanded, and the messages waiting for their turn in
+# log time (the cap again, see _ordered), so the default keeps every bag command under
+# 512 MB.
 MAX_CHUNK_ENV = 'CM_SIM_BAG_MAX_CHUNK_MB'
 DEFAULT_MAX_CHUNK_MB = 64
 
@@ -845,7 +846,8 @@ class _McapFile:
     def _ordered(self, topics):
         # A group may start before earlier groups end (threads interleave), so a message
         # is released only once no later group can start before it: suffix minimum of the
-        # groups' start times. Memory stays bounded by the overlap.
+        # groups' start times. Memory follows the overlap, so it is capped too: messages
+        # held waiting for their turn may not exceed the per-chunk cap.
         wanted = None if topics is None else set(topics)
         ids = None if wanted is None else {cid for cid, ch in self.channels.items()
                                            if ch.topic in wanted}
@@ -854,7 +856,7 @@ class _McapFile:
         suffix_min[-1] = float('inf')
         for i in range(len(groups) - 1, -1, -1):
             suffix_min[i] = min(groups[i][1], suffix_min[i + 1])
-        heap, seq = [], 0
+        heap, seq, held = [], 0, 0
         for i, (offset, _, _, kept) in enumerate(groups):
             for r in (kept if kept is not None else self._record_at(offset)):
                 if isinstance(r, Message):
@@ -863,8 +865,16 @@ class _McapFile:
                         continue
                     heapq.heappush(heap, (r.log_time, seq, self._bag_message(channel, r)))
                     seq += 1
+                    held += len(r.data)
+                    if held > self.limit:
+                        raise ChunkTooLargeError(
+                            f'{self.path}: the chunks up to byte {offset} overlap in log time '
+                            f'by more than {_cap_text(self.limit)}: they cannot be put in '
+                            f'order within it')
             while heap and heap[0][0] < suffix_min[i + 1]:
-                yield heapq.heappop(heap)
+                item = heapq.heappop(heap)
+                held -= len(item[2].data)
+                yield item
         while heap:
             yield heapq.heappop(heap)
 

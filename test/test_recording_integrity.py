@@ -10,7 +10,7 @@ import zstandard
 
 from bag_bombs import TOPIC, first_chunk, good_bag, make_bomb, run_measured
 from conftest import executable
-from recording.bag import DEFAULT_MAX_CHUNK_MB, BagReader
+from recording.bag import DEFAULT_MAX_CHUNK_MB, BagReader, BagWriter
 
 BOUND_MB = 512              # README: every bag command's peak memory with the default cap
 SAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'bags',
@@ -210,3 +210,21 @@ def test_path_problem_and_check_output_name_each_case(tmp_path):
     with pytest.raises(PathError, match='symlink loop'):
         check_output(str(tmp_path / 'loop'), [str(good)])
     assert good.read_text() == 'x'
+
+
+def test_chunks_overlapping_in_log_time_cannot_hold_more_than_the_cap(tmp_path):
+    """Each chunk is under the cap, but all share one log time: ordering them would hold
+    every message at once. Refused within the bound; the summary alone still reads."""
+    bag = tmp_path / 'overlap.mcap'
+    w = BagWriter(str(bag), chunk_size=40 << 20, compression='zstd')
+    w.add_topic(TOPIC, 'std_msgs/msg/Float64MultiArray')
+    for _ in range(12 * 10):   # 12 chunks of 10 messages of 4 MiB zeros, ~20 kB on disk
+        w.write(TOPIC, b'\0' * (4 << 20), 10 ** 18)
+    w.close()
+    assert os.path.getsize(bag) < 1 << 20
+    rc, _, err, peak_mb = cm_sim('bag', 'export', bag, '--topic', TOPIC, '--csv',
+                                 tmp_path / 'x.csv')
+    one_line_error(rc, err, 'overlap in log time', 'per-chunk cap')
+    assert peak_mb < BOUND_MB, peak_mb
+    rc, out, err, _ = cm_sim('bag', 'info', bag)
+    assert rc == 0 and "Messages:          120" in out, err
