@@ -11,6 +11,7 @@ import sys
 from condition_monitoring_sim import __version__
 from condition_monitoring_sim.errors import CliError  # noqa: F401 (sub-commands import it here)
 from condition_monitoring_sim.errors import MissingDependency
+from condition_monitoring_sim.paths import PathError
 
 # area module -> registers its sub-commands
 COMMAND_MODULES = [
@@ -51,7 +52,8 @@ def main(argv=None):
         return 2
     try:
         return int(args.func(args) or 0)
-    except (CliError, MissingDependency) as exc:
+    # PathError: e.g. an output that is an input; MissingDependency: an optional extra
+    except (CliError, MissingDependency, PathError) as exc:
         print(f'cm_sim {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
