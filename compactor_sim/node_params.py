@@ -7,7 +7,8 @@ import inspect
 
 from compactor_sim.drum import AMPLITUDE_MIN_MM, Settings
 from compactor_sim.runtime import CompactorRun, RunConfig
-from condition_monitoring_sim.params import AUTOSTART, Param, ParameterTable, dataclass_defaults
+from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterTable,
+                                             dataclass_defaults)
 
 _R = dataclass_defaults(RunConfig)
 _K = {k: v.default for k, v in inspect.signature(CompactorRun).parameters.items()}
@@ -53,20 +54,21 @@ PARAMS = [
     Param('liftoff_limit', _K['liftoff_limit'], 'share of a window off the ground that counts '
           'as jumping', '', (0.05, 1.0), apply='live', group='controller'),
     Param('real_time_factor', 1.0, 'simulated / wall time; 0 = as fast as possible', '',
-          (0.0, 1000.0), apply='live', group='pacing'),
+          (0.0, 1000.0), apply='live', group='pacing', guarded=False),
     Param('pause_at_s', -1.0, 'hold the simulation at this sim time until raised; -1 = never',
-          's', (-1.0, 1e9), apply='live', group='pacing'),
+          's', (-1.0, 1e9), apply='live', group='pacing', guarded=False),
     Param('state_rate_hz', 10.0, 'compactor/state rate (sim time)', 'Hz', (0.5, 100.0),
-          apply='live', group='rates'),
+          apply='live', group='rates', guarded=False),
     Param('density_rate_hz', 2.0, 'compactor/density rate (sim time)', 'Hz', (0.1, 50.0),
-          apply='live', group='rates'),
+          apply='live', group='rates', guarded=False),
     Param('accel_block_s', 0.1, 'compactor/drum_acceleration block length (sim time)', 's',
-          (0.01, 2.0), apply='live', group='rates'),
+          (0.01, 2.0), apply='live', group='rates', guarded=False),
     Param('diagnostics_rate_hz', 1.0, '/diagnostics rate (sim time)', 'Hz', (0.1, 10.0),
-          apply='live', group='rates'),
+          apply='live', group='rates', guarded=False),
     Param('publish_clock', False, 'publish /clock (simulated time)', apply='fixed'),
     Param('epoch_s', 0.0, 'ROS time of sim time 0; 0 = wall time at start', 's', (0.0, 1e11),
           apply='fixed'),
+    *LOCK_PARAMS,
 ]
 
 

@@ -26,8 +26,8 @@ from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
 from condition_monitoring_sim.messages import make_status, seconds_to_time
-from condition_monitoring_sim.params import ParameterError
-from condition_monitoring_sim.status import Status, status_name_of
+from condition_monitoring_sim.params import ParameterError, token_matches
+from condition_monitoring_sim.status import AuditLog, AuditTask, Level, Status, status_name_of
 from condition_monitoring_sim.rosenv import prepare_ros_environment
 
 
@@ -55,20 +55,30 @@ def descriptor(p):
 
 
 class NodeParameters:
-    """A node's ParameterTable bound to the node: declared, validated, applied.
+    """A node's ParameterTable bound to the node: declared, validated, applied, audited.
 
     ``values`` holds the accepted values. A change is checked first (ranges by rclpy
     from the descriptors; then choices, the table's combinations, the moment it may
-    change, and ``check_change(new_values, names)`` for what only the core can tell),
-    refused with the reason, and only then applied: ``apply(names, values)`` runs in
-    rclpy's post-set callback, where side effects belong.
+    change, the lock, and ``check_change(new_values, names)`` for what only the core can
+    tell), refused with the reason, and only then applied: ``apply(names, values)`` runs
+    in rclpy's post-set callback, where side effects belong. ``commands`` maps each
+    command parameter to the function it runs (after ``apply``).
     ``configured()`` tells whether 'configure' parameters are frozen now.
+
+    The lock (params.LOCK_PARAMS): with ``lock_detection`` a change of a guarded value
+    is refused unless ``unlock_token`` comes in the same call. rclpy's pre-set callback
+    takes the token and the command requests out of the values to be stored (they read
+    back '' and false, and /parameter_events never carries the secret) and remembers them
+    for this one call. Every accepted guarded change and every refusal goes to the
+    node's audit (ManagedNode.audit).
     """
 
     def __init__(self, node, table, initial=None, check_change=None, apply=None,
-                 configured=lambda: True):
+                 configured=lambda: True, commands=None):
         self.node, self.table = node, table
         self._check_change, self._apply, self._configured = check_change, apply, configured
+        self._commands = dict(commands or {})
+        assert set(self._commands) == {p.name for p in table if p.command}, table.node
         self.values = {}
         for p in table:
             default = (initial or {}).get(p.name, p.default)
@@ -77,18 +87,59 @@ class NodeParameters:
             if default is None:   # an unset array: typed, so -p can give it
                 default = _TYPES[p.kind]
             self.values[p.name] = node.declare_parameter(p.name, default, descriptor(p)).value
-        self._pending = None
         self.table.validate(self.values)       # ParameterError: the entry point prints it
+        for p in table:
+            if p.command and self.values[p.name]:
+                raise ParameterError(f'{p.name} is a request at run time, not a start value')
+        if self.values.get('unlock_token'):
+            raise ParameterError('unlock_token goes with a change at run time, never at start')
+        self._call = threading.local()     # this set call's token and command requests
+        node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
 
     def __getitem__(self, name):
         return self.values[name]
 
+    @property
+    def locked(self):
+        """Whether guarded changes need the token (None: the node has no lock)."""
+        return bool(self.values['lock_detection']) if self.table.lockable else None
+
+    def _pre_set(self, params):
+        token, requested, out = '', [], []
+        for p in params:
+            entry = self.table[p.name] if p.name in self.table else None
+            if entry is not None and p.name == 'unlock_token':
+                token = p.value if isinstance(p.value, str) else ''
+                p = Parameter(p.name, value='')
+            elif entry is not None and entry.command and p.type_ == Parameter.Type.BOOL:
+                if p.value:
+                    requested.append(p.name)
+                p = Parameter(p.name, value=False)
+            out.append(p)
+        self._call.token, self._call.requested = token, requested
+        return out
+
+    def _changed(self, mine):
+        """The guarded names this set changes (a command requested counts; a value set to
+        what it is does not)."""
+        requested = getattr(self._call, 'requested', [])
+        return [p.name for p in mine if self.table[p.name].guarded
+                and (p.name in requested if self.table[p.name].command
+                     else not _same(p.value, self.values[p.name]))]
+
     def _on_set(self, params):
         mine = [p for p in params if p.name in self.table]
         if not mine:
             return SetParametersResult(successful=True)
+        changed = self._changed(mine)
+        if changed and self.locked:
+            token = getattr(self._call, 'token', '')
+            if not token_matches(token, self.values['lock_token_sha256']):
+                why = 'wrong unlock_token' if token else \
+                    'unlock_token must come in the same set_parameters_atomically call'
+                return self._refused(f"{', '.join(changed)}: locked (lock_detection): {why}")
         frozen = sorted(p.name for p in mine
                         if self.table[p.name].apply == 'configure' and self._configured())
         if frozen:
@@ -97,20 +148,60 @@ class NodeParameters:
         new.update({p.name: p.value for p in mine})
         try:
             self.table.validate(new)
-            if self._check_change is not None:
-                self._check_change(new, [p.name for p in mine])
+            core = [p.name for p in mine if p.name != 'unlock_token']
+            if self._check_change is not None and core:
+                self._check_change(new, core)
         except (ValueError, TypeError) as exc:
-            self.node.get_logger().warning(f'parameter change refused: {exc}')
-            return refuse(str(exc))
+            return self._refused(str(exc))
         return SetParametersResult(successful=True)
 
+    def _refused(self, reason):
+        self._call.__dict__.clear()       # the call ends here
+        self.node.audit_refused(f'parameter change: {reason}')
+        return refuse(reason)
+
     def _post_set(self, params):
-        names = [p.name for p in params if p.name in self.table]
+        names = [p.name for p in params if p.name in self.table and p.name != 'unlock_token']
         if not names:
             return
-        self.values = {**self.values, **{p.name: p.value for p in params if p.name in names}}
+        mine = [p for p in params if p.name in names]
+        changed = self._changed(mine)
+        old = self.values
+        self.values = {**self.values, **{p.name: p.value for p in mine}}
+        settings = [n for n in changed if not self.table[n].command]
+        if settings:
+            when = ('' if all(self.table[n].live for n in settings)
+                    else ' (applied at configure)')
+            unlocked = ' [unlocked by token]' if self.locked else ''
+            self.node.audit(', '.join(f'{n} {_text(old[n])} -> {_text(self.values[n])}'
+                                      for n in settings) + when + unlocked)
         if self._apply is not None:
             self._apply(names, self.values)
+        self._call.__dict__.clear()
+        for name in changed:
+            if self.table[name].command:
+                self._commands[name]('parameter' + (' [unlocked by token]' if self.locked
+                                                    else ''))
+
+
+def _same(a, b):
+    """Equal parameter values (arrays compared element by element)."""
+    if a is None or b is None:          # an unset array
+        return a is b
+    if isinstance(a, (str, bool, int, float)) or isinstance(b, (str, bool, int, float)):
+        return type(a) is type(b) and a == b
+    return list(a) == list(b)
+
+
+def _text(value):
+    """A parameter value for the audit line: short and exact."""
+    if value is None:
+        return 'unset'
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (bool, int, float)):
+        return str(value)
+    return '[' + ', '.join(f'{v:g}' for v in value) + ']'
 
 
 def refuse(reason):
@@ -151,19 +242,25 @@ class Updater:
     def start(self, period_s=None):
         self._pub = self.node.own(self.node.create_lifecycle_publisher(
             DiagnosticArray, '/diagnostics', 10))
+        self.node.updaters.append(self)      # for the last status at deactivate / shutdown
         if period_s is not None:
             # steady clock: a STALE status must go out even when /clock stops
             self.node.own(self.node.create_timer(
                 period_s, self.update, clock=RosClock(clock_type=ClockType.STEADY_TIME)))
 
-    def status(self):
+    def status(self, final=''):
+        """The status now; ``final`` (e.g. 'node deactivated'): the last one before the
+        node stops publishing, STALE with those words and the level it had."""
         st = Status()
-        for task in self.tasks:
+        for task in self.tasks + [self.node.audit_task]:    # the audit last: it adds words
             task.run(st)
+        if final:
+            st.message = f'{final} (was {st.level.name}: {st.message})'
+            st.level = Level.STALE
         return make_status(self.name, self._hardware_id(), st.level, st.message, st.values)
 
-    def update(self, stamp=None):
-        arr = DiagnosticArray(status=[self.status()])
+    def update(self, stamp=None, final=''):
+        arr = DiagnosticArray(status=[self.status(final)])
         arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         self._pub.publish(arr)
 
@@ -218,6 +315,9 @@ class ManagedNode(LifecycleNode):
         self.setup_error = ''
         self._autostarting = False
         self._owned = []
+        self.updaters = []          # Updaters started at configure (their last status)
+        self.audit_log = AuditLog()
+        self.audit_task = AuditTask(self.audit_log, lambda: self.params.locked)
         # rclpy (Jazzy wheels) lets an invalid transition (e.g. activate while unconfigured)
         # raise out of the ChangeState service and kill the node; rclcpp answers false
         inner = self._service_change_state.callback
@@ -226,7 +326,7 @@ class ManagedNode(LifecycleNode):
             try:
                 return inner(request, response)
             except RCLError as exc:
-                self.get_logger().warning(f'transition refused: {" ".join(str(exc).split())}')
+                self.audit_refused(f'lifecycle transition: {" ".join(str(exc).split())}')
                 response.success = False
                 return response
         self._service_change_state.callback = change_state
@@ -259,41 +359,77 @@ class ManagedNode(LifecycleNode):
     def is_configured(self):
         return self.configured
 
+    # -- audit ------------------------------------------------------------------------
+    def audit(self, text, noted=True):
+        """An accepted state-changing act (``text``: what, old -> new): logged at WARN,
+        counted and shown in the status (status.AuditTask). The entry point's own start-up
+        transitions are logged at INFO."""
+        self.audit_log.change(text, noted)
+        if self._autostarting:     # two call sites: rclpy fixes a site's severity
+            self.get_logger().info(f'audit: {text}')
+        else:
+            self.get_logger().warning(f'audit: {text}')
+
+    def audit_refused(self, text):
+        """A refused attempt: logged at WARN, counted, shown in the status."""
+        self.audit_log.refusal(text)
+        self.get_logger().warning(f'refused: {text}')
+
+    def _final_status(self, words):
+        """The last status of each updater while its publisher is still active."""
+        if not self.active or not self.context.ok():
+            return
+        for updater in self.updaters:
+            try:
+                updater.update(final=words)
+            except RCLError:      # the context went down under us (a signal): nothing to say
+                pass
+
     # -- transitions --------------------------------------------------------------
     def on_configure(self, state):
         try:
+            # what the table refuses never reaches a core, however it was set
+            self.params.table.validate(self.params.values)
             self.configure_node(self.params.values)
         except self.SETUP_ERRORS as exc:   # ParameterError, a core's check, a file
             self.setup_error = ' '.join(str(exc).split())
             if not self._autostarting:   # autostart: the entry point prints the one line
                 self.get_logger().error(f'configure refused: {self.setup_error}')
+            self.audit_log.refusal(f'lifecycle configure: {self.setup_error}')
             self._release()
             return TransitionCallbackReturn.FAILURE
         self.setup_error = ''
         self.configured = True
+        self.audit('lifecycle configure: unconfigured -> inactive', noted=False)
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
         ret = super().on_activate(state)   # enables the lifecycle publishers
         self.active = True
         self._run_hook(self.activate_node, 'activate')
+        self.audit('lifecycle activate: inactive -> active', noted=False)
         return ret
 
     def on_deactivate(self, state):
+        self.audit('lifecycle deactivate: active -> inactive', noted=False)
+        self._final_status('node deactivated')    # before the publishers go inactive
         self.active = False
         self._run_hook(self.deactivate_node, 'deactivate')
         return super().on_deactivate(state)
 
     def on_cleanup(self, state):
+        self.audit('lifecycle cleanup: inactive -> unconfigured', noted=False)
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
-        self._release()
+        self.audit(f'lifecycle shutdown: {state.label} -> finalized', noted=False)
+        self._release('node shut down')
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state):
-        self._release()
+        self.audit_log.refusal('lifecycle: error in a transition')
+        self._release('node failed')
         return TransitionCallbackReturn.SUCCESS
 
     def _run_hook(self, hook, what):
@@ -303,7 +439,8 @@ class ManagedNode(LifecycleNode):
             self.get_logger().error(f'{what} failed: {exc!r}')
             raise
 
-    def _release(self):
+    def _release(self, words='node stopped'):
+        self._final_status(words)
         was_active, self.active = self.active, False
         if was_active:
             self._run_hook(self.deactivate_node, 'deactivate')
@@ -318,6 +455,7 @@ class ManagedNode(LifecycleNode):
             if destroy is not None:
                 destroy(entity)
         self._owned.clear()
+        self.updaters.clear()
         self.configured = False
 
     def autostart(self):
@@ -325,15 +463,16 @@ class ManagedNode(LifecycleNode):
         self._autostarting = True
         try:
             configured = self.trigger_configure()
+            if configured != TransitionCallbackReturn.SUCCESS:
+                raise NodeSetupError(self.setup_error or 'configure failed (see the log)')
+            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                raise NodeSetupError('activate failed (see the log)')
         finally:
             self._autostarting = False
-        if configured != TransitionCallbackReturn.SUCCESS:
-            raise NodeSetupError(self.setup_error or 'configure failed (see the log)')
-        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-            raise NodeSetupError('activate failed (see the log)')
 
     def close(self):
-        """At process exit: release what configure made (a recorder finishes its bag)."""
+        """At process exit: release what configure made (a recorder finishes its bag), with
+        a last status 'node stopped' while still active."""
         if self.configured:
             self._release()
 

@@ -13,7 +13,16 @@ from the core's config dataclasses where a core has one, so they are written onc
 * ``configure``: changeable while the node is unconfigured (lifecycle), applied
   by the next ``configure``; refused with the reason otherwise;
 * ``fixed``: read-only, set at start only (``--ros-args -p`` or ``--params-file``).
+
+``guarded`` (the default) marks a value that decides what is detected or simulated
+(thresholds, bands, baselines, faults, the run's settings): its changes are audited
+(logged at WARN, old -> new, and counted in the status) and, with ``lock_detection``,
+refused unless ``unlock_token`` comes in the same atomic set. Pacing and output rates
+are not guarded. A ``command`` parameter (a bool) is a request, not a state: setting it
+true runs it, and it always reads back false.
 """
+import hashlib
+import hmac
 import math
 from dataclasses import dataclass, field, fields
 
@@ -37,10 +46,13 @@ class Param:
     group: str = ''              # the node's setter that applies it (nodes with many setters)
     type: str = ''               # '' = from the default; 'string_array' / 'double_array'
     shown_default: str = ''      # text for a default computed at declaration (e.g. per planet)
+    guarded: bool = True         # audited; locked by lock_detection (see the module text)
+    command: bool = False        # a request: true runs it, never stored (reads back false)
 
     def __post_init__(self):
         assert self.apply in APPLY, self.apply
         assert self.type in ('',) + ARRAY_TYPES, self.type
+        assert not self.command or (self.default is False and self.apply == 'live'), self.name
 
     @property
     def kind(self):
@@ -92,7 +104,37 @@ class Param:
 
 # every lifecycle node's first parameter
 AUTOSTART = Param('autostart', True, 'configure and activate at start (a plain ros2 run streams '
-                  'at once); false = stay unconfigured for a lifecycle manager', apply='fixed')
+                  'at once); false = stay unconfigured for a lifecycle manager', apply='fixed',
+                  guarded=False)
+
+# every lifecycle node's lock (README "Locking a deployment"): fixed at start, so neither a
+# lifecycle cleanup nor a parameter call can lift it
+LOCK_DETECTION = Param('lock_detection', False, 'refuse changes of guarded parameters (and '
+                       'baseline resets) unless unlock_token comes in the same '
+                       'set_parameters_atomically call', apply='fixed', guarded=False)
+LOCK_TOKEN_SHA256 = Param('lock_token_sha256', '', "SHA-256 (hex) of the unlock secret; '' = "
+                          'no unlocking: a locked node keeps its settings', apply='fixed',
+                          guarded=False)
+UNLOCK_TOKEN = Param('unlock_token', '', 'the unlock secret, given together with a locked '
+                     'change; never stored (reads back empty)', apply='live', guarded=False)
+LOCK_PARAMS = [LOCK_DETECTION, LOCK_TOKEN_SHA256, UNLOCK_TOKEN]
+
+
+def token_matches(token, sha256_hex):
+    """Whether ``token`` is the secret whose SHA-256 hex digest is ``sha256_hex`` (compared
+    in constant time; an empty digest matches nothing)."""
+    if not sha256_hex or not token:
+        return False
+    digest = hashlib.sha256(token.encode()).hexdigest()
+    return hmac.compare_digest(digest, sha256_hex.strip().lower())
+
+
+def check_lock(values):
+    """The lock parameters' own rule: a digest is 64 hex digits (ParameterError)."""
+    digest = values.get('lock_token_sha256', '')
+    if digest and not (len(digest) == 64
+                       and all(c in '0123456789abcdef' for c in digest.lower())):
+        raise ParameterError('lock_token_sha256 must be 64 hex digits (sha256sum of the secret)')
 
 
 def _num(v):
@@ -134,6 +176,11 @@ class ParameterTable:
     def __getitem__(self, name):
         return self._by_name[name]
 
+    @property
+    def lockable(self):
+        """Whether this node has the lock parameters."""
+        return 'lock_detection' in self._by_name
+
     def names(self, apply=None):
         return [p.name for p in self.params if apply is None or p.apply == apply]
 
@@ -158,6 +205,7 @@ class ParameterTable:
         for p in self.params:
             if p.name in values:
                 p.check(values[p.name])
+        check_lock(values)
         if self.check is not None:
             self.check(values)
 

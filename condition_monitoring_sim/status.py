@@ -15,6 +15,7 @@ import time
 
 MODAL_TRACKING = 'modal tracking'   # the diagnostics node's status
 COMPACTION = 'compaction'           # the compactor's
+SIMULATION = 'simulation'           # gearbox_sim's: the faults it simulates, its audit
 
 
 def status_name_of(node_path, what):
@@ -130,4 +131,76 @@ class BadInputTask(Task):
             status.values.setdefault(f'bad_input_{k}', v)
         if counts and status.level != Level.STALE:
             words = f'{sum(counts.values())} bad input message(s) skipped'
+            status.message = f'{status.message}; {words}' if status.message else words
+
+
+RECENT_CHANGE_S = 60.0   # wall s a parameter change or reset stays in the status message
+
+
+class AuditLog:
+    """The state-changing acts on one node (parameter changes, baseline resets, lifecycle
+    transitions) and the refused attempts: counted, the last of each kept with its wall
+    time (s since 1970) for the status. Thread-safe; the ROS side logs them.
+
+    ``noted`` acts (parameter changes and resets, not transitions) are also named in the
+    status message for RECENT_CHANGE_S: a threshold raised to 99 % must not read as a
+    plain OK.
+    """
+
+    def __init__(self, clock=time.time):
+        self._clock = clock
+        self._lock = threading.Lock()
+        self.changes_total = 0
+        self.refused_total = 0
+        self.last_change, self.last_change_time_s = '', float('nan')
+        self.last_refusal, self.last_refusal_time_s = '', float('nan')
+        self._noted, self._noted_time_s = '', None
+
+    def change(self, text, noted=True):
+        """Record an accepted act (``text``: what, old -> new)."""
+        with self._lock:
+            now = self._clock()
+            self.changes_total += 1
+            self.last_change, self.last_change_time_s = text, now
+            if noted:
+                self._noted, self._noted_time_s = text, now
+
+    def refusal(self, text):
+        """Record a refused attempt (``text``: what and why)."""
+        with self._lock:
+            self.refused_total += 1
+            self.last_refusal, self.last_refusal_time_s = text, self._clock()
+
+    def recent(self):
+        """The last noted act if younger than RECENT_CHANGE_S, else ''."""
+        with self._lock:
+            if self._noted_time_s is None or self._clock() - self._noted_time_s > RECENT_CHANGE_S:
+                return ''
+            return self._noted
+
+
+class AuditTask(Task):
+    """An AuditLog in the status: ``changes_total``, ``last_change``, ``last_change_time_s``
+    (wall s since 1970, NaN before the first), the same for refusals, and ``locked``
+    (a bool, or None when the node has no lock); a recent change is named in the message
+    (the level is the other tasks')."""
+    name = 'audit'
+
+    def __init__(self, log, locked=lambda: None):
+        self._log, self._locked = log, locked
+
+    def run(self, status):
+        log = self._log
+        status.add('changes_total', log.changes_total)
+        status.add('last_change', log.last_change)
+        status.add('last_change_time_s', float(log.last_change_time_s))
+        status.add('changes_refused_total', log.refused_total)
+        status.add('last_refusal', log.last_refusal)
+        status.add('last_refusal_time_s', float(log.last_refusal_time_s))
+        locked = self._locked()
+        if locked is not None:
+            status.add('detection_locked', bool(locked))
+        recent = log.recent()
+        if recent and status.level != Level.STALE:
+            words = f'changed: {recent}'
             status.message = f'{status.message}; {words}' if status.message else words

@@ -11,6 +11,8 @@ Publishes
 
 Service
   ~/reset_baseline        std_srvs/Trigger                  forget the baseline, learn it again
+                                                            (refused with lock_detection: set
+                                                            reset_baseline with unlock_token)
 
 Parameters: listed below (--help), with defaults and ranges.
 
@@ -61,7 +63,8 @@ class DiagnosticsNode(ManagedNode):
         # node_kwargs: rclpy Node options (parameter_overrides, cli_args, ...), e.g. from node_host
         super().__init__('diagnostics', **node_kwargs)
         self.params = NodeParameters(self, TABLE, apply=self._apply_change,
-                                     configured=self.is_configured)
+                                     configured=self.is_configured,
+                                     commands={'reset_baseline': self._reset})
         self.lock = threading.Lock()
         self.monitor = None
 
@@ -85,6 +88,7 @@ class DiagnosticsNode(ManagedNode):
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
+        self._failing = None             # (errors in a row, last reason) of the analysis
         self._job_last_t = None          # last sample time the analysis has seen
         self._cpu_recent = collections.deque()   # (stream s, CPU s) of the recent blocks
         self._cpu_span_s = 0.0                   # their stream seconds
@@ -274,6 +278,8 @@ class DiagnosticsNode(ManagedNode):
             self.bad.report('analysis_error', repr(exc))
             with self.lock:
                 self.monitor = None
+                n = self._failing[0] + 1 if self._failing else 1
+                self._failing = (n, ' '.join(str(exc).split()) or repr(exc))
         self._job_last_t = float(t[-1])
 
     def _analyse_block(self, t, data, resp, last_t):
@@ -335,6 +341,7 @@ class DiagnosticsNode(ManagedNode):
                 results += m.add(data[a:b], t[a])
             if results:
                 self.last_result = results[-1]
+                self._failing = None
             # this thread's CPU on the monitor per stream second (shared by the whole
             # host: what sizes a fleet), over the last CPU_SPAN_S of stream
             recent, span = self._cpu_recent, len(t) / fs
@@ -433,7 +440,14 @@ class DiagnosticsNode(ManagedNode):
         elif r is None or not r.report.baseline_ready:
             done = 0 if r is None or m is None else m.tracker.learning_windows
             need = m.cfg.baseline_windows if m is not None else self.p['baseline_windows']
-            st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
+            failing = self._failing
+            if failing is not None:     # learning cannot progress: never OK
+                st.add('analysis_failing_reason', failing[1])
+                st.summary(Level.WARN, f'cannot learn the baseline ({done}/{need or "?"} '
+                                       f'windows): analysis failed {failing[0]} time(s) in a '
+                                       f'row: {failing[1]}')
+            else:
+                st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
         else:
             st.summary(Level(r.level), self._words(r))
 
@@ -478,13 +492,31 @@ class DiagnosticsNode(ManagedNode):
         return text
 
     def _on_reset(self, request, response):
-        # The analysis (and the DDS reader queue) may lag the input: the new baseline is
-        # learnt from data stamped after now on the node's clock (the publisher's /clock
-        # with use_sim_time). A stream whose stamps are far from that clock (a replay on
-        # wall time) resets after the newest block received instead.
+        """~/reset_baseline (Trigger carries no token: refused while locked)."""
+        if self.params.locked:
+            response.success = False
+            response.message = ('locked (lock_detection): set reset_baseline:=true together '
+                                'with unlock_token (set_parameters_atomically)')
+            self.audit_refused(f'reset_baseline (service): {response.message}')
+            return response
+        self._reset('service')
+        response.success = True
+        response.message = 'baseline cleared; learning from the next windows'
+        return response
+
+    def _reset(self, origin):
+        """Forget the baseline (the service or the reset_baseline parameter; audited).
+
+        The analysis (and the DDS reader queue) may lag the input: the new baseline is
+        learnt from data stamped after now on the node's clock (the publisher's /clock
+        with use_sim_time). A stream whose stamps are far from that clock (a replay on
+        wall time) resets after the newest block received instead."""
+        if not self.configured:
+            self.audit(f'reset_baseline ({origin}): nothing learnt (unconfigured)')
+            return
         now = self.get_clock().now().nanoseconds * 1e-9
         with self.lock:
-            last = self._last_t
+            last, r = self._last_t, self.last_result
             if last is None:
                 self._reset_after_t = -np.inf
             elif abs(now - last) > 60.0:
@@ -492,10 +524,9 @@ class DiagnosticsNode(ManagedNode):
             else:
                 self._reset_after_t = max(now, last)
             self.last_result = None
-        response.success = True
-        response.message = 'baseline cleared; learning from the next windows'
-        self.get_logger().info(response.message)
-        return response
+        was = 'none learnt' if r is None or not r.report.baseline_ready else \
+            f'{NAMES[r.level]}, max |shift| {r.severity:.2f} %'
+        self.audit(f'reset_baseline ({origin}): baseline ({was}) -> cleared, learning again')
 
 
 def main(argv=None):

@@ -3,8 +3,10 @@
 Analysis defaults are MonitorConfig's; a setting MonitorConfig derives from the
 stream (None there) is 0 here, "derived" (monitor.derive_settings).
 """
-from condition_monitoring_sim.params import (AUTOSTART, Param, ParameterError, ParameterTable,
-                                             dataclass_defaults)
+import math
+
+from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError,
+                                             ParameterTable, dataclass_defaults)
 from diagnostics.monitor import MonitorConfig
 
 FIELDS = ('position', 'velocity', 'effort')
@@ -80,6 +82,10 @@ PARAMS = [
     Param('queue_blocks', 2000, 'blocks buffered for the analysis thread', '', (10, 100000)),
     Param('queue_mb', 256.0, 'samples buffered for the analysis thread (beyond: blocks dropped)',
           'MB', (1.0, 65536.0)),
+    Param('reset_baseline', False, 'true = forget the baseline and learn it again (as the '
+          '~/reset_baseline service; with lock_detection, set it with unlock_token); reads back '
+          'false', apply='live', command=True),
+    *LOCK_PARAMS,
 ]
 
 
@@ -93,6 +99,14 @@ def check(v):
                         ('ssi_block_rows', 4)):
         if 0 < v[name] < least:
             raise ParameterError(f'{name} must be 0 (derived) or >= {least}')
+    bad = [f for f in (v['baseline_hz'] or []) if not (math.isfinite(f) and f > 0)]
+    if bad:
+        raise ParameterError('baseline_hz must be finite frequencies above 0 Hz, got '
+                             + ', '.join(f'{f:g}' for f in bad))
+    given = v['input_joint' if v['input_type'] == 'joint_state' else 'input_channel'].strip(' ,')
+    if v['method'] == 'frf' and not given:
+        raise ParameterError("method 'frf' needs a measured input (input_channel, or "
+                             'input_joint for joint_state)')
     if v['nperseg'] % 2:
         raise ParameterError('nperseg must be even')
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:

@@ -43,7 +43,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
-from condition_monitoring_sim.node_utils import ManagedNode, NodeParameters, PacedLoop, run_node
+from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
+                                                 run_node)
+from condition_monitoring_sim.status import SIMULATION, FunctionTask, Level
 from gearbox_sim.faults import CRACK_GEARS
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.node_params import MODEL, TABLE
@@ -55,6 +57,24 @@ GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'mesh_wave', 'crack
                'noise', 'torque', 'pacing', 'output']
 SIM_GROUPS = [g for g in GROUP_ORDER if g not in ('model', 'pacing', 'output')]
 MODES_CHECK_S = 0.1   # wall seconds between checks for a changed ground truth (crack growth)
+STATUS_PERIOD_S = 1.0  # /diagnostics period (wall clock)
+
+
+def fault_words(v):
+    """The faults parameter values ``v`` put into the simulation, in words ('none' if
+    healthy): what the status says is being simulated."""
+    words = []
+    if v['crack_mesh']:
+        words.append(f"crack on a {v['crack_gear']} tooth at {v['crack_mesh']}, depth "
+                     f"{v['crack_depth']:g} from {v['crack_onset_s']:g} s"
+                     + (f" (+{v['crack_growth_per_s']:g}/s)" if v['crack_growth_per_s'] else ''))
+    if v['backlash_enabled']:
+        words.append(f"backlash {v['backlash_mm']:g} mm")
+    if v['mesh_stiffness_factor'] != 1.0:
+        words.append(f"mesh stiffness x{v['mesh_stiffness_factor']:g}")
+    if any(f != 1.0 for f in v['mesh_factors']):
+        words.append('mesh factors [' + ', '.join(f'{f:g}' for f in v['mesh_factors']) + ']')
+    return '; '.join(words) or 'none'
 
 
 def apply_group(sim, loop, group, v):
@@ -138,6 +158,10 @@ class GearboxSimNode(ManagedNode):
         self._last_factors = None
         self._next_modes_check = 0.0
         self.own(self.create_timer(1.0, self._publish_modes))
+        # '<ns>/gearbox_sim: simulation': the faults simulated and the audit of their changes
+        self.updater = Updater(self, SIMULATION)
+        self.updater.add(FunctionTask('simulation', self._simulation_task))
+        self.updater.start(STATUS_PERIOD_S)
         self._loop.start()
         self.get_logger().info(
             f"configured: {len(self._channels) - 1} channels at {v['sample_rate_hz']:g} Hz in "
@@ -187,6 +211,14 @@ class GearboxSimNode(ManagedNode):
                 apply_group(self._sim, self._loop, group, values)
         self._loop.wake()   # pause_at_s may have moved
         self._publish_modes()
+
+    def _simulation_task(self, st):
+        with self._lock:
+            sim_time_s = self._sim.sim_time_s if self._sim is not None else float('nan')
+        st.add('sim_time_s', float(sim_time_s))
+        st.add('faults', fault_words(self.params.values))
+        state = 'held' if self._sim is not None and self._held() else 'streaming'
+        st.summary(Level.OK, f'{state}; faults: {fault_words(self.params.values)}')
 
     # -- streaming ------------------------------------------------------------
     def _held(self):

@@ -6,7 +6,8 @@ checks give the physical reasons (zero inertia, sample rate below the modes, ...
 """
 import inspect
 
-from condition_monitoring_sim.params import AUTOSTART, Param, ParameterTable, dataclass_defaults
+from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterTable,
+                                             dataclass_defaults)
 from gearbox_sim.faults import CRACK_GEARS, MESH_WAVES
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.simulator import GearboxSimulator
@@ -37,10 +38,10 @@ PARAMS = [
     Param('block_size', 100, 'samples per gearbox/vibration message', '', (1, 100000),
           apply='live', group='rate'),
     Param('real_time_factor', 1.0, 'sim seconds per wall second; 0 = as fast as possible', '',
-          (0.0, 10000.0), apply='live', group='pacing'),
+          (0.0, 10000.0), apply='live', group='pacing', guarded=False),
     Param('pause_at_s', -1.0, 'hold the stream at the first block boundary at or after this sim '
           'time until it is raised (places scenario events exactly); -1 = never, 0 = before the '
-          'first block', 's', (-1.0, 1e9), apply='live', group='pacing'),
+          'first block', 's', (-1.0, 1e9), apply='live', group='pacing', guarded=False),
     Param('publish_clock', True, 'publish /clock after every block'),
     Param('seed', int(_S['seed']), 'seed of torque fluctuation and sensor noise', '',
           (0, 2 ** 31 - 1)),
@@ -126,6 +127,7 @@ PARAMS = [
            "mesh lever arms: 'paper' (eq 14: pitch radii, r_c*cos(alpha) at the carrier; "
            "sun/carrier ratio 4.153) or 'base' (base radii r*cos(alpha) everywhere, Lin & "
            "Parker; ratio 2 r_c/r_s = 4.568)", choices=('paper', 'base')),
+    *LOCK_PARAMS,
 ]
 MODEL = [p.name for p in PARAMS if p.group == 'model']
 assert set(MODEL) == set(_M), 'gearbox_sim table out of date with GearboxParams'

@@ -1,0 +1,177 @@
+"""Issue 28: no parameter, service call or transition hides a fault silently. Real node
+processes over real DDS: every guarded change is logged at WARN and shown in the status,
+lock_detection refuses changes and resets without the token, deactivate says so in a last
+status, and configure refuses what can never work."""
+import hashlib
+import subprocess
+
+from lifecycle_msgs.msg import Transition
+from std_srvs.srv import Trigger
+
+from conftest import executable, wait_for
+from hardening_support import StatusWatcher, get_parameter, set_parameters
+from test_node_lifecycle import Lifecycle
+
+from condition_monitoring_sim.graph import param_text
+from condition_monitoring_sim.remote import call_service, set_remote_parameters
+
+SECRET = 'correct horse battery'
+LOCKED = {'lock_detection': True, 'lock_token_sha256': hashlib.sha256(SECRET.encode()).hexdigest()}
+
+
+def _changes(st):
+    return int(st[2].get('changes_total', -1))
+
+
+def _refusals(st):
+    return int(st[2].get('changes_refused_total', -1))
+
+
+def _atomic(ros_node, path, **values):
+    (ok, reason), = set_remote_parameters(ros_node, path, values, atomic=True)
+    return ok, reason
+
+
+def test_threshold_change_and_reset_are_audited(node_process, ros_node):
+    watcher = StatusWatcher(ros_node, name='ia_diag: modal tracking')
+    diag = node_process('diagnostics', params={'publish_period_s': 0.2},
+                        ros_args=['-r', '__node:=ia_diag'])
+    first = watcher.wait(lambda s: 'changes_total' in s[2], 60)
+    assert first, diag.output()
+    assert first[2]['last_change'].startswith('lifecycle activate'), first[2]
+    assert first[2]['detection_locked'] == 'false'
+    # the issue's case: thresholds raised out of reach, atomically (warn must stay below error)
+    assert _atomic(ros_node, 'ia_diag', error_shift_percent=100.0, warn_shift_percent=99.0)[0]
+    st = watcher.wait(lambda s: 'warn_shift_percent 0.5 -> 99.0' in s[2]['last_change'], 20)
+    assert st, watcher.last()
+    assert _changes(st) == _changes(first) + 1
+    assert 'error_shift_percent 5.0 -> 100.0' in st[2]['last_change']
+    assert float(st[2]['last_change_time_s']) > 1.7e9      # wall time of the change
+    assert wait_for(lambda: 'audit: error_shift_percent 5.0 -> 100.0' in diag.output(), 10)
+    assert '[WARN]' in next(ln for ln in diag.output().splitlines() if 'audit: error_shift' in ln)
+    # setting a value to what it is is no change; a refused one is counted
+    assert set_parameters(ros_node, 'ia_diag', warn_shift_percent=99.0)[0]
+    assert not set_parameters(ros_node, 'ia_diag', warn_shift_percent=100.0)[0]
+    st = watcher.wait(lambda s: _refusals(s) >= 1, 20)
+    assert st and _changes(st) == _changes(first) + 1, st
+    assert 'below error_shift_percent' in st[2]['last_refusal']
+    # unlocked, the service resets and says so in the status (not one INFO line)
+    res = call_service(ros_node, Trigger, '/ia_diag/reset_baseline', Trigger.Request())
+    assert res.success, res.message
+    st = watcher.wait(lambda s: 'reset_baseline (service)' in s[2]['last_change'], 20)
+    assert st and _changes(st) == _changes(first) + 2, watcher.last()
+    assert diag.alive() and diag.stop() == 0, diag.output()[-3000:]
+
+
+def test_locked_node_refuses_without_the_token(node_process, ros_node):
+    watcher = StatusWatcher(ros_node, name='ia_lock: modal tracking')
+    diag = node_process('diagnostics', params={'publish_period_s': 0.2, **LOCKED},
+                        ros_args=['-r', '__node:=ia_lock'])
+    first = watcher.wait(lambda s: 'changes_total' in s[2], 60)
+    assert first and first[2]['detection_locked'] == 'true', diag.output()
+    # the Trigger service carries no token: refused
+    res = call_service(ros_node, Trigger, '/ia_lock/reset_baseline', Trigger.Request())
+    assert not res.success and 'locked' in res.message, res.message
+    # a threshold or a reset without the token, or with a wrong one: refused with the reason
+    for values, words in (({'error_shift_percent': 50.0}, 'same set_parameters_atomically'),
+                          ({'reset_baseline': True}, 'same set_parameters_atomically'),
+                          ({'error_shift_percent': 50.0, 'unlock_token': 'guess'}, 'wrong'),
+                          ({'reset_baseline': True, 'unlock_token': 'guess'}, 'wrong')):
+        ok, reason = _atomic(ros_node, 'ia_lock', **values)
+        assert not ok and 'locked' in reason and words in reason, (values, reason)
+    assert get_parameter(ros_node, 'ia_lock', 'error_shift_percent') == 5.0
+    # lock_detection itself cannot be lifted at run time
+    ok, reason = set_parameters(ros_node, 'ia_lock', lock_detection=False)
+    assert not ok and 'read-only' in reason.lower(), reason
+    st = watcher.wait(lambda s: _refusals(s) >= 5, 20)
+    assert st and _changes(st) == _changes(first), watcher.last()
+    # with the token in the same atomic call: applied, audited, the token never stored
+    assert _atomic(ros_node, 'ia_lock', error_shift_percent=50.0, unlock_token=SECRET)[0]
+    st = watcher.wait(lambda s: 'error_shift_percent 5.0 -> 50.0 [unlocked by token]'
+                      in s[2]['last_change'], 20)
+    assert st, watcher.last()
+    assert _atomic(ros_node, 'ia_lock', reset_baseline=True, unlock_token=SECRET)[0]
+    st = watcher.wait(lambda s: 'reset_baseline (parameter [unlocked by token])'
+                      in s[2]['last_change'], 20)
+    assert st and _changes(st) == _changes(first) + 2, watcher.last()
+    assert get_parameter(ros_node, 'ia_lock', 'unlock_token') == ''
+    assert get_parameter(ros_node, 'ia_lock', 'reset_baseline') is False
+    assert SECRET not in diag.output()
+    assert diag.alive() and diag.stop() == 0, diag.output()[-3000:]
+
+
+def test_deactivate_publishes_a_last_status(node_process, ros_node):
+    watcher = StatusWatcher(ros_node, name='ia_life: modal tracking')
+    diag = node_process('diagnostics', params={'publish_period_s': 0.2},
+                        ros_args=['-r', '__node:=ia_life'])
+    assert watcher.wait(lambda s: s[0] == 'STALE' and 'no input' in s[1], 60), diag.output()
+    life = Lifecycle(ros_node, '/ia_life')
+    assert life.set(Transition.TRANSITION_DEACTIVATE)
+    st = watcher.wait(lambda s: s[1].startswith('node deactivated'), 20)
+    assert st and st[0] == 'STALE', watcher.last()
+    assert '(was STALE: no input yet)' in st[1]
+    assert st[2]['last_change'] == 'lifecycle deactivate: active -> inactive'
+    n = len(watcher.history)
+    assert not wait_for(lambda: len(watcher.history) > n, 1.5)    # then silence
+    assert 'audit: lifecycle deactivate' in diag.output()
+    assert life.set(Transition.TRANSITION_ACTIVATE)
+    assert watcher.wait(lambda s: s[1] == 'no input yet', 20), watcher.last()
+    life.close()
+    assert diag.alive() and diag.stop() == 0, diag.output()[-3000:]
+
+
+def test_configure_refuses_impossible_baseline(node_process, ros_node):
+    diag = node_process('diagnostics', params={'autostart': False},
+                        ros_args=['-r', '__node:=ia_conf'])
+    life = Lifecycle(ros_node, '/ia_conf')
+    assert life.state() == 'unconfigured', diag.output()
+    ok, reason = set_parameters(ros_node, 'ia_conf', baseline_hz=[float('nan'), -1.0])
+    assert not ok and 'baseline_hz' in reason and 'nan, -1' in reason, reason
+    ok, reason = set_parameters(ros_node, 'ia_conf', method='frf', input_channel='')
+    assert not ok and 'measured input' in reason, reason
+    assert life.set(Transition.TRANSITION_CONFIGURE) and life.state() == 'inactive'
+    life.close()
+    assert diag.alive() and diag.stop() == 0, diag.output()[-3000:]
+    # given at start, the same values never make a node: one line, exit 2
+    cmd = [executable('diagnostics'), '--ros-args', '-p', 'autostart:=false',
+           '-p', f"baseline_hz:={param_text([float('nan'), -1.0])}"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+    lines = [ln for ln in (res.stdout + res.stderr).splitlines() if ln.strip()]
+    assert res.returncode == 2 and len(lines) == 1 and 'baseline_hz' in lines[0], lines
+
+
+def test_monitor_that_cannot_learn_is_warn(node_process, ros_node):
+    """A band above the stream's Nyquist frequency fails every window: WARN with the
+    reason, never 'learning baseline' OK."""
+    watcher = StatusWatcher(ros_node, name='ia_nyq/diagnostics: modal tracking')
+    node_process('gearbox_sim', params={'real_time_factor': 2.0, 'block_size': 500,
+                                        'publish_clock': False}, ros_args=['-r', '__ns:=/ia_nyq'])
+    diag = node_process('diagnostics', params={'publish_period_s': 0.2, 'band_min_hz': 50.0,
+                                               'band_max_hz': 4000.0},
+                        ros_args=['-r', '__ns:=/ia_nyq'])
+    st = watcher.wait(lambda s: s[0] == 'WARN' and 'cannot learn the baseline' in s[1], 90)
+    assert st, (watcher.last(), diag.output()[-3000:])
+    assert 'Nyquist' in st[2]['analysis_failing_reason'], st
+    assert not any(h[0] == 'OK' for h in watcher.history), watcher.history[-3:]
+
+
+def test_gearbox_fault_change_is_audited_and_lockable(node_process, ros_node):
+    watcher = StatusWatcher(ros_node, name='ia_gb/gearbox_sim: simulation')
+    gear = node_process('gearbox_sim', params={'real_time_factor': 2.0, 'block_size': 500,
+                                               'publish_clock': False, **LOCKED},
+                        ros_args=['-r', '__ns:=/ia_gb'])
+    first = watcher.wait(lambda s: 'changes_total' in s[2], 60)
+    assert first and first[1] == 'streaming; faults: none', (first, gear.output())
+    ok, reason = set_parameters(ros_node, 'ia_gb/gearbox_sim', crack_mesh='sun_planet_1')
+    assert not ok and 'locked' in reason, reason
+    # pacing is not guarded: the scenario runner moves pause_at_s freely
+    assert set_parameters(ros_node, 'ia_gb/gearbox_sim', pause_at_s=1e6)[0]
+    assert _atomic(ros_node, 'ia_gb/gearbox_sim', crack_mesh='sun_planet_1', crack_depth=0.3,
+                   unlock_token=SECRET)[0]
+    st = watcher.wait(lambda s: "crack_mesh '' -> 'sun_planet_1'" in s[2]['last_change'], 20)
+    assert st, watcher.last()
+    assert 'crack_depth' in st[2]['last_change'] and _changes(st) == _changes(first) + 1
+    assert _refusals(st) == 1 and 'faults: crack on a planet tooth at sun_planet_1' in st[1]
+    assert 'changed: crack_mesh' in st[1]
+    assert "audit: crack_mesh '' -> 'sun_planet_1'" in gear.output()
+    assert gear.alive() and gear.stop() == 0, gear.output()[-3000:]
