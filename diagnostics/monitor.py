@@ -288,10 +288,9 @@ class ModalMonitor:
         self.method = method
         self.cfg = cfg = resolve_config(cfg, self.n_responses, method)
         lo, hi = cfg.band_hz
-        nyquist_hz = cfg.sample_rate_hz / 2.0
-        if not 0.0 <= lo < hi <= nyquist_hz:   # no window could ever be fitted
-            raise ValueError(f'band {lo:g}-{hi:g} Hz outside 0-{nyquist_hz:g} Hz (the Nyquist '
-                             f'frequency of the {cfg.sample_rate_hz:g} Hz input)')
+        if not 0.0 <= lo < hi:     # e.g. a lower edge above the derived 0.4 fs: nothing to fit
+            raise ValueError(f'band {lo:g}-{hi:g} Hz is empty at the {cfg.sample_rate_hz:g} Hz '
+                             'input (the upper edge, when derived, is 0.4 x the rate)')
         n_ch = self.n_responses + self.n_inputs
         # one input: its index (CrossSpectra.h1/coherence take it); several: their list
         self.inp = None if not has_input else (0 if self.n_inputs == 1

@@ -141,18 +141,31 @@ def test_configure_refuses_impossible_baseline(node_process, ros_node):
 
 
 def test_monitor_that_cannot_learn_is_warn(node_process, ros_node):
-    """A band above the stream's Nyquist frequency fails every window: WARN with the
-    reason, never 'learning baseline' OK."""
-    watcher = StatusWatcher(ros_node, name='ia_nyq/diagnostics: modal tracking')
-    node_process('gearbox_sim', params={'real_time_factor': 2.0, 'block_size': 500,
-                                        'publish_clock': False}, ros_args=['-r', '__ns:=/ia_nyq'])
-    diag = node_process('diagnostics', params={'publish_period_s': 0.2, 'band_min_hz': 50.0,
-                                               'band_max_hz': 4000.0},
-                        ros_args=['-r', '__ns:=/ia_nyq'])
-    st = watcher.wait(lambda s: s[0] == 'WARN' and 'cannot learn the baseline' in s[1], 90)
-    assert st, (watcher.last(), diag.output()[-3000:])
-    assert 'Nyquist' in st[2]['analysis_failing_reason'], st
+    """A 1 Hz stream leaves the 10 s window a derived band of 1-0.4 Hz: every window
+    fails, and the status is WARN with the reason, never 'learning baseline' OK."""
+    import numpy as np
+    from std_msgs.msg import Float64MultiArray
+    from condition_monitoring_sim.messages import table_to_msg
+    watcher = StatusWatcher(ros_node, name='ia_slow: modal tracking')
+    pub = ros_node.create_publisher(Float64MultiArray, '/ia_slow_in', 10)
+    diag = node_process('diagnostics', params={'publish_period_s': 0.2, 'window_s': 10.0},
+                        ros_args=['-r', '__node:=ia_slow', '-r', 'gearbox/vibration:=/ia_slow_in'])
+    assert watcher.wait(lambda s: s[0] == 'STALE', 60), diag.output()
+    rng = np.random.default_rng(1)
+    t0, found = 1.7e9, None
+    for k in range(150):             # 5 samples (5 s of stream) every 0.2 s of wall time
+        t = t0 + 5.0 * k + np.arange(5.0)
+        pub.publish(table_to_msg(np.column_stack([t, rng.standard_normal((5, 2))]),
+                                 ['time', 'input_torque', 'sun']))
+        st = watcher.last()
+        if st is not None and st[0] == 'WARN' and 'cannot learn the baseline' in st[1]:
+            found = st
+            break
+        wait_for(lambda: False, 0.2)
+    assert found, (watcher.last(), diag.output()[-3000:])
+    assert 'band 1-0.4 Hz is empty' in found[2]['analysis_failing_reason'], found
     assert not any(h[0] == 'OK' for h in watcher.history), watcher.history[-3:]
+    assert diag.alive() and diag.stop() == 0, diag.output()[-3000:]
 
 
 def test_gearbox_fault_change_is_audited_and_lockable(node_process, ros_node):
