@@ -188,3 +188,47 @@ def test_gearbox_fault_change_is_audited_and_lockable(node_process, ros_node):
     assert 'changed: crack_mesh' in st[1]
     assert "audit: crack_mesh '' -> 'sun_planet_1'" in gear.output()
     assert gear.alive() and gear.stop() == 0, gear.output()[-3000:]
+
+
+def test_audit_task_counts_and_names_a_recent_change():
+    from condition_monitoring_sim.status import RECENT_CHANGE_S, AuditLog, AuditTask, Level, Status
+    now = [1000.0]
+    log = AuditLog(clock=lambda: now[0])
+    log.change('lifecycle activate: inactive -> active', noted=False)
+    st = Status()
+    st.summary(Level.OK, 'modes at baseline')
+    AuditTask(log, lambda: False).run(st)
+    assert st.message == 'modes at baseline' and st.values['changes_total'] == 1
+    log.change('warn_shift_percent 0.5 -> 99.0')
+    log.refusal('reset_baseline (service): locked')
+    st = Status()
+    st.summary(Level.OK, 'modes at baseline')
+    AuditTask(log, lambda: True).run(st)
+    assert st.message == 'modes at baseline; changed: warn_shift_percent 0.5 -> 99.0'
+    assert (st.values['changes_total'], st.values['changes_refused_total']) == (2, 1)
+    assert st.values['last_change_time_s'] == 1000.0 and st.values['detection_locked'] is True
+    now[0] += RECENT_CHANGE_S + 1.0      # old news: in the values only
+    st = Status()
+    st.summary(Level.OK, 'modes at baseline')
+    AuditTask(log).run(st)
+    assert st.message == 'modes at baseline' and 'detection_locked' not in st.values
+
+
+def test_lock_token_and_table_rules():
+    import pytest
+    from condition_monitoring_sim.params import ParameterError, check_lock, token_matches
+    from diagnostics.node_params import TABLE
+    digest = hashlib.sha256(b'abc').hexdigest()
+    assert token_matches('abc', digest) and token_matches('abc', digest.upper())
+    assert not token_matches('abd', digest) and not token_matches('', digest)
+    assert not token_matches('abc', '')             # no digest: nothing unlocks
+    with pytest.raises(ParameterError, match='64 hex'):
+        check_lock({'lock_token_sha256': 'abc'})
+    good = TABLE.defaults()
+    good.update(response_channels=None, joint_names=None, baseline_hz=[120.0, 300.0])
+    TABLE.validate(good)
+    for bad, words in (({'baseline_hz': [120.0, float('inf')]}, 'baseline_hz'),
+                       ({'baseline_hz': [0.0]}, 'baseline_hz'),
+                       ({'method': 'frf', 'input_channel': ' , '}, 'measured input')):
+        with pytest.raises(ParameterError, match=words):
+            TABLE.validate({**good, **bad})
