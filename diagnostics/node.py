@@ -16,8 +16,9 @@ Service
 
 Parameters: listed below (--help), with defaults and ranges.
 
-Levels: OK / WARN (a shift beyond warn_shift_percent, or a new mode) / ERROR (beyond
-error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad input
+Levels: OK / WARN (a shift beyond warn_shift_percent, a new mode, or learning that cannot
+progress: every window failing) / ERROR (beyond error_shift_percent) / STALE (no input for
+stale_timeout_s of wall time; and the last status at deactivate). Bad input
 (wrong layout, missing channel, NaN, non-monotonic time, empty block) is counted,
 reported in the status and skipped. Analysis runs on the process's analysis worker
 (condition_monitoring_sim.workers: one thread shared by every node a node_host holds), so
@@ -56,8 +57,9 @@ def _span_s(t):
 
 class DiagnosticsNode(ManagedNode):
     """configure: subscriptions, publishers, a lane on the analysis worker (state starts afresh);
-    activate: input accepted and statuses published; deactivate: input ignored, nothing
-    published (the baseline is kept); cleanup: all released, the baseline forgotten."""
+    activate: input accepted and statuses published; deactivate: a last STALE status 'node
+    deactivated', then input ignored, nothing published (the baseline is kept); cleanup:
+    all released, the baseline forgotten."""
 
     def __init__(self, **node_kwargs):
         # node_kwargs: rclpy Node options (parameter_overrides, cli_args, ...), e.g. from node_host
