@@ -116,6 +116,11 @@ def test_deactivate_publishes_a_last_status(node_process, ros_node):
     assert 'audit: lifecycle deactivate' in diag.output()
     assert life.set(Transition.TRANSITION_ACTIVATE)
     assert watcher.wait(lambda s: s[1] == 'no input yet', 20), watcher.last()
+    # shutdown from active: the same last word before the publishers go
+    assert life.set(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    st = watcher.wait(lambda s: s[1].startswith('node shut down'), 20)
+    assert st and st[0] == 'STALE', watcher.last()
+    assert st[2]['last_change'] == 'lifecycle shutdown: active -> finalized'
     life.close()
     assert diag.alive() and diag.stop() == 0, diag.output()[-3000:]
 
