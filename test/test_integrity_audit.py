@@ -237,3 +237,19 @@ def test_lock_token_and_table_rules():
                        ({'method': 'frf', 'input_channel': ' , '}, 'measured input')):
         with pytest.raises(ParameterError, match=words):
             TABLE.validate({**good, **bad})
+
+
+def test_compactor_run_change_is_audited_and_lockable(node_process, ros_node):
+    watcher = StatusWatcher(ros_node, name='ia_cp/compactor_sim: compaction')
+    comp = node_process('compactor_sim', params={'real_time_factor': 2.0, **LOCKED},
+                        ros_args=['-r', '__ns:=/ia_cp'])
+    first = watcher.wait(lambda s: 'changes_total' in s[2], 90)
+    assert first and first[2]['detection_locked'] == 'true', comp.output()
+    ok, reason = set_parameters(ros_node, 'ia_cp/compactor_sim', frequency_hz=35.0)
+    assert not ok and 'locked' in reason, reason
+    assert set_parameters(ros_node, 'ia_cp/compactor_sim', state_rate_hz=5.0)[0]   # not guarded
+    assert _atomic(ros_node, 'ia_cp/compactor_sim', frequency_hz=35.0, unlock_token=SECRET)[0]
+    st = watcher.wait(lambda s: 'frequency_hz' in s[2]['last_change'], 30)
+    assert st and 'frequency_hz 30.0 -> 35.0 [unlocked by token]' == st[2]['last_change'], st
+    assert _changes(st) == _changes(first) + 1 and _refusals(st) == 1, st
+    assert comp.alive() and comp.stop() == 0, comp.output()[-3000:]
