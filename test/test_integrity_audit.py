@@ -27,6 +27,15 @@ def _refusals(st):
     return int(st[2].get('changes_refused_total', -1))
 
 
+def _start_locked(node_process, ros_node, exe, status_name, params, ros_args):
+    """A node started with LOCKED: (process, its status watcher, its first status)."""
+    watcher = StatusWatcher(ros_node, name=status_name)
+    proc = node_process(exe, params={**params, **LOCKED}, ros_args=ros_args)
+    first = watcher.wait(lambda s: 'changes_total' in s[2], 90)
+    assert first and first[2]['detection_locked'] == 'true', proc.output()
+    return proc, watcher, first
+
+
 def _atomic(ros_node, path, **values):
     (ok, reason), = set_remote_parameters(ros_node, path, values, atomic=True)
     return ok, reason
@@ -64,11 +73,9 @@ def test_threshold_change_and_reset_are_audited(node_process, ros_node):
 
 
 def test_locked_node_refuses_without_the_token(node_process, ros_node):
-    watcher = StatusWatcher(ros_node, name='ia_lock: modal tracking')
-    diag = node_process('diagnostics', params={'publish_period_s': 0.2, **LOCKED},
-                        ros_args=['-r', '__node:=ia_lock'])
-    first = watcher.wait(lambda s: 'changes_total' in s[2], 60)
-    assert first and first[2]['detection_locked'] == 'true', diag.output()
+    diag, watcher, first = _start_locked(node_process, ros_node, 'diagnostics',
+                                         'ia_lock: modal tracking', {'publish_period_s': 0.2},
+                                         ['-r', '__node:=ia_lock'])
     # the Trigger service carries no token: refused
     res = call_service(ros_node, Trigger, '/ia_lock/reset_baseline', Trigger.Request())
     assert not res.success and 'locked' in res.message, res.message
@@ -174,12 +181,11 @@ def test_monitor_that_cannot_learn_is_warn(node_process, ros_node):
 
 
 def test_gearbox_fault_change_is_audited_and_lockable(node_process, ros_node):
-    watcher = StatusWatcher(ros_node, name='ia_gb/gearbox_sim: simulation')
-    gear = node_process('gearbox_sim', params={'real_time_factor': 2.0, 'block_size': 500,
-                                               'publish_clock': False, **LOCKED},
-                        ros_args=['-r', '__ns:=/ia_gb'])
-    first = watcher.wait(lambda s: 'changes_total' in s[2], 60)
-    assert first and first[1] == 'streaming; faults: none', (first, gear.output())
+    gear, watcher, first = _start_locked(
+        node_process, ros_node, 'gearbox_sim', 'ia_gb/gearbox_sim: simulation',
+        {'real_time_factor': 2.0, 'block_size': 500, 'publish_clock': False},
+        ['-r', '__ns:=/ia_gb'])
+    assert first[1] == 'streaming; faults: none', (first, gear.output())
     ok, reason = set_parameters(ros_node, 'ia_gb/gearbox_sim', crack_mesh='sun_planet_1')
     assert not ok and 'locked' in reason, reason
     # pacing is not guarded: the scenario runner moves pause_at_s freely
@@ -240,11 +246,9 @@ def test_lock_token_and_table_rules():
 
 
 def test_compactor_run_change_is_audited_and_lockable(node_process, ros_node):
-    watcher = StatusWatcher(ros_node, name='ia_cp/compactor_sim: compaction')
-    comp = node_process('compactor_sim', params={'real_time_factor': 2.0, **LOCKED},
-                        ros_args=['-r', '__ns:=/ia_cp'])
-    first = watcher.wait(lambda s: 'changes_total' in s[2], 90)
-    assert first and first[2]['detection_locked'] == 'true', comp.output()
+    comp, watcher, first = _start_locked(node_process, ros_node, 'compactor_sim',
+                                         'ia_cp/compactor_sim: compaction',
+                                         {'real_time_factor': 2.0}, ['-r', '__ns:=/ia_cp'])
     ok, reason = set_parameters(ros_node, 'ia_cp/compactor_sim', frequency_hz=35.0)
     assert not ok and 'locked' in reason, reason
     assert set_parameters(ros_node, 'ia_cp/compactor_sim', state_rate_hz=5.0)[0]   # not guarded
