@@ -156,8 +156,7 @@ class NodeParameters:
         return SetParametersResult(successful=True)
 
     def _refused(self, reason):
-        self._call.__dict__.clear()       # the call ends here
-        self.node.audit_refused(f'parameter change: {reason}')
+        self._call.__dict__.clear()       # the call ends here (ManagedNode audits the refusal)
         return refuse(reason)
 
     def _post_set(self, params):
@@ -369,6 +368,24 @@ class ManagedNode(LifecycleNode):
             self.get_logger().info(f'audit: {text}')
         else:
             self.get_logger().warning(f'audit: {text}')
+
+    # every refused set, rclpy's own (range, type, read-only) included, is audited here:
+    # the parameter services and in-process calls all come through these two
+    def set_parameters_atomically(self, parameter_list):
+        result = super().set_parameters_atomically(parameter_list)
+        self._audit_results(parameter_list, [result])
+        return result
+
+    def set_parameters(self, parameter_list):
+        results = super().set_parameters(parameter_list)
+        self._audit_results(parameter_list, results)
+        return results
+
+    def _audit_results(self, parameter_list, results):
+        names = ', '.join(p.name for p in parameter_list)
+        for result in results:
+            if not result.successful:
+                self.audit_refused(f'parameter change ({names}): {result.reason}')
 
     def audit_refused(self, text):
         """A refused attempt: logged at WARN, counted, shown in the status."""
