@@ -12,6 +12,7 @@ import sys
 
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
                                                load_scenario)
+from condition_monitoring_sim.status import MODAL_TRACKING, status_kind
 
 
 def _cli_error(exc):
@@ -187,6 +188,8 @@ def fleet_machines(scenario, log):
     from condition_monitoring_sim.summary import _modes
     last = {}   # hardware_id -> (status name, level, values, message)
     for name, series in log.estimates.items():
+        if status_kind(name) != MODAL_TRACKING:    # gearbox_sim has a status too (same hw)
+            continue
         for _, level, values, message, hw in series:
             last[hw] = (name, level, values, message)
     rows = []
