@@ -428,6 +428,9 @@ class DiagnosticsNode(ManagedNode):
         st.add('method', m.method if m is not None else self.p['method'])
         if m is not None:
             st.values.update(m.cfg.as_values())       # the configuration in effect
+        # the live thresholds (config_* holds those the monitor was built with)
+        st.add('warn_shift_percent', float(self.p['warn_shift_percent']))
+        st.add('error_shift_percent', float(self.p['error_shift_percent']))
         st.add('blocks_received', self.blocks_received)
         st.add('analysis_backlog_blocks', self._lane.qsize())
         st.add('analysis_backlog_mb', self._queued_bytes / 1e6)

@@ -55,6 +55,7 @@ def test_threshold_change_and_reset_are_audited(node_process, ros_node):
     assert st, watcher.last()
     assert _changes(st) == _changes(first) + 1
     assert 'error_shift_percent 5.0 -> 100.0' in st[2]['last_change']
+    assert float(st[2]['warn_shift_percent']) == 99.0     # the thresholds in effect
     assert float(st[2]['last_change_time_s']) > 1.7e9      # wall time of the change
     assert wait_for(lambda: 'audit: error_shift_percent 5.0 -> 100.0' in diag.output(), 10)
     assert '[WARN]' in next(ln for ln in diag.output().splitlines() if 'audit: error_shift' in ln)
