@@ -32,6 +32,7 @@ from condition_monitoring_sim.rosenv import prepare_ros_environment
 
 
 _TYPES = {'string_array': Parameter.Type.STRING_ARRAY, 'double_array': Parameter.Type.DOUBLE_ARRAY}
+REFUSAL_LOG_S = 1.0     # at most one 'refused:' log line per this many seconds
 WHY_CONFIGURE = ('applied at configure: change it while the node is unconfigured '
                  '(deactivate, cleanup), or restart it with -p')
 
@@ -388,9 +389,10 @@ class ManagedNode(LifecycleNode):
                 self.audit_refused(f'parameter change ({names}): {result.reason}')
 
     def audit_refused(self, text):
-        """A refused attempt: logged at WARN, counted, shown in the status."""
+        """A refused attempt: counted and shown in the status, logged at WARN (throttled:
+        a flood of bad requests must not flood the log; the count keeps every one)."""
         self.audit_log.refusal(text)
-        self.get_logger().warning(f'refused: {text}')
+        self.get_logger().warning(f'refused: {text}', throttle_duration_sec=REFUSAL_LOG_S)
 
     def _final_status(self, words):
         """The last status of each updater while its publisher is still active."""
