@@ -23,6 +23,9 @@ Published topics (relative names, so namespaces and remaps work):
                         the flexible modes (ascending), mesh_factor_<mesh>
                         of every mesh (static factors x a crack's mean loss).
                         Latched (transient local); on change and at ~1 Hz.
+  /diagnostics          diagnostic_msgs/DiagnosticArray, ~1 Hz (wall clock):
+                        '<ns>/gearbox_sim: simulation', the faults simulated
+                        and the audit of their changes (who changed what)
   /clock                rosgraph_msgs/Clock after every block when
                         publish_clock is true (the simulator is the time
                         source of its data; nodes following it set
@@ -216,9 +219,10 @@ class GearboxSimNode(ManagedNode):
         with self._lock:
             sim_time_s = self._sim.sim_time_s if self._sim is not None else float('nan')
         st.add('sim_time_s', float(sim_time_s))
-        st.add('faults', fault_words(self.params.values))
+        faults = fault_words(self.params.values)
+        st.add('faults', faults)
         state = 'held' if self._sim is not None and self._held() else 'streaming'
-        st.summary(Level.OK, f'{state}; faults: {fault_words(self.params.values)}')
+        st.summary(Level.OK, f'{state}; faults: {faults}')
 
     # -- streaming ------------------------------------------------------------
     def _held(self):
