@@ -25,7 +25,7 @@ Published topics (relative names, so namespaces and remaps work):
                         Latched (transient local); on change and at ~1 Hz.
   /diagnostics          diagnostic_msgs/DiagnosticArray, ~1 Hz (wall clock):
                         '<ns>/gearbox_sim: simulation', the faults simulated
-                        and the audit of their changes (who changed what)
+                        and the audit of their changes
   /clock                rosgraph_msgs/Clock after every block when
                         publish_clock is true (the simulator is the time
                         source of its data; nodes following it set
