@@ -15,6 +15,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
 from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, TransitionCallbackReturn
@@ -33,6 +34,7 @@ from condition_monitoring_sim.rosenv import prepare_ros_environment
 
 _TYPES = {'string_array': Parameter.Type.STRING_ARRAY, 'double_array': Parameter.Type.DOUBLE_ARRAY}
 REFUSAL_LOG_S = 1.0     # at most one 'refused:' log line per this many seconds
+FINAL_ACK_S = 1.0       # the last status waits this long at most for its readers' acks
 WHY_CONFIGURE = ('applied at configure: change it while the node is unconfigured '
                  '(deactivate, cleanup), or restart it with -p')
 
@@ -263,6 +265,8 @@ class Updater:
         arr = DiagnosticArray(status=[self.status(final)])
         arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         self._pub.publish(arr)
+        if final:   # the publisher may be destroyed next: a sample not yet acked is lost
+            self._pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_S))
 
 
 class NodeSetupError(ParameterError):

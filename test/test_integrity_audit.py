@@ -4,6 +4,7 @@ lock_detection refuses changes and resets without the token, deactivate says so 
 status, and configure refuses what can never work."""
 import hashlib
 import subprocess
+import time
 
 from lifecycle_msgs.msg import Transition
 from std_srvs.srv import Trigger
@@ -34,6 +35,13 @@ def _start_locked(node_process, ros_node, exe, status_name, params, ros_args):
     first = watcher.wait(lambda s: 'changes_total' in s[2], 90)
     assert first and first[2]['detection_locked'] == 'true', proc.output()
     return proc, watcher, first
+
+
+def _seen(watcher, words, since, timeout_s):
+    """The first status since ``since`` (monotonic s) whose message starts with ``words``
+    (any of them, not only the latest)."""
+    return wait_for(lambda: next((h for h in watcher.since(since) if h[1].startswith(words)),
+                                 None), timeout_s)
 
 
 def _atomic(ros_node, path, **values):
@@ -114,8 +122,9 @@ def test_deactivate_publishes_a_last_status(node_process, ros_node):
                         ros_args=['-r', '__node:=ia_life'])
     assert watcher.wait(lambda s: s[0] == 'STALE' and 'no input' in s[1], 60), diag.output()
     life = Lifecycle(ros_node, '/ia_life')
+    before = time.monotonic()
     assert life.set(Transition.TRANSITION_DEACTIVATE)
-    st = watcher.wait(lambda s: s[1].startswith('node deactivated'), 20)
+    st = _seen(watcher, 'node deactivated', before, 20)
     assert st and st[0] == 'STALE', watcher.last()
     assert '(was STALE: no input yet)' in st[1]
     assert st[2]['last_change'] == 'lifecycle deactivate: active -> inactive'
@@ -125,8 +134,9 @@ def test_deactivate_publishes_a_last_status(node_process, ros_node):
     assert life.set(Transition.TRANSITION_ACTIVATE)
     assert watcher.wait(lambda s: s[1] == 'no input yet', 20), watcher.last()
     # shutdown from active: the same last word before the publishers go
+    before = time.monotonic()
     assert life.set(Transition.TRANSITION_ACTIVE_SHUTDOWN)
-    st = watcher.wait(lambda s: s[1].startswith('node shut down'), 20)
+    st = _seen(watcher, 'node shut down', before, 20)
     assert st and st[0] == 'STALE', watcher.last()
     assert st[2]['last_change'] == 'lifecycle shutdown: active -> finalized'
     life.close()
