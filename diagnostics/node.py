@@ -11,11 +11,14 @@ Publishes
 
 Service
   ~/reset_baseline        std_srvs/Trigger                  forget the baseline, learn it again
+                                                            (refused with lock_detection: set
+                                                            reset_baseline with unlock_token)
 
 Parameters: listed below (--help), with defaults and ranges.
 
-Levels: OK / WARN (a shift beyond warn_shift_percent, or a new mode) / ERROR (beyond
-error_shift_percent) / STALE (no input for stale_timeout_s of wall time). Bad input
+Levels: OK / WARN (a shift beyond warn_shift_percent, a new mode, or learning that cannot
+progress: every window failing) / ERROR (beyond error_shift_percent) / STALE (no input for
+stale_timeout_s of wall time; and the last status at deactivate). Bad input
 (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block above
 max_block_values, a duplicated or overlapping block, a block at another sample rate;
 for JointState each bad sample alone) is counted, reported in the status and skipped
@@ -79,14 +82,16 @@ def _span_s(t):
 
 class DiagnosticsNode(ManagedNode):
     """configure: subscriptions, publishers, a lane on the analysis worker (state starts afresh);
-    activate: input accepted and statuses published; deactivate: input ignored, nothing
-    published (the baseline is kept); cleanup: all released, the baseline forgotten."""
+    activate: input accepted and statuses published; deactivate: a last STALE status 'node
+    deactivated', then input ignored, nothing published (the baseline is kept); cleanup:
+    all released, the baseline forgotten."""
 
     def __init__(self, **node_kwargs):
         # node_kwargs: rclpy Node options (parameter_overrides, cli_args, ...), e.g. from node_host
         super().__init__('diagnostics', **node_kwargs)
         self.params = NodeParameters(self, TABLE, apply=self._apply_change,
-                                     configured=self.is_configured)
+                                     configured=self.is_configured,
+                                     commands={'reset_baseline': self._reset})
         self.lock = threading.Lock()
         self.monitor = None
 
@@ -108,6 +113,7 @@ class DiagnosticsNode(ManagedNode):
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
+        self._failing = None             # (errors in a row, last reason) of the analysis
         self._job_last_t = None          # last sample time the analysis has seen
         self._cpu_recent = collections.deque()   # (stream s, CPU s) of the recent blocks
         self._cpu_span_s = 0.0                   # their stream seconds
@@ -293,6 +299,8 @@ class DiagnosticsNode(ManagedNode):
             with self.lock:
                 if self.monitor is not None:
                     self.monitor.reset_stream()
+                n = self._failing[0] + 1 if self._failing else 1
+                self._failing = (n, ' '.join(str(exc).split()) or repr(exc))
         self._job_last_t = float(t[-1])
 
     def _analyse_block(self, t, data, resp, fs, last_t):
@@ -351,6 +359,7 @@ class DiagnosticsNode(ManagedNode):
                 self.bad.report('numeric_overflow', m.last_overflow)
             if results:
                 self.last_result = results[-1]
+                self._failing = None
             # this thread's CPU on the monitor per stream second (shared by the whole
             # host: what sizes a fleet), over the last CPU_SPAN_S of stream
             recent, span = self._cpu_recent, len(t) / fs
@@ -435,6 +444,9 @@ class DiagnosticsNode(ManagedNode):
         st.add('method', m.method if m is not None else self.p['method'])
         if m is not None:
             st.values.update(m.cfg.as_values())       # the configuration in effect
+        # the live thresholds (config_* holds those the monitor was built with)
+        st.add('warn_shift_percent', float(self.p['warn_shift_percent']))
+        st.add('error_shift_percent', float(self.p['error_shift_percent']))
         st.add('blocks_received', self.blocks_received)
         st.add('analysis_backlog_blocks', self._lane.qsize())
         st.add('analysis_backlog_mb', self._queued_bytes / 1e6)
@@ -450,7 +462,14 @@ class DiagnosticsNode(ManagedNode):
         elif r is None or not r.report.baseline_ready:
             done = 0 if r is None or m is None else m.tracker.learning_windows
             need = m.cfg.baseline_windows if m is not None else self.p['baseline_windows']
-            st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
+            failing = self._failing
+            if failing is not None:     # learning cannot progress: never OK
+                st.add('analysis_failing_reason', failing[1])
+                st.summary(Level.WARN, f'cannot learn the baseline ({done}/{need or "?"} '
+                                       f'windows): analysis failed {failing[0]} time(s) in a '
+                                       f'row: {failing[1]}')
+            else:
+                st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
         else:
             st.summary(Level(r.level), self._words(r))
 
@@ -495,13 +514,31 @@ class DiagnosticsNode(ManagedNode):
         return text
 
     def _on_reset(self, request, response):
-        # The analysis (and the DDS reader queue) may lag the input: the new baseline is
-        # learnt from data stamped after now on the node's clock (the publisher's /clock
-        # with use_sim_time). A stream whose stamps are far from that clock (a replay on
-        # wall time) resets after the newest block received instead.
+        """~/reset_baseline (Trigger carries no token: refused while locked)."""
+        if self.params.locked:
+            response.success = False
+            response.message = ('locked (lock_detection): set reset_baseline:=true together '
+                                'with unlock_token (set_parameters_atomically)')
+            self.audit_refused(f'reset_baseline (service): {response.message}')
+            return response
+        self._reset('service')
+        response.success = True
+        response.message = 'baseline cleared; learning from the next windows'
+        return response
+
+    def _reset(self, origin):
+        """Forget the baseline (the service or the reset_baseline parameter; audited).
+
+        The analysis (and the DDS reader queue) may lag the input: the new baseline is
+        learnt from data stamped after now on the node's clock (the publisher's /clock
+        with use_sim_time). A stream whose stamps are far from that clock (a replay on
+        wall time) resets after the newest block received instead."""
+        if not self.configured:
+            self.audit(f'reset_baseline ({origin}): nothing learnt (unconfigured)')
+            return
         now = self.get_clock().now().nanoseconds * 1e-9
         with self.lock:
-            last = self.stream.last_t
+            last, r = self.stream.last_t, self.last_result
             if last is None:
                 self._reset_after_t = -np.inf
             elif abs(now - last) > 60.0:
@@ -509,10 +546,9 @@ class DiagnosticsNode(ManagedNode):
             else:
                 self._reset_after_t = max(now, last)
             self.last_result = None
-        response.success = True
-        response.message = 'baseline cleared; learning from the next windows'
-        self.get_logger().info(response.message)
-        return response
+        was = 'none learnt' if r is None or not r.report.baseline_ready else \
+            f'{NAMES[r.level]}, max |shift| {r.severity:.2f} %'
+        self.audit(f'reset_baseline ({origin}): baseline ({was}) -> cleared, learning again')
 
 
 def main(argv=None):
