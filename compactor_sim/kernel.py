@@ -45,8 +45,10 @@ import math
 import numpy as np
 
 from compactor_sim.drum import footprint_forces, njit
+from compactor_sim.soil import crush_drop_kg_m3
 
 _EMPTY = np.zeros(1)
+_crush_drop = njit(cache=True, error_model='numpy')(crush_drop_kg_m3)
 
 # run_steps' reasons to return (Simulation.advance acts on them)
 # (SOURCE_MOVED is no longer returned: the loop moves the damping itself, _set_source)
@@ -549,6 +551,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
     p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
     crush_energy, crush_energy_loose = cc[12], cc[13]      # cc[14] t_mem: in cache[0]
+    loosening, release, poisson = cc[15], cc[16], cc[17]
     new, eps, dh, ch, cv, pq, sx, sz, above = (work[0], work[1], work[2], work[6], work[7],
                                                work[8], work[9], work[10], work[11])
     N = rho.size
@@ -623,8 +626,11 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
             crush = damage[c] >= 1.0
         if crush or by_energy:
-            rate = (p / p_crush[c] - (0.0 if by_energy else 1.0)) / tau_crush[c]
-            drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
+            peak = max(damage[2 * N + c], r)          # the densest the cell reached
+            damage[2 * N + c] = peak
+            drop = _crush_drop(r, peak, rho_broken[c], loosening[c], release[c],
+                               p / p_crush[c] - (0.0 if by_energy else 1.0), tau_crush[c],
+                               dt, sz[c], E[c], poisson[c])
             new[c] = r - drop
             crushed += drop
             changed, last = True, c
@@ -810,7 +816,7 @@ def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
 _CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
                'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
                'crush_loose_ratio', 'tau_flow_s', 'crush_energy_ratio', 'crush_energy_loose_factor',
-               'crush_memory_s')
+               'crush_memory_s', 'crush_loosening', 'crush_release_ratio', 'poisson')
 _LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
               'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3')
 # layout of the compaction state array (CS): flags and counters of SoilGrid

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from compactor_sim.kernel import quad_rate
+from compactor_sim.soil import crush_drop_kg_m3
 
 
 def advance_loop(g, j0=0, top_forces=None):
@@ -128,8 +129,12 @@ def compaction_update_loop(g):
             g.crush_damage[1, i, j] = e
             by_energy = r > m.rho_broken_kg_m3 and e >= float(m.crushing_energy(r))
             if peak or by_energy:
-                rate = (p / pcr - (0.0 if by_energy else 1.0)) / m.tau_crush_s
-                drop = (r - m.rho_broken_kg_m3) * (1.0 - math.exp(-dt * rate))
+                densest = max(g.crush_damage[2, i, j], r)
+                g.crush_damage[2, i, j] = densest
+                drop = float(crush_drop_kg_m3(
+                    r, densest, m.rho_broken_kg_m3, m.crush_loosening, m.crush_release_ratio,
+                    p / pcr - (0.0 if by_energy else 1.0), m.tau_crush_s, dt, sz,
+                    g.E_pa[i, j], m.poisson))
                 new[i, j] = r - drop
                 g.crushed_kg_m3 += drop
                 changed[i, j] = True

@@ -129,11 +129,18 @@ class SoilMaterial:
     # ~370 kPa and its slow variant (0.4 m/s) ~385-410 kPa, which never reach it
     p_crush_pa: float = 480e3
     crush_loose_ratio: float = 0.8       # crushing limit at rho_loose / at rho_max
-    tau_crush_s: float = 0.01            # time constant of structure breakdown
+    # time constant of structure breakdown; its rate is bounded by 1/tau_crush_s
+    tau_crush_s: float = 0.05
     # overload a grain skeleton takes before it starts to break (s of p/p_cr − 1 = 1,
     # accumulated over the load cycles: breakage grows with repeated loading)
     crush_onset_s: float = 0.003     # heavy slow passes break dense fill in pass 4-5
-    rho_broken_kg_m3: float = 1650.0     # density a crushed structure tends to
+    rho_broken_kg_m3: float = 1650.0     # density a crushed structure never falls below
+    # loosening of a crushed cell: at most this fraction of the densest it reached (field
+    # over-compaction loosens the top few centimetres by 1-2 %)
+    crush_loosening: float = 0.02
+    # share of a crushing cell's stored elastic energy that the loosening of one update may
+    # give back as work against its vertical stress (the rest covers the softer links)
+    crush_release_ratio: float = 0.5
     # energy breakage (Lade, Yamamuro & Bopp 1996: particle breakage follows the input
     # energy per unit volume): the loading work of one passage, in units of the strain
     # energy p_cr²/(2M) at the crushing limit, that breaks the skeleton at rho_max
@@ -151,6 +158,8 @@ class SoilMaterial:
                 raise ValueError(f'{f.name} must be a positive number, got {v!r}')
         if self.poisson >= 0.5:
             raise ValueError('poisson must be < 0.5')
+        if self.crush_loosening >= 1.0 or self.crush_release_ratio > 1.0:
+            raise ValueError('need crush_loosening < 1 and crush_release_ratio <= 1')
         ratio = self.poisson / (1.0 - self.poisson)
         if self.anisotropy_x <= ratio:
             raise ValueError(f'anisotropy_x={self.anisotropy_x!r} must exceed ν/(1−ν) = '
@@ -220,6 +229,31 @@ class SoilMaterial:
         energy of one passage (in units of p_cr²/(2M)) that breaks the skeleton; a loose
         one spends it on rearranging (compaction), a dense one, which cannot, breaks."""
         return self.crush_energy_ratio * self.crush_energy_loose_factor ** (1.0 - self._s(rho))
+
+
+def crush_drop_kg_m3(rho, peak, rho_broken, loosening, release_ratio, excess, tau_crush_s,
+                     dt_s, sigma_z_pa, youngs_pa, poisson):
+    """Density a crushing cell loses in one update (kg/m³; numpy arrays or scalars, and
+    compiled as it is in the kernel).
+
+    Bounded three ways (paper §3, "the ground can be broken"; ARCHITECTURE §7):
+
+    - size: towards ρ_floor = max(ρ_broken, ρ_peak·(1 − loosening)), ρ_peak the densest
+      the cell reached, never below it;
+    - rate: first-order, at the rate min(excess, 1)/τ_cr (1/s), excess the overload
+      p/p_cr − 1 (peak stress) or the load p/p_cr (input energy);
+    - energy: the cell grows taller by Δε = ρ/ρ_new − 1 against its vertical stress σ_z
+      (compression +), which puts W = V·(σ_z·Δε + ½·M·Δε²) into the links around it;
+      W may not exceed ``release_ratio`` of the elastic energy V·σ_z²/(2M) the cell holds,
+      so Δε ≤ σ_z·(√(1 + release_ratio) − 1)/M, with M = E(1−ν)/((1+ν)(1−2ν)) the
+      constrained modulus. An unloaded or stretched cell does not loosen.
+    """
+    floor = np.maximum(rho_broken, peak * (1.0 - loosening))
+    by_rate = np.maximum(rho - floor, 0.0) * (1.0 - np.exp(-dt_s * np.minimum(excess, 1.0)
+                                                           / tau_crush_s))
+    modulus = youngs_pa * (1.0 - poisson) / ((1.0 + poisson) * (1.0 - 2.0 * poisson))
+    strain = np.maximum(sigma_z_pa, 0.0) * (np.sqrt(1.0 + release_ratio) - 1.0) / modulus
+    return np.minimum(by_rate, rho * strain / (1.0 + strain))
 
 
 # Field names of SoilMaterial that become per-cell arrays.
@@ -378,7 +412,8 @@ class SoilGrid:
         self._p_crush = self.params.crushing_limit_pa(self.rho)
         # crushing state per cell: [0] the accumulated overload (/ crush_onset_s), [1] the
         # input energy of the last crush_memory_s (in units of p_cr²/(2M), see compaction_update)
-        self.crush_damage = np.zeros((2, nz, nx))
+        self.crush_damage = np.zeros((3, nz, nx))
+        self.crush_damage[2] = self.rho     # [2] the densest each cell reached (when it crushes)
         self.plastic_strain = np.zeros((nz, nx))   # accumulated flow strain (+ = shorter, wider)
         self._relaxing = False
         self._flowing = False
@@ -682,13 +717,14 @@ class SoilGrid:
         of the bigger force). Where p > p_c(ρ):
             ρ ← ρ_eq(p) − (ρ_eq(p) − ρ)·exp(−Δt/τ(ρ))       (first-order inertia, Fig. 2b)
         where p > p_cr(ρ) the overload accumulates, D += Δt·(p/p_cr − 1)/t_onset,
-        and once D ≥ 1 the structure breaks (crushing by peak stress):
-            ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr − 1)/τ_cr))
-        and the input energy of every cell (crush_damage[1]) is
+        and once D ≥ 1 the structure breaks (crushing by peak stress); the input
+        energy of every cell (crush_damage[1]) is
             e ← e·exp(−Δt/t_mem) + max(p − p', 0)·(p + p')/p_cr²
         (p' the pressure of the previous update: the loading work p·dp/M over
-        p_cr²/(2M)); where e ≥ n_cr(ρ) the structure breaks under the whole load:
-            ρ ← ρ − (ρ − ρ_broken)·(1 − exp(−Δt·(p/p_cr)/τ_cr))
+        p_cr²/(2M)); where e ≥ n_cr(ρ) the structure breaks under the whole load.
+        A breaking cell loosens by ``crush_drop_kg_m3``: a few percent below the
+        densest it reached (crush_damage[2]), at a bounded rate, and giving back no
+        more than part of the elastic energy it holds.
         Heights follow from mass conservation and the vertical links relax by
         the shortening, so the surface settles.
 
@@ -707,7 +743,7 @@ class SoilGrid:
         prev, self.last_pressure_pa = self.last_pressure_pa, press
         rho = self.rho
         over = (press > self._p_crush) & self.active & (rho > p.rho_broken_kg_m3)
-        overload, energy = self.crush_damage
+        overload, energy = self.crush_damage[:2]
         if over.any():      # the skeleton breaks once the accumulated overload reaches 1
             overload[over] += dt * (press[over] / self._p_crush[over] - 1.0) \
                 / p.crush_onset_s[over]
@@ -730,7 +766,7 @@ class SoilGrid:
         self._relaxing = False
         h_old = self.heights_m()
         if changed.any():
-            self.rho = self._densify(grow, crush, by_energy, press, dt)
+            self.rho = self._densify(grow, crush, by_energy, press, sz, dt)
         # phase 2: plastic flow at constant volume
         sxc = np.maximum(sx, 0.5 * sz)
         q = sz - sxc
@@ -751,7 +787,7 @@ class SoilGrid:
         if self._limits_due <= 0:        # the shear limits follow the pressure every 4th update
             self.update_limits()
 
-    def _densify(self, grow, crush, by_energy, press, dt):
+    def _densify(self, grow, crush, by_energy, press, sz, dt):
         """New densities of the compacting (grow) and crushing cells (see compaction_update)."""
         p = self.params
         new = self.rho.copy()
@@ -768,10 +804,14 @@ class SoilGrid:
             nf[i] = eq - (eq - r) * np.exp(-dt / tau)
         if crush.any():
             i = np.flatnonzero(crush)
-            pcr, rb = self._p_crush.flat[i], p.rho_broken_kg_m3.flat[i]
-            # 1/s: the overload past p_cr, or (energy breakage) the whole load p/p_cr
-            rate = (pf[i] / pcr - (1.0 - by_energy.flat[i])) / p.tau_crush_s.flat[i]
-            drop = (nf[i] - rb) * (1.0 - np.exp(-dt * rate))
+            peak = self.crush_damage[2].reshape(-1)
+            peak[i] = np.maximum(peak[i], nf[i])       # the densest each cell reached
+            # the overload past p_cr, or (energy breakage) the whole load p/p_cr
+            excess = pf[i] / self._p_crush.flat[i] - (1.0 - by_energy.flat[i])
+            drop = crush_drop_kg_m3(nf[i], peak[i], p.rho_broken_kg_m3.flat[i],
+                                    p.crush_loosening.flat[i], p.crush_release_ratio.flat[i],
+                                    excess, p.tau_crush_s.flat[i], dt, sz.flat[i],
+                                    self.E_pa.flat[i], p.poisson.flat[i])
             nf[i] -= drop
             self.crushed_kg_m3 += float(drop.sum())
         return new
