@@ -53,6 +53,14 @@ _crush_drop = njit(cache=True, error_model='numpy')(crush_drop_kg_m3)
 # run_steps' reasons to return (Simulation.advance acts on them)
 # (SOURCE_MOVED is no longer returned: the loop moves the damping itself, _set_source)
 WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(1, 5)
+# layout of the energy audit's accumulators of run_steps (J, summed over the steps): the
+# exciter's and gravity's work on the drum, the contact's on the drum and on the ground,
+# the ground's dampers, its mass-proportional damping and absorbing boundaries, the shear
+# links' slip, the change of rest shape (compaction, flow, crushing) and the stiffness
+# updates (links re-derived at a new density, their forces kept), and the contact's work
+# on the top cells' settlement by their change of shape (the surface offset)
+AUDIT = ('exciter', 'gravity', 'drum_contact', 'ground_contact', 'dampers', 'absorbed',
+         'slip', 'rest_shape', 'stiffness', 'surface')
 # layout of the drum state and constants arrays of run_steps
 DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
               'amplitude_mm', 'frequency_hz', 'delivered_j', 'time_s', 'ppv', 'k',
@@ -302,14 +310,86 @@ def advance_compiled(g, j0=0, top_forces=None):
 
 
 @njit(cache=True, error_model='numpy')
+def elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area_m3):
+    """Elastic energy of the ground (J): Σ T²/(2k) over the links with k > 0, plus
+    Σ V·P²/(2λ) over the quads (the energy of SoilGrid.stored_energy_j without the kinetic
+    part; V = dx·dz·W)."""
+    e = 0.0
+    for T, K in ((Th, Kh), (Tv, Kv)):
+        for l in range(T.size):
+            if K[l] > 0.0:
+                t = float(T[l])
+                e += 0.5 * t * t / K[l]
+    for q in range(P.size):
+        p = float(P[q])
+        e += 0.5 * area_m3 * p * p / lam_q[q]
+    return e
+
+
+@njit(cache=True, error_model='numpy')
+def _audit_links(V0, T0, T, K, K_dt, C, offset, shear_from, shear_to, dt, au):
+    """Energy of one run of links over a step: the dampers' C·Δv²·dt, and what left the
+    elastic energy after the link law's update T0 + k·dt·Δv (Δv of the velocities before
+    the step): the shear cap's slip (links shear_from..shear_to) or the relaxation of the
+    rest shape (the others), (T_trial² − T²)/(2k)."""
+    for l in range(T.size):
+        k = K[l]
+        if k <= 0.0:
+            continue
+        dv = float(V0[l + offset]) - float(V0[l])
+        trial = float(T0[l]) + float(K_dt[l]) * dv
+        t = float(T[l])
+        lost = 0.5 * (trial * trial - t * t) / k
+        if shear_from <= l < shear_to:
+            au[6] += lost
+        else:
+            au[7] += lost
+        au[4] += float(C[l]) * dv * dv * dt
+
+
+@njit(cache=True, error_model='numpy')
+def _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, lam_q,
+                  lam_dt, lam_c, keep, mass, N, nx, dx, dz, W, dt, au):
+    """Where one ground step put the energy (the velocities V0, forces Th0, Tv0 and quads'
+    stress P0 before it, V, Th, Tv, P after; sums into au, AUDIT). Symplectic Euler
+    (T from the old velocities, then V from the new forces) conserves
+    ½·Σm·V² + E_el up to these channels and terms O(dt²) that average out over a cycle:
+    links (_audit_links), quads (the same for P with λ·dt·ė and the damper λβ·ė²·V),
+    and the mass-proportional damping V ← U·keep, ½·m·(U² − V²) with U = V/keep (cells
+    with keep = 0 are rigid and hold no energy)."""
+    n = V.size
+    _audit_links(V0, Th0, Th, Kh, Kh_dt, Ch, 1, N, n - 1, dt, au)
+    _audit_links(V0, Tv0, Tv, Kv, Kv_dt, Cv, nx, 0, N - nx, dt, au)
+    nq = nx - 1
+    vol = dx * dz * W
+    for q in range(P.size):
+        c = (q // nq) * nx + q % nq
+        rate = quad_rate(V0, c, N, nx, dx, dz)
+        trial = float(P0[q]) + float(lam_dt[q]) * rate
+        p = float(P[q])
+        au[7] += 0.5 * vol * (trial * trial - p * p) / lam_q[q]
+        au[4] += float(lam_c[q]) * rate * rate * vol * dt
+    for i in range(n):
+        k = float(keep[i])
+        if k > 0.0:
+            v = float(V[i])
+            u = v / k
+            au[5] += 0.5 * mass[i % N] * (u * u - v * v)
+
+
+@njit(cache=True, error_model='numpy')
 def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
          uz_top, top_load_acc, dt, relax_step, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, gc, Q,
-         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca, src):
+         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca, src, aud):
     """Drum and ground stepped together, the compaction update (_compact, arguments
     ``ca`` after cs) every substeps (see the module docstring); returns (reason, steps
-    done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place."""
+    done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place. ``aud`` (_audit_args):
+    the energy audit's accumulators (AUDIT; none: no audit) and its buffers."""
+    au, V0, Th0, Tv0, P0, Kh, Kv, lam_q, mass = aud
+    audit = au.size > 0
+    area = dx * dz * W
     nz = N // nx
     n = V.size
     m, static, slew, turn = dc[0], dc[1], dc[2], dc[3]
@@ -340,8 +420,14 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
             surface[j] = uz_top[j] + surface_offset[j]
         force, j0, j1 = footprint_forces(z, x, radius, surface, dx, ks_w, spread, cell_forces)
         a = (static + exciter - force) / m
+        v_old = v
         v += a * dt
         z += v * dt
+        if audit:                            # ½m(v'² − v²) = F·(v + v')/2·dt exactly
+            v_mid = 0.5 * (v_old + v) * dt
+            au[0] += exciter * v_mid
+            au[1] += static * v_mid
+            au[2] += force * v_mid
         to_end = (x1 - x) if direction > 0 else (x - x0)
         since = (x - x0) if direction > 0 else (x1 - x)
         speed = set_v * min(1.0, max(0.15, min(to_end, since) / turn))
@@ -356,6 +442,11 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         relaxing = cs[1] > 0.0
         flowing = cs[2] > 0.0
         flowing = flowing and relaxing
+        if audit:
+            V0[:] = V
+            Th0[:] = Th
+            Tv0[:] = Tv
+            P0[:] = P
         _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
               uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step, surface_offset, offset_step, acc_h, acc_v, N, nx, F,
               P, lam_dt, lam_c, relax_q_step, acc_q, gc, Q, int(cs[12]), int(cs[13]),
@@ -367,6 +458,18 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
             if N + j0 + kk < n:
                 work += top[kk] * V[N + j0 + kk]
         delivered += work * dt
+        if audit:         # the contact's work at the velocities before the step (the
+            for kk in range(top.size):     # scheme's: _audit_ground), and on the top
+                i = N + j0 + kk            # cells' settlement by their change of shape
+                if i < n:
+                    au[3] += top[kk] * V0[i] * dt
+                    if relaxing:
+                        au[9] += top[kk] * offset_step[j0 + kk]
+            if use_ext:
+                for i in range(n):
+                    au[3] += ext[i] * V0[i] * dt
+            _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, lam_q,
+                          lam_dt, lam_c, keep, mass, N, nx, dx, dz, W, dt, au)
         time_s += dt
         buf[0, k], buf[1, k], buf[2, k] = time_s, a, z
         buf[3, k], buf[4, k], buf[5, k] = v, force, phase
@@ -381,7 +484,11 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         k += 1
         steps += 1
         if cs[0] >= substeps:                # the compaction update, in place
+            if audit:                        # new stiffness under the same forces
+                au[8] += elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area)
             _compact(cs, *ca)
+            if audit:
+                au[8] -= elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area)
         if phase >= end_phase or k >= size:
             reason = WINDOW
             break
@@ -421,6 +528,17 @@ def _source_args(g):
             _cell_view(g, g._alpha_absorb), _flat(g.alpha_per_s), g.keep, g.dt_s, g.wall)
 
 
+def _audit_args(g):
+    """_run's ``aud``: SoilGrid ``g``'s audit accumulators ``g.audit`` (AUDIT, J; an empty
+    array, no audit, when g has none) and the buffers of the state before a step."""
+    au = getattr(g, 'audit', None)
+    if au is None:
+        return (_EMPTY[:0], g.V, g.Th, g.Tv, g.P, g.Kh, g.Kv, g.lam_q, _EMPTY)
+    if getattr(g, '_audit_buf', None) is None:
+        g._audit_buf = (g.V.copy(), g.Th.copy(), g.Tv.copy(), g.P.copy())
+    return (au, *g._audit_buf, g.Kh, g.Kv, g.lam_q, _cell_view(g, g.mass_kg))
+
+
 def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
     """Call the compiled drum + ground loop (with the compaction updates) on SoilGrid
     ``g``; returns (reason, steps)."""
@@ -433,7 +551,7 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
                          _ground_consts(g), _quad_buffer(g), ds, dc, buf, cell_forces, surface,
                          wall_mean,
                          g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g),
-                         _source_args(g))
+                         _source_args(g), _audit_args(g))
     _state_from(g)
     g.time_s = float(ds[17])
     if g.source_x_m is not None and g.spreading_exponent > 0:

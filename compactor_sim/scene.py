@@ -12,6 +12,7 @@ import numpy as np
 
 from compactor_sim import kernel, measures
 from compactor_sim.drum import Compactor, Drum, Settings
+from compactor_sim.energy import EnergyAudit
 from compactor_sim.soil import CONTACT_SPREAD_M, SoilGrid, SoilMaterial
 
 FILL = SoilMaterial()
@@ -138,7 +139,7 @@ class Simulation:
     """
 
     def __init__(self, scene=None, compactor=None, controller=None, settings=None,
-                 window_s=0.2, grid=None, lane=None, soil_step=None):
+                 window_s=0.2, grid=None, lane=None, soil_step=None, audit=False):
         self.scene = scene or Scene()
         self.grid = grid if grid is not None else self.scene.build()
         self.compactor = compactor or Compactor(width_m=self.grid.width_m)
@@ -170,6 +171,12 @@ class Simulation:
         self.delivered_j = 0.0     # energy delivered to the ground (J)
         self._source_x = self.drum.x_m
         self.grid.set_source(self.drum.x_m)
+        # energy balance per pass (energy.PassEnergy), summed in the compiled loop
+        self.energy_audit = None
+        if audit:
+            if not self._compiled:
+                raise ValueError('the energy audit runs in the compiled loop (default soil_step)')
+            self.energy_audit = EnergyAudit(self.grid, self.drum)
 
     @property
     def settings(self):
@@ -262,6 +269,8 @@ class Simulation:
                 ds[16] = self._source_x
             if d.phase_rad >= self._end_phase or self._k >= self._bufa.shape[1]:
                 return self._close_window()
+            if d.passes != passes and self.energy_audit is not None:
+                self.energy_audit.close_pass(d.passes)
             if d.passes != passes or reason == kernel.END_TIME:
                 return None
 
