@@ -19,8 +19,9 @@ from compactor_sim import kernel
 
 @dataclass(frozen=True)
 class PassEnergy:
-    """Energy balance of one pass (J). ``residual_j`` = work in − (dissipated + change of
-    stored + change of kinetic); ``closure`` is its share of the work put in."""
+    """Energy balance of one pass (J). ``residual_j`` = work in + the scheme's terms −
+    (dissipated + change of stored + change of kinetic); ``closure`` is its share of the
+    work put in."""
     pass_index: int
     exciter_j: float
     gravity_j: float
@@ -33,6 +34,10 @@ class PassEnergy:
     rest_shape_j: float         # compaction, plastic flow and crushing (with the contact's
                                 # work on the top cells' settlement by it)
     stiffness_j: float          # links re-derived at a new density under the same forces
+    # the explicit step's O(dt²) terms (kernel._audit_ground): what symplectic Euler adds
+    # beyond the work of the forces (it averages out over a cycle of a free oscillation,
+    # not under impacts and damping)
+    scheme_j: float
     elastic_change_j: float     # of the ground
     kinetic_change_j: float     # of drum and ground
     elastic_j: float            # stored in the ground at the end of the pass
@@ -49,8 +54,8 @@ class PassEnergy:
 
     @property
     def residual_j(self) -> float:
-        return self.work_in_j - (self.dissipated_j + self.elastic_change_j
-                                 + self.kinetic_change_j)
+        return self.work_in_j + self.scheme_j - (self.dissipated_j + self.elastic_change_j
+                                                 + self.kinetic_change_j)
 
     @property
     def closure(self) -> float:
@@ -87,7 +92,8 @@ class EnergyAudit:
                          drive_j=a['ground_contact'] + a['surface'] - a['drum_contact'],
                          dampers_j=a['dampers'], absorbed_j=a['absorbed'], slip_j=a['slip'],
                          rest_shape_j=a['rest_shape'] + a['surface'],
-                         stiffness_j=a['stiffness'], elastic_change_j=now[1] - e0, kinetic_change_j=now[2] - k0,
+                         stiffness_j=a['stiffness'], scheme_j=a['scheme'],
+                         elastic_change_j=now[1] - e0, kinetic_change_j=now[2] - k0,
                          elastic_j=now[1], kinetic_j=now[2])
         self.passes.append(row)
         return row

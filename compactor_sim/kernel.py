@@ -58,9 +58,10 @@ WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(1, 5)
 # the ground's dampers, its mass-proportional damping and absorbing boundaries, the shear
 # links' slip, the change of rest shape (compaction, flow, crushing) and the stiffness
 # updates (links re-derived at a new density, their forces kept), and the contact's work
-# on the top cells' settlement by their change of shape (the surface offset)
+# on the top cells' settlement by their change of shape (the surface offset); 'scheme': the
+# explicit step's O(dt²) energy terms (_audit_ground)
 AUDIT = ('exciter', 'gravity', 'drum_contact', 'ground_contact', 'dampers', 'absorbed',
-         'slip', 'rest_shape', 'stiffness', 'surface')
+         'slip', 'rest_shape', 'stiffness', 'surface', 'scheme')
 # layout of the drum state and constants arrays of run_steps
 DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
               'amplitude_mm', 'frequency_hz', 'delivered_j', 'time_s', 'ppv', 'k',
@@ -329,20 +330,23 @@ def elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area_m3):
 @njit(cache=True, error_model='numpy')
 def _audit_links(V0, T0, T, K, K_dt, C, offset, shear_from, shear_to, dt, au):
     """Energy of one run of links over a step: the dampers' C·Δv²·dt, and what left the
-    elastic energy after the link law's update T0 + k·dt·Δv (Δv of the velocities before
-    the step): the shear cap's slip (links shear_from..shear_to) or the relaxation of the
-    rest shape (the others), (T_trial² − T²)/(2k)."""
+    elastic energy after the link law's update T_trial = T0 + k·dt·Δv (Δv of the
+    velocities before the step): the relaxation of the rest shape, (T_trial² − T²)/(2k)
+    (normal links), or the shear cap's slip δ = T_trial − T (links shear_from..shear_to),
+    (T0 − δ/2)·δ/k, since the capped force is the one the step applied."""
     for l in range(T.size):
         k = K[l]
         if k <= 0.0:
             continue
         dv = float(V0[l + offset]) - float(V0[l])
-        trial = float(T0[l]) + float(K_dt[l]) * dv
+        rise = float(K_dt[l]) * dv
+        trial = float(T0[l]) + rise
         t = float(T[l])
         lost = 0.5 * (trial * trial - t * t) / k
-        if shear_from <= l < shear_to:
-            au[6] += lost
-        else:
+        au[10] -= 0.5 * rise * rise / k
+        if shear_from <= l < shear_to:       # the capped force T drove this step's cells,
+            au[6] += lost - rise * (trial - t) / k    # so the slip took (T0 − δ/2)·δ/k
+        else:                                # the relaxation comes after the step's force
             au[7] += lost
         au[4] += float(C[l]) * dv * dv * dt
 
@@ -356,7 +360,10 @@ def _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, 
     ½·Σm·V² + E_el up to these channels and terms O(dt²) that average out over a cycle:
     links (_audit_links), quads (the same for P with λ·dt·ė and the damper λβ·ė²·V),
     and the mass-proportional damping V ← U·keep, ½·m·(U² − V²) with U = V/keep (cells
-    with keep = 0 are rigid and hold no energy)."""
+    with keep = 0 are rigid and hold no energy). The O(dt²) terms are summed too (au[10],
+    'scheme'): Σ ½·m·(U − V0)² − Σ (k·dt·Δv)²/(2k) − Σ V·(λ·dt·ė)²/(2λ), what the
+    explicit step adds to the energy beyond the work of the forces; with them the balance
+    is an identity of the scheme, term by term."""
     n = V.size
     _audit_links(V0, Th0, Th, Kh, Kh_dt, Ch, 1, N, n - 1, dt, au)
     _audit_links(V0, Tv0, Tv, Kv, Kv_dt, Cv, nx, 0, N - nx, dt, au)
@@ -365,16 +372,21 @@ def _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, 
     for q in range(P.size):
         c = (q // nq) * nx + q % nq
         rate = quad_rate(V0, c, N, nx, dx, dz)
-        trial = float(P0[q]) + float(lam_dt[q]) * rate
+        rise = float(lam_dt[q]) * rate
+        trial = float(P0[q]) + rise
         p = float(P[q])
         au[7] += 0.5 * vol * (trial * trial - p * p) / lam_q[q]
+        au[10] -= 0.5 * vol * rise * rise / lam_q[q]
         au[4] += float(lam_c[q]) * rate * rate * vol * dt
     for i in range(n):
         k = float(keep[i])
         if k > 0.0:
             v = float(V[i])
             u = v / k
-            au[5] += 0.5 * mass[i % N] * (u * u - v * v)
+            m = mass[i % N]
+            au[5] += 0.5 * m * (u * u - v * v)
+            kick = u - float(V0[i])
+            au[10] += 0.5 * m * kick * kick
 
 
 @njit(cache=True, error_model='numpy')
