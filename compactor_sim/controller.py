@@ -209,14 +209,26 @@ class SmartController:
         if self.amp[s] < 0.8 * a:      # the wall cuts the amplitude: load longer instead
             self.speed[s] = min(v, self.speed_capped)
 
+    def _pass_ended(self, passes):
+        """Judge the pass that ended (``passes`` done); True when the run should stop,
+        with the status saying why."""
+        self._pass = passes
+        self._close_pass()
+        if self.done.all() or self._pass >= self.max_passes:
+            self.status = 'target reached' if self.done.all() else 'pass budget used'
+            return True
+        return False
+
+    def end_run(self, passes: int) -> None:
+        """The run stopped after ``passes`` passes (Simulation.run's budget) before a
+        window of the next pass could tell: judge the last pass as its end would be."""
+        if passes != self._pass:
+            self._pass_ended(passes)
+
     def update(self, w, sim):
         """Next settings from one measurement window, or None to stop."""
-        if w.passes != self._pass:
-            self._pass = w.passes
-            self._close_pass()
-            if self.done.all() or self._pass >= self.max_passes:
-                self.status = 'target reached' if self.done.all() else 'pass budget used'
-                return None
+        if w.passes != self._pass and self._pass_ended(w.passes):
+            return None
         s = self.segment_of(w.x_m)
         st = w.settings
         vibrating = st.amplitude_mm > 0

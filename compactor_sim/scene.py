@@ -323,6 +323,9 @@ class Simulation:
         end = float('inf') if max_time_s is None else max_time_s
         while not self.done and self.drum.passes < max_passes and self.time_s < end:
             self.advance(end)
+        end_run = getattr(self.controller, 'end_run', None)
+        if end_run is not None and not self.done:   # the last pass, judged (its status)
+            end_run(self.drum.passes)
         return self.summary()
 
     def dissipated_j(self):

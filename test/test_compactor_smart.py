@@ -13,12 +13,11 @@ either misses the target or breaks that limit.
 import numpy as np
 import pytest
 
-from compactor_sim import measures
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Settings
 from compactor_sim.runtime import site_classes
 from compactor_sim.scene import (FILL, SUBGRADE, Layer, Scene, Simulation, calibrate_ground,
-                                 largest_fall, meets_target, wall_scene)
+                                 meets_target, wall_scene)
 
 TARGET = 0.94
 PPV_LIMITS_MM_S = (35.0, 45.0)
@@ -54,8 +53,10 @@ def fixed_runs(scene):
 def test_smart_reaches_target_under_the_wall_limit(smart_runs, limit):
     ctrl, r = smart_runs[limit]
     assert meets_target(r, TARGET), r
-    assert r['passes'] <= PASS_BUDGET and ctrl.status in ('target reached', 'compacting',
-                                                          'pass budget used')
+    # the run's end judged the last pass (Simulation.run -> end_run): never 'compacting'
+    assert r['passes'] <= PASS_BUDGET
+    assert ctrl.status == ('target reached' if ctrl.done.all() else 'pass budget used'), \
+        (ctrl.status, ctrl.done)
     assert r['wall_ppv_peak_mm_s'] < limit, r
     assert r['crushed_kg_m3'] == 0.0
     # it identified the soft zone at the start of the lane and the fill towards the wall
@@ -90,26 +91,22 @@ def _dense_fill(rho_kg_m3=1800.0):
 def test_smart_avoids_over_compaction_that_heavy_passes_cause():
     """Dense fill: slow heavy passes at 50 Hz / 2 mm / 0.5 m/s (the drum far above the
     drum-ground resonance: moderate pressure, but many load cycles per cell) compact it,
-    then the input energy breaks the structure (the degree peaks and falls); the smart
-    compactor, calibrated on that fill, reaches a high target and stops there, crushing
-    nothing.
+    then the input energy breaks the structure (cells crush and loosen, by at most
+    crush_loosening); the smart compactor, calibrated on that fill, reaches a high target
+    and stops there, crushing nothing.
 
     Crushing is threshold-driven (it starts at a lane end, where the drum slows to turn,
     and spreads), so the heavy side is a property of most of six starts 1e-6 kg/m³ apart,
     not of one knife-edge run."""
-    falls, troughs = 0, []
+    crushing = 0
     for k in range(6):
         heavy = Simulation(_dense_fill(1800.0 + 1e-6 * k), settings=Settings(50.0, 2.0, 0.5))
-        start = measures.track_degree_of_compaction(heavy.grid, 1.6, 3.6, 0.4)
-        docs = np.concatenate([[start], heavy.degree_by_pass(6, 1.6, 3.6)])
-        peak, drop = largest_fall(docs)
-        falls += heavy.grid.crushed_kg_m3 > 0 and peak > 0 and drop > 0.02
-        troughs.append(float(docs[peak] - drop))
-    assert falls >= 4, f'only {falls} of 6 heavy runs peaked and fell; troughs {troughs}'
+        heavy.degree_by_pass(6, 1.6, 3.6)
+        crushing += heavy.grid.crushed_kg_m3 > 1.0
+    assert crushing >= 4, f'only {crushing} of 6 heavy runs crushed'
     sc = _dense_fill()
     ctrl = SmartController(sc.lane(), [calibrate_ground(FILL, 1800.0)], 0.955, max_passes=8)
     sim = Simulation(sc, controller=ctrl)
     r = sim.run(max_passes=8)
     assert ctrl.status == 'target reached', (ctrl.status, r)
     assert r['crushed_kg_m3'] == 0.0 and r['doc_mean'] >= 0.955, r
-    assert r['doc_mean'] > np.median(troughs) + 0.02, (r, troughs)   # never broke down

@@ -242,30 +242,43 @@ def test_loop_equals_vectorised_in_plastic_flow(step):
     assert np.allclose(a.V, b.V, rtol=0, atol=1e-9 * np.abs(a.V).max())
 
 
-def _passes_over_dense_fill(rho_kg_m3, settings, passes=6):
+def _passes_over_dense_fill(rho_kg_m3, settings, passes=6, grid=False):
+    """Lift-mean degree after each pass over dense fill, the density crushed (and the
+    grid when asked)."""
     sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, rho_kg_m3), Layer(10.0, SUBGRADE, 1900.0)],
                wall=False, lane_margin_m=0.8)
     sim = Simulation(sc, settings=settings)
-    return sim.degree_by_pass(passes, 1.6, 3.6), sim.grid.crushed_kg_m3
+    docs = sim.degree_by_pass(passes, 1.6, 3.6)
+    return (docs, sim.grid.crushed_kg_m3) + ((sim.grid,) if grid else ())
+
+
+def _bounded_loosening(rho_kg_m3, settings, passes):
+    """Passes over dense fill: the density crushed and the largest loosening of a lift
+    cell below the densest it reached (kg/m³), asserted within crush_loosening of it."""
+    _, crushed, g = _passes_over_dense_fill(rho_kg_m3, settings, passes, grid=True)
+    loss, bound = _loosening(g)
+    assert loss <= bound + 1e-9, (loss, bound)
+    return crushed, loss
+
+
+def _loosening(grid):
+    """Largest loss of density below the densest a lift cell reached (kg/m³), and its
+    bound: crush_loosening of that density (crushing, ARCHITECTURE §7)."""
+    lift = slice(0, 4)
+    loss = (grid.crush_damage[2] - grid.rho)[lift]
+    return float(loss.max()), float((FILL.crush_loosening * grid.crush_damage[2][lift]).max())
 
 
 @pytest.mark.parametrize('rho0', [1800.0, 1900.0])
-def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
-    """Over-compaction is reachable with the default material: heavy slow passes raise the
-    degree, then break the structure (it peaks and falls); the nominal setting on the
-    same ground keeps gaining and crushes nothing. Threshold-driven: which pass breaks
-    the fill moves with the last bit of rounding (passes 3-6 measured), so it is asserted
-    over four starts 1e-6 kg/m³ apart and seven passes (measured: 4 of 4 at 1800 and at
-    1900, with the kernel before and after its fast-math reciprocals, and with the
-    float32 ground state)."""
-    falls = []
-    for k in range(4):
-        heavy, crushed = _passes_over_dense_fill(rho0 + 1e-6 * k, Settings(30.0, 2.0, 0.5),
-                                                 passes=7)
-        peak = int(np.argmax(heavy))
-        falls.append(bool(crushed > 0 and 0 < peak < heavy.size - 1       # rose, then fell
-                          and heavy[peak + 1:].min() < heavy[peak] - 0.02))
-    assert sum(falls) >= 3, falls
+def test_heavy_slow_passes_crush_a_little_and_the_nominal_setting_does_not(rho0):
+    """Heavy slow passes (30 Hz / 2 mm / 0.5 m/s) break dense fill's structure by peak
+    stress: it crushes, loosening no cell by more than crush_loosening of the densest it
+    reached (field over-compaction loosens by 1-2 %, not the 16 % the law once gave,
+    which made energy); the nominal setting on the same ground keeps gaining and crushes
+    nothing. Threshold-driven, so over four starts 1e-6 kg/m³ apart."""
+    crushed_runs = sum(_bounded_loosening(rho0 + 1e-6 * k, Settings(30.0, 2.0, 0.5), 7)[0] > 0
+                       for k in range(4))
+    assert crushed_runs >= 3, crushed_runs
     nominal, crushed = _passes_over_dense_fill(rho0, Settings(30.0, 1.2, 1.0), passes=3)
     assert crushed == 0.0 and np.all(np.diff(nominal) > 0), nominal
 
@@ -273,19 +286,15 @@ def test_heavy_slow_passes_over_compact_then_the_nominal_setting_does_not(rho0):
 def test_slow_heavy_passes_at_50_hz_break_dense_fill_by_input_energy():
     """50 Hz / 2 mm / 0.5 m/s over 1900 kg/m³ fill: far above the drum-ground resonance
     the cells see ~270 kPa, half the crushing limit, but ~28 load cycles a passage; the
-    input energy breaks the structure once the fill is dense (the degree peaks over the
-    passes, then falls). Threshold-driven and started where the drum turns, so it is
-    asserted over six starts 1e-6 kg/m³ apart (measured: 6 of 6 at 1800 and at 1900)."""
-    falls = []
+    input energy breaks the structure once the fill is dense: cells loosen, by more than
+    1 kg/m³ and at most crush_loosening of the densest they reached. Threshold-driven and
+    started where the drum turns, so over six starts 1e-6 kg/m³ apart (measured: the
+    largest loosening 39 kg/m³, 2 % of 1970)."""
+    loosened = []
     for k in range(6):
-        sc = Scene(nx=26, nz=12, layers=[Layer(0.4, FILL, 1900.0 + 1e-6 * k),
-                                         Layer(10.0, SUBGRADE, 1900.0)],
-                   wall=False, lane_margin_m=0.8)
-        sim = Simulation(sc, settings=Settings(50.0, 2.0, 0.5))
-        docs = np.concatenate([[0.95], sim.degree_by_pass(6, 1.6, 3.6)])
-        peak, drop = largest_fall(docs)          # rose, then fell (and may re-compact)
-        falls.append(bool(sim.grid.crushed_kg_m3 > 0 and peak > 0 and drop > 0.02))
-    assert sum(falls) >= 4, falls
+        crushed, loss = _bounded_loosening(1900.0 + 1e-6 * k, Settings(50.0, 2.0, 0.5), 6)
+        loosened.append(bool(crushed > 0 and loss > 1.0))
+    assert sum(loosened) >= 4, loosened
 
 
 @pytest.mark.parametrize('setting', [(30.0, 1.2, 1.0), (30.0, 1.2, 0.4)],
