@@ -16,13 +16,15 @@ loop's time follows (best runs): the ground step alone
 (kernel._soil repeated in compiled code), the compaction updates (the loop with and
 without them), the windows' measures (CMV, kB, mode: Python, timed around
 Simulation._close_window) and the rest (drum, loop, Python between stretches).
-After the speed figures, one line per fidelity check of the model,
+After the speed figures, the energy audit per pass (``--energy-passes``, a row each:
+where the work of exciter, gravity and drive went, and the residual), then one line
+per fidelity check of the model,
 measured against expected (``--no-fidelity`` skips them, ~1 min). The packed
 arithmetic of the ground step's hot loops is read from code compiled in this process
 (float32: ymm ps, eight floats an instruction).
 
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--repeats 3]
-        [--loop-seconds 0.03] [--no-fidelity]
+        [--loop-seconds 0.03] [--no-fidelity] [--energy-passes 5]
 """
 import argparse
 import os
@@ -148,6 +150,8 @@ def main():
     ap.add_argument('--repeats', type=int, default=3,
                     help='timed runs of each precision, alternating')
     ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
+    ap.add_argument('--energy-passes', type=int, default=5,
+                    help='passes of the energy audit table (0: none)')
     a = ap.parse_args()
     if a.repeats < 1 or a.seconds <= 0 or a.loop_seconds <= 0:
         ap.error('--repeats, --seconds and --loop-seconds must be positive')
@@ -221,8 +225,39 @@ def main():
               f'float64 {ops["float64"]}')
     print(f'target >= 20x real time on one core (CPU time), compiled ({default}, median of '
           f'{a.repeats}): {"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
+    if a.energy_passes > 0:
+        energy_table(a.energy_passes)
     if not a.no_fidelity:
         fidelity()
+
+
+def energy_table(passes):
+    """The energy audit (compactor_sim.energy) per pass, one row each, on 0.4 m of loose
+    fill at 30 Hz / 2 mm / 0.5 m/s under the 3 t drum (the setting whose crushing once made
+    energy): work in = dissipated + change of stored and kinetic, to the residual."""
+    sim = Simulation(Scene(wall=False), settings=Settings(30.0, 2.0, 0.5), audit=True)
+    print(f'energy audit, 0.4 m loose fill (1560 kg/m3), 30 Hz / 2 mm / 0.5 m/s, 3 t drum, '
+          f'kJ per pass: in = exciter + gravity + drive; dissipated = dampers + absorbed '
+          f'+ slip + rest shape (compaction, flow, crushing) + stiffness updates')
+    print(f'{"pass":>4} {"exciter":>8} {"gravity":>8} {"drive":>7} {"dampers":>8} '
+          f'{"absorbed":>8} {"slip":>7} {"rest":>7} {"stiff":>6} {"scheme":>7} {"d_stored":>8} '
+          f'{"d_kin":>6} {"residual":>9} {"closure":>8} {"DoC":>6} {"crushed":>8} {"rise mm":>7}')
+    rise = 0.0
+    while sim.drum.passes < passes:
+        done = sim.drum.passes
+        sim.advance()
+        rise = max(rise, float(sim.grid.surface_displacement_m().min() - sim.drum.z_m))
+        if sim.drum.passes == done:
+            continue
+        r, g = sim.energy_audit.passes[-1], sim.grid
+        doc = measures.track_degree_of_compaction(g, *sim.scene.lane(), sim.scene.lift_depth_m)
+        print(f'{r.pass_index:>4} ' + ' '.join(
+            f'{x * 1e-3:{w}.1f}' for x, w in (
+                (r.exciter_j, 8), (r.gravity_j, 8), (r.drive_j, 7), (r.dampers_j, 8),
+                (r.absorbed_j, 8), (r.slip_j, 7), (r.rest_shape_j, 7), (r.stiffness_j, 6),
+                (r.scheme_j, 7), (r.elastic_change_j, 8), (r.kinetic_change_j, 6)))
+              + f' {r.residual_j * 1e-3:9.2e} {r.closure:8.1e} {doc:6.3f} '
+              f'{g.crushed_kg_m3:8.1f} {rise * 1e3:7.1f}')
 
 
 def line(name, measured, expected, ok):

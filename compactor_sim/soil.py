@@ -36,8 +36,10 @@ Phases of a cell (paper Fig. 2 and §3, our reading in ARCHITECTURE §7):
    F_kp1 < F_kp2 < ..., Fig. 2a), so a short pulse compacts less than a long
    one and repeated passes saturate below ρ_max.
 4. **Crushing** (paper §3: "if it overcomes the limit value the ground can be
-   broken"): the grain structure breaks and density drops towards a
-   broken-structure density, by peak stress or by input energy. Peak stress:
+   broken"): the grain structure breaks and the cell loosens, a few percent
+   below the densest it reached at most, at a bounded rate and giving back no more
+   than part of the elastic energy it holds (``crush_drop_kg_m3``), by peak stress
+   or by input energy. Peak stress:
    above the crushing limit ``p_cr(ρ)`` once the overload has accumulated
    (``crush_onset_s``). Input energy (Lade, Yamamuro & Bopp 1996: particle
    breakage follows the total input energy per unit volume): each cell sums
