@@ -357,13 +357,13 @@ def _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, 
     """Where one ground step put the energy (the velocities V0, forces Th0, Tv0 and quads'
     stress P0 before it, V, Th, Tv, P after; sums into au, AUDIT). Symplectic Euler
     (T from the old velocities, then V from the new forces) conserves
-    ½·Σm·V² + E_el up to these channels and terms O(dt²) that average out over a cycle:
-    links (_audit_links), quads (the same for P with λ·dt·ė and the damper λβ·ė²·V),
-    and the mass-proportional damping V ← U·keep, ½·m·(U² − V²) with U = V/keep (cells
-    with keep = 0 are rigid and hold no energy). The O(dt²) terms are summed too (au[10],
-    'scheme'): Σ ½·m·(U − V0)² − Σ (k·dt·Δv)²/(2k) − Σ V·(λ·dt·ė)²/(2λ), what the
-    explicit step adds to the energy beyond the work of the forces; with them the balance
-    is an identity of the scheme, term by term."""
+    ½·Σm·V² + E_el up to these channels and O(dt²) terms: links (_audit_links), quads
+    (the same for P with λ·dt·ė and the damper λβ·ė²·V), and the mass-proportional
+    damping V ← U·keep, ½·m·(U² − V²) with U = V/keep (cells with keep = 0 are rigid and
+    hold no energy). The O(dt²) terms (au[10], 'scheme'), Σ ½·m·(U − V0)² −
+    Σ (k·dt·Δv)²/(2k) − Σ V·(λ·dt·ė)²/(2λ), are what the explicit step adds beyond the
+    work of the forces (they average out over a free cycle, not under impacts and
+    damping); with them the balance is an identity of the scheme, term by term."""
     n = V.size
     _audit_links(V0, Th0, Th, Kh, Kh_dt, Ch, 1, N, n - 1, dt, au)
     _audit_links(V0, Tv0, Tv, Kv, Kv_dt, Cv, nx, 0, N - nx, dt, au)
@@ -436,10 +436,10 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         v += a * dt
         z += v * dt
         if audit:                            # ½m(v'² − v²) = F·(v + v')/2·dt exactly
-            v_mid = 0.5 * (v_old + v) * dt
-            au[0] += exciter * v_mid
-            au[1] += static * v_mid
-            au[2] += force * v_mid
+            step_m = 0.5 * (v_old + v) * dt
+            au[0] += exciter * step_m
+            au[1] += static * step_m
+            au[2] += force * step_m
         to_end = (x1 - x) if direction > 0 else (x - x0)
         since = (x - x0) if direction > 0 else (x1 - x)
         speed = set_v * min(1.0, max(0.15, min(to_end, since) / turn))
