@@ -37,7 +37,10 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   measures.operating_mode) → also higher frequency.
 * only steady windows count (measures of the run-up, a turnaround and the
   first window are not taken).
-* **stop**: when a pass ends and every segment is done.
+* **stop**: when a pass ends and every segment is done, or the pass budget is used
+  (also when Simulation.run's budget ends the run: ``end_run``); the status then
+  reads 'target reached' if every segment is done or, still rolling, estimated at
+  the target, else 'pass budget used'.
 """
 import math
 
@@ -215,7 +218,10 @@ class SmartController:
         self._pass = passes
         self._close_pass()
         if self.done.all() or self._pass >= self.max_passes:
-            self.status = 'target reached' if self.done.all() else 'pass budget used'
+            # at the budget's end a segment still rolling counts if its estimate reached
+            # the target itself (the margin only guards the decision to stop early)
+            reached = self.done | (self.doc_estimate >= self.target)
+            self.status = 'target reached' if reached.all() else 'pass budget used'
             return True
         return False
 

@@ -53,10 +53,13 @@ def fixed_runs(scene):
 def test_smart_reaches_target_under_the_wall_limit(smart_runs, limit):
     ctrl, r = smart_runs[limit]
     assert meets_target(r, TARGET), r
-    # the run's end judged the last pass (Simulation.run -> end_run): never 'compacting'
+    # the run's end judged the last pass (Simulation.run -> end_run): never 'compacting';
+    # 'target reached' by the controller's own estimates (measured: so in cm_sim compactor
+    # at 40 mm/s; at 45 a segment at the soft start of the lane estimated 0.935)
     assert r['passes'] <= PASS_BUDGET
-    assert ctrl.status == ('target reached' if ctrl.done.all() else 'pass budget used'), \
-        (ctrl.status, ctrl.done)
+    reached = ctrl.done | (ctrl.doc_estimate >= TARGET)
+    assert ctrl.status == ('target reached' if reached.all() else 'pass budget used'), \
+        (ctrl.status, ctrl.done, ctrl.doc_estimate)
     assert r['wall_ppv_peak_mm_s'] < limit, r
     assert r['crushed_kg_m3'] == 0.0
     # it identified the soft zone at the start of the lane and the fill towards the wall
