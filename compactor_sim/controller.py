@@ -37,7 +37,10 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   measures.operating_mode) → also higher frequency.
 * only steady windows count (measures of the run-up, a turnaround and the
   first window are not taken).
-* **stop**: when a pass ends and every segment is done.
+* **stop**: when a pass ends and every segment is done, or the pass budget is used
+  (also when Simulation.run's budget ends the run: ``end_run``); the status then
+  reads 'target reached' if every segment is done or, still rolling, estimated at
+  the target, else 'pass budget used'.
 """
 import math
 
@@ -209,14 +212,29 @@ class SmartController:
         if self.amp[s] < 0.8 * a:      # the wall cuts the amplitude: load longer instead
             self.speed[s] = min(v, self.speed_capped)
 
+    def _pass_ended(self, passes):
+        """Judge the pass that ended (``passes`` done); True when the run should stop,
+        with the status saying why."""
+        self._pass = passes
+        self._close_pass()
+        if self.done.all() or self._pass >= self.max_passes:
+            # at the budget's end a segment still rolling counts if its estimate reached
+            # the target itself (the margin only guards the decision to stop early)
+            reached = self.done | (self.doc_estimate >= self.target)
+            self.status = 'target reached' if reached.all() else 'pass budget used'
+            return True
+        return False
+
+    def end_run(self, passes: int) -> None:
+        """The run stopped after ``passes`` passes (Simulation.run's budget) before a
+        window of the next pass could tell: judge the last pass as its end would be."""
+        if passes != self._pass:
+            self._pass_ended(passes)
+
     def update(self, w, sim):
         """Next settings from one measurement window, or None to stop."""
-        if w.passes != self._pass:
-            self._pass = w.passes
-            self._close_pass()
-            if self.done.all() or self._pass >= self.max_passes:
-                self.status = 'target reached' if self.done.all() else 'pass budget used'
-                return None
+        if w.passes != self._pass and self._pass_ended(w.passes):
+            return None
         s = self.segment_of(w.x_m)
         st = w.settings
         vibrating = st.amplitude_mm > 0

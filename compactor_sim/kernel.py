@@ -45,12 +45,23 @@ import math
 import numpy as np
 
 from compactor_sim.drum import footprint_forces, njit
+from compactor_sim.soil import crush_drop_kg_m3
 
 _EMPTY = np.zeros(1)
+_crush_drop = njit(cache=True, error_model='numpy')(crush_drop_kg_m3)
 
 # run_steps' reasons to return (Simulation.advance acts on them)
 # (SOURCE_MOVED is no longer returned: the loop moves the damping itself, _set_source)
 WINDOW, PASS_ENDED, SOURCE_MOVED, END_TIME = range(1, 5)
+# layout of the energy audit's accumulators of run_steps (J, summed over the steps): the
+# exciter's and gravity's work on the drum, the contact's on the drum and on the ground,
+# the ground's dampers, its mass-proportional damping and absorbing boundaries, the shear
+# links' slip, the change of rest shape (compaction, flow, crushing) and the stiffness
+# updates (links re-derived at a new density, their forces kept), and the contact's work
+# on the top cells' settlement by their change of shape (the surface offset); 'scheme': the
+# explicit step's O(dt²) energy terms (_audit_ground)
+AUDIT = ('exciter', 'gravity', 'drum_contact', 'ground_contact', 'dampers', 'absorbed',
+         'slip', 'rest_shape', 'stiffness', 'surface', 'scheme')
 # layout of the drum state and constants arrays of run_steps
 DRUM_STATE = ('x', 'direction', 'passes', 'phase', 'z', 'v', 'a', 'force', 'exciter',
               'amplitude_mm', 'frequency_hz', 'delivered_j', 'time_s', 'ppv', 'k',
@@ -300,14 +311,97 @@ def advance_compiled(g, j0=0, top_forces=None):
 
 
 @njit(cache=True, error_model='numpy')
+def elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area_m3):
+    """Elastic energy of the ground (J): Σ T²/(2k) over the links with k > 0, plus
+    Σ V·P²/(2λ) over the quads (the energy of SoilGrid.stored_energy_j without the kinetic
+    part; V = dx·dz·W)."""
+    e = 0.0
+    for T, K in ((Th, Kh), (Tv, Kv)):
+        for l in range(T.size):
+            if K[l] > 0.0:
+                t = float(T[l])
+                e += 0.5 * t * t / K[l]
+    for q in range(P.size):
+        p = float(P[q])
+        e += 0.5 * area_m3 * p * p / lam_q[q]
+    return e
+
+
+@njit(cache=True, error_model='numpy')
+def _audit_links(V0, T0, T, K, K_dt, C, offset, shear_from, shear_to, dt, au):
+    """Energy of one run of links over a step: the dampers' C·Δv²·dt, and what left the
+    elastic energy after the link law's update T_trial = T0 + k·dt·Δv (Δv of the
+    velocities before the step): the relaxation of the rest shape, (T_trial² − T²)/(2k)
+    (normal links), or the shear cap's slip δ = T_trial − T (links shear_from..shear_to),
+    (T0 − δ/2)·δ/k, since the capped force is the one the step applied."""
+    for l in range(T.size):
+        k = K[l]
+        if k <= 0.0:
+            continue
+        dv = float(V0[l + offset]) - float(V0[l])
+        rise = float(K_dt[l]) * dv
+        trial = float(T0[l]) + rise
+        t = float(T[l])
+        lost = 0.5 * (trial * trial - t * t) / k
+        au[10] -= 0.5 * rise * rise / k
+        if shear_from <= l < shear_to:       # the capped force T drove this step's cells,
+            au[6] += lost - rise * (trial - t) / k    # so the slip took (T0 − δ/2)·δ/k
+        else:                                # the relaxation comes after the step's force
+            au[7] += lost
+        au[4] += float(C[l]) * dv * dv * dt
+
+
+@njit(cache=True, error_model='numpy')
+def _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, lam_q,
+                  lam_dt, lam_c, keep, mass, N, nx, dx, dz, W, dt, au):
+    """Where one ground step put the energy (the velocities V0, forces Th0, Tv0 and quads'
+    stress P0 before it, V, Th, Tv, P after; sums into au, AUDIT). Symplectic Euler
+    (T from the old velocities, then V from the new forces) conserves
+    ½·Σm·V² + E_el up to these channels and O(dt²) terms: links (_audit_links), quads
+    (the same for P with λ·dt·ė and the damper λβ·ė²·V), and the mass-proportional
+    damping V ← U·keep, ½·m·(U² − V²) with U = V/keep (cells with keep = 0 are rigid and
+    hold no energy). The O(dt²) terms (au[10], 'scheme'), Σ ½·m·(U − V0)² −
+    Σ (k·dt·Δv)²/(2k) − Σ V·(λ·dt·ė)²/(2λ), are what the explicit step adds beyond the
+    work of the forces (they average out over a free cycle, not under impacts and
+    damping); with them the balance is an identity of the scheme, term by term."""
+    n = V.size
+    _audit_links(V0, Th0, Th, Kh, Kh_dt, Ch, 1, N, n - 1, dt, au)
+    _audit_links(V0, Tv0, Tv, Kv, Kv_dt, Cv, nx, 0, N - nx, dt, au)
+    nq = nx - 1
+    vol = dx * dz * W
+    for q in range(P.size):
+        c = (q // nq) * nx + q % nq
+        rate = quad_rate(V0, c, N, nx, dx, dz)
+        rise = float(lam_dt[q]) * rate
+        trial = float(P0[q]) + rise
+        p = float(P[q])
+        au[7] += 0.5 * vol * (trial * trial - p * p) / lam_q[q]
+        au[10] -= 0.5 * vol * rise * rise / lam_q[q]
+        au[4] += float(lam_c[q]) * rate * rate * vol * dt
+    for i in range(n):
+        k = float(keep[i])
+        if k > 0.0:
+            v = float(V[i])
+            u = v / k
+            m = mass[i % N]
+            au[5] += 0.5 * m * (u * u - v * v)
+            kick = u - float(V0[i])
+            au[10] += 0.5 * m * kick * kick
+
+
+@njit(cache=True, error_model='numpy')
 def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
          uz_top, top_load_acc, dt, relax_step, relax_h_step,
          surface_offset, offset_step, acc_h, acc_v, N, nx, F,
          P, lam_dt, lam_c, relax_q_step, acc_q, dx, dz, W, gc, Q,
-         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca, src):
+         ds, dc, buf, cell_forces, surface, wall_mean, wall, wall_col, cs, ca, src, aud):
     """Drum and ground stepped together, the compaction update (_compact, arguments
     ``ca`` after cs) every substeps (see the module docstring); returns (reason, steps
-    done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place."""
+    done). ``ds`` (DRUM_STATE) and ``cs`` (CS) are updated in place. ``aud`` (_audit_args):
+    the energy audit's accumulators (AUDIT; none: no audit) and its buffers."""
+    au, V0, Th0, Tv0, P0, Kh, Kv, lam_q, mass = aud
+    audit = au.size > 0
+    area = dx * dz * W
     nz = N // nx
     n = V.size
     m, static, slew, turn = dc[0], dc[1], dc[2], dc[3]
@@ -338,8 +432,14 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
             surface[j] = uz_top[j] + surface_offset[j]
         force, j0, j1 = footprint_forces(z, x, radius, surface, dx, ks_w, spread, cell_forces)
         a = (static + exciter - force) / m
+        v_old = v
         v += a * dt
         z += v * dt
+        if audit:                            # ½m(v'² − v²) = F·(v + v')/2·dt exactly
+            step_m = 0.5 * (v_old + v) * dt
+            au[0] += exciter * step_m
+            au[1] += static * step_m
+            au[2] += force * step_m
         to_end = (x1 - x) if direction > 0 else (x - x0)
         since = (x - x0) if direction > 0 else (x1 - x)
         speed = set_v * min(1.0, max(0.15, min(to_end, since) / turn))
@@ -354,6 +454,11 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         relaxing = cs[1] > 0.0
         flowing = cs[2] > 0.0
         flowing = flowing and relaxing
+        if audit:
+            V0[:] = V
+            Th0[:] = Th
+            Tv0[:] = Tv
+            P0[:] = P
         _soil(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext, j0, top,
               uz_top, top_load_acc, dt, relaxing, relax_step, flowing, relax_h_step, surface_offset, offset_step, acc_h, acc_v, N, nx, F,
               P, lam_dt, lam_c, relax_q_step, acc_q, gc, Q, int(cs[12]), int(cs[13]),
@@ -365,6 +470,18 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
             if N + j0 + kk < n:
                 work += top[kk] * V[N + j0 + kk]
         delivered += work * dt
+        if audit:         # the contact's work at the velocities before the step (the
+            for kk in range(top.size):     # scheme's: _audit_ground), and on the top
+                i = N + j0 + kk            # cells' settlement by their change of shape
+                if i < n:
+                    au[3] += top[kk] * V0[i] * dt
+                    if relaxing:
+                        au[9] += top[kk] * offset_step[j0 + kk]
+            if use_ext:
+                for i in range(n):
+                    au[3] += ext[i] * V0[i] * dt
+            _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, lam_q,
+                          lam_dt, lam_c, keep, mass, N, nx, dx, dz, W, dt, au)
         time_s += dt
         buf[0, k], buf[1, k], buf[2, k] = time_s, a, z
         buf[3, k], buf[4, k], buf[5, k] = v, force, phase
@@ -379,7 +496,11 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
         k += 1
         steps += 1
         if cs[0] >= substeps:                # the compaction update, in place
+            if audit:                        # new stiffness under the same forces
+                au[8] += elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area)
             _compact(cs, *ca)
+            if audit:
+                au[8] -= elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area)
         if phase >= end_phase or k >= size:
             reason = WINDOW
             break
@@ -419,6 +540,17 @@ def _source_args(g):
             _cell_view(g, g._alpha_absorb), _flat(g.alpha_per_s), g.keep, g.dt_s, g.wall)
 
 
+def _audit_args(g):
+    """_run's ``aud``: SoilGrid ``g``'s audit accumulators ``g.audit`` (AUDIT, J; an empty
+    array, no audit, when g has none) and the buffers of the state before a step."""
+    au = getattr(g, 'audit', None)
+    if au is None:
+        return (_EMPTY[:0], g.V, g.Th, g.Tv, g.P, g.Kh, g.Kv, g.lam_q, _EMPTY)
+    if getattr(g, '_audit_buf', None) is None:
+        g._audit_buf = (g.V.copy(), g.Th.copy(), g.Tv.copy(), g.P.copy())
+    return (au, *g._audit_buf, g.Kh, g.Kv, g.lam_q, _cell_view(g, g.mass_kg))
+
+
 def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
     """Call the compiled drum + ground loop (with the compaction updates) on SoilGrid
     ``g``; returns (reason, steps)."""
@@ -431,7 +563,7 @@ def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
                          _ground_consts(g), _quad_buffer(g), ds, dc, buf, cell_forces, surface,
                          wall_mean,
                          g.wall, g.wall_ppv_col, _state_to(g), _compaction_args(g),
-                         _source_args(g))
+                         _source_args(g), _audit_args(g))
     _state_from(g)
     g.time_s = float(ds[17])
     if g.source_x_m is not None and g.spreading_exponent > 0:
@@ -549,6 +681,7 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
     tau_loose, tau_dense, tau_crush, crush_onset = cc[5], cc[6], cc[7], cc[8]
     p_crush_max, crush_ratio, tau_flow = cc[9], cc[10], cc[11]
     crush_energy, crush_energy_loose = cc[12], cc[13]      # cc[14] t_mem: in cache[0]
+    loosening, release, poisson = cc[15], cc[16], cc[17]
     new, eps, dh, ch, cv, pq, sx, sz, above = (work[0], work[1], work[2], work[6], work[7],
                                                work[8], work[9], work[10], work[11])
     N = rho.size
@@ -623,8 +756,11 @@ def _compaction(acc_q, acc_h, acc_v, top_load_acc, k, dt, nx, dx, dz, W, substep
             damage[c] += dt * (p / p_crush[c] - 1.0) / crush_onset[c]
             crush = damage[c] >= 1.0
         if crush or by_energy:
-            rate = (p / p_crush[c] - (0.0 if by_energy else 1.0)) / tau_crush[c]
-            drop = (r - rho_broken[c]) * (1.0 - math.exp(-dt * rate))
+            peak = max(damage[2 * N + c], r)          # the densest the cell reached
+            damage[2 * N + c] = peak
+            drop = _crush_drop(r, peak, rho_broken[c], loosening[c], release[c],
+                               p / p_crush[c] - (0.0 if by_energy else 1.0), tau_crush[c],
+                               dt, sz[c], E[c], poisson[c])
             new[c] = r - drop
             crushed += drop
             changed, last = True, c
@@ -810,7 +946,7 @@ def _limits(coh, tan_phi, p_geo, last_p, nx, dx, dz, W, Sh, Sv, S, negS, tau):
 _CELL_CONST = ('rho_max_kg_m3', 'rho_loose_kg_m3', 'rho_broken_kg_m3', 'p_c0_pa', 'p_ref_pa',
                'tau_loose_s', 'tau_dense_s', 'tau_crush_s', 'crush_onset_s', 'p_crush_pa',
                'crush_loose_ratio', 'tau_flow_s', 'crush_energy_ratio', 'crush_energy_loose_factor',
-               'crush_memory_s')
+               'crush_memory_s', 'crush_loosening', 'crush_release_ratio', 'poisson')
 _LAW_CONST = ('e_loose_pa', 'e_dense_pa', 'beta_loose_s', 'beta_dense_s', 'cohesion_loose_pa',
               'cohesion_dense_pa', 'rho_loose_kg_m3', 'rho_max_kg_m3')
 # layout of the compaction state array (CS): flags and counters of SoilGrid
