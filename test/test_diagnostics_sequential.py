@@ -1,0 +1,158 @@
+"""The sequential test (diagnostics.sequential) on series it did not make: Gaussian iid
+and AR(1) series from numpy. Its false-alarm rate against the stated ARL, its delay
+against Lorden's bound, its latch and its baseline."""
+import numpy as np
+import pytest
+
+from diagnostics.sequential import (ARM_WINDOWS, CLEAR_WINDOWS, FALSE_ALARM_WINDOWS,
+                                    REFERENCES_SIGMA, SequentialShiftTest, chart_thresholds,
+                                    cusum_step, ideal_delay_windows, siegmund_arl)
+
+
+def run_lengths(rng, arl, n_runs, n_steps, rho=0.0, weight=1.0, shift=0.0, n_series=1):
+    """Steps until the multi-chart CUSUM of ``n_series`` series (thresholds as the test
+    sets them) first alarms, for n_runs parallel AR(1) streams of unit variance (NaN: no
+    alarm in n_steps)."""
+    h = chart_thresholds(arl, n_series)[:, None, None]
+    k = np.asarray(REFERENCES_SIGMA)[:, None, None]
+    pos = np.zeros((len(REFERENCES_SIGMA), n_series, n_runs))
+    neg = np.zeros_like(pos)
+    rl = np.full(n_runs, np.nan)
+    e = rng.normal(size=(n_series, n_runs))
+    for n in range(n_steps):
+        e = rho * e + np.sqrt(1.0 - rho * rho) * rng.normal(size=e.shape)
+        pos, neg = cusum_step(pos, neg, e + shift, k, weight)
+        hit = np.any(pos >= h, axis=(0, 1)) | np.any(neg >= h, axis=(0, 1))
+        rl[hit & np.isnan(rl)] = n + 1
+    return rl
+
+
+def test_siegmund_arl_matches_a_single_chart():
+    # one chart, no Bonferroni: Siegmund's ARL against the simulated mean run length
+    rng = np.random.default_rng(3)
+    k, h = 0.5, 4.0
+    pos = np.zeros(4000)
+    rl = np.full(4000, np.nan)
+    for n in range(6000):
+        pos = np.maximum(0.0, pos + rng.normal(size=pos.size) - k)
+        rl[(pos >= h) & np.isnan(rl)] = n + 1
+    assert not np.isnan(rl).any()
+    assert 0.8 < np.mean(rl) / siegmund_arl(h, k) < 1.25
+
+
+@pytest.mark.parametrize('n_series', [1, 4])
+def test_false_alarm_rate_iid(n_series):
+    rng = np.random.default_rng(10 + n_series)
+    arl = 200.0
+    rl = run_lengths(rng, arl, 1500, 5000, n_series=n_series)
+    assert np.isnan(rl).mean() < 0.02
+    measured = np.nanmean(rl)
+    # at least as strict as stated (the union bound and the overshoot are conservative)
+    assert 0.7 * arl < measured < 4.0 * arl, measured
+
+
+def test_false_alarm_rate_ar1_counts_independent_windows():
+    # overlapping windows: AR(1) with ρ = 0.8, m = (1 + ρ)/(1 − ρ) = 9 steps per
+    # independent window; each step weighs 1/m, the ARL is counted in independent windows
+    rng = np.random.default_rng(7)
+    rho, arl = 0.8, 100.0
+    m = (1 + rho) / (1 - rho)
+    rl = run_lengths(rng, arl, 1000, 20000, rho=rho, weight=1.0 / m) / m
+    assert np.isnan(rl).mean() < 0.02
+    assert 0.7 * arl < np.nanmean(rl) < 5.0 * arl, np.nanmean(rl)
+    # unweighted, the same series would alarm far too often: the weights matter
+    fast = run_lengths(rng, arl, 1000, 20000, rho=rho) / m
+    assert np.nanmean(fast) < 0.5 * arl
+
+
+@pytest.mark.parametrize('shift_sigma', [1.0, 2.0, 5.0])
+def test_delay_against_lordens_bound(shift_sigma):
+    rng = np.random.default_rng(int(shift_sigma * 10))
+    rl = run_lengths(rng, FALSE_ALARM_WINDOWS, 1000, 400, shift=shift_sigma)
+    assert not np.isnan(rl).any()
+    ideal = ideal_delay_windows(shift_sigma, FALSE_ALARM_WINDOWS)
+    assert 0.5 * ideal < np.mean(rl) <= 2.0 * ideal, (np.mean(rl), ideal)
+
+
+def _learnt(rng, n_windows, f_hz=20.0, sigma_hz=0.1, **kw):
+    test = SequentialShiftTest(**kw)
+    for _ in range(n_windows):
+        out = test.update({0: f_hz + sigma_hz * rng.normal()})
+    return test, out
+
+
+def test_arms_after_the_baseline_and_its_error():
+    rng = np.random.default_rng(1)
+    test, out = _learnt(rng, int(ARM_WINDOWS))     # judged before it is learnt
+    assert not out[0]['armed'] and not np.isfinite(out[0]['z'])
+    out = test.update({0: 20.0})
+    assert out[0]['armed'] and np.isfinite(out[0]['z'])
+    test, out = _learnt(rng, 400)
+    o = out[0]
+    assert o['n_eff'] == pytest.approx(399)    # before this window
+    assert 0.08 < o['sigma'] < 0.12
+    assert o['baseline'] == pytest.approx(20.0, abs=4 * 0.1 / np.sqrt(400))
+    assert o['baseline_se'] == pytest.approx(o['sigma'] / np.sqrt(399))
+
+
+def test_latch_holds_a_lasting_shift_then_clears_on_return_and_on_reset():
+    rng = np.random.default_rng(2)
+    sig = 0.1
+    test, _ = _learnt(rng, 300, sigma_hz=sig)
+    base = test.series[0].mean
+    flagged = None
+    for n in range(400):             # a 1.5 σ_w shift that lasts
+        out = test.update({0: 20.0 + 1.5 * sig + sig * rng.normal()})
+        if out[0]['alarm'] and flagged is None:
+            flagged = n
+        if flagged is not None:
+            assert out[0]['alarm'], n    # never lets go while the shift is there
+    assert flagged is not None and flagged < 3 * ideal_delay_windows(1.5, FALSE_ALARM_WINDOWS)
+    # frozen once a chart passed FREEZE_FRACTION of its threshold: the change's first
+    # windows only are learnt, a few of the hundreds of baseline windows
+    assert abs(test.series[0].mean - base) < 0.05 * sig
+    assert out[0]['statistic'] > 1.0
+    cleared = None
+    for n in range(400):             # back to the baseline
+        out = test.update({0: 20.0 + sig * rng.normal()})
+        if not out[0]['alarm']:
+            cleared = n
+            break
+    assert cleared is not None and CLEAR_WINDOWS <= cleared < 5 * CLEAR_WINDOWS, cleared
+    for _ in range(100):
+        out = test.update({0: 20.0 + 1.5 * sig + sig * rng.normal()})
+    assert out[0]['alarm']
+    test.reset()
+    out = test.update({0: 20.0 + 1.5 * sig})
+    assert not out[0]['alarm'] and not out[0]['armed']
+
+
+def test_healthy_series_keeps_learning_up_to_the_cap_without_alarm():
+    rng = np.random.default_rng(4)
+    test = SequentialShiftTest(cap_windows=200)
+    alarms = 0
+    for _ in range(2000):     # 10 weights of 0.3: 600 windows, three times the cap
+        v = {0: 10.0 + 0.05 * rng.normal(), 1: 30.0 + 0.2 * rng.normal()}
+        v['common'] = test.common_percent(v)
+        out = test.update(v, weight=0.3)
+        alarms += any(o['alarm'] for o in out.values())
+    assert alarms == 0
+    assert test.series[0].n_eff == pytest.approx(200, abs=0.31)
+    assert out['common']['armed']
+
+
+def test_common_shift_pools_the_modes():
+    # a shift of every mode by 0.7 σ each: the pooled series sees it first
+    rng = np.random.default_rng(5)
+    test = SequentialShiftTest()
+    sig = [0.02, 0.06, 0.1]
+    f = [10.0, 30.0, 50.0]
+    for n in range(500):
+        d = 0.0 if n < 200 else -0.007
+        v = {i: f[i] * (1 + d) + sig[i] * rng.normal() for i in range(3)}
+        v['common'] = test.common_percent(v)
+        out = test.update(v)
+        if out['common']['alarm']:
+            break
+    assert out['common']['alarm'] and n < 300
+    assert out['common']['shift'] == pytest.approx(-0.7, abs=0.5)
