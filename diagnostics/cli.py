@@ -180,13 +180,16 @@ def cmd_analyze(args):
         modes = [(t_.index + 1, t_.freq_hz, t_.baseline_hz, t_.shift_percent, t_.is_new)
                  for t_ in r.report.modes]
         if args.json:
+            common = r.sequential.get('common', {})
             out.write(json.dumps({
                 't_end_s': r.t_end_s, 'level': NAMES[r.level], 'blind': r.blind,
                 'baseline_ready': r.report.baseline_ready,
                 'stiffness_ratio_estimate': _num(r.report.stiffness_ratio_estimate()),
-                'modes': [{'mode': i, 'freq_hz': _num(f), 'baseline_hz': _num(f0),
-                           'shift_percent': _num(s), 'new': new}
-                          for i, f, f0, s, new in modes]}) + '\n')
+                'common_shift_percent': _num(common.get('shift', float('nan'))),
+                'common_shift_statistic': _num(common.get('statistic', float('nan'))),
+                'persistent': r.persistent_words() or None,
+                'modes': [{k: _num(v) if isinstance(v, float) else v for k, v in row.items()}
+                          for row in r.mode_rows()]}) + '\n')
             continue
         text = '  '.join(f'{f:.2f}' + ('' if not r.report.baseline_ready else
                                         f' ({s:+.2f})') + ('*new' if new else '')

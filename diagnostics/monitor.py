@@ -3,7 +3,10 @@
 Glue of the core modules, used by the node and by the benchmark alike:
 CrossSpectrumAccumulator (each sample transformed once) → every ``hop_s`` an
 identification on the long window (``window_s``, accurate) → ModeTracker →
-LevelDetector on the largest |shift %|.
+LevelDetector on the largest |shift %| (large steps, window by window), and a
+sequential test (SequentialShiftTest: CUSUM on each mode's frequency and on their
+common shift, against a baseline that keeps improving while healthy) for small shifts
+that last; its alarms latch.
 
 Step changes (a tooth crack appears at once) would take a whole long window
 to show; so a short window (``fast_window_s``) is identified as well, and
@@ -29,9 +32,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from diagnostics.detector import WARN, LevelDetector
+from diagnostics.detector import ERROR, OK, WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, segments_for
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
+from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
 
 
@@ -53,7 +57,11 @@ class MonitorConfig:
     steady cycle (the long fit at the first hop of every steady_hops) all come that much
     later than those of a monitor fed the same stream times; after a gap or a restarted
     stream only the fractional part is left out (the segments keep ending elsewhere). 0
-    for a monitor alone; a fleet gives its monitors distinct phases."""
+    for a monitor alone; a fleet gives its monitors distinct phases.
+    ``sequential_arl_windows``: the sequential test's mean independent windows (one per
+    window_s) between false alarms (sequential.FALSE_ALARM_WINDOWS: ~278 h of stream at
+    the default 10 s window); ``sequential_arm_windows``: independent healthy windows
+    its baseline needs before it is armed; 0 turns the sequential test off."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -79,6 +87,8 @@ class MonitorConfig:
     hop_phase: float = 0.0
     gate: float = 0.15
     min_mac: float = 0.5
+    sequential_arl_windows: float = FALSE_ALARM_WINDOWS
+    sequential_arm_windows: float = ARM_WINDOWS
     derived: tuple = ()
 
     def summary(self):
@@ -257,6 +267,63 @@ class WindowResult:
     cpu_s: float = float('nan')   # CPU time of this thread for the analysis (compute_s is
     #                               wall time, which includes waiting on a loaded machine)
     common_dof: float = float('nan')   # effective degrees of freedom of common_shift's std
+    sequential: dict = field(default_factory=dict)   # SequentialShiftTest.update's output
+    #                               (key: track index, or 'common'); {} when not fed
+
+    def mode_rows(self) -> list:
+        """Per tracked mode, what a user needs to judge it (status and ``cm_sim analyze
+        --json``): mode (1-based), freq_hz and freq_std_hz (this window), damping_ratio
+        and damping_std (σ_ζ ≈ σ_f/f: the half-power bandwidth 2ζf is as uncertain as its
+        centre, the bandwidth-time rule of window_uncertainty_hz; an order of magnitude,
+        not checked against the scatter), mac_baseline, baseline_hz and its standard
+        error, shift_percent, the sequential test's shift_sigma (z) and statistic (S/h,
+        >= 1 alarm), and a message in words."""
+        rows = []
+        for t in self.report.modes:
+            q = self.sequential.get(t.index, {})
+            se = q.get('baseline_se', float('nan'))
+            rows.append(dict(
+                mode=t.index + 1, freq_hz=t.freq_hz, freq_std_hz=t.freq_std_hz,
+                damping_ratio=t.damping_ratio,
+                damping_std=t.freq_std_hz / t.freq_hz if t.freq_hz > 0 else float('nan'),
+                mac_baseline=t.mac_baseline, baseline_hz=t.baseline_hz,
+                baseline_std_error_hz=se, shift_percent=t.shift_percent,
+                shift_sigma=q.get('z', float('nan')),
+                statistic=q.get('statistic', float('nan')), new=bool(t.is_new),
+                message=mode_message(t, q)))
+        return rows
+
+    def persistent_words(self) -> str:
+        """The sequential test's held alarms in words ('' when none): which series,
+        their shift and statistic."""
+        parts = []
+        for key, q in self.sequential.items():
+            if not q['alarm']:
+                continue
+            if key == 'common':
+                parts.append(f'common shift {q["shift"]:+.3f} %')
+            else:
+                parts.append(f'mode {key + 1} {100 * q["shift"] / q["baseline"]:+.3f} %')
+            parts[-1] += f' (CUSUM {q["statistic"]:.2f} of its threshold)'
+        return 'persistent shift: ' + ', '.join(parts) if parts else ''
+
+
+def mode_message(track, seq) -> str:
+    """One tracked mode's state in words, from its track and its sequential test's
+    output ``seq`` ({} when not fed)."""
+    if track.is_new:
+        return f'new mode at {track.freq_hz:.2f} Hz'
+    if not np.isfinite(track.freq_hz):
+        return 'not seen in the last windows'
+    if not seq:
+        return f'shift {track.shift_percent:+.2f} % (no sequential test yet)'
+    if not seq['armed']:
+        return (f'shift {track.shift_percent:+.2f} %; learning the baseline '
+                f'({seq["n_eff"]:.0f} windows)')
+    words = 'persistent shift' if seq['alarm'] else 'within the baseline'
+    return (f'{words}: {100 * seq["shift"] / seq["baseline"]:+.3f} % of '
+            f'{seq["baseline"]:.3f} ± {seq["baseline_se"]:.3f} Hz, {seq["z"]:+.1f} sigma '
+            f'this window, CUSUM {seq["statistic"]:.2f} of its threshold')
 
 
 class ModalMonitor:
@@ -326,6 +393,19 @@ class ModalMonitor:
                                    hops_per_window=max(1.0, self.n_long / self.hop_segments))
         self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
+        self.sequential = None
+        if cfg.sequential_arm_windows > 0:
+            # σ_w floored as the per-window test floors it: shift_floor_percent of the mode
+            # (the common series is in % already)
+            fl = cfg.shift_floor_percent
+
+            def floor(key, mean):
+                return fl if key == 'common' else fl / 100.0 * abs(mean)
+            self.sequential = SequentialShiftTest(cfg.sequential_arl_windows,
+                                                  arm_windows=cfg.sequential_arm_windows,
+                                                  floor=floor)
+        self._seq_hop = None       # hop of the last window fed to the sequential test
+        self._seq_last = {}        # and its output
         self.windows_analysed = 0
         self.hops_steady = 0       # hops whose long-window fit was left out (steady_hops)
         self._hops = 0             # hops analysed or passed (the steady cycle's clock)
@@ -354,6 +434,10 @@ class ModalMonitor:
                                                sum(not t.is_new for t in self.tracker.tracks))
         self.tracker.reset(baseline_hz)
         self.detector.reset()
+        if self.sequential is not None:
+            self.sequential.reset()
+        self._seq_hop = None
+        self._seq_last = {}
         self._empty_bands = {}
         self._common = []
         self._change_count = 0
@@ -515,6 +599,9 @@ class ModalMonitor:
         else:
             level = self.detector.level
         blind = self._blind(spectra, modes, report)
+        seq = self._sequential_update(report, hop, n - start >= self.n_long, learn=before == OK and level == OK
+                                      and blind is None and self.detector.quiet())
+        level = max(level, self._sequential_level(seq))
         if blind is not None:
             level = max(level, WARN)
         if level != before or self.level_since_s is None:
@@ -522,8 +609,38 @@ class ModalMonitor:
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
-                                 blind, common[:2], time.thread_time() - cpu_start, common[2])
+                                 blind, common[:2], time.thread_time() - cpu_start, common[2],
+                                 seq)
         return self.last
+
+    def _sequential_update(self, report, hop, whole, learn):
+        """Feed this window's baseline-mode frequencies and their common shift to the
+        sequential test (``whole`` long windows only: a shorter one after a restart
+        scatters more than the baseline's). Each counts as (hops since the last one fed)/(hops per
+        window) of an independent window, at most 1. ``learn``: the baseline may take
+        this window (nothing else raised). Returns its output ({} when not fed)."""
+        test = self.sequential
+        if test is None or not report.baseline_ready or not whole:
+            return {}
+        per_window = max(1.0, self.n_long / self.hop_segments)
+        weight = 1.0 if self._seq_hop is None else min(1.0, (hop - self._seq_hop) / per_window)
+        self._seq_hop = hop
+        values = {t.index: t.freq_hz for t in report.modes
+                  if not t.is_new and t.missed == 0 and np.isfinite(t.freq_hz)}
+        values['common'] = test.common_percent(values)
+        self._seq_last = test.update(values, weight, learn)
+        return self._seq_last
+
+    def _sequential_level(self, seq):
+        """WARN while the sequential test holds an alarm on any series ("persistent
+        shift"), ERROR when such a series' shift is also at error_shift_percent."""
+        level = OK
+        for key, q in seq.items():
+            if q['alarm']:
+                pct = q['shift'] if key == 'common' else 100.0 * q['shift'] / q['baseline']
+                level = max(level, ERROR if abs(pct) >= self.cfg.error_shift_percent
+                            else WARN)
+        return level
 
     def _common_shift(self, report, t_end):
         """The shift common to the modes, pooled over time, and its prediction-interval

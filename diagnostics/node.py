@@ -403,6 +403,16 @@ class DiagnosticsNode(ManagedNode):
                 st.add(f'mode_{i}_freq_std_hz', float(t.freq_std_hz))
                 if t.is_new:
                     st.add(f'mode_{i}_new', True)
+            for row in r.mode_rows():       # uncertainties, MAC, the sequential test
+                i = row['mode']
+                for k in ('damping_std', 'mac_baseline', 'baseline_std_error_hz',
+                          'shift_sigma', 'statistic'):
+                    st.add(f'mode_{i}_{k}', float(row[k]))
+                st.add(f'mode_{i}_message', row['message'])
+            common = r.sequential.get('common')
+            if common:
+                st.add('common_shift_percent', float(common['shift']))
+                st.add('common_shift_statistic', float(common['statistic']))
             st.add('stiffness_ratio_estimate', float(r.report.stiffness_ratio_estimate()))
             st.add('max_abs_shift_percent', float(r.severity))
             st.add('window_length_s', float(r.length_s))
@@ -475,7 +485,8 @@ class DiagnosticsNode(ManagedNode):
             text = 'modes at baseline: ' + text
         if r.report.new_modes:
             text += '; new mode(s) at ' + ', '.join(f'{t.freq_hz:.2f} Hz' for t in r.report.new_modes)
-        return text
+        held = r.persistent_words()
+        return text + ('; ' + held if held else '')
 
     def _on_reset(self, request, response):
         # The analysis (and the DDS reader queue) may lag the input: the new baseline is

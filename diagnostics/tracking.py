@@ -98,6 +98,8 @@ class TrackedMode:
     baseline_freq_std_hz: float = float('nan')  # RMS of the baseline windows' own σ_w
     freq_std_hz: float = float('nan')       # this window's estimate: spread over model orders
     missed: int = 0
+    baseline_subspace: np.ndarray = field(repr=False, default=None)   # shape(s) when learnt
+    mac_baseline: float = float('nan')      # MAC of this window's shape to the baseline's
     history: list = field(default_factory=list, repr=False)
     std_history: list = field(default_factory=list, repr=False)
 
@@ -315,6 +317,9 @@ class ModeTracker:
         track.damping_ratio = mode.damping_ratio
         track.freq_std_hz = getattr(mode, 'freq_std_hz', float('nan'))
         track.missed = 0
+        b = track.baseline_subspace
+        track.mac_baseline = float('nan') if b is None or b.shape[0] != len(mode.shape) else \
+            float(subspace_mac(b, mode.shape) if b.shape[1] > 1 else mac(b[:, 0], mode.shape))
         track.history.append(mode.freq_hz)
         track.std_history.append(track.freq_std_hz)
         del track.history[:-50]
@@ -418,6 +423,7 @@ class ModeTracker:
         s = np.asarray(stds, float)
         s = s[np.isfinite(s)]
         t.baseline_freq_std_hz = float(np.sqrt(np.mean(s * s))) if len(s) else float('nan')
+        t.baseline_subspace = None if t.subspace is None else t.subspace.copy()
 
     def _moving_copy(self, mode, min_mac=0.8):
         """True if ``mode`` has the shape of a tracked mode within the gate: the same mode

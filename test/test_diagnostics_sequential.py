@@ -156,3 +156,41 @@ def test_common_shift_pools_the_modes():
             break
     assert out['common']['alarm'] and n < 300
     assert out['common']['shift'] == pytest.approx(-0.7, abs=0.5)
+
+
+def test_monitor_flags_a_lasting_half_percent_shift_and_holds_it():
+    """A 3-mass chain built with scipy (1 % damped, 7-29 Hz, output-only SSI at 200 Hz,
+    default 10 s windows, the test armed after 20 healthy windows instead of 30 to keep
+    the stream short): seven healthy minutes, no window leaves OK; then every spring loses 1 % (every mode −0.5 %, about 1-1.5
+    window scatters each, below warn_shift_percent: no window alone flags it). The
+    sequential test flags a persistent shift and holds it to the end."""
+    import sys
+    sys.path.insert(0, __file__.rsplit('/', 1)[0])
+    from chain_support import chain, simulate_chain
+    from diagnostics.detector import OK, WARN
+    from diagnostics.monitor import ModalMonitor, MonitorConfig
+    fs, onset_s = 200.0, 420.0
+    M, K, C, f0 = chain(3, 1e4, zeta=0.01)
+    M2, K2, C2, f1 = chain(3, 1e4 * 0.995 ** 2, zeta=0.01)
+    assert np.allclose(f1 / f0, 0.995)
+    mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=fs, sequential_arm_windows=20))
+    res = []
+    for seed, t0, dur in ((21, 0.0, onset_s), (121, onset_s, 300.0)):
+        y = simulate_chain(*(M, K, C) if t0 == 0 else (M2, K2, C2), fs, dur, seed=seed)[1]
+        for i in range(0, len(y), 100):
+            res += mon.add(y[i:i + 100], t0 + i / fs)
+    healthy = [r for r in res if r.t_end_s <= onset_s]
+    armed = [r for r in healthy if r.sequential and r.sequential['common']['armed']]
+    assert len(armed) >= 40
+    assert all(r.level == OK for r in healthy), [(r.t_end_s, r.level) for r in healthy
+                                                  if r.level]
+    after = [r for r in res if r.t_end_s > onset_s + 10.0]
+    assert all(r.severity == 0.0 for r in after)      # the per-window path sees nothing
+    first = next((i for i, r in enumerate(after) if r.level >= WARN), None)
+    assert first is not None and after[first].t_end_s - onset_s < 250.0
+    assert all(r.level >= WARN for r in after[first:])
+    rows = after[-1].mode_rows()
+    assert any(row['message'].startswith('persistent shift') for row in rows)
+    # the common shift against the sequential baseline, averaged over the shifted windows
+    common = [r.sequential['common']['shift'] for r in after]
+    assert -0.9 < np.nanmean(common) < -0.1
