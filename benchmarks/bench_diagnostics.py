@@ -24,6 +24,12 @@ Tables printed:
  3. false alarms over simulated hours of healthy running with noise (faster than real time),
     and the monitor's CPU per second of stream (what each monitor of a fleet costs).
  4. compute per analysed window in the streaming monitor (6 channels at 5 kHz).
+ 8. (--sequential: this table only, a few minutes) the sequential test on scipy systems:
+    after a healthy stream arms it, every stiffness scaled so that the common shift is
+    1, 2 and 5 window scatters σ_w (its measured healthy scatter); the delay to flag
+    (independent windows of post-change data) against Lorden's bound at the same
+    false-alarm ARL, whether the alarm held to the end; the monitor's CPU per stream
+    second with the test off and on.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
@@ -686,6 +692,81 @@ def table_short_streams(n_seeds, durations_s=(60.0, 120.0), windows_s=(20.0, 30.
     return rows
 
 
+# --------------------------------------------------------------------- table 8
+def _sequential_systems():
+    """(name, n_channels, stream(duration_s, seed, stiffness_factor), fs): scipy systems
+    independent of the gearbox (chain_response, modal_stream)."""
+    fs = 200.0
+    shapes = np.array([[1.0, 0.6], [0.5, -1.0]])
+
+    def chain(duration_s, seed, factor):
+        return chain_response(fs, duration_s, 0.01, 1e4, 0.05, seed, stiffness_factor=factor)[0]
+
+    def two(duration_s, seed, factor):
+        return modal_stream(fs, duration_s, np.array([12.0, 31.0]) * np.sqrt(factor), 0.015,
+                            shapes, 0.05, seed)
+    return [('3-mass chain 7-29 Hz, zeta 1 %, SSI', 3, chain, fs),
+            ('2 modes 12/31 Hz, zeta 1.5 %, SSI', 2, two, fs)]
+
+
+def _feed(mon, y, t0, fs, cpu=None):
+    out = []
+    c0 = time.thread_time()
+    for i in range(0, len(y), 100):
+        out += mon.add(y[i:i + 100], t0 + i / fs)
+    if cpu is not None:
+        cpu.append(time.thread_time() - c0)
+    return out
+
+
+def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
+    """Table 8 (module docstring). Returns rows: name, shift, delay (windows or None),
+    ideal, held."""
+    import copy
+
+    from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, ideal_delay_windows
+    print('\nTable 8: sequential test (CUSUM) on scipy systems, default 10 s windows; '
+          f'false-alarm ARL {FALSE_ALARM_WINDOWS:g} independent windows')
+    print(f"{'system':<38} {'shift':>6} {'sigma_c %':>9} {'delay win':>9} {'ideal':>6} "
+          f"{'ratio':>6} {'held':>5}")
+    rows, cpu_rows = [], []
+    for name, n_ch, stream, fs in _sequential_systems():
+        W = MonitorConfig().window_s
+        learn_s = (ARM_WINDOWS + 8) * W
+        mon = ModalMonitor(n_ch, False, stream_config(sample_rate_hz=fs))
+        _feed(mon, stream(learn_s, 1, 1.0), 0.0, fs)
+        sig = mon.sequential.series['common'].std        # % (the common series' scatter)
+        for k, d in enumerate(shifts_sigma):
+            ideal = ideal_delay_windows(d, FALSE_ALARM_WINDOWS)
+            run_s = (2.0 * ideal + 3.0) * W               # to twice the ideal, and a margin
+            m = copy.deepcopy(mon)
+            factor = (1.0 - d * sig / 100.0) ** 2         # every mode -d sigma_c
+            res = _feed(m, stream(run_s, 10 + k, factor), learn_s, fs)
+            flag = next((r.t_end_s for r in res if r.level >= WARN), None)
+            delay = None if flag is None else (flag - learn_s) / W
+            held = flag is not None and all(r.level >= WARN for r in res if r.t_end_s >= flag)
+            rows.append(dict(name=name, shift=d, delay=delay, ideal=ideal, held=held))
+            print(f"{name:<38} {d:>5g}s {sig:>9.3f} "
+                  + (f'{delay:>9.1f}' if delay is not None else f"{'-':>9}")
+                  + f' {ideal:>6.1f} ' + (f'{delay / ideal:>6.2f}' if delay else f"{'-':>6}")
+                  + f" {'yes' if held else 'no':>5}")
+        # CPU per stream second, the test off (arm 0) and on (armed after 3 windows, so
+        # its charts run through most of the stream)
+        y = stream(cpu_s, 2, 1.0)
+        cpu = {}
+        for label, arm in (('off', 0), ('on', 3)):
+            spent = []
+            _feed(ModalMonitor(n_ch, False, stream_config(sample_rate_hz=fs,
+                                                          sequential_arm_windows=arm)),
+                  y, 0.0, fs, spent)
+            cpu[label] = 1e3 * spent[0] / cpu_s
+        cpu_rows.append((name, cpu['off'], cpu['on']))
+    print(f"{'CPU per stream second':<38} {'test off ms/s':>14} {'test on ms/s':>13}")
+    for name, off, on in cpu_rows:
+        print(f'{name:<38} {off:>14.2f} {on:>13.2f}')
+    return rows, cpu_rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
@@ -705,6 +786,8 @@ def main(argv=None):
                          'steady (default: MonitorConfig.steady_hops; 1 = every hop)')
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
+    ap.add_argument('--sequential', action='store_true',
+                    help='table 8 only: the sequential test\'s delays and CPU (a few minutes)')
     a = ap.parse_args(argv)
     if a.hop_s is not None and not 0.05 <= a.hop_s <= 60.0:
         ap.error(f'--hop-s {a.hop_s:g}: expected 0.05-60 s')
@@ -754,6 +837,15 @@ def main(argv=None):
     if not tables or not tables <= set(range(1, 8)):
         ap.error(f'--tables: numbers 1-7, got {a.tables!r}')
     t_all = time.perf_counter()
+    if a.sequential:
+        rows8, cpu8 = table_sequential()
+        print('\nTargets')
+        for r in rows8:
+            ok8 = r['delay'] is not None and r['delay'] <= 2.0 * max(r['ideal'], 1.0) \
+                and r['held']
+            print(f"  [{'PASS' if ok8 else 'FAIL'}] {r['name']}, {r['shift']:g} sigma: "
+                  'flagged within twice the ideal delay (at least one window) and held')
+        return 0
     rows1 = table_identification(ident, 2 if a.quick else 3, with_pyoma) if 1 in tables else []
     rows2 = table_detection(det) if 2 in tables else []
     rows3, computes, med_ms = [], None, None
