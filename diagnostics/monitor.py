@@ -275,8 +275,9 @@ class WindowResult:
         --json``): mode (1-based), freq_hz and freq_std_hz (this window), damping_ratio
         and damping_std (σ_ζ ≈ σ_f/f: the half-power bandwidth 2ζf is as uncertain as its
         centre, the bandwidth-time rule of window_uncertainty_hz; an order of magnitude,
-        not checked against the scatter), mac_baseline, baseline_hz and its standard
-        error, shift_percent, the sequential test's shift_sigma (z) and statistic (S/h,
+        not checked against the scatter), mac_baseline, baseline_hz (the tracker's,
+        learnt from baseline_windows windows), sequential_baseline_hz (the sequential
+        test's running one) and its standard error, shift_percent, the sequential test's shift_sigma (z) and statistic (S/h,
         >= 1 alarm), and a message in words."""
         rows = []
         for t in self.report.modes:
@@ -287,6 +288,7 @@ class WindowResult:
                 damping_ratio=t.damping_ratio,
                 damping_std=t.freq_std_hz / t.freq_hz if t.freq_hz > 0 else float('nan'),
                 mac_baseline=t.mac_baseline, baseline_hz=t.baseline_hz,
+                sequential_baseline_hz=q.get('baseline', float('nan')),
                 baseline_std_error_hz=se, shift_percent=t.shift_percent,
                 shift_sigma=q.get('z', float('nan')),
                 statistic=q.get('statistic', float('nan')), new=bool(t.is_new),

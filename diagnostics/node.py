@@ -405,8 +405,8 @@ class DiagnosticsNode(ManagedNode):
                     st.add(f'mode_{i}_new', True)
             for row in r.mode_rows():       # uncertainties, MAC, the sequential test
                 i = row['mode']
-                for k in ('damping_std', 'mac_baseline', 'baseline_std_error_hz',
-                          'shift_sigma', 'statistic'):
+                for k in ('damping_std', 'mac_baseline', 'sequential_baseline_hz',
+                          'baseline_std_error_hz', 'shift_sigma', 'statistic'):
                     st.add(f'mode_{i}_{k}', float(row[k]))
                 st.add(f'mode_{i}_message', row['message'])
             common = r.sequential.get('common')

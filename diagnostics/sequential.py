@@ -30,7 +30,10 @@ independent windows. The same weights make the baseline's effective number of wi
 Baseline: a running weighted mean and variance of each series while healthy, from
 the tracker's baseline on; it keeps improving until CAP_WINDOWS independent windows
 and is frozen whenever any chart is above FREEZE_FRACTION of its threshold or any
-alarm is held (it never learns the change it is testing). The test is armed once
+alarm is held (it never learns the change it is testing). Once armed, a window enters
+the baseline only QUARANTINE_WINDOWS later, if the charts stayed low all along; a
+freeze drops the windows waiting (a change's first windows, before its charts rise,
+would otherwise be learnt and pull the baseline towards the change). The test is armed once
 the baseline holds ARM_WINDOWS independent windows; its standard error σ_w/√n_eff
 is taken as a margin on k (a baseline one standard error off leaves the false-alarm
 rate at or below the stated one).
@@ -56,6 +59,7 @@ FALSE_ALARM_WINDOWS = 1e5
 ARM_WINDOWS = 30.0          # baseline windows (independent) before the test is armed
 CAP_WINDOWS = 720.0         # the baseline stops improving there (2 h at 10 s windows)
 FREEZE_FRACTION = 0.5       # learning stops while a chart is above this part of h
+QUARANTINE_WINDOWS = 20.0   # once armed, a window is learnt only this much later
 CLEAR_WINDOWS = 30.0        # independent windows averaged, and held inside, to clear
 SIEGMUND_OVERSHOOT = 1.166  # ρ: mean overshoot of a Gaussian random walk, 2·0.583
 
@@ -114,6 +118,7 @@ class _Series:
         self.neg = np.zeros(n_charts)
         self.latched = False
         self.recent = []        # (weight, value) of the last CLEAR_WINDOWS windows
+        self.pending = []       # (weight, value) waiting QUARANTINE_WINDOWS to be learnt
         self.inside = 0.0       # windows in a row with their mean back inside the band
 
     def learn(self, x, w):
@@ -146,8 +151,8 @@ class SequentialShiftTest:
     ----------
     arl_windows : mean independent windows between false alarms, all series together.
     references : reference values k of the charts (units of σ_w).
-    arm_windows, cap_windows, freeze_fraction, clear_windows : as the module constants
-        of the same names.
+    arm_windows, cap_windows, freeze_fraction, clear_windows, quarantine_windows : as
+        the module constants of the same names.
     floor : floor(key, baseline) → the smallest σ_w of that series, in its own unit (a
         constant series is not exact); None: no floor.
 
@@ -158,7 +163,8 @@ class SequentialShiftTest:
     def __init__(self, arl_windows: float = FALSE_ALARM_WINDOWS,
                  references: tuple = REFERENCES_SIGMA, arm_windows: float = ARM_WINDOWS,
                  cap_windows: float = CAP_WINDOWS, freeze_fraction: float = FREEZE_FRACTION,
-                 clear_windows: float = CLEAR_WINDOWS, floor=None):
+                 clear_windows: float = CLEAR_WINDOWS,
+                 quarantine_windows: float = QUARANTINE_WINDOWS, floor=None):
         if not arl_windows > 1.0:
             raise ValueError('arl_windows must be > 1')
         self.arl_windows = float(arl_windows)
@@ -167,6 +173,7 @@ class SequentialShiftTest:
         self.cap_windows = float(cap_windows)
         self.freeze_fraction = float(freeze_fraction)
         self.clear_windows = float(clear_windows)
+        self.quarantine_windows = float(quarantine_windows)
         self.floor = floor
         self.reset()
 
@@ -233,11 +240,17 @@ class SequentialShiftTest:
         quiet = not any(s.latched or (np.any(s.pos >= self.freeze_fraction * h) or
                                       np.any(s.neg >= self.freeze_fraction * h))
                         for s in self.series.values())
-        if learn and quiet:
-            for key, s in self.series.items():
-                x = float(values.get(key, float('nan')))
-                if np.isfinite(x) and s.n_eff < self.cap_windows and w > 0:
+        for key, s in self.series.items():
+            x = float(values.get(key, float('nan')))
+            if not (learn and quiet):
+                s.pending = []
+            elif np.isfinite(x) and s.n_eff < self.cap_windows and w > 0:
+                if not out[key]['armed']:
                     s.learn(x, w)
+                    continue
+                s.pending.append((w, x))
+                while sum(a for a, _ in s.pending[1:]) >= self.quarantine_windows:
+                    s.learn(*reversed(s.pending.pop(0)))
         return out
 
     def _clear(self, s, x, w, sigma):

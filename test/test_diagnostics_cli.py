@@ -40,6 +40,9 @@ def test_analyze_flags_the_crack(crack_csv):
     assert abs(last['stiffness_ratio_estimate'] - 0.8) < 0.005
     for m in last['modes']:
         assert abs(m['shift_percent'] - 100 * (np.sqrt(0.8) - 1)) < 0.2
+        # what a user needs to judge it: uncertainties, shape, the sequential test's state
+        assert 0 < m['freq_std_hz'] < 0.01 * m['freq_hz'] and 0 < m['damping_std'] < 0.01
+        assert m['mac_baseline'] > 0.8 and m['message']
         assert np.min(np.abs(f_cracked - m['freq_hz'])) / m['freq_hz'] < 1e-3
     first_error = next(r['t_end_s'] for r in rows if r['level'] == 'ERROR')
     assert first_error - 20.0 <= 5.0

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from diagnostics.sequential import (ARM_WINDOWS, CLEAR_WINDOWS, FALSE_ALARM_WINDOWS,
+                                    QUARANTINE_WINDOWS,
                                     REFERENCES_SIGMA, SequentialShiftTest, chart_thresholds,
                                     cusum_step, ideal_delay_windows, siegmund_arl)
 
@@ -89,10 +90,11 @@ def test_arms_after_the_baseline_and_its_error():
     assert out[0]['armed'] and np.isfinite(out[0]['z'])
     test, out = _learnt(rng, 400)
     o = out[0]
-    assert o['n_eff'] == pytest.approx(399)    # before this window
+    # before this window, and armed: the last QUARANTINE_WINDOWS wait to be learnt
+    assert o['n_eff'] == pytest.approx(399 - QUARANTINE_WINDOWS, abs=1)
     assert 0.08 < o['sigma'] < 0.12
     assert o['baseline'] == pytest.approx(20.0, abs=4 * 0.1 / np.sqrt(400))
-    assert o['baseline_se'] == pytest.approx(o['sigma'] / np.sqrt(399))
+    assert o['baseline_se'] == pytest.approx(o['sigma'] / np.sqrt(o['n_eff']))
 
 
 def test_latch_holds_a_lasting_shift_then_clears_on_return_and_on_reset():
@@ -108,9 +110,9 @@ def test_latch_holds_a_lasting_shift_then_clears_on_return_and_on_reset():
         if flagged is not None:
             assert out[0]['alarm'], n    # never lets go while the shift is there
     assert flagged is not None and flagged < 3 * ideal_delay_windows(1.5, FALSE_ALARM_WINDOWS)
-    # frozen once a chart passed FREEZE_FRACTION of its threshold: the change's first
-    # windows only are learnt, a few of the hundreds of baseline windows
-    assert abs(test.series[0].mean - base) < 0.05 * sig
+    # frozen once a chart passed FREEZE_FRACTION of its threshold, and the change's
+    # first windows were still in quarantine: none of them is learnt
+    assert abs(test.series[0].mean - base) < 0.01 * sig
     assert out[0]['statistic'] > 1.0
     cleared = None
     for n in range(400):             # back to the baseline
