@@ -724,7 +724,8 @@ def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
     ideal, held."""
     import copy
 
-    from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, ideal_delay_windows
+    from diagnostics.sequential import (ARM_WINDOWS, FALSE_ALARM_WINDOWS, QUARANTINE_WINDOWS,
+                                        ideal_delay_windows)
     print('\nTable 8: sequential test (CUSUM) on scipy systems, default 10 s windows; '
           f'false-alarm ARL {FALSE_ALARM_WINDOWS:g} independent windows')
     print(f"{'system':<38} {'shift':>6} {'sigma_c %':>9} {'delay win':>9} {'ideal':>6} "
@@ -732,7 +733,7 @@ def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
     rows, cpu_rows = [], []
     for name, n_ch, stream, fs in _sequential_systems():
         W = MonitorConfig().window_s
-        learn_s = (ARM_WINDOWS + 8) * W
+        learn_s = (ARM_WINDOWS + QUARANTINE_WINDOWS + 30) * W    # ~60 windows learnt
         mon = ModalMonitor(n_ch, False, stream_config(sample_rate_hz=fs))
         _feed(mon, stream(learn_s, 1, 1.0), 0.0, fs)
         sig = mon.sequential.series['common'].std        # % (the common series' scatter)
