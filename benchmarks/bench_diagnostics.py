@@ -739,7 +739,7 @@ def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
         sig = mon.sequential.series['common'].std        # % (the common series' scatter)
         for k, d in enumerate(shifts_sigma):
             ideal = ideal_delay_windows(d, FALSE_ALARM_WINDOWS)
-            run_s = (2.0 * ideal + 3.0) * W               # to twice the ideal, and a margin
+            run_s = (3.0 * ideal + 3.0) * W      # past the target (twice the ideal)
             m = copy.deepcopy(mon)
             factor = (1.0 - d * sig / 100.0) ** 2         # every mode -d sigma_c
             res = _feed(m, stream(run_s, 10 + k, factor), learn_s, fs)

@@ -124,6 +124,8 @@ class MonitorConfig:
                 'config_steady_hops': int(self.steady_hops),
                 'config_hop_phase': float(self.hop_phase),
                 'config_significance_alpha': float(self.significance_alpha),
+                'config_sequential_arl_windows': float(self.sequential_arl_windows),
+                'config_sequential_arm_windows': float(self.sequential_arm_windows),
                 'config_derived': ','.join(self.derived) or 'none'}
 
 
