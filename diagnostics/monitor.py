@@ -279,8 +279,8 @@ class WindowResult:
         centre, the bandwidth-time rule of window_uncertainty_hz; an order of magnitude,
         not checked against the scatter), mac_baseline, baseline_hz (the tracker's,
         learnt from baseline_windows windows), sequential_baseline_hz (the sequential
-        test's running one) and its standard error, shift_percent, the sequential test's shift_sigma (z) and statistic (S/h,
-        >= 1 alarm), and a message in words."""
+        test's running one) and its standard error, shift_percent, the sequential
+        test's shift_sigma (z) and statistic (S/h, >= 1 alarm), and a message in words."""
         rows = []
         for t in self.report.modes:
             q = self.sequential.get(t.index, {})
