@@ -733,7 +733,7 @@ def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
     rows, cpu_rows = [], []
     for name, n_ch, stream, fs in _sequential_systems():
         W = MonitorConfig().window_s
-        learn_s = (ARM_WINDOWS + QUARANTINE_WINDOWS + 30) * W    # ~60 windows learnt
+        learn_s = (ARM_WINDOWS + QUARANTINE_WINDOWS + 30) * W    # ~55 windows learnt
         mon = ModalMonitor(n_ch, False, stream_config(sample_rate_hz=fs))
         _feed(mon, stream(learn_s, 1, 1.0), 0.0, fs)
         sig = mon.sequential.series['common'].std        # % (the common series' scatter)

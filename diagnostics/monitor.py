@@ -620,12 +620,15 @@ class ModalMonitor:
     def _sequential_update(self, report, hop, whole, learn):
         """Feed this window's baseline-mode frequencies and their common shift to the
         sequential test (``whole`` long windows only: a shorter one after a restart
-        scatters more than the baseline's). Each counts as (hops since the last one fed)/(hops per
-        window) of an independent window, at most 1. ``learn``: the baseline may take
-        this window (nothing else raised). Returns its output ({} when not fed)."""
+        scatters more than the baseline's). Each counts as (hops since the last one
+        fed)/(hops per window) of an independent window, at most 1. ``learn``: the baseline may take
+        this window (nothing else raised). Returns its output; a window not fed gets the
+        last one (its alarms still hold), {} before any."""
         test = self.sequential
-        if test is None or not report.baseline_ready or not whole:
+        if test is None or not report.baseline_ready:
             return {}
+        if not whole:
+            return self._seq_last
         per_window = max(1.0, self.n_long / self.hop_segments)
         weight = 1.0 if self._seq_hop is None else min(1.0, (hop - self._seq_hop) / per_window)
         self._seq_hop = hop

@@ -31,9 +31,11 @@ Baseline: a running weighted mean and variance of each series while healthy, fro
 the tracker's baseline on; it keeps improving until CAP_WINDOWS independent windows
 and is frozen whenever any chart is above FREEZE_FRACTION of its threshold or any
 alarm is held (it never learns the change it is testing). Once armed, a window enters
-the baseline only QUARANTINE_WINDOWS later, if the charts stayed low all along; a
-freeze drops the windows waiting (a change's first windows, before its charts rise,
-would otherwise be learnt and pull the baseline towards the change). The test is armed once
+the baseline only QUARANTINE_WINDOWS later; while frozen the windows waiting are held,
+and an alarm (or ``learn`` False) drops them: a change's first windows, before its
+charts rise, would otherwise be learnt and pull the baseline towards the change.
+(Dropping them at every freeze stalled the baseline on SSI estimates: one series
+near half its threshold now and then emptied the queue before anything was learnt.) The test is armed once
 the baseline holds ARM_WINDOWS independent windows; its standard error σ_w/√n_eff
 is taken as a margin on k (a baseline one standard error off leaves the false-alarm
 rate at or below the stated one).
@@ -240,11 +242,12 @@ class SequentialShiftTest:
         quiet = not any(s.latched or (np.any(s.pos >= self.freeze_fraction * h) or
                                       np.any(s.neg >= self.freeze_fraction * h))
                         for s in self.series.values())
+        held = self.any_alarm()
         for key, s in self.series.items():
             x = float(values.get(key, float('nan')))
-            if not (learn and quiet):
+            if held or not learn:
                 s.pending = []
-            elif np.isfinite(x) and s.n_eff < self.cap_windows and w > 0:
+            elif quiet and np.isfinite(x) and s.n_eff < self.cap_windows and w > 0:
                 if not out[key]['armed']:
                     s.learn(x, w)
                     continue
