@@ -33,18 +33,18 @@ and is frozen whenever any chart is above FREEZE_FRACTION of its threshold or an
 alarm is held (it never learns the change it is testing). Once armed, a window enters
 the baseline only QUARANTINE_WINDOWS later; while frozen the windows waiting are held,
 and an alarm (or ``learn`` False) drops them: a change's first windows, before its
-charts rise, would otherwise be learnt and pull the baseline towards the change.
-(Dropping them at every freeze stalled the baseline on SSI estimates: one series
-near half its threshold now and then emptied the queue before anything was learnt.) The test is armed once
-the baseline holds ARM_WINDOWS independent windows; its standard error σ_w/√n_eff
-is taken as a margin on k (a baseline one standard error off leaves the false-alarm
-rate at or below the stated one).
+charts rise, would otherwise be learnt and pull the baseline towards the change
+(dropping them at every freeze instead would empty the queue whenever one of the many
+charts neared half its threshold, and the baseline would hardly ever improve). The
+test is armed once the baseline holds ARM_WINDOWS independent windows; its standard
+error σ_w/√n_eff is taken as a margin on k (a baseline one standard error off leaves
+the false-alarm rate at or below the stated one).
 
 Latch: an alarm holds until the mean of the last L = CLEAR_WINDOWS independent
 windows' estimates has stayed within 2σ_w/√L + σ_w/√n_eff of the baseline (two
 standard errors of that mean, plus the baseline's) for another L windows in a row, or
-until ``reset``. A lasting shift of 1 σ_w sits 3 standard errors of that mean outside
-the band.
+until ``reset``. A lasting shift of 1 σ_w sits about 3 standard errors of that mean
+outside the band.
 """
 import functools
 import math
