@@ -184,6 +184,8 @@ def test_resampled_monitor_keeps_baseline_and_level_and_tracks_at_the_new_rate()
     m2 = m.resampled(MonitorConfig(sample_rate_hz=fs2, window_s=5.0, baseline_windows=3))
     assert m2.cfg.sample_rate_hz == fs2 and m2.cfg.nperseg == 2 * m.cfg.nperseg  # re-derived
     assert m2.cfg.band_hz[1] == pytest.approx(0.4 * fs2)
+    # the sequential test's baseline, charts and held alarm go with it
+    assert m.sequential is not None and m2.sequential is m.sequential
     u, y, _ = synthetic.simulate([55.2, 101.2, 211.6], 15.0, fs2, n_out=3, noise_rel=0.05,
                                  seed=4, shapes=shapes)
     data = np.column_stack([u, y])
