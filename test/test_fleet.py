@@ -9,6 +9,7 @@ gearbox (or to both) would show up here.
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 
@@ -40,7 +41,9 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path, hosts):
         assert m['namespace'] in m['status_name'], m['status_name']
         v = m['values']
         assert v['input_rate_hz'] == pytest.approx(5000.0, rel=1e-3)
-        assert v['blocks_received'] > 50
+        # 0.25 s blocks over a 14 s wall run whose start-up takes seconds: 53-57 on a quiet
+        # machine, 50 under load; more than 10 s of stream says the stream flowed
+        assert v['blocks_received'] > 40
         assert m['level'] in ('OK', 'WARN', 'ERROR'), (m['level'], m['message'])
         # printed table: one line per machine with its hardware_id, status name and message
         assert any(m['hardware_id'] in line and m['status_name'][:34] in line
@@ -61,7 +64,7 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path, hosts):
     # gearbox's (0.5 %), and each baseline holds a mode 5 % from all of the other's (their
     # 151.3 / 149.8 Hz modes are 1 % apart; a 3 s window may miss a mode in the baseline)
     bases = [[v for k, v in m['values'].items()
-              if k.startswith('mode_') and k.endswith('_baseline_hz')] for m in machines]
+              if re.fullmatch(r'mode_\d+_baseline_hz', k)] for m in machines]
     truths = [list(healthy.values()), list(cracked.values())]
     for base, own, other in zip(bases, truths, truths[::-1]):
         assert base and all(min(abs(f - t) / t for t in own) < 0.005 for f in base), (base, own)

@@ -111,7 +111,8 @@ def test_one_simulated_hour(node_process, ros_node):
 
     # no false alarm: never WARN/ERROR, and no level change logged by the node
     levels = {h[0] for h in watcher.history}
-    assert levels <= {'OK', 'STALE'}, levels
+    assert levels <= {'OK', 'STALE'}, sorted({h[:2] for h in watcher.history
+                                              if h[0] not in ('OK', 'STALE')})[:5]
     assert ' -> WARN' not in log and ' -> ERROR' not in log, log[-3000:]
     assert 'baseline relearned' not in log, log[-3000:]
 
