@@ -96,6 +96,12 @@ class InputRateTask(Task):
             self.last = now
             self.count += 1
 
+    def seen(self):
+        """Input arrived but could not be used (a named channel missing): the source is
+        alive, so not STALE; no tick, so blocks_per_s counts usable input only."""
+        with self._lock:
+            self.last = self._clock()
+
     def run(self, status):
         now = self._clock()
         with self._lock:

@@ -208,6 +208,31 @@ def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap
                  lscf_max_order=int(lscf_order)), tuple(derived))
 
 
+def nyquist_reason(sample_rate_hz: float, band_hz: tuple = None,
+                   baseline_hz: list = None) -> str:
+    """Why frequency settings cannot be honoured at ``sample_rate_hz`` ('' when they can).
+
+    ``band_hz``: (low, high) Hz as given; ``baseline_hz``: model frequencies (Hz). A
+    band reaching above Nyquist is analysed only below it, and a mode above Nyquist
+    folds back as an alias: an OK would cover frequencies nobody looked at. Used at
+    configure (a given rate) and at the stream's first block at a rate (the rate
+    learnt), so both refuse or warn with the same words."""
+    fs = float(sample_rate_hz)
+    nyq = fs / 2.0
+    parts = []
+    if band_hz is not None:
+        lo, hi = float(band_hz[0]), float(band_hz[1])
+        if hi > nyq:
+            parts.append(f'band_hz {lo:g}-{hi:g} Hz reaches above Nyquist {nyq:g} Hz of the '
+                         f'{fs:g} Hz stream: modes above {nyq:g} Hz are not seen (they fold '
+                         f'back below it); set band_max_hz <= {nyq:g} or 0 (derived)')
+    above = [f for f in (baseline_hz or []) if f >= nyq]
+    if above:
+        parts.append(f'baseline_hz {", ".join(f"{f:g}" for f in above)} Hz at or above '
+                     f'Nyquist {nyq:g} Hz of the {fs:g} Hz stream: such a mode cannot be seen')
+    return '; '.join(parts)
+
+
 def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
     """Standard uncertainty (Hz) of one window's frequency estimate of ``mode``.
 

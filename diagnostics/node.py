@@ -16,8 +16,9 @@ Service
 
 Parameters: listed below (--help), with defaults and ranges.
 
-Levels: OK / WARN (a shift beyond warn_shift_percent, a new mode, or learning that cannot
-progress: every window failing) / ERROR (beyond error_shift_percent) / STALE (no input for
+Levels: OK / WARN (a shift beyond warn_shift_percent, a new mode, learning that cannot
+progress: every window failing, settings the stream's rate rules out: a band above
+Nyquist, or a named channel the blocks lack) / ERROR (beyond error_shift_percent) / STALE (no input for
 stale_timeout_s of wall time; and the last status at deactivate). Bad input
 (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block above
 max_block_values, a duplicated or overlapping block, a block at another sample rate;
@@ -45,9 +46,9 @@ from condition_monitoring_sim.status import (MODAL_TRACKING, BadInputTask, Funct
                                              InputRateTask, Level)
 from condition_monitoring_sim.workers import analysis_worker
 from diagnostics.detector import NAMES
-from diagnostics.monitor import ModalMonitor, MonitorConfig
-from diagnostics.node_params import TABLE
-from diagnostics.stream import SampleBatcher, StreamConditioner, gap_free_pieces
+from diagnostics.monitor import ModalMonitor, MonitorConfig, nyquist_reason
+from diagnostics.node_params import TABLE, band_of
+from diagnostics.stream import RATE_TOLERANCE, SampleBatcher, StreamConditioner, gap_free_pieces
 
 DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
 CPU_SPAN_S = 10.0      # analysis_cpu_ms_per_s: over the blocks of this much recent stream
@@ -114,6 +115,10 @@ class DiagnosticsNode(ManagedNode):
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
         self._failing = None             # (errors in a row, last reason) of the analysis
+        self._rate_checked = None        # stream rate (Hz) the settings were checked against
+        self.setting_conflicts = 0       # rates at which the settings were found impossible
+        self._conflict = ''              # why, at the current rate ('' = none)
+        self._missing = ''               # the last block lacked a named channel: which
         self._job_last_t = None          # last sample time the analysis has seen
         self._cpu_recent = collections.deque()   # (stream s, CPU s) of the recent blocks
         self._cpu_span_s = 0.0                   # their stream seconds
@@ -220,13 +225,15 @@ class DiagnosticsNode(ManagedNode):
             table, names = msg_to_table(msg, require=[tc] + ins + resp)
         except LayoutError as exc:
             text = str(exc)
-            reason = ('missing_channel' if text.startswith('missing') else
-                      'empty_block' if text.startswith('empty') else 'layout')
-            self.bad.report(reason, text)
+            if text.startswith('missing'):
+                self._missing_channels([c for c in [tc] + ins + resp if c not in names], names)
+                return
+            self.bad.report('empty_block' if text.startswith('empty') else 'layout', text)
             return
         if not resp:
-            self.bad.report('missing_channel', 'no response channel in the block')
+            self._missing_channels([], names)
             return
+        self._missing = ''
         idx = [names.index(c) for c in ins + resp]
         # copies: a column view would keep the whole message buffer alive in the queue,
         # beyond the bytes queue_mb counts (table[:, idx] already copies)
@@ -242,8 +249,9 @@ class DiagnosticsNode(ManagedNode):
         want = list(p['joint_names']) + ins
         missing = [j for j in want if j not in names]
         if missing:
-            self.bad.report('missing_channel', 'joint(s) ' + ', '.join(missing))
+            self._missing_channels(missing, names)
             return
+        self._missing = ''
         try:
             resp = np.asarray(getattr(msg, p['joint_field']), float)
             row = [resp[names.index(j)] for j in p['joint_names']]
@@ -259,6 +267,47 @@ class DiagnosticsNode(ManagedNode):
         if block is not None:
             self._accept(*block, list(p['joint_names']))
 
+    def _missing_channels(self, missing, available):
+        """A block without a channel the settings name (or without any response): bad
+        input, and WARN naming the missing and the available channels while blocks keep
+        lacking them. The source is alive, so this is not STALE 'no input'."""
+        p, js = self.p, self.p['input_type'] == 'joint_state'
+
+        def origin(c):
+            if not js and c == p['time_channel']:
+                return 'time_channel'
+            if c in self._inputs():
+                return 'input_joint' if js else 'input_channel'
+            if js or c in (p['response_channels'] or []):
+                return 'joint_names' if js else 'response_channels'
+            return 'a response of the first block'
+        head = ('missing channel(s) ' + ', '.join(f'{c} ({origin(c)})' for c in missing)
+                if missing else 'no response channel in the block')
+        text = f'{head}; the stream carries {", ".join(available) or "no channel"}'
+        self._missing = text
+        self.input_rate.seen()
+        self.bad.report('missing_channel', text)
+
+    def _check_rate(self, fs):
+        """The settings against the stream's rate ``fs`` (Hz), at its first block at that
+        rate: a band or baseline above Nyquist (refused at configure when sample_rate_hz
+        is given), or a given sample_rate_hz the stream does not have, is WARN with the
+        reason for as long as the stream stays at that rate; the analysis goes on below
+        Nyquist."""
+        self._rate_checked = fs
+        fs = float(f'{fs:.5g}')    # epoch stamps leave ~1e-5 jitter in a learnt rate
+        p = self.p
+        why = [nyquist_reason(fs, band_of(p), p['baseline_hz'])]
+        given = p['sample_rate_hz']
+        if given and abs(fs - given) > RATE_TOLERANCE * given:
+            why.insert(0, f'the stream is at {fs:g} Hz, sample_rate_hz says {given:g} Hz '
+                          '(the settings were checked for that rate)')
+        why = '; '.join(w for w in why if w)
+        if why:
+            self.setting_conflicts += 1
+            self.get_logger().warning(f'settings against the stream: {why}')
+        self._conflict = why
+
     def _accept(self, t, data, resp_names):
         """Check a block (diagnostics.stream) and queue it for analysis; True if accepted."""
         last_t = self.stream.last_t
@@ -266,6 +315,8 @@ class DiagnosticsNode(ManagedNode):
         if not v.accepted:
             self.bad.report(v.reason, v.detail)
             return False
+        if v.sample_rate_hz and v.sample_rate_hz != self._rate_checked:
+            self._check_rate(v.sample_rate_hz)
         if v.restart:     # a source restarted (or a bag looped): the baseline stays
             self.get_logger().info(f'input time went back {last_t - t[0]:.3f} s: '
                                    'new stream, baseline kept')
@@ -417,6 +468,15 @@ class DiagnosticsNode(ManagedNode):
         with self.lock:
             r, m = self.last_result, self.monitor
             fs = self.monitor_rate_hz
+        # settings the stream rules out and channels it lacks lead: never a plain OK
+        conflict, missing = self._conflict, self._missing
+        st.add('stream_setting_conflicts', self.setting_conflicts)
+        if conflict:
+            st.summary(Level.WARN, conflict)
+            st.add('stream_setting_conflict', conflict)
+        if missing:
+            st.summary(Level.WARN, missing)
+            st.add('missing_channels', missing)
         if r is not None:
             for t in r.report.modes:
                 i = t.index + 1

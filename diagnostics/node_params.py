@@ -7,7 +7,7 @@ import math
 
 from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError,
                                              ParameterTable, dataclass_defaults)
-from diagnostics.monitor import MonitorConfig
+from diagnostics.monitor import MonitorConfig, nyquist_reason
 
 FIELDS = ('position', 'velocity', 'effort')
 _D = dataclass_defaults(MonitorConfig)
@@ -38,6 +38,9 @@ PARAMS = [
     Param('input_joint', '', "JointState joint(s) whose input_field is a measured input, "
           "comma-separated; '' = none"),
     Param('input_field', 'effort', 'JointState field of input_joint', choices=FIELDS),
+    Param('sample_rate_hz', 0.0, "the stream's sample rate; 0 = learnt from the stream. Given, "
+          'a band or baseline_hz above its Nyquist frequency is refused, and a stream at '
+          'another rate is WARN', 'Hz', (0.0, 1e6)),
     _cfg('window_s', 'analysis window (of data)', 's', 1.0, 600.0),
     _cfg('fast_window_s', 'short window that catches step changes; 0 = derived', 's', 0.0, 60.0),
     _cfg('hop_s', 'time between analyses (of data, rounded to segments); 0 = derived', 's',
@@ -114,6 +117,16 @@ def check(v):
         raise ParameterError('nperseg must be even')
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:
         raise ParameterError('band_min_hz must be below band_max_hz (or both 0 = derived)')
+    if v['sample_rate_hz']:       # the rate known now: refuse what its Nyquist rules out
+        why = nyquist_reason(v['sample_rate_hz'], band_of(v), v['baseline_hz'])
+        if why:
+            raise ParameterError(why)
+
+
+def band_of(v) -> tuple:
+    """(band_min_hz, band_max_hz) as given, None when both are 0 (derived)."""
+    return (v['band_min_hz'], v['band_max_hz']) if v['band_min_hz'] or v['band_max_hz'] \
+        else None
 
 
 TABLE = ParameterTable(

@@ -386,21 +386,30 @@ class SplitBagWriter:
         else:
             self.folder = None
             self.path = base if base.endswith('.mcap') else base + '.mcap'
-        self._refuse_unfinished()
+        self._refuse_existing()
         self._open_next()
 
-    def _refuse_unfinished(self):
-        """Opening for writing truncates: never do that to a killed recording."""
+    def _refuse_existing(self):
+        """Opening for writing truncates: never do that to a recording (finished or
+        killed) or to any other file at the path; a split bag's folder may exist but hold
+        no .mcap file or metadata.yaml (its files would be rewritten one by one)."""
         if self.split:
             names = sorted(os.listdir(self.folder)) if os.path.isdir(self.folder) else []
-            targets = [os.path.join(self.folder, n) for n in names if n.endswith('.mcap')]
+            targets = [os.path.join(self.folder, n) for n in names
+                       if n.endswith('.mcap') or n == 'metadata.yaml']
+            if os.path.lexists(self.folder) and not os.path.isdir(self.folder):
+                targets = [self.folder]
         else:
-            targets = [self.path]
+            targets = [self.path] if os.path.lexists(self.path) else []
         for p in targets:
             if _is_unfinished(p):
                 raise BagError(f'{p} is an unfinished recording (its writer was killed): not '
                                f'overwritten; `cm_sim bag recover {p}` makes a finished copy, '
                                f'or remove it')
+        if targets:
+            what = 'a finished recording' if _is_mcap(targets[0]) else 'an existing file'
+            raise BagError(f'{targets[0]} is {what}: not overwritten; give another output '
+                           'or remove it')
 
     def _open_next(self):
         if self.split:
@@ -1195,6 +1204,15 @@ def unfinished_files(folder, exclude=()):
                 not os.path.exists(p[:-5] + '.recovered.mcap') and _is_unfinished(p):
             out.append(p)
     return out
+
+
+def _is_mcap(path):
+    """True when ``path`` is a file starting with the MCAP magic."""
+    try:
+        with open(path, 'rb') as f:
+            return f.read(len(MAGIC)) == MAGIC
+    except OSError:
+        return False
 
 
 def _is_unfinished(path):

@@ -17,6 +17,11 @@ unfinished files in its output folder and says so, with the command, in its
 start-up log line and in its ``recorder: bag`` status on /diagnostics (WARN;
 OK otherwise, once a second).
 
+Nothing at ``output`` is ever overwritten: configure is refused, with the reason,
+when the path (or a split bag's folder) already holds a recording, finished or
+killed, or any other file; give another output (a lifecycle cleanup/configure
+cycle needs a new one). Only the default name takes the next free ``_1``, ``_2``.
+
 Parameters: listed below (--help), from recording/node_params.py.
 
 Example:
@@ -39,10 +44,17 @@ MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
 STATUS_PERIOD_S = 1.0  # /diagnostics status period (wall clock)
 
 
-def default_output(now=None):
-    """``bags/cm_sim_YYYYmmdd_HHMMSS.mcap`` relative to the working directory."""
+def default_output(now: float = None) -> str:
+    """``bags/cm_sim_YYYYmmdd_HHMMSS.mcap`` relative to the working directory; ``_1``,
+    ``_2``, ... appended when that name (file or split folder) exists: a second
+    configure within the same second must not be refused for a name nobody chose."""
     stamp = time.strftime('%Y%m%d_%H%M%S', time.localtime(now))
-    return os.path.join('bags', f'cm_sim_{stamp}.mcap')
+    base = name = os.path.join('bags', f'cm_sim_{stamp}')
+    k = 0
+    while os.path.lexists(name + '.mcap') or os.path.lexists(name):
+        k += 1
+        name = f'{base}_{k}'
+    return name + '.mcap'
 
 
 def _qos_text(qos):

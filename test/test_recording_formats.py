@@ -315,7 +315,13 @@ def test_unfinished_files_are_found_and_never_overwritten(tmp_path):
             SplitBagWriter(target, **kw)
     assert _sha(tmp_path / 'killed.mcap') == before
     assert len((tmp_path / 'split' / 'split_1.mcap').read_bytes()) == 300
-    SplitBagWriter(tmp_path / 'done.mcap').close()   # a finished file may be replaced
+    # nor a finished one, nor any other file (issue 28: no file can destroy data)
+    done = _sha(tmp_path / 'done.mcap')
+    with pytest.raises(BagError, match='done.mcap is a finished recording: not overwritten'):
+        SplitBagWriter(tmp_path / 'done.mcap')
+    with pytest.raises(BagError, match='notes.mcap is an existing file: not overwritten'):
+        SplitBagWriter(tmp_path / 'notes.mcap')
+    assert _sha(tmp_path / 'done.mcap') == done
     # once recovered, a file is no longer reported
     recover(tmp_path / 'killed.mcap')
     recover(tmp_path / 'split')
