@@ -18,10 +18,10 @@ Parameters: listed below (--help), with defaults and ranges.
 
 Levels: OK / WARN (a shift beyond warn_shift_percent, a new mode, learning that cannot
 progress: every window failing, settings the stream's rate rules out: a band above
-Nyquist, or a named channel the blocks lack) / ERROR (beyond error_shift_percent) / STALE (no input for
-stale_timeout_s of wall time; and the last status at deactivate). Bad input
-(wrong layout, missing channel, NaN, non-monotonic time, empty block, a block above
-max_block_values, a duplicated or overlapping block, a block at another sample rate;
+Nyquist, or a named channel the blocks lack) / ERROR (beyond error_shift_percent) /
+STALE (no input for stale_timeout_s of wall time; and the last status at deactivate).
+Bad input (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block
+above max_block_values, a duplicated or overlapping block, a block at another sample rate;
 for JointState each bad sample alone) is counted, reported in the status and skipped
 (diagnostics.stream decides what continues the stream); samples whose spectra overflow
 are skipped as a gap. A restarted source or a lasting rate change keeps the baseline

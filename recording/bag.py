@@ -395,8 +395,8 @@ class SplitBagWriter:
         no .mcap file or metadata.yaml (its files would be rewritten one by one)."""
         if self.split:
             names = sorted(os.listdir(self.folder)) if os.path.isdir(self.folder) else []
-            targets = [os.path.join(self.folder, n) for n in names
-                       if n.endswith('.mcap') or n == 'metadata.yaml']
+            targets = [os.path.join(self.folder, n) for n in names if n.endswith('.mcap')]
+            targets += [os.path.join(self.folder, n) for n in names if n == 'metadata.yaml']
             if os.path.lexists(self.folder) and not os.path.isdir(self.folder):
                 targets = [self.folder]
         else:

@@ -211,3 +211,17 @@ def test_default_output_takes_the_next_free_name(tmp_path, monkeypatch):
     assert second == first[:-5] + '_1.mcap'
     (tmp_path / second[:-5]).mkdir()      # a split bag's folder of that name
     assert default_output(1.7e9) == first[:-5] + '_2.mcap'
+
+
+def test_split_bag_folder_with_files_is_never_rewritten(tmp_path):
+    import pytest
+
+    from recording.bag import BagError, SplitBagWriter
+    SplitBagWriter(tmp_path / 'run', split_size_bytes=5000).close()
+    first = tmp_path / 'run' / 'run_0.mcap'
+    before = _sha(first)
+    with pytest.raises(BagError, match='run_0.mcap is a finished recording: not overwritten'):
+        SplitBagWriter(tmp_path / 'run', split_size_bytes=5000)
+    assert _sha(first) == before
+    (tmp_path / 'empty').mkdir()            # an empty folder holds nothing to lose
+    SplitBagWriter(tmp_path / 'empty', split_size_bytes=5000).close()
