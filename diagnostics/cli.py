@@ -8,6 +8,13 @@ writes: a header of channel names (``time,input_torque,sun,planet_1,..,carrier``
 and one row per sample. The same streaming monitor as the ``diagnostics`` node
 runs over it (same defaults), window by window, and a table of the windows is
 printed: stream time, level, tracked mode frequencies and shifts.
+
+Missing samples are gaps (diagnostics/record.py): rows absent or holding a NaN/inf in
+the time or a used channel are left out, the rate comes from the whole record's
+spacing, and what each channel misses (samples, % and gaps) is said on stderr and, with
+``--json``, in a first line ``{"missing": ...}``. The monitor is fed block by block as
+the node is (a bag's messages; a CSV in CSV_BLOCK_S blocks), so per-block checks such
+as the silent or constant channel judge the same data as live.
 """
 import csv
 import json
@@ -22,6 +29,9 @@ from diagnostics.node_params import TABLE
 
 _M = dataclass_defaults(MonitorConfig)   # the monitor's defaults, as the node's
 _N = TABLE.defaults()
+# A CSV has no message boundaries: it is fed in blocks of this length (s), of the order
+# a live node is given (a gearbox sends 0.02 s, a fleet's 0.25 s), never as one block
+CSV_BLOCK_S = 0.5
 
 
 def register(subparsers):
@@ -70,8 +80,9 @@ def _raw():
 
 
 def read_bag_table(path, topic=None):
-    """(array, [column names]) of every labelled sample block of ``topic`` in a bag
-    (default: the first topic ending in gearbox/vibration); CliError if unusable."""
+    """(array, [column names], (rows,) message index) of every labelled sample block of
+    ``topic`` in a bag (default: the first topic ending in gearbox/vibration); CliError
+    if unusable."""
     from condition_monitoring_sim.messages import LayoutError, msg_to_table
     from recording.bag import BagError, BagReader
     try:
@@ -100,12 +111,13 @@ def read_bag_table(path, topic=None):
         raise CliError(f'{path}: no usable blocks on {topic}')
     if skipped:
         print(f'{path}: skipped {skipped} malformed block(s) on {topic}', file=sys.stderr)
-    return np.concatenate(blocks), columns
+    block_id = np.repeat(np.arange(len(blocks)), [len(b) for b in blocks])
+    return np.concatenate(blocks), columns, block_id
 
 
 def read_table(path, topic=None):
-    """(array (rows, cols), [column names]) of a bag's sample blocks or of a CSV with a
-    header; CliError if unusable."""
+    """(array (rows, cols), [column names], (rows,) message index or None for a CSV) of a
+    bag's sample blocks or of a CSV with a header; CliError if unusable."""
     import os
     if path.endswith('.mcap') or os.path.isdir(path):
         return read_bag_table(path, topic)
@@ -124,13 +136,14 @@ def read_table(path, topic=None):
         raise CliError(f'{path}: no samples')
     if data.shape[1] != len(names):
         raise CliError(f'{path}: {len(names)} header names for {data.shape[1]} columns')
-    return data, names
+    return data, names, None
 
 
 def cmd_analyze(args):
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
-    data, names = read_table(args.csv, args.topic)
+    from diagnostics.record import condition_record, feed_record
+    data, names, block_id = read_table(args.csv, args.topic)
     tc = args.time_channel
     ins = [c.strip() for c in args.input_channel.split(',') if c.strip()]
     resp = [c.strip() for c in args.response_channels.split(',') if c.strip()] or \
@@ -139,13 +152,23 @@ def cmd_analyze(args):
     if missing:
         raise CliError(f'{args.csv}: missing column(s) {", ".join(missing)} '
                        f'(columns: {", ".join(names)})')
-    t = data[:, names.index(tc)]
-    if not np.all(np.isfinite(data)):
-        raise CliError(f'{args.csv}: NaN or infinite values')
-    dt = np.diff(t)
-    if len(t) < 2 or np.any(dt <= 0):
-        raise CliError(f'{args.csv}: time column is not increasing')
-    fs = (len(t) - 1) / (t[-1] - t[0])
+    cols = [names.index(c) for c in ins + resp]
+    try:
+        keep, gaps = condition_record(data[:, names.index(tc)], data[:, cols], ins + resp)
+    except ValueError as exc:
+        raise CliError(f'{args.csv}: {exc}') from None
+    if np.count_nonzero(keep) < 2:
+        worst = max(gaps.channels, key=lambda c: gaps.channels[c][0])
+        raise CliError(f'{args.csv}: no rows left without NaN/inf ({worst} misses '
+                       f'{gaps.channels[worst][1]:.1f} % of its samples)')
+    if gaps.any():
+        print(f'{args.csv}: {gaps.line()}', file=sys.stderr)
+    fs = gaps.sample_rate_hz
+    t = data[keep, names.index(tc)]
+    if block_id is None:   # a CSV: blocks of CSV_BLOCK_S on the record's sample grid
+        block_id = np.rint((t - t[0]) * fs).astype(np.int64) // max(1, round(CSV_BLOCK_S * fs))
+    else:
+        block_id = block_id[keep]
     cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_s=args.window_s,
                         band_hz=None if args.band_hz is None else tuple(args.band_hz),
                         hop_s=args.hop_s, steady_hops=args.steady_hops,
@@ -153,17 +176,10 @@ def cmd_analyze(args):
                         baseline_hz=args.baseline_hz, warn_shift_percent=args.warn_shift_percent,
                         error_shift_percent=args.error_shift_percent)
     try:
-        mon = ModalMonitor(len(resp), len(ins), cfg)
+        mon = ModalMonitor(len(resp), len(ins), cfg, channel_names=ins + resp)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    cols = [names.index(c) for c in ins + resp]
-    gaps = np.flatnonzero(dt > 1.5 / fs)
-    bounds = [0] + (gaps + 1).tolist() + [len(t)]
-    results = []
-    for a, b in zip(bounds[:-1], bounds[1:]):      # continuous stretches between time gaps
-        if a:
-            mon.gap()
-        results += mon.add(data[a:b][:, cols], t[a])
+    results = feed_record(mon, t, data[keep][:, cols], block_id)
     if mon.overflow_pieces:      # skipped as gaps by the monitor: said, not hidden
         print(f'{args.csv}: skipped {mon.overflow_pieces} stretch(es) of samples whose '
               f'spectra overflow (|x| too large)', file=sys.stderr)
@@ -171,6 +187,8 @@ def cmd_analyze(args):
         raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
                        f'{args.window_s:g} s window')
     out = sys.stdout
+    if args.json and gaps.any():
+        out.write(json.dumps({'missing': gaps.as_dict()}) + '\n')
     if args.summary:
         print_summary(out, args.csv, fs, t[-1] - t[0], mon, results)
         return 0

@@ -1,0 +1,127 @@
+"""``cm_sim analyze`` on records that miss samples (issue 29 item 3, "gaps are gaps"):
+NaN rows and removed rows are gaps, not a refusal and not a rate change, and the monitor
+is fed in blocks as the live node is, so the silent-channel check sees what it sees.
+A scipy-built 3-mass chain (test/chain_support.py) at 100 Hz, output-only, run as the
+real command line."""
+import json
+import subprocess
+
+import numpy as np
+import pytest
+from chain_support import chain, simulate_chain
+from conftest import executable
+
+FS = 100.0
+DURATION_S = 150.0
+
+
+@pytest.fixture(scope='module')
+def record():
+    """(times (n,) s, displacements (n, 3), true natural frequencies Hz)."""
+    M, K, C, f_true = chain(3, 1e4)
+    _, y = simulate_chain(M, K, C, FS, DURATION_S, seed=21)
+    return np.arange(len(y)) / FS, y, f_true
+
+
+def _write(path, t, y):
+    np.savetxt(path, np.column_stack([t, y]), delimiter=',', header='time,x0,x1,x2',
+               comments='', fmt='%.10g')
+    return path
+
+
+def _run(*args):
+    return subprocess.run([executable('cm_sim'), 'analyze', *map(str, args),
+                           '--input-channel', ''],
+                          capture_output=True, text=True, timeout=300)
+
+
+def _summary_freqs(path):
+    res = _run(path, '--summary')
+    assert res.returncode == 0, res.stderr
+    rows = [line.split() for line in res.stdout.splitlines() if line.strip()[:1].isdigit()]
+    return np.array([float(r[1]) for r in rows]), res
+
+
+def _nearest(freqs, f):
+    return freqs[np.argmin(np.abs(freqs - f))]
+
+
+def _json(path):
+    res = _run(path, '--json')
+    assert res.returncode == 0, res.stderr
+    lines = [json.loads(line) for line in res.stdout.splitlines()]
+    missing = lines[0]['missing'] if 'missing' in lines[0] else None
+    return missing, [r for r in lines if 't_end_s' in r], res
+
+
+def test_nan_rows_in_one_channel_are_gaps_named_with_their_share(record, tmp_path):
+    t, y, f_true = record
+    clean_windows = _json(_write(tmp_path / 'clean.csv', t, y))[1]
+    rng = np.random.default_rng(4)
+    bad = np.sort(rng.choice(len(t), int(0.005 * len(t)), replace=False))
+    y = y.copy()
+    y[bad, 1] = np.nan
+    path = _write(tmp_path / 'nan.csv', t, y)
+    missing, windows, res = _json(path)
+    runs = 1 + int(np.count_nonzero(np.diff(bad) > 1))   # gaps: runs of adjacent NaN rows
+    assert missing['channels']['x1'] == {'samples': len(bad), 'percent': pytest.approx(0.5),
+                                         'gaps': runs}
+    assert missing['channels']['x0']['samples'] == 0 and missing['rows_dropped'] == len(bad)
+    assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
+    assert f'x1 {len(bad)} (0.50 %' in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    # every gap costs a partial segment: most windows are still analysed
+    assert len(windows) > 0.6 * len(clean_windows)
+    freqs, _ = _summary_freqs(path)
+    for f in f_true:
+        assert abs(_nearest(freqs, f) - f) / f < 0.01, (f, freqs)
+
+
+def test_removed_rows_are_gaps_not_a_lower_rate(record, tmp_path):
+    """2 % of the rows removed as 20 lost 0.3 s blocks: the rate stays 100 Hz (the rows
+    over the span would read 98 Hz) and the frequencies do not move by 2 %."""
+    t, y, f_true = record
+    keep = np.ones(len(t), dtype=bool)
+    for start in np.linspace(1000, len(t) - 1000, 20).astype(int):
+        keep[start:start + 30] = False
+    assert abs(np.count_nonzero(~keep) / len(t) - 0.02) < 1e-3
+    path = _write(tmp_path / 'removed.csv', t[keep], y[keep])
+    missing, windows, res = _json(path)
+    assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
+    assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == 0
+    for name in ('x0', 'x1', 'x2'):
+        assert missing['channels'][name] == {'samples': 600, 'percent': pytest.approx(2.0),
+                                             'gaps': 20}
+    assert windows
+    freqs, summary = _summary_freqs(path)
+    assert 'at 100 Hz' in summary.stdout
+    full, _ = _summary_freqs(_write(tmp_path / 'full.csv', t, y))
+    for f in f_true:
+        got, ref = _nearest(freqs, f), _nearest(full, f)
+        assert abs(ref - f) / f < 0.01, (f, full)
+        assert abs(got - ref) / ref < 0.005, (f, got, ref)    # a 2 % low rate: -2 %
+
+
+def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(record,
+                                                                              tmp_path):
+    """40 s of zeros on x2: the monitor's own 'silent or constant channel' reason in the
+    windows over them, window for window as when the monitor is fed 0.5 s blocks."""
+    from diagnostics.monitor import ModalMonitor, MonitorConfig
+    t, y, _ = record
+    z0, z1 = 60.0, 100.0
+    y = y.copy()
+    y[(t >= z0) & (t < z1), 2] = 0.0
+    _, windows, _ = _json(_write(tmp_path / 'zeros.csv', t, y))
+    mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS),
+                       channel_names=['x0', 'x1', 'x2'])
+    block = int(0.5 * FS)
+    live = []
+    for a in range(0, len(t), block):
+        live += mon.add(y[a:a + block], t[a])
+    assert [(r['t_end_s'], r['blind']) for r in windows] == \
+        [(pytest.approx(r.t_end_s, abs=1e-6), r.blind) for r in live]
+    W = mon.cfg.window_s
+    over = [r for r in windows if r['t_end_s'] - W >= z0 + 0.5 and r['t_end_s'] <= z1]
+    assert len(over) >= 25
+    assert all(r['blind'] == 'silent or constant channel(s): x2' and r['level'] != 'OK'
+               for r in over)
+    assert not any(r['blind'] for r in windows if r['t_end_s'] < z0)
