@@ -187,7 +187,7 @@ def cmd_analyze(args):
         raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
                        f'{args.window_s:g} s window')
     out = sys.stdout
-    if args.json and gaps.any():
+    if args.json and not args.summary and gaps.any():
         out.write(json.dumps({'missing': gaps.as_dict()}) + '\n')
     if args.summary:
         print_summary(out, args.csv, fs, t[-1] - t[0], mon, results)
