@@ -13,10 +13,14 @@ refuse the record nor a change of rate:
   silent or constant channel) judge the same data the same way offline and live.
 """
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from diagnostics.stream import block_rate_hz, gap_free_pieces
+
+if TYPE_CHECKING:
+    from diagnostics.monitor import ModalMonitor
 
 
 @dataclass
@@ -116,7 +120,8 @@ def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
     return keep, Missing(rate, expected, int(len(t) - np.count_nonzero(keep)), channels)
 
 
-def feed_record(monitor, t: np.ndarray, data: np.ndarray, block_id: np.ndarray) -> list:
+def feed_record(monitor: 'ModalMonitor', t: np.ndarray, data: np.ndarray,
+                block_id: np.ndarray) -> list:
     """Feed kept rows to ``monitor`` (a ModalMonitor) block by block, as the node is fed.
 
     Parameters
