@@ -125,3 +125,35 @@ def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(r
     assert all(r['blind'] == 'silent or constant channel(s): x2' and r['level'] != 'OK'
                for r in over)
     assert not any(r['blind'] for r in windows if r['t_end_s'] < z0)
+
+
+def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record, tmp_path):
+    """A bag of 0.5 s sample blocks, every 25th message lost and a NaN in every 400th
+    sample of x0: analysed at 100 Hz, both kinds of missing samples counted as gaps."""
+    from condition_monitoring_sim.messages import table_to_msg
+    from recording.bag import BagWriter
+    t, y, _ = record
+    y = y.copy()
+    y[::400, 0] = np.nan
+    bag = BagWriter(tmp_path / 'gappy.mcap')
+    kept = np.zeros(len(t), dtype=bool)
+    lost = 0
+    for k, a in enumerate(range(0, len(t), 50)):
+        if k % 25 == 7:
+            lost += 1
+            continue
+        kept[a:a + 50] = True
+        bag.write_message('/gearbox/vibration',
+                          table_to_msg(np.column_stack([t[a:a + 50], y[a:a + 50]]),
+                                       ['time', 'x0', 'x1', 'x2']),
+                          log_time_ns=int(round(t[a] * 1e9)) + 1)
+    bag.close()
+    missing, windows, res = _json(tmp_path / 'gappy.mcap')
+    nan_kept = int(np.count_nonzero(np.isnan(y[kept, 0])))
+    assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
+    assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == nan_kept
+    assert missing['channels']['x1'] == {'samples': 50 * lost,
+                                         'percent': pytest.approx(100 * 50 * lost / len(t)),
+                                         'gaps': lost}
+    assert missing['channels']['x0']['samples'] == 50 * lost + nan_kept
+    assert windows and 'x0 ' in res.stderr
