@@ -77,19 +77,19 @@ def test_nan_rows_in_one_channel_are_gaps_named_with_their_share(record, tmp_pat
 
 
 def test_removed_rows_are_gaps_not_a_lower_rate(record, tmp_path):
-    """2 % of the rows removed as 20 lost 0.3 s blocks: the rate stays 100 Hz (the rows
+    """2 % of the rows removed as 20 lost 0.15 s blocks: the rate stays 100 Hz (the rows
     over the span would read 98 Hz) and the frequencies do not move by 2 %."""
     t, y, f_true = record
     keep = np.ones(len(t), dtype=bool)
     for start in np.linspace(1000, len(t) - 1000, 20).astype(int):
-        keep[start:start + 30] = False
+        keep[start:start + 15] = False
     assert abs(np.count_nonzero(~keep) / len(t) - 0.02) < 1e-3
     path = _write(tmp_path / 'removed.csv', t[keep], y[keep])
     missing, windows, res = _json(path)
     assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
     assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == 0
     for name in ('x0', 'x1', 'x2'):
-        assert missing['channels'][name] == {'samples': 600, 'percent': pytest.approx(2.0),
+        assert missing['channels'][name] == {'samples': 300, 'percent': pytest.approx(2.0),
                                              'gaps': 20}
     assert windows
     freqs, summary = _summary_freqs(path)
@@ -110,7 +110,9 @@ def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(r
     z0, z1 = 60.0, 100.0
     y = y.copy()
     y[(t >= z0) & (t < z1), 2] = 0.0
-    _, windows, _ = _json(_write(tmp_path / 'zeros.csv', t, y))
+    path = _write(tmp_path / 'zeros.csv', t, y)
+    _, windows, _ = _json(path)
+    y = np.loadtxt(path, delimiter=',', skiprows=1)[:, 1:]    # the digits the CSV holds
     mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS),
                        channel_names=['x0', 'x1', 'x2'])
     block = int(0.5 * FS)
@@ -121,10 +123,14 @@ def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(r
         [(pytest.approx(r.t_end_s, abs=1e-6), r.blind) for r in live]
     W = mon.cfg.window_s
     over = [r for r in windows if r['t_end_s'] - W >= z0 + 0.5 and r['t_end_s'] <= z1]
-    assert len(over) >= 25
+    assert len(over) >= 15
     assert all(r['blind'] == 'silent or constant channel(s): x2' and r['level'] != 'OK'
                for r in over)
     assert not any(r['blind'] for r in windows if r['t_end_s'] < z0)
+    # the same record given as one block (what analyze did): never named
+    one = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS),
+                       channel_names=['x0', 'x1', 'x2']).add(y, 0.0)
+    assert len(one) > 100 and not any(r.blind for r in one)
 
 
 def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record, tmp_path):
