@@ -25,6 +25,7 @@ arithmetic of the ground step's hot loops is read from code compiled in this pro
 
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--repeats 3]
         [--loop-seconds 0.03] [--no-fidelity] [--energy-passes 5]
+        [--grid-cells 0.2,0.1,0.05] [--no-bs5228]
 """
 import argparse
 import os
@@ -152,6 +153,9 @@ def main():
     ap.add_argument('--no-fidelity', action='store_true', help='speed figures only')
     ap.add_argument('--energy-passes', type=int, default=5,
                     help='passes of the energy audit table (0: none)')
+    ap.add_argument('--grid-cells', default='0.2,0.1,0.05',
+                    help='cell widths (m) of the grid-convergence table ("": none)')
+    ap.add_argument('--no-bs5228', action='store_true', help='skip the wall PPV table')
     a = ap.parse_args()
     if a.repeats < 1 or a.seconds <= 0 or a.loop_seconds <= 0:
         ap.error('--repeats, --seconds and --loop-seconds must be positive')
@@ -227,6 +231,10 @@ def main():
           f'{a.repeats}): {"met" if comp_cpu >= 20 else "NOT met"} ({comp_cpu:.1f}x)')
     if a.energy_passes > 0:
         energy_table(a.energy_passes)
+    if a.grid_cells:
+        grid_convergence(sorted((float(c) for c in a.grid_cells.split(',')), reverse=True))
+    if not a.no_bs5228:
+        wall_ppv_table()
     if not a.no_fidelity:
         fidelity()
 
@@ -258,6 +266,76 @@ def energy_table(passes):
                 (r.scheme_j, 7), (r.elastic_change_j, 8), (r.kinetic_change_j, 6)))
               + f' {r.residual_j * 1e-3:9.2e} {r.closure:8.1e} {doc:6.3f} '
               f'{g.crushed_kg_m3:8.1f} {rise * 1e3:7.1f}')
+
+
+def grid_convergence(cell_sizes_m, passes=3):
+    """The default scene (20 m x 2 m, a wall at the far end, 30 Hz / 1.2 mm / 1 m/s) on cells
+    of each width (dz = 0.1 m): the travelling measures per grid, then each grid's deviation
+    from the finest. Targets: the two finest within 10 %, the default (0.2 m) within 15 % of
+    the finest."""
+    rows = {}
+    for dx in cell_sizes_m:
+        sc = Scene(nx=int(round(20.0 / dx)), nz=20, dx_m=dx)
+        sim = Simulation(sc, settings=Settings(30.0, 1.2, 1.0))
+        c0 = time.process_time()
+        sim.run(max_passes=passes)
+        cpu = time.process_time() - c0
+        ws = [w for w in sim.windows if w.steady]
+
+        def of(k, attr):
+            return [getattr(w, attr) for w in ws if w.passes == k]
+        rows[dx] = {'kB pass 1': float(np.nanmedian(of(0, 'kb_mn_m'))),
+                    f'kB pass {passes}': float(np.nanmedian(of(passes - 1, 'kb_mn_m'))),
+                    f'CMV pass {passes}': float(np.nanmedian(of(passes - 1, 'cmv'))),
+                    'wall PPV': sim.wall_ppv_peak_mm_s, 'DoC': sim.summary()['doc_mean'],
+                    'cpu': cpu}
+    names = [k for k in rows[cell_sizes_m[0]] if k != 'cpu']
+    print(f'grid convergence, default scene 20 m x 2 m with a wall, 30 Hz / 1.2 mm / 1 m/s, '
+          f'{passes} passes (kB MN/m and CMV: medians of the steady windows; wall PPV mm/s: '
+          f'peak of the run; deviation from the finest grid in brackets)')
+    print(f'{"cell m":>7} ' + ' '.join(f'{n:>17}' for n in names) + f' {"CPU s":>6}')
+    finest = rows[min(cell_sizes_m)]
+    for dx, r in rows.items():
+        print(f'{dx:7.3f} ' + ' '.join(
+            f'{r[n]:9.3f} ({r[n] / finest[n] - 1:+5.1%})' if n == 'DoC' else
+            f'{r[n]:9.1f} ({r[n] / finest[n] - 1:+5.1%})' for n in names) + f' {r["cpu"]:6.1f}')
+
+
+def wall_ppv_table(distances_m=(2.0, 5.0, 10.0, 20.0), amplitudes_mm=(0.4, 0.6, 1.2, 2.0)):
+    """Wall PPV of a drum vibrating in place (30 Hz, 0.1 m/s over 0.1 m) on frozen dense fill
+    over subgrade, 2 m deep on 0.2 m cells, against BS 5228-2's roller formula: within its
+    scatter when between half its 50 % curve and its 5 % curve; the dominant frequency of
+    the foundation's vertical velocity (spectrum of the last 0.5 s) with the share of the
+    velocity's energy at the excitation frequency and its first two harmonics."""
+    frozen = FILL.with_(p_c0_pa=1e9, p_crush_pa=1e9)
+    sub = SUBGRADE.with_(p_c0_pa=1e9, p_crush_pa=1e9)
+    print('wall PPV against BS 5228-2 (steady vibratory roller, 1 drum 2 m wide), 30 Hz, '
+          'standing drum on frozen dense fill; mm/s')
+    print(f'{"dist m":>6} {"A mm":>5} {"model":>7} {"BS 50%":>7} {"BS 5%":>7} {"ratio50":>7} '
+          f'{"f_dom Hz":>8} {"f,2f,3f":>7} verdict')
+    for d in distances_m:
+        for a in amplitudes_mm:
+            sc = Scene(nx=int(round((d + 4.0) / 0.2)), nz=20, dx_m=0.2,
+                       layers=[Layer(0.4, frozen, 1900.0), Layer(10.0, sub, 1900.0)])
+            x = sc.wall_x_m() - d
+            sim = Simulation(sc, settings=Settings(30.0, a, 0.1), lane=(x - 0.05, x + 0.05))
+            sim.run_for(0.5)
+            g, dt, vz = sim.grid, sim.dt_s, []
+            for _ in range(int(0.5 / dt)):          # step by step: the foundation's record
+                sim.step()
+                vz.append(float(g.V[g.N + g.wall_ppv_col]))
+            ppv = max(w.wall_ppv_mm_s for w in sim.windows if w.time_s > 0.4)
+            v = np.asarray(vz) - np.mean(vz)
+            spec = np.abs(np.fft.rfft(v * np.hanning(v.size))) ** 2
+            f = np.fft.rfftfreq(v.size, dt)
+            near = np.zeros(f.size, bool)
+            for k in (1, 2, 3):
+                near |= np.abs(f - 30.0 * k) <= 4.0
+            mid = measures.bs5228_roller_ppv_mm_s(a, d)
+            lo, hi = 0.5 * mid, measures.bs5228_roller_ppv_mm_s(a, d, k_s=276.0)
+            print(f'{d:6.1f} {a:5.1f} {ppv:7.2f} {mid:7.2f} {hi:7.2f} {ppv / mid:7.2f} '
+                  f'{f[np.argmax(spec)]:8.1f} {spec[near].sum() / spec.sum():7.0%} '
+                  f'{"within" if lo <= ppv <= hi else "below" if ppv < lo else "above"}')
 
 
 def line(name, measured, expected, ok):
@@ -343,7 +421,7 @@ def fidelity():
         ppv.append(max(w.wall_ppv_mm_s for w in s.windows[2:]))
     n = -np.polyfit(np.log([1.0, 2.0, 4.0, 8.0]), np.log(ppv), 1)[0]
     line(f'wall PPV decay exponent 1-8 m (default n={SPREADING_EXPONENT:g})', f'{n:.2f}',
-         '1.0-1.5', 1.0 <= n <= 1.5)
+         '0.7-1.5', 0.7 <= n <= 1.5)
     sc = Scene(nx=20, nz=8, wall=False, lane_margin_m=0.6)
     s = Simulation(sc, settings=Settings(30.0, 1.0, 1.5))
     s.run(max_passes=1)

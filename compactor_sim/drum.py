@@ -208,7 +208,7 @@ class Drum:
         self.c = compactor
         self.grid = grid
         self.x_start_m, self.x_end_m = float(x_start_m), float(x_end_m)
-        lo, hi = 1.0 * grid.dx_m, (grid.wall_ppv_col - 0.5) * grid.dx_m
+        lo, hi = 1.0 * grid.dx_m, (grid.last_free_col - 0.5) * grid.dx_m
         if not (lo <= self.x_start_m < self.x_end_m <= hi):
             raise ValueError(f'lane [{x_start_m}, {x_end_m}] m must lie within [{lo:.2f}, {hi:.2f}] m')
         self.settings = settings.validate()
@@ -254,7 +254,7 @@ class Drum:
         like contact()."""
         g, half = self.grid, 0.5 * self.c.plate_length_m
         lo, hi = (self.x_m - half) / g.dx_m, (self.x_m + half) / g.dx_m
-        j0, j1 = max(0, int(lo)), min(g.wall_ppv_col, int(math.ceil(hi)))
+        j0, j1 = max(0, int(lo)), min(g.last_free_col, int(math.ceil(hi)))
         overlap_m = [g.dx_m * max(0.0, min(hi, j + 1) - max(lo, j)) for j in range(j0, j1)]
         forces = tuple(self.ks_w * w * max(0.0, self.z_m - g.uz_top[j] - g.surface_offset[j])
                        for j, w in zip(range(j0, j1), overlap_m))

@@ -515,9 +515,9 @@ def _run(V, Th, Tv, Kh_dt, Kv_dt, Ch, Cv, Sh, Sv, keep, dt_over_m, ext, use_ext,
 
 
 @njit(cache=True, error_model='numpy')
-def _set_source(x_m, xc, zc, alpha0, spread_alpha_m, alpha_absorb, alpha, keep, dt, wall):
+def _set_source(x_m, xc, zc, alpha0, spread_alpha_m, alpha_absorb, alpha, keep, dt):
     """SoilGrid.set_source in place: α = min(α0, 2·n·c_s/r) + absorbing part at distance r
-    from the drum at x_m, keep = exp(−α·dt), 0 on the rigid base and wall (flat arrays)."""
+    from the drum at x_m, keep = exp(−α·dt), 0 on the rigid base (flat arrays)."""
     nz, nx = zc.size, xc.size
     N = nz * nx
     for i in range(nz):
@@ -526,7 +526,7 @@ def _set_source(x_m, xc, zc, alpha0, spread_alpha_m, alpha_absorb, alpha, keep, 
             r = math.hypot(xc[j] - x_m, zc[i])
             a = min(alpha0, spread_alpha_m[c] / r) + alpha_absorb[c]
             alpha[c] = a
-            k = 0.0 if (i == nz - 1 or (wall and j == nx - 1)) else math.exp(-a * dt)
+            k = 0.0 if i == nz - 1 else math.exp(-a * dt)
             keep[c] = k
             keep[N + c] = k
 
@@ -537,7 +537,7 @@ def _source_args(g):
             and g.alpha_per_s.dtype == float):
         g.alpha_per_s = np.array(g.alpha_per_s, dtype=float)
     return (g._xc, g._zc, g._alpha0, _cell_view(g, g._spread_alpha_m),
-            _cell_view(g, g._alpha_absorb), _flat(g.alpha_per_s), g.keep, g.dt_s, g.wall)
+            _cell_view(g, g._alpha_absorb), _flat(g.alpha_per_s), g.keep, g.dt_s)
 
 
 def _audit_args(g):

@@ -160,6 +160,22 @@ def drum_stiffness_mn_m(drum_z_m, contact_force_n, phase_rad):
     return float(np.sum(kb * dz * dz) / np.sum(dz * dz))
 
 
+def bs5228_roller_ppv_mm_s(amplitude_mm, distance_m, k_s=75.0, drum_width_m=2.0, drums=1):
+    """Resultant PPV (mm/s) that BS 5228-2 predicts for a steady vibratory roller (after
+    Hiller & Crabb 2000, TRL 429): k_s·√(n/(n+1))·√(A/(x + L)^1.5).
+
+    Parameters
+    ----------
+    amplitude_mm : nominal drum amplitude A (mm)
+    distance_m : distance x from the drum (m)
+    k_s : 75 for the 50 % exceedance curve, 276 for 5 %
+    drum_width_m : drum width L (m)
+    drums : number n of vibrating drums
+    """
+    return k_s * np.sqrt(drums / (drums + 1.0)) * np.sqrt(
+        amplitude_mm / (distance_m + drum_width_m) ** 1.5)
+
+
 def liftoff_fraction(contact_force_n):
     """Share of the window (0..1) during which the drum is off the ground."""
     f = np.asarray(contact_force_n, dtype=float)

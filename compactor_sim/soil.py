@@ -57,9 +57,10 @@ Mass is conserved: a cell that densifies gets shorter, ``h = m/(ρ·dx·W)``;
 the vertical links around it relax by that shortening, so the cells above
 move down and the surface settles. Every parameter may differ per cell
 (layers, soft zones) and stiffness per axis (``anisotropy_x``). The last
-column may be a rigid wall that reflects waves; the last row is a rigid base
-with a viscous absorbing layer above it, and the first column absorbs too
-(the lane goes on).
+column may be a wall's foundation, which does not compact and moves with the
+ground (the wall PPV is read there); the last row is a rigid base with a
+viscous absorbing layer above it, and the first and last columns absorb too
+(the ground goes on beyond the lane and under and past the wall).
 
 Time stepping is explicit (symplectic Euler) at the stability limit of the
 stiffest state (``SoilGrid.stable_dt``, about 0.35 ms for the defaults);
@@ -308,7 +309,8 @@ class SoilGrid:
     rho0 : float array (nz, nx), initial density (kg/m³)
     dx_m, dz_m : cell size along travel and in depth (m)
     width_m : out-of-plane width of the slice (m), the drum width
-    wall : if True the last column is a rigid wall (reflects waves)
+    wall : if True the last column is a wall's foundation: it does not compact, moves
+        with the ground (absorbing beyond it) and is where the wall PPV is read
     alpha_per_s : mass-proportional damping (1/s) of every cell; 60/s (ζ ≈ 16 % at 30 Hz)
         near the source
     spreading_exponent : n of the geometric spreading into the third dimension that a
@@ -404,7 +406,10 @@ class SoilGrid:
         self._acc_v = np.zeros(N - nx, gd)
         self._nacc = 0
         self.time_s = 0.0
-        self.wall_ppv_col = nx - 2 if self.wall else nx - 1
+        # the wall's foundation is the last column: it does not compact, moves with the
+        # ground and is where the wall PPV is read; the drum stays left of the one before it
+        self.wall_ppv_col = nx - 1
+        self.last_free_col = nx - 2 if self.wall else nx - 1
         self._wall_mean = None
         self.crushed_kg_m3 = 0.0           # density lost to crushing so far (sum over cells)
         self.contact_modulus = contact_modulus_pa_m
@@ -436,16 +441,20 @@ class SoilGrid:
             self._qv[name + 'v'] = buf[n + 1 + nx + N:2 * n + 1].reshape(nz - 1, nx)
         self.update_parameters()
         self.dt_s = float(dt_s) if dt_s else self.stable_dt()
-        # Damping and boundaries (keep = exp(−α·dt) per step, 0 on rigid cells):
+        # Damping and boundaries (keep = exp(−α·dt) per step, 0 on the rigid base):
         # mass-proportional α everywhere; viscous absorbing boundaries (Lysmer &
         # Kuhlemeyer 1969: dashpot ρ·c per unit area, α = c/cell size) on the row
-        # above the rigid base and on the first column (the lane goes on).
+        # above the rigid base and on the first and last columns (the ground goes on
+        # beyond both ends, under and past the wall's foundation: a rigid last column
+        # reflected the waves and held the ground next to it still, so the PPV read one
+        # cell from it scaled with the cell width).
         c_p = np.sqrt(self.params.youngs_modulus_pa(self.rho) / self.rho)
         self.alpha_per_s = np.full((nz, nx), float(alpha_per_s))
         self._alpha_absorb = np.zeros((nz, nx))
         if absorbing:
             self._alpha_absorb[-2, :] += c_p[-2, :] / self.dz_m
             self._alpha_absorb[:, 0] += c_p[:, 0] / self.dx_m
+            self._alpha_absorb[:, -1] += c_p[:, -1] / self.dx_m
         self._alpha0 = float(alpha_per_s)
         self.spreading_exponent = float(spreading_exponent)
         if self.spreading_exponent < 0:
@@ -594,8 +603,6 @@ class SoilGrid:
     def _set_keep(self):
         keep = np.exp(-self.alpha_per_s * self.dt_s)   # exact decay: stable for any α·dt
         keep[-1, :] = 0.0                  # rigid base
-        if self.wall:
-            keep[:, -1] = 0.0              # rigid wall
         if getattr(self, 'keep', None) is None:
             self.keep = np.empty(self.n, self.ground_dtype)
         self.keep[:self.N] = keep.ravel()  # in place: the step keeps a view of it
@@ -885,7 +892,7 @@ class SoilGrid:
         return float(kin + el)
 
     def wall_velocity_m_s(self, dt_s=None):
-        """Largest vibration velocity component of the soil against the wall (m/s), now.
+        """Largest vibration velocity component of the wall's foundation (m/s), now.
 
         High-passed at 5 Hz (first order, the running mean taken out; called
         every ``dt_s``) like a vibration monitor's band (DIN 4150-3 measures

@@ -157,15 +157,48 @@ def _standing_wall_ppv(distance_m, wall=True, nx=60):
 
 def test_wall_ppv_decays_as_a_power_law():
     """Geometric spreading (not an exponential from uniform damping): PPV ∝ d^-n with n
-    in 1-1.5 over 1-8 m, the range of published roller vibration data, and no
-    steepening far out (uniform α gave d^-3 at 4-8 m)."""
+    in 0.7-1.5 over 1-8 m, the range of published roller vibration data (BS 5228-2's
+    (d + L)^-0.75 is d^-0.4 here), and no steepening far out (uniform α gave d^-3 at
+    4-8 m)."""
     d = np.array([1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0])
     ppv = np.array([_standing_wall_ppv(x)[0] for x in d])
     assert np.all(np.diff(ppv) < 0), ppv
     n = -np.polyfit(np.log(d), np.log(ppv), 1)[0]
-    assert 1.0 <= n <= 1.5, (n, ppv)
+    assert 0.7 <= n <= 1.5, (n, ppv)
     far = -np.log(ppv[-1] / ppv[-3]) / np.log(d[-1] / d[-3])
     assert far < 2.2, (far, ppv)
+
+
+def _wall_ppv_on(dx_m, distance_m, amplitude_mm):
+    """Peak wall PPV (mm/s) of a drum vibrating in place ``distance_m`` from the wall, on
+    frozen dense ground 2 m deep, cells ``dx_m`` wide."""
+    frozen = FILL.with_(p_c0_pa=1e9, p_crush_pa=1e9)
+    sc = Scene(nx=int(round((distance_m + 4.0) / dx_m)), nz=20, dx_m=dx_m,
+               layers=[Layer(0.4, frozen, 1900.0),
+                       Layer(10.0, SUBGRADE.with_(p_c0_pa=1e9, p_crush_pa=1e9), 1900.0)])
+    x = sc.wall_x_m() - distance_m
+    sim = Simulation(sc, settings=Settings(30.0, amplitude_mm, 0.1), lane=(x - 0.05, x + 0.05))
+    sim.run_for(0.8)
+    return max(w.wall_ppv_mm_s for w in sim.windows if w.time_s > 0.4)
+
+
+def test_wall_ppv_does_not_depend_on_the_cell_size():
+    """The wall's foundation moves with the ground (the ground absorbs beyond it): PPV read
+    there converges with the grid (read next to a rigid wall it scaled with the cell
+    width: 110 / 70 / 39 mm/s on 0.4 / 0.2 / 0.1 m cells)."""
+    coarse, fine = _wall_ppv_on(0.2, 3.0, 1.0), _wall_ppv_on(0.1, 3.0, 1.0)
+    assert fine == pytest.approx(coarse, rel=0.15), (coarse, fine)
+
+
+@pytest.mark.parametrize('amplitude_mm', [0.6, 1.2])
+def test_wall_ppv_within_the_scatter_of_bs5228(amplitude_mm):
+    """Against the empirical roller formula of BS 5228-2: between half its 50 % curve and
+    its 5 % curve near and far."""
+    for d in (2.0, 8.0):
+        ppv = _wall_ppv_on(0.2, d, amplitude_mm)
+        lo = 0.5 * measures.bs5228_roller_ppv_mm_s(amplitude_mm, d)
+        hi = measures.bs5228_roller_ppv_mm_s(amplitude_mm, d, k_s=276.0)
+        assert lo < ppv < hi, (d, ppv, lo, hi)
 
 
 def test_no_wall_no_wall_ppv():

@@ -185,12 +185,16 @@ def test_anisotropy_changes_kb():
     assert kb[3.0] > 1.02 * kb[1.0], kb
 
 
-def test_wall_reflects_and_base_is_rigid():
+def test_wall_foundation_moves_and_absorbs_base_is_rigid():
+    """The wall's foundation (last column) moves with the ground and does not compact; both
+    ends absorb (Lysmer-Kuhlemeyer dashpots), the base stays still."""
     g = SoilGrid([FILL, SUBGRADE], np.zeros((6, 12), int), np.full((6, 12), 1600.0), wall=True)
     load(g, 30e3, 0.05, cols=slice(3, 5))
     v = g.V.reshape(2, g.nz, g.nx)
-    assert np.all(v[:, :, -1] == 0.0) and np.all(v[:, -1, :] == 0.0)
+    assert np.all(v[:, -1, :] == 0.0) and np.abs(v[:, :-1, -1]).max() > 0.0
     assert not g.active[:, -1].any() and not g.active[-1].any()
+    inner = g.alpha_per_s[:-2, 1:-1].max()
+    assert g.alpha_per_s[:-2, 0].min() > 5 * inner and g.alpha_per_s[:-2, -1].min() > 5 * inner
 
 
 def test_vectorised_step_equals_per_cell_loop():
