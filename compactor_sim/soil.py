@@ -79,10 +79,13 @@ G_M_S2 = 9.81
 # (the top layer carries the load out to a width comparable to the drum's rut; with it
 # kB on 0.1 and 0.2 m cells agrees within 10 %, test_compactor_drum).
 CONTACT_SKIN_M = 0.05
-# Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source): 1.0 gives
-# wall PPV ∝ d^-1.35 to d^-1.4 at 1-8 m with the coupled cell (test_compactor_drum), in
-# the range of published roller vibration data; 0 keeps the uniform α (exponential far out).
-SPREADING_EXPONENT = 1.0
+# Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source), which a
+# plane-strain slice (a line source) lacks: 0.75, the decay exponent of BS 5228-2's roller
+# formula, (x + L)^-0.75; with it the wall PPV of a standing drum lies within 0.56-1.9x of
+# that formula's 50 % curve over 2-20 m and 0.4-2 mm (bench_compactor; 1.0 fell to 0.37x
+# at 20 m; 0.5, the Rayleigh waves' r^-1/2, fit as well but left the smart controller's
+# ground identification in the wall scene on the wrong class); 0 keeps the uniform α.
+SPREADING_EXPONENT = 0.75
 SPREADING_EXPONENT_POWER_LAW = SPREADING_EXPONENT
 CONTACT_SPREAD_M = 0.3
 # Precision of the ground state of the fast step (SoilGrid ``precision``): velocities, link
