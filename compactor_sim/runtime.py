@@ -35,6 +35,10 @@ SOFT_RECIPE = (30.0, 1.2, 0.4)
 # small amplitude the wall leaves, slowly (more load cycles per metre make up for it), so
 # the estimate of a capped segment is read off a strip run as it is run.
 WALL_RECIPE = (30.0, 0.5, 0.4)
+# status() reports lift-off when most steady windows of this much simulated time (s) lifted
+# off or jumped: the mode of a single 0.2 s window flips between partial lift-off and double
+# jump near the limit, and the status flickered OK / WARN with it (seen in `cm_sim demo`)
+LIFTOFF_HOLD_S = 1.0
 
 
 def site_classes(fill_rho_kg_m3=1560.0, soft_rho_kg_m3=1540.0, compactor=None):
@@ -92,6 +96,7 @@ class CompactorRun:
         self._pending = []
         self._accel = []
         self._last_window = None          # the last steady window (what is published)
+        self._recent = []                 # the steady windows of the last LIFTOFF_HOLD_S
         self._last_ppv_mm_s = 0.0         # wall PPV of the last window of any kind
         self._crushed_seen = 0.0
         self._crushed_at_s = None          # simulated time of the last crushing seen by step()
@@ -171,6 +176,8 @@ class CompactorRun:
                 self._last_ppv_mm_s = w.wall_ppv_mm_s
                 if w.steady:
                     self._last_window = w
+                    self._recent = [r for r in self._recent
+                                    if r.time_s > w.time_s - LIFTOFF_HOLD_S] + [w]
             crushed = sim.grid.crushed_kg_m3
             if crushed > self._crushed_seen + 1e-9:   # the structure broke in this stretch
                 self._crushed_seen, self._crushed_at_s = crushed, sim.time_s
@@ -219,6 +226,14 @@ class CompactorRun:
         return (self._crushed_at_s is not None
                 and self.sim.time_s - self._crushed_at_s <= self.config.over_compaction_hold_s)
 
+    def _lifting_off(self):
+        """True when most steady windows of the last LIFTOFF_HOLD_S lifted off more than
+        the limit or jumped (double jump or chaos): one such window among partial lift-off
+        ones (the smart controller backs off after it) is no state to report."""
+        recent = self._recent
+        lifted = sum(w.liftoff > self.liftoff_limit or w.mode >= DOUBLE_JUMP for w in recent)
+        return 2 * lifted > len(recent)
+
     def status(self):
         """(level, message, values) for /diagnostics: wall limit (ERROR) > over-compaction
         (WARN: the ground crushed within the hold time) > lift-off (WARN) > target reached >
@@ -230,7 +245,7 @@ class CompactorRun:
             level, msg = 'ERROR', 'wall limit'
         elif self.over_compaction:
             level, msg = 'WARN', 'over-compaction'
-        elif w is not None and (w.liftoff > self.liftoff_limit or w.mode >= DOUBLE_JUMP):
+        elif self._lifting_off():
             level, msg = 'WARN', 'lift-off'
         elif doc >= self.target:
             level, msg = 'OK', 'target reached'

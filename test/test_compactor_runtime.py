@@ -91,3 +91,26 @@ def test_status_over_compaction_when_the_ground_crushes():
 def test_run_config_refuses_a_non_positive_hold():
     with pytest.raises(ValueError, match='over_compaction_hold_s'):
         RunConfig(over_compaction_hold_s=0.0)
+
+
+def test_one_jumping_window_among_liftoff_ones_is_no_liftoff_status():
+    """lift-off is reported when most steady windows of the last LIFTOFF_HOLD_S lifted off
+    or jumped, not on a single window's mode (the status flickered with it)."""
+    from compactor_sim.runtime import LIFTOFF_HOLD_S
+    from compactor_sim import measures
+    dense = RunConfig(**SMALL, fill_rho_kg_m3=1900.0, soft_rho_kg_m3=1900.0)
+    run = CompactorRun(dense, Settings(30.0, 1.8, 1.0), liftoff_limit=0.99, ppv_limit_mm_s=1e3)
+    run.step(1.6)
+    steady = [w for w in run.sim.windows if w.steady]
+    assert len(steady) >= 4
+    recent = [w for w in steady if w.time_s > steady[-1].time_s - LIFTOFF_HOLD_S]
+    jumping = sum(w.mode >= measures.DOUBLE_JUMP for w in recent)
+    assert (run.status()[1] == 'lift-off') == (2 * jumping > len(recent)), \
+        [w.mode for w in recent]
+    for w in recent:                   # one jumping window among partial lift-off ones
+        w.mode = measures.LIFTOFF
+    recent[-1].mode = measures.DOUBLE_JUMP
+    assert run.status()[1] != 'lift-off'
+    for w in recent:
+        w.mode = measures.DOUBLE_JUMP
+    assert run.status()[:2] == ('WARN', 'lift-off')
