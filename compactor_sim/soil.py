@@ -81,7 +81,7 @@ G_M_S2 = 9.81
 CONTACT_SKIN_M = 0.05
 # Geometric spreading exponent that the 2-D slice adds (SoilGrid.set_source), which a
 # plane-strain slice (a line source) lacks: 0.75, the decay exponent of BS 5228-2's roller
-# formula, (x + L)^-0.75; with it the wall PPV of a standing drum lies within 0.56-1.9x of
+# formula, (x + L)^-0.75; with it the wall PPV of a standing drum lies within 0.56-2.1x of
 # that formula's 50 % curve over 2-20 m and 0.4-2 mm (bench_compactor; 1.0 fell to 0.37x
 # at 20 m; 0.5, the Rayleigh waves' r^-1/2, fit as well but left the smart controller's
 # ground identification in the wall scene on the wrong class); 0 keeps the uniform α.
