@@ -174,7 +174,8 @@ def test_strip_load_pushes_soil_outward_and_heaves_beside_it(weak):
 def test_anisotropy_changes_kb():
     """The horizontal stiffness now matters for the vertical response: a laterally softer
     ground (anisotropy_x 0.5) gives a drum stiffness kB at least 5 % lower, a stiffer one
-    (3) a higher kB (it changed kB by 0.8 % with uncoupled axes)."""
+    (3) a higher kB (measured +1.7 % with absorbing lane ends and spreading exponent 0.75,
+    over 2 % with a reflecting far end and 1.0; it changed kB by 0.8 % with uncoupled axes)."""
     from compactor_sim.scene import standing_response
     kb = {}
     for a in (0.5, 1.0, 3.0):
@@ -182,15 +183,19 @@ def test_anisotropy_changes_kb():
                                   subgrade=SUBGRADE.with_(anisotropy_x=a),
                                   duration_s=1.5)['kb_mn_m']
     assert kb[0.5] < 0.95 * kb[1.0], kb
-    assert kb[3.0] > 1.02 * kb[1.0], kb
+    assert kb[3.0] > 1.01 * kb[1.0], kb
 
 
-def test_wall_reflects_and_base_is_rigid():
+def test_wall_foundation_moves_and_absorbs_base_is_rigid():
+    """The wall's foundation (last column) moves with the ground and does not compact; both
+    ends absorb (Lysmer-Kuhlemeyer dashpots), the base stays still."""
     g = SoilGrid([FILL, SUBGRADE], np.zeros((6, 12), int), np.full((6, 12), 1600.0), wall=True)
     load(g, 30e3, 0.05, cols=slice(3, 5))
     v = g.V.reshape(2, g.nz, g.nx)
-    assert np.all(v[:, :, -1] == 0.0) and np.all(v[:, -1, :] == 0.0)
+    assert np.all(v[:, -1, :] == 0.0) and np.abs(v[:, :-1, -1]).max() > 0.0
     assert not g.active[:, -1].any() and not g.active[-1].any()
+    inner = g.alpha_per_s[:-2, 1:-1].max()
+    assert g.alpha_per_s[:-2, 0].min() > 5 * inner and g.alpha_per_s[:-2, -1].min() > 5 * inner
 
 
 def test_vectorised_step_equals_per_cell_loop():
