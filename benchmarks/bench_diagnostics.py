@@ -768,6 +768,216 @@ def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
     return rows, cpu_rows
 
 
+# --------------------------------------------------------------------- table 9
+def _gap_freqs(r) -> list:
+    """Frequencies (Hz) a window names as untracked on purpose: the band survey's
+    coverage gaps (WindowResult.coverage, when the monitor has one)."""
+    out = []
+    for g in getattr(r, 'coverage', None) or []:
+        f = g.as_dict().get('freq_hz') if hasattr(g, 'as_dict') else None
+        if f is not None:
+            out.append(float(f))
+    return out
+
+
+def _feed_stream(mon, stream, duration_s, on_result):
+    """Feed ``duration_s`` of ``stream`` to ``mon`` in 0.5 s blocks (as the node does);
+    on_result(r) per window, True stops early. Returns the monitor's CPU seconds."""
+    fs = stream.system.sample_rate_hz
+    block, left, spent = int(round(0.5 * fs)), int(round(duration_s * fs)), 0.0
+    while left > 0:
+        n = min(block, left)
+        t = stream.time_s
+        y = stream.step(n)
+        c0 = time.thread_time()
+        out = mon.add(y, t)
+        spent += time.thread_time() - c0
+        left -= n
+        if any([on_result(r) for r in out]):
+            break
+    return spent
+
+
+def _healthy_stats(system, mon, stream, healthy_s):
+    """Per window after the baseline: each true mode tracked (a baseline track within
+    2 %) or accounted for (tracked, or the window blind or naming a coverage gap within
+    2 % of it), non-OK windows, episodes (OK -> WARN/ERROR), windows whose shift passed
+    a test; the baseline's modes; the monitor's CPU per stream second."""
+    n = len(system.true_hz)
+    st = dict(windows=0, tracked=np.zeros(n), accounted=np.zeros(n), non_ok=0, blind=0,
+              episodes=0, hits=0, prev=OK, baseline=None, t0=None, t1=None, reasons={})
+    true = np.asarray(system.true_hz)
+
+    def seen(r):
+        if not r.report.baseline_ready:
+            return False
+        base = [t for t in r.report.modes if not t.is_new]
+        if st['baseline'] is None:
+            st['baseline'] = [t.baseline_hz for t in base]
+        st['t0'] = r.t_end_s if st['t0'] is None else st['t0']
+        st['t1'] = r.t_end_s
+        st['windows'] += 1
+        seen_hz = np.array([t.freq_hz for t in base if t.missed == 0 and np.isfinite(t.freq_hz)])
+        gaps = np.array(_gap_freqs(r))
+        for j, f in enumerate(true):
+            ok = bool(len(seen_hz)) and np.min(np.abs(seen_hz - f)) <= 0.02 * f
+            gap = bool(len(gaps)) and np.min(np.abs(gaps - f)) <= 0.02 * f
+            st['tracked'][j] += ok
+            st['accounted'][j] += ok or gap or r.blind is not None
+            if not ok and (gap or r.blind):
+                st['reasons'].setdefault(j, r.blind or 'coverage gap')
+        st['non_ok'] += r.level != OK
+        st['blind'] += r.blind is not None
+        st['episodes'] += r.level != OK and st['prev'] == OK
+        st['hits'] += r.severity >= mon.cfg.warn_shift_percent
+        st['prev'] = r.level
+        return False
+    st['cpu_s'] = _feed_stream(mon, stream, healthy_s, seen)
+    st['hours'] = 0.0 if st['t0'] is None else (st['t1'] - st['t0']) / 3600.0
+    return st
+
+
+def _shift_delays(mon, stream, shifts_sigma):
+    """After the healthy part: σ_w of the common shift (%, the sequential test's healthy
+    scatter; a single mode's when no common series), then per shift d a copy of the
+    monitor and the stream with every stiffness scaled so that the frequencies move
+    -d σ_w: delay to the first non-blind WARN/ERROR (windows of post-change data),
+    Lorden's ideal at the same false-alarm ARL, and whether the alarm held to the end
+    (run to twice the ideal plus 3 windows, or 5 windows past the flag)."""
+    import copy
+
+    from diagnostics.sequential import FALSE_ALARM_WINDOWS, ideal_delay_windows
+    seq = mon.sequential
+    sig = float('nan')
+    if seq is not None:
+        s = seq.series.get('common')
+        if s is not None and s.n_eff >= seq.arm_windows:
+            sig = s.std
+        else:
+            armed = [x for k, x in seq.series.items()
+                     if k != 'common' and x.n_eff >= seq.arm_windows and x.mean]
+            if armed:
+                sig = 100.0 * armed[0].std / armed[0].mean
+    W = mon.cfg.window_s
+    out = []
+    for d in shifts_sigma:
+        ideal = ideal_delay_windows(d, FALSE_ALARM_WINDOWS)
+        if not np.isfinite(sig):
+            out.append(dict(shift=d, delay=None, ideal=ideal, held=False))
+            continue
+        m, s2 = copy.deepcopy(mon), copy.deepcopy(stream)
+        t_change = s2.time_s
+        s2.set_stiffness_factor((1.0 - d * sig / 100.0) ** 2)
+        state = dict(flag=None, held=True)
+
+        def on(r, state=state):
+            if r.t_end_s < t_change:
+                return False
+            if state['flag'] is None and r.level >= WARN and r.blind is None:
+                state['flag'] = r.t_end_s
+            elif state['flag'] is not None:
+                state['held'] &= r.level >= WARN
+                return r.t_end_s - state['flag'] >= 5 * W
+            return False
+        _feed_stream(m, s2, (2.0 * ideal + 3.0) * W, on)
+        delay = None if state['flag'] is None else (state['flag'] - t_change) / W
+        out.append(dict(shift=d, delay=delay, ideal=ideal,
+                        held=state['flag'] is not None and state['held']))
+    return sig, out
+
+
+def system_row(system, quick, shifts_sigma=(1.0, 2.0, 5.0), seed=1):
+    """Table 9's figures for one system (benchmarks/systems.py): healthy stream, then
+    the shifts. A plain function of its arguments (run in a worker process)."""
+    logging.disable(logging.WARNING)
+    warnings.filterwarnings('ignore')
+    cfg = MonitorConfig(sample_rate_hz=system.sample_rate_hz, window_s=system.window_s)
+    mon = ModalMonitor(system.n_sensors, len(system.measured), cfg)
+    stream = system.stream(seed)
+    # --quick: just enough windows for the baseline and the sequential test to arm
+    healthy_s = 65.0 * system.window_s if quick else system.meta['healthy_s']
+    st = _healthy_stats(system, mon, stream, healthy_s)
+    harm = [h for h in system.harmonics_hz
+            if any(abs(b - h) <= 0.01 * h for b in (st['baseline'] or []))]
+    sig, delays = _shift_delays(mon, stream, shifts_sigma)
+    return dict(name=system.name, held_out=system.held_out, fs=system.sample_rate_hz,
+                true_hz=list(system.true_hz), window_s=system.window_s, healthy_s=healthy_s,
+                harmonics=list(system.harmonics_hz), harmonic_modes=harm, sigma=sig,
+                delays=delays, cpu_per_s=st.pop('cpu_s') / healthy_s, **st)
+
+
+def table_systems(quick, workers=2, skip_opensees=False):
+    """Table 9 (--systems): the monitor on systems built without the gearbox simulator
+    (benchmarks/systems.py), held-out ones printed apart. Returns the rows."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from diagnostics.sequential import FALSE_ALARM_WINDOWS
+    from systems import build_systems
+    systems, skipped = build_systems(skip_opensees)
+    print('\n9. Systems not built with the gearbox simulator (benchmarks/systems.py), '
+          'self-configured monitor, 0.5 s blocks' + (' (--quick: shorter healthy streams)'
+                                                     if quick else ''))
+    for line in skipped:
+        print('   ' + line)
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            rows = list(pool.map(system_row, systems, [quick] * len(systems)))
+    else:
+        rows = [system_row(s, quick) for s in systems]
+    hdr = (f"   {'system':<36}{'fs Hz':>6}{'W s':>5}{'modes Hz':>22}{'tracked':>8}"
+           f"{'acc.':>6}{'harm=mode':>10}{'hours':>6}{'non-OK':>7}{'blind':>6}{'episodes':>9}"
+           f"{'/h':>6}{'design/h':>9}{'hits/win':>9}{'CPU s/s':>8}")
+    hdr2 = (f"   {'system':<36}{'sigma_w %':>10}" + ''.join(
+        f"{f'{d:g}s delay':>11}{'ideal':>6}{'held':>5}" for d in (1, 2, 5)))
+    for held in (False, True):
+        part = [r for r in rows if r['held_out'] == held]
+        if not part:
+            continue
+        print(('\n   HELD OUT (never used for tuning)' if held else '\n   tuning set') + ':')
+        print(hdr)
+        print('   ' + '-' * (len(hdr) - 3))
+        for r in part:
+            n_w = max(1, r['windows'])
+            tr = 100 * float(np.mean(r['tracked'])) / n_w
+            ac = 100 * float(np.mean(r['accounted'])) / n_w
+            modes = ' '.join(f'{f:.3g}' for f in r['true_hz'])
+            design = 3600.0 / (FALSE_ALARM_WINDOWS * r['window_s'])
+            rate = r['episodes'] / r['hours'] if r['hours'] else float('nan')
+            hm = ('yes ' + ','.join(f'{h:.4g}' for h in r['harmonic_modes'])
+                  if r['harmonic_modes'] else ('no' if r['harmonics'] else '-'))
+            print(f"   {r['name']:<36}{r['fs']:>6g}{r['window_s']:>5g}{modes[:21]:>22}"
+                  f"{tr:>7.0f}%{ac:>5.0f}%{hm:>10}{r['hours']:>6.2f}{r['non_ok']:>7}"
+                  f"{r['blind']:>6}{r['episodes']:>9}{rate:>6.2f}{design:>9.4f}"
+                  f"{r['hits'] / n_w:>9.1e}{r['cpu_per_s']:>8.3f}")
+            per = ', '.join(f"{f:.4g} Hz {100 * t / n_w:.0f}/{100 * a / n_w:.0f}"
+                            for f, t, a in zip(r['true_hz'], r['tracked'], r['accounted']))
+            print(f"      per mode tracked/accounted %: {per}")
+            for j, why in r['reasons'].items():
+                print(f"      {r['true_hz'][j]:.4g} Hz untracked: {why}")
+        print(hdr2)
+        for r in part:
+            cells = ''
+            for d in r['delays']:
+                cells += (f"{d['delay']:>11.1f}" if d['delay'] is not None else f"{'-':>11}") \
+                    + f"{d['ideal']:>6.1f}{'yes' if d['held'] else 'no':>5}"
+            print(f"   {r['name']:<36}{r['sigma']:>10.4f}{cells}")
+    hours = sum(r['hours'] for r in rows)
+    eps = sum(r['episodes'] for r in rows)
+    wins = sum(r['windows'] for r in rows)
+    print(f'\n   total: {hours:.2f} healthy hours after the baselines, {eps} alarm episodes '
+          f"({eps / hours if hours else float('nan'):.2f}/h), "
+          f"{sum(r['non_ok'] for r in rows)} non-OK of {wins} windows "
+          f"({sum(r['blind'] for r in rows)} blind)")
+    print('   (tracked: % of windows after the baseline with a baseline track within 2 % of '
+          'the true mode, mean over the modes; acc.: tracked, or the window blind or naming a '
+          'coverage gap at that mode; harm=mode: a baseline mode within 1 % of a forcing line; '
+          'design/h: one false alarm per FALSE_ALARM_WINDOWS independent windows; hits/win: '
+          f'windows whose shift passed a test, design {DESIGN_RATE_PER_WINDOW:.0e}; delays in '
+          'windows of post-change data, every stiffness scaled so that all modes move '
+          '-d sigma_w; ideal: Lorden at the same ARL; -: not flagged, or sigma_w unknown)')
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
@@ -787,6 +997,13 @@ def main(argv=None):
                          'steady (default: MonitorConfig.steady_hops; 1 = every hop)')
     ap.add_argument('--full', action='store_true',
                     help='table 3 at 10 %% noise as well (another ~3 min)')
+    ap.add_argument('--systems', action='store_true',
+                    help='table 9 only: the monitor on systems independent of the gearbox '
+                         '(benchmarks/systems.py; about 20 min, --quick a few)')
+    ap.add_argument('--workers', type=int, default=2,
+                    help='table 9: systems run in this many processes (default 2)')
+    ap.add_argument('--no-opensees', action='store_true',
+                    help='table 9: leave out the openseespy systems')
     ap.add_argument('--sequential', action='store_true',
                     help='table 8 only: the sequential test\'s delays and CPU (a few minutes)')
     a = ap.parse_args(argv)
@@ -838,6 +1055,10 @@ def main(argv=None):
     if not tables or not tables <= set(range(1, 8)):
         ap.error(f'--tables: numbers 1-7, got {a.tables!r}')
     t_all = time.perf_counter()
+    if a.systems:
+        rows9 = table_systems(a.quick, a.workers, a.no_opensees)
+        print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
+        return 0 if rows9 else 1
     if a.sequential:
         rows8, cpu8 = table_sequential()
         print('\nTargets')

@@ -87,7 +87,9 @@ class Stream:
 
     def __init__(self, system: ModalSystem, seed: int, calibrate: bool = True):
         self.system = system
-        self.rng = np.random.default_rng(seed)
+        # the excitation's and the sensors' random numbers apart: a block's forces do
+        # not depend on how the stream was cut into blocks
+        self.rng, self.noise_rng = np.random.default_rng(seed).spawn(2)
         self.excitation = copy.deepcopy(system.excitation)
         self.n_done = 0
         n_modes = len(system.true_hz)
@@ -135,7 +137,7 @@ class Stream:
                 self._x[r] = [p[0, r], self._x[r, 0]]
                 self._y[r] = [q[0, r], self._y[r, 0]]
         y = q @ s.shapes.T
-        y += self.noise_std * self.rng.normal(size=y.shape)
+        y += self.noise_std * self.noise_rng.normal(size=y.shape)
         self.n_done += n
         return np.column_stack([forces[:, list(s.measured)], y]) if s.measured else y
 
@@ -418,7 +420,7 @@ def _in_band(f_hz, fs, cap_hz=None):
 
 def chain_system(name, n_masses, f1_hz, fs, zeta, noise_rel, output='disp', measured=False,
                  imbalance=None, level_decades=0.0, held_out=False, window_s=10.0,
-                 healthy_s=(600, 120), cap_hz=None):
+                 healthy_s=600.0, cap_hz=None):
     """Fixed-free chain of unit masses and equal springs scaled so that its fundamental
     is ``f1_hz``: white forces on every mass (output-only) or, ``measured``, one recorded
     white force on the last mass; ``imbalance`` (mass, Hz, amplitude in units of that
@@ -447,7 +449,7 @@ def chain_system(name, n_masses, f1_hz, fs, zeta, noise_rel, output='disp', meas
 
 
 def plate_system(name, fs, zeta, noise_rel, a_m, b_m, h_m, e_pa, nu, rho, cap_hz, sines=(),
-                 held_out=False, window_s=10.0, healthy_s=(600, 120)):
+                 held_out=False, window_s=10.0, healthy_s=600.0):
     """Simply supported plate (plate_modes), accelerations on a 3 x 3 grid, white
     forces at 4 points (output-only); ``sines`` as RandomForces takes them."""
     sensors = [(a_m * x, b_m * y) for x in (0.21, 0.47, 0.73) for y in (0.17, 0.44, 0.68)]
@@ -466,7 +468,7 @@ def plate_system(name, fs, zeta, noise_rel, a_m, b_m, h_m, e_pa, nu, rho, cap_hz
 
 
 def frame_system(name, n_storeys, fs, zeta, noise_rel, n_frames=1, mass_factors=(1.0,),
-                 link_area_m2=0.0, held_out=False, window_s=30.0, healthy_s=(3600, 600),
+                 link_area_m2=0.0, held_out=False, window_s=30.0, healthy_s=3600.0,
                  cap_hz=None):
     """openseespy frames (opensees_frames) under white ground acceleration (effective
     forces -M r a_g), Rayleigh damping ``zeta`` at the first and the last mode kept,
@@ -487,7 +489,7 @@ def frame_system(name, n_storeys, fs, zeta, noise_rel, n_frames=1, mass_factors=
 
 
 def bridge_system(name, fs, zeta, noise_rel, cap_hz, held_out=True, window_s=20.0,
-                  healthy_s=(3600, 600)):
+                  healthy_s=3600.0):
     """Two-span openseespy deck (opensees_deck) under moving vehicles with road
     roughness and light ambient forces; vertical accelerations at 8 deck nodes."""
     dk = opensees_deck()
@@ -511,45 +513,46 @@ def bridge_system(name, fs, zeta, noise_rel, cap_hz, held_out=True, window_s=20.
 
 def build_systems(skip_opensees: bool = False):
     """The benchmark's systems (the table's rows) and the lines saying what was
-    skipped. ``healthy_s`` in each meta: (full run, --quick) healthy stream seconds."""
+    skipped. ``healthy_s`` in each meta: the full run's healthy stream (s); together
+    over 10 h."""
     out, skipped = [], []
     out.append(chain_system('8-mass chain, 30 min', 8, 2.94, 200.0, 0.02, 0.05,
-                            healthy_s=(1800, 600)))
+                            healthy_s=1800.0))
     out.append(chain_system('3-mass chain, measured force', 3, 14.0, 1000.0, 0.02, 0.05,
-                            measured=True, healthy_s=(1200, 300)))
+                            measured=True, healthy_s=1200.0))
     out.append(chain_system('5-mass tower 0.5 Hz', 5, 0.5, 100.0, 0.01, 0.10,
-                            output='accel', window_s=60.0, healthy_s=(7200, 1200)))
+                            output='accel', window_s=60.0, healthy_s=7200.0))
     out.append(chain_system('3-mass housing 500 Hz', 3, 500.0, 10000.0, 0.005, 0.01,
-                            output='accel', healthy_s=(600, 200)))
+                            output='accel', healthy_s=900.0))
     out.append(chain_system('6-mass chain, level x10', 6, 4.0, 500.0, 0.03, 0.30,
-                            output='vel', level_decades=1.0, healthy_s=(1800, 600),
+                            output='vel', level_decades=1.0, healthy_s=1800.0,
                             window_s=20.0))
     # measured force, 5 % damping, an unmeasured rotating imbalance between modes 1, 2
     f_c4 = modes_of(np.eye(4), chain_stiffness(np.ones(4)))[0]
     between = 10.0 * (f_c4[0] + f_c4[1]) / f_c4[0]
     out.append(chain_system('4-mass chain 5 %, input + harmonic', 4, 20.0, 1000.0, 0.05, 0.05,
                             measured=True, imbalance=(1, between, 3.0),
-                            healthy_s=(1200, 300)))
+                            healthy_s=1200.0))
     alu = dict(a_m=1.0, b_m=0.8, h_m=0.01, e_pa=7.0e10, nu=0.33, rho=2700.0)
     out.append(plate_system('aluminium plate, 9 sensors', 2000.0, 0.01, 0.10, cap_hz=400.0,
-                            healthy_s=(900, 240), **alu))
+                            healthy_s=900.0, **alu))
     steel = dict(a_m=0.9, b_m=0.7, h_m=0.006, e_pa=2.1e11, nu=0.3, rho=7850.0)
     fp, _, _ = plate_modes(steel['a_m'], steel['b_m'], steel['h_m'], steel['e_pa'],
                            steel['nu'], steel['rho'], [(0.1, 0.1)])
     sines = ((0, 0.5 * (fp[0] + fp[1]), 4.0), (1, 0.985 * fp[2], 4.0))
     out.append(plate_system('steel plate + 2 motor lines', 1000.0, 0.015, 0.05, cap_hz=250.0,
-                            sines=sines, held_out=True, healthy_s=(900, 240), **steel))
+                            sines=sines, held_out=True, healthy_s=900.0, **steel))
     if skip_opensees:
         skipped.append('openseespy systems skipped (--no-opensees)')
         return out, skipped
     try:
         out.append(frame_system('4-storey frame (OpenSees)', 4, 100.0, 0.02, 0.05,
-                                window_s=30.0, healthy_s=(7200, 1200)))
+                                window_s=30.0, healthy_s=7200.0))
         out.append(frame_system('two coupled frames (OpenSees)', 3, 100.0, 0.015, 0.05,
                                 n_frames=2, mass_factors=(1.0, 1.01), link_area_m2=2.0e-7,
-                                held_out=True, window_s=120.0, healthy_s=(7200, 2400)))
+                                held_out=True, window_s=120.0, healthy_s=9000.0))
         out.append(bridge_system('two-span deck, traffic (OpenSees)', 200.0, 0.015, 0.05,
-                                 cap_hz=25.0, healthy_s=(5400, 1200)))
+                                 cap_hz=25.0, healthy_s=6000.0))
     except OpenSeesUnavailable as exc:
         skipped.append(f'openseespy systems skipped: {exc}')
     return out, skipped
