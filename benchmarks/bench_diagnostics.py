@@ -413,15 +413,8 @@ def table_pyoma_example(with_pyoma):
 def chain_modal(n, fs, zeta, k_n_m, stiffness_factor=1.0):
     """Fixed-free spring-mass chain (unit masses, springs k, all x stiffness_factor) from
     scipy.linalg.eigh: natural frequencies (Hz) and mass-normalised shapes."""
-    from scipy.linalg import eigh
-    K = np.zeros((n, n))
-    for i in range(n):
-        K[i, i] += k_n_m
-        if i + 1 < n:
-            K[i, i] += k_n_m
-            K[i, i + 1] = K[i + 1, i] = -k_n_m
-    w2, phi = eigh(K * stiffness_factor, np.eye(n))
-    return np.sqrt(w2) / (2 * np.pi), phi
+    from systems import chain_stiffness, modes_of
+    return modes_of(np.eye(n), chain_stiffness(np.full(n, k_n_m * stiffness_factor)))
 
 
 def chain_response(fs, duration_s, zeta, k_n_m, noise_rel, seed, stiffness_factor=1.0):
