@@ -779,15 +779,16 @@ def _feed_stream(mon, stream, duration_s, on_result):
     fs = stream.system.sample_rate_hz
     block, left, spent = int(round(0.5 * fs)), int(round(duration_s * fs)), 0.0
     while left > 0:
-        n = min(block, left)
+        # simulated 20 blocks at a time (less overhead), handed over block by block
         t = stream.time_s
-        y = stream.step(n)
-        c0 = time.thread_time()
-        out = mon.add(y, t)
-        spent += time.thread_time() - c0
-        left -= n
-        if any([on_result(r) for r in out]):
-            break
+        chunk = stream.step(min(20 * block, left))
+        left -= len(chunk)
+        for i in range(0, len(chunk), block):
+            c0 = time.thread_time()
+            out = mon.add(chunk[i:i + block], t + i / fs)
+            spent += time.thread_time() - c0
+            if any([on_result(r) for r in out]):
+                return spent
     return spent
 
 
@@ -902,21 +903,26 @@ def system_row(system, quick, shifts_sigma=(1.0, 2.0, 5.0), seed=1):
 def table_systems(quick, workers=2, skip_opensees=False):
     """Table 9 (--systems): the monitor on systems built without the gearbox simulator
     (benchmarks/systems.py), held-out ones printed apart. Returns the rows."""
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from diagnostics.sequential import FALSE_ALARM_WINDOWS
     from systems import build_systems
+    t0 = time.perf_counter()
     systems, skipped = build_systems(skip_opensees)
     print('\n9. Systems not built with the gearbox simulator (benchmarks/systems.py), '
           'self-configured monitor, 0.5 s blocks' + (' (--quick: shorter healthy streams)'
                                                      if quick else ''))
     for line in skipped:
         print('   ' + line)
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            rows = list(pool.map(system_row, systems, [quick] * len(systems)))
-    else:
-        rows = [system_row(s, quick) for s in systems]
+    rows = [None] * len(systems)
+    # the longest healthy streams first, so that the processes finish together
+    order = sorted(range(len(systems)), key=lambda i: -systems[i].meta['healthy_s'])
+    with ProcessPoolExecutor(max(1, workers)) as pool:
+        jobs = {pool.submit(system_row, systems[i], quick): i for i in order}
+        for job in as_completed(jobs):
+            rows[jobs[job]] = job.result()
+            print(f'   ({systems[jobs[job]].name}: done, {time.perf_counter() - t0:.0f} s)',
+                  file=sys.stderr, flush=True)
     hdr = (f"   {'system':<36}{'fs Hz':>6}{'W s':>5}{'modes Hz':>22}{'tracked':>8}"
            f"{'acc.':>6}{'harm=mode':>10}{'hours':>6}{'non-OK':>7}{'blind':>6}{'episodes':>9}"
            f"{'/h':>6}{'design/h':>9}{'hits/win':>9}{'CPU s/s':>8}")
