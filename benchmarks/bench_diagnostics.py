@@ -30,6 +30,12 @@ Tables printed:
     (independent windows of post-change data) against Lorden's bound at the same
     false-alarm ARL, whether the alarm held to the end; the monitor's CPU per stream
     second with the test off and on.
+ 9. (--systems: this table only, about 20 min; --quick a few) systems built without the
+    gearbox simulator (benchmarks/systems.py), three held out and printed apart, fed in
+    0.5 s blocks: each true mode tracked within 2 % or accounted for (blind, coverage
+    gap), forcing lines taken as modes, false alarms per healthy hour against the
+    design rate, the delay to flag 1, 2 and 5 σ_w shifts against Lorden's bound, CPU
+    per stream second.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
