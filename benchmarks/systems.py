@@ -519,40 +519,40 @@ def build_systems(skip_opensees: bool = False):
     out.append(chain_system('8-mass chain, 30 min', 8, 2.94, 200.0, 0.02, 0.05,
                             healthy_s=1800.0))
     out.append(chain_system('3-mass chain, measured force', 3, 14.0, 1000.0, 0.02, 0.05,
-                            measured=True, healthy_s=1200.0))
+                            measured=True, healthy_s=650.0))
     out.append(chain_system('5-mass tower 0.5 Hz', 5, 0.5, 100.0, 0.01, 0.10,
-                            output='accel', window_s=60.0, healthy_s=7200.0))
+                            output='accel', window_s=60.0, healthy_s=10800.0))
     out.append(chain_system('3-mass housing 500 Hz', 3, 500.0, 10000.0, 0.005, 0.01,
-                            output='accel', healthy_s=900.0))
+                            output='accel', healthy_s=650.0))
     out.append(chain_system('6-mass chain, level x10', 6, 4.0, 500.0, 0.03, 0.30,
-                            output='vel', level_decades=1.0, healthy_s=1800.0,
+                            output='vel', level_decades=1.0, healthy_s=1300.0,
                             window_s=20.0))
     # measured force, 5 % damping, an unmeasured rotating imbalance between modes 1, 2
     f_c4 = modes_of(np.eye(4), chain_stiffness(np.ones(4)))[0]
     between = 10.0 * (f_c4[0] + f_c4[1]) / f_c4[0]
     out.append(chain_system('4-mass chain 5 %, input + harmonic', 4, 20.0, 1000.0, 0.05, 0.05,
                             measured=True, imbalance=(1, between, 3.0),
-                            healthy_s=1200.0))
+                            healthy_s=650.0))
     alu = dict(a_m=1.0, b_m=0.8, h_m=0.01, e_pa=7.0e10, nu=0.33, rho=2700.0)
     out.append(plate_system('aluminium plate, 9 sensors', 2000.0, 0.01, 0.10, cap_hz=400.0,
-                            healthy_s=900.0, **alu))
+                            healthy_s=650.0, **alu))
     steel = dict(a_m=0.9, b_m=0.7, h_m=0.006, e_pa=2.1e11, nu=0.3, rho=7850.0)
     fp, _, _ = plate_modes(steel['a_m'], steel['b_m'], steel['h_m'], steel['e_pa'],
                            steel['nu'], steel['rho'], [(0.1, 0.1)])
     sines = ((0, 0.5 * (fp[0] + fp[1]), 4.0), (1, 0.985 * fp[2], 4.0))
     out.append(plate_system('steel plate + 2 motor lines', 1000.0, 0.015, 0.05, cap_hz=250.0,
-                            sines=sines, held_out=True, healthy_s=900.0, **steel))
+                            sines=sines, held_out=True, healthy_s=650.0, **steel))
     if skip_opensees:
         skipped.append('openseespy systems skipped (--no-opensees)')
         return out, skipped
     try:
         out.append(frame_system('4-storey frame (OpenSees)', 4, 100.0, 0.02, 0.05,
-                                window_s=30.0, healthy_s=7200.0))
+                                window_s=30.0, healthy_s=8400.0))
         out.append(frame_system('two coupled frames (OpenSees)', 3, 100.0, 0.015, 0.05,
                                 n_frames=2, mass_factors=(1.0, 1.01), link_area_m2=2.0e-7,
-                                held_out=True, window_s=120.0, healthy_s=9000.0))
+                                held_out=True, window_s=120.0, healthy_s=10800.0))
         out.append(bridge_system('two-span deck, traffic (OpenSees)', 200.0, 0.015, 0.05,
-                                 cap_hz=25.0, healthy_s=6000.0))
+                                 cap_hz=25.0, healthy_s=3600.0))
     except OpenSeesUnavailable as exc:
         skipped.append(f'openseespy systems skipped: {exc}')
     return out, skipped

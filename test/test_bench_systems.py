@@ -44,6 +44,8 @@ def test_at_least_ten_systems_three_held_out_and_the_ranges(built):
     assert zeta.min() >= 0.005 - 1e-9 and zeta.max() <= 0.05 + 1e-9
     assert any(s.measured for s in out) and any(not s.measured for s in out)
     assert any(s.harmonics_hz for s in out)
+    if not skipped:                  # the full run's false-alarm count spans 10 h
+        assert sum(s.meta['healthy_s'] for s in out) >= 10 * 3600.0
     for s in out:
         assert np.all(np.diff(s.true_hz) >= 0) and np.all(s.true_hz < 0.4 * s.sample_rate_hz)
         assert s.shapes.shape == (s.n_sensors, len(s.true_hz))
