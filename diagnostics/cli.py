@@ -210,7 +210,8 @@ def cmd_analyze(args):
                 'common_shift_statistic': _num(common.get('statistic', float('nan'))),
                 'persistent': r.persistent_words() or None,
                 'modes': [{k: _num(v) if isinstance(v, float) else v for k, v in row.items()}
-                          for row in r.mode_rows()]}) + '\n')
+                          for row in r.mode_rows()],
+                'harmonics': r.harmonic_rows()}) + '\n')
             continue
         text = '  '.join(f'{f:.2f}' + ('' if not r.report.baseline_ready else
                                         f' ({s:+.2f})') + ('*new' if new else '')

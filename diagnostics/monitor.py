@@ -34,6 +34,7 @@ import numpy as np
 
 from diagnostics.detector import ERROR, OK, WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, SampleOverflowError, segments_for
+from diagnostics.harmonics import HarmonicRecogniser, harmonic_words
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
@@ -61,7 +62,10 @@ class MonitorConfig:
     ``sequential_arl_windows``: the sequential test's mean independent windows (one per
     window_s) between false alarms (sequential.FALSE_ALARM_WINDOWS: ~278 h of stream at
     the default 10 s window); ``sequential_arm_windows``: independent healthy windows
-    its baseline needs before it is armed; 0 turns the sequential test off."""
+    its baseline needs before it is armed; 0 turns the sequential test off.
+    ``harmonic_orders_hz``: known harmonic frequencies (shaft orders, mesh frequency; Hz),
+    optional; ``harmonic_memory_windows``: long windows over which the harmonic test pools
+    its segments (diagnostics.harmonics)."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -89,6 +93,8 @@ class MonitorConfig:
     min_mac: float = 0.5
     sequential_arl_windows: float = FALSE_ALARM_WINDOWS
     sequential_arm_windows: float = ARM_WINDOWS
+    harmonic_orders_hz: list = None
+    harmonic_memory_windows: float = 5.0
     derived: tuple = ()
 
     def summary(self):
@@ -296,6 +302,17 @@ class WindowResult:
     common_dof: float = float('nan')   # effective degrees of freedom of common_shift's std
     sequential: dict = field(default_factory=dict)   # SequentialShiftTest.update's output
     #                               (key: track index, or 'common'); {} when not fed
+    harmonics: list = field(default_factory=list)   # harmonics.Harmonic lines of this
+    #                               window, kept out of ``modes`` and the tracker
+
+    def harmonic_rows(self) -> list:
+        """Per harmonic line (status and ``cm_sim analyze --json``): kind 'harmonic',
+        frequency_hz, amplitude (RMS, units of the samples), kurtosis, share, order_hz."""
+        return [h.as_row() for h in self.harmonics]
+
+    def harmonic_words(self) -> str:
+        """The harmonic lines in words ('' when none)."""
+        return harmonic_words(self.harmonics)
 
     def mode_rows(self) -> list:
         """Per tracked mode, what a user needs to judge it (status and ``cm_sim analyze
@@ -419,6 +436,11 @@ class ModalMonitor:
         self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, seg, overlap,
                                             max_frequency_hz=fmax, max_segments=self.n_long + 2,
                                             window=window, nfft=nfft)
+        self.harmonics = HarmonicRecogniser(self.acc.freqs_hz, cfg.band_hz,
+                                            cfg.harmonic_memory_windows * self.n_long,
+                                            cfg.harmonic_orders_hz,
+                                            cfg.sample_rate_hz / seg)
+        self._lines = []           # the harmonics of the last fitted window
         self.tracker = ModeTracker(gate=cfg.gate, min_mac=cfg.min_mac,
                                    baseline_windows=cfg.baseline_windows,
                                    baseline_hz=cfg.baseline_hz,
@@ -616,6 +638,7 @@ class ModalMonitor:
             # (FRF: only the lines of that part are formed; SSI's correlations need them all)
             fast = self._identify(a.spectra(n - self.n_fast, n,
                                             band if self.method == 'frf' else None), band)
+            fast = self.harmonics.split(fast, self._lines)[0]
             links = self.tracker.link(tracks, fast)
             dev = max((abs(fast[b].freq_hz - tracks[t].freq_hz) / tracks[t].freq_hz * 100
                        for t, b in links), default=0.0)
@@ -639,7 +662,9 @@ class ModalMonitor:
         self._fit_next = False
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
-        modes = self._identify(spectra, long_window=True)
+        self.harmonics.feed(a, self.outs)
+        self._lines = self.harmonics.recognise(spectra, self.outs)
+        modes = self.harmonics.split(self._identify(spectra, long_window=True), self._lines)[0]
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
             m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
@@ -671,7 +696,7 @@ class ModalMonitor:
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
                                  blind, common[:2], time.thread_time() - cpu_start, common[2],
-                                 seq)
+                                 seq, self._lines)
         return self.last
 
     def _sequential_update(self, report, hop, whole, learn):
@@ -774,6 +799,8 @@ class ModalMonitor:
                           f'window): lengthen window_s')
             else:
                 reason = (f'no mode identified in {c.band_hz[0]:.3g}-{c.band_hz[1]:.4g} Hz')
+            if self._lines:       # the lines are the machine's, not the structure's
+                reason += '; ' + harmonic_words(self._lines)
         elif not report.baseline_ready:
             tr = self.tracker
             if tr.window > tr.baseline_windows:   # learning past its planned length

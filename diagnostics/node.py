@@ -195,7 +195,8 @@ class DiagnosticsNode(ManagedNode):
             baseline_windows=given('baseline_windows'),
             baseline_hz=list(p['baseline_hz']) if p['baseline_hz'] else None,
             change_percent=p['change_percent'], steady_hops=p['steady_hops'],
-            hop_phase=p['hop_phase'])
+            hop_phase=p['hop_phase'],
+            harmonic_orders_hz=list(p['harmonic_orders_hz'] or []) or None)
 
     # -- input (subscription thread: parse, check, queue) ---------------------------------
     def _inputs(self):
@@ -494,6 +495,11 @@ class DiagnosticsNode(ManagedNode):
                           'baseline_std_error_hz', 'shift_sigma', 'statistic'):
                     st.add(f'mode_{i}_{k}', float(row[k]))
                 st.add(f'mode_{i}_message', row['message'])
+            # harmonic lines (diagnostics.harmonics): reported, never tracked as modes
+            st.add('harmonic_count', len(r.harmonics))
+            for i, row in enumerate(r.harmonic_rows(), 1):
+                for k in ('kind', 'frequency_hz', 'amplitude', 'kurtosis'):
+                    st.add(f'harmonic_{i}_{k}', row[k])
             common = r.sequential.get('common')
             if common:
                 st.add('common_shift_percent', float(common['shift']))
@@ -539,7 +545,9 @@ class DiagnosticsNode(ManagedNode):
                                        f'windows): analysis failed {failing[0]} time(s) in a '
                                        f'row: {failing[1]}')
             else:
-                st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
+                st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)'
+                           + ('' if r is None or not r.harmonics else
+                              '; ' + r.harmonic_words()))
         else:
             st.summary(Level(r.level), self._words(r))
 
@@ -582,7 +590,8 @@ class DiagnosticsNode(ManagedNode):
         if r.report.new_modes:
             text += '; new mode(s) at ' + ', '.join(f'{t.freq_hz:.2f} Hz' for t in r.report.new_modes)
         held = r.persistent_words()
-        return text + ('; ' + held if held else '')
+        lines = r.harmonic_words()
+        return text + ('; ' + held if held else '') + ('; ' + lines if lines else '')
 
     def _on_reset(self, request, response):
         """~/reset_baseline (Trigger carries no token: refused while locked)."""

@@ -65,6 +65,9 @@ PARAMS = [
          'test', '', 1e-9, 0.5),
     Param('baseline_hz', None, 'baseline frequencies from a model; unset = learn them', 'Hz',
           type='double_array'),
+    Param('harmonic_orders_hz', None, 'known harmonic frequencies (shaft orders, mesh '
+          'frequency): lines there are tested as harmonics at a looser threshold; unset = '
+          'none known', 'Hz', type='double_array'),
     _cfg('change_percent', 'short-window deviation that restarts the long window', '%',
          0.1, 100.0),
     _cfg('steady_hops', 'while steady, fit the long window every this many hops (the short '
@@ -105,10 +108,11 @@ def check(v):
                         ('ssi_block_rows', 4)):
         if 0 < v[name] < least:
             raise ParameterError(f'{name} must be 0 (derived) or >= {least}')
-    bad = [f for f in (v['baseline_hz'] or []) if not (math.isfinite(f) and f > 0)]
-    if bad:
-        raise ParameterError('baseline_hz must be finite frequencies above 0 Hz, got '
-                             + ', '.join(f'{f:g}' for f in bad))
+    for name in ('baseline_hz', 'harmonic_orders_hz'):
+        bad = [f for f in (v[name] or []) if not (math.isfinite(f) and f > 0)]
+        if bad:
+            raise ParameterError(f'{name} must be finite frequencies above 0 Hz, got '
+                                 + ', '.join(f'{f:g}' for f in bad))
     given = v['input_joint' if v['input_type'] == 'joint_state' else 'input_channel'].strip(' ,')
     if v['method'] == 'frf' and not given:
         raise ParameterError("method 'frf' needs a measured input (input_channel, or "
