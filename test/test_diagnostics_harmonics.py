@@ -1,0 +1,135 @@
+"""Harmonics are not modes (diagnostics/harmonics.py and its use in ModalMonitor).
+
+Independent systems built here with scipy (not the project's simulators): a 3-storey
+shear frame (equal storeys, modes 2.0, 5.6, 8.1 Hz, modal damping) sampled at 200 Hz,
+driven by white forces at every floor, accelerations measured with 5 % noise, plus
+sines whose Welch peak (1024 lines) is a given multiple of the strongest modal peak.
+"""
+import numpy as np
+import pytest
+from scipy import signal
+
+from diagnostics.detector import OK
+from diagnostics.harmonics import envelope_statistics, null_share_threshold
+from diagnostics.monitor import ModalMonitor, MonitorConfig
+
+FS = 200.0
+WINDOW_S = 40.0
+
+
+def frame_response(duration_s, zeta=0.02, sines=(), seed=1):
+    """Accelerations (n, 3) of the frame; ``zeta`` one ratio or one per mode; ``sines``
+    (frequency Hz, peak ratio) pairs. Returns (samples, natural frequencies Hz)."""
+    w1 = 2 * np.pi * 2.0 / 0.445              # first mode of equal storeys at 0.445·√(k/m)
+    K = w1 ** 2 * np.array([[2, -1, 0], [-1, 2, -1], [0, -1, 1]], float)
+    wn2, phi = np.linalg.eigh(K)
+    wn = np.sqrt(wn2)
+    C = phi @ np.diag(2 * np.broadcast_to(zeta, 3) * wn) @ phi.T    # unit masses
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-K, -C]])
+    B = np.vstack([np.zeros((3, 3)), np.eye(3)])
+    sysd = signal.cont2discrete((A, B, np.hstack([-K, -C]), np.eye(3)), 1 / FS)
+    rng = np.random.default_rng(seed)
+    n = int(duration_s * FS)
+    _, y, _ = signal.dlsim(sysd[:4] + (1 / FS,), rng.standard_normal((n, 3)))
+    t = np.arange(n) / FS
+    peak = signal.welch(y, FS, nperseg=1024, axis=0)[1].max()
+    for f_hz, ratio in sines:
+        s = np.sin(2 * np.pi * f_hz * t + rng.uniform(0, 2 * np.pi))[:, None] * [0.5, 0.8, 1.0]
+        s *= np.sqrt(ratio * peak / signal.welch(s, FS, nperseg=1024, axis=0)[1].max())
+        y = y + s
+    y = y + 0.05 * y.std(axis=0) * rng.standard_normal(y.shape)
+    return y, wn / (2 * np.pi)
+
+
+def monitor_run(y, **cfg):
+    """Feed y in 1 s blocks to an output-only monitor; (monitor, WindowResults)."""
+    mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS, window_s=WINDOW_S, **cfg))
+    res = []
+    for k in range(0, len(y), int(FS)):
+        res += mon.add(y[k:k + int(FS)])
+    return mon, res
+
+
+def baseline_hz(mon):
+    return sorted(t.baseline_hz for t in mon.tracker.tracks if not t.is_new)
+
+
+def test_envelope_statistics_sine_vs_gaussian():
+    """Segment powers of a sine are constant (kurtosis 1.5, share 1); of a Gaussian line
+    exponential (kurtosis 3, share 0); the null quantile falls with the segments."""
+    rng = np.random.default_rng(0)
+
+    def stats(p):
+        w = np.ones(len(p))
+        return envelope_statistics(np.sum(p), np.sum(p * p), np.sum(p[1:] * p[:-1]) + p[0] ** 2,
+                                   np.sum(w), np.sum(w * w))
+    k_sine, a_sine, n_sine = stats(1.0 + 0.01 * rng.standard_normal(400))
+    k_rand, a_rand, _ = stats(rng.exponential(size=4000))
+    assert abs(k_sine - 1.5) < 0.01 and a_sine > 0.99 and n_sine > 200
+    assert abs(k_rand - 3.0) < 0.3 and abs(a_rand) < 0.2
+    assert null_share_threshold(15) > null_share_threshold(60) > null_share_threshold(400) > 0
+
+
+@pytest.fixture(scope='module')
+def frame_with_sine():
+    y, fn = frame_response(400.0, sines=[(8.0, 10.0)], seed=1)
+    return monitor_run(y) + (fn,)
+
+
+def test_strong_sine_is_a_harmonic_never_a_mode(frame_with_sine):
+    """An 8 Hz sine 10x the modal peaks, 1.2 % below the third mode: reported as a harmonic
+    in every window after the first, never a mode; the three modes are the baseline's
+    (within 2 %) and tracked; the healthy stream never leaves OK."""
+    mon, res, fn = frame_with_sine
+    assert len(res) > 30
+    for r in res[1:]:
+        lines = [h.freq_hz for h in r.harmonics]
+        assert any(abs(f - 8.0) < 0.1 for f in lines), (r.index, lines)
+        assert all(h.kind == 'harmonic' and h.kurtosis < 1.8 for h in r.harmonics)
+        # no mode of the window is the line's undamped pole
+        assert not any(abs(m.freq_hz - 8.0) < 0.05 and m.damping_ratio < 0.003
+                       for m in r.modes), r.modes
+    base = baseline_hz(mon)
+    assert len(base) == 3 and all(abs(b - f) < 0.02 * f for b, f in zip(base, fn)), (base, fn)
+    warn = sum(r.level != OK or r.blind is not None for r in res)
+    assert warn == 0, [(r.index, r.level, r.blind) for r in res if r.level != OK or r.blind]
+    tracked = [r for r in res if r.report.baseline_ready]
+    for f in fn:    # each mode seen in most windows, its median within 2 %; the 2 Hz
+        #             mode (80 cycles a window) reads ~1 % high and scatters ~1 % with or
+        #             without the sine, so single windows get 3 %
+        seen = np.array([t.freq_hz for r in tracked for t in r.report.modes
+                         if abs(t.baseline_hz - f) < 0.03 * f and np.isfinite(t.freq_hz)])
+        assert len(seen) >= 0.7 * len(tracked), (f, len(seen), len(tracked))
+        assert np.mean(np.abs(seen - f) < 0.03 * f) >= 0.95, (f, seen)
+        assert abs(np.median(seen) - f) < 0.02 * f, (f, seen)
+    rows = res[-1].harmonic_rows()
+    assert rows[0]['kind'] == 'harmonic' and rows[0]['amplitude'] > 0
+    assert 'harmonic' in res[-1].harmonic_words()
+
+
+def test_lightly_damped_random_mode_is_not_a_harmonic():
+    """No sine: the third mode at 0.5 % damping (an envelope decaying over 4 s, longer than
+    a segment) must not be called a harmonic; the three modes are the baseline's."""
+    y, fn = frame_response(400.0, zeta=[0.02, 0.02, 0.005], seed=2)
+    mon, res = monitor_run(y)
+    false_calls = sum(len(r.harmonics) for r in res)
+    print(f'false harmonic calls: {false_calls} in {len(res)} windows')
+    assert false_calls <= 1
+    base = baseline_hz(mon)
+    assert len(base) == 3 and all(abs(b - f) < 0.02 * f for b, f in zip(base, fn)), (base, fn)
+
+
+def test_two_sines_both_harmonics_and_known_order():
+    """Two sines (3.5 Hz between modes 1 and 2, 12 Hz above the modes): both harmonics in
+    every window after the first, the modes still the baseline's; a known order given at
+    12 Hz is named on its line."""
+    y, fn = frame_response(300.0, sines=[(3.5, 5.0), (12.0, 10.0)], seed=3)
+    mon, res = monitor_run(y, harmonic_orders_hz=[12.0])
+    for r in res[1:]:
+        lines = sorted(h.freq_hz for h in r.harmonics)
+        assert len(lines) == 2 and abs(lines[0] - 3.5) < 0.1 and abs(lines[1] - 12.0) < 0.1, \
+            (r.index, lines)
+        assert [h.order_hz for h in r.harmonics] == [None, 12.0]
+    base = baseline_hz(mon)
+    assert len(base) == 3 and all(abs(b - f) < 0.02 * f for b, f in zip(base, fn)), (base, fn)
+    assert all(r.level == OK for r in res)
