@@ -17,11 +17,13 @@ decides, from evidence the stored cross-spectra hold (no ROS, no raw samples):
    a Gaussian line and 1 for a clean sine.
    Threshold: a² above the 1e-3 upper quantile of its Gaussian-null distribution for
    the effective number of segments (``null_share_threshold``, by simulation), and at
-   least SHARE_MIN = 0.7 (kurtosis below 1.95, nearer a sine's 1.5 than a random line's
+   least SHARE_MIN = 0.8 (kurtosis below 1.8, nearer a sine's 1.5 than a random line's
    3): the line must be mostly deterministic. The floor is there because the segment
-   powers of a lightly damped mode are correlated beyond the lag-one model below: a
-   0.5 %-damped 8 Hz mode in 40 s windows reached a² = 0.55 (kurtosis 2.2) in a sixth
-   of the windows with the quantile alone. The effective
+   powers of a lightly damped mode are correlated beyond the lag-one model below, and
+   because a strong sine's window leakage (a boxcar segment's side lobes fall only as
+   1/Δf²) lends a neighbouring mode a deterministic part: a 0.5 %-damped 8 Hz mode in
+   40 s windows reached a² = 0.55 (kurtosis 2.2), and a 2 %-damped mode 5.5 lines from
+   a strong sine a² = 0.75 (kurtosis 1.9). The effective
    number is the segments' count times (1 − r₁)/(1 + r₁), r₁ the lag-one correlation
    of P: a lightly damped mode's envelope changes slowly (decay time 1/(ζω) longer than
    a segment), its segments look alike, and without this correction a 0.5 %-damped mode
@@ -48,7 +50,7 @@ import numpy as np
 
 ALPHA = 1e-3                # false harmonic calls per random-mode line and window
 ALPHA_KNOWN = 0.05          # at a known order
-SHARE_MIN = 0.7             # and at least this deterministic share (kurtosis < 1.95)
+SHARE_MIN = 0.8             # and at least this deterministic share (kurtosis < 1.8)
 SHARE_MIN_KNOWN = 0.4       # at a known order (kurtosis < 2.4)
 POLE_DAMPING_MAX = 0.003    # a pole below this, at a harmonic line, is the line's own
 PROMINENCE = 4.0            # a candidate peak stands this far above its neighbourhood
@@ -101,14 +103,18 @@ def null_share_threshold(n_eff: int, alpha: float = ALPHA) -> float:
     return float(np.quantile(share, 1.0 - alpha))
 
 
-def envelope_statistics(s1, s2, s11, w, w2):
+def envelope_statistics(s1, s2, sd, w, w2, wp):
     """(kurtosis, share a², effective segments) from weighted sums of the segment powers
-    P (Σw·P, Σw·P², Σw·P_k·P_{k−1}, Σw, Σw²); arrays of any shape."""
+    P (Σw·P, Σw·P², Σw·(P_k − P_{k−1})² over consecutive pairs, Σw, Σw², Σw over the
+    pairs); arrays of any shape. r₁ from the mean squared step, E[(P_k − P_{k−1})²] =
+    2·var·(1 − r₁): unlike the lag product it does not subtract two near-equal means when
+    the powers hardly vary (a clean sine)."""
     with np.errstate(invalid='ignore', divide='ignore'):
         m1, m2 = s1 / w, s2 / w
         ratio = m2 / (m1 * m1)
         var = m2 - m1 * m1
-        r1 = np.clip(np.where(var > 0, (s11 / w - m1 * m1) / var, 1.0), 0.0, 0.98)
+        r1 = np.clip(np.where((var > 0) & (wp > 0), 1.0 - sd / max(wp, 1e-300) / (2.0 * var),
+                              1.0), 0.0, 0.98)
         n_eff = (w * w / w2) * (1.0 - r1) / (1.0 + r1)
     return 1.5 * ratio, 2.0 - ratio, n_eff
 
@@ -135,7 +141,7 @@ class HarmonicRecogniser:
     def reset(self):
         """Forget the pooled moments (a new layout or a fresh stream of other data)."""
         self._sums = None
-        self._w = self._w2 = 0.0
+        self._w = self._w2 = self._wp = 0.0     # weights: segments, squared, pairs
         self._last = None
         self._fed = 0          # accumulator segments already taken
 
@@ -160,12 +166,12 @@ class HarmonicRecogniser:
         for row in p:
             s *= self.keep
             self._w, self._w2 = self._w * self.keep + 1.0, self._w2 * self.keep ** 2 + 1.0
+            self._wp *= self.keep
             s[0] += row
             s[1] += row * row
-            if self._last is not None:
-                s[2] += row * self._last
-            else:
-                s[2] += row * row       # first segment: counts as correlated (no evidence)
+            if self._last is not None:      # consecutive pairs (r1): not across a restart
+                s[2] += (row - self._last) ** 2
+                self._wp += 1.0
             self._last = row
 
     def recognise(self, spectra, outs) -> list:
@@ -181,7 +187,8 @@ class HarmonicRecogniser:
         if not len(cands):
             return []
         kurt, share, n_eff = envelope_statistics(self._sums[0, cands], self._sums[1, cands],
-                                                 self._sums[2, cands], self._w, self._w2)
+                                                 self._sums[2, cands], self._w, self._w2,
+                                                 self._wp)
         out, taken = [], []
         for j in np.argsort(-total[cands], kind='stable'):
             k = cands[j]

@@ -61,8 +61,8 @@ def test_envelope_statistics_sine_vs_gaussian():
 
     def stats(p):
         w = np.ones(len(p))
-        return envelope_statistics(np.sum(p), np.sum(p * p), np.sum(p[1:] * p[:-1]) + p[0] ** 2,
-                                   np.sum(w), np.sum(w * w))
+        return envelope_statistics(np.sum(p), np.sum(p * p), np.sum(np.diff(p) ** 2),
+                                   np.sum(w), np.sum(w * w), len(p) - 1.0)
     k_sine, a_sine, n_sine = stats(1.0 + 0.01 * rng.standard_normal(400))
     k_rand, a_rand, _ = stats(rng.exponential(size=4000))
     assert abs(k_sine - 1.5) < 0.01 and a_sine > 0.99 and n_sine > 200
