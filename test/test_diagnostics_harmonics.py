@@ -5,6 +5,8 @@ shear frame (equal storeys, modes 2.0, 5.6, 8.1 Hz, modal damping) sampled at 20
 driven by white forces at every floor, accelerations measured with 5 % noise, plus
 sines whose Welch peak (1024 lines) is a given multiple of the strongest modal peak.
 """
+import re
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -133,3 +135,51 @@ def test_two_sines_both_harmonics_and_known_order():
     base = baseline_hz(mon)
     assert len(base) == 3 and all(abs(b - f) < 0.02 * f for b, f in zip(base, fn)), (base, fn)
     assert all(r.level == OK for r in res)
+
+
+def test_node_reports_a_harmonic_and_stays_ok(node_process, ros_node):
+    """The diagnostics node over DDS, self-configured, fed JointState: a 3-joint scipy
+    chain (modes 14/40/57 Hz, 500 Hz) plus a 25 Hz sine 10x its modal peaks. The status
+    lists the line as a harmonic (KeyValues and message), never as a mode, and stays OK."""
+    from chain_support import chain, simulate_chain
+    from conftest import wait_for
+    from hardening_support import StatusWatcher
+    from sensor_msgs.msg import JointState
+    from test_diagnostics_node import EPOCH, _start_joint_states
+    fs = 500.0
+    joints = ['hip', 'knee', 'ankle']
+    M, K, C, f_true = chain(3, 4e4)
+    _, data = simulate_chain(M, K, C, fs, 40.0, seed=21)
+    t = np.arange(len(data)) / fs
+    peak = signal.welch(data, fs, nperseg=1024, axis=0)[1].max()
+    s = np.sin(2 * np.pi * 25.0 * t)[:, None] * [1.0, 0.7, 0.4]
+    data = data + s * np.sqrt(10 * peak / signal.welch(s, fs, nperseg=1024, axis=0)[1].max())
+    diag = node_process('diagnostics', params={'input_type': 'joint_state',
+                                               'joint_names': joints},
+                        ros_args=['-r', 'joint_states:=/frame/joint_states'])
+    watcher = StatusWatcher(ros_node)
+    pub = ros_node.create_publisher(JointState, '/frame/joint_states', 1000)
+    wait_for(lambda: pub.get_subscription_count() > 0, 20)
+    th, stop = _start_joint_states(pub, joints, ((t[k:k + 50], data[k:k + 50])
+                                                 for k in range(0, len(data), 50)))
+    try:
+        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1]
+                          and float(s[2].get('window_end_s', 0)) >= EPOCH + 30.0, 90)
+        assert st, (watcher.last(), diag.output()[-3000:])
+        kv = st[2]
+        assert int(kv['harmonic_count']) == 1, kv
+        assert kv['harmonic_1_kind'] == 'harmonic'
+        assert abs(float(kv['harmonic_1_frequency_hz']) - 25.0) < 0.2
+        assert float(kv['harmonic_1_amplitude']) > 0
+        said = re.search(r'harmonic\(s\) at ([\d.]+) Hz \(not modes\)', st[1])
+        assert said and abs(float(said.group(1)) - 25.0) < 0.2, st[1]
+        modes = [float(kv[k]) for k in kv if k.startswith('mode_') and k.endswith('_hz')
+                 and k.count('_') == 2]
+        assert modes and not any(abs(f - 25.0) < 1.0 for f in modes), modes
+        done = [s for s in watcher.since(0.0) if 'learning' not in s[1] and s[0] != 'STALE']
+        assert done and all(s[0] == 'OK' for s in done), [s[:2] for s in done if s[0] != 'OK']
+    finally:
+        stop.set()
+        th.join(5)
+        print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
+    assert diag.alive()
