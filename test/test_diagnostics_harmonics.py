@@ -33,14 +33,20 @@ def frame_response(duration_s, zeta=0.02, sines=(), seed=1):
     rng = np.random.default_rng(seed)
     n = int(duration_s * FS)
     _, y, _ = signal.dlsim(sysd[:4] + (1 / FS,), rng.standard_normal((n, 3)))
-    t = np.arange(n) / FS
-    peak = signal.welch(y, FS, nperseg=1024, axis=0)[1].max()
+    peak = signal.welch(y, FS, nperseg=1024, axis=0)[1].max()     # the modes' alone
     for f_hz, ratio in sines:
-        s = np.sin(2 * np.pi * f_hz * t + rng.uniform(0, 2 * np.pi))[:, None] * [0.5, 0.8, 1.0]
-        s *= np.sqrt(ratio * peak / signal.welch(s, FS, nperseg=1024, axis=0)[1].max())
-        y = y + s
+        y = add_sine(y, FS, f_hz, ratio, [0.5, 0.8, 1.0], rng.uniform(0, 2 * np.pi), peak)
     y = y + 0.05 * y.std(axis=0) * rng.standard_normal(y.shape)
     return y, wn / (2 * np.pi)
+
+
+def add_sine(y, fs, f_hz, ratio, shape, phase_rad=0.0, peak=None):
+    """y plus a sine of ``f_hz`` over the channels in ``shape`` whose Welch peak (1024
+    lines) is ``ratio`` times ``peak`` (default: y's strongest)."""
+    s = np.sin(2 * np.pi * f_hz * np.arange(len(y)) / fs + phase_rad)[:, None] * shape
+    if peak is None:
+        peak = signal.welch(y, fs, nperseg=1024, axis=0)[1].max()
+    return y + s * np.sqrt(ratio * peak / signal.welch(s, fs, nperseg=1024, axis=0)[1].max())
 
 
 def monitor_run(y, **cfg):
@@ -142,26 +148,14 @@ def test_node_reports_a_harmonic_and_stays_ok(node_process, ros_node):
     chain (modes 14/40/57 Hz, 500 Hz) plus a 25 Hz sine 10x its modal peaks. The status
     lists the line as a harmonic (KeyValues and message), never as a mode, and stays OK."""
     from chain_support import chain, simulate_chain
-    from conftest import wait_for
-    from hardening_support import StatusWatcher
-    from sensor_msgs.msg import JointState
-    from test_diagnostics_node import EPOCH, _start_joint_states
+    from test_diagnostics_node import EPOCH, self_configured_joint_state_node
     fs = 500.0
     joints = ['hip', 'knee', 'ankle']
     M, K, C, f_true = chain(3, 4e4)
     _, data = simulate_chain(M, K, C, fs, 40.0, seed=21)
-    t = np.arange(len(data)) / fs
-    peak = signal.welch(data, fs, nperseg=1024, axis=0)[1].max()
-    s = np.sin(2 * np.pi * 25.0 * t)[:, None] * [1.0, 0.7, 0.4]
-    data = data + s * np.sqrt(10 * peak / signal.welch(s, fs, nperseg=1024, axis=0)[1].max())
-    diag = node_process('diagnostics', params={'input_type': 'joint_state',
-                                               'joint_names': joints},
-                        ros_args=['-r', 'joint_states:=/frame/joint_states'])
-    watcher = StatusWatcher(ros_node)
-    pub = ros_node.create_publisher(JointState, '/frame/joint_states', 1000)
-    wait_for(lambda: pub.get_subscription_count() > 0, 20)
-    th, stop = _start_joint_states(pub, joints, ((t[k:k + 50], data[k:k + 50])
-                                                 for k in range(0, len(data), 50)))
+    data = add_sine(data, fs, 25.0, 10.0, [1.0, 0.7, 0.4])
+    diag, watcher, th, stop = self_configured_joint_state_node(
+        node_process, ros_node, joints, '/frame/joint_states', fs, data)
     try:
         st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1]
                           and float(s[2].get('window_end_s', 0)) >= EPOCH + 30.0, 90)

@@ -234,6 +234,23 @@ def _start_joint_states(pub, joints, blocks, rtf=2.0):
     return th, stop
 
 
+def self_configured_joint_state_node(node_process, ros_node, joints, topic, fs, data):
+    """A diagnostics node given only input_type and joint_names, remapped to ``topic``,
+    fed ``data`` (n, joints) at ``fs`` as JointState from a thread;
+    (node process, StatusWatcher, thread, stop event)."""
+    from sensor_msgs.msg import JointState
+    diag = node_process('diagnostics', params={'input_type': 'joint_state',
+                                               'joint_names': joints},
+                        ros_args=['-r', f'joint_states:={topic}'])
+    watcher = StatusWatcher(ros_node)
+    pub = ros_node.create_publisher(JointState, topic, 1000)
+    wait_for(lambda: pub.get_subscription_count() > 0, 20)
+    t = np.arange(len(data)) / fs
+    th, stop = _start_joint_states(pub, joints, ((t[k:k + 50], data[k:k + 50])
+                                                 for k in range(0, len(data), 50)))
+    return diag, watcher, th, stop
+
+
 @pytest.mark.parametrize('n_planets', [3])
 def test_output_only_joint_state_input(node_process, ros_node, n_planets):
     """Robot-stack input: sensor_msgs/JointState, no measured input → SSI-cov, remapped topic."""
@@ -425,7 +442,6 @@ def test_joint_state_chain_self_configured_identifies_stays_ok_then_flags(node_p
     baseline come from the stream. It identifies the modes, stays OK on the healthy
     chain, reports the configuration in effect, then flags the first spring losing 20 %."""
     from chain_support import chain, simulate_chain
-    from sensor_msgs.msg import JointState
     fs = 500.0
     joints = ['hip', 'knee', 'ankle']
     M, K, C, f_true = chain(3, 4e4)
@@ -434,15 +450,8 @@ def test_joint_state_chain_self_configured_identifies_stays_ok_then_flags(node_p
     _, weak = simulate_chain(M2, K2, C2, fs, 40.0, seed=22)
     data = np.vstack([healthy, weak])
     t_switch = EPOCH + len(healthy) / fs
-    diag = node_process('diagnostics', params={'input_type': 'joint_state',
-                                               'joint_names': joints},
-                        ros_args=['-r', 'joint_states:=/arm/joint_states'])
-    watcher = StatusWatcher(ros_node)
-    pub = ros_node.create_publisher(JointState, '/arm/joint_states', 1000)
-    wait_for(lambda: pub.get_subscription_count() > 0, 20)
-    t = np.arange(len(data)) / fs
-    th, stop = _start_joint_states(pub, joints, ((t[k:k + 50], data[k:k + 50])
-                                                 for k in range(0, len(data), 50)))
+    diag, watcher, th, stop = self_configured_joint_state_node(
+        node_process, ros_node, joints, '/arm/joint_states', fs, data)
     try:
         st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 60)
         assert st, (watcher.last(), diag.output())
