@@ -351,17 +351,17 @@ class CrossSpectrumAccumulator:
         """Index of the oldest segment a window may still start at."""
         return max(0, self.n_segments - self.max_segments)
 
-    def segment_powers(self, start: int, stop: int, channels, bins) -> np.ndarray:
-        """Each segment's own auto-spectrum in [start, stop) at lines ``bins`` of
+    def segment_powers(self, start: int, stop: int, channels, lines: slice) -> np.ndarray:
+        """Each segment's own auto-spectrum in [start, stop) at ``lines`` (a slice) of
         ``channels``: (segments, lines, channels), in the sums' unit (consecutive prefix
         sums differ by one segment's products; the harmonic recogniser's envelope test)."""
         start = max(start, self.oldest_available())
         m = self.max_segments + 1
-        rows = np.arange(start, stop + 1) % m
-        diag = np.array([int(np.flatnonzero((self._iu[0] == c) & (self._iu[1] == c))[0])
-                         for c in channels])
-        cum = self._cum[np.ix_(rows, np.asarray(bins), diag)].real.astype(np.float64)
-        return np.clip(np.diff(cum, axis=0), 0.0, None)
+        diag = [int(np.flatnonzero((self._iu[0] == c) & (self._iu[1] == c))[0])
+                for c in channels]
+        # row by row: a fancy index over rows first would copy every product of the rows
+        cum = np.stack([self._cum[k % m, lines][:, diag].real for k in range(start, stop + 1)])
+        return np.clip(np.diff(cum.astype(np.float64), axis=0), 0.0, None)
 
     def spectra(self, start, stop=None, band_hz=None):
         """Averaged CrossSpectra over segments [start, stop) (stop defaults to the newest);

@@ -47,6 +47,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 ALPHA = 1e-3                # false harmonic calls per random-mode line and window
 ALPHA_KNOWN = 0.05          # at a known order
@@ -56,6 +57,7 @@ POLE_DAMPING_MAX = 0.003    # a pole below this, at a harmonic line, is the line
 PROMINENCE = 4.0            # a candidate peak stands this far above its neighbourhood
 MAX_CANDIDATES = 8          # strongest peaks tested per window
 MIN_SEGMENTS = 8            # below this the moments say nothing
+NULL_MAX_SEGMENTS = 16      # null quantile simulated up to this many segments
 # A sine's window leaks into side lobes that are deterministic too (a boxcar segment's
 # first is -13 dB, 1.5 resolution lines off): a peak within LEAK_LINES resolution lines of
 # a stronger harmonic and below LEAK_POWER of its power is taken for its leakage.
@@ -91,12 +93,17 @@ def harmonic_words(harmonics) -> str:
         ' (not modes)'
 
 
-@functools.lru_cache(maxsize=512)
 def null_share_threshold(n_eff: int, alpha: float = ALPHA) -> float:
     """Upper ``alpha`` quantile of a² = 2 − ⟨P²⟩/⟨P⟩² for ``n_eff`` independent segment
     powers of a Gaussian line (P exponential), by simulation (fixed seed, 20000 draws:
-    the quantile of a non-normal statistic at small n, which no closed form gives)."""
-    n = int(max(2, n_eff))
+    the quantile of a non-normal statistic at small n, which no closed form gives).
+    ``n_eff`` is capped at NULL_MAX_SEGMENTS: the quantile falls with n, so the cap only
+    raises it, and beyond it the SHARE_MIN floor is the stricter test at α = 1e-3."""
+    return _null_share_threshold(int(min(max(2, n_eff), NULL_MAX_SEGMENTS)), float(alpha))
+
+
+@functools.lru_cache(maxsize=64)
+def _null_share_threshold(n, alpha):
     rng = np.random.default_rng(12345)
     p = rng.exponential(size=(20000, n))
     share = 2.0 - np.mean(p * p, axis=1) / np.mean(p, axis=1) ** 2
@@ -156,7 +163,9 @@ class HarmonicRecogniser:
         self._fed = n
         if n - start < 1:
             return
-        p = acc.segment_powers(start, n, outs, self.band)       # (segments, lines, channels)
+        lines = slice(int(self.band[0]), int(self.band[-1]) + 1) if len(self.band) else \
+            slice(0, 0)
+        p = acc.segment_powers(start, n, outs, lines)           # (segments, lines, channels)
         scale = np.mean(p, axis=(0, 1))
         scale[scale <= 0] = 1.0
         p = np.sum(p / scale, axis=2)
@@ -216,12 +225,9 @@ class HarmonicRecogniser:
         if len(total) < 5:
             return np.zeros(0, int)
         peak = np.flatnonzero((total[1:-1] > total[:-2]) & (total[1:-1] >= total[2:])) + 1
-        keep = []
-        for k in peak:
-            ref = np.median(total[max(0, k - 10):k + 11])
-            if total[k] >= PROMINENCE * ref:
-                keep.append(k)
-        keep = sorted(keep, key=lambda k: -total[k])[:MAX_CANDIDATES]
+        ref = median_filter(total, size=21, mode='nearest')
+        peak = peak[total[peak] >= PROMINENCE * ref[peak]]
+        keep = [int(k) for k in peak[np.argsort(-total[peak], kind='stable')][:MAX_CANDIDATES]]
         f = self.freqs_hz[self.band]
         for fo in self.orders_hz:
             if f[0] <= fo <= f[-1]:
