@@ -177,3 +177,27 @@ def test_node_reports_a_harmonic_and_stays_ok(node_process, ros_node):
         th.join(5)
         print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-6000:])
     assert diag.alive()
+
+
+def test_analyze_json_lists_the_harmonic_in_every_window(tmp_path, capsys):
+    """`cm_sim analyze --json` of a CSV of the frame with the 8 Hz sine: every window
+    carries its harmonics list (kind, frequency_hz, amplitude), never the line as a mode."""
+    import json
+
+    from condition_monitoring_sim.cli import main
+    y, _ = frame_response(120.0, sines=[(8.0, 10.0)], seed=4)
+    path = tmp_path / 'frame.csv'
+    np.savetxt(path, np.column_stack([np.arange(len(y)) / FS, y]), delimiter=',',
+               header='time,floor_1,floor_2,floor_3', comments='')
+    assert main(['analyze', str(path), '--time-channel', 'time', '--input-channel', '',
+                 '--window-s', str(WINDOW_S), '--json']) == 0
+    windows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
+               if line.startswith('{"t_end_s"')]
+    assert len(windows) > 5
+    for w in windows[1:]:
+        assert [h['kind'] for h in w['harmonics']] == ['harmonic'], w['harmonics']
+        assert abs(w['harmonics'][0]['frequency_hz'] - 8.0) < 0.1
+        assert w['harmonics'][0]['amplitude'] > 0
+        assert not any(abs(m['freq_hz'] - 8.0) < 0.05 and m['damping_ratio'] < 0.003
+                       for m in w['modes'])
+    assert all(w['level'] == 'OK' for w in windows)
