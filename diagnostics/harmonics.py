@@ -21,19 +21,19 @@ decides, from evidence the stored cross-spectra hold (no ROS, no raw samples):
    3): the line must be mostly deterministic. The floor is there because the segment
    powers of a lightly damped mode are correlated beyond the lag-one model below, and
    because a strong sine's window leakage (a boxcar segment's side lobes fall only as
-   1/Δf²) lends a neighbouring mode a deterministic part: a 0.5 %-damped 8 Hz mode in
-   40 s windows reached a² = 0.55 (kurtosis 2.2), and a 2 %-damped mode 5.5 lines from
-   a strong sine a² = 0.75 (kurtosis 1.9). The effective
+   1/Δf²) lends a neighbouring mode a deterministic part (figures in
+   docs/ARCHITECTURE.md §6). The effective
    number is the segments' count times (1 − r₁)/(1 + r₁), r₁ the lag-one correlation
    of P: a lightly damped mode's envelope changes slowly (decay time 1/(ζω) longer than
    a segment), its segments look alike, and without this correction a 0.5 %-damped mode
-   would pass for a sine. Segments are pooled over ``memory_windows`` long windows
-   (exponential forgetting): the test sharpens as the line lasts.
+   would pass for a sine. Segments are pooled over ``memory_segments`` (the monitor's
+   ``harmonic_memory_windows`` long windows) with exponential forgetting: the test
+   sharpens as the line lasts.
 2. **Known orders** (``orders_hz``, optional: shaft or mesh frequencies and their
    multiples, as a speed sensor would give them): a peak within one spectral line or
    0.5 % of a known order is tested at α = 0.05 instead of 1e-3 and a floor of
    SHARE_MIN_KNOWN = 0.4 (the prior says a line is expected there).
-3. **Damping of the pole**: an identified mode within one spectral line of a line
+3. **Damping of the pole**: an identified mode within 1.5 spectral lines of a line
    called harmonic is that line's pole when its damping ratio is below
    ``POLE_DAMPING_MAX`` (0.3 %): SSI and LSCF put a sine's pole at ζ ≈ 0 (only the lag
    taper or the window's leakage damp it), while a structural mode beside the line
