@@ -49,9 +49,9 @@ def add_sine(y, fs, f_hz, ratio, shape, phase_rad=0.0, peak=None):
     return y + s * np.sqrt(ratio * peak / signal.welch(s, fs, nperseg=1024, axis=0)[1].max())
 
 
-def monitor_run(y, **cfg):
+def monitor_run(y, window_s=WINDOW_S, **cfg):
     """Feed y in 1 s blocks to an output-only monitor; (monitor, WindowResults)."""
-    mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS, window_s=WINDOW_S, **cfg))
+    mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS, window_s=window_s, **cfg))
     res = []
     for k in range(0, len(y), int(FS)):
         res += mon.add(y[k:k + int(FS)])
