@@ -12,7 +12,8 @@ import pytest
 from scipy import signal
 
 from diagnostics.detector import OK
-from diagnostics.harmonics import envelope_statistics, null_share_threshold
+from diagnostics.harmonics import (NULL_MAX_SEGMENTS, SHARE_MIN, envelope_statistics,
+                                   null_share_threshold)
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 
 FS = 200.0
@@ -75,7 +76,11 @@ def test_envelope_statistics_sine_vs_gaussian():
     k_rand, a_rand, _ = stats(rng.exponential(size=4000))
     assert abs(k_sine - 1.5) < 0.01 and a_sine > 0.99 and n_sine > 200
     assert abs(k_rand - 3.0) < 0.3 and abs(a_rand) < 0.2
-    assert null_share_threshold(15) > null_share_threshold(60) > null_share_threshold(400) > 0
+    # the quantile falls with the segments; from NULL_MAX_SEGMENTS on it is held there,
+    # where it is about the SHARE_MIN floor that rules beyond
+    assert null_share_threshold(4) > null_share_threshold(8) > null_share_threshold(15)
+    assert null_share_threshold(400) == null_share_threshold(NULL_MAX_SEGMENTS)
+    assert abs(null_share_threshold(NULL_MAX_SEGMENTS) - SHARE_MIN) < 0.05
 
 
 @pytest.fixture(scope='module')
