@@ -36,6 +36,8 @@ from diagnostics.detector import ERROR, OK, WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, SampleOverflowError, segments_for
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
+from diagnostics.survey import (SURVEY_SEGMENTS, SpectralSurvey, coverage,
+                                window_needed_s)
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
 
 
@@ -61,7 +63,13 @@ class MonitorConfig:
     ``sequential_arl_windows``: the sequential test's mean independent windows (one per
     window_s) between false alarms (sequential.FALSE_ALARM_WINDOWS: ~278 h of stream at
     the default 10 s window); ``sequential_arm_windows``: independent healthy windows
-    its baseline needs before it is armed; 0 turns the sequential test off."""
+    its baseline needs before it is armed; 0 turns the sequential test off.
+    ``survey``: survey the whole band (diagnostics.survey) and name, in each window's
+    ``coverage``, the modes with energy the band leaves out (WARN unless the band was
+    given); ``window_auto``: once the survey has its verdict, lengthen ``window_s`` (and
+    so lower the derived band) until every surveyed mode is tracked, at most
+    ``window_max_s``; the baseline is learnt after that verdict. The caller sets it when
+    the user gave neither the window nor the band."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -89,6 +97,9 @@ class MonitorConfig:
     min_mac: float = 0.5
     sequential_arl_windows: float = FALSE_ALARM_WINDOWS
     sequential_arm_windows: float = ARM_WINDOWS
+    survey: bool = True
+    window_auto: bool = False
+    window_max_s: float = 120.0
     derived: tuple = ()
 
     def summary(self):
@@ -139,6 +150,8 @@ class MonitorConfig:
 # a 100 Hz chain without a baseline in 120 s; one empty fit instead of three lost a
 # crack's shifted mode for 8 fits after the restart (test_diagnostics_node).
 EMPTY_BAND_REFIT_HOPS = 4
+SURVEY_PATIENCE = 3        # window_auto: the survey's verdict is awaited for this many
+#                            times the stream it needs, then the window given is kept
 EMPTY_BAND_FITS = 3
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
@@ -208,20 +221,25 @@ def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap
                  lscf_max_order=int(lscf_order)), tuple(derived))
 
 
-def nyquist_reason(sample_rate_hz: float, band_hz: tuple = None,
-                   baseline_hz: list = None) -> str:
-    """Why frequency settings cannot be honoured at ``sample_rate_hz`` ('' when they can).
+def nyquist_reasons(sample_rate_hz: float, band_hz: tuple = None,
+                    baseline_hz: list = None) -> tuple:
+    """The Nyquist checks of frequency settings at ``sample_rate_hz`` (Hz): (blind,
+    conflict), '' where there is nothing to say.
 
-    ``band_hz``: (low, high) Hz as given; ``baseline_hz``: model frequencies (Hz). A
-    band reaching above Nyquist is analysed only below it, and a mode above Nyquist
-    folds back as an alias: an OK would cover frequencies nobody looked at. Used at
-    configure (a given rate) and at the stream's first block at a rate (the rate
-    learnt), so both refuse or warn with the same words."""
+    ``band_hz``: (low, high) Hz; ``baseline_hz``: model frequencies (Hz). ``blind``: the
+    whole band lies at or above Nyquist, no window can ever see a mode (the monitor is
+    blind, WARN). ``conflict``: a band reaching above Nyquist is analysed only below it,
+    and a mode above Nyquist folds back as an alias: an OK would cover frequencies nobody
+    looked at (refused at configure with a given rate, WARN at the stream's first block
+    at a learnt rate, with the same words)."""
     fs = float(sample_rate_hz)
     nyq = fs / 2.0
-    parts = []
+    blind, parts = '', []
     if band_hz is not None:
         lo, hi = float(band_hz[0]), float(band_hz[1])
+        if lo >= nyq:
+            blind = (f'band {lo:g}-{hi:g} Hz lies above the Nyquist frequency {nyq:g} Hz '
+                     f'of the {fs:g} Hz stream')
         if hi > nyq:
             parts.append(f'band_hz {lo:g}-{hi:g} Hz reaches above Nyquist {nyq:g} Hz of the '
                          f'{fs:g} Hz stream: modes above {nyq:g} Hz are not seen (they fold '
@@ -230,7 +248,7 @@ def nyquist_reason(sample_rate_hz: float, band_hz: tuple = None,
     if above:
         parts.append(f'baseline_hz {", ".join(f"{f:g}" for f in above)} Hz at or above '
                      f'Nyquist {nyq:g} Hz of the {fs:g} Hz stream: such a mode cannot be seen')
-    return '; '.join(parts)
+    return blind, '; '.join(parts)
 
 
 def window_uncertainty_hz(mode, spectra, duration_s, inp=None, outs=None):
@@ -289,6 +307,8 @@ class WindowResult:
     restarted: bool
     spectra: object = field(repr=False, default=None)
     blind: str = None      # why this window cannot be trusted to see a change (then >= WARN)
+    coverage: list = field(default_factory=list)   # survey.CoverageGaps: modes with
+    #                               energy the band leaves out (not excluded: >= WARN)
     common_shift: tuple = (float('nan'), float('nan'))   # pooled (shift %, std %) over
     #                               the modes and the last window's worth of windows
     cpu_s: float = float('nan')   # CPU time of this thread for the analysis (compute_s is
@@ -382,6 +402,7 @@ class ModalMonitor:
         if method not in ('frf', 'ssi'):
             raise ValueError(f'unknown method {cfg.method!r}')
         self.method = method
+        self.given_cfg = cfg       # as given: what a re-derivation starts from
         self.cfg = cfg = resolve_config(cfg, self.n_responses, method)
         lo, hi = cfg.band_hz
         if not 0.0 <= lo < hi:     # e.g. a lower edge above the derived 0.4 fs: nothing to fit
@@ -459,6 +480,12 @@ class ModalMonitor:
         self.level_since_s = None   # stream time of the window that entered the current level
         self.overflow_pieces = 0    # pieces of blocks skipped: their spectra overflowed
         self.last_overflow = None   # why the last one was skipped
+        self.survey = SpectralSurvey(self.n_responses, cfg.sample_rate_hz) \
+            if cfg.survey else None
+        self._survey_pending = bool(cfg.window_auto and cfg.survey)   # auto choice to come
+        self._survey_fed = 0        # samples given to the survey
+        self._gaps = ([], -1)       # (coverage gaps, survey segments they were judged on)
+        self.window_choice = ''     # what the automatic window choice did, in words
 
     # -- control --------------------------------------------------------------------------
     def reset_baseline(self, baseline_hz=None):
@@ -495,6 +522,8 @@ class ModalMonitor:
                      'level_since_s', 'overflow_pieces', 'last_overflow', 'sequential',
                      '_seq_last'):
             setattr(new, name, getattr(self, name))
+        # the automatic window choice is for a baseline still to be learnt
+        new._survey_pending = new._survey_pending and not tracker.baseline_ready
         new.reset_stream()
         return new
 
@@ -508,12 +537,16 @@ class ModalMonitor:
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
         self._skip = self._phase_samples
+        if self.survey is not None:
+            self.survey.drop_pending()
 
     def gap(self):
         """The stream skipped samples: only the partial segment is lost, windows go on
         (after the hop_phase's part of a hop: monitors that lost the same block keep their
         phases apart)."""
         self.acc.drop_pending()
+        if self.survey is not None:
+            self.survey.drop_pending()
         self._skip = self._phase_samples
         self._fit_next = True      # the first hop after a gap reports a fitted window
 
@@ -535,6 +568,16 @@ class ModalMonitor:
             block = block[k:]
             if t_first_s is not None:
                 t_first_s += k / fs
+        if len(block) and self.survey is not None:
+            self.survey.add(block[:, self.outs])
+            self._survey_fed += len(block)
+            if self._survey_pending and self.survey.ready:
+                self._choose_window()
+            elif self._survey_pending and self._survey_fed > SURVEY_PATIENCE * \
+                    SURVEY_SEGMENTS * self.survey.nperseg:      # gaps cut every segment
+                self._survey_pending = False
+                self.window_choice = (f'no survey verdict after {self._survey_fed} samples '
+                                      f'(gaps): window {self.cfg.window_s:g} s kept')
         if len(block):
             varied = np.any(block != block[:1], axis=0)
             if self._last_value is not None:
@@ -643,7 +686,8 @@ class ModalMonitor:
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
             m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
-        if self.tracker.baseline_ready or n - start >= self.n_long:
+        if self.tracker.baseline_ready or (n - start >= self.n_long
+                                           and not self._survey_pending):
             report = self.tracker.update(modes)
         else:
             report = self.tracker.report()  # a baseline is learnt from full windows only
@@ -665,13 +709,16 @@ class ModalMonitor:
         level = max(level, self._sequential_level(seq))
         if blind is not None:
             level = max(level, WARN)
+        gaps = self.coverage_gaps()
+        if any(not g.excluded for g in gaps):     # a mode with energy left out: never OK
+            level = max(level, WARN)
         if level != before or self.level_since_s is None:
             self.level_since_s = t_end
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
-                                 blind, common[:2], time.thread_time() - cpu_start, common[2],
-                                 seq)
+                                 blind, gaps, common[:2], time.thread_time() - cpu_start,
+                                 common[2], seq)
         return self.last
 
     def _sequential_update(self, report, hop, whole, learn):
@@ -737,12 +784,52 @@ class ModalMonitor:
 
     def static_blind_reason(self):
         """Why no window can ever see a mode with this configuration (None if it can)."""
+        return nyquist_reasons(self.cfg.sample_rate_hz, self.cfg.band_hz)[0] or None
+
+    def coverage_gaps(self) -> list:
+        """The survey's peaks this monitor's band leaves out (survey.CoverageGaps; [] until
+        the survey has its verdict). Judged again when the survey has new segments."""
+        sv = self.survey
+        if sv is None or not sv.ready:
+            return []
+        if self._gaps[1] != sv.n_segments:
+            c = self.cfg
+            given = {k: getattr(self.given_cfg, k) for k in DERIVED}
+
+            def needed(f):
+                return window_needed_s(f, c.sample_rate_hz, self.n_responses, self.method,
+                                       c.overlap, given, c.window_max_s)
+            self._gaps = (coverage(sv.peaks(), c.band_hz, 'band_hz' not in c.derived,
+                                   c.window_s, needed), sv.n_segments)
+        return self._gaps[0]
+
+    def _choose_window(self):
+        """The automatic window choice (``window_auto``), once, at the survey's verdict:
+        the window whose derived band tracks the lowest surveyed mode left out (at most
+        window_max_s). The monitor is rebuilt in place by the rate-change path
+        (``resampled``) with its baseline forgotten: learnt without that mode, it
+        would not be the structure's."""
+        self._survey_pending = False
+        gaps = [g for g in self.coverage_gaps()
+                if not g.excluded and g.peak.freq_hz < self.cfg.band_hz[0]]
+        if not gaps:
+            return
         c = self.cfg
-        nyq = c.sample_rate_hz / 2.0
-        if c.band_hz[0] >= nyq:
-            return (f'band {c.band_hz[0]:g}-{c.band_hz[1]:g} Hz lies above the Nyquist '
-                    f'frequency {nyq:g} Hz of the {c.sample_rate_hz:g} Hz stream')
-        return None
+        need = [g.window_needed_s for g in gaps]
+        capped = not all(np.isfinite(need))
+        window = c.window_max_s if capped else max(need)
+        if window <= c.window_s:
+            return
+        low = min(g.peak.freq_hz for g in gaps)
+        new = self.resampled(dataclasses.replace(self.given_cfg, window_s=window,
+                                                 window_auto=False))
+        new.reset_baseline(c.baseline_hz)
+        new.survey = self.survey
+        new.window_choice = (f'window {c.window_s:g} s -> {window:g} s (survey: mode near '
+                             f'{low:.3g} Hz below the band {c.band_hz[0]:.3g} Hz)'
+                             + (f', capped at window_max_s {c.window_max_s:g} s'
+                                if capped else ''))
+        self.__dict__.update(new.__dict__)
 
     def _blind(self, spectra, modes, report):
         """The reason this window is blind, or None: the status must not say OK then.

@@ -46,7 +46,7 @@ from condition_monitoring_sim.status import (MODAL_TRACKING, BadInputTask, Funct
                                              InputRateTask, Level)
 from condition_monitoring_sim.workers import analysis_worker
 from diagnostics.detector import NAMES
-from diagnostics.monitor import ModalMonitor, MonitorConfig, nyquist_reason
+from diagnostics.monitor import ModalMonitor, MonitorConfig, nyquist_reasons
 from diagnostics.node_params import TABLE, band_of
 from diagnostics.stream import RATE_TOLERANCE, SampleBatcher, StreamConditioner, gap_free_pieces
 
@@ -297,7 +297,7 @@ class DiagnosticsNode(ManagedNode):
         self._rate_checked = fs
         fs = float(f'{fs:.5g}')    # epoch stamps leave ~1e-5 jitter in a learnt rate
         p = self.p
-        why = [nyquist_reason(fs, band_of(p), p['baseline_hz'])]
+        why = [nyquist_reasons(fs, band_of(p), p['baseline_hz'])[1]]
         given = p['sample_rate_hz']
         if given and abs(fs - given) > RATE_TOLERANCE * given:
             why.insert(0, f'the stream is at {fs:g} Hz, sample_rate_hz says {given:g} Hz '

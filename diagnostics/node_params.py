@@ -7,7 +7,7 @@ import math
 
 from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError,
                                              ParameterTable, dataclass_defaults)
-from diagnostics.monitor import MonitorConfig, nyquist_reason
+from diagnostics.monitor import MonitorConfig, nyquist_reasons
 
 FIELDS = ('position', 'velocity', 'effort')
 _D = dataclass_defaults(MonitorConfig)
@@ -118,7 +118,7 @@ def check(v):
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:
         raise ParameterError('band_min_hz must be below band_max_hz (or both 0 = derived)')
     if v['sample_rate_hz']:       # the rate known now: refuse what its Nyquist rules out
-        why = nyquist_reason(v['sample_rate_hz'], band_of(v), v['baseline_hz'])
+        why = nyquist_reasons(v['sample_rate_hz'], band_of(v), v['baseline_hz'])[1]
         if why:
             raise ParameterError(why)
 

@@ -1,0 +1,220 @@
+"""Survey of the whole band: which modes the stream holds, tracked by the monitor or not.
+
+The monitor's band starts at f_lo (derive_settings: 3 spectral lines of its Welch segment,
+10 cycles per window), and a mode below it is never looked at. The survey looks at the
+stream with segments SURVEY_SEGMENT_S long (lines about 0.1 Hz apart) over 0-0.4 fs, in
+the manner of frequency domain decomposition (Brincker, Zhang & Andersen 2001, "Modal
+identification of output-only systems using frequency domain decomposition"): the
+singular values of the responses' cross-spectral density matrix, accumulated over the
+whole stream, line by line. A peak of the first singular value that stands out of its
+local floor is a mode with energy (or a forced harmonic); the second singular value also
+peaking there means the channels see two shapes: a close pair.
+
+``coverage`` compares the peaks with a monitor's band and says, per peak left out, why
+and what window would track it (derive_settings' own rule).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+SURVEY_SEGMENT_S = 10.0    # segment length (s): lines 0.1 Hz apart, peaks from 0.3 Hz
+SURVEY_MAX_NPERSEG = 1 << 15   # bounds memory: lines below 0.4 fs x channels^2
+SURVEY_SEGMENTS = 3        # segments (50 % overlap: 2 segment lengths) before a verdict
+PROMINENCE_DB = 10.0       # a peak stands this far above the median of its neighbourhood
+FLOOR_LINES = 21           # that neighbourhood: f/2 to 2f (a resonance's bandwidth grows
+#                            with f), at least this many lines
+RIPPLE_DB = 8.0            # a peak rises this far above the valleys to its neighbours
+MIN_LINES = 3              # a peak needs lines on both sides (as derive_settings' f_lo)
+COVER_MARGIN = 1.2         # a mode is tracked when the band starts at or below f / this
+COVER_CYCLES = 40.0        # and the window holds this many of its cycles: the rule's 10
+#                            identify it now and then, not in most windows (a 0.9 Hz mode
+#                            at 100 Hz: in the baseline with 45 s windows, not with 30 s)
+WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
+
+
+@dataclass
+class SurveyPeak:
+    """A peak of the first singular value: ``freq_hz`` (Hz, the line's), ``prominence_db``
+    (dB above the local median floor) and ``close_pair`` (the second singular value peaks
+    there too: two shapes)."""
+    freq_hz: float
+    prominence_db: float
+    close_pair: bool
+
+
+class SpectralSurvey:
+    """Accumulates the cross-spectral density matrix of ``n_channels`` responses over the
+    stream (Hann segments, 50 % overlap) and picks its peaks.
+
+    Parameters
+    ----------
+    n_channels : number of response columns fed to ``add``.
+    sample_rate_hz : the stream's rate (Hz).
+    segment_s : segment length (s), rounded up to a power of two samples (at most
+        SURVEY_MAX_NPERSEG).
+    """
+
+    def __init__(self, n_channels: int, sample_rate_hz: float,
+                 segment_s: float = SURVEY_SEGMENT_S):
+        self.sample_rate_hz = fs = float(sample_rate_hz)
+        self.n_channels = int(n_channels)
+        want = max(64.0, fs * float(segment_s))
+        self.nperseg = int(min(SURVEY_MAX_NPERSEG, 2 ** int(np.ceil(np.log2(want)))))
+        self.step = self.nperseg // 2
+        freqs = np.fft.rfftfreq(self.nperseg, 1.0 / fs)
+        self.n_bins = int(np.searchsorted(freqs, 0.4 * fs, side='right'))
+        self.freqs_hz = freqs[:self.n_bins]
+        self.window = signal.get_window('hann', self.nperseg)
+        self.G = np.zeros((self.n_bins, self.n_channels, self.n_channels), np.complex64)
+        self.n_segments = 0
+        self.skipped_segments = 0     # non-finite or overflowing segments, left out
+        self._pending = np.zeros((0, self.n_channels))
+
+    @property
+    def ready(self) -> bool:
+        """Enough segments for a verdict (SURVEY_SEGMENTS)."""
+        return self.n_segments >= SURVEY_SEGMENTS
+
+    @property
+    def lowest_hz(self) -> float:
+        """The lowest frequency a peak can be judged at (Hz): MIN_LINES lines."""
+        return MIN_LINES * self.sample_rate_hz / self.nperseg
+
+    def add(self, block: np.ndarray) -> None:
+        """Append samples (n, n_channels), continuous with the previous ones."""
+        data = np.concatenate([self._pending, np.asarray(block, float)])
+        pos = 0
+        while len(data) - pos >= self.nperseg:
+            seg = data[pos:pos + self.nperseg]
+            pos += self.step
+            with np.errstate(all='ignore'):
+                X = np.fft.rfft((seg - seg.mean(axis=0)) * self.window[:, None],
+                                axis=0)[:self.n_bins]
+                P = np.einsum('fi,fj->fij', X, X.conj())
+            if not np.all(np.isfinite(P)) or np.max(np.abs(P)) > 1e30:
+                self.skipped_segments += 1      # |x| ~ 1e300 would poison the sum
+                continue
+            self.G += P.astype(np.complex64)
+            self.n_segments += 1
+        self._pending = data[pos:]
+
+    def drop_pending(self) -> None:
+        """A gap: the partial segment is dropped, the accumulated spectra are kept."""
+        self._pending = self._pending[:0]
+
+    def singular_values(self) -> np.ndarray:
+        """(n_bins, n_channels) singular values of the channel-normalised CSD matrix,
+        largest first (each channel scaled to unit total power: units differ)."""
+        G = self.G.astype(np.complex128)
+        power = np.real(np.einsum('fii->i', G))
+        scale = 1.0 / np.sqrt(np.where(power > 0, power, 1.0))
+        G = G * scale[None, :, None] * scale[None, None, :]
+        return np.clip(np.linalg.eigvalsh(G)[:, ::-1], 0.0, None)
+
+    def peaks(self) -> list:
+        """The SurveyPeaks, lowest first ([] before any segment)."""
+        if self.n_segments == 0:
+            return []
+        s = self.singular_values()
+        tiny = 1e-30 + 1e-12 * float(np.max(s[:, 0]))
+        db = 10.0 * np.log10(s + tiny)
+
+        def prominent(col):
+            out = {}
+            # topographic prominence first: the estimator's ripple on a resonance's top
+            # (a few dB with few segments) makes local maxima that are not peaks
+            for k in signal.find_peaks(db[:, col], prominence=RIPPLE_DB)[0]:
+                lo = max(0, min(k // 2, k - FLOOR_LINES // 2))
+                hi = max(2 * k + 1, k + FLOOR_LINES // 2 + 1)
+                height = float(db[k, col] - np.median(db[lo:hi, col]))
+                if height >= PROMINENCE_DB:
+                    out[int(k)] = height
+            return out
+        first = prominent(0)
+        second = prominent(1) if s.shape[1] > 1 else {}
+        out = []
+        for k in sorted(first):
+            if k < MIN_LINES:
+                continue
+            pair = any(abs(j - k) <= 1 for j in second)
+            out.append(SurveyPeak(float(self.freqs_hz[k]), first[k], pair))
+        return out
+
+
+@dataclass
+class CoverageGap:
+    """A surveyed peak the monitor does not track: ``peak``; ``excluded`` (the user's band
+    leaves it out on purpose: said, at OK); ``window_needed_s`` (s, the shortest window
+    whose derived band tracks it; nan when none within the cap or the band is given);
+    ``message`` in words."""
+    peak: SurveyPeak
+    excluded: bool
+    window_needed_s: float
+    message: str
+
+    def as_dict(self) -> dict:
+        """For ``cm_sim analyze --json`` (nan as None)."""
+        w = self.window_needed_s
+        return {'freq_hz': self.peak.freq_hz, 'prominence_db': self.peak.prominence_db,
+                'close_pair': self.peak.close_pair, 'excluded': self.excluded,
+                'window_needed_s': None if not np.isfinite(w) else float(w),
+                'message': self.message}
+
+
+def window_needed_s(freq_hz: float, sample_rate_hz: float, n_responses: int,
+                    method: str = 'ssi', overlap: float = 0.5, given: dict = None,
+                    cap_s: float = 120.0) -> float:
+    """The shortest window (s, a multiple of WINDOW_STEP_S, at most ``cap_s``) whose band,
+    derived by monitor.derive_settings (3 lines of its segment, 10 cycles per window),
+    starts at or below ``freq_hz`` / COVER_MARGIN and that holds COVER_CYCLES cycles of
+    it; nan when no window up to ``cap_s`` does (e.g. ``given`` fixes nperseg)."""
+    from diagnostics.monitor import derive_settings
+    given = {k: v for k, v in (given or {}).items() if k != 'band_hz'}
+    w = WINDOW_STEP_S * np.ceil(COVER_CYCLES / freq_hz / WINDOW_STEP_S)
+    while w <= cap_s + 1e-9:
+        values, _ = derive_settings(sample_rate_hz, w, n_responses, method, overlap, given)
+        if values['band_hz'][0] <= freq_hz / COVER_MARGIN:
+            return w
+        w += WINDOW_STEP_S
+    return float('nan')
+
+
+def coverage(peaks: list, band_hz: tuple, band_given: bool, window_s: float,
+             needed) -> list:
+    """The CoverageGaps of ``peaks`` against the monitor's ``band_hz`` (Hz).
+
+    Parameters
+    ----------
+    peaks : SurveyPeaks.
+    band_hz : (low, high) band the monitor fits (Hz).
+    band_given : the user set the band: a peak outside it is excluded on purpose.
+    window_s : the monitor's window (s).
+    needed : callable freq_hz -> window_needed_s for this stream (nan if none).
+    """
+    lo, hi = band_hz
+    gaps = []
+    for p in peaks:
+        f = p.freq_hz
+        if lo <= f <= hi:
+            continue
+        pair = ' (a close pair)' if p.close_pair else ''
+        head = f'mode near {f:.3g} Hz{pair}, {p.prominence_db:.0f} dB, not tracked: '
+        if band_given:
+            gaps.append(CoverageGap(p, True, float('nan'),
+                                    head + f'outside the given band {lo:.3g}-{hi:.4g} Hz'))
+            continue
+        w = needed(f) if f < lo else float('nan')
+        if np.isfinite(w):
+            why = f'window {window_s:g} s is too short; >= {w:g} s needed'
+        elif f < lo:
+            why = f'below the band ({lo:.3g} Hz); no window up to the cap tracks it'
+        else:
+            why = f'above the band ({hi:.4g} Hz)'
+        gaps.append(CoverageGap(p, False, w, head + why))
+    return gaps
+
+
+def coverage_words(gaps: list) -> str:
+    """One line naming every gap ('' when none)."""
+    return '; '.join(g.message for g in gaps)
