@@ -26,6 +26,7 @@ from condition_monitoring_sim.cli import CliError
 from condition_monitoring_sim.params import dataclass_defaults
 from diagnostics.monitor import MonitorConfig
 from diagnostics.node_params import TABLE
+from diagnostics.survey import coverage_words
 
 _M = dataclass_defaults(MonitorConfig)   # the monitor's defaults, as the node's
 _N = TABLE.defaults()
@@ -48,8 +49,10 @@ def register(subparsers):
                         "FRFs); '' = output-only (SSI-cov)")
     p.add_argument('--response-channels', default='',
                    help='comma-separated response columns (default: all but time and input)')
-    p.add_argument('--window-s', type=float, default=_M['window_s'],
-                   help=f"analysis window (s, default {_M['window_s']:g})")
+    p.add_argument('--window-s', type=float, default=None,
+                   help=f"analysis window (s; default {_M['window_s']:g}, lengthened once the "
+                        f"survey has found a mode below the derived band, at most "
+                        f"{_M['window_max_s']:g} s; given, or with --band-hz, it is kept)")
     p.add_argument('--nperseg', type=int, default=None,
                    help='Welch segment length (samples; default: derived from the stream)')
     p.add_argument('--band-hz', type=float, nargs=2, default=None, metavar=('LO', 'HI'),
@@ -169,7 +172,9 @@ def cmd_analyze(args):
         block_id = np.rint((t - t[0]) * fs).astype(np.int64) // max(1, round(CSV_BLOCK_S * fs))
     else:
         block_id = block_id[keep]
-    cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_s=args.window_s,
+    auto = args.window_s is None and args.band_hz is None
+    cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_auto=auto,
+                        window_s=_M['window_s'] if auto else args.window_s or _M['window_s'],
                         band_hz=None if args.band_hz is None else tuple(args.band_hz),
                         hop_s=args.hop_s, steady_hops=args.steady_hops,
                         baseline_windows=args.baseline_windows,
@@ -185,7 +190,7 @@ def cmd_analyze(args):
               f'spectra overflow (|x| too large)', file=sys.stderr)
     if not results:
         raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
-                       f'{args.window_s:g} s window')
+                       f'{mon.cfg.window_s:g} s window')
     out = sys.stdout
     if args.json and not args.summary and gaps.any():
         out.write(json.dumps({'missing': gaps.as_dict()}) + '\n')
@@ -209,6 +214,7 @@ def cmd_analyze(args):
                 'common_shift_percent': _num(common.get('shift', float('nan'))),
                 'common_shift_statistic': _num(common.get('statistic', float('nan'))),
                 'persistent': r.persistent_words() or None,
+                'coverage': [g.as_dict() for g in r.coverage],
                 'modes': [{k: _num(v) if isinstance(v, float) else v for k, v in row.items()}
                           for row in r.mode_rows()]}) + '\n')
             continue
@@ -217,7 +223,9 @@ def cmd_analyze(args):
                          for _, f, _, s, new in modes)
         out.write(f'{r.t_end_s:>14.3f} {NAMES[r.level]:<6} '
                   f'{r.report.stiffness_ratio_estimate():>8.4f}  {text}'
-                  + (f'  [blind: {r.blind}]' if r.blind else '') + '\n')
+                  + (f'  [blind: {r.blind}]' if r.blind else '')
+                  + (f'  [coverage: {coverage_words(r.coverage)}]' if r.coverage else '')
+                  + '\n')
     return 0
 
 
@@ -257,6 +265,10 @@ def print_summary(out, source, fs, duration_s, mon, results):
               f'final level {NAMES[results[-1].level]}\n')
     if blind:
         out.write(f'blind: {blind[-1]}\n')
+    if mon.window_choice:
+        out.write(f'window choice: {mon.window_choice}\n')
+    if results[-1].coverage:
+        out.write(f'coverage: {coverage_words(results[-1].coverage)}\n')
 
 
 def _with_last(results, every):

@@ -316,6 +316,7 @@ class WindowResult:
     common_dof: float = float('nan')   # effective degrees of freedom of common_shift's std
     sequential: dict = field(default_factory=dict)   # SequentialShiftTest.update's output
     #                               (key: track index, or 'common'); {} when not fed
+    tracking_level: int = None     # the level before coverage lifted it (the modes' own)
 
     def mode_rows(self) -> list:
         """Per tracked mode, what a user needs to judge it (status and ``cm_sim analyze
@@ -710,6 +711,7 @@ class ModalMonitor:
         if blind is not None:
             level = max(level, WARN)
         gaps = self.coverage_gaps()
+        tracking_level = level
         if any(not g.excluded for g in gaps):     # a mode with energy left out: never OK
             level = max(level, WARN)
         if level != before or self.level_since_s is None:
@@ -718,7 +720,7 @@ class ModalMonitor:
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
                                  blind, gaps, common[:2], time.thread_time() - cpu_start,
-                                 common[2], seq)
+                                 common[2], seq, tracking_level)
         return self.last
 
     def _sequential_update(self, report, hop, whole, learn):

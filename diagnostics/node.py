@@ -47,7 +47,8 @@ from condition_monitoring_sim.status import (MODAL_TRACKING, BadInputTask, Funct
 from condition_monitoring_sim.workers import analysis_worker
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig, nyquist_reasons
-from diagnostics.node_params import TABLE, band_of
+from diagnostics.node_params import TABLE, WINDOW_DEFAULT_S, band_of
+from diagnostics.survey import coverage_words
 from diagnostics.stream import RATE_TOLERANCE, SampleBatcher, StreamConditioner, gap_free_pieces
 
 DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
@@ -119,6 +120,7 @@ class DiagnosticsNode(ManagedNode):
         self.setting_conflicts = 0       # rates at which the settings were found impossible
         self._conflict = ''              # why, at the current rate ('' = none)
         self._missing = ''               # the last block lacked a named channel: which
+        self._window_choice_said = ''    # the automatic window choice, once logged
         self._job_last_t = None          # last sample time the analysis has seen
         self._cpu_recent = collections.deque()   # (stream s, CPU s) of the recent blocks
         self._cpu_span_s = 0.0                   # their stream seconds
@@ -183,8 +185,11 @@ class DiagnosticsNode(ManagedNode):
         band = None
         if p['band_min_hz'] or p['band_max_hz']:
             band = (p['band_min_hz'], p['band_max_hz'] or 0.4 * sample_rate_hz)
+        # window_s left at its default and no band: the survey may lengthen the window
+        auto = band is None and p['window_s'] == WINDOW_DEFAULT_S
         return MonitorConfig(
             sample_rate_hz=sample_rate_hz, nperseg=given('nperseg'), overlap=p['overlap'],
+            window_auto=auto,
             window_s=p['window_s'], fast_window_s=given('fast_window_s'), hop_s=given('hop_s'),
             band_hz=band, method=p['method'], lscf_max_order=given('lscf_max_order'),
             ssi_max_order=given('ssi_max_order'), ssi_block_rows=given('ssi_block_rows'),
@@ -411,6 +416,10 @@ class DiagnosticsNode(ManagedNode):
             if results:
                 self.last_result = results[-1]
                 self._failing = None
+            if m.window_choice and m.window_choice != self._window_choice_said:
+                self._window_choice_said = m.window_choice     # said once
+                self.get_logger().info(f'{m.window_choice}; analysis configuration: '
+                                       f'{m.cfg.summary()}')
             # this thread's CPU on the monitor per stream second (shared by the whole
             # host: what sizes a fleet), over the last CPU_SPAN_S of stream
             recent, span = self._cpu_recent, len(t) / fs
@@ -524,6 +533,7 @@ class DiagnosticsNode(ManagedNode):
         st.add('stream_restarts', self.stream.restarts)
         st.add('sample_rate_changes', self.stream.rate_changes)
         st.add('input_lost_s', float(self.lost_s))
+        self._coverage(st, r, m)
         if m is not None and m.static_blind_reason():
             st.summary(Level.WARN, 'blind: ' + m.static_blind_reason())
         elif r is not None and r.blind:
@@ -566,6 +576,26 @@ class DiagnosticsNode(ManagedNode):
                                    'windows thinned')
 
     @staticmethod
+    def _coverage(st, r, m):
+        """The surveyed modes the band leaves out (monitor.coverage_gaps): named in the
+        key/values and the message, WARN unless the band was given (then said at OK)."""
+        gaps = [] if r is None else r.coverage
+        st.add('coverage_untracked', len(gaps))
+        if m is not None and m.window_choice:
+            st.add('coverage_window_choice', m.window_choice)
+        for i, g in enumerate(gaps, 1):
+            st.add(f'coverage_{i}_hz', float(g.peak.freq_hz))
+            st.add(f'coverage_{i}_prominence_db', float(g.peak.prominence_db))
+            st.add(f'coverage_{i}_close_pair', bool(g.peak.close_pair))
+            st.add(f'coverage_{i}_window_needed_s', float(g.window_needed_s))
+            st.add(f'coverage_{i}_message', g.message)
+        left_out = [g for g in gaps if not g.excluded]
+        if left_out:
+            st.summary(Level.WARN, 'coverage: ' + coverage_words(left_out))
+        elif gaps:
+            st.summary(Level.OK, 'coverage: ' + coverage_words(gaps))
+
+    @staticmethod
     def _words(r):
         seen = [t for t in r.report.modes if not t.is_new and np.isfinite(t.freq_hz)]
         if not seen:
@@ -573,9 +603,10 @@ class DiagnosticsNode(ManagedNode):
         worst = max(seen, key=lambda t: abs(t.shift_percent))
         text = (f'mode {worst.index + 1} at {worst.freq_hz:.2f} Hz, shift '
                 f'{worst.shift_percent:+.2f} % (stiffness ratio {r.report.stiffness_ratio_estimate():.3f})')
-        if r.level == Level.ERROR:
+        level = r.level if r.tracking_level is None else r.tracking_level
+        if level == Level.ERROR:
             text = 'crack suspected: ' + text
-        elif r.level == Level.WARN:
+        elif level == Level.WARN:
             text = 'stiffness change: ' + text
         else:
             text = 'modes at baseline: ' + text

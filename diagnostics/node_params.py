@@ -11,6 +11,7 @@ from diagnostics.monitor import MonitorConfig, nyquist_reasons
 
 FIELDS = ('position', 'velocity', 'effort')
 _D = dataclass_defaults(MonitorConfig)
+WINDOW_DEFAULT_S = _D['window_s']   # window_s at this value (and no band): chosen by the survey
 
 
 def _cfg(name, text, unit, lo, hi, apply='configure'):
@@ -41,7 +42,9 @@ PARAMS = [
     Param('sample_rate_hz', 0.0, "the stream's sample rate; 0 = learnt from the stream. Given, "
           'a band or baseline_hz above its Nyquist frequency is refused, and a stream at '
           'another rate is WARN', 'Hz', (0.0, 1e6)),
-    _cfg('window_s', 'analysis window (of data)', 's', 1.0, 600.0),
+    _cfg('window_s', 'analysis window (of data); at its default, with the band derived, '
+         'lengthened once the survey finds a mode below the band (at most '
+         f"{_D['window_max_s']:g} s)", 's', 1.0, 600.0),
     _cfg('fast_window_s', 'short window that catches step changes; 0 = derived', 's', 0.0, 60.0),
     _cfg('hop_s', 'time between analyses (of data, rounded to segments); 0 = derived', 's',
          0.0, 60.0),
