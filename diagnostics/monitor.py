@@ -485,6 +485,7 @@ class ModalMonitor:
             if cfg.survey else None
         self._survey_pending = bool(cfg.window_auto and cfg.survey)   # auto choice to come
         self._survey_fed = 0        # samples given to the survey
+        self._partial = (True, -1)  # (partial survey sees a peak below the band, segments)
         self._gaps = ([], -1)       # (coverage gaps, survey segments they were judged on)
         self.window_choice = ''     # what the automatic window choice did, in words
 
@@ -688,7 +689,7 @@ class ModalMonitor:
         for m in modes:
             m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
         if self.tracker.baseline_ready or (n - start >= self.n_long
-                                           and not self._survey_pending):
+                                           and not self._learning_held()):
             report = self.tracker.update(modes)
         else:
             report = self.tracker.report()  # a baseline is learnt from full windows only
@@ -804,6 +805,21 @@ class ModalMonitor:
             self._gaps = (coverage(sv.peaks(), c.band_hz, 'band_hz' not in c.derived,
                                    c.window_s, needed), sv.n_segments)
         return self._gaps[0]
+
+    def _learning_held(self) -> bool:
+        """The baseline waits for the automatic window choice while the survey so far
+        (its first segments, before the verdict) sees a peak below the band, or nothing
+        yet: a baseline learnt without that mode would be thrown away. A stream whose
+        partial survey sees nothing below the band learns at once (no delay)."""
+        if not self._survey_pending:
+            return False
+        sv = self.survey
+        if sv.n_segments == 0:
+            return True
+        if self._partial[1] != sv.n_segments:
+            low = any(p.freq_hz < self.cfg.band_hz[0] for p in sv.peaks())
+            self._partial = (low, sv.n_segments)
+        return self._partial[0]
 
     def _choose_window(self):
         """The automatic window choice (``window_auto``), once, at the survey's verdict:

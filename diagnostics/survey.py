@@ -30,6 +30,7 @@ COVER_MARGIN = 1.2         # a mode is tracked when the band starts at or below 
 COVER_CYCLES = 40.0        # and the window holds this many of its cycles: the rule's 10
 #                            identify it now and then, not in most windows (a 0.9 Hz mode
 #                            at 100 Hz: in the baseline with 45 s windows, not with 30 s)
+REPICK_GROWTH = 1.25       # after the verdict, peaks picked again at this growth of data
 WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
 
 
@@ -68,8 +69,10 @@ class SpectralSurvey:
         self.window = signal.get_window('hann', self.nperseg)
         self.G = np.zeros((self.n_bins, self.n_channels, self.n_channels), np.complex64)
         self.n_segments = 0
+        self._peaks = (0, [])       # (segments, peaks picked from them)
         self.skipped_segments = 0     # non-finite or overflowing segments, left out
-        self._pending = np.zeros((0, self.n_channels))
+        self._pending = []         # blocks not yet in a segment (joined once one is whole:
+        self._n_pending = 0        # a node's 0.02 s blocks would recopy the rest each time)
 
     @property
     def ready(self) -> bool:
@@ -83,7 +86,12 @@ class SpectralSurvey:
 
     def add(self, block: np.ndarray) -> None:
         """Append samples (n, n_channels), continuous with the previous ones."""
-        data = np.concatenate([self._pending, np.asarray(block, float)])
+        block = np.asarray(block, float)
+        self._pending.append(block)
+        self._n_pending += len(block)
+        if self._n_pending < self.nperseg:
+            return
+        data = np.concatenate(self._pending)
         pos = 0
         while len(data) - pos >= self.nperseg:
             seg = data[pos:pos + self.nperseg]
@@ -97,11 +105,12 @@ class SpectralSurvey:
                 continue
             self.G += P.astype(np.complex64)
             self.n_segments += 1
-        self._pending = data[pos:]
+        self._pending = [data[pos:]]
+        self._n_pending = len(data) - pos
 
     def drop_pending(self) -> None:
         """A gap: the partial segment is dropped, the accumulated spectra are kept."""
-        self._pending = self._pending[:0]
+        self._pending, self._n_pending = [], 0
 
     def singular_values(self) -> np.ndarray:
         """(n_bins, n_channels) singular values of the channel-normalised CSD matrix,
@@ -113,9 +122,15 @@ class SpectralSurvey:
         return np.clip(np.linalg.eigvalsh(G)[:, ::-1], 0.0, None)
 
     def peaks(self) -> list:
-        """The SurveyPeaks, lowest first ([] before any segment)."""
-        if self.n_segments == 0:
-            return []
+        """The SurveyPeaks, lowest first ([] before any segment); picked again at each
+        new segment up to the verdict, then once the segments grew by REPICK_GROWTH (an
+        SVD per line: at 5 kHz about a tenth of a second)."""
+        n, last = self.n_segments, self._peaks[0]
+        if n != last and (n <= SURVEY_SEGMENTS or n >= REPICK_GROWTH * last):
+            self._peaks = (self.n_segments, self._pick() if self.n_segments else [])
+        return list(self._peaks[1])
+
+    def _pick(self):
         s = self.singular_values()
         tiny = 1e-30 + 1e-12 * float(np.max(s[:, 0]))
         db = 10.0 * np.log10(s + tiny)
