@@ -52,7 +52,7 @@ class SpectralSurvey:
     ----------
     n_channels : number of response columns fed to ``add``.
     sample_rate_hz : the stream's rate (Hz).
-    segment_s : segment length (s), rounded up to a power of two samples (at most
+    segment_s : segment length (s), rounded to the nearest power of two samples (at most
         SURVEY_MAX_NPERSEG).
     """
 
@@ -61,7 +61,7 @@ class SpectralSurvey:
         self.sample_rate_hz = fs = float(sample_rate_hz)
         self.n_channels = int(n_channels)
         want = max(64.0, fs * float(segment_s))
-        self.nperseg = int(min(SURVEY_MAX_NPERSEG, 2 ** int(np.ceil(np.log2(want)))))
+        self.nperseg = int(min(SURVEY_MAX_NPERSEG, 2 ** int(np.round(np.log2(want)))))
         self.step = self.nperseg // 2
         freqs = np.fft.rfftfreq(self.nperseg, 1.0 / fs)
         self.n_bins = int(np.searchsorted(freqs, 0.4 * fs, side='right'))
