@@ -485,7 +485,7 @@ class ModalMonitor:
             if cfg.survey else None
         self._survey_pending = bool(cfg.window_auto and cfg.survey)   # auto choice to come
         self._survey_fed = 0        # samples given to the survey
-        self._partial = (True, -1)  # (partial survey sees a peak below the band, segments)
+        self._partial = (False, 0)  # (partial survey sees a peak below the band, segments)
         self._gaps = ([], -1)       # (coverage gaps, survey segments they were judged on)
         self.window_choice = ''     # what the automatic window choice did, in words
 
@@ -808,14 +808,12 @@ class ModalMonitor:
 
     def _learning_held(self) -> bool:
         """The baseline waits for the automatic window choice while the survey so far
-        (its first segments, before the verdict) sees a peak below the band, or nothing
-        yet: a baseline learnt without that mode would be thrown away. A stream whose
-        partial survey sees nothing below the band learns at once (no delay)."""
+        (its first segments, before the verdict) sees a peak below the band: a baseline
+        learnt without that mode would be thrown away. Otherwise it learns at once, as
+        without a survey (the same windows: the gearbox's learning is not delayed)."""
         if not self._survey_pending:
             return False
         sv = self.survey
-        if sv.n_segments == 0:
-            return True
         if self._partial[1] != sv.n_segments:
             low = any(p.freq_hz < self.cfg.band_hz[0] for p in sv.peaks())
             self._partial = (low, sv.n_segments)
