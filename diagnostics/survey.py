@@ -30,6 +30,10 @@ COVER_MARGIN = 1.2         # a mode is tracked when the band starts at or below 
 COVER_CYCLES = 40.0        # and the window holds this many of its cycles: the rule's 10
 #                            identify it now and then, not in most windows (a 0.9 Hz mode
 #                            at 100 Hz: in the baseline with 45 s windows, not with 30 s)
+RELATIVE_LINES = 200        # above this many lines, lines are averaged in groups about
+#                            f/RELATIVE_LINES wide (0.5 %: modes 2 % apart stay apart; an
+#                            SVD per line at 5 kHz cost 0.1 s a pick, per group a tenth,
+#                            and the sums hold 1/13 of the lines there)
 REPICK_GROWTH = 1.25       # after the verdict, peaks picked again at this growth of data
 WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
 
@@ -66,8 +70,17 @@ class SpectralSurvey:
         freqs = np.fft.rfftfreq(self.nperseg, 1.0 / fs)
         self.n_bins = int(np.searchsorted(freqs, 0.4 * fs, side='right'))
         self.freqs_hz = freqs[:self.n_bins]
+        starts = [0]
+        while starts[-1] < self.n_bins:
+            starts.append(starts[-1] + max(1, starts[-1] // RELATIVE_LINES))
+        self._starts = np.array(starts[:-1])
+        self._counts = np.diff(np.append(self._starts, self.n_bins))
+        # a group's frequency: its mean line (Hz)
+        self.group_freqs_hz = np.add.reduceat(self.freqs_hz, self._starts) / self._counts
         self.window = signal.get_window('hann', self.nperseg)
-        self.G = np.zeros((self.n_bins, self.n_channels, self.n_channels), np.complex64)
+        # summed over the segments and over each group's lines (the memory a fleet of
+        # monitors pays: groups, not lines)
+        self.G = np.zeros((len(self._starts), self.n_channels, self.n_channels), np.complex64)
         self.n_segments = 0
         self._peaks = (0, [])       # (segments, peaks picked from them)
         self.skipped_segments = 0     # non-finite or overflowing segments, left out
@@ -103,7 +116,7 @@ class SpectralSurvey:
             if not np.all(np.isfinite(P)) or np.max(np.abs(P)) > 1e30:
                 self.skipped_segments += 1      # |x| ~ 1e300 would poison the sum
                 continue
-            self.G += P.astype(np.complex64)
+            self.G += np.add.reduceat(P, self._starts, axis=0).astype(np.complex64)
             self.n_segments += 1
         self._pending = [data[pos:]]
         self._n_pending = len(data) - pos
@@ -113,8 +126,9 @@ class SpectralSurvey:
         self._pending, self._n_pending = [], 0
 
     def singular_values(self) -> np.ndarray:
-        """(n_bins, n_channels) singular values of the channel-normalised CSD matrix,
-        largest first (each channel scaled to unit total power: units differ)."""
+        """(groups, n_channels) singular values of the channel-normalised CSD matrix
+        averaged over each group of lines (``group_freqs_hz``), largest first (each
+        channel scaled to unit total power: units differ)."""
         G = self.G.astype(np.complex128)
         power = np.real(np.einsum('fii->i', G))
         scale = 1.0 / np.sqrt(np.where(power > 0, power, 1.0))
@@ -123,8 +137,7 @@ class SpectralSurvey:
 
     def peaks(self) -> list:
         """The SurveyPeaks, lowest first ([] before any segment); picked again at each
-        new segment up to the verdict, then once the segments grew by REPICK_GROWTH (an
-        SVD per line: at 5 kHz about a tenth of a second)."""
+        new segment up to the verdict, then once the segments grew by REPICK_GROWTH."""
         n, last = self.n_segments, self._peaks[0]
         if n != last and (n <= SURVEY_SEGMENTS or n >= REPICK_GROWTH * last):
             self._peaks = (self.n_segments, self._pick() if self.n_segments else [])
@@ -132,6 +145,7 @@ class SpectralSurvey:
 
     def _pick(self):
         s = self.singular_values()
+        gf = self.group_freqs_hz
         tiny = 1e-30 + 1e-12 * float(np.max(s[:, 0]))
         db = 10.0 * np.log10(s + tiny)
 
@@ -140,8 +154,9 @@ class SpectralSurvey:
             # topographic prominence first: the estimator's ripple on a resonance's top
             # (a few dB with few segments) makes local maxima that are not peaks
             for k in signal.find_peaks(db[:, col], prominence=RIPPLE_DB)[0]:
-                lo = max(0, min(k // 2, k - FLOOR_LINES // 2))
-                hi = max(2 * k + 1, k + FLOOR_LINES // 2 + 1)
+                lo = max(0, min(int(np.searchsorted(gf, gf[k] / 2)), k - FLOOR_LINES // 2))
+                hi = max(int(np.searchsorted(gf, 2 * gf[k], side='right')),
+                         k + FLOOR_LINES // 2 + 1)
                 height = float(db[k, col] - np.median(db[lo:hi, col]))
                 if height >= PROMINENCE_DB:
                     out[int(k)] = height
@@ -153,7 +168,7 @@ class SpectralSurvey:
             if k < MIN_LINES:
                 continue
             pair = any(abs(j - k) <= 1 for j in second)
-            out.append(SurveyPeak(float(self.freqs_hz[k]), first[k], pair))
+            out.append(SurveyPeak(float(gf[k]), first[k], pair))
         return out
 
 

@@ -9,9 +9,9 @@ import subprocess
 
 import numpy as np
 import pytest
-from chain_support import chain, simulate_chain
+from chain_support import chain, shear_frame, simulate_chain, simulate_frame
 from conftest import executable
-from scipy import linalg, signal
+from scipy import signal
 
 from condition_monitoring_sim.status import Status
 from diagnostics.detector import OK, WARN
@@ -20,38 +20,6 @@ from diagnostics.node import DiagnosticsNode
 from diagnostics.survey import SpectralSurvey, window_needed_s
 
 STOREY_K_N_M = 773.0       # unit floor masses: modes 1.97, 5.52, 7.97 Hz
-
-
-def shear_frame(storey_k_n_m, zeta=0.02):
-    """(A, B, C) of a shear frame (unit floor masses, storey stiffnesses in N/m, modal
-    damping ``zeta``) under white forces on every floor, floor displacements out; and its
-    natural frequencies (Hz)."""
-    k = np.asarray(storey_k_n_m, float)
-    n = len(k)
-    K = np.diag(k + np.append(k[1:], 0.0)) - np.diag(k[1:], 1) - np.diag(k[1:], -1)
-    w2, phi = linalg.eigh(K)
-    w = np.sqrt(w2)
-    C = phi @ np.diag(2 * zeta * w) @ phi.T
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-K, -C]])
-    B = np.vstack([np.zeros((n, n)), np.eye(n)])
-    return (A, B, np.hstack([np.eye(n), np.zeros((n, n))])), w / (2 * np.pi)
-
-
-def simulate_frame(fs, pieces, seed, noise_rel=0.03):
-    """Displacements (n, floors) of a frame whose storeys change between ``pieces``
-    [(duration s, storey stiffnesses)], the state carried over (exact zero-order hold)."""
-    rng = np.random.default_rng(seed)
-    x, out = None, []
-    for duration_s, k in pieces:
-        (A, B, C), _ = shear_frame(k)
-        n = B.shape[1]
-        sys_d = signal.cont2discrete((A, B, C, np.zeros((n, n))), 1 / fs)[:3]
-        u = rng.normal(size=(int(duration_s * fs), n))
-        _, y, xs = signal.dlsim((*sys_d, np.zeros((n, n)), 1 / fs), u, x0=x)
-        x = xs[-1]
-        out.append(y)
-    y = np.vstack(out)
-    return y + noise_rel * y.std(axis=0) * rng.normal(size=y.shape)
 
 
 def run(mon, y, fs, block_s=1.0):
