@@ -68,8 +68,9 @@ class MonitorConfig:
     ``coverage``, the modes with energy the band leaves out (WARN unless the band was
     given); ``window_auto``: once the survey has its verdict, lengthen ``window_s`` (and
     so lower the derived band) until every surveyed mode is tracked, at most
-    ``window_max_s``; the baseline is learnt after that verdict. The caller sets it when
-    the user gave neither the window nor the band."""
+    ``window_max_s`` (the baseline waits for that verdict while the partial survey sees
+    a mode below the band). The caller sets it when the user gave neither the window nor
+    the band."""
     sample_rate_hz: float = 5000.0
     nperseg: int = None
     overlap: float = 0.5
@@ -150,12 +151,12 @@ class MonitorConfig:
 # a 100 Hz chain without a baseline in 120 s; one empty fit instead of three lost a
 # crack's shifted mode for 8 fits after the restart (test_diagnostics_node).
 EMPTY_BAND_REFIT_HOPS = 4
-SURVEY_PATIENCE = 3        # window_auto: the survey's verdict is awaited for this many
-#                            times the stream it needs, then the window given is kept
 EMPTY_BAND_FITS = 3
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
 MAX_BLOCK_ROWS = 24        # more lags fit noise poles that pass the stability checks
+SURVEY_PATIENCE = 3        # window_auto: the survey's verdict is awaited for this many
+#                            times the stream it needs, then the window given is kept
 
 
 def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap=0.5,
