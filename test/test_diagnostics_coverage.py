@@ -211,3 +211,56 @@ def test_analyze_json_names_the_untracked_mode(tmp_path):
     assert len(cov) == 1 and cov[0]['freq_hz'] == pytest.approx(1.97, abs=0.15)
     assert cov[0]['window_needed_s'] >= 20.0 and not cov[0]['excluded']
     assert 'window 10 s is too short' in cov[0]['message']
+
+
+@pytest.mark.parametrize('window_s', [9.0, 10.0])
+def test_node_names_the_untracked_mode_or_chooses_the_window(node_process, ros_node,
+                                                             window_s):
+    """The frame's blocks through a real diagnostics node over DDS. window_s 9 (given):
+    WARN naming the 1.97 Hz mode and the window it needs, in the message and the
+    key/values. window_s at its default 10: the window is chosen and said, the mode
+    tracked (no coverage words)."""
+    import time
+
+    from conftest import wait_for
+    from hardening_support import StatusWatcher
+    from std_msgs.msg import Float64MultiArray
+
+    from condition_monitoring_sim.messages import table_to_msg
+    fs = 200.0
+    y = simulate_frame(fs, [(75.0, [STOREY_K_N_M] * 3)], seed=11)
+    t = 1.7e9 + np.arange(len(y)) / fs
+    diag = node_process('diagnostics', params={'input_channel': '', 'window_s': window_s,
+                                               'publish_period_s': 0.25},
+                        ros_args=['-r', 'gearbox/vibration:=/frame/vibration'])
+    watcher = StatusWatcher(ros_node)
+    pub = ros_node.create_publisher(Float64MultiArray, '/frame/vibration', 100)
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 20)
+    n = int(fs)
+    try:
+        for k in range(0, len(y), n):       # 1 s blocks at 4x real time
+            pub.publish(table_to_msg(np.column_stack([t[k:k + n], y[k:k + n]]),
+                                     ['time', 'f1', 'f2', 'f3']))
+            time.sleep(0.25)
+        time.sleep(1.0)
+        seen = watcher.since(0.0)
+        if window_s == 9.0:
+            st = [s for s in seen if 'coverage' in s[1]]
+            assert st, (watcher.last(), diag.output()[-3000:])
+            level, message, kv = st[-1][:3]
+            assert level == 'WARN' and 'not tracked: window 9 s is too short' in message
+            assert int(kv['coverage_untracked']) == 1
+            assert abs(float(kv['coverage_1_hz']) - 1.97) < 0.15
+            assert float(kv['coverage_1_window_needed_s']) >= 20.0
+        else:
+            st = [s for s in seen if 'coverage_window_choice' in s[2]
+                  and 'modes at baseline' in s[1]]
+            assert st, ([s[:2] for s in seen[-5:]], diag.output()[-3000:])
+            level, message, kv = st[-1][:3]
+            assert not any('coverage' in s[1] for s in seen)
+            assert 'window 10 s ->' in kv['coverage_window_choice']
+            assert level == 'OK' and 'coverage' not in message
+            assert float(kv['config_window_s']) >= 20.0 and int(kv['coverage_untracked']) == 0
+    finally:
+        print('--- diagnostics log ---\n' + diag.output()[-4000:])
+    assert diag.alive()
