@@ -6,7 +6,7 @@ stream with segments SURVEY_SEGMENT_S long (lines about 0.1 Hz apart) over 0-0.4
 the manner of frequency domain decomposition (Brincker, Zhang & Andersen 2001, "Modal
 identification of output-only systems using frequency domain decomposition"): the
 singular values of the responses' cross-spectral density matrix, accumulated over the
-whole stream, line by line. A peak of the first singular value that stands out of its
+whole stream, line by line (above RELATIVE_LINES lines, in groups of lines). A peak of the first singular value that stands out of its
 local floor is a mode with energy (or a forced harmonic); the second singular value also
 peaking there means the channels see two shapes: a close pair.
 
@@ -30,7 +30,7 @@ COVER_MARGIN = 1.2         # a mode is tracked when the band starts at or below 
 COVER_CYCLES = 40.0        # and the window holds this many of its cycles: the rule's 10
 #                            identify it now and then, not in most windows (a 0.9 Hz mode
 #                            at 100 Hz: in the baseline with 45 s windows, not with 30 s)
-RELATIVE_LINES = 200        # above this many lines, lines are averaged in groups about
+RELATIVE_LINES = 200       # above this many lines, lines are averaged in groups about
 #                            f/RELATIVE_LINES wide (0.5 %: modes 2 % apart stay apart; an
 #                            SVD per line at 5 kHz cost 0.1 s a pick, per group a tenth,
 #                            and the sums hold 1/13 of the lines there)
@@ -40,9 +40,9 @@ WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
 
 @dataclass
 class SurveyPeak:
-    """A peak of the first singular value: ``freq_hz`` (Hz, the line's), ``prominence_db``
-    (dB above the local median floor) and ``close_pair`` (the second singular value peaks
-    there too: two shapes)."""
+    """A peak of the first singular value: ``freq_hz`` (Hz, its line's or group's mean),
+    ``prominence_db`` (dB above the local median floor) and ``close_pair`` (the second
+    singular value peaks there too: two shapes)."""
     freq_hz: float
     prominence_db: float
     close_pair: bool
