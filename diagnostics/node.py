@@ -533,7 +533,6 @@ class DiagnosticsNode(ManagedNode):
         st.add('stream_restarts', self.stream.restarts)
         st.add('sample_rate_changes', self.stream.rate_changes)
         st.add('input_lost_s', float(self.lost_s))
-        self._coverage(st, r, m)
         if m is not None and m.static_blind_reason():
             st.summary(Level.WARN, 'blind: ' + m.static_blind_reason())
         elif r is not None and r.blind:
@@ -552,6 +551,7 @@ class DiagnosticsNode(ManagedNode):
                 st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
         else:
             st.summary(Level(r.level), self._words(r))
+        self._coverage(st, r, m)      # after: a blind reason leads the message
 
     def _load_task(self, st):
         """Whether the analysis keeps up: the stream time waiting in its queue (late is
