@@ -7,10 +7,11 @@ import math
 
 from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError,
                                              ParameterTable, dataclass_defaults)
-from diagnostics.monitor import MonitorConfig, nyquist_reason
+from diagnostics.monitor import MonitorConfig, nyquist_reasons
 
 FIELDS = ('position', 'velocity', 'effort')
 _D = dataclass_defaults(MonitorConfig)
+WINDOW_DEFAULT_S = _D['window_s']   # window_s at this value (and no band): chosen by the survey
 
 
 def _cfg(name, text, unit, lo, hi, apply='configure'):
@@ -41,7 +42,9 @@ PARAMS = [
     Param('sample_rate_hz', 0.0, "the stream's sample rate; 0 = learnt from the stream. Given, "
           'a band or baseline_hz above its Nyquist frequency is refused, and a stream at '
           'another rate is WARN', 'Hz', (0.0, 1e6)),
-    _cfg('window_s', 'analysis window (of data)', 's', 1.0, 600.0),
+    _cfg('window_s', 'analysis window (of data); at its default, with the band derived, '
+         'lengthened once the survey finds a mode below the band (at most '
+         f"{_D['window_max_s']:g} s)", 's', 1.0, 600.0),
     _cfg('fast_window_s', 'short window that catches step changes; 0 = derived', 's', 0.0, 60.0),
     _cfg('hop_s', 'time between analyses (of data, rounded to segments); 0 = derived', 's',
          0.0, 60.0),
@@ -122,7 +125,7 @@ def check(v):
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:
         raise ParameterError('band_min_hz must be below band_max_hz (or both 0 = derived)')
     if v['sample_rate_hz']:       # the rate known now: refuse what its Nyquist rules out
-        why = nyquist_reason(v['sample_rate_hz'], band_of(v), v['baseline_hz'])
+        why = nyquist_reasons(v['sample_rate_hz'], band_of(v), v['baseline_hz'])[1]
         if why:
             raise ParameterError(why)
 
