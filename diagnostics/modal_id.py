@@ -39,6 +39,8 @@ class Mode:
     support: int = 0
     subspace: np.ndarray = field(default=None, repr=False)
     dominance: float = float('nan')   # FRF fits: share of the FRF at resonance it explains
+    channels: np.ndarray = field(default=None, repr=False)   # shape entries measured (None:
+    #                                   all; sensor health left the others out, zero there)
 
     def __post_init__(self):
         s = np.asarray(self.shape, dtype=complex)

@@ -35,6 +35,7 @@ import numpy as np
 from diagnostics.detector import ERROR, OK, WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, SampleOverflowError, segments_for
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
+from diagnostics.sensor_health import SensorHealth
 from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
 
@@ -296,6 +297,8 @@ class WindowResult:
     common_dof: float = float('nan')   # effective degrees of freedom of common_shift's std
     sequential: dict = field(default_factory=dict)   # SequentialShiftTest.update's output
     #                               (key: track index, or 'common'); {} when not fed
+    sensor_faults: list = field(default_factory=list)   # Fault.text of the channels set
+    #                               aside from this window's identification (sensor_health)
 
     def mode_rows(self) -> list:
         """Per tracked mode, what a user needs to judge it (status and ``cm_sim analyze
@@ -450,6 +453,10 @@ class ModalMonitor:
         self._last_varied = np.zeros(n_ch, dtype=np.int64)   # samples seen at the last change
         self._last_value = None
         self.channel_names = None if channel_names is None else list(channel_names)
+        # sensor health: a channel faulty within the long window's span is left out of the
+        # identification, and reported until its faulty samples have left that span
+        self.health = SensorHealth([self.channel_name(i) for i in range(n_ch)],
+                                   cfg.sample_rate_hz, clear_samples=(self.n_long - 1) * step + seg)
         self._restart = 0
         self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
         self._common = []          # (window end s, pooled shift %, std %) of recent windows
@@ -508,20 +515,23 @@ class ModalMonitor:
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
         self._skip = self._phase_samples
+        self.health.gap()
 
     def gap(self):
         """The stream skipped samples: only the partial segment is lost, windows go on
         (after the hop_phase's part of a hop: monitors that lost the same block keep their
         phases apart)."""
         self.acc.drop_pending()
+        self.health.gap()
         self._skip = self._phase_samples
         self._fit_next = True      # the first hop after a gap reports a fitted window
 
     # -- data -----------------------------------------------------------------------------
-    def add(self, block, t_first_s=None):
+    def add(self, block, t_first_s=None, missing=None):
         """Append samples (n, n_channels); ``t_first_s`` is the first sample's time (s;
-        default: continuous with the previous block). Returns the WindowResults completed
-        by this block (often none)."""
+        default: continuous with the previous block); ``missing`` (n_channels,): samples
+        of each channel dropped as NaN/inf just before this block (sensor health counts
+        them). Returns the WindowResults completed by this block (often none)."""
         fs = self.cfg.sample_rate_hz
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
@@ -535,6 +545,7 @@ class ModalMonitor:
             block = block[k:]
             if t_first_s is not None:
                 t_first_s += k / fs
+        self.health.add(block, t_first_s, missing)
         if len(block):
             varied = np.any(block != block[:1], axis=0)
             if self._last_value is not None:
@@ -564,12 +575,38 @@ class ModalMonitor:
                 self._next_hop += self.hop_segments
         return results
 
+    def healthy_outputs(self):
+        """The response columns sensor health has not set aside (all of them when none)."""
+        faulty = set(self.health.faulty())
+        return [o for o in self.outs if o not in faulty]
+
     def _identify(self, spectra, band_hz=None, long_window=False):
+        """Modes of ``spectra`` from the healthy response channels only; their shapes
+        are put back on all the responses (zero where a channel was left out) with
+        ``Mode.channels`` naming the measured ones, so the tracker compares shapes on
+        the channels both sides hold (a zero in place of a faulty channel would read as
+        a node of the mode, and its spectra as a structure)."""
+        outs = self.healthy_outputs()
+        if not outs:
+            return []
+        modes = self._fit(spectra, outs, band_hz, long_window)
+        if len(outs) == len(self.outs):
+            return modes
+        pos = np.array([self.outs.index(o) for o in outs])
+        for m in modes:
+            sub = np.zeros((len(self.outs), m.subspace.shape[1]), complex)
+            sub[pos] = m.subspace
+            shape = np.zeros(len(self.outs), complex)
+            shape[pos] = m.shape
+            m.shape, m.subspace, m.channels = shape, sub, pos
+        return modes
+
+    def _fit(self, spectra, outs, band_hz, long_window):
         c = self.cfg
         band_hz = c.band_hz if band_hz is None else band_hz
         if self.method == 'frf':
             if not long_window:
-                return identify_frf(spectra, self.inp, self.outs, band_hz,
+                return identify_frf(spectra, self.inp, outs, band_hz,
                                     max_order=c.lscf_max_order)[0]
             # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
             # fits once they were empty in EMPTY_BAND_FITS fits in a row (a mode found now
@@ -584,7 +621,7 @@ class ModalMonitor:
                     if empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS
                     and not any(k[0] <= f <= k[1] for f in base)}
             counts = {}
-            modes = identify_frf(spectra, self.inp, self.outs, band_hz,
+            modes = identify_frf(spectra, self.inp, outs, band_hz,
                                  max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]
             for k in skip:
                 empty, since = self._empty_bands[k]
@@ -595,7 +632,7 @@ class ModalMonitor:
                 else:
                     self._empty_bands[k] = (self._empty_bands.get(k, (0, 0))[0] + 1, 1)
             return modes
-        return identify_ssi(spectra, self.outs, band_hz, block_rows=c.ssi_block_rows,
+        return identify_ssi(spectra, outs, band_hz, block_rows=c.ssi_block_rows,
                             max_order=c.ssi_max_order)[0]
 
     def _analyse(self):
@@ -642,7 +679,8 @@ class ModalMonitor:
         modes = self._identify(spectra, long_window=True)
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
-            m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
+            m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp,
+                                                   self.healthy_outputs())
         if self.tracker.baseline_ready or n - start >= self.n_long:
             report = self.tracker.update(modes)
         else:
@@ -671,7 +709,7 @@ class ModalMonitor:
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
                                  blind, common[:2], time.thread_time() - cpu_start, common[2],
-                                 seq)
+                                 seq, self.health.texts())
         return self.last
 
     def _sequential_update(self, report, hop, whole, learn):
@@ -753,10 +791,15 @@ class ModalMonitor:
             return static
         c = self.cfg
         f = spectra.freqs_hz
+        faulty = set(self.health.faulty())
+        reason = self._too_few_healthy(faulty)
+        if reason:
+            return reason
         # exact test on the raw samples: a channel that has not changed value for a whole
-        # window (units differ between channels, so no power ratio can tell)
+        # window (units differ between channels, so no power ratio can tell); one sensor
+        # health set aside is not analysed, and is reported there
         dead = [i for i, n in enumerate(self._samples_seen - self._last_varied)
-                if n >= c.window_s * c.sample_rate_hz]
+                if n >= c.window_s * c.sample_rate_hz and i not in faulty]
         if dead:
             names = ', '.join(self.channel_name(i) for i in dead)
             return f'silent or constant channel(s): {names}'
@@ -766,7 +809,7 @@ class ModalMonitor:
                     f'{self.previous_baseline_modes}')
         reason = None
         if not modes:
-            resp = np.sum(spectra.auto(self.outs), axis=1)
+            resp = np.sum(spectra.auto(self.healthy_outputs() or self.outs), axis=1)
             k = int(np.argmax(resp[1:])) + 1 if len(resp) > 1 else 0
             if f[k] < c.band_hz[0]:
                 reason = (f'no mode identified; the strongest response line, {f[k]:.3g} Hz, lies '
@@ -800,6 +843,22 @@ class ModalMonitor:
                 self._blind_count = 0
                 self._blind_held = None
         return self._blind_held
+
+    def _too_few_healthy(self, faulty):
+        """Why the channels left after sensor health cannot see the modes (None if they
+        can): a faulty measured input (no FRF without it), or fewer than half of the
+        responses healthy (the modes' shapes are then seen on a minority of the points,
+        and the other channels' median level that judges gain steps is itself suspect)."""
+        if not faulty:
+            return None
+        names = ', '.join(self.health.faults[i].text() for i in sorted(faulty))
+        if self.method == 'frf' and any(i < self.n_inputs for i in faulty):
+            return f'input channel faulty, no FRF: {names}'
+        left = len(self.outs) - len(faulty & set(self.outs))
+        if 2 * left < len(self.outs):
+            return (f'too few healthy channels: {left} of {len(self.outs)} responses '
+                    f'left ({names})')
+        return None
 
     def channel_name(self, i):
         """Name of column ``i`` of the samples (given names, else 'input' / 'response k')."""

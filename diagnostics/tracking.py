@@ -42,6 +42,16 @@ from scipy.optimize import linear_sum_assignment
 from diagnostics.modal_id import mac, subspace_mac
 
 
+def shape_mac(basis, mode, pair):
+    """MAC of ``mode``'s shape to a tracked shape ``basis`` (channels x k): the subspace
+    MAC when ``pair`` (a repeated root), on the channels the mode measured only
+    (``Mode.channels``: sensor health left the others out of its fit)."""
+    rows = getattr(mode, 'channels', None)
+    shape = mode.shape if rows is None else mode.shape[rows]
+    basis = basis if rows is None else basis[rows]
+    return subspace_mac(basis, shape) if pair else mac(basis[:, 0], shape)
+
+
 def welch_satterthwaite(total_var, parts):
     """Effective degrees of freedom of a sum of variances, ``total_var``, whose
     estimated parts are ``parts`` = [(variance, its degrees of freedom)] (the others are
@@ -302,8 +312,7 @@ class ModeTracker:
                 if d > 1.0:
                     continue
                 if t.subspace is not None and len(m.shape) == t.subspace.shape[0]:
-                    q = subspace_mac(t.subspace, m.shape) if t.multiplicity > 1 \
-                        else mac(t.subspace[:, 0], m.shape)
+                    q = shape_mac(t.subspace, m, t.multiplicity > 1)
                     if q < self.min_mac:
                         continue
                     C[a, b] = d + self.mac_weight * (1.0 - q)
@@ -319,7 +328,7 @@ class ModeTracker:
         track.missed = 0
         b = track.baseline_subspace
         track.mac_baseline = float('nan') if b is None or b.shape[0] != len(mode.shape) else \
-            float(subspace_mac(b, mode.shape) if b.shape[1] > 1 else mac(b[:, 0], mode.shape))
+            shape_mac(b, mode, b.shape[1] > 1)
         track.history.append(mode.freq_hz)
         track.std_history.append(track.freq_std_hz)
         del track.history[:-50]
@@ -327,6 +336,9 @@ class ModeTracker:
         if track.multiplicity > 1 and mode.multiplicity == 1 and track.subspace is not None \
                 and track.subspace.shape[0] == len(mode.shape):
             pass  # one vector of a known pair's plane (only one of the pair seen): keep the plane
+        elif getattr(mode, 'channels', None) is not None and track.subspace is not None \
+                and track.subspace.shape[0] == len(mode.shape):
+            pass  # measured on some channels only (sensor health): keep the whole shape
         elif track.subspace is None or track.subspace.shape[0] != len(mode.shape) \
                 or mode.multiplicity != track.multiplicity:
             track.subspace = mode.subspace.copy()
@@ -434,7 +446,7 @@ class ModeTracker:
             if t.subspace is None or abs(mode.freq_hz - ref) > self.gate * ref:
                 continue
             if len(mode.shape) == t.subspace.shape[0] and \
-                    subspace_mac(t.subspace, mode.shape) >= min_mac:
+                    shape_mac(t.subspace, mode, True) >= min_mac:
                 return True
         return False
 

@@ -1,0 +1,333 @@
+"""Sensor health: is each channel still a working sensor, before any mode is fitted.
+
+Plain numpy, no ROS. ``SensorHealth.add`` takes the same sample blocks the monitor is
+given (live or from ``cm_sim analyze``), cuts them into health blocks of HEALTH_BLOCK_S
+(so the verdicts do not depend on how a source sizes its messages) and judges every
+channel of each health block. A channel is faulty when one of these holds (the first
+that holds names it):
+
+* ``missing``: NaN/inf samples of this channel (dropped upstream, told by the caller)
+  are at least MISSING_SHARE of its samples over EVIDENCE_S (at least MIN_EVENTS): a
+  healthy sensor misses none, a loose connector some;
+* ``constant``: every sample of the health block has the same value: no working
+  vibration sensor repeats a value for a whole block;
+* ``clipping``: samples equal to the block's own maximum or minimum, where more than
+  one sample holds it (a continuous signal reaches it once), are at least CLIP_SHARE
+  over EVIDENCE_S:
+  flat tops of a saturated amplifier or ADC;
+* ``spikes``: single samples more than SPIKE_SIGMA robust sigmas (1.4826 MAD of the
+  block) from the block's median, with no other channel beyond SPIKE_SIGMA / 2 at that
+  sample, are at least SPIKE_SHARE over EVIDENCE_S: an impact excites every channel and
+  rings for many samples, a bad contact or EMI hits one channel for one sample;
+* ``gain step`` / ``dropout``: the log of this channel's block RMS minus the median log
+  RMS of the other healthy channels (the level relative to the others: a change of
+  excitation or a stopped machine moves every channel and leaves it where it was) is
+  further than log(GAIN_FACTOR) and GAIN_SIGMA robust sigmas from its own median over
+  HISTORY_S of healthy blocks, in GAIN_CONFIRM_BLOCKS blocks in a row (lasting, not one
+  burst); below 1/DROPOUT_FACTOR it is a dropout. Needs at least 3 channels (with two,
+  which one changed cannot be told) and HISTORY_MIN_BLOCKS healthy blocks;
+* ``hum``: every HUM_EVERY_S, over the last EVIDENCE_S, a spectral line of this channel
+  (a bin LINE_RATIO above the median of its neighbours) at which its coherence with
+  every other channel stays below HUM_MAX_COHERENCE: a structural mode appears,
+  coherent, on the channels that see it; pickup on one cable is in that one only.
+
+A faulty channel stays reported until it has been healthy for ``clear_samples`` (the
+monitor sets one analysis window: by then no faulty sample is left in the window it
+identifies from), so leaving and re-entering the identification has hysteresis.
+"""
+import collections
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+HEALTH_BLOCK_S = 0.5        # s judged at once (at least MIN_BLOCK_SAMPLES samples)
+MIN_BLOCK_SAMPLES = 32      # a robust sigma from fewer samples is too rough
+EVIDENCE_S = 20.0           # s over which rare events (missing, clipped, spikes) are counted
+MIN_EVENTS = 2              # one event alone never names a channel
+MISSING_SHARE = 1e-3        # 0.1 %: one in a thousand samples missing
+CLIP_SHARE = 3e-3          # 0.3 % of the samples at a repeated extreme
+SPIKE_SIGMA = 8.0           # a Gaussian sample is beyond 8 sigma once in 1e15
+SPIKE_SHARE = 1e-3          # 0.1 % isolated outliers
+GAIN_FACTOR = 3.0           # a level change of x3 (9.5 dB) relative to the others
+GAIN_SIGMA = 6.0            # and beyond 6 robust sigmas of the channel's own scatter
+GAIN_CONFIRM_BLOCKS = 2     # in this many health blocks in a row
+DROPOUT_FACTOR = 30.0       # a level below 1/30 (-30 dB) of its own: a dropout
+HISTORY_S = 120.0           # the channel's own relative level: median over this long
+HISTORY_MIN_BLOCKS = 20     # healthy blocks before a level can be judged
+HUM_EVERY_S = 5.0           # s between line searches
+LINE_RATIO = 30.0           # a bin 15 dB above the median of its neighbours is a line
+LINE_NEIGHBOURS = 8         # bins each side for that median
+HUM_MAX_COHERENCE = 0.5     # a shared (structural) line is coherent on some other channel
+HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/8
+
+
+@dataclass
+class Fault:
+    """One faulty channel: ``kind`` ('missing', 'constant', 'clipping', 'spikes',
+    'gain step', 'dropout', 'hum'), ``detail`` (one phrase), ``onset_t_s`` stream time
+    (s) it was named at, ``last_sample`` the health stage's sample count at the end of
+    the last block it held in."""
+    channel: int
+    name: str
+    kind: str
+    detail: str
+    onset_t_s: float
+    last_sample: int
+
+    def text(self) -> str:
+        """``sensor <name>: <kind> <detail> at <onset> s``."""
+        return f'sensor {self.name}: {self.kind}{" " + self.detail if self.detail else ""}' \
+               f' at {self.onset_t_s:.1f} s'
+
+
+def _robust_sigma(x: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """1.4826 x the median absolute deviation along axis 0 (sigma of a Gaussian)."""
+    return 1.4826 * np.median(np.abs(x - centre), axis=0)
+
+
+class SensorHealth:
+    """Judges sample blocks (n, channels) channel by channel (see the module docstring).
+
+    Parameters
+    ----------
+    channel_names : one name per column.
+    sample_rate_hz : the stream's rate (Hz).
+    clear_samples : healthy samples after which a fault is cleared (default EVIDENCE_S).
+    """
+
+    def __init__(self, channel_names: Sequence[str], sample_rate_hz: float,
+                 clear_samples: Optional[int] = None):
+        self.names = list(channel_names)
+        self.n = len(self.names)
+        self.fs = float(sample_rate_hz)
+        self.block = max(MIN_BLOCK_SAMPLES, int(round(HEALTH_BLOCK_S * self.fs)))
+        self.clear_samples = int(clear_samples if clear_samples is not None
+                                 else EVIDENCE_S * self.fs)
+        n_ev = max(1, int(round(EVIDENCE_S * self.fs / self.block)))
+        self._events = collections.deque(maxlen=n_ev)   # (samples, missing, clip, spike)
+        self._ratio = [collections.deque(maxlen=max(HISTORY_MIN_BLOCKS,
+                                                    int(HISTORY_S * self.fs / self.block)))
+                       for _ in range(self.n)]
+        self._beyond = np.zeros(self.n, dtype=np.int64)   # gain blocks beyond, in a row
+        self._beyond_t = np.zeros(self.n)                  # the first one's time (s)
+        # the last EVIDENCE_S of samples for the line search (a ring)
+        self._ring = np.zeros((n_ev * self.block, self.n))
+        self._ring_pos = 0
+        self._ring_fill = 0
+        self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
+        self._hum = {}                        # channel -> line Hz found at the last search
+        self._buf, self._buf_missing = [], np.zeros(self.n, dtype=np.int64)
+        self._buf_t = None
+        self.samples = 0                      # samples judged so far
+        self.blocks = 0
+        self.faults = {}                      # channel -> Fault, while reported
+        self.named = collections.Counter()    # (channel, kind) -> times a fault was named
+
+    # -- input ------------------------------------------------------------------------
+    def add(self, block: np.ndarray, t_first_s: Optional[float] = None,
+            missing: Optional[np.ndarray] = None) -> None:
+        """Take samples (n, channels); ``t_first_s`` the first one's time (s, default:
+        continuous); ``missing`` (channels,) samples of each channel dropped as NaN/inf
+        just before this block. Every health block completed is judged."""
+        block = np.asarray(block, dtype=np.float64)
+        if missing is not None:
+            self._buf_missing += np.asarray(missing, dtype=np.int64)
+        if not len(block):
+            return
+        if self._buf_t is None:
+            self._buf_t = (t_first_s if t_first_s is not None else self.samples / self.fs)
+        self._buf.append(block)
+        have = sum(len(b) for b in self._buf)
+        if have < self.block:
+            return
+        data = np.concatenate(self._buf)
+        t0 = self._buf_t
+        pos = 0
+        while len(data) - pos >= self.block:
+            self._judge(data[pos:pos + self.block], t0 + pos / self.fs)
+            pos += self.block
+        rest = data[pos:]
+        self._buf = [rest] if len(rest) else []
+        self._buf_t = t0 + pos / self.fs if len(rest) else None
+
+    def gap(self) -> None:
+        """The stream skipped samples: the partial health block is dropped (a block must
+        be contiguous); counts and histories stay."""
+        self._buf, self._buf_t = [], None
+
+    # -- verdicts ---------------------------------------------------------------------
+    def faulty(self) -> list:
+        """Channel indices reported faulty now, in order."""
+        return sorted(self.faults)
+
+    def texts(self) -> list:
+        """One line per faulty channel (``Fault.text``)."""
+        return [self.faults[c].text() for c in self.faulty()]
+
+    # -- one health block ---------------------------------------------------------------
+    def _judge(self, x: np.ndarray, t_s: float) -> None:
+        n = len(x)
+        self.blocks += 1
+        self.samples += n
+        missing, self._buf_missing = self._buf_missing, np.zeros(self.n, dtype=np.int64)
+        self._store(x)
+        const = np.all(x == x[:1], axis=0)
+        clip = self._clipped(x, const)
+        spike = self._spikes(x)
+        self._events.append((n, missing, clip, spike))
+        total = sum(e[0] for e in self._events)
+        ev = [np.sum([e[k] for e in self._events], axis=0) for k in (1, 2, 3)]
+        found = {}
+        for c in range(self.n):
+            if ev[0][c] >= max(MIN_EVENTS, MISSING_SHARE * (total + ev[0][c])):
+                share = 100.0 * ev[0][c] / (total + ev[0][c])
+                found[c] = ('missing', f'{share:.2g} % of samples')
+            elif const[c]:
+                found[c] = ('constant', f'{x[0, c]:.6g}')
+            elif ev[1][c] >= max(MIN_EVENTS, CLIP_SHARE * total):
+                found[c] = ('clipping', f'{100.0 * ev[1][c] / total:.2g} % flat tops')
+            elif ev[2][c] >= max(MIN_EVENTS, SPIKE_SHARE * total):
+                found[c] = ('spikes', f'{100.0 * ev[2][c] / total:.2g} % of samples')
+        for c, words in self._levels(x, t_s, found).items():
+            found.setdefault(c, words)
+        if self.blocks % self._hum_every == 0:
+            self._hum = self._lines()
+        for c, f_hz in self._hum.items():
+            found.setdefault(c, ('hum', f'{f_hz:.4g} Hz'))
+        for c, (kind, detail) in found.items():
+            old = self.faults.get(c)
+            if old is None or old.kind != kind:
+                onset = self._beyond_t[c] if kind in ('gain step', 'dropout') else t_s
+                self.faults[c] = Fault(c, self.names[c], kind, detail, onset, self.samples)
+                self.named[(c, kind)] += 1
+            else:
+                old.last_sample = self.samples
+        for c in [c for c, f in self.faults.items() if c not in found
+                  and self.samples - f.last_sample >= self.clear_samples]:
+            del self.faults[c]
+
+    def _store(self, x: np.ndarray) -> None:
+        """Append a block to the ring of the last EVIDENCE_S of samples."""
+        size = len(self._ring)
+        idx = (self._ring_pos + np.arange(len(x))) % size
+        self._ring[idx] = x
+        self._ring_pos = (self._ring_pos + len(x)) % size
+        self._ring_fill = min(size, self._ring_fill + len(x))
+
+    @staticmethod
+    def _clipped(x: np.ndarray, const: np.ndarray) -> np.ndarray:
+        """Per channel: samples at the block's maximum or minimum where that extreme
+        repeats (a flat top holds it exactly over many samples; a continuous signal
+        reaches it once)."""
+        at_max = np.count_nonzero(x == x.max(axis=0), axis=0)
+        at_min = np.count_nonzero(x == x.min(axis=0), axis=0)
+        return np.where(const, 0, np.where(at_max > 1, at_max, 0) + np.where(at_min > 1, at_min, 0))
+
+    @staticmethod
+    def _spikes(x: np.ndarray) -> np.ndarray:
+        """Per channel: single samples beyond SPIKE_SIGMA robust sigmas while no other
+        channel is beyond half of that at the same sample."""
+        med = np.median(x, axis=0)
+        sig = _robust_sigma(x, med)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            z = np.where(sig > 0, np.abs(x - med) / sig, 0.0)
+        out = z > SPIKE_SIGMA
+        alone = np.zeros_like(out)
+        alone[1:-1] = out[1:-1] & ~out[:-2] & ~out[2:]
+        high = z > SPIKE_SIGMA / 2.0
+        others = high.sum(axis=1, keepdims=True) - high
+        return np.count_nonzero(alone & (others == 0), axis=0)
+
+    def _levels(self, x: np.ndarray, t_s: float, found: dict) -> dict:
+        """Gain steps and dropouts: each channel's log RMS relative to the median of the
+        other channels not found faulty, against its own history (module docstring)."""
+        if self.n < 3:
+            return {}
+        rms = np.std(x, axis=0)
+        with np.errstate(divide='ignore'):
+            lev = np.log(np.maximum(rms, np.finfo(float).tiny))
+        good = [c for c in range(self.n) if c not in found and c not in self.faults]
+        out = {}
+        for c in range(self.n):
+            ref = [lev[j] for j in good if j != c]
+            if len(ref) < 2 or c in found:
+                self._beyond[c] = 0
+                continue
+            rho = lev[c] - float(np.median(ref))
+            hist = self._ratio[c]
+            if len(hist) < HISTORY_MIN_BLOCKS:
+                if c not in self.faults:
+                    hist.append(rho)
+                continue
+            h = np.asarray(hist)
+            centre = float(np.median(h))
+            spread = float(_robust_sigma(h, centre))
+            d = rho - centre
+            if abs(d) >= max(math.log(GAIN_FACTOR), GAIN_SIGMA * spread):
+                if not self._beyond[c]:
+                    self._beyond_t[c] = t_s
+                self._beyond[c] += 1
+                old = self.faults.get(c)
+                if self._beyond[c] >= GAIN_CONFIRM_BLOCKS or (
+                        old is not None and old.kind in ('gain step', 'dropout')):
+                    factor = math.exp(d)
+                    out[c] = (('dropout', f'(level x{factor:.2g})')
+                              if factor < 1.0 / DROPOUT_FACTOR else
+                              ('gain step', f'x{factor:.2g}'))
+            else:
+                self._beyond[c] = 0
+                if c not in self.faults:
+                    hist.append(rho)
+        return out
+
+    def _lines(self) -> dict:
+        """Channel -> frequency (Hz) of a line it holds alone (hum), over the ring."""
+        if self.n < 2 or self._ring_fill < len(self._ring):
+            return {}
+        data = np.roll(self._ring, -self._ring_pos, axis=0)
+        nper = 2 ** int(math.floor(math.log2(max(64, len(data) / 5))))
+        step = nper // 2
+        n_seg = (len(data) - nper) // step + 1
+        if n_seg < HUM_MIN_AVERAGES:
+            return {}
+        w = np.hanning(nper)
+        segs = np.stack([data[k * step:k * step + nper] for k in range(n_seg)])
+        segs = (segs - segs.mean(axis=1, keepdims=True)) * w[None, :, None]
+        X = np.fft.rfft(segs, axis=1)                       # (seg, bins, channels)
+        P = np.mean(np.abs(X) ** 2, axis=0)                 # (bins, channels)
+        found = {}
+        nb = P.shape[0]
+        half = LINE_NEIGHBOURS
+        for c in range(self.n):
+            p = P[:, c]
+            if not np.any(p > 0):
+                continue
+            # the median of the neighbours LINE_NEIGHBOURS each side (the bin itself and
+            # its two next ones left out: a line between bins spreads over them)
+            pad = np.pad(p, half, mode='edge')
+            win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1)
+            win = np.delete(win, [half - 1, half, half + 1], axis=1)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                ratio = p / np.median(win, axis=1)
+            ratio[:3] = 0.0
+            ratio[nb - 3:] = 0.0
+            for k in np.flatnonzero(ratio >= LINE_RATIO)[np.argsort(
+                    -ratio[ratio >= LINE_RATIO])][:5]:
+                # coherence with every other channel at the line and its neighbour bins
+                ks = slice(k - 1, k + 2)
+                g_cc = np.sum(np.abs(X[:, ks, c]) ** 2, axis=0)
+                coh = 0.0
+                for j in range(self.n):
+                    if j == c:
+                        continue
+                    g_jj = np.sum(np.abs(X[:, ks, j]) ** 2, axis=0)
+                    g_cj = np.abs(np.sum(X[:, ks, c] * np.conj(X[:, ks, j]), axis=0)) ** 2
+                    with np.errstate(divide='ignore', invalid='ignore'):
+                        g = np.where(g_cc * g_jj > 0, g_cj / (g_cc * g_jj), 0.0)
+                    coh = max(coh, float(np.max(g)))
+                if coh < HUM_MAX_COHERENCE:
+                    found[c] = float(k * self.fs / nper)
+                    break
+        return found
