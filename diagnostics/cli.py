@@ -14,7 +14,9 @@ the time or a used channel are left out, the rate comes from the whole record's
 spacing, and what each channel misses (samples, % and gaps) is said on stderr and, with
 ``--json``, in a first line ``{"missing": ...}``. The monitor is fed block by block as
 the node is (a bag's messages; a CSV in CSV_BLOCK_S blocks), so per-block checks such
-as the silent or constant channel judge the same data as live.
+as the silent or constant channel judge the same data as live; sensor health
+(diagnostics/sensor_health.py) names faulty channels per window ('[sensor ...]',
+``sensor_faults`` in --json) and leaves them out of the identification.
 """
 import csv
 import json
@@ -142,7 +144,7 @@ def read_table(path, topic=None):
 def cmd_analyze(args):
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
-    from diagnostics.record import condition_record, feed_record
+    from diagnostics.record import condition_record, dropped_before, feed_record
     data, names, block_id = read_table(args.csv, args.topic)
     tc = args.time_channel
     ins = [c.strip() for c in args.input_channel.split(',') if c.strip()]
@@ -179,7 +181,8 @@ def cmd_analyze(args):
         mon = ModalMonitor(len(resp), len(ins), cfg, channel_names=ins + resp)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    results = feed_record(mon, t, data[keep][:, cols], block_id)
+    results = feed_record(mon, t, data[keep][:, cols], block_id,
+                          dropped_before(data[:, cols], keep))
     if mon.overflow_pieces:      # skipped as gaps by the monitor: said, not hidden
         print(f'{args.csv}: skipped {mon.overflow_pieces} stretch(es) of samples whose '
               f'spectra overflow (|x| too large)', file=sys.stderr)
@@ -209,6 +212,7 @@ def cmd_analyze(args):
                 'common_shift_percent': _num(common.get('shift', float('nan'))),
                 'common_shift_statistic': _num(common.get('statistic', float('nan'))),
                 'persistent': r.persistent_words() or None,
+                'sensor_faults': r.sensor_faults,
                 'modes': [{k: _num(v) if isinstance(v, float) else v for k, v in row.items()}
                           for row in r.mode_rows()]}) + '\n')
             continue
@@ -217,7 +221,8 @@ def cmd_analyze(args):
                          for _, f, _, s, new in modes)
         out.write(f'{r.t_end_s:>14.3f} {NAMES[r.level]:<6} '
                   f'{r.report.stiffness_ratio_estimate():>8.4f}  {text}'
-                  + (f'  [blind: {r.blind}]' if r.blind else '') + '\n')
+                  + (f'  [blind: {r.blind}]' if r.blind else '')
+                  + (f'  [{"; ".join(r.sensor_faults)}]' if r.sensor_faults else '') + '\n')
     return 0
 
 
@@ -257,6 +262,11 @@ def print_summary(out, source, fs, duration_s, mon, results):
               f'final level {NAMES[results[-1].level]}\n')
     if blind:
         out.write(f'blind: {blind[-1]}\n')
+    faults = sorted({x for r in results for x in r.sensor_faults})
+    if faults:
+        out.write(f'sensor faults (channels left out of the identification while faulty; '
+                  f'windows with one: {sum(bool(r.sensor_faults) for r in results)}): '
+                  f'{"; ".join(faults)}\n')
 
 
 def _with_last(results, every):

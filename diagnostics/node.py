@@ -18,7 +18,8 @@ Parameters: listed below (--help), with defaults and ranges.
 
 Levels: OK / WARN (a shift beyond warn_shift_percent, a new mode, learning that cannot
 progress: every window failing, settings the stream's rate rules out: a band above
-Nyquist, or a named channel the blocks lack) / ERROR (beyond error_shift_percent) /
+Nyquist, or a named channel the blocks lack; a faulty sensor, named by the 'sensor
+health' task and left out of the identification: diagnostics.sensor_health) / ERROR (beyond error_shift_percent) /
 STALE (no input for stale_timeout_s of wall time; and the last status at deactivate).
 Bad input (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block
 above max_block_values, a duplicated or overlapping block, a block at another sample rate;
@@ -111,6 +112,7 @@ class DiagnosticsNode(ManagedNode):
         self.stream = StreamConditioner()   # restarts, rate changes (callback thread)
         self._last_drop_wall = None      # wall time of the last block the queue dropped
         self._js = SampleBatcher(50)
+        self._js_missing = None          # per channel NaN/inf samples dropped since a block
         self._auto_resp = None           # response channels fixed by the first good block
         self._resp = None                # response channels of the current monitor
         self._reset_after_t = None       # pending ~/reset_baseline: applies after this time
@@ -143,6 +145,7 @@ class DiagnosticsNode(ManagedNode):
         self.updater = Updater(self, MODAL_TRACKING,
                                lambda: self.p['hardware_id'] or default_hardware_id(self))
         self.updater.add(FunctionTask('modal tracking', self._modal_task))
+        self.updater.add(FunctionTask('sensor health', self._sensor_task))
         self.updater.add(FunctionTask('analysis load', self._load_task))
         self.updater.add(self.input_rate)
         self.updater.add(BadInputTask(self.bad, always=BAD_INPUT_REASONS))
@@ -261,11 +264,16 @@ class DiagnosticsNode(ManagedNode):
         except IndexError:
             self.bad.report('layout', f'{p["joint_field"]}/{p["input_field"]} shorter than name')
             return
-        reason, detail, block = self._js.add(time_to_seconds(msg.header.stamp), row)
+        stamp = time_to_seconds(msg.header.stamp)
+        reason, detail, block = self._js.add(stamp, row)
         if reason:            # this sample alone is dropped, the batch goes on
             self.bad.report(reason, detail)
+            if reason == 'non_finite' and np.isfinite(stamp):   # which channel: sensor health
+                bad = ~np.isfinite(np.asarray(row, float))
+                self._js_missing = bad if self._js_missing is None else self._js_missing + bad
         if block is not None:
-            self._accept(*block, list(p['joint_names']))
+            missing, self._js_missing = self._js_missing, None
+            self._accept(*block, list(p['joint_names']), missing)
 
     def _missing_channels(self, missing, available):
         """A block without a channel the settings name (or without any response): bad
@@ -308,8 +316,9 @@ class DiagnosticsNode(ManagedNode):
             self.get_logger().warning(f'settings against the stream: {why}')
         self._conflict = why
 
-    def _accept(self, t, data, resp_names):
-        """Check a block (diagnostics.stream) and queue it for analysis; True if accepted."""
+    def _accept(self, t, data, resp_names, missing=None):
+        """Check a block (diagnostics.stream) and queue it for analysis; True if accepted.
+        ``missing``: per channel samples dropped as NaN/inf before it (sensor health)."""
         last_t = self.stream.last_t
         v = self.stream.check(t, data)
         if not v.accepted:
@@ -328,7 +337,8 @@ class DiagnosticsNode(ManagedNode):
         nbytes = t.nbytes + data.nbytes
         with self._queue_lock:
             room = (self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
-                    and self._lane.put((t, data, tuple(resp_names), v.sample_rate_hz)))
+                    and self._lane.put((t, data, tuple(resp_names), v.sample_rate_hz,
+                                       missing)))
             if room:      # the job waits for _queue_lock before it takes these back
                 self._queued_bytes += nbytes
                 self._queued_s += _span_s(t)
@@ -339,12 +349,12 @@ class DiagnosticsNode(ManagedNode):
 
     # -- analysis (the process's worker thread) -----------------------------------------
     def _run_job(self, job):
-        t, data, resp, fs = job
+        t, data, resp, fs, missing = job
         with self._queue_lock:
             self._queued_bytes -= t.nbytes + data.nbytes
             self._queued_s -= _span_s(t)
         try:
-            self._analyse_block(t, data, resp, fs, self._job_last_t)
+            self._analyse_block(t, data, resp, fs, self._job_last_t, missing)
         except Exception as exc:  # never die on data: report, fresh windows; the
             self.bad.report('analysis_error', repr(exc))  # baseline and level stay
             with self.lock:
@@ -354,9 +364,10 @@ class DiagnosticsNode(ManagedNode):
                 self._failing = (n, ' '.join(str(exc).split()) or repr(exc))
         self._job_last_t = float(t[-1])
 
-    def _analyse_block(self, t, data, resp, fs, last_t):
+    def _analyse_block(self, t, data, resp, fs, last_t, missing=None):
         """Feed one accepted block at the stream's rate ``fs`` (Hz, None while unknown)
-        to the monitor, made or re-derived for the stream first."""
+        to the monitor, made or re-derived for the stream first (``missing``: per channel
+        NaN/inf samples dropped before it, told to sensor health)."""
         with self.lock:
             if self._reset_after_t is not None and t[0] > self._reset_after_t:
                 self._reset_after_t = None
@@ -405,7 +416,7 @@ class DiagnosticsNode(ManagedNode):
                     m.gap()
                     self.get_logger().info(f'time gap of {t[a] - prev:.4f} s in the input '
                                            f'({self.gaps} so far)', throttle_duration_sec=5.0)
-                results += m.add(data[a:b], t[a])
+                results += m.add(data[a:b], t[a], missing if a == 0 else None)
             if m.overflow_pieces > overflows:
                 self.bad.report('numeric_overflow', m.last_overflow)
             if results:
@@ -542,6 +553,19 @@ class DiagnosticsNode(ManagedNode):
                 st.summary(Level.OK, f'learning baseline ({done}/{need or "?"} windows)')
         else:
             st.summary(Level(r.level), self._words(r))
+
+    def _sensor_task(self, st):
+        """Sensor health (diagnostics.sensor_health): WARN naming each channel set aside
+        from the identification and why, while it is; OK when every channel is healthy."""
+        with self.lock:
+            h = None if self.monitor is None else self.monitor.health
+            texts = [] if h is None else h.texts()
+            faulty = [] if h is None else [h.names[c] for c in h.faulty()]
+        st.add('sensor_health', 'WARN' if texts else 'OK')
+        st.add('sensor_faulty_channels', ','.join(faulty))
+        st.add('sensor_faults', '; '.join(texts))
+        if texts:
+            st.summary(Level.WARN, '; '.join(texts))
 
     def _load_task(self, st):
         """Whether the analysis keeps up: the stream time waiting in its queue (late is

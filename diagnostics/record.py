@@ -120,8 +120,23 @@ def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
     return keep, Missing(rate, expected, int(len(t) - np.count_nonzero(keep)), channels)
 
 
+def dropped_before(values: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Per kept row, the NaN/inf samples of each channel in the rows dropped since the
+    previous kept row: (kept rows, channels) int, what sensor health counts as missing.
+
+    Parameters
+    ----------
+    values : (n, c) the used channels' samples, as given to condition_record.
+    keep : (n,) bool, condition_record's rows to analyse.
+    """
+    bad = ~np.isfinite(values) & ~keep[:, None]
+    total = np.cumsum(bad, axis=0)
+    at = total[keep]
+    return np.diff(np.vstack([np.zeros((1, values.shape[1]), dtype=at.dtype), at]), axis=0)
+
+
 def feed_record(monitor: 'ModalMonitor', t: np.ndarray, data: np.ndarray,
-                block_id: np.ndarray) -> list:
+                block_id: np.ndarray, missing: np.ndarray = None) -> list:
     """Feed kept rows to ``monitor`` (a ModalMonitor) block by block, as the node is fed.
 
     Parameters
@@ -131,6 +146,8 @@ def feed_record(monitor: 'ModalMonitor', t: np.ndarray, data: np.ndarray,
     data : (n, channels) samples in the monitor's column order.
     block_id : (n,) a new block starts where it changes (a bag's messages; a CSV's
         rows grouped by time).
+    missing : (n, channels) ``dropped_before`` counts, or None: told to the monitor with
+        each block (sensor health names a channel that keeps missing samples).
 
     Returns
     -------
@@ -144,5 +161,6 @@ def feed_record(monitor: 'ModalMonitor', t: np.ndarray, data: np.ndarray,
     for a, b in zip(cuts[:-1], cuts[1:]):
         if a in gap_starts:
             monitor.gap()
-        results += monitor.add(data[a:b], t[a])
+        results += monitor.add(data[a:b], t[a],
+                               None if missing is None else missing[a:b].sum(axis=0))
     return results

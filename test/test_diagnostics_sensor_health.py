@@ -1,0 +1,234 @@
+"""Sensor health (issue 29 items 1, 2, 4): a faulty sensor is named, set aside and never
+read as damage.
+
+An independent 6-mass chain built with scipy (test/chain_support.py: exact discrete
+state space, white forces on every mass), 100 Hz, output-only, six displacement
+channels. Each fault is injected on one channel (ch3) from FAULT_S[0] to FAULT_S[1]:
+dropout, a constant value, gain x0.1 and x10, clipping at 50 % of the channel's peak,
+1 % spikes, 0.5 % NaN, hum (a 15.3 Hz line). Counted: health blocks (or windows) that
+name the fault, out of those after the fault had time to show (DETECT_S); channels
+named that are healthy; windows claiming a stiffness change. A real stiffness loss
+during a sensor fault must still raise. One test runs the real node over DDS.
+"""
+import time
+
+import numpy as np
+import pytest
+from chain_support import chain, simulate_chain
+from conftest import wait_for
+from hardening_support import StatusWatcher
+
+from condition_monitoring_sim.messages import table_to_msg
+from diagnostics.detector import OK
+from diagnostics.monitor import ModalMonitor, MonitorConfig
+from diagnostics.record import condition_record, dropped_before, feed_record
+from diagnostics.sensor_health import EVIDENCE_S, SensorHealth
+
+FS = 100.0
+N_CH = 6
+CH = 3                       # the faulty channel
+FAULT_S = (60.0, 140.0)
+DURATION_S = 160.0
+BLOCK = 50                   # fed in 0.5 s blocks, as a JointState node batches them
+DETECT_S = 5.0               # allowed to name a fault (rare events need a few seconds)
+NAMES = [f'ch{i}' for i in range(N_CH)]
+KINDS = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 'gain step',
+         'gain x10': 'gain step', 'clipping': 'clipping', 'spikes': 'spikes',
+         'hum': 'hum', 'nan': 'missing'}
+
+
+@pytest.fixture(scope='module')
+def record():
+    """(times (n,) s, displacements (n, 6), the chain's (M, K, C))."""
+    M, K, C, _ = chain(N_CH)
+    _, y = simulate_chain(M, K, C, FS, DURATION_S, seed=7)
+    return np.arange(len(y)) / FS, y, (M, K, C)
+
+
+def inject(t, y, kind, seed=3):
+    """A copy of ``y`` with fault ``kind`` on channel CH over FAULT_S; NaN as NaN."""
+    y = y.copy()
+    rng = np.random.default_rng(seed)
+    sel = (t >= FAULT_S[0]) & (t < FAULT_S[1])
+    x, sd = y[sel, CH], y[:, CH].std()
+    if kind == 'dropout':          # the sensor's output falls to its electronics' noise
+        x[:] = 1e-4 * sd * rng.normal(size=len(x))
+    elif kind == 'constant':
+        x[:] = 0.0123
+    elif kind.startswith('gain'):
+        x *= float(kind.split('x')[1])
+    elif kind == 'clipping':
+        lim = 0.5 * np.max(np.abs(y[:, CH]))
+        np.clip(x, -lim, lim, out=x)
+    elif kind == 'spikes':
+        k = rng.random(len(x)) < 0.01
+        x[k] += 15.0 * sd * rng.choice([-1.0, 1.0], k.sum())
+    elif kind == 'hum':
+        x += np.sqrt(2.0) * sd * np.sin(2 * np.pi * 15.3 * t[sel])
+    elif kind == 'nan':
+        x[rng.random(len(x)) < 0.005] = np.nan
+    y[sel, CH] = x
+    return y
+
+
+def health_run(t, y):
+    """Feed SensorHealth as the monitor does (NaN rows dropped, counted per channel);
+    returns [(block end time s, {channel: kind})]."""
+    keep, _ = condition_record(t, y, NAMES)
+    missing = dropped_before(y, keep)
+    tk, yk = t[keep], y[keep]
+    h = SensorHealth(NAMES, FS)
+    out = []
+    for a in range(0, len(tk), BLOCK):
+        h.add(yk[a:a + BLOCK], tk[a], missing[a:a + BLOCK].sum(axis=0))
+        out.append((tk[min(a + BLOCK, len(tk)) - 1],
+                    {c: f.kind for c, f in h.faults.items()}))
+    return out
+
+
+def test_a_healthy_record_names_no_channel(record):
+    t, y, _ = record
+    named = [(round(s, 1), f) for s, f in health_run(t, y) if f]
+    assert named == []
+
+
+@pytest.mark.parametrize('kind', list(KINDS))
+def test_each_fault_is_named_on_its_channel_only(record, kind):
+    t, y, _ = record
+    out = health_run(t, inject(t, y, kind))
+    during = [f for s, f in out if FAULT_S[0] + DETECT_S <= s < FAULT_S[1]]
+    named = sum(f.get(CH) == KINDS[kind] for f in during)
+    others = sum(any(c != CH for c in f) for s, f in out)
+    assert named >= 0.95 * len(during), (kind, named, len(during))
+    assert others == 0, (kind, [(s, f) for s, f in out if any(c != CH for c in f)][:3])
+    # re-enters: healthy again once healthy for clear_samples (default EVIDENCE_S) after
+    # its last faulty block (rare-event counts hold for EVIDENCE_S themselves)
+    assert all(not f for s, f in out if s >= FAULT_S[1] + 2 * EVIDENCE_S + 1.0), kind
+
+
+def test_a_level_change_of_every_channel_is_not_a_sensor_fault(record):
+    """The excitation x5 on every channel at once: the levels relative to the others do
+    not move, so no gain step is named."""
+    t, y, _ = record
+    y = y.copy()
+    y[t >= FAULT_S[0]] *= 5.0
+    assert not any(f for _, f in health_run(t, y))
+
+
+def monitor_run(t, y):
+    mon = ModalMonitor(N_CH, False, MonitorConfig(sample_rate_hz=FS), channel_names=NAMES)
+    keep, _ = condition_record(t, y, NAMES)
+    tk = t[keep]
+    blocks = np.arange(len(tk)) // BLOCK
+    return mon, feed_record(mon, tk, y[keep], blocks, dropped_before(y, keep))
+
+
+@pytest.fixture(scope='module')
+def healthy_run(record):
+    t, y, _ = record
+    return monitor_run(t, y)
+
+
+@pytest.mark.parametrize('kind', ['gain x10', 'constant', 'hum', 'nan'])
+def test_modes_are_tracked_on_the_other_channels_and_no_stiffness_change_claimed(
+        record, healthy_run, kind):
+    t, y, _ = record
+    mon, res = monitor_run(t, inject(t, y, kind))
+    base = [tr.baseline_hz for tr in res[-1].report.modes if not tr.is_new]
+    ref = [tr.baseline_hz for tr in healthy_run[1][-1].report.modes if not tr.is_new]
+    assert len(base) == len(ref) >= 4
+    W = mon.cfg.window_s
+    during = [r for r in res if FAULT_S[0] + DETECT_S <= r.t_end_s - W
+              and r.t_end_s <= FAULT_S[1]]
+    named = sum(any(s.startswith(f'sensor ch{CH}: {KINDS[kind]}') for s in r.sensor_faults)
+                for r in during)
+    assert named >= 0.95 * len(during), (kind, named, len(during))
+    assert not any(s.split(':')[0] != f'sensor ch{CH}' for r in res for s in r.sensor_faults)
+    claims = [(r.t_end_s, r.level, r.severity) for r in res if r.level != OK]
+    assert claims == [], (kind, claims[:5])
+    # tracked on the remaining channels: the healthy run's modes seen, within 1 %
+    for r in during:
+        seen = [tr for tr in r.report.modes if not tr.is_new and np.isfinite(tr.freq_hz)]
+        assert len(seen) >= len(ref) - 1, (kind, r.t_end_s, len(seen))
+        assert all(abs(tr.shift_percent) < 1.0 for tr in seen), (kind, r.t_end_s)
+
+
+def test_a_real_stiffness_loss_during_a_sensor_fault_is_damage(record):
+    """A gain x10 on ch3 from 60 s and, from 90 s on, the first spring 30 % weaker (a
+    crack at the root): the fault named, the stiffness change raised to ERROR."""
+    t, y, (M, K, C) = record
+    y = inject(t, y, 'gain x10')
+    Mc, Kc, Cc, _ = chain(N_CH, stiffness_factor=0.7)
+    _, yc = simulate_chain(Mc, Kc, Cc, FS, DURATION_S - 90.0, seed=8)
+    late = t >= 90.0
+    y[late] = yc[:np.count_nonzero(late)]
+    y[late & (t < FAULT_S[1]), CH] *= 10.0
+    mon, res = monitor_run(t, y)
+    cracked = [r for r in res if 100.0 + mon.cfg.window_s <= r.t_end_s <= FAULT_S[1]]
+    assert cracked and all(any(s.startswith(f'sensor ch{CH}: gain step') for s in r.sensor_faults)
+                           for r in cracked)
+    assert max(r.level for r in cracked) == 2, [(r.t_end_s, r.level) for r in cracked][-5:]
+
+
+def test_too_few_healthy_channels_blind_with_the_reason(record):
+    t, y, _ = record
+    y = y.copy()
+    sel = (t >= FAULT_S[0]) & (t < FAULT_S[1])
+    y[sel, :4] = 0.5                      # four of six constant
+    mon, res = monitor_run(t, y)
+    during = [r for r in res if FAULT_S[0] + 1.0 <= r.t_end_s <= FAULT_S[1]]
+    assert during and all(r.blind and r.blind.startswith('too few healthy channels: 2 of 6')
+                          and r.level != OK for r in during), during[0].blind
+
+
+def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process, ros_node,
+                                                                   record):
+    """The real node over DDS, output-only, 0.5 s blocks at 8x real time: 30 s healthy,
+    ch3 dead (zeros) for 15 s, healthy again: OK, WARN 'sensor ch3: constant', OK."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+    t, y, _ = record
+    diag = node_process('diagnostics', params={
+        'input_channel': '', 'window_s': 5.0, 'publish_period_s': 0.25,
+        'stale_timeout_s': 30.0}, ros_args=['-r', '__ns:=/sh', '-r', 'gearbox/vibration:=/sh/vib'])
+    watcher = StatusWatcher(ros_node, 'sh/diagnostics: modal tracking')
+    pub = ros_node.create_publisher(Float64MultiArray, '/sh/vib', QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 30), diag.output()
+    y = y.copy()
+    dead = (t >= 30.0) & (t < 45.0)
+    y[dead, CH] = 0.0
+    phases = {}
+
+    def seen(pred, key):
+        h = watcher.last()
+        if h is not None and pred(h):
+            phases.setdefault(key, (h[0], h[1], h[2].get('sensor_health')))
+
+    try:
+        wall0 = time.monotonic()
+        for a in range(0, int(75.0 * FS), BLOCK):
+            table = np.column_stack([1.7e9 + t[a:a + BLOCK], y[a:a + BLOCK]])
+            pub.publish(table_to_msg(table, ['time'] + NAMES))
+            s = t[a]
+            if 25.0 <= s < 30.0:
+                seen(lambda h: h[2].get('sensor_health') == 'OK', 'before')
+            elif 36.0 <= s < 45.0:
+                seen(lambda h: h[2].get('sensor_health') == 'WARN', 'dead')
+            elif s >= 60.0:
+                seen(lambda h: h[2].get('sensor_health') == 'OK', 'after')
+            delay = wall0 + (a + BLOCK) / FS / 8.0 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        after = watcher.wait(lambda h: h[2].get('sensor_health') == 'OK'
+                             and float(h[2].get('window_end_s', 0)) > 1.7e9 + 60.0, 20)
+        phases.setdefault('after', after and (after[0], after[1], 'OK'))
+        assert phases.get('before') and phases.get('dead') and phases.get('after'), \
+            (phases, watcher.last())
+        level, message, _ = phases['dead']
+        assert level == 'WARN' and message.startswith('sensor ch3: constant 0 at 30'), phases
+        assert 'crack' not in message and 'stiffness' not in message
+        assert phases['after'][0] == 'OK', phases
+    finally:
+        print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-3000:])
+    assert diag.alive() and diag.stop() == 0
