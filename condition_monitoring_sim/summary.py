@@ -70,9 +70,12 @@ def summarise(scenario, log):
         tb, ta = _before(truth, t_ref, strict=True), _before(truth, end)
         first, seen = {}, {}   # delays after the fault: in stream data, and until a status said so
         false_alarms = 0
+        sensor = {}    # sensor health's fault line -> (first, last) status time (s)
         for t, level, values, *_ in series:
             if t is None:
                 continue
+            for text in filter(None, str(values.get('sensor_faults') or '').split('; ')):
+                sensor[text] = (sensor.get(text, (t, t))[0], t)
             if t_crack is not None and t >= t_crack:
                 for lv in ('WARN', 'ERROR'):
                     if lv not in seen and (level == lv or (lv == 'WARN' and level == 'ERROR')):
@@ -99,6 +102,7 @@ def summarise(scenario, log):
             'error_status_delay_s': seen.get('ERROR'),
             'false_alarms_before_crack': false_alarms,
             'windows_analysed': (after[2].get('windows_analysed') if after else None),
+            'sensor_faults': sensor,
         })
     compactors = []
     for ns, series in sorted(log.compactor.items()):
@@ -152,6 +156,8 @@ def format_summary(s):
                          f" ERROR after {_fmt(m['error_delay_s'])} s of data"
                          f" (first ERROR status {_fmt(m['error_status_delay_s'])} s after);"
                          f" false alarms before it: {m['false_alarms_before_crack']}")
+        for text, (a, b) in m.get('sensor_faults', {}).items():
+            lines.append(f'  {text} (statuses {a:.1f}-{b:.1f} s; left out of the identification)')
     for c in s['compactors']:
         lines.append('')
         name = c['namespace'] or 'compactor'

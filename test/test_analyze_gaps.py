@@ -103,8 +103,9 @@ def test_removed_rows_are_gaps_not_a_lower_rate(record, tmp_path):
 
 def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(record,
                                                                               tmp_path):
-    """40 s of zeros on x2: the monitor's own 'silent or constant channel' reason in the
-    windows over them, window for window as when the monitor is fed 0.5 s blocks."""
+    """40 s of zeros on x2: sensor health names it ('sensor x2: constant 0') in the
+    windows over them, window for window as when the monitor is fed 0.5 s blocks, and
+    the modes are tracked on x0 and x1 meanwhile (not blind: two of three are left)."""
     from diagnostics.monitor import ModalMonitor, MonitorConfig
     t, y, _ = record
     z0, z1 = 60.0, 100.0
@@ -119,18 +120,14 @@ def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(r
     live = []
     for a in range(0, len(t), block):
         live += mon.add(y[a:a + block], t[a])
-    assert [(r['t_end_s'], r['blind']) for r in windows] == \
-        [(pytest.approx(r.t_end_s, abs=1e-6), r.blind) for r in live]
+    assert [(r['t_end_s'], r['blind'], r['sensor_faults']) for r in windows] == \
+        [(pytest.approx(r.t_end_s, abs=1e-6), r.blind, r.sensor_faults) for r in live]
     W = mon.cfg.window_s
     over = [r for r in windows if r['t_end_s'] - W >= z0 + 0.5 and r['t_end_s'] <= z1]
     assert len(over) >= 15
-    assert all(r['blind'] == 'silent or constant channel(s): x2' and r['level'] != 'OK'
-               for r in over)
-    assert not any(r['blind'] for r in windows if r['t_end_s'] < z0)
-    # the same record given as one block (what analyze did): never named
-    one = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=FS),
-                       channel_names=['x0', 'x1', 'x2']).add(y, 0.0)
-    assert len(one) > 100 and not any(r.blind for r in one)
+    assert all(r['sensor_faults'] == ['sensor x2: constant 0 at 60.0 s'] and not r['blind']
+               and r['level'] == 'OK' and r['modes'] for r in over), over[0]
+    assert not any(r['blind'] or r['sensor_faults'] for r in windows if r['t_end_s'] < z0)
 
 
 def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record, tmp_path):

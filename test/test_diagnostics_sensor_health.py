@@ -26,6 +26,7 @@ from diagnostics.sensor_health import EVIDENCE_S, SensorHealth
 
 FS = 100.0
 N_CH = 6
+K_N_M = 6e3                  # springs: modes 3.0-23.9 Hz, inside the derived band
 CH = 3                       # the faulty channel
 FAULT_S = (60.0, 140.0)
 DURATION_S = 160.0
@@ -40,7 +41,7 @@ KINDS = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 'gain step',
 @pytest.fixture(scope='module')
 def record():
     """(times (n,) s, displacements (n, 6), the chain's (M, K, C))."""
-    M, K, C, _ = chain(N_CH)
+    M, K, C, _ = chain(N_CH, K_N_M)
     _, y = simulate_chain(M, K, C, FS, DURATION_S, seed=7)
     return np.arange(len(y)) / FS, y, (M, K, C)
 
@@ -126,7 +127,9 @@ def monitor_run(t, y):
 @pytest.fixture(scope='module')
 def healthy_run(record):
     t, y, _ = record
-    return monitor_run(t, y)
+    mon, res = monitor_run(t, y)
+    assert [r.t_end_s for r in res if r.level != OK or r.sensor_faults] == []
+    return mon, res
 
 
 @pytest.mark.parametrize('kind', ['gain x10', 'constant', 'hum', 'nan'])
@@ -158,7 +161,7 @@ def test_a_real_stiffness_loss_during_a_sensor_fault_is_damage(record):
     crack at the root): the fault named, the stiffness change raised to ERROR."""
     t, y, (M, K, C) = record
     y = inject(t, y, 'gain x10')
-    Mc, Kc, Cc, _ = chain(N_CH, stiffness_factor=0.7)
+    Mc, Kc, Cc, _ = chain(N_CH, K_N_M, stiffness_factor=0.7)
     _, yc = simulate_chain(Mc, Kc, Cc, FS, DURATION_S - 90.0, seed=8)
     late = t >= 90.0
     y[late] = yc[:np.count_nonzero(late)]
