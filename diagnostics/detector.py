@@ -41,6 +41,16 @@ class LevelDetector:
         self._below = 0
         self.transitions = 0
 
+    def restore(self, level):
+        """Take back what windows since some instant did: the level is set to ``level``
+        (if lower) and no window counts towards a raise (the monitor, when those windows
+        held a sensor fault not yet named)."""
+        if level < self.level:
+            self.level = level
+            self.transitions += 1
+        self._above = {WARN: 0, ERROR: 0}
+        self._below = 0
+
     def quiet(self):
         """True at OK with no window counting towards a raise."""
         return self.level == OK and not any(self._above.values())

@@ -26,6 +26,7 @@ Monitors fed in lockstep (a fleet's pairs start together) would all fit at the
 same instants: ``hop_phase`` places one monitor's fits in the cycle, so that a
 process holding many spreads their work over time instead of queueing it.
 """
+import collections
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -455,6 +456,8 @@ class ModalMonitor:
         self.channel_names = None if channel_names is None else list(channel_names)
         # sensor health: a channel faulty within the long window's span is left out of the
         # identification, and reported until its faulty samples have left that span
+        self._named = {}           # channel -> the Fault the last window saw
+        self._levels = collections.deque(maxlen=64)   # (window end s, detector level)
         self.health = SensorHealth([self.channel_name(i) for i in range(n_ch)],
                                    cfg.sample_rate_hz, clear_samples=(self.n_long - 1) * step + seg)
         self._restart = 0
@@ -692,6 +695,7 @@ class ModalMonitor:
             severity = max(severity, abs(common[0]))
         t_end = a.segment_end_s(n - 1)
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
+        self._undo_fault_onsets()
         before = self.detector.level
         if report.baseline_ready:
             level = self.detector.update(severity, WARN if report.split_modes else None)
@@ -705,12 +709,29 @@ class ModalMonitor:
             level = max(level, WARN)
         if level != before or self.level_since_s is None:
             self.level_since_s = t_end
+        self._levels.append((t_end, self.detector.level))
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
                                  blind, common[:2], time.thread_time() - cpu_start, common[2],
                                  seq, self.health.texts())
         return self.last
+
+    def _undo_fault_onsets(self):
+        """A channel named faulty since the last window was in the fits from the fault's
+        onset until it was named (the hum or gain step that takes a few blocks to show):
+        a level the detector raised after the fault's earliest possible onset
+        (Fault.suspect_from_t_s) is taken back, and its count
+        towards a raise dropped; the sensor explains those windows, not the structure.
+        This window and the next ones leave the channel out (_identify)."""
+        faults = self.health.faults
+        new = [f for c, f in faults.items() if self._named.get(c) is not f]
+        self._named = dict(faults)
+        if not new:
+            return
+        onset = min(f.suspect_from_t_s for f in new)
+        then = [lv for t, lv in self._levels if t < onset]
+        self.detector.restore(then[-1] if then else OK)
 
     def _sequential_update(self, report, hop, whole, learn):
         """Feed this window's baseline-mode frequencies and their common shift to the

@@ -26,7 +26,7 @@ that holds names it):
   HISTORY_S of healthy blocks, in GAIN_CONFIRM_BLOCKS blocks in a row (lasting, not one
   burst); below 1/DROPOUT_FACTOR it is a dropout. Needs at least 3 channels (with two,
   which one changed cannot be told) and HISTORY_MIN_BLOCKS healthy blocks;
-* ``hum``: every HUM_EVERY_S, over the last EVIDENCE_S, a spectral line of this channel
+* ``hum``: every HUM_EVERY_S, over the last HUM_SPAN_S, a spectral line of this channel
   (a bin LINE_RATIO above the median of its neighbours) at which its coherence with
   every other channel stays below HUM_MAX_COHERENCE: a structural mode appears,
   coherent, on the channels that see it; pickup on one cable is in that one only.
@@ -56,8 +56,9 @@ GAIN_CONFIRM_BLOCKS = 2     # in this many health blocks in a row
 DROPOUT_FACTOR = 30.0       # a level below 1/30 (-30 dB) of its own: a dropout
 HISTORY_S = 120.0           # the channel's own relative level: median over this long
 HISTORY_MIN_BLOCKS = 20     # healthy blocks before a level can be judged
-HUM_EVERY_S = 5.0           # s between line searches
-LINE_RATIO = 30.0           # a bin 15 dB above the median of its neighbours is a line
+HUM_EVERY_S = 1.0           # s between line searches (at most a hop of the default window)
+HUM_SPAN_S = 8.0            # s searched: short, so that a new line soon stands out
+LINE_RATIO = 10.0           # a bin 10 dB above the median of its neighbours is a line
 LINE_NEIGHBOURS = 8         # bins each side for that median
 HUM_MAX_COHERENCE = 0.5     # a shared (structural) line is coherent on some other channel
 HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/8
@@ -67,14 +68,18 @@ HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/
 class Fault:
     """One faulty channel: ``kind`` ('missing', 'constant', 'clipping', 'spikes',
     'gain step', 'dropout', 'hum'), ``detail`` (one phrase), ``onset_t_s`` stream time
-    (s) it was named at, ``last_sample`` the health stage's sample count at the end of
-    the last block it held in."""
+    (s) it was named at (a level step: its first block), ``last_sample`` the health
+    stage's sample count at the end of the last block it held in, ``suspect_from_t_s``
+    the earliest time its samples may have been faulty: the onset of a step, and
+    EVIDENCE_S before it for conditions counted over that span (their first events
+    came earlier than the naming)."""
     channel: int
     name: str
     kind: str
     detail: str
     onset_t_s: float
     last_sample: int
+    suspect_from_t_s: float = float('nan')
 
     def text(self) -> str:
         """``sensor <name>: <kind> <detail> at <onset> s``."""
@@ -112,8 +117,9 @@ class SensorHealth:
                        for _ in range(self.n)]
         self._beyond = np.zeros(self.n, dtype=np.int64)   # gain blocks beyond, in a row
         self._beyond_t = np.zeros(self.n)                  # the first one's time (s)
-        # the last EVIDENCE_S of samples for the line search (a ring)
-        self._ring = np.zeros((n_ev * self.block, self.n))
+        # the last HUM_SPAN_S of samples for the line search (a ring)
+        self._ring = np.zeros((max(1, int(round(HUM_SPAN_S * self.fs / self.block)))
+                               * self.block, self.n))
         self._ring_pos = 0
         self._ring_fill = 0
         self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
@@ -199,8 +205,10 @@ class SensorHealth:
         for c, (kind, detail) in found.items():
             old = self.faults.get(c)
             if old is None or old.kind != kind:
+                step = kind in ('gain step', 'dropout', 'constant')
                 onset = self._beyond_t[c] if kind in ('gain step', 'dropout') else t_s
-                self.faults[c] = Fault(c, self.names[c], kind, detail, onset, self.samples)
+                self.faults[c] = Fault(c, self.names[c], kind, detail, onset, self.samples,
+                                       onset if step else t_s - EVIDENCE_S)
                 self.named[(c, kind)] += 1
             else:
                 old.last_sample = self.samples

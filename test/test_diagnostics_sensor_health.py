@@ -149,28 +149,35 @@ def test_modes_are_tracked_on_the_other_channels_and_no_stiffness_change_claimed
     assert not any(s.split(':')[0] != f'sensor ch{CH}' for r in res for s in r.sensor_faults)
     claims = [(r.t_end_s, r.level, r.severity) for r in res if r.level != OK]
     assert claims == [], (kind, claims[:5])
-    # tracked on the remaining channels: the healthy run's modes seen, within 1 %
-    for r in during:
-        seen = [tr for tr in r.report.modes if not tr.is_new and np.isfinite(tr.freq_hz)]
-        assert len(seen) >= len(ref) - 1, (kind, r.t_end_s, len(seen))
-        assert all(abs(tr.shift_percent) < 1.0 for tr in seen), (kind, r.t_end_s)
+    # tracked on the remaining channels: the healthy run's modes seen, their shifts no
+    # larger than that run's in the same windows plus 1 % (the lowest mode, near the
+    # band's edge, scatters by several % in both)
+    def shifts(run):
+        return {round(r.t_end_s, 2): [abs(tr.shift_percent) for tr in r.report.modes
+                                      if not tr.is_new and np.isfinite(tr.freq_hz)]
+                for r in run if FAULT_S[0] + DETECT_S <= r.t_end_s - W <= FAULT_S[1] - W}
+    ok_max = max(max(v) for v in shifts(healthy_run[1]).values())
+    for t_end, seen in shifts(res).items():
+        assert len(seen) >= len(ref) - 1, (kind, t_end, len(seen))
+        assert max(seen) < ok_max + 1.0, (kind, t_end, max(seen), ok_max)
 
 
 def test_a_real_stiffness_loss_during_a_sensor_fault_is_damage(record):
-    """A gain x10 on ch3 from 60 s and, from 90 s on, the first spring 30 % weaker (a
-    crack at the root): the fault named, the stiffness change raised to ERROR."""
+    """A gain x10 on ch3 from 60 s and, from 90 s on, every spring 20 % weaker (modes
+    10.6 % lower): the fault named, the stiffness change raised to ERROR."""
     t, y, (M, K, C) = record
     y = inject(t, y, 'gain x10')
-    Mc, Kc, Cc, _ = chain(N_CH, K_N_M, stiffness_factor=0.7)
+    Mc, Kc, Cc, _ = chain(N_CH, 0.8 * K_N_M)
     _, yc = simulate_chain(Mc, Kc, Cc, FS, DURATION_S - 90.0, seed=8)
     late = t >= 90.0
     y[late] = yc[:np.count_nonzero(late)]
     y[late & (t < FAULT_S[1]), CH] *= 10.0
     mon, res = monitor_run(t, y)
-    cracked = [r for r in res if 100.0 + mon.cfg.window_s <= r.t_end_s <= FAULT_S[1]]
+    cracked = [r for r in res if 90.0 + mon.cfg.window_s <= r.t_end_s <= FAULT_S[1]]
     assert cracked and all(any(s.startswith(f'sensor ch{CH}: gain step') for s in r.sensor_faults)
                            for r in cracked)
-    assert max(r.level for r in cracked) == 2, [(r.t_end_s, r.level) for r in cracked][-5:]
+    levels = [r.level for r in cracked]
+    assert levels.count(2) >= 0.9 * len(levels), [(r.t_end_s, r.level) for r in cracked]
 
 
 def test_too_few_healthy_channels_blind_with_the_reason(record):
@@ -229,7 +236,8 @@ def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process,
         assert phases.get('before') and phases.get('dead') and phases.get('after'), \
             (phases, watcher.last())
         level, message, _ = phases['dead']
-        assert level == 'WARN' and message.startswith('sensor ch3: constant 0 at 30'), phases
+        # named with its stream time (the stamps: epoch + 30 s)
+        assert level == 'WARN' and 'sensor ch3: constant 0 at 1700000030.0 s' in message, phases
         assert 'crack' not in message and 'stiffness' not in message
         assert phases['after'][0] == 'OK', phases
     finally:
