@@ -30,6 +30,9 @@ Tables printed:
     (independent windows of post-change data) against Lorden's bound at the same
     false-alarm ARL, whether the alarm held to the end; the monitor's CPU per stream
     second with the test off and on.
+ 9. (--sensor: this table only, ~3 min) sensor faults on one channel of a scipy chain:
+    the fault named % of health blocks, time to name, blocks naming a healthy channel,
+    windows claiming a stiffness change.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
@@ -768,6 +771,52 @@ def table_sequential(shifts_sigma=(1.0, 2.0, 5.0), cpu_s=120.0):
     return rows, cpu_rows
 
 
+def table_sensor_faults(full=False, duration_s=120.0, span_s=(40.0, 110.0)):
+    """Table 9: sensor faults (diagnostics/sensor_health.py) on scipy chains, output-only:
+    each fault of synthetic.SENSOR_FAULTS on one channel over ``span_s``, the stream fed
+    in 0.5 s blocks to the monitor as cm_sim analyze feeds it. Named %: health blocks
+    naming the fault on its channel, of those from 5 s after the onset to the end of the
+    fault; time to name (s of stream after the onset); wrong: blocks naming a healthy
+    channel; claims: windows at WARN/ERROR that are not blind (a stiffness change)."""
+    from diagnostics.record import condition_record, dropped_before
+    from diagnostics.synthetic import SENSOR_FAULTS, inject_sensor_fault
+    systems = [('6-mass chain 100 Hz', 6, 100.0, 6e3)]
+    if full:
+        systems.append(('4-mass chain 200 Hz', 4, 200.0, 2e4))
+    kinds = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 'gain step',
+             'gain x10': 'gain step', 'clipping': 'clipping', 'spikes': 'spikes',
+             'hum': 'hum', 'nan': 'missing'}
+    print('\nTable 9: sensor faults on one channel (ch 1), named and set aside; '
+          f'{duration_s:g} s streams, fault {span_s[0]:g}-{span_s[1]:g} s')
+    print(f"{'system':<22} {'fault':<10} {'named %':>8} {'to name s':>9} {'wrong':>6} "
+          f"{'claims':>7}")
+    for label, n, fs, k in systems:
+        f_hz, phi = chain_modal(n, fs, 0.02, k)
+        y0 = modal_stream(fs, duration_s, f_hz, 0.02, phi, 0.05, seed=11)
+        t = np.arange(len(y0)) / fs
+        names = [f'ch{i}' for i in range(n)]
+        for kind in ('none',) + SENSOR_FAULTS:
+            y = y0 if kind == 'none' else inject_sensor_fault(t, y0, 1, kind, span_s)
+            keep, _ = condition_record(t, y, names)
+            miss, tk, yk = dropped_before(y, keep), t[keep], y[keep]
+            mon = ModalMonitor(n, False, MonitorConfig(sample_rate_hz=fs), channel_names=names)
+            block, named, total, wrong, first, res = int(0.5 * fs), 0, 0, 0, None, []
+            for a in range(0, len(tk), block):
+                res += mon.add(yk[a:a + block], tk[a], miss[a:a + block].sum(axis=0))
+                now = {c: f.kind for c, f in mon.health.faults.items()}
+                t_b = tk[min(a + block, len(tk)) - 1]
+                wrong += any(c != 1 for c in now)
+                if kind != 'none' and now.get(1) == kinds[kind]:
+                    first = t_b if first is None else first
+                    named += span_s[0] + 5.0 <= t_b < span_s[1]
+                total += kind != 'none' and span_s[0] + 5.0 <= t_b < span_s[1]
+            claims = sum(r.level != OK and not r.blind for r in res)
+            pct = f'{100.0 * named / total:.1f}' if total else '-'
+            delay = '-' if first is None else f'{first - span_s[0]:.1f}'
+            print(f'{label:<22} {kind:<10} {pct:>8} {delay:>9} {wrong:>6} {claims:>7}',
+                  flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
@@ -789,6 +838,9 @@ def main(argv=None):
                     help='table 3 at 10 %% noise as well (another ~3 min)')
     ap.add_argument('--sequential', action='store_true',
                     help='table 8 only: the sequential test\'s delays and CPU (a few minutes)')
+    ap.add_argument('--sensor', action='store_true',
+                    help='table 9 only: sensor faults named and set aside (~3 min; with '
+                         '--full a second system)')
     a = ap.parse_args(argv)
     if a.hop_s is not None and not 0.05 <= a.hop_s <= 60.0:
         ap.error(f'--hop-s {a.hop_s:g}: expected 0.05-60 s')
@@ -838,6 +890,10 @@ def main(argv=None):
     if not tables or not tables <= set(range(1, 8)):
         ap.error(f'--tables: numbers 1-7, got {a.tables!r}')
     t_all = time.perf_counter()
+    if a.sensor:
+        table_sensor_faults(full=a.full)
+        print(f'\ntotal {time.perf_counter() - t_all:.0f} s')
+        return 0
     if a.sequential:
         rows8, cpu8 = table_sequential()
         print('\nTargets')

@@ -46,3 +46,40 @@ def simulate(freqs_hz, duration_s, sample_rate_hz=5000.0, gamma_per_s=10.0, n_ou
     if noise_rel:
         y = y + rng.normal(size=y.shape) * noise_rel * y.std(axis=0)
     return u, y, shp
+
+
+SENSOR_FAULTS = ('dropout', 'constant', 'gain x0.1', 'gain x10', 'clipping', 'spikes',
+                 'hum', 'nan')
+
+
+def inject_sensor_fault(t, y, channel, kind, span_s, seed=3):
+    """A copy of samples ``y`` (n, channels) at times ``t`` (s) with sensor fault
+    ``kind`` (one of SENSOR_FAULTS) on column ``channel`` over ``span_s`` = (start,
+    stop) s: 'dropout' (noise at 1e-4 of the channel's std), 'constant' (0.0123),
+    'gain xG', 'clipping' (at 50 % of the channel's peak |y|), 'spikes' (1 % of the
+    samples, +-15 std), 'hum' (a 15.3 Hz line of the channel's std) or 'nan' (0.5 % of
+    the samples NaN)."""
+    y = np.array(y, dtype=float)
+    rng = np.random.default_rng(seed)
+    sel = (t >= span_s[0]) & (t < span_s[1])
+    x, sd = y[sel, channel], y[:, channel].std()
+    if kind == 'dropout':          # the output falls to its electronics' noise
+        x[:] = 1e-4 * sd * rng.normal(size=len(x))
+    elif kind == 'constant':
+        x[:] = 0.0123
+    elif kind.startswith('gain x'):
+        x *= float(kind[len('gain x'):])
+    elif kind == 'clipping':
+        lim = 0.5 * np.max(np.abs(y[:, channel]))
+        np.clip(x, -lim, lim, out=x)
+    elif kind == 'spikes':
+        k = rng.random(len(x)) < 0.01
+        x[k] += 15.0 * sd * rng.choice([-1.0, 1.0], k.sum())
+    elif kind == 'hum':
+        x += np.sqrt(2.0) * sd * np.sin(2 * np.pi * 15.3 * t[sel])
+    elif kind == 'nan':
+        x[rng.random(len(x)) < 0.005] = np.nan
+    else:
+        raise ValueError(f'unknown sensor fault {kind!r} (one of {", ".join(SENSOR_FAULTS)})')
+    y[sel, channel] = x
+    return y

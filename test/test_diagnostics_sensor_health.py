@@ -23,6 +23,7 @@ from diagnostics.detector import OK
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.record import condition_record, dropped_before, feed_record
 from diagnostics.sensor_health import EVIDENCE_S, SensorHealth
+from diagnostics.synthetic import inject_sensor_fault
 
 FS = 100.0
 N_CH = 6
@@ -46,30 +47,9 @@ def record():
     return np.arange(len(y)) / FS, y, (M, K, C)
 
 
-def inject(t, y, kind, seed=3):
-    """A copy of ``y`` with fault ``kind`` on channel CH over FAULT_S; NaN as NaN."""
-    y = y.copy()
-    rng = np.random.default_rng(seed)
-    sel = (t >= FAULT_S[0]) & (t < FAULT_S[1])
-    x, sd = y[sel, CH], y[:, CH].std()
-    if kind == 'dropout':          # the sensor's output falls to its electronics' noise
-        x[:] = 1e-4 * sd * rng.normal(size=len(x))
-    elif kind == 'constant':
-        x[:] = 0.0123
-    elif kind.startswith('gain'):
-        x *= float(kind.split('x')[1])
-    elif kind == 'clipping':
-        lim = 0.5 * np.max(np.abs(y[:, CH]))
-        np.clip(x, -lim, lim, out=x)
-    elif kind == 'spikes':
-        k = rng.random(len(x)) < 0.01
-        x[k] += 15.0 * sd * rng.choice([-1.0, 1.0], k.sum())
-    elif kind == 'hum':
-        x += np.sqrt(2.0) * sd * np.sin(2 * np.pi * 15.3 * t[sel])
-    elif kind == 'nan':
-        x[rng.random(len(x)) < 0.005] = np.nan
-    y[sel, CH] = x
-    return y
+def inject(t, y, kind):
+    """``y`` with fault ``kind`` on channel CH over FAULT_S (NaN left as NaN)."""
+    return inject_sensor_fault(t, y, CH, kind, FAULT_S)
 
 
 def health_run(t, y):
