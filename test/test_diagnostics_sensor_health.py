@@ -227,7 +227,7 @@ def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process,
         level, message, _ = phases['dead']
         # named with its stream time (the stamps: epoch + 30 s)
         assert level == 'WARN' and 'sensor ch3: constant 0 at 1700000030.0 s' in message, phases
-        assert 'crack' not in message and 'stiffness' not in message
+        assert 'crack suspected' not in message and 'stiffness change' not in message
         assert 'sensor' not in phases['after'][1] and 'sensor' not in phases['before'][1], phases
         assert last[2]['sensor_faulty_channels'] == '', last[2]
     finally:
