@@ -26,8 +26,9 @@ that holds names it):
   HISTORY_S of healthy blocks, in GAIN_CONFIRM_BLOCKS blocks in a row (lasting, not one
   burst); below 1/DROPOUT_FACTOR it is a dropout. Needs at least 3 channels (with two,
   which one changed cannot be told) and HISTORY_MIN_BLOCKS healthy blocks;
-* ``hum``: every HUM_EVERY_S, over the last HUM_SPAN_S, a spectral line of this channel
-  (a bin LINE_RATIO above the median of its neighbours) at which its coherence with
+* ``hum``: every HUM_EVERY_S, over the last HUM_SPAN_S (at most HUM_MAX_SAMPLES), a
+  spectral line of this channel
+  (a bin LINE_RATIO above the geometric mean of its neighbours) at which its coherence with
   every other channel stays below HUM_MAX_COHERENCE: a structural mode appears,
   coherent, on the channels that see it; pickup on one cable is in that one only.
 
@@ -58,7 +59,8 @@ HISTORY_S = 120.0           # the channel's own relative level: median over this
 HISTORY_MIN_BLOCKS = 20     # healthy blocks before a level can be judged
 HUM_EVERY_S = 1.0           # s between line searches (at most a hop of the default window)
 HUM_SPAN_S = 8.0            # s searched: short, so that a new line soon stands out
-LINE_RATIO = 10.0           # a bin 10 dB above the median of its neighbours is a line
+HUM_MAX_SAMPLES = 16384     # at most this many samples (the search's CPU at kHz rates)
+LINE_RATIO = 10.0           # a bin 10 dB above its neighbours' geometric mean is a line
 LINE_NEIGHBOURS = 8         # bins each side for that median
 HUM_MAX_COHERENCE = 0.5     # a shared (structural) line is coherent on some other channel
 HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/8
@@ -118,8 +120,8 @@ class SensorHealth:
         self._beyond = np.zeros(self.n, dtype=np.int64)   # gain blocks beyond, in a row
         self._beyond_t = np.zeros(self.n)                  # the first one's time (s)
         # the last HUM_SPAN_S of samples for the line search (a ring)
-        self._ring = np.zeros((max(1, int(round(HUM_SPAN_S * self.fs / self.block)))
-                               * self.block, self.n))
+        self._ring = np.zeros((max(1, int(round(min(HUM_SPAN_S * self.fs, HUM_MAX_SAMPLES)
+                                                / self.block))) * self.block, self.n))
         self._ring_pos = 0
         self._ring_fill = 0
         self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
@@ -312,13 +314,14 @@ class SensorHealth:
             p = P[:, c]
             if not np.any(p > 0):
                 continue
-            # the median of the neighbours LINE_NEIGHBOURS each side (the bin itself and
-            # its two next ones left out: a line between bins spreads over them)
-            pad = np.pad(p, half, mode='edge')
-            win = np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1)
-            win = np.delete(win, [half - 1, half, half + 1], axis=1)
-            with np.errstate(divide='ignore', invalid='ignore'):
-                ratio = p / np.median(win, axis=1)
+            # the geometric mean of the neighbours LINE_NEIGHBOURS each side (the bin and
+            # its two next ones left out: a line between bins spreads over them); a mean
+            # of logs, from cumulative sums: one other line nearby barely moves it
+            lg = np.log(np.maximum(p, np.finfo(float).tiny))
+            cs = np.concatenate([[0.0], np.cumsum(np.pad(lg, half, mode='edge'))])
+            k = np.arange(nb)
+            around = (cs[k + 2 * half + 1] - cs[k]) - (cs[k + half + 2] - cs[k + half - 1])
+            ratio = np.exp(lg - around / (2 * half - 2))
             ratio[:3] = 0.0
             ratio[nb - 3:] = 0.0
             for k in np.flatnonzero(ratio >= LINE_RATIO)[np.argsort(
