@@ -141,10 +141,10 @@ def test_modes_are_tracked_on_the_other_channels_and_no_stiffness_change_claimed
     got = shifts(res)
     # five channels see the modes less often than six: at least 3 in every window (2 with
     # NaN: its rows are dropped from every channel, gaps that thin the windows) and on
-    # average at most one fewer than the healthy run
+    # average at most one fewer than the healthy run (1.5 with NaN, for those gaps)
     assert min(len(v) for v in got.values()) >= (2 if kind == 'nan' else 3), (kind, got)
     assert np.mean([len(v) for v in got.values()]) >= \
-        np.mean([len(v) for v in ok.values()]) - 1.0, (kind, got)
+        np.mean([len(v) for v in ok.values()]) - (1.5 if kind == 'nan' else 1.0), (kind, got)
     for t_end, seen in got.items():
         assert max(seen) < ok_max + 1.0, (kind, t_end, max(seen), ok_max)
 
