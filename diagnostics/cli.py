@@ -14,7 +14,9 @@ the time or a used channel are left out, the rate comes from the whole record's
 spacing, and what each channel misses (samples, % and gaps) is said on stderr and, with
 ``--json``, in a first line ``{"missing": ...}``. The monitor is fed block by block as
 the node is (a bag's messages; a CSV in CSV_BLOCK_S blocks), so per-block checks such
-as the silent or constant channel judge the same data as live.
+as the silent or constant channel judge the same data as live; sensor health
+(diagnostics/sensor_health.py) names faulty channels per window ('[sensor ...]',
+``sensor_faults`` in --json) and leaves them out of the identification.
 """
 import csv
 import json
@@ -145,7 +147,7 @@ def read_table(path, topic=None):
 def cmd_analyze(args):
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
-    from diagnostics.record import condition_record, feed_record
+    from diagnostics.record import condition_record, dropped_before, feed_record
     data, names, block_id = read_table(args.csv, args.topic)
     tc = args.time_channel
     ins = [c.strip() for c in args.input_channel.split(',') if c.strip()]
@@ -184,7 +186,8 @@ def cmd_analyze(args):
         mon = ModalMonitor(len(resp), len(ins), cfg, channel_names=ins + resp)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    results = feed_record(mon, t, data[keep][:, cols], block_id)
+    results = feed_record(mon, t, data[keep][:, cols], block_id,
+                          dropped_before(data[:, cols], keep))
     if mon.overflow_pieces:      # skipped as gaps by the monitor: said, not hidden
         print(f'{args.csv}: skipped {mon.overflow_pieces} stretch(es) of samples whose '
               f'spectra overflow (|x| too large)', file=sys.stderr)
@@ -215,6 +218,7 @@ def cmd_analyze(args):
                 'common_shift_statistic': _num(common.get('statistic', float('nan'))),
                 'persistent': r.persistent_words() or None,
                 'coverage': [g.as_dict() for g in r.coverage],
+                'sensor_faults': r.sensor_faults,
                 'modes': [{k: _num(v) if isinstance(v, float) else v for k, v in row.items()}
                           for row in r.mode_rows()],
                 'harmonics': r.harmonic_rows()}) + '\n')
@@ -226,7 +230,7 @@ def cmd_analyze(args):
                   f'{r.report.stiffness_ratio_estimate():>8.4f}  {text}'
                   + (f'  [blind: {r.blind}]' if r.blind else '')
                   + (f'  [coverage: {coverage_words(r.coverage)}]' if r.coverage else '')
-                  + '\n')
+                  + (f'  [{"; ".join(r.sensor_faults)}]' if r.sensor_faults else '') + '\n')
     return 0
 
 
@@ -270,6 +274,11 @@ def print_summary(out, source, fs, duration_s, mon, results):
         out.write(f'window choice: {mon.window_choice}\n')
     if results[-1].coverage:
         out.write(f'coverage: {coverage_words(results[-1].coverage)}\n')
+    faults = sorted({x for r in results for x in r.sensor_faults})
+    if faults:
+        out.write(f'sensor faults (channels left out of the identification while faulty; '
+                  f'windows with one: {sum(bool(r.sensor_faults) for r in results)}): '
+                  f'{"; ".join(faults)}\n')
 
 
 def _with_last(results, every):

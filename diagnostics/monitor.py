@@ -26,6 +26,7 @@ Monitors fed in lockstep (a fleet's pairs start together) would all fit at the
 same instants: ``hop_phase`` places one monitor's fits in the cycle, so that a
 process holding many spreads their work over time instead of queueing it.
 """
+import collections
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ from diagnostics.detector import ERROR, OK, WARN, LevelDetector
 from diagnostics.frf import CrossSpectrumAccumulator, SampleOverflowError, segments_for
 from diagnostics.harmonics import HarmonicRecogniser, harmonic_words
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
+from diagnostics.sensor_health import SensorHealth
 from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
 from diagnostics.survey import (SURVEY_SEGMENTS, SpectralSurvey, coverage,
                                 window_needed_s)
@@ -324,6 +326,8 @@ class WindowResult:
     common_dof: float = float('nan')   # effective degrees of freedom of common_shift's std
     sequential: dict = field(default_factory=dict)   # SequentialShiftTest.update's output
     #                               (key: track index, or 'common'); {} when not fed
+    sensor_faults: list = field(default_factory=list)   # Fault.text of the channels set
+    #                               aside from this window's identification (sensor_health)
     harmonics: list = field(default_factory=list)   # harmonics.Harmonic lines of this
     #                               window, kept out of ``modes`` and the tracker
     tracking_level: int = None     # the level before coverage lifted it (the modes' own)
@@ -496,6 +500,12 @@ class ModalMonitor:
         self._last_varied = np.zeros(n_ch, dtype=np.int64)   # samples seen at the last change
         self._last_value = None
         self.channel_names = None if channel_names is None else list(channel_names)
+        # sensor health: a channel faulty within the long window's span is left out of the
+        # identification, and reported until its faulty samples have left that span
+        self._named = {}           # channel -> the Fault the last window saw
+        self._levels = collections.deque(maxlen=64)   # (window end s, detector level)
+        self.health = SensorHealth([self.channel_name(i) for i in range(n_ch)],
+                                   cfg.sample_rate_hz, clear_samples=(self.n_long - 1) * step + seg)
         self._restart = 0
         self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
         self._common = []          # (window end s, pooled shift %, std %) of recent windows
@@ -563,6 +573,7 @@ class ModalMonitor:
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
         self._change_count = 0
         self._skip = self._phase_samples
+        self.health.gap()
         if self.survey is not None:
             self.survey.drop_pending()
 
@@ -571,16 +582,18 @@ class ModalMonitor:
         (after the hop_phase's part of a hop: monitors that lost the same block keep their
         phases apart)."""
         self.acc.drop_pending()
+        self.health.gap()
         if self.survey is not None:
             self.survey.drop_pending()
         self._skip = self._phase_samples
         self._fit_next = True      # the first hop after a gap reports a fitted window
 
     # -- data -----------------------------------------------------------------------------
-    def add(self, block, t_first_s=None):
+    def add(self, block, t_first_s=None, missing=None):
         """Append samples (n, n_channels); ``t_first_s`` is the first sample's time (s;
-        default: continuous with the previous block). Returns the WindowResults completed
-        by this block (often none)."""
+        default: continuous with the previous block); ``missing`` (n_channels,): samples
+        of each channel dropped as NaN/inf just before this block (sensor health counts
+        them). Returns the WindowResults completed by this block (often none)."""
         fs = self.cfg.sample_rate_hz
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
@@ -594,6 +607,7 @@ class ModalMonitor:
             block = block[k:]
             if t_first_s is not None:
                 t_first_s += k / fs
+        self.health.add(block, t_first_s, missing)
         if len(block) and self.survey is not None:
             self.survey.add(block[:, self.outs])
             self._survey_fed += len(block)
@@ -633,12 +647,38 @@ class ModalMonitor:
                 self._next_hop += self.hop_segments
         return results
 
+    def healthy_outputs(self):
+        """The response columns sensor health has not set aside (all of them when none)."""
+        faulty = set(self.health.faulty())
+        return [o for o in self.outs if o not in faulty]
+
     def _identify(self, spectra, band_hz=None, long_window=False):
+        """Modes of ``spectra`` from the healthy response channels only; their shapes
+        are put back on all the responses (zero where a channel was left out) with
+        ``Mode.channels`` naming the measured ones, so the tracker compares shapes on
+        the channels both sides hold (a zero in place of a faulty channel would read as
+        a node of the mode, and its spectra as a structure)."""
+        outs = self.healthy_outputs()
+        if not outs:
+            return []
+        modes = self._fit(spectra, outs, band_hz, long_window)
+        if len(outs) == len(self.outs):
+            return modes
+        pos = np.array([self.outs.index(o) for o in outs])
+        for m in modes:
+            sub = np.zeros((len(self.outs), m.subspace.shape[1]), complex)
+            sub[pos] = m.subspace
+            shape = np.zeros(len(self.outs), complex)
+            shape[pos] = m.shape
+            m.shape, m.subspace, m.channels = shape, sub, pos
+        return modes
+
+    def _fit(self, spectra, outs, band_hz, long_window):
         c = self.cfg
         band_hz = c.band_hz if band_hz is None else band_hz
         if self.method == 'frf':
             if not long_window:
-                return identify_frf(spectra, self.inp, self.outs, band_hz,
+                return identify_frf(spectra, self.inp, outs, band_hz,
                                     max_order=c.lscf_max_order)[0]
             # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
             # fits once they were empty in EMPTY_BAND_FITS fits in a row (a mode found now
@@ -653,7 +693,7 @@ class ModalMonitor:
                     if empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS
                     and not any(k[0] <= f <= k[1] for f in base)}
             counts = {}
-            modes = identify_frf(spectra, self.inp, self.outs, band_hz,
+            modes = identify_frf(spectra, self.inp, outs, band_hz,
                                  max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]
             for k in skip:
                 empty, since = self._empty_bands[k]
@@ -664,7 +704,7 @@ class ModalMonitor:
                 else:
                     self._empty_bands[k] = (self._empty_bands.get(k, (0, 0))[0] + 1, 1)
             return modes
-        return identify_ssi(spectra, self.outs, band_hz, block_rows=c.ssi_block_rows,
+        return identify_ssi(spectra, outs, band_hz, block_rows=c.ssi_block_rows,
                             max_order=c.ssi_max_order)[0]
 
     def _analyse(self):
@@ -714,7 +754,8 @@ class ModalMonitor:
         modes = self.harmonics.split(self._identify(spectra, long_window=True), self._lines)[0]
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
-            m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp, self.outs)
+            m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp,
+                                                  self.healthy_outputs())
         if self.tracker.baseline_ready or (n - start >= self.n_long
                                            and not self._learning_held()):
             report = self.tracker.update(modes)
@@ -727,6 +768,7 @@ class ModalMonitor:
             severity = max(severity, abs(common[0]))
         t_end = a.segment_end_s(n - 1)
         length = t_end - a.segment_end_s(start) + a.nperseg / c.sample_rate_hz
+        self._undo_fault_onsets()
         before = self.detector.level
         if report.baseline_ready:
             level = self.detector.update(severity, WARN if report.split_modes else None)
@@ -744,13 +786,31 @@ class ModalMonitor:
             level = max(level, WARN)
         if level != before or self.level_since_s is None:
             self.level_since_s = t_end
+        self._levels.append((t_end, self.detector.level))
         self.windows_analysed += 1
         self.last = WindowResult(self.windows_analysed, t_end, length, modes, report, level,
                                  severity, time.perf_counter() - t_start, restarted, spectra,
                                  blind, gaps, common[:2], time.thread_time() - cpu_start,
                                  common[2], seq, harmonics=self._lines,
-                                 tracking_level=tracking_level)
+                                 tracking_level=tracking_level,
+                                 sensor_faults=self.health.texts())
         return self.last
+
+    def _undo_fault_onsets(self):
+        """A channel named faulty since the last window was in the fits from the fault's
+        onset until it was named (the hum or gain step that takes a few blocks to show):
+        a level the detector raised after the fault's earliest possible onset
+        (Fault.suspect_from_t_s) is taken back, and its count
+        towards a raise dropped; the sensor explains those windows, not the structure.
+        This window and the next ones leave the channel out (_identify)."""
+        faults = self.health.faults
+        new = [f for c, f in faults.items() if self._named.get(c) is not f]
+        self._named = dict(faults)
+        if not new:
+            return
+        onset = min(f.suspect_from_t_s for f in new)
+        then = [lv for t, lv in self._levels if t < onset]
+        self.detector.restore(then[-1] if then else OK)
 
     def _sequential_update(self, report, hop, whole, learn):
         """Feed this window's baseline-mode frequencies and their common shift to the
@@ -884,10 +944,15 @@ class ModalMonitor:
             return static
         c = self.cfg
         f = spectra.freqs_hz
+        faulty = set(self.health.faulty())
+        reason = self._too_few_healthy(faulty)
+        if reason:
+            return reason
         # exact test on the raw samples: a channel that has not changed value for a whole
-        # window (units differ between channels, so no power ratio can tell)
+        # window (units differ between channels, so no power ratio can tell); one sensor
+        # health set aside is not analysed, and is reported there
         dead = [i for i, n in enumerate(self._samples_seen - self._last_varied)
-                if n >= c.window_s * c.sample_rate_hz]
+                if n >= c.window_s * c.sample_rate_hz and i not in faulty]
         if dead:
             names = ', '.join(self.channel_name(i) for i in dead)
             return f'silent or constant channel(s): {names}'
@@ -897,7 +962,7 @@ class ModalMonitor:
                     f'{self.previous_baseline_modes}')
         reason = None
         if not modes:
-            resp = np.sum(spectra.auto(self.outs), axis=1)
+            resp = np.sum(spectra.auto(self.healthy_outputs() or self.outs), axis=1)
             k = int(np.argmax(resp[1:])) + 1 if len(resp) > 1 else 0
             if f[k] < c.band_hz[0]:
                 reason = (f'no mode identified; the strongest response line, {f[k]:.3g} Hz, lies '
@@ -933,6 +998,22 @@ class ModalMonitor:
                 self._blind_count = 0
                 self._blind_held = None
         return self._blind_held
+
+    def _too_few_healthy(self, faulty):
+        """Why the channels left after sensor health cannot see the modes (None if they
+        can): a faulty measured input (no FRF without it), or fewer than half of the
+        responses healthy (the modes' shapes are then seen on a minority of the points,
+        and the other channels' median level that judges gain steps is itself suspect)."""
+        if not faulty:
+            return None
+        names = ', '.join(self.health.faults[i].text() for i in sorted(faulty))
+        if self.method == 'frf' and any(i < self.n_inputs for i in faulty):
+            return f'input channel faulty, no FRF: {names}'
+        left = len(self.outs) - len(faulty & set(self.outs))
+        if 2 * left < len(self.outs):
+            return (f'too few healthy channels: {left} of {len(self.outs)} responses '
+                    f'left ({names})')
+        return None
 
     def channel_name(self, i):
         """Name of column ``i`` of the samples (given names, else 'input' / 'response k')."""
