@@ -57,9 +57,11 @@ GAIN_CONFIRM_BLOCKS = 2     # in this many health blocks in a row
 DROPOUT_FACTOR = 30.0       # a level below 1/30 (-30 dB) of its own: a dropout
 HISTORY_S = 120.0           # the channel's own relative level: median over this long
 HISTORY_MIN_BLOCKS = 20     # healthy blocks before a level can be judged
-HUM_EVERY_S = 1.0           # s between line searches (at most a hop of the default window)
+STATS_EVERY_BLOCKS = 4      # blocks between recomputing a history's median and spread
+HUM_EVERY_S = 4.0           # s between line searches (within half the default window;
+#                             more often cost a fleet of 5 kHz monitors ms per stream second)
 HUM_SPAN_S = 8.0            # s searched: short, so that a new line soon stands out
-HUM_MAX_SAMPLES = 16384     # at most this many samples (the search's CPU at kHz rates)
+HUM_MAX_SAMPLES = 8192      # at most this many samples (the search's CPU at kHz rates)
 LINE_RATIO = 10.0           # a bin 10 dB above its neighbours' geometric mean is a line
 LINE_NEIGHBOURS = 8         # bins each side for that median
 HUM_MAX_COHERENCE = 0.5     # a shared (structural) line is coherent on some other channel
@@ -117,6 +119,7 @@ class SensorHealth:
         self._ratio = [collections.deque(maxlen=max(HISTORY_MIN_BLOCKS,
                                                     int(HISTORY_S * self.fs / self.block)))
                        for _ in range(self.n)]
+        self._stats = {}                      # channel -> (block, median, sigma) of _ratio
         self._beyond = np.zeros(self.n, dtype=np.int64)   # gain blocks beyond, in a row
         self._beyond_t = np.zeros(self.n)                  # the first one's time (s)
         # the last HUM_SPAN_S of samples for the line search (a ring)
@@ -239,8 +242,11 @@ class SensorHealth:
     def _spikes(x: np.ndarray) -> np.ndarray:
         """Per channel: single samples beyond SPIKE_SIGMA robust sigmas while no other
         channel is beyond half of that at the same sample."""
-        med = np.median(x, axis=0)
-        sig = _robust_sigma(x, med)
+        # median and MAD from at most ~1000 samples (every k-th): as robust, and the
+        # partitions of a 5 kHz block were most of this test's cost
+        sub = x[::max(1, len(x) // 1000)]
+        med = np.median(sub, axis=0)
+        sig = _robust_sigma(sub, med)
         with np.errstate(divide='ignore', invalid='ignore'):
             z = np.where(sig > 0, np.abs(x - med) / sig, 0.0)
         out = z > SPIKE_SIGMA
@@ -271,9 +277,7 @@ class SensorHealth:
                 if c not in self.faults:
                     hist.append(rho)
                 continue
-            h = np.asarray(hist)
-            centre = float(np.median(h))
-            spread = float(_robust_sigma(h, centre))
+            centre, spread = self._history_stats(c)
             d = rho - centre
             if abs(d) >= max(math.log(GAIN_FACTOR), GAIN_SIGMA * spread):
                 if not self._beyond[c]:
@@ -292,6 +296,18 @@ class SensorHealth:
                     hist.append(rho)
         return out
 
+    def _history_stats(self, c: int) -> tuple:
+        """(median, robust sigma) of channel c's relative-level history, recomputed every
+        STATS_EVERY_BLOCKS blocks: a history of HISTORY_S moves little in a few blocks,
+        and its median and MAD at every block were most of the level test's cost."""
+        cached = self._stats.get(c)
+        if cached is None or self.blocks - cached[0] >= STATS_EVERY_BLOCKS:
+            h = np.asarray(self._ratio[c])
+            centre = float(np.median(h))
+            cached = (self.blocks, centre, float(_robust_sigma(h, centre)))
+            self._stats[c] = cached
+        return cached[1], cached[2]
+
     def _lines(self) -> dict:
         """Channel -> frequency (Hz) of a line it holds alone (hum), over the ring."""
         if self.n < 2 or self._ring_fill < len(self._ring):
@@ -306,39 +322,36 @@ class SensorHealth:
         segs = np.stack([data[k * step:k * step + nper] for k in range(n_seg)])
         segs = (segs - segs.mean(axis=1, keepdims=True)) * w[None, :, None]
         X = np.fft.rfft(segs, axis=1)                       # (seg, bins, channels)
-        P = np.mean(np.abs(X) ** 2, axis=0)                 # (bins, channels)
-        found = {}
+        P = np.sum(X.real ** 2 + X.imag ** 2, axis=0)       # (bins, channels), summed
         nb = P.shape[0]
         half = LINE_NEIGHBOURS
+        # the geometric mean of the neighbours LINE_NEIGHBOURS each side (the bin and its
+        # two next ones left out: a line between bins spreads over them); a mean of logs,
+        # from cumulative sums along the bins, all channels at once: one other line nearby
+        # barely moves it
+        lg = np.log(np.maximum(P, np.finfo(float).tiny))
+        cs = np.concatenate([np.zeros((1, self.n)),
+                             np.cumsum(np.pad(lg, ((half, half), (0, 0)), mode='edge'), axis=0)])
+        k = np.arange(nb)
+        around = (cs[k + 2 * half + 1] - cs[k]) - (cs[k + half + 2] - cs[k + half - 1])
+        ratio = np.exp(lg - around / (2 * half - 2))
+        ratio[:3] = 0.0
+        ratio[nb - 3:] = 0.0
+        found = {}
         for c in range(self.n):
-            p = P[:, c]
-            if not np.any(p > 0):
+            if not np.any(P[:, c] > 0):
                 continue
-            # the geometric mean of the neighbours LINE_NEIGHBOURS each side (the bin and
-            # its two next ones left out: a line between bins spreads over them); a mean
-            # of logs, from cumulative sums: one other line nearby barely moves it
-            lg = np.log(np.maximum(p, np.finfo(float).tiny))
-            cs = np.concatenate([[0.0], np.cumsum(np.pad(lg, half, mode='edge'))])
-            k = np.arange(nb)
-            around = (cs[k + 2 * half + 1] - cs[k]) - (cs[k + half + 2] - cs[k + half - 1])
-            ratio = np.exp(lg - around / (2 * half - 2))
-            ratio[:3] = 0.0
-            ratio[nb - 3:] = 0.0
-            for k in np.flatnonzero(ratio >= LINE_RATIO)[np.argsort(
-                    -ratio[ratio >= LINE_RATIO])][:5]:
+            r = ratio[:, c]
+            lines = np.flatnonzero(r >= LINE_RATIO)
+            for k in lines[np.argsort(-r[lines])][:5]:
                 # coherence with every other channel at the line and its neighbour bins
                 ks = slice(k - 1, k + 2)
-                g_cc = np.sum(np.abs(X[:, ks, c]) ** 2, axis=0)
-                coh = 0.0
-                for j in range(self.n):
-                    if j == c:
-                        continue
-                    g_jj = np.sum(np.abs(X[:, ks, j]) ** 2, axis=0)
-                    g_cj = np.abs(np.sum(X[:, ks, c] * np.conj(X[:, ks, j]), axis=0)) ** 2
-                    with np.errstate(divide='ignore', invalid='ignore'):
-                        g = np.where(g_cc * g_jj > 0, g_cj / (g_cc * g_jj), 0.0)
-                    coh = max(coh, float(np.max(g)))
-                if coh < HUM_MAX_COHERENCE:
+                g_cj = np.abs(np.einsum('sk,skj->kj', X[:, ks, c], np.conj(X[:, ks, :]))) ** 2
+                g = P[ks, c][:, None] * P[ks, :]
+                with np.errstate(divide='ignore', invalid='ignore'):
+                    coh = np.where(g > 0, g_cj / g, 0.0)
+                coh[:, c] = 0.0
+                if float(np.max(coh)) < HUM_MAX_COHERENCE:
                     found[c] = float(k * self.fs / nper)
                     break
         return found

@@ -16,6 +16,7 @@ and what window would track it (derive_settings' own rule).
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import fft as sp_fft
 from scipy import signal
 
 SURVEY_SEGMENT_S = 10.0    # segment length (s): lines 0.1 Hz apart, peaks from 0.3 Hz
@@ -108,15 +109,19 @@ class SpectralSurvey:
         pos = 0
         while len(data) - pos >= self.nperseg:
             seg = data[pos:pos + self.nperseg]
-            pos += self.step
+            # after the verdict, segments no longer overlap: half the FFTs for a sixth
+            # fewer effective averages (Hann segments at 50 % overlap are correlated)
+            pos += self.step if not self.ready else self.nperseg
             with np.errstate(all='ignore'):
-                X = np.fft.rfft((seg - seg.mean(axis=0)) * self.window[:, None],
-                                axis=0)[:self.n_bins]
+                # single precision: the sums are kept in complex64 anyway, and a fleet's
+                # monitors each pay this FFT and the outer products at every segment
+                X = sp_fft.rfft(((seg - seg.mean(axis=0)) * self.window[:, None])
+                                .astype(np.float32), axis=0)[:self.n_bins]
                 P = np.einsum('fi,fj->fij', X, X.conj())
             if not np.all(np.isfinite(P)) or np.max(np.abs(P)) > 1e30:
                 self.skipped_segments += 1      # |x| ~ 1e300 would poison the sum
                 continue
-            self.G += np.add.reduceat(P, self._starts, axis=0).astype(np.complex64)
+            self.G += np.add.reduceat(P, self._starts, axis=0)
             self.n_segments += 1
         self._pending = [data[pos:]]
         self._n_pending = len(data) - pos
