@@ -13,14 +13,63 @@ import pytest
 # DDS stays on this machine, on a domain of its own per test session (ARCHITECTURE §3); IDs
 # above 101 put DDS ports in Linux's ephemeral range (32768-60999), where they collide.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ['ROS_DOMAIN_ID'] = os.environ.get('CM_SIM_TEST_DOMAIN_ID',
-                                             str(random.SystemRandom().randint(1, 101)))
+MAX_DOMAIN_ID = 101
+
+
+def session_domain_ids():
+    """The domain of each pytest-xdist worker of this session (one entry when serial).
+
+    The base is drawn once, in the controller (or given as CM_SIM_TEST_DOMAIN_ID), and put
+    in the environment the workers inherit, so worker k takes base + k (wrapping in
+    1..101): no two workers of a session share a domain, and a random base keeps
+    sessions of other users apart as the serial suite always did.
+    """
+    base = os.environ.get('CM_SIM_TEST_DOMAIN_ID')
+    if base is None:
+        base = str(random.SystemRandom().randint(1, MAX_DOMAIN_ID))
+        os.environ['CM_SIM_TEST_DOMAIN_ID'] = base
+    count = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+    if count > MAX_DOMAIN_ID:
+        raise RuntimeError(f'{count} pytest-xdist workers: at most {MAX_DOMAIN_ID} domains')
+    return [(int(base) - 1 + k) % MAX_DOMAIN_ID + 1 for k in range(count)]
+
+
+def worker_index():
+    """0 serially and in worker gw0, k in worker gwk."""
+    return int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+
+
+# before rclpy is initialised; node processes the tests start inherit it
+os.environ['ROS_DOMAIN_ID'] = str(session_domain_ids()[worker_index()])
+
+
+def nested_session_env(env=None):
+    """Environment for a pytest session a test starts (``./run test`` inside the suite): its
+    domains begin after this session's, and it is no worker of ours."""
+    env = dict(os.environ if env is None else env)
+    for k in [k for k in env if k.startswith('PYTEST_XDIST_')]:
+        del env[k]
+    env['CM_SIM_TEST_DOMAIN_ID'] = str(session_domain_ids()[-1] % MAX_DOMAIN_ID + 1)
+    return env
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 
 from condition_monitoring_sim.graph import param_text  # noqa: E402
 from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E402
 
 prepare_ros_environment()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under ``--dist loadgroup``, keep the tests of a file with a module- or class-scoped
+    fixture on one worker, so that fixture (a colcon build, a recorded bag) is made once;
+    every other test goes to whichever worker is free."""
+    for item in items:
+        info = getattr(item, '_fixtureinfo', None)
+        if info is None or item.get_closest_marker('xdist_group'):
+            continue
+        scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
+        if scopes & {'module', 'class', 'package'}:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split('::')[0]))
 
 
 def executable(name):

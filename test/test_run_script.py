@@ -34,8 +34,10 @@ def test_relative_paths_are_the_callers(tmp_path, run_env):
 
 
 def test_test_command_from_another_directory(tmp_path, run_env):
+    from conftest import nested_session_env
     res = subprocess.run([os.path.join(ROOT, 'run'), 'test', '-q', '-p', 'no:cacheprovider',
                           os.path.join(ROOT, 'test', 'test_environment_lock.py')],
-                         cwd=tmp_path, env=run_env, capture_output=True, text=True, timeout=300)
+                         cwd=tmp_path, env=nested_session_env(run_env), capture_output=True,
+                         text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert 'passed' in res.stdout
