@@ -108,15 +108,16 @@ def test_runtime_parameter_change_takes_effect(compactor, ros_node):
             return False
         v = msg_to_scalars(s[-1])
         return abs(v['amplitude'] - 0.6) < 0.02 and abs(v['frequency'] - 40.0) < 0.3
-    assert wait_for(settled, 20.0), msg_to_scalars(col.get('state')[-1])
+    # wall-clock bounds only against a hang: a busy machine slows the sim (its ramp takes sim time)
+    assert wait_for(settled, 120.0), msg_to_scalars(col.get('state')[-1])
     res = set_params(ros_node, client, smart_mode=True, target_degree_of_compaction=0.93)
     assert all(r.successful for r in res)
 
     def smart_on():
         d = col.get('diag')
         return d and {kv.key: kv.value for kv in d[-1].status[0].values}['mode'] == 'smart'
-    assert wait_for(smart_on, 90.0), proc.output()
-    assert wait_for(lambda: msg_to_scalars(col.get('state')[-1])['smart_mode'] == 1.0, 10.0)
+    assert wait_for(smart_on, 180.0), proc.output()
+    assert wait_for(lambda: msg_to_scalars(col.get('state')[-1])['smart_mode'] == 1.0, 60.0)
 
 
 def test_bad_parameters_refused_with_reason(compactor, ros_node):
@@ -129,7 +130,9 @@ def test_bad_parameters_refused_with_reason(compactor, ros_node):
     assert not r.successful and 'applied at configure' in r.reason   # scene: at configure
     assert proc.alive()
     n = len(col.get('state'))
-    assert wait_for(lambda: len(col.get('state')) > n + 5, 10.0)      # still running
+    # still running: 0.5 s of sim time at 10 Hz, given a minute since a busy machine (the
+    # suite in parallel) can slow the sim far below its real-time factor
+    assert wait_for(lambda: len(col.get('state')) > n + 5, 60.0), proc.output()[-2000:]
 
 
 def test_pause_holds_sim_time_until_raised(compactor, ros_node):
@@ -142,4 +145,4 @@ def test_pause_holds_sim_time_until_raised(compactor, ros_node):
     time.sleep(1.5)
     assert msg_to_scalars(col.get('state')[-1])['time'] == held >= before   # nothing advanced
     assert set_params(ros_node, client, pause_at_s=-1.0)[0].successful
-    assert wait_for(lambda: msg_to_scalars(col.get('state')[-1])['time'] > held + 0.5, 20.0)
+    assert wait_for(lambda: msg_to_scalars(col.get('state')[-1])['time'] > held + 0.5, 60.0)

@@ -20,8 +20,11 @@ def model_hz(factor):
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('demo')
     summary = out / 'summary.json'
+    # at half the scenario's 4x real time: the graph must keep up with the sim as it runs, and
+    # beside other tests (the suite in parallel) 4x starved diagnostics of samples; whether a
+    # machine keeps up at 4x is a timing target for benchmarks, what is checked here is not
     res = subprocess.run([executable('cm_sim'), 'demo', '--duration', '36', '--crack-at', '20',
-                          '--output', str(out), '--json', str(summary)],
+                          '--real-time-factor', '2', '--output', str(out), '--json', str(summary)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     return res, json.loads(summary.read_text())

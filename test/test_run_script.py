@@ -41,3 +41,55 @@ def test_test_command_from_another_directory(tmp_path, run_env):
                          text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert 'passed' in res.stdout
+
+
+WORKER_PROBE = '''
+import json, os, sys
+import rclpy
+
+def test_probe(n, tmp_path_factory):
+    # the domain the conftest gave this worker is the one rclpy joins, and a child inherits it
+    import subprocess
+    rclpy.init()
+    try:
+        domain = rclpy.get_default_context().get_domain_id()
+    finally:
+        rclpy.shutdown()
+    child = subprocess.run([sys.executable, '-c', 'import os; print(os.environ["ROS_DOMAIN_ID"])'],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    with open(os.path.join(os.environ['PROBE_OUT'], f'{n}.json'), 'w') as f:
+        json.dump({'worker': os.environ.get('PYTEST_XDIST_WORKER'), 'domain': domain,
+                   'child': int(child)}, f)
+'''
+
+
+def test_parallel_workers_each_get_their_own_domain(tmp_path, run_env):
+    """`./run test` on several workers: every worker's rclpy and its children on a domain no
+    other worker of the session uses, all in 1..101, after the base the session drew."""
+    import json
+    from conftest import nested_session_env
+    probe = tmp_path / 'test_probe.py'
+    probe.write_text(WORKER_PROBE + "\nimport pytest\n"
+                     "test_probe = pytest.mark.parametrize('n', range(12))(test_probe)\n")
+    out = tmp_path / 'out'
+    out.mkdir()
+    env = dict(nested_session_env(run_env), PROBE_OUT=str(out), CM_SIM_TEST_WORKERS='3',
+               CM_SIM_TEST_DOMAIN_ID='100')   # the base: workers wrap 100, 101, 1
+    # (a fixed base is safe here: rclpy.init alone makes no DDS participant, no traffic)
+    # the suite's conftest as a plugin: the probe file lies outside test/
+    env['PYTHONPATH'] = os.pathsep.join([os.path.join(ROOT, 'test'), env.get('PYTHONPATH', '')])
+    res = subprocess.run([os.path.join(ROOT, 'run'), 'test', '-p', 'conftest',
+                          '-p', 'no:cacheprovider', str(probe)],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert 'created: 3/3 workers' in res.stdout, res.stdout[-2000:]
+    seen = [json.loads(p.read_text()) for p in out.iterdir()]
+    assert len(seen) == 12
+    by_worker = {}
+    for s in seen:
+        assert s['child'] == s['domain'], s
+        by_worker.setdefault(s['worker'], set()).add(s['domain'])
+    assert len(by_worker) >= 2, by_worker          # the 12 tests were shared out
+    assert all(len(d) == 1 for d in by_worker.values()), by_worker
+    want = {'gw0': {100}, 'gw1': {101}, 'gw2': {1}}
+    assert all(by_worker[w] == want[w] for w in by_worker), by_worker
