@@ -14,8 +14,14 @@ import os
 import time
 
 import numpy as np
+import pytest
 from conftest import wait_for
 from hardening_support import StatusWatcher, is_baseline_ok, mode_values, rss_mb
+
+# one worker for the file when the suite runs in parallel: its rigs are the heaviest of the
+# suite (11 MB blocks through two nodes) and two of them at once starved the readers of the
+# pace their exact counts rely on
+pytestmark = pytest.mark.xdist_group('hardening_fuzz')
 
 NS = '/fz'
 TOPIC = NS + '/gearbox/vibration'
@@ -203,7 +209,10 @@ class FuzzRig:
             st = self.watcher.last()
             return st is not None and all(
                 int(st[2].get(f'bad_input_{k}', 0)) >= n for k, n in self.fz.expected.items())
-        wait_for(caught_up, 60, 0.2)
+        # a memory figure taken with blocks still queued is not the round's: insist on it,
+        # bounded generously since a busy machine (the suite in parallel) slows the node
+        assert wait_for(caught_up, 180, 0.2), (self.fz.expected, self.watcher.last(),
+                                                self.diag.output()[-2000:])
         time.sleep(1.0)
         return self.watcher.last()
 

@@ -27,7 +27,7 @@ from hardening_support import StatusWatcher, is_baseline_ok, mode_values, rss_mb
 SIM_HOUR_S = float(os.environ.get('CM_SIM_SOAK_S', 3600.0))
 SOAK_RTF = float(os.environ.get('CM_SIM_SOAK_RTF', 15.0))
 WARMUP_S = 600.0         # sim seconds before the memory reference is taken
-WALL_LIMIT_S = 420.0
+WALL_LIMIT_S = 900.0       # against a hang only: 240 s at SOAK_RTF, slower beside other tests
 
 pytestmark = pytest.mark.soak
 
