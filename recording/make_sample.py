@@ -43,13 +43,15 @@ def _wait(pred, timeout_s, what, procs):
         time.sleep(0.01)
 
 
-def quiet_domain(tries=8, listen_s=1.5):
+def quiet_domain(tries=8, listen_s=1.5, exclude=()):
     """A random ROS domain (1..101) where no other node is seen on this machine, so other
-    runs (tests, demos) cannot leak into the sample."""
+    runs (tests, demos) cannot leak into the sample; never one of ``exclude`` (domains
+    the caller knows are taken even while they are quiet)."""
     import rclpy
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rng = random.SystemRandom()
-    domain = rng.randint(1, 101)
+    free = [d for d in range(1, 102) if d not in set(exclude)] or list(range(1, 102))
+    domain = rng.choice(free)
     for _ in range(tries):
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)
@@ -62,7 +64,7 @@ def quiet_domain(tries=8, listen_s=1.5):
             rclpy.try_shutdown(context=context)
         if not others:
             return domain
-        domain = rng.randint(1, 101)
+        domain = rng.choice(free)
     return domain
 
 

@@ -1,6 +1,7 @@
 """The recorder node over real DDS: what it writes is what was published (read back
 with rosbags), QoS matched to publishers, clean finish on SIGTERM/SIGINT, and at
 most ~1 s lost on SIGKILL."""
+import os
 import re
 import signal
 import time
@@ -210,10 +211,19 @@ def test_use_sim_time_log_times_follow_clock(ros_node, node_process, tmp_path):
     assert abs(stamps[1] - 5001.0) < 1e-6  # the block after /clock 5001 is stamped 5001
 
 
+def test_quiet_domain_never_picks_an_excluded_one():
+    from recording.make_sample import quiet_domain
+    own = int(os.environ['ROS_DOMAIN_ID'])     # the one probe lands on this worker's domain
+    for _ in range(3):
+        assert quiet_domain(tries=1, listen_s=0.05, exclude=set(range(1, 102)) - {own}) == own
+
+
 def test_make_sample_records_real_gearbox(tmp_path, monkeypatch):
+    from conftest import session_domain_ids
     from recording.make_sample import make_sample, quiet_domain
-    # it records the global /clock: keep other test sessions on this machine out of it
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(quiet_domain()))
+    # it records the global /clock: keep other test sessions on this machine out of it, and
+    # this session's other workers, whose domains are theirs even between two tests
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(quiet_domain(exclude=session_domain_ids())))
     out = tmp_path / 'sample.mcap'
     # short: 1 s healthy, 1 s cracked; make_sample checks blocks, gaps and the crack itself
     info, log = make_sample(str(out), duration_s=2.0, crack_at_s=1.0)
