@@ -59,13 +59,27 @@ from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E40
 prepare_ros_environment()
 
 
+# Streams through node processes that must keep pace with the sim as it runs: two of these
+# side by side on 2 cores (4 workers, a busy machine) lost input and failed (stale inputs,
+# dropped blocks, late ERRORs), so under ``--dist loadgroup`` they share one worker.
+REAL_TIME_FILES = {
+    'test_demo.py', 'test_compactor_node.py', 'test_diagnostics_node.py', 'test_multihost.py',
+    'test_hardening_fuzz.py', 'test_hardening_restart.py', 'test_hardening_soak.py',
+    'test_hardening_stream.py',
+}
+
+
 def pytest_collection_modifyitems(config, items):
     """Under ``--dist loadgroup``, keep the tests of a file with a module- or class-scoped
-    fixture on one worker, so that fixture (a colcon build, a recorded bag) is made once;
-    every other test goes to whichever worker is free."""
+    fixture on one worker, so that fixture (a colcon build, a recorded bag) is made once,
+    and the real-time streaming files on one worker between them; every other test goes
+    to whichever worker is free."""
     for item in items:
         info = getattr(item, '_fixtureinfo', None)
         if info is None or item.get_closest_marker('xdist_group'):
+            continue
+        if os.path.basename(str(item.fspath)) in REAL_TIME_FILES:
+            item.add_marker(pytest.mark.xdist_group('real_time'))
             continue
         scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
         if scopes & {'module', 'class', 'package'}:
