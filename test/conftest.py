@@ -69,6 +69,11 @@ REAL_TIME_FILES = {
 }
 
 
+def pytest_configure(config):
+    # the marker is pytest-xdist's; registered here too so -p no:xdist runs without warnings
+    config.addinivalue_line('markers', 'xdist_group(name): tests that share one xdist worker')
+
+
 def pytest_collection_modifyitems(config, items):
     """Under ``--dist loadgroup``, keep the tests of a file with a module- or class-scoped
     fixture on one worker, so that fixture (a colcon build, a recorded bag) is made once,
