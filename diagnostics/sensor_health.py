@@ -28,9 +28,11 @@ that holds names it):
   which one changed cannot be told) and HISTORY_MIN_BLOCKS healthy blocks;
 * ``hum``: every HUM_EVERY_S, over the last HUM_SPAN_S (at most HUM_MAX_SAMPLES), a
   spectral line of this channel
-  (a bin LINE_RATIO above the geometric mean of its neighbours) at which its coherence with
-  every other channel stays below HUM_MAX_COHERENCE: a structural mode appears,
-  coherent, on the channels that see it; pickup on one cable is in that one only.
+  (a bin LINE_RATIO above the geometric mean of its neighbours) that no other channel
+  shows as a line (LINE_RATIO_ELSEWHERE) and at which its coherence with every other
+  channel stays below HUM_MAX_COHERENCE: a structural mode or a machine's forcing line
+  appears, coherent or as a line, on the channels that see it; pickup on one cable is in
+  that one only.
 
 A faulty channel stays reported until it has been healthy for ``clear_samples`` (the
 monitor sets one analysis window: by then no faulty sample is left in the window it
@@ -58,12 +60,13 @@ DROPOUT_FACTOR = 30.0       # a level below 1/30 (-30 dB) of its own: a dropout
 HISTORY_S = 120.0           # the channel's own relative level: median over this long
 HISTORY_MIN_BLOCKS = 20     # healthy blocks before a level can be judged
 STATS_EVERY_BLOCKS = 4      # blocks between recomputing a history's median and spread
-HUM_EVERY_S = 4.0           # s between line searches (within half the default window;
-#                             more often cost a fleet of 5 kHz monitors ms per stream second)
+HUM_EVERY_S = 2.0           # s between line searches: named within a window's first hops
+#                             (4 s let a hum's first windows raise); each costs the CPU
 HUM_SPAN_S = 8.0            # s searched: short, so that a new line soon stands out
 HUM_MAX_SAMPLES = 8192      # at most this many samples (the search's CPU at kHz rates)
 LINE_RATIO = 10.0           # a bin 10 dB above its neighbours' geometric mean is a line
 LINE_NEIGHBOURS = 8         # bins each side for that median
+LINE_RATIO_ELSEWHERE = 3.0  # a line 5 dB up on another channel is not one channel's alone
 HUM_MAX_COHERENCE = 0.5     # a shared (structural) line is coherent on some other channel
 HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/8
 
@@ -344,8 +347,13 @@ class SensorHealth:
             r = ratio[:, c]
             lines = np.flatnonzero(r >= LINE_RATIO)
             for k in lines[np.argsort(-r[lines])][:5]:
-                # coherence with every other channel at the line and its neighbour bins
                 ks = slice(k - 1, k + 2)
+                # a line another channel shows too (LINE_RATIO_ELSEWHERE) is the
+                # machine's or the structure's, not one cable's: a forcing sine near a
+                # mode can be incoherent between channels at this resolution
+                if np.any(np.delete(ratio[ks], c, axis=1) >= LINE_RATIO_ELSEWHERE):
+                    continue
+                # coherence with every other channel at the line and its neighbour bins
                 g_cj = np.abs(np.einsum('sk,skj->kj', X[:, ks, c], np.conj(X[:, ks, :]))) ** 2
                 g = P[ks, c][:, None] * P[ks, :]
                 with np.errstate(divide='ignore', invalid='ignore'):

@@ -215,6 +215,8 @@ def test_analyze_json_names_the_untracked_mode(tmp_path):
     assert 'window 10 s is too short' in cov[0]['message']
 
 
+# streams at a multiple of real time: on the real-time worker (test/conftest.py)
+@pytest.mark.xdist_group('real_time')
 @pytest.mark.parametrize('window_s', [9.0, 10.0])
 def test_node_names_the_untracked_mode_or_chooses_the_window(node_process, ros_node,
                                                              window_s):

@@ -148,6 +148,8 @@ def test_two_sines_both_harmonics_and_known_order():
     assert all(r.level == OK for r in res)
 
 
+# streams at a multiple of real time: on the real-time worker (test/conftest.py)
+@pytest.mark.xdist_group('real_time')
 def test_node_reports_a_harmonic_and_stays_ok(node_process, ros_node):
     """The diagnostics node over DDS, self-configured, fed JointState: a 3-joint scipy
     chain (modes 14/40/57 Hz, 500 Hz) plus a 25 Hz sine 10x its modal peaks. The status

@@ -183,6 +183,8 @@ def test_too_few_healthy_channels_blind_with_the_reason(record):
                           and r.level != OK for r in during), during[0].blind
 
 
+# streams at a multiple of real time: on the real-time worker (test/conftest.py)
+@pytest.mark.xdist_group('real_time')
 def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process, ros_node,
                                                                    record):
     """The real node over DDS, output-only, 0.5 s blocks at 4x real time: 30 s healthy,
