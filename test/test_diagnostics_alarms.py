@@ -6,7 +6,7 @@ import pytest
 from chain_support import chain, simulate_chain
 from scipy import signal
 
-from diagnostics.detector import OK, WARN
+from diagnostics.detector import ERROR, OK, WARN
 from diagnostics.modal_id import Mode
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.tracking import ModeTracker, TrackedMode
@@ -25,15 +25,21 @@ def test_band_above_nyquist_is_blind():
     assert res and all(r.level >= WARN and 'Nyquist' in r.blind for r in res)
 
 
-def test_silent_channel_is_blind_and_named():
+def test_silent_channel_is_named_and_set_aside():
+    """A sensor stuck at one value is a sensor fault named in every window (sensor
+    health), left out of the identification; two of three channels remain, so the
+    monitor is not blind, and never reads the fault as a stiffness change."""
     M, K, C, _ = chain(3, 4e4)
     _, y = simulate_chain(M, K, C, 500.0, 30.0, seed=1)
     y[:, 1] = 0.25                                        # a sensor stuck at one value
     mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=500.0, window_s=10.0),
                        channel_names=['hip', 'knee', 'ankle'])
     res = _run(mon, y)
-    assert res and all(r.level >= WARN for r in res)
-    assert all('knee' in r.blind and 'hip' not in r.blind for r in res)
+    assert res and all(any('knee: constant' in f for f in r.sensor_faults)
+                       and not any('hip' in f or 'ankle' in f for f in r.sensor_faults)
+                       for r in res), [r.sensor_faults for r in res]
+    assert all(r.blind is None and r.level < ERROR for r in res), \
+        [(r.level, r.blind) for r in res]
 
 
 def test_window_too_short_for_the_lowest_mode_is_blind():

@@ -152,7 +152,9 @@ def test_every_import_of_the_package_is_declared_or_optional():
 def test_every_import_of_the_tests_is_declared():
     test_dir = os.path.join(REPO, 'test')
     sources = {os.path.relpath(p, REPO): _read(p) for p in glob.glob(os.path.join(test_dir, '*.py'))}
-    own = own_packages() | {os.path.splitext(os.path.basename(p))[0] for p in sources}
+    # the tests' helpers and the repository's benchmark modules (benchmarks/ on the path)
+    local = sources.keys() | set(glob.glob(os.path.join(REPO, 'benchmarks', '*.py')))
+    own = own_packages() | {os.path.splitext(os.path.basename(p))[0] for p in local}
     assert problems(sources, PACKAGE_XML, own,
                     tags=('depend', 'exec_depend', 'test_depend')) == []
 
