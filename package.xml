@@ -31,12 +31,13 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- pip: mcap-ros2-support, which brings mcap and its lz4 and zstandard -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- pip: rosbags, whose type system decodes a bag's own schemas (bag export, analyze
+       on types not installed); also the independent reader the recording tests use -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-catkin-pkg-modules</test_depend>
   <test_depend>python3-packaging</test_depend>
   <test_depend>python3-pytest</test_depend>
-  <!-- pip: rosbags, the independent reader the recording tests check bags with -->
-  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -26,6 +26,7 @@ import numpy as np
 
 from condition_monitoring_sim.cli import CliError
 from condition_monitoring_sim.params import dataclass_defaults
+from condition_monitoring_sim.paths import check_output, path_problem
 from diagnostics.monitor import MonitorConfig
 from diagnostics.node_params import TABLE
 from diagnostics.survey import coverage_words
@@ -44,11 +45,20 @@ def register(subparsers):
     p.add_argument('csv', metavar='SOURCE',
                    help="a bag (.mcap or bag folder) or a CSV with a header row "
                         "(e.g. from 'cm_sim bag export')")
-    p.add_argument('--topic', help='bag topic of the sample blocks (default: */gearbox/vibration)')
+    p.add_argument('--topic', help='bag topic of the sample blocks (default: */gearbox/vibration), '
+                                   'or, with --fields, a topic of any type')
+    p.add_argument('--fields', default=None, metavar='A.B,C.D',
+                   help='with --topic: numeric fields of its messages (dotted names as '
+                        "'cm_sim bag export' writes them, e.g. linear_acceleration.x,"
+                        'linear_acceleration.y), one sample per message, timed by '
+                        'header.stamp (else the log time); decoded from the bag\'s own '
+                        'schemas, installed or not. Output-only unless --input-channel '
+                        'names one of them')
     p.add_argument('--time-channel', default=_N['time_channel'], help='column of sample times (s)')
-    p.add_argument('--input-channel', default=_N['input_channel'],
+    p.add_argument('--input-channel', default=None,
                    help="measured input column(s), comma-separated (several: multi-input "
-                        "FRFs); '' = output-only (SSI-cov)")
+                        f"FRFs); '' = output-only (SSI-cov); default {_N['input_channel']}, "
+                        "with --fields ''")
     p.add_argument('--response-channels', default='',
                    help='comma-separated response columns (default: all but time and input)')
     p.add_argument('--window-s', type=float, default=None,
@@ -72,6 +82,9 @@ def register(subparsers):
     p.add_argument('--error-shift-percent', type=float, default=_M['error_shift_percent'])
     p.add_argument('--every', type=int, default=1, help='print every N-th window')
     p.add_argument('--json', action='store_true', help='one JSON object per window instead')
+    p.add_argument('--uff', metavar='OUT.uff',
+                   help='also write the last window\'s FRFs (UFF dataset 58; output-only: '
+                        'the responses\' PSDs) and identified modes (dataset 55) with pyuff')
     p.add_argument('--summary', action='store_true',
                    help='only the configuration, the modes found (frequency, damping, '
                         'uncertainty, windows seen in) and the alarm count')
@@ -120,10 +133,50 @@ def read_bag_table(path, topic=None):
     return np.concatenate(blocks), columns, block_id
 
 
-def read_table(path, topic=None):
-    """(array (rows, cols), [column names], (rows,) message index or None for a CSV) of a
-    bag's sample blocks or of a CSV with a header; CliError if unusable."""
+def read_bag_fields(path, topic, fields, time_channel):
+    """(array, [time_channel] + fields, None) of one topic of any type, one row per
+    message (recording.schemas.topic_fields); CliError if unusable."""
+    from recording.bag import BagError, BagReader
+    from recording.schemas import topic_fields
+    if not topic:
+        raise CliError('--fields needs --topic: the topic whose messages hold them')
+    if time_channel in fields:
+        raise CliError(f'--fields: {time_channel} is the time column (--time-channel)')
+    try:
+        with BagReader(path) as bag:
+            t_ns, values, clock = topic_fields(bag, topic, fields)
+    except BagError as exc:
+        raise CliError(f'{path}: {exc}') from None
+    # messages arrive in log-time order; the sensor's stamps may be in another (transport
+    # jitter, several publishers): put them in stamp order, a repeated stamp kept once
+    order = np.argsort(t_ns, kind='stable')
+    t_ns, values = t_ns[order], values[order]
+    keep = np.concatenate([[True], np.diff(t_ns) != 0])
+    repeated = int(len(keep) - np.count_nonzero(keep))
+    print(f'{path}: {len(t_ns)} messages of {topic}, timed by {clock}'
+          + (f'; {repeated} with a repeated stamp left out' if repeated else ''),
+          file=sys.stderr)
+    return (np.column_stack([t_ns[keep] / 1e9, values[keep]]), [time_channel] + list(fields),
+            None)
+
+
+def read_table(path, topic=None, fields=None, time_channel='time'):
+    """(array (rows, cols), [column names], (rows,) message index or None) of a bag's
+    sample blocks, of chosen ``fields`` of a bag topic, or of a CSV with a header;
+    CliError if unusable."""
     import os
+    from diagnostics.uff import UffError, is_uff, read_time_histories
+    if fields:
+        return read_bag_fields(path, topic, fields, time_channel)
+    if is_uff(path):
+        problem = path_problem(path)
+        if problem:
+            raise CliError(problem)
+        try:
+            data, names = read_time_histories(path, time_channel)
+        except UffError as exc:
+            raise CliError(f'{path}: {exc}') from None
+        return data, names, None
     if path.endswith('.mcap') or os.path.isdir(path):
         return read_bag_table(path, topic)
     try:
@@ -148,9 +201,18 @@ def cmd_analyze(args):
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
     from diagnostics.record import condition_record, dropped_before, feed_record
-    data, names, block_id = read_table(args.csv, args.topic)
+    from diagnostics.uff import is_uff
+    if args.uff:
+        check_output(args.uff, [args.csv])   # before the analysis: refused at once
+    fields = [f.strip() for f in (args.fields or '').split(',') if f.strip()]
+    if args.fields is not None and not fields:
+        raise CliError('--fields: no field names given')
     tc = args.time_channel
-    ins = [c.strip() for c in args.input_channel.split(',') if c.strip()]
+    data, names, block_id = read_table(args.csv, args.topic, fields, tc)
+    # a robot's topic or a UFF file has no input_torque: output-only unless one is named
+    ins_text = args.input_channel if args.input_channel is not None else \
+        ('' if fields or is_uff(args.csv) else _N['input_channel'])
+    ins = [c.strip() for c in ins_text.split(',') if c.strip()]
     resp = [c.strip() for c in args.response_channels.split(',') if c.strip()] or \
         [c for c in names if c != tc and c not in ins]
     missing = [c for c in [tc] + ins + resp if c not in names]
@@ -194,6 +256,8 @@ def cmd_analyze(args):
     if not results:
         raise CliError(f'{args.csv}: {t[-1] - t[0]:.1f} s of data, shorter than one '
                        f'{mon.cfg.window_s:g} s window')
+    if args.uff:
+        write_modal_uff(args.uff, mon, results[-1], ins + resp)
     out = sys.stdout
     if args.json and not args.summary and gaps.any():
         out.write(json.dumps({'missing': gaps.as_dict()}) + '\n')
@@ -232,6 +296,19 @@ def cmd_analyze(args):
                   + (f'  [coverage: {coverage_words(r.coverage)}]' if r.coverage else '')
                   + (f'  [{"; ".join(r.sensor_faults)}]' if r.sensor_faults else '') + '\n')
     return 0
+
+
+def write_modal_uff(path, mon, result, names):
+    """The last window's FRFs (or PSDs) and modes to a UFF file (diagnostics/uff.py)."""
+    from diagnostics.uff import last_window_modes, mode_datasets, spectra_datasets, write_uff
+    sets = mode_datasets(last_window_modes(result), names, mon.n_inputs)
+    if result.spectra is not None:
+        sets = spectra_datasets(result.spectra, names, mon.n_inputs, mon.cfg.band_hz) + sets
+    try:
+        write_uff(path, sets)
+    except OSError as exc:
+        raise CliError(f'cannot write {path}: {exc.strerror or exc}') from None
+    print(f'wrote {len(sets)} UFF datasets to {path}', file=sys.stderr)
 
 
 def print_summary(out, source, fs, duration_s, mon, results):

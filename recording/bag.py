@@ -945,6 +945,16 @@ class BagReader:
         """TopicInfo per topic (types, counts, QoS, hash), merged over files."""
         return _merge_topics(self._files)
 
+    def schemas(self) -> dict:
+        """``{type name: (schema encoding, schema text)}`` the bag carries (the first file
+        that defines a type wins), for decoding types not installed here."""
+        out = {}
+        for f in self._files:
+            for s in f.schemas.values():
+                if s.name not in out:
+                    out[s.name] = (s.encoding, bytes(s.data).decode('utf-8', 'replace'))
+        return out
+
     def info(self):
         with_msgs = [f for f in self._files if f.message_count]
         return BagInfo(

@@ -1,12 +1,13 @@
-"""``cm_sim bag info BAG``, ``cm_sim bag export BAG --topic T --csv OUT`` and
+"""``cm_sim bag info BAG``, ``cm_sim bag export BAG --topic T -o OUT[.csv|.parquet]`` and
 ``cm_sim bag recover BAG [-o OUT]``."""
-import csv
+import os
 import sys
 import time
 
 from condition_monitoring_sim.cli import CliError
+from condition_monitoring_sim.errors import MissingDependency
 from condition_monitoring_sim.paths import check_output, open_output
-from recording import typesupport
+from recording.export import FORMATS, export_format, export_topic
 from recording.bag import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError, BagReader, recover
 
 
@@ -21,15 +22,23 @@ def register(subparsers):
     info.add_argument('bag', help='.mcap file or rosbag2 bag folder')
     info.set_defaults(func=cmd_info)
 
-    export = sub.add_parser('export', help='write one topic to CSV',
-                            description='Write one topic to CSV. Labelled Float64MultiArray '
-                                        'tables (sample blocks) give one row per sample with the '
-                                        'channel names as header; any other type one row per '
-                                        'message, fields flattened (a.b, c[0]), after log_time_s.')
+    export = sub.add_parser('export', help='write one topic to CSV or Parquet',
+                            description='Write one topic to CSV or Parquet, decoded from the '
+                                        "bag's own schemas (the message packages need not be "
+                                        'installed). Labelled Float64MultiArray tables (sample '
+                                        'blocks) give one row per sample with the channel names '
+                                        'as header; any other type one row per message, fields '
+                                        'flattened with dotted names (linear_acceleration.x, '
+                                        'position.0), after log_time_s (CSV) or log_time_ns '
+                                        '(Parquet).')
     export.add_argument('bag', help='.mcap file or rosbag2 bag folder')
     export.add_argument('--topic', required=True, help='topic to export, e.g. /gearbox/vibration')
-    export.add_argument('--csv', required=True, metavar='OUT',
-                        help='output CSV file ("-" = stdout)')
+    dest = export.add_mutually_exclusive_group(required=True)
+    dest.add_argument('-o', '--output', metavar='OUT',
+                      help='output file ("-" = stdout, CSV only); .parquet/.pq = Parquet')
+    dest.add_argument('--csv', metavar='OUT', help='the same as --output (older spelling)')
+    export.add_argument('--format', choices=FORMATS, default=None,
+                        help='csv or parquet (default: by the output suffix, else csv)')
     export.set_defaults(func=cmd_export)
 
     rec = sub.add_parser('recover', help='finished, indexed copy of an unfinished (crashed) bag',
@@ -105,30 +114,42 @@ def cmd_info(args):
 
 
 def cmd_export(args):
-    check_output(args.csv, [args.bag])   # before reading: a refusal is the only message
+    output = args.output or args.csv
+    try:
+        fmt = export_format(output, args.format)
+    except BagError as exc:
+        raise CliError(str(exc)) from None
+    check_output(output, [args.bag])   # before reading: a refusal is the only message
     with _open(args.bag, args.max_chunk_mb) as reader:
         topics = {t.name: t for t in reader.topics()}
         if args.topic not in topics:
             raise CliError(f'topic {args.topic} is not in {args.bag} '
                            f'(topics: {", ".join(sorted(topics)) or "none"})')
-        try:
-            typesupport.message_class(topics[args.topic].type)
-        except typesupport.UnknownTypeError as exc:
-            raise CliError(str(exc)) from None
         known = list(reader.recoveries)
-        out = sys.stdout if args.csv == '-' else open_output(args.csv, [args.bag], newline='')
+        made = output != '-' and not os.path.lexists(output)
+        if output == '-':
+            out = sys.stdout
+        elif fmt == 'csv':
+            out = open_output(output, [args.bag], newline='')
+        else:
+            out = open_output(output, [args.bag], 'wb')
         try:
-            rows = write_csv(reader.messages([args.topic]), out)
-        except OSError as exc:
-            raise CliError(f'cannot write {args.csv}: {exc.strerror or exc}') from None
-        except BagError as exc:
-            raise CliError(str(exc)) from None
-        finally:
+            rows = export_topic(reader.messages([args.topic]), reader.schemas(), out, fmt)
+        except (OSError, BagError, MissingDependency) as exc:
             if out is not sys.stdout:
                 out.close()
+            if made:   # no half-written table left behind
+                os.unlink(output)
+            if isinstance(exc, MissingDependency):
+                raise
+            if isinstance(exc, OSError):
+                raise CliError(f'cannot write {output}: {exc.strerror or exc}') from None
+            raise CliError(str(exc)) from None
+        if out is not sys.stdout:
+            out.close()
         _warn([r for r in reader.recoveries if r not in known])   # damage found while reading
-    if args.csv != '-':
-        print(f'wrote {rows} rows of {args.topic} to {args.csv}', file=sys.stderr)
+    if output != '-':
+        print(f'wrote {rows} rows of {args.topic} to {output} ({fmt})', file=sys.stderr)
     return 0
 
 
@@ -149,53 +170,3 @@ def cmd_recover(args):
         print(f'bag folder {out}: {sum(r.messages for r in results)} messages in '
               f'{len(results)} files, listed in {out}/metadata.yaml')
     return 0
-
-
-def write_csv(messages, out):
-    """Write BagMessages of one topic to ``out`` as CSV; return the number of rows.
-
-    Labelled tables (condition_monitoring_sim.messages layout) stream one row
-    per sample; any other message is flattened, one row per message.
-    """
-    from condition_monitoring_sim.messages import LayoutError, msg_to_table
-    writer = csv.writer(out)
-    messages = iter(messages)
-    first = next(messages, None)
-    if first is None:
-        return 0
-    msg = first.decode()
-    columns = None
-    if type(msg).__name__ == 'Float64MultiArray':
-        try:
-            table, columns = msg_to_table(msg)
-        except LayoutError:
-            columns = None
-    if columns is not None:
-        writer.writerow(columns)
-        rows = 0
-        for i, m in enumerate(_chain(first, messages)):
-            table, cols = msg_to_table(msg if i == 0 else m.decode())
-            if cols != columns:
-                raise BagError(f'message {i} has columns {cols}, the first had {columns}: '
-                               f'not one table')
-            writer.writerows(table.tolist())
-            rows += len(table)
-        return rows
-    records, header, seen = [], ['log_time_s'], {'log_time_s'}
-    for i, m in enumerate(_chain(first, messages)):
-        flat = typesupport.flatten(msg if i == 0 else m.decode())
-        for key, _ in flat:
-            if key not in seen:
-                seen.add(key)
-                header.append(key)
-        records.append((m.log_time_ns, dict(flat)))
-    writer.writerow(header)
-    for t_ns, values in records:
-        sec, frac = divmod(t_ns, 10 ** 9)  # exact: a float would round the nanoseconds
-        writer.writerow([f'{sec}.{frac:09d}'] + [values.get(k, '') for k in header[1:]])
-    return len(records)
-
-
-def _chain(first, rest):
-    yield first
-    yield from rest

@@ -1,4 +1,4 @@
-"""Message types of the environment: classes, rosbag2 schema text, type hashes, flattening.
+"""Message types of the environment: classes, rosbag2 schema text, type hashes.
 
 Everything here reads the ament index of the running environment (the ROS 2
 wheels install ``share/<pkg>/msg/*.msg`` and ``*.json`` into the prefix), so
@@ -126,23 +126,3 @@ def type_hash(type_name):
         if entry.get('type_name') == full:
             return entry.get('hash_string', '')
     return ''
-
-
-def flatten(msg, prefix=''):
-    """A message as an ordered list of ``(column, scalar)``: nested fields joined
-    with ``.``, array elements as ``name[i]`` (for CSV export of any type)."""
-    out = []
-    if hasattr(msg, 'get_fields_and_field_types'):
-        for field in msg.get_fields_and_field_types():
-            out.extend(flatten(getattr(msg, field), f'{prefix}.{field}' if prefix else field))
-    elif isinstance(msg, (bytes, bytearray)) and len(msg) != 1:
-        out.extend((f'{prefix}[{i}]', b) for i, b in enumerate(msg))
-    elif isinstance(msg, (list, tuple)) or (hasattr(msg, '__len__') and hasattr(msg, 'tolist')
-                                           and not isinstance(msg, str)):
-        for i, item in enumerate(msg):
-            out.extend(flatten(item, f'{prefix}[{i}]'))
-    elif hasattr(msg, 'typecode'):  # array.array
-        out.extend((f'{prefix}[{i}]', v) for i, v in enumerate(msg))
-    else:
-        out.append((prefix, msg))
-    return out

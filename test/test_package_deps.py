@@ -49,7 +49,8 @@ ROSDEP_KEYS = {
 # declared though no module of that name is imported
 KEYS_WITHOUT_MODULE = {'ros2launch'}    # the `ros2 launch` verb, for launch/*.py
 # no rosdep key: optional, so guarded wherever imported; module -> its setup.py extra
-OPTIONAL = {'threadpoolctl': 'blas', 'dask': 'fleet', 'distributed': 'fleet'}
+OPTIONAL = {'threadpoolctl': 'blas', 'dask': 'fleet', 'distributed': 'fleet',
+            'pyarrow': 'parquet', 'pyuff': 'uff'}
 IMPORT_ERRORS = {'ImportError', 'ModuleNotFoundError'}
 
 

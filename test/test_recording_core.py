@@ -244,7 +244,7 @@ def test_cli_info_and_csv_export(tmp_path, capsys):
     rows = list(csv.DictReader(js_csv.open()))
     joints = [(m, ts) for t, m, ts in msgs if t == '/gearbox/joint_states']
     assert len(rows) == len(joints)
-    assert rows[1]['name[1]'] == 'carrier' and float(rows[1]['position[0]']) == 3.0
+    assert rows[1]['name.1'] == 'carrier' and float(rows[1]['position.0']) == 3.0
     assert rows[1]['log_time_s'] == f'{joints[1][1] // 10**9}.{joints[1][1] % 10**9:09d}'
     capsys.readouterr()
     assert cm_sim(['bag', 'export', str(path), '--topic', '/nope', '--csv', str(js_csv)]) == 2

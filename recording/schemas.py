@@ -1,0 +1,217 @@
+"""Messages decoded from the schemas a bag carries, and flattened to dotted fields.
+
+No ROS import and no installed message package: an MCAP bag stores, per type, its
+definition (``ros2msg``: the .msg text followed by each dependency after a line of 80
+``=`` and ``MSG: pkg/Type``; ``ros2idl``: the same with ``IDL: pkg/msg/Type`` and IDL
+text), so any robot's recording can be read where its packages are not installed.
+rosbags' type system parses the definitions and deserialises the CDR bytes.
+
+Flattened names join nested fields and array indices with ``.``:
+``linear_acceleration.x``, ``position.0``, ``covariance.8``.
+"""
+import dataclasses
+from typing import Iterable, Mapping
+
+import numpy as np
+from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
+from rosbags.typesys import get_typestore
+
+from recording.bag import BagError
+from recording.typesupport import SEPARATOR
+
+
+# CDR alignment padding after the last field (8-byte types align to 8)
+MAX_TRAILING_BYTES = 7
+
+
+class SchemaError(BagError):
+    """A bag's schema cannot be parsed or does not decode its messages (one line)."""
+
+
+class FieldError(BagError):
+    """A field path that a message does not have, or that is not a number (one line)."""
+
+
+def _idl_sections(text: str) -> list:
+    """The IDL texts of a ``ros2idl`` schema, one per ``IDL: name`` section (a plain
+    IDL text without sections is one)."""
+    rule = SEPARATOR + '\n'
+    if not text.startswith(rule + 'IDL: '):
+        return [text]
+    return [part.split('\n', 1)[1] if '\n' in part else ''
+            for part in text.split(rule) if part.startswith('IDL: ')]
+
+
+class SchemaDecoder:
+    """Deserialises CDR messages with the definitions a bag carries.
+
+    Parameters
+    ----------
+    schemas : mapping
+        ``{type name: (schema encoding, schema text)}``, e.g. ``BagReader.schemas()``.
+
+    Each type gets its own type store, built on first use: two schemas may define a
+    shared dependency (``std_msgs/msg/Header``) differently, one store would refuse it.
+    """
+
+    def __init__(self, schemas: Mapping[str, tuple]):
+        self._schemas = dict(schemas)
+        self._stores = {}
+
+    def _store(self, type_name: str):
+        store = self._stores.get(type_name)
+        if store is not None:
+            return store
+        if type_name not in self._schemas:
+            raise SchemaError(f'the bag carries no schema for {type_name}')
+        encoding, text = self._schemas[type_name]
+        try:
+            if encoding == 'ros2msg':
+                types = get_types_from_msg(text, type_name)
+            elif encoding == 'ros2idl':
+                types = {}
+                for section in _idl_sections(text):
+                    types.update(get_types_from_idl(section))
+            else:
+                raise SchemaError(f'schema of {type_name} has encoding {encoding!r}, '
+                                  f'not ros2msg or ros2idl')
+            store = get_typestore(Stores.EMPTY)
+            store.register(types)
+        except (TypesysError, ValueError, KeyError, IndexError) as exc:
+            raise SchemaError(f'the schema of {type_name} in the bag cannot be parsed '
+                              f'({type(exc).__name__}: {_one_line(exc)})') from None
+        if type_name not in store.types:
+            raise SchemaError(f'the schema named {type_name} does not define that type')
+        self._stores[type_name] = store
+        return store
+
+    def decode(self, type_name: str, data: bytes) -> object:
+        """The message (a rosbags dataclass) of ``type_name`` serialised as CDR ``data``."""
+        store = self._store(type_name)
+        raw = memoryview(data)
+        if len(raw) < 4 or bytes(raw[:2]) not in (b'\x00\x00', b'\x00\x01'):
+            raise SchemaError(f'a {type_name} message is not CDR (encapsulation '
+                              f'{bytes(raw[:2]).hex() or "missing"})')
+        msgdef = store.get_msgdef(type_name)
+        read = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+        try:
+            msg, end = read(raw[4:], 0, msgdef.cls, store)
+        except Exception as exc:   # noqa: BLE001 - generated code raises anything on bad bytes
+            raise SchemaError(f'a {type_name} message does not decode with the bag\'s schema '
+                              f'({type(exc).__name__}: {_one_line(exc)})') from None
+        # rosbags' own check allows 3 bytes after the end; Fast-CDR leaves up to 7 of
+        # alignment (after an empty trailing float64[]), which ROS reads without complaint
+        if len(raw) - 4 - end > MAX_TRAILING_BYTES:
+            raise SchemaError(f'a {type_name} message is {len(raw) - 4 - end} bytes longer '
+                              f'than its schema says: not this type')
+        return msg
+
+
+def _one_line(exc) -> str:
+    return ' '.join(str(exc).split())[:200]
+
+
+def _is_message(value) -> bool:
+    return dataclasses.is_dataclass(value) and not isinstance(value, type)
+
+
+def _field_names(msg) -> list:
+    """The data fields of a decoded message, in definition order: rosbags also makes
+    its constants and ``__msgtype__`` dataclass fields, annotated ``ClassVar``."""
+    return [f.name for f in dataclasses.fields(msg) if not str(f.type).startswith('ClassVar')]
+
+
+def flatten(msg, prefix: str = '') -> list:
+    """A decoded message as an ordered list of ``(name, scalar)``: nested fields and
+    array elements joined with ``.`` (``linear_acceleration.x``, ``position.0``).
+    Numbers come out as Python int/float/bool, strings as str."""
+    out = []
+    if _is_message(msg):
+        for name in _field_names(msg):
+            out.extend(flatten(getattr(msg, name), f'{prefix}.{name}' if prefix else name))
+    elif isinstance(msg, (list, tuple, np.ndarray, bytes, bytearray)):
+        for i, item in enumerate(msg):
+            out.extend(flatten(item, f'{prefix}.{i}' if prefix else str(i)))
+    elif isinstance(msg, np.generic):
+        out.append((prefix, msg.item()))
+    else:
+        out.append((prefix, msg))
+    return out
+
+
+def field_value(msg, path: str):
+    """The value at a dotted ``path`` of a decoded message (``position.0``); FieldError
+    when there is none."""
+    value = msg
+    for part in path.split('.'):
+        if _is_message(value):
+            if part not in _field_names(value):
+                raise FieldError(f'no field {path!r} (the message has {_names_text(msg)})')
+            value = getattr(value, part)
+        elif isinstance(value, (list, tuple, np.ndarray, bytes, bytearray)) and part.isdigit():
+            if int(part) >= len(value):
+                raise FieldError(f'{path!r}: index {part} beyond the {len(value)} elements')
+            value = value[int(part)]
+        else:
+            raise FieldError(f'no field {path!r} (the message has {_names_text(msg)})')
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _names_text(msg, limit: int = 12) -> str:
+    names = [name for name, _ in flatten(msg)]
+    return ', '.join(names[:limit]) + (f', ... ({len(names)} fields)' if len(names) > limit
+                                       else '')
+
+
+def stamp_ns(msg):
+    """``header.stamp`` of a decoded message in ns since the epoch, or None when it has no
+    header stamp (the sensor's time, where there is one, rather than the arrival time)."""
+    stamp = getattr(getattr(msg, 'header', None), 'stamp', None)
+    if stamp is None or not hasattr(stamp, 'sec') or not hasattr(stamp, 'nanosec'):
+        return None
+    return int(stamp.sec) * 10 ** 9 + int(stamp.nanosec)
+
+
+def numeric_fields(messages: Iterable, fields: list) -> np.ndarray:
+    """(n, len(fields)) float64 of the ``fields`` (dotted paths) of decoded messages;
+    FieldError for a field that is absent or not a number."""
+    rows = []
+    for i, msg in enumerate(messages):
+        row = []
+        for path in fields:
+            value = field_value(msg, path)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise FieldError(f'field {path!r} of message {i} is '
+                                 f'{type(value).__name__}, not a number')
+            row.append(float(value))   # NaN/inf kept: analyze reports them as gaps
+        rows.append(row)
+    return np.array(rows, dtype=np.float64).reshape(len(rows), len(fields))
+
+
+def topic_fields(reader, topic: str, fields: list) -> tuple:
+    """``(times_ns (n,) int64, values (n, len(fields)) float64, clock)`` of one topic of
+    an open BagReader, one row per message, decoded from the bag's schemas.
+
+    The time is each message's ``header.stamp`` (the sensor's clock) when the type has
+    one and the first message's is set, else the log (arrival) time; ``clock`` says
+    which (``'header.stamp'`` or ``'log_time'``). BagError when the topic is absent or
+    empty, FieldError for a field that is absent or not a number.
+    """
+    topics = {t.name: t for t in reader.topics()}
+    if topic not in topics:
+        raise BagError(f'topic {topic} is not in {reader.path} '
+                       f'(topics: {", ".join(sorted(topics)) or "none"})')
+    decoder = SchemaDecoder(reader.schemas())
+    times, clock = [], []
+
+    def decoded():   # one message at a time: only the chosen fields are kept
+        for m in reader.messages([topic]):
+            msg = decoder.decode(m.type, m.data)
+            if not clock:
+                clock.append('header.stamp' if stamp_ns(msg) else 'log_time')
+            times.append(stamp_ns(msg) if clock[0] == 'header.stamp' else m.log_time_ns)
+            yield msg
+    values = numeric_fields(decoded(), fields)
+    if not times:
+        raise BagError(f'topic {topic} of {reader.path} has no messages')
+    return np.array(times, dtype=np.int64), values, clock[0]
