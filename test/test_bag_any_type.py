@@ -188,3 +188,63 @@ def test_analyze_field_errors_are_one_line(small_bag, capsys):
         assert text in err and err.count('\n') == 1, err
     assert cm_sim(['analyze', str(small_bag), '--fields', 'position.0']) == 2
     assert '--fields needs --topic' in capsys.readouterr().err
+
+
+IDL_SCHEMA = '''================================================================================
+IDL: acme_probe/msg/Pair
+module acme_probe {
+  module msg {
+    struct Pair {
+      double x;
+      sequence<float> values;
+      string label;
+    };
+  };
+};
+'''
+
+
+def _pair_cdr(x, values, label):
+    """Little-endian CDR of acme_probe/msg/Pair, laid out by hand (independent of any
+    library): each field aligned to its size, counted from after the 4-byte header."""
+    import struct
+    body = struct.pack('<d', x) + struct.pack('<I', len(values)) + \
+        struct.pack(f'<{len(values)}f', *values)
+    body += b'\0' * (-len(body) % 4)
+    text = label.encode() + b'\0'
+    return b'\x00\x01\x00\x00' + body + struct.pack('<I', len(text)) + text
+
+
+def _idl_bag(path, payloads):
+    from mcap.writer import Writer
+    with open(path, 'wb') as f:
+        writer = Writer(f)
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema('acme_probe/msg/Pair', 'ros2idl', IDL_SCHEMA.encode())
+        channel = writer.register_channel('/pair', 'cdr', schema)
+        for i, data in enumerate(payloads):
+            writer.add_message(channel, log_time=10 + i, publish_time=10 + i, sequence=i,
+                               data=data)
+        writer.finish()
+    return path
+
+
+def test_export_decodes_a_ros2idl_schema(tmp_path, capsys):
+    path = _idl_bag(tmp_path / 'idl.mcap',
+                    [_pair_cdr(0.5 + i, [1.5] * (i + 1), f'p{i}') for i in range(3)])
+    out = tmp_path / 'pair.csv'
+    assert cm_sim(['bag', 'export', str(path), '--topic', '/pair', '-o', str(out)]) == 0
+    rows = list(csv.DictReader(out.open(newline='')))
+    assert [float(r['x']) for r in rows] == [0.5, 1.5, 2.5]
+    assert [r['label'] for r in rows] == ['p0', 'p1', 'p2']
+    assert [r['values.2'] for r in rows] == ['', '', '1.5']
+    # a message cut short, or with bytes its schema does not account for: one line, no file
+    for name, data in (('short', _pair_cdr(1.0, [1.5], 'p')[:10]),
+                       ('long', _pair_cdr(1.0, [1.5], 'p') + b'\0' * 16)):
+        bad = _idl_bag(tmp_path / f'{name}.mcap', [data])
+        capsys.readouterr()
+        assert cm_sim(['bag', 'export', str(bad), '--topic', '/pair',
+                       '-o', str(tmp_path / f'{name}.csv')]) == 2
+        err = capsys.readouterr().err
+        assert 'acme_probe/msg/Pair message' in err and err.count('\n') == 1, err
+        assert not (tmp_path / f'{name}.csv').exists()
