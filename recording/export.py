@@ -138,8 +138,12 @@ def _write_parquet(out, columns: dict, n_rows: int) -> int:
     arrays = {}
     for name, values in columns.items():
         try:
-            arrays[name] = pa.array(values, type=pa.int64() if name == 'log_time_ns' else None)
-        except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+            try:
+                arrays[name] = pa.array(values, type=pa.int64() if name == 'log_time_ns'
+                                        else None)
+            except OverflowError:   # a uint64 field beyond int64, which Arrow infers
+                arrays[name] = pa.array(values, type=pa.uint64())
+        except (pa.ArrowInvalid, pa.ArrowTypeError, OverflowError) as exc:
             raise BagError(f'column {name} mixes value types Parquet cannot hold in one '
                            f'column ({exc})') from None
     pq.write_table(pa.table(arrays), out)

@@ -15,6 +15,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
 from rosbags.typesys import get_typestore
+from rosbags.typesys.base import Nodetype
 
 from recording.bag import BagError
 from recording.typesupport import SEPARATOR
@@ -58,15 +59,19 @@ class SchemaDecoder:
         self._schemas = dict(schemas)
         self._stores = {}
 
-    def _store(self, type_name: str):
-        store = self._stores.get(type_name)
-        if store is not None:
-            return store
+    def _store(self, type_name: str) -> tuple:
+        """(type store, the name of ``type_name`` in it), built on first use."""
+        known = self._stores.get(type_name)
+        if known is not None:
+            return known
         if type_name not in self._schemas:
             raise SchemaError(f'the bag carries no schema for {type_name}')
         encoding, text = self._schemas[type_name]
+        name = type_name
         try:
-            if encoding == 'ros2msg':
+            if encoding == 'ros2msg' and _is_service_event(type_name, text):
+                name, types = _service_event_types(type_name, text)
+            elif encoding == 'ros2msg':
                 types = get_types_from_msg(text, type_name)
             elif encoding == 'ros2idl':
                 types = {}
@@ -76,23 +81,23 @@ class SchemaDecoder:
                 raise SchemaError(f'schema of {type_name} has encoding {encoding!r}, '
                                   f'not ros2msg or ros2idl')
             store = get_typestore(Stores.EMPTY)
-            store.register(types)
+            store.register(_with_standard_types(types))
         except (TypesysError, ValueError, KeyError, IndexError) as exc:
             raise SchemaError(f'the schema of {type_name} in the bag cannot be parsed '
                               f'({type(exc).__name__}: {_one_line(exc)})') from None
-        if type_name not in store.types:
+        if name not in store.types:
             raise SchemaError(f'the schema named {type_name} does not define that type')
-        self._stores[type_name] = store
-        return store
+        self._stores[type_name] = store, name
+        return store, name
 
     def decode(self, type_name: str, data: bytes) -> object:
         """The message (a rosbags dataclass) of ``type_name`` serialised as CDR ``data``."""
-        store = self._store(type_name)
+        store, name = self._store(type_name)
         raw = memoryview(data)
         if len(raw) < 4 or bytes(raw[:2]) not in (b'\x00\x00', b'\x00\x01'):
             raise SchemaError(f'a {type_name} message is not CDR (encapsulation '
                               f'{bytes(raw[:2]).hex() or "missing"})')
-        msgdef = store.get_msgdef(type_name)
+        msgdef = store.get_msgdef(name)
         read = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
         try:
             msg, end = read(raw[4:], 0, msgdef.cls, store)
@@ -105,6 +110,62 @@ class SchemaDecoder:
             raise SchemaError(f'a {type_name} message is {len(raw) - 4 - end} bytes longer '
                               f'than its schema says: not this type')
         return msg
+
+
+def _is_service_event(type_name: str, text: str) -> bool:
+    """rosbag2 records a service's events (``pkg/srv/Name_Event``) with the .srv text as
+    their schema: request fields, ``---``, response fields."""
+    parts = type_name.split('/')
+    return (len(parts) == 3 and parts[1] == 'srv' and parts[2].endswith('_Event')
+            and any(line.strip() == '---' for line in text.splitlines()))
+
+
+def _service_event_types(type_name: str, text: str) -> tuple:
+    """(name in the store, types) of a service event from its .srv text: the event is
+    ``ServiceEventInfo info``, ``Request[<=1] request``, ``Response[<=1] response``
+    (rosidl's service introspection). Named under ``pkg/msg/``: rosbags' .msg parser
+    does not keep ``srv`` namespaces apart; names do not change the CDR layout."""
+    pkg, _, name = type_name.split('/')
+    base = name[:-len('_Event')]
+    lines = text.splitlines()
+    cut = next(i for i, line in enumerate(lines) if line.strip() == '---')
+    request, response = f'{pkg}/msg/{base}_Request', f'{pkg}/msg/{base}_Response'
+    types = {}
+    types.update(get_types_from_msg('\n'.join(lines[:cut]) + '\n', request))
+    types.update(get_types_from_msg('\n'.join(lines[cut + 1:]) + '\n', response))
+    event = f'{pkg}/msg/{name}'
+    types.update(get_types_from_msg(f'service_msgs/msg/ServiceEventInfo info\n'
+                                    f'{request}[<=1] request\n{response}[<=1] response\n',
+                                    event))
+    return event, types
+
+
+def _referenced(node) -> list:
+    """Type names a rosbags field definition refers to."""
+    kind, detail = node
+    if kind == Nodetype.NAME:
+        return [detail]
+    if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+        return _referenced(detail[0])
+    return []
+
+
+def _with_standard_types(types: dict) -> dict:
+    """``types`` completed by the standard ROS 2 Jazzy types they refer to but the bag
+    does not define (a service event's ServiceEventInfo: rosbag2 stores only the .srv)."""
+    out, todo, jazzy = dict(types), list(types), None
+    while todo:
+        for _, field in out[todo.pop()][1]:
+            for ref in _referenced(field):
+                if ref in out:
+                    continue
+                jazzy = jazzy or get_typestore(Stores.ROS2_JAZZY)
+                if ref not in jazzy.fielddefs:
+                    raise SchemaError(f'type {ref} is neither in the bag nor a standard '
+                                      f'ROS 2 type')
+                out[ref] = jazzy.fielddefs[ref]
+                todo.append(ref)
+    return out
 
 
 def _one_line(exc) -> str:

@@ -248,3 +248,44 @@ def test_export_decodes_a_ros2idl_schema(tmp_path, capsys):
         err = capsys.readouterr().err
         assert 'acme_probe/msg/Pair message' in err and err.count('\n') == 1, err
         assert not (tmp_path / f'{name}.csv').exists()
+
+
+def _event_cdr(event_type, seq, request=None, response=None):
+    """CDR of acme_probe/srv/AddThree_Event by hand: ServiceEventInfo (uint8, Time,
+    char[16], int64), then the request and response sequences of at most one; each value
+    aligned to its size from the end of the 4-byte header."""
+    import struct
+    body = bytearray(struct.pack('<B3xiI16s4xq', event_type, 1_700_000_000, 5, b'g' * 16, seq))
+    for part in (request, response):
+        body += struct.pack('<I', 0 if part is None else 1)
+        for value in part or ():
+            body += b'\0' * (-len(body) % 8)
+            body += struct.pack('<q', value)
+    return b'\x00\x01\x00\x00' + bytes(body)
+
+
+def test_export_decodes_a_service_event_recorded_with_its_srv_text(tmp_path):
+    """rosbag2 records /<service>/_service_event with the .srv text as the schema; the
+    event's ServiceEventInfo is a standard type the bag does not define."""
+    from mcap.writer import Writer
+    path = tmp_path / 'service.mcap'
+    with open(path, 'wb') as f:
+        writer = Writer(f)
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema('acme_probe/srv/AddThree_Event', 'ros2msg',
+                                        b'int64 a\nint64 b\nint64 c\n---\nint64 sum\n')
+        channel = writer.register_channel('/add/_service_event', 'cdr', schema)
+        writer.add_message(channel, log_time=1, publish_time=1,
+                           data=_event_cdr(1, 7, request=(1, 2, 3)))
+        writer.add_message(channel, log_time=2, publish_time=2,
+                           data=_event_cdr(2, 7, response=(6,)))
+        writer.finish()
+    out = tmp_path / 'events.csv'
+    assert cm_sim(['bag', 'export', str(path), '--topic', '/add/_service_event',
+                   '-o', str(out)]) == 0
+    rows = list(csv.DictReader(out.open(newline='')))
+    assert [r['info.event_type'] for r in rows] == ['1', '2']
+    assert [r['info.sequence_number'] for r in rows] == ['7', '7']
+    assert rows[0]['info.stamp.nanosec'] == '5'
+    assert [rows[0][f'request.0.{k}'] for k in 'abc'] == ['1', '2', '3']
+    assert rows[1]['response.0.sum'] == '6' and rows[1]['request.0.a'] == ''
