@@ -10,6 +10,7 @@ Flattened names join nested fields and array indices with ``.``:
 ``linear_acceleration.x``, ``position.0``, ``covariance.8``.
 """
 import dataclasses
+import functools
 from typing import Iterable, Mapping
 
 import numpy as np
@@ -173,13 +174,19 @@ def _one_line(exc) -> str:
 
 
 def _is_message(value) -> bool:
-    return dataclasses.is_dataclass(value) and not isinstance(value, type)
+    return hasattr(type(value), '__dataclass_fields__') and not isinstance(value, type)
 
 
-def _field_names(msg) -> list:
+def _field_names(msg) -> tuple:
     """The data fields of a decoded message, in definition order: rosbags also makes
     its constants and ``__msgtype__`` dataclass fields, annotated ``ClassVar``."""
-    return [f.name for f in dataclasses.fields(msg) if not str(f.type).startswith('ClassVar')]
+    return _class_fields(type(msg))
+
+
+@functools.lru_cache(maxsize=None)
+def _class_fields(cls) -> tuple:
+    return tuple(f.name for f in dataclasses.fields(cls)
+                 if not str(f.type).startswith('ClassVar'))
 
 
 def flatten(msg, prefix: str = '') -> list:
@@ -190,6 +197,10 @@ def flatten(msg, prefix: str = '') -> list:
     if _is_message(msg):
         for name in _field_names(msg):
             out.extend(flatten(getattr(msg, name), f'{prefix}.{name}' if prefix else name))
+    elif isinstance(msg, np.ndarray) and msg.dtype.kind in 'biuf':
+        # a primitive array: numbers as Python scalars, without recursing per element
+        stem = f'{prefix}.' if prefix else ''
+        out.extend((f'{stem}{i}', v) for i, v in enumerate(msg.tolist()))
     elif isinstance(msg, (list, tuple, np.ndarray, bytes, bytearray)):
         for i, item in enumerate(msg):
             out.extend(flatten(item, f'{prefix}.{i}' if prefix else str(i)))
