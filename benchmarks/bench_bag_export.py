@@ -3,7 +3,7 @@ field read of ``analyze --fields``, in messages per second (figures printed; no 
 target lives in the tests).
 
 The bag holds ``--messages`` one-sample messages of a made-up IMU-shaped type
-(header, two 3-vectors, a float64[9] covariance: 17 columns flattened), written by the
+(a stamp, two 3-vectors, a float64[9] covariance, a string: 18 columns flattened), written by the
 mcap library's ROS 2 writer, decoded here from the bag's own schema.
 
   .venv/bin/python benchmarks/bench_bag_export.py [--messages 20000]
@@ -18,16 +18,13 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))
 
 TYPE = 'bench_probe/msg/Sample'
-SCHEMA = '''std_msgs/Header header
+SCHEMA = '''bench_probe/Stamp stamp
 bench_probe/Vec linear_acceleration
 bench_probe/Vec angular_velocity
 float64[9] covariance
+string frame
 ================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
+MSG: bench_probe/Stamp
 int32 sec
 uint32 nanosec
 ================================================================================
@@ -47,8 +44,7 @@ def make_bag(path, n):
         for i in range(n):
             t = t0 + i * 1_000_000
             w.write_message('/probe', schema, {
-                'header': {'stamp': {'sec': t // 10 ** 9, 'nanosec': t % 10 ** 9},
-                           'frame_id': 'link'},
+                'stamp': {'sec': t // 10 ** 9, 'nanosec': t % 10 ** 9}, 'frame': 'link',
                 'linear_acceleration': {'x': 0.1 * i, 'y': 0.2, 'z': 9.81},
                 'angular_velocity': {'x': 0.0, 'y': 0.01 * i, 'z': 0.0},
                 'covariance': [0.0] * 9}, log_time=t, publish_time=t)
@@ -78,7 +74,7 @@ def main():
             t_ns, values, _ = topic_fields(bag, '/probe', ['linear_acceleration.x',
                                                            'angular_velocity.y'])
             rows['fields'] = (len(t_ns), time.perf_counter() - t)
-    print(f'{args.messages} messages of {TYPE} (not installed), 17 columns flattened')
+    print(f'{args.messages} messages of {TYPE} (not installed), 18 columns flattened')
     for name, label in (('csv', 'bag export to CSV'), ('parquet', 'bag export to Parquet'),
                         ('fields', 'analyze --fields read (2 fields)')):
         n, dt = rows[name]
