@@ -45,8 +45,8 @@ def register(subparsers):
     p.add_argument('csv', metavar='SOURCE',
                    help="a bag (.mcap or bag folder) or a CSV with a header row "
                         "(e.g. from 'cm_sim bag export')")
-    p.add_argument('--topic', help='bag topic of the sample blocks (default: */gearbox/vibration), '
-                                   'or, with --fields, a topic of any type')
+    p.add_argument('--topic', help='bag topic of the sample blocks (default: '
+                                   '*/gearbox/vibration), or, with --fields, a topic of any type')
     p.add_argument('--fields', default=None, metavar='A.B,C.D',
                    help='with --topic: numeric fields of its messages (dotted names as '
                         "'cm_sim bag export' writes them, e.g. linear_acceleration.x,"

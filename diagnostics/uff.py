@@ -148,7 +148,8 @@ def read_time_histories(path: str, time_channel: str = 'time') -> tuple:
     columns, names = [], []
     for s in histories:
         x = np.asarray(s['x'], dtype=float)
-        if x.shape != x0.shape or not np.allclose(x, x0, rtol=0, atol=1e-9 * max(1.0, abs(x0[-1]))):
+        tol_s = 1e-9 * max(1.0, abs(x0[-1]))
+        if x.shape != x0.shape or not np.allclose(x, x0, rtol=0, atol=tol_s):
             raise UffError(f'time history {_name(s)!r} is on another time grid than '
                            f'{_name(histories[0])!r}: one table needs one grid')
         data = np.asarray(s['data'])

@@ -289,3 +289,38 @@ def test_export_decodes_a_service_event_recorded_with_its_srv_text(tmp_path):
     assert rows[0]['info.stamp.nanosec'] == '5'
     assert [rows[0][f'request.0.{k}'] for k in 'abc'] == ['1', '2', '3']
     assert rows[1]['response.0.sum'] == '6' and rows[1]['request.0.a'] == ''
+
+
+def test_an_imu_bag_of_our_writer_exports_and_analyses_by_the_same_route(tmp_path, capsys):
+    """sensor_msgs/Imu written by the project's BagWriter (rclpy's serializer, the
+    schema text from the ament index) goes through the same schema decoder."""
+    pq = pytest.importorskip('pyarrow.parquet')
+    from sensor_msgs.msg import Imu
+
+    from condition_monitoring_sim.messages import seconds_to_time
+    from recording.bag import BagWriter
+    _, y, _ = simulate(MODES_HZ, 30.0, RATE_HZ, gamma_per_s=1.5, n_out=2, noise_rel=0.02,
+                       seed=8)
+    path = tmp_path / 'imu.mcap'
+    w = BagWriter(str(path))
+    w.add_topic('/imu', 'sensor_msgs/msg/Imu')
+    for i, (ax, ay) in enumerate(y):
+        msg = Imu()
+        msg.header.stamp = seconds_to_time(1_760_000_000 + i / RATE_HZ)
+        msg.linear_acceleration.x, msg.linear_acceleration.y = float(ax), float(ay)
+        msg.orientation_covariance[8] = -1.0
+        w.write_message('/imu', msg, log_time_ns=T0_NS + i * 1_000_000)
+    w.close()
+    out = tmp_path / 'imu.pq'
+    assert cm_sim(['bag', 'export', str(path), '--topic', '/imu', '-o', str(out)]) == 0
+    table = pq.read_table(out)
+    assert table.num_rows == len(y)
+    np.testing.assert_array_equal(table['linear_acceleration.y'].to_numpy(), y[:, 1])
+    assert set(table['orientation_covariance.8'].to_pylist()) == {-1.0}
+    capsys.readouterr()
+    assert cm_sim(['analyze', str(path), '--topic', '/imu', '--fields',
+                   'linear_acceleration.x,linear_acceleration.y', '--summary']) == 0
+    freqs = [float(line.split()[1]) for line in capsys.readouterr().out.splitlines()
+             if line.strip()[:1].isdigit()]
+    for f in MODES_HZ:
+        assert min(abs(x - f) for x in freqs) / f < 0.01, (f, freqs)
