@@ -108,8 +108,11 @@ def read_bag_table(path, topic=None):
             names = [t.name for t in bag.topics() if t.type == 'std_msgs/msg/Float64MultiArray']
             topic = topic or next((n for n in names if n.endswith('gearbox/vibration')), None)
             if topic not in names:
+                other = {t.name: t.type for t in bag.topics()}.get(topic)
+                hint = (f'; {topic} is {other}: name its numeric fields with --fields, e.g. '
+                        f'--fields a.x,a.y as `cm_sim bag export` names them') if other else ''
                 raise CliError(f'{path}: no sample-block topic {topic or "gearbox/vibration"} '
-                               f'(Float64MultiArray topics: {", ".join(names) or "none"})')
+                               f'(Float64MultiArray topics: {", ".join(names) or "none"}){hint}')
             blocks, columns, skipped = [], None, 0
             for _, _, _, msg in bag.read([topic]):
                 try:

@@ -188,6 +188,10 @@ def test_analyze_field_errors_are_one_line(small_bag, capsys):
         assert text in err and err.count('\n') == 1, err
     assert cm_sim(['analyze', str(small_bag), '--fields', 'position.0']) == 2
     assert '--fields needs --topic' in capsys.readouterr().err
+    assert cm_sim(['analyze', str(small_bag), '--topic', TOPIC]) == 2
+    err = capsys.readouterr().err
+    assert f'{TOPIC} is {TYPE}: name its numeric fields with --fields' in err
+    assert err.count('\n') == 1
 
 
 IDL_SCHEMA = '''================================================================================
