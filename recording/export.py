@@ -36,9 +36,11 @@ def export_format(output: str, fmt: Optional[str] = None) -> str:
     return fmt
 
 
-def _tables(first_msg, decoded):
+def _tables(type_name, first_msg, decoded):
     """(columns, rows) of every message when they are labelled tables with the columns
-    of the first, None when the first is not a labelled table."""
+    of the first, None when the first is not a labelled Float64MultiArray."""
+    if type_name.split('/')[-1] != 'Float64MultiArray':
+        return None
     try:
         _, columns = msg_to_table(first_msg)
     except (LayoutError, AttributeError, TypeError):
@@ -94,7 +96,7 @@ def export_topic(messages: Iterable[BagMessage], schemas: dict, out, fmt: str = 
         return _write(out, fmt, ['log_time_s' if fmt == 'csv' else 'log_time_ns'], [])
     first_msg = decoder.decode(first.type, first.data)
     rest = (decoder.decode(m.type, m.data) for m in messages)
-    tables = _tables(first_msg, _chain(first_msg, rest))
+    tables = _tables(first.type, first_msg, _chain(first_msg, rest))
     if tables is not None:
         columns, blocks = tables
         if fmt == 'csv':
