@@ -7,8 +7,8 @@ import time
 from condition_monitoring_sim.cli import CliError
 from condition_monitoring_sim.errors import MissingDependency
 from condition_monitoring_sim.paths import check_output, open_output
-from recording.export import FORMATS, export_format, export_topic
 from recording.bag import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError, BagReader, recover
+from recording.export import FORMATS, export_format, export_topic
 
 
 def register(subparsers):
