@@ -11,7 +11,7 @@ import time
 import rclpy
 from rclpy.parameter import Parameter
 
-from condition_monitoring_sim.rosenv import prepare_ros_environment
+from cm_base.rosenv import prepare_ros_environment
 
 
 def per_call_us(fn, repeats):

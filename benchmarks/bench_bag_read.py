@@ -27,7 +27,7 @@ COLUMNS = ['time', 'input_torque', 'sun', 'planet_1', 'planet_2', 'carrier']
 def make_bag(path, seconds):
     from rclpy.serialization import serialize_message
 
-    from condition_monitoring_sim.messages import table_to_msg
+    from cm_base.messages import table_to_msg
     from recording.bag import BagWriter
     rng = np.random.default_rng(1)
     blocks = [serialize_message(table_to_msg(rng.standard_normal((100, len(COLUMNS))), COLUMNS))

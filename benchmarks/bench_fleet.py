@@ -57,7 +57,7 @@ import time
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))
 
-from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E402
+from cm_base.rosenv import prepare_ros_environment  # noqa: E402
 
 prepare_ros_environment()
 
@@ -301,7 +301,7 @@ def main():
     ap.add_argument('--diag-param', action='append', metavar='KEY=VALUE',
                     help='diagnostics parameter for every pair (e.g. hop_s=2); repeatable')
     args = ap.parse_args()
-    from condition_monitoring_sim.errors import CliError
+    from cm_base.errors import CliError
     from condition_monitoring_sim.runner import param_assignments
     try:
         diag, _ = param_assignments(args.diag_param, '--diag-param')

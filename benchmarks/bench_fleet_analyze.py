@@ -46,7 +46,7 @@ def write_gearbox_bag(path, machine, t0_s, duration_s, sample_rate_hz=1000.0,
     blocks of ``block_s`` starting at ROS time ``t0_s``; sun-planet-1 mesh stiffness
     ``mesh_factor``. ``finish=False`` leaves the file unfinished (flushed, no summary),
     as a killed recorder does; the writer is returned then (keep it referenced)."""
-    from condition_monitoring_sim.messages import table_to_msg
+    from cm_base.messages import table_to_msg
     from gearbox_sim.simulator import GearboxSimulator
     from recording.bag import BagWriter
     sim = GearboxSimulator(sample_rate_hz=sample_rate_hz, seed=seed, noise_rel=0.01)

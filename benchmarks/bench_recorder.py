@@ -26,7 +26,7 @@ TOPICS = [f'/gb{i}/gearbox/vibration' for i in range(10)]
 
 
 def block_message(i=0):
-    from condition_monitoring_sim.messages import table_to_msg
+    from cm_base.messages import table_to_msg
     rng = np.random.default_rng(i)
     return table_to_msg(rng.standard_normal((100, len(COLUMNS))), COLUMNS)
 
@@ -122,12 +122,12 @@ def main():
                     help='offered total message rates (msg/s); 1000 = ten simulators at 10 kHz')
     ap.add_argument('--publish', type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
-    from condition_monitoring_sim.rosenv import prepare_ros_environment
+    from cm_base.rosenv import prepare_ros_environment
     prepare_ros_environment()
     if args.publish:
         return publish(args.publish, args.seconds)
 
-    from condition_monitoring_sim.remote import local_dds_env
+    from cm_base.remote import local_dds_env
     # the project's local-only DDS set-up (a domain in 1-101: higher IDs put DDS ports in
     # the ephemeral port range)
     env = local_dds_env(dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',

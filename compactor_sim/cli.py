@@ -1,6 +1,7 @@
 """``cm_sim compactor``: smart compactor against fixed settings, offline, as a table."""
 import time
 
+from cm_base.errors import CliError
 from compactor_sim.controller import FixedController, SmartController
 from compactor_sim.drum import Settings
 from compactor_sim.runtime import site_classes
@@ -29,7 +30,6 @@ def register(subparsers):
 
 
 def _parse_fixed(text):
-    from condition_monitoring_sim.cli import CliError
     try:
         f, a, v = (float(x) for x in text.split(','))
         return Settings(f, a, v).validate()
@@ -38,7 +38,6 @@ def _parse_fixed(text):
 
 
 def run(args):
-    from condition_monitoring_sim.cli import CliError
     if not 0.8 <= args.target <= 0.98:
         raise CliError('--target must be within 0.80-0.98')
     if args.passes < 1 or args.ppv_limit <= 0:

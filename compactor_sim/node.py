@@ -31,10 +31,10 @@ import threading
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
-from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
-from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
-                                                 run_node)
-from condition_monitoring_sim.status import COMPACTION, FunctionTask, Level
+from cm_base.messages import scalars_to_msg, seconds_to_time, table_to_msg
+from cm_base.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
+                                run_node)
+from cm_base.status import COMPACTION, FunctionTask, Level
 from compactor_sim.drum import Settings
 from compactor_sim.node_params import TABLE
 from compactor_sim.runtime import ACCEL_COLUMNS, CompactorRun, RunConfig

@@ -5,10 +5,10 @@ the fixed settings' ranges are Settings.LIMITS.
 """
 import inspect
 
+from cm_base.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError, ParameterTable,
+                            dataclass_defaults)
 from compactor_sim.drum import AMPLITUDE_MIN_MM, Settings
 from compactor_sim.runtime import CompactorRun, RunConfig
-from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterTable,
-                                             dataclass_defaults)
 
 _R = dataclass_defaults(RunConfig)
 _K = {k: v.default for k, v in inspect.signature(CompactorRun).parameters.items()}
@@ -73,7 +73,6 @@ PARAMS = [
 
 
 def check(v):
-    from condition_monitoring_sim.params import ParameterError
     if v['wall_gap_m'] + 2.0 > v['grid_nx'] * 0.2:
         raise ParameterError('grid too short for the lane: raise grid_nx or lower wall_gap_m')
     try:

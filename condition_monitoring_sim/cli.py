@@ -9,9 +9,9 @@ import importlib
 import sys
 
 from condition_monitoring_sim import __version__
-from condition_monitoring_sim.errors import CliError  # noqa: F401 (sub-commands import it here)
-from condition_monitoring_sim.errors import MissingDependency
-from condition_monitoring_sim.paths import PathError
+from cm_base.errors import CliError  # noqa: F401 (sub-commands import it here)
+from cm_base.errors import MissingDependency
+from cm_base.paths import PathError
 
 # area module -> registers its sub-commands
 COMMAND_MODULES = [
@@ -22,7 +22,7 @@ COMMAND_MODULES = [
     'recording.cli',                      # bag info / export
     'compactor_sim.cli',                  # compactor
     'condition_monitoring_sim.runner',     # run, report, fleet
-    'condition_monitoring_sim.params',     # params
+    'condition_monitoring_sim.tables',     # params
 ]
 
 

@@ -8,6 +8,8 @@ The gearbox is healthy, then takes the paper's Table 2 crack (every mesh at
 frequencies before and after, the detection delay, the compaction reached,
 the energy and the wall PPV; the recording and its report image go to bags/.
 """
+from cm_base.errors import CliError
+from condition_monitoring_sim.runner import print_summary, run_and_summarise
 from condition_monitoring_sim.scenario import ScenarioError, load_scenario
 
 
@@ -36,8 +38,6 @@ def demo_scenario(duration_s=None, crack_at_s=None, real_time_factor=None):
 
 
 def run_demo(args):
-    from condition_monitoring_sim.cli import CliError
-    from condition_monitoring_sim.runner import print_summary, run_and_summarise
     try:
         sc = demo_scenario(args.duration, args.crack_at, args.real_time_factor)
         summary = run_and_summarise(sc, out_dir=args.output, record=not args.no_record)

@@ -18,8 +18,10 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from cm_base.executors import batching_executor
+from cm_base.remote import local_dds_env, try_set_parameters, try_set_parameters_of_many
+from cm_base.rosenv import prepare_ros_environment
 from condition_monitoring_sim.node_host import HOSTABLE
-from condition_monitoring_sim.remote import local_dds_env, try_set_parameters
 from condition_monitoring_sim.scenario import SIMULATORS, ScenarioError, node_parameters
 
 
@@ -225,7 +227,6 @@ class Watcher:
         self.lock = threading.Lock()
         self.clock0 = epoch_s     # ROS time of sim time 0, given to every simulator
         self.clock_s = None
-        from condition_monitoring_sim.rosenv import prepare_ros_environment
         prepare_ros_environment()
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx)
@@ -261,8 +262,7 @@ class Watcher:
         """Spin ``node`` on an executor of its own, single-threaded (see
         node_utils.run_node) and batched: with a fleet the watcher's node holds hundreds of
         subscriptions and kept clients, and 100 statuses/s arrive."""
-        from condition_monitoring_sim.executors import batching_executor
-        from condition_monitoring_sim.node_utils import spin_in_thread
+        from cm_base.node_utils import spin_in_thread
         executor = batching_executor(WATCHER_BATCH_S, context=self._ctx)
         executor.add_node(node)
         self._spun.append((executor, spin_in_thread(executor, name), node))
@@ -291,7 +291,7 @@ class Watcher:
 
     # -- data ---------------------------------------------------------------
     def _on_table(self, store, ns, msg):
-        from condition_monitoring_sim.messages import LayoutError, msg_to_scalars
+        from cm_base.messages import LayoutError, msg_to_scalars
         try:
             values = msg_to_scalars(msg)
         except LayoutError:
@@ -301,7 +301,7 @@ class Watcher:
             store.setdefault(ns, []).append((t, values))
 
     def _on_diag(self, msg):
-        from condition_monitoring_sim.messages import level_name
+        from cm_base.messages import level_name
         t = self.sim_time()
         for st in msg.status:
             values = {}
@@ -321,7 +321,6 @@ class Watcher:
 
     def set_parameters_all(self, node_paths, values, timeout_s=30.0):
         """The same SetParameters on several nodes at once; {path: (ok, reason)}."""
-        from condition_monitoring_sim.remote import try_set_parameters_of_many
         return try_set_parameters_of_many(self.node, node_paths, values, timeout_s)
 
     def _client(self, srv_type, service):

@@ -23,6 +23,10 @@ import importlib
 import json
 import sys
 
+from cm_base.executors import batching_executor, events_executor, events_spin
+from cm_base.rosenv import DDS_PROFILE_HOST, prepare_ros_environment
+from cm_base.workers import analysis_worker
+
 # executable -> the node class a host can hold (their constructors take rclpy Node kwargs)
 HOSTABLE = {
     'gearbox_sim': 'gearbox_sim.node:GearboxSimNode',
@@ -83,9 +87,7 @@ def node_class(executable):
 
 
 def main(argv=None):
-    from condition_monitoring_sim.rosenv import DDS_PROFILE_HOST, prepare_ros_environment
-    from condition_monitoring_sim.executors import batching_executor, events_executor, events_spin
-    from condition_monitoring_sim.node_utils import release_nodes, tune_allocator
+    from cm_base.node_utils import release_nodes, tune_allocator
     argv = sys.argv if argv is None else argv
     prepare_ros_environment(DDS_PROFILE_HOST)
     tune_allocator()
@@ -99,7 +101,7 @@ def main(argv=None):
                         help='the nodes to host (see below)')
     parser.add_argument('--analysis-threads', type=int, default=1,
                         help='threads of the analysis worker the hosted diagnostics share '
-                             '(default 1; see condition_monitoring_sim/workers.py)')
+                             '(default 1; see cm_base/workers.py)')
     parser.add_argument('--executor', choices=('events', 'batching'), default='events',
                         help="the members' executor: rclpy's EventsExecutor (default), or "
                              'a SingleThreadedExecutor that batches its waits (--batch-ms)')
@@ -112,7 +114,6 @@ def main(argv=None):
         print(f'node_host: error: --analysis-threads {args.analysis_threads} is outside 1-64',
               file=sys.stderr)
         return 2
-    from condition_monitoring_sim.workers import analysis_worker
     analysis_worker().threads = args.analysis_threads
     if not 0.0 <= args.batch_ms <= 1000.0:
         print(f'node_host: error: --batch-ms {args.batch_ms:g} is outside 0-1000',
@@ -125,7 +126,7 @@ def main(argv=None):
         return 2
     rclpy.init(args=argv)
     # the members' simulation steps on one thread (node_utils.SharedPacer), not one each
-    from condition_monitoring_sim.node_utils import ManagedNode, PacedLoop, SharedPacer
+    from cm_base.node_utils import ManagedNode, PacedLoop, SharedPacer
     PacedLoop.shared = SharedPacer()
     # the executor's cost per wait grows with the square of the waitables: the members'
     # publishers go without QoS event handlers (node_utils.drop_qos_event_handlers)

@@ -11,16 +11,16 @@ import re
 
 import numpy as np
 
-from condition_monitoring_sim.messages import LayoutError, msg_to_scalars, msg_to_table
-from condition_monitoring_sim.paths import check_output
-from condition_monitoring_sim.status import MODAL_TRACKING, status_kind
+from cm_base.messages import LayoutError, msg_to_scalars, msg_to_table
+from cm_base.paths import check_output
+from cm_base.status import MODAL_TRACKING, status_kind
+from recording.bag import BagReader
 
 _MODE = re.compile(r'^mode_(\d+)_hz$')
 
 
 def load_series(bag_path):
     """Read what the report needs from a bag into plain arrays (time in s since bag start)."""
-    from recording.bag import BagReader
     out = {'truth': [], 'estimates': {}, 'frf': [], 'density': None, 'state': [], 'levels': []}
     with BagReader(bag_path) as reader:
         info = reader.info()

@@ -10,14 +10,19 @@ import json
 import os
 import sys
 
-from condition_monitoring_sim.paths import check_output, open_output, path_problem
+from cm_base.errors import CliError
+from cm_base.paths import check_output, open_output, path_problem
+from cm_base.status import MODAL_TRACKING, status_kind
+from condition_monitoring_sim.graph import run_scenario
+from condition_monitoring_sim.report import make_report
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
                                                load_scenario)
-from condition_monitoring_sim.status import MODAL_TRACKING, status_kind
+from condition_monitoring_sim.summary import _modes, format_summary, summarise
+from diagnostics.monitor import MonitorConfig
+from recording.bag import BagError
 
 
 def _cli_error(exc):
-    from condition_monitoring_sim.cli import CliError
     return CliError(str(exc))
 
 
@@ -50,8 +55,6 @@ def progress_printer(duration_s, stream=None):
 def run_and_summarise(scenario, out_dir='bags', record=True, report=True, quiet=False,
                       wall_limit_s=None):
     """Run a Scenario, print the summary, make the report; return the summary dict."""
-    from condition_monitoring_sim.graph import run_scenario
-    from condition_monitoring_sim.summary import format_summary, summarise
     show = None if quiet else progress_printer(scenario.duration_s)
     if not quiet:
         print(f'running scenario {scenario.name}: {scenario.description}', file=sys.stderr)
@@ -61,7 +64,6 @@ def run_and_summarise(scenario, out_dir='bags', record=True, report=True, quiet=
         show.finish()
     summary = summarise(scenario, log)
     if record and report and log.bag and os.path.exists(log.bag):
-        from condition_monitoring_sim.report import make_report
         try:
             summary['report'] = make_report(log.bag, os.path.splitext(log.bag)[0] + '_report.png')
         except Exception as exc:  # the run's numbers stand without the picture
@@ -106,8 +108,6 @@ def print_summary(summary, json_path=None, inputs=()):
 
 
 def _report(args):
-    from condition_monitoring_sim.report import make_report
-    from recording.bag import BagError
     out = args.output or os.path.splitext(args.bag.rstrip('/'))[0] + '_report.png'
     problem = path_problem(args.bag)
     if problem:
@@ -161,7 +161,6 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
     and each message costs the same CPU at both ends whatever its length.
     """
     per_gearbox = per_gearbox or {}
-    from diagnostics.monitor import MonitorConfig
     steady_hops = int((extra_diag or {}).get('steady_hops', MonitorConfig.steady_hops))
     bad = sorted(i for i in per_gearbox if not 1 <= i <= n_gearboxes)
     if bad:
@@ -190,7 +189,6 @@ def fleet_machines(scenario, log):
     """One dict per pair of a fleet run, in namespace order: the last status of its
     diagnostics (matched by hardware_id, so it holds whatever the status name
     is) and its gearbox's last ground truth."""
-    from condition_monitoring_sim.summary import _modes
     last = {}   # hardware_id -> (status name, level, values, message)
     for name, series in log.estimates.items():
         if status_kind(name) != MODAL_TRACKING:    # gearbox_sim has a status too (same hw)
@@ -259,7 +257,6 @@ def param_assignments(items, what, per_index=False):
 
 
 def _fleet(args):
-    from condition_monitoring_sim.graph import run_scenario
     if args.gearboxes < 1:
         raise _cli_error('--gearboxes must be at least 1')
     if args.duration <= 0:

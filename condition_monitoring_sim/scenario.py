@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from condition_monitoring_sim.tables import EXECUTABLES, table
+
 SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'scenarios')
-EXECUTABLES = ('gearbox_sim', 'diagnostics', 'compactor_sim', 'recorder', 'player')
 # nodes that simulate: they take epoch_s and real_time_factor, and can be the time source
 SIMULATORS = ('gearbox_sim', 'compactor_sim')
 
@@ -244,7 +245,6 @@ def node_parameters(scenario, spec, epoch_s=0.0, record_path=None, managed=False
     (autostart false), the time source holding at the first event (or the end).
     The one place both ``cm_sim run`` and the launch file take them from.
     """
-    from condition_monitoring_sim.params import table
     params = table(spec.executable).typed(spec.params)
     if spec.executable in SIMULATORS:
         params['epoch_s'] = float(epoch_s)

@@ -6,7 +6,7 @@
 import math
 import re
 
-from condition_monitoring_sim.status import MODAL_TRACKING, status_name_of
+from cm_base.status import MODAL_TRACKING, status_name_of
 
 _MODE_HZ = re.compile(r'^mode_(\d+)_hz$')
 

@@ -24,8 +24,8 @@ import sys
 
 import numpy as np
 
-from condition_monitoring_sim.cli import CliError
-from condition_monitoring_sim.params import dataclass_defaults
+from cm_base.errors import CliError
+from cm_base.params import dataclass_defaults
 from diagnostics.monitor import MonitorConfig
 from diagnostics.node_params import TABLE
 from diagnostics.survey import coverage_words
@@ -88,7 +88,7 @@ def read_bag_table(path, topic=None):
     """(array, [column names], (rows,) message index) of every labelled sample block of
     ``topic`` in a bag (default: the first topic ending in gearbox/vibration); CliError
     if unusable."""
-    from condition_monitoring_sim.messages import LayoutError, msg_to_table
+    from cm_base.messages import LayoutError, msg_to_table
     from recording.bag import BagError, BagReader
     try:
         with BagReader(path) as bag:

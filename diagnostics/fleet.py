@@ -54,7 +54,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from condition_monitoring_sim.errors import MissingDependency
+from cm_base.errors import MissingDependency
 
 DEFAULT_CHUNK_S = 600.0          # a long bag is analysed in 10-minute tasks
 MIN_DRIFT_SPAN_DAYS = 1.0        # a slope over less than a day says nothing per day
@@ -187,7 +187,7 @@ def inspect_bag(path):
 def read_stream(path, topic, from_ns=None, to_ns=None, keep_from_ns=None):
     """Sample blocks of ``topic`` with log time in [from_ns, to_ns): (table, names,
     time of the first sample logged at or after ``keep_from_ns``); table None if none."""
-    from condition_monitoring_sim.messages import LayoutError, msg_to_table
+    from cm_base.messages import LayoutError, msg_to_table
     from recording.bag import BagReader
     blocks, names, keep_t = [], None, None
     with BagReader(path) as bag:
@@ -318,7 +318,7 @@ def warm_up():
     """Import what the tasks use (run on each worker once, e.g. ``client.run``)."""
     import rclpy.serialization  # noqa: F401  (CDR decoding of the blocks)
 
-    import condition_monitoring_sim.messages  # noqa: F401
+    import cm_base.messages  # noqa: F401
     import diagnostics.monitor  # noqa: F401
     import recording.bag  # noqa: F401
     return os.getpid()

@@ -19,8 +19,8 @@ import json
 import os
 import sys
 
-from condition_monitoring_sim.cli import CliError
-from condition_monitoring_sim.paths import check_output, open_output, path_problem
+from cm_base.errors import CliError
+from cm_base.paths import check_output, open_output, path_problem
 
 
 def register(subparsers):

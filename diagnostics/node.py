@@ -27,7 +27,7 @@ for JointState each bad sample alone) is counted, reported in the status and ski
 (diagnostics.stream decides what continues the stream); samples whose spectra overflow
 are skipped as a gap. A restarted source or a lasting rate change keeps the baseline
 and the level. Analysis runs on the process's analysis worker
-(condition_monitoring_sim.workers: one thread shared by every node a node_host holds), so
+(cm_base.workers: one thread shared by every node a node_host holds), so
 the subscription callback only parses and queues.
 """
 import collections
@@ -39,13 +39,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from condition_monitoring_sim.messages import (LayoutError, msg_to_table,
-                                               table_to_msg, time_to_seconds)
-from condition_monitoring_sim.node_utils import (BadInputCounter, ManagedNode, NodeParameters,
-                                                 Updater, default_hardware_id, run_node)
-from condition_monitoring_sim.status import (MODAL_TRACKING, BadInputTask, FunctionTask,
-                                             InputRateTask, Level)
-from condition_monitoring_sim.workers import analysis_worker
+from cm_base.messages import (LayoutError, msg_to_table,
+                              table_to_msg, time_to_seconds)
+from cm_base.node_utils import (BadInputCounter, ManagedNode, NodeParameters,
+                                Updater, default_hardware_id, run_node)
+from cm_base.status import (MODAL_TRACKING, BadInputTask, FunctionTask,
+                            InputRateTask, Level)
+from cm_base.workers import analysis_worker
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig, nyquist_reasons
 from diagnostics.node_params import TABLE, WINDOW_DEFAULT_S, band_of

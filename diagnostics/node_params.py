@@ -5,8 +5,8 @@ stream (None there) is 0 here, "derived" (monitor.derive_settings).
 """
 import math
 
-from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError,
-                                             ParameterTable, dataclass_defaults)
+from cm_base.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError, ParameterTable,
+                            dataclass_defaults)
 from diagnostics.monitor import MonitorConfig, nyquist_reasons
 
 FIELDS = ('position', 'velocity', 'effort')

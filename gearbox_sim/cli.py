@@ -1,6 +1,7 @@
 """``cm_sim modes``: eigenvalues and natural frequencies of the gearbox model (eqs 15-16, 22-23)."""
 import json
 
+from cm_base.errors import CliError
 from gearbox_sim.model import RADII, GearboxParams, dof_names, modal_analysis
 
 
@@ -42,7 +43,6 @@ def modes_report(n_planets=3, stiffness_factor=1.0, radii='paper'):
 
 
 def run_modes(args):
-    from condition_monitoring_sim.cli import CliError
     try:
         rep = modes_report(args.planets, args.stiffness_factor, args.radii)
     except ValueError as exc:

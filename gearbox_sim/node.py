@@ -45,10 +45,10 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from condition_monitoring_sim.messages import scalars_to_msg, seconds_to_time, table_to_msg
-from condition_monitoring_sim.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
-                                                 run_node)
-from condition_monitoring_sim.status import SIMULATION, FunctionTask, Level
+from cm_base.messages import scalars_to_msg, seconds_to_time, table_to_msg
+from cm_base.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
+                                run_node)
+from cm_base.status import SIMULATION, FunctionTask, Level
 from gearbox_sim.faults import CRACK_GEARS
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.node_params import MODEL, TABLE

@@ -1,4 +1,4 @@
-"""gearbox_sim's parameter table (plain data, no ROS import; see condition_monitoring_sim.params).
+"""gearbox_sim's parameter table (plain data, no ROS import; see cm_base.params).
 
 Model defaults are GearboxParams' (the paper's Table 1); stream defaults are
 GearboxSimulator's and its setters'. The ranges only catch typos: the core's
@@ -6,8 +6,7 @@ checks give the physical reasons (zero inertia, sample rate below the modes, ...
 """
 import inspect
 
-from condition_monitoring_sim.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterTable,
-                                             dataclass_defaults)
+from cm_base.params import AUTOSTART, LOCK_PARAMS, Param, ParameterTable, dataclass_defaults
 from gearbox_sim.faults import CRACK_GEARS, MESH_WAVES
 from gearbox_sim.model import GearboxParams
 from gearbox_sim.simulator import GearboxSimulator

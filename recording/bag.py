@@ -54,7 +54,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from condition_monitoring_sim.paths import check_output, path_problem
+from cm_base.paths import check_output, path_problem
 from recording import typesupport
 from recording.qos import profiles_to_yaml
 

@@ -4,8 +4,8 @@ import csv
 import sys
 import time
 
-from condition_monitoring_sim.cli import CliError
-from condition_monitoring_sim.paths import check_output, open_output
+from cm_base.errors import CliError
+from cm_base.paths import check_output, open_output
 from recording import typesupport
 from recording.bag import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError, BagReader, recover
 
@@ -154,10 +154,10 @@ def cmd_recover(args):
 def write_csv(messages, out):
     """Write BagMessages of one topic to ``out`` as CSV; return the number of rows.
 
-    Labelled tables (condition_monitoring_sim.messages layout) stream one row
+    Labelled tables (cm_base.messages layout) stream one row
     per sample; any other message is flattened, one row per message.
     """
-    from condition_monitoring_sim.messages import LayoutError, msg_to_table
+    from cm_base.messages import LayoutError, msg_to_table
     writer = csv.writer(out)
     messages = iter(messages)
     first = next(messages, None)

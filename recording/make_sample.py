@@ -26,6 +26,12 @@ import time
 
 import numpy as np
 
+from cm_base.messages import msg_to_scalars, msg_to_table
+from cm_base.remote import local_dds_env, set_remote_parameters
+from cm_base.rosenv import prepare_ros_environment
+from recording.bag import BagReader
+from recording.cli import format_info
+
 CRACK_FACTOR = 0.8   # paper Table 2: mesh stiffness x 0.8 = cracked
 STEP_S = 0.2         # sim seconds released per checkpoint (< publisher depth in blocks)
 TOPICS = ['/gearbox/vibration', '/gearbox/joint_states', '/gearbox/true_modes', '/clock']
@@ -74,10 +80,7 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64MultiArray
 
-    from condition_monitoring_sim.remote import local_dds_env, set_remote_parameters
-    from condition_monitoring_sim.messages import msg_to_table
-    from condition_monitoring_sim.node_utils import spin_in_thread
-    from condition_monitoring_sim.rosenv import prepare_ros_environment
+    from cm_base.node_utils import spin_in_thread
     if not os.environ.get('ROS_DOMAIN_ID'):
         os.environ['ROS_DOMAIN_ID'] = str(quiet_domain())
     os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')  # see progress lines live
@@ -156,8 +159,6 @@ def make_sample(output, duration_s=8.0, crack_at_s=4.0, sample_rate_hz=5000.0, b
 
 def check_sample(path, duration_s, sample_rate_hz, block):
     """Every block recorded, sample times without gaps, the crack visible in true_modes."""
-    from condition_monitoring_sim.messages import msg_to_scalars, msg_to_table
-    from recording.bag import BagReader
     with BagReader(path) as r:
         if r.recoveries:
             raise RuntimeError(f'sample bag unfinished: {r.recoveries[0]}')
@@ -187,7 +188,6 @@ def main(argv=None):
     ap.add_argument('--crack-at', type=float, default=4.0, help='sim time of the crack (default 4)')
     ap.add_argument('--sample-rate', type=float, default=5000.0, help='Hz (default 5000)')
     args = ap.parse_args(argv)
-    from recording.cli import format_info
     info, log = make_sample(args.output, args.duration, args.crack_at, args.sample_rate)
     print(log.strip().splitlines()[-1] if log.strip() else '')
     print(format_info(info))

@@ -5,7 +5,7 @@ while unconfigured is used by the next configure (a new bag, a new playback).
 """
 import inspect
 
-from condition_monitoring_sim.params import AUTOSTART, Param, ParameterTable
+from cm_base.params import AUTOSTART, Param, ParameterTable
 from recording.bag import BagWriter
 
 _W = {k: v.default for k, v in inspect.signature(BagWriter).parameters.items()}

@@ -29,12 +29,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.node_utils import ManagedNode, NodeParameters, node_argparser
-from condition_monitoring_sim.rosenv import prepare_ros_environment
+from cm_base.node_utils import ManagedNode, NodeParameters, node_argparser
+from cm_base.rosenv import prepare_ros_environment
 from recording import typesupport
 from recording.bag import BagError, BagReader
 from recording.node_params import PLAYER
-from condition_monitoring_sim.params import ParameterError
+from cm_base.params import ParameterError
 from recording.ros_qos import offer_for_recorded, yaml_to_profiles
 
 

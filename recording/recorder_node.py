@@ -33,8 +33,8 @@ import time
 
 from rclpy.clock import Clock, ClockType
 
-from condition_monitoring_sim.node_utils import ManagedNode, NodeParameters, Updater, run_node
-from condition_monitoring_sim.status import FunctionTask, Level
+from cm_base.node_utils import ManagedNode, NodeParameters, Updater, run_node
+from cm_base.status import FunctionTask, Level
 from recording import typesupport
 from recording.bag import BagError, SplitBagWriter, unfinished_files
 from recording.node_params import RECORDER

@@ -10,7 +10,7 @@ import json
 import os
 import re
 
-from condition_monitoring_sim.rosenv import ensure_ament_prefix_path
+from cm_base.rosenv import ensure_ament_prefix_path
 
 SEPARATOR = '=' * 80
 

@@ -54,7 +54,7 @@ def nested_session_env(env=None):
 os.environ.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
 
 from condition_monitoring_sim.graph import param_text  # noqa: E402
-from condition_monitoring_sim.rosenv import prepare_ros_environment  # noqa: E402
+from cm_base.rosenv import prepare_ros_environment  # noqa: E402
 
 prepare_ros_environment()
 
@@ -180,7 +180,7 @@ def ros_node(rclpy_context, request):
     """An rclpy node in the test process, spun on a background thread."""
     from rclpy.executors import SingleThreadedExecutor
     import rclpy
-    from condition_monitoring_sim.node_utils import spin_in_thread
+    from cm_base.node_utils import spin_in_thread
     name = 'test_' + ''.join(c if c.isalnum() else '_' for c in request.node.name)[:60]
     node = rclpy.create_node(name)
     # not MultiThreadedExecutor: it falls behind high-rate streams (see node_utils.run_node)

@@ -8,7 +8,7 @@ import time
 
 from conftest import wait_for
 
-from condition_monitoring_sim.messages import level_name, time_to_seconds
+from cm_base.messages import level_name, time_to_seconds
 
 
 class StatusWatcher:
@@ -78,7 +78,7 @@ def rss_mb(pid):
 def set_parameters(node, node_path, timeout_s=20.0, **values):
     """SetParameters on ``/node_path`` from ``node`` (spun elsewhere): (ok, reason).
     The scenario runner's client, so the tests exercise the same code path."""
-    from condition_monitoring_sim.remote import try_set_parameters
+    from cm_base.remote import try_set_parameters
     return try_set_parameters(node, node_path.lstrip('/'), values, timeout_s)
 
 
@@ -86,7 +86,7 @@ def get_parameter(node, node_path, name, timeout_s=20.0):
     """Current value of one parameter of ``/node_path`` (GetParameters service)."""
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    from condition_monitoring_sim.remote import call_service
+    from cm_base.remote import call_service
     res = call_service(node, GetParameters, f'/{node_path.lstrip("/")}/get_parameters',
                        GetParameters.Request(names=[name]), timeout_s)
     return parameter_value_to_python(res.values[0])

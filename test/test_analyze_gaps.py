@@ -133,7 +133,7 @@ def test_silent_channel_named_over_a_run_of_zeros_as_fed_in_half_second_blocks(r
 def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record, tmp_path):
     """A bag of 0.5 s sample blocks, every 25th message lost and a NaN in every 400th
     sample of x0: analysed at 100 Hz, both kinds of missing samples counted as gaps."""
-    from condition_monitoring_sim.messages import table_to_msg
+    from cm_base.messages import table_to_msg
     from recording.bag import BagWriter
     t, y, _ = record
     y = y.copy()

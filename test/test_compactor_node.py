@@ -11,7 +11,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
 from compactor_sim.runtime import ACCEL_COLUMNS, STATE_FIELDS
-from condition_monitoring_sim.messages import msg_to_scalars, msg_to_table, time_to_seconds
+from cm_base.messages import msg_to_scalars, msg_to_table, time_to_seconds
 from conftest import wait_for
 
 NX, NZ = 40, 10

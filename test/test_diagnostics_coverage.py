@@ -13,7 +13,7 @@ from chain_support import chain, shear_frame, simulate_chain, simulate_frame
 from conftest import executable
 from scipy import signal
 
-from condition_monitoring_sim.status import Status
+from cm_base.status import Status
 from diagnostics.detector import OK, WARN
 from diagnostics.monitor import ModalMonitor, MonitorConfig, derive_settings, nyquist_reasons
 from diagnostics.node import DiagnosticsNode
@@ -230,7 +230,7 @@ def test_node_names_the_untracked_mode_or_chooses_the_window(node_process, ros_n
     from hardening_support import StatusWatcher
     from std_msgs.msg import Float64MultiArray
 
-    from condition_monitoring_sim.messages import table_to_msg
+    from cm_base.messages import table_to_msg
     fs = 200.0
     y = simulate_frame(fs, [(75.0, [STOREY_K_N_M] * 3)], seed=11)
     t = 1.7e9 + np.arange(len(y)) / fs

@@ -16,7 +16,7 @@ import pytest
 from conftest import wait_for
 from hardening_support import StatusWatcher
 
-from condition_monitoring_sim.messages import msg_to_table, seconds_to_time, table_to_msg
+from cm_base.messages import msg_to_table, seconds_to_time, table_to_msg
 
 NS = '/plant'
 TOPIC = NS + '/vibration_in'   # the node's gearbox/vibration, remapped
@@ -95,7 +95,7 @@ def _shifts(kv):
 def test_crack_error_recover_bad_input_and_stale(node_process, ros_node):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from std_srvs.srv import Trigger
-    from condition_monitoring_sim.messages import msg_to_table
+    from cm_base.messages import msg_to_table
     diag = node_process('diagnostics', params=NODE_PARAMS,
                         ros_args=['-r', f'__ns:={NS}', '-r', f'gearbox/vibration:={TOPIC}'])
     watcher = StatusWatcher(ros_node, NS.lstrip('/') + '/diagnostics: modal tracking')
@@ -308,7 +308,7 @@ def test_with_gearbox_sim_process(node_process, ros_node):
     again + ~/reset_baseline → OK; gearbox stopped → STALE. The simulator is paced at 5x real
     time (at real_time_factor 0 it outruns any subscriber; the node would then count time gaps
     and restart its windows) and is the /clock source for both nodes."""
-    from condition_monitoring_sim.messages import msg_to_scalars
+    from cm_base.messages import msg_to_scalars
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
     from std_srvs.srv import Trigger

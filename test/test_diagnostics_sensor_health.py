@@ -18,7 +18,7 @@ from chain_support import chain, simulate_chain
 from conftest import wait_for
 from hardening_support import StatusWatcher
 
-from condition_monitoring_sim.messages import table_to_msg
+from cm_base.messages import table_to_msg
 from diagnostics.detector import OK
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.record import condition_record, dropped_before, feed_record

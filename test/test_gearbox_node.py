@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from condition_monitoring_sim.remote import set_remote_parameters
-from condition_monitoring_sim.messages import msg_to_scalars, msg_to_table, time_to_seconds
+from cm_base.remote import set_remote_parameters
+from cm_base.messages import msg_to_scalars, msg_to_table, time_to_seconds
 from conftest import executable, wait_for
 from gearbox_sim.model import GearboxParams, modal_analysis
 

@@ -279,7 +279,7 @@ def test_fuzz_diagnostics_and_recorder(node_process, ros_node, tmp_path):
         assert max(r[j + 1] for r in rounds) - rss0[j] < 200.0, (name, rss0, rounds)
 
     # still correct on a valid stream: a live gearbox_sim -> OK with the true modes
-    from condition_monitoring_sim.messages import msg_to_scalars
+    from cm_base.messages import msg_to_scalars
     truth = []
     latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)

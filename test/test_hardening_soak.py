@@ -33,7 +33,7 @@ pytestmark = pytest.mark.soak
 
 
 def test_one_simulated_hour(node_process, ros_node):
-    from condition_monitoring_sim.messages import msg_to_scalars, time_to_seconds
+    from cm_base.messages import msg_to_scalars, time_to_seconds
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray

@@ -17,7 +17,7 @@ import numpy as np
 from conftest import wait_for
 from hardening_support import StatusWatcher, mode_values, rss_mb
 
-from condition_monitoring_sim.messages import seconds_to_time, table_to_msg
+from cm_base.messages import seconds_to_time, table_to_msg
 from diagnostics.synthetic import simulate
 
 FS = 2000.0

@@ -14,7 +14,7 @@ from hardening_support import StatusWatcher, get_parameter, set_parameters
 from test_node_lifecycle import Lifecycle
 
 from condition_monitoring_sim.graph import param_text
-from condition_monitoring_sim.remote import call_service, set_remote_parameters
+from cm_base.remote import call_service, set_remote_parameters
 
 SECRET = 'correct horse battery'
 LOCKED = {'lock_detection': True, 'lock_token_sha256': hashlib.sha256(SECRET.encode()).hexdigest()}
@@ -168,7 +168,7 @@ def test_monitor_that_cannot_learn_is_warn(node_process, ros_node):
     fails, and the status is WARN with the reason, never 'learning baseline' OK."""
     import numpy as np
     from std_msgs.msg import Float64MultiArray
-    from condition_monitoring_sim.messages import table_to_msg
+    from cm_base.messages import table_to_msg
     watcher = StatusWatcher(ros_node, name='ia_slow: modal tracking')
     pub = ros_node.create_publisher(Float64MultiArray, '/ia_slow_in', 10)
     diag = node_process('diagnostics', params={'publish_period_s': 0.2, 'window_s': 10.0},
@@ -213,7 +213,7 @@ def test_gearbox_fault_change_is_audited_and_lockable(node_process, ros_node):
 
 
 def test_audit_task_counts_and_names_a_recent_change():
-    from condition_monitoring_sim.status import RECENT_CHANGE_S, AuditLog, AuditTask, Level, Status
+    from cm_base.status import RECENT_CHANGE_S, AuditLog, AuditTask, Level, Status
     now = [1000.0]
     log = AuditLog(clock=lambda: now[0])
     log.change('lifecycle activate: inactive -> active', noted=False)
@@ -238,7 +238,7 @@ def test_audit_task_counts_and_names_a_recent_change():
 
 def test_lock_token_and_table_rules():
     import pytest
-    from condition_monitoring_sim.params import ParameterError, check_lock, token_matches
+    from cm_base.params import ParameterError, check_lock, token_matches
     from diagnostics.node_params import TABLE
     digest = hashlib.sha256(b'abc').hexdigest()
     assert token_matches('abc', digest) and token_matches('abc', digest.upper())

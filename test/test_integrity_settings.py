@@ -18,7 +18,7 @@ from lifecycle_msgs.msg import Transition
 from test_hardening_stream import NAMES, Stream
 from test_node_lifecycle import Lifecycle
 
-from condition_monitoring_sim.messages import table_to_msg
+from cm_base.messages import table_to_msg
 
 QUICK = {'window_s': 5.0, 'baseline_windows': 3, 'publish_period_s': 0.25,
          'stale_timeout_s': 20.0}

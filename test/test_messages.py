@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from condition_monitoring_sim.messages import (LayoutError, level_name, make_status,
-                                               msg_to_scalars, msg_to_table, scalars_to_msg,
-                                               seconds_to_time, table_to_msg, time_to_seconds)
+from cm_base.messages import (LayoutError, level_name, make_status,
+                              msg_to_scalars, msg_to_table, scalars_to_msg,
+                              seconds_to_time, table_to_msg, time_to_seconds)
 
 
 def test_table_round_trip_keeps_values_and_labels():

@@ -39,9 +39,9 @@ def client(timeout_s):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
 
-    from condition_monitoring_sim.messages import level_name
-    from condition_monitoring_sim.node_utils import spin_in_thread
-    from condition_monitoring_sim.remote import try_set_parameters
+    from cm_base.messages import level_name
+    from cm_base.node_utils import spin_in_thread
+    from cm_base.remote import try_set_parameters
 
     def say(**kw):
         print(json.dumps(kw), flush=True)
@@ -128,7 +128,7 @@ def _stop(proc, timeout_s=20):
 def test_crack_detected_and_recorded_across_hosts(tmp_path):
     from rosbags.highlevel import AnyReader
 
-    from condition_monitoring_sim.messages import msg_to_scalars, msg_to_table
+    from cm_base.messages import msg_to_scalars, msg_to_table
     from recording.bag import BagReader
     env = _dds_env(random.SystemRandom().randint(1, 101))
     bag = tmp_path / 'multihost.mcap'
@@ -223,6 +223,6 @@ def test_crack_detected_and_recorded_across_hosts(tmp_path):
 
 
 if __name__ == '__main__' and len(sys.argv) >= 2 and sys.argv[1] == '--client':
-    from condition_monitoring_sim.rosenv import prepare_ros_environment
+    from cm_base.rosenv import prepare_ros_environment
     prepare_ros_environment()
     sys.exit(client(float(sys.argv[2]) if len(sys.argv) > 2 else 120.0))

@@ -12,7 +12,7 @@ import os
 import pytest
 
 from condition_monitoring_sim.node_host import MemberError, member_path, read_members
-from condition_monitoring_sim.remote import set_remote_parameters
+from cm_base.remote import set_remote_parameters
 from conftest import wait_for
 
 
@@ -26,7 +26,7 @@ def _member(exe, ns, **params):
 def _get_parameter(node, target, name, timeout_s=20.0):
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
-    from condition_monitoring_sim.remote import call_service
+    from cm_base.remote import call_service
     res = call_service(node, GetParameters, f'{target}/get_parameters',
                        GetParameters.Request(names=[name]), timeout_s)
     return parameter_value_to_python(res.values[0])
@@ -126,10 +126,10 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
     Cleanup destroys the quiet publishers, and a new configure streams again, on the
     host's executor (rclpy's EventsExecutor, spun as node_host spins it)."""
     import threading
-    from condition_monitoring_sim.executors import events_executor, events_spin
+    from cm_base.executors import events_executor, events_spin
     from rclpy.lifecycle import TransitionCallbackReturn
     from std_msgs.msg import Float64MultiArray
-    from condition_monitoring_sim.node_utils import ManagedNode
+    from cm_base.node_utils import ManagedNode
     from diagnostics.node import DiagnosticsNode
     from gearbox_sim.node import GearboxSimNode
     def args(ns):
@@ -180,7 +180,7 @@ def test_host_executor_hands_over_every_queued_message_in_one_wait(rclpy_context
     import rclpy
     from rclpy.qos import QoSProfile
     from std_msgs.msg import Int32
-    from condition_monitoring_sim.executors import DRAIN_MAX, batching_executor
+    from cm_base.executors import DRAIN_MAX, batching_executor
     node = rclpy.create_node('drain_test')
     got = []
     cb = (lambda m, info: got.append((m.data, 'source_timestamp' in info))) if with_info \
@@ -227,7 +227,7 @@ def test_host_profile_replaces_the_packages_own_but_never_the_users(monkeypatch)
 
 _FAULTS = '''
 import resource, sys, threading, numpy as np
-from condition_monitoring_sim.node_utils import tune_allocator
+from cm_base.node_utils import tune_allocator
 if sys.argv[1] == '1' and not tune_allocator():
     print('untunable'); sys.exit(0)
 out = []

@@ -4,7 +4,8 @@ import subprocess
 
 import pytest
 
-from condition_monitoring_sim.params import ParameterError, all_tables, table
+from cm_base.params import ParameterError
+from condition_monitoring_sim.tables import all_tables, table
 
 
 def test_defaults_come_from_the_core_config_classes():
@@ -82,7 +83,7 @@ def test_help_is_the_table(exe):
 def test_descriptors_visible_to_describe_parameters(node_process, ros_node):
     """What `ros2 param describe` shows: range, read-only, unit and choices in the text."""
     from rcl_interfaces.srv import DescribeParameters
-    from condition_monitoring_sim.remote import call_service
+    from cm_base.remote import call_service
     proc = node_process('diagnostics', params={'publish_period_s': 0.5},
                         ros_args=['-r', '__ns:=/describe'])
     try:
@@ -106,9 +107,9 @@ def test_cores_and_tables_import_no_rclpy():
     run without ROS: importing them loads no rclpy."""
     import sys
     code = ('import sys; import gearbox_sim.simulator, diagnostics.monitor, compactor_sim.runtime, '
-            'recording.bag, recording.qos, condition_monitoring_sim.params, '
-            'condition_monitoring_sim.status, condition_monitoring_sim.scenario; '
-            'from condition_monitoring_sim.params import all_tables; all_tables(); '
+            'recording.bag, recording.qos, cm_base.params, '
+            'cm_base.status, condition_monitoring_sim.scenario; '
+            'from condition_monitoring_sim.tables import all_tables; all_tables(); '
             'bad = sorted(m for m in sys.modules if m.split(".")[0] == "rclpy"); '
             'print(bad); sys.exit(1 if bad else 0)')
     res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,

@@ -1,4 +1,4 @@
-"""Statuses built from tasks (condition_monitoring_sim.status): one level enum with the
+"""Statuses built from tasks (cm_base.status): one level enum with the
 DiagnosticStatus bytes, values that read back exactly, names and hardware_ids from the
 node's namespace (two compactors in namespaces do not collide)."""
 import math
@@ -6,9 +6,9 @@ import math
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from conftest import wait_for
-from condition_monitoring_sim.messages import level_name, make_status
-from condition_monitoring_sim.status import (BadInputTask, InputRateTask, Level, Status,
-                                             status_name_of)
+from cm_base.messages import level_name, make_status
+from cm_base.status import (BadInputTask, InputRateTask, Level, Status,
+                            status_name_of)
 
 
 def test_levels_are_the_diagnostic_status_bytes():

@@ -6,7 +6,7 @@ import time
 import pytest
 from conftest import wait_for
 
-from condition_monitoring_sim.node_utils import PacedLoop, SharedPacer
+from cm_base.node_utils import PacedLoop, SharedPacer
 
 
 @pytest.fixture(params=['own thread', 'shared pacer'])

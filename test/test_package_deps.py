@@ -268,8 +268,8 @@ def test_without_threadpoolctl_diagnostics_runs_and_says_so_once():
     # them): both run, and the log says once that the BLAS limit is not enforced
     code = ('import rclpy\n'
             'from rclpy.parameter import Parameter\n'
-            'from condition_monitoring_sim.node_utils import release_nodes\n'
-            'from condition_monitoring_sim.rosenv import prepare_ros_environment\n'
+            'from cm_base.node_utils import release_nodes\n'
+            'from cm_base.rosenv import prepare_ros_environment\n'
             'from diagnostics.node import DiagnosticsNode\n'
             'prepare_ros_environment()\n'
             'rclpy.init()\n'

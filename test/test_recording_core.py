@@ -12,7 +12,7 @@ from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from condition_monitoring_sim.messages import make_status, seconds_to_time, table_to_msg
+from cm_base.messages import make_status, seconds_to_time, table_to_msg
 from recording import ros_qos as qosmod
 from recording import typesupport
 from recording_support import plain

@@ -192,7 +192,7 @@ def test_a_symlink_loop_is_named_as_one(tmp_path):
 
 
 def test_path_problem_and_check_output_name_each_case(tmp_path):
-    from condition_monitoring_sim.paths import PathError, check_output, path_problem
+    from cm_base.paths import PathError, check_output, path_problem
     good = tmp_path / 'good.txt'
     good.write_text('x')
     os.mkfifo(tmp_path / 'fifo')

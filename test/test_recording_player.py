@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from condition_monitoring_sim.cli import main as cm_sim
-from condition_monitoring_sim.messages import table_to_msg
+from cm_base.messages import table_to_msg
 from recording.bag import BagWriter
 
 T0_NS = 1_750_000_000 * 10 ** 9

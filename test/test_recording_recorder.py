@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from condition_monitoring_sim.messages import make_status, seconds_to_time, table_to_msg
+from cm_base.messages import make_status, seconds_to_time, table_to_msg
 from recording.bag import BagReader
 
 COLUMNS = ['time', 'input_torque', 'sun', 'carrier']
@@ -244,7 +244,7 @@ def test_sigkill_then_cm_sim_bag_recover_opens_in_rosbags(ros_node, node_process
     from conftest import executable
     from rclpy.qos import ReliabilityPolicy
     from rosbags.highlevel import AnyReader
-    from condition_monitoring_sim.messages import msg_to_table
+    from cm_base.messages import msg_to_table
     p = _prefix()
     topic = f'{p}/vibration'
     # an earlier recording in the same folder whose writer was killed (no footer)

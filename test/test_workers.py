@@ -2,7 +2,7 @@
 import threading
 import time
 
-from condition_monitoring_sim.workers import SharedWorker
+from cm_base.workers import SharedWorker
 
 
 def _wait(cond, timeout_s=10.0):

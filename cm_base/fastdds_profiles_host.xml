@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- Fast DDS profile of node_host processes (condition_monitoring_sim/rosenv.py): the
+<!-- Fast DDS profile of node_host processes (cm_base/rosenv.py): the
      package's profile (per-sample DYNAMIC buffers, see fastdds_profiles.xml) with
      SYNCHRONOUS publication. A host of 16 gearbox + diagnostics pairs publishes ~350
      samples/s; asynchronously each one woke Fast DDS's publication thread, which cost

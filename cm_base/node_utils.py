@@ -26,10 +26,10 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
-from condition_monitoring_sim.messages import make_status, seconds_to_time
-from condition_monitoring_sim.params import ParameterError, token_matches
-from condition_monitoring_sim.status import AuditLog, AuditTask, Level, Status, status_name_of
-from condition_monitoring_sim.rosenv import prepare_ros_environment
+from cm_base.messages import make_status, seconds_to_time
+from cm_base.params import ParameterError, token_matches
+from cm_base.status import AuditLog, AuditTask, Level, Status, status_name_of
+from cm_base.rosenv import prepare_ros_environment
 
 
 _TYPES = {'string_array': Parameter.Type.STRING_ARRAY, 'double_array': Parameter.Type.DOUBLE_ARRAY}

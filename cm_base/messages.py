@@ -14,6 +14,8 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from cm_base.status import Level
+
 
 class LayoutError(ValueError):
     """A message does not follow the labelled-table layout; the text says why."""
@@ -113,7 +115,6 @@ def make_status(name, hardware_id, level, message, values):
     ``level`` is a status.Level (or its int, or 'OK' | 'WARN' | 'ERROR' | 'STALE');
     values is an ordered mapping, numbers kept exact (``value_text``).
     """
-    from condition_monitoring_sim.status import Level
     level = Level[level] if isinstance(level, str) else Level(level)
     st = DiagnosticStatus()
     st.level = bytes([int(level)])
@@ -126,7 +127,6 @@ def make_status(name, hardware_id, level, message, values):
 
 def level_name(level):
     """'OK' / 'WARN' / 'ERROR' / 'STALE' for a DiagnosticStatus level (bytes or int)."""
-    from condition_monitoring_sim.status import Level
     if isinstance(level, (bytes, bytearray)):
         level = level[0]
     try:

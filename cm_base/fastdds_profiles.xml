@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Fast DDS profile the package's processes load unless the user sets their own
-     (condition_monitoring_sim/rosenv.py). Sample buffers are allocated per sample and
+     (cm_base/rosenv.py). Sample buffers are allocated per sample and
      freed (DYNAMIC) instead of rmw_fastrtps' default pool that grows every buffer to the
      largest sample it ever held (PREALLOCATED_WITH_REALLOC): with that pool a stream
      mixing small and 11 MB blocks grew resident memory by ~11 MB per burst, without
