@@ -244,9 +244,9 @@ def energy_table(passes):
     fill at 30 Hz / 2 mm / 0.5 m/s under the 3 t drum (the setting whose crushing once made
     energy): work in = dissipated + change of stored and kinetic, to the residual."""
     sim = Simulation(Scene(wall=False), settings=Settings(30.0, 2.0, 0.5), audit=True)
-    print(f'energy audit, 0.4 m loose fill (1560 kg/m3), 30 Hz / 2 mm / 0.5 m/s, 3 t drum, '
-          f'kJ per pass: in = exciter + gravity + drive; dissipated = dampers + absorbed '
-          f'+ slip + rest shape (compaction, flow, crushing) + stiffness updates')
+    print('energy audit, 0.4 m loose fill (1560 kg/m3), 30 Hz / 2 mm / 0.5 m/s, 3 t drum, '
+          'kJ per pass: in = exciter + gravity + drive; dissipated = dampers + absorbed '
+          '+ slip + rest shape (compaction, flow, crushing) + stiffness updates')
     print(f'{"pass":>4} {"exciter":>8} {"gravity":>8} {"drive":>7} {"dampers":>8} '
           f'{"absorbed":>8} {"slip":>7} {"rest":>7} {"stiff":>6} {"scheme":>7} {"d_stored":>8} '
           f'{"d_kin":>6} {"residual":>9} {"closure":>8} {"DoC":>6} {"crushed":>8} {"rise mm":>7}')

@@ -288,7 +288,7 @@ class Simulation:
         self._passes_at_open = d.passes
 
     def _close_window(self):
-        b, d, g, k = self._buf, self.drum, self.grid, self._k
+        b, d, k = self._buf, self.drum, self._k
         b = {key: col[:k] for key, col in b.items()}
         self._k = 0
         vib = d.settings.amplitude_mm > 0

@@ -8,10 +8,9 @@ import argparse
 import importlib
 import sys
 
-from condition_monitoring_sim import __version__
-from cm_base.errors import CliError  # noqa: F401 (sub-commands import it here)
-from cm_base.errors import MissingDependency
+from cm_base.errors import CliError, MissingDependency
 from cm_base.paths import PathError
+from condition_monitoring_sim import __version__
 
 # area module -> registers its sub-commands
 COMMAND_MODULES = [

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from cm_base.executors import batching_executor
+from cm_base.messages import LayoutError, level_name, msg_to_scalars
 from cm_base.remote import local_dds_env, try_set_parameters, try_set_parameters_of_many
 from cm_base.rosenv import prepare_ros_environment
 from condition_monitoring_sim.node_host import HOSTABLE
@@ -291,7 +292,6 @@ class Watcher:
 
     # -- data ---------------------------------------------------------------
     def _on_table(self, store, ns, msg):
-        from cm_base.messages import LayoutError, msg_to_scalars
         try:
             values = msg_to_scalars(msg)
         except LayoutError:
@@ -301,7 +301,6 @@ class Watcher:
             store.setdefault(ns, []).append((t, values))
 
     def _on_diag(self, msg):
-        from cm_base.messages import level_name
         t = self.sim_time()
         for st in msg.status:
             values = {}

@@ -25,10 +25,12 @@ import sys
 import numpy as np
 
 from cm_base.errors import CliError
+from cm_base.messages import LayoutError, msg_to_table
 from cm_base.params import dataclass_defaults
 from diagnostics.monitor import MonitorConfig
 from diagnostics.node_params import TABLE
 from diagnostics.survey import coverage_words
+from recording.bag import BagError, BagReader
 
 _M = dataclass_defaults(MonitorConfig)   # the monitor's defaults, as the node's
 _N = TABLE.defaults()
@@ -88,8 +90,6 @@ def read_bag_table(path, topic=None):
     """(array, [column names], (rows,) message index) of every labelled sample block of
     ``topic`` in a bag (default: the first topic ending in gearbox/vibration); CliError
     if unusable."""
-    from cm_base.messages import LayoutError, msg_to_table
-    from recording.bag import BagError, BagReader
     try:
         with BagReader(path) as bag:
             names = [t.name for t in bag.topics() if t.type == 'std_msgs/msg/Float64MultiArray']

@@ -55,6 +55,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cm_base.errors import MissingDependency
+from cm_base.messages import LayoutError, msg_to_table
+from recording.bag import BagError, BagReader
 
 DEFAULT_CHUNK_S = 600.0          # a long bag is analysed in 10-minute tasks
 MIN_DRIFT_SPAN_DAYS = 1.0        # a slope over less than a day says nothing per day
@@ -163,7 +165,6 @@ def machine_of(topic, bag_path):
 def inspect_bag(path):
     """Task of pass 1: {'path', 'error', 'recoveries', 'streams': [{topic, machine,
     start_ns, end_ns, messages}]}; never raises for a bad bag."""
-    from recording.bag import BagError, BagReader
     out = {'path': path, 'error': None, 'recoveries': [], 'streams': []}
     try:
         with BagReader(path) as bag:
@@ -187,8 +188,6 @@ def inspect_bag(path):
 def read_stream(path, topic, from_ns=None, to_ns=None, keep_from_ns=None):
     """Sample blocks of ``topic`` with log time in [from_ns, to_ns): (table, names,
     time of the first sample logged at or after ``keep_from_ns``); table None if none."""
-    from cm_base.messages import LayoutError, msg_to_table
-    from recording.bag import BagReader
     blocks, names, keep_t = [], None, None
     with BagReader(path) as bag:
         for m in bag.messages([topic]):

@@ -5,6 +5,7 @@ import sys
 import time
 
 from cm_base.errors import CliError
+from cm_base.messages import LayoutError, msg_to_table
 from cm_base.paths import check_output, open_output
 from recording import typesupport
 from recording.bag import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError, BagReader, recover
@@ -157,7 +158,6 @@ def write_csv(messages, out):
     Labelled tables (cm_base.messages layout) stream one row
     per sample; any other message is flattened, one row per message.
     """
-    from cm_base.messages import LayoutError, msg_to_table
     writer = csv.writer(out)
     messages = iter(messages)
     first = next(messages, None)

@@ -10,7 +10,6 @@ comparison is asserted as a property over two wall limits, not as one
 number: the smart run is accepted under each limit, and every fixed setting
 either misses the target or breaks that limit.
 """
-import numpy as np
 import pytest
 
 from compactor_sim.controller import FixedController, SmartController

@@ -17,7 +17,6 @@ Two ways to restart "with the same parameters":
 import signal
 import time
 
-import pytest
 from conftest import wait_for
 from hardening_support import StatusWatcher, is_baseline_ok, mode_values
 

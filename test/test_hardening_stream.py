@@ -161,8 +161,8 @@ def test_odd_blocks_leave_a_raised_error_raised_and_are_counted(node_process, ro
         seen = mode_values(st[2])
         assert len(seen) >= 2 and all(np.min(np.abs(MODES_HZ * DROP - f)) / f < 0.04
                                       for f in seen.values()), seen
-        print(f'\nstream: ERROR kept through a half-spacing block, 4 duplicated 1.5 s blocks, '
-              f'a 1e300 block and 2 -> 4 kHz; counts '
+        print('\nstream: ERROR kept through a half-spacing block, 4 duplicated 1.5 s blocks, '
+              'a 1e300 block and 2 -> 4 kHz; counts '
               + ', '.join(f'{k}={v}' for k, v in sorted(st[2].items())
                           if k.startswith('bad_input') and v != '0'))
     finally:
@@ -260,7 +260,7 @@ def test_huge_blocks_are_refused_and_memory_stays_flat(node_process, ros_node):
             assert st, (sent, watcher.last(), diag.output()[-2000:])
             time.sleep(0.5)
             rss.append(rss_mb(diag.proc.pid))
-        print(f'\nhuge blocks (40 MB each, 2 a round): diagnostics RSS (MB) '
+        print('\nhuge blocks (40 MB each, 2 a round): diagnostics RSS (MB) '
               + ' -> '.join(f'{r:.0f}' for r in rss))
         assert _count(watcher.last(), 'block_too_large') == sent
         assert int(watcher.last()[2]['blocks_received']) == 0

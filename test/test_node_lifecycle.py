@@ -3,7 +3,6 @@ GetState (as `ros2 lifecycle set` and a lifecycle manager do), started autostart
 import os
 import time
 
-import pytest
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 
