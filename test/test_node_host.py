@@ -211,7 +211,7 @@ def test_host_executor_hands_over_every_queued_message_in_one_wait(rclpy_context
 def test_host_profile_replaces_the_packages_own_but_never_the_users(monkeypatch):
     """node_host publishes synchronously (rosenv.DDS_PROFILE_HOST): it takes its profile
     over the package's default one inherited from the runner, not over a user's file."""
-    from condition_monitoring_sim import rosenv
+    from cm_base import rosenv
     for k in rosenv._USER_DDS_CONFIG:
         monkeypatch.delenv(k, raising=False)
     assert rosenv.ensure_dds_profile() is True                  # the runner: the default
