@@ -20,7 +20,7 @@ def table(executable: str) -> ParameterTable:
     return TABLES[executable]
 
 
-def all_tables() -> list:
+def all_tables() -> list[ParameterTable]:
     """Every table, in the README's order."""
     return list(TABLES.values())
 
