@@ -19,7 +19,7 @@ from typing import Optional
 
 import numpy as np
 
-from condition_monitoring_sim.errors import MissingDependency
+from cm_base.errors import MissingDependency
 
 UFF_SUFFIXES = ('.uff', '.unv')
 FUNC_TIME, FUNC_FRF, FUNC_PSD = 1, 4, 9   # dataset 58 function types

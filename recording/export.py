@@ -2,7 +2,7 @@
 
 Messages are decoded from the bag's own schemas (:mod:`recording.schemas`), so any
 type exports, installed here or not. Labelled Float64MultiArray tables (sample
-blocks, condition_monitoring_sim.messages layout) give one row per sample with the
+blocks, cm_base.messages layout) give one row per sample with the
 channel names as columns; any other type one row per message, its fields flattened
 with dotted names (``linear_acceleration.x``, ``position.0``) after the log time:
 ``log_time_s`` in a CSV (exact decimal text), ``log_time_ns`` (int64) in Parquet.
@@ -14,8 +14,8 @@ from typing import Iterable, Optional
 
 import numpy as np
 
-from condition_monitoring_sim.errors import MissingDependency
-from condition_monitoring_sim.messages import LayoutError, msg_to_table
+from cm_base.errors import MissingDependency
+from cm_base.messages import LayoutError, msg_to_table
 from recording.bag import BagError, BagMessage
 from recording.schemas import SchemaDecoder, flatten
 
