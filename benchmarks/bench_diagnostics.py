@@ -36,9 +36,12 @@ Tables printed:
     gap), forcing lines taken as modes, false alarms per healthy hour against the
     design rate, the delay to flag 1, 2 and 5 σ_w shifts against Lorden's bound, CPU
     per stream second.
-10. (--sensor: this table only, ~3 min) sensor faults on one channel of a scipy chain:
-    the fault named % of health blocks, time to name, blocks naming a healthy channel,
-    windows claiming a stiffness change.
+10. (--sensor: this table only; --quick, --workers N) sensor faults on one channel of
+    five systems of benchmarks/systems.py (two non-stationary, two held out, printed
+    apart), fed as cm_sim analyze feeds a CSV: the fault named % of its windows, time to
+    name, windows naming a healthy channel, windows claiming a stiffness change, true
+    modes still tracked; then a real stiffness loss during a sensor fault: flagged after
+    how long, the sensor still named.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
@@ -987,50 +990,202 @@ def table_systems(quick, workers=2, skip_opensees=False):
 
 
 # --------------------------------------------------------------------- table 10
-def table_sensor_faults(full=False, duration_s=120.0, span_s=(40.0, 110.0)):
-    """Table 10: sensor faults (diagnostics/sensor_health.py) on scipy chains, output-only:
-    each fault of synthetic.SENSOR_FAULTS on one channel over ``span_s``, the stream fed
-    in 0.5 s blocks to the monitor as cm_sim analyze feeds it. Named %: health blocks
-    naming the fault on its channel, of those from 5 s after the onset to the end of the
-    fault; time to name (s of stream after the onset); wrong: blocks naming a healthy
-    channel; claims: windows at WARN/ERROR that are not blind (a stiffness change)."""
-    from diagnostics.record import condition_record, dropped_before
-    from diagnostics.synthetic import SENSOR_FAULTS, inject_sensor_fault
-    systems = [('6-mass chain 100 Hz', 6, 100.0, 6e3)]
-    if full:
-        systems.append(('4-mass chain 200 Hz', 4, 200.0, 2e4))
-    kinds = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 'gain step',
-             'gain x10': 'gain step', 'clipping': 'clipping', 'spikes': 'spikes',
-             'hum': 'hum', 'nan': 'missing'}
-    print('\nTable 10: sensor faults on one channel (ch 1), named and set aside; '
-          f'{duration_s:g} s streams, fault {span_s[0]:g}-{span_s[1]:g} s')
-    print(f"{'system':<22} {'fault':<10} {'named %':>8} {'to name s':>9} {'wrong':>6} "
-          f"{'claims':>7}")
-    for label, n, fs, k in systems:
-        f_hz, phi = chain_modal(n, fs, 0.02, k)
-        y0 = modal_stream(fs, duration_s, f_hz, 0.02, phi, 0.05, seed=11)
-        t = np.arange(len(y0)) / fs
-        names = [f'ch{i}' for i in range(n)]
-        for kind in ('none',) + SENSOR_FAULTS:
-            y = y0 if kind == 'none' else inject_sensor_fault(t, y0, 1, kind, span_s)
-            keep, _ = condition_record(t, y, names)
-            miss, tk, yk = dropped_before(y, keep), t[keep], y[keep]
-            mon = ModalMonitor(n, False, MonitorConfig(sample_rate_hz=fs), channel_names=names)
-            block, named, total, wrong, first, res = int(0.5 * fs), 0, 0, 0, None, []
-            for a in range(0, len(tk), block):
-                res += mon.add(yk[a:a + block], tk[a], miss[a:a + block].sum(axis=0))
-                now = {c: f.kind for c, f in mon.health.faults.items()}
-                t_b = tk[min(a + block, len(tk)) - 1]
-                wrong += any(c != 1 for c in now)
-                if kind != 'none' and now.get(1) == kinds[kind]:
-                    first = t_b if first is None else first
-                    named += span_s[0] + 5.0 <= t_b < span_s[1]
-                total += kind != 'none' and span_s[0] + 5.0 <= t_b < span_s[1]
-            claims = sum(r.level != OK and not r.blind for r in res)
-            pct = f'{100.0 * named / total:.1f}' if total else '-'
-            delay = '-' if first is None else f'{first - span_s[0]:.1f}'
-            print(f'{label:<22} {kind:<10} {pct:>8} {delay:>9} {wrong:>6} {claims:>7}',
-                  flush=True)
+# Table 10's systems (benchmarks/systems.py names): healthy, independent of the project's
+# simulators, at least 3 sensors (a gain step needs 3); the level-cycled chain and the
+# traffic-loaded deck are the non-stationary ones
+SENSOR_SYSTEMS = ('8-mass chain, 30 min', '6-mass chain, level x10', '4-storey frame (OpenSees)',
+                  'steel plate + 2 motor lines', 'two-span deck, traffic (OpenSees)')
+SENSOR_FAULT_KIND = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 'gain step',
+                     'gain x10': 'gain step', 'clipping': 'clipping', 'spikes': 'spikes',
+                     'hum': 'hum', 'nan': 'missing', 'missing rows': None}
+SENSOR_DAMAGE_FAULTS = ('gain x10', 'constant')    # a real stiffness loss during these
+SENSOR_DAMAGE_FACTOR = 0.85                        # every stiffness x0.85: modes -7.8 %
+_SENSOR_LENGTH_HINT = {'4-storey frame (OpenSees)': 3.0, '6-mass chain, level x10': 2.0,
+                       'two-span deck, traffic (OpenSees)': 2.0}   # relative CPU per record
+SENSOR_SETTLE_S = 5.0        # named % counts the windows ending this long after the onset
+_SENSOR_CACHE = {}
+
+
+def _sensor_record(name, quick, damaged=False, seed=5):
+    """(system, times s, samples (n, sensors), fault span s, stiffness change s or None,
+    baseline-ready s) of one table-10 system: healthy for the baseline and one window, a
+    fault span of 6 windows (3 with --quick, at least 30 s), then EVIDENCE_S and 1.5
+    windows to re-admit the channel.
+    The baseline-ready time comes from a first healthy run (cached per process)."""
+    from diagnostics.sensor_health import EVIDENCE_S
+    from systems import build_systems
+    key = (name, quick, damaged)
+    if key in _SENSOR_CACHE:
+        return _SENSOR_CACHE[key]
+    if 'systems' not in _SENSOR_CACHE:
+        _SENSOR_CACHE['systems'] = {s.name: s for s in build_systems()[0]}
+    system = _SENSOR_CACHE['systems'][name]
+    fs, W = system.sample_rate_hz, system.window_s
+    ready = _SENSOR_CACHE.get(('ready', name))
+    if ready is None:
+        probe = system.stream(seed)
+        mon = ModalMonitor(system.n_sensors, False, MonitorConfig(sample_rate_hz=fs,
+                                                                  window_s=W))
+        block = int(round(0.5 * fs))
+        while ready is None and probe.time_s < 20 * W:
+            t0 = probe.time_s
+            for r in mon.add(probe.step(block), t0):
+                ready = r.t_end_s if r.report.baseline_ready and ready is None else ready
+        ready = ready if ready is not None else 20 * W
+        _SENSOR_CACHE[('ready', name)] = ready
+    start = np.ceil(ready + W)
+    span = (start, start + max(30.0, (3 if quick else 6) * W))
+    change = span[0] + 0.4 * (span[1] - span[0]) if damaged else None
+    stream = system.stream(seed)
+    # after the fault: counts over EVIDENCE_S forget it, then a window to re-admit it
+    n = int(round((span[1] + EVIDENCE_S + 1.5 * W) * fs))
+    if change is None:
+        y = stream.step(n)
+    else:
+        k = int(round(change * fs))
+        first = stream.step(k)
+        stream.set_stiffness_factor(SENSOR_DAMAGE_FACTOR)
+        y = np.vstack([first, stream.step(n - k)])
+    out = (system, np.arange(n) / fs, y, span, change, ready)
+    _SENSOR_CACHE[key] = out
+    return out
+
+
+def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
+    """Table 10's figures for one system and fault (``kind`` of SENSOR_FAULT_KIND or
+    'none') on ``channel``, the record conditioned and fed as cm_sim analyze does
+    (diagnostics/record.py: 0.5 s blocks, gaps told). A plain function of its arguments
+    (run in a worker process)."""
+    from diagnostics.cli import CSV_BLOCK_S
+    from diagnostics.record import condition_record, dropped_before, feed_record
+    from diagnostics.synthetic import inject_sensor_fault
+    logging.disable(logging.WARNING)
+    warnings.filterwarnings('ignore')
+    system, t, y, span, change, ready = _sensor_record(name, quick, damaged)
+    fs, W = system.sample_rate_hz, system.window_s
+    names = [f'ch{i}' for i in range(system.n_sensors)]
+    keep_rows = np.ones(len(t), dtype=bool)
+    if kind == 'missing rows':      # 2 % of the span's rows lost, in 0.1 s runs
+        run = max(1, int(round(0.1 * fs)))
+        a, b = int(span[0] * fs), int(span[1] * fs)
+        for s0 in np.linspace(a, b - run, max(1, int(0.02 * (b - a) / run))).astype(int):
+            keep_rows[s0:s0 + run] = False
+    elif kind != 'none':
+        y = inject_sensor_fault(t, y, channel, kind, span)
+    t, y = t[keep_rows], y[keep_rows]
+    keep, _ = condition_record(t, y, names)
+    tk, yk = t[keep], y[keep]
+    block_id = np.rint((tk - tk[0]) * fs).astype(np.int64) // max(1, round(CSV_BLOCK_S * fs))
+    mon = ModalMonitor(system.n_sensors, False, MonitorConfig(sample_rate_hz=fs, window_s=W),
+                       channel_names=names)
+    c0 = time.process_time()
+    res = feed_record(mon, tk, yk, block_id, dropped_before(y, keep))
+    cpu = time.process_time() - c0
+    want = SENSOR_FAULT_KIND.get(kind)
+    tag = f'sensor {names[channel]}: {want}'
+    true = np.asarray(system.true_hz)
+    in_fault = [r for r in res if span[0] + SENSOR_SETTLE_S <= r.t_end_s <= span[1]]
+    named = [any(s.startswith(tag) for s in r.sensor_faults) for r in in_fault]
+    first = next((r.t_end_s for r in res if r.t_end_s >= span[0]
+                  and any(s.startswith(tag) for s in r.sensor_faults)), None)
+    tracked = []
+    for r in in_fault:
+        f = np.array([m.freq_hz for m in r.report.modes if not m.is_new and m.missed == 0
+                      and np.isfinite(m.freq_hz)])
+        tracked.append(sum(bool(len(f)) and np.min(np.abs(f - f0)) <= 0.02 * f0 for f0 in true))
+    after = [r for r in res if change is not None and r.t_end_s >= change]
+    flag = next((r.t_end_s for r in after if r.level != OK and not r.blind), None)
+    return dict(name=name, kind=kind, held_out=system.held_out, fs=fs, window_s=W,
+                n_sensors=system.n_sensors, n_modes=len(true), ready=ready, span=span,
+                change=change, windows=len(in_fault),
+                named=100.0 * np.mean(named) if named and want else None,
+                to_name=None if first is None or not want else first - span[0],
+                wrong=sum(any(not s.startswith(f'sensor {names[channel]}:')
+                              for s in r.sensor_faults) for r in res),
+                claims=sum(r.level != OK and not r.blind and (change is None
+                                                              or r.t_end_s < change)
+                           for r in res),
+                tracked=float(np.mean(tracked)) if tracked else float('nan'),
+                back=channel not in mon.health.faults,
+                flag_delay=None if flag is None else flag - change,
+                end_level=NAMES[res[-1].level] if res else '-',
+                named_after=(100.0 * np.mean([any(s.startswith(tag) for s in r.sensor_faults)
+                                              for r in after if r.t_end_s <= span[1]])
+                             if after and want else None),
+                cpu_per_s=cpu / max(1e-9, tk[-1] - tk[0]))
+
+
+def table_sensor_faults(quick=False, workers=2):
+    """Table 10 (--sensor): each fault of SENSOR_FAULT_KIND on one channel (ch1) of the
+    SENSOR_SYSTEMS, output-only, fed as cm_sim analyze feeds a CSV; then the same
+    systems with a real stiffness loss during a sensor fault. Per case: named % of the
+    fault's windows (from SENSOR_SETTLE_S after its onset to its end) naming the fault on
+    its channel, the time to name it (s of stream after the onset, to the first window
+    naming it), windows naming a healthy channel, windows at WARN/ERROR not blind (a
+    stiffness change claimed; with damage: before the loss only), mean true modes
+    tracked within 2 % in the fault's windows against the healthy run's, the channel
+    re-admitted by the end. Returns the rows."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    t0 = time.perf_counter()
+    # --quick: the four systems without the plate (at 1 kHz the dearest), one damage fault
+    names = [s for s in SENSOR_SYSTEMS if not quick or 'plate' not in s]
+    jobs = [(s, k, quick, False) for s in names for k in ('none',) + tuple(SENSOR_FAULT_KIND)]
+    jobs += [(s, k, quick, True) for s in names
+             for k in (SENSOR_DAMAGE_FAULTS[:1] if quick else SENSOR_DAMAGE_FAULTS)]
+    # the longest records first, so that the processes finish together
+    jobs.sort(key=lambda j: -_SENSOR_LENGTH_HINT.get(j[0], 1.0))
+    rows = [None] * len(jobs)
+    with ProcessPoolExecutor(max(1, workers)) as pool:
+        futs = {pool.submit(sensor_fault_row, *j): i for i, j in enumerate(jobs)}
+        for f in as_completed(futs):
+            rows[futs[f]] = r = f.result()
+            print(f"   ({r['name']}, {r['kind']}{', damage' if r['change'] else ''}: "
+                  f'{time.perf_counter() - t0:.0f} s)', file=sys.stderr, flush=True)
+    print(f'\nTable 10: sensor faults on one channel (ch1), named and set aside, output-only, '
+          f'fed as cm_sim analyze feeds a CSV{" (--quick: 3-window fault spans)" if quick else ""}')
+    healthy = {r['name']: r for r in rows if r['kind'] == 'none' and not r['change']}
+    hdr = (f"   {'system':<34} {'fault':<12} {'named %':>8} {'to name s':>9} {'healthy ch':>10} "
+           f"{'claims':>7} {'modes':>11} {'back':>5}")
+    for held in (False, True):
+        part = [r for r in rows if r['held_out'] == held and not r['change']]
+        if not part:
+            continue
+        print(('\n   HELD OUT (never used for tuning)' if held else '\n   tuning set') + ':')
+        for name in dict.fromkeys(r['name'] for r in part):
+            h = healthy[name]
+            print(f"   {name}: {h['fs']:g} Hz, {h['n_sensors']} sensors, {h['n_modes']} modes, "
+                  f"window {h['window_s']:g} s, baseline at {h['ready']:.0f} s, fault "
+                  f"{h['span'][0]:.0f}-{h['span'][1]:.0f} s ({h['windows']} windows), "
+                  f"CPU {h['cpu_per_s']:.3f} s/s")
+        print(hdr)
+        print('   ' + '-' * (len(hdr) - 3))
+        for r in part:
+            h = healthy[r['name']]
+            pct = '-' if r['named'] is None else f"{r['named']:.1f}"
+            delay = '-' if r['to_name'] is None else f"{r['to_name']:.1f}"
+            modes = f"{r['tracked']:.1f}/{h['tracked']:.1f}"
+            print(f"   {r['name'][:34]:<34} {r['kind']:<12} {pct:>8} {delay:>9} {r['wrong']:>10} "
+                  f"{r['claims']:>7} {modes:>11} {'yes' if r['back'] else 'no':>5}")
+    print(f'\n   with a real stiffness loss (every stiffness x{SENSOR_DAMAGE_FACTOR:g}) 40 % into '
+          'the fault span:')
+    hdr2 = (f"   {'system':<34} {'fault':<12} {'flagged after s':>15} {'end level':>9} "
+            f"{'still named %':>13} {'healthy ch':>10} {'claims before':>13}")
+    print(hdr2)
+    print('   ' + '-' * (len(hdr2) - 3))
+    for r in (r for r in rows if r['change']):
+        flag = '-' if r['flag_delay'] is None else f"{r['flag_delay']:.1f}"
+        still = '-' if r['named_after'] is None else f"{r['named_after']:.0f}"
+        print(f"   {r['name'][:34]:<34} {r['kind']:<12} {flag:>15} {r['end_level']:>9} "
+              f"{still:>13} {r['wrong']:>10} {r['claims']:>13}")
+    print('   (named %: windows of the fault naming it on ch1, target >= 95; healthy ch: '
+          'windows naming another channel, target 0; claims: windows at WARN/ERROR not '
+          'blind, target 0 (the none row: the healthy run); modes: true modes tracked within '
+          '2 % per fault window, mean, against the healthy run over the same span; back: ch1 '
+          're-admitted by the end; missing rows: 2 % of the rows lost on every channel, '
+          'gaps, no sensor to name; flagged after: the first non-blind WARN/ERROR window '
+          'after the loss, s of stream)')
+    print(f'   wall time {time.perf_counter() - t0:.0f} s with {max(1, workers)} worker(s)')
+    return rows
 
 
 def main(argv=None):
@@ -1062,8 +1217,9 @@ def main(argv=None):
     ap.add_argument('--sequential', action='store_true',
                     help='table 8 only: the sequential test\'s delays and CPU (a few minutes)')
     ap.add_argument('--sensor', action='store_true',
-                    help='table 10 only: sensor faults named and set aside (~3 min; with '
-                         '--full a second system)')
+                    help='table 10 only: sensor faults named and set aside on the systems '
+                         'of SENSOR_SYSTEMS, then during a stiffness loss (--quick: shorter '
+                         'fault spans, one damage fault; --workers N processes)')
     a = ap.parse_args(argv)
     if a.hop_s is not None and not 0.05 <= a.hop_s <= 60.0:
         ap.error(f'--hop-s {a.hop_s:g}: expected 0.05-60 s')
@@ -1118,7 +1274,7 @@ def main(argv=None):
         print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
         return 0 if rows9 else 1
     if a.sensor:
-        table_sensor_faults(full=a.full)
+        table_sensor_faults(a.quick, a.workers)
         print(f'\ntotal {time.perf_counter() - t_all:.0f} s')
         return 0
     if a.sequential:

@@ -9,8 +9,9 @@ and one row per sample. The same streaming monitor as the ``diagnostics`` node
 runs over it (same defaults), window by window, and a table of the windows is
 printed: stream time, level, tracked mode frequencies and shifts.
 
-Missing samples are gaps (diagnostics/record.py): rows absent or holding a NaN/inf in
-the time or a used channel are left out, the rate comes from the whole record's
+Missing samples are gaps (diagnostics/record.py): rows absent, or with a NaN/inf time
+or no finite used channel, are left out; a NaN/inf in one channel is a gap of that
+channel only (the others keep their sample); the rate comes from the whole record's
 spacing, and what each channel misses (samples, % and gaps) is said on stderr and, with
 ``--json``, in a first line ``{"missing": ...}``. The monitor is fed block by block as
 the node is (a bag's messages; a CSV in CSV_BLOCK_S blocks), so per-block checks such
@@ -164,8 +165,8 @@ def cmd_analyze(args):
         raise CliError(f'{args.csv}: {exc}') from None
     if np.count_nonzero(keep) < 2:
         worst = max(gaps.channels, key=lambda c: gaps.channels[c][0])
-        raise CliError(f'{args.csv}: no rows left without NaN/inf ({worst} misses '
-                       f'{gaps.channels[worst][1]:.1f} % of its samples)')
+        raise CliError(f'{args.csv}: fewer than two rows with a finite sample ({worst} '
+                       f'misses {gaps.channels[worst][1]:.1f} % of its samples)')
     if gaps.any():
         print(f'{args.csv}: {gaps.line()}', file=sys.stderr)
     fs = gaps.sample_rate_hz

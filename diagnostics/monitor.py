@@ -39,6 +39,7 @@ from diagnostics.harmonics import HarmonicRecogniser, harmonic_words
 from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.sensor_health import SensorHealth
 from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
+from diagnostics.stream import fill_channel_gaps
 from diagnostics.survey import (SURVEY_SEGMENTS, SpectralSurvey, coverage,
                                 window_needed_s)
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
@@ -560,6 +561,7 @@ class ModalMonitor:
             setattr(new, name, getattr(self, name))
         # the automatic window choice is for a baseline still to be learnt
         new._survey_pending = new._survey_pending and not tracker.baseline_ready
+        new.health.origin_s = self.health.origin_s     # onsets from the stream's start
         new.reset_stream()
         return new
 
@@ -593,14 +595,22 @@ class ModalMonitor:
         """Append samples (n, n_channels); ``t_first_s`` is the first sample's time (s;
         default: continuous with the previous block); ``missing`` (n_channels,): samples
         of each channel dropped as NaN/inf just before this block (sensor health counts
-        them). Returns the WindowResults completed by this block (often none)."""
+        them). A NaN/inf in ``block`` is a gap of that channel only (stream.
+        fill_channel_gaps), counted as missing too. Returns the WindowResults completed
+        by this block (often none)."""
         fs = self.cfg.sample_rate_hz
         results = []
         # Feed in pieces so that each hop is analysed exactly at its boundary.
-        block = np.asarray(block, dtype=np.float64)
+        # a NaN/inf sample is a gap on its channel only: bridged for the spectra, told
+        # to sensor health as missing (which sets the channel aside while it keeps missing)
+        block, lost = fill_channel_gaps(block, self._last_value)
+        if lost.any():
+            missing = lost if missing is None else np.asarray(missing) + lost
         if t_first_s is None and self._start_samples:
             t_first_s = self._samples_in / fs   # the accumulator's clock misses the left-out
         self._samples_in += len(block)
+        if self.health.origin_s is None and len(block):   # onsets are said from here,
+            self.health.origin_s = t_first_s or 0.0        # not from after the hop_phase
         if self._skip and len(block):          # hop_phase: this part is left out
             k = min(self._skip, len(block))
             self._skip -= k

@@ -6,8 +6,10 @@ refuse the record nor a change of rate:
 
 * ``condition_record`` takes the sample rate from the whole record's spacing (the
   longest gap-free piece gives the step, every spacing is then a whole number of steps,
-  and the rate is those steps over the record's span), drops every row with a NaN/inf
-  in its time or a used channel, and counts per channel what is missing (``Missing``);
+  and the rate is those steps over the record's span), drops the rows with a NaN/inf
+  time or no finite used channel, and counts per channel what is missing (``Missing``);
+  a NaN/inf in one channel of a row is a gap of that channel only (the monitor bridges
+  it, stream.fill_channel_gaps): the other channels keep their sample;
 * ``feed_record`` gives the kept rows to the monitor in blocks, as the diagnostics node
   is given them, with ``ModalMonitor.gap`` at every gap, so that per-block checks (the
   silent or constant channel) judge the same data the same way offline and live.
@@ -28,7 +30,8 @@ class Missing:
     """What a record misses, per channel.
 
     ``expected_samples``: samples its span holds at ``sample_rate_hz`` (Hz);
-    ``rows_dropped``: rows present but with a NaN/inf in the time or a used channel;
+    ``rows_dropped``: rows present but with a NaN/inf time or every used channel NaN/inf
+    (a NaN/inf in some channels only is a gap of those channels, the row is kept);
     ``channels``: name -> (missing samples: absent or non-finite, % of expected, gaps:
     runs of consecutive missing samples)."""
     sample_rate_hz: float
@@ -47,7 +50,8 @@ class Missing:
         text = ', '.join(f'{c} {n} ({p:.2f} %, {g} gap{"s" * (g != 1)})'
                          for n, p, g, c in worst)
         return (f'missing samples, analysed as gaps at {self.sample_rate_hz:.6g} Hz: {text}'
-                f' of {self.expected_samples}; {self.rows_dropped} row(s) with NaN/inf dropped')
+                f' of {self.expected_samples} (each a gap of its channel only); '
+                f'{self.rows_dropped} row(s) without a finite time or sample dropped')
 
     def as_dict(self) -> dict:
         """JSON-ready: the rate, the counts and every channel's samples, % and gaps."""
@@ -93,7 +97,8 @@ def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
     Parameters
     ----------
     t : (n,) sample times (s); a NaN/inf time drops its row.
-    values : (n, c) the used channels' samples; a NaN/inf drops its row.
+    values : (n, c) the used channels' samples; a NaN/inf is a gap of its channel, a
+        row with no finite sample is dropped.
     names : the c channel names.
 
     Returns
@@ -116,7 +121,7 @@ def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
         n = expected - len(present)
         channels[name] = (n, 100.0 * n / expected, _gaps(present, expected - 1))
     keep = np.zeros(len(t), dtype=bool)
-    keep[np.flatnonzero(timed)] = finite.all(axis=1)
+    keep[np.flatnonzero(timed)] = finite.any(axis=1)
     return keep, Missing(rate, expected, int(len(t) - np.count_nonzero(keep)), channels)
 
 

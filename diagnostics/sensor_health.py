@@ -79,7 +79,8 @@ class Fault:
     stage's sample count at the end of the last block it held in, ``suspect_from_t_s``
     the earliest time its samples may have been faulty: the onset of a step, and
     EVIDENCE_S before it for conditions counted over that span (their first events
-    came earlier than the naming)."""
+    came earlier than the naming); ``origin_s`` the stream time of the stream's first
+    sample (s), from which the text gives the onset."""
     channel: int
     name: str
     kind: str
@@ -87,11 +88,18 @@ class Fault:
     onset_t_s: float
     last_sample: int
     suspect_from_t_s: float = float('nan')
+    origin_s: float = 0.0
+
+    @property
+    def onset_from_start_s(self) -> float:
+        """The onset in s from the start of the stream (or record)."""
+        return self.onset_t_s - self.origin_s
 
     def text(self) -> str:
-        """``sensor <name>: <kind> <detail> at <onset> s``."""
+        """``sensor <name>: <kind> <detail> at <onset> s``, the onset in s from the start
+        of the stream (live stamps are epoch seconds, which no one reads as a time)."""
         return f'sensor {self.name}: {self.kind}{" " + self.detail if self.detail else ""}' \
-               f' at {self.onset_t_s:.1f} s'
+               f' at {self.onset_from_start_s:.1f} s'
 
 
 def _robust_sigma(x: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -135,6 +143,7 @@ class SensorHealth:
         self._buf, self._buf_missing = [], np.zeros(self.n, dtype=np.int64)
         self._buf_t = None
         self.samples = 0                      # samples judged so far
+        self.origin_s = None                  # the stream's first sample time (s)
         self.blocks = 0
         self.faults = {}                      # channel -> Fault, while reported
         self.named = collections.Counter()    # (channel, kind) -> times a fault was named
@@ -152,6 +161,8 @@ class SensorHealth:
             return
         if self._buf_t is None:
             self._buf_t = (t_first_s if t_first_s is not None else self.samples / self.fs)
+        if self.origin_s is None or self._buf_t < self.origin_s:   # later: a restart
+            self.origin_s = self._buf_t
         self._buf.append(block)
         have = sum(len(b) for b in self._buf)
         if have < self.block:
@@ -216,7 +227,7 @@ class SensorHealth:
                 step = kind in ('gain step', 'dropout', 'constant')
                 onset = self._beyond_t[c] if kind in ('gain step', 'dropout') else t_s
                 self.faults[c] = Fault(c, self.names[c], kind, detail, onset, self.samples,
-                                       onset if step else t_s - EVIDENCE_S)
+                                       onset if step else t_s - EVIDENCE_S, self.origin_s)
                 self.named[(c, kind)] += 1
             else:
                 old.last_sample = self.samples

@@ -58,6 +58,38 @@ def block_rate_hz(t: np.ndarray, min_steps: int = MIN_RATE_STEPS) -> Optional[fl
     return (b - a - 1) / float(t[b - 1] - t[a])
 
 
+def fill_channel_gaps(block: np.ndarray, last_row: Optional[np.ndarray] = None) -> tuple:
+    """NaN/inf samples as gaps of their own channel only, for spectra that need every
+    sample: the other channels keep all their samples at those times.
+
+    Parameters
+    ----------
+    block : (n, channels) samples, NaN/inf where a channel missed one.
+    last_row : (channels,) the previous block's last (finite) samples, or None.
+
+    Returns
+    -------
+    (block with each missing sample bridged by a straight line between its channel's
+    finite samples either side: flat beyond the last one, from ``last_row`` before the
+    first, 0 for a channel with neither; (channels,) int missing samples per channel).
+    Sensor health counts them as missing and sets a channel that keeps missing aside
+    from the identification, so bridged samples do not stand in for its data for long.
+    """
+    block = np.asarray(block, dtype=np.float64)
+    bad = ~np.isfinite(block)
+    counts = np.count_nonzero(bad, axis=0)
+    if not counts.any():
+        return block, counts
+    out = block.copy()
+    idx = np.arange(len(block))
+    for c in np.flatnonzero(counts):
+        xs, ys = idx[~bad[:, c]], block[~bad[:, c], c]
+        if last_row is not None and np.isfinite(last_row[c]):
+            xs, ys = np.r_[-1, xs], np.r_[last_row[c], ys]
+        out[bad[:, c], c] = np.interp(idx[bad[:, c]], xs, ys) if len(xs) else 0.0
+    return out, counts
+
+
 def _close(rate_hz: float, ref_hz: float) -> bool:
     return abs(rate_hz - ref_hz) <= RATE_TOLERANCE * ref_hz
 
