@@ -66,11 +66,12 @@ def test_nan_rows_in_one_channel_are_gaps_named_with_their_share(record, tmp_pat
     runs = 1 + int(np.count_nonzero(np.diff(bad) > 1))   # gaps: runs of adjacent NaN rows
     assert missing['channels']['x1'] == {'samples': len(bad), 'percent': pytest.approx(0.5),
                                          'gaps': runs}
-    assert missing['channels']['x0']['samples'] == 0 and missing['rows_dropped'] == len(bad)
+    assert missing['channels']['x0']['samples'] == 0 and missing['rows_dropped'] == 0
     assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
     assert f'x1 {len(bad)} (0.50 %' in res.stderr and len(res.stderr.strip().splitlines()) == 1
-    # every gap costs a partial segment: most windows are still analysed
-    assert len(windows) > 0.6 * len(clean_windows)
+    # a gap of x1 only: x0 and x2 keep every sample, so no segment is lost and every
+    # window of the clean record is analysed, at the same times
+    assert [w['t_end_s'] for w in windows] == [w['t_end_s'] for w in clean_windows]
     freqs, _ = _summary_freqs(path)
     for f in f_true:
         assert abs(_nearest(freqs, f) - f) / f < 0.01, (f, freqs)
@@ -154,7 +155,8 @@ def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record
     missing, windows, res = _json(tmp_path / 'gappy.mcap')
     nan_kept = int(np.count_nonzero(np.isnan(y[kept, 0])))
     assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
-    assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == nan_kept
+    # a NaN is a gap of x0 only: its rows stay for x1 and x2
+    assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == 0
     assert missing['channels']['x1'] == {'samples': 50 * lost,
                                          'percent': pytest.approx(100 * 50 * lost / len(t)),
                                          'gaps': lost}

@@ -23,6 +23,7 @@ from diagnostics.detector import OK
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.record import condition_record, dropped_before, feed_record
 from diagnostics.sensor_health import EVIDENCE_S, SensorHealth
+from diagnostics.stream import fill_channel_gaps
 from diagnostics.synthetic import inject_sensor_fault
 
 FS = 100.0
@@ -52,31 +53,34 @@ def inject(t, y, kind):
     return inject_sensor_fault(t, y, CH, kind, FAULT_S)
 
 
-def health_run(t, y):
-    """Feed SensorHealth as the monitor does (NaN rows dropped, counted per channel);
-    returns [(block end time s, {channel: kind})]."""
+def health_run(t, y, t0_s=0.0):
+    """Feed SensorHealth as the monitor does (a NaN a gap of its channel: bridged,
+    counted as missing), times from ``t0_s``; returns [(block end time s, {channel:
+    kind})] and the SensorHealth."""
     keep, _ = condition_record(t, y, NAMES)
     missing = dropped_before(y, keep)
-    tk, yk = t[keep], y[keep]
+    tk, yk = t[keep] + t0_s, y[keep]
     h = SensorHealth(NAMES, FS)
-    out = []
+    out, last = [], None
     for a in range(0, len(tk), BLOCK):
-        h.add(yk[a:a + BLOCK], tk[a], missing[a:a + BLOCK].sum(axis=0))
-        out.append((tk[min(a + BLOCK, len(tk)) - 1],
+        block, lost = fill_channel_gaps(yk[a:a + BLOCK], last)
+        last = block[-1]
+        h.add(block, tk[a], missing[a:a + BLOCK].sum(axis=0) + lost)
+        out.append((tk[min(a + BLOCK, len(tk)) - 1] - t0_s,
                     {c: f.kind for c, f in h.faults.items()}))
-    return out
+    return out, h
 
 
 def test_a_healthy_record_names_no_channel(record):
     t, y, _ = record
-    named = [(round(s, 1), f) for s, f in health_run(t, y) if f]
+    named = [(round(s, 1), f) for s, f in health_run(t, y)[0] if f]
     assert named == []
 
 
 @pytest.mark.parametrize('kind', list(KINDS))
 def test_each_fault_is_named_on_its_channel_only(record, kind):
     t, y, _ = record
-    out = health_run(t, inject(t, y, kind))
+    out = health_run(t, inject(t, y, kind))[0]
     during = [f for s, f in out if FAULT_S[0] + DETECT_S <= s < FAULT_S[1]]
     named = sum(f.get(CH) == KINDS[kind] for f in during)
     others = sum(any(c != CH for c in f) for s, f in out)
@@ -87,13 +91,39 @@ def test_each_fault_is_named_on_its_channel_only(record, kind):
     assert all(not f for s, f in out if s >= FAULT_S[1] + 2 * EVIDENCE_S + 1.0), kind
 
 
+def test_onsets_are_said_in_seconds_from_the_start_of_the_stream(record):
+    """Epoch stamps (as live): a gain step at 60 s reads 'at 60.0 s' (its first block),
+    not the epoch time; through the monitor too, whose hop_phase leaves its first
+    samples out of the windows but not out of the clock (the stream starts at its first
+    sample given)."""
+    t, y, _ = record
+    y = inject(t, y, 'gain x10')
+    n = int(100.0 * FS)
+    _, h = health_run(t[:n], y[:n], t0_s=1.7e9)
+    texts = h.texts()
+    assert len(texts) == 1 and texts[0].startswith(f'sensor ch{CH}: gain step x') \
+        and texts[0].endswith(' at 60.0 s'), texts
+    mon = ModalMonitor(N_CH, False, MonitorConfig(sample_rate_hz=FS, hop_phase=0.5),
+                       channel_names=NAMES)
+    seen = set()
+    for a in range(0, int(100.0 * FS), BLOCK):
+        for r in mon.add(y[a:a + BLOCK], 1.7e9 + t[a]):
+            seen.update(r.sensor_faults)
+    # its health blocks start after the left-out samples: the onset is the first one
+    # holding the step, within a block (0.5 s) of 60 s
+    assert mon.health.origin_s == 1.7e9 and len(seen) == 1, seen
+    text = seen.pop()
+    assert text.startswith(f'sensor ch{CH}: gain step x') and text.endswith(' s'), text
+    assert abs(float(text.split(' at ')[1][:-2]) - 60.0) <= 0.5, text
+
+
 def test_a_level_change_of_every_channel_is_not_a_sensor_fault(record):
     """The excitation x5 on every channel at once: the levels relative to the others do
     not move, so no gain step is named."""
     t, y, _ = record
     y = y.copy()
     y[t >= FAULT_S[0]] *= 5.0
-    assert not any(f for _, f in health_run(t, y))
+    assert not any(f for _, f in health_run(t, y)[0])
 
 
 def monitor_run(t, y):
@@ -112,6 +142,8 @@ def healthy_run(record):
     return mon, res
 
 
+# 'nan': a NaN is a gap of its channel only (stream.fill_channel_gaps), the other five
+# keep every sample, so the modes are tracked as with any other fault
 @pytest.mark.parametrize('kind', ['gain x10', 'constant', 'hum', 'nan'])
 def test_modes_are_tracked_on_the_other_channels_and_no_stiffness_change_claimed(
         record, healthy_run, kind):
@@ -129,12 +161,6 @@ def test_modes_are_tracked_on_the_other_channels_and_no_stiffness_change_claimed
     assert not any(s.split(':')[0] != f'sensor ch{CH}' for r in res for s in r.sensor_faults)
     claims = [(r.t_end_s, r.level, r.severity) for r in res if r.level != OK]
     assert claims == [], (kind, claims[:5])
-    if kind == 'nan':
-        # NaN rows are dropped from every channel (record.condition_record): 0.5 % of rows
-        # is a gap every ~2 s that thins every channel's windows, so single windows miss
-        # modes or misplace one by several % (no level raised: asserted above); keeping
-        # the rows for the other channels is not done yet
-        return
     # tracked on the remaining channels: the healthy run's modes seen, their shifts no
     # larger than that run's in the same windows plus 1 % (the lowest mode, near the
     # band's edge, scatters by several % in both)
@@ -233,8 +259,8 @@ def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process,
         assert phases.get('before') and phases.get('dead') and phases.get('after'), \
             (phases, watcher.last())
         level, message, _ = phases['dead']
-        # named with its stream time (the stamps: epoch + 30 s)
-        assert level == 'WARN' and 'sensor ch3: constant 0 at 1700000030.0 s' in message, phases
+        # named at its time from the stream's start (the stamps: epoch + 30 s)
+        assert level == 'WARN' and 'sensor ch3: constant 0 at 30.0 s' in message, phases
         assert 'crack suspected' not in message and 'stiffness change' not in message
         assert 'sensor' not in phases['after'][1] and 'sensor' not in phases['before'][1], phases
         assert last[2]['sensor_faulty_channels'] == '', last[2]

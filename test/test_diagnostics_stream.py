@@ -9,7 +9,8 @@ from diagnostics import synthetic
 from diagnostics.detector import ERROR
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.stream import (RATE_CONFIRM_BLOCKS, RATE_CONFIRM_S, SampleBatcher,
-                                StreamConditioner, block_rate_hz, gap_free_pieces)
+                                StreamConditioner, block_rate_hz, fill_channel_gaps,
+                                gap_free_pieces)
 
 FS = 2000.0
 T0 = 1.7e9          # epoch stamps: the resolution the rate estimate must live with
@@ -117,6 +118,45 @@ def test_malformed_blocks_change_nothing(bad, reason):
     state = (c.last_t, c.sample_rate_hz)
     assert c.check(*bad(*_block(t_next, 100))).reason == reason
     assert (c.last_t, c.sample_rate_hz) == state
+
+
+def test_a_nan_is_a_gap_of_its_channel_only():
+    """The other channels keep their samples untouched; the missing ones are bridged on
+    their own channel (a line between its neighbours, the previous block's last sample
+    before the first) and counted per channel."""
+    x = np.column_stack([np.arange(8.0), 10.0 + np.arange(8.0), np.full(8, np.nan)])
+    x[[2, 3], 0] = np.nan
+    x[0, 1] = np.inf
+    x[7, 1] = np.nan
+    out, lost = fill_channel_gaps(x, last_row=np.array([-1.0, 9.0, 5.0]))
+    assert lost.tolist() == [2, 2, 8]
+    assert out[:, 0].tolist() == list(np.arange(8.0))           # bridged on its line
+    assert out[0, 1] == 10.0 and out[7, 1] == 16.0 and out[1:7, 1].tolist() == \
+        (10.0 + np.arange(1.0, 7.0)).tolist()                   # flat beyond the last
+    assert np.all(out[:, 2] == 5.0)                             # none finite: the last value
+    same, none = fill_channel_gaps(out)
+    assert not none.any() and np.array_equal(same, out)
+    assert fill_channel_gaps(np.full((3, 1), np.nan))[0].tolist() == [[0.0]] * 3
+
+
+def test_monitor_keeps_the_other_channels_whole_across_one_channels_nans():
+    """NaN samples in one channel: the monitor analyses the same windows as without them
+    (no segment lost on the others) and counts the channel's samples as missing."""
+    _, y, _ = synthetic.simulate([12.0, 31.0, 47.0], 40.0, 200.0, n_out=3, seed=2)
+    bad = y.copy()
+    bad[::97, 2] = np.nan
+    runs = []
+    for data in (y, bad):
+        mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=200.0))
+        res = []
+        for a in range(0, len(data), 100):
+            res += mon.add(data[a:a + 100], a / 200.0)
+        runs.append((mon, res))
+    (m0, r0), (m1, r1) = runs
+    assert r0 and [r.t_end_s for r in r1] == [r.t_end_s for r in r0]
+    assert m1.health.faulty() == [2] and m1.health.faults[2].kind == 'missing'
+    assert all(np.isfinite(r.report.stiffness_ratio_estimate()) or not r.report.baseline_ready
+               for r in r1)
 
 
 def test_joint_state_samples_are_dropped_alone():
