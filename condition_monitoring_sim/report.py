@@ -5,7 +5,10 @@ Panels (each says 'no data' when the bag lacks its topics):
      ones (gearbox/true_modes) and the fault onset (first change of the truth);
   2. estimated FRF magnitude before and after the fault (gearbox/frf);
   3. the soil density map at the end (compactor/density);
-  4. degree of compaction over time, with the passes (compactor/state).
+  4. degree of compaction over time, with the passes (compactor/state);
+  5. the channel-health strip: one row per channel the diagnostics node judges, coloured
+     by its sensor-health condition over time (the status's sensor_channels and
+     sensor_faults, diagnostics/sensor_health.py).
 """
 import re
 
@@ -21,7 +24,8 @@ _MODE = re.compile(r'^mode_(\d+)_hz$')
 def load_series(bag_path):
     """Read what the report needs from a bag into plain arrays (time in s since bag start)."""
     from recording.bag import BagReader
-    out = {'truth': [], 'estimates': {}, 'frf': [], 'density': None, 'state': [], 'levels': []}
+    out = {'truth': [], 'estimates': {}, 'frf': [], 'density': None, 'state': [], 'levels': [],
+           'health': []}
     with BagReader(bag_path) as reader:
         info = reader.info()
         t0 = info.start_ns
@@ -56,6 +60,7 @@ def load_series(bag_path):
                             continue
                         out['levels'].append((t, st.level[0] if isinstance(st.level, bytes)
                                               else st.level))
+                        _health_entry(out['health'], t, {kv.key: kv.value for kv in st.values})
                         for kv in st.values:
                             m = _MODE.match(kv.key)
                             if m:
@@ -71,6 +76,62 @@ def load_series(bag_path):
     return out
 
 
+# the strip's colours: healthy, then each condition of sensor_health.FAULT_KINDS
+HEALTH_COLOURS = {'healthy': '#4daf4a', 'missing': '#999999', 'constant': '#377eb8',
+                  'clipping': '#e41a1c', 'spikes': '#f781bf', 'gain step': '#ff7f00',
+                  'dropout': '#984ea3', 'hum': '#a65628'}
+
+
+def _health_entry(health, t, values):
+    """Append (t, channel names, {name: condition}) of one status that carries sensor
+    health (a node without it, or before its first block, adds nothing)."""
+    from diagnostics.sensor_health import parse_fault_text
+    names = [c for c in values.get('sensor_channels', '').split(',') if c]
+    faults = {}
+    for text in filter(None, values.get('sensor_faults', '').split('; ')):
+        try:
+            name, kind = parse_fault_text(text)
+        except ValueError:
+            continue
+        faults[name] = kind
+    if names or faults:
+        health.append((t, names + [c for c in faults if c not in names], faults))
+
+
+def health_strip(health):
+    """The strip's data from load_series' ``health``: (time edges (n + 1,) s, channel
+    names, (channels, n) int codes, an index into HEALTH_COLOURS' order). Status j holds
+    from its time to the next one's (the last for the median spacing)."""
+    names = list(dict.fromkeys(c for _, chans, _ in health for c in chans))
+    t = np.array([e[0] for e in health], dtype=float)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    edges = np.append(t, t[-1] + step) if len(t) else t
+    states = list(HEALTH_COLOURS)
+    codes = np.zeros((len(names), len(health)), dtype=int)
+    for j, (_, _, faults) in enumerate(health):
+        for name, kind in faults.items():
+            codes[names.index(name), j] = states.index(kind)
+    return edges, names, codes
+
+
+def draw_health_strip(ax, health):
+    """Draw the channel-health strip of load_series' ``health`` on ``ax``; returns the
+    mesh (its array is the codes as drawn)."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+    edges, names, codes = health_strip(health)
+    colours = list(HEALTH_COLOURS.values())
+    mesh = ax.pcolormesh(edges, np.arange(len(names) + 1), codes, shading='flat',
+                         cmap=ListedColormap(colours), vmin=-0.5, vmax=len(colours) - 0.5)
+    ax.set_yticks(np.arange(len(names)) + 0.5, names, fontsize=7)
+    ax.set_ylim(len(names), 0)           # the first channel on top
+    ax.set_xlabel('time since start of recording (s)')
+    shown = sorted(set(codes.ravel().tolist()) | {0})
+    ax.legend(handles=[Patch(color=colours[k], label=list(HEALTH_COLOURS)[k]) for k in shown],
+              fontsize=7, loc='upper left', bbox_to_anchor=(1.0, 1.0))
+    return mesh
+
+
 def _onset(truth):
     """Time of the first change of the true modal frequencies, or None."""
     prev = None
@@ -83,7 +144,7 @@ def _onset(truth):
 
 
 def make_report(bag_path, png_path):
-    """Draw the four-panel report of ``bag_path`` into ``png_path``; return the path.
+    """Draw the five-panel report of ``bag_path`` into ``png_path``; return the path.
     PathError (nothing read or written) when ``png_path`` is the bag or one of its files."""
     check_output(png_path, [bag_path])
     import matplotlib
@@ -91,7 +152,9 @@ def make_report(bag_path, png_path):
     import matplotlib.pyplot as plt
 
     d = load_series(bag_path)
-    fig, axes = plt.subplots(2, 2, figsize=(13, 8.5))
+    fig = plt.figure(figsize=(13, 11))
+    grid = fig.add_gridspec(3, 2, height_ratios=(1.0, 1.0, 0.45))
+    axes = np.array([[fig.add_subplot(grid[r, c]) for c in range(2)] for r in range(2)])
     fig.suptitle(f'condition_monitoring_sim report: {bag_path}', fontsize=10)
 
     ax = axes[0, 0]
@@ -158,6 +221,11 @@ def make_report(bag_path, png_path):
             ax2.plot(t, ppv, 'r', lw=0.7, alpha=0.6)
             ax2.set_ylabel('wall PPV (mm/s)', color='r')
     _title(ax, 'compaction over time (grey: passes)', d['state'])
+
+    ax = fig.add_subplot(grid[2, :])
+    if d['health']:
+        draw_health_strip(ax, d['health'])
+    _title(ax, 'channel health (sensor health of the diagnostics node)', d['health'])
 
     fig.tight_layout()
     fig.savefig(png_path, dpi=90)

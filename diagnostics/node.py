@@ -579,7 +579,9 @@ class DiagnosticsNode(ManagedNode):
             h = None if self.monitor is None else self.monitor.health
             texts = [] if h is None else h.texts()
             faulty = [] if h is None else [h.names[c] for c in h.faulty()]
+            judged = [] if h is None else h.names
         st.add('sensor_health', 'WARN' if texts else 'OK')
+        st.add('sensor_channels', ','.join(judged))     # the rows of the report's strip
         st.add('sensor_faulty_channels', ','.join(faulty))
         st.add('sensor_faults', '; '.join(texts))
         if texts:

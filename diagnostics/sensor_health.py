@@ -71,6 +71,19 @@ HUM_MAX_COHERENCE = 0.5     # a shared (structural) line is coherent on some oth
 HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/8
 
 
+FAULT_KINDS = ('missing', 'constant', 'clipping', 'spikes', 'gain step', 'dropout', 'hum')
+
+
+def parse_fault_text(text: str) -> tuple:
+    """(channel name, kind) of a ``Fault.text`` line (as the status and cm_sim analyze
+    carry it); ValueError if it is not one."""
+    name, sep, rest = text.partition(': ')
+    kind = next((k for k in FAULT_KINDS if rest.startswith(k)), None)
+    if not (sep and name.startswith('sensor ') and kind):
+        raise ValueError(f'not a sensor fault line: {text!r}')
+    return name[len('sensor '):], kind
+
+
 @dataclass
 class Fault:
     """One faulty channel: ``kind`` ('missing', 'constant', 'clipping', 'spikes',

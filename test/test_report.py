@@ -1,6 +1,9 @@
-"""The report image: drawn from a real recording, with the fault onset found from the truth."""
+"""The report image: drawn from a real recording, with the fault onset found from the truth,
+and its channel-health strip coloured where a channel was faulty."""
 import os
 import subprocess
+
+import numpy as np
 
 from condition_monitoring_sim.report import load_series
 from conftest import executable
@@ -35,3 +38,61 @@ def test_cm_sim_report_of_a_non_bag_is_one_line(tmp_path):
                            text=True, timeout=120)
         assert r.returncode == 2
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def _health_bag(path):
+    """A real MCAP with the diagnostics node's status every 0.5 s for 60 s: three
+    channels judged, ch1 'gain step' from 20 s to 40 s, ch2 'missing' from 50 s on."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from condition_monitoring_sim.messages import make_status
+    from recording.bag import BagWriter
+    bag = BagWriter(str(path))
+    for k in range(121):
+        t = 0.5 * k
+        faults = ['sensor ch1: gain step x10 at 20.0 s'] if 20.0 <= t < 40.0 else []
+        faults += ['sensor ch2: missing 2 % of samples at 50.0 s'] if t >= 50.0 else []
+        st = make_status('gb/diagnostics: modal tracking', 'gb1', 'WARN' if faults else 'OK',
+                         '; '.join(faults), {'sensor_health': 'WARN' if faults else 'OK',
+                                             'sensor_channels': 'ch0,ch1,ch2',
+                                             'sensor_faults': '; '.join(faults)})
+        bag.write_message('/diagnostics', DiagnosticArray(status=[st]),
+                          log_time_ns=int(1e9 * (1000.0 + t)))
+    bag.close()
+    return str(path)
+
+
+def test_channel_health_strip_colours_a_faulty_span_where_it_was(tmp_path):
+    """Drawn from a real bag: the pixel at (30 s, ch1) is the gain-step colour, (10 s,
+    ch1) and (30 s, ch0) healthy, (55 s, ch2) missing; the report image carries it."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+
+    from condition_monitoring_sim.report import HEALTH_COLOURS, draw_health_strip, make_report
+    bag = _health_bag(tmp_path / 'health.mcap')
+    d = load_series(bag)
+    assert [c for c in d['health'][0][1]] == ['ch0', 'ch1', 'ch2'] and len(d['health']) == 121
+    fig, ax = plt.subplots(figsize=(8, 2))
+    mesh = draw_health_strip(ax, d['health'])
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    height = rgba.shape[0]
+
+    def colour_at(t_s, row):
+        x, y = ax.transData.transform((t_s, row + 0.5))
+        return tuple(rgba[int(round(height - y)), int(round(x)), :3] / 255.0)
+
+    def near(c, name):
+        return np.allclose(c, to_rgb(HEALTH_COLOURS[name]), atol=0.02)
+    assert near(colour_at(30.0, 1), 'gain step'), colour_at(30.0, 1)
+    assert near(colour_at(10.0, 1), 'healthy') and near(colour_at(45.0, 1), 'healthy')
+    assert near(colour_at(30.0, 0), 'healthy') and near(colour_at(55.0, 2), 'missing')
+    assert mesh.get_array().reshape(3, -1)[1].tolist().count(list(HEALTH_COLOURS).index(
+        'gain step')) == 40                       # 40 statuses of 0.5 s: 20-40 s
+    plt.close(fig)
+    png = make_report(bag, str(tmp_path / 'report.png'))
+    img = plt.imread(png)[..., :3]
+    orange = np.all(np.abs(img - to_rgb(HEALTH_COLOURS['gain step'])) < 0.02, axis=-1)
+    assert orange.sum() > 500, orange.sum()       # the strip's faulty span, drawn
