@@ -46,8 +46,8 @@ def _nearest(freqs, f):
     return freqs[np.argmin(np.abs(freqs - f))]
 
 
-def _json(path):
-    res = _run(path, '--json')
+def _json(path, *extra):
+    res = _run(path, '--json', *extra)
     assert res.returncode == 0, res.stderr
     lines = [json.loads(line) for line in res.stdout.splitlines()]
     missing = lines[0]['missing'] if 'missing' in lines[0] else None
@@ -56,13 +56,15 @@ def _json(path):
 
 def test_nan_rows_in_one_channel_are_gaps_named_with_their_share(record, tmp_path):
     t, y, f_true = record
-    clean_windows = _json(_write(tmp_path / 'clean.csv', t, y))[1]
+    # a window per hop (no steady hops left out), so that the windows' times tell
+    # whether any segment was lost
+    clean_windows = _json(_write(tmp_path / 'clean.csv', t, y), '--steady-hops', '1')[1]
     rng = np.random.default_rng(4)
     bad = np.sort(rng.choice(len(t), int(0.005 * len(t)), replace=False))
     y = y.copy()
     y[bad, 1] = np.nan
     path = _write(tmp_path / 'nan.csv', t, y)
-    missing, windows, res = _json(path)
+    missing, windows, res = _json(path, '--steady-hops', '1')
     runs = 1 + int(np.count_nonzero(np.diff(bad) > 1))   # gaps: runs of adjacent NaN rows
     assert missing['channels']['x1'] == {'samples': len(bad), 'percent': pytest.approx(0.5),
                                          'gaps': runs}

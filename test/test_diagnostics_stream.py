@@ -147,7 +147,8 @@ def test_monitor_keeps_the_other_channels_whole_across_one_channels_nans():
     bad[::97, 2] = np.nan
     runs = []
     for data in (y, bad):
-        mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=200.0))
+        # a window per hop (no steady hops left out): their times tell a lost segment
+        mon = ModalMonitor(3, False, MonitorConfig(sample_rate_hz=200.0, steady_hops=1))
         res = []
         for a in range(0, len(data), 100):
             res += mon.add(data[a:a + 100], a / 200.0)
