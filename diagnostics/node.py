@@ -23,7 +23,8 @@ health' task and left out of the identification: diagnostics.sensor_health) / ER
 STALE (no input for stale_timeout_s of wall time; and the last status at deactivate).
 Bad input (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block
 above max_block_values, a duplicated or overlapping block, a block at another sample rate;
-for JointState each bad sample alone) is counted, reported in the status and skipped
+for JointState each bad sample alone; a NaN sample in some channels of a block is counted
+but kept as a gap of those channels only) is counted, reported in the status and skipped
 (diagnostics.stream decides what continues the stream); samples whose spectra overflow
 are skipped as a gap. A restarted source or a lasting rate change keeps the baseline
 and the level. Analysis runs on the process's analysis worker
@@ -330,6 +331,12 @@ class DiagnosticsNode(ManagedNode):
         if not v.accepted:
             self.bad.report(v.reason, v.detail)
             return False
+        lost = np.count_nonzero(~np.isfinite(data), axis=0)
+        if lost.any():     # kept: gaps of those channels only (the monitor bridges them)
+            names = self._inputs()[:data.shape[1] - len(resp_names)] + list(resp_names)
+            self.bad.report('non_finite', 'NaN/inf sample(s) in ' + ', '.join(
+                f'{names[c]} ({lost[c]})' for c in np.flatnonzero(lost))
+                + ': gaps of those channels only, the block kept')
         if v.sample_rate_hz and v.sample_rate_hz != self._rate_checked:
             self._check_rate(v.sample_rate_hz)
         if v.restart:     # a source restarted (or a bag looped): the baseline stays

@@ -5,7 +5,9 @@ about every block before it queues it, and ``SampleBatcher`` turns one-sample me
 (sensor_msgs/JointState) into blocks, dropping bad samples one at a time.
 
 A block is refused (a bad-input reason, nothing else changes) when it is empty, holds a
-NaN/inf, its time goes back inside it, or, against the blocks accepted before it:
+NaN/inf time or no finite sample at all, its time goes back inside it, or, against the
+blocks accepted before it (a NaN/inf in some channels is accepted: a gap of those
+channels only, ``fill_channel_gaps``):
 
 * ``duplicate_block``: it starts inside the span of the last RECENT_BLOCKS accepted
   blocks (the same block again, or one overlapping them);
@@ -129,8 +131,12 @@ class StreamConditioner:
         """Accept (and remember) or refuse one block; the Verdict says which and why."""
         if len(t) == 0:
             return Verdict('empty_block', 'no samples')
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(data))):
-            return Verdict('non_finite', 'NaN or infinite sample')
+        if not np.all(np.isfinite(t)):
+            return Verdict('non_finite', 'NaN or infinite sample time')
+        # a NaN/inf sample in some channels is a gap of those channels (the monitor
+        # bridges it, fill_channel_gaps): the others keep theirs; none finite is no block
+        if not np.any(np.isfinite(data)):
+            return Verdict('non_finite', 'every sample NaN or infinite')
         if np.any(np.diff(t) <= 0):
             return Verdict('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
         restart = False

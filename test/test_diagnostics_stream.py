@@ -110,7 +110,8 @@ def test_an_odd_block_between_new_rate_blocks_starts_the_count_again():
 
 @pytest.mark.parametrize('bad, reason', [
     (lambda t, x: (t[:0], x[:0]), 'empty_block'),
-    (lambda t, x: (t, np.where(np.arange(len(t))[:, None] == 3, np.nan, x)), 'non_finite'),
+    (lambda t, x: (np.where(np.arange(len(t)) == 3, np.nan, t), x), 'non_finite'),
+    (lambda t, x: (t, np.full_like(x, np.inf)), 'non_finite'),
     (lambda t, x: (np.r_[t[:5], t[4:-1]], x), 'non_monotonic_time'),
 ])
 def test_malformed_blocks_change_nothing(bad, reason):
@@ -118,6 +119,13 @@ def test_malformed_blocks_change_nothing(bad, reason):
     state = (c.last_t, c.sample_rate_hz)
     assert c.check(*bad(*_block(t_next, 100))).reason == reason
     assert (c.last_t, c.sample_rate_hz) == state
+
+
+def test_a_block_with_a_nan_in_one_channel_continues_the_stream():
+    c, t_next = _stream(5)
+    t, x = _block(t_next, 100)
+    x[3, 1] = np.nan
+    assert c.check(t, x).accepted and c.last_t == t[-1]
 
 
 def test_a_nan_is_a_gap_of_its_channel_only():

@@ -87,7 +87,10 @@ class Fuzzer:
             yield self._bad('missing_channel', _msg(a[:, [0, 2, 3, 4, 5, 6]],
                                                     [('samples', rows), (no_input, 6)]))
             yield self._bad('empty_block', _msg(np.zeros(0), [('samples', 0), (lab, 7)]))
-            b = a.copy()
+            # a NaN/inf sample: counted, and its block kept (a gap of that channel only),
+            # so it continues the stream
+            b = _table(rows, self.t, rng=r)
+            self.t += DT * rows
             b[r.integers(rows), r.integers(1, 7)] = [np.nan, np.inf, -np.inf][i % 3]
             yield self._bad('non_finite', _labelled(b))
             b = a.copy()
