@@ -23,8 +23,8 @@ health' task and left out of the identification: diagnostics.sensor_health) / ER
 STALE (no input for stale_timeout_s of wall time; and the last status at deactivate).
 Bad input (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block
 above max_block_values, a duplicated or overlapping block, a block at another sample rate;
-for JointState each bad sample alone; a NaN sample in some channels of a block is counted
-but kept as a gap of those channels only) is counted, reported in the status and skipped
+for JointState each bad sample alone; a NaN in some channels of a block or JointState
+sample is counted but kept as a gap of those channels only) is counted, reported in the status and skipped
 (diagnostics.stream decides what continues the stream); samples whose spectra overflow
 are skipped as a gap. A restarted source or a lasting rate change keeps the baseline
 and the level. Analysis runs on the process's analysis worker
@@ -275,8 +275,10 @@ class DiagnosticsNode(ManagedNode):
         reason, detail, block = self._js.add(stamp, row)
         if reason:            # this sample alone is dropped, the batch goes on
             self.bad.report(reason, detail)
-            if reason == 'non_finite' and np.isfinite(stamp):   # which channel: sensor health
-                bad = ~np.isfinite(np.asarray(row, float))
+            bad = ~np.isfinite(np.asarray(row, float))
+            if reason == 'non_finite' and np.isfinite(stamp) and bad.all():
+                # dropped whole: told to sensor health (a sample kept with some NaN
+                # values is counted by the monitor itself)
                 self._js_missing = bad if self._js_missing is None else self._js_missing + bad
         if block is not None:
             missing, self._js_missing = self._js_missing, None

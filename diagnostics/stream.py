@@ -192,7 +192,9 @@ class SampleBatcher:
     """One sample at a time into blocks of ``batch_size``; a bad sample is dropped alone.
 
     ``add`` returns (bad-input reason or None, detail, a finished block or None): a sample
-    with a NaN/inf value or stamp is 'non_finite'; one stamped at or before the previous
+    with a NaN/inf stamp or no finite value is 'non_finite', dropped; one with a NaN/inf
+    in some values is 'non_finite' too but kept (gaps of those channels only, as in a
+    vibration block); one stamped at or before the previous
     kept sample, by less than RESTART_JUMP_S, is 'non_monotonic_time'. Time going back
     further (a restarted source) ends the block so far, and the sample starts the next
     one: StreamConditioner then sees the restart. Blocks: (times (n,) s, rows (n, k))."""
@@ -205,8 +207,11 @@ class SampleBatcher:
     def add(self, t_s: float, row) -> tuple:
         """Take one sample (time s, values); see the class docstring for the result."""
         row = np.asarray(row, dtype=np.float64)
-        if not (np.isfinite(t_s) and np.all(np.isfinite(row))):
+        if not (np.isfinite(t_s) and np.any(np.isfinite(row))):
             return 'non_finite', f'NaN or infinite sample at {t_s:.6f} s', None
+        reason, detail = (None, '') if np.all(np.isfinite(row)) else (
+            'non_finite', f'NaN/inf value(s) at {t_s:.6f} s: gaps of those channels only, '
+                          'the sample kept')
         done = None
         if self._prev_t is not None and t_s <= self._prev_t:
             if self._prev_t - t_s < RESTART_JUMP_S:
@@ -217,7 +222,7 @@ class SampleBatcher:
         self._rows.append(row)
         if len(self._times) >= self.batch_size:
             done = self._take()
-        return None, '', done
+        return reason, detail, done
 
     def _take(self):
         if not self._times:

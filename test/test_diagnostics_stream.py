@@ -173,18 +173,22 @@ def test_joint_state_samples_are_dropped_alone():
     t = T0 + np.arange(120) / 500.0
     out, bad = [], []
     for k, tk in enumerate(t):
-        row = [np.nan, 1.0] if k == 10 else [float(k), 1.0]
+        row = {10: [np.nan, 1.0], 40: [np.nan, np.inf]}.get(k, [float(k), 1.0])
         for stamp in ([tk, tk] if k == 20 else [tk - 0.5 if k == 30 else tk]):
             reason, _, block = b.add(stamp, row)
             bad += [reason] if reason else []
             out += [block] if block is not None else []
-    # NaN sample, the duplicate stamp and the backward stamp: dropped, one count each
-    assert bad == ['non_finite', 'non_monotonic_time', 'non_monotonic_time']
+    # a NaN in one value: counted, kept (a gap of that channel); the duplicate stamp, the
+    # backward stamp and the sample with no finite value: dropped, one count each
+    assert bad == ['non_finite', 'non_monotonic_time', 'non_monotonic_time', 'non_finite']
     kept = np.concatenate([blk[0] for blk in out])
+    rows = np.concatenate([blk[1] for blk in out])
     assert len(out) == 2 and all(len(blk[0]) == 50 for blk in out)
-    assert np.all(np.diff(kept) > 0) and t[10] not in kept and t[30] not in kept
+    assert np.all(np.diff(kept) > 0) and t[30] not in kept and t[40] not in kept
     assert t[20] in kept and t[31] in kept            # the rest of the batch is kept
-    assert np.all(np.isfinite(np.concatenate([blk[1] for blk in out])))
+    at10 = rows[np.flatnonzero(kept == t[10])[0]]
+    assert np.isnan(at10[0]) and at10[1] == 1.0       # the other channel keeps its value
+    assert np.count_nonzero(~np.isfinite(rows)) == 1
 
 
 def test_joint_state_restart_ends_the_batch():

@@ -201,8 +201,8 @@ def test_joint_state_bad_samples_are_dropped_one_by_one(node_process, ros_node):
         pub.publish(good)
         if k % 15 == 10 and sum(expected.values()) < 100:
             kind = (k // 15) % 3
-            if kind == 0:                    # a NaN position (stamped between samples)
-                pub.publish(msg(t_s + 0.5 / fs, [np.nan, 0.0, 0.0]))
+            if kind == 0:                    # no finite position (stamped between samples)
+                pub.publish(msg(t_s + 0.5 / fs, [np.nan, np.nan, np.inf]))
                 expected['non_finite'] += 1
             elif kind == 1:                  # the same message again: a duplicate stamp
                 pub.publish(good)
