@@ -1072,6 +1072,12 @@ def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
             keep_rows[s0:s0 + run] = False
     elif kind != 'none':
         y = inject_sensor_fault(t, y, channel, kind, span)
+    y0 = _SENSOR_CACHE[(name, quick, damaged)][2]
+    sel = (t >= span[0]) & (t < span[1])
+    # the share of the span's samples the fault changed (clipping at 50 % of the record's
+    # peak changes few samples of a channel whose peak came from a louder part)
+    changed = 100.0 * float(np.mean(~keep_rows[sel] if kind == 'missing rows' else
+                                    ~(y[sel, channel] == y0[sel, channel])))
     t, y = t[keep_rows], y[keep_rows]
     keep, _ = condition_record(t, y, names)
     tk, yk = t[keep], y[keep]
@@ -1095,7 +1101,7 @@ def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
         tracked.append(sum(bool(len(f)) and np.min(np.abs(f - f0)) <= 0.02 * f0 for f0 in true))
     after = [r for r in res if change is not None and r.t_end_s >= change]
     flag = next((r.t_end_s for r in after if r.level != OK and not r.blind), None)
-    return dict(name=name, kind=kind, held_out=system.held_out, fs=fs, window_s=W,
+    return dict(name=name, kind=kind, held_out=system.held_out, fs=fs, window_s=W, changed=changed,
                 n_sensors=system.n_sensors, n_modes=len(true), ready=ready, span=span,
                 change=change, windows=len(in_fault),
                 named=100.0 * np.mean(named) if named and want else None,
@@ -1144,7 +1150,8 @@ def table_sensor_faults(quick=False, workers=2):
     print(f'\nTable 10: sensor faults on one channel (ch1), named and set aside, output-only, '
           f'fed as cm_sim analyze feeds a CSV{" (--quick: 3-window fault spans)" if quick else ""}')
     healthy = {r['name']: r for r in rows if r['kind'] == 'none' and not r['change']}
-    hdr = (f"   {'system':<34} {'fault':<12} {'named %':>8} {'to name s':>9} {'healthy ch':>10} "
+    hdr = (f"   {'system':<34} {'fault':<12} {'changed %':>9} {'named %':>8} {'to name s':>9} "
+           f"{'healthy ch':>10} "
            f"{'claims':>7} {'modes':>11} {'back':>5}")
     for held in (False, True):
         part = [r for r in rows if r['held_out'] == held and not r['change']]
@@ -1164,7 +1171,8 @@ def table_sensor_faults(quick=False, workers=2):
             pct = '-' if r['named'] is None else f"{r['named']:.1f}"
             delay = '-' if r['to_name'] is None else f"{r['to_name']:.1f}"
             modes = f"{r['tracked']:.1f}/{h['tracked']:.1f}"
-            print(f"   {r['name'][:34]:<34} {r['kind']:<12} {pct:>8} {delay:>9} {r['wrong']:>10} "
+            print(f"   {r['name'][:34]:<34} {r['kind']:<12} {r['changed']:>9.2f} {pct:>8} {delay:>9} "
+                  f"{r['wrong']:>10} "
                   f"{r['claims']:>7} {modes:>11} {'yes' if r['back'] else 'no':>5}")
     print(f'\n   with a real stiffness loss (every stiffness x{SENSOR_DAMAGE_FACTOR:g}) 40 % into '
           'the fault span:')
@@ -1177,7 +1185,8 @@ def table_sensor_faults(quick=False, workers=2):
         still = '-' if r['named_after'] is None else f"{r['named_after']:.0f}"
         print(f"   {r['name'][:34]:<34} {r['kind']:<12} {flag:>15} {r['end_level']:>9} "
               f"{still:>13} {r['wrong']:>10} {r['claims']:>13}")
-    print('   (named %: windows of the fault naming it on ch1, target >= 95; healthy ch: '
+    print('   (changed %: samples of the span the fault changed (rows: lost); named %: '
+          'windows of the fault naming it on ch1, target >= 95; healthy ch: '
           'windows naming another channel, target 0; claims: windows at WARN/ERROR not '
           'blind, target 0 (the none row: the healthy run); modes: true modes tracked within '
           '2 % per fault window, mean, against the healthy run over the same span; back: ch1 '
