@@ -23,9 +23,10 @@ health' task and left out of the identification: diagnostics.sensor_health) / ER
 STALE (no input for stale_timeout_s of wall time; and the last status at deactivate).
 Bad input (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block
 above max_block_values, a duplicated or overlapping block, a block at another sample rate;
-for JointState each bad sample alone; a NaN in some channels of a block or JointState
-sample is counted but kept as a gap of those channels only) is counted, reported in the status and skipped
-(diagnostics.stream decides what continues the stream); samples whose spectra overflow
+for JointState each bad sample alone) is counted, reported in the status and skipped
+(diagnostics.stream decides what continues the stream); a NaN in some channels of a block
+or a JointState sample is counted too but kept, a gap of those channels only (the
+monitor bridges it and sensor health counts it as missing); samples whose spectra overflow
 are skipped as a gap. A restarted source or a lasting rate change keeps the baseline
 and the level. Analysis runs on the process's analysis worker
 (condition_monitoring_sim.workers: one thread shared by every node a node_host holds), so
@@ -273,7 +274,7 @@ class DiagnosticsNode(ManagedNode):
             return
         stamp = time_to_seconds(msg.header.stamp)
         reason, detail, block = self._js.add(stamp, row)
-        if reason:            # this sample alone is dropped, the batch goes on
+        if reason:            # this sample alone is dropped (or kept with its NaN values)
             self.bad.report(reason, detail)
             bad = ~np.isfinite(np.asarray(row, float))
             if reason == 'non_finite' and np.isfinite(stamp) and bad.all():
