@@ -235,7 +235,8 @@ def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process,
     def seen(pred, key):
         h = watcher.last()
         if h is not None and pred(h):
-            phases.setdefault(key, (h[0], h[1], h[2].get('sensor_health')))
+            phases.setdefault(key, (h[0], h[1], h[2].get('sensor_health'),
+                                    h[2].get('sensor_faulty_channels')))
 
     try:
         wall0 = time.monotonic()
@@ -254,16 +255,18 @@ def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process,
                 time.sleep(delay)
         after = watcher.wait(lambda h: h[2].get('sensor_health') == 'OK'
                              and float(h[2].get('window_end_s', 0)) > 1.7e9 + 60.0, 20)
-        phases.setdefault('after', after and (after[0], after[1], 'OK'))
+        phases.setdefault('after', after and (after[0], after[1], 'OK', ''))
         last = watcher.wait(lambda h: True, 1)
         assert phases.get('before') and phases.get('dead') and phases.get('after'), \
             (phases, watcher.last())
-        level, message, _ = phases['dead']
+        level, message, _, aside = phases['dead']
+        assert aside == 'ch3', phases        # set aside from the identification
         # named at its time from the stream's start (the stamps: epoch + 30 s)
         assert level == 'WARN' and 'sensor ch3: constant 0 at 30.0 s' in message, phases
         assert 'crack suspected' not in message and 'stiffness change' not in message
         assert 'sensor' not in phases['after'][1] and 'sensor' not in phases['before'][1], phases
-        assert last[2]['sensor_faulty_channels'] == '', last[2]
+        assert last[2]['sensor_faulty_channels'] == '', last[2]      # re-admitted
+        assert last[2]['sensor_channels'] == ','.join(NAMES), last[2]
     finally:
         print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-3000:])
     assert diag.alive() and diag.stop() == 0
