@@ -164,3 +164,17 @@ def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record
                                          'gaps': lost}
     assert missing['channels']['x0']['samples'] == 50 * lost + nan_kept
     assert windows and 'x0 ' in res.stderr
+
+
+def test_onset_is_said_from_the_start_of_a_record_stamped_in_epoch_seconds(record, tmp_path):
+    """The same record with epoch times (as a bag export carries them): a run of zeros on
+    x2 from 60 s is named 'at 60.0 s', from the record's start, not at the epoch time."""
+    t, y, _ = record
+    y = y.copy()
+    y[(t >= 60.0) & (t < 100.0), 2] = 0.0
+    path = tmp_path / 'epoch.csv'
+    np.savetxt(path, np.column_stack([1.7e9 + t, y]), delimiter=',', header='time,x0,x1,x2',
+               comments='', fmt=['%.6f'] + ['%.10g'] * 3)      # the stamps to the µs
+    _, windows, _ = _json(path)
+    named = {s for r in windows for s in r['sensor_faults']}
+    assert named == {'sensor x2: constant 0 at 60.0 s'}, named
