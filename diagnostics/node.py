@@ -334,8 +334,11 @@ class DiagnosticsNode(ManagedNode):
         if not v.accepted:
             self.bad.report(v.reason, v.detail)
             return False
-        lost = np.count_nonzero(~np.isfinite(data), axis=0)
-        if lost.any():     # kept: gaps of those channels only (the monitor bridges them)
+        # (a finite sum: every sample finite, the common case, tested cheaply)
+        with np.errstate(over='ignore', invalid='ignore'):
+            total = np.sum(data)
+        lost = 0 if np.isfinite(total) else np.count_nonzero(~np.isfinite(data), axis=0)
+        if np.any(lost):   # kept: gaps of those channels only (the monitor bridges them)
             names = self._inputs()[:data.shape[1] - len(resp_names)] + list(resp_names)
             self.bad.report('non_finite', 'NaN/inf sample(s) in ' + ', '.join(
                 f'{names[c]} ({lost[c]})' for c in np.flatnonzero(lost))

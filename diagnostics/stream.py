@@ -78,9 +78,13 @@ def fill_channel_gaps(block: np.ndarray, last_row: Optional[np.ndarray] = None) 
     from the identification, so bridged samples do not stand in for its data for long.
     """
     block = np.asarray(block, dtype=np.float64)
+    with np.errstate(over='ignore', invalid='ignore'):
+        total = np.sum(block)
+    if np.isfinite(total):              # every sample finite (a sum is a cheaper test)
+        return block, np.zeros(block.shape[1] if block.ndim == 2 else 0, dtype=np.int64)
     bad = ~np.isfinite(block)
     counts = np.count_nonzero(bad, axis=0)
-    if not counts.any():
+    if not counts.any():                # finite, only the sum overflowed
         return block, counts
     out = block.copy()
     idx = np.arange(len(block))
