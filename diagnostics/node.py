@@ -24,7 +24,9 @@ STALE (no input for stale_timeout_s of wall time; and the last status at deactiv
 Bad input (wrong layout, missing channel, NaN, non-monotonic time, empty block, a block
 above max_block_values, a duplicated or overlapping block, a block at another sample rate;
 for JointState each bad sample alone) is counted, reported in the status and skipped
-(diagnostics.stream decides what continues the stream); samples whose spectra overflow
+(diagnostics.stream decides what continues the stream); a NaN in some channels of a block
+or a JointState sample is counted too but kept, a gap of those channels only (the
+monitor bridges it and sensor health counts it as missing); samples whose spectra overflow
 are skipped as a gap. A restarted source or a lasting rate change keeps the baseline
 and the level. Analysis runs on the process's analysis worker
 (cm_base.workers: one thread shared by every node a node_host holds), so
@@ -272,10 +274,12 @@ class DiagnosticsNode(ManagedNode):
             return
         stamp = time_to_seconds(msg.header.stamp)
         reason, detail, block = self._js.add(stamp, row)
-        if reason:            # this sample alone is dropped, the batch goes on
+        if reason:            # this sample alone is dropped (or kept with its NaN values)
             self.bad.report(reason, detail)
-            if reason == 'non_finite' and np.isfinite(stamp):   # which channel: sensor health
-                bad = ~np.isfinite(np.asarray(row, float))
+            bad = ~np.isfinite(np.asarray(row, float))
+            if reason == 'non_finite' and np.isfinite(stamp) and bad.all():
+                # dropped whole: told to sensor health (a sample kept with some NaN
+                # values is counted by the monitor itself)
                 self._js_missing = bad if self._js_missing is None else self._js_missing + bad
         if block is not None:
             missing, self._js_missing = self._js_missing, None
@@ -330,6 +334,15 @@ class DiagnosticsNode(ManagedNode):
         if not v.accepted:
             self.bad.report(v.reason, v.detail)
             return False
+        # (a finite sum: every sample finite, the common case, tested cheaply)
+        with np.errstate(over='ignore', invalid='ignore'):
+            total = np.sum(data)
+        lost = 0 if np.isfinite(total) else np.count_nonzero(~np.isfinite(data), axis=0)
+        if np.any(lost):   # kept: gaps of those channels only (the monitor bridges them)
+            names = self._inputs()[:data.shape[1] - len(resp_names)] + list(resp_names)
+            self.bad.report('non_finite', 'NaN/inf sample(s) in ' + ', '.join(
+                f'{names[c]} ({lost[c]})' for c in np.flatnonzero(lost))
+                + ': gaps of those channels only, the block kept')
         if v.sample_rate_hz and v.sample_rate_hz != self._rate_checked:
             self._check_rate(v.sample_rate_hz)
         if v.restart:     # a source restarted (or a bag looped): the baseline stays
@@ -579,7 +592,9 @@ class DiagnosticsNode(ManagedNode):
             h = None if self.monitor is None else self.monitor.health
             texts = [] if h is None else h.texts()
             faulty = [] if h is None else [h.names[c] for c in h.faulty()]
+            judged = [] if h is None else h.names
         st.add('sensor_health', 'WARN' if texts else 'OK')
+        st.add('sensor_channels', ','.join(judged))     # the rows of the report's strip
         st.add('sensor_faulty_channels', ','.join(faulty))
         st.add('sensor_faults', '; '.join(texts))
         if texts:

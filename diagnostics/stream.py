@@ -5,7 +5,9 @@ about every block before it queues it, and ``SampleBatcher`` turns one-sample me
 (sensor_msgs/JointState) into blocks, dropping bad samples one at a time.
 
 A block is refused (a bad-input reason, nothing else changes) when it is empty, holds a
-NaN/inf, its time goes back inside it, or, against the blocks accepted before it:
+NaN/inf time or no finite sample at all, its time goes back inside it, or, against the
+blocks accepted before it (a NaN/inf in some channels is accepted: a gap of those
+channels only, ``fill_channel_gaps``):
 
 * ``duplicate_block``: it starts inside the span of the last RECENT_BLOCKS accepted
   blocks (the same block again, or one overlapping them);
@@ -58,6 +60,42 @@ def block_rate_hz(t: np.ndarray, min_steps: int = MIN_RATE_STEPS) -> Optional[fl
     return (b - a - 1) / float(t[b - 1] - t[a])
 
 
+def fill_channel_gaps(block: np.ndarray, last_row: Optional[np.ndarray] = None) -> tuple:
+    """NaN/inf samples as gaps of their own channel only, for spectra that need every
+    sample: the other channels keep all their samples at those times.
+
+    Parameters
+    ----------
+    block : (n, channels) samples, NaN/inf where a channel missed one.
+    last_row : (channels,) the previous block's last (finite) samples, or None.
+
+    Returns
+    -------
+    (block with each missing sample bridged by a straight line between its channel's
+    finite samples either side: flat beyond the last one, from ``last_row`` before the
+    first, 0 for a channel with neither; (channels,) int missing samples per channel).
+    Sensor health counts them as missing and sets a channel that keeps missing aside
+    from the identification, so bridged samples do not stand in for its data for long.
+    """
+    block = np.asarray(block, dtype=np.float64)
+    with np.errstate(over='ignore', invalid='ignore'):
+        total = np.sum(block)
+    if np.isfinite(total):              # every sample finite (a sum is a cheaper test)
+        return block, np.zeros(block.shape[1] if block.ndim == 2 else 0, dtype=np.int64)
+    bad = ~np.isfinite(block)
+    counts = np.count_nonzero(bad, axis=0)
+    if not counts.any():                # finite, only the sum overflowed
+        return block, counts
+    out = block.copy()
+    idx = np.arange(len(block))
+    for c in np.flatnonzero(counts):
+        xs, ys = idx[~bad[:, c]], block[~bad[:, c], c]
+        if last_row is not None and np.isfinite(last_row[c]):
+            xs, ys = np.r_[-1, xs], np.r_[last_row[c], ys]
+        out[bad[:, c], c] = np.interp(idx[bad[:, c]], xs, ys) if len(xs) else 0.0
+    return out, counts
+
+
 def _close(rate_hz: float, ref_hz: float) -> bool:
     return abs(rate_hz - ref_hz) <= RATE_TOLERANCE * ref_hz
 
@@ -97,8 +135,12 @@ class StreamConditioner:
         """Accept (and remember) or refuse one block; the Verdict says which and why."""
         if len(t) == 0:
             return Verdict('empty_block', 'no samples')
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(data))):
-            return Verdict('non_finite', 'NaN or infinite sample')
+        if not np.all(np.isfinite(t)):
+            return Verdict('non_finite', 'NaN or infinite sample time')
+        # a NaN/inf sample in some channels is a gap of those channels (the monitor
+        # bridges it, fill_channel_gaps): the others keep theirs; none finite is no block
+        if not np.any(np.isfinite(data)):
+            return Verdict('non_finite', 'every sample NaN or infinite')
         if np.any(np.diff(t) <= 0):
             return Verdict('non_monotonic_time', f'time goes back near {t[0]:.6f} s')
         restart = False
@@ -154,7 +196,9 @@ class SampleBatcher:
     """One sample at a time into blocks of ``batch_size``; a bad sample is dropped alone.
 
     ``add`` returns (bad-input reason or None, detail, a finished block or None): a sample
-    with a NaN/inf value or stamp is 'non_finite'; one stamped at or before the previous
+    with a NaN/inf stamp or no finite value is 'non_finite', dropped; one with a NaN/inf
+    in some values is 'non_finite' too but kept (gaps of those channels only, as in a
+    vibration block); one stamped at or before the previous
     kept sample, by less than RESTART_JUMP_S, is 'non_monotonic_time'. Time going back
     further (a restarted source) ends the block so far, and the sample starts the next
     one: StreamConditioner then sees the restart. Blocks: (times (n,) s, rows (n, k))."""
@@ -167,8 +211,11 @@ class SampleBatcher:
     def add(self, t_s: float, row) -> tuple:
         """Take one sample (time s, values); see the class docstring for the result."""
         row = np.asarray(row, dtype=np.float64)
-        if not (np.isfinite(t_s) and np.all(np.isfinite(row))):
+        if not (np.isfinite(t_s) and np.any(np.isfinite(row))):
             return 'non_finite', f'NaN or infinite sample at {t_s:.6f} s', None
+        reason, detail = (None, '') if np.all(np.isfinite(row)) else (
+            'non_finite', f'NaN/inf value(s) at {t_s:.6f} s: gaps of those channels only, '
+                          'the sample kept')
         done = None
         if self._prev_t is not None and t_s <= self._prev_t:
             if self._prev_t - t_s < RESTART_JUMP_S:
@@ -179,7 +226,7 @@ class SampleBatcher:
         self._rows.append(row)
         if len(self._times) >= self.batch_size:
             done = self._take()
-        return None, '', done
+        return reason, detail, done
 
     def _take(self):
         if not self._times:

@@ -46,8 +46,8 @@ def _nearest(freqs, f):
     return freqs[np.argmin(np.abs(freqs - f))]
 
 
-def _json(path):
-    res = _run(path, '--json')
+def _json(path, *extra):
+    res = _run(path, '--json', *extra)
     assert res.returncode == 0, res.stderr
     lines = [json.loads(line) for line in res.stdout.splitlines()]
     missing = lines[0]['missing'] if 'missing' in lines[0] else None
@@ -56,21 +56,24 @@ def _json(path):
 
 def test_nan_rows_in_one_channel_are_gaps_named_with_their_share(record, tmp_path):
     t, y, f_true = record
-    clean_windows = _json(_write(tmp_path / 'clean.csv', t, y))[1]
+    # a window per hop (no steady hops left out), so that the windows' times tell
+    # whether any segment was lost
+    clean_windows = _json(_write(tmp_path / 'clean.csv', t, y), '--steady-hops', '1')[1]
     rng = np.random.default_rng(4)
     bad = np.sort(rng.choice(len(t), int(0.005 * len(t)), replace=False))
     y = y.copy()
     y[bad, 1] = np.nan
     path = _write(tmp_path / 'nan.csv', t, y)
-    missing, windows, res = _json(path)
+    missing, windows, res = _json(path, '--steady-hops', '1')
     runs = 1 + int(np.count_nonzero(np.diff(bad) > 1))   # gaps: runs of adjacent NaN rows
     assert missing['channels']['x1'] == {'samples': len(bad), 'percent': pytest.approx(0.5),
                                          'gaps': runs}
-    assert missing['channels']['x0']['samples'] == 0 and missing['rows_dropped'] == len(bad)
+    assert missing['channels']['x0']['samples'] == 0 and missing['rows_dropped'] == 0
     assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
     assert f'x1 {len(bad)} (0.50 %' in res.stderr and len(res.stderr.strip().splitlines()) == 1
-    # every gap costs a partial segment: most windows are still analysed
-    assert len(windows) > 0.6 * len(clean_windows)
+    # a gap of x1 only: x0 and x2 keep every sample, so no segment is lost and every
+    # window of the clean record is analysed, at the same times
+    assert [w['t_end_s'] for w in windows] == [w['t_end_s'] for w in clean_windows]
     freqs, _ = _summary_freqs(path)
     for f in f_true:
         assert abs(_nearest(freqs, f) - f) / f < 0.01, (f, freqs)
@@ -154,9 +157,24 @@ def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record
     missing, windows, res = _json(tmp_path / 'gappy.mcap')
     nan_kept = int(np.count_nonzero(np.isnan(y[kept, 0])))
     assert missing['sample_rate_hz'] == pytest.approx(FS, rel=1e-9)
-    assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == nan_kept
+    # a NaN is a gap of x0 only: its rows stay for x1 and x2
+    assert missing['expected_samples'] == len(t) and missing['rows_dropped'] == 0
     assert missing['channels']['x1'] == {'samples': 50 * lost,
                                          'percent': pytest.approx(100 * 50 * lost / len(t)),
                                          'gaps': lost}
     assert missing['channels']['x0']['samples'] == 50 * lost + nan_kept
     assert windows and 'x0 ' in res.stderr
+
+
+def test_onset_is_said_from_the_start_of_a_record_stamped_in_epoch_seconds(record, tmp_path):
+    """The same record with epoch times (as a bag export carries them): a run of zeros on
+    x2 from 60 s is named 'at 60.0 s', from the record's start, not at the epoch time."""
+    t, y, _ = record
+    y = y.copy()
+    y[(t >= 60.0) & (t < 100.0), 2] = 0.0
+    path = tmp_path / 'epoch.csv'
+    np.savetxt(path, np.column_stack([1.7e9 + t, y]), delimiter=',', header='time,x0,x1,x2',
+               comments='', fmt=['%.6f'] + ['%.10g'] * 3)      # the stamps to the µs
+    _, windows, _ = _json(path)
+    named = {s for r in windows for s in r['sensor_faults']}
+    assert named == {'sensor x2: constant 0 at 60.0 s'}, named
