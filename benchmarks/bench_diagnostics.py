@@ -39,9 +39,13 @@ Tables printed:
 10. (--sensor: this table only, ~3 min) sensor faults on one channel of a scipy chain:
     the fault named % of health blocks, time to name, blocks naming a healthy channel,
     windows claiming a stiffness change.
+11. (--cpu: this table only, ~1 min) the CPU per stream second of one default monitor
+    on the gearbox stream as a fleet's pair feeds it (0.25 s blocks), while it learns
+    its baseline and once steady, and of each of its stages.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
+import collections
 import logging
 import os
 import sys
@@ -1033,6 +1037,68 @@ def table_sensor_faults(full=False, duration_s=120.0, span_s=(40.0, 110.0)):
                   flush=True)
 
 
+# --------------------------------------------------------------------- table 11
+def _timed(obj, name, spent, label):
+    """Make ``obj.name`` (a method its owner calls through the instance) add the CPU
+    seconds of this thread it takes to ``spent[label]``."""
+    f = getattr(obj, name)
+
+    def timed(*args, **kwargs):
+        t0 = time.thread_time()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            spent[label] += time.thread_time() - t0
+    setattr(obj, name, timed)
+
+
+CPU_STAGES = (('cross-spectra', 'acc', ('add',)),
+              ('mode fits', None, ('_identify',)),
+              ('sensor health', 'health', ('add',)),
+              ('band survey', 'survey', ('add',)),
+              ('survey coverage', None, ('coverage_gaps',)),
+              ('harmonic test', 'harmonics', ('feed', 'recognise')))
+
+
+def table_monitor_cpu(seconds=30.0, block=1250, repeats=3):
+    """Table 11 (issue 26): CPU ms per stream second (this thread) of one default monitor
+    on gearbox 1's stream (seed 1, input + 5 responses at FS) in blocks of ``block``
+    samples, over the first ``seconds`` (learning its baseline; a fleet benchmark's
+    whole run) and the next ``seconds`` (steady), the median of ``repeats`` monitors fed
+    the same blocks; and the part of each stage (CPU_STAGES; 'rest': tracking, detector,
+    statuses)."""
+    sim = GearboxSimulator(sample_rate_hz=FS, seed=1)
+    n_half = int(round(seconds * FS / block))
+    blocks = [sim.step(block) for _ in range(2 * n_half)]
+    runs = []
+    for _ in range(repeats):
+        mon = ModalMonitor(blocks[0].shape[1] - 2, True, MonitorConfig(sample_rate_hz=FS, **STREAM))
+        spent = collections.Counter()
+        for label, owner, names in CPU_STAGES:
+            for name in names:
+                _timed(mon if owner is None else getattr(mon, owner), name, spent, label)
+        halves = []
+        for part in (blocks[:n_half], blocks[n_half:]):
+            before = collections.Counter(spent)
+            t0 = time.thread_time()
+            for b in part:
+                mon.add(b[:, 1:], b[0, 0])
+            spent['total'] += time.thread_time() - t0
+            half = collections.Counter({k: v - before[k] for k, v in spent.items()})
+            half['rest'] = half['total'] - sum(half[label] for label, _, _ in CPU_STAGES)
+            halves.append(half)
+        runs.append(halves)
+    print(f'\n11. CPU per stream second of one monitor (ms/s, this thread; gearbox at {FS:g} Hz, '
+          f'input + 5 responses, {block / FS:g} s blocks, median of {repeats})')
+    print(f"{'stage':<18}{f'0-{seconds:g} s (learning)':>22}{f'{seconds:g}-{2 * seconds:g} s (steady)':>24}")
+    out = {}
+    for label in ('total',) + tuple(label for label, _, _ in CPU_STAGES) + ('rest',):
+        ms = [1e3 * float(np.median([r[h][label] for r in runs])) / seconds for h in (0, 1)]
+        out[label] = ms
+        print(f'{label:<18}{ms[0]:>22.2f}{ms[1]:>24.2f}')
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
@@ -1061,6 +1127,8 @@ def main(argv=None):
                     help='table 9: leave out the openseespy systems')
     ap.add_argument('--sequential', action='store_true',
                     help='table 8 only: the sequential test\'s delays and CPU (a few minutes)')
+    ap.add_argument('--cpu', action='store_true',
+                    help="table 11 only: the monitor's CPU per stream second, by stage (~1 min)")
     ap.add_argument('--sensor', action='store_true',
                     help='table 10 only: sensor faults named and set aside (~3 min; with '
                          '--full a second system)')
@@ -1117,6 +1185,10 @@ def main(argv=None):
         rows9 = table_systems(a.quick, a.workers, a.no_opensees)
         print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
         return 0 if rows9 else 1
+    if a.cpu:
+        table_monitor_cpu()
+        print(f'\ntotal {time.perf_counter() - t_all:.0f} s')
+        return 0
     if a.sensor:
         table_sensor_faults(full=a.full)
         print(f'\ntotal {time.perf_counter() - t_all:.0f} s')

@@ -204,6 +204,7 @@ class CrossSpectrumAccumulator:
         self.n_bins = n_full if max_frequency_hz is None else \
             min(n_full, int(np.ceil(max_frequency_hz / df)) + 1)
         self.freqs_hz = np.arange(self.n_bins) * df
+        self.window_name = window
         self.window, self.lag_window = _window_and_lag(window, nperseg, nfft)
         self._scale = 2.0 / (self.sample_rate_hz * np.sum(self.window ** 2))
         gain = np.full(self.n_bins, self._scale)

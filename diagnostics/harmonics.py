@@ -154,7 +154,7 @@ class HarmonicRecogniser:
 
     def feed(self, acc, outs) -> None:
         """Take the segments ``acc`` (a CrossSpectrumAccumulator) completed since the last
-        call: their power at each band line, summed over the response channels ``outs``
+        call: their power at each band line, averaged over the response channels ``outs``
         (each in units of its own mean, so one loud channel does not hide the others)."""
         n = acc.n_segments
         if n < self._fed:            # the accumulator restarted
@@ -168,7 +168,7 @@ class HarmonicRecogniser:
         p = acc.segment_powers(start, n, outs, lines)           # (segments, lines, channels)
         scale = np.mean(p, axis=(0, 1))
         scale[scale <= 0] = 1.0
-        p = np.sum(p / scale, axis=2)
+        p = np.mean(p / scale, axis=2)  # a mean: the same scale when a channel is set aside
         if self._sums is None:
             self._sums = np.zeros((3, len(self.band)))
         s = self._sums

@@ -24,6 +24,8 @@ from statistics import median
 
 import numpy as np
 
+from diagnostics.robust import robust_sigma
+
 
 @dataclass
 class Mode:
@@ -292,8 +294,8 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
             if mult > 1:
                 sub = u[:, :mult]
         m = Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub)
-        m.freq_std_hz = 1.4826 * median([abs(x - fm) for x in f])
-        m.damping_std = 1.4826 * median([abs(r[1] - zm) for r in g])
+        m.freq_std_hz = robust_sigma(f, fm)
+        m.damping_std = robust_sigma([r[1] for r in g], zm)
         modes.append(m)
     return modes
 

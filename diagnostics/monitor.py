@@ -503,9 +503,11 @@ class ModalMonitor:
         # sensor health: a channel faulty within the long window's span is left out of the
         # identification, and reported until its faulty samples have left that span
         self._named = {}           # channel -> the Fault the last window saw
+        self._healthy = list(self.outs)   # healthy_outputs() of the window being analysed
         self._levels = collections.deque(maxlen=64)   # (window end s, detector level)
         self.health = SensorHealth([self.channel_name(i) for i in range(n_ch)],
-                                   cfg.sample_rate_hz, clear_samples=(self.n_long - 1) * step + seg)
+                                   cfg.sample_rate_hz, clear_samples=(self.n_long - 1) * step + seg,
+                                   spectra=self.acc)
         self._restart = 0
         self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
         self._common = []          # (window end s, pooled shift %, std %) of recent windows
@@ -658,7 +660,7 @@ class ModalMonitor:
         ``Mode.channels`` naming the measured ones, so the tracker compares shapes on
         the channels both sides hold (a zero in place of a faulty channel would read as
         a node of the mode, and its spectra as a structure)."""
-        outs = self.healthy_outputs()
+        outs = self._healthy
         if not outs:
             return []
         modes = self._fit(spectra, outs, band_hz, long_window)
@@ -711,6 +713,7 @@ class ModalMonitor:
         t_start = time.perf_counter()
         cpu_start = time.thread_time()
         a, c = self.acc, self.cfg
+        self._healthy = self.healthy_outputs()     # once per window: health holds still
         n = a.n_segments
         restarted = steady = False
         if self.tracker.baseline_ready and n - max(self._restart, n - self.n_long) > self.n_fast:
@@ -749,13 +752,14 @@ class ModalMonitor:
         self._fit_next = False
         start = max(self._restart, n - self.n_long, a.oldest_available())
         spectra = a.spectra(start, n)
-        self.harmonics.feed(a, self.outs)
-        self._lines = self.harmonics.recognise(spectra, self.outs)
+        # the harmonic test reads the healthy responses: a hum on one cable is a sine too
+        self.harmonics.feed(a, self._healthy or self.outs)
+        self._lines = self.harmonics.recognise(spectra, self._healthy or self.outs)
         modes = self.harmonics.split(self._identify(spectra, long_window=True), self._lines)[0]
         t_data = (n - start) * a.step / c.sample_rate_hz
         for m in modes:
             m.freq_std_hz = window_uncertainty_hz(m, spectra, t_data, self.inp,
-                                                  self.healthy_outputs())
+                                                  self._healthy)
         if self.tracker.baseline_ready or (n - start >= self.n_long
                                            and not self._learning_held()):
             report = self.tracker.update(modes)
@@ -962,7 +966,7 @@ class ModalMonitor:
                     f'{self.previous_baseline_modes}')
         reason = None
         if not modes:
-            resp = np.sum(spectra.auto(self.healthy_outputs() or self.outs), axis=1)
+            resp = np.sum(spectra.auto(self._healthy or self.outs), axis=1)
             k = int(np.argmax(resp[1:])) + 1 if len(resp) > 1 else 0
             if f[k] < c.band_hz[0]:
                 reason = (f'no mode identified; the strongest response line, {f[k]:.3g} Hz, lies '

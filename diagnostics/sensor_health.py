@@ -26,8 +26,9 @@ that holds names it):
   HISTORY_S of healthy blocks, in GAIN_CONFIRM_BLOCKS blocks in a row (lasting, not one
   burst); below 1/DROPOUT_FACTOR it is a dropout. Needs at least 3 channels (with two,
   which one changed cannot be told) and HISTORY_MIN_BLOCKS healthy blocks;
-* ``hum``: every HUM_EVERY_S, over the last HUM_SPAN_S (at most HUM_MAX_SAMPLES), a
-  spectral line of this channel
+* ``hum``: every HUM_EVERY_S, in the cross-spectra of the last HUM_SPAN_S (the caller's
+  accumulator of the same samples, as the monitor's; else one of the stage's own over at
+  most HUM_MAX_SAMPLES), a spectral line of this channel
   (a bin LINE_RATIO above the geometric mean of its neighbours) that no other channel
   shows as a line (LINE_RATIO_ELSEWHERE) and at which its coherence with every other
   channel stays below HUM_MAX_COHERENCE: a structural mode or a machine's forcing line
@@ -41,9 +42,13 @@ identifies from), so leaving and re-entering the identification has hysteresis.
 import collections
 import math
 from dataclasses import dataclass
+from statistics import median
 from typing import Optional, Sequence
 
 import numpy as np
+
+from diagnostics.frf import CrossSpectrumAccumulator, segments_for
+from diagnostics.robust import robust_sigma
 
 HEALTH_BLOCK_S = 0.5        # s judged at once (at least MIN_BLOCK_SAMPLES samples)
 MIN_BLOCK_SAMPLES = 32      # a robust sigma from fewer samples is too rough
@@ -94,9 +99,19 @@ class Fault:
                f' at {self.onset_t_s:.1f} s'
 
 
-def _robust_sigma(x: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    """1.4826 x the median absolute deviation along axis 0 (sigma of a Gaussian)."""
-    return 1.4826 * np.median(np.abs(x - centre), axis=0)
+def _hum_segments(acc: CrossSpectrumAccumulator, span_s: float = HUM_SPAN_S) -> Optional[int]:
+    """The latest segments of ``acc`` the line search averages: those within ``span_s``
+    (s), at least HUM_MIN_AVERAGES; None when ``acc`` is not of Hann segments without
+    zero padding (the neighbourhood of a line is counted in such lines), or when they
+    would span more than twice HUM_SPAN_S or more than ``acc`` keeps (a new line would
+    then take too long to stand out)."""
+    if acc.window_name != 'hann' or acc.nfft != acc.nperseg:
+        return None   # a boxcar's side lobes (SSI's correlations) read as lines elsewhere
+    fs = acc.sample_rate_hz
+    k = max(HUM_MIN_AVERAGES, segments_for(span_s, fs, acc.nperseg, acc.step))
+    if k > acc.max_segments or (acc.nperseg + (k - 1) * acc.step) / fs > 2 * HUM_SPAN_S:
+        return None
+    return k
 
 
 class SensorHealth:
@@ -107,10 +122,14 @@ class SensorHealth:
     channel_names : one name per column.
     sample_rate_hz : the stream's rate (Hz).
     clear_samples : healthy samples after which a fault is cleared (default EVIDENCE_S).
+    spectra : the CrossSpectrumAccumulator the caller feeds these same samples (every
+        column, in order) to, read by the line search (hum); None, or one that does not
+        fit it (``_hum_segments``), and the stage keeps an accumulator of its own.
     """
 
     def __init__(self, channel_names: Sequence[str], sample_rate_hz: float,
-                 clear_samples: Optional[int] = None):
+                 clear_samples: Optional[int] = None,
+                 spectra: Optional[CrossSpectrumAccumulator] = None):
         self.names = list(channel_names)
         self.n = len(self.names)
         self.fs = float(sample_rate_hz)
@@ -118,18 +137,27 @@ class SensorHealth:
         self.clear_samples = int(clear_samples if clear_samples is not None
                                  else EVIDENCE_S * self.fs)
         n_ev = max(1, int(round(EVIDENCE_S * self.fs / self.block)))
-        self._events = collections.deque(maxlen=n_ev)   # (samples, missing, clip, spike)
+        self._events = collections.deque(maxlen=n_ev)   # (samples, [missing, clip, spike])
+        self._total, self._ev_sum = 0, np.zeros((3, self.n), dtype=np.int64)   # their sums
         self._ratio = [collections.deque(maxlen=max(HISTORY_MIN_BLOCKS,
                                                     int(HISTORY_S * self.fs / self.block)))
                        for _ in range(self.n)]
         self._stats = {}                      # channel -> (block, median, sigma) of _ratio
         self._beyond = np.zeros(self.n, dtype=np.int64)   # gain blocks beyond, in a row
         self._beyond_t = np.zeros(self.n)                  # the first one's time (s)
-        # the last HUM_SPAN_S of samples for the line search (a ring)
-        self._ring = np.zeros((max(1, int(round(min(HUM_SPAN_S * self.fs, HUM_MAX_SAMPLES)
-                                                / self.block))) * self.block, self.n))
-        self._ring_pos = 0
-        self._ring_fill = 0
+        # the line search reads the cross-spectra of the last HUM_SPAN_S: the caller's
+        # accumulator of these very samples (the monitor's: no second FFT of them) when
+        # its segments fit in that span often enough, else one of its own
+        self._own = spectra is None or _hum_segments(spectra) is None
+        span_s = HUM_SPAN_S
+        if self._own:    # at most HUM_MAX_SAMPLES: this FFT is the stage's own CPU
+            span_s = min(HUM_SPAN_S, HUM_MAX_SAMPLES / self.fs)
+            nper = 2 ** int(math.floor(math.log2(max(64.0, span_s * self.fs / 5))))
+            spectra = CrossSpectrumAccumulator(
+                self.n, self.fs, nper, 0.5,
+                max_segments=segments_for(span_s, self.fs, nper, nper // 2))
+        self._spectra = spectra
+        self._hum_span = _hum_segments(spectra, span_s)
         self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
         self._hum = {}                        # channel -> line Hz found at the last search
         self._buf, self._buf_missing = [], np.zeros(self.n, dtype=np.int64)
@@ -170,6 +198,8 @@ class SensorHealth:
         """The stream skipped samples: the partial health block is dropped (a block must
         be contiguous); counts and histories stay."""
         self._buf, self._buf_t = [], None
+        if self._own:
+            self._spectra.drop_pending()
 
     # -- verdicts ---------------------------------------------------------------------
     def faulty(self) -> list:
@@ -186,13 +216,22 @@ class SensorHealth:
         self.blocks += 1
         self.samples += n
         missing, self._buf_missing = self._buf_missing, np.zeros(self.n, dtype=np.int64)
-        self._store(x)
-        const = np.all(x == x[:1], axis=0)
-        clip = self._clipped(x, const)
-        spike = self._spikes(x)
-        self._events.append((n, missing, clip, spike))
-        total = sum(e[0] for e in self._events)
-        ev = [np.sum([e[k] for e in self._events], axis=0) for k in (1, 2, 3)]
+        if self._own:
+            self._spectra.add(x)
+        # channels as rows: the reductions along a row ran ten times faster than down
+        # the columns of a (samples, channels) block
+        xt = np.ascontiguousarray(x.T)
+        hi, lo = xt.max(axis=1), xt.min(axis=1)
+        const = hi == lo
+        row = np.stack([missing, self._clipped(xt, hi, lo, const), self._spikes(xt)])
+        if len(self._events) == self._events.maxlen:    # running sums over EVIDENCE_S
+            gone = self._events[0]
+            self._total -= gone[0]
+            self._ev_sum -= gone[1]
+        self._events.append((n, row))
+        self._total += n
+        self._ev_sum += row
+        total, ev = self._total, self._ev_sum
         found = {}
         for c in range(self.n):
             if ev[0][c] >= max(MIN_EVENTS, MISSING_SHARE * (total + ev[0][c])):
@@ -204,7 +243,7 @@ class SensorHealth:
                 found[c] = ('clipping', f'{100.0 * ev[1][c] / total:.2g} % flat tops')
             elif ev[2][c] >= max(MIN_EVENTS, SPIKE_SHARE * total):
                 found[c] = ('spikes', f'{100.0 * ev[2][c] / total:.2g} % of samples')
-        for c, words in self._levels(x, t_s, found).items():
+        for c, words in self._levels(xt, t_s, found).items():
             found.setdefault(c, words)
         if self.blocks % self._hum_every == 0:
             self._hum = self._lines()
@@ -224,49 +263,46 @@ class SensorHealth:
                   and self.samples - f.last_sample >= self.clear_samples]:
             del self.faults[c]
 
-    def _store(self, x: np.ndarray) -> None:
-        """Append a block to the ring of the last EVIDENCE_S of samples."""
-        size = len(self._ring)
-        idx = (self._ring_pos + np.arange(len(x))) % size
-        self._ring[idx] = x
-        self._ring_pos = (self._ring_pos + len(x)) % size
-        self._ring_fill = min(size, self._ring_fill + len(x))
-
     @staticmethod
-    def _clipped(x: np.ndarray, const: np.ndarray) -> np.ndarray:
-        """Per channel: samples at the block's maximum or minimum where that extreme
-        repeats (a flat top holds it exactly over many samples; a continuous signal
-        reaches it once)."""
-        at_max = np.count_nonzero(x == x.max(axis=0), axis=0)
-        at_min = np.count_nonzero(x == x.min(axis=0), axis=0)
+    def _clipped(xt: np.ndarray, hi: np.ndarray, lo: np.ndarray,
+                 const: np.ndarray) -> np.ndarray:
+        """Per channel (rows of ``xt``, their maxima ``hi`` and minima ``lo``): samples
+        at the block's maximum or minimum where that extreme repeats (a flat top holds it
+        exactly over many samples; a continuous signal reaches it once)."""
+        at_max = np.count_nonzero(xt == hi[:, None], axis=1)
+        at_min = np.count_nonzero(xt == lo[:, None], axis=1)
         return np.where(const, 0, np.where(at_max > 1, at_max, 0) + np.where(at_min > 1, at_min, 0))
 
     @staticmethod
-    def _spikes(x: np.ndarray) -> np.ndarray:
-        """Per channel: single samples beyond SPIKE_SIGMA robust sigmas while no other
-        channel is beyond half of that at the same sample."""
+    def _spikes(xt: np.ndarray) -> np.ndarray:
+        """Per channel (rows of ``xt``): single samples beyond SPIKE_SIGMA robust sigmas
+        while no other channel is beyond half of that at the same sample."""
         # median and MAD from at most ~1000 samples (every k-th): as robust, and the
         # partitions of a 5 kHz block were most of this test's cost
-        sub = x[::max(1, len(x) // 1000)]
-        med = np.median(sub, axis=0)
-        sig = _robust_sigma(sub, med)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            z = np.where(sig > 0, np.abs(x - med) / sig, 0.0)
-        out = z > SPIKE_SIGMA
+        sub = xt[:, ::max(1, xt.shape[1] // 1000)]
+        med = np.median(sub, axis=1, keepdims=True)
+        sig = robust_sigma(sub, med, axis=1)[:, None]
+        # |x - median| beyond a bound as two comparisons against median ± bound (boolean
+        # temporaries, not float ones); sigma 0 never beyond (a flat channel)
+        far = np.where(sig > 0, SPIKE_SIGMA * sig, np.inf)
+        out = (xt > med + far) | (xt < med - far)
+        if not out.any():           # most blocks: nothing beyond, nothing to count
+            return np.zeros(len(xt), dtype=np.int64)
         alone = np.zeros_like(out)
-        alone[1:-1] = out[1:-1] & ~out[:-2] & ~out[2:]
-        high = z > SPIKE_SIGMA / 2.0
-        others = high.sum(axis=1, keepdims=True) - high
-        return np.count_nonzero(alone & (others == 0), axis=0)
+        alone[:, 1:-1] = out[:, 1:-1] & ~out[:, :-2] & ~out[:, 2:]
+        high = (xt > med + 0.5 * far) | (xt < med - 0.5 * far)
+        others = high.sum(axis=0, keepdims=True) - high
+        return np.count_nonzero(alone & (others == 0), axis=1)
 
-    def _levels(self, x: np.ndarray, t_s: float, found: dict) -> dict:
+    def _levels(self, xt: np.ndarray, t_s: float, found: dict) -> dict:
         """Gain steps and dropouts: each channel's log RMS relative to the median of the
-        other channels not found faulty, against its own history (module docstring)."""
+        other channels not found faulty, against its own history (module docstring);
+        ``xt`` the block with channels as rows."""
         if self.n < 3:
             return {}
-        rms = np.std(x, axis=0)
+        rms = np.std(xt, axis=1)
         with np.errstate(divide='ignore'):
-            lev = np.log(np.maximum(rms, np.finfo(float).tiny))
+            lev = np.log(np.maximum(rms, np.finfo(float).tiny)).tolist()
         good = [c for c in range(self.n) if c not in found and c not in self.faults]
         out = {}
         for c in range(self.n):
@@ -274,7 +310,7 @@ class SensorHealth:
             if len(ref) < 2 or c in found:
                 self._beyond[c] = 0
                 continue
-            rho = lev[c] - float(np.median(ref))
+            rho = lev[c] - median(ref)      # a few values: plain Python's median
             hist = self._ratio[c]
             if len(hist) < HISTORY_MIN_BLOCKS:
                 if c not in self.faults:
@@ -307,25 +343,19 @@ class SensorHealth:
         if cached is None or self.blocks - cached[0] >= STATS_EVERY_BLOCKS:
             h = np.asarray(self._ratio[c])
             centre = float(np.median(h))
-            cached = (self.blocks, centre, float(_robust_sigma(h, centre)))
+            cached = (self.blocks, centre, float(robust_sigma(h, centre)))
             self._stats[c] = cached
         return cached[1], cached[2]
 
     def _lines(self) -> dict:
-        """Channel -> frequency (Hz) of a line it holds alone (hum), over the ring."""
-        if self.n < 2 or self._ring_fill < len(self._ring):
+        """Channel -> frequency (Hz) of a line it holds alone (hum), in the cross-spectra
+        of the last HUM_SPAN_S (module docstring)."""
+        acc = self._spectra
+        stop = acc.n_segments
+        if self.n < 2 or stop - acc.oldest_available() < self._hum_span:
             return {}
-        data = np.roll(self._ring, -self._ring_pos, axis=0)
-        nper = 2 ** int(math.floor(math.log2(max(64, len(data) / 5))))
-        step = nper // 2
-        n_seg = (len(data) - nper) // step + 1
-        if n_seg < HUM_MIN_AVERAGES:
-            return {}
-        w = np.hanning(nper)
-        segs = np.stack([data[k * step:k * step + nper] for k in range(n_seg)])
-        segs = (segs - segs.mean(axis=1, keepdims=True)) * w[None, :, None]
-        X = np.fft.rfft(segs, axis=1)                       # (seg, bins, channels)
-        P = np.sum(X.real ** 2 + X.imag ** 2, axis=0)       # (bins, channels), summed
+        sp = acc.spectra(stop - self._hum_span, stop)
+        P = sp.auto(range(self.n))                          # (bins, channels)
         nb = P.shape[0]
         half = LINE_NEIGHBOURS
         # the geometric mean of the neighbours LINE_NEIGHBOURS each side (the bin and its
@@ -354,12 +384,12 @@ class SensorHealth:
                 if np.any(np.delete(ratio[ks], c, axis=1) >= LINE_RATIO_ELSEWHERE):
                     continue
                 # coherence with every other channel at the line and its neighbour bins
-                g_cj = np.abs(np.einsum('sk,skj->kj', X[:, ks, c], np.conj(X[:, ks, :]))) ** 2
+                g_cj = np.abs(sp.entries([c], range(self.n), ks)[:, 0, :]) ** 2
                 g = P[ks, c][:, None] * P[ks, :]
                 with np.errstate(divide='ignore', invalid='ignore'):
                     coh = np.where(g > 0, g_cj / g, 0.0)
                 coh[:, c] = 0.0
                 if float(np.max(coh)) < HUM_MAX_COHERENCE:
-                    found[c] = float(k * self.fs / nper)
+                    found[c] = float(sp.freqs_hz[k])
                     break
         return found

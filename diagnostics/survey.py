@@ -36,6 +36,9 @@ RELATIVE_LINES = 200       # above this many lines, lines are averaged in groups
 #                            SVD per line at 5 kHz cost 0.1 s a pick, per group a tenth,
 #                            and the sums hold 1/13 of the lines there)
 REPICK_GROWTH = 1.25       # after the verdict, peaks picked again at this growth of data
+THIN_AFTER_SEGMENTS = 12   # from this many segments on (the verdict long given: about
+THIN_EVERY = 4             # 80 s at 5 kHz), one segment of this many is transformed: the
+#                            survey then costs a fleet's monitors a quarter as much
 WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
 
 
@@ -87,6 +90,7 @@ class SpectralSurvey:
         self.skipped_segments = 0     # non-finite or overflowing segments, left out
         self._pending = []         # blocks not yet in a segment (joined once one is whole:
         self._n_pending = 0        # a node's 0.02 s blocks would recopy the rest each time)
+        self._skip = 0             # samples still to pass over between thinned segments
 
     @property
     def ready(self) -> bool:
@@ -101,6 +105,12 @@ class SpectralSurvey:
     def add(self, block: np.ndarray) -> None:
         """Append samples (n, n_channels), continuous with the previous ones."""
         block = np.asarray(block, float)
+        if self._skip:             # the span between thinned segments
+            k = min(self._skip, len(block))
+            self._skip -= k
+            block = block[k:]
+            if not len(block):
+                return
         self._pending.append(block)
         self._n_pending += len(block)
         if self._n_pending < self.nperseg:
@@ -110,25 +120,38 @@ class SpectralSurvey:
         while len(data) - pos >= self.nperseg:
             seg = data[pos:pos + self.nperseg]
             # after the verdict, segments no longer overlap: half the FFTs for a sixth
-            # fewer effective averages (Hann segments at 50 % overlap are correlated)
-            pos += self.step if not self.ready else self.nperseg
+            # fewer effective averages (Hann segments at 50 % overlap are correlated);
+            # from THIN_AFTER_SEGMENTS on, one segment of THIN_EVERY is transformed
+            pos += self.step if not self.ready else self.nperseg * (
+                THIN_EVERY if self.n_segments >= THIN_AFTER_SEGMENTS else 1)
             with np.errstate(all='ignore'):
-                # single precision: the sums are kept in complex64 anyway, and a fleet's
-                # monitors each pay this FFT and the outer products at every segment
-                X = sp_fft.rfft(((seg - seg.mean(axis=0)) * self.window[:, None])
-                                .astype(np.float32), axis=0)[:self.n_bins]
-                P = np.einsum('fi,fj->fij', X, X.conj())
-            if not np.all(np.isfinite(P)) or np.max(np.abs(P)) > 1e30:
-                self.skipped_segments += 1      # |x| ~ 1e300 would poison the sum
+                # channels as rows (an FFT along contiguous samples took half the time),
+                # in single precision after the mean is removed: the sums are kept in
+                # complex64 anyway, and a fleet's monitors each pay this FFT and the
+                # outer products at every segment
+                rows = np.ascontiguousarray(seg.T)
+                rows -= rows.mean(axis=1, keepdims=True)
+                rows *= self.window
+                X = sp_fft.rfft(rows.astype(np.float32), axis=1)[:, :self.n_bins]
+                # the largest product is a channel's own power: |x| ~ 1e300 (or inf,
+                # NaN) would poison the sum, so such a segment is left out before any
+                peak = float(np.max(X.real ** 2 + X.imag ** 2))
+            if not np.isfinite(peak) or peak > 1e30:
+                self.skipped_segments += 1
                 continue
+            P = np.einsum('if,jf->fij', X, X.conj())
             self.G += np.add.reduceat(P, self._starts, axis=0)
             self.n_segments += 1
+        if pos > len(data):        # thinned: the rest of the skipped span is still to come
+            self._pending, self._n_pending = [], 0
+            self._skip = pos - len(data)
+            return
         self._pending = [data[pos:]]
         self._n_pending = len(data) - pos
 
     def drop_pending(self) -> None:
         """A gap: the partial segment is dropped, the accumulated spectra are kept."""
-        self._pending, self._n_pending = [], 0
+        self._pending, self._n_pending, self._skip = [], 0, 0
 
     def singular_values(self) -> np.ndarray:
         """(groups, n_channels) singular values of the channel-normalised CSD matrix

@@ -183,6 +183,36 @@ def test_too_few_healthy_channels_blind_with_the_reason(record):
                           and r.level != OK for r in during), during[0].blind
 
 
+def test_hum_on_a_gearbox_channel_is_named_from_the_monitors_own_spectra():
+    """With a measured input (FRF: Hann segments) the line search reads the monitor's
+    accumulator, not FFTs of its own: a 50 Hz line of the channel's std on one planet
+    sensor from 20 to 40 s is named hum on that channel within 5 s and in every block
+    after; no channel is named in the healthy stream, no other in the hum's, and no
+    window leaves OK."""
+    from gearbox_sim.simulator import GearboxSimulator
+    fs, block = 5000.0, 1250
+    data = GearboxSimulator(sample_rate_hz=fs, seed=1).step(int(40 * fs))
+    t, y = data[:, 0], data[:, 1:]
+    for hum in (False, True):
+        yy = y.copy()
+        if hum:
+            on = t >= 20.0
+            yy[on, 3] += np.sqrt(2.0) * y[:, 3].std() * np.sin(2 * np.pi * 50.0 * t[on])
+        mon = ModalMonitor(y.shape[1] - 1, True, MonitorConfig(sample_rate_hz=fs))
+        assert not mon.health._own          # no second FFT of the samples
+        named, res = [], []
+        for a in range(0, len(t), block):
+            res += mon.add(yy[a:a + block], t[a])
+            named.append((t[a + block - 1], {c: f.kind for c, f in mon.health.faults.items()}))
+        assert res and all(r.level == OK for r in res), [(r.t_end_s, r.level) for r in res]
+        if not hum:
+            assert not any(f for _, f in named), [x for x in named if x[1]][:3]
+            continue
+        assert all(f == {3: 'hum'} for s, f in named if s >= 25.0), \
+            [x for x in named if x[0] >= 25.0 and x[1] != {3: 'hum'}][:3]
+        assert not any(f for s, f in named if s < 20.0)
+
+
 # streams at a multiple of real time: on the real-time worker (test/conftest.py)
 @pytest.mark.xdist_group('real_time')
 def test_live_node_names_a_dead_channel_and_clears_when_it_is_back(node_process, ros_node,
