@@ -163,9 +163,7 @@ class HarmonicRecogniser:
         self._fed = n
         if n - start < 1:
             return
-        lines = slice(int(self.band[0]), int(self.band[-1]) + 1) if len(self.band) else \
-            slice(0, 0)
-        p = acc.segment_powers(start, n, outs, lines)           # (segments, lines, channels)
+        p = acc.segment_powers(start, n, outs, self._lines())   # (segments, lines, channels)
         scale = np.mean(p, axis=(0, 1))
         scale[scale <= 0] = 1.0
         p = np.mean(p / scale, axis=2)  # a mean: the same scale when a channel is set aside
@@ -188,7 +186,8 @@ class HarmonicRecogniser:
         CrossSpectra) in the band: a list of Harmonic, by frequency."""
         if self._sums is None or self._w * self._w / self._w2 < MIN_SEGMENTS:
             return []
-        auto = np.real(spectra.auto(outs, self.band))                # (lines, channels)
+        # the band's lines are contiguous: a slice, not an index array (one copy less)
+        auto = np.real(spectra.auto(outs, self._lines()))            # (lines, channels)
         scale = np.mean(auto, axis=0)
         scale[scale <= 0] = 1.0
         total = np.sum(auto / scale, axis=1)
@@ -218,6 +217,11 @@ class HarmonicRecogniser:
                                 order))
             taken.append(k)
         return sorted(out, key=lambda h: h.freq_hz)
+
+    def _lines(self) -> slice:
+        """The band's lines (contiguous) as a slice of the accumulator's."""
+        return slice(int(self.band[0]), int(self.band[-1]) + 1) if len(self.band) else \
+            slice(0, 0)
 
     def _candidates(self, total):
         """Band line indices of local maxima standing PROMINENCE above the median of

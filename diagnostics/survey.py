@@ -37,7 +37,7 @@ RELATIVE_LINES = 200       # above this many lines, lines are averaged in groups
 #                            and the sums hold 1/13 of the lines there)
 REPICK_GROWTH = 1.25       # after the verdict, peaks picked again at this growth of data
 THIN_AFTER_SEGMENTS = 12   # from this many segments on (the verdict long given: about
-THIN_EVERY = 4             # 80 s at 5 kHz), one segment of this many is transformed: the
+THIN_EVERY = 4             # 72 s at 5 kHz), one segment of this many is transformed: the
 #                            survey then costs a fleet's monitors a quarter as much
 WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
 

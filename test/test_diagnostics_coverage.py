@@ -62,6 +62,34 @@ def test_survey_finds_the_modes_of_each_system_and_none_in_noise():
             assert sv.ready and sv.peaks() == [], sv.peaks()
 
 
+
+def test_survey_thins_its_segments_once_long_given_and_keeps_its_peaks():
+    """From THIN_AFTER_SEGMENTS on one segment of THIN_EVERY is transformed (the rest of
+    the stream passed over, in blocks of any size): the count follows that schedule, and
+    the peaks picked at the end are the frame's three modes, as at the verdict."""
+    from diagnostics.survey import SURVEY_SEGMENTS, THIN_AFTER_SEGMENTS, THIN_EVERY
+    fs = 200.0
+    y = simulate_frame(fs, [(400.0, [STOREY_K_N_M] * 3)], seed=3)
+    sv = SpectralSurvey(3, fs)
+    n = sv.nperseg
+    for i in range(0, len(y), 37):          # odd blocks: the skips straddle them
+        sv.add(y[i:i + 37])
+    # segment starts: half a segment apart up to the verdict's last, one apart after it,
+    # THIN_EVERY apart from the one after the THIN_AFTER_SEGMENTS-th
+    starts = [0]
+    while starts[-1] + n <= len(y):
+        k = len(starts)
+        starts.append(starts[-1] + (n // 2 if k <= SURVEY_SEGMENTS else
+                                    n * (THIN_EVERY if k > THIN_AFTER_SEGMENTS else 1)))
+    assert sv.n_segments == len(starts) - 1 > THIN_AFTER_SEGMENTS + 2
+    whole = SpectralSurvey(3, fs)
+    whole.add(y)
+    assert whole.n_segments == sv.n_segments
+    np.testing.assert_allclose(whole.G, sv.G, rtol=1e-5, atol=1e-6 * np.abs(sv.G).max())
+    _, f_frame = shear_frame([STOREY_K_N_M] * 3)
+    for f in f_frame:
+        assert len(near(sv.peaks(), f, 2.5 * fs / n)) == 1, (f, sv.peaks())
+
 def test_two_shapes_at_one_frequency_is_a_close_pair():
     """Two independent responses at 3.0 and 3.05 Hz (half a line apart), each seen by
     other channels: the second singular value peaks there too."""
