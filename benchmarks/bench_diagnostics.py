@@ -40,8 +40,8 @@ Tables printed:
     the fault named % of health blocks, time to name, blocks naming a healthy channel,
     windows claiming a stiffness change.
 11. (--cpu: this table only, ~1 min) the CPU per stream second of one default monitor
-    on the gearbox stream as a fleet's pair feeds it (0.25 s blocks), while it learns
-    its baseline and once steady, and of each of its stages.
+    on the gearbox stream as a fleet's pair feeds it (0.25 s blocks), over 0-30 s (it
+    learns its baseline) and 60-120 s (steady), and of each of its stages.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
@@ -1060,16 +1060,16 @@ CPU_STAGES = (('cross-spectra', 'acc', ('add',)),
               ('harmonic test', 'harmonics', ('feed', 'recognise')))
 
 
-def table_monitor_cpu(seconds=30.0, block=1250, repeats=3):
+def table_monitor_cpu(spans_s=((0.0, 30.0), (60.0, 120.0)), block=1250, repeats=3):
     """Table 11 (issue 26): CPU ms per stream second (this thread) of one default monitor
     on gearbox 1's stream (seed 1, input + 5 responses at FS) in blocks of ``block``
-    samples, over the first ``seconds`` (learning its baseline; a fleet benchmark's
-    whole run) and the next ``seconds`` (steady), the median of ``repeats`` monitors fed
-    the same blocks; and the part of each stage (CPU_STAGES; 'rest': tracking, detector,
-    statuses)."""
+    samples, over each of ``spans_s`` (s of stream: the first while it learns its baseline,
+    a fleet benchmark's whole run; the second steady, the survey thinned), the median of
+    ``repeats`` monitors fed the same blocks; and the part of each stage (CPU_STAGES;
+    'rest': tracking, detector, statuses)."""
     sim = GearboxSimulator(sample_rate_hz=FS, seed=1)
-    n_half = int(round(seconds * FS / block))
-    blocks = [sim.step(block) for _ in range(2 * n_half)]
+    blocks = [sim.step(block) for _ in range(int(round(spans_s[-1][1] * FS / block)))]
+    t_block = [b[0, 0] for b in blocks]
     runs = []
     for _ in range(repeats):
         mon = ModalMonitor(blocks[0].shape[1] - 2, True, MonitorConfig(sample_rate_hz=FS, **STREAM))
@@ -1077,25 +1077,30 @@ def table_monitor_cpu(seconds=30.0, block=1250, repeats=3):
         for label, owner, names in CPU_STAGES:
             for name in names:
                 _timed(mon if owner is None else getattr(mon, owner), name, spent, label)
-        halves = []
-        for part in (blocks[:n_half], blocks[n_half:]):
+        parts, fed = [], 0
+        for lo, hi in spans_s:
+            for b in blocks[fed:int(np.searchsorted(t_block, lo - 1e-9))]:    # not measured
+                mon.add(b[:, 1:], b[0, 0])
+            fed = int(np.searchsorted(t_block, lo - 1e-9))
+            stop = int(np.searchsorted(t_block, hi - 1e-9))
             before = collections.Counter(spent)
             t0 = time.thread_time()
-            for b in part:
+            for b in blocks[fed:stop]:
                 mon.add(b[:, 1:], b[0, 0])
             spent['total'] += time.thread_time() - t0
-            half = collections.Counter({k: v - before[k] for k, v in spent.items()})
-            half['rest'] = half['total'] - sum(half[label] for label, _, _ in CPU_STAGES)
-            halves.append(half)
-        runs.append(halves)
+            fed = stop
+            part = collections.Counter({k: v - before[k] for k, v in spent.items()})
+            part['rest'] = part['total'] - sum(part[label] for label, _, _ in CPU_STAGES)
+            parts.append(part)
+        runs.append(parts)
     print(f'\n11. CPU per stream second of one monitor (ms/s, this thread; gearbox at {FS:g} Hz, '
           f'input + 5 responses, {block / FS:g} s blocks, median of {repeats})')
-    print(f"{'stage':<18}{f'0-{seconds:g} s (learning)':>22}{f'{seconds:g}-{2 * seconds:g} s (steady)':>24}")
+    print(f"{'stage':<18}" + ''.join(f"{f'{lo:g}-{hi:g} s':>14}" for lo, hi in spans_s))
     out = {}
     for label in ('total',) + tuple(label for label, _, _ in CPU_STAGES) + ('rest',):
-        ms = [1e3 * float(np.median([r[h][label] for r in runs])) / seconds for h in (0, 1)]
-        out[label] = ms
-        print(f'{label:<18}{ms[0]:>22.2f}{ms[1]:>24.2f}')
+        out[label] = [1e3 * float(np.median([r[i][label] for r in runs])) / (hi - lo)
+                      for i, (lo, hi) in enumerate(spans_s)]
+        print(f'{label:<18}' + ''.join(f'{ms:>14.2f}' for ms in out[label]))
     return out
 
 
