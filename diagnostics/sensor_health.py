@@ -27,8 +27,8 @@ that holds names it):
   burst); below 1/DROPOUT_FACTOR it is a dropout. Needs at least 3 channels (with two,
   which one changed cannot be told) and HISTORY_MIN_BLOCKS healthy blocks;
 * ``hum``: every HUM_EVERY_S, in the cross-spectra of the last HUM_SPAN_S (the caller's
-  accumulator of the same samples, as the monitor's; else one of the stage's own over at
-  most HUM_MAX_SAMPLES), a spectral line of this channel
+  accumulator of the same samples, as the monitor's; else FFTs of a ring of the stage's
+  own, at most HUM_MAX_SAMPLES), a spectral line of this channel
   (a bin LINE_RATIO above the geometric mean of its neighbours) that no other channel
   shows as a line (LINE_RATIO_ELSEWHERE) and at which its coherence with every other
   channel stays below HUM_MAX_COHERENCE: a structural mode or a machine's forcing line
@@ -99,16 +99,16 @@ class Fault:
                f' at {self.onset_t_s:.1f} s'
 
 
-def _hum_segments(acc: CrossSpectrumAccumulator, span_s: float = HUM_SPAN_S) -> Optional[int]:
-    """The latest segments of ``acc`` the line search averages: those within ``span_s``
-    (s), at least HUM_MIN_AVERAGES; None when ``acc`` is not of Hann segments without
+def _hum_segments(acc: CrossSpectrumAccumulator) -> Optional[int]:
+    """The latest segments of ``acc`` the line search averages: those within HUM_SPAN_S,
+    at least HUM_MIN_AVERAGES; None when ``acc`` is not of Hann segments without
     zero padding (the neighbourhood of a line is counted in such lines), or when they
     would span more than twice HUM_SPAN_S or more than ``acc`` keeps (a new line would
     then take too long to stand out)."""
     if acc.window_name != 'hann' or acc.nfft != acc.nperseg:
         return None   # a boxcar's side lobes (SSI's correlations) read as lines elsewhere
     fs = acc.sample_rate_hz
-    k = max(HUM_MIN_AVERAGES, segments_for(span_s, fs, acc.nperseg, acc.step))
+    k = max(HUM_MIN_AVERAGES, segments_for(HUM_SPAN_S, fs, acc.nperseg, acc.step))
     if k > acc.max_segments or (acc.nperseg + (k - 1) * acc.step) / fs > 2 * HUM_SPAN_S:
         return None
     return k
@@ -124,7 +124,7 @@ class SensorHealth:
     clear_samples : healthy samples after which a fault is cleared (default EVIDENCE_S).
     spectra : the CrossSpectrumAccumulator the caller feeds these same samples (every
         column, in order) to, read by the line search (hum); None, or one that does not
-        fit it (``_hum_segments``), and the stage keeps an accumulator of its own.
+        fit it (``_hum_segments``), and the stage searches FFTs of a ring of its own.
     """
 
     def __init__(self, channel_names: Sequence[str], sample_rate_hz: float,
@@ -149,15 +149,15 @@ class SensorHealth:
         # accumulator of these very samples (the monitor's: no second FFT of them) when
         # its segments fit in that span often enough, else one of its own
         self._own = spectra is None or _hum_segments(spectra) is None
-        span_s = HUM_SPAN_S
-        if self._own:    # at most HUM_MAX_SAMPLES: this FFT is the stage's own CPU
-            span_s = min(HUM_SPAN_S, HUM_MAX_SAMPLES / self.fs)
-            nper = 2 ** int(math.floor(math.log2(max(64.0, span_s * self.fs / 5))))
-            spectra = CrossSpectrumAccumulator(
-                self.n, self.fs, nper, 0.5,
-                max_segments=segments_for(span_s, self.fs, nper, nper // 2))
         self._spectra = spectra
-        self._hum_span = _hum_segments(spectra, span_s)
+        self._hum_span = None if self._own else _hum_segments(spectra)
+        # else the last HUM_SPAN_S of samples for a search of its own (a ring, at most
+        # HUM_MAX_SAMPLES: its FFTs are this stage's CPU)
+        self._ring = np.zeros((max(1, int(round(min(HUM_SPAN_S * self.fs, HUM_MAX_SAMPLES)
+                                                / self.block))) * self.block if self._own
+                               else 0, self.n))
+        self._ring_pos = 0
+        self._ring_fill = 0
         self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
         self._hum = {}                        # channel -> line Hz found at the last search
         self._buf, self._buf_missing = [], np.zeros(self.n, dtype=np.int64)
@@ -198,8 +198,6 @@ class SensorHealth:
         """The stream skipped samples: the partial health block is dropped (a block must
         be contiguous); counts and histories stay."""
         self._buf, self._buf_t = [], None
-        if self._own:
-            self._spectra.drop_pending()
 
     # -- verdicts ---------------------------------------------------------------------
     def faulty(self) -> list:
@@ -217,7 +215,7 @@ class SensorHealth:
         self.samples += n
         missing, self._buf_missing = self._buf_missing, np.zeros(self.n, dtype=np.int64)
         if self._own:
-            self._spectra.add(x)
+            self._store(x)
         # channels as rows: the reductions along a row ran ten times faster than down
         # the columns of a (samples, channels) block
         xt = np.ascontiguousarray(x.T)
@@ -262,6 +260,14 @@ class SensorHealth:
         for c in [c for c, f in self.faults.items() if c not in found
                   and self.samples - f.last_sample >= self.clear_samples]:
             del self.faults[c]
+
+    def _store(self, x: np.ndarray) -> None:
+        """Append a block to the ring of the last HUM_SPAN_S of samples."""
+        size = len(self._ring)
+        idx = (self._ring_pos + np.arange(len(x))) % size
+        self._ring[idx] = x
+        self._ring_pos = (self._ring_pos + len(x)) % size
+        self._ring_fill = min(size, self._ring_fill + len(x))
 
     @staticmethod
     def _clipped(xt: np.ndarray, hi: np.ndarray, lo: np.ndarray,
@@ -348,14 +354,39 @@ class SensorHealth:
         return cached[1], cached[2]
 
     def _lines(self) -> dict:
-        """Channel -> frequency (Hz) of a line it holds alone (hum), in the cross-spectra
-        of the last HUM_SPAN_S (module docstring)."""
-        acc = self._spectra
-        stop = acc.n_segments
-        if self.n < 2 or stop - acc.oldest_available() < self._hum_span:
+        """Channel -> frequency (Hz) of a line it holds alone (hum) over the last
+        HUM_SPAN_S: in the caller's cross-spectra, or in FFTs of the ring (module
+        docstring)."""
+        if self.n < 2:
             return {}
-        sp = acc.spectra(stop - self._hum_span, stop)
-        P = sp.auto(range(self.n))                          # (bins, channels)
+        if not self._own:
+            acc = self._spectra
+            stop = acc.n_segments
+            if stop - acc.oldest_available() < self._hum_span:
+                return {}
+            sp = acc.spectra(stop - self._hum_span, stop)
+            return self._hum_lines(sp.auto(range(self.n)), sp.freqs_hz,
+                                   lambda c, ks: sp.entries([c], range(self.n), ks)[:, 0, :])
+        if self._ring_fill < len(self._ring):
+            return {}
+        data = np.roll(self._ring, -self._ring_pos, axis=0)
+        nper = 2 ** int(math.floor(math.log2(max(64, len(data) / 5))))
+        step = nper // 2
+        n_seg = (len(data) - nper) // step + 1
+        if n_seg < HUM_MIN_AVERAGES:
+            return {}
+        w = np.hanning(nper)
+        segs = np.stack([data[k * step:k * step + nper] for k in range(n_seg)])
+        segs = (segs - segs.mean(axis=1, keepdims=True)) * w[None, :, None]
+        X = np.fft.rfft(segs, axis=1)                       # (seg, bins, channels)
+        P = np.sum(X.real ** 2 + X.imag ** 2, axis=0)       # (bins, channels), summed
+        return self._hum_lines(P, np.arange(P.shape[0]) * self.fs / nper,
+                               lambda c, ks: np.einsum('sk,skj->kj', X[:, ks, c],
+                                                       np.conj(X[:, ks, :])))
+
+    def _hum_lines(self, P: np.ndarray, freqs_hz: np.ndarray, cross) -> dict:
+        """The line search on power spectra ``P`` (bins, channels) at ``freqs_hz`` (Hz);
+        ``cross(c, bins)``: the cross-spectra of channel c with every channel there."""
         nb = P.shape[0]
         half = LINE_NEIGHBOURS
         # the geometric mean of the neighbours LINE_NEIGHBOURS each side (the bin and its
@@ -384,12 +415,12 @@ class SensorHealth:
                 if np.any(np.delete(ratio[ks], c, axis=1) >= LINE_RATIO_ELSEWHERE):
                     continue
                 # coherence with every other channel at the line and its neighbour bins
-                g_cj = np.abs(sp.entries([c], range(self.n), ks)[:, 0, :]) ** 2
+                g_cj = np.abs(cross(c, ks)) ** 2
                 g = P[ks, c][:, None] * P[ks, :]
                 with np.errstate(divide='ignore', invalid='ignore'):
                     coh = np.where(g > 0, g_cj / g, 0.0)
                 coh[:, c] = 0.0
                 if float(np.max(coh)) < HUM_MAX_COHERENCE:
-                    found[c] = float(sp.freqs_hz[k])
+                    found[c] = float(freqs_hz[k])
                     break
         return found
