@@ -42,9 +42,13 @@ Tables printed:
     name, windows naming a healthy channel, windows claiming a stiffness change, true
     modes still tracked; then a real stiffness loss during a sensor fault: flagged after
     how long, the sensor still named.
+11. (--cpu: this table only, ~1 min) the CPU per stream second of one default monitor
+    on the gearbox stream as a fleet's pair feeds it (0.25 s blocks), over 0-30 s (it
+    learns its baseline) and 60-120 s (steady), and of each of its stages.
 Every figure is measured in this run; targets are checked at the end.
 """
 import argparse
+import collections
 import logging
 import os
 import sys
@@ -1197,6 +1201,73 @@ def table_sensor_faults(quick=False, workers=2):
     return rows
 
 
+# --------------------------------------------------------------------- table 11
+def _timed(obj, name, spent, label):
+    """Make ``obj.name`` (a method its owner calls through the instance) add the CPU
+    seconds of this thread it takes to ``spent[label]``."""
+    f = getattr(obj, name)
+
+    def timed(*args, **kwargs):
+        t0 = time.thread_time()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            spent[label] += time.thread_time() - t0
+    setattr(obj, name, timed)
+
+
+CPU_STAGES = (('cross-spectra', 'acc', ('add',)),
+              ('mode fits', None, ('_identify',)),
+              ('sensor health', 'health', ('add',)),
+              ('band survey', 'survey', ('add',)),
+              ('survey coverage', None, ('coverage_gaps',)),
+              ('harmonic test', 'harmonics', ('feed', 'recognise')))
+
+
+def table_monitor_cpu(spans_s=((0.0, 30.0), (60.0, 120.0)), block=1250, repeats=3):
+    """Table 11 (issue 26): CPU ms per stream second (this thread) of one default monitor
+    on gearbox 1's stream (seed 1, input + 5 responses at FS) in blocks of ``block``
+    samples, over each of ``spans_s`` (s of stream: the first while it learns its baseline,
+    a fleet benchmark's whole run; the second steady, the survey thinned), the median of
+    ``repeats`` monitors fed the same blocks; and the part of each stage (CPU_STAGES;
+    'rest': tracking, detector, statuses)."""
+    sim = GearboxSimulator(sample_rate_hz=FS, seed=1)
+    blocks = [sim.step(block) for _ in range(int(round(spans_s[-1][1] * FS / block)))]
+    t_block = [b[0, 0] for b in blocks]
+    runs = []
+    for _ in range(repeats):
+        mon = ModalMonitor(blocks[0].shape[1] - 2, True, MonitorConfig(sample_rate_hz=FS, **STREAM))
+        spent = collections.Counter()
+        for label, owner, names in CPU_STAGES:
+            for name in names:
+                _timed(mon if owner is None else getattr(mon, owner), name, spent, label)
+        parts, fed = [], 0
+        for lo, hi in spans_s:
+            for b in blocks[fed:int(np.searchsorted(t_block, lo - 1e-9))]:    # not measured
+                mon.add(b[:, 1:], b[0, 0])
+            fed = int(np.searchsorted(t_block, lo - 1e-9))
+            stop = int(np.searchsorted(t_block, hi - 1e-9))
+            before = collections.Counter(spent)
+            t0 = time.thread_time()
+            for b in blocks[fed:stop]:
+                mon.add(b[:, 1:], b[0, 0])
+            spent['total'] += time.thread_time() - t0
+            fed = stop
+            part = collections.Counter({k: v - before[k] for k, v in spent.items()})
+            part['rest'] = part['total'] - sum(part[label] for label, _, _ in CPU_STAGES)
+            parts.append(part)
+        runs.append(parts)
+    print(f'\n11. CPU per stream second of one monitor (ms/s, this thread; gearbox at {FS:g} Hz, '
+          f'input + 5 responses, {block / FS:g} s blocks, median of {repeats})')
+    print(f"{'stage':<18}" + ''.join(f"{f'{lo:g}-{hi:g} s':>14}" for lo, hi in spans_s))
+    out = {}
+    for label in ('total',) + tuple(label for label, _, _ in CPU_STAGES) + ('rest',):
+        out[label] = [1e3 * float(np.median([r[i][label] for r in runs])) / (hi - lo)
+                      for i, (lo, hi) in enumerate(spans_s)]
+        print(f'{label:<18}' + ''.join(f'{ms:>14.2f}' for ms in out[label]))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='fewer rows and 6 simulated minutes')
@@ -1225,6 +1296,8 @@ def main(argv=None):
                     help='table 9: leave out the openseespy systems')
     ap.add_argument('--sequential', action='store_true',
                     help='table 8 only: the sequential test\'s delays and CPU (a few minutes)')
+    ap.add_argument('--cpu', action='store_true',
+                    help="table 11 only: the monitor's CPU per stream second, by stage (~1 min)")
     ap.add_argument('--sensor', action='store_true',
                     help='table 10 only: sensor faults named and set aside on the systems '
                          'of SENSOR_SYSTEMS, then during a stiffness loss (--quick: shorter '
@@ -1282,6 +1355,10 @@ def main(argv=None):
         rows9 = table_systems(a.quick, a.workers, a.no_opensees)
         print(f'\nbenchmark wall time {time.perf_counter() - t_all:.0f} s')
         return 0 if rows9 else 1
+    if a.cpu:
+        table_monitor_cpu()
+        print(f'\ntotal {time.perf_counter() - t_all:.0f} s')
+        return 0
     if a.sensor:
         table_sensor_faults(a.quick, a.workers)
         print(f'\ntotal {time.perf_counter() - t_all:.0f} s')
