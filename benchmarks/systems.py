@@ -488,6 +488,32 @@ def frame_system(name, n_storeys, fs, zeta, noise_rel, n_frames=1, mass_factors=
                             excitation='white ground acceleration'))
 
 
+def coupled_frames_system(name, fs, f1_hz, zeta, noise_rel, n_storeys=4,
+                          coupling=(0.010, 0.012, 0.014, 0.016), held_out=False,
+                          window_s=60.0, healthy_s=1800.0):
+    """Two identical shear frames of ``n_storeys`` unit floor masses and equal storey
+    springs, joined storey by storey by links whose stiffness is ``coupling`` (a fraction
+    of a storey spring, per storey): every mode of one frame becomes a pair, in phase
+    and in opposition (shapes orthogonal, MAC 0), about coupling apart. White ground
+    acceleration on both frames plus white forces on each floor (the opposed member
+    needs them), horizontal accelerations at the 8 floors; scipy only."""
+    n = int(n_storeys)
+    K1 = chain_stiffness(np.ones(n))
+    Kc = chain_stiffness(np.resize(np.asarray(coupling, float), n))
+    K = np.block([[K1 + Kc, -Kc], [-Kc, K1 + Kc]])
+    M = np.eye(2 * n)
+    K = K * (f1_hz / modes_of(M, K)[0][0]) ** 2
+    f_hz, phi = modes_of(M, K)
+    keep = _in_band(f_hz, fs)
+    gamma = -(np.ones(2 * n) @ M @ phi[:, keep])[None, :]     # ground acceleration
+    shapes = phi[:, keep]
+    return ModalSystem(name, fs, f_hz[keep], np.full(len(keep), zeta), shapes,
+                       np.vstack([gamma, phi[:, keep]]), RandomForces(1 + 2 * n),
+                       noise_rel, 'accel', (), (), window_s, held_out,
+                       dict(kind='scipy coupled shear frames', M=M, K=K, healthy_s=healthy_s,
+                            excitation='white ground acceleration + floor forces'))
+
+
 def bridge_system(name, fs, zeta, noise_rel, cap_hz, held_out=True, window_s=20.0,
                   healthy_s=3600.0):
     """Two-span openseespy deck (opensees_deck) under moving vehicles with road

@@ -384,6 +384,9 @@ class WindowResult:
 def mode_message(track, seq) -> str:
     """One tracked mode's state in words, from its track and its sequential test's
     output ``seq`` ({} when not fed)."""
+    if track.missed_by_baseline and np.isfinite(track.freq_hz):
+        return (f'mode at {track.freq_hz:.2f} Hz, first seen after the baseline on a '
+                'healthy stream: tracked, not tested')
     if track.is_new:
         return f'new mode at {track.freq_hz:.2f} Hz'
     if not np.isfinite(track.freq_hz):
@@ -473,7 +476,10 @@ class ModalMonitor:
                                    baseline_windows=cfg.baseline_windows,
                                    baseline_hz=cfg.baseline_hz,
                                    same_mode_percent=cfg.warn_shift_percent,
-                                   hops_per_window=max(1.0, self.n_long / self.hop_segments))
+                                   hops_per_window=max(1.0, self.n_long / self.hop_segments),
+                                   # the healthy stream the sequential baseline arms on also
+                                   # confirms the tracker's: a mode first seen then was missed
+                                   confirm_windows=cfg.sequential_arm_windows)
         self.detector = LevelDetector(cfg.warn_shift_percent, cfg.error_shift_percent,
                                       cfg.raise_windows, cfg.clear_windows, cfg.hysteresis)
         self.sequential = None
@@ -758,7 +764,8 @@ class ModalMonitor:
                                                   self.healthy_outputs())
         if self.tracker.baseline_ready or (n - start >= self.n_long
                                            and not self._learning_held()):
-            report = self.tracker.update(modes)
+            report = self.tracker.update(modes, healthy=self.detector.quiet()
+                                         and self._blind_count == 0)
         else:
             report = self.tracker.report()  # a baseline is learnt from full windows only
         severity = report.max_abs_shift_percent(c.significance_alpha, c.shift_floor_percent) \

@@ -28,7 +28,12 @@ baseline is a *new* mode, reported as such; one within the gate of a baseline mo
 visible), the kind that raises WARN. No mode is new if it matches a baseline mode's frequency
 (same_mode_percent, or within its significance threshold: a second estimate of that mode)
 or a mode seen while learning but too rarely to enter the baseline (then it is tracked as
-that mode, not new).
+that mode, not new). A learnt baseline comes from a few windows, and a mode identified in
+half the windows is missed by five of them one time in 32: for ``confirm_windows``
+independent windows after it, a mode first seen while the monitor is healthy is one of the
+healthy structure the baseline missed (``missed_by_baseline``: tracked, never a new mode or
+a split, not tested). A pre-existing mode seen in a fraction p of independent windows stays
+unseen by n of them with probability (1 − p)^n: 30 leave a 20 % mode unseen once in 800.
 """
 import copy
 import functools
@@ -110,6 +115,7 @@ class TrackedMode:
     missed: int = 0
     baseline_subspace: np.ndarray = field(repr=False, default=None)   # shape(s) when learnt
     mac_baseline: float = float('nan')      # MAC of this window's shape to the baseline's
+    missed_by_baseline: bool = False        # a healthy mode the baseline's windows missed
     history: list = field(default_factory=list, repr=False)
     std_history: list = field(default_factory=list, repr=False)
 
@@ -242,6 +248,13 @@ class TrackReport:
         return max(s) if s else 0.0
 
 
+def _new_modes(tracks):
+    """The tracks that are new modes seen now: not in the baseline, not a healthy mode
+    the baseline missed."""
+    return [t for t in tracks if t.is_new and not t.missed_by_baseline
+            and np.isfinite(t.freq_hz)]
+
+
 class ModeTracker:
     """Links identified modes window by window; see the module docstring.
 
@@ -255,6 +268,8 @@ class ModeTracker:
     new_mode_windows : consecutive windows before an unlinked mode is reported new.
     max_missed : windows a tracked mode may be unseen before its frequency reads NaN.
     baseline_hz : baseline frequencies from a model (skips learning).
+    confirm_windows : independent windows after a learnt baseline during which a mode first
+        seen (while ``update``'s ``healthy``) is one the baseline missed, not new (0: none).
     hops_per_window : window length over hop (consecutive windows share data): the n
         baseline windows hold n_eff = min(n, 1 + (n − 1)/hops_per_window) independent
         ones (TrackedMode.shift_variance); 1 = disjoint windows.
@@ -262,7 +277,8 @@ class ModeTracker:
 
     def __init__(self, gate=0.15, mac_weight=1.0, min_mac=0.5, baseline_windows=5,
                  min_presence=0.6, new_mode_windows=3, max_missed=3, baseline_hz=None,
-                 shape_smoothing=0.3, same_mode_percent=0.5, hops_per_window=1.0):
+                 shape_smoothing=0.3, same_mode_percent=0.5, hops_per_window=1.0,
+                 confirm_windows=0):
         self.gate = gate
         self.mac_weight = mac_weight
         self.min_mac = min_mac
@@ -275,6 +291,7 @@ class ModeTracker:
         if not hops_per_window >= 1.0:
             raise ValueError(f'hops_per_window must be >= 1, got {hops_per_window!r}')
         self.hops_per_window = float(hops_per_window)
+        self.confirm_windows = float(confirm_windows)
         self.model_baseline_hz = None if baseline_hz is None else list(baseline_hz)
         self.reset()
 
@@ -288,6 +305,7 @@ class ModeTracker:
         self._learning = []     # per-window identified modes while learning
         self._known = []        # modes seen while learning, too rarely for the baseline
         self.baseline_ready = False
+        self._confirm_left = 0.0   # independent windows of the confirmation still to come
         if self.model_baseline_hz:
             self.tracks = [TrackedMode(i, f, float('nan'), float('nan'))
                            for i, f in enumerate(sorted(self.model_baseline_hz))]
@@ -354,8 +372,10 @@ class ModeTracker:
             track.subspace = mode.subspace.copy()
 
     # -- one window ------------------------------------------------------------------------
-    def update(self, modes):
-        """Feed the modes identified in one window; returns a TrackReport."""
+    def update(self, modes, healthy=True):
+        """Feed the modes identified in one window; returns a TrackReport. ``healthy``:
+        nothing else is raised (a mode first seen then, while the baseline is being
+        confirmed, is one the baseline missed)."""
         self.window += 1
         modes = sorted(modes, key=lambda m: m.freq_hz)
         if not self.baseline_ready:
@@ -375,17 +395,18 @@ class ModeTracker:
                 if t.missed > self.max_missed:
                     t.freq_hz = float('nan')
         unlinked = [m for b, m in enumerate(modes) if b not in linked_m]
-        self._update_candidates([m for m in unlinked if not self._moving_copy(m)])
+        self._update_candidates([m for m in unlinked if not self._moving_copy(m)],
+                                missed=healthy and self._confirm_left > 0)
+        self._confirm_left -= 1.0 / self.hops_per_window
         snap = self._snapshot()
-        new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
+        new = _new_modes(snap)
         return TrackReport(self.window, True, snap, new, unlinked,
                            [t for t in new if self._near_baseline_mode(t.freq_hz)])
 
     def report(self):
         """The current state as a TrackReport, without feeding a window."""
         snap = self._snapshot()
-        new = [t for t in snap if t.is_new and np.isfinite(t.freq_hz)]
-        return TrackReport(self.window, self.baseline_ready, snap, new, [])
+        return TrackReport(self.window, self.baseline_ready, snap, _new_modes(snap), [])
 
     def _snapshot(self):
         """Copies of the tracks as they are now (later windows must not change a report)."""
@@ -423,6 +444,7 @@ class ModeTracker:
         self.tracks = keep
         self.baseline_ready = True
         self._learning = []
+        self._confirm_left = self.confirm_windows
 
     def _learnt(self, t, seen, stds):
         """Baseline of track ``t`` from its estimates ``seen`` in the learning windows
@@ -460,18 +482,25 @@ class ModeTracker:
 
     def _matches_baseline(self, freq_hz):
         """A baseline mode at this frequency (within same_mode_percent, or not significantly
-        apart from it): a second estimate of that mode, e.g. both members of a repeated pair
-        resolved in one window, never a new mode."""
+        apart from it, within its half-power bandwidth): a second estimate of that mode,
+        e.g. both members of a repeated pair resolved in one window, never a new mode.
+        Beyond the bandwidth (2ζ, at least 1 %) it is another mode, however uncertain the
+        baseline: a baseline from n_eff ~ 1.5 windows had a threshold of 9 Hz at 16 Hz
+        (Student t on a fraction of a degree of freedom) and hid a mode 9 % below it."""
         for t in self.tracks:
             if t.is_new:
                 continue
             d = abs(freq_hz - t.baseline_hz)
+            z = t.damping_ratio if np.isfinite(t.damping_ratio) else 0.0
+            band = max(0.01, 2.0 * min(max(z, 0.0), 0.05)) * t.baseline_hz
             if d <= self.same_mode_percent / 100.0 * t.baseline_hz or \
-                    d <= t.significance_threshold_hz():
+                    d <= min(t.significance_threshold_hz(), band):
                 return True
         return False
 
-    def _update_candidates(self, unlinked):
+    def _update_candidates(self, unlinked, missed=False):
+        """Unlinked modes seen in ``new_mode_windows`` consecutive windows become tracks:
+        new ones, or (``missed``) modes the baseline missed."""
         nxt = []
         for m in unlinked:
             if self._matches_baseline(m.freq_hz):
@@ -493,7 +522,7 @@ class ModeTracker:
                     break
             if count >= self.new_mode_windows:
                 t = TrackedMode(len(self.tracks), m.freq_hz, float('nan'), float('nan'),
-                                is_new=True)
+                                is_new=True, missed_by_baseline=missed)
                 self._apply(t, m)
                 self.tracks.append(t)
             else:
