@@ -559,6 +559,9 @@ def build_systems(skip_opensees: bool = False):
     out.append(chain_system('4-mass chain 5 %, input + harmonic', 4, 20.0, 1000.0, 0.05, 0.05,
                             measured=True, imbalance=(1, between, 3.0),
                             healthy_s=650.0))
+    # four mode pairs 1.2-1.3 % apart, inside one half-power bandwidth (3 %), shapes MAC 0
+    out.append(coupled_frames_system('two coupled 4-storey frames', 100.0, 4.0, 0.015, 0.05,
+                                     window_s=60.0, healthy_s=1800.0))
     alu = dict(a_m=1.0, b_m=0.8, h_m=0.01, e_pa=7.0e10, nu=0.33, rho=2700.0)
     out.append(plate_system('aluminium plate, 9 sensors', 2000.0, 0.01, 0.10, cap_hz=400.0,
                             healthy_s=650.0, **alu))

@@ -241,7 +241,7 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
 
 
 def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002,
-                 bandwidth_fraction=0.5):
+                 bandwidth_fraction=0.5, distinct_mac=0.9):
     """Automatic selection: cluster stable poles by frequency (_density_clusters); a cluster
     seen in at least
     ``min_fraction`` of the orders is a mode (median frequency and damping; shape from the
@@ -266,36 +266,70 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
     need = max(min_count, int(np.ceil(min_fraction * n_orders)))
     groups = _density_clusters(rows, need, cluster_tol, bandwidth_fraction)
     modes = []
+    for g in groups:
+        m = _cluster_mode(g, need, max_spread, bandwidth_fraction)
+        if m is None:
+            # too wide for one pole: two close modes whose poles one neighbourhood
+            # took together (1.2 % apart at 1.5 % damping) are two modes if the halves
+            # are each narrow and see different shapes (the channels tell them apart)
+            parts = _close_pair(g, need)
+            found = [_cluster_mode(p, need, max_spread, bandwidth_fraction) for p in parts]
+            if len(found) == 2 and all(found) and \
+                    mac(found[0].shape, found[1].shape) < distinct_mac:
+                modes += found
+        elif m:
+            modes.append(m)
+    return modes
+
+
+def _close_pair(group, need):
+    """The best split of a cluster's poles (f, ζ, order, shape) in two by frequency (least
+    within-part variance, 1-D 2-means), as two lists each with poles of ``need`` orders;
+    [] when none (no shapes, too few poles)."""
+    g = sorted(group, key=lambda r: r[0])
+    if len(g) < 2 * need or g[0][3] is None:
+        return []
+    f = np.array([r[0] for r in g])
+    c1, c2 = np.cumsum(f), np.cumsum(f * f)
+    k = np.arange(1, len(f))
+    n2 = len(f) - k
+    cost = (c2[k - 1] - c1[k - 1] ** 2 / k) + (c2[-1] - c2[k - 1] - (c1[-1] - c1[k - 1]) ** 2 / n2)
+    cut = int(k[np.argmin(cost)])
+    parts = [g[:cut], g[cut:]]
+    return parts if all(len({r[2] for r in p}) >= need for p in parts) else []
+
+
+def _cluster_mode(g, need, max_spread, bandwidth_fraction):
+    """The mode of one cluster of stable poles (select_modes): None when its frequencies
+    spread too far for one pole, False when too few orders hold it."""
     # medians and quartiles of a few dozen poles in plain Python (statistics.median,
     # _quartile: the values numpy's median and linear percentile give, at a tenth of
     # their call cost)
-    for g in groups:
-        orders_in = [r[2] for r in g]
-        n_distinct = len(set(orders_in))
-        if n_distinct < need:
-            continue
-        f = sorted(r[0] for r in g)
-        fm, zm = median(f), median([r[1] for r in g])
-        q75, q25 = _quartile(f, 0.75), _quartile(f, 0.25)
-        if q75 - q25 > max(max_spread, 0.5 * bandwidth_fraction * min(zm, 0.05)) * fm:
-            continue
-        top = max(orders_in)
-        best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
-        shape = best[3] if best[3] is not None else np.zeros(0)
-        mult, sub = 1, None
-        per_order = median(collections.Counter(orders_in).values())
-        if shape.size and per_order >= 2:
-            # Repeated root: two (or more) poles per order; span their shapes.
-            S = np.array([r[3] / np.linalg.norm(r[3]) for r in g if r[2] >= top - 4]).T
-            u, sv, _ = np.linalg.svd(S, full_matrices=False)
-            mult = int(max(1, min(np.sum(sv > 0.3 * sv[0]), int(per_order))))
-            if mult > 1:
-                sub = u[:, :mult]
-        m = Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub)
-        m.freq_std_hz = 1.4826 * median([abs(x - fm) for x in f])
-        m.damping_std = 1.4826 * median([abs(r[1] - zm) for r in g])
-        modes.append(m)
-    return modes
+    orders_in = [r[2] for r in g]
+    n_distinct = len(set(orders_in))
+    if n_distinct < need:
+        return False
+    f = sorted(r[0] for r in g)
+    fm, zm = median(f), median([r[1] for r in g])
+    q75, q25 = _quartile(f, 0.75), _quartile(f, 0.25)
+    if q75 - q25 > max(max_spread, 0.5 * bandwidth_fraction * min(zm, 0.05)) * fm:
+        return None
+    top = max(orders_in)
+    best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
+    shape = best[3] if best[3] is not None else np.zeros(0)
+    mult, sub = 1, None
+    per_order = median(collections.Counter(orders_in).values())
+    if shape.size and per_order >= 2:
+        # Repeated root: two (or more) poles per order; span their shapes.
+        S = np.array([r[3] / np.linalg.norm(r[3]) for r in g if r[2] >= top - 4]).T
+        u, sv, _ = np.linalg.svd(S, full_matrices=False)
+        mult = int(max(1, min(np.sum(sv > 0.3 * sv[0]), int(per_order))))
+        if mult > 1:
+            sub = u[:, :mult]
+    m = Mode(fm, zm, shape, multiplicity=mult, support=n_distinct, subspace=sub)
+    m.freq_std_hz = 1.4826 * median([abs(x - fm) for x in f])
+    m.damping_std = 1.4826 * median([abs(r[1] - zm) for r in g])
+    return m
 
 
 def _quartile(values, p):

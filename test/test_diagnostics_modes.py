@@ -124,3 +124,46 @@ def test_confirmation_adopts_only_while_healthy_and_only_for_its_windows():
     for _ in range(3):
         rep = tr.update([_mode(100.0, s1), _mode(108.0, s3)])
     assert [round(t.freq_hz) for t in rep.split_modes] == [108]
+
+
+def _pairs_resolved(modes, true_hz, tol=0.005):
+    """Per mode pair of the coupled frames: both members identified (each within ``tol``
+    relative of its true frequency, by distinct estimates)."""
+    f = np.array([m.freq_hz for m in modes])
+    out = []
+    for a, b in zip(true_hz[0::2], true_hz[1::2]):
+        ia = np.flatnonzero(np.abs(f - a) <= tol * a)
+        ib = np.flatnonzero(np.abs(f - b) <= tol * b)
+        out.append(bool(len(ia) and len(ib) and set(ia) != set(ib)))
+    return out
+
+
+def test_close_modes_with_different_shapes_are_both_kept():
+    """Two coupled 4-storey frames (systems.py): four pairs 1.2-1.3 % apart at 1.5 %
+    damping, in phase and in opposition (MAC 0). Stable poles of both members fall in one
+    frequency neighbourhood, a cluster too wide for one pole, which was dropped as a
+    wandering noise pole: split in two by frequency, each half narrow, their shapes apart,
+    both are kept. On the same windows, never fewer pairs than without the split, and more
+    in total."""
+    from diagnostics.modal_id import identify_ssi
+    logging.disable(logging.WARNING)
+    frames = next(s for s in systems.build_systems(skip_opensees=True)[0]
+                  if 'coupled 4-storey' in s.name)
+    true = np.asarray(frames.true_hz)
+    cfg = MonitorConfig(sample_rate_hz=frames.sample_rate_hz, window_s=frames.window_s)
+    mon = ModalMonitor(frames.n_sensors, 0, cfg)
+    res = _feed(mon, frames.stream(2), 200.0)
+    c = mon.cfg
+    spectra = [r.spectra for r in res
+               if r.t_end_s > c.window_s + 1.0 and r.spectra is not None][::4]
+    assert len(spectra) >= 3
+    with_split = without = 0
+    for sp in spectra:
+        kw = dict(block_rows=c.ssi_block_rows, max_order=c.ssi_max_order)
+        on = identify_ssi(sp, mon.outs, c.band_hz, **kw)[0]
+        off = identify_ssi(sp, mon.outs, c.band_hz, distinct_mac=-1.0, **kw)[0]
+        a, b = _pairs_resolved(on, true), _pairs_resolved(off, true)
+        assert all(x or not y for x, y in zip(a, b))
+        with_split += sum(a)
+        without += sum(b)
+    assert with_split > without
