@@ -156,6 +156,8 @@ def main():
     ap.add_argument('--grid-cells', default='0.2,0.1,0.05',
                     help='cell widths (m) of the grid-convergence table ("": none)')
     ap.add_argument('--no-bs5228', action='store_true', help='skip the wall PPV table')
+    ap.add_argument('--no-literature', action='store_true',
+                    help='skip the table against the intelligent-compaction literature')
     a = ap.parse_args()
     if a.repeats < 1 or a.seconds <= 0 or a.loop_seconds <= 0:
         ap.error('--repeats, --seconds and --loop-seconds must be positive')
@@ -235,6 +237,8 @@ def main():
         grid_convergence(sorted((float(c) for c in a.grid_cells.split(',')), reverse=True))
     if not a.no_bs5228:
         wall_ppv_table()
+    if not a.no_literature:
+        literature_table()
     if not a.no_fidelity:
         fidelity()
 
@@ -336,6 +340,80 @@ def wall_ppv_table(distances_m=(2.0, 5.0, 10.0, 20.0), amplitudes_mm=(0.4, 0.6, 
             print(f'{d:6.1f} {a:5.1f} {ppv:7.2f} {mid:7.2f} {hi:7.2f} {ppv / mid:7.2f} '
                   f'{f[np.argmax(spec)]:8.1f} {spec[near].sum() / spec.sum():7.0%} '
                   f'{"within" if lo <= ppv <= hi else "below" if ppv < lo else "above"}')
+
+
+def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
+                     degrees=(0.85, 0.90, 0.95, 0.99)):
+    """Each anchor of the intelligent-compaction literature beside the model's value and a
+    verdict: kB against frequency in contact mode (nearly independent, <= 15 % over 25-45
+    Hz) and its range on dense fill (20-200 MN/m, the upper range on dense granular fill
+    over a stiff subgrade), CMV against ground stiffness in contact mode (monotonic, 10-100
+    on granular soils), the operating-mode map (Adam & Kopf: contact -> partial uplift ->
+    double jump -> rocking -> chaos with rising amplitude, jumping favoured by stiff
+    ground) and the depth profile of one pass (gain decaying with depth, influence depth).
+    Standing drum on frozen ground (scene.standing_response) except the depth profile."""
+    print('against the intelligent-compaction literature (standing drum on frozen fill over '
+          'subgrade, 0.2 m cells, 1.2 m deep; kB MN/m):')
+
+    def row(anchor, model, expected, ok):
+        print(f'  {anchor:<44} model {model:<40} literature {expected:<22} '
+              f'{"ok" if ok else "NOT met"}')
+    for doc in (0.80, 0.97):
+        rs = [standing_response(FILL, doc, Settings(f, 0.6, 0.1), duration_s=1.5)
+              for f in frequencies_hz]
+        kb = np.array([r['kb_mn_m'] for r in rs])
+        contact = [r['mode'] == measures.CONTACT for r in rs]
+        sel = kb[np.array(contact)]
+        spread = float(sel.max() / sel.min() - 1.0) if sel.size >= 2 else float('nan')
+        row(f'kB vs frequency, contact, degree {doc:.2f}',
+            '/'.join(f'{k:.0f}' for k in kb) + f' ({spread:+.0%} in contact)',
+            '<= 15 % over 25-45 Hz', bool(sel.size >= 2 and spread <= 0.15))
+    rs = [standing_response(FILL, d, Settings(30.0, 0.6, 0.1), duration_s=1.5) for d in degrees]
+    kb = np.array([r['kb_mn_m'] for r in rs])
+    cmv = np.array([r['cmv'] for r in rs])
+    contact = np.array([r['mode'] == measures.CONTACT for r in rs])
+    row('kB on dense fill (30 Hz / 0.6 mm, 0.85-0.99)', '/'.join(f'{k:.0f}' for k in kb),
+        '20-200, upper range', bool(kb.max() >= 100.0 and kb.min() >= 20.0))
+    c = cmv[contact]
+    row('CMV vs stiffness, contact (0.85-0.99)',
+        '/'.join(f'{x:.1f}' if m else f'({x:.0f})' for x, m in zip(cmv, contact)),
+        'rising, 10-100', bool(c.size >= 2 and np.all(np.diff(c) > 0)
+                               and 10.0 <= c.min() and c.max() <= 100.0))
+    print('  operating modes (Adam & Kopf: contact < partial uplift < double jump < chaos with '
+          'amplitude; stiff ground jumps first):')
+    amps, soils = (0.4, 0.8, 1.2, 2.0), (0.80, 0.97)
+    ok = True
+    for f in (25.0, 35.0, 45.0):
+        grid = np.array([[standing_response(FILL, d, Settings(f, a, 0.1), duration_s=1.2)['mode']
+                          for a in amps] for d in soils])
+        # in order with amplitude, stiff ground no lower, and no jump or chaos before lift-off
+        ok &= bool(np.all(np.diff(grid, axis=1) >= 0) and np.all(grid[1] >= grid[0])
+                   and all(measures.LIFTOFF in g[:int(np.argmax(g >= measures.DOUBLE_JUMP))]
+                           for g in grid if np.any(g >= measures.DOUBLE_JUMP)))
+        print(f'    {f:4.0f} Hz, amplitude {"/".join(f"{a:g}" for a in amps)} mm: ' + '; '.join(
+            f'degree {d:.2f} ' + ', '.join(measures.MODES[m] for m in g) for d, g in zip(soils, grid)))
+    row('mode map ordered by amplitude and stiffness', 'see above', 'Adam & Kopf sequence', ok)
+    gain, dz = depth_gain()
+    below = np.flatnonzero(gain < 0.1 * gain[0])
+    depth = (below[0] + 0.5) * dz if below.size else float('nan')
+    row('depth profile, 1.6 m loose lift, 1 pass 1.2 mm',
+        f'gain {gain[0]:.3f} top, {gain[7]:.3f} at 0.75 m, {gain[15]:.3f} at 1.55 m',
+        'decays with depth', bool(np.all(np.diff(gain) <= 1e-3)))
+    print(f'  influence depth (gain below 10 % of the top cell\'s): {depth:.2f} m')
+
+
+def depth_gain(settings=Settings(30.0, 1.2, 1.0)):
+    """(gain of degree of compaction per row of a 1.6 m loose lift after one pass, under the
+    middle of the track, from the top row down; dz m): the lift has settled under its own
+    weight first (Scene.settled), so the gain is the roller's."""
+    sc = Scene(nx=26, nz=20, layers=[Layer(1.6, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)],
+               wall=False, lane_margin_m=0.8, lift_depth_m=1.6)
+    sim = Simulation(sc, settings=settings)
+    g = sim.grid
+    cols = measures._track_columns(g, 1.6, 3.6)
+    before = g.degree_of_compaction()[:16, cols].mean(axis=1)
+    sim.run(max_passes=1)
+    return g.degree_of_compaction()[:16, cols].mean(axis=1) - before, g.dz_m
 
 
 def line(name, measured, expected, ok):

@@ -156,6 +156,14 @@ def _hat(x_m, per_dx, nx):
 
 
 @njit(cache=True)
+def spread_points(spread_m, dx_m):
+    """Sub-points of the contact skin's spread over ``spread_m`` (m): at least four, and at
+    least two per cell width ``dx_m`` (m), so the spread load is a smooth box on any grid
+    (four, 0.075 m apart, are a comb that 0.05 m cells resolve)."""
+    return max(4, int(math.ceil(2.0 * spread_m / dx_m - 1e-9)))
+
+
+@njit(cache=True)
 def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, out):
     """Contact of a drum (lowest point at depth z_m under axle position x_m) with the
     surface (downward displacement per cell centre): writes the force on each top cell
@@ -165,7 +173,8 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
     widest the drum can reach; pressure k_s·δ(x); shares to the two neighbouring
     cell centres by the linear (hat) weights the surface is sampled with, each
     point's load spread over ``spread_m`` (soil.CONTACT_SPREAD_M, the spread
-    through the contact skin of SoilGrid.contact_modulus_pa_m).
+    through the contact skin of SoilGrid.contact_modulus_pa_m) in ``spread_points``
+    equal shares at the midpoints of its parts.
     """
     nx = surface_m.size
     reach = 0.0
@@ -185,6 +194,8 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
         return 0.0, first, last
     h = 2.0 * reach / FOOTPRINT_POINTS
     per_dx, per_2r = 1.0 / dx_m, 0.5 / radius_m    # one division per call, not per point
+    n_sub = spread_points(spread_m, dx_m)
+    share, gap = 1.0 / n_sub, spread_m / n_sub
     total = 0.0
     for k in range(FOOTPRINT_POINTS):
         x = x_m - reach + (k + 0.5) * h
@@ -193,11 +204,11 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
         if pen > 0.0:
             q = ks_w_n_m2 * pen * h
             total += q
-            # through the contact skin the load spreads over spread_m: four sub-points
-            for m in range(4):
-                jm, tm = _hat(x + (m - 1.5) * 0.25 * spread_m, per_dx, nx)
-                out[jm] += 0.25 * (1.0 - tm) * q
-                out[jm + 1] += 0.25 * tm * q
+            # through the contact skin the load spreads over spread_m (midpoint rule)
+            for m in range(n_sub):
+                jm, tm = _hat(x + (m - 0.5 * (n_sub - 1)) * gap, per_dx, nx)
+                out[jm] += share * (1.0 - tm) * q
+                out[jm + 1] += share * tm * q
     return total, first, last
 
 

@@ -40,7 +40,9 @@ default: eight lanes to a 256-bit vector and half the bytes of float64); the sam
 functions compile for either type, and the compaction update computes in float64 from
 the float32 sums it reads. float32 against float64: test_compactor_precision.
 """
+import hashlib
 import math
+import os
 
 import numpy as np
 
@@ -1112,3 +1114,35 @@ def compaction_compiled(g):
     _prepare(g)
     _compact(_state_to(g), *_compaction_args(g))
     _state_from(g)
+
+
+# numba keys a function's cache by the stamp of its own file only, while these loops compile
+# drum.py's contact and soil.py's crushing law into their machine code: an edit there left
+# the old code in the cache. The kernel's functions are keyed by all three files instead.
+DEPENDENCIES = ('kernel.py', 'drum.py', 'soil.py')
+
+
+def dependency_stamp(folder=os.path.dirname(os.path.abspath(__file__)), names=DEPENDENCIES):
+    """SHA-256 digest (bytes) of the sources the kernel's compiled code depends on."""
+    h = hashlib.sha256()
+    for name in names:
+        with open(os.path.join(folder, name), 'rb') as f:
+            h.update(f.read())
+    return h.digest()
+
+
+def _stamp_caches(stamp):
+    """Give every cached numba function defined in this module the ``stamp`` as the
+    freshness of its cache (numba's index is then stale when a dependency changed);
+    returns how many."""
+    done = 0
+    for obj in list(globals().values()):
+        cache_file = getattr(getattr(obj, '_cache', None), '_cache_file', None)
+        if cache_file is not None and getattr(obj, 'py_func', None) is not None \
+                and obj.py_func.__module__ == __name__:
+            cache_file._source_stamp = stamp
+            done += 1
+    return done
+
+
+_stamp_caches(dependency_stamp())

@@ -13,7 +13,7 @@ import numpy as np
 from compactor_sim import kernel, measures
 from compactor_sim.drum import Compactor, Drum, Settings
 from compactor_sim.energy import EnergyAudit
-from compactor_sim.soil import CONTACT_SPREAD_M, SoilGrid, SoilMaterial
+from compactor_sim.soil import CONTACT_SPREAD_M, SoilGrid, SoilMaterial, settled_density_kg_m3
 
 FILL = SoilMaterial()
 # Softer, siltier fill: needs more pressure (p_ref) and time for the same density.
@@ -58,6 +58,7 @@ class Scene:
     lift_depth_m: float = 0.4     # the layer being compacted (degree of compaction over it)
     lane_margin_m: float = 1.0    # distance of the turning points from the lane ends / wall
     precision: str = None         # the ground state's type, SoilGrid precision (None: default)
+    settled: bool = True          # the ground has settled under its own weight before rolling
 
     def build(self, **grid_kw):
         """SoilGrid for this scene."""
@@ -84,6 +85,8 @@ class Scene:
             sel = (zc[:, None] < z.depth_m) & (xc[None, :] >= z.x_from_m) & (xc[None, :] <= z.x_to_m)
             idx[sel] = mat_id(z.material)
             rho[sel] = z.rho_kg_m3
+        if self.settled:
+            rho = settled_density_kg_m3(mats, idx, rho, self.dz_m)
         grid_kw.setdefault('precision', self.precision)
         return SoilGrid(mats, idx, rho, self.dx_m, self.dz_m, self.width_m, wall=self.wall, **grid_kw)
 

@@ -68,6 +68,7 @@ densities, link stiffness and limits update every ``substeps`` steps from the
 stresses averaged over them. ``compactor_sim.reference`` is the same model
 as a per-cell loop.
 """
+import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -88,6 +89,12 @@ CONTACT_SKIN_M = 0.05
 SPREADING_EXPONENT = 0.75
 SPREADING_EXPONENT_POWER_LAW = SPREADING_EXPONENT
 CONTACT_SPREAD_M = 0.3
+# Time between compaction updates (s), a property of the model, not of the grid: an update
+# answers the stresses of the last interval one interval late, and where in the load cycle
+# that settling falls moves the secant kB reads, so tying it to dt (finer cells, smaller dt)
+# made kB and CMV depend on the cell size. Every grid updates at this interval (dt made to
+# divide it); 10 steps on the default 0.2 × 0.1 m grid, where the laws were calibrated.
+COMPACTION_INTERVAL_S = 2.87e-3
 # Precision of the ground state of the fast step (SoilGrid ``precision``): velocities, link
 # forces, the quads' stress, the step's link constants and buffers; density, the
 # compaction law, energies and the drum are double precision either way.
@@ -297,6 +304,39 @@ class CellParameters:
     time_constant_s = SoilMaterial.time_constant_s
 
 
+def settled_density_kg_m3(materials, material_index, rho_kg_m3, dz_m, rounds=3):
+    """Densities (kg/m³) of a ground that has settled under its own weight before rolling.
+
+    Row by row from the surface: a cell whose overburden (the settled cells above and
+    half of itself, Pa) exceeds its critical pressure p_c(ρ) takes the density that
+    pressure holds, ρ_eq(p) (SoilMaterial.equilibrium_density_kg_m3); the others keep
+    theirs. Without it the deep part of a thick loose lift compacted under its own
+    weight during the first pass, and that gain, counted as the roller's, grew again
+    towards the bottom of the lift.
+
+    Parameters
+    ----------
+    materials : list of SoilMaterial
+    material_index : int array (nz, nx), which material each cell is
+    rho_kg_m3 : float array (nz, nx), density as placed (kg/m³)
+    dz_m : cell height (m)
+    rounds : fixed-point rounds per row (a cell's own half weight depends on its density)
+    """
+    p = CellParameters(materials, material_index)
+    rho = np.array(rho_kg_m3, dtype=float)
+    above = np.zeros(rho.shape[1])
+    for i in range(rho.shape[0]):
+        placed = rho[i].copy()
+        for _ in range(rounds):
+            press = above + 0.5 * rho[i] * G_M_S2 * dz_m
+            # ρ_eq(p) of SoilMaterial with the constants of this row's cells
+            eq = p.rho_max_kg_m3[i] - (p.rho_max_kg_m3[i] - p.rho_loose_kg_m3[i]) * np.exp(
+                -(press - p.p_c0_pa[i]) / p.p_ref_pa[i])
+            rho[i] = np.maximum(placed, eq)
+        above += rho[i] * G_M_S2 * dz_m
+    return rho
+
+
 def _series(a, b):
     """Two half-cell springs in series (a, b are the full-cell stiffnesses)."""
     return 2.0 * a * b / np.maximum(a + b, 1e-30)
@@ -321,7 +361,9 @@ class SoilGrid:
         from it, α falls as 2·n·c_s/r (c_s shear wave speed), which makes the
         amplitude decay as r^-n rather than exponentially (A ∝ exp(−∫α/(2c) dr))
     absorbing : viscous absorbing boundaries at the bottom and the left end
-    substeps : fast steps per compaction update (the pressure is averaged over them)
+    substeps : fast steps per compaction update (the pressure is averaged over them);
+        None: as many as fill ``compaction_interval_s``, dt shortened to divide it
+    compaction_interval_s : time between compaction updates (s) when ``substeps`` is None
     precision : 'float32' or 'float64' (PRECISIONS, default DEFAULT_PRECISION), the
         floating-point type of the ground state the fast step reads and writes
         (``ground_dtype``): V, the link forces T and the quads' stress P, the step's link
@@ -337,9 +379,9 @@ class SoilGrid:
     """
 
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
-                 wall=True, alpha_per_s=60.0, absorbing=True, substeps=10, dt_s=None,
+                 wall=True, alpha_per_s=60.0, absorbing=True, substeps=None, dt_s=None,
                  contact_modulus_pa_m=None, spreading_exponent=SPREADING_EXPONENT,
-                 precision=None):
+                 precision=None, compaction_interval_s=COMPACTION_INTERVAL_S):
         precision = DEFAULT_PRECISION if precision is None else precision
         if precision not in PRECISIONS:
             raise ValueError(f'precision must be one of {sorted(PRECISIONS)}, not {precision!r}')
@@ -354,7 +396,9 @@ class SoilGrid:
         self.dx_m, self.dz_m, self.width_m = float(dx_m), float(dz_m), float(width_m)
         self.params = CellParameters(materials, material_index)
         self.wall = bool(wall)
-        self.substeps = int(substeps)
+        if not compaction_interval_s > 0:
+            raise ValueError('compaction_interval_s must be positive')
+        self.substeps = 10 if substeps is None else int(substeps)    # until dt is known
         self.restiffen_kg_m3 = 4.0   # re-derive link stiffness when a density moved this much
         nz, nx = self.nz, self.nx
         self.N = N = nz * nx
@@ -444,6 +488,10 @@ class SoilGrid:
             self._qv[name + 'v'] = buf[n + 1 + nx + N:2 * n + 1].reshape(nz - 1, nx)
         self.update_parameters()
         self.dt_s = float(dt_s) if dt_s else self.stable_dt()
+        if substeps is None:      # the update interval in time, whatever the cell size
+            self.substeps = max(1, int(math.ceil(compaction_interval_s / self.dt_s - 1e-6)))
+            if not dt_s:
+                self.dt_s = compaction_interval_s / self.substeps
         # Damping and boundaries (keep = exp(−α·dt) per step, 0 on the rigid base):
         # mass-proportional α everywhere; viscous absorbing boundaries (Lysmer &
         # Kuhlemeyer 1969: dashpot ρ·c per unit area, α = c/cell size) on the row

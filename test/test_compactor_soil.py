@@ -520,3 +520,55 @@ def test_compiled_update_caches_follow_density_and_constants():
         x, y = getattr(a, name), getattr(b, name)
         assert np.allclose(x, y, rtol=1e-9, atol=1e-12 * np.abs(x).max()), name
     assert np.allclose(a.V, b.V, rtol=0, atol=1e-8 * np.abs(a.V).max())
+
+
+def test_compaction_updates_at_a_fixed_time_whatever_the_cell_size():
+    # the interval is a property of the model: finer cells (smaller dt) take more steps
+    # per update, not more updates per second; dt divides the interval
+    from compactor_sim.soil import COMPACTION_INTERVAL_S
+    seen = set()
+    for dx in (0.4, 0.2, 0.1, 0.05):
+        g = Scene(nx=int(round(8.0 / dx)), nz=8, dx_m=dx).build()
+        limit = Scene(nx=int(round(8.0 / dx)), nz=8, dx_m=dx).build(substeps=1).dt_s
+        assert g.dt_s <= limit * (1.0 + 1e-12)
+        assert g.substeps * g.dt_s == pytest.approx(COMPACTION_INTERVAL_S, rel=1e-12)
+        seen.add(g.substeps)
+    assert len(seen) >= 2                   # the grids do differ in dt
+    g = Scene(nx=40, nz=8).build(compaction_interval_s=1.0e-3)
+    assert g.substeps * g.dt_s == pytest.approx(1.0e-3, rel=1e-12)
+    g = Scene(nx=40, nz=8).build(substeps=7)        # explicit: at the stability limit
+    assert g.substeps == 7 and g.dt_s == Scene(nx=40, nz=8).build(substeps=1).dt_s
+    with pytest.raises(ValueError, match='compaction_interval_s'):
+        Scene(nx=40, nz=8).build(compaction_interval_s=0.0)
+
+
+def test_kernel_cache_is_keyed_by_the_sources_it_compiles(tmp_path):
+    # numba stamps a cache with its own file only; the kernel compiles drum.py's contact
+    # and soil.py's crushing law into its loops, so its stamp covers those files too
+    from compactor_sim import kernel
+    stamp = kernel.dependency_stamp()
+    assert kernel._run._cache._cache_file._source_stamp == stamp
+    assert kernel._compact._cache._cache_file._source_stamp == stamp
+    import os
+    here = os.path.dirname(kernel.__file__)
+    for name in kernel.DEPENDENCIES:
+        (tmp_path / name).write_bytes(open(os.path.join(here, name), 'rb').read())
+    assert kernel.dependency_stamp(str(tmp_path)) == stamp
+    (tmp_path / 'drum.py').write_bytes((tmp_path / 'drum.py').read_bytes() + b'\n# edit\n')
+    assert kernel.dependency_stamp(str(tmp_path)) != stamp
+    assert {'drum.py', 'soil.py'} <= set(kernel.DEPENDENCIES)
+
+
+def test_a_thick_lift_starts_settled_under_its_own_weight():
+    # cells whose overburden exceeds p_c(ρ) as placed hold ρ_eq of it; shallow ones keep
+    # their density (the default 0.4 m lift is unchanged)
+    thick = Scene(nx=12, nz=20, layers=[Layer(1.6, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)],
+                  wall=False)
+    g, placed = thick.build(), Scene(**{**vars(thick), 'settled': False}).build()
+    assert np.all(g.rho >= placed.rho)
+    deep = g.rho[15, 5]                      # 1.55 m: overburden ~24 kPa > p_c0 = 15 kPa
+    assert deep > 1560.0 + 20.0
+    p_geo = g._geostatic()[15, 5]
+    assert deep == pytest.approx(float(FILL.equilibrium_density_kg_m3(p_geo)), abs=0.5)
+    assert np.all(g.rho[:9] == 1560.0)       # above ~0.95 m the overburden is below p_c0
+    assert np.array_equal(Scene().build().rho, Scene(settled=False).build().rho)
