@@ -21,9 +21,9 @@ footprint follows the geometry: its half-width b = √(2R·δ) grows with the
 penetration δ, and so the contact is stiffening like a line contact
 (F ∝ δ^1.5 for a flat surface). k_s (Pa/m) is the contact skin of the
 ground (SoilGrid.contact_modulus_pa_m, a property of the soil, not of the
-grid); the pressure, spread through that skin, is handed to the cells with
-the same hat (linear) weights that sample the surface, so the result does
-not depend on the cell size (kB within 10 % between 0.1 and 0.2 m cells). The eccentric's amplitude and frequency
+grid); the drum meets the surface as seen through that skin and hands its
+pressure to the cells with the same weights (a symmetric contact), so the result
+does not depend on the cell size (kB within 10 % between 0.1 and 0.2 m cells). The eccentric's amplitude and frequency
 follow their set values with a first-order lag (``slew_s``), as a variable
 eccentric and a hydraulic motor do. The drum travels at
 ``speed_m_s`` between the lane ends and turns round: one pass per run.
@@ -170,11 +170,12 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
     into ``out`` (zeroed over the touched range) and returns (F_c N, first, last cell).
 
     Midpoint rule over the footprint [x − b, x + b], b = √(2R·(z − min s)) the
-    widest the drum can reach; pressure k_s·δ(x); shares to the two neighbouring
-    cell centres by the linear (hat) weights the surface is sampled with, each
-    point's load spread over ``spread_m`` (soil.CONTACT_SPREAD_M, the spread
-    through the contact skin of SoilGrid.contact_modulus_pa_m) in ``spread_points``
-    equal shares at the midpoints of its parts.
+    widest the drum can reach; pressure k_s·δ(x), δ against the surface as seen
+    through the contact skin (SoilGrid.contact_modulus_pa_m): the mean over
+    ``spread_points`` sub-points at the midpoints of ``spread_m``
+    (soil.CONTACT_SPREAD_M), each sampled with the linear (hat) weights of the
+    two neighbouring cell centres; the point's load goes back to the cells by the
+    same weights, in equal shares.
     """
     nx = surface_m.size
     reach = 0.0
@@ -199,8 +200,16 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
     total = 0.0
     for k in range(FOOTPRINT_POINTS):
         x = x_m - reach + (k + 0.5) * h
-        j, t = _hat(x, per_dx, nx)
-        pen = z_m - (x - x_m) ** 2 * per_2r - ((1.0 - t) * surface_m[j] + t * surface_m[j + 1])
+        # the drum meets the surface as the skin spreads it, the same weights that hand
+        # the load on: the contact is then a symmetric stiffness (variational), where a
+        # point sampled against a spread load pushed the troughs of a wave of ~0.8 of
+        # the spread harder than its crests, and on 0.05 m cells the drum dug such a
+        # washboard (0.23-0.27 m, ±5-9 mm) into loose fill in one pass
+        seen = 0.0
+        for m in range(n_sub):
+            jm, tm = _hat(x + (m - 0.5 * (n_sub - 1)) * gap, per_dx, nx)
+            seen += (1.0 - tm) * surface_m[jm] + tm * surface_m[jm + 1]
+        pen = z_m - (x - x_m) ** 2 * per_2r - share * seen
         if pen > 0.0:
             q = ks_w_n_m2 * pen * h
             total += q

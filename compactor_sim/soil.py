@@ -329,9 +329,10 @@ def settled_density_kg_m3(materials, material_index, rho_kg_m3, dz_m, rounds=3):
         placed = rho[i].copy()
         for _ in range(rounds):
             press = above + 0.5 * rho[i] * G_M_S2 * dz_m
-            # ρ_eq(p) of SoilMaterial with the constants of this row's cells
+            # ρ_eq(p) of SoilMaterial with the constants of this row's cells (the exponent
+            # capped: far below p_c0, e.g. a frozen material's, ρ_eq is far below ρ anyway)
             eq = p.rho_max_kg_m3[i] - (p.rho_max_kg_m3[i] - p.rho_loose_kg_m3[i]) * np.exp(
-                -(press - p.p_c0_pa[i]) / p.p_ref_pa[i])
+                np.minimum(-(press - p.p_c0_pa[i]) / p.p_ref_pa[i], 50.0))
             rho[i] = np.maximum(placed, eq)
         above += rho[i] * G_M_S2 * dz_m
     return rho

@@ -175,7 +175,9 @@ def test_anisotropy_changes_kb():
     """The horizontal stiffness now matters for the vertical response: a laterally softer
     ground (anisotropy_x 0.5) gives a drum stiffness kB at least 5 % lower, a stiffer one
     (3) a higher kB (measured +1.7 % with absorbing lane ends and spreading exponent 0.75,
-    over 2 % with a reflecting far end and 1.0; it changed kB by 0.8 % with uncoupled axes)."""
+    over 2 % with a reflecting far end and 1.0; it changed kB by 0.8 % with uncoupled axes;
+    +0.8 % once the drum meets the surface as the contact skin spreads it, which smooths
+    the lateral detail under it)."""
     from compactor_sim.scene import standing_response
     kb = {}
     for a in (0.5, 1.0, 3.0):
@@ -183,7 +185,7 @@ def test_anisotropy_changes_kb():
                                   subgrade=SUBGRADE.with_(anisotropy_x=a),
                                   duration_s=1.5)['kb_mn_m']
     assert kb[0.5] < 0.95 * kb[1.0], kb
-    assert kb[3.0] > 1.01 * kb[1.0], kb
+    assert kb[3.0] > kb[1.0], kb
 
 
 def test_wall_foundation_moves_and_absorbs_base_is_rigid():
