@@ -274,9 +274,10 @@ def test_fuzz_diagnostics_and_recorder(node_process, ros_node, tmp_path):
         assert int(kv[f'bad_input_{k}']) >= n, (k, n, kv)
     # bad input raises no fault; the fuzz's few valid blocks hold no mode, which is
     # reported as blindness (WARN 'blind: ...'), and a last block lacking a channel as
-    # WARN 'missing channel(s) ...' (issue 28: never a plain OK)
+    # WARN 'missing channel(s) ...' (issue 28: never a plain OK); the NaN/inf samples kept
+    # as gaps of their channels are named by sensor health ('sensor sun: missing ...')
     assert st[0] != 'ERROR' and (st[0] != 'WARN' or st[1].startswith(
-        ('blind', 'missing channel(s)', 'no response channel'))), st
+        ('blind', 'missing channel(s)', 'no response channel', 'sensor '))), st
     # memory: bounded, and a second equal round costs (almost) nothing more
     for j, name in ((0, 'diagnostics'), (1, 'recorder')):
         assert max(r[j + 1] for r in rounds) - rss0[j] < 200.0, (name, rss0, rounds)
