@@ -61,5 +61,13 @@ setup(
             'player = recording.player_node:main',
             'node_host = condition_monitoring_sim.node_host:main',
         ],
+        # the node plugins (cm_base/plugins.py): a new node is its package and a line here
+        'condition_monitoring_sim.nodes': [
+            'gearbox_sim = gearbox_sim.plugin:PLUGIN',
+            'diagnostics = diagnostics.plugin:PLUGIN',
+            'compactor_sim = compactor_sim.plugin:PLUGIN',
+            'recorder = recording.plugin:RECORDER_PLUGIN',
+            'player = recording.plugin:PLAYER_PLUGIN',
+        ],
     },
 )

@@ -8,6 +8,7 @@ import heapq
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -30,6 +31,7 @@ from cm_base.messages import make_status, seconds_to_time
 from cm_base.params import ParameterError, token_matches
 from cm_base.status import AuditLog, AuditTask, Level, Status, status_name_of
 from cm_base.rosenv import prepare_ros_environment
+from cm_base.workers import SharedWorker
 
 
 _TYPES = {'string_array': Parameter.Type.STRING_ARRAY, 'double_array': Parameter.Type.DOUBLE_ARRAY}
@@ -291,6 +293,21 @@ def drop_qos_event_handlers(node, entity):
     entity.event_handlers = []     # what destroy_publisher / destroy_subscription walk
 
 
+@dataclass(frozen=True)
+class NodeResources:
+    """What the process that holds a node lends it (node_host passes one to every member).
+
+    ``pacer``: the SharedPacer that runs every PacedLoop of the process on one thread
+    (None: a thread per loop). ``publisher_qos_events``: False drops rclpy's QoS event
+    handlers from the node's publishers (drop_qos_event_handlers). ``analysis_worker``:
+    the SharedWorker the node's analysis runs on (None: cm_base.workers.analysis_worker()).
+    """
+
+    pacer: 'SharedPacer | None' = None
+    publisher_qos_events: bool = True
+    analysis_worker: SharedWorker | None = None
+
+
 class ManagedNode(LifecycleNode):
     """A lifecycle node (rclpy.lifecycle) with the package's conventions.
 
@@ -307,10 +324,10 @@ class ManagedNode(LifecycleNode):
     """
 
     SETUP_ERRORS = (ValueError, OSError)   # what configure_node raises to refuse, with the reason
-    # False in node_host: publishers go without QoS event handlers (drop_qos_event_handlers)
-    publisher_qos_events = True
 
-    def __init__(self, name, **kw):
+    def __init__(self, name: str, resources: NodeResources | None = None, **kw) -> None:
+        # resources: what the holding process lends (node_host's pacer, worker, QoS choice)
+        self.resources = resources or NodeResources()
         super().__init__(name, **kw)
         for pub in self.publishers:      # rclpy's own (/parameter_events)
             self._quieten(pub)
@@ -357,7 +374,7 @@ class ManagedNode(LifecycleNode):
         return entity
 
     def _quieten(self, entity):
-        if not self.publisher_qos_events and isinstance(entity, Publisher):
+        if not self.resources.publisher_qos_events and isinstance(entity, Publisher):
             drop_qos_event_handlers(self, entity)
 
     def is_configured(self):
@@ -542,14 +559,13 @@ class PacedLoop:
     time and /clock stand still; ``wake()`` after changing what it reads); the
     pacing restarts from the release, so a hold is neither caught up nor an overrun.
 
-    A loop has a thread of its own unless ``PacedLoop.shared`` is a SharedPacer (node_host
-    sets one): then one thread runs every loop of the process in the order they are due.
+    A loop has a thread of its own unless ``pacer`` is a SharedPacer (node_host lends its
+    nodes one, NodeResources.pacer): then one thread runs every loop of the process in the
+    order they are due.
     """
 
-    shared = None   # SharedPacer of this process, or None: one thread per loop
-
     def __init__(self, node, step, period_s, real_time_factor=1.0, publish_clock=False,
-                 epoch_s=None, held=None):
+                 epoch_s=None, held=None, pacer: 'SharedPacer | None' = None) -> None:
         self._node = node
         self._step = step
         self._held = held
@@ -561,7 +577,7 @@ class PacedLoop:
         self._clock_pub = node.create_publisher(Clock, '/clock', 10) if publish_clock else None
         self.clock_publisher = self._clock_pub
         self._stop = threading.Event()
-        self._pacer = PacedLoop.shared
+        self._pacer = pacer
         self._thread = None if self._pacer is not None else \
             threading.Thread(target=self._run, name='paced_loop', daemon=True)
         self._stepping = threading.Lock()   # held while a step runs (stop() waits for it)

@@ -120,10 +120,11 @@ class SharedWorker:
                     self._ready(lane)          # its next job waits for the other lanes' turn
 
 
-# node_host sets one thread (--analysis-threads): two busy analysis threads cost ~40 %
-# more CPU per window than one, in hand-overs of the interpreter lock (12.3 -> 20.6 ms per
-# stream second, 12 monitors, one BLAS thread); fifty (one per node) starved the executor
-# of its input. A process of its own (one diagnostics) has one lane, so one job at a time.
+# node_host lends its members a worker of its own, of one thread (--analysis-threads):
+# two busy analysis threads cost ~40 % more CPU per window than one, in hand-overs of the
+# interpreter lock (12.3 -> 20.6 ms per stream second, 12 monitors, one BLAS thread); fifty
+# (one per node) starved the executor of its input. A process of its own (one diagnostics)
+# has one lane, so one job at a time.
 _ANALYSIS = SharedWorker('modal_analysis', threads=2)
 
 

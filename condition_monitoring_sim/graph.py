@@ -22,8 +22,8 @@ from cm_base.executors import batching_executor
 from cm_base.messages import LayoutError, level_name, msg_to_scalars
 from cm_base.remote import local_dds_env, try_set_parameters, try_set_parameters_of_many
 from cm_base.rosenv import prepare_ros_environment
-from condition_monitoring_sim.node_host import HOSTABLE
-from condition_monitoring_sim.scenario import SIMULATORS, ScenarioError, node_parameters
+from cm_base.plugins import RECORDER, SIMULATOR
+from condition_monitoring_sim.scenario import ScenarioError, node_parameters
 
 
 
@@ -76,9 +76,9 @@ def node_command(spec, params):
 @dataclass
 class RunLog:
     """What the watcher saw, in sim seconds since the run's first /clock."""
-    true_modes: dict = field(default_factory=dict)     # ns -> [(t, {label: value})]
+    # the plugins' table topics (Topic.table): topic -> ns -> [(t, {label: value})]
+    tables: dict = field(default_factory=dict)
     estimates: dict = field(default_factory=dict)      # status name -> [(t, level, {key: value})]
-    compactor: dict = field(default_factory=dict)      # ns -> [(t, {label: value})]
     events: list = field(default_factory=list)         # (t, Event, ok, reason)
     sim_time_s: float = 0.0
     wall_s: float = 0.0
@@ -123,7 +123,7 @@ class Graph:
             params = node_parameters(self.scenario, spec, self.epoch_s, self.record_path,
                                      managed=True)
             cmd = node_command(spec, params)
-            if self.hosts > 0 and spec.executable in HOSTABLE \
+            if self.hosts > 0 and spec.plugin.hostable \
                     and spec.path != self.scenario.time_source:
                 hosted.setdefault(spec.namespace.strip('/'), []).append((spec, cmd))
             else:
@@ -187,7 +187,7 @@ class Graph:
     def stop(self, timeout_s=15.0):
         """SIGINT to everything, the recorder last; SIGKILL what does not exit."""
         order = sorted(self.procs, key=lambda k: k not in self.members.values() and
-                       self.scenario.node(k).executable == 'recorder')
+                       self.scenario.node(k).has_role(RECORDER))
         codes = {}
         for group in (order[:-1], order[-1:]) if order else ():
             for k in group:
@@ -245,17 +245,15 @@ class Watcher:
                               event_callbacks=quiet)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, qos,
                               event_callbacks=quiet)
-        # each table in the namespaces of the nodes that make or read it (a player may
-        # replay it): not every table in every namespace
-        tables = [('gearbox/true_modes', self.log.true_modes, latched,
-                   ('gearbox_sim', 'diagnostics', 'player')),
-                  ('compactor/state', self.log.compactor, qos, ('compactor_sim', 'player'))]
-        for topic, store, profile, makers in tables:
-            for ns in sorted({s.namespace.strip('/') for s in scenario.nodes
-                              if s.executable in makers}):
-                n.create_subscription(Float64MultiArray, (f'/{ns}/' if ns else '/') + topic,
-                                      lambda m, ns=ns, store=store: self._on_table(store, ns, m),
-                                      profile, event_callbacks=quiet)
+        # each plugin's tables (Topic.table) in the namespaces of the nodes that offer them
+        # (a player may replay them): not every table in every namespace
+        for topic, ns, latched_topic in sorted({
+                (t.name, s.namespace.strip('/'), t.latched)
+                for s in scenario.nodes for t in s.plugin.offers if t.table}):
+            store = self.log.tables.setdefault(topic, {})
+            n.create_subscription(Float64MultiArray, (f'/{ns}/' if ns else '/') + topic,
+                                  lambda m, ns=ns, store=store: self._on_table(store, ns, m),
+                                  latched if latched_topic else qos, event_callbacks=quiet)
         self._spun = []           # (executor, thread, node), the watcher's node first
         self._spin(n, 'cm_sim_runner')
 
@@ -402,20 +400,20 @@ class Watcher:
             self.node.destroy_client(client)
 
     def wait_for_subscribers(self, graph, timeout_s):
-        """Wait until every simulator's main topic has its subscribers: the recorders
-        (which pick up new topics by polling the graph) and, for the gearbox, the
-        diagnostics of its namespace. Gives up quietly after ``timeout_s``."""
+        """Wait until every node's awaited topics (plugins' Topic.awaited) have their
+        subscribers: the recorders (which pick up new topics by polling the graph), the
+        nodes of its namespace that watch it and, for a table, this watcher. Gives up
+        quietly after ``timeout_s``."""
         sc = self.scenario
-        recorders = sum(1 for n in sc.nodes if n.executable == 'recorder')
+        recorders = sum(1 for n in sc.nodes if n.has_role(RECORDER))
         wanted = {}
         for spec in sc.nodes:
-            pre = f'/{spec.namespace.strip("/")}/' if spec.namespace.strip('/') else '/'
-            if spec.executable == 'gearbox_sim':
-                diag = sum(1 for n in sc.nodes if n.executable == 'diagnostics'
-                           and n.namespace.strip('/') == spec.namespace.strip('/'))
-                wanted[pre + 'gearbox/vibration'] = recorders + diag
-            elif spec.executable == 'compactor_sim':
-                wanted[pre + 'compactor/state'] = recorders + 1   # + this watcher
+            ns = spec.namespace.strip('/')
+            for topic in (t for t in spec.plugin.offers if t.awaited):
+                readers = sum(1 for n in sc.nodes if topic.name in n.plugin.watches
+                              and n.namespace.strip('/') == ns)
+                wanted[(f'/{ns}/' if ns else '/') + topic.name] = \
+                    recorders + readers + int(topic.table)
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and not graph.dead():
             if all(self.node.count_subscribers(t) >= n for t, n in wanted.items()):
@@ -457,12 +455,13 @@ def bring_up(scenario, graph, watcher, configure_timeout_s=180.0):
     nodes = scenario.nodes
     step([n.path for n in nodes], Transition.TRANSITION_CONFIGURE, 'configure',
          configure_timeout_s)
-    step([n.path for n in nodes if n.executable not in SIMULATORS],
-         Transition.TRANSITION_ACTIVATE, 'activate')
+    simulators = [n for n in nodes if n.has_role(SIMULATOR)]
+    step([n.path for n in nodes if n not in simulators], Transition.TRANSITION_ACTIVATE,
+         'activate')
     watcher.wait_for_subscribers(graph, timeout_s=30)
-    step([n.path for n in nodes if n.executable in SIMULATORS and n.path != scenario.time_source],
+    step([n.path for n in simulators if n.path != scenario.time_source],
          Transition.TRANSITION_ACTIVATE, 'activate')
-    step([n.path for n in nodes if n.executable in SIMULATORS and n.path == scenario.time_source],
+    step([n.path for n in simulators if n.path == scenario.time_source],
          Transition.TRANSITION_ACTIVATE, 'activate')
 
 
@@ -479,7 +478,7 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
     bag = os.path.join(run_dir, f'{scenario.name}.mcap') if record else None
     os.makedirs(run_dir, exist_ok=True)
     if not record:
-        scenario.nodes = [n for n in scenario.nodes if n.executable != 'recorder']
+        scenario.nodes = [n for n in scenario.nodes if not n.has_role(RECORDER)]
     log = RunLog(bag=bag or '')
     env = local_dds_env(env)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
@@ -494,7 +493,7 @@ def run_scenario(scenario, out_dir='bags', record=True, progress=None, wall_limi
     wall0 = time.monotonic()
     pending = list(scenario.events)
     holds = bool(scenario.time_source) and \
-        scenario.node(scenario.time_source).executable in SIMULATORS
+        scenario.node(scenario.time_source).has_role(SIMULATOR)
     try:
         bring_up(scenario, graph, watcher)
         released = time.monotonic()  # without a time source, the run's clock starts here

@@ -19,19 +19,18 @@ self-activates unless its ros_args hold ``-p autostart:=false`` (then its lifecy
 manager, e.g. the runner, configures and activates it through its own services).
 """
 import argparse
-import importlib
 import json
 import sys
 
 from cm_base.executors import batching_executor, events_executor, events_spin
+from cm_base.plugins import NodePlugin, PluginError, load_plugins
 from cm_base.rosenv import DDS_PROFILE_HOST, prepare_ros_environment
-from cm_base.workers import analysis_worker
+from cm_base.workers import SharedWorker
 
-# executable -> the node class a host can hold (their constructors take rclpy Node kwargs)
-HOSTABLE = {
-    'gearbox_sim': 'gearbox_sim.node:GearboxSimNode',
-    'diagnostics': 'diagnostics.node:DiagnosticsNode',
-}
+
+def hostable() -> dict[str, NodePlugin]:
+    """The plugins a host can hold (NodePlugin.hostable), by executable."""
+    return {exe: p for exe, p in load_plugins().items() if p.hostable}
 
 
 # Executor batch: each wait rebuilds the wait set from every entity of every member (~14
@@ -48,8 +47,9 @@ class MemberError(ValueError):
     """A member list that cannot be hosted; the text says which entry and why."""
 
 
-def read_members(path):
-    """The member list of ``path``: [(executable, ros_args)], checked."""
+def read_members(path: str) -> list[tuple[str, list[str]]]:
+    """The member list of ``path``: [(executable, ros_args)], checked (MemberError; a
+    member's executable must be a hostable plugin's)."""
     try:
         with open(path) as f:
             members = json.load(f)
@@ -58,12 +58,13 @@ def read_members(path):
     if not isinstance(members, list) or not members:
         raise MemberError(f'{path}: expected a non-empty JSON list of members')
     out = []
+    can_host = hostable()
     for i, m in enumerate(members):
         exe = m.get('executable') if isinstance(m, dict) else None
         args = m.get('ros_args', []) if isinstance(m, dict) else None
-        if exe not in HOSTABLE:
+        if exe not in can_host:
             raise MemberError(f'{path}: member {i}: executable {exe!r} cannot be hosted '
-                              f'(hostable: {", ".join(HOSTABLE)})')
+                              f'(hostable: {", ".join(can_host)})')
         if not isinstance(args, list) or not all(isinstance(a, str) for a in args):
             raise MemberError(f'{path}: member {i}: ros_args must be a list of strings')
         out.append((exe, args))
@@ -79,11 +80,6 @@ def member_path(ros_args):
         elif a.startswith('__ns:='):
             ns = a.split(':=', 1)[1].strip('/')
     return '/' + '/'.join(p for p in (ns, name) if p)
-
-
-def node_class(executable):
-    module, cls = HOSTABLE[executable].split(':')
-    return getattr(importlib.import_module(module), cls)
 
 
 def main(argv=None):
@@ -114,23 +110,24 @@ def main(argv=None):
         print(f'node_host: error: --analysis-threads {args.analysis_threads} is outside 1-64',
               file=sys.stderr)
         return 2
-    analysis_worker().threads = args.analysis_threads
     if not 0.0 <= args.batch_ms <= 1000.0:
         print(f'node_host: error: --batch-ms {args.batch_ms:g} is outside 0-1000',
               file=sys.stderr)
         return 2
     try:
         members = read_members(args.nodes)
-    except MemberError as exc:
+    except (MemberError, PluginError) as exc:
         print(f'node_host: error: {exc}', file=sys.stderr)
         return 2
     rclpy.init(args=argv)
-    # the members' simulation steps on one thread (node_utils.SharedPacer), not one each
-    from cm_base.node_utils import ManagedNode, PacedLoop, SharedPacer
-    PacedLoop.shared = SharedPacer()
-    # the executor's cost per wait grows with the square of the waitables: the members'
-    # publishers go without QoS event handlers (node_utils.drop_qos_event_handlers)
-    ManagedNode.publisher_qos_events = False
+    from cm_base.node_utils import NodeResources, SharedPacer
+    # lent to every member: their simulation steps on one thread (SharedPacer), not one
+    # each; their analyses on one worker of --analysis-threads; their publishers without
+    # QoS event handlers, as the executor's cost per wait grows with the square of the
+    # waitables (node_utils.drop_qos_event_handlers)
+    resources = NodeResources(pacer=SharedPacer(), publisher_qos_events=False,
+                              analysis_worker=SharedWorker('modal_analysis',
+                                                           threads=args.analysis_threads))
     if args.executor == 'events':
         executor = events_executor()
     else:
@@ -146,8 +143,9 @@ def main(argv=None):
                 # no ~/get_type_description service (one entity of ~25 in every wait;
                 # it serves only types a peer lacks: ours are standard); a member may
                 # turn it back on with its own -p
-                node = node_class(exe)(cli_args=['--ros-args', *HOST_ROS_ARGS, *ros_args],
-                                       use_global_arguments=False)
+                node = load_plugins()[exe].load_node_class()(
+                    cli_args=['--ros-args', *HOST_ROS_ARGS, *ros_args],
+                    use_global_arguments=False, resources=resources)
                 if node.params['autostart']:   # else a lifecycle manager configures it
                     node.autostart()
             except Exception as exc:   # one bad member must not take the rest down

@@ -17,8 +17,10 @@ from condition_monitoring_sim.graph import run_scenario
 from condition_monitoring_sim.report import make_report
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
                                                load_scenario)
-from condition_monitoring_sim.summary import _modes, format_summary, summarise
+from condition_monitoring_sim.summary import format_summary, summarise
+from compactor_sim.run_summary import STATE_TOPIC
 from diagnostics.monitor import MonitorConfig
+from diagnostics.run_summary import TRUTH_TOPIC, modes_of
 from recording.bag import BagError
 
 
@@ -37,7 +39,7 @@ def progress_printer(duration_s, stream=None):
             for name, series in sorted(watcher.log.estimates.items()):
                 if series:
                     parts.append(f'{name.split(":")[0]} {series[-1][1]}')
-            for ns, series in sorted(watcher.log.compactor.items()):
+            for ns, series in sorted(watcher.log.tables.get(STATE_TOPIC, {}).items()):
                 doc = series[-1][1].get('degree_of_compaction') if series else None
                 if doc is not None:
                     parts.append(f'{ns or "compactor"} {100 * doc:.1f} %')
@@ -202,11 +204,11 @@ def fleet_machines(scenario, log):
         ns = spec.namespace.strip('/')
         hw = spec.params.get('hardware_id', '')
         name, level, values, message = last.get(hw, ('', 'none', {}, 'no status seen'))
-        truth = log.true_modes.get(ns, [])
+        truth = log.tables.get(TRUTH_TOPIC, {}).get(ns, [])
         rows.append({'namespace': ns, 'hardware_id': hw, 'status_name': name, 'level': level,
                      'message': message, 'values': values,
-                     'true_hz': _modes(truth[-1][1]) if truth else {},
-                     'est_hz': _modes(values)})
+                     'true_hz': modes_of(truth[-1][1]) if truth else {},
+                     'est_hz': modes_of(values)})
     return rows
 
 

@@ -33,11 +33,9 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from condition_monitoring_sim.tables import EXECUTABLES, table
+from cm_base.plugins import RECORDER, SIMULATOR, NodePlugin, load_plugins, plugin
 
 SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'scenarios')
-# nodes that simulate: they take epoch_s and real_time_factor, and can be the time source
-SIMULATORS = ('gearbox_sim', 'compactor_sim')
 
 
 class ScenarioError(ValueError):
@@ -56,6 +54,15 @@ class NodeSpec:
     def path(self):
         """Node path as used by events and services: ``ns/name`` (no leading slash)."""
         return f'{self.namespace.strip("/")}/{self.name}'.lstrip('/')
+
+    @property
+    def plugin(self) -> NodePlugin:
+        """The node plugin of its executable (cm_base.plugins)."""
+        return plugin(self.executable)
+
+    def has_role(self, role: str) -> bool:
+        """Whether its plugin has this bring-up role (cm_base.plugins.ROLES)."""
+        return self.plugin.role == role
 
 
 @dataclass
@@ -153,8 +160,9 @@ def parse_scenario(raw, source='<dict>'):
         if not isinstance(spec, dict) or 'executable' not in spec:
             raise ScenarioError(f'{where}: needs an executable')
         exe = spec['executable']
-        if exe not in EXECUTABLES:
-            raise ScenarioError(f'{where}: unknown executable {exe!r} (one of {", ".join(EXECUTABLES)})')
+        if exe not in load_plugins():
+            raise ScenarioError(f'{where}: unknown executable {exe!r} '
+                                f'(one of {", ".join(load_plugins())})')
         params = spec.get('params') or {}
         remap = spec.get('remap') or {}
         if not isinstance(params, dict) or not isinstance(remap, dict):
@@ -172,8 +180,9 @@ def parse_scenario(raw, source='<dict>'):
     sc = Scenario(name, str(raw.get('description', '')).strip(), duration, rtf, nodes,
                   time_source=str(raw.get('time_source', '')), record=raw.get('record', 'all'),
                   source=source)
-    if sc.time_source:
-        sc.node(sc.time_source)
+    if sc.time_source and not sc.node(sc.time_source).plugin.clock:
+        raise ScenarioError(f'{source}: time_source {sc.time_source} cannot publish /clock '
+                            f'(its executable has no publish_clock)')
     for i, ev in enumerate(raw.get('events') or []):
         where = f'{source}: events[{i}]'
         if not isinstance(ev, dict) or not isinstance(ev.get('set'), dict):
@@ -245,18 +254,19 @@ def node_parameters(scenario, spec, epoch_s=0.0, record_path=None, managed=False
     (autostart false), the time source holding at the first event (or the end).
     The one place both ``cm_sim run`` and the launch file take them from.
     """
-    params = table(spec.executable).typed(spec.params)
-    if spec.executable in SIMULATORS:
+    params = spec.plugin.table.typed(spec.params)
+    simulator = spec.has_role(SIMULATOR)
+    if simulator:
         params['epoch_s'] = float(epoch_s)
     if scenario.time_source and spec.path == scenario.time_source:
         params.update(publish_clock=True, real_time_factor=scenario.real_time_factor)
-        if managed and spec.executable in SIMULATORS:   # events land exactly: the stream
+        if managed and simulator:   # events land exactly: the stream
             # holds at each (graph.run_scenario)
             params['pause_at_s'] = (scenario.events[0].at_s if scenario.events
                                     else scenario.duration_s)
     elif scenario.time_source:
         params['use_sim_time'] = True
-    if spec.executable == 'recorder' and record_path:
+    if spec.has_role(RECORDER) and record_path:
         params['output'] = record_path
     if managed:
         params['autostart'] = False

@@ -154,7 +154,8 @@ class DiagnosticsNode(ManagedNode):
         self.updater.add(self.input_rate)
         self.updater.add(BadInputTask(self.bad, always=BAD_INPUT_REASONS))
         self.updater.start(p['publish_period_s'])   # wall clock: STALE shows when /clock stops
-        self._lane = analysis_worker().lane(self._run_job, p['queue_blocks'])
+        worker = self.resources.analysis_worker or analysis_worker()   # node_host lends one
+        self._lane = worker.lane(self._run_job, p['queue_blocks'])
         self.get_logger().info(f'{self.updater.name}: configured for '
                                f'{"gearbox/vibration" if p["input_type"] == "vibration" else "joint_states"}')
 

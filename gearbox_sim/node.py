@@ -156,7 +156,8 @@ class GearboxSimNode(ManagedNode):
         self._loop = PacedLoop(self, self._step, v['block_size'] / v['sample_rate_hz'],
                                real_time_factor=v['real_time_factor'],
                                publish_clock=v['publish_clock'],
-                               epoch_s=v['epoch_s'] or None, held=self._held)
+                               epoch_s=v['epoch_s'] or None, held=self._held,
+                               pacer=self.resources.pacer)
         self.own(self._loop.clock_publisher)
         self._last_factors = None
         self._next_modes_check = 0.0

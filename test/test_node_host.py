@@ -118,9 +118,8 @@ def test_hosted_nodes_keep_their_own_names_parameters_and_status(tmp_path, node_
     assert host.stop(timeout_s=20) == 1   # not every member came up
 
 
-def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rclpy_context,
-                                                                          monkeypatch):
-    """In a host (publisher_qos_events False) no publisher carries rclpy's QoS event
+def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rclpy_context):
+    """In a host (NodeResources.publisher_qos_events False) no publisher carries rclpy's QoS event
     handlers, rclpy's own /parameter_events included, so the executor's waits hold no
     waitables for them; the subscriptions keep theirs (the reader warns of a mismatch).
     Cleanup destroys the quiet publishers, and a new configure streams again, on the
@@ -129,7 +128,7 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
     from cm_base.executors import events_executor, events_spin
     from rclpy.lifecycle import TransitionCallbackReturn
     from std_msgs.msg import Float64MultiArray
-    from cm_base.node_utils import ManagedNode
+    from cm_base.node_utils import NodeResources
     from diagnostics.node import DiagnosticsNode
     from gearbox_sim.node import GearboxSimNode
     def args(ns):
@@ -140,9 +139,9 @@ def test_hosted_publishers_go_without_qos_event_handlers_through_a_lifecycle(rcl
     # rclpy's default: two handlers (incompatible QoS, incompatible type) per publisher
     assert all(len(p.event_handlers) == 2 for p in plain.publishers)
     assert len(list(plain.waitables)) == 2 * len(list(plain.publishers)) >= 8
-    monkeypatch.setattr(ManagedNode, 'publisher_qos_events', False)
-    gb = GearboxSimNode(cli_args=args('quiet'))
-    diag = DiagnosticsNode(cli_args=['--ros-args', '-r', '__ns:=/quiet'])
+    quiet = NodeResources(publisher_qos_events=False)
+    gb = GearboxSimNode(cli_args=args('quiet'), resources=quiet)
+    diag = DiagnosticsNode(cli_args=['--ros-args', '-r', '__ns:=/quiet'], resources=quiet)
     executor = events_executor()
     got = []
     try:

@@ -12,9 +12,7 @@ from cm_base.node_utils import PacedLoop, SharedPacer
 @pytest.fixture(params=['own thread', 'shared pacer'])
 def pacer(request):
     """Each test runs with a thread per loop and with node_host's one SharedPacer."""
-    PacedLoop.shared = SharedPacer() if request.param == 'shared pacer' else None
-    yield PacedLoop.shared
-    PacedLoop.shared = None
+    return SharedPacer() if request.param == 'shared pacer' else None
 
 
 def test_hold_stops_time_and_release_paces_from_there(rclpy_context, pacer):
@@ -26,7 +24,7 @@ def test_hold_stops_time_and_release_paces_from_there(rclpy_context, pacer):
     def step():
         with lock:
             steps.append(time.monotonic())
-    loop = PacedLoop(node, step, 0.01, real_time_factor=1.0, held=held.is_set)
+    loop = PacedLoop(node, step, 0.01, real_time_factor=1.0, held=held.is_set, pacer=pacer)
     try:
         loop.start()
         assert wait_for(lambda: len(steps) >= 30, 5)
@@ -66,7 +64,7 @@ def test_one_pacer_paces_every_loop_and_outlives_a_failing_one(rclpy_context):
     keep their own rate; a loop whose step raises is dropped, the others go on."""
     import rclpy
     node = rclpy.create_node('shared_pacer_test')
-    PacedLoop.shared = SharedPacer()
+    pacer = SharedPacer()
     counts = {0.01: 0, 0.02: 0, 0.05: 0, 'bad': 0}
     threads = set()
 
@@ -77,8 +75,8 @@ def test_one_pacer_paces_every_loop_and_outlives_a_failing_one(rclpy_context):
             if key == 'bad' and counts[key] == 3:
                 raise RuntimeError('step fails')
         return step
-    loops = [PacedLoop(node, stepper(p), p) for p in (0.01, 0.02, 0.05)]
-    loops.append(PacedLoop(node, stepper('bad'), 0.01))
+    loops = [PacedLoop(node, stepper(p), p, pacer=pacer) for p in (0.01, 0.02, 0.05)]
+    loops.append(PacedLoop(node, stepper('bad'), 0.01, pacer=pacer))
     try:
         t0 = time.monotonic()
         for loop in loops:
@@ -91,7 +89,6 @@ def test_one_pacer_paces_every_loop_and_outlives_a_failing_one(rclpy_context):
             assert abs(counts[period] - wall / period) <= max(3, 0.1 * wall / period), counts
         assert counts['bad'] == 3 and len(threads) == 1
     finally:
-        PacedLoop.shared = None
         for loop in loops:
             loop.stop()
         node.destroy_node()

@@ -1,7 +1,8 @@
 """The run summary: truth matched to estimates by frequency, detection delays, false alarms."""
 from condition_monitoring_sim.graph import RunLog
 from condition_monitoring_sim.scenario import Event, load_scenario
-from condition_monitoring_sim.summary import format_summary, match_modes, summarise
+from condition_monitoring_sim.summary import format_summary, summarise
+from diagnostics.run_summary import match_modes
 
 
 def test_match_modes_pairs_nearest_and_leaves_unexcited_modes_empty():
@@ -17,8 +18,8 @@ def test_summarise_delays_and_false_alarms():
     log = RunLog(sim_time_s=60.0, wall_s=15.0)
     log.events = [(30.0, Event(30.0, 'gearbox_sim', {'mesh_stiffness_factor': 0.8}, 'crack'),
                    True, '')]
-    log.true_modes[''] = [(0.0, {'time': 0.0, 'mode_1_hz': 167.45, 'mode_2_hz': 249.9}),
-                          (30.0, {'time': 30.0, 'mode_1_hz': 149.77, 'mode_2_hz': 223.5})]
+    log.tables['gearbox/true_modes'] = {'': [(0.0, {'time': 0.0, 'mode_1_hz': 167.45, 'mode_2_hz': 249.9}),
+                          (30.0, {'time': 30.0, 'mode_1_hz': 149.77, 'mode_2_hz': 223.5})]}
     name = 'diagnostics: modal tracking'
     est = lambda f1, f2: {'mode_1_hz': f1, 'mode_2_hz': f2}  # noqa: E731
     log.estimates[name] = [(10.0, 'OK', est(167.4, 249.9), 'ok', 'gb1'),

@@ -1,0 +1,205 @@
+"""Nodes register themselves (cm_base.plugins): a toy node in a distribution of its own,
+installed the way pip installs one (a .dist-info with entry_points.txt on the path, its
+console script on PATH), is found by every part of the application with no file of the
+package touched: the parameter tables and ``cm_sim params``, scenario files, the bring-up
+of ``cm_sim run`` (a process of its own, and in a node_host) and the run summary."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from conftest import executable
+
+from cm_base.plugins import CONSUMER, NodePlugin, PluginError, Topic, load_plugins
+
+TOY_MODULE = '''
+"""A toy node: publishes toy/count, a labelled table of its tick count, at rate_hz."""
+from std_msgs.msg import Float64MultiArray
+
+from cm_base.messages import scalars_to_msg
+from cm_base.node_utils import ManagedNode, NodeParameters, run_node
+from cm_base.params import AUTOSTART, Param, ParameterTable
+from cm_base.plugins import CONSUMER, NodePlugin, Topic
+
+TABLE = ParameterTable('toy_node', [
+    AUTOSTART,
+    Param('rate_hz', 10.0, 'ticks per second (wall clock)', 'Hz', (0.1, 100.0)),
+], summary='A toy node of a plugin test.')
+
+
+class ToyNode(ManagedNode):
+    def __init__(self, **node_kwargs):
+        super().__init__('toy_node', **node_kwargs)
+        self.params = NodeParameters(self, TABLE, configured=self.is_configured)
+        self.ticks = 0
+
+    def configure_node(self, values):
+        self.pub = self.own(self.create_lifecycle_publisher(Float64MultiArray, 'toy/count',
+                                                            10))
+        self.own(self.create_timer(1.0 / values['rate_hz'], self._tick))
+
+    def _tick(self):
+        if self.active:
+            self.ticks += 1
+            self.pub.publish(scalars_to_msg({'ticks': self.ticks}))
+
+
+def rows(scenario, log):
+    return [{'namespace': ns, 'tables_seen': len(series),
+             'last_ticks': series[-1][1]['ticks'] if series else None}
+            for ns, series in sorted(log.tables.get('toy/count', {}).items())]
+
+
+def lines(rows):
+    return [f"toy {r['namespace'] or '/'}: {r['tables_seen']} tables seen" for r in rows]
+
+
+def main(argv=None):
+    return run_node(ToyNode, 'toy_node', 'A toy node.', argv)
+
+
+PLUGIN = NodePlugin('toy_node', 'cm_toy_node:ToyNode', TABLE, CONSUMER,
+                    offers=(Topic('toy/count', table=True),), hostable=True,
+                    summary_key='toys', summary_rows=rows, summary_lines=lines)
+'''
+
+TOY_SCENARIO = '''
+name: toy
+description: the toy node alone, on wall time
+duration_s: 4
+record: false
+nodes:
+  - executable: toy_node
+    namespace: toys
+'''
+
+
+def _install(root, name, module_text, entry_points):
+    """A distribution as pip leaves it: the module, its .dist-info, its console scripts."""
+    (root / f'{name}.py').write_text(textwrap.dedent(module_text))
+    info = root / f'{name}-0.1.dist-info'
+    info.mkdir()
+    (info / 'METADATA').write_text(f'Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n')
+    (info / 'entry_points.txt').write_text(entry_points)
+    bin_dir = root / 'bin'
+    bin_dir.mkdir(exist_ok=True)
+    for line in entry_points.split('[condition_monitoring_sim.nodes]')[0].splitlines():
+        if '=' in line:
+            script, target = (x.strip() for x in line.split('='))
+            module, func = target.split(':')
+            path = bin_dir / script
+            path.write_text(f'#!{sys.executable}\nimport sys\nfrom {module} import {func}\n'
+                            f'sys.exit({func}())\n')
+            path.chmod(0o755)
+
+
+@pytest.fixture
+def toy(tmp_path, monkeypatch):
+    """The toy distribution on sys.path and PYTHONPATH, its script on PATH."""
+    root = tmp_path / 'site'
+    root.mkdir()
+    _install(root, 'cm_toy_node', TOY_MODULE,
+             '[console_scripts]\ntoy_node = cm_toy_node:main\n\n'
+             '[condition_monitoring_sim.nodes]\ntoy_node = cm_toy_node:PLUGIN\n')
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.setenv('PYTHONPATH', os.pathsep.join(
+        [str(root)] + [p for p in os.environ.get('PYTHONPATH', '').split(os.pathsep) if p]))
+    monkeypatch.setenv('PATH', f'{root / "bin"}{os.pathsep}{os.environ["PATH"]}')
+    load_plugins.cache_clear()
+    yield root
+    load_plugins.cache_clear()
+
+
+def test_the_package_registers_its_own_nodes():
+    plugins = load_plugins()
+    assert list(plugins) == ['gearbox_sim', 'diagnostics', 'compactor_sim', 'recorder',
+                             'player']
+    assert {e for e, p in plugins.items() if p.hostable} == {'gearbox_sim', 'diagnostics'}
+    assert {e for e, p in plugins.items() if p.role == 'simulator'} == \
+        {'gearbox_sim', 'compactor_sim'}
+    for p in plugins.values():
+        assert p.load_node_class().__name__ == p.node_class.split(':')[1]
+
+
+def test_a_toy_plugin_is_in_the_tables_params_scenarios_and_summary(toy, tmp_path):
+    from condition_monitoring_sim.graph import RunLog
+    from condition_monitoring_sim.scenario import load_scenario, node_parameters
+    from condition_monitoring_sim.summary import format_summary, summarise
+    from condition_monitoring_sim.tables import executables, readme_section
+    assert executables()[-1] == 'toy_node'
+    assert '#### `toy_node`' in readme_section() and '`rate_hz`' in readme_section()
+    r = subprocess.run([executable('cm_sim'), 'params', 'toy_node'], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert 'Parameters of toy_node' in r.stdout and 'ticks per second' in r.stdout, r.stdout
+    path = tmp_path / 'toy.yaml'
+    path.write_text(TOY_SCENARIO)
+    sc = load_scenario(str(path))
+    (spec,) = sc.nodes
+    assert node_parameters(sc, spec, managed=True) == {'autostart': False}
+    log = RunLog(sim_time_s=4.0, wall_s=4.0)
+    log.tables['toy/count'] = {'toys': [(1.0, {'ticks': 1.0}), (2.0, {'ticks': 2.0})]}
+    s = summarise(sc, log)
+    assert s['toys'] == [{'namespace': 'toys', 'tables_seen': 2, 'last_ticks': 2.0}]
+    assert s['machines'] == [] and s['compactors'] == []
+    assert 'toy toys: 2 tables seen' in format_summary(s).splitlines()
+
+
+def test_cm_sim_run_brings_up_a_toy_node_and_summarises_it(toy, tmp_path):
+    path = tmp_path / 'toy.yaml'
+    path.write_text(TOY_SCENARIO)
+    out = tmp_path / 's.json'
+    r = subprocess.run([executable('cm_sim'), 'run', str(path), '--output', str(tmp_path),
+                        '--no-report', '--json', str(out)], capture_output=True, text=True,
+                       timeout=180)
+    assert r.returncode == 0, r.stdout + r.stderr
+    (row,) = json.loads(out.read_text())['toys']
+    # 10 ticks/s for about 4 s of run after activation: well above 5 on any machine
+    assert row['namespace'] == 'toys' and row['tables_seen'] >= 5, row
+    assert f"toy toys: {row['tables_seen']} tables seen" in r.stdout
+
+
+def test_a_hosted_toy_node_comes_up_in_a_node_host(toy, tmp_path):
+    from condition_monitoring_sim.graph import run_scenario
+    from condition_monitoring_sim.scenario import load_scenario
+    from condition_monitoring_sim.summary import summarise
+    path = tmp_path / 'toy.yaml'
+    path.write_text(TOY_SCENARIO)
+    sc = load_scenario(str(path))
+    log = run_scenario(sc, out_dir=str(tmp_path), record=False, hosts=1)
+    (run_dir,) = [d for d in tmp_path.iterdir() if d.name.startswith('toy_')]
+    assert 'member /toys/toy_node: up' in (run_dir / 'logs' / 'node_host_1.log').read_text()
+    (row,) = summarise(sc, log)['toys']
+    assert row['tables_seen'] >= 5, row
+
+
+def test_a_broken_plugin_is_named_in_one_line(tmp_path, monkeypatch):
+    root = tmp_path / 'site'
+    root.mkdir()
+    _install(root, 'cm_broken_node', 'raise ImportError("needs a library not installed")\n',
+             '[condition_monitoring_sim.nodes]\nbroken_node = cm_broken_node:PLUGIN\n')
+    monkeypatch.syspath_prepend(str(root))
+    load_plugins.cache_clear()
+    try:
+        with pytest.raises(PluginError, match="entry point 'broken_node'.*needs a library"):
+            load_plugins()
+    finally:
+        load_plugins.cache_clear()
+    env = dict(os.environ, PYTHONPATH=str(root))
+    r = subprocess.run([executable('cm_sim'), 'params'], capture_output=True, text=True,
+                       timeout=60, env=env)
+    assert r.returncode == 2 and r.stdout == '', r.stdout
+    assert r.stderr.count('\n') == 1 and "'broken_node'" in r.stderr, r.stderr
+
+
+def test_a_plugin_that_contradicts_itself_is_refused():
+    from gearbox_sim.node_params import TABLE
+    with pytest.raises(PluginError, match='role'):
+        NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, 'time lord')
+    with pytest.raises(PluginError, match="table is for 'gearbox_sim'"):
+        NodePlugin('other', 'x:Y', TABLE, CONSUMER)
+    with pytest.raises(PluginError, match='summary_key and summary_rows'):
+        NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
+                   offers=(Topic('t'),), summary_key='rows')
