@@ -1,8 +1,9 @@
 """Nodes register themselves (cm_base.plugins): a toy node in a distribution of its own,
 installed the way pip installs one (a .dist-info with entry_points.txt on the path, its
 console script on PATH), is found by every part of the application with no file of the
-package touched: the parameter tables and ``cm_sim params``, scenario files, the bring-up
-of ``cm_sim run`` (a process of its own, and in a node_host) and the run summary."""
+package touched: the parameter tables and ``cm_sim params``, its own ``cm_sim`` sub-command,
+scenario files, the bring-up of ``cm_sim run`` (a process of its own, and in a node_host)
+and the run summary."""
 import json
 import os
 import subprocess
@@ -60,8 +61,14 @@ def main(argv=None):
     return run_node(ToyNode, 'toy_node', 'A toy node.', argv)
 
 
+def register(sub):
+    sub.add_parser('toy', help='a sub-command of the toy plugin').set_defaults(
+        func=lambda args: print('the toy plugin answers') or 0)
+
+
 PLUGIN = NodePlugin('toy_node', 'cm_toy_node:ToyNode', TABLE, CONSUMER,
                     offers=(Topic('toy/count', table=True),), hostable=True,
+                    commands=('cm_toy_node',),
                     summary_key='toys', summary_rows=rows, summary_lines=lines)
 '''
 
@@ -134,6 +141,9 @@ def test_a_toy_plugin_is_in_the_tables_params_scenarios_and_summary(toy, tmp_pat
                        text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     assert 'Parameters of toy_node' in r.stdout and 'ticks per second' in r.stdout, r.stdout
+    r = subprocess.run([executable('cm_sim'), 'toy'], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0 and r.stdout == 'the toy plugin answers\n', r.stdout + r.stderr
     path = tmp_path / 'toy.yaml'
     path.write_text(TOY_SCENARIO)
     sc = load_scenario(str(path))
