@@ -120,8 +120,10 @@ class NodePlugin:
         if ':' not in self.node_class:
             raise PluginError(f"{self.executable}: node_class {self.node_class!r} is not "
                               "'module:Class'")
-        if bool(self.summary_key) != (self.summary_rows is not None):
-            raise PluginError(f'{self.executable}: summary_key and summary_rows go together')
+        if bool(self.summary_key) != (self.summary_rows is not None) or \
+                (self.summary_lines is not None and self.summary_rows is None):
+            raise PluginError(f'{self.executable}: summary_key and summary_rows go together '
+                              '(and summary_lines needs them)')
 
     def load_node_class(self) -> type:
         """The node class (PluginError naming the plugin when it cannot be imported)."""

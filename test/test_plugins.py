@@ -213,3 +213,6 @@ def test_a_plugin_that_contradicts_itself_is_refused():
     with pytest.raises(PluginError, match='summary_key and summary_rows'):
         NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
                    offers=(Topic('t'),), summary_key='rows')
+    with pytest.raises(PluginError, match='summary_lines needs them'):
+        NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
+                   summary_lines=lambda rows: [])
