@@ -216,3 +216,12 @@ def test_a_plugin_that_contradicts_itself_is_refused():
     with pytest.raises(PluginError, match='summary_lines needs them'):
         NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
                    summary_lines=lambda rows: [])
+
+
+def test_a_time_source_must_be_a_plugin_with_a_clock():
+    from condition_monitoring_sim.scenario import ScenarioError, parse_scenario
+    raw = {'duration_s': 5, 'time_source': 'recorder',
+           'nodes': [{'executable': 'gearbox_sim'}, {'executable': 'recorder'}]}
+    with pytest.raises(ScenarioError, match='time_source recorder cannot publish /clock'):
+        parse_scenario(raw)
+    assert parse_scenario(dict(raw, time_source='gearbox_sim')).time_source == 'gearbox_sim'
