@@ -12,7 +12,8 @@ shared, with one executor.
 
 MEMBERS.json is a list of ``{"executable": "gearbox_sim", "ros_args": ["-r",
 "__ns:=/gb1", "-p", "seed:=1", ...]}``: the arguments that would follow ``--ros-args`` on
-that node's own command line (``graph.node_command`` writes them). The host logs one line
+that node's own command line (``graph.node_command`` writes them); an executable is one
+whose plugin says ``hostable`` (cm_base.plugins). The host logs one line
 per member, ``member /gb1/gearbox_sim: up`` or ``member /gb1/gearbox_sim: FAILED: <why>``;
 a member that fails is reported by name and the others keep running. A member
 self-activates unless its ros_args hold ``-p autostart:=false`` (then its lifecycle
