@@ -104,36 +104,36 @@ class FleetError(Exception):
 
 # ----------------------------------------------------------------------------- the monitor
 
-def run_monitor(data, names, settings, baseline_hz=None):
+def run_monitor(data, names, settings, baseline_hz=None, block_id=None):
     """THE coupling point with :mod:`diagnostics.monitor`: analyse one table of samples
-    as ``cm_sim analyze`` does. Returns (windows as plain dicts, learned or given
-    baseline frequencies or None). ValueError for an unusable table."""
+    as ``cm_sim analyze`` does (diagnostics/record.py: missing rows and NaN/inf samples
+    are gaps, the rate comes from the record's spacing, the rows go to the monitor block
+    by block). ``block_id`` (n,) starts a block where it changes (the bag's messages;
+    None: one block). Returns (windows as plain dicts, learned or given baseline
+    frequencies or None). ValueError for an unusable table."""
     from diagnostics.detector import NAMES
     from diagnostics.monitor import ModalMonitor, MonitorConfig
+    from diagnostics.record import condition_record, dropped_before, feed_record
     s = settings
     tc, ic = s.time_channel, s.input_channel
     missing = [c for c in (tc, ic) if c not in names]
     if missing:
         raise ValueError(f'missing column(s) {", ".join(missing)}')
     resp = [c for c in names if c not in (tc, ic)]
-    t = data[:, names.index(tc)]
-    dt = np.diff(t)
-    if len(t) < 2 or np.any(dt <= 0) or not np.all(np.isfinite(data)):
-        raise ValueError('time column not increasing, or NaN/infinite samples')
-    fs = (len(t) - 1) / (t[-1] - t[0])
+    cols = [names.index(c) for c in [ic] + resp]
+    keep, gaps = condition_record(data[:, names.index(tc)], data[:, cols], [ic] + resp)
+    if np.count_nonzero(keep) < 2:
+        raise ValueError('fewer than two rows with a finite sample')
+    fs = gaps.sample_rate_hz
     cfg = MonitorConfig(sample_rate_hz=fs, nperseg=s.nperseg, window_s=s.window_s,
                         hop_s=s.hop_s, band_hz=tuple(s.band_hz),
                         baseline_windows=s.baseline_windows, baseline_hz=baseline_hz,
                         warn_shift_percent=s.warn_shift_percent,
                         error_shift_percent=s.error_shift_percent)
-    mon = ModalMonitor(len(resp), True, cfg)
-    cols = [names.index(c) for c in [ic] + resp]
-    bounds = [0] + (np.flatnonzero(dt > 1.5 / fs) + 1).tolist() + [len(t)]
-    results = []
-    for a, b in zip(bounds[:-1], bounds[1:]):     # continuous stretches between gaps
-        if a:
-            mon.gap()
-        results += mon.add(data[a:b][:, cols], t[a])
+    mon = ModalMonitor(len(resp), True, cfg, channel_names=[ic] + resp)
+    blocks = np.zeros(len(data), dtype=np.int64) if block_id is None else block_id
+    results = feed_record(mon, data[keep, names.index(tc)], data[keep][:, cols],
+                          blocks[keep], dropped_before(data[:, cols], keep))
     windows = [{'t_end_s': float(r.t_end_s), 'level': NAMES[r.level],
                 'baseline_ready': bool(r.report.baseline_ready),
                 'modes': [{'mode': m.index + 1, 'freq_hz': _num(m.freq_hz),
@@ -187,7 +187,8 @@ def inspect_bag(path):
 
 def read_stream(path, topic, from_ns=None, to_ns=None, keep_from_ns=None):
     """Sample blocks of ``topic`` with log time in [from_ns, to_ns): (table, names,
-    time of the first sample logged at or after ``keep_from_ns``); table None if none."""
+    time of the first sample logged at or after ``keep_from_ns``, (rows,) index of each
+    row's block); table None if none."""
     blocks, names, keep_t = [], None, None
     with BagReader(path) as bag:
         for m in bag.messages([topic]):
@@ -204,21 +205,29 @@ def read_stream(path, topic, from_ns=None, to_ns=None, keep_from_ns=None):
             if cols != names:
                 continue
             if keep_t is None and (keep_from_ns is None or m.log_time_ns >= keep_from_ns):
-                keep_t = float(table[0, names.index('time')]) if 'time' in names else None
+                keep_t = _first_finite(table[:, names.index('time')]) if 'time' in names \
+                    else None
             blocks.append(table)
     if not blocks:
-        return None, names, None
-    return np.concatenate(blocks), names, keep_t
+        return None, names, None, None
+    block_id = np.repeat(np.arange(len(blocks)), [len(b) for b in blocks])
+    return np.concatenate(blocks), names, keep_t, block_id
+
+
+def _first_finite(t):
+    finite = t[np.isfinite(t)]
+    return float(finite[0]) if len(finite) else None
 
 
 def learn_baseline(machine, path, topic, start_ns, settings):
     """Task of pass 2: {'machine', 'baseline_hz' or None, 'error'}."""
     learn_s = settings.window_s + (settings.baseline_windows + 2) * settings.hop_s
     try:
-        data, names, _ = read_stream(path, topic, None, start_ns + int(learn_s * 1e9))
+        data, names, _, block_id = read_stream(path, topic, None,
+                                               start_ns + int(learn_s * 1e9))
         if data is None:
             raise ValueError(f'no usable blocks on {topic}')
-        _, baseline = run_monitor(data, names, settings)
+        _, baseline = run_monitor(data, names, settings, block_id=block_id)
         err = None if baseline else f'no baseline learnt from the first {learn_s:g} s'
     except Exception as exc:
         baseline, err = None, f'{type(exc).__name__}: {exc}'
@@ -249,12 +258,12 @@ def analyse_chunk(task, baseline_hz, settings):
     """Task of pass 3: the chunk's windows against the machine's baseline."""
     out = {**task, 'windows': [], 'error': None}
     try:
-        data, names, keep_t = read_stream(task['path'], task['topic'], task['read_from_ns'],
-                                          task['end_ns'], task['start_ns'])
+        data, names, keep_t, block_id = read_stream(
+            task['path'], task['topic'], task['read_from_ns'], task['end_ns'], task['start_ns'])
         if data is None and task['chunks'] == 1:
             out['error'] = f'no usable blocks on {task["topic"]}'
         elif data is not None and keep_t is not None:   # else: a gap in a long recording
-            windows, _ = run_monitor(data, names, settings, baseline_hz)
+            windows, _ = run_monitor(data, names, settings, baseline_hz, block_id)
             out['windows'] = [w for w in windows if w['t_end_s'] >= keep_t]
             if not windows and task['chunks'] == 1:
                 out['error'] = f'shorter than one {settings.window_s:g} s window'

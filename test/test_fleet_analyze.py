@@ -163,3 +163,25 @@ def test_cli_errors_are_one_line_exit_2(args, text):
     r = _cli('fleet-analyze', *args)
     assert r.returncode == 2
     assert r.stderr.strip().count('\n') == 0 and text in r.stderr, r.stderr
+
+
+def test_gaps_are_gaps_in_a_fleet_record(bags):
+    """0.5 % NaN samples in one channel and 2 % of the blocks lost (diagnostics/record.py's rule,
+    as cm_sim analyze): analysed, not refused, at the record's true rate, with the clean
+    record's baseline; before, fleet.run_monitor refused any NaN and took rows over span
+    as the rate (2 % of rows lost read every frequency 2 % low)."""
+    topic = '/gb1/gearbox/vibration'
+    data, names, _, block_id = fleet.read_stream(bags['good'][0], topic)
+    _, clean = fleet.run_monitor(data, names, SETTINGS, block_id=block_id)
+    rng = np.random.default_rng(5)
+    bad = data.copy()
+    nan_rows = rng.choice(len(bad), len(bad) // 200, replace=False)
+    bad[nan_rows, names.index('sun')] = np.nan
+    lost = rng.choice(block_id.max() + 1, (block_id.max() + 1) // 50, replace=False)
+    kept = ~np.isin(block_id, lost)           # 2 % of the blocks lost on the way
+    windows, gappy = fleet.run_monitor(bad[kept], names, SETTINGS, block_id=block_id[kept])
+    assert clean and gappy and windows, (clean, gappy)
+    # every mode of the clean baseline is there (the gappy one may also hold the model's
+    # 249.9 Hz mode, a true one): a 2 % rate error would move each by 2 %, gaps far less
+    for f in clean:
+        assert min(abs(g / f - 1.0) for g in gappy) < 0.005, (clean, gappy)
