@@ -17,6 +17,7 @@ import numpy as np
 from cm_base.messages import LayoutError, msg_to_scalars, msg_to_table
 from cm_base.paths import check_output
 from cm_base.status import MODAL_TRACKING, status_kind
+from diagnostics.sensor_health import HEALTH_STATES, health_strip
 from recording.bag import BagReader
 
 _MODE = re.compile(r'^mode_(\d+)_hz$')
@@ -76,10 +77,9 @@ def load_series(bag_path):
     return out
 
 
-# the strip's colours: healthy, then each condition of sensor_health.FAULT_KINDS
-HEALTH_COLOURS = {'healthy': '#4daf4a', 'missing': '#999999', 'constant': '#377eb8',
-                  'clipping': '#e41a1c', 'spikes': '#f781bf', 'gain step': '#ff7f00',
-                  'dropout': '#984ea3', 'hum': '#a65628'}
+# the strip's colours, in sensor_health.HEALTH_STATES' order (healthy, then each kind)
+HEALTH_COLOURS = dict(zip(HEALTH_STATES, ('#4daf4a', '#999999', '#377eb8', '#e41a1c',
+                                          '#f781bf', '#ff7f00', '#984ea3', '#a65628')))
 
 
 def _health_entry(health, t, values):
@@ -96,22 +96,6 @@ def _health_entry(health, t, values):
         faults[name] = kind
     if names or faults:
         health.append((t, names + [c for c in faults if c not in names], faults))
-
-
-def health_strip(health):
-    """The strip's data from load_series' ``health``: (time edges (n + 1,) s, channel
-    names, (channels, n) int codes, an index into HEALTH_COLOURS' order). Status j holds
-    from its time to the next one's (the last for the median spacing)."""
-    names = list(dict.fromkeys(c for _, chans, _ in health for c in chans))
-    t = np.array([e[0] for e in health], dtype=float)
-    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    edges = np.append(t, t[-1] + step) if len(t) else t
-    states = list(HEALTH_COLOURS)
-    codes = np.zeros((len(names), len(health)), dtype=int)
-    for j, (_, _, faults) in enumerate(health):
-        for name, kind in faults.items():
-            codes[names.index(name), j] = states.index(kind)
-    return edges, names, codes
 
 
 def draw_health_strip(ax, health):

@@ -266,7 +266,7 @@ def cmd_analyze(args):
     if args.json and not args.summary and gaps.any():
         out.write(json.dumps({'missing': gaps.as_dict()}) + '\n')
     if args.summary:
-        print_summary(out, args.csv, fs, t[-1] - t[0], mon, results)
+        print_summary(out, args.csv, fs, t[-1] - t[0], mon, results, ins + resp, t[0])
         return 0
     if not args.json:
         out.write(f'{args.csv}: {len(t)} samples at {fs:.1f} Hz, {t[-1] - t[0]:.1f} s, '
@@ -315,10 +315,13 @@ def write_modal_uff(path, mon, result, names):
     print(f'wrote {len(sets)} UFF datasets to {path}', file=sys.stderr)
 
 
-def print_summary(out, source, fs, duration_s, mon, results):
+def print_summary(out, source, fs, duration_s, mon, results, names=(), t0_s=0.0):
     """One screen to check a new data set: configuration, every mode the windows found
-    (grouped across windows by the tracker's own links), alarms."""
+    (grouped across windows by the tracker's own links), alarms, and a channel-health
+    strip of the channels ``names`` (the faulty ones are added) over the windows' end
+    times from ``t0_s``, the record's first sample (s)."""
     from diagnostics.detector import NAMES, OK
+    from diagnostics.sensor_health import parse_fault_text, strip_lines
     out.write(f'{source}: {duration_s:.1f} s at {fs:.6g} Hz, method {mon.method}, '
               f'{len(results)} windows\n')
     out.write(f'configuration: {mon.cfg.summary()}\n')
@@ -360,6 +363,10 @@ def print_summary(out, source, fs, duration_s, mon, results):
         out.write(f'sensor faults (channels left out of the identification while faulty; '
                   f'windows with one: {sum(bool(r.sensor_faults) for r in results)}): '
                   f'{"; ".join(faults)}\n')
+    strip = strip_lines([(r.t_end_s - t0_s, names,
+                          dict(parse_fault_text(x) for x in r.sensor_faults)) for r in results])
+    if strip:
+        out.write('channel health over the windows:\n' + '\n'.join(strip) + '\n')
 
 
 def _with_last(results, every):

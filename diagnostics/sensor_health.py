@@ -77,6 +77,10 @@ HUM_MIN_AVERAGES = 8        # segments averaged: the coherence bias of noise ~1/
 
 
 FAULT_KINDS = ('missing', 'constant', 'clipping', 'spikes', 'gain step', 'dropout', 'hum')
+# a channel's state in a channel-health strip: healthy, then each kind (codes 0, 1, ...)
+HEALTH_STATES = ('healthy',) + FAULT_KINDS
+# one character per state in the text strip of ``cm_sim analyze --summary``
+STRIP_CHARS = dict(zip(HEALTH_STATES, '.mcxsgdh'))
 
 
 def parse_fault_text(text: str) -> tuple:
@@ -448,3 +452,54 @@ class SensorHealth:
                     found[c] = float(freqs_hz[k])
                     break
         return found
+
+
+def health_strip(health: list) -> tuple:
+    """A channel-health strip's data, the same for the report image and the text summary.
+
+    Parameters
+    ----------
+    health : [(t_s, channel names, {name: fault kind}), ...] in time order, one entry per
+        status or window; a channel absent from the dict is healthy then.
+
+    Returns
+    -------
+    (time edges (n + 1,) s, channel names in order of appearance, (channels, n) int
+    codes into HEALTH_STATES). Entry j holds from its time to the next one's (the last
+    for the median spacing).
+    """
+    names = list(dict.fromkeys(c for _, chans, faults in health
+                               for c in list(chans) + list(faults)))
+    t = np.array([e[0] for e in health], dtype=float)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    edges = np.append(t, t[-1] + step) if len(t) else t
+    codes = np.zeros((len(names), len(health)), dtype=int)
+    for j, (_, _, faults) in enumerate(health):
+        for name, kind in faults.items():
+            codes[names.index(name), j] = HEALTH_STATES.index(kind)
+    return edges, names, codes
+
+
+def strip_lines(health: list, width: int = 60) -> list:
+    """The channel-health strip as text: one line per channel, ``width`` columns over
+    the span (equal times), each column the state that held longest in it (a fault wins
+    a tie), then a legend line. ``health`` as for :func:`health_strip`; [] if no channel."""
+    edges, names, codes = health_strip(health)
+    if not names:
+        return []
+    cols = np.linspace(edges[0], edges[-1], width + 1)
+    # (columns, entries) time each entry holds inside each column
+    held = np.clip(np.minimum(cols[1:, None], edges[None, 1:])
+                   - np.maximum(cols[:-1, None], edges[None, :-1]), 0.0, None)
+    chars = np.array(list(STRIP_CHARS.values()))
+    onehot = codes[:, :, None] == np.arange(len(HEALTH_STATES))   # (ch, entries, states)
+    pad = max(len(c) for c in names)
+    lines = []
+    for name, states in zip(names, onehot):
+        score = held @ states                                      # (columns, states)
+        fault = 1 + np.argmax(score[:, 1:], axis=1)
+        pick = np.where(score[:, 0] > score[np.arange(width), fault], 0, fault)
+        lines.append(f'  {name:>{pad}} |{"".join(chars[pick])}|')
+    lines.append(f'  {"":>{pad}}  (from {edges[0]:.0f} to {edges[-1]:.0f} s) '
+                 + ', '.join(f'{c} {k}' for k, c in STRIP_CHARS.items()))
+    return lines

@@ -4,6 +4,7 @@ is fed in blocks as the live node is, so the silent-channel check sees what it s
 A scipy-built 3-mass chain (test/chain_support.py) at 100 Hz, output-only, run as the
 real command line."""
 import json
+import re
 import subprocess
 
 import numpy as np
@@ -178,3 +179,25 @@ def test_onset_is_said_from_the_start_of_a_record_stamped_in_epoch_seconds(recor
     _, windows, _ = _json(path)
     named = {s for r in windows for s in r['sensor_faults']}
     assert named == {'sensor x2: constant 0 at 60.0 s'}, named
+
+
+def test_summary_draws_the_channel_health_strip(record, tmp_path):
+    """Issue 29 item 4: `--summary` shows a channel-health strip over the windows, the
+    constant channel marked where it was constant (50-100 s of 150 s), the others
+    healthy throughout."""
+    from diagnostics.synthetic import inject_sensor_fault
+    t, y, _ = record
+    bad = inject_sensor_fault(t, y, 1, 'constant', (50.0, 100.0))
+    res = _run(_write(tmp_path / 'dead.csv', t, bad), '--summary')
+    assert res.returncode == 0, res.stderr
+    rows = dict(m.groups() for m in re.finditer(r'^ +(\S+) \|([^|]*)\|$', res.stdout, re.M))
+    assert set(rows) == {'x0', 'x1', 'x2'}, res.stdout
+    assert set(rows['x0'] + rows['x2']) == {'.'}, res.stdout
+    x1 = rows['x1']
+    assert 'c' in x1 and x1[0] == '.' and x1[-1] == '.', res.stdout
+    # where: the columns (equal times over the legend's span) marked constant lie in
+    # the fault's span, give or take a column
+    a, b = map(float, re.search(r'\(from (\S+) to (\S+) s\)', res.stdout).groups())
+    col_s = (b - a) / len(x1)
+    first, last = (a + x1.index('c') * col_s, a + (x1.rindex('c') + 1) * col_s)
+    assert 50.0 - col_s <= first < 60.0 and 90.0 < last <= 100.0 + col_s, res.stdout
