@@ -185,6 +185,11 @@ class SensorHealth:
         self._ring_fill = 0
         self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
         self._hum = {}                        # channel -> line Hz found at the last search
+        # samples judged until which the line search's span still holds a flat stretch
+        # (constant, dropout) of a channel: its spectrum there is rounding noise, whose
+        # bins stand out of their neighbours like lines and are coherent with nothing
+        self._flat_until = np.zeros(self.n, dtype=np.int64)
+        self._flat_hold = int(2 * HUM_SPAN_S * self.fs) + self.block
         self._buf, self._buf_missing = [], np.zeros(self.n, dtype=np.int64)
         self._buf_t = None
         self.samples = 0                      # samples judged so far
@@ -271,10 +276,14 @@ class SensorHealth:
                 found[c] = ('spikes', f'{100.0 * ev[2][c] / total:.2g} % of samples')
         for c, words in self._levels(xt, t_s, found).items():
             found.setdefault(c, words)
+        for c, (kind, _) in found.items():
+            if kind in ('constant', 'dropout'):
+                self._flat_until[c] = self.samples + self._flat_hold
         if self.blocks % self._hum_every == 0:
             self._hum = self._lines()
         for c, f_hz in self._hum.items():
-            found.setdefault(c, ('hum', f'{f_hz:.4g} Hz'))
+            if self.samples >= self._flat_until[c]:
+                found.setdefault(c, ('hum', f'{f_hz:.4g} Hz'))
         for c, (kind, detail) in found.items():
             old = self.faults.get(c)
             if old is None or old.kind != kind:

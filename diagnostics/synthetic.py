@@ -56,7 +56,8 @@ def inject_sensor_fault(t, y, channel, kind, span_s, seed=3):
     """A copy of samples ``y`` (n, channels) at times ``t`` (s) with sensor fault
     ``kind`` (one of SENSOR_FAULTS) on column ``channel`` over ``span_s`` = (start,
     stop) s: 'dropout' (noise at 1e-4 of the channel's std), 'constant' (0.0123),
-    'gain xG', 'clipping' (at 50 % of the channel's peak |y|), 'spikes' (1 % of the
+    'gain xG', 'clipping' (at 50 % of the channel's peak |y| over the span: a range
+    the signal exceeds while the fault lasts), 'spikes' (1 % of the
     samples, +-15 std), 'hum' (a 15.3 Hz line of the channel's std) or 'nan' (0.5 % of
     the samples NaN)."""
     y = np.array(y, dtype=float)
@@ -70,7 +71,7 @@ def inject_sensor_fault(t, y, channel, kind, span_s, seed=3):
     elif kind.startswith('gain x'):
         x *= float(kind[len('gain x'):])
     elif kind == 'clipping':
-        lim = 0.5 * np.max(np.abs(y[:, channel]))
+        lim = 0.5 * np.max(np.abs(x))
         np.clip(x, -lim, lim, out=x)
     elif kind == 'spikes':
         k = rng.random(len(x)) < 0.01

@@ -194,10 +194,13 @@ def test_summary_draws_the_channel_health_strip(record, tmp_path):
     assert set(rows) == {'x0', 'x1', 'x2'}, res.stdout
     assert set(rows['x0'] + rows['x2']) == {'.'}, res.stdout
     x1 = rows['x1']
-    assert 'c' in x1 and x1[0] == '.' and x1[-1] == '.', res.stdout
+    # only ever constant: the flat stretch's rounding-noise spectrum, still in the hum
+    # search's span after the fault, is no hum (it was named 'hum 47.66 Hz' at 100 s)
+    assert 'c' in x1 and set(x1) == {'.', 'c'} and x1[0] == '.' and x1[-1] == '.', res.stdout
     # where: the columns (equal times over the legend's span) marked constant lie in
-    # the fault's span, give or take a column
+    # the fault's span, give or take a column, and its reporting after it: until a
+    # 10 s window of healthy samples has passed
     a, b = map(float, re.search(r'\(from (\S+) to (\S+) s\)', res.stdout).groups())
     col_s = (b - a) / len(x1)
     first, last = (a + x1.index('c') * col_s, a + (x1.rindex('c') + 1) * col_s)
-    assert 50.0 - col_s <= first < 60.0 and 90.0 < last <= 100.0 + col_s, res.stdout
+    assert 50.0 - col_s <= first < 60.0 and 100.0 < last <= 110.0 + col_s, res.stdout
