@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from diagnostics.detector import ERROR, OK, WARN, LevelDetector
+from diagnostics.estimators import resolve_method
 from diagnostics.frf import CrossSpectrumAccumulator, SampleOverflowError, segments_for
 from diagnostics.harmonics import HarmonicRecogniser, harmonic_words
-from diagnostics.modal_id import choose_decimation, identify_frf, identify_ssi
 from diagnostics.sensor_health import SensorHealth
 from diagnostics.sequential import ARM_WINDOWS, FALSE_ALARM_WINDOWS, SequentialShiftTest
 from diagnostics.stream import fill_channel_gaps
@@ -53,7 +53,8 @@ DERIVED = ('nperseg', 'hop_s', 'fast_window_s', 'band_hz', 'lscf_max_order', 'ss
 @dataclass
 class MonitorConfig:
     """Analysis settings (units in the names). ``method``: 'auto' (FRF/LSCF when an input
-    channel exists, else SSI-cov), 'frf' or 'ssi'. The settings named in ``DERIVED`` are
+    channel exists, else SSI-cov) or a method's name (diagnostics.estimators: 'frf',
+    'ssi'). The settings named in ``DERIVED`` are
     None by default: ``derive_settings`` fills them from the sample rate and the window;
     a value given here overrides the rule. ``derived`` lists the ones that were filled.
     ``steady_hops``: while steady (see ModalMonitor._analyse) the long window is fitted
@@ -151,17 +152,6 @@ class MonitorConfig:
                 'config_derived': ','.join(self.derived) or 'none'}
 
 
-# A sub-band of the long window's LSCF fit that held no mode in EMPTY_BAND_FITS fits in a
-# row is fitted again only every EMPTY_BAND_REFIT_HOPS fits (at 5 kHz the gearbox's band to
-# 0.4 fs splits into seven sub-bands, six of them empty: a full fit ~14 ms, the rest ~3.3).
-# Shifts are judged on the modes that are tracked, whose sub-bands are fitted every hop; a
-# mode appearing in an empty sub-band is seen at most this many hops late (new modes far
-# from the baseline raise nothing).
-# Tried: a refit every 8 fits (steady analysis 8.01 against 8.77 ms/s on the gearbox) left
-# a 100 Hz chain without a baseline in 120 s; one empty fit instead of three lost a
-# crack's shifted mode for 8 fits after the restart (test_diagnostics_node).
-EMPTY_BAND_REFIT_HOPS = 4
-EMPTY_BAND_FITS = 3
 MAX_BAND_BINS = 4096       # spectral lines up to the band's top (bounds memory and time)
 MAX_HANKEL_ROWS = 180      # block rows x channels of the SSI Hankel matrix (eigh cost)
 MAX_BLOCK_ROWS = 24        # more lags fit noise poles that pass the stability checks
@@ -422,14 +412,8 @@ class ModalMonitor:
             raise ValueError(f'steady_hops must be an integer >= 1, got {cfg.steady_hops!r}')
         if not 0.0 <= cfg.hop_phase < np.inf:
             raise ValueError(f'hop_phase must be a number of hops >= 0, got {cfg.hop_phase!r}')
-        method = cfg.method
-        if method == 'auto':
-            method = 'frf' if has_input else 'ssi'
-        if method == 'frf' and not has_input:
-            raise ValueError("method 'frf' needs an input channel")
-        if method not in ('frf', 'ssi'):
-            raise ValueError(f'unknown method {cfg.method!r}')
-        self.method = method
+        estimator_class = resolve_method(cfg.method, has_input)
+        self.method = method = estimator_class.name
         self.given_cfg = cfg       # as given: what a re-derivation starts from
         self.cfg = cfg = resolve_config(cfg, self.n_responses, method)
         lo, hi = cfg.band_hz
@@ -441,16 +425,9 @@ class ModalMonitor:
         self.inp = None if not has_input else (0 if self.n_inputs == 1
                                                else list(range(self.n_inputs)))
         self.outs = list(range(self.n_inputs, n_ch))
-        fmax = cfg.band_hz[1]
-        if method == 'ssi':
-            # Correlations for SSI: boxcar segments of nperseg/2, zero-padded to nperseg,
-            # no overlap: every lag product of the data counts once (lower variance than
-            # Hann-windowed Welch spectra, nothing to untaper).
-            seg, overlap, window, nfft = cfg.nperseg // 2, 0.0, 'boxcar', cfg.nperseg
-            d = choose_decimation(nfft, cfg.sample_rate_hz, fmax)
-            fmax = cfg.sample_rate_hz / (2 * d) + 2 * cfg.sample_rate_hz / nfft
-        else:
-            seg, overlap, window, nfft = cfg.nperseg, cfg.overlap, 'hann', cfg.nperseg
+        self.estimator = estimator_class(cfg, self.inp)   # the identification method
+        layout = self.estimator.layout()
+        seg, overlap = layout.segment, layout.overlap
         step = max(1, int(round(seg * (1.0 - overlap))))
         self.n_long = segments_for(cfg.window_s, cfg.sample_rate_hz, seg, step)
         self.n_fast = min(self.n_long,
@@ -466,8 +443,9 @@ class ModalMonitor:
         #                            none are given)
         self._fit_next = False
         self.acc = CrossSpectrumAccumulator(n_ch, cfg.sample_rate_hz, seg, overlap,
-                                            max_frequency_hz=fmax, max_segments=self.n_long + 2,
-                                            window=window, nfft=nfft)
+                                            max_frequency_hz=layout.max_frequency_hz,
+                                            max_segments=self.n_long + 2,
+                                            window=layout.window, nfft=layout.nfft)
         self.harmonics = HarmonicRecogniser(self.acc.freqs_hz, cfg.band_hz,
                                             cfg.harmonic_memory_windows * self.n_long,
                                             cfg.harmonic_orders_hz,
@@ -516,7 +494,6 @@ class ModalMonitor:
                                    cfg.sample_rate_hz, clear_samples=(self.n_long - 1) * step + seg,
                                    spectra=self.acc)
         self._restart = 0
-        self._empty_bands = {}     # LSCF core -> (empty fits in a row, hops since a fit)
         self._common = []          # (window end s, pooled shift %, std %) of recent windows
         self._next_hop = self.n_long
         self._change_count = 0
@@ -545,7 +522,7 @@ class ModalMonitor:
             self.sequential.reset()
         self._seq_hop = None
         self._seq_last = {}
-        self._empty_bands = {}
+        self.estimator.restart()
         self._common = []
         self._change_count = 0
         self._restart = self.acc.n_segments
@@ -577,7 +554,7 @@ class ModalMonitor:
         """Drop all buffered data; baseline and level are kept."""
         self.acc.reset()
         self._restart = 0
-        self._empty_bands = {}
+        self.estimator.restart()
         self._common = []
         # With a baseline, analyse again as soon as a short window is there.
         self._next_hop = self.n_fast if self.tracker.baseline_ready else self.n_long
@@ -692,38 +669,10 @@ class ModalMonitor:
         return modes
 
     def _fit(self, spectra, outs, band_hz, long_window):
-        c = self.cfg
-        band_hz = c.band_hz if band_hz is None else band_hz
-        if self.method == 'frf':
-            if not long_window:
-                return identify_frf(spectra, self.inp, outs, band_hz,
-                                    max_order=c.lscf_max_order)[0]
-            # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS
-            # fits once they were empty in EMPTY_BAND_FITS fits in a row (a mode found now
-            # and then keeps its sub-band fitted every hop), while learning too: a fleet
-            # starts together, and its learning fits came in a burst (a quarter less
-            # CPU to the baseline, the same baselines on the gearbox and in tables 2-7)
-            # a sub-band holding a baseline mode is fitted at every hop, found or not: a
-            # tracked mode missed in a few noisy windows must be looked for again at once
-            base = [t.baseline_hz for t in self.tracker.tracks
-                    if not t.is_new and np.isfinite(t.baseline_hz)]
-            skip = {k for k, (empty, since) in self._empty_bands.items()
-                    if empty >= EMPTY_BAND_FITS and since < EMPTY_BAND_REFIT_HOPS
-                    and not any(k[0] <= f <= k[1] for f in base)}
-            counts = {}
-            modes = identify_frf(spectra, self.inp, outs, band_hz,
-                                 max_order=c.lscf_max_order, skip=skip, band_counts=counts)[0]
-            for k in skip:
-                empty, since = self._empty_bands[k]
-                self._empty_bands[k] = (empty, since + 1)
-            for k, n in counts.items():
-                if n:
-                    self._empty_bands.pop(k, None)
-                else:
-                    self._empty_bands[k] = (self._empty_bands.get(k, (0, 0))[0] + 1, 1)
-            return modes
-        return identify_ssi(spectra, outs, band_hz, block_rows=c.ssi_block_rows,
-                            max_order=c.ssi_max_order)[0]
+        band_hz = self.cfg.band_hz if band_hz is None else band_hz
+        kept = [t.baseline_hz for t in self.tracker.tracks
+                if not t.is_new and np.isfinite(t.baseline_hz)]
+        return self.estimator.fit(spectra, outs, band_hz, long_window, kept)
 
     def _analyse(self):
         t_start = time.perf_counter()
@@ -734,16 +683,12 @@ class ModalMonitor:
         restarted = steady = False
         if self.tracker.baseline_ready and n - max(self._restart, n - self.n_long) > self.n_fast:
             tracks = [t for t in self.tracker.tracks if not t.is_new and np.isfinite(t.freq_hz)]
-            # the short window only serves to compare with the tracked modes: LSCF fits the
-            # part of the band around them (within the tracker's gate), not all of it
-            band = c.band_hz
-            if tracks and self.method == 'frf':
-                fr = [t.freq_hz for t in tracks]
-                band = (max(band[0], min(fr) * (1 - 1.5 * c.gate)),
-                        min(band[1], max(fr) * (1 + 1.5 * c.gate)))
-            # (FRF: only the lines of that part are formed; SSI's correlations need them all)
+            # the short window only serves to compare with the tracked modes: a method may
+            # fit only the part of the band around them (and form only its lines)
+            est = self.estimator
+            band = est.short_band(c.band_hz, [t.freq_hz for t in tracks], c.gate)
             fast = self._identify(a.spectra(n - self.n_fast, n,
-                                            band if self.method == 'frf' else None), band)
+                                            band if est.band_lines_only else None), band)
             fast = self.harmonics.split(fast, self._lines)[0]
             links = self.tracker.link(tracks, fast)
             dev = max((abs(fast[b].freq_hz - tracks[t].freq_hz) / tracks[t].freq_hz * 100
@@ -752,7 +697,7 @@ class ModalMonitor:
             if self._change_count >= 2:
                 self._restart = n - self.n_fast
                 self._change_count = 0
-                self._empty_bands = {}     # a change: look at every sub-band again
+                self.estimator.restart()   # a change: forget what earlier data showed
                 self._common = []
                 restarted = True
             # steady: every tracked mode is where the short window sees it, nothing is
@@ -1028,7 +973,7 @@ class ModalMonitor:
         if not faulty:
             return None
         names = ', '.join(self.health.faults[i].text() for i in sorted(faulty))
-        if self.method == 'frf' and any(i < self.n_inputs for i in faulty):
+        if self.estimator.needs_input and any(i < self.n_inputs for i in faulty):
             return f'input channel faulty, no FRF: {names}'
         left = len(self.outs) - len(faulty & set(self.outs))
         if 2 * left < len(self.outs):

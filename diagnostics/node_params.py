@@ -7,6 +7,7 @@ import math
 
 from cm_base.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError, ParameterTable,
                             dataclass_defaults)
+from diagnostics.estimators import AUTO, method_names, needs_input
 from diagnostics.monitor import MonitorConfig, nyquist_reasons
 
 FIELDS = ('position', 'velocity', 'effort')
@@ -57,7 +58,7 @@ PARAMS = [
           'Hz', (0.0, 1e6)),
     Param('method', _D['method'],
           'auto (frf with an input channel, else ssi), frf (LSCF) or ssi (SSI-cov)',
-          choices=('auto', 'frf', 'ssi')),
+          choices=(AUTO, *method_names())),
     _cfg('lscf_max_order', 'highest LSCF model order of the stabilisation diagram (>= 6); '
          '0 = derived', '', 0, 200),
     _cfg('ssi_max_order', 'highest SSI model order of the stabilisation diagram (>= 6); '
@@ -117,9 +118,9 @@ def check(v):
             raise ParameterError(f'{name} must be finite frequencies above 0 Hz, got '
                                  + ', '.join(f'{f:g}' for f in bad))
     given = v['input_joint' if v['input_type'] == 'joint_state' else 'input_channel'].strip(' ,')
-    if v['method'] == 'frf' and not given:
-        raise ParameterError("method 'frf' needs a measured input (input_channel, or "
-                             'input_joint for joint_state)')
+    if needs_input(v['method']) and not given:
+        raise ParameterError(f"method {v['method']!r} needs a measured input (input_channel, "
+                             'or input_joint for joint_state)')
     if v['nperseg'] % 2:
         raise ParameterError('nperseg must be even')
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:
