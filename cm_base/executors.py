@@ -41,42 +41,11 @@ def batching_executor(batch_s, context=None):
     meanwhile and the rebuild is paid once per batch. rclpy takes one message per
     subscription per wait, which would cap each stream at 1/``batch_s`` messages/s (and
     far less once the waits slow under load: the fleet's diagnostics then read 5 of their
-    10 blocks/s), so ``_take_subscription`` here takes up to DRAIN_MAX queued messages and
-    runs the callback for each, in order. Callbacks run up to ``batch_s`` later, which
+    10 blocks/s), so each wait here takes up to DRAIN_MAX queued messages of a
+    subscription and runs the callback for each, in order (rclpy_compat.BatchingExecutor,
+    on rclpy's private executor methods). Callbacks run up to ``batch_s`` later, which
     0.1 s blocks, 1 Hz statuses and service calls do not feel. node_host spins its members
     with it, and the runner's watcher (hundreds of kept clients and subscriptions) too.
     """
-    import time
-    from rclpy.exceptions import InvalidHandle
-    from rclpy.executors import SingleThreadedExecutor, await_or_execute
-    from rclpy.subscription import Subscription
-
-    class BatchingExecutor(SingleThreadedExecutor):
-        def _wait_for_ready_callbacks(self, *args, **kwargs):
-            time.sleep(batch_s)
-            yield from super()._wait_for_ready_callbacks(*args, **kwargs)
-
-        def _take_subscription(self, sub):
-            first = super()._take_subscription(sub)
-            if first is None:
-                return None
-            queued = []
-            try:
-                with sub.handle:
-                    while len(queued) < DRAIN_MAX - 1:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                        if taken is None:
-                            break
-                        queued.append(taken)
-            except InvalidHandle:     # destroyed meanwhile: what was taken is still handled
-                pass
-            if not queued:
-                return first
-            with_info = sub._callback_type != Subscription.CallbackType.MessageOnly
-
-            async def run_all():
-                await first()
-                for msg, info in queued:
-                    await await_or_execute(sub.callback, *((msg, info) if with_info else (msg,)))
-            return run_all
-    return BatchingExecutor(context=context)
+    from cm_base.rclpy_compat import BatchingExecutor
+    return BatchingExecutor(batch_s, DRAIN_MAX, context=context)

@@ -17,7 +17,6 @@ from rclpy.exceptions import ParameterException
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -27,6 +26,7 @@ from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 
 from cm_base.messages import make_status, seconds_to_time
+from cm_base.rclpy_compat import RCLError, answer_invalid_transitions, drop_qos_event_handlers
 from cm_base.params import ParameterError, token_matches
 from cm_base.status import AuditLog, AuditTask, Level, Status, status_name_of
 from cm_base.rosenv import prepare_ros_environment
@@ -274,23 +274,6 @@ class NodeSetupError(ParameterError):
     raised to the entry point, which prints the one line and exits with code 2."""
 
 
-RCLError = _rclpy_impl.RCLError
-
-
-def drop_qos_event_handlers(node, entity):
-    """Remove the QoS event handlers rclpy gave ``entity`` (a publisher or subscription of
-    ``node``): by default two each, which log an incompatible QoS or type.
-
-    Each handler is a waitable, and rclpy's executor looks every waitable of every node up
-    in a list of all of them after each wait: O(waitables²). A host of 50 pairs has ~1000
-    of them, and its executor spent 2.3 ms/s per pair on an idle fleet; 1.6 without the
-    publishers' handlers (the subscriber side still warns of a mismatch)."""
-    for handler in entity.event_handlers:
-        node.remove_waitable(handler)
-        handler.destroy()
-    entity.event_handlers = []     # what destroy_publisher / destroy_subscription walk
-
-
 class ManagedNode(LifecycleNode):
     """A lifecycle node (rclpy.lifecycle) with the package's conventions.
 
@@ -324,16 +307,8 @@ class ManagedNode(LifecycleNode):
         self.audit_task = AuditTask(self.audit_log, lambda: self.params.locked)
         # rclpy (Jazzy wheels) lets an invalid transition (e.g. activate while unconfigured)
         # raise out of the ChangeState service and kill the node; rclcpp answers false
-        inner = self._service_change_state.callback
-
-        def change_state(request, response):
-            try:
-                return inner(request, response)
-            except RCLError as exc:
-                self.audit_refused(f'lifecycle transition: {" ".join(str(exc).split())}')
-                response.success = False
-                return response
-        self._service_change_state.callback = change_state
+        answer_invalid_transitions(self, lambda exc: self.audit_refused(
+            f'lifecycle transition: {" ".join(str(exc).split())}'))
 
     # -- for subclasses ----------------------------------------------------------
     def configure_node(self, values):
