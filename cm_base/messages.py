@@ -8,8 +8,11 @@ A set of labelled scalars is a one-row table.
 """
 import array
 import math
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -21,8 +24,29 @@ class LayoutError(ValueError):
     """A message does not follow the labelled-table layout; the text says why."""
 
 
-def table_to_msg(table, columns, row_label='samples'):
-    """Build a labelled Float64MultiArray from a (rows, cols) array and column names."""
+def table_to_msg(table: ArrayLike, columns: Iterable[str],
+                 row_label: str = 'samples') -> Float64MultiArray:
+    """Build a labelled Float64MultiArray.
+
+    Parameters
+    ----------
+    table : array_like, shape (rows, cols) or (cols,)
+        The values; a 1-D one is one row.
+    columns : iterable of str
+        The column names, ``cols`` of them, non-empty and without commas.
+    row_label : str
+        What a row is (``samples``, ``modes``, ``bins`` ...).
+
+    Returns
+    -------
+    Float64MultiArray
+        The table in the labelled layout of this module's docstring.
+
+    Raises
+    ------
+    LayoutError
+        If the shape and the names disagree, or a name is empty or has a comma.
+    """
     arr = np.asarray(table, dtype=np.float64)
     if arr.ndim == 1:
         arr = arr.reshape(1, -1)
@@ -43,12 +67,32 @@ def table_to_msg(table, columns, row_label='samples'):
     return msg
 
 
-def msg_to_table(msg, require=(), row_label=None):
-    """Parse a labelled Float64MultiArray into ``(array (rows, cols), [column names])``.
+def msg_to_table(msg: Float64MultiArray, require: Iterable[str] = (),
+                 row_label: str | None = None) -> tuple[NDArray[np.float64], list[str]]:
+    """Parse a labelled Float64MultiArray.
 
-    Raises LayoutError with a one-line reason for anything malformed: wrong number
-    of dims, sizes that disagree with the data length, duplicate or missing
-    column names (``require``), or an unexpected row label.
+    Parameters
+    ----------
+    msg : Float64MultiArray
+        A message in the labelled layout.
+    require : iterable of str
+        Column names that must be present.
+    row_label : str or None
+        The row label expected (None: any).
+
+    Returns
+    -------
+    table : ndarray, shape (rows, cols)
+        The values (a view of the message's data).
+    columns : list of str
+        The column names.
+
+    Raises
+    ------
+    LayoutError
+        With a one-line reason for anything malformed: wrong number of dims, sizes
+        that disagree with the data length, duplicate or missing column names, or an
+        unexpected row label.
     """
     dims = list(msg.layout.dim)
     if len(dims) != 2:
@@ -73,19 +117,20 @@ def msg_to_table(msg, require=(), row_label=None):
     return data[offset:].reshape(rows, cols), columns
 
 
-def scalars_to_msg(values, row_label='values'):
-    """One-row labelled table from an ordered mapping name -> float."""
+def scalars_to_msg(values: Mapping[str, float],
+                   row_label: str = 'values') -> Float64MultiArray:
+    """Build a one-row labelled table from an ordered mapping name -> float."""
     return table_to_msg(np.array([[float(v) for v in values.values()]]), list(values), row_label)
 
 
-def msg_to_scalars(msg):
-    """Inverse of scalars_to_msg: dict name -> float (first row)."""
+def msg_to_scalars(msg: Float64MultiArray) -> dict[str, float]:
+    """Read a labelled table's first row as name -> float (scalars_to_msg's inverse)."""
     arr, cols = msg_to_table(msg)
     return dict(zip(cols, arr[0].tolist()))
 
 
-def seconds_to_time(t_s):
-    """builtin_interfaces/Time from float seconds (non-negative)."""
+def seconds_to_time(t_s: float) -> Time:
+    """Convert non-negative seconds (s) to a builtin_interfaces/Time."""
     sec = int(math.floor(t_s))
     nsec = int(round((t_s - sec) * 1e9))
     if nsec >= 1_000_000_000:
@@ -93,13 +138,17 @@ def seconds_to_time(t_s):
     return Time(sec=sec, nanosec=nsec)
 
 
-def time_to_seconds(stamp):
-    return stamp.sec + stamp.nanosec * 1e-9
+def time_to_seconds(stamp: Time) -> float:
+    """Convert a builtin_interfaces/Time to seconds (s)."""
+    return float(stamp.sec + stamp.nanosec * 1e-9)
 
 
-def value_text(v):
-    """A KeyValue value: floats written so that ``float()`` reads the same float back
-    (repr: an epoch time keeps its microseconds), bools as true/false, the rest as str."""
+def value_text(v: object) -> str:
+    """Write a KeyValue value.
+
+    Floats so that ``float()`` reads the same float back (repr: an epoch time keeps
+    its microseconds), bools as true/false, the rest as str.
+    """
     if isinstance(v, bool):
         return 'true' if v else 'false'
     if isinstance(v, float):
@@ -109,11 +158,22 @@ def value_text(v):
     return str(v)
 
 
-def make_status(name, hardware_id, level, message, values):
-    """DiagnosticStatus in the diagnostic_updater style: level, words, key/values.
+def make_status(name: str, hardware_id: str, level: Level | int | str, message: str,
+                values: Mapping[str, Any]) -> DiagnosticStatus:
+    """Build a DiagnosticStatus in the diagnostic_updater style: level, words, key/values.
 
-    ``level`` is a status.Level (or its int, or 'OK' | 'WARN' | 'ERROR' | 'STALE');
-    values is an ordered mapping, numbers kept exact (``value_text``).
+    Parameters
+    ----------
+    name, hardware_id, message : str
+        The status's fields.
+    level : Level, int or str
+        A status.Level, its int, or 'OK' | 'WARN' | 'ERROR' | 'STALE'.
+    values : mapping
+        Ordered key/values; numbers kept exact (``value_text``).
+
+    Returns
+    -------
+    DiagnosticStatus
     """
     level = Level[level] if isinstance(level, str) else Level(level)
     st = DiagnosticStatus()
@@ -125,8 +185,8 @@ def make_status(name, hardware_id, level, message, values):
     return st
 
 
-def level_name(level):
-    """'OK' / 'WARN' / 'ERROR' / 'STALE' for a DiagnosticStatus level (bytes or int)."""
+def level_name(level: bytes | bytearray | int) -> str:
+    """Name a DiagnosticStatus level (bytes or int): 'OK', 'WARN', 'ERROR' or 'STALE'."""
     if isinstance(level, (bytes, bytearray)):
         level = level[0]
     try:

@@ -1,21 +1,26 @@
-"""Paths the command line reads and writes: why an input cannot be read, and the one
-check every output goes through so that no command ever writes onto one of its inputs.
+"""Paths the command line reads and writes.
+
+Why an input cannot be read, and the one check every output goes through so that no
+command ever writes onto one of its inputs.
 
 No ROS import: the bag reader and every ``cm_sim`` command use it.
 """
 import errno
 import os
 import stat
-from typing import Iterable
+from collections.abc import Iterable
+from typing import IO, Any
 
 
 class PathError(Exception):
-    """An output that would destroy an input, or a path that cannot be used; ``str()``
-    is one line for the user (``cm_sim`` prints it and exits 2)."""
+    """An output that would destroy an input, or a path that cannot be used.
+
+    ``str()`` is one line for the user (``cm_sim`` prints it and exits 2).
+    """
 
 
 def path_problem(path: str) -> str:
-    """One line saying why ``path`` cannot be read, or '' when it can be opened.
+    """Say in one line why ``path`` cannot be read, or '' when it can be opened.
 
     A symlink loop, a dangling symlink, a missing file, a component that is not a
     folder and a permission refusal each get their own wording (``os.path.exists``
@@ -40,10 +45,13 @@ def path_problem(path: str) -> str:
     return ''
 
 
-def _identities(inputs):
-    """(st_dev, st_ino) -> input path, for every input and the files directly inside an
-    input folder (a bag folder's .mcap files and metadata.yaml); links are resolved."""
-    seen = {}
+def _identities(inputs: Iterable[str]) -> dict[tuple[int, int], str]:
+    """Map (st_dev, st_ino) -> input path.
+
+    For every input and the files directly inside an input folder (a bag folder's
+    .mcap files and metadata.yaml); links are resolved.
+    """
+    seen: dict[tuple[int, int], str] = {}
     for p in inputs:
         try:
             st = os.stat(p)
@@ -65,7 +73,7 @@ def _identities(inputs):
 
 
 def check_output(output: str, inputs: Iterable[str] = ()) -> None:
-    """PathError when writing ``output`` would write onto one of ``inputs``.
+    """Raise PathError when writing ``output`` would write onto one of ``inputs``.
 
     The comparison is by device and inode after following links, so the same path,
     another spelling of it, a symlink to an input and a hard link of one are all
@@ -88,9 +96,12 @@ def check_output(output: str, inputs: Iterable[str] = ()) -> None:
                         f'is left as it was')
 
 
-def open_output(output: str, inputs: Iterable[str] = (), mode: str = 'w', **kw):
-    """``open(output, mode, **kw)`` after :func:`check_output`; an OSError becomes one
-    PathError line ("cannot write OUT: reason")."""
+def open_output(output: str, inputs: Iterable[str] = (), mode: str = 'w',
+                **kw: Any) -> IO[Any]:
+    """Open ``output`` (``open(output, mode, **kw)``) after :func:`check_output`.
+
+    An OSError becomes one PathError line ("cannot write OUT: reason").
+    """
     check_output(output, inputs)
     try:
         return open(output, mode, **kw)

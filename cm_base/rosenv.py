@@ -1,5 +1,7 @@
-"""Environment set-up the ROS 2 PyPI wheels leave to the user, done once per process
-before rclpy.init (docs/ARCHITECTURE.md, "Environment")."""
+"""Environment set-up the ROS 2 PyPI wheels leave to the user.
+
+Done once per process before rclpy.init (docs/ARCHITECTURE.md, "Environment").
+"""
 import os
 import sys
 
@@ -12,13 +14,13 @@ _USER_DDS_CONFIG = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_
                     'RMW_FASTRTPS_USE_QOS_FROM_XML')
 
 
-def prepare_ros_environment(dds_profile=DDS_PROFILE):
-    """Everything a process of this package needs before ``rclpy.init``."""
+def prepare_ros_environment(dds_profile: str = DDS_PROFILE) -> None:
+    """Do everything a process of this package needs before ``rclpy.init``."""
     ensure_ament_prefix_path()
     ensure_dds_profile(dds_profile)
 
 
-def ensure_dds_profile(profile=DDS_PROFILE):
+def ensure_dds_profile(profile: str = DDS_PROFILE) -> bool:
     """Load the package's Fast DDS profile (freed per-sample buffers) unless the user has one.
 
     rmw_fastrtps applies an XML history memory policy only with
@@ -35,12 +37,17 @@ def ensure_dds_profile(profile=DDS_PROFILE):
     return True
 
 
-def ensure_ament_prefix_path():
-    """Put this Python environment's prefix (and this package's install prefix) on AMENT_PREFIX_PATH.
+def ensure_ament_prefix_path() -> list[str]:
+    """Put this environment's prefix (and the package's install prefix) on AMENT_PREFIX_PATH.
 
     The wheels install a full ROS prefix into the virtual environment but do not
     set AMENT_PREFIX_PATH, which ament_index (message definitions, type hashes)
     reads at call time. Idempotent; keeps whatever the user already set first.
+
+    Returns
+    -------
+    list of str
+        AMENT_PREFIX_PATH's entries, as set.
     """
     here = os.path.dirname(os.path.abspath(__file__))
     candidates = [sys.prefix]

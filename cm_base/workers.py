@@ -11,6 +11,10 @@ worker fairly and the executor competes with its threads only (node_host: one).
 import collections
 import sys
 import threading
+from collections.abc import Callable
+from typing import Any
+
+Handler = Callable[[Any], None]
 
 
 class Lane:
@@ -20,15 +24,16 @@ class Lane:
     worker calls ``handler(job)`` for each, in order, never two of one lane at once.
     """
 
-    def __init__(self, worker, handler, maxsize):
+    def __init__(self, worker: 'SharedWorker', handler: Handler, maxsize: int) -> None:
         self._worker, self._handler, self.maxsize = worker, handler, int(maxsize)
-        self._jobs = collections.deque()
+        self._jobs: collections.deque[Any] = collections.deque()
         self._running = threading.Lock()   # held while a job of this lane runs
         self._held = False
         self._busy = False                 # a thread runs one of its jobs (under _cv)
         self.closed = False
 
-    def put(self, job):
+    def put(self, job: Any) -> bool:
+        """Queue ``job``; False (nothing queued) when closed or ``maxsize`` jobs wait."""
         with self._worker._cv:
             if self.closed or len(self._jobs) >= self.maxsize:
                 return False
@@ -36,17 +41,18 @@ class Lane:
             self._worker._ready(self)
         return True
 
-    def qsize(self):
+    def qsize(self) -> int:
+        """Return the number of jobs waiting."""
         return len(self._jobs)
 
-    def hold(self, held=True):
+    def hold(self, held: bool = True) -> None:
         """Stop (or resume) running this lane's jobs; they keep queueing up to maxsize."""
         with self._worker._cv:
             self._held = held
             if not held:
                 self._worker._ready(self)
 
-    def close(self):
+    def close(self) -> None:
         """No more jobs; the queued ones are dropped and a running one is waited for."""
         with self._worker._cv:
             self.closed = True
@@ -57,21 +63,21 @@ class Lane:
 
 
 class SharedWorker:
-    """``threads`` threads that run the jobs of many lanes, one job per lane in turn (a
-    lane's jobs never run two at once, so each lane stays in order).
+    """Threads that run the jobs of many lanes, one job per lane in turn.
 
-    The threads start with the first lane and end when the last lane is closed.
+    A lane's jobs never run two at once, so each lane stays in order. The threads start with the first lane and end when the last lane is closed.
     """
 
-    def __init__(self, name='analysis', threads=1):
+    def __init__(self, name: str = 'analysis', threads: int = 1) -> None:
         self.name = name
         self.threads = int(threads)
         self._cv = threading.Condition()
-        self._lanes = set()
-        self._turns = collections.deque()   # lanes with a job, in the order they are served
+        self._lanes: set[Lane] = set()
+        self._turns: collections.deque[Lane] = collections.deque()   # lanes with a job, in the order they are served
         self.running_threads = 0
 
-    def lane(self, handler, maxsize):
+    def lane(self, handler: Handler, maxsize: int) -> Lane:
+        """Open a lane whose jobs ``handler`` runs, at most ``maxsize`` of them queued."""
         with self._cv:
             lane = Lane(self, handler, maxsize)
             self._lanes.add(lane)
@@ -81,22 +87,23 @@ class SharedWorker:
         return lane
 
     @property
-    def lanes(self):
+    def lanes(self) -> int:
+        """The number of open lanes."""
         return len(self._lanes)
 
-    def _ready(self, lane):          # under _cv; a running lane waits for its job to end
+    def _ready(self, lane: Lane) -> None:          # under _cv; a running lane waits for its job to end
         if lane._jobs and not lane._held and not lane._busy and lane not in self._turns:
             self._turns.append(lane)
             self._cv.notify()
 
-    def _remove(self, lane):
+    def _remove(self, lane: Lane) -> None:
         with self._cv:
             self._lanes.discard(lane)
             if lane in self._turns:
                 self._turns.remove(lane)
             self._cv.notify()
 
-    def _run(self):
+    def _run(self) -> None:
         while True:
             with self._cv:
                 while not self._turns:
@@ -127,6 +134,6 @@ class SharedWorker:
 _ANALYSIS = SharedWorker('modal_analysis', threads=2)
 
 
-def analysis_worker():
-    """The process's analysis worker (every DiagnosticsNode in the process shares it)."""
+def analysis_worker() -> SharedWorker:
+    """Return the process's analysis worker (every DiagnosticsNode in it shares it)."""
     return _ANALYSIS

@@ -72,7 +72,7 @@ try:  # compiled contact integral (one call per step); pure Python without numba
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     WIDE_VECTORS = False
 
-    def njit(*args, **kwargs):
+    def njit(*args, **kwargs):  # type: ignore[no-redef]  # numba's stand-in
         if args and callable(args[0]):
             return args[0]
         return lambda f: f

@@ -57,7 +57,7 @@ class Scene:
     wall: bool = True
     lift_depth_m: float = 0.4     # the layer being compacted (degree of compaction over it)
     lane_margin_m: float = 1.0    # distance of the turning points from the lane ends / wall
-    precision: str = None         # the ground state's type, SoilGrid precision (None: default)
+    precision: str | None = None        # the ground state's type, SoilGrid precision (None: default)
     settled: bool = True          # the ground has settled under its own weight before rolling
 
     def build(self, **grid_kw):

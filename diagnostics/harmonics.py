@@ -74,7 +74,7 @@ class Harmonic:
     amplitude: float
     kurtosis: float
     share: float
-    order_hz: float = None
+    order_hz: float | None = None
     kind: str = 'harmonic'
 
     def as_row(self) -> dict:
@@ -135,7 +135,7 @@ class HarmonicRecogniser:
     segment's resolution fs/segment (Hz; default one line: no zero padding)."""
 
     def __init__(self, freqs_hz, band_hz, memory_segments: float, orders_hz=None,
-                 resolution_hz: float = None):
+                 resolution_hz: float | None = None):
         self.freqs_hz = np.asarray(freqs_hz, float)
         self.band = np.flatnonzero((self.freqs_hz >= band_hz[0]) & (self.freqs_hz <= band_hz[1]))
         self.df_hz = float(self.freqs_hz[1] - self.freqs_hz[0]) if len(self.freqs_hz) > 1 \
@@ -197,7 +197,8 @@ class HarmonicRecogniser:
         kurt, share, n_eff = envelope_statistics(self._sums[0, cands], self._sums[1, cands],
                                                  self._sums[2, cands], self._w, self._w2,
                                                  self._wp)
-        out, taken = [], []
+        out: list[Harmonic] = []
+        taken: list[int] = []
         for j in np.argsort(-total[cands], kind='stable'):
             k = cands[j]
             if any(abs(k - kh) * self.df_hz <= LEAK_LINES * self.resolution_hz

@@ -39,9 +39,9 @@ class Mode:
     shape: np.ndarray
     multiplicity: int = 1
     support: int = 0
-    subspace: np.ndarray = field(default=None, repr=False)
+    subspace: np.ndarray | None = field(default=None, repr=False)
     dominance: float = float('nan')   # FRF fits: share of the FRF at resonance it explains
-    channels: np.ndarray = field(default=None, repr=False)   # shape entries measured (None:
+    channels: np.ndarray | None = field(default=None, repr=False)   # shape entries measured (None:
     #                                   all; sensor health left the others out, zero there)
 
     def __post_init__(self):

@@ -205,8 +205,9 @@ class SampleBatcher:
 
     def __init__(self, batch_size: int = 50):
         self.batch_size = int(batch_size)
-        self._times, self._rows = [], []
-        self._prev_t = None
+        self._times: list[float] = []
+        self._rows: list[np.ndarray] = []
+        self._prev_t: float | None = None
 
     def add(self, t_s: float, row) -> tuple:
         """Take one sample (time s, values); see the class docstring for the result."""

@@ -86,9 +86,9 @@ class SpectralSurvey:
         # monitors pays: groups, not lines)
         self.G = np.zeros((len(self._starts), self.n_channels, self.n_channels), np.complex64)
         self.n_segments = 0
-        self._peaks = (0, [])       # (segments, peaks picked from them)
+        self._peaks: tuple[int, list] = (0, [])     # (segments, peaks picked from them)
         self.skipped_segments = 0     # non-finite or overflowing segments, left out
-        self._pending = []         # blocks not yet in a segment (joined once one is whole:
+        self._pending: list = []   # blocks not yet in a segment (joined once one is whole:
         self._n_pending = 0        # a node's 0.02 s blocks would recopy the rest each time)
         self._skip = 0             # samples still to pass over between thinned segments
 
@@ -221,7 +221,7 @@ class CoverageGap:
 
 
 def window_needed_s(freq_hz: float, sample_rate_hz: float, n_responses: int,
-                    method: str = 'ssi', overlap: float = 0.5, given: dict = None,
+                    method: str = 'ssi', overlap: float = 0.5, given: dict | None = None,
                     cap_s: float = 120.0) -> float:
     """The shortest window (s, a multiple of WINDOW_STEP_S, at most ``cap_s``) whose band,
     derived by monitor.derive_settings (3 lines of its segment, 10 cycles per window),

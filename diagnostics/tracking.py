@@ -104,7 +104,7 @@ class TrackedMode:
     baseline_hz: float
     freq_hz: float
     damping_ratio: float
-    subspace: np.ndarray = field(repr=False, default=None)
+    subspace: np.ndarray | None = field(repr=False, default=None)
     multiplicity: int = 1
     is_new: bool = False
     baseline_std_hz: float = float('nan')   # scatter of the baseline windows (sample std)
@@ -113,7 +113,7 @@ class TrackedMode:
     baseline_freq_std_hz: float = float('nan')  # RMS of the baseline windows' own σ_w
     freq_std_hz: float = float('nan')       # this window's estimate: spread over model orders
     missed: int = 0
-    baseline_subspace: np.ndarray = field(repr=False, default=None)   # shape(s) when learnt
+    baseline_subspace: np.ndarray | None = field(repr=False, default=None)   # shape(s) when learnt
     mac_baseline: float = float('nan')      # MAC of this window's shape to the baseline's
     missed_by_baseline: bool = False        # a healthy mode the baseline's windows missed
     history: list = field(default_factory=list, repr=False)

@@ -1,4 +1,4 @@
-"""Broadband fluctuation of the sun torque, set as a one-sided PSD in physical units (no ROS import).
+"""Broadband fluctuation of the sun torque, a one-sided PSD in physical units (no ROS).
 
 The fluctuation is a stationary Gaussian process with one-sided power spectral
 density S0 (N²·m²/Hz) flat over a band [f_lo, f_hi]. It is produced at the
@@ -15,10 +15,13 @@ the continuous torque's PSD by sinc⁴(f/fs): 1.6 % at 250 Hz for fs = 5 kHz,
 0.1 % at 20 kHz.
 """
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.fft
 import scipy.signal
+
+from cm_base.arrays import ComplexArray, FloatArray
 
 # 2·(0.2·100 N·m)²/5000 Hz: the level of the former default (20 N·m per sample at
 # 5 kHz), so the modes are excited as strongly as before at 5 kHz.
@@ -32,15 +35,26 @@ class TorqueFluctuation:
 
     Parameters
     ----------
-    rng : numpy Generator (its normal draws are the only randomness; the
-        sequence does not depend on how the samples are split into blocks).
-    sample_rate_hz : fs (Hz).
-    psd_nm2_per_hz : S0, one-sided PSD (N²·m²/Hz) in the band, ≥ 0.
-    band_hz : (f_lo, f_hi) in Hz; f_hi = 0 means up to the Nyquist frequency,
-        and an f_hi above it is cut there.
+    rng : numpy.random.Generator
+        Its normal draws are the only randomness; the sequence does not depend on
+        how the samples are split into blocks.
+    sample_rate_hz : float
+        fs (Hz).
+    psd_nm2_per_hz : float
+        S0, one-sided PSD (N²·m²/Hz) in the band, ≥ 0.
+    band_hz : (float, float)
+        (f_lo, f_hi) in Hz; f_hi = 0 means up to the Nyquist frequency, and an f_hi
+        above it is cut there.
     """
 
-    def __init__(self, rng, sample_rate_hz, psd_nm2_per_hz=DEFAULT_TORQUE_PSD, band_hz=(0.0, 0.0)):
+    _taps: FloatArray | None
+    _buffer: FloatArray
+    _history: FloatArray
+    _H: ComplexArray
+
+    def __init__(self, rng: np.random.Generator, sample_rate_hz: float,
+                 psd_nm2_per_hz: float = DEFAULT_TORQUE_PSD,
+                 band_hz: Sequence[float] = (0.0, 0.0)) -> None:
         self._rng = rng
         self._fs = float(sample_rate_hz)
         self._psd = check_psd(psd_nm2_per_hz)
@@ -48,22 +62,24 @@ class TorqueFluctuation:
         self._design()
 
     @property
-    def psd_nm2_per_hz(self):
+    def psd_nm2_per_hz(self) -> float:
+        """S0, the one-sided PSD in the band (N²·m²/Hz)."""
         return self._psd
 
     @property
-    def band_hz(self):
+    def band_hz(self) -> tuple[float, float]:
         """The band as set (f_hi = 0: up to the Nyquist frequency)."""
         return self._band
 
-    def effective_band_hz(self):
-        """(f_lo, f_hi) actually produced at the current sample rate."""
+    def effective_band_hz(self) -> tuple[float, float]:
+        """Return (f_lo, f_hi) (Hz) actually produced at the current sample rate."""
         lo, hi = self._band
         nyq = self._fs / 2
         return lo, (nyq if hi == 0 or hi > nyq else hi)
 
-    def set(self, psd_nm2_per_hz=None, band_hz=None, sample_rate_hz=None):
-        """Change the level, the band and/or the rate (validated first; nothing changes on error)."""
+    def set(self, psd_nm2_per_hz: float | None = None, band_hz: Sequence[float] | None = None,
+            sample_rate_hz: float | None = None) -> None:
+        """Change the level, the band and/or the rate (validated first; none changes on error)."""
         fs = self._fs if sample_rate_hz is None else float(sample_rate_hz)
         psd = self._psd if psd_nm2_per_hz is None else check_psd(psd_nm2_per_hz)
         band = self._band if band_hz is None else band_hz
@@ -73,8 +89,8 @@ class TorqueFluctuation:
         if redesign:
             self._design()
 
-    def draw(self, n):
-        """The next ``n`` samples of the fluctuation (N·m)."""
+    def draw(self, n: int) -> FloatArray:
+        """Return the next ``n`` samples of the fluctuation (N·m), shape (n,)."""
         if self._taps is None:
             w = self._rng.standard_normal(n)
         else:
@@ -83,15 +99,18 @@ class TorqueFluctuation:
             w, self._buffer = self._buffer[:n], self._buffer[n:]
         return math.sqrt(self._psd * self._fs / 2) * w
 
-    def _chunk(self):
-        """The next filtered chunk (overlap-save, the filter's spectrum computed once). Chunks
-        have a fixed size, so the output does not depend on how draw() is called."""
+    def _chunk(self) -> FloatArray:
+        """Return the next filtered chunk (overlap-save, the filter's spectrum computed once).
+
+        Chunks have a fixed size, so the output does not depend on how draw() is called.
+        """
+        assert self._taps is not None   # only called with a filter
         L, N = self._taps.size, self._nfft
         x = np.concatenate([self._history, self._rng.standard_normal(N - L + 1)])
         self._history = x[N - L + 1:]
         return np.fft.irfft(np.fft.rfft(x) * self._H, N)[L - 1:]
 
-    def _design(self):
+    def _design(self) -> None:
         lo, hi = self.effective_band_hz()
         nyq = self._fs / 2
         if lo == 0 and hi >= nyq:
@@ -99,6 +118,7 @@ class TorqueFluctuation:
             return
         numtaps, beta = scipy.signal.kaiserord(STOPBAND_DB, TRANSITION_HZ / nyq)
         numtaps |= 1   # odd: a type-I filter may pass or stop either end
+        cutoff: float | list[float]
         if lo == 0:
             cutoff, pass_zero = hi, True
         elif hi >= nyq:
@@ -114,19 +134,23 @@ class TorqueFluctuation:
         self._buffer = np.empty(0)
 
 
-def check_psd(v):
+def check_psd(v: object) -> float:
+    """Return the torque PSD ``v`` (N²·m²/Hz) as a float; ValueError unless finite, >= 0."""
     try:
-        v = float(v)
+        psd = float(v)  # type: ignore[arg-type]  # anything float() takes; the rest is refused
     except (TypeError, ValueError):
         raise ValueError(f'torque_psd_nm2_per_hz must be a number, got {v!r}') from None
-    if not math.isfinite(v) or v < 0:
-        raise ValueError(f'torque_psd_nm2_per_hz must be a finite number >= 0, got {v!r}')
-    return v
+    if not math.isfinite(psd) or psd < 0:
+        raise ValueError(f'torque_psd_nm2_per_hz must be a finite number >= 0, got {psd!r}')
+    return psd
 
 
-def check_band(band_hz, sample_rate_hz):
-    """(f_lo, f_hi) as floats, or ValueError: 0 ≤ f_lo < f_hi (f_hi = 0: Nyquist), f_lo below Nyquist,
-    and a band no narrower than the FIR edges."""
+def check_band(band_hz: Sequence[float], sample_rate_hz: float) -> tuple[float, float]:
+    """Return the band (f_lo, f_hi) as floats (Hz), or raise ValueError.
+
+    0 ≤ f_lo < f_hi (f_hi = 0: Nyquist), f_lo below Nyquist, and a band no narrower
+    than the FIR edges.
+    """
     try:
         lo, hi = (float(b) for b in band_hz)
     except (TypeError, ValueError):

@@ -1,20 +1,24 @@
-"""Faults of the gearbox model: backlash (eq 24) and a tooth crack (time-varying mesh stiffness).
+"""Faults of the gearbox model: backlash (eq 24) and a tooth crack (time-varying stiffness).
 
 No ROS import.
 """
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from gearbox_sim.model import mesh_names
+from cm_base.arrays import FloatArray
+from gearbox_sim.model import GearboxParams, mesh_names
 
 # Sharpness σ of the tanh in eq 24, as a multiple of 1/b: the transition
 # between contact and free flight is ~b/σ_rel wide (1 % of b by default).
 DEFAULT_SIGMA_REL = 100.0
 
 
-def backlash_function(x, b, sigma):
-    """Mesh deflection with backlash, f(x, b) of eq 24 (x, b in mm, σ in 1/mm).
+def backlash_function(x: ArrayLike, b: float | FloatArray,
+                      sigma: float | FloatArray) -> FloatArray:
+    """Return the mesh deflection with backlash, f(x, b) of eq 24 (x, b in mm, σ in 1/mm).
 
     f(x, b) = x + ½[tanh(σ(x−b)) − tanh(σ(x+b))]·x − (b/2)[tanh(σ(x−b)) + tanh(σ(x+b))]
 
@@ -26,7 +30,8 @@ def backlash_function(x, b, sigma):
     x = np.asarray(x, dtype=float)
     tm = np.tanh(sigma * (x - b))
     tp = np.tanh(sigma * (x + b))
-    return x + 0.5 * (tm - tp) * x - 0.5 * b * (tm + tp)
+    f: FloatArray = x + 0.5 * (tm - tp) * x - 0.5 * b * (tm + tp)
+    return f
 
 
 MESH_WAVES = ('rectangular', 'cosine')
@@ -38,19 +43,27 @@ EDGE_PERIODS = 0.05
 CONTACT_RATIO_RANGE = (1.0 + 2 * EDGE_PERIODS, 2.0 - 2 * EDGE_PERIODS)
 
 
-def smooth_step(x, width=EDGE_PERIODS):
-    """Unit step smoothed by a Hann kernel of total ``width``: 0 below −width/2, 1 above width/2."""
+def smooth_step(x: ArrayLike, width: float = EDGE_PERIODS) -> FloatArray:
+    """Return a unit step smoothed by a Hann kernel of total ``width``.
+
+    0 below −width/2, 1 above width/2 (x and width in mesh periods).
+    """
     x = np.clip(np.asarray(x, dtype=float) / width, -0.5, 0.5)
     return x + 0.5 + np.sin(2 * np.pi * x) / (2 * np.pi)
 
 
-def contact_window(u, length, width=EDGE_PERIODS):
-    """Smoothed indicator of 0 ≤ u < length (u in mesh periods); its integral is exactly ``length``."""
+def contact_window(u: ArrayLike, length: float, width: float = EDGE_PERIODS) -> FloatArray:
+    """Return the smoothed indicator of 0 ≤ u < length (u in mesh periods).
+
+    Its integral is exactly ``length``.
+    """
     return smooth_step(u, width) - smooth_step(np.asarray(u, dtype=float) - length, width)
 
 
-def mesh_phases(params):
-    """Phase (fraction of a mesh period) of every mesh's tooth engagement, order of mesh_names.
+def mesh_phases(params: GearboxParams) -> FloatArray:
+    """Return the phase (mesh periods) of every mesh's tooth engagement, shape (2N,).
+
+    In the order of mesh_names.
 
     Equally spaced planets (Parker & Lin): Z_s (j−1)/N for sun–planet j,
     Z_r (j−1)/N for ring–planet j, plus the sun–ring phase of one planet,
@@ -64,8 +77,8 @@ def mesh_phases(params):
                            np.mod(params.ring_teeth * j / n + params.planet_teeth / 2, 1.0)])
 
 
-def tooth_wave(u, wave='rectangular', contact_ratio=1.6):
-    """Zero-mean mesh-stiffness wave of peak-to-peak 2 at u mesh periods after a tooth engages.
+def tooth_wave(u: ArrayLike, wave: str = 'rectangular', contact_ratio: float = 1.6) -> FloatArray:
+    """Return the zero-mean stiffness wave (peak-to-peak 2) u mesh periods after engagement.
 
     'rectangular': alternate double (a fraction ε−1 of the period, from u = 0)
     and single tooth contact, 2·(W − (ε−1)) with W the smoothed indicator of
@@ -81,8 +94,8 @@ def tooth_wave(u, wave='rectangular', contact_ratio=1.6):
     return 2.0 * (contact_window(v, d) - d)
 
 
-def check_wave(wave, contact_ratio):
-    """Raise ValueError unless ``wave`` is known and ε lies in CONTACT_RATIO_RANGE."""
+def check_wave(wave: str, contact_ratio: float) -> tuple[str, float]:
+    """Return (wave, ε as float); ValueError unless ``wave`` is known and ε in CONTACT_RATIO_RANGE."""
     if wave not in MESH_WAVES:
         raise ValueError(f'mesh wave must be one of {MESH_WAVES}, got {wave!r}')
     lo, hi = CONTACT_RATIO_RANGE
@@ -96,8 +109,9 @@ def check_wave(wave, contact_ratio):
     return wave, float(contact_ratio)
 
 
-def mesh_variation_factors(mesh_cycles, params, amplitude, wave='rectangular', contact_ratio=1.6):
-    """Healthy time-varying mesh stiffness: factors (len, 2N) = 1 + a·w(c − φ_m).
+def mesh_variation_factors(mesh_cycles: ArrayLike, params: GearboxParams, amplitude: float,
+                           wave: str = 'rectangular', contact_ratio: float = 1.6) -> FloatArray:
+    """Return the healthy time-varying mesh stiffness factors 1 + a·w(c − φ_m), shape (L, 2N).
 
     ``mesh_cycles`` c: mesh periods elapsed (c = f_m·t at constant speed; the
     simulator integrates it, so a speed change keeps the phase continuous).
@@ -155,7 +169,7 @@ class Crack:
     max_depth: float = 0.95
     shape: str = 'rectangular'
 
-    def validate(self, n_planets):
+    def validate(self, n_planets: int) -> 'Crack':
         """Raise ValueError('reason') if impossible for a gearbox with ``n_planets``."""
         names = mesh_names(n_planets)
         if self.mesh not in names:
@@ -177,17 +191,17 @@ class Crack:
         check_wave(self.shape, self.contact_ratio)
         return self
 
-    def depth_at(self, t_s):
-        """Crack depth (relative stiffness loss) at simulated times ``t_s`` (s); 0 before onset."""
+    def depth_at(self, t_s: ArrayLike) -> FloatArray:
+        """Return the crack depth (relative stiffness loss) at simulated times ``t_s`` (s); 0 before onset."""
         t = np.asarray(t_s, dtype=float)
         d = self.depth + self.growth_per_s * (t - self.onset_s)
         return np.where(t >= self.onset_s, np.minimum(d, self.max_depth), 0.0)
 
-    def _teeth(self, params):
+    def _teeth(self, params: GearboxParams) -> int:
         return {'planet': params.planet_teeth, 'sun': params.sun_teeth,
                 'ring': params.ring_teeth}[self.gear]
 
-    def _engaged_meshes(self, params):
+    def _engaged_meshes(self, params: GearboxParams) -> list[tuple[int, float]]:
         """(mesh index, start in mesh periods after the window on ``mesh``) it engages."""
         names = mesh_names(params.n_planets)
         m0 = names.index(self.mesh)
@@ -206,8 +220,9 @@ class Crack:
         # equally spaced planets: the tooth reaches planet j a fraction (j−j0)/N of a turn later
         return [(first + j, z * ((j - j0) % n) / n) for j in range(n)]
 
-    def mesh_factors(self, t_s, params, mesh_cycles):
-        """Multiplicative stiffness factors (len(t), 2N) at times ``t_s`` (s).
+    def mesh_factors(self, t_s: ArrayLike, params: GearboxParams,
+                     mesh_cycles: ArrayLike) -> FloatArray:
+        """Return the multiplicative stiffness factors, shape (len(t), 2N), at times ``t_s`` (s).
 
         ``mesh_cycles``: mesh periods elapsed at those times (f_m·t at constant
         speed); it places the cracked tooth, the time sets the depth.
@@ -233,8 +248,8 @@ class Crack:
             out[:, m] -= depth * pulse   # depth is 0 before onset
         return out
 
-    def mean_mesh_factors(self, t_s, params):
-        """Time-averaged stiffness factors (2N) at depth(t_s): what a modal estimate sees.
+    def mean_mesh_factors(self, t_s: float, params: GearboxParams) -> FloatArray:
+        """Return the time-averaged stiffness factors (2N,) at depth(t_s) (a modal estimate's).
 
         Over one revolution of the cracked gear (Z mesh periods) the loss
         averages to depth·ε/Z (window) or depth·ε/(2Z) (raised cosine).
@@ -251,8 +266,8 @@ class Crack:
             out[m] -= d * share
         return out
 
-    def fault_frequency_hz(self, params, mesh_hz):
-        """Repetition frequency of the stiffness pulses on one mesh pattern (Hz).
+    def fault_frequency_hz(self, params: GearboxParams, mesh_hz: float) -> float:
+        """Return the repetition frequency of the stiffness pulses on one mesh pattern (Hz).
 
         Planet: f_m/Z_p (each of its two meshes once per planet revolution);
         sun, ring: N·f_m/Z_s, N·f_m/Z_r (the tooth meets the N meshes in turn).
@@ -262,7 +277,7 @@ class Crack:
         return params.n_planets * mesh_hz / self._teeth(params)
 
 
-def _index(params, mesh):
+def _index(params: GearboxParams, mesh: str) -> int:
     return mesh_names(params.n_planets).index(mesh)
 
 
@@ -271,8 +286,9 @@ def _index(params, mesh):
 CONTACT_HYSTERESIS = 0.02
 
 
-def contact_statistics(deflection_mm, b_mm, sample_rate_hz, drive_sign):
-    """How the meshes use their backlash, from mesh deflections δ (L, 2N) in mm.
+def contact_statistics(deflection_mm: FloatArray, b_mm: float, sample_rate_hz: float,
+                       drive_sign: FloatArray) -> dict[str, Any]:
+    """Measure how the meshes use their backlash, from mesh deflections δ (L, 2N) in mm.
 
     ``drive_sign`` (2N) is the sign of each mesh's deflection under the mean drive
     torque: δ·sign > b is contact on the loaded (drive) flank, |δ| < b free

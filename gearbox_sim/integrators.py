@@ -16,20 +16,35 @@ Linear part  ż = A z + B q(t),  q = Φ_eᵀF the modal force,  A = [[0, I], [�
   substep. With no backlash and constant stiffness the perturbation is exactly
   zero and the step equals the linear FOH step.
 """
+from typing import Any
+
 import numpy as np
 import scipy.linalg
+
+from cm_base.arrays import ComplexArray, FloatArray
 
 try:  # compiled loop for the nonlinear integrator; pure Python (slow) without numba
     from numba import njit
 except ImportError:  # pragma: no cover - exercised only where numba is missing
-    def njit(*args, **kwargs):
+    def njit(*args: Any, **kwargs: Any) -> Any:  # type: ignore[no-redef]  # numba's stand-in
         if args and callable(args[0]):
             return args[0]
         return lambda f: f
 
 
-def state_matrices(Km, Cm):
-    """Continuous A (2n×2n) and B (2n×n) of ż = A z + B q for modal K_m, C_m."""
+def state_matrices(Km: FloatArray, Cm: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Build the continuous A and B of ż = A z + B q for modal K_m, C_m.
+
+    Parameters
+    ----------
+    Km, Cm : ndarray, shape (n, n)
+        Modal stiffness (1/s²) and damping (1/s) matrices (unit modal mass).
+
+    Returns
+    -------
+    A : ndarray, shape (2n, 2n)
+    B : ndarray, shape (2n, n)
+    """
     n = Km.shape[0]
     A = np.zeros((2 * n, 2 * n))
     A[:n, n:] = np.eye(n)
@@ -40,12 +55,25 @@ def state_matrices(Km, Cm):
     return A, B
 
 
-def foh_matrices(A, B, h):
-    """Exact FOH discretisation over a step h (s): z₁ = E z₀ + P0 q₀ + P1 q₁.
+def foh_matrices(A: FloatArray, B: FloatArray,
+                 h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Discretise exactly with a first-order hold over a step h: z₁ = E z₀ + P0 q₀ + P1 q₁.
 
     Van Loan's block exponential: expm([[A h, B h, 0], [0, 0, I], [0, 0, 0]])
     = [[E, Γ0, Γ1], ...] with Γ0 = ∫₀ʰ e^{Aτ} dτ B and Γ1 = ∫₀ʰ e^{Aτ}(1 − τ/h) dτ B;
     then P1 = Γ1 (weight of the end value) and P0 = Γ0 − Γ1.
+
+    Parameters
+    ----------
+    A : ndarray, shape (ns, ns)
+    B : ndarray, shape (ns, ni)
+    h : float
+        The step (s).
+
+    Returns
+    -------
+    E : ndarray, shape (ns, ns)
+    P0, P1 : ndarray, shape (ns, ni)
     """
     ns, ni = B.shape
     X = np.zeros((ns + 2 * ni, ns + 2 * ni))
@@ -71,7 +99,8 @@ class LinearFOH:
     pair is propagated and its contribution doubled.
     """
 
-    def __init__(self, A, B, b_u, h, C_out):
+    def __init__(self, A: FloatArray, B: FloatArray, b_u: FloatArray, h: float,
+                 C_out: FloatArray) -> None:
         lam, V = np.linalg.eig(A)
         lam, V = lam.astype(complex), V.astype(complex)   # real when every mode is overdamped
         if np.linalg.cond(V) > 1e10:
@@ -95,12 +124,27 @@ class LinearFOH:
         self.b_now = beta * g1           # weight of u[k+1]
         self.b_prev = beta * (g0 - g1)   # weight of u[k]
 
-    def run(self, z0, u_prev, u, q_c):
-        """Propagate from z0 (the state at the sample of input u_prev) through inputs u (L,).
+    def run(self, z0: FloatArray, u_prev: float, u: FloatArray,
+            q_c: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Propagate from z0 (the state at the sample of input u_prev) through inputs u.
 
-        q_c (n,) is the constant modal force. Returns (Y, z_before_last, z_end):
-        Y (L, p) the outputs at the L samples after z0, and the states at the
-        last two of them.
+        Parameters
+        ----------
+        z0 : ndarray, shape (2n,)
+            The state at the sample of ``u_prev``.
+        u_prev : float
+            The input at that sample (N·m).
+        u : ndarray, shape (L,)
+            The inputs of the next L samples (N·m).
+        q_c : ndarray, shape (n,)
+            The constant modal force.
+
+        Returns
+        -------
+        Y : ndarray, shape (L, p)
+            The outputs at the L samples after z0.
+        z_before_last, z_end : ndarray, shape (2n,)
+            The states at the last two of them.
         """
         # constant force: shift to its equilibrium, w = v + w_eq
         w_eq = -(self.Vinv @ (self.B @ q_c)) / self.lam
@@ -114,11 +158,13 @@ class LinearFOH:
 
 
 @njit(cache=True)
-def _diagonal_run(v, v_prev, a, b_prev, b_now, Cr, Ci, u_prev, u, Y):
-    """v[k+1] = a v[k] + b_prev u[k] + b_now u[k+1] per pole; Y[k] = Re(C v[k+1]).
+def _diagonal_run(v: ComplexArray, v_prev: ComplexArray, a: ComplexArray,
+                  b_prev: ComplexArray, b_now: ComplexArray, Cr: FloatArray, Ci: FloatArray,
+                  u_prev: float, u: FloatArray, Y: FloatArray) -> None:
+    """Run v[k+1] = a v[k] + b_prev u[k] + b_now u[k+1] per pole; Y[k] = Re(C v[k+1]).
 
-    A compiled loop in real arithmetic: several times faster than one
-    ``lfilter`` call per pole. v ends as the last state, v_prev the one before.
+    A compiled loop in real arithmetic (faster than one ``lfilter`` call per pole).
+    v ends as the last state, v_prev the one before.
     """
     P = v.shape[0]
     p = Cr.shape[0]
@@ -149,8 +195,12 @@ def _diagonal_run(v, v_prev, a, b_prev, b_now, Cr, Ci, u_prev, u, Y):
 
 
 @njit(cache=True, fastmath=True)
-def _perturbation(z, W, k_nom, kf, b, sigma, out):
-    """Modal force of eq 21 beyond the linear part: −W [k·kf·f(δ, b) − k·δ], δ = Wᵀ y (y = z[:n])."""
+def _perturbation(z: FloatArray, W: FloatArray, k_nom: FloatArray, kf: FloatArray,
+                  b: FloatArray, sigma: FloatArray, out: FloatArray) -> None:
+    """Write the modal force of eq 21 beyond the linear part into ``out``.
+
+    −W [k·kf·f(δ, b) − k·δ], δ = Wᵀ y (y = z[:n]).
+    """
     n, m = W.shape
     for i in range(n):
         out[i] = 0.0
@@ -174,8 +224,11 @@ def _perturbation(z, W, k_nom, kf, b, sigma, out):
 
 
 @njit(cache=True, fastmath=True)
-def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z):
-    """Exponential predictor-corrector steps (PEC); modifies ``z`` in place.
+def etd_run(z: FloatArray, ET: FloatArray, P0T: FloatArray, P1T: FloatArray, g0: FloatArray,
+            g1: FloatArray, gc: FloatArray, W: FloatArray, k_nom: FloatArray, u: FloatArray,
+            kf: FloatArray, b: FloatArray, sigma: FloatArray, n_sub: int,
+            out_z: FloatArray) -> None:
+    """Take exponential predictor-corrector steps (PEC); modifies ``z`` in place.
 
     z : (2n,) state at the first substep point.
     ET, P0T, P1T : transposes of the FOH matrices E, P0, P1 of the substep
@@ -194,8 +247,8 @@ def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z
         z⁻ = zₗ + P1 p_s                                  (perturbation held: predictor)
         p_{s+1} = p(z⁻)
         z⁺ = zₗ + P1 p_{s+1}                              (perturbation linear: corrector)
-    One evaluation per substep (PEC): measured 1.6x faster than re-evaluating at
-    z⁺, rms error 0.16 % instead of 0.09 % in a rattling case.
+    One evaluation per substep (PEC), not a second one at z⁺: faster, for a slightly
+    larger error in a rattling case.
     """
     n = W.shape[0]
     ns = 2 * n
@@ -238,15 +291,15 @@ def etd_run(z, ET, P0T, P1T, g0, g1, gc, W, k_nom, u, kf, b, sigma, n_sub, out_z
                 out_z[k, r] = z[r]
 
 
-_WARM = []
+_WARM: list[bool] = []
 
 
-def warm_up():
+def warm_up() -> None:
     """Compile (or load from numba's cache) both kernels once per process, on tiny inputs.
 
     Called by the simulator's constructor, so a node pays the compilation at start
-    (about 2 s the first time, ~0.1 s from the cache) rather than in the middle of
-    a stream when backlash is switched on.
+    (much less from the cache) rather than in the middle of a stream when backlash is
+    switched on.
     """
     if _WARM:
         return
@@ -255,7 +308,8 @@ def warm_up():
     eye = np.eye(2 * n)
     zeros = np.zeros((n, 2 * n))
     v = np.zeros(1, dtype=complex)
-    _diagonal_run(v, v.copy(), v + 0.5, v, v, np.zeros((1, 1)), np.zeros((1, 1)), 0.0,
+    _diagonal_run(v, v.copy(), np.full(1, 0.5, dtype=complex), v, v, np.zeros((1, 1)),
+                  np.zeros((1, 1)), 0.0,
                   np.zeros(2), np.empty((2, 1)))
     etd_run(z, eye, zeros, zeros, z, z, z, np.ones((n, m)), np.ones(m), np.zeros(3),
             np.ones((3, m)), np.array([0.1, 0.0]), np.ones(m), 1, np.empty((2, 2 * n)))

@@ -13,9 +13,13 @@ No ROS import: this module is usable on its own (notebooks, CLI, tests).
 """
 import warnings
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
+
+from cm_base.arrays import BoolArray, ComplexArray, FloatArray
 
 DAMPING_MODELS = ('modal', 'mesh')
 RADII = ('paper', 'base')
@@ -80,22 +84,22 @@ class GearboxParams:
     radii: str = 'paper'
 
     @property
-    def n_dof(self):
+    def n_dof(self) -> int:
         """Number of degrees of freedom, N + 2."""
         return self.n_planets + 2
 
     @property
-    def n_meshes(self):
+    def n_meshes(self) -> int:
         """Number of meshes, 2N (N sun–planet, N ring–planet)."""
         return 2 * self.n_planets
 
-    def replace(self, **changes):
-        """A copy with some fields changed (validated)."""
+    def replace(self, **changes: Any) -> 'GearboxParams':
+        """Return a copy with some fields changed (validated)."""
         p = replace(self, **changes)
         p.validate()
         return p
 
-    def validate(self):
+    def validate(self) -> 'GearboxParams':
         """Raise ValueError('one-line reason') if the parameters are physically impossible."""
         if isinstance(self.n_planets, bool) or int(self.n_planets) != self.n_planets:
             raise ValueError(f'n_planets must be an integer, got {self.n_planets!r}')
@@ -124,19 +128,19 @@ class GearboxParams:
         return self
 
 
-def mesh_names(n_planets):
-    """Mesh labels in the row order of :func:`mesh_vectors`."""
+def mesh_names(n_planets: int) -> list[str]:
+    """Return the mesh labels in the row order of :func:`mesh_vectors`."""
     return ([f'sun_planet_{j}' for j in range(1, n_planets + 1)]
             + [f'ring_planet_{j}' for j in range(1, n_planets + 1)])
 
 
-def dof_names(n_planets):
-    """Body labels in the order of Θ: sun, planet_1..planet_N, carrier."""
+def dof_names(n_planets: int) -> list[str]:
+    """Return the body labels in the order of Θ: sun, planet_1..planet_N, carrier."""
     return ['sun'] + [f'planet_{j}' for j in range(1, n_planets + 1)] + ['carrier']
 
 
-def mesh_vectors(params):
-    """Mesh-deflection vectors g (ARCHITECTURE §5), one row per mesh.
+def mesh_vectors(params: GearboxParams) -> tuple[FloatArray, list[str]]:
+    """Build the mesh-deflection vectors g (ARCHITECTURE §5), one row per mesh.
 
     sun–planet j: g = (r_s at sun, −r_p at planet j, −r_k·cos α at carrier);
     ring–planet j: g = (r_p at planet j, −r_k·cos α at carrier); with
@@ -144,9 +148,16 @@ def mesh_vectors(params):
     of mesh m is (G Θ)_m in mm, K = Gᵀ diag(k) G reproduces eq 14 and Ψ of
     eq 21 is Gᵀ [k f(G Θ, b)].
 
+    Parameters
+    ----------
+    params : GearboxParams
+
     Returns
     -------
-    G : ndarray (2N, N+2); names : list of 2N labels ('sun_planet_1'.., 'ring_planet_1'..).
+    G : ndarray, shape (2N, N+2)
+        The vectors (mm per rad).
+    names : list of str
+        The 2N mesh labels ('sun_planet_1'.., 'ring_planet_1'..).
     """
     n = params.n_planets
     rs, rp, rk = _mesh_radii(params)
@@ -160,7 +171,7 @@ def mesh_vectors(params):
     return G, mesh_names(n)
 
 
-def _mesh_radii(params):
+def _mesh_radii(params: GearboxParams) -> tuple[float, float, float]:
     """Lever arms (mm) of sun, planet and carrier in the mesh vectors."""
     cos_a = np.cos(np.radians(params.pressure_angle_deg))
     gear = cos_a if params.radii == 'base' else 1.0
@@ -168,14 +179,17 @@ def _mesh_radii(params):
             params.carrier_radius_mm * cos_a)
 
 
-def kinematic_ratios(params):
-    """(model, teeth): sun/carrier speed ratio of the model's rigid-body mode, 2 r_c'/r_s' with
-    the lever arms of the mesh vectors, and the one of the tooth counts, 1 + Z_r/Z_s (ring fixed)."""
+def kinematic_ratios(params: GearboxParams) -> tuple[float, float]:
+    """Return the sun/carrier speed ratios (model, teeth).
+
+    The model's, of its rigid-body mode, is 2 r_c'/r_s' with the lever arms of the mesh
+    vectors; the tooth counts' is 1 + Z_r/Z_s (ring fixed).
+    """
     rs, _, rk = _mesh_radii(params)
     return 2 * rk / rs, 1 + params.ring_teeth / params.sun_teeth
 
 
-def _factors(params, mesh_factors):
+def _factors(params: GearboxParams, mesh_factors: ArrayLike | None) -> FloatArray:
     """Per-mesh stiffness factors as an array of 2N positive numbers (None → ones)."""
     if mesh_factors is None:
         return np.ones(params.n_meshes)
@@ -185,22 +199,25 @@ def _factors(params, mesh_factors):
     return f
 
 
-def mass_matrix(params):
-    """M of eq 12 (kg·m²): diag(J_s, J_p.., J_c + N·m_p·r_c²) with r_c in metres."""
+def mass_matrix(params: GearboxParams) -> FloatArray:
+    """Build M of eq 12 (kg·m²): diag(J_s, J_p.., J_c + N·m_p·r_c²) with r_c in metres."""
     rc_m = params.carrier_radius_mm * 1e-3
     carrier = params.carrier_inertia + params.n_planets * params.planet_mass * rc_m ** 2
     return np.diag([params.sun_inertia] + [params.planet_inertia] * params.n_planets + [carrier])
 
 
-def stiffness_matrix(params, mesh_factors=None):
-    """K of eq 14, K = Σ_m k·f_m g_m g_mᵀ; ``mesh_factors`` (scalar or 2N values) scale each mesh."""
+def stiffness_matrix(params: GearboxParams, mesh_factors: ArrayLike | None = None) -> FloatArray:
+    """Build K of eq 14 (N·m/rad), K = Σ_m k·f_m g_m g_mᵀ, shape (N+2, N+2).
+
+    ``mesh_factors`` (scalar or 2N values) scale each mesh.
+    """
     G, _ = mesh_vectors(params)
     k = params.mesh_stiffness * _factors(params, mesh_factors)
     return G.T @ (k[:, None] * G)
 
 
-def damping_matrix(params, mesh_factors=None):
-    """C of the equations of motion.
+def damping_matrix(params: GearboxParams, mesh_factors: ArrayLike | None = None) -> FloatArray:
+    """Build C of the equations of motion (N·m·s/rad), shape (N+2, N+2).
 
     'modal': C = M Φ diag(2γ) Φᵀ M with Φ the mass-normalised modes of the model
     with these mesh factors and γ = modal_damping_per_s for every flexible mode
@@ -215,7 +232,8 @@ def damping_matrix(params, mesh_factors=None):
     M = mass_matrix(params)
     gamma = np.where(modes.rigid, 0.0, params.modal_damping_per_s)
     MPhi = M @ modes.shapes
-    return (MPhi * (2 * gamma)) @ MPhi.T
+    C: FloatArray = (MPhi * (2 * gamma)) @ MPhi.T
+    return C
 
 
 @dataclass
@@ -231,20 +249,22 @@ class Modes:
     rigid : bool mask of the rigid-body mode(s) (λ ≈ 0).
     """
 
-    eigenvalues: np.ndarray
-    omega0_rad_s: np.ndarray
-    freq_hz: np.ndarray
-    shapes: np.ndarray
-    damping_per_s: np.ndarray
-    rigid: np.ndarray
+    eigenvalues: FloatArray
+    omega0_rad_s: FloatArray
+    freq_hz: FloatArray
+    shapes: FloatArray
+    damping_per_s: FloatArray
+    rigid: BoolArray
 
     @property
-    def flexible(self):
+    def flexible(self) -> BoolArray:
+        """Mask of the flexible modes."""
         return ~self.rigid
 
 
-def modal_analysis(params, mesh_factors=None, _with_damping=True):
-    """Solve eq 15, K V = λ M V, for eigenvalues, natural frequencies and mass-normalised shapes.
+def modal_analysis(params: GearboxParams, mesh_factors: ArrayLike | None = None,
+                   _with_damping: bool = True) -> Modes:
+    """Solve eq 15, K V = λ M V: eigenvalues, natural frequencies, mass-normalised shapes.
 
     Returns a :class:`Modes`. The rigid-body mode (λ = 0, shaft rotation) is
     set to exactly 0 and flagged in ``rigid``. Shapes are mass-normalised and
@@ -271,8 +291,9 @@ def modal_analysis(params, mesh_factors=None, _with_damping=True):
                  shapes=phi, damping_per_s=gamma, rigid=rigid)
 
 
-def frf(params, omega_rad_s, mesh_factors=None):
-    """Receptance matrix H(ω) of eqs 19-20 (rad per N·m), shape (len(ω), n_dof, n_dof).
+def frf(params: GearboxParams, omega_rad_s: ArrayLike,
+        mesh_factors: ArrayLike | None = None) -> ComplexArray:
+    """Compute the receptance matrix H(ω) of eqs 19-20 (rad per N·m).
 
     H(ω) = Σ_i φ_i φ_iᵀ / (ω0_i² − ω² + 2iωγ_i) over the flexible modes; the
     rigid-body mode (shaft rotation) is left out, as the simulator removes it
@@ -281,6 +302,18 @@ def frf(params, omega_rad_s, mesh_factors=None):
     H[:, i, j] is the response of body i to a unit torque on body j; any force
     vector with zero rigid-mode component (e.g. a drive torque balanced by the
     load) gets its exact response from it.
+
+    Parameters
+    ----------
+    params : GearboxParams
+    omega_rad_s : array_like, shape (W,)
+        Angular frequencies (rad/s).
+    mesh_factors : array_like or None
+        Per-mesh stiffness factors (None: healthy).
+
+    Returns
+    -------
+    ndarray, shape (W, N+2, N+2)
     """
     omega = np.atleast_1d(np.asarray(omega_rad_s, dtype=float))
     modes = modal_analysis(params, mesh_factors)
@@ -289,7 +322,8 @@ def frf(params, omega_rad_s, mesh_factors=None):
     if params.damping_model == 'modal':
         g = modes.damping_per_s[modes.flexible]
         den = w2[None, :] - omega[:, None] ** 2 + 2j * omega[:, None] * g[None, :]
-        return np.einsum('im,wm,jm->wij', phi, 1.0 / den, phi)
+        H: ComplexArray = np.einsum('im,wm,jm->wij', phi, 1.0 / den, phi)
+        return H
     Cm = phi.T @ damping_matrix(params, mesh_factors) @ phi
     out = np.empty((omega.size, params.n_dof, params.n_dof), dtype=complex)
     for i, w in enumerate(omega):
@@ -298,8 +332,8 @@ def frf(params, omega_rad_s, mesh_factors=None):
     return out
 
 
-def mesh_frequency_hz(params, input_speed_rpm):
-    """Gear-mesh frequency f_m = Z_r·f_c (Hz) for a sun (input) speed in rpm, ring fixed.
+def mesh_frequency_hz(params: GearboxParams, input_speed_rpm: float) -> float:
+    """Return the gear-mesh frequency f_m = Z_r·f_c (Hz) for a sun (input) speed in rpm, ring fixed.
 
     Carrier speed f_c = f_s·Z_s / (Z_s + Z_r) (planetary reduction, ring fixed).
     """
@@ -308,8 +342,8 @@ def mesh_frequency_hz(params, input_speed_rpm):
     return params.ring_teeth * f_carrier
 
 
-def fault_frequencies_hz(params, input_speed_rpm):
-    """Characteristic frequencies (Hz) at a sun speed in rpm (ARCHITECTURE §5).
+def fault_frequencies_hz(params: GearboxParams, input_speed_rpm: float) -> dict[str, float]:
+    """Return the characteristic frequencies (Hz) at a sun speed in rpm (ARCHITECTURE §5).
 
     Returns dict: sun_hz, carrier_hz, mesh_hz (f_m = Z_r f_c), sun_fault_hz
     (N·f_m/Z_s: a cracked sun tooth meets a planet), planet_fault_hz (f_m/Z_p:

@@ -1,4 +1,4 @@
-"""Reference solution of the gearbox equations with ``scipy.integrate.solve_ivp`` (no ROS import).
+"""Reference solution of the gearbox equations with ``scipy.integrate.solve_ivp`` (no ROS).
 
 A deliberately independent, slow path for validation (tests) and as the
 baseline of benchmarks/bench_gearbox.py: eq 10 / eq 21 in *physical*
@@ -7,21 +7,45 @@ vectors and eq 24 from :mod:`gearbox_sim.model` / :mod:`gearbox_sim.faults`,
 the same first-order-hold input, and the rigid rotation projected out
 afterwards (mass-weighted projection on φ0).
 """
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.integrate import solve_ivp
 
+from cm_base.arrays import FloatArray
 from gearbox_sim.faults import backlash_function
 from gearbox_sim.model import damping_matrix, mass_matrix, mesh_vectors, modal_analysis
 
+if TYPE_CHECKING:   # the simulator imports nothing of this module; the hint only
+    from gearbox_sim.simulator import GearboxSimulator
 
-def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14):
-    """Integrate what ``sim.step(len(input_torque_nm), input_torque_nm)`` would, from its current state.
 
-    Uses the simulator's current model (static mesh factors, crack schedule at
-    its input speed, backlash) but none of its integrators. ``max_step`` is one
-    sample so the piecewise-linear input is resolved. Returns (theta, nfev):
-    theta (L, N+2) body angles (rad) at the L samples starting at ``sim.sim_time_s``,
-    rigid rotation removed. Does not advance ``sim``.
+def reference_run(sim: 'GearboxSimulator', input_torque_nm: ArrayLike, method: str = 'DOP853',
+                  rtol: float = 1e-10, atol: float = 1e-14) -> tuple[FloatArray, int]:
+    """Integrate what ``sim.step(len(input_torque_nm), input_torque_nm)`` would.
+
+    From the simulator's current state, with its current model (static mesh factors,
+    crack schedule at its input speed, backlash) but none of its integrators.
+    ``max_step`` is one sample so the piecewise-linear input is resolved. Does not
+    advance ``sim``.
+
+    Parameters
+    ----------
+    sim : GearboxSimulator
+        The simulator whose next samples are integrated.
+    input_torque_nm : array_like, shape (L,)
+        The sun torque of the L samples (N·m).
+    method, rtol, atol
+        ``solve_ivp``'s method and tolerances.
+
+    Returns
+    -------
+    theta : ndarray, shape (L, N+2)
+        Body angles (rad) at the L samples starting at ``sim.sim_time_s``, rigid
+        rotation removed.
+    nfev : int
+        Right-hand-side evaluations.
     """
     p = sim.params
     u_next = np.asarray(input_torque_nm, dtype=float)
@@ -37,7 +61,7 @@ def reference_run(sim, input_torque_nm, method='DOP853', rtol=1e-10, atol=1e-14)
     T_L = sim.load_torque_nm
     crack = sim.crack
 
-    def rhs(t, x):
+    def rhs(t: float, x: FloatArray) -> FloatArray:
         th, om = x[:p.n_dof], x[p.n_dof:]
         d = G.T @ th
         cycles = sim.mesh_cycles_at(t)

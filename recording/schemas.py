@@ -15,8 +15,9 @@ from typing import Iterable, Mapping
 
 import numpy as np
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
+from rosbags.interfaces import Nodetype
 from rosbags.typesys import get_typestore
-from rosbags.typesys.base import Nodetype
+from rosbags.typesys.store import Typestore
 
 from recording.bag import BagError
 from recording.typesupport import SEPARATOR
@@ -58,7 +59,7 @@ class SchemaDecoder:
 
     def __init__(self, schemas: Mapping[str, tuple]):
         self._schemas = dict(schemas)
-        self._stores = {}
+        self._stores: dict[str, tuple[Typestore, str]] = {}
 
     def _store(self, type_name: str) -> tuple:
         """(type store, the name of ``type_name`` in it), built on first use."""
@@ -177,14 +178,14 @@ def _is_message(value) -> bool:
     return hasattr(type(value), '__dataclass_fields__') and not isinstance(value, type)
 
 
-def _field_names(msg) -> tuple:
+def _field_names(msg: object) -> tuple:
     """The data fields of a decoded message, in definition order: rosbags also makes
     its constants and ``__msgtype__`` dataclass fields, annotated ``ClassVar``."""
-    return _class_fields(type(msg))
+    return _class_fields(type(msg))  # type: ignore[arg-type]  # classes hash; mypy's Hashable misses it
 
 
 @functools.lru_cache(maxsize=None)
-def _class_fields(cls) -> tuple:
+def _class_fields(cls: type) -> tuple:
     return tuple(f.name for f in dataclasses.fields(cls)
                  if not str(f.type).startswith('ClassVar'))
 
@@ -274,7 +275,8 @@ def topic_fields(reader, topic: str, fields: list) -> tuple:
         raise BagError(f'topic {topic} is not in {reader.path} '
                        f'(topics: {", ".join(sorted(topics)) or "none"})')
     decoder = SchemaDecoder(reader.schemas())
-    times, clock = [], []
+    times: list[int] = []
+    clock: list[str] = []
 
     def decoded():   # one message at a time: only the chosen fields are kept
         for m in reader.messages([topic]):
