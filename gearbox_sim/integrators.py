@@ -26,7 +26,7 @@ from cm_base.arrays import ComplexArray, FloatArray
 try:  # compiled loop for the nonlinear integrator; pure Python (slow) without numba
     from numba import njit
 except ImportError:  # pragma: no cover - exercised only where numba is missing
-    def njit(*args: Any, **kwargs: Any) -> Any:  # type: ignore[no-redef]  # numba's stand-in
+    def njit(*args: Any, **kwargs: Any) -> Any:  # type: ignore[no-redef]  # noqa: D103
         if args and callable(args[0]):
             return args[0]
         return lambda f: f
