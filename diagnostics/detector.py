@@ -16,14 +16,18 @@ class LevelDetector:
 
     Parameters
     ----------
-    warn_threshold, error_threshold : raise thresholds (same unit as the severity).
-    raise_windows : consecutive windows needed to enter a higher level.
-    clear_windows : consecutive windows needed to leave a level.
-    hysteresis : clear threshold as a fraction of the raise threshold (0 < h ≤ 1).
+    warn_threshold, error_threshold : float
+        Raise thresholds (same unit as the severity).
+    raise_windows : int
+        Consecutive windows needed to enter a higher level.
+    clear_windows : int
+        Consecutive windows needed to leave a level.
+    hysteresis : float
+        Clear threshold as a fraction of the raise threshold (0 < h ≤ 1).
     """
 
-    def __init__(self, warn_threshold, error_threshold, raise_windows, clear_windows,
-                 hysteresis):
+    def __init__(self, warn_threshold: float, error_threshold: float, raise_windows: int,
+                 clear_windows: int, hysteresis: float) -> None:
         # no defaults here: MonitorConfig holds them (warn/error_shift_percent, ...)
         if not 0 < warn_threshold < error_threshold:
             raise ValueError('need 0 < warn_threshold < error_threshold')
@@ -35,27 +39,30 @@ class LevelDetector:
         self.hysteresis = float(hysteresis)
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
+        """Go back to OK with nothing counted."""
         self.level = OK
         self._above = {WARN: 0, ERROR: 0}
         self._below = 0
         self.transitions = 0
 
-    def restore(self, level):
-        """Take back what windows since some instant did: the level is set to ``level``
-        (if lower) and no window counts towards a raise (the monitor, when those windows
-        held a sensor fault not yet named)."""
+    def restore(self, level: int) -> None:
+        """Take back what windows since some instant did.
+
+        The level is set to ``level`` (if lower) and no window counts towards a raise
+        (the monitor, when those windows held a sensor fault not yet named).
+        """
         if level < self.level:
             self.level = level
             self.transitions += 1
         self._above = {WARN: 0, ERROR: 0}
         self._below = 0
 
-    def quiet(self):
-        """True at OK with no window counting towards a raise."""
+    def quiet(self) -> bool:
+        """Tell whether at OK with no window counting towards a raise."""
         return self.level == OK and not any(self._above.values())
 
-    def update(self, severity, force_level=None):
+    def update(self, severity: float, force_level: int | None = None) -> int:
         """Feed one window's severity; returns the (possibly changed) level.
 
         ``force_level`` raises the candidate to at least that level (e.g. WARN

@@ -48,9 +48,16 @@ outside the band.
 """
 import functools
 import math
+from collections.abc import Callable, Hashable
+from typing import Any
 
 import numpy as np
 from scipy.optimize import brentq
+
+from cm_base.arrays import FloatArray
+
+# floor(key, baseline) -> the smallest σ_w of that series, in its own unit
+Floor = Callable[[Hashable, float], float]
 
 # Reference values k (units of σ_w): the charts tuned for shifts of 1, 2 and 5 σ_w.
 REFERENCES_SIGMA = (0.5, 1.0, 2.5)
@@ -67,8 +74,10 @@ SIEGMUND_OVERSHOOT = 1.166  # ρ: mean overshoot of a Gaussian random walk, 2·0
 
 
 def siegmund_arl(h: float, k: float, mean: float = 0.0) -> float:
-    """Average run length (windows) of the one-sided CUSUM max(0, S + z − k) ≥ h on
-    z ~ N(``mean``, 1): Siegmund's approximation (module docstring)."""
+    """Return the average run length (windows) of the one-sided CUSUM max(0, S + z − k) ≥ h.
+
+    On z ~ N(``mean``, 1): Siegmund's approximation (module docstring).
+    """
     d = float(mean) - float(k)
     b = float(h) + SIEGMUND_OVERSHOOT
     if abs(d) < 1e-9:
@@ -81,49 +90,65 @@ def siegmund_arl(h: float, k: float, mean: float = 0.0) -> float:
 
 @functools.lru_cache(maxsize=256)
 def cusum_threshold(arl: float, k: float) -> float:
-    """Threshold h (units of σ_w) of a one-sided CUSUM of reference ``k`` whose ARL on
-    healthy N(0, 1) increments is ``arl`` windows (siegmund_arl solved for h)."""
+    """Return the threshold h (units of σ_w) of a one-sided CUSUM of reference ``k``.
+
+    The one whose ARL on healthy N(0, 1) increments is ``arl`` windows (siegmund_arl
+    solved for h).
+    """
     if not (arl > 1.0 and k > 0.0):
         raise ValueError('need arl > 1 and k > 0')
     return float(brentq(lambda h: siegmund_arl(h, k) - arl, 0.0, 10.0 + arl / k))
 
 
 def chart_thresholds(arl_windows: float, n_series: int,
-                     references: tuple = REFERENCES_SIGMA) -> np.ndarray:
-    """Thresholds h of each reference's one-sided charts when ``n_series`` series, each
-    with two sides and len(references) charts, share the ARL ``arl_windows``."""
+                     references: tuple[float, ...] = REFERENCES_SIGMA) -> FloatArray:
+    """Return the thresholds h (units of σ_w) of each reference's one-sided charts.
+
+    When ``n_series`` series, each with two sides and len(references) charts, share
+    the ARL ``arl_windows``; shape (len(references),).
+    """
     per_chart = float(arl_windows) * 2 * len(references) * max(1, int(n_series))
     return np.array([cusum_threshold(per_chart, k) for k in references])
 
 
 def ideal_delay_windows(shift_sigma: float, arl_windows: float) -> float:
-    """Lorden's bound for the mean delay (independent windows) of any test with that
-    false-alarm ARL to a shift of ``shift_sigma`` σ_w: 2·ln(ARL)/δ² (the log-likelihood
-    ratio gains δ²/2 per window and must reach about ln ARL)."""
+    """Return Lorden's bound for the mean delay (independent windows) to a shift.
+
+    Of any test with that false-alarm ARL, to a shift of ``shift_sigma`` σ_w:
+    2·ln(ARL)/δ² (the log-likelihood ratio gains δ²/2 per window and must reach about
+    ln ARL).
+    """
     return 2.0 * math.log(arl_windows) / float(shift_sigma) ** 2
 
 
-def cusum_step(pos: np.ndarray, neg: np.ndarray, z, k: np.ndarray, weight=1.0):
-    """One step of the two-sided charts (module docstring); arrays broadcast. Returns the
-    new (S⁺, S⁻)."""
+def cusum_step(pos: FloatArray, neg: FloatArray, z: float | FloatArray, k: FloatArray,
+               weight: float = 1.0) -> tuple[FloatArray, FloatArray]:
+    """Take one step of the two-sided charts (module docstring); arrays broadcast.
+
+    Returns
+    -------
+    pos, neg : ndarray
+        The new (S⁺, S⁻).
+    """
     return (np.maximum(0.0, pos + weight * (z - k)), np.maximum(0.0, neg + weight * (-z - k)))
 
 
 class _Series:
     """Running baseline (weighted mean and variance) and charts of one series."""
 
-    def __init__(self, n_charts):
+    def __init__(self, n_charts: int) -> None:
         self.n_eff = 0.0        # Σw: independent windows in the baseline
         self.mean = float('nan')
         self._m2 = 0.0          # Σw (x − mean)²
         self.pos = np.zeros(n_charts)
         self.neg = np.zeros(n_charts)
         self.latched = False
-        self.recent = []        # (weight, value) of the last CLEAR_WINDOWS windows
-        self.pending = []       # (weight, value) waiting QUARANTINE_WINDOWS to be learnt
+        self.recent: list[tuple[float, float]] = []    # (weight, value) of the last
+        #                                                   CLEAR_WINDOWS windows
+        self.pending: list[tuple[float, float]] = []   # (weight, value) waiting QUARANTINE_WINDOWS to be learnt
         self.inside = 0.0       # windows in a row with their mean back inside the band
 
-    def learn(self, x, w):
+    def learn(self, x: float, w: float) -> None:
         # West's weighted update of mean and sum of squares
         if self.n_eff == 0.0:
             self.mean, self.n_eff, self._m2 = x, w, 0.0
@@ -135,13 +160,13 @@ class _Series:
         self.n_eff = n
 
     @property
-    def std(self):
+    def std(self) -> float:
         """Window-to-window scatter σ_w of the healthy series (NaN below 2 windows)."""
         if self.n_eff < 2.0:
             return float('nan')
         return math.sqrt(self._m2 / (self.n_eff - 1.0))
 
-    def recent_mean(self):
+    def recent_mean(self) -> tuple[float, float]:
         w = sum(a for a, _ in self.recent)
         return sum(a * x for a, x in self.recent) / w if w > 0 else float('nan'), w
 
@@ -151,11 +176,14 @@ class SequentialShiftTest:
 
     Parameters
     ----------
-    arl_windows : mean independent windows between false alarms, all series together.
-    references : reference values k of the charts (units of σ_w).
-    arm_windows, cap_windows, freeze_fraction, clear_windows, quarantine_windows : as
-        the module constants of the same names.
-    floor : floor(key, baseline) → the smallest σ_w of that series, in its own unit (a
+    arl_windows : float
+        Mean independent windows between false alarms, all series together.
+    references : tuple of float
+        Reference values k of the charts (units of σ_w).
+    arm_windows, cap_windows, freeze_fraction, clear_windows, quarantine_windows : float
+        As the module constants of the same names.
+    floor : callable or None
+        floor(key, baseline) → the smallest σ_w of that series, in its own unit (a
         constant series is not exact); None: no floor.
 
     ``update`` takes a dict series key → value (NaN: not estimated in this window) and the
@@ -163,10 +191,12 @@ class SequentialShiftTest:
     """
 
     def __init__(self, arl_windows: float = FALSE_ALARM_WINDOWS,
-                 references: tuple = REFERENCES_SIGMA, arm_windows: float = ARM_WINDOWS,
+                 references: tuple[float, ...] = REFERENCES_SIGMA,
+                 arm_windows: float = ARM_WINDOWS,
                  cap_windows: float = CAP_WINDOWS, freeze_fraction: float = FREEZE_FRACTION,
                  clear_windows: float = CLEAR_WINDOWS,
-                 quarantine_windows: float = QUARANTINE_WINDOWS, floor=None):
+                 quarantine_windows: float = QUARANTINE_WINDOWS,
+                 floor: Floor | None = None) -> None:
         if not arl_windows > 1.0:
             raise ValueError('arl_windows must be > 1')
         self.arl_windows = float(arl_windows)
@@ -179,24 +209,27 @@ class SequentialShiftTest:
         self.floor = floor
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget every baseline, chart and latch (the operator's baseline reset)."""
-        self.series = {}
+        self.series: dict[Hashable, _Series] = {}
 
-    def thresholds(self) -> np.ndarray:
-        """Current chart thresholds h (one per reference), for the series known now."""
+    def thresholds(self) -> FloatArray:
+        """Return the current chart thresholds h (one per reference), for the series known now."""
         return chart_thresholds(self.arl_windows, len(self.series), tuple(self.k))
 
-    def _sigma(self, key, s):
+    def _sigma(self, key: Hashable, s: _Series) -> float:
         f = 0.0 if self.floor is None else self.floor(key, s.mean)
         sd = s.std
         return max(sd, f) if np.isfinite(sd) else float('nan')
 
-    def common_percent(self, values: dict) -> float:
-        """The shift common to the series, % of their baselines: Σ c_i·100 (x_i − m_i)/m_i
-        with c_i ∝ (m_i/σ_i)² normalised over the series estimated now (inverse-variance
-        weights: a stiffness change of the whole structure moves every mode the same
-        relative way, Rayleigh quotient ω² ∝ k). NaN with fewer than two such series."""
+    def common_percent(self, values: dict[Hashable, float]) -> float:
+        """Return the shift common to the series, % of their baselines.
+
+        Σ c_i·100 (x_i − m_i)/m_i with c_i ∝ (m_i/σ_i)² normalised over the series
+        estimated now (inverse-variance weights: a stiffness change of the whole
+        structure moves every mode the same relative way, Rayleigh quotient ω² ∝ k). NaN
+        with fewer than two such series.
+        """
         rows = []
         for key, x in values.items():
             s = self.series.get(key)
@@ -210,12 +243,28 @@ class SequentialShiftTest:
         c = np.array([r[1] for r in rows])
         return float(np.dot(c / c.sum(), [r[0] for r in rows]))
 
-    def update(self, values: dict, weight: float = 1.0, learn: bool = True) -> dict:
-        """Feed one window's estimates; returns, per key, a dict: ``shift`` (value −
-        baseline), ``sigma`` (σ_w), ``baseline``, ``baseline_se`` (σ_w/√n_eff),
-        ``n_eff``, ``z``, ``statistic`` (largest S/h over the charts and sides: ≥ 1 is an
-        alarm), ``armed`` and ``alarm`` (latched). ``learn`` False keeps every baseline
-        as it is (e.g. while another detector holds a level)."""
+    def update(self, values: dict[Hashable, float], weight: float = 1.0,
+               learn: bool = True) -> dict[Hashable, dict[str, Any]]:
+        """Feed one window's estimates.
+
+        Parameters
+        ----------
+        values : dict
+            Series key → value (NaN: not estimated in this window).
+        weight : float
+            The window's weight in independent windows.
+        learn : bool
+            False keeps every baseline as it is (e.g. while another detector holds a
+            level).
+
+        Returns
+        -------
+        dict
+            Per key, a dict: ``shift`` (value − baseline), ``sigma`` (σ_w),
+            ``baseline``, ``baseline_se`` (σ_w/√n_eff), ``n_eff``, ``z``, ``statistic``
+            (largest S/h over the charts and sides: ≥ 1 is an alarm), ``armed`` and
+            ``alarm`` (latched).
+        """
         w = float(min(max(weight, 0.0), 1.0))
         for key in values:
             if key not in self.series:
@@ -256,10 +305,13 @@ class SequentialShiftTest:
                     s.learn(*reversed(s.pending.pop(0)))
         return out
 
-    def _clear(self, s, x, w, sigma):
-        """Latched: the mean of the last clear_windows' estimates, within two of its
-        standard errors (plus the baseline's) of the baseline for another
-        clear_windows in a row, clears the alarm and the charts."""
+    def _clear(self, s: _Series, x: float, w: float, sigma: float) -> None:
+        """Clear a latched alarm once the series is back.
+
+        The mean of the last clear_windows' estimates, within two of its standard errors
+        (plus the baseline's) of the baseline for another clear_windows in a row, clears
+        the alarm and the charts.
+        """
         s.recent.append((w, x))
         while sum(a for a, _ in s.recent[1:]) >= self.clear_windows:
             s.recent.pop(0)
@@ -277,5 +329,5 @@ class SequentialShiftTest:
             s.inside = 0.0
 
     def any_alarm(self) -> bool:
-        """True while any series holds an alarm."""
+        """Tell whether any series holds an alarm."""
         return any(s.latched for s in self.series.values())

@@ -8,12 +8,37 @@ distribution ``b`` and displacement outputs:
 Each mode is discretised exactly for a zero-order-hold input
 (scipy.signal.cont2discrete) and run with scipy.signal.lfilter.
 """
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.signal import cont2discrete, lfilter
 
+from cm_base.arrays import FloatArray
 
-def modal_response(u, sample_rate_hz, freqs_hz, gammas_per_s, shapes, participation):
-    """Responses (n, n_out) of modes f_r (Hz), decay γ_r (1/s), shapes (n_out, n_modes) to u."""
+
+def modal_response(u: FloatArray, sample_rate_hz: float, freqs_hz: Sequence[float],
+                   gammas_per_s: Sequence[float] | FloatArray, shapes: FloatArray,
+                   participation: FloatArray) -> FloatArray:
+    """Compute the responses of the modes to the input ``u``.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n,)
+        Input force samples.
+    sample_rate_hz : float
+        fs (Hz).
+    freqs_hz, gammas_per_s : sequence of float, n_modes each
+        Natural frequencies f_r (Hz) and decay rates γ_r (1/s).
+    shapes : ndarray, shape (n_out, n_modes)
+        Mode shapes at the outputs.
+    participation : ndarray, shape (n_modes,)
+        φ_rᵀ b of each mode.
+
+    Returns
+    -------
+    ndarray, shape (n, n_out)
+    """
     dt = 1.0 / sample_rate_hz
     y = np.zeros((len(u), shapes.shape[0]))
     for r, (f, g) in enumerate(zip(freqs_hz, gammas_per_s)):
@@ -24,18 +49,29 @@ def modal_response(u, sample_rate_hz, freqs_hz, gammas_per_s, shapes, participat
     return y
 
 
-def random_modal_system(freqs_hz, gamma_per_s=10.0, n_out=5, seed=0):
-    """Shapes (n_out, n_modes) with fixed random entries and unit participation."""
+def random_modal_system(freqs_hz: Sequence[float], gamma_per_s: float = 10.0, n_out: int = 5,
+                        seed: int = 0) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Draw a system: (decays (n_modes,) 1/s, shapes (n_out, n_modes), participations).
+
+    The shapes have fixed random entries, the participations are one.
+    """
     rng = np.random.default_rng(seed)
     shapes = rng.normal(size=(n_out, len(freqs_hz)))
     return np.full(len(freqs_hz), gamma_per_s), shapes, np.ones(len(freqs_hz))
 
 
-def simulate(freqs_hz, duration_s, sample_rate_hz=5000.0, gamma_per_s=10.0, n_out=5,
-             noise_rel=0.0, seed=0, shapes=None):
-    """Input (white, unit variance) and noisy responses: returns (u (n,), y (n, n_out), shapes).
+def simulate(freqs_hz: Sequence[float], duration_s: float, sample_rate_hz: float = 5000.0,
+             gamma_per_s: float = 10.0, n_out: int = 5, noise_rel: float = 0.0, seed: int = 0,
+             shapes: ArrayLike | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Simulate a white unit-variance input and the noisy responses of the modes.
 
     ``noise_rel`` adds white sensor noise with RMS = noise_rel × each channel's RMS.
+
+    Returns
+    -------
+    u : ndarray, shape (n,)
+    y : ndarray, shape (n, n_out)
+    shapes : ndarray, shape (n_out, n_modes)
     """
     rng = np.random.default_rng(seed + 1)
     gam, shp, part = random_modal_system(freqs_hz, gamma_per_s, n_out, seed)
@@ -52,13 +88,16 @@ SENSOR_FAULTS = ('dropout', 'constant', 'gain x0.1', 'gain x10', 'clipping', 'sp
                  'hum', 'nan')
 
 
-def inject_sensor_fault(t, y, channel, kind, span_s, seed=3):
-    """A copy of samples ``y`` (n, channels) at times ``t`` (s) with sensor fault
-    ``kind`` (one of SENSOR_FAULTS) on column ``channel`` over ``span_s`` = (start,
-    stop) s: 'dropout' (noise at 1e-4 of the channel's std), 'constant' (0.0123),
-    'gain xG', 'clipping' (at 50 % of the channel's peak |y|), 'spikes' (1 % of the
-    samples, +-15 std), 'hum' (a 15.3 Hz line of the channel's std) or 'nan' (0.5 % of
-    the samples NaN)."""
+def inject_sensor_fault(t: FloatArray, y: ArrayLike, channel: int, kind: str,
+                        span_s: Sequence[float], seed: int = 3) -> FloatArray:
+    """Return a copy of samples ``y`` (n, channels) at times ``t`` (s) with a sensor fault.
+
+    Fault ``kind`` (one of SENSOR_FAULTS) on column ``channel`` over ``span_s`` =
+    (start, stop) s: 'dropout' (noise at 1e-4 of the channel's std), 'constant'
+    (0.0123), 'gain xG', 'clipping' (at 50 % of the channel's peak |y|), 'spikes' (1 %
+    of the samples, +-15 std), 'hum' (a 15.3 Hz line of the channel's std) or 'nan'
+    (0.5 % of the samples NaN).
+    """
     y = np.array(y, dtype=float)
     rng = np.random.default_rng(seed)
     sel = (t >= span_s[0]) & (t < span_s[1])
