@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from statistics import median
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from diagnostics.robust import robust_sigma
 
@@ -62,14 +63,14 @@ class StabilisationDiagram:
     stable: list
 
 
-def mac(a, b):
+def mac(a: ArrayLike, b: ArrayLike) -> float:
     """Modal assurance criterion |aᴴb|² / (aᴴa · bᴴb) of two complex vectors, in [0, 1]."""
     a, b = np.asarray(a), np.asarray(b)
     den = np.vdot(a, a).real * np.vdot(b, b).real
     return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
 
 
-def subspace_mac(basis, v):
+def subspace_mac(basis: ArrayLike, v: ArrayLike) -> float:
     """cos² of the angle between vector ``v`` and the span of ``basis`` columns (MAC for a
     repeated root: 1 when v lies in the pair's plane, whatever the combination)."""
     q, _ = np.linalg.qr(np.asarray(basis, dtype=complex))

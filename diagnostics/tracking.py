@@ -38,37 +38,45 @@ unseen by n of them with probability (1 − p)^n: 30 leave a 20 % mode unseen on
 import copy
 import functools
 import statistics
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from diagnostics.modal_id import mac, subspace_mac
+from cm_base.arrays import ComplexArray
+from diagnostics.modal_id import Mode, mac, subspace_mac
 
 
-def shape_mac(basis, mode, pair):
-    """MAC of ``mode``'s shape to a tracked shape ``basis`` (channels x k): the subspace
-    MAC when ``pair`` (a repeated root), on the channels the mode measured only
-    (``Mode.channels``: sensor health left the others out of its fit)."""
+def shape_mac(basis: ComplexArray, mode: Mode, pair: bool) -> float:
+    """Return the MAC of ``mode``'s shape to a tracked shape ``basis`` (channels x k).
+
+    The subspace MAC when ``pair`` (a repeated root), on the channels the mode measured
+    only (``Mode.channels``: sensor health left the others out of its fit).
+    """
     rows = getattr(mode, 'channels', None)
     shape = mode.shape if rows is None else mode.shape[rows]
     basis = basis if rows is None else basis[rows]
     return subspace_mac(basis, shape) if pair else mac(basis[:, 0], shape)
 
 
-def welch_satterthwaite(total_var, parts):
-    """Effective degrees of freedom of a sum of variances, ``total_var``, whose
-    estimated parts are ``parts`` = [(variance, its degrees of freedom)] (the others are
-    known): ν = V² / Σ v_i²/ν_i (Welch–Satterthwaite). ∞ when no part is estimated."""
+def welch_satterthwaite(total_var: float, parts: Iterable[tuple[float, float]]) -> float:
+    """Return the effective degrees of freedom of a sum of variances, ``total_var``.
+
+    Its estimated parts are ``parts`` = [(variance, its degrees of freedom)] (the others
+    are known): ν = V² / Σ v_i²/ν_i (Welch–Satterthwaite). ∞ when no part is estimated.
+    """
     d = sum(v * v / nu for v, nu in parts if v > 0 and np.isfinite(nu))
     return float(total_var * total_var / d) if d > 0 else float('inf')
 
 
-def t_quantile(alpha, dof):
-    """Two-sided Student t quantile t_{ν, 1−α/2} (the normal quantile for ν = ∞). ν is
-    rounded down to 3 significant digits (a slightly larger quantile) so that the values
-    can be cached: scipy's t.ppf costs ~0.25 ms, called for every mode of every window."""
+def t_quantile(alpha: float, dof: float) -> float:
+    """Return the two-sided Student t quantile t_{ν, 1−α/2} (the normal one for ν = ∞).
+
+    ν is rounded down to 3 significant digits (a slightly larger quantile) so that the
+    values can be cached: scipy's t.ppf is slow for a call on every mode of every window.
+    """
     if not np.isfinite(dof) or dof > 1e7:
         return _t_quantile(float(alpha), float('inf'))
     step = 10.0 ** (np.floor(np.log10(max(dof, 1e-3))) - 2)
@@ -76,7 +84,7 @@ def t_quantile(alpha, dof):
 
 
 @functools.lru_cache(maxsize=4096)
-def _t_quantile(alpha, dof):
+def _t_quantile(alpha: float, dof: float) -> float:
     from scipy.stats import norm, t
     if dof == float('inf'):
         return float(norm.ppf(1.0 - alpha / 2.0))
@@ -84,8 +92,11 @@ def _t_quantile(alpha, dof):
 
 
 class ShiftVariance(NamedTuple):
-    """Parts of the variance of f − f0 (Hz²) in the prediction-interval test
-    (TrackedMode.shift_variance)."""
+    """Parts of the variance of f − f0 (Hz²) in the prediction-interval test.
+
+    See TrackedMode.shift_variance.
+    """
+
     now: float          # this window's scatter, s² + σ_w²
     base: float         # the baseline mean's own error
     data_now: float     # of ``now``, the part estimated from the baseline's scatter s_b
@@ -93,13 +104,15 @@ class ShiftVariance(NamedTuple):
     dof_base: float     # degrees of freedom of those estimated parts (n_eff − 1)
 
     @property
-    def total(self):
+    def total(self) -> float:
+        """The whole variance, now + base (Hz²)."""
         return self.now + self.base
 
 
 @dataclass
 class TrackedMode:
     """One tracked mode; ``freq_hz`` is NaN while it is not seen."""
+
     index: int
     baseline_hz: float
     freq_hz: float
@@ -116,17 +129,19 @@ class TrackedMode:
     baseline_subspace: np.ndarray | None = field(repr=False, default=None)   # shape(s) when learnt
     mac_baseline: float = float('nan')      # MAC of this window's shape to the baseline's
     missed_by_baseline: bool = False        # a healthy mode the baseline's windows missed
-    history: list = field(default_factory=list, repr=False)
-    std_history: list = field(default_factory=list, repr=False)
+    history: list[float] = field(default_factory=list, repr=False)
+    std_history: list[float] = field(default_factory=list, repr=False)
 
     @property
-    def shift_percent(self):
+    def shift_percent(self) -> float:
+        """The shift from the baseline (% of it)."""
         return 100.0 * (self.freq_hz - self.baseline_hz) / self.baseline_hz
 
-    def shift_variance(self, floor_percent=0.02):
-        """Variance of f − f0 (Hz²) for the prediction-interval test, or None when nothing
-        is known (a model baseline not yet seen). Returns a ShiftVariance (now, base,
-        data_now, data_base, ν_b):
+    def shift_variance(self, floor_percent: float = 0.02) -> ShiftVariance | None:
+        """Return the variance of f − f0 (Hz²) for the prediction-interval test.
+
+        None when nothing is known (a model baseline not yet seen), else a ShiftVariance
+        (now, base, data_now, data_base, ν_b):
 
         * now  = s² + σ_w²: this window's scatter, s = max(s_b, ``floor_percent`` of f0)
           the baseline windows' sample std (scatter beyond the model's) and σ_w this
@@ -137,7 +152,8 @@ class TrackedMode:
           ModeTracker ``hops_per_window``); 0 for a model baseline;
         * data_now, data_base: the parts of now and base estimated from the data's s_b
           (0 when the floor or the model terms set s), with ν_b = n_eff − 1 degrees of
-          freedom; the σ_w and floor terms are model uncertainties (ν = ∞)."""
+          freedom; the σ_w and floor terms are model uncertainties (ν = ∞).
+        """
         sb = self.baseline_std_hz if self.baseline_n >= 2 else float('nan')
         sw = self.freq_std_hz
         if not (np.isfinite(sb) or np.isfinite(sw)):
@@ -154,16 +170,17 @@ class TrackedMode:
         return ShiftVariance(s2 + sw2, base, s2 if data else 0.0,
                              s2 / n_eff if data and np.isfinite(n_eff) else 0.0, nu_b)
 
-    def shift_std_hz(self, floor_percent=0.02):
-        """Standard uncertainty of f − f0 (Hz): √(now + base) of shift_variance (NaN if
-        unknown)."""
+    def shift_std_hz(self, floor_percent: float = 0.02) -> float:
+        """Return the standard uncertainty of f − f0 (Hz): √(now + base), NaN if unknown."""
         v = self.shift_variance(floor_percent)
         return float('nan') if v is None else float(np.sqrt(v.total))
 
-    def significance_threshold_hz(self, alpha=1e-3, floor_percent=0.02):
-        """Smallest |f − f0| that is significant at level ``alpha``: the two-sided
-        prediction-interval test of a new window against the baseline mean, with a
-        Student t quantile on Welch–Satterthwaite's effective degrees of freedom,
+    def significance_threshold_hz(self, alpha: float = 1e-3,
+                                  floor_percent: float = 0.02) -> float:
+        """Return the smallest |f − f0| (Hz) that is significant at level ``alpha``.
+
+        The two-sided prediction-interval test of a new window against the baseline mean,
+        with a Student t quantile on Welch–Satterthwaite's effective degrees of freedom,
 
             t_{ν, 1−α/2} · √(now + base),
             ν = (now + base)² / ((data_now + data_base)² / ν_b)
@@ -171,7 +188,8 @@ class TrackedMode:
         (shift_variance; ν = ∞, the normal quantile, when s_b is not above its floor).
         The baseline's scatter s_b comes from n_eff ≈ 1.5 independent windows by default,
         so it is itself uncertain: when it dominates, ν is small and the quantile grows.
-        0 when nothing is known: then only the percentage threshold applies."""
+        0 when nothing is known: then only the percentage threshold applies.
+        """
         v = self.shift_variance(floor_percent)
         if v is None:
             return 0.0
@@ -179,39 +197,43 @@ class TrackedMode:
         return float(t_quantile(alpha, dof) * np.sqrt(v.total))
 
     @property
-    def stiffness_ratio(self):
+    def stiffness_ratio(self) -> float:
+        """(f/f0)², the stiffness relative to the baseline's."""
         return (self.freq_hz / self.baseline_hz) ** 2
 
 
 @dataclass
 class TrackReport:
     """The tracker's state after one window."""
+
     window: int
     baseline_ready: bool
-    modes: list            # TrackedMode, by index
-    new_modes: list        # TrackedMode flagged new in this report (still present)
-    unlinked: list         # identified modes not linked this window
-    split_modes: list = field(default_factory=list)   # new modes within the gate of a
+    modes: list[TrackedMode]       # by index
+    new_modes: list[TrackedMode]   # flagged new in this report (still present)
+    unlinked: list[Mode]           # identified modes not linked this window
+    split_modes: list[TrackedMode] = field(default_factory=list)   # new modes within the gate of a
     #                        baseline mode: a split of it, the ones that raise WARN
 
-    def stiffness_ratio_estimate(self):
-        """Median (f/f0)² over the seen baseline modes (NaN if none is seen)."""
+    def stiffness_ratio_estimate(self) -> float:
+        """Return the median (f/f0)² over the seen baseline modes (NaN if none is seen)."""
         r = [m.stiffness_ratio for m in self.modes
              if not m.is_new and np.isfinite(m.freq_hz)]
         # statistics.median: the same middle value as np.median, without numpy's ~30 us
         # per call on a handful of modes (every status of every node of a fleet asks)
         return float(statistics.median(r)) if r else float('nan')
 
-    def common_shift_percent(self, floor_percent=0.02):
-        """The shift common to the modes estimated in this window: the inverse-variance
-        weighted mean s of their shifts % (weights 1/(now + base) of
+    def common_shift_percent(self, floor_percent: float = 0.02) -> dict[str, Any] | None:
+        """Return the shift common to the modes estimated in this window.
+
+        The inverse-variance weighted mean s of their shifts % (weights 1/(now + base) of
         TrackedMode.shift_variance, in %²), with its variance split as that test splits
         it. A stiffness change of the whole structure moves every mode the same way
         (Rayleigh quotient: ω² ∝ k), so pooling the modes' shifts detects a change that
         each mode alone is too uncertain to show. Returns a dict: shift, now and base
         (%², the pooled window part and baseline-mean part) and terms, per mode
         (c² now_data, c² base_data, ν_b) with c the mode's normalised weight (for the
-        Welch–Satterthwaite degrees of freedom); None when no baseline mode is seen."""
+        Welch–Satterthwaite degrees of freedom); None when no baseline mode is seen.
+        """
         rows = []
         for m in self.modes:
             if m.is_new or m.missed or not np.isfinite(m.freq_hz):
@@ -231,13 +253,16 @@ class TrackReport:
                     base=float(np.dot(c * c, [r[2] for r in rows])),
                     terms=[(ci * ci * r[3], ci * ci * r[4], r[5]) for ci, r in zip(c, rows)])
 
-    def max_abs_shift_percent(self, alpha=None, floor_percent=0.02):
-        """Largest |shift %| of the seen baseline modes; with ``alpha``, only of the shifts
-        significant in the prediction-interval test (TrackedMode.significance_threshold_hz)
+    def max_abs_shift_percent(self, alpha: float | None = None,
+                              floor_percent: float = 0.02) -> float:
+        """Return the largest |shift %| of the seen baseline modes.
+
+        With ``alpha``, only of the shifts significant in the prediction-interval test (TrackedMode.significance_threshold_hz)
         and estimated in this very window (a mode not seen keeps its last estimate, which
         must not count again: persistence needs fresh evidence in every window). The n
         modes tested in a window are one family: each is tested at α/n (Bonferroni), so
-        the chance that any healthy mode passes is at most α per window."""
+        the chance that any healthy mode passes is at most α per window.
+        """
         seen = [m for m in self.modes if not m.is_new and np.isfinite(m.freq_hz)]
         if alpha is not None:
             seen = [m for m in seen if m.missed == 0]
@@ -248,9 +273,11 @@ class TrackReport:
         return max(s) if s else 0.0
 
 
-def _new_modes(tracks):
-    """The tracks that are new modes seen now: not in the baseline, not a healthy mode
-    the baseline missed."""
+def _new_modes(tracks: Iterable[TrackedMode]) -> list[TrackedMode]:
+    """Return the tracks that are new modes seen now.
+
+    Not in the baseline, not a healthy mode the baseline missed.
+    """
     return [t for t in tracks if t.is_new and not t.missed_by_baseline
             and np.isfinite(t.freq_hz)]
 
@@ -275,10 +302,12 @@ class ModeTracker:
         ones (TrackedMode.shift_variance); 1 = disjoint windows.
     """
 
-    def __init__(self, gate=0.15, mac_weight=1.0, min_mac=0.5, baseline_windows=5,
-                 min_presence=0.6, new_mode_windows=3, max_missed=3, baseline_hz=None,
-                 shape_smoothing=0.3, same_mode_percent=0.5, hops_per_window=1.0,
-                 confirm_windows=0):
+    def __init__(self, gate: float = 0.15, mac_weight: float = 1.0, min_mac: float = 0.5,
+                 baseline_windows: int = 5, min_presence: float = 0.6,
+                 new_mode_windows: int = 3, max_missed: int = 3,
+                 baseline_hz: Iterable[float] | None = None, shape_smoothing: float = 0.3,
+                 same_mode_percent: float = 0.5, hops_per_window: float = 1.0,
+                 confirm_windows: float = 0) -> None:
         self.gate = gate
         self.mac_weight = mac_weight
         self.min_mac = min_mac
@@ -295,15 +324,16 @@ class ModeTracker:
         self.model_baseline_hz = None if baseline_hz is None else list(baseline_hz)
         self.reset()
 
-    def reset(self, baseline_hz=None):
+    def reset(self, baseline_hz: Iterable[float] | None = None) -> None:
         """Forget the baseline; learn it again (or take ``baseline_hz``)."""
         if baseline_hz is not None:
             self.model_baseline_hz = list(baseline_hz)
         self.window = 0
-        self.tracks = []
-        self._candidates = []   # (freq_hz, count, mode) of unlinked modes after the baseline
-        self._learning = []     # per-window identified modes while learning
-        self._known = []        # modes seen while learning, too rarely for the baseline
+        self.tracks: list[TrackedMode] = []
+        # (freq_hz, count, mode) of unlinked modes after the baseline
+        self._candidates: list[tuple[float, int, Mode]] = []
+        self._learning: list[list[Mode]] = []   # per-window identified modes while learning
+        self._known: list[TrackedMode] = []     # modes seen while learning, too rarely for the baseline
         self.baseline_ready = False
         self._confirm_left = 0.0   # independent windows of the confirmation still to come
         if self.model_baseline_hz:
@@ -312,13 +342,14 @@ class ModeTracker:
             self.baseline_ready = True
 
     @property
-    def learning_windows(self):
+    def learning_windows(self) -> int:
         """Windows collected so far towards the baseline."""
         return len(self._learning)
 
     # -- linking ---------------------------------------------------------------------------
-    def link(self, tracks, modes):
-        """Assignment of modes to tracks: list of (track_pos, mode_pos)."""
+    def link(self, tracks: Sequence[TrackedMode],
+             modes: Sequence[Mode]) -> list[tuple[int, int]]:
+        """Assign modes to tracks: list of (track_pos, mode_pos)."""
         if not tracks or not modes:
             return []
         big = 1e6
@@ -339,7 +370,8 @@ class ModeTracker:
         rows, cols = linear_sum_assignment(C)
         return [(r, c) for r, c in zip(rows, cols) if C[r, c] < big]
 
-    def _apply(self, track, mode):
+    def _apply(self, track: TrackedMode, mode: Mode) -> None:
+        assert mode.subspace is not None   # Mode.__post_init__ always sets it
         track.freq_hz = mode.freq_hz
         track.damping_ratio = mode.damping_ratio
         track.freq_std_hz = getattr(mode, 'freq_std_hz', float('nan'))
@@ -372,10 +404,12 @@ class ModeTracker:
             track.subspace = mode.subspace.copy()
 
     # -- one window ------------------------------------------------------------------------
-    def update(self, modes, healthy=True):
-        """Feed the modes identified in one window; returns a TrackReport. ``healthy``:
-        nothing else is raised (a mode first seen then, while the baseline is being
-        confirmed, is one the baseline missed)."""
+    def update(self, modes: Iterable[Mode], healthy: bool = True) -> TrackReport:
+        """Feed the modes identified in one window; returns a TrackReport.
+
+        ``healthy``: nothing else is raised (a mode first seen then, while the baseline
+        is being confirmed, is one the baseline missed).
+        """
         self.window += 1
         modes = sorted(modes, key=lambda m: m.freq_hz)
         if not self.baseline_ready:
@@ -403,16 +437,16 @@ class ModeTracker:
         return TrackReport(self.window, True, snap, new, unlinked,
                            [t for t in new if self._near_baseline_mode(t.freq_hz)])
 
-    def report(self):
-        """The current state as a TrackReport, without feeding a window."""
+    def report(self) -> TrackReport:
+        """Return the current state as a TrackReport, without feeding a window."""
         snap = self._snapshot()
         return TrackReport(self.window, self.baseline_ready, snap, _new_modes(snap), [])
 
-    def _snapshot(self):
-        """Copies of the tracks as they are now (later windows must not change a report)."""
+    def _snapshot(self) -> list[TrackedMode]:
+        """Return copies of the tracks as they are now (later windows must not change a report)."""
         return [copy.copy(t) for t in self.tracks]
 
-    def _learn_step(self, modes):
+    def _learn_step(self, modes: Sequence[Mode]) -> None:
         """While learning: provisional tracks follow the modes (so shapes are known)."""
         links = self.link(self.tracks, modes)
         used = {b for _, b in links}
@@ -424,7 +458,7 @@ class ModeTracker:
                 self._apply(t, m)
                 self.tracks.append(t)
 
-    def _finish_baseline(self):
+    def _finish_baseline(self) -> None:
         n = len(self._learning)
         often = [len(t.history[-n:]) >= self.min_presence * n for t in self.tracks]
         if not any(often):
@@ -432,7 +466,7 @@ class ModeTracker:
             # holding no mode is none; keep learning over the latest n windows
             self._learning.pop(0)
             return
-        keep = []
+        keep: list[TrackedMode] = []
         for t, enough in zip(self.tracks, often):
             seen = t.history[-n:]
             if enough or len(seen) >= 2:
@@ -446,9 +480,11 @@ class ModeTracker:
         self._learning = []
         self._confirm_left = self.confirm_windows
 
-    def _learnt(self, t, seen, stds):
-        """Baseline of track ``t`` from its estimates ``seen`` in the learning windows
-        (their own uncertainties ``stds``): median, sample std, independent windows."""
+    def _learnt(self, t: TrackedMode, seen: Sequence[float], stds: Sequence[float]) -> None:
+        """Set the baseline of track ``t`` from its estimates ``seen`` in the learning windows.
+
+        Their own uncertainties are ``stds``: median, sample std, independent windows.
+        """
         n = len(seen)
         t.baseline_hz = float(np.median(seen))
         t.baseline_n = n
@@ -459,10 +495,12 @@ class ModeTracker:
         t.baseline_freq_std_hz = float(np.sqrt(np.mean(s * s))) if len(s) else float('nan')
         t.baseline_subspace = None if t.subspace is None else t.subspace.copy()
 
-    def _moving_copy(self, mode, min_mac=0.8):
-        """True if ``mode`` has the shape of a tracked mode within the gate: the same mode
-        caught mid-step (a window holding data from before and after a change shows it
-        twice), not a new one."""
+    def _moving_copy(self, mode: Mode, min_mac: float = 0.8) -> bool:
+        """Tell whether ``mode`` has the shape of a tracked mode within the gate.
+
+        The same mode caught mid-step (a window holding data from before and after a
+        change shows it twice), not a new one.
+        """
         for t in self.tracks:
             ref = t.freq_hz if np.isfinite(t.freq_hz) else t.baseline_hz
             if t.subspace is None or abs(mode.freq_hz - ref) > self.gate * ref:
@@ -472,21 +510,27 @@ class ModeTracker:
                 return True
         return False
 
-    def _near_baseline_mode(self, freq_hz):
-        """Within the linking gate of a baseline mode still being seen: a split of that
-        mode (the crack that makes one of a repeated pair visible), not merely a mode the
-        baseline never resolved, nor one near a baseline pole never seen again (noise)."""
+    def _near_baseline_mode(self, freq_hz: float) -> bool:
+        """Tell whether within the linking gate of a baseline mode still being seen.
+
+        A split of that mode (the crack that makes one of a repeated pair visible), not
+        merely a mode the baseline never resolved, nor one near a baseline pole never
+        seen again (noise).
+        """
         return any(not t.is_new and t.missed <= self.max_missed and
                    abs(freq_hz - t.baseline_hz) <= self.gate * t.baseline_hz
                    for t in self.tracks)
 
-    def _matches_baseline(self, freq_hz):
-        """A baseline mode at this frequency (within same_mode_percent, or not significantly
+    def _matches_baseline(self, freq_hz: float) -> bool:
+        """Tell whether a baseline mode is at this frequency.
+
+        A baseline mode at this frequency (within same_mode_percent, or not significantly
         apart from it, within its half-power bandwidth): a second estimate of that mode,
         e.g. both members of a repeated pair resolved in one window, never a new mode.
         Beyond the bandwidth (2ζ, at least 1 %) it is another mode, however uncertain the
         baseline: a baseline from n_eff ~ 1.5 windows had a threshold of 9 Hz at 16 Hz
-        (Student t on a fraction of a degree of freedom) and hid a mode 9 % below it."""
+        (Student t on a fraction of a degree of freedom) and hid a mode 9 % below it.
+        """
         for t in self.tracks:
             if t.is_new:
                 continue
@@ -498,9 +542,11 @@ class ModeTracker:
                 return True
         return False
 
-    def _update_candidates(self, unlinked, missed=False):
-        """Unlinked modes seen in ``new_mode_windows`` consecutive windows become tracks:
-        new ones, or (``missed``) modes the baseline missed."""
+    def _update_candidates(self, unlinked: Iterable[Mode], missed: bool = False) -> None:
+        """Make tracks of the unlinked modes seen in ``new_mode_windows`` consecutive windows.
+
+        New ones, or (``missed``) modes the baseline missed.
+        """
         nxt = []
         for m in unlinked:
             if self._matches_baseline(m.freq_hz):
