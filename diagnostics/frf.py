@@ -14,16 +14,26 @@ windows are cheap, and each sample is transformed once.
 with x the input and y a response (Bendat & Piersol, Random Data, ch. 9).
 """
 import functools
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.signal import get_window
+
+from cm_base.arrays import ComplexArray, FloatArray
+
+Bins = slice | Sequence[int] | NDArray[np.intp]   # a selection of frequency lines
 
 
 @functools.lru_cache(maxsize=None)
-def _triangle_index(n):
-    """Element (i, j) of an n×n Hermitian matrix -> its index in the packed upper
-    triangle (numpy.triu_indices order), and whether it is the conjugate of the stored
-    one (below the diagonal: G_ji = conj G_ij). Read-only: shared by every spectra."""
+def _triangle_index(n: int) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """Map element (i, j) of an n×n Hermitian matrix to its index in the packed triangle.
+
+    The upper triangle in numpy.triu_indices order, and whether it is the conjugate of
+    the stored one (below the diagonal: G_ji = conj G_ij). Read-only: shared by every
+    spectra.
+    """
     iu = np.triu_indices(n)
     k = np.empty((n, n), dtype=np.intp)
     k[iu] = k[iu[::-1]] = np.arange(len(iu[0]))
@@ -33,12 +43,15 @@ def _triangle_index(n):
 
 
 @functools.lru_cache(maxsize=16)
-def _window_and_lag(window, nperseg, nfft):
-    """The segment's data window (periodic, as scipy.signal.welch) and its expected
-    lag-product taper Σ w[n] w[n+τ] / Σ w², zero-padded to nfft (circular wrap-around
-    is absent when nfft ≥ 2·nperseg; small for lags ≪ nperseg). Made once per shape and
-    read-only: np.correlate of an 8192-point window is O(n²), 7 ms of the 9.5 ms a
-    monitor took to build, and a fleet's monitors are all built at their first block."""
+def _window_and_lag(window: str, nperseg: int, nfft: int) -> tuple[FloatArray, FloatArray]:
+    """Return the segment's data window and its expected lag-product taper.
+
+    The window is periodic, as scipy.signal.welch; the taper Σ w[n] w[n+τ] / Σ w²,
+    zero-padded to nfft (circular wrap-around is absent when nfft ≥ 2·nperseg; small
+    for lags ≪ nperseg). Made once per shape and read-only: np.correlate of a long
+    window is O(n²), most of a monitor's construction, and a fleet's monitors are all
+    built at their first block.
+    """
     w = get_window(window, nperseg)
     lw = np.correlate(w, w, 'full')[nperseg - 1:]
     lag = np.concatenate([lw / lw[0], np.zeros(nfft - nperseg)])
@@ -47,8 +60,11 @@ def _window_and_lag(window, nperseg, nfft):
 
 
 class SampleOverflowError(ValueError):
-    """Finite samples whose cross-spectra overflow the sums: the accumulator refused them
-    before any state changed (the caller may skip them and go on)."""
+    """Finite samples whose cross-spectra overflow the sums.
+
+    The accumulator refused them before any state changed (the caller may skip them and
+    go on).
+    """
 
 
 class CrossSpectra:
@@ -63,7 +79,12 @@ class CrossSpectra:
     6 channels, and a window's result needs no full matrix unless it is published).
     """
 
-    def __init__(self, freqs_hz, G, n_avg, nfft, sample_rate_hz, lag_window):
+    _G: ComplexArray | None
+    _packed: Any   # (lines, packed triangle) complex, or None once _G is given
+
+    def __init__(self, freqs_hz: NDArray[np.floating[Any]],
+                 G: ComplexArray | tuple[ComplexArray, int],
+                 n_avg: int, nfft: int, sample_rate_hz: float, lag_window: FloatArray) -> None:
         self.freqs_hz = freqs_hz
         self.n_avg, self.nfft, self.sample_rate_hz = n_avg, nfft, sample_rate_hz
         self.lag_window = lag_window  # normalised linear autocorrelation of the data window
@@ -78,7 +99,8 @@ class CrossSpectra:
         self._k, self._lower = _triangle_index(n)
 
     @property
-    def G(self):
+    def G(self) -> ComplexArray:
+        """The full matrix, shape (n_freq, n, n), formed on first use."""
         if self._G is None:
             p = self._packed
             both = np.concatenate([p, np.conj(p)], axis=1)
@@ -87,53 +109,61 @@ class CrossSpectra:
                                                           self.n_channels)
         return self._G
 
-    def entries(self, rows, cols, bins=slice(None)):
-        """G[bins][:, rows][:, :, cols]: (n_bins, len(rows), len(cols)), from the packed
-        triangle when the full matrix was not formed."""
+    def entries(self, rows: Iterable[int], cols: Iterable[int],
+                bins: Bins = slice(None)) -> ComplexArray:
+        """Return G[bins][:, rows][:, :, cols], shape (n_bins, len(rows), len(cols)).
+
+        From the packed triangle when the full matrix was not formed.
+        """
         rows, cols = list(rows), list(cols)
         if self._G is not None:
             return self._G[bins][:, rows][:, :, cols]
         ix = np.ix_(rows, cols)
-        v = self._packed[bins][:, self._k[ix]]
+        v: ComplexArray = self._packed[bins][:, self._k[ix]]
         low = self._lower[ix]
         if low.any():
             v = np.where(low, np.conj(v), v)
         return v
 
-    def h1(self, inp, outs):
-        """H1 = G_yx / G_xx for each response index in ``outs``: (n_freq, n_out) complex."""
+    def h1(self, inp: int, outs: Sequence[int]) -> ComplexArray:
+        """Return H1 = G_yx / G_xx for each response index in ``outs``: (n_freq, n_out)."""
         return self.entries(outs, [inp])[:, :, 0] / self.auto([inp])
 
-    def h2(self, inp, outs):
-        """H2 = G_yy / G_xy: (n_freq, n_out) complex (biased by output noise, not by input noise)."""
+    def h2(self, inp: int, outs: Sequence[int]) -> ComplexArray:
+        """Return H2 = G_yy / G_xy: (n_freq, n_out) (biased by output noise, not input noise)."""
         gyy = self.auto(outs)
         return gyy / self.entries([inp], outs)[:, 0, :]
 
-    def coherence(self, inp, outs):
-        """Ordinary coherence γ² = |G_yx|² / (G_xx G_yy), in [0, 1]: (n_freq, n_out)."""
+    def coherence(self, inp: int, outs: Sequence[int]) -> FloatArray:
+        """Return the ordinary coherence γ² = |G_yx|² / (G_xx G_yy) in [0, 1]: (n_freq, n_out)."""
         gxx = self.auto([inp])
         gyy = self.auto(outs)
         with np.errstate(invalid='ignore', divide='ignore'):
             c = np.abs(self.entries(outs, [inp])[:, :, 0]) ** 2 / (gxx * gyy)
         return np.nan_to_num(c, nan=0.0)
 
-    def auto(self, idx, bins=slice(None)):
-        """Auto-spectra G_ii (real) of channels ``idx``: (n_bins, len(idx))."""
+    def auto(self, idx: Iterable[int], bins: Bins = slice(None)) -> FloatArray:
+        """Return the auto-spectra G_ii (real) of channels ``idx``: (n_bins, len(idx))."""
         idx = list(idx)
         if self._G is not None:
             return np.real(self._G[bins][:, idx, idx])
         return np.real(self._packed[bins][:, self._k[idx, idx]])
 
-    def frf(self, inps, outs, bins=slice(None)):
-        """H1 FRFs of several inputs, H = G_yx G_xx⁻¹ (Bendat & Piersol, Random Data, ch. 7:
+    def frf(self, inps: Sequence[int], outs: Sequence[int],
+            bins: Bins = slice(None)) -> tuple[NDArray[np.complexfloating[Any, Any]], FloatArray]:
+        """Return the H1 FRFs of several inputs and the multiple coherences.
+
+        H = G_yx G_xx⁻¹ (Bendat & Piersol, Random Data, ch. 7:
         the least-squares FRF matrix of a multiple-input system; with one input it is
         G_yx/G_xx), and the multiple coherence of each response on all the inputs,
         γ²_y:x = Re(H G_xy)/G_yy in [0, 1]. Returns H (n_freq, n_out, n_in) and γ²
         (n_freq, n_out) at ``bins``. Inputs that are coherent with each other make G_xx
-        singular: a tiny ridge (1e-10 of its trace) keeps the solve defined there."""
+        singular: a tiny ridge (1e-10 of its trace) keeps the solve defined there.
+        """
         inps, outs = list(inps), list(outs)
         gyx = self.entries(outs, inps, bins)
         gyy = self.auto(outs, bins)
+        H: NDArray[np.complexfloating[Any, Any]]
         if len(inps) == 1:
             H = gyx / self.auto(inps, bins)[:, :, None]
         else:
@@ -148,8 +178,9 @@ class CrossSpectra:
             coh = np.real(np.sum(H * np.conj(gyx), axis=2)) / gyy
         return H, np.clip(np.nan_to_num(coh, nan=0.0), 0.0, 1.0)
 
-    def correlation(self, idx, n_lags, decimation):
-        """Output correlations R_ij(τ) = E[y_i(t+τ) y_j(t)] at τ = m·decimation/fs, m < n_lags.
+    def correlation(self, idx: Sequence[int], n_lags: int,
+                    decimation: int) -> tuple[FloatArray, float]:
+        """Return the output correlations R_ij(τ) = E[y_i(t+τ) y_j(t)] at τ = m·decimation/fs, m < n_lags.
 
         Inverse FFT of the band [0, fs/(2·decimation)] of G (an ideal low-pass
         before decimation), divided by the data window's lag taper so the
@@ -185,8 +216,10 @@ class CrossSpectrumAccumulator:
     nfft : FFT length (zero padding), default nperseg.
     """
 
-    def __init__(self, n_channels, sample_rate_hz, nperseg=4096, overlap=0.5,
-                 max_frequency_hz=None, max_segments=512, window='hann', nfft=None):
+    def __init__(self, n_channels: int, sample_rate_hz: float, nperseg: int = 4096,
+                 overlap: float = 0.5, max_frequency_hz: float | None = None,
+                 max_segments: int = 512, window: str = 'hann',
+                 nfft: int | None = None) -> None:
         if nperseg < 8 or nperseg % 2:
             raise ValueError('nperseg must be an even number >= 8')
         if not 0.0 <= overlap < 1.0:
@@ -231,7 +264,7 @@ class CrossSpectrumAccumulator:
         self._based_at = 0           # segment count at the last re-basing
         # Stored in units of the first non-zero segment's largest product, so single
         # precision holds data of any physical unit (1e-20 m² or 1e20 Pa²) alike.
-        self._unit = None
+        self._unit: float | None = None
         self.n_segments = 0          # segments completed so far
         self.n_samples = 0           # samples consumed so far
         # samples of the partial segment, first _n_pending rows of _buf (appended to in
@@ -242,7 +275,8 @@ class CrossSpectrumAccumulator:
         self._t_pending = 0.0        # time (s) of the first pending sample
         self._seg_t_end = np.zeros(self.max_segments + 1)   # last sample time per segment
 
-    def reset(self):
+    def reset(self) -> None:
+        """Forget every sample and segment."""
         self.n_segments = 0
         self.n_samples = 0
         self._n_pending = 0
@@ -250,18 +284,24 @@ class CrossSpectrumAccumulator:
         self._based_at = 0
         self._unit = None
 
-    def drop_pending(self):
-        """A gap in the stream: drop the partial segment. Completed segments stay valid
-        (Welch averages need no contiguity between segments), so windows span the gap."""
+    def drop_pending(self) -> None:
+        """Drop the partial segment (a gap in the stream).
+
+        Completed segments stay valid (Welch averages need no contiguity between
+        segments), so windows span the gap.
+        """
         self._n_pending = 0
 
-    def samples_until(self, n_more):
-        """Samples still to add before ``n_more`` more segments are complete."""
+    def samples_until(self, n_more: int) -> int:
+        """Count the samples still to add before ``n_more`` more segments are complete."""
         return self.nperseg + (n_more - 1) * self.step - self._n_pending
 
-    def add(self, block, t_first_s=None):
-        """Append samples (n, n_channels) whose first one is at ``t_first_s`` (default:
-        right after the previous sample); returns the number of new segments completed."""
+    def add(self, block: ArrayLike, t_first_s: float | None = None) -> int:
+        """Append samples (n, n_channels) whose first one is at ``t_first_s`` (s).
+
+        ``t_first_s`` defaults to right after the previous sample; returns the number of
+        new segments completed.
+        """
         block = np.asarray(block, dtype=np.float64)
         if block.ndim != 2 or block.shape[1] != self.n_channels:
             raise ValueError(f'block shape {block.shape}, expected (n, {self.n_channels})')
@@ -344,18 +384,21 @@ class CrossSpectrumAccumulator:
         self._t_pending += consumed / self.sample_rate_hz
         return n_new
 
-    def segment_end_s(self, index):
-        """Time (s) of the last sample of segment ``index`` (0-based, still in the ring)."""
+    def segment_end_s(self, index: int) -> float:
+        """Return the time (s) of the last sample of segment ``index`` (0-based, still in the ring)."""
         return float(self._seg_t_end[(index + 1) % (self.max_segments + 1)])
 
-    def oldest_available(self):
-        """Index of the oldest segment a window may still start at."""
+    def oldest_available(self) -> int:
+        """Return the index of the oldest segment a window may still start at."""
         return max(0, self.n_segments - self.max_segments)
 
-    def segment_powers(self, start: int, stop: int, channels, lines: slice) -> np.ndarray:
-        """Each segment's own auto-spectrum in [start, stop) at ``lines`` (a slice) of
-        ``channels``: (segments, lines, channels), in the sums' unit (consecutive prefix
-        sums differ by one segment's products; the harmonic recogniser's envelope test)."""
+    def segment_powers(self, start: int, stop: int, channels: Iterable[int],
+                       lines: slice) -> FloatArray:
+        """Return each segment's own auto-spectrum in [start, stop) at ``lines`` of ``channels``.
+
+        Shape (segments, lines, channels), in the sums' unit (consecutive prefix sums
+        differ by one segment's products; the harmonic recogniser's envelope test).
+        """
         start = max(start, self.oldest_available())
         m = self.max_segments + 1
         diag = [int(np.flatnonzero((self._iu[0] == c) & (self._iu[1] == c))[0])
@@ -364,10 +407,14 @@ class CrossSpectrumAccumulator:
         cum = np.stack([self._cum[k % m, lines][:, diag].real for k in range(start, stop + 1)])
         return np.clip(np.diff(cum.astype(np.float64), axis=0), 0.0, None)
 
-    def spectra(self, start, stop=None, band_hz=None):
-        """Averaged CrossSpectra over segments [start, stop) (stop defaults to the newest);
-        with ``band_hz`` = (lo, hi) only the lines from lo to hi (FRF fits of a part of the
-        band; correlations need every line from 0 and refuse such spectra)."""
+    def spectra(self, start: int, stop: int | None = None,
+                band_hz: Sequence[float] | None = None) -> CrossSpectra:
+        """Return the averaged CrossSpectra over segments [start, stop).
+
+        ``stop`` defaults to the newest; with ``band_hz`` = (lo, hi) only the lines from
+        lo to hi (FRF fits of a part of the band; correlations need every line from 0 and
+        refuse such spectra).
+        """
         stop = self.n_segments if stop is None else stop
         start = max(start, self.oldest_available())
         if stop <= start:
@@ -383,7 +430,7 @@ class CrossSpectrumAccumulator:
                             self.nfft, self.sample_rate_hz, self.lag_window)
 
 
-def segments_for(duration_s, sample_rate_hz, nperseg, step):
-    """Welch segments of ``nperseg`` samples, ``step`` apart, within ``duration_s`` (≥ 1)."""
+def segments_for(duration_s: float, sample_rate_hz: float, nperseg: int, step: int) -> int:
+    """Count the Welch segments of ``nperseg`` samples, ``step`` apart, within ``duration_s`` (≥ 1)."""
     n = (duration_s * sample_rate_hz - nperseg) / step + 1
     return max(1, int(np.floor(n + 1e-9)))
