@@ -8,18 +8,21 @@ attribute (an rclpy QoSProfile, or anything shaped like one); turning the YAML b
 into rclpy profiles, and rosbag2's QoS choices, are on the node side:
 ``recording/ros_qos.py``.
 """
+from collections.abc import Sequence
+from typing import Any
+
 import yaml
 
 INFINITE_NS = 2 ** 63 - 1  # RMW_DURATION_INFINITE
 
 
-def _time_dict(duration):
+def _time_dict(duration: Any) -> dict[str, int]:
     ns = int(duration.nanoseconds) if duration is not None else 0
     return {'sec': ns // 10 ** 9, 'nsec': ns % 10 ** 9}
 
 
-def profile_to_dict(qos):
-    """One rclpy QoSProfile as rosbag2's v9 mapping."""
+def profile_to_dict(qos: Any) -> dict[str, Any]:
+    """Write one rclpy QoSProfile (or anything shaped like one) as rosbag2's v9 mapping."""
     return {
         'history': qos.history.name.lower(),
         'depth': int(qos.depth),
@@ -33,8 +36,8 @@ def profile_to_dict(qos):
     }
 
 
-def profiles_to_yaml(profiles):
-    """The ``offered_qos_profiles`` channel-metadata string for a list of QoSProfiles."""
+def profiles_to_yaml(profiles: Sequence[Any]) -> str:
+    """Write the ``offered_qos_profiles`` channel-metadata string for a list of QoSProfiles."""
     if not profiles:
         return ''
     return yaml.safe_dump([profile_to_dict(p) for p in profiles], sort_keys=False,

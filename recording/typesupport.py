@@ -9,6 +9,7 @@ import importlib
 import json
 import os
 import re
+from typing import Any
 
 from cm_base.rosenv import ensure_ament_prefix_path
 
@@ -29,40 +30,41 @@ class UnknownTypeError(LookupError):
     """A message type is not installed in this environment (one-line text)."""
 
 
-def split_type(type_name):
-    """``'pkg/msg/Type'`` or ``'pkg/Type'`` -> ``('pkg', 'msg', 'Type')``."""
+def split_type(type_name: str) -> tuple[str, str, str]:
+    """Split ``'pkg/msg/Type'`` or ``'pkg/Type'`` into ``('pkg', 'msg', 'Type')``."""
     parts = type_name.strip().split('/')
     if len(parts) == 2:
         return parts[0], 'msg', parts[1]
     if len(parts) == 3 and parts[1] in ('msg', 'srv', 'action'):
-        return tuple(parts)
+        return parts[0], parts[1], parts[2]
     raise UnknownTypeError(f'not a ROS message type name: {type_name!r}')
 
 
-def full_type_name(type_name):
+def full_type_name(type_name: str) -> str:
+    """Return the ``'pkg/msg/Type'`` form of a type name."""
     pkg, ns, name = split_type(type_name)
     return f'{pkg}/{ns}/{name}'
 
 
 @functools.lru_cache(maxsize=None)
-def message_class(type_name):
-    """The Python class of a message type, e.g. ``std_msgs/msg/Float64MultiArray``."""
+def message_class(type_name: str) -> type:
+    """Return the Python class of a message type, e.g. ``std_msgs/msg/Float64MultiArray``."""
     pkg, ns, name = split_type(type_name)
     try:
-        cls = getattr(importlib.import_module(f'{pkg}.{ns}'), name)
+        cls: type = getattr(importlib.import_module(f'{pkg}.{ns}'), name)
     except (ImportError, AttributeError):
         raise UnknownTypeError(f'message type {pkg}/{ns}/{name} is not installed here') from None
     return cls
 
 
-def type_name_of(msg_or_class):
-    """``'pkg/msg/Type'`` of a message instance or class."""
+def type_name_of(msg_or_class: Any) -> str:
+    """Return the ``'pkg/msg/Type'`` of a message instance or class."""
     cls = msg_or_class if isinstance(msg_or_class, type) else type(msg_or_class)
     pkg = cls.__module__.split('.')[0]
     return f'{pkg}/msg/{cls.__name__}'
 
 
-def _share_file(pkg, ns, name, ext):
+def _share_file(pkg: str, ns: str, name: str, ext: str) -> str:
     ensure_ament_prefix_path()
     from ament_index_python.packages import (PackageNotFoundError,
                                              get_package_share_directory)
@@ -76,8 +78,11 @@ def _share_file(pkg, ns, name, ext):
     return path
 
 
-def _msg_dependencies(text, pkg):
-    """Message types a .msg text refers to, as ``pkg/Type``, sorted (rosbag2 uses a std::set)."""
+def _msg_dependencies(text: str, pkg: str) -> list[str]:
+    """Return the message types a .msg text refers to, as ``pkg/Type``, sorted.
+
+    Sorted as rosbag2's std::set.
+    """
     deps = set()
     for match in _FIELD_TYPE.finditer(text):
         token = match.group(1)
@@ -88,15 +93,15 @@ def _msg_dependencies(text, pkg):
 
 
 @functools.lru_cache(maxsize=None)
-def message_definition(type_name):
-    """The ``ros2msg`` schema text rosbag2 stores for a type (ARCHITECTURE §8).
+def message_definition(type_name: str) -> str:
+    """Return the ``ros2msg`` schema text rosbag2 stores for a type (ARCHITECTURE §8).
 
     The type's .msg text, then for each dependency, depth-first and each only
     once: a newline, a line of 80 ``=``, ``MSG: pkg/Type``, and its .msg text.
     """
-    seen = set()
+    seen: set[str] = set()
 
-    def expand(pkg, ns, name):
+    def expand(pkg: str, ns: str, name: str) -> str:
         with open(_share_file(pkg, ns, name, '.msg'), encoding='utf-8') as f:
             text = f.read()
         out = [text]
@@ -113,8 +118,8 @@ def message_definition(type_name):
 
 
 @functools.lru_cache(maxsize=None)
-def type_hash(type_name):
-    """RIHS01 type hash of a type from its ``share/<pkg>/msg/<Type>.json`` ('' if absent)."""
+def type_hash(type_name: str) -> str:
+    """Return the RIHS01 type hash of a type from its ``share/<pkg>/msg/<Type>.json`` ('' if absent)."""
     full = full_type_name(type_name)
     pkg, ns, name = split_type(type_name)
     try:
@@ -124,5 +129,6 @@ def type_hash(type_name):
         return ''
     for entry in hashes:
         if entry.get('type_name') == full:
-            return entry.get('hash_string', '')
+            found: str = entry.get('hash_string', '')
+            return found
     return ''
