@@ -3,7 +3,13 @@
 All functions take plain arrays of one measurement window and return SI
 numbers (kB in MN/m as the industry quotes it).
 """
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+from cm_base.arrays import BoolArray, FloatArray, IntArray
+from compactor_sim.soil import SoilGrid
 
 
 TWO_PI = 2.0 * np.pi
@@ -15,8 +21,9 @@ MODES = ('contact', 'partial lift-off', 'double jump', 'chaotic')
 CONTACT, LIFTOFF, DOUBLE_JUMP, CHAOTIC = range(4)
 
 
-def whole_cycles(phase_rad, even=False):
-    """Boolean mask of the samples that cover whole exciter cycles, phase 2πk0 .. 2πk1.
+def whole_cycles(phase_rad: ArrayLike,
+                 even: bool = False) -> tuple[BoolArray, float, float] | None:
+    """Select the samples that cover whole exciter cycles, phase 2πk0 .. 2πk1.
 
     A roller's instrument analyses whole cycles of the eccentric; over a
     fraction of a cycle the harmonics leak into each other. ``even`` keeps an
@@ -32,8 +39,9 @@ def whole_cycles(phase_rad, even=False):
     return (ph >= k0 * TWO_PI - 1e-9) & (ph < k1 * TWO_PI - 1e-9), k0 * TWO_PI, k1 * TWO_PI
 
 
-def harmonic_amplitudes(accel_m_s2, phase_rad, orders=(1.0, 2.0)):
-    """Amplitudes (m/s²) of the drum acceleration at multiples of the exciter frequency.
+def harmonic_amplitudes(accel_m_s2: ArrayLike, phase_rad: ArrayLike,
+                        orders: Sequence[float] = (1.0, 2.0)) -> list[float]:
+    """Return the amplitudes (m/s²) of the drum acceleration at multiples of the exciter frequency.
 
     Synchronous demodulation with the exciter phase φ(t) over the whole
     exciter cycles in the window (an even number when an order is not an
@@ -62,8 +70,8 @@ def harmonic_amplitudes(accel_m_s2, phase_rad, orders=(1.0, 2.0)):
     return [2.0 * abs((w * a * np.exp(-1j * k * ph)).sum()) / sw for k in orders]
 
 
-def cmv(accel_m_s2, phase_rad):
-    """Compaction Meter Value CMV = 300·A(2f)/A(f) (Geodynamik), dimensionless.
+def cmv(accel_m_s2: ArrayLike, phase_rad: ArrayLike) -> float:
+    """Return the Compaction Meter Value CMV = 300·A(2f)/A(f) (Geodynamik), dimensionless.
 
     Rises as the ground stiffens and the drum starts to lift off: the contact
     force is clipped, which puts energy into the 2nd harmonic. Whole cycles only.
@@ -72,16 +80,21 @@ def cmv(accel_m_s2, phase_rad):
     return 300.0 * a2 / a1 if a1 > 0 else float('nan')
 
 
-def subharmonic_ratio(accel_m_s2, phase_rad):
-    """A(f/2)/A(f) over an even number of cycles: large when the drum jumps every other
-    cycle (double jump)."""
+def subharmonic_ratio(accel_m_s2: ArrayLike, phase_rad: ArrayLike) -> float:
+    """Return A(f/2)/A(f) over an even number of cycles.
+
+    Large when the drum jumps every other cycle (double jump).
+    """
     a_half, a1 = harmonic_amplitudes(accel_m_s2, phase_rad, (0.5, 1.0))
     return a_half / a1 if a1 > 0 else float('nan')
 
 
-def impacts(drum_z_m, contact_force_n, phase_rad):
-    """The drum's impacts in a window: one per deflection peak, as a roller's instrument
-    reads kB at maximum deflection (Ammann ACE).
+def impacts(drum_z_m: ArrayLike, contact_force_n: ArrayLike,
+            phase_rad: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Find the drum's impacts in a window.
+
+    One per deflection peak, as a roller's instrument reads kB at maximum deflection
+    (Ammann ACE).
 
     Peaks are the local maxima of the drum deflection z at least half an
     exciter cycle apart (in double jump the drum strikes every other cycle;
@@ -103,7 +116,10 @@ def impacts(drum_z_m, contact_force_n, phase_rad):
         return empty
     per_cycle = TWO_PI * (z.size - 1) / (ph[-1] - ph[0])
     peaks, _ = find_peaks(z, distance=max(1, int(0.5 * per_cycle)))
-    kb, fpk, spacing, deflection = [], [], [], []
+    kb: list[float] = []
+    fpk: list[float] = []
+    spacing: list[float] = []
+    deflection: list[float] = []
     for p0, p1 in zip(peaks[:-1], peaks[1:]):
         lo = p0 + int(np.argmin(z[p0:p1 + 1]))
         air = np.flatnonzero(f[lo:p1] <= 0.0)
@@ -118,8 +134,9 @@ def impacts(drum_z_m, contact_force_n, phase_rad):
     return np.array(kb), np.array(fpk), np.array(spacing), np.array(deflection)
 
 
-def operating_mode(drum_z_m, contact_force_n, phase_rad):
-    """Operating mode of the drum over a window (index into MODES).
+def operating_mode(drum_z_m: ArrayLike, contact_force_n: ArrayLike,
+                   phase_rad: ArrayLike) -> int:
+    """Classify the operating mode of the drum over a window (index into MODES).
 
     contact: the drum never leaves the ground. Otherwise, from the impacts:
     partial lift-off: one impact per exciter cycle, all alike (peak forces
@@ -149,53 +166,72 @@ def operating_mode(drum_z_m, contact_force_n, phase_rad):
     return CHAOTIC
 
 
-def drum_stiffness_mn_m(drum_z_m, contact_force_n, phase_rad):
-    """kB (MN/m) of a window from its impacts (see ``impacts``): the least-squares secant
-    through them, k = Σ ΔF·Δz / Σ Δz², so the deep impacts that carry the load count most
-    and the glancing ones of double jump or chaos (small Δz, read off a ground still
-    moving) barely. NaN if no impact gives a value."""
+def drum_stiffness_mn_m(drum_z_m: ArrayLike, contact_force_n: ArrayLike,
+                        phase_rad: ArrayLike) -> float:
+    """Return kB (MN/m) of a window from its impacts (see ``impacts``).
+
+    The least-squares secant through them, k = Σ ΔF·Δz / Σ Δz², so the deep impacts
+    that carry the load count most and the glancing ones of double jump or chaos (small
+    Δz, read off a ground still moving) barely. NaN if no impact gives a value.
+    """
     kb, _, _, dz = impacts(drum_z_m, contact_force_n, phase_rad)
     if not kb.size:
         return float('nan')
     return float(np.sum(kb * dz * dz) / np.sum(dz * dz))
 
 
-def bs5228_roller_ppv_mm_s(amplitude_mm, distance_m, k_s=75.0, drum_width_m=2.0, drums=1):
-    """Resultant PPV (mm/s) that BS 5228-2 predicts for a steady vibratory roller (after
-    Hiller & Crabb 2000, TRL 429): k_s·√(n/(n+1))·√(A/(x + L)^1.5).
+def bs5228_roller_ppv_mm_s(amplitude_mm: float | FloatArray, distance_m: float | FloatArray,
+                           k_s: float = 75.0, drum_width_m: float = 2.0,
+                           drums: int = 1) -> float | FloatArray:
+    """Predict the resultant PPV (mm/s) of BS 5228-2 for a steady vibratory roller.
+
+    After Hiller & Crabb 2000, TRL 429: k_s·√(n/(n+1))·√(A/(x + L)^1.5).
 
     Parameters
     ----------
-    amplitude_mm : nominal drum amplitude A (mm)
-    distance_m : distance x from the drum (m)
-    k_s : 75 for the 50 % exceedance curve, 276 for 5 %
-    drum_width_m : drum width L (m)
-    drums : number n of vibrating drums
+    amplitude_mm : float or array_like
+        Nominal drum amplitude A (mm).
+    distance_m : float or array_like
+        Distance x from the drum (m).
+    k_s : float
+        75 for the 50 % exceedance curve, 276 for 5 %.
+    drum_width_m : float
+        Drum width L (m).
+    drums : int
+        Number n of vibrating drums.
+
+    Returns
+    -------
+    float or ndarray
+        The PPV (mm/s), broadcast over the inputs.
     """
-    return k_s * np.sqrt(drums / (drums + 1.0)) * np.sqrt(
+    ppv: float | FloatArray = k_s * np.sqrt(drums / (drums + 1.0)) * np.sqrt(
         amplitude_mm / (distance_m + drum_width_m) ** 1.5)
+    return ppv
 
 
-def liftoff_fraction(contact_force_n):
-    """Share of the window (0..1) during which the drum is off the ground."""
+def liftoff_fraction(contact_force_n: ArrayLike) -> float:
+    """Return the share of the window (0..1) during which the drum is off the ground."""
     f = np.asarray(contact_force_n, dtype=float)
     return float(np.mean(f <= 0.0)) if f.size else float('nan')
 
 
-def track_degree_of_compaction(grid, x_from_m, x_to_m, depth_m):
-    """Mean ρ/ρ_max of the cells under the track (columns in [x_from, x_to], rows above depth)."""
+def track_degree_of_compaction(grid: SoilGrid, x_from_m: float, x_to_m: float,
+                               depth_m: float) -> float:
+    """Return the mean ρ/ρ_max of the cells under the track (columns in [x_from, x_to], rows above depth)."""
     cols = _track_columns(grid, x_from_m, x_to_m)
     rows = max(1, int(round(depth_m / grid.dz_m)))
     return float(grid.degree_of_compaction()[:rows, cols].mean())
 
 
-def column_degree_of_compaction(grid, depth_m):
-    """ρ/ρ_max averaged over the lift (rows above depth) for every column."""
+def column_degree_of_compaction(grid: SoilGrid, depth_m: float) -> FloatArray:
+    """Return ρ/ρ_max averaged over the lift (rows above depth) for every column."""
     rows = max(1, int(round(depth_m / grid.dz_m)))
-    return grid.degree_of_compaction()[:rows, :].mean(axis=0)
+    doc: FloatArray = grid.degree_of_compaction()[:rows, :].mean(axis=0)
+    return doc
 
 
-def _track_columns(grid, x_from_m, x_to_m):
+def _track_columns(grid: SoilGrid, x_from_m: float, x_to_m: float) -> IntArray:
     xc = (np.arange(grid.nx) + 0.5) * grid.dx_m
     cols = np.nonzero((xc >= x_from_m) & (xc <= x_to_m))[0]
     if cols.size == 0:

@@ -73,6 +73,8 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from cm_base.arrays import FloatArray
+
 G_M_S2 = 9.81
 # Contact of drum or plate with the ground, properties of the ground (not of the grid):
 # a skin of this depth at the densest top modulus (k_s = E_dense/skin, Pa/m), through
@@ -926,8 +928,8 @@ class SoilGrid:
         """Permanent settlement per column (m) from mass conservation: Σ (h0 − h)."""
         return (self.height0_m - self.heights_m()).sum(axis=0)
 
-    def degree_of_compaction(self):
-        """ρ/ρ_max per cell (dimensionless)."""
+    def degree_of_compaction(self) -> FloatArray:
+        """Return ρ/ρ_max per cell (dimensionless), shape (nz, nx)."""
         return self.rho / self.params.rho_max_kg_m3
 
     def stored_energy_j(self):
