@@ -1,24 +1,35 @@
-"""Talking to other nodes from a tool or a test: local-only DDS, and parameters set
-through a node's own services (what `ros2 param set` does; ros2cli is not installable here)."""
+"""Talking to other nodes from a tool or a test.
+
+Local-only DDS, and parameters set through a node's own services (what `ros2 param set`
+does; ros2cli is not installable here).
+"""
 import os
 import random
 import time
+from collections.abc import Iterable, Mapping, MutableMapping
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:   # rclpy is imported where a node runs, not with this module
+    from rclpy.node import Node
+
+Results = list[tuple[bool, str]]   # (successful, reason) per parameter
 
 
-def local_dds_env(env=None):
-    """DDS on this machine only, on a random domain unless one is chosen (ARCHITECTURE §3).
+def local_dds_env(env: Mapping[str, str] | None = None) -> MutableMapping[str, str]:
+    """Keep DDS on this machine, on a random domain unless one is chosen (ARCHITECTURE §3).
 
     With ``env`` None, updates ``os.environ`` (this process and its children);
     otherwise returns an updated copy of ``env``.
     """
-    target = os.environ if env is None else dict(env)
+    target: MutableMapping[str, str] = os.environ if env is None else dict(env)
     target.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if not target.get('ROS_DOMAIN_ID'):
         target['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))
     return target
 
 
-def set_remote_parameters(node, target, values, atomic=False, timeout_s=30.0):
+def set_remote_parameters(node: 'Node', target: str, values: Mapping[str, Any],
+                          atomic: bool = False, timeout_s: float = 30.0) -> Results:
     """Set parameters of another node through its rcl_interfaces service.
 
     ``target`` is the node name ('gearbox_sim' or '/ns/gearbox_sim'); ``values``
@@ -33,17 +44,24 @@ def set_remote_parameters(node, target, values, atomic=False, timeout_s=30.0):
     return out
 
 
-def set_parameters_of_many(node, targets, values, atomic=False, timeout_s=30.0):
-    """``set_remote_parameters`` on several nodes at once: every request is sent before
-    any answer is awaited, so 100 nodes change within one round trip instead of one
-    after the other. Returns {target: [(successful, reason)] or a TimeoutError}."""
+def set_parameters_of_many(node: 'Node', targets: Iterable[str], values: Mapping[str, Any],
+                           atomic: bool = False,
+                           timeout_s: float = 30.0) -> dict[str, Results | TimeoutError]:
+    """Run ``set_remote_parameters`` on several nodes at once.
+
+    Every request is sent before any answer is awaited, so many nodes change within
+    one round trip instead of one after the other. Returns {target: [(successful,
+    reason)] or a TimeoutError}.
+    """
     from rcl_interfaces.srv import SetParameters, SetParametersAtomically
     from rclpy.parameter import Parameter
     srv, service = ((SetParametersAtomically, 'set_parameters_atomically') if atomic
                     else (SetParameters, 'set_parameters'))
     msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
     end = time.monotonic() + timeout_s
-    clients, futures, out = {}, {}, {}
+    clients: dict[str, Any] = {}
+    futures: dict[str, tuple[str, Any]] = {}
+    out: dict[str, Results | TimeoutError] = {}
     try:
         for target in targets:
             name = target if target.startswith('/') else '/' + target
@@ -67,7 +85,7 @@ def set_parameters_of_many(node, targets, values, atomic=False, timeout_s=30.0):
     return out
 
 
-def _folded(results):
+def _folded(results: Results | TimeoutError) -> tuple[bool, str]:
     """[(successful, reason)] or a TimeoutError -> (ok, reasons joined)."""
     if isinstance(results, TimeoutError):
         return False, str(results)
@@ -75,21 +93,27 @@ def _folded(results):
     return (not bad), '; '.join(bad)
 
 
-def try_set_parameters(node, target, values, timeout_s=10.0):
-    """set_remote_parameters folded to ``(ok, reason)``: a timeout or any refusal is
-    ``False`` with the reasons joined."""
+def try_set_parameters(node: 'Node', target: str, values: Mapping[str, Any],
+                       timeout_s: float = 10.0) -> tuple[bool, str]:
+    """Run set_remote_parameters folded to ``(ok, reason)``.
+
+    A timeout or any refusal is ``False`` with the reasons joined.
+    """
     return try_set_parameters_of_many(node, [target], values, timeout_s)[target]
 
 
-def try_set_parameters_of_many(node, targets, values, timeout_s=10.0):
-    """set_parameters_of_many folded per target to ``(ok, reason)``."""
+def try_set_parameters_of_many(node: 'Node', targets: Iterable[str], values: Mapping[str, Any],
+                               timeout_s: float = 10.0) -> dict[str, tuple[bool, str]]:
+    """Run set_parameters_of_many folded per target to ``(ok, reason)``."""
     return {t: _folded(r) for t, r in
             set_parameters_of_many(node, targets, values, timeout_s=timeout_s).items()}
 
 
-def call_service(node, srv_type, name, request, timeout_s=30.0, attempt_s=5.0):
-    """Call the service ``name`` of another node with an idempotent ``request`` (a query:
-    GetParameters, DescribeParameters, GetState) and return its response.
+def call_service(node: 'Node', srv_type: Any, name: str, request: Any, timeout_s: float = 30.0,
+                 attempt_s: float = 5.0) -> Any:
+    """Call the service ``name`` of another node with an idempotent ``request``; return the answer.
+
+    A query: GetParameters, DescribeParameters, GetState.
 
     ``node`` must be spun by an executor on another thread. A request unanswered after
     ``attempt_s`` is sent again: a service may take a request before its reply path to a
