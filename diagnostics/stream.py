@@ -24,9 +24,12 @@ blocks before it were refused and counted).
 """
 import collections
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from cm_base.arrays import FloatArray
 
 RESTART_JUMP_S = 1.0      # time going back further than this (and out of the recent
 #                           blocks) is a new stream, not bad input
@@ -38,10 +41,12 @@ RATE_CONFIRM_S = 1.0      # ... covering at least this much stream (s)
 GAP_STEP_FACTOR = 1.5     # a step longer than this many median steps is a gap
 
 
-def gap_free_pieces(t: np.ndarray) -> list:
-    """[(start, stop)] index ranges of ``t`` (s, increasing) between its gaps: steps
-    longer than GAP_STEP_FACTOR times the median step (a batch of JointState samples
-    may miss some)."""
+def gap_free_pieces(t: FloatArray) -> list[tuple[int, int]]:
+    """Return the [(start, stop)] index ranges of ``t`` (s, increasing) between its gaps.
+
+    Gaps are steps longer than GAP_STEP_FACTOR times the median step (a batch of
+    JointState samples may miss some).
+    """
     if len(t) <= 2:
         return [(0, len(t))]
     d = np.diff(t)
@@ -49,20 +54,26 @@ def gap_free_pieces(t: np.ndarray) -> list:
     return list(zip([0] + cut, cut + [len(t)]))
 
 
-def block_rate_hz(t: np.ndarray, min_steps: int = MIN_RATE_STEPS) -> Optional[float]:
-    """Sample rate (Hz) of a block's longest gap-free piece, None with fewer than
-    ``min_steps`` steps in it. From the piece's span, not a median of steps: epoch
+def block_rate_hz(t: FloatArray, min_steps: int = MIN_RATE_STEPS) -> Optional[float]:
+    """Return the sample rate (Hz) of a block's longest gap-free piece.
+
+    None with fewer than ``min_steps`` steps in it. From the piece's span, not a median of steps: epoch
     stamps (~1e9 s) carry only ~2e-7 s resolution, 0.1 % of one 5 kHz step but 1e-5
-    over 100 steps."""
+    over 100 steps.
+    """
     a, b = max(gap_free_pieces(t), key=lambda p: p[1] - p[0])
     if b - a - 1 < max(1, min_steps):
         return None
-    return (b - a - 1) / float(t[b - 1] - t[a])
+    rate: float = (b - a - 1) / float(t[b - 1] - t[a])
+    return rate
 
 
-def fill_channel_gaps(block: np.ndarray, last_row: Optional[np.ndarray] = None) -> tuple:
-    """NaN/inf samples as gaps of their own channel only, for spectra that need every
-    sample: the other channels keep all their samples at those times.
+def fill_channel_gaps(block: FloatArray, last_row: Optional[FloatArray] = None
+                      ) -> tuple[FloatArray, Any]:
+    """Bridge NaN/inf samples as gaps of their own channel only.
+
+    For spectra that need every sample: the other channels keep all their samples at
+    those times.
 
     Parameters
     ----------
@@ -107,7 +118,9 @@ class Verdict:
     ``reason``: the bad-input reason when refused (None = accepted), ``detail`` one line
     about it. Accepted: ``sample_rate_hz`` the stream's rate (None while no block could
     tell it), ``restart`` (time went back: a new stream), ``rate_change`` (the stream's
-    rate changed and lasted)."""
+    rate changed and lasted).
+    """
+
     reason: Optional[str] = None
     detail: str = ''
     sample_rate_hz: Optional[float] = None
@@ -116,22 +129,27 @@ class Verdict:
 
     @property
     def accepted(self) -> bool:
+        """Whether the block was accepted."""
         return self.reason is None
 
 
 class StreamConditioner:
-    """Judges blocks of (sample times (n,) s, samples (n, channels)) against the stream
-    accepted so far (see the module docstring). Not thread-safe: one caller."""
+    """Judges blocks of (sample times (n,) s, samples (n, channels)).
 
-    def __init__(self):
-        self.sample_rate_hz = None      # the stream's rate (Hz), set by the first block
-        self.last_t = None              # last accepted sample time (s)
+    Against the stream accepted so far (see the module docstring). Not thread-safe: one
+    caller.
+    """
+
+    def __init__(self) -> None:
+        self.sample_rate_hz: float | None = None   # the stream's rate (Hz), from the first block
+        self.last_t: float | None = None           # last accepted sample time (s)
         self.restarts = 0
         self.rate_changes = 0
-        self._recent = collections.deque(maxlen=RECENT_BLOCKS)   # (first, last) s
-        self._pending = None            # [rate Hz, blocks, stream s, last t] of a new rate
+        self._recent: collections.deque[tuple[float, float]] = collections.deque(
+            maxlen=RECENT_BLOCKS)   # (first, last) s
+        self._pending: Any = None   # [rate Hz, blocks, stream s, last t] of a new rate
 
-    def check(self, t: np.ndarray, data: np.ndarray) -> Verdict:
+    def check(self, t: FloatArray, data: FloatArray) -> Verdict:
         """Accept (and remember) or refuse one block; the Verdict says which and why."""
         if len(t) == 0:
             return Verdict('empty_block', 'no samples')
@@ -179,7 +197,7 @@ class StreamConditioner:
         self._recent.append((float(t[0]), float(t[-1])))
         return Verdict(sample_rate_hz=self.sample_rate_hz, restart=restart, rate_change=change)
 
-    def _confirm(self, rate_hz, t):
+    def _confirm(self, rate_hz: float, t: FloatArray) -> bool:
         """Count a block at a rate other than the stream's; True once that rate lasted."""
         span_s = len(t) / rate_hz
         p = self._pending
@@ -189,11 +207,11 @@ class StreamConditioner:
             p[1], p[2], p[3] = p[1] + 1, p[2] + span_s, float(t[-1])
         else:
             self._pending = p = [rate_hz, 1, span_s, float(t[-1])]
-        return p[1] >= RATE_CONFIRM_BLOCKS and p[2] >= RATE_CONFIRM_S
+        return bool(p[1] >= RATE_CONFIRM_BLOCKS and p[2] >= RATE_CONFIRM_S)
 
 
 class SampleBatcher:
-    """One sample at a time into blocks of ``batch_size``; a bad sample is dropped alone.
+    """Gather one sample at a time into blocks of ``batch_size``; a bad sample is dropped alone.
 
     ``add`` returns (bad-input reason or None, detail, a finished block or None): a sample
     with a NaN/inf stamp or no finite value is 'non_finite', dropped; one with a NaN/inf
@@ -201,15 +219,17 @@ class SampleBatcher:
     vibration block); one stamped at or before the previous
     kept sample, by less than RESTART_JUMP_S, is 'non_monotonic_time'. Time going back
     further (a restarted source) ends the block so far, and the sample starts the next
-    one: StreamConditioner then sees the restart. Blocks: (times (n,) s, rows (n, k))."""
+    one: StreamConditioner then sees the restart. Blocks: (times (n,) s, rows (n, k)).
+    """
 
-    def __init__(self, batch_size: int = 50):
+    def __init__(self, batch_size: int = 50) -> None:
         self.batch_size = int(batch_size)
         self._times: list[float] = []
-        self._rows: list[np.ndarray] = []
+        self._rows: list[FloatArray] = []
         self._prev_t: float | None = None
 
-    def add(self, t_s: float, row) -> tuple:
+    def add(self, t_s: float,
+            row: ArrayLike) -> tuple[str | None, str, tuple[FloatArray, FloatArray] | None]:
         """Take one sample (time s, values); see the class docstring for the result."""
         row = np.asarray(row, dtype=np.float64)
         if not (np.isfinite(t_s) and np.any(np.isfinite(row))):
@@ -229,7 +249,7 @@ class SampleBatcher:
             done = self._take()
         return reason, detail, done
 
-    def _take(self):
+    def _take(self) -> tuple[FloatArray, FloatArray] | None:
         if not self._times:
             return None
         block = np.array(self._times), np.array(self._rows)
