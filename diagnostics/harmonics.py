@@ -44,10 +44,17 @@ damped mode by its width alone (a 0.5 %-damped 8 Hz mode is 0.08 Hz wide, below 
 of a 5 s segment), so the width is not a test here.
 """
 import functools
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.ndimage import median_filter
+
+from cm_base.arrays import FloatArray, IntArray
+from diagnostics.frf import CrossSpectra, CrossSpectrumAccumulator
+from diagnostics.modal_id import Mode
 
 ALPHA = 1e-3                # false harmonic calls per random-mode line and window
 ALPHA_KNOWN = 0.05          # at a known order
@@ -67,9 +74,13 @@ LEAK_POWER = 0.1
 
 @dataclass
 class Harmonic:
-    """A periodic line: frequency (Hz), RMS amplitude (units of the samples, the response
-    where it is largest), envelope kurtosis and deterministic share a² of the test, and
-    the known order it matches (or None)."""
+    """A periodic line found in the responses.
+
+    Frequency (Hz), RMS amplitude (units of the samples, the response where it is
+    largest), envelope kurtosis and deterministic share a² of the test, and the known
+    order it matches (or None).
+    """
+
     freq_hz: float
     amplitude: float
     kurtosis: float
@@ -77,7 +88,7 @@ class Harmonic:
     order_hz: float | None = None
     kind: str = 'harmonic'
 
-    def as_row(self) -> dict:
+    def as_row(self) -> dict[str, Any]:
         """Status / JSON row: kind, frequency_hz, amplitude, kurtosis, share."""
         return dict(kind=self.kind, frequency_hz=float(self.freq_hz),
                     amplitude=float(self.amplitude), kurtosis=float(self.kurtosis),
@@ -85,8 +96,8 @@ class Harmonic:
                     order_hz=None if self.order_hz is None else float(self.order_hz))
 
 
-def harmonic_words(harmonics) -> str:
-    """Harmonic lines in words for a status message ('' when none)."""
+def harmonic_words(harmonics: Sequence[Harmonic]) -> str:
+    """Write the harmonic lines in words for a status message ('' when none)."""
     if not harmonics:
         return ''
     return 'harmonic(s) at ' + ', '.join(f'{h.freq_hz:.2f} Hz' for h in harmonics) + \
@@ -94,28 +105,34 @@ def harmonic_words(harmonics) -> str:
 
 
 def null_share_threshold(n_eff: int, alpha: float = ALPHA) -> float:
-    """Upper ``alpha`` quantile of a² = 2 − ⟨P²⟩/⟨P⟩² for ``n_eff`` independent segment
-    powers of a Gaussian line (P exponential), by simulation (fixed seed, 20000 draws:
+    """Return the upper ``alpha`` quantile of a² = 2 − ⟨P²⟩/⟨P⟩² of a Gaussian line.
+
+    For ``n_eff`` independent segment powers of a Gaussian line (P exponential), by simulation (fixed seed, 20000 draws:
     the quantile of a non-normal statistic at small n, which no closed form gives).
     ``n_eff`` is capped at NULL_MAX_SEGMENTS: the quantile falls with n, so the cap only
-    raises it, and beyond it the SHARE_MIN floor is the stricter test at α = 1e-3."""
-    return _null_share_threshold(int(min(max(2, n_eff), NULL_MAX_SEGMENTS)), float(alpha))
+    raises it, and beyond it the SHARE_MIN floor is the stricter test at α = 1e-3.
+    """
+    q: float = _null_share_threshold(int(min(max(2, n_eff), NULL_MAX_SEGMENTS)), float(alpha))
+    return q
 
 
 @functools.lru_cache(maxsize=64)
-def _null_share_threshold(n, alpha):
+def _null_share_threshold(n: int, alpha: float) -> float:
     rng = np.random.default_rng(12345)
     p = rng.exponential(size=(20000, n))
     share = 2.0 - np.mean(p * p, axis=1) / np.mean(p, axis=1) ** 2
     return float(np.quantile(share, 1.0 - alpha))
 
 
-def envelope_statistics(s1, s2, sd, w, w2, wp):
-    """(kurtosis, share a², effective segments) from weighted sums of the segment powers
-    P (Σw·P, Σw·P², Σw·(P_k − P_{k−1})² over consecutive pairs, Σw, Σw², Σw over the
+def envelope_statistics(s1: FloatArray, s2: FloatArray, sd: FloatArray, w: float, w2: float,
+                        wp: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Return (kurtosis, share a², effective segments) from weighted sums of segment powers.
+
+    Of the powers P (Σw·P, Σw·P², Σw·(P_k − P_{k−1})² over consecutive pairs, Σw, Σw², Σw over the
     pairs); arrays of any shape. r₁ from the mean squared step, E[(P_k − P_{k−1})²] =
     2·var·(1 − r₁): unlike the lag product it does not subtract two near-equal means when
-    the powers hardly vary (a clean sine)."""
+    the powers hardly vary (a clean sine).
+    """
     with np.errstate(invalid='ignore', divide='ignore'):
         m1, m2 = s1 / w, s2 / w
         ratio = m2 / (m1 * m1)
@@ -132,10 +149,12 @@ class HarmonicRecogniser:
     ``freqs_hz``: the accumulator's lines (Hz); ``band_hz``: (lo, hi) analysed;
     ``memory_segments``: forgetting time of the pooled moments (segments);
     ``orders_hz``: known harmonic frequencies (Hz), optional; ``resolution_hz``: the
-    segment's resolution fs/segment (Hz; default one line: no zero padding)."""
+    segment's resolution fs/segment (Hz; default one line: no zero padding).
+    """
 
-    def __init__(self, freqs_hz, band_hz, memory_segments: float, orders_hz=None,
-                 resolution_hz: float | None = None):
+    def __init__(self, freqs_hz: ArrayLike, band_hz: Sequence[float], memory_segments: float,
+                 orders_hz: Iterable[float] | None = None,
+                 resolution_hz: float | None = None) -> None:
         self.freqs_hz = np.asarray(freqs_hz, float)
         self.band = np.flatnonzero((self.freqs_hz >= band_hz[0]) & (self.freqs_hz <= band_hz[1]))
         self.df_hz = float(self.freqs_hz[1] - self.freqs_hz[0]) if len(self.freqs_hz) > 1 \
@@ -145,17 +164,19 @@ class HarmonicRecogniser:
         self.orders_hz = sorted(float(f) for f in (orders_hz or []) if f > 0)
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the pooled moments (a new layout or a fresh stream of other data)."""
-        self._sums = None
+        self._sums: Any = None   # (3, lines) pooled Σw·P, Σw·P², Σw·ΔP²
         self._w = self._w2 = self._wp = 0.0     # weights: segments, squared, pairs
-        self._last = None
+        self._last: Any = None
         self._fed = 0          # accumulator segments already taken
 
-    def feed(self, acc, outs) -> None:
-        """Take the segments ``acc`` (a CrossSpectrumAccumulator) completed since the last
-        call: their power at each band line, averaged over the response channels ``outs``
-        (each in units of its own mean, so one loud channel does not hide the others)."""
+    def feed(self, acc: CrossSpectrumAccumulator, outs: Sequence[int]) -> None:
+        """Take the segments ``acc`` completed since the last call.
+
+        Their power at each band line, averaged over the response channels ``outs``
+        (each in units of its own mean, so one loud channel does not hide the others).
+        """
         n = acc.n_segments
         if n < self._fed:            # the accumulator restarted
             self._fed, self._last = 0, None
@@ -181,9 +202,11 @@ class HarmonicRecogniser:
                 self._wp += 1.0
             self._last = row
 
-    def recognise(self, spectra, outs) -> list:
-        """The harmonics among the prominent peaks of ``spectra`` (the long window's
-        CrossSpectra) in the band: a list of Harmonic, by frequency."""
+    def recognise(self, spectra: CrossSpectra, outs: Sequence[int]) -> list[Harmonic]:
+        """Return the harmonics among the prominent peaks of ``spectra`` in the band.
+
+        ``spectra``: the long window's CrossSpectra; a list of Harmonic, by frequency.
+        """
         if self._sums is None or self._w * self._w / self._w2 < MIN_SEGMENTS:
             return []
         # the band's lines are contiguous: a slice, not an index array (one copy less)
@@ -220,13 +243,16 @@ class HarmonicRecogniser:
         return sorted(out, key=lambda h: h.freq_hz)
 
     def _lines(self) -> slice:
-        """The band's lines (contiguous) as a slice of the accumulator's."""
+        """Return the band's lines (contiguous) as a slice of the accumulator's."""
         return slice(int(self.band[0]), int(self.band[-1]) + 1) if len(self.band) else \
             slice(0, 0)
 
-    def _candidates(self, total):
-        """Band line indices of local maxima standing PROMINENCE above the median of
-        ±10 lines, the MAX_CANDIDATES strongest, and the lines of known orders."""
+    def _candidates(self, total: FloatArray) -> IntArray:
+        """Return the band line indices of local maxima.
+
+        Those standing PROMINENCE above the median of ±10 lines, the MAX_CANDIDATES
+        strongest, and the lines of known orders.
+        """
         if len(total) < 5:
             return np.zeros(0, int)
         peak = np.flatnonzero((total[1:-1] > total[:-2]) & (total[1:-1] >= total[2:])) + 1
@@ -243,8 +269,8 @@ class HarmonicRecogniser:
                     keep.append(k)
         return np.array(sorted(keep), int)
 
-    def _refine(self, total, k):
-        """Peak frequency (Hz) by a parabola through the log power of three lines."""
+    def _refine(self, total: FloatArray, k: int) -> float:
+        """Return the peak frequency (Hz) by a parabola through the log power of three lines."""
         f = float(self.freqs_hz[self.band[k]])
         if 0 < k < len(total) - 1 and np.all(total[k - 1:k + 2] > 0):
             a, b, c = np.log(total[k - 1:k + 2])
@@ -253,17 +279,22 @@ class HarmonicRecogniser:
                 f += 0.5 * (a - c) / den * self.df_hz
         return f
 
-    def _known(self, freq_hz):
-        """The known order within one line or 0.5 % of ``freq_hz``, else None."""
+    def _known(self, freq_hz: float) -> float | None:
+        """Return the known order within one line or 0.5 % of ``freq_hz``, else None."""
         for fo in self.orders_hz:
             if abs(fo - freq_hz) <= max(self.df_hz, 0.005 * fo):
                 return fo
         return None
 
-    def split(self, modes, harmonics) -> tuple:
-        """(structural modes, poles of harmonics) of identified ``modes``: a mode within
-        one spectral line of a harmonic with damping below POLE_DAMPING_MAX is its pole."""
-        keep, poles = [], []
+    def split(self, modes: Iterable[Mode],
+              harmonics: Sequence[Harmonic]) -> tuple[list[Mode], list[Mode]]:
+        """Split identified ``modes`` into (structural modes, poles of harmonics).
+
+        A mode within one spectral line of a harmonic with damping below
+        POLE_DAMPING_MAX is its pole.
+        """
+        keep: list[Mode] = []
+        poles: list[Mode] = []
         for m in modes:
             z = m.damping_ratio if np.isfinite(m.damping_ratio) else 1.0
             if z < POLE_DAMPING_MAX and any(abs(m.freq_hz - h.freq_hz) <= 1.5 * self.df_hz
