@@ -11,7 +11,8 @@ Flattened names join nested fields and array indices with ``.``:
 """
 import dataclasses
 import functools
-from typing import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg
@@ -19,6 +20,7 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys import get_typestore
 from rosbags.typesys.store import Typestore
 
+from cm_base.arrays import FloatArray, IntArray
 from recording.bag import BagError
 from recording.typesupport import SEPARATOR
 
@@ -35,7 +37,7 @@ class FieldError(BagError):
     """A field path that a message does not have, or that is not a number (one line)."""
 
 
-def _idl_sections(text: str) -> list:
+def _idl_sections(text: str) -> list[str]:
     """The IDL texts of a ``ros2idl`` schema, one per ``IDL: name`` section (a plain
     IDL text without sections is one)."""
     rule = SEPARATOR + '\n'
@@ -57,11 +59,11 @@ class SchemaDecoder:
     shared dependency (``std_msgs/msg/Header``) differently, one store would refuse it.
     """
 
-    def __init__(self, schemas: Mapping[str, tuple]):
+    def __init__(self, schemas: Mapping[str, tuple[str, str]]) -> None:
         self._schemas = dict(schemas)
         self._stores: dict[str, tuple[Typestore, str]] = {}
 
-    def _store(self, type_name: str) -> tuple:
+    def _store(self, type_name: str) -> tuple[Typestore, str]:
         """(type store, the name of ``type_name`` in it), built on first use."""
         known = self._stores.get(type_name)
         if known is not None:
@@ -122,7 +124,7 @@ def _is_service_event(type_name: str, text: str) -> bool:
             and any(line.strip() == '---' for line in text.splitlines()))
 
 
-def _service_event_types(type_name: str, text: str) -> tuple:
+def _service_event_types(type_name: str, text: str) -> tuple[str, dict[str, Any]]:
     """(name in the store, types) of a service event from its .srv text: the event is
     ``ServiceEventInfo info``, ``Request[<=1] request``, ``Response[<=1] response``
     (rosidl's service introspection). Named under ``pkg/msg/``: rosbags' .msg parser
@@ -142,7 +144,7 @@ def _service_event_types(type_name: str, text: str) -> tuple:
     return event, types
 
 
-def _referenced(node) -> list:
+def _referenced(node: tuple[Any, Any]) -> list[str]:
     """Type names a rosbags field definition refers to."""
     kind, detail = node
     if kind == Nodetype.NAME:
@@ -152,7 +154,7 @@ def _referenced(node) -> list:
     return []
 
 
-def _with_standard_types(types: dict) -> dict:
+def _with_standard_types(types: dict[str, Any]) -> dict[str, Any]:
     """``types`` completed by the standard ROS 2 Jazzy types they refer to but the bag
     does not define (a service event's ServiceEventInfo: rosbag2 stores only the .srv)."""
     out, todo, jazzy = dict(types), list(types), None
@@ -170,31 +172,31 @@ def _with_standard_types(types: dict) -> dict:
     return out
 
 
-def _one_line(exc) -> str:
+def _one_line(exc: BaseException) -> str:
     return ' '.join(str(exc).split())[:200]
 
 
-def _is_message(value) -> bool:
+def _is_message(value: object) -> bool:
     return hasattr(type(value), '__dataclass_fields__') and not isinstance(value, type)
 
 
-def _field_names(msg: object) -> tuple:
+def _field_names(msg: object) -> tuple[str, ...]:
     """The data fields of a decoded message, in definition order: rosbags also makes
     its constants and ``__msgtype__`` dataclass fields, annotated ``ClassVar``."""
     return _class_fields(type(msg))  # type: ignore[arg-type]  # classes hash; mypy's Hashable misses it
 
 
 @functools.lru_cache(maxsize=None)
-def _class_fields(cls: type) -> tuple:
+def _class_fields(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls)
                  if not str(f.type).startswith('ClassVar'))
 
 
-def flatten(msg, prefix: str = '') -> list:
+def flatten(msg: Any, prefix: str = '') -> list[tuple[str, Any]]:
     """A decoded message as an ordered list of ``(name, scalar)``: nested fields and
     array elements joined with ``.`` (``linear_acceleration.x``, ``position.0``).
     Numbers come out as Python int/float/bool, strings as str."""
-    out = []
+    out: list[tuple[str, Any]] = []
     if _is_message(msg):
         for name in _field_names(msg):
             out.extend(flatten(getattr(msg, name), f'{prefix}.{name}' if prefix else name))
@@ -212,7 +214,7 @@ def flatten(msg, prefix: str = '') -> list:
     return out
 
 
-def field_value(msg, path: str):
+def field_value(msg: Any, path: str) -> Any:
     """The value at a dotted ``path`` of a decoded message (``position.0``); FieldError
     when there is none."""
     value = msg
@@ -230,13 +232,13 @@ def field_value(msg, path: str):
     return value.item() if isinstance(value, np.generic) else value
 
 
-def _names_text(msg, limit: int = 12) -> str:
+def _names_text(msg: Any, limit: int = 12) -> str:
     names = [name for name, _ in flatten(msg)]
     return ', '.join(names[:limit]) + (f', ... ({len(names)} fields)' if len(names) > limit
                                        else '')
 
 
-def stamp_ns(msg):
+def stamp_ns(msg: Any) -> int | None:
     """``header.stamp`` of a decoded message in ns since the epoch, or None when it has no
     header stamp (the sensor's time, where there is one, rather than the arrival time)."""
     stamp = getattr(getattr(msg, 'header', None), 'stamp', None)
@@ -245,12 +247,12 @@ def stamp_ns(msg):
     return int(stamp.sec) * 10 ** 9 + int(stamp.nanosec)
 
 
-def numeric_fields(messages: Iterable, fields: list) -> np.ndarray:
+def numeric_fields(messages: Iterable[Any], fields: list[str]) -> FloatArray:
     """(n, len(fields)) float64 of the ``fields`` (dotted paths) of decoded messages;
     FieldError for a field that is absent or not a number."""
-    rows = []
+    rows: list[list[float]] = []
     for i, msg in enumerate(messages):
-        row = []
+        row: list[float] = []
         for path in fields:
             value = field_value(msg, path)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -261,7 +263,8 @@ def numeric_fields(messages: Iterable, fields: list) -> np.ndarray:
     return np.array(rows, dtype=np.float64).reshape(len(rows), len(fields))
 
 
-def topic_fields(reader, topic: str, fields: list) -> tuple:
+def topic_fields(reader: Any, topic: str,
+                 fields: list[str]) -> tuple[IntArray, FloatArray, str]:
     """``(times_ns (n,) int64, values (n, len(fields)) float64, clock)`` of one topic of
     an open BagReader, one row per message, decoded from the bag's schemas.
 
@@ -275,10 +278,10 @@ def topic_fields(reader, topic: str, fields: list) -> tuple:
         raise BagError(f'topic {topic} is not in {reader.path} '
                        f'(topics: {", ".join(sorted(topics)) or "none"})')
     decoder = SchemaDecoder(reader.schemas())
-    times: list[int] = []
+    times: list[int | None] = []
     clock: list[str] = []
 
-    def decoded():   # one message at a time: only the chosen fields are kept
+    def decoded() -> Iterator[Any]:   # one message at a time: only the chosen fields are kept
         for m in reader.messages([topic]):
             msg = decoder.decode(m.type, m.data)
             if not clock:
