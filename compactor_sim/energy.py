@@ -14,14 +14,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cm_base.arrays import FloatArray
 from compactor_sim import kernel
+from compactor_sim.drum import Drum
+from compactor_sim.soil import SoilGrid
 
 
 @dataclass(frozen=True)
 class PassEnergy:
-    """Energy balance of one pass (J). ``residual_j`` = work in + the scheme's terms −
-    (dissipated + change of stored + change of kinetic); ``closure`` is its share of the
-    work put in."""
+    """Energy balance of one pass (J).
+
+    ``residual_j`` = work in + the scheme's terms − (dissipated + change of stored +
+    change of kinetic); ``closure`` is its share of the work put in.
+    """
+
     pass_index: int
     exciter_j: float
     gravity_j: float
@@ -45,15 +51,18 @@ class PassEnergy:
 
     @property
     def work_in_j(self) -> float:
+        """Work put in (J): exciter, gravity and drive."""
         return self.exciter_j + self.gravity_j + self.drive_j
 
     @property
     def dissipated_j(self) -> float:
+        """Energy dissipated (J): dampers, absorption, slip, rest shape and stiffness."""
         return (self.dampers_j + self.absorbed_j + self.slip_j + self.rest_shape_j
                 + self.stiffness_j)
 
     @property
     def residual_j(self) -> float:
+        """What the balance leaves unexplained (J)."""
         return self.work_in_j + self.scheme_j - (self.dissipated_j + self.elastic_change_j
                                                  + self.kinetic_change_j)
 
@@ -64,16 +73,18 @@ class PassEnergy:
 
 
 class EnergyAudit:
-    """Accumulators of a SoilGrid's compiled loop (``grid.audit``, kernel.AUDIT) and the
-    per-pass balance made from them."""
+    """Accumulators of a SoilGrid's compiled loop and the per-pass balance made from them.
 
-    def __init__(self, grid, drum):
+    The accumulators are ``grid.audit``, one per kernel.AUDIT name.
+    """
+
+    def __init__(self, grid: SoilGrid, drum: Drum) -> None:
         self.grid, self.drum = grid, drum
         grid.audit = np.zeros(len(kernel.AUDIT))
-        self.passes = []
+        self.passes: list[PassEnergy] = []
         self._last = self._snapshot()
 
-    def _snapshot(self):
+    def _snapshot(self) -> tuple[FloatArray, float, float]:
         g = self.grid
         m = np.tile(g.mass_kg.ravel(), 2)
         v = np.asarray(g.V, dtype=float)
@@ -83,7 +94,7 @@ class EnergyAudit:
         return g.audit.copy(), elastic, kinetic
 
     def close_pass(self, pass_index: int) -> PassEnergy:
-        """The balance since the last call (or the start), appended to ``passes``."""
+        """Return the balance since the last call (or the start), appended to ``passes``."""
         (a0, e0, k0), now = self._last, self._snapshot()
         self._last = now
         a = dict(zip(kernel.AUDIT, now[0] - a0))

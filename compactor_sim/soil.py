@@ -381,6 +381,8 @@ class SoilGrid:
     forces (N, tension positive).
     """
 
+    audit: FloatArray   # energy accumulators (J), only once an EnergyAudit attaches them
+
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
                  wall=True, alpha_per_s=60.0, absorbing=True, substeps=None, dt_s=None,
                  contact_modulus_pa_m=None, spreading_exponent=SPREADING_EXPONENT,
