@@ -129,9 +129,12 @@ class NodePlugin:
         """The node class (PluginError naming the plugin when it cannot be imported)."""
         module, name = self.node_class.split(':', 1)
         try:
-            return getattr(importlib.import_module(module), name)
+            cls = getattr(importlib.import_module(module), name)
         except (ImportError, AttributeError) as exc:
             raise PluginError(f'{self.executable}: node class {self.node_class}: {exc}') from None
+        if not isinstance(cls, type):
+            raise PluginError(f'{self.executable}: {self.node_class} is not a class')
+        return cls
 
 
 def _load(entry: importlib.metadata.EntryPoint) -> NodePlugin:

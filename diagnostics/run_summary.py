@@ -43,7 +43,8 @@ def match_modes(true_hz: list[float], est_hz: list[float],
     appended as (None, estimate).
     """
     left = sorted(est_hz)
-    rows, seen = [], set()
+    rows: list[tuple[float | None, float | None]] = []
+    seen = set()
     for f in true_hz:
         key = round(f, 3)
         cand = [e for e in left if abs(e - f) <= tol * f]
@@ -77,7 +78,8 @@ def machines(scenario: Any, log: Any) -> list[dict]:
         tb, ta = _before(truth, t_ref, strict=True), _before(truth, end)
         first, seen = {}, {}   # delays after the fault: in stream data, and until a status said so
         false_alarms = 0
-        sensor = {}    # sensor health's fault line -> (first, last) status time (s)
+        # sensor health's fault line -> (first, last) status time (s)
+        sensor: dict[str, tuple[float, float]] = {}
         for t, level, values, *_ in series:
             if t is None:
                 continue
