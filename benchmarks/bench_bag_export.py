@@ -55,8 +55,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--messages', type=int, default=20000)
     args = ap.parse_args()
-    from recording.bag import BagReader
     from recording.export import export_topic
+    from recording.reader import BagReader
     from recording.schemas import topic_fields
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, 'probe.mcap')

@@ -28,7 +28,7 @@ def make_bag(path, seconds):
     from rclpy.serialization import serialize_message
 
     from cm_base.messages import table_to_msg
-    from recording.bag import BagWriter
+    from recording.writer import BagWriter
     rng = np.random.default_rng(1)
     blocks = [serialize_message(table_to_msg(rng.standard_normal((100, len(COLUMNS))), COLUMNS))
               for _ in range(64)]
@@ -58,7 +58,8 @@ def main(argv=None):
         ap.error('--seconds must be > 0')
     from mcap.reader import SeekingReader
 
-    from recording.bag import BagReader, recover
+    from recording.reader import BagReader
+    from recording.recovery import recover
     with tempfile.TemporaryDirectory() as tmp:
         full = os.path.join(tmp, 'full.mcap')
         total = make_bag(full, args.seconds)

@@ -2,7 +2,7 @@
 against the sequential loop (diagnostics.fleet with no client), in the same run.
 
 The bags are made without ROS nodes: gearbox_sim's simulator core produces the
-sample blocks and recording.bag's BagWriter writes them on the recorder's topic
+sample blocks and recording.writer's BagWriter writes them on the recorder's topic
 layout (/<machine>/gearbox/vibration, Float64MultiArray labelled tables, log time =
 the block's last sample time), one bag per machine per recording day. Machines
 gb1..gb5, 10 bags each over six weeks; gb2 and gb4 get a crack on the sun-planet-1
@@ -48,7 +48,7 @@ def write_gearbox_bag(path, machine, t0_s, duration_s, sample_rate_hz=1000.0,
     as a killed recorder does; the writer is returned then (keep it referenced)."""
     from cm_base.messages import table_to_msg
     from gearbox_sim.simulator import GearboxSimulator
-    from recording.bag import BagWriter
+    from recording.writer import BagWriter
     sim = GearboxSimulator(sample_rate_hz=sample_rate_hz, seed=seed, noise_rel=0.01)
     factors = np.ones(sim.params.n_meshes)
     factors[0] = mesh_factor

@@ -85,7 +85,7 @@ def publish(rate_hz, seconds):
 
 
 def run_level(rate_hz, seconds, workdir, env):
-    from recording.bag import BagReader
+    from recording.reader import BagReader
     out = os.path.join(workdir, f'rec_{rate_hz}.mcap')
     exe = os.path.join(os.path.dirname(sys.executable), 'recorder')
     rec = subprocess.Popen([exe, '--ros-args', '-p', f'output:={out}',

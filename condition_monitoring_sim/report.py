@@ -17,7 +17,7 @@ import numpy as np
 from cm_base.messages import LayoutError, msg_to_scalars, msg_to_table
 from cm_base.paths import check_output
 from cm_base.status import MODAL_TRACKING, status_kind
-from recording.bag import BagReader
+from recording.reader import BagReader
 
 _MODE = re.compile(r'^mode_(\d+)_hz$')
 

@@ -19,7 +19,7 @@ from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError
                                                load_scenario)
 from condition_monitoring_sim.summary import _modes, format_summary, summarise
 from diagnostics.monitor import MonitorConfig
-from recording.bag import BagError
+from recording.errors import BagError
 
 
 def _cli_error(exc):

@@ -32,7 +32,8 @@ from cm_base.paths import check_output, path_problem
 from diagnostics.monitor import MonitorConfig
 from diagnostics.node_params import TABLE
 from diagnostics.survey import coverage_words
-from recording.bag import BagError, BagReader
+from recording.errors import BagError
+from recording.reader import BagReader
 
 _M = dataclass_defaults(MonitorConfig)   # the monitor's defaults, as the node's
 _N = TABLE.defaults()
@@ -140,7 +141,8 @@ def read_bag_table(path, topic=None):
 def read_bag_fields(path, topic, fields, time_channel):
     """(array, [time_channel] + fields, None) of one topic of any type, one row per
     message (recording.schemas.topic_fields); CliError if unusable."""
-    from recording.bag import BagError, BagReader
+    from recording.errors import BagError
+    from recording.reader import BagReader
     from recording.schemas import topic_fields
     if not topic:
         raise CliError('--fields needs --topic: the topic whose messages hold them')

@@ -23,7 +23,7 @@ Tasks and baseline continuity (three passes, each a set of independent tasks):
 1. inspect: one task per bag reads its summary (topics, log-time range); a bag that
    cannot be read is reported by name with the reason and left out. An unfinished
    bag (writer killed) is read through the reader's own recovery
-   (:class:`recording.bag.BagReader`, as ``cm_sim bag recover`` does) and its
+   (:class:`recording.reader.BagReader`, as ``cm_sim bag recover`` does) and its
    recovery line is reported.
 2. baseline: per machine, one task on its earliest stream learns the baseline from
    the first ``window_s + (baseline_windows + 2) * hop_s`` seconds of data, exactly
@@ -56,7 +56,8 @@ import numpy as np
 
 from cm_base.errors import MissingDependency
 from cm_base.messages import LayoutError, msg_to_table
-from recording.bag import BagError, BagReader
+from recording.errors import BagError
+from recording.reader import BagReader
 
 DEFAULT_CHUNK_S = 600.0          # a long bag is analysed in 10-minute tasks
 MIN_DRIFT_SPAN_DAYS = 1.0        # a slope over less than a day says nothing per day
@@ -319,7 +320,7 @@ def warm_up():
 
     import cm_base.messages  # noqa: F401
     import diagnostics.monitor  # noqa: F401
-    import recording.bag  # noqa: F401
+    import recording.reader  # noqa: F401
     return os.getpid()
 
 

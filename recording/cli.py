@@ -6,8 +6,10 @@ import time
 
 from cm_base.errors import CliError, MissingDependency
 from cm_base.paths import check_output, open_output
-from recording.bag import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError, BagReader, recover
+from recording.errors import DEFAULT_MAX_CHUNK_MB, MAX_CHUNK_ENV, BagError
 from recording.export import FORMATS, export_format, export_topic
+from recording.reader import BagReader
+from recording.recovery import recover
 
 
 def register(subparsers):

@@ -16,7 +16,8 @@ import numpy as np
 
 from cm_base.errors import MissingDependency
 from cm_base.messages import LayoutError, msg_to_table
-from recording.bag import BagError, BagMessage
+from recording.errors import BagError
+from recording.metadata import BagMessage
 from recording.schemas import SchemaDecoder, flatten
 
 FORMATS = ('csv', 'parquet')

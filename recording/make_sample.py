@@ -29,8 +29,8 @@ import numpy as np
 from cm_base.messages import msg_to_scalars, msg_to_table
 from cm_base.remote import local_dds_env, set_remote_parameters
 from cm_base.rosenv import prepare_ros_environment
-from recording.bag import BagReader
 from recording.cli import format_info
+from recording.reader import BagReader
 
 CRACK_FACTOR = 0.8   # paper Table 2: mesh stiffness x 0.8 = cracked
 STEP_S = 0.2         # sim seconds released per checkpoint (< publisher depth in blocks)

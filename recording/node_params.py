@@ -6,7 +6,7 @@ while unconfigured is used by the next configure (a new bag, a new playback).
 import inspect
 
 from cm_base.params import AUTOSTART, Param, ParameterTable
-from recording.bag import BagWriter
+from recording.writer import BagWriter
 
 _W = {k: v.default for k, v in inspect.signature(BagWriter).parameters.items()}
 DEFAULT_EXCLUDE = ['/rosout', '/parameter_events']

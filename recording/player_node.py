@@ -32,8 +32,9 @@ from rosgraph_msgs.msg import Clock
 from cm_base.node_utils import ManagedNode, NodeParameters, node_argparser
 from cm_base.rosenv import prepare_ros_environment
 from recording import typesupport
-from recording.bag import BagError, BagReader
+from recording.errors import BagError
 from recording.node_params import PLAYER
+from recording.reader import BagReader
 from cm_base.params import ParameterError
 from recording.ros_qos import offer_for_recorded, yaml_to_profiles
 

@@ -36,9 +36,11 @@ from rclpy.clock import Clock, ClockType
 from cm_base.node_utils import ManagedNode, NodeParameters, Updater, run_node
 from cm_base.status import FunctionTask, Level
 from recording import typesupport
-from recording.bag import BagError, SplitBagWriter, unfinished_files
+from recording.errors import BagError
 from recording.node_params import RECORDER
+from recording.recovery import unfinished_files
 from recording.ros_qos import request_for_offers
+from recording.split_writer import SplitBagWriter
 
 MAX_PENDING = 10000  # messages held while use_sim_time has no /clock yet
 STATUS_PERIOD_S = 1.0  # /diagnostics status period (wall clock)

@@ -18,7 +18,7 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_
 from rosbags.typesys import get_typestore
 from rosbags.typesys.base import Nodetype
 
-from recording.bag import BagError
+from recording.errors import BagError
 from recording.typesupport import SEPARATOR
 
 

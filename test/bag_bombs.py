@@ -10,7 +10,7 @@ import lz4.frame
 import numpy as np
 import zstandard
 
-from recording.bag import BagWriter
+from recording.writer import BagWriter
 
 BOMB_BYTES = 1 << 30        # what a bomb chunk expands to: twice the memory bound
 TOPIC = '/gearbox/vibration'

@@ -137,7 +137,7 @@ def test_bag_with_nan_samples_and_lost_messages_is_analysed_with_its_gaps(record
     """A bag of 0.5 s sample blocks, every 25th message lost and a NaN in every 400th
     sample of x0: analysed at 100 Hz, both kinds of missing samples counted as gaps."""
     from cm_base.messages import table_to_msg
-    from recording.bag import BagWriter
+    from recording.writer import BagWriter
     t, y, _ = record
     y = y.copy()
     y[::400, 0] = np.nan

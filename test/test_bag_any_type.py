@@ -302,7 +302,7 @@ def test_an_imu_bag_of_our_writer_exports_and_analyses_by_the_same_route(tmp_pat
     from sensor_msgs.msg import Imu
 
     from cm_base.messages import seconds_to_time
-    from recording.bag import BagWriter
+    from recording.writer import BagWriter
     _, y, _ = simulate(MODES_HZ, 30.0, RATE_HZ, gamma_per_s=1.5, n_out=2, noise_rel=0.02,
                        seed=8)
     path = tmp_path / 'imu.mcap'

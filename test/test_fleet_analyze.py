@@ -3,7 +3,7 @@ the sequential loop, finds the cracked machine and no healthy one; a corrupt bag
 file that is not a bag and an unfinished bag in the input are reported by name and do
 not stop the run; CLI errors are one line, exit 2.
 
-Bags: real MCAP files written by recording.bag's BagWriter from gearbox_sim's
+Bags: real MCAP files written by recording.writer's BagWriter from gearbox_sim's
 simulator (benchmarks/bench_fleet_analyze.py's writer), 20 s at 1 kHz, spread over
 weeks; gb2's sun-planet-1 mesh loses stiffness from bag to bag.
 """

@@ -246,7 +246,7 @@ def _rss_text(rss0, rounds):
 def test_fuzz_diagnostics_and_recorder(node_process, ros_node, tmp_path):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray, String
-    from recording.bag import BagReader
+    from recording.reader import BagReader
     rig = FuzzRig(node_process, ros_node, tmp_path)
     fz, watcher, diag, rec = rig.fz, rig.watcher, rig.diag, rig.rec
     # thousands of bad blocks, a few of them huge (200k rows: 11 MB each), in equal rounds

@@ -138,7 +138,7 @@ def test_diagnostics_refuses_bad_runtime_values(node_process, ros_node):
 def _record_with_refusals(ros_node, node_process, tmp_path, cases):
     """A recorder records /hp_rec/ping while ``cases`` are sent to it; returns the
     (refusal results, messages published, payloads read back from the bag)."""
-    from recording.bag import BagReader
+    from recording.reader import BagReader
     from std_msgs.msg import String
     out = tmp_path / 'refused.mcap'
     pub = ros_node.create_publisher(String, '/hp_rec/ping', 100)

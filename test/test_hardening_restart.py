@@ -4,7 +4,7 @@ gearbox_sim is SIGKILLed after diagnostics has learnt its baseline, then
 started again with the same parameters. diagnostics must go STALE, then
 come back to OK with the baseline it had (baseline_hz KeyValues unchanged:
 not re-learnt); the recorder, running all along, has data from before the
-kill and after the restart, read back with recording.bag.BagReader and with
+kill and after the restart, read back with recording.reader.BagReader and with
 rosbags (an independent reader).
 
 Two ways to restart "with the same parameters":
@@ -79,7 +79,7 @@ def _recovers_with_baseline(watcher, diag, before, restart_wall, timeout_s=90):
 def test_kill_restart_stale_then_recovers_baseline_and_recorder_keeps_recording(
         node_process, ros_node, tmp_path):
     from rosbags.highlevel import AnyReader
-    from recording.bag import BagReader
+    from recording.reader import BagReader
     bag_path = tmp_path / 'restart.mcap'
     watcher, diag, gear2, rec, before, kill_wall, restart_wall = _kill_and_restart(
         node_process, ros_node, GEAR, record_to=bag_path)

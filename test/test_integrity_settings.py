@@ -154,7 +154,8 @@ def _sha(path):
 def test_recorder_never_overwrites_a_finished_bag(node_process, ros_node, tmp_path):
     from std_msgs.msg import String
 
-    from recording.bag import BagReader, SplitBagWriter
+    from recording.reader import BagReader
+    from recording.split_writer import SplitBagWriter
     done = tmp_path / 'done.mcap'
     SplitBagWriter(done).close()           # a finished (empty) recording
     before = _sha(done)
@@ -216,7 +217,8 @@ def test_default_output_takes_the_next_free_name(tmp_path, monkeypatch):
 def test_split_bag_folder_with_files_is_never_rewritten(tmp_path):
     import pytest
 
-    from recording.bag import BagError, SplitBagWriter
+    from recording.errors import BagError
+    from recording.split_writer import SplitBagWriter
     SplitBagWriter(tmp_path / 'run', split_size_bytes=5000).close()
     first = tmp_path / 'run' / 'run_0.mcap'
     before = _sha(first)

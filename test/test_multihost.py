@@ -9,7 +9,7 @@ veth links). A checking client runs on the recorder's host (this file run
 with ``--client``): it waits for the baseline, sets the Table 2 crack
 (mesh_stiffness_factor 0.8) through the gearbox's SetParameters service and
 waits for ERROR on /diagnostics. The recorder is then stopped and its bag read
-with recording.bag.BagReader and, independently, with rosbags: vibration
+with recording.reader.BagReader and, independently, with rosbags: vibration
 blocks, the true_modes change and the ERROR status must all be in it.
 """
 import json
@@ -129,7 +129,7 @@ def test_crack_detected_and_recorded_across_hosts(tmp_path):
     from rosbags.highlevel import AnyReader
 
     from cm_base.messages import msg_to_scalars, msg_to_table
-    from recording.bag import BagReader
+    from recording.reader import BagReader
     env = _dds_env(random.SystemRandom().randint(1, 101))
     bag = tmp_path / 'multihost.mcap'
     logs = {}

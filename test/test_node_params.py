@@ -107,7 +107,8 @@ def test_cores_and_tables_import_no_rclpy():
     run without ROS: importing them loads no rclpy."""
     import sys
     code = ('import sys; import gearbox_sim.simulator, diagnostics.monitor, compactor_sim.runtime, '
-            'recording.bag, recording.qos, cm_base.params, '
+            'recording.reader, recording.writer, recording.split_writer, '
+            'recording.recovery, recording.qos, cm_base.params, '
             'cm_base.status, condition_monitoring_sim.scenario; '
             'from condition_monitoring_sim.tables import all_tables; all_tables(); '
             'bad = sorted(m for m in sys.modules if m.split(".")[0] == "rclpy"); '

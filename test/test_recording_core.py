@@ -17,7 +17,10 @@ from recording import ros_qos as qosmod
 from recording import typesupport
 from recording_support import plain
 
-from recording.bag import BagError, BagReader, BagWriter, NotABagError, SplitBagWriter
+from recording.errors import BagError, NotABagError
+from recording.reader import BagReader
+from recording.split_writer import SplitBagWriter
+from recording.writer import BagWriter
 
 COLUMNS = ['time', 'input_torque', 'sun', 'planet_1', 'carrier']
 T0_NS = 1_700_000_000 * 10 ** 9

@@ -17,8 +17,11 @@ from recording_support import (SILENT_TOPIC, mcap_variants, oracle_messages, var
 from std_msgs.msg import Float64MultiArray
 
 from condition_monitoring_sim.cli import main as cm_sim
-from recording.bag import (BagError, BagReader, BagWriter, SplitBagWriter,
-                           UnsupportedEncodingError, recover)
+from recording.errors import BagError, UnsupportedEncodingError
+from recording.reader import BagReader
+from recording.recovery import recover
+from recording.split_writer import SplitBagWriter
+from recording.writer import BagWriter
 
 VARIANTS = mcap_variants()
 FULL = {**dict.fromkeys(VARIANTS[0], True), 'padding': False}   # what our writer does
@@ -295,7 +298,7 @@ def test_recover_a_split_bag_folder(tmp_path, capsys):
 
 
 def test_unfinished_files_are_found_and_never_overwritten(tmp_path):
-    from recording.bag import unfinished_files
+    from recording.recovery import unfinished_files
     w = _bag_with_chunks(tmp_path / 'done.mcap')
     w.close()
     data = (tmp_path / 'done.mcap').read_bytes()

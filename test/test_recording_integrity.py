@@ -10,7 +10,9 @@ import zstandard
 
 from bag_bombs import TOPIC, first_chunk, good_bag, make_bomb, run_measured
 from conftest import executable
-from recording.bag import DEFAULT_MAX_CHUNK_MB, BagReader, BagWriter
+from recording.errors import DEFAULT_MAX_CHUNK_MB
+from recording.reader import BagReader
+from recording.writer import BagWriter
 
 BOUND_MB = 512              # README: every bag command's peak memory with the default cap
 SAMPLE = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'bags',

@@ -18,7 +18,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from condition_monitoring_sim.cli import main as cm_sim
 from cm_base.messages import table_to_msg
-from recording.bag import BagWriter
+from recording.writer import BagWriter
 
 T0_NS = 1_750_000_000 * 10 ** 9
 # Irregular spacing (s) so that timing is really reproduced, not just the mean rate.

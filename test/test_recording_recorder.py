@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from cm_base.messages import make_status, seconds_to_time, table_to_msg
-from recording.bag import BagReader
+from recording.reader import BagReader
 
 COLUMNS = ['time', 'input_torque', 'sun', 'carrier']
 

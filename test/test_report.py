@@ -46,7 +46,7 @@ def _health_bag(path):
     from diagnostic_msgs.msg import DiagnosticArray
 
     from cm_base.messages import make_status
-    from recording.bag import BagWriter
+    from recording.writer import BagWriter
     bag = BagWriter(str(path))
     for k in range(121):
         t = 0.5 * k
