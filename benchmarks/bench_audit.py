@@ -40,7 +40,7 @@ def main() -> None:
                                                Parameter('pause_at_s', value=0.0)])
     gear.autostart()
     print(f"gearbox_sim status (simulation + audit), built: "
-          f"{per_call_us(gear.updater.status, args.repeats):.0f} us per status")
+          f"{per_call_us(gear.updater.statuses, args.repeats):.0f} us per status")
     nodes = {'gearbox_sim': gear}
     for locked in (False, True):
         name = f'bench_diag_{"locked" if locked else "open"}'

@@ -28,7 +28,7 @@ from rosgraph_msgs.msg import Clock
 
 from cm_base.messages import make_status, seconds_to_time
 from cm_base.params import ParameterError, token_matches
-from cm_base.status import AuditLog, AuditTask, Level, Status, status_name_of
+from cm_base.status import AuditLog, AuditTask, Level, Status, merge_tasks, status_name_of
 from cm_base.rosenv import prepare_ros_environment
 
 
@@ -224,8 +224,10 @@ def default_hardware_id(node):
 class Updater:
     """diagnostic_updater's Updater for a ManagedNode: owns the period, the publishing on
     /diagnostics (a lifecycle publisher: nothing while inactive) and the hardware_id;
-    each update runs the tasks (status.Task) into one status named after the node
-    ('<ns>/<node>: <what>'), so two nodes in namespaces never collide.
+    each update runs every task (status.Task, the node's audit last) into its own status,
+    named '<ns>/<node>: <task>' so two nodes in namespaces never collide, all in one
+    DiagnosticArray. ``name`` is the status of ``what``, the node's main task;
+    ``summary()`` the node's overall status (status.merge_tasks).
 
     ``start(period_s)`` (at configure) publishes on a wall-clock timer; ``period_s`` None:
     the node calls ``update(stamp)`` itself (a simulator, on its sim time)."""
@@ -250,19 +252,37 @@ class Updater:
             self.node.own(self.node.create_timer(
                 period_s, self.update, clock=RosClock(clock_type=ClockType.STEADY_TIME)))
 
-    def status(self, final=''):
-        """The status now; ``final`` (e.g. 'node deactivated'): the last one before the
-        node stops publishing, STALE with those words and the level it had."""
-        st = Status()
-        for task in self.tasks + [self.node.audit_task]:    # the audit last: it adds words
+    def _run(self):
+        """(task name, Status) per task, in order; the audit last (its words come last)."""
+        out = []
+        for task in self.tasks + [self.node.audit_task]:
+            st = Status()
             task.run(st)
-        if final:
-            st.message = f'{final} (was {st.level.name}: {st.message})'
-            st.level = Level.STALE
-        return make_status(self.name, self._hardware_id(), st.level, st.message, st.values)
+            out.append((task.name, st))
+        return out
+
+    def statuses(self, final: str = '') -> list:
+        """One DiagnosticStatus per task, now; ``final`` (e.g. 'node deactivated'): the last
+        ones before the node stops publishing, each STALE with those words and the level
+        it had."""
+        node, hw, out = self.node.get_fully_qualified_name(), self._hardware_id(), []
+        for name, st in self._run():
+            if final:
+                was = f'{st.level.name}: {st.message}' if st.message else st.level.name
+                st.level, st.message = Level.STALE, f'{final} (was {was})'
+            out.append(make_status(status_name_of(node, name), hw, st.level, st.message,
+                                   st.values))
+        return out
+
+    def summary(self):
+        """The node's overall status now (status.merge_tasks over its tasks), named after
+        the node; not published: an aggregator derives the same from the statuses."""
+        st = merge_tasks((name, s.level, s.message, s.values) for name, s in self._run())
+        return make_status(self.node.get_fully_qualified_name().strip('/'),
+                           self._hardware_id(), st.level, st.message, st.values)
 
     def update(self, stamp=None, final=''):
-        arr = DiagnosticArray(status=[self.status(final)])
+        arr = DiagnosticArray(status=self.statuses(final))
         arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         self._pub.publish(arr)
         if final:   # the publisher may be destroyed next: a sample not yet acked is lost

@@ -1,31 +1,46 @@
-"""A node's status built from small tasks, in the style of diagnostic_updater (no ROS import).
+"""A node's statuses built from small tasks, in the style of diagnostic_updater (no ROS import).
 
 An ``Updater`` (node_utils, the ROS side) owns the period, the publishing on
-/diagnostics and the hardware_id; each period it makes one ``Status`` and lets
-every task fill its part: the worst level wins and the messages of that level are
-joined (diagnostic_updater's CompositeDiagnosticTask / mergeSummary). Values are
-numbers where they are numbers; ``messages.make_status`` writes them so that
-``float()`` reads them back exactly.
+/diagnostics and the hardware_id; each period every task fills its own ``Status``,
+published as its own DiagnosticStatus named ``<ns>/<node>: <task>`` (diagnostic_updater
+publishes one status per task, which is what diagnostic_aggregator groups). The node's
+overall status is derived from them by :func:`merge_tasks`: the worst level wins and
+the messages of that level are joined (diagnostic_updater's mergeSummary), then the
+words of the annotating tasks (bad input, audit) are added. Values are numbers where
+they are numbers; ``messages.make_status`` writes them so that ``float()`` reads them
+back exactly.
 """
 import collections
 import enum
 import threading
 import time
+from typing import Iterable
 
 
-MODAL_TRACKING = 'modal tracking'   # the diagnostics node's status
+MODAL_TRACKING = 'modal tracking'   # the diagnostics node's tracking task
+SENSOR_HEALTH = 'sensor health'     # the diagnostics node's channels set aside
 COMPACTION = 'compaction'           # the compactor's
-SIMULATION = 'simulation'           # gearbox_sim's: the faults it simulates, its audit
+SIMULATION = 'simulation'           # gearbox_sim's: the faults it simulates
+INPUT_RATE = 'input rate'
+BAD_INPUT = 'bad input'
+AUDIT = 'audit'                     # every node's: changes, refusals, lock
+# tasks whose words annotate the node's message (they never set its level)
+ANNOTATING = (BAD_INPUT, AUDIT)
 
 
-def status_name_of(node_path, what):
+def status_name_of(node_path: str, what: str) -> str:
     """A status name in the diagnostic_updater style: '<ns>/<node>: <what>' (no leading /)."""
     return f"{node_path.strip('/')}: {what}"
 
 
-def status_kind(name):
+def status_kind(name: str) -> str:
     """The <what> part of a status name '<ns>/<node>: <what>' ('' if it has none)."""
     return name.rpartition(': ')[2] if ': ' in name else ''
+
+
+def status_node(name: str) -> str:
+    """The '<ns>/<node>' part of a status name '<ns>/<node>: <what>' (the name if none)."""
+    return name.rpartition(': ')[0] if ': ' in name else name
 
 
 class Level(enum.IntEnum):
@@ -57,6 +72,52 @@ class Status:
         self.values[key] = value
 
 
+def level_of(level) -> 'Level':
+    """A Level from a Level, an int, a DiagnosticStatus byte string or a level name."""
+    if isinstance(level, (bytes, bytearray)):
+        level = level[0]
+    return Level[level] if isinstance(level, str) else Level(level)
+
+
+def merge_tasks(parts: Iterable[tuple]) -> Status:
+    """The node's overall status from its task statuses, in publishing order.
+
+    Parameters
+    ----------
+    parts : iterable of (task, level, message, values)
+        ``task`` the <what> of each status name, ``level`` a Level, int, byte string or
+        name, ``values`` a mapping (merged into the result, later keys win).
+
+    Returns
+    -------
+    Status
+        The worst level with the messages of that level joined, then the words of the
+        :data:`ANNOTATING` tasks unless the node is STALE (their levels do not count).
+    """
+    st, notes = Status(), []
+    for task, level, message, values in parts:
+        st.values.update(values)
+        if task in ANNOTATING:
+            if message and level_of(level) != Level.STALE:
+                notes.append(message)
+        else:
+            st.summary(level_of(level), message)
+    if notes and st.level != Level.STALE:
+        st.message = '; '.join(([st.message] if st.message else []) + notes)
+    return st
+
+
+def merge_statuses(statuses: Iterable) -> dict:
+    """``{'<ns>/<node>': Status}``: :func:`merge_tasks` per node over DiagnosticStatus
+    messages (any objects with ``name``, ``level``, ``message`` and ``values`` of
+    key/value pairs), e.g. the array one update of a node publishes."""
+    by_node = {}
+    for s in statuses:
+        by_node.setdefault(status_node(s.name), []).append(
+            (status_kind(s.name), s.level, s.message, {kv.key: kv.value for kv in s.values}))
+    return {node: merge_tasks(parts) for node, parts in by_node.items()}
+
+
 class Task:
     """Fills part of a status; ``run(status)`` is called once per period."""
     name = ''
@@ -80,7 +141,7 @@ class InputRateTask(Task):
     the last ``window_s`` of wall time, ``input_age_s`` and STALE with the reason when no
     input came for ``stale_timeout_s()`` (a callable: the timeout may change live).
     """
-    name = 'input rate'
+    name = INPUT_RATE
 
     def __init__(self, stale_timeout_s, window_s=5.0, clock=time.monotonic):
         self._timeout, self._window_s, self._clock = stale_timeout_s, window_s, clock
@@ -121,8 +182,9 @@ class InputRateTask(Task):
 
 
 class BadInputTask(Task):
-    """Counts of bad input by reason (a BadInputCounter's); WARN-free, in the message."""
-    name = 'bad input'
+    """Counts of bad input by reason (a BadInputCounter's); always OK, the count in the
+    message (an annotating task: :func:`merge_tasks` adds it to the node's message)."""
+    name = BAD_INPUT
 
     def __init__(self, counter, always=()):
         self._counter, self._always = counter, tuple(always)
@@ -135,9 +197,8 @@ class BadInputTask(Task):
             status.add(f'bad_input_{k}', counts.get(k, 0))
         for k, v in counts.items():
             status.values.setdefault(f'bad_input_{k}', v)
-        if counts and status.level != Level.STALE:
-            words = f'{sum(counts.values())} bad input message(s) skipped'
-            status.message = f'{status.message}; {words}' if status.message else words
+        if counts:
+            status.summary(Level.OK, f'{sum(counts.values())} bad input message(s) skipped')
 
 
 RECENT_CHANGE_S = 60.0   # wall s a parameter change or reset stays in the status message
@@ -188,9 +249,9 @@ class AuditLog:
 class AuditTask(Task):
     """An AuditLog in the status: ``changes_total``, ``last_change``, ``last_change_time_s``
     (wall s since 1970, NaN before the first), the same for refusals, and ``locked``
-    (a bool, or None when the node has no lock); a recent change is named in the message
-    (the level is the other tasks')."""
-    name = 'audit'
+    (a bool, or None when the node has no lock); always OK, a recent change named in the
+    message (an annotating task: :func:`merge_tasks` adds it to the node's message)."""
+    name = AUDIT
 
     def __init__(self, log, locked=lambda: None):
         self._log, self._locked = log, locked
@@ -207,6 +268,5 @@ class AuditTask(Task):
         if locked is not None:
             status.add('detection_locked', bool(locked))
         recent = log.recent()
-        if recent and status.level != Level.STALE:
-            words = f'changed: {recent}'
-            status.message = f'{status.message}; {words}' if status.message else words
+        if recent:
+            status.summary(Level.OK, f'changed: {recent}')

@@ -16,7 +16,7 @@ import numpy as np
 
 from cm_base.messages import LayoutError, msg_to_scalars, msg_to_table
 from cm_base.paths import check_output
-from cm_base.status import MODAL_TRACKING, status_kind
+from cm_base.status import MODAL_TRACKING, SENSOR_HEALTH, status_kind, status_node
 from recording.reader import BagReader
 
 _MODE = re.compile(r'^mode_(\d+)_hz$')
@@ -53,14 +53,19 @@ def load_series(bag_path):
                     out['state'].append((t, msg_to_scalars(msg)))
                 else:
                     for st in msg.status:
-                        if status_kind(st.name) != MODAL_TRACKING:   # a bag has no scenario
+                        # the first diagnostics node (a bag has no scenario), by task
+                        kind = status_kind(st.name)
+                        if kind == MODAL_TRACKING:
+                            first_ns.setdefault('diag', status_node(st.name))
+                        if status_node(st.name) != first_ns.get('diag'):
                             continue
-                        first_ns.setdefault('diag', st.name)
-                        if st.name != first_ns['diag']:
+                        if kind == SENSOR_HEALTH:
+                            _health_entry(out['health'], t,
+                                          {kv.key: kv.value for kv in st.values})
+                        if kind != MODAL_TRACKING:
                             continue
                         out['levels'].append((t, st.level[0] if isinstance(st.level, bytes)
                                               else st.level))
-                        _health_entry(out['health'], t, {kv.key: kv.value for kv in st.values})
                         for kv in st.values:
                             m = _MODE.match(kv.key)
                             if m:

@@ -12,7 +12,7 @@ import sys
 
 from cm_base.errors import CliError
 from cm_base.paths import check_output, open_output, path_problem
-from cm_base.status import MODAL_TRACKING, status_kind
+from cm_base.status import MODAL_TRACKING, merge_tasks, status_kind, status_node
 from condition_monitoring_sim.graph import run_scenario
 from condition_monitoring_sim.report import make_report
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
@@ -34,9 +34,8 @@ def progress_printer(duration_s, stream=None):
     def show(t, wall, watcher):
         parts = [f'sim {t:6.1f}/{duration_s:.0f} s', f'wall {wall:5.1f} s']
         with watcher.lock:
-            for name, series in sorted(watcher.log.estimates.items()):
-                if series:
-                    parts.append(f'{name.split(":")[0]} {series[-1][1]}')
+            for node, st in sorted(node_statuses(watcher.log).items()):
+                parts.append(f'{node} {st.level.name}')
             for ns, series in sorted(watcher.log.compactor.items()):
                 doc = series[-1][1].get('degree_of_compaction') if series else None
                 if doc is not None:
@@ -185,16 +184,29 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
                     record='all' if record else False)
 
 
+def node_statuses(log) -> dict:
+    """``{'<ns>/<node>': Status}``: each node's overall status from the last status of
+    each of its tasks (cm_base.status.merge_tasks), values merged."""
+    by_node = {}
+    for name, series in sorted(log.estimates.items()):
+        if series:
+            _, level, values, message, _ = series[-1]
+            by_node.setdefault(status_node(name), []).append(
+                (status_kind(name), level, message, values))
+    return {node: merge_tasks(parts) for node, parts in by_node.items()}
+
+
 def fleet_machines(scenario, log):
-    """One dict per pair of a fleet run, in namespace order: the last status of its
-    diagnostics (matched by hardware_id, so it holds whatever the status name
-    is) and its gearbox's last ground truth."""
+    """One dict per pair of a fleet run, in namespace order: its diagnostics node's
+    overall status (matched by the hardware_id of its modal tracking status, so it
+    holds whatever the node is called) and its gearbox's last ground truth."""
+    merged = node_statuses(log)
     last = {}   # hardware_id -> (status name, level, values, message)
     for name, series in log.estimates.items():
-        if status_kind(name) != MODAL_TRACKING:    # gearbox_sim has a status too (same hw)
+        if status_kind(name) != MODAL_TRACKING or not series:   # gearbox_sim: same hw
             continue
-        for _, level, values, message, hw in series:
-            last[hw] = (name, level, values, message)
+        st = merged[status_node(name)]
+        last[series[-1][4]] = (name, st.level.name, st.values, st.message)
     rows = []
     for spec in scenario.nodes:
         if spec.executable != 'diagnostics':

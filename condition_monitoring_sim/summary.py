@@ -6,7 +6,7 @@
 import math
 import re
 
-from cm_base.status import MODAL_TRACKING, status_name_of
+from cm_base.status import MODAL_TRACKING, SENSOR_HEALTH, status_name_of
 
 _MODE_HZ = re.compile(r'^mode_(\d+)_hz$')
 
@@ -58,10 +58,12 @@ def summarise(scenario, log):
         crack = log.events[0]
     t_crack = crack[0] if crack else None
     machines = []
-    # each diagnostics node's status, by the name it gives itself (status.status_name_of)
-    watched = sorted((status_name_of(spec.path, MODAL_TRACKING), spec.namespace.strip('/'))
+    # each diagnostics node's tasks, by the names they give themselves (status_name_of):
+    # levels and modes from modal tracking, the channels set aside from sensor health
+    watched = sorted((status_name_of(spec.path, MODAL_TRACKING), spec.namespace.strip('/'),
+                      status_name_of(spec.path, SENSOR_HEALTH))
                      for spec in scenario.nodes if spec.executable == 'diagnostics')
-    for name, ns in watched:
+    for name, ns, health in watched:
         series = log.estimates.get(name, [])
         truth = log.true_modes.get(ns, [])
         end = log.sim_time_s
@@ -71,11 +73,13 @@ def summarise(scenario, log):
         first, seen = {}, {}   # delays after the fault: in stream data, and until a status said so
         false_alarms = 0
         sensor = {}    # sensor health's fault line -> (first, last) status time (s)
+        for t, _, values, *_ in log.estimates.get(health, []):
+            for text in filter(None, str(values.get('sensor_faults') or '').split('; ')):
+                if t is not None:
+                    sensor[text] = (sensor.get(text, (t, t))[0], t)
         for t, level, values, *_ in series:
             if t is None:
                 continue
-            for text in filter(None, str(values.get('sensor_faults') or '').split('; ')):
-                sensor[text] = (sensor.get(text, (t, t))[0], t)
             if t_crack is not None and t >= t_crack:
                 for lv in ('WARN', 'ERROR'):
                     if lv not in seen and (level == lv or (lv == 'WARN' and level == 'ERROR')):

@@ -494,8 +494,9 @@ class DiagnosticsNode(ManagedNode):
         self.pub_frf.publish(table_to_msg(np.column_stack(data), cols, row_label='bins'))
 
     def status(self):
-        """The DiagnosticStatus as of now, made by the updater's tasks."""
-        return self.updater.status()
+        """The node's overall DiagnosticStatus as of now, merged from its task statuses
+        (cm_base.status.merge_tasks); /diagnostics carries one status per task."""
+        return self.updater.summary()
 
     def _modal_task(self, st):
         """The tracked modes, the analysis and its configuration; the level of the tracking."""

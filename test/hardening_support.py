@@ -9,16 +9,21 @@ import time
 from conftest import wait_for
 
 from cm_base.messages import level_name, time_to_seconds
+from cm_base.status import merge_statuses, status_node
 
 
 class StatusWatcher:
-    """Keeps every DiagnosticStatus named ``name`` (e.g. 'ns/diagnostics: modal tracking')
-    seen on /diagnostics:
-    (level name, message, {key: value}, wall time of arrival, hardware_id, header stamp s)."""
+    """Keeps, per update seen on /diagnostics, the status of the node that publishes
+    ``name`` (e.g. 'ns/diagnostics: modal tracking'):
+    (level name, message, {key: value}, wall time of arrival, hardware_id, header stamp s).
 
-    def __init__(self, node, name='diagnostics: modal tracking'):
+    ``task=False`` (default): the node's overall status, its task statuses of that update
+    merged (cm_base.status.merge_tasks: the worst level, its messages, the bad-input and
+    audit words; every task's values). ``task=True``: the status ``name`` alone."""
+
+    def __init__(self, node, name='diagnostics: modal tracking', task=False):
         from diagnostic_msgs.msg import DiagnosticArray
-        self.name = name
+        self.name, self.task = name, task
         self.lock = threading.Lock()
         self.history = []
         node.create_subscription(DiagnosticArray, '/diagnostics', self._cb, 100)
@@ -27,11 +32,16 @@ class StatusWatcher:
         now = time.monotonic()
         stamp = time_to_seconds(msg.header.stamp)
         for s in msg.status:
-            if s.name == self.name:
-                kv = {v.key: v.value for v in s.values}
-                with self.lock:
-                    self.history.append((level_name(s.level), s.message, kv, now, s.hardware_id,
-                                         stamp))
+            if s.name != self.name:
+                continue
+            if self.task:
+                entry = (level_name(s.level), s.message, {v.key: v.value for v in s.values})
+            else:
+                node = status_node(s.name)
+                st = merge_statuses(x for x in msg.status if status_node(x.name) == node)[node]
+                entry = (st.level.name, st.message, st.values)
+            with self.lock:
+                self.history.append(entry + (now, s.hardware_id, stamp))
 
     def last(self):
         with self.lock:

@@ -41,8 +41,10 @@ def test_cm_sim_report_of_a_non_bag_is_one_line(tmp_path):
 
 
 def _health_bag(path):
-    """A real MCAP with the diagnostics node's status every 0.5 s for 60 s: three
-    channels judged, ch1 'gain step' from 20 s to 40 s, ch2 'missing' from 50 s on."""
+    """A real MCAP with the diagnostics node's statuses every 0.5 s for 60 s, one per
+    task as the node publishes them: three channels judged by its sensor health task,
+    ch1 'gain step' from 20 s to 40 s, ch2 'missing' from 50 s on; a second node's
+    sensor health (all missing) that the report must not mix in."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from cm_base.messages import make_status
@@ -52,11 +54,17 @@ def _health_bag(path):
         t = 0.5 * k
         faults = ['sensor ch1: gain step x10 at 20.0 s'] if 20.0 <= t < 40.0 else []
         faults += ['sensor ch2: missing 2 % of samples at 50.0 s'] if t >= 50.0 else []
-        st = make_status('gb/diagnostics: modal tracking', 'gb1', 'WARN' if faults else 'OK',
+        modal = make_status('gb/diagnostics: modal tracking', 'gb1', 'OK', 'modes at baseline',
+                            {'mode_1_hz': 150.0})
+        st = make_status('gb/diagnostics: sensor health', 'gb1', 'WARN' if faults else 'OK',
                          '; '.join(faults), {'sensor_health': 'WARN' if faults else 'OK',
                                              'sensor_channels': 'ch0,ch1,ch2',
                                              'sensor_faults': '; '.join(faults)})
-        bag.write_message('/diagnostics', DiagnosticArray(status=[st]),
+        other = make_status('gb2/diagnostics: sensor health', 'gb2', 'WARN',
+                            'sensor ch0: missing 100 % of samples at 0.0 s',
+                            {'sensor_channels': 'ch0,ch1,ch2',
+                             'sensor_faults': 'sensor ch0: missing 100 % of samples at 0.0 s'})
+        bag.write_message('/diagnostics', DiagnosticArray(status=[modal, st, other]),
                           log_time_ns=int(1e9 * (1000.0 + t)))
     bag.close()
     return str(path)
@@ -74,6 +82,8 @@ def test_channel_health_strip_colours_a_faulty_span_where_it_was(tmp_path):
     bag = _health_bag(tmp_path / 'health.mcap')
     d = load_series(bag)
     assert [c for c in d['health'][0][1]] == ['ch0', 'ch1', 'ch2'] and len(d['health']) == 121
+    assert not any(h[2].get('ch0') for h in d['health'])     # gb2's faults are gb2's
+    assert [lv for _, lv in d['levels']] == [0] * 121       # modal tracking's level: OK
     fig, ax = plt.subplots(figsize=(8, 2))
     mesh = draw_health_strip(ax, d['health'])
     fig.canvas.draw()

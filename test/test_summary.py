@@ -52,13 +52,16 @@ def test_summarise_delays_and_false_alarms():
 def test_sensor_faults_are_listed_with_the_statuses_that_carried_them():
     sc = load_scenario('uniform_crack')
     log = RunLog(sim_time_s=60.0, wall_s=15.0)
-    name = 'diagnostics: modal tracking'
     fault = 'sensor planet_1: gain step x10 at 12.0 s'
-    log.estimates[name] = [(10.0, 'OK', {'sensor_faults': ''}, 'ok', 'gb1'),
+    log.estimates['diagnostics: modal tracking'] = [
+        (t, 'OK', {}, 'modes at baseline', 'gb1') for t in (10.0, 13.0, 20.0, 40.0)]
+    # the sensor health task's status carries the fault, at its own level
+    log.estimates['diagnostics: sensor health'] = [(10.0, 'OK', {'sensor_faults': ''}, 'ok', 'gb1'),
                            (13.0, 'WARN', {'sensor_faults': fault}, fault, 'gb1'),
                            (20.0, 'WARN', {'sensor_faults': fault}, fault, 'gb1'),
                            (40.0, 'OK', {'sensor_faults': ''}, 'ok', 'gb1')]
     (m,) = summarise(sc, log)['machines']
     assert m['sensor_faults'] == {fault: (13.0, 20.0)}
+    assert m['false_alarms_before_crack'] == 0 and m['level_end'] == 'OK'   # tracking's level
     assert f'  {fault} (statuses 13.0-20.0 s; left out of the identification)' in \
         format_summary(summarise(sc, log)).splitlines()
