@@ -162,7 +162,8 @@ class BlockCounter:
 
 def run_fleet(n, seconds, log_root, hosts=0, diag=None):
     from condition_monitoring_sim.graph import Graph, RunLog, Watcher, bring_up
-    from condition_monitoring_sim.runner import fleet_scenario
+    from cm_base.status import status_node
+    from condition_monitoring_sim.runner import fleet_scenario, node_statuses
     sc = fleet_scenario(n, seconds, SAMPLE_RATE_HZ, 1.0,   # active, but held before block 1
                         extra_gearbox={'block_size': BLOCK, 'pause_at_s': 0.0},
                         extra_diag=diag)
@@ -199,10 +200,13 @@ def run_fleet(n, seconds, log_root, hosts=0, diag=None):
         def statuses():
             # the newest entry of each status series (not the whole history: polled
             # every 0.2 s, that walk grew with the run and took CPU from the fleet)
+            # each node's overall status, from the newest status of each of its tasks
             with watcher.lock:
-                newest = [series[-1] for series in log.estimates.values() if series]
-            return {hw: dict(values, level=level, message=message)
-                    for _, level, values, message, hw in newest}
+                merged = node_statuses(log)
+                hws = {status_node(name): series[-1][4]
+                       for name, series in log.estimates.items() if series}
+            return {hws[node]: dict(st.values, level=st.level.name, message=st.message)
+                    for node, st in merged.items()}
         deadline = wall0 + 3 * seconds + 30
         counts, changed = counter.counts(), time.monotonic()
         trace = {}    # 5 s slot of the run -> largest backlog any diagnostics reported in it

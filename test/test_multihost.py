@@ -53,7 +53,7 @@ def client(timeout_s):
 
     def on_diag(msg):
         for st in msg.status:
-            if st.hardware_id == HARDWARE_ID:
+            if st.hardware_id == HARDWARE_ID and st.name.endswith(STATUS_SUFFIX):
                 with lock:
                     latest.update(level=level_name(st.level), message=st.message, name=st.name,
                                   values={kv.key: kv.value for kv in st.values})
