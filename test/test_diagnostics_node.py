@@ -321,6 +321,8 @@ def test_with_gearbox_sim_process(node_process, ros_node):
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
     ros_node.create_subscription(Float64MultiArray, '/gb/gearbox/true_modes', on_truth, latched)
     watcher = StatusWatcher(ros_node, 'gb/diagnostics: modal tracking')
+    # the tracking task alone: a load WARN of the node must not hide its 'learning'
+    tracking = StatusWatcher(ros_node, 'gb/diagnostics: modal tracking', task=True)
     gear = node_process('gearbox_sim', params={'real_time_factor': 5.0, 'noise_rel': 0.05,
                                                'publish_clock': True, 'seed': 11},
                         ros_args=['-r', '__ns:=/gb'])
@@ -356,9 +358,9 @@ def test_with_gearbox_sim_process(node_process, ros_node):
         client = ros_node.create_client(Trigger, '/gb/diagnostics/reset_baseline')
         assert client.wait_for_service(timeout_sec=10)
         assert client.call(Trigger.Request(), timeout_sec=10).success
-        assert watcher.wait(lambda s: 'learning baseline' in s[1], 30), watcher.last()
-        st = watcher.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
-        assert st, (watcher.last(), diag.output())
+        assert tracking.wait(lambda s: 'learning baseline' in s[1], 30), tracking.last()
+        st = tracking.wait(lambda s: s[0] == 'OK' and 'modes at baseline' in s[1], 120)
+        assert st, (tracking.last(), diag.output())
         assert gear.stop() == 0
         st = watcher.wait(lambda s: s[0] == 'STALE', 20)
         assert st, watcher.last()
