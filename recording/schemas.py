@@ -21,7 +21,7 @@ from rosbags.typesys import get_typestore
 from rosbags.typesys.store import Typestore
 
 from cm_base.arrays import FloatArray, IntArray
-from recording.bag import BagError
+from recording.errors import BagError
 from recording.typesupport import SEPARATOR
 
 
