@@ -68,6 +68,11 @@ class NodeParameters:
     command parameter to the function it runs (after ``apply``).
     ``configured()`` tells whether 'configure' parameters are frozen now.
 
+    A table with a ``config`` mapping gives the node its typed configuration
+    (``config()``): a change builds it once, from the new values (its validation refuses
+    the change with the reason), hands that same object to ``check_change(config,
+    names)`` and, accepted, to ``apply(names, config)``; without one both get the values.
+
     The lock (params.LOCK_PARAMS): with ``lock_detection`` a change of a guarded value
     is refused unless ``unlock_token`` comes in the same call. rclpy's pre-set callback
     takes the token and the command requests out of the values to be stored (they read
@@ -83,6 +88,7 @@ class NodeParameters:
         self._commands = dict(commands or {})
         assert set(self._commands) == {p.name for p in table if p.command}, table.node
         self.values = {}
+        self._typed = None                   # (values, their typed configuration)
         for p in table:
             default = (initial or {}).get(p.name, p.default)
             if callable(default):   # computed from the values declared before it
@@ -103,6 +109,14 @@ class NodeParameters:
 
     def __getitem__(self, name):
         return self.values[name]
+
+    def config(self):
+        """The accepted values as the table's typed configuration (ValueError: the core's
+        reason, e.g. for start values only configure checks)."""
+        typed = self._typed
+        if typed is None or typed[0] is not self.values:
+            typed = self._typed = (self.values, self.table.config(self.values))
+        return typed[1]
 
     @property
     def locked(self):
@@ -151,11 +165,13 @@ class NodeParameters:
         new.update({p.name: p.value for p in mine})
         try:
             self.table.validate(new)
+            typed = self.table.config(new) if self.table.config is not None else None
             core = [p.name for p in mine if p.name != 'unlock_token']
             if self._check_change is not None and core:
-                self._check_change(new, core)
+                self._check_change(new if typed is None else typed, core)
         except (ValueError, TypeError) as exc:
             return self._refused(str(exc))
+        self._call.config = typed       # post-set takes this one: built and checked once
         return SetParametersResult(successful=True)
 
     def _refused(self, reason):
@@ -170,6 +186,9 @@ class NodeParameters:
         changed = self._changed(mine)
         old = self.values
         self.values = {**self.values, **{p.name: p.value for p in mine}}
+        typed = getattr(self._call, 'config', None)
+        if typed is not None:
+            self._typed = (self.values, typed)
         settings = [n for n in changed if not self.table[n].command]
         if settings:
             when = ('' if all(self.table[n].live for n in settings)
@@ -178,7 +197,7 @@ class NodeParameters:
             self.node.audit(', '.join(f'{n} {_text(old[n])} -> {_text(self.values[n])}'
                                       for n in settings) + when + unlocked)
         if self._apply is not None:
-            self._apply(names, self.values)
+            self._apply(names, self.values if self.table.config is None else self.config())
         self._call.__dict__.clear()
         for name in changed:
             if self.table[name].command:

@@ -155,12 +155,15 @@ class ParameterTable:
     """The parameters of one node (``node``: its executable), in declaration order.
 
     ``check(values)`` raises ParameterError for combinations no single range catches
-    (e.g. warn below error); it runs on every change and at configure.
+    (e.g. warn below error); it runs on every change and at configure. ``config(values)``
+    maps the values onto the node's typed configuration (a frozen dataclass of the
+    core, whose construction validates it: ValueError naming the field).
     """
     node: str
     params: list
     check: object = None
     summary: str = ''
+    config: object = None
     _by_name: dict = field(init=False, repr=False)
 
     def __post_init__(self):

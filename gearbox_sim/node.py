@@ -36,7 +36,6 @@ is inactive); crack_onset_s and pause_at_s are in sim seconds. With
 real_time_factor 0 the simulator runs as fast as it can and /clock is the only
 meaningful time base. Lifecycle and parameters: see --help and README.
 """
-import copy
 import threading
 import time
 
@@ -49,81 +48,33 @@ from cm_base.messages import scalars_to_msg, seconds_to_time, table_to_msg
 from cm_base.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
                                 run_node)
 from cm_base.status import SIMULATION, FunctionTask, Level
-from gearbox_sim.faults import CRACK_GEARS
-from gearbox_sim.model import GearboxParams
-from gearbox_sim.node_params import MODEL, TABLE
+from gearbox_sim.config import SimulatorConfig
+from gearbox_sim.node_params import TABLE, GearboxNodeConfig
 from gearbox_sim.simulator import GearboxSimulator
 
-# Groups of parameters pushed into the simulator by one setter each (see _apply_group),
-# in the order a change of several is applied.
-GROUP_ORDER = ['model', 'rate', 'stiffness', 'mesh_factors', 'mesh_wave', 'crack', 'backlash',
-               'noise', 'torque', 'pacing', 'output']
-SIM_GROUPS = [g for g in GROUP_ORDER if g not in ('model', 'pacing', 'output')]
 MODES_CHECK_S = 0.1   # wall seconds between checks for a changed ground truth (crack growth)
 STATUS_PERIOD_S = 1.0  # /diagnostics period (wall clock)
 
 
-def fault_words(v):
-    """The faults parameter values ``v`` put into the simulation, in words ('none' if
-    healthy): what the status says is being simulated."""
+def fault_words(cfg: SimulatorConfig) -> str:
+    """The faults ``cfg`` simulates, in words ('none' if healthy): what the status says
+    is being simulated."""
     words = []
-    if v['crack_mesh']:
-        words.append(f"crack on a {v['crack_gear']} tooth at {v['crack_mesh']}, depth "
-                     f"{v['crack_depth']:g} from {v['crack_onset_s']:g} s"
-                     + (f" (+{v['crack_growth_per_s']:g}/s)" if v['crack_growth_per_s'] else ''))
-    if v['backlash_enabled']:
-        words.append(f"backlash {v['backlash_mm']:g} mm")
-    if v['mesh_stiffness_factor'] != 1.0:
-        words.append(f"mesh stiffness x{v['mesh_stiffness_factor']:g}")
-    if any(f != 1.0 for f in v['mesh_factors']):
-        words.append('mesh factors [' + ', '.join(f'{f:g}' for f in v['mesh_factors']) + ']')
+    c = cfg.crack
+    if c is not None:
+        words.append(f'crack on a {c.gear} tooth at {c.mesh}, depth {c.depth:g} from '
+                     f'{c.onset_s:g} s' + (f' (+{c.growth_per_s:g}/s)' if c.growth_per_s else ''))
+    if cfg.backlash_enabled:
+        words.append(f'backlash {cfg.backlash_mm:g} mm')
+    if cfg.stiffness_factor != 1.0:
+        words.append(f'mesh stiffness x{cfg.stiffness_factor:g}')
+    if any(f != 1.0 for f in cfg.mesh_factors):
+        words.append('mesh factors [' + ', '.join(f'{f:g}' for f in cfg.mesh_factors) + ']')
     return '; '.join(words) or 'none'
 
 
-def apply_group(sim, loop, group, v):
-    """Push one group of values into the simulator (ValueError: refused, sim unchanged)."""
-    if group == 'model':
-        sim.set_params(GearboxParams(**{name: v[name] for name in MODEL}))
-    elif group == 'rate':
-        sim.set_sample_rate(v['sample_rate_hz'])
-        if loop is not None:
-            loop.period_s = v['block_size'] / v['sample_rate_hz']
-    elif group == 'stiffness':
-        sim.set_stiffness_factor(v['mesh_stiffness_factor'])
-    elif group == 'mesh_factors':
-        sim.set_mesh_factors(list(v['mesh_factors']))
-    elif group == 'mesh_wave':
-        before = (sim.mesh_stiffness_variation, sim.mesh_wave, sim.contact_ratio)
-        sim.set_mesh_variation(v['mesh_stiffness_variation'], v['mesh_wave'],
-                               v['contact_ratio'])
-        if v['crack_mesh']:   # the crack's window follows the wave
-            try:
-                apply_group(sim, loop, 'crack', v)
-            except ValueError:
-                sim.set_mesh_variation(*before)
-                raise
-    elif group == 'crack':
-        if v['crack_mesh']:
-            sim.set_crack(v['crack_mesh'], v['crack_depth'], v['crack_onset_s'],
-                          v['crack_growth_per_s'], v['crack_localized'], gear=v['crack_gear'])
-        elif v['crack_gear'] not in CRACK_GEARS:  # checked even with no crack set
-            raise ValueError(f"crack gear must be one of {CRACK_GEARS}, got {v['crack_gear']!r}")
-        else:
-            sim.clear_crack()
-    elif group == 'backlash':
-        sim.set_backlash(v['backlash_enabled'], v['backlash_mm'])
-    elif group == 'noise':
-        sim.set_noise(v['noise_rel'])
-    elif group == 'torque':
-        sim.set_torque(v['mean_torque_nm'], v['torque_psd_nm2_per_hz'],
-                       (v['torque_band_low_hz'], v['torque_band_high_hz']))
-        sim.set_input_speed(v['input_speed_rpm'])
-    elif group == 'pacing' and loop is not None:
-        loop.real_time_factor = float(v['real_time_factor'])
-
-
 class GearboxSimNode(ManagedNode):
-    """Thin adapter: parameters -> GearboxSimulator setters; sample blocks -> topics.
+    """Thin adapter: parameters -> GearboxNodeConfig -> GearboxSimulator; blocks -> topics.
 
     configure builds the simulator and the publishers (the worker thread waits);
     activate streams; deactivate holds the stream at the next block boundary (sim time
@@ -142,7 +93,8 @@ class GearboxSimNode(ManagedNode):
 
     # -- lifecycle --------------------------------------------------------------
     def configure_node(self, v):
-        self._sim = self._build(v)     # ValueError: the core's reason
+        cfg = self.params.config()     # ValueError: the core's reason
+        self._sim = GearboxSimulator.from_config(cfg.simulator)
         self._channels = list(self._sim.channel_names)
         self._bodies = self._channels[2:]
         self._vib_pub = self.own(self.create_lifecycle_publisher(
@@ -153,10 +105,10 @@ class GearboxSimNode(ManagedNode):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._modes_pub = self.own(self.create_lifecycle_publisher(
             Float64MultiArray, 'gearbox/true_modes', latched))
-        self._loop = PacedLoop(self, self._step, v['block_size'] / v['sample_rate_hz'],
-                               real_time_factor=v['real_time_factor'],
-                               publish_clock=v['publish_clock'],
-                               epoch_s=v['epoch_s'] or None, held=self._held)
+        self._loop = PacedLoop(self, self._step, cfg.block_period_s,
+                               real_time_factor=cfg.real_time_factor,
+                               publish_clock=cfg.publish_clock,
+                               epoch_s=cfg.epoch_s or None, held=self._held)
         self.own(self._loop.clock_publisher)
         self._last_factors = None
         self._next_modes_check = 0.0
@@ -167,9 +119,10 @@ class GearboxSimNode(ManagedNode):
         self.updater.start(STATUS_PERIOD_S)
         self._loop.start()
         self.get_logger().info(
-            f"configured: {len(self._channels) - 1} channels at {v['sample_rate_hz']:g} Hz in "
-            f"blocks of {v['block_size']}, real_time_factor {v['real_time_factor']:g}, "
-            f"/clock {'on' if v['publish_clock'] else 'off'}")
+            f'configured: {len(self._channels) - 1} channels at '
+            f'{cfg.simulator.sample_rate_hz:g} Hz in blocks of {cfg.block_size}, '
+            f'real_time_factor {cfg.real_time_factor:g}, '
+            f"/clock {'on' if cfg.publish_clock else 'off'}")
 
     def activate_node(self):
         self._publish_modes()        # latched: the truth first
@@ -181,37 +134,22 @@ class GearboxSimNode(ManagedNode):
         self._loop = self._sim = None
 
     # -- parameters -----------------------------------------------------------
-    @staticmethod
-    def _build(v):
-        """A simulator set up from parameter values (ValueError: the core's reason)."""
-        sim = GearboxSimulator(GearboxParams(**{name: v[name] for name in MODEL}),
-                               sample_rate_hz=v['sample_rate_hz'], seed=v['seed'],
-                               noise_rel=v['noise_rel'])
-        for group in SIM_GROUPS:
-            apply_group(sim, None, group, v)
-        return sim
-
-    @staticmethod
-    def _groups(names):
-        return sorted({TABLE[n].group for n in names}, key=GROUP_ORDER.index)
-
-    def _check_change(self, new, names):
-        """Try the change on a copy of the simulator: the core's reason, nothing changed.
-        (Unconfigured: configure checks the values.)"""
+    def _check_change(self, new: GearboxNodeConfig, names: list) -> None:
+        """The core's check of a changed configuration (its one modal analysis; nothing
+        changed). Unconfigured: configure builds the simulator from it."""
         with self._lock:
-            if self._sim is None:
-                return
-            trial = copy.deepcopy(self._sim)
-        for group in self._groups(names):
-            apply_group(trial, None, group, new)
+            if self._sim is not None:
+                self._sim.check(new.simulator)
 
-    def _apply_change(self, names, values):
+    def _apply_change(self, names: list, cfg: GearboxNodeConfig) -> None:
         """Apply an accepted change between two blocks (post-set: it was checked)."""
         with self._lock:   # the worker holds it while stepping: changes land between blocks
             if self._sim is None:
                 return     # unconfigured: used by the next configure
-            for group in self._groups(names):
-                apply_group(self._sim, self._loop, group, values)
+            if cfg.simulator != self._sim.config:
+                self._sim.reconfigure(cfg.simulator)
+            self._loop.period_s = cfg.block_period_s
+            self._loop.real_time_factor = cfg.real_time_factor
         self._loop.wake()   # pause_at_s may have moved
         self._publish_modes()
 
@@ -219,7 +157,7 @@ class GearboxSimNode(ManagedNode):
         with self._lock:
             sim_time_s = self._sim.sim_time_s if self._sim is not None else float('nan')
         st.add('sim_time_s', float(sim_time_s))
-        faults = fault_words(self.params.values)
+        faults = fault_words(self.params.config().simulator)
         st.add('faults', faults)
         state = 'held' if self._sim is not None and self._held() else 'streaming'
         st.summary(Level.OK, f'{state}; faults: {faults}')
@@ -228,15 +166,16 @@ class GearboxSimNode(ManagedNode):
     def _held(self):
         if not self.active:
             return True
-        pause = self.params['pause_at_s']
+        pause = self.params.config().pause_at_s
         return pause >= 0 and self._sim.sim_time_s >= pause - 0.5 / self._sim.sample_rate_hz
 
     def _step(self):
         """One block: called by PacedLoop's worker thread, which paces it and publishes /clock."""
+        cfg = self.params.config()
         with self._lock:
-            block = self._sim.step(self.params['block_size'])
+            block = self._sim.step(cfg.block_size)
             angle, velocity = self._sim.last_sample()
-            if self.params['mean_rotation']:
+            if cfg.mean_rotation:
                 turn, speed = self._sim.last_rotation()
                 angle, velocity = angle + turn, velocity + speed
         block[:, 0] += self._loop.epoch_s  # sim time since start -> ROS time

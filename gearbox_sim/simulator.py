@@ -20,12 +20,16 @@ and a localised tooth crack (time-varying mesh stiffness) go through an
 exponential predictor-corrector integrator with substeps, which reduces to
 the exact linear step when neither is present.
 """
+import dataclasses
 import math
+from collections.abc import Mapping, Sequence
+from typing import Any, Optional
 
 import numpy as np
 import scipy.optimize
 
 from gearbox_sim import excitation, faults, integrators
+from gearbox_sim.config import SimulatorConfig
 from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_frequencies_hz,
                                mass_matrix, mesh_frequency_hz, mesh_names, mesh_vectors,
                                modal_analysis, stiffness_matrix)
@@ -75,42 +79,98 @@ class GearboxSimulator:
         (faults.CONTACT_RATIO_RANGE).
     """
 
-    def __init__(self, params=GearboxParams(), sample_rate_hz=5000.0, seed=0, mean_torque_nm=100.0,
-                 torque_psd_nm2_per_hz=excitation.DEFAULT_TORQUE_PSD, torque_band_hz=(0.0, 0.0),
-                 noise_rel=0.0, input_speed_rpm=1500.0, stiffness_factor=1.0,
-                 mesh_factors=None, backlash_enabled=False, backlash_mm=0.1,
-                 backlash_sigma_rel=faults.DEFAULT_SIGMA_REL, max_omega_h=0.1,
-                 mesh_stiffness_variation=0.0, mesh_wave='rectangular', contact_ratio=1.6):
-        params.validate()
-        self._params = params
-        self._fs = _positive('sample_rate_hz', sample_rate_hz)
-        self._mean_torque = _finite('mean_torque_nm', mean_torque_nm)
-        self._noise_rel = _nonneg('noise_rel', noise_rel)
-        self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
-        self._uniform = _positive('stiffness_factor', stiffness_factor)
-        self._per_mesh = self._check_mesh_factors(mesh_factors, params)
-        self._backlash_on = bool(backlash_enabled)
-        self._backlash_mm = _nonneg('backlash_mm', backlash_mm)
-        self._sigma_rel = _positive('backlash_sigma_rel', backlash_sigma_rel)
-        self._max_omega_h = _positive('max_omega_h', max_omega_h)
-        self._variation = _fraction('mesh_stiffness_variation', mesh_stiffness_variation)
-        self._wave, self._eps = faults.check_wave(mesh_wave, contact_ratio)
-        self._crack = None
-        seeds = np.random.SeedSequence(seed).spawn(2)
+    def __init__(self, params: GearboxParams = GearboxParams(), sample_rate_hz: float = 5000.0,
+                 seed: int = 0, mean_torque_nm: float = 100.0,
+                 torque_psd_nm2_per_hz: float = excitation.DEFAULT_TORQUE_PSD,
+                 torque_band_hz: tuple = (0.0, 0.0), noise_rel: float = 0.0,
+                 input_speed_rpm: float = 1500.0, stiffness_factor: float = 1.0,
+                 mesh_factors: Optional[Sequence[float]] = None, backlash_enabled: bool = False,
+                 backlash_mm: float = 0.1, backlash_sigma_rel: float = faults.DEFAULT_SIGMA_REL,
+                 max_omega_h: float = 0.1, mesh_stiffness_variation: float = 0.0,
+                 mesh_wave: str = 'rectangular', contact_ratio: float = 1.6,
+                 crack: Optional[faults.Crack] = None) -> None:
+        cfg = SimulatorConfig(
+            params, sample_rate_hz, seed, mean_torque_nm, torque_psd_nm2_per_hz, torque_band_hz,
+            noise_rel, input_speed_rpm, stiffness_factor,
+            None if mesh_factors is None else tuple(np.ravel(mesh_factors).tolist()),
+            backlash_enabled, backlash_mm, backlash_sigma_rel, max_omega_h,
+            mesh_stiffness_variation, mesh_wave, contact_ratio, crack)
+        self._modes_cache: dict = {}
+        self.check(cfg)
+        self._take(cfg)
+        seeds = np.random.SeedSequence(cfg.seed).spawn(2)
         self._rng_torque = np.random.Generator(np.random.PCG64(seeds[0]))
         self._rng_noise = np.random.Generator(np.random.PCG64(seeds[1]))
         self._torque = excitation.TorqueFluctuation(self._rng_torque, self._fs,
-                                                    torque_psd_nm2_per_hz, torque_band_hz)
+                                                    cfg.torque_psd_nm2_per_hz, cfg.torque_band_hz)
         self._k = 0
         self._cycles = 0.0   # mesh periods elapsed at sim_time_s (integrated over speed changes)
-        self._turn = np.zeros(params.n_dof)   # steady-rotation angles (rad) at sim_time_s
+        self._turn = np.zeros(cfg.params.n_dof)   # steady-rotation angles (rad) at sim_time_s
         self._cache = {}
-        self.check_sample_rate()
         integrators.warm_up()
-        self._set_basis(params)
+        self._set_basis(cfg.params)
         self._z = self._equilibrium()
         self._u_prev = self._mean_torque
         self._last_z = self._z.copy()
+
+    @classmethod
+    def from_config(cls, config: SimulatorConfig) -> 'GearboxSimulator':
+        """A simulator built from a configuration (sim time 0, static equilibrium)."""
+        return cls(**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
+
+    def _take(self, cfg: SimulatorConfig) -> None:
+        """Hold ``cfg`` (checked) and the values the stepping reads from it."""
+        self._config = cfg
+        self._params = cfg.params
+        self._fs = cfg.sample_rate_hz
+        self._mean_torque = cfg.mean_torque_nm
+        self._noise_rel = cfg.noise_rel
+        self._speed_rpm = cfg.input_speed_rpm
+        self._uniform = cfg.stiffness_factor
+        self._per_mesh = np.asarray(cfg.mesh_factors)
+        self._backlash_on = cfg.backlash_enabled
+        self._backlash_mm = cfg.backlash_mm
+        self._sigma_rel = cfg.backlash_sigma_rel
+        self._max_omega_h = cfg.max_omega_h
+        self._variation = cfg.mesh_stiffness_variation
+        self._wave, self._eps = cfg.mesh_wave, cfg.contact_ratio
+        self._crack = cfg.crack
+
+    @property
+    def config(self) -> SimulatorConfig:
+        """The configuration in effect."""
+        return self._config
+
+    def check(self, config: SimulatorConfig) -> None:
+        """Raise ValueError if ``config`` cannot be simulated: a sample rate below
+        MIN_SAMPLES_PER_PERIOD × the highest natural frequency, or a seed other than this
+        simulator's (the field checks ran when ``config`` was made)."""
+        if getattr(self, '_config', None) is not None and config.seed != self._config.seed:
+            raise ValueError('seed is fixed once the simulator is built')
+        self._check_rate(config.sample_rate_hz, config.params, config.static_mesh_factors())
+
+    def reconfigure(self, config: SimulatorConfig) -> None:
+        """Simulate with ``config`` from the next sample on (ValueError: refused, nothing
+        changed). Simulated time and the physical vibration state carry over; with another
+        number of planets the state restarts at static equilibrium."""
+        self.check(config)
+        old = self._config
+        moved = config.params != old.params
+        state = self._physical(self._z) if moved else None
+        if (config.sample_rate_hz, config.torque_psd_nm2_per_hz, config.torque_band_hz) != \
+                (old.sample_rate_hz, old.torque_psd_nm2_per_hz, old.torque_band_hz):
+            self._torque.set(config.torque_psd_nm2_per_hz, config.torque_band_hz,
+                             config.sample_rate_hz)
+        t = self.sim_time_s
+        self._take(config)
+        if config.sample_rate_hz != old.sample_rate_hz:
+            self._k = t * self._fs   # may be fractional: time stays continuous
+        if moved:
+            self._move_state(old.params, *state)
+
+    def _change(self, **changes: Any) -> None:
+        """One setter: the configuration with ``changes``, checked, in effect."""
+        self.reconfigure(dataclasses.replace(self._config, **changes))
 
     # ------------------------------------------------------------------ properties
     @property
@@ -193,44 +253,46 @@ class GearboxSimulator:
         return fault_frequencies_hz(self._params, self._speed_rpm)
 
     # ------------------------------------------------------------------ checks
-    def check_sample_rate(self, sample_rate_hz=None, params=None, mesh_factors=None):
-        """Raise ValueError if the sample rate is too low for the highest natural frequency."""
-        fs = self._fs if sample_rate_hz is None else sample_rate_hz
-        p = self._params if params is None else params
-        f = self.mesh_factors if mesh_factors is None else mesh_factors
-        f_max = float(np.max(modal_analysis(p, f).freq_hz))
+    def check_sample_rate(self, sample_rate_hz: Optional[float] = None,
+                          params: Optional[GearboxParams] = None,
+                          mesh_factors: Optional[np.ndarray] = None) -> None:
+        """Raise ValueError if the sample rate (Hz) is too low for the highest natural
+        frequency (arguments None: the current ones)."""
+        self._check_rate(self._fs if sample_rate_hz is None else sample_rate_hz,
+                         self._params if params is None else params,
+                         self.mesh_factors if mesh_factors is None else mesh_factors)
+
+    def _check_rate(self, fs: float, params: GearboxParams, factors: np.ndarray) -> None:
+        f_max = float(np.max(self._modes(params, factors).freq_hz))
         if fs < MIN_SAMPLES_PER_PERIOD * f_max:
             raise ValueError(f'sample_rate_hz {fs:g} too low: the highest mode is {f_max:.1f} Hz, '
                              f'needs at least {MIN_SAMPLES_PER_PERIOD * f_max:.0f} Hz')
 
-    @staticmethod
-    def _check_mesh_factors(mesh_factors, params):
-        if mesh_factors is None:
-            return np.ones(params.n_meshes)
-        f = np.asarray(mesh_factors, dtype=float).ravel()
-        if f.size == 1:
-            f = np.full(params.n_meshes, f[0])
-        if f.size != params.n_meshes:
-            raise ValueError(f'mesh_factors needs {params.n_meshes} values (one per mesh), got {f.size}')
-        if not np.all(np.isfinite(f)) or np.any(f <= 0):
-            raise ValueError(f'mesh stiffness factors must be positive, got {f.tolist()}')
-        return f
+    def _modes(self, params: GearboxParams, factors: np.ndarray) -> Any:
+        """modal_analysis(params, factors), remembered: a change's check, the change and
+        the ground truth published after it share one eigen-solve."""
+        f = np.asarray(factors, dtype=float)
+        key = (params, f.tobytes())
+        modes = self._modes_cache.get(key)
+        if modes is None:
+            if len(self._modes_cache) >= 8:
+                self._modes_cache.clear()
+            modes = self._modes_cache[key] = modal_analysis(params, f)
+        return modes
 
     # ------------------------------------------------------------------ setters
-    def set_stiffness_factor(self, factor):
+    def set_stiffness_factor(self, factor: float) -> None:
         """Uniform mesh stiffness factor (Table 2: 1.0 healthy, 0.8 cracked)."""
-        f = _positive('stiffness_factor', factor)
-        self.check_sample_rate(mesh_factors=f * self._per_mesh)
-        self._uniform = f
+        self._change(stiffness_factor=factor)
 
-    def set_mesh_factors(self, factors):
+    def set_mesh_factors(self, factors: Any) -> None:
         """Per-mesh stiffness factors (2N values, order of ``mesh_names``; a scalar sets all)."""
-        f = self._check_mesh_factors(factors, self._params)
-        self.check_sample_rate(mesh_factors=self._uniform * f)
-        self._per_mesh = f
+        self._change(mesh_factors=tuple(np.ravel(factors).tolist()))
 
-    def set_crack(self, mesh='sun_planet_1', depth=0.2, onset_s=None, growth_per_s=0.0,
-                  localized=True, gear='planet', contact_ratio=None, shape=None):
+    def set_crack(self, mesh: str = 'sun_planet_1', depth: float = 0.2,
+                  onset_s: Optional[float] = None, growth_per_s: float = 0.0,
+                  localized: bool = True, gear: str = 'planet',
+                  contact_ratio: Optional[float] = None, shape: Optional[str] = None) -> None:
         """Inject a tooth crack (see :class:`gearbox_sim.faults.Crack`); ``onset_s`` None = now.
 
         ``contact_ratio`` and ``shape`` None: the mesh wave's (contact_ratio, mesh_wave).
@@ -244,75 +306,75 @@ class GearboxSimulator:
                                                      else contact_ratio))
         except (TypeError, ValueError) as exc:
             raise ValueError(f'bad crack value: {exc}') from None
-        self._crack = crack.validate(self._params.n_planets)
+        self._change(crack=crack)
 
-    def clear_crack(self):
-        self._crack = None
+    def clear_crack(self) -> None:
+        self._change(crack=None)
 
-    def set_backlash(self, enabled, backlash_mm=None):
+    def set_backlash(self, enabled: bool, backlash_mm: Optional[float] = None) -> None:
         """Backlash on/off on every mesh; b in mm (eq 24)."""
-        b = self._backlash_mm if backlash_mm is None else _nonneg('backlash_mm', backlash_mm)
-        self._backlash_on = bool(enabled)
-        self._backlash_mm = b
+        self._change(backlash_enabled=enabled,
+                     backlash_mm=self._backlash_mm if backlash_mm is None else backlash_mm)
 
-    def set_mesh_variation(self, amplitude=None, wave=None, contact_ratio=None):
+    def set_mesh_variation(self, amplitude: Optional[float] = None, wave: Optional[str] = None,
+                           contact_ratio: Optional[float] = None) -> None:
         """Relative amplitude (0 ≤ a < 1), shape and contact ratio of the healthy mesh wave.
 
         A crack set before keeps its own shape and contact ratio.
         """
-        a = self._variation if amplitude is None else _fraction('mesh_stiffness_variation',
-                                                                   amplitude)
-        w, e = faults.check_wave(self._wave if wave is None else wave,
-                                 self._eps if contact_ratio is None else contact_ratio)
-        self._variation, self._wave, self._eps = a, w, e
+        cfg = self._config
+        self._change(
+            mesh_stiffness_variation=cfg.mesh_stiffness_variation if amplitude is None
+            else amplitude, mesh_wave=cfg.mesh_wave if wave is None else wave,
+            contact_ratio=cfg.contact_ratio if contact_ratio is None else contact_ratio)
 
     @property
-    def mesh_stiffness_variation(self):
+    def mesh_stiffness_variation(self) -> float:
         return self._variation
 
     @property
-    def mesh_wave(self):
+    def mesh_wave(self) -> str:
         return self._wave
 
     @property
-    def contact_ratio(self):
+    def contact_ratio(self) -> float:
         return self._eps
 
-    def mesh_variation_factors(self, mesh_cycles):
+    def mesh_variation_factors(self, mesh_cycles: np.ndarray) -> np.ndarray:
         """Healthy stiffness factors (len, 2N) at these mesh cycles (ones when a = 0)."""
         return faults.mesh_variation_factors(mesh_cycles, self._params, self._variation,
                                              self._wave, self._eps)
 
-    def set_noise(self, noise_rel):
-        self._noise_rel = _nonneg('noise_rel', noise_rel)
+    def set_noise(self, noise_rel: float) -> None:
+        self._change(noise_rel=noise_rel)
 
-    def set_torque(self, mean_torque_nm=None, torque_psd_nm2_per_hz=None, torque_band_hz=None):
+    def set_torque(self, mean_torque_nm: Optional[float] = None,
+                   torque_psd_nm2_per_hz: Optional[float] = None,
+                   torque_band_hz: Optional[tuple] = None) -> None:
         """Change the mean drive torque (N·m), the fluctuation's PSD (N²·m²/Hz) and/or its band (Hz)."""
-        t = self._mean_torque if mean_torque_nm is None else _finite('mean_torque_nm', mean_torque_nm)
-        self._torque.set(torque_psd_nm2_per_hz, torque_band_hz)
-        self._mean_torque = t
+        cfg = self._config
+        self._change(
+            mean_torque_nm=cfg.mean_torque_nm if mean_torque_nm is None else mean_torque_nm,
+            torque_psd_nm2_per_hz=cfg.torque_psd_nm2_per_hz if torque_psd_nm2_per_hz is None
+            else torque_psd_nm2_per_hz,
+            torque_band_hz=cfg.torque_band_hz if torque_band_hz is None else torque_band_hz)
 
     @property
-    def torque_psd_nm2_per_hz(self):
+    def torque_psd_nm2_per_hz(self) -> float:
         return self._torque.psd_nm2_per_hz
 
-    def torque_band_hz(self):
+    def torque_band_hz(self) -> tuple:
         """(f_lo, f_hi) of the torque fluctuation produced at the current sample rate (Hz)."""
         return self._torque.effective_band_hz()
 
-    def set_input_speed(self, input_speed_rpm):
-        self._speed_rpm = _nonneg('input_speed_rpm', input_speed_rpm)
+    def set_input_speed(self, input_speed_rpm: float) -> None:
+        self._change(input_speed_rpm=input_speed_rpm)
 
-    def set_sample_rate(self, sample_rate_hz):
+    def set_sample_rate(self, sample_rate_hz: float) -> None:
         """Change the output rate (Hz); simulated time and state carry over."""
-        fs = _positive('sample_rate_hz', sample_rate_hz)
-        self.check_sample_rate(sample_rate_hz=fs)
-        self._torque.set(sample_rate_hz=fs)
-        t = self.sim_time_s
-        self._fs = fs
-        self._k = t * fs  # may be fractional: time stays continuous
+        self._change(sample_rate_hz=sample_rate_hz)
 
-    def set_params(self, params):
+    def set_params(self, params: GearboxParams) -> None:
         """Replace the model parameters; the physical vibration state carries over.
 
         With a different number of planets the state restarts at static
@@ -321,18 +383,18 @@ class GearboxSimulator:
         """
         if not isinstance(params, GearboxParams):
             raise ValueError('params must be a GearboxParams')
-        params.validate()
         same_n = params.n_planets == self._params.n_planets
-        per_mesh = self._per_mesh if same_n else np.ones(params.n_meshes)
-        self.check_sample_rate(params=params, mesh_factors=self._uniform * per_mesh)
-        if self._crack is not None:
-            self._crack.validate(params.n_planets)
-        theta, omega = self._physical(self._z)
+        self._change(params=params, mesh_factors=self._config.mesh_factors if same_n else None)
+
+    def _move_state(self, old: GearboxParams, theta: np.ndarray, omega: np.ndarray) -> None:
+        """Carry the physical state (angles rad, velocities rad/s of model ``old``) over
+        to the model now held; another number of planets restarts at equilibrium."""
+        params = self._params
+        same_n = params.n_planets == old.n_planets
         if not same_n:   # sun and carrier keep their angles; new planets start at 0
             turn = np.zeros(params.n_dof)
             turn[0], turn[-1] = self._turn[0], self._turn[-1]
             self._turn = turn
-        self._params, self._per_mesh = params, per_mesh
         self._set_basis(params)
         if same_n:
             M = mass_matrix(params)
@@ -353,15 +415,9 @@ class GearboxSimulator:
             concatenate([freq_hz, mesh_factors]).
         """
         f = self.effective_mesh_factors()
-        # the eigen-solve only when the model changed (published each second, ~0.7 ms)
-        key = (self._params, f.tobytes())
-        cached = getattr(self, '_true_modes_cache', None)
-        if cached is not None and cached[0] == key:
-            freq = cached[1]
-        else:
-            modes = modal_analysis(self._params, f)
-            freq = modes.freq_hz[modes.flexible]
-            self._true_modes_cache = (key, freq)
+        # the eigen-solve only when the model changed (published each second)
+        modes = self._modes(self._params, f)
+        freq = modes.freq_hz[modes.flexible]
         freq = freq.copy()
         labels = ([f'mode_{i}_hz' for i in range(1, freq.size + 1)]
                   + [f'mesh_factor_{m}' for m in self.mesh_names])
@@ -558,53 +614,9 @@ class GearboxSimulator:
         return np.concatenate([y, np.zeros_like(y)])
 
 
-# Node parameters that are GearboxSimulator arguments of the same name.
-_SAME_NAME = ('sample_rate_hz', 'seed', 'mean_torque_nm', 'torque_psd_nm2_per_hz', 'noise_rel',
-              'input_speed_rpm', 'mesh_factors', 'backlash_enabled', 'backlash_mm',
-              'mesh_stiffness_variation', 'mesh_wave', 'contact_ratio')
-
-
-def from_node_parameters(values):
+def from_node_parameters(values: Mapping[str, Any]) -> GearboxSimulator:
     """A GearboxSimulator set up as gearbox_sim would be from these node parameters (a dict,
     e.g. a scenario's ``params``; names as in ``gearbox_sim --help``). Parameters of the
     node alone (pacing, clock, block size, joint-state output) and the crack are not used."""
-    from dataclasses import fields
-    model = {f.name: values[f.name] for f in fields(GearboxParams) if f.name in values}
-    kw = {name: values[name] for name in _SAME_NAME if name in values}
-    if 'mesh_stiffness_factor' in values:
-        kw['stiffness_factor'] = values['mesh_stiffness_factor']
-    if 'torque_band_low_hz' in values or 'torque_band_high_hz' in values:
-        kw['torque_band_hz'] = (values.get('torque_band_low_hz', 0.0),
-                                values.get('torque_band_high_hz', 0.0))
-    return GearboxSimulator(GearboxParams(**model), **kw)
-
-
-def _finite(name, v):
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {v!r}') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be finite, got {v!r}')
-    return v
-
-
-def _nonneg(name, v):
-    v = _finite(name, v)
-    if v < 0:
-        raise ValueError(f'{name} must be >= 0, got {v!r}')
-    return v
-
-
-def _fraction(name, v):
-    v = _nonneg(name, v)
-    if v >= 1:
-        raise ValueError(f'{name} must be < 1, got {v!r}')
-    return v
-
-
-def _positive(name, v):
-    v = _finite(name, v)
-    if v <= 0:
-        raise ValueError(f'{name} must be > 0, got {v!r}')
-    return v
+    return GearboxSimulator.from_config(SimulatorConfig.from_parameters(
+        {k: v for k, v in values.items() if not k.startswith('crack_')}))

@@ -337,3 +337,45 @@ def test_launch_file_arguments_are_node_parameters():
     assert 'TABLE.launch_default(name)' in open(path).read()
     for name in names:
         assert yaml.safe_load(TABLE.launch_default(name)) == TABLE[name].default, name
+
+
+def test_one_modal_analysis_per_atomic_change_of_several_parameters(rclpy_context,
+                                                                   monkeypatch):
+    """A set_parameters_atomically call changing rate, stiffness, wave, noise, backlash
+    and torque is one typed configuration, checked and applied with one modal analysis
+    (the ground truth published after it reuses it); a refused one changes nothing."""
+    from rclpy.parameter import Parameter
+    from gearbox_sim import simulator
+    from gearbox_sim.node import GearboxSimNode
+    node = GearboxSimNode(cli_args=['--ros-args', '-r', f'__ns:=/count_{uuid.uuid4().hex[:8]}',
+                                    '-p', 'publish_clock:=false', '-p', 'block_size:=500'])
+    try:
+        node.autostart()
+        calls = []
+        real = simulator.modal_analysis
+
+        def counted(*args, **kwargs):
+            calls.append(args)
+            return real(*args, **kwargs)
+        monkeypatch.setattr(simulator, 'modal_analysis', counted)
+        change = {'sample_rate_hz': 6000.0, 'mesh_stiffness_factor': 0.9,
+                  'mesh_stiffness_variation': 0.05, 'noise_rel': 0.01,
+                  'backlash_enabled': True, 'mean_torque_nm': 80.0}
+        result = node.set_parameters_atomically(
+            [Parameter(k, value=v) for k, v in change.items()])
+        assert result.successful, result.reason
+        assert len(calls) == 1
+        cfg = node._sim.config
+        assert (cfg.sample_rate_hz, cfg.stiffness_factor, cfg.noise_rel) == (6000.0, 0.9, 0.01)
+        assert cfg.backlash_enabled and cfg.mesh_stiffness_variation == 0.05
+        assert node._loop.period_s == 500 / 6000.0
+        calls.clear()
+        result = node.set_parameters_atomically([Parameter('sample_rate_hz', value=500.0),
+                                                 Parameter('noise_rel', value=0.5),
+                                                 Parameter('mesh_stiffness_factor', value=0.8)])
+        assert not result.successful and 'too low' in result.reason
+        assert len(calls) == 1
+        assert node._sim.config == cfg and node.params['noise_rel'] == 0.01
+    finally:
+        node.close()
+        node.destroy_node()
