@@ -45,12 +45,13 @@ from diagnostics.survey import (SURVEY_SEGMENTS, SpectralSurvey, coverage,
 from diagnostics.tracking import ModeTracker, t_quantile, welch_satterthwaite
 
 
+METHODS = ('auto', 'frf', 'ssi')
 # Settings derived from the stream unless given (None = derive; see derive_settings).
 DERIVED = ('nperseg', 'hop_s', 'fast_window_s', 'band_hz', 'lscf_max_order', 'ssi_max_order',
            'ssi_block_rows', 'baseline_windows')
 
 
-@dataclass
+@dataclass(frozen=True)
 class MonitorConfig:
     """Analysis settings (units in the names). ``method``: 'auto' (FRF/LSCF when an input
     channel exists, else SSI-cov), 'frf' or 'ssi'. The settings named in ``DERIVED`` are
@@ -112,6 +113,31 @@ class MonitorConfig:
     window_auto: bool = False
     window_max_s: float = 120.0
     derived: tuple = ()
+
+    def __post_init__(self) -> None:
+        """The settings' own rules (ValueError naming the field); the rate's rules on the
+        band are nyquist_reasons'."""
+        if not self.sample_rate_hz > 0:
+            raise ValueError(f'sample_rate_hz must be > 0, got {self.sample_rate_hz!r}')
+        if self.method not in METHODS:
+            raise ValueError(f'method {self.method!r}: one of {", ".join(METHODS)}')
+        if not self.warn_shift_percent < self.error_shift_percent:
+            raise ValueError('warn_shift_percent must be below error_shift_percent')
+        if not (self.window_s > 0 and 0 <= self.overlap < 1):
+            raise ValueError(f'window_s must be > 0 and overlap in [0, 1), got '
+                             f'{self.window_s!r}, {self.overlap!r}')
+        for name, least in (('nperseg', 64), ('lscf_max_order', 6), ('ssi_max_order', 6),
+                            ('ssi_block_rows', 4)):
+            value = getattr(self, name)
+            if value is not None and value < least:
+                raise ValueError(f'{name} must be >= {least} (or derived), got {value!r}')
+        if self.nperseg is not None and self.nperseg % 2:
+            raise ValueError(f'nperseg must be even, got {self.nperseg!r}')
+        for name in ('baseline_hz', 'harmonic_orders_hz'):
+            bad = [f for f in (getattr(self, name) or []) if not (np.isfinite(f) and f > 0)]
+            if bad:
+                raise ValueError(f'{name} must be finite frequencies above 0 Hz, got '
+                                 + ', '.join(f'{f:g}' for f in bad))
 
     def summary(self):
         """The settings in effect, one line (derived ones marked *)."""

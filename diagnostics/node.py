@@ -50,9 +50,10 @@ from cm_base.status import (MODAL_TRACKING, BadInputTask, FunctionTask,
 from cm_base.workers import analysis_worker
 from diagnostics.detector import NAMES
 from diagnostics.monitor import ModalMonitor, MonitorConfig, nyquist_reasons
-from diagnostics.node_params import TABLE, WINDOW_DEFAULT_S, band_of
+from diagnostics.node_params import TABLE, band_of, monitor_config
 from diagnostics.survey import coverage_words
-from diagnostics.stream import RATE_TOLERANCE, SampleBatcher, StreamConditioner, gap_free_pieces
+from diagnostics.stream import (RATE_TOLERANCE, AnalysisQueue, GapTracker, SampleBatcher,
+                                StreamConditioner)
 
 DROP_WARN_HOLD_S = 10.0   # WARN this long (wall) after the analysis queue dropped a block
 CPU_SPAN_S = 10.0      # analysis_cpu_ms_per_s: over the blocks of this much recent stream
@@ -80,11 +81,6 @@ def one_blas_thread(logger):
     return threadpool_limits(limits=1, user_api='blas')
 
 
-def _span_s(t):
-    """Stream seconds a block of sample times covers (n samples = n steps)."""
-    return float(t[-1] - t[0]) * len(t) / (len(t) - 1) if len(t) > 1 else 0.0
-
-
 class DiagnosticsNode(ManagedNode):
     """configure: subscriptions, publishers, a lane on the analysis worker (state starts afresh);
     activate: input accepted and statuses published; deactivate: a last STALE status 'node
@@ -110,9 +106,8 @@ class DiagnosticsNode(ManagedNode):
         self.monitor_rate_hz = None
         self.last_result = None
         self.blocks_received = 0
-        self.gaps = 0
-        self.lost_s = 0.0               # stream time missing in the gaps (s)
         self.stream = StreamConditioner()   # restarts, rate changes (callback thread)
+        self.gap_tracker = GapTracker()     # gaps in what the analysis gets (its thread)
         self._last_drop_wall = None      # wall time of the last block the queue dropped
         self._js = SampleBatcher(50)
         self._js_missing = None          # per channel NaN/inf samples dropped since a block
@@ -125,13 +120,9 @@ class DiagnosticsNode(ManagedNode):
         self._conflict = ''              # why, at the current rate ('' = none)
         self._missing = ''               # the last block lacked a named channel: which
         self._window_choice_said = ''    # the automatic window choice, once logged
-        self._job_last_t = None          # last sample time the analysis has seen
         self._cpu_recent = collections.deque()   # (stream s, CPU s) of the recent blocks
         self._cpu_span_s = 0.0                   # their stream seconds
-        # bytes in the queue: a count alone does not bound memory (1 s blocks are 280 kB)
-        self._queued_bytes = 0
-        self._queued_s = 0.0             # stream seconds in the queue
-        self._queue_lock = threading.Lock()
+        self.queue = AnalysisQueue(p['queue_mb'] * 1e6)
         # deep reader queues: a busy machine delays the executor, not the publisher
         if p['input_type'] == 'vibration':
             self.own(self.create_subscription(Float64MultiArray, 'gearbox/vibration',
@@ -182,31 +173,8 @@ class DiagnosticsNode(ManagedNode):
                 self.monitor.detector.thresholds = {WARN: float(v['warn_shift_percent']),
                                                     ERROR: float(v['error_shift_percent'])}
 
-    def _config(self, sample_rate_hz):
-        p = self.p
-
-        def given(name):          # 0 = derive it from the stream (monitor.derive_settings)
-            return p[name] or None
-        band = None
-        if p['band_min_hz'] or p['band_max_hz']:
-            band = (p['band_min_hz'], p['band_max_hz'] or 0.4 * sample_rate_hz)
-        # window_s left at its default and no band: the survey may lengthen the window
-        auto = band is None and p['window_s'] == WINDOW_DEFAULT_S
-        return MonitorConfig(
-            sample_rate_hz=sample_rate_hz, nperseg=given('nperseg'), overlap=p['overlap'],
-            window_auto=auto,
-            window_s=p['window_s'], fast_window_s=given('fast_window_s'), hop_s=given('hop_s'),
-            band_hz=band, method=p['method'], lscf_max_order=given('lscf_max_order'),
-            ssi_max_order=given('ssi_max_order'), ssi_block_rows=given('ssi_block_rows'),
-            significance_alpha=p['significance_alpha'],
-            warn_shift_percent=p['warn_shift_percent'],
-            error_shift_percent=p['error_shift_percent'], raise_windows=p['raise_windows'],
-            clear_windows=p['clear_windows'], hysteresis=p['hysteresis'],
-            baseline_windows=given('baseline_windows'),
-            baseline_hz=list(p['baseline_hz']) if p['baseline_hz'] else None,
-            change_percent=p['change_percent'], steady_hops=p['steady_hops'],
-            hop_phase=p['hop_phase'],
-            harmonic_orders_hz=list(p['harmonic_orders_hz'] or []) or None)
+    def _config(self, sample_rate_hz: float) -> MonitorConfig:
+        return monitor_config(self.p, sample_rate_hz)
 
     # -- input (subscription thread: parse, check, queue) ---------------------------------
     def _inputs(self):
@@ -334,11 +302,8 @@ class DiagnosticsNode(ManagedNode):
         if not v.accepted:
             self.bad.report(v.reason, v.detail)
             return False
-        # (a finite sum: every sample finite, the common case, tested cheaply)
-        with np.errstate(over='ignore', invalid='ignore'):
-            total = np.sum(data)
-        lost = 0 if np.isfinite(total) else np.count_nonzero(~np.isfinite(data), axis=0)
-        if np.any(lost):   # kept: gaps of those channels only (the monitor bridges them)
+        lost = v.non_finite
+        if lost is not None:   # kept: gaps of those channels only (the monitor bridges them)
             names = self._inputs()[:data.shape[1] - len(resp_names)] + list(resp_names)
             self.bad.report('non_finite', 'NaN/inf sample(s) in ' + ', '.join(
                 f'{names[c]} ({lost[c]})' for c in np.flatnonzero(lost))
@@ -353,15 +318,8 @@ class DiagnosticsNode(ManagedNode):
                                       'several blocks): baseline and level kept')
         self.input_rate.tick(len(t))
         self.blocks_received += 1
-        nbytes = t.nbytes + data.nbytes
-        with self._queue_lock:
-            room = (self._queued_bytes + nbytes <= self.p['queue_mb'] * 1e6
-                    and self._lane.put((t, data, tuple(resp_names), v.sample_rate_hz,
-                                       missing)))
-            if room:      # the job waits for _queue_lock before it takes these back
-                self._queued_bytes += nbytes
-                self._queued_s += _span_s(t)
-        if not room:
+        job = (t, data, tuple(resp_names), v.sample_rate_hz, missing)
+        if not self.queue.admit(t, data, lambda: self._lane.put(job)):
             self._last_drop_wall = time.monotonic()
             self.bad.report('analysis_overload', 'analysis queue full, block dropped')
         return True
@@ -369,11 +327,9 @@ class DiagnosticsNode(ManagedNode):
     # -- analysis (the process's worker thread) -----------------------------------------
     def _run_job(self, job):
         t, data, resp, fs, missing = job
-        with self._queue_lock:
-            self._queued_bytes -= t.nbytes + data.nbytes
-            self._queued_s -= _span_s(t)
+        self.queue.taken(t, data)
         try:
-            self._analyse_block(t, data, resp, fs, self._job_last_t, missing)
+            self._analyse_block(t, data, resp, fs, missing)
         except Exception as exc:  # never die on data: report, fresh windows; the
             self.bad.report('analysis_error', repr(exc))  # baseline and level stay
             with self.lock:
@@ -381,9 +337,9 @@ class DiagnosticsNode(ManagedNode):
                     self.monitor.reset_stream()
                 n = self._failing[0] + 1 if self._failing else 1
                 self._failing = (n, ' '.join(str(exc).split()) or repr(exc))
-        self._job_last_t = float(t[-1])
+        self.gap_tracker.seen(t)
 
-    def _analyse_block(self, t, data, resp, fs, last_t, missing=None):
+    def _analyse_block(self, t, data, resp, fs, missing=None):
         """Feed one accepted block at the stream's rate ``fs`` (Hz, None while unknown)
         to the monitor, made or re-derived for the stream first (``missing``: per channel
         NaN/inf samples dropped before it, told to sensor health)."""
@@ -393,8 +349,8 @@ class DiagnosticsNode(ManagedNode):
                 if self.monitor is not None:
                     self.monitor.reset_baseline()
                 self.last_result = None
-        pieces = gap_free_pieces(t)    # a batch of JointState samples may miss some
         results = []
+        fresh = False                 # a new or re-derived monitor: no sample before
         with self.lock:
             m = self.monitor
             if fs is None and m is None:
@@ -409,7 +365,7 @@ class DiagnosticsNode(ManagedNode):
                 self.monitor = m = m.resampled(self._config(fs))
                 self.get_logger().info(f'analysis configuration: {m.cfg.summary()}')
                 self.monitor_rate_hz = fs
-                last_t = None
+                fresh = True
             if rebuild:
                 if m is not None:
                     self.get_logger().info(f'input changed ({fs:.1f} Hz, {len(resp)} responses): '
@@ -420,21 +376,21 @@ class DiagnosticsNode(ManagedNode):
                 self.get_logger().info(f'analysis configuration: {m.cfg.summary()}')
                 self.monitor_rate_hz = fs
                 self._resp = resp
-                last_t = None
+                fresh = True
             fs = self.monitor_rate_hz
             before = self.last_result.level if self.last_result is not None else None
             cpu0 = time.thread_time()
             overflows = m.overflow_pieces
-            for a, b in pieces:
-                prev = last_t if a == 0 else t[a - 1]
-                if prev is not None and t[a] <= prev:   # restarted stream: fresh windows,
-                    m.reset_stream()                    # baseline and tracks kept
-                elif prev is not None and t[a] - prev > 1.5 / fs:
-                    self.gaps += 1        # e.g. blocks lost upstream: only a partial segment goes
-                    self.lost_s += t[a] - prev - 1.0 / fs
+            # a batch of JointState samples may miss some: pieces between the gaps
+            for piece in self.gap_tracker.split(t, fs, fresh):
+                a, b = piece.start, piece.stop
+                if piece.event == 'restart':    # fresh windows, baseline and tracks kept
+                    m.reset_stream()
+                elif piece.event == 'gap':      # only a partial segment goes
                     m.gap()
-                    self.get_logger().info(f'time gap of {t[a] - prev:.4f} s in the input '
-                                           f'({self.gaps} so far)', throttle_duration_sec=5.0)
+                    self.get_logger().info(f'time gap of {piece.gap_s:.4f} s in the input '
+                                           f'({self.gap_tracker.gaps} so far)',
+                                           throttle_duration_sec=5.0)
                 results += m.add(data[a:b], t[a], missing if a == 0 else None)
             if m.overflow_pieces > overflows:
                 self.bad.report('numeric_overflow', m.last_overflow)
@@ -558,11 +514,11 @@ class DiagnosticsNode(ManagedNode):
         st.add('error_shift_percent', float(self.p['error_shift_percent']))
         st.add('blocks_received', self.blocks_received)
         st.add('analysis_backlog_blocks', self._lane.qsize())
-        st.add('analysis_backlog_mb', self._queued_bytes / 1e6)
-        st.add('time_gaps', self.gaps)
+        st.add('analysis_backlog_mb', self.queue.queued_bytes / 1e6)
+        st.add('time_gaps', self.gap_tracker.gaps)
         st.add('stream_restarts', self.stream.restarts)
         st.add('sample_rate_changes', self.stream.rate_changes)
-        st.add('input_lost_s', float(self.lost_s))
+        st.add('input_lost_s', float(self.gap_tracker.lost_s))
         if m is not None and m.static_blind_reason():
             st.summary(Level.WARN, 'blind: ' + m.static_blind_reason())
         elif r is not None and r.blind:
@@ -607,8 +563,7 @@ class DiagnosticsNode(ManagedNode):
         any window now in the queue: the process cannot keep up), and WARN for a
         while after a block was dropped (the windows then hold fewer segments; they are
         analysed as they are, with gaps, never read as a shift)."""
-        with self._queue_lock:
-            backlog_s = max(0.0, self._queued_s) if self._lane.qsize() else 0.0
+        backlog_s = self.queue.backlog_s() if self._lane.qsize() else 0.0
         st.add('analysis_backlog_s', float(backlog_s))
         with self.lock:
             span, cpu = self._cpu_span_s, sum(x[1] for x in self._cpu_recent)

@@ -1,13 +1,15 @@
 """The diagnostics node's parameter table (plain data, no ROS import).
 
 Analysis defaults are MonitorConfig's; a setting MonitorConfig derives from the
-stream (None there) is 0 here, "derived" (monitor.derive_settings).
+stream (None there) is 0 here, "derived" (monitor.derive_settings). ``monitor_config``
+maps the values onto MonitorConfig at the stream's rate.
 """
-import math
+from collections.abc import Mapping
+from typing import Any, Optional
 
 from cm_base.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError, ParameterTable,
                             dataclass_defaults)
-from diagnostics.monitor import MonitorConfig, nyquist_reasons
+from diagnostics.monitor import METHODS, MonitorConfig, nyquist_reasons
 
 FIELDS = ('position', 'velocity', 'effort')
 _D = dataclass_defaults(MonitorConfig)
@@ -57,7 +59,7 @@ PARAMS = [
           'Hz', (0.0, 1e6)),
     Param('method', _D['method'],
           'auto (frf with an input channel, else ssi), frf (LSCF) or ssi (SSI-cov)',
-          choices=('auto', 'frf', 'ssi')),
+          choices=METHODS),
     _cfg('lscf_max_order', 'highest LSCF model order of the stabilisation diagram (>= 6); '
          '0 = derived', '', 0, 200),
     _cfg('ssi_max_order', 'highest SSI model order of the stabilisation diagram (>= 6); '
@@ -105,23 +107,14 @@ def check(v):
     """Combinations no single range catches (and the 'even' / 'at least' rules)."""
     if v['input_type'] == 'joint_state' and not v['joint_names']:
         raise ParameterError('input_type joint_state needs joint_names')
-    if v['warn_shift_percent'] >= v['error_shift_percent']:
-        raise ParameterError('warn_shift_percent must be below error_shift_percent')
-    for name, least in (('nperseg', 64), ('lscf_max_order', 6), ('ssi_max_order', 6),
-                        ('ssi_block_rows', 4)):
-        if 0 < v[name] < least:
-            raise ParameterError(f'{name} must be 0 (derived) or >= {least}')
-    for name in ('baseline_hz', 'harmonic_orders_hz'):
-        bad = [f for f in (v[name] or []) if not (math.isfinite(f) and f > 0)]
-        if bad:
-            raise ParameterError(f'{name} must be finite frequencies above 0 Hz, got '
-                                 + ', '.join(f'{f:g}' for f in bad))
+    try:    # MonitorConfig's own rules (the rate's are below, once it is known)
+        monitor_config(v, v['sample_rate_hz'] or 1.0)
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
     given = v['input_joint' if v['input_type'] == 'joint_state' else 'input_channel'].strip(' ,')
     if v['method'] == 'frf' and not given:
         raise ParameterError("method 'frf' needs a measured input (input_channel, or "
                              'input_joint for joint_state)')
-    if v['nperseg'] % 2:
-        raise ParameterError('nperseg must be even')
     if (v['band_min_hz'] or v['band_max_hz']) and not v['band_min_hz'] < v['band_max_hz']:
         raise ParameterError('band_min_hz must be below band_max_hz (or both 0 = derived)')
     if v['sample_rate_hz']:       # the rate known now: refuse what its Nyquist rules out
@@ -130,7 +123,34 @@ def check(v):
             raise ParameterError(why)
 
 
-def band_of(v) -> tuple:
+def monitor_config(v: Mapping[str, Any], sample_rate_hz: float) -> MonitorConfig:
+    """The monitor's configuration these parameter values give for a stream at
+    ``sample_rate_hz`` (Hz): 0 = derived is None there, the band's high edge 0 is
+    0.4 x the rate, and window_s left at its default with no band lets the survey
+    lengthen the window."""
+    def given(name: str) -> Any:          # 0 = derive it from the stream (derive_settings)
+        return v[name] or None
+    band = None
+    if v['band_min_hz'] or v['band_max_hz']:
+        band = (v['band_min_hz'], v['band_max_hz'] or 0.4 * sample_rate_hz)
+    same = {name: v[name] for name in _SAME_NAME}
+    derived = {name: given(name) for name in _GIVEN_OR_DERIVED}
+    return MonitorConfig(
+        sample_rate_hz=sample_rate_hz, band_hz=band,
+        window_auto=band is None and v['window_s'] == WINDOW_DEFAULT_S,
+        baseline_hz=list(v['baseline_hz']) if v['baseline_hz'] else None,
+        harmonic_orders_hz=list(v['harmonic_orders_hz'] or []) or None, **same, **derived)
+
+
+# parameters that are MonitorConfig fields of the same name: as they are, or 0 = None
+_SAME_NAME = ('overlap', 'window_s', 'method', 'significance_alpha', 'warn_shift_percent',
+              'error_shift_percent', 'raise_windows', 'clear_windows', 'hysteresis',
+              'change_percent', 'steady_hops', 'hop_phase')
+_GIVEN_OR_DERIVED = ('nperseg', 'fast_window_s', 'hop_s', 'lscf_max_order', 'ssi_max_order',
+                     'ssi_block_rows', 'baseline_windows')
+
+
+def band_of(v: Mapping[str, Any]) -> Optional[tuple]:
     """(band_min_hz, band_max_hz) as given, None when both are 0 (derived)."""
     return (v['band_min_hz'], v['band_max_hz']) if v['band_min_hz'] or v['band_max_hz'] \
         else None

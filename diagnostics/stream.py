@@ -3,6 +3,8 @@
 Plain Python + numpy, no ROS: the diagnostics node asks ``StreamConditioner.check``
 about every block before it queues it, and ``SampleBatcher`` turns one-sample messages
 (sensor_msgs/JointState) into blocks, dropping bad samples one at a time.
+``AnalysisQueue`` accounts for the blocks waiting for the analysis (bytes, stream
+seconds) and ``GapTracker`` splits each analysed block at its gaps and restarts.
 
 A block is refused (a bad-input reason, nothing else changes) when it is empty, holds a
 NaN/inf time or no finite sample at all, its time goes back inside it, or, against the
@@ -23,6 +25,8 @@ at one new rate; the block completing that is accepted, flagged ``rate_change`` 
 blocks before it were refused and counted).
 """
 import collections
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Optional
 
@@ -78,14 +82,10 @@ def fill_channel_gaps(block: np.ndarray, last_row: Optional[np.ndarray] = None) 
     from the identification, so bridged samples do not stand in for its data for long.
     """
     block = np.asarray(block, dtype=np.float64)
-    with np.errstate(over='ignore', invalid='ignore'):
-        total = np.sum(block)
-    if np.isfinite(total):              # every sample finite (a sum is a cheaper test)
+    counts = _non_finite_counts(block) if block.ndim == 2 else None
+    if counts is None:
         return block, np.zeros(block.shape[1] if block.ndim == 2 else 0, dtype=np.int64)
     bad = ~np.isfinite(block)
-    counts = np.count_nonzero(bad, axis=0)
-    if not counts.any():                # finite, only the sum overflowed
-        return block, counts
     out = block.copy()
     idx = np.arange(len(block))
     for c in np.flatnonzero(counts):
@@ -94,6 +94,21 @@ def fill_channel_gaps(block: np.ndarray, last_row: Optional[np.ndarray] = None) 
             xs, ys = np.r_[-1, xs], np.r_[last_row[c], ys]
         out[bad[:, c], c] = np.interp(idx[bad[:, c]], xs, ys) if len(xs) else 0.0
     return out, counts
+
+
+def _non_finite_counts(data: np.ndarray) -> Optional[np.ndarray]:
+    """(channels,) NaN/inf samples per channel of ``data`` (n, channels); None if none."""
+    with np.errstate(over='ignore', invalid='ignore'):
+        total = np.sum(data)
+    if np.isfinite(total):      # every sample finite, the common case (a sum is cheap)
+        return None
+    counts = np.count_nonzero(~np.isfinite(data), axis=0)
+    return counts if counts.any() else None
+
+
+def span_s(t: np.ndarray) -> float:
+    """Stream seconds a block of sample times ``t`` (s) covers (n samples = n steps)."""
+    return float(t[-1] - t[0]) * len(t) / (len(t) - 1) if len(t) > 1 else 0.0
 
 
 def _close(rate_hz: float, ref_hz: float) -> bool:
@@ -113,6 +128,8 @@ class Verdict:
     sample_rate_hz: Optional[float] = None
     restart: bool = False
     rate_change: bool = False
+    non_finite: Optional[np.ndarray] = None   # (channels,) NaN/inf samples kept as gaps
+
 
     @property
     def accepted(self) -> bool:
@@ -177,7 +194,8 @@ class StreamConditioner:
             self._recent.clear()
         self.last_t = float(t[-1])
         self._recent.append((float(t[0]), float(t[-1])))
-        return Verdict(sample_rate_hz=self.sample_rate_hz, restart=restart, rate_change=change)
+        return Verdict(sample_rate_hz=self.sample_rate_hz, restart=restart, rate_change=change,
+                       non_finite=_non_finite_counts(data))
 
     def _confirm(self, rate_hz, t):
         """Count a block at a rate other than the stream's; True once that rate lasted."""
@@ -234,3 +252,83 @@ class SampleBatcher:
         block = np.array(self._times), np.array(self._rows)
         self._times, self._rows = [], []
         return block
+
+
+class AnalysisQueue:
+    """What waits for the analysis: bytes (a count alone does not bound memory) and
+    stream seconds of the blocks queued, thread-safe (a reader thread puts, the analysis
+    thread takes).
+
+    Parameters
+    ----------
+    limit_bytes : bytes the queued blocks may hold; a block beyond is refused.
+    """
+
+    def __init__(self, limit_bytes: float) -> None:
+        self.limit_bytes = float(limit_bytes)
+        self.queued_bytes = 0
+        self.queued_s = 0.0
+        self._lock = threading.Lock()
+
+    def admit(self, t: np.ndarray, data: np.ndarray, put: Callable[[], bool]) -> bool:
+        """Count the block (times ``t`` s, ``data``) in if it fits and ``put()`` (the
+        queue's own put, False when full) took it; True if it did."""
+        nbytes = t.nbytes + data.nbytes
+        with self._lock:     # the taker waits for this lock before it counts the block out
+            ok = self.queued_bytes + nbytes <= self.limit_bytes and put()
+            if ok:
+                self.queued_bytes += nbytes
+                self.queued_s += span_s(t)
+        return ok
+
+    def taken(self, t: np.ndarray, data: np.ndarray) -> None:
+        """Count out a block the analysis took."""
+        with self._lock:
+            self.queued_bytes -= t.nbytes + data.nbytes
+            self.queued_s -= span_s(t)
+
+    def backlog_s(self) -> float:
+        """Stream seconds waiting (s, >= 0)."""
+        with self._lock:
+            return max(0.0, self.queued_s)
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A gap-free run ``[start, stop)`` of a block's samples and what comes before it:
+    ``event`` '' (continues), 'restart' (time went back: fresh windows) or 'gap'
+    (``gap_s`` of stream between it and the sample before)."""
+    start: int
+    stop: int
+    event: str = ''
+    gap_s: float = 0.0
+
+
+class GapTracker:
+    """Splits each analysed block at its gaps against the last sample analysed before it,
+    counting the gaps and the stream time lost in them. One caller (the analysis)."""
+
+    def __init__(self) -> None:
+        self.gaps = 0
+        self.lost_s = 0.0          # stream seconds missing in the gaps
+        self.last_t: Optional[float] = None    # last sample time (s) analysed
+
+    def split(self, t: np.ndarray, sample_rate_hz: float, fresh: bool = False) -> list:
+        """[Piece] of the block ``t`` (s) of a stream at ``sample_rate_hz`` (Hz); ``fresh``:
+        the analysis starts anew with it (nothing before it counts)."""
+        out = []
+        for a, b in gap_free_pieces(t):
+            prev = (None if fresh else self.last_t) if a == 0 else t[a - 1]
+            if prev is not None and t[a] <= prev:
+                out.append(Piece(a, b, 'restart'))
+            elif prev is not None and t[a] - prev > GAP_STEP_FACTOR / sample_rate_hz:
+                self.gaps += 1         # e.g. blocks lost upstream
+                self.lost_s += t[a] - prev - 1.0 / sample_rate_hz
+                out.append(Piece(a, b, 'gap', float(t[a] - prev)))
+            else:
+                out.append(Piece(a, b))
+        return out
+
+    def seen(self, t: np.ndarray) -> None:
+        """The block ``t`` (s) went to the analysis (analysed or failed)."""
+        self.last_t = float(t[-1])

@@ -8,9 +8,9 @@ import pytest
 from diagnostics import synthetic
 from diagnostics.detector import ERROR
 from diagnostics.monitor import ModalMonitor, MonitorConfig
-from diagnostics.stream import (RATE_CONFIRM_BLOCKS, RATE_CONFIRM_S, SampleBatcher,
-                                StreamConditioner, block_rate_hz, fill_channel_gaps,
-                                gap_free_pieces)
+from diagnostics.stream import (RATE_CONFIRM_BLOCKS, RATE_CONFIRM_S, AnalysisQueue,
+                                GapTracker, SampleBatcher, StreamConditioner, block_rate_hz,
+                                fill_channel_gaps, gap_free_pieces)
 
 FS = 2000.0
 T0 = 1.7e9          # epoch stamps: the resolution the rate estimate must live with
@@ -255,3 +255,56 @@ def test_resampled_monitor_keeps_baseline_and_level_and_tracks_at_the_new_rate()
     assert len(seen) == 3, seen
     for tr, f_true in zip(sorted(seen, key=lambda tr: tr.freq_hz), [55.2, 101.2, 211.6]):
         assert abs(tr.freq_hz - f_true) < 0.04 * f_true and tr.shift_percent < -5.0, tr
+
+
+def test_verdict_counts_the_non_finite_samples_kept_per_channel():
+    c, t0 = _stream(2)
+    assert c.check(*_block(t0, 100)).non_finite is None
+    t, x = _block(t0 + 0.05, 100)
+    x[[3, 7], 1] = np.nan
+    x[5, 2] = np.inf
+    v = c.check(t, x)
+    assert v.accepted and v.non_finite.tolist() == [0, 2, 1]
+    t, x = _block(t0 + 0.1, 100)
+    x[:] = 1e308                        # finite samples whose sum overflows: none missing
+    assert c.check(t, x).non_finite is None
+
+
+def test_analysis_queue_counts_bytes_and_stream_seconds_in_and_out():
+    t, x = _block(T0, 100)              # 0.05 s, 800 + 2400 bytes
+    q = AnalysisQueue(limit_bytes=2 * (t.nbytes + x.nbytes))
+    taken = []
+    assert q.admit(t, x, lambda: taken.append(1) or True)
+    assert q.admit(t, x, lambda: True)
+    assert q.queued_bytes == 2 * (t.nbytes + x.nbytes)
+    assert q.backlog_s() == pytest.approx(0.1, abs=1e-6)
+    # over the byte limit: refused before the queue is asked
+    assert not q.admit(t, x, lambda: taken.append(2) or True) and taken == [1]
+    q.taken(t, x)
+    assert not q.admit(t, x, lambda: False)         # the queue itself full: not counted
+    assert q.queued_bytes == t.nbytes + x.nbytes
+    assert q.backlog_s() == pytest.approx(0.05, abs=1e-6)
+    q.taken(t, x)
+    assert q.queued_bytes == 0 and q.backlog_s() == 0.0
+
+
+def test_gap_tracker_splits_at_gaps_and_restarts_and_counts_the_lost_time():
+    g = GapTracker()
+    t = T0 + np.arange(100) / FS
+    [p] = g.split(t, FS)
+    assert (p.start, p.stop, p.event) == (0, 100, '')     # nothing before: no gap
+    g.seen(t)
+    nxt = t[-1] + np.arange(1, 101) / FS
+    assert g.split(nxt, FS)[0].event == ''                 # continues
+    g.seen(nxt)
+    # 10 samples missing before the block, and 5 inside it (a JointState batch)
+    late = nxt[-1] + np.r_[np.arange(11, 51), np.arange(56, 116)] / FS
+    pieces = g.split(late, FS)
+    assert [(p.start, p.stop, p.event) for p in pieces] == [(0, 40, 'gap'), (40, 100, 'gap')]
+    assert pieces[0].gap_s == pytest.approx(11 / FS, abs=1e-6)
+    assert g.gaps == 2 and g.lost_s == pytest.approx(15 / FS, abs=2e-6)
+    g.seen(late)
+    back = T0 + np.arange(100) / FS                        # time went back: a restart
+    assert g.split(back, FS)[0].event == 'restart'
+    assert [p.event for p in g.split(back + 100.0, FS, fresh=True)] == ['']   # new monitor
+    assert g.gaps == 2
