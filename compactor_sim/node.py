@@ -37,12 +37,9 @@ from cm_base.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
 from cm_base.status import COMPACTION, FunctionTask, Level
 from compactor_sim.drum import Settings
 from compactor_sim.node_params import TABLE
-from compactor_sim.runtime import ACCEL_COLUMNS, CompactorRun, RunConfig
+from compactor_sim.runtime import ACCEL_COLUMNS, CompactorRun
 
 PERIOD_S = 0.01        # simulated time per loop step
-# parameter -> CompactorRun.request keyword, where the names differ
-REQUEST = {'smart_mode': 'smart', 'target_degree_of_compaction': 'target',
-           'wall_ppv_limit_mm_s': 'ppv_limit_mm_s'}
 
 
 class CompactorNode(ManagedNode):
@@ -57,22 +54,18 @@ class CompactorNode(ManagedNode):
                                      configured=self.is_configured)
 
     def configure_node(self, v):
-        cfg = RunConfig(nx=v['grid_nx'], nz=v['grid_nz'], soft_zone_to_m=v['soft_zone_to_m'],
-                        wall_gap_m=v['wall_gap_m'], fill_rho_kg_m3=v['fill_density_kg_m3'],
-                        soft_rho_kg_m3=v['soft_density_kg_m3'], drum_mass_kg=v['drum_mass_kg'],
-                        frame_mass_kg=v['frame_mass_kg'],
-                        over_compaction_hold_s=v['over_compaction_hold_s'])
-        settings = Settings(v['frequency_hz'], v['amplitude_mm'], v['speed_m_s'])
-        self._set_rates(v)
-        self.run = CompactorRun(cfg, settings, smart=False,
-                                target=v['target_degree_of_compaction'],
-                                ppv_limit_mm_s=v['wall_ppv_limit_mm_s'],
-                                liftoff_limit=v['liftoff_limit'])
+        cfg = self._cfg = self.params.config()     # ValueError: the core's reason
+        req = cfg.request()
+        settings = Settings(req['frequency_hz'], req['amplitude_mm'], req['speed_m_s'])
+        self.rates = dict(cfg.rates_hz)
+        self.run = CompactorRun(cfg.run, settings, smart=False, target=req['target'],
+                                ppv_limit_mm_s=req['ppv_limit_mm_s'],
+                                liftoff_limit=req['liftoff_limit'])
         # The smart mode's calibration strips take seconds of CPU. Started smart, the node
         # calibrates at configure, so a graph activated together starts together (done on
         # the loop's thread, they starved the loop: the compactor's clock fell ~20 s behind
         # the gearbox's in the demo). Otherwise they run off the loop, ready for a switch.
-        if v['smart_mode']:
+        if req['smart']:
             self.get_logger().info('smart mode: calibrating the ground classes before the '
                                    'first step (a few seconds) ...')
             self.run.calibrate()
@@ -88,8 +81,8 @@ class CompactorNode(ManagedNode):
         self.updater.add(FunctionTask('compaction', self._compaction_task))
         self.updater.start()
         self._due = {k: 0.0 for k in self.rates}
-        self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=v['real_time_factor'],
-                              publish_clock=v['publish_clock'], epoch_s=v['epoch_s'] or None,
+        self.loop = PacedLoop(self, self._step, PERIOD_S, real_time_factor=cfg.real_time_factor,
+                              publish_clock=cfg.publish_clock, epoch_s=cfg.epoch_s or None,
                               held=self._held)
         self.own(self.loop.clock_publisher)
         self.loop.start()
@@ -103,22 +96,17 @@ class CompactorNode(ManagedNode):
         self.loop = self.run = None
 
     # -- parameters --------------------------------------------------------------
-    def _set_rates(self, v):
-        self.rates.update(state=v['state_rate_hz'], density=v['density_rate_hz'],
-                          accel=1.0 / v['accel_block_s'], diag=v['diagnostics_rate_hz'])
-
-    def _apply_change(self, names, v):
+    def _apply_change(self, names, cfg):
         """Post-set (checked by the table): settings and targets to the run, pacing, rates."""
-        groups = {TABLE[n].group for n in names}
-        ch = {REQUEST.get(n, n): v[n] for n in names if TABLE[n].group in ('settings', 'controller')}
         if self.run is None:
             return          # unconfigured: used by the next configure
-        if ch:
-            self.run.request(**ch)
-        if 'rates' in groups:
-            self._set_rates(v)
-        if 'pacing' in groups:
-            self.loop.real_time_factor = float(v['real_time_factor'])
+        old, self._cfg = self._cfg, cfg
+        changed = cfg.changed_requests(old)
+        if changed:
+            self.run.request(**changed)
+        self.rates = dict(cfg.rates_hz)
+        if (cfg.real_time_factor, cfg.pause_at_s) != (old.real_time_factor, old.pause_at_s):
+            self.loop.real_time_factor = cfg.real_time_factor
             self.loop.wake()
 
     # -- simulation loop (worker thread) ---------------------------------------
@@ -127,7 +115,7 @@ class CompactorNode(ManagedNode):
             return True
         if self.run.smart_wanted and self.run.classes is None:
             return True  # smart mode: the drum does not start before it knows its grounds
-        p = self.params['pause_at_s']
+        p = self._cfg.pause_at_s
         return p >= 0 and self.run.sim.time_s >= p - 0.5 * self.run.sim.dt_s
 
     def _step(self):

@@ -1,9 +1,13 @@
 """compactor_sim's parameter table (plain data, no ROS import).
 
 Scene and machine defaults are RunConfig's; the controller's are CompactorRun's;
-the fixed settings' ranges are Settings.LIMITS.
+the fixed settings' ranges are Settings.LIMITS. ``node_config`` maps the values onto
+the node's typed configuration.
 """
 import inspect
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 from cm_base.params import (AUTOSTART, LOCK_PARAMS, Param, ParameterError, ParameterTable,
                             dataclass_defaults)
@@ -81,6 +85,65 @@ def check(v):
         raise ParameterError(str(exc)) from None
 
 
+# CompactorRun.request keywords of the live settings and controller parameters
+REQUEST = {'frequency_hz': 'frequency_hz', 'amplitude_mm': 'amplitude_mm',
+           'speed_m_s': 'speed_m_s', 'smart_mode': 'smart',
+           'target_degree_of_compaction': 'target', 'wall_ppv_limit_mm_s': 'ppv_limit_mm_s',
+           'liftoff_limit': 'liftoff_limit'}
+
+
+@dataclass(frozen=True)
+class CompactorNodeConfig:
+    """What compactor_sim runs with.
+
+    Parameters
+    ----------
+    run : the scene and the machine (fixed for a run).
+    requests : the live settings and controller targets as CompactorRun.request
+        keywords (frequency_hz Hz, amplitude_mm mm, speed_m_s m/s, smart, target,
+        ppv_limit_mm_s mm/s, liftoff_limit), sorted by keyword.
+    real_time_factor : sim seconds per wall second (0 = as fast as possible).
+    pause_at_s : sim time (s) to hold at (-1 = never).
+    rates_hz : publication rates (sim time, Hz) of 'state', 'density', 'accel', 'diag'.
+    publish_clock : whether /clock is published.
+    epoch_s : ROS time (s) of sim time 0 (0 = wall time at start).
+    """
+
+    run: RunConfig
+    requests: tuple
+    real_time_factor: float
+    pause_at_s: float
+    rates_hz: tuple
+    publish_clock: bool
+    epoch_s: float
+
+    def request(self) -> dict:
+        """The CompactorRun.request keywords (a dict)."""
+        return dict(self.requests)
+
+    def changed_requests(self, old: 'CompactorNodeConfig') -> dict:
+        """The request keywords whose values differ from ``old``'s."""
+        before = old.request()
+        return {k: v for k, v in self.requests if before.get(k) != v}
+
+
+def node_config(v: Mapping[str, Any]) -> CompactorNodeConfig:
+    """The typed configuration compactor_sim's parameter values give (ValueError: the
+    core's reason)."""
+    run = RunConfig(nx=v['grid_nx'], nz=v['grid_nz'], soft_zone_to_m=v['soft_zone_to_m'],
+                    wall_gap_m=v['wall_gap_m'], fill_rho_kg_m3=v['fill_density_kg_m3'],
+                    soft_rho_kg_m3=v['soft_density_kg_m3'], drum_mass_kg=v['drum_mass_kg'],
+                    frame_mass_kg=v['frame_mass_kg'],
+                    over_compaction_hold_s=v['over_compaction_hold_s'])
+    rates = {'state': v['state_rate_hz'], 'density': v['density_rate_hz'],
+             'accel': 1.0 / v['accel_block_s'], 'diag': v['diagnostics_rate_hz']}
+    return CompactorNodeConfig(
+        run=run, requests=tuple(sorted((k, v[name]) for name, k in REQUEST.items())),
+        real_time_factor=float(v['real_time_factor']), pause_at_s=float(v['pause_at_s']),
+        rates_hz=tuple(sorted(rates.items())), publish_clock=bool(v['publish_clock']),
+        epoch_s=float(v['epoch_s']))
+
+
 TABLE = ParameterTable(
-    'compactor_sim', PARAMS, check=check,
+    'compactor_sim', PARAMS, check=check, config=node_config,
     summary='A vibratory roller compacting a cellular ground next to a wall (`compactor/*`).')

@@ -241,14 +241,15 @@ def cmd_analyze(args):
     else:
         block_id = block_id[keep]
     auto = args.window_s is None and args.band_hz is None
-    cfg = MonitorConfig(sample_rate_hz=fs, nperseg=args.nperseg, window_auto=auto,
-                        window_s=_M['window_s'] if auto else args.window_s or _M['window_s'],
-                        band_hz=None if args.band_hz is None else tuple(args.band_hz),
-                        hop_s=args.hop_s, steady_hops=args.steady_hops,
-                        baseline_windows=args.baseline_windows,
-                        baseline_hz=args.baseline_hz, warn_shift_percent=args.warn_shift_percent,
-                        error_shift_percent=args.error_shift_percent)
-    try:
+    try:    # MonitorConfig checks its settings; the monitor the rest
+        cfg = MonitorConfig(
+            sample_rate_hz=fs, nperseg=args.nperseg, window_auto=auto,
+            window_s=_M['window_s'] if auto else args.window_s or _M['window_s'],
+            band_hz=None if args.band_hz is None else tuple(args.band_hz),
+            hop_s=args.hop_s, steady_hops=args.steady_hops,
+            baseline_windows=args.baseline_windows, baseline_hz=args.baseline_hz,
+            warn_shift_percent=args.warn_shift_percent,
+            error_shift_percent=args.error_shift_percent)
         mon = ModalMonitor(len(resp), len(ins), cfg, channel_names=ins + resp)
     except ValueError as exc:
         raise CliError(str(exc)) from None
