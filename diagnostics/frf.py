@@ -352,14 +352,31 @@ class CrossSpectrumAccumulator:
         """Index of the oldest segment a window may still start at."""
         return max(0, self.n_segments - self.max_segments)
 
+    def _diagonal(self, channels) -> list:
+        """Positions of the channels' own products G_cc among the stored (i <= j) ones."""
+        return [int(np.flatnonzero((self._iu[0] == c) & (self._iu[1] == c))[0])
+                for c in channels]
+
+    def auto_spectra(self, start: int, stop: int, channels) -> np.ndarray:
+        """Averaged auto-spectra G_cc over segments [start, stop) of ``channels``: (bins,
+        channels), real, the values of ``spectra(start, stop).auto(channels)`` without
+        forming the cross-spectra."""
+        start = max(start, self.oldest_available())
+        if stop <= start:
+            raise ValueError('empty window of segments')
+        m = self.max_segments + 1
+        diag = self._diagonal(channels)
+        scale = 1.0 / ((stop - start) * (self._unit or 1.0))  # as numpy divides spectra's
+        return (self._cum[stop % m][:, diag].real.astype(np.float64)
+                - self._cum[start % m][:, diag].real) * scale
+
     def segment_powers(self, start: int, stop: int, channels, lines: slice) -> np.ndarray:
         """Each segment's own auto-spectrum in [start, stop) at ``lines`` (a slice) of
         ``channels``: (segments, lines, channels), in the sums' unit (consecutive prefix
         sums differ by one segment's products; the harmonic recogniser's envelope test)."""
         start = max(start, self.oldest_available())
         m = self.max_segments + 1
-        diag = [int(np.flatnonzero((self._iu[0] == c) & (self._iu[1] == c))[0])
-                for c in channels]
+        diag = self._diagonal(channels)
         # row by row: a fancy index over rows first would copy every product of the rows
         cum = np.stack([self._cum[k % m, lines][:, diag].real for k in range(start, stop + 1)])
         return np.clip(np.diff(cum.astype(np.float64), axis=0), 0.0, None)

@@ -99,15 +99,27 @@ def null_share_threshold(n_eff: int, alpha: float = ALPHA) -> float:
     the quantile of a non-normal statistic at small n, which no closed form gives).
     ``n_eff`` is capped at NULL_MAX_SEGMENTS: the quantile falls with n, so the cap only
     raises it, and beyond it the SHARE_MIN floor is the stricter test at α = 1e-3."""
-    return _null_share_threshold(int(min(max(2, n_eff), NULL_MAX_SEGMENTS)), float(alpha))
+    n = int(min(max(2, n_eff), NULL_MAX_SEGMENTS))
+    return float(_null_share_thresholds(float(alpha))[n - 1])
 
 
-@functools.lru_cache(maxsize=64)
-def _null_share_threshold(n, alpha):
-    rng = np.random.default_rng(12345)
-    p = rng.exponential(size=(20000, n))
-    share = 2.0 - np.mean(p * p, axis=1) / np.mean(p, axis=1) ** 2
-    return float(np.quantile(share, 1.0 - alpha))
+@functools.lru_cache(maxsize=16)
+def _null_share_thresholds(alpha):
+    """The quantiles of _null_shares (row n − 1: n powers) at 1 − ``alpha``."""
+    return np.quantile(_null_shares(), 1.0 - alpha, axis=1)
+
+
+@functools.lru_cache(maxsize=1)
+def _null_shares():
+    # one simulation for every n and α: the statistic of n powers from the first n of the
+    # same draws (a draw per n cost a fresh process ~30 ms each, and a fleet's first
+    # harmonic tests meet a dozen n at once); rows of draws, so that the running sums
+    # over n are vector operations
+    p = np.random.default_rng(12345).exponential(size=(20000, NULL_MAX_SEGMENTS)).T.copy()
+    n = np.arange(1, NULL_MAX_SEGMENTS + 1)[:, None]
+    m1 = np.cumsum(p, axis=0) / n
+    m2 = np.cumsum(np.square(p, out=p), axis=0) / n
+    return 2.0 - m2 / (m1 * m1)
 
 
 def envelope_statistics(s1, s2, sd, w, w2, wp):

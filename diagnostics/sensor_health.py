@@ -48,7 +48,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from diagnostics.frf import CrossSpectrumAccumulator, segments_for
-from diagnostics.robust import robust_sigma
+from diagnostics.robust import MAD_TO_SIGMA, robust_sigma
 
 HEALTH_BLOCK_S = 0.5        # s judged at once (at least MIN_BLOCK_SAMPLES samples)
 MIN_BLOCK_SAMPLES = 32      # a robust sigma from fewer samples is too rough
@@ -118,6 +118,17 @@ class Fault:
         of the stream (live stamps are epoch seconds, which no one reads as a time)."""
         return f'sensor {self.name}: {self.kind}{" " + self.detail if self.detail else ""}' \
                f' at {self.onset_from_start_s:.1f} s'
+
+
+def _row_median(a: np.ndarray) -> np.ndarray:
+    """The median of each row of a finite 2-D array, (rows, 1): numpy.median's value
+    (the mean of the two middle ones for an even length) from one partition, without
+    its per-call overhead, which at a health block's few rows was most of its cost."""
+    k = a.shape[1] // 2
+    if a.shape[1] % 2:
+        return np.partition(a, k, axis=1)[:, k:k + 1]
+    p = np.partition(a, (k - 1, k), axis=1)
+    return (p[:, k - 1:k] + p[:, k:k + 1]) / 2.0
 
 
 def _hum_segments(acc: CrossSpectrumAccumulator) -> Optional[int]:
@@ -245,7 +256,7 @@ class SensorHealth:
         xt = np.ascontiguousarray(x.T)
         hi, lo = xt.max(axis=1), xt.min(axis=1)
         const = hi == lo
-        row = np.stack([missing, self._clipped(xt, hi, lo, const), self._spikes(xt)])
+        row = np.stack([missing, self._clipped(xt, hi, lo, const), self._spikes(xt, hi, lo)])
         if len(self._events) == self._events.maxlen:    # running sums over EVIDENCE_S
             gone = self._events[0]
             self._total -= gone[0]
@@ -304,20 +315,23 @@ class SensorHealth:
         return np.where(const, 0, np.where(at_max > 1, at_max, 0) + np.where(at_min > 1, at_min, 0))
 
     @staticmethod
-    def _spikes(xt: np.ndarray) -> np.ndarray:
-        """Per channel (rows of ``xt``): single samples beyond SPIKE_SIGMA robust sigmas
-        while no other channel is beyond half of that at the same sample."""
+    def _spikes(xt: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
+        """Per channel (rows of ``xt``, their maxima ``hi`` and minima ``lo``): single
+        samples beyond SPIKE_SIGMA robust sigmas while no other channel is beyond half of
+        that at the same sample."""
         # median and MAD from at most ~1000 samples (every k-th): as robust, and the
         # partitions of a 5 kHz block were most of this test's cost
         sub = xt[:, ::max(1, xt.shape[1] // 1000)]
-        med = np.median(sub, axis=1, keepdims=True)
-        sig = robust_sigma(sub, med, axis=1)[:, None]
+        med = _row_median(sub)
+        sig = MAD_TO_SIGMA * _row_median(np.abs(sub - med))
         # |x - median| beyond a bound as two comparisons against median ± bound (boolean
         # temporaries, not float ones); sigma 0 never beyond (a flat channel)
         far = np.where(sig > 0, SPIKE_SIGMA * sig, np.inf)
-        out = (xt > med + far) | (xt < med - far)
-        if not out.any():           # most blocks: nothing beyond, nothing to count
+        # most blocks: nothing beyond, which the block's extremes tell without a pass
+        # over its samples
+        if not np.any((hi[:, None] > med + far) | (lo[:, None] < med - far)):
             return np.zeros(len(xt), dtype=np.int64)
+        out = (xt > med + far) | (xt < med - far)
         alone = np.zeros_like(out)
         alone[:, 1:-1] = out[:, 1:-1] & ~out[:, :-2] & ~out[:, 2:]
         high = (xt > med + 0.5 * far) | (xt < med - 0.5 * far)
@@ -388,9 +402,13 @@ class SensorHealth:
             stop = acc.n_segments
             if stop - acc.oldest_available() < self._hum_span:
                 return {}
-            sp = acc.spectra(stop - self._hum_span, stop)
-            return self._hum_lines(sp.auto(range(self.n)), sp.freqs_hz,
-                                   lambda c, ks: sp.entries([c], range(self.n), ks)[:, 0, :])
+            start, f = stop - self._hum_span, acc.freqs_hz
+            # the auto-spectra of every line, the cross-spectra only at a candidate's
+            # lines (all of them made a whole window's 21 products per line)
+            return self._hum_lines(acc.auto_spectra(start, stop, range(self.n)), f,
+                                   lambda c, ks: acc.spectra(
+                                       start, stop, (f[ks.start], f[ks.stop - 1])
+                                   ).entries([c], range(self.n))[:, 0, :])
         if self._ring_fill < len(self._ring):
             return {}
         data = np.roll(self._ring, -self._ring_pos, axis=0)

@@ -128,19 +128,25 @@ class SpectralSurvey:
                 # channels as rows (an FFT along contiguous samples took half the time),
                 # in single precision after the mean is removed: the sums are kept in
                 # complex64 anyway, and a fleet's monitors each pay this FFT and the
-                # outer products at every segment
+                # products at every segment (the taper in double, written as float32)
                 rows = np.ascontiguousarray(seg.T)
                 rows -= rows.mean(axis=1, keepdims=True)
-                rows *= self.window
-                X = sp_fft.rfft(rows.astype(np.float32), axis=1)[:, :self.n_bins]
+                taper = np.multiply(rows, self.window, out=np.empty(rows.shape, np.float32),
+                                    casting='same_kind')
+                X = sp_fft.rfft(taper, axis=1)[:, :self.n_bins]
                 # the largest product is a channel's own power: |x| ~ 1e300 (or inf,
                 # NaN) would poison the sum, so such a segment is left out before any
                 peak = float(np.max(X.real ** 2 + X.imag ** 2))
             if not np.isfinite(peak) or peak > 1e30:
                 self.skipped_segments += 1
                 continue
-            P = np.einsum('if,jf->fij', X, X.conj())
-            self.G += np.add.reduceat(P, self._starts, axis=0)
+            # the matrix is Hermitian: one row of the upper triangle at a time (X_i times
+            # conj X_j, j >= i), summed over each group's lines, and mirrored below
+            Xc = np.conj(X)
+            for i in range(self.n_channels):
+                part = np.add.reduceat(X[i] * Xc[i:], self._starts, axis=1).T
+                self.G[:, i, i:] += part
+                self.G[:, i + 1:, i] += np.conj(part[:, 1:])
             self.n_segments += 1
         if pos > len(data):        # thinned: the rest of the skipped span is still to come
             self._pending, self._n_pending = [], 0

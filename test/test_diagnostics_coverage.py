@@ -107,6 +107,24 @@ def test_two_shapes_at_one_frequency_is_a_close_pair():
     assert len(pair) == 1 and pair[0].close_pair, sv.peaks()
 
 
+def test_survey_sums_the_hermitian_cross_spectra_of_its_segments():
+    # the sums built from the upper triangle (mirrored below) against each segment's full
+    # outer products, formed here directly from numpy's FFT
+    fs, n_ch = 200.0, 3
+    sv = SpectralSurvey(n_ch, fs)
+    x = np.random.default_rng(3).standard_normal((int(2.5 * sv.nperseg), n_ch))
+    x[:, 1] += 0.5 * x[:, 0]
+    sv.add(x)
+    want = np.zeros(sv.G.shape, complex)
+    for k in range(sv.n_segments):
+        seg = x[k * sv.step:k * sv.step + sv.nperseg]
+        X = np.fft.rfft((seg - seg.mean(axis=0)) * sv.window[:, None], axis=0)[:sv.n_bins]
+        want += np.add.reduceat(np.einsum('fi,fj->fij', X, X.conj()), sv._starts, axis=0)
+    assert sv.n_segments == 4
+    assert np.allclose(sv.G, want, rtol=1e-4, atol=1e-4 * np.abs(want).max())
+    assert np.allclose(sv.G, np.conj(np.transpose(sv.G, (0, 2, 1))))
+
+
 def test_default_window_names_the_untracked_first_mode_with_the_window_needed():
     fs = 200.0
     y = simulate_frame(fs, [(60.0, [STOREY_K_N_M] * 3)], seed=4)

@@ -83,6 +83,19 @@ def test_envelope_statistics_sine_vs_gaussian():
     assert abs(null_share_threshold(NULL_MAX_SEGMENTS) - SHARE_MIN) < 0.05
 
 
+def test_null_thresholds_from_shared_draws_match_a_draw_of_their_own():
+    # every n's quantile comes from the first n of one set of draws: against an
+    # independent simulation of n powers (another seed) they agree within the Monte Carlo
+    # scatter of a 1e-3 quantile from 20000 draws (the two differed by < 0.02)
+    rng = np.random.default_rng(7)
+    for n in (3, 6, 9, 12):
+        p = rng.exponential(size=(20000, n))
+        share = 2.0 - np.mean(p * p, axis=1) / np.mean(p, axis=1) ** 2
+        for alpha in (1e-3, 0.05):
+            own = float(np.quantile(share, 1.0 - alpha))
+            assert abs(null_share_threshold(n, alpha) - own) < 0.04, (n, alpha, own)
+
+
 @pytest.fixture(scope='module')
 def frame_with_sine():
     y, fn = frame_response(400.0, sines=[(8.0, 10.0)], seed=1)

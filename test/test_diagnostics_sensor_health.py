@@ -22,7 +22,8 @@ from cm_base.messages import table_to_msg
 from diagnostics.detector import OK
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from diagnostics.record import condition_record, dropped_before, feed_record
-from diagnostics.sensor_health import EVIDENCE_S, SensorHealth
+from diagnostics.frf import CrossSpectrumAccumulator
+from diagnostics.sensor_health import EVIDENCE_S, SensorHealth, _row_median
 from diagnostics.stream import fill_channel_gaps
 from diagnostics.synthetic import inject_sensor_fault
 
@@ -237,6 +238,23 @@ def test_hum_on_a_gearbox_channel_is_named_from_the_monitors_own_spectra():
         assert all(f == {3: 'hum'} for s, f in named if s >= 25.0), \
             [x for x in named if x[0] >= 25.0 and x[1] != {3: 'hum'}][:3]
         assert not any(f for s, f in named if s < 20.0)
+
+
+def test_line_search_reads_the_monitors_auto_spectra_and_medians_as_numpy():
+    # the hum search's light reads are the accumulator's full spectra (to rounding); the spike
+    # test's row medians equal numpy's for odd and even lengths
+    acc = CrossSpectrumAccumulator(4, 1000.0, 256, max_segments=20)
+    acc.add(np.random.default_rng(5).standard_normal((4000, 4)) * [1.0, 1e-3, 1e3, 2.0])
+    full = acc.spectra(3, 12)
+    assert np.allclose(acc.auto_spectra(3, 12, range(4)), full.auto(range(4)), rtol=1e-12,
+                       atol=0.0)
+    f = acc.freqs_hz
+    band = acc.spectra(3, 12, (f[40], f[42]))
+    assert np.array_equal(band.entries([2], range(4))[:, 0, :],
+                          full.entries([2], range(4), slice(40, 43))[:, 0, :])
+    a = np.random.default_rng(6).standard_normal((5, 1001))
+    for x in (a, a[:, :1000]):
+        assert np.array_equal(_row_median(x), np.median(x, axis=1, keepdims=True))
 
 
 # streams at a multiple of real time: on the real-time worker (test/conftest.py)

@@ -1,0 +1,104 @@
+"""One monitor's CPU per stream second, this tree against another checkout, alternated.
+
+The machine is shared and its speed moves by half over an hour, so an absolute ms/s
+figure says little across runs: this benchmark feeds the very same stream (gearbox 1,
+seed 1, the fleet's 0.25 s blocks, simulated once by this tree) to one default monitor of
+each tree in turn, each in a fresh subprocess whose PYTHONPATH points at that tree, and
+prints every run, the medians and their ratio. The figure is the bench_fleet reference's
+(the CPU of this thread inside ``ModalMonitor.add``, per stream second, from the stream's
+start: the learning included).
+
+  ./run python benchmarks/bench_monitor_compare.py --ref /tmp/ref82 [--seconds 30] [--repeats 3]
+
+(``git worktree add /tmp/ref82 82b9cfa`` makes such a checkout.)
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+SAMPLE_RATE_HZ = 5000.0
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def make_stream(path: str, seconds: float, block: int) -> None:
+    """Simulate gearbox 1 (seed 1) for ``seconds`` (s) in blocks of ``block`` samples and
+    save the blocks (time column first) to ``path`` (.npy, (blocks, block, columns))."""
+    from gearbox_sim.simulator import GearboxSimulator
+    sim = GearboxSimulator(sample_rate_hz=SAMPLE_RATE_HZ, seed=1)
+    n = int(round(seconds * SAMPLE_RATE_HZ / block))
+    np.save(path, np.stack([sim.step(block) for _ in range(n)]))
+
+
+def worker(path: str) -> None:
+    """Feed the saved blocks to one default monitor of the tree on PYTHONPATH; print
+    {'ms_per_s': CPU ms per stream second, 'module': where the monitor came from}."""
+    import diagnostics.monitor as dm
+    blocks = np.load(path)
+    mon = dm.ModalMonitor(blocks.shape[2] - 2, True, dm.MonitorConfig(sample_rate_hz=SAMPLE_RATE_HZ))
+    spent = 0.0
+    for b in blocks:
+        t0 = time.thread_time()
+        mon.add(b[:, 1:], b[0, 0])
+        spent += time.thread_time() - t0
+    seconds = blocks.shape[0] * blocks.shape[1] / SAMPLE_RATE_HZ
+    print(json.dumps({'ms_per_s': 1e3 * spent / seconds, 'module': dm.__file__}))
+
+
+def run_tree(tree: str, path: str) -> float:
+    """ms/s of one worker run with ``tree`` first on the import path."""
+    env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS='1', OPENBLAS_NUM_THREADS='1')
+    out = subprocess.run([sys.executable, os.path.abspath(__file__), '--worker', path],
+                         env=env, capture_output=True, text=True, check=True)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    if not os.path.realpath(res['module']).startswith(os.path.realpath(tree) + os.sep):
+        raise SystemExit(f'bench_monitor_compare: {tree} imported {res["module"]}')
+    return float(res['ms_per_s'])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--ref', help='the other checkout (its root directory)')
+    ap.add_argument('--seconds', type=float, default=30.0, help='stream seconds (default 30)')
+    ap.add_argument('--repeats', type=int, default=3, help='alternations (default 3)')
+    ap.add_argument('--block', type=int, default=1250, help='samples per block (default 1250)')
+    ap.add_argument('--worker', help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.worker:
+        worker(a.worker)
+        return 0
+    if not a.ref or not os.path.isfile(os.path.join(a.ref, 'diagnostics', 'monitor.py')):
+        print('bench_monitor_compare: --ref must name a checkout holding diagnostics/monitor.py',
+              file=sys.stderr)
+        return 2
+    if a.seconds <= 0 or a.repeats < 1 or a.block < 1:
+        print('bench_monitor_compare: --seconds > 0, --repeats >= 1, --block >= 1',
+              file=sys.stderr)
+        return 2
+    trees = {'this tree': HERE, 'ref': os.path.abspath(a.ref)}
+    runs = {k: [] for k in trees}
+    with tempfile.TemporaryDirectory(prefix='bench_compare_') as tmp:
+        path = os.path.join(tmp, 'stream.npy')
+        make_stream(path, a.seconds, a.block)
+        for r in range(a.repeats):
+            for name in ('ref', 'this tree'):        # the reference first in every pair
+                runs[name].append(run_tree(trees[name], path))
+            print(f'run {r + 1}: ref {runs["ref"][-1]:.2f} ms/s, this tree '
+                  f'{runs["this tree"][-1]:.2f} ms/s, ratio '
+                  f'{runs["this tree"][-1] / runs["ref"][-1]:.3f}', flush=True)
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    ratios = [o / r for o, r in zip(runs['this tree'], runs['ref'])]
+    print(f'one monitor, {a.seconds:g} s of gearbox 1 in {a.block}-sample blocks, '
+          f'median of {a.repeats}: ref ({trees["ref"]}) {med["ref"]:.2f} ms/s, this tree '
+          f'{med["this tree"]:.2f} ms/s; ratio {med["this tree"] / med["ref"]:.3f} '
+          f'(per pair {min(ratios):.3f}-{max(ratios):.3f})')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
