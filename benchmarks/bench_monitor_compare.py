@@ -4,9 +4,9 @@ The machine is shared and its speed moves by half over an hour, so an absolute m
 figure says little across runs: this benchmark feeds the very same stream (gearbox 1,
 seed 1, the fleet's 0.25 s blocks, simulated once by this tree) to one default monitor of
 each tree in turn, each in a fresh subprocess whose PYTHONPATH points at that tree, and
-prints every run, the medians and their ratio. The figure is the bench_fleet reference's
-(the CPU of this thread inside ``ModalMonitor.add``, per stream second, from the stream's
-start: the learning included).
+prints every run, the best and the median of each and their ratios. The figure is the
+bench_fleet reference's (the CPU of this thread inside ``ModalMonitor.add``, per stream
+second, from the stream's start: the learning included).
 
   ./run python benchmarks/bench_monitor_compare.py --ref /tmp/ref82 [--seconds 30] [--repeats 3]
 
@@ -40,6 +40,10 @@ def worker(path: str) -> None:
     {'ms_per_s': CPU ms per stream second, 'module': where the monitor came from}."""
     import diagnostics.monitor as dm
     blocks = np.load(path)
+    # numpy.random's first generator costs ~30 ms of set-up; every process that also
+    # simulates the stream (bench_fleet's reference, a node_host with gearboxes) has paid
+    # it before its monitors run
+    np.random.default_rng(0)
     mon = dm.ModalMonitor(blocks.shape[2] - 2, True, dm.MonitorConfig(sample_rate_hz=SAMPLE_RATE_HZ))
     spent = 0.0
     for b in blocks:
@@ -92,11 +96,15 @@ def main(argv=None) -> int:
                   f'{runs["this tree"][-1]:.2f} ms/s, ratio '
                   f'{runs["this tree"][-1] / runs["ref"][-1]:.3f}', flush=True)
     med = {k: float(np.median(v)) for k, v in runs.items()}
+    low = {k: float(np.min(v)) for k, v in runs.items()}
     ratios = [o / r for o, r in zip(runs['this tree'], runs['ref'])]
+    # the least disturbed run of each (a shared machine only ever adds time) and the median
     print(f'one monitor, {a.seconds:g} s of gearbox 1 in {a.block}-sample blocks, '
-          f'median of {a.repeats}: ref ({trees["ref"]}) {med["ref"]:.2f} ms/s, this tree '
-          f'{med["this tree"]:.2f} ms/s; ratio {med["this tree"] / med["ref"]:.3f} '
-          f'(per pair {min(ratios):.3f}-{max(ratios):.3f})')
+          f'{a.repeats} runs each: ref ({trees["ref"]}) best {low["ref"]:.2f} / median '
+          f'{med["ref"]:.2f} ms/s, this tree best {low["this tree"]:.2f} / median '
+          f'{med["this tree"]:.2f} ms/s; ratio of the best {low["this tree"] / low["ref"]:.3f}, '
+          f'of the medians {med["this tree"] / med["ref"]:.3f} (per pair {min(ratios):.3f}-'
+          f'{max(ratios):.3f})')
     return 0
 
 

@@ -99,14 +99,12 @@ def null_share_threshold(n_eff: int, alpha: float = ALPHA) -> float:
     the quantile of a non-normal statistic at small n, which no closed form gives).
     ``n_eff`` is capped at NULL_MAX_SEGMENTS: the quantile falls with n, so the cap only
     raises it, and beyond it the SHARE_MIN floor is the stricter test at α = 1e-3."""
-    n = int(min(max(2, n_eff), NULL_MAX_SEGMENTS))
-    return float(_null_share_thresholds(float(alpha))[n - 1])
+    return _null_share_threshold(int(min(max(2, n_eff), NULL_MAX_SEGMENTS)), float(alpha))
 
 
-@functools.lru_cache(maxsize=16)
-def _null_share_thresholds(alpha):
-    """The quantiles of _null_shares (row n − 1: n powers) at 1 − ``alpha``."""
-    return np.quantile(_null_shares(), 1.0 - alpha, axis=1)
+@functools.lru_cache(maxsize=64)
+def _null_share_threshold(n, alpha):
+    return float(np.quantile(_null_shares()[n - 1], 1.0 - alpha))
 
 
 @functools.lru_cache(maxsize=1)
@@ -116,10 +114,12 @@ def _null_shares():
     # harmonic tests meet a dozen n at once); rows of draws, so that the running sums
     # over n are vector operations
     p = np.random.default_rng(12345).exponential(size=(20000, NULL_MAX_SEGMENTS)).T.copy()
-    n = np.arange(1, NULL_MAX_SEGMENTS + 1)[:, None]
-    m1 = np.cumsum(p, axis=0) / n
-    m2 = np.cumsum(np.square(p, out=p), axis=0) / n
-    return 2.0 - m2 / (m1 * m1)
+    s1 = np.cumsum(p, axis=0)
+    s2 = np.cumsum(np.square(p, out=p), axis=0)
+    # 2 − (s2/n)/(s1/n)² = 2 − n·s2/s1², in place (fresh pages were most of its cost)
+    s2 *= np.arange(1, NULL_MAX_SEGMENTS + 1)[:, None]
+    s2 /= np.square(s1, out=s1)
+    return np.subtract(2.0, s2, out=s2)
 
 
 def envelope_statistics(s1, s2, sd, w, w2, wp):
