@@ -118,10 +118,23 @@ def null_share_threshold(n_eff: int, alpha: float = ALPHA) -> float:
 
 @functools.lru_cache(maxsize=64)
 def _null_share_threshold(n: int, alpha: float) -> float:
-    rng = np.random.default_rng(12345)
-    p = rng.exponential(size=(20000, n))
-    share = 2.0 - np.mean(p * p, axis=1) / np.mean(p, axis=1) ** 2
-    return float(np.quantile(share, 1.0 - alpha))
+    return float(np.quantile(_null_shares()[n - 1], 1.0 - alpha))
+
+
+@functools.lru_cache(maxsize=1)
+def _null_shares() -> FloatArray:
+    # one simulation for every n and α: the statistic of n powers from the first n of the
+    # same draws (a draw per n cost a fresh process ~30 ms each, and a fleet's first
+    # harmonic tests meet a dozen n at once); rows of draws, so that the running sums
+    # over n are vector operations
+    p = np.random.default_rng(12345).exponential(size=(20000, NULL_MAX_SEGMENTS)).T.copy()
+    s1 = np.cumsum(p, axis=0)
+    s2 = np.cumsum(np.square(p, out=p), axis=0)
+    # 2 − (s2/n)/(s1/n)² = 2 − n·s2/s1², in place (fresh pages were most of its cost)
+    s2 *= np.arange(1, NULL_MAX_SEGMENTS + 1)[:, None]
+    s2 /= np.square(s1, out=s1)
+    out: FloatArray = np.subtract(2.0, s2, out=s2)
+    return out
 
 
 def envelope_statistics(s1: FloatArray, s2: FloatArray, sd: FloatArray, w: float, w2: float,
