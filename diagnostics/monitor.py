@@ -120,8 +120,8 @@ class MonitorConfig:
         if not self.sample_rate_hz > 0:
             raise ValueError(f'sample_rate_hz must be > 0, got {self.sample_rate_hz!r}')
         if self.method not in (AUTO, *method_names()):   # the estimators' registry
-            raise ValueError(f'method {self.method!r}: one of '
-                             f'{", ".join((AUTO, *method_names()))}')
+            raise ValueError(f'unknown method {self.method!r} (one of '
+                             f'{", ".join((AUTO, *method_names()))})')
         if not self.warn_shift_percent < self.error_shift_percent:
             raise ValueError('warn_shift_percent must be below error_shift_percent')
         if not (self.window_s > 0 and 0 <= self.overlap < 1):
