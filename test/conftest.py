@@ -10,6 +10,13 @@ import time
 
 import pytest
 
+# One BLAS thread per pytest-xdist worker, set before numpy loads OpenBLAS: several workers
+# on 2 cores, each with a pool of spinning BLAS threads, oversubscribe the cores; the node
+# processes a worker starts inherit it (the diagnostics node limits itself to one anyway).
+if 'PYTEST_XDIST_WORKER' in os.environ:
+    for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+        os.environ.setdefault(_var, '1')
+
 # DDS stays on this machine, on a domain of its own per test session (ARCHITECTURE §3); IDs
 # above 101 put DDS ports in Linux's ephemeral range (32768-60999), where they collide.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -70,6 +77,60 @@ REAL_TIME_FILES = {
 }
 
 
+REAL_TIME_GROUP = 'real_time'
+# Niceness a worker takes before its first test that is not real-time: beside CPU-bound
+# workers the real-time worker (and the node processes it starts) gets the cores first.
+WORKER_NICE = int(os.environ.get('CM_SIM_TEST_NICE', '10'))
+_niced = False
+
+
+def is_real_time(item):
+    """True for a test of the real-time xdist group (REAL_TIME_FILES or marked)."""
+    mark = item.get_closest_marker('xdist_group')
+    return mark is not None and REAL_TIME_GROUP in (*mark.args, mark.kwargs.get('name'))
+
+
+def lower_priority(increment):
+    """Raise the niceness of every thread of this process by ``increment`` (Linux keeps one
+    per thread: OpenBLAS and rclpy threads started before this are included)."""
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            now = os.getpriority(os.PRIO_PROCESS, int(tid))
+            os.setpriority(os.PRIO_PROCESS, int(tid), min(19, now + increment))
+        except (ProcessLookupError, PermissionError):
+            pass   # a thread that ended meanwhile
+
+
+def pytest_runtest_setup(item):
+    """In a pytest-xdist worker, before its first test that is not real-time: lower the
+    worker's priority (its later threads and processes inherit it). The real-time group
+    is the first unit handed out (RealTimeFirstScheduling), so its worker stays at normal
+    priority until those tests are done."""
+    global _niced
+    if _niced or WORKER_NICE <= 0 or 'PYTEST_XDIST_WORKER' not in os.environ \
+            or is_real_time(item):
+        return
+    _niced = True
+    lower_priority(WORKER_NICE)
+
+
+@pytest.hookimpl(optionalhook=True)   # no such hook with -p no:xdist
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadgroup`` with the real-time group handed out first (to the first
+    worker), before any CPU-bound unit could lower that worker's priority."""
+    if config.getvalue('dist') != 'loadgroup':
+        return None
+    from xdist.scheduler import LoadGroupScheduling
+
+    class RealTimeFirstScheduling(LoadGroupScheduling):
+        def _assign_work_unit(self, node):
+            if REAL_TIME_GROUP in self.workqueue:
+                self.workqueue.move_to_end(REAL_TIME_GROUP, last=False)
+            super()._assign_work_unit(node)
+
+    return RealTimeFirstScheduling(config, log)
+
+
 def pytest_configure(config):
     # the marker is pytest-xdist's; registered here too so -p no:xdist runs without warnings
     config.addinivalue_line('markers', 'xdist_group(name): tests that share one xdist worker')
@@ -85,7 +146,7 @@ def pytest_collection_modifyitems(config, items):
         if info is None or item.get_closest_marker('xdist_group'):
             continue
         if os.path.basename(str(item.fspath)) in REAL_TIME_FILES:
-            item.add_marker(pytest.mark.xdist_group('real_time'))
+            item.add_marker(pytest.mark.xdist_group(REAL_TIME_GROUP))
             continue
         scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
         if scopes & {'module', 'class', 'package'}:

@@ -63,14 +63,11 @@ def test_probe(n, tmp_path_factory):
 '''
 
 
-def test_parallel_workers_each_get_their_own_domain(tmp_path, run_env):
-    """`./run test` on several workers: every worker's rclpy and its children on a domain no
-    other worker of the session uses, all in 1..101, after the base the session drew."""
+def run_probe(tmp_path, run_env, probe):
+    """`./run test` of ``probe`` on 3 workers, the suite's conftest as a plugin; the JSON
+    records its tests wrote."""
     import json
     from conftest import nested_session_env
-    probe = tmp_path / 'test_probe.py'
-    probe.write_text(WORKER_PROBE + "\nimport pytest\n"
-                     "test_probe = pytest.mark.parametrize('n', range(12))(test_probe)\n")
     out = tmp_path / 'out'
     out.mkdir()
     env = dict(nested_session_env(run_env), PROBE_OUT=str(out), CM_SIM_TEST_WORKERS='3',
@@ -78,12 +75,68 @@ def test_parallel_workers_each_get_their_own_domain(tmp_path, run_env):
     # (a fixed base is safe here: rclpy.init alone makes no DDS participant, no traffic)
     # the suite's conftest as a plugin: the probe file lies outside test/
     env['PYTHONPATH'] = os.pathsep.join([os.path.join(ROOT, 'test'), env.get('PYTHONPATH', '')])
+    for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+        env.pop(var, None)   # as a worker of this suite sets them: the probe sees its own
     res = subprocess.run([os.path.join(ROOT, 'run'), 'test', '-p', 'conftest',
                           '-p', 'no:cacheprovider', str(probe)],
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert 'created: 3/3 workers' in res.stdout, res.stdout[-2000:]
-    seen = [json.loads(p.read_text()) for p in out.iterdir()]
+    return [json.loads(p.read_text()) for p in out.iterdir()]
+
+
+PRIORITY_PROBE = '''
+import json, os, subprocess, sys
+import pytest
+
+def record(kind, n):
+    from threadpoolctl import threadpool_info
+    child = subprocess.run([sys.executable, '-c', 'import os; print(os.nice(0))'],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    with open(os.path.join(os.environ['PROBE_OUT'], f'{kind}{n}.json'), 'w') as f:
+        json.dump({'kind': kind, 'worker': os.environ.get('PYTEST_XDIST_WORKER'),
+                   'nice': os.nice(0), 'child_nice': int(child),
+                   'blas_threads': [i['num_threads'] for i in threadpool_info()
+                                    if i['user_api'] == 'blas']}, f)
+
+@pytest.mark.parametrize('n', range(6))
+def test_cpu(n):
+    import numpy   # noqa: F401  (BLAS loaded)
+    record('cpu', n)
+
+@pytest.mark.xdist_group('real_time')
+@pytest.mark.parametrize('n', range(4))
+def test_real_time(n):
+    import numpy   # noqa: F401
+    record('rt', n)
+'''
+
+
+def test_real_time_tests_keep_priority_beside_lowered_workers(tmp_path, run_env):
+    """`./run test` on 3 workers: the real-time group all on one worker at the caller's
+    priority (its child processes too), handed out first; every other test on a worker
+    whose niceness is raised by conftest.WORKER_NICE; one BLAS thread in every worker."""
+    from conftest import WORKER_NICE
+    probe = tmp_path / 'test_probe.py'
+    probe.write_text(PRIORITY_PROBE)
+    seen = run_probe(tmp_path, run_env, probe)
+    assert len(seen) == 10, seen
+    base = os.nice(0)
+    rt = [s for s in seen if s['kind'] == 'rt']
+    assert len({s['worker'] for s in rt}) == 1, rt
+    assert all(s['nice'] == s['child_nice'] == base for s in rt), rt
+    cpu = [s for s in seen if s['kind'] == 'cpu']
+    assert all(s['nice'] == s['child_nice'] == min(19, base + WORKER_NICE) for s in cpu), cpu
+    assert all(s['blas_threads'] and set(s['blas_threads']) == {1} for s in seen), seen
+
+
+def test_parallel_workers_each_get_their_own_domain(tmp_path, run_env):
+    """`./run test` on several workers: every worker's rclpy and its children on a domain no
+    other worker of the session uses, all in 1..101, after the base the session drew."""
+    probe = tmp_path / 'test_probe.py'
+    probe.write_text(WORKER_PROBE + "\nimport pytest\n"
+                     "test_probe = pytest.mark.parametrize('n', range(12))(test_probe)\n")
+    seen = run_probe(tmp_path, run_env, probe)
     assert len(seen) == 12
     by_worker = {}
     for s in seen:
