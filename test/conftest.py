@@ -13,8 +13,9 @@ import pytest
 # One BLAS thread per pytest-xdist worker, set before numpy loads OpenBLAS: several workers
 # on 2 cores, each with a pool of spinning BLAS threads, oversubscribe the cores; the node
 # processes a worker starts inherit it (the diagnostics node limits itself to one anyway).
+BLAS_THREAD_VARS = ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS')
 if 'PYTEST_XDIST_WORKER' in os.environ:
-    for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+    for _var in BLAS_THREAD_VARS:
         os.environ.setdefault(_var, '1')
 
 # DDS stays on this machine, on a domain of its own per test session (ARCHITECTURE §3); IDs

@@ -59,7 +59,9 @@ def compactor(node_process, ros_node):
     col = Collector(ros_node)
     client = ros_node.create_client(SetParameters, '/compactor_sim/set_parameters')
     assert client.wait_for_service(timeout_sec=30.0), proc.output()
-    assert wait_for(lambda: len(col.get('diag')) >= 1, 30.0), proc.output()
+    # start-up only (the first step publishes at once): 30 s ran out beside the busy
+    # first minute of a parallel run (4 workers, a loaded 2-core machine)
+    assert wait_for(lambda: len(col.get('diag')) >= 1, 90.0), proc.output()
     return proc, col, client
 
 

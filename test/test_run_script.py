@@ -67,7 +67,7 @@ def run_probe(tmp_path, run_env, probe):
     """`./run test` of ``probe`` on 3 workers, the suite's conftest as a plugin; the JSON
     records its tests wrote."""
     import json
-    from conftest import nested_session_env
+    from conftest import BLAS_THREAD_VARS, nested_session_env
     out = tmp_path / 'out'
     out.mkdir()
     env = dict(nested_session_env(run_env), PROBE_OUT=str(out), CM_SIM_TEST_WORKERS='3',
@@ -75,7 +75,7 @@ def run_probe(tmp_path, run_env, probe):
     # (a fixed base is safe here: rclpy.init alone makes no DDS participant, no traffic)
     # the suite's conftest as a plugin: the probe file lies outside test/
     env['PYTHONPATH'] = os.pathsep.join([os.path.join(ROOT, 'test'), env.get('PYTHONPATH', '')])
-    for var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
+    for var in BLAS_THREAD_VARS:
         env.pop(var, None)   # as a worker of this suite sets them: the probe sees its own
     res = subprocess.run([os.path.join(ROOT, 'run'), 'test', '-p', 'conftest',
                           '-p', 'no:cacheprovider', str(probe)],
