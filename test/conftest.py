@@ -121,7 +121,10 @@ def pytest_xdist_make_scheduler(config, log):
     worker), before any CPU-bound unit could lower that worker's priority."""
     if config.getvalue('dist') != 'loadgroup':
         return None
-    from xdist.scheduler import LoadGroupScheduling
+    try:     # this hook runs under xdist only; pytest-xdist is the [test] extra's
+        from xdist.scheduler import LoadGroupScheduling
+    except ImportError:
+        return None
 
     class RealTimeFirstScheduling(LoadGroupScheduling):
         def _assign_work_unit(self, node):

@@ -50,7 +50,8 @@ ROSDEP_KEYS = {
 KEYS_WITHOUT_MODULE = {'ros2launch'}    # the `ros2 launch` verb, for launch/*.py
 # no rosdep key: optional, so guarded wherever imported; module -> its setup.py extra
 OPTIONAL = {'threadpoolctl': 'blas', 'dask': 'fleet', 'distributed': 'fleet',
-            'pyarrow': 'parquet', 'pyuff': 'uff'}
+            'pyarrow': 'parquet', 'pyuff': 'uff', 'xdist': 'test'}
+DIST_OF = {'xdist': 'pytest-xdist'}      # module -> its distribution, where they differ
 IMPORT_ERRORS = {'ImportError', 'ModuleNotFoundError'}
 
 
@@ -187,7 +188,7 @@ def test_optional_modules_are_extras_not_install_requires():
     core = {r.name for r in reqs if r.marker is None}
     for module, extra in OPTIONAL.items():
         assert module not in core, f'{module} is optional, not an install requirement'
-        assert any(r.name == module and r.marker.evaluate({'extra': extra})
+        assert any(r.name == DIST_OF.get(module, module) and r.marker.evaluate({'extra': extra})
                    for r in reqs if r.marker is not None), f'no extra {extra!r} gives {module}'
 
 
