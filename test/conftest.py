@@ -155,6 +155,13 @@ def pytest_collection_modifyitems(config, items):
         scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
         if scopes & {'module', 'class', 'package'}:
             item.add_marker(pytest.mark.xdist_group(item.nodeid.split('::')[0]))
+    # ./run test's two parts of a whole-suite run: the real-time tests alone first, then
+    # the rest on workers (CM_SIM_TEST_PART, set by the run script)
+    part = os.environ.get('CM_SIM_TEST_PART')
+    if part in ('real_time', 'rest'):
+        keep = [it for it in items if is_real_time(it) == (part == 'real_time')]
+        config.hook.pytest_deselected(items=[it for it in items if it not in keep])
+        items[:] = keep
 
 
 def executable(name):
