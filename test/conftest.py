@@ -72,7 +72,7 @@ prepare_ros_environment()
 # dropped blocks, late ERRORs), so under ``--dist loadgroup`` they share one worker.
 REAL_TIME_FILES = {
     'test_demo.py', 'test_compactor_node.py', 'test_diagnostics_node.py', 'test_gearbox_node.py',
-    'test_multihost.py',
+    'test_multihost.py', 'test_fleet.py',
     'test_hardening_fuzz.py', 'test_hardening_restart.py', 'test_hardening_soak.py',
     'test_hardening_stream.py',
 }
