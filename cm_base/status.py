@@ -107,15 +107,22 @@ def merge_tasks(parts: Iterable[tuple]) -> Status:
     return st
 
 
-def merge_statuses(statuses: Iterable) -> dict:
-    """``{'<ns>/<node>': Status}``: :func:`merge_tasks` per node over DiagnosticStatus
-    messages (any objects with ``name``, ``level``, ``message`` and ``values`` of
-    key/value pairs), e.g. the array one update of a node publishes."""
+def merge_by_node(parts: Iterable[tuple[str, Any, str, dict[str, Any]]]) -> dict:
+    """``{'<ns>/<node>': Status}``: :func:`merge_tasks` per node over (status name, level,
+    message, values) of task statuses (any number of nodes)."""
     by_node: dict[str, list[tuple[str, Any, str, dict[str, Any]]]] = {}
-    for s in statuses:
-        by_node.setdefault(status_node(s.name), []).append(
-            (status_kind(s.name), s.level, s.message, {kv.key: kv.value for kv in s.values}))
-    return {node: merge_tasks(parts) for node, parts in by_node.items()}
+    for name, level, message, values in parts:
+        by_node.setdefault(status_node(name), []).append(
+            (status_kind(name), level, message, values))
+    return {node: merge_tasks(p) for node, p in by_node.items()}
+
+
+def merge_statuses(statuses: Iterable) -> dict:
+    """:func:`merge_by_node` over DiagnosticStatus messages (any objects with ``name``,
+    ``level``, ``message`` and ``values`` of key/value pairs), e.g. the array one update
+    of a node publishes."""
+    return merge_by_node((s.name, s.level, s.message, {kv.key: kv.value for kv in s.values})
+                         for s in statuses)
 
 
 class Task:

@@ -12,7 +12,7 @@ import sys
 
 from cm_base.errors import CliError
 from cm_base.paths import check_output, open_output, path_problem
-from cm_base.status import MODAL_TRACKING, merge_tasks, status_kind, status_node
+from cm_base.status import MODAL_TRACKING, merge_by_node, status_kind, status_node
 from condition_monitoring_sim.graph import run_scenario
 from condition_monitoring_sim.report import make_report
 from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError, list_scenarios,
@@ -188,14 +188,9 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
 
 def node_statuses(log) -> dict:
     """``{'<ns>/<node>': Status}``: each node's overall status from the last status of
-    each of its tasks (cm_base.status.merge_tasks), values merged."""
-    by_node: dict[str, list] = {}
-    for name, series in sorted(log.estimates.items()):
-        if series:
-            _, level, values, message, _ = series[-1]
-            by_node.setdefault(status_node(name), []).append(
-                (status_kind(name), level, message, values))
-    return {node: merge_tasks(parts) for node, parts in by_node.items()}
+    each of its tasks (cm_base.status.merge_by_node), values merged."""
+    return merge_by_node((name, series[-1][1], series[-1][3], series[-1][2])
+                         for name, series in sorted(log.estimates.items()) if series)
 
 
 def fleet_machines(scenario, log):
