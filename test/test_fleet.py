@@ -61,13 +61,16 @@ def test_two_pairs_each_see_their_own_gearbox(tmp_path, hosts):
             nearest = min(truth, key=lambda t: abs(t - f))
             assert abs(f - nearest) / nearest < 0.01, (m['namespace'], est, truth)
     # the baselines say which gearbox each learnt: every baseline mode is one of its own
-    # gearbox's (0.5 %), and each baseline holds a mode 5 % from all of the other's (their
-    # 151.3 / 149.8 Hz modes are 1 % apart; a 3 s window may miss a mode in the baseline)
+    # gearbox's (1 %), and each baseline holds a mode 5 % from all of the other's (gearbox 1's
+    # 151.3 Hz and gearbox 2's 149.8 Hz modes are 1 % apart, so the 5 % test is what tells
+    # them apart; a 3 s window may miss a mode in the baseline). A 3 s window's σ at 150 Hz is
+    # about 0.52 Hz (mode_i_freq_std_hz), 0.37 Hz for the mean of 2: 1 % is 4 σ of it (a
+    # baseline of 150.55 Hz for 149.77, 0.52 %, was seen in a fresh clone's run)
     bases = [[v for k, v in m['values'].items()
               if re.fullmatch(r'mode_\d+_baseline_hz', k)] for m in machines]
     truths = [list(healthy.values()), list(cracked.values())]
     for base, own, other in zip(bases, truths, truths[::-1]):
-        assert base and all(min(abs(f - t) / t for t in own) < 0.005 for f in base), (base, own)
+        assert base and all(min(abs(f - t) / t for t in own) < 0.01 for f in base), (base, own)
         assert any(min(abs(f - t) / t for t in other) > 0.05 for f in base), (base, other)
 
 
