@@ -17,6 +17,7 @@ Usage:
 
 Parameters: listed below (--help), from recording/node_params.py.
 """
+import dataclasses
 import sys
 import threading
 import time
@@ -39,20 +40,6 @@ from cm_base.params import ParameterError
 from recording.ros_qos import offer_for_recorded, yaml_to_profiles
 
 
-def parse_remaps(items):
-    """['/a:=/b', '/c=/d', ...] -> {'/a': '/b', '/c': '/d'}; ValueError for a malformed entry.
-
-    ('from=to' is accepted too: it needs no YAML quoting on the command line.)
-    """
-    out = {}
-    for item in items:
-        src, sep, dst = item.partition(':=') if ':=' in item else item.partition('=')
-        if not sep or not src.strip() or not dst.strip():
-            raise ValueError(f"remap entry {item!r} is not 'from:=to' or 'from=to'")
-        out[src.strip()] = dst.strip()
-    return out
-
-
 class Player(ManagedNode):
     """configure opens the bag and makes the publishers; activate plays (the first time
     from the start, then on from where it paused); deactivate pauses the playback (the
@@ -72,18 +59,13 @@ class Player(ManagedNode):
         self._running = threading.Event()   # set while active: the playback goes on
 
     def configure_node(self, v):
-        path = self._bag_arg or v['bag']
-        self.rate, self.start_offset_s, self.loop = v['rate'], v['start_offset_s'], v['loop']
-        wanted, remap_items = v['topics'] or [], v['remap'] or []
-        self.clock_hz, self.delay_s = v['clock_hz'], v['delay_s']
-        self.wait_subscribers_s, self.ack_timeout_s = v['wait_subscribers_s'], v['ack_timeout_s']
-        depth = v['queue_depth']
+        cfg = self.params.config()     # PlayerConfig (ValueError: e.g. a malformed remap)
+        if self._bag_arg:
+            cfg = dataclasses.replace(cfg, bag=self._bag_arg)
+        self.cfg = cfg
+        path, wanted, remaps = cfg.bag, cfg.topics or (), cfg.remaps
         if not path:
             raise BagError('no bag given (player BAG, or -p bag:=PATH)')
-        try:
-            remaps = parse_remaps(remap_items)
-        except ValueError as exc:
-            raise BagError(str(exc)) from None
 
         self.reader = BagReader(path)  # BagError on a missing / empty / non-MCAP file
         self._warned = []
@@ -98,7 +80,7 @@ class Player(ManagedNode):
                 self.get_logger().warning(f'topics not in the bag: {", ".join(missing)}')
             topics = [t for t in topics if t.name in wanted]
         self._clock_pub = None
-        if self.clock_hz > 0:
+        if cfg.clock_hz > 0:
             self._clock_pub = self.own(self.create_lifecycle_publisher(Clock, '/clock', 10))
         for t in topics:
             if self._clock_pub is not None and t.name == '/clock':
@@ -114,14 +96,14 @@ class Player(ManagedNode):
             except ValueError as exc:
                 self.get_logger().warning(f'{t.name}: recorded QoS unreadable ({exc}); default QoS')
                 qos = offer_for_recorded([])
-            qos.depth = max(qos.depth, depth)  # depth does not affect QoS compatibility
+            qos.depth = max(qos.depth, cfg.queue_depth)  # depth does not affect QoS compatibility
             self._pubs[t.name] = self.own(self.create_lifecycle_publisher(
                 cls, remaps.get(t.name, t.name), qos))
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name='player', daemon=True)
         n = sum(t.count for t in topics if t.name in self._pubs)
         print(f'player: playing {path}: {n} messages on {len(self._pubs)} topics, '
-              f'{self.info.duration_s:.2f} s at rate {self.rate:g}', flush=True)
+              f'{self.info.duration_s:.2f} s at rate {cfg.rate:g}', flush=True)
 
     def activate_node(self):
         self._running.set()
@@ -164,20 +146,20 @@ class Player(ManagedNode):
 
     def _run(self):
         try:
-            end = time.monotonic() + self.wait_subscribers_s
+            end = time.monotonic() + self.cfg.wait_subscribers_s
             while time.monotonic() < end and not all(
                     p.get_subscription_count() for p in self._pubs.values()):
                 if self._stop.wait(0.05):
                     return
-            if self._stop.wait(self.delay_s):
+            if self._stop.wait(self.cfg.delay_s):
                 return
             while not self._stop.is_set():
                 self._play_once()
-                if not self.loop:
+                if not self.cfg.loop:
                     break
             # Samples still being repaired would be lost if we exited now (rosbag2 has
             # --wait-for-all-acked for the same reason).
-            end = time.monotonic() + self.ack_timeout_s
+            end = time.monotonic() + self.cfg.ack_timeout_s
             for pub in self._pubs.values():
                 left = end - time.monotonic()
                 if left <= 0 or self._stop.is_set():
@@ -197,15 +179,16 @@ class Player(ManagedNode):
                 self.executor.wake()
 
     def _play_once(self):
-        t0 = self.info.start_ns + int(self.start_offset_s * 1e9)
+        rate = self.cfg.rate
+        t0 = self.info.start_ns + int(self.cfg.start_offset_s * 1e9)
         wall0 = time.monotonic()
-        clock_period = 1.0 / self.clock_hz if self.clock_hz > 0 else None
+        clock_period = 1.0 / self.cfg.clock_hz if self.cfg.clock_hz > 0 else None
         next_clock = wall0
         self._publish_clock(t0)
         for m in self.reader.messages(list(self._pubs)):
             if m.log_time_ns < t0:
                 continue
-            due = wall0 + (m.log_time_ns - t0) / 1e9 / self.rate
+            due = wall0 + (m.log_time_ns - t0) / 1e9 / rate
             while True:  # sleep until due, publishing /clock on its ticks meanwhile
                 paused_s = self._wait_while_paused()
                 if paused_s is None:
@@ -214,7 +197,7 @@ class Player(ManagedNode):
                     wall0, next_clock, due = wall0 + paused_s, next_clock + paused_s, due + paused_s
                 now = time.monotonic()
                 if clock_period is not None and now >= next_clock:
-                    self._publish_clock(t0 + int((now - wall0) * self.rate * 1e9))
+                    self._publish_clock(t0 + int((now - wall0) * rate * 1e9))
                     next_clock += clock_period * max(1, int((now - next_clock) / clock_period) + 1)
                 if now >= due:
                     break

@@ -77,15 +77,15 @@ class Recorder(ManagedNode):
         self._closed = True
 
     def configure_node(self, v):
-        topics = v['topics']
-        self._wanted = None if not topics else {self._resolve(t) for t in topics}
-        self._exclude = set(v['exclude'] or [])
-        self._flush_s, self._depth = v['flush_period_s'], v['queue_depth']
-        self.writer = SplitBagWriter(v['output'] or default_output(),   # BagError: refused
-                                     split_size_bytes=int(v['split_size_mb'] * 1e6),
-                                     split_duration_ns=int(v['split_duration_s'] * 1e9),
-                                     chunk_size=v['chunk_size_kb'] * 1024,
-                                     compression=v['compression'])
+        cfg = self.params.config()     # RecorderConfig (ValueError: the field's reason)
+        self._wanted = None if cfg.topics is None else {self._resolve(t) for t in cfg.topics}
+        self._exclude = set(cfg.exclude)
+        self._flush_s, self._depth = cfg.flush_period_s, cfg.queue_depth
+        self.writer = SplitBagWriter(cfg.output or default_output(),   # BagError: refused
+                                     split_size_bytes=cfg.split_size_bytes,
+                                     split_duration_ns=cfg.split_duration_ns,
+                                     chunk_size=cfg.chunk_size_bytes,
+                                     compression=cfg.compression)
         folder = os.path.dirname(os.path.abspath(self.writer.path))
         self.unfinished = unfinished_files(folder, exclude=[self.writer.path])
         line = f'recording to {self.writer.path}' + (
@@ -105,7 +105,7 @@ class Recorder(ManagedNode):
         self._closed = False
         # Wall-clock timers: with use_sim_time a paused simulation must not stop discovery.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.own(self.create_timer(v['poll_period_s'], self._discover, clock=steady))
+        self.own(self.create_timer(cfg.poll_period_s, self._discover, clock=steady))
         # checked 4 times per period, flushed once half a period old: data waits in memory
         # at most ~3/4 of flush_period_s (plus executor lag), never more than the period
         self.own(self.create_timer(self._flush_s / 4, self._flush_if_due, clock=steady))

@@ -29,6 +29,9 @@ from recording.metadata import TopicInfo, bag_metadata
 from recording.qos import profiles_to_yaml
 
 LIBRARY = 'condition_monitoring_sim.recording'
+COMPRESSIONS = ('zstd', 'lz4', 'none')   # chunk compressions by name ('' = none)
+DEFAULT_COMPRESSION = 'zstd'
+DEFAULT_CHUNK_SIZE = 1024 * 1024         # bytes
 
 
 def _compression(name):
@@ -50,8 +53,8 @@ class BagWriter:
     footer. Thread-safe.
     """
 
-    def __init__(self, path: str, chunk_size: int = 1024 * 1024,
-                 compression: str = 'zstd') -> None:
+    def __init__(self, path: str, chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 compression: str = DEFAULT_COMPRESSION) -> None:
         self.path = str(path)
         codec = _compression(compression)   # a bad name is refused before a file exists
         parent = os.path.dirname(os.path.abspath(self.path))
