@@ -1,7 +1,7 @@
 """The diagnostics node's parameter table (plain data, no ROS import).
 
 Analysis defaults are MonitorConfig's; a setting MonitorConfig derives from the
-stream (None there) is 0 here, "derived" (monitor.derive_settings). ``monitor_config``
+stream (None there) is 0 here, "derived" (settings.derive_settings). ``monitor_config``
 maps the values onto MonitorConfig at the stream's rate.
 """
 from collections.abc import Mapping

@@ -19,6 +19,8 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal
 
+from diagnostics.settings import derive_settings
+
 SURVEY_SEGMENT_S = 10.0    # segment length (s): lines 0.1 Hz apart, peaks from 0.3 Hz
 SURVEY_MAX_NPERSEG = 1 << 15   # bounds memory: lines below 0.4 fs x channels^2
 SURVEY_SEGMENTS = 3        # segments (50 % overlap: 2 segment lengths) before a verdict
@@ -230,10 +232,9 @@ def window_needed_s(freq_hz: float, sample_rate_hz: float, n_responses: int,
                     method: str = 'ssi', overlap: float = 0.5, given: dict | None = None,
                     cap_s: float = 120.0) -> float:
     """The shortest window (s, a multiple of WINDOW_STEP_S, at most ``cap_s``) whose band,
-    derived by monitor.derive_settings (3 lines of its segment, 10 cycles per window),
+    derived by settings.derive_settings (3 lines of its segment, 10 cycles per window),
     starts at or below ``freq_hz`` / COVER_MARGIN and that holds COVER_CYCLES cycles of
     it; nan when no window up to ``cap_s`` does (e.g. ``given`` fixes nperseg)."""
-    from diagnostics.monitor import derive_settings
     given = {k: v for k, v in (given or {}).items() if k != 'band_hz'}
     w = WINDOW_STEP_S * np.ceil(COVER_CYCLES / freq_hz / WINDOW_STEP_S)
     while w <= cap_s + 1e-9:
