@@ -17,7 +17,7 @@ import importlib
 import importlib.metadata
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from cm_base.params import ParameterTable
 
@@ -59,6 +59,54 @@ class Topic:
 
 
 @dataclass(frozen=True)
+class ReportPanel:
+    """One panel of the report image (condition_monitoring_sim.report).
+
+    ``draw(figure, axes, series)`` draws it on the matplotlib ``axes`` from its section's
+    ``series`` (``figure`` is there for colour bars) and returns whether the recording
+    held its data (False: the report writes 'no data' on it). ``wide``: a row of the
+    image's whole width (else half: two to a row, after which the wide ones follow);
+    ``height``: its row's height relative to a half-width row's.
+    """
+
+    title: str
+    draw: Callable[[Any, Any, Any], bool]
+    wide: bool = False
+    height: float = 1.0
+
+
+class ReportCollector(Protocol):
+    """What a ReportSection's ``collector()`` makes for one recording."""
+
+    def add(self, topic: str, namespace: str, t_s: float, msg: Any) -> None:
+        """Take one message of a section's topic (log-time order)."""
+
+    def series(self) -> Any:
+        """What the section's panels draw, once every message is in."""
+
+
+@dataclass(frozen=True)
+class ReportSection:
+    """A plugin's part of the report image: what it reads from a recording, its panels.
+
+    ``topics``: the names it reads, relative ('gearbox/frf': in every namespace) or
+    absolute ('/diagnostics'). The report reads the bag once and hands a fresh
+    ``collector()`` each message of these topics as ``add(topic, namespace, t_s, msg)``:
+    ``topic`` as listed here, ``namespace`` the recorded name's prefix ('/', '/gb1/'),
+    ``t_s`` seconds since the recording's start; a malformed message may raise
+    ValueError (it is skipped). ``series()`` then goes to every panel's ``draw``.
+    """
+
+    topics: tuple[str, ...]
+    collector: Callable[[], ReportCollector]
+    panels: tuple[ReportPanel, ...]
+
+    def __post_init__(self) -> None:
+        if not self.topics or not self.panels:
+            raise PluginError('a report section needs topics and panels')
+
+
+@dataclass(frozen=True)
 class NodePlugin:
     """One node executable of a package.
 
@@ -94,6 +142,9 @@ class NodePlugin:
         ``estimates`` (status name -> [(t_s, level, values, message, hardware_id)]),
         ``tables`` (topic -> namespace -> [(t_s, {label: value})]), ``sim_time_s``,
         ``epoch_s``.
+    report
+        ``'module:NAME'`` of its ReportSection (its panels of the report image), imported
+        only when a report is drawn; '' = none.
     """
 
     executable: str
@@ -109,6 +160,7 @@ class NodePlugin:
     summary_key: str = ''
     summary_rows: SummaryRows | None = None
     summary_lines: SummaryLines | None = None
+    report: str = ''
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -117,9 +169,9 @@ class NodePlugin:
         if self.table.node != self.executable:
             raise PluginError(f'{self.executable}: its parameter table is for '
                               f'{self.table.node!r}')
-        if ':' not in self.node_class:
-            raise PluginError(f"{self.executable}: node_class {self.node_class!r} is not "
-                              "'module:Class'")
+        for what, path in (('node_class', self.node_class), ('report', self.report or ':')):
+            if ':' not in path:
+                raise PluginError(f"{self.executable}: {what} {path!r} is not 'module:NAME'")
         if bool(self.summary_key) != (self.summary_rows is not None) or \
                 (self.summary_lines is not None and self.summary_rows is None):
             raise PluginError(f'{self.executable}: summary_key and summary_rows go together '
@@ -127,14 +179,29 @@ class NodePlugin:
 
     def load_node_class(self) -> type:
         """The node class (PluginError naming the plugin when it cannot be imported)."""
-        module, name = self.node_class.split(':', 1)
-        try:
-            cls = getattr(importlib.import_module(module), name)
-        except (ImportError, AttributeError) as exc:
-            raise PluginError(f'{self.executable}: node class {self.node_class}: {exc}') from None
+        cls = self._import(self.node_class, 'node class')
         if not isinstance(cls, type):
             raise PluginError(f'{self.executable}: {self.node_class} is not a class')
         return cls
+
+    def load_report(self) -> ReportSection | None:
+        """Its ReportSection, None without one (PluginError naming the plugin when it
+        cannot be imported or is something else)."""
+        if not self.report:
+            return None
+        section = self._import(self.report, 'report')
+        if not isinstance(section, ReportSection):
+            raise PluginError(f'{self.executable}: report {self.report} is a '
+                              f'{type(section).__name__}, not a ReportSection')
+        return section
+
+    def _import(self, path: str, what: str) -> Any:
+        """The object a 'module:NAME' path names (PluginError naming the plugin)."""
+        module, name = path.split(':', 1)
+        try:
+            return getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError, PluginError) as exc:
+            raise PluginError(f'{self.executable}: {what} {path}: {exc}') from None
 
 
 def _load(entry: importlib.metadata.EntryPoint) -> NodePlugin:

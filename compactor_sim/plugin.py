@@ -8,4 +8,5 @@ PLUGIN = NodePlugin(
     role=SIMULATOR, clock=True, order=30,
     commands=('compactor_sim.cli',),   # compactor
     offers=(Topic(STATE_TOPIC, table=True, awaited=True),),
-    summary_key='compactors', summary_rows=compactors, summary_lines=compactor_lines)
+    summary_key='compactors', summary_rows=compactors, summary_lines=compactor_lines,
+    report='compactor_sim.report_panels:REPORT')   # density map, compaction over time

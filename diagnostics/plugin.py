@@ -7,4 +7,5 @@ PLUGIN = NodePlugin(
     executable='diagnostics', node_class='diagnostics.node:DiagnosticsNode', table=TABLE,
     role=CONSUMER, hostable=True, order=20, watches=('gearbox/vibration',),
     commands=('diagnostics.cli', 'diagnostics.fleet_cli'),   # analyze, fleet-analyze
-    summary_key='machines', summary_rows=machines, summary_lines=machine_lines)
+    summary_key='machines', summary_rows=machines, summary_lines=machine_lines,
+    report='diagnostics.report_panels:REPORT')   # modal tracking, FRF, channel health

@@ -2,27 +2,29 @@
 installed the way pip installs one (a .dist-info with entry_points.txt on the path, its
 console script on PATH), is found by every part of the application with no file of the
 package touched: the parameter tables and ``cm_sim params``, its own ``cm_sim`` sub-command,
-scenario files, the bring-up of ``cm_sim run`` (a process of its own, and in a node_host)
-and the run summary."""
+scenario files, the bring-up of ``cm_sim run`` (a process of its own, and in a node_host),
+the run summary and the report image."""
 import json
 import os
 import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 from conftest import executable
 
-from cm_base.plugins import CONSUMER, NodePlugin, PluginError, Topic, load_plugins
+from cm_base.plugins import (CONSUMER, NodePlugin, PluginError, ReportSection, Topic,
+                             load_plugins)
 
 TOY_MODULE = '''
 """A toy node: publishes toy/count, a labelled table of its tick count, at rate_hz."""
 from std_msgs.msg import Float64MultiArray
 
-from cm_base.messages import scalars_to_msg
+from cm_base.messages import msg_to_scalars, scalars_to_msg
 from cm_base.node_utils import ManagedNode, NodeParameters, run_node
 from cm_base.params import AUTOSTART, Param, ParameterTable
-from cm_base.plugins import CONSUMER, NodePlugin, Topic
+from cm_base.plugins import CONSUMER, NodePlugin, ReportPanel, ReportSection, Topic
 
 TABLE = ParameterTable('toy_node', [
     AUTOSTART,
@@ -66,10 +68,32 @@ def register(sub):
         func=lambda args: print('the toy plugin answers') or 0)
 
 
+class ToySeries:
+    """The report's collector: the ticks of every namespace, in time order."""
+    def __init__(self):
+        self.ticks = []
+
+    def add(self, topic, namespace, t_s, msg):
+        self.ticks.append((t_s, msg_to_scalars(msg)['ticks']))
+
+    def series(self):
+        return self.ticks
+
+
+def draw_ticks(fig, ax, ticks):
+    if not ticks:
+        return False
+    ax.plot([t for t, _ in ticks], [n for _, n in ticks], 'o-')
+    return True
+
+
+REPORT = ReportSection(('toy/count',), ToySeries, (ReportPanel('toy ticks', draw_ticks),))
+
 PLUGIN = NodePlugin('toy_node', 'cm_toy_node:ToyNode', TABLE, CONSUMER,
                     offers=(Topic('toy/count', table=True),), hostable=True,
                     commands=('cm_toy_node',),
-                    summary_key='toys', summary_rows=rows, summary_lines=lines)
+                    summary_key='toys', summary_rows=rows, summary_lines=lines,
+                    report='cm_toy_node:REPORT')
 '''
 
 TOY_SCENARIO = '''
@@ -128,6 +152,8 @@ def test_the_package_registers_its_own_nodes():
         {'gearbox_sim', 'compactor_sim'}
     for p in plugins.values():
         assert p.load_node_class().__name__ == p.node_class.split(':')[1]
+    assert {e for e, p in plugins.items() if p.load_report() is not None} == \
+        {'diagnostics', 'compactor_sim'}
 
 
 def test_a_toy_plugin_is_in_the_tables_params_scenarios_and_summary(toy, tmp_path):
@@ -185,6 +211,41 @@ def test_a_hosted_toy_node_comes_up_in_a_node_host(toy, tmp_path):
     assert row['tables_seen'] >= 5, row
 
 
+def test_a_toy_plugin_draws_its_panel_in_the_report(toy, tmp_path):
+    """A real bag with the toy's table at 1 s intervals: the report lays the toy's panel
+    out after the packages' half-width panels, before the wide strip, and draws the
+    ticks as recorded; the packages' panels say they have no data."""
+    import matplotlib.pyplot as plt
+
+    from cm_base.messages import scalars_to_msg
+    from condition_monitoring_sim.report import draw_report, make_report
+    from recording.writer import BagWriter
+    bag = BagWriter(str(tmp_path / 'toy.mcap'))
+    for k in range(1, 6):
+        bag.write_message('/toys/toy/count', scalars_to_msg({'ticks': float(k)}),
+                          log_time_ns=int(1e9 * (100.0 + k)))
+    bag.close()
+    fig = draw_report(bag.path)
+    titled = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in titled] == [
+        'tracked modal frequencies', 'estimated FRF, input torque to angular vibration',
+        'soil density at the end', 'compaction over time (grey: passes)', 'toy ticks',
+        'channel health (sensor health of the diagnostics node)']
+    toy_ax = titled[4]
+    (line,) = toy_ax.lines
+    assert list(line.get_ydata()) == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert np.allclose(line.get_xdata(), [0.0, 1.0, 2.0, 3.0, 4.0])   # s since the bag's start
+    assert not toy_ax.texts and all(
+        [t.get_text() for t in ax.texts] == ['no data in this recording']
+        for ax in titled if ax is not toy_ax)
+    # the toy's half-width panel opens a third row; the strip is the fourth, whole width
+    assert toy_ax.get_position().width < 0.6 < titled[5].get_position().width
+    assert titled[5].get_position().y1 < toy_ax.get_position().y0 < titled[2].get_position().y0
+    plt.close(fig)
+    png = make_report(bag.path, str(tmp_path / 'toy_report.png'))
+    assert os.path.getsize(png) > 20_000
+
+
 def test_a_broken_plugin_is_named_in_one_line(tmp_path, monkeypatch):
     root = tmp_path / 'site'
     root.mkdir()
@@ -216,6 +277,15 @@ def test_a_plugin_that_contradicts_itself_is_refused():
     with pytest.raises(PluginError, match='summary_lines needs them'):
         NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
                    summary_lines=lambda rows: [])
+    with pytest.raises(PluginError, match="report 'REPORT' is not 'module:NAME'"):
+        NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
+                   report='REPORT')
+    wrong = NodePlugin('gearbox_sim', 'gearbox_sim.node:GearboxSimNode', TABLE, CONSUMER,
+                       report='gearbox_sim.plugin:PLUGIN')
+    with pytest.raises(PluginError, match='gearbox_sim: report .* not a ReportSection'):
+        wrong.load_report()
+    with pytest.raises(PluginError, match='needs topics and panels'):
+        ReportSection(('toy/count',), list, ())
 
 
 def test_a_time_source_must_be_a_plugin_with_a_clock():

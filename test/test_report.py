@@ -13,11 +13,33 @@ SAMPLE = os.path.join(HERE, '..', 'bags', 'sample_gearbox_crack.mcap')
 
 
 def test_series_of_the_sample_bag_show_the_table_2_drop_at_4_s():
-    d = load_series(SAMPLE)
+    d = load_series(SAMPLE)['diagnostics']
     assert abs(d['onset_s'] - 4.0) < 0.1
     first, last = d['truth'][0][1], d['truth'][-1][1]
     for key in ('mode_1_hz', 'mode_3_hz', 'mode_4_hz'):
         assert abs(last[key] / first[key] - 0.8 ** 0.5) < 1e-3   # f ~ sqrt(k), paper Table 2
+
+
+def test_the_panels_are_the_plugins_in_plugin_order():
+    """The diagnostics' and the compactor's panels, two to a row, the wide strip last: the
+    13 x 11 in image of five panels."""
+    import matplotlib.pyplot as plt
+
+    from condition_monitoring_sim.report import draw_report, panel_rows, report_sections
+    rows = panel_rows(report_sections())
+    assert [[(exe, p.title) for exe, p in row] for row in rows] == [
+        [('diagnostics', 'tracked modal frequencies'),
+         ('diagnostics', 'estimated FRF, input torque to angular vibration')],
+        [('compactor_sim', 'soil density at the end'),
+         ('compactor_sim', 'compaction over time (grey: passes)')],
+        [('diagnostics', 'channel health (sensor health of the diagnostics node)')]]
+    fig = draw_report(SAMPLE)
+    assert np.allclose(fig.get_size_inches(), (13.0, 11.0))
+    empty = {ax.get_title() for ax in fig.axes if ax.texts}
+    assert empty == {'estimated FRF, input torque to angular vibration',
+                     'soil density at the end', 'compaction over time (grey: passes)',
+                     'channel health (sensor health of the diagnostics node)'}   # gearbox only
+    plt.close(fig)
 
 
 def test_cm_sim_report_writes_a_png(tmp_path):
@@ -78,9 +100,10 @@ def test_channel_health_strip_colours_a_faulty_span_where_it_was(tmp_path):
     import matplotlib.pyplot as plt
     from matplotlib.colors import to_rgb
 
-    from condition_monitoring_sim.report import HEALTH_COLOURS, draw_health_strip, make_report
+    from condition_monitoring_sim.report import make_report
+    from diagnostics.report_panels import HEALTH_COLOURS, draw_health_strip
     bag = _health_bag(tmp_path / 'health.mcap')
-    d = load_series(bag)
+    d = load_series(bag)['diagnostics']
     assert [c for c in d['health'][0][1]] == ['ch0', 'ch1', 'ch2'] and len(d['health']) == 121
     assert not any(h[2].get('ch0') for h in d['health'])     # gb2's faults are gb2's
     assert [lv for _, lv in d['levels']] == [0] * 121       # modal tracking's level: OK
