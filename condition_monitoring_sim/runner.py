@@ -12,6 +12,7 @@ import sys
 
 from cm_base.errors import CliError
 from cm_base.paths import check_output, open_output, path_problem
+from cm_base.plugins import RECORDER, NodePlugin, PluginError, load_plugins, plugin
 from cm_base.status import MODAL_TRACKING, merge_by_node, status_kind, status_node
 from condition_monitoring_sim.graph import run_scenario
 from condition_monitoring_sim.report import make_report
@@ -19,7 +20,6 @@ from condition_monitoring_sim.scenario import (NodeSpec, Scenario, ScenarioError
                                                load_scenario)
 from condition_monitoring_sim.summary import format_summary, summarise
 from compactor_sim.run_summary import STATE_TOPIC
-from diagnostics.monitor import MonitorConfig
 from diagnostics.run_summary import TRUTH_TOPIC, modes_of
 from recording.errors import BagError
 
@@ -136,6 +136,23 @@ _PHASE_STEP = (5 ** 0.5 - 1) / 2
 FLEET_PHASE_CYCLES = 6
 
 
+# a fleet pair: the simulator and the analysis watching it (their plugins give the
+# executables, node names and defaults; cm_base.plugins)
+FLEET_PAIR = ('gearbox_sim', 'diagnostics')
+
+
+def fleet_plugins() -> tuple[NodePlugin, NodePlugin, NodePlugin | None]:
+    """The plugins of a fleet's simulator, its analysis and the recorder (the first
+    plugin with the recorder role; None when none is installed)."""
+    recorder = next((p for p in load_plugins().values() if p.role == RECORDER), None)
+    return plugin(FLEET_PAIR[0]), plugin(FLEET_PAIR[1]), recorder
+
+
+def _spec(p, namespace, params):
+    """A NodeSpec of plugin ``p``'s node, named as its table."""
+    return NodeSpec(p.executable, p.table.node, namespace, params)
+
+
 def fleet_hop_phase(i, steady_hops):
     """Diagnostics ``hop_phase`` of pair i (hops, in [0, FLEET_PHASE_CYCLES·steady_hops)):
     gearboxes released together stream in lockstep, and monitors with one phase would fit
@@ -146,7 +163,7 @@ def fleet_hop_phase(i, steady_hops):
     return round((i * _PHASE_STEP) % 1.0 * span, 4) % span
 
 
-def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_factor=1.0,
+def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=None, real_time_factor=1.0,
                    extra_gearbox=None, extra_diag=None, record=False, per_gearbox=None):
     """N namespaced gearbox + diagnostics pairs (gb1 ... gbN), each its own hardware_id.
 
@@ -160,27 +177,33 @@ def fleet_scenario(n_gearboxes, duration_s, sample_rate_hz=5000.0, real_time_fac
     gearbox's 100-sample blocks are 50 messages/s at 5 kHz, which 100 pairs on two cores
     cannot carry (their reader queues overflowed: time gaps of seconds, STALE inputs),
     and each message costs the same CPU at both ends whatever its length.
+    ``sample_rate_hz`` None: the simulator's default. The executables, node names and
+    defaults are their plugins' (fleet_plugins).
     """
+    sim, analysis, recorder = fleet_plugins()
+    if sample_rate_hz is None:
+        sample_rate_hz = sim.table['sample_rate_hz'].default
     per_gearbox = per_gearbox or {}
-    steady_hops = int((extra_diag or {}).get('steady_hops', MonitorConfig.steady_hops))
+    steady_hops = int((extra_diag or {}).get('steady_hops',
+                                             analysis.table['steady_hops'].default))
     bad = sorted(i for i in per_gearbox if not 1 <= i <= n_gearboxes)
     if bad:
         raise ScenarioError(f'no gearbox {bad[0]} in a fleet of {n_gearboxes}')
     nodes = []
     for i in range(1, n_gearboxes + 1):
         ns = f'gb{i}'
-        nodes.append(NodeSpec('gearbox_sim', 'gearbox_sim', ns,
-                              {'sample_rate_hz': float(sample_rate_hz), 'seed': i,
-                               'block_size': max(1, int(round(FLEET_BLOCK_S * sample_rate_hz))),
-                               'real_time_factor': float(real_time_factor),
-                               'publish_clock': False, **(extra_gearbox or {}),
-                               **per_gearbox.get(i, {})}))
-        nodes.append(NodeSpec('diagnostics', 'diagnostics', ns,
-                              {'hardware_id': f'gearbox_{i}',
-                               'hop_phase': fleet_hop_phase(i, steady_hops),
-                               **(extra_diag or {})}))
+        nodes.append(_spec(sim, ns, {
+            'sample_rate_hz': float(sample_rate_hz), 'seed': i,
+            'block_size': max(1, int(round(FLEET_BLOCK_S * sample_rate_hz))),
+            'real_time_factor': float(real_time_factor), 'publish_clock': False,
+            **(extra_gearbox or {}), **per_gearbox.get(i, {})}))
+        nodes.append(_spec(analysis, ns, {'hardware_id': f'gearbox_{i}',
+                                          'hop_phase': fleet_hop_phase(i, steady_hops),
+                                          **(extra_diag or {})}))
     if record:
-        nodes.append(NodeSpec('recorder', 'recorder', '', {}))
+        if recorder is None:
+            raise ScenarioError('no recorder plugin installed: a fleet cannot record')
+        nodes.append(_spec(recorder, '', {}))
     return Scenario(f'fleet_{n_gearboxes}', f'{n_gearboxes} gearbox + diagnostics pairs',
                     float(duration_s), float(real_time_factor), nodes,
                     record='all' if record else False)
@@ -205,8 +228,9 @@ def fleet_machines(scenario, log):
         st = merged[status_node(name)]
         last[series[-1][4]] = (name, st.level.name, st.values, st.message)
     rows = []
+    analysis = fleet_plugins()[1].executable
     for spec in scenario.nodes:
-        if spec.executable != 'diagnostics':
+        if spec.executable != analysis:
             continue
         ns = spec.namespace.strip('/')
         hw = spec.params.get('hardware_id', '')
@@ -280,7 +304,7 @@ def _fleet(args):
                             record=args.record, per_gearbox=gb_one)
         print(f'running {sc.description} for {sc.duration_s:.0f} s', file=sys.stderr)
         log = run_scenario(sc, out_dir=args.output, record=args.record, hosts=args.hosts)
-    except ScenarioError as exc:
+    except (ScenarioError, PluginError) as exc:   # PluginError: a pair's plugin missing
         raise _cli_error(exc) from None
     rows = fleet_machines(sc, log)
     print(format_fleet(rows, log.wall_s))
@@ -318,7 +342,8 @@ def register(sub):
                                    '--gearbox-param block_size=N).')
     p.add_argument('--gearboxes', type=int, default=3, help='number of pairs (default 3)')
     p.add_argument('--duration', type=float, default=30.0, help='wall seconds to run (default 30)')
-    p.add_argument('--sample-rate-hz', type=float, default=5000.0)
+    p.add_argument('--sample-rate-hz', type=float,
+                   help="gearbox sample rate, Hz (default: gearbox_sim's sample_rate_hz)")
     p.add_argument('--real-time-factor', type=float, default=1.0)
     p.add_argument('--gearbox-param', action='append', metavar='[I:]KEY=VALUE',
                    help='gearbox parameter for every gearbox, or gearbox I only '

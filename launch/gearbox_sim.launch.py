@@ -12,8 +12,11 @@ from launch.actions import DeclareLaunchArgument
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from gearbox_sim.node_params import TABLE
+from cm_base.plugins import plugin
 
+# the node's plugin (cm_base.plugins): its executable, node name and parameter table
+PLUGIN = plugin('gearbox_sim')
+TABLE = PLUGIN.table
 # the arguments offered; default and description come from the node's parameter table
 ARGUMENTS = ('sample_rate_hz', 'block_size', 'real_time_factor', 'publish_clock', 'n_planets',
              'mesh_stiffness_factor', 'backlash_enabled', 'noise_rel', 'seed')
@@ -25,8 +28,8 @@ def generate_launch_description():
             for name in ARGUMENTS]
     node = Node(
         package='condition_monitoring_sim',
-        executable='gearbox_sim',
-        name='gearbox_sim',
+        executable=PLUGIN.executable,
+        name=TABLE.node,
         output='screen',
         emulate_tty=True,
         # values are YAML-parsed by launch_ros: '5000.0' -> double, 'true' -> bool

@@ -288,6 +288,39 @@ def test_a_plugin_that_contradicts_itself_is_refused():
         ReportSection(('toy/count',), list, ())
 
 
+def test_the_fleet_and_the_gearbox_launch_file_take_their_nodes_from_the_plugins():
+    """cm_sim fleet's pairs and recorder, and launch/gearbox_sim.launch.py's node, are the
+    plugins' executables, node names and parameter defaults."""
+    import ast
+
+    from cm_base.plugins import plugin
+    from condition_monitoring_sim.runner import fleet_plugins, fleet_scenario
+    sim, analysis, recorder = fleet_plugins()
+    assert (sim, analysis, recorder) == (plugin('gearbox_sim'), plugin('diagnostics'),
+                                         plugin('recorder'))
+    sc = fleet_scenario(2, 5.0, record=True)
+    assert [(n.executable, n.name, n.namespace) for n in sc.nodes] == [
+        ('gearbox_sim', 'gearbox_sim', 'gb1'), ('diagnostics', 'diagnostics', 'gb1'),
+        ('gearbox_sim', 'gearbox_sim', 'gb2'), ('diagnostics', 'diagnostics', 'gb2'),
+        ('recorder', 'recorder', '')]
+    assert sc.nodes[0].params['sample_rate_hz'] == sim.table['sample_rate_hz'].default
+    # the launch file's module body, less launch_ros (not in the wheels), run as it is
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'launch', 'gearbox_sim.launch.py')
+    tree = ast.parse(open(path).read())
+    body = [n for n in tree.body if not isinstance(n, ast.FunctionDef) and not (
+        isinstance(n, ast.ImportFrom) and n.module.split('.')[0] in ('launch', 'launch_ros'))]
+    module = {}
+    exec(compile(ast.Module(body=body, type_ignores=[]), path, 'exec'), module)
+    assert module['PLUGIN'] == plugin('gearbox_sim') and module['TABLE'] is sim.table
+    assert set(module['ARGUMENTS']) <= set(sim.table.names())
+    (node_call,) = [n for n in ast.walk(tree) if isinstance(n, ast.Call)
+                    and getattr(n.func, 'id', '') == 'Node']
+    assert {k.arg: ast.unparse(k.value) for k in node_call.keywords
+            if k.arg in ('executable', 'name')} == {'executable': 'PLUGIN.executable',
+                                                    'name': 'TABLE.node'}
+
+
 def test_a_time_source_must_be_a_plugin_with_a_clock():
     from condition_monitoring_sim.scenario import ScenarioError, parse_scenario
     raw = {'duration_s': 5, 'time_source': 'recorder',
