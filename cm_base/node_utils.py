@@ -224,7 +224,8 @@ def _text(value):
         return repr(value)
     if isinstance(value, (bool, int, float)):
         return str(value)
-    return '[' + ', '.join(f'{v:g}' for v in value) + ']'
+    # a string array's items quoted (f'{v:g}' refused them: the post-set callback raised)
+    return '[' + ', '.join(f'{v:g}' if isinstance(v, float) else _text(v) for v in value) + ']'
 
 
 def refuse(reason):

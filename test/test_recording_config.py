@@ -71,3 +71,30 @@ def test_the_configs_are_frozen_and_normalised():
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.output = 'b.mcap'
     assert dataclasses.replace(PlayerConfig(), bag='x.mcap').bag == 'x.mcap'
+
+
+def test_a_live_node_refuses_a_bad_field_when_it_is_set(rclpy_context):
+    """On real nodes (unconfigured, so 'configure' parameters may change): a change is
+    one typed configuration, built and checked when set; refused with the field's
+    reason (the values stay), accepted as the node's config."""
+    from rclpy.parameter import Parameter
+
+    from recording.player_node import Player
+    from recording.recorder_node import Recorder
+    player, recorder = Player(), Recorder()
+    try:
+        (res,) = player.set_parameters([Parameter('remap', value=['/a'])])
+        assert not res.successful and "remap entry '/a'" in res.reason, res.reason
+        assert player.params.config().remap == ()
+        res = player.set_parameters_atomically([Parameter('remap', value=['/a=/b']),
+                                                Parameter('rate', value=4.0)])
+        assert res.successful, res.reason
+        assert player.params.config().remaps == {'/a': '/b'} and \
+            player.params.config().rate == 4.0
+        (res,) = recorder.set_parameters([Parameter('exclude', value=['/rosout', ''])])
+        assert not res.successful and 'exclude must be topic names' in res.reason, res.reason
+        (res,) = recorder.set_parameters([Parameter('split_size_mb', value=2.0)])
+        assert res.successful and recorder.params.config().split_size_bytes == 2_000_000
+    finally:
+        for node in (player, recorder):
+            node.destroy_node()
