@@ -5,10 +5,12 @@ A package describes each of its node executables once, as a ``NodePlugin`` in it
 
     'condition_monitoring_sim.nodes': ['gearbox_sim = gearbox_sim.plugin:PLUGIN']
 
-The application (bring-up, node host, parameter tables, run summary) reads every plugin
+The application (bring-up, node host, parameter tables, run summary, report) reads every plugin
 with ``load_plugins()`` and holds no list of executables of its own. A plugin module
 imports only light things (its parameter table, its summary functions); the node class is
-named by import path and imported when a process hosts it. No ROS import here.
+named by import path and imported when a process hosts it, and so is its report section
+(``ReportSection``: its panels of the report image) when a report is drawn. No ROS import
+here.
 """
 from __future__ import annotations
 
