@@ -87,6 +87,57 @@ def poles_to_modal(lam):
         return w / (2 * np.pi), np.where(w > 0, -lam.real / w, np.nan)
 
 
+# LSCF's per-call constants, which repeat from window to window (the monitor fits the same
+# sub-bands on the same lines at the same orders): the z-domain basis per frequency grid,
+# the Toeplitz lag indices and the padded systems' masks per order set. Bounded: a cleared
+# cache only costs recomputation
+_LSCF_CACHE_SIZE = 64
+_lscf_basis_cache: dict = {}
+_lscf_layout_cache: dict = {}
+
+
+def _lscf_basis(freqs_hz, dt, nmax):
+    """Ω^r = exp(iωΔt)^r, r = 0..nmax (n_freq, nmax + 1), and its conjugate, read-only."""
+    key = (freqs_hz.tobytes(), float(dt), int(nmax))
+    hit = _lscf_basis_cache.get(key)
+    if hit is None:
+        e1 = np.exp(1j * 2 * np.pi * freqs_hz * dt)
+        om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
+                                       axis=1), axis=1)
+        hit = (om, om.conj())
+        for a in hit:
+            a.setflags(write=False)
+        if len(_lscf_basis_cache) >= _LSCF_CACHE_SIZE:
+            _lscf_basis_cache.clear()
+        _lscf_basis_cache[key] = hit
+    return hit
+
+
+def _lscf_layout(orders, nmax):
+    """Index arrays of lscf_poles for model ``orders`` up to ``nmax``: |s − r| and
+    s − r + nmax of the (nmax + 1)² Toeplitz blocks, the mask of each order's n × n system
+    in the padded (len(orders), nmax, nmax) batch and of its right-hand side, the
+    coefficient index of each companion first-row entry, and the companions' ones."""
+    key = (tuple(orders), int(nmax))
+    hit = _lscf_layout_cache.get(key)
+    if hit is None:
+        d = np.arange(nmax + 1)
+        lag = d[None, :] - d[:, None]                                # s − r
+        n = np.asarray(orders)[:, None]
+        k = np.arange(nmax)[None, :]
+        rows = k < n                                                 # (orders, nmax)
+        system = rows[:, :, None] & rows[:, None, :]
+        first = np.where(rows, n - 1 - k, 0)                         # a reversed
+        ones = np.zeros((len(orders), nmax, nmax))
+        for b, m in enumerate(orders):
+            ones[b, np.arange(1, m), np.arange(m - 1)] = 1.0
+        hit = (np.abs(lag), lag + nmax, system, rows, first, ones)
+        if len(_lscf_layout_cache) >= _LSCF_CACHE_SIZE:
+            _lscf_layout_cache.clear()
+        _lscf_layout_cache[key] = hit
+    return hit
+
+
 def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     """Poles of common-denominator LSCF fits of H (n_freq, n_out) for each model order.
 
@@ -94,10 +145,10 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     Returns a list of pole arrays (upper half plane), one per order.
     """
     dt = 1.0 / (2.0 * f_max_hz)
+    orders = list(orders)
     nmax = max(orders)
-    e1 = np.exp(1j * 2 * np.pi * np.asarray(freqs_hz) * dt)
-    Om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
-                                   axis=1), axis=1)                  # Ω^r, r = 0..nmax
+    Om, Om_conj = _lscf_basis(np.ascontiguousarray(freqs_hz, dtype=float), dt, nmax)
+    abs_lag, lag_at, system, rows, first, ones = _lscf_layout(orders, nmax)
     # Leading blocks of the order-nmax matrices are the lower-order ones, and so are
     # the leading blocks of a Cholesky factor: with R_o = L Lᵀ and Z_o = L⁻¹ S_o,
     # S_kᵀ R_k⁻¹ S_k = Z[:k,:k]ᵀ Z[:k,:k] for every order at once.
@@ -105,33 +156,29 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     # 2K−1 lag sums are formed, O(n_out·n_freq·K) instead of the K×K products:
     #   R_o[r,s] = Σ_f w² cos((s−r)θ),  S_o[r,s] = −Re Σ_f w² H Ω^(s−r),
     #   T[r,s] = Σ_o Σ_f w²|H|² cos((s−r)θ)           (θ = ωΔt, w the weights)
-    K = nmax + 1
     w2 = np.asarray(weights, float).T ** 2                           # (n_out, n_freq)
-    w2h = w2 * np.asarray(H).T
+    Ht = np.asarray(H).T
+    w2h = w2 * Ht
     pos = w2h @ Om                                                   # d = s − r ≥ 0
-    neg = w2h @ Om.conj()                                            # d = s − r ≤ 0
+    neg = w2h @ Om_conj                                              # d = s − r ≤ 0
     c = (w2 @ Om).real                                               # (n_out, K)
-    t = np.sum((w2 * np.abs(np.asarray(H).T) ** 2) @ Om, axis=0).real
-    d = np.arange(K)
-    lag = d[None, :] - d[:, None]                                    # s − r
-    R = c[:, np.abs(lag)]
-    S = -np.where(lag >= 0, pos[:, np.clip(lag, 0, None)], neg[:, np.clip(-lag, 0, None)]).real
-    T_sum = t[np.abs(lag)]
+    t = np.sum((w2 * np.abs(Ht) ** 2) @ Om, axis=0).real
+    R = c[:, abs_lag]
+    # S's lags −nmax..nmax side by side (neg's reversed, then pos's), gathered at once
+    S = -np.concatenate([neg.real[:, :0:-1], pos.real], axis=1)[:, lag_at]
+    T_sum = t[abs_lag]
     R += 1e-12 * np.trace(R, axis1=1, axis2=2)[:, None, None] / R.shape[1] * np.eye(R.shape[1])
     L = np.linalg.cholesky(R)
     Zs = np.linalg.solve(L, S)                                       # (n_out, K, K)
     # M_k = T_k − Σ_o Z_o[:k,:k]ᵀ Z_o[:k,:k]: the row sums accumulate with k
     P = np.cumsum(np.einsum('ojr,ojs->jrs', Zs, Zs), axis=0)          # P[j]: rows ≤ j
-    orders = list(orders)
     # all orders in one batched solve and one batched eigenvalue problem: order n's
-    # system padded with the identity, its companion matrix padded with zeros (whose
-    # zero eigenvalues the |z| > 0 test drops)
-    A = np.tile(np.eye(nmax), (len(orders), 1, 1))
-    rhs = np.zeros((len(orders), nmax))
-    for b, n in enumerate(orders):
-        M = T_sum[:n + 1, :n + 1] - P[n][:n + 1, :n + 1]
-        A[b, :n, :n] = M[:n, :n]
-        rhs[b, :n] = -M[:n, n]
+    # system (the leading n × n block of its M) padded with the identity, its companion
+    # matrix padded with zeros (whose zero eigenvalues the |z| > 0 test drops)
+    n_ord = len(orders)
+    M = T_sum[None] - P[orders]                                      # (orders, K, K)
+    A = np.where(system, M[:, :nmax, :nmax], np.eye(nmax))
+    rhs = np.where(rows, -M[np.arange(n_ord), :nmax, orders], 0.0)   # −M[:n, n]
     try:
         coef = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:
@@ -142,18 +189,14 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
             except np.linalg.LinAlgError:
                 pass
     # companion of z^n + a_{n−1} z^(n−1) + … + a_0 (a = coef[:n]): first row −a reversed
-    C = np.zeros((len(orders), nmax, nmax))
     good = np.all(np.isfinite(coef), axis=1)
-    for b, n in enumerate(orders):
-        C[b, 0, :n] = -coef[b, :n][::-1]
-        C[b, np.arange(1, n), np.arange(n - 1)] = 1.0
+    C = ones.copy()
+    C[:, 0, :] = np.where(rows, -coef[np.arange(n_ord)[:, None], first], 0.0)
     zs = np.linalg.eigvals(np.where(good[:, None, None], C, 0.0))
-    out = []
-    for b in range(len(orders)):
-        z = zs[b]
-        z = z[(np.abs(z) < 1) & (np.abs(z) > 1e-12) & (z.imag > 0)] if good[b] else z[:0]
-        out.append(np.log(z) / dt)
-    return out
+    absz = np.abs(zs)
+    keep = (absz < 1) & (absz > 1e-12) & (zs.imag > 0) & good[:, None]
+    lam = np.log(np.where(keep, zs, 1.0)) / dt
+    return [lam[b][keep[b]] for b in range(n_ord)]
 
 
 def lsfd_residues(freqs_hz, H, lam):

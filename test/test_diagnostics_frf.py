@@ -175,3 +175,57 @@ def test_accumulators_share_one_read_only_window_and_lag_taper():
         a.lag_window[0] = 0.0
     c = CrossSpectrumAccumulator(3, 1000.0, nperseg=64, window='boxcar', nfft=128)
     assert np.array_equal(c.window, np.ones(64)) and c.lag_window[63] == pytest.approx(1 / 64)
+
+
+def _lscf_poles_direct(f, H, W, n, f_max):
+    """Order-``n`` LSCF poles from the normal equations formed explicitly (Guillaume et al.
+    2003): X_o = w Ω^r, Y_o = −w H Ω^r (r = 0..n), M = Σ_o T_o − S_oᵀ R_o⁻¹ S_o with
+    R, S, T the real parts of XᴴX, XᴴY, YᴴY; α_n = 1."""
+    dt = 1.0 / (2.0 * f_max)
+    om = np.exp(1j * 2 * np.pi * f * dt)[:, None] ** np.arange(n + 1)
+    M = np.zeros((n + 1, n + 1))
+    for o in range(H.shape[1]):
+        X = W[:, o, None] * om
+        Y = -(W[:, o] * H[:, o])[:, None] * om
+        R, S, T = ((a.conj().T @ b).real for a, b in ((X, X), (X, Y), (Y, Y)))
+        M += T - S.T @ np.linalg.solve(R, S)
+    a = np.linalg.solve(M[:n, :n], -M[:n, n])
+    z = np.roots(np.concatenate([[1.0], a[::-1]]))
+    z = z[(np.abs(z) < 1) & (z.imag > 0)]
+    return np.log(z) / dt
+
+
+def test_lscf_poles_equal_the_explicit_normal_equations_with_a_cold_and_a_warm_cache():
+    """lscf_poles forms every order's normal equations from one set of Toeplitz lag sums and
+    keeps its basis per frequency grid between calls: on two grids of the same length (a
+    cache keyed on the length alone would mix them up) its poles of a noisy two-mode FRF
+    are those of the explicit normal equations of each order, and a second call (warm
+    cache) returns the same poles bit for bit."""
+    from diagnostics import modal_id
+    rng = np.random.default_rng(3)
+    orders = list(range(4, 21, 2))
+    for lo in (40.0, 55.0):
+        f = np.linspace(lo, lo + 160.0, 140)
+        poles = [(-0.01 * 2 * np.pi * f0 + 2j * np.pi * f0, r) for f0, r in
+                 ((lo + 50.0, 1.0), (lo + 110.0, 0.6))]
+        jw = 2j * np.pi * f[:, None]
+        shapes = np.array([[1.0, 0.5, -0.3], [0.4, -1.0, 0.8]])
+        H = sum(r * s[None, :] / (jw - p) + r * s[None, :] / (jw - np.conj(p))
+                for (p, r), s in zip(poles, shapes))
+        H = H + 0.01 * np.abs(H).mean() * (rng.normal(size=H.shape) + 1j * rng.normal(size=H.shape))
+        W = np.ones(H.shape) / np.sqrt(np.mean(np.abs(H) ** 2, axis=0))
+        modal_id._lscf_basis_cache.clear()
+        cold = modal_id.lscf_poles(f, H, W, orders, f[-1])
+        warm = modal_id.lscf_poles(f, H, W, orders, f[-1])
+        assert all(np.array_equal(a, b) for a, b in zip(cold, warm))
+        for n, got in zip(orders, cold):
+            want = _lscf_poles_direct(f, H, W, n, f[-1])
+            assert len(got) == len(want)
+            # within 1e-4 of |λ|: the explicit R⁻¹ is the worse conditioned, its poles
+            # left those of lscf_poles by up to 3e-6 at order 20 (1e-14 at order 4)
+            for p in want:
+                assert np.min(np.abs(got - p)) <= 1e-4 * abs(p)
+        # the structural poles themselves (the higher orders fit the noise beside them)
+        fz, _ = modal_id.poles_to_modal(cold[-1])
+        for p, _ in poles:
+            assert np.min(np.abs(fz - abs(p) / (2 * np.pi))) < 0.5
