@@ -253,37 +253,47 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
     The frequency tolerance is max(``tol_freq``, ``bandwidth_fraction``·ζ) relative: a
     mode's estimate scatters in proportion to its half-power bandwidth 2ζf, so a fixed
     tolerance that suits a 0.5 %-damped mode rejects a 2 %-damped one."""
-    fs_, zs_, sh_, st_ = [], [], [], []
-    prev = None
-    for q, lam in enumerate(poles):
-        f, z = poles_to_modal(lam)
-        shp = None if shapes is None else shapes[q]
-        ok = (f >= band_hz[0]) & (f <= band_hz[1]) & (z > 0) & (z < max_damping)
-        stable = np.zeros(len(f), bool)
-        if prev is not None and len(prev[0]) and ok.any():
-            # Stable if ANY pole of the lower order agrees in f, ζ (and shape): with a
-            # repeated root two poles sit at one frequency, and the nearest in frequency
-            # may be the partner with the other shape.
-            pf, pz, ps = prev
-            k = np.flatnonzero(ok)
-            tol = np.maximum(tol_freq, bandwidth_fraction * z[k])
-            good = (np.abs(pf[None, :] - f[k, None]) <= (tol * f[k])[:, None]) & \
-                   (np.abs(pz[None, :] - z[k, None]) <= tol_damping * z[k, None])
-            if shp is not None:
-                a = shp[:, k]
-                num = np.abs(a.conj().T @ ps) ** 2
-                den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(ps) ** 2, axis=0))
-                near = good.copy()
-                good &= num >= tol_mac * den
-                # A repeated root's shapes are any basis of its plane, different at each
-                # order: compare with the plane of the lower order's poles there instead.
-                for r in np.flatnonzero((near.sum(axis=1) >= 2) & ~good.any(axis=1)):
-                    if subspace_mac(ps[:, near[r]], a[:, r]) >= tol_mac:
-                        good[r, np.flatnonzero(near[r])[0]] = True
-            stable[k[good.any(axis=1)]] = True
-        fs_.append(f), zs_.append(z), sh_.append(shp), st_.append(stable)
-        prev = (f[ok], z[ok], None if shp is None else shp[:, ok])
-    return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)
+    # every order's poles at once: f, ζ and the band test elementwise, and the pairs of
+    # each pole with the next lower order's in one comparison (a few hundred poles)
+    sizes = [len(lam) for lam in poles]
+    edges = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    lam_all = np.concatenate([np.asarray(lam, complex) for lam in poles]) if poles \
+        else np.zeros(0, complex)
+    f_all, z_all = poles_to_modal(lam_all)
+    ok = (f_all >= band_hz[0]) & (f_all <= band_hz[1]) & (z_all > 0) & (z_all < max_damping)
+    k = np.flatnonzero(ok)
+    q_k = np.repeat(np.arange(len(poles)), sizes)[k]
+    f, z = f_all[k], z_all[k]
+    # Stable if ANY pole of the lower order agrees in f, ζ (and shape): with a repeated
+    # root two poles sit at one frequency, and the nearest in frequency may be the
+    # partner with the other shape.
+    tol = np.maximum(tol_freq, bandwidth_fraction * z)
+    good = (q_k[None, :] == q_k[:, None] - 1) & \
+        (np.abs(f[None, :] - f[:, None]) <= (tol * f)[:, None]) & \
+        (np.abs(z[None, :] - z[:, None]) <= tol_damping * z[:, None])
+    for q in range(1, len(poles) if shapes is not None else 0):
+        rows, cols = np.flatnonzero(q_k == q), np.flatnonzero(q_k == q - 1)
+        if not (len(rows) and len(cols)):
+            continue
+        a, ps = shapes[q][:, k[rows] - edges[q]], shapes[q - 1][:, k[cols] - edges[q - 1]]
+        pair = good[np.ix_(rows, cols)]
+        num = np.abs(a.conj().T @ ps) ** 2
+        den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(ps) ** 2, axis=0))
+        near = pair.copy()
+        pair &= num >= tol_mac * den
+        # A repeated root's shapes are any basis of its plane, different at each
+        # order: compare with the plane of the lower order's poles there instead.
+        for r in np.flatnonzero((near.sum(axis=1) >= 2) & ~pair.any(axis=1)):
+            if subspace_mac(ps[:, near[r]], a[:, r]) >= tol_mac:
+                pair[r, np.flatnonzero(near[r])[0]] = True
+        good[np.ix_(rows, cols)] = pair
+    stable = np.zeros(len(f_all), bool)
+    stable[k[good.any(axis=1)]] = True
+    cut = edges[1:-1]
+    return StabilisationDiagram(list(orders[:len(poles)]), np.split(f_all, cut),
+                                np.split(z_all, cut),
+                                [None] * len(poles) if shapes is None else list(shapes[:len(poles)]),
+                                np.split(stable, cut))
 
 
 def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002,
