@@ -65,6 +65,7 @@ from diagnostics.detector import ERROR, NAMES, OK, WARN
 from diagnostics.monitor import ModalMonitor, MonitorConfig
 from gearbox_sim.model import GearboxParams, modal_analysis
 from gearbox_sim.simulator import GearboxSimulator
+from monitor_stages import CPU_STAGES, time_stages
 
 FS = 5000.0
 STREAM = {}    # MonitorConfig settings of every streaming monitor (--hop-s, --steady-hops)
@@ -1202,28 +1203,6 @@ def table_sensor_faults(quick=False, workers=2):
 
 
 # --------------------------------------------------------------------- table 11
-def _timed(obj, name, spent, label):
-    """Make ``obj.name`` (a method its owner calls through the instance) add the CPU
-    seconds of this thread it takes to ``spent[label]``."""
-    f = getattr(obj, name)
-
-    def timed(*args, **kwargs):
-        t0 = time.thread_time()
-        try:
-            return f(*args, **kwargs)
-        finally:
-            spent[label] += time.thread_time() - t0
-    setattr(obj, name, timed)
-
-
-CPU_STAGES = (('cross-spectra', 'acc', ('add',)),
-              ('mode fits', None, ('_identify',)),
-              ('sensor health', 'health', ('add',)),
-              ('band survey', 'survey', ('add',)),
-              ('survey coverage', None, ('coverage_gaps',)),
-              ('harmonic test', 'harmonics', ('feed', 'recognise')))
-
-
 def table_monitor_cpu(spans_s=((0.0, 30.0), (60.0, 120.0)), block=1250, repeats=3):
     """Table 11 (issue 26): CPU ms per stream second (this thread) of one default monitor
     on gearbox 1's stream (seed 1, input + 5 responses at FS) in blocks of ``block``
@@ -1238,9 +1217,7 @@ def table_monitor_cpu(spans_s=((0.0, 30.0), (60.0, 120.0)), block=1250, repeats=
     for _ in range(repeats):
         mon = ModalMonitor(blocks[0].shape[1] - 2, True, MonitorConfig(sample_rate_hz=FS, **STREAM))
         spent = collections.Counter()
-        for label, owner, names in CPU_STAGES:
-            for name in names:
-                _timed(mon if owner is None else getattr(mon, owner), name, spent, label)
+        time_stages(mon, spent)
         parts, fed = [], 0
         for lo, hi in spans_s:
             for b in blocks[fed:int(np.searchsorted(t_block, lo - 1e-9))]:    # not measured
