@@ -289,11 +289,11 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
         good[np.ix_(rows, cols)] = pair
     stable = np.zeros(len(f_all), bool)
     stable[k[good.any(axis=1)]] = True
-    cut = edges[1:-1]
-    return StabilisationDiagram(list(orders[:len(poles)]), np.split(f_all, cut),
-                                np.split(z_all, cut),
+    spans = [slice(a, b) for a, b in zip(edges[:-1].tolist(), edges[1:].tolist())]
+    return StabilisationDiagram(list(orders[:len(poles)]), [f_all[s] for s in spans],
+                                [z_all[s] for s in spans],
                                 [None] * len(poles) if shapes is None else list(shapes[:len(poles)]),
-                                np.split(stable, cut))
+                                [stable[s] for s in spans])
 
 
 def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002,
