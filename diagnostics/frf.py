@@ -161,6 +161,12 @@ class CrossSpectra:
         singular: a tiny ridge (1e-10 of its trace) keeps the solve defined there.
         """
         inps, outs = list(inps), list(outs)
+        if self._G is None and not isinstance(bins, slice):
+            # the lines gathered once from the triangle, not by each read below (a gather
+            # copies all the packed products of its lines)
+            lines = CrossSpectra(self.freqs_hz[bins], (self._packed[bins], self.n_channels),
+                                 self.n_avg, self.nfft, self.sample_rate_hz, self.lag_window)
+            return lines.frf(inps, outs)
         gyx = self.entries(outs, inps, bins)
         gyy = self.auto(outs, bins)
         H: NDArray[np.complexfloating[Any, Any]]

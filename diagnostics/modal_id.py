@@ -89,24 +89,24 @@ def poles_to_modal(lam):
 
 # LSCF's per-call constants, which repeat from window to window (the monitor fits the same
 # sub-bands on the same lines at the same orders): the z-domain basis per frequency grid,
-# the Toeplitz lag indices and the padded systems' masks per order set. Bounded: a cleared
-# cache only costs recomputation
-_LSCF_CACHE_SIZE = 64
+# the Toeplitz lag indices and the padded systems' masks per order set. Bounded (a basis
+# at 421 lines and order 20 holds 140 kB; the short window's band follows the tracked
+# modes, so its grids rarely repeat): a cleared cache only costs recomputation
+_LSCF_CACHE_SIZE = 32
 _lscf_basis_cache: dict = {}
 _lscf_layout_cache: dict = {}
 
 
 def _lscf_basis(freqs_hz, dt, nmax):
-    """Ω^r = exp(iωΔt)^r, r = 0..nmax (n_freq, nmax + 1), and its conjugate, read-only."""
+    """Ω^r = exp(iωΔt)^r, r = 0..nmax (n_freq, nmax + 1), read-only."""
     key = (freqs_hz.tobytes(), float(dt), int(nmax))
     hit = _lscf_basis_cache.get(key)
     if hit is None:
         e1 = np.exp(1j * 2 * np.pi * freqs_hz * dt)
         om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
                                        axis=1), axis=1)
-        hit = (om, om.conj())
-        for a in hit:
-            a.setflags(write=False)
+        om.setflags(write=False)
+        hit = om
         if len(_lscf_basis_cache) >= _LSCF_CACHE_SIZE:
             _lscf_basis_cache.clear()
         _lscf_basis_cache[key] = hit
@@ -147,7 +147,7 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     dt = 1.0 / (2.0 * f_max_hz)
     orders = list(orders)
     nmax = max(orders)
-    Om, Om_conj = _lscf_basis(np.ascontiguousarray(freqs_hz, dtype=float), dt, nmax)
+    Om = _lscf_basis(np.ascontiguousarray(freqs_hz, dtype=float), dt, nmax)
     abs_lag, lag_at, system, rows, first, ones = _lscf_layout(orders, nmax)
     # Leading blocks of the order-nmax matrices are the lower-order ones, and so are
     # the leading blocks of a Cholesky factor: with R_o = L Lᵀ and Z_o = L⁻¹ S_o,
@@ -160,7 +160,7 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     Ht = np.asarray(H).T
     w2h = w2 * Ht
     pos = w2h @ Om                                                   # d = s − r ≥ 0
-    neg = w2h @ Om_conj                                              # d = s − r ≤ 0
+    neg = w2h @ Om.conj()                                            # d = s − r ≤ 0
     c = (w2 @ Om).real                                               # (n_out, K)
     t = np.sum((w2 * np.abs(Ht) ** 2) @ Om, axis=0).real
     R = c[:, abs_lag]
