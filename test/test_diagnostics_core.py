@@ -492,3 +492,69 @@ def test_gearbox_stream_reports_only_structural_modes(seed):
                       if np.min(np.abs(true_hz - m.freq_hz) / true_hz) > 0.02]
             assert r.level == OK
     assert windows > 100 and not stray, stray
+
+
+def _stable_direct(poles, shapes, tol_freq=0.005, tol_damping=0.3, tol_mac=0.9,
+                   band_hz=(0.0, np.inf), max_damping=0.2, bandwidth_fraction=0.5):
+    """The stabilisation rule pole by pole: stable when a pole of the next lower order
+    within the band and the damping limit agrees in f and ζ and, with shapes, in MAC, or
+    (repeated root) when two or more agree in f and ζ and the pole's shape lies in
+    their plane."""
+    from diagnostics.modal_id import poles_to_modal, subspace_mac
+    fz = [poles_to_modal(p) for p in poles]
+
+    def ok(q, i):
+        f, z = fz[q][0][i], fz[q][1][i]
+        return band_hz[0] <= f <= band_hz[1] and 0 < z < max_damping
+    out = []
+    for q in range(len(poles)):
+        st = np.zeros(len(poles[q]), bool)
+        for i in range(len(poles[q]) if q else 0):
+            if not ok(q, i):
+                continue
+            f, z = fz[q][0][i], fz[q][1][i]
+            tol = max(tol_freq, bandwidth_fraction * z)
+            near = [j for j in range(len(poles[q - 1])) if ok(q - 1, j)
+                    and abs(fz[q - 1][0][j] - f) <= tol * f
+                    and abs(fz[q - 1][1][j] - z) <= tol_damping * z]
+            if shapes is None:
+                st[i] = bool(near)
+                continue
+            a = shapes[q][:, i]
+            st[i] = any(mac(a, shapes[q - 1][:, j]) >= tol_mac for j in near) or (
+                len(near) >= 2 and subspace_mac(shapes[q - 1][:, near], a) >= tol_mac)
+        out.append(st)
+    return out
+
+
+@pytest.mark.parametrize('with_shapes', [False, True])
+def test_stabilise_marks_the_poles_the_rule_marks_one_by_one(with_shapes):
+    """stabilise judges every order's poles at once; its flags are those of the rule
+    applied pole by pole, on diagrams of three modes (one a repeated root whose shapes
+    are other combinations of one plane at each order) drifting with the order, among
+    noise poles and poles outside the band or the damping limit."""
+    from diagnostics.modal_id import stabilise
+    rng = np.random.default_rng(5)
+    plane = rng.normal(size=(6, 2)) + 1j * rng.normal(size=(6, 2))
+    fixed = rng.normal(size=(6, 2)) + 1j * rng.normal(size=(6, 2))
+    poles, shapes = [], []
+    for q in range(10):
+        lam, shp = [], []
+        for f0, z0, s in ((120.0, 0.01, fixed[:, 0]), (300.0, 0.02, fixed[:, 1]),
+                          (450.0, 0.015, None), (450.0, 0.015, None)):
+            f = f0 * (1 + 0.002 * rng.normal())
+            z = z0 * (1 + 0.05 * rng.normal())
+            lam.append(-z * 2 * np.pi * f + 2j * np.pi * f * np.sqrt(1 - z * z))
+            shp.append((s if s is not None else plane @ rng.normal(size=2))
+                       + 0.05 * rng.normal(size=6))
+        for _ in range(int(rng.integers(0, 6))):      # noise, out of band, overdamped
+            f, z = rng.uniform(50, 900), rng.choice([rng.uniform(0.001, 0.1), 0.5])
+            lam.append(-z * 2 * np.pi * f + 2j * np.pi * f * np.sqrt(1 - z * z))
+            shp.append(rng.normal(size=6) + 1j * rng.normal(size=6))
+        poles.append(np.array(lam))
+        shapes.append(np.array(shp).T)
+    shapes = shapes if with_shapes else None
+    d = stabilise(list(range(4, 24, 2)), poles, shapes, band_hz=(100.0, 800.0))
+    want = _stable_direct(poles, shapes, band_hz=(100.0, 800.0))
+    assert all(np.array_equal(a, b) for a, b in zip(d.stable, want))
+    assert 20 < sum(int(s.sum()) for s in want) < sum(len(p) for p in poles)
