@@ -87,6 +87,57 @@ def poles_to_modal(lam):
         return w / (2 * np.pi), np.where(w > 0, -lam.real / w, np.nan)
 
 
+# LSCF's per-call constants, which repeat from window to window (the monitor fits the same
+# sub-bands on the same lines at the same orders): the z-domain basis per frequency grid,
+# the Toeplitz lag indices and the padded systems' masks per order set. Bounded (a basis
+# at 421 lines and order 20 holds 140 kB; the short window's band follows the tracked
+# modes, so its grids rarely repeat): a cleared cache only costs recomputation
+_LSCF_CACHE_SIZE = 32
+_lscf_basis_cache: dict = {}
+_lscf_layout_cache: dict = {}
+
+
+def _lscf_basis(freqs_hz, dt, nmax):
+    """Ω^r = exp(iωΔt)^r, r = 0..nmax (n_freq, nmax + 1), read-only."""
+    key = (freqs_hz.tobytes(), float(dt), int(nmax))
+    hit = _lscf_basis_cache.get(key)
+    if hit is None:
+        e1 = np.exp(1j * 2 * np.pi * freqs_hz * dt)
+        om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
+                                       axis=1), axis=1)
+        om.setflags(write=False)
+        hit = om
+        if len(_lscf_basis_cache) >= _LSCF_CACHE_SIZE:
+            _lscf_basis_cache.clear()
+        _lscf_basis_cache[key] = hit
+    return hit
+
+
+def _lscf_layout(orders, nmax):
+    """Index arrays of lscf_poles for model ``orders`` up to ``nmax``: |s − r| and
+    s − r + nmax of the (nmax + 1)² Toeplitz blocks, the mask of each order's n × n system
+    in the padded (len(orders), nmax, nmax) batch and of its right-hand side, the
+    coefficient index of each companion first-row entry, and the companions' ones."""
+    key = (tuple(orders), int(nmax))
+    hit = _lscf_layout_cache.get(key)
+    if hit is None:
+        d = np.arange(nmax + 1)
+        lag = d[None, :] - d[:, None]                                # s − r
+        n = np.asarray(orders)[:, None]
+        k = np.arange(nmax)[None, :]
+        rows = k < n                                                 # (orders, nmax)
+        system = rows[:, :, None] & rows[:, None, :]
+        first = np.where(rows, n - 1 - k, 0)                         # a reversed
+        ones = np.zeros((len(orders), nmax, nmax))
+        for b, m in enumerate(orders):
+            ones[b, np.arange(1, m), np.arange(m - 1)] = 1.0
+        hit = (np.abs(lag), lag + nmax, system, rows, first, ones)
+        if len(_lscf_layout_cache) >= _LSCF_CACHE_SIZE:
+            _lscf_layout_cache.clear()
+        _lscf_layout_cache[key] = hit
+    return hit
+
+
 def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     """Poles of common-denominator LSCF fits of H (n_freq, n_out) for each model order.
 
@@ -94,10 +145,10 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     Returns a list of pole arrays (upper half plane), one per order.
     """
     dt = 1.0 / (2.0 * f_max_hz)
+    orders = list(orders)
     nmax = max(orders)
-    e1 = np.exp(1j * 2 * np.pi * np.asarray(freqs_hz) * dt)
-    Om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
-                                   axis=1), axis=1)                  # Ω^r, r = 0..nmax
+    Om = _lscf_basis(np.ascontiguousarray(freqs_hz, dtype=float), dt, nmax)
+    abs_lag, lag_at, system, rows, first, ones = _lscf_layout(orders, nmax)
     # Leading blocks of the order-nmax matrices are the lower-order ones, and so are
     # the leading blocks of a Cholesky factor: with R_o = L Lᵀ and Z_o = L⁻¹ S_o,
     # S_kᵀ R_k⁻¹ S_k = Z[:k,:k]ᵀ Z[:k,:k] for every order at once.
@@ -105,33 +156,29 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     # 2K−1 lag sums are formed, O(n_out·n_freq·K) instead of the K×K products:
     #   R_o[r,s] = Σ_f w² cos((s−r)θ),  S_o[r,s] = −Re Σ_f w² H Ω^(s−r),
     #   T[r,s] = Σ_o Σ_f w²|H|² cos((s−r)θ)           (θ = ωΔt, w the weights)
-    K = nmax + 1
     w2 = np.asarray(weights, float).T ** 2                           # (n_out, n_freq)
-    w2h = w2 * np.asarray(H).T
+    Ht = np.asarray(H).T
+    w2h = w2 * Ht
     pos = w2h @ Om                                                   # d = s − r ≥ 0
     neg = w2h @ Om.conj()                                            # d = s − r ≤ 0
     c = (w2 @ Om).real                                               # (n_out, K)
-    t = np.sum((w2 * np.abs(np.asarray(H).T) ** 2) @ Om, axis=0).real
-    d = np.arange(K)
-    lag = d[None, :] - d[:, None]                                    # s − r
-    R = c[:, np.abs(lag)]
-    S = -np.where(lag >= 0, pos[:, np.clip(lag, 0, None)], neg[:, np.clip(-lag, 0, None)]).real
-    T_sum = t[np.abs(lag)]
+    t = np.sum((w2 * np.abs(Ht) ** 2) @ Om, axis=0).real
+    R = c[:, abs_lag]
+    # S's lags −nmax..nmax side by side (neg's reversed, then pos's), gathered at once
+    S = -np.concatenate([neg.real[:, :0:-1], pos.real], axis=1)[:, lag_at]
+    T_sum = t[abs_lag]
     R += 1e-12 * np.trace(R, axis1=1, axis2=2)[:, None, None] / R.shape[1] * np.eye(R.shape[1])
     L = np.linalg.cholesky(R)
     Zs = np.linalg.solve(L, S)                                       # (n_out, K, K)
     # M_k = T_k − Σ_o Z_o[:k,:k]ᵀ Z_o[:k,:k]: the row sums accumulate with k
     P = np.cumsum(np.einsum('ojr,ojs->jrs', Zs, Zs), axis=0)          # P[j]: rows ≤ j
-    orders = list(orders)
     # all orders in one batched solve and one batched eigenvalue problem: order n's
-    # system padded with the identity, its companion matrix padded with zeros (whose
-    # zero eigenvalues the |z| > 0 test drops)
-    A = np.tile(np.eye(nmax), (len(orders), 1, 1))
-    rhs = np.zeros((len(orders), nmax))
-    for b, n in enumerate(orders):
-        M = T_sum[:n + 1, :n + 1] - P[n][:n + 1, :n + 1]
-        A[b, :n, :n] = M[:n, :n]
-        rhs[b, :n] = -M[:n, n]
+    # system (the leading n × n block of its M) padded with the identity, its companion
+    # matrix padded with zeros (whose zero eigenvalues the |z| > 0 test drops)
+    n_ord = len(orders)
+    M = T_sum[None] - P[orders]                                      # (orders, K, K)
+    A = np.where(system, M[:, :nmax, :nmax], np.eye(nmax))
+    rhs = np.where(rows, -M[np.arange(n_ord), :nmax, orders], 0.0)   # −M[:n, n]
     try:
         coef = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
     except np.linalg.LinAlgError:
@@ -142,18 +189,14 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
             except np.linalg.LinAlgError:
                 pass
     # companion of z^n + a_{n−1} z^(n−1) + … + a_0 (a = coef[:n]): first row −a reversed
-    C = np.zeros((len(orders), nmax, nmax))
     good = np.all(np.isfinite(coef), axis=1)
-    for b, n in enumerate(orders):
-        C[b, 0, :n] = -coef[b, :n][::-1]
-        C[b, np.arange(1, n), np.arange(n - 1)] = 1.0
+    C = ones.copy()
+    C[:, 0, :] = np.where(rows, -coef[np.arange(n_ord)[:, None], first], 0.0)
     zs = np.linalg.eigvals(np.where(good[:, None, None], C, 0.0))
-    out = []
-    for b in range(len(orders)):
-        z = zs[b]
-        z = z[(np.abs(z) < 1) & (np.abs(z) > 1e-12) & (z.imag > 0)] if good[b] else z[:0]
-        out.append(np.log(z) / dt)
-    return out
+    absz = np.abs(zs)
+    keep = (absz < 1) & (absz > 1e-12) & (zs.imag > 0) & good[:, None]
+    lam = np.log(np.where(keep, zs, 1.0)) / dt
+    return [lam[b][keep[b]] for b in range(n_ord)]
 
 
 def lsfd_residues(freqs_hz, H, lam):
@@ -210,37 +253,47 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
     The frequency tolerance is max(``tol_freq``, ``bandwidth_fraction``·ζ) relative: a
     mode's estimate scatters in proportion to its half-power bandwidth 2ζf, so a fixed
     tolerance that suits a 0.5 %-damped mode rejects a 2 %-damped one."""
-    fs_, zs_, sh_, st_ = [], [], [], []
-    prev = None
-    for q, lam in enumerate(poles):
-        f, z = poles_to_modal(lam)
-        shp = None if shapes is None else shapes[q]
-        ok = (f >= band_hz[0]) & (f <= band_hz[1]) & (z > 0) & (z < max_damping)
-        stable = np.zeros(len(f), bool)
-        if prev is not None and len(prev[0]) and ok.any():
-            # Stable if ANY pole of the lower order agrees in f, ζ (and shape): with a
-            # repeated root two poles sit at one frequency, and the nearest in frequency
-            # may be the partner with the other shape.
-            pf, pz, ps = prev
-            k = np.flatnonzero(ok)
-            tol = np.maximum(tol_freq, bandwidth_fraction * z[k])
-            good = (np.abs(pf[None, :] - f[k, None]) <= (tol * f[k])[:, None]) & \
-                   (np.abs(pz[None, :] - z[k, None]) <= tol_damping * z[k, None])
-            if shp is not None:
-                a = shp[:, k]
-                num = np.abs(a.conj().T @ ps) ** 2
-                den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(ps) ** 2, axis=0))
-                near = good.copy()
-                good &= num >= tol_mac * den
-                # A repeated root's shapes are any basis of its plane, different at each
-                # order: compare with the plane of the lower order's poles there instead.
-                for r in np.flatnonzero((near.sum(axis=1) >= 2) & ~good.any(axis=1)):
-                    if subspace_mac(ps[:, near[r]], a[:, r]) >= tol_mac:
-                        good[r, np.flatnonzero(near[r])[0]] = True
-            stable[k[good.any(axis=1)]] = True
-        fs_.append(f), zs_.append(z), sh_.append(shp), st_.append(stable)
-        prev = (f[ok], z[ok], None if shp is None else shp[:, ok])
-    return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)
+    # every order's poles at once: f, ζ and the band test elementwise, and the pairs of
+    # each pole with the next lower order's in one comparison (a few hundred poles)
+    sizes = [len(lam) for lam in poles]
+    edges = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    lam_all = np.concatenate([np.asarray(lam, complex) for lam in poles]) if poles \
+        else np.zeros(0, complex)
+    f_all, z_all = poles_to_modal(lam_all)
+    ok = (f_all >= band_hz[0]) & (f_all <= band_hz[1]) & (z_all > 0) & (z_all < max_damping)
+    k = np.flatnonzero(ok)
+    q_k = np.repeat(np.arange(len(poles)), sizes)[k]
+    f, z = f_all[k], z_all[k]
+    # Stable if ANY pole of the lower order agrees in f, ζ (and shape): with a repeated
+    # root two poles sit at one frequency, and the nearest in frequency may be the
+    # partner with the other shape.
+    tol = np.maximum(tol_freq, bandwidth_fraction * z)
+    good = (q_k[None, :] == q_k[:, None] - 1) & \
+        (np.abs(f[None, :] - f[:, None]) <= (tol * f)[:, None]) & \
+        (np.abs(z[None, :] - z[:, None]) <= tol_damping * z[:, None])
+    for q in range(1, len(poles) if shapes is not None else 0):
+        rows, cols = np.flatnonzero(q_k == q), np.flatnonzero(q_k == q - 1)
+        if not (len(rows) and len(cols)):
+            continue
+        a, ps = shapes[q][:, k[rows] - edges[q]], shapes[q - 1][:, k[cols] - edges[q - 1]]
+        pair = good[np.ix_(rows, cols)]
+        num = np.abs(a.conj().T @ ps) ** 2
+        den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(ps) ** 2, axis=0))
+        near = pair.copy()
+        pair &= num >= tol_mac * den
+        # A repeated root's shapes are any basis of its plane, different at each
+        # order: compare with the plane of the lower order's poles there instead.
+        for r in np.flatnonzero((near.sum(axis=1) >= 2) & ~pair.any(axis=1)):
+            if subspace_mac(ps[:, near[r]], a[:, r]) >= tol_mac:
+                pair[r, np.flatnonzero(near[r])[0]] = True
+        good[np.ix_(rows, cols)] = pair
+    stable = np.zeros(len(f_all), bool)
+    stable[k[good.any(axis=1)]] = True
+    spans = [slice(a, b) for a, b in zip(edges[:-1].tolist(), edges[1:].tolist())]
+    return StabilisationDiagram(list(orders[:len(poles)]), [f_all[s] for s in spans],
+                                [z_all[s] for s in spans],
+                                [None] * len(poles) if shapes is None else list(shapes[:len(poles)]),
+                                [stable[s] for s in spans])
 
 
 def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002,
