@@ -120,14 +120,25 @@ def toy(tmp_path, monkeypatch):
 
 
 def test_the_package_registers_its_own_nodes():
+    """Every plugin setup.py declares is found, in order, and each is a console script
+    (a node package added is its folder and setup.py's lines: no list here to extend)."""
+    import importlib.metadata
+    from cm_base.plugins import ENTRY_POINT_GROUP
+    dist = importlib.metadata.distribution('condition_monitoring_sim')
+    declared = {e.name for e in dist.entry_points if e.group == ENTRY_POINT_GROUP}
+    scripts = {e.name for e in dist.entry_points if e.group == 'console_scripts'}
     plugins = load_plugins()
-    assert list(plugins) == ['gearbox_sim', 'diagnostics', 'compactor_sim', 'recorder',
-                             'player']
-    assert {e for e, p in plugins.items() if p.hostable} == {'gearbox_sim', 'diagnostics'}
-    assert {e for e, p in plugins.items() if p.role == 'simulator'} == \
-        {'gearbox_sim', 'compactor_sim'}
+    assert set(plugins) == declared and declared <= scripts
+    assert [p.order for p in plugins.values()] == sorted(p.order for p in plugins.values())
+    assert [e for e in plugins if e in BUILT_IN] == BUILT_IN
+    assert {'gearbox_sim', 'diagnostics'} <= {e for e, p in plugins.items() if p.hostable}
+    assert {'gearbox_sim', 'compactor_sim'} <= \
+        {e for e, p in plugins.items() if p.role == 'simulator'}
     for p in plugins.values():
         assert p.load_node_class().__name__ == p.node_class.split(':')[1]
+
+
+BUILT_IN = ['gearbox_sim', 'diagnostics', 'compactor_sim', 'recorder', 'player']
 
 
 def test_a_toy_plugin_is_in_the_tables_params_scenarios_and_summary(toy, tmp_path):
