@@ -53,7 +53,7 @@ class ArmConfig:
     trajectory: Trajectory = field(default_factory=Trajectory)
     sample_rate_hz: float = 1000.0
     seed: int = 0
-    torque_noise_psd_nm2_per_hz: float = 0.5
+    torque_noise_psd_nm2_per_hz: float = 0.1
     position_noise_rad: float = 0.0
     max_omega_h: float = 0.5
 

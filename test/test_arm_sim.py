@@ -170,3 +170,14 @@ def test_a_sample_rate_below_the_modes_is_refused_and_another_n_links_too():
         sim.reconfigure(three)
     assert sim.config.params.n_links == 2
     assert ArmSimulator(three).joint_names == ['joint_1', 'joint_2', 'joint_3']
+
+
+def test_the_core_table_and_plugin_import_no_rclpy():
+    """The core, the parameter table and the plugin run without ROS (the node alone has it)."""
+    import subprocess
+    import sys
+    code = ('import sys, arm_sim.simulator, arm_sim.node_params, arm_sim.plugin; '
+            'print("rclpy" in sys.modules)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == 'False', out.stdout + out.stderr
