@@ -34,7 +34,7 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'benchmarks']),
-    package_data={PACKAGE: ['scenarios/*.yaml'],
+    package_data={PACKAGE: ['scenarios/*.yaml'], 'arm_sim': ['scenarios/*.yaml'],
                   'cm_base': ['fastdds_profiles.xml', 'fastdds_profiles_host.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),

@@ -195,3 +195,21 @@ def test_arm_sim_stands_on_cm_base_alone():
     for other in below + ('cm_base',):
         assert not graph.chain_exists(other, 'arm_sim', as_packages=True), other
     assert graph.chain_exists('arm_sim', 'cm_base', as_packages=True)
+
+
+def test_the_robot_arm_scenario_parses_with_values_the_tables_accept():
+    """arm_sim/scenarios/robot_arm.yaml (run by path: `cm_sim run arm_sim/scenarios/...`)."""
+    import os
+    from arm_sim.node_params import TABLE
+    from condition_monitoring_sim.scenario import load_scenario
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'arm_sim', 'scenarios', 'robot_arm.yaml')
+    sc = load_scenario(path)
+    arm = sc.node('arm_sim')
+    values = dict(TABLE.defaults(), **TABLE.typed(arm.params))
+    TABLE.validate(values)
+    cfg = TABLE.config(values).simulator
+    (event,) = sc.events
+    changed = TABLE.config(dict(values, **TABLE.typed(event.set))).simulator
+    assert changed.params.joint_stiffness_factor == (0.8, 1.0)
+    ArmSimulator(cfg).check(changed)
