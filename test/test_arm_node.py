@@ -138,3 +138,18 @@ def test_the_diagnostics_node_tracks_the_arms_modes_from_its_joint_states(node_p
     finally:
         print('--- diagnostics log (shown when the test fails) ---\n' + diag.output()[-4000:])
     assert diag.alive() and proc.alive()
+
+
+def test_arm_sim_is_a_lifecycle_node(node_process, ros_node):
+    """autostart:=false: silent until configured and activated, paused by deactivate,
+    gone at cleanup (test_node_lifecycle's walk, as every node takes it)."""
+    from sensor_msgs.msg import JointState
+    from test_node_lifecycle import Lifecycle, _walk, count_of
+    proc, ns = start_arm(node_process, autostart=False, sample_rate_hz=500.0, block_size=50,
+                         publish_clock=False)
+    count = count_of(ros_node, JointState, f'{ns}/joint_states', 1000)
+    lc = Lifecycle(ros_node, f'{ns}/arm_sim')
+    try:
+        _walk(lc, count, proc)
+    finally:
+        lc.close()
