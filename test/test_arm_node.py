@@ -1,6 +1,6 @@
 """arm_sim as a real process over real DDS (local only, a domain of the session: conftest):
-JointState at the set rate, the true modes at the pose, a live joint stiffness loss, a
-refused value, and the diagnostics node tracking the arm's modes from its JointState.
+JointState at the set rate, the true modes at the pose through a pose change, a live joint
+stiffness loss, a refused value, and the diagnostics node tracking the arm's modes from its JointState.
 
 The streams run in real time, so the file is in the real-time group (conftest)."""
 import subprocess
@@ -19,6 +19,7 @@ from cm_base.remote import set_remote_parameters
 
 pytestmark = pytest.mark.xdist_group('real_time')
 
+START = [0.0, 0.2]   # nearly stretched out
 POSE = [0.3, 1.6]
 JOINTS = ['joint_1', 'joint_2']
 
@@ -59,11 +60,12 @@ def test_an_impossible_start_value_exits_2_with_one_line(params, words):
     assert len(errors) == 1 and words in errors[0], res.stderr
 
 
-def test_joint_states_at_the_set_rate_then_a_live_stiffness_loss(node_process, ros_node):
+def test_joint_states_at_the_set_rate_a_pose_change_then_a_stiffness_loss(node_process,
+                                                                          ros_node):
     from sensor_msgs.msg import JointState
     fs = 500.0
-    proc, ns = start_arm(node_process, sample_rate_hz=fs, block_size=50, poses_rad=POSE,
-                         real_time_factor=1.0, position_noise_rad=1e-5)
+    proc, ns = start_arm(node_process, sample_rate_hz=fs, block_size=50, poses_rad=START,
+                         move_s=1.0, real_time_factor=1.0, position_noise_rad=1e-5)
     js = Collector(ros_node, JointState, f'{ns}/joint_states', 2000)
     modes = true_modes_collector(ros_node, ns)
     assert wait_for(lambda: len(js) > 0 and len(modes) > 0, 60), proc.output()
@@ -81,12 +83,32 @@ def test_joint_states_at_the_set_rate_then_a_live_stiffness_loss(node_process, r
     # one continuous record: every step 1/fs (float64 at ~1.8e9 s resolves ~0.24 us)
     assert np.all(np.abs(np.diff(stamps) - 1 / fs) < 2e-6)
     pose = np.array([m.position for m in msgs[-500:]]).mean(0)
-    np.testing.assert_allclose(pose, POSE, atol=0.05)
+    np.testing.assert_allclose(pose, START, atol=0.05)
 
-    truth = msg_to_scalars(modes.snapshot()[-1][1])
-    expected = modal_analysis(ArmParams(), np.array(POSE))
-    seen = np.array([truth[f'mode_{i + 1}_hz'] for i in range(4)])
-    np.testing.assert_allclose(seen, expected.freq_hz, rtol=0.02)    # pose within ~0.05 rad
+    def truth_at(target):
+        """The latest arm/true_modes row once the pose is within 0.03 rad of ``target``;
+        its modes are checked against the model at the pose it reports."""
+        def near():
+            rows = [msg_to_scalars(m) for _, m in modes.snapshot()]
+            rows = [r for r in rows if max(abs(r['joint_1_rad'] - target[0]),
+                                           abs(r['joint_2_rad'] - target[1])) < 0.03]
+            return rows[-1] if rows else None
+        row = wait_for(near, 20)
+        assert row, msg_to_scalars(modes.snapshot()[-1][1])
+        at = np.array([row['joint_1_rad'], row['joint_2_rad']])
+        factors = (row['joint_1_stiffness_factor'], row['joint_2_stiffness_factor'])
+        expected = modal_analysis(ArmParams(joint_stiffness_factor=factors), at)
+        seen = np.array([row[f'mode_{i + 1}_hz'] for i in range(4)])
+        np.testing.assert_allclose(seen, expected.freq_hz, rtol=1e-9)
+        return row, expected
+
+    first, _ = truth_at(START)
+    # a pose change at run time: the arm moves (1 s) and its modes move with it
+    assert set_remote_parameters(ros_node, f'{ns}/arm_sim', {'poses_rad': POSE}) == \
+        [(True, '')]
+    time.sleep(1.5)
+    truth, expected = truth_at(POSE)
+    assert truth['mode_4_hz'] < 0.8 * first['mode_4_hz'], (first, truth)
     mode = joint_modes(expected)[0]
 
     # a 20 % stiffness loss of joint 1 at run time: its mode falls by about sqrt(0.8)
