@@ -1,38 +1,48 @@
 """Executors for processes that hold many entities (node_host, the runner's watcher)."""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.executors import Executor
 
 
 DRAIN_MAX = 100   # messages one subscription may hand over in one executor wait
 SPIN_ONCE_S = 0.5   # events_spin: longest wait before the context is looked at again
 
 
-def events_executor(context=None):
-    """rclpy's EventsExecutor (rclpy.experimental, in C++): the middleware calls it back
-    per arrival, and timers run from a heap, so nothing is rebuilt from every entity per
-    wait as in the Python executors. Spin it with ``events_spin``.
+def events_executor(context: Context | None = None) -> Executor:
+    """Return rclpy's EventsExecutor (rclpy.experimental, in C++).
 
-    A host of 25 pairs streaming at 5 kHz: 16.1 against 20.4 ms/s per pair with
-    batching_executor(0.25), in alternating runs (its executor thread 2.5 against 3.4 ms/s,
-    the rest from fewer hand-overs of the interpreter lock)."""
-    from rclpy.experimental import EventsExecutor
+    The middleware calls it back per arrival, and timers run from a heap, so nothing is
+    rebuilt from every entity per wait as in the Python executors (fewer hand-overs of
+    the interpreter lock than batching_executor). Spin it with ``events_spin``.
+    """
+    from rclpy.experimental.events_executor import EventsExecutor
     return EventsExecutor(context=context)
 
 
-def events_spin(executor, context=None):
-    """Spin an events_executor until its context shuts down. spin_once in a loop: the
-    Jazzy wheels' EventsExecutor.spin() ran a core flat out here and never fired a timer
-    (rclpy 7.1.6), while spin_once serves each event and times out when idle."""
-    import rclpy
+def events_spin(executor: Executor, context: Context | None = None) -> None:
+    """Spin an events_executor until its context shuts down.
+
+    spin_once in a loop: the Jazzy wheels' EventsExecutor.spin() ran a core flat out here
+    and never fired a timer (rclpy 7.1.6), while spin_once serves each event and times
+    out when idle.
+    """
     from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import ok
     try:
-        while rclpy.ok(context=context):
+        while ok(context=context):
             executor.spin_once(timeout_sec=SPIN_ONCE_S)
     except ExternalShutdownException:    # the context shut down while it waited: the end
         pass
 
 
-def batching_executor(batch_s, context=None):
-    """A SingleThreadedExecutor that lets ``batch_s`` of arrivals gather before each wait,
-    and hands a subscription every message it holds in that wait.
+def batching_executor(batch_s: float, context: Context | None = None) -> Executor:
+    """Return a SingleThreadedExecutor that waits ``batch_s`` (s) for arrivals to gather.
+
+    Each wait then hands a subscription every message it holds.
 
     rclpy's executor rebuilds its wait set from every entity of every node (services,
     timers, subscriptions: ~20 per node) before each wait, in Python. A host of 100

@@ -24,7 +24,9 @@ true runs it, and it always reads back false.
 import hashlib
 import hmac
 import math
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 APPLY = ('live', 'configure', 'fixed')
 ARRAY_TYPES = ('string_array', 'double_array')
@@ -36,12 +38,14 @@ class ParameterError(ValueError):
 
 @dataclass(frozen=True)
 class Param:
+    """One parameter of a node: its default, description, unit, range and when it applies."""
+
     name: str
     default: object
     description: str
     unit: str = ''
-    range: tuple = None          # (low, high), inclusive, for numbers
-    choices: tuple = ()          # allowed values of a string
+    range: tuple[float, float] | None = None          # (low, high), inclusive, for numbers
+    choices: tuple[str, ...] = ()          # allowed values of a string
     apply: str = 'configure'     # live | configure | fixed
     group: str = ''              # the node's setter that applies it (nodes with many setters)
     type: str = ''               # '' = from the default; 'string_array' / 'double_array'
@@ -49,13 +53,15 @@ class Param:
     guarded: bool = True         # audited; locked by lock_detection (see the module text)
     command: bool = False        # a request: true runs it, never stored (reads back false)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
+        """Check the declaration itself (programming errors, not user input)."""
         assert self.apply in APPLY, self.apply
         assert self.type in ('',) + ARRAY_TYPES, self.type
         assert not self.command or (self.default is False and self.apply == 'live'), self.name
 
     @property
-    def kind(self):
+    def kind(self) -> str:
+        """ROS type name: from ``type`` if set, else from the default's Python type."""
         if self.type:
             return self.type
         for t, name in ((bool, 'bool'), (int, 'integer'), (float, 'double'), (str, 'string')):
@@ -67,10 +73,12 @@ class Param:
         raise TypeError(f'{self.name}: no type for default {self.default!r}')
 
     @property
-    def live(self):
+    def live(self) -> bool:
+        """Whether a change applies at once."""
         return self.apply == 'live'
 
-    def default_text(self):
+    def default_text(self) -> str:
+        """Return the default as the tables and ``--help`` show it."""
         if self.shown_default:
             return self.shown_default
         if self.default is None:
@@ -83,7 +91,8 @@ class Param:
             return '[' + ', '.join(str(v) for v in self.default) + ']'
         return _num(self.default)
 
-    def range_text(self):
+    def range_text(self) -> str:
+        """Return the range (``lo .. hi``) or the choices as text; '' for neither."""
         if self.range is not None:
             lo, hi = self.range
             return f'{_num(lo)} .. {_num(hi)}'
@@ -91,7 +100,7 @@ class Param:
             return ' | '.join(self.choices)
         return ''
 
-    def check(self, value):
+    def check(self, value: object) -> None:
         """Raise ParameterError if ``value`` is outside the range or the choices."""
         if self.range is not None and value is not None and not isinstance(value, bool):
             lo, hi = self.range
@@ -120,33 +129,35 @@ UNLOCK_TOKEN = Param('unlock_token', '', 'the unlock secret, given together with
 LOCK_PARAMS = [LOCK_DETECTION, LOCK_TOKEN_SHA256, UNLOCK_TOKEN]
 
 
-def token_matches(token, sha256_hex):
-    """Whether ``token`` is the secret whose SHA-256 hex digest is ``sha256_hex`` (compared
-    in constant time; an empty digest matches nothing)."""
+def token_matches(token: str, sha256_hex: str) -> bool:
+    """Tell whether ``token`` is the secret whose SHA-256 hex digest is ``sha256_hex``.
+
+    Compared in constant time; an empty digest matches nothing.
+    """
     if not sha256_hex or not token:
         return False
     digest = hashlib.sha256(token.encode()).hexdigest()
     return hmac.compare_digest(digest, sha256_hex.strip().lower())
 
 
-def check_lock(values):
-    """The lock parameters' own rule: a digest is 64 hex digits (ParameterError)."""
+def check_lock(values: Mapping[str, Any]) -> None:
+    """Apply the lock parameters' own rule: a digest is 64 hex digits (ParameterError)."""
     digest = values.get('lock_token_sha256', '')
     if digest and not (len(digest) == 64
                        and all(c in '0123456789abcdef' for c in digest.lower())):
         raise ParameterError('lock_token_sha256 must be 64 hex digits (sha256sum of the secret)')
 
 
-def _num(v):
-    """A number as a table shows it: ints as they are, floats with their point (short)."""
+def _num(v: object) -> str:
+    """Show a number as a table shows it: ints as they are, floats with their point (short)."""
     if isinstance(v, bool) or not isinstance(v, float):
         return str(v)
     text = repr(v)
     return text if len(text) <= 8 else f'{v:g}'
 
 
-def dataclass_defaults(cls):
-    """{field: default} of a dataclass: how a table reads its defaults from the core."""
+def dataclass_defaults(cls: type) -> dict[str, Any]:
+    """Return {field: default} of a dataclass: how a table reads its defaults from the core."""
     return {f.name: f.default for f in fields(cls)}
 
 
@@ -159,40 +170,49 @@ class ParameterTable:
     maps the values onto the node's typed configuration (a frozen dataclass of the
     core, whose construction validates it: ValueError naming the field).
     """
-    node: str
-    params: list
-    check: object = None
-    summary: str = ''
-    config: object = None
-    _by_name: dict = field(init=False, repr=False)
 
-    def __post_init__(self):
+    node: str
+    params: list[Param]
+    check: Callable[[Mapping[str, Any]], None] | None = None
+    summary: str = ''
+    config: Callable[[Mapping[str, Any]], Any] | None = None
+    _by_name: dict[str, Param] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        """Index the parameters by name (each name once)."""
         self._by_name = {p.name: p for p in self.params}
         assert len(self._by_name) == len(self.params), f'{self.node}: a name twice'
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Param]:
+        """Iterate over the parameters in declaration order."""
         return iter(self.params)
 
-    def __contains__(self, name):
+    def __contains__(self, name: object) -> bool:
+        """Tell whether the node has a parameter ``name``."""
         return name in self._by_name
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str) -> Param:
+        """Return the parameter ``name`` (KeyError if there is none)."""
         return self._by_name[name]
 
     @property
-    def lockable(self):
+    def lockable(self) -> bool:
         """Whether this node has the lock parameters."""
         return 'lock_detection' in self._by_name
 
-    def names(self, apply=None):
+    def names(self, apply: str | None = None) -> list[str]:
+        """Return the names, in order, of every parameter or of those with this ``apply``."""
         return [p.name for p in self.params if apply is None or p.apply == apply]
 
-    def defaults(self):
+    def defaults(self) -> dict[str, Any]:
+        """Return {name: default} of every parameter."""
         return {p.name: p.default for p in self.params}
 
-    def typed(self, values):
-        """``values`` with whole numbers given for double parameters made floats (a YAML
-        or command-line ``hop_s=2`` is an integer, which ROS refuses for a double)."""
+    def typed(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """Return ``values`` with whole numbers given for double parameters made floats.
+
+        A YAML or command-line ``hop_s=2`` is an integer, which ROS refuses for a double.
+        """
         out = dict(values)
         for name, v in values.items():
             kind = self[name].kind if name in self else None
@@ -203,7 +223,7 @@ class ParameterTable:
                              for x in v]
         return out
 
-    def validate(self, values):
+    def validate(self, values: Mapping[str, Any]) -> None:
         """Check every value and the combinations; ParameterError with the reason."""
         for p in self.params:
             if p.name in values:
@@ -213,8 +233,8 @@ class ParameterTable:
             self.check(values)
 
     # -- text -----------------------------------------------------------------
-    def help_text(self):
-        """The parameter list of the executable's ``--help``."""
+    def help_text(self) -> str:
+        """Return the parameter list of the executable's ``--help``."""
         lines = [f'Parameters of {self.node} (* = live: ros2 param set applies it at once;',
                  '+ = applied at configure: settable while unconfigured; others read-only;',
                  'all settable at start: --ros-args -p name:=value or --params-file FILE):']
@@ -225,8 +245,8 @@ class ParameterTable:
             lines.append(f'  {p.name}{mark} = {p.default_text()}{unit}{rng}\n      {p.description}')
         return '\n'.join(lines)
 
-    def markdown(self):
-        """A Markdown table of the parameters (the README's, generated)."""
+    def markdown(self) -> str:
+        """Return a Markdown table of the parameters (the README's, generated)."""
         rows = [f'#### `{self.node}`', '']
         if self.summary:
             rows += [self.summary, '']
@@ -238,8 +258,8 @@ class ParameterTable:
                         f'{p.range_text().replace("|", "/")} | {p.apply} | {text} |')
         return '\n'.join(rows)
 
-    def launch_default(self, name):
-        """The default as a launch argument's text (YAML, as launch_ros parses it)."""
+    def launch_default(self, name: str) -> str:
+        """Return the default as a launch argument's text (YAML, as launch_ros parses it)."""
         p = self[name]
         if isinstance(p.default, bool):
             return 'true' if p.default else 'false'
