@@ -50,7 +50,7 @@ class RclpyVersionWarning(UserWarning):
 
 
 def rclpy_version() -> str:
-    """The installed rclpy's version ('unknown' when no distribution names it)."""
+    """Return the installed rclpy's version ('unknown' when no distribution names it)."""
     for dist in DISTRIBUTIONS:
         try:
             return importlib.metadata.version(dist)
@@ -60,24 +60,31 @@ def rclpy_version() -> str:
 
 
 def _params(func: Callable[..., object]) -> list[str]:
-    """The parameter names of ``func`` after ``self``."""
+    """Return the parameter names of ``func`` after ``self``."""
     return list(inspect.signature(func).parameters)[1:]
 
 
 def _sets(cls: type, attribute: str) -> bool:
-    """Whether the source of ``cls``'s module assigns ``self.<attribute>`` (annotated or
-    not; rclpy sets some in a property's setter or a mixin's __init__)."""
+    """Tell whether the source of ``cls``'s module assigns ``self.<attribute>``.
+
+    Annotated or not; rclpy sets some in a property's setter or a mixin's __init__.
+    """
     try:
-        source = inspect.getsource(inspect.getmodule(cls))
+        module = inspect.getmodule(cls)
+        if module is None:
+            return False
+        source = inspect.getsource(module)
     except (OSError, TypeError):
         return False
     return re.search(rf'self\.{attribute}\s*(:[^=\n]*)?=[^=]', source) is not None
 
 
 def internals_problems() -> list[str]:
-    """What the installed rclpy lacks of the internals used here, one line each ([] when
-    all are there as used). Static checks on classes; test/test_rclpy_compat.py checks
-    live entities too."""
+    """List what the installed rclpy lacks of the internals used here, one line each.
+
+    [] when all are there as used. Static checks on classes; test/test_rclpy_compat.py
+    checks live entities too.
+    """
     problems = []
     ex = SingleThreadedExecutor
     if not inspect.isgeneratorfunction(getattr(ex, '_wait_for_ready_callbacks', None)):
@@ -99,7 +106,7 @@ def internals_problems() -> list[str]:
     return problems
 
 
-def _require(obj: object, attribute: str) -> object:
+def _require(obj: object, attribute: str) -> Any:
     """``obj.<attribute>``, or RclpyInternalsError naming it and the versions checked."""
     try:
         return getattr(obj, attribute)
@@ -110,9 +117,11 @@ def _require(obj: object, attribute: str) -> object:
 
 
 class BatchingExecutor(SingleThreadedExecutor):
-    """A SingleThreadedExecutor that sleeps ``batch_s`` (s) before each wait, and hands a
-    subscription up to ``drain_max`` of its queued messages per wait, in order (the
-    design is cm_base.executors.batching_executor's)."""
+    """A SingleThreadedExecutor that sleeps ``batch_s`` (s) before each wait.
+
+    It hands a subscription up to ``drain_max`` of its queued messages per wait, in order
+    (the design is cm_base.executors.batching_executor's).
+    """
 
     def __init__(self, batch_s: float, drain_max: int, context: Context | None = None) -> None:
         super().__init__(context=context)
@@ -125,10 +134,12 @@ class BatchingExecutor(SingleThreadedExecutor):
 
     def _take_subscription(self, sub: Subscription
                            ) -> Callable[[], Coroutine[Any, Any, None]] | None:
-        first = super()._take_subscription(sub)
+        # rclpy leaves this private method unannotated
+        first: Callable[[], Coroutine[Any, Any, None]] | None = \
+            super()._take_subscription(sub)  # type: ignore[no-untyped-call]
         if first is None:
             return None
-        queued = []
+        queued: list[tuple[Any, Any]] = []
         try:
             with sub.handle:
                 while len(queued) < self.drain_max - 1:
@@ -152,10 +163,12 @@ class BatchingExecutor(SingleThreadedExecutor):
 
 def answer_invalid_transitions(node: LifecycleNode,
                                refused: Callable[[Exception], None]) -> None:
-    """Make ``node``'s ChangeState service answer ``success = False`` when rclpy raises
-    RCLError for a transition (e.g. activate while unconfigured), after calling
-    ``refused`` with the error; the Jazzy wheels let it raise out of the service and kill
-    the node, where rclcpp answers false."""
+    """Make ``node``'s ChangeState service answer ``success = False`` on RCLError.
+
+    rclpy raises RCLError for an invalid transition (e.g. activate while unconfigured);
+    ``refused`` is called with the error first. The Jazzy wheels let it raise out of the
+    service and kill the node, where rclcpp answers false.
+    """
     service = _require(node, '_service_change_state')
     inner = service.callback
 
@@ -170,16 +183,20 @@ def answer_invalid_transitions(node: LifecycleNode,
 
 
 def drop_qos_event_handlers(node: Node, entity: Publisher | Subscription) -> None:
-    """Remove the QoS event handlers rclpy gave ``entity`` (a publisher or subscription of
-    ``node``): by default two each, which log an incompatible QoS or type.
+    """Remove the QoS event handlers rclpy gave ``entity``, a publisher or subscription.
+
+    ``entity`` belongs to ``node``; by default it has two, which log an incompatible QoS
+    or type.
 
     Each handler is a waitable, and rclpy's executor looks every waitable of every node up
     in a list of all of them after each wait: O(waitables²) for a host of many nodes (the
-    subscriber side still warns of a mismatch)."""
+    subscriber side still warns of a mismatch).
+    """
     for handler in _require(entity, 'event_handlers'):
         node.remove_waitable(handler)
         handler.destroy()
-    entity.event_handlers = []     # what destroy_publisher / destroy_subscription walk
+    # what destroy_publisher / destroy_subscription walk (rclpy annotates it as one handler)
+    entity.event_handlers = []  # type: ignore[assignment]
 
 
 def _check_on_import() -> None:
