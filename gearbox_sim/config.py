@@ -67,6 +67,7 @@ class SimulatorConfig:
     crack: Optional[faults.Crack] = None
 
     def __post_init__(self) -> None:
+        """Check every field (ValueError naming the bad one) and store it normalised."""
         if not isinstance(self.params, GearboxParams):
             raise ValueError('params must be a GearboxParams')
         self.params.validate()
@@ -104,11 +105,13 @@ class SimulatorConfig:
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> SimulatorConfig:
-        """The configuration gearbox_sim's node parameters (names as in ``gearbox_sim
-        --help``) give; a name missing from ``values`` keeps the default. The node's
-        own settings (pacing, clock, block size, joint-state output) are not used.
-        ``crack_mesh`` '' or missing = no crack; a crack's window takes the mesh wave's
-        shape and contact ratio."""
+        """Return the configuration gearbox_sim's node parameters give.
+
+        Names are as in ``gearbox_sim --help``; a name missing from ``values`` keeps the
+        default. The node's own settings (pacing, clock, block size, joint-state output)
+        are not used. ``crack_mesh`` '' or missing = no crack; a crack's window takes the
+        mesh wave's shape and contact ratio.
+        """
         model = {f.name: values[f.name] for f in dataclasses.fields(GearboxParams)
                  if f.name in values}
         kw = {name: values[name] for name in _SAME_NAME if name in values}
@@ -132,7 +135,7 @@ _CRACK_DEFAULTS = faults.Crack()
 
 
 def _crack(values: Mapping[str, Any]) -> faults.Crack:
-    """The crack the ``crack_*`` parameters describe (ValueError naming the bad value)."""
+    """Return the crack the ``crack_*`` parameters describe (ValueError naming the bad value)."""
     def get(name: str, default: Any) -> Any:
         return values.get('crack_' + name, default)
     d = _CRACK_DEFAULTS
@@ -163,30 +166,30 @@ def _mesh_factors(factors: Any, n_meshes: int) -> tuple[float, ...]:
 
 def _finite(name: str, v: Any) -> float:
     try:
-        v = float(v)
+        x = float(v)
     except (TypeError, ValueError):
         raise ValueError(f'{name} must be a number, got {v!r}') from None
-    if not math.isfinite(v):
-        raise ValueError(f'{name} must be finite, got {v!r}')
-    return v
+    if not math.isfinite(x):
+        raise ValueError(f'{name} must be finite, got {x!r}')
+    return x
 
 
 def _nonneg(name: str, v: Any) -> float:
-    v = _finite(name, v)
-    if v < 0:
-        raise ValueError(f'{name} must be >= 0, got {v!r}')
-    return v
+    x = _finite(name, v)
+    if x < 0:
+        raise ValueError(f'{name} must be >= 0, got {x!r}')
+    return x
 
 
 def _fraction(name: str, v: Any) -> float:
-    v = _nonneg(name, v)
-    if v >= 1:
-        raise ValueError(f'{name} must be < 1, got {v!r}')
-    return v
+    x = _nonneg(name, v)
+    if x >= 1:
+        raise ValueError(f'{name} must be < 1, got {x!r}')
+    return x
 
 
 def _positive(name: str, v: Any) -> float:
-    v = _finite(name, v)
-    if v <= 0:
-        raise ValueError(f'{name} must be > 0, got {v!r}')
-    return v
+    x = _finite(name, v)
+    if x <= 0:
+        raise ValueError(f'{name} must be > 0, got {x!r}')
+    return x

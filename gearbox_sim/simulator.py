@@ -27,10 +27,12 @@ from typing import Any, Optional
 
 import numpy as np
 import scipy.optimize
+from numpy.typing import ArrayLike
 
+from cm_base.arrays import FloatArray
 from gearbox_sim import excitation, faults, integrators
 from gearbox_sim.config import SimulatorConfig
-from gearbox_sim.model import (GearboxParams, damping_matrix, dof_names, fault_frequencies_hz,
+from gearbox_sim.model import (GearboxParams, Modes, damping_matrix, dof_names, fault_frequencies_hz,
                                mass_matrix, mesh_frequency_hz, mesh_names, mesh_vectors,
                                modal_analysis, stiffness_matrix)
 
@@ -82,7 +84,7 @@ class GearboxSimulator:
     def __init__(self, params: GearboxParams = GearboxParams(), sample_rate_hz: float = 5000.0,
                  seed: int = 0, mean_torque_nm: float = 100.0,
                  torque_psd_nm2_per_hz: float = excitation.DEFAULT_TORQUE_PSD,
-                 torque_band_hz: tuple = (0.0, 0.0), noise_rel: float = 0.0,
+                 torque_band_hz: tuple[float, float] = (0.0, 0.0), noise_rel: float = 0.0,
                  input_speed_rpm: float = 1500.0, stiffness_factor: float = 1.0,
                  mesh_factors: Optional[Sequence[float]] = None, backlash_enabled: bool = False,
                  backlash_mm: float = 0.1, backlash_sigma_rel: float = faults.DEFAULT_SIGMA_REL,
@@ -95,7 +97,7 @@ class GearboxSimulator:
             None if mesh_factors is None else tuple(np.ravel(mesh_factors).tolist()),
             backlash_enabled, backlash_mm, backlash_sigma_rel, max_omega_h,
             mesh_stiffness_variation, mesh_wave, contact_ratio, crack)
-        self._modes_cache: dict = {}
+        self._modes_cache: dict[tuple[GearboxParams, bytes], Modes] = {}
         self.check(cfg)
         self._take(cfg)
         seeds = np.random.SeedSequence(cfg.seed).spawn(2)
@@ -103,7 +105,7 @@ class GearboxSimulator:
         self._rng_noise = np.random.Generator(np.random.PCG64(seeds[1]))
         self._torque = excitation.TorqueFluctuation(self._rng_torque, self._fs,
                                                     cfg.torque_psd_nm2_per_hz, cfg.torque_band_hz)
-        self._k = 0
+        self._k: float = 0   # samples since sim time 0 (fractional after a rate change)
         self._cycles = 0.0   # mesh periods elapsed at sim_time_s (integrated over speed changes)
         self._turn = np.zeros(cfg.params.n_dof)   # steady-rotation angles (rad) at sim_time_s
         self._cache: dict[Any, Any] = {}   # modal analyses by their inputs
@@ -115,7 +117,7 @@ class GearboxSimulator:
 
     @classmethod
     def from_config(cls, config: SimulatorConfig) -> 'GearboxSimulator':
-        """A simulator built from a configuration (sim time 0, static equilibrium)."""
+        """Return a simulator built from a configuration (sim time 0, static equilibrium)."""
         return cls(**{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
 
     def _take(self, cfg: SimulatorConfig) -> None:
@@ -142,17 +144,22 @@ class GearboxSimulator:
         return self._config
 
     def check(self, config: SimulatorConfig) -> None:
-        """Raise ValueError if ``config`` cannot be simulated: a sample rate below
-        MIN_SAMPLES_PER_PERIOD × the highest natural frequency, or a seed other than this
-        simulator's (the field checks ran when ``config`` was made)."""
+        """Raise ValueError if ``config`` cannot be simulated.
+
+        That is a sample rate below MIN_SAMPLES_PER_PERIOD × the highest natural
+        frequency, or a seed other than this simulator's (the field checks ran when
+        ``config`` was made).
+        """
         if getattr(self, '_config', None) is not None and config.seed != self._config.seed:
             raise ValueError('seed is fixed once the simulator is built')
         self._check_rate(config.sample_rate_hz, config.params, config.static_mesh_factors())
 
     def reconfigure(self, config: SimulatorConfig) -> None:
-        """Simulate with ``config`` from the next sample on (ValueError: refused, nothing
-        changed). Simulated time and the physical vibration state carry over; with another
-        number of planets the state restarts at static equilibrium."""
+        """Simulate with ``config`` from the next sample on (ValueError: refused, nothing changed).
+
+        Simulated time and the physical vibration state carry over; with another number
+        of planets the state restarts at static equilibrium.
+        """
         self.check(config)
         old = self._config
         moved = config.params != old.params
@@ -174,90 +181,112 @@ class GearboxSimulator:
 
     # ------------------------------------------------------------------ properties
     @property
-    def params(self):
+    def params(self) -> GearboxParams:
+        """The model parameters in effect."""
         return self._params
 
     @property
-    def sample_rate_hz(self):
+    def sample_rate_hz(self) -> float:
+        """Output sample rate (Hz)."""
         return self._fs
 
     @property
-    def sim_time_s(self):
+    def sim_time_s(self) -> float:
         """Simulated time (s) of the next sample step() will return."""
         return self._k / self._fs
 
     @property
-    def channel_names(self):
+    def channel_names(self) -> list[str]:
+        """Column names of :meth:`step`'s output: time, input_torque, then the bodies."""
         return ['time', 'input_torque'] + dof_names(self._params.n_planets)
 
     @property
-    def mesh_names(self):
+    def mesh_names(self) -> list[str]:
+        """Labels of the 2N meshes, in the order of the mesh factors."""
         return mesh_names(self._params.n_planets)
 
     @property
-    def mesh_factors(self):
+    def mesh_factors(self) -> FloatArray:
         """Static stiffness factors of the 2N meshes (uniform × per-mesh; crack excluded)."""
         return self._uniform * self._per_mesh
 
     @property
-    def crack(self):
+    def crack(self) -> Optional[faults.Crack]:
+        """The tooth crack simulated, None for none."""
         return self._crack
 
     @property
-    def backlash_mm(self):
+    def backlash_mm(self) -> float:
         """Active backlash (mm); 0 when backlash is disabled."""
         return self._backlash_mm if self._backlash_on else 0.0
 
     @property
-    def backlash_enabled(self):
+    def backlash_enabled(self) -> bool:
+        """Whether backlash (eq 24) is on."""
         return self._backlash_on
 
     @property
-    def backlash_sigma_rel(self):
+    def backlash_sigma_rel(self) -> float:
         """σ·b of eq 24 (tanh sharpness relative to the backlash)."""
         return self._sigma_rel
 
     @property
-    def next_input_torque_nm(self):
+    def next_input_torque_nm(self) -> float:
         """Sun torque (N·m) at sim_time_s, i.e. of the first row the next step() returns."""
         return self._u_prev
 
-    def next_state(self):
-        """(angle_rad, velocity_rad_s) of every body at sim_time_s (rigid rotation removed)."""
+    def next_state(self) -> tuple[FloatArray, FloatArray]:
+        """Return (angle_rad, velocity_rad_s), shapes (N+2,), of every body at sim_time_s (rigid rotation removed)."""
         return self._physical(self._z)
 
     @property
-    def noise_rel(self):
+    def noise_rel(self) -> float:
+        """Sensor noise, standard deviation relative to each channel's over the block."""
         return self._noise_rel
 
     @property
-    def mean_torque_nm(self):
+    def mean_torque_nm(self) -> float:
+        """Mean drive torque on the sun T_D (N·m)."""
         return self._mean_torque
 
     @property
-    def load_torque_nm(self):
+    def load_torque_nm(self) -> float:
         """Balancing load torque on the carrier T_L = T_D·φ0_s/φ0_c (N·m)."""
-        return self._mean_torque * self._rigid[0] / self._rigid[-1]
+        return float(self._mean_torque * self._rigid[0] / self._rigid[-1])
 
     @property
-    def input_speed_rpm(self):
+    def input_speed_rpm(self) -> float:
+        """Sun (input) speed (rpm)."""
         return self._speed_rpm
 
-    def mesh_cycles_at(self, t_s):
-        """Mesh periods elapsed at times ``t_s`` ≥ sim_time_s, at the current input speed."""
+    def mesh_cycles_at(self, t_s: ArrayLike) -> FloatArray:
+        """Return the mesh periods elapsed at times ``t_s`` (s) ≥ sim_time_s, at the current speed.
+
+        Parameters
+        ----------
+        t_s : array_like, any shape
+            Simulated times (s).
+
+        Returns
+        -------
+        ndarray, shape of ``t_s``
+            Mesh periods since sim time 0 (integrated over earlier speed changes).
+        """
         f_m = mesh_frequency_hz(self._params, self._speed_rpm)
         return self._cycles + f_m * (np.asarray(t_s, dtype=float) - self.sim_time_s)
 
-    def frequencies_hz(self):
-        """Mesh, carrier, sun and fault frequencies (Hz) at the input speed (ARCHITECTURE §5)."""
+    def frequencies_hz(self) -> dict[str, float]:
+        """Return the mesh, carrier, sun and fault frequencies (Hz) at the input speed (ARCHITECTURE §5)."""
         return fault_frequencies_hz(self._params, self._speed_rpm)
 
     # ------------------------------------------------------------------ checks
     def check_sample_rate(self, sample_rate_hz: Optional[float] = None,
                           params: Optional[GearboxParams] = None,
                           mesh_factors: Optional[np.ndarray] = None) -> None:
-        """Raise ValueError if the sample rate (Hz) is too low for the highest natural
-        frequency (arguments None: the current ones)."""
+        """Raise ValueError if the sample rate (Hz) is too low for the highest natural frequency.
+
+        Arguments None: the current ones.
+        """
         self._check_rate(self._fs if sample_rate_hz is None else sample_rate_hz,
                          self._params if params is None else params,
                          self.mesh_factors if mesh_factors is None else mesh_factors)
@@ -268,9 +297,12 @@ class GearboxSimulator:
             raise ValueError(f'sample_rate_hz {fs:g} too low: the highest mode is {f_max:.1f} Hz, '
                              f'needs at least {MIN_SAMPLES_PER_PERIOD * f_max:.0f} Hz')
 
-    def _modes(self, params: GearboxParams, factors: np.ndarray) -> Any:
-        """modal_analysis(params, factors), remembered: a change's check, the change and
-        the ground truth published after it share one eigen-solve."""
+    def _modes(self, params: GearboxParams, factors: np.ndarray) -> Modes:
+        """Return modal_analysis(params, factors), remembered.
+
+        A change's check, the change and the ground truth published after it share one
+        eigen-solve.
+        """
         f = np.asarray(factors, dtype=float)
         key = (params, f.tobytes())
         modes = self._modes_cache.get(key)
@@ -282,11 +314,11 @@ class GearboxSimulator:
 
     # ------------------------------------------------------------------ setters
     def set_stiffness_factor(self, factor: float) -> None:
-        """Uniform mesh stiffness factor (Table 2: 1.0 healthy, 0.8 cracked)."""
+        """Set the uniform mesh stiffness factor (Table 2: 1.0 healthy, 0.8 cracked)."""
         self._change(stiffness_factor=factor)
 
     def set_mesh_factors(self, factors: Any) -> None:
-        """Per-mesh stiffness factors (2N values, order of ``mesh_names``; a scalar sets all)."""
+        """Set the per-mesh stiffness factors (2N values, order of ``mesh_names``; a scalar sets all)."""
         self._change(mesh_factors=tuple(np.ravel(factors).tolist()))
 
     def set_crack(self, mesh: str = 'sun_planet_1', depth: float = 0.2,
@@ -309,16 +341,17 @@ class GearboxSimulator:
         self._change(crack=crack)
 
     def clear_crack(self) -> None:
+        """Remove the tooth crack."""
         self._change(crack=None)
 
     def set_backlash(self, enabled: bool, backlash_mm: Optional[float] = None) -> None:
-        """Backlash on/off on every mesh; b in mm (eq 24)."""
+        """Switch backlash on or off on every mesh; b in mm (eq 24)."""
         self._change(backlash_enabled=enabled,
                      backlash_mm=self._backlash_mm if backlash_mm is None else backlash_mm)
 
     def set_mesh_variation(self, amplitude: Optional[float] = None, wave: Optional[str] = None,
                            contact_ratio: Optional[float] = None) -> None:
-        """Relative amplitude (0 ≤ a < 1), shape and contact ratio of the healthy mesh wave.
+        """Set the relative amplitude (0 ≤ a < 1), shape and contact ratio of the healthy mesh wave.
 
         A crack set before keeps its own shape and contact ratio.
         """
@@ -330,27 +363,42 @@ class GearboxSimulator:
 
     @property
     def mesh_stiffness_variation(self) -> float:
+        """Relative amplitude a of the healthy mesh-stiffness variation."""
         return self._variation
 
     @property
     def mesh_wave(self) -> str:
+        """Shape of the mesh-stiffness variation: 'rectangular' or 'cosine'."""
         return self._wave
 
     @property
     def contact_ratio(self) -> float:
+        """Contact ratio ε of the rectangular mesh wave."""
         return self._eps
 
-    def mesh_variation_factors(self, mesh_cycles: np.ndarray) -> np.ndarray:
-        """Healthy stiffness factors (len, 2N) at these mesh cycles (ones when a = 0)."""
+    def mesh_variation_factors(self, mesh_cycles: np.ndarray) -> FloatArray:
+        """Return the healthy stiffness factors at these mesh cycles (ones when a = 0).
+
+        Parameters
+        ----------
+        mesh_cycles : ndarray, shape (L,)
+            Mesh periods elapsed (see :meth:`mesh_cycles_at`).
+
+        Returns
+        -------
+        ndarray, shape (L, 2N)
+            Factor of each mesh's stiffness at each time.
+        """
         return faults.mesh_variation_factors(mesh_cycles, self._params, self._variation,
                                              self._wave, self._eps)
 
     def set_noise(self, noise_rel: float) -> None:
+        """Set the relative sensor noise (0 = none)."""
         self._change(noise_rel=noise_rel)
 
     def set_torque(self, mean_torque_nm: Optional[float] = None,
                    torque_psd_nm2_per_hz: Optional[float] = None,
-                   torque_band_hz: Optional[tuple] = None) -> None:
+                   torque_band_hz: Optional[tuple[float, float]] = None) -> None:
         """Change the mean drive torque (N·m), the fluctuation's PSD (N²·m²/Hz) and/or its band (Hz)."""
         cfg = self._config
         self._change(
@@ -361,13 +409,15 @@ class GearboxSimulator:
 
     @property
     def torque_psd_nm2_per_hz(self) -> float:
+        """One-sided PSD S0 (N²·m²/Hz) of the sun-torque fluctuation."""
         return self._torque.psd_nm2_per_hz
 
-    def torque_band_hz(self) -> tuple:
-        """(f_lo, f_hi) of the torque fluctuation produced at the current sample rate (Hz)."""
+    def torque_band_hz(self) -> tuple[float, float]:
+        """Return (f_lo, f_hi) of the torque fluctuation produced at the current sample rate (Hz)."""
         return self._torque.effective_band_hz()
 
     def set_input_speed(self, input_speed_rpm: float) -> None:
+        """Set the sun (input) speed (rpm)."""
         self._change(input_speed_rpm=input_speed_rpm)
 
     def set_sample_rate(self, sample_rate_hz: float) -> None:
@@ -387,8 +437,10 @@ class GearboxSimulator:
         self._change(params=params, mesh_factors=self._config.mesh_factors if same_n else None)
 
     def _move_state(self, old: GearboxParams, theta: np.ndarray, omega: np.ndarray) -> None:
-        """Carry the physical state (angles rad, velocities rad/s of model ``old``) over
-        to the model now held; another number of planets restarts at equilibrium."""
+        """Carry the physical state (angles rad, velocities rad/s of model ``old``) over.
+
+        It goes to the model now held; another number of planets restarts at equilibrium.
+        """
         params = self._params
         same_n = params.n_planets == old.n_planets
         if not same_n:   # sun and carrier keep their angles; new planets start at 0
@@ -404,14 +456,19 @@ class GearboxSimulator:
         self._last_z = self._z.copy()
 
     # ------------------------------------------------------------------ outputs
-    def true_modes(self):
-        """Ground truth of the current model: (freq_hz, mesh_factors, labels).
+    def true_modes(self) -> tuple[FloatArray, FloatArray, list[str]]:
+        """Return the ground truth of the current model.
 
-        freq_hz : natural frequencies (Hz) of the flexible modes, ascending, with the
+        Returns
+        -------
+        freq_hz : ndarray, shape (N+1,)
+            Natural frequencies (Hz) of the flexible modes, ascending, with the
             static mesh factors times the crack's time-averaged stiffness loss at the
             current time (exact for a non-localised crack).
-        mesh_factors : those 2N effective factors.
-        labels : 'mode_1_hz'.. then 'mesh_factor_<mesh>'.., one per value of
+        mesh_factors : ndarray, shape (2N,)
+            Those effective factors.
+        labels : list of str, length N+1+2N
+            'mode_1_hz'.. then 'mesh_factor_<mesh>'.., one per value of
             concatenate([freq_hz, mesh_factors]).
         """
         f = self.effective_mesh_factors()
@@ -423,54 +480,96 @@ class GearboxSimulator:
                   + [f'mesh_factor_{m}' for m in self.mesh_names])
         return freq, f, labels
 
-    def effective_mesh_factors(self):
-        """The 2N mesh factors true_modes() uses: static factors times the crack's
-        time-averaged loss now (cheap: no eigen-solve)."""
+    def effective_mesh_factors(self) -> FloatArray:
+        """Return the 2N mesh factors true_modes() uses, shape (2N,).
+
+        Static factors times the crack's time-averaged loss now (cheap: no eigen-solve).
+        """
         f = self.mesh_factors.copy()
         if self._crack is not None:
             f *= self._crack.mean_mesh_factors(self.sim_time_s, self._params)
         return f
 
-    def last_sample(self):
-        """(angle_rad, velocity_rad_s) of every body at the last sample returned (rigid rotation removed)."""
+    def last_sample(self) -> tuple[FloatArray, FloatArray]:
+        """Return (angle_rad, velocity_rad_s), shapes (N+2,), of every body at the last sample returned (rigid rotation removed)."""
         return self._physical(self._last_z)
 
-    def rotation_velocity_rad_s(self):
-        """Steady-rotation speeds (rad/s) of the bodies: the sun at input_speed_rpm, the others
-        along the model's rigid-body mode φ0 (carrier: sun/kinematic_ratios()[0]), which the
-        equations of motion carry without any mesh force (eq 10: K φ0 = 0, C φ0 = 0)."""
-        return self._speed_rpm * 2 * math.pi / 60 * self._rigid / self._rigid[0]
+    def rotation_velocity_rad_s(self) -> FloatArray:
+        """Return the steady-rotation speeds (rad/s) of the bodies, shape (N+2,).
 
-    def rotation_at(self, t_s):
-        """Steady-rotation angles (rad, one row per time) at times ``t_s`` from the last sample on;
-        the vibration of :meth:`step` rides on top of it. Angles start at 0 at sim time 0 and
-        stay continuous through speed changes."""
+        The sun turns at input_speed_rpm, the others along the model's rigid-body mode φ0
+        (carrier: sun/kinematic_ratios()[0]), which the equations of motion carry without
+        any mesh force (eq 10: K φ0 = 0, C φ0 = 0).
+        """
+        w: FloatArray = self._speed_rpm * 2 * math.pi / 60 * self._rigid / self._rigid[0]
+        return w
+
+    def rotation_at(self, t_s: ArrayLike) -> FloatArray:
+        """Return the steady-rotation angles (rad) at times ``t_s`` (s) from the last sample on.
+
+        The vibration of :meth:`step` rides on top of it. Angles start at 0 at sim time 0
+        and stay continuous through speed changes.
+
+        Parameters
+        ----------
+        t_s : float or array_like, shape (L,)
+            Simulated times (s).
+
+        Returns
+        -------
+        ndarray, shape (L, N+2)
+            Angle of each body at each time (rad).
+        """
         dt = np.atleast_1d(np.asarray(t_s, dtype=float)) - self.sim_time_s
         return self._turn[None, :] + dt[:, None] * self.rotation_velocity_rad_s()[None, :]
 
-    def last_rotation(self):
-        """(angle_rad, velocity_rad_s) of the steady rotation at the last sample returned."""
+    def last_rotation(self) -> tuple[FloatArray, FloatArray]:
+        """Return (angle_rad, velocity_rad_s), shapes (N+2,), of the steady rotation at the last sample returned."""
         t_last = max(self._k - 1, 0) / self._fs
         return self.rotation_at(t_last)[0], self.rotation_velocity_rad_s()
 
-    def contact_statistics(self, theta):
-        """Backlash use over body angles ``theta`` (L, N+2) as :meth:`step` returns them
-        (noise-free): :func:`gearbox_sim.faults.contact_statistics` of the mesh deflections,
-        the drive flank being the one the mean torque loads (a positive one if it is 0)."""
+    def contact_statistics(self, theta: ArrayLike) -> dict[str, Any]:
+        """Measure the backlash use over body angles ``theta`` as :meth:`step` returns them.
+
+        :func:`gearbox_sim.faults.contact_statistics` of the mesh deflections, the drive
+        flank being the one the mean torque loads (a positive one if it is 0).
+
+        Parameters
+        ----------
+        theta : array_like, shape (L, N+2)
+            Noise-free body angles (rad).
+
+        Returns
+        -------
+        dict
+            As :func:`gearbox_sim.faults.contact_statistics` returns it.
+        """
         G, _ = mesh_vectors(self._params)
         Km, _ = self._modal_km_cm(self.mesh_factors)
         unit = np.linalg.solve(Km, self._phi[0] - self._rigid[0] / self._rigid[-1] * self._phi[-1])
         sign = np.sign(self._W.T @ unit) * (1.0 if self._mean_torque >= 0 else -1.0)
         return faults.contact_statistics(np.asarray(theta) @ G.T, self.backlash_mm, self._fs, sign)
 
-    def step(self, n_samples, input_torque_nm=None):
-        """Simulate ``n_samples`` samples; returns an array (n_samples, len(channel_names)).
+    def step(self, n_samples: int, input_torque_nm: Optional[ArrayLike] = None) -> FloatArray:
+        """Simulate ``n_samples`` samples.
 
         Row i is the sample at time sim_time_s + i/sample_rate_hz; the state is
         carried to the next call, so consecutive blocks form one continuous record.
-        ``input_torque_nm`` (n_samples,) optionally replaces the generated sun torque
-        of the samples *after* the current one (the current sample's torque is
-        already fixed by the previous block); the load torque stays balanced to the mean.
+
+        Parameters
+        ----------
+        n_samples : int
+            Number of samples L (≥ 0).
+        input_torque_nm : array_like, shape (L,), optional
+            Replaces the generated sun torque (N·m) of the samples *after* the current
+            one (the current sample's torque is already fixed by the previous block);
+            the load torque stays balanced to the mean.
+
+        Returns
+        -------
+        ndarray, shape (L, N+4)
+            One column per :attr:`channel_names`: time (s), input torque (N·m), body
+            angles (rad, rigid rotation removed).
         """
         n = int(n_samples)
         if n != n_samples or n < 0:
@@ -508,7 +607,7 @@ class GearboxSimulator:
         return np.column_stack([t[:-1], u_all[:-1], theta])
 
     # ------------------------------------------------------------------ internals
-    def _set_basis(self, params):
+    def _set_basis(self, params: GearboxParams) -> None:
         """Flexible modes of the healthy model: the coordinates of the state."""
         modes = modal_analysis(params)
         self._phi = modes.shapes[:, modes.flexible]
@@ -516,17 +615,17 @@ class GearboxSimulator:
         G, _ = mesh_vectors(params)
         self._W = np.ascontiguousarray(self._phi.T @ G.T)   # (n, 2N): modal mesh vectors
 
-    def _physical(self, z):
+    def _physical(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self._phi.shape[1]
         return self._phi @ z[:n], self._phi @ z[n:]
 
-    def _modal_km_cm(self, factors):
+    def _modal_km_cm(self, factors: ArrayLike) -> tuple[FloatArray, FloatArray]:
         p = self._params
         Km = self._phi.T @ stiffness_matrix(p, factors) @ self._phi
         Cm = self._phi.T @ damping_matrix(p, factors) @ self._phi
         return 0.5 * (Km + Km.T), 0.5 * (Cm + Cm.T)
 
-    def _discretisation(self):
+    def _discretisation(self) -> dict[str, Any]:
         """Discrete-time matrices for the current model, cached per parameter set."""
         factors = self.mesh_factors
         edge_sub = self._edge_substeps()
@@ -549,9 +648,12 @@ class GearboxSimulator:
             self._cache[key] = model
         return model
 
-    def _edge_substeps(self):
-        """Substeps per sample that put EDGE_SUBSTEPS on every edge of a rectangular wave or
-        crack window (0 without one): sampled more coarsely, the edges' harmonics alias."""
+    def _edge_substeps(self) -> int:
+        """Return the substeps per sample that put EDGE_SUBSTEPS on every edge of a window.
+
+        The windows are a rectangular wave's or crack's (0 without one): sampled more
+        coarsely, the edges' harmonics alias.
+        """
         crack = self._crack
         edges = ((self._variation > 0 and self._wave == 'rectangular')
                  or (crack is not None and crack.localized and crack.shape == 'rectangular'))
@@ -560,12 +662,13 @@ class GearboxSimulator:
         edge_s = faults.EDGE_PERIODS / max(mesh_frequency_hz(self._params, self._speed_rpm), 1e-9)
         return math.ceil(EDGE_SUBSTEPS / (edge_s * self._fs))
 
-    def _needs_nonlinear(self, t_end):
+    def _needs_nonlinear(self, t_end: float) -> bool:
         if self._backlash_on or self._variation > 0:  # backlash: also with b = 0
             return True
         return self._crack is not None and t_end >= self._crack.onset_s
 
-    def _run_nonlinear(self, model, t, u_all, q_c):
+    def _run_nonlinear(self, model: dict[str, Any], t: np.ndarray, u_all: FloatArray,
+                       q_c: FloatArray) -> FloatArray:
         n_sub = model['n_sub']
         n = t.size - 1
         s = np.arange(n * n_sub + 1) / n_sub
@@ -589,8 +692,8 @@ class GearboxSimulator:
                             sigma, n_sub, out)
         return out
 
-    def _equilibrium(self):
-        """Static state under the mean torques (linear, or with backlash: meshes in contact)."""
+    def _equilibrium(self) -> FloatArray:
+        """Return the static state under the mean torques (linear, or with backlash: meshes in contact)."""
         factors = self.mesh_factors
         Km, _ = self._modal_km_cm(factors)
         q = self._mean_torque * self._phi[0] - self.load_torque_nm * self._phi[-1]
@@ -606,8 +709,9 @@ class GearboxSimulator:
             k = self._params.mesh_stiffness * factors
             sigma = self._sigma_rel / b
 
-            def residual(yy):
-                return self._W @ (k * faults.backlash_function(self._W.T @ yy, b, sigma)) - q
+            def residual(yy: FloatArray) -> FloatArray:
+                r: FloatArray = self._W @ (k * faults.backlash_function(self._W.T @ yy, b, sigma)) - q
+                return r
             sol, _, ok, _ = scipy.optimize.fsolve(residual, y, xtol=1e-13, full_output=True)
             if ok == 1:
                 y = sol
@@ -615,8 +719,11 @@ class GearboxSimulator:
 
 
 def from_node_parameters(values: Mapping[str, Any]) -> GearboxSimulator:
-    """A GearboxSimulator set up as gearbox_sim would be from these node parameters (a dict,
-    e.g. a scenario's ``params``; names as in ``gearbox_sim --help``). Parameters of the
-    node alone (pacing, clock, block size, joint-state output) and the crack are not used."""
+    """Return a GearboxSimulator set up as gearbox_sim would be from these node parameters.
+
+    ``values`` is a dict, e.g. a scenario's ``params``; names as in ``gearbox_sim --help``.
+    Parameters of the node alone (pacing, clock, block size, joint-state output) and the
+    crack are not used.
+    """
     return GearboxSimulator.from_config(SimulatorConfig.from_parameters(
         {k: v for k, v in values.items() if not k.startswith('crack_')}))
