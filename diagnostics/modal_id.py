@@ -1,6 +1,7 @@
-"""Automatic modal identification: LSCF on measured FRFs, covariance-driven SSI
-on output-only correlations, a stabilisation diagram and automatic stable-pole
-selection (no manual picking).
+"""Automatic modal identification, with no manual picking.
+
+LSCF on measured FRFs, covariance-driven SSI on output-only correlations, a
+stabilisation diagram and automatic stable-pole selection.
 
 Poles are continuous-time, λ = −ζω₀ + iω₀√(1−ζ²); f = |λ|/2π, ζ = −Re λ/|λ|.
 
@@ -19,13 +20,24 @@ Poles are continuous-time, λ = −ζω₀ + iω₀√(1−ζ²); f = |λ|/2π, 
   in at least ``min_fraction`` of the orders are modes (median f and ζ).
 """
 import collections
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass, field
 from statistics import median
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from diagnostics.robust import robust_sigma
+
+if TYPE_CHECKING:
+    from diagnostics.frf import CrossSpectra
+
+Band = tuple[float, float]
+# a stable pole of a stabilisation diagram: (f Hz, ζ, order index, shape or None)
+PoleRow = tuple[float, float, int, Any]   # the shape: ndarray (l,) or None
+# a sub-band fit's mode worth keeping: (own, centrality, mode, fit)
+Candidate = tuple[bool, float, 'Mode', float]
 
 
 @dataclass
@@ -34,7 +46,10 @@ class Mode:
 
     ``subspace`` (channels × multiplicity) spans the shapes when a repeated
     root (``multiplicity`` > 1) was found; ``support`` counts its stable poles.
+    ``freq_std_hz`` and ``damping_std`` (select_modes): the scatter of its stable poles
+    over the model orders; NaN where a method set none.
     """
+
     freq_hz: float
     damping_ratio: float
     shape: np.ndarray
@@ -44,8 +59,12 @@ class Mode:
     dominance: float = float('nan')   # FRF fits: share of the FRF at resonance it explains
     channels: np.ndarray | None = field(default=None, repr=False)   # shape entries measured (None:
     #                                   all; sensor health left the others out, zero there)
+    # not fields: set after construction, kept when the FRF fit re-initialises a mode
+    freq_std_hz = float('nan')
+    damping_std = float('nan')
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
+        """Normalise the shape to unit length; the subspace defaults to the shape."""
         s = np.asarray(self.shape, dtype=complex)
         n = np.linalg.norm(s)
         self.shape = s / n if n > 0 else s
@@ -55,45 +74,66 @@ class Mode:
 
 @dataclass
 class StabilisationDiagram:
-    """Poles per model order: list of (order, freqs_hz, damping, shapes or None, stable flags)."""
-    orders: list
-    freqs_hz: list
-    damping: list
-    shapes: list
-    stable: list
+    """Poles per model order: orders, then per order freqs_hz, damping, shapes or None, stable flags."""
+
+    orders: list[int]
+    freqs_hz: list[np.ndarray]
+    damping: list[np.ndarray]
+    shapes: list[np.ndarray | None]
+    stable: list[np.ndarray]
 
 
 def mac(a: ArrayLike, b: ArrayLike) -> float:
-    """Modal assurance criterion |aᴴb|² / (aᴴa · bᴴb) of two complex vectors, in [0, 1]."""
+    """Return the modal assurance criterion |aᴴb|² / (aᴴa · bᴴb) of two complex vectors, in [0, 1]."""
     a, b = np.asarray(a), np.asarray(b)
     den = np.vdot(a, a).real * np.vdot(b, b).real
     return float(abs(np.vdot(a, b)) ** 2 / den) if den > 0 else 0.0
 
 
 def subspace_mac(basis: ArrayLike, v: ArrayLike) -> float:
-    """cos² of the angle between vector ``v`` and the span of ``basis`` columns (MAC for a
-    repeated root: 1 when v lies in the pair's plane, whatever the combination)."""
+    """Return cos² of the angle between vector ``v`` and the span of ``basis`` columns.
+
+    The MAC for a repeated root: 1 when v lies in the pair's plane, whatever the
+    combination.
+    """
     q, _ = np.linalg.qr(np.asarray(basis, dtype=complex))
     v = np.asarray(v, dtype=complex)
     nv = np.vdot(v, v).real
     return float(np.sum(np.abs(q.conj().T @ v) ** 2) / nv) if nv > 0 else 0.0
 
 
-def poles_to_modal(lam):
-    """(freq_hz, damping_ratio) arrays of continuous-time poles λ."""
+def poles_to_modal(lam: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Return (freq_hz, damping_ratio) arrays, shape of ``lam``, of continuous-time poles λ (rad/s)."""
     lam = np.asarray(lam)
     w = np.abs(lam)
     with np.errstate(invalid='ignore', divide='ignore'):
         return w / (2 * np.pi), np.where(w > 0, -lam.real / w, np.nan)
 
 
-def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
-    """Poles of common-denominator LSCF fits of H (n_freq, n_out) for each model order.
+def lscf_poles(freqs_hz: ArrayLike, H: ArrayLike, weights: ArrayLike, orders: Iterable[int],
+               f_max_hz: float) -> list[np.ndarray]:
+    """Return the poles of common-denominator LSCF fits of H for each model order.
 
-    ``weights`` (n_freq, n_out) weigh the equation error (e.g. coherence / scale).
-    Returns a list of pole arrays (upper half plane), one per order.
+    Parameters
+    ----------
+    freqs_hz : array_like, shape (n_freq,)
+        Spectral lines (Hz).
+    H : array_like, shape (n_freq, n_out)
+        FRFs to fit.
+    weights : array_like, shape (n_freq, n_out)
+        Weights of the equation error (e.g. coherence / scale).
+    orders : iterable of int
+        Model orders.
+    f_max_hz : float
+        Top of the band (Hz): the time step is 1/(2·f_max_hz).
+
+    Returns
+    -------
+    list of ndarray
+        Continuous-time poles (rad/s, upper half plane), one array per order.
     """
     dt = 1.0 / (2.0 * f_max_hz)
+    orders = list(orders)
     nmax = max(orders)
     e1 = np.exp(1j * 2 * np.pi * np.asarray(freqs_hz) * dt)
     Om = np.cumprod(np.concatenate([np.ones((len(e1), 1)), np.repeat(e1[:, None], nmax, 1)],
@@ -122,7 +162,6 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     Zs = np.linalg.solve(L, S)                                       # (n_out, K, K)
     # M_k = T_k − Σ_o Z_o[:k,:k]ᵀ Z_o[:k,:k]: the row sums accumulate with k
     P = np.cumsum(np.einsum('ojr,ojs->jrs', Zs, Zs), axis=0)          # P[j]: rows ≤ j
-    orders = list(orders)
     # all orders in one batched solve and one batched eigenvalue problem: order n's
     # system padded with the identity, its companion matrix padded with zeros (whose
     # zero eigenvalues the |z| > 0 test drops)
@@ -148,7 +187,7 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
         C[b, 0, :n] = -coef[b, :n][::-1]
         C[b, np.arange(1, n), np.arange(n - 1)] = 1.0
     zs = np.linalg.eigvals(np.where(good[:, None, None], C, 0.0))
-    out = []
+    out: list[np.ndarray] = []
     for b in range(len(orders)):
         z = zs[b]
         z = z[(np.abs(z) < 1) & (np.abs(z) > 1e-12) & (z.imag > 0)] if good[b] else z[:0]
@@ -156,19 +195,51 @@ def lscf_poles(freqs_hz, H, weights, orders, f_max_hz):
     return out
 
 
-def lsfd_residues(freqs_hz, H, lam):
-    """Residues r (n_modes, n_out) of H(ω) ≈ Σ r/(iω−λ) + r̃/(iω−λ*) + upper + lower residual."""
+def lsfd_residues(freqs_hz: ArrayLike, H: np.ndarray, lam: ArrayLike) -> np.ndarray:
+    """Return the residues r of H(ω) ≈ Σ r/(iω−λ) + r̃/(iω−λ*) + upper + lower residual.
+
+    Parameters
+    ----------
+    freqs_hz : array_like, shape (n_freq,)
+        Spectral lines (Hz).
+    H : ndarray, shape (n_freq, n_out)
+        FRFs.
+    lam : array_like, shape (n_modes,)
+        Continuous-time poles (rad/s).
+
+    Returns
+    -------
+    ndarray, shape (n_modes, n_out)
+        Complex residues, in the unit of H times rad/s.
+    """
     jw = 1j * 2 * np.pi * np.asarray(freqs_hz)[:, None]
     lam = np.asarray(lam)[None, :]
     P = np.hstack([1 / (jw - lam), 1 / (jw - lam.conj()), np.ones_like(jw), 1 / jw ** 2])
     c, *_ = np.linalg.lstsq(P, H, rcond=None)
-    return c[:lam.shape[1]]
+    r: np.ndarray = c[:lam.shape[1]]
+    return r
 
 
-def ssi_cov_poles(R, dt_s, block_rows, orders):
-    """SSI-cov poles and shapes per order from correlations R (n_lags, l, l), lags m·dt_s.
+def ssi_cov_poles(R: np.ndarray, dt_s: float, block_rows: int,
+                  orders: Iterable[int]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Return the SSI-cov poles and shapes per order from correlations R.
 
-    Needs n_lags ≥ 2·block_rows. Returns a list of (poles, shapes (l, n_poles)).
+    Parameters
+    ----------
+    R : ndarray, shape (n_lags, l, l)
+        Output correlations at lags m·dt_s; n_lags ≥ 2·block_rows.
+    dt_s : float
+        Lag step (s).
+    block_rows : int
+        Block rows i of the Hankel matrix.
+    orders : iterable of int
+        Model orders, ascending; those above (i−1)·l are left out.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        Per order: poles (rad/s, upper half plane), shape (n_poles,), and shapes,
+        shape (l, n_poles).
     """
     i, l = int(block_rows), R.shape[1]
     if R.shape[0] < 2 * i:
@@ -185,7 +256,7 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
     # Nested orders from one QR: O↑[:, :n] = Q[:, :n] R[:n, :n], so A_n = R_n⁻¹ (Qᵀ O↓)[:n, :n].
     Q, Rq = np.linalg.qr(O[:-l])
     QtOd = Q.T @ O[l:]
-    out = []
+    out: list[tuple[np.ndarray, np.ndarray]] = []
     for n in orders:
         if n > nmax:
             break
@@ -203,15 +274,37 @@ def ssi_cov_poles(R, dt_s, block_rows, orders):
     return out
 
 
-def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_mac=0.9,
-              band_hz=(0.0, np.inf), max_damping=0.2, bandwidth_fraction=0.5):
-    """Stabilisation diagram: mark each pole stable against the next lower order.
+def stabilise(orders: Sequence[int], poles: Sequence[np.ndarray],
+              shapes: Sequence[np.ndarray] | None = None, tol_freq: float = 0.005,
+              tol_damping: float = 0.3, tol_mac: float = 0.9,
+              band_hz: Band = (0.0, np.inf), max_damping: float = 0.2,
+              bandwidth_fraction: float = 0.5) -> StabilisationDiagram:
+    """Build the stabilisation diagram: mark each pole stable against the next lower order.
 
     The frequency tolerance is max(``tol_freq``, ``bandwidth_fraction``·ζ) relative: a
     mode's estimate scatters in proportion to its half-power bandwidth 2ζf, so a fixed
-    tolerance that suits a 0.5 %-damped mode rejects a 2 %-damped one."""
-    fs_, zs_, sh_, st_ = [], [], [], []
-    prev = None
+    tolerance that suits a lightly damped mode rejects a more damped one.
+
+    Parameters
+    ----------
+    orders : sequence of int
+        Model order of each entry of ``poles``.
+    poles : sequence of ndarray
+        Continuous-time poles (rad/s) per order.
+    shapes : sequence of ndarray, shape (l, n_poles) each, optional
+        Pole shapes per order (compared by MAC ≥ ``tol_mac``).
+    band_hz : (float, float)
+        Poles outside this band (Hz) are never stable.
+
+    Returns
+    -------
+    StabilisationDiagram
+    """
+    fs_: list[np.ndarray] = []
+    zs_: list[np.ndarray] = []
+    sh_: list[np.ndarray | None] = []
+    st_: list[np.ndarray] = []
+    prev: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
     for q, lam in enumerate(poles):
         f, z = poles_to_modal(lam)
         shp = None if shapes is None else shapes[q]
@@ -227,6 +320,7 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
             good = (np.abs(pf[None, :] - f[k, None]) <= (tol * f[k])[:, None]) & \
                    (np.abs(pz[None, :] - z[k, None]) <= tol_damping * z[k, None])
             if shp is not None:
+                assert ps is not None   # shapes come at every order or at none
                 a = shp[:, k]
                 num = np.abs(a.conj().T @ ps) ** 2
                 den = np.outer(np.sum(np.abs(a) ** 2, axis=0), np.sum(np.abs(ps) ** 2, axis=0))
@@ -238,25 +332,30 @@ def stabilise(orders, poles, shapes=None, tol_freq=0.005, tol_damping=0.3, tol_m
                     if subspace_mac(ps[:, near[r]], a[:, r]) >= tol_mac:
                         good[r, np.flatnonzero(near[r])[0]] = True
             stable[k[good.any(axis=1)]] = True
-        fs_.append(f), zs_.append(z), sh_.append(shp), st_.append(stable)
+        fs_.append(f)
+        zs_.append(z)
+        sh_.append(shp)
+        st_.append(stable)
         prev = (f[ok], z[ok], None if shp is None else shp[:, ok])
     return StabilisationDiagram(list(orders[:len(poles)]), fs_, zs_, sh_, st_)
 
 
-def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_spread=0.002,
-                 bandwidth_fraction=0.5, distinct_mac=0.9):
-    """Automatic selection: cluster stable poles by frequency (_density_clusters); a cluster
-    seen in at least
-    ``min_fraction`` of the orders is a mode (median frequency and damping; shape from the
+def select_modes(diagram: StabilisationDiagram, min_fraction: float = 0.4,
+                 cluster_tol: float = 0.005, min_count: int = 3, max_spread: float = 0.002,
+                 bandwidth_fraction: float = 0.5, distinct_mac: float = 0.9) -> list[Mode]:
+    """Select the modes: cluster stable poles by frequency (_density_clusters).
+
+    A cluster seen in at least ``min_fraction`` of the orders is a mode (median frequency and damping; shape from the
     highest-order member nearest the median; subspace over members for repeated roots).
     A physical pole barely moves with the order; a cluster whose interquartile frequency
     range exceeds ``max_spread`` (relative) is a noise pole wandering with it, and dropped.
     Both tolerances grow with the damping as in ``stabilise`` (cluster gap
-    ``bandwidth_fraction``·ζ, spread half that): a 2 %-damped mode's poles scatter more.
+    ``bandwidth_fraction``·ζ, spread half that): a more damped mode's poles scatter more.
     Each mode carries ``freq_std_hz`` and ``damping_std``: the scatter of its stable poles
     over the model orders (1.4826 × median absolute deviation), an uncertainty of the
-    estimate within this window."""
-    rows = []
+    estimate within this window.
+    """
+    rows: list[PoleRow] = []
     for q, (f, z, s, st) in enumerate(zip(diagram.freqs_hz, diagram.damping,
                                           diagram.shapes, diagram.stable)):
         fl, zl = f.tolist(), z.tolist()
@@ -268,7 +367,7 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
     n_orders = max(1, len(diagram.orders) - 1)
     need = max(min_count, int(np.ceil(min_fraction * n_orders)))
     groups = _density_clusters(rows, need, cluster_tol, bandwidth_fraction)
-    modes = []
+    modes: list[Mode] = []
     for g in groups:
         m = _cluster_mode(g, need, max_spread, bandwidth_fraction)
         if m is None:
@@ -277,18 +376,21 @@ def select_modes(diagram, min_fraction=0.4, cluster_tol=0.005, min_count=3, max_
             # are each narrow and see different shapes (the channels tell them apart)
             parts = _close_pair(g, need)
             found = [_cluster_mode(p, need, max_spread, bandwidth_fraction) for p in parts]
-            if len(found) == 2 and all(found) and \
-                    mac(found[0].shape, found[1].shape) < distinct_mac:
-                modes += found
+            pair = [p for p in found if isinstance(p, Mode)]
+            if len(found) == 2 and len(pair) == 2 and \
+                    mac(pair[0].shape, pair[1].shape) < distinct_mac:
+                modes += pair
         elif m:
             modes.append(m)
     return modes
 
 
-def _close_pair(group, need):
-    """The best split of a cluster's poles (f, ζ, order, shape) in two by frequency (least
-    within-part variance, 1-D 2-means), as two lists each with poles of ``need`` orders;
-    [] when none (no shapes, too few poles)."""
+def _close_pair(group: list[PoleRow], need: int) -> list[list[PoleRow]]:
+    """Split a cluster's poles (f, ζ, order, shape) in two by frequency, the best way.
+
+    Least within-part variance (1-D 2-means), as two lists each with poles of ``need``
+    orders; [] when none (no shapes, too few poles).
+    """
     g = sorted(group, key=lambda r: r[0])
     if len(g) < 2 * need or g[0][3] is None:
         return []
@@ -302,9 +404,13 @@ def _close_pair(group, need):
     return parts if all(len({r[2] for r in p}) >= need for p in parts) else []
 
 
-def _cluster_mode(g, need, max_spread, bandwidth_fraction):
-    """The mode of one cluster of stable poles (select_modes): None when its frequencies
-    spread too far for one pole, False when too few orders hold it."""
+def _cluster_mode(g: list[PoleRow], need: int, max_spread: float,
+                  bandwidth_fraction: float) -> Mode | Literal[False] | None:
+    """Return the mode of one cluster of stable poles (select_modes).
+
+    None when its frequencies spread too far for one pole, False when too few orders
+    hold it.
+    """
     # medians and quartiles of a few dozen poles in plain Python (statistics.median,
     # _quartile: the values numpy's median and linear percentile give, at a tenth of
     # their call cost)
@@ -320,7 +426,8 @@ def _cluster_mode(g, need, max_spread, bandwidth_fraction):
     top = max(orders_in)
     best = min((r for r in g if r[2] == top), key=lambda r: abs(r[0] - fm))
     shape = best[3] if best[3] is not None else np.zeros(0)
-    mult, sub = 1, None
+    mult = 1
+    sub: np.ndarray | None = None
     per_order = median(collections.Counter(orders_in).values())
     if shape.size and per_order >= 2:
         # Repeated root: two (or more) poles per order; span their shapes.
@@ -335,9 +442,12 @@ def _cluster_mode(g, need, max_spread, bandwidth_fraction):
     return m
 
 
-def _quartile(values, p):
-    """numpy.percentile(values, 100·p) of a sorted non-empty list, linear method: between
-    positions ⌊p(n−1)⌋ and the next, interpolated from the nearer end as numpy does."""
+def _quartile(values: Sequence[float], p: float) -> float:
+    """Return numpy.percentile(values, 100·p) of a sorted non-empty list, linear method.
+
+    Between positions ⌊p(n−1)⌋ and the next, interpolated from the nearer end as numpy
+    does.
+    """
     pos = p * (len(values) - 1)
     k = int(pos)
     t = pos - k
@@ -345,20 +455,23 @@ def _quartile(values, p):
     return float(b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t)
 
 
-def _density_clusters(rows, need, cluster_tol, bandwidth_fraction):
-    """Clusters of stable poles (rows of (f, ζ, order index, shape)) by density, not by
-    chaining: the frequency whose ±tol neighbourhood (tol = max(cluster_tol,
+def _density_clusters(rows: list[PoleRow], need: int, cluster_tol: float,
+                      bandwidth_fraction: float) -> list[list[PoleRow]]:
+    """Cluster stable poles (rows of (f, ζ, order index, shape)) by density, not by chaining.
+
+    The frequency whose ±tol neighbourhood (tol = max(cluster_tol,
     bandwidth_fraction·ζ) relative) holds poles of the most distinct orders seeds a
     cluster, re-centred once on its median; its poles are removed and the next densest
     is taken, while one holds poles of at least ``need`` orders. A stray pole between two
-    modes cannot chain them into one cluster, nor drag a cluster's spread."""
+    modes cannot chain them into one cluster, nor drag a cluster's spread.
+    """
     f = np.array([r[0] for r in rows])
     z = np.clip(np.array([r[1] for r in rows]), 0.0, 0.05)
     q = np.array([r[2] for r in rows])
     # distinct orders of a neighbourhood: popcount of the OR of its poles' order bits
     bits = np.left_shift(np.int64(1), q) if q.max() < 63 else None
     free = np.ones(len(rows), bool)
-    groups = []
+    groups: list[list[PoleRow]] = []
     while free.sum() >= need:
         idx = np.flatnonzero(free)
         fi = f[idx]
@@ -384,15 +497,18 @@ def _density_clusters(rows, need, cluster_tol, bandwidth_fraction):
     return groups
 
 
-def split_band(freqs_hz, band_hz, max_lines=600, min_lines=60, ratio=4.0, overlap=0.2):
-    """Sub-bands of ``band_hz``: list of (fit_lo, fit_hi, core_lo, core_hi).
+def split_band(freqs_hz: ArrayLike, band_hz: Band, max_lines: int = 600, min_lines: int = 60,
+               ratio: float = 4.0, overlap: float = 0.2
+               ) -> list[tuple[float, float, float, float]]:
+    """Return the sub-bands of ``band_hz`` (Hz): list of (fit_lo, fit_hi, core_lo, core_hi) (Hz).
 
     Core edges grow geometrically (top/bottom ≤ ``ratio``: LSCF's z-domain basis
     Ω = exp(iωΔt), Δt = 1/(2·top), resolves poles near the bottom of a band only when the
     band is not many octaves wide), each core holding between ``min_lines`` (enough
     equations for the model order) and ``max_lines`` spectral lines. Neighbouring fits
     overlap by ``overlap`` of a core's width, so a mode on a core edge is fitted inside a
-    band; each mode is kept from the band whose core holds it."""
+    band; each mode is kept from the band whose core holds it.
+    """
     f = np.asarray(freqs_hz)
     df = float(f[1] - f[0]) if len(f) > 1 else 1.0
     lo, hi = float(band_hz[0]), float(band_hz[1])
@@ -403,18 +519,21 @@ def split_band(freqs_hz, band_hz, max_lines=600, min_lines=60, ratio=4.0, overla
         if hi - nxt < min_lines * df:
             nxt = hi                     # no sliver of a band at the top
         edges.append(min(nxt, hi))
-    out = []
+    out: list[tuple[float, float, float, float]] = []
     for a, b in zip(edges[:-1], edges[1:]):
         w = b - a
         out.append((max(lo, a - overlap * w), min(hi, b + overlap * w), a, b))
     return out
 
 
-def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_stride=2,
-                 max_lines=600, min_coherence=0.5, min_dominance=0.1, skip=(),
-                 band_counts=None, **select_kw):
-    """Modes from the H1 FRFs input(s)→responses of a CrossSpectra window (LSCF + LSFD).
-    ``inp`` is one input channel index or a list of them (several measured inputs: the
+def identify_frf(spectra: 'CrossSpectra', inp: int | Sequence[int], outs: Sequence[int],
+                 band_hz: Band, max_order: int = 20, min_order: int = 4, freq_stride: int = 2,
+                 max_lines: int = 600, min_coherence: float = 0.5, min_dominance: float = 0.1,
+                 skip: Collection[Band] = (), band_counts: dict[Band, int] | None = None,
+                 **select_kw: Any) -> tuple[list[Mode], StabilisationDiagram]:
+    """Identify the modes from the H1 FRFs input(s)→responses of a CrossSpectra window.
+
+    LSCF + LSFD. ``inp`` is one input channel index or a list of them (several measured inputs: the
     FRF matrix H = G_yx G_xx⁻¹, CrossSpectra.frf, every input→response column fitted
     with one common denominator; the coherence is each response's multiple coherence).
 
@@ -427,15 +546,14 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
     response (averaged over 5 lines) is skipped: there the response is not driven by the measured input above the
     noise, so it holds no mode LSCF could identify. A mode whose own term explains less
     than ``min_dominance`` of the FRF's energy at its resonance (modal_dominance) is a
-    numerical pole of the fit, dropped: on the gearbox's lowest sub-band (1.8-38 Hz, the
-    rigid-body mass line and no structural mode) such poles came and went at 10-38 Hz with
-    a dominance below 0.003, the structural modes above 0.95. Sub-bands whose core
+    numerical pole of the fit, dropped. Sub-bands whose core
     (core_lo, core_hi) is in ``skip`` are not fitted; ``band_counts`` (a dict), if given,
     receives the number of modes kept per fitted core. Returns (modes, diagram of the
     sub-band with the most modes).
     """
-    found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
-    inps = [inp] if np.ndim(inp) == 0 else list(inp)
+    found: list[Candidate] = []
+    best = (-1, StabilisationDiagram([], [], [], [], []))
+    inps: list[Any] = [inp] if np.ndim(inp) == 0 else list(cast(Sequence[int], inp))
     f_all = spectra.freqs_hz
     inb = np.flatnonzero((f_all >= band_hz[0]) & (f_all <= band_hz[1]))
     if len(inb) < 2:
@@ -469,6 +587,9 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
         last = core_hi >= band_hz[1]
         n_kept = 0
         for cand in _band_candidates(modes, lo, hi, core_lo, core_hi, last, fit=lo):
+            # on the gearbox's lowest sub-band (the rigid-body mass line, no structural mode)
+            # numerical poles came and went with a dominance below 0.003, the structural
+            # modes above 0.95
             if not cand[2].dominance < min_dominance:
                 found.append(cand)
                 n_kept += 1
@@ -476,17 +597,20 @@ def identify_frf(spectra, inp, outs, band_hz, max_order=20, min_order=4, freq_st
             band_counts[(core_lo, core_hi)] = n_kept
         if n_kept > best[0]:
             best = (n_kept, diagram)
-    found = _merge_band_modes(found)
-    return sorted(found, key=lambda m: m.freq_hz), best[1]
+    merged = _merge_band_modes(found)
+    return sorted(merged, key=lambda m: m.freq_hz), best[1]
 
 
-def _identify_frf_band(f_all, H_all, coh_all, band_hz, max_order, min_order, freq_stride,
-                       **select_kw):
-    """LSCF + LSFD on the lines of ``band_hz``: H_all (n_freq, n_out, n_in), coh_all
-    (n_freq, n_out) multiple coherences. Every input→response FRF is one column of the
+def _identify_frf_band(f_all: np.ndarray, H_all: np.ndarray, coh_all: np.ndarray,
+                       band_hz: Band, max_order: int, min_order: int, freq_stride: int,
+                       **select_kw: Any) -> tuple[list[Mode], StabilisationDiagram]:
+    """Fit LSCF + LSFD on the lines of ``band_hz``.
+
+    H_all (n_freq, n_out, n_in), coh_all (n_freq, n_out) multiple coherences. Every input→response FRF is one column of the
     common-denominator fit (all share the poles); a mode's shape over the responses is
     the dominant left singular vector of its residue matrix (n_out × n_in), the column
-    itself with one input."""
+    itself with one input.
+    """
     inb = (f_all >= band_hz[0]) & (f_all <= band_hz[1])
     sel = np.flatnonzero(inb)[::max(1, int(freq_stride))]
     if len(sel) < 2 * max_order:
@@ -511,12 +635,13 @@ def _identify_frf_band(f_all, H_all, coh_all, band_hz, max_order, min_order, fre
         for m, r, p in zip(modes, res, lam):
             shape = r if n_in == 1 else \
                 np.linalg.svd(r.reshape(n_out, n_in), full_matrices=False)[0][:, 0]
-            m.__init__(m.freq_hz, m.damping_ratio, shape, m.multiplicity, m.support)
+            Mode.__init__(m, m.freq_hz, m.damping_ratio, shape, m.multiplicity, m.support)
             m.dominance = modal_dominance(f, H, p, r)
     return modes, diagram
 
 
-def _pole_near(diagram, poles, mode):
+def _pole_near(diagram: StabilisationDiagram, poles: Sequence[np.ndarray], mode: Mode) -> Any:
+    """Return the stable pole nearest the mode's frequency, from the highest order down."""
     best, err = None, np.inf
     for q in range(len(poles) - 1, -1, -1):
         f, st = diagram.freqs_hz[q], diagram.stable[q]
@@ -529,15 +654,33 @@ def _pole_near(diagram, poles, mode):
     return best
 
 
-def modal_dominance(freqs_hz, H, lam, residues):
-    """How much of the measured FRF the mode's own term explains at its resonance:
+def modal_dominance(freqs_hz: ArrayLike, H: np.ndarray, lam: complex, residues: ArrayLike) -> float:
+    """Return how much of the measured FRF the mode's own term explains at its resonance.
+
     Σ_o |r_o/(iω−λ) + r_o*/(iω−λ*)|² / Σ_o |H_o(iω)|² over the lines within its half-power
     band ω₀(1 ± ζ) (at least the nearest line). A structural mode dominates the FRF at its
     own resonance (≈ 1, less with a close strong neighbour); a pole that only helps the
-    rational fit follow a smooth curve (a mass line, a band edge) explains little of it."""
+    rational fit follow a smooth curve (a mass line, a band edge) explains little of it.
+
+    Parameters
+    ----------
+    freqs_hz : array_like, shape (n_freq,)
+        Spectral lines (Hz).
+    H : ndarray, shape (n_freq, n_out)
+        Measured FRFs.
+    lam : complex
+        The mode's continuous-time pole (rad/s).
+    residues : array_like, shape (n_out,)
+        Its residues (lsfd_residues).
+
+    Returns
+    -------
+    float
+        The energy ratio, ≈ 1 for a structural mode, 0 when H is zero there.
+    """
     f = np.asarray(freqs_hz)
-    f0, z = poles_to_modal(np.array([lam]))
-    f0, z = float(f0[0]), float(np.clip(z[0], 1e-3, 0.2))
+    f0s, zs = poles_to_modal(np.array([lam]))
+    f0, z = float(f0s[0]), float(np.clip(zs[0], 1e-3, 0.2))
     k = np.flatnonzero(np.abs(f - f0) <= z * f0)
     if not len(k):
         k = np.array([int(np.argmin(np.abs(f - f0)))])
@@ -548,15 +691,18 @@ def modal_dominance(freqs_hz, H, lam, residues):
     return float(np.sum(np.abs(term) ** 2) / den) if den > 0 else 0.0
 
 
-def _band_candidates(modes, lo, hi, core_lo, core_hi, last, fit):
-    """(own, centrality, mode, fit) of a sub-band fit's modes worth keeping: those in its core
-    (own) and those well inside its fit (half the overlap from its edges: a mode just
+def _band_candidates(modes: list[Mode], lo: float, hi: float, core_lo: float, core_hi: float,
+                     last: bool, fit: float) -> list[Candidate]:
+    """Return (own, centrality, mode, fit) of a sub-band fit's modes worth keeping.
+
+    Those are the modes in its core (own) and those well inside its fit (half the overlap from its edges: a mode just
     below a core edge that the core's own fit missed is seen there by the neighbour).
     Centrality is the distance to the nearer fit edge, as a fraction of the fit's width in
-    log frequency: a pole near a fit edge is the least reliable. ``fit`` names the fit."""
+    log frequency: a pole near a fit edge is the least reliable. ``fit`` names the fit.
+    """
     inner = (lo + 0.5 * (core_lo - lo), hi - 0.5 * (hi - core_hi))
     width = np.log(hi / lo) if lo > 0 else 1.0
-    out = []
+    out: list[Candidate] = []
     for m in modes:
         f = m.freq_hz
         own = core_lo <= f < core_hi or (last and f == core_hi)
@@ -566,33 +712,37 @@ def _band_candidates(modes, lo, hi, core_lo, core_hi, last, fit):
     return out
 
 
-def _merge_band_modes(cands, distinct_mac=0.9):
-    """One estimate per mode from overlapping sub-band fits: two estimates within a
+def _merge_band_modes(cands: list[Candidate], distinct_mac: float = 0.9) -> list[Mode]:
+    """Keep one estimate per mode from overlapping sub-band fits.
+
+    Two estimates within a
     half-power bandwidth (2ζ of the more damped, at least 1 %) are one mode, unless one
     fit found both with shapes that differ (MAC < ``distinct_mac``): its clustering had
     already told two close modes apart (two 2 %-damped modes 2 % apart share most of their
     bandwidth), and only the fits' overlap makes two estimates of one mode. The estimate
     kept is the one stable over the most model orders (a physical pole persists with the
     order; a pole distorted by a fit's edge does less), then the one in its own core,
-    then the most central. Sorted by frequency."""
-    def zeta(m):
+    then the most central. Sorted by frequency.
+    """
+    def zeta(m: Mode) -> float:
         return min(max(m.damping_ratio, 0.0), 0.05) if np.isfinite(m.damping_ratio) else 0.0
 
-    def one_mode(m, fit, k, kfit):
+    def one_mode(m: Mode, fit: float, k: Mode, kfit: float) -> bool:
         if abs(m.freq_hz - k.freq_hz) > max(0.01, 2.0 * max(zeta(m), zeta(k))) * k.freq_hz:
             return False
         told_apart = (fit == kfit and m.shape.size and m.shape.size == k.shape.size
                       and mac(m.shape, k.shape) < distinct_mac)
         return not told_apart
-    kept = []
+    kept: list[tuple[Mode, float]] = []
     for own, c, m, fit in sorted(cands, key=lambda x: (-x[2].support, not x[0], -x[1])):
         if not any(one_mode(m, fit, k, kfit) for k, kfit in kept):
             kept.append((m, fit))
     return sorted((m for m, _ in kept), key=lambda m: m.freq_hz)
 
 
-def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
-    """Largest integer D with nperseg % (2D) == 0 and fs/(2D) ≥ margin·f_hi."""
+def choose_decimation(nperseg: int, sample_rate_hz: float, f_hi_hz: float,
+                      margin: float = 1.25) -> int:
+    """Return the largest integer D with nperseg % (2D) == 0 and fs/(2D) ≥ margin·f_hi."""
     best = 1
     for d in range(1, nperseg // 2 + 1):
         if nperseg % (2 * d) == 0 and sample_rate_hz / (2 * d) >= margin * f_hi_hz:
@@ -600,9 +750,12 @@ def choose_decimation(nperseg, sample_rate_hz, f_hi_hz, margin=1.25):
     return best
 
 
-def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, overlap=0.5,
-              min_rows=8):
-    """Sub-bands for multi-rate SSI-cov: list of (fit_lo, fit_hi, core_lo, core_hi, D, rows).
+def ssi_bands(band_hz: Band, sample_rate_hz: float, nfft: int, max_lag: int, block_rows: int,
+              ratio: float = 4.0, overlap: float = 0.5, min_rows: int = 8
+              ) -> list[tuple[float, float, float, float, int, int]]:
+    """Return the sub-bands for multi-rate SSI-cov: (fit_lo, fit_hi, core_lo, core_hi, D, rows).
+
+    Frequencies in Hz, D the decimation, rows the block rows.
 
     Cores are walked down from the top of ``band_hz``, each at most ``ratio`` wide
     (top/bottom); each fit reaches ``overlap`` of the core beyond its edges. A core is
@@ -611,9 +764,11 @@ def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, ove
     exp(λ·D/fs) sits away from z = 1, where the shift-invariance estimate is poorly
     conditioned) and the modes above the fit are filtered out; the block rows are cut to
     keep every lag 2·rows·D within ``max_lag`` samples (the correlation estimate's
-    reliable lags), D is lowered when that would leave fewer than ``min_rows``."""
+    reliable lags), D is lowered when that would leave fewer than ``min_rows``.
+    """
     lo, hi = float(band_hz[0]), float(band_hz[1])
-    out, core_hi = [], hi
+    out: list[tuple[float, float, float, float, int, int]] = []
+    core_hi = hi
     while True:
         core_lo = max(lo, core_hi / ratio)
         if core_hi / core_lo < 1.5 and core_lo > lo:   # no sliver at the bottom
@@ -629,22 +784,24 @@ def ssi_bands(band_hz, sample_rate_hz, nfft, max_lag, block_rows, ratio=4.0, ove
         core_hi = core_lo
 
 
-def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=4,
-                 ratio=16.0, min_fraction=0.6, **select_kw):
-    """Output-only modes from a CrossSpectra window: SSI-cov on correlations decimated to
-    just above each sub-band (ssi_bands; an ideal low-pass in the spectrum), one estimate
+def identify_ssi(spectra: 'CrossSpectra', outs: Iterable[int], band_hz: Band,
+                 block_rows: int = 24, max_order: int = 40, min_order: int = 4,
+                 ratio: float = 16.0, min_fraction: float = 0.6,
+                 **select_kw: Any) -> tuple[list[Mode], StabilisationDiagram]:
+    """Identify output-only modes from a CrossSpectra window by SSI-cov.
+
+    SSI-cov runs on correlations decimated to just above each sub-band (ssi_bands; an ideal low-pass in the spectrum), one estimate
     per mode from the overlapping fits (_merge_band_modes). A mode must be stable in
     ``min_fraction`` of the orders (select_modes): the orders run to 40 whatever the
-    channel count, far above twice the modes of a sub-band, and noise poles that stay
-    stable over 40-60 % of them came and went beside the modes of scipy chains at
-    100 Hz and 1 kHz (taken as splits of a baseline mode: false WARNs); the structural
-    modes of those chains and of pyOMA2's example stay stable over more than 60 %. Returns (modes, diagram of the sub-band with
-    the most modes)."""
+    channel count, far above twice the modes of a sub-band, where noise poles stay stable
+    over part of them. Returns (modes, diagram of the sub-band with the most modes).
+    """
     outs = list(outs)
     # reliable lags: where the data window's lag taper is still >= 1/2 (boxcar segments:
     # half the segment), at most the stored spectrum's resolution allows
     max_lag = int(np.count_nonzero(spectra.lag_window >= 0.5))
-    found, best = [], (-1, StabilisationDiagram([], [], [], [], []))
+    found: list[Candidate] = []
+    best = (-1, StabilisationDiagram([], [], [], [], []))
     bands = ssi_bands(band_hz, spectra.sample_rate_hz, spectra.nfft, max_lag, block_rows,
                       ratio)
     for k, (lo, hi, core_lo, core_hi, d, rows) in enumerate(bands):
@@ -656,6 +813,9 @@ def identify_ssi(spectra, outs, band_hz, block_rows=24, max_order=40, min_order=
         res = ssi_cov_poles(R, dt, rows, orders)
         diagram = stabilise(orders[:len(res)], [r[0] for r in res], [r[1] for r in res],
                             band_hz=(lo, hi))
+        # min_fraction 0.6: noise poles stable over 40-60 % of the orders came and went beside
+        # the modes of scipy chains at 100 Hz and 1 kHz (false WARNs as splits of a baseline
+        # mode); those chains' and pyOMA2's example's modes stay stable over more than 60 %
         cands = _band_candidates(select_modes(diagram, min_fraction=min_fraction, **select_kw),
                                  lo, hi, core_lo, core_hi, k == 0, fit=k)
         found += cands

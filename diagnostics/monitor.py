@@ -30,6 +30,7 @@ import collections
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -185,8 +186,10 @@ SURVEY_PATIENCE = 3        # window_auto: the survey's verdict is awaited for th
 #                            times the stream it needs, then the window given is kept
 
 
-def derive_settings(sample_rate_hz, window_s, n_responses, method='ssi', overlap=0.5,
-                    given=None):
+def derive_settings(sample_rate_hz: float, window_s: float, n_responses: int,
+                    method: str = 'ssi', overlap: float = 0.5,
+                    given: dict[str, Any] | None = None
+                    ) -> tuple[dict[str, Any], tuple[str, ...]]:
     """The one rule that configures the analysis from the stream.
 
     With fs the measured sample rate and W the analysis window (s):
@@ -590,7 +593,7 @@ class ModalMonitor:
         if self.survey is not None:
             self.survey.drop_pending()
 
-    def gap(self):
+    def gap(self) -> None:
         """The stream skipped samples: only the partial segment is lost, windows go on
         (after the hop_phase's part of a hop: monitors that lost the same block keep their
         phases apart)."""
@@ -602,7 +605,8 @@ class ModalMonitor:
         self._fit_next = True      # the first hop after a gap reports a fitted window
 
     # -- data -----------------------------------------------------------------------------
-    def add(self, block, t_first_s=None, missing=None):
+    def add(self, block: np.ndarray, t_first_s: float | None = None,
+            missing: np.ndarray | None = None) -> list['WindowResult']:
         """Append samples (n, n_channels); ``t_first_s`` is the first sample's time (s;
         default: continuous with the previous block); ``missing`` (n_channels,): samples
         of each channel dropped as NaN/inf just before this block (sensor health counts

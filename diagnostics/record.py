@@ -15,14 +15,14 @@ refuse the record nor a change of rate:
   silent or constant channel) judge the same data the same way offline and live.
 """
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from diagnostics.stream import block_rate_hz, gap_free_pieces
 
 if TYPE_CHECKING:
-    from diagnostics.monitor import ModalMonitor
+    from diagnostics.monitor import ModalMonitor, WindowResult
 
 
 @dataclass
@@ -33,14 +33,16 @@ class Missing:
     ``rows_dropped``: rows present but with a NaN/inf time or every used channel NaN/inf
     (a NaN/inf in some channels only is a gap of those channels, the row is kept);
     ``channels``: name -> (missing samples: absent or non-finite, % of expected, gaps:
-    runs of consecutive missing samples)."""
+    runs of consecutive missing samples).
+    """
+
     sample_rate_hz: float
     expected_samples: int
     rows_dropped: int
-    channels: dict = field(default_factory=dict)
+    channels: dict[str, tuple[int, float, int]] = field(default_factory=dict)
 
     def any(self) -> bool:
-        """True if any channel misses a sample."""
+        """Tell whether any channel misses a sample."""
         return any(n for n, _, _ in self.channels.values())
 
     def line(self) -> str:
@@ -53,7 +55,7 @@ class Missing:
                 f' of {self.expected_samples} (each a gap of its channel only); '
                 f'{self.rows_dropped} row(s) without a finite time or sample dropped')
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """JSON-ready: the rate, the counts and every channel's samples, % and gaps."""
         return {'sample_rate_hz': self.sample_rate_hz,
                 'expected_samples': self.expected_samples,
@@ -62,7 +64,7 @@ class Missing:
                              for c, (n, p, g) in self.channels.items()}}
 
 
-def record_rate_hz(t: np.ndarray) -> tuple:
+def record_rate_hz(t: np.ndarray) -> tuple[float, np.ndarray]:
     """Sample rate of a record with gaps and each sample's step index on its grid.
 
     Parameters
@@ -84,15 +86,16 @@ def record_rate_hz(t: np.ndarray) -> tuple:
 
 
 def _gaps(present: np.ndarray, last: int) -> int:
-    """Runs of missing indices in 0..last, ``present`` the sorted indices present."""
+    """Count the runs of missing indices in 0..last, ``present`` the sorted indices present."""
     if not len(present):
         return 1
     return int(np.count_nonzero(np.diff(present) > 1) + (present[0] > 0)
                + (present[-1] < last))
 
 
-def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
-    """Rows to analyse of a record, its rate and what it misses.
+def condition_record(t: np.ndarray, values: np.ndarray,
+                     names: list[str]) -> tuple[np.ndarray, Missing]:
+    """Return the rows to analyse of a record, its rate and what it misses.
 
     Parameters
     ----------
@@ -115,7 +118,7 @@ def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
     rate, k = record_rate_hz(tt)
     finite = np.isfinite(values[timed])
     expected = int(k[-1]) + 1
-    channels = {}
+    channels: dict[str, tuple[int, float, int]] = {}
     for c, name in enumerate(names):
         present = k[finite[:, c]]
         n = expected - len(present)
@@ -126,13 +129,19 @@ def condition_record(t: np.ndarray, values: np.ndarray, names: list) -> tuple:
 
 
 def dropped_before(values: np.ndarray, keep: np.ndarray) -> np.ndarray:
-    """Per kept row, the NaN/inf samples of each channel in the rows dropped since the
-    previous kept row: (kept rows, channels) int, what sensor health counts as missing.
+    """Count, per kept row, the NaN/inf samples of each channel dropped since the previous one.
+
+    The rows counted are those dropped since the previous kept row: what sensor health
+    counts as missing.
 
     Parameters
     ----------
     values : (n, c) the used channels' samples, as given to condition_record.
     keep : (n,) bool, condition_record's rows to analyse.
+
+    Returns
+    -------
+    (kept rows, c) int counts.
     """
     bad = ~np.isfinite(values) & ~keep[:, None]
     total = np.cumsum(bad, axis=0)
@@ -141,7 +150,7 @@ def dropped_before(values: np.ndarray, keep: np.ndarray) -> np.ndarray:
 
 
 def feed_record(monitor: 'ModalMonitor', t: np.ndarray, data: np.ndarray,
-                block_id: np.ndarray, missing: np.ndarray = None) -> list:
+                block_id: np.ndarray, missing: np.ndarray | None = None) -> list['WindowResult']:
     """Feed kept rows to ``monitor`` (a ModalMonitor) block by block, as the node is fed.
 
     Parameters
@@ -162,7 +171,7 @@ def feed_record(monitor: 'ModalMonitor', t: np.ndarray, data: np.ndarray,
     gap_starts = {a for a, _ in gap_free_pieces(t)[1:]}
     cuts = sorted({0, len(t)} | gap_starts | set((np.flatnonzero(np.diff(block_id)) + 1)
                                                  .tolist()))
-    results = []
+    results: list['WindowResult'] = []
     for a, b in zip(cuts[:-1], cuts[1:]):
         if a in gap_starts:
             monitor.gap()

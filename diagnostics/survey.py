@@ -13,7 +13,9 @@ peaking there means the channels see two shapes: a close pair.
 ``coverage`` compares the peaks with a monitor's band and says, per peak left out, why
 and what window would track it (derive_settings' own rule).
 """
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import fft as sp_fft
@@ -44,17 +46,22 @@ WINDOW_STEP_S = 0.5        # resolution of the window a peak needs (s)
 
 @dataclass
 class SurveyPeak:
-    """A peak of the first singular value: ``freq_hz`` (Hz, its line's or group's mean),
-    ``prominence_db`` (dB above the local median floor) and ``close_pair`` (the second
-    singular value peaks there too: two shapes)."""
+    """A peak of the first singular value.
+
+    ``freq_hz`` (Hz, its line's or group's mean), ``prominence_db`` (dB above the local
+    median floor) and ``close_pair`` (the second singular value peaks there too: two
+    shapes).
+    """
+
     freq_hz: float
     prominence_db: float
     close_pair: bool
 
 
 class SpectralSurvey:
-    """Accumulates the cross-spectral density matrix of ``n_channels`` responses over the
-    stream (Hann segments, 50 % overlap) and picks its peaks.
+    """Accumulates the cross-spectral density matrix of ``n_channels`` responses, picks its peaks.
+
+    The matrix is averaged over the stream (Hann segments, 50 % overlap).
 
     Parameters
     ----------
@@ -65,7 +72,7 @@ class SpectralSurvey:
     """
 
     def __init__(self, n_channels: int, sample_rate_hz: float,
-                 segment_s: float = SURVEY_SEGMENT_S):
+                 segment_s: float = SURVEY_SEGMENT_S) -> None:
         self.sample_rate_hz = fs = float(sample_rate_hz)
         self.n_channels = int(n_channels)
         want = max(64.0, fs * float(segment_s))
@@ -86,9 +93,9 @@ class SpectralSurvey:
         # monitors pays: groups, not lines)
         self.G = np.zeros((len(self._starts), self.n_channels, self.n_channels), np.complex64)
         self.n_segments = 0
-        self._peaks: tuple[int, list] = (0, [])     # (segments, peaks picked from them)
+        self._peaks: tuple[int, list[SurveyPeak]] = (0, [])     # (segments, peaks picked from them)
         self.skipped_segments = 0     # non-finite or overflowing segments, left out
-        self._pending: list = []   # blocks not yet in a segment (joined once one is whole:
+        self._pending: list[np.ndarray] = []   # blocks not yet in a segment (joined once one is whole:
         self._n_pending = 0        # a node's 0.02 s blocks would recopy the rest each time)
         self._skip = 0             # samples still to pass over between thinned segments
 
@@ -156,35 +163,46 @@ class SpectralSurvey:
         self._n_pending = len(data) - pos
 
     def drop_pending(self) -> None:
-        """A gap: the partial segment is dropped, the accumulated spectra are kept."""
+        """Note a gap: the partial segment is dropped, the accumulated spectra are kept."""
         self._pending, self._n_pending, self._skip = [], 0, 0
 
     def singular_values(self) -> np.ndarray:
-        """(groups, n_channels) singular values of the channel-normalised CSD matrix
-        averaged over each group of lines (``group_freqs_hz``), largest first (each
-        channel scaled to unit total power: units differ)."""
+        """Return the singular values of the channel-normalised CSD matrix, largest first.
+
+        The matrix is averaged over each group of lines (``group_freqs_hz``), each channel
+        scaled to unit total power (units differ).
+
+        Returns
+        -------
+        ndarray, shape (groups, n_channels)
+            Singular values (dimensionless) per group of lines.
+        """
         G = self.G.astype(np.complex128)
         power = np.real(np.einsum('fii->i', G))
         scale = 1.0 / np.sqrt(np.where(power > 0, power, 1.0))
         G = G * scale[None, :, None] * scale[None, None, :]
-        return np.clip(np.linalg.eigvalsh(G)[:, ::-1], 0.0, None)
+        sv: np.ndarray = np.clip(np.linalg.eigvalsh(G)[:, ::-1], 0.0, None)
+        return sv
 
-    def peaks(self) -> list:
-        """The SurveyPeaks, lowest first ([] before any segment); picked again at each
-        new segment up to the verdict, then once the segments grew by REPICK_GROWTH."""
+    def peaks(self) -> list[SurveyPeak]:
+        """Return the SurveyPeaks, lowest first ([] before any segment).
+
+        They are picked again at each new segment up to the verdict, then once the
+        segments grew by REPICK_GROWTH.
+        """
         n, last = self.n_segments, self._peaks[0]
         if n != last and (n <= SURVEY_SEGMENTS or n >= REPICK_GROWTH * last):
             self._peaks = (self.n_segments, self._pick() if self.n_segments else [])
         return list(self._peaks[1])
 
-    def _pick(self):
+    def _pick(self) -> list[SurveyPeak]:
         s = self.singular_values()
         gf = self.group_freqs_hz
         tiny = 1e-30 + 1e-12 * float(np.max(s[:, 0]))
         db = 10.0 * np.log10(s + tiny)
 
-        def prominent(col):
-            out = {}
+        def prominent(col: int) -> dict[int, float]:
+            out: dict[int, float] = {}
             # topographic prominence first: the estimator's ripple on a resonance's top
             # (a few dB with few segments) makes local maxima that are not peaks
             for k in signal.find_peaks(db[:, col], prominence=RIPPLE_DB)[0]:
@@ -197,7 +215,7 @@ class SpectralSurvey:
             return out
         first = prominent(0)
         second = prominent(1) if s.shape[1] > 1 else {}
-        out = []
+        out: list[SurveyPeak] = []
         for k in sorted(first):
             if k < MIN_LINES:
                 continue
@@ -208,16 +226,19 @@ class SpectralSurvey:
 
 @dataclass
 class CoverageGap:
-    """A surveyed peak the monitor does not track: ``peak``; ``excluded`` (the user's band
-    leaves it out on purpose: said, at OK); ``window_needed_s`` (s, the shortest window
-    whose derived band tracks it; nan when none within the cap or the band is given);
-    ``message`` in words."""
+    """A surveyed peak the monitor does not track.
+
+    ``peak``; ``excluded`` (the user's band leaves it out on purpose: said, at OK);
+    ``window_needed_s`` (s, the shortest window whose derived band tracks it; nan when
+    none within the cap or the band is given); ``message`` in words.
+    """
+
     peak: SurveyPeak
     excluded: bool
     window_needed_s: float
     message: str
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """For ``cm_sim analyze --json`` (nan as None)."""
         w = self.window_needed_s
         return {'freq_hz': self.peak.freq_hz, 'prominence_db': self.peak.prominence_db,
@@ -227,26 +248,29 @@ class CoverageGap:
 
 
 def window_needed_s(freq_hz: float, sample_rate_hz: float, n_responses: int,
-                    method: str = 'ssi', overlap: float = 0.5, given: dict | None = None,
+                    method: str = 'ssi', overlap: float = 0.5, given: dict[str, Any] | None = None,
                     cap_s: float = 120.0) -> float:
-    """The shortest window (s, a multiple of WINDOW_STEP_S, at most ``cap_s``) whose band,
-    derived by monitor.derive_settings (3 lines of its segment, 10 cycles per window),
-    starts at or below ``freq_hz`` / COVER_MARGIN and that holds COVER_CYCLES cycles of
-    it; nan when no window up to ``cap_s`` does (e.g. ``given`` fixes nperseg)."""
+    """Return the shortest window (s) whose derived band tracks a mode at ``freq_hz`` (Hz).
+
+    The window is a multiple of WINDOW_STEP_S, at most ``cap_s``; its band, derived by
+    monitor.derive_settings (3 lines of its segment, 10 cycles per window), starts at or
+    below ``freq_hz`` / COVER_MARGIN and it holds COVER_CYCLES cycles of it; nan when no
+    window up to ``cap_s`` does (e.g. ``given`` fixes nperseg).
+    """
     from diagnostics.monitor import derive_settings
     given = {k: v for k, v in (given or {}).items() if k != 'band_hz'}
     w = WINDOW_STEP_S * np.ceil(COVER_CYCLES / freq_hz / WINDOW_STEP_S)
     while w <= cap_s + 1e-9:
         values, _ = derive_settings(sample_rate_hz, w, n_responses, method, overlap, given)
         if values['band_hz'][0] <= freq_hz / COVER_MARGIN:
-            return w
+            return float(w)
         w += WINDOW_STEP_S
     return float('nan')
 
 
-def coverage(peaks: list, band_hz: tuple, band_given: bool, window_s: float,
-             needed) -> list:
-    """The CoverageGaps of ``peaks`` against the monitor's ``band_hz`` (Hz).
+def coverage(peaks: list[SurveyPeak], band_hz: tuple[float, float], band_given: bool,
+             window_s: float, needed: Callable[[float], float]) -> list[CoverageGap]:
+    """Return the CoverageGaps of ``peaks`` against the monitor's ``band_hz`` (Hz).
 
     Parameters
     ----------
@@ -257,7 +281,7 @@ def coverage(peaks: list, band_hz: tuple, band_given: bool, window_s: float,
     needed : callable freq_hz -> window_needed_s for this stream (nan if none).
     """
     lo, hi = band_hz
-    gaps = []
+    gaps: list[CoverageGap] = []
     for p in peaks:
         f = p.freq_hz
         if lo <= f <= hi:
@@ -279,6 +303,6 @@ def coverage(peaks: list, band_hz: tuple, band_given: bool, window_s: float,
     return gaps
 
 
-def coverage_words(gaps: list) -> str:
-    """One line naming every gap ('' when none)."""
+def coverage_words(gaps: list[CoverageGap]) -> str:
+    """Return one line naming every gap ('' when none)."""
     return '; '.join(g.message for g in gaps)

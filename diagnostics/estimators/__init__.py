@@ -1,5 +1,8 @@
-"""Modal identification methods behind one interface (base.ModalEstimator), by name
-(registry). A new method is one file here and one ``register`` line below."""
+"""Modal identification methods behind one interface (base.ModalEstimator), by name.
+
+The registry holds them by name. A new method is one file here and one ``register`` line
+below.
+"""
 from diagnostics.estimators.base import (Band, EstimatorSettings, InputChannels,
                                          ModalEstimator, SpectraLayout)
 from diagnostics.estimators.lscf import LscfEstimator

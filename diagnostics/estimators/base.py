@@ -20,30 +20,39 @@ Band = tuple[float, float]
 
 
 class EstimatorSettings(Protocol):
-    """The monitor's settings a method reads (diagnostics.monitor.MonitorConfig once its
-    derived settings are filled in). A method needing a new setting adds it here and to
-    MonitorConfig."""
+    """The monitor's settings a method reads.
+
+    They are diagnostics.monitor.MonitorConfig's once its derived settings are filled in.
+    A method needing a new setting adds it here and to MonitorConfig.
+    """
 
     @property
-    def sample_rate_hz(self) -> float: ...
+    def sample_rate_hz(self) -> float:
+        """The stream's sample rate (Hz)."""
 
     @property
-    def nperseg(self) -> int: ...
+    def nperseg(self) -> int:
+        """Samples per Welch segment."""
 
     @property
-    def overlap(self) -> float: ...
+    def overlap(self) -> float:
+        """Fraction of a segment shared with the next."""
 
     @property
-    def band_hz(self) -> Band: ...
+    def band_hz(self) -> Band:
+        """(low, high) band fitted (Hz)."""
 
     @property
-    def lscf_max_order(self) -> int: ...
+    def lscf_max_order(self) -> int:
+        """Highest LSCF model order."""
 
     @property
-    def ssi_max_order(self) -> int: ...
+    def ssi_max_order(self) -> int:
+        """Highest SSI model order."""
 
     @property
-    def ssi_block_rows(self) -> int: ...
+    def ssi_block_rows(self) -> int:
+        """SSI block rows (lags) of the Hankel matrix."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,7 @@ class SpectraLayout:
     max_frequency_hz : float
         Highest spectral line kept (Hz).
     """
+
     segment: int
     overlap: float
     window: str
@@ -91,6 +101,7 @@ class ModalEstimator(ABC):
         Its spectra are needed on the lines of the fitted band only (FRFs), not on all
         lines up to the stored top (correlations).
     """
+
     name: ClassVar[str]
     needs_input: ClassVar[bool] = False
     band_lines_only: ClassVar[bool] = False
@@ -100,25 +111,32 @@ class ModalEstimator(ABC):
         self.inp = inp
 
     def layout(self) -> SpectraLayout:
-        """Segments for this method: by default Welch's, Hann-windowed ``nperseg`` samples
-        at the configured overlap, lines up to the band's top."""
+        """Return the segments for this method.
+
+        By default Welch's: Hann-windowed ``nperseg`` samples at the configured overlap,
+        lines up to the band's top.
+        """
         s = self.settings
         return SpectraLayout(s.nperseg, s.overlap, 'hann', s.nperseg, s.band_hz[1])
 
     def short_band(self, band_hz: Band, tracked_hz: Sequence[float], gate: float) -> Band:
-        """The band (Hz) the short window is fitted on, given the tracked modes'
-        frequencies ``tracked_hz`` (Hz) and the tracker's relative ``gate``: by default
-        the whole ``band_hz``."""
+        """Return the band (Hz) the short window is fitted on.
+
+        Given the tracked modes' frequencies ``tracked_hz`` (Hz) and the tracker's relative
+        ``gate``; by default the whole ``band_hz``.
+        """
         return band_hz
 
     def restart(self) -> None:
-        """The data restarted (a change, a new baseline, a new stream): forget what was
-        learnt about earlier windows. Nothing to forget by default."""
+        """Forget what was learnt about earlier windows: the data restarted.
+
+        A change, a new baseline or a new stream restarts it. Nothing to forget by default.
+        """
 
     @abstractmethod
     def fit(self, spectra: CrossSpectra, outs: list[int], band_hz: Band, long_window: bool,
             kept_hz: Sequence[float]) -> list[Mode]:
-        """The modes of one window.
+        """Identify the modes of one window.
 
         Parameters
         ----------

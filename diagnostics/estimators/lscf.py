@@ -20,7 +20,9 @@ EMPTY_BAND_FITS = 3
 class LscfEstimator(ModalEstimator):
     """Common-denominator LSCF on the H1 FRFs input(s) → responses, in sub-bands.
 
-    The long window's fits remember which sub-bands held no mode (``restart`` forgets)."""
+    The long window's fits remember which sub-bands held no mode (``restart`` forgets).
+    """
+
     name = 'frf'
     needs_input = True
     band_lines_only = True
@@ -31,11 +33,14 @@ class LscfEstimator(ModalEstimator):
         #                                                      row, hops since a fit)
 
     def restart(self) -> None:
+        """Forget which sub-bands held no mode."""
         self._empty_bands = {}
 
     def short_band(self, band_hz: Band, tracked_hz: Sequence[float], gate: float) -> Band:
-        """The part of ``band_hz`` around the tracked modes (within 1.5 gates of them):
-        the short window only serves to compare with them."""
+        """Return the part of ``band_hz`` around the tracked modes (within 1.5 gates of them).
+
+        The short window only serves to compare with them.
+        """
         if not tracked_hz:
             return band_hz
         return (max(band_hz[0], min(tracked_hz) * (1 - 1.5 * gate)),
@@ -43,7 +48,9 @@ class LscfEstimator(ModalEstimator):
 
     def fit(self, spectra: CrossSpectra, outs: list[int], band_hz: Band, long_window: bool,
             kept_hz: Sequence[float]) -> list[Mode]:
+        """Identify the modes of one window by LSCF on the FRFs (see ModalEstimator.fit)."""
         order = self.settings.lscf_max_order
+        assert self.inp is not None   # needs_input: refused on an output-only stream
         if not long_window:
             return identify_frf(spectra, self.inp, outs, band_hz, max_order=order)[0]
         # empty sub-bands of the long window: refitted every EMPTY_BAND_REFIT_HOPS fits

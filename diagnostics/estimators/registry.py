@@ -29,20 +29,23 @@ def unregister(name: str) -> None:
 
 
 def method_names() -> tuple[str, ...]:
-    """The registered methods' names, in registration order."""
+    """Return the registered methods' names, in registration order."""
     return tuple(_REGISTRY)
 
 
 def needs_input(method: str) -> bool:
-    """Whether the method named ``method`` needs a measured input (False for 'auto' and
-    for an unknown name, which resolve_method refuses)."""
+    """Tell whether the method named ``method`` needs a measured input.
+
+    False for 'auto' and for an unknown name, which resolve_method refuses.
+    """
     cls = _REGISTRY.get(method)
     return cls is not None and cls.needs_input
 
 
 def resolve_method(method: str, has_input: bool) -> type[ModalEstimator]:
-    """The estimator class the setting ``method`` names on a stream with or without a
-    measured input ('auto': WITH_INPUT or OUTPUT_ONLY).
+    """Return the estimator class the setting ``method`` names.
+
+    On a stream with or without a measured input ('auto': WITH_INPUT or OUTPUT_ONLY).
 
     Raises
     ------
