@@ -1,5 +1,7 @@
-"""Helpers every node of the package shares: parameters, bad-input accounting,
-paced simulation loop with /clock, and a main() with clean shutdown.
+"""Helpers every node of the package shares.
+
+Parameters, bad-input accounting, paced simulation loop with /clock, and a main() with
+clean shutdown.
 
 Kept small and ROS-idiomatic (after ros2/examples and ros2/demos).
 """
@@ -8,28 +10,35 @@ import heapq
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, TransitionCallbackReturn
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import (LifecycleNode, LifecyclePublisher, LifecycleState,
+                            TransitionCallbackReturn)
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
+from rclpy.utilities import ok as rclpy_ok, try_shutdown as rclpy_try_shutdown
 from rosgraph_msgs.msg import Clock
 
 from cm_base.messages import make_status, seconds_to_time
 from cm_base.rclpy_compat import RCLError, answer_invalid_transitions, drop_qos_event_handlers
-from cm_base.params import ParameterError, token_matches
-from cm_base.status import AuditLog, AuditTask, Level, Status, merge_tasks, status_name_of
+from cm_base.params import Param, ParameterError, ParameterTable, token_matches
+from cm_base.status import (AuditLog, AuditTask, Level, Status, Task, merge_tasks,
+                            status_name_of)
 from cm_base.rosenv import prepare_ros_environment
 from cm_base.workers import SharedWorker
 
@@ -41,9 +50,12 @@ WHY_CONFIGURE = ('applied at configure: change it while the node is unconfigured
                  '(deactivate, cleanup), or restart it with -p')
 
 
-def descriptor(p):
-    """The ParameterDescriptor of one table entry: its text with the unit, its range (which
-    ``ros2 param describe`` shows and ``ros2 param set`` enforces), its choices."""
+def descriptor(p: Param) -> ParameterDescriptor:
+    """Return the ParameterDescriptor of one table entry.
+
+    Its text with the unit, its range (which ``ros2 param describe`` shows and
+    ``ros2 param set`` enforces), its choices.
+    """
     text = p.description + (f' [{p.unit}]' if p.unit else '')
     d = ParameterDescriptor(description=text, read_only=p.apply == 'fixed')
     if p.choices:
@@ -83,14 +95,18 @@ class NodeParameters:
     node's audit (ManagedNode.audit).
     """
 
-    def __init__(self, node, table, initial=None, check_change=None, apply=None,
-                 configured=lambda: True, commands=None):
+    def __init__(self, node: 'ManagedNode', table: ParameterTable,
+                 initial: Mapping[str, Any] | None = None,
+                 check_change: Callable[[Any, list[str]], None] | None = None,
+                 apply: Callable[[list[str], Any], None] | None = None,
+                 configured: Callable[[], bool] = lambda: True,
+                 commands: Mapping[str, Callable[[str], None]] | None = None) -> None:
         self.node, self.table = node, table
         self._check_change, self._apply, self._configured = check_change, apply, configured
         self._commands = dict(commands or {})
         assert set(self._commands) == {p.name for p in table if p.command}, table.node
-        self.values = {}
-        self._typed = None                   # (values, their typed configuration)
+        self.values: dict[str, Any] = {}
+        self._typed: tuple[dict[str, Any], Any] | None = None   # (values, their typed config)
         for p in table:
             default = (initial or {}).get(p.name, p.default)
             if callable(default):   # computed from the values declared before it
@@ -109,24 +125,28 @@ class NodeParameters:
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str) -> Any:
+        """Return the accepted value of ``name``."""
         return self.values[name]
 
-    def config(self):
-        """The accepted values as the table's typed configuration (ValueError: the core's
-        reason, e.g. for start values only configure checks)."""
+    def config(self) -> Any:
+        """Return the accepted values as the table's typed configuration.
+
+        ValueError: the core's reason, e.g. for start values only configure checks.
+        """
         typed = self._typed
         if typed is None or typed[0] is not self.values:
+            assert self.table.config is not None   # only tables with a config have one
             typed = self._typed = (self.values, self.table.config(self.values))
         return typed[1]
 
     @property
-    def locked(self):
+    def locked(self) -> bool | None:
         """Whether guarded changes need the token (None: the node has no lock)."""
         return bool(self.values['lock_detection']) if self.table.lockable else None
 
-    def _pre_set(self, params):
-        token, requested, out = '', [], []
+    def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
+        token, requested, out = '', list[str](), list[Parameter]()
         for p in params:
             entry = self.table[p.name] if p.name in self.table else None
             if entry is not None and p.name == 'unlock_token':
@@ -140,15 +160,17 @@ class NodeParameters:
         self._call.token, self._call.requested = token, requested
         return out
 
-    def _changed(self, mine):
-        """The guarded names this set changes (a command requested counts; a value set to
-        what it is does not)."""
+    def _changed(self, mine: list[Parameter]) -> list[str]:
+        """Return the guarded names this set changes.
+
+        A command requested counts; a value set to what it is does not.
+        """
         requested = getattr(self._call, 'requested', [])
         return [p.name for p in mine if self.table[p.name].guarded
                 and (p.name in requested if self.table[p.name].command
                      else not _same(p.value, self.values[p.name]))]
 
-    def _on_set(self, params):
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         mine = [p for p in params if p.name in self.table]
         if not mine:
             return SetParametersResult(successful=True)
@@ -176,11 +198,11 @@ class NodeParameters:
         self._call.config = typed       # post-set takes this one: built and checked once
         return SetParametersResult(successful=True)
 
-    def _refused(self, reason):
+    def _refused(self, reason: str) -> SetParametersResult:
         self._call.__dict__.clear()       # the call ends here (ManagedNode audits the refusal)
         return refuse(reason)
 
-    def _post_set(self, params):
+    def _post_set(self, params: list[Parameter]) -> None:
         names = [p.name for p in params if p.name in self.table and p.name != 'unlock_token']
         if not names:
             return
@@ -207,8 +229,8 @@ class NodeParameters:
                                                     else ''))
 
 
-def _same(a, b):
-    """Equal parameter values (arrays compared element by element)."""
+def _same(a: Any, b: Any) -> bool:
+    """Tell whether two parameter values are equal (arrays compared element by element)."""
     if a is None or b is None:          # an unset array
         return a is b
     if isinstance(a, (str, bool, int, float)) or isinstance(b, (str, bool, int, float)):
@@ -216,8 +238,8 @@ def _same(a, b):
     return list(a) == list(b)
 
 
-def _text(value):
-    """A parameter value for the audit line: short and exact."""
+def _text(value: Any) -> str:
+    """Return a parameter value for the audit line: short and exact."""
     if value is None:
         return 'unset'
     if isinstance(value, str):
@@ -227,44 +249,52 @@ def _text(value):
     return '[' + ', '.join(f'{v:g}' for v in value) + ']'
 
 
-def refuse(reason):
-    """A SetParametersResult that refuses a change, with a reason shown by ``ros2 param set``."""
+def refuse(reason: str) -> SetParametersResult:
+    """Return a SetParametersResult that refuses a change, with a reason shown by ``ros2 param set``."""
     return SetParametersResult(successful=False, reason=reason)
 
 
-def status_name(node, what):
-    """diagnostic_updater style, unique per node instance: 'gb2/diagnostics: modal tracking'."""
+def status_name(node: Node, what: str) -> str:
+    """Return a status name, diagnostic_updater style, unique per node instance.
+
+    E.g. 'gb2/diagnostics: modal tracking'.
+    """
     return status_name_of(node.get_fully_qualified_name(), what)
 
 
-def default_hardware_id(node):
-    """The node's namespace (one machine per namespace), or its name without one."""
+def default_hardware_id(node: Node) -> str:
+    """Return the node's namespace (one machine per namespace), or its name without one."""
     return node.get_namespace().strip('/').replace('/', '_') or node.get_name()
 
 
 class Updater:
-    """diagnostic_updater's Updater for a ManagedNode: owns the period, the publishing on
-    /diagnostics (a lifecycle publisher: nothing while inactive) and the hardware_id;
-    each update runs every task (status.Task, the node's audit last) into its own status,
+    """diagnostic_updater's Updater for a ManagedNode.
+
+    It owns the period, the publishing on /diagnostics (a lifecycle publisher: nothing
+    while inactive) and the hardware_id; each update runs every task (status.Task, the node's audit last) into its own status,
     named '<ns>/<node>: <task>' so two nodes in namespaces never collide, all in one
     DiagnosticArray. ``name`` is the status of ``what``, the node's main task;
     ``summary()`` the node's overall status (status.merge_tasks).
 
     ``start(period_s)`` (at configure) publishes on a wall-clock timer; ``period_s`` None:
-    the node calls ``update(stamp)`` itself (a simulator, on its sim time)."""
+    the node calls ``update(stamp)`` itself (a simulator, on its sim time).
+    """
 
-    def __init__(self, node, what, hardware_id=None):
+    def __init__(self, node: 'ManagedNode', what: str,
+                 hardware_id: Callable[[], str] | None = None) -> None:
         self.node = node
         self.name = status_name(node, what)
         self._hardware_id = hardware_id or (lambda: default_hardware_id(node))
-        self.tasks = []
-        self._pub = None
+        self.tasks: list[Task] = []
+        self._pub: Any = None
 
-    def add(self, task):
+    def add(self, task: Task) -> Task:
+        """Add a task (run at each update, in the order added); returns it."""
         self.tasks.append(task)
         return task
 
-    def start(self, period_s=None):
+    def start(self, period_s: float | None = None) -> None:
+        """Create the /diagnostics publisher; publish every ``period_s`` (s) of wall time."""
         self._pub = self.node.own(self.node.create_lifecycle_publisher(
             DiagnosticArray, '/diagnostics', 10))
         self.node.updaters.append(self)      # for the last status at deactivate / shutdown
@@ -273,8 +303,8 @@ class Updater:
             self.node.own(self.node.create_timer(
                 period_s, self.update, clock=RosClock(clock_type=ClockType.STEADY_TIME)))
 
-    def _run(self):
-        """(task name, Status) per task, in order; the audit last (its words come last)."""
+    def _run(self) -> list[tuple[str, Status]]:
+        """Run every task: (task name, Status) per task, in order; the audit last (its words last)."""
         out = []
         for task in self.tasks + [self.node.audit_task]:
             st = Status()
@@ -282,11 +312,13 @@ class Updater:
             out.append((task.name, st))
         return out
 
-    def statuses(self, final: str = '') -> list:
-        """One DiagnosticStatus per task, now; ``final`` (e.g. 'node deactivated'): the last
-        ones before the node stops publishing, each STALE with those words and the level
-        it had."""
-        node, hw, out = self.node.get_fully_qualified_name(), self._hardware_id(), []
+    def statuses(self, final: str = '') -> list[Any]:
+        """Return one DiagnosticStatus per task, now.
+
+        ``final`` (e.g. 'node deactivated'): the last ones before the node stops
+        publishing, each STALE with those words and the level it had.
+        """
+        node, hw, out = self.node.get_fully_qualified_name(), self._hardware_id(), list[Any]()
         for name, st in self._run():
             if final:
                 was = f'{st.level.name}: {st.message}' if st.message else st.level.name
@@ -295,14 +327,18 @@ class Updater:
                                    st.values))
         return out
 
-    def summary(self):
-        """The node's overall status now (status.merge_tasks over its tasks), named after
-        the node; not published: an aggregator derives the same from the statuses."""
+    def summary(self) -> Any:
+        """Return the node's overall status now (status.merge_tasks over its tasks).
+
+        Named after the node; not published: an aggregator derives the same from the
+        statuses.
+        """
         st = merge_tasks((name, s.level, s.message, s.values) for name, s in self._run())
         return make_status(self.node.get_fully_qualified_name().strip('/'),
                            self._hardware_id(), st.level, st.message, st.values)
 
-    def update(self, stamp=None, final=''):
+    def update(self, stamp: Any = None, final: str = '') -> None:
+        """Publish every task's status, stamped ``stamp`` (a Time message; None: now)."""
         arr = DiagnosticArray(status=self.statuses(final))
         arr.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         self._pub.publish(arr)
@@ -311,8 +347,10 @@ class Updater:
 
 
 class NodeSetupError(ParameterError):
-    """A node cannot start with its parameters or resources (a bag it cannot write, ...);
-    raised to the entry point, which prints the one line and exits with code 2."""
+    """A node cannot start with its parameters or resources (a bag it cannot write, ...).
+
+    Raised to the entry point, which prints the one line and exits with code 2.
+    """
 
 
 @dataclass(frozen=True)
@@ -345,9 +383,11 @@ class ManagedNode(LifecycleNode):
     lifecycle manager (``ros2 lifecycle set``, the runner).
     """
 
-    SETUP_ERRORS = (ValueError, OSError)   # what configure_node raises to refuse, with the reason
+    # what configure_node raises to refuse, with the reason (subclasses add their own)
+    SETUP_ERRORS: tuple[type[Exception], ...] = (ValueError, OSError)
+    params: NodeParameters                 # set by each subclass's constructor
 
-    def __init__(self, name: str, resources: NodeResources | None = None, **kw) -> None:
+    def __init__(self, name: str, resources: NodeResources | None = None, **kw: Any) -> None:
         # resources: what the holding process lends (node_host's pacer, worker, QoS choice)
         self.resources = resources or NodeResources()
         super().__init__(name, **kw)
@@ -357,8 +397,8 @@ class ManagedNode(LifecycleNode):
         self.configured = False
         self.setup_error = ''
         self._autostarting = False
-        self._owned = []
-        self.updaters = []          # Updaters started at configure (their last status)
+        self._owned: list[Any] = []
+        self.updaters: list[Updater] = []   # Updaters started at configure (their last status)
         self.audit_log = AuditLog()
         self.audit_task = AuditTask(self.audit_log, lambda: self.params.locked)
         # rclpy (Jazzy wheels) lets an invalid transition (e.g. activate while unconfigured)
@@ -367,38 +407,43 @@ class ManagedNode(LifecycleNode):
             f'lifecycle transition: {" ".join(str(exc).split())}'))
 
     # -- for subclasses ----------------------------------------------------------
-    def configure_node(self, values):
+    def configure_node(self, values: dict[str, Any]) -> None:
         """Check and allocate; raise ValueError / OSError with the reason to refuse."""
 
-    def activate_node(self):
-        pass
+    def activate_node(self) -> None:
+        """Start publishing or recording (after the lifecycle publishers are enabled)."""
 
-    def deactivate_node(self):
-        pass
+    def deactivate_node(self) -> None:
+        """Pause publishing or recording."""
 
-    def release_node(self):
+    def release_node(self) -> None:
         """Stop threads and close files made by configure_node (owned entities go after)."""
 
-    def own(self, entity):
-        """Keep an entity made at configure (publisher, subscription, timer, service) to
-        destroy it at cleanup; returns it (None is ignored)."""
+    def own(self, entity: Any) -> Any:
+        """Keep an entity made at configure to destroy it at cleanup; returns it.
+
+        A publisher, subscription, timer or service; None is ignored.
+        """
         if entity is not None:
             self._owned.append(entity)
             self._quieten(entity)
         return entity
 
-    def _quieten(self, entity):
+    def _quieten(self, entity: Any) -> None:
         if not self.resources.publisher_qos_events and isinstance(entity, Publisher):
             drop_qos_event_handlers(self, entity)
 
-    def is_configured(self):
+    def is_configured(self) -> bool:
+        """Whether configure succeeded and no cleanup came since."""
         return self.configured
 
     # -- audit ------------------------------------------------------------------------
-    def audit(self, text, noted=True):
-        """An accepted state-changing act (``text``: what, old -> new): logged at WARN,
-        counted and shown in the status (status.AuditTask). The entry point's own start-up
-        transitions are logged at INFO."""
+    def audit(self, text: str, noted: bool = True) -> None:
+        """Record an accepted state-changing act (``text``: what, old -> new).
+
+        Logged at WARN, counted and shown in the status (status.AuditTask). The entry
+        point's own start-up transitions are logged at INFO.
+        """
         self.audit_log.change(text, noted)
         if self._autostarting:     # two call sites: rclpy fixes a site's severity
             self.get_logger().info(f'audit: {text}')
@@ -407,30 +452,36 @@ class ManagedNode(LifecycleNode):
 
     # every refused set, rclpy's own (range, type, read-only) included, is audited here:
     # the parameter services and in-process calls all come through these two
-    def set_parameters_atomically(self, parameter_list):
+    def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
+        """Set the parameters all at once (rclpy's); a refusal is audited."""
         result = super().set_parameters_atomically(parameter_list)
         self._audit_results(parameter_list, [result])
         return result
 
-    def set_parameters(self, parameter_list):
+    def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
+        """Set the parameters one by one (rclpy's); each refusal is audited."""
         results = super().set_parameters(parameter_list)
         self._audit_results(parameter_list, results)
         return results
 
-    def _audit_results(self, parameter_list, results):
+    def _audit_results(self, parameter_list: Sequence[Parameter],
+                       results: Iterable[SetParametersResult]) -> None:
         names = ', '.join(p.name for p in parameter_list)
         for result in results:
             if not result.successful:
                 self.audit_refused(f'parameter change ({names}): {result.reason}')
 
-    def audit_refused(self, text):
-        """A refused attempt: counted and shown in the status, logged at WARN (throttled:
-        a flood of bad requests must not flood the log; the count keeps every one)."""
+    def audit_refused(self, text: str) -> None:
+        """Record a refused attempt: counted and shown in the status, logged at WARN.
+
+        The log is throttled: a flood of bad requests must not flood the log; the count
+        keeps every one.
+        """
         self.audit_log.refusal(text)
         self.get_logger().warning(f'refused: {text}', throttle_duration_sec=REFUSAL_LOG_S)
 
-    def _final_status(self, words):
-        """The last status of each updater while its publisher is still active."""
+    def _final_status(self, words: str) -> None:
+        """Publish the last status of each updater while its publisher is still active."""
         if not self.active or not self.context.ok():
             return
         for updater in self.updaters:
@@ -440,7 +491,8 @@ class ManagedNode(LifecycleNode):
                 pass
 
     # -- transitions --------------------------------------------------------------
-    def on_configure(self, state):
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Validate the parameters and run configure_node; FAILURE with the reason logged."""
         try:
             # what the table refuses never reaches a core, however it was set
             self.params.table.validate(self.params.values)
@@ -457,43 +509,48 @@ class ManagedNode(LifecycleNode):
         self.audit('lifecycle configure: unconfigured -> inactive', noted=False)
         return TransitionCallbackReturn.SUCCESS
 
-    def on_activate(self, state):
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Enable the lifecycle publishers, then activate_node."""
         ret = super().on_activate(state)   # enables the lifecycle publishers
         self.active = True
         self._run_hook(self.activate_node, 'activate')
         self.audit('lifecycle activate: inactive -> active', noted=False)
         return ret
 
-    def on_deactivate(self, state):
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Publish the last statuses, deactivate_node, disable the publishers."""
         self.audit('lifecycle deactivate: active -> inactive', noted=False)
         self._final_status('node deactivated')    # before the publishers go inactive
         self.active = False
         self._run_hook(self.deactivate_node, 'deactivate')
         return super().on_deactivate(state)
 
-    def on_cleanup(self, state):
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything configure made."""
         self.audit('lifecycle cleanup: inactive -> unconfigured', noted=False)
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
-    def on_shutdown(self, state):
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release everything, with a last status 'node shut down'."""
         self.audit(f'lifecycle shutdown: {state.label} -> finalized', noted=False)
         self._release('node shut down')
         return TransitionCallbackReturn.SUCCESS
 
-    def on_error(self, state):
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Count the error and release everything, with a last status 'node failed'."""
         self.audit_log.refusal('lifecycle: error in a transition')
         self._release('node failed')
         return TransitionCallbackReturn.SUCCESS
 
-    def _run_hook(self, hook, what):
+    def _run_hook(self, hook: Callable[[], None], what: str) -> None:
         try:
             hook()
         except Exception as exc:   # rclpy would turn it into ERROR without a word
             self.get_logger().error(f'{what} failed: {exc!r}')
             raise
 
-    def _release(self, words='node stopped'):
+    def _release(self, words: str = 'node stopped') -> None:
         self._final_status(words)
         was_active, self.active = self.active, False
         if was_active:
@@ -512,8 +569,8 @@ class ManagedNode(LifecycleNode):
         self.updaters.clear()
         self.configured = False
 
-    def autostart(self):
-        """configure + activate now (NodeSetupError with the reason if refused)."""
+    def autostart(self) -> None:
+        """Configure and activate now (NodeSetupError with the reason if refused)."""
         self._autostarting = True
         try:
             configured = self.trigger_configure()
@@ -524,9 +581,11 @@ class ManagedNode(LifecycleNode):
         finally:
             self._autostarting = False
 
-    def close(self):
-        """At process exit: release what configure made (a recorder finishes its bag), with
-        a last status 'node stopped' while still active."""
+    def close(self) -> None:
+        """Release what configure made, at process exit (a recorder finishes its bag).
+
+        With a last status 'node stopped' while still active.
+        """
         if self.configured:
             self._release()
 
@@ -537,14 +596,15 @@ class BadInputCounter:
     ``counts`` feeds the node's diagnostics status.
     """
 
-    def __init__(self, logger, throttle_s=5.0):
+    def __init__(self, logger: Any, throttle_s: float = 5.0) -> None:
         self._logger = logger
         self._throttle_s = throttle_s
-        self._last_log = {}
-        self.counts = {}
+        self._last_log: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
         self.lock = threading.Lock()
 
-    def report(self, reason, detail=''):
+    def report(self, reason: str, detail: str = '') -> None:
+        """Count one bad input of ``reason``; log it unless one was logged within throttle_s."""
         now = time.monotonic()
         with self.lock:
             self.counts[reason] = self.counts.get(reason, 0) + 1
@@ -555,7 +615,8 @@ class BadInputCounter:
                 self._logger.warning(f'bad input skipped ({reason}, {n} so far): {detail}')
 
     @property
-    def total(self):
+    def total(self) -> int:
+        """Bad inputs counted, every reason."""
         with self.lock:
             return sum(self.counts.values())
 
@@ -578,8 +639,10 @@ class PacedLoop:
     order they are due.
     """
 
-    def __init__(self, node, step, period_s, real_time_factor=1.0, publish_clock=False,
-                 epoch_s=None, held=None, pacer: 'SharedPacer | None' = None) -> None:
+    def __init__(self, node: Any, step: Callable[[], None], period_s: float,
+                 real_time_factor: float = 1.0, publish_clock: bool = False,
+                 epoch_s: float | None = None, held: Callable[[], bool] | None = None,
+                 pacer: 'SharedPacer | None' = None) -> None:
         self._node = node
         self._step = step
         self._held = held
@@ -592,23 +655,26 @@ class PacedLoop:
         self.clock_publisher = self._clock_pub
         self._stop = threading.Event()
         self._pacer = pacer
-        self._thread = None if self._pacer is not None else \
+        self._thread: threading.Thread | None = None if self._pacer is not None else \
             threading.Thread(target=self._run, name='paced_loop', daemon=True)
+        self._pace_gen = 0   # SharedPacer's: which heap entry of this loop counts
         self._stepping = threading.Lock()   # held while a step runs (stop() waits for it)
         self.overruns = 0
         self._anchor()
 
-    def now_s(self):
-        """Current simulated ROS time in seconds since the epoch."""
+    def now_s(self) -> float:
+        """Return the current simulated ROS time in seconds since the epoch."""
         return self.epoch_s + self.sim_time_s
 
-    def start(self):
+    def start(self) -> None:
+        """Start stepping (on the pacer's thread, or on a thread of its own)."""
         if self._pacer is not None:
             self._pacer.add(self)
         else:
+            assert self._thread is not None   # made in __init__ when there is no pacer
             self._thread.start()
 
-    def wake(self):
+    def wake(self) -> None:
         """Re-check ``held()`` now (after a change of what it reads)."""
         if self._pacer is not None:
             self._pacer.wake(self)
@@ -616,25 +682,28 @@ class PacedLoop:
         with self._hold:
             self._hold.notify_all()
 
-    def stop(self, timeout=2.0):
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop stepping; wait up to ``timeout`` (s) for a step in progress."""
         self._stop.set()
         self.wake()
         if self._pacer is not None:
             if not self._pacer.is_current():    # a step in progress ends first
                 if self._stepping.acquire(timeout=timeout):
                     self._stepping.release()
-        elif self._thread.is_alive() and threading.current_thread() is not self._thread:
+        elif self._thread is not None and self._thread.is_alive() \
+                and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
 
-    def held(self):
+    def held(self) -> bool:
+        """Whether the loop waits before its next step."""
         return self._held is not None and self._held()
 
-    def _anchor(self):      # pace from here: now is sim_time_s
+    def _anchor(self) -> None:      # pace from here: now is sim_time_s
         self._wall0, self._sim0 = time.monotonic(), self.sim_time_s
         self._rtf_seen = self.real_time_factor
 
-    def _advance(self):
-        """Run one step; the monotonic time the next one is due (now when unpaced)."""
+    def _advance(self) -> float | None:
+        """Run one step; return the monotonic time the next one is due (now when unpaced)."""
         if self.real_time_factor != self._rtf_seen:   # re-anchor when the factor changes
             self._anchor()
         with self._stepping:
@@ -658,9 +727,9 @@ class PacedLoop:
             return now
         return due
 
-    def _run(self):
+    def _run(self) -> None:
         self._anchor()
-        while not self._stop.is_set() and rclpy.ok():
+        while not self._stop.is_set() and rclpy_ok():
             if self.held():
                 with self._hold:
                     while self.held() and not self._stop.is_set():
@@ -679,34 +748,37 @@ class PacedLoop:
 class SharedPacer:
     """One thread that runs the steps of many PacedLoops, each when it is due.
 
-    A host of 50 gearboxes had 50 pacing threads, each waking ten times a second for a
-    0.1 ms step and each wake contending for the interpreter lock with the executor and
-    the analysis; one thread, woken only when the earliest loop is due, does the same
-    steps without the hand-overs. A loop held by ``held()`` is looked at again every
+    A host of many gearboxes had a pacing thread each, each waking for a short step and
+    each wake contending for the interpreter lock with the executor and the analysis;
+    one thread, woken only when the earliest loop is due, does the same steps without
+    the hand-overs. A loop held by ``held()`` is looked at again every
     0.1 s or at its ``wake()``; a loop whose step raises is logged and dropped, the
     others go on.
     """
 
     HELD_RECHECK_S = 0.1
 
-    def __init__(self, name='paced_loops'):
+    def __init__(self, name: str = 'paced_loops') -> None:
         self.name = name
         self._cv = threading.Condition()
-        self._heap = []                 # (due monotonic s, sequence, generation, loop)
+        # (due monotonic s, sequence, generation, loop)
+        self._heap: list[tuple[float, int, int, PacedLoop]] = []
         self._seq = 0
-        self._parked = set()            # loops found held, waiting for a wake or a re-check
-        self._thread = None
+        self._parked: set[PacedLoop] = set()   # loops found held, waiting for a wake or a re-check
+        self._thread: threading.Thread | None = None
 
-    def is_current(self):
+    def is_current(self) -> bool:
+        """Whether the caller runs on this pacer's thread (inside a step)."""
         return threading.current_thread() is self._thread
 
-    def _push(self, due, loop):         # under _cv; the loop's earlier entry no longer counts
+    def _push(self, due: float, loop: PacedLoop) -> None:   # under _cv; an earlier entry no longer counts
         self._seq += 1
-        loop._pace_gen = getattr(loop, '_pace_gen', 0) + 1
+        loop._pace_gen = loop._pace_gen + 1
         heapq.heappush(self._heap, (due, self._seq, loop._pace_gen, loop))
         self._cv.notify()
 
-    def add(self, loop):
+    def add(self, loop: PacedLoop) -> None:
+        """Step ``loop`` from now on, starting the thread with the first loop."""
         with self._cv:
             loop._anchor()
             self._push(time.monotonic(), loop)
@@ -714,15 +786,16 @@ class SharedPacer:
                 self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
                 self._thread.start()
 
-    def wake(self, loop):
+    def wake(self, loop: PacedLoop) -> None:
+        """Look at a held ``loop`` again now, not at its re-check."""
         with self._cv:
             if loop in self._parked:    # a held loop looks again now, not at its re-check
                 self._push(time.monotonic(), loop)
 
-    def _next(self):
-        """The next loop due, waiting for it; None when the context is shut down."""
+    def _next(self) -> PacedLoop | None:
+        """Wait for the next loop due and return it; None when the context is shut down."""
         with self._cv:
-            while rclpy.ok():
+            while rclpy_ok():
                 if not self._heap:
                     self._cv.wait(0.5)
                     continue
@@ -746,7 +819,7 @@ class SharedPacer:
                 return loop
         return None
 
-    def _run(self):
+    def _run(self) -> None:
         while True:
             loop = self._next()
             if loop is None:
@@ -760,13 +833,13 @@ class SharedPacer:
                     self._push(due, loop)
 
 
-def spin_in_thread(executor, name='spin'):
+def spin_in_thread(executor: Executor, name: str = 'spin') -> threading.Thread:
     """Spin ``executor`` on a daemon thread (started, returned) until its context shuts down.
 
     A shutdown while spinning is the normal end of a background spinner, so the
     ExternalShutdownException that rclpy raises then is not a failure.
     """
-    def spin():
+    def spin() -> None:
         try:
             executor.spin()
         except ExternalShutdownException:
@@ -785,9 +858,8 @@ MALLOC_MMAP_THRESHOLD_BYTES = 32 << 20
 MALLOC_TRIM_THRESHOLD_BYTES = 128 << 20
 
 
-def tune_allocator():
-    """Keep freed heap memory in the process (glibc mallopt; a no-op elsewhere). True if
-    set."""
+def tune_allocator() -> bool:
+    """Keep freed heap memory in the process (glibc mallopt; a no-op elsewhere); True if set."""
     import ctypes
     import ctypes.util
     try:
@@ -800,21 +872,25 @@ def tune_allocator():
                 and mallopt(M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD_BYTES))
 
 
-def node_argparser(prog, doc):
-    """argparse for a node executable: --help prints the node's docstring (its
-    parameters and topics); ROS arguments (--ros-args ...) pass through."""
+def node_argparser(prog: str, doc: str | None) -> argparse.ArgumentParser:
+    """Return the argparse parser of a node executable.
+
+    --help prints the node's docstring (its parameters and topics); ROS arguments
+    (--ros-args ...) pass through.
+    """
     return argparse.ArgumentParser(prog=prog, description=doc,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
-def run_node(node_class, prog, doc, argv=None, parser=None):
-    """main() body for every node: --help, rclpy init, spin until Ctrl-C or SIGTERM, clean exit.
+def run_node(node_class: Callable[..., Any], prog: str, doc: str | None,
+             argv: list[str] | None = None,
+             parser: argparse.ArgumentParser | None = None) -> int:
+    """Run the main() body of every node: --help, rclpy init, spin until Ctrl-C or SIGTERM, clean exit.
 
     The node spins on a SingleThreadedExecutor, not rclpy's MultiThreadedExecutor:
-    that one rescans every pending future each spin, and under a steady 200+
-    messages/s it fell behind for good here, burning a core while the reader
-    queue overflowed (seconds of input lost). Slow work belongs on a thread of
-    the node's own (as diagnostics does).
+    that one rescans every pending future each spin, and under a steady stream of
+    messages it fell behind for good, burning a core while the reader queue
+    overflowed. Slow work belongs on a thread of the node's own (as diagnostics does).
     """
     argv = sys.argv if argv is None else argv
     prepare_ros_environment()
@@ -840,7 +916,7 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        if rclpy.ok():
+        if rclpy_ok():
             raise
         # Ctrl-C / SIGTERM during start-up shut the context down under us
         # (e.g. while the executor was being created): that is a clean stop too
@@ -849,17 +925,16 @@ def run_node(node_class, prog, doc, argv=None, parser=None):
     return 0
 
 
-def release_nodes(nodes):
-    """End of a node process: each node's close() (threads, files), its destruction,
-    then the context."""
+def release_nodes(nodes: Iterable[Any]) -> None:
+    """End a node process: each node's close() (threads, files), its destruction, then the context."""
     for node in nodes:
         node.close()
         node.destroy_node()
-    if rclpy.ok():
-        rclpy.try_shutdown()
+    if rclpy_ok():
+        rclpy_try_shutdown()
 
 
-def _takes_args(cls):
+def _takes_args(cls: Callable[..., Any]) -> bool:
     """Whether the node class takes the parsed arguments (a positional parameter)."""
     import inspect
     try:
