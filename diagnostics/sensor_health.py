@@ -43,7 +43,7 @@ import collections
 import math
 from dataclasses import dataclass
 from statistics import median
-from typing import Optional, Sequence
+from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -83,7 +83,7 @@ HEALTH_STATES = ('healthy',) + FAULT_KINDS
 STRIP_CHARS = dict(zip(HEALTH_STATES, '.mcxsgdh'))
 
 
-def parse_fault_text(text: str) -> tuple:
+def parse_fault_text(text: str) -> tuple[str, str]:
     """(channel name, kind) of a ``Fault.text`` line (as the status and cm_sim analyze
     carry it); ValueError if it is not one."""
     name, sep, rest = text.partition(': ')
@@ -173,12 +173,13 @@ class SensorHealth:
         self.clear_samples = int(clear_samples if clear_samples is not None
                                  else EVIDENCE_S * self.fs)
         n_ev = max(1, int(round(EVIDENCE_S * self.fs / self.block)))
-        self._events = collections.deque(maxlen=n_ev)   # (samples, [missing, clip, spike])
+        # (samples, [missing, clip, spike])
+        self._events: collections.deque[tuple[int, np.ndarray]] = collections.deque(maxlen=n_ev)
         self._total, self._ev_sum = 0, np.zeros((3, self.n), dtype=np.int64)   # their sums
-        self._ratio = [collections.deque(maxlen=max(HISTORY_MIN_BLOCKS,
+        self._ratio: list[collections.deque[float]] = [collections.deque(maxlen=max(HISTORY_MIN_BLOCKS,
                                                     int(HISTORY_S * self.fs / self.block)))
                        for _ in range(self.n)]
-        self._stats = {}                      # channel -> (block, median, sigma) of _ratio
+        self._stats: dict[int, tuple[int, float, float]] = {}   # channel -> (block, median, sigma) of _ratio
         self._beyond = np.zeros(self.n, dtype=np.int64)   # gain blocks beyond, in a row
         self._beyond_t = np.zeros(self.n)                  # the first one's time (s)
         # the line search reads the cross-spectra of the last HUM_SPAN_S: the caller's
@@ -186,7 +187,7 @@ class SensorHealth:
         # its segments fit in that span often enough, else one of its own
         self._own = spectra is None or _hum_segments(spectra) is None
         self._spectra = spectra
-        self._hum_span = None if self._own else _hum_segments(spectra)
+        self._hum_span = None if spectra is None else _hum_segments(spectra)   # None when own
         # else the last HUM_SPAN_S of samples for a search of its own (a ring, at most
         # HUM_MAX_SAMPLES: its FFTs are this stage's CPU)
         self._ring = np.zeros((max(1, int(round(min(HUM_SPAN_S * self.fs, HUM_MAX_SAMPLES)
@@ -195,19 +196,21 @@ class SensorHealth:
         self._ring_pos = 0
         self._ring_fill = 0
         self._hum_every = max(1, int(round(HUM_EVERY_S * self.fs / self.block)))
-        self._hum = {}                        # channel -> line Hz found at the last search
+        self._hum: dict[int, float] = {}      # channel -> line Hz found at the last search
         # samples judged until which the line search's span still holds a flat stretch
         # (constant, dropout) of a channel: its spectrum there is rounding noise, whose
         # bins stand out of their neighbours like lines and are coherent with nothing
         self._flat_until = np.zeros(self.n, dtype=np.int64)
         self._flat_hold = int(2 * HUM_SPAN_S * self.fs) + self.block
-        self._buf, self._buf_missing = [], np.zeros(self.n, dtype=np.int64)
-        self._buf_t = None
+        self._buf: list[np.ndarray] = []
+        self._buf_missing = np.zeros(self.n, dtype=np.int64)
+        self._buf_t: Optional[float] = None
         self.samples = 0                      # samples judged so far
-        self.origin_s = None                  # the stream's first sample time (s)
+        self.origin_s: Optional[float] = None   # the stream's first sample time (s)
         self.blocks = 0
-        self.faults = {}                      # channel -> Fault, while reported
-        self.named = collections.Counter()    # (channel, kind) -> times a fault was named
+        self.faults: dict[int, Fault] = {}    # channel -> Fault, while reported
+        # (channel, kind) -> times a fault was named
+        self.named: collections.Counter[tuple[int, str]] = collections.Counter()
 
     # -- input ------------------------------------------------------------------------
     def add(self, block: np.ndarray, t_first_s: Optional[float] = None,
@@ -244,11 +247,11 @@ class SensorHealth:
         self._buf, self._buf_t = [], None
 
     # -- verdicts ---------------------------------------------------------------------
-    def faulty(self) -> list:
+    def faulty(self) -> list[int]:
         """Channel indices reported faulty now, in order."""
         return sorted(self.faults)
 
-    def texts(self) -> list:
+    def texts(self) -> list[str]:
         """One line per faulty channel (``Fault.text``)."""
         return [self.faults[c].text() for c in self.faulty()]
 
@@ -274,7 +277,7 @@ class SensorHealth:
         self._total += n
         self._ev_sum += row
         total, ev = self._total, self._ev_sum
-        found = {}
+        found: dict[int, tuple[str, str]] = {}
         for c in range(self.n):
             if ev[0][c] >= max(MIN_EVENTS, MISSING_SHARE * (total + ev[0][c])):
                 share = 100.0 * ev[0][c] / (total + ev[0][c])
@@ -300,6 +303,7 @@ class SensorHealth:
             if old is None or old.kind != kind:
                 step = kind in ('gain step', 'dropout', 'constant')
                 onset = self._beyond_t[c] if kind in ('gain step', 'dropout') else t_s
+                assert self.origin_s is not None   # add() set it before the first block
                 self.faults[c] = Fault(c, self.names[c], kind, detail, onset, self.samples,
                                        onset if step else t_s - EVIDENCE_S, self.origin_s)
                 self.named[(c, kind)] += 1
@@ -349,9 +353,11 @@ class SensorHealth:
         alone[:, 1:-1] = out[:, 1:-1] & ~out[:, :-2] & ~out[:, 2:]
         high = (xt > med + 0.5 * far) | (xt < med - 0.5 * far)
         others = high.sum(axis=0, keepdims=True) - high
-        return np.count_nonzero(alone & (others == 0), axis=1)
+        n_spikes: np.ndarray = np.count_nonzero(alone & (others == 0), axis=1)
+        return n_spikes
 
-    def _levels(self, xt: np.ndarray, t_s: float, found: dict) -> dict:
+    def _levels(self, xt: np.ndarray, t_s: float,
+                found: dict[int, tuple[str, str]]) -> dict[int, tuple[str, str]]:
         """Gain steps and dropouts: each channel's log RMS relative to the median of the
         other channels not found faulty, against its own history (module docstring);
         ``xt`` the block with channels as rows."""
@@ -361,7 +367,7 @@ class SensorHealth:
         with np.errstate(divide='ignore'):
             lev = np.log(np.maximum(rms, np.finfo(float).tiny)).tolist()
         good = [c for c in range(self.n) if c not in found and c not in self.faults]
-        out = {}
+        out: dict[int, tuple[str, str]] = {}
         for c in range(self.n):
             ref = [lev[j] for j in good if j != c]
             if len(ref) < 2 or c in found:
@@ -392,7 +398,7 @@ class SensorHealth:
                     hist.append(rho)
         return out
 
-    def _history_stats(self, c: int) -> tuple:
+    def _history_stats(self, c: int) -> tuple[float, float]:
         """(median, robust sigma) of channel c's relative-level history, recomputed every
         STATS_EVERY_BLOCKS blocks: a history of HISTORY_S moves little in a few blocks,
         and its median and MAD at every block were most of the level test's cost."""
@@ -404,7 +410,7 @@ class SensorHealth:
             self._stats[c] = cached
         return cached[1], cached[2]
 
-    def _lines(self) -> dict:
+    def _lines(self) -> dict[int, float]:
         """Channel -> frequency (Hz) of a line it holds alone (hum) over the last
         HUM_SPAN_S: in the caller's cross-spectra, or in FFTs of the ring (module
         docstring)."""
@@ -412,6 +418,8 @@ class SensorHealth:
             return {}
         if not self._own:
             acc = self._spectra
+            # not own: the caller's accumulator, whose segments fit the span
+            assert acc is not None and self._hum_span is not None
             stop = acc.n_segments
             if stop - acc.oldest_available() < self._hum_span:
                 return {}
@@ -439,7 +447,8 @@ class SensorHealth:
                                lambda c, ks: np.einsum('sk,skj->kj', X[:, ks, c],
                                                        np.conj(X[:, ks, :])))
 
-    def _hum_lines(self, P: np.ndarray, freqs_hz: np.ndarray, cross) -> dict:
+    def _hum_lines(self, P: np.ndarray, freqs_hz: np.ndarray,
+                   cross: Callable[[int, slice], np.ndarray]) -> dict[int, float]:
         """The line search on power spectra ``P`` (bins, channels) at ``freqs_hz`` (Hz);
         ``cross(c, bins)``: the cross-spectra of channel c with every channel there."""
         nb = P.shape[0]
@@ -456,7 +465,7 @@ class SensorHealth:
         ratio = np.exp(lg - around / (2 * half - 2))
         ratio[:3] = 0.0
         ratio[nb - 3:] = 0.0
-        found = {}
+        found: dict[int, float] = {}
         for c in range(self.n):
             if not np.any(P[:, c] > 0):
                 continue
@@ -481,7 +490,8 @@ class SensorHealth:
         return found
 
 
-def health_strip(health: list) -> tuple:
+def health_strip(health: Sequence[tuple[float, Sequence[str], Mapping[str, str]]]
+                 ) -> tuple[np.ndarray, list[str], np.ndarray]:
     """A channel-health strip's data, the same for the report image and the text summary.
 
     Parameters
@@ -507,7 +517,8 @@ def health_strip(health: list) -> tuple:
     return edges, names, codes
 
 
-def strip_lines(health: list, width: int = 60) -> list:
+def strip_lines(health: Sequence[tuple[float, Sequence[str], Mapping[str, str]]],
+                width: int = 60) -> list[str]:
     """The channel-health strip as text: one line per channel, ``width`` columns over
     the span (equal times), each column the state that held longest in it (a fault wins
     a tie), then a legend line. ``health`` as for :func:`health_strip`; [] if no channel."""
