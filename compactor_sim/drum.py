@@ -30,14 +30,18 @@ eccentric and a hydraulic motor do. The drum travels at
 """
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from compactor_sim.soil import CONTACT_SPREAD_M
 
+if TYPE_CHECKING:
+    from compactor_sim.soil import SoilGrid
 
 
-def use_wide_vectors():
+
+def use_wide_vectors() -> bool:
     """Let LLVM vectorise numba's loops 512 bits wide where the CPU has AVX-512: it keeps
     to 256 bits there by default (the 'prefer-256-bit' tuning). The LLVM of numba 0.68
     keeps 256-bit code with this setting (bench_compactor prints the width it gets), and
@@ -56,23 +60,24 @@ def use_wide_vectors():
     global WIDE_VECTORS
     import llvmlite.binding as llvm
     from numba.core import config
-    if config.CPU_FEATURES is not None:
+    # numba's config sets its attributes at run time (from the environment)
+    if config.CPU_FEATURES is not None:  # type: ignore[attr-defined]
         return False
     features = llvm.get_host_cpu_features()
     if not features.get('avx512f'):
         return False
-    config.CPU_FEATURES = features.flatten() + ',-prefer-256-bit'
+    config.CPU_FEATURES = features.flatten() + ',-prefer-256-bit'  # type: ignore[attr-defined]
     WIDE_VECTORS = True
     return True
 
 
 try:  # compiled contact integral (one call per step); pure Python without numba
-    from numba import njit
+    from numba import njit as njit   # re-exported: the kernel takes it from here
     WIDE_VECTORS = False      # use_wide_vectors() sets it
 except ImportError:  # pragma: no cover - exercised only where numba is missing
     WIDE_VECTORS = False
 
-    def njit(*args, **kwargs):  # type: ignore[no-redef]  # numba's stand-in
+    def njit(*args: Any, **kwargs: Any) -> Any:  # type: ignore[no-redef]  # numba's stand-in
         if args and callable(args[0]):
             return args[0]
         return lambda f: f
@@ -93,7 +98,7 @@ class Settings:
 
     LIMITS = {'frequency_hz': (20.0, 50.0), 'amplitude_mm': (0.0, 2.0), 'speed_m_s': (0.1, 2.0)}
 
-    def validate(self):
+    def validate(self) -> 'Settings':
         """Raise ValueError naming the setting that is out of its range."""
         for name, (lo, hi) in self.LIMITS.items():
             v = getattr(self, name)
@@ -119,21 +124,21 @@ class Compactor:
     width_m: float = 2.0
     plate_length_m: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for k in ('drum_mass_kg', 'radius_m', 'width_m'):
             if not getattr(self, k) > 0:
                 raise ValueError(f'{k} must be positive')
         if self.frame_mass_kg < 0:
             raise ValueError('frame_mass_kg must be >= 0')
 
-    def static_load_n(self):
+    def static_load_n(self) -> float:
         return (self.drum_mass_kg + self.frame_mass_kg) * G_M_S2
 
-    def eccentric_moment_kg_m(self, settings):
+    def eccentric_moment_kg_m(self, settings: Settings) -> float:
         """m_e·r = m_d·A0 (kg·m), the eccentric moment that gives the nominal amplitude."""
         return self.drum_mass_kg * settings.amplitude_mm * 1e-3
 
-    def eccentric_force_amplitude_n(self, settings):
+    def eccentric_force_amplitude_n(self, settings: Settings) -> float:
         """F0 = m_d·A0·ω² (N), the centrifugal force of the eccentric."""
         w = 2.0 * math.pi * settings.frequency_hz
         return self.drum_mass_kg * settings.amplitude_mm * 1e-3 * w * w
@@ -143,7 +148,7 @@ FOOTPRINT_POINTS = 48       # quadrature points over the footprint
 
 
 @njit(cache=True)
-def _hat(x_m, per_dx, nx):
+def _hat(x_m: float, per_dx: float, nx: int) -> tuple[int, float]:
     """(j, t): position x between the centres of top cells j and j+1, t in [0, 1] the
     linear (hat) weight of cell j+1; clamped at the grid ends (per_dx = 1/dx, 1/m)."""
     u = x_m * per_dx - 0.5
@@ -156,7 +161,7 @@ def _hat(x_m, per_dx, nx):
 
 
 @njit(cache=True)
-def spread_points(spread_m, dx_m):
+def spread_points(spread_m: float, dx_m: float) -> int:
     """Sub-points of the contact skin's spread over ``spread_m`` (m): at least four, and at
     least two per cell width ``dx_m`` (m), so the spread load is a smooth box on any grid
     (four, 0.075 m apart, are a comb that 0.05 m cells resolve)."""
@@ -164,7 +169,8 @@ def spread_points(spread_m, dx_m):
 
 
 @njit(cache=True)
-def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, out):
+def footprint_forces(z_m: float, x_m: float, radius_m: float, surface_m: np.ndarray, dx_m: float,
+                     ks_w_n_m2: float, spread_m: float, out: np.ndarray) -> tuple[float, int, int]:
     """Contact of a drum (lowest point at depth z_m under axle position x_m) with the
     surface (downward displacement per cell centre): writes the force on each top cell
     into ``out`` (zeroed over the touched range) and returns (F_c N, first, last cell).
@@ -224,7 +230,8 @@ def footprint_forces(z_m, x_m, radius_m, surface_m, dx_m, ks_w_n_m2, spread_m, o
 class Drum:
     """State and one time step of the drum on a SoilGrid (scalar Python: one body)."""
 
-    def __init__(self, compactor, grid, x_start_m, x_end_m, settings):
+    def __init__(self, compactor: Compactor, grid: 'SoilGrid', x_start_m: float, x_end_m: float,
+                 settings: Settings) -> None:
         self.c = compactor
         self.grid = grid
         self.x_start_m, self.x_end_m = float(x_start_m), float(x_end_m)
@@ -256,7 +263,7 @@ class Drum:
         self.amplitude_mm = 0.0           # actual eccentric amplitude (runs up from rest)
         self.frequency_hz = settings.frequency_hz
 
-    def contact(self):
+    def contact(self) -> tuple[int, np.ndarray | tuple[float, ...], float]:
         """(j, forces on the top cells j, j+1, ..., F_c): the drum's footprint on the ground
         (see footprint_forces), or the plate's."""
         if self.c.plate_length_m > 0:
@@ -268,7 +275,7 @@ class Drum:
                                      self._cell_forces)
         return j0, self._cell_forces[j0:j1 + 1], f
 
-    def _plate_contact(self):
+    def _plate_contact(self) -> tuple[int, tuple[float, ...], float]:
         """Plate: every top cell under [x − L/2, x + L/2] pushes k_s·W·overlap·max(z − s_j, 0)
         (N), overlap (m) the part of the cell under the plate. Returns (j, forces, F_c)
         like contact()."""
@@ -280,7 +287,7 @@ class Drum:
                        for j, w in zip(range(j0, j1), overlap_m))
         return j0, forces, sum(forces)
 
-    def step(self, dt):
+    def step(self, dt: float) -> tuple[int, np.ndarray | tuple[float, ...]]:
         """Advance the drum by dt (s); return (j, forces on the top cells j, j+1, ...) for
         the ground step."""
         st = self.settings

@@ -602,7 +602,7 @@ class SoilGrid:
         """Current cell heights (m): h = m/(ρ·dx·W), mass conserved."""
         return self.mass_kg / (self.rho * self.dx_m * self.width_m)
 
-    def contact_modulus_pa_m(self):
+    def contact_modulus_pa_m(self) -> float:
         """Contact skin k_s (Pa per m of penetration) of the surface under a drum or plate:
         the densest top soil's modulus over a skin of CONTACT_SKIN_M, a property of the
         ground, not of the cell size (so contact does not change with the grid)."""
