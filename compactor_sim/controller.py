@@ -43,24 +43,29 @@ Per segment of the lane (``segment_m`` long) it keeps the kB of every pass:
   the target, else 'pass budget used'.
 """
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from compactor_sim.drum import AMPLITUDE_MIN_MM, Settings
 from compactor_sim.measures import DOUBLE_JUMP
 
+if TYPE_CHECKING:   # the scene imports this module; the hints only
+    from compactor_sim.scene import GroundClass, Window
+
 
 class FixedController:
     """Baseline: one setting for the whole run (never stops by itself)."""
 
-    def __init__(self, settings):
+    def __init__(self, settings: Settings) -> None:
         self.settings = Settings(**vars(settings)).validate()
         self.status = 'compacting'
 
-    def initial_settings(self):
+    def initial_settings(self) -> Settings:
         return Settings(**vars(self.settings))
 
-    def update(self, window, sim):
+    def update(self, window: 'Window', sim: Any) -> Settings | None:
         return self.settings
 
 
@@ -71,12 +76,16 @@ class SmartController:
     per pass at each class's recipe setting) of the kinds of ground expected on site.
     """
 
-    def __init__(self, lane_m, ground_classes, target_doc=0.95, ppv_limit_mm_s=20.0,
-                 wall_x_m=None, segment_m=0.5, nominal=Settings(30.0, 1.2, 1.0),
-                 amplitude_max_mm=1.8, amplitude_min_mm=AMPLITUDE_MIN_MM,
-                 speed_fast_m_s=1.5, saturation_gain=0.02,
-                 liftoff_max=0.6, ppv_margin=0.7, target_margin=0.013, ppv_decay=1.35, wall_caution_m=3.0,
-                 max_passes=12, speed_capped_m_s=0.4, jump_floor=0.75):
+    def __init__(self, lane_m: tuple[float, float], ground_classes: Sequence['GroundClass'],
+                 target_doc: float = 0.95, ppv_limit_mm_s: float = 20.0,
+                 wall_x_m: float | None = None, segment_m: float = 0.5,
+                 nominal: Settings = Settings(30.0, 1.2, 1.0),
+                 amplitude_max_mm: float = 1.8, amplitude_min_mm: float = AMPLITUDE_MIN_MM,
+                 speed_fast_m_s: float = 1.5, saturation_gain: float = 0.02,
+                 liftoff_max: float = 0.6, ppv_margin: float = 0.7, target_margin: float = 0.013,
+                 ppv_decay: float = 1.35, wall_caution_m: float = 3.0,
+                 max_passes: int = 12, speed_capped_m_s: float = 0.4,
+                 jump_floor: float = 0.75) -> None:
         x0, x1 = lane_m
         self.x0, self.x1 = float(x0), float(x1)
         if not ground_classes:
@@ -108,37 +117,39 @@ class SmartController:
         self.freq = np.full(n, self.nominal.frequency_hz)
         self.speed = np.full(n, self.nominal.speed_m_s)
         self.done = np.zeros(n, bool)
-        self.ground = [None] * n                   # identified class name per segment
+        self.ground: list[str | None] = [None] * n   # identified class name per segment
         self.doc_estimate = np.full(n, np.nan)
-        self.kb_history = [[] for _ in range(n)]   # median kB per vibrating pass
-        self._kb_now = [[] for _ in range(n)]
-        self.amp_history = [[] for _ in range(n)]  # median amplitude of those windows (mm)
-        self._amp_now = [[] for _ in range(n)]
+        self.kb_history: list[list[float]] = [[] for _ in range(n)]   # median kB per vibrating pass
+        self._kb_now: list[list[float]] = [[] for _ in range(n)]
+        # median amplitude of those windows (mm)
+        self.amp_history: list[list[float]] = [[] for _ in range(n)]
+        self._amp_now: list[list[float]] = [[] for _ in range(n)]
         self._corrected = np.full(n, -1)           # pass of the last lift-off correction
         self.amp_recipe = np.full(n, self.nominal.amplitude_mm)   # the class recipe's (mm)
         self.jump_floor = float(jump_floor)
         self._pass = 0
-        self._seg = None
+        self._seg: int | None = None
         self.status = 'compacting'
-        self.log = []
+        self.log: list[tuple[int, int, str]] = []
 
-    def initial_settings(self):
+    def initial_settings(self) -> Settings:
         return Settings(**vars(self.nominal))
 
-    def set_target(self, target_doc):
+    def set_target(self, target_doc: float) -> None:
         """Change the target at run time: segments are re-judged at their next pass."""
         self.target = float(target_doc)
         self.done[:] = False
         self.status = 'compacting'
 
-    def segment_of(self, x_m):
+    def segment_of(self, x_m: float) -> int:
         return int(min(self.nseg - 1, max(0, (x_m - self.x0) // self.segment_m)))
 
-    def _distance(self, x_m):
+    def _distance(self, x_m: float) -> float:
         """Distance to the wall (m); far away when there is none."""
         return 1e3 if self.wall_x_m is None else abs(self.wall_x_m - x_m)
 
-    def identify(self, kb_history, amplitude_mm=None):
+    def identify(self, kb_history: Sequence[float],
+                 amplitude_mm: float | None = None) -> tuple['GroundClass', float]:
         """(class, estimated degree of compaction) from a segment's kB per pass.
 
         The class is the calibration whose kB after the same number of passes
@@ -157,8 +168,8 @@ class SmartController:
             pool = [c for c in pool if abs(math.log(c.settings[1] / amplitude_mm)) <= near + 1e-9]
         best = min(pool, key=lambda c: abs(math.log(
             max(k, 1e-3) / max(c.kb_by_pass[min(n, len(c.kb_by_pass)) - 1], 1e-3))))
-        def estimate(c):
-            by_pass = c.doc_by_pass[min(n, len(c.doc_by_pass)) - 1]
+        def estimate(c: 'GroundClass') -> float:
+            by_pass: float = c.doc_by_pass[min(n, len(c.doc_by_pass)) - 1]
             return 0.5 * (c.degree_from_kb(k) + by_pass)
         doc = estimate(best)
         # between two strips of that ground (amplitudes a1 < amplitude < a2): interpolate
@@ -174,7 +185,7 @@ class SmartController:
                 doc = (1.0 - t) * estimate(lo[-1]) + t * estimate(hi[0])
         return best, doc
 
-    def _close_pass(self):
+    def _close_pass(self) -> None:
         """End of a pass: fold the windows' kB into each segment's history and decide."""
         for s in range(self.nseg):
             if self._kb_now[s]:
@@ -183,7 +194,7 @@ class SmartController:
                 self._kb_now[s], self._amp_now[s] = [], []
                 self._decide(s)
 
-    def _decide(self, s):
+    def _decide(self, s: int) -> None:
         h = self.kb_history[s]
         if self.done[s] or not h or not math.isfinite(h[-1]):
             return
@@ -212,7 +223,7 @@ class SmartController:
         if self.amp[s] < 0.8 * a:      # the wall cuts the amplitude: load longer instead
             self.speed[s] = min(v, self.speed_capped)
 
-    def _pass_ended(self, passes):
+    def _pass_ended(self, passes: int) -> bool:
         """Judge the pass that ended (``passes`` done); True when the run should stop,
         with the status saying why."""
         self._pass = passes
@@ -231,7 +242,7 @@ class SmartController:
         if passes != self._pass:
             self._pass_ended(passes)
 
-    def update(self, w, sim):
+    def update(self, w: 'Window', sim: Any) -> Settings | None:
         """Next settings from one measurement window, or None to stop."""
         if w.passes != self._pass and self._pass_ended(w.passes):
             return None

@@ -5,14 +5,19 @@ the test suite checks both give the same numbers, and the benchmark times
 them against each other. Slow on purpose; do not use it to simulate.
 """
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from compactor_sim.kernel import quad_rate
 from compactor_sim.soil import crush_drop_kg_m3
 
+if TYPE_CHECKING:
+    from compactor_sim.soil import SoilGrid
 
-def advance_loop(g, j0=0, top_forces=None):
+
+def advance_loop(g: 'SoilGrid', j0: int = 0, top_forces: Sequence[float] | None = None) -> None:
     """One time step of SoilGrid ``g``, link by link and cell by cell (see SoilGrid.advance)."""
     V, N, nx, n = g.V, g.N, g.nx, g.n
     Th, Tv, Fhp, Fvp = g.Th, g.Tv, g._Fhp, g._Fvp
@@ -81,7 +86,7 @@ def advance_loop(g, j0=0, top_forces=None):
         compaction_update_loop(g)
 
 
-def compaction_update_loop(g):
+def compaction_update_loop(g: 'SoilGrid') -> None:
     """SoilGrid.compaction_update cell by cell with the scalar laws of each cell's material."""
     nz, nx, N = g.nz, g.nx, g.N
     k = max(g._nacc, 1)
@@ -95,14 +100,14 @@ def compaction_update_loop(g):
     flowed = False
     h_old = g.heights_m()
 
-    def quad(i, j):      # a quad's mean stress over the substeps (Pa), 0 outside the grid
+    def quad(i: int, j: int) -> float:      # a quad's mean stress over the substeps (Pa), 0 outside the grid
         return g._acc_q[i * (nx - 1) + j] / k if 0 <= i < nz - 1 and 0 <= j < nx - 1 else 0.0
 
-    def h_link(i, j):    # compressive force of horizontal link (i, j) -> (i, j+1) (N)
-        return -g._acc_h[i * nx + j] / k - 0.5 * dz * W * (quad(i - 1, j) + quad(i, j))
+    def h_link(i: int, j: int) -> float:    # compressive force of horizontal link (i, j) -> (i, j+1) (N)
+        return float(-g._acc_h[i * nx + j] / k - 0.5 * dz * W * (quad(i - 1, j) + quad(i, j)))
 
-    def v_link(i, j):    # compressive force of vertical link (i, j) -> (i+1, j) (N)
-        return -g._acc_v[i * nx + j] / k - 0.5 * dx * W * (quad(i, j - 1) + quad(i, j))
+    def v_link(i: int, j: int) -> float:    # compressive force of vertical link (i, j) -> (i+1, j) (N)
+        return float(-g._acc_v[i * nx + j] / k - 0.5 * dx * W * (quad(i, j - 1) + quad(i, j)))
     for i in range(nz):
         for j in range(nx):
             c = i * nx + j

@@ -407,7 +407,7 @@ class GroundClass:
     doc_by_pass: tuple
     settings: tuple = (30.0, 1.2, 1.0)   # the recipe of the strip: (Hz, mm, m/s)
 
-    def degree_from_kb(self, kb_mn_m):
+    def degree_from_kb(self, kb_mn_m: float) -> float:
         """Degree of compaction read off this class's kB curve (clamped to its ends)."""
         kb = np.maximum.accumulate(np.asarray(self.kb_by_pass, dtype=float))
         return float(np.interp(kb_mn_m, kb, self.doc_by_pass))

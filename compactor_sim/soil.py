@@ -75,6 +75,8 @@ import numpy as np
 
 from cm_base.arrays import FloatArray
 
+ArrayOrFloat = FloatArray | float   # per-cell arrays or one cell's scalars (reference.py)
+
 G_M_S2 = 9.81
 # Contact of drum or plate with the ground, properties of the ground (not of the grid):
 # a skin of this depth at the densest top modulus (k_s = E_dense/skin, Pa/m), through
@@ -246,8 +248,11 @@ class SoilMaterial:
         return self.crush_energy_ratio * self.crush_energy_loose_factor ** (1.0 - self._s(rho))
 
 
-def crush_drop_kg_m3(rho, peak, rho_broken, loosening, release_ratio, excess, tau_crush_s,
-                     dt_s, sigma_z_pa, youngs_pa, poisson):
+def crush_drop_kg_m3(rho: ArrayOrFloat, peak: ArrayOrFloat, rho_broken: ArrayOrFloat,
+                     loosening: ArrayOrFloat, release_ratio: ArrayOrFloat,
+                     excess: ArrayOrFloat, tau_crush_s: ArrayOrFloat, dt_s: float,
+                     sigma_z_pa: ArrayOrFloat, youngs_pa: ArrayOrFloat,
+                     poisson: ArrayOrFloat) -> ArrayOrFloat:
     """Density a crushing cell loses in one update (kg/m³; numpy arrays or scalars, and
     compiled as it is in the kernel).
 
@@ -525,7 +530,7 @@ class SoilGrid:
         self._set_keep()
 
     # -- parameters ------------------------------------------------------------
-    def update_parameters(self):
+    def update_parameters(self) -> None:
         """Link stiffness and dampers from the current densities, then the shear limits."""
         p, nx, N = self.params, self.nx, self.N
         E = p.youngs_modulus_pa(self.rho)
@@ -569,7 +574,7 @@ class SoilGrid:
             self._Kh_dt[:], self._Kv_dt[:] = Kh * self.dt_s, Kv * self.dt_s
         self.update_limits()
 
-    def update_limits(self):
+    def update_limits(self) -> None:
         """Shear (elastic) limits of the links, Mohr-Coulomb on the interface (N).
 
         τ_y = c(ρ) + σ_n·tan φ with σ_n = p_geo + K0·σ_dyn (K0 = 0.5, the
@@ -593,12 +598,12 @@ class SoilGrid:
         """``a`` in the ground state's type (the array itself when it has it)."""
         return np.asarray(a, dtype=self.ground_dtype)
 
-    def _geostatic(self):
+    def _geostatic(self) -> np.ndarray:
         """Overburden pressure at each cell centre (Pa): Σ ρ·g·h of the cells above."""
         w = self.rho * G_M_S2 * self.heights_m()
         return np.cumsum(w, axis=0) - 0.5 * w
 
-    def heights_m(self):
+    def heights_m(self) -> np.ndarray:
         """Current cell heights (m): h = m/(ρ·dx·W), mass conserved."""
         return self.mass_kg / (self.rho * self.dx_m * self.width_m)
 
