@@ -63,9 +63,11 @@ class FixedController:
         self.status = 'compacting'
 
     def initial_settings(self) -> Settings:
+        """Return a copy of the one setting, to start with."""
         return Settings(**vars(self.settings))
 
     def update(self, window: 'Window', sim: Any) -> Settings | None:
+        """Return the one setting, whatever the window measured."""
         return self.settings
 
 
@@ -133,6 +135,7 @@ class SmartController:
         self.log: list[tuple[int, int, str]] = []
 
     def initial_settings(self) -> Settings:
+        """Return a copy of the nominal setting, to start with."""
         return Settings(**vars(self.nominal))
 
     def set_target(self, target_doc: float) -> None:
@@ -142,6 +145,7 @@ class SmartController:
         self.status = 'compacting'
 
     def segment_of(self, x_m: float) -> int:
+        """Return the index of the lane segment holding position ``x_m`` (m), clamped."""
         return int(min(self.nseg - 1, max(0, (x_m - self.x0) // self.segment_m)))
 
     def _distance(self, x_m: float) -> float:
@@ -224,8 +228,10 @@ class SmartController:
             self.speed[s] = min(v, self.speed_capped)
 
     def _pass_ended(self, passes: int) -> bool:
-        """Judge the pass that ended (``passes`` done); True when the run should stop,
-        with the status saying why."""
+        """Judge the pass that ended (``passes`` done); True when the run should stop.
+
+        The status then says why.
+        """
         self._pass = passes
         self._close_pass()
         if self.done.all() or self._pass >= self.max_passes:
@@ -237,8 +243,10 @@ class SmartController:
         return False
 
     def end_run(self, passes: int) -> None:
-        """The run stopped after ``passes`` passes (Simulation.run's budget) before a
-        window of the next pass could tell: judge the last pass as its end would be."""
+        """Judge the last pass as its end would be: the run stopped after ``passes`` passes.
+
+        Simulation.run's budget stopped it before a window of the next pass could tell.
+        """
         if passes != self._pass:
             self._pass_ended(passes)
 
