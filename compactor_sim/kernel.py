@@ -43,11 +43,18 @@ the float32 sums it reads. float32 against float64: test_compactor_precision.
 import hashlib
 import math
 import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from compactor_sim.drum import footprint_forces, njit
 from compactor_sim.soil import crush_drop_kg_m3
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from compactor_sim.soil import SoilGrid
 
 _EMPTY = np.zeros(1)
 _crush_drop = njit(cache=True, error_model='numpy')(crush_drop_kg_m3)
@@ -302,10 +309,11 @@ def _relax_ends(g):
     return tuple(a.size for a in steps)
 
 
-def advance_compiled(g, j0=0, top_forces=None):
+def advance_compiled(g: 'SoilGrid', j0: int = 0, top_forces: 'ArrayLike | None' = None) -> None:
     """One step of SoilGrid ``g`` by the compiled kernel (same contract as g.advance)."""
     top = _EMPTY[:0] if top_forces is None else np.asarray(top_forces, dtype=float)
-    _soil(*_grid_args(g), int(j0), top, *_grid_tail(g))
+    # mypy cannot match tuples of unknown length to the Dispatcher's parameters (numba's stub)
+    _soil(*_grid_args(g), int(j0), top, *_grid_tail(g))  # type: ignore[call-arg]
     g._nacc += 1
     g.time_s += g.dt_s
     if g._nacc >= g.substeps:
@@ -553,7 +561,8 @@ def _audit_args(g):
     return (au, *g._audit_buf, g.Kh, g.Kv, g.lam_q, _cell_view(g, g.mass_kg))
 
 
-def run_steps(g, ds, dc, buf, cell_forces, surface, wall_mean):
+def run_steps(g: 'SoilGrid', ds: np.ndarray, dc: np.ndarray, buf: np.ndarray,
+              cell_forces: np.ndarray, surface: np.ndarray, wall_mean: np.ndarray) -> tuple[Any, Any]:
     """Call the compiled drum + ground loop (with the compaction updates) on SoilGrid
     ``g``; returns (reason, steps)."""
     _prepare(g)
@@ -1107,7 +1116,7 @@ def _state_from(g):
                       (int(cs[12]), int(cs[13]), int(cs[14])))
 
 
-def compaction_compiled(g):
+def compaction_compiled(g: 'SoilGrid') -> None:
     """SoilGrid.compaction_update of ``g`` (with update_parameters / update_limits when
     due) compiled, in place (_compact): the laws' powers only for cells whose density
     changed, the same equations otherwise."""
@@ -1122,7 +1131,8 @@ def compaction_compiled(g):
 DEPENDENCIES = ('kernel.py', 'drum.py', 'soil.py')
 
 
-def dependency_stamp(folder=os.path.dirname(os.path.abspath(__file__)), names=DEPENDENCIES):
+def dependency_stamp(folder: str = os.path.dirname(os.path.abspath(__file__)),
+                     names: Sequence[str] = DEPENDENCIES) -> bytes:
     """SHA-256 digest (bytes) of the sources the kernel's compiled code depends on."""
     h = hashlib.sha256()
     for name in names:
