@@ -525,7 +525,7 @@ class ModalMonitor:
         if self.survey is not None:
             self.survey.drop_pending()
 
-    def gap(self):
+    def gap(self) -> None:
         """The stream skipped samples: only the partial segment is lost, windows go on
         (after the hop_phase's part of a hop: monitors that lost the same block keep their
         phases apart)."""
@@ -537,7 +537,8 @@ class ModalMonitor:
         self._fit_next = True      # the first hop after a gap reports a fitted window
 
     # -- data -----------------------------------------------------------------------------
-    def add(self, block, t_first_s=None, missing=None):
+    def add(self, block: np.ndarray, t_first_s: float | None = None,
+            missing: np.ndarray | None = None) -> list['WindowResult']:
         """Append samples (n, n_channels); ``t_first_s`` is the first sample's time (s;
         default: continuous with the previous block); ``missing`` (n_channels,): samples
         of each channel dropped as NaN/inf just before this block (sensor health counts
