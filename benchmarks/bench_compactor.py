@@ -25,9 +25,10 @@ arithmetic of the ground step's hot loops is read from code compiled in this pro
 
     .venv/bin/python benchmarks/bench_compactor.py [--seconds 3] [--repeats 3]
         [--loop-seconds 0.03] [--no-fidelity] [--energy-passes 5]
-        [--grid-cells 0.2,0.1,0.05] [--no-bs5228]
+        [--grid-cells 0.2,0.1,0.05] [--no-bs5228] [--no-literature] [--half-space]
 """
 import argparse
+import functools
 import os
 import re
 import time
@@ -158,6 +159,9 @@ def main():
     ap.add_argument('--no-bs5228', action='store_true', help='skip the wall PPV table')
     ap.add_argument('--no-literature', action='store_true',
                     help='skip the table against the intelligent-compaction literature')
+    ap.add_argument('--half-space', action='store_true',
+                    help='the literature table over a half-space below the grid (Scene '
+                         'half_space), not the rigid base')
     a = ap.parse_args()
     if a.repeats < 1 or a.seconds <= 0 or a.loop_seconds <= 0:
         ap.error('--repeats, --seconds and --loop-seconds must be positive')
@@ -238,7 +242,7 @@ def main():
     if not a.no_bs5228:
         wall_ppv_table()
     if not a.no_literature:
-        literature_table()
+        literature_table(half_space=a.half_space)
     if not a.no_fidelity:
         fidelity()
 
@@ -343,7 +347,7 @@ def wall_ppv_table(distances_m=(2.0, 5.0, 10.0, 20.0), amplitudes_mm=(0.4, 0.6, 
 
 
 def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
-                     degrees=(0.85, 0.90, 0.95, 0.99)):
+                     degrees=(0.85, 0.90, 0.95, 0.99), half_space=False):
     """Each anchor of the intelligent-compaction literature beside the model's value and a
     verdict: kB against frequency in contact mode (nearly independent, <= 15 % over 25-45
     Hz) and its range on dense fill (20-200 MN/m, the upper range on dense granular fill
@@ -351,15 +355,18 @@ def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
     on granular soils), the operating-mode map (Adam & Kopf: contact -> partial uplift ->
     double jump -> rocking -> chaos with rising amplitude, jumping favoured by stiff
     ground) and the depth profile of one pass (gain decaying with depth, influence depth).
-    Standing drum on frozen ground (scene.standing_response) except the depth profile."""
+    Standing drum on frozen ground (scene.standing_response) except the depth profile;
+    ``half_space``: a half-space below the grid (Scene half_space), not a rigid base."""
     print('against the intelligent-compaction literature (standing drum on frozen fill over '
-          'subgrade, 0.2 m cells, 1.2 m deep; kB MN/m):')
+          f'subgrade, 0.2 m cells, 1.2 m deep over {"a half-space" if half_space else "a rigid base"}; '
+          'kB MN/m):')
+    standing = functools.partial(standing_response, half_space=half_space)
 
     def row(anchor, model, expected, ok):
         print(f'  {anchor:<44} model {model:<40} literature {expected:<22} '
               f'{"ok" if ok else "NOT met"}')
     for doc in (0.80, 0.97):
-        rs = [standing_response(FILL, doc, Settings(f, 0.6, 0.1), duration_s=1.5)
+        rs = [standing(FILL, doc, Settings(f, 0.6, 0.1), duration_s=1.5)
               for f in frequencies_hz]
         kb = np.array([r['kb_mn_m'] for r in rs])
         contact = [r['mode'] == measures.CONTACT for r in rs]
@@ -368,7 +375,7 @@ def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
         row(f'kB vs frequency, contact, degree {doc:.2f}',
             '/'.join(f'{k:.0f}' for k in kb) + f' ({spread:+.0%} in contact)',
             '<= 15 % over 25-45 Hz', bool(sel.size >= 2 and spread <= 0.15))
-    rs = [standing_response(FILL, d, Settings(30.0, 0.6, 0.1), duration_s=1.5) for d in degrees]
+    rs = [standing(FILL, d, Settings(30.0, 0.6, 0.1), duration_s=1.5) for d in degrees]
     kb = np.array([r['kb_mn_m'] for r in rs])
     cmv = np.array([r['cmv'] for r in rs])
     contact = np.array([r['mode'] == measures.CONTACT for r in rs])
@@ -384,7 +391,7 @@ def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
     amps, soils = (0.4, 0.8, 1.2, 2.0), (0.80, 0.97)
     ok = True
     for f in (25.0, 35.0, 45.0):
-        grid = np.array([[standing_response(FILL, d, Settings(f, a, 0.1), duration_s=1.2)['mode']
+        grid = np.array([[standing(FILL, d, Settings(f, a, 0.1), duration_s=1.2)['mode']
                           for a in amps] for d in soils])
         # in order with amplitude, stiff ground no lower, and no jump or chaos before lift-off
         ok &= bool(np.all(np.diff(grid, axis=1) >= 0) and np.all(grid[1] >= grid[0])
@@ -393,7 +400,7 @@ def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
         print(f'    {f:4.0f} Hz, amplitude {"/".join(f"{a:g}" for a in amps)} mm: ' + '; '.join(
             f'degree {d:.2f} ' + ', '.join(measures.MODES[m] for m in g) for d, g in zip(soils, grid)))
     row('mode map ordered by amplitude and stiffness', 'see above', 'Adam & Kopf sequence', ok)
-    gain, dz = depth_gain()
+    gain, dz = depth_gain(half_space=half_space)
     below = np.flatnonzero(gain < 0.1 * gain[0])
     depth = (below[0] + 0.5) * dz if below.size else float('nan')
     row('depth profile, 1.6 m loose lift, 1 pass 1.2 mm',
@@ -402,12 +409,12 @@ def literature_table(frequencies_hz=(25.0, 30.0, 35.0, 40.0, 45.0),
     print(f'  influence depth (gain below 10 % of the top cell\'s): {depth:.2f} m')
 
 
-def depth_gain(settings=Settings(30.0, 1.2, 1.0)):
+def depth_gain(settings=Settings(30.0, 1.2, 1.0), half_space=False):
     """(gain of degree of compaction per row of a 1.6 m loose lift after one pass, under the
     middle of the track, from the top row down; dz m): the lift has settled under its own
     weight first (Scene.settled), so the gain is the roller's."""
     sc = Scene(nx=26, nz=20, layers=[Layer(1.6, FILL, 1560.0), Layer(10.0, SUBGRADE, 1900.0)],
-               wall=False, lane_margin_m=0.8, lift_depth_m=1.6)
+               wall=False, lane_margin_m=0.8, lift_depth_m=1.6, half_space=half_space)
     sim = Simulation(sc, settings=settings)
     g = sim.grid
     cols = measures._track_columns(g, 1.6, 3.6)

@@ -50,6 +50,7 @@ from compactor_sim.drum import footprint_forces, njit
 from compactor_sim.soil import crush_drop_kg_m3
 
 _EMPTY = np.zeros(1)
+_NO_BASE = np.zeros((4, 0))          # SoilGrid.base_links of a rigid base
 _crush_drop = njit(cache=True, error_model='numpy')(crush_drop_kg_m3)
 
 # run_steps' reasons to return (Simulation.advance acts on them)
@@ -324,8 +325,9 @@ def elastic_energy_j(Th, Tv, P, Kh, Kv, lam_q, area_m3):
                 t = float(T[l])
                 e += 0.5 * t * t / K[l]
     for q in range(P.size):
-        p = float(P[q])
-        e += 0.5 * area_m3 * p * p / lam_q[q]
+        if lam_q[q] > 0.0:                   # none above a half-space (SoilGrid half_space)
+            p = float(P[q])
+            e += 0.5 * area_m3 * p * p / lam_q[q]
     return e
 
 
@@ -372,6 +374,8 @@ def _audit_ground(V0, Th0, Tv0, P0, V, Th, Tv, P, Kh, Kv, Kh_dt, Kv_dt, Ch, Cv, 
     nq = nx - 1
     vol = dx * dz * W
     for q in range(P.size):
+        if lam_q[q] <= 0.0:                  # none above a half-space: P stays 0
+            continue
         c = (q // nq) * nx + q % nq
         rate = quad_rate(V0, c, N, nx, dx, dz)
         rise = float(lam_dt[q]) * rate
@@ -851,7 +855,7 @@ def _cell_laws(rho, law_rho, E, beta, coh, lc, nx):
 
 @njit(cache=True, error_model='numpy')
 def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_dt, Kdt, C,
-                    work, j_lo, j_hi):
+                    work, j_lo, j_hi, base):
     """SoilGrid.update_parameters from the cells' E and β: link stiffness (half-cell springs
     in series, 2ab/(a + b), soil._series), dampers K·(β_a + β_b)/2, the quads' λ and λβ,
     and the k·dt, λ·dt and C buffers of the step (work: rows 3, 6, 7, 9, 10 of the
@@ -860,7 +864,10 @@ def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_d
 
     Only the links and quads that touch columns j_lo..j_hi (those whose cells' E or β
     changed; 0..nx−1 for all): the others would get the values they hold again, by the
-    same operations. The links across a row end and below the bottom row stay zero."""
+    same operations. The links across a row end and below the bottom row stay zero.
+    ``base`` (SoilGrid.base_links; no columns for a rigid base): the half-space's springs
+    in place of the base row's cells, its normal dashpot on the last links and no quads
+    above it."""
     N = E.size
     n = 2 * N
     nz = N // nx
@@ -875,6 +882,10 @@ def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_d
             khs[c] = e * cell_k[2, c]
             kvn[c] = e * cell_k[3, c]
             kvs[c] = e * cell_k[4, c]
+    half_space = base.shape[1] > 0
+    if half_space:
+        for c in range(N - nx + c0, N - nx + c1 + 1):
+            kvn[c], kvs[c] = base[0, c - N + nx], base[1, c - N + nx]
     fv = n + 1 + nx                      # offset of the vertical links in Kdt, C
     for i in range(nz):                  # horizontal links c -> c+1: normal, shear
         for c in range(i * nx + c0, i * nx + h1 + 1):
@@ -889,10 +900,14 @@ def _links_of_cells(E, beta, cell_k, nx, dt, Kh, Kv, Ch, Cv, lam_q, lam_c, lam_d
             k = 2.0 * kvs[c] * kvs[c + nx] / max(kvs[c] + kvs[c + nx], 1e-30)
             Kv[c], Cv[c], Kdt[fv + c], C[fv + c] = k, k * b, k * dt, k * b
             k = 2.0 * kvn[c] * kvn[c + nx] / max(kvn[c] + kvn[c + nx], 1e-30)
-            Kv[N + c], Cv[N + c], Kdt[fv + N + c], C[fv + N + c] = k, k * b, k * dt, k * b
+            d = k * b + (base[2, c - i * nx] if half_space and i == nz - 2 else 0.0)
+            Kv[N + c], Cv[N + c], Kdt[fv + N + c], C[fv + N + c] = k, d, k * dt, d
     for i in range(nz - 1):              # quads: mean λ and λ·β of their four cells
         for j in range(c0, h1 + 1):
             c, q = i * nx + j, i * (nx - 1) + j
+            if half_space and i == nz - 2:
+                lam_q[q], lam_c[q], lam_dt[q] = 0.0, 0.0, 0.0
+                continue
             lam_q[q] = 0.25 * (lam[c] + lam[c + 1] + lam[c + nx] + lam[c + nx + 1])
             lam_c[q] = lam_q[q] * (0.25 * (beta[c] + beta[c + 1] + beta[c + nx]
                                            + beta[c + nx + 1]))
@@ -970,7 +985,7 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
              p_crit, p_crush, damage, plastic, cc, cohesion, tan_phi, E, Kv, Kh, Ch, Cv,
              lam_q, lam_c, lam_dt, Kdt, C, Sh, Sv, S, negS, last_p, relax_v, relax_h,
              relax_q, offset, rho_at_params, law_rho, law_E, law_beta, law_coh, lc, cell_k,
-             work, cache):
+             work, cache, base):
     """The whole compaction update in place (SoilGrid.compaction_update, then
     update_parameters or update_limits when due), state flags in ``cs`` (CS)."""
     dt_s, substeps = cs[7], cs[8]
@@ -1005,7 +1020,7 @@ def _compact(cs, acc_q, acc_h, acc_v, top_load_acc, nx, dx, dz, W, p_geo, active
             # they were last derived (the others would get the same values again)
             if cs[10] >= cs[9]:
                 _links_of_cells(law_E, law_beta, cell_k, nx, dt_s, Kh, Kv, Ch, Cv, lam_q,
-                                lam_c, lam_dt, Kdt, C, work, int(cs[9]), int(cs[10]))
+                                lam_c, lam_dt, Kdt, C, work, int(cs[9]), int(cs[10]), base)
             cs[9], cs[10] = nx, -1.0
             E[:] = law_E
             cohesion[:] = law_coh
@@ -1076,6 +1091,11 @@ def _prepare(g):
             setattr(g, name, np.array(a, dtype=float))
 
 
+def base_links_of(g):
+    """_links_of_cells' ``base``: SoilGrid.base_links, no columns for a rigid base."""
+    return _NO_BASE if g.base_links is None else g.base_links
+
+
 def _compaction_args(g):
     """Arguments of _compact after cs (call _prepare first)."""
     return (g._acc_q, g._acc_h, g._acc_v, g.top_load_acc, g.nx, g.dx_m, g.dz_m, g.width_m,
@@ -1086,7 +1106,7 @@ def _compaction_args(g):
             g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C, g.Sh, g.Sv, g._S, g._negS,
             _flat(g.last_pressure_pa), g._relax_step, g._relax_h_step, g._relax_q_step,
             g._offset_step, _flat(g._rho_at_params), *g._law, g._lc, g._cell_k, g._work,
-            g._cache)
+            g._cache, base_links_of(g))
 
 
 def _state_to(g):

@@ -59,6 +59,7 @@ class Scene:
     lane_margin_m: float = 1.0    # distance of the turning points from the lane ends / wall
     precision: str | None = None        # the ground state's type, SoilGrid precision (None: default)
     settled: bool = True          # the ground has settled under its own weight before rolling
+    half_space: bool = False      # a half-space below the grid, not a rigid base (SoilGrid)
 
     def build(self, **grid_kw):
         """SoilGrid for this scene."""
@@ -88,6 +89,7 @@ class Scene:
         if self.settled:
             rho = settled_density_kg_m3(mats, idx, rho, self.dz_m)
         grid_kw.setdefault('precision', self.precision)
+        grid_kw.setdefault('half_space', self.half_space)
         return SoilGrid(mats, idx, rho, self.dx_m, self.dz_m, self.width_m, wall=self.wall, **grid_kw)
 
     def lane(self):
@@ -438,17 +440,19 @@ def calibrate_ground(material, rho_kg_m3, settings_tuple=(30.0, 1.2, 1.0), passe
 
 
 def standing_response(material, degree_of_compaction, settings, subgrade=SUBGRADE,
-                      lift_depth_m=0.4, duration_s=0.8, compactor=None, dx_m=0.2):
+                      lift_depth_m=0.4, duration_s=0.8, compactor=None, dx_m=0.2,
+                      half_space=False):
     """What the roller measures vibrating (almost) in place on a uniform lift at a given
     degree of compaction, with compaction frozen (p_c0 raised out of reach):
     median kB (MN/m), median CMV and f/2 ratio, mean lift-off share over the steady
-    windows after 0.3 s, and the most frequent operating mode (measures.MODES index)."""
+    windows after 0.3 s, and the most frequent operating mode (measures.MODES index).
+    ``half_space``: the ground below the grid (Scene.half_space) instead of a rigid base."""
     frozen = material.with_(p_c0_pa=1e9, p_crush_pa=1e9)
     sc = Scene(nx=int(round(4.8 / dx_m)), nz=12, dx_m=dx_m, layers=[Layer(lift_depth_m, frozen,
                                            degree_of_compaction * material.rho_max_kg_m3),
                                      Layer(10.0, subgrade.with_(p_c0_pa=1e9, p_crush_pa=1e9),
                                            1900.0)],
-               wall=False, lift_depth_m=lift_depth_m)
+               wall=False, lift_depth_m=lift_depth_m, half_space=half_space)
     sim = Simulation(sc, compactor=compactor, window_s=0.2, lane=(2.2, 2.8),
                      settings=Settings(settings.frequency_hz, settings.amplitude_mm, 0.1))
     sim.run_for(duration_s)

@@ -102,6 +102,14 @@ COMPACTION_INTERVAL_S = 2.87e-3
 # compaction law, energies and the drum are double precision either way.
 PRECISIONS = {'float32': np.float32, 'float64': np.float64}
 DEFAULT_PRECISION = 'float32'
+# The ground below the grid (SoilGrid ``half_space``): a viscous-spring boundary, the
+# plane-strain form of Liu, Du, Du, Wang & Wu (2006, after Deeks & Randolph 1994) under the
+# base of the grid: per unit area a spring α·G/R (α_N = 1 normal, α_T = 0.5 tangential in
+# 2-D, R the distance from the source at the surface) in parallel with Lysmer &
+# Kuhlemeyer's dashpots ρ·c_p (normal) and ρ·c_s (tangential), so the waves leave the
+# domain instead of ringing between the surface and a rigid base.
+HALF_SPACE_ALPHA_N = 1.0
+HALF_SPACE_ALPHA_T = 0.5
 
 
 @dataclass(frozen=True)
@@ -363,7 +371,12 @@ class SoilGrid:
         2-D slice lacks, once a source is set (``set_source``): beyond r1 = 2·n·c_s/α
         from it, α falls as 2·n·c_s/r (c_s shear wave speed), which makes the
         amplitude decay as r^-n rather than exponentially (A ∝ exp(−∫α/(2c) dr))
-    absorbing : viscous absorbing boundaries at the bottom and the left end
+    absorbing : viscous absorbing boundaries at the bottom and at both ends
+    half_space : with ``absorbing``, the ground below the grid is a half-space of the
+        bottom row's material (a viscous-spring boundary, HALF_SPACE_ALPHA_N): the
+        last row's links reach it through their upper half cell, the quads above the
+        base row are dropped (the boundary spring stands for that half cell); False: a
+        rigid base with a dashpot row above it
     substeps : fast steps per compaction update (the pressure is averaged over them);
         None: as many as fill ``compaction_interval_s``, dt shortened to divide it
     compaction_interval_s : time between compaction updates (s) when ``substeps`` is None
@@ -386,7 +399,8 @@ class SoilGrid:
     def __init__(self, materials, material_index, rho0, dx_m=0.2, dz_m=0.1, width_m=2.0,
                  wall=True, alpha_per_s=60.0, absorbing=True, substeps=None, dt_s=None,
                  contact_modulus_pa_m=None, spreading_exponent=SPREADING_EXPONENT,
-                 precision=None, compaction_interval_s=COMPACTION_INTERVAL_S):
+                 precision=None, compaction_interval_s=COMPACTION_INTERVAL_S,
+                 half_space=False):
         precision = DEFAULT_PRECISION if precision is None else precision
         if precision not in PRECISIONS:
             raise ValueError(f'precision must be one of {sorted(PRECISIONS)}, not {precision!r}')
@@ -404,6 +418,7 @@ class SoilGrid:
         if not compaction_interval_s > 0:
             raise ValueError('compaction_interval_s must be positive')
         self.substeps = 10 if substeps is None else int(substeps)    # until dt is known
+        self.half_space = bool(half_space and absorbing)
         self.restiffen_kg_m3 = 4.0   # re-derive link stiffness when a density moved this much
         nz, nx = self.nz, self.nx
         self.N = N = nz * nx
@@ -491,6 +506,7 @@ class SoilGrid:
         for name, buf in (('D', self._D), ('F', self._F)):
             self._qv[name + 'h'] = buf[1:1 + N].reshape(nz, nx)[:, :nx - 1]
             self._qv[name + 'v'] = buf[n + 1 + nx + N:2 * n + 1].reshape(nz - 1, nx)
+        self.base_links = self._half_space_links() if self.half_space else None
         self.update_parameters()
         self.dt_s = float(dt_s) if dt_s else self.stable_dt()
         if substeps is None:      # the update interval in time, whatever the cell size
@@ -507,8 +523,12 @@ class SoilGrid:
         c_p = np.sqrt(self.params.youngs_modulus_pa(self.rho) / self.rho)
         self.alpha_per_s = np.full((nz, nx), float(alpha_per_s))
         self._alpha_absorb = np.zeros((nz, nx))
-        if absorbing:
+        if self.half_space:       # the tangential dashpot ρ·c_s on the last row's cells
+            self._alpha_absorb[-2, :] += self.base_links[3] * self.dx_m * self.width_m \
+                / self.mass_kg[-2]
+        elif absorbing:
             self._alpha_absorb[-2, :] += c_p[-2, :] / self.dz_m
+        if absorbing:
             self._alpha_absorb[:, 0] += c_p[:, 0] / self.dx_m
             self._alpha_absorb[:, -1] += c_p[:, -1] / self.dx_m
         self._alpha0 = float(alpha_per_s)
@@ -537,6 +557,9 @@ class SoilGrid:
         # M − λ (M_x − λ across), the quads the shared λ·(ε_x + ε_z) (coupling below)
         kh_n, kh_s = ((p.anisotropy_x * M - lam) * dz * W / dx).ravel(), (G * dz * W / dx).ravel()
         kv_n, kv_s = ((M - lam) * dx * W / dz).ravel(), (G * dx * W / dz).ravel()
+        base = self.base_links
+        if base is not None:            # the half-space in place of the base row's cells
+            kv_n[N - nx:], kv_s[N - nx:] = base[0], base[1]
         Kh = np.zeros(self.n - 1)
         Kh[:N - 1] = _series(kh_n[:-1], kh_n[1:])
         Kh[N:] = _series(kh_s[:-1], kh_s[1:])
@@ -549,13 +572,18 @@ class SoilGrid:
         bh, bv = 0.5 * (b[:-1] + b[1:]), 0.5 * (b[:-nx] + b[nx:])
         self.Kh, self.Kv = Kh, Kv
         self.Ch = self._ground(Kh * np.concatenate([bh, [0.0], bh]))
-        self.Cv = self._ground(Kv * np.concatenate([bv, np.zeros(nx), bv]))
+        Cv = Kv * np.concatenate([bv, np.zeros(nx), bv])
+        lam_q = 0.25 * (lam[:-1, :-1] + lam[:-1, 1:] + lam[1:, :-1] + lam[1:, 1:])
+        if base is not None:            # its normal dashpot; no quads reach into it
+            Cv[N + N - 2 * nx:N + N - nx] += base[2]
+            lam_q[-1] = 0.0
+        self.Cv = self._ground(Cv)
         self.beta_max_s = float(beta.max())
         self.E_pa = E
         # plane-strain coupling (paper §3: the cell shrinks along the larger force and
         # expands across it): each quad of four cell centres holds a mean stress
         # P = λ·e, e = ε_x + ε_z its volumetric strain, λ the mean of its four cells
-        self.lam_q = (0.25 * (lam[:-1, :-1] + lam[:-1, 1:] + lam[1:, :-1] + lam[1:, 1:])).ravel()
+        self.lam_q = lam_q.ravel()
         self.lam_c = self._ground(self.lam_q * (0.25 * (beta[:-1, :-1] + beta[:-1, 1:]
                                                         + beta[1:, :-1] + beta[1:, 1:])).ravel())
         if getattr(self, 'dt_s', None):
@@ -568,6 +596,23 @@ class SoilGrid:
         if getattr(self, 'dt_s', None):
             self._Kh_dt[:], self._Kv_dt[:] = Kh * self.dt_s, Kv * self.dt_s
         self.update_limits()
+
+    def _half_space_links(self):
+        """The half-space below the grid per column (HALF_SPACE_ALPHA_N, of the bottom row's
+        material at its density): rows [0] and [1] its normal and tangential springs
+        α·G/R·dx·W (N/m) as the full-cell stiffness of a base-row cell, i.e. halved (the
+        links take two half cells in series, ``_series``), [2] the normal dashpot beyond
+        the tangential one, ρ·(c_p − c_s)·dx·W (N·s/m, on the last normal links), [3] the
+        tangential dashpot ρ·c_s (Pa·s/m, on the last row's cells in both axes).
+        R = (nz − 1)·dz, the depth of the boundary below the surface."""
+        p = self.params
+        rho = self.rho[-1]
+        lam, G = (a[-1] for a in p.lame_pa(self.rho))
+        c_p, c_s = np.sqrt((lam + 2.0 * G) / rho), np.sqrt(G / rho)
+        area = self.dx_m * self.width_m
+        per_r = area / ((self.nz - 1) * self.dz_m)
+        return np.array([0.5 * HALF_SPACE_ALPHA_N * G * per_r, 0.5 * HALF_SPACE_ALPHA_T * G * per_r,
+                         rho * (c_p - c_s) * area, rho * c_s])
 
     def update_limits(self):
         """Shear (elastic) limits of the links, Mohr-Coulomb on the interface (N).
@@ -641,6 +686,8 @@ class SoilGrid:
         m = np.tile(self.mass_kg.ravel(), 2)
         w = float(np.sqrt(np.max(w2 / m)))
         zeta = self.beta_max_s * w / 2.0
+        if self.base_links is not None:     # the half-space's normal dashpot on the last row
+            zeta = max(zeta, float(np.max(self.base_links[2] / self.mass_kg[-2])) / (2.0 * w))
         dt = safety * (2.0 / w) * (np.sqrt(1.0 + zeta ** 2) - zeta)
         self.dt_s = None
         self.update_parameters()
@@ -944,7 +991,8 @@ class SoilGrid:
             on = K > 0
             el += 0.5 * float(np.sum(T[on] ** 2 / K[on]))
         area = self.dx_m * self.dz_m * self.width_m       # the quads' λ term
-        el += 0.5 * area * float(np.sum(self.P ** 2 / self.lam_q))
+        on = self.lam_q > 0                               # none above a half-space
+        el += 0.5 * area * float(np.sum(self.P[on] ** 2 / self.lam_q[on]))
         return float(kin + el)
 
     def wall_velocity_m_s(self, dt_s=None):

@@ -286,3 +286,17 @@ def test_footprint_widens_with_penetration():
         assert (j1 - j0) * 0.1 >= 2 * np.sqrt(2 * radius * delta) - 0.2
     f_spread, *_ = footprint_forces(1e-3, 3.0, radius, surface, 0.1, ks_w, 0.2, out)
     assert out.sum() == pytest.approx(f_spread, rel=1e-12) and np.count_nonzero(out) >= 4
+
+
+def test_kb_in_contact_barely_depends_on_frequency_over_a_half_space():
+    """Issue 27 item 4: kB in contact mode at degree 0.80 over 25/35/45 Hz (0.6 mm, standing
+    drum, 1.2 m of ground). Over a rigid base at the grid's depth the ground rang (its
+    resonances lie in the band) and kB fell by 40 % (+67 % spread); over the viscous-spring
+    half-space (SoilGrid half_space) the waves leave the domain: measured +16 %, against
+    the roller's nearly frequency-independent <= 15 %, not yet met. Bound 25 %: a rigid
+    base fails it by far."""
+    rs = [standing_response(FILL, 0.80, Settings(f, 0.6, 0.1), duration_s=1.5, half_space=True)
+          for f in (25.0, 35.0, 45.0)]
+    assert all(r['mode'] == measures.CONTACT for r in rs), [r['mode'] for r in rs]
+    kb = np.array([r['kb_mn_m'] for r in rs])
+    assert kb.max() / kb.min() - 1.0 <= 0.25, kb

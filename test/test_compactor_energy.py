@@ -42,13 +42,13 @@ def test_crush_drop_is_bounded_in_size_rate_and_energy():
     assert energy_bound.sum() > n // 10
 
 
-def _crushing_run(material, drum_mass_kg, passes=3, frequency_hz=30.0):
+def _crushing_run(material, drum_mass_kg, passes=3, frequency_hz=30.0, half_space=False):
     """Dense fill made easy to break (crushing limit 300 kPa) on a short lane, 2 mm at
     0.5 m/s, with the audit; returns the simulation, the drum's largest rise above the
     surface (m) and the density crushed in each pass (kg/m³, summed over the cells)."""
     weak = material.with_(p_crush_pa=300e3)
     sc = Scene(nx=26, nz=12, layers=[Layer(0.4, weak, 1900.0), Layer(10.0, SUBGRADE, 1900.0)],
-               wall=False, lane_margin_m=0.8)
+               wall=False, lane_margin_m=0.8, half_space=half_space)
     sim = Simulation(sc, compactor=Compactor(drum_mass_kg=drum_mass_kg),
                      settings=Settings(frequency_hz, 2.0, 0.5), audit=True)
     rise, crushed = 0.0, []
@@ -98,3 +98,16 @@ def test_drum_stays_near_the_ground_at_full_amplitude(frequency_hz):
     assert sim.grid.crushed_kg_m3 > 0
     assert rise <= 8 * 2.0e-3, rise
     assert all(r.closure <= 0.01 for r in sim.energy_audit.passes)
+
+
+def test_energy_audit_closes_over_the_half_space():
+    """Over the half-space base (Scene half_space) the audit still closes to 1 % on crushing
+    passes: its normal dashpot is a link damper (dampers_j), its tangential one a
+    mass-proportional absorber (absorbed_j), its springs hold elastic energy like links."""
+    sim, rise, crushed = _crushing_run(FILL, 3000.0, passes=2, half_space=True)
+    assert sim.grid.half_space and crushed.sum() > 0, crushed
+    for r in sim.energy_audit.passes:
+        assert r.work_in_j > 50e3, r
+        assert r.closure <= 0.01, r
+        assert min(r.dampers_j, r.absorbed_j) >= 0.0, r
+    assert rise <= 8 * 2.0e-3, rise

@@ -128,8 +128,9 @@ def test_per_axis_stiffness_differs():
 def test_one_dimensional_compression_gives_the_poisson_ratio(nu):
     """A uniform surface load on a wide lift over a rigid base (no lateral strain in the
     middle): σ_x/σ_z = ν/(1−ν) (plane strain, K0 of elasticity) within 10 %. Without the
-    coupling of the axes it read 0."""
-    g = uniform_grid(material=FILL.with_(poisson=nu), nx=40, nz=8, wall=True)
+    coupling of the axes it read 0. The rigid base holds the lift laterally (over the
+    half-space's soft tangential spring the free-ended lift spreads: 0.20 for 0.25)."""
+    g = uniform_grid(material=FILL.with_(poisson=nu), nx=40, nz=8, wall=True, half_space=False)
     g.set_surface_pressure(4e3)            # elastic: overburden + load stay near p_c0
     for _ in range(int(0.6 / g.dt_s) + 3):  # not on a compaction update: stresses summed
         g.advance()
@@ -140,7 +141,8 @@ def test_one_dimensional_compression_gives_the_poisson_ratio(nu):
 
 
 def _strip_load(material, pressure_pa, seconds=0.5):
-    g = uniform_grid(material=material, nx=40, nz=8)
+    # over a rigid base: on the half-space's springs the whole lift settles with the strip
+    g = uniform_grid(material=material, nx=40, nz=8, half_space=False)
     p = np.zeros(g.nx)
     p[17:23] = pressure_pa                 # a 1.2 m strip in the middle
     g.set_surface_pressure(p)
@@ -353,12 +355,15 @@ def test_compiled_step_equals_vectorised_and_per_cell():
         assert np.allclose(vec.rho, other.rho, rtol=1e-12)
 
 
-@pytest.mark.parametrize('wall', [False, True], ids=['no wall', 'wall, power-law damping'])
-def test_compiled_loop_equals_step_by_step_numpy(wall):
+@pytest.mark.parametrize('wall, half_space', [(False, False), (True, False), (True, True)],
+                         ids=['no wall', 'wall, power-law damping', 'wall, half-space base'])
+def test_compiled_loop_equals_step_by_step_numpy(wall, half_space):
     """Simulation.advance (drum and ground in one compiled loop, kernel.run_steps) against
     Simulation.step with the vectorised numpy ground: same windows, same state (a pass
-    with compaction, turnaround, the damping following the drum, the wall PPV)."""
-    sc = Scene(nx=20, nz=8, lane_margin_m=0.6, wall=wall, precision=EXACT)
+    with compaction, turnaround, the damping following the drum, the wall PPV; the links
+    to the half-space re-derived by kernel._links_of_cells as SoilGrid.update_parameters
+    derives them)."""
+    sc = Scene(nx=20, nz=8, lane_margin_m=0.6, wall=wall, precision=EXACT, half_space=half_space)
     fast = Simulation(sc, settings=Settings(30.0, 1.2, 1.5))
     slow = Simulation(sc, settings=Settings(30.0, 1.2, 1.5), soil_step=None)
     slow.soil_step, slow._compiled = slow.grid.advance, False
@@ -452,6 +457,10 @@ def test_compiled_relaxation_reaches_only_as_far_as_cells_changed():
     sim = Simulation(Scene(nx=30, nz=8, lane_margin_m=0.6), settings=Settings(30.0, 1.2, 1.5))
     sim.run_for(0.6)
     g = sim.grid
+    for _ in range(20):          # to an update that changed cells (not every one does)
+        if g._relaxing:
+            break
+        sim.run_for(0.003)
     v, h, q = kernel._relax_ends(g)
     assert g._relaxing and 0 < v < g._relax_step.size and 0 < q < g._relax_q_step.size
     assert not g._relax_step[v:].any() and not g._relax_q_step[q:].any()
@@ -479,12 +488,12 @@ def test_compiled_links_rederived_by_columns_equal_a_full_derivation():
     if hi >= lo:                 # bring the links of cells changed since the last update
         kernel._links_of_cells(g._law[1], g._law[2], g._cell_k, g.nx, g.dt_s, g.Kh, g.Kv,
                                g.Ch, g.Cv, g.lam_q, g.lam_c, g._lam_dt, g._Kdt, g._C,
-                               g._work, lo, hi)
+                               g._work, lo, hi, kernel.base_links_of(g))
     held = [a.copy() for a in (g.Kh, g.Kv, g.Ch, g.Cv, g.lam_q, g.lam_c, g._lam_dt, g._Kdt,
                                g._C)]
     full = [a.copy() for a in held]
     kernel._links_of_cells(g._law[1], g._law[2], g._cell_k, g.nx, g.dt_s, *full, g._work.copy(),
-                           0, g.nx - 1)
+                           0, g.nx - 1, kernel.base_links_of(g))
     for a, b in zip(held, full):
         assert np.array_equal(a, b)
     fresh = Scene(nx=30, nz=8, lane_margin_m=0.6).build()
