@@ -39,7 +39,8 @@ Tables printed:
 10. (--sensor: this table only; --quick, --workers N) sensor faults on one channel of
     five systems of benchmarks/systems.py (two non-stationary, two held out, printed
     apart), fed as cm_sim analyze feeds a CSV: the fault named % of its windows, time to
-    name, windows naming a healthy channel, windows claiming a stiffness change, true
+    name, windows naming a healthy channel (a healthy encoder channel in coarse codes
+    among the faults), windows claiming a stiffness change, true
     modes still tracked; then a real stiffness loss during a sensor fault: flagged after
     how long, the sensor still named.
 11. (--cpu: this table only, ~1 min) the CPU per stream second of one default monitor
@@ -1001,7 +1002,8 @@ SENSOR_SYSTEMS = ('8-mass chain, 30 min', '6-mass chain, level x10', '4-storey f
                   'steel plate + 2 motor lines', 'two-span deck, traffic (OpenSees)')
 SENSOR_FAULT_KIND = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 'gain step',
                      'gain x10': 'gain step', 'clipping': 'clipping', 'spikes': 'spikes',
-                     'hum': 'hum', 'nan': 'missing', 'missing rows': None}
+                     'hum': 'hum', 'nan': 'missing', 'missing rows': None, 'encoder': None}
+ENCODER_CODE_SD = 0.5        # 'encoder': ch1 in codes of 0.5 std of its quietest 10 s
 SENSOR_DAMAGE_FAULTS = ('gain x10', 'constant')    # a real stiffness loss during these
 SENSOR_DAMAGE_FACTOR = 0.85                        # every stiffness x0.85: modes -7.8 %
 _SENSOR_LENGTH_HINT = {'4-storey frame (OpenSees)': 3.0, '6-mass chain, level x10': 2.0,
@@ -1074,14 +1076,23 @@ def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
         a, b = int(span[0] * fs), int(span[1] * fs)
         for s0 in np.linspace(a, b - run, max(1, int(0.02 * (b - a) / run))).astype(int):
             keep_rows[s0:s0 + run] = False
+    elif kind == 'encoder':         # a healthy channel in coarse codes: nothing to name
+        y = y.copy()
+        n10 = int(10 * fs)
+        quiet = np.min(np.std(y[:len(y) // n10 * n10, channel].reshape(-1, n10), axis=1))
+        y[:, channel] = np.round(y[:, channel] / (ENCODER_CODE_SD * quiet)) \
+            * (ENCODER_CODE_SD * quiet)
     elif kind != 'none':
         y = inject_sensor_fault(t, y, channel, kind, span)
     y0 = _SENSOR_CACHE[(name, quick, damaged)][2]
     sel = (t >= span[0]) & (t < span[1])
     # the share of the span's samples the fault changed (clipping at 50 % of the record's
     # peak changes few samples of a channel whose peak came from a louder part)
-    changed = 100.0 * float(np.mean(~keep_rows[sel] if kind == 'missing rows' else
-                                    ~(y[sel, channel] == y0[sel, channel])))
+    hit = ~keep_rows[sel] if kind == 'missing rows' else ~(y[sel, channel] == y0[sel, channel])
+    changed = 100.0 * float(np.mean(hit))
+    # the fault shows from its first changed sample on (clipping at a level the signal
+    # reaches late in the span changes nothing before): the span's windows from then
+    seen_s = float(t[sel][np.argmax(hit)]) if hit.any() else float(span[0])
     t, y = t[keep_rows], y[keep_rows]
     keep, _ = condition_record(t, y, names)
     tk, yk = t[keep], y[keep]
@@ -1094,9 +1105,9 @@ def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
     want = SENSOR_FAULT_KIND.get(kind)
     tag = f'sensor {names[channel]}: {want}'
     true = np.asarray(system.true_hz)
-    in_fault = [r for r in res if span[0] + SENSOR_SETTLE_S <= r.t_end_s <= span[1]]
+    in_fault = [r for r in res if seen_s + SENSOR_SETTLE_S <= r.t_end_s <= span[1]]
     named = [any(s.startswith(tag) for s in r.sensor_faults) for r in in_fault]
-    first = next((r.t_end_s for r in res if r.t_end_s >= span[0]
+    first = next((r.t_end_s for r in res if r.t_end_s >= seen_s
                   and any(s.startswith(tag) for s in r.sensor_faults)), None)
     tracked = []
     for r in in_fault:
@@ -1109,8 +1120,10 @@ def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
                 n_sensors=system.n_sensors, n_modes=len(true), ready=ready, span=span,
                 change=change, windows=len(in_fault),
                 named=100.0 * np.mean(named) if named and want else None,
-                to_name=None if first is None or not want else first - span[0],
-                wrong=sum(any(not s.startswith(f'sensor {names[channel]}:')
+                to_name=None if first is None or not want else first - seen_s,
+                seen=seen_s - span[0],
+                # nothing to name (none, missing rows, encoder): any channel named is wrong
+                wrong=sum(any(not want or not s.startswith(f'sensor {names[channel]}:')
                               for s in r.sensor_faults) for r in res),
                 claims=sum(r.level != OK and not r.blind and (change is None
                                                               or r.t_end_s < change)
@@ -1154,7 +1167,8 @@ def table_sensor_faults(quick=False, workers=2):
     print(f'\nTable 10: sensor faults on one channel (ch1), named and set aside, output-only, '
           f'fed as cm_sim analyze feeds a CSV{" (--quick: 3-window fault spans)" if quick else ""}')
     healthy = {r['name']: r for r in rows if r['kind'] == 'none' and not r['change']}
-    hdr = (f"   {'system':<34} {'fault':<12} {'changed %':>9} {'named %':>8} {'to name s':>9} "
+    hdr = (f"   {'system':<34} {'fault':<12} {'changed %':>9} {'seen s':>6} {'named %':>8} "
+           f"{'to name s':>9} "
            f"{'healthy ch':>10} "
            f"{'claims':>7} {'modes':>11} {'back':>5}")
     for held in (False, True):
@@ -1175,7 +1189,8 @@ def table_sensor_faults(quick=False, workers=2):
             pct = '-' if r['named'] is None else f"{r['named']:.1f}"
             delay = '-' if r['to_name'] is None else f"{r['to_name']:.1f}"
             modes = f"{r['tracked']:.1f}/{h['tracked']:.1f}"
-            print(f"   {r['name'][:34]:<34} {r['kind']:<12} {r['changed']:>9.2f} {pct:>8} {delay:>9} "
+            print(f"   {r['name'][:34]:<34} {r['kind']:<12} {r['changed']:>9.2f} "
+                  f"{r['seen']:>6.1f} {pct:>8} {delay:>9} "
                   f"{r['wrong']:>10} "
                   f"{r['claims']:>7} {modes:>11} {'yes' if r['back'] else 'no':>5}")
     print(f'\n   with a real stiffness loss (every stiffness x{SENSOR_DAMAGE_FACTOR:g}) 40 % into '
@@ -1190,12 +1205,16 @@ def table_sensor_faults(quick=False, workers=2):
         print(f"   {r['name'][:34]:<34} {r['kind']:<12} {flag:>15} {r['end_level']:>9} "
               f"{still:>13} {r['wrong']:>10} {r['claims']:>13}")
     print('   (changed %: samples of the span the fault changed (rows: lost); named %: '
-          'windows of the fault naming it on ch1, target >= 95; healthy ch: '
+          f'windows of the fault (ending {SENSOR_SETTLE_S:g} s after its first changed '
+          'sample, seen s after the span\'s start, or later) naming it on ch1, target >= '
+          '95; to name: s from that sample; healthy ch: '
           'windows naming another channel, target 0; claims: windows at WARN/ERROR not '
           'blind, target 0 (the none row: the healthy run); modes: true modes tracked within '
           '2 % per fault window, mean, against the healthy run over the same span; back: ch1 '
           're-admitted by the end; missing rows: 2 % of the rows lost on every channel, '
-          'gaps, no sensor to name; flagged after: the first non-blind WARN/ERROR window '
+          'gaps, no sensor to name; encoder: a healthy ch1 in codes of '
+          f'{ENCODER_CODE_SD:g} std of its quietest 10 s, nothing to name (healthy ch: any '
+          'channel named); flagged after: the first non-blind WARN/ERROR window '
           'after the loss, s of stream)')
     print(f'   wall time {time.perf_counter() - t0:.0f} s with {max(1, workers)} worker(s)')
     return rows

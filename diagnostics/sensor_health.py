@@ -11,10 +11,21 @@ that holds names it):
   healthy sensor misses none, a loose connector some;
 * ``constant``: every sample of the health block has the same value: no working
   vibration sensor repeats a value for a whole block;
-* ``clipping``: samples equal to the block's own maximum or minimum, where more than
-  one sample holds it (a continuous signal reaches it once), are at least CLIP_SHARE
-  over EVIDENCE_S:
-  flat tops of a saturated amplifier or ADC;
+* ``clipping``: in a recent span ending now, the channel's highest (or lowest) value
+  is a pile-up: flat tops of a saturated amplifier or ADC put the whole tail beyond
+  the range onto one value. On a continuous-valued channel (over CLIP_MEMORY_S no
+  sample equals the one before except in runs at a block's extreme, and no block's
+  next-to-extreme value repeats) that value held in 2 separate runs is one: such a
+  signal reaches an extreme once. On a quantised (encoder) channel every code repeats,
+  so the extreme code must hold CLIP_MIN_RUNS runs, CLIP_MIN_SAMPLES samples and
+  CLIP_RATIO times the next code's samples, over a span of CLIP_MIN_CROSSINGS
+  excursions: a healthy channel's count falls towards its extreme code (the top code
+  of a smooth peak holds at most 2.4 times the next one's samples), and over that many
+  excursions their extremes spread over several codes. The spans reach back 1, 2, 4,
+  ... blocks up to CLIP_MEMORY_S and count from the last sample beyond the extreme
+  (older samples beyond it would hide a new ceiling), so a range reached only now and
+  then (non-stationary excitation) stays named, and the first sample beyond it ends
+  the pile-up;
 * ``spikes``: single samples more than SPIKE_SIGMA robust sigmas (1.4826 MAD of the
   block) from the block's median, with no other channel beyond SPIKE_SIGMA / 2 at that
   sample, are at least SPIKE_SHARE over EVIDENCE_S: an impact excites every channel and
@@ -52,10 +63,14 @@ from diagnostics.robust import MAD_TO_SIGMA, robust_sigma
 
 HEALTH_BLOCK_S = 0.5        # s judged at once (at least MIN_BLOCK_SAMPLES samples)
 MIN_BLOCK_SAMPLES = 32      # a robust sigma from fewer samples is too rough
-EVIDENCE_S = 20.0           # s over which rare events (missing, clipped, spikes) are counted
+EVIDENCE_S = 20.0           # s over which rare events (missing, spikes) are counted
 MIN_EVENTS = 2              # one event alone never names a channel
 MISSING_SHARE = 1e-3        # 0.1 %: one in a thousand samples missing
-CLIP_SHARE = 3e-3          # 0.3 % of the samples at a repeated extreme
+CLIP_MEMORY_S = 60.0        # s back the spans reach: a range hit now and then stays named
+CLIP_MIN_RUNS = 3           # quantised: separate runs at the extreme code at least,
+CLIP_MIN_SAMPLES = 12       # this many samples (a few are a noisy histogram's chance),
+CLIP_RATIO = 4.0            # and this many times the next code's samples
+CLIP_MIN_CROSSINGS = 20     # in a span of this many excursions (upward mean crossings)
 SPIKE_SIGMA = 8.0           # a Gaussian sample is beyond 8 sigma once in 1e15
 SPIKE_SHARE = 1e-3          # 0.1 % isolated outliers
 GAIN_FACTOR = 3.0           # a level change of x3 (9.5 dB) relative to the others
@@ -135,6 +150,23 @@ def _row_median(a: np.ndarray) -> np.ndarray:
     return (p[:, k - 1:k] + p[:, k:k + 1]) / 2.0
 
 
+def _top_two(xt: np.ndarray, top: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """(5, rows) of a 2-D array ``xt`` with row maxima ``top``: the maximum, the samples
+    holding it, the runs of consecutive samples holding it, the next lower value and the
+    samples holding that; -inf and 0 for a ``flat`` row (every sample equal) and for a
+    missing next value."""
+    at = xt == top[:, None]
+    runs = np.count_nonzero(at[:, 1:] & ~at[:, :-1], axis=1) + at[:, 0]
+    below = np.where(at, -np.inf, xt)
+    second = below.max(axis=1)
+    n_second = np.where(np.isfinite(second),
+                        np.count_nonzero(below == second[:, None], axis=1), 0)
+    out = np.stack([top, np.count_nonzero(at, axis=1), runs, second, n_second]
+                   ).astype(np.float64)
+    out[:, flat] = np.array([[-np.inf], [0.0], [0.0], [-np.inf], [0.0]])
+    return out
+
+
 def _hum_segments(acc: CrossSpectrumAccumulator) -> Optional[int]:
     """The latest segments of ``acc`` the line search averages: those within HUM_SPAN_S,
     at least HUM_MIN_AVERAGES; None when ``acc`` is not of Hann segments without
@@ -173,8 +205,20 @@ class SensorHealth:
         self.clear_samples = int(clear_samples if clear_samples is not None
                                  else EVIDENCE_S * self.fs)
         n_ev = max(1, int(round(EVIDENCE_S * self.fs / self.block)))
-        self._events = collections.deque(maxlen=n_ev)   # (samples, [missing, clip, spike])
-        self._total, self._ev_sum = 0, np.zeros((3, self.n), dtype=np.int64)   # their sums
+        self._events = collections.deque(maxlen=n_ev)   # (samples, [missing, spike])
+        self._total, self._ev_sum = 0, np.zeros((2, self.n), dtype=np.int64)   # their sums
+        # per health block of the last CLIP_MEMORY_S, the top (x) and the bottom (-x) of
+        # each channel: its extreme value, the samples and runs holding it, the next
+        # value and the samples holding that (-inf and 0: a constant block or none yet), and the
+        # block's start time (s)
+        n_clip = max(n_ev, int(round(CLIP_MEMORY_S * self.fs / self.block)))
+        self._ext = np.zeros((n_clip, 2, 5, self.n))
+        self._ext[:, :, (0, 3)] = -np.inf
+        self._ext_t = np.zeros(n_clip)
+        self._ext_up = np.zeros((n_clip, self.n))    # upward crossings of the block mean
+        # signs of codes: samples equal to the one before but not in a run at the
+        # block's extreme, and a next value held more than once
+        self._ext_codes = np.zeros((n_clip, self.n))
         self._ratio = [collections.deque(maxlen=max(HISTORY_MIN_BLOCKS,
                                                     int(HISTORY_S * self.fs / self.block)))
                        for _ in range(self.n)]
@@ -265,7 +309,16 @@ class SensorHealth:
         xt = np.ascontiguousarray(x.T)
         hi, lo = xt.max(axis=1), xt.min(axis=1)
         const = hi == lo
-        row = np.stack([missing, self._clipped(xt, hi, lo, const), self._spikes(xt, hi, lo)])
+        row = np.stack([missing, self._spikes(xt, hi, lo)])
+        slot = (self.blocks - 1) % len(self._ext)
+        ext = self._ext[slot] = np.stack([_top_two(xt, hi, const), _top_two(-xt, -lo, const)])
+        self._ext_t[slot] = t_s
+        above = xt > xt.mean(axis=1, keepdims=True)
+        self._ext_up[slot] = np.count_nonzero(above[:, 1:] & ~above[:, :-1], axis=1)
+        ties = np.count_nonzero(xt[:, 1:] == xt[:, :-1], axis=1)
+        self._ext_codes[slot] = (ties - (ext[:, 1] - ext[:, 2]).sum(axis=0)
+                                 + (ext[:, 4] > 1).sum(axis=0) + const)
+        clipped, clip_share, clip_from = self._clipping()
         if len(self._events) == self._events.maxlen:    # running sums over EVIDENCE_S
             gone = self._events[0]
             self._total -= gone[0]
@@ -274,17 +327,18 @@ class SensorHealth:
         self._total += n
         self._ev_sum += row
         total, ev = self._total, self._ev_sum
-        found = {}
+        found, since = {}, {}
         for c in range(self.n):
             if ev[0][c] >= max(MIN_EVENTS, MISSING_SHARE * (total + ev[0][c])):
                 share = 100.0 * ev[0][c] / (total + ev[0][c])
                 found[c] = ('missing', f'{share:.2g} % of samples')
             elif const[c]:
                 found[c] = ('constant', f'{x[0, c]:.6g}')
-            elif ev[1][c] >= max(MIN_EVENTS, CLIP_SHARE * total):
-                found[c] = ('clipping', f'{100.0 * ev[1][c] / total:.2g} % flat tops')
-            elif ev[2][c] >= max(MIN_EVENTS, SPIKE_SHARE * total):
-                found[c] = ('spikes', f'{100.0 * ev[2][c] / total:.2g} % of samples')
+            elif clipped[c]:
+                found[c] = ('clipping', f'{clip_share[c]:.2g} % flat tops')
+                since[c] = float(clip_from[c])
+            elif ev[1][c] >= max(MIN_EVENTS, SPIKE_SHARE * total):
+                found[c] = ('spikes', f'{100.0 * ev[1][c] / total:.2g} % of samples')
         for c, words in self._levels(xt, t_s, found).items():
             found.setdefault(c, words)
         for c, (kind, _) in found.items():
@@ -300,8 +354,11 @@ class SensorHealth:
             if old is None or old.kind != kind:
                 step = kind in ('gain step', 'dropout', 'constant')
                 onset = self._beyond_t[c] if kind in ('gain step', 'dropout') else t_s
+                # the earliest faulty sample: a step's onset, the first flat top, else
+                # the start of the span the events were counted over
+                suspect = onset if step else since.get(c, t_s - EVIDENCE_S)
                 self.faults[c] = Fault(c, self.names[c], kind, detail, onset, self.samples,
-                                       onset if step else t_s - EVIDENCE_S, self.origin_s)
+                                       suspect, self.origin_s)
                 self.named[(c, kind)] += 1
             else:
                 old.last_sample = self.samples
@@ -317,15 +374,46 @@ class SensorHealth:
         self._ring_pos = (self._ring_pos + len(x)) % size
         self._ring_fill = min(size, self._ring_fill + len(x))
 
-    @staticmethod
-    def _clipped(xt: np.ndarray, hi: np.ndarray, lo: np.ndarray,
-                 const: np.ndarray) -> np.ndarray:
-        """Per channel (rows of ``xt``, their maxima ``hi`` and minima ``lo``): samples
-        at the block's maximum or minimum where that extreme repeats (a flat top holds it
-        exactly over many samples; a continuous signal reaches it once)."""
-        at_max = np.count_nonzero(xt == hi[:, None], axis=1)
-        at_min = np.count_nonzero(xt == lo[:, None], axis=1)
-        return np.where(const, 0, np.where(at_max > 1, at_max, 0) + np.where(at_min > 1, at_min, 0))
+    def _clipping(self) -> tuple:
+        """Per channel: the samples at a piled-up extreme (top and bottom) of the recent
+        blocks (module docstring), 0 if neither is one; the share (%) they are of the
+        blocks tested; and the start time (s) of the first block holding one (inf if
+        none).
+
+        The spans tested end now and reach back 1, 2, 4, ... blocks and CLIP_MEMORY_S:
+        one of them starts within a factor two of the first flat top since the last
+        sample beyond the range (older healthy samples beyond it would hide the pile-up
+        in the whole memory). A span's extreme and the next value below it come from
+        its blocks' top two values exactly: the extreme is the highest block extreme,
+        and the next value is in each block either the block's extreme or, in a block
+        holding the span's extreme, its second value."""
+        size = len(self._ext)
+        filled = min(self.blocks, size)
+        order = (self.blocks - 1 - np.arange(filled)) % size          # newest first
+        v1, n1, r1, v2, n2 = np.moveaxis(self._ext[order], 2, 0)[:, None]  # (1, block, side, ch)
+        lengths = np.unique(np.minimum(2 ** np.arange(int(math.log2(size)) + 2), filled))
+        inside = (np.arange(filled) < lengths[:, None])[:, :, None, None]   # (span, block)
+        top = np.maximum.accumulate(v1[0], axis=0)[lengths - 1][:, None]
+        at_top = inside & (v1 == top) & (n1 > 0)
+        n_top = np.where(at_top, n1, 0.0).sum(axis=1)                  # (span, side, ch)
+        runs = np.where(at_top, r1, 0.0).sum(axis=1)
+        nxt = np.where(inside, np.where(at_top, v2, v1), -np.inf).max(axis=1)[:, None]
+        n_nxt = (np.where(inside & (v1 == nxt), n1, 0.0)
+                 + np.where(at_top & (v2 == nxt), n2, 0.0)).sum(axis=1)
+        ups = np.cumsum(self._ext_up[order], axis=0)[lengths - 1][:, None]
+        # continuous values (no sign of codes over the memory): an extreme held in two
+        # runs (separate excursions) is no coincidence; else the codes' rule
+        continuous = ~np.any(self._ext_codes[order] > 0, axis=0)
+        piled = np.where(continuous, runs >= 2,
+                         (runs >= CLIP_MIN_RUNS) & (n_top >= CLIP_MIN_SAMPLES)
+                         & (n_top >= CLIP_RATIO * n_nxt) & (ups >= CLIP_MIN_CROSSINGS))
+        count = np.where(piled, n_top, 0.0).max(axis=0).sum(axis=0)    # longest span per side
+        blocks = np.where(piled, lengths[:, None, None], 0).max(axis=(0, 1))
+        first = np.where(at_top & piled[:, None], self._ext_t[order][:, None, None],
+                         np.inf).min(axis=(0, 1, 2))
+        with np.errstate(invalid='ignore'):
+            share = 100.0 * count / (np.maximum(blocks, 1) * self.block)
+        return count, share, first
 
     @staticmethod
     def _spikes(xt: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:

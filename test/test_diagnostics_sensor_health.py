@@ -127,6 +127,66 @@ def test_a_level_change_of_every_channel_is_not_a_sensor_fault(record):
     assert not any(f for _, f in health_run(t, y)[0])
 
 
+def quantise(x, step):
+    """``x`` rounded to multiples of ``step``: an encoder's or a coarse ADC's codes."""
+    return step * np.round(x / step)
+
+
+def level_cycled(t, y):
+    """``y`` with every channel's level cycled x10 (a raised cosine in log level over
+    the record): loud and quiet stretches, as under traffic or a machine's duty."""
+    return y * 10.0 ** (0.5 * (1.0 - np.cos(2.0 * np.pi * t / DURATION_S)))[:, None]
+
+
+@pytest.mark.parametrize('step_sd', [0.02, 0.25, 0.5, 1.0])
+@pytest.mark.parametrize('cycled', [False, True])
+def test_a_coarsely_quantised_healthy_channel_is_not_clipping(record, step_sd, cycled):
+    """An encoder's codes repeat every value, the extreme ones too, but the count falls
+    towards the extreme level; down to 1 std per code (5-7 codes in use; cycled: of the
+    quietest 10 s, whose level a code of the whole record's std would leave constant)
+    nothing is named."""
+    t, y, _ = record
+    y = level_cycled(t, y) if cycled else y.copy()
+    y[:, CH] = quantise(y[:, CH], step_sd * y[t < 10.0, CH].std())
+    named = [(round(s, 1), f) for s, f in health_run(t, y)[0] if f]
+    assert named == [], (step_sd, cycled, named[:3])
+
+
+def test_a_slow_quantised_sine_and_repeated_samples_are_not_clipping(record):
+    """The flat top of a smooth peak: a 0.7 Hz sine at 100 Hz, quantised to 1/8 of its
+    amplitude (the top code holds up to 2.4 times the next one's samples), on one
+    channel (named as hum, a line of its own, but not clipping); and every sample held
+    twice (a logger writing a slower sensor's values at its own rate) on another."""
+    t, y, _ = record
+    y = y.copy()
+    amp = 3.0 * y[:, CH].std()
+    y[:, CH] = quantise(y[:, CH] + amp * np.sin(2 * np.pi * 0.7 * t), amp / 8.0)
+    y[1::2, 0] = y[0::2, 0][:len(y[1::2])]
+    kinds = {k for _, f in health_run(t, y)[0] for k in f.values()}
+    assert 'clipping' not in kinds, kinds
+
+
+@pytest.mark.parametrize('step_sd', [0.0, 0.02])
+def test_clipping_at_half_range_is_named_from_its_first_flat_top(record, step_sd):
+    """Clipping at 50 % of the fault span's peak on a level-cycled record (the quiet
+    start of the span never reaches the range), unquantised and at 1/50 std per code:
+    named from its first flat top on, until the end of the span, and never before it
+    or on another channel."""
+    t, y, _ = record
+    y = level_cycled(t, y)
+    if step_sd:
+        y[:, CH] = quantise(y[:, CH], step_sd * y[:, CH].std())
+    clipped = inject(t, y, 'clipping')
+    first_s = t[np.argmax(clipped[:, CH] != y[:, CH])]
+    out = health_run(t, clipped)[0]
+    during = [f for s, f in out if first_s + DETECT_S <= s < FAULT_S[1]]
+    assert FAULT_S[0] < first_s < FAULT_S[1] - 20.0 and during, first_s
+    named = sum(f.get(CH) == 'clipping' for f in during)
+    assert named >= 0.95 * len(during), (named, len(during))
+    assert not any(f for s, f in out if s < first_s), first_s
+    assert not any(c != CH for s, f in out for c in f)
+
+
 def monitor_run(t, y):
     mon = ModalMonitor(N_CH, False, MonitorConfig(sample_rate_hz=FS), channel_names=NAMES)
     keep, _ = condition_record(t, y, NAMES)
