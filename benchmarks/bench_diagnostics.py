@@ -1004,7 +1004,7 @@ SENSOR_FAULT_KIND = {'dropout': 'dropout', 'constant': 'constant', 'gain x0.1': 
                      'gain x10': 'gain step', 'clipping': 'clipping', 'spikes': 'spikes',
                      'hum': 'hum', 'nan': 'missing', 'missing rows': None, 'encoder': None}
 ENCODER_CODE_SD = 0.5        # 'encoder': ch1 in codes of 0.5 std of its quietest 10 s
-SENSOR_DAMAGE_FAULTS = ('gain x10', 'constant')    # a real stiffness loss during these
+SENSOR_DAMAGE_FAULTS = ('gain x10', 'constant', 'clipping')   # a stiffness loss during these
 SENSOR_DAMAGE_FACTOR = 0.85                        # every stiffness x0.85: modes -7.8 %
 _SENSOR_LENGTH_HINT = {'4-storey frame (OpenSees)': 3.0, '6-mass chain, level x10': 2.0,
                        'two-span deck, traffic (OpenSees)': 2.0}   # relative CPU per record

@@ -389,6 +389,12 @@ class SensorHealth:
         holding the span's extreme, its second value."""
         size = len(self._ext)
         filled = min(self.blocks, size)
+        none = np.zeros(self.n), np.zeros(self.n), np.full(self.n, np.inf)
+        # most streams: no value held twice at a block's extreme nor two blocks with the
+        # same extreme (continuous values), which no span can pile up: no spans to test
+        v1, n1 = self._ext[:filled, :, 0], self._ext[:filled, :, 1]
+        if not (np.any(n1 >= 2) or np.any(np.diff(np.sort(v1, axis=0), axis=0) == 0)):
+            return none
         order = (self.blocks - 1 - np.arange(filled)) % size          # newest first
         v1, n1, r1, v2, n2 = np.moveaxis(self._ext[order], 2, 0)[:, None]  # (1, block, side, ch)
         lengths = np.unique(np.minimum(2 ** np.arange(int(math.log2(size)) + 2), filled))
