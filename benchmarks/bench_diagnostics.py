@@ -1132,9 +1132,9 @@ def sensor_fault_row(name, kind, quick, damaged=False, channel=1):
                 back=channel not in mon.health.faults,
                 flag_delay=None if flag is None else flag - change,
                 end_level=NAMES[res[-1].level] if res else '-',
-                named_after=(100.0 * np.mean([any(s.startswith(tag) for s in r.sensor_faults)
-                                              for r in after if r.t_end_s <= span[1]])
-                             if after and want else None),
+                named_after=(100.0 * np.mean(still) if (still := [
+                    any(s.startswith(tag) for s in r.sensor_faults) for r in after
+                    if seen_s + SENSOR_SETTLE_S <= r.t_end_s <= span[1]]) and want else None),
                 cpu_per_s=cpu / max(1e-9, tk[-1] - tk[0]))
 
 
@@ -1215,7 +1215,8 @@ def table_sensor_faults(quick=False, workers=2):
           'gaps, no sensor to name; encoder: a healthy ch1 in codes of '
           f'{ENCODER_CODE_SD:g} std of its quietest 10 s, nothing to name (healthy ch: any '
           'channel named); flagged after: the first non-blind WARN/ERROR window '
-          'after the loss, s of stream)')
+          'after the loss, s of stream; still named %: of the fault\'s windows after the '
+          'loss)')
     print(f'   wall time {time.perf_counter() - t0:.0f} s with {max(1, workers)} worker(s)')
     return rows
 
