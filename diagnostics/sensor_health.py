@@ -209,8 +209,8 @@ class SensorHealth:
         self._total, self._ev_sum = 0, np.zeros((2, self.n), dtype=np.int64)   # their sums
         # per health block of the last CLIP_MEMORY_S, the top (x) and the bottom (-x) of
         # each channel: its extreme value, the samples and runs holding it, the next
-        # value and the samples holding that (-inf and 0: a constant block or none yet), and the
-        # block's start time (s)
+        # value and the samples holding that (-inf and 0: a constant block or none yet),
+        # and the block's start time (s)
         n_clip = max(n_ev, int(round(CLIP_MEMORY_S * self.fs / self.block)))
         self._ext = np.zeros((n_clip, 2, 5, self.n))
         self._ext[:, :, (0, 3)] = -np.inf
@@ -317,7 +317,7 @@ class SensorHealth:
         self._ext_up[slot] = np.count_nonzero(above[:, 1:] & ~above[:, :-1], axis=1)
         ties = np.count_nonzero(xt[:, 1:] == xt[:, :-1], axis=1)
         self._ext_codes[slot] = (ties - (ext[:, 1] - ext[:, 2]).sum(axis=0)
-                                 + (ext[:, 4] > 1).sum(axis=0) + const)
+                                 + (ext[:, 4] > 1).sum(axis=0))
         clipped, clip_share, clip_from = self._clipping()
         if len(self._events) == self._events.maxlen:    # running sums over EVIDENCE_S
             gone = self._events[0]
@@ -392,8 +392,9 @@ class SensorHealth:
         none = np.zeros(self.n), np.zeros(self.n), np.full(self.n, np.inf)
         # most streams: no value held twice at a block's extreme nor two blocks with the
         # same extreme (continuous values), which no span can pile up: no spans to test
-        v1, n1 = self._ext[:filled, :, 0], self._ext[:filled, :, 1]
-        if not (np.any(n1 >= 2) or np.any(np.diff(np.sort(v1, axis=0), axis=0) == 0)):
+        v1 = np.sort(self._ext[:filled, :, 0], axis=0)
+        if not (np.any(self._ext[:filled, :, 1] >= 2)
+                or np.any((v1[1:] == v1[:-1]) & np.isfinite(v1[1:]))):
             return none
         order = (self.blocks - 1 - np.arange(filled)) % size          # newest first
         v1, n1, r1, v2, n2 = np.moveaxis(self._ext[order], 2, 0)[:, None]  # (1, block, side, ch)
@@ -417,9 +418,7 @@ class SensorHealth:
         blocks = np.where(piled, lengths[:, None, None], 0).max(axis=(0, 1))
         first = np.where(at_top & piled[:, None], self._ext_t[order][:, None, None],
                          np.inf).min(axis=(0, 1, 2))
-        with np.errstate(invalid='ignore'):
-            share = 100.0 * count / (np.maximum(blocks, 1) * self.block)
-        return count, share, first
+        return count, 100.0 * count / (np.maximum(blocks, 1) * self.block), first
 
     @staticmethod
     def _spikes(xt: np.ndarray, hi: np.ndarray, lo: np.ndarray) -> np.ndarray:
