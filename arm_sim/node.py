@@ -32,7 +32,6 @@ import time
 from typing import Any
 
 import numpy as np
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -77,16 +76,9 @@ class ArmSimNode(ManagedNode):
         self._sim = ArmSimulator(cfg.simulator)
         self._js_pub = self.own(self.create_lifecycle_publisher(
             JointState, 'joint_states', JOINT_STATE_DEPTH))
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._modes_pub = self.own(self.create_lifecycle_publisher(
-            Float64MultiArray, 'arm/true_modes', latched))
-        self._loop = PacedLoop(self, self._step, cfg.block_period_s,
-                               real_time_factor=cfg.real_time_factor,
-                               publish_clock=cfg.publish_clock,
-                               epoch_s=cfg.epoch_s or None, held=self._held,
-                               pacer=self.resources.pacer)
-        self.own(self._loop.clock_publisher)
+        self._modes_pub = self.latched_publisher(Float64MultiArray, 'arm/true_modes')
+        self._loop = self.paced_loop(self._step, cfg.block_period_s, cfg.real_time_factor,
+                                     cfg.publish_clock, cfg.epoch_s, self._held)
         self._truth_pose = None
         self._next_truth = 0.0
         self.own(self.create_timer(MODES_PERIOD_S, self._publish_modes))

@@ -28,6 +28,7 @@ from rclpy.lifecycle import (LifecycleNode, LifecyclePublisher, LifecycleState,
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -429,6 +430,32 @@ class ManagedNode(LifecycleNode):
             self._owned.append(entity)
             self._quieten(entity)
         return entity
+
+    def paced_loop(self, step: Callable[[], None], period_s: float, real_time_factor: float,
+                   publish_clock: bool, epoch_s: float,
+                   held: Callable[[], bool] | None = None) -> 'PacedLoop':
+        """Return a simulator's PacedLoop on the pacer this node was lent (NodeResources).
+
+        Its /clock publisher is owned (destroyed at cleanup); ``epoch_s`` 0 stamps from
+        the wall clock's now. Started by the caller (``start()``).
+        """
+        loop = PacedLoop(self, step, period_s, real_time_factor=real_time_factor,
+                         publish_clock=publish_clock, epoch_s=epoch_s or None, held=held,
+                         pacer=self.resources.pacer)
+        self.own(loop.clock_publisher)
+        return loop
+
+    def latched_publisher(self, msg_type: Any, topic: str) -> LifecyclePublisher:
+        """Return an owned lifecycle publisher of ``topic`` that latches its last message.
+
+        Reliable, transient local, depth 1: a late subscriber still gets the simulators'
+        truth tables.
+        """
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        pub: LifecyclePublisher = self.own(self.create_lifecycle_publisher(msg_type, topic,
+                                                                           latched))
+        return pub
 
     def _quieten(self, entity: Any) -> None:
         if not self.resources.publisher_qos_events and isinstance(entity, Publisher):

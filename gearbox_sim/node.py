@@ -40,12 +40,11 @@ import threading
 import time
 
 import numpy as np
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from cm_base.messages import scalars_to_msg, seconds_to_time, table_to_msg
-from cm_base.node_utils import (ManagedNode, NodeParameters, PacedLoop, Updater,
+from cm_base.node_utils import (ManagedNode, NodeParameters, Updater,
                                 run_node)
 from cm_base.status import SIMULATION, FunctionTask, Level
 from gearbox_sim.config import SimulatorConfig
@@ -101,16 +100,9 @@ class GearboxSimNode(ManagedNode):
             Float64MultiArray, 'gearbox/vibration', 100))
         self._js_pub = self.own(self.create_lifecycle_publisher(
             JointState, 'gearbox/joint_states', 10))
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._modes_pub = self.own(self.create_lifecycle_publisher(
-            Float64MultiArray, 'gearbox/true_modes', latched))
-        self._loop = PacedLoop(self, self._step, cfg.block_period_s,
-                               real_time_factor=cfg.real_time_factor,
-                               publish_clock=cfg.publish_clock,
-                               epoch_s=cfg.epoch_s or None, held=self._held,
-                               pacer=self.resources.pacer)
-        self.own(self._loop.clock_publisher)
+        self._modes_pub = self.latched_publisher(Float64MultiArray, 'gearbox/true_modes')
+        self._loop = self.paced_loop(self._step, cfg.block_period_s, cfg.real_time_factor,
+                                     cfg.publish_clock, cfg.epoch_s, self._held)
         self._last_factors = None
         self._next_modes_check = 0.0
         self.own(self.create_timer(1.0, self._publish_modes))
