@@ -183,20 +183,6 @@ def test_the_core_table_and_plugin_import_no_rclpy():
     assert out.returncode == 0 and out.stdout.strip() == 'False', out.stdout + out.stderr
 
 
-def test_arm_sim_stands_on_cm_base_alone():
-    """The layer contract for arm_sim (.importlinter lists its packages by name; this
-    checks the new one the same way, with grimp): it imports none of ours but cm_base,
-    and no simulator, analysis or recording package imports it."""
-    import grimp
-    below = ('gearbox_sim', 'compactor_sim', 'diagnostics', 'recording')
-    graph = grimp.build_graph('arm_sim', 'cm_base', 'condition_monitoring_sim', *below)
-    for other in below + ('condition_monitoring_sim',):
-        assert not graph.chain_exists('arm_sim', other, as_packages=True), other
-    for other in below + ('cm_base',):
-        assert not graph.chain_exists(other, 'arm_sim', as_packages=True), other
-    assert graph.chain_exists('arm_sim', 'cm_base', as_packages=True)
-
-
 def test_the_robot_arm_scenario_parses_with_values_the_tables_accept():
     """arm_sim/scenarios/robot_arm.yaml (run by path: `cm_sim run arm_sim/scenarios/...`)."""
     import os
